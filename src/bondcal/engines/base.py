@@ -1,0 +1,123 @@
+"""The one Engine interface.
+
+An engine receives design points — dicts of model parameter keys (see
+:mod:`bondcal.parameters`) to values in SI units — together with the base model (a complete,
+validated parameter dict that the points override), and returns one :class:`RunResult` per point,
+in order. Every engine (built-in, Yade, external files, command template) returns the same thing,
+so every stage of a study works with any of them.
+
+Contract
+--------
+* ``evaluate`` never raises for a point that fails physically: it returns a RunResult with
+  status ``"unstable"``, ``"no-crush"`` or ``"failed"`` and a message. It raises
+  :class:`bondcal.errors.BondcalError` only for problems that concern all points (a missing
+  program, an invalid base model).
+* Results are deterministic for a given model, point and engine settings.
+* ``settings_key()`` is a JSON-serialisable dict of everything besides the point that changes the
+  numbers (engine name and version, packing hash, resolution...). The store keys runs by
+  ``(point_hash, settings_key)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+RUN_STATUSES = ("ok", "no-crush", "unstable", "failed")
+
+
+def point_hash(point: dict[str, Any]) -> str:
+    """Stable hash of a design point (keys sorted, floats in repr, 16 hex chars)."""
+    canon = json.dumps({k: (float(v) if isinstance(v, (int, float, np.number)) and not isinstance(v, bool) else v)
+                        for k, v in sorted(point.items())}, sort_keys=True)
+    return hashlib.sha256(canon.encode()).hexdigest()[:16]
+
+
+@dataclass
+class RunResult:
+    """What one simulation of one design point gives back.
+
+    Attributes
+    ----------
+    point : dict
+        The factor values of the point (SI).
+    status : {"ok", "no-crush", "unstable", "failed"}
+    message : str
+        Human-readable reason for any status other than ``ok`` ("" otherwise).
+    crushing_displacement_m : float
+        Platen travel from first contact to the crushing point (m); NaN unless ``ok``.
+    crushing_load_N : float
+        Top platen force at the crushing point (N); NaN unless ``ok``.
+    travel_m : ndarray, shape (n,)
+        Recorded platen travel from first contact (m).
+    force_top_N, force_bottom_N : ndarray, shape (n,)
+        Recorded compressive force on the top and bottom platen (N).
+    diagnostics : dict
+        JSON-serialisable: ``dt_s``, ``steps``, ``simulated_time_s``, ``n_particles``,
+        ``n_bonds_formed``, ``n_bonds_broken``, ``kinetic_to_work_ratio``,
+        ``force_mismatch`` (|top - bottom| / top at crushing), ``wall_s``, ``engine``,
+        ``engine_version``, ``packing_hash`` and anything engine-specific.
+    """
+
+    point: dict[str, Any]
+    status: str
+    message: str = ""
+    crushing_displacement_m: float = float("nan")
+    crushing_load_N: float = float("nan")
+    travel_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    force_top_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    force_bottom_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.status not in RUN_STATUSES:
+            raise ValueError(f"status must be one of {RUN_STATUSES}, got {self.status!r}")
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def point_hash(self) -> str:
+        return point_hash(self.point)
+
+    def responses(self) -> dict[str, float]:
+        """``{"crushing_displacement_m": ..., "crushing_load_N": ...}``."""
+        return {
+            "crushing_displacement_m": float(self.crushing_displacement_m),
+            "crushing_load_N": float(self.crushing_load_N),
+        }
+
+    def to_dict(self, curves: bool = True) -> dict[str, Any]:
+        """JSON-serialisable form (curves as lists when ``curves``)."""
+        d = asdict(self)
+        for k in ("travel_m", "force_top_N", "force_bottom_N"):
+            d[k] = np.asarray(getattr(self, k)).tolist() if curves else None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "RunResult":
+        d = dict(d)
+        for k in ("travel_m", "force_top_N", "force_bottom_N"):
+            d[k] = np.asarray(d.get(k) or [], dtype=float)
+        return cls(**d)
+
+
+@runtime_checkable
+class Engine(Protocol):
+    """What every engine implements."""
+
+    name: str
+    version: str
+
+    def evaluate(self, model: dict[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
+        """Simulate each point (model values overridden by the point); one result per point."""
+        ...
+
+    def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:
+        """Everything besides the point that changes the numbers (JSON-serialisable)."""
+        ...
