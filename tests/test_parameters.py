@@ -1,0 +1,60 @@
+"""The parameter registry and the error template."""
+
+import pytest
+
+from bondcal import parameters
+from bondcal.cli import main
+from bondcal.errors import ConfigError
+
+
+def test_defaults_are_the_paper_values():
+    d = parameters.defaults()
+    # Table 1 of Du et al. (2021)
+    assert d["particle.poisson_ratio"] == 0.225
+    assert d["particle.density"] == 2474.0
+    assert d["particle.shear_modulus"] == 1.528e8
+    assert d["platen.shear_modulus"] == 8.9e8
+    assert d["granule.diameter"] == 3.98e-3
+    # centre of the Plackett-Burman ranges (Table 2)
+    assert d["bond.normal_stiffness_per_area"] == (6.4e9 + 9.6e9) / 2
+    assert d["bond.radius"] == pytest.approx((0.16e-3 + 0.24e-3) / 2)
+
+
+def test_every_default_passes_its_own_validation():
+    for key, p in parameters.PARAMETERS.items():
+        assert p.validate(p.default, "test") == p.default, key
+
+
+@pytest.mark.parametrize(
+    "key,value,fragment",
+    [
+        ("bond.radius", -0.2, "range (0, inf) m. Got -0.2"),
+        ("particle.poisson_ratio", 0.5, "range (-1, 0.5)"),
+        ("particle.restitution", 1.2, "range (0, 1]"),
+        ("particle.density", "heavy", "Got 'heavy'"),
+        ("loading.record_every", 2.5, "must be an int"),
+    ],
+)
+def test_invalid_values_name_key_range_and_value(key, value, fragment):
+    with pytest.raises(ConfigError) as e:
+        parameters.resolve({key: value}, owner="study.toml [model]")
+    msg = str(e.value)
+    assert f"'{key}'" in msg and "study.toml [model]" in msg and fragment in msg
+    assert "\n" not in msg
+
+
+def test_unknown_key_suggests_nearest():
+    with pytest.raises(ConfigError, match="Did you mean 'bond.radius'"):
+        parameters.resolve({"bond.raduis": 1e-4})
+
+
+def test_parse_set_option_types():
+    assert parameters.parse_set_option("bond.radius=1.5e-4") == ("bond.radius", 1.5e-4)
+    assert parameters.parse_set_option("packing.seed=3") == ("packing.seed", 3)
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        parameters.parse_set_option("bond.radius")
+
+
+def test_cli_without_command_prints_help(capsys):
+    assert main([]) == 2
+    assert "COMMAND" in capsys.readouterr().out
