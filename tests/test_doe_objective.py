@@ -1,0 +1,43 @@
+"""Paper eq. 7: weighted relative error."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from bondcal.doe.objective import relative_error, weighted_relative_error
+from bondcal.errors import ConfigError
+
+TARGETS = [0.450, 58.668]
+
+
+def test_table6_relative_errors():
+    """Table 6 prints y1, y2 in percent and 'y' as their sum (= 2 x eq. 7 with w = 0.5)."""
+    t6 = pd.read_csv("/work/shared/paper/tables/table6_verification.csv")
+    Y = t6[["Y1", "Y2"]].to_numpy()
+    rel = relative_error(Y, np.array(TARGETS)) * 100
+    assert np.allclose(rel[:, 0], t6["y1_pct"], atol=0.002)
+    assert np.allclose(rel[:, 1], t6["y2_pct"], atol=0.002)
+    y = weighted_relative_error(Y, TARGETS) * 100
+    assert np.allclose(2 * y, t6["y_pct"], atol=0.003)
+
+
+@given(
+    st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=2),
+    st.floats(0.01, 100),
+)
+def test_zero_at_target_and_weights_normalised(y, scale):
+    t = [v if abs(v) > 1e-3 else 1.0 for v in y]
+    assert weighted_relative_error(t, t)[0] == 0.0
+    Y = [[t[0] * 1.1, t[1]]]
+    a = weighted_relative_error(Y, t, [1, 1])
+    b = weighted_relative_error(Y, t, [scale, scale])
+    assert np.allclose(a, b) and np.allclose(a, 0.05)
+
+
+def test_zero_target_refused():
+    with pytest.raises(ConfigError, match="non-zero"):
+        weighted_relative_error([[1.0, 2.0]], [0.0, 1.0])
+    with pytest.raises(ConfigError, match="2 weights"):
+        weighted_relative_error([[1.0, 2.0]], [1.0, 1.0], [1.0])
