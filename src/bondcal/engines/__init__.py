@@ -13,6 +13,10 @@ def get_engine(name: str, **options) -> Engine:
         from .builtin import BuiltinEngine
 
         return BuiltinEngine(**options)
+    if name == "analytic":
+        from .analytic import AnalyticEngine
+
+        return AnalyticEngine(**options)
     if name == "yade":
         from .yade import YadeEngine
 
@@ -25,4 +29,4 @@ def get_engine(name: str, **options) -> Engine:
         from .command import CommandEngine
 
         return CommandEngine(**options)
-    raise unknown_key(name, ["builtin", "yade", "external", "command"], "engine names")
+    raise unknown_key(name, ["builtin", "analytic", "yade", "external", "command"], "engine names")
