@@ -1,0 +1,417 @@
+"""The study config: a TOML file, its schema, and its validation.
+
+Every key of the schema is declared once in :data:`SCHEMA` with its type, default, unit and a
+one-line description; validation and the commented ``study.toml`` that ``bondcal init`` writes
+both come from that table, so they cannot drift apart. Validation happens up front, before any
+simulation: an unknown key (with the nearest valid name), a wrong type, a value out of range or a
+factor range with ``low >= high`` raises one :class:`~bondcal.errors.ConfigError` naming the file,
+the key and the value.
+
+Sections (all values SI):
+
+``[study]``          name, seed, profile
+``[target]``         either the measured values, or tester curve files + reader options
+``[model]``          any parameter key of :mod:`bondcal.parameters` (the fixed values)
+``[factors.KEY]``    ``low``/``high`` screening range of each factor (``[factors."bond.radius"]``
+                     or the nested form ``[factors.bond.radius]``)
+``[screening]``      Plackett-Burman runs, significance level, override ``significant_factors``
+``[ascent]``         number of steps, step size, override ``factorial_range``
+``[factorial]``      levels per factor
+``[surrogate]``      network and PSO settings, baselines, override ``model``
+``[inverse]``        weights, number of candidates, starts
+``[verification]``   how many candidates to simulate
+``[engine]``         ``name`` + the engine's own options
+``[executor]``       ``name`` (local, dask, dask://HOST:PORT), workers, chunk size
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError, check_number, unknown_key
+from ..parameters import PARAMETERS, RESPONSES, resolve
+
+STAGES = ("targets", "screening", "ascent", "factorial", "surrogate", "inverse", "verification", "report")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One config key: kind, default, unit, description and range.
+
+    ``kind``: "int", "float", "str", "bool", "list[str]", "list[float]", "table" (free-form,
+    validated by the component that uses it) or "range-table" (factor -> [low, high]).
+    ``default`` None means "not set" (optional, or decided automatically).
+    """
+
+    kind: str
+    default: Any
+    doc: str
+    unit: str = ""
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_closed: bool = True
+    hi_closed: bool = False
+    choices: tuple = ()
+
+
+def _positive_int(default, doc, unit="", lo=1):
+    return Key("int", default, doc, unit, lo=lo)
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "study": {
+        "name": Key("str", "study", "name shown in the report"),
+        "seed": _positive_int(1, "seed of every random choice (designs, data split, PSO, inverse starts)", lo=0),
+        "profile": Key("str", "paper", "profile the file was written from (informative)", choices=("quick", "paper", "custom")),
+    },
+    "target": {
+        "crushing_displacement_m": Key("float", None, "measured crushing displacement (give the values, or curves)", "m", lo=0, lo_closed=False),
+        "crushing_load_N": Key("float", None, "measured crushing load (give the values, or curves)", "N", lo=0, lo_closed=False),
+        "curves": Key("list[str]", None, "tester curve files (paths relative to the study folder; globs allowed)"),
+        "drop_fraction": Key("float", 0.3, "crushing = peak before the force drops by this fraction", "", lo=0, hi=1, lo_closed=False, hi_closed=False),
+        "contact_threshold_N": Key("float", 0.05, "force that marks first contact", "N", lo=0, lo_closed=False),
+        "reader": Key("table", {}, "options of the curve reader (columns, units, delimiter...): see docs/experiment.md"),
+    },
+    "screening": {
+        "runs": _positive_int(12, "Plackett-Burman runs (a multiple of 4 greater than the number of factors)", lo=4),
+        "alpha": Key("float", 0.05, "significance level of the ANOVA", "", lo=0, hi=1, lo_closed=False, hi_closed=False),
+        "significant_factors": Key("list[str]", None, "override: the factors carried on (default: chosen by the ANOVA)"),
+    },
+    "ascent": {
+        "steps": _positive_int(5, "steps along the path of steepest ascent", lo=2),
+        "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False),
+        "factorial_range": Key("range-table", None, "override: factor -> [low, high] of the full factorial (default: the steps bracketing the target)"),
+    },
+    "factorial": {
+        "levels": _positive_int(4, "levels of each factor in the full factorial", lo=2),
+    },
+    "surrogate": {
+        "model": Key("str", None, "override: surrogate used for the inverse (default: the best on validation)", choices=("pso-bp", "gp", "mlp", "rbf", "quadratic")),
+        "baselines": Key("list[str]", ["gp", "quadratic"], "surrogates compared with PSO-BP"),
+        "split": Key("list[float]", [0.70, 0.15, 0.15], "training / validation / test fractions"),
+        "hidden": Key("int", None, "hidden neurons (default: chosen from j = sqrt(i + k) + z, z in 1..10)", lo=1),
+        "particles": _positive_int(30, "PSO swarm size"),
+        "iterations": _positive_int(100, "PSO iterations"),
+        "epochs": _positive_int(1000, "back-propagation epochs (early stopping after 6 validation failures)"),
+        "options": Key("table", {}, "further options of the surrogate (see docs/surrogate.md)"),
+    },
+    "inverse": {
+        "weights": Key("list[float]", [0.5, 0.5], "weights of the relative errors of displacement and load (paper eq. 7)"),
+        "candidates": _positive_int(5, "distinct parameter sets returned"),
+        "starts": _positive_int(200, "starts of the local search on the surrogate"),
+    },
+    "verification": {
+        "candidates": Key("int", None, "candidates simulated (default: all of [inverse] candidates)", lo=1),
+        "best": Key("int", None, "override: the candidate (1-based) taken as the calibrated set", lo=1),
+    },
+    "engine": {
+        "name": Key("str", "builtin", "simulation engine", choices=("builtin", "analytic", "yade", "external", "command")),
+    },
+    "executor": {
+        "name": Key("str", "local", "local, dask (a LocalCluster on 127.0.0.1) or dask://HOST:PORT"),
+        "workers": Key("int", None, "cores (local) or Dask workers (default: all cores / 2 workers)", lo=1),
+        "chunk_size": Key("int", None, "points per stored chunk: an interruption loses at most one chunk (default: 2 x workers)", lo=1),
+    },
+}
+
+#: Sections whose keys are not in SCHEMA: [model] (parameter keys), [factors] (ranges); [engine]
+#: passes its other keys to the engine.
+FREE_SECTIONS = ("model", "factors")
+
+_DASK_URL = re.compile(r"^(dask|tcp)://[^\s:/]+:\d+$")
+
+
+@dataclass
+class StudyConfig:
+    """A validated study config.
+
+    Attributes
+    ----------
+    path : Path
+        The TOML file.
+    dir : Path
+        The study folder (the file's folder).
+    sections : dict
+        Section -> key -> value, defaults filled in (see :data:`SCHEMA`).
+    model : dict
+        The complete, validated base model (defaults + ``[model]``), SI.
+    model_overrides : dict
+        The ``[model]`` table as written.
+    factors : dict
+        Factor key -> (low, high), SI, in config order.
+    engine_options : dict
+        ``[engine]`` keys besides ``name``.
+    """
+
+    path: Path
+    dir: Path
+    sections: dict[str, dict[str, Any]]
+    model: dict[str, Any]
+    model_overrides: dict[str, Any]
+    factors: dict[str, tuple[float, float]]
+    engine_options: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, section: str) -> dict[str, Any]:
+        return self.sections[section]
+
+    @property
+    def seed(self) -> int:
+        return int(self.sections["study"]["seed"])
+
+    @property
+    def engine_name(self) -> str:
+        return self.sections["engine"]["name"]
+
+    def target_values(self) -> tuple[float, float] | None:
+        """``(displacement_m, load_N)`` when given as values, else None (curves)."""
+        t = self.sections["target"]
+        if t["crushing_displacement_m"] is None:
+            return None
+        return float(t["crushing_displacement_m"]), float(t["crushing_load_N"])
+
+    def curve_paths(self) -> list[Path]:
+        """The tester curve files, globs expanded, relative to the study folder."""
+        out: list[Path] = []
+        for pattern in self.sections["target"]["curves"] or []:
+            p = Path(pattern)
+            base = p if p.is_absolute() else self.dir / p
+            if any(c in pattern for c in "*?["):
+                matches = sorted(base.parent.glob(base.name))
+                if not matches:
+                    raise ConfigError(f"{self.path}: [target] curves pattern {pattern!r} matches no file.")
+                out.extend(matches)
+            else:
+                if not base.is_file():
+                    raise ConfigError(f"{self.path}: [target] curves file {pattern!r} does not exist ({base}).")
+                out.append(base)
+        return out
+
+
+def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
+    """Validate one value against its :class:`Key`; ``name`` is ``section.key``."""
+    k = key.kind
+    if k in ("int", "float"):
+        return check_number(value, name, owner, lo=key.lo, hi=key.hi, lo_closed=key.lo_closed,
+                            hi_closed=key.hi_closed, unit=key.unit, integer=k == "int")
+    if k == "str":
+        if not isinstance(value, str) or (key.choices and value not in key.choices):
+            allowed = f"one of {', '.join(map(repr, key.choices))}" if key.choices else "a string"
+            raise ConfigError(f"The '{name}' parameter of {owner} must be {allowed}. Got {value!r} instead.")
+        return value
+    if k == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"The '{name}' parameter of {owner} must be true or false. Got {value!r} instead.")
+        return value
+    if k == "list[str]":
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
+            raise ConfigError(f"The '{name}' parameter of {owner} must be a non-empty list of strings. Got {value!r} instead.")
+        return list(value)
+    if k == "list[float]":
+        if not isinstance(value, list) or not value:
+            raise ConfigError(f"The '{name}' parameter of {owner} must be a non-empty list of numbers. Got {value!r} instead.")
+        return [check_number(v, f"{name}[{i}]", owner, lo=0, lo_closed=True) for i, v in enumerate(value)]
+    if k == "table":
+        if not isinstance(value, dict):
+            raise ConfigError(f"The '{name}' parameter of {owner} must be a table. Got {value!r} instead.")
+        return dict(value)
+    if k == "range-table":
+        return _ranges(_flatten_ranges(value, name, owner), name, owner)
+    raise AssertionError(k)
+
+
+def _flatten_ranges(table: Any, where: str, owner: str) -> dict[str, Any]:
+    """``{"bond": {"radius": {...}}}`` or ``{"bond.radius": {...}}`` -> ``{"bond.radius": {...}}``.
+
+    A leaf is a ``{low, high}`` table or a ``[low, high]`` list.
+    """
+    if not isinstance(table, dict):
+        raise ConfigError(f"The '{where}' parameter of {owner} must be a table of factor ranges. Got {table!r} instead.")
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, node: Any) -> None:
+        if isinstance(node, list) or (isinstance(node, dict) and ({"low", "high"} & set(node))):
+            out[prefix] = node
+        elif isinstance(node, dict) and node:
+            for k, v in node.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        else:
+            raise ConfigError(f"The '{where}.{prefix}' range of {owner} must be [low, high] or a table with low and high. Got {node!r} instead.")
+
+    walk("", table)
+    return out
+
+
+def _ranges(flat: dict[str, Any], where: str, owner: str) -> dict[str, tuple[float, float]]:
+    """Validate factor ranges: known numeric parameter, low < high, both in the parameter's range."""
+    out: dict[str, tuple[float, float]] = {}
+    for key, spec in flat.items():
+        if key not in PARAMETERS:
+            raise unknown_key(key, PARAMETERS, f"{owner} [{where}]")
+        p = PARAMETERS[key]
+        if p.kind != "float":
+            raise ConfigError(f"{owner} [{where}]: '{key}' is a {p.kind} parameter; only float parameters can be factors.")
+        if isinstance(spec, list):
+            if len(spec) != 2:
+                raise ConfigError(f"The '{where}.{key}' range of {owner} must be [low, high]. Got {spec!r} instead.")
+            lo, hi = spec
+        else:
+            extra = set(spec) - {"low", "high"}
+            if extra:
+                raise unknown_key(sorted(extra)[0], ["low", "high"], f"{owner} [{where}.{key}]")
+            if "low" not in spec or "high" not in spec:
+                raise ConfigError(f"{owner} [{where}.{key}] needs both 'low' and 'high' (SI, {p.unit}).")
+            lo, hi = spec["low"], spec["high"]
+        lo = p.validate(lo, f"{owner} [{where}.{key}] low")
+        hi = p.validate(hi, f"{owner} [{where}.{key}] high")
+        if not lo < hi:
+            raise ConfigError(f"{owner} [{where}.{key}]: low must be < high. Got low={lo!r}, high={hi!r} {p.unit}.")
+        out[key] = (float(lo), float(hi))
+    return out
+
+
+def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfig:
+    """Validate a parsed TOML document and return the :class:`StudyConfig`.
+
+    Raises
+    ------
+    ConfigError
+        At the first problem, naming the file, the key and the value.
+    """
+    path = Path(path)
+    owner = str(path)
+    valid_sections = list(SCHEMA) + list(FREE_SECTIONS)
+    for section in raw:
+        if section not in valid_sections:
+            raise unknown_key(section, valid_sections, f"{owner} (sections)")
+    sections: dict[str, dict[str, Any]] = {}
+    engine_options: dict[str, Any] = {}
+    for section, keys in SCHEMA.items():
+        given = raw.get(section, {})
+        if not isinstance(given, dict):
+            raise ConfigError(f"{owner}: [{section}] must be a table. Got {given!r} instead.")
+        values = {}
+        for name, value in given.items():
+            if name not in keys:
+                if section == "engine":
+                    engine_options[name] = value  # validated by the engine itself
+                    continue
+                raise unknown_key(name, keys, f"{owner} [{section}]")
+            values[name] = _check_value(value, keys[name], f"{section}.{name}", owner)
+        sections[section] = {n: values.get(n, k.default) for n, k in keys.items()}
+
+    # [model]: parameter keys
+    model_overrides = raw.get("model", {})
+    if not isinstance(model_overrides, dict):
+        raise ConfigError(f"{owner}: [model] must be a table of parameter keys. Got {model_overrides!r} instead.")
+    model_overrides = _flatten_model(model_overrides)
+    model = resolve(model_overrides, owner=f"{owner} [model]")
+
+    # [factors]
+    if "factors" not in raw or not raw["factors"]:
+        raise ConfigError(f"{owner}: no [factors.KEY] table; give the screening range (low, high, SI) of at least two factors.")
+    factors = _ranges(_flatten_ranges(raw["factors"], "factors", owner), "factors", owner)
+    if len(factors) < 2:
+        raise ConfigError(f"{owner}: [factors] needs at least two factors to screen. Got {list(factors)}.")
+
+    _check_target(sections["target"], owner)
+    _check_cross(sections, factors, owner)
+    return StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
+                       model_overrides=model_overrides, factors=factors, engine_options=engine_options)
+
+
+def _flatten_model(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Accept ``"bond.radius" = 2e-4`` and ``[model.bond] radius = 2e-4`` alike."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            out.update(_flatten_model(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+def _check_target(t: dict[str, Any], owner: str) -> None:
+    has_values = t["crushing_displacement_m"] is not None or t["crushing_load_N"] is not None
+    if has_values and t["curves"]:
+        raise ConfigError(f"{owner} [target]: give either the values (crushing_displacement_m, crushing_load_N) or curves, not both.")
+    if has_values and (t["crushing_displacement_m"] is None or t["crushing_load_N"] is None):
+        missing = "crushing_load_N" if t["crushing_load_N"] is None else "crushing_displacement_m"
+        raise ConfigError(f"{owner} [target]: '{missing}' is missing; give both values or tester curves.")
+    if not has_values and not t["curves"]:
+        raise ConfigError(f"{owner} [target]: give crushing_displacement_m and crushing_load_N, or curves = [files].")
+
+
+def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, float]], owner: str) -> None:
+    """Checks that involve several keys."""
+    n = len(factors)
+    runs = s["screening"]["runs"]
+    if runs % 4 or runs <= n:
+        raise ConfigError(f"The 'screening.runs' parameter of {owner} must be a multiple of 4 greater than the "
+                          f"number of factors ({n}). Got {runs!r} instead.")
+    sig = s["screening"]["significant_factors"]
+    for f in sig or []:
+        if f not in factors:
+            raise unknown_key(f, factors, f"{owner} [screening] significant_factors")
+    fr = s["ascent"]["factorial_range"]
+    for f in fr or {}:
+        if f not in factors:
+            raise unknown_key(f, factors, f"{owner} [ascent] factorial_range")
+    weights = s["inverse"]["weights"]
+    if len(weights) != len(RESPONSES) or sum(weights) <= 0:
+        raise ConfigError(f"The 'inverse.weights' parameter of {owner} must be {len(RESPONSES)} numbers >= 0, "
+                          f"not all zero (displacement, load). Got {weights!r} instead.")
+    split = s["surrogate"]["split"]
+    if len(split) != 3 or abs(sum(split) - 1.0) > 1e-9 or min(split) <= 0:
+        raise ConfigError(f"The 'surrogate.split' parameter of {owner} must be three fractions > 0 summing to 1 "
+                          f"(training, validation, test). Got {split!r} instead.")
+    for b in s["surrogate"]["baselines"]:
+        if b not in SCHEMA["surrogate"]["model"].choices:
+            raise unknown_key(b, SCHEMA["surrogate"]["model"].choices, f"{owner} [surrogate] baselines")
+    v, c = s["verification"]["candidates"], s["inverse"]["candidates"]
+    if v is not None and v > c:
+        raise ConfigError(f"The 'verification.candidates' parameter of {owner} must be <= inverse.candidates ({c}). Got {v!r} instead.")
+    best = s["verification"]["best"]
+    if best is not None and best > (v or c):
+        raise ConfigError(f"The 'verification.best' parameter of {owner} must be <= the number of verified candidates ({v or c}). Got {best!r} instead.")
+    ex = s["executor"]["name"]
+    if ex not in ("local", "dask") and not _DASK_URL.match(ex):
+        raise ConfigError(f"The 'executor.name' parameter of {owner} must be 'local', 'dask' or 'dask://HOST:PORT'. Got {ex!r} instead.")
+
+
+def parse_executor(value: str, where: str = "--executor") -> str:
+    """Validate an executor name given on the command line."""
+    if value in ("local", "dask") or _DASK_URL.match(value):
+        return value
+    raise ConfigError(f"{where} must be 'local', 'dask' or 'dask://HOST:PORT'. Got {value!r} instead.")
+
+
+def load(path: str | Path) -> StudyConfig:
+    """Read and validate a study config file.
+
+    Raises
+    ------
+    ConfigError
+        Missing file, TOML syntax error (with line and column) or any invalid key or value.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "study.toml"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such study config (create one with `bondcal init DIR`).") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc}).") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}.") from None
+    return validate(raw, path)

@@ -1,0 +1,592 @@
+"""The run store of a study: one SQLite file (WAL), curves as NPZ beside it.
+
+Contract
+--------
+* A **run** is one simulation, keyed by ``run_key = point_hash + "-" + settings_hash``: the hash
+  of the design point (:func:`bondcal.engines.point_hash`) and the hash of everything else that
+  changes the numbers (the engine's ``settings_key`` and the complete base model). A point that
+  appears in two stages, or in a rerun, is simulated once.
+* A **plan row** ties a stage's design point to a run: ``run_id`` (``<stage>-<run:03d>``, unique
+  in the study), ``stage``, ``run`` (1-based, design order) and ``run_key``.
+* Run states: ``pending`` -> ``running`` -> ``ok`` | ``no-crush`` | ``unstable`` | ``failed``.
+  A finished run is never rewritten, except a non-``ok`` one when a retry is asked for
+  (``--retry-failed``) or an external result is imported for it.
+* Only the coordinating process writes. A writable :class:`Store` holds an advisory lock
+  (``store.lock``, fcntl) for its whole life, so a second process on the same study gets a clear
+  :class:`StoreLockedError` instead of corrupting anything; the lock dies with its process, even
+  on SIGKILL. Rows left ``running`` by a process that is gone are queued again on open.
+* Results of a chunk are written in one transaction after their curves; a crash loses at most the
+  chunk in flight.
+* Schema version row in ``meta``; a store of another version is refused, never migrated silently.
+
+All problems a user can fix raise :class:`StoreError` (a :class:`~bondcal.errors.BondcalError`)
+with one line naming the file and what to do.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import hashlib
+import json
+import math
+import os
+import sqlite3
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..engines.base import RUN_STATUSES, RunResult, point_hash
+from ..errors import BondcalError
+
+SCHEMA_VERSION = 1
+STORE_FILE = "store.sqlite"
+LOCK_FILE = "store.lock"
+CURVES_DIR = "curves"
+STATES = ("pending", "running") + RUN_STATUSES
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS runs (
+    run_key TEXT PRIMARY KEY,
+    point_hash TEXT NOT NULL,
+    settings_hash TEXT NOT NULL,
+    point TEXT NOT NULL,
+    status TEXT NOT NULL,
+    message TEXT NOT NULL DEFAULT '',
+    crushing_displacement_m REAL,
+    crushing_load_N REAL,
+    diagnostics TEXT NOT NULL DEFAULT '{}',
+    engine TEXT NOT NULL DEFAULT '',
+    engine_version TEXT NOT NULL DEFAULT '',
+    packing_hash TEXT NOT NULL DEFAULT '',
+    owner_pid INTEGER,
+    heartbeat REAL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    created TEXT NOT NULL,
+    started TEXT,
+    finished TEXT,
+    wall_s REAL,
+    curve TEXT,
+    source TEXT NOT NULL DEFAULT ''
+);
+CREATE TABLE IF NOT EXISTS settings (settings_hash TEXT PRIMARY KEY, settings TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS plan (
+    run_id TEXT PRIMARY KEY,
+    stage TEXT NOT NULL,
+    run INTEGER NOT NULL,
+    run_key TEXT NOT NULL REFERENCES runs(run_key)
+);
+CREATE INDEX IF NOT EXISTS plan_stage ON plan(stage, run);
+CREATE INDEX IF NOT EXISTS runs_status ON runs(status);
+"""
+
+
+class StoreError(BondcalError):
+    """The store cannot be opened or written (version, permissions, disk, corrupt row)."""
+
+
+class StoreLockedError(StoreError):
+    """Another live process is running this study."""
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, default=_json_default, allow_nan=True)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def settings_hash(engine_settings: dict[str, Any], model: dict[str, Any]) -> str:
+    """Hash of the engine settings and the base model (16 hex chars)."""
+    canon = _json({"engine": engine_settings, "model": model})
+    return hashlib.sha256(canon.encode()).hexdigest()[:16]
+
+
+def run_key(point: dict[str, Any], settings_h: str) -> str:
+    """Store key of a point simulated under the settings hash ``settings_h``."""
+    return f"{point_hash(point)}-{settings_h}"
+
+
+def run_id(stage: str, run: int) -> str:
+    """Study-wide id of run ``run`` (1-based) of ``stage``: ``"factorial-017"``."""
+    return f"{stage}-{run:03d}"
+
+
+def _nan(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def _real(v: float) -> float | None:
+    v = float(v)
+    return None if math.isnan(v) else v
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """A run a stage needs: its ids and its point (SI)."""
+
+    run_id: str
+    stage: str
+    run: int
+    run_key: str
+    point: dict[str, Any]
+    status: str
+
+
+class Store:
+    """The run store of one study folder. Use :meth:`open`.
+
+    Parameters
+    ----------
+    study_dir : Path
+        The study folder.
+    readonly : bool
+        Read-only connection, no lock (``bondcal status``, ``export``, the report).
+    """
+
+    def __init__(self, study_dir: Path, readonly: bool, conn: sqlite3.Connection, lock_fd: int | None):
+        self.dir = Path(study_dir)
+        self.path = self.dir / STORE_FILE
+        self.readonly = readonly
+        self._conn = conn
+        self._lock_fd = lock_fd
+        self.requeued = 0  # rows found 'running' from a dead process and queued again on open
+
+    # ------------------------------------------------------------------ opening and closing
+    @classmethod
+    def open(cls, study_dir: str | Path, *, readonly: bool = False, create: bool = True) -> "Store":
+        """Open (or create) the store of ``study_dir``.
+
+        A writable store takes the study's lock; a read-only one works beside a running study.
+
+        Raises
+        ------
+        StoreError
+            Missing store (read-only or ``create=False``), read-only folder, another schema
+            version, not a bondcal store.
+        StoreLockedError
+            Another live process holds the lock.
+        """
+        study_dir = Path(study_dir)
+        path = study_dir / STORE_FILE
+        if readonly or not create:
+            if not path.is_file():
+                raise StoreError(f"{study_dir}: no store ({STORE_FILE}); run `bondcal run {study_dir / 'study.toml'}` first.")
+        if readonly:
+            return cls._open_readonly(study_dir, path)
+        if not study_dir.is_dir():
+            try:
+                study_dir.mkdir(parents=True)
+            except OSError as exc:
+                raise StoreError(f"{study_dir}: cannot create the study folder ({exc.strerror}).") from None
+        if not os.access(study_dir, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+            raise StoreError(f"{study_dir}: the study folder is read-only; runs cannot be stored. Make it "
+                             f"writable or copy it elsewhere (`bondcal status` and `export` read it as it is).")
+        lock_fd = cls._lock(study_dir)
+        try:
+            conn = sqlite3.connect(path, timeout=30.0, isolation_level=None)
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=NORMAL")
+            conn.execute("PRAGMA foreign_keys=ON")
+            store = cls(study_dir, False, conn, lock_fd)
+            store._init_schema()
+            store._requeue_dead()
+            return store
+        except sqlite3.DatabaseError as exc:
+            os.close(lock_fd)
+            raise _db_error(exc, path, "opening") from None
+        except BaseException:
+            os.close(lock_fd)
+            raise
+
+    @classmethod
+    def _open_readonly(cls, study_dir: Path, path: Path) -> "Store":
+        writable = os.access(study_dir, os.W_OK)
+        # immutable=1 reads a store in a read-only folder where SQLite cannot create the -shm file
+        uri = f"file:{path.resolve()}?mode=ro" + ("" if writable else "&immutable=1")
+        try:
+            conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
+            store = cls(study_dir, True, conn, None)
+            store._check_version()
+            return store
+        except sqlite3.DatabaseError as exc:
+            raise _db_error(exc, path, "reading") from None
+
+    @staticmethod
+    def _lock(study_dir: Path) -> int:
+        lock_path = study_dir / LOCK_FILE
+        try:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise StoreError(f"{lock_path}: cannot create the lock file ({exc.strerror}).") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise StoreLockedError(f"{study_dir}: the study is being run by {holder}; wait for it to finish "
+                                   f"or stop it (`bondcal status {study_dir}` works meanwhile).") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"process {os.getpid()} since {_now()}".encode(), 0)
+        return fd
+
+    def close(self) -> None:
+        """Close the connection and release the lock."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if self._lock_fd is not None:
+            try:
+                os.ftruncate(self._lock_fd, 0)
+            except OSError:
+                pass
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self) -> "Store":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ schema
+    def _init_schema(self) -> None:
+        has_meta = self._conn.execute(
+            "SELECT name FROM sqlite_master WHERE type='table' AND name='meta'").fetchone()
+        if has_meta:
+            self._check_version()
+            return
+        if self._conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]:
+            raise StoreError(f"{self.path}: not a bondcal store (it has tables but no meta table); "
+                             f"move it away or use another study folder.")
+        with self._tx():
+            for stmt in _SCHEMA.strip().split(";"):
+                if stmt.strip():
+                    self._conn.execute(stmt)
+            self._conn.executemany("INSERT INTO meta VALUES (?, ?)", [
+                ("schema_version", str(SCHEMA_VERSION)), ("bondcal_version", __version__), ("created", _now())])
+
+    def _check_version(self) -> None:
+        try:
+            row = self._conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+            made_by = self._conn.execute("SELECT value FROM meta WHERE key='bondcal_version'").fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise _db_error(exc, self.path, "reading") from None
+        if row is None:
+            raise StoreError(f"{self.path}: not a bondcal store (no schema_version row).")
+        if row[0] != str(SCHEMA_VERSION):
+            raise StoreError(f"{self.path}: store schema version {row[0]} (written by bondcal "
+                             f"{made_by[0] if made_by else '?'}); this bondcal {__version__} reads version "
+                             f"{SCHEMA_VERSION}. Use the bondcal that made it, or start a new study folder.")
+
+    def _tx(self):
+        return _Transaction(self)
+
+    def _write(self, sql: str, args: Sequence = ()) -> sqlite3.Cursor:
+        self._check_writable()
+        try:
+            return self._conn.execute(sql, args)
+        except sqlite3.DatabaseError as exc:
+            raise _db_error(exc, self.path, "writing") from None
+
+    def _check_writable(self) -> None:
+        if self.readonly:
+            raise StoreError(f"{self.path}: opened read-only.")
+
+    def _requeue_dead(self) -> None:
+        """Rows left 'running' belong to a dead process: we hold the lock, so nobody else runs."""
+        cur = self._write("UPDATE runs SET status='pending', owner_pid=NULL WHERE status='running'")
+        self.requeued = cur.rowcount
+
+    # ------------------------------------------------------------------ planning
+    def plan(self, stage: str, points: Sequence[dict[str, Any]], settings_h: str,
+             settings: dict[str, Any] | None = None) -> list[PlannedRun]:
+        """Register the design points of ``stage`` (design order), creating pending runs for new ones.
+
+        Planning again replaces the stage's plan (the runs themselves stay stored, so a point
+        planned again is not simulated again).
+
+        Returns
+        -------
+        list of PlannedRun
+            One per point, with its current status.
+        """
+        now = _now()
+        rows = []
+        with self._tx():
+            if settings is not None:
+                self._write("INSERT OR IGNORE INTO settings VALUES (?, ?)", (settings_h, _json(settings)))
+            self._write("DELETE FROM plan WHERE stage=?", (stage,))
+            for i, point in enumerate(points, start=1):
+                point = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in point.items()}
+                key = run_key(point, settings_h)
+                self._write("INSERT OR IGNORE INTO runs (run_key, point_hash, settings_hash, point, status, created) "
+                            "VALUES (?, ?, ?, ?, 'pending', ?)", (key, point_hash(point), settings_h, _json(point), now))
+                rid = run_id(stage, i)
+                self._write("INSERT INTO plan VALUES (?, ?, ?, ?)", (rid, stage, i, key))
+                rows.append((rid, i, key, point))
+        status = dict(self._conn.execute(
+            "SELECT r.run_key, r.status FROM plan p JOIN runs r USING (run_key) WHERE p.stage=?", (stage,)).fetchall())
+        return [PlannedRun(rid, stage, i, key, point, status[key]) for rid, i, key, point in rows]
+
+    def planned(self, stage: str) -> list[PlannedRun]:
+        """The stage's plan, in design order (empty when not planned)."""
+        rows = self._conn.execute(
+            "SELECT p.run_id, p.run, p.run_key, r.point, r.status FROM plan p JOIN runs r USING (run_key) "
+            "WHERE p.stage=? ORDER BY p.run", (stage,)).fetchall()
+        return [PlannedRun(rid, stage, run, key, self._loads(pt, key, "point"), st) for rid, run, key, pt, st in rows]
+
+    def pending(self, stage: str | None = None, *, retry_failed: bool = False) -> list[PlannedRun]:
+        """Planned runs still to simulate (pending; also non-ok finished ones with ``retry_failed``).
+
+        A run planned in several stages is listed once, under its first plan row.
+        """
+        todo = ("pending", "no-crush", "unstable", "failed") if retry_failed else ("pending",)
+        out, seen = [], set()
+        stages = [stage] if stage else self.stages()
+        for s in stages:
+            for p in self.planned(s):
+                if p.status in todo and p.run_key not in seen:
+                    seen.add(p.run_key)
+                    out.append(p)
+        return out
+
+    def stages(self) -> list[str]:
+        """Stages that have a plan, in first-planned order."""
+        return [r[0] for r in self._conn.execute("SELECT stage FROM plan GROUP BY stage ORDER BY min(rowid)")]
+
+    # ------------------------------------------------------------------ recording
+    def mark_running(self, run_keys: Iterable[str]) -> None:
+        """Mark runs as started by this process (owner pid, heartbeat, attempts + 1)."""
+        now, t = _now(), time.time()
+        with self._tx():
+            for key in run_keys:
+                self._write("UPDATE runs SET status='running', owner_pid=?, heartbeat=?, started=?, "
+                            "attempts=attempts+1 WHERE run_key=?", (os.getpid(), t, now, key))
+
+    def heartbeat(self) -> None:
+        """Refresh the heartbeat of this process's running rows."""
+        self._write("UPDATE runs SET heartbeat=? WHERE status='running' AND owner_pid=?", (time.time(), os.getpid()))
+
+    def release(self, run_keys: Iterable[str]) -> None:
+        """Put running rows back to pending (an interrupted chunk)."""
+        with self._tx():
+            for key in run_keys:
+                self._write("UPDATE runs SET status='pending', owner_pid=NULL WHERE run_key=? AND status='running'", (key,))
+
+    def record(self, results: Sequence[tuple[str, RunResult]], *, source: str = "",
+               overwrite_ok: bool = False) -> int:
+        """Store finished runs: curves first (NPZ, atomic rename), then all rows in one transaction.
+
+        Parameters
+        ----------
+        results : sequence of (run_key, RunResult)
+        source : str
+            Where the result came from ("" = an engine; a file name for imported results).
+        overwrite_ok : bool
+            Replace a stored ``ok`` result (never done by the pipeline).
+
+        Returns
+        -------
+        int
+            Rows written (an ``ok`` row is kept unless ``overwrite_ok``).
+        """
+        self._check_writable()
+        curves = self.dir / CURVES_DIR
+        written = []
+        try:
+            curves.mkdir(exist_ok=True)
+            for key, r in results:
+                fname = None
+                if np.asarray(r.travel_m).size:
+                    fname = f"{CURVES_DIR}/{key}.npz"
+                    tmp = self.dir / f"{fname}.tmp.npz"
+                    np.savez(tmp, travel_m=np.asarray(r.travel_m, float), force_top_N=np.asarray(r.force_top_N, float),
+                             force_bottom_N=np.asarray(r.force_bottom_N, float))
+                    os.replace(tmp, self.dir / fname)
+                written.append((key, r, fname))
+        except OSError as exc:
+            raise _os_error(exc, self.dir, "writing curves") from None
+        now = _now()
+        n = 0
+        with self._tx():
+            for key, r, fname in written:
+                d = r.diagnostics or {}
+                guard = "" if overwrite_ok else " AND status != 'ok'"
+                cur = self._write(
+                    "UPDATE runs SET status=?, message=?, crushing_displacement_m=?, crushing_load_N=?, diagnostics=?, "
+                    "engine=?, engine_version=?, packing_hash=?, owner_pid=NULL, finished=?, wall_s=?, curve=?, source=? "
+                    "WHERE run_key=?" + guard,
+                    (r.status, r.message, _real(r.crushing_displacement_m), _real(r.crushing_load_N), _json(d),
+                     str(d.get("engine", "")), str(d.get("engine_version", "")), str(d.get("packing_hash", "")),
+                     now, _real(d.get("wall_s", float("nan"))), fname, source, key))
+                n += cur.rowcount
+        return n
+
+    def import_result(self, run_id_: str, result: RunResult, *, source: str, overwrite: bool = False) -> str:
+        """Store a result produced outside bondcal for the planned run ``run_id_``.
+
+        Returns the run key. Raises :class:`StoreError` for an unknown run id, or when the run is
+        already ``ok`` and ``overwrite`` is False.
+        """
+        row = self._conn.execute("SELECT p.run_key, r.status FROM plan p JOIN runs r USING (run_key) WHERE p.run_id=?",
+                                 (run_id_,)).fetchone()
+        if row is None:
+            raise StoreError(f"{source}: unknown run id {run_id_!r}; `bondcal export-design` lists the planned runs.")
+        key, status = row
+        if status == "ok" and not overwrite:
+            raise StoreError(f"{source}: run {run_id_!r} is already stored as ok; nothing was changed.")
+        self.record([(key, result)], source=source, overwrite_ok=overwrite)
+        return key
+
+    # ------------------------------------------------------------------ reading
+    def _loads(self, text: str, key: str, column: str) -> Any:
+        try:
+            return json.loads(text)
+        except (TypeError, json.JSONDecodeError):
+            raise StoreError(f"{self.path}: run {key}: column '{column}' does not parse as JSON ({str(text)[:40]!r}); "
+                             f"the row is left as it is.") from None
+
+    def result(self, key: str, curves: bool = True) -> RunResult | None:
+        """The stored :class:`RunResult` of a finished run (None while pending or running)."""
+        row = self._conn.execute("SELECT point, status, message, crushing_displacement_m, crushing_load_N, "
+                                 "diagnostics, curve FROM runs WHERE run_key=?", (key,)).fetchone()
+        if row is None or row[1] in ("pending", "running"):
+            return None
+        point, status, message, y1, y2, diag, curve = row
+        if status not in RUN_STATUSES:
+            raise StoreError(f"{self.path}: run {key}: unknown status {status!r}.")
+        r = RunResult(point=self._loads(point, key, "point"), status=status, message=message,
+                      crushing_displacement_m=_nan(y1), crushing_load_N=_nan(y2),
+                      diagnostics=self._loads(diag, key, "diagnostics"))
+        if curves and curve:
+            try:
+                with np.load(self.dir / curve) as z:
+                    r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
+            except (OSError, KeyError, ValueError) as exc:
+                raise StoreError(f"{self.dir / curve}: curve of run {key} cannot be read ({exc}).") from None
+        return r
+
+    def runs(self, stage: str) -> pd.DataFrame:
+        """One row per planned point of ``stage`` in design order (docs/layout.md, results.csv).
+
+        Columns: ``run``, ``run_id``, the factor keys, ``status``, ``crushing_displacement_m``,
+        ``crushing_load_N``, ``message``, ``wall_s``, ``run_key``.
+        """
+        rows = self._conn.execute(
+            "SELECT p.run, p.run_id, r.point, r.status, r.crushing_displacement_m, r.crushing_load_N, r.message, "
+            "r.wall_s, r.run_key FROM plan p JOIN runs r USING (run_key) WHERE p.stage=? ORDER BY p.run",
+            (stage,)).fetchall()
+        records = []
+        for run, rid, point, status, y1, y2, msg, wall, key in rows:
+            rec = {"run": run, "run_id": rid}
+            rec.update(self._loads(point, key, "point"))
+            rec.update(status=status, crushing_displacement_m=_nan(y1), crushing_load_N=_nan(y2),
+                       message=msg, wall_s=_nan(wall), run_key=key)
+            records.append(rec)
+        cols = ["run", "run_id", "status", "crushing_displacement_m", "crushing_load_N", "message", "wall_s", "run_key"]
+        return pd.DataFrame.from_records(records) if records else pd.DataFrame(columns=cols)
+
+    def all_runs(self) -> pd.DataFrame:
+        """Every stored simulation (docs/layout.md, export/runs.csv)."""
+        return pd.read_sql_query(
+            "SELECT run_key, point_hash, settings_hash, status, message, crushing_displacement_m, crushing_load_N, "
+            "engine, engine_version, packing_hash, attempts, created, started, finished, wall_s, source, point, "
+            "diagnostics FROM runs ORDER BY rowid", self._conn)
+
+    def counts(self, stage: str | None = None) -> dict[str, int]:
+        """Number of runs per state (all runs, or the runs planned by ``stage``)."""
+        if stage is None:
+            rows = self._conn.execute("SELECT status, count(*) FROM runs GROUP BY status").fetchall()
+        else:
+            rows = self._conn.execute("SELECT r.status, count(*) FROM plan p JOIN runs r USING (run_key) "
+                                      "WHERE p.stage=? GROUP BY r.status", (stage,)).fetchall()
+        return {s: n for s, n in rows}
+
+    def running_owners(self) -> list[tuple[int, float]]:
+        """(pid, last heartbeat) of processes with running rows."""
+        return self._conn.execute("SELECT owner_pid, max(heartbeat) FROM runs WHERE status='running' "
+                                  "GROUP BY owner_pid").fetchall()
+
+    def export_csv(self, out_dir: str | Path) -> list[Path]:
+        """Write ``runs.csv`` and ``<stage>_results.csv`` for every planned stage into ``out_dir``."""
+        out_dir = Path(out_dir)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            paths = [out_dir / "runs.csv"]
+            self.all_runs().to_csv(paths[0], index=False)
+            for s in self.stages():
+                p = out_dir / f"{s}_results.csv"
+                self.runs(s).to_csv(p, index=False)
+                paths.append(p)
+        except OSError as exc:
+            raise _os_error(exc, out_dir, "exporting") from None
+        return paths
+
+
+class _Transaction:
+    """BEGIN IMMEDIATE ... COMMIT, rolled back on any exception (nested use is flat)."""
+
+    def __init__(self, store: Store):
+        self.store = store
+        self.outer = False
+
+    def __enter__(self):
+        conn = self.store._conn
+        if not conn.in_transaction:
+            self.store._write("BEGIN IMMEDIATE")
+            self.outer = True
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if not self.outer:
+            return False
+        conn = self.store._conn
+        if exc_type is None:
+            try:
+                conn.execute("COMMIT")
+            except sqlite3.DatabaseError as e:
+                conn.execute("ROLLBACK")
+                raise _db_error(e, self.store.path, "writing") from None
+        elif conn.in_transaction:
+            conn.execute("ROLLBACK")
+        return False
+
+
+def _db_error(exc: sqlite3.DatabaseError, path: Path, doing: str) -> StoreError:
+    text = str(exc)
+    if "full" in text:
+        return StoreError(f"{path}: disk full while {doing}; the last chunk was not stored and nothing stored was "
+                          f"changed. Free space and run again.")
+    if "readonly" in text or "read-only" in text:
+        return StoreError(f"{path}: read-only; runs cannot be stored. Make the study folder writable.")
+    if "not a database" in text or "malformed" in text:
+        return StoreError(f"{path}: not a bondcal store or corrupt ({text}).")
+    if "locked" in text:
+        return StoreError(f"{path}: the database is locked by another process ({text}); try again.")
+    return StoreError(f"{path}: SQLite error while {doing}: {text}.")
+
+
+def _os_error(exc: OSError, path: Path, doing: str) -> StoreError:
+    if exc.errno == errno.ENOSPC:
+        return StoreError(f"{path}: disk full while {doing}; nothing stored was changed. Free space and run again.")
+    if exc.errno in (errno.EACCES, errno.EROFS, errno.EPERM):
+        return StoreError(f"{path}: read-only ({exc.strerror}) while {doing}. Make the study folder writable.")
+    return StoreError(f"{path}: {exc.strerror or exc} while {doing}.")
