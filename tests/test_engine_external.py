@@ -1,0 +1,256 @@
+"""External engine: design files out, results tables and force exports back in."""
+
+import csv
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from bondcal.engines import get_engine
+from bondcal.engines.external import (
+    ExternalEngine,
+    read_force_export,
+    read_results_table,
+    result_from_curve,
+    run_id_of_file,
+    write_design,
+    write_results_template,
+)
+from bondcal.errors import BondcalError, ConfigError, EngineError, InputFileError
+from bondcal.units import UNITS
+
+KEYS = ["bond.normal_stiffness_per_area", "bond.critical_normal_stress", "bond.radius"]
+
+
+def _points(n=3):
+    return {f"screening-{i + 1:03d}": {KEYS[0]: 6.4e9 + 1e9 * i, KEYS[1]: 4e5 + 1e4 * i, KEYS[2]: 0.16e-3 + 0.02e-3 * i}
+            for i in range(n)}
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+# --------------------------------------------------------------------------- design file --------
+def test_design_has_units_row_and_radius_in_mm(tmp_path):
+    pts = _points()
+    path = write_design(list(pts.values()), tmp_path / "design.csv", run_ids=list(pts))
+    rows = list(csv.reader(path.open()))
+    assert rows[0] == ["run_id", *KEYS]
+    assert rows[1] == ["unit", "N/m^3", "Pa", "mm"]
+    assert [r[0] for r in rows[2:]] == list(pts)
+    for r, p in zip(rows[2:], pts.values()):
+        assert float(r[3]) == pytest.approx(p[KEYS[2]] * 1e3, rel=1e-12)
+        assert float(r[1]) == pytest.approx(p[KEYS[0]], rel=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(radius=st.floats(1e-5, 1e-3), stress=st.floats(1e3, 1e8),
+       unit_r=st.sampled_from(["m", "mm", "um", "cm"]), unit_s=st.sampled_from(["Pa", "kPa", "MPa"]))
+def test_design_round_trips_through_the_results_reader(tmp_path_factory, radius, stress, unit_r, unit_s):
+    """Whatever units the design is written in, the reader gives the SI values back."""
+    d = tmp_path_factory.mktemp("rt")
+    pts = {"f-001": {KEYS[1]: stress, KEYS[2]: radius}}
+    path = write_design(list(pts.values()), d / "design.csv", run_ids=list(pts),
+                        units={KEYS[2]: unit_r, KEYS[1]: unit_s})
+    # the user adds responses to the design file itself
+    rows = list(csv.reader(path.open()))
+    rows[0] += ["crushing_displacement", "crushing_load"]
+    rows[1] += ["mm", "N"]
+    rows[2] += ["0.4", "50"]
+    with path.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    res = read_results_table(path, pts)["f-001"]
+    assert res.ok
+    assert res.crushing_displacement_m == pytest.approx(0.4e-3, rel=1e-12)
+    assert res.point[KEYS[2]] == radius  # the design's point, checked against the file's column
+
+
+def test_results_template_reads_back_as_nothing_until_filled(tmp_path):
+    pts = _points(2)
+    path = write_results_template(list(pts), tmp_path / "results.csv")
+    with pytest.raises(InputFileError, match="is missing"):
+        read_results_table(path, pts)
+    text = path.read_text().replace("screening-001,,,,", "screening-001,0.45,60,,")
+    text = text.replace("screening-002,,,,", "screening-002,,,no-crush,never dropped")
+    res = read_results_table(_write(path, text), pts)
+    assert res["screening-001"].crushing_load_N == 60.0
+    assert res["screening-001"].crushing_displacement_m == pytest.approx(0.45e-3)
+    assert res["screening-002"].status == "no-crush" and np.isnan(res["screening-002"].crushing_load_N)
+    assert res["screening-002"].message == "never dropped"
+
+
+# --------------------------------------------------------------------------- results table ------
+@pytest.mark.parametrize("header,unit_row,factor", [
+    ("run_id,crushing_displacement,crushing_load", "unit,mm,kN", (1e-3, 1e3)),
+    ("run_id;crushing_displacement (mm);crushing_load [N]", None, (1e-3, 1.0)),
+    ("run\tcrushing_displacement_m\tcrushing_load_N", None, (1.0, 1.0)),
+    ("run_id,Y1,Y2", "unit,um,mN", (1e-6, 1e-3)),
+])
+def test_units_from_row_header_or_name(tmp_path, header, unit_row, factor):
+    delim = ";" if ";" in header else "\t" if "\t" in header else ","
+    lines = [header] + ([unit_row] if unit_row else []) + [delim.join(["screening-002", "0.5", "40"])]
+    res = read_results_table(_write(tmp_path / "r.csv", "\n".join(lines) + "\n"), _points())
+    assert set(res) == {"screening-002"}  # partial import: the others stay pending
+    r = res["screening-002"]
+    assert r.crushing_displacement_m == pytest.approx(0.5 * factor[0])
+    assert r.crushing_load_N == pytest.approx(40 * factor[1])
+    assert r.point == _points()["screening-002"]
+
+
+@pytest.mark.parametrize("body,match", [
+    ("screening-009,0.4,50", r"r\.csv, line 3: unknown run id 'screening-009'"),
+    ("screening-001,0.4,50\nscreening-001,0.5,51", r"run id 'screening-001' appears twice \(lines 3 and 4\)"),
+    (",0.4,50", "line 3: empty run id"),
+    ("screening-001,,50", "line 3, run screening-001: crushing_displacement is missing"),
+    ("screening-001,abc,50", "line 3, run screening-001: crushing_displacement is not a number: 'abc'"),
+    ("screening-001,-0.4,50", "crushing_displacement must be a positive number. Got '-0.4'"),
+    ("screening-001,nan,50", "must be a positive number. Got 'nan'"),
+])
+def test_bad_results_rows(tmp_path, body, match):
+    path = _write(tmp_path / "r.csv", "run_id,crushing_displacement,crushing_load\nunit,mm,N\n" + body + "\n")
+    with pytest.raises(InputFileError, match=match) as exc:
+        read_results_table(path, _points())
+    assert "\n" not in str(exc.value)
+
+
+def test_unknown_unit_and_missing_unit(tmp_path):
+    with pytest.raises(InputFileError, match="Unknown unit 'furlong' for column 'crushing_displacement'"):
+        read_results_table(_write(tmp_path / "a.csv", "run_id,crushing_displacement,crushing_load\nunit,furlong,N\n"), _points())
+    with pytest.raises(InputFileError, match="column 'crushing_load' has no unit"):
+        read_results_table(_write(tmp_path / "b.csv", "run_id,crushing_displacement_m,crushing_load\ns-1,1,1\n"), _points())
+    with pytest.raises(InputFileError, match="unknown status 'done'"):
+        read_results_table(_write(tmp_path / "c.csv", "run_id,Y1,Y2,status\nunit,mm,N,\nscreening-001,1,1,done\n"), _points())
+
+
+def test_factor_column_must_match_the_design(tmp_path):
+    path = _write(tmp_path / "r.csv", "run_id,bond.radius,Y1,Y2\nunit,mm,mm,N\nscreening-001,0.24,0.4,50\n")
+    with pytest.raises(InputFileError, match="bond.radius = 0.24 does not match the design"):
+        read_results_table(path, _points())
+
+
+# --------------------------------------------------------------------------- force export -------
+def _hertz_then_drop(n_rise=400, peak_travel_mm=0.45, peak_N=60.0, offset_mm=0.02):
+    """Travel (mm) and force (N): zero, a 1.5-power rise to the peak, then a drop to 20 %."""
+    x = np.linspace(0.0, 0.6, 600)
+    f = np.where(x < offset_mm, 0.0, peak_N * np.clip((x - offset_mm) / peak_travel_mm, 0, None) ** 1.5)
+    f = np.where(x > offset_mm + peak_travel_mm, 0.2 * peak_N, f)
+    return x, f
+
+
+EDEM_HEADER = [
+    "EDEM Results Data Export",
+    "Deck: granule_compression.dem",
+    "Exported: 13/12/2026 17:00",
+    "",
+    "Query: Top platen",
+]
+
+
+@settings(max_examples=25, deadline=None)
+@given(delim=st.sampled_from([",", ";", "\t", " "]), n_header=st.integers(0, 5), labelled=st.booleans(),
+       with_position=st.booleans(), trailing=st.booleans())
+def test_edem_export_variants_give_the_same_crushing_point(tmp_path_factory, delim, n_header, labelled,
+                                                           with_position, trailing):
+    """Header block or none, any delimiter, labels or indices, position or time x speed."""
+    d = tmp_path_factory.mktemp("fx")
+    x_mm, f = _hertz_then_drop()
+    speed = 0.05  # m/s
+    t = x_mm * 1e-3 / speed
+    lines = EDEM_HEADER[:n_header]
+    labels = ["Time (s)", "Geometry Position Z (mm)", "Geometry Total Force Z (N)"]
+    if labelled:
+        lines.append(delim.join(f'"{lab}"' if delim == " " else lab for lab in labels) if delim != " " else
+                     "Time Position_Z Force_Z")
+    tail = delim if (trailing and delim != " ") else ""
+    lines += [delim.join(f"{v:.9g}" for v in (ti, 10.0 - xi, -fi)) + tail for ti, xi, fi in zip(t, x_mm, f)]
+    path = _write(d / "screening-001.csv", "\n".join(lines) + "\n")
+    if labelled and delim != " ":
+        cols = {"time": "Time", "force": "Force Z", "position": "Position Z" if with_position else None}
+    else:
+        cols = {"time": 0, "force": 2, "position": 1 if with_position else None}
+    curve = read_force_export(path, columns=cols, units={"position": "mm", "force": "N", "time": "s"},
+                              platen_speed_m_s=speed)
+    assert np.all(curve.force_N >= 0)
+    np.testing.assert_allclose(curve.travel_m, x_mm * 1e-3, rtol=1e-6, atol=1e-10)
+    res = result_from_curve({}, curve, drop_fraction=0.3, contact_threshold_N=1e-6)
+    assert res.ok
+    assert res.crushing_load_N == pytest.approx(60.0, rel=1e-3)
+    dx = 0.6 / 599
+    assert res.crushing_displacement_m == pytest.approx(0.45e-3, abs=2 * dx * 1e-3)
+    assert res.travel_m[0] <= 0 <= res.travel_m[-1]
+
+
+def test_force_export_errors(tmp_path):
+    x, f = _hertz_then_drop()
+    body = "\n".join(f"{a},{b}" for a, b in zip(x, f))
+    p = _write(tmp_path / "screening-001.csv", "Position,Force\n" + body + "\n")
+    with pytest.raises(InputFileError, match="no column named 'Torque'.*0: 'Position', 1: 'Force'"):
+        read_force_export(p, columns={"force": "Torque", "position": 0})
+    with pytest.raises(InputFileError, match="index 5 is outside 0..1"):
+        read_force_export(p, columns={"force": 5, "position": 0})
+    with pytest.raises(InputFileError, match="Unknown unit 'inch'"):
+        read_force_export(p, columns={"force": 1, "position": 0}, units={"position": "inch"})
+    with pytest.raises(ConfigError, match="no position column"):
+        read_force_export(p, columns={"force": 1, "time": 0})
+    lines = ("Position,Force\n" + body).splitlines()
+    lines[300] = "0.3,12..5"
+    bad = _write(tmp_path / "bad.csv", "\n".join(lines) + "\n")
+    with pytest.raises(InputFileError, match=r"bad\.csv, line 301: '12\.\.5' is not a number"):
+        read_force_export(bad, columns={"force": 1, "position": 0})
+    with pytest.raises(InputFileError, match="no block of numeric rows"):
+        read_force_export(_write(tmp_path / "e.csv", "just text\nmore text\n"), columns={"force": 1, "position": 0})
+
+
+def test_force_export_without_crushing_point(tmp_path):
+    x = np.linspace(0, 0.5, 200)
+    p = _write(tmp_path / "screening-002.csv", "\n".join(f"{a},{100 * a ** 1.5}" for a in x) + "\n")
+    curve = read_force_export(p, columns={"force": 1, "position": 0}, units={"position": "mm"})
+    with pytest.raises(InputFileError, match=r"screening-002\.csv, run screening-002: no crushing point: no drop"):
+        result_from_curve({}, curve, drop_fraction=0.3, source=str(p), run_id="screening-002")
+    res = result_from_curve({}, curve, drop_fraction=0.3, allow_no_crush=True)
+    assert res.status == "no-crush" and np.isnan(res.crushing_load_N)
+
+
+def test_run_id_from_file_name():
+    ids = ["screening-001", "screening-010", "factorial-001"]
+    assert run_id_of_file("out/screening-010.csv", ids) == "screening-010"
+    assert run_id_of_file("screening-001_top_plate.txt", ids) == "screening-001"
+    with pytest.raises(InputFileError, match="names no run of this design"):
+        run_id_of_file("screening-0011.csv", ids)
+
+
+# --------------------------------------------------------------------------- engine -------------
+def test_engine_refuses_to_simulate_and_reads_files_all_or_nothing(tmp_path):
+    eng = get_engine("external", label="EDEM 2022", force_column="Force", position_column="Position",
+                     position_unit="mm")
+    assert isinstance(eng, ExternalEngine) and eng.simulates is False
+    assert eng.settings_key({}) == {"engine": "external", "label": "EDEM 2022"}
+    with pytest.raises(EngineError, match="export-design"):
+        eng.evaluate({}, [{}])
+    pts = _points()
+    table = _write(tmp_path / "r.csv", "run_id,Y1,Y2\nunit,mm,N\nscreening-001,0.4,50\n")
+    x, f = _hertz_then_drop()
+    curve = _write(tmp_path / "screening-002.csv", "Position,Force\n" + "\n".join(f"{a},{b}" for a, b in zip(x, f)) + "\n")
+    model = {"loading.drop_fraction": 0.3, "loading.platen_speed": 0.05}
+    got = eng.read_files([table, curve], pts, model)
+    assert set(got) == {"screening-001", "screening-002"}
+    assert got["screening-002"].crushing_load_N == pytest.approx(60, rel=1e-3)
+    dup = _write(tmp_path / "r2.csv", "run_id,Y1,Y2\nunit,mm,N\nscreening-002,0.4,50\n")
+    with pytest.raises(InputFileError, match="run screening-002 is also in"):
+        eng.read_files([table, curve, dup], pts, model)
+
+
+def test_engine_option_errors():
+    with pytest.raises(BondcalError, match="Unknown unit 'parsec'"):
+        ExternalEngine(units={"bond.radius": "parsec"})
+    with pytest.raises(ConfigError, match="Unknown key 'bond.radios'.*Did you mean 'bond.radius'"):
+        ExternalEngine(units={"bond.radios": "mm"})
+    with pytest.raises(ConfigError, match="force_sign"):
+        ExternalEngine(force_sign="up")
+
+
+def test_every_unit_table_has_its_si_unit_at_one():
+    for si, table in UNITS.items():
+        assert table[si] == 1.0
