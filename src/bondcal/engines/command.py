@@ -1,0 +1,293 @@
+"""The command-template engine: any program that reads a parameter file and writes a result file.
+
+The config names the program and its arguments, with placeholders::
+
+    [engine]
+    name = "command"
+    command = ["my-dem", "--params", "{params_json}", "--out", "{result_json}"]
+    timeout_s = 600
+
+bondcal runs the command once per point, **without a shell** (arguments are passed as they are,
+so no quoting or injection issues), in a fresh, empty working folder, with a timeout.
+
+Placeholders (written ``{name}``; a literal brace is ``{{`` or ``}}``)
+    ``{params_json}``  path of the input file bondcal writes (schema below)
+    ``{result_json}``  path where the program must write its result (schema below)
+    ``{workdir}``      the run's fresh working folder (also the current directory)
+    ``{run_key}``      the point's hash (16 hex characters), unique per point
+    ``{packing_csv}``  path of the packing (CSV x,y,z,r in m) when the model has
+                       ``packing.file``; empty otherwise
+
+Input file (``params_json``)::
+
+    {"schema": "bondcal-params/1", "point": {key: SI value}, "model": {key: SI value, ...},
+     "run_key": "...", "units": {key: "SI unit"}}
+
+``model`` is the complete parameter set (base model overridden by the point), keys as in
+:mod:`bondcal.parameters`.
+
+Result file (``result_json``), JSON object::
+
+    {"status": "ok" | "no-crush" | "unstable" | "failed",        (optional, default "ok")
+     "crushing_displacement_m": float, "crushing_load_N": float,  (optional, see below)
+     "travel_m": [...], "force_top_N": [...], "force_bottom_N": [...],   (optional curve)
+     "message": str, "diagnostics": {...}}                        (optional)
+
+With ``status = "ok"`` either both responses are given, or a curve (``travel_m`` and
+``force_top_N``) from which the shared :func:`bondcal.crushing.detect_crushing` finds them (with
+``loading.drop_fraction``); a curve without a crushing point gives ``no-crush``. A non-zero exit
+status, a timeout, a missing or invalid result file give a ``failed`` run whose message carries
+the tail of the program's stderr — the study goes on with the other points.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import string
+import subprocess
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..crushing import detect_crushing
+from ..errors import EngineError, check_number, suggest
+from ..parameters import PARAMETERS
+from .base import RUN_STATUSES, RunResult, point_hash
+
+PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
+PARAMS_SCHEMA = "bondcal-params/1"
+_STDERR_TAIL_CHARS = 400
+
+
+def parse_template(command: Sequence[str] | str) -> list[str]:
+    """Validate a command template; return it as a list of argument templates.
+
+    Raises
+    ------
+    EngineError
+        Not a non-empty list of strings, an unknown or malformed placeholder (one line, naming it
+        and the valid ones), or no ``{result_json}`` anywhere.
+    """
+    if isinstance(command, str) or not isinstance(command, Sequence) or not command:
+        raise EngineError(f"The command engine's 'command' must be a non-empty list of strings, e.g. "
+                          f'["my-dem", "--params", "{{params_json}}", "--out", "{{result_json}}"]. Got {command!r} instead.')
+    args = []
+    used = set()
+    for arg in command:
+        if not isinstance(arg, str):
+            raise EngineError(f"The command engine's 'command' must hold strings only. Got {arg!r} in {list(command)!r}.")
+        try:
+            fields = [f for _, f, spec, conv in string.Formatter().parse(arg) if f is not None]
+            specs = [(spec, conv) for _, f, spec, conv in string.Formatter().parse(arg) if f is not None]
+        except ValueError as exc:
+            raise EngineError(f"Malformed placeholder in command argument {arg!r} ({exc}); write a literal "
+                              f"brace as '{{{{' or '}}}}'.") from None
+        for f, (spec, conv) in zip(fields, specs):
+            if f not in PLACEHOLDERS or spec or conv:
+                raise EngineError(f"Unknown placeholder '{{{f}}}' in command argument {arg!r}.{suggest(f, PLACEHOLDERS)}"
+                                  f" Valid placeholders: {', '.join('{' + p + '}' for p in PLACEHOLDERS)}.")
+            used.add(f)
+        args.append(arg)
+    if "result_json" not in used:
+        raise EngineError("The command engine's 'command' must contain '{result_json}', where the program "
+                          "writes its result.")
+    return args
+
+
+class CommandEngine:
+    """Runs an external program once per point (see the module docstring).
+
+    Parameters
+    ----------
+    command : list of str
+        The program and its arguments, with placeholders.
+    timeout_s : float
+        Wall-clock limit per run (s); a run past it is killed and stored as ``failed``.
+    label : str
+        Name of the program and its version, part of the settings key (change it when the program
+        changes, so that old results are not reused).
+    keep_workdirs : bool
+        Keep each run's working folder (under ``work_root``) instead of removing it.
+    work_root : path, optional
+        Where working folders are made (default: the system temporary folder).
+    env : dict, optional
+        Extra environment variables for the program.
+    """
+
+    name = "command"
+    version = "1"
+    simulates = True
+
+    def __init__(self, *, command: Sequence[str], timeout_s: float = 3600.0, label: str = "",
+                 keep_workdirs: bool = False, work_root: str | os.PathLike | None = None,
+                 env: dict[str, str] | None = None, workers=None, progress: bool = False):
+        self.command = parse_template(command)
+        self.timeout_s = float(check_number(timeout_s, "timeout_s", "the command engine", lo=0, unit="s"))
+        self.label = str(label)
+        self.keep_workdirs = bool(keep_workdirs)
+        self.work_root = Path(work_root) if work_root else None
+        self.env = {str(k): str(v) for k, v in (env or {}).items()}
+        exe = self.command[0]
+        if "{" not in exe and shutil.which(exe) is None and not Path(exe).is_file():
+            raise EngineError(f"The command engine's program {exe!r} is not found (not on PATH and not a file).")
+
+    def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:
+        """The command template and the label: what decides the numbers besides the point."""
+        return {"engine": self.name, "command": list(self.command), "label": self.label}
+
+    def evaluate(self, model: dict[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
+        """Run the program once per point; one RunResult per point, in order."""
+        return [self._run_one(model, p) for p in points]
+
+    # ------------------------------------------------------------------------------------------
+    def _run_one(self, model: dict[str, Any], point: dict[str, Any]) -> RunResult:
+        t0 = time.perf_counter()
+        key = point_hash(point)
+        if self.work_root:
+            self.work_root.mkdir(parents=True, exist_ok=True)
+        workdir = Path(tempfile.mkdtemp(prefix=f"run-{key}-", dir=self.work_root))
+        params = {**model, **point}
+        subs = {
+            "params_json": str(workdir / "params.json"),
+            "result_json": str(workdir / "result.json"),
+            "workdir": str(workdir),
+            "run_key": key,
+            "packing_csv": str(params.get("packing.file") or ""),
+        }
+        diag: dict[str, Any] = {"engine": self.name, "engine_version": self.label or self.version,
+                                "command": [a.format(**subs) for a in self.command]}
+        try:
+            Path(subs["params_json"]).write_text(json.dumps({
+                "schema": PARAMS_SCHEMA, "run_key": key, "point": _jsonable(point), "model": _jsonable(params),
+                "units": {k: PARAMETERS[k].unit for k in params if k in PARAMETERS},
+            }, indent=1))
+            res = self._execute(diag["command"], workdir, point, params, subs["result_json"], diag)
+        finally:
+            if not self.keep_workdirs:
+                shutil.rmtree(workdir, ignore_errors=True)
+            else:
+                diag["workdir"] = str(workdir)
+        res.diagnostics = {**diag, **res.diagnostics, "wall_s": time.perf_counter() - t0}
+        return res
+
+    def _execute(self, argv: list[str], workdir: Path, point: dict, params: dict, result_path: str,
+                 diag: dict) -> RunResult:
+        def failed(msg: str) -> RunResult:
+            return RunResult(point=dict(point), status="failed", message=msg)
+
+        try:
+            proc = subprocess.Popen(argv, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    stdin=subprocess.DEVNULL, env={**os.environ, **self.env},
+                                    start_new_session=True)
+        except FileNotFoundError:
+            raise EngineError(f"The command engine's program {argv[0]!r} is not found.") from None
+        except PermissionError:
+            raise EngineError(f"The command engine's program {argv[0]!r} is not executable.") from None
+        try:
+            _, err = proc.communicate(timeout=self.timeout_s)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc)
+            _, err = proc.communicate()
+            return failed(f"timed out after {self.timeout_s:g} s{_tail(err)}")
+        diag["returncode"] = proc.returncode
+        if proc.returncode != 0:
+            return failed(f"exit status {proc.returncode}{_tail(err)}")
+        return read_result_json(result_path, point, params, stderr_tail=_tail(err))
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """Kill the program and anything it started (it runs in its own session)."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        proc.kill()
+
+
+def _tail(err: bytes | None) -> str:
+    text = (err or b"").decode("utf-8", "replace").strip()
+    if not text:
+        return ""
+    text = " | ".join(ln.strip() for ln in text.splitlines()[-5:] if ln.strip())
+    return f"; stderr: ...{text[-_STDERR_TAIL_CHARS:]}" if len(text) > _STDERR_TAIL_CHARS else f"; stderr: {text}"
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in d.items()}
+
+
+def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dict[str, Any],
+                     stderr_tail: str = "") -> RunResult:
+    """Validate a program's result file into a RunResult (``failed`` with the reason if invalid).
+
+    Parameters
+    ----------
+    path : path
+        The ``result_json`` file.
+    point : dict
+        The design point (SI).
+    params : dict
+        The complete parameters of the run (``loading.drop_fraction`` is used for curves).
+    """
+    path = Path(path)
+
+    def failed(msg: str) -> RunResult:
+        return RunResult(point=dict(point), status="failed", message=f"{msg}{stderr_tail}")
+
+    if not path.is_file():
+        return failed(f"the program exited 0 but wrote no result file {path.name}")
+    try:
+        data = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        return failed(f"{path.name} is not valid JSON ({exc})")
+    if not isinstance(data, dict):
+        return failed(f"{path.name} must hold a JSON object, got {type(data).__name__}")
+    status = data.get("status", "ok")
+    if status not in RUN_STATUSES:
+        return failed(f"{path.name}: unknown status {status!r}; valid: {', '.join(RUN_STATUSES)}")
+    message = str(data.get("message", ""))
+    diagnostics = data.get("diagnostics", {})
+    if not isinstance(diagnostics, dict):
+        return failed(f"{path.name}: 'diagnostics' must be an object")
+    curves = {}
+    for k in ("travel_m", "force_top_N", "force_bottom_N"):
+        if data.get(k) is not None:
+            try:
+                a = np.asarray(data[k], dtype=float)
+            except (TypeError, ValueError):
+                return failed(f"{path.name}: '{k}' must be a list of numbers")
+            if a.ndim != 1 or not np.all(np.isfinite(a)):
+                return failed(f"{path.name}: '{k}' must be a flat list of finite numbers")
+            curves[k] = a
+    n = {a.size for a in curves.values()}
+    if len(n) > 1:
+        return failed(f"{path.name}: travel_m, force_top_N and force_bottom_N differ in length")
+    common = dict(point=dict(point), message=message, diagnostics=diagnostics, **curves)
+    if status != "ok":
+        return RunResult(status=status, **{**common, "message": message or status})
+    have = [k for k in ("crushing_displacement_m", "crushing_load_N") if data.get(k) is not None]
+    if len(have) == 2:
+        vals = {}
+        for k in have:
+            v = data[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                return failed(f"{path.name}: '{k}' must be a positive number, got {v!r}")
+            vals[k] = float(v)
+        return RunResult(status="ok", **vals, **common)
+    if len(have) == 1:
+        return failed(f"{path.name}: gives {have[0]} but not the other response")
+    if "travel_m" in curves and "force_top_N" in curves:
+        cp = detect_crushing(curves["travel_m"], curves["force_top_N"],
+                             drop_fraction=float(params.get("loading.drop_fraction", 0.3)), source=path.name)
+        if not cp.found:
+            return RunResult(status="no-crush", **{**common, "message": cp.reason})
+        return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
+    return failed(f"{path.name}: status ok but neither crushing_displacement_m/crushing_load_N nor a "
+                  f"travel_m/force_top_N curve")

@@ -1,0 +1,144 @@
+"""Command-template engine: a program per point, without a shell, with a timeout."""
+
+import json
+import re
+import sys
+import textwrap
+import time
+
+import pytest
+
+from bondcal.engines import get_engine
+from bondcal.engines.command import CommandEngine, parse_template
+from bondcal.errors import EngineError
+from bondcal.parameters import defaults
+
+# A stand-in DEM program: reads the params file, answers by mode (passed as an argument).
+PROGRAM = textwrap.dedent("""
+    import json, os, sys, time
+    params, out, mode = sys.argv[1], sys.argv[2], sys.argv[3]
+    p = json.load(open(params))
+    assert os.path.dirname(params) == os.getcwd()
+    if os.listdir(".") != ["params.json"]:
+        sys.exit("working folder not fresh: %s" % os.listdir("."))
+    rb = p["model"]["bond.radius"]
+    if mode == "responses":
+        r = {"crushing_displacement_m": 2 * rb, "crushing_load_N": 1e6 * rb,
+             "diagnostics": {"echo": sys.argv[4:]}}
+    elif mode == "curve":
+        x = [i * 1e-5 for i in range(100)]
+        f = [1e5 * xi if xi < 5e-4 else 1.0 for xi in x]  # linear rise to 50 N at 0.5 mm, then a drop
+        r = {"travel_m": x, "force_top_N": f, "force_bottom_N": f}
+    elif mode == "rising":
+        x = [i * 1e-5 for i in range(100)]
+        r = {"travel_m": x, "force_top_N": [1e5 * xi for xi in x]}
+    elif mode == "crash":
+        print("step 1000: bond overflow", file=sys.stderr)
+        sys.exit(3)
+    elif mode == "sleep":
+        time.sleep(60)
+    elif mode == "nothing":
+        sys.exit(0)
+    elif mode == "garbage":
+        open(out, "w").write("{not json")
+        sys.exit(0)
+    elif mode == "half":
+        r = {"crushing_load_N": 10.0}
+    elif mode == "unstable":
+        r = {"status": "unstable", "message": "energy grew"}
+    json.dump(r, open(out, "w"))
+""")
+
+
+@pytest.fixture
+def program(tmp_path):
+    path = tmp_path / "fake_dem.py"
+    path.write_text(PROGRAM)
+    return str(path)
+
+
+def _engine(program, mode, *extra, **kw):
+    return CommandEngine(command=[sys.executable, program, "{params_json}", "{result_json}", mode, *extra], **kw)
+
+
+POINTS = [{"bond.radius": 0.16e-3}, {"bond.radius": 0.24e-3}]
+
+
+def test_responses_per_point_in_order_and_arguments_passed_literally(program):
+    eng = _engine(program, "responses", "a;b", "$HOME", "{{literal}}")
+    res = eng.evaluate(defaults(), POINTS)
+    assert [r.status for r in res] == ["ok", "ok"]
+    for r, p in zip(res, POINTS):
+        assert r.crushing_displacement_m == pytest.approx(2 * p["bond.radius"])
+        assert r.point == p
+        assert r.diagnostics["echo"] == ["a;b", "$HOME", "{literal}"]  # no shell, no expansion
+        assert r.diagnostics["wall_s"] > 0 and r.diagnostics["engine"] == "command"
+
+
+def test_curve_goes_through_the_shared_detector(program):
+    ok, = _engine(program, "curve").evaluate(defaults(), POINTS[:1])
+    assert ok.ok
+    assert ok.crushing_load_N == pytest.approx(1e5 * 4.9e-4)  # last sample before the drop
+    # first contact: the first sample reaching the detector's 0.05 N threshold, at 1e-5 m
+    assert ok.crushing_displacement_m == pytest.approx(4.9e-4 - 1e-5)
+    rising, = _engine(program, "rising").evaluate(defaults(), POINTS[:1])
+    assert rising.status == "no-crush" and "no drop" in rising.message
+
+
+@pytest.mark.parametrize("mode,match", [
+    ("crash", r"exit status 3; stderr: step 1000: bond overflow"),
+    ("nothing", "wrote no result file"),
+    ("garbage", "not valid JSON"),
+    ("half", "gives crushing_load_N but not the other"),
+])
+def test_failures_become_failed_runs_with_a_reason(program, match, mode):
+    r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])
+    assert r.status == "failed"
+    assert re.search(match, r.message)
+
+
+def test_status_from_the_program_is_kept(program):
+    r, = _engine(program, "unstable").evaluate(defaults(), POINTS[:1])
+    assert r.status == "unstable" and r.message == "energy grew"
+
+
+def test_timeout_kills_the_program_and_fails_the_run(program):
+    t0 = time.perf_counter()
+    r, = _engine(program, "sleep", timeout_s=0.5).evaluate(defaults(), POINTS[:1])
+    assert time.perf_counter() - t0 < 10
+    assert r.status == "failed" and "timed out after 0.5 s" in r.message
+
+
+def test_keep_workdirs_keeps_the_params_file(program, tmp_path):
+    eng = _engine(program, "responses", keep_workdirs=True, work_root=tmp_path / "runs")
+    r1, r2 = eng.evaluate(defaults(), POINTS)
+    assert r1.diagnostics["workdir"] != r2.diagnostics["workdir"]
+    sent = json.loads((tmp_path / "runs").joinpath(r1.diagnostics["workdir"], "params.json").read_text())
+    assert sent["point"] == POINTS[0] and sent["model"]["bond.radius"] == POINTS[0]["bond.radius"]
+    assert sent["units"]["bond.radius"] == "m"
+    assert set(defaults()) <= set(sent["model"])
+
+
+@pytest.mark.parametrize("command,match", [
+    (["my-dem", "{params}", "{result_json}"], r"Unknown placeholder '\{params\}'.*Did you mean 'params_json'"),
+    (["my-dem", "{params_json}"], r"must contain '\{result_json\}'"),
+    (["my-dem", "{result_json"], "Malformed placeholder"),
+    (["my-dem", "{result_json:>10}"], "Unknown placeholder"),
+    ("my-dem {result_json}", "non-empty list of strings"),
+    ([], "non-empty list"),
+])
+def test_bad_templates_are_one_line_errors(command, match):
+    with pytest.raises(EngineError, match=match) as exc:
+        parse_template(command)
+    assert "\n" not in str(exc.value)
+
+
+def test_missing_program_is_an_engine_error():
+    with pytest.raises(EngineError, match="'no-such-dem-program' is not found"):
+        get_engine("command", command=["no-such-dem-program", "{result_json}"])
+
+
+def test_settings_key_changes_with_the_template_and_label(program):
+    a = _engine(program, "responses").settings_key({})
+    b = _engine(program, "responses", label="v2").settings_key({})
+    assert a != b and json.dumps(a)
