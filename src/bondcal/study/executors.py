@@ -1,0 +1,300 @@
+"""Executors: run a campaign of planned points and stream the results into the store.
+
+A campaign is cut into chunks; each chunk is marked ``running``, simulated, and its results are
+stored in one transaction the moment it finishes, so an interruption loses at most the chunks in
+flight (which are queued again on the next run). Only this coordinating process writes to the
+store; the work itself is a pure function ``(engine name, options, model, points) -> results``
+(:func:`evaluate_chunk`), which is what Dask ships to its workers.
+
+* :class:`LocalExecutor` calls the engine in this process; the built-in engine spreads each chunk
+  over all cores itself.
+* :class:`DaskExecutor` submits chunks to a ``dask.distributed`` cluster — a ``LocalCluster``
+  bound to 127.0.0.1 (``"dask"``) or an existing scheduler (``"dask://HOST:PORT"``) — and stores
+  futures as they complete (``as_completed``).
+
+Engines are deterministic, so the same points give the same stored numbers whichever executor or
+chunking is used.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..engines import get_engine
+from ..engines.base import RunResult
+from ..errors import ConfigError, EngineError, suggest
+from .store import PlannedRun, Store
+
+_ENGINES: dict[str, Any] = {}  # per-process engine cache (Dask workers build each engine once)
+
+
+def make_engine(name: str, options: dict[str, Any] | None = None, where: str = "[engine]"):
+    """Build an engine, turning an unknown option into a one-line ConfigError."""
+    options = dict(options or {})
+    try:
+        return get_engine(name, **options)
+    except TypeError as exc:
+        if "unexpected keyword" not in str(exc):
+            raise
+        bad = str(exc).split("'")[1] if "'" in str(exc) else "?"
+        valid = _engine_options(name)
+        raise ConfigError(f"Unknown key '{bad}' in {where} for engine '{name}'.{suggest(bad, valid)}"
+                          f" Valid keys: {', '.join(sorted(valid)) or 'none'}.") from None
+
+
+_ENGINE_CLASSES = {"builtin": ("builtin", "BuiltinEngine"), "analytic": ("analytic", "AnalyticEngine"),
+                   "yade": ("yade", "YadeEngine"), "external": ("external", "ExternalEngine"),
+                   "command": ("command", "CommandEngine")}
+
+
+def _engine_params(name: str) -> list[str]:
+    """Keyword parameters of an engine's constructor (without building one)."""
+    import importlib
+
+    if name not in _ENGINE_CLASSES:
+        return []
+    module, cls = _ENGINE_CLASSES[name]
+    try:
+        klass = getattr(importlib.import_module(f"bondcal.engines.{module}"), cls)
+    except (ImportError, AttributeError):
+        return []
+    return [p for p in inspect.signature(klass.__init__).parameters if p != "self"]
+
+
+def _engine_options(name: str) -> list[str]:
+    return [p for p in _engine_params(name) if p not in ("workers", "progress")]
+
+
+def evaluate_chunk(engine_name: str, options: dict[str, Any], model: dict[str, Any],
+                   points: list[dict[str, Any]]) -> list[RunResult]:
+    """Simulate ``points`` with a (cached) engine: the pure function Dask workers run."""
+    cache_key = engine_name + json.dumps(options, sort_keys=True, default=str)
+    engine = _ENGINES.get(cache_key)
+    if engine is None:
+        engine = _ENGINES[cache_key] = make_engine(engine_name, options)
+    return engine.evaluate(model, points)
+
+
+@dataclass
+class CampaignStats:
+    """What an executor did."""
+
+    n_runs: int = 0
+    n_chunks: int = 0
+    wall_s: float = 0.0
+    statuses: dict[str, int] = field(default_factory=dict)
+
+    def add(self, results: Sequence[RunResult]) -> None:
+        self.n_runs += len(results)
+        self.n_chunks += 1
+        for r in results:
+            self.statuses[r.status] = self.statuses.get(r.status, 0) + 1
+
+
+def _chunks(todo: Sequence[PlannedRun], size: int) -> list[list[PlannedRun]]:
+    return [list(todo[i:i + size]) for i in range(0, len(todo), size)]
+
+
+def _check_results(chunk: list[PlannedRun], results: list[RunResult], engine: str) -> list[tuple[str, RunResult]]:
+    if len(results) != len(chunk):
+        raise EngineError(f"Engine '{engine}' returned {len(results)} results for {len(chunk)} points.")
+    return [(p.run_key, r) for p, r in zip(chunk, results)]
+
+
+class _Progress:
+    """A rich progress bar with ETA on stderr (or nothing)."""
+
+    def __init__(self, enabled: bool, label: str, total: int):
+        self.bar = None
+        if enabled and total:
+            from rich.console import Console
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                       TimeElapsedColumn, TimeRemainingColumn)
+
+            self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                                console=Console(stderr=True), transient=False)
+            self.bar.start()
+            self.task = self.bar.add_task(label, total=total)
+
+    def advance(self, n: int) -> None:
+        if self.bar is not None:
+            self.bar.advance(self.task, n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+class LocalExecutor:
+    """Run chunks in this process (the engine may use all cores for each chunk).
+
+    Parameters
+    ----------
+    engine_name : str
+    engine_options : dict
+        Passed to the engine (``workers`` is added for engines that take it).
+    workers : int, optional
+        Cores for the engine (default: all).
+    chunk_size : int, optional
+        Points stored together (default: 2 x workers).
+    progress : bool
+        Show a progress bar with ETA on stderr.
+    """
+
+    name = "local"
+
+    def __init__(self, engine_name: str, engine_options: dict[str, Any] | None = None, *,
+                 workers: int | None = None, chunk_size: int | None = None, progress: bool = False):
+        self.workers = int(workers or os.cpu_count() or 1)
+        self.chunk_size = int(chunk_size or 2 * self.workers)
+        self.engine_name = engine_name
+        self.engine_options = _with_workers(engine_name, engine_options, self.workers)
+        self.engine = make_engine(engine_name, self.engine_options)
+        self.progress = progress
+
+    def run(self, store: Store, model: dict[str, Any], todo: Sequence[PlannedRun], label: str = "runs",
+            on_chunk: Callable[[int], None] | None = None) -> CampaignStats:
+        """Simulate ``todo`` chunk by chunk, storing each chunk as it finishes."""
+        stats = CampaignStats()
+        t0 = time.perf_counter()
+        bar = _Progress(self.progress, label, len(todo))
+        try:
+            for chunk in _chunks(todo, self.chunk_size):
+                keys = [p.run_key for p in chunk]
+                store.mark_running(keys)
+                try:
+                    results = self.engine.evaluate(model, [p.point for p in chunk])
+                except BaseException:
+                    store.release(keys)
+                    raise
+                store.record(_check_results(chunk, results, self.engine_name))
+                stats.add(results)
+                bar.advance(len(chunk))
+                if on_chunk:
+                    on_chunk(stats.n_runs)
+        finally:
+            bar.close()
+        stats.wall_s = time.perf_counter() - t0
+        return stats
+
+    def close(self) -> None:
+        pass
+
+
+class DaskExecutor:
+    """Run chunks on a Dask cluster and store futures as they complete.
+
+    Parameters
+    ----------
+    address : str
+        ``"dask"`` starts a ``LocalCluster(host="127.0.0.1", n_workers=workers,
+        threads_per_worker=1, processes=True)``; ``"dask://HOST:PORT"`` (or ``tcp://``) joins an
+        existing scheduler.
+    workers : int, optional
+        Workers of the local cluster (default 2); ignored when joining a scheduler.
+    chunk_size : int, optional
+        Points per task (default 2).
+    """
+
+    name = "dask"
+
+    def __init__(self, engine_name: str, engine_options: dict[str, Any] | None = None, *,
+                 address: str = "dask", workers: int | None = None, chunk_size: int | None = None,
+                 progress: bool = False):
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:  # pragma: no cover - dask is a dependency
+            raise EngineError("The Dask executor needs dask.distributed: pip install 'dask[distributed]'.") from None
+        self.engine_name = engine_name
+        self.engine_options = _with_workers(engine_name, engine_options, 1)
+        make_engine(engine_name, self.engine_options)  # validate the options here, not on a worker
+        self.chunk_size = int(chunk_size or 2)
+        self.progress = progress
+        self.cluster = None
+        if address == "dask":
+            self.workers = int(workers or 2)
+            self.cluster = LocalCluster(host="127.0.0.1", n_workers=self.workers, threads_per_worker=1,
+                                        processes=True, dashboard_address=None)
+            self.client = Client(self.cluster)
+        else:
+            target = "tcp://" + address.split("://", 1)[1]
+            try:
+                self.client = Client(target, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise EngineError(f"--executor {address}: cannot reach the Dask scheduler ({exc}).") from None
+            self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
+
+    def run(self, store: Store, model: dict[str, Any], todo: Sequence[PlannedRun], label: str = "runs",
+            on_chunk: Callable[[int], None] | None = None) -> CampaignStats:
+        """Submit every chunk; store each as its future completes."""
+        from dask.distributed import as_completed
+
+        stats = CampaignStats()
+        t0 = time.perf_counter()
+        bar = _Progress(self.progress, label, len(todo))
+        chunks = _chunks(todo, self.chunk_size)
+        store.mark_running([p.run_key for p in todo])
+        model_f = self.client.scatter(model, broadcast=True) if chunks else None
+        futures = {}
+        for i, chunk in enumerate(chunks):
+            fut = self.client.submit(evaluate_chunk, self.engine_name, self.engine_options, model_f,
+                                     [p.point for p in chunk], pure=False, key=f"bondcal-{label}-{i}-{time.time_ns()}")
+            futures[fut] = chunk
+        done_keys: set[str] = set()
+        try:
+            for fut in as_completed(futures):
+                chunk = futures[fut]
+                results = fut.result()
+                store.record(_check_results(chunk, results, self.engine_name))
+                done_keys.update(p.run_key for p in chunk)
+                stats.add(results)
+                store.heartbeat()
+                bar.advance(len(chunk))
+                if on_chunk:
+                    on_chunk(stats.n_runs)
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            store.release([p.run_key for p in todo if p.run_key not in done_keys])
+            raise
+        finally:
+            bar.close()
+        stats.wall_s = time.perf_counter() - t0
+        return stats
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _with_workers(engine_name: str, options: dict[str, Any] | None, workers: int) -> dict[str, Any]:
+    """Give the engine ``workers`` when it takes that option and the user did not set it."""
+    options = dict(options or {})
+    if "workers" not in options and "workers" in _engine_params(engine_name):
+        options["workers"] = workers
+    return options
+
+
+def make_executor(name: str, engine_name: str, engine_options: dict[str, Any] | None = None, *,
+                  workers: int | None = None, chunk_size: int | None = None, progress: bool = False):
+    """``"local"``, ``"dask"`` or ``"dask://HOST:PORT"`` -> an executor."""
+    if name == "local":
+        return LocalExecutor(engine_name, engine_options, workers=workers, chunk_size=chunk_size, progress=progress)
+    if name == "dask" or "://" in name:
+        return DaskExecutor(engine_name, engine_options, address=name, workers=workers, chunk_size=chunk_size,
+                            progress=progress)
+    raise ConfigError(f"Unknown executor {name!r}: use 'local', 'dask' or 'dask://HOST:PORT'.")
+
+
+def progress_default() -> bool:
+    """Show progress bars when stderr is a terminal."""
+    return sys.stderr.isatty()
