@@ -1,0 +1,411 @@
+"""ANOVA of a two-level screening design, laid out as Design-Expert prints it.
+
+The model is first order in the coded factors, fitted by ordinary least squares (statsmodels);
+the columns left out of the model (a Plackett-Burman design's dummies, and anything else) are
+pooled as the residual. For each factor the sum of squares is the partial (type III) one,
+``SS_j = t_j^2 * MS_residual``; in an orthogonal +-1 design it equals ``(sum x_j y)^2 / N`` and the
+effect ``mean(+) - mean(-)`` is twice the coded coefficient.
+
+Table columns (identifier-safe): ``sum_sq, df, mean_sq, F, p_value, significant``; rows
+``Model``, each factor, ``Residual``, ``Cor Total``.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from bondcal.errors import ConfigError
+
+from .designs import Design, Factor
+
+COLUMNS = ["sum_sq", "df", "mean_sq", "F", "p_value", "significant"]
+
+
+@dataclass
+class ScreeningResult:
+    """The screening ANOVA of one response.
+
+    Attributes
+    ----------
+    response_name : str
+    factors : list of str
+        Model terms (coded factor columns), in order.
+    table : DataFrame
+        Index ``source`` (``Model``, factors, ``Residual``, ``Cor Total``); columns
+        :data:`COLUMNS`. ``F``/``p_value`` are NaN on the residual and total rows.
+    effects : Series
+        ``mean(+) - mean(-)`` per factor = 2 x coded coefficient (response units).
+    coefficients : Series
+        Coded-unit coefficients, ``Intercept`` first (response units per coded unit).
+    t_values : Series
+        Coefficient t values per factor (df = residual df).
+    significant_factors : list of str
+        Factors with ``p_value < alpha``, in factor order.
+    fit_statistics : dict
+        ``std_dev, mean, cv_pct, r_squared, adj_r_squared, pred_r_squared, press, n_runs``.
+    notes : list of str
+        Numbered diagnostics (printed under the table).
+    """
+
+    response_name: str
+    factors: list[str]
+    table: pd.DataFrame
+    effects: pd.Series
+    coefficients: pd.Series
+    t_values: pd.Series
+    significant_factors: list[str]
+    alpha: float
+    df_resid: int
+    fit_statistics: dict
+    notes: list[str] = field(default_factory=list)
+    factor_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    # -- critical values for the Pareto chart ---------------------------------------------
+    def t_critical(self, bonferroni: bool = False) -> float:
+        """Two-sided t limit at ``alpha`` (Bonferroni: ``alpha / n_factors``), residual df."""
+        from scipy.stats import t
+
+        a = self.alpha / (len(self.factors) if bonferroni else 1)
+        return float(t.ppf(1 - a / 2, self.df_resid))
+
+    # -- renderings -----------------------------------------------------------------------
+    @staticmethod
+    def _fmt_p(p: float) -> str:
+        if not np.isfinite(p):
+            return ""
+        return "< 0.0001" if p < 1e-4 else f"{p:.4f}"
+
+    def _rows(self) -> list[list[str]]:
+        rows = []
+        for src, r in self.table.iterrows():
+            rows.append([
+                str(src),
+                f"{r.sum_sq:.6g}",
+                f"{int(r.df)}",
+                f"{r.mean_sq:.6g}" if np.isfinite(r.mean_sq) else "",
+                f"{r.F:.2f}" if np.isfinite(r.F) else "",
+                self._fmt_p(r.p_value),
+                "significant" if r.significant else ("not significant" if np.isfinite(r.F) else ""),
+            ])
+        return rows
+
+    def numbered_notes(self) -> list[str]:
+        return [f"{i}. {n}" for i, n in enumerate(self.notes, 1)]
+
+    def to_text(self) -> str:
+        """Plain-text table in Design-Expert's layout, with coefficients and numbered notes."""
+        head = ["Source", "Sum of Squares", "df", "Mean Square", "F Value", "p-value", ""]
+        rows = self._rows()
+        w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+        line = lambda cells: "  ".join(c.ljust(w[i]) if i in (0, 6) else c.rjust(w[i])  # noqa: E731
+                                       for i, c in enumerate(cells)).rstrip()
+        out = [f"ANOVA for {self.response_name} (first-order model, coded factors)",
+               line(head), "-" * (sum(w) + 12)]
+        out += [line(r) for r in rows]
+        fs = self.fit_statistics
+        out += ["", f"Std. Dev. {fs['std_dev']:.4g}   Mean {fs['mean']:.4g}   C.V. % {fs['cv_pct']:.2f}   "
+                f"R-Squared {fs['r_squared']:.4f}   Adj R-Squared {fs['adj_r_squared']:.4f}   "
+                f"Pred R-Squared {fs['pred_r_squared']:.4f}", ""]
+        out.append(f"{'Term':<12}{'Coefficient':>14}{'Effect':>14}{'t value':>10}")
+        out.append(f"{'Intercept':<12}{self.coefficients['Intercept']:>14.6g}")
+        for f in self.factors:
+            out.append(f"{f:<12}{self.coefficients[f]:>14.6g}{self.effects[f]:>14.6g}"
+                       f"{self.t_values[f]:>10.3f}")
+        out += [""] + self.numbered_notes()
+        return "\n".join(out)
+
+    def to_html(self) -> str:
+        """HTML table (escaped) with the notes as an ordered list, for the report."""
+        head = ["Source", "Sum of Squares", "df", "Mean Square", "F Value", "p-value", ""]
+        e = html.escape
+        parts = [f'<table class="anova"><caption>ANOVA for {e(self.response_name)}</caption>',
+                 "<thead><tr>" + "".join(f"<th>{e(h)}</th>" for h in head) + "</tr></thead><tbody>"]
+        for r in self._rows():
+            parts.append("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>")
+        parts.append("</tbody></table>")
+        parts.append("<ol class=\"notes\">" + "".join(f"<li>{e(n)}</li>" for n in self.notes) + "</ol>")
+        return "\n".join(parts)
+
+    def frame(self) -> pd.DataFrame:
+        """The table with a ``response`` column and ``source`` as a column (for CSV)."""
+        t = self.table.reset_index()
+        t.insert(0, "response", self.response_name)
+        t["coefficient"] = t["source"].map(self.coefficients.to_dict())
+        t["effect"] = t["source"].map(self.effects.to_dict())
+        t["t_value"] = t["source"].map(self.t_values.to_dict())
+        return t
+
+    def to_csv(self, path) -> None:
+        """Write :meth:`frame` as CSV."""
+        self.frame().to_csv(path, index=False, float_format="%.10g")
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (NaN -> None)."""
+        def clean(v):
+            if isinstance(v, (float, np.floating)):
+                return None if not np.isfinite(v) else float(v)
+            if isinstance(v, (np.integer,)):
+                return int(v)
+            if isinstance(v, (np.bool_,)):
+                return bool(v)
+            return v
+
+        table = {src: {c: clean(r[c]) for c in COLUMNS} for src, r in self.table.iterrows()}
+        return {
+            "response": self.response_name,
+            "factors": list(self.factors),
+            "alpha": self.alpha,
+            "table": table,
+            "coefficients": {k: clean(v) for k, v in self.coefficients.items()},
+            "effects": {k: clean(v) for k, v in self.effects.items()},
+            "t_values": {k: clean(v) for k, v in self.t_values.items()},
+            "significant_factors": list(self.significant_factors),
+            "fit_statistics": {k: clean(v) for k, v in self.fit_statistics.items()},
+            "factor_ranges": {k: [float(a), float(b)] for k, (a, b) in self.factor_ranges.items()},
+            "notes": list(self.notes),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+
+# ----------------------------------------------------------------------------------------------
+def code_factors(df: pd.DataFrame, factors: Sequence[str | Factor], where: str = "the table"
+                 ) -> tuple[pd.DataFrame, list[Factor]]:
+    """Code natural factor columns to +-1 from LOW/HIGH (given Factors) or each column's min/max.
+
+    Raises
+    ------
+    ConfigError
+        A missing or constant factor column.
+    """
+    coded = pd.DataFrame(index=df.index)
+    out: list[Factor] = []
+    for f in factors:
+        name = f.name if isinstance(f, Factor) else str(f)
+        if name not in df.columns:
+            from bondcal.errors import suggest
+
+            raise ConfigError(f"Factor column '{name}' is missing from {where}.{suggest(name, map(str, df.columns))}")
+        col = df[name].astype(float)
+        if isinstance(f, Factor):
+            fac = f
+        else:
+            lo, hi = float(col.min()), float(col.max())
+            if not hi > lo:
+                raise ConfigError(
+                    f"Factor '{name}' is constant in {where} (every run at {lo:g}): "
+                    "it has no effect to estimate."
+                )
+            fac = Factor(name, lo, hi)
+        coded[name] = fac.to_coded(col.to_numpy())
+        out.append(fac)
+    return coded, out
+
+
+def screening_anova(
+    design_or_coded_df: Design | pd.DataFrame,
+    response,
+    *,
+    factors: Sequence[str | Factor] | None = None,
+    dummies: Sequence[str] | None = None,
+    alpha: float = 0.05,
+    response_name: str | None = None,
+    where: str = "the design",
+) -> ScreeningResult:
+    """First-order ANOVA of a screening design (Design-Expert's table, paper Table 3).
+
+    Parameters
+    ----------
+    design_or_coded_df : Design or DataFrame
+        A :class:`Design` (its coded frame is used) or a DataFrame of coded factor columns
+        (+-1; pass :class:`Factor` objects in ``factors`` to code natural columns instead).
+    response : str or array_like
+        A column of the DataFrame, or the response values in row order (length = runs).
+    factors : sequence of str or Factor, optional
+        The model terms; default the design's factors.
+    dummies : sequence of str, optional
+        Dummy columns (default: the design's). Not in the model; their sums of squares are
+        reported in the notes and pooled into the residual.
+    alpha : float
+        Significance level of the ``significant`` mark (Design-Expert: 0.05).
+    response_name : str, optional
+        Name shown in the table; default the column name or ``"response"``.
+
+    Returns
+    -------
+    ScreeningResult
+
+    Raises
+    ------
+    ConfigError
+        Missing or constant factor, non-finite responses, or too few runs (residual df < 1).
+    """
+    import statsmodels.api as sm
+    from scipy.stats import f as f_dist
+
+    from bondcal.errors import check_number
+
+    alpha = check_number(alpha, "alpha", "screening_anova", lo=0, hi=1)
+    if isinstance(design_or_coded_df, Design):
+        d = design_or_coded_df
+        frame = d.coded
+        if factors is None:
+            factors = d.factor_names
+        if dummies is None:
+            dummies = d.dummies
+        ranges = {f.name: (f.low, f.high) for f in d.factors}
+    else:
+        frame = design_or_coded_df
+        ranges = {}
+        if factors is None:
+            raise ConfigError("screening_anova needs factors= when given a DataFrame.")
+    factors = list(factors)
+    if not factors:
+        raise ConfigError("screening_anova needs at least one factor.")
+    if any(isinstance(f, Factor) for f in factors):
+        X, facs = code_factors(frame, factors, where)
+        ranges.update({f.name: (f.low, f.high) for f in facs})
+        names = [f.name for f in facs]
+    else:
+        names = [str(f) for f in factors]
+        X, _ = code_factors(frame, names, where)  # checks presence and constancy only
+        X = frame[names].astype(float)
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"screening_anova: factor '{dup[0]}' is given more than once.")
+
+    if isinstance(response, str):
+        if response not in frame.columns:
+            raise ConfigError(f"Response column '{response}' is missing from {where}.")
+        y = frame[response].to_numpy(dtype=float)
+        response_name = response_name or response
+    else:
+        y = np.asarray(response, dtype=float).ravel()
+        response_name = response_name or getattr(response, "name", None) or "response"
+    if y.size != len(frame):
+        raise ConfigError(f"{response_name}: {y.size} response values for {len(frame)} runs in {where}.")
+    bad = np.flatnonzero(~np.isfinite(y))
+    if bad.size:
+        raise ConfigError(f"{response_name} is missing or not finite in run {bad[0] + 1} of {where}.")
+
+    n, k = len(y), len(names)
+    if n - k - 1 < 1:
+        raise ConfigError(
+            f"Too few runs for the model in {where}: {n} runs, {k} factors + intercept leave "
+            f"{n - k - 1} residual df (need >= 1)."
+        )
+    Xc = sm.add_constant(X.to_numpy(dtype=float), has_constant="add")
+    if np.linalg.matrix_rank(Xc) < k + 1:
+        raise ConfigError(f"The factor columns of {where} are linearly dependent (aliased); "
+                          "the effects cannot be separated.")
+    fit = sm.OLS(y, Xc).fit()
+    df_resid = int(round(fit.df_resid))
+    mse = float(fit.mse_resid)
+    tvals = np.asarray(fit.tvalues)[1:]
+    pvals = np.asarray(fit.pvalues)[1:]
+    ss_f = tvals**2 * mse  # partial SS of a 1-df term
+    ss_model, ss_res, ss_tot = float(fit.ess), float(fit.ssr), float(fit.centered_tss)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rows = [("Model", ss_model, k, ss_model / k, float(fit.fvalue), float(fit.f_pvalue))]
+        for j, nm in enumerate(names):
+            rows.append((nm, ss_f[j], 1, ss_f[j], tvals[j] ** 2, pvals[j]))
+        rows.append(("Residual", ss_res, df_resid, mse, np.nan, np.nan))
+        rows.append(("Cor Total", ss_tot, n - 1, np.nan, np.nan, np.nan))
+    table = pd.DataFrame(rows, columns=["source", *COLUMNS[:-1]]).set_index("source")
+    table["df"] = table["df"].astype(int)
+    if mse == 0.0:  # perfect fit: F is infinite, p is 0
+        table.loc[table["sum_sq"] > 0, "F"] = np.inf
+        table["p_value"] = np.where(np.isinf(table["F"]), 0.0, table["p_value"])
+    table["significant"] = table["p_value"] < alpha
+    table.loc[["Residual", "Cor Total"], "significant"] = False
+
+    coefs = pd.Series(np.asarray(fit.params), index=["Intercept", *names])
+    tser = pd.Series(tvals, index=names)
+    sig = [nm for nm in names if bool(table.loc[nm, "significant"])]
+
+    # Design-Expert's fit statistics; PRESS from the hat matrix (leave-one-out residuals).
+    h = fit.get_influence().hat_matrix_diag
+    with np.errstate(divide="ignore", invalid="ignore"):
+        press = float(np.sum((fit.resid / (1.0 - h)) ** 2))
+        pred_r2 = 1.0 - press / ss_tot if ss_tot > 0 else np.nan
+    mean = float(np.mean(y))
+    stats = {
+        "std_dev": float(np.sqrt(mse)),
+        "mean": mean,
+        "cv_pct": float(100 * np.sqrt(mse) / abs(mean)) if mean else np.nan,
+        "r_squared": float(fit.rsquared),
+        "adj_r_squared": float(fit.rsquared_adj),
+        "pred_r_squared": float(pred_r2),
+        "press": press,
+        "n_runs": n,
+    }
+
+    notes: list[str] = []
+    mp = float(table.loc["Model", "p_value"])
+    if np.isfinite(mp):
+        notes.append(
+            f"Model F = {table.loc['Model', 'F']:.2f} on ({k}, {df_resid}) df, p "
+            f"{'< 0.0001' if mp < 1e-4 else f'= {mp:.4f}'}: "
+            + ("the model is significant" if mp < alpha else "the model is not significant")
+            + f" at alpha = {alpha:g}."
+        )
+    notes.append("Significant terms (p < alpha): " + (", ".join(sig) if sig else "none") + ".")
+    G = X.to_numpy(dtype=float)
+    Gc = G - G.mean(axis=0)
+    off = Gc.T @ Gc
+    if k > 1 and np.max(np.abs(off - np.diag(np.diag(off)))) > 1e-8 * np.max(np.abs(np.diag(off))):
+        notes.append("The factor columns are not orthogonal: factor sums of squares are partial "
+                     "(type III) and do not add up to the model sum of squares.")
+    levels = {nm: np.unique(np.round(G[:, j], 9)) for j, nm in enumerate(names)}
+    not2 = [nm for nm, v in levels.items() if not (v.size == 2 and np.allclose(np.abs(v), 1))]
+    if not not2:
+        notes.append("Effect = mean(+1) - mean(-1) = 2 x coded coefficient.")
+    else:
+        notes.append(f"Not at two levels +-1: {', '.join(not2)}; 'effect' is 2 x coefficient, "
+                     "the change over LOW..HIGH under the first-order model.")
+    dummies = list(dummies or [])
+    if dummies:
+        missing = [dm for dm in dummies if dm not in frame.columns]
+        if missing:
+            raise ConfigError(f"Dummy column '{missing[0]}' is missing from {where}.")
+        D = frame[dummies].to_numpy(dtype=float)
+        r = np.asarray(fit.resid)
+        ssd = (D.T @ r) ** 2 / np.sum(D**2, axis=0)
+        lof = ss_res - ssd.sum()
+        notes.append(
+            f"Residual ({df_resid} df) pools the dummy columns {', '.join(dummies)}: SS "
+            + ", ".join(f"{v:.4g}" for v in ssd)
+            + (f"; {lof:.4g} left beyond them." if abs(lof) > 1e-9 * max(ss_tot, 1e-300) else ".")
+        )
+    else:
+        notes.append(f"Residual ({df_resid} df) pools every column outside the model.")
+    if pred_r2 is not None and np.isfinite(pred_r2) and pred_r2 < 0:
+        notes.append("Negative Pred R-Squared: the overall mean predicts better than this model.")
+    elif np.isfinite(pred_r2) and stats["adj_r_squared"] - pred_r2 > 0.2:
+        notes.append("Pred R-Squared is more than 0.2 below Adj R-Squared: check for outliers "
+                     "or a missing term.")
+    if df_resid < 3:
+        notes.append(f"Only {df_resid} residual df: F tests have little power.")
+
+    return ScreeningResult(
+        response_name=response_name,
+        factors=names,
+        table=table,
+        effects=2.0 * coefs[names],
+        coefficients=coefs,
+        t_values=tser,
+        significant_factors=sig,
+        alpha=float(alpha),
+        df_resid=df_resid,
+        fit_statistics=stats,
+        notes=notes,
+        factor_ranges=ranges,
+    )

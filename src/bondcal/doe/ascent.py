@@ -1,0 +1,522 @@
+"""Steepest ascent (descent of the calibration error) from a screening, and the range it finds.
+
+Direction. Each response ``i`` has a first-order model in coded units from its screening,
+``Y_i(c) = b0_i + sum_j b_ij c_j``. The calibration error is paper eq. 7,
+``E(c) = sum_i w_i |Y_i(c) - T_i| / |T_i|``. At the base point its steepest-descent direction is
+
+    g_j = sum_i w_i * s_i * b_ij / |T_i|,   s_i = sign(T_i - Y_i(base))
+
+i.e. each response pulls the factors the way that moves its prediction toward its target, weighted
+by ``w_i / |T_i|`` (a relative, unit-free scale). ``g`` is taken over the factors that move (by
+default those significant for any response); the others are held. This is how two responses are
+combined; with one response it reduces to Montgomery's path of steepest ascent or descent.
+
+Steps (Montgomery, *Design and Analysis of Experiments*, sec. 11.2): the factor with the largest
+``|g_j|`` (or ``step_factor``) moves ``step_size`` per step (default one coded unit) and the
+others in proportion ``g_j / |g_ref|``; or a dict of per-factor natural steps fixes the path as
+given (as the paper's Table 4 did). Step 1 is the base point.
+
+Range. Given the simulated responses at the steps, :func:`choose_range` takes the step of least
+eq.-7 error and, among the windows of ``levels`` consecutive steps that contain it, the one whose
+responses bracket every target with the least mean error; its step values become the factor
+levels of the next full factorial (paper: best step 3, steps 1..4 -> Table 5).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from bondcal.errors import ConfigError, check_number
+
+from .anova import ScreeningResult
+from .designs import Factor
+from .objective import normalise_weights, relative_error, weighted_relative_error
+
+
+def _clean(v):
+    if isinstance(v, (float, np.floating)):
+        return None if not np.isfinite(v) else float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+@dataclass
+class AscentPlan:
+    """A path of steepest descent of the eq.-7 error.
+
+    Attributes
+    ----------
+    steps : DataFrame
+        ``step`` (1 = base), the moving factors in natural units (paper Table 4's columns),
+        then ``<response>_pred`` and ``error_pred`` from the first-order models.
+    coded_steps : DataFrame
+        ``step`` and every factor (moving and held) in coded units.
+    direction : Series
+        ``g`` scaled so that ``max |g_j| = 1``, coded units, moving factors only.
+    step_coded : Series
+        Coded change per step of each moving factor.
+    held : dict
+        Held factor -> natural value.
+    base : dict
+        Moving factor -> natural value at step 1.
+    responses, targets, weights
+        Response names, their targets and normalised weights (eq. 7).
+    factors : list of Factor
+    notes : list of str
+    """
+
+    steps: pd.DataFrame
+    coded_steps: pd.DataFrame
+    direction: pd.Series
+    step_coded: pd.Series
+    held: dict
+    base: dict
+    responses: list[str]
+    targets: dict
+    weights: dict
+    factors: list[Factor]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def moving(self) -> list[str]:
+        return list(self.direction.index)
+
+    def points(self) -> list[dict[str, float]]:
+        """Natural values of every factor (moving and held) at each step, for an engine."""
+        out = []
+        for _, r in self.steps.iterrows():
+            p = {f.name: float(r[f.name]) if f.name in self.moving else float(self.held[f.name])
+                 for f in self.factors}
+            out.append(p)
+        return out
+
+    def to_dict(self) -> dict:
+        return {
+            "steps": [{k: _clean(v) for k, v in r.items()} for r in self.steps.to_dict("records")],
+            "direction": {k: _clean(v) for k, v in self.direction.items()},
+            "step_coded": {k: _clean(v) for k, v in self.step_coded.items()},
+            "held": {k: _clean(v) for k, v in self.held.items()},
+            "base": {k: _clean(v) for k, v in self.base.items()},
+            "targets": dict(self.targets),
+            "weights": dict(self.weights),
+            "notes": list(self.notes),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def to_text(self) -> str:
+        lines = ["Steepest-descent path of the eq. 7 error (step 1 = base)",
+                 self.steps.to_string(index=False, float_format=lambda v: f"{v:.5g}"), ""]
+        lines.append("Coded step: " + ", ".join(f"{k} {v:+.4g}" for k, v in self.step_coded.items()))
+        if self.held:
+            lines.append("Held: " + ", ".join(f"{k} = {v:.5g}" for k, v in self.held.items()))
+        lines += [""] + [f"{i}. {n}" for i, n in enumerate(self.notes, 1)]
+        return "\n".join(lines)
+
+    def to_csv(self, path) -> None:
+        self.steps.to_csv(path, index=False, float_format="%.10g")
+
+
+@dataclass
+class AscentResult:
+    """The simulated steps of a path, the best step and the range for the factorial.
+
+    Attributes
+    ----------
+    table : DataFrame
+        ``step``, factor columns, responses, ``<response>_rel_error`` (fraction) and ``error``
+        (eq. 7, fraction) per step.
+    best_step : int
+        Step of least ``error``.
+    window : (int, int)
+        First and last step of the chosen range.
+    range : dict
+        Moving factor -> (low, high) natural values over the window (low < high).
+    levels : dict
+        Moving factor -> natural values at the window's steps, in step order (a factorial's
+        levels, paper Table 5).
+    held : dict
+    notes : list of str
+    """
+
+    table: pd.DataFrame
+    best_step: int
+    window: tuple[int, int]
+    range: dict
+    levels: dict
+    held: dict
+    notes: list[str] = field(default_factory=list)
+
+    def factors(self, units: Mapping[str, str] | None = None) -> list[Factor]:
+        """The range as :class:`Factor` objects for :func:`bondcal.doe.designs.full_factorial`."""
+        units = units or {}
+        return [Factor(k, lo, hi, units.get(k, "")) for k, (lo, hi) in self.range.items()]
+
+    def to_dict(self) -> dict:
+        return {
+            "table": [{k: _clean(v) for k, v in r.items()} for r in self.table.to_dict("records")],
+            "best_step": int(self.best_step),
+            "window": list(self.window),
+            "range": {k: [float(a), float(b)] for k, (a, b) in self.range.items()},
+            "levels": {k: [float(v) for v in vs] for k, vs in self.levels.items()},
+            "held": {k: _clean(v) for k, v in self.held.items()},
+            "notes": list(self.notes),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def to_text(self) -> str:
+        t = self.table.copy()
+        for c in [c for c in t.columns if c.endswith("_rel_error") or c == "error"]:
+            t[c] = 100 * t[c]
+        t = t.rename(columns=lambda c: c.replace("_rel_error", "_err_pct") if c != "error" else "error_pct")
+        lines = ["Steepest-descent results (errors in %, eq. 7)",
+                 t.to_string(index=False, float_format=lambda v: f"{v:.5g}"), "",
+                 f"Best step: {self.best_step}; range: steps {self.window[0]}..{self.window[1]}", ""]
+        n = max(len(v) for v in self.levels.values())
+        head = f"{'Factor':<10}" + "".join(f"{'Level ' + str(i + 1):>14}" for i in range(n))
+        lines.append(head)
+        for k, vs in self.levels.items():
+            lines.append(f"{k:<10}" + "".join(f"{v:>14.5g}" for v in vs))
+        lines += [""] + [f"{i}. {n}" for i, n in enumerate(self.notes, 1)]
+        return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------------
+def _factor_list(screenings: Mapping[str, ScreeningResult], factors) -> list[Factor]:
+    if factors is None:
+        rng: dict = {}
+        for s in screenings.values():
+            rng.update(s.factor_ranges)
+        first = next(iter(screenings.values()))
+        missing = [f for f in first.factors if f not in rng]
+        if missing:
+            raise ConfigError(f"steepest_ascent_path needs the LOW/HIGH of factor '{missing[0]}' "
+                              "(pass factors=[Factor(...)]).")
+        return [Factor(f, *rng[f]) for f in first.factors]
+    out = []
+    for f in factors:
+        if not isinstance(f, Factor):
+            raise ConfigError("steepest_ascent_path takes factors as Factor(name, low, high) objects.")
+        out.append(f)
+    return out
+
+
+def steepest_ascent_path(
+    screenings: Mapping[str, ScreeningResult],
+    factors: Sequence[Factor] | None,
+    targets: Mapping[str, float],
+    weights: Mapping[str, float] | None = None,
+    base: Mapping[str, float] | None = None,
+    step_factor: str | None = None,
+    step_size: float | Mapping[str, float] | None = None,
+    n_steps: int = 5,
+    hold: str | Mapping[str, float] = "center",
+    move: Sequence[str] | None = None,
+) -> AscentPlan:
+    """Path of steepest descent of the eq.-7 error under the screenings' first-order models.
+
+    Parameters
+    ----------
+    screenings : {response: ScreeningResult}
+        One screening per response (e.g. ``Y1``, ``Y2``), fitted on the same factors.
+    factors : list of Factor or None
+        LOW/HIGH of every screened factor (coding); None: the ranges the screenings recorded.
+    targets : {response: float}
+        Measured value of each response (its unit); non-zero.
+    weights : {response: float}, optional
+        Eq. 7 weights; normalised to sum 1; default equal (paper: 0.5, 0.5).
+    base : {factor: float}, optional
+        Natural value of moving factors at step 1; default the centre of LOW..HIGH.
+    step_factor : str, optional
+        The factor whose step is ``step_size``; default the one with the largest ``|g_j|``.
+    step_size : float or {factor: float}, optional
+        Float: natural step of ``step_factor`` (its sign is taken from the direction); default
+        one coded unit. Dict: the natural step of every moving factor, used as given.
+    n_steps : int
+        Number of steps including the base (paper: 5).
+    hold : {"center", "low", "high"} or {factor: float}
+        Level of the factors that do not move (a dict gives natural values; unspecified ones
+        stay at the centre).
+    move : list of str, optional
+        The moving factors; default those significant for any response.
+
+    Returns
+    -------
+    AscentPlan
+
+    Raises
+    ------
+    ConfigError
+        Missing target or screening, zero target, no factor to move, unknown factor names.
+    """
+    if not screenings:
+        raise ConfigError("steepest_ascent_path needs at least one screening.")
+    responses = list(screenings)
+    missing = [r for r in responses if r not in targets]
+    if missing:
+        raise ConfigError(f"No target given for response '{missing[0]}' (use --target {missing[0]}=VALUE).")
+    extra = [r for r in targets if r not in screenings]
+    if extra:
+        raise ConfigError(f"Target for '{extra[0]}', which has no screening; responses: {', '.join(responses)}.")
+    T = np.array([float(targets[r]) for r in responses])
+    weighted_relative_error(T, T)  # validates the targets (finite, non-zero)
+    w = normalise_weights(None if weights is None else [weights.get(r, 0.0) for r in responses],
+                          len(responses), "steepest_ascent_path")
+    n_steps = int(check_number(n_steps, "n_steps", "steepest_ascent_path", lo=2, lo_closed=True,
+                               integer=True))
+    facs = _factor_list(screenings, factors)
+    by_name = {f.name: f for f in facs}
+    for r, s in screenings.items():
+        unknown = [f for f in s.factors if f not in by_name]
+        if unknown:
+            raise ConfigError(f"The screening of {r} has factor '{unknown[0]}', absent from factors=.")
+
+    if move is None:
+        sig = {f for s in screenings.values() for f in s.significant_factors}
+        move = [f.name for f in facs if f.name in sig]
+        if not move:
+            raise ConfigError("No factor is significant in any screening: there is no direction "
+                              "to follow (pass move=[...] to choose the factors).")
+        why = "significant for at least one response"
+    else:
+        move = list(move)
+        bad = [m for m in move if m not in by_name]
+        if bad:
+            raise ConfigError(f"Unknown factor '{bad[0]}' in move=; factors: {', '.join(by_name)}.")
+        why = "chosen"
+    held_names = [f.name for f in facs if f.name not in move]
+
+    # held levels (natural)
+    held: dict[str, float] = {}
+    if isinstance(hold, str):
+        if hold not in ("center", "low", "high"):
+            raise ConfigError(f"hold must be 'center', 'low', 'high' or a dict. Got {hold!r}.")
+        for h in held_names:
+            f = by_name[h]
+            held[h] = {"center": f.center, "low": f.low, "high": f.high}[hold]
+        hold_txt = f"at their {hold}" if hold != "center" else "at the centre of LOW..HIGH"
+    else:
+        for k in hold:
+            if k not in held_names:
+                raise ConfigError(f"hold names '{k}', which is not a held factor; held: "
+                                  f"{', '.join(held_names) or 'none'}.")
+        for h in held_names:
+            held[h] = float(hold.get(h, by_name[h].center))
+        hold_txt = "at the given levels"
+    base = dict(base or {})
+    for k in base:
+        if k not in move:
+            raise ConfigError(f"base names '{k}', which does not move; moving: {', '.join(move)}.")
+    base_nat = {m: float(base.get(m, by_name[m].center)) for m in move}
+
+    # coded point at step 1 and the models' predictions there
+    c0 = {m: float(by_name[m].to_coded(v)) for m, v in base_nat.items()}
+    c0.update({h: float(by_name[h].to_coded(v)) for h, v in held.items()})
+
+    def predict(s: ScreeningResult, c: Mapping[str, float]) -> float:
+        return float(s.coefficients["Intercept"] + sum(s.coefficients[f] * c[f] for f in s.factors))
+
+    yb = np.array([predict(screenings[r], c0) for r in responses])
+    sgn = np.sign(T - yb)
+    g = pd.Series(0.0, index=move)
+    for i, r in enumerate(responses):
+        s = screenings[r]
+        for m in move:
+            if m in s.coefficients.index:
+                g[m] += w[i] * sgn[i] * s.coefficients[m] / abs(T[i])
+    notes = [
+        f"Moving {', '.join(move)} ({why}); "
+        + (f"held {', '.join(held_names)} {hold_txt}." if held_names else "nothing held."),
+        "Direction: steepest descent of eq. 7 under the first-order models, "
+        "g_j = sum_i w_i sign(T_i - Y_i(base)) b_ij / |T_i|; predicted at the base: "
+        + ", ".join(f"{r} {yb[i]:.5g} ({'below' if sgn[i] > 0 else 'above' if sgn[i] < 0 else 'at'} "
+                    f"target {T[i]:.5g})" for i, r in enumerate(responses)) + ".",
+    ]
+
+    if isinstance(step_size, Mapping):
+        bad = [k for k in step_size if k not in move]
+        if bad or set(step_size) != set(move):
+            raise ConfigError("A dict step_size must give the natural step of every moving factor: "
+                              f"{', '.join(move)}.")
+        step_c = pd.Series({m: float(step_size[m]) / by_name[m].half_range for m in move})
+        disagree = [m for m in move if step_c[m] * g[m] < 0]
+        notes.append("Steps as given (natural units)"
+                     + (f"; {', '.join(disagree)} step against the descent direction." if disagree else "."))
+    else:
+        if not np.any(g.to_numpy() != 0):
+            raise ConfigError("The first-order models give no direction at the base point "
+                              "(every response is at its target or has zero coefficients).")
+        ref = step_factor or str(g.abs().idxmax())
+        if ref not in move:
+            raise ConfigError(f"step_factor '{ref}' does not move; moving: {', '.join(move)}.")
+        if g[ref] == 0:
+            raise ConfigError(f"step_factor '{ref}' has no component along the direction.")
+        if step_size is None:
+            dref = 1.0
+        else:
+            dref = abs(check_number(step_size, "step_size", "steepest_ascent_path",
+                                    lo=0)) / by_name[ref].half_range
+        step_c = g / abs(g[ref]) * dref
+        notes.append(f"Montgomery's steps: {ref} moves {dref:.4g} coded unit(s) "
+                     f"({dref * by_name[ref].half_range:.5g} natural) per step, the others in proportion.")
+
+    ks = np.arange(n_steps)
+    coded = pd.DataFrame({"step": ks + 1})
+    natural = pd.DataFrame({"step": ks + 1})
+    for f in facs:
+        if f.name in move:
+            coded[f.name] = c0[f.name] + ks * step_c[f.name]
+        else:
+            coded[f.name] = c0[f.name]
+    for m in move:
+        natural[m] = by_name[m].to_natural(coded[m].to_numpy())
+    # physical positivity: a factor screened on positive values must stay positive
+    bad_rows = np.zeros(n_steps, bool)
+    for m in move:
+        if by_name[m].low > 0:
+            bad_rows |= natural[m].to_numpy() <= 0
+    if bad_rows.any():
+        first = int(np.argmax(bad_rows))
+        notes.append(f"Path cut after step {first}: the next step makes a positive factor <= 0.")
+        coded, natural = coded.iloc[:first].copy(), natural.iloc[:first].copy()
+        if first < 2:
+            raise ConfigError("The step is so large that step 2 makes a factor <= 0; give a smaller step_size.")
+    outside = [m for m in move if (coded[m].abs() > 1 + 1e-9).any()]
+    if outside:
+        notes.append(f"The path leaves the screened range for {', '.join(outside)}: "
+                     "the first-order predictions there are extrapolations.")
+    Yp = np.column_stack([[predict(screenings[r], row) for row in coded.to_dict("records")]
+                          for r in responses])
+    for i, r in enumerate(responses):
+        natural[f"{r}_pred"] = Yp[:, i]
+    natural["error_pred"] = weighted_relative_error(Yp, T, w)
+    kmin = int(np.argmin(natural["error_pred"].to_numpy()))
+    if kmin < len(natural) - 1:
+        notes.append(f"The models predict the least error at step {kmin + 1} (a response passes its "
+                     "target there); the simulated steps decide, but a smaller step may resolve it better.")
+    dirn = g / g.abs().max() if g.abs().max() > 0 else g
+    return AscentPlan(
+        steps=natural.reset_index(drop=True),
+        coded_steps=coded.reset_index(drop=True),
+        direction=dirn,
+        step_coded=step_c,
+        held=held,
+        base=base_nat,
+        responses=responses,
+        targets={r: float(T[i]) for i, r in enumerate(responses)},
+        weights={r: float(w[i]) for i, r in enumerate(responses)},
+        factors=facs,
+        notes=notes,
+    )
+
+
+def choose_range(
+    plan: AscentPlan,
+    results_df: pd.DataFrame,
+    targets: Mapping[str, float] | None = None,
+    weights: Mapping[str, float] | None = None,
+    levels: int = 4,
+    where: str = "the step results",
+) -> AscentResult:
+    """Best step of a simulated path and the range of steps for the factorial (paper Table 5).
+
+    Parameters
+    ----------
+    plan : AscentPlan
+    results_df : DataFrame
+        One row per simulated step: the plan's response columns, and ``step`` (else rows are
+        taken in step order). Factor columns, when present, are checked against the plan.
+    targets, weights : {response: float}, optional
+        Default: the plan's.
+    levels : int
+        Number of consecutive steps in the range (= the factorial's levels per factor).
+
+    Returns
+    -------
+    AscentResult
+    """
+    targets = dict(plan.targets if targets is None else targets)
+    resp = plan.responses
+    miss = [r for r in resp if r not in results_df.columns]
+    if miss:
+        raise ConfigError(f"Response column '{miss[0]}' is missing from {where}.")
+    missing_t = [r for r in resp if r not in targets]
+    if missing_t:
+        raise ConfigError(f"No target given for response '{missing_t[0]}'.")
+    T = np.array([float(targets[r]) for r in resp])
+    wd = plan.weights if weights is None else weights
+    w = normalise_weights([wd.get(r, 0.0) for r in resp], len(resp), "choose_range")
+    df = results_df.copy()
+    if "step" not in df.columns:
+        df.insert(0, "step", np.arange(1, len(df) + 1))
+    df = df.sort_values("step").reset_index(drop=True)
+    steps = df["step"].to_numpy()
+    if len(df) < 2 or np.any(np.diff(steps) != 1):
+        raise ConfigError(f"{where} must hold at least 2 consecutive steps. Got steps {steps.tolist()}.")
+    known = set(plan.steps["step"].tolist())
+    unknown = [int(s) for s in steps if s not in known]
+    if unknown:
+        raise ConfigError(f"Step {unknown[0]} of {where} is not in the plan (steps 1..{len(known)}).")
+    notes: list[str] = []
+    pl = plan.steps.set_index("step")
+    for m in plan.moving:
+        if m in df.columns:
+            ref = pl.loc[steps, m].to_numpy()
+            if not np.allclose(df[m].to_numpy(dtype=float), ref, rtol=1e-3, atol=0):
+                notes.append(f"The {m} values in {where} differ from the plan's by more than 0.1%.")
+        else:
+            df[m] = pl.loc[steps, m].to_numpy()
+    Y = df[resp].to_numpy(dtype=float)
+    bad = np.argwhere(~np.isfinite(Y))
+    if bad.size:
+        i, j = bad[0]
+        raise ConfigError(f"{resp[j]} is missing or not finite at step {int(steps[i])} of {where}.")
+    rel = relative_error(Y, T)
+    err = weighted_relative_error(Y, T, w)
+    table = df[["step", *plan.moving, *resp]].copy()
+    for j, r in enumerate(resp):
+        table[f"{r}_rel_error"] = rel[:, j]
+    table["error"] = err
+    ib = int(np.argmin(err))
+    best = int(steps[ib])
+
+    n = len(df)
+    L = int(check_number(levels, "levels", "choose_range", lo=2, lo_closed=True, integer=True))
+    if L > n:
+        notes.append(f"Only {n} steps: the range spans all of them ({L} levels asked).")
+        L = n
+    cands = [(a, a + L - 1) for a in range(0, n - L + 1) if a <= ib <= a + L - 1]
+
+    def brackets(a: int, b: int) -> bool:
+        seg = Y[a:b + 1]
+        return bool(np.all((seg.min(axis=0) <= T) & (T <= seg.max(axis=0))))
+
+    br = [c for c in cands if brackets(*c)]
+    pool = br or cands
+    a, b = min(pool, key=lambda c: (err[c[0]:c[1] + 1].mean(), c[0]))
+    if not br:
+        notes.append("No window of steps around the best one brackets every target: the range "
+                     "is the window of least mean error; consider a longer or shifted path.")
+    if ib == n - 1:
+        notes.append("The least error is at the last step: the optimum may lie beyond the path.")
+    elif ib == 0:
+        notes.append("The least error is at the first step: the optimum may lie before the base.")
+    if not (np.all(np.diff(err[: ib + 1]) <= 0) and np.all(np.diff(err[ib:]) >= 0)):
+        notes.append("The error does not fall then rise monotonically along the path.")
+    rng = {m: (float(table[m].iloc[a:b + 1].min()), float(table[m].iloc[a:b + 1].max()))
+           for m in plan.moving}
+    lev = {m: [float(v) for v in table[m].iloc[a:b + 1]] for m in plan.moving}
+    notes.insert(0, f"Best step {best} (eq. 7 error {100 * err[ib]:.3g}%); range from steps "
+                    f"{int(steps[a])}..{int(steps[b])}, {b - a + 1} levels per factor"
+                    + (", bracketing every target." if br else "."))
+    return AscentResult(table=table, best_step=best, window=(int(steps[a]), int(steps[b])),
+                        range=rng, levels=lev, held=dict(plan.held), notes=notes)

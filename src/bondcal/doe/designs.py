@@ -1,0 +1,435 @@
+"""Experimental designs over bond-parameter factors, in natural and coded units.
+
+A :class:`Design` holds the same runs twice: ``natural`` (the factor values a simulation uses, in
+the factor's unit) and ``coded`` (``-1`` at ``low``, ``+1`` at ``high``, linear in between). Both
+are DataFrames with a ``run`` column (1-based standard order), the factor columns and, for a
+Plackett-Burman design, the unused columns ``D1..Dm`` kept as dummies (``+-1``, error estimate).
+A seeded randomisation adds a ``run_order`` column and sorts the rows by it, as Design-Expert's
+"Run" column does; ``run`` keeps the standard order.
+
+Sources: Plackett-Burman from the published generator (paper's method, written here because the
+libraries build PB from Hadamard matrices, whose run order differs); full factorial by
+:func:`itertools.product`-style grids; Latin hypercube and Sobol from :mod:`scipy.stats.qmc`;
+central composite and Box-Behnken from pyDOE.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from bondcal.errors import ConfigError
+
+#: Plackett & Burman (1946) generator row for N = 12; each next run is the previous one shifted
+#: cyclically one place to the right, and run 12 is all minus.
+PB12_GENERATOR = (1, 1, -1, 1, 1, 1, -1, -1, -1, 1, -1)
+
+#: Published cyclic generators (Plackett & Burman 1946) for the run counts bondcal offers.
+PB_GENERATORS: dict[int, tuple[int, ...]] = {
+    12: PB12_GENERATOR,
+    20: (1, 1, -1, -1, 1, 1, 1, 1, -1, 1, -1, 1, -1, -1, -1, -1, 1, 1, -1),
+    24: (1, 1, 1, 1, 1, -1, 1, -1, 1, 1, -1, -1, 1, 1, -1, -1, 1, -1, 1, -1, -1, -1, -1),
+}
+
+
+@dataclass(frozen=True)
+class Factor:
+    """A design factor: a model parameter varied between ``low`` and ``high``.
+
+    Parameters
+    ----------
+    name : str
+        Column name (``X1`` or a parameter key such as ``bond.radius``).
+    low, high : float
+        Natural values coded as -1 and +1, in ``unit``; finite, ``low < high``.
+    unit : str
+        Unit of the natural values (SI recommended), for tables and plots.
+    """
+
+    name: str
+    low: float
+    high: float
+    unit: str = ""
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ConfigError(f"A factor needs a non-empty name. Got {self.name!r} instead.")
+        for what in ("low", "high"):
+            v = getattr(self, what)
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                fv = math.nan
+            if not math.isfinite(fv):
+                raise ConfigError(
+                    f"The '{what}' value of factor '{self.name}' must be a finite number. "
+                    f"Got {v!r} instead."
+                )
+            object.__setattr__(self, what, fv)
+        if not self.low < self.high:
+            raise ConfigError(
+                f"Factor '{self.name}' needs LOW < HIGH. Got LOW={self.low:g}, HIGH={self.high:g}."
+            )
+
+    @property
+    def center(self) -> float:
+        """Natural value at coded 0."""
+        return 0.5 * (self.low + self.high)
+
+    @property
+    def half_range(self) -> float:
+        """Natural change for one coded unit."""
+        return 0.5 * (self.high - self.low)
+
+    def to_coded(self, x):
+        """Natural value(s) -> coded units."""
+        return (np.asarray(x, dtype=float) - self.center) / self.half_range
+
+    def to_natural(self, c):
+        """Coded value(s) -> natural units."""
+        return self.center + np.asarray(c, dtype=float) * self.half_range
+
+    @classmethod
+    def parse(cls, text: str, unit: str = "") -> Factor:
+        """Parse ``NAME=LOW:HIGH`` (the CLI's ``--factor``)."""
+        name, sep, rng = text.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        if not sep or not sep2 or not name.strip():
+            raise ConfigError(f"--factor must read NAME=LOW:HIGH, e.g. X1=6.4e9:9.6e9. Got {text!r}.")
+
+        def num(s: str, what: str) -> float:
+            try:
+                return float(s)
+            except ValueError:
+                raise ConfigError(
+                    f"The {what} value of --factor {text!r} must be a number. Got {s!r}."
+                ) from None
+
+        return cls(name.strip(), num(lo, "LOW"), num(hi, "HIGH"), unit)
+
+
+@dataclass
+class Design:
+    """Runs of an experimental design.
+
+    Attributes
+    ----------
+    factors : list of Factor
+        The varied factors, in column order.
+    natural, coded : DataFrame
+        ``run`` (1-based standard order), optional ``run_order``, one column per factor and, for
+        Plackett-Burman, dummy columns ``D1..Dm`` (``+-1`` in both frames).
+    kind : str
+        ``pb``, ``factorial``, ``lhs``, ``sobol``, ``ccd`` or ``bbd``.
+    dummies : list of str
+        Names of the dummy columns (empty unless ``kind == "pb"``).
+    notes : list of str
+        What was chosen on the user's behalf (levels, alpha, extrapolation...).
+    """
+
+    factors: list[Factor]
+    natural: pd.DataFrame
+    coded: pd.DataFrame
+    kind: str
+    dummies: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def factor_names(self) -> list[str]:
+        return [f.name for f in self.factors]
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.natural)
+
+    def points(self) -> list[dict[str, float]]:
+        """Natural factor values of each run, in row order (for an engine's ``evaluate``)."""
+        return self.natural[self.factor_names].to_dict("records")
+
+    def table(self) -> pd.DataFrame:
+        """One frame: run columns, natural factor values, dummies, then ``<name>_coded``."""
+        lead = [c for c in ("run", "run_order") if c in self.natural]
+        out = self.natural[lead + self.factor_names + self.dummies].copy()
+        for f in self.factor_names:
+            out[f"{f}_coded"] = self.coded[f].to_numpy()
+        return out
+
+    def to_csv(self, path) -> None:
+        """Write :meth:`table` as CSV (natural and coded values, full float precision)."""
+        self.table().to_csv(path, index=False, float_format="%.10g")
+
+
+# --------------------------------------------------------------------------------------------
+def _check_factors(factors: Sequence[Factor], owner: str, min_k: int = 1) -> list[Factor]:
+    factors = list(factors)
+    if not all(isinstance(f, Factor) for f in factors):
+        raise ConfigError(f"{owner} takes Factor objects (name, low, high).")
+    if len(factors) < min_k:
+        raise ConfigError(f"{owner} needs at least {min_k} factor(s). Got {len(factors)}.")
+    names = [f.name for f in factors]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"{owner}: factor '{dup[0]}' is given more than once.")
+    return factors
+
+
+def _build(
+    factors: list[Factor],
+    coded: np.ndarray,
+    kind: str,
+    *,
+    natural: np.ndarray | None = None,
+    dummies: np.ndarray | None = None,
+    seed=None,
+    randomize: bool = False,
+    notes: list[str] | None = None,
+) -> Design:
+    names = [f.name for f in factors]
+    n = coded.shape[0]
+    if natural is None:
+        natural = np.column_stack([f.to_natural(coded[:, j]) for j, f in enumerate(factors)])
+    cdf = pd.DataFrame(coded, columns=names)
+    ndf = pd.DataFrame(natural, columns=names)
+    dnames: list[str] = []
+    if dummies is not None and dummies.shape[1]:
+        dnames = [f"D{i + 1}" for i in range(dummies.shape[1])]
+        for frame in (cdf, ndf):
+            for i, d in enumerate(dnames):
+                frame[d] = dummies[:, i].astype(float)
+    for frame in (cdf, ndf):
+        frame.insert(0, "run", np.arange(1, n + 1))
+    notes = list(notes or [])
+    if randomize:
+        order = np.random.default_rng(seed).permutation(n) + 1
+        for frame in (cdf, ndf):
+            frame.insert(1, "run_order", order)
+        cdf = cdf.sort_values("run_order", kind="stable").reset_index(drop=True)
+        ndf = ndf.sort_values("run_order", kind="stable").reset_index(drop=True)
+        notes.append(f"Run order randomised with seed {seed!r}; 'run' keeps the standard order.")
+    return Design(factors, ndf, cdf, kind, dnames, notes)
+
+
+def plackett_burman_matrix(n_runs: int = 12) -> np.ndarray:
+    """Standard-order Plackett-Burman matrix, shape ``(n_runs, n_runs - 1)``, entries +-1.
+
+    Row 1 is the published generator, row ``i + 1`` is row ``i`` shifted cyclically one place
+    right, the last row is all -1. Columns are mutually orthogonal.
+    """
+    if n_runs not in PB_GENERATORS:
+        raise ConfigError(
+            f"Plackett-Burman designs are offered with {sorted(PB_GENERATORS)} runs. Got {n_runs!r}."
+        )
+    g = np.array(PB_GENERATORS[n_runs], dtype=int)
+    rows = [np.roll(g, i) for i in range(n_runs - 1)]
+    rows.append(-np.ones(n_runs - 1, dtype=int))
+    return np.array(rows)
+
+
+def plackett_burman(
+    factors: Sequence[Factor], n_runs: int = 12, seed=None, randomize: bool | None = None
+) -> Design:
+    """Plackett-Burman screening design (paper: 12 runs, 5 factors, 6 dummies).
+
+    Factors take the first columns of :func:`plackett_burman_matrix`, the rest become dummy
+    columns ``D1..`` used by :func:`bondcal.doe.anova.screening_anova` as the error estimate.
+
+    Parameters
+    ----------
+    factors : sequence of Factor
+        At most ``n_runs - 2`` factors (at least one column must be left for error).
+    n_runs : {12, 20, 24}
+    seed : int, optional
+        Seed of the randomised run order; giving one randomises unless ``randomize=False``.
+    randomize : bool, optional
+        Randomise the run order (default: only when ``seed`` is given).
+    """
+    factors = _check_factors(factors, "plackett_burman")
+    M = plackett_burman_matrix(n_runs)
+    k = len(factors)
+    if k > n_runs - 2:
+        raise ConfigError(
+            f"A {n_runs}-run Plackett-Burman design takes at most {n_runs - 2} factors "
+            f"(one column is kept for error). Got {k}."
+        )
+    if randomize is None:
+        randomize = seed is not None
+    notes = [
+        f"Plackett-Burman N={n_runs}: generator {' '.join('+' if v > 0 else '-' for v in PB_GENERATORS[n_runs])} "
+        f"cycled, last run all minus; columns {k + 1}..{n_runs - 1} kept as dummies D1..D{n_runs - 1 - k}."
+    ]
+    return _build(
+        factors, M[:, :k].astype(float), "pb", dummies=M[:, k:], seed=seed,
+        randomize=randomize, notes=notes,
+    )
+
+
+def full_factorial(
+    factors: Sequence[Factor],
+    levels: int | Sequence[int] | Sequence[Sequence[float]] | Mapping[str, Sequence[float]] = 4,
+    seed=None,
+    randomize: bool | None = None,
+) -> Design:
+    """Full factorial grid (paper: 4 factors x 4 levels = 256 runs).
+
+    Parameters
+    ----------
+    factors : sequence of Factor
+    levels : int, list of int, list of value lists, or {name: values}
+        An int ``L >= 2``: ``L`` equally spaced levels from ``low`` to ``high`` inclusive for
+        every factor; a list of ints: one count per factor; value lists: the natural levels
+        (e.g. the steepest-ascent steps, paper Table 5), in any order, distinct.
+    seed, randomize
+        As for :func:`plackett_burman`.
+
+    The first factor varies slowest (row-major order, Design-Expert's standard order).
+    """
+    factors = _check_factors(factors, "full_factorial")
+    k = len(factors)
+    if isinstance(levels, Mapping):
+        missing = [f.name for f in factors if f.name not in levels]
+        if missing:
+            raise ConfigError(f"full_factorial: no levels given for factor '{missing[0]}'.")
+        levels = [levels[f.name] for f in factors]
+    if isinstance(levels, (int, np.integer)) and not isinstance(levels, bool):
+        levels = [int(levels)] * k
+    levels = list(levels)
+    if len(levels) != k:
+        raise ConfigError(f"full_factorial needs levels for {k} factors. Got {len(levels)}.")
+    grids = []
+    for f, lev in zip(factors, levels):
+        if isinstance(lev, (int, np.integer)) and not isinstance(lev, bool):
+            if lev < 2:
+                raise ConfigError(f"Factor '{f.name}' needs at least 2 levels. Got {lev}.")
+            grids.append(np.linspace(f.low, f.high, int(lev)))
+        else:
+            vals = np.asarray(lev, dtype=float).ravel()
+            if vals.size < 2 or not np.all(np.isfinite(vals)) or np.unique(vals).size != vals.size:
+                raise ConfigError(
+                    f"The levels of factor '{f.name}' must be at least 2 distinct finite numbers. "
+                    f"Got {vals.tolist()}."
+                )
+            grids.append(vals)
+    mesh = np.meshgrid(*grids, indexing="ij")
+    natural = np.column_stack([m.ravel() for m in mesh])
+    coded = np.column_stack([f.to_coded(natural[:, j]) for j, f in enumerate(factors)])
+    if randomize is None:
+        randomize = seed is not None
+    counts = "x".join(str(len(g)) for g in grids)
+    notes = [f"Full factorial {counts} = {natural.shape[0]} runs; first factor varies slowest."]
+    out = [f.name for f, g in zip(factors, grids) if g.min() < f.low or g.max() > f.high]
+    if out:
+        notes.append(f"Levels of {', '.join(out)} lie outside LOW..HIGH (coded beyond +-1).")
+    return _build(factors, coded, "factorial", natural=natural, seed=seed,
+                  randomize=randomize, notes=notes)
+
+
+def _check_n(n, owner: str) -> int:
+    from bondcal.errors import check_number
+
+    return int(check_number(n, "n", owner, lo=2, lo_closed=True, integer=True))
+
+
+def latin_hypercube(factors: Sequence[Factor], n: int, seed=None) -> Design:
+    """Latin hypercube sample of ``n`` runs over the factor box (scipy.stats.qmc)."""
+    from scipy.stats import qmc
+
+    factors = _check_factors(factors, "latin_hypercube")
+    n = _check_n(n, "latin_hypercube")
+    u = qmc.LatinHypercube(d=len(factors), rng=np.random.default_rng(seed)).random(n)
+    return _build(factors, 2.0 * u - 1.0, "lhs",
+                  notes=[f"Latin hypercube, {n} runs, seed {seed!r}."])
+
+
+def sobol(factors: Sequence[Factor], n: int, seed=None) -> Design:
+    """Scrambled Sobol sample of ``n`` runs over the factor box (scipy.stats.qmc).
+
+    A power of two keeps the sequence balanced; other ``n`` are allowed and noted.
+    """
+    import warnings
+
+    from scipy.stats import qmc
+
+    factors = _check_factors(factors, "sobol")
+    n = _check_n(n, "sobol")
+    eng = qmc.Sobol(d=len(factors), scramble=True, rng=np.random.default_rng(seed))
+    notes = [f"Scrambled Sobol sequence, {n} runs, seed {seed!r}."]
+    if n & (n - 1):
+        notes.append(f"{n} is not a power of 2: the Sobol points lose some balance.")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the balance warning, noted above
+        u = eng.random(n)
+    return _build(factors, 2.0 * u - 1.0, "sobol", notes=notes)
+
+
+def central_composite(
+    factors: Sequence[Factor],
+    alpha: str | float = "rotatable",
+    center: int | tuple[int, int] = (4, 4),
+    face: str = "circumscribed",
+    seed=None,
+    randomize: bool | None = None,
+) -> Design:
+    """Central composite design (pyDOE ``ccdesign``): 2^k corners at +-1, 2k axial points, centres.
+
+    Parameters
+    ----------
+    alpha : {"rotatable", "orthogonal"} or float
+        Axial distance in coded units; a number is used as given (1.0 = face-centred).
+    center : int or (int, int)
+        Centre points in the factorial and axial blocks (an int: all in the factorial block).
+    face : {"circumscribed", "inscribed", "faced"}
+        pyDOE's face option; with a numeric ``alpha`` the axial points are placed at +-alpha.
+
+    Circumscribed axial points lie outside LOW..HIGH; check that those values are physical.
+    """
+    from pydoe import ccdesign
+
+    factors = _check_factors(factors, "central_composite", min_k=2)
+    k = len(factors)
+    if isinstance(center, (int, np.integer)):
+        center = (int(center), 0)
+    c = tuple(int(v) for v in center)
+    if len(c) != 2 or min(c) < 0:
+        raise ConfigError(f"central_composite: center must be an int or two ints >= 0. Got {center!r}.")
+    if isinstance(alpha, str):
+        key = {"rotatable": "r", "r": "r", "orthogonal": "o", "o": "o"}.get(alpha.lower())
+        if key is None:
+            raise ConfigError(f"central_composite: alpha must be 'rotatable', 'orthogonal' or a number. Got {alpha!r}.")
+        coded = ccdesign(k, center=c, alpha=key, face=face)
+        a = float(np.abs(coded).max()) if face == "circumscribed" else 1.0
+    else:
+        a = float(alpha)
+        if not a > 0:
+            raise ConfigError(f"central_composite: alpha must be > 0. Got {alpha!r}.")
+        coded = ccdesign(k, center=c, alpha="r", face="circumscribed")
+        axial = np.isclose(np.abs(coded).sum(axis=1), np.abs(coded).max()) & (
+            np.count_nonzero(coded, axis=1) == 1
+        )
+        coded[axial] = np.sign(coded[axial]) * a
+    if randomize is None:
+        randomize = seed is not None
+    notes = [f"Central composite, k={k}, alpha={a:.4g}, centre points {c}, {coded.shape[0]} runs."]
+    if a > 1 and face == "circumscribed":
+        notes.append("Axial points at +-alpha lie outside LOW..HIGH.")
+    return _build(factors, coded, "ccd", seed=seed, randomize=randomize, notes=notes)
+
+
+def box_behnken(factors: Sequence[Factor], center: int | None = None, seed=None,
+                randomize: bool | None = None) -> Design:
+    """Box-Behnken design (pyDOE ``bbdesign``), 3 or more factors, every point inside the box."""
+    from pydoe import bbdesign
+
+    factors = _check_factors(factors, "box_behnken", min_k=3)
+    coded = bbdesign(len(factors), center=center)
+    if randomize is None:
+        randomize = seed is not None
+    notes = [f"Box-Behnken, k={len(factors)}, {coded.shape[0]} runs."]
+    return _build(factors, coded, "bbd", seed=seed, randomize=randomize, notes=notes)
+
+
+#: CLI design kinds.
+KINDS = ("pb", "factorial", "lhs", "sobol", "ccd", "bbd")

@@ -1,0 +1,85 @@
+"""Figures of the screening and the ascent (matplotlib, Agg; PNG or SVG by the file's suffix).
+
+- :func:`pareto_chart`: |t| of each coded coefficient, sorted, with the two-sided t limit at
+  alpha and the Bonferroni limit (alpha / number of terms), as Design-Expert draws its Pareto chart
+  of standardized effects. Bars are coloured by the sign of the effect.
+- :func:`ascent_error_plot`: relative error of each response and the eq.-7 error along the
+  steepest-descent steps, the best step and the chosen range marked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from bondcal.errors import ConfigError
+
+from .anova import ScreeningResult
+from .ascent import AscentResult
+
+_SUFFIXES = {".png", ".svg", ".pdf"}
+
+
+def _figure(n_panels: int, width: float = 5.5, height: float = 3.6):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, n_panels, figsize=(width * n_panels, height), squeeze=False)
+    return fig, axes[0]
+
+
+def _save(fig, path) -> Path:
+    import matplotlib.pyplot as plt
+
+    p = Path(path)
+    if p.suffix.lower() not in _SUFFIXES:
+        plt.close(fig)
+        raise ConfigError(f"Figure file {p} must end in .png, .svg or .pdf.")
+    fig.tight_layout()
+    fig.savefig(p, dpi=150)
+    plt.close(fig)
+    return p
+
+
+def pareto_chart(screenings: ScreeningResult | Sequence[ScreeningResult], path) -> Path:
+    """Pareto chart of standardized effects (|t|), one panel per response; returns the path."""
+    if isinstance(screenings, ScreeningResult):
+        screenings = [screenings]
+    screenings = list(screenings)
+    fig, axes = _figure(len(screenings))
+    for ax, s in zip(axes, screenings):
+        t = s.t_values.reindex(s.t_values.abs().sort_values(ascending=False).index)
+        colors = ["#d95f02" if v > 0 else "#1b9e77" for v in t]
+        ax.bar(range(len(t)), t.abs().to_numpy(), color=colors)
+        ax.set_xticks(range(len(t)), list(t.index))
+        tc, tb = s.t_critical(), s.t_critical(bonferroni=True)
+        ax.axhline(tc, color="k", lw=1, ls="--", label=f"t limit {tc:.3g} (alpha={s.alpha:g})")
+        ax.axhline(tb, color="r", lw=1, ls=":", label=f"Bonferroni {tb:.3g}")
+        ax.set_ylabel("|t| of coded effect")
+        ax.set_title(f"Pareto chart: {s.response_name}")
+        ax.bar([0], [0], color="#d95f02", label="positive")
+        ax.bar([0], [0], color="#1b9e77", label="negative")
+        ax.legend(fontsize=7, loc="upper right")
+    return _save(fig, path)
+
+
+def ascent_error_plot(result: AscentResult, path, responses: Mapping[str, str] | None = None) -> Path:
+    """Error along the steps (percent): one line per response and eq. 7; returns the path."""
+    fig, (ax,) = _figure(1)
+    t = result.table
+    steps = t["step"].to_numpy()
+    for c in [c for c in t.columns if c.endswith("_rel_error")]:
+        name = c[: -len("_rel_error")]
+        ax.plot(steps, 100 * t[c], "o--", lw=1, label=f"{(responses or {}).get(name, name)}")
+    ax.plot(steps, 100 * t["error"], "s-", color="k", lw=2, label="eq. 7 (weighted)")
+    a, b = result.window
+    ax.axvspan(a - 0.1, b + 0.1, color="0.9", zorder=0, label=f"range: steps {a}..{b}")
+    ax.axvline(result.best_step, color="r", lw=1, ls=":", label=f"best step {result.best_step}")
+    ax.set_xticks(steps)
+    ax.set_xlabel("step")
+    ax.set_ylabel("relative error (%)")
+    ax.set_title("Steepest descent of the calibration error")
+    ax.legend(fontsize=7)
+    return _save(fig, path)

@@ -1,0 +1,82 @@
+"""Reading a results table (CSV) for the statistics commands, with one-line errors.
+
+A results table has a header row and one row per run; the columns the analysis needs must be
+present once each and hold numbers in every row. Errors name the file, the column, the row (as a
+spreadsheet shows it: the header is row 1) and the offending value.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bondcal.errors import InputFileError, suggest
+
+
+def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
+    """Read ``path`` (CSV) and return the ``columns`` as floats, in file order.
+
+    Raises
+    ------
+    InputFileError
+        Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileError(f"Results file {p} does not exist.")
+    try:
+        with p.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"Cannot read {p}: {exc}.") from None
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    if not rows:
+        raise InputFileError(f"{p} is empty.")
+    header = [c.strip() for c in rows[0]]
+    seen: set[str] = set()
+    for c in header:
+        if c in seen and c in columns:
+            raise InputFileError(f"Column '{c}' appears more than once in the header of {p}.")
+        seen.add(c)
+    for c in columns:
+        if c not in header:
+            raise InputFileError(
+                f"Column '{c}' is missing from {p}.{suggest(c, header)} Columns: {', '.join(header)}."
+            )
+    idx = {c: header.index(c) for c in columns}
+    data = rows[1:]
+    if not data:
+        raise InputFileError(f"{p} has a header but no data rows.")
+    out = np.empty((len(data), len(columns)))
+    for i, r in enumerate(data):
+        for j, c in enumerate(columns):
+            k = idx[c]
+            cell = r[k].strip() if k < len(r) else ""
+            try:
+                v = float(cell)
+            except ValueError:
+                v = np.nan
+            if not np.isfinite(v):
+                what = "empty" if cell == "" else f"not a finite number: {cell!r}"
+                raise InputFileError(f"{p}, row {i + 2}, column '{c}': the cell is {what}.")
+            out[i, j] = v
+    return pd.DataFrame(out, columns=list(columns))
+
+
+def split_names(text: str | None, flag: str) -> list[str]:
+    """Split a comma-separated CLI list; refuse empty names and duplicates."""
+    from bondcal.errors import ConfigError
+
+    if text is None:
+        return []
+    names = [t.strip() for t in text.split(",")]
+    if any(not n for n in names):
+        raise ConfigError(f"{flag} has an empty name in {text!r}.")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"{flag} names '{dup[0]}' more than once.")
+    return names
