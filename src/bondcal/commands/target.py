@@ -1,0 +1,97 @@
+"""``bondcal target``: calibration targets from tester curve files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..errors import check_number
+
+_OUTLIER_CHOICES = ("iqr", "grubbs", "none")
+
+
+def register(subparsers) -> None:
+    from ..experiment import LAYOUTS
+
+    p = subparsers.add_parser(
+        "target",
+        help="crushing displacement and load (mean, SD, 95%% CI) from tester curves",
+        description="Read load-displacement exports of a universal tester (Instron Bluehill, "
+                    "ZwickRoell testXpert, Shimadzu Trapezium, MTS TestSuite, plain CSV/TSV/XLSX), "
+                    "find each curve's crushing point and the targets across the repeats.",
+    )
+    p.add_argument("files", nargs="+", metavar="FILES",
+                   help="curve files, folders of them, or glob patterns")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--plot", metavar="PNG", help="draw the curves and crushing points into this file")
+    p.add_argument("--csv", metavar="CSV", help="write the per-curve crushing points to this file")
+    p.add_argument("--drop-fraction", type=float, default=0.3, metavar="F",
+                   help="relative fall after the peak that marks crushing (default 0.3)")
+    p.add_argument("--contact-threshold", type=float, default=0.05, metavar="N",
+                   help="force that marks first contact, in N (default 0.05)")
+    p.add_argument("--outlier", choices=_OUTLIER_CHOICES, default="iqr",
+                   help="outlier flag: Tukey 1.5 IQR fences, Grubbs at 5%%, or none (default iqr)")
+    p.add_argument("--exclude-outliers", action="store_true",
+                   help="leave flagged curves out of the statistics")
+    p.add_argument("--layout", choices=LAYOUTS, default="auto", help="file layout (default auto)")
+    p.add_argument("--displacement-column", metavar="NAME", help="column name or 1-based number")
+    p.add_argument("--force-column", metavar="NAME", help="column name or 1-based number")
+    p.add_argument("--displacement-unit", metavar="UNIT", help="m, mm, cm, um or in (overrides the header)")
+    p.add_argument("--force-unit", metavar="UNIT", help="N, kN, mN, lbf or kgf (overrides the header)")
+    p.add_argument("--specimen-column", metavar="NAME",
+                   help="column naming the specimen of each row (one file, several repeats)")
+    p.add_argument("--delimiter", metavar="CHAR", help="field delimiter (default: sniffed; \\t for tab)")
+    p.add_argument("--encoding", metavar="NAME", help="text encoding (default: detected)")
+    p.set_defaults(func=run)
+
+
+def _rich_table(result):
+    from rich.table import Table
+
+    t = Table(title=f"Crushing targets from {len(result.per_curve)} curves", title_justify="left")
+    t.add_column("curve")
+    t.add_column("displacement (mm)", justify="right")
+    t.add_column("load (N)", justify="right")
+    t.add_column("outlier", justify="center")
+    for r in result.per_curve.itertuples(index=False):
+        t.add_row(str(r.name), f"{r.crushing_displacement_m * 1e3:.3f}", f"{r.crushing_load_N:.3f}",
+                  "[red]yes[/red]" if r.outlier else "")
+    t.add_section()
+    t.add_row(f"[bold]mean (n = {result.n})[/bold]", f"[bold]{result.displacement_m * 1e3:.3f}[/bold]",
+              f"[bold]{result.load_N:.3f}[/bold]", "")
+    t.add_row("standard deviation", f"{result.std_displacement_m * 1e3:.3f}", f"{result.std_load_N:.3f}", "")
+    (dl, dh), (fl, fh) = result.ci95_displacement_m, result.ci95_load_N
+    t.add_row("95% CI of the mean", f"{dl * 1e3:.3f} .. {dh * 1e3:.3f}", f"{fl:.2f} .. {fh:.2f}", "")
+    return t
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..experiment import compute_targets, plot_targets, read_curves
+
+    drop = check_number(args.drop_fraction, "--drop-fraction", "bondcal target", lo=0, hi=1)
+    contact = check_number(args.contact_threshold, "--contact-threshold", "bondcal target", lo=0,
+                           unit="N")
+    curves = read_curves(args.files, layout=args.layout, displacement_column=args.displacement_column,
+                         force_column=args.force_column, displacement_unit=args.displacement_unit,
+                         force_unit=args.force_unit, specimen_column=args.specimen_column,
+                         delimiter=args.delimiter, encoding=args.encoding)
+    result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=contact,
+                             outlier=None if args.outlier == "none" else args.outlier,
+                             exclude_outliers=args.exclude_outliers)
+    if args.csv:
+        result.per_curve.to_csv(args.csv, index=False)
+    if args.plot:
+        plot_targets(result, curves, args.plot)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    elif sys.stdout.isatty():
+        from rich.console import Console
+
+        Console().print(_rich_table(result))
+        s = result.settings
+        Console().print(f"drop fraction {s['drop_fraction']}, contact threshold "
+                        f"{s['contact_threshold_N']} N, outliers: {s['outlier'] or 'not checked'}")
+    else:
+        print(result.summary())
+    return 0

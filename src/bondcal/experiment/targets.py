@@ -1,0 +1,256 @@
+"""Calibration targets from repeat compression tests: crushing points and their statistics.
+
+Each curve's crushing point comes from the one shared detector,
+:func:`bondcal.crushing.detect_crushing` (the DEM engine uses the same one). Across the repeats
+the targets are the means, with the sample standard deviation and a Student-t 95 % confidence
+interval of the mean, as the paper averaged its 20 repeats.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from ..crushing import detect_crushing
+from ..errors import ConfigError, InputFileError, check_number
+from .readers import Curve
+
+OUTLIER_METHODS = ("iqr", "grubbs", None)
+
+_PER_CURVE_COLUMNS = ["name", "source", "crushing_displacement_m", "crushing_load_N", "outlier",
+                      "contact_index", "peak_index", "drop_index", "n_samples"]
+
+
+def iqr_outliers(values, *, k: float = 1.5) -> np.ndarray:
+    """Tukey's fences: True where a value lies beyond ``k`` interquartile ranges of the quartiles.
+
+    Parameters
+    ----------
+    values : array_like, shape (n,)
+    k : float
+        Fence width in interquartile ranges (1.5 is Tukey's "outlier").
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    v = np.asarray(values, dtype=float)
+    if v.size < 4:
+        return np.zeros(v.shape, bool)
+    q1, q3 = np.percentile(v, [25.0, 75.0])
+    iqr = q3 - q1
+    return (v < q1 - k * iqr) | (v > q3 + k * iqr)
+
+
+def grubbs_outliers(values, *, alpha: float = 0.05) -> np.ndarray:
+    """Two-sided Grubbs test, repeated while it rejects: True for each rejected value.
+
+    Written here because neither scipy nor statsmodels provides it. At each pass
+    ``G = max|x - mean| / s`` is compared with
+    ``G_crit = (n - 1) / sqrt(n) * sqrt(t^2 / (n - 2 + t^2))``, ``t`` the upper
+    ``alpha / (2 n)`` quantile of Student's t with ``n - 2`` degrees of freedom (Grubbs 1969).
+
+    Parameters
+    ----------
+    values : array_like, shape (n,)
+    alpha : float
+        Significance level of each pass.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    v = np.asarray(values, dtype=float)
+    out = np.zeros(v.shape, bool)
+    while True:
+        keep = np.flatnonzero(~out)
+        n = keep.size
+        if n < 3:
+            return out
+        x = v[keep]
+        s = x.std(ddof=1)
+        if s == 0.0:
+            return out
+        dev = np.abs(x - x.mean())
+        j = int(np.argmax(dev))
+        t = stats.t.ppf(1.0 - alpha / (2 * n), n - 2)
+        g_crit = (n - 1) / math.sqrt(n) * math.sqrt(t * t / (n - 2 + t * t))
+        if dev[j] / s <= g_crit:
+            return out
+        out[keep[j]] = True
+
+
+def _spread(v: np.ndarray) -> tuple[float, float, tuple[float, float]]:
+    """Mean, sample standard deviation and Student-t 95 % interval of the mean."""
+    n = v.size
+    mean = float(v.mean())
+    if n < 2:
+        return mean, math.nan, (math.nan, math.nan)
+    sd = float(v.std(ddof=1))
+    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    return mean, sd, (mean - half, mean + half)
+
+
+@dataclass
+class TargetResult:
+    """Crushing targets from repeat tests.
+
+    Attributes
+    ----------
+    per_curve : pandas.DataFrame
+        One row per curve: ``name``, ``source``, ``crushing_displacement_m`` (m),
+        ``crushing_load_N`` (N), ``outlier`` (bool), ``contact_index``, ``peak_index``,
+        ``drop_index``, ``n_samples``.
+    displacement_m, load_N : float
+        Mean crushing displacement (m) and load (N): the calibration targets.
+    std_displacement_m, std_load_N : float
+        Sample standard deviations (ddof = 1); NaN for one curve.
+    ci95_displacement_m, ci95_load_N : tuple of float
+        Student-t 95 % confidence interval of each mean, ``(low, high)``.
+    n : int
+        Curves the statistics use (outliers left out when ``exclude_outliers``).
+    settings : dict
+        ``drop_fraction``, ``contact_threshold_N``, ``outlier``, ``exclude_outliers``.
+    """
+
+    per_curve: pd.DataFrame
+    displacement_m: float
+    load_N: float
+    std_displacement_m: float
+    std_load_N: float
+    ci95_displacement_m: tuple[float, float]
+    ci95_load_N: tuple[float, float]
+    n: int
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def outliers(self) -> list[str]:
+        """Names of the curves flagged as outliers."""
+        return self.per_curve.loc[self.per_curve["outlier"], "name"].tolist()
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable form (NaN written as None); :meth:`from_dict` reads it back."""
+
+        def num(v):
+            v = float(v)
+            return None if math.isnan(v) else v
+
+        rows = []
+        for r in self.per_curve.to_dict("records"):
+            rows.append({k: (bool(v) if k == "outlier" else int(v) if k.endswith(("_index", "samples"))
+                             else num(v) if k.startswith("crushing") else str(v))
+                         for k, v in r.items()})
+        return {
+            "n": int(self.n),
+            "displacement_m": num(self.displacement_m),
+            "load_N": num(self.load_N),
+            "std_displacement_m": num(self.std_displacement_m),
+            "std_load_N": num(self.std_load_N),
+            "ci95_displacement_m": [num(v) for v in self.ci95_displacement_m],
+            "ci95_load_N": [num(v) for v in self.ci95_load_N],
+            "outliers": self.outliers,
+            "settings": dict(self.settings),
+            "per_curve": rows,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TargetResult:
+        """Rebuild a result written by :meth:`to_dict`."""
+
+        def num(v):
+            return math.nan if v is None else float(v)
+
+        per = pd.DataFrame(d["per_curve"], columns=_PER_CURVE_COLUMNS)
+        return cls(per, num(d["displacement_m"]), num(d["load_N"]), num(d["std_displacement_m"]),
+                   num(d["std_load_N"]), tuple(num(v) for v in d["ci95_displacement_m"]),
+                   tuple(num(v) for v in d["ci95_load_N"]), int(d["n"]), dict(d["settings"]))
+
+    def summary(self) -> str:
+        """Plain-text table: each curve's crushing point, then mean, SD and 95 % CI."""
+        lines = [f"{'curve':<28} {'displacement (mm)':>18} {'load (N)':>10}  outlier"]
+        for r in self.per_curve.itertuples(index=False):
+            lines.append(f"{str(r.name)[:28]:<28} {r.crushing_displacement_m * 1e3:>18.3f} "
+                         f"{r.crushing_load_N:>10.3f}  {'yes' if r.outlier else ''}")
+        d_lo, d_hi = self.ci95_displacement_m
+        f_lo, f_hi = self.ci95_load_N
+        lines += [
+            "-" * 66,
+            f"{'mean (n = %d)' % self.n:<28} {self.displacement_m * 1e3:>18.3f} {self.load_N:>10.3f}",
+            f"{'standard deviation':<28} {self.std_displacement_m * 1e3:>18.3f} {self.std_load_N:>10.3f}",
+            f"{'95% CI of the mean':<28} {f'{d_lo * 1e3:.3f} .. {d_hi * 1e3:.3f}':>18} "
+            f"{f'{f_lo:.2f} .. {f_hi:.2f}':>16}",
+        ]
+        s = self.settings
+        lines.append(f"drop fraction {s.get('drop_fraction')}, contact threshold "
+                     f"{s.get('contact_threshold_N')} N, outliers: {s.get('outlier') or 'not checked'}"
+                     + (" (left out of the statistics)" if s.get("exclude_outliers") else ""))
+        return "\n".join(lines)
+
+
+def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
+                    contact_threshold_N: float = 0.05, outlier: str | None = "iqr",
+                    exclude_outliers: bool = False) -> TargetResult:
+    """Crushing point of every curve and the targets across the repeats.
+
+    Parameters
+    ----------
+    curves : sequence of Curve
+        Repeat tests (see :func:`bondcal.experiment.read_curves`).
+    drop_fraction : float
+        Relative fall after the peak that marks crushing, in (0, 1).
+    contact_threshold_N : float
+        Force that marks first contact (N); displacements count from there.
+    outlier : {"iqr", "grubbs", None}
+        How outliers are flagged, on either response: Tukey's 1.5 IQR fences, the repeated
+        two-sided Grubbs test at 5 %, or not at all.
+    exclude_outliers : bool
+        Leave flagged curves out of the mean, SD and CI (they stay in ``per_curve``).
+
+    Returns
+    -------
+    TargetResult
+
+    Raises
+    ------
+    InputFileError
+        A curve without a crushing point (naming the curve and what the detector found).
+    ConfigError
+        A setting out of range.
+    """
+    drop_fraction = check_number(drop_fraction, "drop_fraction", "compute_targets", lo=0, hi=1)
+    contact_threshold_N = check_number(contact_threshold_N, "contact_threshold_N",
+                                       "compute_targets", lo=0, unit="N")
+    if outlier not in OUTLIER_METHODS:
+        raise ConfigError(f"The 'outlier' parameter of compute_targets must be one of 'iqr', "
+                          f"'grubbs' or None. Got {outlier!r} instead.")
+    if not curves:
+        raise InputFileError("no curves to compute targets from.")
+    rows = []
+    for c in curves:
+        label = f"{c.source}: curve '{c.name}'"
+        cp = detect_crushing(c.displacement_m, c.force_N, drop_fraction=drop_fraction,
+                             contact_threshold_N=contact_threshold_N, source=label)
+        if not cp.found:
+            raise InputFileError(f"{label}: no crushing point: {cp.reason}; check the curve or "
+                                 f"change --drop-fraction / --contact-threshold.")
+        rows.append((c.name, c.source, cp.displacement_m, cp.load_N, False, cp.contact_index,
+                     cp.peak_index, cp.drop_index, len(c.displacement_m)))
+    per = pd.DataFrame(rows, columns=_PER_CURVE_COLUMNS)
+    d = per["crushing_displacement_m"].to_numpy()
+    f = per["crushing_load_N"].to_numpy()
+    if outlier is not None:
+        test = iqr_outliers if outlier == "iqr" else grubbs_outliers
+        per["outlier"] = test(d) | test(f)
+    use = ~per["outlier"].to_numpy() if exclude_outliers else np.ones(len(per), bool)
+    if not use.any():
+        raise InputFileError("every curve is flagged as an outlier; nothing is left for the targets.")
+    dm, dsd, dci = _spread(d[use])
+    fm, fsd, fci = _spread(f[use])
+    settings = {"drop_fraction": drop_fraction, "contact_threshold_N": contact_threshold_N,
+                "outlier": outlier, "exclude_outliers": bool(exclude_outliers)}
+    return TargetResult(per, dm, fm, dsd, fsd, dci, fci, int(use.sum()), settings)

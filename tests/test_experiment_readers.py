@@ -1,0 +1,185 @@
+"""Tester-export readers: every layout reads back to the curve it was written from (SI units)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bondcal.errors import BondcalError, ConfigError, InputFileError
+from bondcal.experiment import read_curves
+from bondcal.experiment.readers import FORCE_UNITS, LENGTH_UNITS, split_name_unit
+
+FIXTURES = Path(__file__).parent / "fixtures" / "testers"
+
+
+def _load_generator():
+    spec = importlib.util.spec_from_file_location("make_fixtures", FIXTURES / "make_fixtures.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+GEN = _load_generator()
+BASE = GEN.base_curves()
+
+# file, layout it must be recognised as, base curves it holds, force resolution written (N)
+CASES = [
+    ("bluehill2_specimen_1.csv", "bluehill2", [0], 1e-5),
+    ("bluehill_universal.csv", "bluehill-universal", [0], 1e-4),
+    ("testxpert_de.txt", "testxpert", [0], 1e-5),
+    ("testxpert_en.txt", "testxpert", [0], 1e-5),
+    ("trapezium.csv", "trapezium", [0, 1, 2], 1e-4),
+    ("mts_testsuite.csv", "mts", [0], 1e-4),
+    ("plain.csv", "plain", [0], 1e-4),
+    ("specimen_column.xlsx", None, [0, 1, 2], 1e-5),
+]
+
+
+@pytest.mark.parametrize("name, layout, which, resolution", CASES)
+def test_each_layout_reads_back_the_written_curve(name, layout, which, resolution):
+    curves = read_curves(FIXTURES / name)
+    assert len(curves) == len(which)
+    for curve, k in zip(curves, which):
+        base = BASE[k]
+        assert curve.source == str(FIXTURES / name)
+        if layout is not None:
+            assert curve.metadata["layout"] == layout
+        # written to 1e-5 mm or better; compression positive whatever the file's sign
+        np.testing.assert_allclose(curve.displacement_m, base.displacement_m, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(curve.force_N, base.force_N, rtol=0, atol=resolution / 2 + 1e-12)
+
+
+def test_names_come_from_the_header_and_are_unique():
+    curves = read_curves(sorted(FIXTURES.glob("*.*[!y]")))
+    names = [c.name for c in curves]
+    assert len(set(names)) == len(names)
+    assert "Granulat 3" in names and "試料2" in names and "Specimen 4" in names
+
+
+def test_german_channels_prefer_standard_travel_and_skip_strain_in_percent():
+    (c,) = read_curves(FIXTURES / "testxpert_de.txt")
+    assert c.metadata["columns"]["displacement"] == "Standardweg"
+    assert c.metadata["columns"]["force"] == "Standardkraft"
+    np.testing.assert_allclose(c.time_s, BASE[0].time_s, atol=1e-3)
+
+
+def test_negative_compression_is_turned_positive():
+    (c,) = read_curves(FIXTURES / "mts_testsuite.csv")
+    assert set(c.metadata["sign_flipped"]) == {"force", "displacement"}
+    assert c.force_N.max() > 40 and c.displacement_m.max() > 0
+
+
+def test_explicit_columns_and_units_override_the_header():
+    (c,) = read_curves(FIXTURES / "mts_testsuite.csv", displacement_column="Crosshead",
+                       force_column="3", force_unit="N")
+    # Crosshead falls from 40 mm: flipped, it is the travel plus a constant offset
+    np.testing.assert_allclose(c.displacement_m - c.displacement_m[0], BASE[0].displacement_m, atol=1e-8)
+    np.testing.assert_allclose(c.force_N, BASE[0].force_N * 1e-3, atol=1e-7)
+
+
+def test_forced_layout_and_encoding():
+    curves = read_curves(FIXTURES / "trapezium.csv", layout="trapezium", encoding="shift_jis")
+    assert [c.metadata["layout"] for c in curves] == ["trapezium"] * 3
+
+
+def test_folder_is_read_in_natural_order(tmp_path):
+    for k in (10, 2, 1):
+        (tmp_path / f"run_{k}.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,0.1\n")
+    assert [c.name for c in read_curves(tmp_path)] == ["run_1", "run_2", "run_10"]
+
+
+def test_decimal_comma_semicolon_and_specimen_column(tmp_path):
+    p = tmp_path / "de.csv"
+    p.write_text("Probe;Weg [mm];Kraft [kN]\nA;0,0;0,0\nA;0,1;0,002\nB;0,0;0,0\nB;0,2;0,004\n",
+                 encoding="cp1252")
+    a, b = read_curves(p)
+    assert (a.name, b.name) == ("A", "B")
+    np.testing.assert_allclose(b.displacement_m, [0.0, 0.2e-3])
+    np.testing.assert_allclose(b.force_N, [0.0, 4.0])
+
+
+def test_headerless_two_columns_need_units(tmp_path):
+    p = tmp_path / "raw.txt"
+    p.write_text("0.0 0.0\n0.5 1.5\n1.0 0.2\n")
+    with pytest.raises(InputFileError, match="no unit for the displacement"):
+        read_curves(p)
+    (c,) = read_curves(p, displacement_unit="mm", force_unit="lbf")
+    np.testing.assert_allclose(c.force_N, np.array([0, 1.5, 0.2]) * 4.4482216152605)
+
+
+@pytest.mark.parametrize("cell, name, unit", [("Load (kN)", "Load", "kN"), ("Kraft [N]", "Kraft", "N"),
+                                              ("force_N", "force", "N"), ("Extension", "Extension", None)])
+def test_split_name_unit(cell, name, unit):
+    assert split_name_unit(cell) == (name, unit)
+
+
+@settings(max_examples=25, deadline=None)
+@given(dunit=st.sampled_from(["m", "mm", "um", "in"]), funit=st.sampled_from(["N", "kN", "mN", "lbf"]),
+       sep=st.sampled_from([",", ";", "\t"]), negative=st.booleans(), units_row=st.booleans(),
+       comma=st.booleans())
+def test_any_units_sign_and_delimiter_round_trip(tmp_path_factory, dunit, funit, sep, negative,
+                                                 units_row, comma):
+    if comma and sep == ",":
+        comma = False
+    base = BASE[1]
+    sign = -1.0 if negative else 1.0
+    x = sign * base.displacement_m / LENGTH_UNITS[dunit.lower()]
+    f = sign * base.force_N / FORCE_UNITS[funit.lower()]
+    head = ([f"Travel{sep}Force", f"{dunit}{sep}{funit}"] if units_row
+            else [f"Travel ({dunit}){sep}Force ({funit})"])
+    body = [f"{float(a)!r}{sep}{float(b)!r}" for a, b in zip(x, f)]
+    if comma:
+        body = [r.replace(".", ",") for r in body]
+    p = tmp_path_factory.mktemp("rt") / "c.csv"
+    p.write_text("\n".join(["Operator: test", ""] + head + body) + "\n")
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.displacement_m, base.displacement_m, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(c.force_N, base.force_N, rtol=1e-12, atol=1e-15)
+
+
+# ---- bad input: one line, naming the file, row or column and the value
+
+
+def _write(tmp_path, text, name="bad.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text, pattern", [
+    ("Extension (mm),Load (N)\n0,0\n0.1,abc\n0.2,0\n", r"bad\.csv, row 3, column 2 \('Load \(N\)'.*'abc' is not a number"),
+    ("Extension (mm),Load (N)\n0,0\n0.1,\n0.2,0\n", r"row 3, column 2 .*an empty cell"),
+    ("Extension (mm),Load (N)\n0,0\n0.1,nan\n0.2,0\n", r"row 3, column 2 .*'nan' is not a number"),
+    ("Extension (mm),Time (s)\n0,0\n0.1,1\n", r"row 1: no force column found .*--force-column"),
+    ("Time (s),Load (N)\n0,0\n0.1,1\n", r"row 1: no displacement column found"),
+    ("Extension (mm),Load (N),Force (N)\n0,0,0\n0.1,1,1\n", r"columns 2 \('Load \(N\)'\) and 3 \('Force \(N\)'\) all look like the force"),
+    ("Extension (furlong),Load (N)\n0,0\n0.1,1\n", r"unknown displacement unit 'furlong' in column 1"),
+    ("Extension (mm),Load (daN)\n0,0\n0.1,1\n", r"unknown force unit 'daN'.*--force-unit"),
+    ("Extension,Load\n0,0\n0.1,1\n", r"no unit for the displacement column 1"),
+    ("Operator,Jane\n", r"no numeric data rows"),
+    ("", r"the file is empty"),
+])
+def test_bad_files_give_one_line_errors(tmp_path, text, pattern):
+    p = _write(tmp_path, text)
+    with pytest.raises(InputFileError, match=pattern) as info:
+        read_curves(p)
+    assert "\n" not in str(info.value)
+
+
+def test_named_column_missing_suggests_the_nearest(tmp_path):
+    p = _write(tmp_path, "Extension (mm),Load (N)\n0,0\n0.1,1\n")
+    with pytest.raises(InputFileError, match="no column named 'Lode'.*Did you mean 'Load'"):
+        read_curves(p, force_column="Lode")
+
+
+def test_missing_file_and_unknown_layout(tmp_path):
+    with pytest.raises(InputFileError, match="nothere.csv: file does not exist"):
+        read_curves(tmp_path / "nothere.csv")
+    with pytest.raises(ConfigError, match="Unknown layout 'bluehil2'.*Did you mean 'bluehill2'"):
+        read_curves(FIXTURES / "plain.csv", layout="bluehil2")
+    assert issubclass(InputFileError, BondcalError)
