@@ -84,6 +84,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "ascent": {
         "steps": _positive_int(5, "steps along the path of steepest ascent", lo=2),
+        "base": Key("point-table", None, "factor -> value (SI) of step 1 for the moving factors (default: the centre of the screening range)"),
         "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False),
         "factorial_range": Key("range-table", None, "override: factor -> [low, high] of the full factorial (default: the steps bracketing the target)"),
     },
@@ -91,10 +92,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "levels": _positive_int(4, "levels of each factor in the full factorial", lo=2),
     },
     "surrogate": {
-        "model": Key("str", None, "override: surrogate used for the inverse (default: the best on validation)", choices=("pso-bp", "gp", "mlp", "rbf", "quadratic")),
-        "baselines": Key("list[str]", ["gp", "quadratic"], "surrogates compared with PSO-BP"),
+        "model": Key("str", None, "override: surrogate used for the inverse (default: the best in cross-validation)", choices=("pso-bp", "bp", "gp", "rsm")),
+        "baselines": Key("list[str]", ["bp", "gp", "rsm"], "surrogates compared with PSO-BP (bp: network without PSO, gp: Kriging, rsm: quadratic response surface)"),
+        "folds": _positive_int(5, "folds of the cross-validation that compares the surrogates", lo=2),
         "split": Key("list[float]", [0.70, 0.15, 0.15], "training / validation / test fractions"),
-        "hidden": Key("int", None, "hidden neurons (default: chosen from j = sqrt(i + k) + z, z in 1..10)", lo=1),
+        "hidden": Key("int", None, "hidden neurons of PSO-BP (default: chosen from j = sqrt(i + k) + z, z in 1..10, by validation error)", lo=1),
         "particles": _positive_int(30, "PSO swarm size"),
         "iterations": _positive_int(100, "PSO iterations"),
         "epochs": _positive_int(1000, "back-propagation epochs (early stopping after 6 validation failures)"),
@@ -221,6 +223,16 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
         if not isinstance(value, dict):
             raise ConfigError(f"The '{name}' parameter of {owner} must be a table. Got {value!r} instead.")
         return dict(value)
+    if k == "point-table":
+        flat = _flatten_model(value) if isinstance(value, dict) else None
+        if flat is None:
+            raise ConfigError(f"The '{name}' parameter of {owner} must be a table of factor values. Got {value!r} instead.")
+        out = {}
+        for f, v in flat.items():
+            if f not in PARAMETERS:
+                raise unknown_key(f, PARAMETERS, f"{owner} [{name}]")
+            out[f] = float(PARAMETERS[f].validate(v, f"{owner} [{name}]"))
+        return out
     if k == "range-table":
         return _ranges(_flatten_ranges(value, name, owner), name, owner)
     raise AssertionError(k)
@@ -360,6 +372,9 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     for f in sig or []:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [screening] significant_factors")
+    for f in s["ascent"]["base"] or {}:
+        if f not in factors:
+            raise unknown_key(f, factors, f"{owner} [ascent] base")
     fr = s["ascent"]["factorial_range"]
     for f in fr or {}:
         if f not in factors:

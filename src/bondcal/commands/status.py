@@ -1,0 +1,37 @@
+"""``bondcal status DIR``: what is done, running and pending."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("status", help="show a study's stages and runs (done, running, pending)",
+                              description="Show what is done, running and pending; works while a run is going on.")
+    p.add_argument("dir", help="the study folder (or its study.toml)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..study import STAGES, Study
+
+    path = Path(args.dir)
+    study = Study.from_toml(path)
+    st = study.status()
+    states = ("ok", "no-crush", "unstable", "failed", "running", "pending")
+    print(f"study {study.config['study']['name']!r} in {study.dir}")
+    print(f"{'stage':<14}{'state':<10}" + "".join(f"{s:>10}" for s in states))
+    for stage in STAGES:
+        s = st["stages"][stage]
+        state = "done" if s["done"] else ("stale" if s["stale"] else "-")
+        runs = s["runs"]
+        cells = "".join(f"{runs.get(k, 0) if runs else '':>10}" for k in states)
+        print(f"{stage:<14}{state:<10}{cells}")
+    if "all_runs" in st:
+        total = sum(st["all_runs"].values())
+        print(f"stored simulations: {total} (" + ", ".join(f"{k} {v}" for k, v in sorted(st["all_runs"].items())) + ")")
+    else:
+        print("no store yet")
+    if st["running_by"]:
+        print("running now in process " + ", ".join(map(str, st["running_by"])))
+    return 0
