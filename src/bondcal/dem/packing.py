@@ -1,0 +1,665 @@
+"""The granule as fraction spheres: a dense packing inside a sphere or an ellipsoid.
+
+A :class:`Packing` is the sphere centres and radii (m) of one granule, centred at the origin
+with the loading axis along z. It is either generated (:func:`generate_packing`, reproducible bit
+for bit from its seed) or loaded from a CSV file ``x,y,z,r`` in metres
+(:func:`load_packing_csv`), e.g. one exported from another DEM program. Its
+:attr:`Packing.sha256` hashes the exact float64 values, so the same packing written with
+:func:`save_packing_csv` and read back has the same hash; engines put that hash in their
+settings key.
+
+Overlap tolerance. Packings may contain tiny overlaps left by the generator or by the program
+that wrote the file: two spheres may overlap by at most :data:`OVERLAP_TOLERANCE` times the mean
+radius (1e-3, i.e. 0.25 um for the paper's 0.25 mm spheres, far below the overlaps a compression
+produces); a sphere may cross the container wall by as much. A file with larger overlaps is
+refused, naming the pair.
+
+The generator
+-------------
+1. The number of spheres is chosen from a target solid fraction, by default just below the
+   jamming fraction of the container (:func:`expected_fraction`: 0.56 for the paper's granule of
+   0.25 mm spheres, about 0.61 for 32,000 spheres).
+2. Radii are drawn uniformly in ``r (1 +/- polydispersity)``; centres uniformly in the container.
+3. The overlaps are removed by minimising the elastic energy of soft spheres
+   ``sum 1/2 overlap^2`` (pairs and wall) with FIRE (Bitzek et al. 2006), a "force-biased"
+   packing in the sense of Mościński & Bargieł, using a cell-list Verlet list with a skin.
+   The spheres are slightly inflated during the minimisation so that, once at rest, the true
+   spheres are separated or touch within the tolerance.
+4. If the minimisation stalls (the target was above the jamming density), the most overlapped
+   spheres are removed and the minimisation resumes; the container is never resized.
+Everything runs in numba (serial, no fast-math) from one ``numpy.random.PCG64`` stream, so the
+same parameters and seed give the same bytes on every run.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from ..errors import InputFileError, check_number
+from .neighbors import pairs_within, pairs_within_nb
+
+__all__ = [
+    "OVERLAP_TOLERANCE",
+    "Packing",
+    "generate_packing",
+    "packing_from_model",
+    "save_packing_csv",
+    "load_packing_csv",
+    "solid_fraction",
+    "container_volume",
+    "z_extent",
+    "check_packing",
+]
+
+#: Largest allowed overlap between two spheres, and of a sphere across the wall, as a fraction
+#: of the mean radius.
+OVERLAP_TOLERANCE = 1e-3
+
+_COLUMNS = ("x", "y", "z", "r")
+
+
+@dataclass(frozen=True, eq=False)
+class Packing:
+    """Fraction spheres of one granule.
+
+    Attributes
+    ----------
+    positions : ndarray of float64, shape (n, 3)
+        Sphere centres (m); the granule is centred at the origin, loading axis z.
+    radii : ndarray of float64, shape (n,)
+        Sphere radii (m).
+    source : str
+        Where it came from: ``"generated: ..."`` with the parameters, or the CSV path.
+    shape : str
+        ``"sphere"``, ``"ellipsoid"`` or ``"file"``.
+    axes : tuple of float
+        Container lengths along x, y, z (m) for generated packings (the diameter three times for
+        a sphere); for a file, the bounding box of the spheres.
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    source: str = ""
+    shape: str = "file"
+    axes: tuple[float, float, float] = field(default=(math.nan, math.nan, math.nan))
+
+    def __post_init__(self) -> None:
+        pos = np.ascontiguousarray(self.positions, dtype=np.float64)
+        rad = np.ascontiguousarray(self.radii, dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"positions must have shape (n, 3), got {pos.shape}")
+        if rad.shape != (pos.shape[0],):
+            raise ValueError(f"radii must have shape ({pos.shape[0]},), got {rad.shape}")
+        pos.setflags(write=False)
+        rad.setflags(write=False)
+        object.__setattr__(self, "positions", pos)
+        object.__setattr__(self, "radii", rad)
+        object.__setattr__(self, "axes", tuple(float(a) for a in self.axes))
+
+    @property
+    def n(self) -> int:
+        """Number of spheres."""
+        return int(self.radii.shape[0])
+
+    @property
+    def sha256(self) -> str:
+        """SHA-256 of the exact float64 bytes of ``x, y, z, r`` (little endian, row by row)."""
+        data = np.column_stack([self.positions, self.radii]).astype("<f8")
+        return hashlib.sha256(np.ascontiguousarray(data).tobytes()).hexdigest()
+
+    @property
+    def mean_radius(self) -> float:
+        """Mean sphere radius (m)."""
+        return float(self.radii.mean()) if self.n else math.nan
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Packing):
+            return NotImplemented
+        return self.sha256 == other.sha256
+
+    def __hash__(self) -> int:
+        return hash(self.sha256)
+
+
+# --- geometry --------------------------------------------------------------------------------
+
+
+def container_volume(packing: Packing) -> float:
+    """Volume of the container (m^3): the sphere or ellipsoid it was generated in.
+
+    For a packing loaded from a file the container is unknown; the volume of the smallest
+    origin-centred sphere that holds every fraction sphere is used.
+    """
+    if packing.shape in ("sphere", "ellipsoid"):
+        ax, ay, az = packing.axes
+        return math.pi / 6.0 * ax * ay * az
+    if packing.n == 0:
+        return math.nan
+    reach = float(np.max(np.linalg.norm(packing.positions, axis=1) + packing.radii))
+    return 4.0 / 3.0 * math.pi * reach**3
+
+
+def solid_fraction(packing: Packing, volume_m3: float | None = None) -> float:
+    """Volume of the spheres over the container volume (overlaps counted twice; they are tiny).
+
+    Parameters
+    ----------
+    packing : Packing
+    volume_m3 : float, optional
+        Container volume (m^3); default :func:`container_volume`.
+    """
+    volume = container_volume(packing) if volume_m3 is None else volume_m3
+    return float(4.0 / 3.0 * math.pi * np.sum(packing.radii**3) / volume)
+
+
+def z_extent(packing: Packing) -> tuple[float, float]:
+    """Lowest and highest point of the granule along the loading axis z (m).
+
+    The platens start just outside these: the bottom one touching ``z_min``, the top one at
+    ``z_max`` plus the initial gap.
+    """
+    z = packing.positions[:, 2]
+    return float(np.min(z - packing.radii)), float(np.max(z + packing.radii))
+
+
+# --- validation ------------------------------------------------------------------------------
+
+
+def largest_overlap(positions: np.ndarray, radii: np.ndarray) -> tuple[float, int, int]:
+    """Largest overlap ``ri + rj - |xi - xj|`` (m) and its pair; ``(0, -1, -1)`` if none."""
+    pairs = pairs_within(positions, radii, 1.0)
+    if len(pairs) == 0:
+        return 0.0, -1, -1
+    i, j = pairs[:, 0], pairs[:, 1]
+    overlap = radii[i] + radii[j] - np.linalg.norm(positions[i] - positions[j], axis=1)
+    k = int(np.argmax(overlap))
+    return float(overlap[k]), int(i[k]), int(j[k])
+
+
+def check_packing(packing: Packing, where: str | None = None) -> None:
+    """Refuse a packing whose spheres overlap by more than the tolerance.
+
+    Raises
+    ------
+    InputFileError
+        Naming the pair (rows of the CSV, counting the header as row 1) and the overlap.
+    """
+    where = where or packing.source or "the packing"
+    if packing.n == 0:
+        raise InputFileError(f"{where}: the packing has no spheres.")
+    tol = OVERLAP_TOLERANCE * packing.mean_radius
+    overlap, i, j = largest_overlap(packing.positions, packing.radii)
+    if overlap > tol:
+        raise InputFileError(
+            f"{where}: spheres at rows {i + 2} and {j + 2} overlap by {overlap:.3g} m "
+            f"({overlap / packing.mean_radius:.3g} of the mean radius); at most "
+            f"{OVERLAP_TOLERANCE:g} of the mean radius ({tol:.3g} m) is allowed."
+        )
+
+
+# --- CSV -------------------------------------------------------------------------------------
+
+
+def save_packing_csv(packing: Packing, path: str | os.PathLike) -> Path:
+    """Write ``x,y,z,r`` (m), one sphere a row, with 17 significant digits.
+
+    17 digits round-trip float64 exactly, so :func:`load_packing_csv` gives back the same
+    :attr:`Packing.sha256`.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    path = Path(path)
+    data = np.column_stack([packing.positions, packing.radii])
+    tmp = path.with_name(path.name + ".tmp")
+    np.savetxt(tmp, data, fmt="%.17g", delimiter=",", header=",".join(_COLUMNS), comments="")
+    os.replace(tmp, path)
+    return path
+
+
+def load_packing_csv(path: str | os.PathLike, *, check_overlaps: bool = True) -> Packing:
+    """Read a packing from a CSV file with columns ``x, y, z, r`` in metres.
+
+    Other columns are ignored; column names are matched without case or surrounding spaces.
+    The spheres are kept where the file puts them (the granule should be centred at the
+    origin; the engine places the platens from :func:`z_extent`).
+
+    Raises
+    ------
+    InputFileError
+        One line naming the file, the row (the header is row 1) and the value, for a missing
+        file or column, an empty file, a cell that is not a number, NaN or infinity, a radius
+        that is not positive, or two spheres overlapping by more than the tolerance.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: packing file not found.") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: cannot read the packing file ({exc}).") from None
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    if not rows:
+        raise InputFileError(f"{path}: the packing file is empty; expected a header x,y,z,r.")
+    header = [c.strip().lower() for c in rows[0]]
+    missing = [c for c in _COLUMNS if c not in header]
+    if missing:
+        raise InputFileError(
+            f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} in the "
+            f"header (found: {', '.join(rows[0]) or 'nothing'}); expected x,y,z,r in metres."
+        )
+    index = [header.index(c) for c in _COLUMNS]
+    data = np.empty((len(rows) - 1, 4))
+    for n, row in enumerate(rows[1:]):
+        rowno = n + 2
+        for k, (col, idx) in enumerate(zip(_COLUMNS, index)):
+            cell = row[idx].strip() if idx < len(row) else ""
+            try:
+                value = float(cell)
+            except ValueError:
+                shown = repr(cell) if cell else "an empty cell"
+                raise InputFileError(
+                    f"{path}, row {rowno}, column '{col}': {shown} is not a number."
+                ) from None
+            if not math.isfinite(value):
+                raise InputFileError(f"{path}, row {rowno}, column '{col}': value {cell} is not finite.")
+            if col == "r" and value <= 0.0:
+                raise InputFileError(
+                    f"{path}, row {rowno}, column 'r': radius {cell} m must be positive."
+                )
+            data[n, k] = value
+    if len(data) == 0:
+        raise InputFileError(f"{path}: the packing file has a header but no spheres.")
+    lo = data[:, :3] - data[:, 3:]
+    hi = data[:, :3] + data[:, 3:]
+    packing = Packing(
+        data[:, :3], data[:, 3], source=str(path), shape="file",
+        axes=tuple(float(v) for v in hi.max(axis=0) - lo.min(axis=0)),
+    )
+    if check_overlaps:
+        check_packing(packing, str(path))
+    return packing
+
+
+# --- generator -------------------------------------------------------------------------------
+
+#: Random close packing of slightly polydisperse spheres, far from any wall.
+BULK_FRACTION = 0.64
+#: Loss of jamming fraction per unit of (container surface x mean radius / volume); measured.
+WALL_DILUTION = 0.28
+#: How far below the estimated jamming fraction the generator aims.
+JAMMING_MARGIN = 0.012
+#: Inflation of the radii during the minimisation (relative): the true spheres end separated.
+_INFLATION = 1e-3
+
+
+@nb.njit(cache=True)
+def _ellipsoid_surface_point(y, semi):
+    """Closest point on the ellipsoid ``sum (q/semi)^2 = 1`` to ``y`` and the outward normal there.
+
+    Solves ``F(t) = sum (semi_k y_k / (t + semi_k^2))^2 - 1 = 0`` for the Lagrange multiplier
+    ``t`` (Eberly, "Distance from a point to an ellipse, an ellipsoid, or a hyperellipsoid"),
+    Newton's method kept inside a bisection bracket. ``F`` decreases on ``t > -min(semi)^2``;
+    the root is unique there for the points near the surface that are asked for.
+    """
+    amin2 = semi.min() ** 2
+    amax2 = semi.max() ** 2
+    g = 0.0
+    ynorm = 0.0
+    for k in range(3):
+        g += (y[k] / semi[k]) ** 2
+        ynorm += y[k] * y[k]
+    g = math.sqrt(g)
+    if g < 1.0:
+        lo = -amin2 * (1.0 - 1e-15)
+        hi = 0.0
+    else:
+        lo = 0.0
+        hi = semi.max() * math.sqrt(ynorm) + 1e-300
+    t = (g - 1.0) * amin2  # exact for a sphere
+    if t <= lo or t >= hi:
+        t = 0.5 * (lo + hi)
+    for _ in range(100):
+        f = -1.0
+        df = 0.0
+        for k in range(3):
+            u = semi[k] * y[k] / (t + semi[k] ** 2)
+            f += u * u
+            df -= 2.0 * u * u / (t + semi[k] ** 2)
+        if f > 0.0:
+            lo = t
+        else:
+            hi = t
+        tn = t - f / df if df < 0.0 else 0.5 * (lo + hi)
+        if not (lo < tn < hi):
+            tn = 0.5 * (lo + hi)
+        done = abs(tn - t) <= 1e-15 * amax2
+        t = tn
+        if done or hi - lo <= 1e-15 * amax2:
+            break
+    q = np.empty(3)
+    nrm = np.empty(3)
+    s = 0.0
+    for k in range(3):
+        q[k] = semi[k] ** 2 * y[k] / (t + semi[k] ** 2)
+        nrm[k] = q[k] / semi[k] ** 2
+        s += nrm[k] * nrm[k]
+    s = math.sqrt(s)
+    for k in range(3):
+        nrm[k] /= s
+    return q, nrm
+
+
+@nb.njit(cache=True)
+def _wall_gap(x, r, semi, is_sphere):
+    """Signed distance from the sphere's surface to the wall (negative: it crosses the wall)
+    and the inward wall normal."""
+    nin = np.zeros(3)
+    if is_sphere:
+        d = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+        if d > 0.0:
+            for k in range(3):
+                nin[k] = -x[k] / d
+        return semi[0] - d - r, nin
+    g = 0.0
+    for k in range(3):
+        g += (x[k] / semi[k]) ** 2
+    g = math.sqrt(g)
+    lower = (1.0 - g) * semi.min()  # the distance to the surface is at least this (inside)
+    if lower > r:
+        return lower - r, nin  # clear of the wall: only the sign is used
+    q, nout = _ellipsoid_surface_point(x, semi)
+    s = 0.0
+    for k in range(3):
+        s += (q[k] - x[k]) * nout[k]
+        nin[k] = -nout[k]
+    return s - r, nin
+
+
+@nb.njit(cache=True)
+def _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere):
+    """Soft-sphere forces (stiffness 1) into ``force``; overlap per sphere into ``per_sphere``.
+
+    Returns the largest pair overlap or wall crossing.
+    """
+    n = pos.shape[0]
+    force[:] = 0.0
+    per_sphere[:] = 0.0
+    worst = 0.0
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        d2 = 0.0
+        for k in range(3):
+            d2 += (pos[i, k] - pos[j, k]) ** 2
+        reach = rad[i] + rad[j]
+        if d2 >= reach * reach:
+            continue
+        d = math.sqrt(d2)
+        delta = reach - d
+        if delta > worst:
+            worst = delta
+        per_sphere[i] += delta
+        per_sphere[j] += delta
+        if d > 0.0:
+            for k in range(3):
+                f = delta * (pos[i, k] - pos[j, k]) / d
+                force[i, k] += f
+                force[j, k] -= f
+        else:  # coincident centres: separate along z, deterministically
+            force[i, 2] += delta
+            force[j, 2] -= delta
+    for i in range(n):
+        gap, nin = _wall_gap(pos[i], rad[i], semi, is_sphere)
+        if gap < 0.0:
+            if -gap > worst:
+                worst = -gap
+            per_sphere[i] -= gap
+            for k in range(3):
+                force[i, k] -= gap * nin[k]
+    return worst
+
+
+@nb.njit(cache=True)
+def _fire(pos, rad, semi, is_sphere, tol, max_steps, skin):
+    """Minimise the soft-sphere energy with FIRE until every overlap is below ``tol``.
+
+    Lengths are in units of the mean radius, mass and stiffness 1. Returns
+    (converged, steps, largest overlap, overlap per sphere).
+    """
+    n = pos.shape[0]
+    vel = np.zeros((n, 3))
+    force = np.zeros((n, 3))
+    per_sphere = np.zeros(n)
+    pairs = pairs_within_nb(pos, rad, 1.0, skin)
+    ref = pos.copy()
+    worst = _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere)
+    dt0 = 0.05
+    dtmax = 0.5
+    dt = dt0
+    alpha0 = 0.1
+    alpha = alpha0
+    npos = 0
+    for step in range(max_steps):
+        if worst < tol:
+            return True, step, worst, per_sphere
+        power = 0.0
+        vn = 0.0
+        fn = 0.0
+        for i in range(n):
+            for k in range(3):
+                power += force[i, k] * vel[i, k]
+                vn += vel[i, k] ** 2
+                fn += force[i, k] ** 2
+        if power > 0.0:
+            vn = math.sqrt(vn)
+            fn = math.sqrt(fn)
+            scale = alpha * vn / fn if fn > 0.0 else 0.0
+            for i in range(n):
+                for k in range(3):
+                    vel[i, k] = (1.0 - alpha) * vel[i, k] + scale * force[i, k]
+            npos += 1
+            if npos > 5:
+                dt = min(dt * 1.1, dtmax)
+                alpha *= 0.99
+        else:
+            npos = 0
+            dt *= 0.5
+            if dt < 1e-3 * dt0:
+                dt = 1e-3 * dt0
+            alpha = alpha0
+            for i in range(n):
+                for k in range(3):
+                    pos[i, k] -= 0.5 * dt * vel[i, k]
+                    vel[i, k] = 0.0
+        moved = 0.0
+        for i in range(n):
+            d2 = 0.0
+            for k in range(3):
+                vel[i, k] += dt * force[i, k]
+                pos[i, k] += dt * vel[i, k]
+                d2 += (pos[i, k] - ref[i, k]) ** 2
+            if d2 > moved:
+                moved = d2
+        if math.sqrt(moved) > 0.5 * skin:
+            pairs = pairs_within_nb(pos, rad, 1.0, skin)
+            ref[:] = pos
+        worst = _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere)
+    return worst < tol, max_steps, worst, per_sphere
+
+
+def _uniform_in_container(rng, n, semi_inner):
+    """``n`` points uniform in the ellipsoid of semi-axes ``semi_inner`` (rejection sampling)."""
+    out = np.empty((0, 3))
+    while len(out) < n:
+        u = rng.uniform(-1.0, 1.0, size=(2 * (n - len(out)) + 8, 3))
+        u = u[np.einsum("ij,ij->i", u, u) <= 1.0]
+        out = np.vstack([out, u])
+    return out[:n] * semi_inner
+
+
+def expected_fraction(semi_axes_m, mean_radius_m: float) -> float:
+    """Solid fraction the generator aims at: just below the jamming density in the container.
+
+    Spheres cannot fill the wall's dimples, so a container jams below the bulk random close
+    packing (0.64). Measured with this generator (spheres of the paper's polydispersity 0.1 in
+    spheres of 8 and 16 sphere diameters), the jamming fraction follows
+    ``0.64 (1 - 0.28 S r / V)``, S the container's surface area, V its volume and r the mean
+    radius (0.572 for the paper's granule of 0.25 mm spheres, 0.606 for 0.125 mm). The target
+    is :data:`JAMMING_MARGIN` below it, which keeps the minimisation short.
+    """
+    a, b, c = semi_axes_m
+    p = 1.6075  # Knud Thomsen's approximation of an ellipsoid's area (within 1.1%)
+    area = 4 * math.pi * (((a * b) ** p + (a * c) ** p + (b * c) ** p) / 3) ** (1 / p)
+    volume = 4 / 3 * math.pi * a * b * c
+    x = min(1.0, area * mean_radius_m / volume)
+    return BULK_FRACTION * (1.0 - WALL_DILUTION * x) - JAMMING_MARGIN
+
+
+def generate_packing(
+    shape: str = "sphere",
+    diameter: float = 3.98e-3,
+    axes: tuple[float, float, float] = (4.08e-3, 3.97e-3, 3.89e-3),
+    sphere_radius: float = 0.25e-3,
+    polydispersity: float = 0.1,
+    seed: int = 1,
+    *,
+    target_fraction: float | None = None,
+    max_steps: int = 10000,
+) -> Packing:
+    """A dense random packing of fraction spheres inside a sphere or an ellipsoid.
+
+    Parameters
+    ----------
+    shape : {"sphere", "ellipsoid"}
+        Outer shape of the granule.
+    diameter : float
+        Diameter of the sphere (m), for ``shape="sphere"``.
+    axes : tuple of 3 floats
+        Ellipsoid lengths (full axes, m) along x, y, z; z is the loading axis.
+    sphere_radius : float
+        Mean radius of the fraction spheres (m).
+    polydispersity : float
+        Radii are uniform in ``sphere_radius * (1 +/- polydispersity)``; 0 <= p <= 0.5.
+    seed : int
+        Seed of the generator (>= 0); the same parameters and seed give the same bytes.
+    target_fraction : float, optional
+        Solid fraction to aim at; default :func:`expected_fraction`. Above the jamming density
+        the generator removes spheres until the rest fit.
+    max_steps : int
+        FIRE steps before spheres are removed.
+
+    Returns
+    -------
+    Packing
+        Centred at the origin (the container's centre), spheres ordered along a cell grid (so
+        that neighbours are near in memory), overlaps and wall crossings below
+        :data:`OVERLAP_TOLERANCE` of the mean radius.
+    """
+    owner = "generate_packing"
+    if shape not in ("sphere", "ellipsoid"):
+        from ..errors import ConfigError
+
+        raise ConfigError(f"The 'granule.shape' parameter of {owner} must be one of 'sphere', 'ellipsoid'. Got {shape!r} instead.")
+    r = check_number(sphere_radius, "packing.sphere_radius", owner, lo=0.0, unit="m")
+    p = check_number(polydispersity, "packing.polydispersity", owner, lo=0.0, hi=0.5, lo_closed=True, hi_closed=True)
+    seed = check_number(seed, "packing.seed", owner, lo=0, lo_closed=True, integer=True)
+    if shape == "sphere":
+        d = check_number(diameter, "granule.diameter", owner, lo=0.0, unit="m")
+        full = (d, d, d)
+    else:
+        full = tuple(check_number(a, f"granule.axis_{c}", owner, lo=0.0, unit="m") for a, c in zip(axes, "xyz"))
+    semi = np.array(full, dtype=np.float64) / 2.0
+    if r * (1.0 + p) >= semi.min():
+        from ..errors import ConfigError
+
+        raise ConfigError(
+            f"The 'packing.sphere_radius' parameter of {owner} must be smaller than the granule "
+            f"(largest sphere {r * (1 + p):g} m, smallest half-axis {semi.min():g} m). Got {r!r} instead."
+        )
+    phi = expected_fraction(semi, r) if target_fraction is None else check_number(
+        target_fraction, "target_fraction", owner, lo=0.0, hi=0.74)
+    volume = 4 / 3 * math.pi * float(np.prod(semi))
+    mean_cube = r**3 * (1.0 + p * p)  # E[r^3] for r uniform in r(1 +/- p)
+    n_guess = int(phi * volume / (4 / 3 * math.pi * mean_cube))
+
+    rng = np.random.Generator(np.random.PCG64(seed))
+    # Draw radii until their volume reaches the target, so the fraction does not vary with
+    # the sample (drawn in one block: the stream, hence the result, depends only on the seed).
+    radii = r * (1.0 + p * rng.uniform(-1.0, 1.0, size=int(1.2 * n_guess) + 16))
+    filled = np.cumsum(4 / 3 * math.pi * radii**3)
+    n = max(1, int(np.searchsorted(filled, phi * volume)) + 1)
+    radii = radii[:n]
+    positions = _uniform_in_container(rng, n, np.maximum(semi - r, 0.0))
+
+    # Minimise in units of the mean radius, with inflated radii (see the module docstring).
+    pos = np.ascontiguousarray(positions / r)
+    rad = radii / r
+    semi_u = semi / r
+    tol = _INFLATION * float(rad.min())
+    rad_inflated = rad * (1.0 + _INFLATION)
+    is_sphere = shape == "sphere"
+    keep = np.arange(n)
+    rounds = 0
+    while True:
+        ok, _, worst, per_sphere = _fire(pos, rad_inflated, semi_u, is_sphere, tol, max_steps, 0.3)
+        if ok:
+            break
+        # Jammed above the tolerance: drop the most overlapped spheres (ties: the lower index).
+        rounds += 1
+        drop = max(1, int(math.ceil(0.01 * len(keep))))
+        worst_first = np.lexsort((np.arange(len(keep)), -per_sphere))[:drop]
+        mask = np.ones(len(keep), bool)
+        mask[worst_first] = False
+        keep, pos, rad, rad_inflated = keep[mask], np.ascontiguousarray(pos[mask]), rad[mask], rad_inflated[mask]
+        tol = _INFLATION * float(rad.min())
+
+    positions = pos * r
+    radii = radii[keep]
+    # Order the spheres along a cell grid (x, then y, then z) for memory locality in the engine.
+    cell = np.floor((positions + semi) / (2.0 * r)).astype(np.int64)
+    order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
+    source = (
+        f"generated: shape={shape}, axes_m={tuple(float(a) for a in full)}, sphere_radius_m={r:g}, "
+        f"polydispersity={p:g}, seed={seed}, removed={n - len(keep)}"
+    )
+    return Packing(positions[order], radii[order], source=source, shape=shape, axes=full)
+
+
+def packing_from_model(model: dict[str, Any]) -> Packing:
+    """The packing a model describes: ``packing.file`` when set, otherwise a generated one.
+
+    Parameters
+    ----------
+    model : dict
+        Parameter dict as from :func:`bondcal.parameters.resolve` (missing keys take their
+        defaults); uses the ``granule.*`` and ``packing.*`` keys.
+    """
+    from ..parameters import PARAMETERS
+
+    def get(key):
+        return model.get(key, PARAMETERS[key].default)
+
+    path = get("packing.file")
+    if path:
+        return load_packing_csv(path)
+    return generate_packing(
+        shape=get("granule.shape"),
+        diameter=get("granule.diameter"),
+        axes=(get("granule.axis_x"), get("granule.axis_y"), get("granule.axis_z")),
+        sphere_radius=get("packing.sphere_radius"),
+        polydispersity=get("packing.polydispersity"),
+        seed=get("packing.seed"),
+    )
