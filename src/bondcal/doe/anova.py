@@ -51,6 +51,10 @@ class ScreeningResult:
         ``std_dev, mean, cv_pct, r_squared, adj_r_squared, pred_r_squared, press, n_runs``.
     notes : list of str
         Numbered diagnostics (printed under the table).
+    factor_ranges : dict
+        Factor -> (LOW, HIGH) natural values coded as -1, +1, where known.
+    dummy_sum_sq : dict
+        Dummy column -> its sum of squares (projection of the residuals), pooled in the residual.
     """
 
     response_name: str
@@ -65,6 +69,7 @@ class ScreeningResult:
     fit_statistics: dict
     notes: list[str] = field(default_factory=list)
     factor_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    dummy_sum_sq: dict[str, float] = field(default_factory=dict)
 
     # -- critical values for the Pareto chart ---------------------------------------------
     def t_critical(self, bonferroni: bool = False) -> float:
@@ -168,6 +173,7 @@ class ScreeningResult:
             "significant_factors": list(self.significant_factors),
             "fit_statistics": {k: clean(v) for k, v in self.fit_statistics.items()},
             "factor_ranges": {k: [float(a), float(b)] for k, (a, b) in self.factor_ranges.items()},
+            "dummy_sum_sq": {k: float(v) for k, v in self.dummy_sum_sq.items()},
             "notes": list(self.notes),
         }
 
@@ -372,6 +378,7 @@ def screening_anova(
         notes.append(f"Not at two levels +-1: {', '.join(not2)}; 'effect' is 2 x coefficient, "
                      "the change over LOW..HIGH under the first-order model.")
     dummies = list(dummies or [])
+    dummy_ss: dict[str, float] = {}
     if dummies:
         missing = [dm for dm in dummies if dm not in frame.columns]
         if missing:
@@ -380,6 +387,7 @@ def screening_anova(
         r = np.asarray(fit.resid)
         ssd = (D.T @ r) ** 2 / np.sum(D**2, axis=0)
         lof = ss_res - ssd.sum()
+        dummy_ss = {dm: float(v) for dm, v in zip(dummies, ssd)}
         notes.append(
             f"Residual ({df_resid} df) pools the dummy columns {', '.join(dummies)}: SS "
             + ", ".join(f"{v:.4g}" for v in ssd)
@@ -408,4 +416,5 @@ def screening_anova(
         fit_statistics=stats,
         notes=notes,
         factor_ranges=ranges,
+        dummy_sum_sq=dummy_ss,
     )

@@ -90,8 +90,10 @@ class Factor:
         return (np.asarray(x, dtype=float) - self.center) / self.half_range
 
     def to_natural(self, c):
-        """Coded value(s) -> natural units."""
-        return self.center + np.asarray(c, dtype=float) * self.half_range
+        """Coded value(s) -> natural units (exactly LOW and HIGH at -1 and +1)."""
+        c = np.asarray(c, dtype=float)
+        x = self.center + c * self.half_range
+        return np.where(c == -1.0, self.low, np.where(c == 1.0, self.high, x))
 
     @classmethod
     def parse(cls, text: str, unit: str = "") -> Factor:

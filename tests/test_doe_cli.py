@@ -1,0 +1,114 @@
+"""CLI: bondcal design / anova / ascent, including bad input (one line, exit 2)."""
+
+import json
+import shutil
+
+import pandas as pd
+import pytest
+
+from bondcal.cli import main
+
+T2 = "/work/shared/paper/tables/table2_plackett_burman.csv"
+T4 = "/work/shared/paper/tables/table4_steepest_ascent.csv"
+FAC = "X1,X2,X3,X4,X5"
+TARGETS = ["--target", "Y1=0.45", "--target", "Y2=58.668"]
+PAPER_PATH = ["--base", "X1=8e9", "--base", "X2=1.6e10", "--base", "X4=1e6", "--base", "X5=0.18",
+              "--step", "X1=0.8e9", "--step", "X2=-0.16e10", "--step", "X4=0.1e6", "--step", "X5=0.01"]
+
+
+def one_line_error(capsys, argv, *words):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "error:" in err and "Traceback" not in err, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+def test_design_pb_and_factorial(tmp_path, capsys):
+    out = tmp_path / "pb.csv"
+    assert main(["design", "pb", "--factor", "X1=6.4e9:9.6e9", "--factor", "X5=0.16:0.24",
+                 "--randomize", "--seed", "3", "--out", str(out)]) == 0
+    d = pd.read_csv(out)
+    assert len(d) == 12 and {"run", "run_order", "X1", "X5", "D1", "D9", "X1_coded"} <= set(d)
+    assert set(d["X5"]) == {0.16, 0.24}
+    out2 = tmp_path / "ff.csv"
+    assert main(["design", "factorial", "--levels", "4", "--out", str(out2)]
+                + sum([["--factor", f"X{i}=1:2"] for i in range(4)], [])) == 0
+    assert len(pd.read_csv(out2)) == 256
+    assert main(["design", "lhs", "--runs", "7", "--seed", "1", "--factor", "a=0:1"]) == 0
+    assert len(pd.read_csv(pd.io.common.StringIO(capsys.readouterr().out))) == 7
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["design", "pb", "--factor", "X1=2:1"], ["X1", "LOW < HIGH"]),
+    (["design", "pb", "--factor", "X1=a:1"], ["X1=a:1", "'a'"]),
+    (["design", "pb", "--factor", "X1"], ["NAME=LOW:HIGH"]),
+    (["design", "lhs", "--factor", "X1=0:1"], ["--runs"]),
+    (["design", "pb", "--factor", "X1=0:1", "--factor", "X1=0:2"], ["X1"]),
+])
+def test_design_bad_input(capsys, argv, words):
+    one_line_error(capsys, argv, *words)
+
+
+def test_anova_paper_table2(tmp_path, capsys):
+    csv, png = tmp_path / "a.csv", tmp_path / "p.png"
+    assert main(["anova", T2, "--factors", FAC, "--responses", "Y1,Y2", "--json",
+                 "--csv", str(csv), "--plot", str(png)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["Y1"]["significant_factors"] == ["X1", "X2", "X5"]
+    assert d["Y2"]["significant_factors"] == ["X1", "X4", "X5"]
+    assert abs(d["Y1"]["table"]["Model"]["F"] - 42.07) < 0.05
+    t = pd.read_csv(csv)
+    assert len(t) == 2 * 8 and {"response", "source", "sum_sq", "p_value"} <= set(t)
+    assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def _bad_csv(tmp_path, edit):
+    p = tmp_path / "bad.csv"
+    lines = open(T2).read().splitlines()
+    p.write_text("\n".join(edit(lines)) + "\n")
+    return str(p)
+
+
+def test_anova_bad_input(tmp_path, capsys):
+    def nonnum(lines):
+        lines[3] = lines[3].replace("0.355", "abc")
+        return lines
+    p = _bad_csv(tmp_path, nonnum)
+    one_line_error(capsys, ["anova", p, "--factors", FAC, "--responses", "Y1"],
+                   "bad.csv", "row 4", "'Y1'", "'abc'")
+    p = _bad_csv(tmp_path, lambda ls: [ls[0].replace("X5", "X4")] + ls[1:])
+    one_line_error(capsys, ["anova", p, "--factors", "X1,X4", "--responses", "Y1"], "X4", "more than once")
+    one_line_error(capsys, ["anova", T2, "--factors", "X1,X6", "--responses", "Y1"], "X6", "missing")
+    p = _bad_csv(tmp_path, lambda ls: [ls[0]] + [",".join(r.split(",")[:3] + ["5e5"] + r.split(",")[4:]) for r in ls[1:]])
+    one_line_error(capsys, ["anova", p, "--factors", FAC, "--responses", "Y1"], "X3", "constant")
+    p = _bad_csv(tmp_path, lambda ls: ls[:6])
+    one_line_error(capsys, ["anova", p, "--factors", FAC, "--responses", "Y1"], "Too few runs", "bad.csv")
+    one_line_error(capsys, ["anova", str(tmp_path / "nope.csv"), "--factors", FAC, "--responses", "Y1"],
+                   "nope.csv")
+
+
+def test_ascent_plan_and_range(tmp_path, capsys):
+    assert main(["ascent", T2, "--factors", FAC, "--responses", "Y1,Y2", *TARGETS, *PAPER_PATH,
+                 "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert [s["X2"] for s in plan["steps"]] == pytest.approx([1.6e10, 1.44e10, 1.28e10, 1.12e10, 9.6e9])
+    png = tmp_path / "asc.svg"
+    assert main(["ascent", T2, "--factors", FAC, "--responses", "Y1,Y2", *TARGETS, *PAPER_PATH,
+                 "--results", T4, "--json", "--plot", str(png)]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["best_step"] == 3 and res["window"] == [1, 4]
+    assert res["levels"]["X5"] == pytest.approx([0.18, 0.19, 0.20, 0.21])
+    assert png.read_text().lstrip().startswith("<?xml")
+
+
+def test_ascent_bad_input(tmp_path, capsys):
+    base = ["ascent", T2, "--factors", FAC, "--responses", "Y1,Y2"]
+    one_line_error(capsys, base + ["--target", "Y1=0", "--target", "Y2=58.668"], "Y1", "zero")
+    one_line_error(capsys, base + ["--target", "Y1=0.45"], "Y2")
+    bad = tmp_path / "steps.csv"
+    shutil.copy(T4, bad)
+    bad.write_text(bad.read_text().replace("63.534", ""))
+    one_line_error(capsys, base + TARGETS + PAPER_PATH + ["--results", str(bad)],
+                   "steps.csv", "row 4", "'Y2'", "empty")
