@@ -1,0 +1,66 @@
+"""``bondcal target`` through the CLI: output, files written, and one-line errors with status 2."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bondcal.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "coated-fertilizer" / "tests"
+FIXTURES = ROOT / "tests" / "fixtures" / "testers"
+
+
+def test_json_gives_the_targets_and_every_curve(capsys, tmp_path):
+    rc = main(["target", str(EXAMPLE), "--json", "--plot", str(tmp_path / "t.png"),
+               "--csv", str(tmp_path / "per_curve.csv")])
+    assert rc == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["n"] == 20 and len(d["per_curve"]) == 20
+    assert round(d["displacement_m"] * 1e3, 3) == 0.450 and round(d["load_N"], 3) == 58.668
+    assert d["ci95_load_N"][0] < d["load_N"] < d["ci95_load_N"][1]
+    assert (tmp_path / "t.png").stat().st_size > 0
+    assert (tmp_path / "per_curve.csv").read_text().startswith("name,source,crushing_displacement_m")
+
+
+def test_table_and_options(capsys):
+    rc = main(["target", str(FIXTURES / "mts_testsuite.csv"), str(FIXTURES / "trapezium.csv"),
+               "--outlier", "none", "--drop-fraction", "0.5", "--contact-threshold", "0.1"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "Specimen 4" in out and "試料3" in out and "mean (n = 4)" in out
+    assert "drop fraction 0.5, contact threshold 0.1 N" in out
+
+
+def test_flags_reach_the_reader(tmp_path, capsys):
+    p = tmp_path / "raw.txt"
+    p.write_text("0;0\n0,1;10\n0,2;20\n0,3;2\n")
+    rc = main(["target", str(p), "--displacement-unit", "mm", "--force-unit", "kN", "--json",
+               "--delimiter", ";", "--layout", "plain"])
+    assert rc == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["load_N"] == pytest.approx(20e3) and d["displacement_m"] == pytest.approx(0.1e-3)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["missing.csv"], "missing.csv: file does not exist."),
+    (["{bad}"], "row 3, column 2 ('Load (N)', the force): 'x' is not a number."),
+    (["{bad}", "--drop-fraction", "1.2"], "The '--drop-fraction' parameter of bondcal target must be a float in the range (0, 1). Got 1.2 instead."),
+    (["{flat}"], "curve 'flat': no crushing point: no drop of 30% after the peak"),
+    (["{bad}", "--force-unit", "tonne"], "unknown force unit 'tonne'"),
+    (["{bad}", "--force-column", "Kraft"], "no column named 'Kraft' for the force"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, message, tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("Extension (mm),Load (N)\n0,0\n0.1,x\n0.2,0\n")
+    flat = tmp_path / "flat.csv"
+    flat.write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,2\n")
+    argv = [a.format(bad=bad, flat=flat) for a in argv]
+    assert main(["target", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("bondcal target: error: ")
+    assert message in err
+    assert err.count("\n") == 1 and "Traceback" not in err
