@@ -1,0 +1,415 @@
+"""The uniaxial compression test of one bonded granule: set up, run (batched), read back.
+
+Glue between the parameter dicts of :mod:`bondcal.parameters` and the kernels of
+:mod:`bondcal.dem.kernels`:
+
+* :func:`run_batch` runs B design points on one packing in one compiled call
+  (:func:`bondcal.dem.kernels.compress_batch`, parallel over the batch); points that need a
+  different packing (``granule.*``, ``packing.*`` structure keys) go to separate calls;
+* :func:`run_compression` runs one model, optionally with snapshots for VTK/GIF output.
+
+The test (DESIGN.md §3): bottom platen fixed and touching the lowest sphere, top platen moving
+down at ``loading.platen_speed`` from ``loading.initial_gap`` above the granule; forces recorded
+every ``loading.record_every`` steps (mean over those steps); crushing point by
+:func:`bondcal.crushing.detect_crushing` on the recorded top-platen curve (the kernel stops early
+with the same rule); stop ``loading.stop_travel_after_crush`` past it, or ``loading.max_travel``
+after first contact (``no-crush``).
+
+Bond radius. ``bond.radius`` is absolute (m), as the paper's X5. With
+``packing.bond_radius_reference > 0`` it is scaled by ``packing.sphere_radius /
+packing.bond_radius_reference`` (for resolution studies: the same bonded fraction of the sphere
+at every sphere size). A bond radius above the largest sphere radius of the packing is refused
+(a disk wider than the spheres it joins overlaps its neighbours' disks); up to that it is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..crushing import detect_crushing
+from ..engines.base import RunResult
+from ..errors import BondcalError, ConfigError
+from ..parameters import PARAMETERS, resolve
+from . import kernels as K
+from . import materials as mat
+
+ENGINE_NAME = "builtin"
+#: Bumped whenever the kernels change the numbers; part of the settings key.
+KERNEL_REVISION = "1"
+ENGINE_VERSION = f"{__version__}+k{KERNEL_REVISION}"
+
+#: Keys that change the packing or its bond list: points differing in them run in separate calls.
+STRUCTURE_KEYS = (
+    "granule.shape", "granule.diameter", "granule.axis_x", "granule.axis_y", "granule.axis_z",
+    "packing.sphere_radius", "packing.polydispersity", "packing.seed", "packing.file",
+    "packing.contact_radius_ratio",
+)
+
+_STATUS_TEXT = {
+    K.ST_NAN: "unstable",
+    K.ST_ENERGY: "unstable",
+    K.ST_ESCAPE: "unstable",
+    K.ST_FULL: "failed",
+}
+
+
+@dataclass(frozen=True)
+class Granule:
+    """A packing and the bonds formed on it.
+
+    Attributes
+    ----------
+    packing : bondcal.dem.packing.Packing
+    bonds : ndarray of int64, shape (nb, 2)
+        Pairs ``i < j`` whose contact spheres (``packing.contact_radius_ratio`` x radius) overlap.
+    contact_radius_ratio : float
+    """
+
+    packing: Any
+    bonds: np.ndarray
+    contact_radius_ratio: float
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.packing.positions
+
+    @property
+    def radii(self) -> np.ndarray:
+        return self.packing.radii
+
+
+_GRANULES: dict[tuple, Granule] = {}
+
+
+def granule_for(model: dict[str, Any], packing=None) -> Granule:
+    """The packing of ``model`` (generated or loaded, cached per process) with its bonds.
+
+    Parameters
+    ----------
+    model : dict
+        Validated parameters.
+    packing : Packing, optional
+        Use this packing instead of the one the model describes.
+    """
+    from .packing import packing_from_model
+
+    ratio = float(model["packing.contact_radius_ratio"])
+    if packing is None:
+        key = tuple(model[k] for k in STRUCTURE_KEYS)
+        if key not in _GRANULES:
+            p = packing_from_model(model)
+            _GRANULES[key] = Granule(p, _bonds_of(p, ratio), ratio)
+        return _GRANULES[key]
+    return Granule(packing, _bonds_of(packing, ratio), ratio)
+
+
+def _bonds_of(packing, ratio: float) -> np.ndarray:
+    if packing.n < 2:
+        return np.zeros((0, 2), np.int64)
+    return K.bonded_pairs(np.ascontiguousarray(packing.positions), np.ascontiguousarray(packing.radii), ratio)
+
+
+def bond_radius_of(model: dict[str, Any]) -> float:
+    """Bonded disk radius (m) used for ``model`` (see the module docstring on scaling)."""
+    rb = float(model["bond.radius"])
+    ref = float(model["packing.bond_radius_reference"])
+    if ref > 0.0:
+        rb *= float(model["packing.sphere_radius"]) / ref
+    return rb
+
+
+def check_bond_radius(model: dict[str, Any], granule: Granule, owner: str) -> float:
+    """Return the bond radius, or raise :class:`ConfigError` when it exceeds the largest sphere."""
+    rb = bond_radius_of(model)
+    r_max = float(np.max(granule.radii))
+    if rb > r_max * (1.0 + 1e-12):
+        raise ConfigError(
+            f"The 'bond.radius' parameter of {owner} must not exceed the largest sphere radius "
+            f"of the packing ({r_max:.4g} m). Got {rb:.4g} m instead."
+        )
+    return rb
+
+
+def _record_capacity(prm: np.ndarray, granule: Granule) -> int:
+    z = granule.positions[:, 2]
+    height = float(np.max(z + granule.radii) - np.min(z - granule.radii)) if granule.packing.n else 0.0
+    travel = prm[mat.P_GAP] + height + prm[mat.P_MAX_TRAVEL]
+    steps = travel / (prm[mat.P_SPEED] * prm[mat.P_DT])
+    return int(steps / max(int(prm[mat.P_RECORD_EVERY]), 1)) + 8
+
+
+@dataclass
+class _Prepared:
+    point: dict[str, Any]
+    model: dict[str, Any] | None
+    prm: np.ndarray | None
+    step: mat.TimeStep | None
+    bond_radius: float
+    error: str = ""
+
+
+def _prepare(base: dict[str, Any], point: dict[str, Any], granule: Granule, owner: str) -> _Prepared:
+    try:
+        model = resolve({**base, **point}, owner)
+        rb = check_bond_radius(model, granule, owner)
+    except BondcalError as exc:
+        return _Prepared(point, None, None, None, math.nan, str(exc))
+    ts = mat.time_step(model, granule.radii, rb)
+    brk = model["packing.contact_radius_ratio"] if model["packing.break_beyond_contact_radius"] else 0.0
+    return _Prepared(point, model, mat.parameter_vector(model, ts.dt_s, rb, brk), ts, rb)
+
+
+def _run_kernel(granule: Granule, prms: np.ndarray, workers: int | None, progress: bool,
+                snapshot_every: int = 0, n_snap: int = 0, label: str = "simulating"):
+    """Call :func:`kernels.compress_batch`; returns ``(rec, out, snapshots arrays, wall_s)``."""
+    import numba
+
+    b = prms.shape[0]
+    n = granule.packing.n
+    nb = granule.bonds.shape[0]
+    cap = max(_record_capacity(p, granule) for p in prms)
+    rec = np.zeros((b, cap, K.N_REC_COLS))
+    out = np.zeros((b, K.N_OUT), np.int64)
+    prog = np.zeros(b, np.int64)
+    snaps = (np.zeros((b, n_snap, n, 3)), np.zeros((b, n_snap, n, 3)), np.zeros((b, n_snap, n, 3)),
+             np.zeros((b, n_snap, nb), np.bool_), np.zeros((b, n_snap)))
+    pos = np.ascontiguousarray(granule.positions)
+    rad = np.ascontiguousarray(granule.radii)
+    threads = max(1, min(workers or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
+    numba.set_parallel_chunksize(1)  # hand out batch points one at a time: runs differ in length
+
+    def call():
+        numba.set_num_threads(threads)  # thread-local in numba
+        K.compress_batch(pos, rad, granule.bonds, prms, rec, out, prog, snapshot_every, *snaps)
+
+    t0 = time.perf_counter()
+    if progress and sys.stderr.isatty():
+        total = int(sum(_record_capacity(p, granule) * max(int(p[mat.P_RECORD_EVERY]), 1) for p in prms))
+        _with_progress(call, prog, total, label)
+    else:
+        call()
+    return rec, out, snaps, time.perf_counter() - t0
+
+
+def _with_progress(call, prog: np.ndarray, total: int, label: str) -> None:
+    """Run ``call`` in a thread (the kernel releases the GIL) and show rich progress after 2 s."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    error: list[BaseException] = []
+
+    def target():
+        try:
+            call()
+        except BaseException as exc:  # re-raised in the caller's thread
+            error.append(exc)
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    th.join(2.0)
+    if th.is_alive():
+        with Progress(TextColumn("{task.description}"), BarColumn(),
+                      TextColumn("{task.completed:,} steps (upper bound {task.total:,})"),
+                      TimeElapsedColumn(), transient=True) as bar:
+            task = bar.add_task(label, total=total)
+            while th.is_alive():
+                th.join(0.25)
+                bar.update(task, completed=int(prog.sum()))
+    th.join()
+    if error:
+        raise error[0]
+
+
+def _result(prep: _Prepared, granule: Granule, rec: np.ndarray, out: np.ndarray, wall_s: float) -> RunResult:
+    model = prep.model
+    status_code = int(out[K.O_STATUS])
+    nrec = int(out[K.O_NREC])
+    r = rec[:nrec]
+    travel, ftop, fbot = r[:, K.C_TRAVEL], r[:, K.C_FTOP], r[:, K.C_FBOT]
+    crc = int(out[K.O_CONTACT_REC])
+    origin = travel[crc] if crc >= 0 else model["loading.initial_gap"]
+    steps = int(out[K.O_STEPS])
+    diag: dict[str, Any] = {
+        "dt_s": prep.step.dt_s,
+        "dt_limited_by": prep.step.limited_by,
+        "rayleigh_step_s": prep.step.rayleigh_s,
+        "bond_critical_step_s": prep.step.bond_critical_s,
+        "steps": steps,
+        "simulated_time_s": steps * prep.step.dt_s,
+        "n_particles": int(granule.packing.n),
+        "n_bonds_formed": int(granule.bonds.shape[0]),
+        "n_bonds_broken": int(out[K.O_NBROKEN]),
+        "bond_radius_m": prep.bond_radius,
+        "n_neighbour_rebuilds": int(out[K.O_REBUILDS]),
+        "kinetic_to_work_ratio": math.nan,
+        "force_mismatch": math.nan,
+        "wall_s": wall_s,
+        "engine": ENGINE_NAME,
+        "engine_version": ENGINE_VERSION,
+        "packing_hash": granule.packing.sha256,
+    }
+    res = RunResult(point=prep.point, status="ok", travel_m=travel - origin, force_top_N=ftop.copy(),
+                    force_bottom_N=fbot.copy(), diagnostics=diag)
+    end_travel = float(travel[-1] - origin) if nrec else 0.0
+    if status_code in (K.ST_NAN, K.ST_ENERGY, K.ST_ESCAPE):
+        why = {K.ST_NAN: "forces or energies became NaN",
+               K.ST_ENERGY: "kinetic energy exceeded twice the work done by the platen (energy created)",
+               K.ST_ESCAPE: "a sphere centre passed through a platen"}[status_code]
+        res.status = "unstable"
+        res.message = (f"{why} after {steps} steps (travel {end_travel * 1e3:.4g} mm from first contact, "
+                       f"dt {prep.step.dt_s:.3g} s); reduce loading.time_step_fraction or loading.platen_speed")
+        _indicators(res, r, origin, nrec - 1)
+        return res
+    if status_code == K.ST_FULL:
+        res.status = "failed"
+        res.message = "record buffer full (internal limit); raise loading.record_every"
+        return res
+    cp = detect_crushing(travel, ftop, drop_fraction=model["loading.drop_fraction"],
+                         contact_threshold_N=mat.CONTACT_THRESHOLD_N, source="the simulated curve")
+    if status_code == K.ST_CRUSHED and cp.found:
+        res.crushing_displacement_m = cp.displacement_m
+        res.crushing_load_N = cp.load_N
+        _indicators(res, r, origin, cp.peak_index)
+        return res
+    res.status = "no-crush"
+    peak = float(np.max(ftop)) if nrec else 0.0
+    if crc < 0:
+        res.message = (f"the platen never reached {mat.CONTACT_THRESHOLD_N:g} N within "
+                       f"{travel[-1] * 1e3 if nrec else 0:.4g} mm of travel")
+    else:
+        res.message = (f"no drop of {model['loading.drop_fraction']:.0%} below the peak within "
+                       f"loading.max_travel = {model['loading.max_travel'] * 1e3:.4g} mm "
+                       f"(peak {peak:.4g} N)")
+    _indicators(res, r, origin, nrec - 1)
+    return res
+
+
+def _indicators(res: RunResult, r: np.ndarray, origin: float, upto: int) -> None:
+    """Quasi-static indicators: peak kinetic/work ratio from 10% of the travel to ``upto``, and
+    the top/bottom force mismatch at ``upto``."""
+    if upto < 0 or r.shape[0] == 0:
+        return
+    travel = r[: upto + 1, K.C_TRAVEL] - origin
+    sel = (travel >= 0.1 * travel[-1]) & (r[: upto + 1, K.C_WORK] > 0.0)
+    if np.any(sel) and travel[-1] > 0:
+        ratio = r[: upto + 1, K.C_KE][sel] / r[: upto + 1, K.C_WORK][sel]
+        res.diagnostics["kinetic_to_work_ratio"] = float(np.max(ratio))
+    top, bot = r[upto, K.C_FTOP], r[upto, K.C_FBOT]
+    if top > 0:
+        res.diagnostics["force_mismatch"] = float(abs(top - bot) / top)
+
+
+def run_batch(model: dict[str, Any], points: list[dict[str, Any]], *, workers: int | None = None,
+              progress: bool = False, packing=None, owner: str = "the design point") -> list[RunResult]:
+    """Simulate each point (``model`` overridden by the point) and return one result per point.
+
+    Points sharing the structure keys (:data:`STRUCTURE_KEYS`) run as one batch in one compiled
+    call, split over ``workers`` cores; a point's numbers do not depend on its batch or on
+    ``workers``. A point with an invalid value gets status ``failed`` and the one-line message.
+
+    Parameters
+    ----------
+    model : dict
+        Base parameters (dotted keys, SI); missing keys take their defaults.
+    points : list of dict
+        Factor values overriding ``model``.
+    workers : int, optional
+        Threads (default: all cores numba sees).
+    progress : bool
+        Show progress on a terminal for runs longer than 2 s.
+    packing : Packing, optional
+        Use this packing for every point instead of the model's.
+    """
+    results: list[RunResult | None] = [None] * len(points)
+    groups: dict[tuple, list[int]] = {}
+    merged = []
+    for k, pt in enumerate(points):
+        m = {**model, **pt}
+        merged.append(m)
+        key = tuple(m.get(s, PARAMETERS[s].default) for s in STRUCTURE_KEYS)
+        groups.setdefault(key, []).append(k)
+    for idx in groups.values():
+        first = merged[idx[0]]
+        try:
+            structure = resolve({s: first[s] for s in STRUCTURE_KEYS if s in first}, owner)
+            granule = granule_for(structure, packing)
+        except BondcalError as exc:
+            for k in idx:
+                results[k] = RunResult(point=points[k], status="failed", message=str(exc))
+            continue
+        preps = {k: _prepare(model, points[k], granule, owner) for k in idx}
+        good = [k for k in idx if not preps[k].error]
+        for k in idx:
+            if preps[k].error:
+                results[k] = RunResult(point=points[k], status="failed", message=preps[k].error)
+        if not good:
+            continue
+        prms = np.stack([preps[k].prm for k in good])
+        rec, out, _, wall = _run_kernel(granule, prms, workers, progress)
+        total_steps = max(int(out[:, K.O_STEPS].sum()), 1)
+        for row, k in enumerate(good):
+            share = wall * out[row, K.O_STEPS] / total_steps
+            results[k] = _result(preps[k], granule, rec[row], out[row], share)
+            results[k].diagnostics["batch_wall_s"] = wall
+            results[k].diagnostics["batch_size"] = len(good)
+    return results  # type: ignore[return-value]
+
+
+def run_compression(model: dict[str, Any], snapshot_every: int | None = None, *, packing=None,
+                    progress: bool = False, max_snapshots: int = 400, owner: str = "the model"):
+    """Run one compression test.
+
+    Parameters
+    ----------
+    model : dict
+        Parameters (dotted keys, SI); missing keys take their defaults. Invalid values raise.
+    snapshot_every : int, optional
+        Keep a snapshot (positions, velocities, forces, bond states) every this many steps.
+    packing : Packing, optional
+        Use this packing instead of the model's.
+    progress : bool
+        Show progress on a terminal for runs longer than 2 s.
+    max_snapshots : int
+        At most this many snapshots are kept (the first ones).
+
+    Returns
+    -------
+    result : RunResult
+    snapshots : list of bondcal.dem.export.Snapshot
+        Empty unless ``snapshot_every``.
+
+    Raises
+    ------
+    BondcalError
+        For an invalid parameter value or bond radius (one line).
+    """
+    full = resolve(model, owner)
+    granule = granule_for(full, packing)
+    prep = _prepare(full, {}, granule, owner)
+    if prep.error:
+        raise ConfigError(prep.error)
+    prep.point = {}
+    every = int(snapshot_every or 0)
+    n_snap = 0
+    if every > 0:
+        cap = _record_capacity(prep.prm, granule) * max(int(prep.prm[mat.P_RECORD_EVERY]), 1)
+        n_snap = min(max_snapshots, cap // every + 1)
+    rec, out, snaps, wall = _run_kernel(granule, prep.prm[None], 1, progress, every, n_snap)
+    res = _result(prep, granule, rec[0], out[0], wall)
+    snapshots = []
+    if n_snap:
+        from .export import Snapshot
+
+        for s in range(int(out[0, K.O_NSNAP])):
+            snapshots.append(Snapshot(time_s=float(snaps[4][0, s]), positions=snaps[0][0, s].copy(),
+                                      radii=np.asarray(granule.radii), velocities=snaps[1][0, s].copy(),
+                                      forces=snaps[2][0, s].copy(), bond_pairs=granule.bonds,
+                                      bond_broken=snaps[3][0, s].copy()))
+    return res, snapshots

@@ -1,0 +1,173 @@
+"""Material and interaction properties of the built-in engine, and its time steps.
+
+Everything a kernel needs about one design point is packed into one float64 vector (indices
+``P_*`` below), so that a batch of points is a ``(B, N_PARAMS)`` matrix: the kernels take only
+numbers and arrays.
+
+Formulas (EDEM "Hertz-Mindlin (no slip)", Potyondy & Cundall 2004 parallel bond):
+
+* effective Young's modulus ``1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2``, ``E = 2 G (1 + nu)``;
+* effective shear modulus ``1/G* = (2 - nu1)/G1 + (2 - nu2)/G2``
+  (the same as ``2 (2 - nu)(1 + nu)/E`` per body);
+* damping ratio from restitution ``beta = ln e / sqrt(ln^2 e + pi^2)``; the kernels use
+  ``c = 2 sqrt(5/6) |beta| sqrt(S m*)``;
+* Rayleigh step ``T_R = pi R_min sqrt(rho / G) / (0.1631 nu + 0.8766)``;
+* bond critical step ``2 sqrt(m_min / (S A))`` with ``A = pi RB^2``; ``S`` is the larger of the
+  normal and tangential stiffness per area (the tangential mode is the stiffer one at the
+  paper's values, so checking only ``Sn`` would not be safe).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+# --- the parameter vector of one design point -----------------------------------------------
+P_DT = 0  # time step (s)
+P_SPEED = 1  # top platen speed (m/s)
+P_RHO = 2  # particle density (kg/m^3)
+P_ESTAR_PP = 3  # particle-particle effective Young's modulus (Pa)
+P_GSTAR_PP = 4  # particle-particle effective shear modulus (Pa)
+P_DAMP_PP = 5  # 2 sqrt(5/6) |beta| particle-particle
+P_MU_PP = 6  # static friction particle-particle
+P_MUR_PP = 7  # rolling friction particle-particle
+P_ESTAR_PW = 8  # particle-platen ("wall") effective Young's modulus (Pa)
+P_GSTAR_PW = 9
+P_DAMP_PW = 10
+P_MU_PW = 11
+P_MUR_PW = 12
+P_SN = 13  # bond normal stiffness per area (N/m^3)
+P_ST = 14  # bond tangential stiffness per area (N/m^3)
+P_SIGC = 15  # critical normal stress (Pa)
+P_TAUC = 16  # critical shear stress (Pa)
+P_RB = 17  # bonded disk radius (m)
+P_DROP = 18  # crushing drop fraction
+P_STOP_AFTER = 19  # travel past the crushing point (m)
+P_MAX_TRAVEL = 20  # maximum travel from first contact (m)
+P_RECORD_EVERY = 21  # record every K steps
+P_GAP = 22  # initial gap above the granule (m)
+P_CONTACT_N = 23  # force that defines first contact (N)
+P_BREAK_RATIO = 24  # break a bond when its centres are farther than this x (r_i + r_j); 0 = never
+N_PARAMS = 25
+
+#: Force (N) at which the platen is taken to touch the granule (as bondcal.crushing's default).
+CONTACT_THRESHOLD_N = 0.05
+
+
+def youngs_modulus(shear_modulus: float, poisson_ratio: float) -> float:
+    """``E = 2 G (1 + nu)`` (Pa)."""
+    return 2.0 * shear_modulus * (1.0 + poisson_ratio)
+
+
+def effective_youngs_modulus(g1: float, nu1: float, g2: float, nu2: float) -> float:
+    """Hertz effective modulus ``E*`` (Pa) of two bodies given shear moduli (Pa) and Poisson's ratios."""
+    return 1.0 / ((1.0 - nu1**2) / youngs_modulus(g1, nu1) + (1.0 - nu2**2) / youngs_modulus(g2, nu2))
+
+
+def effective_shear_modulus(g1: float, nu1: float, g2: float, nu2: float) -> float:
+    """Mindlin effective shear modulus ``G*`` (Pa)."""
+    return 1.0 / ((2.0 - nu1) / g1 + (2.0 - nu2) / g2)
+
+
+def damping_factor(restitution: float) -> float:
+    """``2 sqrt(5/6) |beta|`` with ``beta = ln e / sqrt(ln^2 e + pi^2)`` (0 for e = 1)."""
+    le = math.log(restitution)
+    beta = le / math.sqrt(le * le + math.pi**2)
+    return 2.0 * math.sqrt(5.0 / 6.0) * abs(beta)
+
+
+def rayleigh_time_step(r_min: float, density: float, shear_modulus: float, poisson_ratio: float) -> float:
+    """Rayleigh time step (s) of the smallest sphere."""
+    return math.pi * r_min * math.sqrt(density / shear_modulus) / (0.1631 * poisson_ratio + 0.8766)
+
+
+def bond_critical_time_step(m_min: float, stiffness_per_area: float, bond_radius: float) -> float:
+    """Critical step ``2 sqrt(m_min / (S A))`` (s) of the lightest sphere on a bond of stiffness ``S A``."""
+    return 2.0 * math.sqrt(m_min / (stiffness_per_area * math.pi * bond_radius**2))
+
+
+@dataclass(frozen=True)
+class TimeStep:
+    """The time step of one design point.
+
+    Attributes
+    ----------
+    dt_s : float
+        Time step used (s): ``fraction * min(rayleigh_s, bond_critical_s)``.
+    rayleigh_s, bond_critical_s : float
+        The two limits (s).
+    limited_by : {"rayleigh", "bond"}
+        Which of the two set ``dt_s``.
+    """
+
+    dt_s: float
+    rayleigh_s: float
+    bond_critical_s: float
+    limited_by: str
+
+
+def time_step(model: dict[str, Any], radii: np.ndarray, bond_radius: float) -> TimeStep:
+    """Time step of a model on spheres of ``radii`` (m) with bonded disks of ``bond_radius`` (m).
+
+    The step is ``loading.time_step_fraction`` of the Rayleigh step, unless the bond critical step
+    is smaller, in which case it is the same fraction of that (the fraction is then a safety
+    factor on a spring's stability limit).
+    """
+    r_min = float(np.min(radii))
+    rho = model["particle.density"]
+    t_r = rayleigh_time_step(r_min, rho, model["particle.shear_modulus"], model["particle.poisson_ratio"])
+    m_min = 4.0 / 3.0 * math.pi * r_min**3 * rho
+    s = max(model["bond.normal_stiffness_per_area"], model["bond.shear_stiffness_per_area"])
+    t_b = bond_critical_time_step(m_min, s, bond_radius)
+    frac = model["loading.time_step_fraction"]
+    if t_b < t_r:
+        return TimeStep(frac * t_b, t_r, t_b, "bond")
+    return TimeStep(frac * t_r, t_r, t_b, "rayleigh")
+
+
+def parameter_vector(model: dict[str, Any], dt_s: float, bond_radius: float, break_ratio: float) -> np.ndarray:
+    """Pack a validated model (:func:`bondcal.parameters.resolve`) into the kernels' vector.
+
+    Parameters
+    ----------
+    model : dict
+        Complete parameter dict (SI).
+    dt_s : float
+        Time step (s), from :func:`time_step`.
+    bond_radius : float
+        Bonded disk radius actually used (m), after any resolution scaling.
+    break_ratio : float
+        Bonds break when the centre distance exceeds ``break_ratio * (r_i + r_j)``; 0 disables.
+    """
+    g, nu = model["particle.shear_modulus"], model["particle.poisson_ratio"]
+    gp, nup = model["platen.shear_modulus"], model["platen.poisson_ratio"]
+    p = np.zeros(N_PARAMS)
+    p[P_DT] = dt_s
+    p[P_SPEED] = model["loading.platen_speed"]
+    p[P_RHO] = model["particle.density"]
+    p[P_ESTAR_PP] = effective_youngs_modulus(g, nu, g, nu)
+    p[P_GSTAR_PP] = effective_shear_modulus(g, nu, g, nu)
+    p[P_DAMP_PP] = damping_factor(model["particle.restitution"])
+    p[P_MU_PP] = model["particle.static_friction"]
+    p[P_MUR_PP] = model["particle.rolling_friction"]
+    p[P_ESTAR_PW] = effective_youngs_modulus(g, nu, gp, nup)
+    p[P_GSTAR_PW] = effective_shear_modulus(g, nu, gp, nup)
+    p[P_DAMP_PW] = damping_factor(model["platen.restitution"])
+    p[P_MU_PW] = model["platen.static_friction"]
+    p[P_MUR_PW] = model["platen.rolling_friction"]
+    p[P_SN] = model["bond.normal_stiffness_per_area"]
+    p[P_ST] = model["bond.shear_stiffness_per_area"]
+    p[P_SIGC] = model["bond.critical_normal_stress"]
+    p[P_TAUC] = model["bond.critical_shear_stress"]
+    p[P_RB] = bond_radius
+    p[P_DROP] = model["loading.drop_fraction"]
+    p[P_STOP_AFTER] = model["loading.stop_travel_after_crush"]
+    p[P_MAX_TRAVEL] = model["loading.max_travel"]
+    p[P_RECORD_EVERY] = model["loading.record_every"]
+    p[P_GAP] = model["loading.initial_gap"]
+    p[P_CONTACT_N] = CONTACT_THRESHOLD_N
+    p[P_BREAK_RATIO] = break_ratio
+    return p

@@ -1,0 +1,57 @@
+"""The built-in engine: :mod:`bondcal.dem`, batched over design points.
+
+All points of one ``evaluate`` call that share a packing run as ONE batch in one compiled call
+(numba ``prange`` over the batch, split over ``workers`` cores); each point's numbers are the same
+whether it runs alone or in a batch, and for any worker count.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..dem import compression
+from ..parameters import resolve
+from .base import RunResult
+
+
+class BuiltinEngine:
+    """Engine running :func:`bondcal.dem.compression.run_batch`.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Cores to use (default: all numba sees).
+    progress : bool
+        Show progress on a terminal for batches longer than 2 s.
+    """
+
+    name = "builtin"
+    version = compression.ENGINE_VERSION
+
+    def __init__(self, workers: int | None = None, progress: bool = False) -> None:
+        self.workers = workers
+        self.progress = progress
+
+    def evaluate(self, model: dict[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
+        """Simulate each point (``model`` overridden by the point); one result per point, in order.
+
+        Raises
+        ------
+        BondcalError
+            When the base model itself is invalid (a point's own bad value gives a ``failed``
+            result instead).
+        """
+        resolve(model, "the base model")
+        return compression.run_batch(model, list(points), workers=self.workers, progress=self.progress)
+
+    def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:
+        """Engine name and version, and the packing's hash and bond count (they set the numbers)."""
+        full = resolve(model, "the base model")
+        granule = compression.granule_for(full)
+        return {
+            "engine": self.name,
+            "version": self.version,
+            "packing_hash": granule.packing.sha256,
+            "n_particles": int(granule.packing.n),
+            "n_bonds": int(granule.bonds.shape[0]),
+        }
