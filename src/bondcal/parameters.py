@@ -90,6 +90,8 @@ _PARAMS = [
     _p("packing.polydispersity", "", 0.1, "relative half-width of the uniform radius distribution", lo=0.0, hi=0.5, lo_closed=True, hi_closed=True),
     _p("packing.seed", "-", 1, "seed of the packing generator", kind="int", lo=0, lo_closed=True),
     _p("packing.file", "-", "", "CSV packing (x,y,z,r in m) to load instead of generating one", kind="str"),
+    _p("packing.bond_radius_reference", "m", 0.0, "0: bond.radius is absolute; > 0: bond.radius is scaled by packing.sphere_radius / this (resolution studies)", lo_closed=True),
+    _p("packing.break_beyond_contact_radius", "-", 0, "1: a bond also breaks when its spheres' contact spheres no longer overlap (the paper's wording of EDEM); 0: only eq. 3", kind="int", lo=0, hi=1, lo_closed=True, hi_closed=True),
     _p("packing.contact_radius_ratio", "", 1.1, "contact radius / physical radius; bonds form where contact spheres overlap", lo=1.0, hi=2.0, lo_closed=True, hi_closed=True),
     # --- fraction-sphere material (Table 1, fertilizer) --------------------------------------
     _p("particle.poisson_ratio", "", 0.225, "Poisson's ratio of the fertilizer", lo=-1.0, hi=0.5),
