@@ -1,0 +1,27 @@
+"""``bondcal init DIR``: write the example study (commented study.toml + tester curves)."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "init", help="write an example study (the paper's coated fertilizer) into a folder",
+        description="Write DIR/study.toml (every key with its unit and default) and the example tester "
+                    "curves (SYNTHETIC) into DIR/tests/.")
+    p.add_argument("dir", help="the study folder to create")
+    p.add_argument("--profile", choices=("quick", "paper"), default="paper",
+                   help="quick: fewer runs, same stages; paper: 12 + 5 + 256 + 5 runs as the paper (default)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing study.toml (stored runs are kept)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..study.config import load
+    from ..study.template import write_study
+
+    path = write_study(args.dir, args.profile, force=args.force)
+    cfg = load(path)  # the written file must validate
+    n = len(cfg.curve_paths())
+    print(f"{path}: study '{cfg['study']['name']}', profile {args.profile}, {n} tester curves in {path.parent / 'tests'}")
+    print(f"next: bondcal run {path}")
+    return 0

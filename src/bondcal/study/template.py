@@ -1,0 +1,187 @@
+"""The commented ``study.toml`` that ``bondcal init`` writes, from :data:`config.SCHEMA`.
+
+Every key of the schema is written with its description, unit and default, so a user sees all
+there is to set; keys whose default is "decided automatically" are written commented out, with an
+example. Two profiles of the paper's coated fertilizer study:
+
+* ``paper``: as the paper, 12 (Plackett-Burman) + 5 (steepest ascent) + 256 (4 factors x 4 levels)
+  + 5 (verification) runs, full-size PSO-BP training;
+* ``quick``: the same stages with fewer runs (3 levels: 81 factorial runs, 3 candidates) and a
+  smaller swarm, for a first look in minutes.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from ..parameters import PARAMETERS
+from .config import SCHEMA
+
+#: The paper's screening ranges (Table 2), SI.
+PAPER_FACTORS = {
+    "bond.normal_stiffness_per_area": (6.4e9, 9.6e9),
+    "bond.shear_stiffness_per_area": (1.28e10, 1.92e10),
+    "bond.critical_normal_stress": (4.0e5, 6.0e5),
+    "bond.critical_shear_stress": (8.0e5, 1.2e6),
+    "bond.radius": (0.16e-3, 0.24e-3),
+}
+
+_COMMON: dict[str, dict[str, Any]] = {
+    "study": {"name": "coated-fertilizer", "seed": 2021},
+    "target": {"curves": ["tests/Specimen_RawData_*.csv"]},
+    # the paper's Table 4 starts the path at X5 = 0.18 mm, the other factors at their centre
+    "ascent": {"base": {"bond.radius": 0.18e-3}, "step_fraction": 0.25},
+}
+
+PROFILES: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {},
+    "quick": {
+        "factorial": {"levels": 3},
+        "surrogate": {"particles": 20, "iterations": 30, "epochs": 300, "folds": 3},
+        "inverse": {"candidates": 3, "starts": 60},
+    },
+}
+
+#: Examples shown (commented out) for keys decided automatically.
+_EXAMPLES = {
+    ("target", "crushing_displacement_m"): 0.450e-3,
+    ("target", "crushing_load_N"): 58.668,
+    ("screening", "significant_factors"): ["bond.normal_stiffness_per_area", "bond.shear_stiffness_per_area",
+                                           "bond.critical_shear_stress", "bond.radius"],
+    ("surrogate", "model"): "pso-bp",
+    ("surrogate", "hidden"): 8,
+    ("verification", "candidates"): 3,
+    ("verification", "best"): 1,
+    ("executor", "workers"): 2,
+    ("executor", "chunk_size"): 4,
+}
+
+
+def _toml(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, float):
+        return f"{v:.6g}" if ("e" in f"{v:.6g}" or "." in f"{v:.6g}") else f"{v:.6g}.0"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    raise TypeError(v)
+
+
+def _unit(key) -> str:
+    return f" [{key.unit}]" if key.unit else ""
+
+
+def render(profile: str = "paper") -> str:
+    """The commented study.toml of ``profile`` ("quick" or "paper")."""
+    if profile not in PROFILES:
+        from ..errors import unknown_key
+
+        raise unknown_key(profile, PROFILES, "--profile")
+    values: dict[str, dict[str, Any]] = {s: dict(v) for s, v in _COMMON.items()}
+    for s, kv in PROFILES[profile].items():
+        values.setdefault(s, {}).update(kv)
+    values["study"]["profile"] = profile
+    out = [
+        f"# bondcal study: the paper's coated fertilizer (Du et al. 2021), profile '{profile}'.",
+        "# Written by `bondcal init`; edit freely. All values are SI (m, N, Pa, N/m^3, kg/m^3, s).",
+        "# Every key is listed with its unit and default; a commented key is decided automatically",
+        "# (the decision is logged in log.jsonl and shown in the report) until you set it.",
+        "# Run:   bondcal run study.toml        Status: bondcal status .       Docs: docs/study.md",
+        "",
+    ]
+    for section, keys in SCHEMA.items():
+        out.append(f"[{section}]")
+        if section == "engine":
+            out.append("# builtin: the DEM of bondcal; analytic: a closed-form TEST engine (not physics);")
+            out.append("# external / command / yade: see docs/engines.md. Other keys here are the engine's options.")
+        for name, key in keys.items():
+            if section == "ascent" and name in ("base", "factorial_range"):
+                continue  # written as sub-tables below
+            if key.kind == "table":
+                continue  # sub-tables are written after the section's keys
+            v = values.get(section, {}).get(name, key.default)
+            doc = f"# {key.doc}{_unit(key)}"
+            if key.choices:
+                doc += f"; one of {', '.join(key.choices)}"
+            if key.default is not None and v != key.default:
+                doc += f" (default {_toml(key.default)})"
+            out.append(doc)
+            if v is None:
+                ex = _EXAMPLES.get((section, name))
+                out.append(f"# {name} = {_toml(ex)}" if ex is not None else f"# {name} =")
+            else:
+                out.append(f"{name} = {_toml(v)}")
+        if section == "target":
+            out += ["", "# options of the curve reader (docs/experiment.md), e.g. displacement_unit = \"mm\"",
+                    "[target.reader]", ""]
+            continue
+        if section == "surrogate":
+            out += ["", "# further surrogate options (docs/surrogate.md), e.g. trainer = \"gd\"", "# [surrogate.options]"]
+        if section == "ascent":
+            base = values["ascent"].get("base") or {}
+            out += ["", "# step 1 of the path for the moving factors [SI] (default: the centre of the screening range)",
+                    "[ascent.base]"]
+            out += [f"{json.dumps(k)} = {_toml(v)}  # {PARAMETERS[k].unit}" for k, v in base.items()]
+            out += ["", "# override: the factorial's range, factor -> [low, high] SI (default: chosen from the steps)",
+                    "# [ascent.factorial_range]",
+                    "# \"bond.radius\" = [0.18e-3, 0.21e-3]"]
+        if section == "study":
+            out += ["", "# [model]: fixed values of any model parameter (defaults: the paper's Table 1); for example",
+                    "[model]"]
+            for k in ("granule.diameter", "particle.shear_modulus", "loading.platen_speed", "packing.sphere_radius"):
+                p = PARAMETERS[k]
+                out.append(f"# {json.dumps(k)} = {_toml(p.default)}  # {p.unit}: {p.description}")
+            out += ["", "# [factors.KEY]: the screening range (low, high) of each factor, SI (paper Table 2)"]
+            for k, (lo, hi) in PAPER_FACTORS.items():
+                p = PARAMETERS[k]
+                out += [f"[factors.{json.dumps(k)}]  # {p.description}", f"low = {_toml(lo)}  # {p.unit}",
+                        f"high = {_toml(hi)}  # {p.unit}"]
+        out.append("")
+    return "\n".join(out)
+
+
+def example_curves() -> list[Path]:
+    """The packaged example tester curves (SYNTHETIC; see examples/coated-fertilizer)."""
+    root = resources.files("bondcal") / "data" / "coated-fertilizer" / "tests"
+    try:
+        return sorted((Path(str(p)) for p in root.iterdir() if p.name.endswith(".csv")),
+                      key=lambda p: int("".join(c for c in p.stem if c.isdigit()) or 0))
+    except FileNotFoundError:
+        return []
+
+
+def write_study(directory: str | Path, profile: str = "paper", force: bool = False) -> Path:
+    """Write ``study.toml`` and ``tests/*.csv`` into ``directory``; return the config path.
+
+    Raises
+    ------
+    ConfigError
+        The folder already holds a study.toml or a store and ``force`` is False, or cannot be written.
+    """
+    d = Path(directory)
+    text = render(profile)
+    cfg = d / "study.toml"
+    if not force:
+        for existing in (cfg, d / "store.sqlite"):
+            if existing.exists():
+                raise ConfigError(f"{existing} already exists; use --force to overwrite the config "
+                                  f"(stored runs are kept), or choose another folder.")
+    curves = example_curves()
+    if not curves:
+        raise ConfigError("the packaged example curves are missing (bondcal/data/coated-fertilizer/tests); reinstall bondcal.")
+    try:
+        (d / "tests").mkdir(parents=True, exist_ok=True)
+        for p in curves:
+            (d / "tests" / p.name).write_bytes(p.read_bytes())
+        cfg.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{d}: cannot write the study ({exc.strerror or exc}).") from None
+    return cfg
