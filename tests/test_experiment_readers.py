@@ -171,6 +171,18 @@ def test_bad_files_give_one_line_errors(tmp_path, text, pattern):
     assert "\n" not in str(info.value)
 
 
+def test_long_file_reports_the_file_row_of_a_bad_cell(tmp_path):
+    rows = ["Test: long", "", "Time\tExtension\tLoad", "s\tmm\tN"]
+    rows += [f"{k * 0.02:.2f}\t{k * 0.001:.4f}\t{k * 0.1:.3f}" for k in range(3000)]
+    rows[2500] = rows[2500].rsplit("\t", 1)[0] + "\t12.5x"
+    p = _write(tmp_path, "\n".join(rows) + "\n", "long.txt")
+    with pytest.raises(InputFileError, match=r"long.txt, row 2501, column 3 \('Load \(N\)'.*'12.5x'"):
+        read_curves(p)
+    rows[2500] = rows[2501]
+    (c,) = read_curves(_write(tmp_path, "\n".join(rows) + "\n", "long.txt"))
+    assert len(c) == 3000 and c.metadata["rows"] == [5, 3004]
+
+
 def test_named_column_missing_suggests_the_nearest(tmp_path):
     p = _write(tmp_path, "Extension (mm),Load (N)\n0,0\n0.1,1\n")
     with pytest.raises(InputFileError, match="no column named 'Lode'.*Did you mean 'Load'"):

@@ -227,12 +227,11 @@ def _sniff_delimiter(lines: list[str]) -> str | None:
     return None  # whitespace-separated
 
 
-def _text_rows(text: str, delimiter: str | None) -> list[list[str]]:
-    lines = text.splitlines()
-    d = delimiter or _sniff_delimiter(lines)
-    if d is None:
+def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
+    """Cells of each line (one row per line, so row numbers are line numbers)."""
+    if delimiter is None:
         return [ln.split() for ln in lines]
-    return [[c.strip() for c in row] for row in csv.reader(io.StringIO(text), delimiter=d)]
+    return [[c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])] for ln in lines]
 
 
 def _excel_rows(path: Path) -> list[list[str]]:
@@ -363,11 +362,37 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
         delim = opts.delimiter or delim_default
         if delim == "\\t":
             delim = "\t"
-        rows = _text_rows(text, delim)
-        meta.update(encoding=enc, delimiter=delim or _sniff_delimiter(text.splitlines()) or "whitespace")
+        lines = text.splitlines()
+        if delim is None:
+            delim = _sniff_delimiter(lines)
+        meta.update(encoding=enc, delimiter=delim or "whitespace")
+        if not any(ln.strip() for ln in lines):
+            raise InputFileError(f"{path}: the file is empty.")
+        # the header is near the top: split only the head in Python, hand the rest to pandas
+        head = min(len(lines), _HEAD_LINES)
+        while True:
+            rows = _split_lines(lines[:head], delim)
+            try:
+                return _parse(rows, path, opts, meta, make_block=lambda start: _text_block(
+                    lines, start, delim, head), partial=head < len(lines))
+            except _HeadTooShort:
+                head = len(lines)
     if not any(any(c for c in r) for r in rows):
         raise InputFileError(f"{path}: the file is empty.")
     return _parse(rows, path, opts, meta)
+
+
+_HEAD_LINES = 400
+
+
+class _HeadTooShort(Exception):
+    """The data start was not inside the head of the file that was split."""
+
+
+def _text_block(lines, start, delimiter, head) -> _DataBlock:
+    if head < len(lines) and start >= head - 5:
+        raise _HeadTooShort
+    return _DataBlock(start, lines=lines[start:], delimiter=delimiter)
 
 
 def _find_header(rows, opts, path):
@@ -462,9 +487,17 @@ def _column_error(path, row_no, role, cols, flag, selector=None):
                           f"name it with {flag}.")
 
 
-def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict) -> list[Curve]:
+def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
+           make_block=None, partial: bool = False) -> list[Curve]:
+    """Interpret the header in ``rows`` and extract the curves.
+
+    ``rows`` may be only the head of a text file; ``make_block(start)`` then gives the data
+    block from file row ``start``. Raises ``_HeadTooShort`` when the head ends before the data.
+    """
     found = _find_header(rows, opts, path)
     dpos, fpos = _positional(opts.displacement_column), _positional(opts.force_column)
+    if found is None and partial and _first_data_row(rows) is None:
+        raise _HeadTooShort
     if found is None:
         start = _first_data_row(rows)
         if start is None:
@@ -555,7 +588,10 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict) -> lis
     layout = opts.layout if opts.layout != "auto" else (
         "plain" if names_i is None else
         _detect_layout(above_rows, names_row, units_row, side_by_side, meta.get("delimiter")))
-    data = rows[start:]
+    if make_block is None:
+        block = _DataBlock(start, rows=rows[start:])
+    else:
+        block = make_block(start)
     meta.update(layout=layout, header=header)
     curves = []
     label = _label_from(header)
@@ -568,7 +604,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict) -> lis
                 left = [labels_row[j] for j in range(min(span)) if j < len(labels_row) and labels_row[j]]
                 glabel = left[-1] if left else None
         name = glabel or (f"{label or path.stem} {g + 1}" if side_by_side else (label or path.stem))
-        curves += _extract(data, start, dc, fc, tc, spec_col, path, opts, meta, name)
+        curves += _extract(block, dc, fc, tc, spec_col, path, opts, meta, name)
     return curves
 
 
@@ -607,23 +643,98 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
     raise AssertionError("a cell failed to convert but looks numeric")
 
 
-def _extract(data, start, dc, fc, tc, spec_col, path, opts, meta, name) -> list[Curve]:
+class _DataBlock:
+    """The numeric rows of a file, from file row ``start`` (0-based) to the end.
+
+    Text files are parsed by pandas' C reader (fast path); cells are only split in Python when
+    a column does not convert, to find and name the bad cell, and for spreadsheets.
+    """
+
+    def __init__(self, start: int, *, rows: list[list[str]] | None = None,
+                 lines: list[str] | None = None, delimiter: str | None = None):
+        self.start = start
+        self._rows = rows
+        self._lines = lines
+        self._delimiter = delimiter
+        self._frame = None
+        if lines is not None:
+            self._frame = self._read_frame()
+
+    def _read_frame(self):
+        import pandas as pd
+
+        lines = self._lines
+        sep = self._delimiter if self._delimiter is not None else r"\s+"
+        tail = lines[-50:]
+        decimal = "," if sep != "," and any(re.search(r"\d,\d", ln) for ln in tail) else "."
+        try:
+            frame = pd.read_csv(io.StringIO("\n".join(lines)), sep=sep, header=None,
+                                skip_blank_lines=False, decimal=decimal, engine="c",
+                                low_memory=False)
+        except (ValueError, pd.errors.ParserError):
+            return None  # ragged or odd rows: split them in Python instead
+        if len(frame) != len(lines):
+            return None
+        return frame
+
+    def rows(self) -> list[list[str]]:
+        if self._rows is None:
+            self._rows = _split_lines(self._lines, self._delimiter)
+        return self._rows
+
+    def row_indices(self, cols: list[int]) -> np.ndarray:
+        """Rows with content, without trailing rows where all ``cols`` are empty."""
+        if self._frame is not None:
+            f = self._frame
+            blank = np.array([not ln.strip() for ln in self._lines])
+            present = np.zeros(len(f), bool)
+            for j in cols:
+                if j in f.columns:
+                    present |= f[j].notna().to_numpy()
+            hits = np.flatnonzero(present)
+            if hits.size == 0:
+                return hits
+            keep = ~blank & f.notna().any(axis=1).to_numpy()
+            return np.flatnonzero(keep[: hits[-1] + 1])
+        rows = self.rows()
+        idx = [k for k, r in enumerate(rows) if any(r)]
+        while idx and not any(rows[idx[-1]][j] if j < len(rows[idx[-1]]) else "" for j in cols):
+            idx.pop()
+        return np.asarray(idx, dtype=int)
+
+    def strings(self, j: int, idx: np.ndarray) -> list[str]:
+        rows = self.rows() if self._frame is None else None
+        if rows is None:
+            import pandas as pd
+
+            col = pd.read_csv(io.StringIO("\n".join(self._lines)),
+                              sep=self._delimiter if self._delimiter is not None else r"\s+",
+                              header=None, usecols=[j], dtype=str, keep_default_na=False,
+                              skip_blank_lines=False)[j].to_numpy()
+            return [str(col[k]).strip() for k in idx]
+        return [rows[k][j] if j < len(rows[k]) else "" for k in idx]
+
+    def floats(self, col: _Column, idx: np.ndarray, role: str, path) -> np.ndarray:
+        f = self._frame
+        if f is not None and col.index in f.columns and f[col.index].dtype.kind in "fi":
+            v = f[col.index].to_numpy(dtype=float)[idx]
+            if np.isfinite(v).all():
+                return v
+        rows = self.rows()
+        cells = [rows[k][col.index] if col.index < len(rows[k]) else "" for k in idx]
+        return _to_float(cells, path, [self.start + int(k) for k in idx], col, role)
+
+
+def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) -> list[Curve]:
     # rows of this group: trailing rows where the group is empty are the end of a shorter specimen
-    idx = [k for k, r in enumerate(data) if any(r)]
-    while idx and not any(data[idx[-1]][j] if j < len(data[idx[-1]]) else ""
-                          for j in (dc.index, fc.index)):
-        idx.pop()
-    if not idx:
+    idx = block.row_indices([dc.index, fc.index])
+    if not idx.size:
         raise InputFileError(f"{path}: no data rows for '{name}' in columns {dc.index + 1} and "
                              f"{fc.index + 1}.")
-
-    def column(c: _Column) -> list[str]:
-        return [data[k][c.index] if c.index < len(data[k]) else "" for k in idx]
-
-    rows_no = [start + k for k in idx]  # 0-based file rows
+    rows_no = block.start + idx  # 0-based file rows
 
     def convert(c, role):
-        return _to_float(column(c), path, rows_no, c, role)
+        return block.floats(c, idx, role, path)
 
     dunit = opts.displacement_unit or dc.unit
     funit = opts.force_unit or fc.unit
@@ -653,7 +764,7 @@ def _extract(data, start, dc, fc, tc, spec_col, path, opts, meta, name) -> list[
     if spec_col is None:
         parts = [(name, np.arange(len(idx)))]
     else:
-        keys = column(spec_col)
+        keys = block.strings(spec_col.index, idx)
         order: dict[str, list[int]] = {}
         for k, key in enumerate(keys):
             order.setdefault(key, []).append(k)

@@ -1,0 +1,64 @@
+"""Benchmark: targets from 20 tester curves of 10k points each (issue 3 asks for < 2 s).
+
+Writes 20 SYNTHETIC Bluehill 2.0 files of 10,000 samples into a temporary folder, then times
+``read_curves`` + ``compute_targets`` (what ``bondcal target`` does, without printing), and the
+plot separately. Prints the best of three runs. Run with::
+
+    .venv/bin/python benchmarks/bench_targets.py
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bondcal.experiment import compute_targets, plot_targets, read_curves
+from bondcal.experiment.synthetic import synthetic_curve, write_bluehill2
+
+CURVES = 20
+POINTS = 10_000
+BUDGET_S = 2.0
+
+
+def _write(folder: Path) -> None:
+    rng = np.random.default_rng(1)
+    step = 0.6e-3 / POINTS  # 0.6 mm of travel in 10k samples
+    for k in range(CURVES):
+        n_rise = int(rng.integers(int(0.40e-3 / step), int(0.50e-3 / step)))
+        c = synthetic_curve(rng, n_rise * step, round(float(rng.normal(58.668, 5.0)), 4), step_m=step,
+                            approach_m=0.03e-3, after_peak_m=0.6e-3 - 0.03e-3 - n_rise * step)
+        write_bluehill2(folder / f"Specimen_RawData_{k + 1}.csv", c, specimen=f"Specimen {k + 1}",
+                        header={"Note": "SYNTHETIC benchmark curve"})
+
+
+def _best(fn, repeats: int = 3) -> tuple[float, object]:
+    best, out = float("inf"), None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        _write(folder)
+        t_read, curves = _best(lambda: read_curves(folder))
+        t_stats, result = _best(lambda: compute_targets(curves))
+        t_all, _ = _best(lambda: compute_targets(read_curves(folder)))
+        t_plot, _ = _best(lambda: plot_targets(result, curves, folder / "targets.png"), repeats=1)
+    n = sum(len(c) for c in curves)
+    print(f"targets: {len(curves)} curves, {n} samples")
+    print(f"  read_curves        {t_read:7.3f} s")
+    print(f"  compute_targets    {t_stats:7.3f} s")
+    print(f"  read + targets     {t_all:7.3f} s   (budget {BUDGET_S:.1f} s: "
+          f"{'ok' if t_all < BUDGET_S else 'OVER'})")
+    print(f"  plot_targets (PNG) {t_plot:7.3f} s   (first call includes importing matplotlib)")
+
+
+if __name__ == "__main__":
+    main()
