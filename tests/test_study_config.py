@@ -1,0 +1,107 @@
+"""Study config: validation up front, one-line errors through the CLI, the init templates."""
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from bondcal.cli import main
+from bondcal.errors import ConfigError
+from bondcal.study.config import SCHEMA, load, validate
+from bondcal.study.template import PROFILES, render
+
+from study_helpers import write_study
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "coated-fertilizer" / "study.toml"
+
+
+def _raw(tmp_path):
+    return tomllib.loads(write_study(tmp_path).read_text())
+
+
+def test_defaults_filled_and_both_factor_forms(tmp_path):
+    c = validate(_raw(tmp_path), tmp_path / "study.toml")
+    assert c["screening"]["runs"] == 12 and c["factorial"]["levels"] == 3
+    assert list(c.factors)[0] == "bond.normal_stiffness_per_area"
+    nested = {"target": {"crushing_displacement_m": 1e-3, "crushing_load_N": 10.0},
+              "factors": {"bond": {"radius": {"low": 1e-4, "high": 2e-4},
+                                   "normal_stiffness_per_area": [1e9, 2e9]}}}
+    quoted = {"target": nested["target"],
+              "factors": {"bond.radius": {"low": 1e-4, "high": 2e-4}, "bond.normal_stiffness_per_area": [1e9, 2e9]}}
+    assert validate(nested).factors == validate(quoted).factors
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda r: r.update(screning={}), ["screning", "Did you mean 'screening'"]),
+    (lambda r: r["study"].update(seed="one"), ["study.seed", "'one'"]),
+    (lambda r: r["factors"]["bond.radius"].update(low=3e-4), ["bond.radius", "low must be < high", "0.0003"]),
+    (lambda r: r["factors"]["bond.radius"].update(low=-1e-4), ["bond.radius", "-0.0001"]),
+    (lambda r: r.setdefault("model", {}).update({"bond.radiu": 1e-4}), ["bond.radiu", "Did you mean 'bond.radius'"]),
+    (lambda r: r["executor"].update(name="dusk"), ["executor.name", "dusk"]),
+    (lambda r: r["factorial"].update(levels=1), ["factorial.levels", "1"]),
+    (lambda r: r.setdefault("screening", {}).update(runs=10), ["screening.runs", "10"]),
+    (lambda r: r["target"].pop("crushing_load_N"), ["crushing_load_N", "missing"]),
+    (lambda r: r.setdefault("screening", {}).update(significant_factors=["bond.radus"]), ["bond.radus", "bond.radius"]),
+    (lambda r: r["inverse"].update(weights=[1.0]), ["inverse.weights"]),
+    (lambda r: r["surrogate"].update(model="svm"), ["surrogate.model", "svm"]),
+])
+def test_each_bad_value_is_one_named_error(tmp_path, edit, words):
+    raw = _raw(tmp_path)
+    edit(raw)
+    with pytest.raises(ConfigError) as e:
+        validate(raw, "study.toml")
+    msg = str(e.value)
+    assert "\n" not in msg
+    for w in words:
+        assert w in msg
+
+
+def test_cli_bad_config_exit_2_one_line(tmp_path, capsys):
+    p = write_study(tmp_path, extra='[bogus]\nx = 1')
+    assert main(["run", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bondcal run: error:") and "bogus" in err and "\n" not in err
+    assert not (tmp_path / "store.sqlite").exists()  # validated before anything is created
+
+
+def test_cli_toml_syntax_error(tmp_path, capsys):
+    p = tmp_path / "study.toml"
+    p.write_text("[study\nname = 1\n")
+    assert main(["run", str(p)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_unknown_engine_option_named(tmp_path, capsys):
+    p = write_study(tmp_path, engine="n_sample = 50")
+    assert main(["run", str(p), "--until", "screening"]) == 2
+    err = capsys.readouterr().err
+    assert "n_sample" in err and "n_samples" in err
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+def test_profiles_render_every_key_and_validate(tmp_path, profile):
+    text = render(profile)
+    for section, keys in SCHEMA.items():
+        assert f"[{section}]" in text
+        for name in keys:
+            assert name in text, (section, name)
+    raw = tomllib.loads(text)
+    raw["target"] = {"crushing_displacement_m": 0.45e-3, "crushing_load_N": 58.668}
+    c = validate(raw)
+    assert len(c.factors) == 5
+    assert c["factorial"]["levels"] ** 4 == (256 if profile == "paper" else 81)
+
+
+def test_example_study_is_the_paper_profile():
+    assert EXAMPLE.read_text() == render("paper")
+
+
+def test_init_writes_curves_and_refuses_overwrite(tmp_path, capsys):
+    d = tmp_path / "s"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    c = load(d / "study.toml")
+    assert len(c.curve_paths()) == 20 and c["study"]["profile"] == "quick"
+    assert main(["init", str(d)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main(["init", str(d), "--force", "--profile", "paper"]) == 0
+    assert load(d).sections["factorial"]["levels"] == 4

@@ -1,0 +1,223 @@
+"""The run store: keys, states, the lock, requeue of dead runs, versions, bad folders."""
+
+import math
+import os
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from bondcal.cli import main
+from bondcal.engines.analytic import AnalyticEngine
+from bondcal.engines.base import RunResult
+from bondcal.parameters import resolve
+from bondcal.study.store import Store, StoreError, StoreLockedError, run_id, settings_hash
+
+MODEL = resolve()
+ENGINE = AnalyticEngine()
+SH = settings_hash(ENGINE.settings_key(MODEL), MODEL)
+
+
+def _points(n, r0=1.5e-4):
+    return [{"bond.radius": r0 + i * 1e-7, "bond.normal_stiffness_per_area": 8e9} for i in range(n)]
+
+
+def _fill(store, stage, points):
+    plan = store.plan(stage, points, SH)
+    keys = [p.run_key for p in plan]
+    store.mark_running(keys)
+    store.record(list(zip(keys, ENGINE.evaluate(MODEL, points))))
+    return plan
+
+
+def test_round_trip_curves_and_columns(tmp_path):
+    pts = _points(5)
+    with Store.open(tmp_path) as s:
+        plan = _fill(s, "screening", pts)
+        df = s.runs("screening")
+        r = s.result(plan[2].run_key)
+    assert list(df["run_id"]) == [run_id("screening", i) for i in range(1, 6)] == [p.run_id for p in plan]
+    assert {"run", "run_id", "bond.radius", "status", "crushing_displacement_m", "crushing_load_N",
+            "message", "wall_s", "run_key"} <= set(df.columns)
+    expect = ENGINE.evaluate(MODEL, [pts[2]])[0]
+    assert r.crushing_load_N == expect.crushing_load_N
+    np.testing.assert_array_equal(r.force_top_N, expect.force_top_N)
+    assert (tmp_path / "curves" / f"{plan[2].run_key}.npz").is_file()
+
+
+def test_same_point_in_two_stages_is_one_run(tmp_path):
+    pts = _points(4)
+    with Store.open(tmp_path) as s:
+        _fill(s, "screening", pts)
+        plan = s.plan("verification", pts[1:3] + _points(1, 3e-4), SH)
+        assert [p.status for p in plan] == ["ok", "ok", "pending"]
+        assert [p.run_id for p in s.pending("verification")] == ["verification-003"]
+        assert sum(s.counts().values()) == 5
+
+
+def test_ok_never_rewritten_failed_retried_only_when_asked(tmp_path):
+    pts = _points(3)
+    with Store.open(tmp_path) as s:
+        plan = s.plan("f", pts, SH)
+        k = [p.run_key for p in plan]
+        s.record([(k[0], RunResult(pts[0], "ok", crushing_displacement_m=1e-4, crushing_load_N=5.0)),
+                  (k[1], RunResult(pts[1], "failed", message="boom"))])
+        assert s.record([(k[0], RunResult(pts[0], "failed", message="x"))]) == 0
+        assert s.runs("f")["status"].tolist() == ["ok", "failed", "pending"]
+        assert [p.run_key for p in s.pending("f")] == [k[2]]
+        assert [p.run_key for p in s.pending("f", retry_failed=True)] == [k[1], k[2]]
+
+
+def test_second_writer_gets_a_clear_message_reader_works(tmp_path):
+    with Store.open(tmp_path) as s:
+        _fill(s, "f", _points(2))
+        with pytest.raises(StoreLockedError, match=f"process {os.getpid()}"):
+            Store.open(tmp_path)
+        with Store.open(tmp_path, readonly=True) as r:
+            assert r.counts() == {"ok": 2}
+    Store.open(tmp_path).close()  # released
+
+
+def test_running_rows_of_a_killed_process_are_requeued(tmp_path):
+    code = ("import sys, os; from bondcal.study.store import Store;"
+            "s = Store.open(sys.argv[1]); p = s.plan('f', [{'bond.radius': 1e-4}, {'bond.radius': 2e-4}], 'h');"
+            "s.mark_running([p[0].run_key]); print('ready', flush=True); import time; time.sleep(60)")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        with pytest.raises(StoreLockedError):
+            Store.open(tmp_path)
+        proc.kill()
+        proc.wait()
+        with Store.open(tmp_path) as s:
+            assert s.requeued == 1
+            assert s.counts() == {"pending": 2}
+    finally:
+        proc.kill()
+
+
+def test_other_schema_version_refused_and_untouched(tmp_path, capsys):
+    with Store.open(tmp_path) as s:
+        _fill(s, "f", _points(2))
+    con = sqlite3.connect(tmp_path / "store.sqlite")
+    con.execute("UPDATE meta SET value='99' WHERE key='schema_version'")
+    con.commit()
+    con.close()
+    before = (tmp_path / "store.sqlite").read_bytes()
+    with pytest.raises(StoreError, match="schema version 99"):
+        Store.open(tmp_path)
+    assert main(["export", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "schema version 99" in err and err.count("\n") == 1
+    assert (tmp_path / "store.sqlite").read_bytes() == before
+
+
+def test_not_a_store(tmp_path):
+    (tmp_path / "store.sqlite").write_bytes(b"this is not sqlite" * 100)
+    with pytest.raises(StoreError, match="not a bondcal store"):
+        Store.open(tmp_path)
+
+
+def test_corrupt_row_names_the_run(tmp_path):
+    with Store.open(tmp_path) as s:
+        plan = _fill(s, "f", _points(2))
+    con = sqlite3.connect(tmp_path / "store.sqlite")
+    con.execute("UPDATE runs SET point='{oops' WHERE run_key=?", (plan[1].run_key,))
+    con.commit()
+    con.close()
+    with Store.open(tmp_path, readonly=True) as s:
+        with pytest.raises(StoreError, match=plan[1].run_key):
+            s.runs("f")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores file permissions")
+def test_read_only_folder(tmp_path):
+    with Store.open(tmp_path) as s:
+        _fill(s, "f", _points(2))
+    os.chmod(tmp_path, 0o555)
+    try:
+        with pytest.raises(StoreError, match="read-only"):
+            Store.open(tmp_path)
+        with Store.open(tmp_path, readonly=True) as s:
+            assert s.counts() == {"ok": 2}
+    finally:
+        os.chmod(tmp_path, 0o755)
+
+
+def test_write_failure_is_a_store_error_and_keeps_rows(tmp_path, monkeypatch):
+    """A full disk surfaces as a one-line StoreError; what was stored stays."""
+    with Store.open(tmp_path) as s:
+        plan = _fill(s, "f", _points(2))
+        plan2 = s.plan("g", _points(2, 3e-4), SH)
+
+        def full(*a, **k):
+            raise OSError(28, "No space left on device")
+
+        monkeypatch.setattr(np, "savez", full)
+        r = ENGINE.evaluate(MODEL, [plan2[0].point])[0]
+        with pytest.raises(StoreError, match="disk full"):
+            s.record([(plan2[0].run_key, r)])
+        monkeypatch.undo()
+        assert s.counts("f") == {"ok": 2} and s.counts("g") == {"pending": 2}
+
+
+def test_import_result_by_run_id(tmp_path):
+    pts = _points(2)
+    with Store.open(tmp_path) as s:
+        s.plan("factorial", pts, SH)
+        r = RunResult(pts[1], "ok", crushing_displacement_m=4e-4, crushing_load_N=50.0)
+        s.import_result("factorial-002", r, source="edem.csv")
+        with pytest.raises(StoreError, match="unknown run id 'factorial-009'"):
+            s.import_result("factorial-009", r, source="edem.csv")
+        with pytest.raises(StoreError, match="already stored as ok"):
+            s.import_result("factorial-002", r, source="edem.csv")
+        assert s.runs("factorial")["status"].tolist() == ["pending", "ok"]
+
+
+def test_store_overhead_below_5_ms_per_run(tmp_path):
+    pts = _points(200)
+    res = ENGINE.evaluate(MODEL, pts)
+    with Store.open(tmp_path) as s:
+        t0 = time.perf_counter()
+        plan = s.plan("f", pts, SH)
+        for i in range(0, 200, 4):
+            keys = [p.run_key for p in plan[i:i + 4]]
+            s.mark_running(keys)
+            s.record(list(zip(keys, res[i:i + 4])))
+        per_run = (time.perf_counter() - t0) / 200
+    assert per_run < 5e-3, per_run
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.floats(1e-5, 1e-3), min_size=1, max_size=6, unique=True),
+       st.sampled_from(["ok", "no-crush", "unstable", "failed"]))
+def test_stored_numbers_are_exact(tmp_path_factory, radii, status):
+    d = tmp_path_factory.mktemp("s")
+    pts = [{"bond.radius": r} for r in radii]
+    with Store.open(d) as s:
+        plan = s.plan("f", pts, SH)
+        rs = [RunResult(p, status, crushing_displacement_m=p["bond.radius"] * 2 if status == "ok" else math.nan,
+                        crushing_load_N=1.0 / p["bond.radius"] if status == "ok" else math.nan) for p in pts]
+        s.record([(p.run_key, r) for p, r in zip(plan, rs)])
+        df = s.runs("f")
+    assert df["bond.radius"].tolist() == radii
+    if status == "ok":
+        assert df["crushing_load_N"].tolist() == [1.0 / r for r in radii]
+    else:
+        assert df["crushing_load_N"].isna().all()
+
+
+def test_read_only_folder_message_through_cli(tmp_path, monkeypatch, capsys):
+    """As root chmod does not bite, so the permission check itself is exercised."""
+    from study_helpers import write_study
+
+    p = write_study(tmp_path)
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode, **k: False if mode == os.W_OK else real(path, mode, **k))
+    assert main(["run", str(p), "--until", "screening"]) == 2
+    err = capsys.readouterr().err
+    assert "read-only" in err and err.count("\n") == 1
