@@ -12,7 +12,13 @@ from bondcal.doe import designs as D
 from bondcal.doe.anova import COLUMNS, code_factors, screening_anova
 from bondcal.errors import ConfigError
 
-TABLE2 = "/work/shared/paper/tables/table2_plackett_burman.csv"
+from pathlib import Path
+
+# The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
+TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
+                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+
+TABLE2 = str(TABLES / "table2_plackett_burman.csv")
 FACTORS = ["X1", "X2", "X3", "X4", "X5"]
 # Paper Table 3 (Design-Expert 8.0.6): F values and the terms marked significant.
 TABLE3_F = {

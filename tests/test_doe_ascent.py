@@ -12,9 +12,15 @@ from bondcal.doe.ascent import choose_range, steepest_ascent_path
 from bondcal.doe.objective import weighted_relative_error
 from bondcal.errors import ConfigError
 
-T2 = "/work/shared/paper/tables/table2_plackett_burman.csv"
-T4 = "/work/shared/paper/tables/table4_steepest_ascent.csv"
-T5 = "/work/shared/paper/tables/table5_factorial_levels.csv"
+from pathlib import Path
+
+# The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
+TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
+                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+
+T2 = str(TABLES / "table2_plackett_burman.csv")
+T4 = str(TABLES / "table4_steepest_ascent.csv")
+T5 = str(TABLES / "table5_factorial_levels.csv")
 TARGETS = {"Y1": 0.450, "Y2": 58.668}
 PAPER_BASE = {"X1": 8.0e9, "X2": 1.6e10, "X4": 1.0e6, "X5": 0.18}  # Table 4, step 1
 PAPER_STEP = {"X1": 0.8e9, "X2": -0.16e10, "X4": 0.1e6, "X5": 0.01}

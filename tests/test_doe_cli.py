@@ -8,8 +8,14 @@ import pytest
 
 from bondcal.cli import main
 
-T2 = "/work/shared/paper/tables/table2_plackett_burman.csv"
-T4 = "/work/shared/paper/tables/table4_steepest_ascent.csv"
+from pathlib import Path
+
+# The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
+TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
+                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+
+T2 = str(TABLES / "table2_plackett_burman.csv")
+T4 = str(TABLES / "table4_steepest_ascent.csv")
 FAC = "X1,X2,X3,X4,X5"
 TARGETS = ["--target", "Y1=0.45", "--target", "Y2=58.668"]
 PAPER_PATH = ["--base", "X1=8e9", "--base", "X2=1.6e10", "--base", "X4=1e6", "--base", "X5=0.18",

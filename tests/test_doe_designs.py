@@ -9,7 +9,13 @@ from hypothesis import strategies as st
 from bondcal.doe import designs as D
 from bondcal.errors import ConfigError
 
-TABLE2 = "/work/shared/paper/tables/table2_plackett_burman.csv"
+from pathlib import Path
+
+# The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
+TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
+                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+
+TABLE2 = str(TABLES / "table2_plackett_burman.csv")
 PAPER = [  # the paper's screening ranges (Table 2's min/max)
     D.Factor("X1", 6.4e9, 9.6e9, "N/m^3"),
     D.Factor("X2", 1.28e10, 1.92e10, "N/m^3"),
@@ -76,7 +82,7 @@ def test_full_factorial_paper_256():
 
 
 def test_full_factorial_explicit_levels_table5():
-    t5 = pd.read_csv("/work/shared/paper/tables/table5_factorial_levels.csv").set_index("factor")
+    t5 = pd.read_csv(str(TABLES / "table5_factorial_levels.csv")).set_index("factor")
     levels = {k: t5.loc[k].to_numpy() for k in t5.index}
     facs = [D.Factor(k, v.min(), v.max()) for k, v in levels.items()]
     d = D.full_factorial(facs, levels=levels)

@@ -9,12 +9,18 @@ from hypothesis import strategies as st
 from bondcal.doe.objective import relative_error, weighted_relative_error
 from bondcal.errors import ConfigError
 
+from pathlib import Path
+
+# The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
+TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
+                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+
 TARGETS = [0.450, 58.668]
 
 
 def test_table6_relative_errors():
     """Table 6 prints y1, y2 in percent and 'y' as their sum (= 2 x eq. 7 with w = 0.5)."""
-    t6 = pd.read_csv("/work/shared/paper/tables/table6_verification.csv")
+    t6 = pd.read_csv(str(TABLES / "table6_verification.csv"))
     Y = t6[["Y1", "Y2"]].to_numpy()
     rel = relative_error(Y, np.array(TARGETS)) * 100
     assert np.allclose(rel[:, 0], t6["y1_pct"], atol=0.002)
