@@ -43,7 +43,7 @@ from . import materials as mat
 
 ENGINE_NAME = "builtin"
 #: Bumped whenever the kernels change the numbers; part of the settings key.
-KERNEL_REVISION = "1"
+KERNEL_REVISION = "2"
 ENGINE_VERSION = f"{__version__}+k{KERNEL_REVISION}"
 
 #: Keys that change the packing or its bond list: points differing in them run in separate calls.

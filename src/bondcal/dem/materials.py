@@ -9,8 +9,10 @@ Formulas (EDEM "Hertz-Mindlin (no slip)", Potyondy & Cundall 2004 parallel bond)
 * effective Young's modulus ``1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2``, ``E = 2 G (1 + nu)``;
 * effective shear modulus ``1/G* = (2 - nu1)/G1 + (2 - nu2)/G2``
   (the same as ``2 (2 - nu)(1 + nu)/E`` per body);
-* damping ratio from restitution ``beta = ln e / sqrt(ln^2 e + pi^2)``; the kernels use
-  ``c = 2 sqrt(5/6) |beta| sqrt(S m*)``;
+* damping ``c = 2 sqrt(5/6) |beta| sqrt(S m*)`` as EDEM, but with the factor
+  ``2 sqrt(5/6) |beta|`` solved so that a Hertz collision gives back the restitution coefficient
+  (EDEM's ``beta = ln e / sqrt(ln^2 e + pi^2)`` is exact only for a linear spring; see
+  :func:`damping_factor`);
 * Rayleigh step ``T_R = pi R_min sqrt(rho / G) / (0.1631 nu + 0.8766)``;
 * bond critical step ``2 sqrt(m_min / (S A))`` with ``A = pi RB^2``; ``S`` is the larger of the
   normal and tangential stiffness per area (the tangential mode is the stiffer one at the
@@ -19,6 +21,7 @@ Formulas (EDEM "Hertz-Mindlin (no slip)", Potyondy & Cundall 2004 parallel bond)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -72,11 +75,62 @@ def effective_shear_modulus(g1: float, nu1: float, g2: float, nu2: float) -> flo
     return 1.0 / ((2.0 - nu1) / g1 + (2.0 - nu2) / g2)
 
 
-def damping_factor(restitution: float) -> float:
-    """``2 sqrt(5/6) |beta|`` with ``beta = ln e / sqrt(ln^2 e + pi^2)`` (0 for e = 1)."""
+def edem_damping_factor(restitution: float) -> float:
+    """EDEM's ``2 sqrt(5/6) |beta|`` with ``beta = ln e / sqrt(ln^2 e + pi^2)`` (0 for e = 1).
+
+    That ``beta`` is exact for a linear spring-dashpot; on the Hertz spring (damping
+    ``~ d^(1/4) vn``, normal force kept non-negative) it gives back a larger restitution than asked
+    (0.526 for 0.47), which is why :func:`damping_factor` is used instead.
+    """
     le = math.log(restitution)
     beta = le / math.sqrt(le * le + math.pi**2)
     return 2.0 * math.sqrt(5.0 / 6.0) * abs(beta)
+
+
+def collision_restitution(factor: float) -> float:
+    """Restitution of a Hertz collision with damping ``c = factor sqrt(Sn m*)``.
+
+    The damped Hertz contact ``m x'' = -4/3 E* sqrt(R) x^1.5 - factor sqrt(2 E* sqrt(R) x^0.5 m) x'``
+    (force kept >= 0) has a restitution independent of the impact speed, E*, R and m, so it is
+    solved once in units where ``m = 1`` and ``4/3 E* sqrt(R) = 1``, from ``x = 0, x' = 1``.
+    """
+    from scipy.integrate import solve_ivp
+
+    c = factor * math.sqrt(1.5)
+
+    def rhs(_t, y):
+        x, v = y
+        xp = max(x, 0.0)
+        f = -(xp**1.5) - c * xp**0.25 * v
+        return [v, min(f, 0.0)]
+
+    def leave(_t, y):
+        return y[0]
+
+    leave.terminal = True
+    leave.direction = -1
+    sol = solve_ivp(rhs, (0.0, 100.0), [0.0, 1.0], method="DOP853", events=leave, rtol=1e-9,
+                    atol=1e-12, max_step=0.1)
+    return float(-sol.y_events[0][0][1])
+
+
+@functools.lru_cache(maxsize=256)
+def damping_factor(restitution: float) -> float:
+    """Damping factor (``2 sqrt(5/6) |beta|`` in EDEM's notation) that makes a Hertz collision
+    give back exactly ``restitution``: :func:`collision_restitution` inverted (0 for e = 1).
+
+    Hand-written because EDEM's closed form (:func:`edem_damping_factor`) misses the asked
+    restitution by about 10% on the Hertz spring; the issue asks for the restitution back within 3%.
+    """
+    from scipy.optimize import brentq
+
+    if restitution >= 1.0:
+        return 0.0
+    lo = edem_damping_factor(restitution)  # gives back more than asked: a lower bound
+    hi = 2.5 * lo + 0.1
+    while collision_restitution(hi) > restitution:
+        hi *= 2.0
+    return float(brentq(lambda f: collision_restitution(f) - restitution, lo, hi, xtol=1e-9, rtol=1e-9))
 
 
 def rayleigh_time_step(r_min: float, density: float, shear_modulus: float, poisson_ratio: float) -> float:

@@ -1,0 +1,185 @@
+"""``bondcal simulate``: one compression test of one granule with the built-in engine."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError, InputFileError
+
+#: Snapshots kept for --vtk/--gif when --snapshot-every is not given.
+DEFAULT_SNAPSHOTS = 100
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="simulate one uniaxial compression test with the built-in DEM engine",
+        description="Crush one bonded granule between two platens with the built-in engine and "
+        "report the crushing displacement and load. Parameters are the defaults (the paper's "
+        "coated fertilizer) updated by CONFIG.toml's [model] table and then by --set. Exit status "
+        "0 for 'ok' and 'no-crush', 1 for 'unstable' or 'failed', 2 for bad input.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("config", nargs="?", metavar="CONFIG.toml",
+                   help="TOML file whose [model] table holds parameter keys (dotted keys or nested tables)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one parameter (SI units); repeatable")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plot", metavar="curve.png", help="write force against platen travel with the crushing point")
+    p.add_argument("--vtk", metavar="DIR", help="write VTK (.vtp) snapshots of particles and bonds to DIR")
+    p.add_argument("--gif", metavar="crush.gif", help="write an animation of the crushing")
+    p.add_argument("--snapshot-every", type=int, metavar="K",
+                   help=f"steps between snapshots for --vtk/--gif (default: about {DEFAULT_SNAPSHOTS} in all)")
+    p.set_defaults(func=run)
+
+
+def flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"bond": {"radius": 2e-4}, "loading.platen_speed": 0.1}`` -> dotted keys."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def read_model_table(path: str) -> dict[str, Any]:
+    """The ``[model]`` table of a TOML file as dotted keys (values not yet validated)."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputFileError(f"{p}: config file not found.") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(f"{p}: not valid TOML ({exc}).") from None
+    except OSError as exc:
+        raise InputFileError(f"{p}: cannot read ({exc}).") from None
+    if "model" not in data or not isinstance(data["model"], dict):
+        raise InputFileError(f"{p}: no [model] table; put the parameter keys under [model].")
+    return flatten(data["model"])
+
+
+def _json_value(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def run(args) -> int:
+    from ..dem.compression import run_compression
+    from ..parameters import parse_set_option, resolve
+
+    overrides: dict[str, Any] = {}
+    owner = "simulate"
+    if args.config:
+        owner = f"{args.config} [model]"
+        overrides.update(read_model_table(args.config))
+        resolve(overrides, owner)  # name the file for a bad value there
+    for text in args.sets:
+        key, value = parse_set_option(text)
+        overrides[key] = value
+    model = resolve(overrides, owner if not args.sets else "simulate")
+    if args.snapshot_every is not None and args.snapshot_every < 1:
+        raise ConfigError(f"--snapshot-every must be a positive number of steps, got {args.snapshot_every}.")
+    snap_every = None
+    if args.vtk or args.gif:
+        snap_every = args.snapshot_every or _default_snapshot_every(model)
+
+    res, snapshots = run_compression(model, snapshot_every=snap_every, progress=True)
+    d = res.diagnostics
+    summary = {
+        "status": res.status,
+        "message": res.message,
+        "crushing_displacement_mm": res.crushing_displacement_m * 1e3,
+        "crushing_load_N": res.crushing_load_N,
+        "n_particles": d["n_particles"],
+        "n_bonds_formed": d["n_bonds_formed"],
+        "n_bonds_broken": d["n_bonds_broken"],
+        "dt_s": d["dt_s"],
+        "dt_limited_by": d["dt_limited_by"],
+        "steps": d["steps"],
+        "simulated_time_s": d["simulated_time_s"],
+        "kinetic_to_work_ratio": d["kinetic_to_work_ratio"],
+        "force_mismatch": d["force_mismatch"],
+        "wall_s": d["wall_s"],
+        "engine": d["engine"],
+        "engine_version": d["engine_version"],
+        "packing_hash": d["packing_hash"],
+    }
+    if args.plot:
+        _plot(res, args.plot)
+    if args.vtk:
+        from ..dem.export import write_vtk_series
+
+        write_vtk_series(snapshots, args.vtk)
+    if args.gif:
+        from ..dem.animation import write_gif
+
+        write_gif(snapshots, args.gif)
+    if args.json:
+        print(json.dumps({k: _json_value(v) for k, v in summary.items()}, indent=2))
+    else:
+        _print_summary(summary)
+    return 0 if res.status in ("ok", "no-crush") else 1
+
+
+def _default_snapshot_every(model: dict[str, Any]) -> int:
+    """Steps between snapshots giving about DEFAULT_SNAPSHOTS over the expected travel."""
+    from ..dem.compression import bond_radius_of, granule_for
+    from ..dem.materials import time_step
+
+    g = granule_for(model)
+    dt = time_step(model, g.radii, bond_radius_of(model)).dt_s
+    travel = model["loading.initial_gap"] + model["loading.max_travel"]
+    steps = travel / (model["loading.platen_speed"] * dt)
+    return max(1, int(steps / DEFAULT_SNAPSHOTS))
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    out = sys.stdout
+    print(f"status                 {s['status']}" + (f"  ({s['message']})" if s["message"] else ""), file=out)
+    if s["status"] == "ok":
+        print(f"crushing displacement  {s['crushing_displacement_mm']:.4f} mm", file=out)
+        print(f"crushing load          {s['crushing_load_N']:.4f} N", file=out)
+    print(f"particles / bonds      {s['n_particles']} / {s['n_bonds_formed']} "
+          f"({s['n_bonds_broken']} broken)", file=out)
+    print(f"time step              {s['dt_s']:.4g} s ({s['dt_limited_by']}), {s['steps']} steps, "
+          f"{s['simulated_time_s']:.4g} s simulated", file=out)
+    print(f"kinetic/work ratio     {s['kinetic_to_work_ratio']:.3g}; top/bottom force mismatch "
+          f"{s['force_mismatch']:.3g}", file=out)
+    print(f"wall time              {s['wall_s']:.2f} s", file=out)
+
+
+def _plot(res, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    ax.plot(res.travel_m * 1e3, res.force_top_N, label="top platen")
+    ax.plot(res.travel_m * 1e3, res.force_bottom_N, label="bottom platen", alpha=0.6, lw=0.8)
+    if res.ok:
+        ax.plot([res.crushing_displacement_m * 1e3], [res.crushing_load_N], "o", color="C3",
+                label=f"crushing {res.crushing_displacement_m * 1e3:.3f} mm, {res.crushing_load_N:.3g} N")
+    ax.set_xlabel("platen travel from first contact (mm)")
+    ax.set_ylabel("force (N)")
+    ax.set_xlim(left=0)
+    ax.set_title(f"bondcal simulate: {res.status}")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    try:
+        fig.savefig(path)
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot write the plot ({exc}).") from None
+    finally:
+        plt.close(fig)
