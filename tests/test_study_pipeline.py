@@ -1,0 +1,212 @@
+"""The study pipeline on the analytic engine: stages, resume, overrides, reliability under SIGKILL."""
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from bondcal.cli import main
+from bondcal.study import Study
+from bondcal.study.store import Store
+
+from study_helpers import write_study
+
+UNTIL = "factorial"
+
+
+def _runs_table(d):
+    con = sqlite3.connect(d / "store.sqlite")
+    try:
+        return pd.read_sql_query("SELECT run_key, point_hash, status, attempts, finished, "
+                                 "crushing_displacement_m, crushing_load_N FROM runs", con)
+    finally:
+        con.close()
+
+
+def _results(d, stage="factorial"):
+    return pd.read_csv(d / "stages" / stage / "results.csv").drop(columns=["wall_s"])
+
+
+def test_until_factorial_then_resume_simulates_nothing(tmp_path, capsys):
+    p = write_study(tmp_path)
+    assert main(["run", str(p), "--until", UNTIL, "--no-progress"]) == 0
+    runs = _runs_table(tmp_path)
+    assert (runs["status"] == "ok").all() and (runs["attempts"] == 1).all()
+    assert runs["point_hash"].is_unique
+    fac = _results(tmp_path)
+    assert len(fac) == 81 and fac["run_id"].iloc[-1] == "factorial-081"
+    for f in ("screening/design.csv", "screening/coded.csv", "screening/anova_crushing_load_N.csv",
+              "screening/decision.json", "ascent/steps.csv", "ascent/decision.json", "factorial/levels.csv",
+              "targets/targets.json"):
+        assert (tmp_path / "stages" / f).is_file(), f
+    events = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    decisions = {e["decision"]: e for e in events if e["event"] == "decision"}
+    assert decisions["significant_factors"]["automatic"] is True
+    # the analytic engine follows Table 3: X5 dominates, X3 is not significant
+    assert "bond.radius" in decisions["significant_factors"]["value"]
+    assert "bond.critical_normal_stress" not in decisions["significant_factors"]["value"]
+    capsys.readouterr()
+    assert main(["run", str(p), "--until", UNTIL, "--no-progress"]) == 0
+    assert "already done: targets, screening, ascent, factorial" in capsys.readouterr().out
+    pd.testing.assert_frame_equal(_runs_table(tmp_path), runs)
+    # --from recomputes the analyses but still simulates nothing
+    assert main(["run", str(p), "--from", "ascent", "--until", UNTIL, "--no-progress"]) == 0
+    pd.testing.assert_frame_equal(_runs_table(tmp_path), runs)
+    assert main(["status", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "factorial" in out and "done" in out and "stored simulations: 9" in out
+    assert main(["export", str(tmp_path)]) == 0
+    exp = pd.read_csv(tmp_path / "export" / "runs.csv")
+    assert len(exp) == len(runs)
+
+
+def test_python_api(tmp_path):
+    study = Study.from_toml(write_study(tmp_path))
+    summary = study.run(until="screening")
+    assert summary["stages"] == {"targets": "done", "screening": "done"}
+    df = study.results("screening")
+    assert len(df) == 12 and set(df["status"]) == {"ok"}
+    st = study.status()
+    assert st["stages"]["screening"]["done"] and not st["stages"]["ascent"]["done"]
+    assert st["stages"]["screening"]["runs"] == {"ok": 12}
+
+
+def test_overrides_are_used_and_logged(tmp_path):
+    extra = ('[ascent.factorial_range]\n"bond.radius" = [0.19e-3, 0.21e-3]\n'
+             '"bond.normal_stiffness_per_area" = [8e9, 9e9]\n')
+    p = write_study(tmp_path, extra=extra)
+    text = p.read_text().replace("[factorial]", '[screening]\nsignificant_factors = ["bond.radius", '
+                                                '"bond.normal_stiffness_per_area"]\n[factorial]')
+    p.write_text(text)
+    Study.from_toml(p).run(until="factorial")
+    sig = json.loads((tmp_path / "stages/screening/decision.json").read_text())
+    assert sig["automatic"] is False and sig["value"] == ["bond.radius", "bond.normal_stiffness_per_area"]
+    design = pd.read_csv(tmp_path / "stages/factorial/design.csv")
+    assert len(design) == 9
+    assert sorted(design["bond.radius"].unique()) == pytest.approx([0.19e-3, 0.20e-3, 0.21e-3])
+    res = _results(tmp_path)
+    # the factors not carried on are held at the centre of their screening range
+    assert (res["bond.critical_normal_stress"] == 5e5).all() and (res["bond.shear_stiffness_per_area"] == 1.6e10).all()
+
+
+def test_from_needs_earlier_stages_and_bad_stage_names(tmp_path, capsys):
+    p = write_study(tmp_path)
+    assert main(["run", str(p), "--from", "factorial"]) == 2
+    assert "run without --from first" in capsys.readouterr().err
+    assert main(["run", str(p), "--until", "factorail"]) == 2
+    assert "Did you mean 'factorial'" in capsys.readouterr().err
+
+
+def test_failed_runs_stop_the_anova_and_are_retried_only_when_asked(tmp_path, capsys):
+    p = write_study(tmp_path, engine="failure_rate = 0.3")
+    assert main(["run", str(p), "--until", "screening", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "is failed" in err and "--retry-failed" in err
+    before = _runs_table(tmp_path)
+    assert main(["run", str(p), "--until", "screening", "--no-progress"]) == 2
+    pd.testing.assert_frame_equal(_runs_table(tmp_path), before)  # nothing simulated again
+    assert main(["run", str(p), "--until", "screening", "--retry-failed", "--no-progress"]) == 2
+    after = _runs_table(tmp_path)
+    failed = before["status"] == "failed"
+    assert (after.loc[failed, "attempts"] == 2).all() and (after.loc[~failed, "attempts"] == 1).all()
+
+
+def test_external_engine_leaves_runs_pending(tmp_path, capsys):
+    from bondcal.engines.base import RunResult
+
+    p = write_study(tmp_path)
+    p.write_text(p.read_text().replace('name = "analytic"', 'name = "external"'))
+    assert main(["run", str(p), "--no-progress"]) == 3
+    assert "12 run(s) pending" in capsys.readouterr().err
+    with Store.open(tmp_path) as s:
+        todo = s.pending("screening")
+        assert [t.run_id for t in todo][:2] == ["screening-001", "screening-002"]
+        from bondcal.engines.analytic import AnalyticEngine
+
+        model = Study.from_toml(p).config.model
+        for t in todo:
+            r = AnalyticEngine().evaluate(model, [t.point])[0]
+            s.import_result(t.run_id, RunResult(t.point, "ok", crushing_displacement_m=r.crushing_displacement_m,
+                                                crushing_load_N=r.crushing_load_N), source="import.csv")
+    assert main(["run", str(p), "--no-progress"]) == 3
+    assert "stage 'ascent': 5 run(s) pending" in capsys.readouterr().err
+
+
+def _start_run(p, until=UNTIL):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "bondcal", "run", str(p), "--until", until, "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait_factorial_ok(d, n, proc, timeout=60.0):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended early: {proc.communicate()}")
+        if (d / "store.sqlite").is_file():
+            try:
+                with Store.open(d, readonly=True) as s:
+                    if s.counts("factorial").get("ok", 0) >= n:
+                        return
+            except Exception:  # noqa: BLE001 - the store is being created
+                pass
+        time.sleep(0.05)
+    raise AssertionError("factorial did not progress")
+
+
+@pytest.mark.slow
+def test_sigkill_mid_factorial_loses_nothing_and_repeats_nothing(tmp_path):
+    slow = "delay_s = 0.02"
+    killed, clean = tmp_path / "killed", tmp_path / "clean"
+    p = write_study(killed, chunk=4, engine=slow)
+    proc = _start_run(p)
+    try:
+        _wait_factorial_ok(killed, 16, proc)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        proc.kill()
+    at_kill = _runs_table(killed)
+    done_at_kill = at_kill[at_kill["status"] == "ok"]
+    n_running = int((at_kill["status"] == "running").sum())
+    assert 0 < len(done_at_kill) < 95 and n_running <= 4  # at most one chunk in flight
+    assert main(["run", str(p), "--until", UNTIL, "--no-progress"]) == 0
+    final = _runs_table(killed)
+    assert final["point_hash"].is_unique and (final["status"] == "ok").all()
+    # no stored run lost or simulated again: same rows, same finish times, one attempt each
+    kept = final.set_index("run_key").loc[done_at_kill["run_key"]]
+    assert (kept["finished"].to_numpy() == done_at_kill["finished"].to_numpy()).all()
+    assert (kept["attempts"] == 1).all()
+    assert int((final["attempts"] > 1).sum()) == n_running
+    events = [json.loads(x) for x in (killed / "log.jsonl").read_text().splitlines()]
+    assert any(e["event"] == "requeued" and e["n"] == n_running for e in events) or n_running == 0
+    # equal to an uninterrupted run with the same seed
+    write_study(clean, chunk=4, engine=slow)
+    assert main(["run", str(clean / "study.toml"), "--until", UNTIL, "--no-progress"]) == 0
+    pd.testing.assert_frame_equal(_results(killed), _results(clean))
+    for f in ("screening/decision.json", "ascent/steps.csv"):
+        assert (killed / "stages" / f).read_text() == (clean / "stages" / f).read_text()
+
+
+@pytest.mark.slow
+def test_second_process_gets_a_clear_message(tmp_path, capsys):
+    p = write_study(tmp_path, engine="delay_s = 0.03")
+    proc = _start_run(p)
+    try:
+        _wait_factorial_ok(tmp_path, 4, proc)
+        assert main(["run", str(p), "--until", UNTIL, "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert f"being run by process {proc.pid}" in err and err.count("\n") == 1
+        assert main(["status", str(tmp_path)]) == 0  # status works meanwhile
+        assert f"running now in process {proc.pid}" in capsys.readouterr().out
+        assert proc.wait(timeout=60) == 0
+    finally:
+        proc.kill()
+    runs = _runs_table(tmp_path)
+    assert (runs["status"] == "ok").all() and (runs["attempts"] == 1).all()
