@@ -103,6 +103,15 @@ def test_decimal_comma_semicolon_and_specimen_column(tmp_path):
     np.testing.assert_allclose(b.force_N, [0.0, 4.0])
 
 
+def test_utf16_export_with_bom(tmp_path):
+    p = tmp_path / "u16.txt"
+    p.write_text("Probenbezeichnung:\tGranulat 9\nStandardweg\tStandardkraft\nmm\tN\n0,0\t0,0\n0,1\t5,5\n0,2\t0,1\n",
+                 encoding="utf-16")
+    (c,) = read_curves(p)
+    assert c.name == "Granulat 9" and c.metadata["encoding"] == "utf-16"
+    np.testing.assert_allclose(c.force_N, [0.0, 5.5, 0.1])
+
+
 def test_headerless_two_columns_need_units(tmp_path):
     p = tmp_path / "raw.txt"
     p.write_text("0.0 0.0\n0.5 1.5\n1.0 0.2\n")
@@ -181,6 +190,19 @@ def test_long_file_reports_the_file_row_of_a_bad_cell(tmp_path):
     rows[2500] = rows[2501]
     (c,) = read_curves(_write(tmp_path, "\n".join(rows) + "\n", "long.txt"))
     assert len(c) == 3000 and c.metadata["rows"] == [5, 3004]
+
+
+def test_a_title_naming_both_quantities_is_not_the_header(tmp_path):
+    p = _write(tmp_path, '"Title:","Load-displacement curve"\n"Extension","Load"\n"(mm)","(N)"\n0,0\n0.1,2\n0.2,0\n')
+    (c,) = read_curves(p)
+    assert c.metadata["header"] == {"Title": "Load-displacement curve"}
+    np.testing.assert_allclose(c.force_N, [0, 2, 0])
+
+
+def test_column_number_out_of_range(tmp_path):
+    p = _write(tmp_path, "0 0\n1 2\n2 0\n")
+    with pytest.raises(InputFileError, match="--force-column 5 is not a column of the file, which has 2"):
+        read_curves(p, force_column=5, displacement_unit="mm", force_unit="N")
 
 
 def test_named_column_missing_suggests_the_nearest(tmp_path):

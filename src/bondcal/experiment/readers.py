@@ -122,7 +122,7 @@ _FORCE_WORDS = [
 ]
 _TIME_WORDS = [("time", 0), ("zeit", 0), ("時間", 0), ("elapsed", 1)]
 _SPECIMEN_WORDS = [("specimen", 0), ("sample", 0), ("probe", 0), ("試験片", 0), ("試料", 0),
-                   ("repeat", 1), ("granule", 1)]
+                   ("repeat", 1)]
 _COMPOUND_PARTS = ("kraft", "weg", "dehnung", "zeit")  # German compounds: Prüfzeit, Standardkraft
 _NOT_FORCE = ("stress", "spannung", "応力", "rate", "geschwindigkeit", "speed", "energy", "energie")
 _NOT_DISPLACEMENT = ("rate", "geschwindigkeit", "speed", "velocity", "time", "zeit")
@@ -193,7 +193,8 @@ def _is_number(cell: str) -> bool:
 
 
 def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str, str]:
-    """Decode bytes: the given encoding, else UTF-8, Shift-JIS (when Japanese), Windows-1252."""
+    """Decode bytes: the given encoding, else UTF-16 (by its BOM), UTF-8, Shift-JIS (when the
+    text is Japanese), Windows-1252."""
     if encoding:
         try:
             return data.decode(encoding), encoding
@@ -202,6 +203,8 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
         except UnicodeDecodeError as exc:
             raise InputFileError(f"cannot be decoded as {encoding} at byte {exc.start}; "
                                  f"give the right encoding with --encoding.") from None
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # "Unicode" text exports (testXpert, Excel)
+        return data.decode("utf-16"), "utf-16"
     candidates = ["utf-8-sig"] + ([default] if default else []) + ["cp932", "cp1252", "latin-1"]
     for enc in candidates:
         try:
@@ -395,17 +398,18 @@ def _text_block(lines, start, delimiter, head) -> _DataBlock:
     return _DataBlock(start, lines=lines[start:], delimiter=delimiter)
 
 
-def _find_header(rows, opts, path):
+def _find_header(rows, opts):
     """Index of the names row, its units row (or None) and the first data row."""
     dpos, fpos = _positional(opts.displacement_column), _positional(opts.force_column)
     for i, row in enumerate(rows):
         if not any(row) or _data_like(row):
             continue
         cols = _row_columns(row, None)
-        if dpos is None and not _select(cols, opts.displacement_column, _DISPLACEMENT_WORDS,
-                                        _NOT_DISPLACEMENT):
-            continue
-        if fpos is None and not _select(cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE):
+        d = ({dpos} if dpos is not None else {c.index for c in _select(
+            cols, opts.displacement_column, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)})
+        f = ({fpos} if fpos is not None else {c.index for c in _select(
+            cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)})
+        if not d or not f or d | f == d & f:  # e.g. one title cell "load-displacement curve"
             continue
         # the names row: a units row may follow, then data
         j = i + 1
@@ -457,7 +461,7 @@ def _label_from(meta: dict[str, str]) -> str | None:
     return None
 
 
-def _detect_layout(rows_above, names_row, units_row, side_by_side, delimiter) -> str:
+def _detect_layout(rows_above, names_row, units_row, side_by_side) -> str:
     names = " ".join(names_row)
     header_text = " ".join(" ".join(r) for r in rows_above)
     if side_by_side:
@@ -494,7 +498,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     ``rows`` may be only the head of a text file; ``make_block(start)`` then gives the data
     block from file row ``start``. Raises ``_HeadTooShort`` when the head ends before the data.
     """
-    found = _find_header(rows, opts, path)
+    found = _find_header(rows, opts)
     dpos, fpos = _positional(opts.displacement_column), _positional(opts.force_column)
     if found is None and partial and _first_data_row(rows) is None:
         raise _HeadTooShort
@@ -524,6 +528,11 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
                                  f"and {width} columns of numbers; give --displacement-column and "
                                  f"--force-column as column numbers.")
         cols = [_Column(j, f"column {j + 1}", None) for j in range(width)]
+        for sel, flag in ((dpos, "--displacement-column"), (fpos, "--force-column"),
+                          (_positional(opts.specimen_column), "--specimen-column")):
+            if sel is not None and not 0 <= sel < width:
+                raise InputFileError(f"{path}: {flag} {sel + 1} is not a column of the file, which "
+                                     f"has {width}.")
         disp_cols = [cols[dpos if dpos is not None else 0]]
         force_cols = [cols[fpos if fpos is not None else 1]]
         time_cols: list[_Column] = []
@@ -587,7 +596,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     header = _metadata(above_rows)
     layout = opts.layout if opts.layout != "auto" else (
         "plain" if names_i is None else
-        _detect_layout(above_rows, names_row, units_row, side_by_side, meta.get("delimiter")))
+        _detect_layout(above_rows, names_row, units_row, side_by_side))
     if make_block is None:
         block = _DataBlock(start, rows=rows[start:])
     else:
@@ -598,7 +607,8 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     for g, (dc, fc, tc) in enumerate(groups):
         glabel = None
         if labels_row is not None:
-            span = range(min(c.index for c in (dc, fc)), max(c.index for c in (dc, fc, *( [tc] if tc else []))) + 1)
+            members = [c.index for c in (dc, fc, tc) if c is not None]
+            span = range(min(members), max(members) + 1)
             glabel = next((labels_row[j] for j in span if j < len(labels_row) and labels_row[j]), None)
             if glabel is None:  # label written once, left of its group
                 left = [labels_row[j] for j in range(min(span)) if j < len(labels_row) and labels_row[j]]
