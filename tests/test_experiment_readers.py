@@ -68,6 +68,19 @@ def test_german_channels_prefer_standard_travel_and_skip_strain_in_percent():
     np.testing.assert_allclose(c.time_s, BASE[0].time_s, atol=1e-3)
 
 
+@pytest.mark.parametrize("names, chosen", [
+    (["Crosshead travel", "Axial Displacement", "Axial Force"], "Axial Displacement"),
+    (["Traversenweg", "Standardweg", "Standardkraft"], "Standardweg"),
+    (["Strain", "Position", "Load"], "Position"),
+])
+def test_the_most_specific_travel_channel_wins(tmp_path, names, chosen):
+    p = tmp_path / "c.csv"
+    p.write_text(",".join(f"{n} (mm)" if i < 2 else f"{n} (N)" for i, n in enumerate(names))
+                 + "\n0,0,0\n0.1,0.1,3\n0.2,0.2,0\n")
+    (c,) = read_curves(p)
+    assert c.metadata["columns"]["displacement"] == chosen
+
+
 def test_negative_compression_is_turned_positive():
     (c,) = read_curves(FIXTURES / "mts_testsuite.csv")
     assert set(c.metadata["sign_flipped"]) == {"force", "displacement"}

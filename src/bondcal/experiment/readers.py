@@ -64,7 +64,7 @@ _OTHER_UNITS = {"%", "-", "1", "mpa", "pa", "kpa", "n/mm2", "n/mm²", "mm/mm", "
                 "j", "nmm", "n mm", "°c", "hz", "v", "mv", "kn/mm", "n/mm"}
 
 
-@dataclass
+@dataclass(eq=False)  # arrays: compare curves by identity, not elementwise
 class Curve:
     """One measured force-displacement curve, in SI units.
 
@@ -108,10 +108,12 @@ def _fold(text: str) -> str:
     return " ".join(re.sub(r"[^\w%µμ]+", " ", text).split())
 
 
-# (keyword, rank): the lowest rank wins; German compounds and CJK match as substrings.
+# (keyword, rank): a name takes the rank of its longest keyword and the lowest rank wins
+# (Standardweg over Traversenweg, Axial Displacement over Crosshead travel, strain last);
+# German compound parts and CJK words match inside words.
 _DISPLACEMENT_WORDS = [
     ("displacement", 0), ("extension", 0), ("standard travel", 0), ("deformation", 0),
-    ("deflection", 0), ("compression", 0), ("stroke", 0), ("travel", 0),
+    ("deflection", 0), ("stroke", 0), ("travel", 0),
     ("standardweg", 0), ("verformung", 0), ("変位", 0), ("ストローク", 0), ("変形", 0),
     ("crosshead", 1), ("position", 1), ("traversenweg", 1), ("weg", 1), ("移動量", 1),
     ("strain", 2), ("dehnung", 2), ("elongation", 2), ("längenänderung", 2), ("ひずみ", 2),
@@ -129,17 +131,19 @@ _NOT_DISPLACEMENT = ("rate", "geschwindigkeit", "speed", "velocity", "time", "ze
 
 
 def _rank(folded: str, words: Sequence[tuple[str, int]], exclude: Iterable[str] = ()) -> int | None:
+    """Rank of the most specific (longest) keyword in a folded name, or None."""
     if any(x in folded for x in exclude):
         return None
-    best = None
     tokens = folded.split()
+    best: tuple[int, int] | None = None  # (length, rank)
     for word, rank in words:
-        ascii_word = word.isascii()
-        hit = (word in folded) if (not ascii_word or word in _COMPOUND_PARTS) else (
-            word in tokens or (" " in word and word in folded))
-        if hit and (best is None or rank < best):
-            best = rank
-    return best
+        if not word.isascii() or word in _COMPOUND_PARTS:
+            hit = word in folded
+        else:
+            hit = word in tokens or (" " in word and word in folded)
+        if hit and (best is None or len(word) > best[0]):
+            best = (len(word), rank)
+    return None if best is None else best[1]
 
 
 _UNIT_IN_NAME = re.compile(r"^(?P<name>.*?)\s*[\(\[]\s*(?P<unit>[^\)\]]*?)\s*[\)\]]\s*$")
