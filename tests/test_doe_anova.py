@@ -107,3 +107,12 @@ def test_bad_designs():
         screening_anova(small, "Y1", factors=code_factors(small, FACTORS)[1])
     with pytest.raises(ConfigError, match="missing"):
         screening_anova(small, "Y3", factors=code_factors(small, ["X1"])[1])
+
+
+def test_natural_columns_are_coded_from_min_max():
+    t2 = pd.read_csv(TABLE2)
+    a = screening_anova(t2, "Y2", factors=FACTORS)
+    b = screening_anova(t2, "Y2", factors=code_factors(t2, FACTORS)[1])
+    assert np.allclose(a.coefficients, b.coefficients) and np.allclose(a.table["F"].dropna(), b.table["F"].dropna())
+    assert any("not in coded units" in n for n in a.notes)
+    assert a.factor_ranges["X5"] == pytest.approx((0.16, 0.24))

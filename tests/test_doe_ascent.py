@@ -109,3 +109,15 @@ def test_bad_input(screening):
     plan = steepest_ascent_path(S, facs, TARGETS, base=PAPER_BASE, step_size=PAPER_STEP)
     with pytest.raises(ConfigError, match="missing"):
         choose_range(plan, pd.read_csv(T4).drop(columns="Y2"))
+
+
+def test_weights_and_hold(screening):
+    S, facs = screening
+    only_y1 = steepest_ascent_path(S, facs, TARGETS, weights={"Y1": 1.0, "Y2": 0.0}, base=PAPER_BASE)
+    alone = steepest_ascent_path({"Y1": S["Y1"]}, facs, {"Y1": 0.45}, base=PAPER_BASE,
+                                 move=only_y1.moving)
+    assert np.allclose(only_y1.direction, alone.direction)
+    low = steepest_ascent_path(S, facs, TARGETS, hold="low")
+    assert low.held == {"X3": pytest.approx(4e5)}
+    with pytest.raises(ConfigError, match="Y3"):
+        steepest_ascent_path(S, facs, TARGETS, weights={"Y1": 1, "Y3": 1})

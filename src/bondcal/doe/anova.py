@@ -230,8 +230,9 @@ def screening_anova(
     Parameters
     ----------
     design_or_coded_df : Design or DataFrame
-        A :class:`Design` (its coded frame is used) or a DataFrame of coded factor columns
-        (+-1; pass :class:`Factor` objects in ``factors`` to code natural columns instead).
+        A :class:`Design` (its coded frame is used) or a DataFrame. Factor columns named by a
+        string are taken as coded when symmetric about zero (min = -max) and are otherwise coded
+        from their min/max (noted); :class:`Factor` objects code with their LOW/HIGH.
     response : str or array_like
         A column of the DataFrame, or the response values in row order (length = runs).
     factors : sequence of str or Factor, optional
@@ -273,6 +274,7 @@ def screening_anova(
         if factors is None:
             raise ConfigError("screening_anova needs factors= when given a DataFrame.")
     factors = list(factors)
+    pre_notes: list[str] = []
     if not factors:
         raise ConfigError("screening_anova needs at least one factor.")
     if any(isinstance(f, Factor) for f in factors):
@@ -281,8 +283,18 @@ def screening_anova(
         names = [f.name for f in facs]
     else:
         names = [str(f) for f in factors]
-        X, _ = code_factors(frame, names, where)  # checks presence and constancy only
-        X = frame[names].astype(float)
+        X, facs = code_factors(frame, names, where)  # min/max coding; checks presence, constancy
+        raw = frame[names].astype(float)
+        # a column symmetric about 0 is taken as coded; any other is coded from its min/max
+        uncoded = [nm for nm in names
+                   if not np.isclose(raw[nm].min(), -raw[nm].max(), rtol=1e-9, atol=1e-12)]
+        if uncoded:  # natural columns: keep the min/max coding, and say so
+            ranges.update({f.name: (f.low, f.high) for f in facs if f.name in uncoded})
+            pre_notes.append(f"Columns {', '.join(uncoded)} are not in coded units: coded from "
+                             "their min/max (pass Factor objects to give LOW/HIGH).")
+            X = pd.DataFrame({nm: (X[nm] if nm in uncoded else raw[nm]) for nm in names})
+        else:
+            X = raw
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"screening_anova: factor '{dup[0]}' is given more than once.")
@@ -354,7 +366,7 @@ def screening_anova(
         "n_runs": n,
     }
 
-    notes: list[str] = []
+    notes: list[str] = list(pre_notes)
     mp = float(table.loc["Model", "p_value"])
     if np.isfinite(mp):
         notes.append(

@@ -269,6 +269,9 @@ def steepest_ascent_path(
         raise ConfigError(f"Target for '{extra[0]}', which has no screening; responses: {', '.join(responses)}.")
     T = np.array([float(targets[r]) for r in responses])
     weighted_relative_error(T, T)  # validates the targets (finite, non-zero)
+    stray = [r for r in (weights or {}) if r not in screenings]
+    if stray:
+        raise ConfigError(f"Weight for '{stray[0]}', which has no screening; responses: {', '.join(responses)}.")
     w = normalise_weights(None if weights is None else [weights.get(r, 0.0) for r in responses],
                           len(responses), "steepest_ascent_path")
     n_steps = int(check_number(n_steps, "n_steps", "steepest_ascent_path", lo=2, lo_closed=True,

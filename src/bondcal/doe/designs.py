@@ -341,7 +341,7 @@ def latin_hypercube(factors: Sequence[Factor], n: int, seed=None) -> Design:
 
     factors = _check_factors(factors, "latin_hypercube")
     n = _check_n(n, "latin_hypercube")
-    u = qmc.LatinHypercube(d=len(factors), rng=np.random.default_rng(seed)).random(n)
+    u = qmc.LatinHypercube(d=len(factors), seed=np.random.default_rng(seed)).random(n)
     return _build(factors, 2.0 * u - 1.0, "lhs",
                   notes=[f"Latin hypercube, {n} runs, seed {seed!r}."])
 
@@ -357,7 +357,7 @@ def sobol(factors: Sequence[Factor], n: int, seed=None) -> Design:
 
     factors = _check_factors(factors, "sobol")
     n = _check_n(n, "sobol")
-    eng = qmc.Sobol(d=len(factors), scramble=True, rng=np.random.default_rng(seed))
+    eng = qmc.Sobol(d=len(factors), scramble=True, seed=np.random.default_rng(seed))
     notes = [f"Scrambled Sobol sequence, {n} runs, seed {seed!r}."]
     if n & (n - 1):
         notes.append(f"{n} is not a power of 2: the Sobol points lose some balance.")
