@@ -329,6 +329,15 @@ def full_factorial(
                   randomize=randomize, notes=notes)
 
 
+def _pydoe(name: str):
+    """pyDOE's design function ``name``; a one-line error when pyDOE is not installed."""
+    try:
+        import pydoe
+    except ModuleNotFoundError:
+        raise ConfigError(f"This design needs pyDOE ({name}): pip install 'pyDOE>=1.6'.") from None
+    return getattr(pydoe, name)
+
+
 def _check_n(n, owner: str) -> int:
     from bondcal.errors import check_number
 
@@ -388,8 +397,7 @@ def central_composite(
 
     Circumscribed axial points lie outside LOW..HIGH; check that those values are physical.
     """
-    from pydoe import ccdesign
-
+    ccdesign = _pydoe("ccdesign")
     factors = _check_factors(factors, "central_composite", min_k=2)
     k = len(factors)
     if isinstance(center, (int, np.integer)):
@@ -423,8 +431,7 @@ def central_composite(
 def box_behnken(factors: Sequence[Factor], center: int | None = None, seed=None,
                 randomize: bool | None = None) -> Design:
     """Box-Behnken design (pyDOE ``bbdesign``), 3 or more factors, every point inside the box."""
-    from pydoe import bbdesign
-
+    bbdesign = _pydoe("bbdesign")
     factors = _check_factors(factors, "box_behnken", min_k=3)
     coded = bbdesign(len(factors), center=center)
     if randomize is None:
