@@ -75,10 +75,11 @@ def _bin(positions, cutoff):
 
 
 @nb.njit(cache=True)
-def _scan(positions, radii, factor, skin, out, count_only):
-    """Visit every candidate pair once; write accepted pairs into ``out`` unless ``count_only``.
+def _scan(positions, radii, factor, skin, out, count_only, capacity):
+    """Visit every candidate pair once; write accepted pairs into ``out`` (its first
+    ``capacity`` rows) unless ``count_only``.
 
-    Returns (number of accepted pairs, number of distance checks).
+    Returns (number of accepted pairs, even beyond ``capacity``; number of distance checks).
     """
     n = positions.shape[0]
     if n < 2:
@@ -113,7 +114,7 @@ def _scan(positions, radii, factor, skin, out, count_only):
                             d2 += e * e
                         reach = factor * (radii[i] + radii[j]) + skin
                         if d2 <= reach * reach:
-                            if not count_only:
+                            if not count_only and m < capacity:
                                 out[m, 0] = i
                                 out[m, 1] = j
                             m += 1
@@ -135,19 +136,28 @@ def pairs_within_nb(positions, radii, factor, skin):
     int64 array, shape (m, 2)
         Pairs ``i < j`` with ``|xi - xj| <= factor * (ri + rj) + skin``, sorted by (i, j).
     """
-    dummy = np.empty((0, 2), np.int64)
-    m, _ = _scan(positions, radii, factor, skin, dummy, True)
-    out = np.empty((m, 2), np.int64)
-    _scan(positions, radii, factor, skin, out, False)
-    # Rows are grouped by i already (outer loop); sort each group by j.
+    n = positions.shape[0]
+    # One pass into a generous buffer; a second, exactly sized one only if it overflows.
+    out = np.empty((8 * n + 16, 2), np.int64)
+    m, _ = _scan(positions, radii, factor, skin, out, False, out.shape[0])
+    if m > out.shape[0]:
+        out = np.empty((m, 2), np.int64)
+        _scan(positions, radii, factor, skin, out, False, m)
+    # Rows are grouped by i already (outer loop); insertion-sort each short group by j.
     a = 0
     while a < m:
-        b = a
+        b = a + 1
         while b < m and out[b, 0] == out[a, 0]:
             b += 1
-        out[a:b, 1] = np.sort(out[a:b, 1])
+        for s in range(a + 1, b):
+            v = out[s, 1]
+            t = s - 1
+            while t >= a and out[t, 1] > v:
+                out[t + 1, 1] = out[t, 1]
+                t -= 1
+            out[t + 1, 1] = v
         a = b
-    return out
+    return out[:m].copy()
 
 
 def _as_arrays(positions, radii):
@@ -193,5 +203,5 @@ def count_distance_checks(positions, radii, factor: float = 1.0, *, skin: float 
     positions, radii = _as_arrays(positions, radii)
     if positions.shape[0] < 2:
         return 0
-    _, checks = _scan(positions, radii, float(factor), float(skin), np.empty((0, 2), np.int64), True)
+    _, checks = _scan(positions, radii, float(factor), float(skin), np.empty((0, 2), np.int64), True, 0)
     return int(checks)

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -44,7 +45,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from ..errors import InputFileError, check_number
+from ..errors import ConfigError, InputFileError, check_number
 from .neighbors import pairs_within, pairs_within_nb
 
 __all__ = [
@@ -295,6 +296,8 @@ def load_packing_csv(path: str | os.PathLike, *, check_overlaps: bool = True) ->
 
 # --- generator -------------------------------------------------------------------------------
 
+#: Changes whenever the generator would give other bytes for the same parameters (cache key).
+GENERATOR_VERSION = 1
 #: Random close packing of slightly polydisperse spheres, far from any wall.
 BULK_FRACTION = 0.64
 #: Loss of jamming fraction per unit of (container surface x mean radius / volume); measured.
@@ -307,7 +310,8 @@ _INFLATION = 1e-3
 
 @nb.njit(cache=True)
 def _ellipsoid_surface_point(y, semi):
-    """Closest point on the ellipsoid ``sum (q/semi)^2 = 1`` to ``y`` and the outward normal there.
+    """Signed distance from ``y`` to the ellipsoid ``sum (q/semi)^2 = 1`` (positive inside) and
+    the outward normal at the closest point ``q``.
 
     Solves ``F(t) = sum (semi_k y_k / (t + semi_k^2))^2 - 1 = 0`` for the Lagrange multiplier
     ``t`` (Eberly, "Distance from a point to an ellipse, an ellipsoid, or a hyperellipsoid"),
@@ -349,43 +353,39 @@ def _ellipsoid_surface_point(y, semi):
         t = tn
         if done or hi - lo <= 1e-15 * amax2:
             break
-    q = np.empty(3)
-    nrm = np.empty(3)
-    s = 0.0
-    for k in range(3):
-        q[k] = semi[k] ** 2 * y[k] / (t + semi[k] ** 2)
-        nrm[k] = q[k] / semi[k] ** 2
-        s += nrm[k] * nrm[k]
-    s = math.sqrt(s)
-    for k in range(3):
-        nrm[k] /= s
-    return q, nrm
+    # Signed distance along the outward normal n at the closest point q: (q - y) . n.
+    q0 = semi[0] ** 2 * y[0] / (t + semi[0] ** 2)
+    q1 = semi[1] ** 2 * y[1] / (t + semi[1] ** 2)
+    q2 = semi[2] ** 2 * y[2] / (t + semi[2] ** 2)
+    n0 = q0 / semi[0] ** 2
+    n1 = q1 / semi[1] ** 2
+    n2 = q2 / semi[2] ** 2
+    s = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    n0 /= s
+    n1 /= s
+    n2 /= s
+    depth = (q0 - y[0]) * n0 + (q1 - y[1]) * n1 + (q2 - y[2]) * n2
+    return depth, n0, n1, n2
 
 
 @nb.njit(cache=True)
 def _wall_gap(x, r, semi, is_sphere):
     """Signed distance from the sphere's surface to the wall (negative: it crosses the wall)
-    and the inward wall normal."""
-    nin = np.zeros(3)
+    and the outward wall normal (nx, ny, nz)."""
     if is_sphere:
         d = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
         if d > 0.0:
-            for k in range(3):
-                nin[k] = -x[k] / d
-        return semi[0] - d - r, nin
+            return semi[0] - d - r, x[0] / d, x[1] / d, x[2] / d
+        return semi[0] - r, 0.0, 0.0, 1.0
     g = 0.0
     for k in range(3):
         g += (x[k] / semi[k]) ** 2
     g = math.sqrt(g)
     lower = (1.0 - g) * semi.min()  # the distance to the surface is at least this (inside)
     if lower > r:
-        return lower - r, nin  # clear of the wall: only the sign is used
-    q, nout = _ellipsoid_surface_point(x, semi)
-    s = 0.0
-    for k in range(3):
-        s += (q[k] - x[k]) * nout[k]
-        nin[k] = -nout[k]
-    return s - r, nin
+        return lower - r, 0.0, 0.0, 1.0  # clear of the wall: only the sign is used
+    depth, n0, n1, n2 = _ellipsoid_surface_point(x, semi)
+    return depth - r, n0, n1, n2
 
 
 @nb.njit(cache=True)
@@ -422,13 +422,14 @@ def _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere):
             force[i, 2] += delta
             force[j, 2] -= delta
     for i in range(n):
-        gap, nin = _wall_gap(pos[i], rad[i], semi, is_sphere)
-        if gap < 0.0:
+        gap, n0, n1, n2 = _wall_gap(pos[i], rad[i], semi, is_sphere)
+        if gap < 0.0:  # pushed inward, along minus the outward normal
             if -gap > worst:
                 worst = -gap
             per_sphere[i] -= gap
-            for k in range(3):
-                force[i, k] -= gap * nin[k]
+            force[i, 0] += gap * n0
+            force[i, 1] += gap * n1
+            force[i, 2] += gap * n2
     return worst
 
 
@@ -437,7 +438,7 @@ def _fire(pos, rad, semi, is_sphere, tol, max_steps, skin):
     """Minimise the soft-sphere energy with FIRE until every overlap is below ``tol``.
 
     Lengths are in units of the mean radius, mass and stiffness 1. Returns
-    (converged, steps, largest overlap, overlap per sphere).
+    (converged, steps, largest overlap, overlap per sphere, Verlet-list rebuilds).
     """
     n = pos.shape[0]
     vel = np.zeros((n, 3))
@@ -452,9 +453,10 @@ def _fire(pos, rad, semi, is_sphere, tol, max_steps, skin):
     alpha0 = 0.1
     alpha = alpha0
     npos = 0
+    rebuilds = 1
     for step in range(max_steps):
         if worst < tol:
-            return True, step, worst, per_sphere
+            return True, step, worst, per_sphere, rebuilds
         power = 0.0
         vn = 0.0
         fn = 0.0
@@ -496,8 +498,9 @@ def _fire(pos, rad, semi, is_sphere, tol, max_steps, skin):
         if math.sqrt(moved) > 0.5 * skin:
             pairs = pairs_within_nb(pos, rad, 1.0, skin)
             ref[:] = pos
+            rebuilds += 1
         worst = _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere)
-    return worst < tol, max_steps, worst, per_sphere
+    return worst < tol, max_steps, worst, per_sphere, rebuilds
 
 
 def _uniform_in_container(rng, n, semi_inner):
@@ -538,6 +541,7 @@ def generate_packing(
     *,
     target_fraction: float | None = None,
     max_steps: int = 10000,
+    cache_dir: str | os.PathLike | None = None,
 ) -> Packing:
     """A dense random packing of fraction spheres inside a sphere or an ellipsoid.
 
@@ -560,6 +564,10 @@ def generate_packing(
         the generator removes spheres until the rest fit.
     max_steps : int
         FIRE steps before spheres are removed.
+    cache_dir : path, optional
+        Folder of generated packings (NPZ, keyed by the parameters and the generator version,
+        checked against their stored hash on reading; never pickle). A cached packing is the
+        same bytes the generator makes.
 
     Returns
     -------
@@ -570,9 +578,8 @@ def generate_packing(
     """
     owner = "generate_packing"
     if shape not in ("sphere", "ellipsoid"):
-        from ..errors import ConfigError
-
-        raise ConfigError(f"The 'granule.shape' parameter of {owner} must be one of 'sphere', 'ellipsoid'. Got {shape!r} instead.")
+        raise ConfigError(f"The 'granule.shape' parameter of {owner} must be one of 'sphere', "
+                          f"'ellipsoid'. Got {shape!r} instead.")
     r = check_number(sphere_radius, "packing.sphere_radius", owner, lo=0.0, unit="m")
     p = check_number(polydispersity, "packing.polydispersity", owner, lo=0.0, hi=0.5, lo_closed=True, hi_closed=True)
     seed = check_number(seed, "packing.seed", owner, lo=0, lo_closed=True, integer=True)
@@ -583,14 +590,27 @@ def generate_packing(
         full = tuple(check_number(a, f"granule.axis_{c}", owner, lo=0.0, unit="m") for a, c in zip(axes, "xyz"))
     semi = np.array(full, dtype=np.float64) / 2.0
     if r * (1.0 + p) >= semi.min():
-        from ..errors import ConfigError
-
         raise ConfigError(
             f"The 'packing.sphere_radius' parameter of {owner} must be smaller than the granule "
             f"(largest sphere {r * (1 + p):g} m, smallest half-axis {semi.min():g} m). Got {r!r} instead."
         )
     phi = expected_fraction(semi, r) if target_fraction is None else check_number(
         target_fraction, "target_fraction", owner, lo=0.0, hi=0.74)
+    key = {"generator": GENERATOR_VERSION, "shape": shape, "axes_m": [float(a) for a in full],
+           "sphere_radius_m": float(r), "polydispersity": float(p), "seed": int(seed),
+           "target_fraction": float(phi), "max_steps": int(max_steps)}
+    if cache_dir is not None:
+        cached = _cache_read(cache_dir, key)
+        if cached is not None:
+            return cached
+    packing = _generate(shape, full, semi, r, p, seed, phi, max_steps)
+    if cache_dir is not None:
+        _cache_write(cache_dir, key, packing)
+    return packing
+
+
+def _generate(shape, full, semi, r, p, seed, phi, max_steps) -> Packing:
+    """The generator proper (see the module docstring); arguments already validated."""
     volume = 4 / 3 * math.pi * float(np.prod(semi))
     mean_cube = r**3 * (1.0 + p * p)  # E[r^3] for r uniform in r(1 +/- p)
     n_guess = int(phi * volume / (4 / 3 * math.pi * mean_cube))
@@ -612,13 +632,11 @@ def generate_packing(
     rad_inflated = rad * (1.0 + _INFLATION)
     is_sphere = shape == "sphere"
     keep = np.arange(n)
-    rounds = 0
     while True:
-        ok, _, worst, per_sphere = _fire(pos, rad_inflated, semi_u, is_sphere, tol, max_steps, 0.3)
+        ok, _, worst, per_sphere, _ = _fire(pos, rad_inflated, semi_u, is_sphere, tol, max_steps, 0.3)
         if ok:
             break
         # Jammed above the tolerance: drop the most overlapped spheres (ties: the lower index).
-        rounds += 1
         drop = max(1, int(math.ceil(0.01 * len(keep))))
         worst_first = np.lexsort((np.arange(len(keep)), -per_sphere))[:drop]
         mask = np.ones(len(keep), bool)
@@ -638,7 +656,41 @@ def generate_packing(
     return Packing(positions[order], radii[order], source=source, shape=shape, axes=full)
 
 
-def packing_from_model(model: dict[str, Any]) -> Packing:
+def _cache_path(cache_dir, key) -> Path:
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:24]
+    return Path(cache_dir) / f"packing-{digest}.npz"
+
+
+def _cache_read(cache_dir, key) -> Packing | None:
+    """The cached packing for ``key``, or None (absent, unreadable, or not matching its hash)."""
+    path = _cache_path(cache_dir, key)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            packing = Packing(z["positions"], z["radii"], source=meta["source"], shape=meta["shape"],
+                              axes=tuple(meta["axes"]))
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+    if meta.get("key") != key or meta.get("sha256") != packing.sha256:
+        return None
+    return packing
+
+
+def _cache_write(cache_dir, key, packing: Packing) -> None:
+    """Store ``packing`` under ``key`` (atomically; a cache that cannot be written is skipped)."""
+    path = _cache_path(cache_dir, key)
+    meta = {"key": key, "sha256": packing.sha256, "source": packing.source, "shape": packing.shape,
+            "axes": list(packing.axes)}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, positions=packing.positions, radii=packing.radii, meta=np.array(json.dumps(meta)))
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def packing_from_model(model: dict[str, Any], *, cache_dir: str | os.PathLike | None = None) -> Packing:
     """The packing a model describes: ``packing.file`` when set, otherwise a generated one.
 
     Parameters
@@ -646,6 +698,8 @@ def packing_from_model(model: dict[str, Any]) -> Packing:
     model : dict
         Parameter dict as from :func:`bondcal.parameters.resolve` (missing keys take their
         defaults); uses the ``granule.*`` and ``packing.*`` keys.
+    cache_dir : path, optional
+        Folder for generated packings (see :func:`generate_packing`).
     """
     from ..parameters import PARAMETERS
 
@@ -662,4 +716,5 @@ def packing_from_model(model: dict[str, Any]) -> Packing:
         sphere_radius=get("packing.sphere_radius"),
         polydispersity=get("packing.polydispersity"),
         seed=get("packing.seed"),
+        cache_dir=cache_dir,
     )
