@@ -1,0 +1,29 @@
+"""``bondcal report DIR``: (re)write the report of a study folder from its store and stage files."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "report",
+        help="write DIR/report/report.html from the study's store and stage files",
+        description="Write the study report (report.html, tables/*.csv, figures/*.png|svg) of a study "
+        "folder. Missing stages are listed in the report; the rest is rendered.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("study", metavar="DIR", help="study folder (or its study.toml)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..report import build_report
+
+    d = Path(args.study)
+    if d.name == "study.toml" or d.suffix == ".toml":
+        d = d.parent
+    path = build_report(d)
+    print(path)
+    return 0

@@ -1,0 +1,685 @@
+"""Assemble the report of a study folder: sections in the paper's order, then the run log.
+
+Each ``_section_*`` function reads what its stage wrote (through :class:`StudyFolder`), turns it
+into :class:`Table` objects and figures, states the stage's decisions, and says what is missing.
+A section never stops the report: an exception inside one is shown in that section (a bug still
+shows its type and message) and the rest renders. Nothing is written to ``report/report.html``
+until the whole page exists in memory; it is then written to a temporary file and renamed.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib
+import inspect
+import json
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..crushing import detect_crushing
+from ..errors import BondcalError
+from ..parameters import PAPER_FACTORS, PARAMETERS, RESPONSES, resolve
+from . import figures as F
+from .data import StudyFolder
+from .html import Section, cards_html, decision_html, esc, figure_html, page, problem_html
+from .tables import Table, atomic_write_text, column_label, factor_order, format_cell
+
+RESP = list(RESPONSES)  # ["crushing_displacement_m", "crushing_load_N"]
+_SYMBOL = {k: s for s, k in PAPER_FACTORS.items()}
+
+#: Section ids in page order (the browser test checks every one is present).
+SECTION_IDS = ("summary", "targets", "model", "screening", "ascent", "factorial", "surrogate",
+               "inverse", "calibrated", "runlog")
+
+
+def _optional(module: str, name: str) -> Callable | None:
+    """``module.name`` if that analysis module is installed and has it, else None."""
+    try:
+        mod = importlib.import_module(module)
+    except ImportError:
+        return None
+    return getattr(mod, name, None)
+
+
+def _call_plot(fn: Callable, *args, **kwargs):
+    """Call another module's plot function and get a Figure whether it returns one or an Axes."""
+    out = fn(*args, **kwargs)
+    if hasattr(out, "savefig"):
+        return out
+    if hasattr(out, "figure"):
+        return out.figure
+    if isinstance(out, tuple) and out and hasattr(out[0], "savefig"):
+        return out[0]
+    raise TypeError(f"{getattr(fn, '__qualname__', fn)} returned {type(out).__name__}, not a Figure")
+
+
+class _Report:
+    def __init__(self, root: Path):
+        self.study = StudyFolder(root)
+        self.root = self.study.root
+        self.out = self.root / "report"
+        self.tables: list[Table] = []
+        self.figures: list[F.FigureFile] = []
+        self.config = self.study.config()
+        self.targets = self.study.json("targets", "targets.json", required=False) or self._config_targets()
+        self.measured: list[tuple[str, np.ndarray, np.ndarray]] = []
+        self.model = self._model()
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _config_targets(self) -> dict | None:
+        t = self.config.get("target", {})
+        if all(r in t for r in RESP):
+            return {r: float(t[r]) for r in RESP} | {"source": "values"}
+        return None
+
+    def _model(self) -> dict:
+        try:
+            return resolve(self.config.get("model", {}), owner="study.toml [model]")
+        except BondcalError as exc:
+            self.study._note("study", "study.toml", "corrupt", str(exc))
+            return resolve({})
+
+    def table(self, t: Table) -> str:
+        t.to_csv(self.out / "tables" / f"{t.name}.csv")
+        self.tables.append(t)
+        return t.to_html()
+
+    def figure(self, name: str, make: Callable[[], Any], caption: str, narrow: bool = False,
+               external: Callable[[Path], Any] | None = None) -> str:
+        """Draw (``make() -> Figure``) or let another module draw (``external(path)``) a figure."""
+        try:
+            if external is not None:
+                ff = F.save_external(external, name, self.out / "figures")
+            else:
+                ff = F.save_figure(make(), name, self.out / "figures")
+        except BondcalError as exc:
+            return problem_html([], f"Figure '{name}' not drawn: {exc}")
+        self.figures.append(ff)
+        return figure_html(ff, caption, narrow)
+
+    def missing(self, sec: Section, stages: tuple[str, ...], until: str | None = None) -> None:
+        probs = [p for s in stages for p in self.study.problems_of(s)]
+        if probs:
+            if any(p.kind != "rebuilt" for p in probs):
+                sec.complete = False
+            hint = (f"Run the study up to this stage: bondcal run {self.root}/study.toml --until {until}"
+                    if until and any(p.kind == "missing" for p in probs) else "")
+            sec.blocks.insert(0, problem_html(probs, hint))
+
+    def decisions(self, sec: Section, stage: str) -> None:
+        for d in self.study.decisions(stage):
+            sec.add(decision_html(d))
+
+    def factors_of(self, df: pd.DataFrame) -> list[str]:
+        return factor_order(df.columns)
+
+    # -- sections ---------------------------------------------------------------------------
+    def s_targets(self) -> Section:
+        sec = Section("targets", "Measured curves and the target",
+                      "Uniaxial compression of single granules (paper Fig. 3): every measured curve, "
+                      "its crushing point from the shared detector, and the target with its spread.")
+        curves, result = self._read_measured()
+        per = result.per_curve if result is not None else self.study.csv(
+            "targets", "per_curve.csv", required=False, columns=("crushing_displacement_m", "crushing_load_N"))
+        t = self.targets
+        if t is None:
+            self.study._note("targets", "stages/targets/targets.json", "missing", "no target yet")
+        else:
+            std, ci = t.get("std") or {}, t.get("ci95") or {}
+            frame = pd.DataFrame({"statistic": ["mean (target)", "standard deviation", "95 % CI half-width"],
+                                  **{r: [float(t.get(r)), float(std.get(r, np.nan)), _ci_half(ci.get(r))] for r in RESP}})
+            src = t.get("source", "curves" if per is not None else "values")
+            n = t.get("n_curves", len(per) if per is not None else None)
+            tab = Table("targets", "Target and its spread over the repeats", frame,
+                        notes=[f"Source: {src}" + (f", {n} curves" if n else "") + "."])
+            sec.add(self.table(tab))
+        fig = ""
+        caption = "Fig. 3 — measured force-travel curves from first contact, crushing points and target."
+        plot_targets = _optional("bondcal.experiment", "plot_targets")
+        if result is not None and plot_targets is not None:
+            fig = self.figure("measured_curves", None, caption,
+                              external=lambda path: plot_targets(result, curves, path))
+        elif per is not None:
+            fig = self.figure("measured_curves", lambda: F.measured_curves(self.measured, per, t), caption)
+        if per is not None:
+            cols = [c for c in ("name", "crushing_displacement_m", "crushing_load_N", "outlier") if c in per]
+            tab = self.table(Table("per_curve", "Crushing point of each measured curve", per[cols]))
+            sec.add(f'<div class="grid2"><div>{fig}</div><div class="small">{tab}</div></div>')
+        else:
+            sec.add(fig)
+        self.decisions(sec, "targets")
+        self.missing(sec, ("targets",), "targets")
+        return sec
+
+    def _read_measured(self):
+        """Measured curves named in study.toml, read and analysed by bondcal.experiment.
+
+        Sets ``self.measured`` (curves from first contact, for the calibrated-curve figure) and
+        returns ``(curves, TargetResult)`` or ``([], None)``.
+        """
+        tconf = self.config.get("target", {})
+        files = tconf.get("curves") or []
+        if isinstance(files, str):
+            files = [files]
+        if not files:
+            return [], None
+        read_curves = _optional("bondcal.experiment", "read_curves")
+        compute_targets = _optional("bondcal.experiment", "compute_targets")
+        if read_curves is None or compute_targets is None:
+            self.study._note("targets", "study.toml [target] curves", "missing",
+                             "bondcal.experiment is not installed; curves not drawn")
+            return [], None
+        paths = []
+        for f in files:
+            p = Path(f)
+            if any(ch in f for ch in "*?["):
+                paths += sorted(self.root.glob(f))
+            else:
+                paths.append(p if p.is_absolute() else self.root / p)
+        drop = float(tconf.get("drop_fraction", self.model.get("loading.drop_fraction", 0.3)))
+        thr = float(tconf.get("contact_threshold_N", 0.05))
+        try:
+            if not paths:
+                raise BondcalError(f"no file matches {', '.join(files)}")
+            curves = read_curves(paths, **(tconf.get("reader") or {}))
+            result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=thr)
+        except BondcalError as exc:
+            self.study._note("targets", "study.toml [target] curves", "corrupt", str(exc))
+            return [], None
+        for c in curves:
+            x, f = np.asarray(c.displacement_m, float), np.asarray(c.force_N, float)
+            cp = detect_crushing(x, f, drop_fraction=drop, contact_threshold_N=thr, source=c.name)
+            i0 = max(cp.contact_index, 0)
+            self.measured.append((c.name, x[i0:] - x[i0], f[i0:]))
+        return curves, result
+
+    def s_model(self) -> Section:
+        sec = Section("model", "Materials and model parameters",
+                      "Table 1 of the paper: material and interaction properties used by every run, "
+                      "and the DEM model of the granule (fraction spheres and their bonds).")
+        overrides = self.config.get("model", {})
+        props = [("poisson_ratio", "Poisson's ratio"), ("density", "density (kg/m^3)"),
+                 ("shear_modulus", "shear modulus (Pa)"), ("restitution", "coefficient of restitution"),
+                 ("static_friction", "static friction coefficient"),
+                 ("rolling_friction", "rolling friction coefficient")]
+        t1 = pd.DataFrame({"parameter": [lab for _, lab in props],
+                           "granule (fraction spheres)": [float(self.model[f"particle.{k}"]) for k, _ in props],
+                           "platen / granule-platen": [float(self.model[f"platen.{k}"]) for k, _ in props]})
+        pic = self.figure("granule", self._granule_figure, "Granule model: fraction spheres and bonds at formation.",
+                          narrow=True)
+        sec.add(f'<div class="grid2"><div>{self.table(Table("table1_materials", "Table 1 — material parameters", t1, notes=["Restitution and friction of the platen column are granule-platen interaction values."]))}</div><div>{pic}</div></div>')
+        rows = []
+        for key, p in PARAMETERS.items():
+            if key.split(".")[0] in ("particle", "platen"):
+                continue
+            v = self.model[key]
+            rows.append({"key": key, "symbol": _SYMBOL.get(key, ""), "value": v if isinstance(v, str) else float(v),
+                         "unit": p.unit if p.unit not in ("", "-") else "",
+                         "set by": "study.toml" if key in overrides else "default", "description": p.description})
+        tab = Table("model_parameters", "Model parameters (SI) — granule, packing, bonds at the centre of the "
+                    "screening ranges unless a stage varies them, loading", pd.DataFrame(rows))
+        sec.add(self.table(tab))
+        self.missing(sec, ("study",))
+        return sec
+
+    def _granule_figure(self):
+        plot_granule = _optional("bondcal.report.granule", "plot_granule")
+        from_model = _optional("bondcal.dem.packing", "packing_from_model")
+        pairs_within = _optional("bondcal.dem.neighbors", "pairs_within")
+        if plot_granule is None or from_model is None:
+            raise BondcalError("the packing or granule-picture module is not installed")
+        packing = from_model(self.model)
+        bonds = None
+        if pairs_within is not None:
+            bonds = pairs_within(packing.positions, packing.radii, float(self.model["packing.contact_radius_ratio"]))
+        import matplotlib.pyplot as plt
+
+        with F.style():
+            fig = plt.figure(figsize=(3.6, 3.4), layout="constrained")
+            ax = fig.add_subplot(projection="3d") if "3d" in inspect.signature(plot_granule).__str__() else None
+            out = plot_granule(packing, bonds, ax=ax) if ax is not None else plot_granule(packing, bonds)
+        if hasattr(out, "savefig"):
+            plt.close(fig)
+            return out
+        return getattr(out, "figure", fig)
+
+    def s_screening(self) -> Section:
+        sec = Section("screening", "Plackett-Burman screening",
+                      "Two levels per factor, dummy columns for the error (Table 2); the Design-Expert "
+                      "style ANOVA of each response (Table 3) and the Pareto chart of the effects.")
+        res = self.study.csv("screening", "results.csv", columns=("status",))
+        if res is not None:
+            cols = ["run"] + self.factors_of(res) + [c for c in ("status", *RESP) if c in res]
+            sec.add(self.table(Table("table2_plackett_burman", "Table 2 — Plackett-Burman design and results",
+                                     res[cols], notes=_status_notes(res))))
+        anovas = self._anovas(res)
+        for r, (tab, html_block) in anovas.items():
+            sec.add(html_block)
+        if anovas:
+            pareto = _optional("bondcal.doe.plots", "pareto_chart")
+            results = list(self._screening_results.values())
+            ext = (lambda path: pareto(results, path)) if pareto is not None and len(results) == len(anovas) else None
+            sec.add(self.figure("pareto", lambda: F.pareto_from_anova({r: a for r, (a, _) in anovas.items()}),
+                                "Pareto chart of standardised effects (|t| of the coded coefficients) with the "
+                                "t limit at alpha = 0.05 and the Bonferroni limit.", external=ext))
+        self.decisions(sec, "screening")
+        self.missing(sec, ("screening",), "screening")
+        return sec
+
+    def _anovas(self, res: pd.DataFrame | None) -> dict[str, tuple[pd.DataFrame, str]]:
+        out = {}
+        self._screening_results = {}
+        screening_anova = _optional("bondcal.doe.anova", "screening_anova")
+        coded = self.study.csv("screening", "coded.csv", required=False)
+        for r in RESP:
+            result = None
+            if screening_anova is not None and coded is not None and res is not None and r in res:
+                dummies = [c for c in coded.columns if c.startswith("D") and c[1:].isdigit()]
+                factors = [c for c in coded.columns if c not in dummies and c != "run"]
+                try:
+                    result = screening_anova(coded, res[r], factors=factors, dummies=dummies, response_name=r)
+                except BondcalError:
+                    result = None
+            if result is not None:
+                self._screening_results[r] = result
+                t = Table.from_result(f"table3_anova_{r}", f"Table 3 — ANOVA of {column_label(r)}", result)
+                out[r] = (t.frame, self.table(t))
+                continue
+            df = self.study.csv("screening", f"anova_{r}.csv", required=res is not None)
+            if df is not None:
+                t = Table(f"table3_anova_{r}", f"Table 3 — ANOVA of {column_label(r)}", df)
+                out[r] = (df, self.table(t))
+        return out
+
+    def s_ascent(self) -> Section:
+        sec = Section("ascent", "Steepest ascent",
+                      "From the centre of the screening ranges along the path set by the significant "
+                      "effects (Table 4); the error to the target falls, then rises again.")
+        steps = self.study.csv("ascent", "steps.csv", columns=("step",))
+        if steps is not None:
+            steps = steps[["step"] + self.factors_of(steps) + [c for c in steps.columns if c != "step" and c not in PARAMETERS]]
+            best = None
+            if "rel_error_weighted" in steps and steps["rel_error_weighted"].notna().any():
+                best = int(steps.loc[steps["rel_error_weighted"].astype(float).idxmin(), "step"])
+            t = Table("table4_steepest_ascent", "Table 4 — steepest ascent steps, results and relative errors",
+                      steps.assign(best=steps["step"] == best) if best is not None else steps,
+                      notes=["y1, y2: relative errors (%) to the target; y: their weighted sum, paper eq. 7."],
+                      highlight="best" if best is not None else None)
+            sec.add(self.table(t))
+            if "rel_error_weighted" in steps:
+                sec.add(self.figure("ascent_errors", lambda: F.ascent_errors(steps, best),
+                                    "Relative error to the target along the ascent path."))
+        self.decisions(sec, "ascent")
+        self.missing(sec, ("ascent",), "ascent")
+        return sec
+
+    def s_factorial(self) -> Section:
+        sec = Section("factorial", "Full factorial",
+                      "Every combination of the levels (Table 5) inside the range the ascent bracketed; "
+                      "these runs train the surrogate.")
+        levels = self.study.csv("factorial", "levels.csv", columns=("factor",))
+        res = self.study.csv("factorial", "results.csv", columns=("status",))
+        if levels is not None:
+            sec.add(self.table(Table("table5_factorial_levels", "Table 5 — factor levels of the full factorial",
+                                     _levels_display(levels))))
+        if res is not None:
+            facs = [f for f in (list(levels["factor"]) if levels is not None else self.factors_of(res)) if f in res]
+            n_ok = int((res["status"] == "ok").sum())
+            sec.add(f'<p>{len(res)} runs, {n_ok} ok' + (f', {len(res) - n_ok} not ok (left out of the plots '
+                    'and the training)' if n_ok < len(res) else "") + ".</p>")
+            if facs and n_ok:
+                sec.add(self.figure("main_effects", lambda: F.main_effects(res, facs, RESP, self.targets),
+                                    "Main effects: mean response (± 1 s.d.) at each level; target dashed."))
+                for r in RESP:
+                    sec.add(self.figure(f"interactions_{r}", lambda r=r: F.interactions(res, facs, r, self.targets),
+                                        f"Two-factor interactions of {column_label(r)}; target dashed."))
+            tab = Table("factorial_results", "Full factorial design and results", res[["run"] + facs + [c for c in ("status", *RESP) if c in res]])
+            tab.to_csv(self.out / "tables" / "factorial_results.csv")
+            sec.add('<p class="csv">All runs: <code>tables/factorial_results.csv</code></p>')
+        self.decisions(sec, "factorial")
+        self.missing(sec, ("factorial",), "factorial")
+        return sec
+
+    def s_surrogate(self) -> Section:
+        sec = Section("surrogate", "Surrogate model (PSO-BP network)",
+                      "A one-hidden-layer network (tansig, linear output) initialised by particle swarm "
+                      "optimisation and trained by back-propagation on the factorial runs (Fig. 6, Fig. 7).")
+        model = self.study.json("surrogate", "model.json")
+        if model is not None:
+            sec.add(self.table(Table("network_structure", "Network structure and training", _structure(model))))
+            per_split = _r_per_split(model)
+            if per_split is not None:
+                sec.add(self.table(Table("r_per_split", "Correlation coefficient R per data set (pooled outputs)",
+                                         per_split, notes=["The paper reports R = 0.98057, 0.95781, 0.96724, 0.97459."])))
+        trials = self.study.csv("surrogate", "hidden_trials.csv", required=False)
+        if trials is not None:
+            sec.add(self.table(Table("hidden_trials", "Hidden-layer size trials (paper eq. 4: j = sqrt(i + k) + z)", trials)))
+        pred = self._predictions(model)
+        if pred is not None:
+            sec.add(self.figure("regression", lambda: self._regression(pred),
+                                "Fig. 6 — network outputs against targets per data set (scaled to [-1, 1])."))
+            if {"validation", "test"} & set(pred["split"]):
+                sec.add(self.figure("relative_errors", lambda: self._relerr(pred),
+                                    "Fig. 7 — relative error of the network on the validation and test runs."))
+        comp = self.study.csv("surrogate", "comparison.csv")
+        if comp is not None:
+            sec.add(self.table(Table("surrogate_comparison", "Surrogates compared (cross-validation)", comp)))
+        self.decisions(sec, "surrogate")
+        self.missing(sec, ("surrogate",), "surrogate")
+        return sec
+
+    def _predictions(self, model: dict | None) -> pd.DataFrame | None:
+        pred = self.study.csv("surrogate", "predictions.csv", required=False)
+        if pred is not None and "split" in pred and all(r in pred and f"predicted_{r}" in pred for r in RESP):
+            return pred
+        load = _optional("bondcal.surrogate", "load_surrogate") or _optional("bondcal.surrogate.serialize", "load_surrogate")
+        res = self.study.csv("factorial", "results.csv", required=False)
+        if load is None or model is None or res is None:
+            return None
+        try:
+            sur = load(self.study.path("surrogate", "model.json"))
+        except BondcalError as exc:
+            self.study._note("surrogate", "stages/surrogate/model.json", "corrupt", str(exc))
+            return None
+        names = list(getattr(sur, "factor_names_", None) or model.get("factor_names") or [])
+        ok = res[res["status"] == "ok"].reset_index(drop=True)
+        if not names or any(n not in ok for n in names):
+            return None
+        y = np.asarray(sur.predict(ok[names].to_numpy(float)))
+        split = np.full(len(ok), "train", dtype=object)
+        idx = getattr(sur, "split_", None) or model.get("split") or {}
+        for name, key in (("train", "train"), ("validation", "validation"), ("validation", "val"), ("test", "test")):
+            if isinstance(idx, dict) and key in idx:
+                ii = np.asarray(idx[key], int)
+                split[ii[ii < len(ok)]] = name
+        out = ok[names + RESP].copy()
+        out["split"] = split
+        for j, r in enumerate(RESP):
+            out[f"predicted_{r}"] = y[:, j]
+        return out
+
+    def _regression(self, pred):
+        return F.regression_panels(pred, RESP)
+
+    def _relerr(self, pred):
+        return F.relative_errors(pred, RESP)
+
+    def s_inverse(self) -> Section:
+        sec = Section("inverse", "Inverse calibration and DEM verification",
+                      "Parameter sets for which the surrogate predicts the target (paper eq. 7), each "
+                      "simulated again by the DEM engine (Table 6).")
+        cand = self.study.csv("inverse", "candidates.csv", columns=("candidate",))
+        if cand is not None:
+            cols = ["candidate"] + self.factors_of(cand) + [c for c in cand.columns if c not in PARAMETERS and c != "candidate"]
+            sec.add(self.table(Table("inverse_candidates", "Candidates of the inverse search (surrogate predictions)", cand[cols])))
+        ver = self.study.csv("verification", "results.csv", columns=("status",))
+        best = self.study.json("verification", "best.json")
+        if ver is not None:
+            facs = self.factors_of(ver)
+            cols = [c for c in ["candidate", *facs, *RESP, "rel_error_crushing_displacement",
+                                "rel_error_crushing_load", "rel_error_weighted", "status"] if c in ver]
+            t6 = ver[cols].copy()
+            hl = None
+            if best and "candidate" in t6:
+                t6["best"] = t6["candidate"] == best.get("candidate")
+                hl = "best"
+            sec.add(self.table(Table("table6_verification", "Table 6 — candidates verified by DEM", t6,
+                                     notes=["y1, y2: relative errors (%) of the DEM responses to the target; "
+                                            "y: their weighted sum, paper eq. 7 (the paper's Table 6 prints the plain sum)."],
+                                     highlight=hl)))
+        self.decisions(sec, "inverse")
+        self.decisions(sec, "verification")
+        self.missing(sec, ("inverse", "verification"), "verification")
+        return sec
+
+    def s_calibrated(self) -> tuple[Section, dict | None]:
+        sec = Section("calibrated", "Calibrated parameters",
+                      "The verified candidate closest to the target, and its simulated force-travel curve "
+                      "over the measured curves.")
+        best = self.study.json("verification", "best.json", required=False)
+        if best is None:
+            self.study._note("calibrated", "stages/verification/best.json", "missing", "no verified candidate yet")
+        else:
+            params = best.get("parameters", {})
+            rows = [{"key": k, "symbol": _SYMBOL.get(k, ""), "value": float(v),
+                     "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
+                     "display": f"{format_cell(float(v), k)} {('mm' if k == 'bond.radius' else PARAMETERS[k].unit) if k in PARAMETERS else ''}"}
+                    for k, v in params.items()]
+            sec.add(self.table(Table("calibrated_parameters", "Calibrated bond parameters (SI; display units on the right)",
+                                     pd.DataFrame(rows))))
+            resp = best.get("responses", {})
+            if resp and self.targets:
+                cmp = pd.DataFrame([{"response": column_label(r), "target": self.targets[r] * (1e3 if r.endswith("_m") else 1),
+                                     "DEM": resp.get(r, np.nan) * (1e3 if r.endswith("_m") else 1),
+                                     "relative error (%)": 100 * abs(resp.get(r, np.nan) - self.targets[r]) / self.targets[r]}
+                                    for r in RESP])
+                sec.add(self.table(Table("calibrated_responses", "Calibrated responses against the target (lengths in mm)", cmp)))
+            curve = self._best_curve(best)
+            if curve is None:
+                sec.add(problem_html([], "The curve of the verification run is not in curves/; only the crushing point is drawn."))
+            sec.add(self.figure("calibrated_curve",
+                                lambda: F.calibrated_curve(self.measured, curve, self.targets, resp if resp else None),
+                                "Force-travel curve of the calibrated granule over the measured curves."))
+        self.missing(sec, ("calibrated",), "verification")
+        return sec, best
+
+    def _best_curve(self, best: dict) -> dict | None:
+        key = best.get("run_key")
+        if not key:
+            ver = self.study.csv("verification", "results.csv", required=False)
+            if ver is not None and "run_key" in ver:
+                sel = ver
+                if best.get("run_id") and "run_id" in ver:
+                    sel = ver[ver["run_id"] == best["run_id"]]
+                elif "candidate" in ver:
+                    sel = ver[ver["candidate"] == best.get("candidate")]
+                if len(sel):
+                    key = sel["run_key"].iloc[0]
+        return self.study.curve(key) if isinstance(key, str) else None
+
+    def s_runlog(self) -> Section:
+        sec = Section("runlog", "Run log",
+                      "Every simulation of the study as the store holds it, and the study's events.")
+        runs = self.study.runs()
+        if runs is not None and len(runs):
+            sec.add(self.table(Table("run_summary", "Runs by engine and status", _run_summary(runs))))
+            bad = runs[runs["status"] != "ok"] if "status" in runs else runs.iloc[0:0]
+            if len(bad):
+                cols = [c for c in ("run_key", "status", "message", "engine", "wall_s") if c in bad]
+                sec.add(self.table(Table("failed_runs", f"Runs that did not give a crushing point ({len(bad)})",
+                                         bad[cols].head(200))))
+        events = self.study.log()
+        if events:
+            sec.add(self.table(Table("stage_times", "Stages (from log.jsonl)", _stage_times(events))))
+        self.missing(sec, ("store",))
+        return sec
+
+    # -- page -------------------------------------------------------------------------------
+    def build(self) -> Path:
+        sections: list[Section] = []
+        builders = [self.s_targets, self.s_model, self.s_screening, self.s_ascent, self.s_factorial,
+                    self.s_surrogate, self.s_inverse, self.s_calibrated, self.s_runlog]
+        best = None
+        for b in builders:
+            try:
+                out = b()
+            except Exception as exc:  # one section's bug must not take the page down; show it
+                name = b.__name__[2:]
+                out = Section(name, name.capitalize(), complete=False)
+                out.add(problem_html([], f"This section failed: {type(exc).__name__}: {exc}"))
+                out.add(f"<pre style='font-size:.7rem;overflow:auto'>{esc(traceback.format_exc(limit=4))}</pre>")
+            if isinstance(out, tuple):
+                out, best = out
+            sections.append(out)
+        missing = [s.title for s in sections if not s.complete]
+        study_name = self.config.get("study", {}).get("name") or self.root.name
+        summary = self._summary(best, missing)
+        facts = [("study", str(study_name)), ("profile", str(self.config.get("study", {}).get("profile", "—"))),
+                 ("engine", str(self.config.get("engine", {}).get("name", "—"))), ("bondcal", __version__)]
+        now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        footer = (f"Generated by bondcal {esc(__version__)} on {now} from <code>{esc(self.root)}</code>. "
+                  "Tables as CSV in <code>report/tables/</code>, figures as PNG and SVG in <code>report/figures/</code>.")
+        doc = page(f"Calibration report — {study_name}",
+                   "Bonded-particle model parameters from uniaxial compression of single granules "
+                   "(workflow of Du et al. 2021: Plackett-Burman, steepest ascent, full factorial, PSO-BP, inverse, DEM verification)",
+                   facts, summary, sections, footer)
+        target = self.out / "report.html"
+        atomic_write_text(target, doc)
+        atomic_write_text(self.out / "problems.json", json.dumps(
+            [p.__dict__ for p in self.study.problems], indent=1))
+        return target
+
+    def _summary(self, best: dict | None, missing: list[str]) -> str:
+        cards = []
+        t = self.targets
+        if t:
+            cards.append(("target", f"{t['crushing_displacement_m'] * 1e3:.3f} mm · {t['crushing_load_N']:.2f} N",
+                          f"source: {t.get('source', '—')}"))
+        if best:
+            e = best.get("rel_error_weighted")
+            cards.append(("calibration error (eq. 7)", f"{100 * e:.2f} %" if isinstance(e, (int, float)) else "—",
+                          f"candidate {best.get('candidate', '—')}, verified by DEM"))
+            p = best.get("parameters", {})
+            if "bond.radius" in p:
+                cards.append(("bond radius X5", f"{p['bond.radius'] * 1e3:.3f} mm",
+                              ", ".join(f"{_SYMBOL.get(k, k)} {format_cell(float(v), k)}" for k, v in p.items()
+                                        if k != "bond.radius")))
+        runs = self.study.runs() if (self.root / "store.sqlite").is_file() else None
+        if runs is not None:
+            nok = int((runs["status"] == "ok").sum()) if "status" in runs else len(runs)
+            wall = float(pd.to_numeric(runs.get("wall_s", pd.Series(dtype=float)), errors="coerce").sum())
+            cards.append(("simulations", f"{len(runs)}", f"{nok} ok, {len(runs) - nok} not ok; {wall:.0f} s engine time"))
+        cards.append(("report", "complete" if not missing else f"{len(missing)} part(s) missing",
+                      "; ".join(missing) if missing else "every stage present"))
+        return f'<section id="summary" data-complete="{str(not missing).lower()}">' + cards_html(cards) + "</section>"
+
+
+def _ci_half(ci: Any) -> float:
+    if ci is None:
+        return np.nan
+    if isinstance(ci, (list, tuple)) and len(ci) == 2:
+        return (float(ci[1]) - float(ci[0])) / 2
+    return float(ci)
+
+
+def _status_notes(res: pd.DataFrame) -> list[str]:
+    if "status" not in res:
+        return []
+    bad = res[res["status"] != "ok"]
+    return [f"Run {r.run}: {r.status}" + (f" ({r.message})" if "message" in res and isinstance(r.message, str) else "")
+            for r in bad.itertuples()]
+
+
+def _levels_display(levels: pd.DataFrame) -> pd.DataFrame:
+    out = levels.copy()
+    out.insert(1, "symbol", [_SYMBOL.get(f, "") for f in out["factor"]])
+    out.insert(2, "unit", ["mm" if f == "bond.radius" else PARAMETERS[f].unit if f in PARAMETERS else "" for f in out["factor"]])
+    for c in out.columns[3:]:
+        out[c] = [v * 1e3 if f == "bond.radius" else v for f, v in zip(out["factor"], out[c].astype(float))]
+    return out
+
+
+def _structure(model: dict) -> pd.DataFrame:
+    keys = [("kind", "surrogate"), ("format", "file format"), ("version", "format version"),
+            ("n_inputs", "inputs"), ("hidden", "hidden neurons"), ("n_outputs", "outputs"),
+            ("activation", "hidden activation"), ("trainer", "trainer"), ("learning_rate", "learning rate"),
+            ("seed", "seed"), ("epochs", "epochs"), ("stop_reason", "stopped because")]
+    rows = []
+    flat = dict(model)
+    for k in ("params", "hyperparameters", "config", "training"):
+        if isinstance(model.get(k), dict):
+            flat = {**model[k], **flat}
+    if "factor_names" in flat:
+        rows.append({"item": "inputs (factors)", "value": ", ".join(map(str, flat["factor_names"]))})
+    if "response_names" in flat:
+        rows.append({"item": "outputs (responses)", "value": ", ".join(map(str, flat["response_names"]))})
+    for k, lab in keys:
+        if k in flat and not isinstance(flat[k], (dict, list)):
+            rows.append({"item": lab, "value": str(flat[k])})
+    split = flat.get("split")
+    if isinstance(split, dict):
+        rows.append({"item": "split (runs)", "value": ", ".join(f"{k} {len(v) if isinstance(v, list) else v}" for k, v in split.items())})
+    return pd.DataFrame(rows or [{"item": "model", "value": "(no structure fields in model.json)"}])
+
+
+def _r_per_split(model: dict) -> pd.DataFrame | None:
+    m = model.get("metrics") or {}
+    r = m.get("R") or m.get("r") or {}
+    if not isinstance(r, dict) or not r:
+        return None
+    rows = []
+    for k in ("train", "training", "validation", "test", "all", "overall"):
+        if k in r:
+            v = r[k]
+            rows.append({"data set": k, "R": float(v["pooled"] if isinstance(v, dict) and "pooled" in v else v)})
+    mse = m.get("mse") or m.get("MSE")
+    if isinstance(mse, dict):
+        for row in rows:
+            v = mse.get(row["data set"])
+            if isinstance(v, (int, float)):
+                row["MSE (scaled)"] = float(v)
+    return pd.DataFrame(rows) if rows else None
+
+
+def _run_summary(runs: pd.DataFrame) -> pd.DataFrame:
+    r = runs.copy()
+    for c in ("engine", "engine_version", "status"):
+        if c not in r:
+            r[c] = "—"
+    r["wall_s"] = pd.to_numeric(r.get("wall_s", np.nan), errors="coerce")
+    g = r.groupby(["engine", "engine_version", "status"], dropna=False)
+    out = g.agg(runs=("status", "size"), wall_s=("wall_s", "sum"), mean_wall_s=("wall_s", "mean")).reset_index()
+    total = pd.DataFrame([{"engine": "all", "engine_version": "", "status": "all", "runs": len(r),
+                           "wall_s": float(r["wall_s"].sum()), "mean_wall_s": float(r["wall_s"].mean())}])
+    return pd.concat([out, total], ignore_index=True)
+
+
+def _stage_times(events: list[dict]) -> pd.DataFrame:
+    starts: dict[str, str] = {}
+    rows = []
+    for e in events:
+        st, ev, tm = e.get("stage"), e.get("event"), e.get("time")
+        if not st:
+            continue
+        if ev == "stage-start":
+            starts[st] = tm
+        elif ev == "stage-done":
+            dur = np.nan
+            try:
+                dur = (_dt.datetime.fromisoformat(tm) - _dt.datetime.fromisoformat(starts.get(st, tm))).total_seconds()
+            except (TypeError, ValueError):
+                pass
+            rows.append({"stage": st, "started": starts.get(st, ""), "finished": tm, "wall_s": dur,
+                         "runs": e.get("runs", e.get("n_runs", ""))})
+    if not rows:
+        rows = [{"stage": e.get("stage", ""), "event": e.get("event", ""), "time": e.get("time", "")} for e in events[-50:]]
+    df = pd.DataFrame(rows)
+    return df[[c for c in df.columns if not (df[c].astype(str) == "").all()]]
+
+
+def build_report(study_dir: str | Path) -> Path:
+    """Write ``report/report.html`` (+ ``tables/*.csv``, ``figures/*.png|svg``) of a study folder.
+
+    Parameters
+    ----------
+    study_dir : path
+        The study folder (see docs/layout.md).
+
+    Returns
+    -------
+    Path
+        ``<study_dir>/report/report.html``.
+
+    Raises
+    ------
+    InputFileError
+        When the folder is not a study, or was written by another store version. Missing or
+        damaged stage files do not raise: the report says what is missing and renders the rest.
+    """
+    return _Report(Path(study_dir)).build()

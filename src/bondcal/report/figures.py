@@ -1,0 +1,374 @@
+"""Report figures (matplotlib, Agg): the plots no analysis module draws, and the saving of all.
+
+Figures drawn elsewhere are called, not redrawn: the granule picture
+(:func:`bondcal.report.granule.plot_granule`), the Pareto chart and step errors
+(:mod:`bondcal.doe.plots`), regression / relative-error / PSO plots (:mod:`bondcal.surrogate.plots`).
+This module draws the measured curves with their crushing points (paper Fig. 3), the main-effect
+and interaction plots of the factorial, the calibrated curve over the measured curves, and simple
+fallbacks used when an analysis module is not installed.
+
+Every function returns a :class:`matplotlib.figure.Figure`; :func:`save_figure` writes it as PNG and
+SVG (atomically) and returns the PNG bytes for embedding. Lengths are plotted in mm.
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from .tables import column_label  # noqa: E402
+
+#: One look for every report figure (sober, print-friendly).
+STYLE = {
+    "figure.dpi": 100,
+    "savefig.dpi": 150,
+    "font.size": 8.5,
+    "axes.titlesize": 9,
+    "axes.labelsize": 8.5,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "axes.grid": True,
+    "grid.color": "#dddddd",
+    "grid.linewidth": 0.6,
+    "legend.frameon": False,
+    "legend.fontsize": 7.5,
+    "svg.fonttype": "none",
+    "axes.prop_cycle": matplotlib.cycler(color=["#1f5fa8", "#d1495b", "#2e8b57", "#edae49",
+                                                "#6c4f9e", "#00798c", "#8c564b", "#7f7f7f"]),
+}
+MEASURED = "#9aa7b8"
+TARGET = "#d1495b"
+MODEL = "#1f5fa8"
+
+
+@contextmanager
+def style():
+    """Context in which report figures are drawn."""
+    with plt.rc_context(STYLE):
+        yield
+
+
+@dataclass(frozen=True)
+class FigureFile:
+    """A saved figure: ``figures/<name>.png`` and ``.svg``, and the PNG bytes for embedding."""
+
+    name: str
+    png: Path
+    svg: Path
+    png_bytes: bytes
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_figure(fig: Figure, name: str, directory: Path) -> FigureFile:
+    """Write ``fig`` to ``directory/<name>.png`` and ``.svg`` and close it."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    out = {}
+    with style():
+        for ext in ("png", "svg"):
+            buf = io.BytesIO()
+            fig.savefig(buf, format=ext, bbox_inches="tight", metadata={"Date": None} if ext == "svg" else None)
+            out[ext] = buf.getvalue()
+            fig.set_layout_engine("none")  # the layout is done once; the SVG reuses it
+    plt.close(fig)
+    png, svg = directory / f"{name}.png", directory / f"{name}.svg"
+    _atomic_bytes(png, out["png"])
+    _atomic_bytes(svg, out["svg"])
+    return FigureFile(name, png, svg, out["png"])
+
+
+def save_external(plot: "callable", name: str, directory: Path) -> FigureFile:
+    """Save a figure drawn by another module's ``plot(path)`` (which writes PNG or SVG by suffix)."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    png, svg = directory / f"{name}.png", directory / f"{name}.svg"
+    for final in (png, svg):
+        tmp = directory / f".{name}.tmp{final.suffix}"
+        try:
+            plot(tmp)
+            tmp.replace(final)
+        finally:
+            tmp.unlink(missing_ok=True)
+        plt.close("all")
+    return FigureFile(name, png, svg, png.read_bytes())
+
+
+def _fig(w: float = 6.4, h: float = 3.2, nrows: int = 1, ncols: int = 1, **kw):
+    with style():
+        fig, ax = plt.subplots(nrows, ncols, figsize=(w, h), layout="constrained", squeeze=False, **kw)
+    return fig, ax
+
+
+# -- paper Fig. 3: measured curves, crushing points, target ---------------------------------
+def measured_curves(curves: list[tuple[str, np.ndarray, np.ndarray]], points: pd.DataFrame | None,
+                    target: dict | None) -> Figure:
+    """Every measured force-travel curve, its crushing point, the target with its spread.
+
+    Parameters
+    ----------
+    curves : list of (name, displacement_m, force_N)
+        Travel from first contact (m) and force (N).
+    points : DataFrame, optional
+        ``crushing_displacement_m``, ``crushing_load_N`` per curve.
+    target : dict, optional
+        ``crushing_displacement_m``, ``crushing_load_N`` and optional ``std`` dict (SI).
+    """
+    with style():
+        fig, axs = _fig(6.4, 3.4)
+        ax = axs[0, 0]
+        for i, (_name, x, f) in enumerate(curves):
+            ax.plot(np.asarray(x) * 1e3, f, color=MEASURED, lw=0.7, alpha=0.9,
+                    label="measured curves" if i == 0 else None)
+        if points is not None and len(points):
+            ax.plot(points["crushing_displacement_m"] * 1e3, points["crushing_load_N"], "o", ms=3.5,
+                    mfc="white", mec="#334", mew=0.8, label="crushing points", zorder=3)
+        _target_marker(ax, target)
+        ax.set_xlabel("platen travel from first contact (mm)")
+        ax.set_ylabel("force (N)")
+        ax.set_xlim(left=0)
+        ax.set_ylim(bottom=0)
+        ax.legend(loc="upper left")
+    return fig
+
+
+def _target_marker(ax, target: dict | None) -> None:
+    if not target:
+        return
+    x = target.get("crushing_displacement_m")
+    y = target.get("crushing_load_N")
+    if x is None or y is None:
+        return
+    std = target.get("std") or {}
+    ax.errorbar([x * 1e3], [y], xerr=[std.get("crushing_displacement_m", 0.0) * 1e3],
+                yerr=[std.get("crushing_load_N", 0.0)], fmt="D", color=TARGET, ms=6, capsize=3,
+                lw=1.2, label=f"target {x * 1e3:.3f} mm, {y:.3f} N" + (" (± 1 s.d.)" if std else ""),
+                zorder=4)
+
+
+# -- Pareto chart fallback ------------------------------------------------------------------
+def pareto_from_anova(anovas: dict[str, pd.DataFrame], alpha: float = 0.05, df_error: int = 6) -> Figure:
+    """Pareto chart of standardised effects |t| = sqrt(F) from ANOVA tables (fallback).
+
+    Used only when :mod:`bondcal.doe.plots` is not available.
+    """
+    from scipy import stats
+
+    n = len(anovas)
+    with style():
+        fig, axs = _fig(6.4, 2.6, 1, max(n, 1))
+        tcrit = stats.t.ppf(1 - alpha / 2, df_error)
+        for ax, (resp, tab) in zip(axs[0], anovas.items()):
+            t = tab[~tab["source"].isin(["Model", "Residual", "Cor Total", "Lack of Fit", "Pure Error"])]
+            t = t.assign(abs_t=np.sqrt(t["F"].astype(float))).sort_values("abs_t")
+            ax.barh(t["source"].astype(str), t["abs_t"], color=[MODEL if v > tcrit else MEASURED for v in t["abs_t"]])
+            ax.axvline(tcrit, color=TARGET, lw=1, ls="--", label=f"t crit. {tcrit:.3g}")
+            ax.set_title(column_label(resp))
+            ax.set_xlabel("|t| of effect")
+            ax.legend(loc="lower right")
+    return fig
+
+
+# -- steepest ascent ------------------------------------------------------------------------
+def ascent_errors(steps: pd.DataFrame, best_step: int | None = None) -> Figure:
+    """Relative error of each response and the weighted error of eq. 7 along the ascent path (%)."""
+    with style():
+        fig, axs = _fig(6.4, 2.8)
+        ax = axs[0, 0]
+        labels = {"rel_error_crushing_displacement": "Y1 displacement", "rel_error_crushing_load": "Y2 load",
+                  "rel_error_weighted": "weighted (eq. 7)"}
+        for col, lab in labels.items():
+            if col in steps:
+                ax.plot(steps["step"], 100 * steps[col].astype(float), "o-", ms=4,
+                        lw=1.8 if col == "rel_error_weighted" else 1.0, label=lab)
+        if best_step is not None:
+            ax.axvline(best_step, color="#888", lw=0.8, ls=":", label=f"best step {best_step}")
+        ax.set_xlabel("ascent step")
+        ax.set_ylabel("relative error to target (%)")
+        ax.set_xticks(steps["step"])
+        ax.set_ylim(bottom=0)
+        ax.legend()
+    return fig
+
+
+# -- factorial: main effects and interactions -----------------------------------------------
+def _ok(results: pd.DataFrame) -> pd.DataFrame:
+    return results[results["status"] == "ok"] if "status" in results else results
+
+
+def main_effects(results: pd.DataFrame, factors: list[str], responses: list[str],
+                 target: dict | None = None) -> Figure:
+    """Mean response at each level of each factor (one row per response), target dashed."""
+    res = _ok(results)
+    with style():
+        fig, axs = _fig(1.7 * max(len(factors), 1) + 0.6, 1.9 * len(responses), len(responses),
+                        max(len(factors), 1), sharey="row")
+        for r, resp in enumerate(responses):
+            scale = 1e3 if resp.endswith("_m") else 1.0
+            for c, fac in enumerate(factors):
+                ax = axs[r, c]
+                g = res.groupby(fac)[resp].agg(["mean", "std"]).reset_index()
+                fs = 1e3 if fac.endswith("radius") else 1.0
+                ax.errorbar(g[fac] * fs, g["mean"] * scale, yerr=g["std"] * scale, fmt="o-", ms=3.5,
+                            lw=1.2, capsize=2, color=MODEL)
+                if target and resp in target:
+                    ax.axhline(target[resp] * scale, color=TARGET, lw=0.9, ls="--")
+                if r == len(responses) - 1:
+                    ax.set_xlabel(column_label(fac), fontsize=7.5)
+                if c == 0:
+                    ax.set_ylabel(column_label(resp), fontsize=7.5)
+                ax.tick_params(labelsize=7)
+                ax.xaxis.get_offset_text().set_fontsize(6.5)
+    return fig
+
+
+def interactions(results: pd.DataFrame, factors: list[str], response: str,
+                 target: dict | None = None) -> Figure:
+    """Two-factor interaction plots: mean response against factor A, one line per level of B."""
+    res = _ok(results)
+    pairs = list(itertools.combinations(factors, 2))
+    ncols = min(3, max(len(pairs), 1))
+    nrows = max(1, -(-len(pairs) // ncols))
+    scale = 1e3 if response.endswith("_m") else 1.0
+    with style():
+        fig, axs = _fig(2.25 * ncols, 2.25 * nrows, nrows, ncols, sharey=True)
+        for k, (a, b) in enumerate(pairs):
+            ax = axs[k // ncols, k % ncols]
+            g = res.groupby([a, b])[response].mean().unstack(b)
+            fa = 1e3 if a.endswith("radius") else 1.0
+            fb = 1e3 if b.endswith("radius") else 1.0
+            cmap = plt.get_cmap("viridis")
+            for j, lev in enumerate(g.columns):
+                ax.plot(g.index * fa, g[lev] * scale, "o-", ms=2.5, lw=1,
+                        color=cmap(j / max(len(g.columns) - 1, 1)), label=f"{lev * fb:.4g}")
+            if target and response in target:
+                ax.axhline(target[response] * scale, color=TARGET, lw=0.8, ls="--")
+            ax.set_xlabel(column_label(a), fontsize=7)
+            ax.tick_params(labelsize=6.5)
+            ax.xaxis.get_offset_text().set_fontsize(6)
+            ax.legend(title=column_label(b), fontsize=6, title_fontsize=6, loc="lower center",
+                      bbox_to_anchor=(0.5, 1.0), ncol=min(len(g.columns), 4), handlelength=1.2,
+                      columnspacing=0.8, borderaxespad=0.2)
+            if k % ncols == 0:
+                ax.set_ylabel(column_label(response), fontsize=7)
+        for k in range(len(pairs), nrows * ncols):
+            axs[k // ncols, k % ncols].set_visible(False)
+    return fig
+
+
+# -- surrogate fallbacks --------------------------------------------------------------------
+def regression_panels(pred: pd.DataFrame, responses: list[str]) -> Figure:
+    """MATLAB plotregression-style panels (outputs against targets per split, R), fallback.
+
+    ``pred`` has ``split`` and, per response, the true column and ``predicted_<response>``;
+    values are scaled to [-1, 1] per response so both outputs pool on one axis as MATLAB does.
+    """
+    splits = [s for s in ("train", "validation", "test") if s in set(pred["split"])] + ["all"]
+    with style():
+        fig, axs = _fig(6.4, 1.75 * 2 + 0.3, 2, 2)
+        t_all, y_all = _pooled(pred, responses)
+        for ax, s in zip(axs.ravel(), splits):
+            m = np.ones(len(pred), bool) if s == "all" else (pred["split"] == s).to_numpy()
+            t, y = t_all[np.tile(m, len(responses))], y_all[np.tile(m, len(responses))]
+            r = np.corrcoef(t, y)[0, 1] if len(t) > 1 else np.nan
+            ax.plot(t, y, "o", ms=2.5, mfc="none", mec=MODEL, mew=0.6)
+            a, b = np.polyfit(t, y, 1) if len(t) > 1 else (1.0, 0.0)
+            ax.plot([-1, 1], [-1, 1], color="#999", lw=0.8, ls=":", label="Y = T")
+            ax.plot([-1, 1], [a * -1 + b, a + b], color=TARGET, lw=1, label="fit")
+            ax.set_title(f"{s}: R = {r:.5f}")
+            ax.set_xlabel("target (scaled)")
+            ax.set_ylabel("output (scaled)")
+            ax.set_aspect("equal", adjustable="box")
+            ax.legend(loc="upper left")
+    return fig
+
+
+def _pooled(pred: pd.DataFrame, responses: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    ts, ys = [], []
+    for r in responses:
+        t = pred[r].to_numpy(float)
+        y = pred[f"predicted_{r}"].to_numpy(float)
+        lo, hi = np.nanmin(t), np.nanmax(t)
+        span = hi - lo if hi > lo else 1.0
+        ts.append(2 * (t - lo) / span - 1)
+        ys.append(2 * (y - lo) / span - 1)
+    return np.concatenate(ts), np.concatenate(ys)
+
+
+def relative_errors(pred: pd.DataFrame, responses: list[str]) -> Figure:
+    """Relative error (%) of the surrogate on the validation and test samples (paper Fig. 7), fallback."""
+    sel = pred[pred["split"].isin(["validation", "test"])] if "split" in pred else pred
+    with style():
+        fig, axs = _fig(6.4, 2.6, 1, len(responses))
+        for ax, r in zip(axs[0], responses):
+            for s, mk in (("validation", "o"), ("test", "s")):
+                p = sel[sel["split"] == s]
+                e = 100 * (p[f"predicted_{r}"] - p[r]) / p[r]
+                ax.plot(np.arange(1, len(p) + 1), e, mk + "-", ms=3, lw=0.7, label=s)
+            ax.axhline(0, color="#666", lw=0.7)
+            ax.set_title(column_label(r))
+            ax.set_xlabel("sample")
+            ax.set_ylabel("relative error (%)")
+            ax.legend()
+    return fig
+
+
+# -- the calibrated curve -------------------------------------------------------------------
+def calibrated_curve(measured: list[tuple[str, np.ndarray, np.ndarray]],
+                     calibrated: dict[str, np.ndarray] | None, target: dict | None,
+                     calibrated_point: dict | None = None) -> Figure:
+    """The force-travel curve simulated with the calibrated parameters over the measured curves."""
+    with style():
+        fig, axs = _fig(6.4, 3.4)
+        ax = axs[0, 0]
+        for i, (_n, x, f) in enumerate(measured):
+            ax.plot(np.asarray(x) * 1e3, f, color=MEASURED, lw=0.7, label="measured" if i == 0 else None)
+        if calibrated is not None:
+            x = np.asarray(calibrated.get("travel_m", []))
+            f = np.asarray(calibrated.get("force_top_N", []))
+            ax.plot(x * 1e3, f, color=MODEL, lw=1.8, label="DEM, calibrated parameters (top platen)")
+            if "force_bottom_N" in calibrated:
+                ax.plot(x * 1e3, calibrated["force_bottom_N"], color=MODEL, lw=0.8, ls="--",
+                        alpha=0.7, label="DEM, bottom platen")
+        if calibrated_point:
+            ax.plot([calibrated_point["crushing_displacement_m"] * 1e3], [calibrated_point["crushing_load_N"]],
+                    "o", color=MODEL, ms=6, mfc="white", mew=1.5, label="DEM crushing point", zorder=5)
+        _target_marker(ax, target)
+        ax.set_xlabel("platen travel from first contact (mm)")
+        ax.set_ylabel("force (N)")
+        ax.set_xlim(left=0)
+        ax.set_ylim(bottom=0)
+        ax.legend(loc="upper left")
+    return fig
+
+
+def message_figure(text: str) -> Figure:
+    """A small placeholder figure carrying a message (used when a called plot fails)."""
+    with style():
+        fig, axs = _fig(5, 1.2)
+        axs[0, 0].axis("off")
+        axs[0, 0].text(0.5, 0.5, text, ha="center", va="center", wrap=True)
+    return fig

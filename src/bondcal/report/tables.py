@@ -1,0 +1,229 @@
+"""Report tables: one canonical DataFrame per table, one rendering for text, HTML and CSV.
+
+A :class:`Table` holds the numbers in SI under their machine names (parameter keys, response
+names) — that frame is what ``tables/<name>.csv`` contains. The text and HTML renderings go
+through the same cell formatter and the same column labels (:data:`COLUMNS`), so a number reads
+the same in the terminal and in the report. An analysis result object that already renders
+itself (``to_html()``/``to_text()``, statsmodels style) is wrapped with :meth:`Table.from_result`
+and its own renderings are used as they are.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..parameters import PAPER_FACTORS, PARAMETERS
+
+
+@dataclass(frozen=True)
+class Column:
+    """How a column is shown: label, display unit and the factor from SI to that unit."""
+
+    label: str
+    unit: str = ""
+    scale: float = 1.0
+
+
+_SYMBOL = {key: sym for sym, key in PAPER_FACTORS.items()}
+#: Short names of the paper's factors (its Table 2 symbols and eq. 1-3 letters).
+_SHORT = {
+    "bond.normal_stiffness_per_area": "Sn",
+    "bond.shear_stiffness_per_area": "St",
+    "bond.critical_normal_stress": "σc",
+    "bond.critical_shear_stress": "τc",
+    "bond.radius": "RB",
+}
+_UNIT_TEXT = {"N/m^3": "N/m³", "kg/m^3": "kg/m³"}
+
+#: Display of known columns. Lengths read in mm as in the paper (Y1, X5); relative errors in %;
+#: everything else SI.
+COLUMNS: dict[str, Column] = {
+    "crushing_displacement_m": Column("Y1 displacement", "mm", 1e3),
+    "crushing_load_N": Column("Y2 load", "N"),
+    "predicted_crushing_displacement_m": Column("Y1 predicted", "mm", 1e3),
+    "predicted_crushing_load_N": Column("Y2 predicted", "N"),
+    "rel_error_crushing_displacement": Column("y1 error", "%", 100.0),
+    "rel_error_crushing_load": Column("y2 error", "%", 100.0),
+    "rel_error_weighted": Column("y eq. 7", "%", 100.0),
+    "displacement_m": Column("crushing displacement", "mm", 1e3),
+    "load_N": Column("crushing load", "N"),
+    "wall_s": Column("wall time", "s"),
+    "mean_wall_s": Column("mean wall time", "s"),
+}
+for _key, _p in PARAMETERS.items():
+    if _key not in COLUMNS:
+        sym = _SYMBOL.get(_key)
+        unit = _UNIT_TEXT.get(_p.unit, _p.unit if _p.unit not in ("", "-") else "")
+        if _key == "bond.radius":
+            COLUMNS[_key] = Column("X5 RB", "mm", 1e3)
+        else:
+            COLUMNS[_key] = Column(f"{sym} {_SHORT[_key]}" if sym else _key, unit)
+
+#: Parameter keys whose values are real numbers (shown as such even when read as integers).
+_REAL = {k for k, p in PARAMETERS.items() if p.kind == "float"}
+
+
+def factor_order(columns) -> list[str]:
+    """Parameter-key columns in the paper's X1..X5 order, other keys after, as given."""
+    keys = [c for c in columns if c in PARAMETERS]
+    return sorted(keys, key=lambda k: (_SYMBOL.get(k, "X9"), keys.index(k)))
+
+
+def column_label(name: str) -> str:
+    """Human label of a column with its display unit, e.g. ``"Y2 crushing load (N)"``."""
+    c = COLUMNS.get(name)
+    if c is None:
+        return name
+    return f"{c.label} ({c.unit})" if c.unit else c.label
+
+
+def format_cell(value: Any, name: str = "") -> str:
+    """One cell as text: numbers to 4 significant digits in the column's display unit."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        if name not in _REAL and name not in COLUMNS:
+            return str(int(value))
+        value = float(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if math.isnan(v):
+            return "–"
+        c = COLUMNS.get(name)
+        if c is not None:
+            v *= c.scale
+        if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-3):
+            return f"{v:.4g}"
+        return f"{v:.0f}" if abs(v) >= 1e4 else f"{v:.4g}"
+    return str(value)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@dataclass
+class Table:
+    """A report table.
+
+    Attributes
+    ----------
+    name : str
+        File stem of ``tables/<name>.csv`` and the HTML id.
+    title : str
+        Caption, e.g. ``"Table 2 - Plackett-Burman design and results"``.
+    frame : DataFrame
+        The numbers, SI, machine column names.
+    notes : list of str
+        Numbered notes shown under the table.
+    result : object, optional
+        An analysis result that renders itself; its ``to_html``/``to_text`` are used.
+    highlight : str, optional
+        Name of a boolean column; rows where it is true are emphasised (and the column hidden).
+    """
+
+    name: str
+    title: str
+    frame: pd.DataFrame
+    notes: list[str] = field(default_factory=list)
+    result: Any = None
+    highlight: str | None = None
+
+    @classmethod
+    def from_result(cls, name: str, title: str, result: Any, frame: pd.DataFrame | None = None,
+                    notes: list[str] | None = None) -> "Table":
+        """Wrap an analysis result object; ``frame`` defaults to its ``table`` attribute."""
+        if frame is None:
+            frame = getattr(result, "table", None)
+            if frame is None and hasattr(result, "to_frame"):
+                frame = result.to_frame()
+        if not isinstance(frame, pd.DataFrame):
+            raise TypeError(f"{type(result).__name__} has no table DataFrame")
+        return cls(name, title, frame, notes=list(notes or []), result=result)
+
+    # -- renderings --------------------------------------------------------------------------
+    def _shown(self) -> list[str]:
+        return [c for c in self.frame.columns if c != self.highlight]
+
+    def _rows(self) -> list[list[str]]:
+        cols = self._shown()
+        return [[format_cell(v, c) for c, v in zip(cols, row)]
+                for row in self.frame[cols].itertuples(index=False, name=None)]
+
+    def to_text(self) -> str:
+        """Plain-text rendering (fixed-width columns, labels with units, numbered notes)."""
+        if self.result is not None and hasattr(self.result, "to_text"):
+            return str(self.result.to_text())
+        cols = self._shown()
+        head = [column_label(c) for c in cols]
+        rows = self._rows()
+        widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(head)]
+        line = "  ".join(h.ljust(w) for h, w in zip(head, widths))
+        out = [self.title, line, "-" * len(line)]
+        out += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows]
+        out += [f"{i}. {n}" for i, n in enumerate(self.notes, 1)]
+        return "\n".join(out)
+
+    def to_html(self) -> str:
+        """HTML ``<table>`` with caption, labelled header, numeric cells right-aligned, notes."""
+        if self.result is not None and hasattr(self.result, "to_html"):
+            body = str(self.result.to_html())
+        else:
+            cols = self._shown()
+            hl = (self.frame[self.highlight].astype(bool).to_numpy() if self.highlight
+                  else np.zeros(len(self.frame), bool))
+            parts = ["<table>", "<thead><tr>"]
+            num = [pd.api.types.is_numeric_dtype(self.frame[c]) and not pd.api.types.is_bool_dtype(self.frame[c])
+                   for c in cols]
+            parts += [f'<th class="{"num" if n else "txt"}">{html.escape(column_label(c))}</th>'
+                      for c, n in zip(cols, num)]
+            parts.append("</tr></thead><tbody>")
+            for r, flag in zip(self._rows(), hl):
+                parts.append('<tr class="best">' if flag else "<tr>")
+                parts += [f'<td class="{"num" if n else "txt"}">{html.escape(v)}</td>' for v, n in zip(r, num)]
+                parts.append("</tr>")
+            parts.append("</tbody></table>")
+            body = "".join(parts)
+        notes = "".join(f"<li>{html.escape(n)}</li>" for n in self.notes)
+        return (f'<figure class="table" id="table-{html.escape(self.name)}">'
+                f"<figcaption>{html.escape(self.title)}</figcaption>"
+                f'<div class="scroll">{body}</div>'
+                + (f'<ol class="notes">{notes}</ol>' if notes else "")
+                + f'<p class="csv">Data: <code>tables/{html.escape(self.name)}.csv</code></p></figure>')
+
+    def to_csv(self, path: Path) -> Path:
+        """Write the canonical SI frame (atomically); returns the path."""
+        if self.result is not None and hasattr(self.result, "to_csv"):
+            path = Path(path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            os.close(fd)
+            try:
+                self.result.to_csv(tmp)
+                os.replace(tmp, path)
+            finally:
+                Path(tmp).unlink(missing_ok=True)
+            return path
+        atomic_write_text(Path(path), self.frame.to_csv(index=False, float_format="%.10g"))
+        return Path(path)
