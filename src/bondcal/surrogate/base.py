@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 from sklearn.base import BaseEstimator, RegressorMixin
-from sklearn.utils.validation import check_is_fitted
+from sklearn.exceptions import NotFittedError
 from threadpoolctl import threadpool_limits
 
 from bondcal.errors import BondcalError, InputFileError
@@ -113,6 +113,7 @@ class SurrogateBase(RegressorMixin, BaseEstimator):
         self.input_max_ = Xa.max(axis=0)
         self.output_min_ = Ya.min(axis=0)
         self.output_max_ = Ya.max(axis=0)
+        self.X_train_, self.Y_train_ = Xa.copy(), Ya.copy()  # all runs given; split_ indexes them
         # Small matrices (tens of weights, a few hundred runs): one BLAS thread is several times
         # faster than many threads competing for the cores.
         with threadpool_limits(limits=1, user_api="blas"):
@@ -135,7 +136,8 @@ class SurrogateBase(RegressorMixin, BaseEstimator):
         -------
         ndarray, shape (n, k)
         """
-        check_is_fitted(self, "response_names_")
+        if not hasattr(self, "response_names_"):
+            raise NotFittedError(f"This {type(self).__name__} is not fitted yet; call fit() first.")
         if isinstance(X, pd.DataFrame):
             missing = [f for f in self.factor_names_ if f not in X.columns]
             if missing:
@@ -161,6 +163,8 @@ class SurrogateBase(RegressorMixin, BaseEstimator):
             "input_max": self.input_max_.tolist(),
             "output_min": self.output_min_.tolist(),
             "output_max": self.output_max_.tolist(),
+            "X": self.X_train_.tolist(),
+            "Y": self.Y_train_.tolist(),
         }
 
     def _load_common_state(self, d: dict) -> None:
@@ -171,6 +175,8 @@ class SurrogateBase(RegressorMixin, BaseEstimator):
         self.n_samples_ = int(d["n_samples"])
         for key in ("input_min", "input_max", "output_min", "output_max"):
             setattr(self, key + "_", np.asarray(d[key], dtype=float))
+        self.X_train_ = np.asarray(d["X"], dtype=float).reshape(self.n_samples_, len(self.factor_names_))
+        self.Y_train_ = np.asarray(d["Y"], dtype=float).reshape(self.n_samples_, len(self.response_names_))
 
     # -- to implement ------------------------------------------------------------------------
     def _fit(self, X: np.ndarray, Y: np.ndarray, source: str) -> None:  # pragma: no cover

@@ -8,7 +8,7 @@
   squares in coded units.
 
 Every baseline saves through :mod:`bondcal.surrogate.serialize` as plain numbers: the GP as its
-fitted kernel hyper-parameters plus the training data (rebuilt and re-conditioned on load, never
+fitted kernel hyper-parameters (the training data are saved with every kind) (rebuilt and re-conditioned on load, never
 pickled), the response surface as its coefficients.
 """
 
@@ -107,7 +107,6 @@ class GPRegressor(SurrogateBase):
         n_restarts = check_number(self.n_restarts, "n_restarts", "GPRegressor", lo=0, lo_closed=True, integer=True)
         self.scaling_ = {"input": MinMaxScaling.fit(X)}
         self.split_ = {"train": np.arange(len(X))}
-        self._X, self._Y = X.copy(), Y.copy()
         Xs = self.scaling_["input"].forward(X)
         self.gps_ = []
         for c in range(Y.shape[1]):
@@ -129,22 +128,18 @@ class GPRegressor(SurrogateBase):
             "scaling": {"input": self.scaling_["input"].to_dict()},
             "kernel_theta": [k.theta.tolist() for k in self.kernels_],
             "kernel": [repr(k) for k in self.kernels_],
-            "X": self._X.tolist(),
-            "Y": self._Y.tolist(),
         }
 
     def _load_state(self, s):
         self.scaling_ = {"input": MinMaxScaling.from_dict(s["scaling"]["input"])}
-        self._X = np.asarray(s["X"], dtype=float)
-        self._Y = np.asarray(s["Y"], dtype=float)
-        self.split_ = {"train": np.arange(len(self._X))}
-        Xs = self.scaling_["input"].forward(self._X)
+        self.split_ = {"train": np.arange(self.n_samples_)}
+        Xs = self.scaling_["input"].forward(self.X_train_)
         self.gps_ = []
         for c, theta in enumerate(s["kernel_theta"]):
-            kernel = _gp_kernel(self._X.shape[1]).clone_with_theta(np.asarray(theta, dtype=float))
+            kernel = _gp_kernel(self.X_train_.shape[1]).clone_with_theta(np.asarray(theta, dtype=float))
             gp = GaussianProcessRegressor(kernel, normalize_y=True, optimizer=None)
             with threadpool_limits(limits=1, user_api="blas"):  # as in fit: the same bits
-                gp.fit(Xs, self._Y[:, c])
+                gp.fit(Xs, self.Y_train_[:, c])
             self.gps_.append(gp)
         self.kernels_ = [gp.kernel_ for gp in self.gps_]
 
