@@ -254,8 +254,7 @@ def screening_anova(
     ConfigError
         Missing or constant factor, non-finite responses, or too few runs (residual df < 1).
     """
-    import statsmodels.api as sm
-    from scipy.stats import f as f_dist
+    from statsmodels.regression.linear_model import OLS  # lighter than statsmodels.api
 
     from bondcal.errors import check_number
 
@@ -319,11 +318,11 @@ def screening_anova(
             f"Too few runs for the model in {where}: {n} runs, {k} factors + intercept leave "
             f"{n - k - 1} residual df (need >= 1)."
         )
-    Xc = sm.add_constant(X.to_numpy(dtype=float), has_constant="add")
+    Xc = np.column_stack([np.ones(n), X.to_numpy(dtype=float)])
     if np.linalg.matrix_rank(Xc) < k + 1:
         raise ConfigError(f"The factor columns of {where} are linearly dependent (aliased); "
                           "the effects cannot be separated.")
-    fit = sm.OLS(y, Xc).fit()
+    fit = OLS(y, Xc).fit()
     df_resid = int(round(fit.df_resid))
     mse = float(fit.mse_resid)
     tvals = np.asarray(fit.tvalues)[1:]
@@ -350,7 +349,8 @@ def screening_anova(
     sig = [nm for nm in names if bool(table.loc[nm, "significant"])]
 
     # Design-Expert's fit statistics; PRESS from the hat matrix (leave-one-out residuals).
-    h = fit.get_influence().hat_matrix_diag
+    q, _ = np.linalg.qr(Xc)
+    h = np.sum(q**2, axis=1)  # leverages: diagonal of the hat matrix
     with np.errstate(divide="ignore", invalid="ignore"):
         press = float(np.sum((fit.resid / (1.0 - h)) ** 2))
         pred_r2 = 1.0 - press / ss_tot if ss_tot > 0 else np.nan

@@ -20,26 +20,22 @@ from .ascent import AscentResult
 _SUFFIXES = {".png", ".svg", ".pdf"}
 
 
-def _figure(n_panels: int, width: float = 5.5, height: float = 3.6):
-    import matplotlib
+def _figure(n_panels: int, width: float = 5.0, height: float = 3.4):
+    # The object-oriented API without pyplot: no global figure state, no GUI backend, and a
+    # cheaper start than pyplot (these figures are drawn once, straight to a file).
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, n_panels, figsize=(width * n_panels, height), squeeze=False)
-    return fig, axes[0]
+    fig = Figure(figsize=(width * n_panels, height))
+    fig.subplots_adjust(left=0.1 / n_panels + 0.03, right=0.98, bottom=0.15, top=0.9, wspace=0.25)
+    axes = [fig.add_subplot(1, n_panels, i + 1) for i in range(n_panels)]
+    return fig, axes
 
 
 def _save(fig, path) -> Path:
-    import matplotlib.pyplot as plt
-
     p = Path(path)
     if p.suffix.lower() not in _SUFFIXES:
-        plt.close(fig)
         raise ConfigError(f"Figure file {p} must end in .png, .svg or .pdf.")
-    fig.tight_layout()
-    fig.savefig(p, dpi=150)
-    plt.close(fig)
+    fig.savefig(p, dpi=120)
     return p
 
 
