@@ -297,12 +297,12 @@ def _indicators(res: RunResult, r: np.ndarray, origin: float, upto: int) -> None
     if upto < 0 or r.shape[0] == 0:
         return
     travel = r[: upto + 1, K.C_TRAVEL] - origin
-    sel = (travel >= 0.1 * travel[-1]) & (r[: upto + 1, K.C_WORK] > 0.0)
+    sel = (travel >= 0.1 * travel[-1]) & (r[: upto + 1, K.C_WORK] > 0.0) & np.isfinite(r[: upto + 1, K.C_KE])
     if np.any(sel) and travel[-1] > 0:
         ratio = r[: upto + 1, K.C_KE][sel] / r[: upto + 1, K.C_WORK][sel]
         res.diagnostics["kinetic_to_work_ratio"] = float(np.max(ratio))
     top, bot = r[upto, K.C_FTOP], r[upto, K.C_FBOT]
-    if top > 0:
+    if math.isfinite(top) and math.isfinite(bot) and top > 0:
         res.diagnostics["force_mismatch"] = float(abs(top - bot) / top)
 
 

@@ -105,6 +105,9 @@ def build_neighbours(pos, rad, skin, old_nl, old_hist, n_old):
         hi[d] = pos[0, d]
     rmax = 0.0
     for i in range(n):
+        if not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1]) and math.isfinite(pos[i, 2])):
+            # blown up: no pairs; the driver reports NaN at the next record
+            return np.zeros((max(old_nl.shape[0], 1), 2), np.int64), np.zeros((max(old_nl.shape[0], 1), 3)), 0
         if rad[i] > rmax:
             rmax = rad[i]
         for d in range(3):
@@ -116,11 +119,15 @@ def build_neighbours(pos, rad, skin, old_nl, old_hist, n_old):
     h = 2.0 * rmax + skin
     nc = np.empty(3, np.int64)
     while True:
+        # counted in floats: spheres thrown far away must coarsen the grid, not overflow it
+        prod = 1.0
         for d in range(3):
-            nc[d] = int((hi[d] - lo[d]) / h) + 1
-        if nc[0] * nc[1] * nc[2] <= 8 * n + 27:
+            prod *= math.floor((hi[d] - lo[d]) / h) + 1.0
+        if prod <= 8 * n + 27:
             break
         h *= 1.5
+    for d in range(3):
+        nc[d] = int((hi[d] - lo[d]) / h) + 1
     ncell = nc[0] * nc[1] * nc[2]
     cell = np.empty(n, np.int64)
     start = np.zeros(ncell + 1, np.int64)
