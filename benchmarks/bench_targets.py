@@ -9,6 +9,9 @@ plot separately. Prints the best of three runs. Run with::
 
 from __future__ import annotations
 
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -43,6 +46,16 @@ def _best(fn, repeats: int = 3) -> tuple[float, object]:
     return best, out
 
 
+def _child_cpu(cmd: list[str]) -> tuple[float, float]:
+    """Wall and CPU (user + system) seconds of one run of ``cmd`` in a fresh process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -51,6 +64,11 @@ def main() -> None:
         t_stats, result = _best(lambda: compute_targets(curves))
         t_all, _ = _best(lambda: compute_targets(read_curves(folder)))
         t_plot, _ = _best(lambda: plot_targets(result, curves, folder / "targets.png"), repeats=1)
+        cli = [sys.executable, "-m", "bondcal", "target", str(folder), "--json"]
+        own = [sys.executable, "-c", "import sys; from bondcal.experiment import compute_targets, "
+               "read_curves; compute_targets(read_curves(sys.argv[1]))", str(folder)]
+        t_own = min((_child_cpu(own) for _ in range(3)), key=lambda w_c: w_c[0])
+        t_cli = min((_child_cpu(cli) for _ in range(3)), key=lambda w_c: w_c[0])
     n = sum(len(c) for c in curves)
     print(f"targets: {len(curves)} curves, {n} samples")
     print(f"  read_curves        {t_read:7.3f} s")
@@ -58,6 +76,11 @@ def main() -> None:
     print(f"  read + targets     {t_all:7.3f} s   (budget {BUDGET_S:.1f} s: "
           f"{'ok' if t_all < BUDGET_S else 'OVER'})")
     print(f"  plot_targets (PNG) {t_plot:7.3f} s   (first call includes importing matplotlib)")
+    print(f"  fresh process, read + targets        {t_own[0]:7.3f} s wall, {t_own[1]:.3f} s CPU "
+          f"(numpy, pandas, scipy imports included)")
+    print(f"  bondcal target --json, whole process {t_cli[0]:7.3f} s wall, {t_cli[1]:.3f} s CPU "
+          f"(+ the CLI importing every command)")
+    print("  (wall times on a shared machine are inflated by other jobs; CPU times less so)")
 
 
 if __name__ == "__main__":

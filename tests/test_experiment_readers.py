@@ -35,6 +35,7 @@ CASES = [
     ("testxpert_en.txt", "testxpert", [0], 1e-5),
     ("trapezium.csv", "trapezium", [0, 1, 2], 1e-4),
     ("mts_testsuite.csv", "mts", [0], 1e-4),
+    ("mts_testsuite.txt", "mts", [0], 1e-4),
     ("plain.csv", "plain", [0], 1e-4),
     ("specimen_column.xlsx", None, [0, 1, 2], 1e-5),
 ]

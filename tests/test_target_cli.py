@@ -35,6 +35,13 @@ def test_table_and_options(capsys):
     assert "drop fraction 0.5, contact threshold 0.1 N" in out
 
 
+def test_glob_patterns_are_expanded(capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    assert main(["target", "examples/coated-fertilizer/tests/Specimen_RawData_1?.csv", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["n"] == 10 and {r["name"] for r in d["per_curve"]} == {f"Specimen {k}" for k in range(10, 20)}
+
+
 def test_flags_reach_the_reader(tmp_path, capsys):
     p = tmp_path / "raw.txt"
     p.write_text("0;0\n0,1;10\n0,2;20\n0,3;2\n")
@@ -47,6 +54,7 @@ def test_flags_reach_the_reader(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["missing.csv"], "missing.csv: file does not exist."),
+    (["nothing_*.csv"], "nothing_*.csv: no file matches this pattern."),
     (["{bad}"], "row 3, column 2 ('Load (N)', the force): 'x' is not a number."),
     (["{bad}", "--drop-fraction", "1.2"], "The '--drop-fraction' parameter of bondcal target must be a float in the range (0, 1). Got 1.2 instead."),
     (["{flat}"], "curve 'flat': no crushing point: no drop of 30% after the peak"),

@@ -12,7 +12,7 @@ _OUTLIER_CHOICES = ("iqr", "grubbs", "none")
 
 
 def register(subparsers) -> None:
-    from ..experiment import LAYOUTS
+    from ..experiment.readers import LAYOUTS
 
     p = subparsers.add_parser(
         "target",

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from ..crushing import detect_crushing
 from ..errors import ConfigError, InputFileError, check_number
@@ -24,6 +23,14 @@ OUTLIER_METHODS = ("iqr", "grubbs", None)
 
 _PER_CURVE_COLUMNS = ["name", "source", "crushing_displacement_m", "crushing_load_N", "outlier",
                       "contact_index", "peak_index", "drop_index", "n_samples"]
+
+
+def _t_quantile(q: float, df: int) -> float:
+    """Quantile ``q`` of Student's t with ``df`` degrees of freedom (scipy.special: a light
+    import, unlike scipy.stats)."""
+    from scipy.special import stdtrit
+
+    return float(stdtrit(df, q))
 
 
 def iqr_outliers(values, *, k: float = 1.5) -> np.ndarray:
@@ -78,7 +85,7 @@ def grubbs_outliers(values, *, alpha: float = 0.05) -> np.ndarray:
             return out
         dev = np.abs(x - x.mean())
         j = int(np.argmax(dev))
-        t = stats.t.ppf(1.0 - alpha / (2 * n), n - 2)
+        t = _t_quantile(1.0 - alpha / (2 * n), n - 2)
         g_crit = (n - 1) / math.sqrt(n) * math.sqrt(t * t / (n - 2 + t * t))
         if dev[j] / s <= g_crit:
             return out
@@ -92,7 +99,7 @@ def _spread(v: np.ndarray) -> tuple[float, float, tuple[float, float]]:
     if n < 2:
         return mean, math.nan, (math.nan, math.nan)
     sd = float(v.std(ddof=1))
-    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    half = _t_quantile(0.975, n - 1) * sd / math.sqrt(n)
     return mean, sd, (mean - half, mean + half)
 
 
