@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from bondcal.doe import designs as D
@@ -85,12 +85,16 @@ def test_montgomery_proportional_steps(screening):
 @settings(max_examples=20, deadline=None)
 @given(st.floats(0.2, 0.7), st.floats(30.0, 90.0))
 def test_first_step_lowers_predicted_error(screening, t1, t2):
-    """A small step along the direction lowers the models' eq.-7 error (it is its gradient)."""
+    """A small step along the direction lowers the models' eq.-7 error (it is its gradient),
+    unless a response passes its target within the step (a kink of eq. 7)."""
     S, facs = screening
     plan = steepest_ascent_path(S, facs, {"Y1": t1, "Y2": t2}, step_size=1e-3 * 0.04,
                                 step_factor="X5")
-    e = plan.steps["error_pred"].to_numpy()
-    assert e[1] <= e[0] + 1e-12
+    st_ = plan.steps
+    for r, t in (("Y1", t1), ("Y2", t2)):
+        assume(np.sign(st_[f"{r}_pred"][0] - t) == np.sign(st_[f"{r}_pred"][1] - t))
+    e = st_["error_pred"].to_numpy()
+    assert e[1] < e[0]
 
 
 def test_single_response_is_montgomery(screening):
