@@ -1,0 +1,72 @@
+"""``bondcal simulate`` through the CLI: a quick run, and bad input as one line with exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from bondcal.cli import main
+
+SMALL = ["--set", "granule.diameter=2.4e-3", "--set", "loading.platen_speed=0.2"]
+
+
+def test_simulate_json_and_plot(tmp_path, capsys):
+    png = tmp_path / "curve.png"
+    assert main(["simulate", *SMALL, "--json", "--plot", str(png)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("status", "message", "crushing_displacement_mm", "crushing_load_N", "n_particles",
+                "n_bonds_formed", "n_bonds_broken", "dt_s", "steps", "simulated_time_s",
+                "kinetic_to_work_ratio", "wall_s"):
+        assert key in out
+    assert out["status"] == "ok" and out["crushing_load_N"] > 0 and out["crushing_displacement_mm"] > 0
+    assert png.stat().st_size > 1000
+
+
+def test_config_file_nested_and_dotted(tmp_path, capsys):
+    cfg = tmp_path / "m.toml"
+    cfg.write_text('[model]\n"loading.platen_speed" = 0.2\n[model.granule]\ndiameter = 2.4e-3\n')
+    assert main(["simulate", str(cfg), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_particles"] < 150
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--set", "bond.raduis=2e-4"], ["bond.raduis", "bond.radius"]),
+        (["--set", "bond.radius=abc"], ["bond.radius", "abc"]),
+        (["--set", "particle.poisson_ratio=0.5"], ["particle.poisson_ratio", "0.5"]),
+        (["--set", "particle.restitution=0"], ["particle.restitution"]),
+        (["--set", "bond.normal_stiffness_per_area=-1"], ["bond.normal_stiffness_per_area", "-1"]),
+        (["--set", "loading.platen_speed=0"], ["loading.platen_speed"]),
+        (["--set", "bond.radius=1e-3"], ["bond.radius", "largest sphere radius"]),
+        (["--set", "nonsense"], ["KEY=VALUE"]),
+        (["/nonexistent/m.toml"], ["m.toml", "not found"]),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(argv, words, capsys):
+    assert main(["simulate", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bondcal simulate: error:") and "\n" not in err
+    for w in words:
+        assert w in err
+
+
+def test_bad_config_value_names_the_file(tmp_path, capsys):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[model.bond]\nradius = -2e-4\n")
+    assert main(["simulate", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "bond.radius" in err and err.count("\n") == 1
+    cfg.write_text("[study]\nname = 'x'\n")
+    assert main(["simulate", str(cfg)]) == 2
+    assert "[model]" in capsys.readouterr().err
+
+
+def test_bad_packing_file(tmp_path, capsys):
+    csv = tmp_path / "p.csv"
+    csv.write_text("x,y,z\n0,0,0\n")
+    assert main(["simulate", "--set", f"packing.file={csv}"]) == 2
+    err = capsys.readouterr().err
+    assert "p.csv" in err and "r" in err and err.count("\n") == 1
