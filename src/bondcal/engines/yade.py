@@ -1,0 +1,328 @@
+"""The Yade engine: the same compression test run by Yade (Debian ``yade``, 2023.02a).
+
+For every point bondcal writes the packing and the mapped parameters to a JSON file in a fresh
+working folder, runs ``yade -x -n -j 1 yade_script.py input.json output.json`` as a subprocess
+with a timeout, and turns the recorded platen forces into a :class:`RunResult` with the shared
+crushing-point detector. Install Yade with ``apt-get install -y yade python3-yade``.
+
+The same test as the built-in engine
+------------------------------------
+* Packing: :func:`bondcal.dem.packing.packing_from_model` (the same spheres, so the same
+  ``packing_hash``); bottom platen touching the lowest sphere, top platen
+  ``loading.initial_gap`` above the highest, moving down at ``loading.platen_speed``.
+* Time step: :func:`bondcal.dem.materials.time_step` (the same step as the built-in engine).
+* Stop rule: as the built-in engine — ``loading.stop_travel_after_crush`` past the first drop of
+  ``loading.drop_fraction``, or ``loading.max_travel`` after first contact.
+* Platens are fixed spheres of 1 m radius: Yade's Hertz-Mindlin takes the effective radius
+  ``R1 R2 / (R1 + R2)`` even for walls and boxes (``r / 2`` instead of ``r``); a 1 m sphere is
+  flat within ``r / 1 m`` (0.025 % for 0.25 mm spheres).
+
+Mapping of the five bond parameters to Yade's cohesive contacts
+--------------------------------------------------------------
+Bonds are ``CohFrictPhys`` interactions (``CohFrictMat``, ``Ip2_CohFrictMat_CohFrictMat_CohFrictPhys``
+with ``setCohesionNow`` on one step with ``interactionDetectionFactor = packing.contact_radius_ratio``,
+``Law2_ScGeom6D_CohFrictPhys_CohesionMoment`` with the incremental moment form). After that step
+each bond's values are set from the parallel bond (paper eq. 1-2), ``A = pi RB^2``,
+``J = pi RB^4 / 2``:
+
+==============================  ===========================  =================================
+Yade                            parallel bond                 from
+==============================  ===========================  =================================
+``kn`` (N/m)                    ``Sn A``                      X1, X5
+``ks`` (N/m)                    ``St A``                      X2, X5
+``kr`` bending (N m/rad)        ``Sn J / 2``                  X1, X5
+``ktw`` twisting (N m/rad)      ``St J``                      X2, X5
+``normalAdhesion`` (N)          ``sigma_c A``                 X3, X5
+``shearAdhesion`` (N)           ``tau_c A``                   X4, X5
+==============================  ===========================  =================================
+
+Where the models differ (so Yade and the built-in engine do not give the same crushing values on
+a bonded granule, and are not expected to):
+
+* Failure. The parallel bond breaks when ``-Fn/A + 2|Mt| RB/J >= sigma_c`` or
+  ``|Ft|/A + |Mn| RB/J >= tau_c`` (eq. 3): bending adds to the tensile stress and twisting to the
+  shear stress. Yade's cohesive law breaks on the force alone: tension ``-Fn > sigma_c A`` (the
+  interaction is erased) or shear ``|Fs| > tau_c A`` (``cohesionDisablesFriction``, ``fragile``:
+  cohesion is lost, a frictional contact with the bond's stiffness remains). Moments never
+  break a Yade bond, so Yade bonds are stronger in bending.
+* Compression. A parallel bond acts beside the Hertz-Mindlin contact of overlapping spheres; a
+  Yade cohesive interaction is one linear spring, ``kn (un - un0)``, in tension and compression,
+  with no Hertz part while bonded.
+* Unbonded particle-particle contacts (new contacts and broken bonds) are Yade's linear
+  ``CohFrictPhys``: ``kn = 2 E1 r1 E2 r2 / (E1 r1 + E2 r2)``, ``ks = nu kn``, no damping, no
+  rolling friction — Yade has no Hertz-Mindlin for a ``CohFrictMat`` pair. The built-in engine
+  uses Hertz-Mindlin with restitution damping and rolling friction there.
+* Particle-platen contacts are Hertz-Mindlin in both (``Ip2_FrictMat_FrictMat_MindlinPhys`` with
+  the damping ratio ``sqrt(5/6) |beta|`` of the restitution, which is EDEM's damping; the
+  friction ``platen.static_friction``); Yade's Mindlin shear stiffness uses mean moduli, and it
+  has no rolling friction here.
+* Bonds carry no damping in either.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..crushing import detect_crushing
+from ..errors import EngineError, check_number
+from .base import RunResult
+
+INSTALL_HINT = "install it with 'apt-get install -y yade python3-yade' (Debian/Ubuntu), or choose another engine"
+PLATEN_RADIUS_M = 1.0
+_STDERR_TAIL_CHARS = 400
+_PACKING_KEYS = ("granule.", "packing.")
+
+
+def script_text() -> str:
+    """The Yade script run for every point (``yade_script.py`` beside this module)."""
+    return resources.files(__package__).joinpath("yade_script.py").read_text()
+
+
+def find_yade(binary: str = "yade") -> str:
+    """Path of the Yade executable, or a one-line EngineError saying how to install it."""
+    path = shutil.which(binary)
+    if path is None:
+        raise EngineError(f"Yade is not installed (no '{binary}' on PATH); {INSTALL_HINT}.")
+    return path
+
+
+def yade_version(binary: str) -> str:
+    """``yade --version``'s version string ("2023.02a")."""
+    try:
+        out = subprocess.run([binary, "--version"], capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise EngineError(f"Yade ('{binary}') does not start ({exc}); {INSTALL_HINT}.") from None
+    for line in out.splitlines():
+        if "version" in line.lower():
+            return line.split(":", 1)[-1].strip()
+    return out.strip() or "unknown"
+
+
+def bond_mapping(params: dict[str, Any]) -> dict[str, float]:
+    """Yade ``CohFrictPhys`` values of one bond from the parallel-bond parameters (SI).
+
+    Returns
+    -------
+    dict
+        ``kn_N_m = Sn A``, ``ks_N_m = St A``, ``kr_Nm_rad = Sn J / 2``, ``ktw_Nm_rad = St J``,
+        ``normal_adhesion_N = sigma_c A``, ``shear_adhesion_N = tau_c A``, with ``A = pi RB^2``,
+        ``J = pi RB^4 / 2`` (paper eq. 2).
+    """
+    rb = float(params["bond.radius"])
+    sn = float(params["bond.normal_stiffness_per_area"])
+    st = float(params["bond.shear_stiffness_per_area"])
+    area = math.pi * rb**2
+    polar = math.pi * rb**4 / 2.0
+    return {
+        "kn_N_m": sn * area,
+        "ks_N_m": st * area,
+        "kr_Nm_rad": sn * polar / 2.0,
+        "ktw_Nm_rad": st * polar,
+        "normal_adhesion_N": float(params["bond.critical_normal_stress"]) * area,
+        "shear_adhesion_N": float(params["bond.critical_shear_stress"]) * area,
+    }
+
+
+def yade_input(params: dict[str, Any], packing, *, bonded: bool = True, platen_radius_m: float = PLATEN_RADIUS_M,
+               max_wall_s: float | None = None) -> dict[str, Any]:
+    """Everything the Yade script needs for one run (JSON-serialisable, SI)."""
+    from ..dem.materials import CONTACT_THRESHOLD_N, damping_factor, time_step, youngs_modulus
+    from ..dem.packing import z_extent
+
+    z_min, z_max = z_extent(packing)
+    ts = time_step(params, packing.radii, float(params["bond.radius"]))
+    return {
+        "spheres": np.column_stack([packing.positions, packing.radii]).tolist(),
+        "z_min_m": z_min,
+        "z_max_m": z_max,
+        "platen_radius_m": platen_radius_m,
+        "particle": {
+            "young_Pa": youngs_modulus(params["particle.shear_modulus"], params["particle.poisson_ratio"]),
+            "poisson_ratio": params["particle.poisson_ratio"],
+            "density_kg_m3": params["particle.density"],
+            "friction": params["particle.static_friction"],
+        },
+        "platen": {
+            "young_Pa": youngs_modulus(params["platen.shear_modulus"], params["platen.poisson_ratio"]),
+            "poisson_ratio": params["platen.poisson_ratio"],
+            "density_kg_m3": params["platen.density"],
+            "friction": params["platen.static_friction"],
+            # Yade's cn = 2 betan sqrt(m kn) equals EDEM's 2 sqrt(5/6) |beta| sqrt(m kn)
+            "damping_ratio": damping_factor(params["platen.restitution"]) / 2.0,
+        },
+        "bond": {
+            "enabled": bool(bonded),
+            "contact_radius_ratio": params["packing.contact_radius_ratio"],
+            "normal_strength_Pa": params["bond.critical_normal_stress"],
+            "shear_strength_Pa": params["bond.critical_shear_stress"],
+            **bond_mapping(params),
+        },
+        "loading": {
+            "dt_s": ts.dt_s,
+            "platen_speed_m_s": params["loading.platen_speed"],
+            "initial_gap_m": params["loading.initial_gap"],
+            "record_every": int(params["loading.record_every"]),
+            "drop_fraction": params["loading.drop_fraction"],
+            "contact_threshold_N": CONTACT_THRESHOLD_N,
+            "stop_travel_after_crush_m": params["loading.stop_travel_after_crush"],
+            "max_travel_m": params["loading.max_travel"],
+        },
+        "max_wall_s": max_wall_s if max_wall_s is not None else 1e9,
+    }
+
+
+class YadeEngine:
+    """Runs each point in Yade (see the module docstring for the model mapping).
+
+    Parameters
+    ----------
+    binary : str
+        Yade executable (``yade``; Debian also ships ``yade-double`` etc.).
+    timeout_s : float
+        Wall-clock limit per run (s); a run past it is killed and stored as ``failed``.
+    bonded : bool
+        Form bonds (False: an unbonded packing, for validation).
+    keep_workdirs : bool
+        Keep each run's folder (input.json, output.json, the script, Yade's log).
+    work_root : path, optional
+        Where run folders are made (default: the system temporary folder).
+
+    Raises
+    ------
+    EngineError
+        When Yade is not installed, with how to install it.
+    """
+
+    name = "yade"
+    simulates = True
+
+    def __init__(self, *, binary: str = "yade", timeout_s: float = 3600.0, bonded: bool = True,
+                 keep_workdirs: bool = False, work_root: str | os.PathLike | None = None,
+                 workers=None, progress: bool = False):
+        self.binary = find_yade(binary)
+        self.version = yade_version(self.binary)
+        self.timeout_s = float(check_number(timeout_s, "timeout_s", "the Yade engine", lo=0, unit="s"))
+        self.bonded = bool(bonded)
+        self.keep_workdirs = bool(keep_workdirs)
+        self.work_root = Path(work_root) if work_root else None
+        self._script = script_text()
+        self._packings: dict[str, Any] = {}
+
+    def _packing(self, params: dict[str, Any]):
+        from ..dem.packing import packing_from_model
+
+        key = json.dumps({k: v for k, v in sorted(params.items()) if k.startswith(_PACKING_KEYS)}, default=str)
+        if key not in self._packings:
+            self._packings[key] = packing_from_model(params)
+        return self._packings[key]
+
+    def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:
+        """Yade's version, the script's hash, the packing's hash and the bond switch."""
+        return {"engine": self.name, "version": self.version, "bonded": self.bonded,
+                "script_sha256": hashlib.sha256(self._script.encode()).hexdigest()[:16],
+                "packing_hash": self._packing(model).sha256[:16]}
+
+    def evaluate(self, model: dict[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
+        """Run Yade once per point; one RunResult per point, in order."""
+        return [self._run_one(model, p) for p in points]
+
+    def _run_one(self, model: dict[str, Any], point: dict[str, Any]) -> RunResult:
+        t0 = time.perf_counter()
+        params = {**model, **point}
+        packing = self._packing(params)
+        diag: dict[str, Any] = {"engine": self.name, "engine_version": self.version,
+                                "packing_hash": packing.sha256[:16], "n_particles": packing.n}
+        if self.work_root:
+            self.work_root.mkdir(parents=True, exist_ok=True)
+        workdir = Path(tempfile.mkdtemp(prefix="yade-", dir=self.work_root))
+        try:
+            inp = yade_input(params, packing, bonded=self.bonded, max_wall_s=self.timeout_s)
+            (workdir / "input.json").write_text(json.dumps(inp))
+            (workdir / "yade_script.py").write_text(self._script)
+            res = self._execute(workdir, point, params, diag)
+        finally:
+            if self.keep_workdirs:
+                diag["workdir"] = str(workdir)
+            else:
+                shutil.rmtree(workdir, ignore_errors=True)
+        res.diagnostics = {**diag, **res.diagnostics, "wall_s": time.perf_counter() - t0}
+        return res
+
+    def _execute(self, workdir: Path, point: dict, params: dict, diag: dict) -> RunResult:
+        argv = [self.binary, "-x", "-n", "-j", "1", "yade_script.py", "input.json", "output.json"]
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        env.pop("DISPLAY", None)
+        proc = subprocess.Popen(argv, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        try:
+            # the script stops itself at timeout_s (counted once Yade has started); the grace is
+            # for Yade's start-up and the output file
+            out, err = proc.communicate(timeout=self.timeout_s + min(30.0, 0.25 * self.timeout_s))
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            out, err = proc.communicate()
+            return RunResult(point=dict(point), status="failed",
+                             message=f"Yade timed out after {self.timeout_s:g} s{_tail(err)}")
+        if self.keep_workdirs:
+            (workdir / "yade.log").write_bytes(out + b"\n--- stderr ---\n" + err)
+        result = workdir / "output.json"
+        if proc.returncode != 0 or not result.is_file():
+            return RunResult(point=dict(point), status="failed",
+                             message=f"Yade exit status {proc.returncode}{_tail(err or out)}")
+        return result_from_output(json.loads(result.read_text()), point, params)
+
+
+def _tail(err: bytes | None) -> str:
+    lines = [ln.strip() for ln in (err or b"").decode("utf-8", "replace").splitlines() if ln.strip()]
+    text = " | ".join(lines[-5:])
+    if not text:
+        return ""
+    return f"; stderr: ...{text[-_STDERR_TAIL_CHARS:]}" if len(text) > _STDERR_TAIL_CHARS else f"; stderr: {text}"
+
+
+def result_from_output(out: dict[str, Any], point: dict[str, Any], params: dict[str, Any]) -> RunResult:
+    """RunResult from the Yade script's output (travel from first contact, shared detector)."""
+    from ..dem.materials import CONTACT_THRESHOLD_N
+
+    x = np.asarray(out["travel_m"], dtype=float)
+    ft = np.asarray(out["force_top_N"], dtype=float)
+    fb = np.asarray(out["force_bottom_N"], dtype=float)
+    ke = np.asarray(out.get("kinetic_energy_J", []), dtype=float)
+    diag = {k: out[k] for k in ("n_particles", "n_bonds_formed", "n_bonds_broken", "steps",
+                                "simulated_time_s", "dt_s", "stopped", "yade_wall_s") if k in out}
+    if out.get("stopped") == "unstable" or not (np.all(np.isfinite(ft)) and np.all(np.isfinite(fb))):
+        return RunResult(point=dict(point), status="unstable", message="non-finite platen force in Yade",
+                         diagnostics=diag)
+    cp = detect_crushing(x, ft, drop_fraction=float(params["loading.drop_fraction"]),
+                         contact_threshold_N=CONTACT_THRESHOLD_N, source="Yade output")
+    x0 = x[cp.contact_index] if cp.contact_index >= 0 else 0.0
+    diag["first_contact_travel_m"] = float(x0)  # top platen travel from its start to first contact
+    if cp.contact_index >= 0 and ke.size == x.size:
+        c = cp.contact_index
+        work = np.concatenate([[0.0], np.cumsum(0.5 * (ft[c + 1:] + ft[c:-1]) * np.diff(x[c:]))])
+        end = cp.peak_index + 1 if cp.found else x.size
+        ratio = ke[c:end] / np.maximum(work[: end - c], 1e-300)
+        diag["kinetic_to_work_ratio"] = float(np.max(ratio[1:])) if ratio.size > 1 else float("nan")
+    common = dict(point=dict(point), travel_m=x - x0, force_top_N=ft, force_bottom_N=fb, diagnostics=diag)
+    if out.get("stopped") == "max_wall_s":
+        return RunResult(status="failed", message="Yade run stopped at the engine's timeout_s", **common)
+    if not cp.found:
+        return RunResult(status="no-crush", message=cp.reason, **common)
+    diag["force_mismatch"] = float(abs(ft[cp.peak_index] - fb[cp.peak_index]) / max(ft[cp.peak_index], 1e-300))
+    return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)

@@ -1,0 +1,108 @@
+"""Yade engine: same packing and loading as the built-in engine, Hertz against the closed form."""
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from bondcal.dem.materials import effective_youngs_modulus
+from bondcal.dem.packing import Packing, save_packing_csv
+from bondcal.engines import get_engine
+from bondcal.engines.yade import bond_mapping, result_from_output
+from bondcal.errors import EngineError
+from bondcal.parameters import resolve
+
+needs_yade = pytest.mark.skipif(shutil.which("yade") is None,
+                                reason="Yade not installed (apt-get install -y yade python3-yade)")
+
+
+def _model(tmp_path, positions, radii, **overrides):
+    path = save_packing_csv(Packing(np.asarray(positions, float), np.asarray(radii, float)), tmp_path / "packing.csv")
+    return resolve({"packing.file": str(path), **overrides})
+
+
+def test_missing_yade_says_how_to_install():
+    with pytest.raises(EngineError, match="Yade is not installed.*apt-get install -y yade python3-yade") as exc:
+        get_engine("yade", binary="no-such-yade-binary")
+    assert "\n" not in str(exc.value)
+
+
+def test_bond_mapping_is_the_parallel_bond():
+    """kn, ks, kr, ktw and the strengths from Sn, St, sigma_c, tau_c and RB (paper eq. 2)."""
+    p = resolve({})
+    m = bond_mapping(p)
+    rb = p["bond.radius"]
+    area, polar = math.pi * rb**2, math.pi * rb**4 / 2
+    assert m["kn_N_m"] / m["ks_N_m"] == pytest.approx(p["bond.normal_stiffness_per_area"] / p["bond.shear_stiffness_per_area"])
+    assert m["kr_Nm_rad"] == pytest.approx(m["kn_N_m"] * polar / (2 * area))  # bending: Sn J/2
+    assert m["ktw_Nm_rad"] == pytest.approx(m["ks_N_m"] * polar / area)  # twisting: St J
+    # a bond breaks in pure tension at the elongation sigma_c / Sn, as the parallel bond
+    assert m["normal_adhesion_N"] / m["kn_N_m"] == pytest.approx(p["bond.critical_normal_stress"] / p["bond.normal_stiffness_per_area"])
+    assert m["shear_adhesion_N"] / m["ks_N_m"] == pytest.approx(p["bond.critical_shear_stress"] / p["bond.shear_stiffness_per_area"])
+
+
+def test_output_parsing_uses_the_shared_detector():
+    x = np.linspace(0, 1e-3, 201)
+    f = np.where(x < 0.5e-3, 1e5 * x, 1.0)
+    out = {"travel_m": x.tolist(), "force_top_N": f.tolist(), "force_bottom_N": f.tolist(), "stopped": "crushed"}
+    r = result_from_output(out, {}, resolve({}))
+    assert r.ok and r.crushing_load_N == pytest.approx(f[x < 0.5e-3].max())
+    assert r.travel_m[0] < 0 and r.diagnostics["force_mismatch"] == 0
+    out["force_top_N"][5] = float("nan")
+    assert result_from_output(out, {}, resolve({})).status == "unstable"
+
+
+@pytest.mark.yade
+@needs_yade
+def test_unbonded_sphere_between_platens_matches_hertz_and_the_builtin_engine(tmp_path):
+    """One sphere, two Hertz contacts in series: F = 4/3 E* sqrt(R*) (d/2)^1.5, d the platen travel."""
+    from bondcal.dem.compression import run_compression
+
+    r = 1e-3
+    m = _model(tmp_path, [[0, 0, 0]], [r], **{"loading.max_travel": 2e-5, "loading.platen_speed": 0.01,
+                                             "loading.record_every": 1})
+    y, = get_engine("yade", bonded=False).evaluate(m, [{}])
+    assert y.status == "no-crush" and y.diagnostics["n_particles"] == 1
+    e_star = effective_youngs_modulus(m["particle.shear_modulus"], m["particle.poisson_ratio"],
+                                      m["platen.shear_modulus"], m["platen.poisson_ratio"])
+    d = y.travel_m + y.diagnostics["first_contact_travel_m"] - m["loading.initial_gap"]
+    hertz = 4 / 3 * e_star * math.sqrt(r) * np.clip(d / 2, 0, None) ** 1.5
+    loaded = hertz > 0.1 * hertz.max()
+    assert loaded.sum() > 100
+    np.testing.assert_allclose(y.force_top_N[loaded], hertz[loaded], rtol=0.03)
+    np.testing.assert_allclose(y.force_bottom_N[loaded], y.force_top_N[loaded], rtol=0.01)
+
+    b, _ = run_compression(m)
+    fb = np.interp(y.travel_m, b.travel_m, b.force_top_N)
+    both = loaded & (y.travel_m <= b.travel_m.max())
+    assert both.sum() > 100
+    np.testing.assert_allclose(y.force_top_N[both], fb[both], rtol=0.03)
+
+
+@pytest.mark.yade
+@needs_yade
+def test_bonded_cube_forms_the_contact_radius_bonds_stress_free(tmp_path):
+    """A 2x2x2 cube of touching spheres: 12 edge bonds (ratio 1 < 1.1), no diagonals (1.41);
+    bonds are stress-free at formation, so nothing moves before the top platen arrives."""
+    r = 0.25e-3
+    pos = [[(i - 0.5) * 2 * r, (j - 0.5) * 2 * r, (k - 0.5) * 2 * r] for i in (0, 1) for j in (0, 1) for k in (0, 1)]
+    m = _model(tmp_path, pos, [r] * 8, **{"loading.max_travel": 0.1e-3, "loading.initial_gap": 2e-5,
+                                         "loading.record_every": 20})
+    y, = get_engine("yade").evaluate(m, [{}])
+    assert y.status in ("ok", "no-crush"), y.message
+    assert y.diagnostics["n_bonds_formed"] == 12
+    assert 0 <= y.diagnostics["n_bonds_broken"] <= 12
+    travel = y.travel_m + y.diagnostics["first_contact_travel_m"]  # from the start of the top platen
+    before = travel < 0.9 * m["loading.initial_gap"]  # the top platen has not reached the cube yet
+    assert before.sum() > 3
+    assert np.max(np.abs(y.force_bottom_N[before])) < 1e-9
+    assert y.force_top_N.max() > 0.05
+
+
+@pytest.mark.yade
+@needs_yade
+def test_timeout_gives_a_failed_run(tmp_path):
+    m = _model(tmp_path, [[0, 0, 0]], [1e-3], **{"loading.platen_speed": 1e-5})
+    y, = get_engine("yade", timeout_s=1.0).evaluate(m, [{}])
+    assert y.status == "failed" and "timed out" in y.message
