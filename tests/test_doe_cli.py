@@ -118,3 +118,24 @@ def test_ascent_bad_input(tmp_path, capsys):
     bad.write_text(bad.read_text().replace("63.534", ""))
     one_line_error(capsys, base + TARGETS + PAPER_PATH + ["--results", str(bad)],
                    "steps.csv", "row 4", "'Y2'", "empty")
+
+
+def test_design_to_anova_round_trip(tmp_path, capsys):
+    """A PB design written by `bondcal design`, responses from a known first-order model:
+    `bondcal anova` recovers its effects and its active factors, with the dummies pooled."""
+    out = tmp_path / "pb.csv"
+    assert main(["design", "pb", "--factor", "A=10:20", "--factor", "B=0.1:0.3", "--factor", "C=-5:5",
+                 "--out", str(out)]) == 0
+    d = pd.read_csv(out)
+    noise = 0.01 * d["D1"] - 0.02 * d["D5"]  # orthogonal to the factors
+    d["Y"] = 7.0 + 3.0 * d["A_coded"] - 2.0 * d["C_coded"] + noise
+    d.to_csv(out, index=False)
+    dummies = ",".join(f"D{i}" for i in range(1, 9))
+    assert main(["anova", str(out), "--factors", "A,B,C", "--responses", "Y", "--dummies", dummies,
+                 "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["Y"]
+    assert r["significant_factors"] == ["A", "C"]
+    assert r["effects"]["A"] == pytest.approx(6.0) and r["effects"]["C"] == pytest.approx(-4.0)
+    assert r["coefficients"]["Intercept"] == pytest.approx(7.0)
+    assert r["dummy_sum_sq"]["D1"] == pytest.approx(12 * 0.01**2)
+    assert sum(r["dummy_sum_sq"].values()) == pytest.approx(r["table"]["Residual"]["sum_sq"])
