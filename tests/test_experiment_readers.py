@@ -126,6 +126,27 @@ def test_utf16_export_with_bom(tmp_path):
     np.testing.assert_allclose(c.force_N, [0.0, 5.5, 0.1])
 
 
+def test_whitespace_columns_with_spaced_names(tmp_path):
+    p = tmp_path / "mts.dat"
+    p.write_text("Specimen Name:   S9\n\nRunning Time    Axial Displacement    Axial Force\n"
+                 "sec    mm    daN\n0.0  0.00  0.0\n1.0  0.05  2.5\n2.0  0.10  0.3\n")
+    with pytest.raises(InputFileError, match="unknown force unit 'daN' in column 3 \\('Axial Force'\\)"):
+        read_curves(p)
+    (c,) = read_curves(p, force_unit="kN")
+    assert c.name == "S9"
+    np.testing.assert_allclose(c.force_N, [0.0, 2500.0, 300.0])
+    np.testing.assert_allclose(c.displacement_m, [0.0, 0.05e-3, 0.1e-3])
+
+
+def test_specimen_column_by_flag(tmp_path):
+    p = tmp_path / "runs.csv"
+    p.write_text("Run,Travel (mm),Force (N)\nr1,0,0\nr1,0.1,3\nr2,0,0\nr2,0.1,4\nr2,0.2,5\n")
+    assert len(read_curves(p)) == 1  # 'Run' is not a specimen name: one curve
+    a, b = read_curves(p, specimen_column="run")
+    assert (a.name, len(a), b.name, len(b)) == ("r1", 2, "r2", 3)
+    assert b.metadata["rows"] == [4, 6]
+
+
 def test_headerless_two_columns_need_units(tmp_path):
     p = tmp_path / "raw.txt"
     p.write_text("0.0 0.0\n0.5 1.5\n1.0 0.2\n")

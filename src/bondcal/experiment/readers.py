@@ -236,8 +236,9 @@ def _sniff_delimiter(lines: list[str]) -> str | None:
 
 def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
     """Cells of each line (one row per line, so row numbers are line numbers)."""
-    if delimiter is None:
-        return [ln.split() for ln in lines]
+    if delimiter is None:  # whitespace: names such as "Axial Force" need two spaces between
+        return [ln.split() if _data_like(ln.split()) else re.split(r"\s{2,}|\t", ln.strip())
+                for ln in lines]
     return [[c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])] for ln in lines]
 
 
@@ -273,8 +274,8 @@ def _row_columns(row: list[str], units: list[str] | None) -> list[_Column]:
         if not cell.strip():
             continue
         name, unit = split_name_unit(cell)
-        if units is not None and j < len(units) and _unit_token(units[j]) is not None:
-            unit = _unit_token(units[j])
+        if units is not None and j < len(units) and units[j].strip():
+            unit = _unit_token(units[j]) or units[j].strip()  # unknown ones are reported later
         cols.append(_Column(j, name, unit))
     return cols
 
