@@ -116,3 +116,16 @@ def test_natural_columns_are_coded_from_min_max():
     assert np.allclose(a.coefficients, b.coefficients) and np.allclose(a.table["F"].dropna(), b.table["F"].dropna())
     assert any("not in coded units" in n for n in a.notes)
     assert a.factor_ranges["X5"] == pytest.approx((0.16, 0.24))
+
+
+def test_design_coding_is_kept_and_nan_refused():
+    facs = [D.Factor("a", 0, 1), D.Factor("b", 0, 1)]
+    lhs = D.latin_hypercube(facs, 20, seed=4)
+    y = 2.0 * lhs.coded["a"].to_numpy() + 0.1 * np.sin(np.arange(20))
+    r = screening_anova(lhs, y)
+    assert r.coefficients["a"] == pytest.approx(2.0, abs=0.1)
+    assert not any("not in coded units" in n for n in r.notes)
+    t2 = pd.read_csv(TABLE2)
+    t2.loc[3, "X2"] = np.nan
+    with pytest.raises(ConfigError, match="'X2' is missing or not finite in run 4"):
+        screening_anova(t2, "Y1", factors=FACTORS)

@@ -276,7 +276,11 @@ def screening_anova(
     pre_notes: list[str] = []
     if not factors:
         raise ConfigError("screening_anova needs at least one factor.")
-    if any(isinstance(f, Factor) for f in factors):
+    if isinstance(design_or_coded_df, Design) and not any(isinstance(f, Factor) for f in factors):
+        names = [str(f) for f in factors]
+        code_factors(frame, names, where)  # checks presence and constancy
+        X = frame[names].astype(float)  # the design's own coding
+    elif any(isinstance(f, Factor) for f in factors):
         X, facs = code_factors(frame, factors, where)
         ranges.update({f.name: (f.low, f.high) for f in facs})
         names = [f.name for f in facs]
@@ -297,6 +301,10 @@ def screening_anova(
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"screening_anova: factor '{dup[0]}' is given more than once.")
+    nonfinite = np.argwhere(~np.isfinite(X.to_numpy(dtype=float)))
+    if nonfinite.size:
+        i, j = nonfinite[0]
+        raise ConfigError(f"Factor '{names[j]}' is missing or not finite in run {i + 1} of {where}.")
 
     if isinstance(response, str):
         if response not in frame.columns:
