@@ -45,6 +45,7 @@ def iqr_outliers(values, *, k: float = 1.5) -> np.ndarray:
     Returns
     -------
     ndarray of bool, shape (n,)
+        All False for fewer than 4 values (the quartiles are not meaningful).
     """
     v = np.asarray(values, dtype=float)
     if v.size < 4:
@@ -213,8 +214,9 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     contact_threshold_N : float
         Force that marks first contact (N); displacements count from there.
     outlier : {"iqr", "grubbs", None}
-        How outliers are flagged, on either response: Tukey's 1.5 IQR fences, the repeated
-        two-sided Grubbs test at 5 %, or not at all.
+        How outliers are flagged, on either response: Tukey's 1.5 IQR fences (from 4 curves
+        on), the repeated two-sided Grubbs test at 5 % (from 3 curves on), or not at all
+        (``None`` or ``"none"``).
     exclude_outliers : bool
         Leave flagged curves out of the mean, SD and CI (they stay in ``per_curve``).
 
@@ -232,6 +234,8 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     drop_fraction = check_number(drop_fraction, "drop_fraction", "compute_targets", lo=0, hi=1)
     contact_threshold_N = check_number(contact_threshold_N, "contact_threshold_N",
                                        "compute_targets", lo=0, unit="N")
+    if outlier == "none":  # a TOML config cannot write None
+        outlier = None
     if outlier not in OUTLIER_METHODS:
         raise ConfigError(f"The 'outlier' parameter of compute_targets must be one of 'iqr', "
                           f"'grubbs' or None. Got {outlier!r} instead.")
