@@ -210,3 +210,35 @@ def test_second_process_gets_a_clear_message(tmp_path, capsys):
         proc.kill()
     runs = _runs_table(tmp_path)
     assert (runs["status"] == "ok").all() and (runs["attempts"] == 1).all()
+
+
+PAPER_STEPS = ('[ascent.step]\n"bond.normal_stiffness_per_area" = 0.8e9\n"bond.shear_stiffness_per_area" = -0.16e10\n'
+               '"bond.critical_shear_stress" = 0.1e6\n"bond.radius" = 0.01e-3\n')
+
+
+@pytest.mark.slow
+def test_whole_study_to_the_report(tmp_path, capsys):
+    p = write_study(tmp_path, extra=PAPER_STEPS)
+    assert main(["run", str(p), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "calibrated parameters (SI):" in out and "report:" in out
+    ver = pd.read_csv(tmp_path / "stages/verification/results.csv")
+    assert len(ver) == 3 and (ver["status"] == "ok").all()
+    t = json.loads((tmp_path / "stages/targets/targets.json").read_text())
+    for r, col in (("crushing_displacement_m", "rel_error_crushing_displacement"),
+                   ("crushing_load_N", "rel_error_crushing_load")):
+        assert ver[col].to_numpy() == pytest.approx((ver[r] - t[r]).abs() / t[r], rel=1e-4, abs=1e-9)
+    assert ver["rel_error_weighted"].to_numpy() == pytest.approx(
+        0.5 * ver["rel_error_crushing_displacement"] + 0.5 * ver["rel_error_crushing_load"], rel=1e-6)
+    best = json.loads((tmp_path / "stages/verification/best.json").read_text())
+    assert best["rel_error_weighted"] == pytest.approx(ver["rel_error_weighted"].min())
+    # the analytic engine is smooth, so the surrogate is near exact and the verified error small
+    assert best["rel_error_weighted"] < 0.02
+    assert set(best["parameters"]) == set(Study.from_toml(p).config.factors)
+    events = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    made = {e["decision"] for e in events if e["event"] == "decision"}
+    assert {"significant_factors", "step", "factorial_range", "surrogate", "best_candidate"} <= made
+    assert (tmp_path / "report" / "report.html").is_file()
+    for f in ("surrogate/model.json", "surrogate/comparison.csv", "surrogate/predictions.csv",
+              "inverse/candidates.csv"):
+        assert (tmp_path / "stages" / f).is_file(), f

@@ -85,6 +85,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "ascent": {
         "steps": _positive_int(5, "steps along the path of steepest ascent", lo=2),
         "base": Key("point-table", None, "factor -> value (SI) of step 1 for the moving factors (default: the centre of the screening range)"),
+        "step": Key("step-table", None, "override: natural step per moving factor, SI, signed (the paper's Table 4: X1 +0.8e9, X2 -0.16e10, X4 +0.1e6, X5 +0.01e-3)"),
         "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False),
         "factorial_range": Key("range-table", None, "override: factor -> [low, high] of the full factorial (default: the steps bracketing the target)"),
     },
@@ -105,7 +106,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "inverse": {
         "weights": Key("list[float]", [0.5, 0.5], "weights of the relative errors of displacement and load (paper eq. 7)"),
         "candidates": _positive_int(5, "distinct parameter sets returned"),
-        "starts": _positive_int(200, "starts of the local search on the surrogate"),
+        "starts": _positive_int(20, "starts of the local search on the surrogate"),
     },
     "verification": {
         "candidates": Key("int", None, "candidates simulated (default: all of [inverse] candidates)", lo=1),
@@ -232,6 +233,19 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
             if f not in PARAMETERS:
                 raise unknown_key(f, PARAMETERS, f"{owner} [{name}]")
             out[f] = float(PARAMETERS[f].validate(v, f"{owner} [{name}]"))
+        return out
+    if k == "step-table":
+        flat = _flatten_model(value) if isinstance(value, dict) else None
+        if not flat:
+            raise ConfigError(f"The '{name}' parameter of {owner} must be a table of factor steps. Got {value!r} instead.")
+        out = {}
+        for f, v in flat.items():
+            if f not in PARAMETERS:
+                raise unknown_key(f, PARAMETERS, f"{owner} [{name}]")
+            v = check_number(v, f"{name}.{f}", owner, unit=PARAMETERS[f].unit)
+            if v == 0:
+                raise ConfigError(f"The '{name}.{f}' step of {owner} must be non-zero. Got 0 instead.")
+            out[f] = float(v)
         return out
     if k == "range-table":
         return _ranges(_flatten_ranges(value, name, owner), name, owner)
@@ -372,6 +386,9 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     for f in sig or []:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [screening] significant_factors")
+    for f in s["ascent"]["step"] or {}:
+        if f not in factors:
+            raise unknown_key(f, factors, f"{owner} [ascent] step")
     for f in s["ascent"]["base"] or {}:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [ascent] base")

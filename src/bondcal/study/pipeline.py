@@ -417,9 +417,17 @@ class Study:
                         f"p < {s['alpha']} in the ANOVA of either response")
         return {"runs": len(runs)}
 
+    def _decision(self, stage: str, name: str) -> dict:
+        """The decision ``name`` of ``stage`` (decision.json holds one object or a list)."""
+        path = self.stage_dir(stage) / "decision.json"
+        dec = _read_json(path, stage)
+        for d in dec if isinstance(dec, list) else [dec]:
+            if isinstance(d, dict) and d.get("decision") == name:
+                return d
+        raise InputFileError(f"{path}: no '{name}' decision; run again with --from {stage}.")
+
     def _significant(self) -> list[str]:
-        dec = _read_json(self.stage_dir("screening") / "decision.json", "screening")
-        return list(dec["value"])
+        return list(self._decision("screening", "significant_factors")["value"])
 
     def _stage_ascent(self, d: Path) -> dict:
         from ..doe.anova import screening_anova
@@ -437,11 +445,22 @@ class Study:
         weights = dict(zip(RESP, c["inverse"]["weights"]))
         factors = self._factors()
         base = {k: v for k, v in (a["base"] or {}).items() if k in move} or None
-        probe = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move, base=base)
-        ref = str(probe.step_coded.abs().idxmax())
-        half = {f.name: f.half_range for f in factors}[ref]
-        plan = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move,
-                                    base=base, step_factor=ref, step_size=a["step_fraction"] * half)
+        if a["step"]:
+            missing = [m for m in move if m not in a["step"]]
+            if missing:
+                raise ConfigError(f"{c.path} [ascent] step: no step for the moving factor '{missing[0]}' "
+                                  f"(moving: {', '.join(move)}).")
+            plan = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move,
+                                        base=base, step_size={m: a["step"][m] for m in move})
+            self.decide("ascent", "step", {m: a["step"][m] for m in move}, False,
+                        "set in the config ([ascent] step)")
+        else:
+            probe = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move,
+                                         base=base)
+            ref = str(probe.step_coded.abs().idxmax())
+            half = {f.name: f.half_range for f in factors}[ref]
+            plan = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move,
+                                        base=base, step_factor=ref, step_size=a["step_fraction"] * half)
         points = plan.points()
         runs = self._campaign("ascent", points)
         _write_csv(d / "results.csv", runs)
@@ -466,7 +485,7 @@ class Study:
         return {"runs": len(runs), "best_step": result.best_step}
 
     def _factorial_levels(self) -> tuple[dict[str, list[float]], dict[str, float]]:
-        dec = _read_json(self.stage_dir("ascent") / "decision.json", "ascent")
+        dec = self._decision("ascent", "factorial_range")
         return {k: [float(x) for x in v] for k, v in dec["levels"].items()}, {k: float(v) for k, v in dec["held"].items()}
 
     def _stage_factorial(self, d: Path) -> dict:
@@ -546,16 +565,23 @@ class Study:
         from ..surrogate import load_surrogate
 
         c = self.config
-        dec = _read_json(self.stage_dir("surrogate") / "decision.json", "surrogate")
+        dec = self._decision("surrogate", "surrogate")
         surrogate = load_surrogate(self.stage_dir("surrogate") / dec.get("file", "model.json"))
         levels, held = self._factorial_levels()
         bounds = {k: (min(v), max(v)) for k, v in levels.items()}
         inv = c["inverse"]
-        cands = invert(surrogate, self._targets(), weights=dict(zip(RESP, inv["weights"])), bounds=bounds,
-                       fixed=held, n_candidates=inv["candidates"], n_starts=inv["starts"], seed=c.seed)
-        if "candidate" not in cands.columns:
-            cands.insert(0, "candidate", np.arange(1, len(cands) + 1))
+        import warnings
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = invert(surrogate, self._targets(), weights=dict(zip(RESP, inv["weights"])), bounds=bounds,
+                         n_candidates=inv["candidates"], n_starts=inv["starts"], seed=c.seed)
+        for w in caught:
+            self.log("note", stage="inverse", text=str(w.message))
+        cands = res.candidates.reset_index()
+        cands = cands.rename(columns={cands.columns[0]: "candidate", **{r: f"predicted_{r}" for r in RESP}})
         _write_csv(d / "candidates.csv", cands)
+        _atomic_write(d / "inverse.txt", res.to_text() + "\n")
         return {"candidates": len(cands)}
 
     def _stage_verification(self, d: Path) -> dict:

@@ -42,7 +42,7 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "quick": {
         "factorial": {"levels": 3},
         "surrogate": {"particles": 20, "iterations": 30, "epochs": 300, "folds": 3},
-        "inverse": {"candidates": 3, "starts": 60},
+        "inverse": {"candidates": 3, "starts": 10},
     },
 }
 
@@ -103,7 +103,7 @@ def render(profile: str = "paper") -> str:
             out.append("# builtin: the DEM of bondcal; analytic: a closed-form TEST engine (not physics);")
             out.append("# external / command / yade: see docs/engines.md. Other keys here are the engine's options.")
         for name, key in keys.items():
-            if section == "ascent" and name in ("base", "factorial_range"):
+            if section == "ascent" and name in ("base", "factorial_range", "step"):
                 continue  # written as sub-tables below
             if key.kind == "table":
                 continue  # sub-tables are written after the section's keys
@@ -130,6 +130,11 @@ def render(profile: str = "paper") -> str:
             out += ["", "# step 1 of the path for the moving factors [SI] (default: the centre of the screening range)",
                     "[ascent.base]"]
             out += [f"{json.dumps(k)} = {_toml(v)}  # {PARAMETERS[k].unit}" for k, v in base.items()]
+            out += ["", "# override: the natural step of each moving factor, SI, signed (default: from the ANOVA",
+                    "# effects, step_fraction for the largest); the paper's Table 4 steps were:",
+                    "# [ascent.step]", "# \"bond.normal_stiffness_per_area\" = 0.8e9",
+                    "# \"bond.shear_stiffness_per_area\" = -0.16e10", "# \"bond.critical_shear_stress\" = 0.1e6",
+                    "# \"bond.radius\" = 0.01e-3"]
             out += ["", "# override: the factorial's range, factor -> [low, high] SI (default: chosen from the steps)",
                     "# [ascent.factorial_range]",
                     "# \"bond.radius\" = [0.18e-3, 0.21e-3]"]
