@@ -1,0 +1,146 @@
+"""``bondcal train DATA.csv``: fit a surrogate (PSO-BP by default) to a table of runs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+KIND_CHOICES = ("pso-bp", "bp", "gp", "rsm", "auto")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train a surrogate (PSO-BP network, BP, Gaussian process, quadratic RSM) on runs",
+        description="Fit a surrogate mapping factor columns to response columns and save it as "
+        "JSON. pso-bp is the paper's method: mapminmax scaling, random 70/15/15 split, PSO "
+        "initial weights, Levenberg-Marquardt with early stopping. 'auto' cross-validates every "
+        "kind, prints the comparison and keeps the best.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("data", metavar="DATA.csv", help="one row per run: factor and response columns")
+    p.add_argument("--factors", required=True, help="factor columns, comma-separated")
+    p.add_argument("--responses", required=True, help="response columns, comma-separated")
+    p.add_argument("--model", choices=KIND_CHOICES, default="pso-bp", help="surrogate kind")
+    p.add_argument("--hidden", default="10", help="hidden neurons of a network, or 'auto' (eq. 4 search)")
+    p.add_argument("--trainer", choices=("lm", "gd"), default="lm",
+                   help="network training: Levenberg-Marquardt or gradient descent")
+    p.add_argument("--learning-rate", type=float, default=0.3, help="gradient-descent learning rate")
+    p.add_argument("--folds", type=int, default=5, help="folds of the cross-validation of --model auto")
+    p.add_argument("--seed", type=int, default=0, help="seed of split, swarm and starts")
+    p.add_argument("--out", default="model.json", help="where to write the trained model (JSON)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
+    p.add_argument("--plot", default=None, metavar="DIR",
+                   help="write regression, relative-error and convergence plots (PNG, SVG) here")
+    p.set_defaults(func=run)
+
+
+def _units(names: list[str]) -> list[str]:
+    """Units of parameter-registry keys and standard responses ("" for other names)."""
+    from ..parameters import PARAMETERS, RESPONSES
+
+    return [PARAMETERS[n].unit if n in PARAMETERS else RESPONSES.get(n, "") for n in names]
+
+
+def _hidden(text: str):
+    from ..errors import ConfigError
+
+    if text == "auto":
+        return "auto"
+    try:
+        j = int(text)
+    except ValueError:
+        j = 0
+    if j < 1:
+        raise ConfigError(f"--hidden must be 'auto' or a whole number >= 1. Got {text!r} instead.")
+    return j
+
+
+def summary_text(model, comparison=None) -> str:
+    """Human-readable summary of a trained surrogate (and of the comparison, if any)."""
+    lines = []
+    if comparison is not None:
+        lines.append(f"Cross-validation ({comparison.attrs['rule']}):")
+        cols = ["score", "R"] + [c for c in comparison.columns if c.startswith(("R_", "MAPE_pct_"))] + ["fit_seconds"]
+        lines.append(comparison[cols].to_string(float_format=lambda v: f"{v:.5g}"))
+        lines.append(f"Best: {comparison.attrs['best']}")
+        lines.append("")
+    m = model.metrics_
+    head = f"{model.kind} surrogate of {', '.join(model.response_names_)} on {', '.join(model.factor_names_)}"
+    if hasattr(model, "hidden_"):
+        j = model.hidden_
+        head += f"; network {len(model.factor_names_)}-{j}-{len(model.response_names_)}"
+        rec = model.train_record_
+        head += f", {len(rec.perf) - 1} epochs ({rec.stop}, best epoch {rec.best_epoch})"
+    lines.append(head)
+    sets = [s for s in ("train", "validation", "test", "all") if s in m["R"]]
+    lines.append(f"{'set':<11}{'n':>5}{'R (pooled)':>13}" + "".join(f"{'R ' + r:>28}" for r in model.response_names_))
+    for s in sets:
+        r = m["R"][s]
+        row = f"{s:<11}{m['n'][s]:>5}{(f'{r:.5f}' if r is not None else '-'):>13}"
+        for name in model.response_names_:
+            v = m["R_by_output"][s][name]
+            row += f"{(f'{v:.5f}' if v is not None else '-'):>28}"
+        lines.append(row)
+    trials = getattr(model, "hidden_trials_", None)
+    if trials is not None:
+        lines.append("")
+        lines.append("Hidden-layer search (eq. 4), chosen by validation MSE:")
+        lines.append(trials.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from ..doe.tables import read_table, split_names
+    from ..errors import ConfigError
+    from ..surrogate import compare_surrogates, make_surrogate, save_surrogate
+    from ..surrogate.serialize import _plain
+
+    factors = split_names(args.factors, "--factors")
+    responses = split_names(args.responses, "--responses")
+    both = [c for c in responses if c in factors]
+    if both:
+        raise ConfigError(f"'{both[0]}' is given both as a factor and as a response.")
+    hidden = _hidden(args.hidden)
+    df = read_table(args.data, [*factors, *responses])
+    X, Y = df[factors], df[responses]
+    net = {"hidden": hidden, "trainer": args.trainer, "learning_rate": args.learning_rate, "seed": args.seed}
+    options = {"pso-bp": net, "bp": net, "gp": {"seed": args.seed}, "rsm": {}}
+    comparison = None
+    kind = args.model
+    if kind == "auto":
+        comparison = compare_surrogates(X, Y, k=args.folds, seed=args.seed,
+                                        params={k: {kk: v for kk, v in o.items() if kk != "seed"}
+                                                for k, o in options.items()})
+        kind = comparison.attrs["best"]
+    model = make_surrogate(kind, **options[kind]).fit(
+        X, Y, factors, responses, _units(factors), _units(responses), source=str(args.data)
+    )
+    path = save_surrogate(model, args.out)
+    plots = []
+    if args.plot:
+        from ..surrogate.plots import plot_all
+
+        plots = [str(p) for p in plot_all(model, args.plot)]
+    if args.json:
+        doc = {
+            "model": str(path),
+            "kind": model.kind,
+            "factors": factors,
+            "responses": responses,
+            "hidden": getattr(model, "hidden_", None),
+            "metrics": {k: model.metrics_[k] for k in ("n", "R", "R_by_output", "MSE")},
+            "stop": getattr(getattr(model, "train_record_", None), "stop", None),
+            "plots": plots,
+        }
+        if comparison is not None:
+            doc["comparison"] = {"best": comparison.attrs["best"], "rule": comparison.attrs["rule"],
+                                 "table": comparison.reset_index().to_dict(orient="records")}
+        trials = getattr(model, "hidden_trials_", None)
+        if trials is not None:
+            doc["hidden_trials"] = trials.to_dict(orient="records")
+        print(json.dumps(_plain(doc), indent=2))
+    else:
+        print(summary_text(model, comparison))
+        print(f"\nSaved {path}" + (f"; plots in {args.plot}" if plots else ""))
+    return 0

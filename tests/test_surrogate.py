@@ -1,0 +1,345 @@
+"""PSO-BP surrogate, its baselines, the comparison and the model files."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bondcal.cli import main
+from bondcal.errors import ConfigError, InputFileError
+from bondcal.surrogate import (
+    KINDS,
+    BPRegressor,
+    GPRegressor,
+    PSOBPRegressor,
+    QuadraticRSM,
+    compare_surrogates,
+    load_surrogate,
+    make_surrogate,
+    save_surrogate,
+)
+from bondcal.surrogate import network, pso
+from bondcal.surrogate.data import split_sizes
+from bondcal.surrogate.psobp import hidden_sizes, train_network
+
+FACTORS = ["a", "b", "c", "d"]
+RESPONSES = ["y1", "y2"]
+
+
+def true_function(x: np.ndarray) -> np.ndarray:
+    """A smooth nonlinear map of 4 inputs in [0, 1] to 2 positive responses."""
+    a, b, c, d = x.T
+    y1 = 1 + 0.6 * a + 0.4 * b**2 + 0.3 * a * c + 0.2 * np.sin(np.pi * d)
+    y2 = np.exp(0.5 * a - 0.3 * b) + 0.5 * c * d + 0.3 * np.cos(1.5 * c)
+    return np.column_stack([y1, y2])
+
+
+def grid(levels: int = 4) -> np.ndarray:
+    g = np.linspace(0.0, 1.0, levels)
+    return np.array(np.meshgrid(g, g, g, g, indexing="ij")).reshape(4, -1).T
+
+
+@pytest.fixture(scope="module")
+def data():
+    X = grid()
+    return X, true_function(X)
+
+
+@pytest.fixture(scope="module")
+def psobp(data):
+    X, Y = data
+    return PSOBPRegressor(seed=0).fit(X, Y, FACTORS, RESPONSES, ["-"] * 4, ["m", "N"])
+
+
+# -- network -------------------------------------------------------------------------------------
+@settings(max_examples=15, deadline=None)
+@given(i=st.integers(1, 5), j=st.integers(1, 8), k=st.integers(1, 3), seed=st.integers(0, 10_000))
+def test_jacobian_matches_finite_differences(i, j, k, seed):
+    rng = np.random.default_rng(seed)
+    theta = rng.normal(size=network.n_weights(i, j, k))
+    X = rng.uniform(-1, 1, (5, i))
+    Y, J = network.jacobian(theta, X, j, k)
+    assert J.shape == (5 * k, theta.size)
+    np.testing.assert_allclose(Y, network.forward(theta, X, j, k))
+    h = 1e-6
+    for d in range(theta.size):
+        tp, tm = theta.copy(), theta.copy()
+        tp[d] += h
+        tm[d] -= h
+        fd = (network.forward(tp, X, j, k) - network.forward(tm, X, j, k)).ravel() / (2 * h)
+        np.testing.assert_allclose(J[:, d], fd, atol=1e-6)
+
+
+def test_batched_forward_equals_one_by_one():
+    rng = np.random.default_rng(1)
+    P = rng.normal(size=(7, network.n_weights(4, 6, 2)))
+    X = rng.uniform(-1, 1, (11, 4))
+    batch = network.forward(P, X, 6, 2)
+    for p in range(7):
+        np.testing.assert_allclose(batch[p], network.forward(P[p], X, 6, 2), rtol=1e-12, atol=1e-12)
+
+
+def test_mapminmax_maps_to_unit_interval_and_back(data):
+    X, _ = data
+    s = network.MinMaxScaling.fit(X * 1e10)
+    S = s.forward(X * 1e10)
+    assert S.min() == pytest.approx(-1.0) and S.max() == pytest.approx(1.0)
+    np.testing.assert_allclose(s.inverse(S), X * 1e10, rtol=1e-12)
+
+
+# -- PSO -----------------------------------------------------------------------------------------
+def test_pso_finds_minimum_inside_bounds_and_is_seeded():
+    def sphere(P):
+        return np.sum((P - 0.3) ** 2, axis=1)
+
+    r1 = pso.minimize(sphere, -np.ones(3), np.ones(3), n_particles=20, n_iterations=80, seed=5)
+    r2 = pso.minimize(sphere, -np.ones(3), np.ones(3), n_particles=20, n_iterations=80, seed=5)
+    assert r1.fun < 1e-6
+    np.testing.assert_allclose(r1.x, 0.3, atol=1e-3)
+    assert np.array_equal(r1.x, r2.x) and np.array_equal(r1.history, r2.history)
+    assert np.all(np.diff(r1.history) <= 0)
+    assert len(r1.history) == 81
+    assert np.all(r1.personal_best >= -1) and np.all(r1.personal_best <= 1)
+    # the optimum outside the box: the swarm ends on the wall
+    r3 = pso.minimize(lambda P: np.sum((P - 3.0) ** 2, axis=1), -np.ones(2), np.ones(2), seed=0)
+    np.testing.assert_allclose(r3.x, 1.0)
+
+
+# -- PSO-BP ----------------------------------------------------------------------------------------
+def test_split_is_the_papers_180_38_38(psobp):
+    assert split_sizes(256, (0.7, 0.15, 0.15)) == (180, 38, 38)
+    s = psobp.split_
+    assert [len(s[k]) for k in ("train", "validation", "test")] == [180, 38, 38]
+    assert sorted(np.concatenate(list(s.values()))) == list(range(256))
+
+
+def test_psobp_fits_smooth_function_r_above_099(psobp):
+    m = psobp.metrics_
+    assert m["R"]["test"] >= 0.99
+    for name in RESPONSES:
+        assert m["R_by_output"]["test"][name] >= 0.99
+    assert psobp.pso_history_.shape == (101,)
+    assert psobp.weights_.size == network.n_weights(4, 10, 2)
+    assert len(m["relative_error_pct"]["test"]["y1"]) == 38
+
+
+def test_psobp_fits_noisy_function(data):
+    X, Y = data
+    noisy = Y * (1 + 0.01 * np.random.default_rng(3).normal(size=Y.shape))
+    m = PSOBPRegressor(seed=1, max_epochs=200).fit(X, noisy)
+    assert m.metrics_["R"]["test"] >= 0.99
+    assert min(m.metrics_["R_by_output"]["test"].values()) >= 0.98
+
+
+def test_same_seed_same_network_other_seed_other_network(data):
+    X, Y = data
+    kw = dict(hidden=5, pso_iterations=20, max_epochs=30)
+    a = PSOBPRegressor(seed=4, **kw).fit(X, Y)
+    b = PSOBPRegressor(seed=4, **kw).fit(X, Y)
+    c = PSOBPRegressor(seed=5, **kw).fit(X, Y)
+    assert np.array_equal(a.weights_, b.weights_)
+    assert np.array_equal(a.split_["test"], b.split_["test"])
+    assert not np.array_equal(a.weights_, c.weights_)
+
+
+def test_early_stopping_keeps_best_validation_weights(psobp):
+    rec = psobp.train_record_
+    X, Y = psobp.X_train_, psobp.Y_train_
+    sx, sy = psobp.scaling_["input"], psobp.scaling_["output"]
+    v = psobp.split_["validation"]
+    vmse = np.mean((network.forward(psobp.weights_, sx.forward(X[v]), 10, 2) - sy.forward(Y[v])) ** 2)
+    assert vmse == pytest.approx(min(rec.vperf), rel=1e-9)
+    assert rec.vperf[rec.best_epoch] == min(rec.vperf)
+    if rec.stop == "validation_stop":
+        assert len(rec.vperf) - 1 - rec.best_epoch == 6
+
+
+def test_pso_start_beats_random_start_on_average(data):
+    """Cheap version of the benchmark's figure: final training MSE over 4 seeds."""
+    X, Y = data
+    kw = dict(hidden=6, pso_iterations=40, max_epochs=60)
+    pso_mse, rnd_mse = [], []
+    for seed in range(4):
+        for use, out in ((True, pso_mse), (False, rnd_mse)):
+            m = PSOBPRegressor(seed=seed, use_pso=use, **kw).fit(X, Y)
+            out.append(m.train_record_.perf[m.train_record_.best_epoch])
+    assert np.mean(pso_mse) < np.mean(rnd_mse)
+
+
+def test_gradient_descent_trainer_reduces_error(data):
+    X, Y = data
+    m = PSOBPRegressor(trainer="gd", learning_rate=0.3, hidden=6, pso_iterations=10, max_epochs=200, max_fail=1000).fit(X, Y)
+    rec = m.train_record_
+    assert rec.perf[-1] < rec.perf[0]
+    assert m.metrics_["R"]["all"] > 0.9
+
+
+def test_hidden_auto_tries_eq4_sizes_and_keeps_lowest_validation_error(data):
+    X, Y = data
+    m = PSOBPRegressor(hidden="auto", pso_particles=8, pso_iterations=5, max_epochs=15).fit(X, Y)
+    t = m.hidden_trials_
+    expected = [round(math.sqrt(4 + 2) + z) for z in range(1, 11)]
+    assert list(t["hidden"]) == expected == [j for _, j in hidden_sizes(4, 2)]
+    chosen = t[t["chosen"]]
+    assert len(chosen) == 1
+    assert chosen["mse_validation"].iloc[0] == t["mse_validation"].min()
+    assert m.hidden_ == chosen["hidden"].iloc[0]
+    g = PSOBPRegressor(hidden="auto", trainer="gd", learning_rates=(0.1, 0.3), pso_particles=4,
+                       pso_iterations=2, max_epochs=3).fit(X, Y)
+    assert len(g.hidden_trials_) == 20 and set(g.hidden_trials_["learning_rate"]) == {0.1, 0.3}
+
+
+def test_train_network_without_validation_runs_all_epochs():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (30, 2))
+    T = np.sin(X[:, :1]) * X[:, 1:]
+    empty = (np.empty((0, 2)), np.empty((0, 1)))
+    theta, rec = train_network(network.nguyen_widrow(2, 4, 1, rng), {"train": (X, T), "validation": empty, "test": empty}, 4, max_epochs=20)
+    assert rec.best_epoch == len(rec.perf) - 1
+    assert rec.perf[-1] < rec.perf[0]
+
+
+# -- baselines -------------------------------------------------------------------------------------
+def test_rsm_reproduces_an_exact_quadratic():
+    X = grid(3) * 10 + 5
+    y = 2 + X[:, 0] - 0.5 * X[:, 1] * X[:, 2] + 0.1 * X[:, 3] ** 2
+    m = QuadraticRSM().fit(X, y)
+    Xq = np.random.default_rng(0).uniform(5, 15, (20, 4))
+    yq = 2 + Xq[:, 0] - 0.5 * Xq[:, 1] * Xq[:, 2] + 0.1 * Xq[:, 3] ** 2
+    np.testing.assert_allclose(m.predict(Xq)[:, 0], yq, rtol=1e-9)
+
+
+def test_gp_interpolates_and_bp_is_the_network_without_pso(data):
+    X, Y = data
+    gp = GPRegressor().fit(X[::3], Y[::3])
+    assert np.max(np.abs(gp.predict(X) - Y) / Y) < 0.02
+    bp = BPRegressor(hidden=4, max_epochs=10)
+    assert bp.use_pso is False and bp.kind == "bp"
+    bp.fit(X, Y)
+    assert bp.pso_history_ is None
+
+
+def test_compare_surrogates_scores_and_picks_best():
+    X = grid(3)
+    Y = np.column_stack([1 + X[:, 0] + X[:, 1] * X[:, 2], 2 + X[:, 3] ** 2])
+    t = compare_surrogates(X, Y, kinds=("gp", "rsm", "bp"), k=3, seed=0,
+                           params={"bp": {"hidden": 3, "max_epochs": 20}})
+    assert list(t.index) == ["gp", "rsm", "bp"]
+    assert t.attrs["best"] == t["score"].idxmin() and t.loc[t.attrs["best"], "best"]
+    assert t.loc["rsm", "score"] < 1e-8  # the data are exactly quadratic
+    assert {"R", "R_Y1", "RMSE_Y2", "MAPE_pct_Y1", "fit_seconds"} <= set(t.columns)
+
+
+# -- model files -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_json_round_trip_gives_identical_predictions(kind, data, psobp, tmp_path):
+    X, Y = data
+    if kind == "pso-bp":
+        m = psobp
+    else:
+        params = {"hidden": 4, "max_epochs": 20} if kind == "bp" else {}
+        m = make_surrogate(kind, **params).fit(X[::2], Y[::2], FACTORS, RESPONSES)
+    path = save_surrogate(m, tmp_path / f"{kind}.json")
+    doc = json.loads(path.read_text())
+    assert doc["format"] == "bondcal-surrogate" and doc["version"] == 1 and doc["kind"] == kind
+    m2 = load_surrogate(path)
+    Xq = np.random.default_rng(2).uniform(0, 1, (40, 4))
+    assert np.array_equal(m.predict(Xq), m2.predict(Xq))
+    assert m2.factor_names_ == m.factor_names_ and m2.response_units_ == m.response_units_
+    assert type(m2) is type(m) and m2.get_params() == m.get_params()
+
+
+def test_loading_foreign_or_other_version_files_fails_in_one_line(psobp, tmp_path):
+    doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
+    (tmp_path / "v2.json").write_text(json.dumps({**doc, "version": 2}))
+    (tmp_path / "other.json").write_text(json.dumps({"format": "keras", "weights": []}))
+    (tmp_path / "junk.json").write_text("not json {")
+    for name, words in (("v2.json", "version 2"), ("other.json", "not a bondcal surrogate"),
+                        ("junk.json", "not JSON"), ("missing.json", "Cannot read")):
+        with pytest.raises(InputFileError) as exc:
+            load_surrogate(tmp_path / name)
+        assert words in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_unknown_kind_and_parameter_are_named():
+    with pytest.raises(ConfigError, match="Did you mean 'rsm'"):
+        make_surrogate("rms")
+    with pytest.raises(ConfigError, match="hiden"):
+        make_surrogate("pso-bp", hiden=3)
+    with pytest.raises(ConfigError, match="trainer"):
+        PSOBPRegressor(trainer="adam").fit(grid(2), grid(2)[:, :1] + 1)
+
+
+def test_predict_before_fit_refuses():
+    from sklearn.exceptions import NotFittedError
+
+    with pytest.raises(NotFittedError):
+        PSOBPRegressor().predict(np.zeros((1, 4)))
+
+
+# -- CLI -------------------------------------------------------------------------------------------
+def _write(tmp_path, df, name="runs.csv"):
+    p = tmp_path / name
+    df.to_csv(p, index=False)
+    return p
+
+
+def test_cli_train_rsm_json_and_plots(data, tmp_path, capsys):
+    X, Y = data
+    df = pd.DataFrame(np.column_stack([X, Y]), columns=FACTORS + RESPONSES)
+    p = _write(tmp_path, df)
+    rc = main(["train", str(p), "--factors", "a,b,c,d", "--responses", "y1,y2", "--model", "rsm",
+               "--out", str(tmp_path / "m.json"), "--json", "--plot", str(tmp_path / "plots")])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["kind"] == "rsm" and out["metrics"]["n"]["all"] == 256
+    assert (tmp_path / "plots" / "regression.png").stat().st_size > 0
+    assert (tmp_path / "plots" / "relative_error.svg").stat().st_size > 0
+    assert load_surrogate(tmp_path / "m.json").kind == "rsm"
+
+
+def test_cli_train_network_text_and_convergence_plot(data, tmp_path, capsys):
+    X, Y = data
+    df = pd.DataFrame(np.column_stack([X, Y]), columns=FACTORS + RESPONSES)
+    p = _write(tmp_path, df.iloc[::3])
+    rc = main(["train", str(p), "--factors", "a,b,c,d", "--responses", "y1,y2", "--hidden", "4",
+               "--out", str(tmp_path / "m.json"), "--plot", str(tmp_path / "pl")])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "pso-bp surrogate" in out and "validation" in out and "4-4-2" in out
+    assert (tmp_path / "pl" / "convergence.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda df: df.assign(a=df["a"].astype(object).where(df.index != 3, "abc")), ["a", "abc", "row 5"]),
+        (lambda df: df.assign(y1=df["y1"].where(df.index != 7)), ["y1", "row 9", "empty"]),
+        (lambda df: df.assign(b=1.0), ["'b'", "constant"]),
+        (lambda df: df.iloc[[0, 85, 170]], ["3 runs", "needs at least 4"]),
+        (lambda df: df.drop(columns="c"), ["'c'", "missing"]),
+    ],
+)
+def test_cli_train_bad_input_exits_2_with_one_line(edit, words, data, tmp_path, capsys):
+    X, Y = data
+    df = edit(pd.DataFrame(np.column_stack([X, Y]), columns=FACTORS + RESPONSES))
+    p = _write(tmp_path, df)
+    rc = main(["train", str(p), "--factors", "a,b,c,d", "--responses", "y1,y2", "--out", str(tmp_path / "m.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert err.startswith("bondcal train: error: ") and "\n" not in err
+    assert "runs.csv" in err
+    for w in words:
+        assert w in err
+
+
+def test_cli_train_bad_hidden_exits_2(tmp_path, capsys):
+    p = _write(tmp_path, pd.DataFrame({"a": [1.0, 2.0], "y": [1.0, 3.0]}))
+    assert main(["train", str(p), "--factors", "a", "--responses", "y", "--hidden", "zero"]) == 2
+    assert "--hidden" in capsys.readouterr().err
