@@ -129,3 +129,15 @@ def test_design_coding_is_kept_and_nan_refused():
     t2.loc[3, "X2"] = np.nan
     with pytest.raises(ConfigError, match="'X2' is missing or not finite in run 4"):
         screening_anova(t2, "Y1", factors=FACTORS)
+
+
+def test_exact_fit_and_constant_response(tmp_path):
+    from bondcal.doe.plots import pareto_chart
+
+    des = D.plackett_burman([D.Factor("a", 0, 1), D.Factor("b", 0, 1)])
+    r = screening_anova(des, 1.0 + 3.0 * des.coded["a"].to_numpy())
+    assert np.isinf(r.table.loc["a", "F"]) and r.significant_factors == ["a"]
+    assert r.table.loc["Residual", "sum_sq"] == 0.0 and "exactly" in r.notes[0]
+    assert pareto_chart(r, tmp_path / "p.png").stat().st_size > 1000
+    with pytest.raises(ConfigError, match="same in every run"):
+        screening_anova(des, np.full(12, 2.5))

@@ -94,9 +94,10 @@ class ScreeningResult:
                 f"{r.sum_sq:.6g}",
                 f"{int(r.df)}",
                 f"{r.mean_sq:.6g}" if np.isfinite(r.mean_sq) else "",
-                f"{r.F:.2f}" if np.isfinite(r.F) else "",
+                ("inf" if np.isinf(r.F) else "" if not np.isfinite(r.F)
+                 else f"{r.F:.2f}" if r.F < 1e6 else f"{r.F:.4g}"),
                 self._fmt_p(r.p_value),
-                "significant" if r.significant else ("not significant" if np.isfinite(r.F) else ""),
+                "significant" if r.significant else ("not significant" if not np.isnan(r.F) else ""),
             ])
         return rows
 
@@ -121,7 +122,7 @@ class ScreeningResult:
         out.append(f"{'Intercept':<12}{self.coefficients['Intercept']:>14.6g}")
         for f in self.factors:
             out.append(f"{f:<12}{self.coefficients[f]:>14.6g}{self.effects[f]:>14.6g}"
-                       f"{self.t_values[f]:>10.3f}")
+                       f"{self.t_values[f]:>10.4g}")
         out += [""] + self.numbered_notes()
         return "\n".join(out)
 
@@ -335,20 +336,31 @@ def screening_anova(
     mse = float(fit.mse_resid)
     tvals = np.asarray(fit.tvalues)[1:]
     pvals = np.asarray(fit.pvalues)[1:]
-    ss_f = tvals**2 * mse  # partial SS of a 1-df term
+    params = np.asarray(fit.params)
+    # partial (type III) SS of a 1-df term: b_j^2 / [(X'X)^-1]_jj  (= t_j^2 * MS_residual)
+    ss_f = params[1:] ** 2 / np.diag(np.asarray(fit.normalized_cov_params))[1:]
     ss_model, ss_res, ss_tot = float(fit.ess), float(fit.ssr), float(fit.centered_tss)
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rows = [("Model", ss_model, k, ss_model / k, float(fit.fvalue), float(fit.f_pvalue))]
-        for j, nm in enumerate(names):
-            rows.append((nm, ss_f[j], 1, ss_f[j], tvals[j] ** 2, pvals[j]))
-        rows.append(("Residual", ss_res, df_resid, mse, np.nan, np.nan))
-        rows.append(("Cor Total", ss_tot, n - 1, np.nan, np.nan, np.nan))
+    if not ss_tot > 0:
+        raise ConfigError(f"{response_name} is the same in every run of {where}: there is no "
+                          "effect to estimate.")
+    tiny = 1e-20 * ss_tot  # rounding noise of an exact fit
+    if ss_res > tiny:
+        f_model, p_model = float(fit.fvalue), float(fit.f_pvalue)
+        f_terms = ss_f / mse
+    else:  # an exact fit: F is infinite where a term explains something, undefined elsewhere
+        ss_res, mse = 0.0, 0.0
+        ss_f = np.where(ss_f > tiny, ss_f, 0.0)
+        f_model, p_model = np.inf, 0.0
+        f_terms = np.where(ss_f > 0, np.inf, np.nan)
+        tvals = np.where(ss_f > 0, np.sign(params[1:]) * np.inf, np.nan)
+        pvals = np.where(ss_f > 0, 0.0, np.nan)
+    rows = [("Model", ss_model, k, ss_model / k, f_model, p_model)]
+    for j, nm in enumerate(names):
+        rows.append((nm, ss_f[j], 1, ss_f[j], f_terms[j], pvals[j]))
+    rows.append(("Residual", ss_res, df_resid, mse, np.nan, np.nan))
+    rows.append(("Cor Total", ss_tot, n - 1, np.nan, np.nan, np.nan))
     table = pd.DataFrame(rows, columns=["source", *COLUMNS[:-1]]).set_index("source")
     table["df"] = table["df"].astype(int)
-    if mse == 0.0:  # perfect fit: F is infinite, p is 0
-        table.loc[table["sum_sq"] > 0, "F"] = np.inf
-        table["p_value"] = np.where(np.isinf(table["F"]), 0.0, table["p_value"])
     table["significant"] = table["p_value"] < alpha
     table.loc[["Residual", "Cor Total"], "significant"] = False
 
@@ -375,10 +387,13 @@ def screening_anova(
     }
 
     notes: list[str] = list(pre_notes)
+    if mse == 0.0:
+        notes.append("The model fits the responses exactly (residual 0): F values are infinite "
+                     "and p is 0 for every term that has an effect; the test says nothing.")
     mp = float(table.loc["Model", "p_value"])
     if np.isfinite(mp):
         notes.append(
-            f"Model F = {table.loc['Model', 'F']:.2f} on ({k}, {df_resid}) df, p "
+            f"Model F = {table.loc['Model', 'F']:.4g} on ({k}, {df_resid}) df, p "
             f"{'< 0.0001' if mp < 1e-4 else f'= {mp:.4f}'}: "
             + ("the model is significant" if mp < alpha else "the model is not significant")
             + f" at alpha = {alpha:g}."

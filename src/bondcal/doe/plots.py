@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from bondcal.errors import ConfigError
 
 from .anova import ScreeningResult
@@ -46,11 +48,17 @@ def pareto_chart(screenings: ScreeningResult | Sequence[ScreeningResult], path) 
     screenings = list(screenings)
     fig, axes = _figure(len(screenings))
     for ax, s in zip(axes, screenings):
-        t = s.t_values.reindex(s.t_values.abs().sort_values(ascending=False).index)
+        t = s.t_values.fillna(0.0)
+        t = t.reindex(t.abs().sort_values(ascending=False).index)
         colors = ["#d95f02" if v > 0 else "#1b9e77" for v in t]
-        ax.bar(range(len(t)), t.abs().to_numpy(), color=colors)
-        ax.set_xticks(range(len(t)), list(t.index))
         tc, tb = s.t_critical(), s.t_critical(bonferroni=True)
+        h = t.abs().to_numpy()
+        finite = h[np.isfinite(h)]
+        cap = 1.5 * max(finite.max() if finite.size else 0.0, tb)  # an exact fit has |t| = inf
+        ax.bar(range(len(t)), np.where(np.isfinite(h), h, cap), color=colors)
+        for i in np.flatnonzero(~np.isfinite(h)):
+            ax.annotate("inf", (i, cap), ha="center", va="bottom", fontsize=8)
+        ax.set_xticks(range(len(t)), list(t.index))
         ax.axhline(tc, color="k", lw=1, ls="--", label=f"t limit {tc:.3g} (alpha={s.alpha:g})")
         ax.axhline(tb, color="r", lw=1, ls=":", label=f"Bonferroni {tb:.3g}")
         ax.set_ylabel("|t| of coded effect")
