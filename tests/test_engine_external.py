@@ -1,6 +1,7 @@
 """External engine: design files out, results tables and force exports back in."""
 
 import csv
+import re
 
 import numpy as np
 import pytest
@@ -254,3 +255,113 @@ def test_engine_option_errors():
 def test_every_unit_table_has_its_si_unit_at_one():
     for si, table in UNITS.items():
         assert table[si] == 1.0
+
+
+# --------------------------------------------------------------------------- CLI ----------------
+from bondcal.cli import main  # noqa: E402
+
+
+@pytest.fixture
+def external_study(tmp_path):
+    """A quick study on the external engine, run until its screening runs are pending."""
+    d = tmp_path / "study"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    toml = d / "study.toml"
+    toml.write_text(toml.read_text().replace(
+        'name = "builtin"', 'name = "external"\nlabel = "EDEM 2022"\nforce_column = "Force Z"\n'
+                            'position_column = "Position Z"\nposition_unit = "mm"'))
+    assert main(["run", str(toml), "--no-progress"]) == 3  # targets done, screening planned and pending
+    return d
+
+
+def _design(d):
+    rows = list(csv.reader((d / "external" / "screening" / "design.csv").open()))
+    return rows[0], rows[1], rows[2:]
+
+
+def _counts(d):
+    from bondcal.study.store import Store
+
+    with Store.open(d, readonly=True) as store:
+        return store.counts("screening")
+
+
+def test_export_import_round_trip_through_the_cli(external_study, capsys):
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, units, body = _design(d)
+    assert header[0] == "run_id" and units[header.index("bond.radius")] == "mm" and len(body) == 12
+    ids = [r[0] for r in body]
+    radius_mm = {r[0]: float(r[header.index("bond.radius")]) for r in body}
+    # a table for the first 10 runs (made-up but plausible values), a force export for run 11
+    table = d / "edem_results.csv"
+    table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n"
+                     + "".join(f"{rid},{2 * radius_mm[rid]:.4f},{300 * radius_mm[rid]:.3f}\n" for rid in ids[:10]))
+    x, f = _hertz_then_drop()
+    export = d / f"{ids[10]}_top_plate.txt"
+    export.write_text("\n".join(EDEM_HEADER) + "\nTime (s);Position Z (mm);Total Force Z (N)\n"
+                      + "".join(f"{xi / 50:.6e};{5 - xi:.6f};{-fi:.5f}\n" for xi, fi in zip(x, f)))
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table), str(export)]) == 0
+    out = capsys.readouterr().out
+    assert "imported 11 run(s) (11 ok)" in out and f"still pending: {ids[11]}" in out
+    assert _counts(d) == {"ok": 11, "pending": 1}
+    # the study goes on with the imported runs and still waits for the last one
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 3
+    from bondcal.study.store import Store
+
+    with Store.open(d, readonly=True) as store:
+        runs = store.runs("screening").set_index("run_id")
+    assert runs.loc[ids[0], "crushing_load_N"] == pytest.approx(300 * radius_mm[ids[0]])
+    assert runs.loc[ids[0], "crushing_displacement_m"] == pytest.approx(2e-3 * radius_mm[ids[0]])
+    assert runs.loc[ids[10], "crushing_load_N"] == pytest.approx(60.0, rel=1e-3)
+    # importing the same file again is harmless; the last run completes the stage
+    assert main(["import-results", str(d), str(table)]) == 0
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    assert [r[0] for r in _design(d)[2]] == [ids[11]]
+    table.write_text(f"run_id,Y1,Y2,status,message\nunit,mm,N,,\n{ids[11]},,,failed,EDEM crashed\n")
+    assert main(["import-results", str(d), str(table)]) == 0
+    assert _counts(d) == {"ok": 11, "failed": 1}
+
+
+@pytest.mark.parametrize("body,match", [
+    ("screening-099,0.4,50", "unknown run id 'screening-099'"),
+    ("screening-001,0.4,50\nscreening-001,0.4,50", "run id 'screening-001' appears twice"),
+    ("screening-001,,50", "run screening-001: crushing_displacement is missing"),
+    ("screening-001,0.4,fifty", "run screening-001: crushing_load is not a number: 'fifty'"),
+    ("unit-row-bad", "Unknown unit 'inches'"),
+])
+def test_bad_results_file_exits_2_and_stores_nothing(external_study, capsys, body, match):
+    d = external_study
+    table = d / "bad.csv"
+    units = "inches" if body == "unit-row-bad" else "mm"
+    body = "screening-001,0.4,50" if body == "unit-row-bad" else body
+    # a valid row first: it must not be stored either
+    table.write_text(f"run_id,crushing_displacement,crushing_load\nunit,{units},N\nscreening-002,0.4,50\n{body}\n")
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bondcal import-results: error:") and "\n" not in err
+    assert re.search(match, err) and "bad.csv" in err
+    assert _counts(d) == {"pending": 12}
+
+
+def test_force_export_without_crush_exits_2_unless_allowed(external_study, capsys):
+    d = external_study
+    x = np.linspace(0, 0.5, 200)
+    f = d / "screening-003.csv"
+    f.write_text("Position Z (mm),Force Z (N)\n" + "".join(f"{a},{100 * a ** 1.5}\n" for a in x))
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "screening-003.csv, run screening-003: no crushing point" in err
+    assert _counts(d) == {"pending": 12}
+    assert main(["import-results", str(d), str(f), "--allow-no-crush"]) == 0
+    assert _counts(d) == {"pending": 11, "no-crush": 1}
+
+
+def test_export_design_bad_stage(external_study, capsys):
+    assert main(["export-design", str(external_study), "--stage", "screenin"]) == 2
+    assert "Did you mean 'screening'" in capsys.readouterr().err
+    assert main(["export-design", str(external_study), "--stage", "factorial"]) == 2
+    assert "no planned runs yet" in capsys.readouterr().err

@@ -693,11 +693,12 @@ class ExternalEngine:
                 got = read_results_table(f, points, units=self.units, delimiter=self.delimiter)
             else:
                 rid = run_id_of_file(f, ids)
+                params = {**model, **points[rid]}  # a factor may be the platen speed itself
                 curve = read_force_export(f, columns=self.columns, units=self.column_units,
-                                          platen_speed_m_s=float(model.get("loading.platen_speed", 0.0)) or None,
+                                          platen_speed_m_s=float(params.get("loading.platen_speed", 0.0)) or None,
                                           delimiter=self.delimiter, force_sign=self.force_sign)
                 got = {rid: result_from_curve(points[rid], curve,
-                                              drop_fraction=float(model.get("loading.drop_fraction", 0.3)),
+                                              drop_fraction=float(params.get("loading.drop_fraction", 0.3)),
                                               contact_threshold_N=self.contact_threshold_N, source=str(f),
                                               run_id=rid, allow_no_crush=allow_no_crush)}
             for rid, res in got.items():

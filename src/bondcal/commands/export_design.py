@@ -1,0 +1,92 @@
+"""``bondcal export-design DIR --stage STAGE``: the runs a stage still needs, for another program.
+
+Writes ``DIR/external/<stage>/design.csv`` (run id + factor values in the user's units, with a
+units row), ``results.csv`` (a results table to fill, same run ids) and ``model.json`` (every
+other parameter, SI). See docs/engines.md.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+FORMATS = {"csv": ",", "tsv": "\t"}
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "export-design", help="write the runs a stage still needs, for EDEM or another program",
+        description="Write DIR/external/STAGE/design.csv (run ids, factor values with a units row), a results.csv "
+                    "to fill and model.json; read the results back with `bondcal import-results`.")
+    p.add_argument("dir", help="the study folder (or its study.toml)")
+    p.add_argument("--stage", required=True, help="stage whose runs to write (screening, ascent, factorial, verification)")
+    p.add_argument("--format", choices=sorted(FORMATS), default="csv", help="csv (comma) or tsv (tab); default csv")
+    p.add_argument("--all", action="store_true", help="write every planned run of the stage, not only the pending ones")
+    p.add_argument("--retry-failed", action="store_true", help="also write runs stored as failed/unstable/no-crush")
+    p.add_argument("--packing", action="store_true", help="also write the packing (packing.csv: x,y,z,r in m)")
+    p.add_argument("--out", metavar="FOLDER", help="output folder (default DIR/external/STAGE)")
+    p.set_defaults(func=run)
+
+
+def study_and_engine(dir_arg: str):
+    """The study config and the external engine its [engine] options describe."""
+    from ..engines.external import ExternalEngine
+    from ..study.config import load
+    from ..study.executors import make_engine
+
+    config = load(dir_arg)
+    if config.engine_name == "external":
+        engine = make_engine("external", config.engine_options, f"{config.path} [engine]")
+    else:
+        engine = ExternalEngine()
+    return config, engine
+
+
+def check_stage(stage: str, store, config) -> None:
+    from ..errors import ConfigError, suggest
+    from ..study.config import STAGES
+
+    if stage not in STAGES:
+        raise ConfigError(f"Unknown stage '{stage}'.{suggest(stage, STAGES)} Stages: {', '.join(STAGES)}.")
+    if not store.planned(stage):
+        planned = store.stages()
+        raise ConfigError(f"stage '{stage}' has no planned runs yet (planned: {', '.join(planned) or 'none'}); "
+                          f"run `bondcal run {config.path}` first: with the external engine it plans the next "
+                          f"stage and stops.")
+
+
+def run(args) -> int:
+    from ..engines.external import write_design, write_results_template
+    from ..study.store import Store
+
+    config, engine = study_and_engine(args.dir)
+    with Store.open(config.dir, readonly=True) as store:
+        check_stage(args.stage, store, config)
+        planned = store.planned(args.stage)
+    todo_status = {"pending"} | ({"failed", "unstable", "no-crush"} if args.retry_failed else set())
+    runs = planned if args.all else [p for p in planned if p.status in todo_status]
+    if not runs:
+        print(f"stage '{args.stage}': all {len(planned)} runs are stored; nothing to export "
+              f"(--all writes them anyway).")
+        return 0
+    seen = set(k for p in runs for k in p.point)
+    keys = [k for k in config.factors if k in seen] + sorted(seen - set(config.factors))  # config order
+    points = [{k: p.point.get(k, config.model[k]) for k in keys} for p in runs]
+    out = Path(args.out) if args.out else config.dir / "external" / args.stage
+    delim = FORMATS[args.format]
+    ext = "csv" if args.format == "csv" else "tsv"
+    ids = [p.run_id for p in runs]
+    design = write_design(points, out / f"design.{ext}", run_ids=ids, units=engine.units, delimiter=delim)
+    results = write_results_template(ids, out / f"results.{ext}", units=engine.units, delimiter=delim)
+    fixed = {k: v for k, v in config.model.items() if k not in keys}
+    (out / "model.json").write_text(json.dumps({"stage": args.stage, "units": "SI", "fixed_parameters": fixed},
+                                               indent=1, default=str) + "\n")
+    print(f"{design}: {len(runs)} run(s) of stage '{args.stage}' ({len(planned)} planned), "
+          f"factors: {', '.join(keys)}")
+    if args.packing:
+        from ..dem.packing import packing_from_model, save_packing_csv
+
+        print(f"{save_packing_csv(packing_from_model(config.model), out / 'packing.csv')}: the packing (x,y,z,r in m)")
+    print(f"next: run them, fill {results} (or export one force curve per run named after its run id), then "
+          f"`bondcal import-results {config.dir} FILES...`")
+    return 0

@@ -1,0 +1,76 @@
+"""``bondcal import-results DIR FILES...``: results of runs made outside bondcal, into the store.
+
+FILES are results tables (a ``run_id`` column and the crushing values) and/or force exports (one
+per run, named after its run id). Every file is read and checked before anything is stored: one
+bad value and nothing is imported. Partial imports are allowed; the runs not given stay pending.
+"""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "import-results", help="store results of runs made in EDEM or another program",
+        description="Read results tables and/or per-run force exports and store them for the planned runs; "
+                    "nothing is stored unless every file is valid.")
+    p.add_argument("dir", help="the study folder (or its study.toml)")
+    p.add_argument("files", nargs="+", metavar="FILE", help="results tables or force exports")
+    p.add_argument("--stage", help="only runs of this stage (default: every planned stage)")
+    p.add_argument("--allow-no-crush", action="store_true",
+                   help="store a force export without a crushing point as no-crush instead of refusing it")
+    p.add_argument("--overwrite", action="store_true", help="replace runs already stored as ok")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..errors import InputFileError
+    from ..study.store import Store
+    from .export_design import check_stage, study_and_engine
+
+    config, engine = study_and_engine(args.dir)
+    with Store.open(config.dir) as store:
+        stages = [args.stage] if args.stage else store.stages()
+        if args.stage:
+            check_stage(args.stage, store, config)
+        planned = {p.run_id: p for s in stages for p in store.planned(s)}
+        if not planned:
+            raise InputFileError(f"{config.dir}: no planned runs; run `bondcal run {config.path}` first.")
+        results = engine.read_files(args.files, {rid: p.point for rid, p in planned.items()}, config.model,
+                                    allow_no_crush=args.allow_no_crush)
+        same = []
+        for rid, res in results.items():  # check everything before storing anything
+            if planned[rid].status == "ok" and not args.overwrite:
+                if _same(store.result(planned[rid].run_key, curves=False), res):
+                    same.append(rid)  # importing the same file again changes nothing
+                    continue
+                src = res.diagnostics.get("source", "")
+                raise InputFileError(f"{src}: run {rid} is already stored as ok with other values; nothing was "
+                                     f"imported (--overwrite replaces it).")
+        for rid in same:
+            del results[rid]
+        for rid, res in results.items():
+            store.import_result(rid, res, source=str(res.diagnostics.get("source", "")), overwrite=args.overwrite)
+        counts: dict[str, int] = {}
+        for res in results.values():
+            counts[res.status] = counts.get(res.status, 0) + 1
+        pending = [p.run_id for s in stages for p in store.planned(s) if p.status == "pending"]
+    summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) or "none new"
+    print(f"imported {len(results)} run(s) ({summary}) from {len(args.files)} file(s)"
+          + (f"; {len(same)} already stored with the same values" if same else ""))
+    if pending:
+        shown = ", ".join(pending[:10]) + (f" ... ({len(pending)} in all)" if len(pending) > 10 else "")
+        print(f"still pending: {shown}")
+    else:
+        print("no run is pending")
+    print(f"next: bondcal run {config.path}")
+    return 0
+
+
+def _same(stored, new) -> bool:
+    """Same status and crushing values (to 1e-9) as the stored result."""
+    import math
+
+    if stored is None or stored.status != new.status:
+        return False
+    return all(math.isclose(a, b, rel_tol=1e-9) for a, b in ((stored.crushing_displacement_m, new.crushing_displacement_m),
+                                                             (stored.crushing_load_N, new.crushing_load_N)))
