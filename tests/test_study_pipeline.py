@@ -242,3 +242,48 @@ def test_whole_study_to_the_report(tmp_path, capsys):
     for f in ("surrogate/model.json", "surrogate/comparison.csv", "surrogate/predictions.csv",
               "inverse/candidates.csv"):
         assert (tmp_path / "stages" / f).is_file(), f
+
+
+def test_bad_tester_file_is_one_line_and_changes_nothing(tmp_path, capsys):
+    p = write_study(tmp_path)
+    assert main(["run", str(p), "--until", "screening", "--no-progress"]) == 0
+    before = _runs_table(tmp_path)
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "tests" / "a.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,abc\n")
+    text = p.read_text()
+    cfg = text.replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668", 'curves = ["tests/a.csv"]')
+    p.write_text(cfg)
+    assert main(["run", str(p), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "a.csv" in err and err.count("\n") == 1
+    p.write_text(cfg.replace("tests/a.csv", "tests/*.txt"))
+    assert main(["run", str(p), "--no-progress"]) == 2
+    assert "matches no file" in capsys.readouterr().err
+    pd.testing.assert_frame_equal(_runs_table(tmp_path), before)
+
+
+def test_other_version_study_folder(tmp_path, capsys):
+    p = write_study(tmp_path)
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 0
+    con = sqlite3.connect(tmp_path / "store.sqlite")
+    con.execute("UPDATE meta SET value='2' WHERE key='schema_version'")
+    con.commit()
+    con.close()
+    for cmd in (["run", str(p)], ["status", str(tmp_path)]):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        assert "schema version 2" in err and err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_dask_executor_stores_what_local_stores(tmp_path):
+    a, b = tmp_path / "local", tmp_path / "dask"
+    write_study(a)
+    write_study(b)
+    assert main(["run", str(a / "study.toml"), "--until", "ascent", "--no-progress"]) == 0
+    assert main(["run", str(b / "study.toml"), "--until", "ascent", "--executor", "dask", "--workers", "2",
+                 "--no-progress"]) == 0
+    for stage in ("screening", "ascent"):
+        pd.testing.assert_frame_equal(_results(a, stage), _results(b, stage))
+    events = [json.loads(x) for x in (b / "log.jsonl").read_text().splitlines()]
+    assert {e.get("executor") for e in events if e["event"] == "campaign-start"} == {"dask"}

@@ -188,10 +188,7 @@ class Study:
     def status(self) -> dict[str, Any]:
         """Per stage: ``done`` (bool) and ``runs`` (state -> count); ``running_by`` (pids)."""
         out: dict[str, Any] = {"stages": {}, "running_by": []}
-        try:
-            store = Store.open(self.dir, readonly=True)
-        except StoreError:
-            store = None
+        store = Store.open(self.dir, readonly=True) if (self.dir / "store.sqlite").is_file() else None
         try:
             prev = ""
             for stage in STAGES:
