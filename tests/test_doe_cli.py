@@ -1,5 +1,6 @@
 """CLI: bondcal design / anova / ascent, including bad input (one line, exit 2)."""
 
+import io
 import json
 import shutil
 
@@ -43,7 +44,7 @@ def test_design_pb_and_factorial(tmp_path, capsys):
                 + sum([["--factor", f"X{i}=1:2"] for i in range(4)], [])) == 0
     assert len(pd.read_csv(out2)) == 256
     assert main(["design", "lhs", "--runs", "7", "--seed", "1", "--factor", "a=0:1"]) == 0
-    assert len(pd.read_csv(pd.io.common.StringIO(capsys.readouterr().out))) == 7
+    assert len(pd.read_csv(io.StringIO(capsys.readouterr().out))) == 7
 
 
 @pytest.mark.parametrize("argv,words", [
