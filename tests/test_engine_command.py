@@ -142,3 +142,47 @@ def test_settings_key_changes_with_the_template_and_label(program):
     a = _engine(program, "responses").settings_key({})
     b = _engine(program, "responses", label="v2").settings_key({})
     assert a != b and json.dumps(a)
+
+
+# --------------------------------------------------------------------------- through a study ----
+from bondcal.cli import main  # noqa: E402
+
+POWER_LAW = textwrap.dedent("""
+    import json, sys
+    p = json.load(open(sys.argv[1]))["model"]
+    rb, sn, st = p["bond.radius"] / 2e-4, p["bond.normal_stiffness_per_area"] / 8e9, p["bond.shear_stiffness_per_area"] / 1.6e10
+    json.dump({"crushing_displacement_m": 4.26e-4 * rb ** 0.74 * sn ** 0.145 * st ** -0.18,
+               "crushing_load_N": 59.7 * rb ** 2.1 * sn ** 0.3 * st ** 0.2}, open(sys.argv[2], "w"))
+""")
+
+
+def _study(tmp_path, engine_lines):
+    d = tmp_path / "study"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    toml = d / "study.toml"
+    toml.write_text(toml.read_text().replace('name = "builtin"', engine_lines))
+    return toml
+
+
+def test_a_study_stage_runs_on_the_command_engine(tmp_path, capsys):
+    prog = tmp_path / "power_law_dem.py"
+    prog.write_text(POWER_LAW)
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}"])}\n'
+                            'timeout_s = 60')
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0
+    from bondcal.study.store import Store
+
+    with Store.open(toml.parent, readonly=True) as store:
+        assert store.counts("screening") == {"ok": 12}
+        runs = store.runs("screening")
+    rb = runs["bond.radius"] / 2e-4
+    assert (runs["crushing_load_N"] / rb ** 2.1).round(6).nunique() > 1  # the other factors matter too
+
+
+def test_unknown_placeholder_in_the_config_exits_2(tmp_path, capsys):
+    toml = _study(tmp_path, 'name = "command"\ncommand = ["my-dem", "--params", "{params}", "--out", "{result_json}"]')
+    capsys.readouterr()
+    assert main(["run", str(toml), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bondcal run: error: Unknown placeholder '{params}'") and "\n" not in err
+    assert "{params_json}" in err

@@ -106,3 +106,16 @@ def test_timeout_gives_a_failed_run(tmp_path):
     m = _model(tmp_path, [[0, 0, 0]], [1e-3], **{"loading.platen_speed": 1e-5})
     y, = get_engine("yade", timeout_s=1.0).evaluate(m, [{}])
     assert y.status == "failed" and "timed out" in y.message
+
+
+def test_missing_yade_through_the_cli_exits_2(tmp_path, capsys):
+    from bondcal.cli import main
+
+    d = tmp_path / "study"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    toml = d / "study.toml"
+    toml.write_text(toml.read_text().replace('name = "builtin"', 'name = "yade"\nbinary = "no-such-yade-binary"'))
+    capsys.readouterr()
+    assert main(["run", str(toml), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Yade is not installed" in err and "apt-get install -y yade python3-yade" in err
