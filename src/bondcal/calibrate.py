@@ -343,7 +343,7 @@ def invert(
     if len(keep) < n_candidates:
         _warn(
             notes,
-            f"Only {len(keep)} candidates at least {min_distance:g} coded units apart were found "
+            f"Only {len(keep)} candidate{'s' if len(keep) != 1 else ''} at least {min_distance:g} coded units apart were found "
             f"(asked for {n_candidates}); lower min_distance or raise n_starts.",
         )
     X = decode(keep)

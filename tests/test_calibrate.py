@@ -1,0 +1,144 @@
+"""Inverse calibration on a trained surrogate (paper eq. 7, Table 6)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bondcal.calibrate import CalibrationWarning, invert
+from bondcal.cli import main
+from bondcal.doe.objective import weighted_relative_error
+from bondcal.errors import ConfigError
+from bondcal.surrogate import PSOBPRegressor, QuadraticRSM, save_surrogate
+
+FACTORS = ["a", "b", "c", "d"]
+RESPONSES = ["y1", "y2"]
+
+
+def true_function(x: np.ndarray) -> np.ndarray:
+    a, b, c, d = np.atleast_2d(x).T
+    y1 = 1 + 0.6 * a + 0.4 * b**2 + 0.3 * a * c + 0.2 * np.sin(np.pi * d)
+    y2 = np.exp(0.5 * a - 0.3 * b) + 0.5 * c * d + 0.3 * np.cos(1.5 * c)
+    return np.column_stack([y1, y2])
+
+
+@pytest.fixture(scope="module")
+def model():
+    g = np.linspace(0.0, 1.0, 4)
+    X = np.array(np.meshgrid(g, g, g, g, indexing="ij")).reshape(4, -1).T
+    return PSOBPRegressor(seed=0, max_epochs=300).fit(X, true_function(X), FACTORS, RESPONSES, None, ["m", "N"])
+
+
+TARGET = true_function(np.array([0.3, 0.6, 0.4, 0.7]))[0]
+TARGETS = {"y1": float(TARGET[0]), "y2": float(TARGET[1])}
+
+
+@pytest.fixture(scope="module")
+def result(model):
+    return invert(model, TARGETS, n_candidates=5, seed=0)
+
+
+def test_candidates_meet_targets_on_the_true_function(result):
+    c = result.candidates
+    assert len(c) == 5
+    true_err = weighted_relative_error(true_function(c[FACTORS].to_numpy()), TARGET) * 100
+    assert np.all(true_err < 1.0)
+    assert np.all(c["error_pct"] < 0.1)  # on the surrogate itself
+
+
+def test_candidates_are_distinct_ordered_and_inside_the_box(result):
+    c = result.candidates
+    assert list(c.index) == [1, 2, 3, 4, 5]
+    assert np.all(np.diff(c["error_pct"]) >= 0)
+    U = c[FACTORS].to_numpy() * 2 - 1  # coded units: the training range is [0, 1]
+    d = np.linalg.norm(U[:, None] - U[None], axis=2)
+    assert np.all(d[np.triu_indices(5, 1)] >= 0.1 - 1e-12)
+    assert np.all((c[FACTORS] >= 0) & (c[FACTORS] <= 1))
+
+
+def test_reported_errors_are_eq7(result, model):
+    c = result.candidates
+    Y = model.predict(c[FACTORS].to_numpy())
+    np.testing.assert_allclose(c[RESPONSES].to_numpy(), Y)
+    np.testing.assert_allclose(c["error_pct"], weighted_relative_error(Y, TARGET, [0.5, 0.5]) * 100)
+    rel = np.abs(Y - TARGET) / TARGET * 100
+    np.testing.assert_allclose(c["rel_error_pct_y1"], rel[:, 0])
+    np.testing.assert_allclose(c["sum_error_pct"], rel.sum(axis=1))
+
+
+def test_same_seed_same_candidates(model, result):
+    again = invert(model, TARGETS, n_candidates=5, seed=0)
+    assert again.candidates.equals(result.candidates)
+
+
+def test_fixed_factor_and_bounds_are_held(model):
+    r = invert(model, TARGETS, fixed={"a": 0.3}, bounds={"b": (0.4, 0.8)}, n_candidates=3, weights={"y1": 1, "y2": 3})
+    c = r.candidates
+    assert np.all(c["a"] == 0.3)
+    assert np.all((c["b"] >= 0.4) & (c["b"] <= 0.8))
+    assert r.weights == {"y1": 0.25, "y2": 0.75}
+    true_err = weighted_relative_error(true_function(c[FACTORS].to_numpy()), TARGET, [1, 3]) * 100
+    assert np.all(true_err < 1.0)
+
+
+@pytest.mark.filterwarnings("ignore:Only 1 candidate")
+def test_target_outside_training_range_warns_how_far(model):
+    hi = float(model.output_max_[0])
+    with pytest.warns(CalibrationWarning, match=r"above the training range .* by 1") as rec:
+        r = invert(model, {"y1": hi + 1.0}, n_candidates=2, n_starts=4)
+    assert any("extrapolates" in str(w.message) for w in rec)
+    assert r.warnings and "above" in r.warnings[0]
+
+
+def test_bad_arguments_are_named(model):
+    with pytest.raises(ConfigError, match="Did you mean 'y1'"):
+        invert(model, {"y_1": 1.0})
+    with pytest.raises(ConfigError, match="non-zero"):
+        invert(model, {"y1": 0.0})
+    with pytest.raises(ConfigError, match="every factor is fixed"):
+        invert(model, TARGETS, fixed=dict.fromkeys(FACTORS, 0.5))
+    with pytest.raises(ConfigError, match="lo < hi"):
+        invert(model, TARGETS, bounds={"a": (1.0, 0.0)})
+
+
+def test_renderings(result):
+    d = result.to_dict()
+    json.dumps(d)
+    assert len(d["candidates"]) == 5 and d["candidates"][0]["rank"] == 1
+    text = result.to_text()
+    assert "y1 (m)" in text and "error_pct (%)" in text
+    assert result.to_html().startswith("<figure>") and "<table" in result.to_html()
+
+
+def test_cli_invert_text_json_and_errors(model, tmp_path, capsys):
+    path = save_surrogate(model, tmp_path / "m.json")
+    rc = main(["invert", str(path), "--target", f"y1={TARGETS['y1']}", "--target", f"y2={TARGETS['y2']}",
+               "--candidates", "3", "--json", "--out", str(tmp_path / "c.csv")])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["candidates"]) == 3 and (tmp_path / "c.csv").exists()
+    rc = main(["invert", str(path), "--target", "y1=9", "--fix", "a=0.5", "--weights", "1", "--candidates", "2"])
+    cap = capsys.readouterr()
+    assert rc == 0 and "bondcal invert: warning: Target y1 = 9" in cap.err and "Fixed: a = 0.5" in cap.out
+    for argv, words in (
+        (["--target", "y1"], "NAME=VALUE"),
+        (["--target", "y1=abc"], "expects a number"),
+        (["--target", "zz=1"], "Unknown key 'zz'"),
+        (["--target", "y1=1", "--bounds", "a=0"], "LO:HI"),
+    ):
+        assert main(["invert", str(path), *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("bondcal invert: error: ") and words in err and "\n" not in err
+    (tmp_path / "bad.json").write_text('{"format": "bondcal-surrogate", "version": 99}')
+    assert main(["invert", str(tmp_path / "bad.json"), "--target", "y1=1"]) == 2
+    assert "version 99" in capsys.readouterr().err
+
+
+def test_rsm_surrogate_inverts_too():
+    g = np.linspace(0.0, 1.0, 3)
+    X = np.array(np.meshgrid(g, g, g, g, indexing="ij")).reshape(4, -1).T
+    m = QuadraticRSM().fit(X, true_function(X), FACTORS, RESPONSES)
+    r = invert(m, TARGETS, n_candidates=2, n_starts=6)
+    assert r.surrogate_kind == "rsm" and r.candidates["error_pct"].iloc[0] < 0.01
