@@ -62,6 +62,16 @@ def test_names_come_from_the_header_and_are_unique():
     assert "Granulat 3" in names and "試料2" in names and "Specimen 4" in names
 
 
+def test_clashing_names_are_qualified_by_file(tmp_path):
+    src = (FIXTURES / "bluehill2_specimen_1.csv").read_text()
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / f"{d}.csv").write_text(src)
+    (tmp_path / "b" / "a.csv").write_text(src)
+    names = [c.name for c in read_curves([tmp_path / "a", tmp_path / "b"])]
+    assert names == ["a:Specimen 1", "a:Specimen 1#2", "b:Specimen 1"]
+
+
 def test_german_channels_prefer_standard_travel_and_skip_strain_in_percent():
     (c,) = read_curves(FIXTURES / "testxpert_de.txt")
     assert c.metadata["columns"]["displacement"] == "Standardweg"
