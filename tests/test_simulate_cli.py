@@ -23,6 +23,16 @@ def test_simulate_json_and_plot(tmp_path, capsys):
     assert png.stat().st_size > 1000
 
 
+def test_simulate_vtk_and_gif(tmp_path, capsys):
+    gif = tmp_path / "crush.gif"
+    assert main(["simulate", *SMALL, "--vtk", str(tmp_path / "vtk"), "--gif", str(gif),
+                 "--snapshot-every", "200"]) == 0
+    assert "status" in capsys.readouterr().out
+    assert (tmp_path / "vtk" / "granule.pvd").exists()
+    assert len(list((tmp_path / "vtk").glob("granule_*.vtp"))) >= 5
+    assert gif.read_bytes()[:3] == b"GIF"
+
+
 def test_config_file_nested_and_dotted(tmp_path, capsys):
     cfg = tmp_path / "m.toml"
     cfg.write_text('[model]\n"loading.platen_speed" = 0.2\n[model.granule]\ndiameter = 2.4e-3\n')

@@ -118,13 +118,13 @@ def run(args) -> int:
     if args.plot:
         _plot(res, args.plot)
     if args.vtk:
-        from ..dem.export import write_vtk_series
+        from ..dem.export import write_vtp_series
 
-        write_vtk_series(snapshots, args.vtk)
+        write_vtp_series(snapshots, args.vtk)
     if args.gif:
-        from ..dem.animation import write_gif
+        from ..dem.animation import render_gif
 
-        write_gif(snapshots, args.gif)
+        render_gif(snapshots, args.gif)
     if args.json:
         print(json.dumps({k: _json_value(v) for k, v in summary.items()}, indent=2))
     else:

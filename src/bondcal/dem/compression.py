@@ -407,9 +407,22 @@ def run_compression(model: dict[str, Any], snapshot_every: int | None = None, *,
     if n_snap:
         from .export import Snapshot
 
+        # platen heights follow from the time (the same arithmetic as the kernel's start)
+        z = granule.positions[:, 2]
+        z_bottom = float(np.min(z - granule.radii))
+        z_top0 = float(np.max(z + granule.radii)) + full["loading.initial_gap"]
+        speed = full["loading.platen_speed"]
+        raw_travel = rec[0, : int(out[0, K.O_NREC]), K.C_TRAVEL]
+        # res.travel_m is the raw travel less the travel at first contact
+        origin = float(raw_travel[0] - res.travel_m[0]) if raw_travel.size else 0.0
         for s in range(int(out[0, K.O_NSNAP])):
-            snapshots.append(Snapshot(time_s=float(snaps[4][0, s]), positions=snaps[0][0, s].copy(),
+            t = float(snaps[4][0, s])
+            travel = speed * t
+            force = float(np.interp(travel, raw_travel, rec[0, : raw_travel.size, K.C_FTOP])) if raw_travel.size else math.nan
+            snapshots.append(Snapshot(time_s=t, positions=snaps[0][0, s].copy(),
                                       radii=np.asarray(granule.radii), velocities=snaps[1][0, s].copy(),
                                       forces=snaps[2][0, s].copy(), bond_pairs=granule.bonds,
-                                      bond_broken=snaps[3][0, s].copy()))
+                                      bond_broken=snaps[3][0, s].copy(), platen_top_z_m=z_top0 - travel,
+                                      platen_bottom_z_m=z_bottom, platen_force_N=force,
+                                      travel_m=travel - origin))
     return res, snapshots
