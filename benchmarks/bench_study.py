@@ -69,9 +69,8 @@ def dask_vs_local(engine: str, levels: int, options: dict) -> tuple[float, float
         try:
             with tempfile.TemporaryDirectory() as d, Store.open(d) as s:
                 # warm-up outside the timing (numba compile / cached code loaded on each worker)
-                if engine == "builtin":
-                    s.plan("warmup", [{"bond.radius": 0.15e-3}, {"bond.radius": 0.151e-3}], "bench")
-                    ex.run(s, model, s.pending("warmup"))
+                s.plan("warmup", [{"bond.radius": 0.15e-3}, {"bond.radius": 0.151e-3}], "bench")
+                ex.run(s, model, s.pending("warmup"))
                 s.plan("factorial", points, "bench")
                 t0 = time.perf_counter()
                 ex.run(s, model, s.pending("factorial"))
