@@ -12,11 +12,10 @@ from bondcal.doe import designs as D
 from bondcal.doe.anova import COLUMNS, code_factors, screening_anova
 from bondcal.errors import ConfigError
 
-from pathlib import Path
+from paths import PAPER_TABLES
 
 # The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
-TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
-                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+TABLES = PAPER_TABLES
 
 TABLE2 = str(TABLES / "table2_plackett_burman.csv")
 FACTORS = ["X1", "X2", "X3", "X4", "X5"]

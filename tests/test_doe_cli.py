@@ -9,11 +9,10 @@ import pytest
 
 from bondcal.cli import main
 
-from pathlib import Path
+from paths import PAPER_TABLES
 
 # The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
-TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
-                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+TABLES = PAPER_TABLES
 
 T2 = str(TABLES / "table2_plackett_burman.csv")
 T4 = str(TABLES / "table4_steepest_ascent.csv")
