@@ -365,3 +365,12 @@ def test_export_design_bad_stage(external_study, capsys):
     assert "Did you mean 'screening'" in capsys.readouterr().err
     assert main(["export-design", str(external_study), "--stage", "factorial"]) == 2
     assert "no planned runs yet" in capsys.readouterr().err
+
+
+def test_decimal_commas_with_semicolons(tmp_path):
+    x, f = _hertz_then_drop()
+    text = "Zeit (s);Position Z (mm);Kraft Z (N)\n" + "".join(
+        f"{xi / 50:.6e};{xi:.6f};{fi:.5f}\n".replace(".", ",") for xi, fi in zip(x, f))
+    curve = read_force_export(_write(tmp_path / "screening-001.csv", text), columns={"force": "Kraft", "position": 1},
+                              units={"position": "mm"})
+    assert result_from_curve({}, curve, drop_fraction=0.3).crushing_load_N == pytest.approx(60.0, rel=1e-3)

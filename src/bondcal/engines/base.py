@@ -16,6 +16,34 @@ Contract
 * ``settings_key()`` is a JSON-serialisable dict of everything besides the point that changes the
   numbers (engine name and version, packing hash, resolution...). The store keys runs by
   ``(point_hash, settings_key)``.
+
+What an engine receives
+-----------------------
+``model``: the complete parameter dict of :func:`bondcal.parameters.resolve` (granule and packing,
+particle and platen materials, the five bond parameters, loading), SI. ``points``: dicts of the
+factor keys of a design (any parameter key may be a factor), SI; the run's parameters are
+``{**model, **point}``. The packing is :func:`bondcal.dem.packing.packing_from_model` of those
+parameters (the same spheres for every point of a design, as the paper does).
+
+What it returns
+---------------
+One :class:`RunResult` per point, in order: ``travel_m`` from first contact (the first sample at
+or above the contact threshold), forces compressive-positive (N), responses from the shared
+:func:`bondcal.crushing.detect_crushing` with ``loading.drop_fraction`` — so that every engine's
+crushing point means the same thing — and ``diagnostics`` with at least ``engine``,
+``engine_version``, ``wall_s`` (and ``packing_hash`` when it uses bondcal's packing).
+
+Adding an engine
+----------------
+One module in :mod:`bondcal.engines` with a class that has ``name``, ``version``, ``evaluate`` and
+``settings_key`` and a keyword-only ``__init__`` whose arguments are the engine's options (the
+``[engine]`` keys of a study config); it also accepts ``workers`` and ``progress``, which the
+executors pass to every engine. The constructor raises :class:`bondcal.errors.EngineError` when
+the engine cannot run at all (missing program, bad template), so the error comes before any run.
+Optional: ``simulates = False`` for an engine whose runs happen elsewhere (the external engine):
+the pipeline then leaves the runs pending for ``export-design`` / ``import-results``. The name is
+registered in :func:`bondcal.engines.get_engine` (and in the study config's engine choices).
+docs/engines.md shows the engines side by side.
 """
 
 from __future__ import annotations

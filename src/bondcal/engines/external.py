@@ -372,6 +372,8 @@ _DELIMITERS = (",", ";", "\t", None)  # None: runs of whitespace
 def _fields(line: str, delim: str | None) -> list[str]:
     parts = line.split(delim) if delim else line.split()
     parts = [p.strip().strip('"') for p in parts]
+    if delim != ",":  # decimal commas, as exports in some locales write them ("0,25;12,5")
+        parts = [p.replace(",", ".") if _is_float(p.replace(",", ".")) and p.count(",") == 1 else p for p in parts]
     while parts and parts[-1] == "":  # trailing delimiter, as some exporters write
         parts.pop()
     return parts

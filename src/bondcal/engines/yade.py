@@ -57,6 +57,8 @@ a bonded granule, and are not expected to):
   friction ``platen.static_friction``); Yade's Mindlin shear stiffness uses mean moduli, and it
   has no rolling friction here.
 * Bonds carry no damping in either.
+* ``packing.break_beyond_contact_radius = 1`` (break a bond once its contact spheres separate)
+  has no Yade counterpart and is ignored here; the default (0) is the same in both.
 """
 
 from __future__ import annotations
@@ -111,8 +113,12 @@ def yade_version(binary: str) -> str:
     return out.strip() or "unknown"
 
 
-def bond_mapping(params: dict[str, Any]) -> dict[str, float]:
+def bond_mapping(params: dict[str, Any], bond_radius_m: float | None = None) -> dict[str, float]:
     """Yade ``CohFrictPhys`` values of one bond from the parallel-bond parameters (SI).
+
+    ``bond_radius_m`` is the bonded disk radius actually used (default ``bond.radius``; the
+    engine passes :func:`bondcal.dem.compression.bond_radius_of`, which applies
+    ``packing.bond_radius_reference`` as the built-in engine does).
 
     Returns
     -------
@@ -121,7 +127,7 @@ def bond_mapping(params: dict[str, Any]) -> dict[str, float]:
         ``normal_adhesion_N = sigma_c A``, ``shear_adhesion_N = tau_c A``, with ``A = pi RB^2``,
         ``J = pi RB^4 / 2`` (paper eq. 2).
     """
-    rb = float(params["bond.radius"])
+    rb = float(params["bond.radius"] if bond_radius_m is None else bond_radius_m)
     sn = float(params["bond.normal_stiffness_per_area"])
     st = float(params["bond.shear_stiffness_per_area"])
     area = math.pi * rb**2
@@ -142,8 +148,11 @@ def yade_input(params: dict[str, Any], packing, *, bonded: bool = True, platen_r
     from ..dem.materials import CONTACT_THRESHOLD_N, damping_factor, time_step, youngs_modulus
     from ..dem.packing import z_extent
 
+    from ..dem.compression import bond_radius_of
+
     z_min, z_max = z_extent(packing)
-    ts = time_step(params, packing.radii, float(params["bond.radius"]))
+    rb = bond_radius_of(params)
+    ts = time_step(params, packing.radii, rb)
     return {
         "spheres": np.column_stack([packing.positions, packing.radii]).tolist(),
         "z_min_m": z_min,
@@ -168,7 +177,8 @@ def yade_input(params: dict[str, Any], packing, *, bonded: bool = True, platen_r
             "contact_radius_ratio": params["packing.contact_radius_ratio"],
             "normal_strength_Pa": params["bond.critical_normal_stress"],
             "shear_strength_Pa": params["bond.critical_shear_stress"],
-            **bond_mapping(params),
+            "bond_radius_m": rb,
+            **bond_mapping(params, rb),
         },
         "loading": {
             "dt_s": ts.dt_s,
