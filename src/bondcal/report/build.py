@@ -38,6 +38,14 @@ SECTION_IDS = ("summary", "targets", "model", "screening", "ascent", "factorial"
                "inverse", "calibrated", "runlog")
 
 
+def _optional_module(module: str):
+    """The module if installed, else None."""
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        return None
+
+
 def _optional(module: str, name: str) -> Callable | None:
     """``module.name`` if that analysis module is installed and has it, else None."""
     try:
@@ -349,66 +357,65 @@ class _Report:
     def s_surrogate(self) -> Section:
         sec = Section("surrogate", "Surrogate model (PSO-BP network)",
                       "A one-hidden-layer network (tansig, linear output) initialised by particle swarm "
-                      "optimisation and trained by back-propagation on the factorial runs (Fig. 6, Fig. 7).")
-        model = self.study.json("surrogate", "model.json")
-        if model is not None:
-            sec.add(self.table(Table("network_structure", "Network structure and training", _structure(model))))
-            per_split = _r_per_split(model)
+                      "optimisation and trained by back-propagation on the factorial runs (Fig. 6, Fig. 7), "
+                      "compared with baseline surrogates.")
+        doc = self.study.json("surrogate", "model.json")
+        sur = self._load_surrogate()
+        if doc is not None:
+            sec.add(self.table(Table("network_structure", "Network structure and training", _structure(doc))))
+            per_split = _r_per_split(doc)
             if per_split is not None:
-                sec.add(self.table(Table("r_per_split", "Correlation coefficient R per data set (pooled outputs)",
-                                         per_split, notes=["The paper reports R = 0.98057, 0.95781, 0.96724, 0.97459."])))
+                sec.add(self.table(Table("r_per_split", "Correlation coefficient R per data set (outputs pooled, "
+                                         "and per output) and MSE", per_split,
+                                         notes=["The paper reports R = 0.98057 (training), 0.95781 (validation), "
+                                                "0.96724 (test), 0.97459 (all)."])))
         trials = self.study.csv("surrogate", "hidden_trials.csv", required=False)
-        if trials is not None:
+        if trials is None and doc is not None and isinstance((doc.get("state") or {}).get("hidden_trials"), (list, dict)):
+            trials = pd.DataFrame(doc["state"]["hidden_trials"])
+        if trials is not None and len(trials):
             sec.add(self.table(Table("hidden_trials", "Hidden-layer size trials (paper eq. 4: j = sqrt(i + k) + z)", trials)))
-        pred = self._predictions(model)
-        if pred is not None:
-            sec.add(self.figure("regression", lambda: self._regression(pred),
-                                "Fig. 6 — network outputs against targets per data set (scaled to [-1, 1])."))
+        plots = _optional("bondcal.surrogate", "plots") or _optional_module("bondcal.surrogate.plots")
+        pred = self._predictions(doc)
+        cap6 = "Fig. 6 — network outputs against targets per data set, fit line and R."
+        cap7 = "Fig. 7 — relative error of the network on the validation and test runs."
+        if sur is not None and plots is not None:
+            sec.add(self.figure("regression", None, cap6,
+                                external=lambda p: plots.regression_plot(sur, p, formats=(p.suffix[1:],))))
+            sec.add(self.figure("relative_errors", None, cap7,
+                                external=lambda p: plots.relative_error_plot(sur, p, formats=(p.suffix[1:],))))
+            if getattr(sur, "pso_history_", None) is not None:
+                sec.add(self.figure("pso_convergence", None,
+                                    "PSO convergence (best training MSE per iteration) and training performance per epoch.",
+                                    external=lambda p: plots.convergence_plot(sur, p, formats=(p.suffix[1:],))))
+        elif pred is not None:
+            sec.add(self.figure("regression", lambda: F.regression_panels(pred, RESP), cap6))
             if {"validation", "test"} & set(pred["split"]):
-                sec.add(self.figure("relative_errors", lambda: self._relerr(pred),
-                                    "Fig. 7 — relative error of the network on the validation and test runs."))
+                sec.add(self.figure("relative_errors", lambda: F.relative_errors(pred, RESP), cap7))
         comp = self.study.csv("surrogate", "comparison.csv")
         if comp is not None:
-            sec.add(self.table(Table("surrogate_comparison", "Surrogates compared (cross-validation)", comp)))
+            hl = "best" if "best" in comp and comp["best"].dtype == bool else None
+            sec.add(self.table(Table("surrogate_comparison", "Surrogates compared by k-fold cross-validation "
+                                     "(RMSE in the response's SI unit)", comp, highlight=hl)))
         self.decisions(sec, "surrogate")
         self.missing(sec, ("surrogate",), "surrogate")
         return sec
+
+    def _load_surrogate(self):
+        load = _optional("bondcal.surrogate.serialize", "load_surrogate")
+        p = self.study.path("surrogate", "model.json")
+        if load is None or not p.is_file():
+            return None
+        try:
+            return load(p)
+        except BondcalError as exc:
+            self.study._note("surrogate", self.study.rel(p), "corrupt", str(exc))
+            return None
 
     def _predictions(self, model: dict | None) -> pd.DataFrame | None:
         pred = self.study.csv("surrogate", "predictions.csv", required=False)
         if pred is not None and "split" in pred and all(r in pred and f"predicted_{r}" in pred for r in RESP):
             return pred
-        load = _optional("bondcal.surrogate", "load_surrogate") or _optional("bondcal.surrogate.serialize", "load_surrogate")
-        res = self.study.csv("factorial", "results.csv", required=False)
-        if load is None or model is None or res is None:
-            return None
-        try:
-            sur = load(self.study.path("surrogate", "model.json"))
-        except BondcalError as exc:
-            self.study._note("surrogate", "stages/surrogate/model.json", "corrupt", str(exc))
-            return None
-        names = list(getattr(sur, "factor_names_", None) or model.get("factor_names") or [])
-        ok = res[res["status"] == "ok"].reset_index(drop=True)
-        if not names or any(n not in ok for n in names):
-            return None
-        y = np.asarray(sur.predict(ok[names].to_numpy(float)))
-        split = np.full(len(ok), "train", dtype=object)
-        idx = getattr(sur, "split_", None) or model.get("split") or {}
-        for name, key in (("train", "train"), ("validation", "validation"), ("validation", "val"), ("test", "test")):
-            if isinstance(idx, dict) and key in idx:
-                ii = np.asarray(idx[key], int)
-                split[ii[ii < len(ok)]] = name
-        out = ok[names + RESP].copy()
-        out["split"] = split
-        for j, r in enumerate(RESP):
-            out[f"predicted_{r}"] = y[:, j]
-        return out
-
-    def _regression(self, pred):
-        return F.regression_panels(pred, RESP)
-
-    def _relerr(self, pred):
-        return F.relative_errors(pred, RESP)
+        return None
 
     def s_inverse(self) -> Section:
         sec = Section("inverse", "Inverse calibration and DEM verification",
@@ -586,45 +593,56 @@ def _levels_display(levels: pd.DataFrame) -> pd.DataFrame:
 
 
 def _structure(model: dict) -> pd.DataFrame:
-    keys = [("kind", "surrogate"), ("format", "file format"), ("version", "format version"),
-            ("n_inputs", "inputs"), ("hidden", "hidden neurons"), ("n_outputs", "outputs"),
-            ("activation", "hidden activation"), ("trainer", "trainer"), ("learning_rate", "learning rate"),
-            ("seed", "seed"), ("epochs", "epochs"), ("stop_reason", "stopped because")]
-    rows = []
-    flat = dict(model)
-    for k in ("params", "hyperparameters", "config", "training"):
-        if isinstance(model.get(k), dict):
-            flat = {**model[k], **flat}
-    if "factor_names" in flat:
-        rows.append({"item": "inputs (factors)", "value": ", ".join(map(str, flat["factor_names"]))})
-    if "response_names" in flat:
-        rows.append({"item": "outputs (responses)", "value": ", ".join(map(str, flat["response_names"]))})
-    for k, lab in keys:
-        if k in flat and not isinstance(flat[k], (dict, list)):
-            rows.append({"item": lab, "value": str(flat[k])})
-    split = flat.get("split")
-    if isinstance(split, dict):
-        rows.append({"item": "split (runs)", "value": ", ".join(f"{k} {len(v) if isinstance(v, list) else v}" for k, v in split.items())})
-    return pd.DataFrame(rows or [{"item": "model", "value": "(no structure fields in model.json)"}])
+    """Rows (item, value) describing a saved surrogate (bondcal-surrogate JSON)."""
+    params = model.get("params") or {}
+    data = model.get("data") or {}
+    state = model.get("state") or {}
+    n = (model.get("metrics") or {}).get("n") or {}
+    rows = [("surrogate kind", model.get("kind")), ("file format", f"{model.get('format', '?')} v{model.get('version', '?')}"),
+            ("inputs (factors)", ", ".join(map(str, data.get("factor_names", [])))),
+            ("outputs (responses)", ", ".join(map(str, data.get("response_names", [])))),
+            ("structure", f"{len(data.get('factor_names', []))} - {state.get('hidden', params.get('hidden', '?'))} - "
+                          f"{len(data.get('response_names', []))} (tansig hidden layer, linear output)"
+             if model.get("kind") in ("pso-bp", "bp") else None),
+            ("scaling", "inputs and outputs mapped to [-1, 1] (mapminmax)" if model.get("kind") in ("pso-bp", "bp") else None),
+            ("training runs", data.get("n_samples")),
+            ("split (runs)", ", ".join(f"{k} {v}" for k, v in n.items()) if n else None),
+            ("seed", model.get("seed"))]
+    for k, v in params.items():
+        if k in ("seed",):
+            continue
+        rows.append((k.replace("_", " "), ", ".join(map(str, v)) if isinstance(v, list) else v))
+    hist = state.get("train_record") or {}
+    for k in ("epochs", "stop", "stop_reason", "best_epoch"):
+        if k in hist and not isinstance(hist[k], (list, dict)):
+            rows.append((f"training {k.replace('_', ' ')}", hist[k]))
+    return pd.DataFrame([{"item": k, "value": str(v)} for k, v in rows if v not in (None, "")])
 
 
 def _r_per_split(model: dict) -> pd.DataFrame | None:
+    """R per data set (pooled and per output) and MSE per output, from the model's metrics."""
     m = model.get("metrics") or {}
-    r = m.get("R") or m.get("r") or {}
+    r = m.get("R") or {}
     if not isinstance(r, dict) or not r:
         return None
+    by_out = m.get("R_by_output") or {}
+    mse = m.get("MSE") or m.get("mse") or {}
+    n = m.get("n") or {}
     rows = []
-    for k in ("train", "training", "validation", "test", "all", "overall"):
-        if k in r:
-            v = r[k]
-            rows.append({"data set": k, "R": float(v["pooled"] if isinstance(v, dict) and "pooled" in v else v)})
-    mse = m.get("mse") or m.get("MSE")
-    if isinstance(mse, dict):
-        for row in rows:
-            v = mse.get(row["data set"])
-            if isinstance(v, (int, float)):
-                row["MSE (scaled)"] = float(v)
-    return pd.DataFrame(rows) if rows else None
+    for k in ("train", "validation", "test", "all"):
+        if k not in r:
+            continue
+        row = {"data set": k, "runs": n.get(k, np.nan), "R": float(r[k])}
+        for resp, v in (by_out.get(k) or {}).items():
+            row[f"R {column_label(resp).split(' (')[0]}"] = float(v)
+        for resp, v in (mse.get(k) or {}).items() if isinstance(mse.get(k), dict) else []:
+            name = column_label(resp).split(" (")[0]
+            row[f"MSE {name} ({'mm²' if resp.endswith('_m') else 'N²'})"] = float(v) * (1e6 if resp.endswith("_m") else 1.0)
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    if "runs" in out:
+        out["runs"] = out["runs"].astype("Int64")
+    return out
 
 
 def _run_summary(runs: pd.DataFrame) -> pd.DataFrame:
@@ -650,11 +668,12 @@ def _stage_times(events: list[dict]) -> pd.DataFrame:
         if ev == "stage-start":
             starts[st] = tm
         elif ev == "stage-done":
-            dur = np.nan
-            try:
-                dur = (_dt.datetime.fromisoformat(tm) - _dt.datetime.fromisoformat(starts.get(st, tm))).total_seconds()
-            except (TypeError, ValueError):
-                pass
+            dur = e.get("wall_s")
+            if not isinstance(dur, (int, float)):
+                try:
+                    dur = (_dt.datetime.fromisoformat(tm) - _dt.datetime.fromisoformat(starts.get(st, tm))).total_seconds()
+                except (TypeError, ValueError):
+                    dur = np.nan
             rows.append({"stage": st, "started": starts.get(st, ""), "finished": tm, "wall_s": dur,
                          "runs": e.get("runs", e.get("n_runs", ""))})
     if not rows:

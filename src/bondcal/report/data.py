@@ -110,13 +110,21 @@ class StudyFolder:
         try:
             df = pd.read_csv(p)
         except Exception as exc:  # pandas raises several kinds for damaged files
-            self._note(stage, self.rel(p), "corrupt", f"cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})")
-            return self._rebuild(stage, name)
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            return self._damaged(stage, name, f"cannot be read ({type(exc).__name__}: {first})")
         missing = [c for c in columns if c not in df.columns]
         if missing or df.empty:
-            why = f"lacks column(s) {', '.join(missing)}" if missing else "has no rows"
-            self._note(stage, self.rel(p), "corrupt", why)
-            return self._rebuild(stage, name)
+            return self._damaged(stage, name, f"lacks column(s) {', '.join(missing)}" if missing else "has no rows")
+        return df
+
+    def _damaged(self, stage: str, name: str, why: str) -> pd.DataFrame | None:
+        """Note a damaged stage file; rebuild it from the store when the store holds it."""
+        rel = self.rel(self.path(stage, name))
+        df = self._rebuild(stage, name)
+        if df is None:
+            self._note(stage, rel, "corrupt", why)
+        else:
+            self._note(stage, rel, "rebuilt", f"{why}; rebuilt from store.sqlite ({len(df)} runs of stage '{stage}')")
         return df
 
     def json(self, stage: str, name: str, *, required: bool = True) -> dict | None:
@@ -237,8 +245,4 @@ class StudyFolder:
             df = store.runs(stage)
         finally:
             store.close()
-        if df.empty:
-            return None
-        self._note(stage, self.rel(self.path(stage, name)), "rebuilt",
-                   f"rebuilt from store.sqlite ({len(df)} runs of stage '{stage}')")
-        return df
+        return None if df.empty else df

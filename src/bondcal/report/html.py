@@ -95,7 +95,9 @@ footer { color: var(--muted); font-size: .8rem; padding: 1.2rem 0 2rem; }
 CHECK_SCRIPT = """
 (function () {
   var root = document.documentElement, errors = 0;
-  window.addEventListener("error", function () { errors += 1; root.setAttribute("data-script-errors", String(errors)); }, true);
+  function count() { errors += 1; root.setAttribute("data-script-errors", String(errors)); }
+  window.addEventListener("error", count);  /* script errors only: a failed image does not bubble */
+  window.addEventListener("unhandledrejection", count);
   root.setAttribute("data-script-errors", "0");
   window.addEventListener("load", function () {
     var imgs = Array.prototype.slice.call(document.images);
