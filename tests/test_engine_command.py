@@ -19,7 +19,7 @@ PROGRAM = textwrap.dedent("""
     params, out, mode = sys.argv[1], sys.argv[2], sys.argv[3]
     p = json.load(open(params))
     assert os.path.dirname(params) == os.getcwd()
-    if os.listdir(".") != ["params.json"]:
+    if set(os.listdir(".")) - {"params.json", "packing.csv"}:
         sys.exit("working folder not fresh: %s" % os.listdir("."))
     rb = p["model"]["bond.radius"]
     if mode == "responses":
@@ -44,6 +44,9 @@ PROGRAM = textwrap.dedent("""
         sys.exit(0)
     elif mode == "half":
         r = {"crushing_load_N": 10.0}
+    elif mode == "packing":
+        rows = open(sys.argv[4]).read().split()
+        r = {"crushing_displacement_m": 1e-3, "crushing_load_N": float(len(rows) - 1)}
     elif mode == "unstable":
         r = {"status": "unstable", "message": "energy grew"}
     json.dump(r, open(out, "w"))
@@ -186,3 +189,17 @@ def test_unknown_placeholder_in_the_config_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("bondcal run: error: Unknown placeholder '{params}'") and "\n" not in err
     assert "{params_json}" in err
+
+
+def test_packing_placeholder_writes_the_same_spheres(program, tmp_path):
+    from bondcal.dem.packing import Packing, load_packing_csv, save_packing_csv
+    from bondcal.parameters import resolve
+
+    src = save_packing_csv(Packing([[0, 0, 0], [0, 0, 5e-4], [0, 5e-4, 0]], [2.5e-4] * 3), tmp_path / "p.csv")
+    model = resolve({"packing.file": str(src)})
+    eng = _engine(program, "packing", "{packing_csv}", keep_workdirs=True, work_root=tmp_path / "runs")
+    r, = eng.evaluate(model, POINTS[:1])
+    assert r.crushing_load_N == 3  # the program counted 3 spheres
+    sent = load_packing_csv(f"{r.diagnostics['workdir']}/packing.csv")
+    assert sent.sha256 == load_packing_csv(src).sha256
+    assert eng.settings_key(model)["packing_hash"] == sent.sha256[:16]

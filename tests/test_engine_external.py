@@ -374,3 +374,10 @@ def test_decimal_commas_with_semicolons(tmp_path):
     curve = read_force_export(_write(tmp_path / "screening-001.csv", text), columns={"force": "Kraft", "position": 1},
                               units={"position": "mm"})
     assert result_from_curve({}, curve, drop_fraction=0.3).crushing_load_N == pytest.approx(60.0, rel=1e-3)
+
+
+def test_results_table_from_excel_with_semicolons_and_decimal_commas(tmp_path):
+    text = "\ufeffrun_id;crushing_displacement;crushing_load\nunit;mm;N\nscreening-001;0,45;58,7\n"
+    res = read_results_table(_write(tmp_path / "r.csv", text), _points())
+    assert res["screening-001"].crushing_displacement_m == pytest.approx(0.45e-3)
+    assert res["screening-001"].crushing_load_N == pytest.approx(58.7)

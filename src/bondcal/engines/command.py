@@ -15,8 +15,9 @@ Placeholders (written ``{name}``; a literal brace is ``{{`` or ``}}``)
     ``{result_json}``  path where the program must write its result (schema below)
     ``{workdir}``      the run's fresh working folder (also the current directory)
     ``{run_key}``      the point's hash (16 hex characters), unique per point
-    ``{packing_csv}``  path of the packing (CSV x,y,z,r in m) when the model has
-                       ``packing.file``; empty otherwise
+    ``{packing_csv}``  path of the run's packing, written into the working folder only when
+                       the template uses it: CSV ``x,y,z,r`` in m, the same spheres as the
+                       built-in engine (:func:`bondcal.dem.packing.packing_from_model`)
 
 Input file (``params_json``)::
 
@@ -135,13 +136,26 @@ class CommandEngine:
         self.keep_workdirs = bool(keep_workdirs)
         self.work_root = Path(work_root) if work_root else None
         self.env = {str(k): str(v) for k, v in (env or {}).items()}
+        self._uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
+        self._packings: dict[str, Any] = {}
         exe = self.command[0]
         if "{" not in exe and shutil.which(exe) is None and not Path(exe).is_file():
             raise EngineError(f"The command engine's program {exe!r} is not found (not on PATH and not a file).")
 
     def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:
         """The command template and the label: what decides the numbers besides the point."""
-        return {"engine": self.name, "command": list(self.command), "label": self.label}
+        key = {"engine": self.name, "command": list(self.command), "label": self.label}
+        if self._uses_packing:
+            key["packing_hash"] = self._packing(model).sha256[:16]
+        return key
+
+    def _packing(self, params: dict[str, Any]):
+        from ..dem.packing import packing_from_model
+
+        key = json.dumps({k: v for k, v in sorted(params.items()) if k.startswith(("granule.", "packing."))}, default=str)
+        if key not in self._packings:
+            self._packings[key] = packing_from_model(params)
+        return self._packings[key]
 
     def evaluate(self, model: dict[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
         """Run the program once per point; one RunResult per point, in order."""
@@ -160,11 +174,15 @@ class CommandEngine:
             "result_json": str(workdir / "result.json"),
             "workdir": str(workdir),
             "run_key": key,
-            "packing_csv": str(params.get("packing.file") or ""),
+            "packing_csv": str(workdir / "packing.csv"),
         }
         diag: dict[str, Any] = {"engine": self.name, "engine_version": self.label or self.version,
                                 "command": [a.format(**subs) for a in self.command]}
         try:
+            if self._uses_packing:
+                from ..dem.packing import save_packing_csv
+
+                save_packing_csv(self._packing(params), subs["packing_csv"])
             Path(subs["params_json"]).write_text(json.dumps({
                 "schema": PARAMS_SCHEMA, "run_key": key, "point": _jsonable(point), "model": _jsonable(params),
                 "units": {k: PARAMETERS[k].unit for k in params if k in PARAMETERS},

@@ -340,6 +340,11 @@ def _number(raw: str, path: Path, line: int, rid: str, column: str) -> float:
     try:
         return float(raw)
     except ValueError:
+        if raw.count(",") == 1 and "." not in raw:  # a decimal comma (";"-separated files from Excel)
+            try:
+                return float(raw.replace(",", "."))
+            except ValueError:
+                pass
         raise InputFileError(f"{path}, line {line}, run {rid}: {column} is not a number: {raw!r}.") from None
 
 
