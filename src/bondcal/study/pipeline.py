@@ -261,7 +261,9 @@ class Study:
         c = self.config
         sections = {k: v for k, v in c.sections.items() if k != "executor"}
         sections["study"] = {"seed": c.seed}
-        curves = [(str(p), p.stat().st_size, p.stat().st_mtime_ns) for p in c.curve_paths()] if c["target"]["curves"] else []
+        # the tester files by content: rewriting the same files (bondcal init --force) changes nothing
+        curves = ([(p.name, hashlib.sha256(p.read_bytes()).hexdigest()) for p in c.curve_paths()]
+                  if c["target"]["curves"] else [])
         return {"sections": sections, "model": c.model, "factors": c.factors, "engine": c.engine_options,
                 "curves": curves}
 
