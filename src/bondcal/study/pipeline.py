@@ -101,6 +101,7 @@ class Study:
         self._executor = None
         self._engine = None
         self._options: dict[str, Any] = {}
+        self._settings_cache: tuple[str, dict] | None = None
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Study":
@@ -312,8 +313,10 @@ class Study:
         return self._engine
 
     def _settings(self) -> tuple[str, dict]:
-        s = self.engine.settings_key(self.config.model)
-        return settings_hash(s, self.config.model), s
+        if self._settings_cache is None:
+            s = self.engine.settings_key(self.config.model)
+            self._settings_cache = (settings_hash(s, self.config.model), s)
+        return self._settings_cache
 
     def _campaign(self, stage: str, points: list[dict[str, float]]) -> pd.DataFrame:
         """Plan ``points`` for ``stage``, simulate what is not stored, return the stage's runs."""
