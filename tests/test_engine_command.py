@@ -203,3 +203,11 @@ def test_packing_placeholder_writes_the_same_spheres(program, tmp_path):
     sent = load_packing_csv(f"{r.diagnostics['workdir']}/packing.csv")
     assert sent.sha256 == load_packing_csv(src).sha256
     assert eng.settings_key(model)["packing_hash"] == sent.sha256[:16]
+
+
+def test_parallel_jobs_give_the_same_results_in_order(program):
+    points = [{"bond.radius": (0.1 + 0.02 * i) * 1e-3} for i in range(6)]
+    serial = _engine(program, "responses").evaluate(defaults(), points)
+    parallel = _engine(program, "responses", jobs=3).evaluate(defaults(), points)
+    assert [r.responses() for r in serial] == [r.responses() for r in parallel]
+    assert [r.point for r in parallel] == points

@@ -121,6 +121,8 @@ class CommandEngine:
         Where working folders are made (default: the system temporary folder).
     env : dict, optional
         Extra environment variables for the program.
+    jobs : int
+        Runs at the same time (default 1: some programs are licensed per seat).
     """
 
     name = "command"
@@ -129,13 +131,14 @@ class CommandEngine:
 
     def __init__(self, *, command: Sequence[str], timeout_s: float = 3600.0, label: str = "",
                  keep_workdirs: bool = False, work_root: str | os.PathLike | None = None,
-                 env: dict[str, str] | None = None, workers=None, progress: bool = False):
+                 env: dict[str, str] | None = None, jobs: int = 1, workers=None, progress: bool = False):
         self.command = parse_template(command)
         self.timeout_s = float(check_number(timeout_s, "timeout_s", "the command engine", lo=0, unit="s"))
         self.label = str(label)
         self.keep_workdirs = bool(keep_workdirs)
         self.work_root = Path(work_root) if work_root else None
         self.env = {str(k): str(v) for k, v in (env or {}).items()}
+        self.jobs = int(check_number(jobs, "jobs", "the command engine", lo=1, lo_closed=True, integer=True))
         self._uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
         self._packings: dict[str, Any] = {}
         exe = self.command[0]
@@ -158,8 +161,16 @@ class CommandEngine:
         return self._packings[key]
 
     def evaluate(self, model: dict[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
-        """Run the program once per point; one RunResult per point, in order."""
-        return [self._run_one(model, p) for p in points]
+        """Run the program once per point (``jobs`` at a time); one RunResult per point, in order."""
+        if self._uses_packing:
+            for p in points:
+                self._packing({**model, **p})
+        if self.jobs == 1 or len(points) < 2:
+            return [self._run_one(model, p) for p in points]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(self.jobs, len(points))) as pool:
+            return list(pool.map(lambda p: self._run_one(model, p), points))
 
     # ------------------------------------------------------------------------------------------
     def _run_one(self, model: dict[str, Any], point: dict[str, Any]) -> RunResult:

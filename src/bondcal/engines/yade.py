@@ -209,6 +209,9 @@ class YadeEngine:
         Keep each run's folder (input.json, output.json, the script, Yade's log).
     work_root : path, optional
         Where run folders are made (default: the system temporary folder).
+    workers : int, optional
+        Yade processes run at the same time (each single-threaded); the executors pass the
+        study's core count. Results do not depend on it.
 
     Raises
     ------
@@ -230,6 +233,8 @@ class YadeEngine:
         self.work_root = Path(work_root) if work_root else None
         self._script = script_text()
         self._packings: dict[str, Any] = {}
+        self.workers = int(check_number(workers if workers is not None else 1, "workers", "the Yade engine",
+                                        lo=1, lo_closed=True, integer=True))
 
     def _packing(self, params: dict[str, Any]):
         from ..dem.packing import packing_from_model
@@ -246,8 +251,15 @@ class YadeEngine:
                 "packing_hash": self._packing(model).sha256[:16]}
 
     def evaluate(self, model: dict[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
-        """Run Yade once per point; one RunResult per point, in order."""
-        return [self._run_one(model, p) for p in points]
+        """Run Yade once per point (``workers`` at a time); one RunResult per point, in order."""
+        for p in points:  # packings first, in this thread (the generator is numba, not thread-bound)
+            self._packing({**model, **p})
+        if self.workers == 1 or len(points) < 2:
+            return [self._run_one(model, p) for p in points]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(self.workers, len(points))) as pool:
+            return list(pool.map(lambda p: self._run_one(model, p), points))
 
     def _run_one(self, model: dict[str, Any], point: dict[str, Any]) -> RunResult:
         t0 = time.perf_counter()
