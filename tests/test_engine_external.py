@@ -381,3 +381,12 @@ def test_results_table_from_excel_with_semicolons_and_decimal_commas(tmp_path):
     res = read_results_table(_write(tmp_path / "r.csv", text), _points())
     assert res["screening-001"].crushing_displacement_m == pytest.approx(0.45e-3)
     assert res["screening-001"].crushing_load_N == pytest.approx(58.7)
+
+
+def test_import_refused_when_the_study_engine_is_not_external(tmp_path, capsys):
+    d = tmp_path / "study"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    table = _write(tmp_path / "r.csv", "run_id,Y1,Y2\nunit,mm,N\nscreening-001,0.4,50\n")
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 2
+    assert "import-results stores runs of the external engine only" in capsys.readouterr().err

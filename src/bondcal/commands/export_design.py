@@ -87,6 +87,8 @@ def run(args) -> int:
         from ..dem.packing import packing_from_model, save_packing_csv
 
         print(f"{save_packing_csv(packing_from_model(config.model), out / 'packing.csv')}: the packing (x,y,z,r in m)")
+    if config.engine_name != "external":
+        print(f"note: [engine] name is '{config.engine_name}'; set it to \"external\" to import these runs' results.")
     print(f"next: run them, fill {results} (or export one force curve per run named after its run id), then "
           f"`bondcal import-results {config.dir} FILES...`")
     return 0

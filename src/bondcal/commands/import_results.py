@@ -28,6 +28,11 @@ def run(args) -> int:
     from .export_design import check_stage, study_and_engine
 
     config, engine = study_and_engine(args.dir)
+    if config.engine_name != "external":
+        # runs are keyed by the engine's settings: results from elsewhere stored under another
+        # engine's key would pass for that engine's simulations
+        raise InputFileError(f"{config.path}: [engine] name is '{config.engine_name}'; import-results stores runs "
+                             f"of the external engine only. Set name = \"external\" (and a label) to import results.")
     with Store.open(config.dir) as store:
         stages = [args.stage] if args.stage else store.stages()
         if args.stage:
