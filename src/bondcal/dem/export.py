@@ -5,8 +5,8 @@ A :class:`Snapshot` is the state of the granule at one instant: particles, bonds
 ParaView opens as a time series:
 
 * ``PREFIX_NNNN.vtp`` - the particles as points with the point arrays ``radius`` (m),
-  ``velocity`` (m/s), ``force`` (N, resultant on the particle), ``force_magnitude`` (N) and
-  ``id``; the bonds as lines (one cell per bond) with the cell arrays ``intact`` (1 intact,
+  ``velocity`` (m/s), ``force`` (N, resultant on the particle), ``force_magnitude`` (N),
+  ``id`` and, when the engine gives it, ``load`` (N); the bonds as lines (one cell per bond) with the cell arrays ``intact`` (1 intact,
   0 broken) and ``bond_id``. There are no vertex cells, so the cell arrays are exactly the bonds.
   In ParaView show the particles with the *Point Gaussian* representation (or a *Glyph* filter,
   sphere glyphs scaled by ``radius``) and the bonds with *Threshold* on ``intact``.
@@ -62,6 +62,9 @@ class Snapshot:
         Compressive force on the top platen (N), NaN when unknown.
     travel_m : float
         Platen travel from first contact (m), NaN when unknown.
+    particle_load_N : ndarray, shape (n,), optional
+        How loaded each particle is (N), e.g. the sum of the magnitudes of its contact and bond
+        forces; the animation colours by it when given (the resultant force otherwise).
     """
 
     time_s: float
@@ -75,6 +78,7 @@ class Snapshot:
     platen_bottom_z_m: float = math.nan
     platen_force_N: float = math.nan
     travel_m: float = math.nan
+    particle_load_N: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -84,6 +88,8 @@ class Snapshot:
         self.forces = np.asarray(self.forces, dtype=np.float64).reshape(n, 3)
         self.bond_pairs = np.asarray(self.bond_pairs, dtype=np.int64).reshape(-1, 2)
         self.bond_broken = np.asarray(self.bond_broken, dtype=bool).reshape(len(self.bond_pairs))
+        if self.particle_load_N is not None:
+            self.particle_load_N = np.asarray(self.particle_load_N, dtype=np.float64).reshape(n)
 
     @property
     def n_broken(self) -> int:
@@ -189,6 +195,8 @@ def write_vtp(snapshot: Snapshot, path: str | os.PathLike, *, binary: bool = Tru
         _data_array("force_magnitude", fmag.astype(dt), binary),
         _data_array("id", np.arange(len(s.radii), dtype=np.int64), binary),
     ])
+    if s.particle_load_N is not None:
+        point_data += _data_array("load", s.particle_load_N.astype(dt), binary)
     cell_data = ""
     if len(s.bond_pairs):
         cell_data = (_data_array("intact", (~s.bond_broken).astype(np.uint8), binary)
