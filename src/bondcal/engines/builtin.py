@@ -41,7 +41,9 @@ class BuiltinEngine:
             When the base model itself is invalid (a point's own bad value gives a ``failed``
             result instead).
         """
-        resolve(model, "the base model")
+        full = resolve(model, "the base model")
+        if not any(k in compression.STRUCTURE_KEYS for p in points for k in p):
+            compression.granule_for(full)  # a bad packing concerns every point: raise here
         return compression.run_batch(model, list(points), workers=self.workers, progress=self.progress)
 
     def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:
