@@ -211,3 +211,12 @@ def test_parallel_jobs_give_the_same_results_in_order(program):
     parallel = _engine(program, "responses", jobs=3).evaluate(defaults(), points)
     assert [r.responses() for r in serial] == [r.responses() for r in parallel]
     assert [r.point for r in parallel] == points
+
+
+def test_relative_program_path_is_resolved_before_runs_change_folder(tmp_path, monkeypatch):
+    prog = tmp_path / "dem.py"
+    prog.write_text(f"#!{sys.executable}\n" + POWER_LAW)
+    prog.chmod(0o755)
+    monkeypatch.chdir(tmp_path)
+    r, = CommandEngine(command=["./dem.py", "{params_json}", "{result_json}"]).evaluate(defaults(), POINTS[:1])
+    assert r.ok, r.message

@@ -8,7 +8,9 @@ The config names the program and its arguments, with placeholders::
     timeout_s = 600
 
 bondcal runs the command once per point, **without a shell** (arguments are passed as they are,
-so no quoting or injection issues), in a fresh, empty working folder, with a timeout.
+so no quoting or injection issues), in a fresh, empty working folder, with a timeout. A program
+given by a relative path is resolved when the engine is made; other relative paths in the
+arguments are relative to the run's working folder, so give them absolute.
 
 Placeholders (written ``{name}``; a literal brace is ``{{`` or ``}}``)
     ``{params_json}``  path of the input file bondcal writes (schema below)
@@ -142,7 +144,9 @@ class CommandEngine:
         self._uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
         self._packings: dict[str, Any] = {}
         exe = self.command[0]
-        if "{" not in exe and shutil.which(exe) is None and not Path(exe).is_file():
+        if "{" not in exe and os.sep in exe and Path(exe).is_file():
+            self.command[0] = str(Path(exe).resolve())  # runs happen in their own folder
+        elif "{" not in exe and shutil.which(exe) is None:
             raise EngineError(f"The command engine's program {exe!r} is not found (not on PATH and not a file).")
 
     def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:

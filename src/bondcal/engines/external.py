@@ -252,7 +252,7 @@ def read_results_table(
         raise InputFileError(f"{path}, line {header_line}: no 'run_id' column in the header {header!r}.")
     body = numbered[1:]
     row_units: list[str] | None = None
-    if body and body[0][1] and body[0][1][run_col].lower() in UNIT_ROW_LABELS:
+    if body and len(body[0][1]) > run_col and body[0][1][run_col].lower() in UNIT_ROW_LABELS:
         row_units = body[0][1] + [""] * (len(header) - len(body[0][1]))
         body = body[1:]
 
