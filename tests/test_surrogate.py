@@ -160,8 +160,10 @@ def test_early_stopping_keeps_best_validation_weights(psobp):
         assert len(rec.vperf) - 1 - rec.best_epoch == 6
 
 
-def test_pso_start_beats_random_start_on_average(data):
-    """Cheap version of the benchmark's figure: final training MSE over 4 seeds."""
+def test_pso_start_beats_random_start_on_average_under_a_short_budget(data):
+    """Cheap version of the benchmark's ``psoinit`` figure: mean final training MSE over 4 seeds
+    with 60 LM epochs. With full training the advantage depends on the map (see
+    docs/surrogate.md): clear on a rougher map, absent on this smooth one."""
     X, Y = data
     kw = dict(hidden=6, pso_iterations=40, max_epochs=60)
     pso_mse, rnd_mse = [], []
@@ -343,3 +345,17 @@ def test_cli_train_bad_hidden_exits_2(tmp_path, capsys):
     p = _write(tmp_path, pd.DataFrame({"a": [1.0, 2.0], "y": [1.0, 3.0]}))
     assert main(["train", str(p), "--factors", "a", "--responses", "y", "--hidden", "zero"]) == 2
     assert "--hidden" in capsys.readouterr().err
+
+
+def test_cli_train_auto_compares_and_keeps_best(tmp_path, capsys):
+    X = grid(3)
+    Y = np.column_stack([1 + X[:, 0] + X[:, 1] * X[:, 2], 2 + X[:, 3] ** 2])
+    p = _write(tmp_path, pd.DataFrame(np.column_stack([X, Y]), columns=FACTORS + RESPONSES))
+    rc = main(["train", str(p), "--factors", "a,b,c,d", "--responses", "y1,y2", "--model", "auto",
+               "--hidden", "3", "--folds", "3", "--out", str(tmp_path / "m.json"), "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    table = {row["kind"]: row["score"] for row in out["comparison"]["table"]}
+    assert set(table) == {"pso-bp", "bp", "gp", "rsm"}
+    assert out["kind"] == out["comparison"]["best"] == min(table, key=table.get)
+    assert load_surrogate(tmp_path / "m.json").kind == out["kind"]
