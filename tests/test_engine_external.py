@@ -390,3 +390,16 @@ def test_import_refused_when_the_study_engine_is_not_external(tmp_path, capsys):
     capsys.readouterr()
     assert main(["import-results", str(d), str(table)]) == 2
     assert "import-results stores runs of the external engine only" in capsys.readouterr().err
+
+
+@settings(max_examples=25, deadline=None)
+@given(order=st.permutations(list(range(6))), n=st.integers(0, 6))
+def test_partial_import_returns_exactly_the_rows_given(tmp_path_factory, order, n):
+    pts = _points(6)
+    ids = list(pts)
+    chosen = [ids[i] for i in order[:n]]
+    text = "run_id,Y1,Y2\nunit,mm,N\n" + "".join(f"{rid},{0.1 + i},{10 + i}\n" for i, rid in enumerate(chosen))
+    res = read_results_table(_write(tmp_path_factory.mktemp("p") / "r.csv", text), pts)
+    assert list(res) == chosen
+    for i, rid in enumerate(chosen):
+        assert res[rid].point == pts[rid] and res[rid].crushing_load_N == 10 + i
