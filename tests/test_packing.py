@@ -127,7 +127,7 @@ def test_csv_round_trip_keeps_the_hash(sphere, tmp_path):
 def test_hash_survives_csv_for_any_floats(tmp_path_factory, rows):
     # spheres on a widely spaced lattice (no overlaps), any float values for offsets and radii
     data = np.array(rows)
-    pos = np.column_stack([data[:, 0], data[:, 1], np.arange(len(data)) * 1.0])
+    pos = np.column_stack([data[:, 0], data[:, 1], np.arange(len(data)) * 0.01])
     p = Packing(pos, data[:, 2])
     path = tmp_path_factory.mktemp("h") / "p.csv"
     assert load_packing_csv(save_packing_csv(p, path)).sha256 == p.sha256
@@ -171,12 +171,15 @@ GOOD_ROWS = ["0,0,0,1e-4", "3e-4,0,0,1e-4", "0,3e-4,0,1e-4"]
         ("a,b\n1,2\n", "missing columns x, y, z, r"),
         ("", "empty"),
         ("x,y,z,r\n", "no spheres"),
-        ("x,y,z,r\n" + "\n".join(GOOD_ROWS) + "\n1e-3,abc,0,1e-4\n", "row 5, column 'y': 'abc' is not a number"),
-        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,0\n", "row 3, column 'r': an empty cell is not a number"),
-        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,nan,1e-4\n", "row 3, column 'z': value nan is not finite"),
-        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,0,-1e-4\n", "row 3, column 'r': radius -1e-4 m must be positive"),
-        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,0,0\n", "radius 0 m must be positive"),
-        ("x,y,z,r\n" + "\n".join(GOOD_ROWS) + "\n1.5e-4,0,0,1e-4\n", "rows 2 and 5 overlap by 5e-05 m"),
+        ("x,y,z,r\n" + "\n".join(GOOD_ROWS) + "\n1e-3,abc,0,1e-4\n", "line 5, column 'y': 'abc' is not a number"),
+        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,0\n", "line 3, column 'r': an empty cell is not a number"),
+        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,nan,1e-4\n", "line 3, column 'z': value nan is not finite"),
+        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,0,-1e-4\n", "line 3, column 'r': radius -1e-4 must be positive"),
+        ("x,y,z,r\n" + GOOD_ROWS[0] + "\n1e-3,0,0,0\n", "radius 0 must be positive"),
+        ("x,y,z,r\n" + "\n".join(GOOD_ROWS) + "\n1.5e-4,0,0,1e-4\n", "spheres on lines 2 and 5 overlap by 5e-05 m"),
+        ("# comment\nx,y,z,r\n\n" + GOOD_ROWS[0] + "\n\n1.5e-4,0,0,1e-4\n", "spheres on lines 4 and 6 overlap"),
+        ("x,y,z,r\n0,0,0,0.25\n0.6,0,0,0.25\n", "1.1 m across; values are read as metres"),
+        ("x (in),y,z,r\n0,0,0,1\n", "unknown unit 'in'"),
     ],
 )
 def test_bad_packing_file_is_refused_in_one_line(tmp_path, text, expected):
@@ -186,6 +189,22 @@ def test_bad_packing_file_is_refused_in_one_line(tmp_path, text, expected):
         load_packing_csv(path)
     msg = str(info.value)
     assert "\n" not in msg and str(path) in msg and expected in msg
+
+
+def test_files_from_other_programs(tmp_path):
+    ref = load_packing_csv(EXTERNAL)
+    mm = np.column_stack([ref.positions, 2 * ref.radii]) * 1e3
+    lines = ["# exported by another program", "id;X [mm];Y [mm];Z [mm];Diameter [mm]"]
+    lines += [f"{k};" + ";".join(repr(float(v)) for v in row) for k, row in enumerate(mm)]
+    path = tmp_path / "other.csv"
+    path.write_text("\n".join(lines) + "\n")
+    p = load_packing_csv(path)
+    np.testing.assert_allclose(p.positions, ref.positions, rtol=1e-12)
+    np.testing.assert_allclose(p.radii, ref.radii, rtol=1e-12)
+    spaces = tmp_path / "spaces.txt"
+    spaces.write_text("x y z radius\n" + "\n".join(" ".join(map(repr, row)) for row in
+                                                      np.column_stack([ref.positions, ref.radii]).tolist()))
+    assert load_packing_csv(spaces).sha256 == ref.sha256
 
 
 def test_overlap_within_tolerance_is_accepted(tmp_path):
@@ -213,4 +232,4 @@ def test_bad_packing_file_through_the_cli(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert err.startswith("bondcal simulate: error:") and "\n" not in err
-    assert str(path) in err and "rows 2 and 3 overlap by 0.0001 m" in err
+    assert str(path) in err and "spheres on lines 2 and 3 overlap by 0.0001 m" in err

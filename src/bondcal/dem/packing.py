@@ -38,6 +38,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -186,13 +187,20 @@ def largest_overlap(positions: np.ndarray, radii: np.ndarray) -> tuple[float, in
     return float(overlap[k]), int(i[k]), int(j[k])
 
 
-def check_packing(packing: Packing, where: str | None = None) -> None:
+def check_packing(packing: Packing, where: str | None = None, line_numbers=None) -> None:
     """Refuse a packing whose spheres overlap by more than the tolerance.
+
+    Parameters
+    ----------
+    where : str, optional
+        Name of the packing for the message (default its source).
+    line_numbers : sequence of int, optional
+        File line of each sphere, for the message (default: sphere indices).
 
     Raises
     ------
     InputFileError
-        Naming the pair (rows of the CSV, counting the header as row 1) and the overlap.
+        Naming the pair and the overlap.
     """
     where = where or packing.source or "the packing"
     if packing.n == 0:
@@ -200,8 +208,10 @@ def check_packing(packing: Packing, where: str | None = None) -> None:
     tol = OVERLAP_TOLERANCE * packing.mean_radius
     overlap, i, j = largest_overlap(packing.positions, packing.radii)
     if overlap > tol:
+        pair = (f"spheres on lines {line_numbers[i]} and {line_numbers[j]}" if line_numbers is not None
+                else f"spheres {i} and {j}")
         raise InputFileError(
-            f"{where}: spheres at rows {i + 2} and {j + 2} overlap by {overlap:.3g} m "
+            f"{where}: {pair} overlap by {overlap:.3g} m "
             f"({overlap / packing.mean_radius:.3g} of the mean radius); at most "
             f"{OVERLAP_TOLERANCE:g} of the mean radius ({tol:.3g} m) is allowed."
         )
@@ -229,68 +239,104 @@ def save_packing_csv(packing: Packing, path: str | os.PathLike) -> Path:
     return path
 
 
+_HEADER_CELL = re.compile(r"^\s*([a-z]+)\s*(?:[\(\[]\s*([a-zµ]+)\s*[\)\]]|_([a-zµ]+))?\s*$")
+_NAMES = {"x": "x", "y": "y", "z": "z", "r": "r", "radius": "r", "rad": "r", "d": "d", "diameter": "d"}
+_UNITS = {"": 1.0, "m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}
+#: Largest granule extent accepted (m): a bigger one is almost surely a file in mm.
+_MAX_EXTENT_M = 1.0
+
+
+def _split(line: str, delimiter: str | None) -> list[str]:
+    if delimiter is None:
+        return line.split()
+    return next(csv.reader([line], delimiter=delimiter))
+
+
+def _parse_header(cells: list[str], path: Path) -> dict[str, tuple[int, float]]:
+    """Column name -> (index, metres per file unit), for x, y, z and r (or d)."""
+    found: dict[str, tuple[int, float]] = {}
+    for idx, cell in enumerate(cells):
+        m = _HEADER_CELL.match(cell.strip().lower())
+        if not m or m.group(1) not in _NAMES:
+            continue
+        unit = m.group(2) or m.group(3) or ""
+        if unit not in _UNITS:
+            raise InputFileError(f"{path}: unknown unit '{unit}' in header cell {cell.strip()!r}; "
+                                 f"use m, mm or um.")
+        found.setdefault(_NAMES[m.group(1)], (idx, _UNITS[unit]))
+    if "r" not in found and "d" in found:
+        idx, scale = found["d"]
+        found["r"] = (idx, scale / 2.0)
+    missing = [c for c in _COLUMNS if c not in found]
+    if missing:
+        raise InputFileError(
+            f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} in the "
+            f"header (found: {', '.join(c.strip() for c in cells) or 'nothing'}); expected x,y,z,r in "
+            f"metres (or units in the header, e.g. 'x (mm)')."
+        )
+    return {c: found[c] for c in _COLUMNS}
+
+
 def load_packing_csv(path: str | os.PathLike, *, check_overlaps: bool = True) -> Packing:
     """Read a packing from a CSV file with columns ``x, y, z, r`` in metres.
 
-    Other columns are ignored; column names are matched without case or surrounding spaces.
-    The spheres are kept where the file puts them (the granule should be centred at the
-    origin; the engine places the platens from :func:`z_extent`).
+    For files written by other programs: the delimiter may be a comma, semicolon, tab or
+    spaces; lines starting with ``#`` are comments; column names are matched without case, may
+    carry a unit (``x (mm)``, ``r [um]``, ``x_mm``; metres by default), ``radius`` may stand for
+    ``r`` and a ``d``/``diameter`` column for it; other columns are ignored. The spheres are kept
+    where the file puts them (the engine places the platens from :func:`z_extent`).
 
     Raises
     ------
     InputFileError
-        One line naming the file, the row (the header is row 1) and the value, for a missing
-        file or column, an empty file, a cell that is not a number, NaN or infinity, a radius
-        that is not positive, or two spheres overlapping by more than the tolerance.
+        One line naming the file, the line (the header's number included) and the value, for a
+        missing file or column, an empty file, a cell that is not a number, NaN or infinity, a
+        radius that is not positive, a granule larger than 1 m (a file in mm read as metres), or
+        two spheres overlapping by more than the tolerance.
     """
     path = Path(path)
     try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise InputFileError(f"{path}: packing file not found.") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputFileError(f"{path}: cannot read the packing file ({exc}).") from None
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if not rows:
+    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
         raise InputFileError(f"{path}: the packing file is empty; expected a header x,y,z,r.")
-    header = [c.strip().lower() for c in rows[0]]
-    missing = [c for c in _COLUMNS if c not in header]
-    if missing:
-        raise InputFileError(
-            f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} in the "
-            f"header (found: {', '.join(rows[0]) or 'nothing'}); expected x,y,z,r in metres."
-        )
-    index = [header.index(c) for c in _COLUMNS]
-    data = np.empty((len(rows) - 1, 4))
-    for n, row in enumerate(rows[1:]):
-        rowno = n + 2
-        for k, (col, idx) in enumerate(zip(_COLUMNS, index)):
+    header_line = lines[0][1]
+    delimiter = next((d for d in (",", ";", "\t") if d in header_line), None)
+    columns = _parse_header(_split(header_line, delimiter), path)
+    body = lines[1:]
+    if not body:
+        raise InputFileError(f"{path}: the packing file has a header but no spheres.")
+    data = np.empty((len(body), 4))
+    for n, (lineno, line) in enumerate(body):
+        row = _split(line, delimiter)
+        for k, col in enumerate(_COLUMNS):
+            idx, scale = columns[col]
             cell = row[idx].strip() if idx < len(row) else ""
             try:
                 value = float(cell)
             except ValueError:
                 shown = repr(cell) if cell else "an empty cell"
-                raise InputFileError(
-                    f"{path}, row {rowno}, column '{col}': {shown} is not a number."
-                ) from None
+                raise InputFileError(f"{path}, line {lineno}, column '{col}': {shown} is not a number.") from None
             if not math.isfinite(value):
-                raise InputFileError(f"{path}, row {rowno}, column '{col}': value {cell} is not finite.")
+                raise InputFileError(f"{path}, line {lineno}, column '{col}': value {cell} is not finite.")
             if col == "r" and value <= 0.0:
-                raise InputFileError(
-                    f"{path}, row {rowno}, column 'r': radius {cell} m must be positive."
-                )
-            data[n, k] = value
-    if len(data) == 0:
-        raise InputFileError(f"{path}: the packing file has a header but no spheres.")
+                raise InputFileError(f"{path}, line {lineno}, column 'r': radius {cell} must be positive.")
+            data[n, k] = value * scale
     lo = data[:, :3] - data[:, 3:]
     hi = data[:, :3] + data[:, 3:]
-    packing = Packing(
-        data[:, :3], data[:, 3], source=str(path), shape="file",
-        axes=tuple(float(v) for v in hi.max(axis=0) - lo.min(axis=0)),
-    )
+    extent = hi.max(axis=0) - lo.min(axis=0)
+    if extent.max() > _MAX_EXTENT_M:
+        raise InputFileError(
+            f"{path}: the granule is {extent.max():.4g} m across; values are read as metres, so give "
+            f"the unit in the header if they are not (e.g. 'x (mm)')."
+        )
+    packing = Packing(data[:, :3], data[:, 3], source=str(path), shape="file", axes=tuple(float(v) for v in extent))
     if check_overlaps:
-        check_packing(packing, str(path))
+        check_packing(packing, str(path), line_numbers=[ln for ln, _ in body])
     return packing
 
 
