@@ -242,10 +242,10 @@ class DaskExecutor:
         bar = _Progress(self.progress, label, len(todo))
         chunks = _chunks(todo, self.chunk_size)
         store.mark_running([p.run_key for p in todo])
-        model_f = self.client.scatter(model, broadcast=True) if chunks else None
+        model = dict(model)  # small: shipped with each task (scattering a dict would scatter its values)
         futures = {}
         for i, chunk in enumerate(chunks):
-            fut = self.client.submit(evaluate_chunk, self.engine_name, self.engine_options, model_f,
+            fut = self.client.submit(evaluate_chunk, self.engine_name, self.engine_options, model,
                                      [p.point for p in chunk], pure=False, key=f"bondcal-{label}-{i}-{time.time_ns()}")
             futures[fut] = chunk
         done_keys: set[str] = set()

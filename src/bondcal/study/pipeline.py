@@ -248,11 +248,12 @@ class Study:
         d = {"stage": stage, "decision": decision, "value": value, "automatic": automatic, "reason": reason, **extra}
         self.log("decision", **d)
         path = self.stage_dir(stage) / "decision.json"
-        # decision.json is removed when the stage starts: what is there was decided in this run
+        # decision.json is removed when the stage starts: what is there was decided in this run.
+        # One decision: the object itself; several: {"stage", "decisions": [...]}.
         existing = json.loads(path.read_text()) if path.is_file() else None
         if existing is not None:
-            existing = [e for e in (existing if isinstance(existing, list) else [existing])
-                        if e.get("decision") != decision] + [d]
+            items = existing.get("decisions", [existing]) if isinstance(existing, dict) else list(existing)
+            existing = {"stage": stage, "decisions": [e for e in items if e.get("decision") != decision] + [d]}
         else:
             existing = d
         _write_json(path, existing)
@@ -423,7 +424,8 @@ class Study:
         """The decision ``name`` of ``stage`` (decision.json holds one object or a list)."""
         path = self.stage_dir(stage) / "decision.json"
         dec = _read_json(path, stage)
-        for d in dec if isinstance(dec, list) else [dec]:
+        items = dec.get("decisions", [dec]) if isinstance(dec, dict) else []
+        for d in items:
             if isinstance(d, dict) and d.get("decision") == name:
                 return d
         raise InputFileError(f"{path}: no '{name}' decision; run again with --from {stage}.")
