@@ -2,6 +2,7 @@
 
 import json
 import re
+import shutil
 import sys
 import textwrap
 import time
@@ -220,3 +221,22 @@ def test_relative_program_path_is_resolved_before_runs_change_folder(tmp_path, m
     monkeypatch.chdir(tmp_path)
     r, = CommandEngine(command=["./dem.py", "{params_json}", "{result_json}"]).evaluate(defaults(), POINTS[:1])
     assert r.ok, r.message
+
+
+def test_other_engines_follow_the_engine_protocol(program, tmp_path):
+    """isinstance against the runtime-checkable Protocol, and the options every executor passes."""
+    from bondcal.dem.packing import Packing, save_packing_csv
+    from bondcal.engines import Engine
+    from bondcal.parameters import resolve
+
+    model = resolve({"packing.file": str(save_packing_csv(Packing([[0, 0, 0]], [1e-3]), tmp_path / "p.csv"))})
+
+    engines = [get_engine("command", command=[sys.executable, program, "{params_json}", "{result_json}", "responses"],
+                          workers=2, progress=False),
+               get_engine("external", workers=2, progress=False)]
+    if shutil.which("yade"):
+        engines.append(get_engine("yade", workers=2, progress=False))
+    for eng in engines:
+        assert isinstance(eng, Engine)
+        assert json.dumps(eng.settings_key(model))
+        assert isinstance(eng.version, str) and eng.name in ("command", "external", "yade")
