@@ -20,7 +20,8 @@ def register(subparsers) -> None:
                     "to fill and model.json; read the results back with `bondcal import-results`.")
     p.add_argument("dir", help="the study folder (or its study.toml)")
     p.add_argument("--stage", required=True, help="stage whose runs to write (screening, ascent, factorial, verification)")
-    p.add_argument("--format", choices=sorted(FORMATS), default="csv", help="csv (comma) or tsv (tab); default csv")
+    p.add_argument("--format", choices=sorted(FORMATS), default=None,
+                   help="csv (comma) or tsv (tab); default csv, or the [engine] delimiter")
     p.add_argument("--all", action="store_true", help="write every planned run of the stage, not only the pending ones")
     p.add_argument("--retry-failed", action="store_true", help="also write runs stored as failed/unstable/no-crush")
     p.add_argument("--packing", action="store_true", help="also write the packing (packing.csv: x,y,z,r in m)")
@@ -73,8 +74,8 @@ def run(args) -> int:
     keys = [k for k in config.factors if k in seen] + sorted(seen - set(config.factors))  # config order
     points = [{k: p.point.get(k, config.model[k]) for k in keys} for p in runs]
     out = Path(args.out) if args.out else config.dir / "external" / args.stage
-    delim = FORMATS[args.format]
-    ext = "csv" if args.format == "csv" else "tsv"
+    delim = FORMATS[args.format] if args.format else (engine.delimiter or ",")
+    ext = "tsv" if delim == "\t" else "csv"
     ids = [p.run_id for p in runs]
     design = write_design(points, out / f"design.{ext}", run_ids=ids, units=engine.units, delimiter=delim)
     results = write_results_template(ids, out / f"results.{ext}", units=engine.units, delimiter=delim)
