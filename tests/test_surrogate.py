@@ -311,11 +311,14 @@ def test_cli_train_network_text_and_convergence_plot(data, tmp_path, capsys):
     df = pd.DataFrame(np.column_stack([X, Y]), columns=FACTORS + RESPONSES)
     p = _write(tmp_path, df.iloc[::3])
     rc = main(["train", str(p), "--factors", "a,b,c,d", "--responses", "y1,y2", "--hidden", "4",
-               "--out", str(tmp_path / "m.json"), "--plot", str(tmp_path / "pl")])
+               "--out", str(tmp_path / "m.json")])
     assert rc == 0
     out = capsys.readouterr().out
     assert "pso-bp surrogate" in out and "validation" in out and "4-4-2" in out
-    assert (tmp_path / "pl" / "convergence.png").stat().st_size > 0
+    from bondcal.surrogate.plots import convergence_plot
+
+    (png,) = convergence_plot(load_surrogate(tmp_path / "m.json"), tmp_path / "pl" / "conv", formats=("png",))
+    assert png.suffix == ".png" and png.stat().st_size > 0
 
 
 @pytest.mark.parametrize(
