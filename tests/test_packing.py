@@ -106,6 +106,22 @@ def test_finer_resolution_is_denser_and_stays_valid():
     assert largest_overlap(tmp.positions, tmp.radii)[0] <= OVERLAP_TOLERANCE * p.mean_radius
 
 
+@settings(max_examples=15, deadline=None)
+@given(shape=st.sampled_from(["sphere", "ellipsoid"]), radius_mm=st.floats(0.3, 0.5),
+       polydispersity=st.floats(0.0, 0.5), seed=st.integers(0, 2**31))
+def test_any_coarse_packing_is_inside_and_free_of_overlaps(shape, radius_mm, polydispersity, seed):
+    r = radius_mm * 1e-3
+    p = generate_packing(shape=shape, sphere_radius=r, polydispersity=polydispersity, seed=seed)
+    assert p.n >= 3
+    assert np.all(np.abs(p.radii / r - 1) <= polydispersity + 1e-12)
+    assert brute_overlap(p) <= OVERLAP_TOLERANCE * p.mean_radius
+    semi = np.asarray(p.axes) / 2
+    assert ellipsoid_crossing(p, semi) <= 2 * OVERLAP_TOLERANCE * p.mean_radius / semi.min()
+    assert solid_fraction(p) > 0.4  # a packing, even with a few dozen spheres
+    again = generate_packing(shape=shape, sphere_radius=r, polydispersity=polydispersity, seed=seed)
+    assert again.sha256 == p.sha256
+
+
 def test_above_jamming_spheres_are_removed_not_squeezed():
     p = generate_packing(target_fraction=0.60, max_steps=3000)
     assert "removed=" in p.source and not p.source.endswith("removed=0")
