@@ -73,12 +73,13 @@ def test_unbreakable_bonds_give_no_crush_and_no_number(small):
     assert res.travel_m[-1] >= 0.1e-3
 
 
-def test_runaway_time_step_is_unstable_not_a_number(small):
-    model = {**FAST, "loading.time_step_fraction": 1.0, "loading.platen_speed": 30.0}
+def test_runaway_platen_is_unstable_not_a_number(small):
+    """A platen moving more than a sphere radius per step: spheres end up beyond it."""
+    model = {**FAST, "loading.time_step_fraction": 1.0, "loading.platen_speed": 500.0}
     res, _ = run_compression(model, packing=small)
     assert res.status == "unstable"
     assert math.isnan(res.crushing_load_N)
-    assert "time_step_fraction" in res.message
+    assert "platen" in res.message and "time_step_fraction" in res.message
 
 
 def test_bad_point_fails_alone(small):

@@ -212,8 +212,33 @@ def test_tangential_spring_survives_neighbour_rebuild():
 
 def test_time_step_takes_the_bond_limit_when_smaller():
     m = resolve({"bond.normal_stiffness_per_area": 1e15})
-    ts = mat.time_step(m, np.array([R0]), m["bond.radius"])
+    ts = mat.time_step(m, np.array([R0]), m["bond.radius"], max_bonds_per_sphere=10)
     assert ts.limited_by == "bond"
     mass = 4 / 3 * math.pi * R0**3 * m["particle.density"]
-    assert ts.dt_s == pytest.approx(0.2 * 2 * math.sqrt(mass / (1e15 * math.pi * m["bond.radius"] ** 2)))
+    single = 2 * math.sqrt(mass / (1e15 * math.pi * m["bond.radius"] ** 2))
+    assert ts.bond_critical_s == pytest.approx(single)
+    assert ts.dt_s == pytest.approx(0.5 * single / math.sqrt(70))
     assert mat.time_step(resolve({}), np.array([R0]), 2e-4).limited_by == "rayleigh"
+
+
+def test_stiff_bonds_stay_stable_on_the_bonded_step():
+    """A bonded chain with 25 times the paper's stiffnesses, kicked: on the bonded step its energy
+    stays bounded, and the fluctuation falls as dt^2 (the integrator is second order)."""
+    model = {**BOND, "bond.normal_stiffness_per_area": 2e11, "bond.shear_stiffness_per_area": 4e11,
+             "particle.restitution": 1.0}
+    pos = np.array([[2.05 * R0 * k, 0.0, 0.0] for k in range(5)])
+    dt0 = mat.time_step(resolve(model), np.full(5, R0), BOND["bond.radius"], 2).dt_s
+    spread = []
+    for scale in (1, 2):
+        s = System(pos, [R0] * 5, model, bonds=[(k, k + 1) for k in range(4)], dt=dt0 / scale)
+        s.kin[K.V] = np.random.default_rng(1).normal(0, 1e-3, (5, 3))
+        s.kin[K.W] = np.random.default_rng(2).normal(0, 3.0, (5, 3))
+        s.forces(0.0)
+        e0 = s.energy()
+        es = []
+        for _ in range(4000 * scale):
+            s.step()
+            es.append(s.energy())
+        spread.append((max(es) - min(es)) / e0)
+    assert spread[0] < 0.05
+    assert 3.0 < spread[0] / spread[1] < 5.0

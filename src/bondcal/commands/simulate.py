@@ -138,7 +138,7 @@ def _default_snapshot_every(model: dict[str, Any]) -> int:
     from ..dem.materials import time_step
 
     g = granule_for(model)
-    dt = time_step(model, g.radii, bond_radius_of(model)).dt_s
+    dt = time_step(model, g.radii, bond_radius_of(model), g.max_bonds_per_sphere).dt_s
     travel = model["loading.initial_gap"] + model["loading.max_travel"]
     steps = travel / (model["loading.platen_speed"] * dt)
     return max(1, int(steps / DEFAULT_SNAPSHOTS))

@@ -43,7 +43,7 @@ from . import materials as mat
 
 ENGINE_NAME = "builtin"
 #: Bumped whenever the kernels change the numbers; part of the settings key.
-KERNEL_REVISION = "2"
+KERNEL_REVISION = "3"
 ENGINE_VERSION = f"{__version__}+k{KERNEL_REVISION}"
 
 #: Keys that change the packing or its bond list: points differing in them run in separate calls.
@@ -76,6 +76,13 @@ class Granule:
     packing: Any
     bonds: np.ndarray
     contact_radius_ratio: float
+
+    @property
+    def max_bonds_per_sphere(self) -> int:
+        """Largest number of bonds on one sphere (sets the bonded stability step)."""
+        if self.bonds.shape[0] == 0:
+            return 1
+        return int(np.max(np.bincount(self.bonds.ravel(), minlength=self.packing.n)))
 
     @property
     def positions(self) -> np.ndarray:
@@ -162,7 +169,7 @@ def _prepare(base: dict[str, Any], point: dict[str, Any], granule: Granule, owne
         rb = check_bond_radius(model, granule, owner)
     except BondcalError as exc:
         return _Prepared(point, None, None, None, math.nan, str(exc))
-    ts = mat.time_step(model, granule.radii, rb)
+    ts = mat.time_step(model, granule.radii, rb, granule.max_bonds_per_sphere)
     brk = model["packing.contact_radius_ratio"] if model["packing.break_beyond_contact_radius"] else 0.0
     return _Prepared(point, model, mat.parameter_vector(model, ts.dt_s, rb, brk), ts, rb)
 
@@ -241,6 +248,7 @@ def _result(prep: _Prepared, granule: Granule, rec: np.ndarray, out: np.ndarray,
         "dt_limited_by": prep.step.limited_by,
         "rayleigh_step_s": prep.step.rayleigh_s,
         "bond_critical_step_s": prep.step.bond_critical_s,
+        "bond_stability_step_s": prep.step.bond_stability_s,
         "steps": steps,
         "simulated_time_s": steps * prep.step.dt_s,
         "n_particles": int(granule.packing.n),

@@ -139,8 +139,24 @@ def rayleigh_time_step(r_min: float, density: float, shear_modulus: float, poiss
 
 
 def bond_critical_time_step(m_min: float, stiffness_per_area: float, bond_radius: float) -> float:
-    """Critical step ``2 sqrt(m_min / (S A))`` (s) of the lightest sphere on a bond of stiffness ``S A``."""
+    """Critical step ``2 sqrt(m_min / (S A))`` (s) of the lightest sphere on one bond spring ``S A``."""
     return 2.0 * math.sqrt(m_min / (stiffness_per_area * math.pi * bond_radius**2))
+
+
+def bonded_stability_step(m_min: float, stiffness_per_area: float, bond_radius: float,
+                          max_bonds_per_sphere: int) -> float:
+    """Lower bound (s) of the critical step of a sphere held by ``max_bonds_per_sphere`` bonds.
+
+    The single-spring step :func:`bond_critical_time_step` is not a safe limit on its own: the
+    shear spring acting at the contact point also turns the sphere (a solid sphere's rotational
+    mode is 2.5 times stiffer, so translation plus rotation 3.5 times), two free spheres vibrate
+    on the reduced mass (2 times), and a sphere may hold ``z`` bonds (Gershgorin: at most ``z``
+    times). The highest frequency is then below ``sqrt(7 z S A / m_min)``, and the step is
+    ``2 sqrt(m_min / (7 z S A))``. (Observed: 25 times the paper's bond stiffnesses blew up at
+    0.2 of the single-spring step.)
+    """
+    z = max(int(max_bonds_per_sphere), 1)
+    return bond_critical_time_step(m_min, stiffness_per_area, bond_radius) / math.sqrt(7.0 * z)
 
 
 @dataclass(frozen=True)
@@ -150,9 +166,13 @@ class TimeStep:
     Attributes
     ----------
     dt_s : float
-        Time step used (s): ``fraction * min(rayleigh_s, bond_critical_s)``.
-    rayleigh_s, bond_critical_s : float
-        The two limits (s).
+        Time step used (s): ``min(fraction * rayleigh_s, BOND_STEP_FRACTION * bond_stability_s)``.
+    rayleigh_s : float
+        Rayleigh step of the smallest sphere (s).
+    bond_critical_s : float
+        Single-spring bond critical step ``2 sqrt(m_min / (S A))`` (s), as usually quoted.
+    bond_stability_s : float
+        Its lower bound for a sphere held by several bonds (s), see :func:`bonded_stability_step`.
     limited_by : {"rayleigh", "bond"}
         Which of the two set ``dt_s``.
     """
@@ -160,15 +180,21 @@ class TimeStep:
     dt_s: float
     rayleigh_s: float
     bond_critical_s: float
+    bond_stability_s: float
     limited_by: str
 
 
-def time_step(model: dict[str, Any], radii: np.ndarray, bond_radius: float) -> TimeStep:
+#: Fraction of the bonded stability bound used when it limits the step.
+BOND_STEP_FRACTION = 0.5
+
+
+def time_step(model: dict[str, Any], radii: np.ndarray, bond_radius: float,
+              max_bonds_per_sphere: int = 12) -> TimeStep:
     """Time step of a model on spheres of ``radii`` (m) with bonded disks of ``bond_radius`` (m).
 
-    The step is ``loading.time_step_fraction`` of the Rayleigh step, unless the bond critical step
-    is smaller, in which case it is the same fraction of that (the fraction is then a safety
-    factor on a spring's stability limit).
+    ``loading.time_step_fraction`` of the Rayleigh step, unless half the bonded stability bound
+    (:func:`bonded_stability_step`, with ``S = max(Sn, St)``) is smaller. At the paper's values
+    the Rayleigh step governs by a wide margin.
     """
     r_min = float(np.min(radii))
     rho = model["particle.density"]
@@ -176,10 +202,12 @@ def time_step(model: dict[str, Any], radii: np.ndarray, bond_radius: float) -> T
     m_min = 4.0 / 3.0 * math.pi * r_min**3 * rho
     s = max(model["bond.normal_stiffness_per_area"], model["bond.shear_stiffness_per_area"])
     t_b = bond_critical_time_step(m_min, s, bond_radius)
-    frac = model["loading.time_step_fraction"]
-    if t_b < t_r:
-        return TimeStep(frac * t_b, t_r, t_b, "bond")
-    return TimeStep(frac * t_r, t_r, t_b, "rayleigh")
+    t_s = bonded_stability_step(m_min, s, bond_radius, max_bonds_per_sphere)
+    dt_r = model["loading.time_step_fraction"] * t_r
+    dt_b = BOND_STEP_FRACTION * t_s
+    if dt_b < dt_r:
+        return TimeStep(dt_b, t_r, t_b, t_s, "bond")
+    return TimeStep(dt_r, t_r, t_b, t_s, "rayleigh")
 
 
 def parameter_vector(model: dict[str, Any], dt_s: float, bond_radius: float, break_ratio: float) -> np.ndarray:
