@@ -6,8 +6,8 @@ ParaView opens as a time series:
 
 * ``PREFIX_NNNN.vtp`` - the particles as points with the point arrays ``radius`` (m),
   ``velocity`` (m/s), ``force`` (N, resultant on the particle), ``force_magnitude`` (N),
-  ``id`` and, when the engine gives it, ``load`` (N); the bonds as lines (one cell per bond) with the cell arrays ``intact`` (1 intact,
-  0 broken) and ``bond_id``. There are no vertex cells, so the cell arrays are exactly the bonds.
+  ``id`` and, when the engine gives it, ``load`` (N); the bonds as lines (one cell per bond)
+  with the cell arrays ``intact`` (1 intact, 0 broken) and ``bond_id``. There are no vertex cells, so the cell arrays are exactly the bonds.
   In ParaView show the particles with the *Point Gaussian* representation (or a *Glyph* filter,
   sphere glyphs scaled by ``radius``) and the bonds with *Threshold* on ``intact``.
 * ``PREFIX_platens_NNNN.vtp`` - the two platens as squares, when the snapshot knows where they
