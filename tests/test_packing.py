@@ -249,3 +249,50 @@ def test_bad_packing_file_through_the_cli(tmp_path, capsys):
     assert rc == 2
     assert err.startswith("bondcal simulate: error:") and "\n" not in err
     assert str(path) in err and "spheres on lines 2 and 3 overlap by 0.0001 m" in err
+
+
+# --- bondcal packing ----------------------------------------------------------------------------
+
+
+@pytest.fixture
+def cli_with_packing(monkeypatch):
+    """``bondcal.cli.main`` with the ``packing`` command registered (until cli.py lists it)."""
+    from bondcal import cli
+
+    if "packing" not in cli.COMMAND_MODULES:
+        monkeypatch.setattr(cli, "COMMAND_MODULES", [*cli.COMMAND_MODULES, "packing"])
+    return cli.main
+
+
+def test_packing_command_describes_and_exports(cli_with_packing, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "granule.csv"
+    rc = cli_with_packing(["packing", "--set", "packing.seed=4", "-o", str(out), "--picture",
+                           str(tmp_path / "g.png"), "--vtk", str(tmp_path / "vtk"), "--json"])
+    assert rc == 0
+    info = json.loads(capsys.readouterr().out)
+    expected = generate_packing(seed=4)
+    assert info["sha256"] == expected.sha256 == load_packing_csv(out).sha256
+    assert info["n_particles"] == expected.n and info["solid_fraction"] >= 0.55
+    assert info["height_m"] == pytest.approx(z_extent(expected)[1] - z_extent(expected)[0])
+    assert (tmp_path / "g.png").stat().st_size > 0 and (tmp_path / "vtk" / "packing.pvd").exists()
+    # the exported CSV drives the model: same packing, same bonds
+    rc = cli_with_packing(["packing", "--set", f"packing.file={out}", "--json"])
+    again = json.loads(capsys.readouterr().out)
+    assert rc == 0 and again["sha256"] == info["sha256"] and again["n_bonds"] == info["n_bonds"]
+
+
+def test_packing_command_bad_input_is_one_line(cli_with_packing, tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y,z\n0,0,0\n")
+    for argv, expected in [
+        (["packing", "--set", f"packing.file={bad}"], "missing column r"),
+        (["packing", "--set", "packing.sphere_radius=-1"], "'packing.sphere_radius'"),
+        (["packing", "--set", "packing.seeds=3"], "Unknown key 'packing.seeds'"),
+        (["packing", "--picture", str(tmp_path / "g.gif")], ".png or .svg"),
+    ]:
+        rc = cli_with_packing(argv)
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and err.startswith("bondcal packing: error:") and "\n" not in err
+        assert expected in err
