@@ -29,6 +29,8 @@ from bondcal.parameters import PAPER_FACTORS, resolve
 from bondcal.report import SECTION_IDS, build_report
 from bondcal.report.tables import COLUMNS, Table, format_cell
 from bondcal.study.store import Store, settings_hash
+from bondcal.surrogate.psobp import PSOBPRegressor
+from bondcal.surrogate.serialize import save_surrogate
 
 RESP = ["crushing_displacement_m", "crushing_load_N"]
 TARGET = {"crushing_displacement_m": 0.450e-3, "crushing_load_N": 58.668}
@@ -133,32 +135,15 @@ def make_study(root: Path, upto: str = "verification") -> Path:
                 campaign(stage, pts).to_csv(stdir / stage / "results.csv", index=False)
             elif stage == "surrogate":
                 res = pd.read_csv(stdir / "factorial" / "results.csv")
-                n = len(res)
-                idx = np.random.default_rng(0).permutation(n)
-                ntr, nva = int(0.7 * n), int(0.15 * n)
-                split = {"train": sorted(idx[:ntr].tolist()), "validation": sorted(idx[ntr:ntr + nva].tolist()),
-                         "test": sorted(idx[ntr + nva:].tolist())}
-                noise = np.random.default_rng(1).normal(0, 0.01, (n, 2))
-                pred = res[list(X[k] for k in ("X1", "X2", "X4", "X5")) + RESP].copy()
-                lab = np.empty(n, object)
-                for k, ii in split.items():
-                    lab[ii] = k
-                pred["split"] = lab
-                for j, r in enumerate(RESP):
-                    pred[f"predicted_{r}"] = res[r] * (1 + noise[:, j])
-                pred.to_csv(stdir / stage / "predictions.csv", index=False)
-                rr = {k: float(np.corrcoef(np.r_[pred.loc[lab == k, RESP[0]] / 1e-3, pred.loc[lab == k, RESP[1]] / 50],
-                                           np.r_[pred.loc[lab == k, f"predicted_{RESP[0]}"] / 1e-3,
-                                                 pred.loc[lab == k, f"predicted_{RESP[1]}"] / 50])[0, 1]) for k in split}
-                json.dump({"format": "bondcal-surrogate", "version": 1, "kind": "pso-bp", "hidden": 10,
-                           "factor_names": [X[k] for k in ("X1", "X2", "X4", "X5")], "response_names": RESP,
-                           "activation": "tansig", "trainer": "lm", "seed": 0, "split": split,
-                           "metrics": {"R": {**rr, "all": 0.99}}}, open(stdir / stage / "model.json", "w"))
+                facs = [X[k] for k in ("X1", "X2", "X4", "X5")]
+                net = PSOBPRegressor(hidden=5, pso_particles=8, pso_iterations=8, max_epochs=40, seed=0)
+                net.fit(res[facs].to_numpy(float), res[RESP].to_numpy(float), factor_names=facs, response_names=RESP)
+                save_surrogate(net, stdir / stage / "model.json")
                 pd.DataFrame({"hidden": range(4, 14), "validation_mse": np.linspace(0.02, 0.004, 10)}
                              ).to_csv(stdir / stage / "hidden_trials.csv", index=False)
                 pd.DataFrame({"kind": ["pso-bp", "bp", "gp", "rsm"], "cv_rmse_crushing_load_N": [0.8, 1.1, 0.7, 1.5]}
                              ).to_csv(stdir / stage / "comparison.csv", index=False)
-                decide(stage, "hidden", 10, "least validation error among j = sqrt(i + k) + z, z = 1..10")
+                decide(stage, "hidden", 5, "least validation error among j = sqrt(i + k) + z, z = 1..10")
             elif stage == "inverse":
                 t6 = pd.read_csv("/work/shared/paper/tables/table6_verification.csv")
                 cand = pd.DataFrame({"candidate": t6["no"], X["X1"]: t6["X1"], X["X2"]: t6["X2"],
@@ -309,9 +294,9 @@ def test_empty_study_folder_still_renders(tmp_path):
 
 
 def test_corrupt_figure_and_table_files_are_regenerated(tmp_path):
-    root = make_study(tmp_path / "c")
+    root = make_study(tmp_path / "c", upto="ascent")
     build_report(root)
-    fig = root / "report" / "figures" / "main_effects.png"
+    fig = root / "report" / "figures" / "ascent_errors.png"
     tab = root / "report" / "tables" / "table2_plackett_burman.csv"
     fig.write_bytes(b"\x00garbage")
     tab.write_text("not,a\ntable")

@@ -28,7 +28,7 @@ from ..parameters import PAPER_FACTORS, PARAMETERS, RESPONSES, resolve
 from . import figures as F
 from .data import StudyFolder
 from .html import Section, cards_html, decision_html, esc, figure_html, page, problem_html
-from .tables import Table, atomic_write_text, column_label, factor_order, format_cell
+from .tables import Table, atomic_write_text, column_label, factor_order, format_cell, unit_text
 
 RESP = list(RESPONSES)  # ["crushing_displacement_m", "crushing_load_N"]
 _SYMBOL = {k: s for s, k in PAPER_FACTORS.items()}
@@ -157,6 +157,8 @@ class _Report:
             fig = self.figure("measured_curves", lambda: F.measured_curves(self.measured, per, t), caption)
         if per is not None:
             cols = [c for c in ("name", "crushing_displacement_m", "crushing_load_N", "outlier") if c in per]
+            if "name" in per:  # Specimen 2 before Specimen 10
+                per = per.iloc[sorted(range(len(per)), key=lambda i: _natural(str(per["name"].iloc[i])))]
             tab = self.table(Table("per_curve", "Crushing point of each measured curve", per[cols]))
             sec.add(f'<div class="grid2"><div>{fig}</div><div class="small">{tab}</div></div>')
         else:
@@ -362,13 +364,15 @@ class _Report:
         doc = self.study.json("surrogate", "model.json")
         sur = self._load_surrogate()
         if doc is not None:
-            sec.add(self.table(Table("network_structure", "Network structure and training", _structure(doc))))
+            left = self.table(Table("network_structure", "Network structure and training", _structure(doc)))
+            right = ""
             per_split = _r_per_split(doc)
             if per_split is not None:
-                sec.add(self.table(Table("r_per_split", "Correlation coefficient R per data set (outputs pooled, "
+                right = self.table(Table("r_per_split", "Correlation coefficient R per data set (outputs pooled, "
                                          "and per output) and MSE", per_split,
                                          notes=["The paper reports R = 0.98057 (training), 0.95781 (validation), "
-                                                "0.96724 (test), 0.97459 (all)."])))
+                                                "0.96724 (test), 0.97459 (all)."]))
+            sec.add(f'<div class="grid2"><div class="small">{left}</div><div class="small">{right}</div></div>')
         trials = self.study.csv("surrogate", "hidden_trials.csv", required=False)
         if trials is None and doc is not None and isinstance((doc.get("state") or {}).get("hidden_trials"), (list, dict)):
             trials = pd.DataFrame(doc["state"]["hidden_trials"])
@@ -454,10 +458,10 @@ class _Report:
             self.study._note("calibrated", "stages/verification/best.json", "missing", "no verified candidate yet")
         else:
             params = best.get("parameters", {})
-            rows = [{"key": k, "symbol": _SYMBOL.get(k, ""), "value": float(v),
+            rows = [{"key": k, "symbol": _SYMBOL.get(k, ""), "value": float(params[k]),
                      "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
-                     "display": f"{format_cell(float(v), k)} {('mm' if k == 'bond.radius' else PARAMETERS[k].unit) if k in PARAMETERS else ''}"}
-                    for k, v in params.items()]
+                     "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip()}
+                    for k in factor_order(params) + [k for k in params if k not in PARAMETERS]]
             sec.add(self.table(Table("calibrated_parameters", "Calibrated bond parameters (SI; display units on the right)",
                                      pd.DataFrame(rows))))
             resp = best.get("responses", {})
@@ -567,6 +571,13 @@ class _Report:
         return f'<section id="summary" data-complete="{str(not missing).lower()}">' + cards_html(cards) + "</section>"
 
 
+def _natural(text: str) -> list:
+    """Sort key that orders embedded numbers by value."""
+    import re
+
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text)]
+
+
 def _ci_half(ci: Any) -> float:
     if ci is None:
         return np.nan
@@ -586,7 +597,7 @@ def _status_notes(res: pd.DataFrame) -> list[str]:
 def _levels_display(levels: pd.DataFrame) -> pd.DataFrame:
     out = levels.copy()
     out.insert(1, "symbol", [_SYMBOL.get(f, "") for f in out["factor"]])
-    out.insert(2, "unit", ["mm" if f == "bond.radius" else PARAMETERS[f].unit if f in PARAMETERS else "" for f in out["factor"]])
+    out.insert(2, "unit", [unit_text(f) for f in out["factor"]])
     for c in out.columns[3:]:
         out[c] = [v * 1e3 if f == "bond.radius" else v for f, v in zip(out["factor"], out[c].astype(float))]
     return out

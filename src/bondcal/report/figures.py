@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from .tables import column_label  # noqa: E402
+from .tables import column_label, format_cell  # noqa: E402
 
 #: One look for every report figure (sober, print-friendly).
 STYLE = {
@@ -91,7 +91,7 @@ def save_figure(fig: Figure, name: str, directory: Path) -> FigureFile:
     with style():
         for ext in ("png", "svg"):
             buf = io.BytesIO()
-            fig.savefig(buf, format=ext, bbox_inches="tight", metadata={"Date": None} if ext == "svg" else None)
+            fig.savefig(buf, format=ext, metadata={"Date": None} if ext == "svg" else None)
             out[ext] = buf.getvalue()
             fig.set_layout_engine("none")  # the layout is done once; the SVG reuses it
     plt.close(fig)
@@ -219,59 +219,65 @@ def _ok(results: pd.DataFrame) -> pd.DataFrame:
     return results[results["status"] == "ok"] if "status" in results else results
 
 
+def _level_axis(ax, values, name: str) -> None:
+    """x axis at level numbers 1..n, ticks labelled with the natural values (display unit)."""
+    ax.set_xticks(np.arange(1, len(values) + 1), [format_cell(float(v), name) for v in values],
+                  rotation=30 if len(values) > 3 else 0, fontsize=6.5)
+    ax.set_xlim(0.6, len(values) + 0.4)
+
+
 def main_effects(results: pd.DataFrame, factors: list[str], responses: list[str],
                  target: dict | None = None) -> Figure:
-    """Mean response at each level of each factor (one row per response), target dashed."""
+    """Mean response (± 1 s.d.) at each level of each factor, one row per response; target dashed."""
     res = _ok(results)
     with style():
-        fig, axs = _fig(1.7 * max(len(factors), 1) + 0.6, 1.9 * len(responses), len(responses),
+        fig, axs = _fig(1.75 * max(len(factors), 1) + 0.6, 1.95 * len(responses), len(responses),
                         max(len(factors), 1), sharey="row")
         for r, resp in enumerate(responses):
             scale = 1e3 if resp.endswith("_m") else 1.0
             for c, fac in enumerate(factors):
                 ax = axs[r, c]
                 g = res.groupby(fac)[resp].agg(["mean", "std"]).reset_index()
-                fs = 1e3 if fac.endswith("radius") else 1.0
-                ax.errorbar(g[fac] * fs, g["mean"] * scale, yerr=g["std"] * scale, fmt="o-", ms=3.5,
+                x = np.arange(1, len(g) + 1)
+                ax.errorbar(x, g["mean"] * scale, yerr=g["std"].fillna(0) * scale, fmt="o-", ms=3.5,
                             lw=1.2, capsize=2, color=MODEL)
                 if target and resp in target:
                     ax.axhline(target[resp] * scale, color=TARGET, lw=0.9, ls="--")
+                _level_axis(ax, g[fac].to_numpy(), fac)
                 if r == len(responses) - 1:
                     ax.set_xlabel(column_label(fac), fontsize=7.5)
                 if c == 0:
                     ax.set_ylabel(column_label(resp), fontsize=7.5)
-                ax.tick_params(labelsize=7)
-                ax.xaxis.get_offset_text().set_fontsize(6.5)
+                ax.tick_params(axis="y", labelsize=7)
     return fig
 
 
 def interactions(results: pd.DataFrame, factors: list[str], response: str,
                  target: dict | None = None) -> Figure:
-    """Two-factor interaction plots: mean response against factor A, one line per level of B."""
+    """Two-factor interaction plots: mean response against the levels of A, one line per level of B."""
     res = _ok(results)
     pairs = list(itertools.combinations(factors, 2))
     ncols = min(3, max(len(pairs), 1))
     nrows = max(1, -(-len(pairs) // ncols))
     scale = 1e3 if response.endswith("_m") else 1.0
+    cmap = plt.get_cmap("viridis")
     with style():
-        fig, axs = _fig(2.25 * ncols, 2.25 * nrows, nrows, ncols, sharey=True)
+        fig, axs = _fig(2.2 * ncols, 2.15 * nrows, nrows, ncols, sharey=True)
         for k, (a, b) in enumerate(pairs):
             ax = axs[k // ncols, k % ncols]
             g = res.groupby([a, b])[response].mean().unstack(b)
-            fa = 1e3 if a.endswith("radius") else 1.0
-            fb = 1e3 if b.endswith("radius") else 1.0
-            cmap = plt.get_cmap("viridis")
+            x = np.arange(1, len(g.index) + 1)
             for j, lev in enumerate(g.columns):
-                ax.plot(g.index * fa, g[lev] * scale, "o-", ms=2.5, lw=1,
-                        color=cmap(j / max(len(g.columns) - 1, 1)), label=f"{lev * fb:.4g}")
+                ax.plot(x, g[lev] * scale, "o-", ms=2.5, lw=1,
+                        color=cmap(0.9 * j / max(len(g.columns) - 1, 1)), label=format_cell(float(lev), b))
             if target and response in target:
                 ax.axhline(target[response] * scale, color=TARGET, lw=0.8, ls="--")
+            _level_axis(ax, g.index.to_numpy(), a)
             ax.set_xlabel(column_label(a), fontsize=7)
-            ax.tick_params(labelsize=6.5)
-            ax.xaxis.get_offset_text().set_fontsize(6)
-            ax.legend(title=column_label(b), fontsize=6, title_fontsize=6, loc="lower center",
-                      bbox_to_anchor=(0.5, 1.0), ncol=min(len(g.columns), 4), handlelength=1.2,
-                      columnspacing=0.8, borderaxespad=0.2)
+            ax.tick_params(axis="y", labelsize=6.5)
+            ax.legend(title=f"lines: {column_label(b)}", fontsize=5.8, title_fontsize=6, loc="lower center",
+                      bbox_to_anchor=(0.5, 1.0), ncol=min(len(g.columns), 4), handlelength=1.0,
+                      columnspacing=0.6, borderaxespad=0.2, handletextpad=0.3)
             if k % ncols == 0:
                 ax.set_ylabel(column_label(response), fontsize=7)
         for k in range(len(pairs), nrows * ncols):

@@ -40,7 +40,7 @@ nav.toc .missing a { color: var(--warn); }
 .summary { display: grid; grid-template-columns: repeat(auto-fit, minmax(180px, 1fr)); gap: .8rem; margin: 1.4rem 0 .4rem; }
 .card { border: 1px solid var(--rule); border-radius: 6px; padding: .7rem .9rem; }
 .card .k { color: var(--muted); font-size: .78rem; text-transform: uppercase; letter-spacing: .05em; }
-.card .v { font-size: 1.25rem; font-weight: 600; font-variant-numeric: tabular-nums; }
+.card .v { font-size: 1.1rem; font-weight: 600; font-variant-numeric: tabular-nums; }
 .card .s { color: var(--muted); font-size: .8rem; }
 section { padding: 1.2rem 0 .6rem; border-bottom: 1px solid var(--rule); }
 section h2 { font-size: 1.22rem; margin: 0 0 .5rem; font-weight: 600; }
@@ -146,7 +146,7 @@ def figure_html(fig: FigureFile, caption: str, narrow: bool = False) -> str:
 
 def _value_text(v: Any) -> str:
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f"{v:.4g}"
     if isinstance(v, (list, tuple)):
         return ", ".join(_value_text(x) for x in v)
     if isinstance(v, dict):

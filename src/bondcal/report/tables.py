@@ -82,6 +82,16 @@ def factor_order(columns) -> list[str]:
     return sorted(keys, key=lambda k: (_SYMBOL.get(k, "X9"), keys.index(k)))
 
 
+def unit_text(key: str) -> str:
+    """Display unit of a parameter key (mm for the bond radius, superscripts for powers)."""
+    if key == "bond.radius":
+        return "mm"
+    p = PARAMETERS.get(key)
+    if p is None or p.unit in ("", "-"):
+        return ""
+    return _UNIT_TEXT.get(p.unit, p.unit)
+
+
 def column_label(name: str) -> str:
     """Human label of a column with its display unit, e.g. ``"Y2 crushing load (N)"``."""
     c = COLUMNS.get(name)
@@ -104,6 +114,8 @@ def format_cell(value: Any, name: str = "") -> str:
         v = float(value)
         if math.isnan(v):
             return "–"
+        if name == "R" or name.startswith(("R ", "R_")):  # correlation coefficients as the paper: 5 decimals
+            return f"{v:.5f}"
         c = COLUMNS.get(name)
         if c is not None:
             v *= c.scale
