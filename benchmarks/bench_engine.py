@@ -127,13 +127,27 @@ def part_scaling(out: dict, steps: int = 1500) -> None:
     out["scaling"] = rows
 
 
-def part_memory(out: dict, b: int = 256) -> None:
+def part_memory(out: dict, b: int = 256, quick: bool = False) -> None:
+    """Peak RSS of a batch of ``b`` default-granule points. With ``quick`` the platen runs 10 times
+    faster (10 times fewer steps); the per-point state lives only while a thread runs it, so what
+    grows with ``b`` is the recorded curves, whose size at the default speed is added."""
+    from bondcal.dem import kernels as K
+    from bondcal.dem.compression import _prepare, _record_capacity
+
+    base = {"loading.platen_speed": 0.5} if quick else {}
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t = _clock()
-    res = run_batch({}, random_points(b, seed=1), workers=None)
+    res = run_batch(base, random_points(b, seed=1), workers=None)
     wall, cpu = _since(t)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    out["memory"] = {"batch": b, "peak_rss_MiB": peak, "rss_before_MiB": before, "wall_s": wall, "cpu_s": cpu,
+    model = resolve({})
+    g = granule_for(model)
+    cap = _record_capacity(_prepare(model, {}, g, "bench").prm, g)
+    curves_mib = b * cap * K.N_REC_COLS * 8 / 2**20
+    out["memory"] = {"batch": b, "platen_speed": resolve(base)["loading.platen_speed"], "peak_rss_MiB": peak,
+                     "rss_before_MiB": before, "curves_at_default_speed_MiB": curves_mib,
+                     "peak_bound_at_default_MiB": peak + (curves_mib if quick else 0.0),
+                     "wall_s": wall, "cpu_s": cpu,
                      "ok": sum(r.ok for r in res), "no_crush": sum(r.status == "no-crush" for r in res)}
 
 
@@ -218,7 +232,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", action="append", choices=["perf", "batch", "scaling", "memory", "quasistatic",
                                                         "resolution", "pb", "all"])
-    ap.add_argument("--quick", action="store_true", help="smaller batches (16 only)")
+    ap.add_argument("--quick", action="store_true",
+                    help="batches of 16 only; the memory batch of 256 with a 10x faster platen")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     parts = args.part or ["perf", "batch", "scaling", "memory"]
@@ -229,6 +244,8 @@ def main(argv=None) -> int:
     for p in parts:
         if p == "batch":
             part_batch(out, args.quick)
+        elif p == "memory":
+            part_memory(out, quick=args.quick)
         else:
             globals()[f"part_{p}"](out)
     out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
