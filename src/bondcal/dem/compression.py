@@ -191,10 +191,11 @@ def _run_kernel(granule: Granule, prms: np.ndarray, workers: int | None, progres
     pos = np.ascontiguousarray(granule.positions)
     rad = np.ascontiguousarray(granule.radii)
     threads = max(1, min(workers or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
-    numba.set_parallel_chunksize(1)  # hand out batch points one at a time: runs differ in length
 
     def call():
-        numba.set_num_threads(threads)  # thread-local in numba
+        # both thread-local in numba, so set in the thread that calls the kernel
+        numba.set_num_threads(threads)
+        numba.set_parallel_chunksize(1)  # hand out batch points one at a time: runs differ in length
         K.compress_batch(pos, rad, granule.bonds, prms, rec, out, prog, snapshot_every, *snaps)
 
     t0 = time.perf_counter()
