@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "export",
     "report",
     "simulate",
+    "packing",
     "target",
     "design",
     "anova",
