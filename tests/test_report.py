@@ -56,15 +56,15 @@ def _rel(y: pd.DataFrame) -> pd.DataFrame:
                          "rel_error_weighted": 0.5 * e1 + 0.5 * e2})
 
 
-def make_study(root: Path, upto: str = "verification") -> Path:
-    """Write a study folder whose stages up to ``upto`` are done."""
+def make_study(root: Path, upto: str = "verification", failure_rate: float = 0.0) -> Path:
+    """Write a study folder whose stages up to ``upto`` are done (``failure_rate``: failed runs)."""
     root.mkdir(parents=True, exist_ok=True)
     stages = STAGE_ORDER[: STAGE_ORDER.index(upto) + 1]
     (root / "study.toml").write_text(
         '[study]\nname = "synthetic fertilizer"\nprofile = "quick"\nseed = 1\n\n'
         '[target]\ncurves = ["tests/*.csv"]\ndrop_fraction = 0.3\n\n'
         '[engine]\nname = "analytic"\n', encoding="utf-8")
-    eng = AnalyticEngine()
+    eng = AnalyticEngine(failure_rate=failure_rate)
     model = resolve({})
     sh = settings_hash(eng.settings_key(model), model)
     log = []
@@ -347,6 +347,19 @@ def test_report_is_never_half_written(tmp_path, monkeypatch):
     assert not list((root / "report").glob(".*.tmp"))
 
 
+def test_failed_runs_are_listed_in_the_run_log(tmp_path):
+    root = make_study(tmp_path / "fail", upto="factorial", failure_rate=0.2)
+    html = build_report(root).read_text(encoding="utf-8")
+    res = pd.read_csv(root / "stages" / "factorial" / "results.csv")
+    n_bad = int((res["status"] != "ok").sum())
+    assert n_bad > 0
+    failed = pd.read_csv(root / "report" / "tables" / "failed_runs.csv")
+    assert len(failed) >= n_bad and set(failed["status"]) == {"failed"}
+    assert f"{len(res) - n_bad} ok, {n_bad} not ok" in html
+    summary = pd.read_csv(root / "report" / "tables" / "run_summary.csv")
+    assert int(summary.loc[summary["status"] == "failed", "runs"].sum()) == len(failed)
+
+
 def test_a_failing_section_does_not_take_the_page_down(tmp_path, monkeypatch):
     root = make_study(tmp_path / "f", upto="ascent")
     import bondcal.report.build as b
@@ -364,7 +377,9 @@ def test_a_failing_section_does_not_take_the_page_down(tmp_path, monkeypatch):
 def test_cli_report(tmp_path, capsys):
     root = make_study(tmp_path / "cli", upto="targets")
     assert main(["report", str(root / "study.toml")]) == 0
-    assert capsys.readouterr().out.strip().endswith("report.html")
+    out = capsys.readouterr()
+    assert out.out.strip().endswith("report.html")
+    assert "not in the study yet (listed in the report): screening, ascent" in out.err
     assert main(["report", str(tmp_path / "nowhere")]) == 2
     err = capsys.readouterr().err
     assert "bondcal report: error:" in err and "nowhere" in err and err.count("\n") == 1

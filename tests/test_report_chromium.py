@@ -82,6 +82,11 @@ def test_report_in_chromium(real_study, tmp_path):
     assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
     im = np.asarray(Image.open(shot).convert("L"), float)
     assert im.shape == (2000, 1280) and im.std() > 20
+    # and it prints (A4, print stylesheet) to a multi-page PDF
+    pdf = tmp_path / "report.pdf"
+    run = chromium(report, tmp_path / "profile", "--no-pdf-header-footer", f"--print-to-pdf={pdf}")
+    assert run.returncode == 0 and pdf.read_bytes()[:5] == b"%PDF-", run.stderr[-2000:]
+    assert pdf.read_bytes().count(b"/Type /Page") - pdf.read_bytes().count(b"/Type /Pages") >= 4
     dest = os.environ.get("BONDCAL_REPORT_SCREENSHOT")
     if dest:
         shutil.copy(shot, dest)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
 
 
@@ -26,4 +28,15 @@ def run(args) -> int:
         d = d.parent
     path = build_report(d)
     print(path)
+    try:
+        problems = json.loads((path.parent / "problems.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        problems = []
+    missing = list(dict.fromkeys(p["stage"] for p in problems if p["kind"] == "missing"))
+    if missing:
+        print(f"bondcal report: note: not in the study yet (listed in the report): {', '.join(missing)}",
+              file=sys.stderr)
+    for p in problems:
+        if p["kind"] != "missing":
+            print(f"bondcal report: note: {p['path']} {p['kind']}: {p['detail']}", file=sys.stderr)
     return 0

@@ -77,6 +77,7 @@ class _Report:
         self.config = self.study.config()
         self.targets = self.study.json("targets", "targets.json", required=False) or self._config_targets()
         self.measured: list[tuple[str, np.ndarray, np.ndarray]] = []
+        self._figure_failures: list[str] = []
         self.model = self._model()
 
     # -- helpers ----------------------------------------------------------------------------
@@ -107,7 +108,11 @@ class _Report:
             else:
                 ff = F.save_figure(make(), name, self.out / "figures")
         except BondcalError as exc:
+            self._figure_failures.append(name)
             return problem_html([], f"Figure '{name}' not drawn: {exc}")
+        except Exception as exc:  # a plotting bug elsewhere must not take the section's tables down
+            self._figure_failures.append(name)
+            return problem_html([], f"Figure '{name}' failed: {type(exc).__name__}: {exc}")
         self.figures.append(ff)
         return figure_html(ff, caption, narrow)
 
@@ -518,6 +523,7 @@ class _Report:
                     self.s_surrogate, self.s_inverse, self.s_calibrated, self.s_runlog]
         best = None
         for b in builders:
+            self._figure_failures.clear()
             try:
                 out = b()
             except Exception as exc:  # one section's bug must not take the page down; show it
@@ -527,6 +533,8 @@ class _Report:
                 out.add(f"<pre style='font-size:.7rem;overflow:auto'>{esc(traceback.format_exc(limit=4))}</pre>")
             if isinstance(out, tuple):
                 out, best = out
+            if self._figure_failures:
+                out.complete = False
             sections.append(out)
         missing = [s.title for s in sections if not s.complete]
         study_name = self.config.get("study", {}).get("name") or self.root.name

@@ -17,7 +17,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .data import Problem
+from ..parameters import PARAMETERS
 from .figures import FigureFile
+from .tables import column_label, format_cell
 
 CSS = """
 :root { --ink:#1d2330; --muted:#5b6576; --rule:#d5dae2; --accent:#1f5fa8; --warn:#b26a00;
@@ -144,13 +146,18 @@ def figure_html(fig: FigureFile, caption: str, narrow: bool = False) -> str:
             f"<code>.svg</code></figcaption></figure>")
 
 
-def _value_text(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
+def _value_text(v: Any, key: str = "") -> str:
+    """A decision's value in words: parameter keys by their paper labels, numbers in display units."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return format_cell(float(v), key)
+    if isinstance(v, str) and v in PARAMETERS:
+        return column_label(v)
     if isinstance(v, (list, tuple)):
-        return ", ".join(_value_text(x) for x in v)
+        if key and len(v) == 2 and all(isinstance(x, (int, float)) for x in v):
+            return f"{_value_text(v[0], key)} to {_value_text(v[1], key)}"
+        return ", ".join(_value_text(x, key) for x in v)
     if isinstance(v, dict):
-        return "; ".join(f"{k}: {_value_text(x)}" for k, x in v.items())
+        return "; ".join(f"{column_label(k) if k in PARAMETERS else k}: {_value_text(x, k)}" for k, x in v.items())
     return str(v)
 
 
