@@ -716,8 +716,9 @@ def build_report(study_dir: str | Path) -> Path:
 
     Raises
     ------
-    InputFileError
-        When the folder is not a study, or was written by another store version. Missing or
-        damaged stage files do not raise: the report says what is missing and renders the rest.
+    BondcalError
+        ``InputFileError`` when the folder is not a study; ``StoreError`` when its store is of
+        another schema version. Missing or damaged stage files do not raise: the report says
+        what is missing and renders the rest.
     """
     return _Report(Path(study_dir)).build()

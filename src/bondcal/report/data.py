@@ -4,8 +4,8 @@ Every read goes through :class:`StudyFolder`, which never raises for a missing o
 file: it returns ``None`` and records a :class:`Problem` (what, where, how to fix), so the report
 can say what is missing and still render the rest. A stage file that cannot be parsed is rebuilt
 from the store where the store holds the same numbers (the results of a stage are its stored
-runs); the report says so. Only a study written by another store version is fatal (one-line
-:class:`bondcal.errors.InputFileError`).
+runs); the report says so. Only a folder that is not a study (:class:`InputFileError`) or a store
+of another schema version (the store's own one-line ``StoreError``) is fatal.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd

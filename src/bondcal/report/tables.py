@@ -96,6 +96,10 @@ def column_label(name: str) -> str:
     """Human label of a column with its display unit, e.g. ``"Y2 crushing load (N)"``."""
     c = COLUMNS.get(name)
     if c is None:
+        for resp, short, unit in (("crushing_displacement_m", "Y1", "m"), ("crushing_load_N", "Y2", "N")):
+            if name.endswith("_" + resp):  # metric_<response>, e.g. RMSE_crushing_load_N -> "RMSE Y2 (N)"
+                metric = name[: -len(resp) - 1].replace("_pct", " %").replace("_", " ")
+                return f"{metric} {short}" + (f" ({unit})" if metric == "RMSE" else "")
         return name
     return f"{c.label} ({c.unit})" if c.unit else c.label
 
