@@ -49,9 +49,9 @@ def _pb12() -> np.ndarray:
     return np.array(rows)
 
 
-def _rel(y: pd.DataFrame) -> pd.DataFrame:
-    e1 = (y["crushing_displacement_m"] - TARGET["crushing_displacement_m"]).abs() / TARGET["crushing_displacement_m"]
-    e2 = (y["crushing_load_N"] - TARGET["crushing_load_N"]).abs() / TARGET["crushing_load_N"]
+def _rel(y: pd.DataFrame, target: dict) -> pd.DataFrame:
+    e1 = (y["crushing_displacement_m"] - target["crushing_displacement_m"]).abs() / target["crushing_displacement_m"]
+    e2 = (y["crushing_load_N"] - target["crushing_load_N"]).abs() / target["crushing_load_N"]
     return pd.DataFrame({"rel_error_crushing_displacement": e1, "rel_error_crushing_load": e2,
                          "rel_error_weighted": 0.5 * e1 + 0.5 * e2})
 
@@ -69,6 +69,7 @@ def make_study(root: Path, upto: str = "verification", failure_rate: float = 0.0
     sh = settings_hash(eng.settings_key(model), model)
     log = []
     stdir = root / "stages"
+    tgt = dict(TARGET)
 
     def event(ev, stage, **kw):
         log.append({"time": f"2026-12-13T10:{len(log):02d}:00+00:00", "event": ev, "stage": stage, **kw})
@@ -93,6 +94,7 @@ def make_study(root: Path, upto: str = "verification", failure_rate: float = 0.0
                     shutil.copy(f, root / "tests" / f.name)
                 curves = read_curves(sorted((root / "tests").glob("*.csv")))
                 res = compute_targets(curves)
+                tgt = {RESP[0]: res.displacement_m, RESP[1]: res.load_N}
                 res.per_curve.to_csv(stdir / stage / "per_curve.csv", index=False)
                 json.dump({"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N,
                            "source": "curves", "n_curves": res.n,
@@ -121,7 +123,7 @@ def make_study(root: Path, upto: str = "verification", failure_rate: float = 0.0
                 pts = [{k: base[k] + i * step[k] for k in base} for i in range(5)]
                 res = campaign(stage, pts)
                 res.to_csv(stdir / stage / "results.csv", index=False)
-                steps = pd.concat([pd.DataFrame(pts).assign(step=range(1, 6))[["step", *base]], res[RESP], _rel(res)], axis=1)
+                steps = pd.concat([pd.DataFrame(pts).assign(step=range(1, 6))[["step", *base]], res[RESP], _rel(res, tgt)], axis=1)
                 steps.to_csv(stdir / stage / "steps.csv", index=False)
                 decide(stage, "factorial_range", {k: [pts[0][k], pts[3][k]] for k in base},
                        "steps 1 and 4 bracket the target; step 3 has the least weighted error")
@@ -159,7 +161,7 @@ def make_study(root: Path, upto: str = "verification", failure_rate: float = 0.0
                 res.insert(1, "candidate", cand["candidate"])
                 for r in RESP:
                     res[f"predicted_{r}"] = cand[f"predicted_{r}"]
-                res = pd.concat([res, _rel(res)], axis=1)
+                res = pd.concat([res, _rel(res, tgt)], axis=1)
                 res.to_csv(stdir / stage / "results.csv", index=False)
                 b = res.loc[res["rel_error_weighted"].idxmin()]
                 json.dump({"candidate": int(b["candidate"]), "parameters": {k: float(b[k]) for k in facs},
@@ -314,6 +316,26 @@ def test_corrupt_stage_results_rebuilt_from_store(tmp_path):
     t2 = pd.read_csv(root / "report" / "tables" / "table2_plackett_burman.csv")
     np.testing.assert_allclose(t2["crushing_displacement_m"], good["crushing_displacement_m"], rtol=1e-9)
     assert _sections(html)["screening"] == "true"
+
+
+def test_lost_ascent_steps_and_factorial_levels_rebuilt(tmp_path):
+    root = make_study(tmp_path / "l", upto="factorial")
+    steps = pd.read_csv(root / "stages" / "ascent" / "steps.csv")
+    levels = pd.read_csv(root / "stages" / "factorial" / "levels.csv")
+    (root / "stages" / "ascent" / "steps.csv").unlink()
+    (root / "stages" / "factorial" / "levels.csv").write_text("garbage\n")
+    html = build_report(root).read_text(encoding="utf-8")
+    secs = _sections(html)
+    assert secs["ascent"] == "true" and secs["factorial"] == "true"
+    assert html.count('<span class="tag">Rebuilt</span>') == 2
+    t4 = pd.read_csv(root / "report" / "tables" / "table4_steepest_ascent.csv")
+    for c in ("crushing_load_N", "rel_error_weighted"):
+        np.testing.assert_allclose(t4[c], steps[c], rtol=1e-9)
+    t5 = pd.read_csv(root / "report" / "tables" / "table5_factorial_levels.csv")
+    lv = [c for c in levels.columns if c.startswith("level")]
+    for f in levels["factor"]:  # the same levels (in increasing order: the design's order is lost)
+        got = t5.loc[t5["factor"] == f, lv].to_numpy(float).ravel()
+        np.testing.assert_allclose(got, np.sort(levels.loc[levels["factor"] == f, lv].to_numpy(float).ravel()), rtol=1e-9)
 
 
 def test_other_store_version_refused_without_touching_the_report(tmp_path, capsys):

@@ -317,6 +317,8 @@ class _Report:
                       "From the centre of the screening ranges along the path set by the significant "
                       "effects (Table 4); the error to the target falls, then rises again.")
         steps = self.study.csv("ascent", "steps.csv", columns=("step",))
+        if steps is None:
+            steps = self._rebuild_steps()
         if steps is not None:
             steps = steps[["step"] + self.factors_of(steps) + [c for c in steps.columns if c != "step" and c not in PARAMETERS]]
             best = None
@@ -334,15 +336,55 @@ class _Report:
         self.missing(sec, ("ascent",), "ascent")
         return sec
 
+    def _rebuild_steps(self) -> pd.DataFrame | None:
+        """Table 4 from the ascent's stored runs and the target (paper eq. 7), when steps.csv is lost."""
+        prob = [p for p in self.study.problems_of("ascent") if p.path.endswith("steps.csv")]
+        res = self.study.csv("ascent", "results.csv", required=False, columns=("status",))
+        if res is None:
+            res = self.study._rebuild("ascent", "results.csv")
+        if res is None or not self.targets or not prob:
+            return None
+        from ..doe.objective import relative_error, weighted_relative_error
+
+        weights = (self.config.get("inverse") or {}).get("weights")
+        steps = res[self.factors_of(res) + RESP].copy()
+        steps.insert(0, "step", res["run"].to_numpy() if "run" in res else np.arange(1, len(res) + 1))
+        tv = [float(self.targets[r]) for r in RESP]
+        steps["rel_error_crushing_displacement"] = relative_error(steps[RESP[0]], tv[0])
+        steps["rel_error_crushing_load"] = relative_error(steps[RESP[1]], tv[1])
+        steps["rel_error_weighted"] = weighted_relative_error(steps[RESP].to_numpy(float), tv, weights)
+        self.study.problems.remove(prob[0])
+        self.study._note("ascent", prob[0].path, "rebuilt",
+                         f"{prob[0].kind} ({prob[0].detail}); rebuilt from the ascent runs and the target (eq. 7)")
+        return steps
+
+    def _rebuild_levels(self, res: pd.DataFrame) -> pd.DataFrame | None:
+        """Table 5 from the distinct factor values of the factorial runs, when levels.csv is lost."""
+        prob = [p for p in self.study.problems_of("factorial") if p.path.endswith("levels.csv")]
+        facs = [f for f in self.factors_of(res) if res[f].nunique() > 1]
+        if not prob or not facs:
+            return None
+        vals = {f: sorted(res[f].unique()) for f in facs}
+        if len({len(v) for v in vals.values()}) != 1:
+            return None
+        out = pd.DataFrame([{"factor": f, **{f"level{i + 1}": x for i, x in enumerate(v)}} for f, v in vals.items()])
+        self.study.problems.remove(prob[0])
+        self.study._note("factorial", prob[0].path, "rebuilt",
+                         f"{prob[0].kind} ({prob[0].detail}); rebuilt from the factorial runs")
+        return out
+
     def s_factorial(self) -> Section:
         sec = Section("factorial", "Full factorial",
                       "Every combination of the levels (Table 5) inside the range the ascent bracketed; "
                       "these runs train the surrogate.")
         levels = self.study.csv("factorial", "levels.csv", columns=("factor",))
         res = self.study.csv("factorial", "results.csv", columns=("status",))
+        if levels is None and res is not None:
+            levels = self._rebuild_levels(res)
         if levels is not None:
             sec.add(self.table(Table("table5_factorial_levels", "Table 5 — factor levels of the full factorial",
-                                     _levels_display(levels))))
+                                     _levels_display(levels), row_key="factor",
+                                     notes=["CSV in SI (bond radius in m); shown in the unit of each label."])))
         if res is not None:
             facs = [f for f in (list(levels["factor"]) if levels is not None else self.factors_of(res)) if f in res]
             n_ok = int((res["status"] == "ok").sum())
@@ -471,11 +513,12 @@ class _Report:
                                      pd.DataFrame(rows))))
             resp = best.get("responses", {})
             if resp and self.targets:
-                cmp = pd.DataFrame([{"response": column_label(r), "target": self.targets[r] * (1e3 if r.endswith("_m") else 1),
-                                     "DEM": resp.get(r, np.nan) * (1e3 if r.endswith("_m") else 1),
-                                     "relative error (%)": 100 * abs(resp.get(r, np.nan) - self.targets[r]) / self.targets[r]}
+                cmp = pd.DataFrame([{"response": r, "label": column_label(r), "target": float(self.targets[r]),
+                                     "DEM": float(resp.get(r, np.nan)),
+                                     "rel_error": abs(resp.get(r, np.nan) - self.targets[r]) / self.targets[r]}
                                     for r in RESP])
-                sec.add(self.table(Table("calibrated_responses", "Calibrated responses against the target (lengths in mm)", cmp)))
+                sec.add(self.table(Table("calibrated_responses", "Calibrated responses against the target",
+                                         cmp, row_key="response")))
             curve = self._best_curve(best)
             if curve is None:
                 sec.add(problem_html([], "The curve of the verification run is not in curves/; only the crushing point is drawn."))
@@ -603,11 +646,9 @@ def _status_notes(res: pd.DataFrame) -> list[str]:
 
 
 def _levels_display(levels: pd.DataFrame) -> pd.DataFrame:
+    """Levels (SI) with the paper's label of each factor (its display unit)."""
     out = levels.copy()
-    out.insert(1, "symbol", [_SYMBOL.get(f, "") for f in out["factor"]])
-    out.insert(2, "unit", [unit_text(f) for f in out["factor"]])
-    for c in out.columns[3:]:
-        out[c] = [v * 1e3 if f == "bond.radius" else v for f, v in zip(out["factor"], out[c].astype(float))]
+    out.insert(1, "label", [column_label(f) for f in out["factor"]])
     return out
 
 
@@ -656,7 +697,7 @@ def _r_per_split(model: dict) -> pd.DataFrame | None:
             row[f"R {column_label(resp).split(' (')[0]}"] = float(v)
         for resp, v in (mse.get(k) or {}).items() if isinstance(mse.get(k), dict) else []:
             name = column_label(resp).split(" (")[0]
-            row[f"MSE {name} ({'mm²' if resp.endswith('_m') else 'N²'})"] = float(v) * (1e6 if resp.endswith("_m") else 1.0)
+            row[f"MSE {name} ({'m²' if resp.endswith('_m') else 'N²'})"] = float(v)  # SI, as in the CSV
         rows.append(row)
     out = pd.DataFrame(rows)
     if "runs" in out:

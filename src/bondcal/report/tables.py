@@ -58,6 +58,7 @@ COLUMNS: dict[str, Column] = {
     "rel_error_pct_crushing_load_N": Column("y2 error", "%"),
     "error_pct": Column("y eq. 7", "%"),
     "sum_error_pct": Column("y1 + y2", "%"),
+    "rel_error": Column("relative error", "%", 100.0),
     "displacement_m": Column("crushing displacement", "mm", 1e3),
     "load_N": Column("crushing load", "N"),
     "wall_s": Column("wall time", "s"),
@@ -161,6 +162,9 @@ class Table:
         An analysis result that renders itself; its ``to_html``/``to_text`` are used.
     highlight : str, optional
         Name of a boolean column; rows where it is true are emphasised (and the column hidden).
+    row_key : str, optional
+        Name of a column holding, per row, the column name whose display (unit, scale) applies
+        to that row's numbers (a table of factor levels: one factor per row); CSV-only.
     """
 
     name: str
@@ -169,6 +173,7 @@ class Table:
     notes: list[str] = field(default_factory=list)
     result: Any = None
     highlight: str | None = None
+    row_key: str | None = None
 
     @classmethod
     def from_result(cls, name: str, title: str, result: Any, frame: pd.DataFrame | None = None,
@@ -184,12 +189,15 @@ class Table:
 
     # -- renderings --------------------------------------------------------------------------
     def _shown(self) -> list[str]:
-        return [c for c in self.frame.columns if c != self.highlight]
+        """Columns rendered as text/HTML (the highlight flag and the row key stay CSV-only)."""
+        return [c for c in self.frame.columns if c not in (self.highlight, self.row_key)]
 
     def _rows(self) -> list[list[str]]:
         cols = self._shown()
-        return [[format_cell(v, c) for c, v in zip(cols, row)]
-                for row in self.frame[cols].itertuples(index=False, name=None)]
+        keys = self.frame[self.row_key].astype(str).tolist() if self.row_key else [None] * len(self.frame)
+        # a column with its own display keeps it; the others take the row's
+        return [[format_cell(v, c if key is None or c in COLUMNS else key) for c, v in zip(cols, row)]
+                for key, row in zip(keys, self.frame[cols].itertuples(index=False, name=None))]
 
     def to_text(self) -> str:
         """Plain-text rendering (fixed-width columns, labels with units, numbered notes)."""
