@@ -53,12 +53,7 @@ STRUCTURE_KEYS = (
     "packing.contact_radius_ratio",
 )
 
-_STATUS_TEXT = {
-    K.ST_NAN: "unstable",
-    K.ST_ENERGY: "unstable",
-    K.ST_ESCAPE: "unstable",
-    K.ST_FULL: "failed",
-}
+_ENGINE_DIAG = {"engine": ENGINE_NAME, "engine_version": ENGINE_VERSION}
 
 
 @dataclass(frozen=True)
@@ -351,13 +346,15 @@ def run_batch(model: dict[str, Any], points: list[dict[str, Any]], *, workers: i
             granule = granule_for(structure, packing)
         except BondcalError as exc:
             for k in idx:
-                results[k] = RunResult(point=points[k], status="failed", message=str(exc))
+                results[k] = RunResult(point=points[k], status="failed", message=str(exc),
+                                       diagnostics=dict(_ENGINE_DIAG))
             continue
         preps = {k: _prepare(model, points[k], granule, owner) for k in idx}
         good = [k for k in idx if not preps[k].error]
         for k in idx:
             if preps[k].error:
-                results[k] = RunResult(point=points[k], status="failed", message=preps[k].error)
+                results[k] = RunResult(point=points[k], status="failed", message=preps[k].error,
+                                       diagnostics={**_ENGINE_DIAG, "packing_hash": granule.packing.sha256})
         if not good:
             continue
         prms = np.stack([preps[k].prm for k in good])
