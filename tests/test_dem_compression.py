@@ -112,3 +112,15 @@ def test_builtin_engine_protocol(small, tmp_path):
     res = eng.evaluate(model, [{"bond.radius": 0.18e-3}, {}])
     assert [r.point for r in res] == [{"bond.radius": 0.18e-3}, {}]
     assert all(r.diagnostics["packing_hash"] == small.sha256 for r in res)
+
+
+def test_default_speed_is_quasi_static():
+    """Halving the default platen speed changes both responses by less than 2% (issue 2 item 8)."""
+    from bondcal.parameters import resolve
+
+    v = resolve({})["loading.platen_speed"]
+    fast, slow = run_batch({}, [{}, {"loading.platen_speed": v / 2}])
+    assert fast.ok and slow.ok
+    assert slow.crushing_displacement_m == pytest.approx(fast.crushing_displacement_m, rel=0.02)
+    assert slow.crushing_load_N == pytest.approx(fast.crushing_load_N, rel=0.02)
+    assert fast.diagnostics["kinetic_to_work_ratio"] < 0.05
