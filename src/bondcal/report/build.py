@@ -99,12 +99,12 @@ class _Report:
         self.tables.append(t)
         return t.to_html()
 
-    def figure(self, name: str, make: Callable[[], Any], caption: str, narrow: bool = False,
-               external: Callable[[Path], Any] | None = None) -> str:
+    def figure(self, name: str, make: Callable[[], Any] | None, caption: str, narrow: bool = False,
+               external: Callable[[Path], Any] | None = None, both: bool = False) -> str:
         """Draw (``make() -> Figure``) or let another module draw (``external(path)``) a figure."""
         try:
             if external is not None:
-                ff = F.save_external(external, name, self.out / "figures")
+                ff = F.save_external(external, name, self.out / "figures", both=both)
             else:
                 ff = F.save_figure(make(), name, self.out / "figures")
         except BondcalError as exc:
@@ -431,13 +431,13 @@ class _Report:
         cap7 = "Fig. 7 — relative error of the network on the validation and test runs."
         if sur is not None and plots is not None:
             sec.add(self.figure("regression", None, cap6,
-                                external=lambda p: plots.regression_plot(sur, p, formats=(p.suffix[1:],))))
+                                external=lambda p: plots.regression_plot(sur, p, formats=("png", "svg")), both=True))
             sec.add(self.figure("relative_errors", None, cap7,
-                                external=lambda p: plots.relative_error_plot(sur, p, formats=(p.suffix[1:],))))
+                                external=lambda p: plots.relative_error_plot(sur, p, formats=("png", "svg")), both=True))
             if getattr(sur, "pso_history_", None) is not None:
                 sec.add(self.figure("pso_convergence", None,
                                     "PSO convergence (best training MSE per iteration) and training performance per epoch.",
-                                    external=lambda p: plots.convergence_plot(sur, p, formats=(p.suffix[1:],))))
+                                    external=lambda p: plots.convergence_plot(sur, p, formats=("png", "svg")), both=True))
         elif pred is not None:
             sec.add(self.figure("regression", lambda: F.regression_panels(pred, RESP), cap6))
             if {"validation", "test"} & set(pred["split"]):

@@ -101,17 +101,26 @@ def save_figure(fig: Figure, name: str, directory: Path) -> FigureFile:
     return FigureFile(name, png, svg, out["png"])
 
 
-def save_external(plot: "callable", name: str, directory: Path) -> FigureFile:
-    """Save a figure drawn by another module's ``plot(path)`` (which writes PNG or SVG by suffix)."""
+def save_external(plot: "callable", name: str, directory: Path, both: bool = False) -> FigureFile:
+    """Save a figure drawn by another module's ``plot(path)``.
+
+    ``plot`` writes PNG or SVG by the suffix of ``path`` (called once per format), or, with
+    ``both``, writes ``path`` and the same name with ``.svg`` in one call.
+    """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     png, svg = directory / f"{name}.png", directory / f"{name}.svg"
-    for final in (png, svg):
-        tmp = directory / f".{name}.tmp{final.suffix}"
-        try:
-            plot(tmp)
+    tmps = {final: directory / f".{name}.tmp{final.suffix}" for final in (png, svg)}
+    try:
+        if both:
+            plot(tmps[png])
+        else:
+            for final in (png, svg):
+                plot(tmps[final])
+        for final, tmp in tmps.items():
             tmp.replace(final)
-        finally:
+    finally:
+        for tmp in tmps.values():
             tmp.unlink(missing_ok=True)
         plt.close("all")
     return FigureFile(name, png, svg, png.read_bytes())
