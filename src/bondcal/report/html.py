@@ -74,6 +74,8 @@ code { font-family: "JetBrains Mono", "SFMono-Regular", Consolas, monospace; fon
 .decision .manual { color: var(--muted); font-style: italic; }
 .problem { background: var(--bg-warn); border-left: 3px solid var(--warn); padding: .5rem .8rem; margin: .7rem 0;
            font-size: .88rem; border-radius: 0 4px 4px 0; }
+.problem.rebuilt { background: #f1f4f8; border-left-color: #6b7a90; }
+.problem.rebuilt .tag { color: #4b5a70; }
 .problem ul { margin: .2rem 0 0 1.1rem; padding: 0; }
 .problem .tag { font-weight: 600; color: var(--warn); margin-right: .4rem; }
 .grid2 { display: grid; grid-template-columns: minmax(0, 1.35fr) minmax(0, 1fr); gap: 1.2rem; align-items: start; }
@@ -179,7 +181,8 @@ def problem_html(problems: list[Problem], hint: str = "") -> str:
     items = "".join(f"<li><code>{esc(p.path)}</code> {esc(p.kind)}: {esc(p.detail)}</li>" for p in problems)
     kinds = {p.kind for p in problems}
     tag = "Rebuilt" if kinds == {"rebuilt"} else "Missing" if kinds == {"missing"} else "Incomplete"
-    return (f'<div class="problem"><span class="tag">{tag}</span>'
+    cls = "problem rebuilt" if tag == "Rebuilt" else "problem"
+    return (f'<div class="{cls}"><span class="tag">{tag}</span>'
             + (f'<ul>{items}</ul>' if items else "")
             + (f"<div>{esc(hint)}</div>" if hint else "") + "</div>")
 
