@@ -155,7 +155,7 @@ def part_quasistatic(out: dict) -> None:
     v = resolve({})["loading.platen_speed"]
     rows = []
     res = run_batch({}, [{"loading.platen_speed": s} for s in (2 * v, v, v / 2)], workers=None)
-    for s, r in zip((2 * v, v, v / 2), res):
+    for s, r in zip((2 * v, v, v / 2), res, strict=True):
         rows.append({"platen_speed": s, "status": r.status, "crushing_displacement_mm": r.crushing_displacement_m * 1e3,
                      "crushing_load_N": r.crushing_load_N,
                      "kinetic_to_work_ratio": r.diagnostics.get("kinetic_to_work_ratio"),
@@ -208,7 +208,7 @@ def part_pb(out: dict, extra: dict | None = None) -> None:
     out["pb"] = {"wall_s": wall, "cpu_s": cpu, "runs": [
         {"run": int(r["run"]), "paper_Y1_mm": float(r["Y1"]), "paper_Y2_N": float(r["Y2"]),
          "status": x.status, "Y1_mm": x.crushing_displacement_m * 1e3, "Y2_N": x.crushing_load_N}
-        for r, x in zip(rows, res)]}
+        for r, x in zip(rows, res, strict=True)]}
 
 
 def _print_tables(out: dict) -> None:

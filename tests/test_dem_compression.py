@@ -36,8 +36,8 @@ def test_batch_equals_single_bit_for_bit_for_any_worker_count(small):
               for rb, rho in [(0.16e-3, 2474.0), (0.2e-3, 2000.0), (0.24e-3, 2474.0), (0.2e-3, 3000.0)]]
     batch2 = run_batch(FAST, points, packing=small, workers=2)
     batch1 = run_batch(FAST, points[::-1], packing=small, workers=1)[::-1]
-    for p, a, b in zip(points, batch2, batch1):
-        single = run_batch(FAST, [p], packing=small, workers=1)[0] if p is points[0] else b
+    for p, a, b in zip(points, batch2, batch1, strict=True):
+        single = run_batch(FAST, [p], packing=small, workers=1)[0]
         _same(a, b)
         _same(a, single)
     assert len({r.crushing_load_N for r in batch2}) == len(points)
