@@ -25,6 +25,7 @@ at every sphere size). A bond radius above the largest sphere radius of the pack
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 import time
@@ -106,6 +107,11 @@ def granule_for(model: dict[str, Any], packing=None) -> Granule:
     ratio = float(model["packing.contact_radius_ratio"])
     if packing is None:
         key = tuple(model[k] for k in STRUCTURE_KEYS)
+        if model["packing.file"]:  # a file rewritten since it was read is read again
+            try:
+                key += (os.stat(model["packing.file"]).st_mtime_ns,)
+            except OSError:
+                pass  # packing_from_model names the missing file
         if key not in _GRANULES:
             p = packing_from_model(model)
             _GRANULES[key] = Granule(p, _bonds_of(p, ratio), ratio)
