@@ -276,8 +276,13 @@ def test_best_candidate_highlighted(study):
 # robustness
 # ---------------------------------------------------------------------------------------------
 def test_missing_stages_are_listed_and_the_rest_renders(tmp_path):
+    import matplotlib.pyplot as plt
+
     root = make_study(tmp_path / "half", upto="screening")
+    mine = plt.figure()  # a caller's figure survives, and the report leaves none of its own open
     html = build_report(root).read_text(encoding="utf-8")
+    assert plt.get_fignums() == [mine.number]
+    plt.close(mine)
     secs = _sections(html)
     assert list(secs) == list(SECTION_IDS)
     assert secs["screening"] == "true" and secs["targets"] == "true"

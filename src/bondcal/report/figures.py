@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import io
 import itertools
+import os
+import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,9 +72,6 @@ class FigureFile:
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
-    import os
-    import tempfile
-
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -110,20 +109,17 @@ def save_external(plot: "callable", name: str, directory: Path, both: bool = Fal
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     png, svg = directory / f"{name}.png", directory / f"{name}.svg"
-    tmps = {final: directory / f".{name}.tmp{final.suffix}" for final in (png, svg)}
-    try:
+    with tempfile.TemporaryDirectory(prefix=f".{name}.", dir=directory) as tmpdir:  # private to this build
+        tmps = {final: Path(tmpdir) / final.name for final in (png, svg)}
         if both:
             plot(tmps[png])
         else:
             for final in (png, svg):
                 plot(tmps[final])
+        data = tmps[png].read_bytes()
         for final, tmp in tmps.items():
             tmp.replace(final)
-    finally:
-        for tmp in tmps.values():
-            tmp.unlink(missing_ok=True)
-        plt.close("all")
-    return FigureFile(name, png, svg, png.read_bytes())
+    return FigureFile(name, png, svg, data)
 
 
 def _fig(w: float = 6.4, h: float = 3.2, nrows: int = 1, ncols: int = 1, **kw):
