@@ -616,7 +616,7 @@ class _Report:
         if runs is not None:
             nok = int((runs["status"] == "ok").sum()) if "status" in runs else len(runs)
             wall = float(pd.to_numeric(runs.get("wall_s", pd.Series(dtype=float)), errors="coerce").sum())
-            cards.append(("simulations", f"{len(runs)}", f"{nok} ok, {len(runs) - nok} not ok; {wall:.0f} s engine time"))
+            cards.append(("simulations", f"{len(runs)}", f"{nok} ok, {len(runs) - nok} not ok; {format_cell(wall)} s engine time"))
         cards.append(("report", "complete" if not missing else f"{len(missing)} part(s) missing",
                       "; ".join(missing) if missing else "every stage present"))
         return f'<section id="summary" data-complete="{str(not missing).lower()}">' + cards_html(cards) + "</section>"
