@@ -244,25 +244,14 @@ class _Report:
         return sec
 
     def _granule_figure(self):
+        """The packing of the study's model with the bonds the engine forms on it (B's picture)."""
         plot_granule = _optional("bondcal.report.granule", "plot_granule")
-        from_model = _optional("bondcal.dem.packing", "packing_from_model")
-        pairs_within = _optional("bondcal.dem.neighbors", "pairs_within")
-        if plot_granule is None or from_model is None:
-            raise BondcalError("the packing or granule-picture module is not installed")
-        packing = from_model(self.model)
-        bonds = None
-        if pairs_within is not None:
-            bonds = pairs_within(packing.positions, packing.radii, float(self.model["packing.contact_radius_ratio"]))
-        import matplotlib.pyplot as plt
-
+        granule_for = _optional("bondcal.dem.compression", "granule_for")
+        if plot_granule is None or granule_for is None:
+            raise BondcalError("the DEM packing or the granule-picture module is not installed")
+        granule = granule_for(self.model)  # the built-in engine's packing and bonds at formation
         with F.style():
-            fig = plt.figure(figsize=(3.6, 3.4), layout="constrained")
-            ax = fig.add_subplot(projection="3d") if "3d" in inspect.signature(plot_granule).__str__() else None
-            out = plot_granule(packing, bonds, ax=ax) if ax is not None else plot_granule(packing, bonds)
-        if hasattr(out, "savefig"):
-            plt.close(fig)
-            return out
-        return getattr(out, "figure", fig)
+            return _call_plot(plot_granule, granule.packing, granule.bonds)
 
     def s_screening(self) -> Section:
         sec = Section("screening", "Plackett-Burman screening",
