@@ -358,6 +358,16 @@ def test_other_store_version_refused_without_touching_the_report(tmp_path, capsy
     assert (root / "report" / "report.html").read_bytes() == old
 
 
+def test_same_study_same_files(tmp_path):
+    root = make_study(tmp_path / "d", upto="ascent")
+    build_report(root)
+    files = sorted(p for p in (root / "report").rglob("*") if p.suffix in (".csv", ".png", ".svg"))
+    first = {p: p.read_bytes() for p in files}
+    build_report(root)
+    changed = [p.name for p in files if p.read_bytes() != first[p]]
+    assert len(files) > 10 and changed == []
+
+
 def test_report_is_never_half_written(tmp_path, monkeypatch):
     root = make_study(tmp_path / "a", upto="targets")
     old = build_report(root).read_bytes()

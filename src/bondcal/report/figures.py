@@ -16,6 +16,7 @@ from __future__ import annotations
 import io
 import itertools
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ STYLE = {
     "legend.frameon": False,
     "legend.fontsize": 7.5,
     "svg.fonttype": "none",
+    "svg.hashsalt": "bondcal",  # reproducible SVG ids: the same study gives the same files
     "axes.prop_cycle": matplotlib.cycler(color=["#1f5fa8", "#d1495b", "#2e8b57", "#edae49",
                                                 "#6c4f9e", "#00798c", "#8c564b", "#7f7f7f"]),
 }
@@ -111,12 +113,15 @@ def save_external(plot: "callable", name: str, directory: Path, both: bool = Fal
     png, svg = directory / f"{name}.png", directory / f"{name}.svg"
     with tempfile.TemporaryDirectory(prefix=f".{name}.", dir=directory) as tmpdir:  # private to this build
         tmps = {final: Path(tmpdir) / final.name for final in (png, svg)}
-        if both:
-            plot(tmps[png])
-        else:
-            for final in (png, svg):
-                plot(tmps[final])
+        with plt.rc_context({"svg.hashsalt": "bondcal"}):  # reproducible ids, the other module's look kept
+            if both:
+                plot(tmps[png])
+            else:
+                for final in (png, svg):
+                    plot(tmps[final])
         data = tmps[png].read_bytes()
+        text = tmps[svg].read_bytes()  # drop the save time, so the same study gives the same file
+        tmps[svg].write_bytes(re.sub(rb"\s*<dc:date>[^<]*</dc:date>", b"", text))
         for final, tmp in tmps.items():
             tmp.replace(final)
     return FigureFile(name, png, svg, data)
