@@ -523,3 +523,143 @@ def choose_range(
                     + (", bracketing every target." if br else "."))
     return AscentResult(table=table, best_step=best, window=(int(steps[a]), int(steps[b])),
                         range=rng, levels=lev, held=dict(plan.held), notes=notes)
+
+
+def target_path(
+    screenings: Mapping[str, ScreeningResult],
+    factors: Sequence[Factor] | None,
+    targets: Mapping[str, float],
+    weights: Mapping[str, float] | None = None,
+    base: Mapping[str, float] | None = None,
+    n_steps: int = 5,
+    reach: float = 1.25,
+    spacing: float | None = None,
+    hold: str | Mapping[str, float] = "center",
+    move: Sequence[str] | None = None,
+    limits: Mapping[str, tuple[float, float]] | None = None,
+) -> AscentPlan:
+    """Path from the base straight toward the point where the first-order models meet the targets.
+
+    With two responses the eq.-7 gradient direction of :func:`steepest_ascent_path` zig-zags as
+    soon as one response passes its target, and its unit steps cannot walk far when the targets
+    lie well outside the screened box. This path instead solves the screenings' first-order
+    models for the targets: the smallest coded move ``dc`` (least squares, rows scaled by
+    ``w_i / |T_i|``, a vanishing ridge choosing the least-norm solution among exact ones) with
+    ``B dc = T - Y(base)`` inside ``limits``; the steps are ``c_k = c_0 + k * spacing * dc``.
+    With the default ``spacing = reach / (n_steps - 1)`` the last step lies ``reach`` times as far
+    as the predicted target point, so the simulated steps can bracket it.
+
+    Parameters
+    ----------
+    screenings, factors, targets, weights, base, hold, move
+        As :func:`steepest_ascent_path`.
+    n_steps : int
+        Number of steps including the base. Calling again with a larger ``n_steps`` and the same
+        ``spacing`` extends the same path (its first steps are unchanged).
+    reach : float
+        Fraction of the way to the predicted target point covered by ``n_steps`` steps.
+    spacing : float, optional
+        Fraction of ``dc`` per step (overrides ``reach``).
+    limits : {factor: (low, high)}, optional
+        Natural bounds the path may not leave (e.g. the largest bond radius a packing allows).
+        Factors screened on positive values stay above 5% of their LOW.
+
+    Returns
+    -------
+    AscentPlan
+        ``direction`` is ``dc`` scaled to ``max |dc_j| = 1``; ``step_coded`` is ``spacing * dc``.
+    """
+    from scipy.optimize import lsq_linear
+
+    plan0 = steepest_ascent_path(screenings, factors, targets, weights, base=base, n_steps=2,
+                                 hold=hold, move=move)
+    facs, movers, responses = plan0.factors, plan0.moving, plan0.responses
+    by_name = {f.name: f for f in facs}
+    n_steps = int(check_number(n_steps, "n_steps", "target_path", lo=2, lo_closed=True, integer=True))
+    reach = float(check_number(reach, "reach", "target_path", lo=0))
+    T = np.array([plan0.targets[r] for r in responses])
+    w = np.array([plan0.weights[r] for r in responses])
+    c0 = plan0.coded_steps.iloc[0]
+
+    def predict(s: ScreeningResult, c) -> float:
+        return float(s.coefficients["Intercept"] + sum(s.coefficients[f] * c[f] for f in s.factors))
+
+    B = np.array([[float(screenings[r].coefficients.get(m, 0.0)) for m in movers] for r in responses])
+    yb = np.array([predict(screenings[r], c0) for r in responses])
+    scale = w / np.abs(T)
+    A = B * scale[:, None]
+    rhs = (T - yb) * scale
+    lam = 1e-9 * max(float(np.max(np.abs(A))), 1e-300) ** 2
+    lo = np.full(len(movers), -np.inf)
+    hi = np.full(len(movers), np.inf)
+    limits = dict(limits or {})
+    stray = [k for k in limits if k not in by_name]
+    if stray:
+        raise ConfigError(f"limits names '{stray[0]}', which is not a factor; factors: {', '.join(by_name)}.")
+    for j, m in enumerate(movers):
+        f = by_name[m]
+        lo_nat, hi_nat = limits.get(m, (-np.inf, np.inf))
+        if f.low > 0:
+            lo_nat = max(lo_nat, 0.05 * f.low)
+        lo[j] = (lo_nat - f.center) / f.half_range - c0[m]
+        hi[j] = (hi_nat - f.center) / f.half_range - c0[m]
+        if lo[j] > 0 or hi[j] < 0:
+            raise ConfigError(f"The base value of '{m}' lies outside its limits "
+                              f"[{lo_nat:.5g}, {hi_nat:.5g}].")
+    sol = lsq_linear(np.vstack([A, np.sqrt(lam) * np.eye(len(movers))]),
+                     np.concatenate([rhs, np.zeros(len(movers))]), bounds=(lo, hi))
+    dc = pd.Series(sol.x, index=movers)
+    if not np.any(dc.to_numpy() != 0):
+        raise ConfigError("The first-order models give no move toward the targets from the base point.")
+    spacing = reach / (n_steps - 1) if spacing is None else float(
+        check_number(spacing, "spacing", "target_path", lo=0))
+
+    ks = np.arange(n_steps)
+    coded = pd.DataFrame({"step": ks + 1})
+    natural = pd.DataFrame({"step": ks + 1})
+    for f in facs:
+        if f.name in movers:
+            j = movers.index(f.name)
+            path = c0[f.name] + ks * spacing * dc[f.name]
+            coded[f.name] = np.clip(path, c0[f.name] + lo[j], c0[f.name] + hi[j])
+        else:
+            coded[f.name] = c0[f.name]
+    for m in movers:
+        natural[m] = by_name[m].to_natural(coded[m].to_numpy())
+    Yp = np.column_stack([[predict(screenings[r], row) for row in coded.to_dict("records")]
+                          for r in responses])
+    for i, r in enumerate(responses):
+        natural[f"{r}_pred"] = Yp[:, i]
+    natural["error_pred"] = weighted_relative_error(Yp, T, w)
+
+    meet = {m: float(by_name[m].to_natural(c0[m] + dc[m])) for m in movers}
+    y_meet = np.array([predict(screenings[r], {**c0.to_dict(), **{m: c0[m] + dc[m] for m in movers}})
+                       for r in responses])
+    active = [m for j, m in enumerate(movers) if np.isclose(dc[m], lo[j]) or np.isclose(dc[m], hi[j])]
+    notes = [plan0.notes[0],
+             "Direction: toward the point where the first-order models meet every target "
+             "(least coded move, rows weighted w_i/|T_i|): "
+             + ", ".join(f"{m} = {v:.5g}" for m, v in meet.items())
+             + " (predicted " + ", ".join(f"{r} {y_meet[i]:.5g}" for i, r in enumerate(responses)) + ").",
+             f"Steps: {spacing:.4g} of that move per step; step {n_steps} is "
+             f"{spacing * (n_steps - 1):.3g} of the way."]
+    if active:
+        notes.append(f"Limited by the bounds of {', '.join(active)}: the models cannot meet every "
+                     "target inside them; the path goes as near as the bounds allow.")
+    outside = [m for m in movers if (coded[m].abs() > 1 + 1e-9).any()]
+    if outside:
+        notes.append(f"The path leaves the screened range for {', '.join(outside)}: "
+                     "the first-order predictions there are extrapolations.")
+    return AscentPlan(
+        steps=natural.reset_index(drop=True),
+        coded_steps=coded.reset_index(drop=True),
+        direction=dc / dc.abs().max(),
+        step_coded=dc * spacing,
+        held=dict(plan0.held),
+        base=dict(plan0.base),
+        responses=responses,
+        targets=dict(plan0.targets),
+        weights=dict(plan0.weights),
+        factors=facs,
+        notes=notes,
+    )
