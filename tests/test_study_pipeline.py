@@ -303,3 +303,15 @@ def test_init_force_then_rerun_skips_done_stages(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", str(cfg), "--until", "screening", "--no-progress"]) == 0
     assert "already done: targets, screening" in capsys.readouterr().out
+
+
+def test_target_path_method(tmp_path):
+    p = write_study(tmp_path)
+    p.write_text(p.read_text().replace("steps = 5\n", 'steps = 5\nmethod = "target"\n'))
+    Study.from_toml(p).run(until="ascent")
+    steps = pd.read_csv(tmp_path / "stages/ascent/steps.csv")
+    err = steps["rel_error_weighted"].to_numpy()
+    assert err.min() < 0.5 * err[0]  # the path walks toward the targets
+    dec = json.loads((tmp_path / "stages/ascent/decision.json").read_text())
+    assert dec["decision"] == "factorial_range" and dec["automatic"] is True
+    assert steps["step"].iloc[int(err.argmin())] == dec["best_step"]

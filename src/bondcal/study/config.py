@@ -84,6 +84,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "ascent": {
         "steps": _positive_int(5, "steps along the path of steepest ascent", lo=2),
+        "method": Key("str", "steepest", "path: 'steepest' (the paper's steepest ascent of the eq. 7 error) or 'target' (straight toward where the screening models meet the targets, for targets far outside the screening box)", choices=("steepest", "target")),
+        "reach": Key("float", 1.25, "method = 'target': the last step lies this many times as far as the predicted target point", "", lo=0, lo_closed=False),
+        "limits": Key("range-table", None, "method = 'target': factor -> [low, high] SI the path may not leave"),
         "base": Key("point-table", None, "factor -> value (SI) of step 1 for the moving factors (default: the centre of the screening range)"),
         "step": Key("step-table", None, "override: natural step per moving factor, SI, signed (the paper's Table 4: X1 +0.8e9, X2 -0.16e10, X4 +0.1e6, X5 +0.01e-3)"),
         "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False),
@@ -386,6 +389,9 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     for f in sig or []:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [screening] significant_factors")
+    for f in s["ascent"]["limits"] or {}:
+        if f not in factors:
+            raise unknown_key(f, factors, f"{owner} [ascent] limits")
     for f in s["ascent"]["step"] or {}:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [ascent] step")

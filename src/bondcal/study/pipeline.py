@@ -435,7 +435,7 @@ class Study:
 
     def _stage_ascent(self, d: Path) -> dict:
         from ..doe.anova import screening_anova
-        from ..doe.ascent import choose_range, steepest_ascent_path
+        from ..doe.ascent import choose_range, steepest_ascent_path, target_path
         from ..doe.designs import plackett_burman
 
         c = self.config
@@ -458,6 +458,9 @@ class Study:
                                         base=base, step_size={m: a["step"][m] for m in move})
             self.decide("ascent", "step", {m: a["step"][m] for m in move}, False,
                         "set in the config ([ascent] step)")
+        elif a["method"] == "target":
+            plan = target_path(screenings, factors, targets, weights, base=base, n_steps=a["steps"], reach=a["reach"],
+                               move=move, limits=a["limits"])
         else:
             probe = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move,
                                          base=base)

@@ -34,7 +34,9 @@ _COMMON: dict[str, dict[str, Any]] = {
     "study": {"name": "coated-fertilizer", "seed": 2021},
     "target": {"curves": ["tests/Specimen_RawData_*.csv"]},
     # the paper's Table 4 starts the path at X5 = 0.18 mm, the other factors at their centre
-    "ascent": {"base": {"bond.radius": 0.18e-3}, "step_fraction": 0.25},
+    # 'target' walks straight toward where the screening models meet the targets, so the range can
+    # be found when the target lies far outside the screening box ('steepest' is the paper's rule)
+    "ascent": {"method": "target", "base": {"bond.radius": 0.18e-3}, "step_fraction": 0.25},
 }
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
@@ -103,7 +105,7 @@ def render(profile: str = "paper") -> str:
             out.append("# builtin: the DEM of bondcal; analytic: a closed-form TEST engine (not physics);")
             out.append("# external / command / yade: see docs/engines.md. Other keys here are the engine's options.")
         for name, key in keys.items():
-            if section == "ascent" and name in ("base", "factorial_range", "step"):
+            if section == "ascent" and name in ("base", "factorial_range", "step", "limits"):
                 continue  # written as sub-tables below
             if key.kind == "table":
                 continue  # sub-tables are written after the section's keys
@@ -135,6 +137,8 @@ def render(profile: str = "paper") -> str:
                     "# [ascent.step]", "# \"bond.normal_stiffness_per_area\" = 0.8e9",
                     "# \"bond.shear_stiffness_per_area\" = -0.16e10", "# \"bond.critical_shear_stress\" = 0.1e6",
                     "# \"bond.radius\" = 0.01e-3"]
+            out += ["", "# method = 'target': natural bounds the path may not leave, factor -> [low, high] SI",
+                    "# [ascent.limits]", "# \"bond.radius\" = [0.1e-3, 0.3e-3]"]
             out += ["", "# override: the factorial's range, factor -> [low, high] SI (default: chosen from the steps)",
                     "# [ascent.factorial_range]",
                     "# \"bond.radius\" = [0.18e-3, 0.21e-3]"]
