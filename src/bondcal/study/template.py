@@ -36,7 +36,9 @@ _COMMON: dict[str, dict[str, Any]] = {
     # the paper's Table 4 starts the path at X5 = 0.18 mm, the other factors at their centre
     # 'target' walks straight toward where the screening models meet the targets, so the range can
     # be found when the target lies far outside the screening box ('steepest' is the paper's rule)
-    "ascent": {"method": "target", "base": {"bond.radius": 0.18e-3}, "step_fraction": 0.25},
+    # ... and may not give the bonded disk a radius above the packing's largest sphere (0.275 mm)
+    "ascent": {"method": "target", "base": {"bond.radius": 0.18e-3}, "step_fraction": 0.25,
+               "limits": {"bond.radius": (0.05e-3, 0.27e-3)}},
 }
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
@@ -137,8 +139,14 @@ def render(profile: str = "paper") -> str:
                     "# [ascent.step]", "# \"bond.normal_stiffness_per_area\" = 0.8e9",
                     "# \"bond.shear_stiffness_per_area\" = -0.16e10", "# \"bond.critical_shear_stress\" = 0.1e6",
                     "# \"bond.radius\" = 0.01e-3"]
+            limits = values["ascent"].get("limits") or {}
             out += ["", "# method = 'target': natural bounds the path may not leave, factor -> [low, high] SI",
-                    "# [ascent.limits]", "# \"bond.radius\" = [0.1e-3, 0.3e-3]"]
+                    "# (the builtin engine refuses a bonded disk wider than the packing's largest sphere)"]
+            if limits:
+                out += ["[ascent.limits]"] + [f"{json.dumps(k)} = {_toml(list(v))}  # {PARAMETERS[k].unit}"
+                                              for k, v in limits.items()]
+            else:
+                out += ["# [ascent.limits]", "# \"bond.radius\" = [0.05e-3, 0.27e-3]"]
             out += ["", "# override: the factorial's range, factor -> [low, high] SI (default: chosen from the steps)",
                     "# [ascent.factorial_range]",
                     "# \"bond.radius\" = [0.18e-3, 0.21e-3]"]
