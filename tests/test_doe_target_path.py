@@ -83,3 +83,29 @@ def test_base_outside_limits_is_a_clear_error(paper):
     S, facs = paper
     with pytest.raises(ConfigError, match="base value of 'X5' lies outside its limits"):
         target_path(S, facs, TARGETS, limits={"X5": (0.0, 0.1)})
+
+
+def test_log_scale_is_exact_for_power_laws_far_outside_the_box():
+    """Responses that are power laws of the factors (as DEM loads are of strength and bond radius)
+    are linear in ln Y and geometrically coded factors: the full move meets the targets exactly,
+    even ten times above anything the screening box gives."""
+    facs = [D.Factor("sigma", 4e5, 6e5), D.Factor("stiff", 6.4e9, 9.6e9), D.Factor("rb", 0.16, 0.24)]
+    design = D.plackett_burman(facs, n_runs=12)
+
+    def truth(df):
+        y1 = 0.45 * (df["sigma"] / 5e5) * (df["stiff"] / 8e9) ** -1.0 * (df["rb"] / 0.2) ** 0.5
+        y2 = 5.0 * (df["sigma"] / 5e5) * (df["rb"] / 0.2) ** 2
+        return y1.to_numpy(), y2.to_numpy()
+
+    y1, y2 = truth(design.natural)
+    S = {"Y1": screening_anova(design, np.log(y1), response_name="Y1"),
+         "Y2": screening_anova(design, np.log(y2), response_name="Y2")}
+    targets = {"Y1": 0.45, "Y2": 58.668}  # load 12x the centre's
+    plan = target_path(S, facs, targets, n_steps=5, spacing=0.25, move=["sigma", "stiff", "rb"],
+                       scale="log", limits={"rb": (0.05, 0.27)})
+    sim1, sim2 = truth(pd.DataFrame(plan.points()))
+    assert sim1[-1] == pytest.approx(0.45, rel=1e-6)
+    assert sim2[-1] == pytest.approx(58.668, rel=1e-6)
+    assert plan.steps["rb"].max() <= 0.27 + 1e-12
+    assert (plan.steps[["sigma", "stiff", "rb"]] > 0).all().all()
+    assert any("ln Y" in n for n in plan.notes)

@@ -537,6 +537,7 @@ def target_path(
     hold: str | Mapping[str, float] = "center",
     move: Sequence[str] | None = None,
     limits: Mapping[str, tuple[float, float]] | None = None,
+    scale: str = "linear",
 ) -> AscentPlan:
     """Path from the base straight toward the point where the first-order models meet the targets.
 
@@ -563,6 +564,12 @@ def target_path(
     limits : {factor: (low, high)}, optional
         Natural bounds the path may not leave (e.g. the largest bond radius a packing allows).
         Factors screened on positive values stay above 5% of their LOW.
+    scale : {"linear", "log"}
+        ``"log"``: the screenings were fitted to ``ln Y`` (pass them so) and the factors are coded
+        geometrically (``c = (ln x - ln sqrt(LOW HIGH)) / ln sqrt(HIGH/LOW)``, the same +-1 at LOW
+        and HIGH), i.e. power-law models ``Y ~ prod x_j^b_j``. DEM responses scale that way with
+        stiffness, strength and bond radius (load ~ sigma_c RB^2), so the extrapolation far outside
+        the box is much safer than a linear one, and factors stay positive.
 
     Returns
     -------
@@ -584,11 +591,35 @@ def target_path(
     def predict(s: ScreeningResult, c) -> float:
         return float(s.coefficients["Intercept"] + sum(s.coefficients[f] * c[f] for f in s.factors))
 
+    if scale not in ("linear", "log"):
+        raise ConfigError(f"scale must be 'linear' or 'log'. Got {scale!r} instead.")
+    log = scale == "log"
+
+    def to_coded(f: Factor, x):
+        if not log:
+            return f.to_coded(x)
+        lc, lh = 0.5 * (np.log(f.low) + np.log(f.high)), 0.5 * (np.log(f.high) - np.log(f.low))
+        return (np.log(np.maximum(np.asarray(x, float), 1e-300)) - lc) / lh
+
+    def to_natural(f: Factor, c):
+        if not log:
+            return f.to_natural(c)
+        lc, lh = 0.5 * (np.log(f.low) + np.log(f.high)), 0.5 * (np.log(f.high) - np.log(f.low))
+        return np.exp(lc + np.asarray(c, float) * lh)
+
+    if log:
+        bad = [f.name for f in facs if f.low <= 0]
+        if bad:
+            raise ConfigError(f"scale = 'log' needs positive factor ranges; '{bad[0]}' has LOW <= 0.")
+        if np.any(T <= 0):
+            raise ConfigError("scale = 'log' needs positive targets.")
+        c0 = pd.Series({**{m: float(to_coded(by_name[m], v)) for m, v in plan0.base.items()},
+                        **{h: float(to_coded(by_name[h], v)) for h, v in plan0.held.items()}})
     B = np.array([[float(screenings[r].coefficients.get(m, 0.0)) for m in movers] for r in responses])
     yb = np.array([predict(screenings[r], c0) for r in responses])
-    scale = w / np.abs(T)
-    A = B * scale[:, None]
-    rhs = (T - yb) * scale
+    row = w if log else w / np.abs(T)
+    A = B * row[:, None]
+    rhs = ((np.log(T) if log else T) - yb) * row
     lam = 1e-9 * max(float(np.max(np.abs(A))), 1e-300) ** 2
     lo = np.full(len(movers), -np.inf)
     hi = np.full(len(movers), np.inf)
@@ -601,8 +632,8 @@ def target_path(
         lo_nat, hi_nat = limits.get(m, (-np.inf, np.inf))
         if f.low > 0:
             lo_nat = max(lo_nat, 0.05 * f.low)
-        lo[j] = (lo_nat - f.center) / f.half_range - c0[m]
-        hi[j] = (hi_nat - f.center) / f.half_range - c0[m]
+        lo[j] = float(to_coded(f, lo_nat)) - c0[m] if np.isfinite(lo_nat) else -np.inf
+        hi[j] = float(to_coded(f, hi_nat)) - c0[m] if np.isfinite(hi_nat) else np.inf
         if lo[j] > 0 or hi[j] < 0:
             raise ConfigError(f"The base value of '{m}' lies outside its limits "
                               f"[{lo_nat:.5g}, {hi_nat:.5g}].")
@@ -625,20 +656,26 @@ def target_path(
         else:
             coded[f.name] = c0[f.name]
     for m in movers:
-        natural[m] = by_name[m].to_natural(coded[m].to_numpy())
-    Yp = np.column_stack([[predict(screenings[r], row) for row in coded.to_dict("records")]
+        natural[m] = to_natural(by_name[m], coded[m].to_numpy())
+    Yp = np.column_stack([[predict(screenings[r], rec) for rec in coded.to_dict("records")]
                           for r in responses])
+    if log:
+        Yp = np.exp(Yp)
     for i, r in enumerate(responses):
         natural[f"{r}_pred"] = Yp[:, i]
     natural["error_pred"] = weighted_relative_error(Yp, T, w)
 
-    meet = {m: float(by_name[m].to_natural(c0[m] + dc[m])) for m in movers}
+    meet = {m: float(to_natural(by_name[m], c0[m] + dc[m])) for m in movers}
     y_meet = np.array([predict(screenings[r], {**c0.to_dict(), **{m: c0[m] + dc[m] for m in movers}})
                        for r in responses])
+    if log:
+        y_meet = np.exp(y_meet)
     active = [m for j, m in enumerate(movers) if np.isclose(dc[m], lo[j]) or np.isclose(dc[m], hi[j])]
     notes = [plan0.notes[0],
-             "Direction: toward the point where the first-order models meet every target "
-             "(least coded move, rows weighted w_i/|T_i|): "
+             "Direction: toward the point where the first-order models "
+             + ("of ln Y in geometrically coded factors (power laws) " if log else "")
+             + "meet every target (least coded move, rows weighted "
+             + ("w_i" if log else "w_i/|T_i|") + "): "
              + ", ".join(f"{m} = {v:.5g}" for m, v in meet.items())
              + " (predicted " + ", ".join(f"{r} {y_meet[i]:.5g}" for i, r in enumerate(responses)) + ").",
              f"Steps: {spacing:.4g} of that move per step; step {n_steps} is "

@@ -85,6 +85,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "ascent": {
         "steps": _positive_int(5, "steps along the path of steepest ascent", lo=2),
         "method": Key("str", "steepest", "path: 'steepest' (the paper's steepest ascent of the eq. 7 error) or 'target' (straight toward where the screening models meet the targets, for targets far outside the screening box)", choices=("steepest", "target")),
+        "scale": Key("str", "log", "method = 'target': fit the screening models to ln Y in geometrically coded factors (power laws, 'log') or to Y ('linear')", choices=("log", "linear")),
+        "max_steps": _positive_int(13, "method = 'target': the path grows while its last step is the best, up to this many steps", lo=2),
         "reach": Key("float", 1.25, "method = 'target': the last step lies this many times as far as the predicted target point", "", lo=0, lo_closed=False),
         "limits": Key("range-table", None, "method = 'target': factor -> [low, high] SI the path may not leave"),
         "base": Key("point-table", None, "factor -> value (SI) of step 1 for the moving factors (default: the centre of the screening range)"),

@@ -459,8 +459,7 @@ class Study:
             self.decide("ascent", "step", {m: a["step"][m] for m in move}, False,
                         "set in the config ([ascent] step)")
         elif a["method"] == "target":
-            plan = target_path(screenings, factors, targets, weights, base=base, n_steps=a["steps"], reach=a["reach"],
-                               move=move, limits=a["limits"])
+            plan, runs = self._target_ascent(design, with_runs, factors, targets, weights, base, move)
         else:
             probe = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move,
                                          base=base)
@@ -468,8 +467,8 @@ class Study:
             half = {f.name: f.half_range for f in factors}[ref]
             plan = steepest_ascent_path(screenings, factors, targets, weights, n_steps=a["steps"], move=move,
                                         base=base, step_factor=ref, step_size=a["step_fraction"] * half)
-        points = plan.points()
-        runs = self._campaign("ascent", points)
+        if a["method"] != "target" or a["step"]:
+            runs = self._campaign("ascent", plan.points())
         _write_csv(d / "results.csv", runs)
         self._require_ok(runs, "ascent", "choosing the factorial range")
         sim = runs[RESP].copy()
@@ -490,6 +489,53 @@ class Study:
                         result.notes[0] if result.notes else "steps bracketing the targets", levels=result.levels,
                         held=plan.held, best_step=result.best_step, window=list(result.window), notes=result.notes)
         return {"runs": len(runs), "best_step": result.best_step}
+
+    def _target_ascent(self, design, with_runs, factors, targets, weights, base, move):
+        """The target-directed path, extended while its last step is still the best.
+
+        Screening models are refitted to ln Y for ``scale = "log"`` (power laws). The path is
+        simulated ``steps`` at a time; while the least eq. 7 error is at its last step it grows by
+        ``steps - 1`` more steps of the same spacing, up to ``max_steps`` (the first steps and
+        their stored runs are unchanged). Steps past the first run that is not ok are dropped.
+        """
+        from ..doe.anova import screening_anova
+        from ..doe.ascent import target_path
+        from ..doe.objective import weighted_relative_error
+
+        a = self.config["ascent"]
+        alpha = self.config["screening"]["alpha"]
+        log = a["scale"] == "log"
+        fit = {r: screening_anova(design, np.log(with_runs[r].to_numpy(float)) if log else with_runs[r].to_numpy(float),
+                                  alpha=alpha, response_name=r) for r in RESP}
+        n, spacing = a["steps"], a["reach"] / (a["steps"] - 1)
+        T = np.array([targets[r] for r in RESP])
+        w = np.array([weights[r] for r in RESP])
+        while True:
+            plan = target_path(fit, factors, targets, weights, base=base, n_steps=n, spacing=spacing, move=move,
+                               limits=a["limits"], scale=a["scale"])
+            runs = self._campaign("ascent", plan.points())
+            ok = (runs["status"] == "ok").to_numpy()
+            n_ok = int(np.argmin(ok)) if not ok.all() else len(runs)
+            if n_ok < len(runs):
+                if n_ok < 2:
+                    break  # _require_ok names the failing run
+                r = runs.iloc[n_ok]
+                plan.steps = plan.steps.iloc[:n_ok].copy()
+                plan.coded_steps = plan.coded_steps.iloc[:n_ok].copy()
+                plan.notes.append(f"Path cut after step {n_ok}: step {n_ok + 1} is {r['status']} "
+                                  f"({r['message'] or 'no message'}).")
+                runs = runs.iloc[:n_ok].copy()
+                self.decide("ascent", "path_cut", n_ok, True, plan.notes[-1])
+                break
+            err = weighted_relative_error(runs[RESP].to_numpy(float), T, w)
+            if int(np.argmin(err)) < len(err) - 1 or n >= a["max_steps"]:
+                break
+            n = min(n + a["steps"] - 1, a["max_steps"])
+            self.log("ascent-extended", steps=n, reason="least error at the last step")
+        if n > a["steps"]:
+            self.decide("ascent", "path_length", n, True,
+                        f"extended to {n} steps while the least error was at the last step (max_steps {a['max_steps']})")
+        return plan, runs
 
     def _factorial_levels(self) -> tuple[dict[str, list[float]], dict[str, float]]:
         dec = self._decision("ascent", "factorial_range")
