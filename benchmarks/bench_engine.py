@@ -34,7 +34,8 @@ from bondcal.dem.packing import generate_packing
 from bondcal.parameters import PAPER_FACTORS, resolve
 
 HERE = Path(__file__).resolve().parent
-TABLE2 = [HERE.parent / "shared" / "paper" / "tables" / "table2_plackett_burman.csv",
+TABLE2 = [HERE.parent / "tests" / "data" / "paper" / "table2_plackett_burman.csv",
+          HERE.parent / "shared" / "paper" / "tables" / "table2_plackett_burman.csv",
           HERE.parent.parent / "shared" / "paper" / "tables" / "table2_plackett_burman.csv",
           Path("/work/shared/paper/tables/table2_plackett_burman.csv")]
 

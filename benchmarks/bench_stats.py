@@ -16,9 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-TABLES = Path("/work/shared/paper/tables")
-if not TABLES.is_dir():  # CI keeps shared/ beside the clone
-    TABLES = Path(__file__).resolve().parents[2] / "shared" / "paper" / "tables"
+TABLES = Path(__file__).resolve().parents[1] / "tests" / "data" / "paper"  # the paper's tables, shipped
 
 
 CPU: dict[str, float] = {}

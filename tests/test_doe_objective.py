@@ -1,5 +1,6 @@
 """Paper eq. 7: weighted relative error."""
 
+from paths import PAPER_TABLES
 import numpy as np
 import pandas as pd
 import pytest
@@ -9,11 +10,9 @@ from hypothesis import strategies as st
 from bondcal.doe.objective import relative_error, weighted_relative_error
 from bondcal.errors import ConfigError
 
-from pathlib import Path
 
 # The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
-TABLES = next((p for p in (Path(__file__).resolve().parents[2] / "shared/paper/tables",
-                           Path("/work/shared/paper/tables")) if p.is_dir()), Path("/work/shared/paper/tables"))
+TABLES = PAPER_TABLES
 
 TARGETS = [0.450, 58.668]
 

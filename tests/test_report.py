@@ -5,6 +5,7 @@ closed-form analytic engine through the real store, stage files as docs/layout.m
 
 from __future__ import annotations
 
+from paths import PAPER_TABLES
 import importlib.util
 import io
 import itertools
@@ -147,7 +148,7 @@ def make_study(root: Path, upto: str = "verification", failure_rate: float = 0.0
                              ).to_csv(stdir / stage / "comparison.csv", index=False)
                 decide(stage, "hidden", 5, "least validation error among j = sqrt(i + k) + z, z = 1..10")
             elif stage == "inverse":
-                t6 = pd.read_csv("/work/shared/paper/tables/table6_verification.csv")
+                t6 = pd.read_csv(PAPER_TABLES / "table6_verification.csv")
                 cand = pd.DataFrame({"candidate": t6["no"], X["X1"]: t6["X1"], X["X2"]: t6["X2"],
                                      X["X4"]: t6["X4"], X["X5"]: t6["X5"] * 1e-3,
                                      "predicted_crushing_displacement_m": TARGET["crushing_displacement_m"],

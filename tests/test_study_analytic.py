@@ -1,5 +1,6 @@
 """The analytic test engine: Engine contract, paper trends, detector consistency."""
 
+from paths import PAPER_TABLES
 import numpy as np
 import pandas as pd
 import pytest
@@ -10,7 +11,7 @@ from bondcal.engines import Engine, get_engine
 from bondcal.engines.analytic import CENTRE, AnalyticEngine
 from bondcal.parameters import PAPER_FACTORS, resolve
 
-TABLE2 = "/work/shared/paper/tables/table2_plackett_burman.csv"
+TABLE2 = str(PAPER_TABLES / "table2_plackett_burman.csv")
 
 
 def _table2_points():
