@@ -281,8 +281,9 @@ def test_missing_stages_are_listed_and_the_rest_renders(tmp_path):
 
     root = make_study(tmp_path / "half", upto="screening")
     mine = plt.figure()  # a caller's figure survives, and the report leaves none of its own open
+    before = plt.get_fignums()  # (figures other tests left open count as the caller's too)
     html = build_report(root).read_text(encoding="utf-8")
-    assert plt.get_fignums() == [mine.number]
+    assert mine.number in before and plt.get_fignums() == before
     plt.close(mine)
     secs = _sections(html)
     assert list(secs) == list(SECTION_IDS)

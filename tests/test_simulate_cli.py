@@ -80,3 +80,18 @@ def test_bad_packing_file(tmp_path, capsys):
     assert main(["simulate", "--set", f"packing.file={csv}"]) == 2
     err = capsys.readouterr().err
     assert "p.csv" in err and "r" in err and err.count("\n") == 1
+
+
+def test_simulate_mp4_needs_ffmpeg_or_writes_a_video(tmp_path, capsys, monkeypatch):
+    import shutil
+
+    mp4 = tmp_path / "crush.mp4"
+    if shutil.which("ffmpeg") is None:
+        assert main(["simulate", *SMALL, "--mp4", str(mp4)]) == 2
+        assert "ffmpeg" in capsys.readouterr().err and not mp4.exists()
+    else:
+        assert main(["simulate", *SMALL, "--mp4", str(mp4), "--snapshot-every", "400"]) == 0
+        assert mp4.stat().st_size > 1000 and mp4.read_bytes()[4:8] == b"ftyp"
+    monkeypatch.setenv("PATH", str(tmp_path))  # no ffmpeg here: refused before simulating
+    assert main(["simulate", *SMALL, "--mp4", str(tmp_path / "x.mp4")]) == 2
+    assert "apt-get install ffmpeg" in capsys.readouterr().err

@@ -34,8 +34,9 @@ def register(subparsers) -> None:
     p.add_argument("--plot", metavar="curve.png", help="write force against platen travel with the crushing point")
     p.add_argument("--vtk", metavar="DIR", help="write VTK (.vtp) snapshots of particles and bonds to DIR")
     p.add_argument("--gif", metavar="crush.gif", help="write an animation of the crushing")
+    p.add_argument("--mp4", metavar="crush.mp4", help="write the animation as MP4 (needs ffmpeg on the PATH)")
     p.add_argument("--snapshot-every", type=int, metavar="K",
-                   help=f"steps between snapshots for --vtk/--gif (default: about {DEFAULT_SNAPSHOTS} in all)")
+                   help=f"steps between snapshots for --vtk/--gif/--mp4 (default: about {DEFAULT_SNAPSHOTS} in all)")
     p.set_defaults(func=run)
 
 
@@ -90,8 +91,13 @@ def run(args) -> int:
     model = resolve(overrides, owner if not args.sets else "simulate")
     if args.snapshot_every is not None and args.snapshot_every < 1:
         raise ConfigError(f"--snapshot-every must be a positive number of steps, got {args.snapshot_every}.")
+    if args.mp4:
+        import shutil
+
+        if shutil.which("ffmpeg") is None:
+            raise ConfigError("--mp4 needs ffmpeg on the PATH (Debian: apt-get install ffmpeg); use --gif instead.")
     snap_every = None
-    if args.vtk or args.gif:
+    if args.vtk or args.gif or args.mp4:
         snap_every = args.snapshot_every or _default_snapshot_every(model)
 
     res, snapshots = run_compression(model, snapshot_every=snap_every, progress=True)
@@ -125,6 +131,10 @@ def run(args) -> int:
         from ..dem.animation import render_gif
 
         render_gif(snapshots, args.gif)
+    if args.mp4:
+        from ..dem.animation import render_mp4
+
+        render_mp4(snapshots, args.mp4)
     if args.json:
         print(json.dumps({k: _json_value(v) for k, v in summary.items()}, indent=2))
     else:

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..engines import ENGINES
 from ..errors import ConfigError, check_number, unknown_key
 from ..parameters import PARAMETERS, RESPONSES, resolve
 
@@ -118,7 +119,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "best": Key("int", None, "override: the candidate (1-based) taken as the calibrated set", lo=1),
     },
     "engine": {
-        "name": Key("str", "builtin", "simulation engine", choices=("builtin", "analytic", "yade", "external", "command")),
+        "name": Key("str", "builtin", "simulation engine", choices=tuple(ENGINES)),
     },
     "executor": {
         "name": Key("str", "local", "local, dask (a LocalCluster on 127.0.0.1) or dask://HOST:PORT"),

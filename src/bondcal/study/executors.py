@@ -49,20 +49,14 @@ def make_engine(name: str, options: dict[str, Any] | None = None, where: str = "
                           f" Valid keys: {', '.join(sorted(valid)) or 'none'}.") from None
 
 
-_ENGINE_CLASSES = {"builtin": ("builtin", "BuiltinEngine"), "analytic": ("analytic", "AnalyticEngine"),
-                   "yade": ("yade", "YadeEngine"), "external": ("external", "ExternalEngine"),
-                   "command": ("command", "CommandEngine")}
-
-
 def _engine_params(name: str) -> list[str]:
     """Keyword parameters of an engine's constructor (without building one)."""
-    import importlib
+    from ..engines import ENGINES, engine_class
 
-    if name not in _ENGINE_CLASSES:
+    if name not in ENGINES:
         return []
-    module, cls = _ENGINE_CLASSES[name]
     try:
-        klass = getattr(importlib.import_module(f"bondcal.engines.{module}"), cls)
+        klass = engine_class(name)
     except (ImportError, AttributeError):
         return []
     return [p for p in inspect.signature(klass.__init__).parameters if p != "self"]
