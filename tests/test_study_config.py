@@ -89,7 +89,12 @@ def test_profiles_render_every_key_and_validate(tmp_path, profile):
     raw["target"] = {"crushing_displacement_m": 0.45e-3, "crushing_load_N": 58.668}
     c = validate(raw)
     assert len(c.factors) == 5
-    assert c["factorial"]["levels"] ** 4 == (256 if profile == "paper" else 81)
+    assert c["factorial"]["levels"] == {"paper": 4, "quick": 3, "reach": 5}[profile]
+    if profile == "reach":  # screened around where the built-in model meets the target
+        assert all(lo < v < hi for v, (lo, hi) in zip((8e11, 1.6e12, 8e6, 1.6e7, 0.25e-3),
+                                                      c.factors.values()))
+    else:  # the paper's Table 2 ranges
+        assert c.factors["bond.radius"] == pytest.approx((0.16e-3, 0.24e-3))
 
 
 def test_example_study_is_the_paper_profile():

@@ -41,13 +41,29 @@ _COMMON: dict[str, dict[str, Any]] = {
                "limits": {"bond.radius": (0.05e-3, 0.27e-3)}},
 }
 
+#: Screening ranges (SI) around where the built-in model meets the paper's target: +-20 % about
+#: Sn 8e11, St 1.6e12 N/m^3, sigma_c 8e6, tau_c 1.6e7 Pa, RB 0.23-0.27 mm (probes in docs/engine.md).
+#: On the built-in model the paper's own ranges give loads 7x too small (README).
+BUILTIN_MODEL_FACTORS = {
+    "bond.normal_stiffness_per_area": (6.4e11, 9.6e11),
+    "bond.shear_stiffness_per_area": (1.28e12, 1.92e12),
+    "bond.critical_normal_stress": (6.4e6, 9.6e6),
+    "bond.critical_shear_stress": (1.28e7, 1.92e7),
+    "bond.radius": (0.23e-3, 0.27e-3),
+}
+
+_QUICK_TRAINING = {
+    "surrogate": {"particles": 20, "iterations": 30, "epochs": 300, "folds": 3},
+    "inverse": {"candidates": 3, "starts": 10},
+}
+
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {},
-    "quick": {
-        "factorial": {"levels": 3},
-        "surrogate": {"particles": 20, "iterations": 30, "epochs": 300, "folds": 3},
-        "inverse": {"candidates": 3, "starts": 10},
-    },
+    "quick": {"factorial": {"levels": 3}, **_QUICK_TRAINING},
+    # the quick workflow screened where the built-in model can meet the paper's target; 5 levels so
+    # that two significant factors still give the surrogate 25 runs
+    "reach": {"factors": BUILTIN_MODEL_FACTORS, "ascent": {"base": {}}, "factorial": {"levels": 5},
+              **_QUICK_TRAINING},
 }
 
 #: Examples shown (commented out) for keys decided automatically.
@@ -84,7 +100,7 @@ def _unit(key) -> str:
 
 
 def render(profile: str = "paper") -> str:
-    """The commented study.toml of ``profile`` ("quick" or "paper")."""
+    """The commented study.toml of ``profile`` ("quick", "paper" or "reach")."""
     if profile not in PROFILES:
         from ..errors import unknown_key
 
@@ -156,8 +172,12 @@ def render(profile: str = "paper") -> str:
             for k in ("granule.diameter", "particle.shear_modulus", "loading.platen_speed", "packing.sphere_radius"):
                 p = PARAMETERS[k]
                 out.append(f"# {json.dumps(k)} = {_toml(p.default)}  # {p.unit}: {p.description}")
-            out += ["", "# [factors.KEY]: the screening range (low, high) of each factor, SI (paper Table 2)"]
-            for k, (lo, hi) in PAPER_FACTORS.items():
+            factors = values.get("factors", PAPER_FACTORS)
+            out += ["", "# [factors.KEY]: the screening range (low, high) of each factor, SI "
+                    + ("(paper Table 2)" if factors is PAPER_FACTORS else
+                       "(around where the built-in model meets the paper's target; the paper's Table 2 "
+                       "ranges give loads 7x too small on it, see README)")]
+            for k, (lo, hi) in factors.items():
                 p = PARAMETERS[k]
                 out += [f"[factors.{json.dumps(k)}]  # {p.description}", f"low = {_toml(lo)}  # {p.unit}",
                         f"high = {_toml(hi)}  # {p.unit}"]
