@@ -151,7 +151,7 @@ def test_read_only_folder(tmp_path):
 def test_write_failure_is_a_store_error_and_keeps_rows(tmp_path, monkeypatch):
     """A full disk surfaces as a one-line StoreError; what was stored stays."""
     with Store.open(tmp_path) as s:
-        plan = _fill(s, "f", _points(2))
+        _fill(s, "f", _points(2))
         plan2 = s.plan("g", _points(2, 3e-4), SH)
 
         def full(*a, **k):

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import sys
 import time
-from typing import Any
 
 
 def register(subparsers) -> None:
@@ -36,19 +35,9 @@ def run(args) -> int:
     from ..dem.neighbors import pairs_within
     from ..dem.packing import packing_from_model, save_packing_csv, solid_fraction, z_extent
     from ..errors import InputFileError
-    from ..parameters import parse_set_option, resolve
-    from .simulate import read_model_table
+    from .simulate import model_from_args
 
-    overrides: dict[str, Any] = {}
-    owner = "packing"
-    if args.config:
-        owner = f"{args.config} [model]"
-        overrides.update(read_model_table(args.config))
-        resolve(overrides, owner)
-    for text in args.sets:
-        key, value = parse_set_option(text)
-        overrides[key] = value
-    model = resolve(overrides, owner if not args.sets else "packing")
+    model = model_from_args(args, "packing")
 
     t0 = time.perf_counter()
     packing = packing_from_model(model)

@@ -75,12 +75,12 @@ def _json_value(v):
     return v
 
 
-def run(args) -> int:
-    from ..dem.compression import run_compression
+def model_from_args(args, command: str) -> dict[str, Any]:
+    """The validated model of ``CONFIG.toml [model]`` overridden by ``--set KEY=VALUE`` options."""
     from ..parameters import parse_set_option, resolve
 
     overrides: dict[str, Any] = {}
-    owner = "simulate"
+    owner = command
     if args.config:
         owner = f"{args.config} [model]"
         overrides.update(read_model_table(args.config))
@@ -88,7 +88,13 @@ def run(args) -> int:
     for text in args.sets:
         key, value = parse_set_option(text)
         overrides[key] = value
-    model = resolve(overrides, owner if not args.sets else "simulate")
+    return resolve(overrides, owner if not args.sets else command)
+
+
+def run(args) -> int:
+    from ..dem.compression import run_compression
+
+    model = model_from_args(args, "simulate")
     if args.snapshot_every is not None and args.snapshot_every < 1:
         raise ConfigError(f"--snapshot-every must be a positive number of steps, got {args.snapshot_every}.")
     if args.mp4:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import importlib
-import inspect
 import json
 import traceback
 from collections.abc import Callable

@@ -435,7 +435,7 @@ class Study:
 
     def _stage_ascent(self, d: Path) -> dict:
         from ..doe.anova import screening_anova
-        from ..doe.ascent import choose_range, steepest_ascent_path, target_path
+        from ..doe.ascent import choose_range, steepest_ascent_path
         from ..doe.designs import plackett_burman
 
         c = self.config
