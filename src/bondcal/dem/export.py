@@ -21,6 +21,8 @@ binary (``header_type="UInt64"``, little endian) or ASCII.
 
 from __future__ import annotations
 
+from ..atomic import atomic_write_text
+
 import base64
 import math
 import os
@@ -163,10 +165,8 @@ def _piece(points: np.ndarray, point_data: str, lines: np.ndarray, cell_data: st
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        tmp.write_text(text, encoding="ascii")
-        os.replace(tmp, path)
+        atomic_write_text(path, text, encoding="ascii")
     except OSError as exc:
         raise InputFileError(f"{path}: cannot write the VTK file ({exc.strerror or exc}).") from None
 

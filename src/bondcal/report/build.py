@@ -27,7 +27,8 @@ from ..parameters import PAPER_FACTORS, PARAMETERS, RESPONSES, resolve
 from . import figures as F
 from .data import StudyFolder
 from .html import Section, cards_html, decision_html, esc, figure_html, page, problem_html
-from .tables import Table, atomic_write_text, column_label, factor_order, format_cell, unit_text
+from ..atomic import atomic_write_text
+from .tables import Table, column_label, factor_order, format_cell, unit_text
 
 RESP = list(RESPONSES)  # ["crushing_displacement_m", "crushing_load_N"]
 _SYMBOL = {k: s for s, k in PAPER_FACTORS.items()}

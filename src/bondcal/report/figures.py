@@ -13,9 +13,10 @@ SVG (atomically) and returns the PNG bytes for embedding. Lengths are plotted in
 
 from __future__ import annotations
 
+from ..atomic import atomic_write_bytes
+
 import io
 import itertools
-import os
 import re
 import tempfile
 from contextlib import contextmanager
@@ -73,15 +74,6 @@ class FigureFile:
     png_bytes: bytes
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_figure(fig: Figure, name: str, directory: Path) -> FigureFile:
@@ -97,8 +89,8 @@ def save_figure(fig: Figure, name: str, directory: Path) -> FigureFile:
             fig.set_layout_engine("none")  # the layout is done once; the SVG reuses it
     plt.close(fig)
     png, svg = directory / f"{name}.png", directory / f"{name}.svg"
-    _atomic_bytes(png, out["png"])
-    _atomic_bytes(svg, out["svg"])
+    atomic_write_bytes(png, out["png"])
+    atomic_write_bytes(svg, out["svg"])
     return FigureFile(name, png, svg, out["png"])
 
 

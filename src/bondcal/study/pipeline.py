@@ -16,6 +16,8 @@ and written to the stage's ``decision.json``; each can be overridden in the conf
 
 from __future__ import annotations
 
+from ..atomic import atomic_write_text
+
 import hashlib
 import json
 import math
@@ -60,10 +62,8 @@ def _clean(v: Any) -> Any:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
+        atomic_write_text(path, text)
     except OSError as exc:
         raise StoreError(f"{path}: cannot be written ({exc.strerror or exc}).") from None
 
