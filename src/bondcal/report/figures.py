@@ -148,13 +148,18 @@ def measured_curves(curves: list[tuple[str, np.ndarray, np.ndarray]], points: pd
         if points is not None and len(points):
             ax.plot(points["crushing_displacement_m"] * 1e3, points["crushing_load_N"], "o", ms=3.5,
                     mfc="white", mec="#334", mew=0.8, label="crushing points", zorder=3)
-        _target_marker(ax, target)
-        ax.set_xlabel("platen travel from first contact (mm)")
-        ax.set_ylabel("force (N)")
-        ax.set_xlim(left=0)
-        ax.set_ylim(bottom=0)
-        ax.legend(loc="upper left")
+        _finish_force_travel(ax, target)
     return fig
+
+
+def _finish_force_travel(ax, target: dict | None) -> None:
+    """Target marker, axis labels (mm, N), origin and legend of a force-travel plot."""
+    _target_marker(ax, target)
+    ax.set_xlabel("platen travel from first contact (mm)")
+    ax.set_ylabel("force (N)")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper left")
 
 
 def _target_marker(ax, target: dict | None) -> None:
@@ -364,12 +369,7 @@ def calibrated_curve(measured: list[tuple[str, np.ndarray, np.ndarray]],
         if calibrated_point:
             ax.plot([calibrated_point["crushing_displacement_m"] * 1e3], [calibrated_point["crushing_load_N"]],
                     "o", color=MODEL, ms=6, mfc="white", mew=1.5, label="DEM crushing point", zorder=5)
-        _target_marker(ax, target)
-        ax.set_xlabel("platen travel from first contact (mm)")
-        ax.set_ylabel("force (N)")
-        ax.set_xlim(left=0)
-        ax.set_ylim(bottom=0)
-        ax.legend(loc="upper left")
+        _finish_force_travel(ax, target)
     return fig
 
 
