@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bondcal.core.parameters import PAPER_FACTORS, resolve
 from bondcal.dem.compression import granule_for, run_batch, run_compression
 from bondcal.dem.packing import generate_packing
-from bondcal.parameters import PAPER_FACTORS, resolve
 
 HERE = Path(__file__).resolve().parent
 TABLE2 = [HERE.parent / "tests" / "data" / "paper" / "table2_plackett_burman.csv",

@@ -39,9 +39,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from bondcal.core.parameters import PAPER_FACTORS, resolve
 from bondcal.dem.compression import granule_for, run_batch
 from bondcal.doe.anova import screening_anova
-from bondcal.parameters import PAPER_FACTORS, resolve
 from bondcal.study.template import EDEM_MODEL
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data" / "paper"

@@ -25,8 +25,8 @@ from pathlib import Path
 
 def store_overhead(n: int = 500) -> float:
     """Mean seconds of store work per run."""
+    from bondcal.core.parameters import resolve
     from bondcal.engines.analytic import AnalyticEngine
-    from bondcal.parameters import resolve
     from bondcal.study.store import Store, settings_hash
 
     model, engine = resolve(), AnalyticEngine()
@@ -56,7 +56,7 @@ def _factorial_points(levels: int):
 
 def dask_vs_local(engine: str, levels: int, options: dict) -> tuple[float, float, int]:
     """Wall seconds of one factorial campaign, local then Dask (fresh stores)."""
-    from bondcal.parameters import resolve
+    from bondcal.core.parameters import resolve
     from bondcal.study.executors import DaskExecutor, LocalExecutor
     from bondcal.study.store import Store
 

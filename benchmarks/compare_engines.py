@@ -11,9 +11,9 @@ import os
 import platform
 import time
 
+from bondcal.core.parameters import parse_set_option, resolve
 from bondcal.dem.packing import packing_from_model
 from bondcal.engines import get_engine
-from bondcal.parameters import parse_set_option, resolve
 
 
 def main() -> None:

@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bondcal.crushing import detect_crushing  # noqa: E402
+from bondcal.core.crushing import detect_crushing  # noqa: E402
 from bondcal.experiment import read_curves  # noqa: E402
 from bondcal.experiment.curvegen import tester_curve  # noqa: E402
 

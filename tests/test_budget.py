@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bondcal.core.errors import ConfigError
+from bondcal.core.parameters import resolve
 from bondcal.dem import budget
-from bondcal.errors import ConfigError
 from bondcal.limits import check_count, limits
-from bondcal.parameters import resolve
 
 RADII = np.full(282, 0.25e-3)
 HEIGHT = 3.98e-3

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bondcal.crushing import detect_crushing
+from bondcal.core.crushing import detect_crushing
 from bondcal.dem.compression import run_batch, run_compression
 from bondcal.dem.packing import Packing, generate_packing
 from bondcal.engines import Engine, get_engine
@@ -125,7 +125,7 @@ def test_builtin_engine_protocol(small, tmp_path):
 
 def test_default_speed_is_quasi_static():
     """Halving the default platen speed changes both responses by less than 2% (issue 2 item 8)."""
-    from bondcal.parameters import resolve
+    from bondcal.core.parameters import resolve
 
     v = resolve({})["loading.platen_speed"]
     fast, slow = run_batch({}, [{}, {"loading.platen_speed": v / 2}])

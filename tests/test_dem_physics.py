@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
+from bondcal.core.parameters import resolve
 from bondcal.dem import kernels as K
 from bondcal.dem import materials as mat
-from bondcal.parameters import resolve
 
 R0 = 0.25e-3
 

@@ -9,8 +9,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from bondcal.core.errors import InputFileError
 from bondcal.dem.export import Snapshot, write_vtk_series, write_vtp_series
-from bondcal.errors import InputFileError
 
 DTYPES = {"Float32": "<f4", "Float64": "<f8", "Int32": "<i4", "Int64": "<i8", "UInt8": "u1"}
 

@@ -12,6 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bondcal.cli import main
+from bondcal.core.errors import BondcalError, InputFileError
+from bondcal.core.parameters import resolve
 from bondcal.dem.packing import (
     OVERLAP_TOLERANCE,
     Packing,
@@ -23,8 +25,6 @@ from bondcal.dem.packing import (
     solid_fraction,
     z_extent,
 )
-from bondcal.errors import BondcalError, InputFileError
-from bondcal.parameters import resolve
 
 EXTERNAL = Path(__file__).parent / "fixtures" / "packings" / "external-290-spheres-r0.25mm.csv"
 AXES = (4.08e-3, 3.97e-3, 3.89e-3)

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
-from bondcal.errors import ConfigError
 from bondcal.experiment.targets import TargetResult
 from bondcal.loggp import Box, LogResponseGP, lhs
 from bondcal.posterior import (

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
-from bondcal.errors import ConfigError
 from bondcal.loggp import Box, lhs
 from bondcal.reach import diagnose_reach
 

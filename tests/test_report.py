@@ -5,7 +5,6 @@ closed-form analytic engine through the real store, stage files as docs/layout.m
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import itertools
 import json
@@ -22,11 +21,11 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from bondcal.cli import main
+from bondcal.core.errors import BondcalError
+from bondcal.core.parameters import PAPER_FACTORS, resolve
 from bondcal.doe.anova import screening_anova
 from bondcal.engines.analytic import AnalyticEngine
-from bondcal.errors import BondcalError
 from bondcal.experiment import compute_targets, read_curves
-from bondcal.parameters import PAPER_FACTORS, resolve
 from bondcal.report import SECTION_IDS, build_report
 from bondcal.report.tables import COLUMNS, Table, format_cell
 from bondcal.study.files import StageFolder
@@ -238,8 +237,6 @@ def test_every_section_present_and_complete(study):
     assert list(secs) == list(SECTION_IDS)
     assert all(v == "true" for v in secs.values()), secs
     problems = re.findall(r'<div class="problem">(.*?)</div></div>', html)
-    if importlib.util.find_spec("bondcal.report.granule") is None:  # helper B's picture not landed yet
-        problems = [p for p in problems if "granule" not in p]
     assert not problems
 
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
-from bondcal.errors import ConfigError
 from bondcal.loggp import Box
 from bondcal.sequential import SequentialPlanner, ensemble_log_var, ensemble_mean, eq7_errors, run_sequential
 

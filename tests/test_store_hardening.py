@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from bondcal.cli import main
+from bondcal.core.errors import EngineError
+from bondcal.core.parameters import resolve
 from bondcal.engines.analytic import AnalyticEngine
 from bondcal.engines.base import RunResult
-from bondcal.errors import EngineError
-from bondcal.parameters import resolve
 from bondcal.study import store as store_mod
 from bondcal.study.executors import LocalExecutor
 from bondcal.study.store import Store, StoreError, settings_hash

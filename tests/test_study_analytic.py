@@ -6,10 +6,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bondcal.crushing import detect_crushing
+from bondcal.core.crushing import detect_crushing
+from bondcal.core.parameters import PAPER_FACTORS, resolve
 from bondcal.engines import Engine, get_engine
 from bondcal.engines.analytic import CENTRE, AnalyticEngine
-from bondcal.parameters import PAPER_FACTORS, resolve
 
 from paths import PAPER_TABLES
 

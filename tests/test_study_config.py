@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from bondcal.cli import main
-from bondcal.errors import ConfigError
+from bondcal.core.errors import ConfigError
 from bondcal.study.config import SCHEMA, load, validate
 from bondcal.study.template import PROFILES, render
 

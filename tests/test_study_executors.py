@@ -3,8 +3,8 @@
 import pandas as pd
 import pytest
 
-from bondcal.errors import ConfigError
-from bondcal.parameters import resolve
+from bondcal.core.errors import ConfigError
+from bondcal.core.parameters import resolve
 from bondcal.study.executors import DaskExecutor, LocalExecutor, make_executor
 from bondcal.study.store import Store, settings_hash
 

@@ -21,8 +21,8 @@ import pytest
 
 from bondcal.cli import main
 from bondcal.columns import RESPONSE_NAMES
+from bondcal.core.parameters import resolve
 from bondcal.engines.analytic import AnalyticEngine
-from bondcal.parameters import resolve
 from bondcal.study.stages.sequential import ENSEMBLE_SD
 
 from study_helpers import write_study

@@ -12,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bondcal.cli import main
+from bondcal.core.parameters import resolve
 from bondcal.engines.analytic import AnalyticEngine
 from bondcal.engines.base import RunResult
-from bondcal.parameters import resolve
 from bondcal.study.store import Store, StoreError, StoreLockedError, run_id, settings_hash
 
 MODEL = resolve()

@@ -31,7 +31,7 @@ import math
 import os
 from dataclasses import dataclass
 
-from .errors import ConfigError
+from .core.errors import ConfigError
 
 _VARS = {
     "max_steps": ("BONDCAL_MAX_STEPS", 1e8),

@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from bondcal.errors import ConfigError, check_number
+from bondcal.core.errors import ConfigError, check_number
 
 
 class Box:

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from bondcal.errors import ConfigError, check_number
+from bondcal.core.errors import ConfigError, check_number
 from bondcal.loggp import Box, LogResponseGP, ok_mask, response_matrix
 
 #: Interval width (fraction of the coded box) from which a factor is "not identified".
@@ -195,7 +195,7 @@ def posterior(space, X, Y, targets: Mapping, *, status=None, packing_rel_sd: Map
         Known variance of each run's ln Y (for the GP fit; see :mod:`bondcal.sequential`).
     symbols, units : dict, optional
         Factor -> short label (default X1.. for the paper's keys, else the key) and unit (default
-        from :mod:`bondcal.parameters`), for the sentences.
+        from :mod:`bondcal.core.parameters`), for the sentences.
     walkers, steps, burn, thin : int
         emcee's ensemble (default max(32, 4 d) walkers), its length, burn-in and thinning.
     seed : int
@@ -287,7 +287,7 @@ def posterior(space, X, Y, targets: Mapping, *, status=None, packing_rel_sd: Map
 
 
 def _label(key: str, symbols: Mapping[str, str] | None) -> str:
-    from bondcal.parameters import PAPER_FACTORS
+    from bondcal.core.parameters import PAPER_FACTORS
 
     if symbols and key in symbols:
         return symbols[key]
@@ -296,7 +296,7 @@ def _label(key: str, symbols: Mapping[str, str] | None) -> str:
 
 
 def _unit(key: str, units: Mapping[str, str] | None) -> str:
-    from bondcal.parameters import PARAMETERS
+    from bondcal.core.parameters import PARAMETERS
 
     if units and key in units:
         return units[key]

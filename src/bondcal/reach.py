@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bondcal.core.errors import ConfigError
 from bondcal.doe.objective import normalise_weights
-from bondcal.errors import ConfigError
 from bondcal.loggp import Box, ok_mask, response_matrix
 
 
@@ -198,7 +198,7 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
 
 
 def _label(key: str, symbols) -> str:
-    from bondcal.parameters import PAPER_FACTORS
+    from bondcal.core.parameters import PAPER_FACTORS
 
     if symbols and key in symbols:
         return symbols[key]
@@ -206,7 +206,7 @@ def _label(key: str, symbols) -> str:
 
 
 def _unit(name: str, units) -> str:
-    from bondcal.parameters import PARAMETERS, RESPONSES
+    from bondcal.core.parameters import PARAMETERS, RESPONSES
 
     if units and name in units:
         return units[name]

@@ -50,8 +50,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from bondcal.core.errors import ConfigError, check_number
 from bondcal.doe.objective import normalise_weights
-from bondcal.errors import ConfigError, check_number
 from bondcal.loggp import Box, LogResponseGP, lhs, ok_mask, response_matrix, standard_normals
 
 #: Radius (coded units) of the repulsion around a failed run.

@@ -119,8 +119,7 @@ def run(args) -> int:
 
 def _intervals(args, model, targets, bounds, fixed):
     """The posterior for ``--intervals`` (None without it)."""
-    from ..core.errors import ConfigError
-    from ..errors import check_number
+    from ..core.errors import ConfigError, check_number
     from ..posterior import from_training_runs
 
     if not args.intervals:

@@ -29,7 +29,7 @@ def run(args) -> int:
     try:
         path = build_report(d)
     except OSError as exc:
-        from ..errors import InputFileError
+        from ..core.errors import InputFileError
 
         raise InputFileError(f"{exc.filename or d}: cannot be written ({exc.strerror or exc}).") from None
     print(path)

@@ -25,7 +25,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..errors import check_number
+    from ..core.errors import check_number
     from ..report import build_report
     from ..study import PendingRuns, Study
 

@@ -3,7 +3,7 @@
 Files that leave or enter bondcal for another program (``export-design``, ``import-results``,
 force exports) may carry values in the units their users think in — the paper gives the bonded
 disk radius X5 in mm and the crushing displacement Y1 in mm. Inside bondcal every value is SI, as
-:mod:`bondcal.parameters` lists it. This module holds the one table of accepted units.
+:mod:`bondcal.core.parameters` lists it. This module holds the one table of accepted units.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def si_factor(unit: str, si_unit: str, where: str) -> float:
     unit : str
         The unit as written ("mm", "kN"...); surrounding spaces are ignored.
     si_unit : str
-        The SI unit of the quantity ("m", "N", "Pa"...), as in :mod:`bondcal.parameters`.
+        The SI unit of the quantity ("m", "N", "Pa"...), as in :mod:`bondcal.core.parameters`.
     where : str
         What the unit belongs to, for the message ("column 'bond.radius' of design.csv").
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import EngineError, InputFileError
+from ..core.errors import EngineError, InputFileError
 from .export import Snapshot
 
 __all__ = ["render_gif", "render_mp4", "render_frames", "write_gif", "write_mp4"]

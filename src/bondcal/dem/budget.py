@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..core.errors import ConfigError
 from ..limits import Limits, limits
 
 #: Bytes of kernel state per sphere (kinematics, body, platen history, neighbour pairs), an
@@ -104,14 +104,14 @@ def run_size(model: dict[str, Any], radii: np.ndarray, height_m: float, bond_rad
 
 
 def _float_keys(model: dict[str, Any]) -> list[str]:
-    from ..parameters import PARAMETERS
+    from ..core.parameters import PARAMETERS
 
     return [k for k, p in PARAMETERS.items() if p.kind == "float" and k in model and model[k] != p.default]
 
 
 def _blame(model: dict[str, Any], measure) -> str | None:
     """The changed key whose reset to its default lowers ``measure(model)`` most, or None."""
-    from ..parameters import PARAMETERS
+    from ..core.parameters import PARAMETERS
 
     base = measure(model)
     best, best_ratio = None, 1.0 + 1e-9
@@ -128,7 +128,7 @@ def _blame(model: dict[str, Any], measure) -> str | None:
 
 def _advice(model: dict[str, Any], key: str | None, fallback: str) -> tuple[str, str]:
     """``("KEY = VALUE UNIT: ", "lower KEY")`` for the blamed key."""
-    from ..parameters import PARAMETERS
+    from ..core.parameters import PARAMETERS
 
     if key is None:
         return "", fallback
@@ -194,7 +194,7 @@ def check_sphere_count(shape: str, axes_m, sphere_radius_m: float, polydispersit
 
     Called before the generator draws anything. ``axes_m`` are the full lengths (m) along x, y, z.
     """
-    from ..parameters import PARAMETERS
+    from ..core.parameters import PARAMETERS
 
     lim = limits().max_spheres
     n = sphere_count(axes_m, sphere_radius_m, polydispersity)

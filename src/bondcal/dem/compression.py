@@ -1,6 +1,6 @@
 """The uniaxial compression test of one bonded granule: set up, run (batched), read back.
 
-Glue between the parameter dicts of :mod:`bondcal.parameters` and the kernels of
+Glue between the parameter dicts of :mod:`bondcal.core.parameters` and the kernels of
 :mod:`bondcal.dem.kernels`:
 
 * :func:`run_batch` runs B design points on one packing in one compiled call
@@ -11,7 +11,7 @@ Glue between the parameter dicts of :mod:`bondcal.parameters` and the kernels of
 The test (docs/engine.md, "The test"): bottom platen fixed and touching the lowest sphere, top platen moving
 down at ``loading.platen_speed`` from ``loading.initial_gap`` above the granule; forces recorded
 every ``loading.record_every`` steps (mean over those steps); crushing point by
-:func:`bondcal.crushing.detect_crushing` on the recorded top-platen curve (the kernel stops early
+:func:`bondcal.core.crushing.detect_crushing` on the recorded top-platen curve (the kernel stops early
 with the same rule); stop ``loading.stop_travel_after_crush`` past it, or ``loading.max_travel``
 after first contact (``no-crush``).
 

@@ -126,7 +126,7 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     over the K steps and multiplied by ``P_FORCE_SCALE`` (N), kinetic energy (J), platen work (J,
     unscaled), bonds broken. First contact is the first row whose top force reaches
     ``P_CONTACT_N``; crushing is the first row below ``(1 - drop)`` times the running peak since
-    contact (the rule of :func:`bondcal.crushing.detect_crushing` on a noise-free curve); the run
+    contact (the rule of :func:`bondcal.core.crushing.detect_crushing` on a noise-free curve); the run
     stops ``P_STOP_AFTER`` of travel past the peak, or ``P_MAX_TRAVEL`` after first contact
     (no-crush). Unstable: NaN, kinetic energy above twice the platen work (energy created), or
     a sphere centre beyond a platen. ``out`` receives the integer results (``O_*``), ``outf``

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write_text
-from ..errors import InputFileError
+from ..core.errors import InputFileError
 
 __all__ = ["Snapshot", "write_vtp_series", "write_vtk_series", "write_vtp"]
 

@@ -65,7 +65,7 @@ P_SETTLE_DAMPING = 32  # fraction of every velocity removed per settle step
 P_SETTLE_VTOL = 33  # settle until the largest sphere speed is below this (m/s)
 N_PARAMS = 34
 
-#: Force (N) at which the platen is taken to touch the granule (as bondcal.crushing's default).
+#: Force (N) at which the platen is taken to touch the granule (as bondcal.core.crushing's default).
 CONTACT_THRESHOLD_N = 0.05
 
 
@@ -220,7 +220,7 @@ def time_step(model: dict[str, Any], radii: np.ndarray, bond_radius: float,
 
 
 def parameter_vector(model: dict[str, Any], dt_s: float, bond_radius: float, break_ratio: float) -> np.ndarray:
-    """Pack a validated model (:func:`bondcal.parameters.resolve`) into the kernels' vector.
+    """Pack a validated model (:func:`bondcal.core.parameters.resolve`) into the kernels' vector.
 
     Parameters
     ----------

@@ -46,7 +46,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from ..errors import ConfigError, InputFileError, check_number
+from ..core.errors import ConfigError, InputFileError, check_number
 from .budget import check_sphere_count
 from .neighbours import pairs_within, pairs_within_nb
 
@@ -744,12 +744,12 @@ def packing_from_model(model: dict[str, Any], *, cache_dir: str | os.PathLike | 
     Parameters
     ----------
     model : dict
-        Parameter dict as from :func:`bondcal.parameters.resolve` (missing keys take their
+        Parameter dict as from :func:`bondcal.core.parameters.resolve` (missing keys take their
         defaults); uses the ``granule.*`` and ``packing.*`` keys.
     cache_dir : path, optional
         Folder for generated packings (see :func:`generate_packing`).
     """
-    from ..parameters import PARAMETERS
+    from ..core.parameters import PARAMETERS
 
     def get(key):
         return model.get(key, PARAMETERS[key].default)

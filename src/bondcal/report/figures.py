@@ -1,7 +1,7 @@
 """Report figures (matplotlib, Agg): the plots no analysis module draws, and the saving of all.
 
 Figures drawn elsewhere are called, not redrawn: the granule picture
-(:func:`bondcal.report.granule.plot_granule`), the Pareto chart and step errors
+(:func:`bondcal.dem.pictures.plot_granule`), the Pareto chart and step errors
 (:mod:`bondcal.doe.plots`), regression / relative-error / PSO plots (:mod:`bondcal.surrogate.plots`).
 This module draws the measured curves with their crushing points (paper Fig. 3), the main-effect
 and interaction plots of the factorial, the calibrated curve over the measured curves, and simple

@@ -16,7 +16,7 @@ import struct
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..parameters import PARAMETERS
+from ..core.parameters import PARAMETERS
 from ..study.results import Problem
 from .figures import FigureFile
 from .tables import column_label, format_cell

@@ -23,7 +23,7 @@ import pandas as pd
 
 from .. import columns
 from ..atomic import atomic_write_text
-from ..parameters import PAPER_FACTORS, PARAMETERS, RESPONSES
+from ..core.parameters import PARAMETERS, RESPONSES
 
 
 @dataclass(frozen=True)
@@ -35,16 +35,10 @@ class Column:
     scale: float = 1.0
 
 
-_SYMBOL = {key: sym for sym, key in PAPER_FACTORS.items()}
-#: Short names of the paper's factors (its Table 2 symbols and eq. 1-3 letters).
-_SHORT = {
-    "bond.normal_stiffness_per_area": "Sn",
-    "bond.shear_stiffness_per_area": "St",
-    "bond.critical_normal_stress": "σc",
-    "bond.critical_shear_stress": "τc",
-    "bond.radius": "RB",
-}
-_UNIT_TEXT = {"N/m^3": "N/m³", "kg/m^3": "kg/m³"}
+def _pretty(unit: str) -> str:
+    """A unit as printed: powers as superscripts ("N/m^3" -> "N/m³"), "" for none."""
+    return "" if unit in ("", "-") else unit.replace("^3", "³").replace("^2", "²")
+
 
 #: Display of known columns. Lengths read in mm as in the paper (Y1, X5); relative errors in %;
 #: everything else SI.
@@ -68,14 +62,10 @@ COLUMNS |= {
     "wall_s": Column("wall time", "s"),
     "mean_wall_s": Column("mean wall time", "s"),
 }
-for _key, _p in PARAMETERS.items():
+for _key, _p in PARAMETERS.items():  # the paper's symbol, short name and display unit of each key
     if _key not in COLUMNS:
-        sym = _SYMBOL.get(_key)
-        unit = _UNIT_TEXT.get(_p.unit, _p.unit if _p.unit not in ("", "-") else "")
-        if _key == "bond.radius":
-            COLUMNS[_key] = Column("X5 RB", "mm", 1e3)
-        else:
-            COLUMNS[_key] = Column(f"{sym} {_SHORT[_key]}" if sym else _key, unit)
+        COLUMNS[_key] = Column(_p.label, _pretty(_p.display_unit),
+                               _p.display_scale if _p.display_unit != _p.unit else 1.0)
 
 #: Parameter keys whose values are real numbers (shown as such even when read as integers).
 _REAL = {k for k, p in PARAMETERS.items() if p.kind == "float"}
@@ -84,17 +74,13 @@ _REAL = {k for k, p in PARAMETERS.items() if p.kind == "float"}
 def factor_order(columns) -> list[str]:
     """Parameter-key columns in the paper's X1..X5 order, other keys after, as given."""
     keys = [c for c in columns if c in PARAMETERS]
-    return sorted(keys, key=lambda k: (_SYMBOL.get(k, "X9"), keys.index(k)))
+    return sorted(keys, key=lambda k: (PARAMETERS[k].symbol or "X9", keys.index(k)))
 
 
 def unit_text(key: str) -> str:
     """Display unit of a parameter key (mm for the bond radius, superscripts for powers)."""
-    if key == "bond.radius":
-        return "mm"
     p = PARAMETERS.get(key)
-    if p is None or p.unit in ("", "-"):
-        return ""
-    return _UNIT_TEXT.get(p.unit, p.unit)
+    return "" if p is None else _pretty(p.display_unit)
 
 
 def column_label(name: str) -> str:

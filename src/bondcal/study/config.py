@@ -4,14 +4,14 @@ Every key of the schema is declared once in :data:`SCHEMA` with its type, defaul
 one-line description; validation and the commented ``study.toml`` that ``bondcal init`` writes
 both come from that table, so they cannot drift apart. Validation happens up front, before any
 simulation: an unknown key (with the nearest valid name), a wrong type, a value out of range or a
-factor range with ``low >= high`` raises one :class:`~bondcal.errors.ConfigError` naming the file,
+factor range with ``low >= high`` raises one :class:`~bondcal.core.errors.ConfigError` naming the file,
 the key and the value.
 
 Sections (all values SI):
 
 ``[study]``          name, seed, profile
 ``[target]``         either the measured values, or tester curve files + reader options
-``[model]``          any parameter key of :mod:`bondcal.parameters` (the fixed values)
+``[model]``          any parameter key of :mod:`bondcal.core.parameters` (the fixed values)
 ``[factors.KEY]``    ``low``/``high`` screening range of each factor (``[factors."bond.radius"]``
                      or the nested form ``[factors.bond.radius]``)
 ``[screening]``      Plackett-Burman runs, significance level, override ``significant_factors``
@@ -35,10 +35,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..core.errors import ConfigError, check_number, unknown_key
 from ..core.io import flatten
+from ..core.model import Model
+from ..core.parameters import PARAMETERS, RESPONSES
 from ..engines import ENGINES
-from ..errors import ConfigError, check_number, unknown_key
-from ..parameters import PARAMETERS, RESPONSES, resolve
 
 
 @dataclass(frozen=True)
@@ -390,7 +391,7 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     if not isinstance(model_overrides, dict):
         raise ConfigError(f"{owner}: [model] must be a table of parameter keys. Got {model_overrides!r} instead.")
     model_overrides = flatten(model_overrides)
-    model = resolve(model_overrides, owner=f"{owner} [model]")
+    model = Model(model_overrides, owner=f"{owner} [model]")
 
     # [factors]
     if "factors" not in raw or not raw["factors"]:

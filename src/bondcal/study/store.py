@@ -25,7 +25,7 @@ Contract
   row that names it commits (WAL with ``synchronous=NORMAL``: a power cut may lose the last
   chunks, which are simulated again, but never leaves a row without its curve).
 
-All problems a user can fix raise :class:`StoreError` (a :class:`~bondcal.errors.BondcalError`)
+All problems a user can fix raise :class:`StoreError` (a :class:`~bondcal.core.errors.BondcalError`)
 with one line naming the file and what to do.
 """
 
@@ -51,9 +51,9 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..core.errors import BondcalError
 from ..core.io import json_default
 from ..engines.base import RUN_STATUSES, RunResult, point_hash
-from ..errors import BondcalError
 
 SCHEMA_VERSION = 1
 STORE_FILE = "store.sqlite"

@@ -19,8 +19,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
-from ..parameters import PARAMETERS
+from ..core.errors import ConfigError
+from ..core.parameters import PARAMETERS
 from .config import SCHEMA
 
 #: The paper's screening ranges (Table 2), SI.
@@ -135,7 +135,7 @@ def _unit(key) -> str:
 def render(profile: str = "paper") -> str:
     """The commented study.toml of ``profile`` ("paper", "edem", "quick", "reach" or "fast")."""
     if profile not in PROFILES:
-        from ..errors import unknown_key
+        from ..core.errors import unknown_key
 
         raise unknown_key(profile, PROFILES, "--profile")
     values: dict[str, dict[str, Any]] = {s: dict(v) for s, v in _COMMON.items()}
