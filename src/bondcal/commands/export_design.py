@@ -19,7 +19,8 @@ def register(subparsers) -> None:
         description="Write DIR/external/STAGE/design.csv (run ids, factor values with a units row), a results.csv "
                     "to fill and model.json; read the results back with `bondcal import-results`.")
     p.add_argument("dir", help="the study folder (or its study.toml)")
-    p.add_argument("--stage", required=True, help="stage whose runs to write (screening, ascent, factorial, verification)")
+    p.add_argument("--stage", required=True, help="stage whose runs to write (screening, ascent, factorial, verification, "
+                   "or sequential: its current batch)")
     p.add_argument("--format", choices=sorted(FORMATS), default=None,
                    help="csv (comma) or tsv (tab); default csv, or the [engine] delimiter")
     p.add_argument("--all", action="store_true", help="write every planned run of the stage, not only the pending ones")

@@ -8,8 +8,8 @@ example. Two profiles of the paper's coated fertilizer study:
   + 5 (verification) runs, full-size PSO-BP training;
 * ``quick``: the same stages with fewer runs (3 levels: 81 factorial runs, 3 candidates) and a
   smaller swarm, for a first look in minutes;
-* ``fast``: the same targets, box and granule, calibrated by the sequential method (at most 25
-  runs; docs/calibration.md).
+* ``fast``: the same targets, box and granule, calibrated by the sequential method (stops
+  at the first run within the tolerance, at most 40 runs; docs/calibration.md).
 """
 
 from __future__ import annotations
@@ -95,8 +95,10 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # significant factors still give the surrogate 25 runs
     "reach": {**_OWN_PHYSICS, "factors": BUILTIN_MODEL_FACTORS, "ascent": {"base": {}}, "factorial": {"levels": 5},
               **_QUICK_TRAINING},
-    # the paper's box and granule, calibrated by the sequential method (docs/calibration.md)
-    "fast": {"calibration": {"method": "sequential"}},
+    # the paper's box and granule, calibrated by the sequential method (docs/calibration.md); it
+    # stops at the first run within the tolerance (median 23 runs on the benchmark's targets), and
+    # 40 leaves room for the packing scatter of the paper's own target
+    "fast": {"calibration": {"method": "sequential"}, "sequential": {"max_runs": 40}},
 }
 
 #: Examples shown (commented out) for keys decided automatically.
