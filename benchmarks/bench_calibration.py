@@ -62,15 +62,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 from bondcal.engines import get_engine  # noqa: E402
 from bondcal.loggp import Box, lhs  # noqa: E402
 from bondcal.sequential import SequentialPlanner, run_sequential  # noqa: E402
+from bondcal.study.template import PAPER_FACTORS as BOX  # noqa: E402  (the paper's Table 2 box, SI)
 
-#: The paper's Table 2 box, SI.
-BOX = {
-    "bond.normal_stiffness_per_area": (6.4e9, 9.6e9),
-    "bond.shear_stiffness_per_area": (1.28e10, 1.92e10),
-    "bond.critical_normal_stress": (4.0e5, 6.0e5),
-    "bond.critical_shear_stress": (8.0e5, 1.2e6),
-    "bond.radius": (0.16e-3, 0.24e-3),
-}
 RESP = ["crushing_displacement_m", "crushing_load_N"]
 W = np.array([0.5, 0.5])
 SCALE = (1e3, 1.0)  # GrainLearning's units: mm, N

@@ -22,14 +22,8 @@ from bondcal.posterior import (
     posterior,
 )
 from bondcal.sequential import ensemble_mean
+from bondcal.study.template import PAPER_FACTORS as BOX  # the paper's Table 2 box, SI
 
-BOX = {
-    "bond.normal_stiffness_per_area": (6.4e9, 9.6e9),
-    "bond.shear_stiffness_per_area": (1.28e10, 1.92e10),
-    "bond.critical_normal_stress": (4.0e5, 6.0e5),
-    "bond.critical_shear_stress": (8.0e5, 1.2e6),
-    "bond.radius": (0.16e-3, 0.24e-3),
-}
 RESP = ["crushing_displacement_m", "crushing_load_N"]
 REPEAT_SD = (0.05, 0.08)  # relative s.d. of the synthetic repeats (displacement, load)
 

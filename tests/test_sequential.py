@@ -11,14 +11,8 @@ from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
 from bondcal.loggp import Box
 from bondcal.sequential import SequentialPlanner, ensemble_log_var, ensemble_mean, eq7_errors, run_sequential
+from bondcal.study.template import PAPER_FACTORS as BOX  # the paper's Table 2 box, SI
 
-BOX = {
-    "bond.normal_stiffness_per_area": (6.4e9, 9.6e9),
-    "bond.shear_stiffness_per_area": (1.28e10, 1.92e10),
-    "bond.critical_normal_stress": (4.0e5, 6.0e5),
-    "bond.critical_shear_stress": (8.0e5, 1.2e6),
-    "bond.radius": (0.16e-3, 0.24e-3),
-}
 RESP = ["crushing_displacement_m", "crushing_load_N"]
 
 

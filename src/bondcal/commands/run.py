@@ -71,13 +71,21 @@ def _print_calibrated(study_dir, intervals: bool):
         return None
     unc = res.uncertainty() if intervals else None
     rows = {} if unc is None or unc.intervals is None else {r["factor"]: r for _, r in unc.intervals.iterrows()}
-    print("calibrated parameters (SI):" + ("  value, 95 % interval, what the test says" if rows else ""))
+    # the paper's method searches the factorial's (narrowed) range: the statuses are relative to it
+    within = ("  (within the factorial's range)" if rows and (unc.info or {}).get("method") == "paper" else "")
+    print("calibrated parameters (SI):" + (f"  value, 95 % interval, what the test says{within}" if rows else ""))
     for k, v in best["parameters"].items():
         r = rows.get(k)
         if r is None or r["status"] in ("held", "no posterior"):
             extra = "  (held: not calibrated)" if r is not None and r["status"] == "held" else ""
         else:
             extra = f"  95 % interval [{r['ci95_low']:.4g}, {r['ci95_high']:.4g}]  {r['status']}"
+            if not r["ci95_low"] <= v <= r["ci95_high"]:
+                lo, hi = (unc.info or {}).get("box", {}).get(k, (v, v))
+                # a flat marginal's central interval leaves out the range's outer 2.5 % on each side
+                at_edge = hi > lo and min(abs(v - lo), abs(hi - v)) <= 0.05 * (hi - lo)
+                extra += (" (outside the interval: the value lies at the range's edge)" if at_edge
+                          else " (outside the interval: the best run and the posterior disagree)")
         print(f"  {k} = {v:.6g}{extra}")
     r = best["responses"]
     print(f"  -> crushing displacement {r['crushing_displacement_m'] * 1e3:.4g} mm, crushing load "

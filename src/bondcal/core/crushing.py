@@ -200,6 +200,12 @@ def detect_crushing(
     ------
     InputFileError
         When the arrays differ in length, are empty or contain NaN, or an option is out of range.
+
+    Notes
+    -----
+    About 90 lines of code in one function on purpose: its steps (checks, floor, contact, rise,
+    peak, toe) read as the rule's text above in order and share the same index arithmetic; the
+    reusable parts (:func:`noise_floor`, :func:`_deglitch`, :func:`_held`) are functions of their own.
     """
     x = np.asarray(displacement_m, dtype=float)
     f = np.asarray(force_N, dtype=float)

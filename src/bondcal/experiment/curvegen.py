@@ -146,6 +146,11 @@ def tester_curve(
     Returns
     -------
     TesterCurve
+
+    Notes
+    -----
+    One function on purpose: each artefact (toe, pre-drop, noise, spikes, dropouts, tail, units,
+    sign) is a few lines applied in the order a tester produces them, on the same arrays.
     """
     a, b = float(exponent), float(softening)
     if b > 2 * a + 1:
