@@ -18,20 +18,27 @@ import sys
 import time
 
 
-def main(inp_path, out_path):
+def _scene(cfg):
+    """Materials, spheres and engines; returns the handles the later phases change."""
     # Yade's classes are injected into the script's globals by `yade`; import them explicitly.
     from yade import O, utils
     from yade.wrapper import (
-        CohFrictMat, FrictMat, ForceResetter, InsertionSortCollider, Bo1_Sphere_Aabb, InteractionLoop,
-        Ig2_Sphere_Sphere_ScGeom6D, Ip2_CohFrictMat_CohFrictMat_CohFrictPhys, Ip2_FrictMat_FrictMat_MindlinPhys,
-        Law2_ScGeom6D_CohFrictPhys_CohesionMoment, Law2_ScGeom_MindlinPhys_Mindlin, NewtonIntegrator,
-        CohFrictPhys, MatchMaker, PyRunner,
+        Bo1_Sphere_Aabb,
+        CohFrictMat,
+        ForceResetter,
+        FrictMat,
+        Ig2_Sphere_Sphere_ScGeom6D,
+        InsertionSortCollider,
+        InteractionLoop,
+        Ip2_CohFrictMat_CohFrictMat_CohFrictPhys,
+        Ip2_FrictMat_FrictMat_MindlinPhys,
+        Law2_ScGeom6D_CohFrictPhys_CohesionMoment,
+        Law2_ScGeom_MindlinPhys_Mindlin,
+        MatchMaker,
+        NewtonIntegrator,
     )
 
-    cfg = json.load(open(inp_path))
-    t_wall = time.time()
-    p, w, b, ld = cfg["particle"], cfg["platen"], cfg["bond"], cfg["loading"]
-
+    p, w, b = cfg["particle"], cfg["platen"], cfg["bond"]
     pmat = O.materials.append(CohFrictMat(
         young=p["young_Pa"], poisson=p["poisson_ratio"], density=p["density_kg_m3"],
         frictionAngle=math.atan(p["friction"]), isCohesive=b["enabled"], momentRotationLaw=True,
@@ -41,8 +48,7 @@ def main(inp_path, out_path):
         young=w["young_Pa"], poisson=w["poisson_ratio"], density=w["density_kg_m3"],
         frictionAngle=math.atan(w["friction"]), label="platen"))
 
-    spheres = cfg["spheres"]
-    ids = O.bodies.append([utils.sphere((x, y, z), r, material=pmat) for x, y, z, r in spheres])
+    ids = O.bodies.append([utils.sphere((x, y, z), r, material=pmat) for x, y, z, r in cfg["spheres"]])
     ratio = b["contact_radius_ratio"] if b["enabled"] else 1.0
     bo1 = Bo1_Sphere_Aabb(aabbEnlargeFactor=ratio)
     ig2 = Ig2_Sphere_Sphere_ScGeom6D(interactionDetectionFactor=ratio)
@@ -57,51 +63,71 @@ def main(inp_path, out_path):
         InteractionLoop([ig2], [ip2_coh, ip2_hm], [law_coh, Law2_ScGeom_MindlinPhys_Mindlin()]),
         NewtonIntegrator(damping=cfg.get("global_damping", 0.0), gravity=(0, 0, 0)),
     ]
+    return {"pmat": pmat, "wmat": wmat, "ids": ids, "bo1": bo1, "ig2": ig2, "ip2_coh": ip2_coh}
 
-    # --- bonds: one step with enlarged detection, then the parallel-bond values per bond -------
-    # The formation step runs with a vanishing time step: Yade's cohesive law measures the normal
-    # force from unp = 0 (not from the pair's gap at bonding), which would kick the particles;
-    # with dt ~ 0 nothing moves, then each bond gets unp = its gap (stress-free, as a parallel
-    # bond at formation) and the parallel-bond stiffnesses and strengths.
+
+def _form_bonds(b, scene):
+    """One step with enlarged detection, then the parallel-bond values per bond; returns their count.
+
+    The formation step runs with a vanishing time step: Yade's cohesive law measures the normal
+    force from unp = 0 (not from the pair's gap at bonding), which would kick the particles;
+    with dt ~ 0 nothing moves, then each bond gets unp = its gap (stress-free, as a parallel
+    bond at formation) and the parallel-bond stiffnesses and strengths.
+    """
+    from yade import O
+    from yade.wrapper import CohFrictPhys
+
+    O.dt = 1e-30
+    O.step()
+    scene["bo1"].aabbEnlargeFactor = 1.0
+    scene["ig2"].interactionDetectionFactor = 1.0
+    scene["ip2_coh"].setCohesionNow = False
     n_bonds = 0
-    if b["enabled"]:
-        O.dt = 1e-30
-        O.step()
-        bo1.aabbEnlargeFactor = 1.0
-        ig2.interactionDetectionFactor = 1.0
-        ip2_coh.setCohesionNow = False
-        for i in O.interactions:
-            ph = i.phys
-            if isinstance(ph, CohFrictPhys) and ph.normalAdhesion > 0:
-                n_bonds += 1
-                ph.unp = i.geom.penetrationDepth
-                ph.kn, ph.ks = b["kn_N_m"], b["ks_N_m"]
-                ph.kr, ph.ktw = b["kr_Nm_rad"], b["ktw_Nm_rad"]
-                ph.normalAdhesion, ph.shearAdhesion = b["normal_adhesion_N"], b["shear_adhesion_N"]
-                ph.cohesionDisablesFriction = True
-                ph.fragile = True
-                ph.shearForce = (0, 0, 0)
-        for body in O.bodies:
-            body.state.vel = (0, 0, 0)
-            body.state.angVel = (0, 0, 0)
-        pmat_obj = O.materials[pmat]
-        pmat_obj.normalCohesion, pmat_obj.shearCohesion = b["normal_strength_Pa"], b["shear_strength_Pa"]
-    O.dt = ld["dt_s"]
+    for i in O.interactions:
+        ph = i.phys
+        if isinstance(ph, CohFrictPhys) and ph.normalAdhesion > 0:
+            n_bonds += 1
+            ph.unp = i.geom.penetrationDepth
+            ph.kn, ph.ks = b["kn_N_m"], b["ks_N_m"]
+            ph.kr, ph.ktw = b["kr_Nm_rad"], b["ktw_Nm_rad"]
+            ph.normalAdhesion, ph.shearAdhesion = b["normal_adhesion_N"], b["shear_adhesion_N"]
+            ph.cohesionDisablesFriction = True
+            ph.fragile = True
+            ph.shearForce = (0, 0, 0)
+    for body in O.bodies:
+        body.state.vel = (0, 0, 0)
+        body.state.angVel = (0, 0, 0)
+    pmat_obj = O.materials[scene["pmat"]]
+    pmat_obj.normalCohesion, pmat_obj.shearCohesion = b["normal_strength_Pa"], b["shear_strength_Pa"]
+    return n_bonds
 
-    # --- platens: huge fixed spheres tangent to the granule (added after bonding) ---------------
+
+def _platens(cfg, wmat):
+    """Huge fixed spheres tangent to the granule (added after bonding); returns (bottom, top, top z0)."""
+    from yade import O, utils
+
+    ld = cfg["loading"]
     R = cfg["platen_radius_m"]
-    z_min, z_max = cfg["z_min_m"], cfg["z_max_m"]
-    bot = O.bodies.append(utils.sphere((0, 0, z_min - R), R, material=wmat, fixed=True))
-    top_z0 = z_max + ld["initial_gap_m"] + R
+    bot = O.bodies.append(utils.sphere((0, 0, cfg["z_min_m"] - R), R, material=wmat, fixed=True))
+    top_z0 = cfg["z_max_m"] + ld["initial_gap_m"] + R
     top = O.bodies.append(utils.sphere((0, 0, top_z0), R, material=wmat, fixed=True))
     O.bodies[top].state.vel = (0, 0, -ld["platen_speed_m_s"])
+    return bot, top, top_z0
 
-    # --- drive and record: a PyRunner inside Yade's loop (one O.run call: each call costs ms) --
+
+def _drive(ld, bot, top, top_z0, max_wall, t_wall):
+    """Move the top platen and record every ``record_every`` steps until a stop rule fires.
+
+    A PyRunner inside Yade's loop records and stops (one O.run call: each call costs ms).
+    Returns the record (lists per column) and the stop reason.
+    """
+    from yade import O, utils
+    from yade.wrapper import PyRunner
+
     k = int(ld["record_every"])
     drop, contact_N = ld["drop_fraction"], ld["contact_threshold_N"]
     rec = {"time_s": [], "travel_m": [], "force_top_N": [], "force_bottom_N": [], "kinetic_energy_J": []}
     state = {"contact_at": None, "peak": 0.0, "crushed_at": None, "stopped": "max_travel"}
-    max_wall = cfg.get("max_wall_s", 1e9)
 
     def record():
         x = top_z0 - O.bodies[top].state.pos[2]
@@ -137,18 +163,32 @@ def main(inp_path, out_path):
     # Steps needed to reach the travel limit, with margin; the recorder pauses earlier.
     n_max = int(1.2 * (ld["initial_gap_m"] + 2 * ld["max_travel_m"]) / (ld["platen_speed_m_s"] * O.dt)) + 10 * k
     O.run(n_max, True)
-    stopped = state["stopped"]
-    times, travel, f_top, f_bot, kin = (rec[c] for c in rec)
+    return rec, state["stopped"]
 
-    intact = 0
-    for i in O.interactions:
-        ph = i.phys
-        if isinstance(ph, CohFrictPhys) and ph.normalAdhesion > 0 and not ph.cohesionBroken:
-            intact += 1
+
+def _intact_bonds():
+    """Bonds (cohesive contacts) still unbroken."""
+    from yade import O
+    from yade.wrapper import CohFrictPhys
+
+    return sum(1 for i in O.interactions
+               if isinstance(i.phys, CohFrictPhys) and i.phys.normalAdhesion > 0 and not i.phys.cohesionBroken)
+
+
+def main(inp_path, out_path):
+    """Read INPUT.json, build, bond, load and record; write OUTPUT.json."""
+    from yade import O
+
+    cfg = json.load(open(inp_path))
+    t_wall = time.time()
+    scene = _scene(cfg)
+    n_bonds = _form_bonds(cfg["bond"], scene) if cfg["bond"]["enabled"] else 0
+    O.dt = cfg["loading"]["dt_s"]
+    bot, top, top_z0 = _platens(cfg, scene["wmat"])
+    rec, stopped = _drive(cfg["loading"], bot, top, top_z0, cfg.get("max_wall_s", 1e9), t_wall)
     out = {
-        "time_s": times, "travel_m": travel, "force_top_N": f_top, "force_bottom_N": f_bot,
-        "kinetic_energy_J": kin, "n_particles": len(ids), "n_bonds_formed": n_bonds,
-        "n_bonds_broken": n_bonds - intact, "steps": int(O.iter), "simulated_time_s": O.time,
+        **rec, "n_particles": len(scene["ids"]), "n_bonds_formed": n_bonds,
+        "n_bonds_broken": n_bonds - _intact_bonds(), "steps": int(O.iter), "simulated_time_s": O.time,
         "dt_s": O.dt, "stopped": stopped, "yade_wall_s": time.time() - t_wall,
     }
     with open(out_path, "w") as fh:
