@@ -259,7 +259,7 @@ def test_init_fast_writes_a_sequential_study_in_the_paper_box(tmp_path, capsys):
     assert main(["init", str(tmp_path / "f"), "--profile", "fast"]) == 0
     c = load(tmp_path / "f")
     assert c["calibration"]["method"] == "sequential" and c["calibration"]["tolerance"] == 0.01
-    assert c["sequential"]["max_runs"] == 40 and c.engine_name == "builtin"
+    assert c["sequential"]["max_runs"] == 40 and c["sequential"]["stall_runs"] == 0 and c.engine_name == "builtin"
     assert c.factors == {k: pytest.approx(v) for k, v in PAPER_FACTORS.items()}
     assert c.model_overrides == EDEM_MODEL and len(c.curve_paths()) == 20
 

@@ -95,10 +95,10 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # significant factors still give the surrogate 25 runs
     "reach": {**_OWN_PHYSICS, "factors": BUILTIN_MODEL_FACTORS, "ascent": {"base": {}}, "factorial": {"levels": 5},
               **_QUICK_TRAINING},
-    # the paper's box and granule, calibrated by the sequential method (docs/calibration.md); it
-    # stops at the first run within the tolerance (median 23 runs on the benchmark's targets), and
-    # 40 leaves room for the packing scatter of the paper's own target
-    "fast": {"calibration": {"method": "sequential"}, "sequential": {"max_runs": 40}},
+    # the paper's box and granule, calibrated by the sequential method (docs/calibration.md): it
+    # stops at the first run within the tolerance (median 23 runs on the benchmark's targets) or at
+    # 40 runs, without the stall rule, which the packing scatter of the paper's target trips early
+    "fast": {"calibration": {"method": "sequential"}, "sequential": {"max_runs": 40, "stall_runs": 0}},
 }
 
 #: Examples shown (commented out) for keys decided automatically.
