@@ -93,8 +93,8 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "quick": {"factorial": {"levels": 3}, **_QUICK_TRAINING},
     # bondcal's own granule, screened where it can meet the paper's target; 5 levels so that two
     # significant factors still give the surrogate 25 runs
-    "reach": {**_OWN_PHYSICS, "factors": BUILTIN_MODEL_FACTORS, "ascent": {"base": {}}, "factorial": {"levels": 5},
-              **_QUICK_TRAINING},
+    "reach": {**_OWN_PHYSICS, "factors": BUILTIN_MODEL_FACTORS, "ascent": {**_OWN_PHYSICS["ascent"], "base": {}, "step": {}},
+              "factorial": {"levels": 5}, **_QUICK_TRAINING},
     # the paper's box and granule, calibrated by the sequential method (docs/calibration.md): it
     # stops at the first run within the tolerance (median 23 runs on the benchmark's targets) or at
     # 40 runs, without the stall rule, which the packing scatter of the paper's target trips early
