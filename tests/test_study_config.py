@@ -94,6 +94,11 @@ def test_profiles_render_every_key_and_validate(tmp_path, profile):
     if profile == "reach":  # screened around where the built-in model meets the target
         assert all(lo < v < hi for v, (lo, hi) in zip((8e11, 1.6e12, 8e6, 1.6e7, 0.25e-3),
                                                       c.factors.values()))
+        # its own walk toward the target, capped at the largest sphere; not the paper's Table 4 steps
+        a = c["ascent"]
+        assert a["method"] == "target" and not a["step"] and not a["base"]
+        assert a["limits"]["bond.radius"] == pytest.approx((0.05e-3, 0.27e-3))
+        assert c.model_overrides == {}
     else:  # the paper's Table 2 ranges
         assert c.factors["bond.radius"] == pytest.approx((0.16e-3, 0.24e-3))
 
