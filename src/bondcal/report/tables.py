@@ -77,6 +77,11 @@ def factor_order(columns) -> list[str]:
     return sorted(keys, key=lambda k: (PARAMETERS[k].symbol or "X9", keys.index(k)))
 
 
+def factors_first(columns, *lead: str) -> list[str]:
+    """``lead``, then the parameter-key columns in X1..X5 order, then the other columns as given."""
+    return [*lead, *factor_order(columns), *(c for c in columns if c not in lead and c not in PARAMETERS)]
+
+
 def unit_text(key: str) -> str:
     """Display unit of a parameter key (mm for the bond radius, superscripts for powers)."""
     p = PARAMETERS.get(key)

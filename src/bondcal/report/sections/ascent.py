@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 from ...columns import REL_ERROR_WEIGHTED
-from ...core.parameters import PARAMETERS
 from .. import figures as F
 from ..context import ReportContext
 from ..html import Section
-from ..tables import Table, factor_order
+from ..tables import Table, factors_first
 
 
 def section(ctx: ReportContext) -> Section:
@@ -16,8 +15,7 @@ def section(ctx: ReportContext) -> Section:
                   "effects (Table 4); the error to the target falls, then rises again.")
     steps = ctx.results.ascent().steps
     if steps is not None:
-        steps = steps[["step"] + factor_order(steps.columns)
-                      + [c for c in steps.columns if c != "step" and c not in PARAMETERS]]
+        steps = steps[factors_first(steps.columns, "step")]
         best = None
         if REL_ERROR_WEIGHTED in steps and steps[REL_ERROR_WEIGHTED].notna().any():
             best = int(steps.loc[steps[REL_ERROR_WEIGHTED].astype(float).idxmin(), "step"])

@@ -11,7 +11,7 @@ from ...core.parameters import PARAMETERS
 from .. import figures as F
 from ..context import ReportContext
 from ..html import Section, problem_html
-from ..tables import Table, column_label, factor_order, format_cell, unit_text
+from ..tables import Table, column_label, factor_order, factors_first, format_cell, unit_text
 
 
 def section(ctx: ReportContext) -> Section:
@@ -20,8 +20,7 @@ def section(ctx: ReportContext) -> Section:
                   "simulated again by the DEM engine (Table 6).")
     cand = ctx.results.inverse().candidates
     if cand is not None:
-        cols = ["candidate"] + factor_order(cand.columns) + [c for c in cand.columns
-                                                           if c not in PARAMETERS and c != "candidate"]
+        cols = factors_first(cand.columns, "candidate")
         sec.add(ctx.table(Table("inverse_candidates", "Candidates of the inverse search (surrogate predictions)",
                                 cand[cols])))
     v = ctx.results.verification()
@@ -69,7 +68,7 @@ def calibrated(ctx: ReportContext) -> Section:
         rows = [{"key": k, "symbol": PARAMETERS[k].symbol if k in PARAMETERS else "", "value": float(params[k]),
                  "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
                  "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip(), **_interval(iv, k)}
-                for k in factor_order(params) + [k for k in params if k not in PARAMETERS]]
+                for k in factors_first(params)]
         title = "Calibrated bond parameters (SI; display units on the right)"
         if ctx.results.setup.profile in PAPER_PROFILES:
             for row in rows:
