@@ -116,3 +116,12 @@ def test_init_writes_curves_and_refuses_overwrite(tmp_path, capsys):
     assert "--force" in capsys.readouterr().err
     assert main(["init", str(d), "--force", "--profile", "paper"]) == 0
     assert load(d).sections["factorial"]["levels"] == 4
+
+
+def test_a_step_table_with_the_target_walk_is_refused(tmp_path):
+    """[ascent.step] sets a steepest path; with method = 'target' it would replace the walk unseen."""
+    p = write_study(tmp_path)
+    p.write_text(p.read_text().replace("steps = 5\n", 'steps = 5\nmethod = "target"\n')
+                 + '[ascent.step]\n"bond.radius" = 1e-5\n')
+    with pytest.raises(ConfigError, match=r"\[ascent\].*method is 'target'.*delete the \[ascent.step\] table"):
+        load(p)

@@ -446,6 +446,10 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     for f in s["ascent"]["step"] or {}:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [ascent] step")
+    if s["ascent"]["step"] and s["ascent"]["method"] == "target":
+        # the step table sets a steepest-ascent path; with 'target' it would silently replace the walk
+        raise ConfigError(f"{owner} [ascent]: a step table sets the steps of method = 'steepest', but method is "
+                          f"'target'; delete the [ascent.step] table or set method = \"steepest\".")
     for f in s["ascent"]["base"] or {}:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [ascent] base")

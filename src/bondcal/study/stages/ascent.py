@@ -82,7 +82,7 @@ def run(ctx: "StageContext") -> AscentOutcome:
     move = screening.significant
     weights = dict(zip(RESPONSE_NAMES, c["inverse"]["weights"]))
     base = {k: v for k, v in (a["base"] or {}).items() if k in move} or None
-    if a["method"] == "target" and not a["step"]:
+    if a["method"] == "target":  # (a step table is refused with it at validation)
         plan, runs = _target_path(ctx, screening, targets, weights, base, move)
     else:
         plan = _steepest_path(ctx, screening.anova, targets, weights, base, move)
