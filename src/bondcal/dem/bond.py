@@ -39,18 +39,6 @@ def _project_keep(vx, vy, vz, nx, ny, nz):
     return vx - dn * nx, vy - dn * ny, vz - dn * nz
 
 
-@njit(cache=True, inline="always")
-def contact_point_velocity(kin, i, j, ri, rj, nx, ny, nz):
-    """Velocity (m/s) of ``j`` relative to ``i`` at the point ``ri`` along ``n`` from ``i``'s
-    centre (``rj`` back from ``j``'s): ``v_j + w_j x (-rj n) - v_i - w_i x (ri n)``."""
-    wix, wiy, wiz = kin[W, i, 0], kin[W, i, 1], kin[W, i, 2]
-    wjx, wjy, wjz = kin[W, j, 0], kin[W, j, 1], kin[W, j, 2]
-    vx = kin[V, j, 0] - kin[V, i, 0] - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
-    vy = kin[V, j, 1] - kin[V, i, 1] - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
-    vz = kin[V, j, 2] - kin[V, i, 2] - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
-    return vx, vy, vz
-
-
 #: Columns of one bond's stored state (``bond_state`` rows; with ``P_ROTATE_STORED = 1`` the
 #: normal force and twisting moment are scalars along ``n`` in columns 0 and 6):
 #: ``Fn(3), Ft(3), Mn(3), Mt(3)`` acting on ``j`` (``-`` on ``i``).
@@ -106,14 +94,19 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
     nz = dz / dist
     ri = dist * body[R, i] / (body[R, i] + body[R, j])
     rj = dist - ri
-    vx, vy, vz = contact_point_velocity(kin, i, j, ri, rj, nx, ny, nz)
+    wix, wiy, wiz = kin[W, i, 0], kin[W, i, 1], kin[W, i, 2]
+    wjx, wjy, wjz = kin[W, j, 0], kin[W, j, 1], kin[W, j, 2]
+    # velocity of j relative to i at the contact point: v_j + w_j x (-rj n) - v_i - w_i x (ri n)
+    vx = kin[V, j, 0] - kin[V, i, 0] - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
+    vy = kin[V, j, 1] - kin[V, i, 1] - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
+    vz = kin[V, j, 2] - kin[V, i, 2] - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
     vn = vx * nx + vy * ny + vz * nz
     vtx = vx - vn * nx
     vty = vy - vn * ny
     vtz = vz - vn * nz
-    ox = kin[W, j, 0] - kin[W, i, 0]
-    oy = kin[W, j, 1] - kin[W, i, 1]
-    oz = kin[W, j, 2] - kin[W, i, 2]
+    ox = wjx - wix
+    oy = wjy - wiy
+    oz = wjz - wiz
     on = ox * nx + oy * ny + oz * nz
     otx = ox - on * nx
     oty = oy - on * ny

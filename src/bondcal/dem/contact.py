@@ -9,7 +9,7 @@ import math
 
 from numba import njit
 
-from .bond import PAIR_BOND, PAIR_COLS, PAIR_STATUS, _bond_update, _project_keep, contact_point_velocity
+from .bond import PAIR_BOND, PAIR_COLS, PAIR_STATUS, _bond_update, _project_keep
 from .materials import (
     P_CONTACT_RATIO,
     P_DAMP_PP,
@@ -121,7 +121,11 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
         d = rsum - dist
         ri = body[R, i] - 0.5 * d
         rj = body[R, j] - 0.5 * d
-        vx, vy, vz = contact_point_velocity(kin, i, j, ri, rj, nx, ny, nz)
+        wix, wiy, wiz = kin[W, i, 0], kin[W, i, 1], kin[W, i, 2]
+        wjx, wjy, wjz = kin[W, j, 0], kin[W, j, 1], kin[W, j, 2]
+        vx = kin[V, j, 0] - kin[V, i, 0] - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
+        vy = kin[V, j, 1] - kin[V, i, 1] - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
+        vz = kin[V, j, 2] - kin[V, i, 2] - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
         vn = vx * nx + vy * ny + vz * nz
         rstar = body[R, i] * body[R, j] / rsum
         mstar = body[M, i] * body[M, j] / (body[M, i] + body[M, j])
