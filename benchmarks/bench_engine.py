@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bondcal.core.model import Model
 from bondcal.core.parameters import PAPER_FACTORS, resolve
 from bondcal.dem.compression import granule_for, run_batch, run_compression
 from bondcal.dem.packing import generate_packing
@@ -141,7 +142,7 @@ def part_memory(out: dict, b: int = 256, quick: bool = False) -> None:
     res = run_batch(base, random_points(b, seed=1), workers=None)
     wall, cpu = _since(t)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    model = resolve({})
+    model = Model()  # the defaults, validated (what _prepare's callers pass)
     g = granule_for(model)
     cap = _record_capacity(_prepare(model, {}, g, "bench").prm, g)
     curves_mib = b * cap * K.N_REC_COLS * 8 / 2**20
