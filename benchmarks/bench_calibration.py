@@ -9,9 +9,12 @@ engine run, never a surrogate's prediction. It also gives each method's wall tim
 Methods (all get the same box, log-scaled where the method allows):
 
 * ``sequential``: :class:`bondcal.sequential.SequentialPlanner` (LHS of 10, then GP + EI), batch 1.
-* ``paper``: bondcal's paper workflow, ``bondcal init --profile quick`` with the target values in
-  place of the curves and the benchmark's engine. It runs through verification (no report), in a
-  temporary study folder, and its runs are counted in the order the store recorded them.
+* ``quick``, ``paper``, ``fast``: a whole study of that profile (``bondcal init --profile P``),
+  with the target values in place of the curves and the benchmark's engine and model. It runs
+  through verification (``fast``: through the sequential stage), no report, in a temporary study
+  folder. Its runs are counted in the order the store recorded them, and the study's own
+  calibrated set (``best.json``: a verified candidate or its best stored run) gives ``calibrated``:
+  the eq. 7 error the user is handed. ``runs`` is every run the study stored.
 * ``grainlearning``: GrainLearning 2.0.x ``BayesianCalibration`` (iterative Bayesian filter) with
   its documented defaults (``ess_target`` 0.3, one Gaussian-mixture component, Halton start), 15
   samples per iteration (3 x the parameters), the engine as the callback, the GMM seeded. The
@@ -27,6 +30,10 @@ are cached by point within the process: a point one method has simulated is not 
 for another. A cached run's original simulation time is added to the wall time of the method that
 reuses it, so each wall time is what the method would cost alone.
 
+``--faces N`` adds N targets made at points near the box's faces (each factor, in turn, within 3 %
+of its range from a bound, the others drawn) and its two corners of least and most load (every
+factor at its low, every factor at its high).
+
 ``--coverage N`` (default 10 on the analytic engine, 0 with ``--quick``) runs the posterior
 check. Each of N engine-made targets gets a measured spread: 20 synthetic repeats with 5 % / 8 %
 relative s.d. about the engine's responses at the truth. Sequential calibration runs on the
@@ -35,8 +42,9 @@ benchmark counts the (target, parameter) pairs whose 95 % interval holds the tru
 
 Usage::
 
-    python benchmarks/bench_calibration.py [--engine analytic|builtin] [--targets N] [--max-runs N]
-        [--quick] [--methods sequential,paper,...] [--coverage N] [--seed S] [--json OUT]
+    python benchmarks/bench_calibration.py [--engine analytic|builtin] [--targets N] [--faces N]
+        [--max-runs N] [--quick] [--methods sequential,quick,paper,fast,...] [--coverage N] [--seed S]
+        [--json OUT]
 
 ``grainlearning`` (which pins numpy < 2 in its metadata but runs on numpy 2) installs with
 ``pip install --no-deps grainlearning==2.0.5``; optuna and torch with ``pip install -e .[bench]``.
@@ -67,7 +75,9 @@ from bondcal.study.template import PAPER_FACTORS as BOX  # noqa: E402  (the pape
 RESP = ["crushing_displacement_m", "crushing_load_N"]
 W = np.array([0.5, 0.5])
 SCALE = (1e3, 1.0)  # GrainLearning's units: mm, N
-METHODS = ("sequential", "paper", "grainlearning", "tpe", "gp", "lhs")
+METHODS = ("sequential", "quick", "paper", "fast", "grainlearning", "tpe", "gp", "lhs")
+#: Methods that are whole studies of a `bondcal init` profile.
+PROFILE_METHODS = ("quick", "paper", "fast")
 
 
 class Enough(Exception):
@@ -143,6 +153,26 @@ def draw_targets(engine: Engine, n: int, seed: int) -> list[tuple[dict, dict]]:
     out = []
     while len(out) < n:
         truth = box.points(box.decode(rng.random((1, box.d))))[0]
+        y, _ = engine.evaluate([truth])[0]
+        if y is not None:
+            out.append((truth, y))
+    return out
+
+
+def face_targets(engine: Engine, n: int, seed: int) -> list[tuple[dict, dict]]:
+    """(truth, responses) at the box's two corners of least and most load (every factor at its low,
+    at its high) and at ``n - 2`` points near its faces: factor ``i % d`` within 3 % of its range
+    from its low (even i) or high (odd i) bound, the others drawn (coded uniformly)."""
+    box = Box(BOX)
+    rng = np.random.default_rng([seed, 11])
+    U = [np.zeros(box.d), np.ones(box.d)][: max(n, 0)]
+    for i in range(max(n - 2, 0)):
+        u = rng.random(box.d)
+        u[i % box.d] = 0.03 * rng.random() if i % 2 == 0 else 1.0 - 0.03 * rng.random()
+        U.append(u)
+    out = []
+    for u in U:
+        truth = box.points(box.decode(np.asarray(u)[None, :]))[0]
         y, _ = engine.evaluate([truth])[0]
         if y is not None:
             out.append((truth, y))
@@ -234,36 +264,37 @@ def m_grainlearning(tr: Tracker, target: dict, max_runs: int, seed: int, num_sam
     return {}
 
 
-def m_paper(tr: Tracker, target: dict, max_runs: int, seed: int, engine_name: str, model: dict) -> dict:
-    """The quick profile through verification, in a temporary study; runs in store order."""
+def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: dict) -> dict:
+    """A whole study of ``profile`` through its calibration; runs in store order."""
     from bondcal.study import Study
     from bondcal.study.store import Store
-    from bondcal.study.template import render
+    from bondcal.study.template import EDEM_MODEL, render
 
-    text = render("quick")
+    text = render(profile)
     text = text.replace('curves = ["tests/Specimen_RawData_*.csv"]', "# curves: replaced by the values")
     text = text.replace("# crushing_displacement_m = 0.00045", f"crushing_displacement_m = {target[RESP[0]]!r}")
     text = text.replace("# crushing_load_N = 58.668", f"crushing_load_N = {target[RESP[1]]!r}")
     text = text.replace('name = "builtin"', f'name = "{engine_name}"')
     # the study's [model] is the benchmark's model (the profile's EDEM-equivalent granule by default)
-    from bondcal.study.template import EDEM_MODEL
-
     lines = [ln for ln in text.split("\n") if not any(ln.startswith(f'"{k}" =') for k in EDEM_MODEL)]
     at = lines.index("[model]") + 1
     lines[at:at] = [f"{json.dumps(k)} = {json.dumps(v)}" for k, v in model.items()]
     text = "\n".join(lines)
-    with tempfile.TemporaryDirectory(prefix="bench-paper-") as d:
+    until = "sequential" if profile == "fast" else "verification"
+    with tempfile.TemporaryDirectory(prefix=f"bench-{profile}-") as d:
         cfg = Path(d) / "study.toml"
         cfg.write_text(text, encoding="utf-8")
         t0 = time.perf_counter()
-        Study.from_toml(cfg).run(until="verification")
+        Study.from_toml(cfg).run(until=until)
         wall = time.perf_counter() - t0
+        best = json.loads((Path(d) / "stages" / until / "best.json").read_text())
         with Store.open(d, readonly=True) as store:
             runs = store.all_runs()
     for _, r in runs.iterrows():
         y = np.array([r[k] for k in RESP], float)
         tr.errors.append(float(np.abs(y - tr.t) / tr.t @ W) if r["status"] == "ok" else math.inf)
-    return {"wall": wall}
+    return {"wall": wall, "calibrated_pct": 100 * float(best["rel_error_weighted"]),
+            "source": best.get("source", "sequential" if profile == "fast" else "candidate")}
 
 
 def available(method: str) -> str | None:
@@ -291,12 +322,13 @@ def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: i
         extra = m_optuna(tr, target, max_runs, seed, method)
     elif method == "grainlearning":
         extra = m_grainlearning(tr, target, max_runs, seed)
-    elif method == "paper":
-        extra = m_paper(tr, target, max_runs, seed, engine.name, engine.model)
+    elif method in PROFILE_METHODS:
+        extra = m_profile(tr, target, method, engine.name, engine.model)
     wall = extra.get("wall", tr.wall())
     finite = [e for e in tr.errors if math.isfinite(e)]
     return {"runs": len(tr.errors), "to_1pct": tr.runs_to(0.01), "to_0.5pct": tr.runs_to(0.005),
-            "best_pct": 100 * min(finite) if finite else None, "wall_s": wall}
+            "best_pct": 100 * min(finite) if finite else None, "wall_s": wall,
+            "calibrated_pct": extra.get("calibrated_pct"), "source": extra.get("source")}
 
 
 def coverage(engine: Engine, n: int, seed: int, max_runs: int = 25) -> dict:
@@ -332,6 +364,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--engine", choices=("analytic", "builtin"), default="analytic")
     ap.add_argument("--targets", type=int, default=None, help="engine-made targets (default 10; --quick 3)")
+    ap.add_argument("--faces", type=int, default=0, help="more targets: the box's 2 load corners and N - 2 near its faces")
     ap.add_argument("--max-runs", type=int, default=None, help="runs per method and target (default 100; --quick 40)")
     ap.add_argument("--quick", action="store_true", help="3 targets, 40 runs per method, no coverage part")
     ap.add_argument("--methods", default=",".join(METHODS))
@@ -353,7 +386,7 @@ def main(argv=None) -> int:
     engine = Engine(a.engine, EDEM_MODEL if a.engine == "builtin" and a.model == "edem" else {})
     print(f"engine {a.engine} (version {engine.engine.version}, model {a.model if a.engine == 'builtin' else '-'}); {n_targets} targets drawn in the paper's box (seed {a.seed}); "
           f"at most {max_runs} runs per method and target", flush=True)
-    targets = draw_targets(engine, n_targets, a.seed)
+    targets = draw_targets(engine, n_targets, a.seed) + face_targets(engine, a.faces, a.seed)
     results: dict[str, list] = {}
     for m in methods:
         why = available(m)
@@ -364,12 +397,15 @@ def main(argv=None) -> int:
         for i, (_, y) in enumerate(targets):
             r = run_method(m, engine, y, max_runs, a.seed + i, 0.005)
             results[m].append(r)
-            print(f"  {m:14s} target {i + 1}: <1 % after {fmt_runs(r['to_1pct'], r['runs'])} runs, "
-                  f"<0.5 % after {fmt_runs(r['to_0.5pct'], r['runs'])}, best {r['best_pct']:.3g} %, "
-                  f"{r['wall_s']:.1f} s", flush=True)
+            cal = (f", calibrated {r['calibrated_pct']:.3g} % ({r['source']}) of {r['runs']} runs"
+                   if r.get("calibrated_pct") is not None else "")
+            print(f"  {m:14s} target {i + 1}{' (face)' if i >= n_targets else ''}: <1 % after "
+                  f"{fmt_runs(r['to_1pct'], r['runs'])} runs, <0.5 % after {fmt_runs(r['to_0.5pct'], r['runs'])}, "
+                  f"best {r['best_pct']:.3g} %{cal}, {r['wall_s']:.1f} s", flush=True)
     print()
-    print("| method | reached < 1 % | runs to < 1 % (median) | runs to < 0.5 % (median) | per target (< 1 %) | wall s (median) |")
-    print("|---|---|---|---|---|---|")
+    print("| method | reached < 1 % | calibrated < 1 % | runs to < 1 % (median, max) | runs to < 0.5 % (median) "
+          "| per target (< 1 %) | wall s (median) |")
+    print("|---|---|---|---|---|---|---|")
     summary = {}
     for m, rs in results.items():
         def med(key, rs=rs):
@@ -379,9 +415,13 @@ def main(argv=None) -> int:
         hit = sum(r["to_1pct"] is not None for r in rs)
         per = ", ".join(fmt_runs(r["to_1pct"], r["runs"]) for r in rs)
         wall = float(np.median([r["wall_s"] for r in rs]))
-        summary[m] = {"reached_1pct": hit, "median_to_1pct": med("to_1pct"), "median_to_0.5pct": med("to_0.5pct"),
-                      "median_wall_s": wall}
-        print(f"| {m} | {hit}/{len(rs)} | {med('to_1pct')} | {med('to_0.5pct')} | {per} | {wall:.1f} |")
+        cal = [r["calibrated_pct"] for r in rs if r.get("calibrated_pct") is not None]
+        cal_hit = f"{sum(c < 1.0 for c in cal)}/{len(rs)}" if cal else "-"
+        worst = max((r["to_1pct"] if r["to_1pct"] is not None else math.inf) for r in rs)
+        mx = "> budget" if math.isinf(worst) else f"{worst:g}"
+        summary[m] = {"reached_1pct": hit, "calibrated_1pct": cal_hit, "median_to_1pct": med("to_1pct"),
+                      "max_to_1pct": mx, "median_to_0.5pct": med("to_0.5pct"), "median_wall_s": wall}
+        print(f"| {m} | {hit}/{len(rs)} | {cal_hit} | {med('to_1pct')}, {mx} | {med('to_0.5pct')} | {per} | {wall:.1f} |")
     print(f"\nsimulated {engine.simulated} distinct runs in all (a point is simulated once per process)")
     cov = None
     if n_cov:

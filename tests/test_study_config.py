@@ -89,7 +89,8 @@ def test_profiles_render_every_key_and_validate(tmp_path, profile):
     raw["target"] = {"crushing_displacement_m": 0.45e-3, "crushing_load_N": 58.668}
     c = validate(raw)
     assert len(c.factors) == 5
-    assert c["factorial"]["levels"] == {"paper": 4, "edem": 4, "quick": 3, "reach": 5, "fast": 4}[profile]
+    assert c["factorial"]["levels"] == {"paper": 4, "paper-replay": 4, "edem": 4, "quick": 3, "reach": 5,
+                                        "fast": 4}[profile]
     assert c["calibration"]["method"] == ("sequential" if profile == "fast" else "paper")
     if profile == "reach":  # screened around where the built-in model meets the target
         assert all(lo < v < hi for v, (lo, hi) in zip((8e11, 1.6e12, 8e6, 1.6e7, 0.25e-3),
@@ -101,6 +102,24 @@ def test_profiles_render_every_key_and_validate(tmp_path, profile):
         assert c.model_overrides == {}
     else:  # the paper's Table 2 ranges
         assert c.factors["bond.radius"] == pytest.approx((0.16e-3, 0.24e-3))
+    a = c["ascent"]
+    if profile == "paper-replay":  # the paper's own Table 4 steps, from X5 = 0.18 mm
+        assert a["method"] == "steepest" and a["base"] == {"bond.radius": pytest.approx(0.18e-3)}
+        assert a["step"]["bond.radius"] == pytest.approx(0.01e-3) and a["min_span"] == 0
+    elif c["calibration"]["method"] == "paper":  # derived from the study's screening and target
+        assert a["method"] == "target" and not a["step"]
+
+
+def test_init_help_offers_every_profile(capsys):
+    from bondcal.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["init", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for profile in PROFILES:
+        assert f"{profile}:" in out
+    # the help says the fast profile's own budget
+    assert f"at most {PROFILES['fast']['sequential']['max_runs']} runs" in out
 
 
 def test_example_study_is_the_paper_profile():

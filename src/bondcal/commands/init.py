@@ -4,15 +4,15 @@ from __future__ import annotations
 
 
 def register(subparsers) -> None:
+    from ..study.template import PROFILE_HELP
+
     p = subparsers.add_parser(
         "init", help="write an example study (the paper's coated fertilizer) into a folder",
         description="Write DIR/study.toml (every key with its unit and default) and the example tester "
                     "curves (SYNTHETIC) into DIR/tests/.")
     p.add_argument("dir", help="the study folder to create")
-    p.add_argument("--profile", choices=("quick", "paper", "reach", "fast"), default="paper",
-                   help="quick: fewer runs, same stages; paper: 12 + 5 + 256 + 5 runs as the paper (default); "
-                        "reach: the quick workflow screened where the built-in model can meet the paper's target; "
-                        "fast: sequential calibration in the paper's box (at most 25 runs) with 95 %% intervals")
+    p.add_argument("--profile", choices=tuple(PROFILE_HELP), default="paper",
+                   help="; ".join(f"{k}: {v}" for k, v in PROFILE_HELP.items()))
     p.add_argument("--force", action="store_true", help="overwrite an existing study.toml (stored runs are kept)")
     p.set_defaults(func=run)
 

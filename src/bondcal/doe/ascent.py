@@ -62,6 +62,9 @@ class AscentPlan:
         Response names, their targets and normalised weights (eq. 7).
     factors : list of Factor
     notes : list of str
+    meeting : dict or None
+        :func:`target_path`: moving factor -> natural value where the first-order models meet
+        the targets (inside the path's limits); None for a steepest-ascent path.
     """
 
     steps: pd.DataFrame
@@ -75,6 +78,7 @@ class AscentPlan:
     weights: dict
     factors: list[Factor]
     notes: list[str] = field(default_factory=list)
+    meeting: dict | None = None
 
     @property
     def moving(self) -> list[str]:
@@ -444,6 +448,8 @@ def choose_range(
     weights: Mapping[str, float] | None = None,
     levels: int = 4,
     where: str = "the step results",
+    min_span: Mapping[str, float] | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
 ) -> AscentResult:
     """Best step of a simulated path and the range of steps for the factorial (paper Table 5).
 
@@ -457,6 +463,14 @@ def choose_range(
         Default: the plan's.
     levels : int
         Number of consecutive steps in the range (= the factorial's levels per factor).
+    min_span : {factor: float}, optional
+        Least natural width of a moving factor's range. A narrower window is widened to it,
+        centred on the best step (kept above 0 for a positive factor), and its levels are then
+        ``levels`` equal divisions: a range narrower than the runs' scatter leaves a surrogate
+        fitting noise.
+    bounds : {factor: (low, high)}, optional
+        Natural bounds a widened range may not leave (the path's limits); it is shifted inside
+        them, and cut where they are narrower than ``min_span``.
 
     Returns
     -------
@@ -533,6 +547,25 @@ def choose_range(
     rng = {m: (float(table[m].iloc[a:b + 1].min()), float(table[m].iloc[a:b + 1].max()))
            for m in plan.moving}
     lev = {m: [float(v) for v in table[m].iloc[a:b + 1]] for m in plan.moving}
+    widened = []
+    for m, span in (min_span or {}).items():
+        if m not in rng or rng[m][1] - rng[m][0] >= span:
+            continue
+        centre = float(table[m].iloc[ib])
+        lo = centre - span / 2
+        if lo <= 0 < centre:  # a positive factor stays positive
+            lo = 0.5 * min(rng[m][0], centre)
+        blo, bhi = (bounds or {}).get(m, (-np.inf, np.inf))
+        lo = max(min(lo, bhi - span), blo)  # shifted inside the bounds
+        hi = min(lo + span, bhi)
+        if hi - lo <= rng[m][1] - rng[m][0]:
+            continue
+        rng[m] = (lo, hi)
+        lev[m] = [float(v) for v in np.linspace(lo, hi, b - a + 1)]
+        widened.append(m)
+    if widened:
+        notes.append(f"The steps' range of {', '.join(widened)} was narrower than min_span; widened to it about "
+                     f"the best step, with {b - a + 1} equal levels.")
     notes.insert(0, f"Best step {best} (eq. 7 error {100 * err[ib]:.3g}%); range from steps "
                     f"{int(steps[a])}..{int(steps[b])}, {b - a + 1} levels per factor"
                     + (", bracketing every target." if br else "."))
@@ -648,6 +681,7 @@ def target_path(
         weights=dict(plan0.weights),
         factors=facs,
         notes=notes,
+        meeting={m: float(_to_natural(by_name[m], c0[m] + dc[m], log)) for m in movers},
     )
 
 

@@ -24,6 +24,7 @@ from . import figures as F  # noqa: F401  (the figures module, as the sections u
 from .context import ReportContext
 from .html import Section, cards_html, esc, not_used_html, page, problem_html, reach_html
 from .sections import METHOD_SECTIONS, SECTIONS
+from .sections.inverse import best_source
 from .tables import format_cell
 
 #: Section ids in page order (the browser test checks every one is present).
@@ -101,7 +102,7 @@ def _summary(ctx: ReportContext, missing: list[str]) -> str:
     if best:
         e = best.get("rel_error_weighted")
         which = (f"run {best.get('run', '—')} of the sequential calibration" if ctx.results.setup.method == "sequential"
-                 else f"candidate {best.get('candidate', '—')}")
+                 else best_source(best))
         cards.append(("calibration error (eq. 7)", f"{100 * e:.2f} %" if isinstance(e, (int, float)) else "—",
                       f"{which}, verified by DEM"))
         p = best.get("parameters", {})

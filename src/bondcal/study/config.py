@@ -70,7 +70,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "study": {
         "name": Key("str", "study", "name shown in the report"),
         "seed": _positive_int(1, "seed of every random choice (designs, data split, PSO, inverse starts)", lo=0),
-        "profile": Key("str", "paper", "profile the file was written from (informative)", choices=("quick", "paper", "edem", "reach", "fast", "custom")),
+        "profile": Key("str", "paper", "profile the file was written from (informative)", choices=("quick", "paper", "paper-replay", "edem", "reach", "fast", "custom")),
     },
     "target": {
         "crushing_displacement_m": Key("float", None, "measured crushing displacement (give the values, or curves)", "m", lo=0, lo_closed=False),
@@ -100,6 +100,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "step": Key("step-table", None, "override: natural step per moving factor, SI, signed (the paper's Table 4: X1 +0.8e9, X2 -0.16e10, X4 +0.1e6, X5 +0.01e-3)"),
         "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False),
         "factorial_range": Key("range-table", None, "override: factor -> [low, high] of the full factorial (default: the steps bracketing the target)"),
+        "min_span": Key("float", 0.5, "least width of the factorial's range of each moving factor, as a fraction of its screening range (HIGH - LOW): narrower bracketing steps are widened to it about the best step, since a range narrower than the packing scatter leaves the surrogate fitting noise (0: the steps as they are)", "", lo=0),
     },
     "factorial": {
         "levels": _positive_int(4, "levels of each factor in the full factorial", lo=2),

@@ -243,6 +243,13 @@ class StageContext:
     def note(self, text: str) -> None:
         self.log("note", text=text)
 
+    def tell(self, text: str) -> None:
+        """A note the user should see while the study runs: logged, and one line on stderr."""
+        import sys
+
+        self.log("note", text=text, told=True)
+        print(f"bondcal: stage '{self.name}': {text}", file=sys.stderr, flush=True)
+
     def decide(self, decision: str, value: Any, automatic: bool, reason: str, **extra: Any) -> dict:
         """Record an automatic (or overridden) decision: ``log.jsonl`` and ``decision.json``."""
         return self._events.decide(self.folder, decision, value, automatic, reason, **extra)

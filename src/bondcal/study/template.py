@@ -2,14 +2,17 @@
 
 Every key of the schema is written with its description, unit and default, so a user sees all
 there is to set; keys whose default is "decided automatically" are written commented out, with an
-example. Two profiles of the paper's coated fertilizer study:
+example. The profiles of the paper's coated fertilizer study (:data:`PROFILE_HELP`):
 
-* ``paper``: as the paper, 12 (Plackett-Burman) + 5 (steepest ascent) + 256 (4 factors x 4 levels)
-  + 5 (verification) runs, full-size PSO-BP training;
-* ``quick``: the same stages with fewer runs (3 levels: 81 factorial runs, 3 candidates) and a
-  smaller swarm, for a first look in minutes;
+* ``paper``: the paper's method, 12 (Plackett-Burman) + 5 (ascent) + 256 (4 factors x 4 levels)
+  + 5 (verification) runs, full-size PSO-BP training. The ascent is derived from the study's own
+  screening and target (``[ascent] method = "target"``), so it works for the user's target;
+* ``paper-replay``: the same, with the paper's Table 4 steps written into ``[ascent.step]`` (a
+  replay of the paper's path, which points toward the paper's own target);
+* ``quick``: the paper's method with fewer runs (3 levels: 81 factorial runs, 3 candidates) and
+  a smaller swarm, for a first look in minutes;
 * ``fast``: the same targets, box and granule, calibrated by the sequential method (stops
-  at the first run within the tolerance, at most 40 runs; docs/calibration.md).
+  at the first run within the tolerance, at most :data:`FAST_MAX_RUNS` runs; docs/calibration.md).
 """
 
 from __future__ import annotations
@@ -46,16 +49,26 @@ EDEM_MODEL: dict[str, Any] = {
 }
 
 #: The paper's path of steepest ascent (Table 4): step 1 at X5 = 0.18 mm and the other factors at
-#: their centre, then these natural steps.
+#: their centre, then these natural steps. Only the ``paper-replay`` profile writes it (with the
+#: factorial's range exactly the bracketing steps' values): the steps point toward the
+#: paper's target (more load), away from a target that needs less.
 PAPER_ASCENT = {"method": "steepest", "base": {"bond.radius": 0.18e-3},
                 "step": {"bond.normal_stiffness_per_area": 0.8e9, "bond.shear_stiffness_per_area": -0.16e10,
                          "bond.critical_shear_stress": 0.1e6, "bond.radius": 0.01e-3}}
+
+#: The ascent of every other profile, derived from the study's screening and target: from the
+#: centre of the box straight toward where the screening's power-law models meet the target,
+#: grown while its last step is the best (docs/study.md, "The ascent").
+DERIVED_ASCENT: dict[str, Any] = {"method": "target"}
+
+#: The sequential method's budget in the fast profile (runs).
+FAST_MAX_RUNS = 30
 
 _COMMON: dict[str, dict[str, Any]] = {
     "study": {"name": "coated-fertilizer", "seed": 2021},
     "target": {"curves": ["tests/Specimen_RawData_*.csv"]},
     "model": EDEM_MODEL,
-    "ascent": PAPER_ASCENT,
+    "ascent": DERIVED_ASCENT,
 }
 
 #: bondcal's own granule (no force scale, bonds formed once): the paper's target lies outside the
@@ -85,8 +98,10 @@ _QUICK_TRAINING = {
 }
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
-    # the paper's workflow and run counts on the EDEM-equivalent granule
+    # the paper's workflow and run counts on the EDEM-equivalent granule, the ascent derived
     "paper": {},
+    # the same with the paper's own Table 4 steps (a replay of its path)
+    "paper-replay": {"ascent": {**PAPER_ASCENT, "min_span": 0.0}},
     # the same model under its own name
     "edem": {},
     # the paper's workflow with 3 factorial levels and a smaller swarm: the demo
@@ -96,9 +111,19 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "reach": {**_OWN_PHYSICS, "factors": BUILTIN_MODEL_FACTORS, "ascent": {**_OWN_PHYSICS["ascent"], "base": {}, "step": {}},
               "factorial": {"levels": 5}, **_QUICK_TRAINING},
     # the paper's box and granule, calibrated by the sequential method (docs/calibration.md): it
-    # stops at the first run within the tolerance (median 23 runs on the benchmark's targets) or at
-    # 40 runs, without the stall rule, which the packing scatter of the paper's target trips early
-    "fast": {"calibration": {"method": "sequential"}, "sequential": {"max_runs": 40, "stall_runs": 0}},
+    # stops at the first run within the tolerance or at FAST_MAX_RUNS runs, without the stall
+    # rule, which the packing scatter of the paper's target trips early
+    "fast": {"calibration": {"method": "sequential"}, "sequential": {"max_runs": FAST_MAX_RUNS, "stall_runs": 0}},
+}
+
+#: One line per profile for ``bondcal init --help``.
+PROFILE_HELP = {
+    "paper": "the paper's method and run counts (12 + 5 + 256 + 5), the ascent derived from your target (default)",
+    "paper-replay": "the paper's method with the paper's own Table 4 ascent steps (a replay of its path)",
+    "edem": "the same as paper, under the name of the EDEM-equivalent granule",
+    "quick": "the paper's method with fewer runs (3 factorial levels, a smaller swarm): the demo",
+    "reach": "the quick workflow on bondcal's own granule, screened where it can meet the paper's target",
+    "fast": f"sequential calibration in the paper's box (at most {FAST_MAX_RUNS} runs) with 95 %% intervals",
 }
 
 #: Examples shown (commented out) for keys decided automatically.
@@ -135,7 +160,7 @@ def _unit(key) -> str:
 
 
 def render(profile: str = "paper") -> str:
-    """The commented study.toml of ``profile`` ("paper", "edem", "quick", "reach" or "fast")."""
+    """The commented study.toml of ``profile`` (a key of :data:`PROFILES`)."""
     if profile not in PROFILES:
         from ..core.errors import unknown_key
 

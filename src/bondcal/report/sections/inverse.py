@@ -30,13 +30,15 @@ def section(ctx: ReportContext) -> Section:
                             "status"] if c in ver]
         t6 = ver[cols].copy()
         hl = None
-        if best and "candidate" in t6:
+        if best and "candidate" in t6 and best.get("source", "candidate") == "candidate":
             t6["best"] = t6["candidate"] == best.get("candidate")
             hl = "best"
+        notes = ["y1, y2: relative errors (%) of the DEM responses to the target; "
+                 "y: their weighted sum, paper eq. 7 (the paper's Table 6 prints the plain sum)."]
+        if best and best.get("reason"):
+            notes.append(f"Calibrated set: {best_source(best)}, {best['reason']}.")
         sec.add(ctx.table(Table("table6_verification", "Table 6 — candidates verified by DEM", t6,
-                                notes=["y1, y2: relative errors (%) of the DEM responses to the target; "
-                                       "y: their weighted sum, paper eq. 7 (the paper's Table 6 prints the plain sum)."],
-                                highlight=hl)))
+                                notes=notes, highlight=hl)))
     ctx.decisions(sec, "inverse")
     ctx.decisions(sec, "verification")
     ctx.missing(sec, ("inverse", "verification"), "verification")
@@ -55,8 +57,8 @@ def calibrated(ctx: ReportContext) -> Section:
     sequential = ctx.results.setup.method == "sequential"
     stage = "sequential" if sequential else "verification"
     sec = Section("calibrated", "Calibrated parameters",
-                  ("The sequential run closest to the target" if sequential else "The verified candidate closest to "
-                   "the target") + ", with the 95 % interval of each parameter, and its simulated force-travel curve "
+                  ("The sequential run closest to the target" if sequential else "The DEM-verified point closest to "
+                   "the target (a verified candidate, or a stored run of the screening, ascent or factorial)") + ", with the 95 % interval of each parameter, and its simulated force-travel curve "
                   "over the measured curves.")
     best = ctx.results.best()
     if best is None:
@@ -96,6 +98,14 @@ def calibrated(ctx: ReportContext) -> Section:
                            "Force-travel curve of the calibrated granule over the measured curves."))
     ctx.missing(sec, ("calibrated",), stage)
     return sec
+
+
+def best_source(best: dict) -> str:
+    """Which point the calibrated set is: ``candidate 2`` or ``factorial run F-17``."""
+    source = best.get("source", "candidate")
+    if source == "candidate":
+        return f"candidate {best.get('candidate', '—')}"
+    return f"{source} run {best.get('run_id', '—')}"
 
 
 def _intervals(ctx: ReportContext) -> pd.DataFrame | None:

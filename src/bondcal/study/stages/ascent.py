@@ -84,6 +84,7 @@ def run(ctx: "StageContext") -> AscentOutcome:
     base = {k: v for k, v in (a["base"] or {}).items() if k in move} or None
     if a["method"] == "target":  # (a step table is refused with it at validation)
         plan, runs = _target_path(ctx, screening, targets, weights, base, move)
+        _outside_box(ctx, plan)
     else:
         plan = _steepest_path(ctx, screening.anova, targets, weights, base, move)
         runs = ctx.campaign(plan.points())
@@ -92,7 +93,8 @@ def run(ctx: "StageContext") -> AscentOutcome:
     sim = runs[list(RESPONSE_NAMES)].copy()
     sim.insert(0, "step", runs["run"].to_numpy())
     levels = c["factorial"]["levels"]
-    result = choose_range(plan, sim, levels=levels)
+    min_span = {m: a["min_span"] * (hi - lo) for m, (lo, hi) in c.factors.items() if m in plan.moving}
+    result = choose_range(plan, sim, levels=levels, min_span=min_span, bounds=a["limits"])
     steps = columns.from_ascent(result.table)
     folder.write_csv("steps.csv", steps)
     folder.write_text("plan.txt", plan.to_text() + "\n")
@@ -163,6 +165,25 @@ def _target_path(ctx: "StageContext", screening, targets, weights, base, move) -
         ctx.decide("path_length", n, True,
                    f"extended to {n} steps while the least error was at the last step (max_steps {a['max_steps']})")
     return plan, runs
+
+
+def _outside_box(ctx: "StageContext", plan: "AscentPlan") -> None:
+    """Say, before the factorial is spent, when the screening models meet the targets outside the
+    screening box (the path then walks out of it, up to ``[ascent] limits``)."""
+    from ...core.parameters import PARAMETERS
+
+    out = []
+    for k, v in (plan.meeting or {}).items():
+        lo, hi = ctx.config.factors[k]
+        if not lo <= v <= hi:
+            sym = PARAMETERS[k].symbol if k in PARAMETERS else k
+            out.append(f"{k} ({sym}) = {v:.4g} {'above its high' if v > hi else 'below its low'} "
+                       f"{hi if v > hi else lo:.4g}")
+    if out:
+        ctx.tell("the screening models meet the targets outside the screening box, at " + ", ".join(out)
+                 + "; the ascent walks out of the box toward it (bound it with [ascent] limits).")
+        ctx.decide("outside_box", {k: plan.meeting[k] for k in plan.meeting}, True,
+                   "the screening models meet the targets outside the [factors] box")
 
 
 def _log_models(c, runs: "pd.DataFrame"):

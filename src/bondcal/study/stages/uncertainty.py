@@ -187,7 +187,8 @@ def target_spreads(targets: "TargetsOutcome", tolerance: float) -> dict:
 def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, float], runs: "pd.DataFrame",
            history: "list[tuple[str, pd.DataFrame]]", targets: "TargetsOutcome", best: dict, *, weights,
            tolerance: float, spread: str = "sem", seed: int = 0,
-           diagnostics: list[dict] | None = None) -> UncertaintyOutcome:
+           diagnostics: list[dict] | None = None,
+           reach: "tuple[dict[str, tuple[float, float]], pd.DataFrame] | None" = None) -> UncertaintyOutcome:
     """The uncertainty stage on given inputs.
 
     Parameters
@@ -212,6 +213,11 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
     seed : int
     diagnostics : list of dict, optional
         The engine's diagnostics of ``runs`` (the packing ensemble's spread).
+    reach : (box, runs), optional
+        The box and the runs of the out-of-reach diagnosis (default ``box`` and ``runs``). The
+        paper method passes the screening box (grown to wherever the ascent walked) and every
+        run of the study, so the line speaks of the box the user gave, not of the factorial's
+        narrowed range.
     """
     from ...posterior import packing_rel_sd_from, posterior
 
@@ -249,7 +255,10 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
     within = err <= tolerance
     line, diag = None, None
     if not within:
-        line, diag = _reach(box, X, Y, status, targets.values, wts, tolerance, err, runs)
+        r_box, r_runs = reach if reach is not None else (box, runs)
+        r_runs = r_runs.reset_index(drop=True)
+        line, diag = _reach(r_box, r_runs[list(r_box)].to_numpy(float), r_runs[list(RESPONSE_NAMES)].to_numpy(float),
+                            r_runs["status"].astype(str).tolist(), targets.values, wts, tolerance, err, r_runs)
     info = {"method": method, "tolerance": tolerance, "calibrated_error": err, "within_tolerance": within,
             "line": line, "diagnosis": diag, "box": {k: list(v) for k, v in box.items()}, "held": dict(held),
             "runs": int(len(runs)), "ok_runs": int(sum(s == "ok" for s in status)),
@@ -324,9 +333,15 @@ def run(ctx: "StageContext") -> UncertaintyOutcome:
         best = ver.best
         history = [("screening", ctx.result("screening").runs), ("ascent", ascent.runs),
                    ("factorial", factorial.runs), ("verification", ver.runs)]
+    reach = None
+    if cal["method"] == "paper":
+        every = pd.concat([h[[*c.factors, "status", *RESPONSE_NAMES, "run_key", "run_id"]] for _, h in history
+                           if h is not None], ignore_index=True).drop_duplicates("run_key")
+        reach = ({k: (min(lo, float(every[k].min())), max(hi, float(every[k].max()))) for k, (lo, hi) in c.factors.items()},
+                 every)
     out = assess(cal["method"], box, held, runs, history, targets, best, weights=c["inverse"]["weights"],
                  tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed,
-                 diagnostics=ctx.diagnostics(runs["run_key"].tolist()))
+                 diagnostics=ctx.diagnostics(runs["run_key"].tolist()), reach=reach)
     out.save(ctx.folder)
     if out.info["posterior"]["note"] != "ok":
         ctx.note(f"no posterior: {out.info['posterior']['note']}")

@@ -2,9 +2,16 @@
 calibrated set (paper Table 6).
 
 Reads ``[verification]``, ``[inverse] weights`` and the simulation settings; needs the targets,
-the ascent (the factorial's factors and held values) and the inverse (its candidates). Writes
-``results.csv`` (the runs with ``candidate``, the surrogate's predictions and the relative errors;
-:mod:`bondcal.columns`), ``best.json`` and ``decision.json`` (``best_candidate``).
+the screening, the ascent (the factorial's factors and held values), the factorial and the
+inverse (its candidates). Writes ``results.csv`` (the runs with ``candidate``, the surrogate's
+predictions and the relative errors; :mod:`bondcal.columns`), ``best.json`` and
+``decision.json`` (``best_candidate``).
+
+The calibrated set is the best DEM-verified point the study has: the verified candidates and
+every stored run of the screening, the ascent and the factorial compete on eq. 7 (the paper reads
+Table 5 before it trains). A stored run wins only when it is strictly better than every candidate;
+``best.json`` says which won (``source``: ``candidate``, ``factorial``, ``ascent`` or
+``screening``) and why. ``[verification] best`` picks a candidate by hand instead.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import numpy as np
 from ... import columns
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import InputFileError
+from ...doe.objective import relative_error, weighted_relative_error
 from ..stage import Stage, method_is
 
 if TYPE_CHECKING:
@@ -36,15 +44,18 @@ class VerificationOutcome:
         One row per verified candidate: ``candidate``, the run columns, ``predicted_<response>``,
         ``rel_error_<quantity>`` and ``rel_error_weighted`` (fractions).
     best : dict
-        ``best.json``: ``candidate``, ``parameters`` (SI), ``responses``, ``rel_error_weighted``,
-        ``run_id``, ``run_key``, ``status``.
+        ``best.json``: ``source`` (``candidate``, ``factorial``, ``ascent`` or ``screening``),
+        ``candidate`` (its number; None for a stored run), ``parameters`` (SI), ``responses``,
+        ``rel_error_weighted``, ``run_id``, ``run_key``, ``status``, ``reason``.
     """
 
     runs: "pd.DataFrame | None"
     best: dict | None
 
     def summary(self) -> dict[str, Any]:
-        return {"runs": len(self.runs), "best": self.best["candidate"]}
+        b = self.best
+        return {"runs": len(self.runs), "best": b["candidate"] if b.get("source", "candidate") == "candidate"
+                else f"{b['source']} run {b['run_id']}"}
 
     @classmethod
     def load(cls, folder: "StageFolder") -> "VerificationOutcome":
@@ -59,37 +70,84 @@ def run(ctx: "StageContext") -> VerificationOutcome:
     names, held = list(ascent.levels), ascent.held
     runs = ctx.campaign([{**{k: float(row[k]) for k in names}, **held} for _, row in cands.iterrows()])
     targets = ctx.result("targets").values
-    w = np.asarray(c["inverse"]["weights"], float)
-    w = w / w.sum()
     out = runs.copy()
     out.insert(0, "candidate", cands["candidate"].to_numpy())
     for r in RESPONSE_NAMES:
         out[columns.predicted(r)] = cands[columns.predicted(r)].to_numpy()
-        out[columns.rel_error(r)] = (out[r] - targets[r]).abs() / abs(targets[r])
-    out[REL_ERROR_WEIGHTED] = sum(w[i] * out[columns.rel_error(r)] for i, r in enumerate(RESPONSE_NAMES))
+    out = with_errors(out, targets, c["inverse"]["weights"])
     ctx.folder.write_csv("results.csv", out)
-    best = _best(ctx, out, names, held)
+    stored = [(s, ctx.result(s).runs) for s in ("factorial", "ascent", "screening")]
+    best = _best(ctx, out, names, held, stored, targets)
     ctx.folder.write_json("best.json", best)
     return VerificationOutcome(out, best)
 
 
-def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict) -> dict:
-    """The calibrated set: least eq. 7 error among the ok runs, or ``[verification] best``."""
+def with_errors(runs: "pd.DataFrame", targets: dict[str, float], weights) -> "pd.DataFrame":
+    """``runs`` with ``rel_error_<quantity>`` of each response and eq. 7 (fractions; NaN for a run
+    that is not ok or has no finite response)."""
+    out = runs.copy()
+    Y = out[list(RESPONSE_NAMES)].to_numpy(float)
+    T = [targets[r] for r in RESPONSE_NAMES]
+    ok = (out["status"] == "ok").to_numpy() & np.isfinite(Y).all(axis=1)
+    rel = np.full(Y.shape, np.nan)
+    err = np.full(len(out), np.nan)
+    if ok.any():
+        rel[ok] = relative_error(Y[ok], T)
+        err[ok] = weighted_relative_error(Y[ok], T, weights)
+    for j, r in enumerate(RESPONSE_NAMES):
+        out[columns.rel_error(r)] = rel[:, j]
+    out[REL_ERROR_WEIGHTED] = err
+    return out
+
+
+def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict,
+          stored: "list[tuple[str, pd.DataFrame | None]]", targets: dict[str, float]) -> dict:
+    """The calibrated set: the least eq. 7 error among the verified candidates and the stored runs
+    of the earlier stages (a stored run only when strictly better), or ``[verification] best``."""
     chosen = ctx.config["verification"]["best"]
     if chosen:
         best_no = int(chosen)
         row = out[out["candidate"] == best_no].iloc[0]
-        auto, reason = False, "set in the config ([verification] best)"
-    else:
-        ok = out[out["status"] == "ok"]
-        if ok.empty:
-            raise InputFileError("stage 'verification': no candidate simulated ok; see stages/verification/results.csv.")
-        row = ok.loc[ok[REL_ERROR_WEIGHTED].idxmin()]
-        best_no, auto, reason = int(row["candidate"]), True, "least weighted relative error (eq. 7) in DEM"
-    ctx.decide("best_candidate", best_no, auto, reason)
-    return {"candidate": best_no, "parameters": {**{k: float(row[k]) for k in names}, **held},
-            "responses": {r: float(row[r]) for r in RESPONSE_NAMES}, "rel_error_weighted": float(row[REL_ERROR_WEIGHTED]),
-            "run_id": row["run_id"], "run_key": row["run_key"], "status": row["status"]}
+        ctx.decide("best_candidate", best_no, False, "set in the config ([verification] best)")
+        return _record(row, "candidate", {**{k: float(row[k]) for k in names}, **held},
+                       "set in the config ([verification] best)")
+    ok = out[np.isfinite(out[REL_ERROR_WEIGHTED].to_numpy(float))]
+    cand = ok.loc[ok[REL_ERROR_WEIGHTED].idxmin()] if not ok.empty else None
+    rival, rival_stage = None, None
+    for stage, runs in stored:
+        if runs is None or runs.empty:
+            continue
+        scored = with_errors(runs, targets, ctx.config["inverse"]["weights"])
+        e = scored[REL_ERROR_WEIGHTED].to_numpy(float)
+        if np.isfinite(e).any():
+            i = int(np.nanargmin(e))
+            if rival is None or e[i] < rival[REL_ERROR_WEIGHTED]:
+                rival, rival_stage = scored.iloc[i], stage
+    if cand is None and rival is None:
+        raise InputFileError("stage 'verification': no candidate simulated ok and no stored run is ok; "
+                             "see stages/verification/results.csv.")
+    if cand is not None and (rival is None or cand[REL_ERROR_WEIGHTED] <= rival[REL_ERROR_WEIGHTED]):
+        why = "least weighted relative error (eq. 7) in DEM"
+        if rival is not None:
+            why += (f", against {100 * rival[REL_ERROR_WEIGHTED]:.3g} % for the best stored run "
+                    f"({rival_stage} run {rival['run_id']})")
+        ctx.decide("best_candidate", int(cand["candidate"]), True, why)
+        return _record(cand, "candidate", {**{k: float(cand[k]) for k in names}, **held}, why)
+    params = {k: float(rival[k]) for k in (f for f in rival.index if f in ctx.config.factors)}
+    why = (f"the {rival_stage} run {rival['run_id']} is closer to the target in DEM ("
+           f"{100 * rival[REL_ERROR_WEIGHTED]:.3g} %) than every verified candidate"
+           + (f" (best {100 * cand[REL_ERROR_WEIGHTED]:.3g} %, candidate {int(cand['candidate'])})"
+              if cand is not None else " (none simulated ok)"))
+    ctx.decide("best_candidate", None, True, why, source=rival_stage, run_id=str(rival["run_id"]))
+    return _record(rival, rival_stage, params, why)
+
+
+def _record(row: "pd.Series", source: str, parameters: dict, reason: str) -> dict:
+    """``best.json`` of one run."""
+    return {"source": source, "candidate": int(row["candidate"]) if source == "candidate" else None,
+            "parameters": parameters, "responses": {r: float(row[r]) for r in RESPONSE_NAMES},
+            "rel_error_weighted": float(row[REL_ERROR_WEIGHTED]), "run_id": row["run_id"],
+            "run_key": row["run_key"], "status": row["status"], "reason": reason}
 
 
 def table(folder: "StageFolder") -> "pd.DataFrame":
@@ -97,6 +155,7 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
     return folder.csv("results.csv")
 
 
-STAGE = Stage("verification", run=run, load=VerificationOutcome.load, needs=("targets", "ascent", "inverse"),
-              config=("verification", "inverse.weights", "model", "engine"), table=table,
+STAGE = Stage("verification", run=run, load=VerificationOutcome.load,
+              needs=("targets", "screening", "ascent", "factorial", "inverse"),
+              config=("verification", "inverse.weights", "factors", "model", "engine"), table=table,
               used=method_is("paper"), doc="candidates simulated again; the calibrated set")
