@@ -359,3 +359,29 @@ def test_builtin_engine_ensemble_spread_reaches_the_stage_and_the_posterior(tmp_
     assert used["ok"] and used["n_packings"] == 2
     rel = runs["ensemble_sd_load_N"] / runs["crushing_load_N"]
     assert used["packing_rel_sd"]["crushing_load_N"] == pytest.approx(float(np.median(rel)), rel=1e-6)
+
+
+def test_a_stored_run_within_the_tolerance_is_the_calibrated_set_and_never_exit_4(tmp_path, capsys):
+    # the target is the responses of one of the study's own screening runs (a point inside the box)
+    p = write_study(tmp_path / "p", extra="[calibration]\ntolerance = 1e-9\n")
+    assert main(["run", str(p), "--no-progress", "--until", "screening"]) == 0
+    run = pd.read_csv(tmp_path / "p/stages/screening/results.csv").iloc[5]
+    text = p.read_text().replace("crushing_displacement_m = 0.45e-3",
+                                 f"crushing_displacement_m = {float(run['crushing_displacement_m'])!r}")
+    p.write_text(text.replace("crushing_load_N = 58.668", f"crushing_load_N = {float(run['crushing_load_N'])!r}"))
+    capsys.readouterr()
+    # no candidate of the surrogate is within 1e-9, the stored run is: it is the calibrated set
+    assert main(["run", str(p), "--no-progress", "--until", "uncertainty"]) == 0
+    out = capsys.readouterr()
+    assert "out of reach" not in out.err and "not reached" not in out.err
+    best = json.loads((tmp_path / "p/stages/verification/best.json").read_text())
+    assert (best["source"], best["run_id"], best["candidate"]) == ("screening", run["run_id"], None)
+    assert best["rel_error_weighted"] <= 1e-9 and "closer to the target in DEM" in best["reason"]
+    ver = pd.read_csv(tmp_path / "p/stages/verification/results.csv")
+    assert (ver["rel_error_weighted"] > 1e-9).all()  # every candidate missed it
+    info = json.loads((tmp_path / "p/stages/uncertainty/uncertainty.json").read_text())
+    assert info["within_tolerance"] is True
+    # the report names the winner and why
+    assert main(["report", str(tmp_path / "p")]) == 0
+    html = (tmp_path / "p/report/report.html").read_text(encoding="utf-8")
+    assert f"screening run {run['run_id']}" in html
