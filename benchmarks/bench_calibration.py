@@ -288,13 +288,20 @@ def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: 
         Study.from_toml(cfg).run(until=until)
         wall = time.perf_counter() - t0
         best = json.loads((Path(d) / "stages" / until / "best.json").read_text())
+        net = Path(d) / "stages" / "surrogate" / "model.json"
+        surrogate = None
+        if net.is_file():  # the PSO-BP network's R per split (pooled, and per response), the chosen kind
+            metrics = json.loads(net.read_text())["metrics"]
+            chosen = json.loads((Path(d) / "stages" / "surrogate" / "decision.json").read_text())
+            surrogate = {"R": metrics["R"], "R_by_output": metrics["R_by_output"],
+                         "chosen": chosen.get("value") if isinstance(chosen, dict) else None}
         with Store.open(d, readonly=True) as store:
             runs = store.all_runs()
     for _, r in runs.iterrows():
         y = np.array([r[k] for k in RESP], float)
         tr.errors.append(float(np.abs(y - tr.t) / tr.t @ W) if r["status"] == "ok" else math.inf)
     return {"wall": wall, "calibrated_pct": 100 * float(best["rel_error_weighted"]),
-            "source": best.get("source", "sequential" if profile == "fast" else "candidate")}
+            "source": best.get("source", "sequential" if profile == "fast" else "candidate"), "surrogate": surrogate}
 
 
 def available(method: str) -> str | None:
@@ -328,7 +335,8 @@ def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: i
     finite = [e for e in tr.errors if math.isfinite(e)]
     return {"runs": len(tr.errors), "to_1pct": tr.runs_to(0.01), "to_0.5pct": tr.runs_to(0.005),
             "best_pct": 100 * min(finite) if finite else None, "wall_s": wall,
-            "calibrated_pct": extra.get("calibrated_pct"), "source": extra.get("source")}
+            "calibrated_pct": extra.get("calibrated_pct"), "source": extra.get("source"),
+            "surrogate": extra.get("surrogate")}
 
 
 def coverage(engine: Engine, n: int, seed: int, max_runs: int = 25) -> dict:
@@ -422,6 +430,18 @@ def main(argv=None) -> int:
         summary[m] = {"reached_1pct": hit, "calibrated_1pct": cal_hit, "median_to_1pct": med("to_1pct"),
                       "max_to_1pct": mx, "median_to_0.5pct": med("to_0.5pct"), "median_wall_s": wall}
         print(f"| {m} | {hit}/{len(rs)} | {cal_hit} | {med('to_1pct')}, {mx} | {med('to_0.5pct')} | {per} | {wall:.1f} |")
+    for m, rs in results.items():
+        nets = [r["surrogate"] for r in rs if r.get("surrogate")]
+        if nets:
+            print(f"\n{m}: PSO-BP network's R per split, median over {len(nets)} studies "
+                  "(pooled as the paper prints it | displacement | load); chosen surrogates: "
+                  + ", ".join(sorted({str(n['chosen']) for n in nets})))
+            for part in ("train", "validation", "test", "all"):
+                cols = [[n["R"].get(part) for n in nets]] + [[n["R_by_output"].get(part, {}).get(r) for n in nets]
+                                                            for r in RESP]
+                print(f"  {part:10s} " + " | ".join(
+                    f"{np.median([v for v in c if v is not None]):.3f}" if any(v is not None for v in c) else "-"
+                    for c in cols))
     print(f"\nsimulated {engine.simulated} distinct runs in all (a point is simulated once per process)")
     cov = None
     if n_cov:

@@ -385,3 +385,30 @@ def test_a_stored_run_within_the_tolerance_is_the_calibrated_set_and_never_exit_
     assert main(["report", str(tmp_path / "p")]) == 0
     html = (tmp_path / "p/report/report.html").read_text(encoding="utf-8")
     assert f"screening run {run['run_id']}" in html
+
+
+def test_the_paper_workflow_says_before_the_factorial_that_the_target_lies_outside_the_box(tmp_path, capsys):
+    p = write_study(tmp_path / "o", extra="[calibration]\ntolerance = 0.02\n")
+    text = p.read_text().replace("crushing_load_N = 58.668", "crushing_load_N = 600.0")
+    # the path may leave the box in the bond radius only, up to 0.27 mm
+    limits = "".join(f'"{k}" = [{lo}, {hi}]\n' for k, lo, hi in (
+        ("bond.normal_stiffness_per_area", 6.4e9, 9.6e9), ("bond.shear_stiffness_per_area", 1.28e10, 1.92e10),
+        ("bond.critical_normal_stress", 4e5, 6e5), ("bond.critical_shear_stress", 8e5, 1.2e6),
+        ("bond.radius", 0.05e-3, 0.27e-3)))
+    text = text.replace("[ascent]\n", '[ascent]\nmethod = "target"\n').replace(
+        '[ascent.base]\n"bond.radius" = 0.18e-3\n', "[ascent.limits]\n" + limits)
+    p.write_text(text)
+    capsys.readouterr()
+    assert main(["run", str(p), "--no-progress", "--until", "uncertainty"]) == 4
+    err = capsys.readouterr().err.strip().splitlines()
+    # first, from the ascent (before the factorial): where the screening models meet the target
+    assert err[0].startswith("bondcal: stage 'ascent': the screening models meet the targets outside the "
+                             "screening box, at ") and "bond.radius (X5)" in err[0]
+    events = [json.loads(x) for x in (tmp_path / "o/log.jsonl").read_text().splitlines()]
+    told = next(i for i, e in enumerate(events) if e.get("told"))
+    assert told < next(i for i, e in enumerate(events) if e.get("stage") == "factorial")
+    # last, the out-of-reach line, of the box the user gave: the bond-radius limit of the ascent
+    assert len(err) == 2 and err[1].startswith("bondcal run: the target is out of reach (exit status 4)")
+    assert "crushing_load_N cannot be reached" in err[1] and "above its upper bound 0.27 mm" in err[1]
+    steps = pd.read_csv(tmp_path / "o/stages/ascent/steps.csv")
+    assert steps["bond.radius"].max() == pytest.approx(0.27e-3)  # walked out of the box to the limit

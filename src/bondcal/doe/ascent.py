@@ -64,7 +64,8 @@ class AscentPlan:
     notes : list of str
     meeting : dict or None
         :func:`target_path`: moving factor -> natural value where the first-order models meet
-        the targets (inside the path's limits); None for a steepest-ascent path.
+        the targets, whatever the path's limits (positive factors kept above 5 % of their LOW);
+        None for a steepest-ascent path.
     """
 
     steps: pd.DataFrame
@@ -681,8 +682,14 @@ def target_path(
         weights=dict(plan0.weights),
         factors=facs,
         notes=notes,
-        meeting={m: float(_to_natural(by_name[m], c0[m] + dc[m], log)) for m in movers},
+        meeting=_meeting_point(screenings, responses, movers, by_name, c0, T, w, log),
     )
+
+
+def _meeting_point(screenings, responses, movers, by_name, c0, T, w, log: bool) -> dict[str, float]:
+    """Where the first-order models meet the targets with no limits but positivity (natural)."""
+    dc, _, _ = _meeting_move(screenings, responses, movers, by_name, c0, T, w, None, log)
+    return {m: float(_to_natural(by_name[m], c0[m] + dc[m], log)) for m in movers}
 
 
 def _to_coded(f: Factor, x, log: bool):

@@ -169,7 +169,7 @@ def _target_path(ctx: "StageContext", screening, targets, weights, base, move) -
 
 def _outside_box(ctx: "StageContext", plan: "AscentPlan") -> None:
     """Say, before the factorial is spent, when the screening models meet the targets outside the
-    screening box (the path then walks out of it, up to ``[ascent] limits``)."""
+    screening box (the path then walks out of it, as far as ``[ascent] limits`` allow)."""
     from ...core.parameters import PARAMETERS
 
     out = []
@@ -181,7 +181,7 @@ def _outside_box(ctx: "StageContext", plan: "AscentPlan") -> None:
                        f"{hi if v > hi else lo:.4g}")
     if out:
         ctx.tell("the screening models meet the targets outside the screening box, at " + ", ".join(out)
-                 + "; the ascent walks out of the box toward it (bound it with [ascent] limits).")
+                 + "; the ascent walks out of the box toward it, as far as [ascent] limits allow.")
         ctx.decide("outside_box", {k: plan.meeting[k] for k in plan.meeting}, True,
                    "the screening models meet the targets outside the [factors] box")
 
