@@ -412,3 +412,15 @@ def test_the_paper_workflow_says_before_the_factorial_that_the_target_lies_outsi
     assert "crushing_load_N cannot be reached" in err[1] and "above its upper bound 0.27 mm" in err[1]
     steps = pd.read_csv(tmp_path / "o/stages/ascent/steps.csv")
     assert steps["bond.radius"].max() == pytest.approx(0.27e-3)  # walked out of the box to the limit
+
+
+@pytest.mark.parametrize("tolerance,rounds", [(1e-12, 3), (0.5, 1)])
+def test_verification_goes_on_in_rounds_while_no_point_is_within_the_tolerance(tmp_path, tolerance, rounds):
+    p = write_study(tmp_path / "r", extra=f"[calibration]\ntolerance = {tolerance}\n"
+                                          "[verification]\ncandidates = 1\nrounds = 3\n")
+    assert main(["run", str(p), "--no-progress", "--until", "verification"]) == 0
+    ver = pd.read_csv(tmp_path / "r/stages/verification/results.csv")
+    # one candidate a round, best predicted first; 1e-12 is never met, 0.5 at once
+    assert ver["candidate"].tolist() == list(range(1, rounds + 1))
+    cands = pd.read_csv(tmp_path / "r/stages/inverse/candidates.csv")
+    assert len(cands) >= 3

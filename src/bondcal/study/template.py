@@ -92,18 +92,24 @@ BUILTIN_MODEL_FACTORS = {
     "bond.radius": (0.23e-3, 0.27e-3),
 }
 
+#: Verification in rounds (docs/study.md, "The ascent"): the candidates best predicted first, the
+#: next round only while no DEM-verified point is within the tolerance. Near the target the
+#: packing scatter moves a run's displacement by a few %, so each candidate is a fresh draw.
+_ROUNDS = {"inverse": {"candidates": 15, "starts": 40}, "verification": {"candidates": 5, "rounds": 3}}
+
 _QUICK_TRAINING = {
     "surrogate": {"particles": 20, "iterations": 30, "epochs": 300, "folds": 3},
-    "inverse": {"candidates": 3, "starts": 10},
+    "inverse": {"candidates": 9, "starts": 30},
+    "verification": {"candidates": 3, "rounds": 3},
 }
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # the paper's workflow and run counts on the EDEM-equivalent granule, the ascent derived
-    "paper": {},
-    # the same with the paper's own Table 4 steps (a replay of its path)
+    "paper": _ROUNDS,
+    # the paper's own Table 4 steps (a replay of its path) and its 5 verified candidates
     "paper-replay": {"ascent": {**PAPER_ASCENT, "min_span": 0.0}},
     # the same model under its own name
-    "edem": {},
+    "edem": _ROUNDS,
     # the paper's workflow with 3 factorial levels and a smaller swarm: the demo
     "quick": {"factorial": {"levels": 3}, **_QUICK_TRAINING},
     # bondcal's own granule, screened where it can meet the paper's target; 5 levels so that two

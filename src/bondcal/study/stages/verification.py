@@ -7,6 +7,9 @@ inverse (its candidates). Writes ``results.csv`` (the runs with ``candidate``, t
 predictions and the relative errors; :mod:`bondcal.columns`), ``best.json`` and
 ``decision.json`` (``best_candidate``).
 
+Candidates are verified ``[verification] candidates`` at a time, best predicted first; while no
+DEM-verified point is within ``[calibration] tolerance``, another round verifies the next ones,
+up to ``[verification] rounds`` (the packing scatter makes each a fresh draw near the target).
 The calibrated set is the best DEM-verified point the study has: the verified candidates and
 every stored run of the screening, the ascent and the factorial compete on eq. 7 (the paper reads
 Table 5 before it trains). A stored run wins only when it is strictly better than every candidate;
@@ -64,22 +67,43 @@ class VerificationOutcome:
 
 def run(ctx: "StageContext") -> VerificationOutcome:
     c = ctx.config
-    cands = ctx.result("inverse").candidates
-    cands = cands.head(c["verification"]["candidates"] or len(cands))
+    v = c["verification"]
+    every = ctx.result("inverse").candidates
+    per_round = v["candidates"] or len(every)
     ascent = ctx.result("ascent")
     names, held = list(ascent.levels), ascent.held
-    runs = ctx.campaign([{**{k: float(row[k]) for k in names}, **held} for _, row in cands.iterrows()])
     targets = ctx.result("targets").values
-    out = runs.copy()
-    out.insert(0, "candidate", cands["candidate"].to_numpy())
-    for r in RESPONSE_NAMES:
-        out[columns.predicted(r)] = cands[columns.predicted(r)].to_numpy()
-    out = with_errors(out, targets, c["inverse"]["weights"])
-    ctx.folder.write_csv("results.csv", out)
     stored = [(s, ctx.result(s).runs) for s in ("factorial", "ascent", "screening")]
+    tolerance = c["calibration"]["tolerance"]
+    n = 0
+    for done in range(1, v["rounds"] + 1):
+        # the candidates best predicted first; another round only while no DEM-verified point (a
+        # candidate or a stored run) is within the tolerance and candidates are left
+        n = min(done * per_round, len(every))
+        cands = every.head(n)
+        runs = ctx.campaign([{**{k: float(row[k]) for k in names}, **held} for _, row in cands.iterrows()])
+        out = runs.copy()
+        out.insert(0, "candidate", cands["candidate"].to_numpy())
+        for r in RESPONSE_NAMES:
+            out[columns.predicted(r)] = cands[columns.predicted(r)].to_numpy()
+        out = with_errors(out, targets, c["inverse"]["weights"])
+        if _least_error(out, stored, targets, c["inverse"]["weights"]) <= tolerance or n == len(every):
+            break
+    if done > 1:
+        ctx.log("verification-rounds", rounds=done, candidates=n)
+    ctx.folder.write_csv("results.csv", out)
     best = _best(ctx, out, names, held, stored, targets)
     ctx.folder.write_json("best.json", best)
     return VerificationOutcome(out, best)
+
+
+def _least_error(out: "pd.DataFrame", stored, targets, weights) -> float:
+    """The least eq. 7 error of the verified candidates and the stored runs (inf when none is ok)."""
+    e = [out[REL_ERROR_WEIGHTED].to_numpy(float)]
+    e += [with_errors(r, targets, weights)[REL_ERROR_WEIGHTED].to_numpy(float) for _, r in stored
+          if r is not None and not r.empty]
+    e = np.concatenate(e)
+    return float(np.nanmin(e)) if np.isfinite(e).any() else float("inf")
 
 
 def with_errors(runs: "pd.DataFrame", targets: dict[str, float], weights) -> "pd.DataFrame":
@@ -157,5 +181,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 STAGE = Stage("verification", run=run, load=VerificationOutcome.load,
               needs=("targets", "screening", "ascent", "factorial", "inverse"),
-              config=("verification", "inverse.weights", "factors", "model", "engine"), table=table,
+              config=("verification", "inverse.weights", "calibration.tolerance", "factors", "model", "engine"),
+              table=table,
               used=method_is("paper"), doc="candidates simulated again; the calibrated set")
