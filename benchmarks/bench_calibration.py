@@ -264,8 +264,22 @@ def m_grainlearning(tr: Tracker, target: dict, max_runs: int, seed: int, num_sam
     return {}
 
 
-def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: dict) -> dict:
-    """A whole study of ``profile`` through its calibration; runs in store order."""
+def with_settings(text: str, settings: list[str]) -> str:
+    """A study.toml with ``SECTION.KEY=VALUE`` settings (TOML values) in place of the profile's."""
+    lines = text.split("\n")
+    for item in settings:
+        name, value = item.split("=", 1)
+        section, key = name.split(".", 1)
+        at = lines.index(f"[{section}]") + 1
+        end = next((i for i in range(at, len(lines)) if lines[i].startswith("[")), len(lines))
+        lines = lines[:at] + [ln for ln in lines[at:end] if not ln.startswith(f"{key} =")] + lines[end:]
+        lines.insert(at, f"{key} = {value}")
+    return "\n".join(lines)
+
+
+def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: dict,
+              settings: list[str] | None = None) -> dict:
+    """A whole study of ``profile`` (with ``settings``) through its calibration; runs in store order."""
     from bondcal.study import Study
     from bondcal.study.store import Store
     from bondcal.study.template import EDEM_MODEL, render
@@ -279,7 +293,7 @@ def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: 
     lines = [ln for ln in text.split("\n") if not any(ln.startswith(f'"{k}" =') for k in EDEM_MODEL)]
     at = lines.index("[model]") + 1
     lines[at:at] = [f"{json.dumps(k)} = {json.dumps(v)}" for k, v in model.items()]
-    text = "\n".join(lines)
+    text = with_settings("\n".join(lines), settings or [])
     until = "sequential" if profile == "fast" else "verification"
     with tempfile.TemporaryDirectory(prefix=f"bench-{profile}-") as d:
         cfg = Path(d) / "study.toml"
@@ -318,7 +332,8 @@ def available(method: str) -> str | None:
     return None
 
 
-def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: int, finest: float) -> dict:
+def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: int, finest: float,
+               settings: list[str] | None = None) -> dict:
     tr = Tracker(engine, target, finest)
     extra = {}
     if method == "sequential":
@@ -330,7 +345,7 @@ def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: i
     elif method == "grainlearning":
         extra = m_grainlearning(tr, target, max_runs, seed)
     elif method in PROFILE_METHODS:
-        extra = m_profile(tr, target, method, engine.name, engine.model)
+        extra = m_profile(tr, target, method, engine.name, engine.model, settings)
     wall = extra.get("wall", tr.wall())
     finite = [e for e in tr.errors if math.isfinite(e)]
     return {"runs": len(tr.errors), "to_1pct": tr.runs_to(0.01), "to_0.5pct": tr.runs_to(0.005),
@@ -372,6 +387,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--engine", choices=("analytic", "builtin"), default="analytic")
     ap.add_argument("--targets", type=int, default=None, help="engine-made targets (default 10; --quick 3)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="profile methods: a study.toml setting (TOML value) in place of the profile's, e.g. "
+                         "sequential.n_init=6; repeatable")
     ap.add_argument("--faces", type=int, default=0, help="more targets: the box's 2 load corners and N - 2 near its faces")
     ap.add_argument("--max-runs", type=int, default=None, help="runs per method and target (default 100; --quick 40)")
     ap.add_argument("--quick", action="store_true", help="3 targets, 40 runs per method, no coverage part")
@@ -403,7 +421,7 @@ def main(argv=None) -> int:
             continue
         results[m] = []
         for i, (_, y) in enumerate(targets):
-            r = run_method(m, engine, y, max_runs, a.seed + i, 0.005)
+            r = run_method(m, engine, y, max_runs, a.seed + i, 0.005, a.set)
             results[m].append(r)
             cal = (f", calibrated {r['calibrated_pct']:.3g} % ({r['source']}) of {r['runs']} runs"
                    if r.get("calibrated_pct") is not None else "")
