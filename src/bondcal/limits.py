@@ -22,6 +22,16 @@ limit                  variable                   default    what
                                                              (Levenberg-Marquardt stores a
                                                              square matrix of the weights)
 ``max_model_bytes``    ``BONDCAL_MAX_MODEL_BYTES`` 64 MiB    size of a surrogate model.json
+``max_config_bytes``   ``BONDCAL_MAX_CONFIG_BYTES`` 1 MiB    size of a TOML config
+``max_data_bytes``     ``BONDCAL_MAX_DATA_BYTES`` 64 MiB     size of a data file (tester
+                                                             curves, results, packing CSV)
+``max_gp_runs``        ``BONDCAL_MAX_GP_RUNS``    5000       runs a Gaussian process is fitted
+                                                             to (an n x n matrix: 200 MB);
+                                                             also the sequential budget
+``max_batch``          ``BONDCAL_MAX_BATCH``      256        points of one sequential batch
+                                                             (each refits the GP)
+``max_workers``        ``BONDCAL_MAX_WORKERS``    4096       cores or Dask workers of a run
+``max_repeats``        ``BONDCAL_MAX_REPEATS``    1e6        repeats behind a measured target
 =====================  =========================  =========  ===============================
 """
 
@@ -31,7 +41,8 @@ import math
 import os
 from dataclasses import dataclass
 
-from .core.errors import ConfigError
+from .core.errors import BondcalError, ConfigError, InputFileError
+from .core.io import parse_toml, read_regular_file, read_text_file
 
 _VARS = {
     "max_steps": ("BONDCAL_MAX_STEPS", 1e8),
@@ -41,6 +52,12 @@ _VARS = {
     "max_runs": ("BONDCAL_MAX_RUNS", 1e5),
     "max_hidden": ("BONDCAL_MAX_HIDDEN", 500.0),
     "max_model_bytes": ("BONDCAL_MAX_MODEL_BYTES", float(64 * 1024**2)),
+    "max_config_bytes": ("BONDCAL_MAX_CONFIG_BYTES", float(1024**2)),
+    "max_data_bytes": ("BONDCAL_MAX_DATA_BYTES", float(64 * 1024**2)),
+    "max_gp_runs": ("BONDCAL_MAX_GP_RUNS", 5000.0),
+    "max_batch": ("BONDCAL_MAX_BATCH", 256.0),
+    "max_workers": ("BONDCAL_MAX_WORKERS", 4096.0),
+    "max_repeats": ("BONDCAL_MAX_REPEATS", 1e6),
 }
 
 
@@ -55,6 +72,12 @@ class Limits:
     max_runs: float
     max_hidden: float
     max_model_bytes: float
+    max_config_bytes: float
+    max_data_bytes: float
+    max_gp_runs: float
+    max_batch: float
+    max_workers: float
+    max_repeats: float
 
     @staticmethod
     def variable(name: str) -> str:
@@ -109,3 +132,27 @@ def count_text(n: float) -> str:
     if math.isfinite(n) and n < 1e7 and float(n).is_integer():
         return str(int(n))
     return f"{n:.3g}"
+
+
+def read_input(path, what: str, limit: str = "max_data_bytes", *, error: type[BondcalError] = InputFileError) -> bytes:
+    """The bytes of a file a user gives, at most the size limit ``limit`` (bytes).
+
+    :func:`bondcal.core.io.read_regular_file` with the limit in force: a regular file only (a
+    named pipe, a device or a folder is one line, and never read), its size checked before
+    reading. A missing file raises :class:`FileNotFoundError` (the caller says what to do).
+    """
+    return read_regular_file(path, getattr(limits(), limit), what, limit=Limits.variable(limit), error=error)
+
+
+def read_input_text(path, what: str, limit: str = "max_data_bytes", *, encoding: str = "utf-8",
+                    error: type[BondcalError] = InputFileError) -> str:
+    """:func:`read_input` decoded (one line naming the offset of a byte that is not ``encoding``)."""
+    return read_text_file(path, getattr(limits(), limit), what, encoding=encoding, limit=Limits.variable(limit),
+                          error=error)
+
+
+def read_toml(path, what: str, *, error: type[BondcalError] = ConfigError) -> dict:
+    """A TOML config (at most ``max_config_bytes``, UTF-8, nested at most
+    :data:`bondcal.core.io.MAX_NESTING` deep), parsed. A missing file raises FileNotFoundError."""
+    text = read_input_text(path, what, "max_config_bytes", error=error)
+    return parse_toml(text, path, what, error=error)

@@ -6,7 +6,6 @@ import argparse
 import json
 import math
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -47,22 +46,16 @@ def register(subparsers) -> None:
 
 def read_model_table(path: str) -> dict[str, Any]:
     """The ``[model]`` table of a TOML file as dotted keys (values not yet validated)."""
+    from ..limits import read_toml
+
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            data = tomllib.load(fh)
+        data = read_toml(p, "config", error=InputFileError)  # a regular file, size and nesting bounded
     except FileNotFoundError:
         raise InputFileError(f"{p}: config file not found.") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputFileError(f"{p}: not valid TOML ({exc}).") from None
-    except UnicodeDecodeError as exc:
-        raise InputFileError(f"{p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
-                             f"a config is a TOML text file.") from None
-    except OSError as exc:
-        raise InputFileError(f"{p}: cannot read ({exc}).") from None
     if "model" not in data or not isinstance(data["model"], dict):
         raise InputFileError(f"{p}: no [model] table; put the parameter keys under [model].")
-    return flatten(data["model"])
+    return flatten(data["model"], where=f"{p} [model]")
 
 
 def model_from_args(args, command: str) -> Model:

@@ -295,13 +295,13 @@ def load_packing_csv(path: str | os.PathLike, *, check_overlaps: bool = True) ->
         radius that is not positive, a granule larger than 1 m (a file in mm read as metres), or
         two spheres overlapping by more than the tolerance.
     """
+    from ..limits import read_input_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
+    try:  # a regular file of at most max_data_bytes
+        text = read_input_text(path, "packing file", encoding="utf-8-sig")
     except FileNotFoundError:
         raise InputFileError(f"{path}: packing file not found.") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: cannot read the packing file ({exc}).") from None
     lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
         raise InputFileError(f"{path}: the packing file is empty; expected a header x,y,z,r.")

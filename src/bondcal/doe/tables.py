@@ -8,6 +8,7 @@ spreadsheet shows it: the header is row 1) and the offending value.
 from __future__ import annotations
 
 import csv
+import io
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,13 +26,16 @@ def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
     InputFileError
         Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell.
     """
+    from ..limits import read_input_text
+
     p = Path(path)
-    if not p.is_file():
-        raise InputFileError(f"Results file {p} does not exist.")
+    try:  # a regular file of at most max_data_bytes
+        text = read_input_text(p, "results file", encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputFileError(f"Results file {p} does not exist.") from None
     try:
-        with p.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError) as exc:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
         raise InputFileError(f"Cannot read {p}: {exc}.") from None
     rows = [r for r in rows if any(c.strip() for c in r)]
     if not rows:

@@ -182,27 +182,26 @@ def _split_header(cell: str) -> tuple[str, str | None]:
 
 def is_results_table(path: str | Path) -> bool:
     """True when the first non-empty line of ``path`` has a ``run_id`` or ``run`` column."""
-    path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8-sig", errors="replace") as fh:
-            for line in fh:
-                if line.strip():
-                    cells = re.split(r"[,;\t]", line)
-                    return any(_split_header(c)[0].strip().strip('"').lower() in RUN_ID_COLUMNS for c in cells)
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot be read ({exc.strerror}).") from None
+    for line in _read_text(Path(path)).splitlines():
+        if line.strip():
+            cells = re.split(r"[,;\t]", line)
+            return any(_split_header(c)[0].strip().strip('"').lower() in RUN_ID_COLUMNS for c in cells)
     return False
 
 
 def _read_text(path: Path) -> str:
+    """A results table or curve file as text (UTF-8, else Latin-1): a regular file of at most
+    ``max_data_bytes`` (:func:`bondcal.limits.read_input`)."""
+    from ..limits import read_input
+
     try:
-        return path.read_text(encoding="utf-8-sig", errors="strict")
+        raw = read_input(path, "results file")
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file.") from None
+    try:
+        return raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        return path.read_text(encoding="latin-1")
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot be read ({exc.strerror}).") from None
+        return raw.decode("latin-1")
 
 
 def read_results_table(

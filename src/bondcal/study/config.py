@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -273,7 +272,7 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
             raise ConfigError(f"The '{name}' parameter of {owner} must be a table. Got {value!r} instead.")
         return dict(value)
     if k == "point-table":
-        flat = flatten(value) if isinstance(value, dict) else None
+        flat = flatten(value, where=f"{owner} [{name}]") if isinstance(value, dict) else None
         if flat is None:
             raise ConfigError(f"The '{name}' parameter of {owner} must be a table of factor values. Got {value!r} instead.")
         out = {}
@@ -285,7 +284,7 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
     if k == "step-table":
         if value == {}:
             return None  # an empty table: no override
-        flat = flatten(value) if isinstance(value, dict) else None
+        flat = flatten(value, where=f"{owner} [{name}]") if isinstance(value, dict) else None
         if not flat:
             raise ConfigError(f"The '{name}' parameter of {owner} must be a table of factor steps. Got {value!r} instead.")
         out = {}
@@ -390,7 +389,7 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     model_overrides = raw.get("model", {})
     if not isinstance(model_overrides, dict):
         raise ConfigError(f"{owner}: [model] must be a table of parameter keys. Got {model_overrides!r} instead.")
-    model_overrides = flatten(model_overrides)
+    model_overrides = flatten(model_overrides, where=f"{owner} [model]")
     model = Model(model_overrides, owner=f"{owner} [model]")
 
     # [factors]
@@ -525,19 +524,15 @@ def load(path: str | Path) -> StudyConfig:
     ConfigError
         Missing file, TOML syntax error (with line and column) or any invalid key or value.
     """
+    from ..limits import read_toml
+
     path = Path(path)
     if path.is_dir():
         path = path / "study.toml"
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = read_toml(path, "study config")  # a regular file, size and nesting bounded
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such study config (create one with `bondcal init DIR`).") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot be read ({exc}).") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}.") from None
     return validate(raw, path)
 
 

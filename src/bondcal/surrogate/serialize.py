@@ -260,21 +260,13 @@ def load_surrogate(path) -> SurrogateBase:
     InputFileError
         Missing or unreadable file, not JSON, not a bondcal surrogate, another format version.
     """
-    from bondcal.limits import Limits, limits
+    from bondcal.limits import read_input
 
     path = Path(path)
-    cap = int(limits().max_model_bytes)
-    try:
-        if not path.is_file():
-            raise InputFileError(f"Cannot read model file {path}: "
-                                 f"{'no such file' if not path.exists() else 'not a regular file'}.")
-        with path.open("rb") as fh:
-            raw = fh.read(cap + 1)  # never more than the cap, whatever the file claims
-    except OSError as exc:
-        raise InputFileError(f"Cannot read model file {path}: {exc.strerror or exc}.") from None
-    if len(raw) > cap:
-        raise InputFileError(f"{path}: larger than {cap / 2**20:.4g} MiB ({Limits.variable('max_model_bytes')}); "
-                             f"not a bondcal surrogate, or raise the limit.")
+    try:  # a regular file of at most max_model_bytes, never more read whatever the file claims
+        raw = read_input(path, "model file", "max_model_bytes")
+    except FileNotFoundError:
+        raise InputFileError(f"Cannot read model file {path}: no such file.") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -58,11 +58,14 @@ def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
     return [[c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])] for ln in lines]
 
 
-def _excel_rows(path: Path) -> list[list[str]]:
+def _excel_rows(path: Path, raw: bytes) -> list[list[str]]:
+    """The cells of the first sheet of the workbook ``raw`` (the bytes of ``path``), as text."""
+    import io
+
     import pandas as pd
 
     try:
-        frame = pd.read_excel(path, header=None, dtype=object, sheet_name=0)
+        frame = pd.read_excel(io.BytesIO(raw), header=None, dtype=object, sheet_name=0)
     except Exception as exc:  # openpyxl raises many kinds for a damaged workbook
         raise InputFileError(f"{path}: cannot be read as a spreadsheet ({exc}).") from None
 

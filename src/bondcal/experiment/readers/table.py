@@ -63,20 +63,19 @@ def _positional(selector: str | None) -> int | None:
 def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curve]:
     """Read every curve of one tester file (see :func:`read_curves`)."""
     opts = opts or _Options()
+    from ...limits import read_input
+
     path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{path}: file does not exist." if not path.exists()
-                             else f"{path}: is not a file.")
+    try:  # a regular file (not a folder, pipe or device) of at most max_data_bytes
+        raw = read_input(path, "tester curve file")
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: file does not exist.") from None
     enc_default, delim_default = dispatch.defaults(opts.layout)
     meta = {"source": str(path)}
     if path.suffix.lower() in (".xlsx", ".xlsm", ".xls"):
-        rows = _excel_rows(path)
+        rows = _excel_rows(path, raw)
         meta.update(encoding=None, delimiter=None)
     else:
-        try:
-            raw = path.read_bytes()
-        except OSError as exc:
-            raise InputFileError(f"{path}: cannot be read ({exc.strerror}).") from None
         try:
             text, enc = _decode(raw, opts.encoding, enc_default)
         except InputFileError as exc:

@@ -153,9 +153,19 @@ def run(ctx: "StageContext") -> TargetsOutcome:
 
 def fingerprint(config: "StudyConfig") -> dict[str, Any]:
     """The tester files by content: rewriting the same files (``bondcal init --force``) changes nothing."""
+    from ...core.errors import ConfigError
+    from ...limits import read_input
+
     if not config["target"]["curves"]:
         return {"curves": []}
-    return {"curves": [(p.name, hashlib.sha256(p.read_bytes()).hexdigest()) for p in config.curve_paths()]}
+    out = []
+    for p in config.curve_paths():
+        try:  # a regular file of at most max_data_bytes (a folder or a pipe the glob matched is one line)
+            raw = read_input(p, f"[target] curves file of {config.path}", error=ConfigError)
+        except FileNotFoundError:
+            raise ConfigError(f"{config.path}: [target] curves file {p} does not exist.") from None
+        out.append((p.name, hashlib.sha256(raw).hexdigest()))
+    return {"curves": out}
 
 
 def table(folder: "StageFolder") -> "pd.DataFrame":
