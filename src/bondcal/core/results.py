@@ -16,6 +16,45 @@ import numpy as np
 
 RUN_STATUSES = ("ok", "no-crush", "unstable", "failed")
 
+#: Largest crushing load accepted from outside (a measured target, an imported result), N: 1e7 N
+#: (a thousand tonnes) is far above any granule; a larger value is a unit or a typing error.
+MAX_CRUSHING_LOAD_N = 1e7
+
+
+def granule_height(model: dict[str, Any]) -> float:
+    """Height of the granule along the loading axis (m): its diameter, or ``axis_z`` of an ellipsoid
+    (the default of a key ``model`` lacks)."""
+    from .parameters import PARAMETERS
+
+    key = "granule.axis_z" if model.get("granule.shape") == "ellipsoid" else "granule.diameter"
+    return float(model.get(key, PARAMETERS[key].default))
+
+
+#: Largest granule bondcal models, m (the packing refuses larger ones).
+MAX_GRANULE_M = 1.0
+
+
+def implausible_crushing(displacement_m: float, load_N: float, model: dict[str, Any] | None = None) -> str | None:
+    """Why a crushing point from outside bondcal cannot be a granule's, or None when it can.
+
+    The displacement must be finite, positive and below the granule's height (``model``'s; a
+    platen cannot travel further than the granule is tall: 0.4 m on a 4 mm granule is a file in
+    mm read as metres), or below :data:`MAX_GRANULE_M` without a model; the load finite, positive
+    and at most :data:`MAX_CRUSHING_LOAD_N`.
+    """
+    if model is None:
+        h, key = MAX_GRANULE_M, "the largest granule bondcal models"
+    else:
+        h = granule_height(model)
+        key = "granule.axis_z" if model.get("granule.shape") == "ellipsoid" else "granule.diameter"
+    if not (np.isfinite(displacement_m) and 0 < displacement_m < h):
+        return (f"crushing displacement {displacement_m:.4g} m is not within (0, {h:.4g}) m, the granule's height "
+                f"({key}); is its unit right?")
+    if not (np.isfinite(load_N) and 0 < load_N <= MAX_CRUSHING_LOAD_N):
+        return (f"crushing load {load_N:.4g} N is not within (0, {MAX_CRUSHING_LOAD_N:.0e}] N, the range of a "
+                f"granule's; is its unit right?")
+    return None
+
 
 def point_hash(point: dict[str, Any]) -> str:
     """Stable hash of a design point (keys sorted, floats in repr, 16 hex chars)."""

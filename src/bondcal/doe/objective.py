@@ -33,6 +33,9 @@ def _targets(targets, where: str) -> np.ndarray:
 def normalise_weights(weights, k: int, where: str = "weighted_relative_error") -> np.ndarray:
     """Return ``k`` weights that sum to 1 (equal weights when ``weights`` is None).
 
+    The weights are divided by the largest first, so any finite weights normalise without
+    overflow (``[1e308, 1e308]`` is ``[0.5, 0.5]``, not ``inf / inf``).
+
     Raises
     ------
     ConfigError
@@ -43,10 +46,11 @@ def normalise_weights(weights, k: int, where: str = "weighted_relative_error") -
     w = np.atleast_1d(np.asarray(weights, dtype=float))
     if w.shape != (k,):
         raise ConfigError(f"{where} needs {k} weights, one per response. Got {w.size}.")
-    if not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+    if not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
         raise ConfigError(
             f"The weights of {where} must be finite, >= 0 and not all zero. Got {w.tolist()}."
         )
+    w = w / w.max()  # in (0, 1]: the sum below is at most k
     return w / w.sum()
 
 

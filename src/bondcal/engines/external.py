@@ -50,7 +50,7 @@ from ..core.crushing import detect_crushing
 from ..core.errors import ConfigError, EngineError, InputFileError, check_number, suggest
 from ..core.io import sniff_delimiter
 from ..core.parameters import PARAMETERS
-from ..core.results import RUN_STATUSES, RunResult
+from ..core.results import RUN_STATUSES, RunResult, implausible_crushing
 from ..core.units import DISPLAY_UNITS, si_factor
 
 RUN_ID_COLUMNS = ("run_id", "run")
@@ -745,6 +745,10 @@ class ExternalEngine:
             for rid, res in got.items():
                 if rid in out:
                     raise InputFileError(f"{f}: run {rid} is also in {origin[rid]}; give each run once.")
+                why = implausible_crushing(res.crushing_displacement_m, res.crushing_load_N,
+                                           {**model, **points[rid]}) if res.status == "ok" else None
+                if why:  # 1e308 N, or mm read as m: refused at the edge, never stored
+                    raise InputFileError(f"{f}: run {rid}: {why}")
                 res.diagnostics.setdefault("engine_version", self.label)
                 out[rid] = res
                 origin[rid] = str(f)

@@ -38,6 +38,8 @@ from ..core.errors import ConfigError, check_number, unknown_key
 from ..core.io import flatten
 from ..core.model import Model
 from ..core.parameters import PARAMETERS, RESPONSES
+from ..core.results import implausible_crushing
+from ..doe.objective import normalise_weights
 from ..engines import ENGINES
 
 
@@ -400,6 +402,11 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
         raise ConfigError(f"{owner}: [factors] needs at least two factors to screen. Got {list(factors)}.")
 
     _check_target(sections["target"], owner)
+    t = sections["target"]
+    if t["crushing_displacement_m"] is not None:
+        why = implausible_crushing(t["crushing_displacement_m"], t["crushing_load_N"], model)
+        if why:
+            raise ConfigError(f"{owner} [target]: {why}")
     _check_cross(sections, factors, owner)
     return StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
                        model_overrides=model_overrides, factors=factors, engine_options=engine_options,
@@ -457,9 +464,11 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [ascent] factorial_range")
     weights = s["inverse"]["weights"]
-    if len(weights) != len(RESPONSES) or sum(weights) <= 0:
+    if len(weights) != len(RESPONSES) or not any(w > 0 for w in weights):
         raise ConfigError(f"The 'inverse.weights' parameter of {owner} must be {len(RESPONSES)} numbers >= 0, "
                           f"not all zero (displacement, load). Got {weights!r} instead.")
+    # normalised here, once: every stage reads weights that sum to 1 (no overflow for 1e308)
+    s["inverse"]["weights"] = normalise_weights(weights, len(RESPONSES), f"{owner} [inverse] weights").tolist()
     split = s["surrogate"]["split"]
     if len(split) != 3 or abs(sum(split) - 1.0) > 1e-9 or min(split) <= 0:
         raise ConfigError(f"The 'surrogate.split' parameter of {owner} must be three fractions > 0 summing to 1 "

@@ -147,6 +147,12 @@ def run(ctx: "StageContext") -> TargetsOutcome:
             ci95={"crushing_displacement_m": list(res.ci95_displacement_m), "crushing_load_N": list(res.ci95_load_N)},
             n_curves=res.n, files=[str(p.relative_to(c.dir)) if p.is_relative_to(c.dir) else str(p) for p in paths],
             detail=res, curves=curves)
+        from ...core.errors import InputFileError
+        from ...core.results import implausible_crushing
+
+        why = implausible_crushing(res.displacement_m, res.load_N)  # the stage does not read [model]: 1 m bound
+        if why:  # a tester file in mm read as m: refused before anything is simulated
+            raise InputFileError(f"{c.path} [target] curves: the mean {why}")
     result.save(ctx.folder)
     return result
 
