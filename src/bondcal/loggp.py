@@ -209,6 +209,11 @@ class LogResponseGP:
         from sklearn.exceptions import ConvergenceWarning
         from sklearn.gaussian_process import GaussianProcessRegressor
 
+        from bondcal.limits import check_count
+
+        # the fit keeps n x n kernel matrices (and their gradients, d + 1 of them): sized first
+        check_count(len(U), "runs to fit a Gaussian process to (n x n matrices)", "the Gaussian process of ln Y",
+                    "max_gp_runs", "fit it to fewer runs")
         U = np.atleast_2d(np.asarray(U, float))
         Y = np.atleast_2d(np.asarray(Y, float))
         order = canonical_order(U)

@@ -52,6 +52,7 @@ from threadpoolctl import threadpool_limits
 
 from bondcal.core.errors import ConfigError, check_number
 from bondcal.doe.objective import normalise_weights
+from bondcal.limits import check_count
 from bondcal.loggp import Box, LogResponseGP, lhs, ok_mask, response_matrix, standard_normals
 
 #: Radius (coded units) of the repulsion around a failed run.
@@ -130,6 +131,8 @@ class SequentialPlanner:
         self.n_init = check_number(2 * d if n_init is None else n_init, "n_init", owner, lo=2,
                                    lo_closed=True, integer=True)
         self.batch_size = check_number(batch_size, "batch_size", owner, lo=1, lo_closed=True, integer=True)
+        check_count(self.batch_size, "points of one batch (batch_size; each refits the GP)", owner, "max_batch")
+        check_count(max_runs, "runs of the budget (max_runs; the GP is fitted to all of them)", owner, "max_gp_runs")
         self.max_runs = check_number(max_runs, "max_runs", owner, lo=1, lo_closed=True, integer=True)
         if self.max_runs < self.n_init:
             raise ConfigError(f"The budget max_runs = {self.max_runs} of {owner} is smaller than its start "

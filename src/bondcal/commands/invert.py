@@ -128,11 +128,15 @@ def _intervals(args, model, targets, bounds, fixed):
         return None
     if fixed:
         raise ConfigError("--intervals cannot be combined with --fix: the posterior covers every factor of the model.")
+    from ..limits import check_count
+
     check_number(args.repeats, "--repeats", "bondcal invert", lo=1, lo_closed=True, integer=True)
+    check_count(args.repeats, "repeats (--repeats)", "bondcal invert", "max_repeats")
     sd = {k: _float(v, "--target-sd", f"{k}={v}") for k, v in _pairs(args.target_sd, "--target-sd").items()}
     for k, v in sd.items():
         if k not in targets:
             raise ConfigError(f"--target-sd names {k!r}, which is not a --target ({', '.join(targets)}).")
-        check_number(v, f"--target-sd {k}", "bondcal invert", lo=0, lo_closed=True)
+        # a spread of 0 would be a likelihood of zero width (it was silently 1e-12): refused
+        check_number(v, f"--target-sd {k}", "bondcal invert", lo=0, lo_closed=False)
     return from_training_runs(model, targets, target_sd=sd, repeats=args.repeats, bounds=bounds or None,
                               seed=args.seed)

@@ -30,7 +30,10 @@ def run(args) -> int:
     from ..study import PendingRuns, Study
 
     if args.workers is not None:
+        from ..limits import check_count
+
         check_number(args.workers, "--workers", "bondcal run", lo=1, lo_closed=True, integer=True)
+        check_count(args.workers, "workers (--workers)", "bondcal run", "max_workers")
     study = Study.from_toml(args.config, report=build_report)  # the report is the last stage
     progress = not args.no_progress and sys.stderr.isatty()
     try:

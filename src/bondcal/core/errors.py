@@ -70,6 +70,8 @@ def check_number(
 ) -> float | int:
     """Validate a scalar against an interval and return it as float (or int).
 
+    Only numbers are accepted: a string (``"3"``) or a bool is refused, whatever it spells.
+
     Raises
     ------
     ConfigError
@@ -83,6 +85,8 @@ def check_number(
     )
     if isinstance(value, bool):
         raise ConfigError(msg)
+    if isinstance(value, (str, bytes)):  # "3" in a TOML file is text: never coerced (it hides a typo)
+        raise ConfigError(f"{msg[:-1]} (text; write the number without quotes).")
     try:
         if integer:
             if isinstance(value, float) and not value.is_integer():

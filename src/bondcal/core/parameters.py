@@ -153,7 +153,7 @@ _PARAMS = [
     _p("bond.rotate_stored", "-", 1, "1: the stored shear force and moments are turned with the bond each step; 0: kept in the global frame (EDEM's API example)", kind="int", lo=0, hi=1, lo_closed=True, hi_closed=True),
     _p("bond.breakage", "-", "bondcal", "'bondcal': sigma = -Fn/A + 2|Mt| RB/J (tension positive; compression alone never breaks); 'edem-legacy': sigma = |-|Fn|/A + 2|Mt| RB/J| (EDEM's API example)", kind="str", choices=("bondcal", "edem-legacy")),
     # --- model form ----------------------------------------------------------------------------
-    _p("granule.force_scale", "", 1.0, "every platen force reported is this factor times the simulated one; in the quasi-static limit the same as multiplying every stiffness and strength of the model by it (the 'edem' profile's value is fitted to the paper's EDEM runs, docs/engine.md)"),
+    _p("granule.force_scale", "", 1.0, "every platen force reported is this factor times the simulated one; in the quasi-static limit the same as multiplying every stiffness and strength of the model by it (the 'edem' profile's value is fitted to the paper's EDEM runs, docs/engine.md); within (0, 1000]: the edem profile's 21 is a stiffer and stronger model, a factor of 1000 or more is a unit error", hi=1e3, hi_closed=True),
     # --- the test -------------------------------------------------------------------------------
     _p("loading.platen_speed", "m/s", 0.05, "speed of the top platen (DEM is run faster than the tester's 5e-5 m/s; see docs/engine.md)"),
     _p("loading.time_step_fraction", "", 0.2, "time step as a fraction of the Rayleigh step", hi=1.0, hi_closed=True),

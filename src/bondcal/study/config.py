@@ -508,11 +508,15 @@ def _check_sizes(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     k = len(fr) if fr else len(sig) if sig else 1  # the factorial varies at least one factor
     check_count(float(levels) ** k, f"runs of the full factorial (factorial.levels = {levels}, {k} factor(s))",
                 owner, advice="lower factorial.levels")
-    for section, key in (("ascent", "steps"), ("ascent", "max_steps"), ("surrogate", "particles"),
-                         ("surrogate", "folds"), ("inverse", "candidates"), ("inverse", "starts"),
-                         ("sequential", "max_runs")):
+    for section, key, limit in (("ascent", "steps", "max_runs"), ("ascent", "max_steps", "max_runs"),
+                                ("surrogate", "particles", "max_runs"), ("surrogate", "folds", "max_runs"),
+                                ("inverse", "candidates", "max_runs"), ("inverse", "starts", "max_runs"),
+                                ("sequential", "max_runs", "max_gp_runs"), ("sequential", "n_init", "max_gp_runs"),
+                                ("sequential", "batch_size", "max_batch"), ("executor", "workers", "max_workers"),
+                                ("executor", "chunk_size", "max_runs")):
         v = s[section][key]
-        check_count(v, f"({section}.{key})", owner, advice=f"lower {section}.{key}")
+        if v is not None:  # the sequential method fits its GP to every run: its budget is a GP's size
+            check_count(v, f"({section}.{key})", owner, limit, advice=f"lower {section}.{key}")
     if s["surrogate"]["hidden"] is not None:
         check_count(s["surrogate"]["hidden"], "hidden neurons (surrogate.hidden)", owner, "max_hidden",
                     "lower surrogate.hidden")
