@@ -11,9 +11,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "run", help="run or resume a study (targets ... report)",
         description="Run the study's stages, skipping what is stored; an interrupted run resumes where it stopped. "
-                    "Exit status: 0 done; 2 bad input; 3 runs pending for an engine that does not simulate "
+                    "Exit status: 0 done; 2 bad input (or a store whose runs are gone); 3 runs pending for an engine that does not simulate "
                     "(external); 4 done, but the calibrated set misses [calibration] tolerance (the target is out "
-                    "of reach: one line says which response and which factor); 130 interrupted.")
+                    "of reach: one line says which response and which factor); 130 interrupted; 143 terminated (SIGTERM).")
     p.add_argument("config", help="the study's study.toml (or its folder)")
     p.add_argument("--until", metavar="STAGE", help=f"last stage to run ({', '.join(STAGES)})")
     p.add_argument("--from", dest="from_", metavar="STAGE", help="first stage to recompute (and all after it)")

@@ -23,7 +23,8 @@ def run(args) -> int:
     print(f"{'stage':<14}{'state':<10}" + "".join(f"{s:>10}" for s in states))
     for stage in study.stages:
         s = st["stages"][stage]
-        state = ("not used" if s.get("used") is False else "done" if s["done"] else "old" if s.get("old")
+        state = ("not used" if s.get("used") is False else "lost" if stage in st["lost"] and s["done"]
+                 else "done" if s["done"] else "old" if s.get("old")
                  else "stale" if s["stale"] else "-")
         runs = s["runs"]
         cells = "".join(f"{runs.get(k, 0) if runs else '':>10}" for k in states)
@@ -41,4 +42,8 @@ def run(args) -> int:
         n = st["all_runs"].get("running", 0)
         print(f"{n} run(s) marked running by process {', '.join(map(str, st['dead_owners']))}, which is gone; "
               f"the next `bondcal run` queues them again")
+    if st["lost"]:
+        print(f"stage(s) marked lost were computed from runs that are no longer in {study.dir / 'store.sqlite'} "
+              f"(deleted, emptied or replaced); `bondcal run` refuses them until the store is restored or "
+              f"{study.dir / 'stages'} is deleted")
     return 0

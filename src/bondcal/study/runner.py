@@ -110,7 +110,13 @@ class Study:
         hashes = self._hashes()
         t0 = time.perf_counter()
         summary: dict[str, Any] = {"stages": {}}
+        self._check_store_kept(None)  # before Store.open creates a missing or empty store
         store = Store.open(self.dir)
+        try:
+            self._check_store_kept(store)
+        except BaseException:
+            store.close()
+            raise
         campaigns = Campaigns(self.config, store, self.events, executor=ex_name,
                               workers=workers or self.config["executor"]["workers"], retry_failed=retry_failed,
                               progress=progress)
@@ -133,8 +139,8 @@ class Study:
                 summary["stages"][stage.name] = self._run_stage(stage, hashes[stage.name], results, campaigns)
             summary["wall_s"] = time.perf_counter() - t0
             self.log("run-end", wall_s=summary["wall_s"], stages=summary["stages"])
-        except KeyboardInterrupt:
-            self.log("interrupted", reason="KeyboardInterrupt")
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM as the CLI raises it
+            self.log("interrupted", reason=type(exc).__name__)
             raise
         finally:
             try:
@@ -179,12 +185,44 @@ class Study:
             results.forget(stage.name)
         info = outcome.summary() if hasattr(outcome, "summary") else {}
         wall = time.perf_counter() - t0
+        campaigns.store.check_file()  # its runs are still in the study's store.sqlite
         folder.write_json("done.json", {"stage": stage.name, "finished": now(), "inputs_hash": h, "format": FORMAT,
-                                        "wall_s": wall, **info})
+                                        "wall_s": wall, "store": campaigns.store.store_id, **info})
         self.log("stage-done", stage=stage.name, wall_s=wall, **info)
         return "done"
 
     # ------------------------------------------------------------------ state
+    def lost_stages(self, store: Store | None) -> list[str]:
+        """Stages recorded as done from the runs of a store that is not ``store`` (None: no store,
+        or an empty file): their results show runs that are gone.
+
+        A ``done.json`` written before stores had an id names none; it is taken as this store's
+        unless the store is missing or empty.
+        """
+        db = self.dir / "store.sqlite"
+        missing = store is None and (not db.is_file() or db.stat().st_size == 0)
+        out = []
+        for stage in self.stages:
+            rec = self._done(stage)
+            if not rec.get("inputs_hash"):
+                continue
+            made = rec.get("store")
+            if missing or (store is not None and made is not None and store.store_id is not None
+                           and made != store.store_id):
+                out.append(stage)
+        return out
+
+    def _check_store_kept(self, store: Store | None) -> None:
+        """Refuse to go on from stage results whose runs are gone (one line, exit status 2)."""
+        lost = self.lost_stages(store)
+        if not lost:
+            return
+        db = self.dir / "store.sqlite"
+        what = ("is missing" if not db.exists() else "is empty" if store is None
+                else f"is another store (id {store.store_id[:8]}) than the one they were computed from")
+        raise StoreError(f"{db}: {what}, but stage(s) {', '.join(lost)} are recorded as done from its runs, which "
+                         f"are gone; restore the file, or delete {self.dir / 'stages'} to compute the study anew.")
+
     def _hashes(self) -> dict[str, str]:
         """The current inputs hash of every stage, in pipeline order (:data:`NOT_USED` for a stage
         the study's method does not use)."""
@@ -204,10 +242,13 @@ class Study:
     def status(self) -> dict[str, Any]:
         """Per stage: ``used`` (by the study's method), ``done``, ``stale`` (done for other inputs), ``old``
         (done by a bondcal whose stage folders have another :data:`~bondcal.study.stage.FORMAT`) and
-        ``runs`` (state -> count); ``running_by`` (pids)."""
+        ``runs`` (state -> count); ``running_by`` (pids); ``lost``: the stages done from the runs of
+        a store that is gone (:meth:`lost_stages`)."""
         out: dict[str, Any] = {"stages": {}, "running_by": []}
-        store = Store.open(self.dir, readonly=True) if (self.dir / "store.sqlite").is_file() else None
+        db = self.dir / "store.sqlite"
+        store = Store.open(self.dir, readonly=True) if db.is_file() and db.stat().st_size else None
         try:
+            out["lost"] = self.lost_stages(store)
             for stage, h in self._hashes().items():
                 rec = self._done(stage)
                 done = rec.get("inputs_hash")

@@ -18,6 +18,10 @@ Contract
 * Results of a chunk are written in one transaction after their curves; a crash loses at most the
   chunk in flight.
 * Schema version row in ``meta``; a store of another version is refused, never migrated silently.
+* A random ``store_id`` in ``meta``, written when the store is created: each stage records the id
+  of the store its runs came from (``done.json``), so a study never shows the results of runs that
+  are gone (a deleted, emptied or replaced store). Every write checks that ``store.sqlite`` is
+  still the file that was opened (:meth:`Store.check_file`).
 * Files: the lock is opened with ``O_NOFOLLOW`` and must be a regular file; a symbolic link in
   place of a file or folder bondcal writes in the study folder (:data:`MANAGED`, the curves) is
   refused, so a study folder from someone else cannot make bondcal write outside it. A curve
@@ -41,6 +45,7 @@ import sqlite3
 import stat
 import tempfile
 import time
+import uuid
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -172,6 +177,8 @@ class Store:
         self._conn = conn
         self._lock_fd = lock_fd
         self.requeued = 0  # rows found 'running' from a dead process and queued again on open
+        self.store_id: str | None = None  # random id written at creation (meta 'store_id')
+        self._file: tuple[int, int] | None = None  # (device, inode) of the file opened
 
     # ------------------------------------------------------------------ opening and closing
     @classmethod
@@ -212,6 +219,7 @@ class Store:
             conn.execute("PRAGMA foreign_keys=ON")
             store = cls(study_dir, False, conn, lock_fd)
             store._init_schema()
+            store._remember_file()
             store._requeue_dead()
             return store
         except sqlite3.DatabaseError as exc:
@@ -233,6 +241,7 @@ class Store:
             conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
             store = cls(study_dir, True, conn, None)
             store._check_version()
+            store._read_id()
             return store
         except sqlite3.DatabaseError as exc:
             raise _db_error(exc, path, "reading") from None
@@ -293,16 +302,50 @@ class Store:
             "SELECT name FROM sqlite_master WHERE type='table' AND name='meta'").fetchone()
         if has_meta:
             self._check_version()
+            if not self._read_id():  # a store made before store ids: it gets one now
+                self.store_id = uuid.uuid4().hex
+                with self._tx():
+                    self._write("INSERT INTO meta VALUES ('store_id', ?)", (self.store_id,))
             return
         if self._conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]:
             raise StoreError(f"{self.path}: not a bondcal store (it has tables but no meta table); "
                              f"move it away or use another study folder.")
+        self.store_id = uuid.uuid4().hex
         with self._tx():
             for stmt in _SCHEMA.strip().split(";"):
                 if stmt.strip():
                     self._conn.execute(stmt)
             self._conn.executemany("INSERT INTO meta VALUES (?, ?)", [
-                ("schema_version", str(SCHEMA_VERSION)), ("bondcal_version", __version__), ("created", _now())])
+                ("schema_version", str(SCHEMA_VERSION)), ("bondcal_version", __version__), ("created", _now()),
+                ("store_id", self.store_id)])
+
+    def _read_id(self) -> str | None:
+        row = self._conn.execute("SELECT value FROM meta WHERE key='store_id'").fetchone()
+        self.store_id = row[0] if row else None
+        return self.store_id
+
+    def _remember_file(self) -> None:
+        st = os.stat(self.path)
+        self._file = (st.st_dev, st.st_ino)
+
+    def check_file(self) -> None:
+        """Raise :class:`StoreError` when ``store.sqlite`` was deleted or replaced since it was opened.
+
+        SQLite goes on writing to a deleted file without a word, and the runs stored there are
+        lost when the connection closes: every write transaction (and the runner, before a stage
+        is recorded as done) checks first.
+        """
+        if self._file is None:
+            return
+        try:
+            st = os.stat(self.path)
+            same = (st.st_dev, st.st_ino) == self._file
+        except OSError:
+            same = False
+        if not same:
+            raise StoreError(f"{self.path}: deleted or replaced while this run was going on; the runs stored since "
+                             f"are lost. Restore it, or delete {self.dir / 'stages'} and run again to compute the "
+                             f"study anew.")
 
     def _check_version(self) -> None:
         try:
@@ -698,6 +741,7 @@ class _Transaction:
     def __enter__(self):
         conn = self.store._conn
         if not conn.in_transaction:
+            self.store.check_file()
             self.store._write("BEGIN IMMEDIATE")
             self.outer = True
         return self

@@ -1,0 +1,120 @@
+"""A study never shows results whose runs are gone: a store deleted, emptied or replaced between or
+during runs is one line (exit 2), and no stale calibrated set is printed. SIGTERM says what Ctrl-C says."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from bondcal.cli import main
+from bondcal.study.store import Store
+
+from study_helpers import write_study
+
+
+@pytest.fixture(scope="module")
+def done_study(tmp_path_factory):
+    """An analytic study run to the end once (copied by each test)."""
+    toml = write_study(tmp_path_factory.mktemp("identity") / "s")
+    assert main(["run", str(toml), "--no-progress"]) in (0, 4)
+    return toml.parent
+
+
+def _copy(done_study, tmp_path):
+    d = tmp_path / "s"
+    shutil.copytree(done_study, d)
+    return d
+
+
+def _one_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.mark.parametrize("how", ["deleted", "emptied", "replaced"])
+def test_a_store_gone_between_runs_is_one_line_and_no_stale_result(done_study, tmp_path, capsys, how):
+    d = _copy(done_study, tmp_path)
+    db = d / "store.sqlite"
+    for p in d.glob("store.sqlite*"):
+        p.unlink()
+    if how == "emptied":
+        db.write_bytes(b"")
+    elif how == "replaced":
+        Store.open(d).close()  # a fresh store: another id, none of the runs
+    capsys.readouterr()
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 2
+    out, err = capsys.readouterr()
+    line = _one_line(err)
+    assert "store.sqlite" in line and "gone" in line and "stages" in line
+    assert "calibrated" not in out and "weighted relative error" not in out
+    # the refusal stands on the next run too (a missing or empty store was created meanwhile)
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 2
+    capsys.readouterr()
+    assert main(["status", str(d)]) == 0
+    out, _ = capsys.readouterr()
+    assert "lost" in out and "no longer in" in out
+    # deleting the stages, as the line says, computes the study anew
+    shutil.rmtree(d / "stages")
+    assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0
+
+
+def test_a_store_deleted_during_a_run_is_one_line(done_study, tmp_path, capsys, monkeypatch):
+    d = _copy(done_study, tmp_path)
+    shutil.rmtree(d / "stages")
+    for p in d.glob("store.sqlite*"):
+        p.unlink()
+    record = Store.record
+
+    def delete_then_record(self, *a, **k):  # someone removes the file while the campaign runs
+        self.path.unlink(missing_ok=True)
+        return record(self, *a, **k)
+
+    monkeypatch.setattr(Store, "record", delete_then_record)
+    capsys.readouterr()
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 2
+    out, err = capsys.readouterr()
+    line = _one_line(err)
+    assert "deleted or replaced while this run was going on" in line
+    assert "calibrated" not in out
+    assert not (d / "stages" / "screening" / "done.json").exists()
+
+
+def test_a_store_made_before_store_ids_gets_one_and_its_stages_stand(done_study, tmp_path, capsys):
+    import json
+    import sqlite3
+
+    d = _copy(done_study, tmp_path)
+    con = sqlite3.connect(d / "store.sqlite")
+    con.execute("DELETE FROM meta WHERE key='store_id'")
+    con.commit()
+    con.close()
+    for done in (d / "stages").glob("*/done.json"):
+        rec = json.loads(done.read_text())
+        rec.pop("store", None)
+        done.write_text(json.dumps(rec))
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) in (0, 4)
+    with Store.open(d, readonly=True) as store:
+        assert store.store_id
+
+
+def test_sigterm_says_what_ctrl_c_says(tmp_path):
+    script = ("import sys, time\nimport bondcal.commands.status as s\n"
+              "def slow(args):\n    print('ready', flush=True)\n    time.sleep(60)\n"
+              "s.run = slow\nfrom bondcal.cli import main\nsys.exit(main(['status', '.']))\n")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("BONDCAL_")}
+    p = subprocess.Popen([sys.executable, "-c", script], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=env)
+    assert p.stdout.readline().strip() == "ready"
+    t0 = time.perf_counter()
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=30)
+    assert time.perf_counter() - t0 < 10
+    assert p.returncode == 143
+    assert _one_line(err) == "bondcal status: terminated (SIGTERM); stored results are kept."
