@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -269,7 +270,11 @@ def posterior(space, X, Y, targets: Mapping, *, status=None, packing_rel_sd: Map
         acc = float(np.mean(sampler.acceptance_fraction))
         logging.disable(logging.WARNING)  # emcee logs a warning for chains shorter than 50 tau
         try:
-            tau_max = float(np.nanmax(sampler.get_autocorr_time(discard=burn, quiet=True)))
+            with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
+                # a walker stuck at one point has a zero variance: emcee divides by it (NaN tau,
+                # taken care of by nanmax below) with a RuntimeWarning on every sequential study
+                warnings.simplefilter("ignore", RuntimeWarning)
+                tau_max = float(np.nanmax(sampler.get_autocorr_time(discard=burn, quiet=True)))
         except Exception:  # noqa: BLE001 - emcee raises for chains too short to estimate
             tau_max = float("nan")
         finally:

@@ -181,9 +181,15 @@ def check_document(doc, source: str = "the model") -> None:
             theta = _field(state, "kernel_theta", "state")
             if not isinstance(theta, list) or len(theta) != k:
                 raise _Bad(f"'state.kernel_theta' must hold one list per response ({k})")
-            m = _gp_kernel(i).theta.size
+            kernel = _gp_kernel(i)
+            m = kernel.theta.size
+            lo_b, hi_b = kernel.bounds[:, 0] - 1e-6, kernel.bounds[:, 1] + 1e-6  # ln of the fit's bounds
             for c, t in enumerate(theta):
-                _array(t, f"state.kernel_theta[{c}]", (m,))
+                a = _array(t, f"state.kernel_theta[{c}]", (m,))
+                if np.any(a < lo_b) or np.any(a > hi_b):  # exp() of it overflows in scikit-learn, with warnings
+                    j = int(np.argmax((a < lo_b) | (a > hi_b)))
+                    raise _Bad(f"'state.kernel_theta[{c}][{j}]' = {a[j]:.4g} lies outside the kernel's bounds "
+                               f"[{kernel.bounds[j, 0]:.4g}, {kernel.bounds[j, 1]:.4g}] (ln of the hyper-parameter)")
         elif kind == "rsm":
             scaling("input", i)
             terms = _field(state, "terms", "state")
