@@ -281,9 +281,10 @@ def _checked_targets(surrogate, targets, weights, notes: list[str], owner: str):
             with np.errstate(over="ignore"):
                 widths = gap / (hi - lo) if hi > lo else np.inf
             if not widths <= MAX_EXTRAPOLATION:  # 1e308: a typing or unit error, not a target
-                raise ConfigError(f"Target {name} = {v:.6g} {u} lies {'below' if v < lo else 'above'} the training "
-                                  f"range [{lo:.6g}, {hi:.6g}] {u} by more than {MAX_EXTRAPOLATION:g} times its "
-                                  f"width; the surrogate says nothing there. Is the value (its unit) right?")
+                raise ConfigError((f"Target {name} = {v:.6g} {u} lies {'below' if v < lo else 'above'} the training "
+                                   f"range [{lo:.6g}, {hi:.6g}] {u} by more than {MAX_EXTRAPOLATION:g} times its "
+                                   f"width; the surrogate says nothing there. Is the value (its unit) right?")
+                                  .replace("  ", " "))
             _warn(
                 notes,
                 f"Target {name} = {v:.6g} {u} lies {'below' if v < lo else 'above'} the training range "

@@ -210,20 +210,49 @@ def read_text_file(path: str | Path, max_bytes: float, what: str, *, encoding: s
                     f"the {what} must be a text file.") from None
 
 
-_TOML_TOKENS = re.compile(r'"""(?:[^\\]|\\.)*?"""|\'\'\'.*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'|#[^\n]*|[\[\]{}]',
+_TOML_TOKENS = re.compile(r'"""(?:[^\\]|\\.)*?"""|\'\'\'.*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'|#[^\n]*|[\[\]{}=,.\n]',
                           re.S)
 
 
-def bracket_depth(text: str) -> int:
-    """Deepest nesting of ``[ ]`` and ``{ }`` in TOML text, strings and comments skipped (a cheap scan)."""
-    depth = deepest = 0
+def toml_depth(text: str) -> int:
+    """An upper bound of the nesting depth of TOML text, from a cheap scan (no parsing).
+
+    Counts the open ``[ ]`` and ``{ }`` and the dots of the key being read (a dotted key
+    ``a.b.c = 1`` or a header ``[a.b.c]`` nests as deep as brackets do); strings and comments
+    are skipped, and a dot in a value (``1.5``) is not a key's.
+    """
+    stack: list[str] = []  # "h" header, "[" array, "{" inline table
+    in_key, dots, header_dots, deepest = True, 0, 0, 0
     for m in _TOML_TOKENS.finditer(text):
         c = m.group()
-        if c in "[{":
-            depth += 1
-            deepest = max(deepest, depth)
+        if c == "\n":
+            if not stack or stack[-1] == "h":
+                stack.clear()
+                in_key, dots = True, 0
+        elif c == "[":
+            if in_key and (not stack or stack[-1] == "h"):
+                stack.append("h")  # a header, [a.b] or [[a.b]]
+                header_dots = 0
+            else:
+                stack.append("[")
+                in_key = False
+        elif c == "{":
+            stack.append("{")
+            in_key, dots = True, 0
         elif c in "]}":
-            depth = max(depth - 1, 0)
+            if stack:
+                closed = stack.pop()
+                if closed == "h" and (not stack or stack[-1] != "h"):
+                    header_dots = dots + 1  # the keys below it nest under the header's tables
+                    dots = 0
+        elif c == "=":
+            in_key = False
+        elif c == ",":
+            if stack and stack[-1] == "{":
+                in_key, dots = True, 0
+        elif c == "." and in_key:
+            dots += 1
+        deepest = max(deepest, len(stack) + dots + (header_dots if not stack or stack[-1] != "h" else 0))
     return deepest
 
 
@@ -248,7 +277,8 @@ def nesting_depth(obj: Any) -> int:
 def parse_toml(text: str, path: str | Path, what: str, *, error: type[BondcalError] = ConfigError) -> dict[str, Any]:
     """Parse TOML ``text`` read from ``path``, refusing a document nested deeper than :data:`MAX_NESTING`.
 
-    The brackets are counted before parsing (tomllib recurses once per level); the parsed
+    The brackets and key dots are counted before parsing (:func:`toml_depth`: tomllib recurses
+    once per level of brackets, and is quadratic in the parts of a dotted key); the parsed
     tables are measured again (dotted keys and headers nest without brackets), and a
     ``RecursionError`` is caught as the last line of defence.
 
@@ -258,7 +288,7 @@ def parse_toml(text: str, path: str | Path, what: str, *, error: type[BondcalErr
         ``error``: not TOML (line and column), or nested too deeply; one line naming the file.
     """
     deep = f"{path}: nested more than {MAX_NESTING} tables or arrays deep; not a bondcal {what}."
-    if bracket_depth(text) > MAX_NESTING:
+    if toml_depth(text) > MAX_NESTING:
         raise error(deep)
     try:
         raw = tomllib.loads(text)

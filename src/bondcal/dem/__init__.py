@@ -43,3 +43,32 @@ def _clear_stale_kernel_cache() -> None:
 
 
 _clear_stale_kernel_cache()
+
+_announced = False
+
+
+def _cached(dispatcher) -> bool:
+    """Whether numba finds ``dispatcher`` compiled in its cache (its index file exists)."""
+    try:
+        return Path(dispatcher._cache._cache_file._index_path).is_file()
+    except AttributeError:  # another numba: assume cached, say nothing
+        return True
+
+
+def announce_compilation(*dispatchers) -> None:
+    """Say once, on stderr, that the kernels are being compiled, when numba has not cached them.
+
+    The first run on a fresh clone compiles for about 45 s; without a word it looks like a hang.
+    One line per process, never on stdout (``--json``), and not in a worker process (a Dask
+    worker, which finds the cache the main process wrote).
+    """
+    global _announced
+    import multiprocessing
+    import sys
+
+    if _announced or multiprocessing.parent_process() is not None:
+        return
+    if all(_cached(d) for d in dispatchers):
+        return
+    _announced = True
+    print("bondcal: compiling the DEM kernels (first run only, about a minute)...", file=sys.stderr, flush=True)

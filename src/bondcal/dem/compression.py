@@ -240,6 +240,9 @@ def _run_kernel(granule: Granule, prms: np.ndarray, workers: int | None, progres
         numba.set_parallel_chunksize(1)  # hand out batch points one at a time: runs differ in length
         K.compress_batch(pos, rad, granule.bonds, prms, rec, out, outf, prog, snapshot_every, *snaps)
 
+    from . import announce_compilation
+
+    announce_compilation(K.compress_batch)
     t0 = time.perf_counter()
     if progress and sys.stderr.isatty():
         total = int(sum(_record_capacity(p, granule) * max(int(p[mat.P_RECORD_EVERY]), 1) for p in prms))

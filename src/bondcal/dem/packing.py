@@ -680,6 +680,9 @@ def _generate(shape, full, semi, r, p, seed, phi, max_steps) -> Packing:
     rad_inflated = rad * (1.0 + _INFLATION)
     is_sphere = shape == "sphere"
     keep = np.arange(n)
+    from . import announce_compilation
+
+    announce_compilation(_fire)  # one line on stderr when numba compiles (a fresh clone)
     while True:
         ok, _, worst, per_sphere, _ = _fire(pos, rad_inflated, semi_u, is_sphere, tol, max_steps, 0.3)
         if ok:
