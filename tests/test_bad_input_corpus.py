@@ -1,9 +1,10 @@
 """A corpus of malformed inputs, each run through the real CLI in a child process.
 
 Every case must exit with status 2, print at most two lines on stderr that name the file, key or
-value (no traceback), and leave every stored run of a study unchanged. Each child runs under a
-2 GiB address-space limit (``RLIMIT_AS``), a CPU-time limit and a wall-clock timeout, so an input
-that would allocate or loop without bound fails the test instead of the machine. The cases run
+value (no traceback, no warning), be refused within ``REFUSAL_S`` CPU seconds, and leave every stored
+run of a study unchanged. Each child runs under a 2 GiB address-space limit (``RLIMIT_AS``), a
+CPU-time limit and a wall-clock timeout, so an input that would allocate or loop without bound
+fails the test instead of the machine. The cases run
 two at a time (each in its own folder; a study case works on its own copy of the study).
 """
 
@@ -17,6 +18,8 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -27,8 +30,10 @@ import numpy as np
 import pytest
 
 ADDRESS_SPACE = 2 * 1024**3  # bytes
-CPU_S = 90
-WALL_S = 120
+CPU_S = 60
+WALL_S = 60  # a hang (a FIFO read) ends here, as a failure
+REFUSAL_S = 10  # CPU seconds of each refusal, the child's own (start-up and imports included): the
+                # machine's load does not count, a refusal that parses 50 MB or loops does
 WORKERS = 2
 
 
@@ -456,12 +461,209 @@ case("export-design-bad-stage", "screenin", study="external")(
     lambda d: ["export-design", str(d / "study"), "--stage", "screenin"])
 
 
+# ============================================================================ round 3 ==========
+# Issue 18: unbounded recursion, special files, extreme values, allocations sized by data, quiet
+# loss of the store, warnings, doubtful acceptances, speed of refusal.
+
+def _deep_brackets(n):
+    return "\n[model]\nx = " + "[" * n + "]" * n + "\n"
+
+
+def _deep_inline(n):
+    return "\n[model]\nx = " + "{a = " * n + "1" + "}" * n + "\n"
+
+
+def _deep_header(n):
+    return "\n[model." + ".".join(["a"] * n) + "]\nb = 1\n"
+
+
+def _deep_dotted(n):
+    return "\n[model]\n" + ".".join(["a"] * n) + " = 1\n"
+
+
+# --- 1. unbounded recursion: refused by depth (the brackets counted before tomllib parses)
+for n in (33, 3000, 100000):
+    study_case(f"config-deep-brackets-{n}", None, _deep_brackets(n), ["study.toml", "nested"])
+for n in (3000, 50000):
+    study_case(f"config-deep-inline-table-{n}", None, _deep_inline(n), ["study.toml", "nested"])
+study_case("config-deep-header", None, _deep_header(5000), ["study.toml", "nested"])
+study_case("config-deep-dotted-key", None, _deep_dotted(100000), ["study.toml", "nested"])
+study_case("config-deep-factors-header", None, "\n[factors." + ".".join(["b"] * 3000) + "]\nlow = 1\nhigh = 2\n",
+           ["study.toml", "nested"])
+study_case("status-deep-config", None, _deep_brackets(3000), ["study.toml", "nested"], command="status")
+study_case("config-deep-ascent-range", None, "\n[ascent.factorial_range]\n" + "x." * 40 + "y = [1, 2]\n",
+           ["study.toml", "nested"])
+for name, text in [("brackets", _deep_brackets(5000)), ("inline", _deep_inline(5000)),
+                   ("header", _deep_header(5000)), ("dotted", _deep_dotted(100000))]:
+    case(f"simulate-deep-{name}", ["m.toml", "nested"])(lambda d, t=text: ["simulate", write(d / "m.toml", t)])
+case("invert-deep-object", "model.json")(lambda d: _invert(d, text='{"a": ' * 100000 + "1" + "}" * 100000))
+
+
+# --- 2. special files: only regular files are read (a FIFO never hangs, /dev/zero never fills memory)
+def _fifo(path: Path) -> str:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    os.mkfifo(path)
+    return str(path)
+
+
+def _sparse(path: Path, size: int) -> str:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("wb") as fh:  # claimed, never written
+        fh.truncate(size)
+    return str(path)
+
+
+case("run-fifo-study", ["study.toml", "named pipe"])(lambda d: ["run", _fifo(d / "x" / "study.toml"), "--no-progress"])
+case("status-fifo-study", ["study.toml", "named pipe"])(lambda d: ["status", _fifo(d / "x" / "study.toml")])
+simple("run-dev-zero", ["run", "/dev/zero", "--no-progress"], "/dev/zero")
+simple("status-dev-zero", ["status", "/dev/zero"], "/dev/zero")
+simple("simulate-dev-zero", ["simulate", "/dev/zero"], "/dev/zero")
+case("simulate-fifo-config", ["m.toml", "named pipe"])(lambda d: ["simulate", _fifo(d / "m.toml")])
+simple("simulate-packing-dev-zero", ["simulate", "--set", "packing.file=/dev/zero"], "/dev/zero")
+simple("simulate-packing-folder", ["simulate", "--set", "packing.file={d}"], "folder")
+case("simulate-packing-fifo", ["p.csv", "named pipe"])(
+    lambda d: ["simulate", "--set", f"packing.file={_fifo(d / 'p.csv')}"])
+simple("target-dev-zero", ["target", "/dev/zero"], "/dev/zero")
+simple("target-folder", ["target", "{d}"], "folder")
+case("target-fifo", ["c.csv", "named pipe"])(lambda d: ["target", _fifo(d / "c.csv")])
+simple("anova-dev-zero", ["anova", "/dev/zero", "--factors", "X1", "--responses", "Y1"], "/dev/zero")
+case("anova-fifo", ["r.csv", "named pipe"])(lambda d: ["anova", _fifo(d / "r.csv"), "--factors", "X1", "--responses", "Y1"])
+simple("train-dev-zero", ["train", "/dev/zero", "--factors", "a", "--responses", "y"], "/dev/zero")
+case("invert-fifo", ["model.json", "named pipe"])(lambda d: ["invert", _fifo(d / "model.json"), "--target", "y1=1"])
+case("import-dev-zero", "/dev/zero", study="external")(lambda d: ["import-results", str(d / "study"), "/dev/zero"])
+case("import-fifo", ["r.csv", "named pipe"], study="external")(
+    lambda d: ["import-results", str(d / "study"), _fifo(d / "r.csv")])
+case("import-folder", "folder", study="external")(lambda d: ["import-results", str(d / "study"), str(d)])
+
+
+def _curves_study(d, make_entry):
+    """The analytic study with its targets read from ``[target] curves`` matching what ``make_entry`` makes."""
+    make_entry(d / "study")
+    return _edit_study(d, "crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n",
+                       'curves = ["tester*"]\n')
+
+
+case("run-curves-glob-matches-folder", ["tester", "folder"], study="analytic")(
+    lambda d: ["run", _curves_study(d, lambda s: (s / "tester-1").mkdir()), "--no-progress"])
+case("run-curves-glob-matches-fifo", ["tester", "named pipe"], study="analytic")(
+    lambda d: ["run", _curves_study(d, lambda s: _fifo(s / "tester-1.csv")), "--no-progress"])
+case("run-curves-huge-sparse", ["tester", "MiB"], study="analytic")(
+    lambda d: ["run", _curves_study(d, lambda s: _sparse(s / "tester-1.csv", 100 * 1024**2)), "--no-progress"])
+
+# --- 8. speed of refusal: size first (a 50 MB config is refused before it is parsed)
+case("run-config-50MB", ["study.toml", "MiB"])(
+    lambda d: ["run", write(d / "x" / "study.toml", "# padding\n" * 5_000_000), "--no-progress"])
+case("run-config-sparse-1GB", ["study.toml", "MiB"])(
+    lambda d: ["run", _sparse(d / "x" / "study.toml", 1024**3), "--no-progress"])
+case("simulate-config-50MB", ["m.toml", "MiB"])(lambda d: ["simulate", write(d / "m.toml", "# pad\n" * 9_000_000)])
+case("target-huge-sparse", ["c.csv", "MiB"])(lambda d: ["target", _sparse(d / "c.csv", 100 * 1024**2)])
+case("anova-huge-sparse", ["r.csv", "MiB"])(
+    lambda d: ["anova", _sparse(d / "r.csv", 100 * 1024**2), "--factors", "X1", "--responses", "Y1"])
+case("simulate-packing-huge-sparse", ["p.csv", "MiB"])(
+    lambda d: ["simulate", "--set", f"packing.file={_sparse(d / 'p.csv', 100 * 1024**2)}"])
+case("import-huge-sparse", ["r.csv", "MiB"], study="external")(
+    lambda d: ["import-results", str(d / "study"), _sparse(d / "r.csv", 100 * 1024**2)])
+
+# --- 3. silently wrong numbers from extreme values: refused at the edge, the limit named
+case("import-load-1e308", ["screening-001", "crushing load"], study="external")(
+    lambda d: _ext(d, "screening-001,0.4,1e308\n"))
+case("import-displacement-1e308-mm", ["screening-001", "crushing displacement"], study="external")(
+    lambda d: _ext(d, "screening-001,1e308,50\n"))
+case("import-unit-m-on-mm-values", ["screening-001", "granule.diameter"], study="external")(
+    lambda d: _ext(d, "screening-001,0.4,50\n", "m,N"))
+case("import-load-1e5-kN", ["screening-001", "crushing load"], study="external")(
+    lambda d: _ext(d, "screening-001,0.4,100000\n", "mm,kN"))
+study_case("config-target-displacement-0.4-m", "crushing_displacement_m = 0.45e-3", "crushing_displacement_m = 0.4",
+           ["study.toml", "granule.diameter"])
+study_case("config-target-load-1e308", "crushing_load_N = 58.668", "crushing_load_N = 1e308",
+           ["study.toml", "crushing load"])
+study_case("config-target-load-inf", "crushing_load_N = 58.668", "crushing_load_N = inf", "crushing_load_N")
+study_case("config-weights-inf", "[inverse]\n", "[inverse]\nweights = [inf, 1]\n", "inverse.weights")
+study_case("config-weights-1e309", "[inverse]\n", "[inverse]\nweights = [1e309, 1e308]\n", "inverse.weights")
+case("invert-target-1e308", ["y1", "training range"])(lambda d: _invert(d, targets=("y1=1e308", "y2=2.2")))
+case("invert-target-minus-1e308", ["y1", "training range"])(lambda d: _invert(d, targets=("y1=-1e308", "y2=2.2")))
+case("invert-target-far", ["y1", "training range"])(lambda d: _invert(d, targets=("y1=1e4", "y2=2.2")))
+case("invert-target-inf", "y1")(lambda d: _invert(d, targets=("y1=inf", "y2=2.2")))
+case("invert-weights-inf", "weights")(lambda d: _invert(d, extra=("--weights", "inf,1")))
+simple("design-factor-1e309", ["design", "pb", "--factor", "X1=0:1e309", "--factor", "X2=0:1"], "X1")
+
+# --- 4. allocations sized by data: sized before allocating, the limit named
+case("invert-intervals-60000-rows", "BONDCAL_MAX_GP_RUNS")(
+    lambda d: _invert(d, _mutate("rsm", lambda m: (m["data"].__setitem__("n_samples", 60000),
+                                                   m["data"].__setitem__("X", [[i % 7 / 7, i % 11 / 11]
+                                                                               for i in range(60000)]),
+                                                   m["data"].__setitem__("Y", [[1 + i % 5 / 2.5, 2 + i % 3 / 3]
+                                                                               for i in range(60000)]))),
+                      extra=("--intervals",)))
+SEQ = '[calibration]\nmethod = "sequential"\n[sequential]\n'
+study_case("config-sequential-100000", "[inverse]\n", SEQ + "max_runs = 100000\nbatch_size = 100000\n[inverse]\n",
+           ["sequential.max_runs", "BONDCAL_MAX_GP_RUNS"])
+study_case("config-sequential-batch-huge", "[inverse]\n", SEQ + "max_runs = 25\nbatch_size = 100000\n[inverse]\n",
+           ["sequential.batch_size", "BONDCAL_MAX_BATCH"])
+study_case("config-sequential-n-init-huge", "[inverse]\n", SEQ + "max_runs = 10000000\nn_init = 10000000\n[inverse]\n",
+           ["sequential", "BONDCAL_MAX_GP_RUNS"])
+study_case("config-workers-1e8", 'name = "local"', 'name = "local"\nworkers = 100000000', "executor.workers")
+study_case("config-workers-float-1e8", 'name = "local"', 'name = "local"\nworkers = 1e8', "executor.workers")
+study_case("config-chunk-size-huge", "chunk_size = 4", "chunk_size = 1000000000", "executor.chunk_size")
+study_case("run-workers-1e8", None, "", "--workers", extra=("--workers", "100000000"))
+case("invert-repeats-1e12", "--repeats")(lambda d: _invert(d, extra=("--intervals", "--repeats", "1000000000000")))
+case("invert-repeats-float", "--repeats")(lambda d: _invert(d, extra=("--intervals", "--repeats", "1e12")))
+
+# --- 5. quiet loss: stage results whose store is gone are one line, never the old answer
+def _lose_store(d, how):
+    study = d / "study"
+    for p in study.glob("store.sqlite*"):
+        p.unlink()
+    if how == "empty":
+        (study / "store.sqlite").write_bytes(b"")
+    elif how == "other":
+        from bondcal.study.store import Store
+
+        Store.open(study).close()
+    return ["run", str(study / "study.toml"), "--no-progress"]
+
+
+case("run-store-deleted", ["store.sqlite", "gone"], study="analytic")(lambda d: _lose_store(d, "deleted"))
+case("run-store-empty", ["store.sqlite", "gone"], study="analytic")(lambda d: _lose_store(d, "empty"))
+case("run-store-replaced", ["store.sqlite", "gone"], study="analytic")(lambda d: _lose_store(d, "other"))
+
+# --- 6. warnings: a GP model.json with absurd kernel hyper-parameters is one line, no scikit-learn warning
+case("invert-gp-theta-huge", ["model.json", "kernel_theta"])(
+    lambda d: _invert(d, _mutate("gp", lambda m: m["state"]["kernel_theta"][0].__setitem__(0, 1e300))))
+case("invert-gp-theta-tiny", ["model.json", "kernel_theta"])(
+    lambda d: _invert(d, _mutate("gp", lambda m: m["state"]["kernel_theta"][1].__setitem__(1, -1e300))))
+
+# --- 7. doubtful acceptances, decided (docs/limits.md "Decided cases")
+study_case("config-model-int-as-text", "[target]\n", '[model]\n"packing.ensemble" = "3"\n[target]\n',
+           "packing.ensemble")
+study_case("config-levels-as-text", "levels = 3", 'levels = "3"', "factorial.levels")
+study_case("config-seed-as-text", "seed = 3", 'seed = "3"', "study.seed")
+study_case("config-factor-low-as-text", "low = 6.4e9", 'low = "6.4e9"', "bond.normal_stiffness_per_area")
+study_case("config-force-scale-1e308", "[target]\n", '[model]\n"granule.force_scale" = 1e308\n[target]\n',
+           "granule.force_scale")
+simple("simulate-force-scale-1e308", ["simulate", "--set", "granule.force_scale=1e308"], "granule.force_scale")
+study_case("config-two-spellings", "[target]\n",
+           '[model]\n"bond.lifecycle" = "contact"\nbond.lifecycle = "formation"\n[target]\n', "bond.lifecycle")
+study_case("config-two-spellings-tables", "[target]\n",
+           '[model]\n"bond.radius" = 2e-4\n[model.bond]\nradius = 1e-4\n[target]\n', "bond.radius")
+study_case("config-two-spellings-base", '"bond.radius" = 0.18e-3', '"bond.radius" = 0.18e-3\nbond.radius = 0.2e-3',
+           "bond.radius")
+case("simulate-two-spellings", "bond.lifecycle")(
+    lambda d: ["simulate", write(d / "m.toml", '[model]\n"bond.lifecycle" = "contact"\nbond.lifecycle = "formation"\n')])
+case("simulate-int-as-text", "packing.ensemble")(
+    lambda d: ["simulate", write(d / "m.toml", '[model]\n"packing.ensemble" = "3"\n')])
+case("invert-target-sd-0", "--target-sd")(lambda d: _invert(d, extra=("--intervals", "--target-sd", "y1=0")))
+case("invert-target-sd-negative", "--target-sd")(lambda d: _invert(d, extra=("--intervals", "--target-sd", "y1=-1")))
+
+
 # ============================================================================ machinery ========
 def _store_digest(study: Path) -> str:
     """Hash of every stored run (rows of runs and plan, and the curve files)."""
     h = hashlib.sha256()
     db = study / "store.sqlite"
-    if db.is_file() and not db.is_symlink():
+    if db.is_file() and not db.is_symlink() and db.stat().st_size == 0:
+        h.update(b"an empty store.sqlite")
+    elif db.is_file() and not db.is_symlink():
         con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         try:
             for table in ("runs", "plan"):
@@ -503,15 +705,35 @@ def _run_case(c: Case, root: Path, studies: dict) -> dict:
     args = [a.replace("{toml}", str(d / "study" / "study.toml")) for a in c.make(d)]
     before = _store_digest(d / "study") if c.study else None
     env = {k: v for k, v in os.environ.items() if not k.startswith("BONDCAL_")}
-    try:
-        p = subprocess.run([sys.executable, "-m", "bondcal", *args], capture_output=True, text=True, cwd=d,
-                           env=env, preexec_fn=_limits, timeout=WALL_S)
-        rc, err = p.returncode, p.stderr
-    except subprocess.TimeoutExpired:
-        rc, err = "timeout", ""
+    rc, err, child_s, cpu_s = _child([sys.executable, "-m", "bondcal", *args], d, env)
     after = _store_digest(d / "study") if c.study else None
     return {"rc": rc, "err": err, "args": args, "unchanged": before == after, "dir": d,
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, "child_s": child_s, "cpu_s": cpu_s}
+
+
+def _child(argv: list[str], cwd: Path, env: dict) -> tuple[int | str, str, float, float]:
+    """Run ``argv`` under the limits: (exit status or "timeout", stderr, wall s, CPU s of that child alone)."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(argv, stdout=out, stderr=err, cwd=cwd, env=env, preexec_fn=_limits)
+        killed = threading.Event()
+
+        def kill():
+            killed.set()
+            p.kill()
+
+        timer = threading.Timer(WALL_S, kill)
+        timer.start()
+        try:
+            _, status, usage = os.wait4(p.pid, 0)  # its own resource usage, whatever runs beside it
+        finally:
+            timer.cancel()
+        p.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t0
+        err.seek(0)
+        text = err.read().decode(errors="replace")
+    rc = "timeout" if killed.is_set() else p.returncode
+    return rc, text, wall, usage.ru_utime + usage.ru_stime
 
 
 @pytest.fixture(scope="module")
@@ -524,9 +746,11 @@ def outcomes(studies, tmp_path_factory):
             try:
                 out[k] = f.result()
             except Exception as exc:  # a case that cannot even be set up fails alone
-                out[k] = {"rc": "setup", "err": repr(exc), "args": [], "unchanged": True, "dir": root, "wall_s": 0}
-    slowest = sorted(out.items(), key=lambda kv: -kv[1]["wall_s"])[:8]
-    print("\nslowest corpus cases: " + ", ".join(f"{k} {v['wall_s']:.1f} s" for k, v in slowest))
+                out[k] = {"rc": "setup", "err": repr(exc), "args": [], "unchanged": True, "dir": root, "wall_s": 0,
+                          "child_s": 0, "cpu_s": 0}
+    slowest = sorted(out.items(), key=lambda kv: -kv[1]["cpu_s"])[:8]
+    print("\nslowest corpus cases (CPU s, wall s): " + ", ".join(f"{k} {v['cpu_s']:.1f}, {v['child_s']:.1f}"
+                                                               for k, v in slowest))
     return out
 
 
@@ -534,7 +758,7 @@ def test_the_corpus_is_large_and_covers_every_command():
     from bondcal.cli import COMMAND_MODULES
 
     ids = [c.id for c in CASES]
-    assert len(ids) >= 80 and len(set(ids)) == len(ids)
+    assert len(ids) >= 221 and len(set(ids)) == len(ids)  # 161 before issue 18, which asked for 60 more
     prefixes = {i.split("-")[0] for i in ids} | {"config", "run"}
     covered = {m.replace("_", "-").split("-")[0] for m in COMMAND_MODULES} - prefixes
     assert not covered, f"no case for {covered}"
@@ -546,8 +770,11 @@ def test_bad_input_is_one_clean_line(c, outcomes):
     err = o["err"]
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert o["rc"] == 2, f"{o['args']}: exit {o['rc']}\n{err[-2000:]}"
-    assert "Traceback" not in err and "Warning" not in err, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]
+    warned = [ln for ln in lines if "Warning" in ln]
+    assert not warned, f"{len(warned)} warning line(s) on stderr: {err[-2000:]}"
     assert 1 <= len(lines) <= 2, err
+    assert o["cpu_s"] <= REFUSAL_S, f"{o['args']}: refused after {o['cpu_s']:.1f} CPU s (limit {REFUSAL_S} s)"
     assert "error" in lines[-1], err
     assert any(n in err for n in c.names), f"stderr names none of {c.names}: {err}"
     if c.study:

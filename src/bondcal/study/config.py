@@ -49,7 +49,9 @@ class Key:
 
     ``kind``: "int", "float", "str", "bool", "list[str]", "list[float]", "table" (free-form,
     validated by the component that uses it) or "range-table" (factor -> [low, high]).
-    ``default`` None means "not set" (optional, or decided automatically).
+    ``default`` None means "not set" (optional, or decided automatically). ``limit``: the limit of
+    :mod:`bondcal.limits` an int key is a count under (every int is one: runs, steps, epochs...;
+    None for the seed, which has its range).
     """
 
     kind: str
@@ -61,16 +63,18 @@ class Key:
     lo_closed: bool = True
     hi_closed: bool = False
     choices: tuple = ()
+    limit: str | None = "max_runs"
 
 
-def _positive_int(default, doc, unit="", lo=1):
-    return Key("int", default, doc, unit, lo=lo)
+def _positive_int(default, doc, unit="", lo=1, limit="max_runs"):
+    return Key("int", default, doc, unit, lo=lo, limit=limit)
 
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "study": {
         "name": Key("str", "study", "name shown in the report"),
-        "seed": _positive_int(1, "seed of every random choice (designs, data split, PSO, inverse starts)", lo=0),
+        "seed": Key("int", 1, "seed of every random choice (designs, data split, PSO, inverse starts)", lo=0,
+                    hi=2**32 - 1, hi_closed=True, limit=None),
         "profile": Key("str", "paper", "profile the file was written from (informative)", choices=("quick", "paper", "edem", "reach", "fast", "custom")),
     },
     "target": {
@@ -78,9 +82,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "crushing_load_N": Key("float", None, "measured crushing load (give the values, or curves)", "N", lo=0, lo_closed=False),
         "curves": Key("list[str]", None, "tester curve files (paths relative to the study folder; globs allowed)"),
         "drop_fraction": Key("float", 0.3, "crushing = peak before the force drops by this fraction", "", lo=0, hi=1, lo_closed=False, hi_closed=False),
-        "contact_threshold_N": Key("float", 0.05, "force that marks first contact", "N", lo=0, lo_closed=False),
-        "noise_floor_N": Key("float", None, "override: the load cell's noise floor (default: estimated from each curve)", "N", lo=0),
-        "noise_factor": Key("float", 5.0, "a rise or drop counts when it exceeds this many noise floors", "", lo=0, lo_closed=False),
+        "contact_threshold_N": Key("float", 0.05, "force that marks first contact", "N", lo=0, lo_closed=False, hi=1e7, hi_closed=True),
+        "noise_floor_N": Key("float", None, "override: the load cell's noise floor (default: estimated from each curve)", "N", lo=0, hi=1e7, hi_closed=True),
+        "noise_factor": Key("float", 5.0, "a rise or drop counts when it exceeds this many noise floors", "", lo=0, lo_closed=False, hi=1e3, hi_closed=True),
         "sustain_samples": _positive_int(3, "samples a rise or drop must hold to count"),
         "toe_compensation": Key("bool", False, "measure travel from where the straight part of the loading curve meets zero force (ASTM D695), not from first contact"),
         "reader": Key("table", {}, "options of the curve reader (columns, units, delimiter...): see docs/targets.md"),
@@ -95,11 +99,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "method": Key("str", "steepest", "path: 'steepest' (the paper's steepest ascent of the eq. 7 error) or 'target' (straight toward where the screening models meet the targets, for targets far outside the screening box)", choices=("steepest", "target")),
         "scale": Key("str", "log", "method = 'target': fit the screening models to ln Y in geometrically coded factors (power laws, 'log') or to Y ('linear')", choices=("log", "linear")),
         "max_steps": _positive_int(13, "method = 'target': the path grows while its last step is the best, up to this many steps", lo=2),
-        "reach": Key("float", 1.25, "method = 'target': the last step lies this many times as far as the predicted target point", "", lo=0, lo_closed=False),
+        "reach": Key("float", 1.25, "method = 'target': the last step lies this many times as far as the predicted target point", "", lo=0, lo_closed=False, hi=100, hi_closed=True),
         "limits": Key("range-table", None, "method = 'target': factor -> [low, high] SI the path may not leave"),
         "base": Key("point-table", None, "factor -> value (SI) of step 1 for the moving factors (default: the centre of the screening range)"),
         "step": Key("step-table", None, "override: natural step per moving factor, SI, signed (the paper's Table 4: X1 +0.8e9, X2 -0.16e10, X4 +0.1e6, X5 +0.01e-3)"),
-        "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False),
+        "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False, hi=100, hi_closed=True),
         "factorial_range": Key("range-table", None, "override: factor -> [low, high] of the full factorial (default: the steps bracketing the target)"),
     },
     "factorial": {
@@ -110,7 +114,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "baselines": Key("list[str]", ["bp", "gp", "rsm"], "surrogates compared with PSO-BP (bp: network without PSO, gp: Kriging, rsm: quadratic response surface)"),
         "folds": _positive_int(5, "folds of the cross-validation that compares the surrogates", lo=2),
         "split": Key("list[float]", [0.70, 0.15, 0.15], "training / validation / test fractions"),
-        "hidden": Key("int", None, "hidden neurons of PSO-BP (default: chosen from j = sqrt(i + k) + z, z in 1..10, by validation error)", lo=1),
+        "hidden": Key("int", None, "hidden neurons of PSO-BP (default: chosen from j = sqrt(i + k) + z, z in 1..10, by validation error)", lo=1, limit="max_hidden"),
         "particles": _positive_int(30, "PSO swarm size"),
         "iterations": _positive_int(100, "PSO iterations"),
         "epochs": _positive_int(1000, "back-propagation epochs (early stopping after 6 validation failures)"),
@@ -131,9 +135,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "spread": Key("str", "sem", "spread of the measured targets in the posterior: 'sem' (standard error of the mean of the repeats) or 'sd' (their s.d.: which parameters one granule could have)", choices=("sem", "sd")),
     },
     "sequential": {
-        "max_runs": _positive_int(25, "method = 'sequential': budget of runs, the start design included"),
-        "n_init": Key("int", None, "method = 'sequential': runs of the space-filling start (default: 2 x the number of factors)", lo=2),
-        "batch_size": Key("int", None, "method = 'sequential': runs proposed at a time (default: [executor] workers, else the machine's cores; set it so that another machine proposes the same points)", lo=1),
+        "max_runs": _positive_int(25, "method = 'sequential': budget of runs, the start design included", limit="max_gp_runs"),
+        "n_init": Key("int", None, "method = 'sequential': runs of the space-filling start (default: 2 x the number of factors)", lo=2, limit="max_gp_runs"),
+        "batch_size": Key("int", None, "method = 'sequential': runs proposed at a time (default: [executor] workers, else the machine's cores; set it so that another machine proposes the same points)", lo=1, limit="max_batch"),
         "stall_runs": Key("int", None, "method = 'sequential': stop when this many runs improved the best error by less than 1 % of it (default: max(10, 2 x factors); 0: never)", lo=0),
     },
     "engine": {
@@ -141,7 +145,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "executor": {
         "name": Key("str", "local", "local, dask (a LocalCluster on 127.0.0.1) or dask://HOST:PORT"),
-        "workers": Key("int", None, "cores (local) or Dask workers (default: all cores / 2 workers)", lo=1),
+        "workers": Key("int", None, "cores (local) or Dask workers (default: all cores / 2 workers)", lo=1, limit="max_workers"),
         "chunk_size": Key("int", None, "points per stored chunk: an interruption loses at most one chunk (default: 2 x workers)", lo=1),
     },
 }
@@ -248,8 +252,13 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
     """Validate one value against its :class:`Key`; ``name`` is ``section.key``."""
     k = key.kind
     if k in ("int", "float"):
-        return check_number(value, name, owner, lo=key.lo, hi=key.hi, lo_closed=key.lo_closed,
-                            hi_closed=key.hi_closed, unit=key.unit, integer=k == "int")
+        v = check_number(value, name, owner, lo=key.lo, hi=key.hi, lo_closed=key.lo_closed,
+                         hi_closed=key.hi_closed, unit=key.unit, integer=k == "int")
+        if k == "int" and key.limit:  # every int is a count: sized here, before anything is allocated
+            from ..limits import check_count
+
+            check_count(v, f"({name})", owner, key.limit, advice=f"lower {name}")
+        return v
     if k == "str":
         if not isinstance(value, str) or (key.choices and value not in key.choices):
             allowed = f"one of {', '.join(map(repr, key.choices))}" if key.choices else "a string"
@@ -508,18 +517,12 @@ def _check_sizes(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     k = len(fr) if fr else len(sig) if sig else 1  # the factorial varies at least one factor
     check_count(float(levels) ** k, f"runs of the full factorial (factorial.levels = {levels}, {k} factor(s))",
                 owner, advice="lower factorial.levels")
-    for section, key, limit in (("ascent", "steps", "max_runs"), ("ascent", "max_steps", "max_runs"),
-                                ("surrogate", "particles", "max_runs"), ("surrogate", "folds", "max_runs"),
-                                ("inverse", "candidates", "max_runs"), ("inverse", "starts", "max_runs"),
-                                ("sequential", "max_runs", "max_gp_runs"), ("sequential", "n_init", "max_gp_runs"),
-                                ("sequential", "batch_size", "max_batch"), ("executor", "workers", "max_workers"),
-                                ("executor", "chunk_size", "max_runs")):
-        v = s[section][key]
-        if v is not None:  # the sequential method fits its GP to every run: its budget is a GP's size
-            check_count(v, f"({section}.{key})", owner, limit, advice=f"lower {section}.{key}")
-    if s["surrogate"]["hidden"] is not None:
-        check_count(s["surrogate"]["hidden"], "hidden neurons (surrogate.hidden)", owner, "max_hidden",
-                    "lower surrogate.hidden")
+    # each int key is checked against its own limit (Key.limit) when it is read; the defaults too
+    for section, keys in SCHEMA.items():
+        for name, key in keys.items():
+            v = s[section][name]
+            if key.kind == "int" and key.limit and v is not None:
+                check_count(v, f"({section}.{name})", owner, key.limit, advice=f"lower {section}.{name}")
 
 
 def parse_executor(value: str, where: str = "--executor") -> str:
