@@ -258,6 +258,12 @@ class DaskExecutor:
         chunks = _chunks(todo, self.chunk_size)
         store.mark_running([p.run_key for p in todo])
         model = dict(model)  # small: shipped with each task (scattering a dict would scatter its values)
+        if self.engine_name == "builtin" and todo:
+            from ..dem import announce_compilation, kernels
+
+            # the workers compile what numba has not cached beside the kernels (a fresh clone): say so here,
+            # once, since a worker's stderr is not the user's
+            announce_compilation(kernels.compress_batch)
         futures = {}
         for i, chunk in enumerate(chunks):
             fut = self.client.submit(evaluate_chunk, self.engine_name, self.engine_options, model,
