@@ -462,7 +462,7 @@ case("export-design-bad-stage", "screenin", study="external")(
 
 
 # ============================================================================ round 3 ==========
-# Issue 18: unbounded recursion, special files, extreme values, allocations sized by data, quiet
+# Issue 18 (94 cases): unbounded recursion, special files, extreme values, allocations sized by data, quiet
 # loss of the store, warnings, doubtful acceptances, speed of refusal.
 
 def _deep_brackets(n):
@@ -585,6 +585,13 @@ case("invert-target-minus-1e308", ["y1", "training range"])(lambda d: _invert(d,
 case("invert-target-far", ["y1", "training range"])(lambda d: _invert(d, targets=("y1=1e4", "y2=2.2")))
 case("invert-target-inf", "y1")(lambda d: _invert(d, targets=("y1=inf", "y2=2.2")))
 case("invert-weights-inf", "weights")(lambda d: _invert(d, extra=("--weights", "inf,1")))
+case("anova-cell-1e308", ["results.csv", "1e308"])(lambda d: _anova(d, RESULTS.replace(",50\n", ",1e308\n", 1)))
+case("anova-cell-1e200", ["results.csv", "1e200"])(lambda d: _anova(d, RESULTS.replace(",50\n", ",1e200\n", 1)))
+case("ascent-cell-1e200", ["results.csv", "1e200"])(
+    lambda d: ["ascent", _anova(d, RESULTS.replace(",50\n", ",1e200\n", 1))[1], "--factors", "X1,X2,X3",
+               "--responses", "Y1,Y2", "--target", "Y1=0.45", "--target", "Y2=58"])
+case("train-response-1e308", ["data.csv", "1e308"])(lambda d: _train(d, TRAIN.replace("\n0,0,0.0\n", "\n0,0,1e308\n")))
+case("train-factor-1e308", ["data.csv", "1e308"])(lambda d: _train(d, TRAIN.replace("\n0,0,0.0\n", "\n1e308,0,1\n")))
 simple("design-factor-1e309", ["design", "pb", "--factor", "X1=0:1e309", "--factor", "X2=0:1"], "X1")
 
 # --- 4. allocations sized by data: sized before allocating, the limit named

@@ -361,7 +361,16 @@ def _response_values(frame, response, response_name, where: str) -> tuple[np.nda
     bad = np.flatnonzero(~np.isfinite(y))
     if bad.size:
         raise ConfigError(f"{response_name} is missing or not finite in run {bad[0] + 1} of {where}.")
+    big = np.flatnonzero(np.abs(y) > MAX_RESPONSE)
+    if big.size:  # its square overflows the sums of squares: a wrong F and "fits exactly", not a test
+        raise ConfigError(f"{response_name} = {y[big[0]]:.4g} in run {big[0] + 1} of {where} is larger than "
+                          f"{MAX_RESPONSE:.0e} in size, whose squares the ANOVA cannot add; is the value (its "
+                          f"unit) right?")
     return y, response_name
+
+
+#: Largest response magnitude the ANOVA takes: the sums of squares of up to 1e5 runs stay finite.
+MAX_RESPONSE = 1e150
 
 
 class _Fit:

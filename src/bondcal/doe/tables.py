@@ -18,13 +18,18 @@ import pandas as pd
 from bondcal.core.errors import InputFileError, suggest
 
 
+#: Largest magnitude of a cell of a results table: squares of up to 1e5 such values stay finite.
+MAX_MAGNITUDE = 1e150
+
+
 def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
     """Read ``path`` (CSV) and return the ``columns`` as floats, in file order.
 
     Raises
     ------
     InputFileError
-        Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell.
+        Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell, or
+        one larger than :data:`MAX_MAGNITUDE` in size.
     """
     from ..limits import read_input_text
 
@@ -67,6 +72,9 @@ def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
             if not np.isfinite(v):
                 what = "empty" if cell == "" else f"not a finite number: {cell!r}"
                 raise InputFileError(f"{p}, row {i + 2}, column '{c}': the cell is {what}.")
+            if abs(v) > MAX_MAGNITUDE:  # squared by every fit (ANOVA, least squares, scaling): inf, NaN
+                raise InputFileError(f"{p}, row {i + 2}, column '{c}': {cell} is larger than {MAX_MAGNITUDE:.0e} "
+                                     f"in size, which no fit can square; is the value (its unit) right?")
             out[i, j] = v
     return pd.DataFrame(out, columns=list(columns))
 
