@@ -13,6 +13,7 @@ import csv
 import json
 import re
 import sqlite3
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -61,9 +62,19 @@ def done(tmp_path_factory) -> tuple[Path, int, str]:
 
     d = tmp_path_factory.mktemp("seq") / "study"
     buf = io.StringIO()
-    with redirect_stdout(buf):
+    with redirect_stdout(buf), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # every warning a user would see on the terminal
         rc = main(["run", str(_sequential(d)), "--no-progress"])
+    WARNED[:] = [f"{w.filename}:{w.lineno}: {w.category.__name__}: {w.message}" for w in caught]
     return d, rc, buf.getvalue()
+
+
+WARNED: list[str] = []  # the warnings of the `done` study
+
+
+def test_a_sequential_study_warns_nothing(done):
+    # emcee's autocorrelation estimate divided by a stuck walker's zero variance on every study
+    assert not WARNED, WARNED
 
 
 # ------------------------------------------------------------------------------ the method ------

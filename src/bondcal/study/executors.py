@@ -236,8 +236,10 @@ class DaskExecutor:
         self.cluster = None
         if address == "dask":
             self.workers = int(workers or 2)
+            # dashboard_address=None still binds the scheduler's HTTP server to 8787, warning on the terminal
+            # when another cluster holds that port; ":0" takes a free one, silently
             self.cluster = LocalCluster(host="127.0.0.1", n_workers=self.workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=None)
+                                        processes=True, dashboard_address=":0")
             self.client = Client(self.cluster)
         else:
             target = "tcp://" + address.split("://", 1)[1]
