@@ -17,7 +17,6 @@ import pandas as pd
 
 from bondcal.core.errors import InputFileError, suggest
 
-
 #: Largest magnitude of a cell of a results table: squares of up to 1e5 such values stay finite.
 MAX_MAGNITUDE = 1e150
 

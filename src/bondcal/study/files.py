@@ -175,8 +175,15 @@ class StageFolder:
         p = self.path(name)
         if not p.is_file():
             return self._missing(name, required)
-        try:
-            obj = json.loads(p.read_text(encoding="utf-8"))
+        from ..core.errors import BondcalError
+        from ..limits import read_input_text
+
+        try:  # a regular file of at most max_data_bytes (the study folder may come from someone else)
+            obj = json.loads(read_input_text(p, "stage file"))
+        except RecursionError:
+            return self.corrupt(name, "is JSON nested too deeply")
+        except BondcalError as exc:
+            return self.corrupt(name, str(exc).removeprefix(f"{p}: "))
         except (OSError, ValueError, UnicodeDecodeError) as exc:
             return self.corrupt(name, f"is not valid JSON ({exc})" if not self.strict else f"cannot be read ({exc})")
         if self.strict or isinstance(obj, dict):

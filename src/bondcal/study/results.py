@@ -212,7 +212,7 @@ class StudyResults:
                 continue
             try:
                 ev = json.loads(line)
-            except ValueError:
+            except (ValueError, RecursionError):
                 self.note("study", f"log.jsonl:{i}", "corrupt", "line is not JSON; skipped")
                 continue
             if isinstance(ev, dict):

@@ -233,9 +233,12 @@ class Study:
 
     def _done(self, stage: str) -> dict[str, Any]:
         """The stage's ``done.json`` ({} when it is not there or does not parse)."""
-        try:
-            d = json.loads((self.stage_dir(stage) / "done.json").read_text())
-        except (OSError, ValueError):
+        from ..core.errors import BondcalError
+        from ..limits import read_input_text
+
+        try:  # a regular file of at most max_data_bytes: anything else is no record
+            d = json.loads(read_input_text(self.stage_dir(stage) / "done.json", "stage record"))
+        except (OSError, ValueError, RecursionError, BondcalError):
             return {}
         return d if isinstance(d, dict) else {}
 
