@@ -46,3 +46,19 @@ def test_zero_target_refused():
         weighted_relative_error([[1.0, 2.0]], [0.0, 1.0])
     with pytest.raises(ConfigError, match="2 weights"):
         weighted_relative_error([[1.0, 2.0]], [1.0, 1.0], [1.0])
+
+
+@given(st.lists(st.floats(0, 1.7976931348623157e308), min_size=2, max_size=2).filter(lambda w: max(w) > 0))
+def test_any_finite_weights_normalise_without_overflow(w):
+    # [1e308, 1e308] summed to inf: every weight 0, and "weighted relative error 0 %" for a run 33 % off
+    from bondcal.doe.objective import normalise_weights
+
+    n = normalise_weights(w, 2)
+    assert np.all(np.isfinite(n)) and np.isclose(n.sum(), 1.0) and np.all(n >= 0)
+    assert n[np.argmax(w)] >= 0.5
+    err = weighted_relative_error([[0.6e-3, 58.668]], [0.45e-3, 58.668], w)[0]
+    assert np.isclose(err, n[0] * (0.6 - 0.45) / 0.45)
+
+
+def test_huge_equal_weights_are_equal_weights():
+    assert weighted_relative_error([[0.6, 1.0]], [0.45, 1.0], [1e308, 1e308])[0] == pytest.approx(1 / 6)

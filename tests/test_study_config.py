@@ -125,3 +125,11 @@ def test_a_step_table_with_the_target_walk_is_refused(tmp_path):
                  + '[ascent.step]\n"bond.radius" = 1e-5\n')
     with pytest.raises(ConfigError, match=r"\[ascent\].*method is 'target'.*delete the \[ascent.step\] table"):
         load(p)
+
+
+def test_inverse_weights_are_stored_normalised_without_overflow(tmp_path):
+    from study_helpers import write_study
+
+    p = write_study(tmp_path / "s", extra="")
+    p.write_text(p.read_text().replace("[inverse]\n", "[inverse]\nweights = [1e308, 1e308]\n"))
+    assert load(p)["inverse"]["weights"] == [0.5, 0.5]
