@@ -64,3 +64,57 @@ def test_sniff_whitespace_and_ragged_rows():
 def test_flatten_nested_and_dotted_keys_alike():
     assert flatten({"bond": {"radius": 2e-4, "x": {"y": 1}}, "loading.platen_speed": 0.1}) == {
         "bond.radius": 2e-4, "bond.x.y": 1, "loading.platen_speed": 0.1}
+
+
+# ------------------------------------------------------------------ the one reader, TOML depth
+def test_only_regular_files_are_read_and_never_past_the_cap(tmp_path):
+    import os
+
+    import pytest
+
+    from bondcal.core.errors import InputFileError
+    from bondcal.core.io import read_regular_file
+
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)  # opened without blocking: refused at once, never read
+    for path, what in [(fifo, "named pipe"), ("/dev/zero", "character device"), (tmp_path, "folder")]:
+        with pytest.raises(InputFileError, match=what):
+            read_regular_file(path, 1024, "config")
+    sparse = tmp_path / "big.csv"
+    with sparse.open("wb") as fh:
+        fh.truncate(10 * 2**20)
+    with pytest.raises(InputFileError, match=r"big.csv: 10 MiB, larger than the limit of 1 MiB .*BONDCAL_X"):
+        read_regular_file(sparse, 2**20, "data file", limit="BONDCAL_X")
+    (tmp_path / "ok.txt").write_bytes(b"abc")
+    assert read_regular_file(tmp_path / "ok.txt", 3, "x") == b"abc"
+    with pytest.raises(FileNotFoundError):
+        read_regular_file(tmp_path / "nope", 3, "x")
+
+
+def test_a_key_written_twice_is_refused_and_flatten_walks_any_depth():
+    import pytest
+
+    from bondcal.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="'bond.lifecycle' is written twice"):
+        flatten({"bond.lifecycle": "contact", "bond": {"lifecycle": "formation"}}, where="f.toml [model]")
+    deep: dict = {}
+    node = deep
+    for _ in range(30):
+        node["a"] = {}
+        node = node["a"]
+    node["b"] = 1
+    assert flatten(deep) == {".".join(["a"] * 30) + ".b": 1}
+
+
+@given(st.integers(1, 60), st.sampled_from(["[", "{", "."]))
+def test_the_depth_scan_bounds_what_tomllib_builds(n, kind):
+    import tomllib
+
+    from bondcal.core.io import nesting_depth, toml_depth
+
+    text = {"[": "x = " + "[" * n + "]" * n, "{": "x = " + "{a = " * n + "1" + "}" * n,
+            ".": ".".join(["k"] * (n + 1)) + " = 1.5"}[kind]
+    raw = tomllib.loads(text)
+    assert toml_depth(text) + 1 >= nesting_depth(raw)  # the scan never underestimates
+    assert toml_depth(text + ' # [[[[ {{{{ a.b.c\ns = "[[[[.]]]]"\n') == toml_depth(text)
