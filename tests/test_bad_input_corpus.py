@@ -462,7 +462,7 @@ case("export-design-bad-stage", "screenin", study="external")(
 
 
 # ============================================================================ round 3 ==========
-# Issue 18 (94 cases): unbounded recursion, special files, extreme values, allocations sized by data, quiet
+# Issue 18 (96 cases): unbounded recursion, special files, extreme values, allocations sized by data, quiet
 # loss of the store, warnings, doubtful acceptances, speed of refusal.
 
 def _deep_brackets(n):
@@ -633,6 +633,10 @@ def _lose_store(d, how):
 case("run-store-deleted", ["store.sqlite", "gone"], study="analytic")(lambda d: _lose_store(d, "deleted"))
 case("run-store-empty", ["store.sqlite", "gone"], study="analytic")(lambda d: _lose_store(d, "empty"))
 case("run-store-replaced", ["store.sqlite", "gone"], study="analytic")(lambda d: _lose_store(d, "other"))
+case("report-store-deleted", ["store.sqlite", "gone"], study="analytic")(
+    lambda d: ["report", _lose_store(d, "deleted")[1].removesuffix("/study.toml")])
+case("report-store-replaced", ["store.sqlite", "gone"], study="analytic")(
+    lambda d: ["report", _lose_store(d, "other")[1].removesuffix("/study.toml")])
 
 # --- 6. warnings: a GP model.json with absurd kernel hyper-parameters is one line, no scikit-learn warning
 case("invert-gp-theta-huge", ["model.json", "kernel_theta"])(

@@ -60,6 +60,8 @@ def test_a_store_gone_between_runs_is_one_line_and_no_stale_result(done_study, t
     assert main(["status", str(d)]) == 0
     out, _ = capsys.readouterr()
     assert "lost" in out and "no longer in" in out
+    assert main(["report", str(d)]) == 2  # nor does the report show them
+    assert "gone" in _one_line(capsys.readouterr().err)
     # deleting the stages, as the line says, computes the study anew
     shutil.rmtree(d / "stages")
     assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0

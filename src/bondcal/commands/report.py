@@ -20,12 +20,31 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _check_store_kept(d: Path) -> None:
+    """Refuse, in one line, to report stage results whose runs are gone (a store deleted, emptied or
+    replaced): the same check as ``bondcal run``'s."""
+    from ..study import Study
+    from ..study.store import Store
+
+    if not (d / "study.toml").is_file():
+        return  # not a study: build_report says so
+    study = Study.from_toml(d / "study.toml")
+    db = d / "store.sqlite"
+    store = Store.open(d, readonly=True) if db.is_file() and db.stat().st_size else None
+    try:
+        study.check_store_kept(store)
+    finally:
+        if store is not None:
+            store.close()
+
+
 def run(args) -> int:
     from ..report import build_report
 
     d = Path(args.study)
     if d.name == "study.toml" or d.suffix == ".toml":
         d = d.parent
+    _check_store_kept(d)
     try:
         path = build_report(d)
     except OSError as exc:

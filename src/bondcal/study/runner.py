@@ -110,10 +110,10 @@ class Study:
         hashes = self._hashes()
         t0 = time.perf_counter()
         summary: dict[str, Any] = {"stages": {}}
-        self._check_store_kept(None)  # before Store.open creates a missing or empty store
+        self.check_store_kept(None)  # before Store.open creates a missing or empty store
         store = Store.open(self.dir)
         try:
-            self._check_store_kept(store)
+            self.check_store_kept(store)
         except BaseException:
             store.close()
             raise
@@ -212,7 +212,7 @@ class Study:
                 out.append(stage)
         return out
 
-    def _check_store_kept(self, store: Store | None) -> None:
+    def check_store_kept(self, store: Store | None) -> None:
         """Refuse to go on from stage results whose runs are gone (one line, exit status 2)."""
         lost = self.lost_stages(store)
         if not lost:
