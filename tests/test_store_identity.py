@@ -62,7 +62,9 @@ def test_a_store_gone_between_runs_is_one_line_and_no_stale_result(done_study, t
     assert "lost" in out and "no longer in" in out
     assert main(["report", str(d)]) == 2  # nor does the report show them
     assert "gone" in _one_line(capsys.readouterr().err)
-    # deleting the stages, as the line says, computes the study anew
+    # --from the first lost stage, as the line says, computes them anew; so does deleting the stages
+    assert main(["run", str(d / "study.toml"), "--no-progress", "--from", "targets", "--until", "screening"]) == 0
+    capsys.readouterr()
     shutil.rmtree(d / "stages")
     assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0
 

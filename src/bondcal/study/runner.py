@@ -110,10 +110,13 @@ class Study:
         hashes = self._hashes()
         t0 = time.perf_counter()
         summary: dict[str, Any] = {"stages": {}}
-        self.check_store_kept(None)  # before Store.open creates a missing or empty store
+        # stages that run anyway (forced by --from, or their inputs changed) do not show old results
+        redo = {s.name for i, s in enumerate(self.pipeline) if (first_forced is not None and i >= first_forced)
+                or self._done(s.name).get("inputs_hash") != hashes[s.name]}
+        self.check_store_kept(None, redo)  # before Store.open creates a missing or empty store
         store = Store.open(self.dir)
         try:
-            self.check_store_kept(store)
+            self.check_store_kept(store, redo)
         except BaseException:
             store.close()
             raise
@@ -192,9 +195,10 @@ class Study:
         return "done"
 
     # ------------------------------------------------------------------ state
-    def lost_stages(self, store: Store | None) -> list[str]:
+    def lost_stages(self, store: Store | None, skip: set[str] = frozenset()) -> list[str]:
         """Stages recorded as done from the runs of a store that is not ``store`` (None: no store,
-        or an empty file): their results show runs that are gone.
+        or an empty file): their results show runs that are gone. ``skip``: stages left out (those
+        a run computes again anyway).
 
         A ``done.json`` written before stores had an id names none; it is taken as this store's
         unless the store is missing or empty.
@@ -203,6 +207,8 @@ class Study:
         missing = store is None and (not db.is_file() or db.stat().st_size == 0)
         out = []
         for stage in self.stages:
+            if stage in skip:
+                continue
             rec = self._done(stage)
             if not rec.get("inputs_hash"):
                 continue
@@ -212,16 +218,17 @@ class Study:
                 out.append(stage)
         return out
 
-    def check_store_kept(self, store: Store | None) -> None:
+    def check_store_kept(self, store: Store | None, skip: set[str] = frozenset()) -> None:
         """Refuse to go on from stage results whose runs are gone (one line, exit status 2)."""
-        lost = self.lost_stages(store)
+        lost = self.lost_stages(store, skip)
         if not lost:
             return
         db = self.dir / "store.sqlite"
         what = ("is missing" if not db.exists() else "is empty" if store is None
                 else f"is another store (id {store.store_id[:8]}) than the one they were computed from")
         raise StoreError(f"{db}: {what}, but stage(s) {', '.join(lost)} are recorded as done from its runs, which "
-                         f"are gone; restore the file, or delete {self.dir / 'stages'} to compute the study anew.")
+                         f"are gone; restore the file, or compute them anew (`bondcal run --from {lost[0]}`, or delete "
+                         f"{self.dir / 'stages'}).")
 
     def _hashes(self) -> dict[str, str]:
         """The current inputs hash of every stage, in pipeline order (:data:`NOT_USED` for a stage
