@@ -8,6 +8,7 @@ spreadsheet shows it: the header is row 1) and the offending value.
 from __future__ import annotations
 
 import csv
+import io
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -16,6 +17,9 @@ import pandas as pd
 
 from bondcal.core.errors import InputFileError, suggest
 
+#: Largest magnitude of a cell of a results table: squares of up to 1e5 such values stay finite.
+MAX_MAGNITUDE = 1e150
+
 
 def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
     """Read ``path`` (CSV) and return the ``columns`` as floats, in file order.
@@ -23,15 +27,19 @@ def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
     Raises
     ------
     InputFileError
-        Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell.
+        Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell, or
+        one larger than :data:`MAX_MAGNITUDE` in size.
     """
+    from ..limits import read_input_text
+
     p = Path(path)
-    if not p.is_file():
-        raise InputFileError(f"Results file {p} does not exist.")
+    try:  # a regular file of at most max_data_bytes
+        text = read_input_text(p, "results file", encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputFileError(f"Results file {p} does not exist.") from None
     try:
-        with p.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError) as exc:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
         raise InputFileError(f"Cannot read {p}: {exc}.") from None
     rows = [r for r in rows if any(c.strip() for c in r)]
     if not rows:
@@ -63,6 +71,9 @@ def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
             if not np.isfinite(v):
                 what = "empty" if cell == "" else f"not a finite number: {cell!r}"
                 raise InputFileError(f"{p}, row {i + 2}, column '{c}': the cell is {what}.")
+            if abs(v) > MAX_MAGNITUDE:  # squared by every fit (ANOVA, least squares, scaling): inf, NaN
+                raise InputFileError(f"{p}, row {i + 2}, column '{c}': {cell} is larger than {MAX_MAGNITUDE:.0e} "
+                                     f"in size, which no fit can square; is the value (its unit) right?")
             out[i, j] = v
     return pd.DataFrame(out, columns=list(columns))
 

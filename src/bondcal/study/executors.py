@@ -236,8 +236,10 @@ class DaskExecutor:
         self.cluster = None
         if address == "dask":
             self.workers = int(workers or 2)
+            # dashboard_address=None still binds the scheduler's HTTP server to 8787, warning on the terminal
+            # when another cluster holds that port; ":0" takes a free one, silently
             self.cluster = LocalCluster(host="127.0.0.1", n_workers=self.workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=None)
+                                        processes=True, dashboard_address=":0")
             self.client = Client(self.cluster)
         else:
             target = "tcp://" + address.split("://", 1)[1]
@@ -258,6 +260,12 @@ class DaskExecutor:
         chunks = _chunks(todo, self.chunk_size)
         store.mark_running([p.run_key for p in todo])
         model = dict(model)  # small: shipped with each task (scattering a dict would scatter its values)
+        if self.engine_name == "builtin" and todo:
+            from ..dem import announce_compilation, kernels
+
+            # the workers compile what numba has not cached beside the kernels (a fresh clone): say so here,
+            # once, since a worker's stderr is not the user's
+            announce_compilation(kernels.compress_batch)
         futures = {}
         for i, chunk in enumerate(chunks):
             fut = self.client.submit(evaluate_chunk, self.engine_name, self.engine_options, model,

@@ -181,9 +181,15 @@ def check_document(doc, source: str = "the model") -> None:
             theta = _field(state, "kernel_theta", "state")
             if not isinstance(theta, list) or len(theta) != k:
                 raise _Bad(f"'state.kernel_theta' must hold one list per response ({k})")
-            m = _gp_kernel(i).theta.size
+            kernel = _gp_kernel(i)
+            m = kernel.theta.size
+            lo_b, hi_b = kernel.bounds[:, 0] - 1e-6, kernel.bounds[:, 1] + 1e-6  # ln of the fit's bounds
             for c, t in enumerate(theta):
-                _array(t, f"state.kernel_theta[{c}]", (m,))
+                a = _array(t, f"state.kernel_theta[{c}]", (m,))
+                if np.any(a < lo_b) or np.any(a > hi_b):  # exp() of it overflows in scikit-learn, with warnings
+                    j = int(np.argmax((a < lo_b) | (a > hi_b)))
+                    raise _Bad(f"'state.kernel_theta[{c}][{j}]' = {a[j]:.4g} lies outside the kernel's bounds "
+                               f"[{kernel.bounds[j, 0]:.4g}, {kernel.bounds[j, 1]:.4g}] (ln of the hyper-parameter)")
         elif kind == "rsm":
             scaling("input", i)
             terms = _field(state, "terms", "state")
@@ -260,21 +266,13 @@ def load_surrogate(path) -> SurrogateBase:
     InputFileError
         Missing or unreadable file, not JSON, not a bondcal surrogate, another format version.
     """
-    from bondcal.limits import Limits, limits
+    from bondcal.limits import read_input
 
     path = Path(path)
-    cap = int(limits().max_model_bytes)
-    try:
-        if not path.is_file():
-            raise InputFileError(f"Cannot read model file {path}: "
-                                 f"{'no such file' if not path.exists() else 'not a regular file'}.")
-        with path.open("rb") as fh:
-            raw = fh.read(cap + 1)  # never more than the cap, whatever the file claims
-    except OSError as exc:
-        raise InputFileError(f"Cannot read model file {path}: {exc.strerror or exc}.") from None
-    if len(raw) > cap:
-        raise InputFileError(f"{path}: larger than {cap / 2**20:.4g} MiB ({Limits.variable('max_model_bytes')}); "
-                             f"not a bondcal surrogate, or raise the limit.")
+    try:  # a regular file of at most max_model_bytes, never more read whatever the file claims
+        raw = read_input(path, "model file", "max_model_bytes")
+    except FileNotFoundError:
+        raise InputFileError(f"Cannot read model file {path}: no such file.") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

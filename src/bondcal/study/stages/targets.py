@@ -147,15 +147,31 @@ def run(ctx: "StageContext") -> TargetsOutcome:
             ci95={"crushing_displacement_m": list(res.ci95_displacement_m), "crushing_load_N": list(res.ci95_load_N)},
             n_curves=res.n, files=[str(p.relative_to(c.dir)) if p.is_relative_to(c.dir) else str(p) for p in paths],
             detail=res, curves=curves)
+        from ...core.errors import InputFileError
+        from ...core.results import implausible_crushing
+
+        why = implausible_crushing(res.displacement_m, res.load_N)  # the stage does not read [model]: 1 m bound
+        if why:  # a tester file in mm read as m: refused before anything is simulated
+            raise InputFileError(f"{c.path} [target] curves: the mean {why}")
     result.save(ctx.folder)
     return result
 
 
 def fingerprint(config: "StudyConfig") -> dict[str, Any]:
     """The tester files by content: rewriting the same files (``bondcal init --force``) changes nothing."""
+    from ...core.errors import ConfigError
+    from ...limits import read_input
+
     if not config["target"]["curves"]:
         return {"curves": []}
-    return {"curves": [(p.name, hashlib.sha256(p.read_bytes()).hexdigest()) for p in config.curve_paths()]}
+    out = []
+    for p in config.curve_paths():
+        try:  # a regular file of at most max_data_bytes (a folder or a pipe the glob matched is one line)
+            raw = read_input(p, f"[target] curves file of {config.path}", error=ConfigError)
+        except FileNotFoundError:
+            raise ConfigError(f"{config.path}: [target] curves file {p} does not exist.") from None
+        out.append((p.name, hashlib.sha256(raw).hexdigest()))
+    return {"curves": out}
 
 
 def table(folder: "StageFolder") -> "pd.DataFrame":
