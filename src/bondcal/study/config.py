@@ -105,7 +105,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "step": Key("step-table", None, "override: natural step per moving factor, SI, signed (the paper's Table 4: X1 +0.8e9, X2 -0.16e10, X4 +0.1e6, X5 +0.01e-3)"),
         "step_fraction": Key("float", 0.25, "step as a fraction of each factor's half-range (coded units) for the factor with the largest effect", "", lo=0, lo_closed=False, hi=100, hi_closed=True),
         "factorial_range": Key("range-table", None, "override: factor -> [low, high] of the full factorial (default: the steps bracketing the target)"),
-        "min_span": Key("float", 0.5, "least width of the factorial's range of each moving factor, as a fraction of its screening range (HIGH - LOW): narrower bracketing steps are widened to it about the best step, since a range narrower than the packing scatter leaves the surrogate fitting noise (0: the steps as they are)", "", lo=0),
+        "min_span": Key("float", 0.5, "least width of the factorial's range of each moving factor, as a fraction of its screening range (HIGH - LOW): narrower bracketing steps are widened to it about the best step, since a range narrower than the packing scatter leaves the surrogate fitting noise (0: the steps as they are)", "", lo=0, hi=10, hi_closed=True),
     },
     "factorial": {
         "levels": _positive_int(4, "levels of each factor in the full factorial", lo=2),
