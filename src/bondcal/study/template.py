@@ -62,7 +62,7 @@ PAPER_ASCENT = {"method": "steepest", "base": {"bond.radius": 0.18e-3},
 DERIVED_ASCENT: dict[str, Any] = {"method": "target"}
 
 #: The sequential method's budget in the fast profile (runs).
-FAST_MAX_RUNS = 30
+FAST_MAX_RUNS = 40
 
 _COMMON: dict[str, dict[str, Any]] = {
     "study": {"name": "coated-fertilizer", "seed": 2021},
