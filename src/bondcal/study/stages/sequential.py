@@ -31,7 +31,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ... import columns
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import InputFileError
 from ..stage import Stage, method_is
@@ -173,13 +172,11 @@ def run(ctx: "StageContext") -> SequentialOutcome:
 
 def _table(ctx: "StageContext", runs: "pd.DataFrame", targets: dict[str, float], batch_of: list[int]) -> "pd.DataFrame":
     """The runs with their batch, relative errors, eq. 7 and (with an ensemble) the packing spread."""
+    from ..scoring import with_errors
+
     out = runs.copy()
     out.insert(2, "batch", batch_of)
-    w = np.asarray(ctx.config["inverse"]["weights"], float)
-    w = w / w.sum()
-    for r in RESPONSE_NAMES:
-        out[columns.rel_error(r)] = (out[r] - targets[r]).abs() / abs(targets[r])
-    out[REL_ERROR_WEIGHTED] = sum(w[i] * out[columns.rel_error(r)] for i, r in enumerate(RESPONSE_NAMES))
+    out = with_errors(out, targets, ctx.config["inverse"]["weights"])
     if int(ctx.config.model.get("packing.ensemble", 1)) > 1:
         sd, _ = ensemble_spread(ctx.diagnostics(out["run_key"].tolist()))
         for j, r in enumerate(RESPONSE_NAMES):

@@ -39,7 +39,6 @@ and writes:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -145,22 +144,19 @@ def convergence(runs: "list[tuple[str, pd.DataFrame]]", targets: dict[str, float
     """
     import pandas as pd
 
-    w = np.asarray(weights, float)
-    w = w / w.sum()
-    rows, seen = [], set()
-    for stage, df in runs:
-        if df is None:
-            continue
-        for _, r in df.iterrows():
-            if r["run_key"] in seen:
-                continue
-            seen.add(r["run_key"])
-            y = [float(r[k]) for k in RESPONSE_NAMES]
-            ok = r["status"] == "ok" and all(math.isfinite(v) for v in y)
-            e = sum(wi * abs(v - targets[k]) / abs(targets[k]) for wi, v, k in zip(w, y, RESPONSE_NAMES))
-            rows.append({"run": len(rows) + 1, "stage": stage, "run_id": r["run_id"], "status": r["status"],
-                         **dict(zip(RESPONSE_NAMES, y)), REL_ERROR_WEIGHTED: e if ok else np.nan})
-    out = pd.DataFrame(rows, columns=["run", "stage", "run_id", "status", *RESPONSE_NAMES, REL_ERROR_WEIGHTED])
+    from ..scoring import eq7
+
+    cols = ["run", "stage", "run_id", "status", *RESPONSE_NAMES, REL_ERROR_WEIGHTED]
+    parts = [df.assign(stage=stage) for stage, df in runs if df is not None]
+    if not parts:
+        out = pd.DataFrame(columns=cols)
+    else:
+        every = pd.concat([p[["stage", "run_id", "run_key", "status", *RESPONSE_NAMES]] for p in parts],
+                          ignore_index=True).drop_duplicates("run_key").reset_index(drop=True)
+        every[list(RESPONSE_NAMES)] = every[list(RESPONSE_NAMES)].astype(float)
+        every[REL_ERROR_WEIGHTED] = eq7(every, targets, weights)
+        every.insert(0, "run", np.arange(1, len(every) + 1))
+        out = every[cols]
     e = out[REL_ERROR_WEIGHTED].to_numpy(float)
     out[BEST] = np.fmin.accumulate(np.where(np.isfinite(e), e, np.inf)) if len(e) else e
     out[BEST] = out[BEST].replace(np.inf, np.nan)
@@ -304,10 +300,10 @@ def _reach(box, X, Y, status, targets, weights, tolerance, err, runs) -> tuple[s
     if diag is not None:  # (the reachable-looking case states the numbers itself)
         return (diag.line if diag.reachable_in_model else f"{head}: {diag.line}"), diag.to_dict()
     # a run in the box is within the tolerance, yet the calibrated set is not (the inverse missed it)
-    w = np.asarray([weights[r] for r in RESPONSE_NAMES], float)
-    t = np.asarray([targets[r] for r in RESPONSE_NAMES], float)
-    e = np.where(np.asarray(status) == "ok", (np.abs(Y - t) / t) @ (w / w.sum()), np.inf)
-    i = int(np.argmin(e))
+    from ..scoring import eq7
+
+    e = eq7(runs, targets, [weights[r] for r in RESPONSE_NAMES])
+    i = int(np.nanargmin(np.where(np.isfinite(e), e, np.inf)))
     return (f"{head}, yet run {runs['run_id'].iloc[i]} is within it ({100 * e[i]:.3g} %): the inverse search on the "
             "surrogate missed it; more [inverse] candidates or another [surrogate] model should find it."), None
 

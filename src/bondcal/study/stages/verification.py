@@ -27,7 +27,7 @@ import numpy as np
 from ... import columns
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import InputFileError
-from ...doe.objective import relative_error, weighted_relative_error
+from ..scoring import eq7, with_errors
 from ..stage import Stage, method_is
 
 if TYPE_CHECKING:
@@ -100,28 +100,9 @@ def run(ctx: "StageContext") -> VerificationOutcome:
 def _least_error(out: "pd.DataFrame", stored, targets, weights) -> float:
     """The least eq. 7 error of the verified candidates and the stored runs (inf when none is ok)."""
     e = [out[REL_ERROR_WEIGHTED].to_numpy(float)]
-    e += [with_errors(r, targets, weights)[REL_ERROR_WEIGHTED].to_numpy(float) for _, r in stored
-          if r is not None and not r.empty]
+    e += [eq7(r, targets, weights) for _, r in stored if r is not None and not r.empty]
     e = np.concatenate(e)
     return float(np.nanmin(e)) if np.isfinite(e).any() else float("inf")
-
-
-def with_errors(runs: "pd.DataFrame", targets: dict[str, float], weights) -> "pd.DataFrame":
-    """``runs`` with ``rel_error_<quantity>`` of each response and eq. 7 (fractions; NaN for a run
-    that is not ok or has no finite response)."""
-    out = runs.copy()
-    Y = out[list(RESPONSE_NAMES)].to_numpy(float)
-    T = [targets[r] for r in RESPONSE_NAMES]
-    ok = (out["status"] == "ok").to_numpy() & np.isfinite(Y).all(axis=1)
-    rel = np.full(Y.shape, np.nan)
-    err = np.full(len(out), np.nan)
-    if ok.any():
-        rel[ok] = relative_error(Y[ok], T)
-        err[ok] = weighted_relative_error(Y[ok], T, weights)
-    for j, r in enumerate(RESPONSE_NAMES):
-        out[columns.rel_error(r)] = rel[:, j]
-    out[REL_ERROR_WEIGHTED] = err
-    return out
 
 
 def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict,
