@@ -84,7 +84,7 @@ def test_deterministic_and_json_round_trip(runs, tmp_path):
     assert c.ci95 == a.ci95 and c.status == a.status and c.sentences == a.sentences
     assert c.samples_coded.shape[1] == 5
     assert corner_plot(c, tmp_path / "corner.png", truths=dict(zip(box.keys, X[0]))).stat().st_size > 5000
-    assert len(a.summary().splitlines()) >= 5
+    assert len(a.to_text().splitlines()) >= 5
 
 
 def test_sd_gives_wider_intervals_than_the_standard_error(runs):

@@ -141,8 +141,9 @@ class PosteriorResult:
         """Posterior samples in natural units (m, d)."""
         return Box.from_dict(self.box).decode(self.samples_coded)
 
-    def summary(self) -> str:
-        """One line per factor (the sentences), then the unidentified directions."""
+    def to_text(self) -> str:
+        """One line per factor (the sentences), then the unidentified directions (``summary()``
+        of a stage outcome is a dict; text is ``to_text`` throughout)."""
         lines = [self.sentences[k] for k in self.factors]
         for dct in self.directions:
             if dct["unidentified"]:

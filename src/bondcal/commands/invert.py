@@ -113,7 +113,7 @@ def run(args) -> int:
         print(result.to_text())
         if post is not None:
             print(f"\n95 % intervals (posterior from the model's {post.diagnostics['n_runs']} training runs):")
-            print(post.summary())
+            print(post.to_text())
     return 0
 
 

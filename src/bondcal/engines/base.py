@@ -61,7 +61,7 @@ After ``pip install`` it is a valid ``[engine] name``; bondcal's own engines are
 same way. ``simulates = False`` marks an engine whose runs happen elsewhere (the external
 engine): the pipeline then leaves the runs pending for ``export-design`` / ``import-results``.
 An engine that runs one program per point can build on
-:class:`bondcal.engines.subprocess.SubprocessEngine`. docs/engines.md shows the engines side by
+:class:`bondcal.engines.process.SubprocessEngine`. docs/engines.md shows the engines side by
 side.
 """
 
