@@ -82,7 +82,7 @@ CHANGES = {  # one config key changed -> the stages whose inputs it is, and the 
     ("factorial", "levels", "4"): {"ascent", "factorial"} | LATER,  # the ascent chooses that many steps
     ("study", "name", '"renamed"'): {"report"},
     ("executor", "workers", "1"): set(),  # the sequential stage reads it, but the paper method does not use it
-    ("calibration", "tolerance", "0.02"): {"uncertainty", "report"},
+    ("calibration", "tolerance", "0.02"): {"verification", "uncertainty", "report"},  # its rounds stop there
     ("sequential", "max_runs", "30"): {"report"},
 }
 

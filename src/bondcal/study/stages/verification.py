@@ -27,7 +27,7 @@ import numpy as np
 from ... import columns
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import InputFileError
-from ..scoring import eq7, with_errors
+from ..scoring import with_errors
 from ..stage import Stage, method_is
 
 if TYPE_CHECKING:
@@ -73,8 +73,9 @@ def run(ctx: "StageContext") -> VerificationOutcome:
     ascent = ctx.result("ascent")
     names, held = list(ascent.levels), ascent.held
     targets = ctx.result("targets").values
-    stored = [(s, ctx.result(s).runs) for s in ("factorial", "ascent", "screening")]
-    tolerance = c["calibration"]["tolerance"]
+    weights = c["inverse"]["weights"]
+    rival = _best_stored([(s, ctx.result(s).runs) for s in ("factorial", "ascent", "screening")], targets, weights)
+    least = rival[0][REL_ERROR_WEIGHTED] if rival else np.inf  # the best DEM-verified error so far
     n = 0
     for done in range(1, v["rounds"] + 1):
         # the candidates best predicted first; another round only while no DEM-verified point (a
@@ -86,29 +87,39 @@ def run(ctx: "StageContext") -> VerificationOutcome:
         out.insert(0, "candidate", cands["candidate"].to_numpy())
         for r in RESPONSE_NAMES:
             out[columns.predicted(r)] = cands[columns.predicted(r)].to_numpy()
-        out = with_errors(out, targets, c["inverse"]["weights"])
-        if _least_error(out, stored, targets, c["inverse"]["weights"]) <= tolerance or n == len(every):
+        out = with_errors(out, targets, weights)
+        e = out[REL_ERROR_WEIGHTED].to_numpy(float)
+        if min(least, np.nanmin(e) if np.isfinite(e).any() else np.inf) <= c["calibration"]["tolerance"] \
+                or n == len(every):
             break
     if done > 1:
         ctx.log("verification-rounds", rounds=done, candidates=n)
     ctx.folder.write_csv("results.csv", out)
-    best = _best(ctx, out, names, held, stored, targets)
+    best = _best(ctx, out, names, held, rival)
     ctx.folder.write_json("best.json", best)
     return VerificationOutcome(out, best)
 
 
-def _least_error(out: "pd.DataFrame", stored, targets, weights) -> float:
-    """The least eq. 7 error of the verified candidates and the stored runs (inf when none is ok)."""
-    e = [out[REL_ERROR_WEIGHTED].to_numpy(float)]
-    e += [eq7(r, targets, weights) for _, r in stored if r is not None and not r.empty]
-    e = np.concatenate(e)
-    return float(np.nanmin(e)) if np.isfinite(e).any() else float("inf")
+def _best_stored(stored: "list[tuple[str, pd.DataFrame | None]]", targets, weights) -> "tuple[pd.Series, str] | None":
+    """The stored run of least eq. 7 error (its row with the errors) and its stage; None when none is ok."""
+    rival = None
+    for stage, runs in stored:
+        if runs is None or runs.empty:
+            continue
+        scored = with_errors(runs, targets, weights)
+        e = scored[REL_ERROR_WEIGHTED].to_numpy(float)
+        if np.isfinite(e).any():
+            i = int(np.nanargmin(e))
+            if rival is None or e[i] < rival[0][REL_ERROR_WEIGHTED]:
+                rival = (scored.iloc[i], stage)
+    return rival
 
 
 def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict,
-          stored: "list[tuple[str, pd.DataFrame | None]]", targets: dict[str, float]) -> dict:
-    """The calibrated set: the least eq. 7 error among the verified candidates and the stored runs
-    of the earlier stages (a stored run only when strictly better), or ``[verification] best``."""
+          stored: "tuple[pd.Series, str] | None") -> dict:
+    """The calibrated set: the least eq. 7 error among the verified candidates and the best stored
+    run of the earlier stages (``stored``; it wins only when strictly better), or
+    ``[verification] best``."""
     chosen = ctx.config["verification"]["best"]
     if chosen:
         best_no = int(chosen)
@@ -118,16 +129,7 @@ def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict
                        "set in the config ([verification] best)")
     ok = out[np.isfinite(out[REL_ERROR_WEIGHTED].to_numpy(float))]
     cand = ok.loc[ok[REL_ERROR_WEIGHTED].idxmin()] if not ok.empty else None
-    rival, rival_stage = None, None
-    for stage, runs in stored:
-        if runs is None or runs.empty:
-            continue
-        scored = with_errors(runs, targets, ctx.config["inverse"]["weights"])
-        e = scored[REL_ERROR_WEIGHTED].to_numpy(float)
-        if np.isfinite(e).any():
-            i = int(np.nanargmin(e))
-            if rival is None or e[i] < rival[REL_ERROR_WEIGHTED]:
-                rival, rival_stage = scored.iloc[i], stage
+    rival, rival_stage = stored if stored is not None else (None, None)
     if cand is None and rival is None:
         raise InputFileError("stage 'verification': no candidate simulated ok and no stored run is ok; "
                              "see stages/verification/results.csv.")
