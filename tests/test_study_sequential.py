@@ -431,7 +431,13 @@ def test_verification_goes_on_in_rounds_while_no_point_is_within_the_tolerance(t
                                           "[verification]\ncandidates = 1\nrounds = 3\n")
     assert main(["run", str(p), "--no-progress", "--until", "verification"]) == 0
     ver = pd.read_csv(tmp_path / "r/stages/verification/results.csv")
-    # one candidate a round, best predicted first; 1e-12 is never met, 0.5 at once
+    # round 1: the surrogate's best candidate; then one GP proposal a round; 1e-12 is never met, 0.5 at once
+    assert ver["round"].tolist() == list(range(1, rounds + 1))
     assert ver["candidate"].tolist() == list(range(1, rounds + 1))
     cands = pd.read_csv(tmp_path / "r/stages/inverse/candidates.csv")
-    assert len(cands) >= 3
+    facs = [c for c in cands.columns if c.startswith("bond.")]
+    assert ver.loc[0, facs].to_numpy(float) == pytest.approx(cands.loc[0, facs].to_numpy(float))
+    for i in range(1, rounds):  # the later points are new, with the GP's predictions
+        assert not any(np.allclose(ver.loc[i, facs].to_numpy(float), c) for c in cands[facs].to_numpy(float))
+        assert np.isfinite(ver.loc[i, ["predicted_crushing_displacement_m", "predicted_crushing_load_N"]]
+                           .to_numpy(float)).all()

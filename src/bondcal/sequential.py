@@ -94,7 +94,8 @@ class SequentialPlanner:
     weights : dict or sequence, optional
         Eq. 7 weights (normalised); default equal.
     n_init : int, optional
-        Runs of the space-filling start; default 2 x the factor count.
+        Runs of the space-filling start; default 2 x the factor count. 0: none, for a warm start
+        from runs done elsewhere (the paper method's verification rounds).
     batch_size : int
         Points per proposal (one per worker).
     tolerance : float
@@ -128,7 +129,7 @@ class SequentialPlanner:
             weights = [weights.get(k, 0.0) for k in self.names]
         self.weights = normalise_weights(weights, len(self.names), owner)
         self.tolerance = check_number(tolerance, "tolerance", owner, lo=0)
-        self.n_init = check_number(2 * d if n_init is None else n_init, "n_init", owner, lo=2,
+        self.n_init = check_number(2 * d if n_init is None else n_init, "n_init", owner, lo=0,
                                    lo_closed=True, integer=True)
         self.batch_size = check_number(batch_size, "batch_size", owner, lo=1, lo_closed=True, integer=True)
         check_count(self.batch_size, "points of one batch (batch_size; each refits the GP)", owner, "max_batch")
@@ -142,6 +143,7 @@ class SequentialPlanner:
                                        owner, lo=0, lo_closed=True, integer=True)
         self.mc_samples = check_number(mc_samples, "mc_samples", owner, lo=8, lo_closed=True, integer=True)
         self._init_U = lhs(d, self.n_init, [self.seed, 0])
+        self.gp_ = None  # the GP of the last proposal
 
     # -- the runs ---------------------------------------------------------------------------
     def _runs(self, X_done, Y_done, status_done):
@@ -222,6 +224,7 @@ class SequentialPlanner:
         lv = None if log_var is None else np.atleast_2d(np.asarray(log_var, float))[ok]
         with threadpool_limits(limits=1, user_api="blas"):
             gp = LogResponseGP(seed=self.seed).fit(U_done[ok], Y[ok], log_var=lv)
+            self.gp_ = gp  # the fit of the runs done (the batch's kriging believers come after)
             e = eq7_errors(Y[ok], self.targets, self.weights)
             best = float(e.min())
             order = np.argsort(e, kind="stable")

@@ -127,8 +127,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "starts": _positive_int(20, "starts of the local search on the surrogate"),
     },
     "verification": {
-        "candidates": Key("int", None, "candidates simulated in each round (default: all of [inverse] candidates)", lo=1),
-        "rounds": _positive_int(1, "rounds of candidates: while no DEM-verified point is within [calibration] tolerance, the next [verification] candidates are simulated, up to this many rounds"),
+        "candidates": Key("int", None, "candidates simulated (default: all of [inverse] candidates); also the points of each later round", lo=1),
+        "rounds": _positive_int(1, "rounds of verification: while no DEM-verified point is within [calibration] tolerance, a GP of every run in the factorial's box proposes as many points again (expected improvement of eq. 7), up to this many rounds in all (1: the paper's candidates only)"),
         "best": Key("int", None, "override: the candidate (1-based) taken as the calibrated set", lo=1),
     },
     "calibration": {

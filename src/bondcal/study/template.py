@@ -92,15 +92,16 @@ BUILTIN_MODEL_FACTORS = {
     "bond.radius": (0.23e-3, 0.27e-3),
 }
 
-#: Verification in rounds (docs/study.md, "The ascent"): the candidates best predicted first, the
-#: next round only while no DEM-verified point is within the tolerance. Near the target the
-#: packing scatter moves a run's displacement by a few %, so each candidate is a fresh draw.
-_ROUNDS = {"inverse": {"candidates": 15, "starts": 40}, "verification": {"candidates": 5, "rounds": 3}}
+#: Verification in rounds (docs/study.md, "The ascent"): the surrogate's candidates, then, while
+#: no DEM-verified point is within the tolerance, as many points again proposed by a GP of every
+#: run in the factorial's box. Near the target the packing scatter moves a run's displacement by
+#: a few %, which a surrogate of the factorial alone cannot resolve.
+_ROUNDS = {"verification": {"rounds": 3}}
 
 _QUICK_TRAINING = {
     "surrogate": {"particles": 20, "iterations": 30, "epochs": 300, "folds": 3},
-    "inverse": {"candidates": 9, "starts": 30},
-    "verification": {"candidates": 3, "rounds": 3},
+    "inverse": {"candidates": 3, "starts": 10},
+    "verification": {"rounds": 4},
 }
 
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {

@@ -26,8 +26,8 @@ def section(ctx: ReportContext) -> Section:
     v = ctx.results.verification()
     ver, best = v.runs, v.best
     if ver is not None:
-        cols = [c for c in ["candidate", *factor_order(ver.columns), *RESPONSE_NAMES, *REL_ERRORS, REL_ERROR_WEIGHTED,
-                            "status"] if c in ver]
+        cols = [c for c in ["candidate", "round", *factor_order(ver.columns), *RESPONSE_NAMES, *REL_ERRORS,
+                            REL_ERROR_WEIGHTED, "status"] if c in ver]
         t6 = ver[cols].copy()
         hl = None
         if best and "candidate" in t6 and best.get("source", "candidate") == "candidate":
@@ -35,6 +35,9 @@ def section(ctx: ReportContext) -> Section:
             hl = "best"
         notes = ["y1, y2: relative errors (%) of the DEM responses to the target; "
                  "y: their weighted sum, paper eq. 7 (the paper's Table 6 prints the plain sum)."]
+        if "round" in ver and ver["round"].max() > 1:
+            notes.append("round 1: the surrogate's candidates; later rounds (while no DEM-verified point was within "
+                         "the tolerance): points proposed by a GP of every run in the factorial's range.")
         if best and best.get("reason"):
             notes.append(f"Calibrated set: {best_source(best)}, {best['reason']}.")
         sec.add(ctx.table(Table("table6_verification", "Table 6 — candidates verified by DEM", t6,

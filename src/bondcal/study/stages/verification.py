@@ -7,9 +7,12 @@ inverse (its candidates). Writes ``results.csv`` (the runs with ``candidate``, t
 predictions and the relative errors; :mod:`bondcal.columns`), ``best.json`` and
 ``decision.json`` (``best_candidate``).
 
-Candidates are verified ``[verification] candidates`` at a time, best predicted first; while no
-DEM-verified point is within ``[calibration] tolerance``, another round verifies the next ones,
-up to ``[verification] rounds`` (the packing scatter makes each a fresh draw near the target).
+Round 1 verifies the surrogate's ``[verification] candidates`` (paper Table 6). While no
+DEM-verified point is within ``[calibration] tolerance``, each further round, up to
+``[verification] rounds``, simulates as many points proposed by the sequential planner's GP of
+ln Y fitted to every run in the factorial's range (the ascent's, the factorial's and those
+verified so far; expected improvement of eq. 7). Near the target the packing scatter moves a
+run's displacement by a few %, which the surrogate of the factorial alone does not resolve.
 The calibrated set is the best DEM-verified point the study has: the verified candidates and
 every stored run of the screening, the ascent and the factorial compete on eq. 7 (the paper reads
 Table 5 before it trains). A stored run wins only when it is strictly better than every candidate;
@@ -69,35 +72,75 @@ def run(ctx: "StageContext") -> VerificationOutcome:
     c = ctx.config
     v = c["verification"]
     every = ctx.result("inverse").candidates
-    per_round = v["candidates"] or len(every)
+    cands = every.head(v["candidates"] or len(every))
     ascent = ctx.result("ascent")
     names, held = list(ascent.levels), ascent.held
     targets = ctx.result("targets").values
     weights = c["inverse"]["weights"]
     rival = _best_stored([(s, ctx.result(s).runs) for s in ("factorial", "ascent", "screening")], targets, weights)
-    least = rival[0][REL_ERROR_WEIGHTED] if rival else np.inf  # the best DEM-verified error so far
-    n = 0
-    for done in range(1, v["rounds"] + 1):
-        # the candidates best predicted first; another round only while no DEM-verified point (a
-        # candidate or a stored run) is within the tolerance and candidates are left
-        n = min(done * per_round, len(every))
-        cands = every.head(n)
-        runs = ctx.campaign([{**{k: float(row[k]) for k in names}, **held} for _, row in cands.iterrows()])
-        out = runs.copy()
-        out.insert(0, "candidate", cands["candidate"].to_numpy())
-        for r in RESPONSE_NAMES:
-            out[columns.predicted(r)] = cands[columns.predicted(r)].to_numpy()
-        out = with_errors(out, targets, weights)
+    least = rival[0][REL_ERROR_WEIGHTED] if rival else np.inf  # the best stored error
+    points = [{**{k: float(row[k]) for k in names}, **held} for _, row in cands.iterrows()]
+    rows = [{"candidate": int(row["candidate"]), "round": 1,
+             **{columns.predicted(r): float(row[columns.predicted(r)]) for r in RESPONSE_NAMES}}
+            for _, row in cands.iterrows()]
+    out = None
+    for round_no in range(1, v["rounds"] + 1):
+        if round_no > 1:  # the GP of every run in the factorial's box proposes the next points
+            more = _proposals(ctx, ascent, names, held, targets, out, len(cands), round_no)
+            if not more:
+                break
+            points += [p for p, _ in more]
+            rows += [{"candidate": len(rows) + 1, "round": round_no, **pred} for _, pred in more]
+        out = _scored(ctx.campaign(points), rows, targets, weights)
         e = out[REL_ERROR_WEIGHTED].to_numpy(float)
-        if min(least, np.nanmin(e) if np.isfinite(e).any() else np.inf) <= c["calibration"]["tolerance"] \
-                or n == len(every):
+        if min(least, np.nanmin(e) if np.isfinite(e).any() else np.inf) <= c["calibration"]["tolerance"]:
             break
-    if done > 1:
-        ctx.log("verification-rounds", rounds=done, candidates=n)
+    if out["round"].max() > 1:
+        ctx.log("verification-rounds", rounds=int(out["round"].max()), runs=len(out))
     ctx.folder.write_csv("results.csv", out)
     best = _best(ctx, out, names, held, rival)
     ctx.folder.write_json("best.json", best)
     return VerificationOutcome(out, best)
+
+
+def _scored(runs: "pd.DataFrame", rows: list[dict], targets, weights) -> "pd.DataFrame":
+    """The verification runs with ``candidate``, ``round``, the predictions and the errors."""
+    import pandas as pd
+
+    head = pd.DataFrame(rows)
+    out = pd.concat([head[["candidate", "round"]], runs.reset_index(drop=True)], axis=1)
+    for r in RESPONSE_NAMES:
+        out[columns.predicted(r)] = head[columns.predicted(r)].to_numpy(float)
+    return with_errors(out, targets, weights)
+
+
+def _proposals(ctx: "StageContext", ascent, names: list[str], held: dict, targets, verified: "pd.DataFrame",
+               n: int, round_no: int) -> "list[tuple[dict, dict]]":
+    """``n`` points of the next round: the sequential planner's GP of ln Y fitted to every run in
+    the factorial's box (the ascent's and the factorial's runs and those verified so far, the
+    packing ensemble's spread as known variance), expected improvement of eq. 7 over the best;
+    each with the GP's predicted responses."""
+    import pandas as pd
+
+    from ...sequential import SequentialPlanner
+    from .sequential import log_var
+
+    c = ctx.config
+    box = {k: (min(v), max(v)) for k, v in ascent.levels.items()}
+    runs = pd.concat([r[[*names, "status", *RESPONSE_NAMES, "run_key"]]
+                      for r in (ascent.runs, ctx.result("factorial").runs, verified) if r is not None],
+                     ignore_index=True).drop_duplicates("run_key").reset_index(drop=True)
+    plan = SequentialPlanner(box, {r: targets[r] for r in RESPONSE_NAMES}, list(c["inverse"]["weights"]), n_init=0,
+                             batch_size=n, tolerance=c["calibration"]["tolerance"], max_runs=len(runs) + n,
+                             seed=c.seed + round_no, stall_runs=0)
+    X = runs[names].to_numpy(float)
+    Y = runs[list(RESPONSE_NAMES)].to_numpy(float)
+    batch = plan.next_batch(X, Y, runs["status"].astype(str).tolist(), log_var=log_var(ctx, runs))
+    if not batch:
+        return []
+    mu, _ = plan.gp_.predict(plan.box.encode(plan.box.matrix(batch)))
+    return [({**p, **held}, {columns.predicted(r): float(np.exp(mu[i, j])) for j, r in enumerate(RESPONSE_NAMES)})
+            for i, p in enumerate(batch)]
 
 
 def _best_stored(stored: "list[tuple[str, pd.DataFrame | None]]", targets, weights) -> "tuple[pd.Series, str] | None":
@@ -164,6 +207,7 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 STAGE = Stage("verification", run=run, load=VerificationOutcome.load,
               needs=("targets", "screening", "ascent", "factorial", "inverse"),
-              config=("verification", "inverse.weights", "calibration.tolerance", "factors", "model", "engine"),
+              config=("verification", "inverse.weights", "calibration.tolerance", "factors", "study.seed", "model",
+                      "engine"),
               table=table,
               used=method_is("paper"), doc="candidates simulated again; the calibrated set")
