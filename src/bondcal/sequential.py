@@ -131,6 +131,8 @@ class SequentialPlanner:
         self.tolerance = check_number(tolerance, "tolerance", owner, lo=0)
         self.n_init = check_number(2 * d if n_init is None else n_init, "n_init", owner, lo=0,
                                    lo_closed=True, integer=True)
+        if self.n_init == 1:
+            raise ConfigError(f"The start design n_init of {owner} must be 0 (a warm start) or at least 2. Got 1.")
         self.batch_size = check_number(batch_size, "batch_size", owner, lo=1, lo_closed=True, integer=True)
         check_count(self.batch_size, "points of one batch (batch_size; each refits the GP)", owner, "max_batch")
         check_count(max_runs, "runs of the budget (max_runs; the GP is fitted to all of them)", owner, "max_gp_runs")
