@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "export",
     "report",
     "simulate",
+    "warmup",
     "packing",
     "target",
     "design",
