@@ -51,7 +51,9 @@ How an engine is made
 Adding an engine
 ----------------
 A class with ``name``, ``version``, ``OPTIONS``, ``simulates``, ``evaluate`` and
-``settings_key``, registered as an entry point of the group ``bondcal.engines`` in its
+``settings_key`` (and optionally ``warmup() -> str``, which the Dask executor calls once on
+each worker before a campaign: compile or load what the first run would, return one line),
+registered as an entry point of the group ``bondcal.engines`` in its
 distribution's metadata (``pyproject.toml``)::
 
     [project.entry-points."bondcal.engines"]

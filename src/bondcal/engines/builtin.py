@@ -49,6 +49,12 @@ class BuiltinEngine:
             compression.granule_for(full)  # a bad packing concerns every point: raise here
         return compression.run_batch(full, list(points), workers=self.workers, progress=self.progress)
 
+    def warmup(self) -> str:
+        """Compile the kernels or load them from numba's cache (:func:`bondcal.dem.warm.warm_kernels`)."""
+        from ..dem.warm import warm_kernels
+
+        return warm_kernels().line()
+
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """Engine name and version, and the packing's hash and bond count (they set the numbers)."""
         full = as_model(model, "the base model")

@@ -50,6 +50,21 @@ def evaluate_chunk(engine_name: str, options: dict[str, Any], model: dict[str, A
     return evaluate_safely(engine, engine_name, model, points)
 
 
+def warm_engine(engine_name: str, options: dict[str, Any], workers: int = 1) -> str:
+    """Build the (cached) engine of :func:`evaluate_chunk` and call its ``warmup()``, if it has one.
+
+    Run once on each Dask worker before a campaign, so that the first chunks do not pay the
+    compilation (the built-in engine's numba kernels, compiled or loaded from the on-disk cache
+    shared by the processes of one install). Returns the engine's one-line account ("" if none).
+    """
+    cache_key = f"{engine_name}/{workers}" + json.dumps(options, sort_keys=True, default=str)
+    engine = _ENGINES.get(cache_key)
+    if engine is None:
+        engine = _ENGINES[cache_key] = make_engine(engine_name, options, workers=workers)
+    warmup = getattr(engine, "warmup", None)
+    return str(warmup() or "") if callable(warmup) else ""
+
+
 #: Exceptions of one point that make that point ``failed`` instead of stopping the campaign.
 POINT_ERRORS = (BondcalError, MemoryError, ArithmeticError, ValueError, IndexError)
 
@@ -217,13 +232,16 @@ class DaskExecutor:
         Workers of the local cluster (default 2); ignored when joining a scheduler.
     chunk_size : int, optional
         Points per task (default 2).
+    warm : bool
+        Warm every worker once before the first campaign (:func:`warm_engine`, one task pinned to
+        each worker); ``warmed`` then maps each worker's address to the engine's account.
     """
 
     name = "dask"
 
     def __init__(self, engine_name: str, engine_options: dict[str, Any] | None = None, *,
                  address: str = "dask", workers: int | None = None, chunk_size: int | None = None,
-                 progress: bool = False):
+                 progress: bool = False, warm: bool = True):
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:  # pragma: no cover - dask is a dependency
@@ -246,6 +264,25 @@ class DaskExecutor:
             except (OSError, TimeoutError) as exc:
                 raise EngineError(f"--executor {address}: cannot reach the Dask scheduler ({exc}).") from None
             self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
+        self.warm = warm
+        self.warmed: dict[str, str] = {}
+
+    def warm_workers(self) -> dict[str, str]:
+        """Warm each worker not warmed yet by this executor (a task pinned to it); their accounts.
+
+        Engine errors on a worker surface here, before any point is marked running.
+        """
+        from dask.distributed import wait
+
+        addresses = [a for a in self.client.scheduler_info().get("workers", {}) if a not in self.warmed]
+        futures = {self.client.submit(warm_engine, self.engine_name, self.engine_options, workers=[a],
+                                      allow_other_workers=False, pure=False,
+                                      key=f"bondcal-warm-{i}-{time.time_ns()}"): a
+                   for i, a in enumerate(addresses)}
+        wait(list(futures))
+        for fut, a in futures.items():
+            self.warmed[a] = fut.result()
+        return self.warmed
 
     def run(self, store: Store, model: dict[str, Any], todo: Sequence[PlannedRun], label: str = "runs",
             on_chunk: Callable[[int], None] | None = None) -> CampaignStats:
@@ -254,6 +291,8 @@ class DaskExecutor:
 
         stats = CampaignStats()
         t0 = time.perf_counter()
+        if self.warm and todo:
+            self.warm_workers()
         bar = _Progress(self.progress, label, len(todo))
         chunks = _chunks(todo, self.chunk_size)
         store.mark_running([p.run_key for p in todo])
