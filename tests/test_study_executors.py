@@ -33,9 +33,22 @@ def test_dask_local_cluster_matches_local(tmp_path):
         assert len(ex.client.scheduler_info()["workers"]) == 2
         assert all(addr.startswith("tcp://127.0.0.1") for addr in ex.client.scheduler_info()["workers"])
         dask = _campaign(tmp_path / "dask", ex)
+        # each worker was warmed once before the campaign (the analytic engine has no warmup: "")
+        assert ex.warmed == dict.fromkeys(ex.client.scheduler_info()["workers"], "")
     finally:
         ex.close()
     pd.testing.assert_frame_equal(local, dask)
+
+
+def test_warm_engine_calls_the_engines_warmup(monkeypatch):
+    from bondcal.engines.builtin import BuiltinEngine
+    from bondcal.study import executors
+
+    monkeypatch.setattr(BuiltinEngine, "warmup", lambda self: "warmed")
+    monkeypatch.setattr(executors, "_ENGINES", {})
+    assert executors.warm_engine("builtin", {}) == "warmed"
+    assert executors.warm_engine("analytic", {}) == ""
+    assert len(executors._ENGINES) == 2  # the engines evaluate_chunk then reuses
 
 
 def test_interrupted_chunk_is_released(tmp_path):

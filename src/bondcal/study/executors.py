@@ -270,18 +270,24 @@ class DaskExecutor:
     def warm_workers(self) -> dict[str, str]:
         """Warm each worker not warmed yet by this executor (a task pinned to it); their accounts.
 
-        Engine errors on a worker surface here, before any point is marked running.
+        One worker per host goes first and the others of that host follow: processes of one
+        install share numba's on-disk cache, so only the first compiles and the rest load its
+        result instead of compiling the same kernels side by side. Engine errors on a worker
+        surface here, before any point is marked running.
         """
         from dask.distributed import wait
 
-        addresses = [a for a in self.client.scheduler_info().get("workers", {}) if a not in self.warmed]
-        futures = {self.client.submit(warm_engine, self.engine_name, self.engine_options, workers=[a],
-                                      allow_other_workers=False, pure=False,
-                                      key=f"bondcal-warm-{i}-{time.time_ns()}"): a
-                   for i, a in enumerate(addresses)}
-        wait(list(futures))
-        for fut, a in futures.items():
-            self.warmed[a] = fut.result()
+        todo = [a for a in self.client.scheduler_info().get("workers", {}) if a not in self.warmed]
+        first: dict[str, str] = {}
+        for a in todo:
+            first.setdefault(a.rsplit(":", 1)[0], a)
+        for wave in (list(first.values()), [a for a in todo if a not in first.values()]):
+            futures = {self.client.submit(warm_engine, self.engine_name, self.engine_options, workers=[a],
+                                          allow_other_workers=False, pure=False,
+                                          key=f"bondcal-warm-{a}-{time.time_ns()}"): a for a in wave}
+            wait(list(futures))
+            for fut, a in futures.items():
+                self.warmed[a] = fut.result()
         return self.warmed
 
     def run(self, store: Store, model: dict[str, Any], todo: Sequence[PlannedRun], label: str = "runs",
