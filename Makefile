@@ -18,10 +18,16 @@ demo: $(STAMP)
 	$(BIN)/bondcal init demo-study --profile quick --force
 	$(BIN)/bondcal run demo-study/study.toml
 
+# pytest workers (pytest-xdist); each test file stays on one worker, so its module fixtures run once
+TEST_WORKERS ?= 2
+
+# the kernels are compiled (or loaded) once by `bondcal warmup` before pytest, so that the test
+# workers load numba's cache instead of compiling the same kernels side by side
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -q
+	$(BIN)/bondcal warmup
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_engine.py

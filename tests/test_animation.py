@@ -108,7 +108,7 @@ def test_granule_picture_draws_every_sphere_and_bond(packing, tmp_path):
 def test_simulate_writes_gif_and_vtk(tmp_path, capsys):
     gif, vtk = tmp_path / "crush.gif", tmp_path / "vtk"
     rc = main(["simulate", "--set", "packing.sphere_radius=0.5e-3", "--gif", str(gif), "--vtk", str(vtk),
-               "--snapshot-every", "400", "--json"])
+               "--snapshot-every", "1500", "--json"])
     capsys.readouterr()
     assert rc == 0
     with Image.open(gif) as im:

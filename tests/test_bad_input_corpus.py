@@ -30,6 +30,7 @@ ADDRESS_SPACE = 2 * 1024**3  # bytes
 CPU_S = 90
 WALL_S = 120
 WORKERS = 2
+pytestmark = pytest.mark.slow  # 160 child processes: the longest file of the suite
 
 
 def _limits():
@@ -424,6 +425,9 @@ def _(d):
 @case("status-missing", "nope")
 def _(d):
     return ["status", str(d / "nope")]
+
+
+simple("warmup-unknown-option", ["warmup", "--jsn"], "--jsn")
 
 
 @case("report-missing", "nope")

@@ -123,6 +123,7 @@ def test_builtin_engine_protocol(small, tmp_path):
     assert all(r.diagnostics["packing_hash"] == small.sha256 for r in res)
 
 
+@pytest.mark.slow
 def test_default_speed_is_quasi_static():
     """Halving the default platen speed changes both responses by less than 2% (issue 2 item 8)."""
     from bondcal.core.parameters import resolve

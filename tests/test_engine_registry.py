@@ -112,6 +112,7 @@ def test_an_entry_point_that_is_not_an_engine_is_refused(installed):
         make_engine("fake-dem")
 
 
+@pytest.mark.slow
 def test_a_study_stage_runs_on_a_pip_installed_engine(tmp_path):
     """A new process with the fake distribution on its path: `[engine] name` takes it, options and all."""
     from bondcal.cli import main

@@ -132,6 +132,7 @@ def test_disk_full_at_commit_is_one_line_not_cannot_rollback(tmp_path):
     assert _rows(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_a_file_size_limit_during_a_run_is_one_line(tmp_path):
     """RLIMIT_FSIZE makes writes fail for real (EFBIG), at whatever write comes first."""
     from study_helpers import write_study

@@ -340,14 +340,14 @@ def test_a_budget_spent_before_a_reachable_target_says_more_runs_should_get_ther
 @pytest.mark.slow
 def test_builtin_engine_ensemble_spread_reaches_the_stage_and_the_posterior(tmp_path, capsys):
     """The built-in engine on 2 packings: its stored s.d. is a column of the runs and the posterior's
-    packing spread (3 runs of 2 packings, about 10 s)."""
+    packing spread (3 runs of 2 coarse packings of about 30 spheres, a few seconds)."""
     d = tmp_path / "b"
     d.mkdir()
     (d / "study.toml").write_text(
         '[study]\nseed = 1\n[target]\ncrushing_displacement_m = 0.45e-3\ncrushing_load_N = 5.0\n'
         '[factors."bond.critical_shear_stress"]\nlow = 8e5\nhigh = 1.2e6\n'
         '[factors."bond.radius"]\nlow = 0.16e-3\nhigh = 0.24e-3\n'
-        '[model]\n"packing.ensemble" = 2\n[calibration]\nmethod = "sequential"\n'
+        '[model]\n"packing.ensemble" = 2\n"packing.sphere_radius" = 0.5e-3\n[calibration]\nmethod = "sequential"\n'
         '[sequential]\nn_init = 2\nmax_runs = 3\nbatch_size = 1\n[engine]\nname = "builtin"\n')
     rc = main(["run", str(d / "study.toml"), "--no-progress", "--until", "uncertainty"])
     assert rc in (0, 4)
