@@ -18,8 +18,11 @@ demo: $(STAMP)
 	$(BIN)/bondcal init demo-study --profile quick --force
 	$(BIN)/bondcal run demo-study/study.toml
 
-# pytest workers (pytest-xdist); each test file stays on one worker, so its module fixtures run once
-TEST_WORKERS ?= 2
+# pytest-xdist workers; 0: one process. Each test file stays on one worker (its module fixtures run
+# once). On the shared 2-core machine 2 workers were slower than one process (13 min 15 s against
+# 9 min 20 s for a fresh clone, back to back): the bad-input corpus already runs two children at a
+# time and bounds the wall time, and the extra processes cost CPU. Try TEST_WORKERS=4 on more cores.
+TEST_WORKERS ?= 0
 
 # the kernels are compiled (or loaded) once by `bondcal warmup` before pytest, so that the test
 # workers load numba's cache instead of compiling the same kernels side by side
