@@ -35,6 +35,7 @@ WALL_S = 60  # a hang (a FIFO read) ends here, as a failure
 REFUSAL_S = 10  # CPU seconds of each refusal, the child's own (start-up and imports included): the
                 # machine's load does not count, a refusal that parses 50 MB or loops does
 WORKERS = 2
+pytestmark = pytest.mark.slow  # 160 child processes: the longest file of the suite
 
 
 def _limits():
@@ -429,6 +430,9 @@ def _(d):
 @case("status-missing", "nope")
 def _(d):
     return ["status", str(d / "nope")]
+
+
+simple("warmup-unknown-option", ["warmup", "--jsn"], "--jsn")
 
 
 @case("report-missing", "nope")

@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "export",
     "report",
     "simulate",
+    "warmup",
     "packing",
     "target",
     "design",
