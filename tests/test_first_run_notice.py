@@ -8,13 +8,14 @@ from types import SimpleNamespace
 import bondcal.dem as dem
 
 
-def _dispatcher(index_path):
-    return SimpleNamespace(_cache=SimpleNamespace(_cache_file=SimpleNamespace(_index_path=str(index_path))))
+def _dispatcher(index: dict):
+    """A numba dispatcher not compiled in this process, whose cache index reads ``index``."""
+    return SimpleNamespace(signatures=[], _cache=SimpleNamespace(_cache_file=SimpleNamespace(_load_index=lambda: index)))
 
 
 def test_uncached_kernels_are_announced_once_on_stderr(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(dem, "_announced", False)
-    missing = _dispatcher(tmp_path / "driver.compress_batch-290.py311.nbi")
+    missing = _dispatcher({})  # numba's index: missing, stale or of another numba
     dem.announce_compilation(missing)
     dem.announce_compilation(missing)  # a second kernel, a second point: said once
     out, err = capsys.readouterr()
@@ -24,9 +25,7 @@ def test_uncached_kernels_are_announced_once_on_stderr(tmp_path, monkeypatch, ca
 
 def test_cached_kernels_are_not_announced(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(dem, "_announced", False)
-    index = tmp_path / "driver.compress_batch-290.py311.nbi"
-    index.write_bytes(b"")
-    dem.announce_compilation(_dispatcher(index))
+    dem.announce_compilation(_dispatcher({"signature": "entry"}))
     assert capsys.readouterr() == ("", "")
 
 
@@ -36,3 +35,4 @@ def test_the_real_entry_kernels_have_a_cache_index_numba_writes():
 
     for d in (kernels.compress_batch, _fire):  # the attribute path announce_compilation reads
         assert str(d._cache._cache_file._index_path).endswith(".nbi")
+        assert isinstance(d._cache._cache_file._load_index(), dict)

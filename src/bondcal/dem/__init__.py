@@ -47,14 +47,6 @@ _clear_stale_kernel_cache()
 _announced = False
 
 
-def _cached(dispatcher) -> bool:
-    """Whether numba finds ``dispatcher`` compiled in its cache (its index file exists)."""
-    try:
-        return Path(dispatcher._cache._cache_file._index_path).is_file()
-    except AttributeError:  # another numba: assume cached, say nothing
-        return True
-
-
 def announce_compilation(*dispatchers) -> None:
     """Say once, on stderr, that the kernels are being compiled, when numba has not cached them.
 
@@ -68,7 +60,9 @@ def announce_compilation(*dispatchers) -> None:
 
     if _announced or multiprocessing.parent_process() is not None:
         return
-    if all(_cached(d) for d in dispatchers):
+    from .warm import dispatcher_cached
+
+    if all(dispatcher_cached(d) for d in dispatchers):
         return
     _announced = True
     print("bondcal: compiling the DEM kernels (first run only, about a minute)...", file=sys.stderr, flush=True)

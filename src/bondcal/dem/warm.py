@@ -51,15 +51,17 @@ def kernels_cached() -> bool:
     Reads numba's small index files only (their source stamp and version must match); an index
     entry for another CPU would still count as cached, so this is a strong hint, not a promise.
     """
-    for disp in _entry_points().values():
-        if disp.signatures:
-            continue  # already compiled or loaded in this process
-        try:
-            if not disp._cache._cache_file._load_index():  # {} when missing, stale or another numba
-                return False
-        except (AttributeError, OSError, EOFError, ValueError):
-            return False
-    return True
+    return all(dispatcher_cached(d) for d in _entry_points().values())
+
+
+def dispatcher_cached(disp) -> bool:
+    """Whether one numba dispatcher is compiled in this process or has a current on-disk cache."""
+    if disp.signatures:
+        return True  # already compiled or loaded in this process
+    try:
+        return bool(disp._cache._cache_file._load_index())  # {} when missing, stale or another numba
+    except (AttributeError, OSError, EOFError, ValueError):
+        return False
 
 
 @dataclass(frozen=True)
