@@ -51,7 +51,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bondcal.core.errors import ConfigError, check_number
-from bondcal.doe.objective import normalise_weights
+from bondcal.doe.objective import normalise_weights, weighted_relative_error
 from bondcal.limits import check_count
 from bondcal.loggp import Box, LogResponseGP, lhs, ok_mask, response_matrix, standard_normals
 
@@ -77,8 +77,9 @@ class Stop:
 
 
 def eq7_errors(Y: np.ndarray, targets: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Eq. 7 per row (fraction); NaN where a response is missing."""
-    return (np.abs(Y - targets) / np.abs(targets)) @ weights
+    """Eq. 7 per row (fraction; :func:`bondcal.doe.objective.weighted_relative_error`); NaN where a
+    response is missing."""
+    return weighted_relative_error(Y, targets, weights)
 
 
 class SequentialPlanner:
