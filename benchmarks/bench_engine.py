@@ -35,19 +35,10 @@ from bondcal.dem.compression import granule_for, run_batch, run_compression
 from bondcal.dem.packing import generate_packing
 
 HERE = Path(__file__).resolve().parent
-TABLE2 = [HERE.parent / "tests" / "data" / "paper" / "table2_plackett_burman.csv",
-          HERE.parent / "shared" / "paper" / "tables" / "table2_plackett_burman.csv",
-          HERE.parent.parent / "shared" / "paper" / "tables" / "table2_plackett_burman.csv",
-          Path("/work/shared/paper/tables/table2_plackett_burman.csv")]
+TABLE2 = [HERE.parent / "tests" / "data" / "paper" / "table2_plackett_burman.csv"]  # the repository's copy
 
-# Table 2's low and high levels of X1..X5 (SI), for random batch points
-PB_RANGES = {
-    "bond.normal_stiffness_per_area": (6.4e9, 9.6e9),
-    "bond.shear_stiffness_per_area": (1.28e10, 1.92e10),
-    "bond.critical_normal_stress": (4e5, 6e5),
-    "bond.critical_shear_stress": (8e5, 1.2e6),
-    "bond.radius": (0.16e-3, 0.24e-3),
-}
+# Table 2's low and high levels of X1..X5 (SI): the paper profiles' screening box
+from bondcal.study.template import PAPER_FACTORS as PB_RANGES  # noqa: E402
 
 
 def _clock():

@@ -32,14 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-# Table 2's low and high levels of X1..X5 (SI): random points of the screening box
-PB_RANGES = {
-    "bond.normal_stiffness_per_area": (6.4e9, 9.6e9),
-    "bond.shear_stiffness_per_area": (1.28e10, 1.92e10),
-    "bond.critical_normal_stress": (4e5, 6e5),
-    "bond.critical_shear_stress": (8e5, 1.2e6),
-    "bond.radius": (0.16e-3, 0.24e-3),
-}
+# Table 2's low and high levels of X1..X5 (SI): the paper profiles' screening box
+from bondcal.study.template import PAPER_FACTORS as PB_RANGES  # noqa: E402
 
 
 def campaign_points(n: int, seed: int = 21) -> list[dict]:
