@@ -441,3 +441,20 @@ def test_verification_goes_on_in_rounds_while_no_point_is_within_the_tolerance(t
         assert not any(np.allclose(ver.loc[i, facs].to_numpy(float), c) for c in cands[facs].to_numpy(float))
         assert np.isfinite(ver.loc[i, ["predicted_crushing_displacement_m", "predicted_crushing_load_N"]]
                            .to_numpy(float)).all()
+
+
+def test_the_ensemble_spread_is_read_from_the_diagnostics_once_and_gives_the_log_variance():
+    from bondcal.study.ensemble import EnsembleSpread
+
+    diags = [{"ensemble_size": 3, "ensemble_n_ok": 2, ENSEMBLE_SD["crushing_displacement_m"]: 2e-5,
+              ENSEMBLE_SD["crushing_load_N"]: 0.5},
+             {},  # not finished, or no ensemble
+             {"ensemble_size": 3, "ensemble_n_ok": 3, ENSEMBLE_SD["crushing_load_N"]: None}]
+    read = []
+    spread = EnsembleSpread.read(lambda keys: read.append(keys) or diags, ["a", "b", "c"])
+    assert read == [["a", "b", "c"]] and spread.any and spread.n.tolist() == [2, 1, 3]
+    Y = np.array([[4e-4, 5.0], [4e-4, 5.0], [4e-4, 5.0]])
+    lv = spread.log_var(Y)
+    assert lv[0] == pytest.approx([(2e-5 / 4e-4) ** 2 / 2, (0.5 / 5.0) ** 2 / 2]) and (lv[1:] == 0).all()
+    cols = spread.columns()
+    assert list(cols) == list(ENSEMBLE_SD.values()) and np.isnan(cols["ensemble_sd_load_N"][1:]).all()

@@ -33,6 +33,8 @@ import numpy as np
 
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import InputFileError
+from ..ensemble import ENSEMBLE_SD as ENSEMBLE_SD  # (re-exported: the columns of results.csv)
+from ..ensemble import EnsembleSpread, stored_spread
 from ..stage import Stage, method_is
 
 if TYPE_CHECKING:
@@ -41,9 +43,6 @@ if TYPE_CHECKING:
     from ...sequential import SequentialPlanner
     from ..files import StageFolder
     from ..stage import StageContext
-
-#: Diagnostics of a packing-ensemble run (bondcal.dem.compression.ensemble_result), per response.
-ENSEMBLE_SD = {"crushing_displacement_m": "ensemble_sd_displacement_m", "crushing_load_N": "ensemble_sd_load_N"}
 
 
 @dataclass
@@ -101,40 +100,15 @@ def planner(ctx: "StageContext", targets: dict[str, float]) -> "SequentialPlanne
                              max_runs=q["max_runs"], seed=c.seed, stall_runs=q["stall_runs"])
 
 
-def observed(ctx: "StageContext", runs: "pd.DataFrame | None", keys: list[str]):
-    """The runs done as the planner takes them: factors, responses, statuses, ``log_var`` (or None)."""
+def observed(runs: "pd.DataFrame | None", keys: list[str], spread: EnsembleSpread | None):
+    """The runs done as the planner takes them: factors, responses, statuses, ``log_var`` (None
+    without an ensemble's ``spread``)."""
     if runs is None or runs.empty:
         return np.zeros((0, len(keys))), np.zeros((0, len(RESPONSE_NAMES))), [], None
     X = runs[keys].to_numpy(float)
     Y = runs[list(RESPONSE_NAMES)].to_numpy(float)
     status = runs["status"].astype(str).tolist()
-    return X, Y, status, log_var(ctx, runs)
-
-
-def ensemble_spread(diagnostics: list[dict]) -> tuple[np.ndarray, np.ndarray]:
-    """Per run and response, the packing ensemble's s.d. (NaN without one) and its size (1 without)."""
-    sd = np.full((len(diagnostics), len(RESPONSE_NAMES)), np.nan)
-    n = np.ones(len(diagnostics), int)
-    for i, d in enumerate(diagnostics):
-        size = int(d.get("ensemble_n_ok") or d.get("ensemble_size") or 1)
-        if size > 1:
-            n[i] = size
-            for j, r in enumerate(RESPONSE_NAMES):
-                v = d.get(ENSEMBLE_SD[r])
-                sd[i, j] = float(v) if isinstance(v, (int, float)) else np.nan
-    return sd, n
-
-
-def log_var(ctx: "StageContext", runs: "pd.DataFrame") -> np.ndarray | None:
-    """Variance of ln of each run's ensemble mean, ``(sd / mean)^2 / N`` (None without an ensemble)."""
-    from ...sequential import ensemble_log_var
-
-    if int(ctx.config.model.get("packing.ensemble", 1)) <= 1:
-        return None
-    sd, n = ensemble_spread(ctx.diagnostics(runs["run_key"].tolist()))
-    Y = runs[list(RESPONSE_NAMES)].to_numpy(float)
-    lv = ensemble_log_var(Y, np.nan_to_num(sd), 1) / n[:, None]
-    return np.where(np.isfinite(lv), lv, 0.0)
+    return X, Y, status, spread.log_var(Y) if spread is not None else None
 
 
 def run(ctx: "StageContext") -> SequentialOutcome:
@@ -144,9 +118,10 @@ def run(ctx: "StageContext") -> SequentialOutcome:
     plan = planner(ctx, targets)
     points: list[dict[str, float]] = []
     batch_of: list[int] = []
-    runs = None
+    runs = spread = None
     while True:
-        X, Y, status, lv = observed(ctx, runs, keys)
+        spread = stored_spread(ctx, runs) if runs is not None else None  # read once per batch
+        X, Y, status, lv = observed(runs, keys, spread)
         batch = plan.next_batch(X, Y, status, log_var=lv)
         if not batch:
             break
@@ -158,7 +133,7 @@ def run(ctx: "StageContext") -> SequentialOutcome:
         ctx.log("sequential-batch", batch=batch_of[-1], n=len(batch), runs=len(points),
                 best_error=best if np.isfinite(best) else None)
     stop = plan.stop(X, Y, status)
-    out = _table(ctx, runs, targets, batch_of)
+    out = _table(ctx, runs, targets, batch_of, spread)
     folder.write_csv("results.csv", out)
     sizes = [batch_of.count(b) for b in sorted(set(batch_of))]
     stop_doc = {"reason": stop.reason, "message": stop.message, "runs": len(out), "tolerance": plan.tolerance,
@@ -170,17 +145,18 @@ def run(ctx: "StageContext") -> SequentialOutcome:
     return SequentialOutcome(out, best, stop_doc)
 
 
-def _table(ctx: "StageContext", runs: "pd.DataFrame", targets: dict[str, float], batch_of: list[int]) -> "pd.DataFrame":
-    """The runs with their batch, relative errors, eq. 7 and (with an ensemble) the packing spread."""
+def _table(ctx: "StageContext", runs: "pd.DataFrame", targets: dict[str, float], batch_of: list[int],
+           spread: EnsembleSpread | None) -> "pd.DataFrame":
+    """The runs with their batch, relative errors, eq. 7 and (with an ensemble) the packing spread
+    (``spread``: the last batch's, of these runs)."""
     from ..scoring import with_errors
 
     out = runs.copy()
     out.insert(2, "batch", batch_of)
     out = with_errors(out, targets, ctx.config["inverse"]["weights"])
-    if int(ctx.config.model.get("packing.ensemble", 1)) > 1:
-        sd, _ = ensemble_spread(ctx.diagnostics(out["run_key"].tolist()))
-        for j, r in enumerate(RESPONSE_NAMES):
-            out[ENSEMBLE_SD[r]] = sd[:, j]
+    if spread is not None:
+        for col, sd in spread.columns().items():
+            out[col] = sd
     return out
 
 

@@ -46,8 +46,8 @@ import numpy as np
 
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import BondcalError
+from ..ensemble import EnsembleSpread
 from ..stage import Stage
-from .sequential import ensemble_spread
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -226,15 +226,12 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
     post, note = None, "ok"
     pack, n_pack, log_var = {}, 1, None
     if diagnostics is not None:
-        sd, n = ensemble_spread(diagnostics)
-        ens = n > 1
-        if ens.any():
-            from ...sequential import ensemble_log_var
-
-            n_pack = int(np.median(n[ens]))
-            pack = packing_rel_sd_from(Y[ens], np.nan_to_num(sd[ens]), list(RESPONSE_NAMES))
-            lv = ensemble_log_var(Y, np.nan_to_num(sd), 1) / n[:, None]
-            log_var = np.where(np.isfinite(lv), lv, 0.0)
+        packings = EnsembleSpread.from_diagnostics(diagnostics)
+        if packings.any:
+            ens = packings.n > 1
+            n_pack = int(np.median(packings.n[ens]))
+            pack = packing_rel_sd_from(Y[ens], np.nan_to_num(packings.sd[ens]), list(RESPONSE_NAMES))
+            log_var = packings.log_var(Y)
     try:
         post = posterior(box, X, Y, target_spreads(targets, tolerance), status=status, packing_rel_sd=pack or None,
                          n_packings=n_pack, spread=spread, log_var=log_var, seed=seed)

@@ -123,7 +123,7 @@ def _proposals(ctx: "StageContext", ascent, names: list[str], held: dict, target
     import pandas as pd
 
     from ...sequential import SequentialPlanner
-    from .sequential import log_var
+    from ..ensemble import stored_spread
 
     c = ctx.config
     box = {k: (min(v), max(v)) for k, v in ascent.levels.items()}
@@ -135,7 +135,9 @@ def _proposals(ctx: "StageContext", ascent, names: list[str], held: dict, target
                              seed=c.seed + round_no, stall_runs=0)
     X = runs[names].to_numpy(float)
     Y = runs[list(RESPONSE_NAMES)].to_numpy(float)
-    batch = plan.next_batch(X, Y, runs["status"].astype(str).tolist(), log_var=log_var(ctx, runs))
+    spread = stored_spread(ctx, runs)
+    batch = plan.next_batch(X, Y, runs["status"].astype(str).tolist(),
+                            log_var=spread.log_var(Y) if spread is not None else None)
     if not batch:
         return []
     mu, _ = plan.gp_.predict(plan.box.encode(plan.box.matrix(batch)))
