@@ -46,3 +46,13 @@ def test_bad_values_are_refused_once_at_the_edge():
         Model({"bond.raduis": 1e-4}, "--set")
     with pytest.raises(ConfigError, match="'bond.radius' parameter of the design point"):
         Model().with_point({"bond.radius": -1.0})
+
+
+def test_trusted_keys_of_a_point_are_taken_as_they_are():
+    # run_batch sets an ensemble member's seed and size from values it validated already
+    m = Model()
+    member = m.with_point({"packing.seed": 7, "packing.ensemble": 1, "bond.radius": 1.5e-4},
+                          trusted=frozenset(("packing.seed", "packing.ensemble")))
+    assert member == m.with_point({"packing.seed": 7, "packing.ensemble": 1, "bond.radius": 1.5e-4})
+    with pytest.raises(ConfigError, match="'bond.radius' parameter of the design point"):
+        m.with_point({"packing.seed": 7, "bond.radius": -1.0}, trusted=frozenset(("packing.seed",)))

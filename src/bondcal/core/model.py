@@ -12,7 +12,7 @@ It is a read-only ``dict`` (key -> SI value), so JSON, hashing of the store's se
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
 
 from .errors import unknown_key
@@ -47,10 +47,25 @@ class Model(dict):
         dict.update(m, values)
         return m
 
-    def with_point(self, point: Mapping[str, Any], owner: str = "the design point") -> Model:
-        """This model overridden by a design point, whose values (only) are validated."""
+    def with_point(self, point: Mapping[str, Any], owner: str = "the design point", *,
+                   trusted: Collection[str] = ()) -> Model:
+        """This model overridden by a design point, whose values (only) are validated.
+
+        Parameters
+        ----------
+        point : mapping
+            Dotted key -> SI value.
+        owner : str
+            Where the point comes from, for messages.
+        trusted : collection of str
+            Keys of ``point`` whose values bondcal set itself from values it validated (the seed
+            and size of one packing of an ensemble): taken as they are, not validated again.
+        """
         values = dict(self)
         for key, value in point.items():
+            if key in trusted:
+                values[key] = value
+                continue
             if key not in PARAMETERS:
                 raise unknown_key(key, PARAMETERS, owner)
             values[key] = PARAMETERS[key].validate(value, owner)

@@ -201,9 +201,10 @@ class _Prepared:
     warning: str = ""
 
 
-def _prepare(base: Model, point: dict[str, Any], granule: Granule, owner: str) -> _Prepared:
+def _prepare(base: Model, point: dict[str, Any], granule: Granule, owner: str,
+             trusted: frozenset[str] = frozenset()) -> _Prepared:
     try:
-        model = base.with_point(point, owner)
+        model = base.with_point(point, owner, trusted=trusted)
         rb, warning = check_bond_radius(model, granule, owner)
     except BondcalError as exc:
         return _Prepared(point, None, None, None, math.nan, str(exc))
@@ -395,22 +396,25 @@ def run_batch(model: dict[str, Any], points: list[dict[str, Any]], *, workers: i
         Use this packing for every point instead of the model's (no ensemble then).
     """
     subpoints: list[dict[str, Any]] = []
+    trusted: list[frozenset[str]] = []  # per subpoint: the keys run_batch set from validated values
     members: list[list[int] | RunResult] = []
     for pt in points:
-        m = {**model, **pt}
         try:
-            n_ens = PARAMETERS["packing.ensemble"].validate(m.get("packing.ensemble", 1), owner)
-            seed = PARAMETERS["packing.seed"].validate(m.get("packing.seed", PARAMETERS["packing.seed"].default), owner)
+            n_ens = _ensemble_value(model, pt, "packing.ensemble", owner)
+            seed = _ensemble_value(model, pt, "packing.seed", owner)
         except BondcalError as exc:
             members.append(RunResult(point=pt, status="failed", message=str(exc), diagnostics=dict(_ENGINE_DIAG)))
             continue
         if n_ens == 1 or packing is not None:
             members.append([len(subpoints)])
             subpoints.append(pt)
+            trusted.append(frozenset())
             continue
         members.append(list(range(len(subpoints), len(subpoints) + n_ens)))
         subpoints.extend({**pt, "packing.seed": seed + e, "packing.ensemble": 1} for e in range(n_ens))
-    runs = _run_points(model, subpoints, workers=workers, progress=progress, packing=packing, owner=owner)
+        trusted.extend([_ENSEMBLE_KEYS] * n_ens)
+    runs = _run_points(model, subpoints, workers=workers, progress=progress, packing=packing, owner=owner,
+                       trusted=trusted)
     results = []
     for pt, mem in zip(points, members):
         if isinstance(mem, RunResult):
@@ -461,8 +465,20 @@ def ensemble_result(point: dict[str, Any], members: list[RunResult]) -> RunResul
     return res
 
 
-def _run_points(model, points, *, workers, progress, packing, owner) -> list[RunResult]:
-    """:func:`run_batch` without ensembles: one run per point, batched by structure."""
+_ENSEMBLE_KEYS = frozenset(("packing.seed", "packing.ensemble"))
+
+
+def _ensemble_value(model: dict[str, Any], point: dict[str, Any], key: str, owner: str) -> Any:
+    """``key`` (an :data:`_ENSEMBLE_KEYS`) of ``model`` overridden by ``point``: the point's own
+    value, validated; else the model's, validated unless ``model`` is a :class:`Model` (trusted)."""
+    if key not in point and isinstance(model, Model):
+        return model[key]
+    return PARAMETERS[key].validate({**model, **point}.get(key, PARAMETERS[key].default), owner)
+
+
+def _run_points(model, points, *, workers, progress, packing, owner, trusted=None) -> list[RunResult]:
+    """:func:`run_batch` without ensembles: one run per point, batched by structure (``trusted``:
+    per point, the keys :meth:`Model.with_point` takes as they are)."""
     try:
         base = as_model(model, owner)
     except BondcalError as exc:  # every point carries the base model's problem
@@ -486,7 +502,7 @@ def _run_points(model, points, *, workers, progress, packing, owner) -> list[Run
                 results[k] = RunResult(point=points[k], status="failed", message=str(exc),
                                        diagnostics=dict(_ENGINE_DIAG))
             continue
-        preps = {k: _prepare(base, points[k], granule, owner) for k in idx}
+        preps = {k: _prepare(base, points[k], granule, owner, trusted[k] if trusted else frozenset()) for k in idx}
         good = [k for k in idx if not preps[k].error]
         for k in idx:
             if preps[k].error:
