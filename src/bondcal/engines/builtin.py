@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from ..core.model import as_model
+from ..core.model import Model, as_model
 from ..core.results import RunResult
 from ..dem import compression
 
@@ -34,9 +34,20 @@ class BuiltinEngine:
     def __init__(self, *, workers: int | None = None, progress: bool = False) -> None:
         self.workers = workers
         self.progress = progress
+        self._packed: tuple[Model, compression.Granule] | None = None  # the last base model's packing
+
+    def _granule(self, full: Model) -> compression.Granule:
+        """The packing and bonds of a validated base model; looked up once per Model object (the
+        study's model is one object for its settings key and every chunk)."""
+        if self._packed is None or self._packed[0] is not full:
+            self._packed = (full, compression.granule_for(full))
+        return self._packed[1]
 
     def evaluate(self, model: Mapping[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
         """Simulate each point (``model`` overridden by the point); one result per point, in order.
+
+        ``model`` is validated here unless it is a :class:`~bondcal.core.model.Model` already
+        (then it is trusted as it is, and passed on).
 
         Raises
         ------
@@ -46,7 +57,7 @@ class BuiltinEngine:
         """
         full = as_model(model, "the base model")
         if not any(k in compression.STRUCTURE_KEYS for p in points for k in p):
-            compression.granule_for(full)  # a bad packing concerns every point: raise here
+            self._granule(full)  # a bad packing concerns every point: raise here
         return compression.run_batch(full, list(points), workers=self.workers, progress=self.progress)
 
     def warmup(self) -> str:
@@ -57,8 +68,7 @@ class BuiltinEngine:
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """Engine name and version, and the packing's hash and bond count (they set the numbers)."""
-        full = as_model(model, "the base model")
-        granule = compression.granule_for(full)
+        granule = self._granule(as_model(model, "the base model"))
         return {
             "engine": self.name,
             "version": self.version,
