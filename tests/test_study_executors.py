@@ -77,3 +77,29 @@ def test_interrupted_chunk_is_released(tmp_path):
 def test_bad_executor_name():
     with pytest.raises(ConfigError, match="dusk"):
         make_executor("dusk", "analytic")
+
+
+def test_one_engine_is_built_and_a_model_is_validated_once(monkeypatch):
+    """The executor simulates with the engine it is given; a Model crosses to a Dask worker as a
+    Model (cloudpickle, as Dask sends it) and is not validated there again."""
+    import cloudpickle
+
+    from bondcal.core import model as model_mod
+    from bondcal.study import executors
+
+    model = model_mod.Model({"bond.radius": 1.7e-4})
+    engine = executors.executor_engine("local", "analytic", {}, workers=2)
+    ex = make_executor("local", "analytic", {}, workers=2, engine=engine)
+    assert ex.engine is engine and ex.workers == 2
+    monkeypatch.setattr(executors, "_ENGINES", {})
+    sent = cloudpickle.loads(cloudpickle.dumps(("analytic", {}, model, POINTS[:3])))
+    assert type(sent[2]) is model_mod.Model
+
+    def refuse(self, *a, **k):
+        raise AssertionError("validated again on the worker")
+
+    monkeypatch.setattr(model_mod.Model, "__init__", refuse)
+    got = executors.evaluate_chunk(*sent)
+    want = engine.evaluate(model, POINTS[:3])
+    assert [(r.status, r.crushing_displacement_m, r.crushing_load_N) for r in got] == \
+        [(r.status, r.crushing_displacement_m, r.crushing_load_N) for r in want]

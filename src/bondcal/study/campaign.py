@@ -2,7 +2,9 @@
 
 One :class:`Campaigns` serves one ``Study.run``: it owns the engine and the executor (built on
 first use) and writes only through the store, so a point shared by two stages, or planned again
-after an interruption, is simulated once.
+after an interruption, is simulated once. The engine is built once: it gives the settings keys
+and the executor simulates with it (a Dask worker builds its own); the study's model, validated
+when the config was read, goes to it as the trusted :class:`~bondcal.core.model.Model`.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from ..core.errors import BondcalError
-from .executors import make_engine, make_executor
+from .executors import executor_engine, make_executor
 from .store import Store, settings_hash
 
 if TYPE_CHECKING:
@@ -57,8 +59,8 @@ class Campaigns:
     @property
     def engine(self):
         if self._engine is None:
-            self._engine = make_engine(self.config.engine_name, self.config.engine_options,
-                                       f"{self.config.path} [engine]")
+            self._engine = executor_engine(self.executor_name, self.config.engine_name, self.config.engine_options,
+                                           workers=self.workers, where=f"{self.config.path} [engine]")
         return self._engine
 
     def settings(self) -> tuple[str, dict[str, Any]]:
@@ -84,7 +86,7 @@ class Campaigns:
             if self._executor is None:
                 self._executor = make_executor(self.executor_name, self.config.engine_name, self.config.engine_options,
                                                workers=self.workers, chunk_size=self.config["executor"]["chunk_size"],
-                                               progress=self.progress)
+                                               progress=self.progress, engine=self.engine)
             self.events.write("campaign-start", stage=stage, n=len(todo), planned=len(points),
                               executor=self.executor_name)
             stats = self._executor.run(self.store, self.config.model, todo, label=stage)

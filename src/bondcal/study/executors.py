@@ -28,6 +28,7 @@ from typing import Any
 
 from .. import engines
 from ..core.errors import BondcalError, ConfigError, EngineError
+from ..core.model import Model
 from ..core.results import RunResult
 from .store import PlannedRun, Store
 
@@ -40,9 +41,19 @@ def make_engine(name: str, options: dict[str, Any] | None = None, where: str = "
     return engines.make_engine(name, options, workers=workers, where=where)
 
 
+def local_workers(workers: int | None) -> int:
+    """The cores :class:`LocalExecutor` gives its engine: ``workers``, else all the machine has."""
+    return int(workers or os.cpu_count() or 1)
+
+
 def evaluate_chunk(engine_name: str, options: dict[str, Any], model: dict[str, Any],
                    points: list[dict[str, Any]], workers: int = 1) -> list[RunResult]:
-    """Simulate ``points`` with a (cached) engine: the pure function Dask workers run."""
+    """Simulate ``points`` with a (cached) engine: the pure function Dask workers run.
+
+    ``model`` is the coordinator's :class:`~bondcal.core.model.Model` (validated there, and
+    trusted as it arrives: the engine does not validate it again) or a plain dict (validated by
+    the engine).
+    """
     cache_key = f"{engine_name}/{workers}" + json.dumps(options, sort_keys=True, default=str)
     engine = _ENGINES.get(cache_key)
     if engine is None:
@@ -177,17 +188,23 @@ class LocalExecutor:
         Points stored together (default: 2 x workers).
     progress : bool
         Show a progress bar with ETA on stderr.
+    engine : Engine, optional
+        The engine, already built from ``engine_name`` and ``engine_options`` with
+        ``workers=local_workers(workers)`` (a study's :class:`~bondcal.study.campaign.Campaigns`
+        builds it once); default: built here.
     """
 
     name = "local"
 
     def __init__(self, engine_name: str, engine_options: dict[str, Any] | None = None, *,
-                 workers: int | None = None, chunk_size: int | None = None, progress: bool = False):
-        self.workers = int(workers or os.cpu_count() or 1)
+                 workers: int | None = None, chunk_size: int | None = None, progress: bool = False,
+                 engine=None):
+        self.workers = local_workers(workers)
         self.chunk_size = int(chunk_size or 2 * self.workers)
         self.engine_name = engine_name
         self.engine_options = dict(engine_options or {})
-        self.engine = make_engine(engine_name, self.engine_options, workers=self.workers)
+        self.engine = engine if engine is not None else make_engine(engine_name, self.engine_options,
+                                                                    workers=self.workers)
         self.progress = progress
 
     def run(self, store: Store, model: dict[str, Any], todo: Sequence[PlannedRun], label: str = "runs",
@@ -235,20 +252,24 @@ class DaskExecutor:
     warm : bool
         Warm every worker once before the first campaign (:func:`warm_engine`, one task pinned to
         each worker); ``warmed`` then maps each worker's address to the engine's account.
+    engine : Engine, optional
+        The engine already built here from ``engine_name`` and ``engine_options`` (its options
+        are valid then); default: one is built here to check them, not on a worker.
     """
 
     name = "dask"
 
     def __init__(self, engine_name: str, engine_options: dict[str, Any] | None = None, *,
                  address: str = "dask", workers: int | None = None, chunk_size: int | None = None,
-                 progress: bool = False, warm: bool = True):
+                 progress: bool = False, warm: bool = True, engine=None):
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:  # pragma: no cover - dask is a dependency
             raise EngineError("The Dask executor needs dask.distributed: pip install 'dask[distributed]'.") from None
         self.engine_name = engine_name
         self.engine_options = dict(engine_options or {})
-        make_engine(engine_name, self.engine_options, workers=1)  # validate the options here, not on a worker
+        if engine is None:
+            make_engine(engine_name, self.engine_options, workers=1)  # validate the options here, not on a worker
         self.chunk_size = int(chunk_size or 2)
         self.progress = progress
         self.cluster = None
@@ -304,7 +325,10 @@ class DaskExecutor:
         bar = _Progress(self.progress, label, len(todo))
         chunks = _chunks(todo, self.chunk_size)
         store.mark_running([p.run_key for p in todo])
-        model = dict(model)  # small: shipped with each task (scattering a dict would scatter its values)
+        # small: shipped with each task (scattering a dict would scatter its values); a Model travels as
+        # one (Dask's own transport of this in-memory object), so the workers trust it instead of
+        # validating it again for every chunk
+        model = model if isinstance(model, Model) else dict(model)
         if self.engine_name == "builtin" and todo:
             from ..dem import announce_compilation, kernels
 
@@ -345,14 +369,28 @@ class DaskExecutor:
 
 
 def make_executor(name: str, engine_name: str, engine_options: dict[str, Any] | None = None, *,
-                  workers: int | None = None, chunk_size: int | None = None, progress: bool = False):
-    """``"local"``, ``"dask"`` or ``"dask://HOST:PORT"`` -> an executor."""
+                  workers: int | None = None, chunk_size: int | None = None, progress: bool = False,
+                  engine=None):
+    """``"local"``, ``"dask"`` or ``"dask://HOST:PORT"`` -> an executor.
+
+    ``engine``: the engine the caller built already (:func:`executor_engine`), used instead of
+    building another one.
+    """
     if name == "local":
-        return LocalExecutor(engine_name, engine_options, workers=workers, chunk_size=chunk_size, progress=progress)
+        return LocalExecutor(engine_name, engine_options, workers=workers, chunk_size=chunk_size, progress=progress,
+                             engine=engine)
     if name == "dask" or "://" in name:
         return DaskExecutor(engine_name, engine_options, address=name, workers=workers, chunk_size=chunk_size,
-                            progress=progress)
+                            progress=progress, engine=engine)
     raise ConfigError(f"Unknown executor {name!r}: use 'local', 'dask' or 'dask://HOST:PORT'.")
+
+
+def executor_engine(name: str, engine_name: str, engine_options: dict[str, Any] | None = None, *,
+                    workers: int | None = None, where: str = "[engine]"):
+    """The engine of a campaign on executor ``name``, built once: the coordinator's (settings keys)
+    and the one :func:`make_executor` uses with ``engine=`` (the local executor simulates with it,
+    on ``local_workers(workers)`` cores; Dask's workers build their own)."""
+    return make_engine(engine_name, engine_options, where, workers=local_workers(workers) if name == "local" else None)
 
 
 def progress_default() -> bool:
