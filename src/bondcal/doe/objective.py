@@ -5,7 +5,8 @@
 
 The paper prints y_i in percent; these functions return fractions (multiply by 100 for %).
 One place for it: the steepest ascent, the factorial screening and the inverse calibration
-all import it from here.
+all import it from here, and the study's stages (verification, sequential, uncertainty) score
+their runs tables with it through :mod:`bondcal.study.scoring`.
 """
 
 from __future__ import annotations
