@@ -8,7 +8,7 @@ engine run, never a surrogate's prediction. It also gives each method's wall tim
 
 Methods (all get the same box, log-scaled where the method allows):
 
-* ``sequential``: :class:`bondcal.sequential.SequentialPlanner` (LHS of 10, then GP + EI), batch 1.
+* ``sequential``: :class:`bondcal.inference.sequential.SequentialPlanner` (LHS of 10, then GP + EI), batch 1.
 * ``quick``, ``paper``, ``fast``: a whole study of that profile (``bondcal init --profile P``),
   with the target values in place of the curves and the benchmark's engine and model. It runs
   through verification (``fast``: through the sequential stage), no report, in a temporary study
@@ -37,7 +37,7 @@ factor at its low, every factor at its high).
 ``--coverage N`` (default 10 on the analytic engine, 0 with ``--quick``) runs the posterior
 check. Each of N engine-made targets gets a measured spread: 20 synthetic repeats with 5 % / 8 %
 relative s.d. about the engine's responses at the truth. Sequential calibration runs on the
-repeats' mean (tolerance 1 %, 25 runs), :func:`bondcal.posterior.posterior` on its runs, and the
+repeats' mean (tolerance 1 %, 25 runs), :func:`bondcal.inference.posterior.posterior` on its runs, and the
 benchmark counts the (target, parameter) pairs whose 95 % interval holds the true value.
 
 Usage::
@@ -68,8 +68,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from bondcal.engines import get_engine  # noqa: E402
-from bondcal.loggp import Box, lhs  # noqa: E402
-from bondcal.sequential import SequentialPlanner, run_sequential  # noqa: E402
+from bondcal.inference.loggp import Box, lhs  # noqa: E402
+from bondcal.inference.sequential import SequentialPlanner, run_sequential  # noqa: E402
 from bondcal.study.template import PAPER_FACTORS as BOX  # noqa: E402  (the paper's Table 2 box, SI)
 
 RESP = ["crushing_displacement_m", "crushing_load_N"]
@@ -356,7 +356,7 @@ def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: i
 
 def coverage(engine: Engine, n: int, seed: int, max_runs: int = 25) -> dict:
     """Posterior 95 % intervals against the truth on n engine-made targets with measured spread."""
-    from bondcal.posterior import TargetSpread, posterior
+    from bondcal.inference.posterior import TargetSpread, posterior
 
     box = Box(BOX)
     rng = np.random.default_rng([seed, 7])

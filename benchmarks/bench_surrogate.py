@@ -30,7 +30,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from bondcal.calibrate import invert  # noqa: E402
+from bondcal.inference.calibrate import invert  # noqa: E402
 from bondcal.surrogate import PSOBPRegressor, compare_surrogates  # noqa: E402
 
 FACTORS = ["bond.normal_stiffness_per_area", "bond.shear_stiffness_per_area",

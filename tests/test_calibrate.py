@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from bondcal.calibrate import CalibrationWarning, invert
 from bondcal.cli import main
 from bondcal.core.errors import ConfigError
 from bondcal.doe.objective import weighted_relative_error
+from bondcal.inference.calibrate import CalibrationWarning, invert
 from bondcal.surrogate import PSOBPRegressor, QuadraticRSM, save_surrogate
 
 FACTORS = ["a", "b", "c", "d"]

@@ -1,4 +1,4 @@
-"""Posterior of the factors (bondcal.posterior) on the closed-form analytic engine."""
+"""Posterior of the factors (bondcal.inference.posterior) on the closed-form analytic engine."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
 from bondcal.experiment.targets import TargetResult
-from bondcal.loggp import Box, LogResponseGP, lhs
-from bondcal.posterior import (
+from bondcal.inference.loggp import Box, LogResponseGP, lhs
+from bondcal.inference.posterior import (
     PINNED_WIDTH,
     UNIDENTIFIED_WIDTH,
     PosteriorResult,
@@ -21,7 +21,7 @@ from bondcal.posterior import (
     packing_rel_sd_from,
     posterior,
 )
-from bondcal.sequential import ensemble_mean
+from bondcal.inference.sequential import ensemble_mean
 from bondcal.study.template import PAPER_FACTORS as BOX  # the paper's Table 2 box, SI
 
 RESP = ["crushing_displacement_m", "crushing_load_N"]

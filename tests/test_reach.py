@@ -1,4 +1,4 @@
-"""Out-of-reach diagnosis (bondcal.reach) on synthetic power-law runs."""
+"""Out-of-reach diagnosis (bondcal.inference.reach) on synthetic power-law runs."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
-from bondcal.loggp import Box, lhs
-from bondcal.reach import diagnose_reach
+from bondcal.inference.loggp import Box, lhs
+from bondcal.inference.reach import diagnose_reach
 from bondcal.study.template import PAPER_FACTORS as BOX  # the paper's Table 2 box, SI
 
 RESP = ["crushing_displacement_m", "crushing_load_N"]

@@ -1,4 +1,4 @@
-"""Sequential calibration planner (bondcal.sequential) on the closed-form analytic engine."""
+"""Sequential calibration planner (bondcal.inference.sequential) on the closed-form analytic engine."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
-from bondcal.loggp import Box
-from bondcal.sequential import SequentialPlanner, ensemble_log_var, ensemble_mean, eq7_errors, run_sequential
+from bondcal.inference.loggp import Box
+from bondcal.inference.sequential import SequentialPlanner, ensemble_log_var, ensemble_mean, eq7_errors, run_sequential
 from bondcal.study.template import PAPER_FACTORS as BOX  # the paper's Table 2 box, SI
 
 RESP = ["crushing_displacement_m", "crushing_load_N"]

@@ -21,7 +21,7 @@ column                          meaning                                    table
 ==============================  =========================================  ==================================
 
 The analysis libraries keep their own short spellings (:mod:`bondcal.doe.ascent` writes
-``<response>_rel_error`` and ``error``; :func:`bondcal.calibrate.invert` names its predictions by
+``<response>_rel_error`` and ``error``; :func:`bondcal.inference.calibrate.invert` names its predictions by
 the bare response); :func:`from_ascent` and :func:`from_inverse` translate them, so a study table
 never carries them.
 """
@@ -79,7 +79,7 @@ def from_ascent(table: "pd.DataFrame") -> "pd.DataFrame":
 
 
 def from_inverse(candidates: "pd.DataFrame") -> "pd.DataFrame":
-    """:func:`bondcal.calibrate.invert`'s candidates in the study's names (``candidates.csv``):
+    """:func:`bondcal.inference.calibrate.invert`'s candidates in the study's names (``candidates.csv``):
     the index becomes the ``candidate`` column and predicted responses get their prefix."""
     out = candidates.reset_index()
     return out.rename(columns={out.columns[0]: "candidate", **{r: predicted(r) for r in RESPONSE_NAMES}})

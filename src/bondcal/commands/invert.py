@@ -34,7 +34,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", default=None, metavar="CSV", help="also write the candidates to this CSV")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--intervals", action="store_true",
-                   help="also the 95 %% interval of each factor: the posterior (bondcal.posterior) from the model's "
+                   help="also the 95 %% interval of each factor: the posterior (bondcal.inference.posterior) from the model's "
                         "training runs, the targets' spread and a GP of ln Y; not with --fix")
     p.add_argument("--target-sd", action="append", default=[], metavar="NAME=SD",
                    help="with --intervals: s.d. of a target over its repeats, SI (default 1 %% of the target)")
@@ -67,8 +67,8 @@ def _pairs(items: list[str], flag: str) -> dict[str, str]:
 
 
 def run(args) -> int:
-    from ..calibrate import CalibrationWarning, invert
     from ..core.errors import ConfigError
+    from ..inference.calibrate import CalibrationWarning, invert
     from ..surrogate import load_surrogate
     from . import check_out_path, write_error
 
@@ -120,7 +120,7 @@ def run(args) -> int:
 def _intervals(args, model, targets, bounds, fixed):
     """The posterior for ``--intervals`` (None without it)."""
     from ..core.errors import ConfigError, check_number
-    from ..posterior import from_training_runs
+    from ..inference.posterior import from_training_runs
 
     if not args.intervals:
         if args.target_sd or args.repeats != 1:

@@ -78,7 +78,7 @@ class EnsembleSpread:
         ndarray, shape (n_runs, n_responses)
             Dimensionless; 0 for a run without an ensemble or with a non-positive mean.
         """
-        from ..sequential import ensemble_log_var
+        from ..inference.sequential import ensemble_log_var
 
         lv = ensemble_log_var(np.asarray(Y, float), np.nan_to_num(self.sd), 1) / self.n[:, None]
         return np.where(np.isfinite(lv), lv, 0.0)

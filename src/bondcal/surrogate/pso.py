@@ -1,7 +1,7 @@
 """Particle swarm optimisation (paper eq. 5-6), vectorised over the swarm and seeded.
 
 One PSO serves both the network weights (:mod:`bondcal.surrogate.psobp`) and the inverse search
-(:mod:`bondcal.calibrate`). The objective receives the whole swarm at once, ``f(X) -> (P,)``
+(:mod:`bondcal.inference.calibrate`). The objective receives the whole swarm at once, ``f(X) -> (P,)``
 for ``X`` of shape ``(P, D)``, so a network evaluates all particles in one batched pass.
 
 Update, per particle and dimension, with ``r1, r2 ~ U(0, 1)``::

@@ -47,7 +47,7 @@ class InverseOutcome:
 def run(ctx: "StageContext") -> InverseOutcome:
     import warnings
 
-    from ...calibrate import invert
+    from ...inference.calibrate import invert
 
     inv = ctx.config["inverse"]
     surrogate = ctx.result("surrogate").model()

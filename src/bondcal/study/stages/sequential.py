@@ -3,7 +3,7 @@
 
 Reads ``[sequential]``, ``[calibration] tolerance``, ``[factors]`` (the box searched),
 ``[inverse] weights`` (eq. 7), the seed, ``[executor] workers`` (the default batch size) and the
-simulation settings; needs the targets. :class:`bondcal.sequential.SequentialPlanner` proposes a
+simulation settings; needs the targets. :class:`bondcal.inference.sequential.SequentialPlanner` proposes a
 space-filling start and then, batch after batch, the points of largest expected improvement of
 the eq. 7 error on a Gaussian process fitted to every run so far.
 
@@ -40,7 +40,7 @@ from ..stage import Stage, method_is
 if TYPE_CHECKING:
     import pandas as pd
 
-    from ...sequential import SequentialPlanner
+    from ...inference.sequential import SequentialPlanner
     from ..files import StageFolder
     from ..stage import StageContext
 
@@ -90,7 +90,7 @@ def batch_size(config) -> int:
 
 def planner(ctx: "StageContext", targets: dict[str, float]) -> "SequentialPlanner":
     """The study's planner (a ConfigError on bad settings: one line)."""
-    from ...sequential import SequentialPlanner
+    from ...inference.sequential import SequentialPlanner
 
     c = ctx.config
     q = c["sequential"]

@@ -13,7 +13,7 @@ It reads ``[calibration]`` (tolerance, spread), ``[inverse] weights``, ``[factor
 and writes:
 
 ``posterior.json``
-    :class:`bondcal.posterior.PosteriorResult` of the factors: a GP of ln Y fitted to the runs,
+    :class:`bondcal.inference.posterior.PosteriorResult` of the factors: a GP of ln Y fitted to the runs,
     the targets' spread (the repeats' standard error of the mean, ``[calibration] spread``) and
     the packing ensemble's spread (``ensemble_sd_*`` of the runs' diagnostics) in the likelihood,
     sampled by emcee. Targets given as values have no spread: their s.d. is taken as
@@ -30,7 +30,7 @@ and writes:
     eq. 7) and ``best_rel_error_weighted``, the best verified error so far.
 ``uncertainty.json``
     ``method``, ``tolerance``, ``calibrated_error``, ``within_tolerance``, ``line`` (the
-    out-of-reach sentence of :func:`bondcal.reach.diagnose_reach` when the calibrated error is
+    out-of-reach sentence of :func:`bondcal.inference.reach.diagnose_reach` when the calibrated error is
     above the tolerance; ``bondcal run`` prints it and exits with status 4), ``diagnosis``, the
     box, the held values and what the posterior used.
 
@@ -52,7 +52,7 @@ from ..stage import Stage
 if TYPE_CHECKING:
     import pandas as pd
 
-    from ...posterior import PosteriorResult
+    from ...inference.posterior import PosteriorResult
     from ..files import StageFolder
     from ..stage import StageContext
     from .targets import TargetsOutcome
@@ -121,7 +121,7 @@ class UncertaintyOutcome:
 
     @classmethod
     def load(cls, folder: "StageFolder") -> "UncertaintyOutcome":
-        from ...posterior import PosteriorResult
+        from ...inference.posterior import PosteriorResult
 
         info = folder.json("uncertainty.json")
         post = None
@@ -164,11 +164,11 @@ def convergence(runs: "list[tuple[str, pd.DataFrame]]", targets: dict[str, float
 
 
 def target_spreads(targets: "TargetsOutcome", tolerance: float) -> dict:
-    """:class:`bondcal.posterior.TargetSpread` per response: the repeats' s.d. and count (tester
+    """:class:`bondcal.inference.posterior.TargetSpread` per response: the repeats' s.d. and count (tester
     curves), or, for targets given as values (no spread known), ``tolerance`` x the value as the
     s.d. of one value: the intervals are then where the model meets the targets within about the
     tolerance the calibration accepts."""
-    from ...posterior import TargetSpread
+    from ...inference.posterior import TargetSpread
 
     if targets.detail is not None:
         return TargetSpread.from_targets(targets.detail)
@@ -215,7 +215,7 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
         run of the study, so the line speaks of the box the user gave, not of the factorial's
         narrowed range.
     """
-    from ...posterior import packing_rel_sd_from, posterior
+    from ...inference.posterior import packing_rel_sd_from, posterior
 
     keys = list(box)
     runs = runs.reset_index(drop=True)
@@ -287,7 +287,7 @@ def _intervals(post, box, held, best) -> "pd.DataFrame":
 
 def _reach(box, X, Y, status, targets, weights, tolerance, err, runs) -> tuple[str, dict | None]:
     """The out-of-reach line (and the diagnosis) for a calibrated error above the tolerance."""
-    from ...reach import diagnose_reach
+    from ...inference.reach import diagnose_reach
 
     head = f"eq. 7 error {100 * err:.3g} % > tolerance {100 * tolerance:.3g} %"
     try:

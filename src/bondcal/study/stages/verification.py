@@ -122,7 +122,7 @@ def _proposals(ctx: "StageContext", ascent, names: list[str], held: dict, target
     each with the GP's predicted responses."""
     import pandas as pd
 
-    from ...sequential import SequentialPlanner
+    from ...inference.sequential import SequentialPlanner
     from ..ensemble import stored_spread
 
     c = ctx.config

@@ -1,6 +1,6 @@
 """Uncertainty of the calibrated parameters: a posterior over the factors from the surrogate.
 
-Model. The GP of :class:`bondcal.loggp.LogResponseGP` is fitted to every ``ok`` run. It predicts,
+Model. The GP of :class:`bondcal.inference.loggp.LogResponseGP` is fitted to every ``ok`` run. It predicts,
 at factors theta, a normal distribution of ln Y_i with mean mu_i(theta) and variance
 s2_GP,i(theta); the nugget is included, so the variance is that of one new run. The likelihood of
 the measured target T_i is normal in ln T_i::
@@ -21,7 +21,7 @@ the measured target T_i is normal in ln T_i::
   posterior there is wide rather than falsely precise.
 
 The prior is uniform on the factor box in coded units. These are geometric for positive factors
-(:class:`bondcal.loggp.Box`), that is log-uniform. Sampling uses emcee's affine-invariant
+(:class:`bondcal.inference.loggp.Box`), that is log-uniform. Sampling uses emcee's affine-invariant
 ensemble, vectorised and seeded (the same inputs and seed give the same samples). The walkers
 start from the most likely points of a Sobol set over the box.
 
@@ -47,7 +47,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bondcal.core.errors import ConfigError, check_number
-from bondcal.loggp import Box, LogResponseGP, ok_mask, response_matrix
+from bondcal.inference.loggp import Box, LogResponseGP, ok_mask, response_matrix
 
 #: Interval width (fraction of the coded box) from which a factor is "not identified".
 UNIDENTIFIED_WIDTH = 0.75
@@ -101,7 +101,7 @@ def _spreads(targets: Mapping) -> dict[str, TargetSpread]:
 
 def packing_rel_sd_from(mean, sd, names) -> dict[str, float]:
     """Median over runs of the relative packing s.d. (``sd / mean``) of each response: the
-    ``packing_rel_sd`` of :func:`posterior`, from :func:`bondcal.sequential.ensemble_mean`."""
+    ``packing_rel_sd`` of :func:`posterior`, from :func:`bondcal.inference.sequential.ensemble_mean`."""
     mean = np.atleast_2d(np.asarray(mean, float))
     sd = np.atleast_2d(np.asarray(sd, float))
     with np.errstate(all="ignore"):
@@ -194,7 +194,7 @@ def posterior(space, X, Y, targets: Mapping, *, status=None, packing_rel_sd: Map
     spread : {"sem", "sd"}
         Use the standard error of the mean (default) or the repeats' s.d.
     log_var : (n, k) array, optional
-        Known variance of each run's ln Y (for the GP fit; see :mod:`bondcal.sequential`).
+        Known variance of each run's ln Y (for the GP fit; see :mod:`bondcal.inference.sequential`).
     symbols, units : dict, optional
         Factor -> short label (default X1.. for the paper's keys, else the key) and unit (default
         from :mod:`bondcal.core.parameters`), for the sentences.

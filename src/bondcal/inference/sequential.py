@@ -4,10 +4,10 @@ The planner does not own the simulations. It is a pure function of the runs done
 seed:
 
 1. :meth:`SequentialPlanner.initial_design`: a Latin hypercube of ``n_init`` points (default
-   2 x the factor count), centred-discrepancy optimised, in the coded box (:class:`bondcal.loggp.Box`:
+   2 x the factor count), centred-discrepancy optimised, in the coded box (:class:`bondcal.inference.loggp.Box`:
    geometric coding of positive factors).
 2. :meth:`SequentialPlanner.next_batch`: given every run done (factors, responses, status), the
-   next ``batch_size`` points (one per worker). It fits a :class:`bondcal.loggp.LogResponseGP`
+   next ``batch_size`` points (one per worker). It fits a :class:`bondcal.inference.loggp.LogResponseGP`
    (one GP per response on ln Y) to the ``ok`` runs. It then maximises the **expected improvement
    of the eq. 7 error** over the best verified run. EI is computed by Monte Carlo from the GPs'
    predictive distributions, with fixed quasi-random normal draws (common random numbers), so it
@@ -52,8 +52,8 @@ from threadpoolctl import threadpool_limits
 
 from bondcal.core.errors import ConfigError, check_number
 from bondcal.doe.objective import normalise_weights, weighted_relative_error
+from bondcal.inference.loggp import Box, LogResponseGP, lhs, ok_mask, response_matrix, standard_normals
 from bondcal.limits import check_count
-from bondcal.loggp import Box, LogResponseGP, lhs, ok_mask, response_matrix, standard_normals
 
 #: Radius (coded units) of the repulsion around a failed run.
 FAILED_RADIUS = 0.1
@@ -88,7 +88,7 @@ class SequentialPlanner:
     Parameters
     ----------
     space : dict or Box
-        Factor key -> (lo, hi), SI, or a :class:`bondcal.loggp.Box`.
+        Factor key -> (lo, hi), SI, or a :class:`bondcal.inference.loggp.Box`.
     targets : dict
         Response name -> measured value (SI, > 0), e.g. ``{"crushing_displacement_m": 4.5e-4,
         "crushing_load_N": 58.668}``.
@@ -105,7 +105,7 @@ class SequentialPlanner:
         Budget of runs, the start included (>= ``n_init``).
     seed : int
     log : bool or collection of str
-        Geometric coding of factors (see :class:`bondcal.loggp.Box`).
+        Geometric coding of factors (see :class:`bondcal.inference.loggp.Box`).
     stall_runs : int, optional
         Stop as stalled when the last ``stall_runs`` runs improved the best error by less than
         1 % of it; default max(10, 2 x the factor count). 0 never stalls.

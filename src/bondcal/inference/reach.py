@@ -30,7 +30,7 @@ import numpy as np
 
 from bondcal.core.errors import ConfigError
 from bondcal.doe.objective import normalise_weights
-from bondcal.loggp import Box, ok_mask, response_matrix
+from bondcal.inference.loggp import Box, ok_mask, response_matrix
 
 
 @dataclass
