@@ -12,12 +12,12 @@ from bondcal.core.errors import ConfigError
 from bondcal.engines.analytic import AnalyticEngine
 from bondcal.experiment.targets import TargetResult
 from bondcal.inference.loggp import Box, LogResponseGP, lhs
+from bondcal.inference.plots import corner_plot
 from bondcal.inference.posterior import (
     PINNED_WIDTH,
     UNIDENTIFIED_WIDTH,
     PosteriorResult,
     TargetSpread,
-    corner_plot,
     packing_rel_sd_from,
     posterior,
 )

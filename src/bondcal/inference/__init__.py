@@ -6,6 +6,8 @@ about the calibrated parameters.
 - :mod:`.posterior` -- ``posterior``: the posterior of the factors (emcee on the GP of ln Y).
 - :mod:`.reach` -- ``diagnose_reach``: which response the box cannot reach, which factor to move.
 - :mod:`.loggp` -- shared pieces: ``Box`` (factor coding), ``LogResponseGP`` (GP of ln Y).
+- :mod:`.text` -- labels, units and numbers in words; the posterior's sentences.
+- :mod:`.plots` -- the posterior's corner plot (matplotlib).
 
 Submodules are imported on use (scikit-learn, emcee and matplotlib are slow to import).
 """

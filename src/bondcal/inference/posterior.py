@@ -29,9 +29,8 @@ Outputs (:class:`PosteriorResult`, JSON-ready): per factor the median and the ce
 interval; the correlation matrix (coded units); identifiability. A factor's interval covering
 >= 75 % of the box (coded) is "not identified", 30-75 % "weakly constrained", below that "pinned
 down". A posterior eigen-direction whose s.d. is >= 50 % of the prior's (1/sqrt(12) coded) is an
-unidentified direction. Each factor also gets one sentence, and there is a corner plot
-(:func:`corner_plot`, matplotlib only: the ``corner`` package does not earn a dependency for one
-figure).
+unidentified direction. Each factor also gets one sentence (:mod:`bondcal.inference.text`), and
+there is a corner plot (:func:`bondcal.inference.plots.corner_plot`).
 """
 
 from __future__ import annotations
@@ -41,13 +40,21 @@ import math
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bondcal.core.errors import ConfigError, check_number
 from bondcal.inference.loggp import Box, LogResponseGP, ok_mask, response_matrix
+from bondcal.inference.text import (
+    direction_label,
+    factor_label,
+    factor_sentence,
+    factor_unit,
+    format_value,
+    partner_clause,
+    posterior_text,
+)
 
 #: Interval width (fraction of the coded box) from which a factor is "not identified".
 UNIDENTIFIED_WIDTH = 0.75
@@ -144,12 +151,7 @@ class PosteriorResult:
     def to_text(self) -> str:
         """One line per factor (the sentences), then the unidentified directions (``summary()``
         of a stage outcome is a dict; text is ``to_text`` throughout)."""
-        lines = [self.sentences[k] for k in self.factors]
-        for dct in self.directions:
-            if dct["unidentified"]:
-                lines.append(f"Not identified by the test: the direction {dct['label']} "
-                             f"(posterior s.d. {100 * dct['sd_ratio']:.0f} % of the prior's).")
-        return "\n".join(lines)
+        return posterior_text(self.factors, self.sentences, self.directions)
 
     def to_dict(self, max_samples: int = 2000) -> dict:
         S = self.samples_coded
@@ -292,24 +294,6 @@ def posterior(space, X, Y, targets: Mapping, *, status=None, packing_rel_sd: Map
                      "gp": gp.describe()})
 
 
-def _label(key: str, symbols: Mapping[str, str] | None) -> str:
-    from bondcal.core.parameters import PAPER_FACTORS
-
-    if symbols and key in symbols:
-        return symbols[key]
-    inv = {v: k for k, v in PAPER_FACTORS.items()}
-    return inv.get(key, key)
-
-
-def _unit(key: str, units: Mapping[str, str] | None) -> str:
-    from bondcal.core.parameters import PARAMETERS
-
-    if units and key in units:
-        return units[key]
-    p = PARAMETERS.get(key)
-    return p.unit if p is not None else ""
-
-
 def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=None, units=None,
               settings=None, diagnostics=None) -> PosteriorResult:
     """Intervals, correlation, identifiability and sentences from coded samples (m, d)."""
@@ -322,7 +306,7 @@ def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=No
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     corr = cov / np.outer(sd, sd)
     evals, evecs = np.linalg.eigh(cov)
-    labels = {k: _label(k, symbols) for k in keys}
+    labels = {k: factor_label(k, symbols) for k in keys}
     status, sentences, median, ci, wf = {}, {}, {}, {}, {}
     for j, k in enumerate(keys):
         w = float(width[j])
@@ -331,24 +315,16 @@ def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=No
         median[k] = float(nat[1, j])
         ci[k] = (float(nat[0, j]), float(nat[2, j]))
         wf[k] = w
-        u = _unit(k, units)
-        lo_s, hi_s = _fmt(nat[0, j], u), _fmt(nat[2, j], u)
+        u = factor_unit(k, units)
+        lo_s, hi_s = format_value(nat[0, j], u, 4), format_value(nat[2, j], u, 4)
         name = labels[k] if labels[k] == k else f"{labels[k]} ({k})"
         partner = ""
         others = [(abs(corr[j, i]), i) for i in range(d) if i != j]
         if others:
             c, i = max(others)
             if c >= 0.7:
-                partner = (f"; it trades off with {labels[keys[i]]} (correlation {corr[j, i]:+.2f}), "
-                           "so the test constrains the pair more than either alone")
-        if st == "pinned down":
-            s = f"{name} is pinned down by the test: 95 % interval {lo_s} to {hi_s}, {100 * w:.0f} % of the box{partner}."
-        elif st == "weakly constrained":
-            s = f"{name} is only weakly constrained: 95 % interval {lo_s} to {hi_s}, {100 * w:.0f} % of the box{partner}."
-        else:
-            s = (f"{name} is not identified by the test: its 95 % interval {lo_s} to {hi_s} covers "
-                 f"{100 * w:.0f} % of the box, so the calibrated value is one of many that fit{partner}.")
-        sentences[k] = s
+                partner = partner_clause(labels[keys[i]], corr[j, i])
+        sentences[k] = factor_sentence(name, st, lo_s, hi_s, w, partner)
     directions = []
     for i in range(d - 1, -1, -1):
         v = evecs[:, i]
@@ -356,7 +332,7 @@ def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=No
         ratio = float(math.sqrt(max(evals[i], 0.0)) / _PRIOR_SD)
         big = [(abs(c), j, c) for j, c in enumerate(v) if abs(c) >= 0.3]
         big.sort(reverse=True)
-        label = " ".join(f"{'+' if c > 0 else '-'}{abs(c):.2f} {labels[keys[j]]}" for _, j, c in big).lstrip("+")
+        label = direction_label(big, [labels[k] for k in keys])
         directions.append({"vector": [float(c) for c in v], "sd_ratio": ratio, "label": label,
                            "unidentified": ratio >= UNIDENTIFIED_DIRECTION})
     tdict = {k: {"value": t.value, "sd": t.sd, "n": t.n} for k, t in (targets or {}).items()}
@@ -364,87 +340,6 @@ def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=No
                            status=status, correlation=corr.tolist(), directions=directions, sentences=sentences,
                            targets=tdict, settings=dict(settings or {}), diagnostics=dict(diagnostics or {}),
                            samples_coded=np.asarray(chain, float))
-
-
-def _fmt(v: float, unit: str) -> str:
-    if unit == "m" and abs(v) < 1e-2:
-        return f"{v * 1e3:.4g} mm"
-    return f"{v:.4g} {unit}".rstrip()
-
-
-def _tick(v: float, unit: str) -> str:
-    """Short tick label: mm for lengths, 3 significant digits, exponent without '+0'."""
-    if unit == "m":
-        v *= 1e3
-    return f"{v:.3g}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
-
-
-def corner_plot(result: PosteriorResult, path, truths: Mapping[str, float] | None = None,
-                symbols: Mapping[str, str] | None = None, bins: int = 30) -> Path:
-    """Corner plot of the posterior (coded axes labelled in natural units); returns the path.
-
-    Diagonal: marginal histograms with the median and the 95 % interval. Below: 2-D histograms of
-    each pair. ``truths`` (factor -> SI value) are drawn as lines, for tests on engine-made targets.
-    """
-    from matplotlib.figure import Figure
-
-    p = Path(path)
-    if p.suffix.lower() not in {".png", ".svg", ".pdf"}:
-        raise ConfigError(f"Figure file {p} must end in .png, .svg or .pdf.")
-    box = Box.from_dict(result.box)
-    S = result.samples_coded
-    keys = result.factors
-    d = len(keys)
-    fig = Figure(figsize=(1.9 * d + 0.6, 1.9 * d + 0.4))
-    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.1, top=0.95, wspace=0.08, hspace=0.08)
-    tu = box.encode([[truths[k] for k in keys]])[0] if truths else None
-    edges = np.linspace(0.0, 1.0, bins + 1)
-    ticks = [0.15, 0.5, 0.85]
-    for i in range(d):
-        for j in range(d):
-            if j > i:
-                continue
-            ax = fig.add_subplot(d, d, i * d + j + 1)
-            if i == j:
-                ax.hist(S[:, i], bins=edges, color="#4c72b0", histtype="stepfilled", alpha=0.7)
-                k = keys[i]
-                for v, ls in ((result.ci95[k][0], ":"), (result.median[k], "-"), (result.ci95[k][1], ":")):
-                    row = box.lo.copy()
-                    row[i] = v
-                    v = box.encode(row[None, :])[0, i]
-                    ax.axvline(v, color="k", lw=1, ls=ls)
-                ax.set_yticks([])
-                ax.set_title(f"{_label(keys[i], symbols)}: {result.status[keys[i]]}", fontsize=7)
-            else:
-                ax.hist2d(S[:, j], S[:, i], bins=[edges, edges], cmap="Blues")
-                if tu is not None:
-                    ax.plot(tu[j], tu[i], "r+", ms=8)
-                ax.set_ylim(0, 1)
-            if tu is not None:
-                ax.axvline(tu[j], color="r", lw=1)
-            ax.set_xlim(0, 1)
-            ax.set_xticks(ticks)
-            if i == d - 1:
-                u = _unit(keys[j], None)
-                nat = box.decode(np.tile(np.array(ticks)[:, None], (1, d)))[:, j]
-                ax.set_xticklabels([_tick(v, u) for v in nat], fontsize=6)
-                unit = "mm" if u == "m" else u
-                ax.set_xlabel(f"{_label(keys[j], symbols)} ({unit})" if unit else _label(keys[j], symbols), fontsize=8)
-            else:
-                ax.set_xticklabels([])
-            if j == 0 and i > 0:
-                u = _unit(keys[i], None)
-                nat = box.decode(np.tile(np.array(ticks)[:, None], (1, d)))[:, i]
-                ax.set_yticks(ticks)
-                ax.set_yticklabels([_tick(v, u) for v in nat], fontsize=6)
-                unit = "mm" if u == "m" else u
-                ax.set_ylabel(f"{_label(keys[i], symbols)} ({unit})" if unit else _label(keys[i], symbols), fontsize=8)
-            elif i != j:
-                ax.set_yticklabels([])
-    fig.suptitle("Posterior of the calibrated parameters (95 % interval dotted, truth red)" if truths
-                 else "Posterior of the calibrated parameters (median, 95 % interval dotted)", fontsize=9)
-    fig.savefig(p, dpi=110)
-    return p
 
 
 def from_training_runs(model, targets: Mapping[str, float], *, target_sd: Mapping[str, float] | None = None,

@@ -31,6 +31,7 @@ import numpy as np
 from bondcal.core.errors import ConfigError
 from bondcal.doe.objective import normalise_weights
 from bondcal.inference.loggp import Box, ok_mask, response_matrix
+from bondcal.inference.text import factor_label, format_value, unit_of
 
 
 @dataclass
@@ -168,13 +169,13 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
             if (suggested > float(box.decode(((v + 1.0) / 2.0)[None, :])[0, j])) != raise_it:
                 suggested = None
 
-    lab = _label(key, symbols)
+    lab = factor_label(key, symbols)
     fname = key if lab == key else f"{key} ({lab})"
-    ru = _unit(resp, units)
-    fu = _unit(key, units)
+    ru = unit_of(resp, units)
+    fu = unit_of(key, units)
     lo, hi = box.lo[j], box.hi[j]
     verb = "raising" if raise_it else "lowering"
-    bound_txt = (f"above its upper bound {_fmt(hi, fu)}" if raise_it else f"below its lower bound {_fmt(lo, fu)}") \
+    bound_txt = (f"above its upper bound {format_value(hi, fu, 3)}" if raise_it else f"below its lower bound {format_value(lo, fu, 3)}") \
         if at_bound else ("within the box" if not reachable else "")
     gap = 100.0 * (y_comp[i] - t[i]) / t[i]
     if reachable:
@@ -184,10 +185,10 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
                 "should get there.")
     else:
         line = (f"{resp} cannot be reached inside the box: the closest the fitted effects come is "
-                f"{_fmt(y_comp[i], ru)} against the target {_fmt(t[i], ru)} ({gap:+.0f} %); {verb} {fname} "
+                f"{format_value(y_comp[i], ru, 3)} against the target {format_value(t[i], ru, 3)} ({gap:+.0f} %); {verb} {fname} "
                 f"{bound_txt} brings it closer".replace("  ", " "))
         if suggested is not None:
-            line += f" (the fitted power law meets the target near {_fmt(suggested, fu)})"
+            line += f" (the fitted power law meets the target near {format_value(suggested, fu, 3)})"
         line += "."
     effects = {n: {k: float(B[c, jj]) for jj, k in enumerate(box.keys)} for c, n in enumerate(names)}
     compromise = {k: float(x) for k, x in zip(box.keys, box.decode(((v + 1.0) / 2.0)[None, :])[0])}
@@ -195,28 +196,3 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
                           at_bound=at_bound, suggested_value=suggested, best_error=best_error,
                           model_error=model_error, reachable_in_model=reachable, compromise=compromise,
                           effects=effects)
-
-
-def _label(key: str, symbols) -> str:
-    from bondcal.core.parameters import PAPER_FACTORS
-
-    if symbols and key in symbols:
-        return symbols[key]
-    return {v: k for k, v in PAPER_FACTORS.items()}.get(key, key)
-
-
-def _unit(name: str, units) -> str:
-    from bondcal.core.parameters import PARAMETERS, RESPONSES
-
-    if units and name in units:
-        return units[name]
-    if name in RESPONSES:
-        return RESPONSES[name]
-    p = PARAMETERS.get(name)
-    return p.unit if p is not None else ""
-
-
-def _fmt(v: float, unit: str) -> str:
-    if unit == "m" and abs(v) < 1e-2:
-        return f"{v * 1e3:.3g} mm"
-    return f"{v:.3g} {unit}".rstrip()

@@ -52,7 +52,7 @@ def section(ctx: ReportContext) -> Section:
             corr = corr.rename(columns=sym)
             sec.add(ctx.table(Table("parameter_correlation", "Posterior correlation of the calibrated parameters "
                                     "(coded units)", corr)))
-        from ...inference.posterior import corner_plot
+        from ...inference.plots import corner_plot
 
         sec.add(ctx.figure("corner", None, "Corner plot of the posterior: marginals with the median and the 95 % "
                            "interval, pairs below.", external=lambda path: corner_plot(post, path)))
