@@ -35,6 +35,7 @@ from bondcal.core.errors import ConfigError, check_number
 from bondcal.core.io import jsonable
 
 from .anova import ScreeningResult
+from .coding import geometric_coded, geometric_natural
 from .designs import Factor
 from .objective import normalise_weights, relative_error, weighted_relative_error
 
@@ -696,16 +697,14 @@ def _to_coded(f: Factor, x, log: bool):
     """Coded value of ``x``: linear, or geometric (``log``: +-1 at LOW and HIGH in ln x)."""
     if not log:
         return f.to_coded(x)
-    lc, lh = 0.5 * (np.log(f.low) + np.log(f.high)), 0.5 * (np.log(f.high) - np.log(f.low))
-    return (np.log(np.maximum(np.asarray(x, float), 1e-300)) - lc) / lh
+    return geometric_coded(x, f.low, f.high, centred=True)
 
 
 def _to_natural(f: Factor, c, log: bool):
     """Natural value of the coded ``c`` (the inverse of :func:`_to_coded`)."""
     if not log:
         return f.to_natural(c)
-    lc, lh = 0.5 * (np.log(f.low) + np.log(f.high)), 0.5 * (np.log(f.high) - np.log(f.low))
-    return np.exp(lc + np.asarray(c, float) * lh)
+    return geometric_natural(c, f.low, f.high, centred=True)
 
 
 def _meeting_move(screenings, responses, movers, by_name, c0, T, w, limits, log: bool):

@@ -2,8 +2,8 @@
 posterior and the out-of-reach diagnosis share.
 
 :class:`Box` codes factors to the unit cube. A factor with ``lo > 0`` is coded geometrically by
-default (``u = ln(x / lo) / ln(hi / lo)``), since DEM responses are close to power laws of
-stiffness, strength and bond radius; others are coded linearly.
+default (``u = ln(x / lo) / ln(hi / lo)``, :func:`bondcal.doe.coding.geometric_coded`), since DEM
+responses are close to power laws of stiffness, strength and bond radius; others are coded linearly.
 
 :class:`LogResponseGP` fits one scikit-learn ``GaussianProcessRegressor`` per response to ln Y on
 the coded factors (mapped to [-1, 1] inside). The kernel is::
@@ -27,6 +27,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from bondcal.core.errors import ConfigError, check_number
+from bondcal.doe.coding import geometric_coded, geometric_natural
 
 
 class Box:
@@ -93,7 +94,7 @@ class Box:
         X = np.atleast_2d(np.asarray(X, float))
         U = np.empty_like(X)
         g = self.log
-        U[:, g] = np.log(X[:, g] / self.lo[g]) / np.log(self.hi[g] / self.lo[g])
+        U[:, g] = geometric_coded(X[:, g], self.lo[g], self.hi[g], centred=False)
         U[:, ~g] = (X[:, ~g] - self.lo[~g]) / (self.hi[~g] - self.lo[~g])
         return U
 
@@ -102,7 +103,7 @@ class Box:
         U = np.atleast_2d(np.asarray(U, float))
         X = np.empty_like(U)
         g = self.log
-        X[:, g] = self.lo[g] * (self.hi[g] / self.lo[g]) ** U[:, g]
+        X[:, g] = geometric_natural(U[:, g], self.lo[g], self.hi[g], centred=False)
         X[:, ~g] = self.lo[~g] + U[:, ~g] * (self.hi[~g] - self.lo[~g])
         return X
 
