@@ -25,6 +25,8 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.exceptions import NotFittedError
 
 from bondcal.core.errors import ConfigError, check_number
 from bondcal.doe.coding import geometric_coded, geometric_natural
@@ -174,8 +176,14 @@ def canonical_order(U: np.ndarray) -> np.ndarray:
     return np.lexsort(np.round(U, 12).T[::-1])
 
 
-class LogResponseGP:
+class LogResponseGP(BaseEstimator):
     """One Gaussian process per response on ln Y (see the module docstring).
+
+    It follows the estimator contract of the surrogates (:mod:`bondcal.surrogate.base`): a
+    keyword-only ``__init__`` that only stores (``get_params``, ``clone``), ``fit`` returning
+    ``self``, learned attributes ending in ``_``, ``predict`` refusing an unfitted model. It is
+    not a :class:`bondcal.surrogate.base.SurrogateBase` kind: it works in coded factors and ln Y,
+    and ``predict`` gives the variance beside the mean.
 
     Parameters
     ----------
@@ -252,6 +260,7 @@ class LogResponseGP:
         """
         from scipy.linalg import solve_triangular
 
+        self._check_fitted()
         V = 2.0 * np.atleast_2d(np.asarray(U, float)) - 1.0
         mu = np.empty((len(V), len(self.models_)))
         var = np.empty_like(mu)
@@ -267,6 +276,10 @@ class LogResponseGP:
             prior = c1 * (s0 * s0 + (V * V).sum(axis=1)) + c2 + white
             var[:, j] = np.maximum(prior - (W * W).sum(axis=0), 0.0) * ys * ys
         return mu, var
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "models_"):
+            raise NotFittedError(f"This {type(self).__name__} is not fitted yet; call fit() first.")
 
     @staticmethod
     def _params(m):
