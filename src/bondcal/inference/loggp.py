@@ -2,8 +2,8 @@
 posterior and the out-of-reach diagnosis share.
 
 :class:`Box` codes factors to the unit cube. A factor with ``lo > 0`` is coded geometrically by
-default (``u = ln(x / lo) / ln(hi / lo)``), since DEM responses are close to power laws of
-stiffness, strength and bond radius; others are coded linearly.
+default (``u = ln(x / lo) / ln(hi / lo)``, :func:`bondcal.doe.coding.geometric_coded`), since DEM
+responses are close to power laws of stiffness, strength and bond radius; others are coded linearly.
 
 :class:`LogResponseGP` fits one scikit-learn ``GaussianProcessRegressor`` per response to ln Y on
 the coded factors (mapped to [-1, 1] inside). The kernel is::
@@ -25,8 +25,11 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.exceptions import NotFittedError
 
 from bondcal.core.errors import ConfigError, check_number
+from bondcal.doe.coding import geometric_coded, geometric_natural
 
 
 class Box:
@@ -93,7 +96,7 @@ class Box:
         X = np.atleast_2d(np.asarray(X, float))
         U = np.empty_like(X)
         g = self.log
-        U[:, g] = np.log(X[:, g] / self.lo[g]) / np.log(self.hi[g] / self.lo[g])
+        U[:, g] = geometric_coded(X[:, g], self.lo[g], self.hi[g], centred=False)
         U[:, ~g] = (X[:, ~g] - self.lo[~g]) / (self.hi[~g] - self.lo[~g])
         return U
 
@@ -102,7 +105,7 @@ class Box:
         U = np.atleast_2d(np.asarray(U, float))
         X = np.empty_like(U)
         g = self.log
-        X[:, g] = self.lo[g] * (self.hi[g] / self.lo[g]) ** U[:, g]
+        X[:, g] = geometric_natural(U[:, g], self.lo[g], self.hi[g], centred=False)
         X[:, ~g] = self.lo[~g] + U[:, ~g] * (self.hi[~g] - self.lo[~g])
         return X
 
@@ -173,8 +176,14 @@ def canonical_order(U: np.ndarray) -> np.ndarray:
     return np.lexsort(np.round(U, 12).T[::-1])
 
 
-class LogResponseGP:
+class LogResponseGP(BaseEstimator):
     """One Gaussian process per response on ln Y (see the module docstring).
+
+    It follows the estimator contract of the surrogates (:mod:`bondcal.surrogate.base`): a
+    keyword-only ``__init__`` that only stores (``get_params``, ``clone``), ``fit`` returning
+    ``self``, learned attributes ending in ``_``, ``predict`` refusing an unfitted model. It is
+    not a :class:`bondcal.surrogate.base.SurrogateBase` kind: it works in coded factors and ln Y,
+    and ``predict`` gives the variance beside the mean.
 
     Parameters
     ----------
@@ -251,6 +260,7 @@ class LogResponseGP:
         """
         from scipy.linalg import solve_triangular
 
+        self._check_fitted()
         V = 2.0 * np.atleast_2d(np.asarray(U, float)) - 1.0
         mu = np.empty((len(V), len(self.models_)))
         var = np.empty_like(mu)
@@ -266,6 +276,10 @@ class LogResponseGP:
             prior = c1 * (s0 * s0 + (V * V).sum(axis=1)) + c2 + white
             var[:, j] = np.maximum(prior - (W * W).sum(axis=0), 0.0) * ys * ys
         return mu, var
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "models_"):
+            raise NotFittedError(f"This {type(self).__name__} is not fitted yet; call fit() first.")
 
     @staticmethod
     def _params(m):
