@@ -11,7 +11,7 @@ from bondcal.cli import main
 
 from paths import PAPER_TABLES
 
-# The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
+# The paper's tables, as CSV in tests/data/paper.
 TABLES = PAPER_TABLES
 
 T2 = str(TABLES / "table2_plackett_burman.csv")

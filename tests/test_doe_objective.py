@@ -3,15 +3,15 @@
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bondcal.core.errors import ConfigError
-from bondcal.doe.objective import relative_error, weighted_relative_error
+from bondcal.doe.objective import eq7, normalise_weights, relative_error, weighted_relative_error
 
 from paths import PAPER_TABLES
 
-# The paper's tables: shared/ beside the checkout (as CI lays it), else the workplace copy.
+# The paper's tables, as CSV in tests/data/paper.
 TABLES = PAPER_TABLES
 
 TARGETS = [0.450, 58.668]
@@ -62,3 +62,21 @@ def test_any_finite_weights_normalise_without_overflow(w):
 
 def test_huge_equal_weights_are_equal_weights():
     assert weighted_relative_error([[0.6, 1.0]], [0.45, 1.0], [1e308, 1e308])[0] == pytest.approx(1 / 6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(1e-6, 1e6), min_size=2, max_size=5))
+def test_weights_are_normalised_once(raw):
+    # the config normalises [inverse] weights; every later call must leave them as they are
+    w = normalise_weights(raw, len(raw))
+    assert np.array_equal(normalise_weights(w, len(w)), w)
+
+
+def test_bare_eq7_takes_any_leading_shape():
+    rng = np.random.default_rng(1)
+    Y = rng.uniform(0.5, 2.0, (4, 3, 2))
+    t, w = np.array([1.0, 2.0]), np.array([0.3, 0.7])
+    direct = eq7(Y, t, w)
+    assert direct.shape == (4, 3)
+    for i in range(4):
+        assert np.array_equal(direct[i], weighted_relative_error(Y[i], t, w))

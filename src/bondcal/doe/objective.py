@@ -51,8 +51,33 @@ def normalise_weights(weights, k: int, where: str = "weighted_relative_error") -
         raise ConfigError(
             f"The weights of {where} must be finite, >= 0 and not all zero. Got {w.tolist()}."
         )
+    if abs(w.sum() - 1.0) <= k * np.finfo(float).eps:
+        return w  # already normalised (the config's weights): normalising again could move a last bit
     w = w / w.max()  # in (0, 1]: the sum below is at most k
     return w / w.sum()
+
+
+def eq7(Y: np.ndarray, targets: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The bare formula of eq. 7, ``(|Y - T| / |T|) @ w``, on inputs already checked.
+
+    For callers that validated once and evaluate many times (the planner's expected improvement,
+    the reach diagnosis, :func:`weighted_relative_error` itself).
+
+    Parameters
+    ----------
+    Y : ndarray, shape (..., k)
+        Responses (same units as ``targets``); any leading shape.
+    targets : ndarray, shape (k,)
+        Measured values, finite and non-zero.
+    weights : ndarray, shape (k,)
+        Normalised weights (:func:`normalise_weights`).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The weighted relative error (fraction) of each leading index.
+    """
+    return (np.abs(Y - targets) / np.abs(targets)) @ weights
 
 
 def relative_error(y, target) -> np.ndarray:
@@ -98,5 +123,4 @@ def weighted_relative_error(
             f"weighted_relative_error needs Y with {t.size} columns (one per target). "
             f"Got shape {Yarr.shape}."
         )
-    w = normalise_weights(weights, t.size)
-    return (np.abs(Yarr - t) / np.abs(t)) @ w
+    return eq7(Yarr, t, normalise_weights(weights, t.size))

@@ -34,7 +34,7 @@ from threadpoolctl import threadpool_limits
 
 from bondcal.core.errors import ConfigError, check_number, unknown_key
 from bondcal.core.io import jsonable
-from bondcal.doe.objective import normalise_weights, weighted_relative_error
+from bondcal.doe.objective import normalise_weights, relative_error, weighted_relative_error
 from bondcal.surrogate import pso
 
 
@@ -407,7 +407,7 @@ def _candidate_table(surrogate, X: np.ndarray, tnames, tvals, w, tcols, owner: s
     rows = pd.DataFrame(X, columns=list(surrogate.factor_names_))
     for c, name in enumerate(surrogate.response_names_):
         rows[name] = Yall[:, c]
-    rel = np.abs(Yall[:, tcols] - tvals) / np.abs(tvals) * 100.0
+    rel = relative_error(Yall[:, tcols], tvals) * 100.0
     for c, name in enumerate(tnames):
         rows[f"rel_error_pct_{name}"] = rel[:, c]
     rows["error_pct"] = rel @ w

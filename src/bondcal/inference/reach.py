@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bondcal.core.errors import ConfigError
-from bondcal.doe.objective import normalise_weights
+from bondcal.doe.objective import eq7, normalise_weights
 from bondcal.inference.loggp import Box, ok_mask, response_matrix
 from bondcal.inference.text import factor_label, format_value, unit_of
 
@@ -129,7 +129,7 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
     ok = ok_mask(Ym, status)
     if ok.sum() < 2:
         raise ConfigError(f"The reach diagnosis needs at least 2 ok runs; got {int(ok.sum())}.")
-    err = (np.abs(Ym[ok] - t) / t) @ w
+    err = eq7(Ym[ok], t, w)
     best_error = float(err.min())
     if best_error <= tolerance:
         return None
@@ -141,7 +141,7 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
     v = np.clip(sol.x, -1.0, 1.0)
     r = lnT - a - B @ v  # log residual per response: > 0 means the target lies above the compromise
     y_comp = np.exp(a + B @ v)
-    model_error = float((np.abs(y_comp - t) / t) @ w)
+    model_error = float(eq7(y_comp, t, w))
     i = int(np.argmax(w * np.abs(r)))
     resp = names[i]
     reachable = model_error <= tolerance

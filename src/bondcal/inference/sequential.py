@@ -51,7 +51,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bondcal.core.errors import ConfigError, check_number
-from bondcal.doe.objective import normalise_weights, weighted_relative_error
+from bondcal.doe.objective import eq7, normalise_weights, weighted_relative_error
 from bondcal.inference.loggp import Box, LogResponseGP, lhs, ok_mask, response_matrix, standard_normals
 from bondcal.limits import check_count
 
@@ -267,7 +267,7 @@ class SequentialPlanner:
         t = self.targets
         # (m, S, k) draws of the responses of a new run
         Yd = np.exp(mu[:, None, :] + sd[:, None, :] * Zn[None, :, :])
-        err = (np.abs(Yd - t) / t) @ self.weights
+        err = eq7(Yd, t, self.weights)
         return np.maximum(best - err, 0.0).mean(axis=1)
 
     def _maximise(self, gp, best, anchors, Zn, repel, rng) -> np.ndarray:
@@ -293,7 +293,7 @@ class SequentialPlanner:
         a2 = np.concatenate([a, score(R)])
         if not np.any(a2 > 0):  # no improvement expected anywhere: the lowest predicted error
             mu, _ = gp.predict(C2)
-            err = (np.abs(np.exp(mu) - self.targets) / self.targets) @ self.weights
+            err = eq7(np.exp(mu), self.targets, self.weights)
             far = np.ones(len(C2), bool)
             for Rp, r in repel:
                 if len(Rp):

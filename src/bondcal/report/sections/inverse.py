@@ -8,6 +8,7 @@ import pandas as pd
 
 from ...columns import REL_ERROR_WEIGHTED, REL_ERRORS, RESPONSE_NAMES
 from ...core.parameters import PARAMETERS
+from ...doe.objective import relative_error
 from .. import figures as F
 from ..context import ReportContext
 from ..html import Section, problem_html
@@ -90,7 +91,7 @@ def calibrated(ctx: ReportContext) -> Section:
         t = ctx.target
         if resp and t:
             cmp = pd.DataFrame([{"response": r, "label": column_label(r), "target": float(t[r]),
-                                 "DEM": float(resp.get(r, np.nan)), "rel_error": abs(resp.get(r, np.nan) - t[r]) / t[r]}
+                                 "DEM": float(resp.get(r, np.nan)), "rel_error": float(relative_error(resp.get(r, np.nan), t[r]))}
                                 for r in RESPONSE_NAMES])
             sec.add(ctx.table(Table("calibrated_responses", "Calibrated responses against the target", cmp,
                                     row_key="response")))
