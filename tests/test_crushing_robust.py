@@ -244,4 +244,4 @@ def test_targets_report_the_detector_settings_and_points():
     plain = compute_targets(curves)
     assert (plain.per_curve["crushing_displacement_m"].to_numpy()
             == pytest.approx([c.crushing_displacement_m for c in cs], abs=DISP_TOL_M))
-    assert "toe compensation on" in r.summary() and "toe compensation off" in plain.summary()
+    assert "toe compensation on" in r.to_text() and "toe compensation off" in plain.to_text()

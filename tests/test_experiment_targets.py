@@ -135,7 +135,7 @@ def test_to_dict_is_json_and_round_trips(example_curves):
     assert back.displacement_m == r.displacement_m and back.ci95_load_N == r.ci95_load_N
     assert back.per_curve["name"].tolist() == r.per_curve["name"].tolist()
     assert d["settings"]["outlier"] == "grubbs"
-    assert "mean (n = 20)" in r.summary()
+    assert "mean (n = 20)" in r.to_text()
 
 
 def test_one_curve_has_no_spread():

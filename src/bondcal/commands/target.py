@@ -117,5 +117,5 @@ def run(args: argparse.Namespace) -> int:
         Console().print(_rich_table(result))
         Console().print(settings_line(result.settings), highlight=False)
     else:
-        print(result.summary())
+        print(result.to_text())
     return 0

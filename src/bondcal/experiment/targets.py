@@ -184,7 +184,7 @@ class TargetResult:
                    num(d["std_load_N"]), tuple(num(v) for v in d["ci95_displacement_m"]),
                    tuple(num(v) for v in d["ci95_load_N"]), int(d["n"]), dict(d["settings"]))
 
-    def summary(self) -> str:
+    def to_text(self) -> str:
         """Plain-text table: each curve's crushing point, then mean, SD and 95 % CI."""
         lines = [f"{'curve':<28} {'displacement (mm)':>18} {'load (N)':>10}  outlier"]
         for r in self.per_curve.itertuples(index=False):
