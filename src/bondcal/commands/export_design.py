@@ -58,7 +58,7 @@ def check_stage(stage: str, store, config) -> None:
 
 
 def run(args) -> int:
-    from ..engines.external import write_design, write_results_template
+    from ..engines.external_design import write_design, write_results_template
     from ..study.store import Store
 
     config, engine = study_and_engine(args.dir)

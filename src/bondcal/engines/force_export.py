@@ -1,0 +1,276 @@
+"""Force exports: one platen force curve per run, as EDEM Analyst writes it, and its responses.
+
+A text table as EDEM Analyst writes it (File > Export > Results Data): any number of header
+lines, then rows of numbers separated by a delimiter (``,``, ``;``, tab or spaces, detected
+unless given). The time, platen position and force columns are named by header label (a
+unique part of it is enough: ``"Force Z"``) or by 0-based index; their units are given by the
+caller. Without a position column, travel is time x platen speed. The run id is taken from the
+file name (``screening-003.csv``, ``screening-003_top_plate.txt``).
+
+The shared :func:`bondcal.core.crushing.detect_crushing` turns a force export into responses
+(:func:`result_from_curve`), as for the built-in engine and measured curves.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.crushing import detect_crushing
+from ..core.errors import ConfigError, InputFileError, check_number
+from ..core.results import RunResult
+from ..core.units import si_factor
+from .results_table import _read_text
+
+
+@dataclass(frozen=True)
+class ForceCurve:
+    """A platen force curve read from a force export.
+
+    Attributes
+    ----------
+    travel_m : ndarray, shape (n,)
+        Platen travel from the first sample (m), increasing with compression.
+    force_N : ndarray, shape (n,)
+        Compressive platen force (N), positive.
+    time_s : ndarray, shape (n,) or None
+        Time (s) when the export has a time column.
+    labels : tuple of str
+        Column labels of the export ("" where unlabelled).
+    """
+
+    travel_m: np.ndarray
+    force_N: np.ndarray
+    time_s: np.ndarray | None
+    labels: tuple[str, ...]
+
+
+_DELIMITERS = (",", ";", "\t", None)  # None: runs of whitespace
+
+
+def _fields(line: str, delim: str | None) -> list[str]:
+    parts = line.split(delim) if delim else line.split()
+    parts = [p.strip().strip('"') for p in parts]
+    if delim != ",":  # decimal commas, as exports in some locales write them ("0,25;12,5")
+        parts = [p.replace(",", ".") if _is_float(p.replace(",", ".")) and p.count(",") == 1 else p for p in parts]
+    while parts and parts[-1] == "":  # trailing delimiter, as some exporters write
+        parts.pop()
+    return parts
+
+
+def _numeric(parts: list[str]) -> bool:
+    if len(parts) < 2:
+        return False
+    try:
+        for p in parts:
+            float(p)
+    except ValueError:
+        return False
+    return True
+
+
+def _find_block(lines: list[str], delim: str | None) -> tuple[int, int] | None:
+    """First line where >= 3 consecutive numeric rows of the same width start (index, width)."""
+    for i in range(len(lines)):
+        parts = _fields(lines[i], delim)
+        if not _numeric(parts):
+            continue
+        window = [ln for ln in lines[i:i + 4] if ln.strip()]
+        if len(window) >= min(3, len(lines) - i) and all(
+                _numeric(p) and len(p) == len(parts) for p in (_fields(w, delim) for w in window)):
+            return i, len(parts)
+    return None
+
+
+def _column_index(spec: int | str, labels: list[str], width: int, path: Path, role: str) -> int:
+    listing = ", ".join(f"{i}: {lab!r}" if lab else str(i) for i, lab in enumerate(labels))
+    if isinstance(spec, bool):
+        spec = str(spec)
+    if isinstance(spec, int) or (isinstance(spec, str) and spec.strip().lstrip("-").isdigit()):
+        idx = int(spec)
+        if not 0 <= idx < width:
+            raise InputFileError(f"{path}: the {role} column index {idx} is outside 0..{width - 1} "
+                                 f"(columns: {listing}).")
+        return idx
+    want = spec.strip().lower()
+    exact = [i for i, lab in enumerate(labels) if lab.lower() == want]
+    hits = exact or [i for i, lab in enumerate(labels) if want and want in lab.lower()]
+    if len(hits) == 1:
+        return hits[0]
+    if not hits:
+        raise InputFileError(f"{path}: no column named {spec!r} for the {role}; columns: {listing}.")
+    raise InputFileError(f"{path}: {spec!r} matches several columns for the {role} "
+                         f"({', '.join(repr(labels[i]) for i in hits)}); give more of the name or the index.")
+
+
+def read_force_export(
+    path: str | Path,
+    *,
+    columns: Mapping[str, int | str | None],
+    units: Mapping[str, str] | None = None,
+    platen_speed_m_s: float | None = None,
+    delimiter: str | None = None,
+    force_sign: str = "abs",
+) -> ForceCurve:
+    """Read one force-time or force-position export (EDEM Analyst text export and alike).
+
+    Parameters
+    ----------
+    path : path
+        The export; header lines of any kind are skipped, the data block is the numeric rows.
+    columns : dict
+        ``{"force": ..., "position": ..., "time": ...}``, each a header label (or a unique part
+        of it) or a 0-based column index; ``position`` and ``time`` may be None, but one of them
+        is needed. ``force`` is required.
+    units : dict, optional
+        ``{"force": "N", "position": "mm", "time": "s"}`` (defaults: N, m, s).
+    platen_speed_m_s : float, optional
+        Platen speed (m/s), to derive travel from time when there is no position column.
+    delimiter : str, optional
+        ``","``, ``";"``, ``"\\t"`` or ``" "`` (runs of spaces); detected when not given.
+    force_sign : {"abs", "+", "-"}
+        How to make the force compressive-positive: its magnitude (default, EDEM reports the platen
+        force with the sign of its axis), as is, or negated.
+
+    Returns
+    -------
+    ForceCurve
+
+    Raises
+    ------
+    InputFileError
+        No data block, a non-numeric value inside it (naming line and value), an unknown column or
+        unit, no way to get the travel.
+    """
+    path = Path(path)
+    units = dict(units or {})
+    text = _read_text(path)
+    lines = text.splitlines()
+    if force_sign not in ("abs", "+", "-"):
+        raise ConfigError(f"The 'force_sign' option of the external engine must be one of 'abs', '+', '-'. "
+                          f"Got {force_sign!r} instead.")
+    if delimiter is not None:
+        delims = [None if delimiter.strip() == "" and delimiter != "\t" else delimiter]
+    else:
+        delims = list(_DELIMITERS)
+    found = None
+    for d in delims:
+        block = _find_block(lines, d)
+        if block and (found is None or block[1] > found[2]):
+            found = (d, block[0], block[1])
+    if found is None:
+        raise InputFileError(f"{path}: no block of numeric rows found (expected at least 3 rows of "
+                             f"2 or more numbers separated by {delimiter or 'a comma, semicolon, tab or spaces'!r}).")
+    delim, start, width = found
+    labels = [""] * width
+    for ln in reversed(lines[:start]):
+        if ln.strip():
+            parts = _fields(ln, delim)
+            if len(parts) == width:
+                labels = parts
+            break
+    data = np.empty((len(lines) - start, width))
+    n = 0
+    for i in range(start, len(lines)):
+        ln = lines[i]
+        if not ln.strip():
+            continue
+        parts = _fields(ln, delim)
+        if len(parts) != width:
+            raise InputFileError(f"{path}, line {i + 1}: {len(parts)} values where the data block has {width}: {ln.strip()[:60]!r}.")
+        try:
+            data[n] = [float(p) for p in parts]
+        except ValueError:
+            bad = next(p for p in parts if not _is_float(p))
+            raise InputFileError(f"{path}, line {i + 1}: {bad!r} is not a number.") from None
+        n += 1
+    data = data[:n]
+    bad = np.argwhere(~np.isfinite(data))
+    if bad.size:
+        r, c = bad[0]
+        raise InputFileError(f"{path}: value {data[r, c]!r} in column {c} is not finite.")
+
+    spec = {k: columns.get(k) for k in ("force", "position", "time")}
+    unknown = set(columns) - set(spec)
+    if unknown:
+        raise ConfigError(f"Unknown column role '{sorted(unknown)[0]}' for the force export; valid: force, position, time.")
+    if spec["force"] in (None, ""):
+        raise ConfigError("The external engine needs 'force_column' (label or 0-based index) to read force exports.")
+    idx = {k: _column_index(v, labels, width, path, k) for k, v in spec.items() if v not in (None, "")}
+    fu = si_factor(units.get("force", "N"), "N", f"the force column of {path}")
+    force = data[:, idx["force"]] * fu
+    force = np.abs(force) if force_sign == "abs" else (-force if force_sign == "-" else force)
+    time_s = None
+    if "time" in idx:
+        time_s = data[:, idx["time"]] * si_factor(units.get("time", "s"), "s", f"the time column of {path}")
+    if "position" in idx:
+        pos = data[:, idx["position"]] * si_factor(units.get("position", "m"), "m", f"the position column of {path}")
+        travel = np.abs(pos - pos[0])
+    elif time_s is not None:
+        if platen_speed_m_s is None:
+            raise ConfigError(f"{path}: no position column; travel from time needs the platen speed "
+                              f"(loading.platen_speed).")
+        v = check_number(platen_speed_m_s, "loading.platen_speed", "the external engine", lo=0, unit="m/s")
+        travel = (time_s - time_s[0]) * v
+    else:
+        raise ConfigError(f"{path}: give 'position_column' or 'time_column' (with loading.platen_speed) "
+                          f"to know the platen travel.")
+    return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels))
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def result_from_curve(
+    point: Mapping[str, Any],
+    curve: ForceCurve,
+    *,
+    drop_fraction: float,
+    contact_threshold_N: float = 0.05,
+    source: str = "curve",
+    run_id: str = "",
+    allow_no_crush: bool = False,
+) -> RunResult:
+    """Responses of one force export via the shared crushing-point detector.
+
+    Travel in the result is measured from first contact, as every engine reports it.
+
+    Raises
+    ------
+    InputFileError
+        When the curve has no crushing point, unless ``allow_no_crush`` (then status ``no-crush``).
+    """
+    cp = detect_crushing(curve.travel_m, curve.force_N, drop_fraction=drop_fraction,
+                         contact_threshold_N=contact_threshold_N, source=source)
+    x0 = curve.travel_m[cp.contact_index] if cp.contact_index >= 0 else curve.travel_m[0]
+    diag = {"engine": "external", "source": source, "n_samples": int(curve.force_N.size)}
+    common = dict(point=dict(point), travel_m=curve.travel_m - x0, force_top_N=curve.force_N,
+                  force_bottom_N=np.full_like(curve.force_N, np.nan), diagnostics=diag)
+    if not cp.found:
+        msg = f"{source}, run {run_id}: no crushing point: {cp.reason}"
+        if not allow_no_crush:
+            raise InputFileError(msg + " (use --allow-no-crush to store it as no-crush).")
+        return RunResult(status="no-crush", message=cp.reason, **common)
+    return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
+
+
+def run_id_of_file(path: str | Path, run_ids: Sequence[str]) -> str:
+    """The run id a force export belongs to: its file stem, or the longest run id in the stem."""
+    stem = Path(path).stem
+    if stem in run_ids:
+        return stem
+    hits = [r for r in run_ids if re.search(rf"(?<![0-9A-Za-z]){re.escape(r)}(?![0-9A-Za-z])", stem)]
+    if not hits:
+        raise InputFileError(f"{path}: the file name names no run of this design; name force exports "
+                             f"after the run id (e.g. '{run_ids[0] if run_ids else 'screening-001'}.csv').")
+    return max(hits, key=len)

@@ -1,0 +1,264 @@
+"""The results table of the external engine: crushing values per run id, typed or exported.
+
+A header row with a ``run_id`` (or ``run``) column and the responses ``crushing_displacement``
+and ``crushing_load`` (aliases: the paper's ``Y1``, ``Y2``; the SI names
+``crushing_displacement_m``, ``crushing_load_N`` imply their unit). Units come from a ``unit``
+row under the header, a suffix in the header (``crushing_displacement (mm)`` or ``[mm]``) or the
+caller's ``units``, in that order; a response without a unit is an error, never a guess.
+Optional ``status`` (``ok``, ``no-crush``, ``unstable``, ``failed``; empty = ``ok``) and
+``message`` columns. Factor columns, when present, are checked against the design.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..core.errors import InputFileError, suggest
+from ..core.io import sniff_delimiter
+from ..core.parameters import PARAMETERS
+from ..core.results import RUN_STATUSES, RunResult
+from ..core.units import DISPLAY_UNITS, si_factor
+
+RUN_ID_COLUMNS = ("run_id", "run")
+UNIT_ROW_LABELS = ("unit", "units", "[unit]", "[units]")
+
+#: Response column aliases -> (response, SI unit implied by the name or None).
+RESPONSE_COLUMNS: dict[str, tuple[str, str | None]] = {
+    "crushing_displacement": ("crushing_displacement", None),
+    "crushing_displacement_m": ("crushing_displacement", "m"),
+    "y1": ("crushing_displacement", None),
+    "crushing_load": ("crushing_load", None),
+    "crushing_load_n": ("crushing_load", "N"),
+    "y2": ("crushing_load", None),
+}
+_RESPONSE_SI = {"crushing_displacement": "m", "crushing_load": "N"}
+_RESPONSE_KEY = {"crushing_displacement": "crushing_displacement_m", "crushing_load": "crushing_load_N"}
+
+#: Lines of a results table the delimiter is judged on.
+_SNIFF_LINES = 200
+
+_HEADER_UNIT = re.compile(r"^(?P<name>.*?)\s*[\(\[](?P<unit>[^\)\]]*)[\)\]]\s*$")
+
+
+def _table_delimiter(text: str, path: Path) -> str:
+    """The delimiter of a results table (:func:`bondcal.core.io.sniff_delimiter` on its lines)."""
+    lines = [ln for ln in text.splitlines() if ln.strip()][:_SNIFF_LINES]
+    delim = sniff_delimiter(lines)
+    if delim is None:
+        first = lines[0] if lines else ""
+        raise InputFileError(f"{path}: cannot tell the delimiter of the header line {first!r}; "
+                             f"use ',', ';' or tab between columns.")
+    return delim
+
+
+def _split_header(cell: str) -> tuple[str, str | None]:
+    m = _HEADER_UNIT.match(cell.strip())
+    if m:
+        return m.group("name").strip(), m.group("unit").strip()
+    return cell.strip(), None
+
+
+def is_results_table(path: str | Path) -> bool:
+    """True when the first non-empty line of ``path`` has a ``run_id`` or ``run`` column."""
+    for line in _read_text(Path(path)).splitlines():
+        if line.strip():
+            cells = re.split(r"[,;\t]", line)
+            return any(_split_header(c)[0].strip().strip('"').lower() in RUN_ID_COLUMNS for c in cells)
+    return False
+
+
+def _read_text(path: Path) -> str:
+    """A results table or curve file as text (UTF-8, else Latin-1): a regular file of at most
+    ``max_data_bytes`` (:func:`bondcal.limits.read_input`)."""
+    from ..limits import read_input
+
+    try:
+        raw = read_input(path, "results file")
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: no such file.") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")
+
+
+def read_results_table(
+    path: str | Path,
+    run_ids: Mapping[str, Mapping[str, Any]] | Sequence[str],
+    *,
+    units: Mapping[str, str] | None = None,
+    delimiter: str | None = None,
+    rel_tol: float = 1e-6,
+) -> dict[str, RunResult]:
+    """Read a table of crushing values per run id (see the module docstring for the format).
+
+    Parameters
+    ----------
+    path : path
+        The CSV (or ``;``/tab separated) file.
+    run_ids : dict run id -> point, or sequence of run ids
+        The runs this file may hold. With points, factor columns in the file are checked against
+        them (relative tolerance ``rel_tol``) and the RunResults carry them.
+    units : dict, optional
+        Units of columns that have neither a unit row nor a unit in the header, by response name
+        (``crushing_displacement``, ``crushing_load``) or factor key.
+    delimiter : str, optional
+        Detected from the header line when not given.
+
+    Returns
+    -------
+    dict
+        Run id -> RunResult, for the runs in the file (a partial import is allowed: runs that are
+        not in the file are simply absent). Nothing is returned unless the whole file is valid.
+
+    Raises
+    ------
+    InputFileError
+        One line naming the file, row, run id and value for: an unknown, duplicated or empty run
+        id; a missing or non-numeric response; an unknown unit or status; a factor value that
+        differs from the design.
+    """
+    path = Path(path)
+    points = dict(run_ids) if isinstance(run_ids, Mapping) else {r: {} for r in run_ids}
+    text = _read_text(path)
+    delim = delimiter or _table_delimiter(text, path)
+    rows = [r for r in csv.reader(text.splitlines(), delimiter=delim)]
+    numbered = [(i + 1, [c.strip() for c in r]) for i, r in enumerate(rows) if any(c.strip() for c in r)]
+    if not numbered:
+        raise InputFileError(f"{path}: the file is empty.")
+    header_line, header = numbered[0]
+    lower = [_split_header(c)[0].lower() for c in header]
+    run_col = next((lower.index(c) for c in RUN_ID_COLUMNS if c in lower), None)
+    if run_col is None:
+        raise InputFileError(f"{path}, line {header_line}: no 'run_id' column in the header {header!r}.")
+    body = numbered[1:]
+    row_units: list[str] | None = None
+    if body and len(body[0][1]) > run_col and body[0][1][run_col].lower() in UNIT_ROW_LABELS:
+        row_units = body[0][1] + [""] * (len(header) - len(body[0][1]))
+        body = body[1:]
+    cols = _table_columns(path, header_line, header, run_col, row_units, units)
+    results: dict[str, RunResult] = {}
+    seen: dict[str, int] = {}
+    for line, row in body:
+        rid, res = _table_row(cols, path, line, row, points, seen, rel_tol)
+        results[rid] = res
+    return results
+
+
+@dataclass
+class _TableColumns:
+    """Where a results table keeps what: the header, the run id, status and message columns, and
+    each response and factor column with its factor to SI."""
+
+    header: list[str]
+    run_col: int
+    status_col: int | None
+    message_col: int | None
+    responses: dict[str, tuple[int, float]]
+    factors: dict[str, tuple[int, float]]
+
+
+def _table_columns(path: Path, header_line: int, header: list[str], run_col: int, row_units: list[str] | None,
+                   units: Mapping[str, str] | None) -> _TableColumns:
+    """The columns of a results table and their units (unit row, then header, then ``units``)."""
+    names, header_units = zip(*(_split_header(c) for c in header))
+    lower = [n.lower() for n in names]
+
+    def unit_of(col: int, name: str, implied: str | None) -> str | None:
+        for u in (row_units[col] if row_units else "", header_units[col] or ""):
+            if u:
+                return u
+        if implied is not None:
+            return implied
+        return (units or {}).get(name)
+
+    # response columns and their SI factors
+    resp_cols: dict[str, tuple[int, float]] = {}
+    factor_cols: dict[str, tuple[int, float]] = {}
+    status_col = lower.index("status") if "status" in lower else None
+    message_col = lower.index("message") if "message" in lower else None
+    for col, name in enumerate(names):
+        alias = RESPONSE_COLUMNS.get(name.lower())
+        if alias:
+            resp, implied = alias
+            if resp in resp_cols:
+                raise InputFileError(f"{path}, line {header_line}: two columns for {resp} ('{name}').")
+            u = unit_of(col, resp, implied)
+            if u is None:
+                raise InputFileError(
+                    f"{path}: column '{name}' has no unit; add a 'unit' row under the header, "
+                    f"write '{name} ({DISPLAY_UNITS[resp]})', or use '{_RESPONSE_KEY[resp]}' for SI.")
+            resp_cols[resp] = (col, si_factor(u, _RESPONSE_SI[resp], f"column '{name}' of {path}"))
+        elif name in PARAMETERS and PARAMETERS[name].kind != "str":
+            u = unit_of(col, name, None) or PARAMETERS[name].unit
+            factor_cols[name] = (col, si_factor(u, PARAMETERS[name].unit, f"column '{name}' of {path}"))
+    missing = [r for r in _RESPONSE_SI if r not in resp_cols]
+    if missing:
+        raise InputFileError(f"{path}, line {header_line}: no column for {' and '.join(missing)} "
+                             f"(expected crushing_displacement and crushing_load, or Y1 and Y2).")
+    return _TableColumns(list(header), run_col, status_col, message_col, resp_cols, factor_cols)
+
+
+def _table_row(cols: _TableColumns, path: Path, line: int, row: list[str], points, seen: dict[str, int],
+               rel_tol: float) -> tuple[str, RunResult]:
+    """The run id and RunResult of one row (its factor values checked against the design)."""
+    header = cols.header
+    row = row + [""] * (len(header) - len(row))
+    rid = row[cols.run_col]
+    if not rid:
+        raise InputFileError(f"{path}, line {line}: empty run id.")
+    if rid not in points:
+        raise InputFileError(f"{path}, line {line}: unknown run id '{rid}'.{suggest(rid, points)}"
+                             f" It is not a run of this design.")
+    if rid in seen:
+        raise InputFileError(f"{path}, line {line}: run id '{rid}' appears twice (lines {seen[rid]} and {line}).")
+    seen[rid] = line
+    status_col = cols.status_col
+    status = (row[status_col].lower() if status_col is not None else "") or "ok"
+    if status not in RUN_STATUSES:
+        raise InputFileError(f"{path}, line {line}, run {rid}: unknown status {row[status_col]!r}; "
+                             f"valid: {', '.join(RUN_STATUSES)}.")
+    point = dict(points[rid])
+    for key, (col, factor) in cols.factors.items():
+        if key in point and row[col]:
+            v = _number(row[col], path, line, rid, key) * factor
+            ref = float(point[key])
+            if not math.isclose(v, ref, rel_tol=rel_tol, abs_tol=0.0):
+                raise InputFileError(f"{path}, line {line}, run {rid}: {key} = {row[col]} does not match "
+                                     f"the design ({ref / factor:.6g} in the same unit); was the file made "
+                                     f"for another design?")
+    message = row[cols.message_col] if cols.message_col is not None else ""
+    if status != "ok":
+        return rid, RunResult(point=point, status=status, message=message or f"{status} (imported from {path.name})",
+                              diagnostics={"engine": "external", "source": str(path)})
+    values = {}
+    for resp, (col, factor) in cols.responses.items():
+        raw = row[col]
+        if raw == "":
+            raise InputFileError(f"{path}, line {line}, run {rid}: {header[col]} is missing; "
+                                 f"fill it or set status to no-crush/failed.")
+        v = _number(raw, path, line, rid, header[col]) * factor
+        if not (math.isfinite(v) and v > 0):
+            raise InputFileError(f"{path}, line {line}, run {rid}: {header[col]} must be a positive "
+                                 f"number. Got {raw!r} instead.")
+        values[_RESPONSE_KEY[resp]] = v
+    return rid, RunResult(point=point, status="ok", message="", **values,
+                          diagnostics={"engine": "external", "source": str(path)})
+
+
+def _number(raw: str, path: Path, line: int, rid: str, column: str) -> float:
+    try:
+        return float(raw)
+    except ValueError:
+        if raw.count(",") == 1 and "." not in raw:  # a decimal comma (";"-separated files from Excel)
+            try:
+                return float(raw.replace(",", "."))
+            except ValueError:
+                pass
+        raise InputFileError(f"{path}, line {line}, run {rid}: {column} is not a number: {raw!r}.") from None
