@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -89,8 +90,9 @@ def whole_study(profile: str, engine: str) -> dict:
     d = Path(tempfile.mkdtemp(prefix=f"bench-{profile}-"))
     try:
         cfg = write_study(d, profile)
-        if engine != "builtin":
-            cfg.write_text(cfg.read_text().replace('name = "builtin"', f'name = "{engine}"'))
+        if engine != "builtin":  # without the built-in engine's granule, which other engines refuse
+            text = cfg.read_text().replace('name = "builtin"', f'name = "{engine}"')
+            cfg.write_text(re.sub(r"(?ms)^\[model\]\n.*?(?=^\[)", "", text))
         study = Study.from_toml(cfg, report=build_report)  # the report is the last stage, as in `bondcal run`
         t0 = time.perf_counter()
         study.run(progress=False)

@@ -164,7 +164,9 @@ def _study(tmp_path, engine_lines):
     d = tmp_path / "study"
     assert main(["init", str(d), "--profile", "quick"]) == 0
     toml = d / "study.toml"
-    toml.write_text(toml.read_text().replace('name = "builtin"', engine_lines))
+    text = toml.read_text().replace('name = "builtin"', engine_lines)
+    # the profile's EDEM-equivalent [model] is the built-in engine's: refused here (force scale, ensemble)
+    toml.write_text(re.sub(r"(?ms)^\[model\]\n.*?(?=^\[)", "", text))
     return toml
 
 

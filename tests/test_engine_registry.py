@@ -2,6 +2,7 @@
 
 import inspect
 import json
+import re
 import subprocess
 import sys
 import textwrap
@@ -124,8 +125,12 @@ def test_a_study_stage_runs_on_a_pip_installed_engine(tmp_path):
     toml = d / "study.toml"
     toml.write_text(toml.read_text().replace('name = "builtin"', 'name = "fake-dem"\nscale = 3.0\nn_samples = 40'))
     env = {"PYTHONPATH": str(tmp_path), "PATH": "", "HOME": str(tmp_path)}
-    done = subprocess.run([sys.executable, "-m", "bondcal", "run", str(toml), "--until", "screening", "--no-progress"],
-                          capture_output=True, text=True, env=env, timeout=300)
+    argv = [sys.executable, "-m", "bondcal", "run", str(toml), "--until", "screening", "--no-progress"]
+    # the profile's EDEM-equivalent [model] means nothing to the (analytic) fake engine: refused
+    done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 2 and "'fake-dem' engine" in done.stderr and done.stderr.count("\n") == 1
+    toml.write_text(re.sub(r"(?ms)^\[model\]\n.*?(?=^\[)", "", toml.read_text()))
+    done = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr
     with Store.open(d, readonly=True) as store:
         assert store.counts("screening") == {"ok": 12}

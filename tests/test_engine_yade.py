@@ -1,6 +1,7 @@
 """Yade engine: same packing and loading as the built-in engine, Hertz against the closed form."""
 
 import math
+import re
 import shutil
 
 import numpy as np
@@ -114,7 +115,8 @@ def test_missing_yade_through_the_cli_exits_2(tmp_path, capsys):
     d = tmp_path / "study"
     assert main(["init", str(d), "--profile", "quick"]) == 0
     toml = d / "study.toml"
-    toml.write_text(toml.read_text().replace('name = "builtin"', 'name = "yade"\nbinary = "no-such-yade-binary"'))
+    text = toml.read_text().replace('name = "builtin"', 'name = "yade"\nbinary = "no-such-yade-binary"')
+    toml.write_text(re.sub(r"(?ms)^\[model\]\n.*?(?=^\[)", "", text))  # the built-in engine's granule
     capsys.readouterr()
     assert main(["run", str(toml), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()

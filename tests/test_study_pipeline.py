@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -289,17 +290,22 @@ def test_dask_executor_stores_what_local_stores(tmp_path):
     assert {e.get("executor") for e in events if e["event"] == "campaign-start"} == {"dask"}
 
 
+def _on_analytic(text: str) -> str:
+    """A profile's study.toml on the analytic engine, without the built-in engine's [model] (refused there)."""
+    return re.sub(r"(?ms)^\[model\]\n.*?(?=^\[)", "", text.replace('name = "builtin"', 'name = "analytic"'))
+
+
 def test_init_force_then_rerun_skips_done_stages(tmp_path, capsys):
     d = tmp_path / "demo"
     assert main(["init", str(d), "--profile", "quick"]) == 0
     cfg = d / "study.toml"
-    cfg.write_text(cfg.read_text().replace('name = "builtin"', 'name = "analytic"'))
+    cfg.write_text(_on_analytic(cfg.read_text()))
     assert main(["run", str(cfg), "--until", "screening", "--no-progress"]) == 0
     t = json.loads((d / "stages/targets/targets.json").read_text())
     assert t["source"] == "curves" and t["n_curves"] == 20
     assert t["crushing_displacement_m"] == pytest.approx(0.450e-3) and t["crushing_load_N"] == pytest.approx(58.668)
     assert main(["init", str(d), "--profile", "quick", "--force"]) == 0
-    cfg.write_text(cfg.read_text().replace('name = "builtin"', 'name = "analytic"'))
+    cfg.write_text(_on_analytic(cfg.read_text()))
     capsys.readouterr()
     assert main(["run", str(cfg), "--until", "screening", "--no-progress"]) == 0
     assert "already done: targets, screening" in capsys.readouterr().out

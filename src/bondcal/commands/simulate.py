@@ -72,6 +72,10 @@ def run(args) -> int:
     from ..dem.compression import run_compression
 
     model = model_from_args(args, "simulate")
+    from ..engines.base import check_model_keys
+    from ..engines.builtin import BuiltinEngine
+
+    check_model_keys("builtin", BuiltinEngine, model, where="the model")
     if args.snapshot_every is not None and args.snapshot_every < 1:
         raise ConfigError(f"--snapshot-every must be a positive number of steps, got {args.snapshot_every}.")
     if args.mp4:

@@ -77,6 +77,8 @@ class AnalyticEngine:
     version = "1"
     OPTIONS = ("n_samples", "failure_rate", "delay_s")
     simulates = True
+    #: What :meth:`responses` and :meth:`evaluate` read; any other key given is refused.
+    MODEL_KEYS = frozenset({*CENTRE, "granule.diameter", "particle.shear_modulus", "loading.max_travel"})
 
     def __init__(self, *, n_samples: int = 120, failure_rate: float = 0.0, delay_s: float = 0.0,
                  workers: int | None = None, progress: bool = False):

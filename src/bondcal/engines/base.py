@@ -62,20 +62,28 @@ distribution's metadata (``pyproject.toml``)::
 After ``pip install`` it is a valid ``[engine] name``; bondcal's own engines are registered the
 same way. ``simulates = False`` marks an engine whose runs happen elsewhere (the external
 engine): the pipeline then leaves the runs pending for ``export-design`` / ``import-results``.
-An engine that runs one program per point can build on
+``MODEL_KEYS`` (a class attribute, a frozenset of parameter keys) lists the model keys the
+engine honours; :func:`check_model_keys` refuses, in one line, a key outside it that a study
+gives (a ``[model]`` value other than the key's default, or a factor). Without ``MODEL_KEYS`` an
+engine is taken to honour every key. An engine that runs one program per point can build on
 :class:`bondcal.engines.process.SubprocessEngine`. docs/engines.md shows the engines side by
 side.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 from ..core.errors import ConfigError, suggest
+from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult, point_hash
 
-__all__ = ["Engine", "RunResult", "RUN_STATUSES", "point_hash", "check_options"]
+__all__ = ["Engine", "RunResult", "RUN_STATUSES", "point_hash", "check_options", "check_model_keys",
+           "ALL_MODEL_KEYS", "all_keys_but", "given_keys", "refused_keys"]
+
+#: Every model parameter key (:data:`bondcal.core.parameters.PARAMETERS`).
+ALL_MODEL_KEYS: frozenset[str] = frozenset(PARAMETERS)
 
 
 @runtime_checkable
@@ -86,6 +94,7 @@ class Engine(Protocol):
     version: str
     OPTIONS: ClassVar[tuple[str, ...]]
     simulates: ClassVar[bool]
+    MODEL_KEYS: ClassVar[frozenset[str]]
 
     def evaluate(self, model: Mapping[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
         """Simulate each point (model values overridden by the point); one result per point."""
@@ -102,3 +111,85 @@ def check_options(engine: str, valid: tuple[str, ...], options: Mapping[str, Any
         if key not in valid:
             raise ConfigError(f"Unknown key '{key}' in {where} for engine '{engine}'.{suggest(key, valid)}"
                               f" Valid keys: {', '.join(sorted(valid)) or 'none'}.")
+
+
+def all_keys_but(*keys: str) -> frozenset[str]:
+    """Every model key except ``keys`` (for an engine's ``MODEL_KEYS``)."""
+    unknown = [k for k in keys if k not in PARAMETERS]
+    if unknown:
+        raise KeyError(f"not model keys: {unknown}")
+    return ALL_MODEL_KEYS - set(keys)
+
+
+def given_keys(model: Mapping[str, Any], factors: Iterable[str] = ()) -> dict[str, str]:
+    """The model keys a study gives, in :data:`PARAMETERS` order, each with how it is given.
+
+    A key is given when ``model`` holds it at a value other than its default, or when it is a
+    factor (the design varies it). A key at its default value is not given.
+
+    Parameters
+    ----------
+    model : mapping
+        Parameter key -> value (SI), e.g. the complete base model.
+    factors : iterable of str, or mapping key -> (low, high)
+        The factor keys of the design (with their range, SI, when a mapping).
+
+    Returns
+    -------
+    dict
+        Key -> ``"= VALUE"`` or ``"as a factor (LOW to HIGH)"``, for messages.
+    """
+    factors = factors if isinstance(factors, Mapping) else {k: None for k in factors}
+    out: dict[str, str] = {}
+    for key, par in PARAMETERS.items():
+        if key in factors:
+            rng = factors[key]
+            unit = f" {par.unit}" if par.unit not in ("", "-") else ""
+            out[key] = f"as a factor ({rng[0]:g} to {rng[1]:g}{unit})" if rng is not None else "as a factor"
+        elif key in model and model[key] != par.default:
+            value = model[key]
+            unit = f" {par.unit}" if par.unit not in ("", "-") and not isinstance(value, str) else ""
+            out[key] = f"= {value!r}" if isinstance(value, str) else f"= {value:g}{unit}"
+    return out
+
+
+def refused_keys(engine_cls: type, model: Mapping[str, Any], factors: Iterable[str] = ()) -> dict[str, str]:
+    """The given model keys (:func:`given_keys`) that ``engine_cls`` does not honour (its ``MODEL_KEYS``)."""
+    honoured = getattr(engine_cls, "MODEL_KEYS", None)
+    if honoured is None:
+        return {}
+    return {k: how for k, how in given_keys(model, factors).items() if k not in honoured}
+
+
+def check_model_keys(engine: str, engine_cls: type, model: Mapping[str, Any], factors: Iterable[str] = (),
+                     where: str = "the model") -> None:
+    """Refuse, in one line, a model key the study gives that the engine does not honour.
+
+    The same study must mean the same thing on every engine: an engine that would ignore a key
+    (``granule.force_scale`` on Yade) refuses it instead.
+
+    Parameters
+    ----------
+    engine : str
+        The engine's name, for the message.
+    engine_cls : type
+        The engine class; its ``MODEL_KEYS`` are the keys it honours (absent: all).
+    model : mapping
+        Parameter key -> value (SI); keys at their default value are not checked.
+    factors : iterable of str, or mapping key -> (low, high)
+        The design's factor keys (always checked: a factor varies its key).
+    where : str
+        Where the model comes from (``"study.toml"``), for the message.
+
+    Raises
+    ------
+    ConfigError
+        The first refused key (in :data:`PARAMETERS` order), naming it, its value and the engine.
+    """
+    refused = refused_keys(engine_cls, model, factors)
+    if refused:
+        key, how = next(iter(refused.items()))
+        more = f" (also refused: {', '.join(list(refused)[1:])})" if len(refused) > 1 else ""
+        raise ConfigError(f"{where}: {key} {how} is not honoured by the '{engine}' engine, which would ignore it"
+                          f"{more}; remove it, or choose an engine that honours it (docs/engines.md, "
+                          f"'Model keys').")

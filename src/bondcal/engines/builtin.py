@@ -13,6 +13,7 @@ from typing import Any
 from ..core.model import as_model
 from ..core.results import RunResult
 from ..dem import compression
+from .base import all_keys_but
 
 
 class BuiltinEngine:
@@ -30,6 +31,8 @@ class BuiltinEngine:
     version = compression.ENGINE_VERSION
     OPTIONS: tuple[str, ...] = ()
     simulates = True
+    #: Every model key but the platens' density: its platens are walls moved at a set speed.
+    MODEL_KEYS = all_keys_but("platen.density")
 
     def __init__(self, *, workers: int | None = None, progress: bool = False) -> None:
         self.workers = workers

@@ -62,6 +62,7 @@ from ..core.io import jsonable
 from ..core.model import Model
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult, point_hash
+from .base import all_keys_but
 from .process import SubprocessEngine, run_program, stderr_tail
 
 PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
@@ -130,6 +131,10 @@ class CommandEngine(SubprocessEngine):
     version = "1"
     OPTIONS = ("command", "timeout_s", "label", "keep_workdirs", "work_root", "env", "jobs")
     workdir_with_key = True
+    #: Every key reaches the program (``params_json``'s ``model``), which answers for them; refused
+    #: are the two that bondcal itself applies around the built-in engine's runs: the force scale
+    #: and the packing ensemble.
+    MODEL_KEYS = all_keys_but("granule.force_scale", "packing.ensemble")
 
     def __init__(self, *, command: Sequence[str], timeout_s: float = 3600.0, label: str = "",
                  keep_workdirs: bool = False, work_root: str | os.PathLike | None = None,

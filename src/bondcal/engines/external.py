@@ -27,6 +27,7 @@ from ..core.errors import ConfigError, EngineError, InputFileError, check_number
 from ..core.parameters import PARAMETERS
 from ..core.results import RunResult, implausible_crushing
 from ..core.units import si_factor
+from .base import ALL_MODEL_KEYS
 from .external_design import display_unit, write_design, write_results_template
 from .force_export import ForceCurve, read_force_export, result_from_curve, run_id_of_file
 from .results_table import _RESPONSE_SI, RESPONSE_COLUMNS, is_results_table, read_results_table
@@ -69,6 +70,10 @@ class ExternalEngine:
                "position_unit", "force_unit", "force_sign", "contact_threshold_N")
     #: The pipeline checks this: an engine that does not simulate leaves runs pending.
     simulates = False
+    #: Every key: it simulates nothing, and every key reaches the person who runs the model
+    #: (``bondcal export-design`` writes the factors and model.json); what is imported is what
+    #: that model reports, force scale and packing ensemble included.
+    MODEL_KEYS = ALL_MODEL_KEYS
 
     def __init__(self, *, label: str = "external", units: Mapping[str, str] | None = None,
                  delimiter: str | None = None, time_column: int | str | None = None,

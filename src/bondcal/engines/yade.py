@@ -58,7 +58,10 @@ a bonded granule, and are not expected to):
   has no rolling friction here.
 * Bonds carry no damping in either.
 * ``packing.break_beyond_contact_radius = 1`` (break a bond once its contact spheres separate)
-  has no Yade counterpart and is ignored here; the default (0) is the same in both.
+  has no Yade counterpart; the default (0) is the same in both.
+
+A model key with no counterpart here is refused, not ignored, when a study gives it
+(:attr:`YadeEngine.MODEL_KEYS`, docs/engines.md "Model keys").
 """
 
 from __future__ import annotations
@@ -80,6 +83,7 @@ from ..core.crushing import detect_crushing
 from ..core.errors import EngineError, check_number
 from ..core.model import Model
 from ..core.results import RunResult
+from .base import all_keys_but
 from .process import SubprocessEngine, run_program, stderr_tail
 
 INSTALL_HINT = "install it with 'apt-get install -y yade python3-yade' (Debian/Ubuntu), or choose another engine"
@@ -219,6 +223,13 @@ class YadeEngine(SubprocessEngine):
     name = "yade"
     OPTIONS = ("binary", "timeout_s", "bonded", "keep_workdirs", "work_root")
     workdir_prefix = "yade-"
+    #: What :func:`yade_input` and the packing use. Refused: what Yade's cohesive law has no
+    #: counterpart for (bond variants, breaking beyond the contact radius, particle damping and
+    #: rolling friction) and what the built-in engine does around its runs (force scale, ensembles).
+    MODEL_KEYS = all_keys_but(
+        "packing.break_beyond_contact_radius", "packing.ensemble", "particle.restitution",
+        "particle.rolling_friction", "platen.rolling_friction", "bond.lifecycle", "bond.apply_torques",
+        "bond.rotate_stored", "bond.breakage", "granule.force_scale")
 
     def __init__(self, *, binary: str = "yade", timeout_s: float = 3600.0, bonded: bool = True,
                  keep_workdirs: bool = False, work_root: str | os.PathLike | None = None,

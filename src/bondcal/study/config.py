@@ -40,7 +40,8 @@ from ..core.model import Model
 from ..core.parameters import PARAMETERS, RESPONSES
 from ..core.results import implausible_crushing
 from ..doe.objective import normalise_weights
-from ..engines import ENGINES
+from ..engines import ENGINES, engine_class
+from ..engines.base import check_model_keys
 
 
 @dataclass(frozen=True)
@@ -419,6 +420,8 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
         if why:
             raise ConfigError(f"{owner} [target]: {why}")
     _check_cross(sections, factors, owner)
+    engine = sections["engine"]["name"]  # the same study means the same on every engine
+    check_model_keys(engine, engine_class(engine), model, factors, where=owner)
     return StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
                        model_overrides=model_overrides, factors=factors, engine_options=engine_options,
                        given=frozenset(written))
