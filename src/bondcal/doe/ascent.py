@@ -295,28 +295,51 @@ def steepest_ascent_path(
     ]
     step_c = _montgomery_steps(g, move, by_name, step_factor, step_size, notes)
     coded, natural = _steps_table(facs, move, by_name, c0, step_c, n_steps, notes)
-    Yp = np.column_stack([[_predict(screenings[r], row) for row in coded.to_dict("records")]
+    dirn = g / g.abs().max() if g.abs().max() > 0 else g
+    plan = _predicted_plan(screenings, responses, T, w, coded, natural, log=False, direction=dirn,
+                           step_coded=step_c, held=held, base=base_nat, factors=facs, notes=notes)
+    kmin = int(np.argmin(plan.steps["error_pred"].to_numpy()))
+    if kmin < len(plan.steps) - 1:
+        notes.append(f"The models predict the least error at step {kmin + 1} (a response passes its "
+                     "target there); the simulated steps decide, but a smaller step may resolve it better.")
+    return plan
+
+
+def _predicted_plan(screenings, responses: list[str], T: np.ndarray, w: np.ndarray, coded: pd.DataFrame,
+                    natural: pd.DataFrame, *, log: bool, **fields) -> AscentPlan:
+    """The shared tail of both paths: each step's model predictions and eq.-7 error, then the plan.
+
+    Parameters
+    ----------
+    screenings : {response: ScreeningResult}
+        The first-order models, in coded factors (of ``ln Y`` when ``log``).
+    responses : list of str
+        Response names, the order of ``T`` and ``w``.
+    T, w : ndarray
+        Targets (the responses' units) and normalised eq.-7 weights.
+    coded, natural : DataFrame
+        The steps in coded units (every factor) and in natural units (moving factors); ``natural``
+        gets ``<response>_pred`` and ``error_pred``.
+    log : bool
+        The models predict ``ln Y``.
+    **fields
+        The other :class:`AscentPlan` fields (``direction``, ``step_coded``, ``held``, ``base``,
+        ``factors``, ``notes``, ``meeting``).
+    """
+    Yp = np.column_stack([[_predict(screenings[r], rec) for rec in coded.to_dict("records")]
                           for r in responses])
+    if log:
+        Yp = np.exp(Yp)
     for i, r in enumerate(responses):
         natural[f"{r}_pred"] = Yp[:, i]
     natural["error_pred"] = weighted_relative_error(Yp, T, w)
-    kmin = int(np.argmin(natural["error_pred"].to_numpy()))
-    if kmin < len(natural) - 1:
-        notes.append(f"The models predict the least error at step {kmin + 1} (a response passes its "
-                     "target there); the simulated steps decide, but a smaller step may resolve it better.")
-    dirn = g / g.abs().max() if g.abs().max() > 0 else g
     return AscentPlan(
         steps=natural.reset_index(drop=True),
         coded_steps=coded.reset_index(drop=True),
-        direction=dirn,
-        step_coded=step_c,
-        held=held,
-        base=base_nat,
         responses=responses,
         targets={r: float(T[i]) for i, r in enumerate(responses)},
         weights={r: float(w[i]) for i, r in enumerate(responses)},
-        factors=facs,
-        notes=notes,
+        **fields,
     )
 
 
@@ -661,29 +684,11 @@ def target_path(
             coded[f.name] = c0[f.name]
     for m in movers:
         natural[m] = _to_natural(by_name[m], coded[m].to_numpy(), log)
-    Yp = np.column_stack([[_predict(screenings[r], rec) for rec in coded.to_dict("records")]
-                          for r in responses])
-    if log:
-        Yp = np.exp(Yp)
-    for i, r in enumerate(responses):
-        natural[f"{r}_pred"] = Yp[:, i]
-    natural["error_pred"] = weighted_relative_error(Yp, T, w)
     notes = [plan0.notes[0]] + _target_path_notes(screenings, responses, movers, by_name, c0, dc, lo, hi, log,
                                                   spacing, n_steps, coded)
-    return AscentPlan(
-        steps=natural.reset_index(drop=True),
-        coded_steps=coded.reset_index(drop=True),
-        direction=dc / dc.abs().max(),
-        step_coded=dc * spacing,
-        held=dict(plan0.held),
-        base=dict(plan0.base),
-        responses=responses,
-        targets=dict(plan0.targets),
-        weights=dict(plan0.weights),
-        factors=facs,
-        notes=notes,
-        meeting=_meeting_point(screenings, responses, movers, by_name, c0, T, w, log),
-    )
+    return _predicted_plan(screenings, responses, T, w, coded, natural, log=log, direction=dc / dc.abs().max(),
+                           step_coded=dc * spacing, held=dict(plan0.held), base=dict(plan0.base), factors=facs,
+                           notes=notes, meeting=_meeting_point(screenings, responses, movers, by_name, c0, T, w, log))
 
 
 def _meeting_point(screenings, responses, movers, by_name, c0, T, w, log: bool) -> dict[str, float]:
