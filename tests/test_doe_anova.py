@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from bondcal.core.errors import ConfigError
 from bondcal.doe import designs as D
-from bondcal.doe.anova import COLUMNS, code_factors, screening_anova
+from bondcal.doe.anova import COLUMNS, ScreeningResult, code_factors, screening_anova
 
 from paths import PAPER_TABLES
 
@@ -89,9 +89,13 @@ def test_renderings():
     txt = r.to_text()
     for word in ("Model", "Residual", "Cor Total", "significant", "1. "):
         assert word in txt
-    d = json.loads(json.dumps(r.to_dict()))
+    d = json.loads(json.dumps(r.summary()))
     assert d["significant_factors"] == ["X1", "X2", "X5"]
     assert d["table"]["Residual"]["F"] is None
+    back = ScreeningResult.from_dict(json.loads(r.to_json()))  # the one serialisation is exact
+    assert back.to_dict() == r.to_dict() and back.to_text() == txt
+    pd.testing.assert_frame_equal(back.table, r.table)
+    pd.testing.assert_series_equal(back.coefficients, r.coefficients)
     h = r.to_html()
     assert h.count("<tr>") == 1 + 8 and "<ol" in h
 

@@ -29,7 +29,6 @@ from bondcal.experiment import compute_targets, read_curves
 from bondcal.report import SECTION_IDS, build_report
 from bondcal.report.tables import COLUMNS, Table, format_cell
 from bondcal.study.files import StageFolder
-from bondcal.study.stages.screening import anova_document
 from bondcal.study.stages.targets import TargetsOutcome
 from bondcal.study.store import Store, settings_hash
 from bondcal.surrogate.psobp import PSOBPRegressor
@@ -124,7 +123,7 @@ def make_study(root: Path, upto: str = "uncertainty", failure_rate: float = 0.0)
                 if (res["status"] == "ok").all():  # else the stage fits no ANOVA (the CSVs above stay)
                     fits = {r: screening_anova(coded, res[r], factors=keys, dummies=[f"D{i}" for i in range(1, 7)],
                                                response_name=r) for r in RESP}
-                    (stdir / stage / "anova.json").write_text(json.dumps({r: anova_document(f) for r, f in fits.items()}))
+                    (stdir / stage / "anova.json").write_text(json.dumps({r: f.to_dict() for r, f in fits.items()}))
                 decide(stage, "significant_factors", [X["X1"], X["X2"], X["X4"], X["X5"]],
                        "p < 0.05 for at least one response")
             elif stage == "ascent":

@@ -16,13 +16,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bondcal
+from bondcal.doe.anova import ScreeningResult
 from bondcal.report import build_report
 from bondcal.study import PIPELINE, Study
 from bondcal.study.config import load
 from bondcal.study.files import StageFolder
 from bondcal.study.results import StudyResults
 from bondcal.study.stage import ConfigView, Stage, StageContext
-from bondcal.study.stages.screening import anova_document, anova_from_document
 
 from paths import PAPER_TABLES
 from study_helpers import write_study
@@ -145,7 +145,7 @@ def test_anova_json_gives_back_the_same_result(y, exact):
     if exact:  # residual 0: infinite F values, written as text
         y = list(plackett_burman_matrix(12)[:, :5] @ np.array([1.0, -2.0, 0.5, 0.0, 3.0]) + 10.0)
     fit = _paper_anova(np.array(y))
-    back = anova_from_document(json.loads(json.dumps(anova_document(fit))))
+    back = ScreeningResult.from_dict(json.loads(json.dumps(fit.to_dict())))
     assert back.to_text() == fit.to_text() and back.to_html() == fit.to_html()
     assert back.frame().to_csv() == fit.frame().to_csv()
     pd.testing.assert_frame_equal(back.table, fit.table)
@@ -157,7 +157,7 @@ def test_the_paper_anova_round_trips_through_its_pareto_chart(tmp_path):
 
     t2 = pd.read_csv(PAPER_TABLES / "table2_plackett_burman.csv")
     fits = [_paper_anova(t2[y].to_numpy(float)) for y in ("Y1", "Y2")]
-    backs = [anova_from_document(json.loads(json.dumps(anova_document(f)))) for f in fits]
+    backs = [ScreeningResult.from_dict(json.loads(json.dumps(f.to_dict()))) for f in fits]
     pareto_chart(fits, tmp_path / "a.png")
     pareto_chart(backs, tmp_path / "b.png")
     assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()

@@ -60,7 +60,7 @@ def run(args) -> int:
     dummies = split_names(args.dummies, "--dummies")
     res = screen_file(args.results, factors, responses, dummies, args.alpha)
     if args.json:
-        print(json.dumps({r: s.to_dict() for r, s in res.items()}, indent=2))
+        print(json.dumps({r: s.summary() for r, s in res.items()}, indent=2))
     else:
         print("\n\n".join(s.to_text() for s in res.values()))
     if args.csv:

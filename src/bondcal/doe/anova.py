@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import html
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -25,6 +26,12 @@ from bondcal.core.errors import ConfigError
 from .designs import Design, Factor
 
 COLUMNS = ["sum_sq", "df", "mean_sq", "F", "p_value", "significant"]
+
+
+def _num(v) -> float | str:
+    """A float for JSON: itself when finite, else its text (``"nan"``, ``"inf"``, ``"-inf"``)."""
+    v = float(v)
+    return v if math.isfinite(v) else str(v)
 
 
 @dataclass
@@ -151,8 +158,9 @@ class ScreeningResult:
         """Write :meth:`frame` as CSV."""
         self.frame().to_csv(path, index=False, float_format="%.10g")
 
-    def to_dict(self) -> dict:
-        """JSON-ready dict (NaN -> None)."""
+    def summary(self) -> dict:
+        """What ``bondcal anova --json`` prints: the table by source, NaN as null (for people and
+        scripts; not read back, and not exact: :meth:`to_dict` is the serialisation)."""
         def clean(v):
             if isinstance(v, (float, np.floating)):
                 return None if not np.isfinite(v) else float(v)
@@ -178,7 +186,58 @@ class ScreeningResult:
             "notes": list(self.notes),
         }
 
+    # -- the one serialisation: every field, JSON-ready and exact -----------------------------
+    def to_dict(self) -> dict:
+        """Every field, JSON-ready and exact (floats by repr; NaN and infinities as text).
+
+        :meth:`from_dict` reads it back to an equal result; a study stores it (``anova.json``).
+        """
+        t = self.table
+        return {"response_name": self.response_name, "factors": list(self.factors),
+                "table": {"index": [str(i) for i in t.index], "index_name": t.index.name,
+                          "columns": {c: ([bool(v) for v in t[c]] if t[c].dtype == bool else
+                                          [int(v) for v in t[c]] if t[c].dtype.kind in "iu" else
+                                          [_num(v) for v in t[c]])
+                                      for c in t.columns}},
+                "effects": {k: _num(v) for k, v in self.effects.items()},
+                "coefficients": {k: _num(v) for k, v in self.coefficients.items()},
+                "t_values": {k: _num(v) for k, v in self.t_values.items()},
+                "significant_factors": list(self.significant_factors), "alpha": self.alpha,
+                "df_resid": int(self.df_resid),
+                "fit_statistics": {k: (int(v) if isinstance(v, int) else _num(v))
+                                   for k, v in self.fit_statistics.items()},
+                "notes": list(self.notes),
+                "factor_ranges": {k: [_num(a), _num(b)] for k, (a, b) in self.factor_ranges.items()},
+                "dummy_sum_sq": {k: _num(v) for k, v in self.dummy_sum_sq.items()}}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ScreeningResult":
+        """The result written by :meth:`to_dict`.
+
+        Raises
+        ------
+        KeyError, TypeError, ValueError, AttributeError
+            ``d`` is not such a document.
+        """
+        def series(m: dict) -> pd.Series:
+            return pd.Series({k: float(v) for k, v in m.items()}, dtype=float)
+
+        t = d["table"]
+        cols = {c: (pd.Series(v, dtype=bool) if v and isinstance(v[0], bool) else
+                    pd.Series(v, dtype="int64") if v and isinstance(v[0], int) else pd.Series([float(x) for x in v]))
+                for c, v in t["columns"].items()}
+        table = pd.DataFrame({c: s.to_numpy() for c, s in cols.items()},
+                             index=pd.Index(t["index"], name=t["index_name"]))
+        return cls(
+            response_name=d["response_name"], factors=list(d["factors"]), table=table, effects=series(d["effects"]),
+            coefficients=series(d["coefficients"]), t_values=series(d["t_values"]),
+            significant_factors=list(d["significant_factors"]), alpha=float(d["alpha"]), df_resid=int(d["df_resid"]),
+            fit_statistics={k: (v if isinstance(v, int) else float(v)) for k, v in d["fit_statistics"].items()},
+            notes=list(d["notes"]), factor_ranges={k: (float(a), float(b)) for k, (a, b) in d["factor_ranges"].items()},
+            dummy_sum_sq={k: float(v) for k, v in d["dummy_sum_sq"].items()})
+
     def to_json(self) -> str:
+        """:meth:`to_dict` as JSON text."""
         return json.dumps(self.to_dict(), indent=2)
 
 

@@ -9,7 +9,6 @@ ascent and the report: it is fitted once) and ``decision.json`` (``significant_f
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -75,10 +74,12 @@ class ScreeningOutcome:
 
     @classmethod
     def load(cls, folder: "StageFolder") -> "ScreeningOutcome":
+        from ...doe.anova import ScreeningResult
+
         runs = folder.runs()
         doc = folder.json(ANOVA, required=folder.strict)
         try:
-            anova = {r: anova_from_document(doc[r]) for r in RESPONSE_NAMES if r in doc} if doc else None
+            anova = {r: ScreeningResult.from_dict(doc[r]) for r in RESPONSE_NAMES if r in doc} if doc else None
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             anova = folder.corrupt(ANOVA, f"is not an ANOVA written by bondcal ({type(exc).__name__}: {exc})")
         tables = None
@@ -106,7 +107,7 @@ def run(ctx: "StageContext") -> ScreeningOutcome:
     for r, res in anova.items():
         folder.write_text(f"anova_{r}.csv", res.frame().to_csv(index=False, float_format="%.10g"))
     folder.write_text("anova.txt", "\n\n".join(res.to_text() for res in anova.values()) + "\n")
-    folder.write_json(ANOVA, {r: anova_document(res) for r, res in anova.items()})
+    folder.write_json(ANOVA, {r: res.to_dict() for r, res in anova.items()})
     sig: list[str] = []
     for res in anova.values():
         sig += [f for f in res.significant_factors if f not in sig]
@@ -122,53 +123,6 @@ def run(ctx: "StageContext") -> ScreeningOutcome:
         chosen = auto
         ctx.decide("significant_factors", auto, True, f"p < {s['alpha']} in the ANOVA of either response")
     return ScreeningOutcome(runs, anova, chosen, d.natural, d.coded)
-
-
-# -- the ANOVA as JSON, read back exactly (floats by repr; NaN and infinities as text) ----------
-def _num(v: Any) -> Any:
-    v = float(v)
-    return v if math.isfinite(v) else str(v)
-
-
-def anova_document(res: "ScreeningResult") -> dict[str, Any]:
-    """Every field of a :class:`~bondcal.doe.anova.ScreeningResult`, JSON-ready and exact."""
-    t = res.table
-    return {"response_name": res.response_name, "factors": list(res.factors),
-            "table": {"index": [str(i) for i in t.index], "index_name": t.index.name,
-                      "columns": {c: ([bool(v) for v in t[c]] if t[c].dtype == bool else
-                                      [int(v) for v in t[c]] if t[c].dtype.kind in "iu" else [_num(v) for v in t[c]])
-                                  for c in t.columns}},
-            "effects": {k: _num(v) for k, v in res.effects.items()},
-            "coefficients": {k: _num(v) for k, v in res.coefficients.items()},
-            "t_values": {k: _num(v) for k, v in res.t_values.items()},
-            "significant_factors": list(res.significant_factors), "alpha": res.alpha, "df_resid": int(res.df_resid),
-            "fit_statistics": {k: (int(v) if isinstance(v, int) else _num(v)) for k, v in res.fit_statistics.items()},
-            "notes": list(res.notes),
-            "factor_ranges": {k: [_num(a), _num(b)] for k, (a, b) in res.factor_ranges.items()},
-            "dummy_sum_sq": {k: _num(v) for k, v in res.dummy_sum_sq.items()}}
-
-
-def anova_from_document(d: dict[str, Any]) -> "ScreeningResult":
-    """The :class:`~bondcal.doe.anova.ScreeningResult` written by :func:`anova_document`."""
-    import pandas as pd
-
-    from ...doe.anova import ScreeningResult
-
-    def series(m: dict) -> pd.Series:
-        return pd.Series({k: float(v) for k, v in m.items()}, dtype=float)
-
-    t = d["table"]
-    cols = {c: (pd.Series(v, dtype=bool) if v and isinstance(v[0], bool) else
-                pd.Series(v, dtype="int64") if v and isinstance(v[0], int) else pd.Series([float(x) for x in v]))
-            for c, v in t["columns"].items()}
-    table = pd.DataFrame({c: s.to_numpy() for c, s in cols.items()}, index=pd.Index(t["index"], name=t["index_name"]))
-    return ScreeningResult(
-        response_name=d["response_name"], factors=list(d["factors"]), table=table, effects=series(d["effects"]),
-        coefficients=series(d["coefficients"]), t_values=series(d["t_values"]),
-        significant_factors=list(d["significant_factors"]), alpha=float(d["alpha"]), df_resid=int(d["df_resid"]),
-        fit_statistics={k: (v if isinstance(v, int) else float(v)) for k, v in d["fit_statistics"].items()},
-        notes=list(d["notes"]), factor_ranges={k: (float(a), float(b)) for k, (a, b) in d["factor_ranges"].items()},
-        dummy_sum_sq={k: float(v) for k, v in d["dummy_sum_sq"].items()})
 
 
 def table(folder: "StageFolder") -> "pd.DataFrame":
