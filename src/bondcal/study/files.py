@@ -37,6 +37,15 @@ if TYPE_CHECKING:
 RunsReader = Callable[[str], "pd.DataFrame | None"]
 
 
+def rel(path: str | Path, root: str | Path) -> str:
+    """``path`` relative to the study folder ``root``, as problems and messages name it; ``path``
+    as given when it is outside ``root``."""
+    try:
+        return str(Path(path).relative_to(root))
+    except ValueError:
+        return str(path)
+
+
 @dataclass(frozen=True)
 class Problem:
     """Something a tolerant read could not get as it should.
@@ -99,10 +108,7 @@ class StageFolder:
 
     def rel(self, path: str | Path) -> str:
         """``path`` relative to the study folder (as problems and messages name it)."""
-        try:
-            return str(Path(path).relative_to(self.root))
-        except ValueError:
-            return str(path)
+        return rel(path, self.root)
 
     def exists(self, name: str) -> bool:
         return self.path(name).is_file()

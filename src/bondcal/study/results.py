@@ -28,7 +28,7 @@ import numpy as np
 from .. import columns
 from ..columns import RESPONSE_NAMES
 from ..core.errors import BondcalError, InputFileError
-from .files import Problem, StageFolder, note
+from .files import Problem, StageFolder, note, rel
 from .stages import (
     PIPELINE,
     ascent,
@@ -117,10 +117,8 @@ class StudyResults:
         return [p for p in self.problems if p.stage == stage]
 
     def rel(self, path: str | Path) -> str:
-        try:
-            return str(Path(path).relative_to(self.root))
-        except ValueError:
-            return str(path)
+        """``path`` relative to the study folder (:func:`bondcal.study.files.rel`)."""
+        return rel(path, self.root)
 
     # -- the config -------------------------------------------------------------------------
     def _setup(self) -> StudySetup:
