@@ -25,6 +25,7 @@ from ..core.crushing import detect_crushing
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.results import RunResult
 from ..core.units import si_factor
+from ..experiment.readers.cells import cell_float, is_float_cell, split_lines
 from .results_table import _read_text
 
 
@@ -54,24 +55,17 @@ _DELIMITERS = (",", ";", "\t", None)  # None: runs of whitespace
 
 
 def _fields(line: str, delim: str | None) -> list[str]:
-    parts = line.split(delim) if delim else line.split()
-    parts = [p.strip().strip('"') for p in parts]
-    if delim != ",":  # decimal commas, as exports in some locales write them ("0,25;12,5")
-        parts = [p.replace(",", ".") if _is_float(p.replace(",", ".")) and p.count(",") == 1 else p for p in parts]
+    """The cells of one line: the tester readers' split for a delimiter (CSV quoting), every run
+    of whitespace for None (EDEM's space-separated exports), without a trailing empty cell."""
+    parts = split_lines([line], delim)[0] if delim else [p.strip('"') for p in line.split()]
     while parts and parts[-1] == "":  # trailing delimiter, as some exporters write
         parts.pop()
     return parts
 
 
 def _numeric(parts: list[str]) -> bool:
-    if len(parts) < 2:
-        return False
-    try:
-        for p in parts:
-            float(p)
-    except ValueError:
-        return False
-    return True
+    """Two or more cells, each a number (decimal commas read, :func:`cell_float`)."""
+    return len(parts) >= 2 and all(is_float_cell(p) for p in parts)
 
 
 def _find_block(lines: list[str], delim: str | None) -> tuple[int, int] | None:
@@ -184,9 +178,9 @@ def read_force_export(
         if len(parts) != width:
             raise InputFileError(f"{path}, line {i + 1}: {len(parts)} values where the data block has {width}: {ln.strip()[:60]!r}.")
         try:
-            data[n] = [float(p) for p in parts]
+            data[n] = [cell_float(p) for p in parts]
         except ValueError:
-            bad = next(p for p in parts if not _is_float(p))
+            bad = next(p for p in parts if not is_float_cell(p))
             raise InputFileError(f"{path}, line {i + 1}: {bad!r} is not a number.") from None
         n += 1
     data = data[:n]
@@ -221,14 +215,6 @@ def read_force_export(
         raise ConfigError(f"{path}: give 'position_column' or 'time_column' (with loading.platen_speed) "
                           f"to know the platen travel.")
     return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels))
-
-
-def _is_float(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
 
 
 def result_from_curve(

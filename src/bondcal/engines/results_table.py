@@ -11,7 +11,6 @@ Optional ``status`` (``ok``, ``no-crush``, ``unstable``, ``failed``; empty = ``o
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -24,6 +23,8 @@ from ..core.io import sniff_delimiter
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult
 from ..core.units import DISPLAY_UNITS, si_factor
+from ..experiment.readers.cells import cell_float, split_lines
+from ..experiment.readers.names import split_name_unit
 
 RUN_ID_COLUMNS = ("run_id", "run")
 UNIT_ROW_LABELS = ("unit", "units", "[unit]", "[units]")
@@ -43,7 +44,6 @@ _RESPONSE_KEY = {"crushing_displacement": "crushing_displacement_m", "crushing_l
 #: Lines of a results table the delimiter is judged on.
 _SNIFF_LINES = 200
 
-_HEADER_UNIT = re.compile(r"^(?P<name>.*?)\s*[\(\[](?P<unit>[^\)\]]*)[\)\]]\s*$")
 
 
 def _table_delimiter(text: str, path: Path) -> str:
@@ -58,10 +58,8 @@ def _table_delimiter(text: str, path: Path) -> str:
 
 
 def _split_header(cell: str) -> tuple[str, str | None]:
-    m = _HEADER_UNIT.match(cell.strip())
-    if m:
-        return m.group("name").strip(), m.group("unit").strip()
-    return cell.strip(), None
+    """Name and unit of a header cell (``crushing_load (kN)``; ``crushing_load_N`` is a name)."""
+    return split_name_unit(cell, suffix=False)
 
 
 def is_results_table(path: str | Path) -> bool:
@@ -128,7 +126,7 @@ def read_results_table(
     points = dict(run_ids) if isinstance(run_ids, Mapping) else {r: {} for r in run_ids}
     text = _read_text(path)
     delim = delimiter or _table_delimiter(text, path)
-    rows = [r for r in csv.reader(text.splitlines(), delimiter=delim)]
+    rows = split_lines(text.splitlines(), delim)
     numbered = [(i + 1, [c.strip() for c in r]) for i, r in enumerate(rows) if any(c.strip() for c in r)]
     if not numbered:
         raise InputFileError(f"{path}: the file is empty.")
@@ -254,11 +252,6 @@ def _table_row(cols: _TableColumns, path: Path, line: int, row: list[str], point
 
 def _number(raw: str, path: Path, line: int, rid: str, column: str) -> float:
     try:
-        return float(raw)
+        return cell_float(raw)  # a decimal comma too (";"-separated files from Excel)
     except ValueError:
-        if raw.count(",") == 1 and "." not in raw:  # a decimal comma (";"-separated files from Excel)
-            try:
-                return float(raw.replace(",", "."))
-            except ValueError:
-                pass
         raise InputFileError(f"{path}, line {line}, run {rid}: {column} is not a number: {raw!r}.") from None

@@ -50,6 +50,42 @@ def _sniff_delimiter(lines: list[str]) -> str | None:
     return sniff_delimiter(lines[-60:])
 
 
+def cell_float(cell: str) -> float:
+    """The number in a text cell: Python's float syntax, or one decimal comma (``"0,25"``, as
+    exports and spreadsheets in some locales write it; ``"1.000,5"`` is not a number).
+
+    Raises
+    ------
+    ValueError
+        The cell holds no number.
+    """
+    try:
+        return float(cell)
+    except ValueError:
+        if cell.count(",") == 1 and "." not in cell:
+            return float(cell.replace(",", "."))
+        raise
+
+
+def is_float_cell(cell: str) -> bool:
+    """True when :func:`cell_float` reads a number in ``cell``."""
+    try:
+        cell_float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
+    """Cells of each line, stripped (one row per line, so row numbers are line numbers).
+
+    ``delimiter`` None: whitespace (a line of data splits at every run of spaces, a names line
+    at tabs and runs of two or more spaces, so that ``Axial Force`` stays one name); otherwise
+    CSV quoting rules with that delimiter.
+    """
+    return _split_lines(lines, delimiter)
+
+
 def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
     """Cells of each line (one row per line, so row numbers are line numbers)."""
     if delimiter is None:  # whitespace: names such as "Axial Force" need two spaces between

@@ -73,13 +73,22 @@ _UNIT_SUFFIX = re.compile(r"^(?P<name>.*?)[_ ](?P<unit>mm|m|um|µm|μm|cm|in|kn|
                           re.IGNORECASE)
 
 
-def split_name_unit(cell: str) -> tuple[str, str | None]:
-    """Split ``"Load (kN)"``, ``"Kraft [N]"`` or ``"force_N"`` into name and unit."""
+def split_name_unit(cell: str, *, suffix: bool = True) -> tuple[str, str | None]:
+    """Split ``"Load (kN)"``, ``"Kraft [N]"`` or ``"force_N"`` into name and unit.
+
+    Parameters
+    ----------
+    cell : str
+        A header cell.
+    suffix : bool
+        Also take a unit written as a suffix (``force_N``, ``travel mm``); False where such names
+        are names (a results table's ``crushing_load_N``).
+    """
     cell = cell.strip()
     m = _UNIT_IN_NAME.match(cell)
     if m and m.group("name"):
         return m.group("name").strip(), m.group("unit").strip()
-    m = _UNIT_SUFFIX.match(cell)
+    m = _UNIT_SUFFIX.match(cell) if suffix else None
     if m and m.group("name"):
         return m.group("name").strip(), m.group("unit")
     return cell, None
