@@ -94,7 +94,7 @@ class Engine(Protocol):
     version: str
     OPTIONS: ClassVar[tuple[str, ...]]
     simulates: ClassVar[bool]
-    MODEL_KEYS: ClassVar[frozenset[str]]
+    # optional: MODEL_KEYS (frozenset of parameter keys), the model keys it honours; absent: all
 
     def evaluate(self, model: Mapping[str, Any], points: list[dict[str, Any]]) -> list[RunResult]:
         """Simulate each point (model values overridden by the point); one result per point."""
