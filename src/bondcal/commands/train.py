@@ -7,7 +7,18 @@ import json
 
 from . import seed
 
-KIND_CHOICES = ("pso-bp", "bp", "gp", "rsm", "auto")
+
+def kind_choices() -> tuple[str, ...]:
+    """``--model``'s choices: every registered surrogate kind (:data:`bondcal.surrogate.registry.SURROGATES`), and auto."""
+    from ..surrogate.registry import SURROGATES
+
+    return (*SURROGATES, "auto")
+
+
+def __getattr__(name: str):
+    if name == "KIND_CHOICES":  # the choices as they are now (a kind may be registered later)
+        return kind_choices()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def register(subparsers) -> None:
@@ -23,7 +34,7 @@ def register(subparsers) -> None:
     p.add_argument("data", metavar="DATA.csv", help="one row per run: factor and response columns")
     p.add_argument("--factors", required=True, help="factor columns, comma-separated")
     p.add_argument("--responses", required=True, help="response columns, comma-separated")
-    p.add_argument("--model", choices=KIND_CHOICES, default="pso-bp", help="surrogate kind")
+    p.add_argument("--model", choices=kind_choices(), default="pso-bp", help="surrogate kind")
     p.add_argument("--hidden", default="10", help="hidden neurons of a network, or 'auto' (eq. 4 search)")
     p.add_argument("--trainer", choices=("lm", "gd"), default="lm",
                    help="network training: Levenberg-Marquardt or gradient descent")
@@ -100,6 +111,7 @@ def run(args) -> int:
     from ..core.io import jsonable
     from ..doe.tables import read_table, split_names
     from ..surrogate import compare_surrogates, make_surrogate, save_surrogate
+    from ..surrogate.registry import SURROGATES
     from . import check_out_path
 
     check_out_path(args.out, "--out", parents=True)  # save_surrogate creates the folders
@@ -113,8 +125,9 @@ def run(args) -> int:
     hidden = _hidden(args.hidden)
     df = read_table(args.data, [*factors, *responses])
     X, Y = df[factors], df[responses]
-    net = {"hidden": hidden, "trainer": args.trainer, "learning_rate": args.learning_rate, "seed": args.seed}
-    options = {"pso-bp": net, "bp": net, "gp": {"seed": args.seed}, "rsm": {}}
+    given = {"hidden": hidden, "trainer": args.trainer, "learning_rate": args.learning_rate, "seed": args.seed}
+    # each kind gets the options it takes (the networks all four, the GP its seed, the RSM none)
+    options = {k: {o: v for o, v in given.items() if o in entry.params()} for k, entry in SURROGATES.items()}
     comparison = None
     kind = args.model
     if kind == "auto":

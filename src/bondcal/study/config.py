@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,7 @@ from ..core.parameters import PARAMETERS, RESPONSES
 from ..core.results import implausible_crushing
 from ..doe.objective import normalise_weights
 from ..engines import ENGINES
+from ..surrogate.registry import SURROGATES
 
 
 @dataclass(frozen=True)
@@ -51,7 +53,9 @@ class Key:
     validated by the component that uses it) or "range-table" (factor -> [low, high]).
     ``default`` None means "not set" (optional, or decided automatically). ``limit``: the limit of
     :mod:`bondcal.limits` an int key is a count under (every int is one: runs, steps, epochs...;
-    None for the seed, which has its range).
+    None for the seed, which has its range). ``choices``: the allowed values of a "str" key, a tuple
+    or a registry (:class:`bondcal.core.registry.Registry`: its names when the file is read, so a
+    kind registered later is allowed).
     """
 
     kind: str
@@ -62,7 +66,7 @@ class Key:
     hi: float = math.inf
     lo_closed: bool = True
     hi_closed: bool = False
-    choices: tuple = ()
+    choices: Collection[str] = ()
     limit: str | None = "max_runs"
 
 
@@ -111,7 +115,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "levels": _positive_int(4, "levels of each factor in the full factorial", lo=2),
     },
     "surrogate": {
-        "model": Key("str", None, "override: surrogate used for the inverse (default: the best in cross-validation)", choices=("pso-bp", "bp", "gp", "rsm")),
+        "model": Key("str", None, "override: surrogate used for the inverse (default: the best in cross-validation)", choices=SURROGATES),
         "baselines": Key("list[str]", ["bp", "gp", "rsm"], "surrogates compared with PSO-BP (bp: network without PSO, gp: Kriging, rsm: quadratic response surface)"),
         "folds": _positive_int(5, "folds of the cross-validation that compares the surrogates", lo=2),
         "split": Key("list[float]", [0.70, 0.15, 0.15], "training / validation / test fractions"),
@@ -485,8 +489,8 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
         raise ConfigError(f"The 'surrogate.split' parameter of {owner} must be three fractions > 0 summing to 1 "
                           f"(training, validation, test). Got {split!r} instead.")
     for b in s["surrogate"]["baselines"]:
-        if b not in SCHEMA["surrogate"]["model"].choices:
-            raise unknown_key(b, SCHEMA["surrogate"]["model"].choices, f"{owner} [surrogate] baselines")
+        if b not in SURROGATES:
+            raise unknown_key(b, SURROGATES, f"{owner} [surrogate] baselines")
     v, c = s["verification"]["candidates"], s["inverse"]["candidates"]
     if v is not None and v > c:
         raise ConfigError(f"The 'verification.candidates' parameter of {owner} must be <= inverse.candidates ({c}). Got {v!r} instead.")

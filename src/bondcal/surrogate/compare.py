@@ -28,7 +28,7 @@ from .data import check_training_data
 def compare_surrogates(
     X,
     Y,
-    kinds: Sequence[str] = ("pso-bp", "bp", "gp", "rsm"),
+    kinds: Sequence[str] | None = None,
     k: int = 5,
     seed: int = 0,
     *,
@@ -43,7 +43,8 @@ def compare_surrogates(
     X, Y : array_like or DataFrame
         Factor values and responses (original units), one row per run.
     kinds : sequence of str
-        Kinds to compare (see :data:`bondcal.surrogate.serialize.KINDS`).
+        Kinds to compare (default: every kind of :data:`bondcal.surrogate.registry.SURROGATES`, in
+        its order: "pso-bp", "bp", "gp", "rsm" and any kind registered).
     k : int
         Number of folds.
     seed : int
@@ -61,10 +62,13 @@ def compare_surrogates(
         ``best`` (True on the chosen row). ``df.attrs["best"]`` names the chosen kind and
         ``df.attrs["rule"]`` states the rule.
     """
+    from .registry import SURROGATES
     from .serialize import make_surrogate
 
     Xa, Ya, fnames, rnames = check_training_data(X, Y, factor_names=factor_names, response_names=response_names)
     k = check_number(k, "k", "compare_surrogates", lo=2, hi=len(Xa), lo_closed=True, hi_closed=True, integer=True)
+    if kinds is None:
+        kinds = tuple(SURROGATES)
     if not kinds:
         raise ConfigError("compare_surrogates needs at least one surrogate kind.")
     params = params or {}
@@ -73,9 +77,12 @@ def compare_surrogates(
     rows = []
     for kind in kinds:
         extra = dict(params.get(kind, {}))
-        if kind in ("pso-bp", "bp"):
+        if kind not in SURROGATES:
+            make_surrogate(kind)  # the one-line error naming the known kinds
+        entry = SURROGATES[kind]
+        if entry.network:
             extra.setdefault("split", (0.85, 0.15, 0.0))
-        if kind != "rsm":
+        if "seed" in entry.params():
             extra.setdefault("seed", seed)
         pred = np.empty_like(Ya)
         t0 = time.perf_counter()

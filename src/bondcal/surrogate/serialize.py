@@ -16,7 +16,9 @@ naming the file and the field.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,28 +27,24 @@ from bondcal.core.errors import ConfigError, InputFileError
 from bondcal.core.io import jsonable
 
 from .base import SurrogateBase
-from .baselines import BPRegressor, GPRegressor, QuadraticRSM
-from .psobp import PSOBPRegressor
+from .registry import SURROGATES
 
 FORMAT = "bondcal-surrogate"
 VERSION = 1
 
-#: Surrogate kinds by name (the ``--model`` choices).
-KINDS: dict[str, type[SurrogateBase]] = {
-    "pso-bp": PSOBPRegressor,
-    "bp": BPRegressor,
-    "gp": GPRegressor,
-    "rsm": QuadraticRSM,
-}
+#: Surrogate kinds by name (the ``--model`` choices): the registry
+#: :data:`bondcal.surrogate.registry.SURROGATES` (name -> :class:`~bondcal.surrogate.registry.SurrogateKind`).
+KINDS = SURROGATES
 
 
 def make_surrogate(kind: str, **params) -> SurrogateBase:
-    """A new, unfitted surrogate of ``kind`` ("pso-bp", "bp", "gp", "rsm")."""
+    """A new, unfitted surrogate of ``kind`` (a name of :data:`~bondcal.surrogate.registry.SURROGATES`:
+    "pso-bp", "bp", "gp", "rsm", and any kind registered)."""
     if kind not in KINDS:
         from bondcal.core.errors import suggest
 
         raise ConfigError(f"Unknown surrogate kind {kind!r}.{suggest(kind, KINDS)} Valid kinds: {', '.join(KINDS)}.")
-    cls = KINDS[kind]
+    cls = KINDS[kind].cls
     valid = cls().get_params()
     unknown = [p for p in params if p not in valid]
     if unknown:
@@ -121,18 +119,102 @@ def _int(v, name: str, lo: int, hi: float) -> int:
     return v
 
 
+@dataclass(frozen=True)
+class StateShape:
+    """What the ``state`` of a surrogate document is checked against (a kind's ``check_state``).
+
+    Attributes
+    ----------
+    n_factors, n_responses, n_samples : int
+        ``i``, ``k`` and ``n`` of the document's checked ``data``.
+    limits : Limits
+        :func:`bondcal.limits.limits` (the sizes a document may ask for).
+    """
+
+    n_factors: int
+    n_responses: int
+    n_samples: int
+    limits: Any
+
+    def scaling(self, state, name: str, m: int) -> None:
+        """``state.scaling.<name>``: ``min`` and ``max`` of ``m`` columns, max > min."""
+        sc = _field(_field(state, "scaling", "state"), name, "state.scaling")
+        lo = _array(_field(sc, "min", f"state.scaling.{name}"), f"state.scaling.{name}.min", (m,))
+        hi = _array(_field(sc, "max", f"state.scaling.{name}"), f"state.scaling.{name}.max", (m,))
+        if np.any(hi <= lo):
+            raise _Bad(f"'state.scaling.{name}' has max <= min for a column (a constant column cannot be scaled)")
+
+
+def check_network_state(state, shape: StateShape) -> None:
+    """The state of a network kind (pso-bp, bp): hidden size, weights, scaling, split, training record."""
+    from .network import n_weights
+
+    i, k, n = shape.n_factors, shape.n_responses, shape.n_samples
+    h = _int(_field(state, "hidden", "state"), "state.hidden", 1, shape.limits.max_hidden)
+    _array(_field(state, "weights", "state"), "state.weights", (n_weights(i, h, k),))
+    shape.scaling(state, "input", i)
+    shape.scaling(state, "output", k)
+    split = _field(state, "split", "state")
+    if not isinstance(split, dict):
+        raise _Bad("'state.split' must be an object")
+    for part, idx in split.items():
+        a = _array(idx, f"state.split.{part}", (None,))
+        if a.size and (np.any(a < 0) or np.any(a >= n) or np.any(a != np.round(a))):
+            raise _Bad(f"'state.split.{part}' holds a row index outside 0..{n - 1}")
+    if not isinstance(_field(state, "train_record", "state"), dict):
+        raise _Bad("'state.train_record' must be an object")
+
+
+def check_gp_state(state, shape: StateShape) -> None:
+    """The state of the Gaussian process: its size against the memory limit, scaling, kernel hyper-parameters."""
+    from bondcal.limits import Limits
+
+    from .baselines import _gp_kernel
+
+    i, k, n = shape.n_factors, shape.n_responses, shape.n_samples
+    if 8.0 * n * n > shape.limits.max_memory:  # loading refits the GP on its n x n kernel matrix
+        raise _Bad(f"'data.n_samples' = {n} needs a {n} x {n} kernel matrix, above the memory limit "
+                   f"({Limits.variable('max_memory')})")
+    shape.scaling(state, "input", i)
+    theta = _field(state, "kernel_theta", "state")
+    if not isinstance(theta, list) or len(theta) != k:
+        raise _Bad(f"'state.kernel_theta' must hold one list per response ({k})")
+    kernel = _gp_kernel(i)
+    m = kernel.theta.size
+    lo_b, hi_b = kernel.bounds[:, 0] - 1e-6, kernel.bounds[:, 1] + 1e-6  # ln of the fit's bounds
+    for c, t in enumerate(theta):
+        a = _array(t, f"state.kernel_theta[{c}]", (m,))
+        if np.any(a < lo_b) or np.any(a > hi_b):  # exp() of it overflows in scikit-learn, with warnings
+            j = int(np.argmax((a < lo_b) | (a > hi_b)))
+            raise _Bad(f"'state.kernel_theta[{c}][{j}]' = {a[j]:.4g} lies outside the kernel's bounds "
+                       f"[{kernel.bounds[j, 0]:.4g}, {kernel.bounds[j, 1]:.4g}] (ln of the hyper-parameter)")
+
+
+def check_rsm_state(state, shape: StateShape) -> None:
+    """The state of the quadratic response surface: scaling, its terms and coefficients."""
+    from .baselines import quadratic_terms
+
+    i, k = shape.n_factors, shape.n_responses
+    shape.scaling(state, "input", i)
+    terms = _field(state, "terms", "state")
+    want = [list(t) for t in quadratic_terms(i)]
+    if terms != want:
+        raise _Bad(f"'state.terms' must be the {len(want)} terms of a quadratic in {i} factors")
+    _array(_field(state, "coef", "state"), "state.coef", (len(want), k))
+
+
 def check_document(doc, source: str = "the model") -> None:
     """Check a surrogate document's schema, shapes and values before it is used.
+
+    The common fields here; the ``state`` by its kind's ``check_state``
+    (:class:`~bondcal.surrogate.registry.SurrogateKind`).
 
     Raises
     ------
     InputFileError
         One line naming ``source`` and the first field that does not fit.
     """
-    from bondcal.limits import Limits, limits
-
-    from .baselines import _gp_kernel, quadratic_terms
-    from .network import n_weights
+    from bondcal.limits import limits
 
     lim = limits()
     try:
@@ -151,52 +233,10 @@ def check_document(doc, source: str = "the model") -> None:
         if not isinstance(doc.get("params", {}), dict):
             raise _Bad("'params' must be an object")
         kind = doc["kind"]
-
-        def scaling(name: str, m: int) -> None:
-            sc = _field(_field(state, "scaling", "state"), name, "state.scaling")
-            lo = _array(_field(sc, "min", f"state.scaling.{name}"), f"state.scaling.{name}.min", (m,))
-            hi = _array(_field(sc, "max", f"state.scaling.{name}"), f"state.scaling.{name}.max", (m,))
-            if np.any(hi <= lo):
-                raise _Bad(f"'state.scaling.{name}' has max <= min for a column (a constant column cannot be scaled)")
-
-        if kind in ("pso-bp", "bp"):
-            h = _int(_field(state, "hidden", "state"), "state.hidden", 1, lim.max_hidden)
-            _array(_field(state, "weights", "state"), "state.weights", (n_weights(i, h, k),))
-            scaling("input", i)
-            scaling("output", k)
-            split = _field(state, "split", "state")
-            if not isinstance(split, dict):
-                raise _Bad("'state.split' must be an object")
-            for part, idx in split.items():
-                a = _array(idx, f"state.split.{part}", (None,))
-                if a.size and (np.any(a < 0) or np.any(a >= n) or np.any(a != np.round(a))):
-                    raise _Bad(f"'state.split.{part}' holds a row index outside 0..{n - 1}")
-            if not isinstance(_field(state, "train_record", "state"), dict):
-                raise _Bad("'state.train_record' must be an object")
-        elif kind == "gp":
-            if 8.0 * n * n > lim.max_memory:  # loading refits the GP on its n x n kernel matrix
-                raise _Bad(f"'data.n_samples' = {n} needs a {n} x {n} kernel matrix, above the memory limit "
-                           f"({Limits.variable('max_memory')})")
-            scaling("input", i)
-            theta = _field(state, "kernel_theta", "state")
-            if not isinstance(theta, list) or len(theta) != k:
-                raise _Bad(f"'state.kernel_theta' must hold one list per response ({k})")
-            kernel = _gp_kernel(i)
-            m = kernel.theta.size
-            lo_b, hi_b = kernel.bounds[:, 0] - 1e-6, kernel.bounds[:, 1] + 1e-6  # ln of the fit's bounds
-            for c, t in enumerate(theta):
-                a = _array(t, f"state.kernel_theta[{c}]", (m,))
-                if np.any(a < lo_b) or np.any(a > hi_b):  # exp() of it overflows in scikit-learn, with warnings
-                    j = int(np.argmax((a < lo_b) | (a > hi_b)))
-                    raise _Bad(f"'state.kernel_theta[{c}][{j}]' = {a[j]:.4g} lies outside the kernel's bounds "
-                               f"[{kernel.bounds[j, 0]:.4g}, {kernel.bounds[j, 1]:.4g}] (ln of the hyper-parameter)")
-        elif kind == "rsm":
-            scaling("input", i)
-            terms = _field(state, "terms", "state")
-            want = [list(t) for t in quadratic_terms(i)]
-            if terms != want:
-                raise _Bad(f"'state.terms' must be the {len(want)} terms of a quadratic in {i} factors")
-            _array(_field(state, "coef", "state"), "state.coef", (len(want), k))
+        entry = SURROGATES.get(kind) if isinstance(kind, str) else None
+        check = entry.state_checker() if entry is not None else None
+        if check is not None:
+            check(state, StateShape(i, k, n, lim))
     except _Bad as exc:
         raise InputFileError(f"{source}: not a usable bondcal surrogate: {exc}.") from None
 
@@ -228,7 +268,7 @@ def surrogate_from_dict(doc: dict, source: str = "the model") -> SurrogateBase:
         raise InputFileError(f"{source} holds an unknown surrogate kind {str(kind)[:40]!r} (known: {', '.join(KINDS)}).")
     check_document(doc, source)
     try:
-        cls = KINDS[kind]
+        cls = KINDS[kind].cls
         defaults = cls().get_params()
         params = {}
         for key, value in doc["params"].items():
