@@ -7,26 +7,31 @@ import sys
 
 from . import seed
 
-KIND_HELP = {
-    "pb": "Plackett-Burman screening (12, 20 or 24 runs; unused columns kept as dummies D1..)",
-    "factorial": "full factorial, --levels equally spaced levels per factor (paper: 4^4 = 256)",
-    "lhs": "Latin hypercube of --runs points",
-    "sobol": "scrambled Sobol sequence of --runs points",
-    "ccd": "central composite (rotatable alpha unless --alpha)",
-    "bbd": "Box-Behnken (3 or more factors)",
-}
+
+def kind_help() -> dict[str, str]:
+    """Design kind -> its line of help: the registry :data:`bondcal.doe.registry.DESIGNS`."""
+    from ..doe.registry import DESIGNS
+
+    return {name: kind.doc for name, kind in DESIGNS.items()}
+
+
+def __getattr__(name: str):
+    if name == "KIND_HELP":  # as the registry holds it now (a kind may be registered later)
+        return kind_help()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def register(subparsers) -> None:
+    kinds = kind_help()
     p = subparsers.add_parser(
         "design",
         help="write a design (Plackett-Burman, factorial, LHS, Sobol, CCD, Box-Behnken) as CSV",
         description="Write an experimental design: a 'run' column, the factors in natural units, "
         "PB dummies, then NAME_coded columns. Kinds: "
-        + "; ".join(f"{k}: {v}" for k, v in KIND_HELP.items()) + ".",
+        + "; ".join(f"{k}: {v}" for k, v in kinds.items()) + ".",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("kind", choices=sorted(KIND_HELP), metavar="KIND", help=", ".join(KIND_HELP))
+    p.add_argument("kind", choices=sorted(kinds), metavar="KIND", help=", ".join(kinds))
     p.add_argument("--factor", action="append", required=True, metavar="NAME=LOW:HIGH",
                    help="a factor and its range (natural units); repeat for each factor")
     p.add_argument("--levels", type=int, default=4, help="levels per factor (factorial)")
@@ -45,6 +50,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from ..core.errors import ConfigError
     from ..doe import designs as D
+    from ..doe.registry import build_design
     from . import check_out_path, write_error
 
     if args.out:
@@ -54,26 +60,8 @@ def run(args) -> int:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"--factor '{dup[0]}' is given more than once.")
-    rnd = bool(args.randomize)
-    k = args.kind
-    if k == "pb":
-        des = D.plackett_burman(factors, n_runs=args.runs or 12, seed=args.seed, randomize=rnd)
-    elif k == "factorial":
-        des = D.full_factorial(factors, levels=args.levels, seed=args.seed, randomize=rnd)
-    elif k in ("lhs", "sobol"):
-        if args.runs is None:
-            raise ConfigError(f"design {k} needs --runs N (the number of points).")
-        fn = D.latin_hypercube if k == "lhs" else D.sobol
-        des = fn(factors, args.runs, seed=args.seed)
-    elif k == "ccd":
-        try:
-            alpha = float(args.alpha)
-        except ValueError:
-            alpha = args.alpha
-        center = (4, 4) if args.center is None else args.center
-        des = D.central_composite(factors, alpha=alpha, center=center, seed=args.seed, randomize=rnd)
-    else:
-        des = D.box_behnken(factors, center=args.center, seed=args.seed, randomize=rnd)
+    des = build_design(args.kind, factors, "bondcal design", runs=args.runs, levels=args.levels,
+                       center=args.center, alpha=args.alpha, seed=args.seed, randomize=bool(args.randomize))
     if args.out:
         try:
             des.to_csv(args.out)

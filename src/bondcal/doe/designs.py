@@ -458,5 +458,56 @@ def box_behnken(factors: Sequence[Factor], center: int | None = None, seed=None,
     return _build(factors, coded, "bbd", seed=seed, randomize=randomize, notes=notes)
 
 
-#: CLI design kinds.
-KINDS = ("pb", "factorial", "lhs", "sobol", "ccd", "bbd")
+# -- the builders of the design registry (bondcal.doe.registry.DESIGNS), all called the same way --
+def build_plackett_burman(factors: Sequence[Factor], *, runs: int | None = None, seed=None, randomize: bool = False,
+                          **_: object) -> Design:
+    """Plackett-Burman design of ``runs`` runs (default 12)."""
+    return plackett_burman(factors, n_runs=runs or 12, seed=seed, randomize=randomize)
+
+
+def build_full_factorial(factors: Sequence[Factor], *, levels=4, seed=None, randomize: bool = False,
+                         **_: object) -> Design:
+    """Full factorial of ``levels`` levels per factor."""
+    return full_factorial(factors, levels=levels, seed=seed, randomize=randomize)
+
+
+def _points(kind: str, runs: int | None) -> int:
+    if runs is None:
+        raise ConfigError(f"design {kind} needs --runs N (the number of points).")
+    return runs
+
+
+def build_latin_hypercube(factors: Sequence[Factor], *, runs: int | None = None, seed=None, **_: object) -> Design:
+    """Latin hypercube of ``runs`` points."""
+    return latin_hypercube(factors, _points("lhs", runs), seed=seed)
+
+
+def build_sobol(factors: Sequence[Factor], *, runs: int | None = None, seed=None, **_: object) -> Design:
+    """Scrambled Sobol sequence of ``runs`` points."""
+    return sobol(factors, _points("sobol", runs), seed=seed)
+
+
+def build_central_composite(factors: Sequence[Factor], *, center=None, alpha="rotatable", seed=None,
+                            randomize: bool = False, **_: object) -> Design:
+    """Central composite; ``alpha`` "rotatable", "orthogonal" or a number (also as text); centre points
+    (4, 4) unless ``center``."""
+    try:
+        alpha = float(alpha)
+    except (TypeError, ValueError):
+        pass
+    center = (4, 4) if center is None else center
+    return central_composite(factors, alpha=alpha, center=center, seed=seed, randomize=randomize)
+
+
+def build_box_behnken(factors: Sequence[Factor], *, center=None, seed=None, randomize: bool = False,
+                      **_: object) -> Design:
+    """Box-Behnken (3 or more factors)."""
+    return box_behnken(factors, center=center, seed=seed, randomize=randomize)
+
+
+def __getattr__(name: str):
+    if name == "KINDS":  # the design kinds: the registry's names
+        from .registry import DESIGNS
+
+        return tuple(DESIGNS)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

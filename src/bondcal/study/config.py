@@ -41,6 +41,7 @@ from ..core.model import Model
 from ..core.parameters import PARAMETERS, RESPONSES
 from ..core.results import implausible_crushing
 from ..doe.objective import normalise_weights
+from ..doe.registry import DESIGNS
 from ..engines import ENGINES
 from ..surrogate.registry import SURROGATES
 
@@ -55,7 +56,9 @@ class Key:
     :mod:`bondcal.limits` an int key is a count under (every int is one: runs, steps, epochs...;
     None for the seed, which has its range). ``choices``: the allowed values of a "str" key, a tuple
     or a registry (:class:`bondcal.core.registry.Registry`: its names when the file is read, so a
-    kind registered later is allowed).
+    kind registered later is allowed). ``hash_default`` False: a key added after study folders
+    existed; while it holds its default it is left out of the stages' inputs hashes
+    (:meth:`StudyConfig.select`), so those folders stay done.
     """
 
     kind: str
@@ -68,6 +71,7 @@ class Key:
     hi_closed: bool = False
     choices: Collection[str] = ()
     limit: str | None = "max_runs"
+    hash_default: bool = True
 
 
 def _positive_int(default, doc, unit="", lo=1, limit="max_runs"):
@@ -94,6 +98,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "reader": Key("table", {}, "options of the curve reader (columns, units, delimiter...): see docs/targets.md"),
     },
     "screening": {
+        "design": Key("str", "pb", "design of the screening: 'pb' (Plackett-Burman, the paper's) or another kind of `bondcal design` (lhs, sobol: 'runs' points, drawn with seed 0; factorial: 4 levels; ccd, bbd: their own runs); the ANOVA fits its first-order model to any of them", choices=DESIGNS, hash_default=False),
         "runs": _positive_int(12, "Plackett-Burman runs (a multiple of 4 greater than the number of factors)", lo=4),
         "alpha": Key("float", 0.05, "significance level of the ANOVA", "", lo=0, hi=1, lo_closed=False, hi_closed=False),
         "significant_factors": Key("list[str]", None, "override: the factors carried on (default: chosen by the ANOVA)"),
@@ -227,7 +232,18 @@ class StudyConfig:
         section, _, key = part.partition(".")
         if section not in self.sections or (key and key not in self.sections[section]):
             raise KeyError(f"no config part {part!r}")
-        return self.sections[section][key] if key else dict(self.sections[section])
+        if key:
+            return self.sections[section][key]
+        keys = SCHEMA.get(section, {})  # keys added later are left out at their default (Key.hash_default)
+        return {k: v for k, v in self.sections[section].items()
+                if k not in keys or keys[k].hash_default or v != keys[k].default}
+
+    def hashed(self, part: str) -> bool:
+        """Whether the part a stage declares is in its inputs hash: all but one key added after study
+        folders existed, while it holds its default (:attr:`Key.hash_default`)."""
+        section, _, key = part.partition(".")
+        k = SCHEMA.get(section, {}).get(key) if key else None
+        return k is None or k.hash_default or self.sections[section][key] != k.default
 
     def target_values(self) -> tuple[float, float] | None:
         """``(displacement_m, load_N)`` when given as values, else None (curves)."""
@@ -454,7 +470,7 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     """Checks that involve several keys."""
     n = len(factors)
     runs = s["screening"]["runs"]
-    if runs % 4 or runs <= n:
+    if s["screening"]["design"] == "pb" and (runs % 4 or runs <= n):
         raise ConfigError(f"The 'screening.runs' parameter of {owner} must be a multiple of 4 greater than the "
                           f"number of factors ({n}). Got {runs!r} instead.")
     sig = s["screening"]["significant_factors"]

@@ -95,7 +95,7 @@ class Stage:
     def inputs_hash(self, config: "StudyConfig", upstream: Mapping[str, str]) -> str:
         """Hash (16 hex) of this stage's inputs: declared config, fingerprint, upstream hashes."""
         doc = {"stage": self.name, "format": FORMAT,
-               "config": {part: config.select(part) for part in self.config},
+               "config": {part: config.select(part) for part in self.config if config.hashed(part)},
                "extra": dict(self.fingerprint(config)) if self.fingerprint else {},
                "needs": {n: upstream[n] for n in self.needs}}
         text = json.dumps(jsonable(doc), sort_keys=True, default=str)

@@ -227,6 +227,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 
 STAGE = Stage("ascent", run=run, load=AscentOutcome.load, needs=("targets", "screening"),
-              config=("ascent", "factors", "screening.runs", "screening.alpha", "factorial.levels", "inverse.weights",
+              config=("ascent", "factors", "screening.design", "screening.runs", "screening.alpha", "factorial.levels", "inverse.weights",
                       "model", "engine"),
               table=table, used=method_is("paper"), doc="path toward the targets and the factorial's range")

@@ -1,4 +1,4 @@
-"""Stage ``screening``: the Plackett-Burman design, its runs and the ANOVA of each response
+"""Stage ``screening``: the Plackett-Burman design (or the ``[screening] design``), its runs and the ANOVA of each response
 (paper Tables 2-3), and the significant factors.
 
 Reads ``[factors]``, ``[screening]`` and the simulation settings (``[model]``, ``[engine]``).
@@ -38,10 +38,13 @@ def factors(config: "ConfigView", keys=None) -> "list[Factor]":
 
 
 def design(config: "ConfigView") -> "Design":
-    """The screening design: Plackett-Burman in standard order (``[screening] runs``)."""
-    from ...doe.designs import plackett_burman
+    """The screening design: ``[screening] design`` (a kind of :data:`bondcal.doe.registry.DESIGNS`;
+    default Plackett-Burman) of ``[screening] runs``, in standard order (a random design: seed 0)."""
+    from ...doe.registry import build_design
 
-    return plackett_burman(factors(config), n_runs=config["screening"]["runs"], randomize=False)
+    s = config["screening"]
+    return build_design(s["design"], factors(config), f"{config.path} [screening] design", runs=s["runs"],
+                        seed=None if s["design"] == "pb" else 0, randomize=False)
 
 
 @dataclass
