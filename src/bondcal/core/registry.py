@@ -51,6 +51,7 @@ class Registry(Mapping[str, T], Generic[T]):
         self._refs: dict[str, Any] = {}  # name -> entry, "module:attr" or entry point (not loaded)
         self._loaded: dict[str, T] = {}
         self._discovered = group is None
+        self._from_group: set[str] = set()
 
     # -- registering --------------------------------------------------------------------------
     def register(self, name: str, entry: Any, *, replace: bool = False) -> None:
@@ -71,8 +72,16 @@ class Registry(Mapping[str, T], Generic[T]):
 
     def unregister(self, name: str) -> None:
         """Forget ``name`` (a test's toy kind); nothing when it is not registered."""
+        self._from_group.discard(name)
         self._refs.pop(name, None)
         self._loaded.pop(name, None)
+
+    def refresh(self) -> None:
+        """Read the entry points again (after installing a package in a running process)."""
+        for name in list(self._from_group):
+            self.unregister(name)
+        self._from_group.clear()
+        self._discovered = self.group is None
 
     def _discover(self) -> None:
         if self._discovered:
@@ -83,6 +92,7 @@ class Registry(Mapping[str, T], Generic[T]):
         for ep in sorted(entry_points(group=self.group), key=lambda e: (e.name, e.value)):
             if ep.name not in self._refs:  # bondcal's own registration comes first
                 self._refs[ep.name] = ep
+                self._from_group.add(ep.name)
 
     # -- reading ------------------------------------------------------------------------------
     def __getitem__(self, name: str) -> T:

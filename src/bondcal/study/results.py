@@ -30,10 +30,10 @@ from ..columns import RESPONSE_NAMES
 from ..core.errors import BondcalError, InputFileError
 from .files import Problem, StageFolder, note
 from .stages import (
-    PIPELINE,
     ascent,
     factorial,
     inverse,
+    pipeline,
     screening,
     sequential,
     surrogate,
@@ -144,7 +144,7 @@ class StudyResults:
                           dict(zip(RESPONSE_NAMES, values)) if values is not None else None,
                           list(c["inverse"]["weights"]), c["calibration"]["method"],
                           float(c["calibration"]["tolerance"]),
-                          tuple(s.name for s in PIPELINE if not s.is_used(c)))
+                          tuple(s.name for s in pipeline() if not s.is_used(c)))
 
     # -- the store (read-only) --------------------------------------------------------------
     def _store(self):
@@ -245,46 +245,76 @@ class StudyResults:
             self._cache[stage] = out
         return self._cache[stage]
 
+    def result(self, stage: str) -> Any:
+        """The result of any registered stage (:func:`bondcal.study.stages.pipeline`), loaded once by
+        the stage's own ``load`` from its tolerant folder; what the store or the config can rebuild
+        is rebuilt (the ascent's steps, the factorial's levels).
+
+        Raises
+        ------
+        KeyError
+            ``stage`` is not a registered stage.
+        """
+        spec = next((s for s in pipeline() if s.name == stage), None)
+        if spec is None:
+            raise KeyError(f"no stage {stage!r} (stages: {', '.join(s.name for s in pipeline())})")
+        mend = getattr(self, f"_mend_{stage}", None)
+        return self._load(stage, spec.load, mend)
+
     def targets(self) -> "targets.TargetsOutcome | None":
         """The targets (the stage's), else the values given in ``[target]``, else None."""
-        t = self._load("targets", targets.TargetsOutcome.load)
+        t = self.result("targets")
         if t is None and self.setup.target_values is not None:
             return targets.TargetsOutcome(dict(self.setup.target_values), "values")
         return t
 
     def screening(self) -> "screening.ScreeningOutcome":
-        return self._load("screening", screening.ScreeningOutcome.load)
+        return self.result("screening")
 
     def ascent(self) -> "ascent.AscentOutcome":
         """The ascent; its steps rebuilt from its runs and the targets (eq. 7) when ``steps.csv`` is lost."""
-        def mend(out: ascent.AscentOutcome) -> None:
-            if out.steps is None:
-                out.steps = self._rebuild_steps(out.runs)
+        return self.result("ascent")
 
-        return self._load("ascent", ascent.AscentOutcome.load, mend)
+    def _mend_ascent(self, out: "ascent.AscentOutcome") -> None:
+        if out.steps is None:
+            out.steps = self._rebuild_steps(out.runs)
 
     def factorial(self) -> "factorial.FactorialOutcome":
         """The factorial; its levels rebuilt from its runs when ``levels.csv`` is lost."""
-        def mend(out: factorial.FactorialOutcome) -> None:
-            if out.levels is None and out.runs is not None:
-                out.levels = self._rebuild_levels(out.runs)
+        return self.result("factorial")
 
-        return self._load("factorial", factorial.FactorialOutcome.load, mend)
+    def _mend_factorial(self, out: "factorial.FactorialOutcome") -> None:
+        if out.levels is None and out.runs is not None:
+            out.levels = self._rebuild_levels(out.runs)
 
     def surrogate(self) -> "surrogate.SurrogateOutcome":
-        return self._load("surrogate", surrogate.SurrogateOutcome.load)
+        return self.result("surrogate")
 
     def inverse(self) -> "inverse.InverseOutcome":
-        return self._load("inverse", inverse.InverseOutcome.load)
+        return self.result("inverse")
 
     def verification(self) -> "verification.VerificationOutcome":
-        return self._load("verification", verification.VerificationOutcome.load)
+        return self.result("verification")
 
     def sequential(self) -> "sequential.SequentialOutcome":
-        return self._load("sequential", sequential.SequentialOutcome.load)
+        return self.result("sequential")
 
     def uncertainty(self) -> "uncertainty.UncertaintyOutcome":
-        return self._load("uncertainty", uncertainty.UncertaintyOutcome.load)
+        return self.result("uncertainty")
+
+    @staticmethod
+    def stage_sections() -> tuple[tuple[Any, tuple[str, ...], bool], ...]:
+        """The report sections the registered stages declare (``Stage.sections``), in pipeline order:
+        (:class:`~bondcal.study.stage.ReportSection`, the stages it shows, whether one of them
+        depends on the ``[calibration] method``). Needs no study folder."""
+        stages = pipeline()
+        conditional = {s.name for s in stages if s.used is not None}
+        out = []
+        for s in stages:
+            for sec in s.sections:
+                shown = tuple(sec.stages) or (s.name,)
+                out.append((sec, shown, any(n in conditional for n in shown)))
+        return tuple(out)
 
     def used(self, stage: str) -> bool:
         """Whether the study's ``[calibration] method`` uses ``stage``."""
@@ -342,7 +372,7 @@ class StudyResults:
 
 def _not_used(method: str) -> tuple[str, ...]:
     """The stages a method does not use, without a config to ask (``paper`` when it is unusable)."""
-    return tuple(s.name for s in PIPELINE if s.used is not None and not s.used({"calibration": {"method": method}}))
+    return tuple(s.name for s in pipeline() if s.used is not None and not s.used({"calibration": {"method": method}}))
 
 
 def _paper_order(names) -> list[str]:

@@ -1,4 +1,4 @@
-"""The study runner: the stages of :data:`bondcal.study.stages.PIPELINE` that are not done, in order.
+"""The study runner: the stages of the pipeline (:func:`bondcal.study.stages.pipeline`) that are not done, in order.
 
 A stage is done when its ``done.json`` carries the hash of its current inputs (its declared config
 parts and the hashes of the stages it needs: :mod:`bondcal.study.stage`). :meth:`Study.run` skips
@@ -29,7 +29,8 @@ from .config import StudyConfig
 from .events import EventLog, now
 from .files import StageFolder
 from .stage import FORMAT, NOT_USED, ConfigView, Stage, StageContext, StageSkipped
-from .stages import PIPELINE, check_pipeline
+from .stages import check_pipeline
+from .stages import pipeline as registered_pipeline
 from .store import Store, StoreError
 
 ReportBuilder = Callable[[Path], Path]
@@ -46,7 +47,8 @@ class Study:
         ``build(study_dir) -> Path``, run as the last stage (``bondcal run`` gives
         :func:`bondcal.report.build_report`). Without it the report stage does not run.
     pipeline : tuple of Stage, optional
-        The stages, each after those it needs (default :data:`bondcal.study.stages.PIPELINE`).
+        The stages, each after those it needs (default: the registered ones,
+        :func:`bondcal.study.stages.pipeline`).
     """
 
     def __init__(self, config: StudyConfig, *, report: ReportBuilder | None = None,
@@ -54,7 +56,7 @@ class Study:
         self.config = config
         self.dir = config.dir
         self.report = report
-        self.pipeline = PIPELINE if pipeline is None else check_pipeline(tuple(pipeline))
+        self.pipeline = registered_pipeline() if pipeline is None else check_pipeline(tuple(pipeline))
         self.stages = tuple(s.name for s in self.pipeline)
         self._by_name = {s.name: s for s in self.pipeline}
         self.events = EventLog(self.dir)

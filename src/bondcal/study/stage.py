@@ -19,6 +19,12 @@ A stage is one module of :mod:`bondcal.study.stages` that defines ``STAGE = Stag
     Inputs outside the config (the targets stage: the tester files' contents).
 ``table(folder) -> DataFrame`` (optional)
     Its main table, for :meth:`bondcal.study.Study.results`.
+``sections`` (optional)
+    The report sections that show it (:class:`ReportSection`), in page order; a section of
+    stages the study's method does not use says so instead.
+``needs_all`` (optional)
+    It needs every stage before it in the pipeline (the report): ``needs`` is filled in when the
+    pipeline is made (:func:`bondcal.study.stages.check_pipeline`).
 ``used(config) -> bool`` (optional)
     Whether the study's ``[calibration] method`` uses the stage (:func:`method_is`). A stage not
     used is not run, its inputs hash is the constant :data:`NOT_USED` (so the stages after it do
@@ -67,6 +73,29 @@ def method_is(method: str) -> Callable[["StudyConfig"], bool]:
     return used
 
 
+@dataclass(frozen=True)
+class ReportSection:
+    """A section of the report that shows a stage (:attr:`Stage.sections`).
+
+    Attributes
+    ----------
+    id : str
+        The section's id in the page (``<section id=...>``) and its place among the others.
+    title : str
+        Its title where the study's method does not use its stages.
+    builder : str or callable
+        ``section(ctx) -> Section`` (:mod:`bondcal.report.sections`), or ``"module:function"``
+        (imported by the report: the study layer does not import it).
+    stages : tuple of str
+        The stages it shows (default: the stage that declares it).
+    """
+
+    id: str
+    title: str
+    builder: Any
+    stages: tuple[str, ...] = ()
+
+
 class StageSkipped(Exception):
     """A stage that cannot run in this process (the report without a report builder); not an error.
 
@@ -87,6 +116,8 @@ class Stage:
     table: Callable[["StageFolder"], "pd.DataFrame"] | None = None
     used: Callable[["StudyConfig"], bool] | None = None
     doc: str = field(default="", compare=False)
+    sections: tuple[ReportSection, ...] = field(default=(), compare=False)
+    needs_all: bool = False
 
     def is_used(self, config: "StudyConfig") -> bool:
         """Whether the study's method runs this stage (always, without ``used``)."""

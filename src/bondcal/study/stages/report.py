@@ -3,7 +3,8 @@
 The study layer does not import the report (it sits above it): :class:`bondcal.study.Study`
 takes ``report=`` (``bondcal run`` passes :func:`bondcal.report.build_report`) and this stage
 calls it with the study folder. Without one the stage does not run (``bondcal report DIR``
-writes the report at any time). Its inputs are the whole config and every stage before it.
+writes the report at any time). Its inputs are the whole config and every stage before it
+(``needs_all``: the pipeline fills in its needs).
 """
 
 from __future__ import annotations
@@ -17,10 +18,6 @@ from ..stage import Stage, StageSkipped
 if TYPE_CHECKING:
     from ..files import StageFolder
     from ..stage import StageContext
-
-UPSTREAM = ("targets", "screening", "ascent", "factorial", "surrogate", "inverse", "verification", "sequential",
-            "uncertainty")
-
 
 @dataclass
 class ReportOutcome:
@@ -42,5 +39,5 @@ def run(ctx: "StageContext") -> ReportOutcome:
     return ReportOutcome(Path(ctx.report_builder(ctx.study_dir)))
 
 
-STAGE = Stage("report", run=run, load=ReportOutcome.load, needs=UPSTREAM, config=("*",),
+STAGE = Stage("report", run=run, load=ReportOutcome.load, needs_all=True, config=("*",),
               doc="the report (tables and figures of the paper)")
