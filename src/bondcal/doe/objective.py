@@ -51,7 +51,7 @@ def normalise_weights(weights, k: int, where: str = "weighted_relative_error") -
         raise ConfigError(
             f"The weights of {where} must be finite, >= 0 and not all zero. Got {w.tolist()}."
         )
-    if abs(w.sum() - 1.0) <= k * np.finfo(float).eps:
+    if w.max() <= 1.0 and abs(w.sum() - 1.0) <= k * np.finfo(float).eps:  # (max <= 1: no overflow)
         return w  # already normalised (the config's weights): normalising again could move a last bit
     w = w / w.max()  # in (0, 1]: the sum below is at most k
     return w / w.sum()
