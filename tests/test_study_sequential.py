@@ -428,16 +428,16 @@ def test_the_paper_workflow_says_before_the_factorial_that_the_target_lies_outsi
 @pytest.mark.parametrize("tolerance,rounds", [(1e-12, 3), (0.5, 1)])
 def test_verification_goes_on_in_rounds_while_no_point_is_within_the_tolerance(tmp_path, tolerance, rounds):
     p = write_study(tmp_path / "r", extra=f"[calibration]\ntolerance = {tolerance}\n"
-                                          "[verification]\ncandidates = 1\nrounds = 3\n")
+                                          "[verification]\ncandidates = 2\nrounds = 3\n")
     assert main(["run", str(p), "--no-progress", "--until", "verification"]) == 0
     ver = pd.read_csv(tmp_path / "r/stages/verification/results.csv")
-    # round 1: the surrogate's best candidate; then one GP proposal a round; 1e-12 is never met, 0.5 at once
-    assert ver["round"].tolist() == list(range(1, rounds + 1))
-    assert ver["candidate"].tolist() == list(range(1, rounds + 1))
+    # round 1: the surrogate's 2 best candidates; then 2 GP proposals a round; 1e-12 is never met, 0.5 at once
+    assert ver["round"].tolist() == [r for r in range(1, rounds + 1) for _ in range(2)]
+    assert ver["candidate"].tolist() == list(range(1, 2 * rounds + 1))  # each point its own number
     cands = pd.read_csv(tmp_path / "r/stages/inverse/candidates.csv")
     facs = [c for c in cands.columns if c.startswith("bond.")]
     assert ver.loc[0, facs].to_numpy(float) == pytest.approx(cands.loc[0, facs].to_numpy(float))
-    for i in range(1, rounds):  # the later points are new, with the GP's predictions
+    for i in range(2, 2 * rounds):  # the later points are new, with the GP's predictions
         assert not any(np.allclose(ver.loc[i, facs].to_numpy(float), c) for c in cands[facs].to_numpy(float))
         assert np.isfinite(ver.loc[i, ["predicted_crushing_displacement_m", "predicted_crushing_load_N"]]
                            .to_numpy(float)).all()

@@ -90,7 +90,7 @@ def run(ctx: "StageContext") -> VerificationOutcome:
             if not more:
                 break
             points += [p for p, _ in more]
-            rows += [{"candidate": len(rows) + 1, "round": round_no, **pred} for _, pred in more]
+            rows += [{"candidate": len(rows) + 1 + i, "round": round_no, **pred} for i, (_, pred) in enumerate(more)]
         out = _scored(ctx.campaign(points), rows, targets, weights)
         e = out[REL_ERROR_WEIGHTED].to_numpy(float)
         if min(least, np.nanmin(e) if np.isfinite(e).any() else np.inf) <= c["calibration"]["tolerance"]:
