@@ -435,6 +435,21 @@ def _wall_gap(x, r, semi, is_sphere):
     return depth - r, n0, n1, n2
 
 
+@nb.njit(cache=True, inline="always")
+def _pair_overlap(pos, rad, pairs, p):
+    """Spheres ``i, j`` of the pair ``pairs[p]``, their centre distance ``d`` and radii's sum
+    (units of the caller, here the mean radius); ``d`` is -1 when they do not overlap."""
+    i = pairs[p, 0]
+    j = pairs[p, 1]
+    d2 = 0.0
+    for k in range(3):
+        d2 += (pos[i, k] - pos[j, k]) ** 2
+    reach = rad[i] + rad[j]
+    if d2 >= reach * reach:
+        return i, j, -1.0, reach
+    return i, j, math.sqrt(d2), reach
+
+
 @nb.njit(cache=True)
 def _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere):
     """Soft-sphere forces (stiffness 1) into ``force``; overlap per sphere into ``per_sphere``.
@@ -446,15 +461,9 @@ def _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere):
     per_sphere[:] = 0.0
     worst = 0.0
     for p in range(pairs.shape[0]):
-        i = pairs[p, 0]
-        j = pairs[p, 1]
-        d2 = 0.0
-        for k in range(3):
-            d2 += (pos[i, k] - pos[j, k]) ** 2
-        reach = rad[i] + rad[j]
-        if d2 >= reach * reach:
+        i, j, d, reach = _pair_overlap(pos, rad, pairs, p)
+        if d < 0.0:
             continue
-        d = math.sqrt(d2)
         delta = reach - d
         if delta > worst:
             worst = delta
@@ -478,6 +487,76 @@ def _forces(pos, rad, pairs, semi, is_sphere, force, per_sphere):
             force[i, 1] += gap * n1
             force[i, 2] += gap * n2
     return worst
+
+
+@nb.njit(cache=True, inline="always")
+def _fire_step(pos, vel, force, ref, dt, dtmax, dtmin, alpha, alpha0, npos, skin):
+    """One FIRE step (Bitzek et al. 2006) on the forces ``force`` of the current positions: the
+    velocity mixing and time-step adaptation, then an explicit Euler step (unit masses) of
+    ``vel`` and ``pos`` in place. Shared by :func:`_fire` and :func:`_hertz_mould_fire`.
+
+    Parameters
+    ----------
+    pos, vel, force, ref : ndarray of float64, shape (n, 3)
+        Positions, velocities and forces (units of the caller: lengths in the mean radius), and
+        the positions at the last Verlet-list build.
+    dt, dtmax, dtmin : float
+        Current, largest and smallest time step; ``dt`` grows by 1.1 after five steps downhill
+        (at most ``dtmax``) and halves on an uphill step (at least ``dtmin``; 0: no floor).
+    alpha, alpha0 : float
+        Current and initial FIRE mixing factor.
+    npos : int
+        Steps downhill in a row.
+    skin : float
+        Verlet skin: the list is stale once a sphere moved more than half of it.
+
+    Returns
+    -------
+    dt, alpha, npos
+        The updated step state.
+    stale : bool
+        Whether a sphere moved more than ``skin / 2`` since ``ref`` (rebuild the list).
+    """
+    n = pos.shape[0]
+    power = 0.0
+    vn = 0.0
+    fn = 0.0
+    for i in range(n):
+        for k in range(3):
+            power += force[i, k] * vel[i, k]
+            vn += vel[i, k] ** 2
+            fn += force[i, k] ** 2
+    if power > 0.0:
+        vn = math.sqrt(vn)
+        fn = math.sqrt(fn)
+        scale = alpha * vn / fn if fn > 0.0 else 0.0
+        for i in range(n):
+            for k in range(3):
+                vel[i, k] = (1.0 - alpha) * vel[i, k] + scale * force[i, k]
+        npos += 1
+        if npos > 5:
+            dt = min(dt * 1.1, dtmax)
+            alpha *= 0.99
+    else:
+        npos = 0
+        dt *= 0.5
+        if dt < dtmin:
+            dt = dtmin
+        alpha = alpha0
+        for i in range(n):
+            for k in range(3):
+                pos[i, k] -= 0.5 * dt * vel[i, k]
+                vel[i, k] = 0.0
+    moved = 0.0
+    for i in range(n):
+        d2 = 0.0
+        for k in range(3):
+            vel[i, k] += dt * force[i, k]
+            pos[i, k] += dt * vel[i, k]
+            d2 += (pos[i, k] - ref[i, k]) ** 2
+        if d2 > moved:
+            moved = d2
+    return dt, alpha, npos, math.sqrt(moved) > 0.5 * skin
 
 
 @nb.njit(cache=True)
@@ -504,45 +583,9 @@ def _fire(pos, rad, semi, is_sphere, tol, max_steps, skin):
     for step in range(max_steps):
         if worst < tol:
             return True, step, worst, per_sphere, rebuilds
-        power = 0.0
-        vn = 0.0
-        fn = 0.0
-        for i in range(n):
-            for k in range(3):
-                power += force[i, k] * vel[i, k]
-                vn += vel[i, k] ** 2
-                fn += force[i, k] ** 2
-        if power > 0.0:
-            vn = math.sqrt(vn)
-            fn = math.sqrt(fn)
-            scale = alpha * vn / fn if fn > 0.0 else 0.0
-            for i in range(n):
-                for k in range(3):
-                    vel[i, k] = (1.0 - alpha) * vel[i, k] + scale * force[i, k]
-            npos += 1
-            if npos > 5:
-                dt = min(dt * 1.1, dtmax)
-                alpha *= 0.99
-        else:
-            npos = 0
-            dt *= 0.5
-            if dt < 1e-3 * dt0:
-                dt = 1e-3 * dt0
-            alpha = alpha0
-            for i in range(n):
-                for k in range(3):
-                    pos[i, k] -= 0.5 * dt * vel[i, k]
-                    vel[i, k] = 0.0
-        moved = 0.0
-        for i in range(n):
-            d2 = 0.0
-            for k in range(3):
-                vel[i, k] += dt * force[i, k]
-                pos[i, k] += dt * vel[i, k]
-                d2 += (pos[i, k] - ref[i, k]) ** 2
-            if d2 > moved:
-                moved = d2
-        if math.sqrt(moved) > 0.5 * skin:
+        dt, alpha, npos, stale = _fire_step(pos, vel, force, ref, dt, dtmax, 1e-3 * dt0, alpha, alpha0,
+                                            npos, skin)
+        if stale:
             pairs = pairs_within_nb(pos, rad, 1.0, skin)
             ref[:] = pos
             rebuilds += 1
@@ -775,6 +818,53 @@ def packing_from_model(model: dict[str, Any], *, cache_dir: str | os.PathLike | 
 
 
 @nb.njit(cache=True)
+def _hertz_forces(pos, rad, pairs, semi, is_sphere, force):
+    """Hertz forces ``sqrt(R*) d^(3/2)`` (modulus 1, lengths in the mean radius) of the
+    overlapping pairs and of the container wall (ten times stiffer) into ``force``.
+
+    Returns
+    -------
+    fsum : float
+        Sum of the pair forces.
+    nc : int
+        Number of overlapping pairs.
+    kmax : float
+        Largest contact stiffness ``dF/dd`` (at least 1e-30), for the stable time step.
+    """
+    n = pos.shape[0]
+    force[:] = 0.0
+    fsum = 0.0
+    nc = 0
+    kmax = 1e-30
+    for p in range(pairs.shape[0]):
+        i, j, d, rs = _pair_overlap(pos, rad, pairs, p)
+        if d < 0.0:
+            continue
+        ov = rs - d
+        rstar = rad[i] * rad[j] / rs
+        sq = math.sqrt(rstar * ov)
+        fn = sq * ov
+        kmax = max(kmax, 1.5 * sq)
+        fsum += fn
+        nc += 1
+        if d > 0.0:
+            for k in range(3):
+                f = fn * (pos[j, k] - pos[i, k]) / d
+                force[i, k] -= f
+                force[j, k] += f
+    for i in range(n):
+        gap, n0, n1, n2 = _wall_gap(pos[i], rad[i], semi, is_sphere)
+        if gap < 0.0:
+            sq = math.sqrt(rad[i] * -gap)
+            fn = 10.0 * sq * -gap
+            kmax = max(kmax, 15.0 * sq)
+            force[i, 0] -= fn * n0
+            force[i, 1] -= fn * n1
+            force[i, 2] -= fn * n2
+    return fsum, nc, kmax
+
+
+@nb.njit(cache=True)
 def _hertz_mould_fire(pos, rad, semi, is_sphere, max_steps, ftol, skin):
     """FIRE minimisation of the Hertz energy ``sum 8/15 sqrt(R*) d^(5/2)`` of overlapping spheres
     in a rigid container (its wall ten times stiffer): the static equilibrium of spheres squeezed
@@ -792,41 +882,7 @@ def _hertz_mould_fire(pos, rad, semi, is_sphere, max_steps, ftol, skin):
     npos = 0
     res = np.inf
     for it in range(max_steps):
-        force[:] = 0.0
-        fsum = 0.0
-        nc = 0
-        kmax = 1e-30
-        for p in range(pairs.shape[0]):
-            i = pairs[p, 0]
-            j = pairs[p, 1]
-            d2 = 0.0
-            for k in range(3):
-                d2 += (pos[j, k] - pos[i, k]) ** 2
-            rs = rad[i] + rad[j]
-            if d2 >= rs * rs:
-                continue
-            d = math.sqrt(d2)
-            ov = rs - d
-            rstar = rad[i] * rad[j] / rs
-            sq = math.sqrt(rstar * ov)
-            fn = sq * ov
-            kmax = max(kmax, 1.5 * sq)
-            fsum += fn
-            nc += 1
-            if d > 0.0:
-                for k in range(3):
-                    f = fn * (pos[j, k] - pos[i, k]) / d
-                    force[i, k] -= f
-                    force[j, k] += f
-        for i in range(n):
-            gap, n0, n1, n2 = _wall_gap(pos[i], rad[i], semi, is_sphere)
-            if gap < 0.0:
-                sq = math.sqrt(rad[i] * -gap)
-                fn = 10.0 * sq * -gap
-                kmax = max(kmax, 15.0 * sq)
-                force[i, 0] -= fn * n0
-                force[i, 1] -= fn * n1
-                force[i, 2] -= fn * n2
+        fsum, nc, kmax = _hertz_forces(pos, rad, pairs, semi, is_sphere, force)
         fmax = 0.0
         for i in range(n):
             fmax = max(fmax, force[i, 0] ** 2 + force[i, 1] ** 2 + force[i, 2] ** 2)
@@ -836,40 +892,8 @@ def _hertz_mould_fire(pos, rad, semi, is_sphere, max_steps, ftol, skin):
         dtmax = 0.5 / math.sqrt(kmax)
         if dt == 0.0:
             dt = 0.2 * dtmax
-        power = 0.0
-        vn = 0.0
-        fn2 = 0.0
-        for i in range(n):
-            for k in range(3):
-                power += force[i, k] * vel[i, k]
-                vn += vel[i, k] ** 2
-                fn2 += force[i, k] ** 2
-        if power > 0.0:
-            scale = alpha * math.sqrt(vn) / math.sqrt(fn2) if fn2 > 0.0 else 0.0
-            for i in range(n):
-                for k in range(3):
-                    vel[i, k] = (1.0 - alpha) * vel[i, k] + scale * force[i, k]
-            npos += 1
-            if npos > 5:
-                dt = min(dt * 1.1, dtmax)
-                alpha *= 0.99
-        else:
-            npos = 0
-            dt *= 0.5
-            alpha = alpha0
-            for i in range(n):
-                for k in range(3):
-                    pos[i, k] -= 0.5 * dt * vel[i, k]
-                    vel[i, k] = 0.0
-        moved = 0.0
-        for i in range(n):
-            d2 = 0.0
-            for k in range(3):
-                vel[i, k] += dt * force[i, k]
-                pos[i, k] += dt * vel[i, k]
-                d2 += (pos[i, k] - ref[i, k]) ** 2
-            moved = max(moved, d2)
-        if math.sqrt(moved) > 0.5 * skin:
+        dt, alpha, npos, stale = _fire_step(pos, vel, force, ref, dt, dtmax, 0.0, alpha, alpha0, npos, skin)
+        if stale:
             pairs = pairs_within_nb(pos, rad, 1.0, skin)
             ref[:] = pos
     return max_steps, res
