@@ -112,6 +112,127 @@ def _settle(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos
     return nl, hist, nbroken
 
 
+@njit(cache=True, inline="always")
+def _formed_state(pos0, rad, bonds, prm):
+    """The state of a granule at formation, before any force: spheres at ``pos0`` (m) at rest,
+    bonds intact with zero force, the Verlet list built, platens out of reach.
+
+    Returns
+    -------
+    kin, body, free, bond_state, broken, skin, nl, hist, meta, pos_build, plat, plat_hist
+        The arrays :func:`bondcal.dem.integration.step` advances (:mod:`bondcal.dem.state`),
+        ``skin`` the Verlet skin (m).
+    """
+    n = pos0.shape[0]
+    nb = bonds.shape[0]
+    kin = np.zeros((5, n, 3))
+    kin[X] = pos0
+    body = make_body(rad, prm[P_RHO])
+    free = np.ones(n, np.bool_)
+    bond_state = np.zeros((nb, N_BOND_STATE))
+    broken = np.zeros(nb, np.bool_)
+    rmin = np.min(rad)
+    skin = SKIN_FRACTION * rmin
+    ncol = PAIR_COLS if prm[P_LIFECYCLE] > 0.0 else 3
+    nl, hist, cnt = build_neighbours(kin[X], rad, list_reach(rad, prm, skin), np.empty((0, 2), np.int64),
+                                     np.empty((0, ncol)), 0)
+    meta = np.zeros(N_META, np.int64)
+    meta[0] = cnt
+    pos_build = kin[X].copy()
+    plat = np.zeros(8)
+    plat[PZB] = -np.inf
+    plat[PZT] = np.inf
+    plat_hist = np.zeros((2, n, 3))
+    return kin, body, free, bond_state, broken, skin, nl, hist, meta, pos_build, plat, plat_hist
+
+
+@njit(cache=True, inline="always")
+def _place_platens(kin, rad, prm, plat, outf):
+    """Put the bottom platen at the lowest sphere and the top one ``P_GAP`` above the highest,
+    moving down at ``P_SPEED``; writes their heights (m) into ``outf``. Returns the lowest and
+    highest sphere points and the top platen's start height (m)."""
+    n = rad.shape[0]
+    zmin = np.inf
+    zmax = -np.inf
+    for i in range(n):
+        zmin = min(zmin, kin[X, i, 2] - rad[i])
+        zmax = max(zmax, kin[X, i, 2] + rad[i])
+    plat[PZB] = zmin
+    plat[PZT] = zmax + prm[P_GAP]
+    plat[PVZT] = -prm[P_SPEED]
+    outf[F_Z_BOTTOM] = zmin
+    outf[F_Z_TOP0] = plat[PZT]
+    return zmin, zmax, plat[PZT]
+
+
+@njit(cache=True, inline="always")
+def _snapshot(kin, bonds, broken, nl, hist, meta, lifecycle, time_s, nsnap, snap_pos, snap_vel,
+              snap_frc, snap_broken, snap_time):
+    """Copy positions (m), velocities (m/s), forces (N), the bonds' broken flags and the time (s)
+    into snapshot ``nsnap``; with contact-lifecycle bonds a bond counts as broken unless its
+    pair is in the list with an intact bond."""
+    n = kin.shape[1]
+    snap_pos[nsnap] = kin[X]
+    snap_vel[nsnap] = kin[V]
+    snap_frc[nsnap] = kin[F]
+    if lifecycle:
+        for b in range(bonds.shape[0]):
+            k = _pair_row(nl, meta[0], bonds[b, 0], bonds[b, 1], n)
+            snap_broken[nsnap, b] = k < 0 or hist[k, PAIR_STATUS] != 1.0
+    else:
+        snap_broken[nsnap] = broken
+    snap_time[nsnap] = time_s
+
+
+@njit(cache=True, inline="always")
+def _instability(kin, plat, ftop, fbot, ke, work):
+    """``ST_NAN`` for a force or kinetic energy that is not finite, ``ST_ESCAPE`` for a sphere
+    centre beyond a platen, ``ST_ENERGY`` for a kinetic energy (J) above twice the platen work
+    (J, energy created); ``ST_RUNNING`` when none holds."""
+    if not (math.isfinite(ftop) and math.isfinite(fbot) and math.isfinite(ke)):
+        return ST_NAN
+    for i in range(kin.shape[1]):
+        z = kin[X, i, 2]
+        if not (z > plat[PZB] and z < plat[PZT]):
+            return ST_ESCAPE
+    if ke > 2.0 * work + 1e-9:
+        return ST_ENERGY
+    return ST_RUNNING
+
+
+@njit(cache=True, inline="always")
+def _watch_crushing(prm, status, ftop, travel, nrec, contact_rec, contact_travel, peak, peak_rec,
+                    peak_travel, crushed):
+    """Follow a new record row (top force ``ftop`` in N at top travel ``travel`` in m): first
+    contact at ``P_CONTACT_N``, the running peak since contact, crushing below ``(1 - P_DROP)``
+    times the peak, and the stop ``P_STOP_AFTER`` past the peak (``ST_CRUSHED``) or
+    ``P_MAX_TRAVEL`` after contact without crushing (``ST_NO_CRUSH``).
+
+    Returns
+    -------
+    status, contact_rec, contact_travel, peak, peak_rec, peak_travel, crushed
+        The updated watch (rows, travels in m, peak force in N).
+    """
+    if contact_rec < 0:
+        if ftop >= prm[P_CONTACT_N]:
+            contact_rec = nrec - 1
+            contact_travel = travel
+    if contact_rec >= 0 and not crushed:
+        if ftop > peak:
+            peak = ftop
+            peak_rec = nrec - 1
+            peak_travel = travel
+        elif ftop < (1.0 - prm[P_DROP]) * peak:
+            crushed = True
+    if crushed:
+        if travel >= peak_travel + prm[P_STOP_AFTER]:
+            status = ST_CRUSHED
+    elif contact_rec >= 0:
+        if travel - contact_travel >= prm[P_MAX_TRAVEL]:
+            status = ST_NO_CRUSH
+    return status, contact_rec, contact_travel, peak, peak_rec, peak_travel, crushed
+
+
 @njit(cache=True)
 def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, snap_pos, snap_vel,
                    snap_frc, snap_broken, snap_time):
@@ -132,35 +253,20 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     a sphere centre beyond a platen. ``out`` receives the integer results (``O_*``), ``outf``
     the float ones (``F_*``).
 
-    One function for the whole test on purpose: the loop and its state stay in one compiled
-    frame (numba neither allocates nor calls across it), and the phases (formation, settling,
-    loading, recording, checks) follow each other in the order the docstring gives.
+    The loop and its state stay in one compiled frame (numba neither allocates nor calls across
+    it): the phases are inlined helpers (no call cost) in the order the docstring gives:
+    formation (:func:`_formed_state`), settling, the platens (:func:`_place_platens`), then per
+    step the snapshots (:func:`_snapshot`) and per record row the checks
+    (:func:`_instability`) and the crushing watch (:func:`_watch_crushing`).
     """
-    n = pos0.shape[0]
     nb = bonds.shape[0]
     dt = prm[P_DT]
     speed = prm[P_SPEED]
     scale = prm[P_FORCE_SCALE]
     lifecycle = prm[P_LIFECYCLE] > 0.0
     k_rec = max(int(prm[P_RECORD_EVERY]), 1)
-    kin = np.zeros((5, n, 3))
-    kin[X] = pos0
-    body = make_body(rad, prm[P_RHO])
-    free = np.ones(n, np.bool_)
-    bond_state = np.zeros((nb, N_BOND_STATE))
-    broken = np.zeros(nb, np.bool_)
-    rmin = np.min(rad)
-    skin = SKIN_FRACTION * rmin
-    ncol = PAIR_COLS if lifecycle else 3
-    nl, hist, cnt = build_neighbours(kin[X], rad, list_reach(rad, prm, skin), np.empty((0, 2), np.int64),
-                                     np.empty((0, ncol)), 0)
-    meta = np.zeros(N_META, np.int64)
-    meta[0] = cnt
-    pos_build = kin[X].copy()
-    plat = np.zeros(8)
-    plat[PZB] = -np.inf
-    plat[PZT] = np.inf
-    plat_hist = np.zeros((2, n, 3))
+    kin, body, free, bond_state, broken, skin, nl, hist, meta, pos_build, plat, plat_hist = _formed_state(
+        pos0, rad, bonds, prm)
     # formation: the forces of the formed state (contact-lifecycle bonds are created here)
     compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, plat, plat_hist, 0.0)
     out[O_BONDS_FORMED] = meta[2] if lifecycle else nb
@@ -170,17 +276,7 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
         nl, hist, settle_broken = _settle(kin, body, free, prm, bonds, bond_state, broken, nl, hist,
                                           meta, pos_build, skin, plat, plat_hist, outf)
     out[O_SETTLE_BROKEN] = settle_broken
-    zmin = np.inf
-    zmax = -np.inf
-    for i in range(n):
-        zmin = min(zmin, kin[X, i, 2] - rad[i])
-        zmax = max(zmax, kin[X, i, 2] + rad[i])
-    plat[PZB] = zmin
-    plat[PZT] = zmax + prm[P_GAP]
-    plat[PVZT] = -speed
-    zt0 = plat[PZT]
-    outf[F_Z_BOTTOM] = zmin
-    outf[F_Z_TOP0] = zt0
+    zmin, zmax, zt0 = _place_platens(kin, rad, prm, plat, outf)
     compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, plat, plat_hist, 0.0)
 
     n_cap = rec.shape[0]
@@ -209,16 +305,8 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
         acc_bot += plat[PFB]
         work += plat[PFT] * speed * dt
         if snap_every > 0 and steps % snap_every == 0 and nsnap < snap_pos.shape[0]:
-            snap_pos[nsnap] = kin[X]
-            snap_vel[nsnap] = kin[V]
-            snap_frc[nsnap] = kin[F]
-            if lifecycle:
-                for b in range(nb):
-                    k = _pair_row(nl, meta[0], bonds[b, 0], bonds[b, 1], n)
-                    snap_broken[nsnap, b] = k < 0 or hist[k, PAIR_STATUS] != 1.0
-            else:
-                snap_broken[nsnap] = broken
-            snap_time[nsnap] = steps * dt
+            _snapshot(kin, bonds, broken, nl, hist, meta, lifecycle, steps * dt, nsnap, snap_pos,
+                      snap_vel, snap_frc, snap_broken, snap_time)
             nsnap += 1
         if steps % k_rec != 0:
             continue
@@ -239,40 +327,13 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
         else:
             status = ST_FULL
         progress[0] = steps
-        # --- instability -------------------------------------------------------------------
-        if not (math.isfinite(ftop) and math.isfinite(fbot) and math.isfinite(ke)):
-            status = ST_NAN
+        unstable = _instability(kin, plat, ftop, fbot, ke, work)
+        if unstable != ST_RUNNING:
+            status = unstable
             break
-        escaped = False
-        for i in range(n):
-            z = kin[X, i, 2]
-            if not (z > plat[PZB] and z < plat[PZT]):
-                escaped = True
-                break
-        if escaped:
-            status = ST_ESCAPE
-            break
-        if ke > 2.0 * work + 1e-9:
-            status = ST_ENERGY
-            break
-        # --- contact, crushing, stop -------------------------------------------------------
-        if contact_rec < 0:
-            if ftop >= prm[P_CONTACT_N]:
-                contact_rec = nrec - 1
-                contact_travel = travel
-        if contact_rec >= 0 and not crushed:
-            if ftop > peak:
-                peak = ftop
-                peak_rec = nrec - 1
-                peak_travel = travel
-            elif ftop < (1.0 - prm[P_DROP]) * peak:
-                crushed = True
-        if crushed:
-            if travel >= peak_travel + prm[P_STOP_AFTER]:
-                status = ST_CRUSHED
-        elif contact_rec >= 0:
-            if travel - contact_travel >= prm[P_MAX_TRAVEL]:
-                status = ST_NO_CRUSH
+        status, contact_rec, contact_travel, peak, peak_rec, peak_travel, crushed = _watch_crushing(
+            prm, status, ftop, travel, nrec, contact_rec, contact_travel, peak, peak_rec, peak_travel,
+            crushed)
         if status == ST_RUNNING and steps >= max_steps:
             status = ST_NO_CRUSH
     out[O_STATUS] = status
