@@ -51,6 +51,76 @@ PAIR_COLS = PAIR_BOND + N_BOND_STATE
 
 
 @njit(cache=True, inline="always")
+def _bond_clear(st, row, off):
+    """Zero one bond's stored state ``st[row, off:off+12]`` (a broken bond)."""
+    for c in range(N_BOND_STATE):
+        st[row, off + c] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _bond_store(prm, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
+                mtx, mty, mtz):
+    """Write the intact bond's new state into ``st[row, off:off+12]`` (normal force and twisting
+    moment as scalars along ``n`` with ``P_ROTATE_STORED`` 1, vectors with 0); N and N m."""
+    if prm[P_ROTATE_STORED] > 0.0:
+        st[row, off] = fn
+        st[row, off + 6] = mn
+    else:
+        st[row, off] = fnx
+        st[row, off + 1] = fny
+        st[row, off + 2] = fnz
+        st[row, off + 6] = mnx
+        st[row, off + 7] = mny
+        st[row, off + 8] = mnz
+    st[row, off + 3] = ftx
+    st[row, off + 4] = fty
+    st[row, off + 5] = ftz
+    st[row, off + 9] = mtx
+    st[row, off + 10] = mty
+    st[row, off + 11] = mtz
+
+
+@njit(cache=True, inline="always")
+def _bond_apply(kin, prm, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
+                mtx, mty, mtz):
+    """Add the bond's force (N, ``+`` on ``j``, ``-`` on ``i``) and the torques (N m) to the
+    spheres. The force acts at the contact point (``ri``, ``rj`` from the centres, m): the torque
+    on ``j`` is ``(-rj n) x F``, on ``i`` ``(ri n) x (-F)``; with the stored normal force along
+    ``n`` only the shear force turns the spheres. The bond moments are added only with
+    ``P_APPLY_TORQUES`` 1."""
+    fx = fnx + ftx
+    fy = fny + fty
+    fz = fnz + ftz
+    kin[F, j, 0] += fx
+    kin[F, j, 1] += fy
+    kin[F, j, 2] += fz
+    kin[F, i, 0] -= fx
+    kin[F, i, 1] -= fy
+    kin[F, i, 2] -= fz
+    if prm[P_ROTATE_STORED] > 0.0:
+        cx = ny * ftz - nz * fty
+        cy = nz * ftx - nx * ftz
+        cz = nx * fty - ny * ftx
+    else:
+        cx = ny * fz - nz * fy
+        cy = nz * fx - nx * fz
+        cz = nx * fy - ny * fx
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    if prm[P_APPLY_TORQUES] > 0.0:
+        mx = mnx + mtx
+        my = mny + mty
+        mz = mnz + mtz
+    kin[T, j, 0] += -rj * cx + mx
+    kin[T, j, 1] += -rj * cy + my
+    kin[T, j, 2] += -rj * cz + mz
+    kin[T, i, 0] += -ri * cx - mx
+    kin[T, i, 1] += -ri * cy - my
+    kin[T, i, 2] += -ri * cz - mz
+
+
+@njit(cache=True, inline="always")
 def _bond_update(kin, body, prm, i, j, st, row, off, dt):
     """Advance the parallel bond between ``i`` and ``j`` whose state is ``st[row, off:off+12]``,
     add its forces and moments to the spheres, and return True when it breaks this step.
@@ -73,9 +143,14 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
       centres part beyond that ratio times ``r_i + r_j``.
     Bonds carry no damping, as in EDEM. A broken bond's state is zeroed.
 
-    Longer than most functions here on purpose: it is inlined into the bond loops and runs for
-    every bond at every step, and keeping the whole law in one place lets each formula and each
-    switch be read against eq. 1-3 in order.
+    Inlined into the bond loops, it runs for every bond at every step. The law itself (relative
+    motion, increments, breakage test) stays in one piece, to be read against eq. 1-3 in order;
+    the writes are inlined helpers (no call cost): :func:`_bond_clear`, :func:`_bond_store` and
+    :func:`_bond_apply` (forces and moments on the spheres). A finer split (the relative motion,
+    the normal and tangential increments and the breakage test as helpers too, bit-identical)
+    was measured slower with ``benchmarks/bench_refactor.py``: 16 % fewer particle-steps per
+    CPU second with formation bonds (median of 5 alternated pairs; no slowdown with contact
+    bonds), so it was not kept.
     """
     rb = prm[P_RB]
     area = math.pi * rb * rb
@@ -86,8 +161,7 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     brk = prm[P_BREAK_RATIO]
     if (brk > 0.0 and dist > brk * (body[R, i] + body[R, j])) or not dist > 0.0:
-        for c in range(N_BOND_STATE):
-            st[row, off + c] = 0.0
+        _bond_clear(st, row, off)
         return True
     nx = dx / dist
     ny = dy / dist
@@ -158,57 +232,11 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
         sigma = -fn_signed / area + bend
     tau = ft_mag / area + mn_mag * rb / jpol
     if sigma >= prm[P_SIGC] or tau >= prm[P_TAUC]:
-        for c in range(N_BOND_STATE):
-            st[row, off + c] = 0.0
+        _bond_clear(st, row, off)
         return True
-    if prm[P_ROTATE_STORED] > 0.0:
-        st[row, off] = fn
-        st[row, off + 6] = mn
-    else:
-        st[row, off] = fnx
-        st[row, off + 1] = fny
-        st[row, off + 2] = fnz
-        st[row, off + 6] = mnx
-        st[row, off + 7] = mny
-        st[row, off + 8] = mnz
-    st[row, off + 3] = ftx
-    st[row, off + 4] = fty
-    st[row, off + 5] = ftz
-    st[row, off + 9] = mtx
-    st[row, off + 10] = mty
-    st[row, off + 11] = mtz
-    fx = fnx + ftx
-    fy = fny + fty
-    fz = fnz + ftz
-    kin[F, j, 0] += fx
-    kin[F, j, 1] += fy
-    kin[F, j, 2] += fz
-    kin[F, i, 0] -= fx
-    kin[F, i, 1] -= fy
-    kin[F, i, 2] -= fz
-    # forces act at the contact point: torque on j is (-rj n) x F, on i (ri n) x (-F); with the
-    # stored normal force along n only the shear force turns the spheres
-    if prm[P_ROTATE_STORED] > 0.0:
-        cx = ny * ftz - nz * fty
-        cy = nz * ftx - nx * ftz
-        cz = nx * fty - ny * ftx
-    else:
-        cx = ny * fz - nz * fy
-        cy = nz * fx - nx * fz
-        cz = nx * fy - ny * fx
-    mx = 0.0
-    my = 0.0
-    mz = 0.0
-    if prm[P_APPLY_TORQUES] > 0.0:
-        mx = mnx + mtx
-        my = mny + mty
-        mz = mnz + mtz
-    kin[T, j, 0] += -rj * cx + mx
-    kin[T, j, 1] += -rj * cy + my
-    kin[T, j, 2] += -rj * cz + mz
-    kin[T, i, 0] += -ri * cx - mx
-    kin[T, i, 1] += -ri * cy - my
-    kin[T, i, 2] += -ri * cz - mz
+    _bond_store(prm, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz, mtx, mty, mtz)
+    _bond_apply(kin, prm, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
+                mtx, mty, mtz)
     return False
 
 
