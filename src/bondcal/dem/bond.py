@@ -51,6 +51,40 @@ PAIR_COLS = PAIR_BOND + N_BOND_STATE
 
 
 @njit(cache=True, inline="always")
+def _contact_velocity(kin, i, j, nx, ny, nz, ri, rj):
+    """Velocity (m/s) of sphere ``j`` relative to sphere ``i`` at their contact point:
+    ``v_j + w_j x (-rj n) - v_i - w_i x (ri n)``. Shared by the bond (:func:`_bond_update`) and the
+    Hertz contacts (:func:`bondcal.dem.contact.contact_forces`), which place the point differently
+    (``ri``, ``rj``).
+
+    Parameters
+    ----------
+    kin : ndarray
+        Kinematic state (:mod:`bondcal.dem.state`; velocities m/s, spins rad/s).
+    i, j : int
+        The spheres.
+    nx, ny, nz : float
+        Unit vector from ``i`` to ``j``.
+    ri, rj : float
+        Distances (m) from the centres of ``i`` and ``j`` to the contact point.
+    """
+    wix, wiy, wiz = kin[W, i, 0], kin[W, i, 1], kin[W, i, 2]
+    wjx, wjy, wjz = kin[W, j, 0], kin[W, j, 1], kin[W, j, 2]
+    vx = kin[V, j, 0] - kin[V, i, 0] - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
+    vy = kin[V, j, 1] - kin[V, i, 1] - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
+    vz = kin[V, j, 2] - kin[V, i, 2] - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
+    return vx, vy, vz
+
+
+@njit(cache=True, inline="always")
+def _split_normal(x, y, z, nx, ny, nz):
+    """Component of ``(x, y, z)`` along the unit vector ``n`` and the part normal to it
+    (same units as the vector): ``(a_n, a_x - a_n n_x, a_y - a_n n_y, a_z - a_n n_z)``."""
+    an = x * nx + y * ny + z * nz
+    return an, x - an * nx, y - an * ny, z - an * nz
+
+
+@njit(cache=True, inline="always")
 def _bond_clear(st, row, off):
     """Zero one bond's stored state ``st[row, off:off+12]`` (a broken bond)."""
     for c in range(N_BOND_STATE):
@@ -145,8 +179,9 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
 
     Inlined into the bond loops, it runs for every bond at every step. The law itself (relative
     motion, increments, breakage test) stays in one piece, to be read against eq. 1-3 in order;
-    the writes are inlined helpers (no call cost): :func:`_bond_clear`, :func:`_bond_store` and
-    :func:`_bond_apply` (forces and moments on the spheres). A finer split (the relative motion,
+    its shared parts and its writes are inlined helpers (no call cost): :func:`_contact_velocity`
+    and :func:`_split_normal` (also used by the Hertz contacts), :func:`_bond_clear`,
+    :func:`_bond_store` and :func:`_bond_apply` (forces and moments on the spheres). A finer split (the relative motion,
     the normal and tangential increments and the breakage test as helpers too, bit-identical)
     was measured slower with ``benchmarks/bench_refactor.py``: 16 % fewer particle-steps per
     CPU second with formation bonds (median of 5 alternated pairs; no slowdown with contact
@@ -168,23 +203,10 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
     nz = dz / dist
     ri = dist * body[R, i] / (body[R, i] + body[R, j])
     rj = dist - ri
-    wix, wiy, wiz = kin[W, i, 0], kin[W, i, 1], kin[W, i, 2]
-    wjx, wjy, wjz = kin[W, j, 0], kin[W, j, 1], kin[W, j, 2]
-    # velocity of j relative to i at the contact point: v_j + w_j x (-rj n) - v_i - w_i x (ri n)
-    vx = kin[V, j, 0] - kin[V, i, 0] - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
-    vy = kin[V, j, 1] - kin[V, i, 1] - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
-    vz = kin[V, j, 2] - kin[V, i, 2] - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
-    vn = vx * nx + vy * ny + vz * nz
-    vtx = vx - vn * nx
-    vty = vy - vn * ny
-    vtz = vz - vn * nz
-    ox = wjx - wix
-    oy = wjy - wiy
-    oz = wjz - wiz
-    on = ox * nx + oy * ny + oz * nz
-    otx = ox - on * nx
-    oty = oy - on * ny
-    otz = oz - on * nz
+    vx, vy, vz = _contact_velocity(kin, i, j, nx, ny, nz, ri, rj)
+    vn, vtx, vty, vtz = _split_normal(vx, vy, vz, nx, ny, nz)
+    on, otx, oty, otz = _split_normal(kin[W, j, 0] - kin[W, i, 0], kin[W, j, 1] - kin[W, i, 1],
+                                      kin[W, j, 2] - kin[W, i, 2], nx, ny, nz)
     kn = prm[P_SN] * area * dt
     kt = prm[P_ST] * area * dt
     kmn = prm[P_ST] * jpol * dt

@@ -9,7 +9,15 @@ import math
 
 from numba import njit
 
-from .bond import PAIR_BOND, PAIR_COLS, PAIR_STATUS, _bond_update, _project_keep
+from .bond import (
+    PAIR_BOND,
+    PAIR_COLS,
+    PAIR_STATUS,
+    _bond_update,
+    _contact_velocity,
+    _project_keep,
+    _split_normal,
+)
 from .materials import (
     P_CONTACT_RATIO,
     P_DAMP_PP,
@@ -121,16 +129,12 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
         d = rsum - dist
         ri = body[R, i] - 0.5 * d
         rj = body[R, j] - 0.5 * d
-        wix, wiy, wiz = kin[W, i, 0], kin[W, i, 1], kin[W, i, 2]
-        wjx, wjy, wjz = kin[W, j, 0], kin[W, j, 1], kin[W, j, 2]
-        vx = kin[V, j, 0] - kin[V, i, 0] - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
-        vy = kin[V, j, 1] - kin[V, i, 1] - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
-        vz = kin[V, j, 2] - kin[V, i, 2] - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
-        vn = vx * nx + vy * ny + vz * nz
+        vx, vy, vz = _contact_velocity(kin, i, j, nx, ny, nz, ri, rj)
+        vn, vtx, vty, vtz = _split_normal(vx, vy, vz, nx, ny, nz)
         rstar = body[R, i] * body[R, j] / rsum
         mstar = body[M, i] * body[M, j] / (body[M, i] + body[M, j])
         fn, ftx, fty, ftz, hx, hy, hz = _hertz_mindlin(
-            d, rstar, mstar, estar, gstar, damp, mu, vn, vx - vn * nx, vy - vn * ny, vz - vn * nz,
+            d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
             hist[k, 0], hist[k, 1], hist[k, 2], nx, ny, nz, dt)
         hist[k, 0] = hx
         hist[k, 1] = hy
