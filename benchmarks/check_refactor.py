@@ -71,7 +71,17 @@ def compare(a: str, b: str) -> int:
 
 
 if __name__ == "__main__":
-    if sys.argv[1] == "run":
-        run(sys.argv[2])
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    sub.add_parser("run", help="write the cases' arrays (of the tree on PYTHONPATH)").add_argument("npz")
+    cmp = sub.add_parser("compare", help="compare two NPZ files written by run")
+    cmp.add_argument("old")
+    cmp.add_argument("new")
+    args = ap.parse_args()
+    if args.command == "run":
+        run(args.npz)
     else:
-        sys.exit(compare(sys.argv[2], sys.argv[3]))
+        sys.exit(compare(args.old, args.new))
