@@ -6,6 +6,14 @@ run of a study unchanged. Each child runs under a 2 GiB address-space limit (``R
 CPU-time limit and a wall-clock timeout, so an input that would allocate or loop without bound
 fails the test instead of the machine. The cases run
 two at a time (each in its own folder; a study case works on its own copy of the study).
+
+A child is a fork of a server process that has done what every ``python -m bondcal`` does before it
+parses its arguments (import :mod:`bondcal.cli` and every command module) and nothing else, so a
+case does not pay the interpreter's start-up again; it then runs ``python -m bondcal`` as the
+interpreter would (``runpy``, ``SystemExit`` as the exit status, an uncaught exception printed as a
+traceback, status 1). Its exit status, stderr and CPU time are its own; the server's start-up CPU
+time is added to each case's, so ``REFUSAL_S`` still counts the start-up. One case of each command
+(``FRESH``) also runs as a fresh ``python -m bondcal`` process and must pass the same checks.
 """
 
 from __future__ import annotations
@@ -13,8 +21,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import queue
 import resource
 import shutil
+import signal
 import sqlite3
 import subprocess
 import sys
@@ -32,10 +42,11 @@ import pytest
 ADDRESS_SPACE = 2 * 1024**3  # bytes
 CPU_S = 60
 WALL_S = 60  # a hang (a FIFO read) ends here, as a failure
-REFUSAL_S = 10  # CPU seconds of each refusal, the child's own (start-up and imports included): the
-                # machine's load does not count, a refusal that parses 50 MB or loops does
+REFUSAL_S = 10  # CPU seconds of each refusal, the child's own (start-up and imports included: a forked
+                # child adds the server's start-up): the machine's load does not count, a refusal that
+                # parses 50 MB or loops does
 WORKERS = 2
-pytestmark = pytest.mark.slow  # 160 child processes: the longest file of the suite
+pytestmark = pytest.mark.slow  # 250 child processes: the longest file of the suite
 
 
 def _limits():
@@ -711,19 +722,26 @@ def studies(tmp_path_factory):
     return {"analytic": root / "analytic", "external": ext}
 
 
-def _run_case(c: Case, root: Path, studies: dict) -> dict:
-    d = root / c.id.replace("/", "_")
+def _run_case(c: Case, root: Path, studies: dict, server: _Server | None) -> dict:
+    """Run one case: forked from ``server``, or as a fresh ``python -m bondcal`` where it is None."""
+    d = root / (c.id.replace("/", "_") + ("" if server else "@fresh"))
     d.mkdir(parents=True)
     if c.study:
         shutil.copytree(studies[c.study], d / "study", symlinks=True)
     t0 = time.perf_counter()
     args = [a.replace("{toml}", str(d / "study" / "study.toml")) for a in c.make(d)]
     before = _store_digest(d / "study") if c.study else None
-    env = {k: v for k, v in os.environ.items() if not k.startswith("BONDCAL_")}
-    rc, err, child_s, cpu_s = _child([sys.executable, "-m", "bondcal", *args], d, env)
+    if server is None:
+        rc, err, child_s, cpu_s = _child([sys.executable, "-m", "bondcal", *args], d, _env())
+    else:
+        rc, err, child_s, cpu_s = server.run(args, d)
     after = _store_digest(d / "study") if c.study else None
     return {"rc": rc, "err": err, "args": args, "unchanged": before == after, "dir": d,
             "wall_s": time.perf_counter() - t0, "child_s": child_s, "cpu_s": cpu_s}
+
+
+def _env() -> dict:
+    return {k: v for k, v in os.environ.items() if not k.startswith("BONDCAL_")}
 
 
 def _child(argv: list[str], cwd: Path, env: dict) -> tuple[int | str, str, float, float]:
@@ -751,20 +769,150 @@ def _child(argv: list[str], cwd: Path, env: dict) -> tuple[int | str, str, float
     return rc, text, wall, usage.ru_utime + usage.ru_stime
 
 
+# The fork server: started as `python -c SERVER` with the children's environment. It reads one job
+# (a JSON line) at a time on stdin and answers one JSON line once that job's child has ended, so its
+# stdin buffer is empty whenever it forks.
+SERVER = r"""
+import json, os, resource, runpy, signal, sys, time, traceback
+
+import bondcal.cli
+
+bondcal.cli.build_parser()  # what every `python -m bondcal` imports before it parses its arguments
+startup = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"startup_cpu_s": startup.ru_utime + startup.ru_stime}), flush=True)
+
+
+def child(job):
+    code = 1
+    try:
+        os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+        os.dup2(os.open(job["out"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC), 1)
+        os.dup2(os.open(job["err"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC), 2)
+        os.chdir(job["cwd"])
+        sys.path[0] = job["cwd"]  # as `python -m` puts the working folder first
+        resource.setrlimit(resource.RLIMIT_AS, (job["as"], job["as"]))
+        resource.setrlimit(resource.RLIMIT_CPU, (job["cpu_s"], job["cpu_s"]))
+        signal.alarm(job["wall_s"])  # SIGALRM's default action ends the child: the wall-clock timeout
+        sys.argv = ["-m", *job["args"]]
+        try:
+            runpy.run_module(job["module"], run_name="__main__", alter_sys=True)
+            code = 0
+        except SystemExit as exc:
+            if exc.code is None:
+                code = 0
+            elif isinstance(exc.code, int):
+                code = exc.code & 0xFF
+            else:
+                print(exc.code, file=sys.stderr)
+                code = 1
+        except BaseException:
+            traceback.print_exc()
+            code = 1
+        import atexit, threading
+
+        threading._shutdown()  # as the interpreter's exit: wait for threads, then the atexit functions
+        atexit._run_exitfuncs()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:
+                pass
+    finally:
+        os._exit(code)
+
+
+for line in iter(sys.stdin.readline, ""):
+    job = json.loads(line)
+    t0 = time.perf_counter()
+    pid = os.fork()
+    if pid == 0:
+        child(job)
+    _, status, usage = os.wait4(pid, 0)
+    print(json.dumps({"status": status, "wall_s": time.perf_counter() - t0,
+                      "cpu_s": usage.ru_utime + usage.ru_stime}), flush=True)
+"""
+
+
+class _Server:
+    """One fork server; ``run`` is one child at a time (the cases' two threads hold one server each)."""
+
+    def __init__(self, cwd: Path):
+        self.proc = subprocess.Popen([sys.executable, "-c", SERVER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, cwd=cwd, env=_env(), text=True)
+        first = self.proc.stdout.readline()
+        if not first:
+            raise RuntimeError(f"the fork server did not start: {self.proc.stderr.read()[-2000:]}")
+        self.startup_cpu_s = json.loads(first)["startup_cpu_s"]
+        self.cwd = cwd
+
+    def run(self, args: list[str], cwd: Path, module: str = "bondcal",
+            wall_s: int = WALL_S) -> tuple[int | str, str, float, float]:
+        """``python -m module *args`` in ``cwd``, forked: (exit status or "timeout", stderr, wall s, CPU s:
+        the child's own plus the server's start-up)."""
+        with tempfile.TemporaryDirectory(dir=self.cwd) as io_dir:
+            job = {"args": args, "cwd": str(cwd), "out": f"{io_dir}/out", "err": f"{io_dir}/err",
+                   "as": ADDRESS_SPACE, "cpu_s": max(1, int(CPU_S - self.startup_cpu_s)), "wall_s": wall_s,
+                   "module": module}
+            self.proc.stdin.write(json.dumps(job) + "\n")
+            self.proc.stdin.flush()
+            answer = json.loads(self.proc.stdout.readline())
+            text = Path(job["err"]).read_bytes().decode(errors="replace")
+        status = answer["status"]
+        timed_out = os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGALRM
+        rc = "timeout" if timed_out else os.waitstatus_to_exitcode(status)
+        return rc, text, answer["wall_s"], answer["cpu_s"] + self.startup_cpu_s
+
+    def close(self) -> str:
+        """End the server; its stderr (empty: its start-up warned nothing)."""
+        self.proc.stdin.close()
+        self.proc.wait(timeout=WALL_S)
+        return self.proc.stderr.read()
+
+
+def _first_of_each_command() -> set[str]:
+    """The first case of each command (the id's first word): these also run as fresh processes."""
+    firsts: dict[str, str] = {}
+    for c in CASES:
+        firsts.setdefault(c.id.split("-")[0], c.id)
+    return set(firsts.values())
+
+
+FRESH = _first_of_each_command()
+
+
 @pytest.fixture(scope="module")
 def outcomes(studies, tmp_path_factory):
+    """Each case's outcomes: forked from a server, and for the ``FRESH`` cases also a fresh process."""
     root = tmp_path_factory.mktemp("corpus")
+    servers: queue.Queue[_Server] = queue.Queue()
+    started = [_Server(root) for _ in range(WORKERS)]
+    for s in started:
+        servers.put(s)
+
+    def forked(c: Case) -> dict:
+        server = servers.get()
+        try:
+            return _run_case(c, root, studies, server)
+        finally:
+            servers.put(server)
+
+    jobs = [(c, "forked") for c in CASES] + [(c, "fresh") for c in CASES if c.id in FRESH]
     with ThreadPoolExecutor(WORKERS) as pool:
-        futures = {c.id: pool.submit(_run_case, c, root, studies) for c in CASES}
-        out = {}
-        for k, f in futures.items():
+        futures = [(c.id, how, pool.submit(forked, c) if how == "forked" else pool.submit(_run_case, c, root, studies,
+                                                                                             None))
+                   for c, how in jobs]
+        out: dict[str, list[dict]] = {}
+        for k, how, f in futures:
             try:
-                out[k] = f.result()
+                o = f.result()
             except Exception as exc:  # a case that cannot even be set up fails alone
-                out[k] = {"rc": "setup", "err": repr(exc), "args": [], "unchanged": True, "dir": root, "wall_s": 0,
-                          "child_s": 0, "cpu_s": 0}
-    slowest = sorted(out.items(), key=lambda kv: -kv[1]["cpu_s"])[:8]
-    print("\nslowest corpus cases (CPU s, wall s): " + ", ".join(f"{k} {v['cpu_s']:.1f}, {v['child_s']:.1f}"
+                o = {"rc": "setup", "err": repr(exc), "args": [], "unchanged": True, "dir": root, "wall_s": 0,
+                     "child_s": 0, "cpu_s": 0}
+            out.setdefault(k, []).append(o | {"how": how})
+    server_err = [s.close() for s in started]
+    assert not any(server_err), f"the fork server's start-up wrote on stderr: {server_err}"
+    slowest = sorted(((k, o) for k, os_ in out.items() for o in os_), key=lambda kv: -kv[1]["cpu_s"])[:8]
+    print("\nslowest corpus cases (CPU s, wall s): " + ", ".join(f"{k} ({v['how']}) {v['cpu_s']:.1f}, {v['child_s']:.1f}"
                                                                for k, v in slowest))
     return out
 
@@ -781,18 +929,47 @@ def test_the_corpus_is_large_and_covers_every_command():
 
 @pytest.mark.parametrize("c", CASES, ids=[c.id for c in CASES])
 def test_bad_input_is_one_clean_line(c, outcomes):
-    o = outcomes[c.id]
+    assert len(outcomes[c.id]) == (2 if c.id in FRESH else 1)
+    for o in outcomes[c.id]:
+        _check(c, o)
+
+
+def _check(c: Case, o: dict) -> None:
     err = o["err"]
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert o["rc"] == 2, f"{o['args']}: exit {o['rc']}\n{err[-2000:]}"
+    how = f"({o['how']})"
+    assert o["rc"] == 2, f"{how} {o['args']}: exit {o['rc']}\n{err[-2000:]}"
     assert "Traceback" not in err, err[-2000:]
     warned = [ln for ln in lines if "Warning" in ln]
-    assert not warned, f"{len(warned)} warning line(s) on stderr: {err[-2000:]}"
+    assert not warned, f"{how} {len(warned)} warning line(s) on stderr: {err[-2000:]}"
     assert 1 <= len(lines) <= 2, err
-    assert o["cpu_s"] <= REFUSAL_S, f"{o['args']}: refused after {o['cpu_s']:.1f} CPU s (limit {REFUSAL_S} s)"
+    assert o["cpu_s"] <= REFUSAL_S, f"{how} {o['args']}: refused after {o['cpu_s']:.1f} CPU s (limit {REFUSAL_S} s)"
     assert "error" in lines[-1], err
     assert any(n in err for n in c.names), f"stderr names none of {c.names}: {err}"
     if c.study:
-        assert o["unchanged"], f"{o['args']}: the stored runs changed"
+        assert o["unchanged"], f"{how} {o['args']}: the stored runs changed"
     if c.check:
         c.check(o["dir"])
+
+
+def test_a_forked_child_shows_what_a_fresh_process_would(tmp_path):
+    """The fork server hides nothing the checks look for: an uncaught exception is a traceback and
+    status 1, a warning reaches stderr, ``SystemExit``'s code is the exit status, an allocation past
+    ``ADDRESS_SPACE`` fails, a hang ends as "timeout", and each child's CPU time counts the start-up."""
+    probes = {
+        "raise": ("raise ValueError('boom')\n", 1, "Traceback"),
+        "warn": ("import warnings\nwarnings.warn('careful')\nraise SystemExit(2)\n", 2, "UserWarning: careful"),
+        "status": ("import sys\nprint('x', file=sys.stderr)\nsys.exit(3)\n", 3, "x"),
+        "allocate": (f"bytearray({ADDRESS_SPACE})\n", 1, "MemoryError"),
+        "hang": ("import time\ntime.sleep(30)\n", "timeout", ""),
+    }
+    server = _Server(tmp_path)
+    try:
+        for name, (code, rc, text) in probes.items():
+            (tmp_path / f"probe_{name}.py").write_text(code)
+            got_rc, err, wall, cpu = server.run([], tmp_path, module=f"probe_{name}", wall_s=2)
+            assert got_rc == rc and text in err, (name, got_rc, err)
+            assert cpu >= server.startup_cpu_s > 0
+        assert server.run(["--version"], tmp_path)[0] == 0  # bondcal itself, after all that
+    finally:
+        assert server.close() == ""
