@@ -778,6 +778,8 @@ import json, os, resource, runpy, signal, sys, time, traceback
 import bondcal.cli
 
 bondcal.cli.build_parser()  # what every `python -m bondcal` imports before it parses its arguments
+for name in sys.argv[1:]:  # PRELOAD: libraries many commands import later (none reads the working folder)
+    __import__(name)
 startup = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"startup_cpu_s": startup.ru_utime + startup.ru_stime}), flush=True)
 
@@ -833,11 +835,20 @@ for line in iter(sys.stdin.readline, ""):
 """
 
 
+# Third-party libraries that most cases import after parsing (the study, surrogate and inference
+# modules): imported once by the server instead of once per case. Each case is still charged the
+# server's whole start-up CPU time, these imports included (more than a fresh process pays where it
+# would not import them), its RLIMIT_AS counts them, and a warning they print fails the corpus (the
+# server's stderr must stay empty). bondcal's own modules, numba and matplotlib (which read
+# configuration from the working folder) are not preloaded.
+PRELOAD = ("pandas", "scipy.optimize", "scipy.stats", "sklearn.gaussian_process")
+
+
 class _Server:
     """One fork server; ``run`` is one child at a time (the cases' two threads hold one server each)."""
 
     def __init__(self, cwd: Path):
-        self.proc = subprocess.Popen([sys.executable, "-c", SERVER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-c", SERVER, *PRELOAD], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, cwd=cwd, env=_env(), text=True)
         first = self.proc.stdout.readline()
         if not first:
