@@ -1,5 +1,7 @@
 """Test-session set-up shared by every test file."""
 
+import pytest
+
 
 def pytest_configure(config):
     """With pytest-xdist (``-n N``), compile the DEM kernels once here, before the workers start.
@@ -13,3 +15,20 @@ def pytest_configure(config):
 
     if not kernels_cached():
         print(warm_kernels().line())
+
+
+
+@pytest.fixture(scope="session")
+def finished_study(tmp_path_factory):
+    """A whole study on the analytic engine (``write_study``'s defaults: 3-level factorial), report
+    included, run once for the session by the pipeline. Read only: a test that changes it works on
+    a copy (``shutil.copytree`` into its ``tmp_path``)."""
+    from bondcal.report import build_report
+    from bondcal.study import Study
+
+    from study_helpers import write_study
+
+    d = tmp_path_factory.mktemp("finished") / "study"
+    Study.from_toml(write_study(d), report=build_report).run()
+    assert (d / "report" / "report.html").is_file()  # written by the pipeline's last stage
+    return d

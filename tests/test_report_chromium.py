@@ -50,16 +50,10 @@ def console_errors(stderr: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def real_study(tmp_path_factory) -> Path:
-    """A study run end to end by the pipeline (analytic engine; 3-level factorial)."""
-    from bondcal.study import Study
-
-    from study_helpers import write_study  # the study tests' helper (analytic engine config)
-
-    root = tmp_path_factory.mktemp("browser") / "study"
-    Study.from_toml(write_study(root, levels=3), report=build_report).run()
-    assert (root / "report" / "report.html").is_file()  # written by the pipeline's last stage
-    return root
+def real_study(finished_study) -> Path:
+    """A study run end to end by the pipeline (analytic engine; 3-level factorial), report included:
+    the session's ``finished_study`` (conftest.py), which test_study_stages.py copies too. Read only."""
+    return finished_study
 
 
 def test_report_in_chromium(real_study, tmp_path):

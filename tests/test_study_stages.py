@@ -44,11 +44,10 @@ def _started(d: Path, since: int) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def done_study(tmp_path_factory) -> Path:
-    """A whole study on the analytic engine, report included (copied by the tests that change it)."""
-    d = tmp_path_factory.mktemp("stages") / "study"
-    Study.from_toml(write_study(d), report=build_report).run()
-    return d
+def done_study(finished_study) -> Path:
+    """A whole study on the analytic engine, report included (copied by the tests that change it):
+    the session's ``finished_study`` (conftest.py), which test_report_chromium.py opens too."""
+    return finished_study
 
 
 def _copy(done_study: Path, tmp_path: Path) -> Path:
