@@ -8,8 +8,9 @@ fails the test instead of the machine. The cases run
 two at a time (each in its own folder; a study case works on its own copy of the study).
 
 A child is a fork of a server process that has done what every ``python -m bondcal`` does before it
-parses its arguments (import :mod:`bondcal.cli` and every command module) and nothing else, so a
-case does not pay the interpreter's start-up again; it then runs ``python -m bondcal`` as the
+parses its arguments (import :mod:`bondcal.cli` and every command module) and imported the
+third-party libraries most cases import later (``PRELOAD``), so a case does not pay the
+interpreter's start-up again; it then runs ``python -m bondcal`` as the
 interpreter would (``runpy``, ``SystemExit`` as the exit status, an uncaught exception printed as a
 traceback, status 1). Its exit status, stderr and CPU time are its own; the server's start-up CPU
 time is added to each case's, so ``REFUSAL_S`` still counts the start-up. One case of each command
@@ -845,7 +846,7 @@ PRELOAD = ("pandas", "scipy.optimize", "scipy.stats", "sklearn.gaussian_process"
 
 
 class _Server:
-    """One fork server; ``run`` is one child at a time (the cases' two threads hold one server each)."""
+    """One fork server; ``run`` is one child at a time (``WORKERS`` servers, each case takes a free one)."""
 
     def __init__(self, cwd: Path):
         self.proc = subprocess.Popen([sys.executable, "-c", SERVER, *PRELOAD], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
