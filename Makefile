@@ -19,10 +19,11 @@ demo: $(STAMP)
 	$(BIN)/bondcal run demo-study/study.toml
 
 # pytest-xdist workers; 0: one process. Each test file stays on one worker (its module fixtures run
-# once). On the shared 2-core machine 2 workers were slower than one process (13 min 15 s against
-# 9 min 20 s for a fresh clone, back to back): the bad-input corpus already runs two children at a
-# time and bounds the wall time, and the extra processes cost CPU. Try TEST_WORKERS=4 on more cores.
-TEST_WORKERS ?= 0
+# once). Since the bad-input corpus forks its cases from one server instead of starting 258
+# interpreters, 2 workers are faster on the 2-core machine: pytest 222 s against 378 s in one
+# process (981 tests, idle machine). Before that change 2 workers were slower (13 min 15 s against
+# 9 min 20 s for a fresh clone). TEST_WORKERS=0 runs one process; try 4 on more cores.
+TEST_WORKERS ?= 2
 
 # the kernels are compiled (or loaded) once by `bondcal warmup` before pytest, so that the test
 # workers load numba's cache instead of compiling the same kernels side by side
