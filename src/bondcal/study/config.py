@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Collection
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -245,6 +245,30 @@ class StudyConfig:
         section, _, key = part.partition(".")
         k = SCHEMA.get(section, {}).get(key) if key else None
         return k is None or k.hash_default or self.sections[section][key] != k.default
+
+    def with_model(self, overrides: dict[str, Any], owner: str) -> "StudyConfig":
+        """This config with its model overridden (a test series, an advisor's candidate test).
+
+        Parameters
+        ----------
+        overrides : dict
+            Dotted parameter key -> SI value (nested tables are flattened), validated against
+            :data:`bondcal.core.parameters.PARAMETERS`; an unknown key or a bad value raises
+            :class:`~bondcal.core.errors.ConfigError` naming ``owner``.
+        owner : str
+            Where the overrides come from, for messages (``"study.toml [target.series] small"``).
+
+        Returns
+        -------
+        StudyConfig
+            Everything but ``model`` and ``model_overrides`` shared with this one; the engine's
+            keys are checked on the new model as on the study's.
+        """
+        flat = flatten(dict(overrides), where=owner)
+        merged = {**self.model_overrides, **flat}
+        model = Model(merged, owner=owner)
+        check_model_keys(self.engine_name, engine_class(self.engine_name), model, self.factors, where=owner)
+        return replace(self, model=model, model_overrides=merged)
 
     def target_values(self) -> tuple[float, float] | None:
         """``(displacement_m, load_N)`` when given as values, else None (curves)."""
