@@ -63,7 +63,7 @@ def test_coverage_of_the_95_intervals(runs):
             if p.status[k] == "not identified":
                 assert p.width_fraction[k] >= UNIDENTIFIED_WIDTH
             if p.status[k] == "pinned down":
-                assert p.width_fraction[k] < PINNED_WIDTH
+                assert p.width_fraction[k] <= PINNED_WIDTH
     assert np.mean(hits) >= 0.85
     # the analytic engine's load and displacement are dominated by the bond radius (X5): pinned;
     # the critical normal stress (X3) barely matters: not identified

@@ -26,9 +26,10 @@ ensemble, vectorised and seeded (the same inputs and seed give the same samples)
 start from the most likely points of a Sobol set over the box.
 
 Outputs (:class:`PosteriorResult`, JSON-ready): per factor the median and the central 95 %
-interval; the correlation matrix (coded units); identifiability. A factor's interval covering
->= 75 % of the box (coded) is "not identified", 30-75 % "weakly constrained", below that "pinned
-down". A posterior eigen-direction whose s.d. is >= 50 % of the prior's (1/sqrt(12) coded) is an
+interval; the correlation matrix (coded units); identifiability. A factor whose interval covers
+at most half of the box (coded, so on a log scale for positive factors) is "pinned down", as
+issue 20 states identifiability; one covering >= 75 % (a uniform marginal covers 95 %) is "not
+identified"; between, "weakly constrained". A posterior eigen-direction whose s.d. is >= 50 % of the prior's (1/sqrt(12) coded) is an
 unidentified direction. Each factor also gets one sentence (:mod:`bondcal.inference.text`), and
 there is a corner plot (:func:`bondcal.inference.plots.corner_plot`).
 """
@@ -58,8 +59,10 @@ from bondcal.inference.text import (
 
 #: Interval width (fraction of the coded box) from which a factor is "not identified".
 UNIDENTIFIED_WIDTH = 0.75
-#: ... and below which it is "pinned down" (between: "weakly constrained").
-PINNED_WIDTH = 0.30
+#: ... and up to which (inclusive) it is "pinned down" (between: "weakly constrained").
+PINNED_WIDTH = 0.50
+#: |correlation| (coded) from which two factors are said to trade off.
+PARTNER_CORRELATION = 0.7
 #: Posterior s.d. of an eigen-direction, as a fraction of the prior's, from which it is unidentified.
 UNIDENTIFIED_DIRECTION = 0.5
 _PRIOR_SD = 1.0 / math.sqrt(12.0)
@@ -294,6 +297,14 @@ def posterior(space, X, Y, targets: Mapping, *, status=None, packing_rel_sd: Map
                      "gp": gp.describe()})
 
 
+def identifiability(width: float) -> str:
+    """Status of a factor whose 95 % interval is ``width`` of the coded box: "pinned down" (<=
+    :data:`PINNED_WIDTH`), "not identified" (>= :data:`UNIDENTIFIED_WIDTH`) or "weakly constrained"."""
+    if width <= PINNED_WIDTH:
+        return "pinned down"
+    return "not identified" if width >= UNIDENTIFIED_WIDTH else "weakly constrained"
+
+
 def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=None, units=None,
               settings=None, diagnostics=None) -> PosteriorResult:
     """Intervals, correlation, identifiability and sentences from coded samples (m, d)."""
@@ -310,7 +321,7 @@ def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=No
     status, sentences, median, ci, wf = {}, {}, {}, {}, {}
     for j, k in enumerate(keys):
         w = float(width[j])
-        st = "not identified" if w >= UNIDENTIFIED_WIDTH else "pinned down" if w < PINNED_WIDTH else "weakly constrained"
+        st = identifiability(w)
         status[k] = st
         median[k] = float(nat[1, j])
         ci[k] = (float(nat[0, j]), float(nat[2, j]))
@@ -322,7 +333,7 @@ def summarise(box: Box, chain: np.ndarray, *, names=(), targets=None, symbols=No
         others = [(abs(corr[j, i]), i) for i in range(d) if i != j]
         if others:
             c, i = max(others)
-            if c >= 0.7:
+            if c >= PARTNER_CORRELATION:
                 partner = partner_clause(labels[keys[i]], corr[j, i])
         sentences[k] = factor_sentence(name, st, lo_s, hi_s, w, partner)
     directions = []

@@ -33,7 +33,7 @@ def section(ctx: ReportContext) -> Section:
         sec.add(ctx.table(Table("parameter_intervals", "Calibrated parameters with their 95 % intervals (SI)", t,
                                 notes=["median, ci95: the posterior's median and central 95 % interval; width: the "
                                        "interval as a fraction of the box (coded, geometric); status: pinned down "
-                                       "(< 30 %), weakly constrained, not identified (>= 75 %), or held."],
+                                       "(<= 50 %), weakly constrained, not identified (>= 75 %), or held."],
                                 row_key="factor")))
         said = [s for s in out.intervals.get("sentence", pd.Series(dtype=str)).fillna("") if s]
         if said:
