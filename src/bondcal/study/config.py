@@ -24,6 +24,8 @@ Sections (all values SI):
 ``[sequential]``     budget, start design, batch size of the sequential method
 ``[engine]``         ``name`` + the engine's own options
 ``[executor]``       ``name`` (local, dask, dask://HOST:PORT), workers, chunk size
+``[advise]``         ``bondcal advise``'s candidate tests (``[[advise.candidate]]``: ``name`` and a
+                     ``model`` table of overrides) and its coded ``step``; read by no stage
 """
 
 from __future__ import annotations
@@ -162,9 +164,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 
-#: Sections whose keys are not in SCHEMA: [model] (parameter keys), [factors] (ranges); [engine]
-#: passes its other keys to the engine.
-FREE_SECTIONS = ("model", "factors")
+#: Sections whose keys are not in SCHEMA: [model] (parameter keys), [factors] (ranges), [advise]
+#: (the advisor's candidate tests: :func:`_advise`); [engine] passes its other keys to the engine.
+FREE_SECTIONS = ("model", "factors", "advise")
+
+#: Keys of [advise] and of each [[advise.candidate]].
+ADVISE_KEYS = ("candidate", "step")
+CANDIDATE_KEYS = ("name", "model")
+_CANDIDATE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
 
 _DASK_URL = re.compile(r"^(dask|tcp)://[^\s:/]+:\d+$")
 
@@ -191,6 +198,9 @@ class StudyConfig:
         ``[engine]`` keys besides ``name``.
     given : frozenset of str
         The ``section.key`` names written in the file (the others hold their defaults).
+    advise : dict
+        ``[advise]``: ``candidates`` (list of ``{"name", "model"}``, the model overrides flattened and
+        validated with :meth:`with_model`) and ``step`` (coded, or None); no stage reads it.
     """
 
     path: Path
@@ -201,6 +211,7 @@ class StudyConfig:
     factors: dict[str, tuple[float, float]]
     engine_options: dict[str, Any] = field(default_factory=dict)
     given: frozenset[str] = frozenset()
+    advise: dict[str, Any] = field(default_factory=dict)
 
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self.sections[section]
@@ -466,9 +477,45 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     _check_cross(sections, factors, owner)
     engine = sections["engine"]["name"]  # the same study means the same on every engine
     check_model_keys(engine, engine_class(engine), model, factors, where=owner)
-    return StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
-                       model_overrides=model_overrides, factors=factors, engine_options=engine_options,
-                       given=frozenset(written))
+    config = StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
+                         model_overrides=model_overrides, factors=factors, engine_options=engine_options,
+                         given=frozenset(written))
+    return replace(config, advise=_advise(raw.get("advise"), config)) if "advise" in raw else config
+
+
+def _advise(table: Any, config: StudyConfig) -> dict[str, Any]:
+    """``[advise]``: its candidate tests, each model validated as the study's is (:meth:`StudyConfig.with_model`)."""
+    owner = str(config.path)
+    if not isinstance(table, dict):
+        raise ConfigError(f"{owner}: [advise] must be a table. Got {table!r} instead.")
+    for key in table:
+        if key not in ADVISE_KEYS:
+            raise unknown_key(key, ADVISE_KEYS, f"{owner} [advise]")
+    step = table.get("step")
+    if step is not None:
+        step = float(check_number(step, "advise.step", owner, lo=0, hi=0.5, lo_closed=False, hi_closed=True))
+    given = table.get("candidate", [])
+    if not isinstance(given, list) or not all(isinstance(c, dict) for c in given):
+        raise ConfigError(f"{owner}: [[advise.candidate]] must be tables (name, model). Got {given!r} instead.")
+    out: list[dict[str, Any]] = []
+    for i, cand in enumerate(given, start=1):
+        for key in cand:
+            if key not in CANDIDATE_KEYS:
+                raise unknown_key(key, CANDIDATE_KEYS, f"{owner} [[advise.candidate]] number {i}")
+        name = cand.get("name")
+        if not isinstance(name, str) or not _CANDIDATE_NAME.match(name):
+            raise ConfigError(f"{owner} [[advise.candidate]] number {i}: 'name' must be 1-40 letters, digits, '_', "
+                              f"'.' or '-'. Got {name!r} instead.")
+        if name in {c["name"] for c in out}:
+            raise ConfigError(f"{owner} [[advise.candidate]]: the name {name!r} is given twice.")
+        model = cand.get("model", {})
+        if not isinstance(model, dict):
+            raise ConfigError(f"{owner} [[advise.candidate]] {name!r}: 'model' must be a table of parameter keys. "
+                              f"Got {model!r} instead.")
+        flat = flatten(model, where=f"{owner} [[advise.candidate]] {name!r} model")
+        config.with_model(flat, f"{owner} [[advise.candidate]] {name!r} model")
+        out.append({"name": name, "model": flat})
+    return {"candidates": out, "step": step}
 
 
 #: Keys of [target] reader: the options of :func:`bondcal.experiment.readers.read_curves`.
