@@ -269,8 +269,8 @@ def advice_text(doc: Mapping) -> str:
     """The advice (an :meth:`Advice.to_dict` document) as the lines ``bondcal advise`` prints."""
     rows = doc["factors"]
     head = f"{'factor':<44}{'width':>7}  {'status':<20}{'best test':<14}{'width after':>12}{'reduction':>11}{'sens.':>8}"
-    out = ["identifiability (95 % interval as a fraction of the screening box, log scale) and the best extra series:",
-           head]
+    box = "the factorial's range (paper method)" if doc.get("method") == "paper" else "the screening box"
+    out = [f"identifiability (95 % interval as a fraction of {box}, log scale) and the best extra series:", head]
     for r in rows:
         name = r["label"] if r["label"] == r["factor"] else f"{r['label']} ({r['factor']})"
         after = f"{r['width_after']:.2f}" + (" pinned" if r["pinned_after"] and r["status"] != "pinned down" else "")
