@@ -394,6 +394,22 @@ study_case("config-limits-unknown-factor", "[factorial]\n", '[ascent.limits]\n"b
            "bond.radios")
 study_case("config-engine-unknown", 'name = "analytic"', 'name = "edem-pro"', "edem-pro")
 study_case("config-engine-option", 'name = "analytic"', 'name = "analytic"\nspeed = 3', "speed")
+
+# ============================================================================ advise ===========
+_CANDIDATE = '\n[[advise.candidate]]\nname = "small"\n[advise.candidate.model]\n'
+study_case("advise-no-posterior", None, "", ["no posterior", "uncertainty"], command="advise")
+study_case("advise-candidate-typo", None, _CANDIDATE + '"granule.diamter" = 3e-3\n', "granule.diamter", command="advise")
+study_case("advise-candidate-refused", None, _CANDIDATE + '"granule.shape" = "ellipsoid"\n', "granule.shape",
+           command="advise")
+study_case("advise-candidate-value", None, _CANDIDATE + '"granule.diameter" = -3e-3\n', "granule.diameter",
+           command="advise")
+study_case("advise-candidate-key", None, '\n[[advise.candidate]]\nnme = "small"\n', "nme", command="advise")
+study_case("advise-candidate-name", None, '\n[[advise.candidate]]\nname = "a/b"\n', "a/b", command="advise")
+study_case("advise-candidate-twice", None, '\n[[advise.candidate]]\nname = "a"\n[[advise.candidate]]\nname = "a"\n',
+           "'a'", command="advise")
+study_case("advise-step", None, "\n[advise]\nstep = 5\n", "advise.step", command="advise")
+study_case("advise-section-key", None, "\n[advise]\nstepp = 0.1\n", "stepp", command="advise")
+simple("advise-no-study", ["advise", "{d}/nowhere"], "nowhere")
 study_case("config-reader-typo", "[factorial]\n", '[target.reader]\ndelimter = ";"\n[factorial]\n', ["delimter"])
 study_case("config-weights", "[inverse]\n", "[inverse]\nweights = [0, 0]\n", "inverse.weights")
 study_case("config-executor", 'name = "local"', 'name = "ssh://x"', "ssh://x")

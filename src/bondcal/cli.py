@@ -35,6 +35,7 @@ COMMAND_MODULES = [
     "invert",
     "export_design",
     "import_results",
+    "advise",
 ]
 
 

@@ -66,7 +66,7 @@ LOCK_FILE = "store.lock"
 CURVES_DIR = "curves"
 #: Entries of the study folder that bondcal writes: none of them may be a symbolic link.
 MANAGED = (STORE_FILE, f"{STORE_FILE}-wal", f"{STORE_FILE}-shm", f"{STORE_FILE}-journal", LOCK_FILE, CURVES_DIR,
-           "stages", "report", "export", "external", "log.jsonl")
+           "stages", "report", "export", "external", "advice", "log.jsonl")
 STATES = ("pending", "running") + RUN_STATUSES
 
 _SCHEMA = """
