@@ -59,6 +59,9 @@ COLUMNS |= {
     "displacement_m": Column("crushing displacement", "mm", 1e3),
     "load_N": Column("crushing load", "N"),
     "width_fraction": Column("width", "% of the box", 100.0),
+    "width_after": Column("width after", "% of the box", 100.0),
+    "reduction": Column("reduction", "%", 100.0),
+    "sensitivity": Column("sensitivity", "noise s.d."),
     "wall_s": Column("wall time", "s"),
     "mean_wall_s": Column("mean wall time", "s"),
 }

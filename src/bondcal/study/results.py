@@ -300,6 +300,16 @@ class StudyResults:
     def uncertainty(self) -> "uncertainty.UncertaintyOutcome":
         return self.result("uncertainty")
 
+    def advice(self) -> tuple[dict | None, str]:
+        """``bondcal advise``'s ``advice/advice.json`` and its state: "" (none), "ok", "stale" (the
+        posterior changed since), or why it cannot be read (a problem is noted; the document is None)."""
+        from .advise import read_advice
+
+        doc, state = read_advice(self.root)
+        if doc is None and state:
+            self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {self.root}` again")
+        return doc, state
+
     @staticmethod
     def stage_sections() -> tuple[tuple[Any, tuple[str, ...], bool], ...]:
         """The report sections the registered stages declare (``Stage.sections``), in pipeline order:

@@ -58,5 +58,33 @@ def section(ctx: ReportContext) -> Section:
                            "interval, pairs below.", external=lambda path: corner_plot(post, path)))
     elif info.get("posterior"):
         sec.add(f"<p>No posterior: {esc(info['posterior'].get('note', ''))}</p>")
+    _advice(ctx, sec)
     ctx.missing(sec, ("uncertainty",), "uncertainty")
     return sec
+
+
+def _advice(ctx: ReportContext, sec: Section) -> None:
+    """The test-design advisor's table (``bondcal advise``), when the study has advice."""
+    doc, state = ctx.results.advice()
+    if doc is None:
+        return
+    if state == "stale":
+        sec.add("<p>The test-design advice (advice/advice.json) was computed from an earlier posterior; run "
+                "<code>bondcal advise</code> again.</p>")
+        return
+    cols = ["factor", "width_fraction", "status", "best", "width_after", "reduction", "sensitivity"]
+    t = pd.DataFrame([{k: r[k] for k in cols} for r in doc["factors"]], columns=cols)
+    t.insert(1, "parameter", [column_label(k) for k in t["factor"]])
+    notes = ["width: the 95 % interval as a fraction of the screening box (coded, log scale); pinned down at <= 0.5. "
+             "best: the candidate series that would shrink it most; width_after: the expected width after it "
+             "(linear-Gaussian update of the posterior with the candidate's sensitivities, docs/calibration.md); "
+             "sensitivity: the largest change of ln Y across the factor's box over the candidates, in noise s.d. "
+             "Each candidate's expected widths: advice/advice.csv."]
+    notes += [f"{c['name']}: {c['description']}" for c in doc["candidates"]]
+    notes += [f"not considered, {d['name']}: {d['why']}" for d in doc.get("dropped") or []]
+    sec.add(ctx.table(Table("test_design_advice", "Test-design advice: the extra series that would pin each "
+                            "parameter down best", t, notes=notes)))
+    said = list(doc.get("lines") or [])
+    said += [f"Correlation {p['a']} - {p['b']}: {p['r']:+.2f}." for p in doc.get("correlations") or []]
+    if said:
+        sec.add('<ul class="sentences">' + "".join(f"<li>{esc(s)}</li>" for s in said) + "</ul>")
