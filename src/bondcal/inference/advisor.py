@@ -254,7 +254,7 @@ def _ridge_reason(j: int, labels: list[str], cands: list[dict], S: np.ndarray, b
     evals, evecs = np.linalg.eigh(S)
     i = int(np.argmax(evals * evecs[j] ** 2))  # the direction carrying most of its variance
     v = evecs[:, i] * (1 if evecs[np.argmax(np.abs(evecs[:, i])), i] > 0 else -1)
-    big = sorted([(abs(c), m, c) for m, c in enumerate(v) if abs(c) >= 0.3], reverse=True)
+    big = sorted([(abs(c), m, c) for m, c in enumerate(v) if abs(c) >= 0.1], reverse=True)  # the small parts make the ridge
     sd = math.sqrt(max(evals[i], 0.0)) / _PRIOR_SD
     k = len(evals) - 1 - i  # index in the candidates' direction lists (widest first)
     gain = max(1.0 - c["directions"][k]["ratio_after"] for c in cands)
