@@ -9,7 +9,7 @@ import sys
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "advise", help="test-design advisor: identifiability and the extra series that would shrink each interval most",
-        description="For each calibrated parameter of a finished study (its uncertainty stage done): its 95 %% "
+        description="For each calibrated parameter of a finished study (its uncertainty stage done): its 95 % "
                     "interval as a fraction of the screening box (log scale), pinned down (<= 0.5) or not, the "
                     "candidate test series ([[advise.candidate]] in study.toml, else other sizes, shape and speed) "
                     "that would shrink it most and the expected width after it; why no candidate helps where none "
