@@ -92,11 +92,11 @@ def _bond_clear(st, row, off):
 
 
 @njit(cache=True, inline="always")
-def _bond_store(prm, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
+def _bond_store(rotate, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
                 mtx, mty, mtz):
     """Write the intact bond's new state into ``st[row, off:off+12]`` (normal force and twisting
     moment as scalars along ``n`` with ``P_ROTATE_STORED`` 1, vectors with 0); N and N m."""
-    if prm[P_ROTATE_STORED] > 0.0:
+    if rotate:
         st[row, off] = fn
         st[row, off + 6] = mn
     else:
@@ -115,7 +115,7 @@ def _bond_store(prm, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mn
 
 
 @njit(cache=True, inline="always")
-def _bond_apply(kin, prm, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
+def _bond_apply(kin, rotate, torques, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
                 mtx, mty, mtz):
     """Add the bond's force (N, ``+`` on ``j``, ``-`` on ``i``) and the torques (N m) to the
     spheres. The force acts at the contact point (``ri``, ``rj`` from the centres, m): the torque
@@ -131,7 +131,7 @@ def _bond_apply(kin, prm, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz
     kin[F, i, 0] -= fx
     kin[F, i, 1] -= fy
     kin[F, i, 2] -= fz
-    if prm[P_ROTATE_STORED] > 0.0:
+    if rotate:
         cx = ny * ftz - nz * fty
         cy = nz * ftx - nx * ftz
         cz = nx * fty - ny * ftx
@@ -142,7 +142,7 @@ def _bond_apply(kin, prm, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz
     mx = 0.0
     my = 0.0
     mz = 0.0
-    if prm[P_APPLY_TORQUES] > 0.0:
+    if torques:
         mx = mnx + mtx
         my = mny + mty
         mz = mnz + mtz
@@ -155,7 +155,21 @@ def _bond_apply(kin, prm, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz
 
 
 @njit(cache=True, inline="always")
-def _bond_update(kin, body, prm, i, j, st, row, off, dt):
+def bond_law(prm, dt):
+    """The constants of the bond law for one step: ``(RB m, A m^2, J m^4, Sn A dt, St A dt,
+    St J dt, Sn J/2 dt, break ratio, rotate stored, apply torques, |sigma| breakage, sigma_c Pa,
+    tau_c Pa)``, read once per step rather than once per bond (the same expressions, so the same
+    bits)."""
+    rb = prm[P_RB]
+    area = math.pi * rb * rb
+    jpol = 0.5 * math.pi * rb ** 4
+    return (rb, area, jpol, prm[P_SN] * area * dt, prm[P_ST] * area * dt, prm[P_ST] * jpol * dt,
+            prm[P_SN] * 0.5 * jpol * dt, prm[P_BREAK_RATIO], prm[P_ROTATE_STORED] > 0.0,
+            prm[P_APPLY_TORQUES] > 0.0, prm[P_BREAKAGE] > 0.0, prm[P_SIGC], prm[P_TAUC])
+
+
+@njit(cache=True, inline="always")
+def _bond_update(kin, body, law, i, j, st, row, off):
     """Advance the parallel bond between ``i`` and ``j`` whose state is ``st[row, off:off+12]``,
     add its forces and moments to the spheres, and return True when it breaks this step.
 
@@ -187,14 +201,11 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
     CPU second with formation bonds (median of 5 alternated pairs; no slowdown with contact
     bonds), so it was not kept.
     """
-    rb = prm[P_RB]
-    area = math.pi * rb * rb
-    jpol = 0.5 * math.pi * rb ** 4
+    rb, area, jpol, kn, kt, kmn, kmt, brk, rotate, torques, breakage, sigc, tauc = law
     dx = kin[X, j, 0] - kin[X, i, 0]
     dy = kin[X, j, 1] - kin[X, i, 1]
     dz = kin[X, j, 2] - kin[X, i, 2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-    brk = prm[P_BREAK_RATIO]
     if (brk > 0.0 and dist > brk * (body[R, i] + body[R, j])) or not dist > 0.0:
         _bond_clear(st, row, off)
         return True
@@ -207,11 +218,7 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
     vn, vtx, vty, vtz = _split_normal(vx, vy, vz, nx, ny, nz)
     on, otx, oty, otz = _split_normal(kin[W, j, 0] - kin[W, i, 0], kin[W, j, 1] - kin[W, i, 1],
                                       kin[W, j, 2] - kin[W, i, 2], nx, ny, nz)
-    kn = prm[P_SN] * area * dt
-    kt = prm[P_ST] * area * dt
-    kmn = prm[P_ST] * jpol * dt
-    kmt = prm[P_SN] * 0.5 * jpol * dt
-    if prm[P_ROTATE_STORED] > 0.0:
+    if rotate:
         ftx, fty, ftz = _project_keep(st[row, off + 3], st[row, off + 4], st[row, off + 5], nx, ny, nz)
         mtx, mty, mtz = _project_keep(st[row, off + 9], st[row, off + 10], st[row, off + 11], nx, ny, nz)
         fn = st[row, off] - vn * kn
@@ -248,16 +255,16 @@ def _bond_update(kin, body, prm, i, j, st, row, off, dt):
     ft_mag = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
     mt_mag = math.sqrt(mtx * mtx + mty * mty + mtz * mtz)
     bend = 2.0 * mt_mag * rb / jpol
-    if prm[P_BREAKAGE] > 0.0:
+    if breakage:
         sigma = abs(-fn_mag / area + bend)
     else:
         sigma = -fn_signed / area + bend
     tau = ft_mag / area + mn_mag * rb / jpol
-    if sigma >= prm[P_SIGC] or tau >= prm[P_TAUC]:
+    if sigma >= sigc or tau >= tauc:
         _bond_clear(st, row, off)
         return True
-    _bond_store(prm, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz, mtx, mty, mtz)
-    _bond_apply(kin, prm, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
+    _bond_store(rotate, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz, mtx, mty, mtz)
+    _bond_apply(kin, rotate, torques, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
                 mtx, mty, mtz)
     return False
 
@@ -271,10 +278,11 @@ def bond_forces(kin, body, prm, bonds, bond_state, broken, dt):
     if prm[P_LIFECYCLE] > 0.0:
         return 0
     newly = 0
+    law = bond_law(prm, dt)
     for b in range(bonds.shape[0]):
         if broken[b]:
             continue
-        if _bond_update(kin, body, prm, bonds[b, 0], bonds[b, 1], bond_state, b, 0, dt):
+        if _bond_update(kin, body, law, bonds[b, 0], bonds[b, 1], bond_state, b, 0):
             broken[b] = True
             newly += 1
     return newly

@@ -17,6 +17,7 @@ from .bond import (
     _contact_velocity,
     _project_keep,
     _split_normal,
+    bond_law,
 )
 from .materials import (
     P_CONTACT_RATIO,
@@ -94,6 +95,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
     mur = prm[P_MUR_PP]
     lifecycle = prm[P_LIFECYCLE] > 0.0
     ratio = prm[P_CONTACT_RATIO]
+    law = bond_law(prm, dt)
     newly = 0
     for k in range(meta[0]):
         i = nl[k, 0]
@@ -113,7 +115,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
                 hist[k, PAIR_STATUS] = 1.0
                 meta[2] += 1
             if hist[k, PAIR_STATUS] == 1.0:
-                if _bond_update(kin, body, prm, i, j, hist, k, PAIR_BOND, dt):
+                if _bond_update(kin, body, law, i, j, hist, k, PAIR_BOND):
                     hist[k, PAIR_STATUS] = 2.0
                     meta[3] += 1
                     newly += 1
