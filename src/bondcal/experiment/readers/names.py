@@ -25,9 +25,10 @@ _OTHER_UNITS = {"%", "-", "1", "mpa", "pa", "kpa", "n/mm2", "n/mm²", "mm/mm", "
 
 
 def _fold(text: str) -> str:
-    """Lower-case, NFKC-normalised, punctuation as spaces (keeps CJK characters)."""
+    """Lower-case, NFKC-normalised, punctuation and underscores as spaces (keeps CJK characters):
+    ``force_top`` is the words ``force top``."""
     text = unicodedata.normalize("NFKC", text).lower()
-    return " ".join(re.sub(r"[^\w%µμ]+", " ", text).split())
+    return " ".join(re.sub(r"[^\w%µμ]+|_", " ", text).split())
 
 
 # (keyword, rank): a name takes the rank of its longest keyword and the lowest rank wins
@@ -42,7 +43,7 @@ _DISPLACEMENT_WORDS = [
 ]
 _FORCE_WORDS = [
     ("force", 0), ("load", 0), ("standard force", 0), ("kraft", 0), ("試験力", 0), ("荷重", 0),
-    ("力", 1),
+    ("力", 1), ("force bottom", 1),  # bondcal simulate --curve: the top platen's force is the load
 ]
 _TIME_WORDS = [("time", 0), ("zeit", 0), ("時間", 0), ("elapsed", 1)]
 _SPECIMEN_WORDS = [("specimen", 0), ("sample", 0), ("probe", 0), ("試験片", 0), ("試料", 0),
