@@ -14,6 +14,7 @@ _OUTLIER_CHOICES = ("iqr", "grubbs", "none")
 
 def register(subparsers) -> None:
     from ..core.crushing import NOISE_FACTOR, SUSTAIN_SAMPLES
+    from ..core.features import POST_PEAK_WINDOW_M
     from ..experiment.readers import LAYOUTS
 
     p = subparsers.add_parser(
@@ -28,6 +29,12 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--plot", metavar="PNG", help="draw the curves and crushing points into this file")
     p.add_argument("--csv", metavar="CSV", help="write the per-curve crushing points to this file")
+    p.add_argument("--features", action="store_true",
+                   help="also every curve feature (secant stiffnesses, work to crushing, post-peak "
+                        "drop; docs/features.md) per curve and its mean, SD, n and 95%% CI")
+    p.add_argument("--post-peak-window", type=float, default=POST_PEAK_WINDOW_M, metavar="M",
+                   help="travel after the crushing point for the post-peak drop, in m "
+                        f"(default {POST_PEAK_WINDOW_M:g}; with --features)")
     p.add_argument("--drop-fraction", type=float, default=0.3, metavar="F",
                    help="relative fall after the peak that marks crushing (default 0.3)")
     p.add_argument("--contact-threshold", type=float, default=0.05, metavar="N",
@@ -80,6 +87,22 @@ def _rich_table(result):
     return t
 
 
+def _rich_features(result):
+    from rich.table import Table
+
+    from ..core.features import FEATURES
+
+    t = Table(title=f"Curve features from {len(result.per_curve)} curves (SI)", title_justify="left")
+    t.add_column("feature")
+    t.add_column("unit")
+    for col in ("mean", "SD", "n", "95% CI of the mean"):
+        t.add_column(col, justify="right")
+    for r, feat in zip(result.features.itertuples(index=False), FEATURES):
+        t.add_row(feat.name, feat.unit, f"{r.mean:.5g}", f"{r.sd:.3g}", str(r.n),
+                  f"{r.ci95_low:.5g} .. {r.ci95_high:.5g}")
+    return t
+
+
 def run(args: argparse.Namespace) -> int:
     from ..experiment import compute_targets, plot_targets, read_curves
 
@@ -91,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
                  integer=True)
     if args.noise_floor is not None:
         check_number(args.noise_floor, "--noise-floor", "bondcal target", lo=0, lo_closed=True, unit="N")
+    if args.features:
+        check_number(args.post_peak_window, "--post-peak-window", "bondcal target", lo=0, unit="m")
     for flag in ("csv", "plot"):
         if getattr(args, flag):
             check_out_path(getattr(args, flag), f"--{flag}")
@@ -102,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
                              outlier=None if args.outlier == "none" else args.outlier,
                              exclude_outliers=args.exclude_outliers,
                              toe_compensation=args.toe_compensation, noise_floor_N=args.noise_floor,
-                             noise_factor=args.noise_factor, sustain_samples=args.sustain_samples)
+                             noise_factor=args.noise_factor, sustain_samples=args.sustain_samples,
+                             features=args.features, post_peak_window_m=args.post_peak_window)
     if args.csv:
         result.per_curve.to_csv(args.csv, index=False)
     if args.plot:
@@ -116,6 +142,8 @@ def run(args: argparse.Namespace) -> int:
 
         Console().print(_rich_table(result))
         Console().print(settings_line(result.settings), highlight=False)
+        if result.features is not None:
+            Console().print(_rich_features(result))
     else:
         print(result.to_text())
     return 0

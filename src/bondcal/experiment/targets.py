@@ -3,7 +3,8 @@
 Each curve's crushing point comes from the one shared detector,
 :func:`bondcal.core.crushing.detect_crushing` (the DEM engine uses the same one). Across the repeats
 the targets are the means, with the sample standard deviation and a Student-t 95 % confidence
-interval of the mean, as the paper averaged its 20 repeats.
+interval of the mean, as the paper averaged its 20 repeats. With ``features=True`` the same
+statistics are taken of every curve feature (:mod:`bondcal.core.features`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import pandas as pd
 
 from ..core.crushing import NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
 from ..core.errors import ConfigError, InputFileError, check_number
+from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
 from .readers import Curve
 
 OUTLIER_METHODS = ("iqr", "grubbs", None)
@@ -24,7 +26,12 @@ OUTLIER_METHODS = ("iqr", "grubbs", None)
 _PER_CURVE_COLUMNS = ["name", "source", "crushing_displacement_m", "crushing_load_N", "outlier",
                       "contact_index", "peak_index", "drop_index", "n_samples", "noise_floor_N",
                       "contact_m", "origin_m"]
-_FLOAT_COLUMNS = ("crushing_displacement_m", "crushing_load_N", "noise_floor_N", "contact_m", "origin_m")
+#: The per-curve feature columns ``features=True`` adds (the crushing point has its columns already).
+_FEATURE_COLUMNS = [n for n in FEATURE_NAMES if n not in _PER_CURVE_COLUMNS]
+_FLOAT_COLUMNS = ("crushing_displacement_m", "crushing_load_N", "noise_floor_N", "contact_m", "origin_m",
+                  *_FEATURE_COLUMNS)
+#: Columns of :attr:`TargetResult.features`.
+FEATURE_STAT_COLUMNS = ["feature", "unit", "mean", "sd", "n", "ci95_low", "ci95_high"]
 
 
 def _t_quantile(q: float, df: int) -> float:
@@ -96,14 +103,41 @@ def grubbs_outliers(values, *, alpha: float = 0.05) -> np.ndarray:
 
 
 def _spread(v: np.ndarray) -> tuple[float, float, tuple[float, float]]:
-    """Mean, sample standard deviation and Student-t 95 % interval of the mean."""
+    """Mean, sample standard deviation and Student-t 95 % interval of the mean (NaN for none)."""
     n = v.size
+    if n == 0:
+        return math.nan, math.nan, (math.nan, math.nan)
     mean = float(v.mean())
     if n < 2:
         return mean, math.nan, (math.nan, math.nan)
     sd = float(v.std(ddof=1))
     half = _t_quantile(0.975, n - 1) * sd / math.sqrt(n)
     return mean, sd, (mean - half, mean + half)
+
+
+def feature_statistics(per_curve: pd.DataFrame, use: np.ndarray) -> pd.DataFrame:
+    """Mean, SD, n and Student-t 95 % CI of each feature over the used curves (NaNs left out).
+
+    Parameters
+    ----------
+    per_curve : pandas.DataFrame
+        One column per name of :data:`bondcal.core.features.FEATURES` (SI), one row per curve.
+    use : ndarray of bool
+        The curves the statistics take.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns :data:`FEATURE_STAT_COLUMNS`, one row per feature; ``n`` counts the curves where
+        the feature is defined.
+    """
+    rows = []
+    for feat in FEATURES:
+        v = per_curve[feat.name].to_numpy(dtype=float)[use]
+        v = v[np.isfinite(v)]
+        mean, sd, (lo, hi) = _spread(v)
+        rows.append((feat.name, feat.unit, mean, sd, int(v.size), lo, hi))
+    return pd.DataFrame(rows, columns=FEATURE_STAT_COLUMNS)
 
 
 @dataclass
@@ -129,7 +163,10 @@ class TargetResult:
     settings : dict
         ``drop_fraction``, ``contact_threshold_N``, ``outlier``, ``exclude_outliers``,
         ``toe_compensation``, ``noise_floor_N`` (None: estimated per curve), ``noise_factor``,
-        ``sustain_samples``.
+        ``sustain_samples`` (and ``post_peak_window_m``, m, with features).
+    features : pandas.DataFrame or None
+        With ``features=True``: :func:`feature_statistics` of every curve feature over the same
+        curves as the targets, and ``per_curve`` has a column per feature; None otherwise.
     """
 
     per_curve: pd.DataFrame
@@ -141,6 +178,7 @@ class TargetResult:
     ci95_load_N: tuple[float, float]
     n: int
     settings: dict = field(default_factory=dict)
+    features: pd.DataFrame | None = None
 
     @property
     def outliers(self) -> list[str]:
@@ -159,7 +197,7 @@ class TargetResult:
             rows.append({k: (bool(v) if k == "outlier" else int(v) if k.endswith(("_index", "samples"))
                              else num(v) if k in _FLOAT_COLUMNS else str(v))
                          for k, v in r.items()})
-        return {
+        out = {
             "n": int(self.n),
             "displacement_m": num(self.displacement_m),
             "load_N": num(self.load_N),
@@ -171,6 +209,11 @@ class TargetResult:
             "settings": dict(self.settings),
             "per_curve": rows,
         }
+        if self.features is not None:
+            out["features"] = {r["feature"]: {"unit": r["unit"], "mean": num(r["mean"]), "sd": num(r["sd"]),
+                                              "n": int(r["n"]), "ci95": [num(r["ci95_low"]), num(r["ci95_high"])]}
+                               for r in self.features.to_dict("records")}
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> TargetResult:
@@ -179,10 +222,17 @@ class TargetResult:
         def num(v):
             return math.nan if v is None else float(v)
 
-        per = pd.DataFrame(d["per_curve"], columns=_PER_CURVE_COLUMNS)
+        feats = d.get("features")
+        per = pd.DataFrame(d["per_curve"], columns=_PER_CURVE_COLUMNS + (_FEATURE_COLUMNS if feats else []))
+        stats = None
+        if feats:
+            stats = pd.DataFrame([(k, v["unit"], num(v["mean"]), num(v["sd"]), int(v["n"]), num(v["ci95"][0]),
+                                   num(v["ci95"][1])) for k, v in feats.items()], columns=FEATURE_STAT_COLUMNS)
+            for c in _FEATURE_COLUMNS:
+                per[c] = per[c].astype(float)
         return cls(per, num(d["displacement_m"]), num(d["load_N"]), num(d["std_displacement_m"]),
                    num(d["std_load_N"]), tuple(num(v) for v in d["ci95_displacement_m"]),
-                   tuple(num(v) for v in d["ci95_load_N"]), int(d["n"]), dict(d["settings"]))
+                   tuple(num(v) for v in d["ci95_load_N"]), int(d["n"]), dict(d["settings"]), stats)
 
     def to_text(self) -> str:
         """Plain-text table: each curve's crushing point, then mean, SD and 95 % CI."""
@@ -201,7 +251,28 @@ class TargetResult:
         ]
         s = self.settings
         lines.append(settings_line(s))
+        if self.features is not None:
+            lines += ["", features_text(self)]
         return "\n".join(lines)
+
+
+def features_text(result: TargetResult) -> str:
+    """Plain-text table of the curve features: each curve's, then mean, SD, n and 95 % CI."""
+    head = [f"{f.symbol} ({f.unit})" for f in FEATURES]
+    lines = [f"{'curve':<20}" + "".join(f"{h:>13}" for h in head)]
+    for r in result.per_curve.to_dict("records"):
+        lines.append(f"{str(r['name'])[:20]:<20}" + "".join(f"{r[f.name]:>13.5g}" for f in FEATURES))
+    lines.append("-" * (20 + 13 * len(FEATURES)))
+    st = result.features.set_index("feature")
+    for label, col in (("mean", "mean"), ("standard deviation", "sd"), ("n", "n"),
+                       ("95% CI low", "ci95_low"), ("95% CI high", "ci95_high")):
+        lines.append(f"{label:<20}" + "".join(
+            f"{int(st.at[f.name, col]):>13d}" if col == "n" else f"{st.at[f.name, col]:>13.5g}"
+            for f in FEATURES))
+    window = result.settings.get("post_peak_window_m", POST_PEAK_WINDOW_M)
+    lines.append("; ".join(f"{f.symbol}: {f.name}" for f in FEATURES)
+                 + f" (within {window * 1e6:g} um after the crushing point); docs/features.md")
+    return "\n".join(lines)
 
 
 def settings_line(s: dict) -> str:
@@ -220,7 +291,8 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
                     contact_threshold_N: float = 0.05, outlier: str | None = "iqr",
                     exclude_outliers: bool = False, toe_compensation: bool = False,
                     noise_floor_N: float | None = None, noise_factor: float = NOISE_FACTOR,
-                    sustain_samples: int = SUSTAIN_SAMPLES) -> TargetResult:
+                    sustain_samples: int = SUSTAIN_SAMPLES, features: bool = False,
+                    post_peak_window_m: float = POST_PEAK_WINDOW_M) -> TargetResult:
     """Crushing point of every curve and the targets across the repeats.
 
     Parameters
@@ -247,6 +319,10 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
         Multiple of the noise floor that the loading level and a drop must exceed.
     sustain_samples : int
         Samples in a row that the loading and a drop must hold.
+    features : bool
+        Also every curve feature (:mod:`bondcal.core.features`) per curve and its statistics.
+    post_peak_window_m : float
+        Travel after the crushing point for the ``post_peak_drop`` feature (m).
 
     Returns
     -------
@@ -268,6 +344,9 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     if noise_floor_N is not None:
         noise_floor_N = check_number(noise_floor_N, "noise_floor_N", "compute_targets", lo=0,
                                      lo_closed=True, unit="N")
+    if features:
+        post_peak_window_m = check_number(post_peak_window_m, "post_peak_window_m", "compute_targets", lo=0,
+                                          unit="m")
     if not isinstance(toe_compensation, bool):
         raise ConfigError(f"The 'toe_compensation' parameter of compute_targets must be true or "
                           f"false. Got {toe_compensation!r} instead.")
@@ -278,7 +357,7 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
                           f"'grubbs' or None. Got {outlier!r} instead.")
     if not curves:
         raise InputFileError("no curves to compute targets from.")
-    rows = []
+    rows, feats = [], []
     for c in curves:
         label = f"{c.source}: curve '{c.name}'"
         cp = detect_crushing(c.displacement_m, c.force_N, drop_fraction=drop_fraction,
@@ -289,10 +368,15 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
             hint = ("" if "several specimens" in cp.reason
                     else "; check the curve or change --drop-fraction / --contact-threshold")
             raise InputFileError(f"{label}: no crushing point: {cp.reason}{hint}.")
+        if features:
+            feats.append(curve_features(c.displacement_m, c.force_N, crushing=cp, source=label,
+                                        post_peak_window_m=post_peak_window_m))
         rows.append((c.name, c.source, cp.displacement_m, cp.load_N, False, cp.contact_index,
                      cp.peak_index, cp.drop_index, len(c.displacement_m), cp.noise_floor_N,
                      cp.contact_m, cp.origin_m))
     per = pd.DataFrame(rows, columns=_PER_CURVE_COLUMNS)
+    for name in _FEATURE_COLUMNS if features else ():
+        per[name] = [ft[name] for ft in feats]
     d = per["crushing_displacement_m"].to_numpy()
     f = per["crushing_load_N"].to_numpy()
     if outlier is not None:
@@ -307,4 +391,8 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
                 "outlier": outlier, "exclude_outliers": bool(exclude_outliers),
                 "toe_compensation": toe_compensation, "noise_floor_N": noise_floor_N,
                 "noise_factor": noise_factor, "sustain_samples": sustain_samples}
-    return TargetResult(per, dm, fm, dsd, fsd, dci, fci, int(use.sum()), settings)
+    stats = None
+    if features:
+        settings["post_peak_window_m"] = post_peak_window_m
+        stats = feature_statistics(per, use)
+    return TargetResult(per, dm, fm, dsd, fsd, dci, fci, int(use.sum()), settings, stats)
