@@ -53,6 +53,7 @@ def test_config_file_nested_and_dotted(tmp_path, capsys):
         (["--set", "bond.radius=3e-3"], ["bond.radius", "half the granule"]),
         (["--set", "nonsense"], ["KEY=VALUE"]),
         (["/nonexistent/m.toml"], ["m.toml", "not found"]),
+        (["--curve", "/nonexistent/dir/sim.csv"], ["--curve", "does not exist"]),
     ],
 )
 def test_bad_input_is_one_line_exit_2(argv, words, capsys):
@@ -95,3 +96,16 @@ def test_simulate_mp4_needs_ffmpeg_or_writes_a_video(tmp_path, capsys, monkeypat
     monkeypatch.setenv("PATH", str(tmp_path))  # no ffmpeg here: refused before simulating
     assert main(["simulate", *SMALL, "--mp4", str(tmp_path / "x.mp4")]) == 2
     assert "apt-get install ffmpeg" in capsys.readouterr().err
+
+
+def test_curve_file_reads_back_to_the_reported_crushing_point(tmp_path, capsys):
+    """``simulate --curve`` writes SI columns that ``bondcal target`` reads back to the same point."""
+    curve = tmp_path / "sim.csv"
+    assert main(["simulate", *SMALL, "--json", "--curve", str(curve)]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    assert curve.read_text().splitlines()[0] == "travel_m,force_top_N,force_bottom_N"
+    assert main(["target", str(curve), "--json", "--features"]) == 0
+    back = json.loads(capsys.readouterr().out)
+    assert back["displacement_m"] * 1e3 == pytest.approx(sim["crushing_displacement_mm"], rel=1e-12)
+    assert back["load_N"] == pytest.approx(sim["crushing_load_N"], rel=1e-12)
+    assert back["features"]["work_to_crushing_J"]["mean"] > 0

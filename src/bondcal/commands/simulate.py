@@ -36,6 +36,10 @@ def register(subparsers) -> None:
                    help="override one parameter (SI units); repeatable")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", metavar="curve.png", help="write force against platen travel with the crushing point")
+    p.add_argument("--curve", metavar="FILE.csv",
+                   help="write the simulated curve, columns travel_m,force_top_N,force_bottom_N (SI, travel "
+                        "from first contact), which `bondcal target FILE.csv` reads back; with "
+                        "packing.ensemble > 1 it is the first packing's")
     p.add_argument("--vtk", metavar="DIR", help="write VTK (.vtp) snapshots of particles and bonds to DIR")
     p.add_argument("--gif", metavar="crush.gif", help="write an animation of the crushing")
     p.add_argument("--mp4", metavar="crush.mp4", help="write the animation as MP4 (needs ffmpeg on the PATH)")
@@ -83,7 +87,7 @@ def run(args) -> int:
 
         if shutil.which("ffmpeg") is None:
             raise ConfigError("--mp4 needs ffmpeg on the PATH (Debian: apt-get install ffmpeg); use --gif instead.")
-    for flag in ("plot", "vtk", "gif", "mp4"):
+    for flag in ("plot", "curve", "vtk", "gif", "mp4"):
         if getattr(args, flag):
             check_out_path(getattr(args, flag), f"--{flag}", folder=flag == "vtk")
     snap_every = preflight(model, bool(args.vtk or args.gif or args.mp4), args.snapshot_every)
@@ -133,6 +137,14 @@ def run(args) -> int:
     }
     if args.plot:
         _plot(res, args.plot)
+    if args.curve:
+        from ..atomic import atomic_write_text
+        from . import write_error
+
+        try:
+            atomic_write_text(args.curve, res.curve_csv())
+        except OSError as exc:
+            raise write_error(args.curve, exc, "the curve") from None
     if args.vtk:
         from ..dem.export import write_vtp_series
 

@@ -16,6 +16,10 @@ import numpy as np
 
 RUN_STATUSES = ("ok", "no-crush", "unstable", "failed")
 
+#: Columns of a curve file (``bondcal simulate --curve``): travel from first contact (m) and the
+#: compressive force on the top and the bottom platen (N); ``bondcal target`` reads it back.
+CURVE_COLUMNS = ("travel_m", "force_top_N", "force_bottom_N")
+
 #: Largest crushing load accepted from outside (a measured target, an imported result), N: 1e7 N
 #: (a thousand tonnes) is far above any granule; a larger value is a unit or a typing error.
 MAX_CRUSHING_LOAD_N = 1e7
@@ -124,6 +128,13 @@ class RunResult:
         for k in ("travel_m", "force_top_N", "force_bottom_N"):
             d[k] = np.asarray(getattr(self, k)).tolist() if curves else None
         return d
+
+    def curve_csv(self) -> str:
+        """The recorded curve as CSV text: the header :data:`CURVE_COLUMNS` (SI), then one row
+        per sample, each number written so that it reads back to the same float."""
+        cols = [np.asarray(getattr(self, k), dtype=float) for k in CURVE_COLUMNS]
+        rows = (",".join(repr(float(v)) for v in row) for row in zip(*cols))
+        return ",".join(CURVE_COLUMNS) + "\n" + "".join(r + "\n" for r in rows)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "RunResult":
