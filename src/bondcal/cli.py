@@ -28,6 +28,7 @@ COMMAND_MODULES = [
     "warmup",
     "packing",
     "target",
+    "sensitivity",
     "design",
     "anova",
     "ascent",

@@ -1,0 +1,131 @@
+"""The sensitivity table of a study folder: its stored runs' curve features against its box.
+
+Reads the store read-only (:meth:`bondcal.study.store.Store.open`), computes each ``ok`` run's
+features from its stored curve with the detector settings the engine used (the built-in engine's
+contact threshold is 0.05 N times ``granule.force_scale``), and hands them with the run's factor
+values and the config's ``[factors]`` box to :func:`bondcal.inference.sensitivity.sensitivity_table`.
+With ``packing.ensemble > 1`` the stored curve is the first packing's, so its crushing point is that
+packing's, not the stored mean over the packings (``mismatched`` counts such runs).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..core.errors import ConfigError, InputFileError
+from ..core.features import POST_PEAK_WINDOW_M, curve_features
+from ..inference.sensitivity import SensitivityTable, sensitivity_table
+
+
+@dataclass
+class StudySensitivity:
+    """Result of :func:`study_sensitivity`.
+
+    Attributes
+    ----------
+    table : SensitivityTable
+    runs : int
+        Runs whose features entered the table.
+    skipped : dict
+        Why other runs were left out -> how many (not ``ok``, no stored curve, no crushing point
+        on the stored curve).
+    mismatched : int
+        Runs whose curve's crushing point differs by more than 1e-9 (relative) from the stored
+        responses (ensemble means, or an engine that reports its own).
+    labels : dict
+        Factor key -> short label (``X1 Sn``) for the printed table.
+    """
+
+    table: SensitivityTable
+    runs: int
+    skipped: dict[str, int] = field(default_factory=dict)
+    mismatched: int = 0
+    labels: dict[str, str] = field(default_factory=dict)
+
+
+def _contact_threshold_N(engine: str, engine_options: dict, model: dict) -> float:
+    """The contact threshold the engine's detector used (N)."""
+    from ..dem.materials import CONTACT_THRESHOLD_N
+
+    if engine == "builtin":
+        return CONTACT_THRESHOLD_N * float(model.get("granule.force_scale", 1.0))
+    return float(engine_options.get("contact_threshold_N", CONTACT_THRESHOLD_N))
+
+
+def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None, alpha: float = 0.05,
+                      post_peak_window_m: float = POST_PEAK_WINDOW_M) -> StudySensitivity:
+    """The feature x factor sensitivity table of a study's stored runs.
+
+    Parameters
+    ----------
+    study_dir : path
+        The study folder (``study.toml`` and ``store.sqlite``); only read.
+    stages : list of str, optional
+        Only the runs these stages planned (default: every stored run).
+    alpha : float
+        Significance level of the table's tests.
+    post_peak_window_m : float
+        Travel window of the ``post_peak_drop`` feature (m).
+
+    Raises
+    ------
+    ConfigError
+        A bad config, an unknown stage, or too few usable runs.
+    StoreError
+        A missing or unreadable store.
+    """
+    from ..core.parameters import PARAMETERS
+    from .config import load
+    from .store import Store
+
+    cfg = load(Path(study_dir) / "study.toml")
+    with Store.open(study_dir, readonly=True) as store:
+        keys = _run_keys(store, stages, study_dir)
+        points, feats, skipped, mismatched = [], [], {}, 0
+        for key in keys:
+            r = store.result(key, curves=True)
+            why = None if r is None or r.ok else "not ok"
+            if r is None or why:
+                skipped[why or "not finished"] = skipped.get(why or "not finished", 0) + 1
+                continue
+            if r.travel_m.size == 0:
+                skipped["no stored curve"] = skipped.get("no stored curve", 0) + 1
+                continue
+            model = {**cfg.model, **r.point}
+            try:
+                ft = curve_features(r.travel_m, r.force_top_N, drop_fraction=float(model["loading.drop_fraction"]),
+                                    contact_threshold_N=_contact_threshold_N(cfg.engine_name, cfg.engine_options,
+                                                                             model),
+                                    source=f"run {key}", post_peak_window_m=post_peak_window_m)
+            except InputFileError:
+                skipped["no crushing point on the stored curve"] = skipped.get(
+                    "no crushing point on the stored curve", 0) + 1
+                continue
+            if not (math.isclose(ft["crushing_load_N"], r.crushing_load_N, rel_tol=1e-9)
+                    and math.isclose(ft["crushing_displacement_m"], r.crushing_displacement_m, rel_tol=1e-9)):
+                mismatched += 1
+            points.append({k: float(model[k]) for k in cfg.factors})
+            feats.append(ft)
+    if not points:
+        raise ConfigError(f"{study_dir}: no stored run with a curve to take features from "
+                          f"({', '.join(f'{v} {k}' for k, v in skipped.items()) or 'no runs'}).")
+    table = sensitivity_table(points, feats, cfg.factors, alpha=alpha)
+    labels = {k: PARAMETERS[k].label if k in PARAMETERS else k for k in cfg.factors}
+    return StudySensitivity(table, len(points), skipped, mismatched, labels)
+
+
+def _run_keys(store, stages: list[str] | None, study_dir) -> list[str]:
+    """Run keys of the chosen stages in plan order (each once), or of every stored run."""
+    if not stages:
+        return store.all_runs()["run_key"].tolist()
+    known = store.stages()
+    keys: list[str] = []
+    for s in stages:
+        if s not in known:
+            raise ConfigError(f"{study_dir}: --stage {s!r} planned no runs; the stages with runs are "
+                              f"{', '.join(known) or 'none'}.")
+        keys += [k for k in store.runs(s)["run_key"] if k not in keys]
+    return list(dict.fromkeys(keys))
+
