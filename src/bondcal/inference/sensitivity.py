@@ -14,11 +14,16 @@ the two-sided t test of ``b_j = 0``. ``R^2`` and the **noise**, the residual sta
 A factor **moves** a feature when ``p < alpha`` and ``|b_j|`` exceeds both the noise and
 :data:`MIN_EFFECT`; a feature no factor moves is not worth fitting.
 
-**Beyond the crushing point.** The same fit with ``ln u_c`` and ``ln F_c`` (the curve's crushing
-displacement and load) added as regressors gives each factor's effect at a fixed crushing
-point: a feature that a factor moves there (same rule, with that fit's noise) tells the
-calibration something the crushing point does not. ``r2_from_crushing`` is the ``R^2`` of
-``ln y`` on ``ln u_c`` and ``ln F_c`` alone.
+**Beyond the crushing point.** ``ln y`` is first fitted by the crushing point alone: a quadratic
+in ``ln u_c`` and ``ln F_c`` (the curve's crushing displacement and load: both, their squares
+and their product; the two linear terms only when the runs leave fewer than :data:`BEYOND_DOF`
+degrees of freedom); ``r2_from_crushing`` is that fit's ``R^2``. Its residual, the part of the
+feature the crushing point does not explain, is then fitted on the factors as above: its
+effects (``partial_effect``) are what the factors do to the feature beyond what they do to the
+crushing point, and a factor that moves the residual (same rule, with that fit's noise) tells
+the calibration something the crushing point does not. (Regressing on the factors and the
+crushing point together would not do: where the crushing point is itself nearly a linear
+function of the factors, the two sets of regressors are collinear.)
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ from .loggp import Box
 MIN_EFFECT = 0.01
 #: The crushing point's features, the regressors of the "beyond" fit.
 CRUSHING = ("crushing_displacement_m", "crushing_load_N")
+#: The "beyond" fit takes the quadratic crushing terms when it leaves this many degrees of freedom.
+BEYOND_DOF = 3
 
 #: Columns of :attr:`SensitivityTable.effects` (one row per feature and factor).
 EFFECT_COLUMNS = ["feature", "factor", "effect", "p_value", "moves", "partial_effect", "partial_p_value",
@@ -78,33 +85,40 @@ class SensitivityTable:
         return self.effects.merge(self.features, on="feature", how="left")
 
     def to_text(self, labels: Mapping[str, str] | None = None) -> str:
-        """The table as text: feature rows, a column ``effect (p)`` per factor, then the verdicts."""
+        """The table as text: feature rows, a column ``effect (p)`` per factor and the verdicts,
+        then the effects beyond the crushing point (of the residual of each other feature)."""
         labels = dict(labels or {})
-        keys = self.box.keys
-        head = [labels.get(k, k) for k in keys]
+        head = [labels.get(k, k) for k in self.box.keys]
         w = max(17, *(len(h) + 1 for h in head))
-        lines = [f"{'feature':<28}{'n':>4}{'R2':>6}{'noise':>7}{'R2|uF':>7}" + "".join(f"{h:>{w}}" for h in head)
-                 + "  moved by / beyond the crushing point by"]
-        eff = self.effects.set_index(["feature", "factor"])
 
         def short(keys_text: str) -> str:
             return ",".join(labels.get(k, k) for k in keys_text.split(";")) if keys_text else "none"
 
+        lines = [f"{'feature':<28}{'n':>4}{'R2':>6}{'noise':>7}{'R2|uF':>7}" + "".join(f"{h:>{w}}" for h in head)
+                 + "  moved by / beyond the crushing point by"]
+        cells = self._cells("effect", "p_value", "moves", w)
         for r in self.features.itertuples(index=False):
-            cells = []
-            for k in keys:
-                e, p, mv = eff.at[(r.feature, k), "effect"], eff.at[(r.feature, k), "p_value"], \
-                    eff.at[(r.feature, k), "moves"]
-                cells.append("-" if not np.isfinite(e) else f"{e:+.3f} ({p:.1g}){'*' if mv else ' '}")
             beyond = "-" if r.feature in CRUSHING else short(r.beyond_crushing_by)
             r2c = "-" if r.feature in CRUSHING else f"{r.r2_from_crushing:.2f}"
-            lines.append(f"{r.feature:<28}{r.n:>4}{r.r2:>6.2f}{r.noise:>7.3f}{r2c:>7}"
-                         + "".join(f"{c:>{w}}" for c in cells) + f"  {short(r.moved_by)} / {beyond}")
+            lines.append(f"{r.feature:<28}{r.n:>4}{r.r2:>6.2f}{r.noise:>7.3f}{r2c:>7}{cells[r.feature]}"
+                         f"  {short(r.moved_by)} / {beyond}")
+        lines += ["", f"{'beyond the crushing point':<52}" + "".join(f"{h:>{w}}" for h in head)]
+        cells = self._cells("partial_effect", "partial_p_value", "moves_beyond", w)
+        lines += [f"{name:<52}{cells[name]}" for name in self.features["feature"] if name not in CRUSHING]
         lines.append(f"effect: change of ln(feature) from the low to the high end of the box (p-value); * moves "
                      f"it: p < {self.alpha:g} and |effect| > max(noise, {MIN_EFFECT:g}); noise: residual s.d. "
-                     f"of ln(feature); R2|uF: R2 of ln(feature) on ln(crushing displacement, load) alone; "
-                     f"beyond: moved at a fixed crushing point")
+                     f"of ln(feature); R2|uF: R2 of ln(feature) on the crushing point's terms alone; beyond "
+                     f"the crushing point: the same for the part of ln(feature) they leave unexplained")
         return "\n".join(lines)
+
+    def _cells(self, effect: str, p: str, moves: str, width: int) -> dict[str, str]:
+        """Feature -> its row of ``effect (p)`` cells, ``*`` where it moves, ``-`` where undefined."""
+        out: dict[str, str] = {}
+        for r in self.effects.itertuples(index=False):
+            e, pv, mv = getattr(r, effect), getattr(r, p), getattr(r, moves)
+            cell = "-" if not np.isfinite(e) else f"{e:+.3f} ({pv:.1g}){'*' if mv else ' '}"
+            out[r.feature] = out.get(r.feature, "") + f"{cell:>{width}}"
+        return out
 
 
 def _ols(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, int]:
@@ -196,11 +210,12 @@ def _one_feature(name: str, logs: pd.DataFrame, Z: np.ndarray, box: Box, alpha: 
     moves = (pval < alpha) & (np.abs(effect) > max(noise if np.isfinite(noise) else 0.0, MIN_EFFECT))
     peff, ppval, beyond, r2c = np.full(box.d, math.nan), np.full(box.d, math.nan), np.zeros(box.d, bool), math.nan
     if crush is not None and name not in CRUSHING:
-        c = crush[ok]
-        _, _, _, r2c, _ = _ols(np.hstack([ones, c]), y[ok])
-        bb, pp, nb, _, dof = _ols(np.hstack([ones, c, z[:, varied]]), y[ok])
+        c = _crushing_terms(crush[ok], int(ok.sum()) - 1)
+        bc, _, _, r2c, _ = _ols(np.hstack([ones, c]), y[ok])
+        resid = y[ok] - np.hstack([ones, c]) @ bc
+        bb, pp, nb, _, dof = _ols(np.hstack([ones, z[:, varied]]), resid)
         if dof >= 1:
-            peff[varied], ppval[varied] = bb[3:], pp[3:]
+            peff[varied], ppval[varied] = bb[1:], pp[1:]
             beyond = (ppval < alpha) & (np.abs(peff) > max(nb, MIN_EFFECT))
     rows = [(name, k, effect[j], pval[j], bool(moves[j]), peff[j], ppval[j], bool(beyond[j]))
             for j, k in enumerate(box.keys)]
@@ -208,3 +223,12 @@ def _one_feature(name: str, logs: pd.DataFrame, Z: np.ndarray, box: Box, alpha: 
                ";".join(k for k, m in zip(box.keys, moves) if m),
                ";".join(k for k, m in zip(box.keys, beyond) if m))
     return rows, summary
+
+
+def _crushing_terms(lc: np.ndarray, dof: int) -> np.ndarray:
+    """Regressors of the crushing point from ``(ln u_c, ln F_c)`` columns (centred): quadratic
+    when ``dof - 5 >= BEYOND_DOF`` (``dof``: runs less the intercept), else linear."""
+    c = lc - lc.mean(axis=0)
+    if dof - 5 < BEYOND_DOF:
+        return c
+    return np.column_stack([c, c ** 2, c[:, 0] * c[:, 1]])
