@@ -121,15 +121,16 @@ class SensitivityTable:
         return out
 
 
-def _ols(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, int]:
+def _ols(X: np.ndarray, y: np.ndarray, spent: int = 0) -> tuple[np.ndarray, np.ndarray, float, float, int]:
     """Least squares with an intercept column first in ``X``: coefficients, p-values, residual
-    s.d., R^2 and degrees of freedom (p-values NaN without any)."""
+    s.d., R^2 and degrees of freedom (p-values NaN without any); ``spent``: degrees of freedom
+    ``y`` has used already (the residual of an earlier fit)."""
     from scipy.special import stdtr
 
     n, k = X.shape
     b, *_ = np.linalg.lstsq(X, y, rcond=None)
     r = y - X @ b
-    dof = n - k
+    dof = n - k - spent
     tss = float(np.sum((y - y.mean()) ** 2))
     r2 = 1.0 - float(r @ r) / tss if tss > 0 else math.nan
     if dof < 1:
@@ -213,7 +214,7 @@ def _one_feature(name: str, logs: pd.DataFrame, Z: np.ndarray, box: Box, alpha: 
         c = _crushing_terms(crush[ok], int(ok.sum()) - 1)
         bc, _, _, r2c, _ = _ols(np.hstack([ones, c]), y[ok])
         resid = y[ok] - np.hstack([ones, c]) @ bc
-        bb, pp, nb, _, dof = _ols(np.hstack([ones, z[:, varied]]), resid)
+        bb, pp, nb, _, dof = _ols(np.hstack([ones, z[:, varied]]), resid, spent=c.shape[1])
         if dof >= 1:
             peff[varied], ppval[varied] = bb[1:], pp[1:]
             beyond = (ppval < alpha) & (np.abs(peff) > max(nb, MIN_EFFECT))
