@@ -342,6 +342,14 @@ case("target-bad-layout", "nope")(lambda d: ["target", write(d / "c.csv", CURVE)
 case("target-bad-encoding", "klingon")(lambda d: ["target", write(d / "c.csv", CURVE), "--encoding", "klingon"])
 case("target-csv-missing-folder", "--csv")(lambda d: ["target", write(d / "c.csv", CURVE), "--csv", str(d / "no" / "t.csv")])
 case("target-plot-missing-folder", "--plot")(lambda d: ["target", write(d / "c.csv", CURVE), "--plot", str(d / "no" / "t.png")])
+case("target-features-bad-window", "--post-peak-window")(
+    lambda d: ["target", write(d / "c.csv", CURVE), "--features", "--post-peak-window", "-1"])
+case("simulate-curve-missing-folder", "--curve")(lambda d: ["simulate", "--curve", str(d / "no" / "c.csv")])
+
+# ============================================================================ sensitivity ======
+simple("sensitivity-not-a-study", ["sensitivity", "{d}/nope"], "nope")
+simple("sensitivity-bad-stage", ["sensitivity", "{d}/study", "--stage", "nonsense"], "nonsense", study="analytic")
+simple("sensitivity-bad-alpha", ["sensitivity", "{d}/study", "--alpha", "1.5"], "--alpha", study="analytic")
 
 # ============================================================================ study config =====
 
