@@ -41,9 +41,10 @@ def test_work_and_secants_of_a_power_law_toe(load, peak, exponent):
     assert out["work_to_crushing_J"] == pytest.approx(load * peak / (exponent + 1), rel=5 * dx / peak)
     for q in (0.25, 0.5, 0.75):
         uq = peak * q ** (1 / exponent)
-        # the origin is the first sample past contact: off by at most one sample
-        assert out[f"secant_stiffness_{round(q * 100)}_N_per_m"] == pytest.approx(q * load / uq, rel=2 * dx / uq)
-    assert out["crushing_displacement_m"] == pytest.approx(peak, abs=2 * dx)
+        # the origin is the first sample at the 1e-9 N threshold: off by one sample and a bit
+        assert out[f"secant_stiffness_{round(q * 100)}_N_per_m"] == pytest.approx(q * load / uq, rel=3 * dx / uq)
+    # the same at each end
+    assert out["crushing_displacement_m"] == pytest.approx(peak, abs=3 * dx)
 
 
 @settings(max_examples=40, deadline=None)
