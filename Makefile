@@ -8,11 +8,11 @@ STAMP := $(VENV)/.installed
 
 # uv installs the same packages from the same index as pip, several times faster (a fresh clone's
 # install took 27 s against 3 min 23 s with pip on this project's machine); where uv cannot be
-# installed, pip does it.
+# installed or fails, pip does it.
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q uv || true
-	if test -x $(BIN)/uv; then $(BIN)/uv pip install -q --python $(BIN)/python -e '.[test]'; \
+	if test -x $(BIN)/uv && $(BIN)/uv pip install -q --python $(BIN)/python -e '.[test]'; then :; \
 	else $(BIN)/python -m pip install -q --upgrade pip && $(BIN)/python -m pip install -q -e '.[test]'; fi
 	touch $(STAMP)
 
