@@ -191,6 +191,10 @@ class StudyConfig:
         ``[engine]`` keys besides ``name``.
     given : frozenset of str
         The ``section.key`` names written in the file (the others hold their defaults).
+    series : tuple of Series
+        The ``[[target.series]]`` (:class:`bondcal.study.series.Series`); empty without series.
+    series_name : str or None
+        In a series' own config (:attr:`Series.config`): its name.
     """
 
     path: Path
@@ -201,6 +205,8 @@ class StudyConfig:
     factors: dict[str, tuple[float, float]]
     engine_options: dict[str, Any] = field(default_factory=dict)
     given: frozenset[str] = frozenset()
+    series: tuple = ()
+    series_name: str | None = None
 
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self.sections[section]
@@ -217,7 +223,8 @@ class StudyConfig:
         """One part of the config, as a stage declares it reads it (:mod:`bondcal.study.stage`).
 
         ``"model"`` (the complete base model), ``"factors"`` (key -> [low, high]), ``"engine"``
-        (name and options), a section (``"screening"``), one key (``"inverse.weights"``), or ``"*"``
+        (name and options), ``"series"`` (each test series' name, curves, reader, weight and
+        model table; hashed only when the study has series), a section (``"screening"``), one key (``"inverse.weights"``), or ``"*"``
         (everything but ``[executor]``, which never changes a number).
         """
         if part == "model":
@@ -226,10 +233,13 @@ class StudyConfig:
             return {k: [lo, hi] for k, (lo, hi) in self.factors.items()}
         if part == "engine":
             return {"name": self.engine_name, "options": dict(self.engine_options)}
+        if part == "series":
+            return [s.describe() for s in self.series]
         if part == "*":
             whole = {s: self.select(s) for s in self.sections if s not in ("executor", "engine")}
+            series = {"series": self.select("series")} if self.series else {}  # (absent: hashes as before)
             return whole | {p: self.select(p) for p in ("model", "factors", "engine")} | {
-                "model_overrides": dict(self.model_overrides)}
+                "model_overrides": dict(self.model_overrides)} | series
         section, _, key = part.partition(".")
         if section not in self.sections or (key and key not in self.sections[section]):
             raise KeyError(f"no config part {part!r}")
@@ -242,6 +252,8 @@ class StudyConfig:
     def hashed(self, part: str) -> bool:
         """Whether the part a stage declares is in its inputs hash: all but one key added after study
         folders existed, while it holds its default (:attr:`Key.hash_default`)."""
+        if part == "series":
+            return bool(self.series)  # a study without series hashes as before
         section, _, key = part.partition(".")
         k = SCHEMA.get(section, {}).get(key) if key else None
         return k is None or k.hash_default or self.sections[section][key] != k.default
@@ -278,21 +290,15 @@ class StudyConfig:
         return float(t["crushing_displacement_m"]), float(t["crushing_load_N"])
 
     def curve_paths(self) -> list[Path]:
-        """The tester curve files, globs expanded, relative to the study folder."""
-        out: list[Path] = []
-        for pattern in self.sections["target"]["curves"] or []:
-            p = Path(pattern)
-            base = p if p.is_absolute() else self.dir / p
-            if any(c in pattern for c in "*?["):
-                matches = sorted(base.parent.glob(base.name))
-                if not matches:
-                    raise ConfigError(f"{self.path}: [target] curves pattern {pattern!r} matches no file.")
-                out.extend(matches)
-            else:
-                if not base.is_file():
-                    raise ConfigError(f"{self.path}: [target] curves file {pattern!r} does not exist ({base}).")
-                out.append(base)
-        return out
+        """The tester files, globs expanded, relative to the study folder."""
+        from .series import curve_paths
+
+        what = f"[target.series] {self.series_name} curves" if self.series_name else "[target] curves"
+        return curve_paths(self, what)
+
+    def series_names(self) -> list[str]:
+        """The test series' names, in file order (empty without series)."""
+        return [s.name for s in self.series]
 
 
 def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
@@ -428,10 +434,13 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     sections: dict[str, dict[str, Any]] = {}
     engine_options: dict[str, Any] = {}
     written: set[str] = set()
+    raw_target = raw.get("target", {})
     for section, keys in SCHEMA.items():
         given = raw.get(section, {})
         if not isinstance(given, dict):
             raise ConfigError(f"{owner}: [{section}] must be a table. Got {given!r} instead.")
+        if section == "target" and "series" in given:  # [[target.series]]: read by bondcal.study.series
+            given = {k: v for k, v in given.items() if k != "series"}
         values = {}
         for name, value in given.items():
             if name not in keys:
@@ -457,7 +466,8 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     if len(factors) < 2:
         raise ConfigError(f"{owner}: [factors] needs at least two factors to screen. Got {list(factors)}.")
 
-    _check_target(sections["target"], owner)
+    has_series = isinstance(raw_target, dict) and "series" in raw_target
+    _check_target(sections["target"], owner, has_series)
     t = sections["target"]
     if t["crushing_displacement_m"] is not None:
         why = implausible_crushing(t["crushing_displacement_m"], t["crushing_load_N"], model)
@@ -466,9 +476,21 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     _check_cross(sections, factors, owner)
     engine = sections["engine"]["name"]  # the same study means the same on every engine
     check_model_keys(engine, engine_class(engine), model, factors, where=owner)
-    return StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
-                       model_overrides=model_overrides, factors=factors, engine_options=engine_options,
-                       given=frozenset(written))
+    config = StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
+                         model_overrides=model_overrides, factors=factors, engine_options=engine_options,
+                         given=frozenset(written))
+    return _with_series(config, raw_target, owner) if has_series else config
+
+
+def _with_series(config: StudyConfig, raw_target: dict[str, Any], owner: str) -> StudyConfig:
+    """``config`` with its ``[[target.series]]`` (:func:`bondcal.study.series.parse`)."""
+    from .series import parse
+
+    if config["calibration"]["method"] != "sequential":
+        raise ConfigError(f"{owner}: [target.series] needs [calibration] method = \"sequential\"; the paper "
+                          f"method fits one test only (docs/series.md). Got method = "
+                          f"{config['calibration']['method']!r}.")
+    return replace(config, series=parse(raw_target, config, owner))
 
 
 #: Keys of [target] reader: the options of :func:`bondcal.experiment.readers.read_curves`.
@@ -476,13 +498,20 @@ READER_KEYS = ("layout", "displacement_column", "force_column", "displacement_un
                "specimen_column", "delimiter", "encoding")
 
 
-def _check_target(t: dict[str, Any], owner: str) -> None:
-    for key, value in t["reader"].items():
+def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader") -> None:
+    """Refuse an unknown or ill-typed curve reader option (``where``: the table, for messages)."""
+    for key, value in reader.items():
         if key not in READER_KEYS:
-            raise unknown_key(key, READER_KEYS, f"{owner} [target.reader]")
+            raise unknown_key(key, READER_KEYS, f"{owner} [{where}]")
         if isinstance(value, bool) or not isinstance(value, (str, int)):
-            raise ConfigError(f"The 'target.reader.{key}' parameter of {owner} must be a string (or a column "
+            raise ConfigError(f"The '{where}.{key}' parameter of {owner} must be a string (or a column "
                               f"number). Got {value!r} instead.")
+
+
+def _check_target(t: dict[str, Any], owner: str, has_series: bool = False) -> None:
+    check_reader(t["reader"], owner)
+    if has_series:
+        return  # each series gives its curves (bondcal.study.series.parse)
     has_values = t["crushing_displacement_m"] is not None or t["crushing_load_N"] is not None
     if has_values and t["curves"]:
         raise ConfigError(f"{owner} [target]: give either the values (crushing_displacement_m, crushing_load_N) or curves, not both.")

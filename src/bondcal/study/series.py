@@ -1,0 +1,208 @@
+"""Test series: several sets of tester curves, each on its own granule, fitted by one parameter set.
+
+A study with series has ``[[target.series]]`` tables instead of ``[target]`` values or curves
+(docs/series.md)::
+
+    [[target.series]]
+    name = "small"                      # unique; letters, digits, '-', '_'
+    curves = ["small/*.csv"]            # globs relative to the study folder
+    weight = 1.0                        # optional (> 0): the series' share of eq. 7
+    reader = { force_unit = "kN" }      # optional: over [target.reader]
+    [target.series.model]               # overrides of [model] for this series
+    "granule.diameter" = 3.0e-3
+
+Each series' model is the study's ``[model]`` with its table over it
+(:meth:`bondcal.study.config.StudyConfig.with_model`). Every design point runs once per series,
+stored under the stage label ``<stage>@<series>`` (:func:`label`); the combined responses are
+the columns ``<series>:<response>`` (:func:`bondcal.columns.series_column`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..core.errors import ConfigError, check_number, unknown_key
+
+if TYPE_CHECKING:
+    from .config import StudyConfig
+
+#: The keys of one ``[[target.series]]`` table.
+SERIES_KEYS = ("name", "curves", "reader", "weight", "model")
+#: A series name: it becomes part of stage labels, run ids and column names.
+NAME = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
+#: Separates a stage from its series in a stage label (``sequential@small``).
+AT = "@"
+
+
+@dataclass(frozen=True)
+class Series:
+    """One test series of a study.
+
+    Attributes
+    ----------
+    name : str
+    curves : tuple of str
+        Its tester curve globs, relative to the study folder.
+    reader : dict
+        Curve reader options (``[target.reader]`` with the series' own over them).
+    weight : float
+        Its weight in eq. 7 (> 0; the study normalises the weights of all series).
+    model_table : dict
+        Its ``[target.series.model]`` overrides as written (dotted keys, SI).
+    config : StudyConfig
+        The study's config with the series' model, curves and reader.
+    """
+
+    name: str
+    curves: tuple[str, ...]
+    reader: dict[str, Any]
+    weight: float
+    model_table: dict[str, Any]
+    config: "StudyConfig"
+
+    def describe(self) -> dict[str, Any]:
+        """What sets its numbers (part of the stages' inputs hashes)."""
+        return {"name": self.name, "curves": list(self.curves), "reader": dict(self.reader), "weight": self.weight,
+                "model": dict(self.model_table)}
+
+
+def label(stage: str, series: str) -> str:
+    """The store's stage label of ``stage``'s runs on ``series``: ``"sequential@small"``."""
+    return f"{stage}{AT}{series}"
+
+
+def split_label(text: str) -> tuple[str, str | None]:
+    """``"sequential@small"`` -> ``("sequential", "small")``; a plain stage -> ``(stage, None)``."""
+    stage, at, series = text.partition(AT)
+    return stage, (series if at else None)
+
+
+def parse(raw_target: Any, base: "StudyConfig", owner: str) -> tuple["Series", ...]:
+    """The ``[[target.series]]`` tables of ``raw_target`` (the parsed ``[target]``), validated.
+
+    Parameters
+    ----------
+    raw_target : dict
+        ``[target]`` as parsed from TOML (its ``series`` entry is read here).
+    base : StudyConfig
+        The study's config without series (its model is the base each series overrides).
+    owner : str
+        The config file, for messages.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file, the series and the key: a single table instead of an array,
+        an unknown key, a bad name or a duplicate, no curves or globs that match nothing, a bad
+        weight, an unknown or bad model key, a granule the built-in engine cannot afford, or
+        ``[target]`` values/curves given beside the series.
+    """
+    tables = raw_target.get("series")
+    if isinstance(tables, dict):
+        raise ConfigError(f"{owner} [target.series] must be an array of tables: write each series as "
+                          f"[[target.series]] (two brackets). Got a single table.")
+    if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
+        raise ConfigError(f"{owner} [target.series] must be one or more [[target.series]] tables. Got {tables!r}.")
+    for key in ("crushing_displacement_m", "crushing_load_N", "curves"):
+        if key in raw_target:
+            raise ConfigError(f"{owner} [target]: '{key}' is given beside [[target.series]]; with series each "
+                              f"series gives its own curves: delete [target] {key}.")
+    out: list[Series] = []
+    for i, table in enumerate(tables):
+        s = _one(table, i, base, owner)
+        if any(o.name == s.name for o in out):
+            raise ConfigError(f"{owner} [target.series] name = {s.name!r} is used by two series; give each a "
+                              f"unique name.")
+        out.append(s)
+    return tuple(out)
+
+
+def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Series:
+    """Series ``i`` (0-based) of the file."""
+    name = table.get("name")
+    if not isinstance(name, str) or not NAME.match(name):
+        raise ConfigError(f"{owner} [target.series] {i + 1}: 'name' must be 1 to 40 letters, digits, '-' or '_'. "
+                          f"Got {name!r} instead.")
+    where = f"{owner} [target.series] {name}"
+    for key in table:
+        if key not in SERIES_KEYS:
+            raise unknown_key(key, SERIES_KEYS, where)
+    curves = table.get("curves")
+    if isinstance(curves, str):
+        curves = [curves]
+    if not isinstance(curves, list) or not curves or not all(isinstance(c, str) and c for c in curves):
+        raise ConfigError(f"{where}: 'curves' must be a non-empty list of tester files (globs relative to the "
+                          f"study folder). Got {curves!r} instead.")
+    weight = table.get("weight", 1.0)
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)):
+        raise ConfigError(f"{where}: 'weight' must be a number > 0. Got {weight!r} instead.")
+    weight = float(check_number(weight, "weight", where, lo=0, lo_closed=False))
+    if not math.isfinite(weight) or weight > 1e12:
+        raise ConfigError(f"{where}: 'weight' must be a finite number > 0 and <= 1e12. Got {weight!r} instead.")
+    reader = table.get("reader", {})
+    if not isinstance(reader, dict):
+        raise ConfigError(f"{where}: 'reader' must be a table of reader options. Got {reader!r} instead.")
+    model_table = table.get("model", {})
+    if not isinstance(model_table, dict):
+        raise ConfigError(f"{where}: 'model' must be a table of parameter keys ([target.series.model]). "
+                          f"Got {model_table!r} instead.")
+    cfg = base.with_model(model_table, f"{where} model")
+    reader = {**base["target"]["reader"], **reader}
+    target = {**cfg["target"], "curves": list(curves), "reader": reader}
+    cfg = replace(cfg, sections={**cfg.sections, "target": target}, series=(), series_name=name)
+    from .config import check_reader
+
+    check_reader(reader, where, "reader")
+    cfg.curve_paths()  # every glob matches a file: one line naming the series otherwise
+    if cfg.engine_name == "builtin":
+        _check_budget(cfg, where)
+    from ..core.io import flatten
+
+    return Series(name, tuple(curves), reader, weight, flatten(dict(model_table), where=f"{where} model"), cfg)
+
+
+def _check_budget(cfg: "StudyConfig", where: str) -> None:
+    """Refuse a series' granule the built-in engine cannot afford (the sphere and step limits of
+    :mod:`bondcal.dem.budget`), before any packing is drawn."""
+    import numpy as np
+
+    from ..dem import budget
+
+    m = cfg.model
+    if m["packing.file"]:
+        return  # the packing's size is known once it is read
+    shape = m["granule.shape"]
+    axes = (m["granule.diameter"],) * 3 if shape == "sphere" else (m["granule.axis_x"], m["granule.axis_y"],
+                                                                  m["granule.axis_z"])
+    r, p = float(m["packing.sphere_radius"]), float(m["packing.polydispersity"])
+    budget.check_sphere_count(shape, axes, r, p, f"{where} model")
+    n = max(int(budget.sphere_count(axes, r, p)), 1)
+    radii = np.full(n, r)
+    radii[0] = r * (1 - p)  # the smallest sphere sets the step
+    bond_r = max(float(cfg.factors.get("bond.radius", (m["bond.radius"],) * 2)[1]), float(m["bond.radius"]))
+    why = budget.check_run(m, radii, float(axes[2]), bond_r)
+    if why:
+        raise ConfigError(f"{where} model: {why}")
+
+
+def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
+    """The tester files of ``cfg``'s ``[target] curves`` (globs expanded); ``what`` names them in
+    messages (``"[target] curves"``, ``"[target.series] small curves"``)."""
+    out: list[Path] = []
+    for pattern in cfg.sections["target"]["curves"] or []:
+        p = Path(pattern)
+        base = p if p.is_absolute() else cfg.dir / p
+        if any(c in pattern for c in "*?["):
+            matches = sorted(base.parent.glob(base.name))
+            if not matches:
+                raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
+            out.extend(matches)
+        else:
+            if not base.is_file():
+                raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).")
+            out.append(base)
+    return out
