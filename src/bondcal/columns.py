@@ -1,7 +1,9 @@
 """Column names of responses, predictions and errors: one schema for every table a study writes.
 
 A response column is named by the response (:data:`RESPONSE_NAMES`, SI: ``crushing_displacement_m``,
-``crushing_load_N``). The columns around it:
+``crushing_load_N``); in a study with test series, by the series and the response
+(:func:`series_column`: ``small:crushing_load_N``, and ``small:rel_error_crushing_load``). The
+columns around it:
 
 ==============================  =========================================  ==================================
 column                          meaning                                    tables
@@ -64,6 +66,17 @@ def rel_error(response: str) -> str:
 def rel_error_pct(response: str) -> str:
     """Column of the relative error in percent of ``response``: ``rel_error_pct_crushing_load_N``."""
     return f"rel_error_pct_{response}"
+
+
+def series_column(series: str, name: str) -> str:
+    """A column of one test series (``[[target.series]]``): ``"small:crushing_load_N"``."""
+    return f"{series}:{name}"
+
+
+def split_series_column(column: str) -> tuple[str | None, str]:
+    """``"small:crushing_load_N"`` -> ``("small", "crushing_load_N")``; a plain column -> ``(None, column)``."""
+    series, sep, name = column.partition(":")
+    return (series, name) if sep else (None, column)
 
 
 #: Relative-error columns (fraction) of every response, in response order.

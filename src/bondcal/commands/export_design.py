@@ -20,7 +20,7 @@ def register(subparsers) -> None:
                     "to fill and model.json; read the results back with `bondcal import-results`.")
     p.add_argument("dir", help="the study folder (or its study.toml)")
     p.add_argument("--stage", required=True, help="stage whose runs to write (screening, ascent, factorial, verification, "
-                   "or sequential: its current batch)")
+                   "or sequential: its current batch; STAGE@SERIES: its runs on a test series)")
     p.add_argument("--format", choices=sorted(FORMATS), default=None,
                    help="csv (comma) or tsv (tab); default csv, or the [engine] delimiter")
     p.add_argument("--all", action="store_true", help="write every planned run of the stage, not only the pending ones")
@@ -46,10 +46,13 @@ def study_and_engine(dir_arg: str):
 
 def check_stage(stage: str, store, config) -> None:
     from ..core.errors import ConfigError, suggest
+    from ..study.series import config_of_label, split_label
     from ..study.stages import STAGES
 
-    if stage not in STAGES:
-        raise ConfigError(f"Unknown stage '{stage}'.{suggest(stage, STAGES)} Stages: {', '.join(STAGES)}.")
+    name, _ = split_label(stage)
+    if name not in STAGES:
+        raise ConfigError(f"Unknown stage '{name}'.{suggest(name, STAGES)} Stages: {', '.join(STAGES)}.")
+    config_of_label(config, stage)  # a series the study has
     if not store.planned(stage):
         planned = store.stages()
         raise ConfigError(f"stage '{stage}' has no planned runs yet (planned: {', '.join(planned) or 'none'}); "
@@ -59,12 +62,14 @@ def check_stage(stage: str, store, config) -> None:
 
 def run(args) -> int:
     from ..engines.external_design import write_design, write_results_template
+    from ..study.series import config_of_label
     from ..study.store import Store
 
     config, engine = study_and_engine(args.dir)
     with Store.open(config.dir, readonly=True) as store:
         check_stage(args.stage, store, config)
         planned = store.planned(args.stage)
+    config = config_of_label(config, args.stage)  # a series' runs: its model
     todo_status = {"pending"} | ({"failed", "unstable", "no-crush"} if args.retry_failed else set())
     runs = planned if args.all else [p for p in planned if p.status in todo_status]
     if not runs:

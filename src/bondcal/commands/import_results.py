@@ -41,8 +41,8 @@ def run(args) -> int:
         planned = {p.run_id: p for s in stages for p in store.planned(s)}
         if not planned:
             raise InputFileError(f"{config.dir}: no planned runs; run `bondcal run {config.path}` first.")
-        results = engine.read_files(args.files, {rid: p.point for rid, p in planned.items()}, config.model,
-                                    allow_no_crush=args.allow_no_crush)
+        results = engine.read_files(args.files, {rid: p.point for rid, p in planned.items()},
+                                    _model_of(config, stages, args.stage), allow_no_crush=args.allow_no_crush)
         same = []
         for rid, res in results.items():  # check everything before storing anything
             if planned[rid].status == "ok" and not args.overwrite:
@@ -71,6 +71,27 @@ def run(args) -> int:
         print("no run is pending")
     print(f"next: bondcal run {config.path}")
     return 0
+
+
+#: The model keys a force export is read with (external engine).
+READ_KEYS = ("loading.platen_speed", "loading.drop_fraction")
+
+
+def _model_of(config, stages: list[str], stage: str | None):
+    """The model the runs of ``stages`` are read with: the study's, or their test series' (one
+    ``--stage STAGE@SERIES`` at a time where series differ in :data:`READ_KEYS`)."""
+    from ..core.errors import InputFileError
+    from ..study.series import config_of_label
+
+    models = {s: config_of_label(config, s).model for s in stages}
+    if stage is not None:
+        return models[stage]
+    for s, m in models.items():
+        for k in READ_KEYS:
+            if m[k] != config.model[k]:
+                raise InputFileError(f"{config.path}: the runs of {s} read force exports with {k} = {m[k]:g}, "
+                                     f"not the study's {config.model[k]:g}; import them with --stage {s}.")
+    return config.model
 
 
 def _same(stored, new) -> bool:

@@ -54,7 +54,7 @@ class Campaigns:
         self.progress = progress
         self._engine = None
         self._executor = None
-        self._settings: tuple[str, dict] | None = None
+        self._settings: dict[str | None, tuple[str, dict]] = {}
 
     @property
     def engine(self):
@@ -63,17 +63,33 @@ class Campaigns:
                                            workers=self.workers, where=f"{self.config.path} [engine]")
         return self._engine
 
-    def settings(self) -> tuple[str, dict[str, Any]]:
-        """``(settings hash, settings)`` of the engine on the study's model (the second half of run keys)."""
-        if self._settings is None:
-            s = self.engine.settings_key(self.config.model)
-            self._settings = (settings_hash(s, self.config.model), s)
-        return self._settings
+    def _config_of(self, series: str | None) -> "StudyConfig":
+        """The study's config, or a test series' (its model)."""
+        if series is None:
+            return self.config
+        return next(s.config for s in self.config.series if s.name == series)
 
-    def __call__(self, stage: str, points: list[dict[str, float]]) -> "pd.DataFrame":
-        """Plan ``points`` for ``stage``, simulate what is not stored, return the stage's runs."""
+    def settings(self, series: str | None = None) -> tuple[str, dict[str, Any]]:
+        """``(settings hash, settings)`` of the engine on the study's model, or on a test series'
+        model (the second half of run keys)."""
+        if series not in self._settings:
+            model = self._config_of(series).model
+            s = self.engine.settings_key(model)
+            self._settings[series] = (settings_hash(s, model), s)
+        return self._settings[series]
+
+    def __call__(self, stage: str, points: list[dict[str, float]], series: str | None = None) -> "pd.DataFrame":
+        """Plan ``points`` for ``stage``, simulate what is not stored, return the stage's runs.
+
+        ``series``: run them on that test series' model, under the label ``<stage>@<series>``
+        (one engine and one executor serve every series).
+        """
+        from .series import label
+
+        model = self._config_of(series).model
+        stage = stage if series is None else label(stage, series)
         points = [{k: float(v) for k, v in p.items()} for p in points]
-        sh, settings = self.settings()
+        sh, settings = self.settings(series)
         self.store.plan(stage, points, sh, settings)
         todo = self.store.pending(stage, retry_failed=self.retry_failed)
         if todo:
@@ -89,7 +105,7 @@ class Campaigns:
                                                progress=self.progress, engine=self.engine)
             self.events.write("campaign-start", stage=stage, n=len(todo), planned=len(points),
                               executor=self.executor_name)
-            stats = self._executor.run(self.store, self.config.model, todo, label=stage)
+            stats = self._executor.run(self.store, model, todo, label=stage)
             self.events.write("runs-stored", stage=stage, n=stats.n_runs, statuses=stats.statuses, wall_s=stats.wall_s)
         return self.store.runs(stage)
 

@@ -102,3 +102,43 @@ def stored_spread(ctx, runs) -> EnsembleSpread | None:
     if int(ctx.config.model.get("packing.ensemble", 1)) <= 1:
         return None
     return EnsembleSpread.read(ctx.diagnostics, runs["run_key"].tolist())
+
+
+@dataclass(frozen=True)
+class SeriesSpread:
+    """The packing ensemble's spread of the runs of a study with test series: one
+    :class:`EnsembleSpread` per series (None for a series without an ensemble), columns in
+    :func:`bondcal.study.series.response_columns` order."""
+
+    parts: dict[str, EnsembleSpread | None]
+
+    def log_var(self, Y) -> np.ndarray:
+        """:meth:`EnsembleSpread.log_var` of each series' columns of ``Y`` (n_runs, 2 x series); 0
+        for a series without an ensemble."""
+        Y = np.asarray(Y, float)
+        k = len(RESPONSE_NAMES)
+        out = np.zeros_like(Y)
+        for i, part in enumerate(self.parts.values()):
+            if part is not None:
+                out[:, i * k:(i + 1) * k] = part.log_var(Y[:, i * k:(i + 1) * k])
+        return out
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """``<series>:ensemble_sd_*`` -> the s.d. of each run (series with an ensemble only)."""
+        from ..columns import series_column
+
+        return {series_column(n, col): sd for n, part in self.parts.items() if part is not None
+                for col, sd in part.columns().items()}
+
+
+def stored_series_spread(ctx, runs) -> SeriesSpread | None:
+    """The spread of the combined ``runs`` (:func:`bondcal.study.series.combine_runs`) of a study
+    with test series, read once per series that has an ensemble; None when none has one."""
+    from ..columns import series_column
+
+    parts = {}
+    for s in ctx.config.series:
+        has = int(s.config.model.get("packing.ensemble", 1)) > 1
+        parts[s.name] = EnsembleSpread.read(ctx.diagnostics, runs[series_column(s.name, "run_key")].tolist()) \
+            if has else None
+    return SeriesSpread(parts) if any(p is not None for p in parts.values()) else None

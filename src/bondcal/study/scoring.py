@@ -20,12 +20,22 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
-def eq7(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Sequence[float]) -> np.ndarray:
+def eq7(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Sequence[float],
+        names: Sequence[str] = RESPONSE_NAMES) -> np.ndarray:
     """Eq. 7 of each run (fraction; NaN for a run that is not ok or lacks a finite response)."""
-    return with_errors(runs, targets, weights)[REL_ERROR_WEIGHTED].to_numpy(float)
+    return with_errors(runs, targets, weights, names)[REL_ERROR_WEIGHTED].to_numpy(float)
 
 
-def with_errors(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Sequence[float]) -> "pd.DataFrame":
+def rel_error_column(name: str) -> str:
+    """The relative-error column of a response column: ``rel_error_crushing_load``, or with a test
+    series ``small:rel_error_crushing_load``."""
+    series, response = columns.split_series_column(name)
+    col = columns.rel_error(response)
+    return col if series is None else columns.series_column(series, col)
+
+
+def with_errors(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Sequence[float],
+                names: Sequence[str] = RESPONSE_NAMES) -> "pd.DataFrame":
     """``runs`` with ``rel_error_<quantity>`` of each response and ``rel_error_weighted`` (eq. 7),
     fractions.
 
@@ -36,11 +46,13 @@ def with_errors(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Seq
     targets : dict
         Response -> measured value (SI, non-zero).
     weights : sequence of float
-        Eq. 7 weights in response order (normalised here).
+        Eq. 7 weights in ``names`` order (normalised here).
+    names : sequence of str
+        The response columns (default the responses; with test series ``<series>:<response>``).
     """
     out = runs.copy()
-    Y = out[list(RESPONSE_NAMES)].to_numpy(float)
-    T = [targets[r] for r in RESPONSE_NAMES]
+    Y = out[list(names)].to_numpy(float)
+    T = [targets[r] for r in names]
     finite = np.isfinite(Y).all(axis=1)
     ok = (out["status"] == "ok").to_numpy() & finite
     rel = np.full(Y.shape, np.nan)
@@ -49,7 +61,7 @@ def with_errors(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Seq
         rel[finite] = relative_error(Y[finite], T)
     if ok.any():
         err[ok] = weighted_relative_error(Y[ok], T, weights)
-    for j, r in enumerate(RESPONSE_NAMES):
-        out[columns.rel_error(r)] = rel[:, j]
+    for j, r in enumerate(names):
+        out[rel_error_column(r)] = rel[:, j]
     out[REL_ERROR_WEIGHTED] = err
     return out

@@ -206,3 +206,77 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
                 raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).")
             out.append(base)
     return out
+
+
+def config_of_label(config: "StudyConfig", stage_label: str) -> "StudyConfig":
+    """The config a stored stage label's runs ran on: the study's, or its series' (``stage@series``).
+
+    Raises
+    ------
+    ConfigError
+        The label names a series the study does not have.
+    """
+    _, series = split_label(stage_label)
+    if series is None:
+        return config
+    for s in config.series:
+        if s.name == series:
+            return s.config
+    names = ", ".join(s.name for s in config.series) or "none"
+    raise ConfigError(f"{config.path}: stage label {stage_label!r} names the test series {series!r}, which "
+                      f"[[target.series]] does not have (series: {names}).")
+
+
+def combine_runs(runs: "dict[str, Any]", keys: list[str], stage: str) -> Any:
+    """One row per design point from each series' runs of it (``{series: DataFrame}``, the same
+    points in the same order).
+
+    Columns: ``run``, ``run_id`` (``<stage>-<run:03d>``: the point; its stored runs are
+    ``<series>:run_id``), the factors, ``status`` (``ok`` when every series' run is, else the
+    first other status), ``message`` (the first), ``wall_s`` (their sum), ``run_key`` (the
+    series' keys joined by ``+``), then per series ``<series>:status``, ``<series>:run_id``,
+    ``<series>:run_key`` and its responses ``<series>:<response>``.
+    """
+    import numpy as np
+    import pandas as pd
+
+    from ..columns import RESPONSE_NAMES, series_column
+
+    names = list(runs)
+    first = runs[names[0]].reset_index(drop=True)
+    out = pd.DataFrame({"run": first["run"].to_numpy(int),
+                        "run_id": [f"{stage}-{int(r):03d}" for r in first["run"]]})
+    for k in keys:
+        out[k] = first[k].to_numpy(float)
+    statuses = np.array([runs[n]["status"].astype(str).to_numpy() for n in names])  # (series, points)
+    bad = statuses != "ok"
+    out["status"] = [statuses[bad[:, j], j][0] if bad[:, j].any() else "ok" for j in range(statuses.shape[1])]
+    msgs = [runs[n]["message"].fillna("").astype(str).to_numpy() for n in names]
+    out["message"] = [next((m[j] for m in msgs if m[j]), "") for j in range(len(out))]
+    out["wall_s"] = sum(runs[n]["wall_s"].to_numpy(float) for n in names)
+    out["run_key"] = ["+".join(str(runs[n]["run_key"].iloc[j]) for n in names) for j in range(len(out))]
+    for n in names:
+        df = runs[n].reset_index(drop=True)
+        for col in ("status", "run_id", "run_key"):
+            out[series_column(n, col)] = df[col].to_numpy()
+        for r in RESPONSE_NAMES:
+            out[series_column(n, r)] = df[r].to_numpy(float)
+    return out
+
+
+def response_columns(series: "tuple[Series, ...]") -> list[str]:
+    """The combined response columns ``<series>:<response>``, series by series."""
+    from ..columns import RESPONSE_NAMES, series_column
+
+    return [series_column(s.name, r) for s in series for r in RESPONSE_NAMES]
+
+
+def column_weights(series: "tuple[Series, ...]", weights) -> dict[str, float]:
+    """Eq. 7 weight of each combined column: the series' weight x the response's
+    (``[inverse] weights``), normalised to sum 1."""
+    from ..columns import RESPONSE_NAMES, series_column
+    from ..doe.objective import normalise_weights
+
+    raw = [s.weight * float(w) for s in series for w in weights]
+    cols = [series_column(s.name, r) for s in series for r in RESPONSE_NAMES]
+    return dict(zip(cols, normalise_weights(raw, len(raw), "[target.series] weights x [inverse] weights").tolist()))

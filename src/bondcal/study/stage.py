@@ -210,6 +210,12 @@ class ConfigView:
         self._need("target")
         return self._config.curve_paths()
 
+    @property
+    def series(self) -> tuple:
+        """The test series (:class:`bondcal.study.series.Series`; empty without): needs ``"series"``."""
+        self._need("series")
+        return self._config.series
+
 
 class StageContext:
     """What a running stage gets from the runner.
@@ -247,15 +253,23 @@ class StageContext:
             raise KeyError(f"stage '{self.name}' reads the result of '{stage}' without declaring it in Stage.needs")
         return self._results(stage)
 
-    def campaign(self, points: list[dict[str, float]]) -> "pd.DataFrame":
+    def campaign(self, points: list[dict[str, float]], series: str | None = None) -> "pd.DataFrame":
         """Plan ``points`` as this stage's runs, simulate what is not stored, return its runs.
 
         Calling it again with a longer list keeps the first runs (a path that grows, a
         sequential design that adds batches); their stored results are reused.
+
+        ``series``: a test series' name (the stage declares ``"series"``): the points run on
+        that series' model, stored under the label ``<stage>@<series>``
+        (:func:`bondcal.study.series.label`).
         """
         for part in ("model", "engine"):
             self.config._need(part)
-        return self._campaign(self.name, points)
+        if series is None:
+            return self._campaign(self.name, points)
+        if series not in [s.name for s in self.config.series]:
+            raise KeyError(f"stage '{self.name}': no test series {series!r}")
+        return self._campaign(self.name, points, series=series)
 
     def diagnostics(self, run_keys: list[str]) -> list[dict]:
         """The engine's diagnostics of stored runs (``{}`` for a run not finished), by run key.

@@ -18,8 +18,13 @@ With a packing ensemble (``packing.ensemble > 1``) each run's responses are the 
 packings; the spread the engine stores (``ensemble_sd_*``) is the known variance of that mean
 in the GP (``log_var``) and a column of ``results.csv``.
 
+With test series (``[[target.series]]``, docs/series.md) every proposal is simulated on every
+series (stored as ``sequential@<series>``), the planner's responses are the combined columns
+``<series>:<response>`` (their targets from each series' curves) and eq. 7 weighs each column by
+its series' weight x its response's weight (:func:`bondcal.study.series.column_weights`).
+
 Writes ``results.csv`` (the runs in run order, with ``batch``, the relative errors, eq. 7 and the
-ensemble spread), ``best.json`` (the run with the least eq. 7 error, the calibrated set),
+ensemble spread; with series one row per point, every series' responses), ``best.json`` (the run with the least eq. 7 error, the calibrated set),
 ``stop.json`` (why it stopped) and ``decision.json`` (``stop``, ``best_run``).
 """
 
@@ -34,7 +39,7 @@ import numpy as np
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import InputFileError
 from ..ensemble import ENSEMBLE_SD as ENSEMBLE_SD  # (re-exported: the columns of results.csv)
-from ..ensemble import EnsembleSpread, stored_spread
+from ..ensemble import EnsembleSpread, stored_series_spread, stored_spread
 from ..stage import Stage, method_is
 
 if TYPE_CHECKING:
@@ -88,79 +93,114 @@ def batch_size(config) -> int:
     return int(config["executor"]["workers"] or os.cpu_count() or 1)
 
 
+def response_names(c) -> list[str]:
+    """The planner's response columns: the responses, or with test series ``<series>:<response>``."""
+    from ..series import response_columns
+
+    return response_columns(c.series) if c.series else list(RESPONSE_NAMES)
+
+
+def column_weights(c) -> dict[str, float]:
+    """Eq. 7 weight of each of :func:`response_names` (``[inverse] weights``, x the series' weights)."""
+    from ..series import column_weights as weights
+
+    return weights(c.series, c["inverse"]["weights"]) if c.series else dict(zip(RESPONSE_NAMES, c["inverse"]["weights"]))
+
+
 def planner(ctx: "StageContext", targets: dict[str, float]) -> "SequentialPlanner":
     """The study's planner (a ConfigError on bad settings: one line)."""
     from ...inference.sequential import SequentialPlanner
 
     c = ctx.config
     q = c["sequential"]
-    return SequentialPlanner(dict(c.factors), {r: targets[r] for r in RESPONSE_NAMES},
-                             dict(zip(RESPONSE_NAMES, c["inverse"]["weights"])), n_init=q["n_init"],
+    return SequentialPlanner(dict(c.factors), {r: targets[r] for r in response_names(c)},
+                             column_weights(c), n_init=q["n_init"],
                              batch_size=batch_size(c), tolerance=c["calibration"]["tolerance"],
                              max_runs=q["max_runs"], seed=c.seed, stall_runs=q["stall_runs"])
 
 
-def observed(runs: "pd.DataFrame | None", keys: list[str], spread: EnsembleSpread | None):
-    """The runs done as the planner takes them: factors, responses, statuses, ``log_var`` (None
-    without an ensemble's ``spread``)."""
+def observed(runs: "pd.DataFrame | None", keys: list[str], spread: EnsembleSpread | None,
+             names=RESPONSE_NAMES):
+    """The runs done as the planner takes them: factors, responses (``names``), statuses,
+    ``log_var`` (None without an ensemble's ``spread``)."""
     if runs is None or runs.empty:
-        return np.zeros((0, len(keys))), np.zeros((0, len(RESPONSE_NAMES))), [], None
+        return np.zeros((0, len(keys))), np.zeros((0, len(names))), [], None
     X = runs[keys].to_numpy(float)
-    Y = runs[list(RESPONSE_NAMES)].to_numpy(float)
+    Y = runs[list(names)].to_numpy(float)
     status = runs["status"].astype(str).tolist()
     return X, Y, status, spread.log_var(Y) if spread is not None else None
+
+
+def simulate(ctx: "StageContext", points: list[dict[str, float]]) -> "pd.DataFrame":
+    """The runs of ``points``: the stage's, or with test series one row per point of every
+    series' run of it (:func:`bondcal.study.series.combine_runs`)."""
+    series = ctx.config.series
+    if not series:
+        return ctx.campaign(points)
+    from ..series import combine_runs
+
+    return combine_runs({s.name: ctx.campaign(points, series=s.name) for s in series}, list(ctx.config.factors),
+                        ctx.name)
+
+
+def _spread(ctx: "StageContext", runs):
+    """The packing ensemble's spread of ``runs`` (read once per batch), or None."""
+    if runs is None:
+        return None
+    return stored_series_spread(ctx, runs) if ctx.config.series else stored_spread(ctx, runs)
 
 
 def run(ctx: "StageContext") -> SequentialOutcome:
     c, folder = ctx.config, ctx.folder
     targets = ctx.result("targets").values
-    keys = list(c.factors)
+    keys, names = list(c.factors), response_names(c)
     plan = planner(ctx, targets)
     points: list[dict[str, float]] = []
     batch_of: list[int] = []
     runs = spread = None
     while True:
-        spread = stored_spread(ctx, runs) if runs is not None else None  # read once per batch
-        X, Y, status, lv = observed(runs, keys, spread)
+        spread = _spread(ctx, runs)
+        X, Y, status, lv = observed(runs, keys, spread, names)
         batch = plan.next_batch(X, Y, status, log_var=lv)
         if not batch:
             break
         points += batch
         batch_of += [len(set(batch_of)) + 1] * len(batch)
-        runs = ctx.campaign(points)  # earlier batches stay planned: their stored runs are reused
-        _, best = plan.best(runs[keys].to_numpy(float), runs[list(RESPONSE_NAMES)].to_numpy(float),
+        runs = simulate(ctx, points)  # earlier batches stay planned: their stored runs are reused
+        _, best = plan.best(runs[keys].to_numpy(float), runs[names].to_numpy(float),
                             runs["status"].astype(str).tolist())
         ctx.log("sequential-batch", batch=batch_of[-1], n=len(batch), runs=len(points),
                 best_error=best if np.isfinite(best) else None)
     stop = plan.stop(X, Y, status)
-    out = _table(ctx, runs, targets, batch_of, spread)
+    out = _table(ctx, runs, targets, batch_of, spread, names)
     folder.write_csv("results.csv", out)
     sizes = [batch_of.count(b) for b in sorted(set(batch_of))]
     stop_doc = {"reason": stop.reason, "message": stop.message, "runs": len(out), "tolerance": plan.tolerance,
                 "batches": sizes, "batch_size": plan.batch_size, "n_init": plan.n_init, "max_runs": plan.max_runs}
     folder.write_json("stop.json", stop_doc)
     ctx.decide("stop", stop.reason, True, stop.message)
-    best = _best(ctx, out, keys)
+    best = _best(ctx, out, keys, names)
     folder.write_json("best.json", best)
     return SequentialOutcome(out, best, stop_doc)
 
 
 def _table(ctx: "StageContext", runs: "pd.DataFrame", targets: dict[str, float], batch_of: list[int],
-           spread: EnsembleSpread | None) -> "pd.DataFrame":
+           spread, names: list[str]) -> "pd.DataFrame":
     """The runs with their batch, relative errors, eq. 7 and (with an ensemble) the packing spread
     (``spread``: the last batch's, of these runs)."""
     from ..scoring import with_errors
 
     out = runs.copy()
     out.insert(2, "batch", batch_of)
-    out = with_errors(out, targets, ctx.config["inverse"]["weights"])
+    w = column_weights(ctx.config)
+    out = with_errors(out, targets, [w[n] for n in names], names)
     if spread is not None:
         for col, sd in spread.columns().items():
             out[col] = sd
     return out
 
 
-def _best(ctx: "StageContext", out: "pd.DataFrame", keys: list[str]) -> dict:
+def _best(ctx: "StageContext", out: "pd.DataFrame", keys: list[str], names: list[str]) -> dict:
     """The calibrated set: the ok run with the least eq. 7 error (the first of equals)."""
     ok = out[(out["status"] == "ok") & out[REL_ERROR_WEIGHTED].notna()]
     if ok.empty:
@@ -170,7 +210,7 @@ def _best(ctx: "StageContext", out: "pd.DataFrame", keys: list[str]) -> dict:
     ctx.decide("best_run", int(row["run"]), True, "least weighted relative error (eq. 7) among the sequential runs, "
                "each verified by DEM")
     return {"run": int(row["run"]), "parameters": {k: float(row[k]) for k in keys},
-            "responses": {r: float(row[r]) for r in RESPONSE_NAMES},
+            "responses": {r: float(row[r]) for r in names},
             "rel_error_weighted": float(row[REL_ERROR_WEIGHTED]), "run_id": row["run_id"], "run_key": row["run_key"],
             "status": row["status"]}
 
@@ -182,6 +222,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 STAGE = Stage("sequential", run=run, load=SequentialOutcome.load, needs=("targets",),
               config=("sequential", "calibration.tolerance", "factors", "inverse.weights", "study.seed",
-                      "executor.workers", "model", "engine"),
+                      "executor.workers", "model", "engine", "series"),
               table=table, used=method_is("sequential"),
               doc="batches proposed by a Gaussian process until a run is within the tolerance")

@@ -4,6 +4,12 @@ Reads ``[target]`` and the tester files (by content: rewriting the same files ch
 Writes ``targets.json`` (the targets, their spread and the detector's result), ``per_curve.csv``
 (the crushing point of each curve) and ``curves.npz`` (the curves as read, so that the report
 draws them without reading the tester files again).
+
+With test series (``[[target.series]]``, :mod:`bondcal.study.series`) each series' curves go
+through the same reader and detector: ``targets.json`` holds the combined targets
+(``<series>:<response>``, source ``"series"``) and each series' document under ``series``,
+``per_curve.csv`` gets a first column ``series``, and each series' curves are in
+``curves@<series>.npz``.
 """
 
 from __future__ import annotations
@@ -57,9 +63,19 @@ class TargetsOutcome:
     files: list[str] | None = None
     detail: "TargetResult | None" = None
     curves: "list[Curve] | None" = None
+    series: "dict[str, TargetsOutcome] | None" = None
 
     @property
     def per_curve(self) -> "pd.DataFrame | None":
+        """Each curve's crushing point (with test series: all of them, a first column ``series``)."""
+        if self.series:
+            import pandas as pd
+
+            parts = [t.per_curve.assign(series=n) for n, t in self.series.items() if t.per_curve is not None]
+            if not parts:
+                return None
+            out = pd.concat(parts, ignore_index=True)
+            return out[["series", *[c for c in out.columns if c != "series"]]]
         return None if self.detail is None else self.detail.per_curve
 
     def summary(self) -> dict[str, Any]:
@@ -71,17 +87,22 @@ class TargetsOutcome:
                                "n_curves": self.n_curves}
         if self.source == "curves":
             doc |= {"files": list(self.files or []), "detail": self.detail.to_dict() if self.detail else None}
+        if self.series:
+            doc |= {"files": list(self.files or []), "series": {n: t.document() for n, t in self.series.items()}}
         return doc
 
     def save(self, folder: "StageFolder") -> None:
-        if self.detail is None:
+        per = self.per_curve
+        if per is None:
             folder.remove("per_curve.csv")
         else:
-            folder.write_csv("per_curve.csv", self.detail.per_curve)
+            folder.write_csv("per_curve.csv", per)
         if self.curves:
             folder.write_npz(CURVES, **_curve_arrays(self.curves))
         else:
             folder.remove(CURVES)
+        for name, t in (self.series or {}).items():
+            folder.write_npz(series_curves(name), **_curve_arrays(t.curves))
         folder.write_json("targets.json", self.document())
 
     @classmethod
@@ -89,6 +110,31 @@ class TargetsOutcome:
         doc = folder.json("targets.json", required=False)
         if doc is None:
             return None
+        if doc.get("source") == "series":
+            return cls._load_series(folder, doc)
+        return cls._from_document(folder, doc, CURVES)
+
+    @classmethod
+    def _load_series(cls, folder: "StageFolder", doc: dict) -> "TargetsOutcome | None":
+        """The combined targets and each series' (``targets.json`` with ``series``)."""
+        parts = doc.get("series")
+        if not isinstance(parts, dict) or not parts:
+            folder.corrupt("targets.json", "has source 'series' but no series")
+            return None
+        series = {}
+        for name, sub in parts.items():
+            t = cls._from_document(folder, sub, series_curves(name)) if isinstance(sub, dict) else None
+            if t is None:
+                folder.corrupt("targets.json", f"lacks the targets of series {name!r}")
+                return None
+            series[name] = t
+        out = combine(series)
+        out.files = doc.get("files")
+        return out
+
+    @classmethod
+    def _from_document(cls, folder: "StageFolder", doc: dict, curves_file: str) -> "TargetsOutcome | None":
+        """One set of targets from its document (``targets.json``, or one series' part of it)."""
         try:
             values = {r: float(doc[r]) for r in RESPONSE_NAMES}
         except (KeyError, TypeError, ValueError):
@@ -101,13 +147,34 @@ class TargetsOutcome:
             detail = TargetResult.from_dict(doc["detail"])
         curves = None
         if doc.get("source") == "curves":
-            arrays = folder.npz(CURVES, required=False)
+            arrays = folder.npz(curves_file, required=False)
             curves = _curves(arrays) if arrays is not None else None
-            if arrays is None and not folder.exists(CURVES):
-                folder.note(CURVES, "old", "the measured curves, not stored by the older bondcal that ran this "
+            if arrays is None and not folder.exists(curves_file):
+                folder.note(curves_file, "old", "the measured curves, not stored by the older bondcal that ran this "
                             "study; `bondcal run` stores them (simulating nothing again)")
         return cls(values, str(doc.get("source", "values")), doc.get("std"), doc.get("ci95"),
                    int(doc.get("n_curves") or 0), doc.get("files"), detail, curves)
+
+
+def series_curves(name: str) -> str:
+    """The file of a test series' curves: ``curves@<series>.npz``."""
+    return f"curves@{name}.npz"
+
+
+def combine(series: "dict[str, TargetsOutcome]") -> TargetsOutcome:
+    """The targets of every test series as one set: values, s.d. and CI by ``<series>:<response>``."""
+    from ...columns import series_column
+
+    def merged(attr):
+        out = {}
+        for name, t in series.items():
+            part = getattr(t, attr) or {}
+            out |= {series_column(name, r): part.get(r) for r in RESPONSE_NAMES}
+        return out
+
+    files = [f for t in series.values() for f in (t.files or [])]
+    return TargetsOutcome(merged("values"), "series", std=merged("std"), ci95=merged("ci95"),
+                          n_curves=sum(t.n_curves for t in series.values()), files=files, series=dict(series))
 
 
 def _curve_arrays(curves: "list[Curve]") -> dict[str, np.ndarray]:
@@ -129,36 +196,51 @@ def _curves(arrays: dict[str, np.ndarray]) -> "list[Curve]":
 
 def run(ctx: "StageContext") -> TargetsOutcome:
     c = ctx.config
-    values = c.target_values()
-    if values is not None:
-        result = TargetsOutcome(dict(zip(RESPONSE_NAMES, values)), "values")
+    if c.series:
+        result = combine({s.name: measure(s.config, f"[target.series] {s.name} curves") for s in c.series})
     else:
-        from ...experiment import compute_targets, read_curves
-
-        tc = c["target"]
-        paths = c.curve_paths()
-        curves = read_curves(paths, **tc["reader"])
-        res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
-                              noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
-                              sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"])
-        result = TargetsOutcome(
-            {"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N}, "curves",
-            std={"crushing_displacement_m": res.std_displacement_m, "crushing_load_N": res.std_load_N},
-            ci95={"crushing_displacement_m": list(res.ci95_displacement_m), "crushing_load_N": list(res.ci95_load_N)},
-            n_curves=res.n, files=[str(p.relative_to(c.dir)) if p.is_relative_to(c.dir) else str(p) for p in paths],
-            detail=res, curves=curves)
-        from ...core.errors import InputFileError
-        from ...core.results import implausible_crushing
-
-        why = implausible_crushing(res.displacement_m, res.load_N)  # the stage does not read [model]: 1 m bound
-        if why:  # a tester file in mm read as m: refused before anything is simulated
-            raise InputFileError(f"{c.path} [target] curves: the mean {why}")
+        values = c.target_values()
+        if values is not None:
+            result = TargetsOutcome(dict(zip(RESPONSE_NAMES, values)), "values")
+        else:
+            result = measure(c, "[target] curves")
     result.save(ctx.folder)
+    return result
+
+
+def measure(c, what: str) -> TargetsOutcome:
+    """The targets found on the tester curves of ``c`` (a config or config view with
+    ``[target]``); ``what`` names the curves in messages (``"[target] curves"``)."""
+    from ...core.errors import InputFileError
+    from ...core.results import implausible_crushing
+    from ...experiment import compute_targets, read_curves
+
+    tc = c["target"]
+    paths = c.curve_paths()
+    curves = read_curves(paths, **tc["reader"])
+    res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
+                          noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
+                          sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"])
+    result = TargetsOutcome(
+        {"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N}, "curves",
+        std={"crushing_displacement_m": res.std_displacement_m, "crushing_load_N": res.std_load_N},
+        ci95={"crushing_displacement_m": list(res.ci95_displacement_m), "crushing_load_N": list(res.ci95_load_N)},
+        n_curves=res.n, files=[str(p.relative_to(c.dir)) if p.is_relative_to(c.dir) else str(p) for p in paths],
+        detail=res, curves=curves)
+    why = implausible_crushing(res.displacement_m, res.load_N)  # the stage does not read [model]: 1 m bound
+    if why:  # a tester file in mm read as m: refused before anything is simulated
+        raise InputFileError(f"{c.path} {what}: the mean {why}")
     return result
 
 
 def fingerprint(config: "StudyConfig") -> dict[str, Any]:
     """The tester files by content: rewriting the same files (``bondcal init --force``) changes nothing."""
+    if config.series:
+        return {"series": {s.name: _files(s.config)["curves"] for s in config.series}}
+    return _files(config)
+
+
+def _files(config: "StudyConfig") -> dict[str, Any]:
     from ...core.errors import ConfigError
     from ...limits import read_input
 
@@ -183,5 +265,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
     return pd.DataFrame([TargetsOutcome.load(folder).values])
 
 
-STAGE = Stage("targets", run=run, load=TargetsOutcome.load, config=("target",), fingerprint=fingerprint, table=table,
+STAGE = Stage("targets", run=run, load=TargetsOutcome.load, config=("target", "series"), fingerprint=fingerprint,
+              table=table,
               doc="the crushing targets, from values or tester curves")

@@ -136,25 +136,28 @@ class UncertaintyOutcome:
                    info)
 
 
-def convergence(runs: "list[tuple[str, pd.DataFrame]]", targets: dict[str, float], weights) -> "pd.DataFrame":
+def convergence(runs: "list[tuple[str, pd.DataFrame]]", targets: dict[str, float], weights,
+                names=RESPONSE_NAMES) -> "pd.DataFrame":
     """Every distinct run in planning order with its eq. 7 error and the best error so far.
 
     ``runs``: (stage, its runs) in pipeline order; a point planned by two stages was simulated
-    once and counts once, where it was first planned.
+    once and counts once, where it was first planned. ``names``: the response columns (with test
+    series ``<series>:<response>``), ``weights`` in their order.
     """
     import pandas as pd
 
     from ..scoring import eq7
 
-    cols = ["run", "stage", "run_id", "status", *RESPONSE_NAMES, REL_ERROR_WEIGHTED]
+    names = list(names)
+    cols = ["run", "stage", "run_id", "status", *names, REL_ERROR_WEIGHTED]
     parts = [df.assign(stage=stage) for stage, df in runs if df is not None]
     if not parts:
         out = pd.DataFrame(columns=cols)
     else:
-        every = pd.concat([p[["stage", "run_id", "run_key", "status", *RESPONSE_NAMES]] for p in parts],
+        every = pd.concat([p[["stage", "run_id", "run_key", "status", *names]] for p in parts],
                           ignore_index=True).drop_duplicates("run_key").reset_index(drop=True)
-        every[list(RESPONSE_NAMES)] = every[list(RESPONSE_NAMES)].astype(float)
-        every[REL_ERROR_WEIGHTED] = eq7(every, targets, weights)
+        every[names] = every[names].astype(float)
+        every[REL_ERROR_WEIGHTED] = eq7(every, targets, weights, names)
         every.insert(0, "run", np.arange(1, len(every) + 1))
         out = every[cols]
     e = out[REL_ERROR_WEIGHTED].to_numpy(float)
@@ -170,6 +173,11 @@ def target_spreads(targets: "TargetsOutcome", tolerance: float) -> dict:
     tolerance the calibration accepts."""
     from ...inference.posterior import TargetSpread
 
+    if targets.series:  # each series' spread, by its columns
+        from ...columns import series_column
+
+        return {series_column(n, r): v for n, t in targets.series.items()
+                for r, v in target_spreads(t, tolerance).items()}
     if targets.detail is not None:
         return TargetSpread.from_targets(targets.detail)
     std = targets.std or {}
@@ -183,8 +191,9 @@ def target_spreads(targets: "TargetsOutcome", tolerance: float) -> dict:
 def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, float], runs: "pd.DataFrame",
            history: "list[tuple[str, pd.DataFrame]]", targets: "TargetsOutcome", best: dict, *, weights,
            tolerance: float, spread: str = "sem", seed: int = 0,
-           diagnostics: list[dict] | None = None,
-           reach: "tuple[dict[str, tuple[float, float]], pd.DataFrame] | None" = None) -> UncertaintyOutcome:
+           diagnostics: list[dict] | dict | None = None,
+           reach: "tuple[dict[str, tuple[float, float]], pd.DataFrame] | None" = None,
+           names=RESPONSE_NAMES) -> UncertaintyOutcome:
     """The uncertainty stage on given inputs.
 
     Parameters
@@ -207,31 +216,28 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
         ``[calibration] tolerance`` (fraction).
     spread : {"sem", "sd"}
     seed : int
-    diagnostics : list of dict, optional
-        The engine's diagnostics of ``runs`` (the packing ensemble's spread).
+    diagnostics : list of dict, or dict, optional
+        The engine's diagnostics of ``runs`` (the packing ensemble's spread); with test series
+        series -> the diagnostics of its runs of ``runs``.
+    names : sequence of str, optional
+        The response columns (default the responses; with test series ``<series>:<response>``);
+        ``weights`` are in their order.
     reach : (box, runs), optional
         The box and the runs of the out-of-reach diagnosis (default ``box`` and ``runs``). The
         paper method passes the screening box (grown to wherever the ascent walked) and every
         run of the study, so the line speaks of the box the user gave, not of the factorial's
         narrowed range.
     """
-    from ...inference.posterior import packing_rel_sd_from, posterior
+    from ...inference.posterior import posterior
 
-    keys = list(box)
+    keys, names = list(box), list(names)
     runs = runs.reset_index(drop=True)
     X = runs[keys].to_numpy(float)
-    Y = runs[list(RESPONSE_NAMES)].to_numpy(float)
+    Y = runs[names].to_numpy(float)
     status = runs["status"].astype(str).tolist()
-    wts = dict(zip(RESPONSE_NAMES, weights))
+    wts = dict(zip(names, weights))
     post, note = None, "ok"
-    pack, n_pack, log_var = {}, 1, None
-    if diagnostics is not None:
-        packings = EnsembleSpread.from_diagnostics(diagnostics)
-        if packings.any:
-            ens = packings.n > 1
-            n_pack = int(np.median(packings.n[ens]))
-            pack = packing_rel_sd_from(Y[ens], np.nan_to_num(packings.sd[ens]), list(RESPONSE_NAMES))
-            log_var = packings.log_var(Y)
+    pack, n_pack, log_var = packing_spread(Y, names, diagnostics)
     try:
         post = posterior(box, X, Y, target_spreads(targets, tolerance), status=status, packing_rel_sd=pack or None,
                          n_packings=n_pack, spread=spread, log_var=log_var, seed=seed)
@@ -250,14 +256,43 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
     if not within:
         r_box, r_runs = reach if reach is not None else (box, runs)
         r_runs = r_runs.reset_index(drop=True)
-        line, diag = _reach(r_box, r_runs[list(r_box)].to_numpy(float), r_runs[list(RESPONSE_NAMES)].to_numpy(float),
+        line, diag = _reach(r_box, r_runs[list(r_box)].to_numpy(float), r_runs[names].to_numpy(float),
                             r_runs["status"].astype(str).tolist(), targets.values, wts, tolerance, err, r_runs)
     info = {"method": method, "tolerance": tolerance, "calibrated_error": err, "within_tolerance": within,
             "line": line, "diagnosis": diag, "box": {k: list(v) for k, v in box.items()}, "held": dict(held),
             "runs": int(len(runs)), "ok_runs": int(sum(s == "ok" for s in status)),
             "posterior": {"ok": post is not None, "note": note, "spread": spread, "packing_rel_sd": pack,
                           "n_packings": n_pack}}
-    return UncertaintyOutcome(post, intervals, corr, convergence(history, targets.values, weights), info)
+    return UncertaintyOutcome(post, intervals, corr, convergence(history, targets.values, weights, names), info)
+
+
+def packing_spread(Y: np.ndarray, names: list[str], diagnostics) -> tuple[dict, int, np.ndarray | None]:
+    """The packing ensemble's spread in the posterior: ``packing_rel_sd`` (column -> relative
+    s.d.), the packings a run averages (median) and ``log_var`` of each run; ``({}, 1, None)``
+    without an ensemble.
+
+    ``diagnostics``: the runs' diagnostics (list, columns :data:`RESPONSE_NAMES`), or with test
+    series series -> its runs' diagnostics (columns ``<series>:<response>``, series by series).
+    """
+    from ...inference.posterior import packing_rel_sd_from
+
+    if diagnostics is None:
+        return {}, 1, None
+    parts = diagnostics if isinstance(diagnostics, dict) else {None: diagnostics}
+    k = len(RESPONSE_NAMES)
+    pack, counts, log_var = {}, [], np.zeros_like(Y)
+    for i, diag in enumerate(parts.values()):
+        packings = EnsembleSpread.from_diagnostics(diag)
+        if not packings.any:
+            continue
+        ens = packings.n > 1
+        cols = names[i * k:(i + 1) * k]
+        counts += packings.n[ens].tolist()
+        pack |= packing_rel_sd_from(Y[ens, i * k:(i + 1) * k], np.nan_to_num(packings.sd[ens]), cols)
+        log_var[:, i * k:(i + 1) * k] = packings.log_var(Y[:, i * k:(i + 1) * k])
+    if not counts:
+        return {}, 1, None
+    return pack, int(np.median(counts)), log_var
 
 
 def _intervals(post, box, held, best) -> "pd.DataFrame":
@@ -299,7 +334,7 @@ def _reach(box, X, Y, status, targets, weights, tolerance, err, runs) -> tuple[s
     # a run in the box is within the tolerance, yet the calibrated set is not (the inverse missed it)
     from ..scoring import eq7
 
-    e = eq7(runs, targets, [weights[r] for r in RESPONSE_NAMES])
+    e = eq7(runs, targets, list(weights.values()), list(weights))
     i = int(np.nanargmin(np.where(np.isfinite(e), e, np.inf)))
     return (f"{head}, yet run {runs['run_id'].iloc[i]} is within it ({100 * e[i]:.3g} %): the inverse search on the "
             "surrogate missed it; more [inverse] candidates or another [surrogate] model should find it."), None
@@ -332,9 +367,18 @@ def run(ctx: "StageContext") -> UncertaintyOutcome:
                            if h is not None], ignore_index=True).drop_duplicates("run_key")
         reach = ({k: (min(lo, float(every[k].min())), max(hi, float(every[k].max()))) for k, (lo, hi) in c.factors.items()},
                  every)
-    out = assess(cal["method"], box, held, runs, history, targets, best, weights=c["inverse"]["weights"],
-                 tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed,
-                 diagnostics=ctx.diagnostics(runs["run_key"].tolist()), reach=reach)
+    if c.series:  # every series' columns, each with its spread (docs/series.md)
+        from ...columns import series_column
+        from ..series import column_weights, response_columns
+
+        names, w = response_columns(c.series), column_weights(c.series, c["inverse"]["weights"])
+        diag = {s.name: ctx.diagnostics(runs[series_column(s.name, "run_key")].tolist()) for s in c.series}
+        out = assess(cal["method"], box, held, runs, history, targets, best, weights=[w[n] for n in names],
+                     tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed, diagnostics=diag, names=names)
+    else:
+        out = assess(cal["method"], box, held, runs, history, targets, best, weights=c["inverse"]["weights"],
+                     tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed,
+                     diagnostics=ctx.diagnostics(runs["run_key"].tolist()), reach=reach)
     out.save(ctx.folder)
     if out.info["posterior"]["note"] != "ok":
         ctx.note(f"no posterior: {out.info['posterior']['note']}")
@@ -350,5 +394,5 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 STAGE = Stage("uncertainty", run=run, load=UncertaintyOutcome.load,
               needs=("targets", "screening", "ascent", "factorial", "verification", "sequential"),
-              config=("calibration", "inverse.weights", "factors", "study.seed"), table=table,
+              config=("calibration", "inverse.weights", "factors", "study.seed", "series"), table=table,
               doc="posterior of the calibrated parameters (95 % intervals), convergence, out-of-reach diagnosis")
