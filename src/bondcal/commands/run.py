@@ -91,6 +91,14 @@ def _print_calibrated(study_dir, intervals: bool):
                           else " (outside the interval: the best run and the posterior disagree)")
         print(f"  {k} = {v:.6g}{extra}")
     r = best["responses"]
+    if "crushing_displacement_m" not in r:  # test series: each series' responses
+        from ..columns import split_series_column
+
+        for s in dict.fromkeys(split_series_column(k)[0] for k in r):
+            print(f"  -> {s}: crushing displacement {r[f'{s}:crushing_displacement_m'] * 1e3:.4g} mm, crushing load "
+                  f"{r[f'{s}:crushing_load_N']:.5g} N")
+        print(f"  (weighted relative error over every series {100 * best['rel_error_weighted']:.3g} %)")
+        return unc
     print(f"  -> crushing displacement {r['crushing_displacement_m'] * 1e3:.4g} mm, crushing load "
           f"{r['crushing_load_N']:.5g} N (weighted relative error {100 * best['rel_error_weighted']:.3g} %)")
     return unc

@@ -105,7 +105,14 @@ def _summary(ctx: ReportContext, missing: list[str]) -> str:
     """The cards at the top: target, calibration error, calibrated X5, runs, completeness."""
     cards = []
     t = ctx.target
-    if t:
+    if t and t.get("source") == "series":  # test series: each series' target
+        from ..columns import split_series_column
+
+        series = list(dict.fromkeys(split_series_column(k)[0] for k in t if ":" in k))
+        cards.append(("targets", f"{len(series)} test series",
+                      "; ".join(f"{s}: {t[f'{s}:crushing_displacement_m'] * 1e3:.3f} mm · "
+                                f"{t[f'{s}:crushing_load_N']:.2f} N" for s in series)))
+    elif t:
         cards.append(("target", f"{t['crushing_displacement_m'] * 1e3:.3f} mm · {t['crushing_load_N']:.2f} N",
                       f"source: {t.get('source', '—')}"))
     best = ctx.results.best()

@@ -267,7 +267,7 @@ class Study:
                 used = h != NOT_USED
                 out["stages"][stage] = {"done": used and done == h, "stale": used and done is not None and done != h,
                                         "old": used and done is not None and rec.get("format") != FORMAT,
-                                        "runs": store.counts(stage) if store else {}}
+                                        "runs": self._counts(store, stage) if store else {}}
                 if not used:
                     out["stages"][stage]["used"] = False
             if store:
@@ -280,6 +280,18 @@ class Study:
         finally:
             if store:
                 store.close()
+        return out
+
+    def _counts(self, store: Store, stage: str) -> dict[str, int]:
+        """Runs per state of ``stage``; with test series, of its runs on every series (``stage@series``)."""
+        if not self.config.series:
+            return store.counts(stage)
+        from .series import label
+
+        out: dict[str, int] = dict(store.counts(stage))
+        for s in self.config.series:
+            for state, n in store.counts(label(stage, s.name)).items():
+                out[state] = out.get(state, 0) + n
         return out
 
     def results(self, stage: str):

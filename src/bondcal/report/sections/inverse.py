@@ -89,12 +89,18 @@ def calibrated(ctx: ReportContext) -> Section:
         sec.add(ctx.table(Table("calibrated_parameters", title, pd.DataFrame(rows), notes=notes)))
         resp = best.get("responses", {})
         t = ctx.target
+        series = bool(t) and t.get("source") == "series"
         if resp and t:
-            cmp = pd.DataFrame([{"response": r, "label": column_label(r), "target": float(t[r]),
+            names = [r for r in resp if r in t] if series else RESPONSE_NAMES  # test series: <series>:<response>
+            cmp = pd.DataFrame([{"response": r, "label": _label(r), "target": float(t[r]),
                                  "DEM": float(resp.get(r, np.nan)), "rel_error": float(relative_error(resp.get(r, np.nan), t[r]))}
-                                for r in RESPONSE_NAMES])
+                                for r in names])
             sec.add(ctx.table(Table("calibrated_responses", "Calibrated responses against the target", cmp,
                                     row_key="response")))
+        if series:  # one curve per series: drawn by a later report
+            sec.add("<p>Each test series' run of the calibrated point is in stages/sequential/results.csv.</p>")
+            ctx.missing(sec, ("calibrated",), stage)
+            return sec
         curve = _best_curve(ctx, best)
         if curve is None:
             sec.add(problem_html([], "The curve of the verification run is not in curves/; only the crushing point is drawn."))
@@ -102,6 +108,14 @@ def calibrated(ctx: ReportContext) -> Section:
                            "Force-travel curve of the calibrated granule over the measured curves."))
     ctx.missing(sec, ("calibrated",), stage)
     return sec
+
+
+def _label(column: str) -> str:
+    """The display label of a response column, ``series: label`` for a test series' column."""
+    from ...columns import split_series_column
+
+    series, response = split_series_column(column)
+    return column_label(response) if series is None else f"{series}: {column_label(response)}"
 
 
 def best_source(best: dict) -> str:

@@ -21,13 +21,15 @@ def section(ctx: ReportContext) -> Section:
     runs, best = out.runs, out.best
     if runs is not None:
         cols = [c for c in ["run", "batch", *factor_order(runs.columns), *RESPONSE_NAMES, *_SPREAD, *REL_ERRORS,
-                            REL_ERROR_WEIGHTED, "status"] if c in runs]
+                            *_series_columns(runs.columns), REL_ERROR_WEIGHTED, "status"] if c in runs]
         t = runs[cols].copy()
         hl = None
         if best and "run" in t:
             t["best"] = t["run"] == best.get("run")
             hl = "best"
         notes = ["Batch 1 is the space-filling start (Latin hypercube); each later batch is one proposal.",
+                 *(["SERIES:...: the run of the point on that test series; y: eq. 7 over every series."]
+                   if any(":" in c for c in cols) else []),
                  "y1, y2: relative errors (%) of the DEM responses to the target; y: their weighted sum, paper eq. 7."]
         if any(c in t for c in _SPREAD):
             notes.append("ensemble_sd_*: s.d. of the response over the run's packings (packing.ensemble); the "
@@ -37,3 +39,12 @@ def section(ctx: ReportContext) -> Section:
     ctx.decisions(sec, "sequential")
     ctx.missing(sec, ("sequential",), "sequential")
     return sec
+
+
+def _series_columns(names) -> list[str]:
+    """With test series: each series' responses, spread and relative errors (``<series>:...``), in
+    ``results.csv`` order."""
+    from ...columns import split_series_column
+
+    shown = {*RESPONSE_NAMES, *_SPREAD, *REL_ERRORS}
+    return [c for c in names if split_series_column(c)[0] is not None and split_series_column(c)[1] in shown]

@@ -25,21 +25,28 @@ def section(ctx: ReportContext) -> Section:
     detail = t.detail if t is not None else None
     per = detail.per_curve if detail is not None else None
     target = ctx.target
+    series = bool(t is not None and t.series)
     if target is None:
         ctx.results.note("targets", "stages/targets/targets.json", "missing", "no target yet")
+    elif series:  # test series: one table of every series' targets (their figures: later)
+        sec.add(ctx.table(_series_table(t)))
+        per = t.per_curve
     else:
         sec.add(ctx.table(_target_table(target, per)))
     fig = ""
-    if detail is not None and t.curves:
+    if series:
+        fig = "<p>The crushing point of each curve of each series is in the table.</p>"
+    elif detail is not None and t.curves:
         from ...experiment import plot_targets
 
         fig = ctx.figure("measured_curves", None, CAPTION, external=lambda path: plot_targets(detail, t.curves, path))
     elif per is not None:
         fig = ctx.figure("measured_curves", lambda: F.measured_curves(ctx.measured, per, target), CAPTION)
     if per is not None:
-        cols = [c for c in ("name", "crushing_displacement_m", "crushing_load_N", "outlier") if c in per]
-        if "name" in per:  # Specimen 2 before Specimen 10
-            per = per.iloc[sorted(range(len(per)), key=lambda i: _natural(str(per["name"].iloc[i])))]
+        cols = [c for c in ("series", "name", "crushing_displacement_m", "crushing_load_N", "outlier") if c in per]
+        if "name" in per:  # Specimen 2 before Specimen 10 (within each series)
+            per = per.iloc[sorted(range(len(per)), key=lambda i: (str(per["series"].iloc[i]) if series else "",
+                                                                  _natural(str(per["name"].iloc[i]))))]
         tab = ctx.table(Table("per_curve", "Crushing point of each measured curve", per[cols]))
         sec.add(f'<div class="grid2"><div>{fig}</div><div class="small">{tab}</div></div>')
     else:
@@ -47,6 +54,19 @@ def section(ctx: ReportContext) -> Section:
     ctx.decisions(sec, "targets")
     ctx.missing(sec, ("targets",), "targets")
     return sec
+
+
+def _series_table(t) -> Table:
+    """Each test series' target (mean of its curves), s.d. and number of curves."""
+    rows = []
+    for name, st in t.series.items():
+        std = st.std or {}
+        rows.append({"series": name, **{r: float(st.values[r]) for r in RESPONSE_NAMES},
+                     **{f"sd_{r}": float(std.get(r) if std.get(r) is not None else np.nan) for r in RESPONSE_NAMES},
+                     "n_curves": int(st.n_curves)})
+    return Table("targets", "Target of each test series and its spread over the repeats", pd.DataFrame(rows),
+                 notes=[f"Source: {len(rows)} test series ([[target.series]]), {t.n_curves} curves; one parameter "
+                        "set is fitted to all of them (docs/series.md)."])
 
 
 def _target_table(t: dict, per: pd.DataFrame | None) -> Table:
