@@ -566,6 +566,37 @@ case("run-curves-glob-matches-fifo", ["tester", "named pipe"], study="analytic")
 case("run-curves-huge-sparse", ["tester", "MiB"], study="analytic")(
     lambda d: ["run", _curves_study(d, lambda s: _sparse(s / "tester-1.csv", 100 * 1024**2)), "--no-progress"])
 
+# --- test series ([[target.series]], docs/series.md): each bad series is one line, nothing stored lost
+SERIES = ('[[target.series]]\nname = "big"\ncurves = ["big/*.csv"]\n'
+          '[[target.series]]\nname = "small"\ncurves = ["small/*.csv"]\n[target.series.model]\n'
+          '"granule.diameter" = 3.0e-3\n')
+
+
+def _series_study(d, old="", new="", method="sequential", engine="analytic"):
+    """The analytic study as a study with two test series (one curve file each), ``old`` -> ``new``
+    in its series tables."""
+    for name in ("big", "small"):
+        write(d / "study" / name / "t1.csv", CURVE)
+    series = SERIES.replace(old, new) if old else SERIES + new
+    _edit_study(d, 'name = "analytic"', f'name = "{engine}"')
+    _edit_study(d, None, f'\n[calibration]\nmethod = "{method}"\n')
+    return _edit_study(d, "crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n", series)
+
+
+for _id, _old, _new, _names, _kw in (
+        ("series-without-curves", 'curves = ["small/*.csv"]\n', "", ["small", "curves"], {}),
+        ("series-glob-matches-nothing", "small/*.csv", "nope/*.csv", ["small", "nope/*.csv"], {}),
+        ("series-duplicate-name", 'name = "small"', 'name = "big"', ["'big'", "two series"], {}),
+        ("series-unknown-override-key", '"granule.diameter"', '"granule.diamter"', ["small", "granule.diamter"], {}),
+        ("series-unknown-key", 'name = "small"', 'name = "small"\ncolour = "red"', ["small", "colour"], {}),
+        ("series-single-table", "[[target.series]]\nname = \"big\"\ncurves = [\"big/*.csv\"]\n[[target.series]]",
+         "[target.series]", ["target.series", "array"], {}),
+        ("series-paper-method", "", "", ["[target.series]", "sequential"], {"method": "paper"}),
+        ("series-granule-over-budget", "3.0e-3", "30e-3", ["small", "granule.diameter"], {"engine": "builtin"})):
+    case(f"run-{_id}", _names, study="analytic")(
+        lambda d, o=_old, n=_new, kw=_kw: ["run", _series_study(d, o, n, **kw), "--no-progress"])
+
+
 # --- 8. speed of refusal: size first (a 50 MB config is refused before it is parsed)
 case("run-config-50MB", ["study.toml", "MiB"])(
     lambda d: ["run", write(d / "x" / "study.toml", "# padding\n" * 5_000_000), "--no-progress"])
