@@ -137,10 +137,20 @@ def simulate(ctx: "StageContext", points: list[dict[str, float]]) -> "pd.DataFra
     series = ctx.config.series
     if not series:
         return ctx.campaign(points)
-    from ..series import combine_runs
+    from ..campaign import PendingRuns
+    from ..series import combine_runs, label
 
-    return combine_runs({s.name: ctx.campaign(points, series=s.name) for s in series}, list(ctx.config.factors),
-                        ctx.name)
+    runs, waiting = {}, []
+    for s in series:  # every series planned before an engine that does not simulate stops the study
+        try:
+            runs[s.name] = ctx.campaign(points, series=s.name)
+        except PendingRuns as exc:
+            waiting.append((label(ctx.name, s.name), str(exc)))
+    if waiting:
+        more = f" The runs of {', '.join(w for w, _ in waiting[1:])} wait too: export them the same way." \
+            if len(waiting) > 1 else ""
+        raise PendingRuns(waiting[0][1] + more)
+    return combine_runs(runs, list(ctx.config.factors), ctx.name)
 
 
 def _spread(ctx: "StageContext", runs):

@@ -1,0 +1,239 @@
+"""Several test series in one study (``[[target.series]]``, docs/series.md), as a user runs them:
+through the CLI, on the analytic (closed-form) engine.
+
+Two series of synthetic tester curves, the paper's 3.98 mm granule and a 3 mm one, made from one
+parameter set: one parameter set is fitted to both, every design point runs once per series
+(stored as ``sequential@<series>``), an interrupted study resumes without simulating anything
+twice, the external engine gets each series' runs exported, and the study without series hashes
+as before.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+import sqlite3
+from contextlib import redirect_stdout
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bondcal.cli import main
+from bondcal.columns import RESPONSE_NAMES, series_column
+from bondcal.core.model import Model
+from bondcal.engines.analytic import AnalyticEngine
+from bondcal.experiment import compute_targets, read_curves
+from bondcal.experiment.synthetic import synthetic_curve, write_bluehill2
+
+from study_helpers import write_study
+
+#: The parameter set the curves are made from (inside the [factors] box of study_helpers).
+TRUTH = {"bond.normal_stiffness_per_area": 8.5e9, "bond.shear_stiffness_per_area": 1.5e10,
+         "bond.critical_normal_stress": 5e5, "bond.critical_shear_stress": 1.0e6, "bond.radius": 0.2e-3}
+DIAMETERS_M = {"big": 3.98e-3, "small": 3.0e-3}
+SERIES = ('[[target.series]]\nname = "big"\ncurves = ["big/*.csv"]\n'
+          '[[target.series]]\nname = "small"\ncurves = ["small/*.csv"]\n[target.series.model]\n'
+          '"granule.diameter" = 3.0e-3\n')
+SEQUENTIAL = '[calibration]\nmethod = "sequential"\n[sequential]\nbatch_size = 2\nn_init = 6\nmax_runs = 24\n'
+
+
+def _series_study(d: Path, engine: str = "analytic") -> Path:
+    """A study of two series, four synthetic curves each (their crushing points 2 % apart)."""
+    rng = np.random.default_rng(0)
+    for name, diameter in DIAMETERS_M.items():
+        y1, y2 = AnalyticEngine().responses({**TRUTH, "granule.diameter": diameter})
+        (d / name).mkdir(parents=True, exist_ok=True)
+        for i in range(4):
+            f = 1 + 0.02 * (i - 1.5)
+            write_bluehill2(d / name / f"s{i}.csv", synthetic_curve(rng, round(y1 * f / 1e-6) * 1e-6, y2 * f),
+                            specimen=str(i + 1))
+    p = write_study(d, extra=SEQUENTIAL)
+    text = p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n", SERIES)
+    p.write_text(text.replace('name = "analytic"', f'name = "{engine}"'))
+    return p
+
+
+def _plan(d: Path) -> list[tuple[str, str, str]]:
+    """(stage label, run id, point JSON) of every plan row, in order."""
+    con = sqlite3.connect(d / "store.sqlite")
+    try:
+        return con.execute("SELECT p.stage, p.run_id, r.point FROM plan p JOIN runs r USING (run_key) "
+                           "ORDER BY p.stage, p.run").fetchall()
+    finally:
+        con.close()
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory) -> tuple[Path, int, str]:
+    """The two-series study run to the end (report included) through the CLI."""
+    d = tmp_path_factory.mktemp("series") / "study"
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        rc = main(["run", str(_series_study(d)), "--no-progress"])
+    return d, rc, buf.getvalue()
+
+
+def test_the_calibrated_point_fits_both_series(done):
+    d, rc, out = done
+    assert rc == 0, out
+    best = json.loads((d / "stages/sequential/best.json").read_text())
+    assert best["rel_error_weighted"] <= 0.01
+    errors = []
+    for name, diameter in DIAMETERS_M.items():  # simulated again here, measured again from the files
+        y = AnalyticEngine().responses({**best["parameters"], "granule.diameter": diameter})
+        t = compute_targets(read_curves(sorted((d / name).glob("*.csv"))))
+        errors += [abs(y[0] - t.displacement_m) / t.displacement_m, abs(y[1] - t.load_N) / t.load_N]
+    assert np.mean(errors) <= 0.01 + 1e-9 and max(errors) <= 0.04  # eq. 7, equal weights
+    assert "-> small: crushing displacement" in out and "-> big: crushing displacement" in out
+
+
+def test_every_point_runs_once_on_each_series_model(done):
+    d, _, _ = done
+    plan = _plan(d)
+    by = {s: [(rid, pt) for st_, rid, pt in plan if st_ == s] for s in {p[0] for p in plan}}
+    assert set(by) == {"sequential@big", "sequential@small"}  # no run stored under the bare stage
+    big, small = by["sequential@big"], by["sequential@small"]
+    assert [pt for _, pt in big] == [pt for _, pt in small] and big[0][0] == "sequential@big-001"
+    runs = pd.read_csv(d / "stages/sequential/results.csv")
+    assert len(runs) == len(big) and (runs["big:run_key"] != runs["small:run_key"]).all()
+    # the 3 mm granule crushes earlier and at a lower load than the 3.98 mm one, point by point
+    for r in RESPONSE_NAMES:
+        assert (runs[series_column("small", r)] < runs[series_column("big", r)]).all()
+
+
+def test_each_series_has_its_own_targets_and_the_report_shows_them(done):
+    d, _, _ = done
+    doc = json.loads((d / "stages/targets/targets.json").read_text())
+    per = pd.read_csv(d / "stages/targets/per_curve.csv")
+    assert doc["source"] == "series" and per["series"].value_counts().to_dict() == {"big": 4, "small": 4}
+    for name in DIAMETERS_M:
+        t = compute_targets(read_curves(sorted((d / name).glob("*.csv"))))
+        assert doc[series_column(name, "crushing_load_N")] == pytest.approx(t.load_N, rel=1e-12)
+        assert doc["series"][name]["crushing_displacement_m"] == pytest.approx(t.displacement_m, rel=1e-12)
+    shown = pd.read_csv(d / "report/tables/targets.csv")
+    assert shown["series"].tolist() == ["big", "small"]
+    assert 'data-complete="false"' not in (d / "report/report.html").read_text()
+
+
+def test_the_posterior_uses_every_series_column(done):
+    d, _, _ = done
+    post = json.loads((d / "stages/uncertainty/posterior.json").read_text())
+    cols = [series_column(s, r) for s in DIAMETERS_M for r in RESPONSE_NAMES]
+    assert list(post["targets"]) == cols
+    for s in DIAMETERS_M:  # each column's spread is its own series' repeats (standard error of the mean)
+        t = compute_targets(read_curves(sorted((d / s).glob("*.csv"))))
+        sem = t.std_load_N / np.sqrt(t.n) / t.load_N
+        assert post["diagnostics"]["obs_rel_sd"][series_column(s, "crushing_load_N")] == pytest.approx(sem, rel=1e-6)
+
+
+def test_status_counts_the_runs_of_every_series(done, capsys):
+    d, _, _ = done
+    n = len(_plan(d))
+    capsys.readouterr()
+    assert main(["status", str(d)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("sequential"))
+    assert row.split()[2] == str(n)
+
+
+def test_an_interrupted_series_study_resumes_without_simulating_again(done, tmp_path, monkeypatch):
+    d0, _, _ = done
+    from bondcal.study.campaign import Campaigns
+
+    calls = {"n": 0}
+    real = Campaigns.__call__
+
+    def interrupted(self, stage, points, series=None):
+        calls["n"] += 1
+        if calls["n"] == 4:  # the start on both series stored; Ctrl-C in the first proposal on 'big'
+            real(self, stage, points[:-1], series=series)
+            raise KeyboardInterrupt
+        return real(self, stage, points, series=series)
+
+    d = tmp_path / "study"
+    p = _series_study(d)
+    monkeypatch.setattr(Campaigns, "__call__", interrupted)
+    assert main(["run", str(p), "--no-progress", "--until", "sequential"]) == 130
+    monkeypatch.setattr(Campaigns, "__call__", real)
+    assert main(["run", str(p), "--no-progress", "--until", "sequential"]) == 0
+    assert _plan(d) == _plan(d0)  # the same proposals on both series
+    con = sqlite3.connect(d / "store.sqlite")
+    assert {a for (a,) in con.execute("SELECT attempts FROM runs")} == {1}  # nothing simulated twice
+    con.close()
+
+
+def test_the_external_engine_exports_and_imports_each_series(tmp_path, capsys):
+    d = tmp_path / "study"
+    p = _series_study(d, engine="external")
+    assert main(["run", str(p), "--no-progress"]) == 3
+    assert main(["export-design", str(d), "--stage", "sequential"]) == 2  # the runs are per series
+    assert "sequential@big" in capsys.readouterr().err
+    for name, diameter in DIAMETERS_M.items():
+        label = f"sequential@{name}"
+        assert main(["export-design", str(d), "--stage", label]) == 0
+        out = d / "external" / label
+        assert json.loads((out / "model.json").read_text())["fixed_parameters"]["granule.diameter"] == diameter
+        rows = list(csv.reader((out / "design.csv").open()))
+        header, units, body = rows[0], rows[1], rows[2:]
+        points = [{k: float(v) * {"mm": 1e-3}.get(u, 1.0) for k, u, v in zip(header[1:], units[1:], r[1:])}
+                  for r in body]
+        res = AnalyticEngine().evaluate(Model({"granule.diameter": diameter}), points)
+        table = d / f"{name}.csv"
+        table.write_text("run_id,crushing_displacement,crushing_load\nunit,m,N\n" + "".join(
+            f"{r[0]},{x.crushing_displacement_m!r},{x.crushing_load_N!r}\n" for r, x in zip(body, res)))
+        assert main(["import-results", str(d), str(table), "--stage", label]) == 0
+    n = len(_plan(d))
+    assert main(["run", str(p), "--no-progress"]) == 3  # the start is in: the next batch waits
+    assert len(_plan(d)) > n
+
+
+def test_declaring_series_leaves_a_study_without_series_hashed_as_before(tmp_path):
+    from bondcal.study.config import load
+    from bondcal.study.stages import pipeline
+
+    c = load(write_study(tmp_path / "plain", extra=SEQUENTIAL))
+    assert not c.series and not c.hashed("series") and "series" not in c.select("*")
+    up: dict[str, str] = {}
+    for s in pipeline():
+        without = replace(s, config=tuple(x for x in s.config if x != "series"))
+        assert s.inputs_hash(c, up) == without.inputs_hash(c, up)
+        up[s.name] = s.inputs_hash(c, up)
+
+
+def test_a_series_config_is_the_base_model_overridden(done):
+    from bondcal.study.config import load
+
+    c = load(done[0] / "study.toml")
+    big, small = c.series
+    assert small.config.model["granule.diameter"] == 3.0e-3 and big.config.model == c.model
+    assert {k: v for k, v in small.config.model.items() if k != "granule.diameter"} == \
+        {k: v for k, v in c.model.items() if k != "granule.diameter"}
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(1e-3, 1e3), min_size=1, max_size=4), st.tuples(st.floats(0, 1), st.floats(1e-3, 1)))
+def test_eq7_weights_are_series_weight_times_response_weight(weights, response_w):
+    from bondcal.study.series import Series, column_weights
+
+    series = tuple(Series(f"s{i}", ("x",), {}, w, {}, None) for i, w in enumerate(weights))
+    got = column_weights(series, list(response_w))
+    assert sum(got.values()) == pytest.approx(1.0)
+    total = sum(weights) * sum(response_w)
+    for s in series:
+        for r, w in zip(RESPONSE_NAMES, response_w):
+            assert got[series_column(s.name, r)] == pytest.approx(s.weight * w / total, rel=1e-9, abs=1e-15)
+
+
+def test_a_study_folder_copied_elsewhere_keeps_its_series_runs(done, tmp_path):
+    d = tmp_path / "copy"
+    shutil.copytree(done[0], d)
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert main(["run", str(d / "study.toml"), "--no-progress"]) == 0
+    assert "ran nothing" in buf.getvalue()
