@@ -237,3 +237,32 @@ def test_a_study_folder_copied_elsewhere_keeps_its_series_runs(done, tmp_path):
     with redirect_stdout(buf):
         assert main(["run", str(d / "study.toml"), "--no-progress"]) == 0
     assert "ran nothing" in buf.getvalue()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(2, 6), st.lists(st.integers(1, 8), min_size=2, max_size=2), st.integers(0, 2**16))
+def test_each_series_packing_spread_is_its_own_runs(n_runs, sizes, seed):
+    """With series, each column's packing spread and log-variance are those of its series' runs alone."""
+    from bondcal.study.ensemble import ENSEMBLE_SD, EnsembleSpread, SeriesSpread
+    from bondcal.study.stages.uncertainty import packing_spread
+
+    rng = np.random.default_rng(seed)
+    Y = rng.uniform(1e-4, 100, (n_runs, 4))
+    diag = {s: [{"ensemble_size": n, **{ENSEMBLE_SD[r]: float(rng.uniform(0, 1e-3 if r.endswith("_m") else 5))
+                                        for r in RESPONSE_NAMES}} for _ in range(n_runs)]
+            for s, n in zip(("big", "small"), sizes)}
+    cols = [series_column(s, r) for s in diag for r in RESPONSE_NAMES]
+    pack, n_pack, log_var = packing_spread(Y, cols, diag)
+    parts = {s: EnsembleSpread.from_diagnostics(d) for s, d in diag.items()}
+    if max(sizes) == 1:
+        assert (pack, n_pack, log_var) == ({}, 1, None)
+        return
+    lv = SeriesSpread({s: p if p.any else None for s, p in parts.items()}).log_var(Y)
+    np.testing.assert_allclose(log_var, lv)
+    for i, (s, p) in enumerate(parts.items()):
+        alone, _, alone_lv = packing_spread(Y[:, 2 * i:2 * i + 2], list(RESPONSE_NAMES), diag[s])
+        if p.any:
+            assert {series_column(s, r): v for r, v in alone.items()} == {k: pack[k] for k in cols[2 * i:2 * i + 2]}
+            np.testing.assert_allclose(log_var[:, 2 * i:2 * i + 2], alone_lv)
+        else:
+            assert not log_var[:, 2 * i:2 * i + 2].any() and alone_lv is None
