@@ -230,13 +230,29 @@ def test_eq7_weights_are_series_weight_times_response_weight(weights, response_w
             assert got[series_column(s.name, r)] == pytest.approx(s.weight * w / total, rel=1e-9, abs=1e-15)
 
 
-def test_a_study_folder_copied_elsewhere_keeps_its_series_runs(done, tmp_path):
+@pytest.mark.parametrize("old, new, names", [
+    ('name = "small"', 'name = "big"', ["'big'", "two series"]),
+    ('"granule.diameter"', '"granule.diamter"', ["[target.series] small model", "granule.diamter"]),
+    ('curves = ["small/*.csv"]\n', "", ["[target.series] small", "curves"]),
+    ("small/*.csv", "smal/*.csv", ["[target.series] small", "smal/*.csv"])])
+def test_a_bad_series_is_one_line_and_keeps_the_stored_runs(done, tmp_path, capsys, old, new, names):
     d = tmp_path / "copy"
     shutil.copytree(done[0], d)
+    toml = d / "study.toml"
+    good = toml.read_text()
+    before = sqlite3.connect(d / "store.sqlite").execute("SELECT run_key, status FROM runs ORDER BY run_key").fetchall()
+    capsys.readouterr()
+    toml.write_text(good.replace(old, new, 1))
+    assert main(["run", str(toml), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and all(n in err for n in names) and "Traceback" not in err, err
+    toml.write_text(good)
     buf = io.StringIO()
     with redirect_stdout(buf):
-        assert main(["run", str(d / "study.toml"), "--no-progress"]) == 0
-    assert "ran nothing" in buf.getvalue()
+        assert main(["run", str(toml), "--no-progress"]) == 0
+    assert "ran nothing" in buf.getvalue()  # every stage still done from the same runs
+    assert sqlite3.connect(d / "store.sqlite").execute("SELECT run_key, status FROM runs ORDER BY run_key").fetchall() \
+        == before
 
 
 @settings(max_examples=30, deadline=None)
