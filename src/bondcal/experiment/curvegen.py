@@ -20,6 +20,8 @@ after the test). Every curve knows its true crushing point:
 
 :func:`random_tester_curve` draws every feature from documented ranges; :func:`export_columns`
 gives the columns in a tester's units and sign convention (kN, compression negative).
+:func:`dress_engine_curve` records an engine's curve the same way (the tester's sampling, noise,
+clipping, quantisation), keeping the engine's crushing point: synthetic data at known parameters.
 """
 
 from __future__ import annotations
@@ -210,23 +212,8 @@ def tester_curve(
     tail[:fall_n] = np.maximum(fall, tail[:fall_n])
     clean[p + 1:] = tail
 
-    # recording: noise, clipping, resolution
-    f = clean + rng.normal(0.0, noise_N, n) if noise_N > 0 else clean.copy()
-    # the granule fails at its maximum: no earlier recorded sample above the failure sample
-    f[p] = max(f[p], clean[p])
-    f[:p] = np.minimum(f[:p], f[p] - 2 * max(resolution_N, 1e-9 * P))
-    if clip_at_zero:
-        f = np.maximum(f, 0.0)
-    if resolution_N > 0:
-        f = np.round(f / resolution_N) * resolution_N
-    load = float(f[p])
-
-    # artefacts away from the failure sample
-    far = np.flatnonzero(np.abs(np.arange(n) - p) > 3)
-    for k in rng.choice(far, size=min(int(spikes), far.size), replace=False):
-        f[k] += max(2.0, rng.uniform(0.2, 1.0) * abs(f[k]))
-    for k in rng.choice(far, size=min(int(dropouts), far.size), replace=False):
-        f[k] = 0.0
+    f, load = _record(rng, clean, p, noise_N=noise_N, clip_at_zero=clip_at_zero, resolution_N=resolution_N,
+                      spikes=spikes, dropouts=dropouts)
     if start_at_preload:  # the record starts at the preload, its travel zeroed there
         j0 = int(np.argmax(clean >= preload_N))
         toe_origin -= x[j0]
@@ -242,6 +229,113 @@ def tester_curve(
                  dropouts=int(dropouts), residual=r, flat_tail=int(flat_tail),
                  approach_m=approach_m, resolution_N=resolution_N)
     return TesterCurve(t, x, f, float(contact), float(x[p] - contact), load, p, toe_origin, feats)
+
+
+def _record(rng: np.random.Generator, clean: np.ndarray, p: int, *, noise_N: float, clip_at_zero: bool,
+            resolution_N: float, spikes: int, dropouts: int) -> tuple[np.ndarray, float]:
+    """The recorded force (N) of the noise-free force ``clean`` failing at sample ``p``, and its
+    load at ``p``: load-cell noise, no earlier sample above the failure sample, clipping at zero,
+    quantisation, then spikes and dropouts more than three samples from ``p``."""
+    n = clean.size
+    f = clean + rng.normal(0.0, noise_N, n) if noise_N > 0 else clean.copy()
+    # the granule fails at its maximum: no earlier recorded sample above the failure sample
+    f[p] = max(f[p], clean[p])
+    f[:p] = np.minimum(f[:p], f[p] - 2 * max(resolution_N, 1e-9 * abs(float(clean[p]))))
+    if clip_at_zero:
+        f = np.maximum(f, 0.0)
+    if resolution_N > 0:
+        f = np.round(f / resolution_N) * resolution_N
+    load = float(f[p])
+    far = np.flatnonzero(np.abs(np.arange(n) - p) > 3)
+    for k in rng.choice(far, size=min(int(spikes), far.size), replace=False):
+        f[k] += max(2.0, rng.uniform(0.2, 1.0) * abs(f[k]))
+    for k in rng.choice(far, size=min(int(dropouts), far.size), replace=False):
+        f[k] = 0.0
+    return f, load
+
+
+def dress_engine_curve(
+    rng: np.random.Generator,
+    travel_m,
+    force_N,
+    *,
+    drop_fraction: float = 0.3,
+    contact_N: float = 0.05,
+    step_m: float = 2.5e-6,
+    speed_m_s: float = 5e-5,
+    approach_m: float = 30e-6,
+    after_m: float = 50e-6,
+    noise_N: float = 0.05,
+    clip_at_zero: bool = True,
+    resolution_N: float = 0.01,
+    spikes: int = 0,
+    dropouts: int = 0,
+    flat_tail: int = 0,
+) -> TesterCurve:
+    """An engine's force-travel curve as a tester records it (SYNTHETIC), with its known crushing point.
+
+    The engine's curve is sampled every ``step_m`` of travel on a grid with one sample on the
+    engine's failure record (linear interpolation between records, no force before the record
+    starts), from ``approach_m`` before the engine's first contact to ``after_m`` past the
+    engine's drop; then the recording artefacts of :func:`tester_curve` (noise, clipping, quantisation,
+    spikes, dropouts, a flat tail).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the noise and artefacts.
+    travel_m, force_N : array_like, shape (n,)
+        The engine's record: platen travel (m, increasing; any origin) and force (N).
+    drop_fraction, contact_N : float
+        The detector's settings (fraction, N) that found the engine's crushing point: the
+        engine's contact threshold (0.05 N times ``granule.force_scale`` for the built-in one).
+    step_m, speed_m_s : float
+        Travel between samples (m) and crosshead speed (m/s) of the tester.
+    approach_m, after_m : float
+        Travel recorded before the engine's first contact, and after the record where the
+        engine's detector saw the drop (m), as far as the engine's record reaches.
+    noise_N, clip_at_zero, resolution_N, spikes, dropouts, flat_tail
+        As in :func:`tester_curve`. A spike before failure may be taken for the peak: keep 0.
+
+    Returns
+    -------
+    TesterCurve
+        ``crushing_displacement_m`` is the engine's (from its first contact record to its failure
+        record); ``contact_m`` the engine's first contact on the tester's travel, which falls
+        between samples; ``crushing_load_N`` the recorded force at the failure sample.
+
+    Raises
+    ------
+    ValueError
+        When the detector finds no crushing point on the engine's curve.
+    """
+    from ..core.crushing import detect_crushing
+
+    x = np.asarray(travel_m, dtype=float)
+    y = np.asarray(force_N, dtype=float)
+    cp = detect_crushing(x, y, drop_fraction=drop_fraction, contact_threshold_N=contact_N, source="the engine curve")
+    if not cp.found:
+        raise ValueError(f"the engine curve has no crushing point: {cp.reason}")
+    peak_m, contact = float(x[cp.peak_index]), float(x[cp.contact_index])
+    n_pre = int(math.ceil((peak_m - contact + approach_m) / step_m))
+    # after_m past the engine's drop record: a drop that the noise-free record shows at one record
+    # only may be lost on the tester's grid, and the sustained fall after it must be there
+    end_m = min(float(x[-1]), float(x[cp.drop_index]) + after_m)
+    n_post = max(int(math.floor((end_m - peak_m) / step_m)), 0)
+    grid = peak_m + np.arange(-n_pre, n_post + 1) * step_m
+    clean = np.interp(grid, x, y, left=0.0)
+    clean[n_pre] = float(y[cp.peak_index])
+    f, load = _record(rng, clean, n_pre, noise_N=noise_N, clip_at_zero=clip_at_zero, resolution_N=resolution_N,
+                      spikes=spikes, dropouts=dropouts)
+    t_x = grid - grid[0]
+    if flat_tail > 0:
+        t_x = np.concatenate([t_x, np.full(flat_tail, t_x[-1])])
+        f = np.concatenate([f, np.full(flat_tail, f[-1])])
+    feats = dict(noise_N=noise_N, clip_at_zero=clip_at_zero, step_m=step_m, spikes=int(spikes),
+                 dropouts=int(dropouts), flat_tail=int(flat_tail), approach_m=approach_m,
+                 resolution_N=resolution_N, engine_load_N=float(y[cp.peak_index]))
+    return TesterCurve(np.arange(t_x.size) * (step_m / speed_m_s), t_x, f, contact - float(grid[0]),
+                       float(cp.displacement_m), load, n_pre, math.nan, feats)
 
 
 def random_tester_curve(rng: np.random.Generator, *, seating_toe: bool | None = None) -> TesterCurve:
