@@ -90,8 +90,8 @@ def test_profiles_render_every_key_and_validate(tmp_path, profile):
     c = validate(raw)
     assert len(c.factors) == 5
     assert c["factorial"]["levels"] == {"paper": 4, "paper-replay": 4, "edem": 4, "quick": 3, "reach": 5,
-                                        "fast": 4}[profile]
-    assert c["calibration"]["method"] == ("sequential" if profile == "fast" else "paper")
+                                        "fast": 4, "series": 4}[profile]
+    assert c["calibration"]["method"] == ("sequential" if profile in ("fast", "series") else "paper")
     if profile == "reach":  # screened around where the built-in model meets the target
         assert all(lo < v < hi for v, (lo, hi) in zip((8e11, 1.6e12, 8e6, 1.6e7, 0.25e-3),
                                                       c.factors.values()))

@@ -86,7 +86,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key("str", "study", "name shown in the report"),
         "seed": Key("int", 1, "seed of every random choice (designs, data split, PSO, inverse starts)", lo=0,
                     hi=2**32 - 1, hi_closed=True, limit=None),
-        "profile": Key("str", "paper", "profile the file was written from (informative)", choices=("quick", "paper", "paper-replay", "edem", "reach", "fast", "custom")),
+        "profile": Key("str", "paper", "profile the file was written from (informative)", choices=("quick", "paper", "paper-replay", "edem", "reach", "fast", "series", "custom")),
     },
     "target": {
         "crushing_displacement_m": Key("float", None, "measured crushing displacement (give the values, or curves)", "m", lo=0, lo_closed=False),

@@ -13,6 +13,10 @@ example. The profiles of the paper's coated fertilizer study (:data:`PROFILE_HEL
   a smaller swarm, for a first look in minutes;
 * ``fast``: the same targets, box and granule, calibrated by the sequential method (stops
   at the first run within the tolerance, at most :data:`FAST_MAX_RUNS` runs; docs/calibration.md).
+* ``series``: the sequential method on three size classes of the same granule at once
+  (``[[target.series]]``, :data:`SERIES`), on SYNTHETIC curves made by the engine at known
+  parameters (``bondcal/data/series-example``, its ``truth.json``; docs/targets.md, "The series
+  example").
 """
 
 from __future__ import annotations
@@ -104,6 +108,24 @@ _QUICK_TRAINING = {
     "verification": {"rounds": 4},
 }
 
+#: The series profile's size classes (examples/series/make_series_curves.py): name, curves (relative
+#: to the study folder) and the model override of each; the paper's 3.98 mm and the ISO 565 R40/3
+#: sieve openings on either side of 4.00 mm. ``d4.75`` is the held-out class of the data's
+#: truth.json (calibrate on the other two, predict it).
+SERIES: list[dict[str, Any]] = [
+    {"name": name, "curves": [f"tests/{name}/Specimen_RawData_*.csv"], "weight": 1.0,
+     "model": {"granule.diameter": d}}
+    for name, d in (("d3.35", 3.35e-3), ("d3.98", 3.98e-3), ("d4.75", 4.75e-3))
+]
+
+#: The engine's contact threshold on the EDEM-equivalent granule (N): 0.05 N x its force scale
+#: (docs/features.md). The series example's curves come from that engine, so their targets use it.
+EDEM_CONTACT_THRESHOLD_N = 0.05 * EDEM_MODEL["granule.force_scale"]
+
+#: The packaged data folder (under bondcal/data) each profile's ``bondcal init`` copies.
+PROFILE_DATA = {"series": "series-example"}
+_DEFAULT_DATA = "coated-fertilizer"
+
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # the paper's workflow and run counts on the EDEM-equivalent granule, the ascent derived
     "paper": _ROUNDS,
@@ -121,6 +143,10 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     # stops at the first run within the tolerance or at FAST_MAX_RUNS runs, without the stall
     # rule, which the packing scatter of the paper's target trips early
     "fast": {"calibration": {"method": "sequential"}, "sequential": {"max_runs": FAST_MAX_RUNS, "stall_runs": 0}},
+    # three size classes in one sequential calibration, on the SYNTHETIC engine-made series data
+    "series": {"study": {"name": "coated-fertilizer-series"},
+               "target": {"curves": None, "contact_threshold_N": EDEM_CONTACT_THRESHOLD_N, "series": SERIES},
+               "calibration": {"method": "sequential"}, "sequential": {"max_runs": FAST_MAX_RUNS, "stall_runs": 0}},
 }
 
 #: One line per profile for ``bondcal init --help``.
@@ -131,6 +157,7 @@ PROFILE_HELP = {
     "quick": "the paper's method with fewer runs (3 factorial levels, a smaller swarm): the demo",
     "reach": "the quick workflow on bondcal's own granule, screened where it can meet the paper's target",
     "fast": f"sequential calibration in the paper's box (at most {FAST_MAX_RUNS} runs) with 95 %% intervals",
+    "series": "sequential calibration on three size classes (3.35, 3.98, 4.75 mm) of SYNTHETIC engine-made curves",
 }
 
 #: Examples shown (commented out) for keys decided automatically.
@@ -166,6 +193,22 @@ def _unit(key) -> str:
     return f" [{key.unit}]" if key.unit else ""
 
 
+def _series_tables(series: list[dict[str, Any]]) -> list[str]:
+    """The ``[[target.series]]`` tables (lines) of ``series``; none for a single-target study."""
+    if not series:
+        return []
+    out = ["# [[target.series]]: one measured series each (its name, its curves and its weight in the",
+           "# error), [target.series.model]: what differs from [model] for it; [target] has no curves then.",
+           ""]
+    for sr in series:
+        out += ["[[target.series]]", f"name = {_toml(sr['name'])}", f"curves = {_toml(sr['curves'])}",
+                f"weight = {_toml(sr.get('weight', 1.0))}", "[target.series.model]"]
+        for k, v in sr.get("model", {}).items():
+            out.append(f"{json.dumps(k)} = {_toml(v)}  # {PARAMETERS[k].unit}")
+        out.append("")
+    return out
+
+
 def render(profile: str = "paper") -> str:
     """The commented study.toml of ``profile`` (a key of :data:`PROFILES`)."""
     if profile not in PROFILES:
@@ -187,6 +230,11 @@ def render(profile: str = "paper") -> str:
         "# Run:   bondcal run study.toml        Status: bondcal status .       Docs: docs/study.md",
         "",
     ]
+    if values["target"].get("series"):
+        out[0] = f"# bondcal study: the paper's coated fertilizer in three size classes, profile '{profile}'."
+        out[-1:] = ["# The curves in tests/d*/ are SYNTHETIC: made by the built-in engine at the known parameters",
+                    "# of truth.json (examples/series/make_series_curves.py; docs/targets.md, 'The series example').",
+                    "# Held-out check: calibrate on d3.35 and d3.98 only, then predict d4.75.", ""]
     for section, keys in SCHEMA.items():
         out.append(f"[{section}]")
         if section == "engine":
@@ -195,7 +243,7 @@ def render(profile: str = "paper") -> str:
         for name, key in keys.items():
             if section == "ascent" and name in ("base", "factorial_range", "step", "limits"):
                 continue  # written as sub-tables below
-            if key.kind == "table":
+            if key.kind == "table" or (section, name) == ("target", "series"):
                 continue  # sub-tables are written after the section's keys
             v = values.get(section, {}).get(name, key.default)
             doc = f"# {key.doc}{_unit(key)}"
@@ -212,6 +260,7 @@ def render(profile: str = "paper") -> str:
         if section == "target":
             out += ["", "# options of the curve reader (docs/experiment.md), e.g. displacement_unit = \"mm\"",
                     "[target.reader]", ""]
+            out += _series_tables(values["target"].get("series") or [])
             continue
         if section == "surrogate":
             out += ["", "# further surrogate options (docs/surrogate.md), e.g. trainer = \"gd\"", "# [surrogate.options]"]
@@ -268,18 +317,38 @@ def render(profile: str = "paper") -> str:
     return "\n".join(out)
 
 
-def example_curves() -> list[Path]:
-    """The packaged example tester curves (SYNTHETIC; see examples/coated-fertilizer)."""
-    root = resources.files("bondcal") / "data" / "coated-fertilizer" / "tests"
+def example_curves(profile: str = "paper") -> list[Path]:
+    """The packaged example tester curves of ``profile`` (SYNTHETIC; see examples/coated-fertilizer
+    and examples/series), in the order of their specimen numbers within each folder."""
+    root = resources.files("bondcal") / "data" / PROFILE_DATA.get(profile, _DEFAULT_DATA)
     try:
-        return sorted((Path(str(p)) for p in root.iterdir() if p.name.endswith(".csv")),
-                      key=lambda p: int("".join(c for c in p.stem if c.isdigit()) or 0))
+        curves = [Path(str(p)) for p in _walk(root / "tests") if p.name.endswith(".csv")]
     except FileNotFoundError:
         return []
+    return sorted(curves, key=lambda p: (str(p.parent), int("".join(c for c in p.stem if c.isdigit()) or 0)))
+
+
+def _walk(folder) -> list:
+    """Every file under ``folder`` (a resources traversable), depth first."""
+    out = []
+    for p in folder.iterdir():
+        out += _walk(p) if p.is_dir() else [p]
+    return out
+
+
+def _example_files(profile: str) -> list[tuple[Path, Path]]:
+    """(source, path relative to the study folder) of each file ``bondcal init`` copies for ``profile``:
+    the curves under ``tests/`` and, where the data has one, its ``truth.json``."""
+    root = Path(str(resources.files("bondcal") / "data" / PROFILE_DATA.get(profile, _DEFAULT_DATA)))
+    files = [(p, p.relative_to(root)) for p in example_curves(profile)]
+    truth = root / "truth.json"
+    return files + ([(truth, Path("truth.json"))] if files and truth.is_file() else [])
 
 
 def write_study(directory: str | Path, profile: str = "paper", force: bool = False) -> Path:
-    """Write ``study.toml`` and ``tests/*.csv`` into ``directory``; return the config path.
+    """Write ``study.toml`` and the profile's example curves (``tests/``) into ``directory``.
+
+    Returns the config path.
 
     Raises
     ------
@@ -294,13 +363,14 @@ def write_study(directory: str | Path, profile: str = "paper", force: bool = Fal
             if existing.exists():
                 raise ConfigError(f"{existing} already exists; use --force to overwrite the config "
                                   f"(stored runs are kept), or choose another folder.")
-    curves = example_curves()
-    if not curves:
-        raise ConfigError("the packaged example curves are missing (bondcal/data/coated-fertilizer/tests); reinstall bondcal.")
+    files = _example_files(profile)
+    if not files:
+        data = PROFILE_DATA.get(profile, _DEFAULT_DATA)
+        raise ConfigError(f"the packaged example curves are missing (bondcal/data/{data}/tests); reinstall bondcal.")
     try:
-        (d / "tests").mkdir(parents=True, exist_ok=True)
-        for p in curves:
-            (d / "tests" / p.name).write_bytes(p.read_bytes())
+        for src, rel in files:
+            (d / rel).parent.mkdir(parents=True, exist_ok=True)
+            (d / rel).write_bytes(src.read_bytes())
         cfg.write_text(text, encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{d}: cannot write the study ({exc.strerror or exc}).") from None
