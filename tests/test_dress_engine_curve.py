@@ -38,9 +38,10 @@ def test_the_dressed_curve_keeps_the_engines_crushing_point(u_c, load, n, record
     seen = detect_crushing(c.displacement_m, c.force_N, contact_threshold_N=contact_N)
     assert seen.found and seen.peak_index == c.peak_index
     assert seen.load_N == c.crushing_load_N
-    # within a sample, plus the travel the noise spans where the force crosses the threshold
+    # within a sample and an engine record (the engine's contact is its first record at the threshold),
+    # plus the travel the noise spans where the force crosses it
     slope_N_per_m = n * load / u_c * (contact_N / load) ** (1.0 - 1.0 / n)
-    assert abs(seen.displacement_m - engine.displacement_m) <= step_m + 4 * noise / slope_N_per_m + 1e-12
+    assert abs(seen.displacement_m - engine.displacement_m) <= step_m + record_m + 4 * noise / slope_N_per_m + 1e-12
     assert np.all(np.diff(c.displacement_m) > 0) and np.all(np.diff(c.time_s) > 0)
 
 
