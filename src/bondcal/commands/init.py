@@ -19,11 +19,11 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from ..study.config import load
-    from ..study.template import write_study
+    from ..study.template import example_curves, write_study
 
     path = write_study(args.dir, args.profile, force=args.force)
     cfg = load(path)  # the written file must validate
-    n = len(cfg.curve_paths())
+    n = len(example_curves(args.profile))  # also a series study's, which [target] curves does not list
     print(f"{path}: study '{cfg['study']['name']}', profile {args.profile}, {n} tester curves in {path.parent / 'tests'}")
     print(f"next: bondcal run {path}")
     return 0
