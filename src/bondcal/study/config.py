@@ -47,6 +47,7 @@ from ..doe.registry import DESIGNS
 from ..engines import ENGINES, engine_class
 from ..engines.base import check_model_keys
 from ..surrogate.registry import SURROGATES
+from .series import NAME, NAME_RULE
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,6 @@ FREE_SECTIONS = ("model", "factors", "advise")
 #: Keys of [advise] and of each [[advise.candidate]].
 ADVISE_KEYS = ("candidate", "step")
 CANDIDATE_KEYS = ("name", "model")
-_CANDIDATE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
 
 _DASK_URL = re.compile(r"^(dask|tcp)://[^\s:/]+:\d+$")
 
@@ -514,9 +514,9 @@ def _advise(table: Any, config: StudyConfig) -> dict[str, Any]:
             if key not in CANDIDATE_KEYS:
                 raise unknown_key(key, CANDIDATE_KEYS, f"{owner} [[advise.candidate]] number {i}")
         name = cand.get("name")
-        if not isinstance(name, str) or not _CANDIDATE_NAME.match(name):
-            raise ConfigError(f"{owner} [[advise.candidate]] number {i}: 'name' must be 1-40 letters, digits, '_', "
-                              f"'.' or '-'. Got {name!r} instead.")
+        if not isinstance(name, str) or not NAME.match(name):
+            raise ConfigError(f"{owner} [[advise.candidate]] number {i}: 'name' must be {NAME_RULE}. "
+                              f"Got {name!r} instead.")
         if name in {c["name"] for c in out}:
             raise ConfigError(f"{owner} [[advise.candidate]]: the name {name!r} is given twice.")
         model = cand.get("model", {})

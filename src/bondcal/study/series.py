@@ -32,8 +32,11 @@ if TYPE_CHECKING:
 
 #: The keys of one ``[[target.series]]`` table.
 SERIES_KEYS = ("name", "curves", "reader", "weight", "model")
-#: A series name: it becomes part of stage labels, run ids and column names.
-NAME = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
+#: The name of a test series (and of an advisor's candidate test): it becomes part of stage labels,
+#: run ids, file names and column names (a sieve class such as ``d3.98``).
+NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
+#: What :data:`NAME` allows, for messages.
+NAME_RULE = "1 to 40 letters, digits, '.', '-' or '_', starting with a letter or digit"
 #: Separates a stage from its series in a stage label (``sequential@small``).
 AT = "@"
 
@@ -125,7 +128,7 @@ def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Seri
     """Series ``i`` (0-based) of the file."""
     name = table.get("name")
     if not isinstance(name, str) or not NAME.match(name):
-        raise ConfigError(f"{owner} [target.series] {i + 1}: 'name' must be 1 to 40 letters, digits, '-' or '_'. "
+        raise ConfigError(f"{owner} [target.series] {i + 1}: 'name' must be {NAME_RULE}. "
                           f"Got {name!r} instead.")
     where = f"{owner} [target.series] {name}"
     for key in table:
