@@ -4,6 +4,8 @@ Reads the store read-only (:meth:`bondcal.study.store.Store.open`), computes eac
 features from its stored curve with the detector settings the engine used (the built-in engine's
 contact threshold is 0.05 N times ``granule.force_scale``), and hands them with the run's factor
 values and the config's ``[factors]`` box to :func:`bondcal.inference.sensitivity.sensitivity_table`.
+A run of a test series' stage label (``sequential@<series>``, asked for by ``stages``) is read with
+that series' model (its detector settings).
 With ``packing.ensemble > 1`` the stored curve is the first packing's, so its crushing point is that
 packing's, not the stored mean over the packings (``mismatched`` counts such runs).
 """
@@ -78,13 +80,14 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     """
     from ..core.parameters import PARAMETERS
     from .config import load
+    from .series import config_of_label
     from .store import Store
 
     cfg = load(Path(study_dir) / "study.toml")
     with Store.open(study_dir, readonly=True) as store:
         keys = _run_keys(store, stages, study_dir)
         points, feats, skipped, mismatched = [], [], {}, 0
-        for key in keys:
+        for key, label in keys.items():
             r = store.result(key, curves=True)
             why = None if r is None or r.ok else "not ok"
             if r is None or why:
@@ -93,7 +96,7 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
             if r.travel_m.size == 0:
                 skipped["no stored curve"] = skipped.get("no stored curve", 0) + 1
                 continue
-            model = {**cfg.model, **r.point}
+            model = {**(cfg.model if label is None else config_of_label(cfg, label).model), **r.point}
             try:
                 ft = curve_features(r.travel_m, r.force_top_N, drop_fraction=float(model["loading.drop_fraction"]),
                                     contact_threshold_N=_contact_threshold_N(cfg.engine_name, cfg.engine_options,
@@ -116,16 +119,19 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     return StudySensitivity(table, len(points), skipped, mismatched, labels)
 
 
-def _run_keys(store, stages: list[str] | None, study_dir) -> list[str]:
-    """Run keys of the chosen stages in plan order (each once), or of every stored run."""
+def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, str | None]:
+    """Run key -> the stage label that planned it first (its model: a test series' for
+    ``<stage>@<series>``), of the chosen stages in plan order; every stored run (label None: the
+    study's model) without stages."""
     if not stages:
-        return store.all_runs()["run_key"].tolist()
+        return dict.fromkeys(store.all_runs()["run_key"].tolist())
     known = store.stages()
-    keys: list[str] = []
+    keys: dict[str, str | None] = {}
     for s in stages:
         if s not in known:
             raise ConfigError(f"{study_dir}: --stage {s!r} planned no runs; the stages with runs are "
                               f"{', '.join(known) or 'none'}.")
-        keys += [k for k in store.runs(s)["run_key"] if k not in keys]
-    return list(dict.fromkeys(keys))
+        for k in store.runs(s)["run_key"]:
+            keys.setdefault(k, s)
+    return keys
 
