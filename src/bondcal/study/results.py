@@ -310,6 +310,44 @@ class StudyResults:
             self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {self.root}` again")
         return doc, state
 
+    def sensitivity(self) -> list[tuple[str | None, Any]]:
+        """The feature x factor sensitivity table of the stored runs (``bondcal sensitivity``'s
+        :func:`bondcal.study.sensitivity.study_sensitivity`, computed from the store each time).
+
+        Returns
+        -------
+        list of (series, StudySensitivity or str)
+            Without test series one entry (series None) over every stored run; with them one per
+            series over its runs (``<stage>@<series>``, read with its model). Where there is no
+            table (too few ok runs with a curve, no store) the entry is the one-line reason.
+        """
+        from .sensitivity import study_sensitivity
+        from .series import split_label
+
+        try:
+            store = self._store()
+        except BondcalError as exc:
+            return [(None, str(exc))]
+        if store is None:
+            return [(None, "no store.sqlite: no stored runs")]
+        try:
+            labels = store.stages()
+        finally:
+            store.close()
+        groups: dict[str | None, list[str] | None] = {None: None}
+        by_series = [(split_label(lab)[1], lab) for lab in labels if split_label(lab)[1] is not None]
+        if by_series:
+            groups = {}
+            for name, lab in by_series:
+                groups.setdefault(name, []).append(lab)
+        out: list[tuple[str | None, Any]] = []
+        for name, stages in groups.items():
+            try:
+                out.append((name, study_sensitivity(self.root, stages=stages)))
+            except BondcalError as exc:
+                out.append((name, str(exc)))
+        return out
+
     @staticmethod
     def stage_sections() -> tuple[tuple[Any, tuple[str, ...], bool], ...]:
         """The report sections the registered stages declare (``Stage.sections``), in pipeline order:

@@ -1,9 +1,12 @@
 """Convergence and uncertainty: the best verified eq. 7 error against the run count, the 95 %
 interval of each calibrated parameter, their correlations, the corner plot, the sentences saying
-which parameters the test pins down, and the out-of-reach line."""
+which parameters the test pins down, the out-of-reach line, the identifiability table (per factor:
+width, pinned or not, its strongest correlation), the sensitivity table of the curve features
+(:mod:`.sensitivity`) and the test-design advice."""
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
 from ...core.parameters import PARAMETERS
@@ -11,6 +14,7 @@ from .. import figures as F
 from ..context import ReportContext
 from ..html import Section, esc, reach_html
 from ..tables import Table, column_label
+from .sensitivity import add_tables
 
 
 def section(ctx: ReportContext) -> Section:
@@ -52,12 +56,15 @@ def section(ctx: ReportContext) -> Section:
             corr = corr.rename(columns=sym)
             sec.add(ctx.table(Table("parameter_correlation", "Posterior correlation of the calibrated parameters "
                                     "(coded units)", corr)))
+            if out.intervals is not None:
+                sec.add(ctx.table(identifiability(out.intervals, out.correlation)))
         from ...inference.plots import corner_plot
 
         sec.add(ctx.figure("corner", None, "Corner plot of the posterior: marginals with the median and the 95 % "
                            "interval, pairs below.", external=lambda path: corner_plot(post, path)))
     elif info.get("posterior"):
         sec.add(f"<p>No posterior: {esc(info['posterior'].get('note', ''))}</p>")
+    add_tables(ctx, sec)
     _advice(ctx, sec)
     ctx.missing(sec, ("uncertainty",), "uncertainty")
     return sec
@@ -88,3 +95,26 @@ def _advice(ctx: ReportContext, sec: Section) -> None:
     said += [f"Correlation {p['a']} - {p['b']}: {p['r']:+.2f}." for p in doc.get("correlations") or []]
     if said:
         sec.add('<ul class="sentences">' + "".join(f"<li>{esc(s)}</li>" for s in said) + "</ul>")
+
+
+def identifiability(intervals: pd.DataFrame, correlation: pd.DataFrame) -> Table:
+    """Per calibrated factor: the 95 % interval's width as a fraction of the box (log scale),
+    pinned down or not, its status, and the factor it is most correlated with (posterior, coded)."""
+    corr = correlation.set_index("factor")
+    rows = []
+    for r in intervals.itertuples(index=False):
+        k = str(r.factor)
+        row = {"factor": k, "parameter": column_label(k), "width_fraction": float(r.width_fraction),
+               "pinned": str(r.status) == "pinned down", "status": str(r.status), "most_correlated_with": "",
+               "correlation": np.nan}
+        if k in corr.index:
+            others = corr.loc[k].drop(labels=[k], errors="ignore").astype(float)
+            if len(others) and others.abs().notna().any():
+                j = others.abs().idxmax()
+                row |= {"most_correlated_with": column_label(str(j)), "correlation": float(others[j])}
+        rows.append(row)
+    return Table("identifiability", "Identifiability of the calibrated parameters by the test", pd.DataFrame(rows),
+                 notes=["width: the 95 % interval of the posterior as a fraction of the [factors] box, coded on a log "
+                        "scale (geometric); pinned: width <= 50 % (not identified from 75 %); correlation: the "
+                        "largest posterior correlation (coded units) with another factor, its sign kept; the whole "
+                        "matrix: the correlation table."])
