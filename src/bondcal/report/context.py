@@ -49,7 +49,7 @@ class ReportContext:
         t = results.targets()
         self.target = None if t is None else {**t.values, "source": t.source, "std": t.std, "ci95": t.ci95,
                                               "n_curves": t.n_curves}
-        self.measured = _from_first_contact(t)
+        self.measured = from_first_contact(t)
 
     def table(self, t: Table) -> str:
         """Write ``tables/<name>.csv`` and return the table's HTML."""
@@ -94,8 +94,9 @@ class ReportContext:
             sec.add(decision_html(d))
 
 
-def _from_first_contact(t) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """Each measured curve from its first contact (the detector's, as the targets stage found it)."""
+def from_first_contact(t) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Each measured curve of targets ``t`` (a study's, or one test series') from its first contact
+    (the detector's, as the targets stage found it): (name, travel_m, force_N)."""
     if t is None or not t.curves or t.detail is None:
         return []
     contact = dict(zip(t.detail.per_curve["name"].astype(str), t.detail.per_curve["contact_index"]))

@@ -4,7 +4,8 @@ Figures drawn elsewhere are called, not redrawn: the granule picture
 (:func:`bondcal.dem.pictures.plot_granule`), the Pareto chart and step errors
 (:mod:`bondcal.doe.plots`), regression / relative-error / PSO plots (:mod:`bondcal.surrogate.plots`).
 This module draws the measured curves with their crushing points (paper Fig. 3), the main-effect
-and interaction plots of the factorial, the calibrated curve over the measured curves, and simple
+and interaction plots of the factorial, the calibrated curve under the measured repeats and their
+mean (with the packing band, :mod:`bondcal.report.curvebands`), and simple
 fallbacks used when an analysis module is not installed.
 
 Every function returns a :class:`matplotlib.figure.Figure`; :func:`save_figure` writes it as PNG and
@@ -353,14 +354,40 @@ def relative_errors(pred: pd.DataFrame, responses: list[str]) -> Figure:
 # -- the calibrated curve -------------------------------------------------------------------
 def calibrated_curve(measured: list[tuple[str, np.ndarray, np.ndarray]],
                      calibrated: dict[str, np.ndarray] | None, target: dict | None,
-                     calibrated_point: dict | None = None) -> Figure:
-    """The force-travel curve simulated with the calibrated parameters over the measured curves."""
+                     calibrated_point: dict | None = None, title: str | None = None) -> Figure:
+    """The DEM curve of the calibrated parameters under the measured repeats and their mean.
+
+    Parameters
+    ----------
+    measured : list of (name, travel_m, force_N)
+        The measured repeats from first contact (m, N): drawn faint, their mean
+        (:func:`bondcal.report.curvebands.mean_curve`, on the travel every repeat covers) bold.
+    calibrated : dict, optional
+        The calibrated run's stored arrays (``travel_m``, ``force_top_N``, optional
+        ``force_bottom_N`` and the ensemble members' ``member_*_<k>``): the curve, and the packing
+        band (min-max over the members, :func:`~bondcal.report.curvebands.packing_band`) when
+        the members are stored.
+    target, calibrated_point : dict, optional
+        The target (with ``std``) and the run's crushing point (SI).
+    title : str, optional
+        Axes title (a test series' name).
+    """
+    from .curvebands import mean_curve, packing_band
+
     with style():
         fig, axs = _fig(6.4, 3.4)
         ax = axs[0, 0]
         for i, (_n, x, f) in enumerate(measured):
-            ax.plot(np.asarray(x) * 1e3, f, color=MEASURED, lw=0.7, label="measured" if i == 0 else None)
+            ax.plot(np.asarray(x) * 1e3, f, color=MEASURED, lw=0.6, alpha=0.55,
+                    label=f"measured ({len(measured)} repeats)" if i == 0 else None)
+        mean = mean_curve([(x, f) for _n, x, f in measured]) if len(measured) > 1 else None
+        if mean is not None:
+            ax.plot(mean[0] * 1e3, mean[1], color="#333a45", lw=2.0, label="measured mean")
         if calibrated is not None:
+            band = packing_band(calibrated)
+            if band is not None:
+                ax.fill_between(band[0] * 1e3, band[1], band[2], color=MODEL, alpha=0.18, lw=0,
+                                label=f"DEM packing band (min-max of {band[3]} packings)")
             x = np.asarray(calibrated.get("travel_m", []))
             f = np.asarray(calibrated.get("force_top_N", []))
             ax.plot(x * 1e3, f, color=MODEL, lw=1.8, label="DEM, calibrated parameters (top platen)")
@@ -370,6 +397,8 @@ def calibrated_curve(measured: list[tuple[str, np.ndarray, np.ndarray]],
         if calibrated_point:
             ax.plot([calibrated_point["crushing_displacement_m"] * 1e3], [calibrated_point["crushing_load_N"]],
                     "o", color=MODEL, ms=6, mfc="white", mew=1.5, label="DEM crushing point", zorder=5)
+        if title:
+            ax.set_title(title)
         _finish_force_travel(ax, target)
     return fig
 

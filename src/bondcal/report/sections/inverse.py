@@ -97,17 +97,51 @@ def calibrated(ctx: ReportContext) -> Section:
                                 for r in names])
             sec.add(ctx.table(Table("calibrated_responses", "Calibrated responses against the target", cmp,
                                     row_key="response")))
-        if series:  # one curve per series: drawn by a later report
-            sec.add("<p>Each test series' run of the calibrated point is in stages/sequential/results.csv.</p>")
+        if series:  # one figure per series: its repeats, their mean, its run of the calibrated point
+            sec.add(_series_figures(ctx, best))
             ctx.missing(sec, ("calibrated",), stage)
             return sec
         curve = _best_curve(ctx, best)
         if curve is None:
             sec.add(problem_html([], "The curve of the verification run is not in curves/; only the crushing point is drawn."))
         sec.add(ctx.figure("calibrated_curve", lambda: F.calibrated_curve(ctx.measured, curve, t, resp if resp else None),
-                           "Force-travel curve of the calibrated granule over the measured curves."))
+                           CURVE_CAPTION))
     ctx.missing(sec, ("calibrated",), stage)
     return sec
+
+
+#: Caption of the calibrated curve (one per test series with series).
+CURVE_CAPTION = ("Force-travel curve of the calibrated granule (DEM) under the measured repeats (faint) and their "
+                 "mean (bold: the mean force at the same travel from first contact, over the travel every repeat "
+                 "covers); the shaded band, where the run's packings are stored, is the min-max over them.")
+
+
+def _series_figures(ctx: ReportContext, best: dict) -> str:
+    """One calibrated-curve figure per test series (``figures/calibrated_curve@<series>``): the
+    series' repeats and their mean, and its run of the calibrated point (``results.csv``'s
+    ``<series>:run_key`` of the best run)."""
+    from ...columns import series_column
+    from ..context import from_first_contact
+
+    t = ctx.results.targets()
+    runs = ctx.results.sequential().runs
+    row = runs[runs["run"] == best.get("run")] if runs is not None and "run" in runs else None
+    resp = best.get("responses", {})
+    figs = []
+    for name, st in (t.series or {}).items():
+        col = series_column(name, "run_key")
+        key = row[col].iloc[0] if row is not None and len(row) and col in row else None
+        curve = ctx.results.curve(key) if isinstance(key, str) else None
+        lost = "" if curve is not None else problem_html(
+            [], f"Series {name}: the curve of the calibrated point's run is not in curves/; only its crushing point "
+                "is drawn.")
+        point = {r: resp[series_column(name, r)] for r in RESPONSE_NAMES if series_column(name, r) in resp}
+        target = {**st.values, "std": st.std}
+        figs.append(lost + ctx.figure(f"calibrated_curve@{name}",
+                                      lambda m=from_first_contact(st), c=curve, tg=target, pt=point or None, n=name:
+                                      F.calibrated_curve(m, c, tg, pt, title=f"series {n}"),
+                                      f"Series {name}: " + CURVE_CAPTION[0].lower() + CURVE_CAPTION[1:]))
+    return '<div class="grid2">' + "".join(f"<div>{f}</div>" for f in figs) + "</div>"
 
 
 def _label(column: str) -> str:
