@@ -482,3 +482,21 @@ def test_text_html_and_csv_render_the_same_frame(tmp_path):
     assert "X5 RB (mm)" in text and "X5 RB (mm)" in html
     back = pd.read_csv(t.to_csv(tmp_path / "t.csv"))
     pd.testing.assert_frame_equal(back, df)
+
+
+def test_the_sensitivity_and_identifiability_tables_are_the_studys_own(study):
+    from bondcal.study.sensitivity import study_sensitivity
+
+    shown = pd.read_csv(study / "report/tables/sensitivity.csv")
+    own = study_sensitivity(study)  # `bondcal sensitivity DIR`: every stored run
+    assert shown["feature"].tolist() == own.table.features["feature"].tolist() and (shown["n"] == own.runs).all()
+    eff = own.table.effects.pivot(index="feature", columns="factor", values="effect").loc[shown["feature"]]
+    np.testing.assert_allclose(shown["effect X5"], eff["bond.radius"], rtol=1e-9)
+    ident = pd.read_csv(study / "report/tables/identifiability.csv")
+    iv = pd.read_csv(study / "stages/uncertainty/intervals.csv").set_index("factor")
+    corr = pd.read_csv(study / "stages/uncertainty/correlation.csv").set_index("factor")
+    for r in ident.itertuples(index=False):
+        assert r.width_fraction == pytest.approx(iv.loc[r.factor, "width_fraction"])
+        assert r.pinned == (iv.loc[r.factor, "status"] == "pinned down")
+        others = corr.loc[r.factor].drop(r.factor)
+        assert abs(r.correlation) == pytest.approx(others.abs().max())  # the strongest of its correlations

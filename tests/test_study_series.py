@@ -282,3 +282,25 @@ def test_each_series_packing_spread_is_its_own_runs(n_runs, sizes, seed):
             np.testing.assert_allclose(log_var[:, 2 * i:2 * i + 2], alone_lv)
         else:
             assert not log_var[:, 2 * i:2 * i + 2].any() and alone_lv is None
+
+
+def test_the_report_draws_each_series_under_its_calibrated_run_and_tables_its_sensitivity(done):
+    from bondcal.study.sensitivity import study_sensitivity
+
+    d, _, _ = done
+    best = json.loads((d / "stages/sequential/best.json").read_text())
+    runs = pd.read_csv(d / "stages/sequential/results.csv")
+    html = (d / "report/report.html").read_text()
+    for name in DIAMETERS_M:
+        for ext in ("png", "svg"):
+            assert (d / f"report/figures/calibrated_curve@{name}.{ext}").stat().st_size > 0
+        assert f'id="fig-calibrated_curve@{name}"' in html
+        key = runs.loc[runs["run"] == best["run"], series_column(name, "run_key")].iloc[0]
+        assert (d / "curves" / f"{key}.npz").is_file()  # the figure's DEM curve is that series' run
+        shown = pd.read_csv(d / f"report/tables/sensitivity@{name}.csv")
+        own = study_sensitivity(d, stages=[f"sequential@{name}"])  # what `bondcal sensitivity` computes
+        assert shown["feature"].tolist() == own.table.features["feature"].tolist()
+        assert (shown["n"] == own.runs).all() and own.runs == (runs[series_column(name, "status")] == "ok").sum()
+        np.testing.assert_allclose(shown["r2"], own.table.features["r2"], rtol=1e-9)
+    ident = pd.read_csv(d / "report/tables/identifiability.csv")
+    assert (ident["pinned"] == (ident["width_fraction"] <= 0.5)).all()
