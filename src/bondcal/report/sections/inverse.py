@@ -120,6 +120,8 @@ def _series_figures(ctx: ReportContext, best: dict) -> str:
     """One calibrated-curve figure per test series (``figures/calibrated_curve@<series>``): the
     series' repeats and their mean, and its run of the calibrated point (``results.csv``'s
     ``<series>:run_key`` of the best run)."""
+    from functools import partial
+
     from ...columns import series_column
     from ..context import from_first_contact
 
@@ -137,9 +139,8 @@ def _series_figures(ctx: ReportContext, best: dict) -> str:
                 "is drawn.")
         point = {r: resp[series_column(name, r)] for r in RESPONSE_NAMES if series_column(name, r) in resp}
         target = {**st.values, "std": st.std}
-        figs.append(lost + ctx.figure(f"calibrated_curve@{name}",
-                                      lambda m=from_first_contact(st), c=curve, tg=target, pt=point or None, n=name:
-                                      F.calibrated_curve(m, c, tg, pt, title=f"series {n}"),
+        draw = partial(F.calibrated_curve, from_first_contact(st), curve, target, point or None, title=f"series {name}")
+        figs.append(lost + ctx.figure(f"calibrated_curve@{name}", draw,
                                       f"Series {name}: " + CURVE_CAPTION[0].lower() + CURVE_CAPTION[1:]))
     return '<div class="grid2">' + "".join(f"<div>{f}</div>" for f in figs) + "</div>"
 
