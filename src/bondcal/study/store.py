@@ -46,6 +46,7 @@ import stat
 import tempfile
 import time
 import uuid
+import zipfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -576,7 +577,7 @@ class Store:
                     raise OSError(errno.ELOOP, "a symbolic link; bondcal does not follow it")
                 with np.load(self.dir / curve, allow_pickle=False) as z:
                     r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
-            except (OSError, KeyError, ValueError) as exc:
+            except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # a damaged NPZ: one line
                 raise StoreError(f"{self.dir / curve}: curve of run {key} cannot be read ({exc}).") from None
         return r
 
