@@ -1,7 +1,8 @@
 """What every section of the report shares: the study's results, and the tables and figures written.
 
 A :class:`ReportContext` wraps :class:`bondcal.study.results.StudyResults` (the only door to the
-study: the report reads results, it never fits, simulates or reads study.toml itself), writes each
+study: the report reads results, it never fits (the sensitivity table is
+:meth:`~bondcal.study.results.StudyResults.sensitivity`'s), simulates or reads study.toml itself), writes each
 table's CSV and each figure's PNG/SVG under ``report/``, and turns the problems of a section's
 stages into its "missing" box.
 """

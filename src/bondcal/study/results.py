@@ -10,6 +10,9 @@ file is rebuilt and the problem says so:
 * a lost ``ascent/steps.csv``: the ascent's runs, the targets and paper eq. 7;
 * a lost ``factorial/levels.csv``: the distinct factor values of the factorial's runs.
 
+One result no stage writes is computed when asked: :meth:`StudyResults.sensitivity`, the least
+squares of ``bondcal sensitivity`` over the stored runs' curve features (read-only, deterministic).
+
 The study's settings come from ``study.toml`` validated by :func:`bondcal.study.config.load`
 (:class:`StudySetup`: defaults filled in by the one schema). Only a folder that is not a study
 (:class:`~bondcal.core.errors.InputFileError`) or a store of another schema version (the store's
