@@ -1,7 +1,8 @@
 """What every section of the report shares: the study's results, and the tables and figures written.
 
 A :class:`ReportContext` wraps :class:`bondcal.study.results.StudyResults` (the only door to the
-study: the report reads results, it never fits, simulates or reads study.toml itself), writes each
+study: the report reads results, it never fits (the sensitivity table is
+:meth:`~bondcal.study.results.StudyResults.sensitivity`'s), simulates or reads study.toml itself), writes each
 table's CSV and each figure's PNG/SVG under ``report/``, and turns the problems of a section's
 stages into its "missing" box.
 """
@@ -49,7 +50,7 @@ class ReportContext:
         t = results.targets()
         self.target = None if t is None else {**t.values, "source": t.source, "std": t.std, "ci95": t.ci95,
                                               "n_curves": t.n_curves}
-        self.measured = _from_first_contact(t)
+        self.measured = from_first_contact(t)
 
     def table(self, t: Table) -> str:
         """Write ``tables/<name>.csv`` and return the table's HTML."""
@@ -94,8 +95,9 @@ class ReportContext:
             sec.add(decision_html(d))
 
 
-def _from_first_contact(t) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """Each measured curve from its first contact (the detector's, as the targets stage found it)."""
+def from_first_contact(t) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Each measured curve of targets ``t`` (a study's, or one test series') from its first contact
+    (the detector's, as the targets stage found it): (name, travel_m, force_N)."""
     if t is None or not t.curves or t.detail is None:
         return []
     contact = dict(zip(t.detail.per_curve["name"].astype(str), t.detail.per_curve["contact_index"]))

@@ -10,6 +10,9 @@ file is rebuilt and the problem says so:
 * a lost ``ascent/steps.csv``: the ascent's runs, the targets and paper eq. 7;
 * a lost ``factorial/levels.csv``: the distinct factor values of the factorial's runs.
 
+One result no stage writes is computed when asked: :meth:`StudyResults.sensitivity`, the least
+squares of ``bondcal sensitivity`` over the stored runs' curve features (read-only, deterministic).
+
 The study's settings come from ``study.toml`` validated by :func:`bondcal.study.config.load`
 (:class:`StudySetup`: defaults filled in by the one schema). Only a folder that is not a study
 (:class:`~bondcal.core.errors.InputFileError`) or a store of another schema version (the store's
@@ -309,6 +312,44 @@ class StudyResults:
         if doc is None and state:
             self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {self.root}` again")
         return doc, state
+
+    def sensitivity(self) -> list[tuple[str | None, Any]]:
+        """The feature x factor sensitivity table of the stored runs (``bondcal sensitivity``'s
+        :func:`bondcal.study.sensitivity.study_sensitivity`, computed from the store each time).
+
+        Returns
+        -------
+        list of (series, StudySensitivity or str)
+            Without test series one entry (series None) over every stored run; with them one per
+            series over its runs (``<stage>@<series>``, read with its model). Where there is no
+            table (too few ok runs with a curve, no store) the entry is the one-line reason.
+        """
+        from .sensitivity import study_sensitivity
+        from .series import split_label
+
+        try:
+            store = self._store()
+        except BondcalError as exc:
+            return [(None, str(exc))]
+        if store is None:
+            return [(None, "no store.sqlite: no stored runs")]
+        try:
+            labels = store.stages()
+        finally:
+            store.close()
+        groups: dict[str | None, list[str] | None] = {None: None}
+        by_series = [(split_label(lab)[1], lab) for lab in labels if split_label(lab)[1] is not None]
+        if by_series:
+            groups = {}
+            for name, lab in by_series:
+                groups.setdefault(name, []).append(lab)
+        out: list[tuple[str | None, Any]] = []
+        for name, stages in groups.items():
+            try:
+                out.append((name, study_sensitivity(self.root, stages=stages)))
+            except BondcalError as exc:
+                out.append((name, str(exc)))
+        return out
 
     @staticmethod
     def stage_sections() -> tuple[tuple[Any, tuple[str, ...], bool], ...]:
