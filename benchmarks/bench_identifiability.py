@@ -62,6 +62,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_calibration import with_settings  # noqa: E402
 
+from bondcal.core.errors import BondcalError  # noqa: E402
 from bondcal.core.features import curve_features  # noqa: E402
 from bondcal.engines import get_engine  # noqa: E402
 from bondcal.experiment import compute_targets, read_curves  # noqa: E402
@@ -317,6 +318,7 @@ def parse(argv) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--engine", choices=("analytic", "builtin"), default="analytic")
     ap.add_argument("--cases", type=int, default=None, help="cases (default 8; --quick 1)")
+    ap.add_argument("--first-case", type=int, default=0, help="index of the first case (to split a run over processes)")
     ap.add_argument("--seed", type=int, default=0, help="truth of case c: default_rng([seed, c])")
     ap.add_argument("--repeats", type=int, default=None, help="curves per size class (default 20; --quick 5)")
     ap.add_argument("--sizes", default="3.2,3.98,4.75", help="three granule diameters (mm)")
@@ -357,9 +359,13 @@ def main(argv=None) -> int:
         print("note: the analytic engine's diameter only scales its responses, so extra size classes cannot "
               "pin more parameters on it (a check of the machinery)", flush=True)
     docs = []
-    for case in range(a.cases):
-        docs.append(run_case(a, case, out, engine))
-        print_case(docs[-1])
+    try:
+        for case in range(a.first_case, a.first_case + a.cases):
+            docs.append(run_case(a, case, out, engine))
+            print_case(docs[-1])
+    except BondcalError as exc:  # a study refused (e.g. --features before [target] features exists)
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     s = summary(docs)
     print_summary(s)
     (out / "results.json").write_text(json.dumps({"settings": {k: v for k, v in vars(a).items()}, "summary": s,
