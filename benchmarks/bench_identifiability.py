@@ -358,7 +358,7 @@ def main(argv=None) -> int:
     if a.engine == "analytic":
         print("note: the analytic engine's diameter only scales its responses, so extra size classes cannot "
               "pin more parameters on it (a check of the machinery)", flush=True)
-    docs = []
+    docs, t0 = [], time.perf_counter()
     try:
         for case in range(a.first_case, a.first_case + a.cases):
             docs.append(run_case(a, case, out, engine))
@@ -366,8 +366,9 @@ def main(argv=None) -> int:
     except BondcalError as exc:  # a study refused (e.g. --features before [target] features exists)
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    s = summary(docs)
+    s = summary(docs) | {"total_wall_s": time.perf_counter() - t0}
     print_summary(s)
+    print(f"total wall {s['total_wall_s']:.0f} s (truth curves, both studies, the advisor and the held-out runs)")
     (out / "results.json").write_text(json.dumps({"settings": {k: v for k, v in vars(a).items()}, "summary": s,
                                                   "cases": docs}, indent=1, default=str))
     write_csv(out / "results.csv", docs)
