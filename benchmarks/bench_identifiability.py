@@ -62,7 +62,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_calibration import with_settings  # noqa: E402
 
-from bondcal.core.errors import BondcalError  # noqa: E402
+from bondcal.core.errors import BondcalError, InputFileError  # noqa: E402
 from bondcal.core.features import curve_features  # noqa: E402
 from bondcal.engines import get_engine  # noqa: E402
 from bondcal.experiment import compute_targets, read_curves  # noqa: E402
@@ -78,6 +78,12 @@ PLATEN_SPEED_M_PER_S = 0.1
 #: Tester record: travel between samples (m), approach before contact (m), platen speed (m/s).
 STEP_M, APPROACH_M, TESTER_SPEED_M_PER_S = 1e-6, 30e-6, 5e-5
 GOAL_HELD_OUT = 0.05
+#: The detector's contact threshold on an unscaled force (N); times ``granule.force_scale`` it is the
+#: one the built-in engine applies to its scaled forces, so the curves are read with that (1.05 N).
+CONTACT_N = 0.05
+#: Travel the truth and held-out runs record past the crushing point (m): the engine's default 50 um
+#: can end a record just as its force falls below 70 % of the peak, too close for a tester's detector.
+RECORD_AFTER_CRUSH_M = 0.1e-3
 STUDIES = ("two-point", "series")
 
 
@@ -104,7 +110,7 @@ def engine_curves(engine, model: dict, point: dict, packings: int) -> list:
     """The engine's :class:`RunResult` at ``point`` on each packing (seeds 1..P; one for analytic)."""
     if "packing.ensemble" not in model:
         return engine.evaluate(model, [point])
-    one = {**model, "packing.ensemble": 1}
+    one = {**model, "packing.ensemble": 1, "loading.stop_travel_after_crush": RECORD_AFTER_CRUSH_M}
     return [engine.evaluate({**one, "packing.seed": s}, [point])[0] for s in range(1, packings + 1)]
 
 
@@ -128,17 +134,26 @@ def make_class(folder: Path, runs: list, repeats: int, rng, scatter: float, nois
         write_bluehill2(folder / f"s{r + 1:02d}.csv", c, specimen=str(r + 1))
 
 
-def measured_features(folder: Path) -> dict:
-    """Mean of every held-out feature over the repeats in ``folder`` (the study's detector defaults)."""
-    t = compute_targets(read_curves(sorted(folder.glob("*.csv"))), features=True)
+def contact_threshold_N(model: dict) -> float:
+    """The contact threshold (N) the curves are read with: :data:`CONTACT_N` x the force scale."""
+    return CONTACT_N * float(model.get("granule.force_scale", 1.0))
+
+
+def measured_features(folder: Path, contact_N: float) -> dict:
+    """Mean of every held-out feature over the repeats in ``folder`` (contact threshold ``contact_N``, N)."""
+    t = compute_targets(read_curves(sorted(folder.glob("*.csv"))), features=True, contact_threshold_N=contact_N)
     return {k: float(t.per_curve[k].mean()) for k in HELD_OUT_FEATURES}
 
 
-def simulated_features(runs: list) -> dict | None:
-    """Mean of every held-out feature over the runs' curves; None when a run is not ok."""
+def simulated_features(runs: list, contact_N: float) -> dict | None:
+    """Mean of every held-out feature over the runs' curves; None when a run is not ok or has no
+    crushing point for the detector (contact threshold ``contact_N``, N)."""
     if not all(r.ok for r in runs):
         return None
-    each = [curve_features(r.travel_m, r.force_top_N) for r in runs]
+    try:
+        each = [curve_features(r.travel_m, r.force_top_N, contact_threshold_N=contact_N) for r in runs]
+    except InputFileError:
+        return None
     return {k: float(np.mean([e[k] for e in each])) for k in HELD_OUT_FEATURES}
 
 
@@ -151,7 +166,8 @@ def study_text(engine: str, model: dict, classes: list[tuple[str, float]], *, se
     at = lines.index("[model]") + 1
     one = {"granule.diameter": classes[0][1]} if len(classes) == 1 else {}
     lines[at:at] = [f"{json.dumps(k)} = {json.dumps(v)}" for k, v in {**model, **one}.items()]
-    text = with_settings("\n".join(lines), [f"study.seed={seed}", f"sequential.max_runs={max_runs}"])
+    text = with_settings("\n".join(lines), [f"study.seed={seed}", f"sequential.max_runs={max_runs}",
+                                             f"target.contact_threshold_N={contact_threshold_N(model)!r}"])
     if len(classes) == 1:
         text = text.replace('curves = ["tests/Specimen_RawData_*.csv"]', f'curves = ["{classes[0][0]}/*.csv"]')
     else:
@@ -236,7 +252,7 @@ def run_case(a, case: int, out: Path, engine) -> dict:
             return {"case": case, "truth": truth, "skipped": f"{name}: {bad[0].status} ({bad[0].message})"}
         make_class(curves / name, runs, a.repeats, np.random.default_rng([a.seed, case, i]), a.scatter, a.noise_N)
     truth_s = time.perf_counter() - t0
-    measured = measured_features(curves / held_name)
+    measured = measured_features(curves / held_name, contact_threshold_N(model))
     doc = {"case": case, "truth": truth, "truth_runs_s": truth_s, "held_out_class": held_name, "measured": measured}
     plans = {"two-point": ([mid], [s for s in sizes if s != mid], []),
              "series": (fit, [], a.features)}
@@ -245,7 +261,8 @@ def run_case(a, case: int, out: Path, engine) -> dict:
                           advise=advise)
         res = run_study(out / f"case{case:02d}" / label, text, curves, [n for n, _ in classes], bool(advise))
         params = {k: res["best"]["parameters"][k] for k in PAPER_FACTORS}
-        held = simulated_features(engine_curves(engine, {**model, "granule.diameter": held_d}, params, a.packings))
+        held = simulated_features(engine_curves(engine, {**model, "granule.diameter": held_d}, params, a.packings),
+                                  contact_threshold_N(model))
         doc[label] = score(res, truth, held, measured)
         if "advice" in res:
             doc[label] |= {"advice": advisor_lines(res["advice"]), "advise_s": res["advise_s"]}
