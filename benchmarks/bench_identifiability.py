@@ -85,6 +85,8 @@ CONTACT_N = 0.05
 #: can end a record just as its force falls below 70 % of the peak, too close for a tester's detector.
 RECORD_AFTER_CRUSH_M = 0.1e-3
 STUDIES = ("two-point", "series")
+#: Draws per case before it is skipped (a truth must crush in every class on every packing).
+MAX_DRAWS = 5
 
 
 def class_name(d_m: float) -> str:
@@ -100,10 +102,30 @@ def base_model(engine: str, packings: int) -> dict:
     return {**EDEM_MODEL, "packing.ensemble": packings, "loading.platen_speed": PLATEN_SPEED_M_PER_S}
 
 
-def draw_truth(seed: int, case: int) -> dict:
-    """True parameters, log-uniform in the paper's box, from ``default_rng([seed, case])``."""
+def draw_truth(seed: int, case: int, attempt: int = 0) -> dict:
+    """True parameters, log-uniform in the paper's box, from ``default_rng([seed, case])`` (a
+    redraw after a truth that does not crush: ``default_rng([seed, case, 1000 + attempt])``)."""
     box = Box(PAPER_FACTORS)
-    return box.points(box.decode(np.random.default_rng([seed, case]).random((1, box.d))))[0]
+    rng = np.random.default_rng([seed, case] + ([1000 + attempt] if attempt else []))
+    return box.points(box.decode(rng.random((1, box.d))))[0]
+
+
+def class_curves(a, case: int, engine, model: dict, sizes: list) -> tuple[dict, dict, int]:
+    """(truth, {class: runs}, attempt): the first draw of the case whose runs crush in every class
+    on every packing, at most :data:`MAX_DRAWS` draws; ``runs`` is None when none does."""
+    for attempt in range(MAX_DRAWS):
+        truth = draw_truth(a.seed, case, attempt)
+        runs = {}
+        for name, d in sizes:
+            runs[name] = engine_curves(engine, {**model, "granule.diameter": d}, truth, a.packings)
+            if not all(r.ok for r in runs[name]):
+                bad = next(r for r in runs[name] if not r.ok)
+                print(f"case {case}: draw {attempt} does not crush in {name} ({bad.status}: {bad.message}); "
+                      "drawn again", flush=True)
+                break
+        else:
+            return truth, runs, attempt
+    return truth, None, attempt
 
 
 def engine_curves(engine, model: dict, point: dict, packings: int) -> list:
@@ -237,7 +259,6 @@ def advisor_lines(doc: dict) -> list[str]:
 
 def run_case(a, case: int, out: Path, engine) -> dict:
     """One case: the truth, its curves per class, studies (a) and (b), the held-out check."""
-    truth = draw_truth(a.seed, case)
     sizes = [(class_name(d), d) for d in a.sizes_m]
     held_name, held_d = sizes[a.holdout]
     fit = [s for i, s in enumerate(sizes) if i != a.holdout]
@@ -245,15 +266,14 @@ def run_case(a, case: int, out: Path, engine) -> dict:
     model = base_model(a.engine, a.packings)
     curves = out / f"case{case:02d}" / "curves"
     t0 = time.perf_counter()
-    for i, (name, d) in enumerate(sizes):
-        runs = engine_curves(engine, {**model, "granule.diameter": d}, truth, a.packings)
-        bad = [r for r in runs if not r.ok]
-        if bad:
-            return {"case": case, "truth": truth, "skipped": f"{name}: {bad[0].status} ({bad[0].message})"}
-        make_class(curves / name, runs, a.repeats, np.random.default_rng([a.seed, case, i]), a.scatter, a.noise_N)
+    truth, runs, attempt = class_curves(a, case, engine, model, sizes)
+    if runs is None:
+        return {"case": case, "truth": truth, "skipped": f"no crushing in {MAX_DRAWS} draws"}
+    for i, (name, _) in enumerate(sizes):
+        make_class(curves / name, runs[name], a.repeats, np.random.default_rng([a.seed, case, i]), a.scatter, a.noise_N)
     truth_s = time.perf_counter() - t0
     measured = measured_features(curves / held_name, contact_threshold_N(model))
-    doc = {"case": case, "truth": truth, "truth_runs_s": truth_s, "held_out_class": held_name, "measured": measured}
+    doc = {"case": case, "draw": attempt, "truth": truth, "truth_runs_s": truth_s, "held_out_class": held_name, "measured": measured}
     plans = {"two-point": ([mid], [s for s in sizes if s != mid], []),
              "series": (fit, [], a.features)}
     for label, (classes, advise, features) in plans.items():
@@ -271,7 +291,7 @@ def run_case(a, case: int, out: Path, engine) -> dict:
 
 def print_case(doc: dict) -> None:
     if "skipped" in doc:
-        print(f"case {doc['case']}: skipped, the truth does not crush: {doc['skipped']}", flush=True)
+        print(f"case {doc['case']}: skipped, {doc['skipped']}", flush=True)
         return
     print(f"case {doc['case']}: truth " + ", ".join(f"{v:.4g}" for v in doc["truth"].values())
           + f" (held-out class {doc['held_out_class']})")
