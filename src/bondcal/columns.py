@@ -47,10 +47,17 @@ ERROR_PCT = "error_pct"
 SUM_ERROR_PCT = "sum_error_pct"
 
 
+#: Unit suffixes of the curve features beyond the crushing point (:mod:`bondcal.core.features`).
+_FEATURE_SUFFIXES = ("_N_per_m", "_J")
+
+
 def quantity(response: str) -> str:
-    """The response name without its unit suffix: ``crushing_load_N`` -> ``crushing_load``."""
-    unit = RESPONSES[response]
-    return response[: -len(unit) - 1]
+    """The response (or curve feature) name without its unit suffix: ``crushing_load_N`` ->
+    ``crushing_load``, ``secant_stiffness_50_N_per_m`` -> ``secant_stiffness_50``."""
+    if response in RESPONSES:
+        return response[: -len(RESPONSES[response]) - 1]
+    suffix = next((s for s in _FEATURE_SUFFIXES if response.endswith(s)), "")
+    return response[: len(response) - len(suffix)]
 
 
 def predicted(response: str) -> str:

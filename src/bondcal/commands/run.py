@@ -90,15 +90,32 @@ def _print_calibrated(study_dir, intervals: bool):
                 extra += (" (outside the interval: the value lies at the range's edge)" if at_edge
                           else " (outside the interval: the best run and the posterior disagree)")
         print(f"  {k} = {v:.6g}{extra}")
-    r = best["responses"]
-    if "crushing_displacement_m" not in r:  # test series: each series' responses
-        from ..columns import split_series_column
+    from ..columns import split_series_column
 
-        for s in dict.fromkeys(split_series_column(k)[0] for k in r):
-            print(f"  -> {s}: crushing displacement {r[f'{s}:crushing_displacement_m'] * 1e3:.4g} mm, crushing load "
-                  f"{r[f'{s}:crushing_load_N']:.5g} N")
+    r = best["responses"]
+    series = list(dict.fromkeys(split_series_column(k)[0] for k in r))
+    if series != [None]:  # test series: each series' responses
+        for s in series:
+            mine = {split_series_column(k)[1]: v for k, v in r.items() if split_series_column(k)[0] == s}
+            print(f"  -> {s}: {_responses_text(mine)}")
         print(f"  (weighted relative error over every series {100 * best['rel_error_weighted']:.3g} %)")
         return unc
-    print(f"  -> crushing displacement {r['crushing_displacement_m'] * 1e3:.4g} mm, crushing load "
-          f"{r['crushing_load_N']:.5g} N (weighted relative error {100 * best['rel_error_weighted']:.3g} %)")
+    print(f"  -> {_responses_text(r)} (weighted relative error {100 * best['rel_error_weighted']:.3g} %)")
     return unc
+
+
+def _responses_text(r: dict) -> str:
+    """``crushing displacement 0.45 mm, crushing load 58.7 N`` and any other fitted curve feature
+    (``secant_stiffness_50_N_per_m 1.2e+05 N/m``)."""
+    from ..core.features import FEATURES
+
+    units = {f.name: f.unit for f in FEATURES}
+    parts = []
+    for k, v in r.items():
+        if k == "crushing_displacement_m":
+            parts.append(f"crushing displacement {v * 1e3:.4g} mm")
+        elif k == "crushing_load_N":
+            parts.append(f"crushing load {v:.5g} N")
+        else:
+            parts.append(f"{k} {v:.4g} {units.get(k, '')}".rstrip())
+    return ", ".join(parts)

@@ -91,6 +91,9 @@ class RunResult:
         ``n_bonds_formed``, ``n_bonds_broken``, ``kinetic_to_work_ratio``,
         ``force_mismatch`` (|top - bottom| / top at crushing), ``wall_s``, ``engine``,
         ``engine_version``, ``packing_hash`` and anything engine-specific.
+    member_curves : list of (ndarray, ndarray)
+        With a packing ensemble: each packing's recorded travel (m) and top-platen force (N), in
+        packing order (the store writes them as ``member_travel_m_<k>``, ``member_force_top_N_<k>``).
     """
 
     point: dict[str, Any]
@@ -102,6 +105,7 @@ class RunResult:
     force_top_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
     force_bottom_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    member_curves: list = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         if self.status not in RUN_STATUSES:
@@ -127,6 +131,7 @@ class RunResult:
         d = asdict(self)
         for k in ("travel_m", "force_top_N", "force_bottom_N"):
             d[k] = np.asarray(getattr(self, k)).tolist() if curves else None
+        d["member_curves"] = [[np.asarray(a).tolist() for a in m] for m in self.member_curves] if curves else []
         return d
 
     def curve_csv(self) -> str:
@@ -141,5 +146,6 @@ class RunResult:
         d = dict(d)
         for k in ("travel_m", "force_top_N", "force_bottom_N"):
             d[k] = np.asarray(d.get(k) or [], dtype=float)
+        d["member_curves"] = [tuple(np.asarray(a, dtype=float) for a in m) for m in d.get("member_curves") or []]
         return cls(**d)
 

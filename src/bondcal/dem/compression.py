@@ -422,18 +422,22 @@ def run_batch(model: dict[str, Any], points: list[dict[str, Any]], *, workers: i
         elif len(mem) == 1:
             results.append(runs[mem[0]])
         else:
-            results.append(ensemble_result(pt, [runs[i] for i in mem]))
+            results.append(ensemble_result(pt, [runs[i] for i in mem], model={**model, **pt}))
     return results
 
 
-def ensemble_result(point: dict[str, Any], members: list[RunResult]) -> RunResult:
+def ensemble_result(point: dict[str, Any], members: list[RunResult],
+                    model: dict[str, Any] | None = None) -> RunResult:
     """One point's result from its runs on several packings (``packing.ensemble``).
 
     ``ok`` when more than half of the packings' runs are ``ok``: the responses are then the means
     over those, and the diagnostics carry each packing's status and responses and the sample
-    standard deviations over the ``ok`` ones (``ensemble_*``; ``ensemble_n_ok``). Otherwise the
+    standard deviations over the ``ok`` ones (``ensemble_*``; ``ensemble_n_ok``), and the mean and
+    s.d. of each curve feature (:mod:`bondcal.core.features`) over the ``ok`` packings' own curves
+    (``features``, ``ensemble_sd_features``: name -> SI value, None where undefined; the detector
+    as the run's, ``model``'s ``loading.drop_fraction`` and ``granule.force_scale``). Otherwise the
     status and message of the first run that is not ``ok``, naming its seed. The curve is the
-    first ``ok`` packing's.
+    first ``ok`` packing's; every packing's is in ``member_curves``.
     """
     first = next((r for r in members if r.ok), members[0])
     seeds = [int(r.point.get("packing.seed", PARAMETERS["packing.seed"].default)) for r in members]
@@ -449,7 +453,8 @@ def ensemble_result(point: dict[str, Any], members: list[RunResult]) -> RunResul
         "wall_s": float(sum(float(r.diagnostics.get("wall_s", 0.0)) for r in members)),
     })
     res = RunResult(point=point, status="ok", travel_m=first.travel_m, force_top_N=first.force_top_N,
-                    force_bottom_N=first.force_bottom_N, diagnostics=diag)
+                    force_bottom_N=first.force_bottom_N, diagnostics=diag,
+                    member_curves=[(r.travel_m, r.force_top_N) for r in members])
     ok = np.array([r.ok for r in members])
     diag["ensemble_n_ok"] = int(ok.sum())
     if 2 * ok.sum() <= len(members):
@@ -462,7 +467,33 @@ def ensemble_result(point: dict[str, Any], members: list[RunResult]) -> RunResul
     res.crushing_load_N = float(y2[ok].mean())
     diag["ensemble_sd_displacement_m"] = float(y1[ok].std(ddof=1))
     diag["ensemble_sd_load_N"] = float(y2[ok].std(ddof=1))
+    diag["features"], diag["ensemble_sd_features"] = _ensemble_features([r for r in members if r.ok],
+                                                                       {**(model or {}), **point})
     return res
+
+
+def _ensemble_features(members: list[RunResult], model: dict[str, Any]) -> tuple[dict, dict]:
+    """Mean and sample s.d. (ddof 1) of each curve feature over ``members``' own curves (None
+    where fewer than one, or two, packings define it)."""
+    from ..core.errors import InputFileError
+    from ..core.features import FEATURE_NAMES, curve_features
+
+    get = lambda k: model.get(k, PARAMETERS[k].default)  # noqa: E731
+    rows = []
+    for r in members:
+        try:
+            rows.append(curve_features(r.travel_m, r.force_top_N, drop_fraction=float(get("loading.drop_fraction")),
+                                       contact_threshold_N=mat.CONTACT_THRESHOLD_N * float(get("granule.force_scale")),
+                                       source="a packing's simulated curve"))
+        except InputFileError:
+            continue  # no crushing point on this packing's curve: it adds no features
+    mean, sd = {}, {}
+    for name in FEATURE_NAMES:
+        v = np.array([row[name] for row in rows], float)
+        v = v[np.isfinite(v)]
+        mean[name] = float(v.mean()) if v.size else None
+        sd[name] = float(v.std(ddof=1)) if v.size > 1 else None
+    return mean, sd
 
 
 _ENSEMBLE_KEYS = frozenset(("packing.seed", "packing.ensemble"))

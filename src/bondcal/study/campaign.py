@@ -117,6 +117,11 @@ class Campaigns:
             out.append(dict(r.diagnostics or {}) if r is not None else {})
         return out
 
+    def stored(self, run_keys: list[str]) -> list:
+        """The stored :class:`~bondcal.core.results.RunResult` of each run, with its curve (None
+        while it is pending or running)."""
+        return [self.store.result(k) if isinstance(k, str) and k else None for k in run_keys]
+
     def close(self) -> None:
         if self._executor is not None:
             try:

@@ -99,6 +99,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sustain_samples": _positive_int(3, "samples a rise or drop must hold to count"),
         "toe_compensation": Key("bool", False, "measure travel from where the straight part of the loading curve meets zero force (ASTM D695), not from first contact"),
         "reader": Key("table", {}, "options of the curve reader (columns, units, delimiter...): see docs/targets.md"),
+        "features": Key("list[str]", list(RESPONSES), "curve features the calibration fits (docs/features.md); beyond the crushing point they need curves and [calibration] method = \"sequential\"", hash_default=False),
     },
     "screening": {
         "design": Key("str", "pb", "design of the screening: 'pb' (Plackett-Burman, the paper's) or another kind of `bondcal design` (lhs, sobol: 'runs' points, drawn with seed 0; factorial: 4 levels; ccd, bbd: their own runs); the ANOVA fits its first-order model to any of them", choices=DESIGNS, hash_default=False),
@@ -300,6 +301,11 @@ class StudyConfig:
             return None
         return float(t["crushing_displacement_m"]), float(t["crushing_load_N"])
 
+    @property
+    def features(self) -> tuple[str, ...]:
+        """``[target] features``: the curve features the calibration fits, in the file's order."""
+        return tuple(self.sections["target"]["features"])
+
     def curve_paths(self) -> list[Path]:
         """The tester files, globs expanded, relative to the study folder."""
         from .series import curve_paths
@@ -479,6 +485,8 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
 
     has_series = isinstance(raw_target, dict) and "series" in raw_target
     _check_target(sections["target"], owner, has_series)
+    _check_features(sections, owner, has_series)
+    _check_weights(sections, owner, "inverse.weights" in written)
     t = sections["target"]
     if t["crushing_displacement_m"] is not None:
         why = implausible_crushing(t["crushing_displacement_m"], t["crushing_load_N"], model)
@@ -569,6 +577,44 @@ def _check_target(t: dict[str, Any], owner: str, has_series: bool = False) -> No
         raise ConfigError(f"{owner} [target]: give crushing_displacement_m and crushing_load_N, or curves = [files].")
 
 
+def _check_features(s: dict[str, dict[str, Any]], owner: str, has_series: bool) -> None:
+    """``[target] features``: known names, each once; beyond the crushing point only from curves
+    and with the sequential method (docs/features.md)."""
+    from ..core.features import FEATURE_NAMES
+
+    feats = s["target"]["features"]
+    if not feats or len(set(feats)) != len(feats):
+        raise ConfigError(f"The 'target.features' parameter of {owner} must name each feature once, at least one "
+                          f"(valid: {', '.join(FEATURE_NAMES)}). Got {feats!r} instead.")
+    for f in feats:
+        if f not in FEATURE_NAMES:
+            raise ConfigError(f"The 'target.features' parameter of {owner} names an unknown feature {f!r}; valid "
+                              f"names: {', '.join(FEATURE_NAMES)}.")
+    more = [f for f in feats if f not in RESPONSES]
+    if list(feats) == list(RESPONSES):
+        return
+    if s["calibration"]["method"] != "sequential":
+        raise ConfigError(f"{owner} [target] features = {feats!r}: the paper method fits the crushing point only "
+                          f"(crushing_displacement_m, crushing_load_N); set [calibration] method = \"sequential\" "
+                          f"or delete [target] features.")
+    if more and not has_series and not s["target"]["curves"]:
+        raise ConfigError(f"{owner} [target] features: {', '.join(more)} can only be measured on tester curves; "
+                          f"targets given as values carry the crushing point only: give [target] curves.")
+
+
+def _check_weights(s: dict[str, dict[str, Any]], owner: str, given: bool) -> None:
+    """``[inverse] weights``: one per feature of ``[target] features`` (equal when not written),
+    normalised here, once: every stage reads weights that sum to 1 (no overflow for 1e308)."""
+    feats = s["target"]["features"]
+    n = len(feats)
+    weights = s["inverse"]["weights"] if given or n == len(RESPONSES) else [1.0] * n
+    if len(weights) != n or not any(w > 0 for w in weights):
+        what = "(displacement, load)" if list(feats) == list(RESPONSES) else f"(one per [target] features: {feats})"
+        raise ConfigError(f"The 'inverse.weights' parameter of {owner} must be {n} numbers >= 0, "
+                          f"not all zero {what}. Got {weights!r} instead.")
+    s["inverse"]["weights"] = normalise_weights(weights, n, f"{owner} [inverse] weights").tolist()
+
+
 def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, float]], owner: str) -> None:
     """Checks that involve several keys."""
     n = len(factors)
@@ -597,12 +643,6 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     for f in fr or {}:
         if f not in factors:
             raise unknown_key(f, factors, f"{owner} [ascent] factorial_range")
-    weights = s["inverse"]["weights"]
-    if len(weights) != len(RESPONSES) or not any(w > 0 for w in weights):
-        raise ConfigError(f"The 'inverse.weights' parameter of {owner} must be {len(RESPONSES)} numbers >= 0, "
-                          f"not all zero (displacement, load). Got {weights!r} instead.")
-    # normalised here, once: every stage reads weights that sum to 1 (no overflow for 1e308)
-    s["inverse"]["weights"] = normalise_weights(weights, len(RESPONSES), f"{owner} [inverse] weights").tolist()
     split = s["surrogate"]["split"]
     if len(split) != 3 or abs(sum(split) - 1.0) > 1e-9 or min(split) <= 0:
         raise ConfigError(f"The 'surrogate.split' parameter of {owner} must be three fractions > 0 summing to 1 "

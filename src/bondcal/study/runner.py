@@ -174,7 +174,7 @@ class Study:
         t0 = time.perf_counter()
         ctx = StageContext(stage, ConfigView(self.config, stage.config, stage.name), folder, results=results.get,
                            campaign=campaigns, events=self.events, report_builder=self.report,
-                           diagnostics=campaigns.diagnostics)
+                           diagnostics=campaigns.diagnostics, stored=campaigns.stored)
         results.forget(stage.name)
         try:
             outcome = stage.run(ctx)

@@ -17,6 +17,7 @@ from pathlib import Path
 from ..core.errors import ConfigError, InputFileError
 from ..core.features import POST_PEAK_WINDOW_M, curve_features
 from ..inference.sensitivity import SensitivityTable, sensitivity_table
+from .run_features import detector
 
 
 @dataclass
@@ -43,15 +44,6 @@ class StudySensitivity:
     skipped: dict[str, int] = field(default_factory=dict)
     mismatched: int = 0
     labels: dict[str, str] = field(default_factory=dict)
-
-
-def _contact_threshold_N(engine: str, engine_options: dict, model: dict) -> float:
-    """The contact threshold the engine's detector used (N)."""
-    from ..dem.materials import CONTACT_THRESHOLD_N
-
-    if engine == "builtin":
-        return CONTACT_THRESHOLD_N * float(model.get("granule.force_scale", 1.0))
-    return float(engine_options.get("contact_threshold_N", CONTACT_THRESHOLD_N))
 
 
 def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None, alpha: float = 0.05,
@@ -95,10 +87,9 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
                 continue
             model = {**cfg.model, **r.point}
             try:
-                ft = curve_features(r.travel_m, r.force_top_N, drop_fraction=float(model["loading.drop_fraction"]),
-                                    contact_threshold_N=_contact_threshold_N(cfg.engine_name, cfg.engine_options,
-                                                                             model),
-                                    source=f"run {key}", post_peak_window_m=post_peak_window_m)
+                ft = curve_features(r.travel_m, r.force_top_N, source=f"run {key}",
+                                    post_peak_window_m=post_peak_window_m,
+                                    **detector(cfg.engine_name, cfg.engine_options, model))
             except InputFileError:
                 skipped["no crushing point on the stored curve"] = skipped.get(
                     "no crushing point on the stored curve", 0) + 1

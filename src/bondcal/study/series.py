@@ -227,7 +227,7 @@ def config_of_label(config: "StudyConfig", stage_label: str) -> "StudyConfig":
                       f"[[target.series]] does not have (series: {names}).")
 
 
-def combine_runs(runs: "dict[str, Any]", keys: list[str], stage: str) -> Any:
+def combine_runs(runs: "dict[str, Any]", keys: list[str], stage: str, features=None) -> Any:
     """One row per design point from each series' runs of it (``{series: DataFrame}``, the same
     points in the same order).
 
@@ -235,7 +235,8 @@ def combine_runs(runs: "dict[str, Any]", keys: list[str], stage: str) -> Any:
     ``<series>:run_id``), the factors, ``status`` (``ok`` when every series' run is, else the
     first other status), ``message`` (the first), ``wall_s`` (their sum), ``run_key`` (the
     series' keys joined by ``+``), then per series ``<series>:status``, ``<series>:run_id``,
-    ``<series>:run_key`` and its responses ``<series>:<response>``.
+    ``<series>:run_key`` and its responses ``<series>:<response>`` (and ``<series>:<feature>`` of
+    every other of ``features`` the series' runs carry).
     """
     import numpy as np
     import pandas as pd
@@ -259,24 +260,25 @@ def combine_runs(runs: "dict[str, Any]", keys: list[str], stage: str) -> Any:
         df = runs[n].reset_index(drop=True)
         for col in ("status", "run_id", "run_key"):
             out[series_column(n, col)] = df[col].to_numpy()
-        for r in RESPONSE_NAMES:
+        for r in [*RESPONSE_NAMES, *(f for f in features or () if f not in RESPONSE_NAMES)]:
             out[series_column(n, r)] = df[r].to_numpy(float)
     return out
 
 
-def response_columns(series: "tuple[Series, ...]") -> list[str]:
-    """The combined response columns ``<series>:<response>``, series by series."""
+def response_columns(series: "tuple[Series, ...]", features=None) -> list[str]:
+    """The combined columns ``<series>:<feature>``, series by series, for each of ``features``
+    (``[target] features``; default the crushing point)."""
     from ..columns import RESPONSE_NAMES, series_column
 
-    return [series_column(s.name, r) for s in series for r in RESPONSE_NAMES]
+    return [series_column(s.name, r) for s in series for r in (features or RESPONSE_NAMES)]
 
 
-def column_weights(series: "tuple[Series, ...]", weights) -> dict[str, float]:
-    """Eq. 7 weight of each combined column: the series' weight x the response's
-    (``[inverse] weights``), normalised to sum 1."""
+def column_weights(series: "tuple[Series, ...]", weights, features=None) -> dict[str, float]:
+    """Eq. 7 weight of each combined column: the series' weight x the feature's
+    (``[inverse] weights``, one per feature of ``features``), normalised to sum 1."""
     from ..columns import RESPONSE_NAMES, series_column
     from ..doe.objective import normalise_weights
 
     raw = [s.weight * float(w) for s in series for w in weights]
-    cols = [series_column(s.name, r) for s in series for r in RESPONSE_NAMES]
+    cols = [series_column(s.name, r) for s in series for r in (features or RESPONSE_NAMES)]
     return dict(zip(cols, normalise_weights(raw, len(raw), "[target.series] weights x [inverse] weights").tolist()))

@@ -149,7 +149,8 @@ class ConfigView:
 
     ``view[section]`` gives the section (or only its declared keys); ``model``, ``factors``,
     ``seed``, ``engine_name``, ``engine_options``, ``target_values()`` and ``curve_paths()`` need
-    ``"model"``, ``"factors"``, ``"study.seed"``, ``"engine"`` and ``"target"``. ``path`` and
+    ``"model"``, ``"factors"``, ``"study.seed"``, ``"engine"`` and ``"target"``
+    (``features``: ``"target.features"``). ``path`` and
     ``dir`` (for messages) are always there.
     """
 
@@ -211,6 +212,12 @@ class ConfigView:
         return self._config.curve_paths()
 
     @property
+    def features(self) -> tuple[str, ...]:
+        """``[target] features`` (the fitted curve features): needs ``"target.features"``."""
+        self._need("target.features")
+        return self._config.features
+
+    @property
     def series(self) -> tuple:
         """The test series (:class:`bondcal.study.series.Series`; empty without): needs ``"series"``."""
         self._need("series")
@@ -235,7 +242,8 @@ class StageContext:
     def __init__(self, stage: Stage, config: ConfigView, folder: "StageFolder", *,
                  results: Callable[[str], Any], campaign: Callable[[str, list[dict[str, float]]], "pd.DataFrame"],
                  events: "EventLog", report_builder: Callable[[Path], Path] | None = None,
-                 diagnostics: Callable[[list[str]], list[dict]] | None = None):
+                 diagnostics: Callable[[list[str]], list[dict]] | None = None,
+                 stored: Callable[[list[str]], list] | None = None):
         self.stage = stage
         self.name = stage.name
         self.config = config
@@ -246,6 +254,7 @@ class StageContext:
         self._campaign = campaign
         self._events = events
         self._diagnostics = diagnostics
+        self._stored = stored
 
     def result(self, stage: str) -> Any:
         """The loaded result of a stage this one needs."""
@@ -280,6 +289,13 @@ class StageContext:
         if self._diagnostics is None:
             return [{} for _ in run_keys]
         return self._diagnostics(list(run_keys))
+
+    def stored(self, run_keys: list[str]) -> list:
+        """The stored :class:`~bondcal.core.results.RunResult` of each run with its curve (None
+        for a run not finished), by run key."""
+        if self._stored is None:
+            return [None for _ in run_keys]
+        return self._stored(list(run_keys))
 
     def log(self, event: str, **fields: Any) -> None:
         """One event of this stage in ``log.jsonl``."""

@@ -487,7 +487,7 @@ class Store:
                     fname = f"{CURVES_DIR}/{key}.npz"
                     _write_npz(self.dir / fname, travel_m=np.asarray(r.travel_m, float),
                                force_top_N=np.asarray(r.force_top_N, float),
-                               force_bottom_N=np.asarray(r.force_bottom_N, float))
+                               force_bottom_N=np.asarray(r.force_bottom_N, float), **member_arrays(r))
                 written.append((key, r, fname))
             if any(f for _, _, f in written):
                 _fsync_dir(curves)  # the renames are durable before the rows that name the files
@@ -703,6 +703,16 @@ def pid_alive(pid: int) -> bool:
     except OSError:
         return False
     return True
+
+
+def member_arrays(r: RunResult) -> dict[str, np.ndarray]:
+    """The curve file's arrays of a packing ensemble's members: ``member_travel_m_<k>`` (m) and
+    ``member_force_top_N_<k>`` (N), k = 0..N-1 in packing order; none without an ensemble."""
+    out = {}
+    for k, (travel, force) in enumerate(r.member_curves or []):
+        out[f"member_travel_m_{k}"] = np.asarray(travel, float)
+        out[f"member_force_top_N_{k}"] = np.asarray(force, float)
+    return out
 
 
 def _write_npz(path: Path, **arrays: np.ndarray) -> None:

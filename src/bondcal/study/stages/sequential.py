@@ -18,10 +18,14 @@ With a packing ensemble (``packing.ensemble > 1``) each run's responses are the 
 packings; the spread the engine stores (``ensemble_sd_*``) is the known variance of that mean
 in the GP (``log_var``) and a column of ``results.csv``.
 
+With ``[target] features`` (docs/features.md) the planner's responses are those curve features,
+each run's from its curve(s) (:mod:`bondcal.study.run_features`), one GP each, eq. 7 over all of
+them with one ``[inverse] weights`` entry each.
+
 With test series (``[[target.series]]``, docs/series.md) every proposal is simulated on every
 series (stored as ``sequential@<series>``), the planner's responses are the combined columns
-``<series>:<response>`` (their targets from each series' curves) and eq. 7 weighs each column by
-its series' weight x its response's weight (:func:`bondcal.study.series.column_weights`).
+``<series>:<feature>`` (their targets from each series' curves) and eq. 7 weighs each column by
+its series' weight x its feature's weight (:func:`bondcal.study.series.column_weights`).
 
 Writes ``results.csv`` (the runs in run order, with ``batch``, the relative errors, eq. 7 and the
 ensemble spread; with series one row per point, every series' responses), ``best.json`` (the run with the least eq. 7 error, the calibrated set),
@@ -94,17 +98,20 @@ def batch_size(config) -> int:
 
 
 def response_names(c) -> list[str]:
-    """The planner's response columns: the responses, or with test series ``<series>:<response>``."""
+    """The planner's response columns: the features of ``[target] features`` (default the
+    crushing point), or with test series ``<series>:<feature>``."""
     from ..series import response_columns
 
-    return response_columns(c.series) if c.series else list(RESPONSE_NAMES)
+    return response_columns(c.series, c.features) if c.series else list(c.features)
 
 
 def column_weights(c) -> dict[str, float]:
-    """Eq. 7 weight of each of :func:`response_names` (``[inverse] weights``, x the series' weights)."""
+    """Eq. 7 weight of each of :func:`response_names` (``[inverse] weights``, one per feature, x
+    the series' weights)."""
     from ..series import column_weights as weights
 
-    return weights(c.series, c["inverse"]["weights"]) if c.series else dict(zip(RESPONSE_NAMES, c["inverse"]["weights"]))
+    w = c["inverse"]["weights"]
+    return weights(c.series, w, c.features) if c.series else dict(zip(c.features, w))
 
 
 def planner(ctx: "StageContext", targets: dict[str, float]) -> "SequentialPlanner":
@@ -134,30 +141,33 @@ def observed(runs: "pd.DataFrame | None", keys: list[str], spread: EnsembleSprea
 def simulate(ctx: "StageContext", points: list[dict[str, float]]) -> "pd.DataFrame":
     """The runs of ``points``: the stage's, or with test series one row per point of every
     series' run of it (:func:`bondcal.study.series.combine_runs`)."""
-    series = ctx.config.series
+    from ..run_features import with_features
+
+    series, features = ctx.config.series, ctx.config.features
     if not series:
-        return ctx.campaign(points)
+        return with_features(ctx.campaign(points), ctx.stored, features, ctx.config)
     from ..campaign import PendingRuns
     from ..series import combine_runs, label
 
     runs, waiting = {}, []
     for s in series:  # every series planned before an engine that does not simulate stops the study
         try:
-            runs[s.name] = ctx.campaign(points, series=s.name)
+            runs[s.name] = with_features(ctx.campaign(points, series=s.name), ctx.stored, features, s.config)
         except PendingRuns as exc:
             waiting.append((label(ctx.name, s.name), str(exc)))
     if waiting:
         more = f" The runs of {', '.join(w for w, _ in waiting[1:])} wait too: export them the same way." \
             if len(waiting) > 1 else ""
         raise PendingRuns(waiting[0][1] + more)
-    return combine_runs(runs, list(ctx.config.factors), ctx.name)
+    return combine_runs(runs, list(ctx.config.factors), ctx.name, features)
 
 
 def _spread(ctx: "StageContext", runs):
     """The packing ensemble's spread of ``runs`` (read once per batch), or None."""
     if runs is None:
         return None
-    return stored_series_spread(ctx, runs) if ctx.config.series else stored_spread(ctx, runs)
+    features = ctx.config.features
+    return stored_series_spread(ctx, runs, features) if ctx.config.series else stored_spread(ctx, runs, features)
 
 
 def run(ctx: "StageContext") -> SequentialOutcome:
@@ -232,6 +242,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 STAGE = Stage("sequential", run=run, load=SequentialOutcome.load, needs=("targets",),
               config=("sequential", "calibration.tolerance", "factors", "inverse.weights", "study.seed",
-                      "executor.workers", "model", "engine", "series"),
+                      "executor.workers", "model", "engine", "series", "target.features"),
               table=table, used=method_is("sequential"),
               doc="batches proposed by a Gaussian process until a run is within the tolerance")

@@ -45,7 +45,11 @@ class TargetsOutcome:
     source : {"values", "curves"}
     std, ci95 : dict or None
         Response -> sample standard deviation, and -> [low, high] of the 95 % CI of the mean
-        (curves only).
+        (curves only). With ``[target] features`` beyond the crushing point every feature has
+        its mean in ``values`` and its s.d. and CI here too.
+    sem, n : dict or None
+        Feature -> standard error of the mean and -> curves that define it; only with
+        ``[target] features`` beyond the crushing point (else None: ``targets.json`` as before).
     n_curves : int
     files : list of str
         The tester files, relative to the study folder where they are inside it.
@@ -64,6 +68,8 @@ class TargetsOutcome:
     detail: "TargetResult | None" = None
     curves: "list[Curve] | None" = None
     series: "dict[str, TargetsOutcome] | None" = None
+    sem: dict | None = None
+    n: dict | None = None
 
     @property
     def per_curve(self) -> "pd.DataFrame | None":
@@ -89,6 +95,8 @@ class TargetsOutcome:
             doc |= {"files": list(self.files or []), "detail": self.detail.to_dict() if self.detail else None}
         if self.series:
             doc |= {"files": list(self.files or []), "series": {n: t.document() for n, t in self.series.items()}}
+        if self.sem is not None:
+            doc |= {"sem": self.sem, "n": self.n}
         return doc
 
     def save(self, folder: "StageFolder") -> None:
@@ -135,8 +143,11 @@ class TargetsOutcome:
     @classmethod
     def _from_document(cls, folder: "StageFolder", doc: dict, curves_file: str) -> "TargetsOutcome | None":
         """One set of targets from its document (``targets.json``, or one series' part of it)."""
+        from ...core.features import FEATURE_NAMES
+
         try:
             values = {r: float(doc[r]) for r in RESPONSE_NAMES}
+            values |= {f: float(doc[f]) for f in FEATURE_NAMES if f not in values and f in doc}
         except (KeyError, TypeError, ValueError):
             folder.corrupt("targets.json", f"lacks the target values ({', '.join(RESPONSE_NAMES)})")
             return None
@@ -153,7 +164,8 @@ class TargetsOutcome:
                 folder.note(curves_file, "old", "the measured curves, not stored by the older bondcal that ran this "
                             "study; `bondcal run` stores them (simulating nothing again)")
         return cls(values, str(doc.get("source", "values")), doc.get("std"), doc.get("ci95"),
-                   int(doc.get("n_curves") or 0), doc.get("files"), detail, curves)
+                   int(doc.get("n_curves") or 0), doc.get("files"), detail, curves, sem=doc.get("sem"),
+                   n=doc.get("n") if isinstance(doc.get("n"), dict) else None)
 
 
 def series_curves(name: str) -> str:
@@ -169,12 +181,14 @@ def combine(series: "dict[str, TargetsOutcome]") -> TargetsOutcome:
         out = {}
         for name, t in series.items():
             part = getattr(t, attr) or {}
-            out |= {series_column(name, r): part.get(r) for r in RESPONSE_NAMES}
+            out |= {series_column(name, r): part.get(r) for r in t.values}
         return out
 
     files = [f for t in series.values() for f in (t.files or [])]
+    extra = any(t.sem is not None for t in series.values())
     return TargetsOutcome(merged("values"), "series", std=merged("std"), ci95=merged("ci95"),
-                          n_curves=sum(t.n_curves for t in series.values()), files=files, series=dict(series))
+                          n_curves=sum(t.n_curves for t in series.values()), files=files, series=dict(series),
+                          sem=merged("sem") if extra else None, n=merged("n") if extra else None)
 
 
 def _curve_arrays(curves: "list[Curve]") -> dict[str, np.ndarray]:
@@ -218,9 +232,11 @@ def measure(c, what: str) -> TargetsOutcome:
     tc = c["target"]
     paths = c.curve_paths()
     curves = read_curves(paths, **tc["reader"])
+    more = [f for f in c.features if f not in RESPONSE_NAMES]
     res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
                           noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
-                          sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"])
+                          sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"],
+                          features=bool(more))
     result = TargetsOutcome(
         {"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N}, "curves",
         std={"crushing_displacement_m": res.std_displacement_m, "crushing_load_N": res.std_load_N},
@@ -230,7 +246,31 @@ def measure(c, what: str) -> TargetsOutcome:
     why = implausible_crushing(res.displacement_m, res.load_N)  # the stage does not read [model]: 1 m bound
     if why:  # a tester file in mm read as m: refused before anything is simulated
         raise InputFileError(f"{c.path} {what}: the mean {why}")
+    if more:
+        _add_features(result, c.features, f"{c.path} {what}")
     return result
+
+
+def _add_features(result: TargetsOutcome, features, where: str) -> None:
+    """Every feature of ``features`` as a target: mean, s.d., CI, SEM and n over the used curves
+    (:func:`bondcal.experiment.targets.feature_statistics`, as ``bondcal target --features``)."""
+    import math
+
+    from ...core.errors import InputFileError
+
+    stats = result.detail.features.set_index("feature")
+    result.sem, result.n = {}, {}
+    for f in features:
+        row = stats.loc[f]
+        n = int(row["n"])
+        if n == 0 or not (math.isfinite(row["mean"]) and row["mean"] > 0):
+            raise InputFileError(f"{where}: [target] features asks for {f}, which no curve defines as a positive "
+                                 f"number (mean {row['mean']!r} over {n} curves); delete it from [target] features.")
+        result.values[f] = float(row["mean"])
+        result.std[f] = float(row["sd"])
+        result.ci95[f] = [float(row["ci95_low"]), float(row["ci95_high"])]
+        result.sem[f] = float(row["sd"]) / math.sqrt(n) if n > 1 else math.nan
+        result.n[f] = n
 
 
 def fingerprint(config: "StudyConfig") -> dict[str, Any]:

@@ -166,26 +166,31 @@ def convergence(runs: "list[tuple[str, pd.DataFrame]]", targets: dict[str, float
     return out
 
 
-def target_spreads(targets: "TargetsOutcome", tolerance: float) -> dict:
+def target_spreads(targets: "TargetsOutcome", tolerance: float, features=RESPONSE_NAMES) -> dict:
     """:class:`bondcal.inference.posterior.TargetSpread` per response: the repeats' s.d. and count (tester
     curves), or, for targets given as values (no spread known), ``tolerance`` x the value as the
     s.d. of one value: the intervals are then where the model meets the targets within about the
-    tolerance the calibration accepts."""
+    tolerance the calibration accepts. ``features``: ``[target] features`` (each beyond the
+    crushing point with its s.d. and the curves that define it)."""
     from ...inference.posterior import TargetSpread
 
     if targets.series:  # each series' spread, by its columns
         from ...columns import series_column
 
         return {series_column(n, r): v for n, t in targets.series.items()
-                for r, v in target_spreads(t, tolerance).items()}
+                for r, v in target_spreads(t, tolerance, features).items()}
     if targets.detail is not None:
-        return TargetSpread.from_targets(targets.detail)
+        out = TargetSpread.from_targets(targets.detail)
+        std, counts = targets.std or {}, targets.n or {}
+        out |= {f: TargetSpread(float(targets.values[f]), float(std.get(f) or 0.0), int(counts.get(f) or 1))
+                for f in features if f not in out}
+        return {f: out[f] for f in features}
     std = targets.std or {}
     n = int(targets.n_curves or 0)
-    if n > 1 and all(std.get(r) for r in RESPONSE_NAMES):
-        return {r: TargetSpread(float(targets.values[r]), float(std[r]), n) for r in RESPONSE_NAMES}
+    if n > 1 and all(std.get(r) for r in features):
+        return {r: TargetSpread(float(targets.values[r]), float(std[r]), n) for r in features}
     return {r: TargetSpread(float(targets.values[r]), tolerance * abs(float(targets.values[r])), 1)
-            for r in RESPONSE_NAMES}
+            for r in features}
 
 
 def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, float], runs: "pd.DataFrame",
@@ -193,7 +198,7 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
            tolerance: float, spread: str = "sem", seed: int = 0,
            diagnostics: list[dict] | dict | None = None,
            reach: "tuple[dict[str, tuple[float, float]], pd.DataFrame] | None" = None,
-           names=RESPONSE_NAMES) -> UncertaintyOutcome:
+           names=RESPONSE_NAMES, features=RESPONSE_NAMES) -> UncertaintyOutcome:
     """The uncertainty stage on given inputs.
 
     Parameters
@@ -220,8 +225,11 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
         The engine's diagnostics of ``runs`` (the packing ensemble's spread); with test series
         series -> the diagnostics of its runs of ``runs``.
     names : sequence of str, optional
-        The response columns (default the responses; with test series ``<series>:<response>``);
+        The response columns (default the responses; with test series ``<series>:<feature>``);
         ``weights`` are in their order.
+    features : sequence of str, optional
+        ``[target] features`` (default the crushing point): ``names`` are these, or with test
+        series these for every series.
     reach : (box, runs), optional
         The box and the runs of the out-of-reach diagnosis (default ``box`` and ``runs``). The
         paper method passes the screening box (grown to wherever the ascent walked) and every
@@ -236,10 +244,12 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
     Y = runs[names].to_numpy(float)
     status = runs["status"].astype(str).tolist()
     wts = dict(zip(names, weights))
+    tv = {n: targets.values[n] for n in names}
     post, note = None, "ok"
-    pack, n_pack, log_var = packing_spread(Y, names, diagnostics)
+    pack, n_pack, log_var = packing_spread(Y, names, diagnostics, features)
     try:
-        post = posterior(box, X, Y, target_spreads(targets, tolerance), status=status, packing_rel_sd=pack or None,
+        post = posterior(box, X, Y, target_spreads(targets, tolerance, features), status=status,
+                         packing_rel_sd=pack or None,
                          n_packings=n_pack, spread=spread, log_var=log_var, seed=seed)
     except BondcalError as exc:
         note = str(exc)
@@ -257,32 +267,34 @@ def assess(method: str, box: dict[str, tuple[float, float]], held: dict[str, flo
         r_box, r_runs = reach if reach is not None else (box, runs)
         r_runs = r_runs.reset_index(drop=True)
         line, diag = _reach(r_box, r_runs[list(r_box)].to_numpy(float), r_runs[names].to_numpy(float),
-                            r_runs["status"].astype(str).tolist(), targets.values, wts, tolerance, err, r_runs)
+                            r_runs["status"].astype(str).tolist(), tv, wts, tolerance, err, r_runs)
     info = {"method": method, "tolerance": tolerance, "calibrated_error": err, "within_tolerance": within,
             "line": line, "diagnosis": diag, "box": {k: list(v) for k, v in box.items()}, "held": dict(held),
             "runs": int(len(runs)), "ok_runs": int(sum(s == "ok" for s in status)),
             "posterior": {"ok": post is not None, "note": note, "spread": spread, "packing_rel_sd": pack,
                           "n_packings": n_pack}}
-    return UncertaintyOutcome(post, intervals, corr, convergence(history, targets.values, weights, names), info)
+    return UncertaintyOutcome(post, intervals, corr, convergence(history, tv, weights, names), info)
 
 
-def packing_spread(Y: np.ndarray, names: list[str], diagnostics) -> tuple[dict, int, np.ndarray | None]:
+def packing_spread(Y: np.ndarray, names: list[str], diagnostics,
+                   features=RESPONSE_NAMES) -> tuple[dict, int, np.ndarray | None]:
     """The packing ensemble's spread in the posterior: ``packing_rel_sd`` (column -> relative
     s.d.), the packings a run averages (median) and ``log_var`` of each run; ``({}, 1, None)``
     without an ensemble.
 
     ``diagnostics``: the runs' diagnostics (list, columns :data:`RESPONSE_NAMES`), or with test
-    series series -> its runs' diagnostics (columns ``<series>:<response>``, series by series).
+    series series -> its runs' diagnostics (columns ``<series>:<feature>``, series by series);
+    ``features``: the features of each series' columns (``[target] features``).
     """
     from ...inference.posterior import packing_rel_sd_from
 
     if diagnostics is None:
         return {}, 1, None
     parts = diagnostics if isinstance(diagnostics, dict) else {None: diagnostics}
-    k = len(RESPONSE_NAMES)
+    k = len(features)
     pack, counts, log_var = {}, [], np.zeros_like(Y)
     for i, diag in enumerate(parts.values()):
-        packings = EnsembleSpread.from_diagnostics(diag)
+        packings = EnsembleSpread.from_diagnostics(diag, features)
         if not packings.any:
             continue
         ens = packings.n > 1
@@ -371,14 +383,17 @@ def run(ctx: "StageContext") -> UncertaintyOutcome:
         from ...columns import series_column
         from ..series import column_weights, response_columns
 
-        names, w = response_columns(c.series), column_weights(c.series, c["inverse"]["weights"])
+        names = response_columns(c.series, c.features)
+        w = column_weights(c.series, c["inverse"]["weights"], c.features)
         diag = {s.name: ctx.diagnostics(runs[series_column(s.name, "run_key")].tolist()) for s in c.series}
         out = assess(cal["method"], box, held, runs, history, targets, best, weights=[w[n] for n in names],
-                     tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed, diagnostics=diag, names=names)
+                     tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed, diagnostics=diag, names=names,
+                     features=c.features)
     else:
         out = assess(cal["method"], box, held, runs, history, targets, best, weights=c["inverse"]["weights"],
                      tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed,
-                     diagnostics=ctx.diagnostics(runs["run_key"].tolist()), reach=reach)
+                     diagnostics=ctx.diagnostics(runs["run_key"].tolist()), reach=reach, names=c.features,
+                     features=c.features)
     out.save(ctx.folder)
     if out.info["posterior"]["note"] != "ok":
         ctx.note(f"no posterior: {out.info['posterior']['note']}")
@@ -394,5 +409,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 STAGE = Stage("uncertainty", run=run, load=UncertaintyOutcome.load,
               needs=("targets", "screening", "ascent", "factorial", "verification", "sequential"),
-              config=("calibration", "inverse.weights", "factors", "study.seed", "series"), table=table,
+              config=("calibration", "inverse.weights", "factors", "study.seed", "series", "target.features"),
+              table=table,
               doc="posterior of the calibrated parameters (95 % intervals), convergence, out-of-reach diagnosis")

@@ -1,0 +1,255 @@
+"""Curve features beyond the crushing point as calibration targets (``[target] features``,
+docs/features.md), as a user runs them: through the CLI, on the analytic (closed-form) engine;
+and a packing ensemble's features on the built-in engine (its smallest case).
+
+The analytic engine's curve is closed form, so its secant stiffnesses are functions of its two
+responses: these tests check the plumbing (targets, runs, GP columns, eq. 7, the posterior's
+targets), not that the extra feature identifies anything.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bondcal.cli import main
+from bondcal.columns import RESPONSE_NAMES, series_column
+from bondcal.core.errors import ConfigError
+from bondcal.core.features import FEATURE_NAMES, curve_features
+from bondcal.engines.analytic import AnalyticEngine
+from bondcal.experiment import read_curves
+from bondcal.experiment.synthetic import synthetic_curve, write_bluehill2
+
+from study_helpers import write_study
+
+K50 = "secant_stiffness_50_N_per_m"
+FEATURES = '["crushing_displacement_m", "crushing_load_N", "secant_stiffness_50_N_per_m"]'
+TRUTH = {"bond.normal_stiffness_per_area": 8.5e9, "bond.shear_stiffness_per_area": 1.5e10,
+         "bond.critical_normal_stress": 5e5, "bond.critical_shear_stress": 1.0e6, "bond.radius": 0.2e-3}
+SEQUENTIAL = '[calibration]\nmethod = "sequential"\n[sequential]\nbatch_size = 2\nn_init = 6\nmax_runs = {runs}\n'
+VALUES = "crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n"
+
+
+def _curves(d: Path, diameter_m: float = 3.98e-3) -> None:
+    """Four synthetic tester curves of the analytic engine's crushing point at TRUTH."""
+    rng = np.random.default_rng(0)
+    y1, y2 = AnalyticEngine().responses({**TRUTH, "granule.diameter": diameter_m})
+    d.mkdir(parents=True, exist_ok=True)
+    for i in range(4):
+        f = 1 + 0.02 * (i - 1.5)
+        write_bluehill2(d / f"s{i}.csv", synthetic_curve(rng, round(y1 * f / 1e-6) * 1e-6, y2 * f),
+                        specimen=str(i + 1))
+
+
+def _study(d: Path, target: str, *, runs: int = 8, extra: str = "") -> Path:
+    p = write_study(d, extra=SEQUENTIAL.format(runs=runs) + extra)
+    p.write_text(p.read_text().replace(VALUES, target))
+    return p
+
+
+def _run(p: Path) -> tuple[int, str]:
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        rc = main(["run", str(p), "--no-progress"])
+    return rc, buf.getvalue()
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    """A sequential study fitting the crushing point and the secant stiffness at 50 %."""
+    d = tmp_path_factory.mktemp("features") / "study"
+    _curves(d / "tests")
+    p = _study(d, f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n')
+    rc, out = _run(p)
+    return d, rc, out
+
+
+def test_targets_are_each_curves_features_mean(done):
+    d, rc, _ = done
+    assert rc in (0, 4)
+    doc = json.loads((d / "stages" / "targets" / "targets.json").read_text())
+    curves = read_curves(sorted((d / "tests").glob("*.csv")))
+    k50 = [curve_features(c.displacement_m, c.force_N)[K50] for c in curves]
+    assert doc[K50] == pytest.approx(np.mean(k50), rel=1e-12)
+    assert doc["std"][K50] == pytest.approx(np.std(k50, ddof=1), rel=1e-9)
+    assert doc["n"][K50] == len(curves)
+    assert doc["sem"][K50] == pytest.approx(np.std(k50, ddof=1) / np.sqrt(len(curves)), rel=1e-9)
+    lo, hi = doc["ci95"][K50]
+    assert lo < doc[K50] < hi
+    per = pd.read_csv(d / "stages" / "targets" / "per_curve.csv")
+    assert per[K50].to_numpy() == pytest.approx(k50)
+
+
+def test_every_run_carries_its_curves_feature_and_eq7_weighs_three_columns(done):
+    from bondcal.study.store import Store
+
+    d, _, out = done
+    res = pd.read_csv(d / "stages" / "sequential" / "results.csv")
+    targets = json.loads((d / "stages" / "targets" / "targets.json").read_text())
+    ok = res[res["status"] == "ok"]
+    assert len(ok) >= 6
+    with Store.open(d, readonly=True) as store:
+        for row in ok.itertuples(index=False):
+            r = store.result(row.run_key)
+            assert getattr(row, K50) == pytest.approx(curve_features(r.travel_m, r.force_top_N)[K50], rel=1e-9)
+    # eq. 7 with equal weights (none written) over the three columns
+    names = [*RESPONSE_NAMES, K50]
+    rel = np.column_stack([np.abs(ok[n] - targets[n]) / targets[n] for n in names])
+    assert ok["rel_error_weighted"].to_numpy() == pytest.approx(rel.mean(axis=1), rel=1e-6)
+    assert ok["rel_error_secant_stiffness_50"].to_numpy() == pytest.approx(rel[:, 2], rel=1e-6)
+    best = json.loads((d / "stages" / "sequential" / "best.json").read_text())
+    assert list(best["responses"]) == names
+    assert "secant_stiffness_50_N_per_m" in out  # the summary reports the third column
+
+
+def test_posterior_takes_every_feature_as_a_target(done):
+    d, _, _ = done
+    conv = pd.read_csv(d / "stages" / "uncertainty" / "convergence.csv")
+    assert K50 in conv.columns
+    info = json.loads((d / "stages" / "uncertainty" / "uncertainty.json").read_text())
+    assert info["posterior"]["ok"], info["posterior"]["note"]
+
+
+def test_series_fit_every_feature_of_every_series(tmp_path):
+    d = tmp_path / "s"
+    _curves(d / "big")
+    _curves(d / "small", 3.0e-3)
+    series = ('[[target.series]]\nname = "big"\ncurves = ["big/*.csv"]\n[[target.series]]\nname = "small"\n'
+              'curves = ["small/*.csv"]\n[target.series.model]\n"granule.diameter" = 3.0e-3\n')
+    p = _study(d, series, runs=6, extra=f"[target]\nfeatures = {FEATURES}\n[inverse]\nweights = [1, 1, 2]\n")
+    # (the [target] table is written twice: fold the second into the first)
+    text = p.read_text().replace(f"[target]\nfeatures = {FEATURES}\n", "")
+    p.write_text(text.replace("[target]\n", f"[target]\nfeatures = {FEATURES}\n", 1))
+    rc, out = _run(p)
+    assert rc in (0, 4), out
+    res = pd.read_csv(d / "stages" / "sequential" / "results.csv")
+    targets = json.loads((d / "stages" / "targets" / "targets.json").read_text())
+    cols = [series_column(s, n) for s in ("big", "small") for n in (*RESPONSE_NAMES, K50)]
+    ok = res[res["status"] == "ok"]
+    assert np.isfinite(ok[cols].to_numpy(float)).all()
+    w = np.array([1, 1, 2, 1, 1, 2]) / 8  # series weight 1 each x the feature's, normalised
+    rel = np.column_stack([np.abs(ok[c] - targets[c]) / targets[c] for c in cols])
+    assert ok["rel_error_weighted"].to_numpy() == pytest.approx(rel @ w, rel=1e-6)
+    assert "big:" + K50 in targets and "small:" + K50 in targets
+    assert "big:" in out and K50 in out
+
+
+def _load(tmp_path: Path, target: str, extra: str = "", method: str = "sequential"):
+    from bondcal.study.config import load
+
+    _curves(tmp_path / "tests")
+    p = write_study(tmp_path, extra=f'[calibration]\nmethod = "{method}"\n' + extra)
+    p.write_text(p.read_text().replace(VALUES, target))
+    return load(p)
+
+
+@pytest.mark.parametrize("target, extra, method, words", [
+    (f'curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "secant_stifness_50_N_per_m"]\n', "",
+     "sequential", ["target.features", "secant_stifness_50_N_per_m", K50]),
+    (f"{VALUES}features = {FEATURES}\n", "", "sequential", ["curves", K50]),
+    (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', "", "paper", ["paper", "sequential"]),
+    (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', "[inverse]\nweights = [0.5, 0.5]\n", "sequential",
+     ["inverse.weights", "3 numbers"]),
+    ('curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "crushing_load_N"]\n', "", "sequential",
+     ["target.features", "once"]),
+])
+def test_bad_features_are_one_line(tmp_path, target, extra, method, words):
+    with pytest.raises(ConfigError) as exc:
+        _load(tmp_path, target, extra, method)
+    msg = str(exc.value)
+    assert "\n" not in msg and "study.toml" in msg
+    for w in words:
+        assert w in msg
+
+
+def test_bad_feature_name_exits_2_through_the_cli(tmp_path, capsys):
+    _curves(tmp_path / "tests")
+    p = _study(tmp_path, 'curves = ["tests/*.csv"]\nfeatures = ["crushing_load"]\n')
+    assert main(["run", str(p), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "target.features" in err and "crushing_load_N" in err
+    assert not (tmp_path / "store.sqlite").exists() or not (tmp_path / "stages" / "sequential").exists()
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(feats=st.lists(st.sampled_from(FEATURE_NAMES), min_size=1, max_size=len(FEATURE_NAMES), unique=True),
+       data=st.data())
+def test_weights_are_one_per_feature_normalised(tmp_path_factory, feats, data):
+    d = tmp_path_factory.mktemp("w")
+    given_w = data.draw(st.none() | st.lists(st.floats(0.1, 10), min_size=len(feats), max_size=len(feats)))
+    extra = "" if given_w is None else f"[inverse]\nweights = {given_w}\n"
+    c = _load(d, f'curves = ["tests/*.csv"]\nfeatures = {json.dumps(feats)}\n', extra)
+    assert c.features == tuple(feats)
+    w = np.array(c["inverse"]["weights"])
+    assert len(w) == len(feats) and w.sum() == pytest.approx(1.0)
+    if given_w is None and len(feats) != 2:
+        assert w == pytest.approx(np.full(len(feats), 1 / len(feats)))
+    elif given_w is not None:
+        assert w == pytest.approx(np.array(given_w) / sum(given_w))
+
+
+def test_the_default_features_hash_as_a_study_without_the_key(tmp_path):
+    """Writing the default ``features`` changes no stage's inputs hash: every stage of a study
+    without the key stays done (and its files as they were)."""
+    from bondcal.study.config import load
+    from bondcal.study.stages import PIPELINE
+
+    a = write_study(tmp_path / "a", extra='[calibration]\nmethod = "sequential"\n')
+    b = write_study(tmp_path / "b", extra='[calibration]\nmethod = "sequential"\n')
+    b.write_text(b.read_text().replace(VALUES, VALUES + 'features = ["crushing_displacement_m", "crushing_load_N"]\n'))
+    ca, cb = load(a), load(b)
+    assert cb.features == ca.features == RESPONSE_NAMES
+    for stage in PIPELINE:
+        up = {n: "x" for n in stage.needs}
+        assert stage.inputs_hash(ca, up) == stage.inputs_hash(cb, up), stage.name
+
+
+# ------------------------------------------------------------------ a packing ensemble ------
+
+def test_an_ensembles_features_are_the_means_of_its_packings(tmp_path):
+    """The built-in engine's smallest case on 2 packings: the stored ``features`` are the means of
+    the members' own curves' features, their s.d. the sample s.d., and the run's curve file holds
+    every member's curve."""
+    from bondcal.dem.compression import run_batch
+    from bondcal.dem.warm import WARM_MODEL
+    from bondcal.study.ensemble import EnsembleSpread, sd_column
+    from bondcal.study.run_features import detector, features_of
+    from bondcal.study.store import Store
+
+    model = {**WARM_MODEL, "packing.ensemble": 2}
+    (r,) = run_batch(model, [{"bond.critical_normal_stress": 5e5}])
+    assert r.ok, r.message
+    assert len(r.member_curves) == 2
+    settings_ = detector("builtin", {}, {**model, **r.point})
+    members = [curve_features(t, f, **settings_) for t, f in r.member_curves]
+    for name in FEATURE_NAMES:
+        v = np.array([m[name] for m in members], float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            assert r.diagnostics["features"][name] == pytest.approx(v.mean(), rel=1e-12)
+        if v.size > 1:
+            assert r.diagnostics["ensemble_sd_features"][name] == pytest.approx(v.std(ddof=1), rel=1e-9)
+    # the ensemble's crushing point is the mean of the members' own curves' crushing points
+    assert r.crushing_load_N == pytest.approx(np.mean([m["crushing_load_N"] for m in members]), rel=1e-12)
+    got = features_of(r, [K50], settings_, "r")
+    assert got[K50] == pytest.approx(r.diagnostics["features"][K50], nan_ok=True)
+    spread = EnsembleSpread.from_diagnostics([r.diagnostics], [*RESPONSE_NAMES, K50])
+    assert spread.n[0] == 2
+    assert spread.columns()[sd_column(K50)][0] == pytest.approx(r.diagnostics["ensemble_sd_features"][K50],
+                                                                   nan_ok=True)
+    with Store.open(tmp_path) as store:
+        (planned,) = store.plan("s", [r.point], "h", {})
+        store.record([(planned.run_key, r)])
+    with np.load(tmp_path / "curves" / f"{planned.run_key}.npz") as z:
+        assert {"travel_m", "force_top_N", "force_bottom_N"} <= set(z.files)
+        for k, (t, f) in enumerate(r.member_curves):
+            assert np.array_equal(z[f"member_travel_m_{k}"], t)
+            assert np.array_equal(z[f"member_force_top_N_{k}"], f)
