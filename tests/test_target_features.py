@@ -124,10 +124,8 @@ def test_series_fit_every_feature_of_every_series(tmp_path):
     _curves(d / "small", 3.0e-3)
     series = ('[[target.series]]\nname = "big"\ncurves = ["big/*.csv"]\n[[target.series]]\nname = "small"\n'
               'curves = ["small/*.csv"]\n[target.series.model]\n"granule.diameter" = 3.0e-3\n')
-    p = _study(d, series, runs=6, extra=f"[target]\nfeatures = {FEATURES}\n[inverse]\nweights = [1, 1, 2]\n")
-    # (the [target] table is written twice: fold the second into the first)
-    text = p.read_text().replace(f"[target]\nfeatures = {FEATURES}\n", "")
-    p.write_text(text.replace("[target]\n", f"[target]\nfeatures = {FEATURES}\n", 1))
+    p = _study(d, f"features = {FEATURES}\n" + series, runs=6)
+    p.write_text(p.read_text().replace("[inverse]\n", "[inverse]\nweights = [1, 1, 2]\n"))
     rc, out = _run(p)
     assert rc in (0, 4), out
     res = pd.read_csv(d / "stages" / "sequential" / "results.csv")
@@ -142,28 +140,31 @@ def test_series_fit_every_feature_of_every_series(tmp_path):
     assert "big:" in out and K50 in out
 
 
-def _load(tmp_path: Path, target: str, extra: str = "", method: str = "sequential"):
+def _load(tmp_path: Path, target: str, weights=None, method: str = "sequential"):
     from bondcal.study.config import load
 
     _curves(tmp_path / "tests")
-    p = write_study(tmp_path, extra=f'[calibration]\nmethod = "{method}"\n' + extra)
-    p.write_text(p.read_text().replace(VALUES, target))
+    p = write_study(tmp_path, extra=f'[calibration]\nmethod = "{method}"\n')
+    text = p.read_text().replace(VALUES, target)
+    if weights is not None:
+        text = text.replace("[inverse]\n", f"[inverse]\nweights = {weights}\n")
+    p.write_text(text)
     return load(p)
 
 
-@pytest.mark.parametrize("target, extra, method, words", [
-    (f'curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "secant_stifness_50_N_per_m"]\n', "",
+@pytest.mark.parametrize("target, weights, method, words", [
+    (f'curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "secant_stifness_50_N_per_m"]\n', None,
      "sequential", ["target.features", "secant_stifness_50_N_per_m", K50]),
-    (f"{VALUES}features = {FEATURES}\n", "", "sequential", ["curves", K50]),
-    (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', "", "paper", ["paper", "sequential"]),
-    (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', "[inverse]\nweights = [0.5, 0.5]\n", "sequential",
+    (f"{VALUES}features = {FEATURES}\n", None, "sequential", ["curves", K50]),
+    (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', None, "paper", ["paper", "sequential"]),
+    (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', [0.5, 0.5], "sequential",
      ["inverse.weights", "3 numbers"]),
-    ('curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "crushing_load_N"]\n', "", "sequential",
+    ('curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "crushing_load_N"]\n', None, "sequential",
      ["target.features", "once"]),
 ])
-def test_bad_features_are_one_line(tmp_path, target, extra, method, words):
+def test_bad_features_are_one_line(tmp_path, target, weights, method, words):
     with pytest.raises(ConfigError) as exc:
-        _load(tmp_path, target, extra, method)
+        _load(tmp_path, target, weights, method)
     msg = str(exc.value)
     assert "\n" not in msg and "study.toml" in msg
     for w in words:
@@ -185,8 +186,7 @@ def test_bad_feature_name_exits_2_through_the_cli(tmp_path, capsys):
 def test_weights_are_one_per_feature_normalised(tmp_path_factory, feats, data):
     d = tmp_path_factory.mktemp("w")
     given_w = data.draw(st.none() | st.lists(st.floats(0.1, 10), min_size=len(feats), max_size=len(feats)))
-    extra = "" if given_w is None else f"[inverse]\nweights = {given_w}\n"
-    c = _load(d, f'curves = ["tests/*.csv"]\nfeatures = {json.dumps(feats)}\n', extra)
+    c = _load(d, f'curves = ["tests/*.csv"]\nfeatures = {json.dumps(feats)}\n', given_w)
     assert c.features == tuple(feats)
     w = np.array(c["inverse"]["weights"])
     assert len(w) == len(feats) and w.sum() == pytest.approx(1.0)
@@ -224,7 +224,7 @@ def test_an_ensembles_features_are_the_means_of_its_packings(tmp_path):
     from bondcal.study.run_features import detector, features_of
     from bondcal.study.store import Store
 
-    model = {**WARM_MODEL, "packing.ensemble": 2}
+    model = {**WARM_MODEL, "loading.max_travel": 0.6e-3, "packing.ensemble": 2}  # both packings crush
     (r,) = run_batch(model, [{"bond.critical_normal_stress": 5e5}])
     assert r.ok, r.message
     assert len(r.member_curves) == 2
