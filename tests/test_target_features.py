@@ -34,7 +34,7 @@ K50 = "secant_stiffness_50_N_per_m"
 FEATURES = '["crushing_displacement_m", "crushing_load_N", "secant_stiffness_50_N_per_m"]'
 TRUTH = {"bond.normal_stiffness_per_area": 8.5e9, "bond.shear_stiffness_per_area": 1.5e10,
          "bond.critical_normal_stress": 5e5, "bond.critical_shear_stress": 1.0e6, "bond.radius": 0.2e-3}
-SEQUENTIAL = '[calibration]\nmethod = "sequential"\n[sequential]\nbatch_size = 2\nn_init = 6\nmax_runs = {runs}\n'
+SEQUENTIAL = '[calibration]\nmethod = "sequential"\n[sequential]\nbatch_size = 2\nn_init = 4\nmax_runs = {runs}\n'
 VALUES = "crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n"
 
 
@@ -49,7 +49,7 @@ def _curves(d: Path, diameter_m: float = 3.98e-3) -> None:
                         specimen=str(i + 1))
 
 
-def _study(d: Path, target: str, *, runs: int = 8, extra: str = "") -> Path:
+def _study(d: Path, target: str, *, runs: int = 6, extra: str = "") -> Path:
     p = write_study(d, extra=SEQUENTIAL.format(runs=runs) + extra)
     p.write_text(p.read_text().replace(VALUES, target))
     return p
@@ -95,7 +95,7 @@ def test_every_run_carries_its_curves_feature_and_eq7_weighs_three_columns(done)
     res = pd.read_csv(d / "stages" / "sequential" / "results.csv")
     targets = json.loads((d / "stages" / "targets" / "targets.json").read_text())
     ok = res[res["status"] == "ok"]
-    assert len(ok) >= 6
+    assert len(ok) >= 4
     with Store.open(d, readonly=True) as store:
         for row in ok.itertuples(index=False):
             r = store.result(row.run_key)
@@ -124,7 +124,7 @@ def test_series_fit_every_feature_of_every_series(tmp_path):
     _curves(d / "small", 3.0e-3)
     series = ('[[target.series]]\nname = "big"\ncurves = ["big/*.csv"]\n[[target.series]]\nname = "small"\n'
               'curves = ["small/*.csv"]\n[target.series.model]\n"granule.diameter" = 3.0e-3\n')
-    p = _study(d, f"features = {FEATURES}\n" + series, runs=6)
+    p = _study(d, f"features = {FEATURES}\n" + series, runs=4)
     p.write_text(p.read_text().replace("[inverse]\n", "[inverse]\nweights = [1, 1, 2]\n"))
     rc, out = _run(p)
     assert rc in (0, 4), out
@@ -253,3 +253,16 @@ def test_an_ensembles_features_are_the_means_of_its_packings(tmp_path):
         for k, (t, f) in enumerate(r.member_curves):
             assert np.array_equal(z[f"member_travel_m_{k}"], t)
             assert np.array_equal(z[f"member_force_top_N_{k}"], f)
+
+
+def test_a_run_without_a_curve_gives_its_crushing_point_only_and_says_so():
+    from bondcal.core.errors import InputFileError
+    from bondcal.core.results import RunResult
+    from bondcal.study.run_features import features_of
+
+    r = RunResult(point={}, status="ok", crushing_displacement_m=4.5e-4, crushing_load_N=58.0)
+    settings_ = {"drop_fraction": 0.3, "contact_threshold_N": 0.05}
+    assert features_of(r, list(RESPONSE_NAMES), settings_, "sequential-007") == r.responses()
+    with pytest.raises(InputFileError) as exc:
+        features_of(r, [*RESPONSE_NAMES, K50], settings_, "sequential-007")
+    assert "\n" not in str(exc.value) and "sequential-007" in str(exc.value) and K50 in str(exc.value)

@@ -8,8 +8,9 @@ packings). Every other feature of :mod:`bondcal.core.features` comes
   :mod:`bondcal.study.ensemble`);
 - otherwise from the run's stored curve, through :func:`bondcal.core.features.curve_features`
   with the detector settings the engine used (:func:`detector`);
-- an external or imported run without a curve has its crushing point only: a study that asks
-  for more stops with one line naming the run.
+- an external or imported run without a curve has its crushing point only (and an ensemble run
+  stored by an older bondcal has one packing's curve): a study that asks for more stops with one
+  line naming the run.
 """
 
 from __future__ import annotations
@@ -70,9 +71,14 @@ def features_of(result: "RunResult", names, settings: dict[str, float], run_id: 
     more = [n for n in names if n not in out]
     if not more:
         return out
-    stored = (result.diagnostics or {}).get("features")
+    diag = result.diagnostics or {}
+    stored = diag.get("features")
     if isinstance(stored, dict) and all(n in stored for n in more):  # a packing ensemble's means
         return out | {n: math.nan if stored[n] is None else float(stored[n]) for n in more}
+    if int(diag.get("ensemble_size") or 1) > 1:  # its curve is one packing's, not the ensemble's mean
+        raise InputFileError(f"run {run_id}: a packing ensemble stored without its features (by an older bondcal), "
+                             f"so no {', '.join(more)} ([target] features); simulate it again in a new study "
+                             f"folder or delete those features.")
     if np.asarray(result.travel_m).size == 0:
         raise InputFileError(f"run {run_id}: no stored curve, only its crushing point, so no {', '.join(more)} "
                              f"([target] features); import it with its curve or delete those features.")

@@ -61,8 +61,9 @@ def _series_table(t) -> Table:
     rows = []
     for name, st in t.series.items():
         std = st.std or {}
-        rows.append({"series": name, **{r: float(st.values[r]) for r in RESPONSE_NAMES},
-                     **{f"sd_{r}": float(std.get(r) if std.get(r) is not None else np.nan) for r in RESPONSE_NAMES},
+        names = _features(st.values)
+        rows.append({"series": name, **{r: float(st.values[r]) for r in names},
+                     **{f"sd_{r}": float(std.get(r) if std.get(r) is not None else np.nan) for r in names},
                      "n_curves": int(st.n_curves)})
     return Table("targets", "Target of each test series and its spread over the repeats", pd.DataFrame(rows),
                  notes=[f"Source: {len(rows)} test series ([[target.series]]), {t.n_curves} curves; one parameter "
@@ -73,11 +74,18 @@ def _target_table(t: dict, per: pd.DataFrame | None) -> Table:
     std, ci = t.get("std") or {}, t.get("ci95") or {}
     frame = pd.DataFrame({"statistic": ["mean (target)", "standard deviation", "95 % CI half-width"],
                           **{r: [float(t.get(r)), float(std.get(r, np.nan)), _ci_half(ci.get(r))]
-                             for r in RESPONSE_NAMES}})
+                             for r in _features(t)}})
     src = t.get("source", "curves" if per is not None else "values")
     n = t.get("n_curves", len(per) if per is not None else None)
     return Table("targets", "Target and its spread over the repeats", frame,
                  notes=[f"Source: {src}" + (f", {n} curves" if n else "") + "."])
+
+
+def _features(values) -> list[str]:
+    """The targets' features: the crushing point, and any other of ``[target] features``."""
+    from ...core.features import FEATURE_NAMES
+
+    return [*RESPONSE_NAMES, *(f for f in FEATURE_NAMES if f in values and f not in RESPONSE_NAMES)]
 
 
 def _natural(text: str) -> list:
