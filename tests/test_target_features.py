@@ -153,7 +153,7 @@ def _load(tmp_path: Path, target: str, weights=None, method: str = "sequential")
 
 
 @pytest.mark.parametrize("target, weights, method, words", [
-    (f'curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "secant_stifness_50_N_per_m"]\n', None,
+    ('curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "secant_stifness_50_N_per_m"]\n', None,
      "sequential", ["target.features", "secant_stifness_50_N_per_m", K50]),
     (f"{VALUES}features = {FEATURES}\n", None, "sequential", ["curves", K50]),
     (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', None, "paper", ["paper", "sequential"]),
