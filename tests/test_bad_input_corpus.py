@@ -420,6 +420,12 @@ study_case("advise-section-key", None, "\n[advise]\nstepp = 0.1\n", "stepp", com
 simple("advise-no-study", ["advise", "{d}/nowhere"], "nowhere")
 study_case("config-reader-typo", "[factorial]\n", '[target.reader]\ndelimter = ";"\n[factorial]\n', ["delimter"])
 study_case("config-weights", "[inverse]\n", "[inverse]\nweights = [0, 0]\n", "inverse.weights")
+study_case("config-features-unknown", "crushing_load_N = 58.668\n",
+           'crushing_load_N = 58.668\nfeatures = ["crushing_load"]\n',
+           ["target.features", "crushing_load", "secant_stiffness_50_N_per_m"])
+study_case("config-features-paper", "crushing_load_N = 58.668\n",
+           'crushing_load_N = 58.668\nfeatures = ["crushing_load_N", "secant_stiffness_50_N_per_m"]\n',
+           ["[target] features", "paper", "sequential"])
 study_case("config-executor", 'name = "local"', 'name = "ssh://x"', "ssh://x")
 study_case("config-runs-not-multiple", "[surrogate]", "[screening]\nruns = 13\n[surrogate]", "screening.runs")
 study_case("config-empty-limits-still-checks-the-rest", "[factorial]\n", "[ascent.limits]\n[factorial]\nlevles = 3\n",
