@@ -13,10 +13,6 @@ install) unless ``NUMBA_CACHE_DIR`` says otherwise; processes started from the s
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 
@@ -27,13 +23,6 @@ WARM_MODEL = {
     "loading.platen_speed": 0.5,
     "loading.max_travel": 0.3e-3,
 }
-
-
-#: The 5 spheres (m) the generator makes for :data:`WARM_MODEL`, written out so that the compression
-#: kernels can be compiled while another process compiles the packing generator's.
-WARM_POSITIONS_M = ((-2.74e-4, -1.38e-4, 2.02e-4), (-2.64e-4, 1.69e-4, -1.65e-4), (-3.4e-5, -2.69e-4, -2.2e-4),
-                    (1.92e-4, -2.16e-4, 2.13e-4), (2.54e-4, 1.63e-4, -1.27e-4))
-WARM_RADII_M = (2.322e-4, 2.462e-4, 2.506e-4, 2.406e-4, 2.724e-4)
 
 
 def _entry_points() -> dict:
@@ -109,60 +98,8 @@ class WarmReport:
         return f"DEM kernels ready in {self.seconds:.1f} s: {what} ({self.cache_dir})"
 
 
-def warm_packing_kernels() -> tuple[int, int]:
-    """Compile or load the packing generator's kernels (FIRE, the pair search, the mould) only.
-
-    Returns
-    -------
-    (compiled, loaded) : tuple of int
-        Cache misses and hits of the entry points in this process.
-    """
-    from ..core.model import Model
-    from .neighbours import pairs_within
-    from .packing import compact_packing, packing_from_model
-
-    h0, m0 = _cache_counts()
-    packing = packing_from_model(Model(WARM_MODEL, "the warm-up case"))
-    pairs_within(packing.positions, packing.radii, 1.0)
-    compact_packing(packing, 0.6, max_steps=100)
-    h1, m1 = _cache_counts()
-    return m1 - m0, h1 - h0
-
-
-_CHILD = "import json; from bondcal.dem.warm import warm_packing_kernels as w; print(json.dumps(w()))"
-
-
-def _compile_side_by_side() -> int:
-    """With a cold cache and more than one core: the packing kernels in a child process while this
-    one compiles the compression kernels on :data:`WARM_POSITIONS_M` (a third of the compilation
-    runs beside the rest). Returns the signatures the child compiled (0 when it did not run)."""
-    from ..core.model import Model
-    from .compression import run_batch
-    from .packing import Packing
-
-    if (os.cpu_count() or 1) < 2 or kernels_cached():
-        return 0
-    child = subprocess.Popen([sys.executable, "-c", _CHILD], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                             text=True)
-    try:
-        packing = Packing(WARM_POSITIONS_M, WARM_RADII_M, source="the warm-up spheres")
-        run_batch(Model(WARM_MODEL, "the warm-up case"), [{}], workers=1, packing=packing)
-    finally:
-        out, _ = child.communicate()
-    try:
-        return int(json.loads(out.strip().splitlines()[-1])[0]) if child.returncode == 0 else 0
-    except (ValueError, IndexError, TypeError):
-        return 0  # the run below compiles what the child did not
-
-
-def warm_kernels(side_by_side: bool = True) -> WarmReport:
+def warm_kernels() -> WarmReport:
     """Compile or load every kernel of the built-in engine by running :data:`WARM_MODEL`.
-
-    Parameters
-    ----------
-    side_by_side : bool
-        On a cold cache with two or more cores, compile the packing kernels in a second process
-        at the same time (:func:`warm_packing_kernels`); the case then loads them.
 
     Returns
     -------
@@ -182,7 +119,6 @@ def warm_kernels(side_by_side: bool = True) -> WarmReport:
 
     h0, m0 = _cache_counts()
     t0 = time.perf_counter()
-    by_child = _compile_side_by_side() if side_by_side else 0
     model = Model(WARM_MODEL, "the warm-up case")
     (res,) = run_batch(model, [{}], workers=1)
     if res.status in ("failed", "unstable"):
@@ -196,4 +132,4 @@ def warm_kernels(side_by_side: bool = True) -> WarmReport:
         cache_dir = str(K.compress_batch._cache._cache_path)
     except AttributeError:
         cache_dir = "no on-disk cache"
-    return WarmReport(seconds, m1 - m0 + by_child, max(h1 - h0 - by_child, 0), cache_dir)
+    return WarmReport(seconds, m1 - m0, h1 - h0, cache_dir)
