@@ -8,11 +8,13 @@ STAMP := $(VENV)/.installed
 
 # uv installs the same packages from the same index as pip, several times faster (a fresh clone's
 # install took 27 s against 3 min 23 s with pip on this project's machine); where uv cannot be
-# installed or fails, pip does it.
+# installed or fails, pip does it. --compile-bytecode as pip does: where PYTHONDONTWRITEBYTECODE is set
+# (as on this machine) a venv without .pyc files recompiles every imported module in every process
+# (pytest took 508 s instead of 211 s).
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q uv || true
-	if test -x $(BIN)/uv && $(BIN)/uv pip install -q --python $(BIN)/python -e '.[test]'; then :; \
+	if test -x $(BIN)/uv && $(BIN)/uv pip install -q --compile-bytecode --python $(BIN)/python -e '.[test]'; then :; \
 	else $(BIN)/python -m pip install -q --upgrade pip && $(BIN)/python -m pip install -q -e '.[test]'; fi
 	touch $(STAMP)
 
