@@ -195,7 +195,9 @@ def study_text(engine: str, model: dict, classes: list[tuple[str, float]], *, se
     else:
         text = text.replace('curves = ["tests/Specimen_RawData_*.csv"]\n', "")
         if features:
-            text = with_settings(text, [f"target.features={json.dumps(features)}"])
+            # one weight per feature (eq. 7), equal, as the profile's two
+            text = with_settings(text, [f"target.features={json.dumps(features)}",
+                                        f"inverse.weights={json.dumps([1.0] * len(features))}"])
         text += "".join(f'\n[[target.series]]\nname = "{n}"\ncurves = ["{n}/*.csv"]\n[target.series.model]\n'
                         f'"granule.diameter" = {d!r}\n' for n, d in classes)
     text += "".join(f'\n[[advise.candidate]]\nname = "{n}"\nmodel = {{ "granule.diameter" = {d!r} }}\n'
