@@ -423,9 +423,9 @@ study_case("config-weights", "[inverse]\n", "[inverse]\nweights = [0, 0]\n", "in
 study_case("config-features-unknown", "crushing_load_N = 58.668\n",
            'crushing_load_N = 58.668\nfeatures = ["crushing_load"]\n',
            ["target.features", "crushing_load", "secant_stiffness_50_N_per_m"])
-study_case("config-features-paper", "crushing_load_N = 58.668\n",
+study_case("config-features-without-curves", "crushing_load_N = 58.668\n",
            'crushing_load_N = 58.668\nfeatures = ["crushing_load_N", "secant_stiffness_50_N_per_m"]\n',
-           ["[target] features", "paper", "sequential"])
+           ["[target] features", "secant_stiffness_50_N_per_m", "curves"])
 study_case("config-executor", 'name = "local"', 'name = "ssh://x"', "ssh://x")
 study_case("config-runs-not-multiple", "[surrogate]", "[screening]\nruns = 13\n[surrogate]", "screening.runs")
 study_case("config-empty-limits-still-checks-the-rest", "[factorial]\n", "[ascent.limits]\n[factorial]\nlevles = 3\n",
@@ -621,7 +621,6 @@ for _id, _old, _new, _names, _kw in (
         ("series-unknown-key", 'name = "small"', 'name = "small"\ncolour = "red"', ["small", "colour"], {}),
         ("series-single-table", "[[target.series]]\nname = \"big\"\ncurves = [\"big/*.csv\"]\n[[target.series]]",
          "[target.series]", ["target.series", "array"], {}),
-        ("series-paper-method", "", "", ["[target.series]", "sequential"], {"method": "paper"}),
         ("series-granule-over-budget", "3.0e-3", "30e-3", ["small", "granule.diameter"], {"engine": "builtin"})):
     case(f"run-{_id}", _names, study="analytic")(
         lambda d, o=_old, n=_new, kw=_kw: ["run", _series_study(d, o, n, **kw), "--no-progress"])

@@ -123,3 +123,39 @@ def test_bad_cli_input_is_one_line_exit_2(argv, words, tmp_path, capsys):
     assert main([a.format(d=tmp_path / "s") for a in argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and all(w in err for w in words), err
+
+
+def test_an_ensembles_features_are_its_packings_mean_not_its_first_curve(tmp_path, capsys):
+    """A packing ensemble's run stores one packing's curve and the mean features over its packings
+    (dem/compression.py): the table reads the mean, as the calibration does. Here the analytic
+    study's runs are marked as 2-packing ensembles whose stored mean secant stiffness is its curve's
+    times a known power of the bond radius; the table finds that power."""
+    import json
+    import sqlite3
+
+    study = write_study(tmp_path / "s", extra='[screening]\ndesign = "lhs"\nruns = 30')
+    assert main(["run", str(study), "--until", "screening", "--no-progress"]) == 0
+    assert main(["sensitivity", str(tmp_path / "s"), "--csv", str(tmp_path / "curve.csv")]) == 0
+    con = sqlite3.connect(tmp_path / "s" / "store.sqlite")
+    rows = con.execute("SELECT run_key, point, diagnostics FROM runs").fetchall()
+    k50 = pd.read_csv(tmp_path / "curve.csv").set_index(["feature", "factor"])
+    for key, point, diag in rows:  # the mean over "packings": the curve's features x (r / 0.2 mm)^3
+        from bondcal.core.features import FEATURE_NAMES, curve_features
+        from bondcal.study.store import Store
+
+        with Store.open(tmp_path / "s", readonly=True) as store:
+            r = store.result(key, curves=True)
+        ft = curve_features(r.travel_m, r.force_top_N, contact_threshold_N=0.05)
+        scale = (json.loads(point)["bond.radius"] / 0.2e-3) ** 3
+        d = {**json.loads(diag or "{}"), "ensemble_size": 2,
+             "features": {n: ft[n] * (scale if n == "secant_stiffness_50_N_per_m" else 1.0) for n in FEATURE_NAMES}}
+        con.execute("UPDATE runs SET diagnostics=? WHERE run_key=?", (json.dumps(d), key))
+    con.commit()
+    con.close()
+    capsys.readouterr()
+    assert main(["sensitivity", str(tmp_path / "s"), "--csv", str(tmp_path / "mean.csv")]) == 0
+    mean = pd.read_csv(tmp_path / "mean.csv").set_index(["feature", "factor"])
+    at = ("secant_stiffness_50_N_per_m", "bond.radius")
+    assert float(mean.at[at, "effect"]) == pytest.approx(float(k50.at[at, "effect"]) + 3 * math.log(1.5), rel=1e-6)
+    other = ("work_to_crushing_J", "bond.radius")
+    assert float(mean.at[other, "effect"]) == pytest.approx(float(k50.at[other, "effect"]), rel=1e-9)

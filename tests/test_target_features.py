@@ -156,7 +156,6 @@ def _load(tmp_path: Path, target: str, weights=None, method: str = "sequential")
     ('curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "secant_stifness_50_N_per_m"]\n', None,
      "sequential", ["target.features", "secant_stifness_50_N_per_m", K50]),
     (f"{VALUES}features = {FEATURES}\n", None, "sequential", ["curves", K50]),
-    (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', None, "paper", ["paper", "sequential"]),
     (f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n', [0.5, 0.5], "sequential",
      ["inverse.weights", "3 numbers"]),
     ('curves = ["tests/*.csv"]\nfeatures = ["crushing_load_N", "crushing_load_N"]\n', None, "sequential",

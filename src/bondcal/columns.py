@@ -80,6 +80,13 @@ def series_column(series: str, name: str) -> str:
     return f"{series}:{name}"
 
 
+def file_stem(column: str) -> str:
+    """A column as part of a file name: ``crushing_load_N``, with a test series
+    ``crushing_load_N@small`` (no ':' in file names)."""
+    series, name = split_series_column(column)
+    return name if series is None else f"{name}@{series}"
+
+
 def split_series_column(column: str) -> tuple[str | None, str]:
     """``"small:crushing_load_N"`` -> ``("small", "crushing_load_N")``; a plain column -> ``(None, column)``."""
     series, sep, name = column.partition(":")
@@ -92,14 +99,40 @@ REL_ERRORS: tuple[str, ...] = tuple(rel_error(r) for r in RESPONSE_NAMES)
 PREDICTIONS: tuple[str, ...] = tuple(predicted(r) for r in RESPONSE_NAMES)
 
 
-def from_ascent(table: "pd.DataFrame") -> "pd.DataFrame":
-    """:func:`bondcal.doe.ascent.choose_range`'s table in the study's names (``steps.csv``)."""
-    names = {f"{r}_rel_error": rel_error(r) for r in RESPONSE_NAMES} | {"error": REL_ERROR_WEIGHTED}
-    return table.rename(columns=names)
+def series_rel_error(column: str) -> str:
+    """The relative-error column of a response column: ``rel_error_crushing_load``, with a test
+    series ``small:rel_error_crushing_load``."""
+    series, name = split_series_column(column)
+    return rel_error(name) if series is None else series_column(series, rel_error(name))
 
 
-def from_inverse(candidates: "pd.DataFrame") -> "pd.DataFrame":
+def series_predicted(column: str) -> str:
+    """The prediction column of a response column: ``predicted_crushing_load_N``, with a test
+    series ``small:predicted_crushing_load_N``."""
+    series, name = split_series_column(column)
+    return predicted(name) if series is None else series_column(series, predicted(name))
+
+
+def from_ascent(table: "pd.DataFrame", names=RESPONSE_NAMES) -> "pd.DataFrame":
+    """:func:`bondcal.doe.ascent.choose_range`'s table in the study's names (``steps.csv``);
+    ``names``: its response columns (default the responses)."""
+    renamed = {f"{r}_rel_error": series_rel_error(r) for r in names} | {"error": REL_ERROR_WEIGHTED}
+    return table.rename(columns=renamed)
+
+
+def from_inverse(candidates: "pd.DataFrame", names=RESPONSE_NAMES) -> "pd.DataFrame":
     """:func:`bondcal.inference.calibrate.invert`'s candidates in the study's names (``candidates.csv``):
     the index becomes the ``candidate`` column and predicted responses get their prefix."""
     out = candidates.reset_index()
-    return out.rename(columns={out.columns[0]: "candidate", **{r: predicted(r) for r in RESPONSE_NAMES}})
+    return out.rename(columns={out.columns[0]: "candidate", **{r: series_predicted(r) for r in names}})
+
+
+def column_unit(column: str) -> str:
+    """The SI unit of a response or feature column (with or without its test series): ``N``,
+    ``N/m``, ``1`` for a ratio."""
+    from .core.features import FEATURES
+
+    _, name = split_series_column(column)
+    if name in RESPONSES:
+        return RESPONSES[name]
+    return next((f.unit for f in FEATURES if f.name == name), "")

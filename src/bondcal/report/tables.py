@@ -103,6 +103,20 @@ def column_label(name: str) -> str:
     return f"{c.label} ({c.unit})" if c.unit else c.label
 
 
+def series_label(column: str) -> str:
+    """The display label of a response column, ``series: label`` for a test series' column."""
+    series, response = columns.split_series_column(column)
+    return column_label(response) if series is None else f"{series}: {column_label(response)}"
+
+
+def response_columns(names) -> list[str]:
+    """The response and curve-feature columns among ``names`` (plain or ``<series>:<feature>``),
+    in their order: what a study fitted, read from its own tables."""
+    from ..core.features import FEATURE_NAMES
+
+    return [c for c in names if columns.split_series_column(str(c))[1] in FEATURE_NAMES]
+
+
 def format_cell(value: Any, name: str = "") -> str:
     """One cell as text: numbers to 4 significant digits in the column's display unit."""
     if value is None:

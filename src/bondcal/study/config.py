@@ -100,7 +100,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sustain_samples": _positive_int(3, "samples a rise or drop must hold to count"),
         "toe_compensation": Key("bool", False, "measure travel from where the straight part of the loading curve meets zero force (ASTM D695), not from first contact"),
         "reader": Key("table", {}, "options of the curve reader (columns, units, delimiter...): see docs/targets.md"),
-        "features": Key("list[str]", list(RESPONSES), "curve features the calibration fits (docs/features.md); beyond the crushing point they need curves and [calibration] method = \"sequential\"", hash_default=False),
+        "features": Key("list[str]", list(RESPONSES), "curve features the calibration fits (docs/features.md); beyond the crushing point they need curves", hash_default=False),
     },
     "screening": {
         "design": Key("str", "pb", "design of the screening: 'pb' (Plackett-Burman, the paper's) or another kind of `bondcal design` (lhs, sobol: 'runs' points, drawn with seed 0; factorial: 4 levels; ccd, bbd: their own runs); the ANOVA fits its first-order model to any of them", choices=DESIGNS, hash_default=False),
@@ -541,10 +541,6 @@ def _with_series(config: StudyConfig, raw_target: dict[str, Any], owner: str) ->
     """``config`` with its ``[[target.series]]`` (:func:`bondcal.study.series.parse`)."""
     from .series import parse
 
-    if config["calibration"]["method"] != "sequential":
-        raise ConfigError(f"{owner}: [target.series] needs [calibration] method = \"sequential\"; the paper "
-                          f"method fits one test only (docs/series.md). Got method = "
-                          f"{config['calibration']['method']!r}.")
     return replace(config, series=parse(raw_target, config, owner))
 
 
@@ -579,7 +575,7 @@ def _check_target(t: dict[str, Any], owner: str, has_series: bool = False) -> No
 
 def _check_features(s: dict[str, dict[str, Any]], owner: str, has_series: bool) -> None:
     """``[target] features``: known names, each once; beyond the crushing point only from curves
-    and with the sequential method (docs/features.md)."""
+    (docs/features.md)."""
     from ..core.features import FEATURE_NAMES
 
     feats = s["target"]["features"]
@@ -593,10 +589,6 @@ def _check_features(s: dict[str, dict[str, Any]], owner: str, has_series: bool) 
     more = [f for f in feats if f not in RESPONSES]
     if list(feats) == list(RESPONSES):
         return
-    if s["calibration"]["method"] != "sequential":
-        raise ConfigError(f"{owner} [target] features = {feats!r}: the paper method fits the crushing point only "
-                          f"(crushing_displacement_m, crushing_load_N); set [calibration] method = \"sequential\" "
-                          f"or delete [target] features.")
     if more and not has_series and not s["target"]["curves"]:
         raise ConfigError(f"{owner} [target] features: {', '.join(more)} can only be measured on tester curves; "
                           f"targets given as values carry the crushing point only: give [target] curves.")

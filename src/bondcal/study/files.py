@@ -249,6 +249,12 @@ class StageFolder:
             return self._runs(self.stage)
         return self.csv("results.csv", required=required, columns=("status",))
 
+    def stored_runs(self, label: str) -> "pd.DataFrame":
+        """The store's runs of a stage label (``factorial``, ``factorial@small``), exact."""
+        if self._runs is None:
+            raise AssertionError("this StageFolder has no store to read runs from")
+        return self._runs(label)
+
     def decisions(self, *, required: bool = False) -> list[dict]:
         """The decisions in ``decision.json`` (one object, or ``{"stage", "decisions": [...]}``)."""
         d = self.json("decision.json", required=required)

@@ -26,12 +26,8 @@ def eq7(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Sequence[fl
     return with_errors(runs, targets, weights, names)[REL_ERROR_WEIGHTED].to_numpy(float)
 
 
-def rel_error_column(name: str) -> str:
-    """The relative-error column of a response column: ``rel_error_crushing_load``, or with a test
-    series ``small:rel_error_crushing_load``."""
-    series, response = columns.split_series_column(name)
-    col = columns.rel_error(response)
-    return col if series is None else columns.series_column(series, col)
+#: The relative-error column of a response column (``small:rel_error_crushing_load``).
+rel_error_column = columns.series_rel_error
 
 
 def with_errors(runs: "pd.DataFrame", targets: Mapping[str, float], weights: Sequence[float],

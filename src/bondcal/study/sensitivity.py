@@ -6,8 +6,11 @@ contact threshold is 0.05 N times ``granule.force_scale``), and hands them with 
 values and the config's ``[factors]`` box to :func:`bondcal.inference.sensitivity.sensitivity_table`.
 A run of a test series' stage label (``sequential@<series>``, asked for by ``stages``) is read with
 that series' model (its detector settings).
-With ``packing.ensemble > 1`` the stored curve is the first packing's, so its crushing point is that
-packing's, not the stored mean over the packings (``mismatched`` counts such runs).
+With ``packing.ensemble > 1`` a run's features are the mean over its packings, each from its own
+curve, as the built-in engine stored them (:func:`bondcal.study.run_features.features_of`: what
+the calibration fits); a run stored without them (an older bondcal), or a ``post_peak_window_m``
+other than the default, reads the stored curve, the first packing's, whose crushing point is that
+packing's, not the stored mean (``mismatched`` counts such runs).
 """
 
 from __future__ import annotations
@@ -17,9 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import ConfigError, InputFileError
-from ..core.features import POST_PEAK_WINDOW_M, curve_features
+from ..core.features import FEATURE_NAMES, POST_PEAK_WINDOW_M, curve_features
 from ..inference.sensitivity import SensitivityTable, sensitivity_table
-from .run_features import detector
+from .run_features import detector, features_of
 
 
 @dataclass
@@ -89,10 +92,13 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
                 skipped["no stored curve"] = skipped.get("no stored curve", 0) + 1
                 continue
             model = {**(cfg.model if label is None else config_of_label(cfg, label).model), **r.point}
+            settings = detector(cfg.engine_name, cfg.engine_options, model)
             try:
-                ft = curve_features(r.travel_m, r.force_top_N, source=f"run {key}",
-                                    post_peak_window_m=post_peak_window_m,
-                                    **detector(cfg.engine_name, cfg.engine_options, model))
+                if _has_ensemble_features(r) and post_peak_window_m == POST_PEAK_WINDOW_M:
+                    ft = features_of(r, FEATURE_NAMES, settings, key)  # the packings' mean
+                else:
+                    ft = curve_features(r.travel_m, r.force_top_N, source=f"run {key}",
+                                        post_peak_window_m=post_peak_window_m, **settings)
             except InputFileError:
                 skipped["no crushing point on the stored curve"] = skipped.get(
                     "no crushing point on the stored curve", 0) + 1
@@ -108,6 +114,14 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     table = sensitivity_table(points, feats, cfg.factors, alpha=alpha)
     labels = {k: PARAMETERS[k].label if k in PARAMETERS else k for k in cfg.factors}
     return StudySensitivity(table, len(points), skipped, mismatched, labels)
+
+
+def _has_ensemble_features(result) -> bool:
+    """Whether a stored run is a packing ensemble with each feature's mean over its packings."""
+    diag = result.diagnostics or {}
+    stored = diag.get("features")
+    return int(diag.get("ensemble_size") or 1) > 1 and isinstance(stored, dict) and all(
+        n in stored for n in FEATURE_NAMES if n not in ("crushing_displacement_m", "crushing_load_N"))
 
 
 def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, str | None]:

@@ -280,6 +280,15 @@ class StageContext:
             raise KeyError(f"stage '{self.name}': no test series {series!r}")
         return self._campaign(self.name, points, series=series)
 
+    def runs_of(self, stage: str, series: str) -> "pd.DataFrame":
+        """The stored runs (exact) of an earlier stage this one needs on one test series (the
+        label ``<stage>@<series>``), in design order; empty when it has none."""
+        from .series import label
+
+        if stage not in self.stage.needs:
+            raise KeyError(f"stage '{self.name}' reads the runs of '{stage}' without declaring it in Stage.needs")
+        return self.folder.stored_runs(label(stage, series))
+
     def diagnostics(self, run_keys: list[str]) -> list[dict]:
         """The engine's diagnostics of stored runs (``{}`` for a run not finished), by run key.
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pandas as pd
 
-from ...columns import RESPONSE_NAMES
+from ...columns import file_stem
 from .. import figures as F
 from ..context import ReportContext
 from ..html import Section
-from ..tables import Table, column_label, factor_order
+from ..tables import Table, column_label, factor_order, response_columns, series_label
 
 
 def section(ctx: ReportContext) -> Section:
@@ -26,13 +26,14 @@ def section(ctx: ReportContext) -> Section:
         n_ok = int((res["status"] == "ok").sum())
         sec.add(f'<p>{len(res)} runs, {n_ok} ok' + (f', {len(res) - n_ok} not ok (left out of the plots '
                 'and the training)' if n_ok < len(res) else "") + ".</p>")
+        resp = response_columns(res.columns)  # the responses, or every fitted column of each series
         if facs and n_ok:
-            sec.add(ctx.figure("main_effects", lambda: F.main_effects(res, facs, list(RESPONSE_NAMES), ctx.target),
+            sec.add(ctx.figure("main_effects", lambda: F.main_effects(res, facs, resp, ctx.target),
                                "Main effects: mean response (± 1 s.d.) at each level; target dashed."))
-            for r in RESPONSE_NAMES:
-                sec.add(ctx.figure(f"interactions_{r}", lambda r=r: F.interactions(res, facs, r, ctx.target),
-                                   f"Two-factor interactions of {column_label(r)}; target dashed."))
-        cols = ["run"] + facs + [c for c in ("status", *RESPONSE_NAMES) if c in res]
+            for r in resp:
+                sec.add(ctx.figure(f"interactions_{file_stem(r)}", lambda r=r: F.interactions(res, facs, r, ctx.target),
+                                   f"Two-factor interactions of {series_label(r)}; target dashed."))
+        cols = ["run"] + facs + [c for c in ("status", *resp) if c in res]
         Table("factorial_results", "Full factorial design and results", res[cols]).to_csv(
             ctx.out / "tables" / "factorial_results.csv")
         sec.add('<p class="csv">All runs: <code>tables/factorial_results.csv</code></p>')

@@ -6,13 +6,21 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ...columns import REL_ERROR_WEIGHTED, REL_ERRORS, RESPONSE_NAMES
+from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES, series_rel_error
 from ...core.parameters import PARAMETERS
 from ...doe.objective import relative_error
 from .. import figures as F
 from ..context import ReportContext
 from ..html import Section, problem_html
-from ..tables import Table, column_label, factor_order, factors_first, format_cell, unit_text
+from ..tables import (
+    Table,
+    factor_order,
+    factors_first,
+    format_cell,
+    response_columns,
+    series_label,
+    unit_text,
+)
 
 
 def section(ctx: ReportContext) -> Section:
@@ -27,7 +35,9 @@ def section(ctx: ReportContext) -> Section:
     v = ctx.results.verification()
     ver, best = v.runs, v.best
     if ver is not None:
-        cols = [c for c in ["candidate", "round", *factor_order(ver.columns), *RESPONSE_NAMES, *REL_ERRORS,
+        resp = response_columns(ver.columns)  # the responses, or every fitted column of each series
+        errors = [e for e in (series_rel_error(r) for r in resp) if e in ver]
+        cols = [c for c in ["candidate", "round", *factor_order(ver.columns), *resp, *errors,
                             REL_ERROR_WEIGHTED, "status"] if c in ver]
         t6 = ver[cols].copy()
         hl = None
@@ -92,7 +102,7 @@ def calibrated(ctx: ReportContext) -> Section:
         series = bool(t) and t.get("source") == "series"
         if resp and t:
             names = [r for r in resp if r in t] if series else RESPONSE_NAMES  # test series: <series>:<response>
-            cmp = pd.DataFrame([{"response": r, "label": _label(r), "target": float(t[r]),
+            cmp = pd.DataFrame([{"response": r, "label": series_label(r), "target": float(t[r]),
                                  "DEM": float(resp.get(r, np.nan)), "rel_error": float(relative_error(resp.get(r, np.nan), t[r]))}
                                 for r in names])
             sec.add(ctx.table(Table("calibrated_responses", "Calibrated responses against the target", cmp,
@@ -143,14 +153,6 @@ def _series_figures(ctx: ReportContext, best: dict) -> str:
         figs.append(lost + ctx.figure(f"calibrated_curve@{name}", draw,
                                       f"Series {name}: " + CURVE_CAPTION[0].lower() + CURVE_CAPTION[1:]))
     return '<div class="grid2">' + "".join(f"<div>{f}</div>" for f in figs) + "</div>"
-
-
-def _label(column: str) -> str:
-    """The display label of a response column, ``series: label`` for a test series' column."""
-    from ...columns import split_series_column
-
-    series, response = split_series_column(column)
-    return column_label(response) if series is None else f"{series}: {column_label(response)}"
 
 
 def best_source(best: dict) -> str:

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import pandas as pd
 
-from ...columns import RESPONSE_NAMES
+from ...columns import RESPONSE_NAMES, file_stem
 from .. import figures as F
 from ..context import ReportContext
 from ..html import Section
-from ..tables import Table, column_label, factor_order
+from ..tables import Table, factor_order, response_columns, series_label
 
 
 def section(ctx: ReportContext) -> Section:
@@ -19,14 +19,14 @@ def section(ctx: ReportContext) -> Section:
     s = ctx.results.screening()
     res = s.runs
     if res is not None:
-        cols = ["run"] + factor_order(res.columns) + [c for c in ("status", *RESPONSE_NAMES) if c in res]
+        cols = ["run"] + factor_order(res.columns) + [c for c in ("status", *response_columns(res.columns)) if c in res]
         sec.add(ctx.table(Table("table2_plackett_burman", "Table 2 — Plackett-Burman design and results",
                                 res[cols], notes=status_notes(res))))
     frames = {}
-    for r in RESPONSE_NAMES:
-        title = f"Table 3 — ANOVA of {column_label(r)}"
+    for r in (list(s.anova) if s.anova else RESPONSE_NAMES):  # each fitted column (with series: of each series)
+        title = f"Table 3 — ANOVA of {series_label(r)}"
         if s.anova and r in s.anova:
-            t = Table.from_result(f"table3_anova_{r}", title, s.anova[r])
+            t = Table.from_result(f"table3_anova_{file_stem(r)}", title, s.anova[r])
         elif s.anova_tables and r in s.anova_tables:
             t = Table(f"table3_anova_{r}", title, s.anova_tables[r])
         else:

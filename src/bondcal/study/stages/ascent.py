@@ -10,6 +10,10 @@ with the levels, held values and best step; ``step``, ``path_cut``, ``path_lengt
 Paths (``[ascent] method``): ``steepest`` (the paper's steepest descent of the eq. 7 error;
 ``[ascent] step`` gives the steps as the paper's Table 4 did) or ``target`` (straight toward
 where the screening models meet the targets, grown while its last step is the best).
+
+With ``[target] features`` or test series the path descends eq. 7 over every fitted column
+(:func:`bondcal.study.responses.column_weights`), each with its screening model; each step runs
+on every series.
 """
 
 from __future__ import annotations
@@ -20,7 +24,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ... import columns
-from ...columns import RESPONSE_NAMES
 from ...core.errors import ConfigError
 from ..stage import Stage, method_is
 from . import screening as screening_stage
@@ -74,28 +77,30 @@ class AscentOutcome:
 
 def run(ctx: "StageContext") -> AscentOutcome:
     from ...doe.ascent import choose_range
+    from ..responses import column_weights, response_names, simulate
 
     c, folder = ctx.config, ctx.folder
     a = c["ascent"]
-    targets = ctx.result("targets").values
     screening = ctx.result("screening")
     move = screening.significant
-    weights = dict(zip(RESPONSE_NAMES, c["inverse"]["weights"]))
+    weights = column_weights(c)  # eq. 7 over every fitted column (the crushing point: [inverse] weights)
+    names = response_names(c)
+    targets = {r: ctx.result("targets").values[r] for r in names}
     base = {k: v for k, v in (a["base"] or {}).items() if k in move} or None
     if a["method"] == "target":  # (a step table is refused with it at validation)
         plan, runs = _target_path(ctx, screening, targets, weights, base, move)
         _outside_box(ctx, plan)
     else:
         plan = _steepest_path(ctx, screening.anova, targets, weights, base, move)
-        runs = ctx.campaign(plan.points())
+        runs = simulate(ctx, plan.points())
     folder.write_csv("results.csv", runs)
     ctx.require_ok(runs, "choosing the factorial range")
-    sim = runs[list(RESPONSE_NAMES)].copy()
+    sim = runs[names].copy()
     sim.insert(0, "step", runs["run"].to_numpy())
     levels = c["factorial"]["levels"]
     min_span = {m: a["min_span"] * (hi - lo) for m, (lo, hi) in c.factors.items() if m in plan.moving}
     result = choose_range(plan, sim, levels=levels, min_span=min_span, bounds=a["limits"])
-    steps = columns.from_ascent(result.table)
+    steps = columns.from_ascent(result.table, names)
     folder.write_csv("steps.csv", steps)
     folder.write_text("plan.txt", plan.to_text() + "\n")
     chosen = _decide_range(ctx, plan, result, levels)
@@ -138,25 +143,27 @@ def _target_path(ctx: "StageContext", screening, targets, weights, base, move) -
     """
     from ...doe.ascent import target_path
     from ...doe.objective import weighted_relative_error
+    from ..responses import simulate, stage_runs
 
     c = ctx.config
     a = c["ascent"]
-    fit = _log_models(c, screening.runs) if a["scale"] == "log" else screening.anova
+    names = list(weights)
+    fit = _log_models(c, stage_runs(ctx, "screening"), names) if a["scale"] == "log" else screening.anova
     factors = screening_stage.factors(c)
     n, spacing = a["steps"], a["reach"] / (a["steps"] - 1)
-    T = np.array([targets[r] for r in RESPONSE_NAMES])
-    w = np.array([weights[r] for r in RESPONSE_NAMES])
+    T = np.array([targets[r] for r in names])
+    w = np.array([weights[r] for r in names])
     while True:
         plan = target_path(fit, factors, targets, weights, base=base, n_steps=n, spacing=spacing, move=move,
                            limits=a["limits"], scale=a["scale"])
-        runs = ctx.campaign(plan.points())
+        runs = simulate(ctx, plan.points())
         ok = (runs["status"] == "ok").to_numpy()
         n_ok = int(np.argmin(ok)) if not ok.all() else len(runs)
         if n_ok < len(runs):
             if n_ok >= 2:  # else require_ok names the failing run
                 runs = _cut(ctx, plan, runs, n_ok)
             break
-        err = weighted_relative_error(runs[list(RESPONSE_NAMES)].to_numpy(float), T, w)
+        err = weighted_relative_error(runs[names].to_numpy(float), T, w)
         if int(np.argmin(err)) < len(err) - 1 or n >= a["max_steps"]:
             break
         n = min(n + a["steps"] - 1, a["max_steps"])
@@ -186,14 +193,15 @@ def _outside_box(ctx: "StageContext", plan: "AscentPlan") -> None:
                    "the screening models meet the targets outside the [factors] box")
 
 
-def _log_models(c, runs: "pd.DataFrame"):
-    """The screening models of ln Y (power laws in the factors), for the log-scale target path."""
+def _log_models(c, runs: "pd.DataFrame", names: list[str]):
+    """The screening models of ln Y (power laws in the factors) of each fitted column, for the
+    log-scale target path."""
     from ...doe.anova import screening_anova
 
     d = screening_stage.design(c)
     alpha = c["screening"]["alpha"]
     return {r: screening_anova(d, np.log(runs[r].to_numpy(float)), alpha=alpha, response_name=r)
-            for r in RESPONSE_NAMES}
+            for r in names}
 
 
 def _cut(ctx: "StageContext", plan: "AscentPlan", runs: "pd.DataFrame", n_ok: int) -> "pd.DataFrame":
@@ -228,5 +236,5 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 STAGE = Stage("ascent", run=run, load=AscentOutcome.load, needs=("targets", "screening"),
               config=("ascent", "factors", "screening.design", "screening.runs", "screening.alpha", "factorial.levels", "inverse.weights",
-                      "model", "engine"),
+                      "model", "engine", "series", "target.features"),
               table=table, used=method_is("paper"), doc="path toward the targets and the factorial's range")

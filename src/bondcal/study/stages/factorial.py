@@ -2,7 +2,8 @@
 
 Needs the ascent (levels and held values) and reads the simulation settings. Writes
 ``levels.csv`` (factor, level1..levelN, SI), ``design.csv`` and ``results.csv``. Runs that are not
-ok are kept and logged; the surrogate learns from the ok ones.
+ok are kept and logged; the surrogate learns from the ok ones. With test series each point runs
+on every series (``results.csv``: one row per point, :func:`bondcal.study.responses.simulate`).
 """
 
 from __future__ import annotations
@@ -66,7 +67,9 @@ def run(ctx: "StageContext") -> FactorialOutcome:
     lv = lv.reindex(columns=["factor"] + [f"level{i + 1}" for i in range(n)])
     ctx.folder.write_csv("levels.csv", lv)
     ctx.folder.write_csv("design.csv", design.natural)
-    runs = ctx.campaign([{**p, **held} for p in design.points()])
+    from ..responses import simulate
+
+    runs = simulate(ctx, [{**p, **held} for p in design.points()])
     ctx.folder.write_csv("results.csv", runs)
     n_ok = int((runs["status"] == "ok").sum())
     if n_ok < len(runs):
@@ -79,5 +82,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
     return folder.runs()
 
 
-STAGE = Stage("factorial", run=run, load=FactorialOutcome.load, needs=("ascent",), config=("model", "engine"),
+STAGE = Stage("factorial", run=run, load=FactorialOutcome.load, needs=("ascent",),
+              config=("model", "engine", "series", "target.features"),
               table=table, used=method_is("paper"), doc="full factorial on the ascent's range")

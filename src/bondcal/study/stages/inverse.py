@@ -4,7 +4,9 @@ Table 6's candidates).
 Reads ``[inverse]`` and the seed; needs the targets, the ascent (the factorial's box, searched)
 and the surrogate (the one chosen for the inverse). Writes ``candidates.csv`` (best first:
 factors, predicted responses, errors; :mod:`bondcal.columns`) and ``inverse.txt``. The search's
-warnings (targets outside the data, too few distinct candidates) go to the log.
+warnings (targets outside the data, too few distinct candidates) go to the log. With ``[target]
+features`` or test series eq. 7 runs over every fitted column with its weight
+(:func:`bondcal.study.responses.column_weights`).
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from ... import columns
-from ...columns import RESPONSE_NAMES
 from ..stage import Stage, method_is
 
 if TYPE_CHECKING:
@@ -48,17 +49,20 @@ def run(ctx: "StageContext") -> InverseOutcome:
     import warnings
 
     from ...inference.calibrate import invert
+    from ..responses import column_weights
 
     inv = ctx.config["inverse"]
     surrogate = ctx.result("surrogate").model()
     bounds = {k: (min(v), max(v)) for k, v in ctx.result("ascent").levels.items()}
+    weights = column_weights(ctx.config)
+    targets = {r: ctx.result("targets").values[r] for r in weights}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = invert(surrogate, ctx.result("targets").values, weights=dict(zip(RESPONSE_NAMES, inv["weights"])),
-                     bounds=bounds, n_candidates=inv["candidates"], n_starts=inv["starts"], seed=ctx.config.seed)
+        res = invert(surrogate, targets, weights=weights, bounds=bounds, n_candidates=inv["candidates"],
+                     n_starts=inv["starts"], seed=ctx.config.seed)
     for w in caught:
         ctx.note(str(w.message))
-    cands = columns.from_inverse(res.candidates)
+    cands = columns.from_inverse(res.candidates, list(weights))
     ctx.folder.write_csv("candidates.csv", cands)
     ctx.folder.write_text("inverse.txt", res.to_text() + "\n")
     return InverseOutcome(cands)
@@ -70,4 +74,4 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 
 STAGE = Stage("inverse", run=run, load=InverseOutcome.load, needs=("targets", "ascent", "surrogate"),
-              config=("inverse", "study.seed"), table=table, used=method_is("paper"), doc="candidates on the surrogate (eq. 7)")
+              config=("inverse", "study.seed", "series", "target.features"), table=table, used=method_is("paper"), doc="candidates on the surrogate (eq. 7)")

@@ -1,8 +1,13 @@
 """Stage ``screening``: the Plackett-Burman design (or the ``[screening] design``), its runs and the ANOVA of each response
 (paper Tables 2-3), and the significant factors.
 
+With ``[target] features`` or test series (docs/series.md) every fitted column
+(:func:`bondcal.study.responses.response_names`) has its ANOVA, and a factor significant for any
+of them is carried on.
+
 Reads ``[factors]``, ``[screening]`` and the simulation settings (``[model]``, ``[engine]``).
-Writes ``design.csv``, ``coded.csv``, ``results.csv``, ``anova_<response>.csv`` and ``anova.txt``
+Writes ``design.csv``, ``coded.csv``, ``results.csv``, ``anova_<response>.csv`` (with a series
+``anova_<feature>@<series>.csv``) and ``anova.txt``
 (the tables as Design-Expert prints them), ``anova.json`` (the fitted ANOVA, read back by the
 ascent and the report: it is fitted once) and ``decision.json`` (``significant_factors``).
 """
@@ -12,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from ...columns import RESPONSE_NAMES
+from ...columns import RESPONSE_NAMES, file_stem
 from ...core.errors import InputFileError
 from ..stage import Stage, method_is
 
@@ -82,7 +87,7 @@ class ScreeningOutcome:
         runs = folder.runs()
         doc = folder.json(ANOVA, required=folder.strict)
         try:
-            anova = {r: ScreeningResult.from_dict(doc[r]) for r in RESPONSE_NAMES if r in doc} if doc else None
+            anova = {r: ScreeningResult.from_dict(v) for r, v in doc.items()} if doc else None
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             anova = folder.corrupt(ANOVA, f"is not an ANOVA written by bondcal ({type(exc).__name__}: {exc})")
         tables = None
@@ -97,18 +102,21 @@ class ScreeningOutcome:
 
 def run(ctx: "StageContext") -> ScreeningOutcome:
     from ...doe.anova import screening_anova
+    from ..responses import response_names, simulate
 
     c, folder = ctx.config, ctx.folder
     s = c["screening"]
     d = design(c)
     folder.write_csv("design.csv", d.natural)
     folder.write_csv("coded.csv", d.coded)
-    runs = ctx.campaign(d.points())
+    runs = simulate(ctx, d.points())
     folder.write_csv("results.csv", runs)
     ctx.require_ok(runs, "the ANOVA")
-    anova = {r: screening_anova(d, runs[r].to_numpy(float), alpha=s["alpha"], response_name=r) for r in RESPONSE_NAMES}
+    names = response_names(c)
+    _require_features(runs, names)
+    anova = {r: screening_anova(d, runs[r].to_numpy(float), alpha=s["alpha"], response_name=r) for r in names}
     for r, res in anova.items():
-        folder.write_text(f"anova_{r}.csv", res.frame().to_csv(index=False, float_format="%.10g"))
+        folder.write_text(f"anova_{file_stem(r)}.csv", res.frame().to_csv(index=False, float_format="%.10g"))
     folder.write_text("anova.txt", "\n\n".join(res.to_text() for res in anova.values()) + "\n")
     folder.write_json(ANOVA, {r: res.to_dict() for r, res in anova.items()})
     sig: list[str] = []
@@ -121,11 +129,27 @@ def run(ctx: "StageContext") -> ScreeningOutcome:
                    automatic_value=auto)
     else:
         if not auto:
-            raise InputFileError(f"stage 'screening': no factor is significant at alpha = {s['alpha']} for either "
-                                 f"response; widen the ranges or set [screening] significant_factors.")
+            raise InputFileError(f"stage 'screening': no factor is significant at alpha = {s['alpha']} for "
+                                 f"{'either response' if len(names) == 2 else 'any fitted column'}; widen the "
+                                 f"ranges or set [screening] significant_factors.")
         chosen = auto
-        ctx.decide("significant_factors", auto, True, f"p < {s['alpha']} in the ANOVA of either response")
+        ctx.decide("significant_factors", auto, True, f"p < {s['alpha']} in the ANOVA of "
+                   + ("either response" if len(names) == 2 else "any fitted column"))
     return ScreeningOutcome(runs, anova, chosen, d.natural, d.coded)
+
+
+def _require_features(runs: "pd.DataFrame", names: list[str]) -> None:
+    """Every ok run has every fitted column (a curve feature can be undefined on one curve: its
+    ANOVA would be NaN)."""
+    import numpy as np
+
+    ok = runs[runs["status"] == "ok"]
+    for r in names:
+        bad = ok[~np.isfinite(ok[r].to_numpy(float))]
+        if len(bad):
+            raise InputFileError(f"stage 'screening': run {bad['run_id'].iloc[0]} has no {r} (its curve leaves "
+                                 f"it undefined), so its ANOVA cannot be fitted; delete that feature from "
+                                 f"[target] features or change [factors].")
 
 
 def table(folder: "StageFolder") -> "pd.DataFrame":
@@ -133,5 +157,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
     return folder.runs()
 
 
-STAGE = Stage("screening", run=run, load=ScreeningOutcome.load, config=("factors", "screening", "model", "engine"),
+STAGE = Stage("screening", run=run, load=ScreeningOutcome.load,
+              config=("factors", "screening", "model", "engine", "series", "target.features"),
               table=table, used=method_is("paper"), doc="Plackett-Burman design, its runs, the ANOVA and the significant factors")

@@ -43,7 +43,9 @@ import numpy as np
 from ...columns import REL_ERROR_WEIGHTED, RESPONSE_NAMES
 from ...core.errors import InputFileError
 from ..ensemble import ENSEMBLE_SD as ENSEMBLE_SD  # (re-exported: the columns of results.csv)
-from ..ensemble import EnsembleSpread, stored_series_spread, stored_spread
+from ..ensemble import EnsembleSpread
+from ..responses import column_weights, response_names, simulate
+from ..responses import spread as ensemble_spread
 from ..stage import Stage, method_is
 
 if TYPE_CHECKING:
@@ -97,23 +99,6 @@ def batch_size(config) -> int:
     return int(config["executor"]["workers"] or os.cpu_count() or 1)
 
 
-def response_names(c) -> list[str]:
-    """The planner's response columns: the features of ``[target] features`` (default the
-    crushing point), or with test series ``<series>:<feature>``."""
-    from ..series import response_columns
-
-    return response_columns(c.series, c.features) if c.series else list(c.features)
-
-
-def column_weights(c) -> dict[str, float]:
-    """Eq. 7 weight of each of :func:`response_names` (``[inverse] weights``, one per feature, x
-    the series' weights)."""
-    from ..series import column_weights as weights
-
-    w = c["inverse"]["weights"]
-    return weights(c.series, w, c.features) if c.series else dict(zip(c.features, w))
-
-
 def planner(ctx: "StageContext", targets: dict[str, float]) -> "SequentialPlanner":
     """The study's planner (a ConfigError on bad settings: one line)."""
     from ...inference.sequential import SequentialPlanner
@@ -138,38 +123,6 @@ def observed(runs: "pd.DataFrame | None", keys: list[str], spread: EnsembleSprea
     return X, Y, status, spread.log_var(Y) if spread is not None else None
 
 
-def simulate(ctx: "StageContext", points: list[dict[str, float]]) -> "pd.DataFrame":
-    """The runs of ``points``: the stage's, or with test series one row per point of every
-    series' run of it (:func:`bondcal.study.series.combine_runs`)."""
-    from ..run_features import with_features
-
-    series, features = ctx.config.series, ctx.config.features
-    if not series:
-        return with_features(ctx.campaign(points), ctx.stored, features, ctx.config)
-    from ..campaign import PendingRuns
-    from ..series import combine_runs, label
-
-    runs, waiting = {}, []
-    for s in series:  # every series planned before an engine that does not simulate stops the study
-        try:
-            runs[s.name] = with_features(ctx.campaign(points, series=s.name), ctx.stored, features, s.config)
-        except PendingRuns as exc:
-            waiting.append((label(ctx.name, s.name), str(exc)))
-    if waiting:
-        more = f" The runs of {', '.join(w for w, _ in waiting[1:])} wait too: export them the same way." \
-            if len(waiting) > 1 else ""
-        raise PendingRuns(waiting[0][1] + more)
-    return combine_runs(runs, list(ctx.config.factors), ctx.name, features)
-
-
-def _spread(ctx: "StageContext", runs):
-    """The packing ensemble's spread of ``runs`` (read once per batch), or None."""
-    if runs is None:
-        return None
-    features = ctx.config.features
-    return stored_series_spread(ctx, runs, features) if ctx.config.series else stored_spread(ctx, runs, features)
-
-
 def run(ctx: "StageContext") -> SequentialOutcome:
     c, folder = ctx.config, ctx.folder
     targets = ctx.result("targets").values
@@ -179,7 +132,7 @@ def run(ctx: "StageContext") -> SequentialOutcome:
     batch_of: list[int] = []
     runs = spread = None
     while True:
-        spread = _spread(ctx, runs)
+        spread = ensemble_spread(ctx, runs)
         X, Y, status, lv = observed(runs, keys, spread, names)
         batch = plan.next_batch(X, Y, status, log_var=lv)
         if not batch:

@@ -6,6 +6,9 @@ exact, from the store). Writes ``model.json`` (the PSO-BP network, always), ``co
 ``hidden_trials.csv`` (when the hidden size is chosen), ``predictions.csv`` (each run's split and
 the network's predictions), ``<kind>.json`` (the chosen surrogate when it is not PSO-BP) and
 ``decision.json`` (``surrogate``, with its ``file``).
+
+With ``[target] features`` or test series the surrogates have one output per fitted column
+(:func:`bondcal.study.responses.response_names`), each in its unit.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ... import columns
-from ...columns import RESPONSE_NAMES
+from ...columns import column_unit
 from ...core.errors import InputFileError
 from ..stage import Stage, method_is
 
@@ -83,48 +86,51 @@ class SurrogateOutcome:
                    folder)
 
 
-def _settings(ctx: "StageContext", n_factors: int) -> tuple[dict, dict]:
+def _settings(ctx: "StageContext", n_factors: int, n_outputs: int) -> tuple[dict, dict]:
     """Constructor parameters per kind: for the final fit, and inside the cross-validation."""
     s, seed = ctx.config["surrogate"], ctx.config.seed
     net = {"pso_particles": s["particles"], "pso_iterations": s["iterations"], "max_epochs": s["epochs"],
            "split": tuple(s["split"]), "seed": seed, "hidden": s["hidden"] or "auto", **s["options"]}
     params = {"pso-bp": dict(net), "bp": {k: v for k, v in net.items() if not k.startswith("pso_")}}
-    cv = {k: {**v, "hidden": v["hidden"] if v["hidden"] != "auto" else _cv_hidden(n_factors)} for k, v in params.items()}
+    cv = {k: {**v, "hidden": v["hidden"] if v["hidden"] != "auto" else _cv_hidden(n_factors, n_outputs)} for k, v in params.items()}
     return params, cv
 
 
-def _cv_hidden(n_inputs: int) -> int:
+def _cv_hidden(n_inputs: int, n_outputs: int) -> int:
     """Hidden size inside the cross-validation when the final network chooses its own (eq. 4 with
     z = 4: the middle of the paper's trials; trying all ten sizes per fold would multiply the
     comparison's cost by ten)."""
-    return int(round(math.sqrt(n_inputs + len(RESPONSE_NAMES)) + 4))
+    return int(round(math.sqrt(n_inputs + n_outputs) + 4))
 
 
 def run(ctx: "StageContext") -> SurrogateOutcome:
-    from ...core.parameters import PARAMETERS, RESPONSES
+    from ...core.parameters import PARAMETERS
     from ...surrogate import compare_surrogates, make_surrogate, save_surrogate
+    from ..responses import response_names, stage_runs
 
     s, seed, folder = ctx.config["surrogate"], ctx.config.seed, ctx.folder
     names = list(ctx.result("ascent").levels)
-    runs = ctx.result("factorial").runs
-    ok = runs[runs["status"] == "ok"].reset_index(drop=True)
+    resp = response_names(ctx.config)
+    runs = stage_runs(ctx, "factorial")
+    ok = runs[(runs["status"] == "ok") & np.isfinite(runs[resp].to_numpy(float)).all(axis=1)].reset_index(drop=True)
     if len(ok) < 10:
-        raise InputFileError(f"stage 'surrogate': only {len(ok)} factorial runs are ok; at least 10 are needed.")
-    X, Y = ok[names], ok[list(RESPONSE_NAMES)]
-    params, cv = _settings(ctx, len(names))
+        raise InputFileError(f"stage 'surrogate': only {len(ok)} factorial runs are ok (with every fitted column); "
+                             f"at least 10 are needed.")
+    X, Y = ok[names], ok[resp]
+    params, cv = _settings(ctx, len(names), len(resp))
     kinds = ["pso-bp"] + [b for b in s["baselines"] if b != "pso-bp"]
     comp = compare_surrogates(X, Y, kinds=kinds, k=min(s["folds"], len(ok)), seed=seed, factor_names=names,
-                              response_names=list(RESPONSE_NAMES), params=cv)
+                              response_names=resp, params=cv)
     folder.write_csv("comparison.csv", comp.reset_index())
     # the paper's network, trained on the split (report: structure, R per split, Fig. 6-7)
     model = make_surrogate("pso-bp", **params["pso-bp"]).fit(
-        X, Y, factor_names=names, response_names=list(RESPONSE_NAMES),
-        factor_units=[PARAMETERS[k].unit for k in names], response_units=[RESPONSES[r] for r in RESPONSE_NAMES])
+        X, Y, factor_names=names, response_names=resp,
+        factor_units=[PARAMETERS[k].unit for k in names], response_units=[column_unit(r) for r in resp])
     save_surrogate(model, folder.path(NETWORK))
     trials = getattr(model, "hidden_trials_", None)
     if trials is not None:
         folder.write_csv("hidden_trials.csv", trials)
-    pred = _predictions(model, ok, names)
+    pred = _predictions(model, ok, names, resp)
     folder.write_csv("predictions.csv", pred)
     if s["model"]:
         chosen, auto, reason = s["model"], False, "set in the config ([surrogate] model)"
@@ -134,7 +140,7 @@ def run(ctx: "StageContext") -> SurrogateOutcome:
     if chosen != "pso-bp":
         file = f"{chosen}.json"
         other = make_surrogate(chosen, **params.get(chosen, {"seed": seed} if chosen == "gp" else {}))
-        other.fit(X, Y, factor_names=names, response_names=list(RESPONSE_NAMES))
+        other.fit(X, Y, factor_names=names, response_names=resp)
         save_surrogate(other, folder.path(file))
     ctx.decide("surrogate", chosen, auto, reason, file=file, automatic_value=comp.attrs["best"])
     out = SurrogateOutcome.load(folder)
@@ -142,17 +148,17 @@ def run(ctx: "StageContext") -> SurrogateOutcome:
     return out
 
 
-def _predictions(model, ok: "pd.DataFrame", names: list[str]) -> "pd.DataFrame":
+def _predictions(model, ok: "pd.DataFrame", names: list[str], resp: list[str]) -> "pd.DataFrame":
     """Each training run with its split (train / validation / test) and the network's predictions."""
-    pred = ok[names + list(RESPONSE_NAMES)].copy()
+    pred = ok[names + resp].copy()
     split = np.full(len(ok), "train", dtype=object)
     for part, idx in (getattr(model, "split_", None) or {}).items():
         split[np.asarray(idx, int)] = part
     pred.insert(0, "run", ok["run"].to_numpy())
     pred["split"] = split
     yp = model.predict(ok[names].to_numpy(float))
-    for j, r in enumerate(RESPONSE_NAMES):
-        pred[columns.predicted(r)] = yp[:, j]
+    for j, r in enumerate(resp):
+        pred[columns.series_predicted(r)] = yp[:, j]
     return pred
 
 
@@ -162,5 +168,5 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 
 
 STAGE = Stage("surrogate", run=run, load=SurrogateOutcome.load, needs=("ascent", "factorial"),
-              config=("surrogate", "study.seed"), table=table,
+              config=("surrogate", "study.seed", "series", "target.features"), table=table,
               used=method_is("paper"), doc="PSO-BP network and baselines on the factorial runs; the surrogate for the inverse")

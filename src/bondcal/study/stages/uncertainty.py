@@ -355,9 +355,16 @@ def _reach(box, X, Y, status, targets, weights, tolerance, err, runs) -> tuple[s
 def run(ctx: "StageContext") -> UncertaintyOutcome:
     import pandas as pd
 
+    from ...columns import series_column
+    from ..responses import column_weights, response_names, stage_runs
+
     c = ctx.config
     cal = c["calibration"]
     targets = ctx.result("targets")
+    names = response_names(c)
+    w = column_weights(c)
+    keys = ["status", *names, "run_key", "run_id", *(series_column(s.name, "run_key") for s in c.series)]
+    reach = None
     if cal["method"] == "sequential":
         seq = ctx.result("sequential")
         box = dict(c.factors)
@@ -365,35 +372,26 @@ def run(ctx: "StageContext") -> UncertaintyOutcome:
         runs, best = seq.runs, seq.best
         history = [("sequential", seq.runs)]
     else:
-        ascent, factorial, ver = ctx.result("ascent"), ctx.result("factorial"), ctx.result("verification")
+        ascent, ver = ctx.result("ascent"), ctx.result("verification")
         box = {k: (min(v), max(v)) for k, v in ascent.levels.items()}
         held = dict(ascent.held or {})
-        cols = [*box, "status", *RESPONSE_NAMES, "run_key", "run_id"]
-        runs = pd.concat([factorial.runs[cols], ver.runs[cols]], ignore_index=True).drop_duplicates("run_key")
+        factorial = stage_runs(ctx, "factorial")
+        runs = pd.concat([factorial[[*box, *keys]], ver.runs[[*box, *keys]]],
+                         ignore_index=True).drop_duplicates("run_key")
         best = ver.best
-        history = [("screening", ctx.result("screening").runs), ("ascent", ascent.runs),
-                   ("factorial", factorial.runs), ("verification", ver.runs)]
-    reach = None
-    if cal["method"] == "paper":
-        every = pd.concat([h[[*c.factors, "status", *RESPONSE_NAMES, "run_key", "run_id"]] for _, h in history
-                           if h is not None], ignore_index=True).drop_duplicates("run_key")
+        history = [("screening", stage_runs(ctx, "screening")), ("ascent", stage_runs(ctx, "ascent")),
+                   ("factorial", factorial), ("verification", ver.runs)]
+        every = pd.concat([h[[*c.factors, *keys]] for _, h in history if h is not None],
+                          ignore_index=True).drop_duplicates("run_key")
         reach = ({k: (min(lo, float(every[k].min())), max(hi, float(every[k].max()))) for k, (lo, hi) in c.factors.items()},
                  every)
     if c.series:  # every series' columns, each with its spread (docs/series.md)
-        from ...columns import series_column
-        from ..series import column_weights, response_columns
-
-        names = response_columns(c.series, c.features)
-        w = column_weights(c.series, c["inverse"]["weights"], c.features)
         diag = {s.name: ctx.diagnostics(runs[series_column(s.name, "run_key")].tolist()) for s in c.series}
-        out = assess(cal["method"], box, held, runs, history, targets, best, weights=[w[n] for n in names],
-                     tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed, diagnostics=diag, names=names,
-                     features=c.features)
     else:
-        out = assess(cal["method"], box, held, runs, history, targets, best, weights=c["inverse"]["weights"],
-                     tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed,
-                     diagnostics=ctx.diagnostics(runs["run_key"].tolist()), reach=reach, names=c.features,
-                     features=c.features)
+        diag = ctx.diagnostics(runs["run_key"].tolist())
+    out = assess(cal["method"], box, held, runs, history, targets, best, weights=[w[n] for n in names],
+                 tolerance=cal["tolerance"], spread=cal["spread"], seed=c.seed, diagnostics=diag, reach=reach,
+                 names=names, features=c.features)
     out.save(ctx.folder)
     if out.info["posterior"]["note"] != "ok":
         ctx.note(f"no posterior: {out.info['posterior']['note']}")

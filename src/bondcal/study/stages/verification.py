@@ -18,6 +18,9 @@ every stored run of the screening, the ascent and the factorial compete on eq. 7
 Table 5 before it trains). A stored run wins only when it is strictly better than every candidate;
 ``best.json`` says which won (``source``: ``candidate``, ``factorial``, ``ascent`` or
 ``screening``) and why. ``[verification] best`` picks a candidate by hand instead.
+
+With ``[target] features`` or test series every candidate runs on every series and eq. 7 runs over
+every fitted column (:mod:`bondcal.study.responses`); ``results.csv`` has one row per point.
 """
 
 from __future__ import annotations
@@ -69,19 +72,23 @@ class VerificationOutcome:
 
 
 def run(ctx: "StageContext") -> VerificationOutcome:
+    from ..responses import column_weights, simulate, stage_runs
+
     c = ctx.config
     v = c["verification"]
     every = ctx.result("inverse").candidates
     cands = every.head(v["candidates"] or len(every))
     ascent = ctx.result("ascent")
     names, held = list(ascent.levels), ascent.held
-    targets = ctx.result("targets").values
-    weights = c["inverse"]["weights"]
-    rival = _best_stored([(s, ctx.result(s).runs) for s in ("factorial", "ascent", "screening")], targets, weights)
+    w = column_weights(c)
+    resp, weights = list(w), list(w.values())
+    targets = {r: ctx.result("targets").values[r] for r in resp}
+    rival = _best_stored([(s, stage_runs(ctx, s)) for s in ("factorial", "ascent", "screening")], targets, weights,
+                         resp)
     least = rival[0][REL_ERROR_WEIGHTED] if rival else np.inf  # the best stored error
     points = [{**{k: float(row[k]) for k in names}, **held} for _, row in cands.iterrows()]
     rows = [{"candidate": int(row["candidate"]), "round": 1,
-             **{columns.predicted(r): float(row[columns.predicted(r)]) for r in RESPONSE_NAMES}}
+             **{columns.series_predicted(r): float(row[columns.series_predicted(r)]) for r in resp}}
             for _, row in cands.iterrows()]
     out = None
     for round_no in range(1, v["rounds"] + 1):
@@ -91,27 +98,27 @@ def run(ctx: "StageContext") -> VerificationOutcome:
                 break
             points += [p for p, _ in more]
             rows += [{"candidate": len(rows) + 1 + i, "round": round_no, **pred} for i, (_, pred) in enumerate(more)]
-        out = _scored(ctx.campaign(points), rows, targets, weights)
+        out = _scored(simulate(ctx, points), rows, targets, weights, resp)
         e = out[REL_ERROR_WEIGHTED].to_numpy(float)
         if min(least, np.nanmin(e) if np.isfinite(e).any() else np.inf) <= c["calibration"]["tolerance"]:
             break
     if out["round"].max() > 1:
         ctx.log("verification-rounds", rounds=int(out["round"].max()), runs=len(out))
     ctx.folder.write_csv("results.csv", out)
-    best = _best(ctx, out, names, held, rival)
+    best = _best(ctx, out, names, held, rival, resp)
     ctx.folder.write_json("best.json", best)
     return VerificationOutcome(out, best)
 
 
-def _scored(runs: "pd.DataFrame", rows: list[dict], targets, weights) -> "pd.DataFrame":
+def _scored(runs: "pd.DataFrame", rows: list[dict], targets, weights, resp: list[str]) -> "pd.DataFrame":
     """The verification runs with ``candidate``, ``round``, the predictions and the errors."""
     import pandas as pd
 
     head = pd.DataFrame(rows)
     out = pd.concat([head[["candidate", "round"]], runs.reset_index(drop=True)], axis=1)
-    for r in RESPONSE_NAMES:
-        out[columns.predicted(r)] = head[columns.predicted(r)].to_numpy(float)
-    return with_errors(out, targets, weights)
+    for r in resp:
+        out[columns.series_predicted(r)] = head[columns.series_predicted(r)].to_numpy(float)
+    return with_errors(out, targets, weights, resp)
 
 
 def _proposals(ctx: "StageContext", ascent, names: list[str], held: dict, targets, verified: "pd.DataFrame",
@@ -122,36 +129,41 @@ def _proposals(ctx: "StageContext", ascent, names: list[str], held: dict, target
     each with the GP's predicted responses."""
     import pandas as pd
 
+    from ...columns import series_column
     from ...inference.sequential import SequentialPlanner
-    from ..ensemble import stored_spread
+    from ..responses import column_weights, stage_runs
+    from ..responses import spread as ensemble_spread
 
     c = ctx.config
+    w = column_weights(c)
+    resp = list(w)
     box = {k: (min(v), max(v)) for k, v in ascent.levels.items()}
-    runs = pd.concat([r[[*names, "status", *RESPONSE_NAMES, "run_key"]]
-                      for r in (ascent.runs, ctx.result("factorial").runs, verified) if r is not None],
-                     ignore_index=True).drop_duplicates("run_key").reset_index(drop=True)
-    plan = SequentialPlanner(box, {r: targets[r] for r in RESPONSE_NAMES}, list(c["inverse"]["weights"]), n_init=0,
+    keep = [*names, "status", *resp, "run_key", *(series_column(s.name, "run_key") for s in c.series)]
+    runs = pd.concat([r[keep] for r in (stage_runs(ctx, "ascent"), stage_runs(ctx, "factorial"), verified)
+                      if r is not None], ignore_index=True).drop_duplicates("run_key").reset_index(drop=True)
+    plan = SequentialPlanner(box, {r: targets[r] for r in resp}, list(w.values()), n_init=0,
                              batch_size=n, tolerance=c["calibration"]["tolerance"], max_runs=len(runs) + n,
                              seed=c.seed + round_no, stall_runs=0)
     X = runs[names].to_numpy(float)
-    Y = runs[list(RESPONSE_NAMES)].to_numpy(float)
-    spread = stored_spread(ctx, runs)
+    Y = runs[resp].to_numpy(float)
+    spread = ensemble_spread(ctx, runs)
     batch = plan.next_batch(X, Y, runs["status"].astype(str).tolist(),
                             log_var=spread.log_var(Y) if spread is not None else None)
     if not batch:
         return []
     mu, _ = plan.gp_.predict(plan.box.encode(plan.box.matrix(batch)))
-    return [({**p, **held}, {columns.predicted(r): float(np.exp(mu[i, j])) for j, r in enumerate(RESPONSE_NAMES)})
+    return [({**p, **held}, {columns.series_predicted(r): float(np.exp(mu[i, j])) for j, r in enumerate(resp)})
             for i, p in enumerate(batch)]
 
 
-def _best_stored(stored: "list[tuple[str, pd.DataFrame | None]]", targets, weights) -> "tuple[pd.Series, str] | None":
+def _best_stored(stored: "list[tuple[str, pd.DataFrame | None]]", targets, weights,
+                 resp=RESPONSE_NAMES) -> "tuple[pd.Series, str] | None":
     """The stored run of least eq. 7 error (its row with the errors) and its stage; None when none is ok."""
     rival = None
     for stage, runs in stored:
         if runs is None or runs.empty:
             continue
-        scored = with_errors(runs, targets, weights)
+        scored = with_errors(runs, targets, weights, resp)
         e = scored[REL_ERROR_WEIGHTED].to_numpy(float)
         if np.isfinite(e).any():
             i = int(np.nanargmin(e))
@@ -161,7 +173,7 @@ def _best_stored(stored: "list[tuple[str, pd.DataFrame | None]]", targets, weigh
 
 
 def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict,
-          stored: "tuple[pd.Series, str] | None") -> dict:
+          stored: "tuple[pd.Series, str] | None", resp: list[str]) -> dict:
     """The calibrated set: the least eq. 7 error among the verified candidates and the best stored
     run of the earlier stages (``stored``; it wins only when strictly better), or
     ``[verification] best``."""
@@ -171,7 +183,7 @@ def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict
         row = out[out["candidate"] == best_no].iloc[0]
         ctx.decide("best_candidate", best_no, False, "set in the config ([verification] best)")
         return _record(row, "candidate", {**{k: float(row[k]) for k in names}, **held},
-                       "set in the config ([verification] best)")
+                       "set in the config ([verification] best)", resp)
     ok = out[np.isfinite(out[REL_ERROR_WEIGHTED].to_numpy(float))]
     cand = ok.loc[ok[REL_ERROR_WEIGHTED].idxmin()] if not ok.empty else None
     rival, rival_stage = stored if stored is not None else (None, None)
@@ -184,20 +196,20 @@ def _best(ctx: "StageContext", out: "pd.DataFrame", names: list[str], held: dict
             why += (f", against {100 * rival[REL_ERROR_WEIGHTED]:.3g} % for the best stored run "
                     f"({rival_stage} run {rival['run_id']})")
         ctx.decide("best_candidate", int(cand["candidate"]), True, why)
-        return _record(cand, "candidate", {**{k: float(cand[k]) for k in names}, **held}, why)
+        return _record(cand, "candidate", {**{k: float(cand[k]) for k in names}, **held}, why, resp)
     params = {k: float(rival[k]) for k in (f for f in rival.index if f in ctx.config.factors)}
     why = (f"the {rival_stage} run {rival['run_id']} is closer to the target in DEM ("
            f"{100 * rival[REL_ERROR_WEIGHTED]:.3g} %) than every verified candidate"
            + (f" (best {100 * cand[REL_ERROR_WEIGHTED]:.3g} %, candidate {int(cand['candidate'])})"
               if cand is not None else " (none simulated ok)"))
     ctx.decide("best_candidate", None, True, why, source=rival_stage, run_id=str(rival["run_id"]))
-    return _record(rival, rival_stage, params, why)
+    return _record(rival, rival_stage, params, why, resp)
 
 
-def _record(row: "pd.Series", source: str, parameters: dict, reason: str) -> dict:
-    """``best.json`` of one run."""
+def _record(row: "pd.Series", source: str, parameters: dict, reason: str, resp: list[str]) -> dict:
+    """``best.json`` of one run (``responses``: its fitted columns)."""
     return {"source": source, "candidate": int(row["candidate"]) if source == "candidate" else None,
-            "parameters": parameters, "responses": {r: float(row[r]) for r in RESPONSE_NAMES},
+            "parameters": parameters, "responses": {r: float(row[r]) for r in resp},
             "rel_error_weighted": float(row[REL_ERROR_WEIGHTED]), "run_id": row["run_id"],
             "run_key": row["run_key"], "status": row["status"], "reason": reason}
 
@@ -210,6 +222,6 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
 STAGE = Stage("verification", run=run, load=VerificationOutcome.load,
               needs=("targets", "screening", "ascent", "factorial", "inverse"),
               config=("verification", "inverse.weights", "calibration.tolerance", "factors", "study.seed", "model",
-                      "engine"),
+                      "engine", "series", "target.features"),
               table=table,
               used=method_is("paper"), doc="candidates simulated again; the calibrated set")
