@@ -22,8 +22,10 @@ coverage (truth inside the 95 % interval), the DEM runs stored and the wall time
 held-out check: the calibrated set (``best.json``) simulated on the held-out class on the same
 packings, each curve feature of :data:`HELD_OUT_FEATURES` against the mean of that class's
 measured repeats. ``bondcal advise`` runs on (a) with the other size classes as its candidate
-tests, and the benchmark prints, for each parameter (a) does not pin, what the advisor says (a
-sensitivity near 0, or a ridge, or the class that would pin it).
+tests, and on (b) with its default candidates (0.75 and 1.25 times the size, an ellipsoid, a
+faster platen where the DEM stays quasi-static), and the benchmark prints, for each parameter a
+study does not pin, what the advisor says (a sensitivity near 0, or a ridge, or the test that
+would pin it), and for (b) the count of each verdict.
 
 Per-run cost of the built-in engine (``--engine builtin``): the EDEM-equivalent granule of the
 profiles with the platen at 0.1 m/s (``loading.platen_speed``; twice the default, still within
@@ -259,6 +261,20 @@ def advisor_lines(doc: dict) -> list[str]:
     return out
 
 
+def advisor_verdicts(doc: dict) -> dict[str, str]:
+    """Per factor the advisor does not find pinned, its verdict in one word: ``ridge`` (no
+    candidate crosses the posterior's ridge), ``insensitive`` (no candidate moves it), ``pinned``
+    (the best candidate would pin it) or ``narrowed`` (it would shrink it, not pin it)."""
+    out = {}
+    for r in doc["factors"]:
+        if r["status"] == "pinned down":
+            continue
+        reason = r["reason"] or ""
+        out[r["factor"]] = ("ridge" if "ridge" in reason else "insensitive" if reason
+                            else "pinned" if r["pinned_after"] else "narrowed")
+    return out
+
+
 def run_case(a, case: int, out: Path, engine) -> dict:
     """One case: the truth, its curves per class, studies (a) and (b), the held-out check."""
     sizes = [(class_name(d), d) for d in a.sizes_m]
@@ -276,18 +292,21 @@ def run_case(a, case: int, out: Path, engine) -> dict:
     truth_s = time.perf_counter() - t0
     measured = measured_features(curves / held_name, contact_threshold_N(model))
     doc = {"case": case, "draw": attempt, "truth": truth, "truth_runs_s": truth_s, "held_out_class": held_name, "measured": measured}
-    plans = {"two-point": ([mid], [s for s in sizes if s != mid], []),
-             "series": (fit, [], a.features)}
-    for label, (classes, advise, features) in plans.items():
+    # (a)'s advisor: the other size classes; (b)'s: bondcal advise's defaults (0.75x and 1.25x the size,
+    # an ellipsoid, a faster platen where quasi-static): does any compression test pin what (b) leaves?
+    plans = {"two-point": ([mid], [s for s in sizes if s != mid], [], True),
+             "series": (fit, [], a.features, not a.no_series_advice)}
+    for label, (classes, advise, features, advised) in plans.items():
         text = study_text(a.engine, model, classes, seed=2021 + case, max_runs=a.max_runs, features=features,
                           advise=advise)
-        res = run_study(out / f"case{case:02d}" / label, text, curves, [n for n, _ in classes], bool(advise))
+        res = run_study(out / f"case{case:02d}" / label, text, curves, [n for n, _ in classes], advised)
         params = {k: res["best"]["parameters"][k] for k in PAPER_FACTORS}
         held = simulated_features(engine_curves(engine, {**model, "granule.diameter": held_d}, params, a.packings),
                                   contact_threshold_N(model))
         doc[label] = score(res, truth, held, measured)
         if "advice" in res:
-            doc[label] |= {"advice": advisor_lines(res["advice"]), "advise_s": res["advise_s"]}
+            doc[label] |= {"advice": advisor_lines(res["advice"]), "verdicts": advisor_verdicts(res["advice"]),
+                           "advise_s": res["advise_s"]}
     return doc
 
 
@@ -304,8 +323,9 @@ def print_case(doc: dict) -> None:
         print(f"  {label:9s} pinned {s['pinned']}/5, widths "
               + " ".join(f"{r['width_fraction']:.2f}" for r in s["factors"].values())
               + f", covered {s['covered']}/5, held-out errors {held}, {s['runs']} runs, {s['wall_s']:.0f} s")
-    for line in doc["two-point"].get("advice", []):
-        print(f"    advise (two-point): {line}")
+    for label in STUDIES:
+        for line in doc[label].get("advice", []):
+            print(f"    advise ({label}): {line}")
     sys.stdout.flush()
 
 
@@ -322,6 +342,8 @@ def summary(docs: list[dict]) -> dict:
                       "median_held_out_max_error": float(np.median(errs)) if errs else math.nan,
                       "runs": sum(s["runs"] for s in ss), "wall_s": sum(s["wall_s"] for s in ss)}
     out["mean_gain"] = out["series"]["mean_pinned"] - out["two-point"]["mean_pinned"]
+    verdicts = [v for d in done for v in d["series"].get("verdicts", {}).values()]
+    out["series_unpinned_verdicts"] = {k: verdicts.count(k) for k in ("ridge", "insensitive", "pinned", "narrowed")}
     return out
 
 
@@ -335,6 +357,12 @@ def print_summary(s: dict) -> None:
         print(f"| {label} | {r['mean_pinned']:.2f} | {100 * r['coverage']:.0f} % | {r['held_out_within_5pct']}/{s['cases']} "
               f"| {100 * r['median_held_out_max_error']:.1f} % | {r['runs']} | {r['wall_s']:.0f} |")
     print(f"gain: {s['mean_gain']:+.2f} parameters pinned on average (goal >= +2)")
+    v = s.get("series_unpinned_verdicts") or {}
+    if sum(v.values()):
+        print(f"series study, the {sum(v.values())} (case, factor) pairs it leaves unpinned, by the advisor's "
+              f"candidates (other sizes, an ellipsoid, a faster platen): {v['ridge']} on a ridge no candidate "
+              f"crosses, {v['insensitive']} moved by no candidate, {v['pinned']} pinned by one, "
+              f"{v['narrowed']} narrowed but not pinned")
 
 
 def write_csv(path: Path, docs: list[dict]) -> None:
@@ -370,6 +398,7 @@ def parse(argv) -> argparse.Namespace:
     ap.add_argument("--max-runs", type=int, default=None, help=f"runs per study (default {FAST_MAX_RUNS}; --quick 16)")
     ap.add_argument("--quick", action="store_true", help="a smoke run: 1 case, 5 repeats, 1 packing, 16 runs")
     ap.add_argument("--out", default=None, help="keep every study folder, results.json and results.csv here")
+    ap.add_argument("--no-series-advice", action="store_true", help="skip bondcal advise on the series study")
     a = ap.parse_args(argv)
     a.cases = a.cases or (1 if a.quick else 8)
     a.repeats = a.repeats or (5 if a.quick else 20)

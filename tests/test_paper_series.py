@@ -237,3 +237,24 @@ def test_the_crushing_point_alone_weighs_the_series_too(tmp_path):
     meas = {c: v for c, v in _measured(d).items() if c in cols}
     again = sum(0.25 * (steps[c] - meas[c]).abs() / abs(meas[c]) for c in cols)
     np.testing.assert_allclose(steps["rel_error_weighted"], again, rtol=1e-6)
+
+
+def test_the_advisor_takes_a_series_study(done, tmp_path, capsys):
+    """``bondcal advise`` on the two-series study: every factor gets its line, and a candidate test's
+    noise is the median of the measured series' spreads of each response."""
+    import shutil
+
+    d, _, _ = done
+    copy = tmp_path / "study"
+    shutil.copytree(d, copy)
+    capsys.readouterr()
+    assert main(["advise", str(copy)]) == 0, capsys.readouterr().err
+    out = capsys.readouterr().out
+    doc = json.loads((copy / "advice" / "advice.json").read_text())
+    post = json.loads((copy / "stages/uncertainty/posterior.json").read_text())
+    obs = post["diagnostics"]["obs_rel_sd"]
+    for r in RESPONSE_NAMES:
+        assert doc["noise_rel_sd"][r] == pytest.approx(np.median([obs[series_column(s, r)] for s in ("big", "small")]))
+    assert [f["factor"] for f in doc["factors"]] == list(post["factors"])
+    for label in ("X1", "X2", "X4", "X5"):
+        assert label in out

@@ -218,11 +218,7 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     if not jac:
         why = "; ".join(f"{d['name']}: {d['why']}" for d in dropped) or "none given"
         raise ConfigError(f"{study.config.path}: no candidate test left to advise on ({why}).")
-    noise = (post.diagnostics or {}).get("obs_rel_sd") or {}
-    missing = [r for r in RESPONSE_NAMES if r not in noise]
-    if missing:
-        raise InputFileError(f"{study.dir / 'stages/uncertainty/posterior.json'}: no 'obs_rel_sd' of {missing[0]} in "
-                             f"its diagnostics; run `bondcal run --from uncertainty {study.config.path}`.")
+    noise = candidate_noise((post.diagnostics or {}).get("obs_rel_sd") or {}, study.dir)
     adv = advise(post, jac, noise, responses=RESPONSE_NAMES, step=step, dropped=dropped,
                  descriptions={c.name: c.description for c in cands})
     doc = adv.to_dict() | {"posterior_digest": posterior_digest(study.dir), "method": info.get("method"),
@@ -231,6 +227,28 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     write_advice(study.dir, doc)
     study.log("advice", candidates=list(jac), dropped=[d["name"] for d in dropped])
     return doc
+
+
+def candidate_noise(obs_rel_sd: dict[str, float], study_dir: Path) -> dict[str, float]:
+    """Relative s.d. of a candidate test's measured crushing point: the study's own (the
+    posterior's ``obs_rel_sd`` of each response), or with test series the median over its series'
+    columns (``<series>:<response>``): a new series is expected to scatter as the measured ones.
+
+    Raises
+    ------
+    InputFileError
+        The posterior has no spread of a response (written by an older bondcal).
+    """
+    from ..columns import split_series_column
+
+    out = {}
+    for r in RESPONSE_NAMES:
+        values = [float(v) for k, v in obs_rel_sd.items() if split_series_column(k)[1] == r]
+        if not values:
+            raise InputFileError(f"{Path(study_dir) / 'stages/uncertainty/posterior.json'}: no 'obs_rel_sd' of {r} in "
+                                 f"its diagnostics; run `bondcal run --from uncertainty` on the study.")
+        out[r] = float(np.median(values))
+    return out
 
 
 def _jacobian(df, steps) -> np.ndarray:
