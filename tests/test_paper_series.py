@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import test_study_series as series_study
 
 from bondcal.cli import main
 from bondcal.columns import RESPONSE_NAMES, series_column
@@ -25,8 +26,6 @@ from bondcal.core.features import curve_features
 from bondcal.engines.analytic import AnalyticEngine
 from bondcal.experiment import compute_targets, read_curves
 from bondcal.experiment.synthetic import SyntheticCurve, write_bluehill2
-
-import test_study_series as series_study
 
 K50 = "secant_stiffness_50_N_per_m"
 PAPER_STAGES = ("screening", "ascent", "factorial", "verification")
@@ -60,10 +59,11 @@ def _paper_study(d: Path, *, weight_small: float = 3.0, features: bool = False) 
     return p
 
 
-def _run(p: Path) -> tuple[int, str]:
+def _run(p: Path, *args: str) -> tuple[int, str]:
+    """``bondcal run`` through the CLI (``args``: e.g. ``--until uncertainty``): status, stdout."""
     buf = io.StringIO()
     with redirect_stdout(buf):
-        rc = main(["run", str(p), "--no-progress"])
+        rc = main(["run", str(p), *args, "--no-progress"])
     return rc, buf.getvalue()
 
 
@@ -78,10 +78,8 @@ def _labels(d: Path) -> dict[str, int]:
 @pytest.fixture(scope="module")
 def done(tmp_path_factory) -> tuple[Path, int, str]:
     d = tmp_path_factory.mktemp("paper-series") / "study"
-    buf = io.StringIO()
-    with redirect_stdout(buf):  # the report: test_the_report_tables_every_series_column
-        rc = main(["run", str(_paper_study(d, features=True)), "--until", "uncertainty", "--no-progress"])
-    return d, rc, buf.getvalue()
+    rc, out = _run(_paper_study(d, features=True), "--until", "uncertainty")  # the report: its own test
+    return d, rc, out
 
 
 def _columns(features=(*RESPONSE_NAMES, K50)) -> list[str]:
@@ -216,10 +214,8 @@ def test_a_second_run_simulates_nothing_and_gives_the_same_set(done, tmp_path):
     shutil.copytree(d, copy)
     before = _labels(copy)
     best = json.loads((copy / "stages/verification/best.json").read_text())
-    buf = io.StringIO()
-    with redirect_stdout(buf):
-        rc = main(["run", str(copy / "study.toml"), "--until", "uncertainty", "--no-progress"])
-    assert rc == 0, buf.getvalue()
+    rc, out = _run(copy / "study.toml", "--until", "uncertainty")
+    assert rc == 0, out
     assert _labels(copy) == before
     assert json.loads((copy / "stages/verification/best.json").read_text())["parameters"] == best["parameters"]
 
@@ -227,10 +223,8 @@ def test_a_second_run_simulates_nothing_and_gives_the_same_set(done, tmp_path):
 def test_the_crushing_point_alone_weighs_the_series_too(tmp_path):
     """Without features the columns are each series' crushing point; a heavier series pulls eq. 7."""
     d = tmp_path / "study"
-    buf = io.StringIO()
-    with redirect_stdout(buf):
-        rc = main(["run", str(_paper_study(d, weight_small=1.0)), "--until", "ascent", "--no-progress"])
-    assert rc == 0, buf.getvalue()
+    rc, out = _run(_paper_study(d, weight_small=1.0), "--until", "ascent")
+    assert rc == 0, out
     steps = pd.read_csv(d / "stages/ascent/steps.csv")
     cols = _columns(RESPONSE_NAMES)
     assert [c for c in steps.columns if c in cols] == cols
