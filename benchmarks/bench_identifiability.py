@@ -280,7 +280,7 @@ def run_case(a, case: int, out: Path, engine) -> dict:
     sizes = [(class_name(d), d) for d in a.sizes_m]
     held_name, held_d = sizes[a.holdout]
     fit = [s for i, s in enumerate(sizes) if i != a.holdout]
-    mid = sizes[len(sizes) // 2]
+    mid = fit[len(fit) // 2]  # the two-point study's class: the middle fitted one
     model = base_model(a.engine, a.packings)
     curves = out / f"case{case:02d}" / "curves"
     t0 = time.perf_counter()
@@ -388,7 +388,8 @@ def parse(argv) -> argparse.Namespace:
     ap.add_argument("--first-case", type=int, default=0, help="index of the first case (to split a run over processes)")
     ap.add_argument("--seed", type=int, default=0, help="truth of case c: default_rng([seed, c])")
     ap.add_argument("--repeats", type=int, default=None, help="curves per size class (default 20; --quick 5)")
-    ap.add_argument("--sizes", default="3.2,3.98,4.75", help="three granule diameters (mm)")
+    ap.add_argument("--sizes", default="3.2,3.98,4.75", help="three or more granule diameters (mm); the series "
+                    "study fits all but --holdout")
     ap.add_argument("--holdout", type=int, default=2, help="index in --sizes of the held-out class (default the last)")
     ap.add_argument("--packings", type=int, default=None, help="built-in engine: packings per class and point "
                     "(default 3; --quick 1)")
@@ -409,8 +410,9 @@ def parse(argv) -> argparse.Namespace:
         a.sizes_m = [float(v) * 1e-3 for v in a.sizes.split(",")]
     except ValueError:
         ap.error(f"--sizes: diameters in mm separated by commas, got {a.sizes!r}")
-    if len(a.sizes_m) != 3 or not all(v > 0 for v in a.sizes_m) or not 0 <= a.holdout < 3:
-        ap.error(f"--sizes needs three positive diameters (mm) and --holdout 0, 1 or 2; got {a.sizes!r}, {a.holdout}")
+    if len(a.sizes_m) < 3 or not all(v > 0 for v in a.sizes_m) or not 0 <= a.holdout < len(a.sizes_m):
+        ap.error(f"--sizes needs three or more positive diameters (mm) and --holdout an index among them; got "
+                 f"{a.sizes!r}, {a.holdout}")
     return a
 
 
