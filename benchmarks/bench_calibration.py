@@ -54,6 +54,7 @@ A method whose package is missing is reported as skipped.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -278,8 +279,9 @@ def with_settings(text: str, settings: list[str]) -> str:
 
 
 def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: dict,
-              settings: list[str] | None = None) -> dict:
-    """A whole study of ``profile`` (with ``settings``) through its calibration; runs in store order."""
+              settings: list[str] | None = None, keep: Path | None = None) -> dict:
+    """A whole study of ``profile`` (with ``settings``) through its calibration; runs in store order.
+    ``keep``: the study folder to use and leave behind (default: a temporary one)."""
     from bondcal.study import Study
     from bondcal.study.store import Store
     from bondcal.study.template import EDEM_MODEL, render
@@ -295,7 +297,7 @@ def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: 
     lines[at:at] = [f"{json.dumps(k)} = {json.dumps(v)}" for k, v in model.items()]
     text = with_settings("\n".join(lines), settings or [])
     until = "sequential" if profile == "fast" else "verification"
-    with tempfile.TemporaryDirectory(prefix=f"bench-{profile}-") as d:
+    with (tempfile.TemporaryDirectory(prefix=f"bench-{profile}-") if keep is None else _kept(keep)) as d:
         cfg = Path(d) / "study.toml"
         cfg.write_text(text, encoding="utf-8")
         t0 = time.perf_counter()
@@ -318,6 +320,13 @@ def m_profile(tr: Tracker, target: dict, profile: str, engine_name: str, model: 
             "source": best.get("source", "sequential" if profile == "fast" else "candidate"), "surrogate": surrogate}
 
 
+@contextlib.contextmanager
+def _kept(folder: Path):
+    """A study folder that stays (``--keep``); made when missing."""
+    folder.mkdir(parents=True, exist_ok=True)
+    yield str(folder)
+
+
 def available(method: str) -> str | None:
     """None when the method can run, else why not."""
     try:
@@ -333,7 +342,7 @@ def available(method: str) -> str | None:
 
 
 def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: int, finest: float,
-               settings: list[str] | None = None) -> dict:
+               settings: list[str] | None = None, keep: Path | None = None) -> dict:
     tr = Tracker(engine, target, finest)
     extra = {}
     if method == "sequential":
@@ -345,7 +354,7 @@ def run_method(method: str, engine: Engine, target: dict, max_runs: int, seed: i
     elif method == "grainlearning":
         extra = m_grainlearning(tr, target, max_runs, seed)
     elif method in PROFILE_METHODS:
-        extra = m_profile(tr, target, method, engine.name, engine.model, settings)
+        extra = m_profile(tr, target, method, engine.name, engine.model, settings, keep)
     wall = extra.get("wall", tr.wall())
     finite = [e for e in tr.errors if math.isfinite(e)]
     return {"runs": len(tr.errors), "to_1pct": tr.runs_to(0.01), "to_0.5pct": tr.runs_to(0.005),
@@ -383,6 +392,20 @@ def fmt_runs(v, cap) -> str:
     return f"{v}" if v is not None else f">{cap}"
 
 
+def _only(ap: argparse.ArgumentParser, text: str | None, n: int) -> set[int]:
+    """The 1-based target numbers of ``--only`` (all ``n`` when not given)."""
+    if text is None:
+        return set(range(1, n + 1))
+    try:
+        chosen = {int(v) for v in text.split(",") if v.strip()}
+    except ValueError:
+        ap.error(f"--only: give 1-based target numbers separated by commas (e.g. 4,7,9,10). Got {text!r}.")
+    bad = sorted(v for v in chosen if not 1 <= v <= n)
+    if bad or not chosen:
+        ap.error(f"--only: target numbers must be 1..{n}. Got {text!r}.")
+    return chosen
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--engine", choices=("analytic", "builtin"), default="analytic")
@@ -399,6 +422,11 @@ def main(argv=None) -> int:
     ap.add_argument("--model", choices=("edem", "own"), default="edem",
                     help="builtin engine: the profiles' EDEM-equivalent granule (default) or bondcal's own")
     ap.add_argument("--json", default=None, help="write every figure to this JSON file")
+    ap.add_argument("--only", default=None, metavar="I,J,...",
+                    help="run only these targets (1-based numbers of the drawn ones, e.g. 4,7,9,10); the others "
+                         "are drawn all the same, so target i is the same target with or without --only")
+    ap.add_argument("--keep", default=None, metavar="DIR",
+                    help="profile methods: leave each study folder in DIR/<method>-<target> (default: temporary)")
     a = ap.parse_args(argv)
     n_targets = a.targets or (3 if a.quick else 10)
     max_runs = a.max_runs or (40 if a.quick else 100)
@@ -413,6 +441,7 @@ def main(argv=None) -> int:
     print(f"engine {a.engine} (version {engine.engine.version}, model {a.model if a.engine == 'builtin' else '-'}); {n_targets} targets drawn in the paper's box (seed {a.seed}); "
           f"at most {max_runs} runs per method and target", flush=True)
     targets = draw_targets(engine, n_targets, a.seed) + face_targets(engine, a.faces, a.seed)
+    only = _only(ap, a.only, len(targets))
     results: dict[str, list] = {}
     for m in methods:
         why = available(m)
@@ -421,7 +450,11 @@ def main(argv=None) -> int:
             continue
         results[m] = []
         for i, (_, y) in enumerate(targets):
-            r = run_method(m, engine, y, max_runs, a.seed + i, 0.005, a.set)
+            if i + 1 not in only:
+                continue
+            keep = Path(a.keep) / f"{m}-{i + 1}" if a.keep and m in PROFILE_METHODS else None
+            r = run_method(m, engine, y, max_runs, a.seed + i, 0.005, a.set, keep)
+            r["target"] = i + 1
             results[m].append(r)
             cal = (f", calibrated {r['calibrated_pct']:.3g} % ({r['source']}) of {r['runs']} runs"
                    if r.get("calibrated_pct") is not None else "")

@@ -93,7 +93,8 @@ def run(ctx: "StageContext") -> VerificationOutcome:
     out = None
     for round_no in range(1, v["rounds"] + 1):
         if round_no > 1:  # the GP of every run in the factorial's box proposes the next points
-            more = _proposals(ctx, ascent, names, held, targets, out, len(cands), round_no)
+            propose = _local_proposals if v["search"] == "local" else _proposals
+            more = propose(ctx, ascent, names, held, targets, out, len(cands), round_no)
             if not more:
                 break
             points += [p for p, _ in more]
@@ -154,6 +155,40 @@ def _proposals(ctx: "StageContext", ascent, names: list[str], held: dict, target
     mu, _ = plan.gp_.predict(plan.box.encode(plan.box.matrix(batch)))
     return [({**p, **held}, {columns.series_predicted(r): float(np.exp(mu[i, j])) for j, r in enumerate(resp)})
             for i, p in enumerate(batch)]
+
+
+def _local_proposals(ctx: "StageContext", ascent, names: list[str], held: dict, targets, verified: "pd.DataFrame",
+                     n: int, round_no: int) -> "list[tuple[dict, dict]]":
+    """``n`` points of a round of ``[verification] search = "local"``: a trust region about the best
+    DEM run in the factorial's box (:mod:`bondcal.inference.local_search`), from every ok run there
+    with the held factors at their values (the screening's, the ascent's, the factorial's and those
+    verified so far; round 1's candidates count as runs before the search); each with the local
+    model's predicted responses."""
+    import pandas as pd
+
+    from ...inference.local_search import propose
+    from ...inference.loggp import Box
+    from ..responses import column_weights, stage_runs
+
+    c = ctx.config
+    w = column_weights(c)
+    resp = list(w)
+    box = Box({k: (min(x), max(x)) for k, x in ascent.levels.items()})
+    keep = [*names, *held, "status", *resp, "run_key"]
+    parts = [r.assign(round=0) for r in (stage_runs(ctx, s) for s in ("screening", "ascent", "factorial"))
+             if r is not None and set(keep) <= set(r.columns)]
+    parts.append(verified.assign(round=verified["round"] - 1))
+    runs = pd.concat([r[[*keep, "round"]] for r in parts], ignore_index=True).drop_duplicates("run_key")
+    same = np.ones(len(runs), bool)
+    for k, x in held.items():
+        same &= np.isclose(runs[k].to_numpy(float), x, rtol=1e-9, atol=0.0)
+    U = box.encode(runs[names].to_numpy(float))
+    inside = same & (runs["status"] == "ok").to_numpy() & ((U > -1e-9) & (U < 1 + 1e-9)).all(axis=1)
+    v = c["verification"]
+    step = propose(U[inside], runs[resp].to_numpy(float)[inside], runs["round"].to_numpy(int)[inside],
+                   [targets[r] for r in resp], list(w.values()), n, seed=c.seed + round_no, radius=v["radius"])
+    return [({**p, **held}, {columns.series_predicted(r): float(step.predicted[i, j]) for j, r in enumerate(resp)})
+            for i, p in enumerate(box.points(box.decode(step.points)))]
 
 
 def _best_stored(stored: "list[tuple[str, pd.DataFrame | None]]", targets, weights,
