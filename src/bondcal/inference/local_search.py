@@ -5,9 +5,10 @@ crushing point jumps, so points a smooth global model puts on the target scatter
 a global fit spreads its proposals over the box. This search stays near the best run instead:
 
 1. the centre is the run of least eq. 7 error;
-2. a local linear model of ln Y on the coded factors is fitted by weighted least squares to the
-   ``neighbours`` runs nearest the centre (Gaussian weights, bandwidth the farthest neighbour's
-   distance);
+2. a local linear model of ln Y on the coded factors, through the centre's own responses, has its
+   slopes fitted by weighted least squares to the ``neighbours`` runs nearest the centre
+   (Gaussian weights, bandwidth the farthest neighbour's distance): on a rough response the best
+   run's offset from a smooth fit is real (the same force peak nearby), so the step starts from it;
 3. the first proposal is the centre plus the minimum-norm step that meets the targets on that
    model (2 targets, 4 factors: underdetermined), within the trust region: the cube of half-side
    the trust radius about the centre, inside the box (bounded least squares, a tiny ridge for
@@ -58,7 +59,7 @@ class LocalProposal:
     radius: float
 
 
-def trust_radius(errors, rounds, radius: float = 0.15, grow: float = 1.5, shrink: float = 0.5,
+def trust_radius(errors, rounds, radius: float = 0.08, grow: float = 1.5, shrink: float = 0.5,
                  min_radius: float = 0.01, max_radius: float = 0.5) -> float:
     """The trust radius after the rounds already run (coded units).
 
@@ -81,16 +82,22 @@ def trust_radius(errors, rounds, radius: float = 0.15, grow: float = 1.5, shrink
     return r
 
 
-def local_fit(U: np.ndarray, log_Y: np.ndarray, centre: np.ndarray, neighbours: int):
+def local_fit(U: np.ndarray, log_Y: np.ndarray, centre: np.ndarray, neighbours: int, anchor=None):
     """Weighted least-squares plane of ``log_Y`` about ``centre`` from the nearest runs.
 
-    Returns ``(a, B)``: ``log_Y ~= a + B @ (u - centre)``, ``a`` shape (k,), ``B`` shape (k, d).
+    ``anchor`` (shape (k,)): the plane goes through it at the centre (only the slopes are fitted);
+    None fits the intercept too. Returns ``(a, B)``: ``log_Y ~= a + B @ (u - centre)``, ``a`` shape
+    (k,), ``B`` shape (k, d).
     """
     D = U - centre
     dist = np.linalg.norm(D, axis=1)
     near = np.argsort(dist, kind="stable")[:neighbours]
     h = max(float(dist[near].max()), 1e-9)
     sw = np.exp(-0.5 * (dist[near] / h) ** 2)  # sqrt of the Gaussian weights
+    if anchor is not None:
+        A = D[near] * sw[:, None]
+        rhs = (log_Y[near] - anchor) * sw[:, None]
+        return np.asarray(anchor, float), np.linalg.solve(A.T @ A + 1e-8 * np.eye(A.shape[1]), A.T @ rhs).T
     A = np.column_stack([np.ones(near.size), D[near]]) * sw[:, None]
     ridge = 1e-8 * np.eye(A.shape[1])
     ridge[0, 0] = 0.0
@@ -124,8 +131,8 @@ def min_norm_step(B: np.ndarray, rhs: np.ndarray, lo: np.ndarray, hi: np.ndarray
     return lsq_linear(A, b, bounds=(lo, np.maximum(hi, lo + 1e-15)), method="bvls").x
 
 
-def propose(U, Y, rounds, targets, weights, n: int, *, seed, radius: float = 0.15,
-            neighbours: int | None = None, **rules) -> LocalProposal:
+def propose(U, Y, rounds, targets, weights, n: int, *, seed, radius: float = 0.08,
+            neighbours: int | None = None, anchored: bool = True, **rules) -> LocalProposal:
     """The next ``n`` points of the local search (module docstring).
 
     Parameters
@@ -146,6 +153,9 @@ def propose(U, Y, rounds, targets, weights, n: int, *, seed, radius: float = 0.1
         Start trust radius (coded units, fraction of the box's side).
     neighbours : int, optional
         Runs in the local fit (default ``2 (d + 1)``).
+    anchored : bool
+        The local model goes through the centre's own responses (default; on a rough response the
+        best run's offset from a smooth fit is kept) or fits its intercept too.
     **rules
         ``grow``, ``shrink``, ``min_radius``, ``max_radius`` of :func:`trust_radius`.
     """
@@ -164,8 +174,10 @@ def propose(U, Y, rounds, targets, weights, n: int, *, seed, radius: float = 0.1
         return LocalProposal(empty, np.zeros((0, t.size)), np.full(d, np.nan), float(radius))
     e = eq7(Y[ok], t, w)
     r = trust_radius(e, rounds[ok], radius, **rules)
-    centre = U[ok][int(np.argmin(e))]
-    a, B = local_fit(U[ok], np.log(Y[ok]), centre, neighbours or 2 * (d + 1))
+    best = int(np.argmin(e))
+    centre = U[ok][best]
+    a, B = local_fit(U[ok], np.log(Y[ok]), centre, neighbours or 2 * (d + 1),
+                     np.log(Y[ok][best]) if anchored else None)
     sw = np.sqrt(w)
     Bw = B * sw[:, None]
     lo, hi = region(centre, r)
