@@ -97,15 +97,16 @@ BUILTIN_MODEL_FACTORS = {
 }
 
 #: Verification in rounds (docs/study.md, "The ascent"): the surrogate's candidates, then, while
-#: no DEM-verified point is within the tolerance, as many points again proposed by a GP of every
-#: run in the factorial's box. Near the target the packing scatter moves a run's displacement by
-#: a few %, which a surrogate of the factorial alone cannot resolve.
-_ROUNDS = {"verification": {"rounds": 3}}
+#: no DEM-verified point is within the tolerance, as many points again from a local search about
+#: the best DEM-verified point (docs/calibration.md, "Verification by a local search"). Near the
+#: target the packing scatter moves a run's displacement by a few %, which neither a surrogate of
+#: the factorial nor a GP of the box resolves.
+_ROUNDS = {"verification": {"rounds": 3, "search": "local"}}
 
 _QUICK_TRAINING = {
     "surrogate": {"particles": 20, "iterations": 30, "epochs": 300, "folds": 3},
     "inverse": {"candidates": 3, "starts": 10},
-    "verification": {"rounds": 4},
+    "verification": {"rounds": 4, "search": "local"},
 }
 
 #: The series profile's size classes (examples/series/make_series_curves.py): name, curves (relative
