@@ -144,7 +144,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "candidates": Key("int", None, "candidates simulated (default: all of [inverse] candidates); also the points of each later round", lo=1),
         "rounds": _positive_int(1, "rounds of verification: while no DEM-verified point is within [calibration] tolerance, [verification] search proposes as many points again, up to this many rounds in all (1: the paper's candidates only)"),
         "best": Key("int", None, "override: the candidate (1-based) taken as the calibrated set", lo=1),
-        "search": Key("str", "gp", "rounds 2 and later: 'gp', points of expected improvement of a GP of every run in the factorial's box; 'local', a trust region about the best DEM-verified point (a local linear model of ln Y from its nearest runs, the minimum-norm step to the targets and points along the model's null space; docs/calibration.md)", choices=("gp", "local"), hash_default=False),
+        "search": Key("str", "gp", "rounds 2 and later: 'gp', points of expected improvement of a GP of every run in the factorial's box; 'local', a trust region about the best DEM-verified point (a local linear model of ln Y through it, slopes from its nearest runs; the minimum-norm step to the targets and points along the model's null space; docs/calibration.md)", choices=("gp", "local"), hash_default=False),
         "radius": Key("float", 0.08, "search = 'local': start trust radius, a fraction of the factorial box's side in coded (log-scaled) units; x1.5 after a round that improves, x0.5 after one that does not", "", lo=0, hi=1, lo_closed=False, hi_closed=True, hash_default=False),
     },
     "calibration": {
