@@ -19,6 +19,9 @@ Table 5 before it trains). A stored run wins only when it is strictly better tha
 ``best.json`` says which won (``source``: ``candidate``, ``factorial``, ``ascent`` or
 ``screening``) and why. ``[verification] best`` picks a candidate by hand instead.
 
+``[verification] search = "local"`` (the quick and paper profiles) proposes the points of the later
+rounds by a trust region about the best DEM-verified point instead (:mod:`bondcal.inference.local_search`).
+
 With ``[target] features`` or test series every candidate runs on every series and eq. 7 runs over
 every fitted column (:mod:`bondcal.study.responses`); ``results.csv`` has one row per point.
 """
