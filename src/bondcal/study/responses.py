@@ -14,17 +14,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from ..columns import RESPONSE_NAMES
-
 if TYPE_CHECKING:
     import pandas as pd
 
     from .stage import StageContext
-
-
-def is_crushing_point(config) -> bool:
-    """Whether the study fits the crushing point of one test (no series, default features)."""
-    return not config.series and list(config.features) == list(RESPONSE_NAMES)
 
 
 def response_names(config) -> list[str]:
