@@ -252,3 +252,24 @@ def test_the_advisor_takes_a_series_study(done, tmp_path, capsys):
     assert [f["factor"] for f in doc["factors"]] == list(post["factors"])
     for label in ("X1", "X2", "X4", "X5"):
         assert label in out
+
+
+def test_curve_features_without_series_run_the_paper_method(tmp_path):
+    """One test with the secant stiffness: every paper stage and the posterior fit the three
+    columns (a later stage reads the earlier runs' features from their stored curves)."""
+    d = tmp_path / "study"
+    p = _paper_study(d, features=True)
+    text = p.read_text()
+    tables = text[text.index("[[target.series]]"):text.index('[factors."bond.normal_stiffness_per_area"]')]
+    p.write_text(text.replace(tables, 'curves = ["big/*.csv"]\n'))
+    rc, out = _run(p, "--until", "uncertainty")
+    assert rc == 0, out
+    names = [*RESPONSE_NAMES, K50]
+    assert list(json.loads((d / "stages/screening/anova.json").read_text())) == names
+    best = json.loads((d / "stages/verification/best.json").read_text())
+    sim = {c.split(":")[1]: v for c, v in _simulated(best["parameters"]).items() if c.startswith("big:")}
+    meas = {c.split(":")[1]: v for c, v in _measured(d).items() if c.startswith("big:")}
+    assert best["rel_error_weighted"] == pytest.approx(np.mean([abs(sim[c] - meas[c]) / meas[c] for c in names]),
+                                                       rel=1e-6)
+    post = json.loads((d / "stages/uncertainty/posterior.json").read_text())
+    assert set(post["diagnostics"]["obs_rel_sd"]) == set(names)

@@ -81,7 +81,7 @@ def stage_runs(ctx: "StageContext", stage: str) -> "pd.DataFrame | None":
     c = ctx.config
     if not c.series:
         runs = ctx.result(stage).runs
-        return None if runs is None else with_features(runs, ctx.stored, c.features, c)
+        return None if runs is None else with_features(runs, ctx.stored, c.features, c.runs_config)
     per = {s.name: with_features(ctx.runs_of(stage, s.name), ctx.stored, c.features, s.config) for s in c.series}
     first = per[c.series[0].name]
     if first.empty:

@@ -218,6 +218,13 @@ class ConfigView:
         return self._config.features
 
     @property
+    def runs_config(self) -> "StudyConfig":
+        """The whole config, to read an earlier stage's stored runs with the settings they ran on
+        (their curves' detector, :mod:`bondcal.study.run_features`). Not an input of this stage:
+        the stages that made the runs hash it, and this one hashes their hashes."""
+        return self._config
+
+    @property
     def series(self) -> tuple:
         """The test series (:class:`bondcal.study.series.Series`; empty without): needs ``"series"``."""
         self._need("series")
