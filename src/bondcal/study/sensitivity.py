@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..columns import RESPONSE_NAMES
 from ..core.errors import ConfigError, InputFileError
 from ..core.features import FEATURE_NAMES, POST_PEAK_WINDOW_M, curve_features
 from ..inference.sensitivity import SensitivityTable, sensitivity_table
@@ -121,7 +122,7 @@ def _has_ensemble_features(result) -> bool:
     diag = result.diagnostics or {}
     stored = diag.get("features")
     return int(diag.get("ensemble_size") or 1) > 1 and isinstance(stored, dict) and all(
-        n in stored for n in FEATURE_NAMES if n not in ("crushing_displacement_m", "crushing_load_N"))
+        n in stored for n in FEATURE_NAMES if n not in RESPONSE_NAMES)
 
 
 def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, str | None]:

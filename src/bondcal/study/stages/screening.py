@@ -113,6 +113,7 @@ def run(ctx: "StageContext") -> ScreeningOutcome:
     folder.write_csv("results.csv", runs)
     ctx.require_ok(runs, "the ANOVA")
     names = response_names(c)
+    which = "either response" if len(names) == 2 else "any fitted column"
     _require_features(runs, names)
     anova = {r: screening_anova(d, runs[r].to_numpy(float), alpha=s["alpha"], response_name=r) for r in names}
     for r, res in anova.items():
@@ -129,12 +130,10 @@ def run(ctx: "StageContext") -> ScreeningOutcome:
                    automatic_value=auto)
     else:
         if not auto:
-            raise InputFileError(f"stage 'screening': no factor is significant at alpha = {s['alpha']} for "
-                                 f"{'either response' if len(names) == 2 else 'any fitted column'}; widen the "
-                                 f"ranges or set [screening] significant_factors.")
+            raise InputFileError(f"stage 'screening': no factor is significant at alpha = {s['alpha']} for {which}; "
+                                 f"widen the ranges or set [screening] significant_factors.")
         chosen = auto
-        ctx.decide("significant_factors", auto, True, f"p < {s['alpha']} in the ANOVA of "
-                   + ("either response" if len(names) == 2 else "any fitted column"))
+        ctx.decide("significant_factors", auto, True, f"p < {s['alpha']} in the ANOVA of {which}")
     return ScreeningOutcome(runs, anova, chosen, d.natural, d.coded)
 
 
