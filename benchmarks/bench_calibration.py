@@ -428,7 +428,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", default=None, metavar="DIR",
                     help="profile methods: leave each study folder in DIR/<method>-<target> (default: temporary)")
     a = ap.parse_args(argv)
-    n_targets = a.targets or (3 if a.quick else 10)
+    n_targets = a.targets if a.targets is not None else (3 if a.quick else 10)
     max_runs = a.max_runs or (40 if a.quick else 100)
     n_cov = a.coverage if a.coverage is not None else (0 if a.quick or a.engine != "analytic" else 10)
     methods = [m.strip() for m in a.methods.split(",") if m.strip()]

@@ -78,3 +78,22 @@ def test_the_series_study_simulates_every_point_on_both_fitted_classes(quick):
     # the smaller granule crushes earlier and lower at every point
     for r in ("crushing_displacement_m", "crushing_load_N"):
         assert (runs[f"{fitted[0]}:{r}"] < runs[f"{fitted[1]}:{r}"]).all()
+
+
+@pytest.mark.slow  # the kept studies' posteriors sampled again: a few CPU s
+def test_the_limits_benchmark_reproduces_the_stored_posterior_and_bounds_it(quick, capsys):
+    """benchmarks/bench_identifiability_limits.py on the folders the quick path kept: its 'stored'
+    variant gives the study's own widths, and dropping variance terms never widens the intervals."""
+    rc, out, _ = quick
+    spec = importlib.util.spec_from_file_location("limits", _PATH.with_name("bench_identifiability_limits.py"))
+    limits = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(limits)
+    assert limits.main([str(out), "--json", str(out / "limits.json")]) == 0
+    doc = json.loads((out / "limits.json").read_text())
+    case = doc["cases"][0]
+    stored = json.loads((out / "case00" / "series" / "stages" / "uncertainty" / "posterior.json").read_text())
+    assert case["stored"]["width"] == pytest.approx(list(stored["width_fraction"].values()), abs=1e-12)
+    assert np.mean(case["data only"]["width"]) <= np.mean(case["stored"]["width"]) + 0.02
+    text = capsys.readouterr().out
+    for name in ("stored", "N x 4", "exact GP", "data only"):
+        assert f"| {name} |" in text
