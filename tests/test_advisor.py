@@ -19,7 +19,6 @@ from bondcal.engines.analytic import _EXPONENTS
 from bondcal.inference.advisor import (
     MIN_REDUCTION,
     advise,
-    ensemble_noise,
     jacobian,
     step_points,
     updated_covariance,
@@ -49,28 +48,6 @@ def test_update_is_the_information_form_of_two_factors_and_one_response(s1, s2, 
     got = updated_covariance(S, np.array([[a, b]]), np.array([r]))
     np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(width_ratio(S, got), np.sqrt(np.diag(expected) / np.diag(S)), rtol=1e-6)
-
-
-@settings(max_examples=60, deadline=None)
-@given(se=st.floats(0.005, 0.05), pack=st.floats(0.01, 0.15), n=st.integers(1, 5), f=st.integers(2, 8),
-       a=st.floats(-5, 5), b=st.floats(-5, 5), p=st.floats(0.1, 0.4))
-def test_a_larger_ensemble_is_the_same_data_with_the_smaller_packing_spread(se, pack, n, f, a, b, p):
-    # prior P and one response of noise sigma^2 = se^2 + pack^2 / n give S; adding the study's own
-    # test with ensemble_noise's sigma_eff must give the posterior of the same data with f n packings
-    J = np.array([[a, b]])
-    prior_inv = np.eye(2) / p**2
-    s2, s2_new = se**2 + pack**2 / n, se**2 + pack**2 / (f * n)
-    S = np.linalg.inv(prior_inv + J.T @ J / s2)
-    sigma = ensemble_noise({"y": math.sqrt(s2)}, {"y": pack}, n, f)["y"]
-    np.testing.assert_allclose(updated_covariance(S, J, [sigma]), np.linalg.inv(prior_inv + J.T @ J / s2_new),
-                               rtol=1e-6, atol=1e-12)
-
-
-def test_without_a_packing_spread_there_is_no_ensemble_candidate():
-    assert ensemble_noise({"y": 0.05, "z": 0.03}, {"y": 0.0}, 3, 4) is None
-    assert ensemble_noise({"y": 0.05, "z": 0.03}, {"y": 0.04}, 3, 4)["z"] == math.inf  # z has none: it adds nothing
-    with pytest.raises(ValueError, match="ensemble factor"):
-        ensemble_noise({"y": 0.05}, {"y": 0.04}, 3, 1)
 
 
 def test_one_sensitive_factor_shrinks_by_the_scalar_formula_and_the_other_not_at_all():
@@ -279,29 +256,3 @@ def test_given_candidates_replace_the_defaults_and_leave_the_stages_done(advised
     doc = json.loads(capsys.readouterr().out)
     assert [c["name"] for c in doc["candidates"]] == ["small"] and doc["step"] == 0.1 and not doc["dropped"]
     assert doc["models"]["small"] == {"granule.diameter": 3e-3}
-
-
-def test_a_study_with_a_packing_spread_gets_the_ensemble_candidate(advised, tmp_path, capsys):
-    """The analytic study has no packing spread, so no ensemble candidate; with one (written into
-    a copy's posterior: the built-in engine's ensembles have one) the candidate is the study's test
-    with 4x the packings, which beats the test repeated where the packing spread dominates."""
-    import shutil
-
-    d, _, _ = advised
-    assert not any(c["name"].startswith("ensemble") for c in json.loads((d / "advice/advice.json").read_text())["candidates"])
-    e = tmp_path / "copy"
-    shutil.copytree(d, e)
-    p = e / "stages/uncertainty/posterior.json"
-    post = json.loads(p.read_text())
-    obs = post["diagnostics"]["obs_rel_sd"]
-    post["settings"]["n_packings"] = 3
-    post["settings"]["packing_rel_sd"] = {r: 1.5 * float(v) for r, v in obs.items()}  # p^2 / 3 = 0.75 obs^2
-    p.write_text(json.dumps(post))
-    assert main(["advise", str(e), "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
-    c = {x["name"]: x for x in doc["candidates"]}
-    assert c["ensemble-x4"]["jacobian"] == c["repeat"]["jacobian"]
-    assert doc["models"]["ensemble-x4"] == {"packing.ensemble": 12}
-    assert all(w_e < w_r for w_e, w_r in zip(c["ensemble-x4"]["width_ratio"], c["repeat"]["width_ratio"])
-               if w_r < 1 - 1e-9)
-    assert "packing.ensemble = 12" in c["ensemble-x4"]["description"]

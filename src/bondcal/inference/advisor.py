@@ -18,14 +18,6 @@ Method (docs/calibration.md, "Test-design advisor"): a linear-Gaussian update of
   over it; a factor that is not identified has a nearly uniform marginal cut by the box, so its
   expected width is a rough guide, not a promise.
 
-A larger packing ensemble is a candidate of its own (:func:`ensemble_noise`): the study's test
-with ``F`` times the packings per run measures nothing new, but the packing spread's share of
-each response's variance, ``p^2 / N``, falls to ``p^2 / (F N)``. In the information form that is
-the study's own test (the ``repeat`` candidate's Jacobian) added once more with the noise
-``sigma_eff`` of ``1 / sigma_eff^2 = 1 / sigma'^2 - 1 / sigma^2``. On the built-in engine the
-packing spread of a 3-packing ensemble is the largest term of the likelihood
-(``benchmarks/bench_identifiability_limits.py``).
-
 Per factor the advisor also gives its largest sensitivity over the candidates,
 ``max_c max_i |J_c[i, j]| / sigma_i``: the change of ln Y across the factor's whole box, in noise
 s.d. Below :data:`NOISE_SENSITIVITY` no compression test in the list moves it. A factor that
@@ -99,44 +91,6 @@ def jacobian(responses: np.ndarray, steps: np.ndarray) -> np.ndarray:
     return ((ln[1:] - ln[0]) / np.asarray(steps, float)[:, None]).T
 
 
-def ensemble_noise(obs_rel_sd: Mapping[str, float], packing_rel_sd: Mapping[str, float], n_packings: int,
-                   factor: int) -> dict[str, float] | None:
-    """The noise of the study's own test that stands for a ``factor`` times larger packing ensemble.
-
-    Parameters
-    ----------
-    obs_rel_sd : dict
-        Response -> relative s.d. the posterior used, ``sqrt(SE^2 + p^2 / N)`` (dimensionless).
-    packing_rel_sd : dict
-        Response -> relative s.d. of one packing, ``p``.
-    n_packings : int
-        Packings each run averages now, ``N``.
-    factor : int
-        ``F`` > 1: the ensemble becomes ``F N`` packings.
-
-    Returns
-    -------
-    dict or None
-        Response -> ``sigma_eff`` with ``1 / sigma_eff^2 = 1 / sigma'^2 - 1 / sigma^2``,
-        ``sigma'^2 = sigma^2 - p^2 / N + p^2 / (F N)``; a response without packing spread gets
-        ``inf`` (no information). None when no response has any.
-    """
-    if factor <= 1 or n_packings < 1:
-        raise ValueError(f"an ensemble factor > 1 and at least one packing are needed, got {factor!r}, {n_packings!r}")
-    out, any_gain = {}, False
-    for r, sd in obs_rel_sd.items():
-        s2 = float(sd) ** 2
-        p2 = float(packing_rel_sd.get(r, 0.0) or 0.0) ** 2
-        cut = p2 / n_packings * (1.0 - 1.0 / factor)
-        s2_new = s2 - cut
-        if cut <= 0 or s2_new <= 0:
-            out[r] = math.inf
-            continue
-        out[r] = 1.0 / math.sqrt(1.0 / s2_new - 1.0 / s2)
-        any_gain = True
-    return out if any_gain else None
-
-
 def updated_covariance(S: np.ndarray, J: np.ndarray, noise_sd: np.ndarray) -> np.ndarray:
     """``(S^-1 + J^T R^-1 J)^-1`` with ``R = diag(noise_sd^2)``, in the Woodbury form.
 
@@ -197,7 +151,7 @@ class Advice:
 
 def advise(post: PosteriorResult, jacobians: Mapping[str, np.ndarray], noise_rel_sd: Mapping[str, float], *,
            responses: Sequence[str], descriptions: Mapping[str, str] | None = None, step: float = DEFAULT_STEP,
-           dropped: Sequence[dict] = (), candidate_noise: Mapping[str, Mapping[str, float]] | None = None) -> Advice:
+           dropped: Sequence[dict] = ()) -> Advice:
     """The expected interval reduction of each candidate test, and what it leaves.
 
     Parameters
@@ -217,8 +171,6 @@ def advise(post: PosteriorResult, jacobians: Mapping[str, np.ndarray], noise_rel
         The coded step the Jacobians were taken with (recorded).
     dropped : sequence of dict
         Candidates left out (``name``, ``why``), recorded.
-    candidate_noise : dict, optional
-        Candidate name -> its own ``noise_rel_sd`` (e.g. :func:`ensemble_noise`), over the shared one.
     """
     keys = list(post.factors)
     U = np.asarray(post.samples_coded, float)
@@ -229,16 +181,12 @@ def advise(post: PosteriorResult, jacobians: Mapping[str, np.ndarray], noise_rel
     labels = [factor_label(k, None) for k in keys]
     cands = []
     for name, J in jacobians.items():
-        J = J_all = np.atleast_2d(np.asarray(J, float))
-        own = (candidate_noise or {}).get(name)
-        sig = sigma if own is None else np.array([max(float(own[r]), 1e-6) for r in responses])
-        seen = np.isfinite(sig)  # a response the candidate adds nothing to (infinite noise) is left out
-        J, sig = J[seen], sig[seen]
-        ratio = width_ratio(S, updated_covariance(S, J, sig))
-        sens = np.max(np.abs(J) / sig[:, None], axis=0)
+        J = np.atleast_2d(np.asarray(J, float))
+        ratio = width_ratio(S, updated_covariance(S, J, sigma))
+        sens = np.max(np.abs(J) / sigma[:, None], axis=0)
         cands.append({"name": name, "description": (descriptions or {}).get(name, ""),
-                      "jacobian": J_all.tolist(), "sensitivity": sens.tolist(), "width_ratio": ratio.tolist(),
-                      "directions": _direction_gain(S, J, sig)})
+                      "jacobian": J.tolist(), "sensitivity": sens.tolist(), "width_ratio": ratio.tolist(),
+                      "directions": _direction_gain(S, J, sigma)})
     rows = [_factor_row(post, j, k, labels, cands, S) for j, k in enumerate(keys)]
     corr = np.asarray(post.correlation, float)
     pairs = [{"a": keys[a], "b": keys[b], "r": float(corr[a, b])}

@@ -43,8 +43,6 @@ QUASI_STATIC_SPEED_M_PER_S = 0.1
 SIZE_FACTORS = {"smaller": 0.75, "larger": 1.25}
 FLAT_AXIS = 0.7
 SPEED_FACTOR = 10.0
-#: The ensemble candidate: the study's test with this many times the packings per run.
-ENSEMBLE_FACTOR = 4
 
 
 @dataclass(frozen=True)
@@ -221,51 +219,14 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
         why = "; ".join(f"{d['name']}: {d['why']}" for d in dropped) or "none given"
         raise ConfigError(f"{study.config.path}: no candidate test left to advise on ({why}).")
     noise = candidate_noise((post.diagnostics or {}).get("obs_rel_sd") or {}, study.dir)
-    own, desc = {}, {c.name: c.description for c in cands}
-    ens = ensemble_candidate(post, noise, jac)
-    models = {c.name: c.overrides for c in cands}
-    if ens is not None:
-        name, J, sigma, text = ens
-        jac[name], own[name], desc[name] = J, sigma, text
-        models[name] = {"packing.ensemble": ENSEMBLE_FACTOR * int((post.settings or {}).get("n_packings") or 1)}
     adv = advise(post, jac, noise, responses=RESPONSE_NAMES, step=step, dropped=dropped,
-                 descriptions=desc, candidate_noise=own)
+                 descriptions={c.name: c.description for c in cands})
     doc = adv.to_dict() | {"posterior_digest": posterior_digest(study.dir), "method": info.get("method"),
-                           "models": models, "runs": runs,
+                           "models": {c.name: c.overrides for c in cands}, "runs": runs,
                            "median": {k: float(post.median[k]) for k in post.factors}, "held": held}
     write_advice(study.dir, doc)
     study.log("advice", candidates=list(jac), dropped=[d["name"] for d in dropped])
     return doc
-
-
-def ensemble_candidate(post: "PosteriorResult", noise: dict[str, float], jac: dict[str, np.ndarray],
-                       factor: int = ENSEMBLE_FACTOR):
-    """``(name, jacobian, noise, description)`` of the larger-ensemble candidate
-    (:func:`bondcal.inference.advisor.ensemble_noise`), or None: no ``repeat`` candidate to take the
-    study's sensitivities from, or no packing spread (one packing, or an engine without any).
-
-    The spreads are the study's: ``noise`` (:func:`candidate_noise`) and the posterior's
-    ``packing_rel_sd`` per response, with test series the median over its series' columns.
-    """
-    from ..columns import split_series_column
-    from ..inference.advisor import ensemble_noise
-
-    settings = post.settings or {}
-    n = int(settings.get("n_packings") or 1)
-    pack_cols = settings.get("packing_rel_sd") or {}
-    if "repeat" not in jac or not pack_cols:
-        return None
-    pack = {}
-    for r in RESPONSE_NAMES:
-        values = [float(v) for k, v in pack_cols.items() if split_series_column(k)[1] == r]
-        pack[r] = float(np.median(values)) if values else 0.0
-    sigma = ensemble_noise(noise, pack, n, factor)
-    if sigma is None:
-        return None
-    name = f"ensemble-x{factor}"
-    return name, jac["repeat"], sigma, (f"the study's test with {factor} times the packings per run "
-                                        f"(packing.ensemble = {factor * n}: {factor}x the DEM cost of a run, "
-                                        f"no new specimens)")
 
 
 def candidate_noise(obs_rel_sd: dict[str, float], study_dir: Path) -> dict[str, float]:
