@@ -83,7 +83,8 @@ def test_the_series_study_simulates_every_point_on_both_fitted_classes(quick):
 @pytest.mark.slow  # the kept studies' posteriors sampled again: a few CPU s
 def test_the_limits_benchmark_reproduces_the_stored_posterior_and_bounds_it(quick, capsys):
     """benchmarks/bench_identifiability_limits.py on the folders the quick path kept: its 'stored'
-    variant gives the study's own widths, and dropping variance terms never widens the intervals."""
+    variant gives the study's own widths, and the repeats-only likelihood does not widen them on
+    average (beyond the sampler's noise)."""
     rc, out, _ = quick
     spec = importlib.util.spec_from_file_location("limits", _PATH.with_name("bench_identifiability_limits.py"))
     limits = importlib.util.module_from_spec(spec)
