@@ -72,7 +72,6 @@ def resample(study: Path, factor: int) -> dict:
     got: dict = {}
 
     def wrapped(space, X, Y, targets, **kw):
-        out = real(space, X, Y, targets, **kw)
         box = space if isinstance(space, Box) else Box(space)
         names = list(P._spreads(targets))
         Xm = box.matrix(X)
@@ -80,10 +79,11 @@ def resample(study: Path, factor: int) -> dict:
         ok = ok_mask(Ym, kw.get("status"))
         lv = kw.get("log_var")
         lv = None if lv is None else np.atleast_2d(np.asarray(lv, float))[ok]
+        # the GP the stage's posterior fits for itself (same runs, seed, log_var): fitted once, shared
         gp = LogResponseGP(seed=kw.get("seed", 0)).fit(box.encode(Xm[ok]), Ym[ok], log_var=lv)
+        out = got["stored"] = real(space, X, Y, targets, **kw, gp=gp)
         for name, (f, exact, pack) in variants(factor).items():
             if name == "stored":
-                got[name] = out
                 continue
             args = {**kw, "n_packings": f * kw.get("n_packings", 1)}
             if not pack:
