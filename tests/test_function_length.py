@@ -1,7 +1,7 @@
 """No function of the package is over 120 lines, its docstring not counted (issue 19, part 8).
 
 Long kernels are split into ``@njit(inline="always")`` helpers, which numba inlines at no call
-cost; a split that measured slower is not made (see dem/bond.py's ``_bond_update``).
+cost; a split that measured slower is not made (see dem/bond.py's ``bond_forces``).
 """
 
 import ast

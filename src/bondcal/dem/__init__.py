@@ -6,8 +6,8 @@ when it loads the cache, not the files of the functions it calls or the constant
 (:mod:`bondcal.dem.materials`' parameter indices). So that an edited or upgraded kernel file
 never leaves a stale compiled caller behind, importing this package clears the cached kernels
 whenever the kernel files differ from the ones they were compiled from (a hash kept in
-``__pycache__``). Where ``__pycache__`` cannot be written, numba uses its own cache folder and this
-check is skipped.
+``__pycache__``, with the LLVM options of :mod:`bondcal.dem.vectorise`). Where ``__pycache__``
+cannot be written, numba uses its own cache folder and this check is skipped.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-_KERNEL_FILES = ("state.py", "neighbours.py", "bond.py", "contact.py", "integration.py", "driver.py",
+from .vectorise import LLVM_OPTIONS, configure_llvm
+
+_KERNEL_FILES = ("vectorise.py", "state.py", "neighbours.py", "bond.py", "contact.py", "integration.py", "driver.py",
                  "materials.py", "packing.py")
 
 
@@ -25,6 +27,7 @@ def _clear_stale_kernel_cache() -> None:
     try:
         for name in _KERNEL_FILES:
             digest.update((here / name).read_bytes())
+        digest.update(" ".join(LLVM_OPTIONS).encode())
     except OSError:
         return
     stamp = here / "__pycache__" / "bondcal-kernels.stamp"
@@ -42,6 +45,7 @@ def _clear_stale_kernel_cache() -> None:
         pass
 
 
+configure_llvm()
 _clear_stale_kernel_cache()
 
 _announced = False

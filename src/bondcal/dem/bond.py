@@ -3,7 +3,7 @@ once at formation, and their stored energy.
 
 Written by hand (numba) because no maintained library has EDEM's bonded-particle model in a
 compiled, batched form. The switches between bondcal's bond and EDEM's legacy bond are described
-at :func:`_bond_update` and in docs/engine.md. State layout: :mod:`bondcal.dem.state`.
+at :func:`_bond_lane` and in docs/engine.md. State layout: :mod:`bondcal.dem.state`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from .materials import (
 from .state import F, R, T, V, W, X
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _project_keep(vx, vy, vz, nx, ny, nz):
     """Re-project v onto the plane normal to the current n (its normal component removed).
 
@@ -39,8 +39,8 @@ def _project_keep(vx, vy, vz, nx, ny, nz):
     return vx - dn * nx, vy - dn * ny, vz - dn * nz
 
 
-#: Columns of one bond's stored state (``bond_state`` rows; with ``P_ROTATE_STORED = 1`` the
-#: normal force and twisting moment are scalars along ``n`` in columns 0 and 6):
+#: Columns of one bond's stored state (rows of the bond table, columns of the pair table; with
+#: ``P_ROTATE_STORED = 1`` the normal force and twisting moment are scalars along ``n`` in 0 and 6):
 #: ``Fn(3), Ft(3), Mn(3), Mt(3)`` acting on ``j`` (``-`` on ``i``).
 N_BOND_STATE = 12
 #: Columns of the pair table with contact-lifecycle bonds: tangential spring (3), bond status
@@ -48,35 +48,41 @@ N_BOND_STATE = 12
 PAIR_STATUS = 3
 PAIR_BOND = 4
 PAIR_COLS = PAIR_BOND + N_BOND_STATE
+#: Rows of the bond table (``bond_state``, shape ``(N_BOND_ROWS, nb)``, one column per bond) after
+#: the state: each step's gathered motion of the two spheres (``x_j - x_i`` m, ``v_j - v_i`` m/s,
+#: ``w_i``, ``w_j`` rad/s, ``r_i``, ``r_j`` m) and the bond's result (force on ``j`` N, torques on
+#: ``j`` and ``i`` N m, 1.0 while intact). One column per bond, so that the bond law runs as one
+#: loop over contiguous rows, which LLVM vectorises (see :func:`bond_forces`).
+G_DX, G_DV, G_WI, G_WJ, G_RI, G_RJ = 12, 15, 18, 21, 24, 25
+O_F, O_TJ, O_TI, O_INTACT = 26, 29, 32, 35
+N_BOND_ROWS = 36
 
 
-@njit(cache=True, inline="always")
-def _contact_velocity(kin, i, j, nx, ny, nz, ri, rj):
+@njit(cache=True, inline="always", error_model="numpy")
+def contact_point_velocity(dvx, dvy, dvz, wix, wiy, wiz, wjx, wjy, wjz, nx, ny, nz, ri, rj):
     """Velocity (m/s) of sphere ``j`` relative to sphere ``i`` at their contact point:
-    ``v_j + w_j x (-rj n) - v_i - w_i x (ri n)``. Shared by the bond (:func:`_bond_update`) and the
+    ``v_j + w_j x (-rj n) - v_i - w_i x (ri n)``. Shared by the bond (:func:`_bond_lane`) and the
     Hertz contacts (:func:`bondcal.dem.contact.contact_forces`), which place the point differently
     (``ri``, ``rj``).
 
     Parameters
     ----------
-    kin : ndarray
-        Kinematic state (:mod:`bondcal.dem.state`; velocities m/s, spins rad/s).
-    i, j : int
-        The spheres.
+    dvx, dvy, dvz : float
+        ``v_j - v_i`` (m/s).
+    wix, wiy, wiz, wjx, wjy, wjz : float
+        Spins of ``i`` and ``j`` (rad/s).
     nx, ny, nz : float
         Unit vector from ``i`` to ``j``.
     ri, rj : float
         Distances (m) from the centres of ``i`` and ``j`` to the contact point.
     """
-    wix, wiy, wiz = kin[W, i, 0], kin[W, i, 1], kin[W, i, 2]
-    wjx, wjy, wjz = kin[W, j, 0], kin[W, j, 1], kin[W, j, 2]
-    vx = kin[V, j, 0] - kin[V, i, 0] - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
-    vy = kin[V, j, 1] - kin[V, i, 1] - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
-    vz = kin[V, j, 2] - kin[V, i, 2] - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
+    vx = dvx - rj * (wjy * nz - wjz * ny) - ri * (wiy * nz - wiz * ny)
+    vy = dvy - rj * (wjz * nx - wjx * nz) - ri * (wiz * nx - wix * nz)
+    vz = dvz - rj * (wjx * ny - wjy * nx) - ri * (wix * ny - wiy * nx)
     return vx, vy, vz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _split_normal(x, y, z, nx, ny, nz):
     """Component of ``(x, y, z)`` along the unit vector ``n`` and the part normal to it
     (same units as the vector): ``(a_n, a_x - a_n n_x, a_y - a_n n_y, a_z - a_n n_z)``."""
@@ -84,77 +90,7 @@ def _split_normal(x, y, z, nx, ny, nz):
     return an, x - an * nx, y - an * ny, z - an * nz
 
 
-@njit(cache=True, inline="always")
-def _bond_clear(st, row, off):
-    """Zero one bond's stored state ``st[row, off:off+12]`` (a broken bond)."""
-    for c in range(N_BOND_STATE):
-        st[row, off + c] = 0.0
-
-
-@njit(cache=True, inline="always")
-def _bond_store(rotate, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
-                mtx, mty, mtz):
-    """Write the intact bond's new state into ``st[row, off:off+12]`` (normal force and twisting
-    moment as scalars along ``n`` with ``P_ROTATE_STORED`` 1, vectors with 0); N and N m."""
-    if rotate:
-        st[row, off] = fn
-        st[row, off + 6] = mn
-    else:
-        st[row, off] = fnx
-        st[row, off + 1] = fny
-        st[row, off + 2] = fnz
-        st[row, off + 6] = mnx
-        st[row, off + 7] = mny
-        st[row, off + 8] = mnz
-    st[row, off + 3] = ftx
-    st[row, off + 4] = fty
-    st[row, off + 5] = ftz
-    st[row, off + 9] = mtx
-    st[row, off + 10] = mty
-    st[row, off + 11] = mtz
-
-
-@njit(cache=True, inline="always")
-def _bond_apply(kin, rotate, torques, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
-                mtx, mty, mtz):
-    """Add the bond's force (N, ``+`` on ``j``, ``-`` on ``i``) and the torques (N m) to the
-    spheres. The force acts at the contact point (``ri``, ``rj`` from the centres, m): the torque
-    on ``j`` is ``(-rj n) x F``, on ``i`` ``(ri n) x (-F)``; with the stored normal force along
-    ``n`` only the shear force turns the spheres. The bond moments are added only with
-    ``P_APPLY_TORQUES`` 1."""
-    fx = fnx + ftx
-    fy = fny + fty
-    fz = fnz + ftz
-    kin[F, j, 0] += fx
-    kin[F, j, 1] += fy
-    kin[F, j, 2] += fz
-    kin[F, i, 0] -= fx
-    kin[F, i, 1] -= fy
-    kin[F, i, 2] -= fz
-    if rotate:
-        cx = ny * ftz - nz * fty
-        cy = nz * ftx - nx * ftz
-        cz = nx * fty - ny * ftx
-    else:
-        cx = ny * fz - nz * fy
-        cy = nz * fx - nx * fz
-        cz = nx * fy - ny * fx
-    mx = 0.0
-    my = 0.0
-    mz = 0.0
-    if torques:
-        mx = mnx + mtx
-        my = mny + mty
-        mz = mnz + mtz
-    kin[T, j, 0] += -rj * cx + mx
-    kin[T, j, 1] += -rj * cy + my
-    kin[T, j, 2] += -rj * cz + mz
-    kin[T, i, 0] += -ri * cx - mx
-    kin[T, i, 1] += -ri * cy - my
-    kin[T, i, 2] += -ri * cz - mz
-
-
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def bond_law(prm, dt):
     """The constants of the bond law for one step: ``(RB m, A m^2, J m^4, Sn A dt, St A dt,
     St J dt, Sn J/2 dt, break ratio, rotate stored, apply torques, |sigma| breakage, sigma_c Pa,
@@ -168,10 +104,35 @@ def bond_law(prm, dt):
             prm[P_APPLY_TORQUES] > 0.0, prm[P_BREAKAGE] > 0.0, prm[P_SIGC], prm[P_TAUC])
 
 
-@njit(cache=True, inline="always")
-def _bond_update(kin, body, law, i, j, st, row, off):
-    """Advance the parallel bond between ``i`` and ``j`` whose state is ``st[row, off:off+12]``,
-    add its forces and moments to the spheres, and return True when it breaks this step.
+@njit(cache=True, inline="always", error_model="numpy")
+def _bond_gather(kin, body, i, j, w, wb):
+    """Copy the motion of the bond's spheres ``i``, ``j`` into column ``wb`` of ``w``
+    (rows ``G_*``)."""
+    for d in range(3):
+        w[G_DX + d, wb] = kin[X, j, d] - kin[X, i, d]
+        w[G_DV + d, wb] = kin[V, j, d] - kin[V, i, d]
+        w[G_WI + d, wb] = kin[W, i, d]
+        w[G_WJ + d, wb] = kin[W, j, d]
+    w[G_RI, wb] = body[R, i]
+    w[G_RJ, wb] = body[R, j]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _bond_scatter(kin, i, j, w, wb):
+    """Add the bond's force (N, ``+`` on ``j``, ``-`` on ``i``) and torques (N m) from column
+    ``wb`` of ``w`` (rows ``O_*``) to the spheres."""
+    for d in range(3):
+        kin[F, j, d] += w[O_F + d, wb]
+        kin[F, i, d] -= w[O_F + d, wb]
+        kin[T, j, d] += w[O_TJ + d, wb]
+        kin[T, i, d] += w[O_TI + d, wb]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _bond_lane(law, rotate, st, off, sb, w, wb, was_intact):
+    """Advance one parallel bond: its state is ``st[off:off+12, sb]``, its gathered motion and its
+    result column ``wb`` of ``w`` (rows ``G_*`` in, ``O_*`` out). Returns True while the bond is
+    intact (``was_intact`` and not broken this step); a broken bond's state and result are zero.
 
     Paper eq. 1-3, incremental: ``dFn = -vn Sn A dt``, ``dFt = -vt St A dt``,
     ``dMn = -wn St J dt``, ``dMt = -wt Sn J/2 dt``, ``A = pi RB^2``, ``J = pi RB^4 / 2``, with
@@ -179,9 +140,10 @@ def _bond_update(kin, body, law, i, j, st, row, off):
     splits the centre distance in the ratio of the radii). Three switches (EDEM's legacy bond as
     its API example writes it against bondcal's):
 
-    * ``P_ROTATE_STORED`` 1: each step the stored shear force and bending moment are projected
-      onto the plane normal to the current ``n`` and the normal parts kept as scalars along it;
-      0: every stored vector stays in the global frame and only the increments follow ``n``;
+    * ``rotate`` (``P_ROTATE_STORED`` 1): each step the stored shear force and bending moment are
+      projected onto the plane normal to the current ``n`` and the normal parts kept as scalars
+      along it; 0: every stored vector stays in the global frame and only the increments follow
+      ``n``. Passed as its own argument so that a caller can pass a constant (one loop per case);
     * ``P_APPLY_TORQUES`` 1: the bond moments act on the spheres; 0: they are kept for the
       breakage check only (the shear force still acts at the contact point);
     * ``P_BREAKAGE`` 0: ``sigma = -Fn/A + 2 |Mt| RB / J`` with ``Fn < 0`` in tension (a compressed
@@ -189,40 +151,37 @@ def _bond_update(kin, body, law, i, j, st, row, off):
       counts, tension and bending partly cancel). Both: ``tau = |Ft|/A + |Mn| RB / J``; the bond
       breaks when ``sigma >= sigma_c`` or ``tau >= tau_c``, and with ``P_BREAK_RATIO > 0`` when the
       centres part beyond that ratio times ``r_i + r_j``.
-    Bonds carry no damping, as in EDEM. A broken bond's state is zeroed.
 
-    Inlined into the bond loops, it runs for every bond at every step. The law itself (relative
-    motion, increments, breakage test) stays in one piece, to be read against eq. 1-3 in order;
-    its shared parts and its writes are inlined helpers (no call cost): :func:`_contact_velocity`
-    and :func:`_split_normal` (also used by the Hertz contacts), :func:`_bond_clear`,
-    :func:`_bond_store` and :func:`_bond_apply` (forces and moments on the spheres). A finer split (the relative motion,
-    the normal and tangential increments and the breakage test as helpers too, bit-identical)
-    was measured slower with ``benchmarks/bench_refactor.py``: 16 % fewer particle-steps per
-    CPU second with formation bonds (median of 5 alternated pairs; no slowdown with contact
-    bonds), so it was not kept.
+    Bonds carry no damping, as in EDEM.
+
+    The law is one piece with no early exit (a broken bond is computed and its result zeroed), so
+    that the loop over the bond table's columns compiles to vector instructions; the same
+    function advances the contact-lifecycle bonds of the pair table one at a time.
     """
-    rb, area, jpol, kn, kt, kmn, kmt, brk, rotate, torques, breakage, sigc, tauc = law
-    dx = kin[X, j, 0] - kin[X, i, 0]
-    dy = kin[X, j, 1] - kin[X, i, 1]
-    dz = kin[X, j, 2] - kin[X, i, 2]
+    rb, area, jpol, kn, kt, kmn, kmt, brk, _, torques, breakage, sigc, tauc = law
+    dx = w[G_DX, wb]
+    dy = w[G_DX + 1, wb]
+    dz = w[G_DX + 2, wb]
+    rad_i = w[G_RI, wb]
+    rad_j = w[G_RJ, wb]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if (brk > 0.0 and dist > brk * (body[R, i] + body[R, j])) or not dist > 0.0:
-        _bond_clear(st, row, off)
-        return True
+    parted = ((brk > 0.0) & (dist > brk * (rad_i + rad_j))) | (not dist > 0.0)
     nx = dx / dist
     ny = dy / dist
     nz = dz / dist
-    ri = dist * body[R, i] / (body[R, i] + body[R, j])
+    ri = dist * rad_i / (rad_i + rad_j)
     rj = dist - ri
-    vx, vy, vz = _contact_velocity(kin, i, j, nx, ny, nz, ri, rj)
+    wix, wiy, wiz = w[G_WI, wb], w[G_WI + 1, wb], w[G_WI + 2, wb]
+    wjx, wjy, wjz = w[G_WJ, wb], w[G_WJ + 1, wb], w[G_WJ + 2, wb]
+    vx, vy, vz = contact_point_velocity(w[G_DV, wb], w[G_DV + 1, wb], w[G_DV + 2, wb],
+                                        wix, wiy, wiz, wjx, wjy, wjz, nx, ny, nz, ri, rj)
     vn, vtx, vty, vtz = _split_normal(vx, vy, vz, nx, ny, nz)
-    on, otx, oty, otz = _split_normal(kin[W, j, 0] - kin[W, i, 0], kin[W, j, 1] - kin[W, i, 1],
-                                      kin[W, j, 2] - kin[W, i, 2], nx, ny, nz)
+    on, otx, oty, otz = _split_normal(wjx - wix, wjy - wiy, wjz - wiz, nx, ny, nz)
     if rotate:
-        ftx, fty, ftz = _project_keep(st[row, off + 3], st[row, off + 4], st[row, off + 5], nx, ny, nz)
-        mtx, mty, mtz = _project_keep(st[row, off + 9], st[row, off + 10], st[row, off + 11], nx, ny, nz)
-        fn = st[row, off] - vn * kn
-        mn = st[row, off + 6] - on * kmn
+        ftx, fty, ftz = _project_keep(st[off + 3, sb], st[off + 4, sb], st[off + 5, sb], nx, ny, nz)
+        mtx, mty, mtz = _project_keep(st[off + 9, sb], st[off + 10, sb], st[off + 11, sb], nx, ny, nz)
+        fn = st[off, sb] - vn * kn
+        mn = st[off + 6, sb] - on * kmn
         fnx = fn * nx
         fny = fn * ny
         fnz = fn * nz
@@ -233,14 +192,14 @@ def _bond_update(kin, body, law, i, j, st, row, off):
         fn_mag = abs(fn)
         mn_mag = abs(mn)
     else:
-        fnx = st[row, off] - vn * kn * nx
-        fny = st[row, off + 1] - vn * kn * ny
-        fnz = st[row, off + 2] - vn * kn * nz
-        ftx, fty, ftz = st[row, off + 3], st[row, off + 4], st[row, off + 5]
-        mnx = st[row, off + 6] - on * kmn * nx
-        mny = st[row, off + 7] - on * kmn * ny
-        mnz = st[row, off + 8] - on * kmn * nz
-        mtx, mty, mtz = st[row, off + 9], st[row, off + 10], st[row, off + 11]
+        fnx = st[off, sb] - vn * kn * nx
+        fny = st[off + 1, sb] - vn * kn * ny
+        fnz = st[off + 2, sb] - vn * kn * nz
+        ftx, fty, ftz = st[off + 3, sb], st[off + 4, sb], st[off + 5, sb]
+        mnx = st[off + 6, sb] - on * kmn * nx
+        mny = st[off + 7, sb] - on * kmn * ny
+        mnz = st[off + 8, sb] - on * kmn * nz
+        mtx, mty, mtz = st[off + 9, sb], st[off + 10, sb], st[off + 11, sb]
         fn = 0.0
         mn = 0.0
         fn_signed = fnx * nx + fny * ny + fnz * nz
@@ -255,40 +214,113 @@ def _bond_update(kin, body, law, i, j, st, row, off):
     ft_mag = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
     mt_mag = math.sqrt(mtx * mtx + mty * mty + mtz * mtz)
     bend = 2.0 * mt_mag * rb / jpol
-    if breakage:
-        sigma = abs(-fn_mag / area + bend)
-    else:
-        sigma = -fn_signed / area + bend
+    sigma = abs(-fn_mag / area + bend) if breakage else -fn_signed / area + bend
     tau = ft_mag / area + mn_mag * rb / jpol
-    if sigma >= sigc or tau >= tauc:
-        _bond_clear(st, row, off)
-        return True
-    _bond_store(rotate, st, row, off, fn, mn, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz, mtx, mty, mtz)
-    _bond_apply(kin, rotate, torques, i, j, ri, rj, nx, ny, nz, fnx, fny, fnz, ftx, fty, ftz, mnx, mny, mnz,
-                mtx, mty, mtz)
-    return False
+    intact = was_intact & (not parted) & (not (sigma >= sigc)) & (not (tau >= tauc))
+    # the new state, or zero for a broken bond
+    if rotate:
+        st[off, sb] = fn if intact else 0.0
+        st[off + 6, sb] = mn if intact else 0.0
+    else:
+        st[off, sb] = fnx if intact else 0.0
+        st[off + 1, sb] = fny if intact else 0.0
+        st[off + 2, sb] = fnz if intact else 0.0
+        st[off + 6, sb] = mnx if intact else 0.0
+        st[off + 7, sb] = mny if intact else 0.0
+        st[off + 8, sb] = mnz if intact else 0.0
+    st[off + 3, sb] = ftx if intact else 0.0
+    st[off + 4, sb] = fty if intact else 0.0
+    st[off + 5, sb] = ftz if intact else 0.0
+    st[off + 9, sb] = mtx if intact else 0.0
+    st[off + 10, sb] = mty if intact else 0.0
+    st[off + 11, sb] = mtz if intact else 0.0
+    # the force acts at the contact point: torque on j (-rj n) x F, on i (ri n) x (-F); with the
+    # stored normal force along n only the shear force turns the spheres
+    fx = fnx + ftx
+    fy = fny + fty
+    fz = fnz + ftz
+    if rotate:
+        cx = ny * ftz - nz * fty
+        cy = nz * ftx - nx * ftz
+        cz = nx * fty - ny * ftx
+    else:
+        cx = ny * fz - nz * fy
+        cy = nz * fx - nx * fz
+        cz = nx * fy - ny * fx
+    mx = mnx + mtx if torques else 0.0
+    my = mny + mty if torques else 0.0
+    mz = mnz + mtz if torques else 0.0
+    w[O_F, wb] = fx
+    w[O_F + 1, wb] = fy
+    w[O_F + 2, wb] = fz
+    w[O_TJ, wb] = -rj * cx + mx
+    w[O_TJ + 1, wb] = -rj * cy + my
+    w[O_TJ + 2, wb] = -rj * cz + mz
+    w[O_TI, wb] = -ri * cx - mx
+    w[O_TI + 1, wb] = -ri * cy - my
+    w[O_TI + 2, wb] = -ri * cz - mz
+    w[O_INTACT, wb] = 1.0 if intact else 0.0
+    return intact
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
+def _bond_table_loop(law, rotate, table, broken, nb):
+    """:func:`_bond_lane` over every column of the bond table (``rotate`` a constant per call
+    site, so each case is one branch-free loop)."""
+    for b in range(nb):
+        _bond_lane(law, rotate, table, 0, b, table, b, not broken[b])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def bond_update(kin, body, law, i, j, st, off, sb, work):
+    """Advance one bond between ``i`` and ``j`` whose state is ``st[off:off+12, sb]`` (the pair
+    table's bonds, seen transposed), add its forces and moments to the spheres; ``work`` is a
+    scratch ``(N_BOND_ROWS, 1)`` array. Returns True when the bond breaks this step."""
+    _bond_gather(kin, body, i, j, work, 0)
+    if _bond_lane(law, law[8], st, off, sb, work, 0, True):
+        _bond_scatter(kin, i, j, work, 0)
+        return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def bond_forces(kin, body, prm, bonds, bond_state, broken, dt):
-    """The bonds formed once at formation (``P_LIFECYCLE = 0``): :func:`_bond_update` for every
-    intact bond of the list; bonds are never deleted, only marked ``broken``. Returns the number
+    """The bonds formed once at formation (``P_LIFECYCLE = 0``): the bond law
+    (:func:`_bond_lane`) for every intact bond of the table ``bond_state``
+    (``(N_BOND_ROWS, nb)``); bonds are never deleted, only marked ``broken``. Returns the number
     broken in this call. With contact-lifecycle bonds (``P_LIFECYCLE = 1``) the bonds live in the
-    pair table instead (:func:`contact_forces`) and this does nothing."""
+    pair table instead (:func:`contact_forces`) and this does nothing.
+
+    Three passes: gather each bond's sphere motion into its column, the law over all columns
+    (one loop over contiguous rows, which LLVM turns into vector instructions;
+    :mod:`bondcal.dem.vectorise` lets it), then add the results to the spheres in bond order. The
+    arithmetic of each bond and the order of the additions are those of one bond at a time, so
+    the numbers are the same bits as a scalar loop's.
+    """
     if prm[P_LIFECYCLE] > 0.0:
         return 0
-    newly = 0
     law = bond_law(prm, dt)
-    for b in range(bonds.shape[0]):
+    nb = bonds.shape[0]
+    for b in range(nb):
+        if not broken[b]:
+            _bond_gather(kin, body, bonds[b, 0], bonds[b, 1], bond_state, b)
+    if law[8]:
+        _bond_table_loop(law, True, bond_state, broken, nb)
+    else:
+        _bond_table_loop(law, False, bond_state, broken, nb)
+    newly = 0
+    for b in range(nb):
         if broken[b]:
             continue
-        if _bond_update(kin, body, law, bonds[b, 0], bonds[b, 1], bond_state, b, 0):
+        if bond_state[O_INTACT, b] == 0.0:
             broken[b] = True
             newly += 1
+        else:
+            _bond_scatter(kin, bonds[b, 0], bonds[b, 1], bond_state, b)
     return newly
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bond_energy(prm, bond_state, broken):
     """Elastic energy stored in the intact bonds (J): ``Fn^2/(2 Sn A) + |Ft|^2/(2 St A)
     + Mn^2/(2 St J) + |Mt|^2/(Sn J)``."""
@@ -296,10 +328,10 @@ def bond_energy(prm, bond_state, broken):
     area = math.pi * rb * rb
     jpol = 0.5 * math.pi * rb**4
     e = 0.0
-    for b in range(bond_state.shape[0]):
+    for b in range(bond_state.shape[1]):
         if broken[b]:
             continue
-        s = bond_state[b]
+        s = bond_state[:, b]
         e += (s[0] ** 2 + s[1] ** 2 + s[2] ** 2) / (2.0 * prm[P_SN] * area)
         e += (s[3] ** 2 + s[4] ** 2 + s[5] ** 2) / (2.0 * prm[P_ST] * area)
         e += (s[6] ** 2 + s[7] ** 2 + s[8] ** 2) / (2.0 * prm[P_ST] * jpol)

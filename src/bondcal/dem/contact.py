@@ -7,17 +7,19 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from .bond import (
+    N_BOND_ROWS,
     PAIR_BOND,
     PAIR_COLS,
     PAIR_STATUS,
-    _bond_update,
-    _contact_velocity,
     _project_keep,
     _split_normal,
     bond_law,
+    bond_update,
+    contact_point_velocity,
 )
 from .materials import (
     P_CONTACT_RATIO,
@@ -36,7 +38,7 @@ from .materials import (
 from .state import PFB, PFT, PVZT, PZB, PZT, ROLL, F, M, R, T, V, W, X
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _hertz_mindlin(d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
                    hx, hy, hz, nx, ny, nz, dt):
     """Hertz-Mindlin (no slip) on overlap ``d``: returns ``(Fn, Ftx, Fty, Ftz, hx, hy, hz)``.
@@ -75,7 +77,7 @@ def _hertz_mindlin(d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
     return fn, ftx, fty, ftz, hx, hy, hz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_forces(kin, body, prm, nl, hist, meta, dt):
     """Particle-particle Hertz-Mindlin contacts of the Verlet-list pairs, with EDEM type A rolling
     friction accumulated as ``body[ROLL] += mu_r Fn R_c`` (applied by the integrator).
@@ -83,7 +85,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
     With contact-lifecycle bonds (``P_LIFECYCLE = 1``) the pair table ``hist`` (``PAIR_COLS``
     columns) also holds each pair's bond, as EDEM keeps a bond in its contact: a pair whose
     contact spheres (``P_CONTACT_RATIO`` x radius) overlap and that has no bond record gets an
-    intact bond with zero force; an intact bond is advanced by :func:`_bond_update` and, when it
+    intact bond with zero force; an intact bond is advanced by :func:`bond_update` and, when it
     breaks, stays broken (no new bond) until the contact spheres part; parting ends the bond and
     its record. ``meta[2]`` counts the bonds formed this way, ``meta[3]`` those broken.
     Returns the number of bonds broken in this call.
@@ -97,6 +99,8 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
     ratio = prm[P_CONTACT_RATIO]
     law = bond_law(prm, dt)
     newly = 0
+    pair_bonds = hist.T  # the bond law reads a bond's state down a column
+    work = np.empty((N_BOND_ROWS, 1)) if lifecycle else np.empty((N_BOND_ROWS, 0))
     for k in range(meta[0]):
         i = nl[k, 0]
         j = nl[k, 1]
@@ -115,7 +119,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
                 hist[k, PAIR_STATUS] = 1.0
                 meta[2] += 1
             if hist[k, PAIR_STATUS] == 1.0:
-                if _bond_update(kin, body, law, i, j, hist, k, PAIR_BOND):
+                if bond_update(kin, body, law, i, j, pair_bonds, PAIR_BOND, k, work):
                     hist[k, PAIR_STATUS] = 2.0
                     meta[3] += 1
                     newly += 1
@@ -131,7 +135,10 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
         d = rsum - dist
         ri = body[R, i] - 0.5 * d
         rj = body[R, j] - 0.5 * d
-        vx, vy, vz = _contact_velocity(kin, i, j, nx, ny, nz, ri, rj)
+        vx, vy, vz = contact_point_velocity(kin[V, j, 0] - kin[V, i, 0], kin[V, j, 1] - kin[V, i, 1],
+                                            kin[V, j, 2] - kin[V, i, 2], kin[W, i, 0], kin[W, i, 1],
+                                            kin[W, i, 2], kin[W, j, 0], kin[W, j, 1], kin[W, j, 2],
+                                            nx, ny, nz, ri, rj)
         vn, vtx, vty, vtz = _split_normal(vx, vy, vz, nx, ny, nz)
         rstar = body[R, i] * body[R, j] / rsum
         mstar = body[M, i] * body[M, j] / (body[M, i] + body[M, j])
@@ -164,7 +171,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
     return newly
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def platen_forces(kin, body, prm, plat, plat_hist, dt):
     """Hertz-Mindlin contacts of every sphere with the two platens (rigid planes normal to z,
     Table 1's ABS through the particle-platen interaction values); sums the compressive platen

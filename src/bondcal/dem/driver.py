@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .bond import N_BOND_STATE, PAIR_COLS, PAIR_STATUS
+from .bond import N_BOND_ROWS, PAIR_COLS, PAIR_STATUS
 from .integration import compute_forces, kinetic_energy, list_reach, make_body, step
 from .materials import (
     P_CONTACT_N,
@@ -47,7 +47,7 @@ F_SETTLE_KE, F_SETTLE_VMAX, F_SETTLE_STEPS, F_Z_BOTTOM, F_Z_TOP0 = range(5)
 N_OUTF = 5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pair_row(nl, count, i, j, n):
     """Row of the pair ``(i, j)``, ``i < j``, in the sorted Verlet list (-1 when absent)."""
     key = i * n + j
@@ -65,7 +65,7 @@ def _pair_row(nl, count, i, j, n):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _settle(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos_build, skin,
             plat, plat_hist, outf):
     """Release a granule formed under load (the mould gone, no platens) and let it settle:
@@ -112,7 +112,7 @@ def _settle(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos
     return nl, hist, nbroken
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _formed_state(pos0, rad, bonds, prm):
     """The state of a granule at formation, before any force: spheres at ``pos0`` (m) at rest,
     bonds intact with zero force, the Verlet list built, platens out of reach.
@@ -129,7 +129,7 @@ def _formed_state(pos0, rad, bonds, prm):
     kin[X] = pos0
     body = make_body(rad, prm[P_RHO])
     free = np.ones(n, np.bool_)
-    bond_state = np.zeros((nb, N_BOND_STATE))
+    bond_state = np.zeros((N_BOND_ROWS, nb))
     broken = np.zeros(nb, np.bool_)
     rmin = np.min(rad)
     skin = SKIN_FRACTION * rmin
@@ -146,7 +146,7 @@ def _formed_state(pos0, rad, bonds, prm):
     return kin, body, free, bond_state, broken, skin, nl, hist, meta, pos_build, plat, plat_hist
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _place_platens(kin, rad, prm, plat, outf):
     """Put the bottom platen at the lowest sphere and the top one ``P_GAP`` above the highest,
     moving down at ``P_SPEED``; writes their heights (m) into ``outf``. Returns the lowest and
@@ -165,7 +165,7 @@ def _place_platens(kin, rad, prm, plat, outf):
     return zmin, zmax, plat[PZT]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _snapshot(kin, bonds, broken, nl, hist, meta, lifecycle, time_s, nsnap, snap_pos, snap_vel,
               snap_frc, snap_broken, snap_time):
     """Copy positions (m), velocities (m/s), forces (N), the bonds' broken flags and the time (s)
@@ -184,7 +184,7 @@ def _snapshot(kin, bonds, broken, nl, hist, meta, lifecycle, time_s, nsnap, snap
     snap_time[nsnap] = time_s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _instability(kin, plat, ftop, fbot, ke, work):
     """``ST_NAN`` for a force or kinetic energy that is not finite, ``ST_ESCAPE`` for a sphere
     centre beyond a platen, ``ST_ENERGY`` for a kinetic energy (J) above twice the platen work
@@ -200,7 +200,7 @@ def _instability(kin, plat, ftop, fbot, ke, work):
     return ST_RUNNING
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _watch_crushing(prm, status, ftop, travel, nrec, contact_rec, contact_travel, peak, peak_rec,
                     peak_travel, crushed):
     """Follow a new record row (top force ``ftop`` in N at top travel ``travel`` in m): first
@@ -233,7 +233,7 @@ def _watch_crushing(prm, status, ftop, travel, nrec, contact_rec, contact_travel
     return status, contact_rec, contact_travel, peak, peak_rec, peak_travel, crushed
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, snap_pos, snap_vel,
                    snap_frc, snap_broken, snap_time):
     """Uniaxial compression of one granule between two platens.
@@ -348,7 +348,7 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     progress[0] = steps
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def compress_batch(pos0, rad, bonds, prms, rec, out, outf, progress, snap_every, snap_pos, snap_vel,
                    snap_frc, snap_broken, snap_time):
     """:func:`compress_point` for each row of ``prms`` (B, N_PARAMS), in parallel over the batch.

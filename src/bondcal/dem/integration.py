@@ -21,7 +21,7 @@ from .neighbours import build_neighbours
 from .state import II, IM, PVZT, PZT, ROLL, F, M, R, T, V, W, X
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _kick(kin, body, free, half_dt):
     """Half kick of velocity Verlet, with EDEM type A rolling resistance: the torque
     ``-mu_r Fn R_c w_hat`` summed over contacts (``body[ROLL]``) is applied along ``-w`` and may
@@ -52,7 +52,7 @@ def _kick(kin, body, free, half_dt):
                 kin[W, i, 2] = wz * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, plat, plat_hist, dt):
     """All forces of the current positions and (half-step) velocities; returns bonds broken."""
     n = kin.shape[1]
@@ -67,7 +67,7 @@ def compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, pl
     return newly
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def list_reach(rad, prm, skin):
     """Distance beyond ``r_i + r_j`` that the Verlet list covers (m): the skin, plus the reach of
     the contact spheres ``(P_CONTACT_RATIO - 1)(r_i + r_j)`` with contact-lifecycle bonds."""
@@ -76,7 +76,7 @@ def list_reach(rad, prm, skin):
     return skin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos_build, skin,
          plat, plat_hist):
     """One velocity-Verlet step (with rotation; spheres, so no gyroscopic term).
@@ -112,7 +112,7 @@ def step(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos_bu
     return nl, hist, newly
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def make_body(rad, density):
     """``body`` array of spheres of radii ``rad`` (m) and ``density`` (kg/m^3)."""
     n = rad.shape[0]
@@ -126,7 +126,7 @@ def make_body(rad, density):
     return body
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kinetic_energy(kin, body):
     """Translational plus rotational kinetic energy (J)."""
     e = 0.0
