@@ -9,7 +9,14 @@ Parts (``--part``, repeatable; default ``perf batch scaling memory``):
 * ``memory``     peak resident memory of a batch of 256 default-granule points;
 * ``quasistatic`` the default run at the default platen speed and at half of it;
 * ``resolution`` the paper's centre point at several sphere sizes (bond radius scaled);
-* ``pb``         the paper's 12 Plackett-Burman points (Table 2) on the default granule.
+* ``pb``         the paper's 12 Plackett-Burman points (Table 2) on the default granule;
+* ``yade``       (also ``--vs-yade``) the default granule's packing on the built-in engine and on
+                 Yade, one core each, ``--pairs`` alternating pairs in one run: particle-steps per
+                 second of each and their ratio (median over the pairs). Needs Yade on PATH
+                 (``apt-get install -y yade python3-yade``, as ``.ci/run`` does). Yade's rate is
+                 counted over its own loop (``yade_wall_s``: scene, bonds and loading, without the
+                 interpreter's start-up); the built-in engine's over the whole call (bonds, loading,
+                 detection), so the ratio is the conservative one.
 
 Both wall and CPU seconds are printed: on a shared machine the CPU seconds of the process are
 the fairer measure of cost. ``--json`` prints every figure as JSON instead of tables.
@@ -204,6 +211,39 @@ def part_pb(out: dict, extra: dict | None = None) -> None:
         for r, x in zip(rows, res, strict=True)]}
 
 
+def part_yade(out: dict, pairs: int = 3) -> None:
+    from bondcal.engines import get_engine
+
+    model = resolve({})
+    yade = get_engine("yade", workers=1)
+    packing = yade.packing(model)
+    rows = []
+    for i in range(pairs):
+        t = _clock()
+        res, _ = run_compression({}, packing=packing)
+        wall, cpu = _since(t)
+        d = res.diagnostics
+        b_rate = d["steps"] * d["n_particles"] / wall
+        t = _clock()
+        y, = yade.evaluate(model, [{}])
+        y_call = _since(t)[0]
+        yd = y.diagnostics
+        if not y.ok:
+            raise SystemExit(f"bench_engine: the Yade run failed: {y.message}")
+        y_ps = yd["steps"] * yd["n_particles"]
+        y_rate = y_ps / yd["yade_wall_s"]
+        rows.append({"pair": i + 1, "n_particles": d["n_particles"], "builtin_steps": d["steps"],
+                     "builtin_wall_s": wall, "builtin_cpu_s": cpu, "builtin_particle_steps_per_s": b_rate,
+                     "yade_steps": yd["steps"], "yade_loop_s": yd["yade_wall_s"], "yade_call_s": y_call,
+                     "yade_particle_steps_per_s": y_rate, "ratio": b_rate / y_rate,
+                     "ratio_vs_yade_call": b_rate / (y_ps / y_call)})
+    ratios = sorted(r["ratio"] for r in rows)
+    out["yade"] = rows
+    out["yade_summary"] = {"yade_version": yade.version, "pairs": pairs,
+                           "median_ratio": float(np.median(ratios)), "min_ratio": ratios[0],
+                           "max_ratio": ratios[-1], "goal": 5.0}
+
+
 def _print_tables(out: dict) -> None:
     def show(title, rows):
         if isinstance(rows, dict):
@@ -224,12 +264,16 @@ def _print_tables(out: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", action="append", choices=["perf", "batch", "scaling", "memory", "quasistatic",
-                                                        "resolution", "pb", "all"])
+                                                        "resolution", "pb", "yade", "all"])
+    ap.add_argument("--vs-yade", action="store_true", help="the same as --part yade")
+    ap.add_argument("--pairs", type=int, default=3, help="builtin/Yade pairs of the yade part (default 3)")
     ap.add_argument("--quick", action="store_true",
                     help="batches of 16 only; the memory batch of 256 with a 10x faster platen")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    parts = args.part or ["perf", "batch", "scaling", "memory"]
+    parts = list(args.part or ([] if args.vs_yade else ["perf", "batch", "scaling", "memory"]))
+    if args.vs_yade and "yade" not in parts:
+        parts.append("yade")
     if "all" in parts:
         parts = ["perf", "batch", "scaling", "memory", "quasistatic", "resolution", "pb"]
     out: dict = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}}
@@ -239,6 +283,8 @@ def main(argv=None) -> int:
             part_batch(out, args.quick)
         elif p == "memory":
             part_memory(out, quick=args.quick)
+        elif p == "yade":
+            part_yade(out, args.pairs)
         else:
             globals()[f"part_{p}"](out)
     out["machine"]["load_avg_1min_end"] = os.getloadavg()[0]

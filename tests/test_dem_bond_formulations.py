@@ -55,7 +55,7 @@ def test_tension_and_bending_add_or_cancel(breakage):
     for _ in range(1000):
         assert not s.step()
     s.kin[K.V, 1, 0] = 0.0
-    assert -s.bond_state[0, 0] / AREA == pytest.approx(0.6 * SIGC, rel=1e-3)
+    assert -K.bond_state_rows(s.bond_state, 1)[0, 0] / AREA == pytest.approx(0.6 * SIGC, rel=1e-3)
     # bending stress 2 |Mt| RB / J with |Mt| = Sn (J/2) theta: sigma_b = Sn RB theta
     target = 0.4 if breakage == "bondcal" else 1.6
     theta_c = target * SIGC / (SN * rb)
@@ -79,7 +79,7 @@ def test_bond_moment_acts_on_the_spheres_only_when_applied(apply):
     for _ in range(1000):
         s.step()
     mt = SN * 0.5 * JPOL * theta
-    assert -s.bond_state[11, 0] == pytest.approx(mt, rel=1e-3)
+    assert -K.bond_state_rows(s.bond_state, 1)[0, 11] == pytest.approx(mt, rel=1e-3)
     assert s.kin[K.T, 1, 2] == pytest.approx(-mt * apply, abs=1e-6 * mt)
     assert s.kin[K.T, 0, 2] == pytest.approx(mt * apply, abs=1e-6 * mt)
 
@@ -112,12 +112,12 @@ def test_stored_shear_force_turns_with_the_bond_only_when_rotated(rotate):
     for _ in range(1000):
         assert not s.step()
     s.kin[K.V, 1, 1] = 0.0
-    ft0 = s.bond_state[3:6, 0].copy()
+    ft0 = K.bond_state_rows(s.bond_state, 1)[0, 3:6].copy()
     assert ft0[1] == pytest.approx(-ST * AREA * delta, rel=1e-3)
     _orbit(s, math.pi / 3, 3000)
     n = s.kin[K.X, 1] - s.kin[K.X, 0]
     n /= np.linalg.norm(n)
-    ft = s.bond_state[3:6, 0]
+    ft = K.bond_state_rows(s.bond_state, 1)[0, 3:6]
     if rotate:
         assert abs(ft @ n) <= 1e-6 * np.linalg.norm(ft0)
         assert np.linalg.norm(ft) == pytest.approx(np.linalg.norm(ft0), rel=1e-3)
@@ -135,7 +135,7 @@ def test_global_frame_bond_keeps_the_normal_force_as_a_vector():
     s.kin[K.V, 1, 0] = v
     for _ in range(1000):
         s.step()
-    np.testing.assert_allclose(s.bond_state[0:3, 0], [-SN * AREA * d, 0.0, 0.0], rtol=1e-3,
+    np.testing.assert_allclose(K.bond_state_rows(s.bond_state, 1)[0, 0:3], [-SN * AREA * d, 0.0, 0.0], rtol=1e-3,
                                atol=1e-9 * SN * AREA * d)
 
 

@@ -35,7 +35,7 @@ class System:
         self.body = K.make_body(rad, self.model["particle.density"])
         self.free = np.ones(n, np.bool_) if free is None else np.asarray(free, np.bool_)
         self.bonds = np.asarray(bonds, np.int64).reshape(-1, 2)
-        self.bond_state = np.zeros((K.N_BOND_ROWS, len(self.bonds)))
+        self.bond_state = K.new_bond_state(len(self.bonds))
         self.broken = np.zeros(len(self.bonds), np.bool_)
         self.skin = 0.2 * rad.min()
         ncol = K.PAIR_COLS if self.model["bond.lifecycle"] == "contact" else 3

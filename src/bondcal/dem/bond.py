@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from .materials import (
@@ -48,14 +49,36 @@ N_BOND_STATE = 12
 PAIR_STATUS = 3
 PAIR_BOND = 4
 PAIR_COLS = PAIR_BOND + N_BOND_STATE
-#: Rows of the bond table (``bond_state``, shape ``(N_BOND_ROWS, nb)``, one column per bond) after
-#: the state: each step's gathered motion of the two spheres (``x_j - x_i`` m, ``v_j - v_i`` m/s,
-#: ``w_i``, ``w_j`` rad/s, ``r_i``, ``r_j`` m) and the bond's result (force on ``j`` N, torques on
-#: ``j`` and ``i`` N m, 1.0 while intact). One column per bond, so that the bond law runs as one
-#: loop over contiguous rows, which LLVM vectorises (see :func:`bond_forces`).
-G_DX, G_DV, G_WI, G_WJ, G_RI, G_RJ = 12, 15, 18, 21, 24, 25
-O_F, O_TJ, O_TI, O_INTACT = 26, 29, 32, 35
-N_BOND_ROWS = 36
+#: The bond table: ``bond_state`` is ``(n_blocks, N_BOND_STATE, BOND_STRIDE)``, bond ``b``'s state
+#: in column ``b % BOND_BLOCK`` of block ``b // BOND_BLOCK`` (:func:`new_bond_state`,
+#: :func:`bond_state_rows`). Blocks small enough to stay in the core's cache however many bonds
+#: the granule has (``bench_engine.py --part scaling``); rows padded past a power of two, so that
+#: the rows' addresses do not alias in the 4 KiB the CPU's load-store check compares (without the
+#: pad a step's bond loop ran twice as long).
+BOND_BLOCK = 1024
+BOND_STRIDE = BOND_BLOCK + 8
+#: Rows of a bond work block (``(N_WORK_ROWS, BOND_STRIDE)``, one column per bond of the block):
+#: each step's gathered motion of the two spheres (``x_j - x_i`` m, ``v_j - v_i`` m/s, ``w_i``,
+#: ``w_j`` rad/s, ``r_i``, ``r_j`` m, 1.0 if intact before the step) and the bond's result (force
+#: on ``j`` N, torques on ``j`` and ``i`` N m, 1.0 while intact). Columns, indexed by the loop's own
+#: counter, so that the bond law runs as one loop over contiguous rows, which LLVM vectorises
+#: (see :func:`bond_forces`).
+G_DX, G_DV, G_WI, G_WJ, G_RI, G_RJ, G_WAS = 0, 3, 6, 9, 12, 13, 14
+O_F, O_TJ, O_TI, O_INTACT = 15, 18, 21, 24
+N_WORK_ROWS = 25
+
+
+@njit(cache=True, error_model="numpy")
+def new_bond_state(nb):
+    """A zero bond table for ``nb`` bonds (``(n_blocks, N_BOND_STATE, BOND_STRIDE)``)."""
+    return np.zeros(((nb + BOND_BLOCK - 1) // BOND_BLOCK, N_BOND_STATE, BOND_STRIDE))
+
+
+def bond_state_rows(bond_state, nb: int):
+    """The states of bonds ``0 .. nb-1`` as an ``(nb, N_BOND_STATE)`` array (a copy): ``Fn(3),
+    Ft(3), Mn(3), Mt(3)`` acting on ``j`` (N, N m)."""
+    rows = np.transpose(bond_state, (0, 2, 1))[:, :BOND_BLOCK, :].reshape(-1, N_BOND_STATE)
+    return rows[:nb].copy()
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -264,18 +287,19 @@ def _bond_lane(law, rotate, st, off, sb, w, wb, was_intact):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _bond_table_loop(law, rotate, table, broken, nb):
-    """:func:`_bond_lane` over every column of the bond table (``rotate`` a constant per call
-    site, so each case is one branch-free loop)."""
-    for b in range(nb):
-        _bond_lane(law, rotate, table, 0, b, table, b, not broken[b])
+def _bond_block_law(law, rotate, block_state, work, m):
+    """:func:`_bond_lane` for the ``m`` bonds of one block: states in ``block_state``, motion and
+    results in ``work`` (``rotate`` a constant per call site, so each case is one branch-free
+    loop)."""
+    for k in range(m):
+        _bond_lane(law, rotate, block_state, 0, k, work, k, work[G_WAS, k] > 0.0)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def bond_update(kin, body, law, i, j, st, off, sb, work):
     """Advance one bond between ``i`` and ``j`` whose state is ``st[off:off+12, sb]`` (the pair
     table's bonds, seen transposed), add its forces and moments to the spheres; ``work`` is a
-    scratch ``(N_BOND_ROWS, 1)`` array. Returns True when the bond breaks this step."""
+    scratch ``(N_WORK_ROWS, 1)`` array. Returns True when the bond breaks this step."""
     _bond_gather(kin, body, i, j, work, 0)
     if _bond_lane(law, law[8], st, off, sb, work, 0, True):
         _bond_scatter(kin, i, j, work, 0)
@@ -286,37 +310,43 @@ def bond_update(kin, body, law, i, j, st, off, sb, work):
 @njit(cache=True, error_model="numpy")
 def bond_forces(kin, body, prm, bonds, bond_state, broken, dt):
     """The bonds formed once at formation (``P_LIFECYCLE = 0``): the bond law
-    (:func:`_bond_lane`) for every intact bond of the table ``bond_state``
-    (``(N_BOND_ROWS, nb)``); bonds are never deleted, only marked ``broken``. Returns the number
+    (:func:`_bond_lane`) for every intact bond, whose state is a column of the bond table
+    ``bond_state`` (:data:`BOND_BLOCK`); bonds are never deleted, only marked ``broken``. Returns the number
     broken in this call. With contact-lifecycle bonds (``P_LIFECYCLE = 1``) the bonds live in the
     pair table instead (:func:`contact_forces`) and this does nothing.
 
-    Three passes: gather each bond's sphere motion into its column, the law over all columns
-    (one loop over contiguous rows, which LLVM turns into vector instructions;
-    :mod:`bondcal.dem.vectorise` lets it), then add the results to the spheres in bond order. The
-    arithmetic of each bond and the order of the additions are those of one bond at a time, so
-    the numbers are the same bits as a scalar loop's.
+    Per block of ``BOND_BLOCK`` bonds, three passes: gather each bond's sphere motion into its
+    column of the work block, the law over the block's columns (one loop over contiguous rows,
+    which LLVM turns into vector instructions; :mod:`bondcal.dem.vectorise` lets it), then add
+    the results to the spheres in bond order. The arithmetic of each bond and the order of the
+    additions are those of one bond at a time, so the numbers are the same bits as a scalar
+    loop's.
     """
     if prm[P_LIFECYCLE] > 0.0:
         return 0
     law = bond_law(prm, dt)
     nb = bonds.shape[0]
-    for b in range(nb):
-        if not broken[b]:
-            _bond_gather(kin, body, bonds[b, 0], bonds[b, 1], bond_state, b)
-    if law[8]:
-        _bond_table_loop(law, True, bond_state, broken, nb)
-    else:
-        _bond_table_loop(law, False, bond_state, broken, nb)
+    work = np.empty((N_WORK_ROWS, BOND_STRIDE))
     newly = 0
-    for b in range(nb):
-        if broken[b]:
-            continue
-        if bond_state[O_INTACT, b] == 0.0:
-            broken[b] = True
-            newly += 1
+    for blk in range(bond_state.shape[0]):
+        b0 = blk * BOND_BLOCK
+        m = min(BOND_BLOCK, nb - b0)
+        for k in range(m):  # broken bonds too: the law then reads defined numbers
+            _bond_gather(kin, body, bonds[b0 + k, 0], bonds[b0 + k, 1], work, k)
+            work[G_WAS, k] = 0.0 if broken[b0 + k] else 1.0
+        if law[8]:
+            _bond_block_law(law, True, bond_state[blk], work, m)
         else:
-            _bond_scatter(kin, bonds[b, 0], bonds[b, 1], bond_state, b)
+            _bond_block_law(law, False, bond_state[blk], work, m)
+        for k in range(m):
+            b = b0 + k
+            if broken[b]:
+                continue
+            if work[O_INTACT, k] == 0.0:
+                broken[b] = True
+                newly += 1
+            else:
+                _bond_scatter(kin, bonds[b, 0], bonds[b, 1], work, k)
     return newly
 
 
@@ -328,10 +358,10 @@ def bond_energy(prm, bond_state, broken):
     area = math.pi * rb * rb
     jpol = 0.5 * math.pi * rb**4
     e = 0.0
-    for b in range(bond_state.shape[1]):
+    for b in range(broken.shape[0]):
         if broken[b]:
             continue
-        s = bond_state[:, b]
+        s = bond_state[b // BOND_BLOCK, :, b % BOND_BLOCK]
         e += (s[0] ** 2 + s[1] ** 2 + s[2] ** 2) / (2.0 * prm[P_SN] * area)
         e += (s[3] ** 2 + s[4] ** 2 + s[5] ** 2) / (2.0 * prm[P_ST] * area)
         e += (s[6] ** 2 + s[7] ** 2 + s[8] ** 2) / (2.0 * prm[P_ST] * jpol)

@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from .bond import (
-    N_BOND_ROWS,
+    N_WORK_ROWS,
     PAIR_BOND,
     PAIR_COLS,
     PAIR_STATUS,
@@ -100,7 +100,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
     law = bond_law(prm, dt)
     newly = 0
     pair_bonds = hist.T  # the bond law reads a bond's state down a column
-    work = np.empty((N_BOND_ROWS, 1)) if lifecycle else np.empty((N_BOND_ROWS, 0))
+    work = np.empty((N_WORK_ROWS, 1)) if lifecycle else np.empty((N_WORK_ROWS, 0))
     for k in range(meta[0]):
         i = nl[k, 0]
         j = nl[k, 1]

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .bond import N_BOND_ROWS, PAIR_COLS, PAIR_STATUS
+from .bond import PAIR_COLS, PAIR_STATUS, new_bond_state
 from .integration import compute_forces, kinetic_energy, list_reach, make_body, step
 from .materials import (
     P_CONTACT_N,
@@ -129,7 +129,7 @@ def _formed_state(pos0, rad, bonds, prm):
     kin[X] = pos0
     body = make_body(rad, prm[P_RHO])
     free = np.ones(n, np.bool_)
-    bond_state = np.zeros((N_BOND_ROWS, nb))
+    bond_state = new_bond_state(nb)
     broken = np.zeros(nb, np.bool_)
     rmin = np.min(rad)
     skin = SKIN_FRACTION * rmin

@@ -16,7 +16,16 @@ calls; :mod:`bondcal.dem` therefore clears the cached kernels whenever any of th
 changes (see its ``__init__``).
 """
 
-from .bond import N_BOND_ROWS, N_BOND_STATE, PAIR_BOND, PAIR_COLS, PAIR_STATUS, bond_energy, bond_forces
+from .bond import (
+    N_BOND_STATE,
+    PAIR_BOND,
+    PAIR_COLS,
+    PAIR_STATUS,
+    bond_energy,
+    bond_forces,
+    bond_state_rows,
+    new_bond_state,
+)
 from .contact import contact_forces, platen_forces
 from .driver import (
     C_BROKEN,
@@ -59,12 +68,12 @@ from .neighbours import bonded_pairs, build_neighbours
 from .state import II, IM, N_META, PFB, PFT, PVZT, PZB, PZT, ROLL, SKIN_FRACTION, F, M, R, T, V, W, X
 
 __all__ = [
-    "C_BROKEN", "N_BOND_ROWS", "C_FBOT", "C_FTOP", "C_KE", "C_TRAVEL", "C_WORK", "F", "F_SETTLE_KE", "F_SETTLE_STEPS",
+    "C_BROKEN", "C_FBOT", "C_FTOP", "C_KE", "C_TRAVEL", "C_WORK", "F", "F_SETTLE_KE", "F_SETTLE_STEPS",
     "F_SETTLE_VMAX", "F_Z_BOTTOM", "F_Z_TOP0", "II", "IM", "M", "N_BOND_STATE", "N_META", "N_OUT", "N_OUTF",
     "N_REC_COLS", "O_BONDS_FORMED", "O_BONDS_LATER", "O_CONTACT_REC", "O_NBROKEN", "O_NREC", "O_NSNAP",
     "O_PEAK_REC", "O_REBUILDS", "O_SETTLE_BROKEN", "O_STATUS", "O_STEPS", "PAIR_BOND", "PAIR_COLS",
     "PAIR_STATUS", "PFB", "PFT", "PVZT", "PZB", "PZT", "R", "ROLL", "SKIN_FRACTION", "ST_CRUSHED",
     "ST_ENERGY", "ST_ESCAPE", "ST_FULL", "ST_NAN", "ST_NO_CRUSH", "ST_RUNNING", "T", "V", "W", "X",
-    "bond_energy", "bond_forces", "bonded_pairs", "build_neighbours", "compress_batch", "compress_point",
+    "bond_energy", "bond_forces", "bond_state_rows", "new_bond_state", "bonded_pairs", "build_neighbours", "compress_batch", "compress_point",
     "compute_forces", "contact_forces", "kinetic_energy", "list_reach", "make_body", "platen_forces", "step",
 ]

@@ -11,10 +11,10 @@ body : float64 (5, n)
     ``sum mu_r Fn R_c`` of the current step (N m).
 free : bool (n,)
     False for a sphere whose velocity and angular velocity are prescribed (unit tests).
-bonds : int64 (nb, 2) pairs ``i < j``; bond_state float64 (N_BOND_ROWS, nb), one column per bond:
-    rows 0-11 the state ``Fn(3), Ft(3), Mn(3), Mt(3)`` acting on ``j`` (``-`` on ``i``), then each
-    step's gathered sphere motion and the bond's result (:mod:`bondcal.dem.bond`, ``G_*``, ``O_*``);
-    broken bool (nb,) — bonds are never deleted, only marked.
+bonds : int64 (nb, 2) pairs ``i < j``; bond_state float64, the bond table (blocks of columns,
+    :data:`bondcal.dem.bond.BOND_BLOCK`; ``bond_state_rows`` gives ``(nb, 12)``): ``Fn(3), Ft(3),
+    Mn(3), Mt(3)`` acting on ``j`` (``-`` on ``i``); broken bool (nb,) — bonds are never deleted,
+    only marked.
 nl, hist, meta : the Verlet list of pairs within ``r_i + r_j + reach`` sorted by ``(i, j)``
     (:func:`list_reach`), the pair table (tangential spring (m); with contact-lifecycle bonds
     also the bond's status and state, :data:`PAIR_COLS` columns) and the counters
