@@ -16,7 +16,16 @@ calls; :mod:`bondcal.dem` therefore clears the cached kernels whenever any of th
 changes (see its ``__init__``).
 """
 
-from .bond import N_BOND_STATE, PAIR_BOND, PAIR_COLS, PAIR_STATUS, bond_energy, bond_forces
+from .bond import (
+    N_BOND_STATE,
+    PAIR_BOND,
+    PAIR_COLS,
+    PAIR_STATUS,
+    bond_energy,
+    bond_forces,
+    bond_state_rows,
+    new_bond_state,
+)
 from .contact import contact_forces, platen_forces
 from .driver import (
     C_BROKEN,
@@ -65,6 +74,6 @@ __all__ = [
     "O_PEAK_REC", "O_REBUILDS", "O_SETTLE_BROKEN", "O_STATUS", "O_STEPS", "PAIR_BOND", "PAIR_COLS",
     "PAIR_STATUS", "PFB", "PFT", "PVZT", "PZB", "PZT", "R", "ROLL", "SKIN_FRACTION", "ST_CRUSHED",
     "ST_ENERGY", "ST_ESCAPE", "ST_FULL", "ST_NAN", "ST_NO_CRUSH", "ST_RUNNING", "T", "V", "W", "X",
-    "bond_energy", "bond_forces", "bonded_pairs", "build_neighbours", "compress_batch", "compress_point",
+    "bond_energy", "bond_forces", "bond_state_rows", "new_bond_state", "bonded_pairs", "build_neighbours", "compress_batch", "compress_point",
     "compute_forces", "contact_forces", "kinetic_energy", "list_reach", "make_body", "platen_forces", "step",
 ]
