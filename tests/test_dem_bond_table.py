@@ -65,11 +65,11 @@ def test_bond_table_is_bit_identical_to_one_bond_at_a_time(switch):
     for b in range(nb):
         table[b // B.BOND_BLOCK, :, b % B.BOND_BLOCK] = states[b]
     kin_a, broken_a = kin.copy(), broken.copy()
-    newly_a = K.bond_forces(kin_a, body, prm, bonds, table, broken_a, dt)
+    newly_a = K.bond_forces(kin_a, body, prm, bonds, table, K.new_bond_work(), broken_a, dt)
 
     kin_b, broken_b = kin.copy(), broken.copy()
     columns = np.ascontiguousarray(states.T)
-    work = np.zeros((B.N_WORK_ROWS, 1))
+    work = K.new_bond_work()
     law = B.bond_law(prm, dt)
     newly_b = 0
     for b in range(nb):

@@ -36,6 +36,7 @@ class System:
         self.free = np.ones(n, np.bool_) if free is None else np.asarray(free, np.bool_)
         self.bonds = np.asarray(bonds, np.int64).reshape(-1, 2)
         self.bond_state = K.new_bond_state(len(self.bonds))
+        self.bond_work = K.new_bond_work()
         self.broken = np.zeros(len(self.bonds), np.bool_)
         self.skin = 0.2 * rad.min()
         ncol = K.PAIR_COLS if self.model["bond.lifecycle"] == "contact" else 3
@@ -50,12 +51,12 @@ class System:
         self.forces(0.0)
 
     def forces(self, dt):
-        K.compute_forces(self.kin, self.body, self.prm, self.bonds, self.bond_state, self.broken,
+        K.compute_forces(self.kin, self.body, self.prm, self.bonds, self.bond_state, self.bond_work, self.broken,
                          self.nl, self.hist, self.meta, self.plat, self.plat_hist, dt)
 
     def step(self):
         self.nl, self.hist, newly = K.step(self.kin, self.body, self.free, self.prm, self.bonds,
-                                           self.bond_state, self.broken, self.nl, self.hist, self.meta,
+                                           self.bond_state, self.bond_work, self.broken, self.nl, self.hist, self.meta,
                                            self.pos_build, self.skin, self.plat, self.plat_hist)
         return newly
 

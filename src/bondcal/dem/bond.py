@@ -74,6 +74,13 @@ def new_bond_state(nb):
     return np.zeros(((nb + BOND_BLOCK - 1) // BOND_BLOCK, N_BOND_STATE, BOND_STRIDE))
 
 
+@njit(cache=True, error_model="numpy")
+def new_bond_work():
+    """The bonds' scratch block (``(N_WORK_ROWS, BOND_STRIDE)``), allocated once per run: a
+    block allocated every step is big enough for the C library to map and unmap it each time."""
+    return np.zeros((N_WORK_ROWS, BOND_STRIDE))
+
+
 def bond_state_rows(bond_state, nb: int):
     """The states of bonds ``0 .. nb-1`` as an ``(nb, N_BOND_STATE)`` array (a copy): ``Fn(3),
     Ft(3), Mn(3), Mt(3)`` acting on ``j`` (N, N m)."""
@@ -298,8 +305,8 @@ def _bond_block_law(law, rotate, block_state, work, m):
 @njit(cache=True, inline="always", error_model="numpy")
 def bond_update(kin, body, law, i, j, st, off, sb, work):
     """Advance one bond between ``i`` and ``j`` whose state is ``st[off:off+12, sb]`` (the pair
-    table's bonds, seen transposed), add its forces and moments to the spheres; ``work`` is a
-    scratch ``(N_WORK_ROWS, 1)`` array. Returns True when the bond breaks this step."""
+    table's bonds, seen transposed), add its forces and moments to the spheres; column 0 of
+    ``work`` (``N_WORK_ROWS`` rows) is its scratch. Returns True when the bond breaks this step."""
     _bond_gather(kin, body, i, j, work, 0)
     if _bond_lane(law, law[8], st, off, sb, work, 0, True):
         _bond_scatter(kin, i, j, work, 0)
@@ -308,7 +315,7 @@ def bond_update(kin, body, law, i, j, st, off, sb, work):
 
 
 @njit(cache=True, error_model="numpy")
-def bond_forces(kin, body, prm, bonds, bond_state, broken, dt):
+def bond_forces(kin, body, prm, bonds, bond_state, bond_work, broken, dt):
     """The bonds formed once at formation (``P_LIFECYCLE = 0``): the bond law
     (:func:`_bond_lane`) for every intact bond, whose state is a column of the bond table
     ``bond_state`` (:data:`BOND_BLOCK`); bonds are never deleted, only marked ``broken``. Returns the number
@@ -326,7 +333,7 @@ def bond_forces(kin, body, prm, bonds, bond_state, broken, dt):
         return 0
     law = bond_law(prm, dt)
     nb = bonds.shape[0]
-    work = np.empty((N_WORK_ROWS, BOND_STRIDE))
+    work = bond_work
     newly = 0
     for blk in range(bond_state.shape[0]):
         b0 = blk * BOND_BLOCK

@@ -7,11 +7,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 from .bond import (
-    N_WORK_ROWS,
     PAIR_BOND,
     PAIR_COLS,
     PAIR_STATUS,
@@ -78,7 +76,7 @@ def _hertz_mindlin(d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
 
 
 @njit(cache=True, error_model="numpy")
-def contact_forces(kin, body, prm, nl, hist, meta, dt):
+def contact_forces(kin, body, prm, nl, hist, meta, bond_work, dt):
     """Particle-particle Hertz-Mindlin contacts of the Verlet-list pairs, with EDEM type A rolling
     friction accumulated as ``body[ROLL] += mu_r Fn R_c`` (applied by the integrator).
 
@@ -88,6 +86,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
     intact bond with zero force; an intact bond is advanced by :func:`bond_update` and, when it
     breaks, stays broken (no new bond) until the contact spheres part; parting ends the bond and
     its record. ``meta[2]`` counts the bonds formed this way, ``meta[3]`` those broken.
+    ``bond_work`` is the bonds' scratch block (:func:`bondcal.dem.bond.new_bond_work`).
     Returns the number of bonds broken in this call.
     """
     estar = prm[P_ESTAR_PP]
@@ -100,7 +99,6 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
     law = bond_law(prm, dt)
     newly = 0
     pair_bonds = hist.T  # the bond law reads a bond's state down a column
-    work = np.empty((N_WORK_ROWS, 1)) if lifecycle else np.empty((N_WORK_ROWS, 0))
     for k in range(meta[0]):
         i = nl[k, 0]
         j = nl[k, 1]
@@ -119,7 +117,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, dt):
                 hist[k, PAIR_STATUS] = 1.0
                 meta[2] += 1
             if hist[k, PAIR_STATUS] == 1.0:
-                if bond_update(kin, body, law, i, j, pair_bonds, PAIR_BOND, k, work):
+                if bond_update(kin, body, law, i, j, pair_bonds, PAIR_BOND, k, bond_work):
                     hist[k, PAIR_STATUS] = 2.0
                     meta[3] += 1
                     newly += 1

@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .bond import PAIR_COLS, PAIR_STATUS, new_bond_state
+from .bond import PAIR_COLS, PAIR_STATUS, new_bond_state, new_bond_work
 from .integration import compute_forces, kinetic_energy, list_reach, make_body, step
 from .materials import (
     P_CONTACT_N,
@@ -66,7 +66,7 @@ def _pair_row(nl, count, i, j, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _settle(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos_build, skin,
+def _settle(kin, body, free, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, pos_build, skin,
             plat, plat_hist, outf):
     """Release a granule formed under load (the mould gone, no platens) and let it settle:
     velocity-Verlet steps with every velocity and spin reduced by ``P_SETTLE_DAMPING`` per step,
@@ -86,7 +86,7 @@ def _settle(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos
     used = 0
     vmax2 = 0.0
     for s in range(nmax):
-        nl, hist, newly = step(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta,
+        nl, hist, newly = step(kin, body, free, prm, bonds, bond_state, bond_work, broken, nl, hist, meta,
                                pos_build, skin, plat, plat_hist)
         nbroken += newly
         used += 1
@@ -119,7 +119,7 @@ def _formed_state(pos0, rad, bonds, prm):
 
     Returns
     -------
-    kin, body, free, bond_state, broken, skin, nl, hist, meta, pos_build, plat, plat_hist
+    kin, body, free, bond_state, bond_work, broken, skin, nl, hist, meta, pos_build, plat, plat_hist
         The arrays :func:`bondcal.dem.integration.step` advances (:mod:`bondcal.dem.state`),
         ``skin`` the Verlet skin (m).
     """
@@ -130,6 +130,7 @@ def _formed_state(pos0, rad, bonds, prm):
     body = make_body(rad, prm[P_RHO])
     free = np.ones(n, np.bool_)
     bond_state = new_bond_state(nb)
+    bond_work = new_bond_work()
     broken = np.zeros(nb, np.bool_)
     rmin = np.min(rad)
     skin = SKIN_FRACTION * rmin
@@ -143,7 +144,7 @@ def _formed_state(pos0, rad, bonds, prm):
     plat[PZB] = -np.inf
     plat[PZT] = np.inf
     plat_hist = np.zeros((2, n, 3))
-    return kin, body, free, bond_state, broken, skin, nl, hist, meta, pos_build, plat, plat_hist
+    return kin, body, free, bond_state, bond_work, broken, skin, nl, hist, meta, pos_build, plat, plat_hist
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -265,19 +266,19 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     scale = prm[P_FORCE_SCALE]
     lifecycle = prm[P_LIFECYCLE] > 0.0
     k_rec = max(int(prm[P_RECORD_EVERY]), 1)
-    kin, body, free, bond_state, broken, skin, nl, hist, meta, pos_build, plat, plat_hist = _formed_state(
+    kin, body, free, bond_state, bond_work, broken, skin, nl, hist, meta, pos_build, plat, plat_hist = _formed_state(
         pos0, rad, bonds, prm)
     # formation: the forces of the formed state (contact-lifecycle bonds are created here)
-    compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, plat, plat_hist, 0.0)
+    compute_forces(kin, body, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, plat, plat_hist, 0.0)
     out[O_BONDS_FORMED] = meta[2] if lifecycle else nb
     meta[2] = 0
     settle_broken = 0
     if prm[P_SETTLE_STEPS] > 0:
-        nl, hist, settle_broken = _settle(kin, body, free, prm, bonds, bond_state, broken, nl, hist,
+        nl, hist, settle_broken = _settle(kin, body, free, prm, bonds, bond_state, bond_work, broken, nl, hist,
                                           meta, pos_build, skin, plat, plat_hist, outf)
     out[O_SETTLE_BROKEN] = settle_broken
     zmin, zmax, zt0 = _place_platens(kin, rad, prm, plat, outf)
-    compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, plat, plat_hist, 0.0)
+    compute_forces(kin, body, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, plat, plat_hist, 0.0)
 
     n_cap = rec.shape[0]
     status = ST_RUNNING
@@ -297,7 +298,7 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     # hard cap on steps: the whole granule height plus the travel limits
     max_steps = int((prm[P_GAP] + (zmax - zmin) + prm[P_MAX_TRAVEL]) / (speed * dt)) + 2 * k_rec
     while status == ST_RUNNING:
-        nl, hist, newly = step(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta,
+        nl, hist, newly = step(kin, body, free, prm, bonds, bond_state, bond_work, broken, nl, hist, meta,
                                pos_build, skin, plat, plat_hist)
         steps += 1
         nbroken += newly

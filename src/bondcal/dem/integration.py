@@ -53,16 +53,17 @@ def _kick(kin, body, free, half_dt):
 
 
 @njit(cache=True, error_model="numpy")
-def compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, plat, plat_hist, dt):
-    """All forces of the current positions and (half-step) velocities; returns bonds broken."""
+def compute_forces(kin, body, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, plat, plat_hist, dt):
+    """All forces of the current positions and (half-step) velocities; returns bonds broken.
+    ``bond_work`` is the bonds' scratch block (:func:`bondcal.dem.bond.new_bond_work`)."""
     n = kin.shape[1]
     for i in range(n):
         for d in range(3):
             kin[F, i, d] = 0.0
             kin[T, i, d] = 0.0
         body[ROLL, i] = 0.0
-    newly = bond_forces(kin, body, prm, bonds, bond_state, broken, dt)
-    newly += contact_forces(kin, body, prm, nl, hist, meta, dt)
+    newly = bond_forces(kin, body, prm, bonds, bond_state, bond_work, broken, dt)
+    newly += contact_forces(kin, body, prm, nl, hist, meta, bond_work, dt)
     platen_forces(kin, body, prm, plat, plat_hist, dt)
     return newly
 
@@ -77,7 +78,7 @@ def list_reach(rad, prm, skin):
 
 
 @njit(cache=True, error_model="numpy")
-def step(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos_build, skin,
+def step(kin, body, free, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, pos_build, skin,
          plat, plat_hist):
     """One velocity-Verlet step (with rotation; spheres, so no gyroscopic term).
 
@@ -107,7 +108,7 @@ def step(kin, body, free, prm, bonds, bond_state, broken, nl, hist, meta, pos_bu
         meta[0] = cnt
         meta[1] += 1
         pos_build[:, :] = kin[X]
-    newly = compute_forces(kin, body, prm, bonds, bond_state, broken, nl, hist, meta, plat, plat_hist, dt)
+    newly = compute_forces(kin, body, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, plat, plat_hist, dt)
     _kick(kin, body, free, 0.5 * dt)
     return nl, hist, newly
 

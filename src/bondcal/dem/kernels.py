@@ -25,6 +25,7 @@ from .bond import (
     bond_forces,
     bond_state_rows,
     new_bond_state,
+    new_bond_work,
 )
 from .contact import contact_forces, platen_forces
 from .driver import (
@@ -74,6 +75,6 @@ __all__ = [
     "O_PEAK_REC", "O_REBUILDS", "O_SETTLE_BROKEN", "O_STATUS", "O_STEPS", "PAIR_BOND", "PAIR_COLS",
     "PAIR_STATUS", "PFB", "PFT", "PVZT", "PZB", "PZT", "R", "ROLL", "SKIN_FRACTION", "ST_CRUSHED",
     "ST_ENERGY", "ST_ESCAPE", "ST_FULL", "ST_NAN", "ST_NO_CRUSH", "ST_RUNNING", "T", "V", "W", "X",
-    "bond_energy", "bond_forces", "bond_state_rows", "new_bond_state", "bonded_pairs", "build_neighbours", "compress_batch", "compress_point",
+    "bond_energy", "bond_forces", "bond_state_rows", "new_bond_state", "new_bond_work", "bonded_pairs", "build_neighbours", "compress_batch", "compress_point",
     "compute_forces", "contact_forces", "kinetic_energy", "list_reach", "make_body", "platen_forces", "step",
 ]
