@@ -5,7 +5,8 @@ Parts (``--part``, repeatable; default ``perf batch scaling memory``):
 * ``perf``       one default-granule run on one core: particle-steps per second per core;
 * ``batch``      batches of 16 and 64 points on 1 and on 2 cores (``--quick``: 16 only);
 * ``scaling``    cost per particle-step on granules of about 1k, 8k and 32k spheres
-                 (a fixed number of steps of the loading phase);
+                 (a fixed number of steps of the loading phase; the least CPU time of 3 runs
+                 of each, interleaved);
 * ``memory``     peak resident memory of a batch of 256 default-granule points;
 * ``quasistatic`` the default run at the default platen speed and at half of it;
 * ``resolution`` the paper's centre point at several sphere sizes (bond radius scaled);
@@ -98,33 +99,41 @@ def part_batch(out: dict, quick: bool) -> None:
     out["batch"] = rows
 
 
-def part_scaling(out: dict, steps: int = 1500) -> None:
-    rows = []
+def part_scaling(out: dict, steps: int = 1500, repeats: int = 3) -> None:
+    """Cost per particle-step at three sizes; each size run ``repeats`` times, the sizes
+    interleaved, and the least CPU time kept (the least disturbed run on a shared machine)."""
+    from bondcal.dem.compression import bond_radius_of
+    from bondcal.dem.materials import time_step
+
+    cases = []
     for diameter in (6.1e-3, 12.2e-3, 19.4e-3):
         t = _clock()
         packing = generate_packing(diameter=diameter)
         gen_wall, _ = _since(t)
         model = resolve({"granule.diameter": diameter})
         g = granule_for(model, packing)
-        from bondcal.dem.compression import bond_radius_of
-        from bondcal.dem.materials import time_step
-
         dt = time_step(model, g.radii, bond_radius_of(model)).dt_s
         v = model["loading.platen_speed"]
         # a fixed number of steps of loading: no gap, stop after `steps` steps of travel
         m = {"granule.diameter": diameter, "loading.initial_gap": 0.0,
              "loading.max_travel": steps * v * dt}
-        t = _clock()
-        res, _ = run_compression(m, packing=packing)
-        wall, cpu = _since(t)
-        n = res.diagnostics["n_particles"]
-        ps = res.diagnostics["steps"] * n
-        rows.append({"n_particles": n, "n_bonds": res.diagnostics["n_bonds_formed"],
-                     "steps": res.diagnostics["steps"], "wall_s": wall, "cpu_s": cpu,
-                     "ns_per_particle_step_cpu": cpu / ps * 1e9, "packing_s": gen_wall})
-    for r in rows:
-        r["cost_vs_smallest"] = r["ns_per_particle_step_cpu"] / rows[0]["ns_per_particle_step_cpu"]
-    out["scaling"] = rows
+        cases.append((m, packing, gen_wall))
+    best: list[dict] = [{} for _ in cases]
+    for _ in range(repeats):
+        for k, (m, packing, gen_wall) in enumerate(cases):
+            t = _clock()
+            res, _ = run_compression(m, packing=packing)
+            wall, cpu = _since(t)
+            if best[k] and best[k]["cpu_s"] <= cpu:
+                continue
+            n = res.diagnostics["n_particles"]
+            ps = res.diagnostics["steps"] * n
+            best[k] = {"n_particles": n, "n_bonds": res.diagnostics["n_bonds_formed"],
+                       "steps": res.diagnostics["steps"], "wall_s": wall, "cpu_s": cpu,
+                       "ns_per_particle_step_cpu": cpu / ps * 1e9, "packing_s": gen_wall, "repeats": repeats}
+    for r in best:
+        r["cost_vs_smallest"] = r["ns_per_particle_step_cpu"] / best[0]["ns_per_particle_step_cpu"]
+    out["scaling"] = best
 
 
 def part_memory(out: dict, b: int = 256, quick: bool = False) -> None:
