@@ -76,9 +76,10 @@ def new_bond_state(nb):
 
 @njit(cache=True, error_model="numpy")
 def new_bond_work():
-    """The bonds' scratch block (``(N_WORK_ROWS, BOND_STRIDE)``), allocated once per run: a
-    block allocated every step is big enough for the C library to map and unmap it each time."""
-    return np.zeros((N_WORK_ROWS, BOND_STRIDE))
+    """The bonds' scratch block (``(N_WORK_ROWS + N_BOND_STATE, BOND_STRIDE)``: the work rows, then
+    room for the states of the pair table's bonds), allocated once per run: a block allocated
+    every step is big enough for the C library to map and unmap it each time."""
+    return np.zeros((N_WORK_ROWS + N_BOND_STATE, BOND_STRIDE))
 
 
 def bond_state_rows(bond_state, nb: int):
@@ -294,19 +295,30 @@ def _bond_lane(law, rotate, st, off, sb, w, wb, was_intact):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _bond_block_law(law, rotate, block_state, work, m):
-    """:func:`_bond_lane` for the ``m`` bonds of one block: states in ``block_state``, motion and
-    results in ``work`` (``rotate`` a constant per call site, so each case is one branch-free
-    loop)."""
+def _bond_block_law(law, rotate, block_state, off, work, m):
+    """:func:`_bond_lane` for the ``m`` bonds of one block: states in rows ``off..off+11`` of
+    ``block_state``, motion and results in ``work`` (``rotate`` a constant per call site, so each
+    case is one branch-free loop)."""
     for k in range(m):
-        _bond_lane(law, rotate, block_state, 0, k, work, k, work[G_WAS, k] > 0.0)
+        _bond_lane(law, rotate, block_state, off, k, work, k, work[G_WAS, k] > 0.0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def bond_block(law, block_state, off, work, m):
+    """The bond law over the ``m`` columns of a block (:func:`_bond_block_law`), one loop for
+    each value of the ``rotate`` switch (``law[8]``)."""
+    if law[8]:
+        _bond_block_law(law, True, block_state, off, work, m)
+    else:
+        _bond_block_law(law, False, block_state, off, work, m)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def bond_update(kin, body, law, i, j, st, off, sb, work):
-    """Advance one bond between ``i`` and ``j`` whose state is ``st[off:off+12, sb]`` (the pair
-    table's bonds, seen transposed), add its forces and moments to the spheres; column 0 of
-    ``work`` (``N_WORK_ROWS`` rows) is its scratch. Returns True when the bond breaks this step."""
+    """Advance one bond between ``i`` and ``j`` whose state is ``st[off:off+12, sb]``, alone, and
+    add its forces and moments to the spheres; column 0 of ``work`` is its scratch. Returns True
+    when the bond breaks this step. The block paths (:func:`bond_forces`, the pair table's
+    :func:`bondcal.dem.contact.contact_forces`) are tested bit for bit against it."""
     _bond_gather(kin, body, i, j, work, 0)
     if _bond_lane(law, law[8], st, off, sb, work, 0, True):
         _bond_scatter(kin, i, j, work, 0)
@@ -341,10 +353,7 @@ def bond_forces(kin, body, prm, bonds, bond_state, bond_work, broken, dt):
         for k in range(m):  # broken bonds too: the law then reads defined numbers
             _bond_gather(kin, body, bonds[b0 + k, 0], bonds[b0 + k, 1], work, k)
             work[G_WAS, k] = 0.0 if broken[b0 + k] else 1.0
-        if law[8]:
-            _bond_block_law(law, True, bond_state[blk], work, m)
-        else:
-            _bond_block_law(law, False, bond_state[blk], work, m)
+        bond_block(law, bond_state[blk], 0, work, m)
         for k in range(m):
             b = b0 + k
             if broken[b]:
