@@ -5,6 +5,9 @@ the compilation inside its first run. :func:`warm_kernels` runs the smallest com
 that reaches every kernel entry point: a packing of 5 spheres is generated (FIRE), bonded and
 crushed (``compress_batch``), then compacted in its mould (the ``compacted`` formation's
 kernel). Its numbers are thrown away; the kernels' results do not depend on having been warmed.
+On a fresh cache with two or more cores, a second process compiles the packing kernels while
+this one compiles the compression kernels on a packing written by hand; the full case then runs
+on what they cached.
 
 The cache lives beside the kernel files (``src/bondcal/dem/__pycache__`` for an editable
 install) unless ``NUMBA_CACHE_DIR`` says otherwise; processes started from the same environment
@@ -98,6 +101,57 @@ class WarmReport:
         return f"DEM kernels ready in {self.seconds:.1f} s: {what} ({self.cache_dir})"
 
 
+def _hand_packing():
+    """Five touching spheres of the warm-up granule's size, placed by hand (no packing kernel)."""
+    import numpy as np
+
+    from .packing import Packing
+
+    r = 0.25e-3
+    pos = np.array([[0.0, 0.0, 0.0], [2 * r, 0.0, 0.0], [-2 * r, 0.0, 0.0], [0.0, 2 * r, 0.0],
+                    [0.0, 0.0, 2 * r]])
+    return Packing(pos - pos.mean(axis=0), np.full(5, r), source="warm-up, by hand", shape="sphere")
+
+
+def warm_packing_kernels() -> None:
+    """Compile (or load) the packing kernels: generation, compaction and the pair search of the
+    warm-up granule. Run in a second process by :func:`warm_kernels` on a fresh cache, beside
+    the compression kernels' compilation, which takes the other core."""
+    from ..core.model import Model
+    from .compression import granule_for
+    from .neighbours import pairs_within
+    from .packing import compact_packing
+
+    granule = granule_for(Model(WARM_MODEL, "the warm-up case"))
+    pairs_within(granule.positions, granule.radii, 1.0)
+    compact_packing(granule.packing, 0.6, max_steps=100)
+
+
+def _start_packing_warmup():
+    """A child process running :func:`warm_packing_kernels`, or None on one core (or if it
+    cannot start: the main process then compiles everything itself)."""
+    import os
+    import subprocess
+    import sys
+
+    if (os.cpu_count() or 1) < 2:
+        return None
+    try:
+        return subprocess.Popen([sys.executable, "-c", "from bondcal.dem.warm import warm_packing_kernels as w; w()"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    except OSError:
+        return None
+
+
+def _join(helper) -> None:
+    """Wait for the packing warm-up; a failure there is only a lost head start (the main
+    process compiles what is missing), so it is not raised."""
+    try:
+        helper.communicate(timeout=900)
+    except Exception:  # noqa: BLE001 - the head start is optional; the warm-up below checks
+        helper.kill()
+
+
 def warm_kernels() -> WarmReport:
     """Compile or load every kernel of the built-in engine by running :data:`WARM_MODEL`.
 
@@ -120,6 +174,10 @@ def warm_kernels() -> WarmReport:
     h0, m0 = _cache_counts()
     t0 = time.perf_counter()
     model = Model(WARM_MODEL, "the warm-up case")
+    helper = _start_packing_warmup() if not kernels_cached() else None
+    if helper is not None:  # the compression kernels here, on a packing written by hand
+        run_batch(model, [{}], workers=1, packing=_hand_packing())
+        _join(helper)
     (res,) = run_batch(model, [{}], workers=1)
     if res.status in ("failed", "unstable"):
         raise EngineError(f"The DEM warm-up case failed: {res.message}")
