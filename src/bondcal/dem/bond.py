@@ -303,10 +303,12 @@ def _bond_block_law(law, rotate, block_state, off, work, m):
         _bond_lane(law, rotate, block_state, off, k, work, k, work[G_WAS, k] > 0.0)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def bond_block(law, block_state, off, work, m):
     """The bond law over the ``m`` columns of a block (:func:`_bond_block_law`), one loop for
-    each value of the ``rotate`` switch (``law[8]``)."""
+    each value of the ``rotate`` switch (``law[8]``). Not inlined: its two vectorised loops are
+    compiled once and called by both the formation bonds and the pair table's bonds (inlined
+    into each, they lengthened the first compilation by about half)."""
     if law[8]:
         _bond_block_law(law, True, block_state, off, work, m)
     else:
