@@ -109,14 +109,8 @@ def measured(folder: Path, contact_N: float) -> dict:
 def features_per_packing(runs: list, contact_N: float):
     """(mean, s.d.) over the packings of each feature, as ``simulated_features`` takes the mean; None
     when a run is not ok or has no crushing point."""
-    from bondcal.core.errors import InputFileError
-    from bondcal.core.features import curve_features
-
-    if not all(r.ok for r in runs):
-        return None
-    try:
-        each = [curve_features(r.travel_m, r.force_top_N, contact_threshold_N=contact_N) for r in runs]
-    except InputFileError:
+    each = bi.packing_features(runs, contact_N)
+    if each is None:
         return None
     v = np.array([[e[k] for k in FEATURES] for e in each], float)
     return v.mean(axis=0), v.std(axis=0, ddof=1) if len(each) > 1 else np.zeros(len(FEATURES))

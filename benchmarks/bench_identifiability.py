@@ -169,14 +169,21 @@ def measured_features(folder: Path, contact_N: float) -> dict:
     return {k: float(t.per_curve[k].mean()) for k in HELD_OUT_FEATURES}
 
 
-def simulated_features(runs: list, contact_N: float) -> dict | None:
-    """Mean of every held-out feature over the runs' curves; None when a run is not ok or has no
+def packing_features(runs: list, contact_N: float) -> list[dict] | None:
+    """The curve features of each run (one per packing); None when a run is not ok or has no
     crushing point for the detector (contact threshold ``contact_N``, N)."""
     if not all(r.ok for r in runs):
         return None
     try:
-        each = [curve_features(r.travel_m, r.force_top_N, contact_threshold_N=contact_N) for r in runs]
+        return [curve_features(r.travel_m, r.force_top_N, contact_threshold_N=contact_N) for r in runs]
     except InputFileError:
+        return None
+
+
+def simulated_features(runs: list, contact_N: float) -> dict | None:
+    """Mean of every held-out feature over the runs' curves (:func:`packing_features`), or None."""
+    each = packing_features(runs, contact_N)
+    if each is None:
         return None
     return {k: float(np.mean([e[k] for e in each])) for k in HELD_OUT_FEATURES}
 
