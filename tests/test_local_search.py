@@ -47,13 +47,14 @@ def test_on_an_exact_log_linear_response_the_first_point_meets_the_targets(seed)
     truth = rng.uniform(0.3, 0.7, 4)
     U = np.clip(truth + rng.uniform(-0.2, 0.2, (12, 4)), 0, 1)
     step = propose(U, f(U), np.zeros(12, int), f(truth)[0], W, 3, seed=seed, radius=1.0)
-    # the model is exact here; the step's ridge (1e-3, min_norm_step) biases it by up to ~5e-6 (3000 seeds)
+    # the model is exact here; the step's ridge (1e-3, min_norm_step) biases every point by up to
+    # ~5e-6 (first point) and ~3.3e-6 (the others), over 3000 seeds: hence 2e-5 for both
     assert np.abs(f(step.points[0])[0] / f(truth)[0] - 1).max() < 2e-5
     assert step.predicted[0] == pytest.approx(f(step.points[0])[0], rel=1e-6)
     # the others move along the null space: predicted, and truly, on the target as well (unless clipped)
     inner = [p for p in step.points[1:] if (p > 1e-9).all() and (p < 1 - 1e-9).all()]
     for p in inner:
-        assert np.abs(f(p)[0] / f(truth)[0] - 1).max() < 1e-6
+        assert np.abs(f(p)[0] / f(truth)[0] - 1).max() < 2e-5
 
 
 @settings(max_examples=40, deadline=None)
