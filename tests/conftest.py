@@ -1,6 +1,11 @@
 """Test-session set-up shared by every test file."""
 
 import pytest
+from hypothesis import settings
+
+# `make test` (and so CI) runs hypothesis with a seed derived from each test, so the same tree
+# gives the same verdict; a plain `pytest` explores fresh random examples every run.
+settings.register_profile("repeatable", derandomize=True)
 
 
 def pytest_configure(config):
