@@ -33,6 +33,6 @@ def test_the_real_entry_kernels_have_a_cache_index_numba_writes():
     from bondcal.dem import kernels
     from bondcal.dem.packing import _fire
 
-    for d in (kernels.compress_batch, _fire):  # the attribute path announce_compilation reads
+    for d in (kernels.compress_point, _fire):  # the attribute path announce_compilation reads
         assert str(d._cache._cache_file._index_path).endswith(".nbi")
         assert isinstance(d._cache._cache_file._load_index(), dict)

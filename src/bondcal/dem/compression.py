@@ -3,8 +3,9 @@
 Glue between the parameter dicts of :mod:`bondcal.core.parameters` and the kernels of
 :mod:`bondcal.dem.kernels`:
 
-* :func:`run_batch` runs B design points on one packing in one compiled call
-  (:func:`bondcal.dem.kernels.compress_batch`, parallel over the batch); points that need a
+* :func:`run_batch` runs B design points on one packing, one compiled call a point
+  (:func:`bondcal.dem.kernels.compress_point`, which releases the GIL) on ``workers`` threads,
+  each taking the next point when it is free; points that need a
   different packing (``granule.*``, ``packing.*`` structure keys) go to separate calls;
 * :func:`run_compression` runs one model, optionally with snapshots for VTK/GIF output.
 
@@ -218,7 +219,13 @@ def _prepare(base: Model, point: dict[str, Any], granule: Granule, owner: str,
 
 def _run_kernel(granule: Granule, prms: np.ndarray, workers: int | None, progress: bool,
                 snapshot_every: int = 0, n_snap: int = 0, label: str = "simulating"):
-    """Call :func:`kernels.compress_batch`; returns ``(rec, out, snapshots arrays, wall_s)``."""
+    """Call :func:`kernels.compress_point` for each row of ``prms`` (B, N_PARAMS), on up to
+    ``workers`` threads; returns ``(rec, out, outf, snapshots arrays, wall_s)``.
+
+    Each point runs the same serial code on its own arrays, so its numbers do not depend on the
+    batch it is in nor on the number of threads. Threads take the next point when they are free
+    (runs differ in length). ``prog`` (B,) holds the steps done, read while the kernels run.
+    """
     import numba
 
     b = prms.shape[0]
@@ -233,17 +240,27 @@ def _run_kernel(granule: Granule, prms: np.ndarray, workers: int | None, progres
              np.zeros((b, n_snap, nb), np.bool_), np.zeros((b, n_snap)))
     pos = np.ascontiguousarray(granule.positions)
     rad = np.ascontiguousarray(granule.radii)
-    threads = max(1, min(workers or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
+    # NUMBA_NUM_THREADS (the cores, unless set) caps the threads, as it capped numba's own
+    threads = max(1, min(workers or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS, b))
+
+    def one(i: int) -> None:
+        K.compress_point(pos, rad, granule.bonds, prms[i], rec[i], out[i], outf[i], prog[i:i + 1], snapshot_every,
+                         snaps[0][i], snaps[1][i], snaps[2][i], snaps[3][i], snaps[4][i])
 
     def call():
-        # both thread-local in numba, so set in the thread that calls the kernel
-        numba.set_num_threads(threads)
-        numba.set_parallel_chunksize(1)  # hand out batch points one at a time: runs differ in length
-        K.compress_batch(pos, rad, granule.bonds, prms, rec, out, outf, prog, snapshot_every, *snaps)
+        if threads == 1:
+            for i in range(b):
+                one(i)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(threads, thread_name_prefix="bondcal-dem") as pool:
+            for _ in pool.map(one, range(b)):  # in order: the first error is raised
+                pass
 
     from . import announce_compilation
 
-    announce_compilation(K.compress_batch)
+    announce_compilation(K.compress_point)
     t0 = time.perf_counter()
     if progress and sys.stderr.isatty():
         total = int(sum(_record_capacity(p, granule) * max(int(p[mat.P_RECORD_EVERY]), 1) for p in prms))

@@ -1,7 +1,7 @@
 """The uniaxial compression test as one compiled call: formation (and, for a granule formed under
-load, its release and settling), then loading between two platens, recording, crushing and stop;
-batched over design points with ``prange``. :mod:`bondcal.dem.compression` is the Python glue.
-State layout: :mod:`bondcal.dem.state`.
+load, its release and settling), then loading between two platens, recording, crushing and stop.
+:func:`compress_point` releases the GIL; :mod:`bondcal.dem.compression` (the Python glue) runs a
+batch of design points on threads, one point per call. State layout: :mod:`bondcal.dem.state`.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .bond import PAIR_COLS, PAIR_STATUS, new_bond_state, new_bond_work
 from .integration import compute_forces, kinetic_energy, list_reach, make_body, step
@@ -32,7 +32,7 @@ from .materials import (
 from .neighbours import build_neighbours
 from .state import N_META, PFB, PFT, PVZT, PZB, PZT, SKIN_FRACTION, F, V, W, X
 
-#: Run status codes written by :func:`compress_batch`.
+#: Run status codes written by :func:`compress_point`.
 ST_RUNNING, ST_CRUSHED, ST_NO_CRUSH, ST_NAN, ST_ENERGY, ST_ESCAPE, ST_FULL = 0, 1, 2, 3, 4, 5, 6
 #: Columns of the recorded curve.
 C_TRAVEL, C_FTOP, C_FBOT, C_KE, C_WORK, C_BROKEN = 0, 1, 2, 3, 4, 5
@@ -234,7 +234,7 @@ def _watch_crushing(prm, status, ftop, travel, nrec, contact_rec, contact_travel
     return status, contact_rec, contact_travel, peak, peak_rec, peak_travel, crushed
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, snap_pos, snap_vel,
                    snap_frc, snap_broken, snap_time):
     """Uniaxial compression of one granule between two platens.
@@ -259,6 +259,10 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     formation (:func:`_formed_state`), settling, the platens (:func:`_place_platens`), then per
     step the snapshots (:func:`_snapshot`) and per record row the checks
     (:func:`_instability`) and the crushing watch (:func:`_watch_crushing`).
+
+    It releases the GIL: a batch is one call per point, on threads
+    (:func:`bondcal.dem.compression.run_batch`). No ``prange`` over the batch: numba's parallel
+    wrapper re-optimised the whole engine once more, about 20 s of every first compilation.
     """
     nb = bonds.shape[0]
     dt = prm[P_DT]
@@ -347,19 +351,3 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     out[O_PEAK_REC] = peak_rec
     out[O_BONDS_LATER] = meta[2]
     progress[0] = steps
-
-
-@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
-def compress_batch(pos0, rad, bonds, prms, rec, out, outf, progress, snap_every, snap_pos, snap_vel,
-                   snap_frc, snap_broken, snap_time):
-    """:func:`compress_point` for each row of ``prms`` (B, N_PARAMS), in parallel over the batch.
-
-    Each point runs the same serial code on its own state, so its numbers do not depend on the
-    batch it is in nor on the number of threads. ``rec`` (B, cap, N_REC_COLS), ``out`` (B, N_OUT),
-    ``outf`` (B, N_OUTF), ``progress`` (B,) steps done (read by the caller while this runs without
-    the GIL). Snapshots
-    (leading axis B) are written when ``snap_every > 0``.
-    """
-    for b in prange(prms.shape[0]):
-        compress_point(pos0, rad, bonds, prms[b], rec[b], out[b], outf[b], progress[b:b + 1], snap_every,
-                       snap_pos[b], snap_vel[b], snap_frc[b], snap_broken[b], snap_time[b])

@@ -61,7 +61,6 @@ from .driver import (
     ST_NAN,
     ST_NO_CRUSH,
     ST_RUNNING,
-    compress_batch,
     compress_point,
 )
 from .integration import compute_forces, kinetic_energy, list_reach, make_body, step
@@ -75,6 +74,6 @@ __all__ = [
     "O_PEAK_REC", "O_REBUILDS", "O_SETTLE_BROKEN", "O_STATUS", "O_STEPS", "PAIR_BOND", "PAIR_COLS",
     "PAIR_STATUS", "PFB", "PFT", "PVZT", "PZB", "PZT", "R", "ROLL", "SKIN_FRACTION", "ST_CRUSHED",
     "ST_ENERGY", "ST_ESCAPE", "ST_FULL", "ST_NAN", "ST_NO_CRUSH", "ST_RUNNING", "T", "V", "W", "X",
-    "bond_energy", "bond_forces", "bond_state_rows", "new_bond_state", "new_bond_work", "bonded_pairs", "build_neighbours", "compress_batch", "compress_point",
+    "bond_energy", "bond_forces", "bond_state_rows", "new_bond_state", "new_bond_work", "bonded_pairs", "build_neighbours", "compress_point",
     "compute_forces", "contact_forces", "kinetic_energy", "list_reach", "make_body", "platen_forces", "step",
 ]

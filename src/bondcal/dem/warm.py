@@ -3,7 +3,7 @@
 A fresh process (a new Dask worker, the first ``bondcal simulate`` of a clone) otherwise pays
 the compilation inside its first run. :func:`warm_kernels` runs the smallest compression case
 that reaches every kernel entry point: a packing of 5 spheres is generated (FIRE), bonded and
-crushed (``compress_batch``), then compacted in its mould (the ``compacted`` formation's
+crushed (``compress_point``), then compacted in its mould (the ``compacted`` formation's
 kernel). Its numbers are thrown away; the kernels' results do not depend on having been warmed.
 On a fresh cache with two or more cores, a second process compiles the packing kernels while
 this one compiles the compression kernels on a packing written by hand; the full case then runs
@@ -33,7 +33,7 @@ def _entry_points() -> dict:
     from . import kernels as K
     from . import neighbours, packing
 
-    return {"compress_batch": K.compress_batch, "bonded_pairs": K.bonded_pairs,
+    return {"compress_point": K.compress_point, "bonded_pairs": K.bonded_pairs,
             "pairs_within_nb": neighbours.pairs_within_nb, "packing._fire": packing._fire,
             "packing._hertz_mould_fire": packing._hertz_mould_fire}
 
@@ -80,7 +80,7 @@ class WarmReport:
     loaded : int
         Kernel signatures loaded from the on-disk cache (cache hits).
     cache_dir : str
-        Folder of the cache of ``compress_batch``.
+        Folder of the cache of ``compress_point``.
     """
 
     seconds: float
@@ -187,7 +187,7 @@ def warm_kernels() -> WarmReport:
     seconds = time.perf_counter() - t0
     h1, m1 = _cache_counts()
     try:
-        cache_dir = str(K.compress_batch._cache._cache_path)
+        cache_dir = str(K.compress_point._cache._cache_path)
     except AttributeError:
         cache_dir = "no on-disk cache"
     return WarmReport(seconds, m1 - m0, h1 - h0, cache_dir)

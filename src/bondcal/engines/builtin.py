@@ -1,7 +1,7 @@
 """The built-in engine: :mod:`bondcal.dem`, batched over design points.
 
-All points of one ``evaluate`` call that share a packing run as ONE batch in one compiled call
-(numba ``prange`` over the batch, split over ``workers`` cores); each point's numbers are the same
+All points of one ``evaluate`` call that share a packing run as ONE batch over ``workers`` cores
+(one compiled, GIL-free call a point, on threads); each point's numbers are the same
 whether it runs alone or in a batch, and for any worker count.
 """
 

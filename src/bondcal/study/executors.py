@@ -334,7 +334,7 @@ class DaskExecutor:
 
             # the workers compile what numba has not cached beside the kernels (a fresh clone): say so here,
             # once, since a worker's stderr is not the user's
-            announce_compilation(kernels.compress_batch)
+            announce_compilation(kernels.compress_point)
         futures = {}
         for i, chunk in enumerate(chunks):
             fut = self.client.submit(evaluate_chunk, self.engine_name, self.engine_options, model,
