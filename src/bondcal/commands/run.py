@@ -24,9 +24,16 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _build_report(*args, **kwargs):
+    """:func:`bondcal.report.build_report`, imported when the report stage runs: it imports
+    matplotlib (about 0.8 s), which a config error or an interrupted study never needs."""
+    from ..report import build_report
+
+    return build_report(*args, **kwargs)
+
+
 def run(args) -> int:
     from ..core.errors import check_number
-    from ..report import build_report
     from ..study import PendingRuns, Study
 
     if args.workers is not None:
@@ -34,7 +41,7 @@ def run(args) -> int:
 
         check_number(args.workers, "--workers", "bondcal run", lo=1, lo_closed=True, integer=True)
         check_count(args.workers, "workers (--workers)", "bondcal run", "max_workers")
-    study = Study.from_toml(args.config, report=build_report)  # the report is the last stage
+    study = Study.from_toml(args.config, report=_build_report)  # the report is the last stage
     progress = not args.no_progress and sys.stderr.isatty()
     try:
         summary = study.run(until=args.until, from_=args.from_, executor=args.executor, workers=args.workers,

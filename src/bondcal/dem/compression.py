@@ -135,7 +135,9 @@ def _formed(packing, model: dict[str, Any]):
 def _bonds_of(packing, ratio: float) -> np.ndarray:
     if packing.n < 2:
         return np.zeros((0, 2), np.int64)
-    return K.bonded_pairs(np.ascontiguousarray(packing.positions), np.ascontiguousarray(packing.radii), ratio)
+    # writable copies: the kernels then see one array type wherever they are called from (each
+    # read-only/writable mix is one more compiled signature)
+    return K.bonded_pairs(np.array(packing.positions, order="C"), np.array(packing.radii, order="C"), ratio)
 
 
 def bond_radius_of(model: dict[str, Any]) -> float:
@@ -238,8 +240,8 @@ def _run_kernel(granule: Granule, prms: np.ndarray, workers: int | None, progres
     prog = np.zeros(b, np.int64)
     snaps = (np.zeros((b, n_snap, n, 3)), np.zeros((b, n_snap, n, 3)), np.zeros((b, n_snap, n, 3)),
              np.zeros((b, n_snap, nb), np.bool_), np.zeros((b, n_snap)))
-    pos = np.ascontiguousarray(granule.positions)
-    rad = np.ascontiguousarray(granule.radii)
+    pos = np.array(granule.positions, order="C")  # writable copies: see _bonds_of
+    rad = np.array(granule.radii, order="C")
     # NUMBA_NUM_THREADS (the cores, unless set) caps the threads, as it capped numba's own
     threads = max(1, min(workers or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS, b))
 

@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from .bond import PAIR_COLS, PAIR_STATUS, new_bond_state, new_bond_work
-from .integration import compute_forces, kinetic_energy, list_reach, make_body, step
+from .integration import compute_forces, copy_xyz, kinetic_energy, list_reach, make_body, step
 from .materials import (
     P_CONTACT_N,
     P_DROP,
@@ -65,7 +65,7 @@ def _pair_row(nl, count, i, j, n):
     return -1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _settle(kin, body, free, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, pos_build, skin,
             plat, plat_hist, outf):
     """Release a granule formed under load (the mould gone, no platens) and let it settle:
@@ -126,7 +126,7 @@ def _formed_state(pos0, rad, bonds, prm):
     n = pos0.shape[0]
     nb = bonds.shape[0]
     kin = np.zeros((5, n, 3))
-    kin[X] = pos0
+    copy_xyz(kin[X], pos0)
     body = make_body(rad, prm[P_RHO])
     free = np.ones(n, np.bool_)
     bond_state = new_bond_state(nb)
@@ -173,15 +173,16 @@ def _snapshot(kin, bonds, broken, nl, hist, meta, lifecycle, time_s, nsnap, snap
     into snapshot ``nsnap``; with contact-lifecycle bonds a bond counts as broken unless its
     pair is in the list with an intact bond."""
     n = kin.shape[1]
-    snap_pos[nsnap] = kin[X]
-    snap_vel[nsnap] = kin[V]
-    snap_frc[nsnap] = kin[F]
+    copy_xyz(snap_pos[nsnap], kin[X])
+    copy_xyz(snap_vel[nsnap], kin[V])
+    copy_xyz(snap_frc[nsnap], kin[F])
     if lifecycle:
         for b in range(bonds.shape[0]):
             k = _pair_row(nl, meta[0], bonds[b, 0], bonds[b, 1], n)
             snap_broken[nsnap, b] = k < 0 or hist[k, PAIR_STATUS] != 1.0
     else:
-        snap_broken[nsnap] = broken
+        for b in range(broken.shape[0]):  # a loop: see copy_xyz
+            snap_broken[nsnap, b] = broken[b]
     snap_time[nsnap] = time_s
 
 

@@ -68,6 +68,15 @@ def compute_forces(kin, body, prm, bonds, bond_state, bond_work, broken, nl, his
     return newly
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def copy_xyz(dst, src):
+    """``dst[:, :] = src`` for (n, 3) arrays, as a loop: numba's slice assignment compiles a
+    shape-error message formatter (about 4 s of every first compilation)."""
+    for i in range(src.shape[0]):
+        for d in range(3):
+            dst[i, d] = src[i, d]
+
+
 @njit(cache=True, error_model="numpy")
 def list_reach(rad, prm, skin):
     """Distance beyond ``r_i + r_j`` that the Verlet list covers (m): the skin, plus the reach of
@@ -107,7 +116,7 @@ def step(kin, body, free, prm, bonds, bond_state, bond_work, broken, nl, hist, m
         nl, hist, cnt = build_neighbours(kin[X], body[R], list_reach(body[R], prm, skin), nl, hist, meta[0])
         meta[0] = cnt
         meta[1] += 1
-        pos_build[:, :] = kin[X]
+        copy_xyz(pos_build, kin[X])
     newly = compute_forces(kin, body, prm, bonds, bond_state, bond_work, broken, nl, hist, meta, plat, plat_hist, dt)
     _kick(kin, body, free, 0.5 * dt)
     return nl, hist, newly
