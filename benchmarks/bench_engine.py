@@ -5,8 +5,9 @@ Parts (``--part``, repeatable; default ``perf batch scaling memory``):
 * ``perf``       one default-granule run on one core: particle-steps per second per core;
 * ``batch``      batches of 16 and 64 points on 1 and on 2 cores (``--quick``: 16 only);
 * ``scaling``    cost per particle-step on granules of about 1k, 8k and 32k spheres
-                 (a fixed number of steps of the loading phase; the least CPU time of 3 runs
-                 of each, interleaved);
+                 (a fixed number of steps of the loading phase; the least CPU time of 5 runs
+                 of each, interleaved: the 32k case is memory-bound, and other jobs on a
+                 shared host moved the least of 3 by up to 25 %);
 * ``memory``     peak resident memory of a batch of 256 default-granule points;
 * ``quasistatic`` the default run at the default platen speed and at half of it;
 * ``resolution`` the paper's centre point at several sphere sizes (bond radius scaled);
@@ -99,7 +100,7 @@ def part_batch(out: dict, quick: bool) -> None:
     out["batch"] = rows
 
 
-def part_scaling(out: dict, steps: int = 1500, repeats: int = 3) -> None:
+def part_scaling(out: dict, steps: int = 1500, repeats: int = 5) -> None:
     """Cost per particle-step at three sizes; each size run ``repeats`` times, the sizes
     interleaved, and the least CPU time kept (the least disturbed run on a shared machine)."""
     from bondcal.dem.compression import bond_radius_of
