@@ -2,9 +2,9 @@
 
 :func:`bondcal.dem.bond.bond_forces` runs the bond law in blocks of columns (gather, the law over
 a block, scatter in bond order), so that LLVM vectorises it. Its forces, torques, states and
-broken flags must be the same bits as advancing each bond alone (:func:`bond_update`, the path
-the contact-lifecycle bonds take), for every bond switch, over several blocks and with bonds
-breaking and already broken.
+broken flags must be the same bits as advancing each bond alone (:func:`bond_update`), for every
+bond switch, over several blocks and with bonds breaking and already broken; so must the
+contact-lifecycle bonds, run in blocks of pairs of the pair table.
 """
 
 from __future__ import annotations
@@ -85,3 +85,73 @@ def test_bond_table_is_bit_identical_to_one_bond_at_a_time(switch):
     np.testing.assert_array_equal(kin_a[K.F], kin_b[K.F])
     np.testing.assert_array_equal(kin_a[K.T], kin_b[K.T])
     np.testing.assert_array_equal(K.bond_state_rows(table, nb), columns.T)
+
+
+@pytest.mark.parametrize("switch", ["bondcal", "edem-legacy"])
+def test_pair_table_bonds_are_bit_identical_to_one_bond_at_a_time(switch):
+    """Contact-lifecycle bonds (in the pair table) run in blocks of pairs ahead of the contact
+    loop (:func:`bondcal.dem.contact._pair_bonds_ahead`). Spheres on a jittered lattice whose
+    contact spheres overlap but whose spheres do not touch: the pair loop adds bond forces only,
+    which one bond at a time (:func:`bond_update` in pair order) must reproduce bit for bit, with
+    new, intact, broken and parted pairs over three blocks."""
+    rng = np.random.default_rng(11)
+    model = resolve({**SWITCHES[switch], "bond.lifecycle": "contact", "packing.contact_radius_ratio": 1.2,
+                     "bond.critical_normal_stress": 2e5, "bond.critical_shear_stress": 3e5})
+    side, spacing = 9, 0.52e-3  # m; radii 0.24-0.25 mm: neighbours 1.04-1.08 radii sums apart, and
+    # the list (reach 0.26 mm) holds the face diagonals, beyond the contact spheres (parted pairs)
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), axis=-1).reshape(-1, 3) * spacing
+    n = len(grid)
+    r = rng.uniform(0.24e-3, 0.25e-3, n)
+    kin = np.zeros((5, n, 3))
+    kin[K.X] = grid + rng.uniform(-5e-6, 5e-6, (n, 3))
+    kin[K.V] = rng.normal(0.0, 0.05, (n, 3))
+    kin[K.W] = rng.normal(0.0, 50.0, (n, 3))
+    body = K.make_body(r, 1500.0)
+    nl, hist, count = K.build_neighbours(kin[K.X], body[K.R], 0.26e-3, np.zeros((0, 2), np.int64),
+                                         np.zeros((0, K.PAIR_COLS)), 0)
+    assert count > 2 * B.BOND_BLOCK
+    d = np.linalg.norm(kin[K.X, nl[:count, 1]] - kin[K.X, nl[:count, 0]], axis=1)
+    rsum = r[nl[:count, 0]] + r[nl[:count, 1]]
+    assert (d >= rsum).all()  # no Hertz contact: bond forces only
+    within = d < 1.2 * rsum
+    assert within.sum() > B.BOND_BLOCK and (~within).any()  # bonded pairs, and pairs beyond reach
+    dt = 2e-7
+    prm = mat.parameter_vector(model, dt, model["bond.radius"], 0.0)
+    rb = model["bond.radius"]
+    force, moment = 0.4 * 2e5 * np.pi * rb**2, 0.4 * 2e5 * 0.5 * np.pi * rb**4 / (2 * rb)
+    status = rng.choice([0.0, 1.0, 1.0, 1.0, 2.0], count)
+    hist[:count, K.PAIR_STATUS] = status
+    states = rng.normal(0.0, 1.0, (count, K.N_BOND_STATE)) * np.repeat([force, force, moment, moment], 3)
+    if model["bond.rotate_stored"]:
+        states[:, [1, 2, 7, 8]] = 0.0
+    states[status != 1.0] = 0.0  # new and broken records carry no bond state
+    hist[:count, K.PAIR_BOND:] = states
+    meta = np.zeros(K.N_META, np.int64)
+    meta[0] = count
+
+    kin_a, hist_a, meta_a = kin.copy(), hist.copy(), meta.copy()
+    newly_a = K.contact_forces(kin_a, body, prm, nl, hist_a, meta_a, K.new_bond_work(), dt)
+
+    kin_b, meta_b = kin.copy(), meta.copy()
+    cols = np.ascontiguousarray(hist.T)  # bond_update reads a column of state rows
+    law, work = B.bond_law(prm, dt), K.new_bond_work()
+    newly_b = 0
+    for k in range(count):
+        if not within[k]:
+            cols[:, k] = 0.0  # parted: the record ends
+            continue
+        if cols[K.PAIR_STATUS, k] == 0.0:
+            cols[K.PAIR_STATUS, k] = 1.0
+            meta_b[2] += 1
+        if cols[K.PAIR_STATUS, k] == 1.0 and B.bond_update(kin_b, body, law, nl[k, 0], nl[k, 1], cols, K.PAIR_BOND, k,
+                                                          work):
+            cols[K.PAIR_STATUS, k] = 2.0
+            meta_b[3] += 1
+            newly_b += 1
+
+    assert 0 < newly_a < (status[within] != 2.0).sum()  # some bonds broke, most did not
+    assert newly_a == newly_b
+    np.testing.assert_array_equal(meta_a, meta_b)
+    np.testing.assert_array_equal(kin_a[K.F], kin_b[K.F])
+    np.testing.assert_array_equal(kin_a[K.T], kin_b[K.T])
+    np.testing.assert_array_equal(hist_a[:count], cols.T[:count])

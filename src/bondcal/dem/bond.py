@@ -306,9 +306,10 @@ def _bond_block_law(law, rotate, block_state, off, work, m):
 @njit(cache=True, error_model="numpy")
 def bond_block(law, block_state, off, work, m):
     """The bond law over the ``m`` columns of a block (:func:`_bond_block_law`), one loop for
-    each value of the ``rotate`` switch (``law[8]``). Not inlined: its two vectorised loops are
-    compiled once, in their own module, rather than again in every caller's (which lengthened
-    the first compilation)."""
+    each value of the ``rotate`` switch (``law[8]``). Called by the formation bonds' blocks
+    (:func:`bond_forces`) and the pair table's (:func:`bondcal.dem.contact.contact_forces`). Not
+    inlined: its two vectorised loops are compiled once, in their own module, rather than again
+    in every caller's (which lengthened the first compilation by about half)."""
     if law[8]:
         _bond_block_law(law, True, block_state, off, work, m)
     else:
@@ -319,9 +320,9 @@ def bond_block(law, block_state, off, work, m):
 def bond_update(kin, body, law, i, j, st, off, sb, work):
     """Advance one bond between ``i`` and ``j`` whose state is ``st[off:off+12, sb]``, alone, and
     add its forces and moments to the spheres; column 0 of ``work`` is its scratch. Returns True
-    when the bond breaks this step. The pair table's bonds take this path
-    (:func:`bondcal.dem.contact.contact_forces`); the block path of :func:`bond_forces` is tested
-    bit for bit against it."""
+    when the bond breaks this step. The reference of the block paths: both :func:`bond_forces`
+    and the pair table's blocks (:func:`bondcal.dem.contact.contact_forces`) are tested bit for
+    bit against it (tests/test_dem_bond_table.py); the engine itself runs blocks."""
     _bond_gather(kin, body, i, j, work, 0)
     if _bond_lane(law, law[8], st, off, sb, work, 0, True):
         _bond_scatter(kin, i, j, work, 0)

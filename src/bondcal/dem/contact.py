@@ -10,13 +10,20 @@ import math
 from numba import njit
 
 from .bond import (
+    BOND_BLOCK,
+    G_WAS,
+    N_BOND_STATE,
+    N_WORK_ROWS,
+    O_INTACT,
     PAIR_BOND,
     PAIR_COLS,
     PAIR_STATUS,
+    _bond_gather,
+    _bond_scatter,
     _project_keep,
     _split_normal,
+    bond_block,
     bond_law,
-    bond_update,
     contact_point_velocity,
 )
 from .materials import (
@@ -75,6 +82,32 @@ def _hertz_mindlin(d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
     return fn, ftx, fty, ftz, hx, hy, hz
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _pair_bonds_ahead(kin, body, law, nl, hist, k0, k1, ratio, work):
+    """Advance the bonds of pairs ``k0 .. k1-1`` of the pair table ahead of the pair loop: each
+    pair within its contact spheres' reach whose bond is new or intact (status 0 or 1) gets the
+    next column of ``work`` (its motion, its state in rows ``N_WORK_ROWS..``), and the bond law
+    runs over the columns as one vectorised loop (:func:`bondcal.dem.bond.bond_block`). A bond's
+    result depends only on positions, velocities and spins, so :func:`contact_forces` adds it at its
+    place in the pair order: the same additions, in the same order, as one bond at a time."""
+    m = 0
+    for k in range(k0, k1):
+        i = nl[k, 0]
+        j = nl[k, 1]
+        dx = kin[X, j, 0] - kin[X, i, 0]
+        dy = kin[X, j, 1] - kin[X, i, 1]
+        dz = kin[X, j, 2] - kin[X, i, 2]
+        reach = ratio * (body[R, i] + body[R, j])
+        if dx * dx + dy * dy + dz * dz >= reach * reach or hist[k, PAIR_STATUS] == 2.0:
+            continue
+        _bond_gather(kin, body, i, j, work, m)
+        work[G_WAS, m] = 1.0
+        for c in range(N_BOND_STATE):
+            work[N_WORK_ROWS + c, m] = hist[k, PAIR_BOND + c]
+        m += 1
+    bond_block(law, work, N_WORK_ROWS, work, m)
+
+
 @njit(cache=True, error_model="numpy")
 def contact_forces(kin, body, prm, nl, hist, meta, bond_work, dt):
     """Particle-particle Hertz-Mindlin contacts of the Verlet-list pairs, with EDEM type A rolling
@@ -83,7 +116,8 @@ def contact_forces(kin, body, prm, nl, hist, meta, bond_work, dt):
     With contact-lifecycle bonds (``P_LIFECYCLE = 1``) the pair table ``hist`` (``PAIR_COLS``
     columns) also holds each pair's bond, as EDEM keeps a bond in its contact: a pair whose
     contact spheres (``P_CONTACT_RATIO`` x radius) overlap and that has no bond record gets an
-    intact bond with zero force; an intact bond is advanced by :func:`bond_update` and, when it
+    intact bond with zero force; an intact bond is advanced by the bond law (in blocks of pairs ahead
+    of the pair loop, :func:`_pair_bonds_ahead`) and, when it
     breaks, stays broken (no new bond) until the contact spheres part; parting ends the bond and
     its record. ``meta[2]`` counts the bonds formed this way, ``meta[3]`` those broken.
     ``bond_work`` is the bonds' scratch block (:func:`bondcal.dem.bond.new_bond_work`).
@@ -98,74 +132,84 @@ def contact_forces(kin, body, prm, nl, hist, meta, bond_work, dt):
     ratio = prm[P_CONTACT_RATIO]
     law = bond_law(prm, dt)
     newly = 0
-    pair_bonds = hist.T  # the bond law reads a bond's state down a column
-    for k in range(meta[0]):
-        i = nl[k, 0]
-        j = nl[k, 1]
-        dx = kin[X, j, 0] - kin[X, i, 0]
-        dy = kin[X, j, 1] - kin[X, i, 1]
-        dz = kin[X, j, 2] - kin[X, i, 2]
-        rsum = body[R, i] + body[R, j]
-        d2 = dx * dx + dy * dy + dz * dz
-        if lifecycle:
-            reach = ratio * rsum
-            if d2 >= reach * reach:
-                for c in range(PAIR_COLS):
-                    hist[k, c] = 0.0
+    npairs = meta[0]
+    for k0 in range(0, npairs, BOND_BLOCK):
+        k1 = min(k0 + BOND_BLOCK, npairs)
+        if lifecycle:  # the bonds of this block of pairs, ahead
+            _pair_bonds_ahead(kin, body, law, nl, hist, k0, k1, ratio, bond_work)
+        col = 0
+        for k in range(k0, k1):
+            i = nl[k, 0]
+            j = nl[k, 1]
+            dx = kin[X, j, 0] - kin[X, i, 0]
+            dy = kin[X, j, 1] - kin[X, i, 1]
+            dz = kin[X, j, 2] - kin[X, i, 2]
+            rsum = body[R, i] + body[R, j]
+            d2 = dx * dx + dy * dy + dz * dz
+            if lifecycle:
+                reach = ratio * rsum
+                if d2 >= reach * reach:
+                    for c in range(PAIR_COLS):
+                        hist[k, c] = 0.0
+                    continue
+                if hist[k, PAIR_STATUS] == 0.0:
+                    hist[k, PAIR_STATUS] = 1.0
+                    meta[2] += 1
+                if hist[k, PAIR_STATUS] == 1.0:  # its result, added at its place in the pair order
+                    for c in range(N_BOND_STATE):
+                        hist[k, PAIR_BOND + c] = bond_work[N_WORK_ROWS + c, col]
+                    if bond_work[O_INTACT, col] == 0.0:
+                        hist[k, PAIR_STATUS] = 2.0
+                        meta[3] += 1
+                        newly += 1
+                    else:
+                        _bond_scatter(kin, i, j, bond_work, col)
+                    col += 1
+            if d2 >= rsum * rsum:
+                hist[k, 0] = 0.0
+                hist[k, 1] = 0.0
+                hist[k, 2] = 0.0
                 continue
-            if hist[k, PAIR_STATUS] == 0.0:
-                hist[k, PAIR_STATUS] = 1.0
-                meta[2] += 1
-            if hist[k, PAIR_STATUS] == 1.0:
-                if bond_update(kin, body, law, i, j, pair_bonds, PAIR_BOND, k, bond_work):
-                    hist[k, PAIR_STATUS] = 2.0
-                    meta[3] += 1
-                    newly += 1
-        if d2 >= rsum * rsum:
-            hist[k, 0] = 0.0
-            hist[k, 1] = 0.0
-            hist[k, 2] = 0.0
-            continue
-        dist = math.sqrt(d2)
-        nx = dx / dist
-        ny = dy / dist
-        nz = dz / dist
-        d = rsum - dist
-        ri = body[R, i] - 0.5 * d
-        rj = body[R, j] - 0.5 * d
-        vx, vy, vz = contact_point_velocity(kin[V, j, 0] - kin[V, i, 0], kin[V, j, 1] - kin[V, i, 1],
-                                            kin[V, j, 2] - kin[V, i, 2], kin[W, i, 0], kin[W, i, 1],
-                                            kin[W, i, 2], kin[W, j, 0], kin[W, j, 1], kin[W, j, 2],
-                                            nx, ny, nz, ri, rj)
-        vn, vtx, vty, vtz = _split_normal(vx, vy, vz, nx, ny, nz)
-        rstar = body[R, i] * body[R, j] / rsum
-        mstar = body[M, i] * body[M, j] / (body[M, i] + body[M, j])
-        fn, ftx, fty, ftz, hx, hy, hz = _hertz_mindlin(
-            d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
-            hist[k, 0], hist[k, 1], hist[k, 2], nx, ny, nz, dt)
-        hist[k, 0] = hx
-        hist[k, 1] = hy
-        hist[k, 2] = hz
-        fx = -fn * nx + ftx
-        fy = -fn * ny + fty
-        fz = -fn * nz + ftz
-        kin[F, i, 0] += fx
-        kin[F, i, 1] += fy
-        kin[F, i, 2] += fz
-        kin[F, j, 0] -= fx
-        kin[F, j, 1] -= fy
-        kin[F, j, 2] -= fz
-        cx = ny * ftz - nz * fty
-        cy = nz * ftx - nx * ftz
-        cz = nx * fty - ny * ftx
-        kin[T, i, 0] += ri * cx
-        kin[T, i, 1] += ri * cy
-        kin[T, i, 2] += ri * cz
-        kin[T, j, 0] += rj * cx
-        kin[T, j, 1] += rj * cy
-        kin[T, j, 2] += rj * cz
-        body[ROLL, i] += mur * fn * ri
-        body[ROLL, j] += mur * fn * rj
+            dist = math.sqrt(d2)
+            nx = dx / dist
+            ny = dy / dist
+            nz = dz / dist
+            d = rsum - dist
+            ri = body[R, i] - 0.5 * d
+            rj = body[R, j] - 0.5 * d
+            vx, vy, vz = contact_point_velocity(kin[V, j, 0] - kin[V, i, 0], kin[V, j, 1] - kin[V, i, 1],
+                                                kin[V, j, 2] - kin[V, i, 2], kin[W, i, 0], kin[W, i, 1],
+                                                kin[W, i, 2], kin[W, j, 0], kin[W, j, 1], kin[W, j, 2],
+                                                nx, ny, nz, ri, rj)
+            vn, vtx, vty, vtz = _split_normal(vx, vy, vz, nx, ny, nz)
+            rstar = body[R, i] * body[R, j] / rsum
+            mstar = body[M, i] * body[M, j] / (body[M, i] + body[M, j])
+            fn, ftx, fty, ftz, hx, hy, hz = _hertz_mindlin(
+                d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
+                hist[k, 0], hist[k, 1], hist[k, 2], nx, ny, nz, dt)
+            hist[k, 0] = hx
+            hist[k, 1] = hy
+            hist[k, 2] = hz
+            fx = -fn * nx + ftx
+            fy = -fn * ny + fty
+            fz = -fn * nz + ftz
+            kin[F, i, 0] += fx
+            kin[F, i, 1] += fy
+            kin[F, i, 2] += fz
+            kin[F, j, 0] -= fx
+            kin[F, j, 1] -= fy
+            kin[F, j, 2] -= fz
+            cx = ny * ftz - nz * fty
+            cy = nz * ftx - nx * ftz
+            cz = nx * fty - ny * ftx
+            kin[T, i, 0] += ri * cx
+            kin[T, i, 1] += ri * cy
+            kin[T, i, 2] += ri * cz
+            kin[T, j, 0] += rj * cx
+            kin[T, j, 1] += rj * cy
+            kin[T, j, 2] += rj * cz
+            body[ROLL, i] += mur * fn * ri
+            body[ROLL, j] += mur * fn * rj
     return newly
 
 
