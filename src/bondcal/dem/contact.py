@@ -83,6 +83,16 @@ def _hertz_mindlin(d, rstar, mstar, estar, gstar, damp, mu, vn, vtx, vty, vtz,
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _pair_geometry(kin, body, nl, k):
+    """Row ``k`` of the pair list: ``(i, j, dx, dy, dz, rsum)``, the centre offset from ``i`` to
+    ``j`` (m) and the sum of their radii (m)."""
+    i = nl[k, 0]
+    j = nl[k, 1]
+    return (i, j, kin[X, j, 0] - kin[X, i, 0], kin[X, j, 1] - kin[X, i, 1], kin[X, j, 2] - kin[X, i, 2],
+            body[R, i] + body[R, j])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _pair_bonds_ahead(kin, body, law, nl, hist, k0, k1, ratio, work):
     """Advance the bonds of pairs ``k0 .. k1-1`` of the pair table ahead of the pair loop: each
     pair within its contact spheres' reach whose bond is new or intact (status 0 or 1) gets the
@@ -92,12 +102,8 @@ def _pair_bonds_ahead(kin, body, law, nl, hist, k0, k1, ratio, work):
     place in the pair order: the same additions, in the same order, as one bond at a time."""
     m = 0
     for k in range(k0, k1):
-        i = nl[k, 0]
-        j = nl[k, 1]
-        dx = kin[X, j, 0] - kin[X, i, 0]
-        dy = kin[X, j, 1] - kin[X, i, 1]
-        dz = kin[X, j, 2] - kin[X, i, 2]
-        reach = ratio * (body[R, i] + body[R, j])
+        i, j, dx, dy, dz, rsum = _pair_geometry(kin, body, nl, k)
+        reach = ratio * rsum
         if dx * dx + dy * dy + dz * dz >= reach * reach or hist[k, PAIR_STATUS] == 2.0:
             continue
         _bond_gather(kin, body, i, j, work, m)
@@ -139,12 +145,7 @@ def contact_forces(kin, body, prm, nl, hist, meta, bond_work, dt):
             _pair_bonds_ahead(kin, body, law, nl, hist, k0, k1, ratio, bond_work)
         col = 0
         for k in range(k0, k1):
-            i = nl[k, 0]
-            j = nl[k, 1]
-            dx = kin[X, j, 0] - kin[X, i, 0]
-            dy = kin[X, j, 1] - kin[X, i, 1]
-            dz = kin[X, j, 2] - kin[X, i, 2]
-            rsum = body[R, i] + body[R, j]
+            i, j, dx, dy, dz, rsum = _pair_geometry(kin, body, nl, k)
             d2 = dx * dx + dy * dy + dz * dz
             if lifecycle:
                 reach = ratio * rsum
