@@ -51,10 +51,17 @@ which every GrainLearning width is at most bondcal's on that case, and the same 
 Install: ``pip install --no-deps grainlearning==2.0.5`` (it needs numpy, scipy, scikit-learn and
 matplotlib, which bondcal's environment has).
 
+Held-out class: after the last iteration, GrainLearning's estimate (each factor's weighted median
+over that iteration's samples) is simulated on the 3.6 mm class (3 packings) and its curve features
+(``bench_identifiability.HELD_OUT_FEATURES``) are compared with the mean of that class's measured
+repeats, made as ``bench_identifiability`` makes them; bondcal's series study's errors beside
+them. ``--held-out-from GL_RESULTS.json`` does only this check for the cases of an earlier run.
+
 Usage::
 
     python benchmarks/bench_grainlearning.py --bondcal-results RESULTS.json [--cases 0,1] [--seed 0]
         [--samples 30] [--iterations 5] [--out DIR]
+    python benchmarks/bench_grainlearning.py --held-out-from GL_RESULTS.json --bondcal-results RESULTS.json
 
 Deterministic for a given seed: Halton's first set, the mixture's ``random_state = seed``, the
 engine's numbers (same for any ``workers``).
@@ -134,6 +141,30 @@ def score_iteration(coded: np.ndarray, w: np.ndarray, box: Box, truth: dict) -> 
         out[k] = {"width_fraction": float(hi - lo), "median": float(nat[1]), "ci95": [float(nat[0]), float(nat[2])],
                   "covered": bool(lo <= t[j] <= hi), "pinned": bool(hi - lo <= PINNED_WIDTH)}
     return out
+
+
+def held_out_check(a, case: int, engine, model: dict, curves: Path, runs: dict, point: dict,
+                   bondcal: dict | None) -> dict:
+    """The held-out class (3.6 mm) predicted at ``point`` (GrainLearning's estimate, SI): per
+    feature of ``bench_identifiability.HELD_OUT_FEATURES`` the relative error against the mean of
+    the class's measured repeats, made as bench_identifiability makes them; bondcal's series study's
+    errors on the same case beside them (from its results), or None."""
+    name, d = bi.class_name(SIZES_MM[HOLDOUT] * 1e-3), SIZES_MM[HOLDOUT] * 1e-3
+    contact = bi.contact_threshold_N(model)
+    bi.make_class(curves / name, runs[name], a.repeats, np.random.default_rng([a.seed, case, HOLDOUT]),
+                  a.scatter, a.noise_N)
+    measured = bi.measured_features(curves / name, contact)
+    held = bi.simulated_features(bi.engine_curves(engine, {**model, "granule.diameter": d}, point, a.packings), contact)
+    err = None if held is None else {k: abs(held[k] - measured[k]) / abs(measured[k]) for k in bi.HELD_OUT_FEATURES}
+    theirs = None if bondcal is None else bondcal["series"].get("held_out_rel_error")
+    return {"class": name, "point": point, "measured": measured, "simulated": held, "rel_error": err,
+            "within_5pct": None if err is None else bool(max(err.values()) <= bi.GOAL_HELD_OUT),
+            "bondcal_rel_error": theirs}
+
+
+def median_point(iteration: dict) -> dict:
+    """GrainLearning's estimate of one iteration: each factor's weighted median (SI)."""
+    return {k: float(iteration["factors"][k]["median"]) for k in PAPER_FACTORS}
 
 
 def run_case(a, case: int, out: Path, engine, bondcal: dict | None) -> dict:
@@ -251,6 +282,22 @@ def run_case(a, case: int, out: Path, engine, bondcal: dict | None) -> dict:
         hit = next((r for r in iters if all(r["factors"][k]["width_fraction"] <= bw[k] for k in PAPER_FACTORS)), None)
         doc["first_match"] = {"per_factor": first, "all": None if hit is None else
                               {"iteration": hit["iteration"], "runs": hit["runs"]}}
+    doc["held_out"] = held_out_check(a, case, engine, model, curves, runs, median_point(iters[-1]), bondcal)
+    return doc
+
+
+def held_out_only(a, stored: dict, out: Path, engine, bondcal: dict) -> dict:
+    """The held-out check of a case GrainLearning already ran (``--held-out-from``): the truth runs
+    and curves made again (deterministic), nothing of GrainLearning re-run."""
+    case = stored["case"]
+    sizes = [(bi.class_name(d * 1e-3), d * 1e-3) for d in SIZES_MM]
+    model = bi.base_model("builtin", a.packings)
+    truth, runs, _ = bi.class_curves(SimpleNamespace(seed=a.seed, packings=a.packings), case, engine, model, sizes)
+    if not all(math.isclose(truth[k], stored["truth"][k], rel_tol=1e-9) for k in PAPER_FACTORS):
+        raise SystemExit(f"case {case}: the truth differs from the stored GrainLearning run's")
+    doc = dict(stored)
+    doc["held_out"] = held_out_check(a, case, engine, model, out / f"case{case:02d}" / "curves", runs,
+                                     median_point(stored["iterations"][-1]), bondcal)
     return doc
 
 
@@ -283,12 +330,19 @@ def print_case(doc: dict) -> None:
         print(f"GrainLearning's widths first <= bondcal's: all five {allm}; per parameter: {per}")
     if doc["stopped_by_sigma_tol"]:
         print("GrainLearning stopped itself: its ESS-tuned sigma fell below the observation error (sigma_tol)")
+    if "held_out" in doc:
+        h = doc["held_out"]
+        fmt = lambda e: "not ok" if e is None else ", ".join(f"{100 * v:.1f}" for v in e.values()) + " %"  # noqa: E731
+        print(f"held-out class {h['class']} ({', '.join(bi.HELD_OUT_FEATURES)}): GrainLearning's last iteration's "
+              f"median {fmt(h['rel_error'])}" + ("" if h["bondcal_rel_error"] is None else
+                                                 f"; bondcal series {fmt(h['bondcal_rel_error'])}"))
     sys.stdout.flush()
 
 
 def parse(argv) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--cases", default="0,1", help="case indices, comma-separated (default 0,1)")
+    ap.add_argument("--cases", default=None, help="case indices, comma-separated (default 0,1; with "
+                    "--held-out-from: its cases)")
     ap.add_argument("--seed", type=int, default=0, help="truth of case c: default_rng([seed, c]); the mixture's seed")
     ap.add_argument("--samples", type=int, default=30, help="GrainLearning samples per iteration (default 30)")
     ap.add_argument("--iterations", type=int, default=5, help="GrainLearning iterations at most (default 5)")
@@ -302,8 +356,11 @@ def parse(argv) -> argparse.Namespace:
     ap.add_argument("--noise-N", type=float, default=0.01)
     ap.add_argument("--workers", type=int, default=2, help="built-in engine threads (numbers do not depend on it)")
     ap.add_argument("--out", default=None, help="write results.json (and the cases' curves) here")
+    ap.add_argument("--held-out-from", default=None, help="results.json of an earlier run of this benchmark: only "
+                    "the held-out check of its cases (GrainLearning is not run again)")
     a = ap.parse_args(argv)
-    a.cases = [int(c) for c in a.cases.split(",") if c.strip()]
+    a.cases_given = a.cases is not None
+    a.cases = [int(c) for c in (a.cases or "0,1").split(",") if c.strip()]
     return a
 
 
@@ -328,8 +385,20 @@ def main(argv=None) -> int:
           f"{a.samples} samples x at most {a.iterations} iterations; ess_target {a.ess_target}; "
           f"classes {SIZES_MM} mm, {SIZES_MM[HOLDOUT]} held out; {a.packings} packings", flush=True)
     docs = []
+    if a.held_out_from:
+        prev = json.loads(Path(a.held_out_from).read_text())
+        bad = {k: (prev["settings"].get(k), getattr(a, k)) for k in ("seed", "repeats", "packings", "scatter", "noise_N")
+               if prev["settings"].get(k) != getattr(a, k)}
+        if bad:
+            print(f"error: {a.held_out_from} was made with other settings: {bad}", file=sys.stderr)
+            return 2
+        stored = {d["case"]: d for d in prev["cases"] if "iterations" in d}
+        a.cases = [c for c in a.cases if c in stored] if a.cases_given else sorted(stored)
     for case in a.cases:
-        docs.append(run_case(a, case, out, engine, bondcal.get(case)))
+        if a.held_out_from:
+            docs.append(held_out_only(a, stored[case], out, engine, bondcal.get(case)))
+        else:
+            docs.append(run_case(a, case, out, engine, bondcal.get(case)))
         print_case(docs[-1])
         (out / "results.json").write_text(json.dumps({"settings": vars(a), "cases": docs}, indent=1, default=str))
     if tmp:
