@@ -167,16 +167,22 @@ def median_point(iteration: dict) -> dict:
     return {k: float(iteration["factors"][k]["median"]) for k in PAPER_FACTORS}
 
 
+def truth_runs(a, case: int, engine):
+    """The size classes, the base model and case ``case``'s truth with its runs per class
+    (``bench_identifiability.class_curves``; runs None when no draw crushes)."""
+    sizes = [(bi.class_name(d * 1e-3), d * 1e-3) for d in SIZES_MM]
+    model = bi.base_model("builtin", a.packings)
+    truth, runs, attempt = bi.class_curves(SimpleNamespace(seed=a.seed, packings=a.packings), case, engine, model, sizes)
+    return sizes, model, truth, runs, attempt
+
+
 def run_case(a, case: int, out: Path, engine, bondcal: dict | None) -> dict:
     from grainlearning import BayesianCalibration
 
-    sizes = [(bi.class_name(d * 1e-3), d * 1e-3) for d in SIZES_MM]
-    fit = [(i, name, d) for i, (name, d) in enumerate(sizes) if i != HOLDOUT]
-    model = bi.base_model("builtin", a.packings)
-    contact = bi.contact_threshold_N(model)
-    ns = SimpleNamespace(seed=a.seed, packings=a.packings)
     t0 = time.perf_counter()
-    truth, runs, attempt = bi.class_curves(ns, case, engine, model, sizes)
+    sizes, model, truth, runs, attempt = truth_runs(a, case, engine)
+    fit = [(i, name, d) for i, (name, d) in enumerate(sizes) if i != HOLDOUT]
+    contact = bi.contact_threshold_N(model)
     if runs is None:
         return {"case": case, "skipped": f"no crushing in {bi.MAX_DRAWS} draws"}
     if bondcal is not None:
@@ -290,9 +296,7 @@ def held_out_only(a, stored: dict, out: Path, engine, bondcal: dict) -> dict:
     """The held-out check of a case GrainLearning already ran (``--held-out-from``): the truth runs
     and curves made again (deterministic), nothing of GrainLearning re-run."""
     case = stored["case"]
-    sizes = [(bi.class_name(d * 1e-3), d * 1e-3) for d in SIZES_MM]
-    model = bi.base_model("builtin", a.packings)
-    truth, runs, _ = bi.class_curves(SimpleNamespace(seed=a.seed, packings=a.packings), case, engine, model, sizes)
+    _, model, truth, runs, _ = truth_runs(a, case, engine)
     if not all(math.isclose(truth[k], stored["truth"][k], rel_tol=1e-9) for k in PAPER_FACTORS):
         raise SystemExit(f"case {case}: the truth differs from the stored GrainLearning run's")
     doc = dict(stored)
