@@ -82,3 +82,34 @@ def test_bad_input(analytic_runs):
         diagnose_reach(BOX, X, Y, {"crushing_displacement_m": 0.0, "crushing_load_N": 5.0})
     with pytest.raises(ConfigError, match="at least 2 ok runs"):
         diagnose_reach(BOX, X[:1], Y[:1], {"crushing_displacement_m": 4e-4, "crushing_load_N": 5.0})
+
+
+def _cluster(scatter: float, seed: int = 4):
+    """40 analytic runs in the cube of half-side 0.1 (coded) about the box's centre, each
+    response times 1 +/- ``scatter`` (signs drawn per run and response: a DEM-like jump)."""
+    box = Box(BOX)
+    rng = np.random.default_rng(seed)
+    U = 0.4 + 0.2 * rng.random((40, 5))
+    Y = [r.responses() for r in AnalyticEngine().evaluate({}, box.points(box.decode(U)))]
+    signs = rng.choice([-1.0, 1.0], size=(40, 2))
+    Y = [{k: y[k] * (1.0 + scatter * s) for k, s in zip(RESP, row)} for y, row in zip(Y, signs)]
+    target = AnalyticEngine().responses(dict(zip(box.keys, box.decode([[0.75] * 5])[0])))
+    return box.decode(U), Y, dict(zip(RESP, target))
+
+
+def test_a_smooth_response_has_no_local_scatter():
+    X, Y, target = _cluster(0.0)
+    d = diagnose_reach(BOX, X, Y, target, tolerance=0.01)
+    assert d.reachable_in_model and d.local_scatter is not None and d.local_scatter < 1e-3
+    assert "rough" not in d.line
+
+
+def test_a_rough_response_is_named_with_its_scatter():
+    """Runs that jump by +/- 5 % about a smooth trend: neighbours differ by 0 % (same signs) or
+    about 10 % (opposite signs), half of each response's pairs each, so the eq. 7 median is near 5 %."""
+    X, Y, target = _cluster(0.05)
+    d = diagnose_reach(BOX, X, Y, target, tolerance=0.01)
+    assert d.reachable_in_model and d.best_error > 0.01
+    assert 0.02 < d.local_scatter < 0.1
+    assert "rough at the tolerance's scale" in d.line and f"{100 * d.local_scatter:.2g} %" in d.line
+    assert d.to_dict()["local_scatter"] == d.local_scatter

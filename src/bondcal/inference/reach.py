@@ -15,6 +15,13 @@ where it would meet the missed response's target, and the line gives that value 
 If no bound is active, the factor with the largest effect on the missed response is named, in
 the direction that closes the gap.
 
+When that model does meet every target inside the box, the miss is the runs', not the box's. The
+line then also gives the runs' **local scatter**: the median, over pairs of runs closer than
+:data:`SCATTER_RADIUS` coded to each other, of the eq. 7 difference between the two after the
+fitted trend is removed. A smooth response has almost none. The built-in DEM's crushing point
+flips between force peaks within a few hundredths of the box, and a scatter above the tolerance
+says that a run within it comes by chance, not by a better search.
+
 :func:`diagnose_reach` is pure. It returns None when the best verified error is within the
 tolerance, and otherwise a :class:`ReachDiagnosis` whose ``line`` is the one sentence for the CLI
 and the report.
@@ -32,6 +39,11 @@ from bondcal.core.errors import ConfigError
 from bondcal.doe.objective import eq7, normalise_weights
 from bondcal.inference.loggp import Box, ok_mask, response_matrix
 from bondcal.inference.text import factor_label, format_value, unit_of
+
+#: Runs closer than this (coded, [0, 1] per factor) are neighbours for the local scatter.
+SCATTER_RADIUS = 0.1
+#: Pairs of neighbours the local scatter needs before it is stated.
+SCATTER_MIN_PAIRS = 3
 
 
 @dataclass
@@ -62,6 +74,9 @@ class ReachDiagnosis:
         Factor -> value (SI) of the fitted model's best compromise.
     effects : dict
         Response -> factor -> coefficient b (ln Y per coded unit, half the box).
+    local_scatter : float or None
+        Median eq. 7 difference (fraction) between runs closer than :data:`SCATTER_RADIUS` coded,
+        the fitted trend removed; None with fewer than :data:`SCATTER_MIN_PAIRS` such pairs.
     """
 
     line: str
@@ -75,11 +90,12 @@ class ReachDiagnosis:
     reachable_in_model: bool
     compromise: dict = field(default_factory=dict)
     effects: dict = field(default_factory=dict)
+    local_scatter: float | None = None
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("line", "response", "factor", "direction", "at_bound",
                                               "suggested_value", "best_error", "model_error",
-                                              "reachable_in_model", "compromise", "effects")}
+                                              "reachable_in_model", "compromise", "effects", "local_scatter")}
 
 
 def fit_first_order(V: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,6 +103,36 @@ def fit_first_order(V: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarra
     A = np.hstack([np.ones((len(V), 1)), V])
     coef, *_ = np.linalg.lstsq(A, Z, rcond=None)
     return coef[0], coef[1:].T
+
+
+def local_scatter(U: np.ndarray, residuals: np.ndarray, weights: np.ndarray,
+                  radius: float = SCATTER_RADIUS) -> tuple[float | None, int]:
+    """Median eq. 7 difference between neighbouring runs, their trend removed.
+
+    Parameters
+    ----------
+    U : (n, d) array
+        Coded factors of the runs ([0, 1] over the box).
+    residuals : (n, k) array
+        ln Y of each run minus the fitted trend there.
+    weights : (k,) array
+        Eq. 7 weights (summing to 1).
+    radius : float
+        Coded distance under which two runs are neighbours.
+
+    Returns
+    -------
+    (scatter, pairs)
+        The median over neighbouring pairs of ``sum_i w_i |exp(r_pi - r_qi) - 1|`` (fraction; None
+        with fewer than :data:`SCATTER_MIN_PAIRS` pairs) and the number of pairs.
+    """
+    from scipy.spatial import cKDTree
+
+    pairs = np.array(sorted(cKDTree(U).query_pairs(radius)), dtype=int).reshape(-1, 2)
+    if len(pairs) < SCATTER_MIN_PAIRS:
+        return None, len(pairs)
+    diff = np.abs(np.expm1(residuals[pairs[:, 0]] - residuals[pairs[:, 1]])) @ weights
+    return float(np.median(diff)), len(pairs)
 
 
 def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, weights=None,
@@ -178,11 +224,17 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
     bound_txt = (f"above its upper bound {format_value(hi, fu, 3)}" if raise_it else f"below its lower bound {format_value(lo, fu, 3)}") \
         if at_bound else ("within the box" if not reachable else "")
     gap = 100.0 * (y_comp[i] - t[i]) / t[i]
+    scatter, n_pairs = local_scatter((V + 1.0) / 2.0, Z - (a + V @ B.T), w)
     if reachable:
         line = (f"No run reached the tolerance ({100 * best_error:.3g} % > {100 * tolerance:.3g} %), yet the "
                 f"fitted first-order effects meet every target inside the box (model error "
                 f"{100 * model_error:.3g} %): the target looks reachable, and more runs near that compromise "
                 "should get there.")
+        if scatter is not None and scatter > tolerance:
+            line += (f" Runs closer than {SCATTER_RADIUS:g} coded to each other differ by a median "
+                     f"{100 * scatter:.2g} % (eq. 7, {n_pairs} pairs, the trend removed): the response is rough "
+                     "at the tolerance's scale, so a run within it comes by chance, and more runs raise that "
+                     "chance; a tolerance below the scatter asks for a finer match than the model resolves.")
     else:
         line = (f"{resp} cannot be reached inside the box: the closest the fitted effects come is "
                 f"{format_value(y_comp[i], ru, 3)} against the target {format_value(t[i], ru, 3)} ({gap:+.0f} %); {verb} {fname} "
@@ -195,4 +247,4 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
     return ReachDiagnosis(line=line, response=resp, factor=key, direction="raise" if raise_it else "lower",
                           at_bound=at_bound, suggested_value=suggested, best_error=best_error,
                           model_error=model_error, reachable_in_model=reachable, compromise=compromise,
-                          effects=effects)
+                          effects=effects, local_scatter=scatter)
