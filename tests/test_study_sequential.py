@@ -458,3 +458,53 @@ def test_the_ensemble_spread_is_read_from_the_diagnostics_once_and_gives_the_log
     assert lv[0] == pytest.approx([(2e-5 / 4e-4) ** 2 / 2, (0.5 / 5.0) ** 2 / 2]) and (lv[1:] == 0).all()
     cols = spread.columns()
     assert list(cols) == list(ENSEMBLE_SD.values()) and np.isnan(cols["ensemble_sd_load_N"][1:]).all()
+
+
+def test_one_tester_curve_counts_as_a_value_in_the_likelihood():
+    """One usable curve has no s.d.: its spread is the tolerance x the value, as for targets given
+    as values, not 0 (which left only the packing spread in the intervals)."""
+    from bondcal.experiment import compute_targets
+    from bondcal.experiment.readers import Curve
+    from bondcal.study.stages.targets import TargetsOutcome
+    from bondcal.study.stages.uncertainty import target_spreads
+
+    x = np.linspace(0.0, 0.8e-3, 400)
+    f = np.where(x < 0.45e-3, 60.0 * (x / 0.45e-3) ** 1.5, 60.0 * np.exp(-(x - 0.45e-3) * 3e4))
+    res = compute_targets([Curve("one", "one.csv", x, f)])
+    tgt = TargetsOutcome({"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N},
+                         "curves", n_curves=1, detail=res)
+    sp = target_spreads(tgt, 0.01)
+    for k, v in tgt.values.items():
+        assert sp[k].n == 1 and sp[k].sd == pytest.approx(0.01 * v)
+    two = compute_targets([Curve("a", "a.csv", x, f), Curve("b", "b.csv", x * 1.02, f * 0.97)])
+    tgt2 = TargetsOutcome({"crushing_displacement_m": two.displacement_m, "crushing_load_N": two.load_N},
+                          "curves", n_curves=2, detail=two)
+    sp2 = target_spreads(tgt2, 0.01)
+    assert sp2["crushing_load_N"].n == 2 and sp2["crushing_load_N"].sd == pytest.approx(two.std_load_N)
+
+
+def test_a_study_on_one_tester_curve_reports_every_section(tmp_path, capsys):
+    """One curve: no s.d. or CI; the run, the CLI table and every report section still work, and
+    a table an earlier report wrote that this one does not is removed (no stale numbers)."""
+    x = np.linspace(0.0, 0.8e-3, 400)
+    f = np.where(x < 0.45e-3, 60.0 * (x / 0.45e-3) ** 1.5, 60.0 * np.exp(-(x - 0.45e-3) * 3e4))
+    d = tmp_path / "study"
+    p = _sequential(d)
+    (d / "one.csv").write_text("Displacement (mm),Force (N)\n"
+                               + "\n".join(f"{a * 1e3:.5f},{b:.4f}" for a, b in zip(x, f)) + "\n")
+    text = p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n",
+                                 'curves = ["one.csv"]\n')
+    assert 'curves = ["one.csv"]' in text
+    p.write_text(text)
+    assert main(["target", str(d / "one.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "n/a" in out and "1 usable curve" in out and "nan" not in out
+    (d / "report" / "tables").mkdir(parents=True)
+    (d / "report" / "tables" / "old_table.csv").write_text("a,b\n1,2\n")
+    assert main(["run", str(p), "--no-progress"]) == 0
+    html = (d / "report" / "report.html").read_text()
+    assert 'data-complete="false"' not in html and "failed:" not in html
+    assert not (d / "report" / "tables" / "old_table.csv").exists()
+    tab = pd.read_csv(d / "report" / "tables" / "targets.csv").set_index("statistic")
+    assert tab.loc["mean (target)", "crushing_load_N"] == pytest.approx(60.0, rel=0.01)
+    assert np.isnan(tab.loc["standard deviation", "crushing_load_N"])

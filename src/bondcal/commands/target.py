@@ -70,6 +70,8 @@ def register(subparsers) -> None:
 def _rich_table(result):
     from rich.table import Table
 
+    from ..experiment.targets import one_curve_note, spread_text
+
     t = Table(title=f"Crushing targets from {len(result.per_curve)} curves", title_justify="left")
     t.add_column("curve")
     t.add_column("displacement (mm)", justify="right")
@@ -81,9 +83,14 @@ def _rich_table(result):
     t.add_section()
     t.add_row(f"[bold]mean (n = {result.n})[/bold]", f"[bold]{result.displacement_m * 1e3:.3f}[/bold]",
               f"[bold]{result.load_N:.3f}[/bold]", "")
-    t.add_row("standard deviation", f"{result.std_displacement_m * 1e3:.3f}", f"{result.std_load_N:.3f}", "")
+    t.add_row("standard deviation", spread_text(result.std_displacement_m * 1e3, ".3f"),
+              spread_text(result.std_load_N, ".3f"), "")
     (dl, dh), (fl, fh) = result.ci95_displacement_m, result.ci95_load_N
-    t.add_row("95% CI of the mean", f"{dl * 1e3:.3f} .. {dh * 1e3:.3f}", f"{fl:.2f} .. {fh:.2f}", "")
+    t.add_row("95% CI of the mean", f"{spread_text(dl * 1e3, '.3f')} .. {spread_text(dh * 1e3, '.3f')}",
+              f"{spread_text(fl, '.2f')} .. {spread_text(fh, '.2f')}", "")
+    note = one_curve_note(result.n)
+    if note:
+        t.caption = note
     return t
 
 
@@ -91,6 +98,7 @@ def _rich_features(result):
     from rich.table import Table
 
     from ..core.features import FEATURES
+    from ..experiment.targets import spread_text
 
     t = Table(title=f"Curve features from {len(result.per_curve)} curves (SI)", title_justify="left")
     t.add_column("feature")
@@ -98,8 +106,8 @@ def _rich_features(result):
     for col in ("mean", "SD", "n", "95% CI of the mean"):
         t.add_column(col, justify="right")
     for r, feat in zip(result.features.itertuples(index=False), FEATURES):
-        t.add_row(feat.name, feat.unit, f"{r.mean:.5g}", f"{r.sd:.3g}", str(r.n),
-                  f"{r.ci95_low:.5g} .. {r.ci95_high:.5g}")
+        t.add_row(feat.name, feat.unit, f"{r.mean:.5g}", spread_text(r.sd, ".3g"), str(r.n),
+                  f"{spread_text(r.ci95_low, '.5g')} .. {spread_text(r.ci95_high, '.5g')}")
     return t
 
 

@@ -242,18 +242,34 @@ class TargetResult:
                          f"{r.crushing_load_N:>10.3f}  {'yes' if r.outlier else ''}")
         d_lo, d_hi = self.ci95_displacement_m
         f_lo, f_hi = self.ci95_load_N
+        ci_d = spread_text(d_lo * 1e3, ".3f") + " .. " + spread_text(d_hi * 1e3, ".3f")
+        ci_f = spread_text(f_lo, ".2f") + " .. " + spread_text(f_hi, ".2f")
         lines += [
             "-" * 66,
             f"{f'mean (n = {self.n})':<28} {self.displacement_m * 1e3:>18.3f} {self.load_N:>10.3f}",
-            f"{'standard deviation':<28} {self.std_displacement_m * 1e3:>18.3f} {self.std_load_N:>10.3f}",
-            f"{'95% CI of the mean':<28} {f'{d_lo * 1e3:.3f} .. {d_hi * 1e3:.3f}':>18} "
-            f"{f'{f_lo:.2f} .. {f_hi:.2f}':>16}",
+            f"{'standard deviation':<28} {spread_text(self.std_displacement_m * 1e3, '.3f'):>18} "
+            f"{spread_text(self.std_load_N, '.3f'):>10}",
+            f"{'95% CI of the mean':<28} {ci_d:>18} {ci_f:>16}",
         ]
+        note = one_curve_note(self.n)
+        if note:
+            lines.append(note)
         s = self.settings
         lines.append(settings_line(s))
         if self.features is not None:
             lines += ["", features_text(self)]
         return "\n".join(lines)
+
+
+def spread_text(value: float, fmt: str) -> str:
+    """``value`` formatted, or ``n/a`` where it is undefined (NaN: the SD and CI of one curve)."""
+    return "n/a" if not math.isfinite(value) else format(value, fmt)
+
+
+def one_curve_note(n: int) -> str | None:
+    """The line under a table of ``n`` usable curves when no spread can be given (n < 2)."""
+    return (f"{n} usable curve: no standard deviation or confidence interval; test more repeats "
+            "(the calibration's likelihood needs their spread)") if n < 2 else None
 
 
 def features_text(result: TargetResult) -> str:
@@ -267,7 +283,7 @@ def features_text(result: TargetResult) -> str:
     for label, col in (("mean", "mean"), ("standard deviation", "sd"), ("n", "n"),
                        ("95% CI low", "ci95_low"), ("95% CI high", "ci95_high")):
         lines.append(f"{label:<20}" + "".join(
-            f"{int(st.at[f.name, col]):>13d}" if col == "n" else f"{st.at[f.name, col]:>13.5g}"
+            f"{int(st.at[f.name, col]):>13d}" if col == "n" else f"{spread_text(st.at[f.name, col], '.5g'):>13}"
             for f in FEATURES))
     window = result.settings.get("post_peak_window_m", POST_PEAK_WINDOW_M)
     lines.append("; ".join(f"{f.symbol}: {f.name}" for f in FEATURES)

@@ -77,7 +77,19 @@ def build_report(study_dir: str | Path) -> Path:
     target = ctx.out / "report.html"
     atomic_write_text(target, doc)
     atomic_write_text(ctx.out / "problems.json", json.dumps([p.__dict__ for p in ctx.results.problems], indent=1))
+    _drop_stale(ctx)
     return target
+
+
+def _drop_stale(ctx: ReportContext) -> None:
+    """Remove the tables and figures an earlier report wrote that this one did not (a section that
+    failed or no longer applies), so that no file in ``report/`` is older than the page."""
+    keep = {ctx.out / "tables" / f"{t.name}.csv" for t in ctx.tables}
+    keep |= {p for f in ctx.figures for p in (f.png, f.svg)}
+    for sub, pattern in (("tables", "*.csv"), ("figures", "*.png"), ("figures", "*.svg")):
+        for path in (ctx.out / sub).glob(pattern):
+            if path not in keep and path.is_file():
+                path.unlink()
 
 
 def _build_section(ctx: ReportContext, sid: str, build, method: dict[str, tuple[str, tuple[str, ...]]]) -> Section:

@@ -171,7 +171,8 @@ def _target_marker(ax, target: dict | None) -> None:
     y = target.get("crushing_load_N")
     if x is None or y is None:
         return
-    std = target.get("std") or {}
+    # an s.d. may be None (one curve): no error bar then
+    std = {k: v for k, v in (target.get("std") or {}).items() if v is not None and np.isfinite(v)}
     ax.errorbar([x * 1e3], [y], xerr=[std.get("crushing_displacement_m", 0.0) * 1e3],
                 yerr=[std.get("crushing_load_N", 0.0)], fmt="D", color=TARGET, ms=6, capsize=3,
                 lw=1.2, label=f"target {x * 1e3:.3f} mm, {y:.3f} N" + (" (± 1 s.d.)" if std else ""),

@@ -73,7 +73,7 @@ def _series_table(t) -> Table:
 def _target_table(t: dict, per: pd.DataFrame | None) -> Table:
     std, ci = t.get("std") or {}, t.get("ci95") or {}
     frame = pd.DataFrame({"statistic": ["mean (target)", "standard deviation", "95 % CI half-width"],
-                          **{r: [float(t.get(r)), float(std.get(r, np.nan)), _ci_half(ci.get(r))]
+                          **{r: [float(t.get(r)), _number(std.get(r)), _ci_half(ci.get(r))]
                              for r in _features(t)}})
     src = t.get("source", "curves" if per is not None else "values")
     n = t.get("n_curves", len(per) if per is not None else None)
@@ -93,9 +93,14 @@ def _natural(text: str) -> list:
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text)]
 
 
+def _number(v: Any) -> float:
+    """``v`` as a float; NaN for None (an s.d. or CI bound of one curve is undefined)."""
+    return np.nan if v is None else float(v)
+
+
 def _ci_half(ci: Any) -> float:
     if ci is None:
         return np.nan
     if isinstance(ci, (list, tuple)) and len(ci) == 2:
-        return (float(ci[1]) - float(ci[0])) / 2
-    return float(ci)
+        return (_number(ci[1]) - _number(ci[0])) / 2
+    return _number(ci)

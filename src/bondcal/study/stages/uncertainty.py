@@ -170,8 +170,9 @@ def target_spreads(targets: "TargetsOutcome", tolerance: float, features=RESPONS
     """:class:`bondcal.inference.posterior.TargetSpread` per response: the repeats' s.d. and count (tester
     curves), or, for targets given as values (no spread known), ``tolerance`` x the value as the
     s.d. of one value: the intervals are then where the model meets the targets within about the
-    tolerance the calibration accepts. ``features``: ``[target] features`` (each beyond the
-    crushing point with its s.d. and the curves that define it)."""
+    tolerance the calibration accepts. One usable curve has no spread either, so it counts as a
+    value. ``features``: ``[target] features`` (each beyond the crushing point with its s.d. and
+    the curves that define it)."""
     from ...inference.posterior import TargetSpread
 
     if targets.series:  # each series' spread, by its columns
@@ -179,7 +180,7 @@ def target_spreads(targets: "TargetsOutcome", tolerance: float, features=RESPONS
 
         return {series_column(n, r): v for n, t in targets.series.items()
                 for r, v in target_spreads(t, tolerance, features).items()}
-    if targets.detail is not None:
+    if targets.detail is not None and int(targets.detail.n) >= 2:
         out = TargetSpread.from_targets(targets.detail)
         std, counts = targets.std or {}, targets.n or {}
         out |= {f: TargetSpread(float(targets.values[f]), float(std.get(f) or 0.0), int(counts.get(f) or 1))
