@@ -134,3 +134,16 @@ def test_default_speed_is_quasi_static():
     assert slow.crushing_displacement_m == pytest.approx(fast.crushing_displacement_m, rel=0.02)
     assert slow.crushing_load_N == pytest.approx(fast.crushing_load_N, rel=0.02)
     assert fast.diagnostics["kinetic_to_work_ratio"] < 0.05
+
+
+def test_a_granule_that_falls_apart_before_it_crushes_is_warned(small):
+    """A bond radius about 70x too small (a unit slip): nearly every bond breaks before the peak,
+    which is then that of loose spheres (higher than the bonded granule's); the run says so and
+    records the bonds broken at the peak."""
+    res = run_batch(FAST, [{"bond.radius": 3e-6}, {"bond.radius": 0.2e-3}], packing=small)
+    loose, bonded = res
+    formed = loose.diagnostics["n_bonds_formed"] + loose.diagnostics["n_bonds_formed_later"]
+    assert loose.ok and loose.diagnostics["bonds_broken_at_crushing"] >= 0.9 * formed
+    assert "fell apart before it crushed" in loose.diagnostics["warning"]
+    assert bonded.ok and bonded.diagnostics["bonds_broken_at_crushing"] < 0.9 * formed
+    assert "warning" not in bonded.diagnostics

@@ -361,6 +361,7 @@ def _result(prep: _Prepared, granule: Granule, rec: np.ndarray, out: np.ndarray,
         res.crushing_displacement_m = cp.displacement_m
         res.crushing_load_N = cp.load_N
         _indicators(res, r, origin, cp.peak_index)
+        _fell_apart(res, r, cp.peak_index, int(out[K.O_BONDS_FORMED]) + int(out[K.O_BONDS_LATER]), prep.bond_radius)
         return res
     res.status = "no-crush"
     peak = float(np.max(ftop)) if nrec else 0.0
@@ -373,6 +374,25 @@ def _result(prep: _Prepared, granule: Granule, rec: np.ndarray, out: np.ndarray,
                        f"(peak {peak:.4g} N)")
     _indicators(res, r, origin, nrec - 1)
     return res
+
+
+#: Fraction of the bonds broken at the crushing point above which the granule had fallen apart.
+FELL_APART_FRACTION = 0.9
+
+
+def _fell_apart(res: RunResult, r: np.ndarray, peak: int, formed: int, bond_radius_m: float) -> None:
+    """Record the bonds broken at the crushing point (``bonds_broken_at_crushing``) and warn when
+    nearly all were: the peak is then that of loose spheres jammed between the platens, not of
+    the bonded granule (e.g. a bond radius given in the wrong unit)."""
+    if formed <= 0 or peak < 0:
+        return
+    broken = int(r[peak, K.C_BROKEN])
+    res.diagnostics["bonds_broken_at_crushing"] = broken
+    if broken >= FELL_APART_FRACTION * formed:
+        line = (f"{broken} of {formed} bonds ({100 * broken / formed:.0f} %) were broken at the crushing point: the "
+                "granule fell apart before it crushed, and the peak is that of loose spheres between the platens; "
+                f"check bond.radius ({bond_radius_m:.4g} m) and the bond strengths")
+        res.diagnostics["warning"] = "; ".join(w for w in (res.diagnostics.get("warning"), line) if w)
 
 
 def _indicators(res: RunResult, r: np.ndarray, origin: float, upto: int) -> None:
@@ -471,6 +491,11 @@ def ensemble_result(point: dict[str, Any], members: list[RunResult],
         "ensemble_crushing_load_N": [float(v) for v in y2],
         "wall_s": float(sum(float(r.diagnostics.get("wall_s", 0.0)) for r in members)),
     })
+    warned = [(s, r.diagnostics["warning"]) for s, r in zip(seeds, members) if r.diagnostics.get("warning")]
+    if len({w for _, w in warned}) == 1 and len(warned) == len(members):
+        diag["warning"] = warned[0][1]  # the same for every packing (e.g. the bond radius)
+    elif warned:  # every packing's, not only the first's
+        diag["warning"] = "; ".join(f"packing seed {s}: {w}" for s, w in warned)
     res = RunResult(point=point, status="ok", travel_m=first.travel_m, force_top_N=first.force_top_N,
                     force_bottom_N=first.force_bottom_N, diagnostics=diag,
                     member_curves=[(r.travel_m, r.force_top_N) for r in members])
