@@ -113,3 +113,14 @@ def test_a_rough_response_is_named_with_its_scatter():
     assert 0.02 < d.local_scatter < 0.1
     assert "rough at the tolerance's scale" in d.line and f"{100 * d.local_scatter:.2g} %" in d.line
     assert d.to_dict()["local_scatter"] == d.local_scatter
+
+
+def test_units_of_series_columns_and_features_in_the_line():
+    """A series' column and a curve feature carry their SI unit into the line's values."""
+    from bondcal.inference.text import format_value, unit_of
+
+    assert unit_of("small:crushing_displacement_m", None) == "m"
+    assert unit_of("small:work_to_crushing_J", None) == "J"
+    assert unit_of("secant_stiffness_50_N_per_m", None) == "N/m"
+    assert unit_of("bond.radius", None) == "m"
+    assert format_value(0.000366, unit_of("small:crushing_displacement_m", None), 3) == "0.366 mm"

@@ -30,12 +30,19 @@ def factor_unit(key: str, units: Mapping[str, str] | None) -> str:
 
 
 def unit_of(name: str, units: Mapping[str, str] | None) -> str:
-    """SI unit of a response or a factor: ``units[name]`` when given, else that of the response,
-    else :func:`factor_unit`."""
+    """SI unit of a response, a curve feature (either also as a series' column) or a factor:
+    ``units[name]`` when given, else that of the response or feature, else :func:`factor_unit`."""
     if units and name in units:
         return units[name]
-    if name in RESPONSES:
-        return RESPONSES[name]
+    from bondcal.columns import split_series_column
+    from bondcal.core.features import FEATURES
+
+    base = split_series_column(name)[1]  # a series' column ("small:crushing_load_N") has its feature's unit
+    if base in RESPONSES:
+        return RESPONSES[base]
+    feature = next((f for f in FEATURES if f.name == base), None)
+    if feature is not None:
+        return feature.unit
     return factor_unit(name, None)
 
 
