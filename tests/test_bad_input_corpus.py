@@ -1045,3 +1045,15 @@ def test_a_forked_child_shows_what_a_fresh_process_would(tmp_path):
         assert server.run(["--version"], tmp_path)[0] == 0  # bondcal itself, after all that
     finally:
         assert server.close() == ""
+
+
+@pytest.mark.parametrize("value", [1, 5, 30.0, 100])
+def test_a_fraction_written_as_a_percentage_gets_the_hint(value):
+    """A (0, 1) key given 1-100 (1 meaning 1 %, 30 meaning 30 %) is refused with what it means."""
+    from bondcal.core.errors import ConfigError, check_number
+
+    with pytest.raises(ConfigError, match=r"must be a float in the range \(0, 1\)\. Got .* instead "
+                                          r"\(a fraction: 0\.01 is 1 %\)\.$"):
+        check_number(value, "calibration.tolerance", "study.toml", lo=0, hi=1)
+    with pytest.raises(ConfigError, match=r"instead\.$"):  # no hint for what is no percentage
+        check_number(250, "calibration.tolerance", "study.toml", lo=0, hi=1)

@@ -56,7 +56,7 @@ def test_flags_reach_the_reader(tmp_path, capsys):
     (["missing.csv"], "missing.csv: file does not exist."),
     (["nothing_*.csv"], "nothing_*.csv: no file matches this pattern."),
     (["{bad}"], "row 3, column 2 ('Load (N)', the force): 'x' is not a number."),
-    (["{bad}", "--drop-fraction", "1.2"], "The '--drop-fraction' parameter of bondcal target must be a float in the range (0, 1). Got 1.2 instead."),
+    (["{bad}", "--drop-fraction", "1.2"], "The '--drop-fraction' parameter of bondcal target must be a float in the range (0, 1). Got 1.2 instead (a fraction: 0.01 is 1 %)."),
     (["{flat}"], "curve 'flat': no crushing point: no drop of 30% after the peak"),
     (["{bad}", "--force-unit", "tonne"], "unknown force unit 'tonne'"),
     (["{bad}", "--force-column", "Kraft"], "no column named 'Kraft' for the force"),

@@ -101,5 +101,7 @@ def check_number(
     ok_lo = v >= lo if lo_closed else v > lo
     ok_hi = v <= hi if hi_closed else v < hi
     if not (ok_lo and ok_hi):
+        if lo == 0 and hi == 1 and 1 <= v <= 100:  # a fraction written as a percentage
+            raise ConfigError(f"{msg[:-1]} (a fraction: 0.01 is 1 %).")
         raise ConfigError(msg)
     return v

@@ -149,7 +149,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "calibration": {
         "method": Key("str", "paper", "'paper': the paper's workflow (screening, ascent, factorial, surrogate, inverse, verification); 'sequential': a Gaussian process proposes batches of runs in the [factors] box until one is within the tolerance (docs/calibration.md)", choices=("paper", "sequential")),
-        "tolerance": Key("float", 0.01, "eq. 7 error (fraction) a verified run must reach: the sequential method stops there, and above it `bondcal run` says the target is out of reach (exit status 4)", "", lo=0, hi=1, lo_closed=False, hi_closed=True),
+        "tolerance": Key("float", 0.01, "eq. 7 error (fraction: 0.01 is 1 %) a verified run must reach: the sequential method stops there, and above it `bondcal run` says the target is out of reach (exit status 4)", "", lo=0, hi=1, lo_closed=False, hi_closed=False),
         "spread": Key("str", "sem", "spread of the measured targets in the posterior: 'sem' (standard error of the mean of the repeats) or 'sd' (their s.d.: which parameters one granule could have)", choices=("sem", "sd")),
     },
     "sequential": {
