@@ -269,7 +269,7 @@ def spread_text(value: float, fmt: str) -> str:
 def one_curve_note(n: int) -> str | None:
     """The line under a table of ``n`` usable curves when no spread can be given (n < 2)."""
     return (f"{n} usable curve: no standard deviation or confidence interval; test more repeats "
-            "(the calibration's likelihood needs their spread)") if n < 2 else None
+            "(without them a calibration takes its tolerance as the target's spread)") if n < 2 else None
 
 
 def features_text(result: TargetResult) -> str:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from bondcal.columns import split_series_column
+from bondcal.core.features import FEATURES
 from bondcal.core.parameters import PAPER_FACTORS, PARAMETERS, RESPONSES
 
 
@@ -34,9 +36,6 @@ def unit_of(name: str, units: Mapping[str, str] | None) -> str:
     ``units[name]`` when given, else that of the response or feature, else :func:`factor_unit`."""
     if units and name in units:
         return units[name]
-    from bondcal.columns import split_series_column
-    from bondcal.core.features import FEATURES
-
     base = split_series_column(name)[1]  # a series' column ("small:crushing_load_N") has its feature's unit
     if base in RESPONSES:
         return RESPONSES[base]
