@@ -139,3 +139,17 @@ def test_design_to_anova_round_trip(tmp_path, capsys):
     assert r["coefficients"]["Intercept"] == pytest.approx(7.0)
     assert r["dummy_sum_sq"]["D1"] == pytest.approx(12 * 0.01**2)
     assert sum(r["dummy_sum_sq"].values()) == pytest.approx(r["table"]["Residual"]["sum_sq"])
+
+
+@pytest.mark.parametrize("kind", ["lhs", "sobol"])
+def test_the_same_design_command_gives_the_same_design(tmp_path, capsys, kind):
+    """No --seed means seed 0, not a random draw: a design written again for EDEM is the same."""
+    argv = ["design", kind, "--factor", "a=1:2", "--factor", "b=3:4", "--runs", "8", "--randomize"]
+    files = []
+    for i in range(2):
+        files.append(tmp_path / f"d{i}.csv")
+        assert main([*argv, "--out", str(files[-1])]) == 0
+    assert "seed 0" in capsys.readouterr().err
+    assert files[0].read_text() == files[1].read_text()
+    assert main([*argv, "--seed", "1", "--out", str(tmp_path / "d2.csv")]) == 0
+    assert (tmp_path / "d2.csv").read_text() != files[0].read_text()

@@ -41,7 +41,7 @@ def register(subparsers) -> None:
                    help="centre points (ccd: in the factorial block, default 4+4; bbd: default pyDOE's)")
     p.add_argument("--alpha", default="rotatable",
                    help="ccd axial distance: rotatable, orthogonal or a number")
-    p.add_argument("--seed", type=seed, default=None, help="random seed (lhs, sobol, run order)")
+    p.add_argument("--seed", type=seed, default=0, help="random seed (lhs, sobol, run order); the same seed gives the same design")
     p.add_argument("--randomize", action="store_true", help="randomise the run order (seeded)")
     p.add_argument("--out", default=None, metavar="FILE", help="CSV to write (default: stdout)")
     p.set_defaults(func=run)
