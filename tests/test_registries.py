@@ -43,7 +43,7 @@ def test_toy_design_is_a_cli_kind_and_a_config_value(tmp_path, capsys, toy_desig
     assert main(["design", "toy-design", "--factor", "a=0:1", "--factor", "b=2:4"]) == 0
     out = capsys.readouterr().out
     assert out.splitlines()[0].startswith("run,a,b") and len(out.splitlines()) == 13
-    assert toy_design == [{"runs": None, "seed": None}]
+    assert toy_design == [{"runs": None, "seed": 0}]  # the CLI's default seed: the same command, the same design
     p = write_study(tmp_path / "s", extra='[screening]\ndesign = "toy-design"')
     cfg = config_mod.load(p)
     assert cfg["screening"]["design"] == "toy-design"
