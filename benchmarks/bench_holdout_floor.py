@@ -39,14 +39,14 @@ from types import SimpleNamespace
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_grainlearning as bgl  # noqa: E402  (the same truth, classes and held-out class)
 import bench_identifiability as bi  # noqa: E402
 
 from bondcal.engines import get_engine  # noqa: E402
 from bondcal.inference.loggp import Box  # noqa: E402
 from bondcal.study.template import PAPER_FACTORS  # noqa: E402
 
-SIZES_MM = (3.2, 3.6, 3.98, 4.75)
-HOLDOUT = 1
+SIZES_MM, HOLDOUT = bgl.SIZES_MM, bgl.HOLDOUT
 
 
 def held_runs(engine, model: dict, d_m: float, point: dict, seeds) -> list:
@@ -109,9 +109,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-floor-") as tmp:
         for case in cases:
             t0 = time.perf_counter()
-            sizes = [(bi.class_name(d * 1e-3), d * 1e-3) for d in SIZES_MM]
-            model = bi.base_model("builtin", P)
-            truth, runs, _ = bi.class_curves(SimpleNamespace(seed=a.seed, packings=P), case, engine, model, sizes)
+            _, model, truth, runs, _ = bgl.truth_runs(SimpleNamespace(seed=a.seed, packings=P), case, engine)
             if runs is None:
                 print(f"case {case}: skipped (no crushing draw)")
                 continue
