@@ -29,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_calibration as bc  # noqa: E402
+from bench_holdout_floor import sphere_points  # noqa: E402
 
 from bondcal.inference.loggp import Box  # noqa: E402
 from bondcal.study.template import EDEM_MODEL  # noqa: E402
@@ -58,16 +59,11 @@ def main(argv=None) -> int:
         rng = np.random.default_rng([a.seed, i, 5])
         cells = []
         for r in radii:
-            U = []
-            while len(U) < a.points:
-                v = rng.standard_normal(box.d)
-                u = u0 + r * v / np.linalg.norm(v)
-                if np.all((u >= 0) & (u <= 1)):
-                    U.append(u)
-            out = engine.evaluate(box.points(box.decode(np.array(U))))
+            U = sphere_points(rng, u0, r, a.points)
+            out = engine.evaluate(box.points(box.decode(U)))
             err = np.array([np.inf if res is None else float(np.abs(np.array([res[k] for k in bc.RESP]) - t) / t @ bc.W)
                             for res, _ in out])
-            cells.append(f"{int((err < a.tolerance).sum())}/{a.points}, {100 * np.median(err):.2f} %")
+            cells.append(f"{int((err < a.tolerance).sum())}/{len(U)}, {100 * np.median(err):.2f} %")
         print(f"| {i + 1} | " + " | ".join(cells) + " |", flush=True)
     print(f"\n{engine.simulated} runs, {time.perf_counter() - t0:.0f} s")
     return 0
