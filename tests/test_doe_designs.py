@@ -142,6 +142,35 @@ def test_factor_rejects_bad_range(low, high):
         D.Factor("a", low, high)
 
 
+@pytest.mark.parametrize("low,high,match", [
+    (1e308, 1.7e308, "within"), (-1.7e308, 1.7e308, "within"),
+    (1.0, 1.0 + 1e-10, "too narrow"), (0.0, 1e-310, "too narrow"),
+])
+def test_factor_rejects_ranges_a_float_cannot_code(low, high, match):
+    with pytest.raises(ConfigError, match=match):
+        D.Factor("a", low, high)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-1e150, 1e150), st.floats(1e-8, 1.0))
+def test_any_accepted_range_gives_finite_levels_inside_it(low, frac):
+    high = low + frac * max(abs(low), 1e-300) * 2 + 1e-300
+    try:
+        f = D.Factor("a", low, high)
+    except ConfigError:
+        return  # refused up front is fine; inf levels are not
+    for design in (D.latin_hypercube([f], 5, seed=0), D.full_factorial([f], levels=4)):
+        x = design.natural["a"].to_numpy()
+        assert np.all(np.isfinite(x)) and np.all((x >= f.low) & (x <= f.high))
+        assert np.all(np.isfinite(design.coded["a"].to_numpy()))
+
+
+def test_ccd_refuses_an_infinite_axial_distance():
+    facs = [D.Factor("a", 1, 2), D.Factor("b", 1, 2)]
+    with pytest.raises(ConfigError, match="alpha"):
+        D.central_composite(facs, alpha=float("inf"))
+
+
 def test_pb_too_many_factors():
     with pytest.raises(ConfigError, match="at most 10"):
         D.plackett_burman([D.Factor(f"F{i}", 0, 1) for i in range(11)])

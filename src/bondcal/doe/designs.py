@@ -36,6 +36,10 @@ PB_GENERATORS: dict[int, tuple[int, ...]] = {
 }
 
 
+MAX_FACTOR_MAGNITUDE = 1e150  # far above any DEM parameter, far below float overflow
+MIN_RELATIVE_RANGE = 1e-9  # narrower, and levels written with 10 significant digits round together
+
+
 @dataclass(frozen=True)
 class Factor:
     """A design factor: a model parameter varied between ``low`` and ``high``.
@@ -73,6 +77,19 @@ class Factor:
         if not self.low < self.high:
             raise ConfigError(
                 f"Factor '{self.name}' needs LOW < HIGH. Got LOW={self.low:g}, HIGH={self.high:g}."
+            )
+        # Coding takes HIGH - LOW; a range wider than a float holds gives inf levels silently.
+        if max(abs(self.low), abs(self.high)) > MAX_FACTOR_MAGNITUDE:
+            raise ConfigError(
+                f"Factor '{self.name}': LOW and HIGH must lie within +-{MAX_FACTOR_MAGNITUDE:g} "
+                f"(the design's levels are computed from HIGH - LOW). "
+                f"Got LOW={self.low:g}, HIGH={self.high:g}."
+            )
+        if not self.high - self.low > MIN_RELATIVE_RANGE * max(abs(self.low), abs(self.high), 1e-300):
+            raise ConfigError(
+                f"Factor '{self.name}': the range LOW={self.low!r} to HIGH={self.high!r} is too narrow "
+                f"for its levels to differ in a design's 10 significant digits (HIGH - LOW must exceed "
+                f"{MIN_RELATIVE_RANGE:g} of the larger magnitude)."
             )
 
     @property
@@ -428,8 +445,8 @@ def central_composite(
         a = float(np.abs(coded).max()) if face == "circumscribed" else 1.0
     else:
         a = float(alpha)
-        if not a > 0:
-            raise ConfigError(f"central_composite: alpha must be > 0. Got {alpha!r}.")
+        if not 0 < a <= 100:
+            raise ConfigError(f"central_composite: alpha must be > 0 and <= 100 (coded units). Got {alpha!r}.")
         coded = ccdesign(k, center=c, alpha="r", face="circumscribed")
         axial = np.isclose(np.abs(coded).sum(axis=1), np.abs(coded).max()) & (
             np.count_nonzero(coded, axis=1) == 1
