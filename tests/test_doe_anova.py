@@ -144,3 +144,6 @@ def test_exact_fit_and_constant_response(tmp_path):
     assert pareto_chart(r, tmp_path / "p.png").stat().st_size > 1000
     with pytest.raises(ConfigError, match="same in every run"):
         screening_anova(des, np.full(12, 2.5))
+    # 0.4 twelve times: its mean is not exactly 0.4, so the sums of squares are round-off, not 0
+    with pytest.raises(ConfigError, match=r"same in every run.*\(0\.4\)"):
+        screening_anova(des, np.full(12, 0.4))

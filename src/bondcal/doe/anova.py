@@ -425,6 +425,9 @@ def _response_values(frame, response, response_name, where: str) -> tuple[np.nda
         raise ConfigError(f"{response_name} = {y[big[0]]:.4g} in run {big[0] + 1} of {where} is larger than "
                           f"{MAX_RESPONSE:.0e} in size, whose squares the ANOVA cannot add; is the value (its "
                           f"unit) right?")
+    if np.ptp(y) <= 1e-12 * np.abs(y).max():  # else round-off reads as an effect (SS -1e-31, F -0.96)
+        raise ConfigError(f"{response_name} is the same in every run of {where} ({y[0]:.6g}): no factor moves "
+                          f"it, so there is no effect to test.")
     return y, response_name
 
 
@@ -459,9 +462,6 @@ class _Fit:
         # partial (type III) SS of a 1-df term: b_j^2 / [(X'X)^-1]_jj  (= t_j^2 * MS_residual)
         self.ss_f = params[1:] ** 2 / np.diag(np.asarray(fit.normalized_cov_params))[1:]
         self.ss_model, self.ss_res, self.ss_tot = float(fit.ess), float(fit.ssr), float(fit.centered_tss)
-        if not self.ss_tot > 0:
-            raise ConfigError(f"{response_name} is the same in every run of {where}: there is no "
-                              "effect to estimate.")
         tiny = 1e-20 * self.ss_tot  # rounding noise of an exact fit
         if self.ss_res > tiny:
             self.f_model, self.p_model = float(fit.fvalue), float(fit.f_pvalue)
