@@ -124,3 +124,11 @@ def test_weights_and_hold(screening):
     assert low.held == {"X3": pytest.approx(4e5)}
     with pytest.raises(ConfigError, match="Y3"):
         steepest_ascent_path(S, facs, TARGETS, weights={"Y1": 1, "Y3": 1})
+
+
+@pytest.mark.parametrize("x5,match", [(float("inf"), r"base\[X5\]"), (float("nan"), r"base\[X5\]"),
+                                      (-5.0, "must be > 0"), (0.0, "must be > 0")])
+def test_base_outside_what_a_positive_factor_can_be_is_refused(screening, x5, match):
+    S, facs = screening
+    with pytest.raises(ConfigError, match=match):  # it gave a path of inf predictions
+        steepest_ascent_path(S, facs, TARGETS, base={**PAPER_BASE, "X5": x5})

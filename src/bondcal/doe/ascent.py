@@ -36,7 +36,7 @@ from bondcal.core.io import jsonable
 
 from .anova import ScreeningResult
 from .coding import geometric_coded, geometric_natural
-from .designs import Factor
+from .designs import MAX_FACTOR_MAGNITUDE, Factor
 from .objective import normalise_weights, relative_error, weighted_relative_error
 
 
@@ -273,6 +273,12 @@ def steepest_ascent_path(
     for k in base:
         if k not in move:
             raise ConfigError(f"base names '{k}', which does not move; moving: {', '.join(move)}.")
+    for k, v in base.items():
+        v = check_number(v, f"base[{k}]", "steepest_ascent_path")
+        if abs(v) > MAX_FACTOR_MAGNITUDE or (by_name[k].low > 0 and v <= 0):
+            raise ConfigError(f"The base value of '{k}' must be > 0 and <= {MAX_FACTOR_MAGNITUDE:g}, as over its "
+                              f"screened range {by_name[k].low:g}..{by_name[k].high:g}. Got {v:g}.")
+        base[k] = v
     base_nat = {m: float(base.get(m, by_name[m].center)) for m in move}
 
     # coded point at step 1 and the models' predictions there
