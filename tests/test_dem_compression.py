@@ -147,3 +147,16 @@ def test_a_granule_that_falls_apart_before_it_crushes_is_warned(small):
     assert "fell apart before it crushed" in loose.diagnostics["warning"]
     assert bonded.ok and bonded.diagnostics["bonds_broken_at_crushing"] < 0.9 * formed
     assert "warning" not in bonded.diagnostics
+
+
+def test_a_packing_without_bonds_is_warned(tmp_path):
+    """Loose spheres (one sphere, or a contact radius that joins none) have no crushing point of a
+    bonded granule: the run says so beside whatever peak it found."""
+    one = tmp_path / "one.csv"
+    one.write_text("x,y,z,r\n0,0,0,0.00025\n")
+    res, _ = run_compression({**FAST, "packing.file": str(one), "loading.max_travel": 5e-5})
+    assert "no bond at formation" in res.diagnostics["warning"]
+    res = run_batch({**FAST, "packing.contact_radius_ratio": 1.0}, [{}])[0]  # the generator's spheres end apart
+    assert res.diagnostics["n_bonds_formed"] == 0 and "no bond at formation" in res.diagnostics["warning"]
+    bonded = run_batch(FAST, [{}])[0]
+    assert "no bond" not in bonded.diagnostics.get("warning", "")

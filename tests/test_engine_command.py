@@ -231,7 +231,8 @@ def test_other_engines_follow_the_engine_protocol(program, tmp_path):
     from bondcal.dem.packing import Packing, save_packing_csv
     from bondcal.engines import Engine
 
-    model = resolve({"packing.file": str(save_packing_csv(Packing([[0, 0, 0]], [1e-3]), tmp_path / "p.csv"))})
+    two = Packing([[0, 0, 0], [0, 0, 2e-3]], [1e-3, 1e-3])  # touching: one bond (a bondless packing is refused)
+    model = resolve({"packing.file": str(save_packing_csv(two, tmp_path / "p.csv"))})
 
     engines = [get_engine("command", command=[sys.executable, program, "{params_json}", "{result_json}", "responses"],
                           workers=2, progress=False),

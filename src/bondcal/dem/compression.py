@@ -337,8 +337,13 @@ def _result(prep: _Prepared, granule: Granule, rec: np.ndarray, out: np.ndarray,
         "engine_version": ENGINE_VERSION,
         "packing_hash": granule.packing.sha256,
     }
-    if prep.warning:
-        diag["warning"] = prep.warning
+    warnings = [prep.warning] if prep.warning else []
+    if granule.bonds.shape[0] == 0:  # a legitimate contact check, or a packing/ratio given wrong
+        warnings.append(f"no bond at formation (packing.contact_radius_ratio = {granule.contact_radius_ratio:g}, "
+                        f"{granule.packing.n} spheres): loose spheres, not a bonded granule, so a peak is not a "
+                        "crushing point; check the packing or raise packing.contact_radius_ratio")
+    if warnings:
+        diag["warning"] = "; ".join(warnings)
     res = RunResult(point=prep.point, status="ok", travel_m=travel - origin, force_top_N=ftop.copy(),
                     force_bottom_N=fbot.copy(), diagnostics=diag)
     end_travel = float(travel[-1] - origin) if nrec else 0.0
