@@ -256,3 +256,21 @@ def test_given_candidates_replace_the_defaults_and_leave_the_stages_done(advised
     doc = json.loads(capsys.readouterr().out)
     assert [c["name"] for c in doc["candidates"]] == ["small"] and doc["step"] == 0.1 and not doc["dropped"]
     assert doc["models"]["small"] == {"granule.diameter": 3e-3}
+
+
+@pytest.mark.parametrize("diameter,builtin,match", [
+    (1e-9, False, "not larger than the granule's largest sphere"),  # a size in mm given as m, say
+    (1e9, True, "fraction spheres, above the limit"),  # the built-in engine could not afford it
+])
+def test_a_candidate_granule_no_run_can_make_exits_2_up_front(tmp_path, capsys, diameter, builtin, match):
+    d = tmp_path / "s"
+    p = write_study(d, extra=SEQUENTIAL + f'[[advise.candidate]]\nname = "odd"\n[advise.candidate.model]\n'
+                                          f'"granule.diameter" = {diameter!r}\n')
+    if builtin:
+        p.write_text(p.read_text().replace('name = "analytic"', 'name = "builtin"'))
+    for argv in (["advise", str(d)], ["run", str(d), "--no-progress"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "'odd'" in err and "granule.diameter" in err
+        assert match in err
+    assert not (d / "store.sqlite").exists()

@@ -235,7 +235,7 @@ def test_missing_file_and_bad_generator_values():
         load_packing_csv("/nonexistent/p.csv")
     with pytest.raises(BondcalError, match="'packing.sphere_radius'.*Got -0.001"):
         generate_packing(sphere_radius=-1e-3)
-    with pytest.raises(BondcalError, match="smaller than the granule"):
+    with pytest.raises(BondcalError, match="granule.diameter = 0.00398 m is not larger than the granule.s largest sphere"):
         generate_packing(sphere_radius=2.5e-3)
     with pytest.raises(BondcalError, match="'granule.shape'"):
         generate_packing(shape="cube")

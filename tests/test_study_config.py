@@ -152,3 +152,17 @@ def test_inverse_weights_are_stored_normalised_without_overflow(tmp_path):
     p = write_study(tmp_path / "s", extra="")
     p.write_text(p.read_text().replace("[inverse]\n", "[inverse]\nweights = [1e308, 1e308]\n"))
     assert load(p)["inverse"]["weights"] == [0.5, 0.5]
+
+
+def test_a_granule_smaller_than_its_spheres_is_refused_naming_the_file_and_key(tmp_path):
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import load
+
+    from study_helpers import write_study
+
+    p = write_study(tmp_path / "s", extra="")
+    text = p.read_text()
+    p.write_text(text.replace("[model]", '[model]\n"granule.diameter" = 3.98e-6', 1) if "[model]" in text
+                 else text + '\n[model]\n"granule.diameter" = 3.98e-6\n')
+    with pytest.raises(ConfigError, match=r"study\.toml \[model\]: granule\.diameter = 3\.98e-06 m is not larger"):
+        load(p)

@@ -189,6 +189,36 @@ def sphere_count(axes_m, sphere_radius_m: float, polydispersity: float) -> float
     return n if math.isfinite(n) else math.inf
 
 
+def check_granule_geometry(model: dict[str, Any], owner: str) -> None:
+    """Refuse a generated granule smaller than its largest fraction sphere (a size in mm given as
+    metres, say), naming the granule's key and value, before anything is drawn.
+
+    Parameters
+    ----------
+    model : dict
+        Validated parameters; nothing is checked when ``packing.file`` is set.
+    owner : str
+        Where the values come from, for the message (``"study.toml [model]"``).
+
+    Raises
+    ------
+    ConfigError
+        The granule's smallest half-axis (m) is not larger than ``packing.sphere_radius x (1 +
+        packing.polydispersity)``.
+    """
+    if model.get("packing.file"):
+        return
+    r = float(model["packing.sphere_radius"]) * (1.0 + float(model["packing.polydispersity"]))
+    keys = ["granule.diameter"] if model["granule.shape"] == "sphere" else ["granule.axis_x", "granule.axis_y",
+                                                                            "granule.axis_z"]
+    key = min(keys, key=lambda k: float(model[k]))
+    if r >= 0.5 * float(model[key]):
+        raise ConfigError(
+            f"{owner}: {key} = {float(model[key]):g} m is not larger than the granule's largest sphere "
+            f"(diameter {2 * r:g} m = 2 x packing.sphere_radius x (1 + packing.polydispersity)); is it in "
+            f"metres (3.98 mm = 0.00398)?")
+
+
 def check_sphere_count(shape: str, axes_m, sphere_radius_m: float, polydispersity: float, owner: str) -> None:
     """Raise :class:`ConfigError` when a generated packing would exceed the sphere limit.
 

@@ -47,7 +47,7 @@ import numba as nb
 import numpy as np
 
 from ..core.errors import ConfigError, InputFileError, check_number
-from .budget import check_sphere_count
+from .budget import check_granule_geometry, check_sphere_count
 from .neighbours import pairs_within, pairs_within_nb
 
 __all__ = [
@@ -679,11 +679,9 @@ def generate_packing(
     else:
         full = tuple(check_number(a, f"granule.axis_{c}", owner, lo=0.0, unit="m") for a, c in zip(axes, "xyz"))
     semi = np.array(full, dtype=np.float64) / 2.0
-    if r * (1.0 + p) >= semi.min():
-        raise ConfigError(
-            f"The 'packing.sphere_radius' parameter of {owner} must be smaller than the granule "
-            f"(largest sphere {r * (1 + p):g} m, smallest half-axis {semi.min():g} m). Got {r!r} instead."
-        )
+    check_granule_geometry({"granule.shape": shape, "granule.diameter": full[0], "granule.axis_x": full[0],
+                            "granule.axis_y": full[1], "granule.axis_z": full[2], "packing.sphere_radius": r,
+                            "packing.polydispersity": p}, owner)
     phi = expected_fraction(semi, r) if target_fraction is None else check_number(
         target_fraction, "target_fraction", owner, lo=0.0, hi=0.74)
     check_sphere_count(shape, full, r, p, owner)  # before anything is drawn

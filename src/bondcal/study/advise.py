@@ -108,6 +108,7 @@ def default_candidates(config: "StudyConfig") -> tuple[list[Candidate], list[dic
     to stay quasi-static (:data:`QUASI_STATIC_SPEED_M_PER_S`), dropped with why."""
     from ..engines import engine_class
     from ..engines.base import refused_keys
+    from .series import check_budget
 
     out, dropped = [], []
     cls = engine_class(config.engine_name)
@@ -125,6 +126,8 @@ def default_candidates(config: "StudyConfig") -> tuple[list[Candidate], list[dic
             continue
         try:
             cfg = config.with_model(over, f"the default candidate {name!r}")
+            if cfg.engine_name == "builtin":
+                check_budget(cfg, f"the default candidate {name!r}")
         except ConfigError as exc:
             dropped.append({"name": name, "why": str(exc)})
             continue

@@ -293,6 +293,9 @@ class StudyConfig:
         flat = flatten(dict(overrides), where=owner)
         merged = {**self.model_overrides, **flat}
         model = Model(merged, owner=owner)
+        from ..dem.budget import check_granule_geometry
+
+        check_granule_geometry(model, owner)
         check_model_keys(self.engine_name, engine_class(self.engine_name), model, self.factors, where=owner)
         return replace(self, model=model, model_overrides=merged)
 
@@ -477,6 +480,9 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
         raise ConfigError(f"{owner}: [model] must be a table of parameter keys. Got {model_overrides!r} instead.")
     model_overrides = flatten(model_overrides, where=f"{owner} [model]")
     model = Model(model_overrides, owner=f"{owner} [model]")
+    from ..dem.budget import check_granule_geometry  # here: the dem package is heavier to import
+
+    check_granule_geometry(model, f"{owner} [model]")
 
     # [factors]
     if "factors" not in raw or not raw["factors"]:
@@ -534,7 +540,11 @@ def _advise(table: Any, config: StudyConfig) -> dict[str, Any]:
             raise ConfigError(f"{owner} [[advise.candidate]] {name!r}: 'model' must be a table of parameter keys. "
                               f"Got {model!r} instead.")
         flat = flatten(model, where=f"{owner} [[advise.candidate]] {name!r} model")
-        config.with_model(flat, f"{owner} [[advise.candidate]] {name!r} model")
+        cfg = config.with_model(flat, f"{owner} [[advise.candidate]] {name!r} model")
+        if cfg.engine_name == "builtin":  # as a series: refused before any run, not at its first
+            from .series import check_budget
+
+            check_budget(cfg, f"{owner} [[advise.candidate]] {name!r}")
         out.append({"name": name, "model": flat})
     return {"candidates": out, "step": step}
 

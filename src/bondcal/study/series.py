@@ -162,15 +162,15 @@ def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Seri
     check_reader(reader, where, "reader")
     cfg.curve_paths()  # every glob matches a file: one line naming the series otherwise
     if cfg.engine_name == "builtin":
-        _check_budget(cfg, where)
+        check_budget(cfg, where)
     from ..core.io import flatten
 
     return Series(name, tuple(curves), reader, weight, flatten(dict(model_table), where=f"{where} model"), cfg)
 
 
-def _check_budget(cfg: "StudyConfig", where: str) -> None:
-    """Refuse a series' granule the built-in engine cannot afford (the sphere and step limits of
-    :mod:`bondcal.dem.budget`), before any packing is drawn."""
+def check_budget(cfg: "StudyConfig", where: str) -> None:
+    """Refuse a series' (or an advisor candidate's) granule the built-in engine cannot afford (the
+    sphere and step limits of :mod:`bondcal.dem.budget`), before any packing is drawn."""
     import numpy as np
 
     from ..dem import budget
