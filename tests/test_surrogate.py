@@ -373,3 +373,14 @@ def test_bp_takes_pso_bp_parameters_without_pso():
     pso, bp = PSOBPRegressor().get_params(), BPRegressor().get_params()
     assert set(pso) == set(bp) and {k for k in pso if pso[k] != bp[k]} == {"use_pso"}
     assert bp["use_pso"] is False and clone(BPRegressor(hidden=4)).get_params()["hidden"] == 4
+
+
+def test_r_of_fewer_than_three_points_is_undefined_not_plus_or_minus_one():
+    from bondcal.surrogate.base import pearson_r
+
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # two points correlate perfectly whatever they are
+        a, b = rng.normal(size=2), rng.normal(size=2)
+        assert abs(np.corrcoef(a, b)[0, 1]) == pytest.approx(1.0) and pearson_r(a, b) is None
+    a = rng.normal(size=20)
+    assert pearson_r(a, 2 * a + 1) == pytest.approx(1.0) and pearson_r(a, np.zeros(20)) is None

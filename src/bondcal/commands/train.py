@@ -98,6 +98,8 @@ def summary_text(model, comparison=None) -> str:
             v = m["R_by_output"][s][name]
             row += f"{(f'{v:.5f}' if v is not None else '-'):>28}"
         lines.append(row)
+    if any(m["R"][s] is None or None in m["R_by_output"][s].values() for s in sets):
+        lines.append("-: R undefined (fewer than 3 runs in the set, whose R is +-1 whatever the fit, or no spread)")
     trials = getattr(model, "hidden_trials_", None)
     if trials is not None:
         lines.append("")

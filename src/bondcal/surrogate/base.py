@@ -25,10 +25,11 @@ SPLITS = ("train", "validation", "test", "all")
 
 
 def pearson_r(a: np.ndarray, b: np.ndarray) -> float | None:
-    """Pearson correlation of two vectors (None when undefined: < 2 values or no spread)."""
+    """Pearson correlation of two vectors (None when undefined or empty of meaning: < 3 values,
+    since two points give +-1 whatever the fit, or no spread)."""
     a = np.ravel(a)
     b = np.ravel(b)
-    if a.size < 2 or np.ptp(a) == 0 or np.ptp(b) == 0:
+    if a.size < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
         return None
     return float(np.corrcoef(a, b)[0, 1])
 
