@@ -72,6 +72,11 @@ def test_the_figure_draws_the_band_from_a_stored_npz_with_members_and_none_witho
     with_band = calibrated_curve(measured, res.curve("with"), None)
     assert len(member_curves(res.curve("with"))) == 3
     assert any(lab.startswith("DEM packing band (min-max of 3 packings)") for lab in _labels(with_band))
+    # the curve drawn is the first member's; the point is the members' mean, and the legend says so
+    pt = {"crushing_displacement_m": 0.5e-3, "crushing_load_N": 40.0}
+    labels = _labels(calibrated_curve(measured, res.curve("with"), None, pt))
+    assert "DEM, calibrated parameters (packing 1 of 3, top platen)" in labels
+    assert "DEM crushing point (mean of 3 packings)" in labels
     single = calibrated_curve(measured, res.curve("single"), None)
     assert not any("band" in lab for lab in _labels(single)) and "DEM, calibrated parameters (top platen)" in \
         _labels(single)

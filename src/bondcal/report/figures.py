@@ -384,20 +384,23 @@ def calibrated_curve(measured: list[tuple[str, np.ndarray, np.ndarray]],
         mean = mean_curve([(x, f) for _n, x, f in measured]) if len(measured) > 1 else None
         if mean is not None:
             ax.plot(mean[0] * 1e3, mean[1], color="#333a45", lw=2.0, label="measured mean")
+        band = packing_band(calibrated) if calibrated is not None else None
         if calibrated is not None:
-            band = packing_band(calibrated)
             if band is not None:
                 ax.fill_between(band[0] * 1e3, band[1], band[2], color=MODEL, alpha=0.18, lw=0,
                                 label=f"DEM packing band (min-max of {band[3]} packings)")
             x = np.asarray(calibrated.get("travel_m", []))
             f = np.asarray(calibrated.get("force_top_N", []))
-            ax.plot(x * 1e3, f, color=MODEL, lw=1.8, label="DEM, calibrated parameters (top platen)")
+            # an ensemble stores its first packing's curve and the members' mean crushing point
+            which = f"packing 1 of {band[3]}, " if band is not None else ""
+            ax.plot(x * 1e3, f, color=MODEL, lw=1.8, label=f"DEM, calibrated parameters ({which}top platen)")
             if "force_bottom_N" in calibrated:
                 ax.plot(x * 1e3, calibrated["force_bottom_N"], color=MODEL, lw=0.8, ls="--",
                         alpha=0.7, label="DEM, bottom platen")
         if calibrated_point:
             ax.plot([calibrated_point["crushing_displacement_m"] * 1e3], [calibrated_point["crushing_load_N"]],
-                    "o", color=MODEL, ms=6, mfc="white", mew=1.5, label="DEM crushing point", zorder=5)
+                    "o", color=MODEL, ms=6, mfc="white", mew=1.5, zorder=5,
+                    label=f"DEM crushing point (mean of {band[3]} packings)" if band is not None else "DEM crushing point")
         if title:
             ax.set_title(title)
         _finish_force_travel(ax, target)
