@@ -487,6 +487,9 @@ def _(d):
     return ["init", str(d / "study")]
 
 
+simple("init-empty-folder-name", ["init", ""], "DIR is ''")  # an unset shell variable: not the working folder
+
+
 # ============================================================================ external engine ==
 
 

@@ -8,6 +8,8 @@ stores none of them. Partial imports are allowed; the runs not given stay pendin
 
 from __future__ import annotations
 
+import shlex
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -69,7 +71,7 @@ def run(args) -> int:
         print(f"still pending: {shown}")
     else:
         print("no run is pending")
-    print(f"next: bondcal run {config.path}")
+    print(f"next: bondcal run {shlex.quote(str(config.path))}")
     return 0
 
 

@@ -21,9 +21,15 @@ def run(args) -> int:
     from ..study.config import load
     from ..study.template import example_curves, write_study
 
+    import shlex
+
+    from ..core.errors import ConfigError
+
+    if not str(args.dir).strip():  # an unset shell variable: "" would write into the working folder
+        raise ConfigError(f"the study folder must be named: DIR is {args.dir!r}.")
     path = write_study(args.dir, args.profile, force=args.force)
     cfg = load(path)  # the written file must validate
     n = len(example_curves(args.profile))  # also a series study's, which [target] curves does not list
     print(f"{path}: study '{cfg['study']['name']}', profile {args.profile}, {n} tester curves in {path.parent / 'tests'}")
-    print(f"next: bondcal run {path}")
+    print(f"next: bondcal run {shlex.quote(str(path))}")
     return 0
