@@ -124,3 +124,18 @@ def test_units_of_series_columns_and_features_in_the_line():
     assert unit_of("secant_stiffness_50_N_per_m", None) == "N/m"
     assert unit_of("bond.radius", None) == "m"
     assert format_value(0.000366, unit_of("small:crushing_displacement_m", None), 3) == "0.366 mm"
+
+
+def test_targets_each_reachable_alone_but_not_together_are_called_a_conflict():
+    """Two responses moved alike by one factor, with targets on either side: each is inside the
+    box's range, no point meets both, and the box is not to blame."""
+    box = Box({"a": (1.0, 10.0), "b": (1.0, 10.0)})
+    U = lhs(2, 16, 3)
+    V = 2.0 * U - 1.0
+    Y = np.exp(np.column_stack([1.0 + 0.8 * V[:, 0] + 0.05 * V[:, 1], 2.0 + 0.8 * V[:, 0] - 0.05 * V[:, 1]]))
+    t = {"y1": float(np.exp(1.0 + 0.5)), "y2": float(np.exp(2.0 - 0.5))}  # v_a = +0.6 and -0.6
+    d = diagnose_reach(box, box.decode(U), Y, t, tolerance=0.01)
+    assert not d.reachable_in_model and d.model_error > 0.1
+    assert d.line.startswith("The targets cannot all be met at once inside the box") and "disagree" in d.line
+    far = diagnose_reach(box, box.decode(U), Y, {"y1": float(np.exp(1.0 + 3.0)), "y2": t["y2"]}, tolerance=0.01)
+    assert "y1 cannot be reached inside the box" in far.line  # alone out of the box's range: as before

@@ -13,7 +13,10 @@ that cannot be reached. The factor to move is the one at a bound whose outward m
 objective fastest (its gradient, the bound's multiplier). Moved alone, the fitted power law says
 where it would meet the missed response's target, and the line gives that value as "about".
 If no bound is active, the factor with the largest effect on the missed response is named, in
-the direction that closes the gap.
+the direction that closes the gap. When that response alone could be met inside the box (its
+fitted range over the box holds its target), the box is not what stops it: the targets pull
+against each other (two series, or two features, that no one set meets on this model), and the
+line says so.
 
 When that model does meet every target inside the box, the miss is the runs', not the box's. The
 line then also gives the runs' **local scatter**: the median, over pairs of runs closer than
@@ -235,6 +238,12 @@ def diagnose_reach(space, X, Y, targets: Mapping[str, float], *, status=None, we
                      f"{100 * scatter:.2g} % (eq. 7, {n_pairs} pairs, the trend removed): the response is rough "
                      "at the tolerance's scale, so a run within it comes by chance, and more runs raise that "
                      "chance; a tolerance below the scatter asks for a finer match than the model resolves.")
+    elif abs(lnT[i] - a[i]) <= np.abs(B[i]).sum():  # alone, the box gives it: the targets conflict
+        line = (f"The targets cannot all be met at once inside the box (each could be alone): at the fitted effects' "
+                f"best compromise {resp} is {format_value(y_comp[i], ru, 3)} against the target "
+                f"{format_value(t[i], ru, 3)} ({gap:+.0f} %); {verb} {fname} {bound_txt} brings it closer, "
+                f"or the targets disagree under this model (another product, test or size, or the "
+                f"granule-to-granule scatter)".replace("  ", " "))
     else:
         line = (f"{resp} cannot be reached inside the box: the closest the fitted effects come is "
                 f"{format_value(y_comp[i], ru, 3)} against the target {format_value(t[i], ru, 3)} ({gap:+.0f} %); {verb} {fname} "
