@@ -18,12 +18,11 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..study.config import load
-    from ..study.template import example_curves, write_study
-
     import shlex
 
     from ..core.errors import ConfigError
+    from ..study.config import load
+    from ..study.template import example_curves, write_study
 
     if not str(args.dir).strip():  # an unset shell variable: "" would write into the working folder
         raise ConfigError(f"the study folder must be named: DIR is {args.dir!r}.")
