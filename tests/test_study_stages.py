@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import bondcal
@@ -143,6 +143,7 @@ def test_anova_json_gives_back_the_same_result(y, exact):
 
     if exact:  # residual 0: infinite F values, written as text
         y = list(plackett_burman_matrix(12)[:, :5] @ np.array([1.0, -2.0, 0.5, 0.0, 3.0]) + 10.0)
+    assume(np.ptp(y) > 1e-9 * max(y))  # a response equal in every run is refused (test_doe_anova)
     fit = _paper_anova(np.array(y))
     back = ScreeningResult.from_dict(json.loads(json.dumps(fit.to_dict())))
     assert back.to_text() == fit.to_text() and back.to_html() == fit.to_html()
