@@ -209,6 +209,10 @@ def _write(tmp_path, text, name="bad.csv"):
     ("Extension (mm),Load (N)\n0,0\n0.1,abc\n0.2,0\n", r"bad\.csv, row 3, column 2 \('Load \(N\)'.*'abc' is not a number"),
     ("Extension (mm),Load (N)\n0,0\n0.1,\n0.2,0\n", r"row 3, column 2 .*an empty cell"),
     ("Extension (mm),Load (N)\n0,0\n0.1,nan\n0.2,0\n", r"row 3, column 2 .*'nan' is not a number"),
+    # a number beyond the float range, written or after the unit conversion, is not infinity
+    ("Extension (mm),Load (N)\n0,0\n0.1,1e400\n0.2,0\n", r"row 3, column 2 .*'1e400' is beyond the range"),
+    ("Weg (mm);Kraft (N)\n0;0\n0,1;-2,5E+309\n0,2;0\n", r"row 3, column 2 .*'-2,5E\+309' is beyond the range"),
+    ("Extension (mm),Load (kN)\n0,0\n0.1,1e306\n0.2,0\n", r"row 3, column 2 \('Load \(kN\)'.*1e\+306 kN is beyond"),
     ("Extension (mm),Time (s)\n0,0\n0.1,1\n", r"row 1: no force column found .*--force-column"),
     ("Time (s),Load (N)\n0,0\n0.1,1\n", r"row 1: no displacement column found"),
     ("Extension (mm),Load (N),Force (N)\n0,0,0\n0.1,1,1\n", r"columns 2 \('Load \(N\)'\) and 3 \('Force \(N\)'\) all look like the force"),

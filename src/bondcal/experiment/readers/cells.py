@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import re
 from pathlib import Path
 
@@ -122,7 +123,11 @@ def _data_like(row: list[str]) -> bool:
 
 
 def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: str) -> np.ndarray:
-    """Convert a column of cells to floats; errors name row, column and value."""
+    """Convert a column of cells to floats; errors name row, column and value.
+
+    A cell must be a finite number: empty cells, text, ``nan``/``inf`` and numbers beyond the
+    float range (``1e400``, which would be read as infinity) are refused.
+    """
     arr = np.asarray(cells, dtype=str)
     if any("," in c for c in cells[:50]) or any("," in c for c in cells[-50:]):
         arr = np.char.replace(arr, ",", ".")
@@ -135,8 +140,12 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
     for k, c in zip(rows_no, cells):
         if not _is_number(c) or c.lower() in ("nan", "inf", "-inf"):
             what = "an empty cell" if not c else f"'{c}' is not a number"
-            raise InputFileError(f"{path}, row {k + 1}, column {col.index + 1} "
-                                 f"('{row_cell_text(col)}', the {role}): {what}.")
+        elif not math.isfinite(float(c.replace(",", "."))):  # 1e400: overflows to inf
+            what = f"'{c}' is beyond the range of a number (about ±1.8e308)"
+        else:
+            continue
+        raise InputFileError(f"{path}, row {k + 1}, column {col.index + 1} "
+                             f"('{row_cell_text(col)}', the {role}): {what}.")
     raise AssertionError("a cell failed to convert but looks numeric")
 
 

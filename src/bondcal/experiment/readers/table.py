@@ -362,6 +362,23 @@ def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
 
 
 
+def _in_si(values: np.ndarray, scale: float, col: _Column, unit: str, role: str, rows_no, path):
+    """``values`` (in ``unit``) times ``scale``: in metres or newtons, every one finite.
+
+    A value near the float limit can overflow when converted (``1e306`` kN is 1e309 N, which is
+    infinity); that is refused naming the file row, the column and the value.
+    """
+    with np.errstate(over="ignore"):
+        out = values * scale
+    bad = np.flatnonzero(~np.isfinite(out))
+    if bad.size:
+        k = int(bad[0])
+        raise InputFileError(f"{path}, row {int(rows_no[k]) + 1}, column {col.index + 1} "
+                             f"('{row_cell_text(col)}', the {role}): {values[k]:g} {unit} is beyond "
+                             f"the range of a number in SI units.")
+    return out
+
+
 def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) -> list[Curve]:
     # rows of this group: trailing rows where the group is empty are the end of a shorter specimen
     idx = block.row_indices([dc.index, fc.index])
@@ -386,8 +403,8 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
                                      f"('{c.name}'); give it with {flag} ({known}).")
             raise InputFileError(f"{path}: unknown {role} unit '{unit}' in column {c.index + 1} "
                                  f"('{c.name}'); known: {known}, or give {flag}.")
-    x = convert(dc, "displacement") * dscale
-    f = convert(fc, "force") * fscale
+    x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
+    f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     t = None
     if tc is not None and _scale(tc.unit or "s", TIME_UNITS) is not None:
         try:
