@@ -127,6 +127,44 @@ def test_decimal_comma_semicolon_and_specimen_column(tmp_path):
     np.testing.assert_allclose(b.force_N, [0.0, 4.0])
 
 
+def _workbook(path, sheets):
+    import pandas as pd
+
+    with pd.ExcelWriter(path) as wr:
+        for name, frame in sheets.items():
+            pd.DataFrame(frame).to_excel(wr, sheet_name=name, index=False)
+    return path
+
+
+def test_a_workbook_gives_a_curve_per_sheet_and_skips_settings_and_results(tmp_path):
+    rng = np.random.default_rng(3)
+    curves = {f"Specimen {k}": (np.sort(rng.uniform(0, 0.6, 40)), rng.uniform(0, 60, 40)) for k in (1, 2, 3)}
+    sheets = {"Settings": {"Key": ["Operator", "Speed"], "Value": ["Jane", "0.05 mm/s"]},
+              "Empty": {}}
+    sheets |= {name: {"Extension (mm)": x, "Load (kN)": f / 1e3} for name, (x, f) in curves.items()}
+    sheets["Results"] = {"Specimen": list(curves), "Extension at max (mm)": [0.4, 0.5, 0.45],
+                         "Maximum load (N)": [50.0, 60.0, 55.0]}
+    got = read_curves(_workbook(tmp_path / "run.xlsx", sheets))
+    assert [c.name for c in got] == list(curves)  # every specimen, not only the first sheet's
+    for c in got:
+        x, f = curves[c.name]
+        assert c.metadata["sheet"] == c.name
+        np.testing.assert_allclose(c.displacement_m, x * 1e-3)
+        np.testing.assert_allclose(c.force_N, f)
+
+
+def test_a_bad_cell_in_a_later_sheet_names_the_sheet(tmp_path):
+    good = {"Extension (mm)": [0.0, 0.1, 0.2], "Load (N)": [0.0, 5.0, 1.0]}
+    bad = {"Extension (mm)": [0.0, 0.1, 0.2], "Load (N)": [0.0, "abc", 1.0]}
+    p = _workbook(tmp_path / "two.xlsx", {"S1": good, "S2": bad})
+    with pytest.raises(InputFileError, match=r"two\.xlsx, sheet 'S2', row 3, column 2 .*'abc' is not a number"):
+        read_curves(p)
+    with pytest.raises(InputFileError, match=r"the workbook is empty"):
+        read_curves(_workbook(tmp_path / "none.xlsx", {"A": {}, "B": {}}))
+    (c,) = read_curves(_workbook(tmp_path / "later.xlsx", {"Info": {}, "Data": good}))
+    assert c.name == "later" and c.metadata["sheet"] == "Data"  # one curve sheet: the file's name
+
+
 def test_utf16_export_with_bom(tmp_path):
     p = tmp_path / "u16.txt"
     p.write_text("Probenbezeichnung:\tGranulat 9\nStandardweg\tStandardkraft\nmm\tN\n0,0\t0,0\n0,1\t5,5\n0,2\t0,1\n",

@@ -25,7 +25,7 @@ layout                  what it looks like
 ``plain``               two numeric columns (displacement, force), with or without a names row
 ======================  ==========================================================================
 
-Files may be CSV, TSV/TXT or XLSX (read with pandas/openpyxl). Units come from the header or from
+Files may be CSV, TSV/TXT or XLSX (read with pandas/openpyxl, every sheet with curves). Units come from the header or from
 the ``displacement_unit`` / ``force_unit`` arguments (which win). Compression written as negative
 force or travel is turned positive. Everything is returned in SI: metres and newtons.
 

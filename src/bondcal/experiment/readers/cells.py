@@ -95,14 +95,21 @@ def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
     return [[c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])] for ln in lines]
 
 
-def _excel_rows(path: Path, raw: bytes) -> list[list[str]]:
-    """The cells of the first sheet of the workbook ``raw`` (the bytes of ``path``), as text."""
+def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
+    """The cells of every sheet of the workbook ``raw`` (the bytes of ``path``), as text.
+
+    Returns
+    -------
+    list of (str, list of list of str)
+        Each sheet's name and its rows, in the workbook's order (row ``k`` is the sheet's row
+        ``k + 1``, as a spreadsheet program numbers it).
+    """
     import io
 
     import pandas as pd
 
     try:
-        frame = pd.read_excel(io.BytesIO(raw), header=None, dtype=object, sheet_name=0)
+        frames = pd.read_excel(io.BytesIO(raw), header=None, dtype=object, sheet_name=None)
     except Exception as exc:  # openpyxl raises many kinds for a damaged workbook
         raise InputFileError(f"{path}: cannot be read as a spreadsheet ({exc}).") from None
 
@@ -111,8 +118,8 @@ def _excel_rows(path: Path, raw: bytes) -> list[list[str]]:
             return ""
         return repr(float(v)) if isinstance(v, (float, np.floating)) else str(v).strip()
 
-    return [[cell(v) for v in row] for row in frame.itertuples(index=False, name=None)]
-
+    return [(str(name), [[cell(v) for v in row] for row in frame.itertuples(index=False, name=None)])
+            for name, frame in frames.items()]
 
 
 def _data_like(row: list[str]) -> bool:

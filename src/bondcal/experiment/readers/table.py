@@ -17,7 +17,7 @@ import numpy as np
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import _data_like, _decode, _excel_rows, _sniff_delimiter, _split_lines
+from .cells import _data_like, _decode, _excel_sheets, _sniff_delimiter, _split_lines
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
@@ -73,34 +73,70 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
     enc_default, delim_default = dispatch.defaults(opts.layout)
     meta = {"source": str(path)}
     if path.suffix.lower() in (".xlsx", ".xlsm", ".xls"):
-        rows = _excel_rows(path, raw)
         meta.update(encoding=None, delimiter=None)
-    else:
-        try:
-            text, enc = _decode(raw, opts.encoding, enc_default)
-        except InputFileError as exc:
-            raise InputFileError(f"{path}: {exc}") from None
-        delim = opts.delimiter or delim_default
-        if delim == "\\t":
-            delim = "\t"
-        lines = text.splitlines()
-        if delim is None:
-            delim = _sniff_delimiter(lines)
-        meta.update(encoding=enc, delimiter=delim or "whitespace")
-        if not any(ln.strip() for ln in lines):
-            raise InputFileError(f"{path}: the file is empty.")
-        # the header is near the top: split only the head in Python, hand the rest to pandas
-        head = min(len(lines), _HEAD_LINES)
-        while True:
-            rows = _split_lines(lines[:head], delim)
-            try:
-                return _parse(rows, path, opts, meta, make_block=lambda start, head=head: _text_block(
-                    lines, start, delim, head), partial=head < len(lines))
-            except _HeadTooShort:
-                head = len(lines)
-    if not any(any(c for c in r) for r in rows):
+        return _read_workbook(path, raw, opts, meta)
+    try:
+        text, enc = _decode(raw, opts.encoding, enc_default)
+    except InputFileError as exc:
+        raise InputFileError(f"{path}: {exc}") from None
+    delim = opts.delimiter or delim_default
+    if delim == "\\t":
+        delim = "\t"
+    lines = text.splitlines()
+    if delim is None:
+        delim = _sniff_delimiter(lines)
+    meta.update(encoding=enc, delimiter=delim or "whitespace")
+    if not any(ln.strip() for ln in lines):
         raise InputFileError(f"{path}: the file is empty.")
-    return _parse(rows, path, opts, meta)
+    # the header is near the top: split only the head in Python, hand the rest to pandas
+    head = min(len(lines), _HEAD_LINES)
+    while True:
+        rows = _split_lines(lines[:head], delim)
+        try:
+            return _parse(rows, path, opts, meta, make_block=lambda start, head=head: _text_block(
+                lines, start, delim, head), partial=head < len(lines))
+        except _HeadTooShort:
+            head = len(lines)
+
+
+def _read_workbook(path: Path, raw: bytes, opts: _Options, meta: dict) -> list[Curve]:
+    """The curves of every sheet of a workbook that holds some.
+
+    A workbook with one sheet per specimen gives a curve per sheet, named by its sheet (unless
+    the sheet's header names the specimen). Empty sheets are skipped; so are, when the workbook
+    has several sheets, a sheet without a names row naming a displacement and a force column (test
+    settings) and a sheet whose every curve has fewer than ``_MIN_SHEET_ROWS`` rows (a results
+    table: one row per specimen), unless no sheet is left. An error inside a sheet names it.
+    """
+    sheets = [(name, rows) for name, rows in _excel_sheets(path, raw)
+              if any(any(c for c in r) for r in rows)]
+    if not sheets:
+        raise InputFileError(f"{path}: the workbook is empty (no sheet has a cell).")
+    several = len(sheets) > 1
+    if several:
+        named = [(name, rows) for name, rows in sheets if _find_header(rows, opts) is not None]
+        sheets = named or sheets[:1]  # none has a names row: the first sheet's error
+    curves: list[Curve] = []
+    skipped: list[tuple[str, list[Curve]]] = []
+    for name, rows in sheets:
+        try:
+            got = _parse(rows, path, opts, dict(meta, sheet=name))
+        except InputFileError as exc:
+            if not several:
+                raise
+            raise InputFileError(str(exc).replace(str(path), f"{path}, sheet '{name}'", 1)) from None
+        if several and all(len(c) < _MIN_SHEET_ROWS for c in got):
+            skipped.append((name, got))
+            continue
+        for c in got:
+            if len(sheets) > 1 and c.name == path.stem:
+                c.name = name
+        curves += got
+    return curves or [c for _, got in skipped for c in got]
+
+
+#: Rows below which a sheet of a workbook with several is a results table, not curves.
+_MIN_SHEET_ROWS = 3
 
 
 _HEAD_LINES = 400
