@@ -165,6 +165,26 @@ def test_a_bad_cell_in_a_later_sheet_names_the_sheet(tmp_path):
     assert c.name == "later" and c.metadata["sheet"] == "Data"  # one curve sheet: the file's name
 
 
+def test_a_workbook_is_read_without_padding_it_to_its_declared_size(tmp_path, monkeypatch):
+    import openpyxl
+
+    book = openpyxl.Workbook()
+    ws = book.active
+    ws.append(["Extension (mm)", "Load (N)"])
+    for k in range(40):
+        ws.append([k * 0.01, float(k)])
+    ws["XFD60"] = "x"  # one far cell: padded, the sheet would be 60 x 16384 cells
+    book.save(tmp_path / "far.xlsx")
+    (c,) = read_curves(tmp_path / "far.xlsx")
+    np.testing.assert_allclose(c.displacement_m, np.arange(40) * 1e-5)
+    np.testing.assert_allclose(c.force_N, np.arange(40.0))
+    # the cells a workbook may hold are bounded as a text file's bytes are (here 10,000 cells)
+    monkeypatch.setenv("BONDCAL_MAX_DATA_BYTES", "20000")
+    with pytest.raises(InputFileError, match=r"far\.xlsx, sheet 'Sheet', row 60: more than 10000 cells"
+                                             r".*BONDCAL_MAX_DATA_BYTES"):
+        read_curves(tmp_path / "far.xlsx")
+
+
 def test_utf16_export_with_bom(tmp_path):
     p = tmp_path / "u16.txt"
     p.write_text("Probenbezeichnung:\tGranulat 9\nStandardweg\tStandardkraft\nmm\tN\n0,0\t0,0\n0,1\t5,5\n0,2\t0,1\n",

@@ -98,19 +98,33 @@ def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
 def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     """The cells of every sheet of the workbook ``raw`` (the bytes of ``path``), as text.
 
+    Read with openpyxl row by row, without trusting the size a sheet declares: a 5 kB workbook
+    can declare (or hold one cell at) XFD1048576, which padded to a rectangle is 1.7e10 cells.
+    Each row ends at its last cell, and the workbook may hold at most ``max_data_bytes / 2``
+    cells (no more than a text export of the allowed size, a cell there taking at least a
+    character and a delimiter).
+
     Returns
     -------
     list of (str, list of list of str)
         Each sheet's name and its rows, in the workbook's order (row ``k`` is the sheet's row
         ``k + 1``, as a spreadsheet program numbers it).
+
+    Raises
+    ------
+    InputFileError
+        Not a workbook, or more cells than the limit.
     """
     import io
 
-    import pandas as pd
+    import openpyxl
 
+    from ...limits import Limits, count_text, limits
+
+    budget = limits().max_data_bytes / 2
     try:
-        frames = pd.read_excel(io.BytesIO(raw), header=None, dtype=object, sheet_name=None)
-    except Exception as exc:  # openpyxl raises many kinds for a damaged workbook
+        book = openpyxl.load_workbook(io.BytesIO(raw), read_only=True, data_only=True)
+    except Exception as exc:  # zipfile, XML and openpyxl raise many kinds for a damaged workbook
         raise InputFileError(f"{path}: cannot be read as a spreadsheet ({exc}).") from None
 
     def cell(v) -> str:
@@ -118,8 +132,32 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
             return ""
         return repr(float(v)) if isinstance(v, (float, np.floating)) else str(v).strip()
 
-    return [(str(name), [[cell(v) for v in row] for row in frame.itertuples(index=False, name=None)])
-            for name, frame in frames.items()]
+    sheets, cells = [], 0
+    try:
+        for ws in book.worksheets:
+            if not hasattr(ws, "reset_dimensions"):  # a chart sheet: no cells
+                continue
+            ws.reset_dimensions()  # do not pad the rows to the declared width
+            rows = []
+            for values in ws.iter_rows(values_only=True):
+                row = [cell(v) for v in values]
+                while row and not row[-1]:
+                    row.pop()
+                cells += max(len(values), 1)
+                if cells > budget:
+                    raise InputFileError(
+                        f"{path}, sheet '{ws.title}', row {len(rows) + 1}: more than {count_text(budget)} "
+                        f"cells, more than a curve file of the size limit holds "
+                        f"({Limits.variable('max_data_bytes')}); not a curve export, or raise the limit.")
+                rows.append(row)
+            sheets.append((str(ws.title), rows))
+    except InputFileError:
+        raise
+    except Exception as exc:
+        raise InputFileError(f"{path}: cannot be read as a spreadsheet ({exc}).") from None
+    finally:
+        book.close()
+    return sheets
 
 
 def _data_like(row: list[str]) -> bool:
