@@ -185,6 +185,30 @@ def test_a_workbook_is_read_without_padding_it_to_its_declared_size(tmp_path, mo
         read_curves(tmp_path / "far.xlsx")
 
 
+def test_one_very_wide_row_costs_its_cells_not_rows_times_its_width(tmp_path):
+    """A 1 MB file: 3000 rows, the first with 200,000 empty cells after its two numbers. Padded
+    to a rectangle (pandas' C reader) that is 6e8 cells, gigabytes; read, it is a few MB."""
+    import subprocess
+    import sys
+
+    x = np.arange(3000) * 1e-3
+    f = np.where(x < 0.5, 100 * x, 1.0)
+    rows = [f"{a:.4f},{b:.4f}" for a, b in zip(x, f)]
+    rows[0] += "," * 200_000
+    p = tmp_path / "wide.csv"
+    p.write_text("Extension (mm),Load (N)\n" + "\n".join(rows) + "\n")
+    code = ("import resource, sys\n"
+            "resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))\n"
+            "from bondcal.experiment import read_curves\n"
+            "(c,) = read_curves(sys.argv[1])\n"
+            "print(len(c), c.force_N.max(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+    out = subprocess.run([sys.executable, "-c", code, str(p)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    n, peak, rss_kb = out.stdout.split()
+    assert int(n) == 3000 and float(peak) == pytest.approx(f.max())
+    assert int(rss_kb) < 700_000  # the imports take about 150 MB; padding filled the 2 GiB (1.86 GB)
+
+
 def test_utf16_export_with_bom(tmp_path):
     p = tmp_path / "u16.txt"
     p.write_text("Probenbezeichnung:\tGranulat 9\nStandardweg\tStandardkraft\nmm\tN\n0,0\t0,0\n0,1\t5,5\n0,2\t0,1\n",

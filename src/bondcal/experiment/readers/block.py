@@ -11,6 +11,20 @@ from .cells import _split_lines, _to_float
 from .names import _Column
 
 
+def _padding_blows_up(lines: list[str], delimiter: str | None) -> bool:
+    """True when a table of ``lines`` padded to its widest row would be far larger than its cells.
+
+    pandas' C reader pads every row to the widest one: one line of a million delimiters among a
+    few thousand short rows is a 1 MB file that becomes billions of cells (tens of GB). The
+    widths are counted per line (an upper bound where a quoted cell holds the delimiter).
+    """
+    if delimiter is None:
+        widths = [len(ln.split()) for ln in lines]
+    else:
+        widths = [ln.count(delimiter) + 1 for ln in lines]
+    return max(widths, default=0) * len(widths) > 2 * sum(widths) + 10_000
+
+
 class _DataBlock:
     """The numeric rows of a file, from file row ``start`` (0-based) to the end.
 
@@ -33,6 +47,8 @@ class _DataBlock:
 
         lines = self._lines
         sep = self._delimiter if self._delimiter is not None else r"\s+"
+        if _padding_blows_up(lines, self._delimiter):
+            return None  # split in Python: memory as the cells there are, not rows x widest
         tail = lines[-50:]
         decimal = "," if sep != "," and any(re.search(r"\d,\d", ln) for ln in tail) else "."
         try:
