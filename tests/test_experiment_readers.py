@@ -295,6 +295,11 @@ def _write(tmp_path, text, name="bad.csv"):
     ("Extension (mm),Load (N)\n0,0\n0.1,1e400\n0.2,0\n", r"row 3, column 2 .*'1e400' is beyond the range"),
     ("Weg (mm);Kraft (N)\n0;0\n0,1;-2,5E+309\n0,2;0\n", r"row 3, column 2 .*'-2,5E\+309' is beyond the range"),
     ("Extension (mm),Load (kN)\n0,0\n0.1,1e306\n0.2,0\n", r"row 3, column 2 \('Load \(kN\)'.*1e\+306 kN is beyond"),
+    # a cell longer than the csv module's field limit, in the header or in the data
+    ("Extension (mm),Load (N)\n0,0\n0.1," + "1" * 200_000 + "\n", r"bad\.csv, row 3: field larger than field limit"),
+    ("x" * 200_000 + ",x\nExtension (mm),Load (N)\n0,0\n0.1,1\n0.2,0\n", r"bad\.csv, row 1: field larger than field limit"),
+    ("Extension (mm),Load (N)\n" + "0.1,1\n" * 600 + "0.2,\"" + "1" * 200_000 + "\"\n",
+     r"bad\.csv, row 602: field larger than field limit"),
     ("Extension (mm),Time (s)\n0,0\n0.1,1\n", r"row 1: no force column found .*--force-column"),
     ("Time (s),Load (N)\n0,0\n0.1,1\n", r"row 1: no displacement column found"),
     ("Extension (mm),Load (N),Force (N)\n0,0,0\n0.1,1,1\n", r"columns 2 \('Load \(N\)'\) and 3 \('Force \(N\)'\) all look like the force"),

@@ -63,7 +63,7 @@ class _DataBlock:
 
     def rows(self) -> list[list[str]]:
         if self._rows is None:
-            self._rows = _split_lines(self._lines, self._delimiter)
+            self._rows = _split_lines(self._lines, self._delimiter, self.start)
         return self._rows
 
     def row_indices(self, cols: list[int]) -> np.ndarray:

@@ -83,16 +83,34 @@ def split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
     ``delimiter`` None: whitespace (a line of data splits at every run of spaces, a names line
     at tabs and runs of two or more spaces, so that ``Axial Force`` stays one name); otherwise
     CSV quoting rules with that delimiter.
+
+    Raises
+    ------
+    CellTooLong
+        A cell longer than the csv module's field limit (naming the row).
     """
     return _split_lines(lines, delimiter)
 
 
-def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
-    """Cells of each line (one row per line, so row numbers are line numbers)."""
+class CellTooLong(InputFileError):
+    """A cell longer than the csv module's field limit (131,072 characters); the message names
+    the row, and the reader of a file puts the file's name before it."""
+
+
+def _split_lines(lines: list[str], delimiter: str | None, first_row: int = 0) -> list[list[str]]:
+    """Cells of each line (one row per line, so row numbers are line numbers; ``lines[0]`` is
+    the file's 0-based row ``first_row``)."""
     if delimiter is None:  # whitespace: names such as "Axial Force" need two spaces between
         return [ln.split() if _data_like(ln.split()) else re.split(r"\s{2,}|\t", ln.strip())
                 for ln in lines]
-    return [[c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])] for ln in lines]
+    out = []
+    for k, ln in enumerate(lines):
+        try:
+            out.append([c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])])
+        except csv.Error as exc:  # "field larger than field limit (131072)"
+            raise CellTooLong(f"row {first_row + k + 1}: {exc}; no cell of a curve export is "
+                              f"that long.") from None
+    return out
 
 
 def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:

@@ -17,7 +17,7 @@ import numpy as np
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import _data_like, _decode, _excel_sheets, _sniff_delimiter, _split_lines
+from .cells import CellTooLong, _data_like, _decode, _excel_sheets, _sniff_delimiter, _split_lines
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
@@ -91,12 +91,14 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
     # the header is near the top: split only the head in Python, hand the rest to pandas
     head = min(len(lines), _HEAD_LINES)
     while True:
-        rows = _split_lines(lines[:head], delim)
         try:
+            rows = _split_lines(lines[:head], delim)
             return _parse(rows, path, opts, meta, make_block=lambda start, head=head: _text_block(
                 lines, start, delim, head), partial=head < len(lines))
         except _HeadTooShort:
             head = len(lines)
+        except CellTooLong as exc:
+            raise InputFileError(f"{path}, {exc}") from None
 
 
 def _read_workbook(path: Path, raw: bytes, opts: _Options, meta: dict) -> list[Curve]:
