@@ -248,6 +248,29 @@ def test_headerless_two_columns_need_units(tmp_path):
     np.testing.assert_allclose(c.force_N, np.array([0, 1.5, 0.2]) * 4.4482216152605)
 
 
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(2, 70), sep=st.sampled_from([",", ";", "\t"]), comma=st.booleans(),
+       above=st.lists(st.sampled_from(["Compression test", "Operator: Jane", "Probe 7", ""]), max_size=3))
+def test_a_short_file_with_a_title_finds_its_delimiter(tmp_path_factory, n, sep, comma, above):
+    """A slow test logged at 1 Hz has a dozen rows: its title and metadata lines, which lack the
+    delimiter, are then among the lines the delimiter is judged on."""
+    if comma and sep == ",":
+        sep = ";"
+    x = np.round(np.linspace(0, 0.6, n), 4)
+    f = np.round(100 * x, 3)
+
+    def num(v):
+        return repr(float(v)).replace(".", ",") if comma else repr(float(v))
+
+    text = "\n".join([*above, f"Extension (mm){sep}Load (N)", *(f"{num(a)}{sep}{num(b)}" for a, b in zip(x, f))])
+    p = tmp_path_factory.mktemp("short") / "short.csv"
+    p.write_text(text + "\n")
+    (c,) = read_curves(p)
+    assert c.metadata["delimiter"] == sep
+    np.testing.assert_allclose(c.displacement_m, x * 1e-3)
+    np.testing.assert_allclose(c.force_N, f)
+
+
 @pytest.mark.parametrize("cell, name, unit", [("Load (kN)", "Load", "kN"), ("Kraft [N]", "Kraft", "N"),
                                               ("force_N", "force", "N"), ("Extension", "Extension", None)])
 def test_split_name_unit(cell, name, unit):

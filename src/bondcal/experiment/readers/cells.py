@@ -46,9 +46,21 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
 
 
 
+_STARTS_WITH_NUMBER = re.compile(r'^\s*"?[-+]?(\d|[.,]\d)')
+
+
 def _sniff_delimiter(lines: list[str]) -> str | None:
-    """Tab, semicolon or comma: the one found the same number of times on the data lines."""
-    return sniff_delimiter(lines[-60:])
+    """Tab, semicolon or comma: the one found the same number of times on the data lines.
+
+    Judged on the last 60 lines; in a shorter file those include the title, metadata and names
+    lines, which may lack the delimiter (``Compression test``), so when no delimiter holds on all
+    of them it is judged again on the lines that start with a number.
+    """
+    tail = lines[-60:]
+    found = sniff_delimiter(tail)
+    if found is None:
+        found = sniff_delimiter([ln for ln in tail if _STARTS_WITH_NUMBER.match(ln)])
+    return found
 
 
 def cell_float(cell: str) -> float:
