@@ -271,6 +271,21 @@ def test_a_short_file_with_a_title_finds_its_delimiter(tmp_path_factory, n, sep,
     np.testing.assert_allclose(c.force_N, f)
 
 
+@pytest.mark.parametrize("text, pattern", [
+    ("Extension (mm),Load (N)\n" + "".join(f"1.5,{k}\n" for k in range(20)),
+     r"plain\.csv: the displacement column 1 \('Extension \(mm\)'\) reads 1.5 mm on all 20 rows"),
+    ("Standardkraft\tDehnung\nN\tmm\n" + "".join(f"{k},5\t0,000\n" for k in range(9)),
+     r"column 2 \('Dehnung \(mm\)'\) reads 0 mm on all 9 rows: it did not record the travel"),
+    ("Specimen,Position (mm),Force (N)\n" + "".join(f"A,{k * 0.1},{k}\n" for k in range(5))
+     + "".join(f"B,3,{k}\n" for k in range(5)), r"reads 3 mm on all 5 rows for specimen 'B'"),
+])
+def test_a_travel_channel_that_never_moves_is_refused(tmp_path, text, pattern):
+    """A displacement that is the same on every row (a channel not connected, the wrong column)
+    gave 0 mm of crushing displacement."""
+    with pytest.raises(InputFileError, match=pattern):
+        read_curves(_write(tmp_path, text, "plain.csv"))
+
+
 @pytest.mark.parametrize("cell, name, unit", [("Load (kN)", "Load", "kN"), ("Kraft [N]", "Kraft", "N"),
                                               ("force_N", "force", "N"), ("Extension", "Extension", None)])
 def test_split_name_unit(cell, name, unit):

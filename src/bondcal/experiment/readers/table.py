@@ -464,6 +464,12 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     curves = []
     for pname, sel in parts:
         xs, fs = x[sel], f[sel]
+        if xs.size >= 3 and xs.min() == xs.max():
+            raw = xs[0] / dscale
+            where = f" for specimen '{pname}'" if spec_col is not None else ""
+            raise InputFileError(f"{path}: the displacement column {dc.index + 1} ('{row_cell_text(dc)}') "
+                                 f"reads {raw:g} {dunit} on all {xs.size} rows{where}: it did not record "
+                                 f"the travel; name the travel column with --displacement-column.")
         flipped = []
         if fs.size and -fs.min() > fs.max():
             fs = -fs
