@@ -153,6 +153,21 @@ def test_curve_without_drop_names_the_curve_and_the_reason():
         compute_targets([flat])
 
 
+@settings(max_examples=25, deadline=None)
+@given(peak=st.floats(1.0, 200.0), tail=st.integers(1, 50), residual=st.floats(0.0, 0.5))
+def test_a_record_starting_at_its_peak_has_no_crushing_point(peak, tail, residual):
+    """No travel from first contact to the peak: 0 mm is no crushing displacement (it was taken)."""
+    x = np.arange(tail + 1) * 1e-5
+    f = np.r_[peak, np.full(tail, residual * peak)]
+    c = Curve("S1", "s1.csv", x, f, {})
+    with pytest.raises(InputFileError, match=r"s1.csv: curve 'S1': no crushing point: "):
+        compute_targets([c])
+    two = Curve("S2", "s2.csv", np.array([1e-4, 2e-4]), np.array([peak, residual * peak]), {})
+    with pytest.raises(InputFileError, match=r"s2.csv: curve 'S2': no crushing point: the force is highest "
+                                             r"at first contact \(sample 0"):
+        compute_targets([two])
+
+
 def test_bad_settings():
     with pytest.raises(ConfigError, match="'drop_fraction'.*range \\(0, 1\\)"):
         compute_targets(_curves([(4e-4, 5.0)]), drop_fraction=0.0)

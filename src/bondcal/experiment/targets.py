@@ -384,6 +384,11 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
             hint = ("" if "several specimens" in cp.reason
                     else "; check the curve or change --drop-fraction / --contact-threshold")
             raise InputFileError(f"{label}: no crushing point: {cp.reason}{hint}.")
+        if cp.peak_index <= cp.contact_index:  # travel 0: a record starting at its peak
+            raise InputFileError(f"{label}: no crushing point: the force is highest at first contact "
+                                 f"(sample {cp.peak_index}, {cp.load_N:.4g} N), so nothing of the "
+                                 f"loading was recorded; the record starts at the peak, or is sampled "
+                                 f"too coarsely.")
         if features:
             feats.append(curve_features(c.displacement_m, c.force_N, crushing=cp, source=label,
                                         post_peak_window_m=post_peak_window_m))
