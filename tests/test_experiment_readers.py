@@ -316,6 +316,33 @@ def test_any_units_sign_and_delimiter_round_trip(tmp_path_factory, dunit, funit,
     np.testing.assert_allclose(c.force_N, base.force_N, rtol=1e-12, atol=1e-15)
 
 
+# newtons per unit by definition: g_n = 9.80665 m/s2, 1 lb = 0.45359237 kg, 1 ozf = lbf / 16
+_LBF = 0.45359237 * 9.80665
+
+
+@pytest.mark.parametrize("unit, newtons", [("gf", 9.80665e-3), ("g", 9.80665e-3), ("kg", 9.80665),
+                                           ("lb", _LBF), ("lbs", _LBF), ("ozf", _LBF / 16), ("kip", 1000 * _LBF)])
+def test_force_in_gram_pound_ounce_force_and_kip(tmp_path, unit, newtons):
+    """A texture analyser's ``Force (g)`` / ``Distance (mm)``; US exports in lb, ozf, kip."""
+    f = np.array([0.0, 1.0, 20.0, 58.0, 3.0])
+    text = f"Force ({unit})\tDistance (mm)\tTime (sec)\n" + "".join(
+        f"{float(v / newtons)!r}\t{k * 0.1}\t{k}\n" for k, v in enumerate(f))
+    (c,) = read_curves(_write(tmp_path, text, "ta.txt"))
+    np.testing.assert_allclose(c.force_N, f, rtol=1e-12)
+    np.testing.assert_allclose(c.displacement_m, np.arange(5) * 1e-4)
+
+
+def test_a_force_in_mn_capitals_is_ambiguous(tmp_path):
+    """Units are read case-blind (LOAD (KN), DISP (MM)), so MN would be millinewtons: 1e9 off if
+    the file meant meganewtons."""
+    p = _write(tmp_path, "Extension (mm),Load (MN)\n0,0\n0.1,5\n0.2,1\n")
+    with pytest.raises(InputFileError, match=r"force unit 'MN' of column 2 \('Load'\) is a meganewton, "
+                                             r"or a millinewton in capitals.*--force-unit"):
+        read_curves(p)
+    (c,) = read_curves(p, force_unit="mN")
+    np.testing.assert_allclose(c.force_N, [0, 5e-3, 1e-3])
+
+
 # ---- bad input: one line, naming the file, row or column and the value
 
 

@@ -15,8 +15,13 @@ from dataclasses import dataclass
 #: Length units to metres.
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "um": 1e-6, "µm": 1e-6, "μm": 1e-6,
                 "micron": 1e-6, "in": 0.0254, "inch": 0.0254}
-#: Force units to newtons.
-FORCE_UNITS = {"n": 1.0, "kn": 1e3, "mn": 1e-3, "lbf": 4.4482216152605, "kgf": 9.80665}
+#: Force units to newtons (keys lower case). A force written in a mass unit is that mass's
+#: weight (texture analysers write gram-force as ``g``, US exports pound-force as ``lb``).
+FORCE_UNITS = {"n": 1.0, "kn": 1e3, "mn": 1e-3, "lbf": 4.4482216152605, "lb": 4.4482216152605,
+               "lbs": 4.4482216152605, "kip": 4448.2216152605, "ozf": 0.27801385095378125,
+               "kgf": 9.80665, "kg": 9.80665, "gf": 9.80665e-3, "g": 9.80665e-3}
+#: The force units as messages list them.
+FORCE_UNIT_NAMES = "N, kN, mN, lbf (lb), kgf (kg), gf (g), ozf, kip"
 #: Time units to seconds.
 TIME_UNITS = {"s": 1.0, "sec": 1.0, "secs": 1.0, "ms": 1e-3, "min": 60.0, "h": 3600.0, "秒": 1.0}
 _OTHER_UNITS = {"%", "-", "1", "mpa", "pa", "kpa", "n/mm2", "n/mm²", "mm/mm", "mm/s", "mm/min",
@@ -36,8 +41,8 @@ def _fold(text: str) -> str:
 # German compound parts and CJK words match inside words.
 _DISPLACEMENT_WORDS = [
     ("displacement", 0), ("extension", 0), ("standard travel", 0), ("deformation", 0),
-    ("deflection", 0), ("stroke", 0), ("travel", 0),
-    ("standardweg", 0), ("verformung", 0), ("変位", 0), ("ストローク", 0), ("変形", 0),
+    ("deflection", 0), ("stroke", 0), ("travel", 0), ("distance", 0),  # texture analysers
+    ("standardweg", 0), ("verformung", 0), ("verschiebung", 0), ("変位", 0), ("ストローク", 0), ("変形", 0),
     ("crosshead", 1), ("position", 1), ("traversenweg", 1), ("weg", 1), ("移動量", 1),
     ("strain", 2), ("dehnung", 2), ("elongation", 2), ("längenänderung", 2), ("ひずみ", 2),
 ]

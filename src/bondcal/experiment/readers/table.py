@@ -26,6 +26,7 @@ from .names import (
     _NOT_FORCE,
     _SPECIMEN_WORDS,
     _TIME_WORDS,
+    FORCE_UNIT_NAMES,
     FORCE_UNITS,
     LENGTH_UNITS,
     TIME_UNITS,
@@ -434,13 +435,17 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     fscale = _scale(funit, FORCE_UNITS)
     for role, unit, scale, c, flag, known in (
             ("displacement", dunit, dscale, dc, "--displacement-unit", "m, mm, cm, um, in"),
-            ("force", funit, fscale, fc, "--force-unit", "N, kN, mN, lbf, kgf")):
+            ("force", funit, fscale, fc, "--force-unit", FORCE_UNIT_NAMES)):
         if scale is None:
             if unit is None:
                 raise InputFileError(f"{path}: no unit for the {role} column {c.index + 1} "
                                      f"('{c.name}'); give it with {flag} ({known}).")
             raise InputFileError(f"{path}: unknown {role} unit '{unit}' in column {c.index + 1} "
                                  f"('{c.name}'); known: {known}, or give {flag}.")
+    if opts.force_unit is None and funit.strip() == "MN":  # units are read case-blind: MN is mN
+        raise InputFileError(f"{path}: the force unit 'MN' of column {fc.index + 1} ('{fc.name}') is a "
+                             f"meganewton, or a millinewton in capitals; say which with --force-unit "
+                             f"(mN for millinewtons).")
     x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
     f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     t = None
