@@ -30,3 +30,28 @@ def test_a_bad_detector_option_is_one_line(tmp_path, capsys):
     assert main(["run", str(cfg), "--until", "targets"]) == 2
     err = capsys.readouterr().err.strip()
     assert "sustain_samples" in err and err.count("\n") == 0
+
+
+def test_curves_take_wildcard_folders_and_folders_in_natural_order(tmp_path):
+    """As ``bondcal target`` takes them: a wildcard folder part (it matched no file) and a folder
+    (it 'did not exist'), in natural order (``_2`` before ``_10``, ``run2/`` before ``run10/``)."""
+    from pathlib import Path
+
+    cfg = write_study(tmp_path / "s", "quick")
+    tests = cfg.parent / "tests"
+    for k in range(1, 21):
+        sub = tests / ("run2" if k <= 10 else "run10")
+        sub.mkdir(exist_ok=True)
+        (tests / f"Specimen_RawData_{k}.csv").rename(sub / f"Specimen_RawData_{k}.csv")
+    text = cfg.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("curves = "))
+    cfg.write_text(text.replace(line, 'curves = ["tests/*/Specimen_RawData_*.csv"]'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert [Path(s).relative_to(tests).as_posix() for s in got["source"]] == (
+        [f"run2/Specimen_RawData_{k}.csv" for k in range(1, 11)]
+        + [f"run10/Specimen_RawData_{k}.csv" for k in range(11, 21)])
+    cfg.write_text(text.replace(line, 'curves = ["tests/run10"]'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert [Path(s).name for s in got["source"]] == [f"Specimen_RawData_{k}.csv" for k in range(11, 21)]

@@ -193,17 +193,31 @@ def _check_budget(cfg: "StudyConfig", where: str) -> None:
 
 
 def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
-    """The tester files of ``cfg``'s ``[target] curves`` (globs expanded); ``what`` names them in
-    messages (``"[target] curves"``, ``"[target.series] small curves"``)."""
+    """The tester files of ``cfg``'s ``[target] curves``, as ``bondcal target`` takes them.
+
+    A glob may have wildcards in any part (``tests/*/*.csv``, ``tests/**/*.csv``); a folder gives
+    its curve files (:data:`bondcal.experiment.readers.CURVE_SUFFIXES`). Matches and a folder's
+    files are in natural order (``Specimen_RawData_2`` before ``_10``). ``what`` names the curves
+    in messages (``"[target] curves"``, ``"[target.series] small curves"``).
+    """
+    from ..experiment.readers import CURVE_SUFFIXES, natural_key
+
     out: list[Path] = []
     for pattern in cfg.sections["target"]["curves"] or []:
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
         if any(c in pattern for c in "*?["):
-            matches = sorted(base.parent.glob(base.name))
+            matches = sorted(Path(base.anchor).glob(str(base.relative_to(base.anchor))), key=natural_key)
             if not matches:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
             out.extend(matches)
+        elif base.is_dir():
+            files = sorted((q for q in base.iterdir() if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES),
+                           key=natural_key)
+            if not files:
+                raise ConfigError(f"{cfg.path}: {what} folder {pattern!r} holds no curve files "
+                                  f"({', '.join(CURVE_SUFFIXES)}).")
+            out.extend(files)
         else:
             if not base.is_file():
                 raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).")

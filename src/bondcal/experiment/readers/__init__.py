@@ -51,14 +51,17 @@ from .names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, split_name_unit
 from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
-           "FORCE_UNITS", "TIME_UNITS", "split_name_unit"]
+           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
 
 
-def _natural_key(p: Path):
-    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", p.name)]
+def natural_key(p: Path):
+    """Sort key of a path in natural order, folder by folder: ``Specimen_RawData_2`` before
+    ``_10``, ``run2/`` before ``run10/``."""
+    return [tuple(int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", part))
+            for part in Path(p).parts]
 
 
 def _expand(paths) -> list[Path]:
@@ -69,14 +72,14 @@ def _expand(paths) -> list[Path]:
         p = Path(p)
         if p.is_dir():
             files = sorted((q for q in p.iterdir() if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES),
-                           key=_natural_key)
+                           key=natural_key)
             if not files:
                 raise InputFileError(f"{p}: the folder holds no curve files "
                                      f"({', '.join(CURVE_SUFFIXES)}).")
             out += files
         elif not p.exists() and any(ch in str(p) for ch in "*?["):
             matches = sorted(Path(p.anchor or ".").glob(str(p.relative_to(p.anchor)) if p.anchor
-                                                         else str(p)), key=_natural_key)
+                                                         else str(p)), key=natural_key)
             if not matches:
                 raise InputFileError(f"{p}: no file matches this pattern.")
             out += matches
