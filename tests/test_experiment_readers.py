@@ -418,3 +418,12 @@ def test_missing_file_and_unknown_layout(tmp_path):
     with pytest.raises(ConfigError, match="Unknown layout 'bluehil2'.*Did you mean 'bluehill2'"):
         read_curves(FIXTURES / "plain.csv", layout="bluehil2")
     assert issubclass(InputFileError, BondcalError)
+
+
+@pytest.mark.parametrize("encoding", ["punycode", "utf-32", "ascii"])
+def test_an_encoding_that_cannot_decode_the_file_is_one_line(tmp_path, encoding):
+    """Codecs fail in their own ways (punycode raises a bare UnicodeError): always one line."""
+    p = _write(tmp_path, "Weg (µm),Kraft (N)\n0,0\n1,5\n2,1\n")
+    with pytest.raises(InputFileError, match=rf"bad\.csv: cannot be decoded as {encoding}.*--encoding") as info:
+        read_curves(p, encoding=encoding)
+    assert "\n" not in str(info.value)

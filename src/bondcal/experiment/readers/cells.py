@@ -31,6 +31,9 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
         except UnicodeDecodeError as exc:
             raise InputFileError(f"cannot be decoded as {encoding} at byte {exc.start}; "
                                  f"give the right encoding with --encoding.") from None
+        except (UnicodeError, ValueError) as exc:  # codecs such as punycode raise their own kinds
+            raise InputFileError(f"cannot be decoded as {encoding} ({exc}); give the right encoding "
+                                 f"with --encoding.") from None
     if data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # "Unicode" text exports (testXpert, Excel)
         return data.decode("utf-16"), "utf-16"
     candidates = ["utf-8-sig"] + ([default] if default else []) + ["cp932", "cp1252", "latin-1"]
