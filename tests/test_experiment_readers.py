@@ -427,3 +427,29 @@ def test_an_encoding_that_cannot_decode_the_file_is_one_line(tmp_path, encoding)
     with pytest.raises(InputFileError, match=rf"bad\.csv: cannot be decoded as {encoding}.*--encoding") as info:
         read_curves(p, encoding=encoding)
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("options, pattern", [
+    ({"displacement_column": "5"}, r"row 1: --displacement-column 5 is no column of the names row \(columns: 1 'Extension"),
+    ({"specimen_column": "3"}, r"row 1: --specimen-column 3 is no column of the names row"),
+    ({"displacement_column": "2", "force_column": "2", "displacement_unit": "mm"},
+     r"column 2 is taken for both the displacement and the force"),
+])
+def test_column_numbers_out_of_range_or_taken_twice(tmp_path, options, pattern):
+    """A column number beyond the names row is not a 'column named 5'; the force read as its own
+    travel gave a misleading 'travel jumps back' or unit error."""
+    p = _write(tmp_path, "Extension (mm),Load (N)\n0,0\n0.1,5\n0.2,9\n0.3,1\n")
+    with pytest.raises(InputFileError, match=pattern):
+        read_curves(p, **options)
+    headerless = _write(tmp_path, "0,0\n0.1,5\n0.2,9\n0.3,1\n", "raw.csv")
+    with pytest.raises(InputFileError, match=r"raw\.csv: column 1 is taken for both"):
+        read_curves(headerless, displacement_column=1, force_column=1, displacement_unit="mm", force_unit="N")
+
+
+def test_a_missing_column_lists_at_most_20_columns(tmp_path):
+    names = ",".join(f"Channel {k} (V)" for k in range(500))
+    p = _write(tmp_path, f"{names}\n" + ",".join(["1"] * 500) + "\n")
+    with pytest.raises(InputFileError, match=r"no displacement column found \(columns: 1 'Channel 0 \(V\)'.*"
+                                             r"20 'Channel 19 \(V\)', \.\.\. \(500 in all\)\)") as info:
+        read_curves(p)
+    assert len(str(info.value)) < 800

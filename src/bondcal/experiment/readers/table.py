@@ -219,7 +219,13 @@ def _label_from(meta: dict[str, str]) -> str | None:
 
 
 def _column_error(path, row_no, role, cols, flag, selector=None):
-    listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols) or "none"
+    """The error for a role without its column: the columns there are (the first 20 of them)."""
+    listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols[:20]) or "none"
+    if len(cols) > 20:
+        listed += f", ... ({len(cols)} in all)"
+    if selector is not None and _positional(selector) is not None:
+        return InputFileError(f"{path}, row {row_no}: {flag} {selector.strip()} is no column of the "
+                              f"names row (columns: {listed}).")
     if selector is not None:
         hint = suggest(selector, [c.name for c in cols])
         return InputFileError(f"{path}, row {row_no}: no column named '{selector}' for the {role}."
@@ -386,6 +392,10 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
 
 def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
     """Pair displacement, force and time columns: one triple per specimen side by side."""
+    same = sorted({c.index for c in disp_cols} & {c.index for c in force_cols})
+    if same:  # --displacement-column 2 --force-column 2: the force against itself
+        raise InputFileError(f"{path}: column {same[0] + 1} is taken for both the displacement and the "
+                             f"force; name two columns with --displacement-column and --force-column.")
     if len(disp_cols) == 1 and len(force_cols) == 1:
         return [(disp_cols[0], force_cols[0], time_cols[0] if len(time_cols) == 1 else None)]
     if len(disp_cols) == len(force_cols) and spec_col is None:
