@@ -341,6 +341,8 @@ def test_a_force_in_mn_capitals_is_ambiguous(tmp_path):
         read_curves(p)
     (c,) = read_curves(p, force_unit="mN")
     np.testing.assert_allclose(c.force_N, [0, 5e-3, 1e-3])
+    with pytest.raises(InputFileError, match=r"force unit 'MN' given with --force-unit is a meganewton"):
+        read_curves(p, force_unit="MN")
 
 
 # ---- bad input: one line, naming the file, row or column and the value

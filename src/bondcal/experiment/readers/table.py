@@ -452,10 +452,10 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
                                      f"('{c.name}'); give it with {flag} ({known}).")
             raise InputFileError(f"{path}: unknown {role} unit '{unit}' in column {c.index + 1} "
                                  f"('{c.name}'); known: {known}, or give {flag}.")
-    if opts.force_unit is None and funit.strip() == "MN":  # units are read case-blind: MN is mN
-        raise InputFileError(f"{path}: the force unit 'MN' of column {fc.index + 1} ('{fc.name}') is a "
-                             f"meganewton, or a millinewton in capitals; say which with --force-unit "
-                             f"(mN for millinewtons).")
+    if funit.strip() == "MN":  # units are read case-blind: MN would be mN
+        given = "given with --force-unit" if opts.force_unit else f"of column {fc.index + 1} ('{fc.name}')"
+        raise InputFileError(f"{path}: the force unit 'MN' {given} is a meganewton, or a millinewton in "
+                             f"capitals; say mN for millinewtons (--force-unit mN).")
     x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
     f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     t = None
