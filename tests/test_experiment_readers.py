@@ -455,3 +455,38 @@ def test_a_missing_column_lists_at_most_20_columns(tmp_path):
                                              r"20 'Channel 19 \(V\)', \.\.\. \(500 in all\)\)") as info:
         read_curves(p)
     assert len(str(info.value)) < 800
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(2, 4), sep=st.sampled_from([",", ";", "\t"]), negative=st.booleans(),
+       labelled=st.booleans(), seed=st.integers(0, 2**16))
+def test_specimens_stacked_in_blocks_are_one_curve_each(tmp_path_factory, n, sep, negative, labelled, seed):
+    """MTS / testXpert write several specimens one below the other, each under its own metadata
+    and a copy of the names and units rows (it was 'row 125 ... 'Specimen: B' is not a number')."""
+    rng = np.random.default_rng(seed)
+    sign = -1.0 if negative else 1.0
+    blocks, truth = [], []
+    for k in range(n):
+        m = int(rng.integers(20, 60))
+        x = np.round(np.sort(rng.uniform(0, 0.6, m)), 5)
+        f = np.round(rng.uniform(0, 60, m), 4)
+        truth.append((x, f))
+        meta = [f"Specimen:{sep}S{k + 1}" if labelled else "Test run", "", f"Time{sep}Extension{sep}Load", f"s{sep}mm{sep}kN"]
+        blocks.append("\n".join(meta + [f"{j * 0.1:.1f}{sep}{float(sign * a)!r}{sep}{float(sign * b / 1e3)!r}" for j, (a, b) in enumerate(zip(x, f))]))
+    p = tmp_path_factory.mktemp("stacked") / "runs.csv"
+    p.write_text("\n\n".join(blocks) + "\n")
+    curves = read_curves(p)
+    assert [c.name for c in curves] == ([f"S{k + 1}" for k in range(n)] if labelled else [f"runs {k + 1}" for k in range(n)])
+    for c, (x, f) in zip(curves, truth):
+        np.testing.assert_allclose(c.displacement_m, x * 1e-3, rtol=1e-12)
+        np.testing.assert_allclose(c.force_N, f, rtol=1e-12)
+
+
+def test_a_header_repeated_per_page_continues_the_curve(tmp_path):
+    x = np.arange(200) * 1e-3
+    f = np.where(x < 0.15, 300 * x, 2.0)
+    rows = [f"{float(a)!r},{float(b)!r}" for a, b in zip(x, f)]
+    text = "Extension (mm),Load (N)\n" + "\n".join(rows[:80]) + "\nPage 2\nExtension (mm),Load (N)\n" + "\n".join(rows[80:])
+    (c,) = read_curves(_write(tmp_path, text + "\n", "paged.csv"))
+    np.testing.assert_allclose(c.displacement_m, x * 1e-3)
+    np.testing.assert_allclose(c.force_N, f)

@@ -17,7 +17,7 @@ import numpy as np
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import CellTooLong, _data_like, _decode, _excel_sheets, _sniff_delimiter, _split_lines
+from .cells import CellTooLong, _data_like, _decode, _is_number, _excel_sheets, _sniff_delimiter, _split_lines
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
@@ -89,6 +89,10 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
     meta.update(encoding=enc, delimiter=delim or "whitespace")
     if not any(ln.strip() for ln in lines):
         raise InputFileError(f"{path}: the file is empty.")
+    try:
+        lines, meta["stacked"] = _unstack(lines, delim, opts)
+    except CellTooLong as exc:
+        raise InputFileError(f"{path}, {exc}") from None
     # the header is near the top: split only the head in Python, hand the rest to pandas
     head = min(len(lines), _HEAD_LINES)
     while True:
@@ -100,6 +104,77 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
             head = len(lines)
         except CellTooLong as exc:
             raise InputFileError(f"{path}, {exc}") from None
+
+
+def _all_numbers(row: list[str]) -> bool:
+    cells = [c for c in row if c]
+    return bool(cells) and all(_is_number(c) for c in cells)
+
+
+def _unstack(lines: list[str], delim, opts: _Options) -> tuple[list[str], list]:
+    """Specimens stacked in one file, each block under a copy of the first block's names row.
+
+    The later blocks' headers (their metadata, names and units rows) are blanked, so that the
+    data reads as one table with its file row numbers, and each block's first data row and
+    specimen label are returned for :func:`_split_stacked`. A header repeated on every page of
+    one test is blanked the same way; the travel tells a new specimen from a continued one.
+
+    Returns
+    -------
+    lines : list of str
+        ``lines`` with the later headers blank (the same list when nothing is stacked).
+    stacked : list of [int, str or None]
+        The 0-based file row where each later block's data starts, and its label.
+    """
+    found = _find_header(_split_lines(lines[:_HEAD_LINES], delim), opts)
+    if found is None:
+        return lines, []
+    names_i, units_i, start = found
+    names = lines[names_i]
+    hits = [k for k in range(start, len(lines)) if lines[k] == names]
+    if not hits:
+        return lines, []
+    lines = list(lines)
+    stacked, done = [], start
+    for h in hits:
+        first = h  # the block's metadata rows above its names row
+        while first > done and not _all_numbers(_split_lines([lines[first - 1]], delim)[0]):
+            first -= 1
+        data = h + 1
+        if units_i is not None and data < len(lines) and lines[data] == lines[units_i]:
+            data += 1
+        label = _label_from(_metadata(_split_lines(lines[first:h], delim)))
+        lines[first:data] = [""] * (data - first)
+        stacked.append([data, label])
+        done = data
+    return lines, stacked
+
+
+def _split_stacked(x: np.ndarray, rows_no: np.ndarray, stacked: list, name: str):
+    """The (name, samples) of each stacked specimen: the rows from each block's data start, a
+    block joined to the one before when its travel goes on from there (a header repeated per
+    page) instead of jumping back (a new specimen, more than 5 % of the travel range)."""
+    cuts = np.searchsorted(rows_no, [d for d, _ in stacked])
+    bounds = [0, *cuts.tolist(), len(rows_no)]
+    labels = [None, *(lab for _, lab in stacked)]
+    parts: list[list] = []
+    for k in range(len(bounds) - 1):
+        sel = np.arange(bounds[k], bounds[k + 1])
+        if not sel.size:
+            continue
+        if parts:
+            prev = parts[-1][1]
+            run = x[prev[-1]] - x[prev[0]]
+            jump = x[sel[0]] - x[prev[-1]]
+            if not (run != 0 and jump * run < 0 and abs(jump) > 0.05 * abs(run)):
+                parts[-1][1] = np.r_[prev, sel]  # the same test goes on
+                continue
+        parts.append([labels[k], sel])
+    if len(parts) == 1:
+        return [(name, parts[0][1])]
+    if any(lab for lab, _ in parts[1:]):  # labelled blocks: the first is the file's label
+        parts[0][0] = name
+    return [(lab or f"{name} {k + 1}", sel) for k, (lab, sel) in enumerate(parts)]
 
 
 def _read_workbook(path: Path, raw: bytes, opts: _Options, meta: dict) -> list[Curve]:
@@ -468,7 +543,10 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
                                 "time": tc.name if tc is not None else None},
             "units": {"displacement": dunit, "force": funit}}
     del base["source"]
-    if spec_col is None:
+    stacked = base.pop("stacked", None)
+    if spec_col is None and stacked:
+        parts = _split_stacked(x, rows_no, stacked, name)
+    elif spec_col is None:
         parts = [(name, np.arange(len(idx)))]
     else:
         keys = block.strings(spec_col.index, idx)
