@@ -490,3 +490,25 @@ def test_a_header_repeated_per_page_continues_the_curve(tmp_path):
     (c,) = read_curves(_write(tmp_path, text + "\n", "paged.csv"))
     np.testing.assert_allclose(c.displacement_m, x * 1e-3)
     np.testing.assert_allclose(c.force_N, f)
+
+
+def test_a_header_row_of_a_million_names_is_refused_quickly(tmp_path):
+    """Each name is matched against the keyword lists: 300,000 of them took 15 s (a 64 MiB file
+    of them half an hour)."""
+    import time
+
+    body = "".join(f"{k * 0.01},{k}\n" for k in range(50))
+    p = _write(tmp_path, "Extension (mm),Load (N)" + ",x" * 300_000 + "\n" + body, "wide.csv")
+    t0 = time.process_time()
+    with pytest.raises(InputFileError, match=r"wide\.csv, row 1: 300002 cells of text, more than the 10000"):
+        read_curves(p)
+    assert time.process_time() - t0 < 5
+    import openpyxl
+
+    book = openpyxl.Workbook()
+    book.active.title = "Data"
+    book.active.append(["Operator", *["x"] * 10_001])
+    book.create_sheet("Other").append(["Extension (mm)", "Load (N)"])
+    book.save(tmp_path / "wide.xlsx")
+    with pytest.raises(InputFileError, match=r"wide\.xlsx, sheet 'Data', row 1: 10002 cells of text"):
+        read_curves(tmp_path / "wide.xlsx")

@@ -107,9 +107,13 @@ def split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
     return _split_lines(lines, delimiter)
 
 
-class CellTooLong(InputFileError):
-    """A cell longer than the csv module's field limit (131,072 characters); the message names
-    the row, and the reader of a file puts the file's name before it."""
+class RowError(InputFileError):
+    """A row that is no row of a tester export; the message names the row, and the reader of a
+    file puts the file's (and sheet's) name before it."""
+
+
+class CellTooLong(RowError):
+    """A cell longer than the csv module's field limit (131,072 characters)."""
 
 
 def _split_lines(lines: list[str], delimiter: str | None, first_row: int = 0) -> list[list[str]]:

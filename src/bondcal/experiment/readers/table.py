@@ -17,7 +17,7 @@ import numpy as np
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import CellTooLong, _data_like, _decode, _is_number, _excel_sheets, _sniff_delimiter, _split_lines
+from .cells import RowError, _data_like, _decode, _is_number, _excel_sheets, _sniff_delimiter, _split_lines
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
@@ -91,7 +91,7 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
         raise InputFileError(f"{path}: the file is empty.")
     try:
         lines, meta["stacked"] = _unstack(lines, delim, opts)
-    except CellTooLong as exc:
+    except RowError as exc:
         raise InputFileError(f"{path}, {exc}") from None
     # the header is near the top: split only the head in Python, hand the rest to pandas
     head = min(len(lines), _HEAD_LINES)
@@ -102,7 +102,7 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
                 lines, start, delim, head), partial=head < len(lines))
         except _HeadTooShort:
             head = len(lines)
-        except CellTooLong as exc:
+        except RowError as exc:
             raise InputFileError(f"{path}, {exc}") from None
 
 
@@ -192,13 +192,15 @@ def _read_workbook(path: Path, raw: bytes, opts: _Options, meta: dict) -> list[C
         raise InputFileError(f"{path}: the workbook is empty (no sheet has a cell).")
     several = len(sheets) > 1
     if several:
-        named = [(name, rows) for name, rows in sheets if _find_header(rows, opts) is not None]
+        named = [(name, rows) for name, rows in sheets if _names_curves(rows, opts)]
         sheets = named or sheets[:1]  # none has a names row: the first sheet's error
     curves: list[Curve] = []
     skipped: list[tuple[str, list[Curve]]] = []
     for name, rows in sheets:
         try:
             got = _parse(rows, path, opts, dict(meta, sheet=name))
+        except RowError as exc:
+            raise InputFileError(f"{path}, sheet '{name}', {exc}" if several else f"{path}, {exc}") from None
         except InputFileError as exc:
             if not several:
                 raise
@@ -211,6 +213,15 @@ def _read_workbook(path: Path, raw: bytes, opts: _Options, meta: dict) -> list[C
                 c.name = name
         curves += got
     return curves or [c for _, got in skipped for c in got]
+
+
+def _names_curves(rows, opts) -> bool:
+    """A sheet with a names row naming a displacement and a force column (or a row that is no
+    export's, which its reading then reports naming the sheet)."""
+    try:
+        return _find_header(rows, opts) is not None
+    except RowError:
+        return True
 
 
 #: Rows below which a sheet of a workbook with several is a results table, not curves.
@@ -236,6 +247,10 @@ def _find_header(rows, opts):
     for i, row in enumerate(rows):
         if not any(row) or _data_like(row):
             continue
+        width = sum(1 for c in row if c)
+        if width > _MAX_NAMES:  # each name is matched against the keyword lists: 50 us a cell
+            raise RowError(f"row {i + 1}: {width} cells of text, more than the {_MAX_NAMES} a names "
+                           f"or metadata row of a tester export has.")
         cols = _row_columns(row, None)
         d = ({dpos} if dpos is not None else {c.index for c in _select(
             cols, opts.displacement_column, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)})
@@ -253,6 +268,11 @@ def _find_header(rows, opts):
             j += 1
         return i, units, j
     return None
+
+
+#: Text cells above which a header row is no tester export's (Trapezium's side-by-side names
+#: row has three per specimen).
+_MAX_NAMES = 10_000
 
 
 def _first_data_row(rows) -> int | None:
