@@ -259,7 +259,7 @@ def render(profile: str = "paper") -> str:
             else:
                 out.append(f"{name} = {_toml(v)}")
         if section == "target":
-            out += ["", "# options of the curve reader (docs/experiment.md), e.g. displacement_unit = \"mm\"",
+            out += ["", "# options of the curve reader (docs/targets.md), e.g. displacement_unit = \"mm\"",
                     "[target.reader]", ""]
             out += _series_tables(values["target"].get("series") or [])
             continue

@@ -17,7 +17,7 @@ import numpy as np
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import RowError, _data_like, _decode, _is_number, _excel_sheets, _sniff_delimiter, _split_lines
+from .cells import RowError, _data_like, _decode, _excel_sheets, _is_number, _sniff_delimiter, _split_lines
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
