@@ -512,3 +512,23 @@ def test_a_header_row_of_a_million_names_is_refused_quickly(tmp_path):
     book.save(tmp_path / "wide.xlsx")
     with pytest.raises(InputFileError, match=r"wide\.xlsx, sheet 'Data', row 1: 10002 cells of text"):
         read_curves(tmp_path / "wide.xlsx")
+
+
+def test_two_channels_of_one_specimen_are_not_two_specimens_side_by_side(tmp_path):
+    """Extension / Load beside Compressive extension / Compressive load (both sign conventions
+    of one test) read as two specimens: n = 2 with a standard deviation of 0."""
+    x = np.linspace(0, 0.6, 30)
+    f = 100 * x
+    rows = [f"{a / 0.05!r},{-a!r},{-b!r},{a!r},{b!r}" for a, b in zip(x.tolist(), f.tolist())]
+    p = _write(tmp_path, "Time (s),Extension (mm),Load (N),Compressive extension (mm),Compressive load (N)\n"
+               + "\n".join(rows) + "\n", "bh.csv")
+    with pytest.raises(InputFileError, match=r"columns 2 \('Extension \(mm\)'\) and 4 \('Compressive extension "
+                                             r"\(mm\)'\) all look like the displacement"):
+        read_curves(p)
+    (c,) = read_curves(p, displacement_column="Compressive extension", force_column="Compressive load")
+    np.testing.assert_allclose(c.force_N, f)
+    # numbered or identical names side by side are specimens
+    rows = [f"{a!r},{b!r},{a!r},{2 * b!r}" for a, b in zip(x.tolist(), f.tolist())]
+    a, b = read_curves(_write(tmp_path, "Extension 1 (mm),Load 1 (N),Extension 2 (mm),Load 2 (N)\n"
+                              + "\n".join(rows) + "\n", "two.csv"))
+    np.testing.assert_allclose(b.force_N, 2 * f)

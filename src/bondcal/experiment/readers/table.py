@@ -485,6 +485,12 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     return curves
 
 
+def _repeated(cols: list[_Column]) -> bool:
+    """The same name for every specimen side by side, but for numbers (``Load 1``, ``Load 2``):
+    ``Extension`` beside ``Compressive extension`` is two channels of one specimen."""
+    return len({re.sub(r"\d+", "", _fold(c.name)).strip() for c in cols}) == 1
+
+
 def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
     """Pair displacement, force and time columns: one triple per specimen side by side."""
     same = sorted({c.index for c in disp_cols} & {c.index for c in force_cols})
@@ -493,7 +499,7 @@ def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
                              f"force; name two columns with --displacement-column and --force-column.")
     if len(disp_cols) == 1 and len(force_cols) == 1:
         return [(disp_cols[0], force_cols[0], time_cols[0] if len(time_cols) == 1 else None)]
-    if len(disp_cols) == len(force_cols) and spec_col is None:
+    if len(disp_cols) == len(force_cols) and spec_col is None and _repeated(disp_cols) and _repeated(force_cols):
         times = time_cols if len(time_cols) == len(disp_cols) else [None] * len(disp_cols)
         return list(zip(disp_cols, force_cols, times))
     for role, cs, flag in (("displacement", disp_cols, "--displacement-column"),
