@@ -532,3 +532,19 @@ def test_two_channels_of_one_specimen_are_not_two_specimens_side_by_side(tmp_pat
     a, b = read_curves(_write(tmp_path, "Extension 1 (mm),Load 1 (N),Extension 2 (mm),Load 2 (N)\n"
                               + "\n".join(rows) + "\n", "two.csv"))
     np.testing.assert_allclose(b.force_N, 2 * f)
+
+
+def test_a_file_given_twice_is_refused(tmp_path):
+    """``bondcal target tests/*.csv tests/run_1.csv`` counted run_1 twice: the mean biased
+    towards it and the interval narrowed, silently. Copies of a file are other files."""
+    for k in (1, 2):
+        (tmp_path / f"run_{k}.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,0.1\n")
+    with pytest.raises(InputFileError, match=r"run_1\.csv: given twice; each repeat must count once"):
+        read_curves([tmp_path / "*.csv", tmp_path / "run_1.csv"])
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "link.csv").symlink_to(tmp_path / "run_2.csv")
+    with pytest.raises(InputFileError, match=r"link\.csv: given as '.*run_2\.csv' and '.*link\.csv'"):
+        read_curves([tmp_path, tmp_path / "sub"])
+    (tmp_path / "sub" / "link.csv").unlink()
+    (tmp_path / "sub" / "copy.csv").write_text((tmp_path / "run_2.csv").read_text())
+    assert len(read_curves([tmp_path, tmp_path / "sub"])) == 3

@@ -41,6 +41,7 @@ reader), :mod:`.curve` (:class:`Curve`).
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -86,6 +87,19 @@ def _expand(paths) -> list[Path]:
         else:
             out.append(p)
     return out
+
+
+def _check_each_once(files: list[Path]) -> None:
+    """Refuse a file given twice (``tests/*.csv tests/Specimen_1.csv``, or two globs that
+    overlap): its curve would count twice in the mean and narrow the confidence interval."""
+    seen: dict[Path, Path] = {}
+    for p in files:
+        key = Path(os.path.realpath(p))
+        if key in seen:
+            twice = f"as '{seen[key]}' and '{p}'" if str(seen[key]) != str(p) else "twice"
+            raise InputFileError(f"{p}: given {twice}; each repeat must count once, so give each "
+                                 f"file once.")
+        seen[key] = p
 
 
 def _check_delimiter(delimiter) -> str | None:
@@ -150,6 +164,7 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     files = _expand(paths)
     if not files:
         raise InputFileError("no curve files given.")
+    _check_each_once(files)
     curves: list[Curve] = []
     for p in files:
         curves += read_curve_file(p, opts)
