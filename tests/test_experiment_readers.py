@@ -548,3 +548,22 @@ def test_a_file_given_twice_is_refused(tmp_path):
     (tmp_path / "sub" / "link.csv").unlink()
     (tmp_path / "sub" / "copy.csv").write_text((tmp_path / "run_2.csv").read_text())
     assert len(read_curves([tmp_path, tmp_path / "sub"])) == 3
+
+
+@settings(max_examples=15, deadline=None)
+@given(n=st.integers(120, 400), seed=st.integers(0, 2**16))
+def test_decimal_commas_only_in_the_middle_of_a_column(tmp_path_factory, n, seed):
+    """Whole numbers at both ends (0 mN before contact, a rounded tail) and decimal commas only in
+    between: the comma was looked for in the first and last 50 cells (an AssertionError)."""
+    rng = np.random.default_rng(seed)
+    f = np.round(rng.uniform(1, 60, n), 2)
+    f[:60] = 0.0
+    f[-60:] = np.round(f[-60:])
+    x = np.arange(n, dtype=float)
+    text = "Weg (µm);Kraft (mN)\n" + "".join(
+        f"{a:.0f};{b:.0f}\n" if b == round(b) else f"{a:.0f};{b:.2f}\n".replace(".", ",") for a, b in zip(x, f))
+    p = tmp_path_factory.mktemp("mid") / "mid.csv"
+    p.write_text(text, encoding="cp1252")
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.force_N, f * 1e-3, rtol=1e-12)
+    np.testing.assert_allclose(c.displacement_m, x * 1e-6)

@@ -211,7 +211,7 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
     float range (``1e400``, which would be read as infinity) are refused.
     """
     arr = np.asarray(cells, dtype=str)
-    if any("," in c for c in cells[:50]) or any("," in c for c in cells[-50:]):
+    if (np.char.find(arr, ",") >= 0).any():  # decimal commas, wherever they are (not only at the ends)
         arr = np.char.replace(arr, ",", ".")
     try:
         out = arr.astype(float)
