@@ -567,3 +567,10 @@ def test_decimal_commas_only_in_the_middle_of_a_column(tmp_path_factory, n, seed
     (c,) = read_curves(p)
     np.testing.assert_allclose(c.force_N, f * 1e-3, rtol=1e-12)
     np.testing.assert_allclose(c.displacement_m, x * 1e-6)
+
+
+def test_an_old_xls_workbook_says_what_it_is(tmp_path):
+    p = tmp_path / "run.xls"
+    p.write_bytes(b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1" + bytes(4096))
+    with pytest.raises(InputFileError, match=r"run\.xls: an Excel 97-2003 workbook \(\.xls\).*save it as \.xlsx or CSV"):
+        read_curves(p)

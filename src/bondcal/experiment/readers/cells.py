@@ -159,6 +159,9 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     from ...limits import Limits, count_text, limits
 
     budget = limits().max_data_bytes / 2
+    if raw[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":  # OLE2: Excel 97-2003 (openpyxl: "not a zip file")
+        raise InputFileError(f"{path}: an Excel 97-2003 workbook (.xls), which is not read: save it as "
+                             f".xlsx or CSV.")
     try:
         book = openpyxl.load_workbook(io.BytesIO(raw), read_only=True, data_only=True)
     except Exception as exc:  # zipfile, XML and openpyxl raise many kinds for a damaged workbook
