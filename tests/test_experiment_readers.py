@@ -574,3 +574,16 @@ def test_an_old_xls_workbook_says_what_it_is(tmp_path):
     p.write_bytes(b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1" + bytes(4096))
     with pytest.raises(InputFileError, match=r"run\.xls: an Excel 97-2003 workbook \(\.xls\).*save it as \.xlsx or CSV"):
         read_curves(p)
+
+
+def test_a_glob_matching_folders_takes_their_curve_files(tmp_path):
+    """``bondcal target 'tests/d*'`` as the shell's ``tests/d*``: folders, not 'is a folder'."""
+    for d, k in (("d3.35", 2), ("d3.98", 10), ("empty", 0)):
+        (tmp_path / d).mkdir()
+        for j in range(1, k + 1):
+            (tmp_path / d / f"run_{j}.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,0.1\n")
+    got = read_curves(str(tmp_path / "*"))
+    assert [Path(c.source).relative_to(tmp_path).as_posix() for c in got] == (
+        ["d3.35/run_1.csv", "d3.35/run_2.csv"] + [f"d3.98/run_{j}.csv" for j in range(1, 11)])
+    with pytest.raises(InputFileError, match=r"empty\*: no file matches this pattern\. \(only folders"):
+        read_curves(str(tmp_path / "empty*"))

@@ -55,3 +55,6 @@ def test_curves_take_wildcard_folders_and_folders_in_natural_order(tmp_path):
     assert main(["run", str(cfg), "--until", "targets"]) == 0
     got = Study.from_toml(cfg).results("targets")
     assert [Path(s).name for s in got["source"]] == [f"Specimen_RawData_{k}.csv" for k in range(11, 21)]
+    cfg.write_text(text.replace(line, 'curves = ["tests/run*"]'))  # folders matched: their files
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    assert len(Study.from_toml(cfg).results("targets")) == 20

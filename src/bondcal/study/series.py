@@ -195,12 +195,12 @@ def _check_budget(cfg: "StudyConfig", where: str) -> None:
 def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
     """The tester files of ``cfg``'s ``[target] curves``, as ``bondcal target`` takes them.
 
-    A glob may have wildcards in any part (``tests/*/*.csv``, ``tests/**/*.csv``); a folder gives
-    its curve files (:data:`bondcal.experiment.readers.CURVE_SUFFIXES`). Matches and a folder's
+    A glob may have wildcards in any part (``tests/*/*.csv``, ``tests/**/*.csv``); a folder, given
+    or matched (``tests/d*``), gives its curve files (:data:`bondcal.experiment.readers.CURVE_SUFFIXES`). Matches and a folder's
     files are in natural order (``Specimen_RawData_2`` before ``_10``). ``what`` names the curves
     in messages (``"[target] curves"``, ``"[target.series] small curves"``).
     """
-    from ..experiment.readers import CURVE_SUFFIXES, natural_key
+    from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, natural_key
 
     out: list[Path] = []
     for pattern in cfg.sections["target"]["curves"] or []:
@@ -208,12 +208,12 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
         base = p if p.is_absolute() else cfg.dir / p
         if any(c in pattern for c in "*?["):
             matches = sorted(Path(base.anchor).glob(str(base.relative_to(base.anchor))), key=natural_key)
-            if not matches:
+            found = [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])]
+            if not found:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
-            out.extend(matches)
+            out.extend(found)
         elif base.is_dir():
-            files = sorted((q for q in base.iterdir() if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES),
-                           key=natural_key)
+            files = folder_curve_files(base)
             if not files:
                 raise ConfigError(f"{cfg.path}: {what} folder {pattern!r} holds no curve files "
                                   f"({', '.join(CURVE_SUFFIXES)}).")

@@ -52,7 +52,7 @@ from .names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, split_name_unit
 from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
-           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key"]
+           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
@@ -65,15 +65,22 @@ def natural_key(p: Path):
             for part in Path(p).parts]
 
 
+def folder_curve_files(folder: Path) -> list[Path]:
+    """The curve files (:data:`CURVE_SUFFIXES`) directly inside ``folder``, in natural order."""
+    return sorted((q for q in Path(folder).iterdir() if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES),
+                  key=natural_key)
+
+
 def _expand(paths) -> list[Path]:
+    """Files, folders (their curve files) and glob patterns (a folder they match is taken as a
+    folder, as the shell's expansion of the same pattern would give it)."""
     if isinstance(paths, (str, Path)):
         paths = [paths]
     out: list[Path] = []
     for p in paths:
         p = Path(p)
         if p.is_dir():
-            files = sorted((q for q in p.iterdir() if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES),
-                           key=natural_key)
+            files = folder_curve_files(p)
             if not files:
                 raise InputFileError(f"{p}: the folder holds no curve files "
                                      f"({', '.join(CURVE_SUFFIXES)}).")
@@ -81,9 +88,11 @@ def _expand(paths) -> list[Path]:
         elif not p.exists() and any(ch in str(p) for ch in "*?["):
             matches = sorted(Path(p.anchor or ".").glob(str(p.relative_to(p.anchor)) if p.anchor
                                                          else str(p)), key=natural_key)
-            if not matches:
-                raise InputFileError(f"{p}: no file matches this pattern.")
-            out += matches
+            found = [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])]
+            if not found:
+                raise InputFileError(f"{p}: no file matches this pattern."
+                                     + (" (only folders without curve files)" if matches else ""))
+            out += found
         else:
             out.append(p)
     return out
