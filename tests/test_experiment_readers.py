@@ -587,3 +587,18 @@ def test_a_glob_matching_folders_takes_their_curve_files(tmp_path):
         ["d3.35/run_1.csv", "d3.35/run_2.csv"] + [f"d3.98/run_{j}.csv" for j in range(1, 11)])
     with pytest.raises(InputFileError, match=r"empty\*: no file matches this pattern\. \(only folders"):
         read_curves(str(tmp_path / "empty*"))
+
+
+@pytest.mark.parametrize("travel, unit, read", [("Stauchung", "µm", True), ("Stauchung", "%", False),
+                                                ("Compression", "mm", True), ("Compression", "mm/mm", False),
+                                                ("Distance", "mm", True), ("Verschiebung", "mm", True)])
+def test_compression_and_distance_channels_are_the_travel_in_a_length_unit(tmp_path, travel, unit, read):
+    """German 'Stauchung' and 'Compression' are a travel in µm or mm and a strain in %."""
+    p = _write(tmp_path, f"Zeit (s);{travel} ({unit});Druckkraft (N)\n0;0;0\n1;10;5\n2;20;1\n", "de.csv")
+    if read:
+        (c,) = read_curves(p)
+        assert c.metadata["columns"]["displacement"] == travel
+        np.testing.assert_allclose(c.displacement_m, np.array([0, 10, 20]) * LENGTH_UNITS[unit])
+    else:
+        with pytest.raises(InputFileError, match="no displacement column found"):
+            read_curves(p)

@@ -45,6 +45,7 @@ _DISPLACEMENT_WORDS = [
     ("standardweg", 0), ("verformung", 0), ("verschiebung", 0), ("変位", 0), ("ストローク", 0), ("変形", 0),
     ("crosshead", 1), ("position", 1), ("traversenweg", 1), ("weg", 1), ("移動量", 1),
     ("strain", 2), ("dehnung", 2), ("elongation", 2), ("längenänderung", 2), ("ひずみ", 2),
+    ("stauchung", 2), ("compression", 2),  # a travel in mm, a strain in %
 ]
 _FORCE_WORDS = [
     ("force", 0), ("load", 0), ("standard force", 0), ("kraft", 0), ("試験力", 0), ("荷重", 0),
