@@ -184,3 +184,18 @@ def test_plot_is_a_png(example_curves, tmp_path):
     from PIL import Image
 
     assert Image.open(out).size[0] > 500
+
+
+@pytest.mark.parametrize("scale_x, scale_f, what", [(1e300, 1.0, "crushing displacement"),
+                                                    (1e6, 1.0, "crushing displacement"),
+                                                    (1.0, 1e6, "crushing load")])
+def test_a_crushing_point_no_granule_has_is_refused_per_curve(scale_x, scale_f, what):
+    """As the study's targets stage refuses the mean: travel beyond 1 m or a load beyond 1e7 N is
+    a unit the file gets wrong (micrometres under a header in m: 0.45 mm became 450 m), not a
+    granule."""
+    x = np.linspace(0, 0.6e-3, 200)
+    f = np.where(x < 0.45e-3, 1.3e5 * x, 5.0)
+    c = Curve("S1", "s1.csv", x * scale_x, f * scale_f, {})
+    with pytest.raises(InputFileError, match=rf"s1.csv: curve 'S1': the {what} .* is not within .*is its unit right"):
+        compute_targets([c])
+    assert compute_targets([Curve("S1", "s1.csv", x, f, {})]).load_N == pytest.approx(f[f.argmax()])

@@ -19,6 +19,7 @@ import pandas as pd
 from ..core.crushing import NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
+from ..core.results import implausible_crushing
 from .readers import Curve
 
 OUTLIER_METHODS = ("iqr", "grubbs", None)
@@ -384,6 +385,9 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
             hint = ("" if "several specimens" in cp.reason
                     else "; check the curve or change --drop-fraction / --contact-threshold")
             raise InputFileError(f"{label}: no crushing point: {cp.reason}{hint}.")
+        why = implausible_crushing(cp.displacement_m, cp.load_N)
+        if why and cp.peak_index > cp.contact_index:  # a file in mm whose header says m, 1e300...
+            raise InputFileError(f"{label}: the {why}")
         if cp.peak_index <= cp.contact_index:  # travel 0: a record starting at its peak
             raise InputFileError(f"{label}: no crushing point: the force is highest at first contact "
                                  f"(sample {cp.peak_index}, {cp.load_N:.4g} N), so nothing of the "
