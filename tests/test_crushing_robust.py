@@ -188,6 +188,28 @@ def test_orientation_and_travel_origin_do_not_matter(seed, shift, negate_f, nega
     assert xo[-1] >= xo[0] and fo.max() >= -fo.min()
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), back=st.floats(1.5, 20.0), negate_f=st.booleans(),
+       negate_x=st.booleans())
+def test_a_return_stroke_beyond_the_start_does_not_turn_the_travel(seed, back, negate_f, negate_x):
+    """The crosshead returns after the test, further than it went (``back`` times the travel):
+    the furthest point then lies on the other side of the start, and the travel was turned
+    round (-0.425 mm reported as the crushing displacement)."""
+    c = cg.random_tester_curve(np.random.default_rng(seed), seating_toe=False)
+    ref = detect_crushing(c.displacement_m, c.force_N)
+    span = float(c.displacement_m[-1] - c.displacement_m[0])
+    x = np.r_[c.displacement_m, np.linspace(c.displacement_m[-1], c.displacement_m[0] - back * span, 300)]
+    f = np.r_[c.force_N, np.zeros(300)]
+    x, f = x * (-1 if negate_x else 1), f * (-1 if negate_f else 1)
+    cp = detect_crushing(x, f)
+    assert (cp.found, cp.peak_index) == (ref.found, ref.peak_index)
+    if ref.found:  # the stroke's samples move the noise floor a little, and so the toe fit's contact
+        assert cp.load_N == ref.load_N
+        assert cp.displacement_m == pytest.approx(ref.displacement_m, abs=3e-6) and cp.displacement_m > 0
+    xo, _ = orient(x, f)
+    assert xo[c.displacement_m.size - 1] > xo[0]  # increasing while the granule is loaded
+
+
 def _plain_rule(x, f, drop, thr):
     """The plain definition, written out: first sample at the threshold, first sample below the
     drop level of the running peak."""

@@ -602,3 +602,14 @@ def test_compression_and_distance_channels_are_the_travel_in_a_length_unit(tmp_p
     else:
         with pytest.raises(InputFileError, match="no displacement column found"):
             read_curves(p)
+
+
+def test_a_return_stroke_beyond_the_start_keeps_the_travel_positive(tmp_path):
+    """MTS crosshead: down from 25 mm in compression, back up to 30 mm after the test."""
+    x = np.r_[np.linspace(0, 0.6, 61), np.linspace(0.6, -5, 50)]
+    f = np.r_[100 * np.linspace(0, 0.6, 61), np.zeros(50)]
+    text = "Crosshead (mm),Axial Force (kN)\n" + "".join(f"{25 - a!r},{-b / 1e3!r}\n" for a, b in zip(x.tolist(), f.tolist()))
+    (c,) = read_curves(_write(tmp_path, text, "mts.csv"))
+    assert c.metadata["sign_flipped"] == ["force", "displacement"]
+    np.testing.assert_allclose(c.displacement_m - c.displacement_m[0], x * 1e-3, atol=1e-12)
+    np.testing.assert_allclose(c.force_N, f, atol=1e-9)

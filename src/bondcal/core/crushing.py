@@ -140,16 +140,45 @@ def noise_floor(force_N) -> float:
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
-def orient(displacement, force) -> tuple[np.ndarray, np.ndarray]:
-    """The curve with compression positive and travel increasing (the readers' rule): the force
-    negated when ``-min > max``, the travel when its furthest point lies below its start."""
+def orientation(displacement, force) -> tuple[bool, bool]:
+    """Whether to negate the travel and the force for compression positive and travel increasing.
+
+    The force is negated when ``-min > max``. The travel is negated when, at the peak of the
+    compressive force, it lies below its start: the direction it moved while the granule was
+    loaded. (Its furthest point decides only when it has not moved by the peak: a return stroke
+    after the test may go further back than the test went forward, beyond the start.)
+
+    Parameters
+    ----------
+    displacement : array_like, shape (n,)
+        Travel (any length unit, any origin).
+    force : array_like, shape (n,)
+        Force, finite.
+
+    Returns
+    -------
+    (bool, bool)
+        Negate the travel, negate the force.
+    """
     x = np.asarray(displacement, dtype=float)
     f = np.asarray(force, dtype=float)
-    if x.size > 1 and x[int(np.argmax(np.abs(x - x[0])))] < x[0]:
-        x = -x
-    if f.size and -f.min() > f.max():
-        f = -f
-    return x, f
+    flip_f = bool(f.size) and bool(-f.min() > f.max())
+    flip_x = False
+    if x.size > 1:
+        moved = x[int(np.argmax(-f if flip_f else f))] - x[0]
+        if moved == 0:
+            moved = x[int(np.argmax(np.abs(x - x[0])))] - x[0]
+        flip_x = bool(moved < 0)
+    return flip_x, flip_f
+
+
+def orient(displacement, force) -> tuple[np.ndarray, np.ndarray]:
+    """The curve with compression positive and travel increasing (the readers' rule,
+    :func:`orientation`)."""
+    x = np.asarray(displacement, dtype=float)
+    f = np.asarray(force, dtype=float)
+    flip_x, flip_f = orientation(x, f)
+    return (-x if flip_x else x), (-f if flip_f else f)
 
 
 def detect_crushing(
@@ -392,7 +421,9 @@ def _noisy_contact(x, g, h, s, base, thr, sigma, drop, factor, m) -> tuple[int, 
         if fit is not None and x[lo] - 3.0 * (x[hi] - x[lo]) <= fit[0] <= x[lo]:
             x0, amp, n = fit
             contact = min(max(x0 + (thr / amp) ** (1.0 / n), float(x[0])), float(x[lo]))
-            return int(np.searchsorted(x, contact, side="left")), contact
+            # the first sample at or after it, before the fit range (a binary search of the whole
+            # travel fails on a return stroke after the test, which is not monotone)
+            return int(np.argmax(x[: lo + 1] >= contact)), contact
 
     pre = sm[half: max(half, s // 2)]
     if pre.size >= max(10, 2 * half + 1):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.crushing import orientation
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
@@ -589,15 +590,10 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
             raise InputFileError(f"{path}: the displacement column {dc.index + 1} ('{row_cell_text(dc)}') "
                                  f"reads {raw:g} {dunit} on all {xs.size} rows{where}: it did not record "
                                  f"the travel; name the travel column with --displacement-column.")
-        flipped = []
-        if fs.size and -fs.min() > fs.max():
-            fs = -fs
-            flipped.append("force")
-        if xs.size:
-            far = int(np.argmax(np.abs(xs - xs[0])))
-            if xs[far] < xs[0]:
-                xs = -xs
-                flipped.append("displacement")
+        flip_x, flip_f = orientation(xs, fs)  # the detector's rule: compression positive
+        fs = -fs if flip_f else fs
+        xs = -xs if flip_x else xs
+        flipped = ["force"] * flip_f + ["displacement"] * flip_x
         md = dict(base, sign_flipped=flipped,
                   rows=[rows_no[int(sel[0])] + 1, rows_no[int(sel[-1])] + 1])
         if spec_col is not None:
