@@ -613,3 +613,27 @@ def test_a_return_stroke_beyond_the_start_keeps_the_travel_positive(tmp_path):
     assert c.metadata["sign_flipped"] == ["force", "displacement"]
     np.testing.assert_allclose(c.displacement_m - c.displacement_m[0], x * 1e-3, atol=1e-12)
     np.testing.assert_allclose(c.force_N, f, atol=1e-9)
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(3, 80), time=st.booleans(), seed=st.integers(0, 2**16))
+def test_decimal_commas_in_a_comma_separated_file_are_refused(tmp_path_factory, n, time, seed):
+    """``12,5,3,25`` under ``Weg (µm),Kraft (N)``: every number split in two at its decimal comma,
+    and the halves read as the columns (12 µm, 5 N), silently or with a misleading error."""
+    rng = np.random.default_rng(seed)
+    x = np.sort(rng.uniform(1, 600, n))
+    f = rng.uniform(1, 60, n)
+    head = ("Zeit (s)," if time else "") + "Weg (µm),Kraft (N)"
+    lines = [("," .join(([f"{k * 0.1:.1f}"] if time else []) + [f"{a:.2f}", f"{b:.3f}"])).replace(".", ",")
+             for k, (a, b) in enumerate(zip(x, f))]
+    p = tmp_path_factory.mktemp("dc") / "de.csv"
+    p.write_text(head + "\n" + "\n".join(lines) + "\n")
+    with pytest.raises(InputFileError, match=r"de\.csv, row 2: values beyond the [23] columns the names row 1 "
+                                             r"names: decimal commas in a comma-separated file"):
+        read_curves(p)
+    quoted = [",".join(([f'"{k * 0.1:.1f}"'.replace(".", ",")] if time else [])
+                       + [f'"{a:.2f}"'.replace(".", ","), f'"{b:.3f}"'.replace(".", ",")])
+              for k, (a, b) in enumerate(zip(x, f))]
+    p.write_text(head + "\n" + "\n".join(quoted) + "\n")  # quoted, each is one number
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.force_N, np.round(f, 3), rtol=1e-12)

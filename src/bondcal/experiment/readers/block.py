@@ -86,6 +86,17 @@ class _DataBlock:
             idx.pop()
         return np.asarray(idx, dtype=int)
 
+    def first_row_wider_than(self, width: int) -> int | None:
+        """The 0-based file row of the first row with a cell beyond the first ``width``, or None."""
+        if self._frame is not None:
+            beyond = self._frame.iloc[:, width:]
+            hit = np.flatnonzero(beyond.notna().any(axis=1).to_numpy()) if beyond.shape[1] else []
+            return self.start + int(hit[0]) if len(hit) else None
+        for k, row in enumerate(self.rows()):
+            if any(row[width:]):
+                return self.start + k
+        return None
+
     def strings(self, j: int, idx: np.ndarray) -> list[str]:
         rows = self.rows() if self._frame is None else None
         if rows is None:

@@ -474,6 +474,8 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
         block = _DataBlock(r.start, rows=rows[r.start:])
     else:
         block = make_block(r.start)
+    if names_i is not None and meta.get("delimiter") == ",":
+        _check_no_split_decimals(block, len(r.names_row), path, names_i)
     meta.update(layout=layout, header=header)
     curves = []
     label = _label_from(header)
@@ -490,6 +492,17 @@ def _repeated(cols: list[_Column]) -> bool:
     """The same name for every specimen side by side, but for numbers (``Load 1``, ``Load 2``):
     ``Extension`` beside ``Compressive extension`` is two channels of one specimen."""
     return len({re.sub(r"\d+", "", _fold(c.name)).strip() for c in cols}) == 1
+
+
+def _check_no_split_decimals(block: _DataBlock, width: int, path: Path, names_i: int) -> None:
+    """Refuse values beyond the named columns of a comma-separated file: ``0,45,58,7`` under
+    ``Displacement (mm),Force (N)`` is decimal commas that split every number in two (read, it
+    gave 0 mm and 45 N)."""
+    k = block.first_row_wider_than(width)
+    if k is not None:
+        raise InputFileError(f"{path}, row {k + 1}: values beyond the {width} columns the names row "
+                             f"{names_i + 1} names: decimal commas in a comma-separated file? Quote "
+                             f"the numbers, or separate the fields with ';' or tabs.")
 
 
 def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
