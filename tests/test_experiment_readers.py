@@ -637,3 +637,12 @@ def test_decimal_commas_in_a_comma_separated_file_are_refused(tmp_path_factory, 
     p.write_text(head + "\n" + "\n".join(quoted) + "\n")  # quoted, each is one number
     (c,) = read_curves(p)
     np.testing.assert_allclose(c.force_N, np.round(f, 3), rtol=1e-12)
+
+
+def test_no_numbers_says_how_the_fields_were_split(tmp_path):
+    """``--layout testxpert`` (tab-separated) on a comma CSV: the split is what went wrong."""
+    p = _write(tmp_path, "Extension (mm),Load (N)\n0,0\n0.1,5\n0.2,1\n")
+    with pytest.raises(InputFileError, match=r"no numeric data rows found \(fields split at tabs; --delimiter"):
+        read_curves(p, layout="testxpert")
+    with pytest.raises(InputFileError, match=r"no numeric data rows found \(fields split at '\|'"):
+        read_curves(p, delimiter="|")

@@ -346,11 +346,17 @@ class _Roles:
     units_row: list[str] | None
 
 
-def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos) -> _Roles:
-    """Columns by position in a file without a names row (or a names row the options bypass)."""
+_DELIMITER_NAMES = {",": "commas", ";": "semicolons", "\t": "tabs", "whitespace": "spaces and tabs"}
+
+
+def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=None) -> _Roles:
+    """Columns by position in a file without a names row (or a names row the options bypass);
+    ``delimiter`` (as ``Curve.metadata`` has it, None for a workbook) names the split in messages."""
     start = _first_data_row(rows)
     if start is None:
-        raise InputFileError(f"{path}: no numeric data rows found.")
+        split = _DELIMITER_NAMES.get(delimiter, repr(delimiter))
+        how = f" (fields split at {split}; --delimiter to change)" if delimiter else ""
+        raise InputFileError(f"{path}: no numeric data rows found{how}.")
     above = [r for r in rows[:start] if any(r)]
     if above and not (opts.layout == "plain" or (dpos is not None and fpos is not None)):
         # a names row exists but does not name the needed columns
@@ -451,7 +457,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     if found is None and partial and _first_data_row(rows) is None:
         raise _HeadTooShort
     if found is None:
-        r = _headerless_roles(rows, path, opts, dpos, fpos)
+        r = _headerless_roles(rows, path, opts, dpos, fpos, meta.get("delimiter"))
     else:
         r = _named_roles(rows, found, path, opts, dpos, fpos)
     names_i, above_rows = r.names_i, r.above_rows
