@@ -646,3 +646,23 @@ def test_no_numbers_says_how_the_fields_were_split(tmp_path):
         read_curves(p, layout="testxpert")
     with pytest.raises(InputFileError, match=r"no numeric data rows found \(fields split at '\|'"):
         read_curves(p, delimiter="|")
+
+
+@pytest.mark.parametrize("encoding", ["utf-16-le", "utf-16-be"])
+def test_utf16_without_a_byte_order_mark(tmp_path, encoding):
+    """Some exports write UTF-16 without its mark: it was 'no numeric data rows found'."""
+    p = tmp_path / "u16.txt"
+    p.write_bytes("Standardweg\tStandardkraft\nmm\tN\n0,0\t0,0\n0,1\t5,5\n0,2\t0,1\n".encode(encoding))
+    (c,) = read_curves(p)
+    assert c.metadata["encoding"] == encoding
+    np.testing.assert_allclose(c.force_N, [0.0, 5.5, 0.1])
+
+
+@pytest.mark.parametrize("tail", [b"\x00", b"\x00\xdc", b"\x00\xd8\x41\x00"])
+def test_a_byte_order_mark_on_what_is_no_utf16_is_one_line(tmp_path, tail):
+    """An odd byte count, a lone surrogate: the decoder's error was a traceback."""
+    p = tmp_path / "bad.csv"
+    p.write_bytes(b"\xff\xfe" + "Extension (mm),Load (N)\n0,0\n".encode("utf-16-le") + tail)
+    with pytest.raises(InputFileError, match=r"bad\.csv: looks like UTF-16 text but cannot be decoded as it "
+                                             r"at byte \d+ \(.*--encoding"):
+        read_curves(p)

@@ -20,9 +20,26 @@ def _is_number(cell: str) -> bool:
     return bool(_NUMBER.match(cell)) or cell.lower() in ("nan", "inf", "-inf")
 
 
+def _utf16(data: bytes) -> str | None:
+    """``"utf-16"`` for text with a UTF-16 byte-order mark, ``"utf-16-le"``/``"-be"`` for UTF-16
+    without one (text of a tester export has no NUL byte; UTF-16 has one in every other byte of
+    its ASCII), else None."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return "utf-16"
+    head = data[:4096]
+    if len(head) < 4 or b"\x00" not in head:
+        return None
+    even, odd = head[0::2].count(0), head[1::2].count(0)
+    if odd > 0.4 * (len(head) // 2) and even == 0:
+        return "utf-16-le"
+    if even > 0.4 * (len(head) // 2) and odd == 0:
+        return "utf-16-be"
+    return None
+
+
 def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str, str]:
-    """Decode bytes: the given encoding, else UTF-16 (by its BOM), UTF-8, Shift-JIS (when the
-    text is Japanese), Windows-1252."""
+    """Decode bytes: the given encoding, else UTF-16 (by its BOM, or by its NUL bytes without
+    one), UTF-8, Shift-JIS (when the text is Japanese), Windows-1252."""
     if encoding:
         try:
             return data.decode(encoding), encoding
@@ -34,8 +51,13 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
         except (UnicodeError, ValueError) as exc:  # codecs such as punycode raise their own kinds
             raise InputFileError(f"cannot be decoded as {encoding} ({exc}); give the right encoding "
                                  f"with --encoding.") from None
-    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # "Unicode" text exports (testXpert, Excel)
-        return data.decode("utf-16"), "utf-16"
+    utf16 = _utf16(data)
+    if utf16:  # "Unicode" text exports (testXpert, Excel, Notepad)
+        try:
+            return data.decode(utf16), utf16
+        except UnicodeDecodeError as exc:
+            raise InputFileError(f"looks like UTF-16 text but cannot be decoded as it at byte {exc.start} "
+                                 f"({exc.reason}); give the right encoding with --encoding.") from None
     candidates = ["utf-8-sig"] + ([default] if default else []) + ["cp932", "cp1252", "latin-1"]
     for enc in candidates:
         try:
