@@ -666,3 +666,18 @@ def test_a_byte_order_mark_on_what_is_no_utf16_is_one_line(tmp_path, tail):
     with pytest.raises(InputFileError, match=r"bad\.csv: looks like UTF-16 text but cannot be decoded as it "
                                              r"at byte \d+ \(.*--encoding"):
         read_curves(p)
+
+
+def test_stacked_blocks_read_in_linear_time(tmp_path):
+    """Joining each continued block (a header repeated on every row) to the one before copied
+    the samples every time: 200,000 one-row blocks took 20 s of CPU (500,000 a minute), now 2-3."""
+    import time
+
+    n = 200_000
+    x = np.arange(n) * 1e-3
+    p = _write(tmp_path, "".join(f"Extension (mm),Load (N)\n{a!r},{a % 7!r}\n" for a in x.tolist()), "blocks.csv")
+    t0 = time.process_time()
+    (c,) = read_curves(p)
+    assert time.process_time() - t0 < 9.0
+    np.testing.assert_allclose(c.displacement_m, x * 1e-3)
+    assert c.metadata["rows"] == [2, 2 * n]

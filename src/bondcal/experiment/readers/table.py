@@ -158,24 +158,24 @@ def _split_stacked(x: np.ndarray, rows_no: np.ndarray, stacked: list, name: str)
     cuts = np.searchsorted(rows_no, [d for d, _ in stacked])
     bounds = [0, *cuts.tolist(), len(rows_no)]
     labels = [None, *(lab for _, lab in stacked)]
-    parts: list[list] = []
+    parts: list[list] = []  # [label, first sample, last sample + 1], blocks joined while they go on
     for k in range(len(bounds) - 1):
-        sel = np.arange(bounds[k], bounds[k + 1])
-        if not sel.size:
+        a, b = bounds[k], bounds[k + 1]
+        if a == b:
             continue
         if parts:
-            prev = parts[-1][1]
-            run = x[prev[-1]] - x[prev[0]]
-            jump = x[sel[0]] - x[prev[-1]]
+            first, last = parts[-1][1], parts[-1][2] - 1
+            run = x[last] - x[first]
+            jump = x[a] - x[last]
             if not (run != 0 and jump * run < 0 and abs(jump) > 0.05 * abs(run)):
-                parts[-1][1] = np.r_[prev, sel]  # the same test goes on
+                parts[-1][2] = b  # the same test goes on
                 continue
-        parts.append([labels[k], sel])
+        parts.append([labels[k], a, b])
     if len(parts) == 1:
-        return [(name, parts[0][1])]
-    if any(lab for lab, _ in parts[1:]):  # labelled blocks: the first is the file's label
+        return [(name, np.arange(parts[0][1], parts[0][2]))]
+    if any(lab for lab, _, _ in parts[1:]):  # labelled blocks: the first is the file's label
         parts[0][0] = name
-    return [(lab or f"{name} {k + 1}", sel) for k, (lab, sel) in enumerate(parts)]
+    return [(lab or f"{name} {k + 1}", np.arange(a, b)) for k, (lab, a, b) in enumerate(parts)]
 
 
 def _read_workbook(path: Path, raw: bytes, opts: _Options, meta: dict) -> list[Curve]:
@@ -306,11 +306,16 @@ _LABEL_KEYS = ("specimen label", "specimen name", "specimen id", "specimen", "sp
                "test run name", "test run", "sample id", "試験片名", "試料名", "試験片")
 
 
+_LABEL_KEYS_FOLDED = tuple(_fold(k) for k in _LABEL_KEYS)
+
+
 def _label_from(meta: dict[str, str]) -> str | None:
+    if not meta:
+        return None
     folded = {_fold(k): v for k, v in meta.items()}
-    for key in _LABEL_KEYS:
-        if folded.get(_fold(key)):
-            return folded[_fold(key)]
+    for key in _LABEL_KEYS_FOLDED:
+        if folded.get(key):
+            return folded[key]
     return None
 
 
