@@ -585,7 +585,7 @@ def test_a_glob_matching_folders_takes_their_curve_files(tmp_path):
     got = read_curves(str(tmp_path / "*"))
     assert [Path(c.source).relative_to(tmp_path).as_posix() for c in got] == (
         ["d3.35/run_1.csv", "d3.35/run_2.csv"] + [f"d3.98/run_{j}.csv" for j in range(1, 11)])
-    with pytest.raises(InputFileError, match=r"empty\*: no file matches this pattern\. \(only folders"):
+    with pytest.raises(InputFileError, match=r"empty\*: no file matches this pattern"):
         read_curves(str(tmp_path / "empty*"))
 
 
@@ -681,3 +681,18 @@ def test_stacked_blocks_read_in_linear_time(tmp_path):
     assert time.process_time() - t0 < 9.0
     np.testing.assert_allclose(c.displacement_m, x * 1e-3)
     assert c.metadata["rows"] == [2, 2 * n]
+
+
+def test_hidden_and_office_owner_files_are_no_curves(tmp_path):
+    """A Mac leaves ``._run_1.csv`` (AppleDouble, binary) beside each file on a USB stick, Excel
+    ``~$book.xlsx`` while a workbook is open: a folder or a glob read them, and failed on them."""
+    for k in (1, 2):
+        (tmp_path / f"run_{k}.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,0.1\n")
+        (tmp_path / f"._run_{k}.csv").write_bytes(b"\x00\x05\x16\x07" + bytes(200))
+    (tmp_path / "~$book.xlsx").write_bytes(b"\x00" * 162)
+    for given in (tmp_path, str(tmp_path / "*"), str(tmp_path / "*.csv"), str(tmp_path / "**" / "*.csv")):
+        assert [c.name for c in read_curves(given)] == ["run_1", "run_2"]
+    with pytest.raises(InputFileError, match=r"\._run_1\.csv"):  # asked for by name: read, and refused
+        read_curves(tmp_path / "._run_1.csv")
+    with pytest.raises(InputFileError, match=r"\._run_1\.csv"):  # a pattern for hidden files finds them
+        read_curves(str(tmp_path / ".*.csv"))

@@ -196,19 +196,19 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
     """The tester files of ``cfg``'s ``[target] curves``, as ``bondcal target`` takes them.
 
     A glob may have wildcards in any part (``tests/*/*.csv``, ``tests/**/*.csv``); a folder, given
-    or matched (``tests/d*``), gives its curve files (:data:`bondcal.experiment.readers.CURVE_SUFFIXES`). Matches and a folder's
-    files are in natural order (``Specimen_RawData_2`` before ``_10``). ``what`` names the curves
-    in messages (``"[target] curves"``, ``"[target.series] small curves"``).
+    or matched (``tests/d*``), gives its curve files (:data:`bondcal.experiment.readers.CURVE_SUFFIXES`;
+    hidden files and Office owner files left out, :func:`bondcal.experiment.readers.hidden`).
+    Matches and a folder's files are in natural order (``Specimen_RawData_2`` before ``_10``).
+    ``what`` names the curves in messages (``"[target] curves"``, ``"[target.series] small curves"``).
     """
-    from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, natural_key
+    from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, glob_matches
 
     out: list[Path] = []
     for pattern in cfg.sections["target"]["curves"] or []:
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
         if any(c in pattern for c in "*?["):
-            matches = sorted(Path(base.anchor).glob(str(base.relative_to(base.anchor))), key=natural_key)
-            found = [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])]
+            found = glob_matches(base)
             if not found:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
             out.extend(found)

@@ -52,7 +52,8 @@ from .names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, split_name_unit
 from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
-           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files"]
+           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files",
+           "glob_matches", "hidden"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
@@ -65,10 +66,30 @@ def natural_key(p: Path):
             for part in Path(p).parts]
 
 
+def hidden(p: Path) -> bool:
+    """A file no tester wrote: hidden (``._Specimen_1.csv``, the AppleDouble copy a Mac leaves on
+    a USB stick) or an Office owner file (``~$book.xlsx``, there while the workbook is open). The
+    shell's ``*`` does not match the first either."""
+    return p.name.startswith((".", "~$"))
+
+
 def folder_curve_files(folder: Path) -> list[Path]:
-    """The curve files (:data:`CURVE_SUFFIXES`) directly inside ``folder``, in natural order."""
-    return sorted((q for q in Path(folder).iterdir() if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES),
-                  key=natural_key)
+    """The curve files (:data:`CURVE_SUFFIXES`) directly inside ``folder``, in natural order,
+    without :func:`hidden` ones."""
+    return sorted((q for q in Path(folder).iterdir()
+                   if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES and not hidden(q)), key=natural_key)
+
+
+def glob_matches(pattern: Path) -> list[Path]:
+    """What the glob ``pattern`` matches (wildcards in any part, ``**`` too), in natural order,
+    without :func:`hidden` files unless the pattern's name asks for them (``.*.csv``); a folder it
+    matches gives its curve files (:func:`folder_curve_files`)."""
+    pattern = Path(pattern)
+    rel = str(pattern.relative_to(pattern.anchor)) if pattern.anchor else str(pattern)
+    matches = sorted(Path(pattern.anchor or ".").glob(rel), key=natural_key)
+    keep_hidden = pattern.name.startswith((".", "~$"))
+    return [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])
+            if keep_hidden or not hidden(f)]
 
 
 def _expand(paths) -> list[Path]:
@@ -86,12 +107,9 @@ def _expand(paths) -> list[Path]:
                                      f"({', '.join(CURVE_SUFFIXES)}).")
             out += files
         elif not p.exists() and any(ch in str(p) for ch in "*?["):
-            matches = sorted(Path(p.anchor or ".").glob(str(p.relative_to(p.anchor)) if p.anchor
-                                                         else str(p)), key=natural_key)
-            found = [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])]
+            found = glob_matches(p)
             if not found:
-                raise InputFileError(f"{p}: no file matches this pattern."
-                                     + (" (only folders without curve files)" if matches else ""))
+                raise InputFileError(f"{p}: no file matches this pattern.")
             out += found
         else:
             out.append(p)
