@@ -58,3 +58,17 @@ def test_curves_take_wildcard_folders_and_folders_in_natural_order(tmp_path):
     cfg.write_text(text.replace(line, 'curves = ["tests/run*"]'))  # folders matched: their files
     assert main(["run", str(cfg), "--until", "targets"]) == 0
     assert len(Study.from_toml(cfg).results("targets")) == 20
+
+
+def test_a_curve_path_with_brackets_that_exists_is_a_name_not_a_pattern(tmp_path):
+    """``tests [2024]/Specimen_RawData_1.csv`` matched no file: '[2024]' read as a glob class."""
+    cfg = write_study(tmp_path / "s", "quick")
+    tests = cfg.parent / "tests"
+    (cfg.parent / "tests [2024]").mkdir()
+    for k in (1, 2, 3):
+        (tests / f"Specimen_RawData_{k}.csv").rename(cfg.parent / "tests [2024]" / f"Specimen_RawData_{k}.csv")
+    text = cfg.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("curves = "))
+    cfg.write_text(text.replace(line, 'curves = ["tests [2024]/Specimen_RawData_1.csv", "tests [2024]/Specimen_RawData_2.csv"]'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    assert len(Study.from_toml(cfg).results("targets")) == 2

@@ -207,7 +207,7 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
     for pattern in cfg.sections["target"]["curves"] or []:
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
-        if any(c in pattern for c in "*?["):
+        if not base.exists() and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
             found = glob_matches(base)
             if not found:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
