@@ -126,3 +126,15 @@ def test_two_specimens_in_one_file_are_refused_naming_the_file(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "two_granules.csv: curve 'Granulat 21': no crushing point: the travel jumps back" in err
     assert "several specimens" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("flag", ["--csv", "--plot"])
+def test_an_output_that_is_an_input_is_refused_and_the_input_kept(flag, tmp_path, capsys):
+    """``bondcal target run.csv --csv run.csv`` replaced the measurement with the table."""
+    src = (EXAMPLE / "Specimen_RawData_1.csv").read_text()
+    run = tmp_path / "run.csv"
+    run.write_text(src)
+    assert main(["target", str(tmp_path), flag, str(run)]) == 2
+    err = capsys.readouterr().err
+    assert f"{flag} {run} is one of the curve files read" in err and err.count("\n") == 1
+    assert run.read_text() == src

@@ -111,6 +111,21 @@ def _rich_features(result):
     return t
 
 
+def _check_outputs_are_not_inputs(args: argparse.Namespace, curves) -> None:
+    """Refuse ``--csv`` or ``--plot`` naming one of the curve files read: writing it would replace
+    the measurement (``bondcal target run.csv --csv run.csv``)."""
+    import os
+
+    from ..core.errors import ConfigError
+
+    read = {os.path.realpath(c.source) for c in curves}
+    for flag in ("csv", "plot"):
+        out = getattr(args, flag)
+        if out and os.path.realpath(out) in read:
+            raise ConfigError(f"--{flag} {out} is one of the curve files read; writing it would replace "
+                              f"the measurement: give another file.")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..experiment import compute_targets, plot_targets, read_curves
 
@@ -131,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
                          force_column=args.force_column, displacement_unit=args.displacement_unit,
                          force_unit=args.force_unit, specimen_column=args.specimen_column,
                          delimiter=args.delimiter, encoding=args.encoding)
+    _check_outputs_are_not_inputs(args, curves)
     result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=contact,
                              outlier=None if args.outlier == "none" else args.outlier,
                              exclude_outliers=args.exclude_outliers,
