@@ -138,3 +138,10 @@ def test_an_output_that_is_an_input_is_refused_and_the_input_kept(flag, tmp_path
     err = capsys.readouterr().err
     assert f"{flag} {run} is one of the curve files read" in err and err.count("\n") == 1
     assert run.read_text() == src
+
+
+def test_a_file_name_with_a_line_break_keeps_the_error_on_one_line(tmp_path, capsys):
+    (tmp_path / "a\nb.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,x\n")
+    assert main(["target", str(tmp_path / "*.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a\\nb.csv, row 3, column 2" in err

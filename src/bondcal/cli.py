@@ -92,8 +92,9 @@ def main(argv: list[str] | None = None) -> int:
 def _call(args) -> int:
     try:
         return int(args.func(args) or 0)
-    except BondcalError as exc:
-        print(f"bondcal {args.command}: error: {exc}", file=sys.stderr)
+    except BondcalError as exc:  # one line, even when a file name it quotes holds a line break
+        text = str(exc).replace("\r", "\\r").replace("\n", "\\n")
+        print(f"bondcal {args.command}: error: {text}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `bondcal design ... | head`: the reader left; say nothing more
         import os
