@@ -59,7 +59,7 @@ def register(subparsers) -> None:
     p.add_argument("--displacement-column", metavar="NAME", help="column name or 1-based number")
     p.add_argument("--force-column", metavar="NAME", help="column name or 1-based number")
     p.add_argument("--displacement-unit", metavar="UNIT", help="m, mm, cm, um or in (overrides the header)")
-    p.add_argument("--force-unit", metavar="UNIT", help="N, kN, mN, lbf or kgf (overrides the header)")
+    p.add_argument("--force-unit", metavar="UNIT", help="N, kN, mN, lbf, kgf, gf, ozf or kip (overrides the header)")
     p.add_argument("--specimen-column", metavar="NAME",
                    help="column naming the specimen of each row (one file, several repeats)")
     p.add_argument("--delimiter", metavar="CHAR", help="field delimiter (default: sniffed; \\t for tab)")
@@ -111,6 +111,21 @@ def _rich_features(result):
     return t
 
 
+def _check_outputs_are_not_inputs(args: argparse.Namespace, curves) -> None:
+    """Refuse ``--csv`` or ``--plot`` naming one of the curve files read: writing it would replace
+    the measurement (``bondcal target run.csv --csv run.csv``)."""
+    import os
+
+    from ..core.errors import ConfigError
+
+    read = {os.path.realpath(c.source) for c in curves}
+    for flag in ("csv", "plot"):
+        out = getattr(args, flag)
+        if out and os.path.realpath(out) in read:
+            raise ConfigError(f"--{flag} {out} is one of the curve files read; writing it would replace "
+                              f"the measurement: give another file.")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..experiment import compute_targets, plot_targets, read_curves
 
@@ -131,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
                          force_column=args.force_column, displacement_unit=args.displacement_unit,
                          force_unit=args.force_unit, specimen_column=args.specimen_column,
                          delimiter=args.delimiter, encoding=args.encoding)
+    _check_outputs_are_not_inputs(args, curves)
     result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=contact,
                              outlier=None if args.outlier == "none" else args.outlier,
                              exclude_outliers=args.exclude_outliers,

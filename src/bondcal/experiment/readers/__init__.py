@@ -25,7 +25,7 @@ layout                  what it looks like
 ``plain``               two numeric columns (displacement, force), with or without a names row
 ======================  ==========================================================================
 
-Files may be CSV, TSV/TXT or XLSX (read with pandas/openpyxl). Units come from the header or from
+Files may be CSV, TSV/TXT or XLSX (read with pandas/openpyxl, every sheet with curves). Units come from the header or from
 the ``displacement_unit`` / ``force_unit`` arguments (which win). Compression written as negative
 force or travel is turned positive. Everything is returned in SI: metres and newtons.
 
@@ -41,6 +41,7 @@ reader), :mod:`.curve` (:class:`Curve`).
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -51,38 +52,81 @@ from .names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, split_name_unit
 from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
-           "FORCE_UNITS", "TIME_UNITS", "split_name_unit"]
+           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files",
+           "glob_matches", "hidden"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
 
 
-def _natural_key(p: Path):
-    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", p.name)]
+def natural_key(p: Path):
+    """Sort key of a path in natural order, folder by folder: ``Specimen_RawData_2`` before
+    ``_10``, ``run2/`` before ``run10/``."""
+    return [tuple(int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", part))
+            for part in Path(p).parts]
+
+
+def hidden(p: Path) -> bool:
+    """A file no tester wrote: hidden (``._Specimen_1.csv``, the AppleDouble copy a Mac leaves on
+    a USB stick) or an Office owner file (``~$book.xlsx``, there while the workbook is open). The
+    shell's ``*`` does not match the first either."""
+    return p.name.startswith((".", "~$"))
+
+
+def folder_curve_files(folder: Path) -> list[Path]:
+    """The curve files (:data:`CURVE_SUFFIXES`) directly inside ``folder``, in natural order,
+    without :func:`hidden` ones."""
+    return sorted((q for q in Path(folder).iterdir()
+                   if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES and not hidden(q)), key=natural_key)
+
+
+def glob_matches(pattern: Path) -> list[Path]:
+    """What the glob ``pattern`` matches (wildcards in any part, ``**`` too), in natural order,
+    without :func:`hidden` files unless the pattern's name asks for them (``.*.csv``); a folder it
+    matches gives its curve files (:func:`folder_curve_files`)."""
+    pattern = Path(pattern)
+    rel = str(pattern.relative_to(pattern.anchor)) if pattern.anchor else str(pattern)
+    matches = sorted(Path(pattern.anchor or ".").glob(rel), key=natural_key)
+    keep_hidden = pattern.name.startswith((".", "~$"))
+    return [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])
+            if keep_hidden or not hidden(f)]
 
 
 def _expand(paths) -> list[Path]:
+    """Files, folders (their curve files) and glob patterns (a folder they match is taken as a
+    folder, as the shell's expansion of the same pattern would give it)."""
     if isinstance(paths, (str, Path)):
         paths = [paths]
     out: list[Path] = []
     for p in paths:
         p = Path(p)
         if p.is_dir():
-            files = sorted((q for q in p.iterdir() if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES),
-                           key=_natural_key)
+            files = folder_curve_files(p)
             if not files:
                 raise InputFileError(f"{p}: the folder holds no curve files "
                                      f"({', '.join(CURVE_SUFFIXES)}).")
             out += files
         elif not p.exists() and any(ch in str(p) for ch in "*?["):
-            matches = sorted(Path(p.anchor or ".").glob(str(p.relative_to(p.anchor)) if p.anchor
-                                                         else str(p)), key=_natural_key)
-            if not matches:
+            found = glob_matches(p)
+            if not found:
                 raise InputFileError(f"{p}: no file matches this pattern.")
-            out += matches
+            out += found
         else:
             out.append(p)
     return out
+
+
+def _check_each_once(files: list[Path]) -> None:
+    """Refuse a file given twice (``tests/*.csv tests/Specimen_1.csv``, or two globs that
+    overlap): its curve would count twice in the mean and narrow the confidence interval."""
+    seen: dict[Path, Path] = {}
+    for p in files:
+        key = Path(os.path.realpath(p))
+        if key in seen:
+            twice = f"as '{seen[key]}' and '{p}'" if str(seen[key]) != str(p) else "twice"
+            raise InputFileError(f"{p}: given {twice}; each repeat must count once, so give each "
+                                 f"file once.")
+        seen[key] = p
 
 
 def _check_delimiter(delimiter) -> str | None:
@@ -115,7 +159,7 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
         found by name (displacement, extension, travel, stroke, position, Standardweg...; force,
         load, Standardkraft, 試験力...).
     displacement_unit, force_unit : str, optional
-        Units of the file's values (m, mm, cm, um, in; N, kN, mN, lbf, kgf), overriding the
+        Units of the file's values (m, mm, cm, um, in; N, kN, mN, lbf, kgf, gf...), overriding the
         header's.
     specimen_column : str or int, optional
         Column whose value names the specimen of each row (found by name when not given).
@@ -147,6 +191,7 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     files = _expand(paths)
     if not files:
         raise InputFileError("no curve files given.")
+    _check_each_once(files)
     curves: list[Curve] = []
     for p in files:
         curves += read_curve_file(p, opts)

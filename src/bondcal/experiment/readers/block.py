@@ -11,6 +11,20 @@ from .cells import _split_lines, _to_float
 from .names import _Column
 
 
+def _padding_blows_up(lines: list[str], delimiter: str | None) -> bool:
+    """True when a table of ``lines`` padded to its widest row would be far larger than its cells.
+
+    pandas' C reader pads every row to the widest one: one line of a million delimiters among a
+    few thousand short rows is a 1 MB file that becomes billions of cells (tens of GB). The
+    widths are counted per line (an upper bound where a quoted cell holds the delimiter).
+    """
+    if delimiter is None:
+        widths = [len(ln.split()) for ln in lines]
+    else:
+        widths = [ln.count(delimiter) + 1 for ln in lines]
+    return max(widths, default=0) * len(widths) > 2 * sum(widths) + 10_000
+
+
 class _DataBlock:
     """The numeric rows of a file, from file row ``start`` (0-based) to the end.
 
@@ -33,6 +47,8 @@ class _DataBlock:
 
         lines = self._lines
         sep = self._delimiter if self._delimiter is not None else r"\s+"
+        if _padding_blows_up(lines, self._delimiter):
+            return None  # split in Python: memory as the cells there are, not rows x widest
         tail = lines[-50:]
         decimal = "," if sep != "," and any(re.search(r"\d,\d", ln) for ln in tail) else "."
         try:
@@ -47,7 +63,7 @@ class _DataBlock:
 
     def rows(self) -> list[list[str]]:
         if self._rows is None:
-            self._rows = _split_lines(self._lines, self._delimiter)
+            self._rows = _split_lines(self._lines, self._delimiter, self.start)
         return self._rows
 
     def row_indices(self, cols: list[int]) -> np.ndarray:
@@ -69,6 +85,17 @@ class _DataBlock:
         while idx and not any(rows[idx[-1]][j] if j < len(rows[idx[-1]]) else "" for j in cols):
             idx.pop()
         return np.asarray(idx, dtype=int)
+
+    def first_row_wider_than(self, width: int) -> int | None:
+        """The 0-based file row of the first row with a cell beyond the first ``width``, or None."""
+        if self._frame is not None:
+            beyond = self._frame.iloc[:, width:]
+            hit = np.flatnonzero(beyond.notna().any(axis=1).to_numpy()) if beyond.shape[1] else []
+            return self.start + int(hit[0]) if len(hit) else None
+        for k, row in enumerate(self.rows()):
+            if any(row[width:]):
+                return self.start + k
+        return None
 
     def strings(self, j: int, idx: np.ndarray) -> list[str]:
         rows = self.rows() if self._frame is None else None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import re
 from pathlib import Path
 
@@ -19,9 +20,26 @@ def _is_number(cell: str) -> bool:
     return bool(_NUMBER.match(cell)) or cell.lower() in ("nan", "inf", "-inf")
 
 
+def _utf16(data: bytes) -> str | None:
+    """``"utf-16"`` for text with a UTF-16 byte-order mark, ``"utf-16-le"``/``"-be"`` for UTF-16
+    without one (text of a tester export has no NUL byte; UTF-16 has one in every other byte of
+    its ASCII), else None."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return "utf-16"
+    head = data[:4096]
+    if len(head) < 4 or b"\x00" not in head:
+        return None
+    even, odd = head[0::2].count(0), head[1::2].count(0)
+    if odd > 0.4 * (len(head) // 2) and even == 0:
+        return "utf-16-le"
+    if even > 0.4 * (len(head) // 2) and odd == 0:
+        return "utf-16-be"
+    return None
+
+
 def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str, str]:
-    """Decode bytes: the given encoding, else UTF-16 (by its BOM), UTF-8, Shift-JIS (when the
-    text is Japanese), Windows-1252."""
+    """Decode bytes: the given encoding, else UTF-16 (by its BOM, or by its NUL bytes without
+    one), UTF-8, Shift-JIS (when the text is Japanese), Windows-1252."""
     if encoding:
         try:
             return data.decode(encoding), encoding
@@ -30,8 +48,16 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
         except UnicodeDecodeError as exc:
             raise InputFileError(f"cannot be decoded as {encoding} at byte {exc.start}; "
                                  f"give the right encoding with --encoding.") from None
-    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # "Unicode" text exports (testXpert, Excel)
-        return data.decode("utf-16"), "utf-16"
+        except (UnicodeError, ValueError) as exc:  # codecs such as punycode raise their own kinds
+            raise InputFileError(f"cannot be decoded as {encoding} ({exc}); give the right encoding "
+                                 f"with --encoding.") from None
+    utf16 = _utf16(data)
+    if utf16:  # "Unicode" text exports (testXpert, Excel, Notepad)
+        try:
+            return data.decode(utf16), utf16
+        except UnicodeDecodeError as exc:
+            raise InputFileError(f"looks like UTF-16 text but cannot be decoded as it at byte {exc.start} "
+                                 f"({exc.reason}); give the right encoding with --encoding.") from None
     candidates = ["utf-8-sig"] + ([default] if default else []) + ["cp932", "cp1252", "latin-1"]
     for enc in candidates:
         try:
@@ -45,9 +71,21 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
 
 
 
+_STARTS_WITH_NUMBER = re.compile(r'^\s*"?[-+]?(\d|[.,]\d)')
+
+
 def _sniff_delimiter(lines: list[str]) -> str | None:
-    """Tab, semicolon or comma: the one found the same number of times on the data lines."""
-    return sniff_delimiter(lines[-60:])
+    """Tab, semicolon or comma: the one found the same number of times on the data lines.
+
+    Judged on the last 60 lines; in a shorter file those include the title, metadata and names
+    lines, which may lack the delimiter (``Compression test``), so when no delimiter holds on all
+    of them it is judged again on the lines that start with a number.
+    """
+    tail = lines[-60:]
+    found = sniff_delimiter(tail)
+    if found is None:
+        found = sniff_delimiter([ln for ln in tail if _STARTS_WITH_NUMBER.match(ln)])
+    return found
 
 
 def cell_float(cell: str) -> float:
@@ -82,27 +120,73 @@ def split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
     ``delimiter`` None: whitespace (a line of data splits at every run of spaces, a names line
     at tabs and runs of two or more spaces, so that ``Axial Force`` stays one name); otherwise
     CSV quoting rules with that delimiter.
+
+    Raises
+    ------
+    CellTooLong
+        A cell longer than the csv module's field limit (naming the row).
     """
     return _split_lines(lines, delimiter)
 
 
-def _split_lines(lines: list[str], delimiter: str | None) -> list[list[str]]:
-    """Cells of each line (one row per line, so row numbers are line numbers)."""
+class RowError(InputFileError):
+    """A row that is no row of a tester export; the message names the row, and the reader of a
+    file puts the file's (and sheet's) name before it."""
+
+
+class CellTooLong(RowError):
+    """A cell longer than the csv module's field limit (131,072 characters)."""
+
+
+def _split_lines(lines: list[str], delimiter: str | None, first_row: int = 0) -> list[list[str]]:
+    """Cells of each line (one row per line, so row numbers are line numbers; ``lines[0]`` is
+    the file's 0-based row ``first_row``)."""
     if delimiter is None:  # whitespace: names such as "Axial Force" need two spaces between
         return [ln.split() if _data_like(ln.split()) else re.split(r"\s{2,}|\t", ln.strip())
                 for ln in lines]
-    return [[c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])] for ln in lines]
+    out = []
+    for k, ln in enumerate(lines):
+        try:
+            out.append([c.strip() for c in next(csv.reader([ln], delimiter=delimiter), [])])
+        except csv.Error as exc:  # "field larger than field limit (131072)"
+            raise CellTooLong(f"row {first_row + k + 1}: {exc}; no cell of a curve export is "
+                              f"that long.") from None
+    return out
 
 
-def _excel_rows(path: Path, raw: bytes) -> list[list[str]]:
-    """The cells of the first sheet of the workbook ``raw`` (the bytes of ``path``), as text."""
+def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
+    """The cells of every sheet of the workbook ``raw`` (the bytes of ``path``), as text.
+
+    Read with openpyxl row by row, without trusting the size a sheet declares: a 5 kB workbook
+    can declare (or hold one cell at) XFD1048576, which padded to a rectangle is 1.7e10 cells.
+    Each row ends at its last cell, and the workbook may hold at most ``max_data_bytes / 2``
+    cells (no more than a text export of the allowed size, a cell there taking at least a
+    character and a delimiter).
+
+    Returns
+    -------
+    list of (str, list of list of str)
+        Each sheet's name and its rows, in the workbook's order (row ``k`` is the sheet's row
+        ``k + 1``, as a spreadsheet program numbers it).
+
+    Raises
+    ------
+    InputFileError
+        Not a workbook, or more cells than the limit.
+    """
     import io
 
-    import pandas as pd
+    import openpyxl
 
+    from ...limits import Limits, count_text, limits
+
+    budget = limits().max_data_bytes / 2
+    if raw[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":  # OLE2: Excel 97-2003 (openpyxl: "not a zip file")
+        raise InputFileError(f"{path}: an Excel 97-2003 workbook (.xls), which is not read: save it as "
+                             f".xlsx or CSV.")
     try:
-        frame = pd.read_excel(io.BytesIO(raw), header=None, dtype=object, sheet_name=0)
-    except Exception as exc:  # openpyxl raises many kinds for a damaged workbook
+        book = openpyxl.load_workbook(io.BytesIO(raw), read_only=True, data_only=True)
+    except Exception as exc:  # zipfile, XML and openpyxl raise many kinds for a damaged workbook
         raise InputFileError(f"{path}: cannot be read as a spreadsheet ({exc}).") from None
 
     def cell(v) -> str:
@@ -110,8 +194,32 @@ def _excel_rows(path: Path, raw: bytes) -> list[list[str]]:
             return ""
         return repr(float(v)) if isinstance(v, (float, np.floating)) else str(v).strip()
 
-    return [[cell(v) for v in row] for row in frame.itertuples(index=False, name=None)]
-
+    sheets, cells = [], 0
+    try:
+        for ws in book.worksheets:
+            if not hasattr(ws, "reset_dimensions"):  # a chart sheet: no cells
+                continue
+            ws.reset_dimensions()  # do not pad the rows to the declared width
+            rows = []
+            for values in ws.iter_rows(values_only=True):
+                row = [cell(v) for v in values]
+                while row and not row[-1]:
+                    row.pop()
+                cells += max(len(values), 1)
+                if cells > budget:
+                    raise InputFileError(
+                        f"{path}, sheet '{ws.title}', row {len(rows) + 1}: more than {count_text(budget)} "
+                        f"cells, more than a curve file of the size limit holds "
+                        f"({Limits.variable('max_data_bytes')}); not a curve export, or raise the limit.")
+                rows.append(row)
+            sheets.append((str(ws.title), rows))
+    except InputFileError:
+        raise
+    except Exception as exc:
+        raise InputFileError(f"{path}: cannot be read as a spreadsheet ({exc}).") from None
+    finally:
+        book.close()
+    return sheets
 
 
 def _data_like(row: list[str]) -> bool:
@@ -122,9 +230,13 @@ def _data_like(row: list[str]) -> bool:
 
 
 def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: str) -> np.ndarray:
-    """Convert a column of cells to floats; errors name row, column and value."""
+    """Convert a column of cells to floats; errors name row, column and value.
+
+    A cell must be a finite number: empty cells, text, ``nan``/``inf`` and numbers beyond the
+    float range (``1e400``, which would be read as infinity) are refused.
+    """
     arr = np.asarray(cells, dtype=str)
-    if any("," in c for c in cells[:50]) or any("," in c for c in cells[-50:]):
+    if (np.char.find(arr, ",") >= 0).any():  # decimal commas, wherever they are (not only at the ends)
         arr = np.char.replace(arr, ",", ".")
     try:
         out = arr.astype(float)
@@ -135,8 +247,12 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
     for k, c in zip(rows_no, cells):
         if not _is_number(c) or c.lower() in ("nan", "inf", "-inf"):
             what = "an empty cell" if not c else f"'{c}' is not a number"
-            raise InputFileError(f"{path}, row {k + 1}, column {col.index + 1} "
-                                 f"('{row_cell_text(col)}', the {role}): {what}.")
+        elif not math.isfinite(float(c.replace(",", "."))):  # 1e400: overflows to inf
+            what = f"'{c}' is beyond the range of a number (about ±1.8e308)"
+        else:
+            continue
+        raise InputFileError(f"{path}, row {k + 1}, column {col.index + 1} "
+                             f"('{row_cell_text(col)}', the {role}): {what}.")
     raise AssertionError("a cell failed to convert but looks numeric")
 
 

@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.crushing import orientation
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import _data_like, _decode, _excel_rows, _sniff_delimiter, _split_lines
+from .cells import RowError, _data_like, _decode, _excel_sheets, _is_number, _sniff_delimiter, _split_lines
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
@@ -26,6 +27,7 @@ from .names import (
     _NOT_FORCE,
     _SPECIMEN_WORDS,
     _TIME_WORDS,
+    FORCE_UNIT_NAMES,
     FORCE_UNITS,
     LENGTH_UNITS,
     TIME_UNITS,
@@ -73,34 +75,158 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
     enc_default, delim_default = dispatch.defaults(opts.layout)
     meta = {"source": str(path)}
     if path.suffix.lower() in (".xlsx", ".xlsm", ".xls"):
-        rows = _excel_rows(path, raw)
         meta.update(encoding=None, delimiter=None)
-    else:
-        try:
-            text, enc = _decode(raw, opts.encoding, enc_default)
-        except InputFileError as exc:
-            raise InputFileError(f"{path}: {exc}") from None
-        delim = opts.delimiter or delim_default
-        if delim == "\\t":
-            delim = "\t"
-        lines = text.splitlines()
-        if delim is None:
-            delim = _sniff_delimiter(lines)
-        meta.update(encoding=enc, delimiter=delim or "whitespace")
-        if not any(ln.strip() for ln in lines):
-            raise InputFileError(f"{path}: the file is empty.")
-        # the header is near the top: split only the head in Python, hand the rest to pandas
-        head = min(len(lines), _HEAD_LINES)
-        while True:
-            rows = _split_lines(lines[:head], delim)
-            try:
-                return _parse(rows, path, opts, meta, make_block=lambda start, head=head: _text_block(
-                    lines, start, delim, head), partial=head < len(lines))
-            except _HeadTooShort:
-                head = len(lines)
-    if not any(any(c for c in r) for r in rows):
+        return _read_workbook(path, raw, opts, meta)
+    try:
+        text, enc = _decode(raw, opts.encoding, enc_default)
+    except InputFileError as exc:
+        raise InputFileError(f"{path}: {exc}") from None
+    delim = opts.delimiter or delim_default
+    if delim == "\\t":
+        delim = "\t"
+    lines = text.splitlines()
+    if delim is None:
+        delim = _sniff_delimiter(lines)
+    meta.update(encoding=enc, delimiter=delim or "whitespace")
+    if not any(ln.strip() for ln in lines):
         raise InputFileError(f"{path}: the file is empty.")
-    return _parse(rows, path, opts, meta)
+    try:
+        lines, meta["stacked"] = _unstack(lines, delim, opts)
+    except RowError as exc:
+        raise InputFileError(f"{path}, {exc}") from None
+    # the header is near the top: split only the head in Python, hand the rest to pandas
+    head = min(len(lines), _HEAD_LINES)
+    while True:
+        try:
+            rows = _split_lines(lines[:head], delim)
+            return _parse(rows, path, opts, meta, make_block=lambda start, head=head: _text_block(
+                lines, start, delim, head), partial=head < len(lines))
+        except _HeadTooShort:
+            head = len(lines)
+        except RowError as exc:
+            raise InputFileError(f"{path}, {exc}") from None
+
+
+def _all_numbers(row: list[str]) -> bool:
+    cells = [c for c in row if c]
+    return bool(cells) and all(_is_number(c) for c in cells)
+
+
+def _unstack(lines: list[str], delim, opts: _Options) -> tuple[list[str], list]:
+    """Specimens stacked in one file, each block under a copy of the first block's names row.
+
+    The later blocks' headers (their metadata, names and units rows) are blanked, so that the
+    data reads as one table with its file row numbers, and each block's first data row and
+    specimen label are returned for :func:`_split_stacked`. A header repeated on every page of
+    one test is blanked the same way; the travel tells a new specimen from a continued one.
+
+    Returns
+    -------
+    lines : list of str
+        ``lines`` with the later headers blank (the same list when nothing is stacked).
+    stacked : list of [int, str or None]
+        The 0-based file row where each later block's data starts, and its label.
+    """
+    found = _find_header(_split_lines(lines[:_HEAD_LINES], delim), opts)
+    if found is None:
+        return lines, []
+    names_i, units_i, start = found
+    names = lines[names_i]
+    hits = [k for k in range(start, len(lines)) if lines[k] == names]
+    if not hits:
+        return lines, []
+    lines = list(lines)
+    stacked, done = [], start
+    for h in hits:
+        first = h  # the block's metadata rows above its names row
+        while first > done and not _all_numbers(_split_lines([lines[first - 1]], delim)[0]):
+            first -= 1
+        data = h + 1
+        if units_i is not None and data < len(lines) and lines[data] == lines[units_i]:
+            data += 1
+        label = _label_from(_metadata(_split_lines(lines[first:h], delim)))
+        lines[first:data] = [""] * (data - first)
+        stacked.append([data, label])
+        done = data
+    return lines, stacked
+
+
+def _split_stacked(x: np.ndarray, rows_no: np.ndarray, stacked: list, name: str):
+    """The (name, samples) of each stacked specimen: the rows from each block's data start, a
+    block joined to the one before when its travel goes on from there (a header repeated per
+    page) instead of jumping back (a new specimen, more than 5 % of the travel range)."""
+    cuts = np.searchsorted(rows_no, [d for d, _ in stacked])
+    bounds = [0, *cuts.tolist(), len(rows_no)]
+    labels = [None, *(lab for _, lab in stacked)]
+    parts: list[list] = []  # [label, first sample, last sample + 1], blocks joined while they go on
+    for k in range(len(bounds) - 1):
+        a, b = bounds[k], bounds[k + 1]
+        if a == b:
+            continue
+        if parts:
+            first, last = parts[-1][1], parts[-1][2] - 1
+            run = x[last] - x[first]
+            jump = x[a] - x[last]
+            if not (run != 0 and jump * run < 0 and abs(jump) > 0.05 * abs(run)):
+                parts[-1][2] = b  # the same test goes on
+                continue
+        parts.append([labels[k], a, b])
+    if len(parts) == 1:
+        return [(name, np.arange(parts[0][1], parts[0][2]))]
+    if any(lab for lab, _, _ in parts[1:]):  # labelled blocks: the first is the file's label
+        parts[0][0] = name
+    return [(lab or f"{name} {k + 1}", np.arange(a, b)) for k, (lab, a, b) in enumerate(parts)]
+
+
+def _read_workbook(path: Path, raw: bytes, opts: _Options, meta: dict) -> list[Curve]:
+    """The curves of every sheet of a workbook that holds some.
+
+    A workbook with one sheet per specimen gives a curve per sheet, named by its sheet (unless
+    the sheet's header names the specimen). Empty sheets are skipped; so are, when the workbook
+    has several sheets, a sheet without a names row naming a displacement and a force column (test
+    settings) and a sheet whose every curve has fewer than ``_MIN_SHEET_ROWS`` rows (a results
+    table: one row per specimen), unless no sheet is left. An error inside a sheet names it.
+    """
+    sheets = [(name, rows) for name, rows in _excel_sheets(path, raw)
+              if any(any(c for c in r) for r in rows)]
+    if not sheets:
+        raise InputFileError(f"{path}: the workbook is empty (no sheet has a cell).")
+    several = len(sheets) > 1
+    if several:
+        named = [(name, rows) for name, rows in sheets if _names_curves(rows, opts)]
+        sheets = named or sheets[:1]  # none has a names row: the first sheet's error
+    curves: list[Curve] = []
+    skipped: list[tuple[str, list[Curve]]] = []
+    for name, rows in sheets:
+        try:
+            got = _parse(rows, path, opts, dict(meta, sheet=name))
+        except RowError as exc:
+            raise InputFileError(f"{path}, sheet '{name}', {exc}" if several else f"{path}, {exc}") from None
+        except InputFileError as exc:
+            if not several:
+                raise
+            raise InputFileError(str(exc).replace(str(path), f"{path}, sheet '{name}'", 1)) from None
+        if several and all(len(c) < _MIN_SHEET_ROWS for c in got):
+            skipped.append((name, got))
+            continue
+        for c in got:
+            if len(sheets) > 1 and c.name == path.stem:
+                c.name = name
+        curves += got
+    return curves or [c for _, got in skipped for c in got]
+
+
+def _names_curves(rows, opts) -> bool:
+    """A sheet with a names row naming a displacement and a force column (or a row that is no
+    export's, which its reading then reports naming the sheet)."""
+    try:
+        return _find_header(rows, opts) is not None
+    except RowError:
+        return True
+
+
+#: Rows below which a sheet of a workbook with several is a results table, not curves.
+_MIN_SHEET_ROWS = 3
 
 
 _HEAD_LINES = 400
@@ -122,6 +248,10 @@ def _find_header(rows, opts):
     for i, row in enumerate(rows):
         if not any(row) or _data_like(row):
             continue
+        width = sum(1 for c in row if c)
+        if width > _MAX_NAMES:  # each name is matched against the keyword lists: 50 us a cell
+            raise RowError(f"row {i + 1}: {width} cells of text, more than the {_MAX_NAMES} a names "
+                           f"or metadata row of a tester export has.")
         cols = _row_columns(row, None)
         d = ({dpos} if dpos is not None else {c.index for c in _select(
             cols, opts.displacement_column, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)})
@@ -139,6 +269,11 @@ def _find_header(rows, opts):
             j += 1
         return i, units, j
     return None
+
+
+#: Text cells above which a header row is no tester export's (Trapezium's side-by-side names
+#: row has three per specimen).
+_MAX_NAMES = 10_000
 
 
 def _first_data_row(rows) -> int | None:
@@ -171,16 +306,27 @@ _LABEL_KEYS = ("specimen label", "specimen name", "specimen id", "specimen", "sp
                "test run name", "test run", "sample id", "試験片名", "試料名", "試験片")
 
 
+_LABEL_KEYS_FOLDED = tuple(_fold(k) for k in _LABEL_KEYS)
+
+
 def _label_from(meta: dict[str, str]) -> str | None:
+    if not meta:
+        return None
     folded = {_fold(k): v for k, v in meta.items()}
-    for key in _LABEL_KEYS:
-        if folded.get(_fold(key)):
-            return folded[_fold(key)]
+    for key in _LABEL_KEYS_FOLDED:
+        if folded.get(key):
+            return folded[key]
     return None
 
 
 def _column_error(path, row_no, role, cols, flag, selector=None):
-    listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols) or "none"
+    """The error for a role without its column: the columns there are (the first 20 of them)."""
+    listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols[:20]) or "none"
+    if len(cols) > 20:
+        listed += f", ... ({len(cols)} in all)"
+    if selector is not None and _positional(selector) is not None:
+        return InputFileError(f"{path}, row {row_no}: {flag} {selector.strip()} is no column of the "
+                              f"names row (columns: {listed}).")
     if selector is not None:
         hint = suggest(selector, [c.name for c in cols])
         return InputFileError(f"{path}, row {row_no}: no column named '{selector}' for the {role}."
@@ -205,11 +351,17 @@ class _Roles:
     units_row: list[str] | None
 
 
-def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos) -> _Roles:
-    """Columns by position in a file without a names row (or a names row the options bypass)."""
+_DELIMITER_NAMES = {",": "commas", ";": "semicolons", "\t": "tabs", "whitespace": "spaces and tabs"}
+
+
+def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=None) -> _Roles:
+    """Columns by position in a file without a names row (or a names row the options bypass);
+    ``delimiter`` (as ``Curve.metadata`` has it, None for a workbook) names the split in messages."""
     start = _first_data_row(rows)
     if start is None:
-        raise InputFileError(f"{path}: no numeric data rows found.")
+        split = _DELIMITER_NAMES.get(delimiter, repr(delimiter))
+        how = f" (fields split at {split}; --delimiter to change)" if delimiter else ""
+        raise InputFileError(f"{path}: no numeric data rows found{how}.")
     above = [r for r in rows[:start] if any(r)]
     if above and not (opts.layout == "plain" or (dpos is not None and fpos is not None)):
         # a names row exists but does not name the needed columns
@@ -310,7 +462,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     if found is None and partial and _first_data_row(rows) is None:
         raise _HeadTooShort
     if found is None:
-        r = _headerless_roles(rows, path, opts, dpos, fpos)
+        r = _headerless_roles(rows, path, opts, dpos, fpos, meta.get("delimiter"))
     else:
         r = _named_roles(rows, found, path, opts, dpos, fpos)
     names_i, above_rows = r.names_i, r.above_rows
@@ -333,6 +485,8 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
         block = _DataBlock(r.start, rows=rows[r.start:])
     else:
         block = make_block(r.start)
+    if names_i is not None and meta.get("delimiter") == ",":
+        _check_no_split_decimals(block, len(r.names_row), path, names_i)
     meta.update(layout=layout, header=header)
     curves = []
     label = _label_from(header)
@@ -345,11 +499,32 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     return curves
 
 
+def _repeated(cols: list[_Column]) -> bool:
+    """The same name for every specimen side by side, but for numbers (``Load 1``, ``Load 2``):
+    ``Extension`` beside ``Compressive extension`` is two channels of one specimen."""
+    return len({re.sub(r"\d+", "", _fold(c.name)).strip() for c in cols}) == 1
+
+
+def _check_no_split_decimals(block: _DataBlock, width: int, path: Path, names_i: int) -> None:
+    """Refuse values beyond the named columns of a comma-separated file: ``0,45,58,7`` under
+    ``Displacement (mm),Force (N)`` is decimal commas that split every number in two (read, it
+    gave 0 mm and 45 N)."""
+    k = block.first_row_wider_than(width)
+    if k is not None:
+        raise InputFileError(f"{path}, row {k + 1}: values beyond the {width} columns the names row "
+                             f"{names_i + 1} names: decimal commas in a comma-separated file? Quote "
+                             f"the numbers, or separate the fields with ';' or tabs.")
+
+
 def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
     """Pair displacement, force and time columns: one triple per specimen side by side."""
+    same = sorted({c.index for c in disp_cols} & {c.index for c in force_cols})
+    if same:  # --displacement-column 2 --force-column 2: the force against itself
+        raise InputFileError(f"{path}: column {same[0] + 1} is taken for both the displacement and the "
+                             f"force; name two columns with --displacement-column and --force-column.")
     if len(disp_cols) == 1 and len(force_cols) == 1:
         return [(disp_cols[0], force_cols[0], time_cols[0] if len(time_cols) == 1 else None)]
-    if len(disp_cols) == len(force_cols) and spec_col is None:
+    if len(disp_cols) == len(force_cols) and spec_col is None and _repeated(disp_cols) and _repeated(force_cols):
         times = time_cols if len(time_cols) == len(disp_cols) else [None] * len(disp_cols)
         return list(zip(disp_cols, force_cols, times))
     for role, cs, flag in (("displacement", disp_cols, "--displacement-column"),
@@ -360,6 +535,23 @@ def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
                                  f"pick one with {flag}.")
     raise AssertionError("unreachable")
 
+
+
+def _in_si(values: np.ndarray, scale: float, col: _Column, unit: str, role: str, rows_no, path):
+    """``values`` (in ``unit``) times ``scale``: in metres or newtons, every one finite.
+
+    A value near the float limit can overflow when converted (``1e306`` kN is 1e309 N, which is
+    infinity); that is refused naming the file row, the column and the value.
+    """
+    with np.errstate(over="ignore"):
+        out = values * scale
+    bad = np.flatnonzero(~np.isfinite(out))
+    if bad.size:
+        k = int(bad[0])
+        raise InputFileError(f"{path}, row {int(rows_no[k]) + 1}, column {col.index + 1} "
+                             f"('{row_cell_text(col)}', the {role}): {values[k]:g} {unit} is beyond "
+                             f"the range of a number in SI units.")
+    return out
 
 
 def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) -> list[Curve]:
@@ -379,15 +571,19 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     fscale = _scale(funit, FORCE_UNITS)
     for role, unit, scale, c, flag, known in (
             ("displacement", dunit, dscale, dc, "--displacement-unit", "m, mm, cm, um, in"),
-            ("force", funit, fscale, fc, "--force-unit", "N, kN, mN, lbf, kgf")):
+            ("force", funit, fscale, fc, "--force-unit", FORCE_UNIT_NAMES)):
         if scale is None:
             if unit is None:
                 raise InputFileError(f"{path}: no unit for the {role} column {c.index + 1} "
                                      f"('{c.name}'); give it with {flag} ({known}).")
             raise InputFileError(f"{path}: unknown {role} unit '{unit}' in column {c.index + 1} "
                                  f"('{c.name}'); known: {known}, or give {flag}.")
-    x = convert(dc, "displacement") * dscale
-    f = convert(fc, "force") * fscale
+    if funit.strip() == "MN":  # units are read case-blind: MN would be mN
+        given = "given with --force-unit" if opts.force_unit else f"of column {fc.index + 1} ('{fc.name}')"
+        raise InputFileError(f"{path}: the force unit 'MN' {given} is a meganewton, or a millinewton in "
+                             f"capitals; say mN for millinewtons (--force-unit mN).")
+    x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
+    f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     t = None
     if tc is not None and _scale(tc.unit or "s", TIME_UNITS) is not None:
         try:
@@ -398,7 +594,10 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
                                 "time": tc.name if tc is not None else None},
             "units": {"displacement": dunit, "force": funit}}
     del base["source"]
-    if spec_col is None:
+    stacked = base.pop("stacked", None)
+    if spec_col is None and stacked:
+        parts = _split_stacked(x, rows_no, stacked, name)
+    elif spec_col is None:
         parts = [(name, np.arange(len(idx)))]
     else:
         keys = block.strings(spec_col.index, idx)
@@ -409,15 +608,16 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     curves = []
     for pname, sel in parts:
         xs, fs = x[sel], f[sel]
-        flipped = []
-        if fs.size and -fs.min() > fs.max():
-            fs = -fs
-            flipped.append("force")
-        if xs.size:
-            far = int(np.argmax(np.abs(xs - xs[0])))
-            if xs[far] < xs[0]:
-                xs = -xs
-                flipped.append("displacement")
+        if xs.size >= 3 and xs.min() == xs.max():
+            raw = xs[0] / dscale
+            where = f" for specimen '{pname}'" if spec_col is not None else ""
+            raise InputFileError(f"{path}: the displacement column {dc.index + 1} ('{row_cell_text(dc)}') "
+                                 f"reads {raw:g} {dunit} on all {xs.size} rows{where}: it did not record "
+                                 f"the travel; name the travel column with --displacement-column.")
+        flip_x, flip_f = orientation(xs, fs)  # the detector's rule: compression positive
+        fs = -fs if flip_f else fs
+        xs = -xs if flip_x else xs
+        flipped = ["force"] * flip_f + ["displacement"] * flip_x
         md = dict(base, sign_flipped=flipped,
                   rows=[rows_no[int(sel[0])] + 1, rows_no[int(sel[-1])] + 1])
         if spec_col is not None:
