@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from bondcal.core.errors import ConfigError
 from bondcal.core.parameters import resolve
 from bondcal.dem import budget
+from bondcal.dem import materials as mat
 from bondcal.limits import check_count, limits
 
 RADII = np.full(282, 0.25e-3)
@@ -42,6 +43,23 @@ def test_too_many_steps_names_the_key_its_value_and_the_limit(key, value, advice
     msg = budget.check_run(model, RADII, HEIGHT, 2e-4)
     assert msg.startswith(f"{key} = {value:g}") and "BONDCAL_MAX_STEPS" in msg and msg.endswith(advice)
     assert "\n" not in msg
+
+
+@pytest.mark.parametrize("key,value", [
+    ("bond.radius", 5e-324),  # RB^2 underflows to 0: the bond spring S pi RB^2 is 0
+    ("bond.radius", 1e-200),
+    ("bond.normal_stiffness_per_area", 5e-324),
+])
+def test_a_bond_spring_that_underflows_to_zero_does_not_limit_the_step(key, value):
+    model = resolve({key: value, "bond.shear_stiffness_per_area": 5e-324} if key != "bond.radius" else {key: value})
+    rb = float(model["bond.radius"])
+    size = budget.run_size(model, RADII, HEIGHT, rb)  # was ZeroDivisionError
+    ref = budget.run_size(resolve(), RADII, HEIGHT, 2e-4)
+    assert math.isfinite(size.steps) and size.steps > 0
+    assert size.steps <= ref.steps  # no bond stiffer than the default's: the step is no smaller
+    assert budget.check_run(model, RADII, HEIGHT, rb) == ""
+    ts = mat.time_step(model, RADII, rb)
+    assert ts.limited_by == "rayleigh" and ts.bond_critical_s == math.inf
 
 
 def test_record_rows_and_memory_limits(monkeypatch):

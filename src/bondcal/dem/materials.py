@@ -148,8 +148,27 @@ def rayleigh_time_step(r_min: float, density: float, shear_modulus: float, poiss
 
 
 def bond_critical_time_step(m_min: float, stiffness_per_area: float, bond_radius: float) -> float:
-    """Critical step ``2 sqrt(m_min / (S A))`` (s) of the lightest sphere on one bond spring ``S A``."""
-    return 2.0 * math.sqrt(m_min / (stiffness_per_area * math.pi * bond_radius**2))
+    """Critical step ``2 sqrt(m_min / (S A))`` (s) of the lightest sphere on one bond spring ``S A``.
+
+    Parameters
+    ----------
+    m_min : float
+        Mass of the lightest sphere (kg).
+    stiffness_per_area : float
+        Bond stiffness per unit area ``S`` (N/m^3).
+    bond_radius : float
+        Bonded disk radius ``RB`` (m); ``A = pi RB^2`` (m^2).
+
+    Returns
+    -------
+    float
+        The step (s); ``inf`` when the spring ``S A`` is so soft that it is 0 in floating point
+        (e.g. ``RB = 1e-200`` m, whose square underflows): no bond spring then limits the step.
+    """
+    spring = stiffness_per_area * math.pi * bond_radius**2  # N/m
+    if spring <= 0.0:
+        return math.inf
+    return 2.0 * math.sqrt(m_min / spring)
 
 
 def bonded_stability_step(m_min: float, stiffness_per_area: float, bond_radius: float,
