@@ -184,6 +184,16 @@ def test_drop_on_platen_returns_restitution(speed):
     assert s.kin[K.V, 0, 2] / speed == pytest.approx(0.47, rel=0.03)
 
 
+@pytest.mark.parametrize("restitution", [1e-4, 1e-12, 1e-300])
+def test_a_tiny_restitution_gives_an_over_damped_contact_not_an_error(restitution):
+    """Below about 1e-3 the sphere comes to rest in the contact (no rebound within the horizon):
+    the damping is then the smallest that stops it, and stronger than any finite e's."""
+    factor = mat.damping_factor(restitution)  # was IndexError: no 'leave' event to read
+    assert math.isfinite(factor) and factor >= mat.damping_factor(1e-3) > mat.damping_factor(0.01)
+    assert mat.collision_restitution(factor) <= 1e-3
+    assert mat.collision_restitution(4.0 * factor) == 0.0  # stronger still: it stays in contact
+
+
 def test_head_on_collision_returns_restitution():
     model = resolve({"particle.restitution": 0.654})
     s = System([[0.0, 0.0, 0.0], [2.002 * R0, 0, 0]], [R0, R0], model)

@@ -102,6 +102,14 @@ def collision_restitution(factor: float) -> float:
     The damped Hertz contact ``m x'' = -4/3 E* sqrt(R) x^1.5 - factor sqrt(2 E* sqrt(R) x^0.5 m) x'``
     (force kept >= 0) has a restitution independent of the impact speed, E*, R and m, so it is
     solved once in units where ``m = 1`` and ``4/3 E* sqrt(R) = 1``, from ``x = 0, x' = 1``.
+
+    Returns
+    -------
+    float
+        Rebound speed over impact speed (dimensionless); 0 when the damping is so strong (a
+        ``factor`` above about 45) that the sphere comes to rest in the contact instead of
+        leaving it within the integration horizon (t = 100 in these units, about 30 times the
+        undamped contact time).
     """
     from scipy.integrate import solve_ivp
 
@@ -120,6 +128,8 @@ def collision_restitution(factor: float) -> float:
     leave.direction = -1
     sol = solve_ivp(rhs, (0.0, 100.0), [0.0, 1.0], method="DOP853", events=leave, rtol=1e-9,
                     atol=1e-12, max_step=0.1)
+    if not len(sol.y_events[0]):  # over-damped: it never leaves the contact
+        return 0.0
     return float(-sol.y_events[0][0][1])
 
 
