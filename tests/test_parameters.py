@@ -55,6 +55,24 @@ def test_parse_set_option_types():
         parameters.parse_set_option("bond.radius")
 
 
+@pytest.mark.parametrize("text,value", [("packing.ensemble=3.0", 3), ("loading.record_every=1e3", 1000),
+                                        ("packing.seed=+7", 7), ("packing.seed=12345678901234567891", 12345678901234567891)])
+def test_parse_set_option_reads_a_whole_number_for_an_int_key(text, value):
+    key, got = parameters.parse_set_option(text)
+    assert got == value and isinstance(got, int)  # the big seed exactly, not through a float
+    if value < 2**53:  # the same whole float in a TOML file is read the same way
+        assert parameters.resolve({key: float(value)})[key] == got
+
+
+@pytest.mark.parametrize("text,why", [("packing.ensemble=2.5", "Got 2.5 instead."),
+                                      ("loading.record_every=1e12x", "(text;"),
+                                      ("packing.ensemble=1e3", "Got 1000.0 instead.")])
+def test_parse_set_option_refuses_what_the_key_cannot_take(text, why):
+    with pytest.raises(ConfigError) as err:
+        parameters.parse_set_option(text)
+    assert why in str(err.value) and "] -" not in str(err.value)  # no "-" unit on a count
+
+
 def test_cli_without_command_prints_help(capsys):
     assert main([]) == 2
     assert "COMMAND" in capsys.readouterr().out

@@ -99,7 +99,7 @@ class Parameter:
             hi=self.hi,
             lo_closed=self.lo_closed,
             hi_closed=self.hi_closed,
-            unit=self.unit,
+            unit="" if self.unit == "-" else self.unit,
             integer=self.kind == "int",
         )
 
@@ -205,7 +205,12 @@ def resolve(overrides: dict[str, Any] | None = None, owner: str = "the model") -
 
 
 def parse_set_option(text: str, owner: str = "--set") -> tuple[str, Any]:
-    """Parse ``KEY=VALUE`` from the command line into a validated (key, value)."""
+    """Parse ``KEY=VALUE`` from the command line into a validated (key, value).
+
+    The command line is text, so a number is read from it: an int key takes ``3``, and also
+    ``3.0`` or ``1e3``, as the same key in a TOML file takes ``3.0`` (a whole float); ``2.5`` is
+    then refused by the key's range check, not as text.
+    """
     if "=" not in text:
         raise ConfigError(f"{owner} expects KEY=VALUE, got {text!r}.")
     key, raw = (s.strip() for s in text.split("=", 1))
@@ -215,7 +220,9 @@ def parse_set_option(text: str, owner: str = "--set") -> tuple[str, Any]:
     value: Any = raw
     if p.kind != "str":
         try:
-            value = int(raw) if p.kind == "int" else float(raw)
+            value = float(raw)
+            if p.kind == "int":
+                value = int(raw) if raw.lstrip("+-").isdigit() else value  # exact beyond 2**53
         except ValueError:
             value = raw  # validate() writes the message
     return key, p.validate(value, owner)
