@@ -7,7 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bondcal.core.crushing import detect_crushing
+from bondcal.core.errors import ConfigError
 from bondcal.core.parameters import PAPER_FACTORS, resolve
+from bondcal.core.results import MAX_CRUSHING_LOAD_N
 from bondcal.engines import Engine, get_engine
 from bondcal.engines.analytic import CENTRE, AnalyticEngine
 
@@ -67,3 +69,31 @@ def test_deterministic_and_statuses():
     assert {r.status for r in a} == {"ok", "failed"}
     far = AnalyticEngine().evaluate(resolve({"loading.max_travel": 1e-4}), [{}])[0]
     assert far.status == "no-crush" and np.isnan(far.crushing_load_N)
+
+
+@pytest.mark.parametrize("key,value", [
+    ("granule.diameter", 1e200),  # size ** 2 raised OverflowError, naming nothing
+    ("granule.diameter", 1e308),  # size was inf: a NaN curve and a RuntimeWarning
+    ("particle.shear_modulus", 1e300),  # an 'ok' run of 3.9e16 N
+    ("bond.normal_stiffness_per_area", 1e308),
+    ("bond.radius", 1e-300),  # the load underflowed
+])
+def test_an_absurd_point_is_refused_naming_its_parameter_not_a_number(key, value, recwarn):
+    with pytest.raises(ConfigError) as err:
+        AnalyticEngine().evaluate(resolve(), [{key: value}])
+    msg = str(err.value)
+    assert f"{key} = {value:g}" in msg and "\n" not in msg
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.dictionaries(st.sampled_from(sorted(CENTRE)), st.floats(1e-3, 1e3), max_size=5))
+def test_every_ok_run_has_a_plausible_load(scales):
+    point = {k: CENTRE[k] * s for k, s in scales.items()}
+    try:
+        r = AnalyticEngine().evaluate(resolve(), [point])[0]
+    except ConfigError as exc:
+        assert "above 1e+07 N" in str(exc) or "floating-point range" in str(exc)
+        return
+    if r.status == "ok":
+        assert 0 < r.crushing_load_N <= MAX_CRUSHING_LOAD_N and 0 < r.crushing_displacement_m

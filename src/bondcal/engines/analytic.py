@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import ConfigError, check_number
-from ..core.results import RunResult, point_hash
+from ..core.parameters import PARAMETERS
+from ..core.results import MAX_CRUSHING_LOAD_N, RunResult, point_hash
 
 #: Centre of the paper's Plackett-Burman ranges (SI), the reference of the power laws.
 CENTRE = {
@@ -56,6 +57,8 @@ _EXPONENTS = {
 _AT_CENTRE = {"crushing_displacement_m": 0.426e-3, "crushing_load_N": 59.71}
 
 _CONTACT_N = 0.1
+#: Largest |ln y| of a response: e^690 ~ 1e300, well inside a float64 both ways.
+_LOG_RANGE = 690.0
 _DEFAULT_DIAMETER_M = 3.98e-3
 _DEFAULT_SHEAR_MODULUS_PA = 1.528e8
 
@@ -95,26 +98,57 @@ class AnalyticEngine:
                 "failure_rate": self.failure_rate}
 
     def responses(self, params: dict[str, Any]) -> tuple[float, float]:
-        """Crushing displacement (m) and load (N) of a complete parameter dict."""
-        logs = []
+        """Crushing displacement (m) and load (N) of a complete parameter dict.
+
+        Computed in log space, so that no power overflows on the way.
+
+        Raises
+        ------
+        ConfigError
+            For a parameter that is not > 0, and for a point whose load exceeds
+            :data:`bondcal.core.results.MAX_CRUSHING_LOAD_N` (1e7 N) or whose response is out of
+            floating-point range (``granule.diameter = 1e200`` m overflowed): the message names
+            the parameter farthest from its reference, which made the number absurd.
+        """
+        logs, safe_logs = [], []  # ln(v / ref) as always; ln v - ln ref, which cannot overflow
         for key, ref in CENTRE.items():
             v = float(params.get(key, ref))
             if not v > 0:
                 raise ConfigError(f"The '{key}' parameter of the analytic engine must be > 0. Got {v!r} instead.")
-            logs.append(math.log(v / ref))
+            safe_logs.append(math.log(v) - math.log(ref))
+            logs.append(math.log(v / ref) if math.isfinite(v / ref) and v / ref > 0 else safe_logs[-1])
+        log_size = math.log(float(params.get("granule.diameter", _DEFAULT_DIAMETER_M))) - math.log(_DEFAULT_DIAMETER_M)
+        log_stiff = (math.log(float(params.get("particle.shear_modulus", _DEFAULT_SHEAR_MODULUS_PA)))
+                     - math.log(_DEFAULT_SHEAR_MODULUS_PA))
         size = float(params.get("granule.diameter", _DEFAULT_DIAMETER_M)) / _DEFAULT_DIAMETER_M
         stiff = float(params.get("particle.shear_modulus", _DEFAULT_SHEAR_MODULUS_PA)) / _DEFAULT_SHEAR_MODULUS_PA
         # weak interaction of the radius with both stiffnesses (smooth, keeps Table 2 trends)
         inter = 0.15 * logs[4] * (logs[0] - logs[1])
+        safe_inter = 0.15 * safe_logs[4] * (safe_logs[0] - safe_logs[1])
         out = []
         for name, b in _EXPONENTS.items():
-            s = sum(bi * li for bi, li in zip(b, logs))
-            y = _AT_CENTRE[name] * math.exp(s + inter)
-            if name == "crushing_displacement_m":
-                y *= size * stiff ** -0.1
-            else:
-                y *= size ** 2 * stiff ** 0.05
-            out.append(y)
+            size_b, stiff_b = (1.0, -0.1) if name == "crushing_displacement_m" else (2.0, 0.05)
+            terms = {**{k: bi * li for k, bi, li in zip(CENTRE, b, safe_logs)},
+                     "granule.diameter": size_b * log_size, "particle.shear_modulus": stiff_b * log_stiff}
+            log_y = math.log(_AT_CENTRE[name]) + sum(terms.values()) + safe_inter
+            in_range = -_LOG_RANGE < log_y < _LOG_RANGE
+            if not in_range or (name == "crushing_load_N" and log_y > math.log(MAX_CRUSHING_LOAD_N)):
+                key = max(terms, key=lambda k: abs(terms[k]))
+                what = (f"{math.exp(log_y):.3g} N, above {MAX_CRUSHING_LOAD_N:.0e} N" if in_range
+                        else f"e^{log_y:.4g}, out of floating-point range")
+                raise ConfigError(
+                    f"The analytic engine's {name} at this point would be {what}: "
+                    f"{key} = {float(params.get(key, 0.0)):g} {PARAMETERS[key].unit} is the farthest "
+                    f"from its reference; bring it closer.")
+            try:  # the product as it always was (the same bits as before this check)
+                y = _AT_CENTRE[name] * math.exp(sum(bi * li for bi, li in zip(b, logs)) + inter)
+                if name == "crushing_displacement_m":
+                    y *= size * stiff ** -0.1
+                else:
+                    y *= size ** 2 * stiff ** 0.05
+            except OverflowError:  # a factor overflowed that the others cancel
+                y = math.exp(log_y)
+            out.append(y if math.isfinite(y) and y > 0 else math.exp(log_y))
         return out[0], out[1]
 
     def _curve(self, y1: float, y2: float, max_travel: float) -> tuple[np.ndarray, np.ndarray]:
