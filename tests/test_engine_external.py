@@ -325,6 +325,33 @@ def test_export_import_round_trip_through_the_cli(external_study, capsys):
     assert _counts(d) == {"ok": 11, "failed": 1}
 
 
+def test_the_exported_results_template_refuses_another_designs_results(external_study, capsys):
+    """results.csv carries the design's factor columns: filled for another study's design (the same
+    run ids, other points) it is refused, not stored as this design's runs."""
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, units, body = _design(d)
+    rows = list(csv.reader((d / "external" / "screening" / "results.csv").open()))
+    assert rows[0][5:] == header[1:] and rows[1][5:] == units[1:]  # the design's columns and units
+    assert [r[5:] for r in rows[2:]] == [r[1:] for r in body]
+    for r in rows[2:]:
+        r[1], r[2] = "0.45", "60"
+    mine, other = d / "mine.csv", d / "other.csv"
+    with mine.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    col = 5 + header.index("bond.radius") - 1
+    rows[4][col] = f"{float(rows[4][col]) * 1.1:.6g}"  # another design's radius for run 3
+    with other.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(other)]) == 2
+    err = capsys.readouterr().err
+    assert "run screening-003: bond.radius" in err and "another design" in err
+    assert _counts(d) == {"pending": 12}
+    assert main(["import-results", str(d), str(mine)]) == 0
+    assert _counts(d) == {"ok": 12}
+
+
 @pytest.mark.parametrize("body,match", [
     ("screening-099,0.4,50", "unknown run id 'screening-099'"),
     ("screening-001,0.4,50\nscreening-001,0.4,50", "run id 'screening-001' appears twice"),

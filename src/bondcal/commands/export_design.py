@@ -84,7 +84,8 @@ def run(args) -> int:
     ext = "tsv" if delim == "\t" else "csv"
     ids = [p.run_id for p in runs]
     design = write_design(points, out / f"design.{ext}", run_ids=ids, units=engine.units, delimiter=delim)
-    results = write_results_template(ids, out / f"results.{ext}", units=engine.units, delimiter=delim)
+    results = write_results_template(ids, out / f"results.{ext}", units=engine.units, delimiter=delim,
+                                     points=points)
     fixed = {k: v for k, v in config.model.items() if k not in keys}
     (out / "model.json").write_text(json.dumps({"stage": args.stage, "units": "SI", "fixed_parameters": fixed},
                                                indent=1, default=str) + "\n")

@@ -10,7 +10,8 @@ everything else SI)::
     screening-001,9.6e+09,...,0.16
 
 :func:`write_results_template` writes the matching empty results table
-(:mod:`bondcal.engines.results_table`) for the user to fill.
+(:mod:`bondcal.engines.results_table`) for the user to fill, with the same factor columns after
+its ``message`` column so that a table filled for another design is refused when imported.
 """
 
 from __future__ import annotations
@@ -98,16 +99,43 @@ def _fmt(value: Any, factor: float) -> str:
 
 
 def write_results_template(run_ids: Sequence[str], path: str | Path, *, units: Mapping[str, str] | None = None,
-                           delimiter: str = ",") -> Path:
-    """Write an empty results table (run ids, response columns, units row) for the user to fill."""
+                           delimiter: str = ",", points: Sequence[Mapping[str, Any]] | None = None) -> Path:
+    """Write an empty results table (run ids, response columns, units row) for the user to fill.
+
+    Parameters
+    ----------
+    run_ids : sequence of str
+        The runs, one row each.
+    path : path
+        The file to write (parent folders are created).
+    units : dict, optional
+        Units of the responses and factors (:func:`display_unit`).
+    delimiter : str
+        Field delimiter.
+    points : sequence of dict, optional
+        The runs' factor values (SI), one per run id. They are written after ``message`` in
+        their display units, so that :func:`bondcal.engines.results_table.read_results_table`
+        checks them against the design it imports into: a results file filled for another
+        study's design (the same run ids, other points) is refused instead of stored.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     du = display_unit("crushing_displacement", units)
     lu = display_unit("crushing_load", units)
+    if points is not None and len(points) != len(run_ids):
+        raise ValueError(f"{len(run_ids)} run ids for {len(points)} points")
+    keys = [k for k in (points[0] if points else {}) if k in PARAMETERS and PARAMETERS[k].kind != "str"]
+    col_units = {k: display_unit(k, units) for k in keys}
+    factors = {k: si_factor(col_units[k], PARAMETERS[k].unit, f"'{k}' in the results table {path}") for k in keys}
     with path.open("w", newline="") as fh:
         w = csv.writer(fh, delimiter=delimiter, lineterminator="\n")
-        w.writerow(["run_id", "crushing_displacement", "crushing_load", "status", "message"])
-        w.writerow(["unit", du, lu, "", ""])
-        for rid in run_ids:
-            w.writerow([rid, "", "", "", ""])
+        w.writerow(["run_id", "crushing_displacement", "crushing_load", "status", "message", *keys])
+        w.writerow(["unit", du, lu, "", "", *(col_units[k] for k in keys)])
+        for i, rid in enumerate(run_ids):
+            w.writerow([rid, "", "", "", "", *(_fmt(points[i][k], factors[k]) for k in keys)])
     return path
