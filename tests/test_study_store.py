@@ -2,6 +2,7 @@
 
 import math
 import os
+import re
 import sqlite3
 import subprocess
 import sys
@@ -132,6 +133,32 @@ def test_corrupt_row_names_the_run(tmp_path):
     with Store.open(tmp_path, readonly=True) as s:
         with pytest.raises(StoreError, match=plan[1].run_key):
             s.runs("f")
+
+
+@pytest.mark.parametrize("column,value,match", [
+    ("crushing_load_N", "abc", "column 'crushing_load_N' is not a number \\('abc'\\)"),  # was a ValueError traceback
+    ("crushing_displacement_m", None, "status ok but column 'crushing_displacement_m' is nan"),
+    ("crushing_load_N", -5.0, "status ok but column 'crushing_load_N' is -5.0"),
+    ("status", "weird", "unknown status 'weird'"),
+    ("wall_s", "x", "column 'wall_s' is not a number"),
+])
+def test_a_hand_edited_row_is_one_line_naming_the_run_and_column(tmp_path, column, value, match):
+    with Store.open(tmp_path) as s:
+        plan = _fill(s, "f", _points(2))
+        assert s.result(plan[1].run_key).ok
+    con = sqlite3.connect(tmp_path / "store.sqlite")
+    con.execute(f"UPDATE runs SET {column}=? WHERE run_key=?", (value, plan[1].run_key))
+    con.commit()
+    con.close()
+    before = (tmp_path / "store.sqlite").read_bytes()
+    with Store.open(tmp_path, readonly=True) as s:
+        readers = [lambda: s.runs("f")] + ([lambda: s.result(plan[1].run_key)] if column != "wall_s" else [])
+        for read in readers:  # (result() does not read wall_s)
+            with pytest.raises(StoreError, match=plan[1].run_key) as err:
+                read()
+            assert re.search(match, str(err.value)) and "\n" not in str(err.value)
+        assert s.result(plan[0].run_key).ok  # the other row reads as before
+    assert (tmp_path / "store.sqlite").read_bytes() == before
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root ignores file permissions")

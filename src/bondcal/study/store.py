@@ -139,10 +139,6 @@ def run_id(stage: str, run: int) -> str:
     return f"{stage}-{run:03d}"
 
 
-def _nan(v: Any) -> float:
-    return float("nan") if v is None else float(v)
-
-
 def _real(v: float) -> float | None:
     v = float(v)
     return None if math.isnan(v) else v
@@ -559,6 +555,35 @@ class Store:
             raise StoreError(f"{self.path}: run {key}: column '{column}' does not parse as JSON ({str(text)[:40]!r}); "
                              f"the row is left as it is.") from None
 
+    def _number(self, value: Any, key: str, column: str, status: str) -> float:
+        """A response column of a stored row as float (NaN for NULL), checked.
+
+        SQLite keeps any text in a REAL column, so a store edited by hand (or by another tool) may
+        hold ``'abc'``; an ``ok`` row must hold a finite positive value, as every engine's ``ok``
+        :class:`RunResult` does.
+
+        Raises
+        ------
+        StoreError
+            One line naming the store, the run, the column and the value; the row is not changed.
+        """
+        if value is None:
+            v = math.nan
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            v = float(value)
+        else:
+            raise StoreError(f"{self.path}: run {key}: column '{column}' is not a number ({str(value)[:40]!r}); "
+                             f"the row is left as it is.")
+        if status == "ok" and not (math.isfinite(v) and v > 0):
+            raise StoreError(f"{self.path}: run {key}: status ok but column '{column}' is {v!r}, not a positive "
+                             f"number; the row is left as it is.")
+        return v
+
+    def _status(self, status: Any, key: str) -> str:
+        if status not in RUN_STATUSES and status not in ("pending", "running"):
+            raise StoreError(f"{self.path}: run {key}: unknown status {status!r}; the row is left as it is.")
+        return status
+
     def result(self, key: str, curves: bool = True) -> RunResult | None:
         """The stored :class:`RunResult` of a finished run (None while pending or running)."""
         row = self._conn.execute("SELECT point, status, message, crushing_displacement_m, crushing_load_N, "
@@ -566,10 +591,10 @@ class Store:
         if row is None or row[1] in ("pending", "running"):
             return None
         point, status, message, y1, y2, diag, curve = row
-        if status not in RUN_STATUSES:
-            raise StoreError(f"{self.path}: run {key}: unknown status {status!r}.")
+        status = self._status(status, key)
         r = RunResult(point=self._loads(point, key, "point"), status=status, message=message,
-                      crushing_displacement_m=_nan(y1), crushing_load_N=_nan(y2),
+                      crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
+                      crushing_load_N=self._number(y2, key, "crushing_load_N", status),
                       diagnostics=self._loads(diag, key, "diagnostics"))
         if curves and curve:
             try:
@@ -595,8 +620,10 @@ class Store:
         for run, rid, point, status, y1, y2, msg, wall, key in rows:
             rec = {"run": run, "run_id": rid}
             rec.update(self._loads(point, key, "point"))
-            rec.update(status=status, crushing_displacement_m=_nan(y1), crushing_load_N=_nan(y2),
-                       message=msg, wall_s=_nan(wall), run_key=key)
+            status = self._status(status, key)
+            rec.update(status=status, crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
+                       crushing_load_N=self._number(y2, key, "crushing_load_N", status),
+                       message=msg, wall_s=self._number(wall, key, "wall_s", ""), run_key=key)
             records.append(rec)
         cols = ["run", "run_id", "status", "crushing_displacement_m", "crushing_load_N", "message", "wall_s", "run_key"]
         return pd.DataFrame.from_records(records) if records else pd.DataFrame(columns=cols)
