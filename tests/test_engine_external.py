@@ -215,6 +215,18 @@ def test_force_export_without_crushing_point(tmp_path):
     assert res.status == "no-crush" and np.isnan(res.crushing_load_N)
 
 
+@pytest.mark.parametrize("bad", ["nan", "-inf", "1e999"])
+def test_a_non_finite_force_names_its_line_and_column(tmp_path, bad):
+    rows = [f"{0.01 * i:.2f},{10.0 * i}" for i in range(20)]
+    rows[7] = f"0.07,{bad}"  # file line 10: two header lines above the data
+    p = _write(tmp_path / "screening-001.csv", "EDEM export\nPosition Z (mm),Total Force Z (N)\n" + "\n".join(rows) + "\n")
+    with pytest.raises(InputFileError) as err:
+        read_force_export(p, columns={"force": "Force Z", "position": 0}, units={"position": "mm"})
+    msg = str(err.value)
+    assert "line 10, column 1 ('Total Force Z (N)')" in msg and "np.float64" not in msg
+    assert f"value {float(bad)} is not finite" in msg
+
+
 def test_run_id_from_file_name():
     ids = ["screening-001", "screening-010", "factorial-001"]
     assert run_id_of_file("out/screening-010.csv", ids) == "screening-010"

@@ -169,6 +169,7 @@ def read_force_export(
                 labels = parts
             break
     data = np.empty((len(lines) - start, width))
+    line_of = np.empty(len(lines) - start, dtype=np.int64)  # 1-based file line of each data row
     n = 0
     for i in range(start, len(lines)):
         ln = lines[i]
@@ -182,12 +183,14 @@ def read_force_export(
         except ValueError:
             bad = next(p for p in parts if not is_float_cell(p))
             raise InputFileError(f"{path}, line {i + 1}: {bad!r} is not a number.") from None
+        line_of[n] = i + 1
         n += 1
     data = data[:n]
     bad = np.argwhere(~np.isfinite(data))
     if bad.size:
         r, c = bad[0]
-        raise InputFileError(f"{path}: value {data[r, c]!r} in column {c} is not finite.")
+        label = f" ({labels[c]!r})" if labels[c] else ""
+        raise InputFileError(f"{path}, line {line_of[r]}, column {c}{label}: value {float(data[r, c])} is not finite.")
 
     spec = {k: columns.get(k) for k in ("force", "position", "time")}
     unknown = set(columns) - set(spec)
