@@ -50,6 +50,23 @@ PROGRAM = textwrap.dedent("""
         r = {"crushing_displacement_m": 1e-3, "crushing_load_N": float(len(rows) - 1)}
     elif mode == "unstable":
         r = {"status": "unstable", "message": "energy grew"}
+    elif mode == "deep":
+        open(out, "w").write("[" * 100000 + "]" * 100000)
+        sys.exit(0)
+    elif mode == "deep-diagnostics":
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}
+        for _ in range(40):
+            r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "diagnostics": {"d": r}}
+    elif mode == "fifo":
+        os.mkfifo(out)
+        sys.exit(0)
+    elif mode == "device":
+        os.symlink("/dev/zero", out)
+        sys.exit(0)
+    elif mode == "huge-load":
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 1e308}
+    elif mode == "taller-than-granule":
+        r = {"crushing_displacement_m": 0.45, "crushing_load_N": 50.0}
     json.dump(r, open(out, "w"))
 """)
 
@@ -94,6 +111,12 @@ def test_curve_goes_through_the_shared_detector(program):
     ("nothing", "wrote no result file"),
     ("garbage", "not valid JSON"),
     ("half", "gives crushing_load_N but not the other"),
+    ("deep", "nested more than 32 deep"),  # was a RecursionError traceback
+    ("deep-diagnostics", "nested more than 32 deep"),
+    ("fifo", "is a named pipe, not a file"),  # never opened for reading (it would block)
+    ("device", "is a character device, not a file"),  # never read (/dev/zero has no end)
+    ("huge-load", r"crushing load 1e\+308 N is not within"),  # was stored as ok: ANOVA F = inf
+    ("taller-than-granule", "crushing displacement 0.45 m is not within"),
 ])
 def test_failures_become_failed_runs_with_a_reason(program, match, mode):
     r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])

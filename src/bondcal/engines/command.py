@@ -57,11 +57,11 @@ from typing import Any
 import numpy as np
 
 from ..core.crushing import detect_crushing
-from ..core.errors import EngineError, check_number, suggest
-from ..core.io import jsonable
+from ..core.errors import BondcalError, EngineError, check_number, suggest
+from ..core.io import MAX_NESTING, jsonable, nesting_depth
 from ..core.model import Model
 from ..core.parameters import PARAMETERS
-from ..core.results import RUN_STATUSES, RunResult, point_hash
+from ..core.results import RUN_STATUSES, RunResult, implausible_crushing, point_hash
 from .base import all_keys_but
 from .process import SubprocessEngine, run_program, stderr_tail
 
@@ -212,17 +212,27 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     params : dict
         The complete parameters of the run (``loading.drop_fraction`` is used for curves).
     """
+    from ..limits import read_input
+
     path = Path(path)
 
     def failed(msg: str) -> RunResult:
         return RunResult(point=dict(point), status="failed", message=f"{msg}{stderr_tail}")
 
-    if not path.is_file():
+    if not (path.exists() or path.is_symlink()):
         return failed(f"the program exited 0 but wrote no result file {path.name}")
-    try:
-        data = json.loads(path.read_text())
+    try:  # a regular file of at most BONDCAL_MAX_DATA_BYTES: not a pipe, /dev/zero or 10 GB
+        data = json.loads(read_input(path, "result file of the command engine").decode("utf-8"))
+    except FileNotFoundError:
+        return failed(f"the program exited 0 but wrote no result file {path.name}")
+    except BondcalError as exc:
+        return failed(str(exc))
     except (ValueError, UnicodeDecodeError) as exc:
         return failed(f"{path.name} is not valid JSON ({exc})")
+    except RecursionError:  # json recurses once per level of brackets
+        return failed(f"{path.name}: JSON nested more than {MAX_NESTING} deep")
+    if nesting_depth(data) > MAX_NESTING:
+        return failed(f"{path.name}: JSON nested more than {MAX_NESTING} deep")
     if not isinstance(data, dict):
         return failed(f"{path.name} must hold a JSON object, got {type(data).__name__}")
     status = data.get("status", "ok")
@@ -256,6 +266,9 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 return failed(f"{path.name}: '{k}' must be a positive number, got {v!r}")
             vals[k] = float(v)
+        why = implausible_crushing(vals["crushing_displacement_m"], vals["crushing_load_N"], params)
+        if why:
+            return failed(f"{path.name}: {why}")
         return RunResult(status="ok", **vals, **common)
     if len(have) == 1:
         return failed(f"{path.name}: gives {have[0]} but not the other response")
@@ -264,6 +277,9 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
                              drop_fraction=float(params.get("loading.drop_fraction", 0.3)), source=path.name)
         if not cp.found:
             return RunResult(status="no-crush", **{**common, "message": cp.reason})
+        why = implausible_crushing(cp.displacement_m, cp.load_N, params)
+        if why:
+            return failed(f"{path.name}: the curve's {why}")
         return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
     return failed(f"{path.name}: status ok but neither crushing_displacement_m/crushing_load_N nor a "
                   f"travel_m/force_top_N curve")
