@@ -263,6 +263,35 @@ def test_bad_tester_file_is_one_line_and_changes_nothing(tmp_path, capsys):
     pd.testing.assert_frame_equal(_runs_table(tmp_path), before)
 
 
+@pytest.mark.parametrize("layout", ["relative", "absolute"])
+def test_curves_pattern_with_a_wildcard_folder_finds_the_files(tmp_path, layout):
+    import shutil
+    from pathlib import Path
+
+    import bondcal
+
+    src = sorted((Path(bondcal.__file__).parent / "data/coated-fertilizer/tests").glob("*.csv"))[:4]
+    p = write_study(tmp_path)
+    for i, f in enumerate(src):  # two specimens per day folder
+        (tmp_path / "tests" / f"day{i // 2}").mkdir(parents=True, exist_ok=True)
+        shutil.copy(f, tmp_path / "tests" / f"day{i // 2}" / f.name)
+    pattern = "tests/day*/*.csv" if layout == "relative" else str(tmp_path / "tests/day*/*.csv")
+    p.write_text(p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668",
+                                       f'curves = ["{pattern}"]'))
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 0  # was "matches no file"
+    targets = json.loads((tmp_path / "stages/targets/targets.json").read_text())
+    assert targets["source"] == "curves" and targets["n_curves"] == len(src) == 4
+
+
+def test_a_curves_entry_that_is_a_device_says_so(tmp_path, capsys):
+    p = write_study(tmp_path)
+    p.write_text(p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668",
+                                       'curves = ["/dev/zero"]'))
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "/dev/zero: is a character device, not a file" in err and "does not exist" not in err
+
+
 def test_other_version_study_folder(tmp_path, capsys):
     p = write_study(tmp_path)
     assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 0

@@ -194,18 +194,26 @@ def _check_budget(cfg: "StudyConfig", where: str) -> None:
 
 def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
     """The tester files of ``cfg``'s ``[target] curves`` (globs expanded); ``what`` names them in
-    messages (``"[target] curves"``, ``"[target.series] small curves"``)."""
+    messages (``"[target] curves"``, ``"[target.series] small curves"``).
+
+    A pattern is relative to the study folder unless absolute; its wildcards may stand in any
+    part of the path (``tests/*/Specimen_RawData_1.csv``, ``tests/**/*.csv``), not only in the
+    file name. A name that exists but is not a regular file (``/dev/zero``, a folder) is returned
+    as it is: the reader (:func:`bondcal.core.io.read_regular_file`) says what it is, in one line.
+    """
     out: list[Path] = []
     for pattern in cfg.sections["target"]["curves"] or []:
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
         if any(c in pattern for c in "*?["):
-            matches = sorted(base.parent.glob(base.name))
+            root = Path(p.anchor) if p.is_absolute() else cfg.dir
+            rel = str(p.relative_to(p.anchor)) if p.is_absolute() else pattern
+            matches = sorted(root.glob(rel))
             if not matches:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
             out.extend(matches)
         else:
-            if not base.is_file():
+            if not base.exists():
                 raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).")
             out.append(base)
     return out
