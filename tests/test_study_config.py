@@ -137,6 +137,33 @@ def test_init_writes_curves_and_refuses_overwrite(tmp_path, capsys):
     assert load(d).sections["factorial"]["levels"] == 4
 
 
+@pytest.mark.parametrize("link,force", [("study.toml", True), ("study.toml", False), ("tests", False),
+                                        ("tests/Specimen_RawData_3.csv", True)])
+def test_init_never_writes_through_a_symbolic_link(tmp_path, capsys, link, force):
+    """A study folder from someone else: a link in it must not make init write outside it."""
+    d, outside = tmp_path / "s", tmp_path / "outside"
+    outside.mkdir()
+    victim = outside / ("keep.txt" if link != "tests" else "")
+    if link == "tests":
+        (d).mkdir()
+        (d / "tests").symlink_to(outside)
+    else:
+        (d / "tests").mkdir(parents=True)
+        victim.write_text("precious")
+        if not force:  # a dangling link: init would have created the file it names
+            victim.unlink()
+        (d / link).symlink_to(victim)
+    assert main(["init", str(d), "--profile", "quick"] + (["--force"] if force else [])) == 2
+    err = capsys.readouterr().err
+    assert "is a symbolic link inside the study folder" in err and err.count("\n") == 1
+    if link == "tests":
+        assert list(outside.iterdir()) == []
+    elif force:
+        assert victim.read_text() == "precious"
+    else:
+        assert not victim.exists()
+
+
 def test_a_step_table_with_the_target_walk_is_refused(tmp_path):
     """[ascent.step] sets a steepest path; with method = 'target' it would replace the walk unseen."""
     p = write_study(tmp_path)

@@ -346,6 +346,16 @@ def _example_files(profile: str) -> list[tuple[Path, Path]]:
     return files + ([(truth, Path("truth.json"))] if files and truth.is_file() else [])
 
 
+def _refuse_link(path: Path, top: Path) -> None:
+    """Raise :class:`ConfigError` when ``path`` or a folder between it and ``top`` is a symbolic link."""
+    for q in (path, *path.parents):
+        if q == top:
+            return
+        if q.is_symlink():
+            raise ConfigError(f"{q}: is a symbolic link inside the study folder; bondcal init does not write "
+                              f"through it. Remove it, or choose another folder.")
+
+
 def write_study(directory: str | Path, profile: str = "paper", force: bool = False) -> Path:
     """Write ``study.toml`` and the profile's example curves (``tests/``) into ``directory``.
 
@@ -354,11 +364,17 @@ def write_study(directory: str | Path, profile: str = "paper", force: bool = Fal
     Raises
     ------
     ConfigError
-        The folder already holds a study.toml or a store and ``force`` is False, or cannot be written.
+        The folder already holds a study.toml or a store and ``force`` is False, cannot be
+        written, or holds a symbolic link where a file is written (``study.toml``, ``tests/`` or a
+        curve in it): writing through it would create or overwrite a file outside the folder (a
+        study folder from someone else), so nothing is written.
     """
     d = Path(directory)
     text = render(profile)
     cfg = d / "study.toml"
+    for_links = [cfg] + [d / rel for _, rel in _example_files(profile)]
+    for target in for_links:
+        _refuse_link(target, d)
     if not force:
         for existing in (cfg, d / "store.sqlite"):
             if existing.exists():
