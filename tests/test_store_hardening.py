@@ -219,6 +219,34 @@ def _external_study(tmp_path):
     return d, table, ids
 
 
+@pytest.mark.parametrize("command,link", [
+    ("export", "export"), ("export", "export/runs.csv"),
+    ("export-design", "external"), ("export-design", "external/screening"),
+    ("export-design", "external/screening/design.csv"),
+    ("report", "report"), ("report", "report/tables/notes.csv"),
+])
+def test_commands_beside_a_read_only_store_never_write_through_a_link(tmp_path, capsys, command, link):
+    """export, export-design and report open the store read-only, so Store.open's link check does
+    not guard what they write: a planted link must still not take their files outside the folder."""
+    d, _, _ = _external_study(tmp_path)
+    for sub in ("export", "external", "report"):  # start clean: the link is the only thing there
+        if (d / sub).is_dir():
+            import shutil
+            shutil.rmtree(d / sub)
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    victim = outside / "precious.txt"
+    victim.write_text("keep me\n")
+    (d / link).parent.mkdir(parents=True, exist_ok=True)
+    (d / link).symlink_to(victim if link.endswith(".csv") else outside)
+    args = [command, str(d)] + (["--stage", "screening"] if command == "export-design" else [])
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"{d / link}: is a symbolic link inside the study folder" in err and err.count("\n") == 1
+    assert sorted(p.name for p in outside.iterdir()) == ["precious.txt"] and victim.read_text() == "keep me\n"
+
+
 def test_kill_during_import_results_then_rerun_imports_each_run_once(tmp_path):
     d, table, ids = _external_study(tmp_path)
     env = {**os.environ, "PYTHONPATH": SRC}

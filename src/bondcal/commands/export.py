@@ -14,7 +14,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..study.store import Store
+    from ..study.store import Store, refuse_links_under
 
     d = Path(args.dir)
     if d.is_file():
@@ -23,6 +23,8 @@ def run(args) -> int:
 
     if args.out:
         check_out_path(args.out, "--out", folder=True)
+    else:
+        refuse_links_under(d, "export")  # never through a link into another folder or file
     with Store.open(d, readonly=True) as store:
         paths = store.export_csv(Path(args.out) if args.out else d / "export")
     for p in paths:

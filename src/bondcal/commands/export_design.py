@@ -63,7 +63,7 @@ def check_stage(stage: str, store, config) -> None:
 def run(args) -> int:
     from ..engines.external_design import write_design, write_results_template
     from ..study.series import config_of_label
-    from ..study.store import Store
+    from ..study.store import Store, refuse_links_under
 
     config, engine = study_and_engine(args.dir)
     with Store.open(config.dir, readonly=True) as store:
@@ -80,6 +80,8 @@ def run(args) -> int:
     keys = [k for k in config.factors if k in seen] + sorted(seen - set(config.factors))  # config order
     points = [{k: p.point.get(k, config.model[k]) for k in keys} for p in runs]
     out = Path(args.out) if args.out else config.dir / "external" / args.stage
+    if not args.out:
+        refuse_links_under(config.dir, Path("external") / args.stage)  # never written through a link
     delim = FORMATS[args.format] if args.format else (engine.delimiter or ",")
     ext = "tsv" if delim == "\t" else "csv"
     ids = [p.run_id for p in runs]

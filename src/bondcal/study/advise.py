@@ -273,7 +273,10 @@ def write_advice(study_dir: Path, doc: dict) -> list[Path]:
     """Write ``advice.json`` and ``advice.csv`` (atomically) into ``DIR/advice/``."""
     from ..core.io import jsonable
 
+    from .store import refuse_links_under
+
     d = Path(study_dir) / ADVICE_DIR
+    refuse_links_under(study_dir, ADVICE_DIR)  # never written through a link
     try:
         paths = [atomic_write_text(d / "advice.json", json.dumps(jsonable(doc), indent=1, allow_nan=False) + "\n"),
                  atomic_write_text(d / "advice.csv", advice_table(doc).to_csv(index=False))]

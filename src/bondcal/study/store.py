@@ -699,6 +699,38 @@ def refuse_symlinks(study_dir: Path) -> None:
         raise _os_error(exc, study_dir, "reading the study folder") from None
 
 
+def refuse_links_under(study_dir: str | Path, sub: str | Path) -> None:
+    """Raise :class:`StoreError` when the folder ``study_dir/sub`` that a command writes into, a
+    folder between it and ``study_dir``, or anything inside it is a symbolic link.
+
+    :func:`refuse_symlinks` guards what ``bondcal run`` writes when it opens the store; the
+    commands that write beside a read-only store (``export`` into ``export/``, ``export-design``
+    into ``external/<stage>/``, ``report`` into ``report/``, ``advise`` into ``advice/``) call
+    this before they write, so that a study folder from someone else cannot make them write
+    outside it. Nothing is followed: the walk lists links without entering them.
+    """
+    top = Path(study_dir)
+    folder = top / sub
+
+    def refuse(p: Path) -> None:
+        raise StoreError(f"{p}: is a symbolic link inside the study folder; bondcal does not write through it. "
+                         f"Remove it (the study folder may come from someone else).")
+
+    try:
+        for q in (folder, *folder.parents):
+            if q == top:
+                break
+            if q.is_symlink():
+                refuse(q)
+        if folder.is_dir():
+            for root, dirs, files in os.walk(folder, followlinks=False):
+                for name in dirs + files:
+                    if os.path.islink(os.path.join(root, name)):
+                        refuse(Path(root) / name)
+    except OSError as exc:
+        raise _os_error(exc, folder, "reading the study folder") from None
+
+
 def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
     """``(pid, text)`` of the live process named in ``study_dir/store.lock``, or None."""
     try:
