@@ -164,6 +164,18 @@ def test_init_never_writes_through_a_symbolic_link(tmp_path, capsys, link, force
         assert not victim.exists()
 
 
+def test_a_config_saved_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """Windows Notepad saves UTF-8 with a BOM; tomllib alone calls it 'Invalid statement'."""
+    plain = write_study(tmp_path / "plain")
+    bom = tmp_path / "bom" / "study.toml"
+    bom.parent.mkdir()
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    assert load(bom).sections == load(plain).sections
+    bom.write_bytes(b"\xef\xbb\xbf\xef\xbb\xbf" + plain.read_bytes())  # only one mark is a mark
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load(bom)
+
+
 def test_a_step_table_with_the_target_walk_is_refused(tmp_path):
     """[ascent.step] sets a steepest path; with method = 'target' it would replace the walk unseen."""
     p = write_study(tmp_path)

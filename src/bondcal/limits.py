@@ -153,6 +153,10 @@ def read_input_text(path, what: str, limit: str = "max_data_bytes", *, encoding:
 
 def read_toml(path, what: str, *, error: type[BondcalError] = ConfigError) -> dict:
     """A TOML config (at most ``max_config_bytes``, UTF-8, nested at most
-    :data:`bondcal.core.io.MAX_NESTING` deep), parsed. A missing file raises FileNotFoundError."""
-    text = read_input_text(path, what, "max_config_bytes", error=error)
+    :data:`bondcal.core.io.MAX_NESTING` deep), parsed. A missing file raises FileNotFoundError.
+
+    A leading UTF-8 byte order mark (Windows Notepad writes one) is dropped: tomllib refuses it
+    as "Invalid statement (at line 1, column 1)", which does not say what is wrong.
+    """
+    text = read_input_text(path, what, "max_config_bytes", error=error).removeprefix("\ufeff")
     return parse_toml(text, path, what, error=error)
