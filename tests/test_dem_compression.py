@@ -43,6 +43,33 @@ def test_batch_equals_single_bit_for_bit_for_any_worker_count(small):
     assert len({r.crushing_load_N for r in batch2}) == len(points)
 
 
+def test_a_batch_whose_records_exceed_the_memory_limit_runs_in_parts(small, monkeypatch):
+    """Every point of a batch gets a record buffer as long as the longest; a chunk of points
+    near the one-run limit must not multiply it (the batch is split, the numbers unchanged)."""
+    from bondcal.core.parameters import resolve
+    from bondcal.dem import budget
+    from bondcal.dem import materials as mat
+    from bondcal.dem.compression import _record_capacity, granule_for, memory_batches
+
+    every_step = {**FAST, "loading.record_every": 1}  # the records dominate the memory of a run
+    points = [{"bond.radius": rb} for rb in (0.16e-3, 0.2e-3, 0.24e-3)]
+    whole = run_batch(every_step, points, packing=small, workers=2)
+    assert {r.diagnostics["batch_size"] for r in whole} == {3} and {r.status for r in whole} == {"ok"}
+    model = resolve(every_step)
+    granule = granule_for(model, small)
+    ts = mat.time_step(model, granule.radii, 0.2e-3)
+    rows = _record_capacity(mat.parameter_vector(model, ts.dt_s, 0.2e-3, 0.0), granule)
+    monkeypatch.setenv("BONDCAL_MAX_MEMORY", str(int(1.5 * rows * budget.RECORD_ROW_BYTES)))  # one record fits
+    parts = run_batch(every_step, points, packing=small, workers=2)
+    for a, b in zip(whole, parts, strict=True):
+        _same(a, b)
+        assert b.diagnostics["batch_size"] == 1
+    prm = mat.parameter_vector(model, ts.dt_s, 0.2e-3, 0.0)
+    assert memory_batches([prm] * 5, granule) == [[0], [1], [2], [3], [4]]
+    monkeypatch.setenv("BONDCAL_MAX_MEMORY", str(int(2.5 * rows * budget.RECORD_ROW_BYTES)))
+    assert memory_batches([prm] * 5, granule) == [[0, 1], [2, 3], [4]]
+
+
 def test_same_seed_gives_the_same_numbers():
     model = {**FAST, "packing.seed": 3}
     a, _ = run_compression(model)

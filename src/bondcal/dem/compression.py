@@ -583,17 +583,48 @@ def _run_points(model, points, *, workers, progress, packing, owner, trusted=Non
             if preps[k].error:
                 results[k] = RunResult(point=points[k], status="failed", message=preps[k].error,
                                        diagnostics={**_ENGINE_DIAG, "packing_hash": granule.packing.sha256})
-        if not good:
-            continue
-        prms = np.stack([preps[k].prm for k in good])
-        rec, out, outf, _, wall = _run_kernel(granule, prms, workers, progress)
-        total_steps = max(int(out[:, K.O_STEPS].sum()), 1)
-        for row, k in enumerate(good):
-            share = wall * out[row, K.O_STEPS] / total_steps
-            results[k] = _result(preps[k], granule, rec[row], out[row], outf[row], share)
-            results[k].diagnostics["batch_wall_s"] = wall
-            results[k].diagnostics["batch_size"] = len(good)
+        for part in memory_batches([preps[k].prm for k in good], granule):
+            sub = [good[i] for i in part]
+            prms = np.stack([preps[k].prm for k in sub])
+            rec, out, outf, _, wall = _run_kernel(granule, prms, workers, progress)
+            total_steps = max(int(out[:, K.O_STEPS].sum()), 1)
+            for row, k in enumerate(sub):
+                share = wall * out[row, K.O_STEPS] / total_steps
+                results[k] = _result(preps[k], granule, rec[row], out[row], outf[row], share)
+                results[k].diagnostics["batch_wall_s"] = wall
+                results[k].diagnostics["batch_size"] = len(sub)
     return results  # type: ignore[return-value]
+
+
+def memory_batches(prms: list[np.ndarray], granule: Granule) -> list[list[int]]:
+    """Split a batch (the points' parameter vectors, in order) so that each part's force records
+    fit ``BONDCAL_MAX_MEMORY`` together.
+
+    :func:`_run_kernel` gives every point of a batch a record buffer as long as the longest
+    one's, ``B x max(rows) x 48`` bytes, all held until the batch ends. Each point passed the
+    one-run limit (:func:`bondcal.dem.budget.check_granule_run`), but a chunk of 256 points near
+    it (``loading.record_every = 1``) would need 256 times that. Consecutive points go into one
+    part while the part stays within the limit; a point's numbers do not depend on its part.
+
+    Returns
+    -------
+    list of list of int
+        Indices into ``prms``, in order, each part non-empty.
+    """
+    from ..limits import limits
+
+    budget_bytes = float(limits().max_memory)
+    parts: list[list[int]] = []
+    longest = 0
+    for i, prm in enumerate(prms):
+        rows = _record_capacity(prm, granule)
+        if parts and (len(parts[-1]) + 1) * max(longest, rows) * budget.RECORD_ROW_BYTES <= budget_bytes:
+            parts[-1].append(i)
+            longest = max(longest, rows)
+        else:
+            parts.append([i])
+            longest = rows
+    return parts
 
 
 def run_compression(model: dict[str, Any], snapshot_every: int | None = None, *, packing=None,
