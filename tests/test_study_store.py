@@ -161,6 +161,21 @@ def test_a_hand_edited_row_is_one_line_naming_the_run_and_column(tmp_path, colum
     assert (tmp_path / "store.sqlite").read_bytes() == before
 
 
+@pytest.mark.parametrize("y1,y2", [(math.nan, 50.0), (4e-4, math.inf), (4e-4, -3.0), (0.0, 50.0)])
+def test_an_ok_result_without_a_crushing_point_is_stored_failed(tmp_path, y1, y2):
+    """A third-party engine's ok with NaN must neither pass as ok nor make the store unreadable."""
+    with Store.open(tmp_path) as s:
+        plan = s.plan("f", _points(1), SH)
+        s.mark_running([plan[0].run_key])
+        s.record([(plan[0].run_key, RunResult(point=plan[0].point, status="ok", crushing_displacement_m=y1,
+                                              crushing_load_N=y2))])
+        df = s.runs("f")  # reads back
+        r = s.result(plan[0].run_key)
+    assert list(df["status"]) == ["failed"] and r.status == "failed"
+    assert "without a positive crushing point" in r.message
+    assert math.isnan(r.crushing_load_N) and math.isnan(r.crushing_displacement_m)
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root ignores file permissions")
 def test_read_only_folder(tmp_path):
     with Store.open(tmp_path) as s:

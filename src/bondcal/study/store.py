@@ -139,6 +139,19 @@ def run_id(stage: str, run: int) -> str:
     return f"{stage}-{run:03d}"
 
 
+def _checked_responses(r: RunResult) -> tuple[str, str, float, float]:
+    """Status, message and responses of ``r`` as stored: an ``ok`` result must carry a finite,
+    positive crushing displacement (m) and load (N), as every built-in engine's does. One that
+    does not (a third-party engine's NaN) is stored ``failed`` with the reason, so that the row
+    reads back (:meth:`Store._number` refuses an ``ok`` row without them) and the run can be
+    retried (``--retry-failed``)."""
+    y1, y2 = float(r.crushing_displacement_m), float(r.crushing_load_N)
+    if r.status == "ok" and not all(math.isfinite(v) and v > 0 for v in (y1, y2)):
+        return ("failed", f"the engine returned status ok without a positive crushing point (displacement "
+                          f"{y1!r} m, load {y2!r} N)", math.nan, math.nan)
+    return r.status, r.message, y1, y2
+
+
 def _real(v: float) -> float | None:
     v = float(v)
     return None if math.isnan(v) else v
@@ -496,11 +509,12 @@ class Store:
             for (key, r, fname), source in zip(written, sources):
                 d = r.diagnostics or {}
                 guard = "" if overwrite_ok else " AND status != 'ok'"
+                status, message, y1, y2 = _checked_responses(r)
                 cur = self._write(
                     "UPDATE runs SET status=?, message=?, crushing_displacement_m=?, crushing_load_N=?, diagnostics=?, "
                     "engine=?, engine_version=?, packing_hash=?, owner_pid=NULL, finished=?, wall_s=?, curve=?, source=? "
                     "WHERE run_key=?" + guard,
-                    (r.status, r.message, _real(r.crushing_displacement_m), _real(r.crushing_load_N), _json(d),
+                    (status, message, _real(y1), _real(y2), _json(d),
                      str(d.get("engine", "")), str(d.get("engine_version", "")), str(d.get("packing_hash", "")),
                      now, _real(d.get("wall_s", float("nan"))), fname, source, key))
                 n += cur.rowcount
