@@ -121,3 +121,20 @@ def test_missing_yade_through_the_cli_exits_2(tmp_path, capsys):
     assert main(["run", str(toml), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "Yade is not installed" in err and "apt-get install -y yade python3-yade" in err
+
+
+@pytest.mark.parametrize("script,match", [
+    ("exit 0", r"Yade exited 0 but wrote no output\.json \(is '.*fake-yade' Yade\?\)"),  # was "exit status 0"
+    ('echo \'{"travel_m": "abc"}\' > "$last"', r"output\.json cannot be read \(ValueError"),
+    ('echo \'{"force_top_N": []}\' > "$last"', r"output\.json cannot be read \(KeyError"),
+    ('printf "%0100000d" 0 | tr 0 "[" > "$last"', r"output\.json cannot be read \(RecursionError"),
+])
+def test_a_binary_that_is_not_yade_gives_failed_runs_with_the_reason(tmp_path, script, match):
+    """Any binary may be configured; what it writes is a failed run with a reason, point by point."""
+    fake = tmp_path / "fake-yade"
+    fake.write_text(f"#!/bin/sh\nfor last; do :; done\n{script}\n")
+    fake.chmod(0o755)
+    m = _model(tmp_path, [[0, 0, 0]], [1e-3])
+    res = get_engine("yade", binary=str(fake), timeout_s=30.0).evaluate(m, [{}, {"bond.radius": 1e-4}])
+    assert [r.status for r in res] == ["failed", "failed"]
+    assert all(re.search(match, r.message) for r in res)

@@ -272,10 +272,18 @@ class YadeEngine(SubprocessEngine):
         if self.keep_workdirs:
             (workdir / "yade.log").write_bytes(done.stdout + b"\n--- stderr ---\n" + done.stderr)
         result = workdir / "output.json"
-        if done.returncode != 0 or not result.is_file():
+        tail = stderr_tail(done.stderr or done.stdout)
+        if done.returncode != 0:
+            return RunResult(point=dict(point), status="failed", message=f"Yade exit status {done.returncode}{tail}")
+        if not result.is_file():
             return RunResult(point=dict(point), status="failed",
-                             message=f"Yade exit status {done.returncode}{stderr_tail(done.stderr or done.stdout)}")
-        return result_from_output(json.loads(result.read_text()), point, params)
+                             message=f"Yade exited 0 but wrote no output.json (is '{self.binary}' Yade?){tail}")
+        try:  # written by bondcal's script, but the binary may be anything: a failed run, never a traceback
+            out = json.loads(result.read_text())
+            return result_from_output(out, point, params)
+        except (ValueError, TypeError, KeyError, AttributeError, RecursionError, UnicodeDecodeError) as exc:
+            return RunResult(point=dict(point), status="failed",
+                             message=f"Yade's output.json cannot be read ({type(exc).__name__}: {exc}){tail}")
 
 
 def result_from_output(out: dict[str, Any], point: dict[str, Any], params: dict[str, Any]) -> RunResult:
