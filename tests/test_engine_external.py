@@ -364,6 +364,40 @@ def test_the_exported_results_template_refuses_another_designs_results(external_
     assert _counts(d) == {"ok": 12}
 
 
+def test_overwriting_a_run_a_finished_stage_used_computes_that_stage_again(external_study, capsys):
+    """--overwrite replaces a screening run after the screening is done: its ANOVA and results.csv
+    must not stay those of the old value while the store holds the new one."""
+    import pandas as pd
+
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, _, body = _design(d)
+    radius = {r[0]: float(r[header.index("bond.radius")]) for r in body}
+    table = d / "all.csv"
+
+    def write(load_of):
+        table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n" + "".join(
+            f"{rid},{2 * r:.4f},{load_of(rid, r):.3f}\n" for rid, r in radius.items()))
+
+    write(lambda rid, r: 300 * r * (1 + 0.01 * int(rid[-3:])))
+    assert main(["import-results", str(d), str(table)]) == 0
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 3  # screening done, ascent pending
+    done = d / "stages/screening/done.json"
+    assert done.is_file()
+    write(lambda rid, r: 300 * r * (1 + 0.01 * int(rid[-3:])) * (3.0 if rid == "screening-003" else 1.0))
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table), "--overwrite"]) == 0
+    assert "stage(s) screening were computed from the replaced run(s)" in capsys.readouterr().err
+    assert not done.exists()
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 3
+    res = pd.read_csv(d / "stages/screening/results.csv").set_index("run_id")
+    assert res.loc["screening-003", "crushing_load_N"] == pytest.approx(900 * radius["screening-003"] * 1.03, rel=1e-3)
+    # the same values again replace nothing, and leave the stage done
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table), "--overwrite"]) == 0
+    assert "computed from the replaced" not in capsys.readouterr().err and done.is_file()
+
+
 @pytest.mark.parametrize("body,match", [
     ("screening-099,0.4,50", "unknown run id 'screening-099'"),
     ("screening-001,0.4,50\nscreening-001,0.4,50", "run id 'screening-001' appears twice"),

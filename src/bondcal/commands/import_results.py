@@ -8,6 +8,8 @@ stores none of them. Partial imports are allowed; the runs not given stay pendin
 
 from __future__ import annotations
 
+import sys
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -54,9 +56,12 @@ def run(args) -> int:
                                      f"imported (--overwrite replaces it).")
         for rid in same:
             del results[rid]
+        replaced = {planned[rid].stage for rid, res in results.items() if planned[rid].status == "ok"
+                    and not _same(store.result(planned[rid].run_key, curves=False), res)}
         # one transaction for all: an interrupted import stores nothing, and a rerun imports each run once
         store.import_results([(rid, res, str(res.diagnostics.get("source", ""))) for rid, res in results.items()],
                              overwrite=args.overwrite)
+        redo = _invalidate(config.dir, replaced)
         counts: dict[str, int] = {}
         for res in results.values():
             counts[res.status] = counts.get(res.status, 0) + 1
@@ -69,8 +74,44 @@ def run(args) -> int:
         print(f"still pending: {shown}")
     else:
         print("no run is pending")
+    if redo:
+        print(f"bondcal import-results: note: stage(s) {', '.join(redo)} were computed from the replaced run(s); "
+              f"the next `bondcal run` computes them again from the stored runs.", file=sys.stderr)
     print(f"next: bondcal run {config.path}")
     return 0
+
+
+def _invalidate(study_dir, stages: set[str]) -> list[str]:
+    """Remove the ``done.json`` of the earliest stage in ``stages`` (run labels: ``screening``,
+    ``sequential@small``) and of every stage after it in the pipeline, so that ``bondcal run``
+    computes them again; return their names.
+
+    ``--overwrite`` replaces a run a finished stage was computed from (its ANOVA, its range...).
+    The stages' records hash the config, not the runs, so without this they stayed done and the
+    study mixed the replaced values (in the store) with results from the old ones.
+    """
+    from pathlib import Path
+
+    from ..study.series import split_label
+    from ..study.stages import pipeline
+
+    names = [st.name for st in pipeline()]
+    hit = [names.index(split_label(s)[0]) for s in stages if split_label(s)[0] in names]
+    if not hit:
+        return []
+    redo = []
+    for name in names[min(hit):]:
+        done = Path(study_dir) / "stages" / name / "done.json"
+        if done.is_file() and not done.is_symlink():
+            try:
+                done.unlink()
+            except OSError as exc:
+                from ..core.errors import InputFileError
+
+                raise InputFileError(f"{done}: cannot mark the stage to be computed again ({exc.strerror or exc}); "
+                                     f"run `bondcal run --from {name}`.") from None
+            redo.append(name)
+    return redo
 
 
 #: The model keys a force export is read with (external engine).
