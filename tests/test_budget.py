@@ -62,6 +62,19 @@ def test_a_bond_spring_that_underflows_to_zero_does_not_limit_the_step(key, valu
     assert ts.limited_by == "rayleigh" and ts.bond_critical_s == math.inf
 
 
+@pytest.mark.parametrize("every", [10**8, 10**12])
+def test_a_huge_record_every_is_refused_by_the_step_limit(every):
+    """The kernel checks its stop only on record steps and caps a run at its travel's steps plus
+    2 x record_every: 1e12 ran for hours though the travel needs 1.8e5 steps."""
+    model = resolve({"loading.record_every": every})
+    assert budget.run_size(model, RADII, HEIGHT, 2e-4).steps >= 2 * every
+    msg = budget.check_run(model, RADII, HEIGHT, 2e-4)
+    assert msg.startswith(f"loading.record_every = {every}:") and "BONDCAL_MAX_STEPS" in msg
+    assert msg.endswith("lower loading.record_every") and "\n" not in msg
+    with pytest.raises(ConfigError, match=r"range \[1, 1e\+12\]"):
+        resolve({"loading.record_every": 10**21})  # beyond int64 in the kernels' float vector
+
+
 def test_record_rows_and_memory_limits(monkeypatch):
     model = resolve({"loading.record_every": 1, "loading.platen_speed": 1e-3})
     assert "raise loading.record_every" in budget.check_run(model, RADII, HEIGHT, 2e-4)

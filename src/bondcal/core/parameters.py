@@ -160,7 +160,10 @@ _PARAMS = [
     _p("loading.drop_fraction", "", 0.3, "crushing = peak force before the force drops by this fraction of the peak", hi=1.0),
     _p("loading.stop_travel_after_crush", "m", 0.05e-3, "platen travel simulated past the crushing point", lo_closed=True),
     _p("loading.max_travel", "m", 1.5e-3, "maximum platen travel from first contact; past it the run is 'no-crush'"),
-    _p("loading.record_every", "-", 50, "record platen forces every K steps", kind="int", lo=1, lo_closed=True),
+    # at most 1e12: the kernels read it as int64 from their float vector, and 1e21 wrapped to a
+    # negative stride ("record buffer full; raise loading.record_every"); 1e12 is 1e4 runs of the step limit
+    _p("loading.record_every", "-", 50, "record platen forces every K steps", kind="int", lo=1, lo_closed=True,
+       hi=1e12, hi_closed=True),
     _p("loading.initial_gap", "m", 1.0e-5, "gap between the top platen and the granule at start", lo_closed=True),
 ]
 

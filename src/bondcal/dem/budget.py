@@ -53,7 +53,8 @@ class RunSize:
         Time step (s).
     limited_by : {"rayleigh", "bond"}
     steps : float
-        Upper bound of the time steps (may be inf).
+        Upper bound of the time steps (may be inf): the travel over ``platen_speed x dt``, plus
+        the kernel's ``2 x loading.record_every`` (it checks its stops only on record steps).
     record_rows : float
         Rows of the force record.
     memory_bytes : float
@@ -96,6 +97,8 @@ def run_size(model: dict[str, Any], radii: np.ndarray, height_m: float, bond_rad
         steps = float(np.float64(travel) / np.float64(model["loading.platen_speed"]) / np.float64(ts.dt_s))
     if not math.isfinite(steps) or steps < 0:
         steps = math.inf
+    # the kernel checks its stops only on record steps, so its hard cap adds 2 records of steps
+    steps += 2.0 * max(int(model["loading.record_every"]), 1)
     rows = steps / max(int(model["loading.record_every"]), 1) + 8
     n = int(np.asarray(radii).size)
     mem = (rows * RECORD_ROW_BYTES + n * STATE_BYTES_PER_SPHERE + n_bonds * STATE_BYTES_PER_BOND
@@ -153,6 +156,11 @@ def check_run(model: dict[str, Any], radii: np.ndarray, height_m: float, bond_ra
             return getattr(run_size(m, radii, height_m, bond_radius_m, max_bonds_per_sphere, n_bonds, snapshots), what)
         return f
 
+    tail = 2.0 * max(int(model["loading.record_every"]), 1)
+    if not size.steps <= lim.max_steps and tail > 0.5 * lim.max_steps:
+        return (f"loading.record_every = {model['loading.record_every']}: the run checks its stop once a record, "
+                f"so it may take {size.steps:.3g} steps, above the limit of {lim.max_steps:.3g} "
+                f"({Limits.variable('max_steps')}); lower loading.record_every")
     if not size.steps <= lim.max_steps:
         head, advice = _advice(model, _blame(model, measure("steps")),
                                f"the smallest sphere (r = {float(np.min(radii)):.3g} m) sets the step")
