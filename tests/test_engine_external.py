@@ -215,6 +215,18 @@ def test_force_export_without_crushing_point(tmp_path):
     assert res.status == "no-crush" and np.isnan(res.crushing_load_N)
 
 
+@pytest.mark.parametrize("bad", ["nan", "-inf", "1e999"])
+def test_a_non_finite_force_names_its_line_and_column(tmp_path, bad):
+    rows = [f"{0.01 * i:.2f},{10.0 * i}" for i in range(20)]
+    rows[7] = f"0.07,{bad}"  # file line 10: two header lines above the data
+    p = _write(tmp_path / "screening-001.csv", "EDEM export\nPosition Z (mm),Total Force Z (N)\n" + "\n".join(rows) + "\n")
+    with pytest.raises(InputFileError) as err:
+        read_force_export(p, columns={"force": "Force Z", "position": 0}, units={"position": "mm"})
+    msg = str(err.value)
+    assert "line 10, column 1 ('Total Force Z (N)')" in msg and "np.float64" not in msg
+    assert f"value {float(bad)} is not finite" in msg
+
+
 def test_run_id_from_file_name():
     ids = ["screening-001", "screening-010", "factorial-001"]
     assert run_id_of_file("out/screening-010.csv", ids) == "screening-010"
@@ -323,6 +335,67 @@ def test_export_import_round_trip_through_the_cli(external_study, capsys):
     table.write_text(f"run_id,Y1,Y2,status,message\nunit,mm,N,,\n{ids[11]},,,failed,EDEM crashed\n")
     assert main(["import-results", str(d), str(table)]) == 0
     assert _counts(d) == {"ok": 11, "failed": 1}
+
+
+def test_the_exported_results_template_refuses_another_designs_results(external_study, capsys):
+    """results.csv carries the design's factor columns: filled for another study's design (the same
+    run ids, other points) it is refused, not stored as this design's runs."""
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, units, body = _design(d)
+    rows = list(csv.reader((d / "external" / "screening" / "results.csv").open()))
+    assert rows[0][5:] == header[1:] and rows[1][5:] == units[1:]  # the design's columns and units
+    assert [r[5:] for r in rows[2:]] == [r[1:] for r in body]
+    for r in rows[2:]:
+        r[1], r[2] = "0.45", "60"
+    mine, other = d / "mine.csv", d / "other.csv"
+    with mine.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    col = 5 + header.index("bond.radius") - 1
+    rows[4][col] = f"{float(rows[4][col]) * 1.1:.6g}"  # another design's radius for run 3
+    with other.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(other)]) == 2
+    err = capsys.readouterr().err
+    assert "run screening-003: bond.radius" in err and "another design" in err
+    assert _counts(d) == {"pending": 12}
+    assert main(["import-results", str(d), str(mine)]) == 0
+    assert _counts(d) == {"ok": 12}
+
+
+def test_overwriting_a_run_a_finished_stage_used_computes_that_stage_again(external_study, capsys):
+    """--overwrite replaces a screening run after the screening is done: its ANOVA and results.csv
+    must not stay those of the old value while the store holds the new one."""
+    import pandas as pd
+
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, _, body = _design(d)
+    radius = {r[0]: float(r[header.index("bond.radius")]) for r in body}
+    table = d / "all.csv"
+
+    def write(load_of):
+        table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n" + "".join(
+            f"{rid},{2 * r:.4f},{load_of(rid, r):.3f}\n" for rid, r in radius.items()))
+
+    write(lambda rid, r: 300 * r * (1 + 0.01 * int(rid[-3:])))
+    assert main(["import-results", str(d), str(table)]) == 0
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 3  # screening done, ascent pending
+    done = d / "stages/screening/done.json"
+    assert done.is_file()
+    write(lambda rid, r: 300 * r * (1 + 0.01 * int(rid[-3:])) * (3.0 if rid == "screening-003" else 1.0))
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table), "--overwrite"]) == 0
+    assert "stage(s) screening were computed from the replaced run(s)" in capsys.readouterr().err
+    assert not done.exists()
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 3
+    res = pd.read_csv(d / "stages/screening/results.csv").set_index("run_id")
+    assert res.loc["screening-003", "crushing_load_N"] == pytest.approx(900 * radius["screening-003"] * 1.03, rel=1e-3)
+    # the same values again replace nothing, and leave the stage done
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table), "--overwrite"]) == 0
+    assert "computed from the replaced" not in capsys.readouterr().err and done.is_file()
 
 
 @pytest.mark.parametrize("body,match", [

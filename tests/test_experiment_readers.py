@@ -690,8 +690,8 @@ def test_hidden_and_office_owner_files_are_no_curves(tmp_path):
         (tmp_path / f"run_{k}.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,0.1\n")
         (tmp_path / f"._run_{k}.csv").write_bytes(b"\x00\x05\x16\x07" + bytes(200))
     (tmp_path / "~$book.xlsx").write_bytes(b"\x00" * 162)
-    for given in (tmp_path, str(tmp_path / "*"), str(tmp_path / "*.csv"), str(tmp_path / "**" / "*.csv")):
-        assert [c.name for c in read_curves(given)] == ["run_1", "run_2"]
+    for asked in (tmp_path, str(tmp_path / "*"), str(tmp_path / "*.csv"), str(tmp_path / "**" / "*.csv")):
+        assert [c.name for c in read_curves(asked)] == ["run_1", "run_2"]
     with pytest.raises(InputFileError, match=r"\._run_1\.csv"):  # asked for by name: read, and refused
         read_curves(tmp_path / "._run_1.csv")
     with pytest.raises(InputFileError, match=r"\._run_1\.csv"):  # a pattern for hidden files finds them

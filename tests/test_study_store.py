@@ -2,6 +2,7 @@
 
 import math
 import os
+import re
 import sqlite3
 import subprocess
 import sys
@@ -132,6 +133,47 @@ def test_corrupt_row_names_the_run(tmp_path):
     with Store.open(tmp_path, readonly=True) as s:
         with pytest.raises(StoreError, match=plan[1].run_key):
             s.runs("f")
+
+
+@pytest.mark.parametrize("column,value,match", [
+    ("crushing_load_N", "abc", "column 'crushing_load_N' is not a number \\('abc'\\)"),  # was a ValueError traceback
+    ("crushing_displacement_m", None, "status ok but column 'crushing_displacement_m' is nan"),
+    ("crushing_load_N", -5.0, "status ok but column 'crushing_load_N' is -5.0"),
+    ("status", "weird", "unknown status 'weird'"),
+    ("wall_s", "x", "column 'wall_s' is not a number"),
+])
+def test_a_hand_edited_row_is_one_line_naming_the_run_and_column(tmp_path, column, value, match):
+    with Store.open(tmp_path) as s:
+        plan = _fill(s, "f", _points(2))
+        assert s.result(plan[1].run_key).ok
+    con = sqlite3.connect(tmp_path / "store.sqlite")
+    con.execute(f"UPDATE runs SET {column}=? WHERE run_key=?", (value, plan[1].run_key))
+    con.commit()
+    con.close()
+    before = (tmp_path / "store.sqlite").read_bytes()
+    with Store.open(tmp_path, readonly=True) as s:
+        readers = [lambda: s.runs("f")] + ([lambda: s.result(plan[1].run_key)] if column != "wall_s" else [])
+        for read in readers:  # (result() does not read wall_s)
+            with pytest.raises(StoreError, match=plan[1].run_key) as err:
+                read()
+            assert re.search(match, str(err.value)) and "\n" not in str(err.value)
+        assert s.result(plan[0].run_key).ok  # the other row reads as before
+    assert (tmp_path / "store.sqlite").read_bytes() == before
+
+
+@pytest.mark.parametrize("y1,y2", [(math.nan, 50.0), (4e-4, math.inf), (4e-4, -3.0), (0.0, 50.0)])
+def test_an_ok_result_without_a_crushing_point_is_stored_failed(tmp_path, y1, y2):
+    """A third-party engine's ok with NaN must neither pass as ok nor make the store unreadable."""
+    with Store.open(tmp_path) as s:
+        plan = s.plan("f", _points(1), SH)
+        s.mark_running([plan[0].run_key])
+        s.record([(plan[0].run_key, RunResult(point=plan[0].point, status="ok", crushing_displacement_m=y1,
+                                              crushing_load_N=y2))])
+        df = s.runs("f")  # reads back
+        r = s.result(plan[0].run_key)
+    assert list(df["status"]) == ["failed"] and r.status == "failed"
+    assert "without a positive crushing point" in r.message
+    assert math.isnan(r.crushing_load_N) and math.isnan(r.crushing_displacement_m)
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root ignores file permissions")

@@ -99,7 +99,7 @@ class Parameter:
             hi=self.hi,
             lo_closed=self.lo_closed,
             hi_closed=self.hi_closed,
-            unit=self.unit,
+            unit="" if self.unit == "-" else self.unit,
             integer=self.kind == "int",
         )
 
@@ -160,7 +160,10 @@ _PARAMS = [
     _p("loading.drop_fraction", "", 0.3, "crushing = peak force before the force drops by this fraction of the peak", hi=1.0),
     _p("loading.stop_travel_after_crush", "m", 0.05e-3, "platen travel simulated past the crushing point", lo_closed=True),
     _p("loading.max_travel", "m", 1.5e-3, "maximum platen travel from first contact; past it the run is 'no-crush'"),
-    _p("loading.record_every", "-", 50, "record platen forces every K steps", kind="int", lo=1, lo_closed=True),
+    # at most 1e12: the kernels read it as int64 from their float vector, and 1e21 wrapped to a
+    # negative stride ("record buffer full; raise loading.record_every"); 1e12 is 1e4 runs of the step limit
+    _p("loading.record_every", "-", 50, "record platen forces every K steps", kind="int", lo=1, lo_closed=True,
+       hi=1e12, hi_closed=True),
     _p("loading.initial_gap", "m", 1.0e-5, "gap between the top platen and the granule at start", lo_closed=True),
 ]
 
@@ -205,7 +208,12 @@ def resolve(overrides: dict[str, Any] | None = None, owner: str = "the model") -
 
 
 def parse_set_option(text: str, owner: str = "--set") -> tuple[str, Any]:
-    """Parse ``KEY=VALUE`` from the command line into a validated (key, value)."""
+    """Parse ``KEY=VALUE`` from the command line into a validated (key, value).
+
+    The command line is text, so a number is read from it: an int key takes ``3``, and also
+    ``3.0`` or ``1e3``, as the same key in a TOML file takes ``3.0`` (a whole float); ``2.5`` is
+    then refused by the key's range check, not as text.
+    """
     if "=" not in text:
         raise ConfigError(f"{owner} expects KEY=VALUE, got {text!r}.")
     key, raw = (s.strip() for s in text.split("=", 1))
@@ -215,7 +223,9 @@ def parse_set_option(text: str, owner: str = "--set") -> tuple[str, Any]:
     value: Any = raw
     if p.kind != "str":
         try:
-            value = int(raw) if p.kind == "int" else float(raw)
+            value = float(raw)
+            if p.kind == "int":
+                value = int(raw) if raw.lstrip("+-").isdigit() else value  # exact beyond 2**53
         except ValueError:
             value = raw  # validate() writes the message
     return key, p.validate(value, owner)

@@ -199,6 +199,8 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
     or matched (``tests/d*``), gives its curve files (:data:`bondcal.experiment.readers.CURVE_SUFFIXES`;
     hidden files and Office owner files left out, :func:`bondcal.experiment.readers.hidden`).
     Matches and a folder's files are in natural order (``Specimen_RawData_2`` before ``_10``).
+    A name that exists but is not a regular file (``/dev/zero``) is returned as it is: the reader
+    (:func:`bondcal.core.io.read_regular_file`) says what it is, in one line.
     ``what`` names the curves in messages (``"[target] curves"``, ``"[target.series] small curves"``).
     """
     from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, glob_matches
@@ -219,7 +221,7 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
                                   f"({', '.join(CURVE_SUFFIXES)}).")
             out.extend(files)
         else:
-            if not base.is_file():
+            if not base.exists():
                 raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).")
             out.append(base)
     return out

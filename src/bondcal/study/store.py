@@ -139,8 +139,17 @@ def run_id(stage: str, run: int) -> str:
     return f"{stage}-{run:03d}"
 
 
-def _nan(v: Any) -> float:
-    return float("nan") if v is None else float(v)
+def _checked_responses(r: RunResult) -> tuple[str, str, float, float]:
+    """Status, message and responses of ``r`` as stored: an ``ok`` result must carry a finite,
+    positive crushing displacement (m) and load (N), as every built-in engine's does. One that
+    does not (a third-party engine's NaN) is stored ``failed`` with the reason, so that the row
+    reads back (:meth:`Store._number` refuses an ``ok`` row without them) and the run can be
+    retried (``--retry-failed``)."""
+    y1, y2 = float(r.crushing_displacement_m), float(r.crushing_load_N)
+    if r.status == "ok" and not all(math.isfinite(v) and v > 0 for v in (y1, y2)):
+        return ("failed", f"the engine returned status ok without a positive crushing point (displacement "
+                          f"{y1!r} m, load {y2!r} N)", math.nan, math.nan)
+    return r.status, r.message, y1, y2
 
 
 def _real(v: float) -> float | None:
@@ -500,11 +509,12 @@ class Store:
             for (key, r, fname), source in zip(written, sources):
                 d = r.diagnostics or {}
                 guard = "" if overwrite_ok else " AND status != 'ok'"
+                status, message, y1, y2 = _checked_responses(r)
                 cur = self._write(
                     "UPDATE runs SET status=?, message=?, crushing_displacement_m=?, crushing_load_N=?, diagnostics=?, "
                     "engine=?, engine_version=?, packing_hash=?, owner_pid=NULL, finished=?, wall_s=?, curve=?, source=? "
                     "WHERE run_key=?" + guard,
-                    (r.status, r.message, _real(r.crushing_displacement_m), _real(r.crushing_load_N), _json(d),
+                    (status, message, _real(y1), _real(y2), _json(d),
                      str(d.get("engine", "")), str(d.get("engine_version", "")), str(d.get("packing_hash", "")),
                      now, _real(d.get("wall_s", float("nan"))), fname, source, key))
                 n += cur.rowcount
@@ -559,6 +569,35 @@ class Store:
             raise StoreError(f"{self.path}: run {key}: column '{column}' does not parse as JSON ({str(text)[:40]!r}); "
                              f"the row is left as it is.") from None
 
+    def _number(self, value: Any, key: str, column: str, status: str) -> float:
+        """A response column of a stored row as float (NaN for NULL), checked.
+
+        SQLite keeps any text in a REAL column, so a store edited by hand (or by another tool) may
+        hold ``'abc'``; an ``ok`` row must hold a finite positive value, as every engine's ``ok``
+        :class:`RunResult` does.
+
+        Raises
+        ------
+        StoreError
+            One line naming the store, the run, the column and the value; the row is not changed.
+        """
+        if value is None:
+            v = math.nan
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            v = float(value)
+        else:
+            raise StoreError(f"{self.path}: run {key}: column '{column}' is not a number ({str(value)[:40]!r}); "
+                             f"the row is left as it is.")
+        if status == "ok" and not (math.isfinite(v) and v > 0):
+            raise StoreError(f"{self.path}: run {key}: status ok but column '{column}' is {v!r}, not a positive "
+                             f"number; the row is left as it is.")
+        return v
+
+    def _status(self, status: Any, key: str) -> str:
+        if status not in RUN_STATUSES and status not in ("pending", "running"):
+            raise StoreError(f"{self.path}: run {key}: unknown status {status!r}; the row is left as it is.")
+        return status
+
     def result(self, key: str, curves: bool = True) -> RunResult | None:
         """The stored :class:`RunResult` of a finished run (None while pending or running)."""
         row = self._conn.execute("SELECT point, status, message, crushing_displacement_m, crushing_load_N, "
@@ -566,10 +605,10 @@ class Store:
         if row is None or row[1] in ("pending", "running"):
             return None
         point, status, message, y1, y2, diag, curve = row
-        if status not in RUN_STATUSES:
-            raise StoreError(f"{self.path}: run {key}: unknown status {status!r}.")
+        status = self._status(status, key)
         r = RunResult(point=self._loads(point, key, "point"), status=status, message=message,
-                      crushing_displacement_m=_nan(y1), crushing_load_N=_nan(y2),
+                      crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
+                      crushing_load_N=self._number(y2, key, "crushing_load_N", status),
                       diagnostics=self._loads(diag, key, "diagnostics"))
         if curves and curve:
             try:
@@ -595,8 +634,10 @@ class Store:
         for run, rid, point, status, y1, y2, msg, wall, key in rows:
             rec = {"run": run, "run_id": rid}
             rec.update(self._loads(point, key, "point"))
-            rec.update(status=status, crushing_displacement_m=_nan(y1), crushing_load_N=_nan(y2),
-                       message=msg, wall_s=_nan(wall), run_key=key)
+            status = self._status(status, key)
+            rec.update(status=status, crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
+                       crushing_load_N=self._number(y2, key, "crushing_load_N", status),
+                       message=msg, wall_s=self._number(wall, key, "wall_s", ""), run_key=key)
             records.append(rec)
         cols = ["run", "run_id", "status", "crushing_displacement_m", "crushing_load_N", "message", "wall_s", "run_key"]
         return pd.DataFrame.from_records(records) if records else pd.DataFrame(columns=cols)
@@ -670,6 +711,38 @@ def refuse_symlinks(study_dir: Path) -> None:
                             check(Path(e.path))
     except OSError as exc:
         raise _os_error(exc, study_dir, "reading the study folder") from None
+
+
+def refuse_links_under(study_dir: str | Path, sub: str | Path) -> None:
+    """Raise :class:`StoreError` when the folder ``study_dir/sub`` that a command writes into, a
+    folder between it and ``study_dir``, or anything inside it is a symbolic link.
+
+    :func:`refuse_symlinks` guards what ``bondcal run`` writes when it opens the store; the
+    commands that write beside a read-only store (``export`` into ``export/``, ``export-design``
+    into ``external/<stage>/``, ``report`` into ``report/``, ``advise`` into ``advice/``) call
+    this before they write, so that a study folder from someone else cannot make them write
+    outside it. Nothing is followed: the walk lists links without entering them.
+    """
+    top = Path(study_dir)
+    folder = top / sub
+
+    def refuse(p: Path) -> None:
+        raise StoreError(f"{p}: is a symbolic link inside the study folder; bondcal does not write through it. "
+                         f"Remove it (the study folder may come from someone else).")
+
+    try:
+        for q in (folder, *folder.parents):
+            if q == top:
+                break
+            if q.is_symlink():
+                refuse(q)
+        if folder.is_dir():
+            for root, dirs, files in os.walk(folder, followlinks=False):
+                for name in dirs + files:
+                    if os.path.islink(os.path.join(root, name)):
+                        refuse(Path(root) / name)
+    except OSError as exc:
+        raise _os_error(exc, folder, "reading the study folder") from None
 
 
 def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
