@@ -63,10 +63,8 @@ def build_report(study_dir: str | Path) -> Path:
         another schema version. Missing or damaged stage files do not raise: the report says
         what is missing and renders the rest.
     """
-    from ..study.store import refuse_links_under
-
     ctx = ReportContext(StudyResults(Path(study_dir)))
-    refuse_links_under(ctx.root, "report")  # its tables and figures are never written through a link
+    ctx.results.refuse_links_under("report")  # its tables and figures are never written through a link
     method = method_sections()
     built = [_build_section(ctx, sid, build, method) for sid, build in sections()]
     missing = [s.title for s in built if not s.complete]

@@ -112,6 +112,13 @@ class StudyResults:
         self.setup = self._setup()
 
     # -- problems ---------------------------------------------------------------------------
+    def refuse_links_under(self, sub: str | Path) -> None:
+        """Raise before writing into ``root / sub`` if a link there leads out of the study (the
+        report's folder, its tables and figures): :func:`bondcal.study.store.refuse_links_under`."""
+        from .store import refuse_links_under
+
+        refuse_links_under(self.root, sub)
+
     def note(self, stage: str, path: str, kind: str, detail: str) -> None:
         """Record a problem (``path`` relative to the study folder)."""
         note(self.problems, stage, path, kind, detail)
