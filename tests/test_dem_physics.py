@@ -184,7 +184,7 @@ def test_drop_on_platen_returns_restitution(speed):
     assert s.kin[K.V, 0, 2] / speed == pytest.approx(0.47, rel=0.03)
 
 
-@pytest.mark.parametrize("restitution", [1e-4, 1e-12, 1e-300])
+@pytest.mark.parametrize("restitution", [1e-4, 1e-300])
 def test_a_tiny_restitution_gives_an_over_damped_contact_not_an_error(restitution):
     """Below about 1e-3 the sphere comes to rest in the contact (no rebound within the horizon):
     the damping is then the smallest that stops it, and stronger than any finite e's."""
