@@ -132,7 +132,9 @@ def test_missing_yade_through_the_cli_exits_2(tmp_path, capsys):
 def test_a_binary_that_is_not_yade_gives_failed_runs_with_the_reason(tmp_path, script, match):
     """Any binary may be configured; what it writes is a failed run with a reason, point by point."""
     fake = tmp_path / "fake-yade"
-    fake.write_text(f"#!/bin/sh\nfor last; do :; done\n{script}\n")
+    # `--version` (the engine's version probe) answers and writes nothing: "$last" would be a file
+    # named --version in the working folder
+    fake.write_text(f'#!/bin/sh\n[ "$1" = --version ] && echo "fake 0" && exit 0\nfor last; do :; done\n{script}\n')
     fake.chmod(0o755)
     m = _model(tmp_path, [[0, 0, 0]], [1e-3])
     res = get_engine("yade", binary=str(fake), timeout_s=30.0).evaluate(m, [{}, {"bond.radius": 1e-4}])
