@@ -141,6 +141,28 @@ def test_design_to_anova_round_trip(tmp_path, capsys):
     assert sum(r["dummy_sum_sq"].values()) == pytest.approx(r["table"]["Residual"]["sum_sq"])
 
 
+@pytest.mark.parametrize("dummy, words", [
+    ("X1", ["'X1'", "factor and as a dummy"]),  # was a TypeError from pandas
+    ("Y1", ["'Y1'", "response and as a dummy"]),  # was "24 response values for 12 runs"
+    ("Y2", ["'Y2'", "not at two levels", "11 distinct"]),  # was pooled as if it were a dummy
+    ("run", ["'run'", "not at two levels", "12 distinct"]),
+])
+def test_anova_refuses_a_dummy_that_is_not_an_unused_two_level_column(capsys, dummy, words):
+    one_line_error(capsys, ["anova", T2, "--factors", FAC, "--responses", "Y1", "--dummies", dummy], *words)
+
+
+def test_anova_refuses_a_two_level_dummy_that_is_not_orthogonal(tmp_path, capsys):
+    """A 0/1 column equal to a factor's sign is at two levels but is that factor again: its
+    (d . r)^2 / d . d would not be a part of the residual."""
+    d = pd.read_csv(T2)
+    d["D1"] = (d["X1"] > d["X1"].mean()).astype(int)
+    d["D2"] = [1] * 7 + [0] * 5  # unequal counts: not orthogonal to the mean
+    d.to_csv(tmp_path / "t2.csv", index=False)
+    argv = ["anova", str(tmp_path / "t2.csv"), "--factors", FAC, "--responses", "Y1", "--dummies"]
+    one_line_error(capsys, argv + ["D1"], "'D1'", "not orthogonal to factor 'X1'")
+    one_line_error(capsys, argv + ["D2"], "'D2'", "not orthogonal to the mean")
+
+
 @pytest.mark.parametrize("kind", ["lhs", "sobol"])
 def test_the_same_design_command_gives_the_same_design(tmp_path, capsys, kind):
     """No --seed means seed 0, not a random draw: a design written again for EDEM is the same."""

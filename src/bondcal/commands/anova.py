@@ -37,6 +37,10 @@ def screen_file(path, factors: list[str], responses: list[str], dummies: list[st
     both = [c for c in responses if c in factors]
     if both:
         raise ConfigError(f"'{both[0]}' is given both as a factor and as a response.")
+    for role, names in (("factor", factors), ("response", responses)):
+        clash = [c for c in dummies if c in names]
+        if clash:
+            raise ConfigError(f"'{clash[0]}' is given both as a {role} and as a dummy column.")
     df = read_table(path, [*factors, *dummies, *responses])
     _, facs = code_factors(df, factors, where=str(path))  # LOW/HIGH from each column's min/max
     return {

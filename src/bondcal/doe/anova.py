@@ -495,6 +495,41 @@ class _Fit:
         }
 
 
+def _dummy_columns(frame, dummies, names, G, where: str) -> np.ndarray:
+    """The dummy columns coded to +-1, each checked: present, not a model term, at two levels
+    in every run, and orthogonal to the mean and to every model column (as a Plackett-Burman
+    design's unused columns are). Only then is ``(d . r)^2 / d . d`` a part of the residual SS."""
+    dup = sorted({d for d in dummies if list(dummies).count(d) > 1})
+    if dup:
+        raise ConfigError(f"Dummy column '{dup[0]}' is given more than once.")
+    for dm in dummies:
+        if dm in names:
+            raise ConfigError(f"'{dm}' is given both as a factor and as a dummy column.")
+        if dm not in frame.columns:
+            raise ConfigError(f"Dummy column '{dm}' is missing from {where}.")
+    cols = []
+    for dm in dummies:
+        v = pd.to_numeric(frame[dm], errors="coerce").to_numpy(dtype=float)
+        lv = np.unique(v[np.isfinite(v)])
+        if not np.isfinite(v).all() or lv.size != 2:
+            raise ConfigError(
+                f"Dummy column '{dm}' of {where} is not at two levels in every run "
+                f"({lv.size} distinct finite values{', some missing' if not np.isfinite(v).all() else ''}); "
+                "a dummy is an unused two-level column of the screening design (-1/+1).")
+        d = np.where(v == lv[1], 1.0, -1.0)
+        Gc = np.column_stack([np.ones(len(d)), G])
+        corr = np.abs(Gc.T @ d) / np.sqrt(np.sum(Gc**2, axis=0) * len(d))
+        if np.max(corr) > 1e-6:
+            j = 0 if corr[0] > 1e-6 else int(np.argmax(corr))  # the mean first: the plainer cause
+            other = "the mean (unequal counts of its two levels)" if j == 0 else f"factor '{names[j - 1]}'"
+            raise ConfigError(
+                f"Dummy column '{dm}' of {where} is not orthogonal to {other} (|r| = {corr[j]:.3g}): "
+                "its sum of squares would not be a part of the residual; a dummy is an unused "
+                "column of the two-level design.")
+        cols.append(d)
+    return np.column_stack(cols)
+
+
 def _notes(f: _Fit, table, stats, X, frame, names, sig, dummies, alpha, pre_notes, where: str):
     """What the table says, in words (Design-Expert's remarks), and the dummy columns' sums of squares."""
     k, df_resid, ss_res, ss_tot = len(names), f.df_resid, f.ss_res, f.ss_tot
@@ -527,10 +562,7 @@ def _notes(f: _Fit, table, stats, X, frame, names, sig, dummies, alpha, pre_note
                      "the change over LOW..HIGH under the first-order model.")
     dummy_ss: dict[str, float] = {}
     if dummies:
-        missing = [dm for dm in dummies if dm not in frame.columns]
-        if missing:
-            raise ConfigError(f"Dummy column '{missing[0]}' is missing from {where}.")
-        D = frame[dummies].to_numpy(dtype=float)
+        D = _dummy_columns(frame, dummies, names, G, where)
         r = np.asarray(f.fit.resid)
         ssd = (D.T @ r) ** 2 / np.sum(D**2, axis=0)
         lof = ss_res - ssd.sum()
