@@ -175,3 +175,12 @@ def test_the_same_design_command_gives_the_same_design(tmp_path, capsys, kind):
     assert files[0].read_text() == files[1].read_text()
     assert main([*argv, "--seed", "1", "--out", str(tmp_path / "d2.csv")]) == 0
     assert (tmp_path / "d2.csv").read_text() != files[0].read_text()
+
+
+@pytest.mark.parametrize("value", ["-1e9", "-5.e8", "-.5E+9"])
+def test_a_negative_number_in_scientific_notation_is_a_value_not_an_option(capsys, value):
+    """argparse took "-1e9" for an option ("--step-size: expected one argument"); it now reaches
+    the check of the value itself, which names it."""
+    err = one_line_error(capsys, ["ascent", T2, "--factors", FAC, "--responses", "Y1,Y2", *TARGETS,
+                                  "--step-factor", "X1", "--step-size", value], "step_size", "(0, inf)")
+    assert "expected one argument" not in err and str(float(value)) in err

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import signal
 import sys
 import threading
@@ -42,6 +43,14 @@ COMMAND_MODULES = [
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (the usage is in ``--help``), as every other bad input."""
+
+    # argparse reads "-5" and "-0.5" as values but "-1e9" as an option (and then "expected one
+    # argument"); negative numbers in scientific notation are common here (a step, an offset)
+    _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = self._NEGATIVE_NUMBER
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`).\n")

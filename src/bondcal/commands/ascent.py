@@ -39,7 +39,7 @@ def register(subparsers) -> None:
     p.add_argument("--target", action="append", required=True, metavar="NAME=VALUE",
                    help="measured value of a response; one per response")
     p.add_argument("--weight", action="append", metavar="NAME=W",
-                   help="eq. 7 weight of a response (default equal)")
+                   help="eq. 7 weight of a response; repeatable (default: all equal; once one is given, a response without --weight has weight 0)")
     p.add_argument("--alpha", type=float, default=0.05, help="significance level of the screening")
     p.add_argument("--move", default=None, help="factors to move (default: the significant ones)")
     p.add_argument("--hold", default="center", choices=["center", "low", "high"],

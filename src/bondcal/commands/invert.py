@@ -23,7 +23,7 @@ def register(subparsers) -> None:
     p.add_argument("--target", action="append", required=True, metavar="NAME=VALUE",
                    help="measured value of a response (repeat for each response)")
     p.add_argument("--weights", default=None,
-                   help="weights of the targets: comma-separated in --target order, or NAME=W,...")
+                   help="weights of the targets: comma-separated in --target order, or NAME=W,... (a target not named has weight 0; default: all equal)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE", help="hold a factor fixed")
     p.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                    help="search range of a factor (default: its training range)")
