@@ -184,3 +184,20 @@ def test_a_negative_number_in_scientific_notation_is_a_value_not_an_option(capsy
     err = one_line_error(capsys, ["ascent", T2, "--factors", FAC, "--responses", "Y1,Y2", *TARGETS,
                                   "--step-factor", "X1", "--step-size", value], "step_size", "(0, inf)")
     assert "expected one argument" not in err and str(float(value)) in err
+
+
+@pytest.mark.parametrize("name, words", [
+    ("D1", ["'D1'", "dummy column"]),  # was a second D1 column, read back as the dummy's -1/+1
+    ("run", ["'run'", "run number"]),  # was a ValueError traceback from pandas
+    ("A_coded", ["'A_coded'", "factor 'A' in coded units"]),  # was two A_coded columns
+    ("A,B", ["'A,B'", "commas"]),  # could not be named in --factors A,B afterwards
+])
+def test_design_refuses_a_factor_named_as_a_column_it_writes(tmp_path, capsys, name, words):
+    one_line_error(capsys, ["design", "pb", "--factor", f"{name}=1:2", "--factor", "A=3:4",
+                            "--out", str(tmp_path / "pb.csv")], *words)
+    assert not (tmp_path / "pb.csv").exists()
+
+
+def test_design_randomized_refuses_a_factor_named_run_order(tmp_path, capsys):
+    one_line_error(capsys, ["design", "lhs", "--runs", "4", "--factor", "run_order=1:2", "--randomize"],
+                   "'run_order'", "randomised order")

@@ -1,5 +1,7 @@
 """Designs: Plackett-Burman generator, factorial, LHS, Sobol, CCD, Box-Behnken."""
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -174,3 +176,10 @@ def test_ccd_refuses_an_infinite_axial_distance():
 def test_pb_too_many_factors():
     with pytest.raises(ConfigError, match="at most 10"):
         D.plackett_burman([D.Factor(f"F{i}", 0, 1) for i in range(11)])
+
+
+@pytest.mark.parametrize("name, words", [(" B", "spaces at its ends"), ("A\nB", "'\\n' in it"),
+                                         ("A,B", "',' in it")])
+def test_a_factor_name_is_one_word_without_commas(name, words):
+    with pytest.raises(ConfigError, match=re.escape(words)):
+        D.Factor(name, 1.0, 2.0)

@@ -62,6 +62,12 @@ class Factor:
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.strip():
             raise ConfigError(f"A factor needs a non-empty name. Got {self.name!r} instead.")
+        bad = [c for c in self.name if c == "," or not c.isprintable()]
+        if bad or self.name != self.name.strip():
+            why = f"{bad[0]!r} in it" if bad else "spaces at its ends"
+            raise ConfigError(f"Factor name {self.name!r} has {why}: the commands list factors "
+                              "comma-separated (--factors X1,X2), so a name is one printable word "
+                              "or key without commas.")
         for what in ("low", "high"):
             v = getattr(self, what)
             try:
@@ -219,6 +225,7 @@ def _build(
         for frame in (cdf, ndf):
             for i, d in enumerate(dnames):
                 frame[d] = dummies[:, i].astype(float)
+    _check_column_names(names, dnames, kind)
     for frame in (cdf, ndf):
         frame.insert(0, "run", np.arange(1, n + 1))
     notes = list(notes or [])
@@ -230,6 +237,19 @@ def _build(
         ndf = ndf.sort_values("run_order", kind="stable").reset_index(drop=True)
         notes.append(f"Run order randomised with seed {seed!r}; 'run' keeps the standard order.")
     return Design(factors, ndf, cdf, kind, dnames, notes)
+
+
+def _check_column_names(names: list[str], dummies: list[str], kind: str) -> None:
+    """A factor may not be named as a column the design writes itself (``run``, ``run_order``, a
+    dummy, another factor's ``<name>_coded``): the CSV would hold two columns of one name, and
+    the one read back would be the wrong one."""
+    own = {"run": "the run number", "run_order": "the randomised order"}
+    own.update({d: "a dummy column of the Plackett-Burman design" for d in dummies})
+    own.update({f"{nm}_coded": f"factor '{nm}' in coded units" for nm in names})
+    for nm in names:
+        if nm in own:
+            raise ConfigError(f"Factor name '{nm}' is the name of a column the {kind} design writes "
+                              f"itself ({own[nm]}); rename the factor.")
 
 
 def plackett_burman_matrix(n_runs: int = 12) -> np.ndarray:
