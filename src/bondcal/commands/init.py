@@ -13,7 +13,7 @@ def register(subparsers) -> None:
     p.add_argument("dir", help="the study folder to create")
     p.add_argument("--profile", choices=tuple(PROFILE_HELP), default="paper",
                    help="; ".join(f"{k}: {v}" for k, v in PROFILE_HELP.items()))
-    p.add_argument("--force", action="store_true", help="overwrite an existing study.toml (stored runs are kept)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing study.toml (stored runs are kept; files in tests/ that are not bondcal's example curves are never overwritten)")
     p.set_defaults(func=run)
 
 

@@ -356,6 +356,27 @@ def _refuse_link(path: Path, top: Path) -> None:
                               f"through it. Remove it, or choose another folder.")
 
 
+def _refuse_foreign(path: Path) -> None:
+    """Raise :class:`ConfigError` when ``path`` exists and is not one of bondcal's example files
+    (they say SYNTHETIC near their top): a lab's own export may carry the same name (Bluehill
+    writes ``Specimen_RawData_1.csv``), and ``init`` must never replace a measurement, not even
+    with ``--force`` (which is about ``study.toml``)."""
+    if not path.exists():
+        return
+    if not path.is_file():
+        raise ConfigError(f"{path}: exists and is not a file; bondcal init would write an example curve there. "
+                          "Move it, or choose another folder.")
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read it to check that it is an example file ({exc.strerror or exc}).") from None
+    if b"SYNTHETIC" not in head:
+        raise ConfigError(f"{path}: exists and is not one of bondcal's example curves (no SYNTHETIC mark); "
+                          "bondcal init would overwrite it, so nothing is written. Move your file, or "
+                          "choose another folder (point [target] curves at your own files).")
+
+
 def write_study(directory: str | Path, profile: str = "paper", force: bool = False) -> Path:
     """Write ``study.toml`` and the profile's example curves (``tests/``) into ``directory``.
 
@@ -364,8 +385,8 @@ def write_study(directory: str | Path, profile: str = "paper", force: bool = Fal
     Raises
     ------
     ConfigError
-        The folder already holds a study.toml or a store and ``force`` is False, cannot be
-        written, or holds a symbolic link where a file is written (``study.toml``, ``tests/`` or a
+        The folder already holds a study.toml or a store and ``force`` is False, holds a file
+        where an example curve goes that is not one (whatever ``force``), cannot be written, or holds a symbolic link where a file is written (``study.toml``, ``tests/`` or a
         curve in it): writing through it would create or overwrite a file outside the folder (a
         study folder from someone else), so nothing is written.
     """
@@ -384,6 +405,8 @@ def write_study(directory: str | Path, profile: str = "paper", force: bool = Fal
     if not files:
         data = PROFILE_DATA.get(profile, _DEFAULT_DATA)
         raise ConfigError(f"the packaged example curves are missing (bondcal/data/{data}/tests); reinstall bondcal.")
+    for _, rel in files:
+        _refuse_foreign(d / rel)
     try:
         for src, rel in files:
             (d / rel).parent.mkdir(parents=True, exist_ok=True)
