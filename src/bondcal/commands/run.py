@@ -42,7 +42,8 @@ def run(args) -> int:
         check_number(args.workers, "--workers", "bondcal run", lo=1, lo_closed=True, integer=True)
         check_count(args.workers, "workers (--workers)", "bondcal run", "max_workers")
     study = Study.from_toml(args.config, report=_build_report)  # the report is the last stage
-    progress = not args.no_progress and sys.stderr.isatty()
+    # a bar on a terminal; in a file or pipe (a batch job's log) a line at each tenth of a campaign
+    progress = False if args.no_progress else (True if sys.stderr.isatty() else "lines")
     try:
         summary = study.run(until=args.until, from_=args.from_, executor=args.executor, workers=args.workers,
                             retry_failed=args.retry_failed, progress=progress)

@@ -506,6 +506,9 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     config = StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
                          model_overrides=model_overrides, factors=factors, engine_options=engine_options,
                          given=frozenset(written))
+    from .series import check_box
+
+    check_box(config, owner)
     config = _with_series(config, raw_target, owner) if has_series else config
     return replace(config, advise=_advise(raw.get("advise"), config)) if "advise" in raw else config
 

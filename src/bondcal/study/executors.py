@@ -144,11 +144,15 @@ def _check_results(chunk: list[PlannedRun], results: list[RunResult], engine: st
 
 
 class _Progress:
-    """A rich progress bar with ETA on stderr (or nothing)."""
+    """A rich progress bar with ETA on stderr, plain lines (``enabled == "lines"``: stderr is a file
+    or a pipe, e.g. a batch job's log), or nothing."""
 
-    def __init__(self, enabled: bool, label: str, total: int):
+    def __init__(self, enabled: bool | str, label: str, total: int):
         self.bar = None
-        if enabled and total:
+        self.lines = None
+        if enabled == "lines" and total:
+            self.lines = _ProgressLines(label, total)
+        elif enabled and total:
             from rich.console import Console
             from rich.progress import (
                 BarColumn,
@@ -168,10 +172,46 @@ class _Progress:
     def advance(self, n: int) -> None:
         if self.bar is not None:
             self.bar.advance(self.task, n)
+        if self.lines is not None:
+            self.lines.advance(n)
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.stop()
+        if self.lines is not None:
+            self.lines.close()
+
+
+class _ProgressLines:
+    """One line on stderr at the start, at each further tenth of the runs or minute, and at the end."""
+
+    def __init__(self, label: str, total: int):
+        import time
+
+        self.label, self.total, self.done = label, total, 0
+        self.t0 = self.last_t = time.monotonic()
+        self.last_tenth = 0
+        self._say(f"{label}: {total} run(s) to simulate")
+
+    def _say(self, text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    def advance(self, n: int) -> None:
+        import time
+
+        self.done += n
+        now = time.monotonic()
+        tenth = 10 * self.done // self.total
+        if self.done < self.total and (tenth > self.last_tenth or now - self.last_t >= 60.0):
+            el = now - self.t0
+            left = el / self.done * (self.total - self.done)
+            self._say(f"{self.label}: {self.done}/{self.total} runs, {el:.0f} s, about {left:.0f} s left")
+            self.last_tenth, self.last_t = tenth, now
+
+    def close(self) -> None:
+        import time
+
+        self._say(f"{self.label}: {self.done}/{self.total} runs in {time.monotonic() - self.t0:.0f} s")
 
 
 class LocalExecutor:

@@ -91,8 +91,8 @@ class Study:
             Overrides ``[executor] workers``.
         retry_failed : bool
             Simulate again the runs stored as failed, unstable or no-crush.
-        progress : bool
-            Progress bars on stderr.
+        progress : bool or "lines"
+            Progress bars on stderr; ``"lines"``: a plain line at each tenth of a campaign (a log file).
 
         Returns
         -------

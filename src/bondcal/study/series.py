@@ -163,6 +163,7 @@ def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Seri
     cfg.curve_paths()  # every glob matches a file: one line naming the series otherwise
     if cfg.engine_name == "builtin":
         check_budget(cfg, where)
+        check_box(cfg, where)
     from ..core.io import flatten
 
     return Series(name, tuple(curves), reader, weight, flatten(dict(model_table), where=f"{where} model"), cfg)
@@ -171,25 +172,62 @@ def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Seri
 def check_budget(cfg: "StudyConfig", where: str) -> None:
     """Refuse a series' (or an advisor candidate's) granule the built-in engine cannot afford (the
     sphere and step limits of :mod:`bondcal.dem.budget`), before any packing is drawn."""
+    m = cfg.model
+    if m["packing.file"]:
+        return  # the packing's size is known once it is read
+    bond_r = max(float(cfg.factors.get("bond.radius", (m["bond.radius"],) * 2)[1]), float(m["bond.radius"]))
+    why = _budget(m, bond_r, f"{where} model")
+    if why:
+        raise ConfigError(f"{where} model: {why}")
+
+
+def check_box(cfg: "StudyConfig", where: str) -> None:
+    """Refuse a ``[factors]`` range whose low or high end no built-in run can take: a bond radius
+    of half the granule or more (a size in mm given as metres), a granule smaller than its spheres,
+    or a run over the step, record or memory limits (a stiffness of 1e25 N/m^3). Each end is
+    checked with the other factors at the model's values, so the screening is refused before its
+    first run instead of storing a campaign of failed runs. A corner of two ends each fine alone
+    is still refused per run, as before."""
+    from ..dem import budget
+    from ..dem.compression import bond_radius_of
+
+    if cfg.engine_name != "builtin" or cfg.model["packing.file"]:
+        return
+    for key, (lo, hi) in cfg.factors.items():
+        for end, value in (("low", lo), ("high", hi)):
+            m = {**cfg.model, key: value}
+            head = f'{where} [factors."{key}"] {end} = {value:g}'
+            try:
+                budget.check_granule_geometry(m, head)
+            except ConfigError as exc:
+                raise ConfigError(str(exc)) from None
+            shape = m["granule.shape"]
+            axes = (m["granule.diameter"],) * 3 if shape == "sphere" else (
+                m["granule.axis_x"], m["granule.axis_y"], m["granule.axis_z"])
+            rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in axes)
+            if rb >= half:
+                raise ConfigError(f"{head}: a bond radius of {rb:g} m is not smaller than half the granule "
+                                  f"({half:g} m); is it in metres (0.2 mm = 0.0002)?")
+            why = _budget(m, rb, head)
+            if why:
+                raise ConfigError(f"{head}: {why}")
+
+
+def _budget(m: dict[str, Any], bond_radius_m: float, where: str) -> str:
+    """:func:`bondcal.dem.budget.check_run` for the granule ``m`` describes (nominal sizes)."""
     import numpy as np
 
     from ..dem import budget
 
-    m = cfg.model
-    if m["packing.file"]:
-        return  # the packing's size is known once it is read
     shape = m["granule.shape"]
     axes = (m["granule.diameter"],) * 3 if shape == "sphere" else (m["granule.axis_x"], m["granule.axis_y"],
                                                                   m["granule.axis_z"])
     r, p = float(m["packing.sphere_radius"]), float(m["packing.polydispersity"])
-    budget.check_sphere_count(shape, axes, r, p, f"{where} model")
+    budget.check_sphere_count(shape, axes, r, p, where)
     n = max(int(budget.sphere_count(axes, r, p)), 1)
     radii = np.full(n, r)
     radii[0] = r * (1 - p)  # the smallest sphere sets the step
-    bond_r = max(float(cfg.factors.get("bond.radius", (m["bond.radius"],) * 2)[1]), float(m["bond.radius"]))
-    why = budget.check_run(m, radii, float(axes[2]), bond_r)
-    if why:
-        raise ConfigError(f"{where} model: {why}")
+    return budget.check_run(m, radii, float(axes[2]), bond_radius_m)
 
 
 def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
