@@ -221,8 +221,8 @@ def test_utf16_export_with_bom(tmp_path):
 def test_whitespace_columns_with_spaced_names(tmp_path):
     p = tmp_path / "mts.dat"
     p.write_text("Specimen Name:   S9\n\nRunning Time    Axial Displacement    Axial Force\n"
-                 "sec    mm    daN\n0.0  0.00  0.0\n1.0  0.05  2.5\n2.0  0.10  0.3\n")
-    with pytest.raises(InputFileError, match="unknown force unit 'daN' in column 3 \\('Axial Force'\\)"):
+                 "sec    mm    tf\n0.0  0.00  0.0\n1.0  0.05  2.5\n2.0  0.10  0.3\n")
+    with pytest.raises(InputFileError, match="unknown force unit 'tf' in column 3 \\('Axial Force'\\)"):
         read_curves(p)
     (c,) = read_curves(p, force_unit="kN")
     assert c.name == "S9"
@@ -371,7 +371,7 @@ def _write(tmp_path, text, name="bad.csv"):
     ("Time (s),Load (N)\n0,0\n0.1,1\n", r"row 1: no displacement column found"),
     ("Extension (mm),Load (N),Force (N)\n0,0,0\n0.1,1,1\n", r"columns 2 \('Load \(N\)'\) and 3 \('Force \(N\)'\) all look like the force"),
     ("Extension (furlong),Load (N)\n0,0\n0.1,1\n", r"unknown displacement unit 'furlong' in column 1"),
-    ("Extension (mm),Load (daN)\n0,0\n0.1,1\n", r"unknown force unit 'daN'.*--force-unit"),
+    ("Extension (mm),Load (dN)\n0,0\n0.1,1\n", r"unknown force unit 'dN'.*known: N, daN.*--force-unit"),
     ("Extension,Load\n0,0\n0.1,1\n", r"no unit for the displacement column 1"),
     ("Operator,Jane\n", r"no numeric data rows"),
     ("", r"the file is empty"),

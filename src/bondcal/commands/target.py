@@ -58,8 +58,8 @@ def register(subparsers) -> None:
     p.add_argument("--layout", choices=LAYOUTS, default="auto", help="file layout (default auto)")
     p.add_argument("--displacement-column", metavar="NAME", help="column name or 1-based number")
     p.add_argument("--force-column", metavar="NAME", help="column name or 1-based number")
-    p.add_argument("--displacement-unit", metavar="UNIT", help="m, mm, cm, um or in (overrides the header)")
-    p.add_argument("--force-unit", metavar="UNIT", help="N, kN, mN, lbf, kgf, gf, ozf or kip (overrides the header)")
+    p.add_argument("--displacement-unit", metavar="UNIT", help="m, dm, cm, mm, um (µm) or in (overrides the header)")
+    p.add_argument("--force-unit", metavar="UNIT", help="N, daN, kN, cN, mN, lbf, kgf (kp), gf, ozf or kip (overrides the header)")
     p.add_argument("--specimen-column", metavar="NAME",
                    help="column naming the specimen of each row (one file, several repeats)")
     p.add_argument("--delimiter", metavar="CHAR", help="field delimiter (default: sniffed; \\t for tab)")

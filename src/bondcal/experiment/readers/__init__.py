@@ -159,7 +159,7 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
         found by name (displacement, extension, travel, stroke, position, Standardweg...; force,
         load, Standardkraft, 試験力...).
     displacement_unit, force_unit : str, optional
-        Units of the file's values (m, mm, cm, um, in; N, kN, mN, lbf, kgf, gf...), overriding the
+        Units of the file's values (m, mm, um, in...; N, daN, kN, cN, mN, lbf, kgf, gf...), overriding the
         header's.
     specimen_column : str or int, optional
         Column whose value names the specimen of each row (found by name when not given).

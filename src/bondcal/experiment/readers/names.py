@@ -12,16 +12,26 @@ import unicodedata
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-#: Length units to metres.
-LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "um": 1e-6, "µm": 1e-6, "μm": 1e-6,
-                "micron": 1e-6, "in": 0.0254, "inch": 0.0254}
+#: Length units to metres (keys lower case; the micro sign U+00B5 and the Greek mu U+03BC are
+#: both ``um``). Left out on purpose: ``mil`` (a thousandth of an inch in the US, 10 km in
+#: Scandinavia) and ``nm`` (nanometre, or newton metre).
+LENGTH_UNITS = {"m": 1.0, "dm": 0.1, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6,
+                "micron": 1e-6, "microns": 1e-6, "in": 0.0254, "inch": 0.0254,
+                "inches": 0.0254}
+#: The length units as messages list them.
+LENGTH_UNIT_NAMES = "m, dm, cm, mm, um (µm, micron), in (inch)"
 #: Force units to newtons (keys lower case). A force written in a mass unit is that mass's
 #: weight (texture analysers write gram-force as ``g``, US exports pound-force as ``lb``).
-FORCE_UNITS = {"n": 1.0, "kn": 1e3, "mn": 1e-3, "lbf": 4.4482216152605, "lb": 4.4482216152605,
-               "lbs": 4.4482216152605, "kip": 4448.2216152605, "ozf": 0.27801385095378125,
-               "kgf": 9.80665, "kg": 9.80665, "gf": 9.80665e-3, "g": 9.80665e-3}
+#: ``daN`` (decanewton, 10 N) is what many European testers (ZwickRoell, older Instron) write;
+#: ``cN`` (centinewton) is common on fibre and yarn testers; ``kp`` (kilopond) is the old German
+#: name of the kilogram-force. Left out: ``dN`` (a decinewton, which no tester writes: more likely
+#: a ``daN`` mistyped, so it stays unknown and the message names ``daN``).
+FORCE_UNITS = {"n": 1.0, "dan": 10.0, "kn": 1e3, "cn": 1e-2, "mn": 1e-3, "lbf": 4.4482216152605,
+               "lb": 4.4482216152605, "lbs": 4.4482216152605, "kip": 4448.2216152605, "kips": 4448.2216152605,
+               "ozf": 0.27801385095378125, "kgf": 9.80665, "kg": 9.80665, "kp": 9.80665, "gf": 9.80665e-3,
+               "g": 9.80665e-3}
 #: The force units as messages list them.
-FORCE_UNIT_NAMES = "N, kN, mN, lbf (lb), kgf (kg), gf (g), ozf, kip"
+FORCE_UNIT_NAMES = "N, daN, kN, cN, mN, lbf (lb), kgf (kg, kp), gf (g), ozf, kip"
 #: Time units to seconds.
 TIME_UNITS = {"s": 1.0, "sec": 1.0, "secs": 1.0, "ms": 1e-3, "min": 60.0, "h": 3600.0, "秒": 1.0}
 _OTHER_UNITS = {"%", "-", "1", "mpa", "pa", "kpa", "n/mm2", "n/mm²", "mm/mm", "mm/s", "mm/min",
@@ -76,7 +86,7 @@ def _rank(folded: str, words: Sequence[tuple[str, int]], exclude: Iterable[str] 
 
 
 _UNIT_IN_NAME = re.compile(r"^(?P<name>.*?)\s*[\(\[]\s*(?P<unit>[^\)\]]*?)\s*[\)\]]\s*$")
-_UNIT_SUFFIX = re.compile(r"^(?P<name>.*?)[_ ](?P<unit>mm|m|um|µm|μm|cm|in|kn|n|mn|lbf|kgf|s|sec|ms)$",
+_UNIT_SUFFIX = re.compile(r"^(?P<name>.*?)[_ ](?P<unit>mm|m|um|µm|μm|cm|in|kn|dan|n|mn|lbf|kgf|s|sec|ms)$",
                           re.IGNORECASE)
 
 
@@ -119,8 +129,7 @@ def _scale(unit: str | None, table: dict[str, float]) -> float | None:
     if unit is None:
         return None
     k = unicodedata.normalize("NFKC", unit).strip().lower().replace(" ", "")
-    if k == "µm" or k == "μm":
-        k = "um"
+    k = k.replace("µ", "u").replace("μ", "u")  # the micro sign (NFKC makes it a Greek mu) and the mu
     return table.get(k)
 
 

@@ -29,6 +29,7 @@ from .names import (
     _TIME_WORDS,
     FORCE_UNIT_NAMES,
     FORCE_UNITS,
+    LENGTH_UNIT_NAMES,
     LENGTH_UNITS,
     TIME_UNITS,
     _Column,
@@ -570,7 +571,7 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     dscale = _scale(dunit, LENGTH_UNITS)
     fscale = _scale(funit, FORCE_UNITS)
     for role, unit, scale, c, flag, known in (
-            ("displacement", dunit, dscale, dc, "--displacement-unit", "m, mm, cm, um, in"),
+            ("displacement", dunit, dscale, dc, "--displacement-unit", LENGTH_UNIT_NAMES),
             ("force", funit, fscale, fc, "--force-unit", FORCE_UNIT_NAMES)):
         if scale is None:
             if unit is None:
