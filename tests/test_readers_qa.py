@@ -5,6 +5,8 @@ Every expected value is derived from the SYNTHETIC curve the test writes, not fr
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -55,3 +57,87 @@ def test_a_daN_units_row_and_an_inch_column(tmp_path, curve):
     (c,) = read_curves(p)
     np.testing.assert_allclose(c.displacement_m, curve.displacement_m, atol=1e-10)
     np.testing.assert_allclose(c.force_N, curve.force_N, atol=1e-7)
+
+
+# --- plausibility of the crushing point ----------------------------------------------------------
+
+def test_millimetres_under_a_metre_header_are_warned_of(tmp_path, curve, capsys):
+    from bondcal.cli import main
+
+    p = _write(tmp_path / "m.csv", "Displacement (m),Force (N)", curve.displacement_m * 1e3, curve.force_N)
+    assert main(["target", str(p), "--json"]) == 0
+    err = capsys.readouterr().err.strip()
+    mm = (curve.crushing_displacement_m * 1e3) * 1e3  # the file's mm read as m, in mm
+    assert err.count("\n") == 0 and "m.csv" in err and "'Displacement'" in err and "--displacement-unit" in err
+    said = float(re.search(r"crushing displacement ([\d.]+) mm", err).group(1))
+    assert said == pytest.approx(mm, rel=0.01)  # about 450 mm: the detector's point, within 10 um of the known
+    assert main(["target", str(p), "--displacement-unit", "mm"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_newtons_under_a_kilonewton_header_are_warned_of(tmp_path, curve, capsys):
+    from bondcal.cli import main
+
+    p = _write(tmp_path / "kn.csv", "Displacement (mm),Force (kN)", curve.displacement_m * 1e3, curve.force_N)
+    assert main(["target", str(p)]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "kn.csv" in err and "'Force'" in err and "--force-unit" in err
+    said = float(re.search(r"crushing load ([\d.e+]+) N", err).group(1))
+    assert said == pytest.approx(curve.crushing_load_N * 1e3, rel=0.01)  # 58 N read as 58 kN
+
+
+def test_a_folder_of_wrong_units_warns_in_a_few_lines(tmp_path, curve, capsys):
+    from bondcal.cli import main
+
+    for k in range(8):
+        _write(tmp_path / f"s{k}.csv", "Displacement (m),Force (N)", curve.displacement_m * 1e3, curve.force_N)
+    assert main(["target", str(tmp_path)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 4 and "5 more warnings" in err[-1]
+
+
+# --- an untared load cell ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("offset", [12.0, -4.0])
+def test_a_force_offset_is_warned_of_and_tare_subtracts_it(tmp_path, offset):
+    from bondcal.experiment import compute_targets
+
+    c = curvegen.tester_curve(np.random.default_rng(3), noise_N=0.2, clip_at_zero=False)
+    p = _write(tmp_path / "t.csv", "Displacement (mm),Force (N)", c.displacement_m * 1e3, c.force_N + offset)
+    curves = read_curves(p)
+    plain = compute_targets(curves)
+    assert plain.load_N == pytest.approx(c.crushing_load_N + offset, abs=1e-5)  # the offset is in the load
+    (w,) = plain.warnings
+    assert "t.csv" in w and "--tare" in w
+    assert float(re.search(r"force reads (-?[\d.]+) N", w).group(1)) == pytest.approx(offset, abs=0.1)
+    tared = compute_targets(curves, tare=True)
+    assert len(tared.warnings) == 1 and "subtracted" in tared.warnings[0]
+    # unclipped noise: the baseline's median is the offset within a few tenths of the noise
+    assert tared.load_N == pytest.approx(c.crushing_load_N, abs=0.1)
+    assert tared.displacement_m == pytest.approx(c.crushing_displacement_m, abs=10e-6)
+    assert tared.per_curve["offset_N"][0] == pytest.approx(offset, abs=0.1)
+
+
+def test_no_offset_warning_on_tared_or_preloaded_records(tmp_path):
+    from bondcal.experiment import compute_targets
+
+    rng = np.random.default_rng(5)
+    tared = curvegen.tester_curve(rng)                                   # noise clipped at zero
+    preload = curvegen.tester_curve(rng, approach_m=0.0, preload_N=0.5)  # starts loaded, rising
+    for k, c in enumerate((tared, preload)):
+        _write(tmp_path / f"c{k}.csv", "Displacement (mm),Force (N)", c.displacement_m * 1e3, c.force_N)
+    assert compute_targets(read_curves(tmp_path)).warnings == []
+
+
+def test_tare_flag_reaches_the_cli(tmp_path, capsys):
+    import json
+
+    from bondcal.cli import main
+
+    c = curvegen.tester_curve(np.random.default_rng(3), noise_N=0.2, clip_at_zero=False)
+    p = _write(tmp_path / "t.csv", "Displacement (mm),Force (N)", c.displacement_m * 1e3, c.force_N + 12.0)
+    assert main(["target", str(p), "--json", "--tare", "--plot", str(tmp_path / "t.png")]) == 0
+    out = capsys.readouterr()
+    d = json.loads(out.out)
+    assert d["settings"]["tare"] is True and d["load_N"] == pytest.approx(c.crushing_load_N, abs=0.1)
+    assert "warning" in out.err and "12" in out.err

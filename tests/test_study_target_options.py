@@ -72,3 +72,42 @@ def test_a_curve_path_with_brackets_that_exists_is_a_name_not_a_pattern(tmp_path
     cfg.write_text(text.replace(line, 'curves = ["tests [2024]/Specimen_RawData_1.csv", "tests [2024]/Specimen_RawData_2.csv"]'))
     assert main(["run", str(cfg), "--until", "targets"]) == 0
     assert len(Study.from_toml(cfg).results("targets")) == 2
+
+
+def test_curves_in_mm_read_as_metres_are_refused_against_the_granule(tmp_path, capsys):
+    """0.45 mm read as 0.45 m passes the 1 m bound of the targets stage, but not the granule's
+    3.98 mm height: refused naming the file, the curve, the value and granule.diameter."""
+    cfg = write_study(tmp_path / "m", "quick")
+    cfg.write_text(cfg.read_text().replace("[target.reader]", '[target.reader]\ndisplacement_unit = "m"'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "Specimen_RawData_1.csv" in err[-1] and "granule.diameter = 3.98 mm" in err[-1]
+    assert "displacement_unit" in err[-1]
+    assert sum("warning" in ln or "implausibly large" in ln for ln in err) == 4  # 3 and a count, not 20
+
+
+def test_stored_targets_are_checked_against_a_model_changed_later(tmp_path):
+    from dataclasses import replace
+
+    import pytest
+
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.files import StageFolder
+    from bondcal.study.stages.targets import STAGE
+
+    cfg = write_study(tmp_path / "s", "quick")
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    study = Study.from_toml(cfg)
+    outcome = STAGE.load(StageFolder(cfg.parent, "targets"))
+    STAGE.check(study.config, outcome)  # 0.45 mm on 3.98 mm: fine
+    small = replace(study.config, model={**study.config.model, "granule.diameter": 0.4e-3})
+    with pytest.raises(ConfigError, match=r"not smaller than the granule's height, granule.diameter = 0.4 mm"):
+        STAGE.check(small, outcome)
+
+
+def test_tare_key_reaches_the_targets_stage(tmp_path):
+    plain = _targets(tmp_path, "plain")
+    tared = _targets(tmp_path, "tared", ("tare = false", "tare = true"))
+    # the example curves are tared already: the subtracted baselines are noise, a few mN
+    assert (abs(tared["offset_N"]) < 0.05).all()
+    assert (abs(plain["crushing_load_N"] - tared["crushing_load_N"] - tared["offset_N"]) < 1e-9).all()

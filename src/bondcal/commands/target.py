@@ -43,6 +43,9 @@ def register(subparsers) -> None:
     p.add_argument("--toe-compensation", action="store_true",
                    help="count displacements from the steepest straight part of the loading curve "
                         "extended back to zero force (ASTM D695) instead of from first contact")
+    p.add_argument("--tare", action="store_true",
+                   help="subtract each curve's baseline force before it rises (an untared load cell); "
+                        "off by default, since a preload may be deliberate: an offset is warned of either way")
     p.add_argument("--noise-floor", type=float, default=None, metavar="N",
                    help="load-cell noise (standard deviation) in N (default: estimated per curve)")
     p.add_argument("--noise-factor", type=float, default=NOISE_FACTOR, metavar="K",
@@ -152,7 +155,12 @@ def run(args: argparse.Namespace) -> int:
                              exclude_outliers=args.exclude_outliers,
                              toe_compensation=args.toe_compensation, noise_floor_N=args.noise_floor,
                              noise_factor=args.noise_factor, sustain_samples=args.sustain_samples,
-                             features=args.features, post_peak_window_m=args.post_peak_window)
+                             features=args.features, post_peak_window_m=args.post_peak_window,
+                             tare=args.tare)
+    from ..experiment.targets import warning_lines
+
+    for line in warning_lines(result.warnings, "--json lists them all"):  # on stderr: --json stays clean
+        print(f"bondcal target: warning: {line}", file=sys.stderr)
     if args.csv:
         result.per_curve.to_csv(args.csv, index=False)
     if args.plot:

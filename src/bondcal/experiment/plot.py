@@ -58,6 +58,9 @@ def plot_targets(result: TargetResult, curves: Sequence[Curve], path: str | Path
         if c is None:
             continue
         x, f = orient(c.displacement_m, c.force_N)
+        offset = float(getattr(r, "offset_N", np.nan))
+        if result.settings.get("tare") and np.isfinite(offset):
+            f = f - offset  # the points are the tared curve's
         k0, kd = int(r.contact_index), int(r.drop_index)
         origin = getattr(r, "origin_m", np.nan)
         origin = float(x[k0]) if not np.isfinite(origin) else float(origin)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -26,11 +26,22 @@ OUTLIER_METHODS = ("iqr", "grubbs", None)
 
 _PER_CURVE_COLUMNS = ["name", "source", "crushing_displacement_m", "crushing_load_N", "outlier",
                       "contact_index", "peak_index", "drop_index", "n_samples", "noise_floor_N",
-                      "contact_m", "origin_m"]
+                      "contact_m", "origin_m", "offset_N"]
 #: The per-curve feature columns ``features=True`` adds (the crushing point has its columns already).
 _FEATURE_COLUMNS = [n for n in FEATURE_NAMES if n not in _PER_CURVE_COLUMNS]
-_FLOAT_COLUMNS = ("crushing_displacement_m", "crushing_load_N", "noise_floor_N", "contact_m", "origin_m",
+_FLOAT_COLUMNS = ("crushing_displacement_m", "crushing_load_N", "noise_floor_N", "contact_m", "origin_m", "offset_N",
                   *_FEATURE_COLUMNS)
+#: A curve's crushing displacement above this (m) is more likely a unit the file gets wrong (values in
+#: mm under an ``m`` header: 443 mm) than a granule's; ``compute_targets`` warns (docs/targets.md).
+PLAUSIBLE_DISPLACEMENT_M = 50e-3
+#: A curve's crushing load above this (N) is more likely a unit the file gets wrong (newtons under a
+#: ``kN`` header: 58 kN) than a granule's (fertilizer granules 10-150 N, iron-ore pellets a few kN).
+PLAUSIBLE_LOAD_N = 1e4
+#: A force before first contact beyond this fraction of the loading (peak minus it) is an untared
+#: load cell (or a deliberate preload): ``compute_targets`` warns, and ``tare`` subtracts it.
+OFFSET_FRACTION = 0.05
+#: Samples before first contact needed to measure the pre-contact baseline.
+OFFSET_SAMPLES = 5
 #: Columns of :attr:`TargetResult.features`.
 FEATURE_STAT_COLUMNS = ["feature", "unit", "mean", "sd", "n", "ci95_low", "ci95_high"]
 
@@ -152,7 +163,9 @@ class TargetResult:
         ``crushing_load_N`` (N), ``outlier`` (bool), ``contact_index``, ``peak_index``,
         ``drop_index``, ``n_samples``, ``noise_floor_N`` (N, the detector's), ``contact_m`` (travel
         of first contact in the file's coordinate, m) and ``origin_m`` (travel the displacement
-        counts from: ``contact_m``, or the toe-compensated origin, m).
+        counts from: ``contact_m``, or the toe-compensated origin, m) and ``offset_N`` (median force
+        before first contact as recorded, N; NaN with fewer than :data:`OFFSET_SAMPLES` samples
+        before contact; subtracted from the curve when ``settings["tare"]``).
     displacement_m, load_N : float
         Mean crushing displacement (m) and load (N): the calibration targets.
     std_displacement_m, std_load_N : float
@@ -164,10 +177,14 @@ class TargetResult:
     settings : dict
         ``drop_fraction``, ``contact_threshold_N``, ``outlier``, ``exclude_outliers``,
         ``toe_compensation``, ``noise_floor_N`` (None: estimated per curve), ``noise_factor``,
-        ``sustain_samples`` (and ``post_peak_window_m``, m, with features).
+        ``sustain_samples``, ``tare`` (and ``post_peak_window_m``, m, with features).
     features : pandas.DataFrame or None
         With ``features=True``: :func:`feature_statistics` of every curve feature over the same
         curves as the targets, and ``per_curve`` has a column per feature; None otherwise.
+    warnings : list of str
+        One line each, naming the file and curve: a crushing point implausible for a granule
+        (:data:`PLAUSIBLE_DISPLACEMENT_M`, :data:`PLAUSIBLE_LOAD_N`), a force offset before contact
+        (:data:`OFFSET_FRACTION`).
     """
 
     per_curve: pd.DataFrame
@@ -180,6 +197,7 @@ class TargetResult:
     n: int
     settings: dict = field(default_factory=dict)
     features: pd.DataFrame | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def outliers(self) -> list[str]:
@@ -209,6 +227,7 @@ class TargetResult:
             "outliers": self.outliers,
             "settings": dict(self.settings),
             "per_curve": rows,
+            "warnings": list(self.warnings),
         }
         if self.features is not None:
             out["features"] = {r["feature"]: {"unit": r["unit"], "mean": num(r["mean"]), "sd": num(r["sd"]),
@@ -233,7 +252,8 @@ class TargetResult:
                 per[c] = per[c].astype(float)
         return cls(per, num(d["displacement_m"]), num(d["load_N"]), num(d["std_displacement_m"]),
                    num(d["std_load_N"]), tuple(num(v) for v in d["ci95_displacement_m"]),
-                   tuple(num(v) for v in d["ci95_load_N"]), int(d["n"]), dict(d["settings"]), stats)
+                   tuple(num(v) for v in d["ci95_load_N"]), int(d["n"]), dict(d["settings"]), stats,
+                   [str(w) for w in d.get("warnings") or []])
 
     def to_text(self) -> str:
         """Plain-text table: each curve's crushing point, then mean, SD and 95 % CI."""
@@ -300,7 +320,8 @@ def settings_line(s: dict) -> str:
             f"{s.get('contact_threshold_N')} N, noise floor {noise} "
             f"(x{s.get('noise_factor', NOISE_FACTOR):g}, {s.get('sustain_samples', SUSTAIN_SAMPLES)} "
             f"samples), toe compensation {'on' if s.get('toe_compensation') else 'off'}, "
-            f"outliers: {s.get('outlier') or 'not checked'}"
+            + ("forces tared to their pre-contact baseline, " if s.get("tare") else "")
+            + f"outliers: {s.get('outlier') or 'not checked'}"
             + (" (left out of the statistics)" if s.get("exclude_outliers") else ""))
 
 
@@ -309,7 +330,7 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
                     exclude_outliers: bool = False, toe_compensation: bool = False,
                     noise_floor_N: float | None = None, noise_factor: float = NOISE_FACTOR,
                     sustain_samples: int = SUSTAIN_SAMPLES, features: bool = False,
-                    post_peak_window_m: float = POST_PEAK_WINDOW_M) -> TargetResult:
+                    post_peak_window_m: float = POST_PEAK_WINDOW_M, tare: bool = False) -> TargetResult:
     """Crushing point of every curve and the targets across the repeats.
 
     Parameters
@@ -340,10 +361,16 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
         Also every curve feature (:mod:`bondcal.core.features`) per curve and its statistics.
     post_peak_window_m : float
         Travel after the crushing point for the ``post_peak_drop`` feature (m).
+    tare : bool
+        Subtract each curve's pre-contact baseline (the median force before first contact,
+        ``offset_N``) from its force before the crushing point is taken, as a tester's tare does;
+        off by default (a deliberate preload is possible). An offset beyond
+        :data:`OFFSET_FRACTION` of the loading is a warning either way.
 
     Returns
     -------
     TargetResult
+        With ``warnings``: a crushing point implausible for a granule, a pre-contact offset.
 
     Raises
     ------
@@ -364,9 +391,10 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     if features:
         post_peak_window_m = check_number(post_peak_window_m, "post_peak_window_m", "compute_targets", lo=0,
                                           unit="m")
-    if not isinstance(toe_compensation, bool):
-        raise ConfigError(f"The 'toe_compensation' parameter of compute_targets must be true or "
-                          f"false. Got {toe_compensation!r} instead.")
+    for name, flag in (("toe_compensation", toe_compensation), ("tare", tare)):
+        if not isinstance(flag, bool):
+            raise ConfigError(f"The '{name}' parameter of compute_targets must be true or "
+                              f"false. Got {flag!r} instead.")
     if outlier == "none":  # a TOML config cannot write None
         outlier = None
     if outlier not in OUTLIER_METHODS:
@@ -374,31 +402,19 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
                           f"'grubbs' or None. Got {outlier!r} instead.")
     if not curves:
         raise InputFileError("no curves to compute targets from.")
-    rows, feats = [], []
+    detector = dict(drop_fraction=drop_fraction, contact_threshold_N=contact_threshold_N,
+                    noise_floor_N=noise_floor_N, noise_factor=noise_factor, sustain_samples=sustain_samples,
+                    toe_compensation=toe_compensation)
+    rows, feats, warnings = [], [], []
     for c in curves:
         label = f"{c.source}: curve '{c.name}'"
-        cp = detect_crushing(c.displacement_m, c.force_N, drop_fraction=drop_fraction,
-                             contact_threshold_N=contact_threshold_N, source=label,
-                             noise_floor_N=noise_floor_N, noise_factor=noise_factor,
-                             sustain_samples=sustain_samples, toe_compensation=toe_compensation)
-        if not cp.found:
-            hint = ("" if "several specimens" in cp.reason
-                    else "; check the curve or change --drop-fraction / --contact-threshold")
-            raise InputFileError(f"{label}: no crushing point: {cp.reason}{hint}.")
-        why = implausible_crushing(cp.displacement_m, cp.load_N)
-        if why and cp.peak_index > cp.contact_index:  # a file in mm whose header says m, 1e300...
-            raise InputFileError(f"{label}: the {why}")
-        if cp.peak_index <= cp.contact_index:  # travel 0: a record starting at its peak
-            raise InputFileError(f"{label}: no crushing point: the force is highest at first contact "
-                                 f"(sample {cp.peak_index}, {cp.load_N:.4g} N), so nothing of the "
-                                 f"loading was recorded; the record starts at the peak, or is sampled "
-                                 f"too coarsely.")
+        cp, offset, c = _crushing_point(c, label, detector, tare, warnings)
         if features:
             feats.append(curve_features(c.displacement_m, c.force_N, crushing=cp, source=label,
                                         post_peak_window_m=post_peak_window_m))
         rows.append((c.name, c.source, cp.displacement_m, cp.load_N, False, cp.contact_index,
                      cp.peak_index, cp.drop_index, len(c.displacement_m), cp.noise_floor_N,
-                     cp.contact_m, cp.origin_m))
+                     cp.contact_m, cp.origin_m, offset))
     per = pd.DataFrame(rows, columns=_PER_CURVE_COLUMNS)
     for name in _FEATURE_COLUMNS if features else ():
         per[name] = [ft[name] for ft in feats]
@@ -415,9 +431,115 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     settings = {"drop_fraction": drop_fraction, "contact_threshold_N": contact_threshold_N,
                 "outlier": outlier, "exclude_outliers": bool(exclude_outliers),
                 "toe_compensation": toe_compensation, "noise_floor_N": noise_floor_N,
-                "noise_factor": noise_factor, "sustain_samples": sustain_samples}
+                "noise_factor": noise_factor, "sustain_samples": sustain_samples, "tare": tare}
     stats = None
     if features:
         settings["post_peak_window_m"] = post_peak_window_m
         stats = feature_statistics(per, use)
-    return TargetResult(per, dm, fm, dsd, fsd, dci, fci, int(use.sum()), settings, stats)
+    return TargetResult(per, dm, fm, dsd, fsd, dci, fci, int(use.sum()), settings, stats, warnings)
+
+
+def warning_lines(warnings: Sequence[str], where: str, *, limit: int = 3) -> list[str]:
+    """The first ``limit`` of ``warnings``, and a line counting the others (``where``: where all of
+    them are, ``"--json lists them all"``): twenty curves in mm under an ``m`` header are one
+    problem, not twenty lines."""
+    if len(warnings) <= limit + 1:
+        return list(warnings)
+    return [*warnings[:limit], f"... and {len(warnings) - limit} more warnings like these ({where})."]
+
+
+def tared_curves(curves: Sequence[Curve], result: TargetResult) -> list[Curve]:
+    """``curves`` as ``result`` measured them: each less its ``offset_N`` when the result was tared
+    (the same curves otherwise)."""
+    if not result.settings.get("tare"):
+        return list(curves)
+    offsets = dict(zip(result.per_curve["name"], result.per_curve["offset_N"]))
+    out = []
+    for c in curves:
+        off = float(offsets.get(c.name, math.nan))
+        out.append(replace(c, force_N=np.ascontiguousarray(c.force_N - off)) if math.isfinite(off) else c)
+    return out
+
+
+def _detect(c: Curve, label: str, detector: dict):
+    """The crushing point of one curve, or one line naming it and why it has none."""
+    cp = detect_crushing(c.displacement_m, c.force_N, source=label, **detector)
+    if not cp.found:
+        hint = ("" if "several specimens" in cp.reason
+                else "; check the curve or change --drop-fraction / --contact-threshold")
+        raise InputFileError(f"{label}: no crushing point: {cp.reason}{hint}.")
+    why = implausible_crushing(cp.displacement_m, cp.load_N)
+    if why and cp.peak_index > cp.contact_index:  # a file in mm whose header says m, 1e300...
+        raise InputFileError(f"{label}: the {why}")
+    if cp.peak_index <= cp.contact_index:  # travel 0: a record starting at its peak
+        raise InputFileError(f"{label}: no crushing point: the force is highest at first contact "
+                             f"(sample {cp.peak_index}, {cp.load_N:.4g} N), so nothing of the "
+                             f"loading was recorded; the record starts at the peak, or is sampled "
+                             f"too coarsely.")
+    return cp
+
+
+def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: float,
+                       noise_factor: float = NOISE_FACTOR, sustain_samples: int = SUSTAIN_SAMPLES) -> float:
+    """The force the record starts at before it rises (N): the load cell's reading with nothing on
+    it, or a preload; NaN when fewer than :data:`OFFSET_SAMPLES` samples come before the rise (a
+    record that starts rising, or starts loaded).
+
+    The start level is the median of the first :data:`OFFSET_SAMPLES` samples; the rise is the
+    first of ``sustain_samples`` samples in a row more than ``max(contact_threshold_N,
+    noise_factor * noise_floor_N)`` above it; the offset is the median of the samples before it.
+    (The detector's own baseline rule only sees an offset below its loading level: a constant
+    12 N from the first sample on is "loaded" from sample 0.)
+    """
+    f = np.asarray(force_N, dtype=float)
+    if f.size < OFFSET_SAMPLES + sustain_samples:
+        return math.nan
+    start = float(np.median(f[:OFFSET_SAMPLES]))
+    above = f > start + max(contact_threshold_N, noise_factor * noise_floor_N)
+    held = np.convolve(above, np.ones(sustain_samples, dtype=int), "valid") == sustain_samples
+    hits = np.flatnonzero(held)
+    k = int(hits[0]) if hits.size else f.size
+    return float(np.median(f[:k])) if k >= OFFSET_SAMPLES else math.nan
+
+
+def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: list[str]):
+    """``(crushing point, pre-contact offset, curve)`` of one curve, the curve tared when ``tare``
+    (then the point is the tared curve's); ``warnings`` gets a line for an offset beyond
+    :data:`OFFSET_FRACTION` of the loading, and one for a point implausible for a granule."""
+    cp = _detect(c, label, detector)
+    offset = pre_contact_offset(c.force_N, noise_floor_N=cp.noise_floor_N,
+                                contact_threshold_N=detector["contact_threshold_N"],
+                                noise_factor=detector["noise_factor"], sustain_samples=detector["sustain_samples"])
+    loading = cp.load_N - offset
+    significant = (math.isfinite(offset) and abs(offset) > OFFSET_FRACTION * abs(loading)
+                   and abs(offset) > max(detector["contact_threshold_N"], detector["noise_factor"] * cp.noise_floor_N))
+    if tare and math.isfinite(offset):
+        c = replace(c, force_N=np.ascontiguousarray(c.force_N - offset))
+        cp = _detect(c, label, detector)
+    if significant:
+        share = f"{abs(offset) / abs(loading):.0%} of the {loading:.4g} N loading" if loading else "all of it"
+        done = ("subtracted (tare)" if tare else "it is in the crushing load; if the load cell was not "
+                "tared, --tare ([target] tare = true in a study) subtracts it")
+        warnings.append(f"{label}: the force reads {offset:.4g} N before it rises ({share}): an untared "
+                        f"load cell, or a preload? {done}.")
+    warnings += _implausible(c, label, cp)
+    return cp, offset, c
+
+
+def _implausible(c: Curve, label: str, cp) -> list[str]:
+    """A line for a crushing displacement over :data:`PLAUSIBLE_DISPLACEMENT_M` or a load over
+    :data:`PLAUSIBLE_LOAD_N`, naming the column and unit the file gave."""
+    cols, units = c.metadata.get("columns") or {}, c.metadata.get("units") or {}
+    out = []
+    for role, value, limit, text, flag in (
+            ("displacement", cp.displacement_m, PLAUSIBLE_DISPLACEMENT_M,
+             f"{cp.displacement_m * 1e3:.4g} mm", "--displacement-unit"),
+            ("force", cp.load_N, PLAUSIBLE_LOAD_N, f"{cp.load_N:.4g} N", "--force-unit")):
+        if value > limit:
+            what = "crushing displacement" if role == "displacement" else "crushing load"
+            col = f" (column '{cols[role]}', read in {units.get(role)})" if cols.get(role) else ""
+            bound = f"{limit * 1e3:g} mm" if role == "displacement" else f"{limit:g} N"
+            out.append(f"{label}: the {what} {text}{col} is implausibly large for a granule (over {bound}); "
+                       f"is the unit right? give the file's unit with {flag} ([target.reader] "
+                       f"{flag[2:].replace('-', '_')} in a study).")
+    return out

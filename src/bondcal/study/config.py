@@ -99,6 +99,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "noise_factor": Key("float", 5.0, "a rise or drop counts when it exceeds this many noise floors", "", lo=0, lo_closed=False, hi=1e3, hi_closed=True),
         "sustain_samples": _positive_int(3, "samples a rise or drop must hold to count"),
         "toe_compensation": Key("bool", False, "measure travel from where the straight part of the loading curve meets zero force (ASTM D695), not from first contact"),
+        "tare": Key("bool", False, "subtract each curve's force before it rises, as a tester's tare does (an untared load cell; off: a preload may be deliberate; an offset is warned of either way)", hash_default=False),
         "reader": Key("table", {}, "options of the curve reader (columns, units, delimiter...): see docs/targets.md"),
         "features": Key("list[str]", list(RESPONSES), "curve features the calibration fits (docs/features.md); beyond the crushing point they need curves", hash_default=False),
     },

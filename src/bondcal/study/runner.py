@@ -137,11 +137,15 @@ class Study:
                 forced = first_forced is not None and i >= first_forced
                 if not forced and self._done(stage.name).get("inputs_hash") == hashes[stage.name]:
                     summary["stages"][stage.name] = "skipped"
+                    if stage.check is not None:
+                        stage.check(self.config, results.get(stage.name))
                     continue
                 if first_forced is not None and i < first_forced:
                     raise ConfigError(f"--from {from_}: stage '{stage.name}' before it is not done (or its inputs "
                                       f"changed); run without --from first.")
                 summary["stages"][stage.name] = self._run_stage(stage, hashes[stage.name], results, campaigns)
+                if stage.check is not None and summary["stages"][stage.name] == "done":
+                    stage.check(self.config, results.get(stage.name))
             summary["wall_s"] = time.perf_counter() - t0
             self.log("run-end", wall_s=summary["wall_s"], stages=summary["stages"])
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM as the CLI raises it

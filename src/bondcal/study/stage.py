@@ -118,6 +118,9 @@ class Stage:
     doc: str = field(default="", compare=False)
     sections: tuple[ReportSection, ...] = field(default=(), compare=False)
     needs_all: bool = False
+    #: ``check(config, outcome)``: raises when the stage's outcome (run now, or stored and skipped)
+    #: does not fit the config's parts it does not read (the targets stage: the granule's height).
+    check: Callable[["StudyConfig", Any], None] | None = field(default=None, compare=False)
 
     def is_used(self, config: "StudyConfig") -> bool:
         """Whether the study's method runs this stage (always, without ``used``)."""

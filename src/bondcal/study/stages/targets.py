@@ -211,23 +211,26 @@ def _curves(arrays: dict[str, np.ndarray]) -> "list[Curve]":
 def run(ctx: "StageContext") -> TargetsOutcome:
     c = ctx.config
     if c.series:
-        result = combine({s.name: measure(s.config, f"[target.series] {s.name} curves") for s in c.series})
+        result = combine({s.name: measure(s.config, f"[target.series] {s.name} curves", ctx.tell)
+                          for s in c.series})
     else:
         values = c.target_values()
         if values is not None:
             result = TargetsOutcome(dict(zip(RESPONSE_NAMES, values)), "values")
         else:
-            result = measure(c, "[target] curves")
+            result = measure(c, "[target] curves", ctx.tell)
     result.save(ctx.folder)
     return result
 
 
-def measure(c, what: str) -> TargetsOutcome:
+def measure(c, what: str, tell=None) -> TargetsOutcome:
     """The targets found on the tester curves of ``c`` (a config or config view with
-    ``[target]``); ``what`` names the curves in messages (``"[target] curves"``)."""
+    ``[target]``); ``what`` names the curves in messages (``"[target] curves"``); ``tell(line)``
+    gets each of the detector's warnings (an offset before contact, an implausible point)."""
     from ...core.errors import InputFileError
     from ...core.results import implausible_crushing
     from ...experiment import compute_targets, read_curves
+    from ...experiment.targets import tared_curves
 
     tc = c["target"]
     paths = c.curve_paths()
@@ -236,7 +239,12 @@ def measure(c, what: str) -> TargetsOutcome:
     res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
                           noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
                           sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"],
-                          features=bool(more))
+                          features=bool(more), tare=tc["tare"])
+    from ...experiment.targets import warning_lines
+
+    for line in warning_lines(res.warnings, "targets.json lists them all") if tell is not None else ():
+        tell(f"{what}: {line}")
+    curves = tared_curves(curves, res)  # stored as measured: the report draws the points on them
     result = TargetsOutcome(
         {"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N}, "curves",
         std={"crushing_displacement_m": res.std_displacement_m, "crushing_load_N": res.std_load_N},
@@ -305,6 +313,35 @@ def table(folder: "StageFolder") -> "pd.DataFrame":
     return pd.DataFrame([TargetsOutcome.load(folder).values])
 
 
+def check_granule(config: "StudyConfig", outcome: TargetsOutcome | None) -> None:
+    """Refuse a crushing displacement measured on the curves that is not smaller than the granule's
+    height (``granule.diameter``, or ``axis_z`` of an ellipsoid, of the study's or the series'
+    model), naming the file and curve; run after the stage is done or skipped (the targets do not
+    depend on the model, so a model changed later is checked against the stored targets too).
+    Targets given as values are checked when the config is loaded."""
+    from ...core.errors import ConfigError
+    from ...core.results import granule_height
+
+    if outcome is None:
+        return
+    parts = ([(s.config, outcome.series.get(s.name), f"[target.series] {s.name} curves") for s in config.series]
+             if outcome.series else [(config, outcome, "[target] curves")])
+    for cfg, t, what in parts:
+        if t is None or t.source != "curves":
+            continue
+        key = "granule.axis_z" if cfg.model.get("granule.shape") == "ellipsoid" else "granule.diameter"
+        h = granule_height(cfg.model)
+        per = t.per_curve
+        rows = [] if per is None else [(f"{r.source}: curve '{r.name}'", float(r.crushing_displacement_m))
+                                       for r in per.itertuples(index=False)]
+        for where, d in [*rows, ("the mean", float(t.values["crushing_displacement_m"]))]:
+            if not d < h:
+                raise ConfigError(f"{cfg.path} {what}: {where}: the crushing displacement {d * 1e3:.4g} mm is not "
+                                  f"smaller than the granule's height, {key} = {h * 1e3:.4g} mm (a platen cannot "
+                                  f"travel further than the granule is tall); a file in mm read as m? give "
+                                  f"[target.reader] displacement_unit, or the granule's size in [model].")
+
+
 STAGE = Stage("targets", run=run, load=TargetsOutcome.load, config=("target", "series"), fingerprint=fingerprint,
-              table=table,
+              table=table, check=check_granule,
               doc="the crushing targets, from values or tester curves")
