@@ -141,3 +141,56 @@ def test_tare_flag_reaches_the_cli(tmp_path, capsys):
     d = json.loads(out.out)
     assert d["settings"]["tare"] is True and d["load_N"] == pytest.approx(c.crushing_load_N, abs=0.1)
     assert "warning" in out.err and "12" in out.err
+
+
+# --- thousands separators ------------------------------------------------------------------------
+
+def _grouped(v: float, dec: str) -> str:
+    """``v`` with two decimals and thousands separators, ``dec`` the decimal mark (1040.6 ->
+    '1.040,60' or '1,040.60')."""
+    text = f"{v:,.2f}"
+    return text if dec == "." else text.translate(str.maketrans(",.", ".,"))
+
+
+@pytest.mark.parametrize("sep, dec", [(";", ","), ("\t", ","), (";", "."), ("\t", "."), (",", ".")])
+def test_thousands_separators_are_read(tmp_path, curve, sep, dec):
+    f = curve.force_N * 25.0  # up to ~1.5 kN: every curve crosses 1,000
+    x = curve.displacement_m * 1e3
+    q = '"' if sep == "," else ""
+    rows = ["Displacement (mm)" + sep + "Force (N)"]
+    rows += [f"{x_:.5f}".replace(".", dec) + sep + q + _grouped(f_, dec) + q for x_, f_ in zip(x, f)]
+    (tmp_path / "g.csv").write_text("\n".join(rows) + "\n")
+    (c,) = read_curves(tmp_path / "g.csv")
+    assert any(abs(v) >= 1000 for v in f)
+    np.testing.assert_allclose(c.force_N, np.round(f, 2), atol=1e-9)
+    np.testing.assert_allclose(c.displacement_m, np.round(x, 5) * 1e-3, atol=1e-12)
+
+
+@pytest.mark.parametrize("sep", [";", "\t"])
+def test_a_grouped_column_takes_the_decimal_mark_of_the_file(tmp_path, sep):
+    """'1.234' in a file whose other cells have decimal commas is 1234, not 1.234 (and '1,234' in a
+    dot-decimal file likewise): read silently as 1.234 before."""
+    forces = [0, 1234, 2345, 1000]
+    p = tmp_path / "dc.csv"
+    dot_groups = ["0", "1.234", "2.345", "1.000"]  # decimal-comma locale: dots separate thousands
+    p.write_text("Weg (mm)" + sep + "Kraft (N)\n" + "".join(f"0,{k + 1}{sep}{v}\n" for k, v in enumerate(dot_groups)))
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.force_N, forces)
+    np.testing.assert_allclose(c.displacement_m, [1e-4, 2e-4, 3e-4, 4e-4])
+    p.write_text("Weg (mm)" + sep + "Kraft (N)\n" + "".join(f"0.{k + 1}{sep}{v:,d}\n" for k, v in enumerate(forces)))
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.force_N, forces)
+
+
+def test_an_ambiguous_grouped_column_is_refused_in_one_line(tmp_path):
+    from bondcal.core.errors import InputFileError
+
+    p = tmp_path / "amb.csv"
+    p.write_text("Weg (mm);Kraft (N)\n1;1,234\n2;2,345\n3;1,500\n")
+    with pytest.raises(InputFileError, match=r"row 2, column 2 .*'1,234' is 1.234 if ',' is the decimal mark, "
+                                             r"or 1234 if it separates thousands") as info:
+        read_curves(p)
+    assert "\n" not in str(info.value)
+    p.write_text("Weg (mm);Kraft (N)\n1;1.234\n2;2.345,5\n3;0,5\n")  # the column shows its comma: 1234
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.force_N, [1234, 2345.5, 0.5])

@@ -7,7 +7,7 @@ import re
 
 import numpy as np
 
-from .cells import _split_lines, _to_float
+from .cells import _split_lines, _to_float, decimal_mark
 from .names import _Column
 
 
@@ -23,6 +23,22 @@ def _padding_blows_up(lines: list[str], delimiter: str | None) -> bool:
     else:
         widths = [ln.count(delimiter) + 1 for ln in lines]
     return max(widths, default=0) * len(widths) > 2 * sum(widths) + 10_000
+
+
+_NUMBERISH = re.compile(r"[-+]?[\d.,]*\d[\d.,]*(?:[eE][-+]?\d+)?")
+
+
+def _file_mark(rows, delimiter) -> str | None:
+    """The one decimal mark that the cells of ``rows`` (lists of cells, or lines split at
+    ``delimiter``) show beyond doubt, or None (none, or both)."""
+    seen = set()
+    for row in rows:
+        cells = row if isinstance(row, list) else (
+            _NUMBERISH.findall(row) if delimiter is None else [c.strip().strip('"') for c in row.split(delimiter)])
+        seen.update(m for m in map(decimal_mark, cells) if m is not None)
+        if len(seen) > 1:
+            return None
+    return next(iter(seen), None)
 
 
 class _DataBlock:
@@ -49,8 +65,8 @@ class _DataBlock:
         sep = self._delimiter if self._delimiter is not None else r"\s+"
         if _padding_blows_up(lines, self._delimiter):
             return None  # split in Python: memory as the cells there are, not rows x widest
-        tail = lines[-50:]
-        decimal = "," if sep != "," and any(re.search(r"\d,\d", ln) for ln in tail) else "."
+        # a decimal comma only where a cell shows one beyond doubt: 1,234 may be a thousands separator
+        decimal = "," if sep != "," and _file_mark(lines[-50:], self._delimiter) == "," else "."
         try:
             frame = pd.read_csv(io.StringIO("\n".join(lines)), sep=sep, header=None,
                                 skip_blank_lines=False, decimal=decimal, engine="c",
@@ -60,6 +76,12 @@ class _DataBlock:
         if len(frame) != len(lines):
             return None
         return frame
+
+    def decimal_mark(self) -> str | None:
+        """The decimal mark the block's cells show (:func:`decimal_mark`), when they show one only."""
+        if not hasattr(self, "_mark"):
+            self._mark = _file_mark(self.rows(), None)
+        return self._mark
 
     def rows(self) -> list[list[str]]:
         if self._rows is None:
@@ -117,6 +139,6 @@ class _DataBlock:
                 return v
         rows = self.rows()
         cells = [rows[k][col.index] if col.index < len(rows[k]) else "" for k in idx]
-        return _to_float(cells, path, [self.start + int(k) for k in idx], col, role)
+        return _to_float(cells, path, [self.start + int(k) for k in idx], col, role, self.decimal_mark())
 
 

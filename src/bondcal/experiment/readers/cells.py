@@ -13,7 +13,30 @@ from ...core.errors import ConfigError, InputFileError
 from ...core.io import sniff_delimiter
 from .names import _Column, row_cell_text
 
-_NUMBER = re.compile(r"^[-+]?(\d+([.,]\d*)?|[.,]\d+)([eE][-+]?\d+)?$")
+_NUMBER = re.compile(r"^[-+]?(\d+([.,]\d*)?|[.,]\d+|[1-9]\d{0,2}([.,]\d{3})+([.,]\d*)?)([eE][-+]?\d+)?$")
+#: A number with thousands separators, by its separator: ``1,040.6`` or ``1,234`` (``,``), ``1.040,6``
+#: or ``1.234`` (``.``); the decimal mark is the other one. A group never starts with 0 (``0.001``).
+_GROUPED = {",": re.compile(r"^[-+]?[1-9]\d{0,2}(,\d{3})+(\.\d*)?([eE][-+]?\d+)?$"),
+            ".": re.compile(r"^[-+]?[1-9]\d{0,2}(\.\d{3})+(,\d*)?([eE][-+]?\d+)?$")}
+_OTHER_MARK = {",": ".", ".": ","}
+
+
+def decimal_mark(cell: str) -> str | None:
+    """The decimal mark a number cell shows beyond doubt: ``"0,45"`` and ``"1.040,6"`` a comma,
+    ``"0.45"``, ``"1,040.6"`` and ``"1,234,567"`` a dot; None for a cell without a mark (``"12"``) or
+    one that reads either way (``"1,234"``: 1.234 with a decimal comma, 1234 with a thousands
+    separator), and for text."""
+    if not _NUMBER.match(cell):
+        return None
+    comma, dot = "," in cell, "." in cell
+    if comma and dot:
+        return "," if cell.rfind(",") > cell.rfind(".") else "."
+    for mark, there in ((",", comma), (".", dot)):
+        if there:
+            if cell.count(mark) > 1:
+                return _OTHER_MARK[mark]  # 1,234,567: only a thousands separator repeats
+            return None if _GROUPED[mark].match(cell) else mark
+    return None
 
 
 def _is_number(cell: str) -> bool:
@@ -229,13 +252,34 @@ def _data_like(row: list[str]) -> bool:
 
 
 
-def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: str) -> np.ndarray:
+def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: str,
+              file_mark: str | None = None) -> np.ndarray:
     """Convert a column of cells to floats; errors name row, column and value.
 
     A cell must be a finite number: empty cells, text, ``nan``/``inf`` and numbers beyond the
-    float range (``1e400``, which would be read as infinity) are refused.
+    float range (``1e400``, which would be read as infinity) are refused. Decimal commas are
+    read, and thousands separators (``1.040,6``, ``1,040.6``, ``1,234,567``) where the column's
+    cells show its decimal mark (:func:`decimal_mark`), else where the file's other cells do
+    (``file_mark``); a cell that reads either way (``1,234``) in a column and file that show none
+    is refused, never guessed.
     """
     arr = np.asarray(cells, dtype=str)
+    marks = {m for m in map(decimal_mark, cells) if m is not None}
+    dec = next(iter(marks)) if len(marks) == 1 else (file_mark if not marks else None)
+    seps = [_OTHER_MARK[dec]] if dec else [",", "."]
+    grouped = [any(_GROUPED[g].match(c) for g in seps) for c in cells]
+    if dec is not None and any(grouped):  # drop the separators of the grouped cells only
+        arr = np.array([c.replace(seps[0], "") if g else c for c, g in zip(cells, grouped)], dtype=str)
+    elif any(grouped):
+        k = grouped.index(True)
+        c = cells[k]
+        why = ("its cells show both marks" if marks else "no cell of the column or the file shows which mark is "
+               "the decimal one")
+        g = "," if _GROUPED[","].match(c) else "."
+        raise InputFileError(f"{path}, row {rows_no[k] + 1}, column {col.index + 1} ('{row_cell_text(col)}', the "
+                             f"{role}): '{c}' is {c.replace(g, '.')} if '{g}' is the decimal mark, or "
+                             f"{c.replace(g, '')} if it separates thousands, and {why}; export the numbers with "
+                             f"a decimal part or without thousands separators.")
     if (np.char.find(arr, ",") >= 0).any():  # decimal commas, wherever they are (not only at the ends)
         arr = np.char.replace(arr, ",", ".")
     try:
@@ -244,15 +288,17 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
         out = None
     if out is not None and np.isfinite(out).all():
         return out
-    for k, c in zip(rows_no, cells):
-        if not _is_number(c) or c.lower() in ("nan", "inf", "-inf"):
+    for k, c, a in zip(rows_no, cells, arr):
+        try:
+            v = float(a) if _is_number(c) and c.lower() not in ("nan", "inf", "-inf") else None
+        except ValueError:  # 1.2.3
+            v = None
+        if v is None:
             what = "an empty cell" if not c else f"'{c}' is not a number"
-        elif not math.isfinite(float(c.replace(",", "."))):  # 1e400: overflows to inf
+        elif not math.isfinite(v):  # 1e400: overflows to inf
             what = f"'{c}' is beyond the range of a number (about ±1.8e308)"
         else:
             continue
         raise InputFileError(f"{path}, row {k + 1}, column {col.index + 1} "
                              f"('{row_cell_text(col)}', the {role}): {what}.")
     raise AssertionError("a cell failed to convert but looks numeric")
-
-
