@@ -194,3 +194,43 @@ def test_an_ambiguous_grouped_column_is_refused_in_one_line(tmp_path):
     p.write_text("Weg (mm);Kraft (N)\n1;1.234\n2;2.345,5\n3;0,5\n")  # the column shows its comma: 1234
     (c,) = read_curves(p)
     np.testing.assert_allclose(c.force_N, [1234, 2345.5, 0.5])
+
+
+# --- found by the sweep --------------------------------------------------------------------------
+
+def test_a_file_name_too_long_is_one_line(tmp_path, capsys, monkeypatch):
+    """Python 3.11's Path.is_dir raises ENAMETOOLONG: it was an OSError traceback."""
+    from bondcal.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    name = "M" * 300 + ".csv"
+    assert main(["target", name]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "cannot read the tester curve file" in err and "Traceback" not in err
+
+
+def test_a_long_file_name_in_a_study_is_one_line(tmp_path, capsys):
+    from bondcal.cli import main
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    text = cfg.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("curves = "))
+    cfg.write_text(text.replace(line, f'curves = ["{"M" * 300}.csv"]'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "File name too long" in err
+
+
+def test_a_results_summary_table_says_so(tmp_path):
+    from bondcal.core.errors import InputFileError
+    from bondcal.experiment import compute_targets
+
+    p = tmp_path / "summary.csv"
+    p.write_text("Specimen,Max Force (N),Displacement at Max Force (mm)\n1,58.2,0.45\n2,57.1,0.44\n")
+    with pytest.raises(InputFileError, match=r"column 3 \('Displacement at Max Force \(mm\)'\) names both .*results "
+                                             r"table"):
+        read_curves(p)
+    p.write_text("Specimen,Max Force (N),Extension at break (mm)\n1,58.2,0.45\n2,57.1,0.44\n")
+    with pytest.raises(InputFileError, match=r"curve '1': no crushing point: .*only 1 samples: a results table"):
+        compute_targets(read_curves(p))

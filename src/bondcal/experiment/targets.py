@@ -40,6 +40,8 @@ PLAUSIBLE_LOAD_N = 1e4
 #: A force before first contact beyond this fraction of the loading (peak minus it) is an untared
 #: load cell (or a deliberate preload): ``compute_targets`` warns, and ``tare`` subtracts it.
 OFFSET_FRACTION = 0.05
+#: Samples below which a curve without a crushing point is more likely a results table's column.
+MIN_CURVE_SAMPLES = 10
 #: Samples before first contact needed to measure the pre-contact baseline.
 OFFSET_SAMPLES = 5
 #: Columns of :attr:`TargetResult.features`.
@@ -466,7 +468,8 @@ def _detect(c: Curve, label: str, detector: dict):
     cp = detect_crushing(c.displacement_m, c.force_N, source=label, **detector)
     if not cp.found:
         hint = ("" if "several specimens" in cp.reason
-                else "; check the curve or change --drop-fraction / --contact-threshold")
+                else f"; the curve has only {len(c)} samples: a results table (one row per specimen) is not the raw data"
+                if len(c) < MIN_CURVE_SAMPLES else "; check the curve or change --drop-fraction / --contact-threshold")
         raise InputFileError(f"{label}: no crushing point: {cp.reason}{hint}.")
     why = implausible_crushing(cp.displacement_m, cp.load_N)
     if why and cp.peak_index > cp.contact_index:  # a file in mm whose header says m, 1e300...

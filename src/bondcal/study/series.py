@@ -203,26 +203,31 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
     (:func:`bondcal.core.io.read_regular_file`) says what it is, in one line.
     ``what`` names the curves in messages (``"[target] curves"``, ``"[target.series] small curves"``).
     """
-    from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, glob_matches
+    from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, glob_matches, path_is
 
     out: list[Path] = []
     for pattern in cfg.sections["target"]["curves"] or []:
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
-        if not base.exists() and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
+        if not path_is(base, "exists") and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
             found = glob_matches(base)
             if not found:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
             out.extend(found)
-        elif base.is_dir():
+        elif path_is(base, "is_dir"):
             files = folder_curve_files(base)
             if not files:
                 raise ConfigError(f"{cfg.path}: {what} folder {pattern!r} holds no curve files "
                                   f"({', '.join(CURVE_SUFFIXES)}).")
             out.extend(files)
         else:
-            if not base.exists():
-                raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).")
+            if not path_is(base, "exists"):
+                try:
+                    base.stat()
+                except FileNotFoundError:
+                    raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).") from None
+                except OSError as exc:
+                    raise ConfigError(f"{cfg.path}: {what} file {pattern!r}: {exc.strerror or exc}.") from None
             out.append(base)
     return out
 

@@ -53,7 +53,7 @@ from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
            "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files",
-           "glob_matches", "hidden"]
+           "glob_matches", "hidden", "path_is"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
@@ -92,6 +92,16 @@ def glob_matches(pattern: Path) -> list[Path]:
             if keep_hidden or not hidden(f)]
 
 
+def path_is(p: Path, test: str) -> bool:
+    """``p.is_dir()`` or ``p.exists()`` (``test``), False where the path cannot even be looked at:
+    Python 3.11 raises for a name longer than the file system allows (``OSError: [Errno 36] File
+    name too long``, a traceback); the reader then says what is wrong with it, in one line."""
+    try:
+        return bool(getattr(Path(p), test)())
+    except OSError:
+        return False
+
+
 def _expand(paths) -> list[Path]:
     """Files, folders (their curve files) and glob patterns (a folder they match is taken as a
     folder, as the shell's expansion of the same pattern would give it)."""
@@ -100,13 +110,13 @@ def _expand(paths) -> list[Path]:
     out: list[Path] = []
     for p in paths:
         p = Path(p)
-        if p.is_dir():
+        if path_is(p, "is_dir"):
             files = folder_curve_files(p)
             if not files:
                 raise InputFileError(f"{p}: the folder holds no curve files "
                                      f"({', '.join(CURVE_SUFFIXES)}).")
             out += files
-        elif not p.exists() and any(ch in str(p) for ch in "*?["):
+        elif not path_is(p, "exists") and any(ch in str(p) for ch in "*?["):
             found = glob_matches(p)
             if not found:
                 raise InputFileError(f"{p}: no file matches this pattern.")

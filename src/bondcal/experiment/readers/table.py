@@ -423,6 +423,13 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
                             opts.displacement_column)
     if not force_cols:
         raise _column_error(path, row_no, "force", cols, "--force-column", opts.force_column)
+    both = [c for c in disp_cols if c in force_cols and dpos is None and fpos is None]
+    if both and opts.displacement_column is None and opts.force_column is None:
+        c = both[0]
+        raise InputFileError(f"{path}, row {row_no}: column {c.index + 1} ('{row_cell_text(c)}') names both a "
+                             f"displacement and a force: a results table (one row per specimen, 'Displacement at "
+                             f"Max Force')? bondcal reads the raw data export (one row per sample); or name the "
+                             f"columns with --displacement-column and --force-column.")
     used = {c.index for c in disp_cols + force_cols}
     time_cols = _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
     spec_col = None
