@@ -29,6 +29,7 @@ from .names import (
     _TIME_WORDS,
     FORCE_UNIT_NAMES,
     FORCE_UNITS,
+    LENGTH_UNIT_NAMES,
     LENGTH_UNITS,
     TIME_UNITS,
     _Column,
@@ -422,6 +423,13 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
                             opts.displacement_column)
     if not force_cols:
         raise _column_error(path, row_no, "force", cols, "--force-column", opts.force_column)
+    both = [c for c in disp_cols if c in force_cols and dpos is None and fpos is None]
+    if both and opts.displacement_column is None and opts.force_column is None:
+        c = both[0]
+        raise InputFileError(f"{path}, row {row_no}: column {c.index + 1} ('{row_cell_text(c)}') names both a "
+                             f"displacement and a force: a results table (one row per specimen, 'Displacement at "
+                             f"Max Force')? bondcal reads the raw data export (one row per sample); or name the "
+                             f"columns with --displacement-column and --force-column.")
     used = {c.index for c in disp_cols + force_cols}
     time_cols = _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
     spec_col = None
@@ -570,7 +578,7 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     dscale = _scale(dunit, LENGTH_UNITS)
     fscale = _scale(funit, FORCE_UNITS)
     for role, unit, scale, c, flag, known in (
-            ("displacement", dunit, dscale, dc, "--displacement-unit", "m, mm, cm, um, in"),
+            ("displacement", dunit, dscale, dc, "--displacement-unit", LENGTH_UNIT_NAMES),
             ("force", funit, fscale, fc, "--force-unit", FORCE_UNIT_NAMES)):
         if scale is None:
             if unit is None:
