@@ -490,3 +490,79 @@ def test_results_table_delimiter_is_the_one_every_line_has(tmp_path, delim):
     got = read_results_table(_write(tmp_path / "r.txt", "\n".join(delim.join(r) for r in rows) + "\n"), _points())
     assert got["screening-001"].crushing_displacement_m == pytest.approx(0.45e-3)
     assert got["screening-002"].crushing_load_N == pytest.approx(60.0)
+
+
+def _filled_template(d, path, load=lambda rid, r: 300 * r, disp=lambda rid, r: 2 * r, rows=None, factors=True):
+    """DIR/external/screening/results.csv (export-design's template) filled in mm and N; the
+    radius (mm) of each run sets its values. ``factors=False`` drops the factor columns."""
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    table = list(csv.reader((d / "external" / "screening" / "results.csv").open()))
+    col = table[0].index("bond.radius")
+    body = [r for r in table[2:] if rows is None or r[0] in rows]
+    for r in body:
+        rad = float(r[col])
+        r[1], r[2] = f"{disp(r[0], rad):.6g}", f"{load(r[0], rad):.6g}"
+    out = [r if factors else r[:5] for r in table[:2] + body]
+    with path.open("w", newline="") as fh:
+        csv.writer(fh).writerows(out)
+    return path
+
+
+@pytest.mark.parametrize("slip,column,hint", [
+    ("load", "crushing load", "values in kN written as N?"),
+    ("disp", "crushing displacement", "values in m written as mm?"),
+])
+def test_a_column_orders_of_magnitude_from_the_target_is_a_unit_slip(external_study, capsys, slip, column, hint):
+    """kN typed into an N column (0.06 for 60 N), or m into a mm column, passed the 1e7 N bound and
+    went into the ANOVA; now refused, naming the file, the column and the likely slip."""
+    d = external_study
+    kw = {"load": lambda rid, r: 0.3 * r} if slip == "load" else {"disp": lambda rid, r: 2e-3 * r}
+    table = _filled_template(d, d / "slip.csv", **kw)
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "slip.csv" in err and f"column {column}" in err and hint in err
+    assert _counts(d) == {"pending": 12}
+    assert main(["import-results", str(d), str(table), "--no-magnitude-check"]) == 0
+    assert _counts(d) == {"ok": 12}
+
+
+def test_one_slipped_row_among_plausible_ones_is_named(external_study, capsys):
+    d = external_study
+    table = _filled_template(d, d / "row.csv", load=lambda rid, r: 300 * r / (1000 if rid == "screening-004" else 1))
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 2
+    err = capsys.readouterr().err
+    assert "row.csv: run screening-004: crushing load" in err and "kN written as N" in err
+    assert _counts(d) == {"pending": 12}
+
+
+def test_values_far_from_the_target_but_like_the_stored_runs_are_imported(external_study, capsys):
+    """A model whose loads are all far below the target is a real (out-of-reach) study, not a
+    slip: the rest of its runs, alike the stored ones, are imported without the flag."""
+    d = external_study
+    ids = [f"screening-{i:03d}" for i in range(1, 13)]
+    low = {"load": lambda rid, r: 0.3 * r}
+    first = _filled_template(d, d / "first.csv", rows=ids[:11], **low)
+    assert main(["import-results", str(d), str(first), "--no-magnitude-check"]) == 0
+    last = _filled_template(d, d / "last.csv", rows=ids[11:], **low)
+    assert main(["import-results", str(d), str(last)]) == 0
+    assert _counts(d) == {"ok": 12}
+
+
+def test_a_table_without_factor_columns_is_imported_with_a_warning(external_study, capsys):
+    """The older template (run_id and the responses only) cannot be checked against the design:
+    it is imported, with one warning line saying so; the template with its factor columns is not."""
+    d = external_study
+    bare = _filled_template(d, d / "bare.csv", factors=False, rows=["screening-001", "screening-002"])
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(bare)]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bondcal import-results: warning:") and "\n" not in err
+    assert "bare.csv: screening-001, screening-002" in err and "bond.radius" in err
+    assert "could not be checked against the design" in err
+    full = _filled_template(d, d / "full.csv")
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(full)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert _counts(d) == {"ok": 12}

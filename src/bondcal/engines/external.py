@@ -112,7 +112,7 @@ class ExternalEngine:
             f"back with 'bondcal import-results DIR FILES...'.")
 
     def read_files(self, files: Sequence[str | Path], points: Mapping[str, Mapping[str, Any]], model: Mapping[str, Any],
-                   *, allow_no_crush: bool = False) -> dict[str, RunResult]:
+                   *, allow_no_crush: bool = False, warnings: list[str] | None = None) -> dict[str, RunResult]:
         """Read results tables and force exports for the given runs; all files or nothing.
 
         Parameters
@@ -125,6 +125,9 @@ class ExternalEngine:
         model : dict
             The base model: ``loading.platen_speed`` and ``loading.drop_fraction`` are used for
             force exports.
+        warnings : list, optional
+            Gets a line for each results table whose rows could not be checked against the
+            design's factor values (:func:`read_results_table`).
 
         Returns
         -------
@@ -142,7 +145,7 @@ class ExternalEngine:
         for f in files:
             f = Path(f)
             if is_results_table(f):
-                got = read_results_table(f, points, units=self.units, delimiter=self.delimiter)
+                got = read_results_table(f, points, units=self.units, delimiter=self.delimiter, warnings=warnings)
             else:
                 rid = run_id_of_file(f, ids)
                 params = {**model, **points[rid]}  # a factor may be the platen speed itself
@@ -153,6 +156,9 @@ class ExternalEngine:
                                               drop_fraction=float(params.get("loading.drop_fraction", 0.3)),
                                               contact_threshold_N=self.contact_threshold_N, source=str(f),
                                               run_id=rid, allow_no_crush=allow_no_crush)}
+                travel_unit = self.column_units["position"] if self.columns["position"] is not None else "m"
+                got[rid].diagnostics.setdefault("units", {"crushing_displacement_m": travel_unit,
+                                                          "crushing_load_N": self.column_units["force"]})
             for rid, res in got.items():
                 if rid in out:
                     raise InputFileError(f"{f}: run {rid} is also in {origin[rid]}; give each run once.")

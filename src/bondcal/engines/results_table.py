@@ -93,6 +93,7 @@ def read_results_table(
     units: Mapping[str, str] | None = None,
     delimiter: str | None = None,
     rel_tol: float = 1e-6,
+    warnings: list[str] | None = None,
 ) -> dict[str, RunResult]:
     """Read a table of crushing values per run id (see the module docstring for the format).
 
@@ -108,6 +109,10 @@ def read_results_table(
         (``crushing_displacement``, ``crushing_load``) or factor key.
     delimiter : str, optional
         Detected from the header line when not given.
+    warnings : list, optional
+        Gets one line when rows could not be checked against the design: the table has no
+        column (or only empty cells) for some of the design's factors, as the older template and
+        a hand-typed ``run_id, Y1, Y2`` sheet have.
 
     Returns
     -------
@@ -143,10 +148,23 @@ def read_results_table(
     cols = _table_columns(path, header_line, header, run_col, row_units, units)
     results: dict[str, RunResult] = {}
     seen: dict[str, int] = {}
+    unchecked: dict[str, set[str]] = {}
     for line, row in body:
-        rid, res = _table_row(cols, path, line, row, points, seen, rel_tol)
+        rid, res = _table_row(cols, path, line, row, points, seen, rel_tol, unchecked)
         results[rid] = res
+    if unchecked and warnings is not None:
+        warnings.append(_unchecked_line(path, unchecked, len(results)))
     return results
+
+
+def _unchecked_line(path: Path, unchecked: dict[str, set[str]], n_rows: int) -> str:
+    """The warning for rows whose factor values the table does not give (nothing to compare)."""
+    keys = sorted({k for ks in unchecked.values() for k in ks})
+    rows = sorted(unchecked)
+    shown = ", ".join(rows[:5]) + (f" ... ({len(rows)} of {n_rows} rows)" if len(rows) > 5 else "")
+    return (f"{path}: {shown}: no value for {', '.join(keys)}, so these rows could not be checked against the "
+            f"design's factor values (a file filled for another design would pass); fill results.csv from "
+            f"`bondcal export-design`, which carries the factor columns, or copy them from design.csv.")
 
 
 @dataclass
@@ -160,6 +178,8 @@ class _TableColumns:
     message_col: int | None
     responses: dict[str, tuple[int, float]]
     factors: dict[str, tuple[int, float]]
+    #: response key (``crushing_load_N``) -> the unit the file gave it in
+    units: dict[str, str]
 
 
 def _table_columns(path: Path, header_line: int, header: list[str], run_col: int, row_units: list[str] | None,
@@ -178,6 +198,7 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
 
     # response columns and their SI factors
     resp_cols: dict[str, tuple[int, float]] = {}
+    resp_units: dict[str, str] = {}
     factor_cols: dict[str, tuple[int, float]] = {}
     status_col = lower.index("status") if "status" in lower else None
     message_col = lower.index("message") if "message" in lower else None
@@ -193,6 +214,7 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
                     f"{path}: column '{name}' has no unit; add a 'unit' row under the header, "
                     f"write '{name} ({DISPLAY_UNITS[resp]})', or use '{_RESPONSE_KEY[resp]}' for SI.")
             resp_cols[resp] = (col, si_factor(u, _RESPONSE_SI[resp], f"column '{name}' of {path}"))
+            resp_units[_RESPONSE_KEY[resp]] = u.strip()
         elif name in PARAMETERS and PARAMETERS[name].kind != "str":
             u = unit_of(col, name, None) or PARAMETERS[name].unit
             factor_cols[name] = (col, si_factor(u, PARAMETERS[name].unit, f"column '{name}' of {path}"))
@@ -200,12 +222,13 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
     if missing:
         raise InputFileError(f"{path}, line {header_line}: no column for {' and '.join(missing)} "
                              f"(expected crushing_displacement and crushing_load, or Y1 and Y2).")
-    return _TableColumns(list(header), run_col, status_col, message_col, resp_cols, factor_cols)
+    return _TableColumns(list(header), run_col, status_col, message_col, resp_cols, factor_cols, resp_units)
 
 
 def _table_row(cols: _TableColumns, path: Path, line: int, row: list[str], points, seen: dict[str, int],
-               rel_tol: float) -> tuple[str, RunResult]:
-    """The run id and RunResult of one row (its factor values checked against the design)."""
+               rel_tol: float, unchecked: dict[str, set[str]] | None = None) -> tuple[str, RunResult]:
+    """The run id and RunResult of one row (its factor values checked against the design; the
+    design's factors the row gives no value for go into ``unchecked[run id]``)."""
     header = cols.header
     row = row + [""] * (len(header) - len(row))
     rid = row[cols.run_col]
@@ -223,6 +246,9 @@ def _table_row(cols: _TableColumns, path: Path, line: int, row: list[str], point
         raise InputFileError(f"{path}, line {line}, run {rid}: unknown status {row[status_col]!r}; "
                              f"valid: {', '.join(RUN_STATUSES)}.")
     point = dict(points[rid])
+    missing = {k for k in point if k not in cols.factors or not row[cols.factors[k][0]]}
+    if missing and unchecked is not None:
+        unchecked[rid] = missing
     for key, (col, factor) in cols.factors.items():
         if key in point and row[col]:
             v = _number(row[col], path, line, rid, key) * factor
@@ -247,7 +273,7 @@ def _table_row(cols: _TableColumns, path: Path, line: int, row: list[str], point
                                  f"number. Got {raw!r} instead.")
         values[_RESPONSE_KEY[resp]] = v
     return rid, RunResult(point=point, status="ok", message="", **values,
-                          diagnostics={"engine": "external", "source": str(path)})
+                          diagnostics={"engine": "external", "source": str(path), "units": dict(cols.units)})
 
 
 def _number(raw: str, path: Path, line: int, rid: str, column: str) -> float:
