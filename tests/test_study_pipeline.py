@@ -118,6 +118,43 @@ def test_failed_runs_stop_the_anova_and_are_retried_only_when_asked(tmp_path, ca
     assert (after.loc[failed, "attempts"] == 2).all() and (after.loc[~failed, "attempts"] == 1).all()
 
 
+def _fail_run(d, run_id, message="node crashed"):
+    """Store ``run_id`` as a failed run (as an engine's failure is stored: no responses, no curve)."""
+    con = sqlite3.connect(d / "store.sqlite")
+    try:
+        with con:
+            con.execute("UPDATE runs SET status='failed', message=?, crushing_displacement_m=NULL, "
+                        "crushing_load_N=NULL, curve=NULL WHERE run_key=(SELECT run_key FROM plan WHERE run_id=?)",
+                        (message, run_id))
+    finally:
+        con.close()
+
+
+def test_retry_failed_retries_the_failed_runs_of_a_done_stage(tmp_path, capsys):
+    """A done stage was skipped before its campaign, so --retry-failed retried none of its failed
+    runs: the factorial (and the surrogate trained on it) stayed computed without factorial-005."""
+    p = write_study(tmp_path)
+    assert main(["run", str(p), "--until", "surrogate", "--no-progress"]) == 0
+    _fail_run(tmp_path, "factorial-005")
+    assert main(["run", str(p), "--from", "factorial", "--until", "surrogate", "--no-progress"]) == 0
+    assert _results(tmp_path).set_index("run_id").loc["factorial-005", "status"] == "failed"
+    before = _runs_table(tmp_path).set_index("run_key")
+    surrogate_done = tmp_path / "stages/surrogate/done.json"
+    capsys.readouterr()
+    assert main(["run", str(p), "--until", "factorial", "--retry-failed", "--no-progress"]) == 0
+    after = _runs_table(tmp_path).set_index("run_key")
+    retried = before["status"] == "failed"
+    assert retried.sum() == 1 and (after.loc[retried, "status"] == "ok").all()
+    assert (after.loc[retried, "attempts"] == 2).all()
+    # no ok run is lost or simulated again
+    pd.testing.assert_frame_equal(after.loc[~retried], before.loc[~retried])
+    assert _results(tmp_path).set_index("run_id").loc["factorial-005", "status"] == "ok"
+    assert not surrogate_done.exists()  # trained on the factorial without that run: computed again
+    assert "stage(s) factorial, surrogate were computed with runs that failed" in capsys.readouterr().err
+    assert main(["run", str(p), "--until", "surrogate", "--no-progress"]) == 0
+    assert surrogate_done.is_file()
+
+
 def test_external_engine_leaves_runs_pending(tmp_path, capsys):
     from bondcal.engines.base import RunResult
 
@@ -350,3 +387,57 @@ def test_target_path_method(tmp_path):
     dec = json.loads((tmp_path / "stages/ascent/decision.json").read_text())
     assert dec["decision"] == "factorial_range" and dec["automatic"] is True
     assert steps["step"].iloc[int(err.argmin())] == dec["best_step"]
+
+
+def _external_until_factorial(d, capsys, fail=()):
+    """An external-engine study run until the factorial, each stage's runs computed by the analytic
+    engine and imported; the runs in ``fail`` are imported as failed."""
+    import csv
+
+    from bondcal.core.parameters import resolve
+    from bondcal.engines.analytic import AnalyticEngine
+
+    p = write_study(d)
+    p.write_text(p.read_text().replace('name = "analytic"', 'name = "external"'))
+    engine, model = AnalyticEngine(), resolve({})
+    capsys.readouterr()
+    while main(["run", str(p), "--until", "factorial", "--no-progress"]) == 3:
+        stage = re.search(r"stage '(\w+)'", capsys.readouterr().err).group(1)
+        assert main(["export-design", str(d), "--stage", stage]) == 0
+        rows = list(csv.reader((d / "external" / stage / "design.csv").open()))
+        header, units, body = rows[0], rows[1], rows[2:]
+        points = [{k: float(v) * (1e-3 if u == "mm" else 1.0) for k, u, v in zip(header[1:], units[1:], r[1:])}
+                  for r in body]
+        table = d / f"{stage}.csv"
+        table.write_text("run_id,crushing_displacement,crushing_load,status\nunit,m,N,\n" + "".join(
+            f"{r[0]},,,failed\n" if r[0] in fail else f"{r[0]},{x.crushing_displacement_m!r},{x.crushing_load_N!r},\n"
+            for r, x in zip(body, engine.evaluate(model, points))))
+        assert main(["import-results", str(d), str(table)]) == 0
+    assert (d / "stages/factorial/done.json").is_file()
+    return p, table
+
+
+def test_importing_a_failed_runs_retry_computes_its_done_stage_again(tmp_path, capsys):
+    """import-results of a failed run's retry (export-design --retry-failed) into a done stage:
+    the stage stayed done without it, as it did for --overwrite of an ok run."""
+    p, table = _external_until_factorial(tmp_path, capsys, fail=("factorial-002",))
+    assert _results(tmp_path).set_index("run_id").loc["factorial-002", "status"] == "failed"
+    assert main(["export-design", str(tmp_path), "--stage", "factorial", "--retry-failed"]) == 0
+    text = table.read_text().splitlines()  # the retry in the other program gives factorial-003's values
+    good = next(ln for ln in text if ln.startswith("factorial-003,"))
+    table.write_text("\n".join(text[:2] + [good.replace("factorial-003", "factorial-002")]) + "\n")
+    capsys.readouterr()
+    assert main(["import-results", str(tmp_path), str(table)]) == 0
+    assert "stage(s) factorial were computed from the replaced run(s)" in capsys.readouterr().err
+    assert not (tmp_path / "stages/factorial/done.json").exists()
+    assert main(["run", str(p), "--until", "factorial", "--no-progress"]) == 0
+    assert _results(tmp_path).set_index("run_id").loc["factorial-002", "status"] == "ok"
+
+
+def test_retry_failed_on_the_external_engine_asks_for_the_failed_runs_of_a_done_stage(tmp_path, capsys):
+    p, _ = _external_until_factorial(tmp_path, capsys, fail=("factorial-002",))
+    capsys.readouterr()
+    assert main(["run", str(p), "--until", "factorial", "--retry-failed", "--no-progress"]) == 3
+    assert "stage 'factorial': 1 run(s) pending" in capsys.readouterr().err
+    assert not (tmp_path / "stages/factorial/done.json").exists()
+    assert (tmp_path / "stages/ascent/done.json").is_file()

@@ -66,7 +66,9 @@ def run(args) -> int:
                                      f"imported (--overwrite replaces it).")
         for rid in same:
             del results[rid]
-        replaced = {planned[rid].stage for rid, res in results.items() if planned[rid].status == "ok"
+        # a finished run given other values (an ok one with --overwrite, or a failed one retried
+        # elsewhere): the stages computed from it are computed again
+        replaced = {planned[rid].stage for rid, res in results.items() if planned[rid].status != "pending"
                     and not _same(store.result(planned[rid].run_key, curves=False), res)}
         # one transaction for all: an interrupted import stores nothing, and a rerun imports each run once
         store.import_results([(rid, res, str(res.diagnostics.get("source", ""))) for rid, res in results.items()],

@@ -111,7 +111,7 @@ class Study:
         ex_name = config_mod.parse_executor(executor) if executor else self.config["executor"]["name"]
         hashes = self._hashes()
         t0 = time.perf_counter()
-        summary: dict[str, Any] = {"stages": {}}
+
         # stages that run anyway (forced by --from, or their inputs changed) do not show old results
         redo = {s.name for i, s in enumerate(self.pipeline) if (first_forced is not None and i >= first_forced)
                 or self._done(s.name).get("inputs_hash") != hashes[s.name]}
@@ -119,6 +119,11 @@ class Study:
         store = Store.open(self.dir)
         try:
             self.check_store_kept(store, redo)
+            summary: dict[str, Any] = {"stages": {}}
+            marked = self._undo_for_retry(store, hashes, last) if retry_failed else []
+            summary["marked_for_retry"] = marked
+            if marked and first_forced is not None:  # --from a later stage: start at the first marked one
+                first_forced = min(first_forced, self.stages.index(marked[0]))
         except BaseException:
             store.close()
             raise
@@ -153,6 +158,41 @@ class Study:
             finally:
                 store.close()
         return summary
+
+    def _undo_for_retry(self, store: Store, hashes: dict[str, str], last: int) -> list[str]:
+        """Mark not done the first done stage (up to ``last``) with runs stored failed, unstable or
+        no-crush, and every stage after it, so that ``--retry-failed`` simulates those runs again
+        and the stages computed from them are computed again; return the stages marked.
+
+        A done stage was skipped before its campaign asked for the runs, so ``--retry-failed``
+        retried nothing in it. Its ``ok`` runs stay stored and are reused.
+        """
+        from .series import split_label
+
+        names = list(self.stages)
+        bad = {split_label(label)[0] for label in store.stages()
+               if any(n for state, n in store.counts(label).items() if state in ("failed", "unstable", "no-crush"))}
+        hit = [i for i, name in enumerate(names[: last + 1]) if name in bad and hashes[name] != NOT_USED
+               and self._done(name).get("inputs_hash") == hashes[name]]
+        if not hit:
+            return []
+        marked = []
+        for name in names[min(hit):]:
+            done = self.stage_dir(name) / "done.json"
+            if done.is_file() and not done.is_symlink():
+                try:
+                    done.unlink()
+                except OSError as exc:
+                    raise StoreError(f"{done}: cannot mark the stage to be computed again ({exc.strerror or exc}); "
+                                     f"nothing stored was changed.") from None
+                marked.append(name)
+        self.log("retry-failed", stage=names[min(hit)], marked_not_done=marked)
+        import sys
+
+        print(f"bondcal: --retry-failed: stage(s) {', '.join(marked)} were computed with runs that failed; they are "
+              f"marked not done and computed again once those runs are simulated again (their ok runs are reused).",
+              file=sys.stderr, flush=True)
+        return marked
 
     def _span(self, until: str | None, from_: str | None) -> tuple[int, int | None]:
         """Index of the last stage to run and of the first one forced (``--until``, ``--from``)."""
