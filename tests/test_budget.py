@@ -32,14 +32,16 @@ def test_default_run_is_far_below_every_limit():
 
 @pytest.mark.parametrize("key,value,advice", [
     ("bond.normal_stiffness_per_area", 1e30, "lower the bond stiffness"),
-    ("particle.shear_modulus", 1e30, "lower particle.shear_modulus"),
+    # the stiffest material the config takes (1e12 Pa) on the lightest (1 kg/m^3): 1e30 Pa is refused
+    # by its range before any budget
+    ("particle.shear_modulus", 1e12, "lower particle.shear_modulus"),
     ("loading.platen_speed", 1e-300, "raise loading.platen_speed"),
     ("loading.platen_speed", 5e-324, "raise loading.platen_speed"),  # speed x dt underflows to 0
     ("loading.time_step_fraction", 1e-300, "raise loading.time_step_fraction"),
     ("loading.max_travel", 1e300, "lower loading.max_travel"),
 ])
 def test_too_many_steps_names_the_key_its_value_and_the_limit(key, value, advice):
-    model = resolve({key: value})
+    model = resolve({key: value, **({"particle.density": 1.0} if key == "particle.shear_modulus" else {})})
     msg = budget.check_run(model, RADII, HEIGHT, 2e-4)
     assert msg.startswith(f"{key} = {value:g}") and "BONDCAL_MAX_STEPS" in msg and msg.endswith(advice)
     assert "\n" not in msg

@@ -33,6 +33,11 @@ def test_every_default_passes_its_own_validation():
         ("particle.restitution", 1.2, "range (0, 1]"),
         ("particle.density", "heavy", "Got 'heavy'"),
         ("loading.record_every", 2.5, "must be an int"),
+        # absurd materials: they ran, and the unstable run's advice named the time step
+        ("particle.density", 1e300, "range [1, 1e+08] kg/m^3. Got 1e+300"),
+        ("platen.density", 0.001, "range [1, 1e+08] kg/m^3. Got 0.001"),
+        ("particle.shear_modulus", 1e300, "range [1, 1e+12] Pa. Got 1e+300"),
+        ("platen.shear_modulus", 1e-300, "range [1, 1e+12] Pa. Got 1e-300"),
     ],
 )
 def test_invalid_values_name_key_range_and_value(key, value, fragment):

@@ -48,6 +48,7 @@ def test_config_file_nested_and_dotted(tmp_path, capsys):
         (["--set", "bond.radius=abc"], ["bond.radius", "abc"]),
         (["--set", "particle.poisson_ratio=0.5"], ["particle.poisson_ratio", "0.5"]),
         (["--set", "particle.restitution=0"], ["particle.restitution"]),
+        (["--set", "particle.density=1e300"], ["particle.density", "1e+300", "kg/m^3"]),
         (["--set", "bond.normal_stiffness_per_area=-1"], ["bond.normal_stiffness_per_area", "-1"]),
         (["--set", "loading.platen_speed=0"], ["loading.platen_speed"]),
         (["--set", "bond.radius=3e-3"], ["bond.radius", "half the granule"]),
@@ -109,3 +110,12 @@ def test_curve_file_reads_back_to_the_reported_crushing_point(tmp_path, capsys):
     assert back["displacement_m"] * 1e3 == pytest.approx(sim["crushing_displacement_mm"], rel=1e-12)
     assert back["load_N"] == pytest.approx(sim["crushing_load_N"], rel=1e-12)
     assert back["features"]["work_to_crushing_J"]["mean"] > 0
+
+
+def test_an_unstable_run_of_an_absurd_material_names_the_material(capsys):
+    """A granule of 1 Pa passes through the platen at any time step: the advice named
+    loading.time_step_fraction, not the shear modulus."""
+    assert main(["simulate", "--set", "particle.shear_modulus=1", "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "unstable"
+    assert "particle.shear_modulus = 1 Pa" in out["message"] and "time_step_fraction" not in out["message"]

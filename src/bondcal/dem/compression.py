@@ -353,7 +353,7 @@ def _result(prep: _Prepared, granule: Granule, rec: np.ndarray, out: np.ndarray,
                K.ST_ESCAPE: "a sphere centre passed through a platen"}[status_code]
         res.status = "unstable"
         res.message = (f"{why} after {steps} steps (travel {end_travel * 1e3:.4g} mm from first contact, "
-                       f"dt {prep.step.dt_s:.3g} s); reduce loading.time_step_fraction or loading.platen_speed")
+                       f"dt {prep.step.dt_s:.3g} s); " + _unstable_advice(model))
         _indicators(res, r, origin, nrec - 1)
         return res
     if status_code == K.ST_FULL:
@@ -695,3 +695,26 @@ def run_compression(model: dict[str, Any], snapshot_every: int | None = None, *,
                                       platen_bottom_z_m=z_bottom, platen_force_N=force,
                                       travel_m=travel - origin))
     return res, snapshots
+
+
+#: Material keys an unstable run is blamed on when they lie this many times from their default.
+_FAR_MATERIAL = 1e3
+
+
+def _unstable_advice(model) -> str:
+    """What to change after an unstable run: the material value farthest from its default when it
+    is :data:`_FAR_MATERIAL` times or more away (a granule of 1 Pa passes through the platen at
+    any time step), else the time step and the platen speed."""
+    from ..core.parameters import PARAMETERS
+
+    far = []
+    for key in ("particle.density", "particle.shear_modulus", "platen.shear_modulus"):
+        v, d = float(model[key]), float(PARAMETERS[key].default)
+        if v > 0 and max(v / d, d / v) >= _FAR_MATERIAL:
+            far.append((max(v / d, d / v), key, v, d))
+    if not far:
+        return "reduce loading.time_step_fraction or loading.platen_speed"
+    ratio, key, v, d = max(far)
+    unit = PARAMETERS[key].unit
+    return (f"{key} = {v:.4g} {unit} is {ratio:.3g} times {'above' if v > d else 'below'} its default "
+            f"({d:.4g} {unit}), the likeliest cause: bring it closer")
