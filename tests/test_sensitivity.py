@@ -159,3 +159,22 @@ def test_an_ensembles_features_are_its_packings_mean_not_its_first_curve(tmp_pat
     assert float(mean.at[at, "effect"]) == pytest.approx(float(k50.at[at, "effect"]) + 3 * math.log(1.5), rel=1e-6)
     other = ("work_to_crushing_J", "bond.radius")
     assert float(mean.at[other, "effect"]) == pytest.approx(float(k50.at[other, "effect"]), rel=1e-9)
+
+
+def test_runs_whose_curve_files_are_gone_are_left_out_not_the_whole_table(tmp_path, capsys):
+    """Some NPZ files of curves/ deleted: one missing file stopped the table (a StoreError line);
+    the runs with their curve still make it, and the others are counted as left out."""
+    study = write_study(tmp_path / "s", extra='[screening]\ndesign = "lhs"\nruns = 30')
+    assert main(["run", str(study), "--until", "screening", "--no-progress"]) == 0
+    gone = sorted((tmp_path / "s" / "curves").glob("*.npz"))[:5]
+    for f in gone:
+        f.unlink()
+    capsys.readouterr()
+    assert main(["sensitivity", str(tmp_path / "s")]) == 0
+    out = capsys.readouterr().out
+    assert "over 25 runs" in out and "5 left out (curve file missing or unreadable in curves/)" in out
+    for f in (tmp_path / "s" / "curves").glob("*.npz"):
+        f.unlink()
+    assert main(["sensitivity", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "30 curve file missing or unreadable" in err and len(err.strip().splitlines()) == 1

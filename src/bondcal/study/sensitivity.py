@@ -52,6 +52,10 @@ class StudySensitivity:
     labels: dict[str, str] = field(default_factory=dict)
 
 
+#: Why a run whose curve file is gone or damaged is left out.
+CURVE_UNREADABLE = "curve file missing or unreadable in curves/"
+
+
 def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None, alpha: float = 0.05,
                       post_peak_window_m: float = POST_PEAK_WINDOW_M) -> StudySensitivity:
     """The feature x factor sensitivity table of a study's stored runs.
@@ -77,14 +81,20 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     from ..core.parameters import PARAMETERS
     from .config import load
     from .series import config_of_label
-    from .store import Store
+    from .store import Store, StoreError
 
     cfg = load(Path(study_dir) / "study.toml")
     with Store.open(study_dir, readonly=True) as store:
         keys = _run_keys(store, stages, study_dir)
         points, feats, skipped, mismatched = [], [], {}, 0
         for key, label in keys.items():
-            r = store.result(key, curves=True)
+            try:
+                r = store.result(key, curves=True)
+            except StoreError:  # its NPZ deleted or damaged (curves/ removed): the other runs still count
+                r = store.result(key, curves=False)
+                if r is not None and r.ok:
+                    skipped[CURVE_UNREADABLE] = skipped.get(CURVE_UNREADABLE, 0) + 1
+                    continue
             why = None if r is None or r.ok else "not ok"
             if r is None or why:
                 skipped[why or "not finished"] = skipped.get(why or "not finished", 0) + 1
