@@ -142,3 +142,19 @@ def test_rsm_surrogate_inverts_too():
     m = QuadraticRSM().fit(X, true_function(X), FACTORS, RESPONSES)
     r = invert(m, TARGETS, n_candidates=2, n_starts=6)
     assert r.surrogate_kind == "rsm" and r.candidates["error_pct"].iloc[0] < 0.01
+
+
+@pytest.mark.parametrize("value", ["-5", "0"])
+def test_cli_invert_refuses_a_crushing_target_that_is_not_positive(tmp_path, capsys, value):
+    """--target crushing_load_N=-5 gave a "calibrated" set 1030 % off, with an extrapolation warning."""
+    rng = np.random.default_rng(0)
+    x = rng.uniform(1e-4, 3e-4, 20)
+    data = tmp_path / "runs.csv"
+    data.write_text("bond.radius,crushing_load_N\n" + "".join(f"{a:.6g},{3e5 * a + 1:.6g}\n" for a in x))
+    assert main(["train", str(data), "--factors", "bond.radius", "--responses", "crushing_load_N",
+                 "--model", "rsm", "--out", str(tmp_path / "m.json")]) == 0
+    capsys.readouterr()
+    assert main(["invert", str(tmp_path / "m.json"), "--target", f"crushing_load_N={value}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bondcal invert: error: --target crushing_load_N=") and "positive" in err
+    assert "\n" not in err

@@ -67,6 +67,7 @@ def _pairs(items: list[str], flag: str) -> dict[str, str]:
 
 
 def run(args) -> int:
+    from ..columns import RESPONSE_NAMES
     from ..core.errors import ConfigError
     from ..inference.calibrate import CalibrationWarning, invert
     from ..surrogate import load_surrogate
@@ -76,6 +77,10 @@ def run(args) -> int:
         check_out_path(args.out, "--out")
     model = load_surrogate(args.model)
     targets = {k: _float(v, "--target", f"{k}={v}") for k, v in _pairs(args.target, "--target").items()}
+    for k, v in targets.items():  # a crushing point is positive: -5 N gave a "calibrated" set 1030 % off
+        if k in RESPONSE_NAMES and not v > 0:
+            raise ConfigError(f"--target {k}={v:g}: a crushing {'load' if k.endswith('_N') else 'displacement'} "
+                              f"must be positive.")
     fixed = {k: _float(v, "--fix", f"{k}={v}") for k, v in _pairs(args.fix, "--fix").items()}
     bounds = {}
     for name, text in _pairs(args.bounds, "--bounds").items():
