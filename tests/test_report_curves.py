@@ -100,7 +100,7 @@ def test_a_study_with_too_few_runs_shows_a_line_instead_of_the_sensitivity_table
     assert not any(t.name.startswith("sensitivity") for t in ctx.tables)
 
 
-def test_a_damaged_run_curve_is_one_line_in_place_of_the_sensitivity_table(tmp_path):
+def test_a_damaged_run_curve_is_left_out_of_the_sensitivity_table_and_named(tmp_path):
     root = make_study(tmp_path / "ok", upto="screening")
     ctx = ReportContext(StudyResults(root))
     uncertainty.section(ctx)
@@ -108,5 +108,9 @@ def test_a_damaged_run_curve_is_one_line_in_place_of_the_sensitivity_table(tmp_p
     assert (shown.frame["n"] == 12).all()  # the 12 screening runs, all ok
     damaged = sorted((root / "curves").glob("*.npz"))[3]
     damaged.write_bytes(b"PK\x03\x04 not a zip any more")
-    html = "".join(uncertainty.section(ReportContext(StudyResults(root))).blocks)
-    assert "No sensitivity table: " in html and damaged.name in html and "This section failed" not in html
+    ctx = ReportContext(StudyResults(root))
+    html = "".join(uncertainty.section(ctx).blocks)
+    # the other 11 runs still give the table; the damaged file is named, not a failed section
+    shown = next(t for t in ctx.tables if t.name == "sensitivity")
+    assert (shown.frame["n"] == 11).all()
+    assert damaged.name in html and "This section failed" not in html

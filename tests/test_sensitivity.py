@@ -172,7 +172,7 @@ def test_runs_whose_curve_files_are_gone_are_left_out_not_the_whole_table(tmp_pa
     capsys.readouterr()
     assert main(["sensitivity", str(tmp_path / "s")]) == 0
     out = capsys.readouterr().out
-    assert "over 25 runs" in out and "5 left out (curve file missing or unreadable in curves/)" in out
+    assert "over 25 runs" in out and "5 left out (curve file missing or unreadable in curves/, first " in out
     for f in (tmp_path / "s" / "curves").glob("*.npz"):
         f.unlink()
     assert main(["sensitivity", str(tmp_path / "s")]) == 2

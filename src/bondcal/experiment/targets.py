@@ -246,6 +246,9 @@ class TargetResult:
 
         feats = d.get("features")
         per = pd.DataFrame(d["per_curve"], columns=_PER_CURVE_COLUMNS + (_FEATURE_COLUMNS if feats else []))
+        for c in _FLOAT_COLUMNS:  # a column of None only (NaN written as null) is read back as NaN
+            if c in per:
+                per[c] = per[c].astype(float)
         stats = None
         if feats:
             stats = pd.DataFrame([(k, v["unit"], num(v["mean"]), num(v["sd"]), int(v["n"]), num(v["ci95"][0]),

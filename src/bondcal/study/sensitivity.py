@@ -86,14 +86,14 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     cfg = load(Path(study_dir) / "study.toml")
     with Store.open(study_dir, readonly=True) as store:
         keys = _run_keys(store, stages, study_dir)
-        points, feats, skipped, mismatched = [], [], {}, 0
+        points, feats, skipped, mismatched, lost = [], [], {}, 0, []
         for key, label in keys.items():
             try:
                 r = store.result(key, curves=True)
             except StoreError:  # its NPZ deleted or damaged (curves/ removed): the other runs still count
                 r = store.result(key, curves=False)
                 if r is not None and r.ok:
-                    skipped[CURVE_UNREADABLE] = skipped.get(CURVE_UNREADABLE, 0) + 1
+                    lost.append(key)
                     continue
             why = None if r is None or r.ok else "not ok"
             if r is None or why:
@@ -119,6 +119,8 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
                 mismatched += 1
             points.append({k: float(model[k]) for k in cfg.factors})
             feats.append(ft)
+    if lost:  # named, so that a damaged file is found (the first of them)
+        skipped[f"{CURVE_UNREADABLE}, first {lost[0]}.npz"] = len(lost)
     if not points:
         raise ConfigError(f"{study_dir}: no stored run with a curve to take features from "
                           f"({', '.join(f'{v} {k}' for k, v in skipped.items()) or 'no runs'}).")
