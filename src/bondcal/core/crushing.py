@@ -18,7 +18,8 @@ scaled by the curve's own noise floor (docs/targets.md explains them with figure
 3. **Loading** starts at the first of ``sustain_samples`` samples in a row at or above
    ``max(contact_threshold_N, noise_factor * sigma)`` above the baseline, or at a sample another
    ``noise_factor * sigma`` above that (the baseline is the median force of the first third
-   before it when that differs clearly from zero, an untared load cell; else 0).
+   before it when that differs clearly from zero, an untared load cell; else 0; an offset above
+   the loading level is found from the record's flat starting level, :func:`_baseline`).
 4. **First contact**: when the force, once at the threshold, stays there until the loading (a
    clean curve, DEM), contact is that first sample at or above the threshold, as in the plain
    definition. Otherwise noise crosses the threshold: a power law ``A (x - x0)^n`` (``n`` 1 to
@@ -282,15 +283,7 @@ def detect_crushing(
     def loading(level):  # held for m samples, or beyond the noise's reach at once
         return np.flatnonzero(_held(g >= level, m) | (g >= level + noise_factor * sigma))
 
-    loaded = loading(rise)
-    base = 0.0
-    if loaded.size:
-        pre = g[: loaded[0] // 3]  # the first third before it: no toe yet
-        if pre.size >= 10:
-            med = float(np.median(pre))
-            if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)):
-                base = med  # an untared load cell: levels count from its baseline
-                loaded = loading(base + rise)
+    base, loaded = _baseline(g, loading, rise, thr, sigma)
     if not loaded.size:
         if not (g >= base + thr).any():
             return none(f"force never reaches the contact threshold {thr:g} N")
@@ -331,6 +324,49 @@ def detect_crushing(
 
 
 # --- the steps ----------------------------------------------------------------------------
+
+def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> tuple[float, np.ndarray]:
+    """``(baseline force, loaded samples)``: the levels count from 0, or from the median of the
+    first third of the samples before the loading when it lies clearly away from zero (an untared
+    load cell). ``loading(level)`` gives the samples loaded at ``level``.
+
+    The loading is first looked for from zero. When it starts too early for that rule (within 30
+    samples: a record starting at or above the loading level, an offset larger than it), it is
+    looked for again from the record's starting level (the median of its first 5 samples), and
+    that baseline is taken only when the start before it is flat: a straight line through the
+    first two thirds of it rises by less than ``_FLAT_DRIFT`` of the loading level (a record that
+    starts at a preload rises at once, by 0.6-0.9 of it). A record that starts at 0 (every DEM
+    curve) gets the first search's answer unchanged.
+    """
+    loaded = loading(rise)
+    base = _pre_median(g, loaded, thr, sigma)
+    if base is None and loaded.size and loaded[0] < 30 and g.size >= 5:
+        again = loading(float(np.median(g[:5])) + rise)
+        base = _pre_median(g, again, thr, sigma)
+        k = 2 * (int(again[0]) // 3) if again.size else 0
+        if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
+            base = None
+    if base is None:
+        return 0.0, loaded
+    return base, loading(base + rise)
+
+
+#: A start whose straight-line rise before the loading is below this fraction of the loading level
+#: is flat: an offset, not a preload that rises at once.
+_FLAT_DRIFT = 0.4
+
+
+def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float) -> float | None:
+    """The median of the first third of the samples before ``loaded[0]`` (no toe yet) when there
+    are at least 10 of them and it lies clearly away from zero (an untared load cell), else None."""
+    if not loaded.size:
+        return None
+    pre = g[: loaded[0] // 3]
+    if pre.size < 10:
+        return None
+    med = float(np.median(pre))
+    return med if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)) else None
+
 
 def _windowed_median(v: np.ndarray, half: int) -> np.ndarray:
     """Median of ``v`` over the ``2 half + 1`` samples around each one (at the ends, over the

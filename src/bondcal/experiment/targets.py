@@ -491,8 +491,8 @@ def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: fl
     The start level is the median of the first :data:`OFFSET_SAMPLES` samples; the rise is the
     first of ``sustain_samples`` samples in a row more than ``max(contact_threshold_N,
     noise_factor * noise_floor_N)`` above it; the offset is the median of the samples before it.
-    (The detector's own baseline rule only sees an offset below its loading level: a constant
-    12 N from the first sample on is "loaded" from sample 0.)
+    (The detector finds its own baseline, ``bondcal.core.crushing._baseline``, which needs about
+    30 samples before the loading; this one needs 5, and is what ``tare`` subtracts.)
     """
     f = np.asarray(force_N, dtype=float)
     if f.size < OFFSET_SAMPLES + sustain_samples:
