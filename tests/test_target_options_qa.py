@@ -47,3 +47,116 @@ def test_a_record_starting_at_a_rising_preload_is_not_taken_for_an_offset():
                                   step_m=0.25e-6)
         cp = detect_crushing(c.displacement_m, c.force_N)
         assert cp.displacement_m == pytest.approx(c.crushing_displacement_m, abs=3e-6)
+
+
+# --- time and force, no displacement: --crosshead-speed -----------------------------------------
+
+def _time_only(path, c, header="Time (s),Force (N)", time_scale=1.0, rows=None):
+    """``c`` as a tester recording time only writes it (time in the header's unit, force in N)."""
+    t = c.time_s * time_scale
+    lines = [header] + [f"{a:.6f},{b:.5f}" for a, b in zip(t, c.force_N)][: rows]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def slow():
+    """0.05 mm/s (the generator's default speed): its travel is 0.05 mm/s x its time, exactly."""
+    c = curvegen.tester_curve(np.random.default_rng(21))
+    assert np.allclose(c.displacement_m, 0.05e-3 * c.time_s, atol=1e-12)
+    return c
+
+
+def test_a_time_only_file_is_refused_naming_its_time_column_and_the_option(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "ta.csv", slow)
+    assert main(["target", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no displacement column found" in err
+    assert "time column 1 ('Time (s)')" in err and "--crosshead-speed" in err and "crosshead_speed_m_per_s" in err
+
+
+@pytest.mark.parametrize("speed, header, scale", [
+    ("0.05mm/s", "Time (s),Force (N)", 1.0),
+    ("3mm/min", "Time (s),Force (N)", 1.0),
+    ("5e-5m/s", "Zeit [ms];Kraft [N]", 1e3),
+])
+def test_crosshead_speed_makes_the_travel_from_the_time(tmp_path, slow, capsys, speed, header, scale):
+    import json
+
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "ta.csv", slow, header.replace(";", ","), scale)
+    assert main(["target", str(p), "--crosshead-speed", speed, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    # the generator's known point, measured on its recorded travel (0.05 mm/s x time)
+    assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
+    assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
+
+
+def test_a_time_column_without_a_unit_needs_time_unit(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "t.csv", slow, "Time,Force (N)", 1e3)  # milliseconds, unlabelled
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s"]) == 2
+    assert "--time-unit" in capsys.readouterr().err
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s", "--time-unit", "ms", "--json"]) == 0
+    import json
+
+    d = json.loads(capsys.readouterr().out)
+    assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
+
+
+@pytest.mark.parametrize("speed, words", [
+    ("0.05", "with its unit"), ("0mm/s", "> 0"), ("nanmm/s", "> 0"), ("infmm/s", "> 0"),
+    ("1e308m/ms", "> 0"), ("-1mm/s", "> 0"), ("5furlong/s", "unknown unit 'furlong'"), ("", "with its unit"),
+])
+def test_a_bad_crosshead_speed_is_one_line(tmp_path, slow, capsys, speed, words):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "t.csv", slow)
+    assert main(["target", str(p), f"--crosshead-speed={speed}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err and "--crosshead-speed" in err
+
+
+def test_crosshead_speed_refuses_a_time_that_goes_back_and_a_file_with_travel(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "t.csv", slow)
+    lines = p.read_text().splitlines()
+    lines[41], lines[42] = lines[42], lines[41]  # rows 42 and 43 swapped: the time goes back at row 43
+    p.write_text("\n".join(lines) + "\n")
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "t.csv, row 43" in err and "goes back" in err and err.count("\n") == 0
+    q = tmp_path / "x.csv"
+    q.write_text("Time (s),Extension (mm),Load (N)\n" + "".join(
+        f"{a},{b},{f}\n" for a, b, f in zip(slow.time_s, slow.displacement_m * 1e3, slow.force_N)))
+    assert main(["target", str(q), "--crosshead-speed", "0.05mm/s"]) == 2
+    err = capsys.readouterr().err
+    assert "displacement column 2 ('Extension (mm)')" in err and "leave the speed out" in err
+    assert main(["target", str(q), "--crosshead-speed", "0.05mm/s", "--displacement-column", "2"]) == 2
+    assert "give one of them" in capsys.readouterr().err
+
+
+def test_crosshead_speed_in_a_study(tmp_path, slow, capsys):
+    from bondcal.cli import main
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    tests = cfg.parent / "tests"
+    for k in range(3):
+        _time_only(tests / f"t{k}.csv", slow)
+    text = cfg.read_text().replace('curves = ["tests/Specimen_RawData_*.csv"]', 'curves = ["tests/t*.csv"]')
+    for bad in ("0", "-5e-5", "nan", "inf", "1e400", '"0.05mm/s"'):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\ncrosshead_speed_m_per_s = {bad}\n"))
+        assert main(["run", str(cfg), "--until", "targets"]) == 2, bad
+        err = capsys.readouterr().err.strip()
+        assert "crosshead_speed_m_per_s" in err and err.count("\n") == 0, bad
+    cfg.write_text(text.replace("[target.reader]\n", "[target.reader]\ncrosshead_speed_m_per_s = 5e-5\n"))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert list(got["crushing_displacement_m"]) == pytest.approx([slow.crushing_displacement_m] * 3, abs=5e-6)

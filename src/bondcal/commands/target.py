@@ -67,6 +67,13 @@ def register(subparsers) -> None:
                    help="column naming the specimen of each row (one file, several repeats)")
     p.add_argument("--delimiter", metavar="CHAR", help="field delimiter (default: sniffed; \\t for tab)")
     p.add_argument("--encoding", metavar="NAME", help="text encoding (default: detected)")
+    p.add_argument("--crosshead-speed", metavar="SPEED",
+                   help="for files with time and force but no displacement: the travel is this speed x the "
+                        "time since the curve's first sample; with its unit: 0.05mm/s, 3mm/min or 5e-5m/s")
+    p.add_argument("--time-unit", metavar="UNIT", help="s, ms, min or h (overrides the header; with --crosshead-speed)")
+    p.add_argument("--decimal", choices=(",", "."),
+                   help="the decimal mark, for files whose cells do not show it ('1,234'); cells that "
+                        "contradict it are refused (default: read from the cells)")
     p.set_defaults(func=run)
 
 
@@ -129,6 +136,19 @@ def _check_outputs_are_not_inputs(args: argparse.Namespace, curves) -> None:
                               f"the measurement: give another file.")
 
 
+def _speed(text: str | None) -> float | None:
+    """``--crosshead-speed`` in m/s (None when not given); one line for a speed without its unit."""
+    if text is None:
+        return None
+    from ..core.errors import ConfigError
+    from ..experiment.readers import speed_m_per_s
+
+    try:
+        return speed_m_per_s(text)
+    except ValueError as exc:
+        raise ConfigError(f"--crosshead-speed {exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from ..experiment import compute_targets, plot_targets, read_curves
 
@@ -148,7 +168,9 @@ def run(args: argparse.Namespace) -> int:
     curves = read_curves(args.files, layout=args.layout, displacement_column=args.displacement_column,
                          force_column=args.force_column, displacement_unit=args.displacement_unit,
                          force_unit=args.force_unit, specimen_column=args.specimen_column,
-                         delimiter=args.delimiter, encoding=args.encoding)
+                         delimiter=args.delimiter, encoding=args.encoding,
+                         crosshead_speed_m_per_s=_speed(args.crosshead_speed), time_unit=args.time_unit,
+                         decimal=args.decimal)
     _check_outputs_are_not_inputs(args, curves)
     result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=contact,
                              outlier=None if args.outlier == "none" else args.outlier,

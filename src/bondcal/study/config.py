@@ -562,7 +562,7 @@ def _with_series(config: StudyConfig, raw_target: dict[str, Any], owner: str) ->
 
 #: Keys of [target] reader: the options of :func:`bondcal.experiment.readers.read_curves`.
 READER_KEYS = ("layout", "displacement_column", "force_column", "displacement_unit", "force_unit",
-               "specimen_column", "delimiter", "encoding")
+               "specimen_column", "delimiter", "encoding", "crosshead_speed_m_per_s", "time_unit", "decimal")
 
 
 def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader") -> None:
@@ -570,9 +570,18 @@ def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader
     for key, value in reader.items():
         if key not in READER_KEYS:
             raise unknown_key(key, READER_KEYS, f"{owner} [{where}]")
+        if key == "crosshead_speed_m_per_s":
+            check_number(value, f"{where}.{key}", owner, lo=0, unit="m/s")
+            continue
+        if key == "decimal" and value not in (",", "."):
+            raise ConfigError(f"The '{where}.decimal' parameter of {owner} must be \",\" or \".\". Got {value!r} "
+                              f"instead.")
         if isinstance(value, bool) or not isinstance(value, (str, int)):
             raise ConfigError(f"The '{where}.{key}' parameter of {owner} must be a string (or a column "
                               f"number). Got {value!r} instead.")
+    if "crosshead_speed_m_per_s" in reader and "displacement_column" in reader:
+        raise ConfigError(f"{owner} [{where}]: crosshead_speed_m_per_s makes the travel from the time column, and "
+                          f"displacement_column names a travel column: give one of them.")
 
 
 def _check_target(t: dict[str, Any], owner: str, has_series: bool = False) -> None:

@@ -41,6 +41,7 @@ reader), :mod:`.curve` (:class:`Curve`).
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from pathlib import Path
@@ -48,12 +49,12 @@ from pathlib import Path
 from ...core.errors import ConfigError, InputFileError, suggest
 from .curve import Curve
 from .dispatch import LAYOUTS
-from .names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, split_name_unit
+from .names import FORCE_UNITS, LENGTH_UNITS, SPEED_FORMS, TIME_UNITS, _scale, speed_m_per_s, split_name_unit
 from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
            "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files",
-           "glob_matches", "hidden", "path_is"]
+           "glob_matches", "hidden", "path_is", "speed_m_per_s", "SPEED_FORMS"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
@@ -150,10 +151,39 @@ def _check_delimiter(delimiter) -> str | None:
     return d
 
 
+def _check_speed(speed, displacement_column) -> float | None:
+    """A crosshead speed (m/s): a finite number > 0, not given with a displacement column."""
+    if speed is None:
+        return None
+    ok = isinstance(speed, (int, float)) and not isinstance(speed, bool) and 0 < speed < math.inf
+    if not ok:
+        raise ConfigError(f"The 'crosshead_speed_m_per_s' option of the curve reader must be a finite speed > 0 "
+                          f"in m/s (--crosshead-speed {SPEED_FORMS}). Got {speed!r} instead.")
+    if displacement_column is not None:
+        raise ConfigError(f"The crosshead speed ({speed:g} m/s) makes the travel from the time column, and a "
+                          f"displacement column ({displacement_column!r}) is given too: give one of them.")
+    return float(speed)
+
+
+def _check_decimal(decimal) -> str | None:
+    if decimal is None or decimal in (",", "."):
+        return decimal
+    raise ConfigError(f"The 'decimal' option of the curve reader must be ',' or '.'. Got {decimal!r} instead.")
+
+
+def _check_time_unit(unit) -> str | None:
+    if unit is None or (isinstance(unit, str) and _scale(unit, TIME_UNITS) is not None):
+        return unit
+    raise ConfigError(f"The 'time_unit' option of the curve reader must be one of {', '.join(TIME_UNITS)}. "
+                      f"Got {unit!r} instead.")
+
+
 def read_curves(paths, *, layout: str = "auto", displacement_column: str | int | None = None,
                 force_column: str | int | None = None, displacement_unit: str | None = None,
                 force_unit: str | None = None, specimen_column: str | int | None = None,
-                delimiter: str | None = None, encoding: str | None = None) -> list[Curve]:
+                delimiter: str | None = None, encoding: str | None = None,
+                crosshead_speed_m_per_s: float | None = None, time_unit: str | None = None,
+                decimal: str | None = None) -> list[Curve]:
     """Read load-displacement curves from tester export files.
 
     Parameters
@@ -178,6 +208,15 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     encoding : str, optional
         Text encoding (default: UTF-8, else Shift-JIS when the text is Japanese, else
         Windows-1252).
+    crosshead_speed_m_per_s : float, optional
+        For files with a time and a force column but no displacement (texture analysers, testers
+        set to record time only): the travel is this speed times the time since the curve's
+        first sample. The time must increase; its unit comes from the header or ``time_unit``.
+    time_unit : str, optional
+        Unit of the time column (s, ms, min, h), overriding the header's.
+    decimal : str, optional
+        The decimal mark, ``","`` or ``"."``, for files whose cells do not show it (``1,234``);
+        a cell that contradicts it (``0.45`` when it is ``","``) is refused.
 
     Returns
     -------
@@ -197,7 +236,9 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
                           f"Valid layouts: {', '.join(LAYOUTS)}.")
     opts = _Options(layout, *(None if v is None else str(v) for v in (
         displacement_column, force_column, displacement_unit, force_unit, specimen_column)),
-        delimiter=_check_delimiter(delimiter), encoding=encoding)
+        delimiter=_check_delimiter(delimiter), encoding=encoding,
+        crosshead_speed_m_per_s=_check_speed(crosshead_speed_m_per_s, displacement_column),
+        time_unit=_check_time_unit(time_unit), decimal=_check_decimal(decimal))
     files = _expand(paths)
     if not files:
         raise InputFileError("no curve files given.")

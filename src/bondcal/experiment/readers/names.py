@@ -7,6 +7,7 @@ come from the name (``Load (kN)``, ``force_N``) or from a units row (``(mm)``, `
 
 from __future__ import annotations
 
+import math
 import re
 import unicodedata
 from collections.abc import Iterable, Sequence
@@ -184,3 +185,34 @@ def _length_or_unknown(c: _Column) -> bool:
     return _scale(c.unit, LENGTH_UNITS) is not None
 
 
+
+
+_SPEED = re.compile(r"^\s*(?P<value>[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|[-+]?(inf|nan))\s*"
+                    r"(?P<length>[^\W\d_]+)\s*/\s*(?P<time>[^\W\d_]+)\s*$", re.IGNORECASE)
+
+#: How a crosshead speed is written on the command line (``--crosshead-speed``).
+SPEED_FORMS = "0.05mm/s, 3mm/min or 5e-5m/s"
+
+
+def speed_m_per_s(text: str) -> float:
+    """The crosshead speed ``text`` (a number, a length unit, ``/``, a time unit: ``0.05mm/s``,
+    ``3 mm/min``, ``5e-5m/s``, ``0.002in/s``) in m/s; a number without its unit is refused (mm/s
+    and mm/min differ 60-fold, and both are common).
+
+    Raises
+    ------
+    ValueError
+        The text is not such a speed, or names an unknown unit (one line saying which).
+    """
+    m = _SPEED.match(str(text))
+    if m is None:
+        raise ValueError(f"{text!r} is not a speed with its unit; write it as {SPEED_FORMS}.")
+    length, time = _scale(m.group("length"), LENGTH_UNITS), _scale(m.group("time"), TIME_UNITS)
+    if length is None or time is None:
+        bad = m.group("length") if length is None else m.group("time")
+        known = LENGTH_UNIT_NAMES if length is None else ", ".join(TIME_UNITS)
+        raise ValueError(f"{text!r}: unknown unit '{bad}' (known: {known}); write it as {SPEED_FORMS}.")
+    v = float(m.group("value")) * length / time
+    if not 0 < v < math.inf:
+        raise ValueError(f"{text!r} is {v:g} m/s: a crosshead speed must be finite and > 0.")
+    return v

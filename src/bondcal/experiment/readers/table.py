@@ -31,6 +31,7 @@ from .names import (
     FORCE_UNITS,
     LENGTH_UNIT_NAMES,
     LENGTH_UNITS,
+    SPEED_FORMS,
     TIME_UNITS,
     _Column,
     _fold,
@@ -55,6 +56,9 @@ class _Options:
     specimen_column: str | None = None
     delimiter: str | None = None
     encoding: str | None = None
+    crosshead_speed_m_per_s: float | None = None  # travel = speed x (time - time at start)
+    time_unit: str | None = None
+    decimal: str | None = None                    # the decimal mark, when the file cannot show it
 
 
 def _positional(selector: str | None) -> int | None:
@@ -244,7 +248,18 @@ def _text_block(lines, start, delimiter, head) -> _DataBlock:
 
 
 def _find_header(rows, opts):
-    """Index of the names row, its units row (or None) and the first data row."""
+    """Index of the names row, its units row (or None) and the first data row.
+
+    With a crosshead speed (the travel from the time), a row naming a force and a time column is
+    the names row when no row names a displacement and a force (such files have none)."""
+    found = _find_names_row(rows, opts, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)
+    if found is None and opts.crosshead_speed_m_per_s is not None:
+        found = _find_names_row(rows, opts, _TIME_WORDS, ())
+    return found
+
+
+def _find_names_row(rows, opts, first_words, first_not):
+    """:func:`_find_header` with ``first_words`` for the column beside the force."""
     dpos, fpos = _positional(opts.displacement_column), _positional(opts.force_column)
     for i, row in enumerate(rows):
         if not any(row) or _data_like(row):
@@ -255,7 +270,7 @@ def _find_header(rows, opts):
                            f"or metadata row of a tester export has.")
         cols = _row_columns(row, None)
         d = ({dpos} if dpos is not None else {c.index for c in _select(
-            cols, opts.displacement_column, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)})
+            cols, opts.displacement_column, first_words, first_not)})
         f = ({fpos} if fpos is not None else {c.index for c in _select(
             cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)})
         if not d or not f or d | f == d & f:  # e.g. one title cell "load-displacement curve"
@@ -332,8 +347,14 @@ def _column_error(path, row_no, role, cols, flag, selector=None):
         hint = suggest(selector, [c.name for c in cols])
         return InputFileError(f"{path}, row {row_no}: no column named '{selector}' for the {role}."
                               f"{hint} Columns: {listed}.")
+    hint = ""
+    time = _select(cols, None, _TIME_WORDS) if role == "displacement" else []
+    if time:
+        hint = (f"; the file has a time column {time[0].index + 1} ('{row_cell_text(time[0])}'): if the tester "
+                f"recorded time only, give the crosshead speed with --crosshead-speed ({SPEED_FORMS}; "
+                f"[target.reader] crosshead_speed_m_per_s in a study) and the travel is speed x time")
     return InputFileError(f"{path}, row {row_no}: no {role} column found (columns: {listed}); "
-                          f"name it with {flag}.")
+                          f"name it with {flag}{hint}.")
 
 
 
@@ -359,6 +380,9 @@ def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=No
     """Columns by position in a file without a names row (or a names row the options bypass);
     ``delimiter`` (as ``Curve.metadata`` has it, None for a workbook) names the split in messages."""
     start = _first_data_row(rows)
+    if opts.crosshead_speed_m_per_s is not None and start is not None:
+        raise InputFileError(f"{path}: no names row naming a time and a force column; --crosshead-speed makes "
+                             f"the travel from a time column found by its name (Time, Zeit...).")
     if start is None:
         split = _DELIMITER_NAMES.get(delimiter, repr(delimiter))
         how = f" (fields split at {split}; --delimiter to change)" if delimiter else ""
@@ -418,6 +442,8 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
         force_cols = [c for c in cols if c.index == fpos]
     else:
         force_cols = _select(cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)
+    if opts.crosshead_speed_m_per_s is not None and force_cols:
+        disp_cols = _time_as_travel(cols, disp_cols, force_cols, path, row_no)
     if not disp_cols:
         raise _column_error(path, row_no, "displacement", cols, "--displacement-column",
                             opts.displacement_column)
@@ -446,6 +472,24 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
         spec_col = spec[0] if len(spec) == 1 else None
     return _Roles(names_i, start, disp_cols, force_cols, time_cols, spec_col, rows[:names_i], names_row,
                   units_row)
+
+
+def _time_as_travel(cols, disp_cols, force_cols, path, row_no) -> list[_Column]:
+    """The time columns that give the travel with a crosshead speed: refused when the file has a
+    displacement column (the travel is recorded; the speed would replace it) or no time column."""
+    if disp_cols:
+        c = disp_cols[0]
+        raise InputFileError(f"{path}, row {row_no}: the file has a displacement column {c.index + 1} "
+                             f"('{row_cell_text(c)}'), and --crosshead-speed would replace its recorded travel "
+                             f"by speed x time: leave the speed out (or name the column with --displacement-column "
+                             f"and no speed).")
+    used = {c.index for c in force_cols}
+    time = _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
+    if not time:
+        listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols[:20])
+        raise InputFileError(f"{path}, row {row_no}: no time column found (columns: {listed}); "
+                             f"--crosshead-speed makes the travel from the time.")
+    return time
 
 
 def _group_label(labels_row: list[str], members: list[int]) -> str | None:
@@ -562,6 +606,24 @@ def _in_si(values: np.ndarray, scale: float, col: _Column, unit: str, role: str,
     return out
 
 
+def _travel_from_time(x, t, rows_no, col, path, specimen):
+    """The travel ``x`` (speed x time) counted from the curve's first sample, the time refused
+    where it goes back or never advances (naming the file row and the values, in s)."""
+    where = f" for specimen '{specimen}'" if specimen is not None else ""
+    back = np.flatnonzero(np.diff(t) < 0)
+    if back.size:
+        k = int(back[0])
+        raise InputFileError(f"{path}, row {int(rows_no[k + 1]) + 1}, column {col.index + 1} ('{row_cell_text(col)}', "
+                             f"the time){where}: the time goes back from {t[k]:g} s to {t[k + 1]:g} s; with "
+                             f"--crosshead-speed the travel is speed x time, so the time must increase (several "
+                             f"specimens in one file? give each its own file or a specimen column).")
+    if t.size and t[-1] == t[0]:
+        raise InputFileError(f"{path}: the time column {col.index + 1} ('{row_cell_text(col)}') reads {t[0]:g} s on "
+                             f"all {t.size} rows{where}: with --crosshead-speed the travel is speed x time, and it "
+                             f"never advances.")
+    return x - x[0]
+
+
 def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) -> list[Curve]:
     # rows of this group: trailing rows where the group is empty are the end of a shorter specimen
     idx = block.row_indices([dc.index, fc.index])
@@ -573,13 +635,19 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     def convert(c, role):
         return block.floats(c, idx, role, path)
 
-    dunit = opts.displacement_unit or dc.unit
+    speed = opts.crosshead_speed_m_per_s
+    if speed is not None:  # the travel from the time column dc
+        dunit = opts.time_unit or dc.unit
+        dscale = _scale(dunit, TIME_UNITS)
+        checks = [("time", dunit, dscale, dc, "--time-unit", ", ".join(TIME_UNITS))]
+    else:
+        dunit = opts.displacement_unit or dc.unit
+        dscale = _scale(dunit, LENGTH_UNITS)
+        checks = [("displacement", dunit, dscale, dc, "--displacement-unit", LENGTH_UNIT_NAMES)]
     funit = opts.force_unit or fc.unit
-    dscale = _scale(dunit, LENGTH_UNITS)
     fscale = _scale(funit, FORCE_UNITS)
     for role, unit, scale, c, flag, known in (
-            ("displacement", dunit, dscale, dc, "--displacement-unit", LENGTH_UNIT_NAMES),
-            ("force", funit, fscale, fc, "--force-unit", FORCE_UNIT_NAMES)):
+            *checks, ("force", funit, fscale, fc, "--force-unit", FORCE_UNIT_NAMES)):
         if scale is None:
             if unit is None:
                 raise InputFileError(f"{path}: no unit for the {role} column {c.index + 1} "
@@ -590,9 +658,13 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
         given = "given with --force-unit" if opts.force_unit else f"of column {fc.index + 1} ('{fc.name}')"
         raise InputFileError(f"{path}: the force unit 'MN' {given} is a meganewton, or a millinewton in "
                              f"capitals; say mN for millinewtons (--force-unit mN).")
-    x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
     f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     t = None
+    if speed is not None:
+        t = _in_si(convert(dc, "time"), dscale, dc, dunit, "time", rows_no, path)
+        x = _in_si(t, speed, dc, f"s x {speed:g} m/s", "time", rows_no, path)  # travel since the record's start, below
+    else:
+        x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
     if tc is not None and _scale(tc.unit or "s", TIME_UNITS) is not None:
         try:
             t = convert(tc, "time") * _scale(tc.unit or "s", TIME_UNITS)
@@ -601,6 +673,9 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     base = {**meta, "columns": {"displacement": dc.name, "force": fc.name,
                                 "time": tc.name if tc is not None else None},
             "units": {"displacement": dunit, "force": funit}}
+    if speed is not None:
+        base.update(columns={"displacement": None, "force": fc.name, "time": dc.name},
+                    units={"displacement": "m", "force": funit, "time": dunit}, crosshead_speed_m_per_s=speed)
     del base["source"]
     stacked = base.pop("stacked", None)
     if spec_col is None and stacked:
@@ -616,6 +691,8 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     curves = []
     for pname, sel in parts:
         xs, fs = x[sel], f[sel]
+        if speed is not None:
+            xs = _travel_from_time(xs, t[sel], rows_no[sel], dc, path, pname if spec_col is not None else None)
         if xs.size >= 3 and xs.min() == xs.max():
             raw = xs[0] / dscale
             where = f" for specimen '{pname}'" if spec_col is not None else ""
