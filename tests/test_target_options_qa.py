@@ -160,3 +160,83 @@ def test_crosshead_speed_in_a_study(tmp_path, slow, capsys):
     assert main(["run", str(cfg), "--until", "targets"]) == 0
     got = Study.from_toml(cfg).results("targets")
     assert list(got["crushing_displacement_m"]) == pytest.approx([slow.crushing_displacement_m] * 3, abs=5e-6)
+
+
+# --- the decimal mark, given -------------------------------------------------------------------
+
+def _ambiguous_curve(path, sep=";"):
+    """Every force cell reads either way ('12,345' or '0'), every travel cell is an integer (um):
+    contact at 50 um (1.000 N), crushing at 500 um (61.000 N), so 450 um from first contact."""
+    lines = [f"Weg (um){sep}Kraft (N)"]
+    for x in range(0, 601):
+        f = 0.0 if x < 50 else (1.0 + 60.0 * ((x - 50) / 450) ** 1.5 if x <= 500 else 5.0)
+        lines.append(f"{x}{sep}" + ("0" if f == 0 else f"{f:.3f}".replace(".", ",")))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_decimal_reads_a_file_whose_cells_cannot_show_their_mark(tmp_path, capsys):
+    import json
+
+    from bondcal.cli import main
+
+    p = _ambiguous_curve(tmp_path / "amb.csv")
+    assert main(["target", str(p)]) == 2                           # never guessed
+    err = capsys.readouterr().err
+    assert "row 52, column 2" in err and "'1,000' is 1.000 if" in err and "--decimal" in err
+    assert main(["target", str(p), "--decimal", ",", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["displacement_m"] == pytest.approx(450e-6, abs=1e-12) and d["load_N"] == pytest.approx(61.0, abs=1e-9)
+    (c,) = __import__("bondcal.experiment", fromlist=["read_curves"]).read_curves(p, decimal=".")
+    assert c.force_N.max() == pytest.approx(61000.0)              # ',' separates thousands, as told
+
+
+@pytest.mark.parametrize("cell, given", [("2.5", ","), ("2,5", "."), ("1.040,5", "."), ("1,040.5", ",")])
+def test_decimal_refuses_a_cell_that_contradicts_it(tmp_path, capsys, cell, given):
+    from bondcal.cli import main
+
+    p = _ambiguous_curve(tmp_path / "amb.csv")
+    lines = p.read_text().splitlines()
+    lines[300] = lines[300].split(";")[0] + ";" + cell              # file row 301
+    p.write_text("\n".join(lines) + "\n")
+    assert main(["target", str(p), "--decimal", given]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "row 301, column 2" in err and f"'{cell}'" in err and "given as" in err
+
+
+def test_decimal_in_a_study_and_its_bad_values(tmp_path, capsys):
+    from bondcal.cli import main
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    for k in range(3):
+        _ambiguous_curve(cfg.parent / "tests" / f"a{k}.csv")
+    text = cfg.read_text().replace('curves = ["tests/Specimen_RawData_*.csv"]', 'curves = ["tests/a*.csv"]')
+    for bad in ('";"', '""', "1", '",,"'):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\ndecimal = {bad}\n"))
+        assert main(["run", str(cfg), "--until", "targets"]) == 2, bad
+        err = capsys.readouterr().err.strip()
+        assert "decimal" in err and err.count("\n") == 0, bad
+    cfg.write_text(text.replace("[target.reader]\n", '[target.reader]\ndecimal = ","\n'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert list(got["crushing_load_N"]) == pytest.approx([61.0] * 3)
+
+
+def test_a_workbook_number_is_never_read_with_thousands_separators(tmp_path):
+    """A number cell of a workbook has no decimal mark of the file's: 1.234 (a float) stayed
+    ambiguous (refused) or, beside text cells with decimal commas, became 1234."""
+    import openpyxl
+
+    from bondcal.experiment import read_curves
+
+    wb = openpyxl.Workbook()
+    ws = wb.active
+    ws.append(["Weg (mm)", "Kraft (N)", "Bemerkung"])
+    ws.append([1, 1.125, "0,5"])             # a text cell with a decimal comma elsewhere in the file
+    for k in range(2, 14):
+        ws.append([k, k + 0.125])            # numbers: 2.125, 3.125... ('2.125' as text reads either way)
+    wb.save(tmp_path / "w.xlsx")
+    (c,) = read_curves(tmp_path / "w.xlsx")
+    assert c.force_N.tolist() == [k + 0.125 for k in range(1, 14)]

@@ -49,8 +49,9 @@ class _DataBlock:
     """
 
     def __init__(self, start: int, *, rows: list[list[str]] | None = None,
-                 lines: list[str] | None = None, delimiter: str | None = None):
+                 lines: list[str] | None = None, delimiter: str | None = None, decimal: str | None = None):
         self.start = start
+        self.given_mark = decimal  # the decimal mark the user gave (None: read from the cells)
         self._rows = rows
         self._lines = lines
         self._delimiter = delimiter
@@ -66,7 +67,8 @@ class _DataBlock:
         if _padding_blows_up(lines, self._delimiter):
             return None  # split in Python: memory as the cells there are, not rows x widest
         # a decimal comma only where a cell shows one beyond doubt: 1,234 may be a thousands separator
-        decimal = "," if sep != "," and _file_mark(lines[-50:], self._delimiter) == "," else "."
+        mark = self.given_mark or _file_mark(lines[-50:], self._delimiter)
+        decimal = "," if sep != "," and mark == "," else "."
         try:
             frame = pd.read_csv(io.StringIO("\n".join(lines)), sep=sep, header=None,
                                 skip_blank_lines=False, decimal=decimal, engine="c",
@@ -80,7 +82,7 @@ class _DataBlock:
     def decimal_mark(self) -> str | None:
         """The decimal mark the block's cells show (:func:`decimal_mark`), when they show one only."""
         if not hasattr(self, "_mark"):
-            self._mark = _file_mark(self.rows(), None)
+            self._mark = self.given_mark or _file_mark(self.rows(), None)
         return self._mark
 
     def rows(self) -> list[list[str]]:
@@ -139,6 +141,7 @@ class _DataBlock:
                 return v
         rows = self.rows()
         cells = [rows[k][col.index] if col.index < len(rows[k]) else "" for k in idx]
-        return _to_float(cells, path, [self.start + int(k) for k in idx], col, role, self.decimal_mark())
+        return _to_float(cells, path, [self.start + int(k) for k in idx], col, role, self.decimal_mark(),
+                         given=self.given_mark)
 
 

@@ -21,12 +21,18 @@ _GROUPED = {",": re.compile(r"^[-+]?[1-9]\d{0,2}(,\d{3})+(\.\d*)?([eE][-+]?\d+)?
 _OTHER_MARK = {",": ".", ".": ","}
 
 
+class NumberCell(str):
+    """A workbook cell that holds a number (not text): written with Python's ``repr``, so it shows
+    no decimal mark of the file's and is never read with thousands separators (``1.234`` is
+    1.234 even in a workbook of decimal-comma text cells)."""
+
+
 def decimal_mark(cell: str) -> str | None:
     """The decimal mark a number cell shows beyond doubt: ``"0,45"`` and ``"1.040,6"`` a comma,
     ``"0.45"``, ``"1,040.6"`` and ``"1,234,567"`` a dot; None for a cell without a mark (``"12"``) or
     one that reads either way (``"1,234"``: 1.234 with a decimal comma, 1234 with a thousands
-    separator), and for text."""
-    if not _NUMBER.match(cell):
+    separator), for text and for a workbook's :class:`NumberCell`."""
+    if isinstance(cell, NumberCell) or not _NUMBER.match(cell):
         return None
     comma, dot = "," in cell, "." in cell
     if comma and dot:
@@ -215,7 +221,11 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     def cell(v) -> str:
         if v is None or (isinstance(v, float) and np.isnan(v)):
             return ""
-        return repr(float(v)) if isinstance(v, (float, np.floating)) else str(v).strip()
+        if isinstance(v, (float, np.floating)):
+            return NumberCell(repr(float(v)))
+        if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+            return NumberCell(str(v))
+        return str(v).strip()
 
     sheets, cells = [], 0
     try:
@@ -245,6 +255,17 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     return sheets
 
 
+def _check_given_mark(cells, given: str, path, rows_no, col: _Column, role: str) -> None:
+    """Refuse the first cell whose decimal mark is not ``given`` (``0.45`` when it is ``,``)."""
+    other = _OTHER_MARK[given]
+    for k, c in zip(rows_no, cells):
+        if decimal_mark(c) == other:
+            raise InputFileError(f"{path}, row {k + 1}, column {col.index + 1} ('{row_cell_text(col)}', the {role}): "
+                                 f"'{c}' has '{other}' as its decimal mark, but the decimal mark is given as "
+                                 f"'{given}' (--decimal, [target.reader] decimal); it is not guessed: give the "
+                                 f"file's mark, or leave the option out.")
+
+
 def _data_like(row: list[str]) -> bool:
     cells = [c for c in row if c]
     nums = sum(_is_number(c) for c in cells)
@@ -253,7 +274,7 @@ def _data_like(row: list[str]) -> bool:
 
 
 def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: str,
-              file_mark: str | None = None) -> np.ndarray:
+              file_mark: str | None = None, given: str | None = None) -> np.ndarray:
     """Convert a column of cells to floats; errors name row, column and value.
 
     A cell must be a finite number: empty cells, text, ``nan``/``inf`` and numbers beyond the
@@ -261,13 +282,17 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
     read, and thousands separators (``1.040,6``, ``1,040.6``, ``1,234,567``) where the column's
     cells show its decimal mark (:func:`decimal_mark`), else where the file's other cells do
     (``file_mark``); a cell that reads either way (``1,234``) in a column and file that show none
-    is refused, never guessed.
+    is refused, never guessed. ``given``: the decimal mark the user gave; a cell that shows the
+    other one is refused.
     """
     arr = np.asarray(cells, dtype=str)
     marks = {m for m in map(decimal_mark, cells) if m is not None}
+    if given is not None:
+        _check_given_mark(cells, given, path, rows_no, col, role)
+        marks = {given}
     dec = next(iter(marks)) if len(marks) == 1 else (file_mark if not marks else None)
     seps = [_OTHER_MARK[dec]] if dec else [",", "."]
-    grouped = [any(_GROUPED[g].match(c) for g in seps) for c in cells]
+    grouped = [not isinstance(c, NumberCell) and any(_GROUPED[g].match(c) for g in seps) for c in cells]
     if dec is not None and any(grouped):  # drop the separators of the grouped cells only
         arr = np.array([c.replace(seps[0], "") if g else c for c, g in zip(cells, grouped)], dtype=str)
     elif any(grouped):
@@ -278,8 +303,9 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
         g = "," if _GROUPED[","].match(c) else "."
         raise InputFileError(f"{path}, row {rows_no[k] + 1}, column {col.index + 1} ('{row_cell_text(col)}', the "
                              f"{role}): '{c}' is {c.replace(g, '.')} if '{g}' is the decimal mark, or "
-                             f"{c.replace(g, '')} if it separates thousands, and {why}; export the numbers with "
-                             f"a decimal part or without thousands separators.")
+                             f"{c.replace(g, '')} if it separates thousands, and {why}; give the decimal mark with "
+                             f"--decimal ([target.reader] decimal in a study), or export the numbers with a "
+                             f"decimal part or without thousands separators.")
     if (np.char.find(arr, ",") >= 0).any():  # decimal commas, wherever they are (not only at the ends)
         arr = np.char.replace(arr, ",", ".")
     try:

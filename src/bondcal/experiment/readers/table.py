@@ -105,7 +105,7 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
         try:
             rows = _split_lines(lines[:head], delim)
             return _parse(rows, path, opts, meta, make_block=lambda start, head=head: _text_block(
-                lines, start, delim, head), partial=head < len(lines))
+                lines, start, delim, head, opts.decimal), partial=head < len(lines))
         except _HeadTooShort:
             head = len(lines)
         except RowError as exc:
@@ -241,10 +241,10 @@ class _HeadTooShort(Exception):
     """The data start was not inside the head of the file that was split."""
 
 
-def _text_block(lines, start, delimiter, head) -> _DataBlock:
+def _text_block(lines, start, delimiter, head, decimal=None) -> _DataBlock:
     if head < len(lines) and start >= head - 5:
         raise _HeadTooShort
-    return _DataBlock(start, lines=lines[start:], delimiter=delimiter)
+    return _DataBlock(start, lines=lines[start:], delimiter=delimiter, decimal=decimal)
 
 
 def _find_header(rows, opts):
@@ -534,7 +534,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
         "plain" if names_i is None else
         dispatch.detect_layout(above_rows, r.names_row, r.units_row, side_by_side))
     if make_block is None:
-        block = _DataBlock(r.start, rows=rows[r.start:])
+        block = _DataBlock(r.start, rows=rows[r.start:], decimal=opts.decimal)
     else:
         block = make_block(r.start)
     if names_i is not None and meta.get("delimiter") == ",":
@@ -658,13 +658,13 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
         given = "given with --force-unit" if opts.force_unit else f"of column {fc.index + 1} ('{fc.name}')"
         raise InputFileError(f"{path}: the force unit 'MN' {given} is a meganewton, or a millinewton in "
                              f"capitals; say mN for millinewtons (--force-unit mN).")
-    f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     t = None
     if speed is not None:
         t = _in_si(convert(dc, "time"), dscale, dc, dunit, "time", rows_no, path)
         x = _in_si(t, speed, dc, f"s x {speed:g} m/s", "time", rows_no, path)  # travel since the record's start, below
     else:
         x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
+    f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     if tc is not None and _scale(tc.unit or "s", TIME_UNITS) is not None:
         try:
             t = convert(tc, "time") * _scale(tc.unit or "s", TIME_UNITS)
