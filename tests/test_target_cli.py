@@ -107,9 +107,9 @@ def test_noisy_exports_together_with_toe_compensation_and_plot(capsys, tmp_path)
 
 
 @pytest.mark.parametrize("flag, value, message", [
-    ("--noise-factor", "0", "The '--noise-factor' parameter of bondcal target must be a float in the range (0, inf)"),
+    ("--noise-factor", "0", "The '--noise-factor' parameter of bondcal target must be a float in the range (0, 1000]"),
     ("--sustain-samples", "0", "The '--sustain-samples' parameter of bondcal target must be an int"),
-    ("--noise-floor", "-0.1", "The '--noise-floor' parameter of bondcal target must be a float in the range [0, inf) N"),
+    ("--noise-floor", "-0.1", "The '--noise-floor' parameter of bondcal target must be a float in the range [0, 1e+07] N"),
 ])
 def test_bad_detector_options_are_one_line_and_exit_2(flag, value, message, capsys):
     assert main(["target", str(NOISY / NOISY_FILES[0]), flag, value]) == 2

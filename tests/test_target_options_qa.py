@@ -240,3 +240,56 @@ def test_a_workbook_number_is_never_read_with_thousands_separators(tmp_path):
     wb.save(tmp_path / "w.xlsx")
     (c,) = read_curves(tmp_path / "w.xlsx")
     assert c.force_N.tolist() == [k + 0.125 for k in range(1, 14)]
+
+
+# --- hostile option values -----------------------------------------------------------------------
+
+FIXTURE = "tests/fixtures/testers/bluehill2_specimen_1.csv"
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--noise-floor", "1e308"], "--noise-floor"),          # overflowed the glitch filter (RuntimeWarning)
+    (["--noise-factor", "1e308"], "--noise-factor"),
+    (["--contact-threshold", "1e308"], "--contact-threshold"),
+    (["--post-peak-window", "1e308", "--features"], "--post-peak-window"),  # printed "within inf um"
+    (["--csv", ""], "--csv is empty"),                      # no file was written, silently
+    (["--plot", " "], "--plot is empty"),
+    (["--encoding", ""], "--encoding is empty"),            # taken as not given
+    (["--force-unit", ""], "--force-unit is empty"),
+    (["--decimal", ",", "--delimiter", ","], "given as ','"),  # a dot file read through pandas, unchecked
+])
+def test_hostile_cli_values_are_one_line(capsys, args, words):
+    from bondcal.cli import main
+
+    assert main(["target", FIXTURE, *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err and "Warning" not in err
+
+
+def test_a_sustain_longer_than_any_curve_is_to_its_end(capsys):
+    """--sustain-samples 1e20 was a ValueError traceback (numpy's dimension limit); more samples
+    than the curve holds means "held to the end", as a sustain of the curve's own length does."""
+    import json
+
+    from bondcal.cli import main
+
+    n = len(__import__("bondcal.experiment", fromlist=["read_curves"]).read_curves(FIXTURE)[0])
+    out = []
+    for m in (str(n), "99999999999999999999"):
+        assert main(["target", FIXTURE, "--sustain-samples", m, "--json"]) == 0
+        d = json.loads(capsys.readouterr().out)
+        out.append((d["displacement_m"], d["load_N"]))
+    assert out[0] == out[1]
+
+
+@pytest.mark.parametrize("kv", ['encoding = ""', 'displacement_unit = ""', 'force_unit = " "', 'layout = ""',
+                                'force_column = ""'])
+def test_an_empty_reader_key_is_refused_at_config_load(tmp_path, capsys, kv):
+    from bondcal.cli import main
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    cfg.write_text(cfg.read_text().replace("[target.reader]\n", f"[target.reader]\n{kv}\n"))
+    assert main(["run", str(cfg), "--until", "targets"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "is empty" in err and kv.split(" =")[0] in err

@@ -149,22 +149,37 @@ def _speed(text: str | None) -> float | None:
         raise ConfigError(f"--crosshead-speed {exc}") from None
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..experiment import compute_targets, plot_targets, read_curves
+def _check_options(args: argparse.Namespace) -> None:
+    """One line for an option out of range (the bounds of a study's ``[target]`` keys), an empty
+    output path or an empty unit or encoding (they were taken as not given: no file, no unit)."""
+    from ..core.crushing import MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR
+    from ..core.errors import ConfigError
 
-    drop = check_number(args.drop_fraction, "--drop-fraction", "bondcal target", lo=0, hi=1)
-    contact = check_number(args.contact_threshold, "--contact-threshold", "bondcal target", lo=0,
-                           unit="N")
-    check_number(args.noise_factor, "--noise-factor", "bondcal target", lo=0)
-    check_number(args.sustain_samples, "--sustain-samples", "bondcal target", lo=1, lo_closed=True,
-                 integer=True)
+    who = "bondcal target"
+    check_number(args.drop_fraction, "--drop-fraction", who, lo=0, hi=1)
+    check_number(args.contact_threshold, "--contact-threshold", who, lo=0, hi=MAX_FORCE_OPTION_N, hi_closed=True,
+                 unit="N")
+    check_number(args.noise_factor, "--noise-factor", who, lo=0, hi=MAX_NOISE_FACTOR, hi_closed=True)
+    check_number(args.sustain_samples, "--sustain-samples", who, lo=1, lo_closed=True, integer=True)
     if args.noise_floor is not None:
-        check_number(args.noise_floor, "--noise-floor", "bondcal target", lo=0, lo_closed=True, unit="N")
+        check_number(args.noise_floor, "--noise-floor", who, lo=0, lo_closed=True, hi=MAX_FORCE_OPTION_N,
+                     hi_closed=True, unit="N")
     if args.features:
-        check_number(args.post_peak_window, "--post-peak-window", "bondcal target", lo=0, unit="m")
+        check_number(args.post_peak_window, "--post-peak-window", who, lo=0, hi=1, hi_closed=True, unit="m")
+    for flag in ("csv", "plot", "encoding", "displacement_unit", "force_unit", "time_unit"):
+        value = getattr(args, flag)
+        if value is not None and not value.strip():
+            raise ConfigError(f"--{flag.replace('_', '-')} is empty; give a value or leave the option out.")
     for flag in ("csv", "plot"):
         if getattr(args, flag):
             check_out_path(getattr(args, flag), f"--{flag}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..experiment import compute_targets, plot_targets, read_curves
+
+    _check_options(args)
+    drop, contact = args.drop_fraction, args.contact_threshold
     curves = read_curves(args.files, layout=args.layout, displacement_column=args.displacement_column,
                          force_column=args.force_column, displacement_unit=args.displacement_unit,
                          force_unit=args.force_unit, specimen_column=args.specimen_column,

@@ -63,6 +63,9 @@ RESET_FRACTION = 0.05
 #: Toe compensation: each slope spans this fraction of the loading samples; spans within
 #: ``_TOE_STEEP`` of the steepest form the straight part.
 _TOE_SPAN, _TOE_STEEP = 0.2, 0.9
+#: Largest noise floor and contact threshold (N) and noise factor a caller may give (a study's
+#: ``[target]`` bounds; 1e308 overflowed the glitch filter's tolerances to infinity).
+MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR = 1e7, 1e3
 #: Exponents tried by the toe fit.
 _EXPONENTS = np.arange(1.0, 2.51, 0.1)
 
@@ -258,7 +261,7 @@ def detect_crushing(
     if noise_floor_N is not None and not (isinstance(noise_floor_N, (int, float))
                                           and 0 <= noise_floor_N < math.inf):
         raise InputFileError(f"{source}: noise_floor_N must be a number >= 0, got {noise_floor_N!r}.")
-    m = int(sustain_samples)
+    m = min(int(sustain_samples), max(f.size, 1))  # more than the curve holds is "to its end": the same rules
     thr = float(contact_threshold_N)
 
     x, f = orient(x, f)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from ..core.crushing import NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
+from ..core.crushing import MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR, NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
 from ..core.results import implausible_crushing
@@ -383,13 +383,14 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     """
     drop_fraction = check_number(drop_fraction, "drop_fraction", "compute_targets", lo=0, hi=1)
     contact_threshold_N = check_number(contact_threshold_N, "contact_threshold_N",
-                                       "compute_targets", lo=0, unit="N")
-    noise_factor = check_number(noise_factor, "noise_factor", "compute_targets", lo=0)
+                                       "compute_targets", lo=0, hi=MAX_FORCE_OPTION_N, hi_closed=True, unit="N")
+    noise_factor = check_number(noise_factor, "noise_factor", "compute_targets", lo=0, hi=MAX_NOISE_FACTOR,
+                                hi_closed=True)
     sustain_samples = check_number(sustain_samples, "sustain_samples", "compute_targets", lo=1,
                                    lo_closed=True, integer=True)
     if noise_floor_N is not None:
         noise_floor_N = check_number(noise_floor_N, "noise_floor_N", "compute_targets", lo=0,
-                                     lo_closed=True, unit="N")
+                                     lo_closed=True, hi=MAX_FORCE_OPTION_N, hi_closed=True, unit="N")
     if features:
         post_peak_window_m = check_number(post_peak_window_m, "post_peak_window_m", "compute_targets", lo=0,
                                           unit="m")

@@ -579,6 +579,8 @@ def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader
         if isinstance(value, bool) or not isinstance(value, (str, int)):
             raise ConfigError(f"The '{where}.{key}' parameter of {owner} must be a string (or a column "
                               f"number). Got {value!r} instead.")
+        if isinstance(value, str) and not value.strip() and key != "delimiter":  # "" was taken as not given
+            raise ConfigError(f"The '{where}.{key}' parameter of {owner} is empty; give a value or leave the key out.")
     if "crosshead_speed_m_per_s" in reader and "displacement_column" in reader:
         raise ConfigError(f"{owner} [{where}]: crosshead_speed_m_per_s makes the travel from the time column, and "
                           f"displacement_column names a travel column: give one of them.")

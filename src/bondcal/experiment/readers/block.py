@@ -69,6 +69,8 @@ class _DataBlock:
         # a decimal comma only where a cell shows one beyond doubt: 1,234 may be a thousands separator
         mark = self.given_mark or _file_mark(lines[-50:], self._delimiter)
         decimal = "," if sep != "," and mark == "," else "."
+        if self.given_mark not in (None, decimal):  # a given ',' in a comma-separated file: cell by cell
+            return None
         try:
             frame = pd.read_csv(io.StringIO("\n".join(lines)), sep=sep, header=None,
                                 skip_blank_lines=False, decimal=decimal, engine="c",
