@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from ..core.crushing import NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
+from ..core.crushing import MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR, NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
 from ..core.results import implausible_crushing
@@ -386,13 +386,14 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     """
     drop_fraction = check_number(drop_fraction, "drop_fraction", "compute_targets", lo=0, hi=1)
     contact_threshold_N = check_number(contact_threshold_N, "contact_threshold_N",
-                                       "compute_targets", lo=0, unit="N")
-    noise_factor = check_number(noise_factor, "noise_factor", "compute_targets", lo=0)
+                                       "compute_targets", lo=0, hi=MAX_FORCE_OPTION_N, hi_closed=True, unit="N")
+    noise_factor = check_number(noise_factor, "noise_factor", "compute_targets", lo=0, hi=MAX_NOISE_FACTOR,
+                                hi_closed=True)
     sustain_samples = check_number(sustain_samples, "sustain_samples", "compute_targets", lo=1,
                                    lo_closed=True, integer=True)
     if noise_floor_N is not None:
         noise_floor_N = check_number(noise_floor_N, "noise_floor_N", "compute_targets", lo=0,
-                                     lo_closed=True, unit="N")
+                                     lo_closed=True, hi=MAX_FORCE_OPTION_N, hi_closed=True, unit="N")
     if features:
         post_peak_window_m = check_number(post_peak_window_m, "post_peak_window_m", "compute_targets", lo=0,
                                           unit="m")
@@ -494,8 +495,8 @@ def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: fl
     The start level is the median of the first :data:`OFFSET_SAMPLES` samples; the rise is the
     first of ``sustain_samples`` samples in a row more than ``max(contact_threshold_N,
     noise_factor * noise_floor_N)`` above it; the offset is the median of the samples before it.
-    (The detector's own baseline rule only sees an offset below its loading level: a constant
-    12 N from the first sample on is "loaded" from sample 0.)
+    (The detector finds its own baseline, ``bondcal.core.crushing._baseline``, which needs about
+    30 samples before the loading; this one needs 5, and is what ``tare`` subtracts.)
     """
     f = np.asarray(force_N, dtype=float)
     if f.size < OFFSET_SAMPLES + sustain_samples:
@@ -545,7 +546,10 @@ def _implausible(c: Curve, label: str, cp) -> list[str]:
             what = "crushing displacement" if role == "displacement" else "crushing load"
             col = f" (column '{cols[role]}', read in {units.get(role)})" if cols.get(role) else ""
             bound = f"{limit * 1e3:g} mm" if role == "displacement" else f"{limit:g} N"
+            speed = c.metadata.get("crosshead_speed_m_per_s") if role == "displacement" else None
+            fix = (f"give the file's unit with {flag} ([target.reader] {flag[2:].replace('-', '_')} in a study)"
+                   if speed is None else f"the travel is the crosshead speed {speed * 1e3:g} mm/s x the time "
+                   f"(column '{cols.get('time')}', read in {units.get('time')}): check both units")
             out.append(f"{label}: the {what} {text}{col} is implausibly large for a granule (over {bound}); "
-                       f"is the unit right? give the file's unit with {flag} ([target.reader] "
-                       f"{flag[2:].replace('-', '_')} in a study).")
+                       f"is the unit right? {fix}.")
     return out

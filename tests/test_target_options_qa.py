@@ -1,0 +1,295 @@
+"""Reader and detector options a lab needs, and hostile values of every ``bondcal target`` option.
+
+Every expected value is derived from the SYNTHETIC curve the test writes, not from the code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bondcal.core.crushing import detect_crushing
+from bondcal.experiment import curvegen
+
+# --- a force offset larger than the loading level ------------------------------------------------
+
+@pytest.mark.parametrize("offset", [1.2, 12.0, 40.0])
+def test_an_offset_above_the_loading_level_still_counts_travel_from_first_contact(offset):
+    """The detector's loading level is 5 noise floors (1 N at 0.2 N of noise): an offset above it
+    made the record "loaded" from its first sample, and the travel counted from the record's
+    start: 62 um too long on these curves (their approach)."""
+    for seed in range(5):
+        c = curvegen.tester_curve(np.random.default_rng(seed), noise_N=0.2, clip_at_zero=False)
+        cp = detect_crushing(c.displacement_m, c.force_N + offset)
+        assert cp.displacement_m == pytest.approx(c.crushing_displacement_m, abs=6e-6)
+        assert cp.contact_m == pytest.approx(c.contact_m, abs=6e-6)
+        assert cp.load_N == pytest.approx(c.crushing_load_N + offset, abs=1e-9)  # not tared: in the load
+
+
+def test_a_noise_free_offset_plateau_counts_from_its_first_contact():
+    x = np.arange(1000) * 1e-6                             # 1 um a sample
+    rise = np.clip(x - 200e-6, 0, None)                    # contact at sample 200
+    f = 12.0 + 60.0 * (rise / 450e-6) ** 1.5
+    f[651:] = 12.0 + 5.0                                   # crushing at 450 um of travel, sample 650
+    cp = detect_crushing(x, f)
+    # first contact: 0.05 N above the plateau, where 60 (d / 450 um)^1.5 = 0.05
+    d_contact = 450e-6 * (0.05 / 60.0) ** (1 / 1.5)
+    first = int(np.ceil((200e-6 + d_contact) / 1e-6 - 1e-9))
+    assert cp.contact_index == first
+    assert cp.displacement_m == pytest.approx(650e-6 - x[first], abs=1e-12)
+
+
+def test_a_record_starting_at_a_rising_preload_is_not_taken_for_an_offset():
+    """A record that starts at a preload rises at once: its travel counts from its start, as the
+    generator zeroes it there (the rule above must not move it)."""
+    for seed in range(12):
+        c = curvegen.tester_curve(np.random.default_rng(seed), approach_m=0.0, preload_N=1.0, noise_N=0.3,
+                                  step_m=0.25e-6)
+        cp = detect_crushing(c.displacement_m, c.force_N)
+        assert cp.displacement_m == pytest.approx(c.crushing_displacement_m, abs=3e-6)
+
+
+# --- time and force, no displacement: --crosshead-speed -----------------------------------------
+
+def _time_only(path, c, header="Time (s),Force (N)", time_scale=1.0, rows=None):
+    """``c`` as a tester recording time only writes it (time in the header's unit, force in N)."""
+    t = c.time_s * time_scale
+    lines = [header] + [f"{a:.6f},{b:.5f}" for a, b in zip(t, c.force_N)][: rows]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def slow():
+    """0.05 mm/s (the generator's default speed): its travel is 0.05 mm/s x its time, exactly."""
+    c = curvegen.tester_curve(np.random.default_rng(21))
+    assert np.allclose(c.displacement_m, 0.05e-3 * c.time_s, atol=1e-12)
+    return c
+
+
+def test_a_time_only_file_is_refused_naming_its_time_column_and_the_option(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "ta.csv", slow)
+    assert main(["target", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no displacement column found" in err
+    assert "time column 1 ('Time (s)')" in err and "--crosshead-speed" in err and "crosshead_speed_m_per_s" in err
+
+
+@pytest.mark.parametrize("speed, header, scale", [
+    ("0.05mm/s", "Time (s),Force (N)", 1.0),
+    ("3mm/min", "Time (s),Force (N)", 1.0),
+    ("5e-5m/s", "Zeit [ms];Kraft [N]", 1e3),
+])
+def test_crosshead_speed_makes_the_travel_from_the_time(tmp_path, slow, capsys, speed, header, scale):
+    import json
+
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "ta.csv", slow, header.replace(";", ","), scale)
+    assert main(["target", str(p), "--crosshead-speed", speed, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    # the generator's known point, measured on its recorded travel (0.05 mm/s x time)
+    assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
+    assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
+
+
+def test_a_time_column_without_a_unit_needs_time_unit(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "t.csv", slow, "Time,Force (N)", 1e3)  # milliseconds, unlabelled
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s"]) == 2
+    assert "--time-unit" in capsys.readouterr().err
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s", "--time-unit", "ms", "--json"]) == 0
+    import json
+
+    d = json.loads(capsys.readouterr().out)
+    assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
+
+
+@pytest.mark.parametrize("speed, words", [
+    ("0.05", "with its unit"), ("0mm/s", "> 0"), ("nanmm/s", "> 0"), ("infmm/s", "> 0"),
+    ("1e308m/ms", "> 0"), ("-1mm/s", "> 0"), ("5furlong/s", "unknown unit 'furlong'"), ("", "with its unit"),
+])
+def test_a_bad_crosshead_speed_is_one_line(tmp_path, slow, capsys, speed, words):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "t.csv", slow)
+    assert main(["target", str(p), f"--crosshead-speed={speed}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err and "--crosshead-speed" in err
+
+
+def test_crosshead_speed_refuses_a_time_that_goes_back_and_a_file_with_travel(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _time_only(tmp_path / "t.csv", slow)
+    lines = p.read_text().splitlines()
+    lines[41], lines[42] = lines[42], lines[41]  # rows 42 and 43 swapped: the time goes back at row 43
+    p.write_text("\n".join(lines) + "\n")
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "t.csv, row 43" in err and "goes back" in err and err.count("\n") == 0
+    q = tmp_path / "x.csv"
+    q.write_text("Time (s),Extension (mm),Load (N)\n" + "".join(
+        f"{a},{b},{f}\n" for a, b, f in zip(slow.time_s, slow.displacement_m * 1e3, slow.force_N)))
+    assert main(["target", str(q), "--crosshead-speed", "0.05mm/s"]) == 2
+    err = capsys.readouterr().err
+    assert "displacement column 2 ('Extension (mm)')" in err and "leave the speed out" in err
+    assert main(["target", str(q), "--crosshead-speed", "0.05mm/s", "--displacement-column", "2"]) == 2
+    assert "give one of them" in capsys.readouterr().err
+
+
+def test_crosshead_speed_in_a_study(tmp_path, slow, capsys):
+    from bondcal.cli import main
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    tests = cfg.parent / "tests"
+    for k in range(3):
+        _time_only(tests / f"t{k}.csv", slow)
+    text = cfg.read_text().replace('curves = ["tests/Specimen_RawData_*.csv"]', 'curves = ["tests/t*.csv"]')
+    for bad in ("0", "-5e-5", "nan", "inf", "1e400", '"0.05mm/s"'):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\ncrosshead_speed_m_per_s = {bad}\n"))
+        assert main(["run", str(cfg), "--until", "targets"]) == 2, bad
+        err = capsys.readouterr().err.strip()
+        assert "crosshead_speed_m_per_s" in err and err.count("\n") == 0, bad
+    cfg.write_text(text.replace("[target.reader]\n", "[target.reader]\ncrosshead_speed_m_per_s = 5e-5\n"))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert list(got["crushing_displacement_m"]) == pytest.approx([slow.crushing_displacement_m] * 3, abs=5e-6)
+
+
+# --- the decimal mark, given -------------------------------------------------------------------
+
+def _ambiguous_curve(path, sep=";"):
+    """Every force cell reads either way ('12,345' or '0'), every travel cell is an integer (um):
+    contact at 50 um (1.000 N), crushing at 500 um (61.000 N), so 450 um from first contact."""
+    lines = [f"Weg (um){sep}Kraft (N)"]
+    for x in range(0, 601):
+        f = 0.0 if x < 50 else (1.0 + 60.0 * ((x - 50) / 450) ** 1.5 if x <= 500 else 5.0)
+        lines.append(f"{x}{sep}" + ("0" if f == 0 else f"{f:.3f}".replace(".", ",")))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_decimal_reads_a_file_whose_cells_cannot_show_their_mark(tmp_path, capsys):
+    import json
+
+    from bondcal.cli import main
+
+    p = _ambiguous_curve(tmp_path / "amb.csv")
+    assert main(["target", str(p)]) == 2                           # never guessed
+    err = capsys.readouterr().err
+    assert "row 52, column 2" in err and "'1,000' is 1.000 if" in err and "--decimal" in err
+    assert main(["target", str(p), "--decimal", ",", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["displacement_m"] == pytest.approx(450e-6, abs=1e-12) and d["load_N"] == pytest.approx(61.0, abs=1e-9)
+    (c,) = __import__("bondcal.experiment", fromlist=["read_curves"]).read_curves(p, decimal=".")
+    assert c.force_N.max() == pytest.approx(61000.0)              # ',' separates thousands, as told
+
+
+@pytest.mark.parametrize("cell, given", [("2.5", ","), ("2,5", "."), ("1.040,5", "."), ("1,040.5", ",")])
+def test_decimal_refuses_a_cell_that_contradicts_it(tmp_path, capsys, cell, given):
+    from bondcal.cli import main
+
+    p = _ambiguous_curve(tmp_path / "amb.csv")
+    lines = p.read_text().splitlines()
+    lines[300] = lines[300].split(";")[0] + ";" + cell              # file row 301
+    p.write_text("\n".join(lines) + "\n")
+    assert main(["target", str(p), "--decimal", given]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "row 301, column 2" in err and f"'{cell}'" in err and "given as" in err
+
+
+def test_decimal_in_a_study_and_its_bad_values(tmp_path, capsys):
+    from bondcal.cli import main
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    for k in range(3):
+        _ambiguous_curve(cfg.parent / "tests" / f"a{k}.csv")
+    text = cfg.read_text().replace('curves = ["tests/Specimen_RawData_*.csv"]', 'curves = ["tests/a*.csv"]')
+    for bad in ('";"', '""', "1", '",,"'):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\ndecimal = {bad}\n"))
+        assert main(["run", str(cfg), "--until", "targets"]) == 2, bad
+        err = capsys.readouterr().err.strip()
+        assert "decimal" in err and err.count("\n") == 0, bad
+    cfg.write_text(text.replace("[target.reader]\n", '[target.reader]\ndecimal = ","\n'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert list(got["crushing_load_N"]) == pytest.approx([61.0] * 3)
+
+
+def test_a_workbook_number_is_never_read_with_thousands_separators(tmp_path):
+    """A number cell of a workbook has no decimal mark of the file's: 1.234 (a float) stayed
+    ambiguous (refused) or, beside text cells with decimal commas, became 1234."""
+    import openpyxl
+
+    from bondcal.experiment import read_curves
+
+    wb = openpyxl.Workbook()
+    ws = wb.active
+    ws.append(["Weg (mm)", "Kraft (N)", "Bemerkung"])
+    ws.append([1, 1.125, "0,5"])             # a text cell with a decimal comma elsewhere in the file
+    for k in range(2, 14):
+        ws.append([k, k + 0.125])            # numbers: 2.125, 3.125... ('2.125' as text reads either way)
+    wb.save(tmp_path / "w.xlsx")
+    (c,) = read_curves(tmp_path / "w.xlsx")
+    assert c.force_N.tolist() == [k + 0.125 for k in range(1, 14)]
+
+
+# --- hostile option values -----------------------------------------------------------------------
+
+FIXTURE = "tests/fixtures/testers/bluehill2_specimen_1.csv"
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--noise-floor", "1e308"], "--noise-floor"),          # overflowed the glitch filter (RuntimeWarning)
+    (["--noise-factor", "1e308"], "--noise-factor"),
+    (["--contact-threshold", "1e308"], "--contact-threshold"),
+    (["--post-peak-window", "1e308", "--features"], "--post-peak-window"),  # printed "within inf um"
+    (["--csv", ""], "--csv is empty"),                      # no file was written, silently
+    (["--plot", " "], "--plot is empty"),
+    (["--encoding", ""], "--encoding is empty"),            # taken as not given
+    (["--force-unit", ""], "--force-unit is empty"),
+    (["--decimal", ",", "--delimiter", ","], "given as ','"),  # a dot file read through pandas, unchecked
+])
+def test_hostile_cli_values_are_one_line(capsys, args, words):
+    from bondcal.cli import main
+
+    assert main(["target", FIXTURE, *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err and "Warning" not in err
+
+
+def test_a_sustain_longer_than_any_curve_is_to_its_end(capsys):
+    """--sustain-samples 1e20 was a ValueError traceback (numpy's dimension limit); more samples
+    than the curve holds means "held to the end", as a sustain of the curve's own length does."""
+    import json
+
+    from bondcal.cli import main
+
+    n = len(__import__("bondcal.experiment", fromlist=["read_curves"]).read_curves(FIXTURE)[0])
+    out = []
+    for m in (str(n), "99999999999999999999"):
+        assert main(["target", FIXTURE, "--sustain-samples", m, "--json"]) == 0
+        d = json.loads(capsys.readouterr().out)
+        out.append((d["displacement_m"], d["load_N"]))
+    assert out[0] == out[1]
+
+
+@pytest.mark.parametrize("kv", ['encoding = ""', 'displacement_unit = ""', 'force_unit = " "', 'layout = ""',
+                                'force_column = ""'])
+def test_an_empty_reader_key_is_refused_at_config_load(tmp_path, capsys, kv):
+    from bondcal.cli import main
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    cfg.write_text(cfg.read_text().replace("[target.reader]\n", f"[target.reader]\n{kv}\n"))
+    assert main(["run", str(cfg), "--until", "targets"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "is empty" in err and kv.split(" =")[0] in err
