@@ -293,3 +293,20 @@ def test_an_empty_reader_key_is_refused_at_config_load(tmp_path, capsys, kv):
     assert main(["run", str(cfg), "--until", "targets"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "is empty" in err and kv.split(" =")[0] in err
+
+
+@pytest.mark.parametrize("start_N, warned", [(12.0, True), (0.0, False)])
+def test_a_record_that_rises_from_its_first_sample_is_warned_of(tmp_path, capsys, start_N, warned):
+    """A record that starts at 12 N and rises at once (no flat start: the pre-contact offset cannot be
+    measured, so neither the offset warning nor --tare applied) printed its crushing point silently,
+    its travel counted from the record's start."""
+    from bondcal.cli import main
+
+    d = np.linspace(0.0, 0.6, 200)
+    f = np.where(d < 0.45, 60.0 * (d / 0.45) ** 1.5, 5.0) + start_N
+    (tmp_path / "c.csv").write_text("Displacement (mm),Force (N)\n"
+                                    + "".join(f"{a:.4f},{b:.4f}\n" for a, b in zip(d, f)))
+    assert main(["target", str(tmp_path / "c.csv")]) == 0
+    err = capsys.readouterr().err
+    share = f"{start_N / (60.0 + start_N):.0%}"  # of the crushing load, 60 N above the start
+    assert ("began in contact" in err and f"starts at {start_N:.0f}." in err and f"({share} of" in err) == warned, err

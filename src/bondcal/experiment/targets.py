@@ -529,8 +529,24 @@ def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: 
                 "tared, --tare ([target] tare = true in a study) subtracts it")
         warnings.append(f"{label}: the force reads {offset:.4g} N before it rises ({share}): an untared "
                         f"load cell, or a preload? {done}.")
+    elif not math.isfinite(offset):
+        warnings += _started_in_contact(c, label, cp, detector)
     warnings += _implausible(c, label, cp)
     return cp, offset, c
+
+
+def _started_in_contact(c: Curve, label: str, cp, detector: dict) -> list[str]:
+    """A line when the record rises from its first samples at a force beyond :data:`OFFSET_FRACTION`
+    of the crushing load: no flat start to measure an offset on (so ``tare`` cannot), and the
+    travel counts from the record's first sample, not from first contact."""
+    f0 = float(np.median(np.asarray(c.force_N, dtype=float)[:3]))
+    floor = max(detector["contact_threshold_N"], detector["noise_factor"] * cp.noise_floor_N)
+    if not (math.isfinite(f0) and cp.load_N > 0 and f0 > OFFSET_FRACTION * cp.load_N and f0 > floor):
+        return []
+    return [f"{label}: the record starts at {f0:.4g} N ({f0 / cp.load_N:.0%} of the crushing load) and rises "
+            "from its first samples: the test began in contact (a preload, or an untared load cell), so the "
+            "crushing displacement counts from the record's start, not from first contact, and there is no "
+            "flat start to tare from."]
 
 
 def _implausible(c: Curve, label: str, cp) -> list[str]:
