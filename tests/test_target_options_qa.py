@@ -310,3 +310,29 @@ def test_a_record_that_rises_from_its_first_sample_is_warned_of(tmp_path, capsys
     err = capsys.readouterr().err
     share = f"{start_N / (60.0 + start_N):.0%}"  # of the crushing load, 60 N above the start
     assert ("began in contact" in err and f"starts at {start_N:.0f}." in err and f"({share} of" in err) == warned, err
+
+
+def test_a_reader_error_in_a_study_names_the_study_keys_not_the_flags(tmp_path, capsys):
+    """`bondcal target`'s flags (--displacement-column) meant nothing to a study's user, who wrote
+    [target.reader] displacement_column."""
+    from bondcal.cli import main
+
+    d = tmp_path / "s"
+    assert main(["init", str(d), "--profile", "fast"]) == 0
+    p = d / "study.toml"
+    p.write_text(p.read_text().replace("[target.reader]\n", "[target.reader]\ndisplacement_column = 3\n"
+                                       "force_column = 3\n", 1))
+    capsys.readouterr()
+    assert main(["run", str(p), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--" not in err.replace("--no-progress", ""), err
+    assert "[target.reader] displacement_column and [target.reader] force_column" in err
+
+
+def test_study_words_leaves_a_message_that_names_the_study_key():
+    from bondcal.study.stages.targets import study_words
+
+    said = "give --decimal ([target.reader] decimal in a study)"
+    assert study_words(said) == said
+    assert study_words("raise --noise-factor or --unknown-flag") == \
+        "raise [target] noise_factor or --unknown-flag"

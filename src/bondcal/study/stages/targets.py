@@ -223,23 +223,47 @@ def run(ctx: "StageContext") -> TargetsOutcome:
     return result
 
 
+#: ``bondcal target``'s flags, as a study's keys say them.
+_STUDY_KEYS = {f"--{k.replace('_', '-')}": f"[target.reader] {k}"
+               for k in ("layout", "displacement_column", "force_column", "displacement_unit", "force_unit",
+                         "specimen_column", "delimiter", "encoding", "time_unit", "decimal")}
+_STUDY_KEYS.update({"--crosshead-speed": "[target.reader] crosshead_speed_m_per_s (m/s)",
+                    "--drop-fraction": "[target] drop_fraction", "--contact-threshold": "[target] contact_threshold_N",
+                    "--noise-floor": "[target] noise_floor_N", "--noise-factor": "[target] noise_factor",
+                    "--sustain-samples": "[target] sustain_samples", "--tare": "[target] tare = true",
+                    "--toe-compensation": "[target] toe_compensation = true"})
+
+
+def study_words(message: str) -> str:
+    """A reader's or detector's error in a study's words: each ``bondcal target`` flag as the
+    study key that sets it (a message that already names the study key is left as it is)."""
+    import re
+
+    if "in a study" in message:
+        return message
+    return re.sub(r"--[a-z][a-z-]*[a-z]", lambda m: _STUDY_KEYS.get(m.group(0), m.group(0)), message)
+
+
 def measure(c, what: str, tell=None) -> TargetsOutcome:
     """The targets found on the tester curves of ``c`` (a config or config view with
     ``[target]``); ``what`` names the curves in messages (``"[target] curves"``); ``tell(line)``
     gets each of the detector's warnings (an offset before contact, an implausible point)."""
-    from ...core.errors import InputFileError
+    from ...core.errors import BondcalError, InputFileError
     from ...core.results import implausible_crushing
     from ...experiment import compute_targets, read_curves
     from ...experiment.targets import tared_curves
 
     tc = c["target"]
     paths = c.curve_paths()
-    curves = read_curves(paths, **tc["reader"])
     more = [f for f in c.features if f not in RESPONSE_NAMES]
-    res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
-                          noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
-                          sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"],
-                          features=bool(more), tare=tc["tare"])
+    try:
+        curves = read_curves(paths, **tc["reader"])
+        res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
+                              noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
+                              sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"],
+                              features=bool(more), tare=tc["tare"])
+    except BondcalError as exc:  # the readers speak `bondcal target`'s flags; a study has keys
+        raise type(exc)(study_words(str(exc))) from None
     from ...experiment.targets import warning_lines
 
     for line in warning_lines(res.warnings, "targets.json lists them all") if tell is not None else ():
