@@ -398,6 +398,38 @@ def test_overwriting_a_run_a_finished_stage_used_computes_that_stage_again(exter
     assert "computed from the replaced" not in capsys.readouterr().err and done.is_file()
 
 
+def test_overwrite_killed_right_after_storing_leaves_no_stage_done_from_the_old_values(external_study, monkeypatch):
+    """The stages computed from a replaced run are marked not done before the new values are
+    stored: a kill right after the import's commit left the screening done with the old ANOVA."""
+    from bondcal.study.store import Store
+
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, _, body = _design(d)
+    radius = {r[0]: float(r[header.index("bond.radius")]) for r in body}
+    table = d / "all.csv"
+
+    def write(scale):
+        table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n" + "".join(
+            f"{rid},{2 * r:.4f},{300 * r * (1 + 0.01 * int(rid[-3:])) * scale(rid):.3f}\n" for rid, r in radius.items()))
+
+    write(lambda rid: 1.0)
+    assert main(["import-results", str(d), str(table)]) == 0
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 3
+    done = d / "stages/screening/done.json"
+    assert done.is_file()
+    write(lambda rid: 3.0 if rid == "screening-003" else 1.0)
+    original = Store.import_results
+
+    def then_killed(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        raise KeyboardInterrupt  # the process dies right after the commit
+
+    monkeypatch.setattr(Store, "import_results", then_killed)
+    assert main(["import-results", str(d), str(table), "--overwrite"]) == 130
+    assert not done.exists()
+
+
 @pytest.mark.parametrize("body,match", [
     ("screening-099,0.4,50", "unknown run id 'screening-099'"),
     ("screening-001,0.4,50\nscreening-001,0.4,50", "run id 'screening-001' appears twice"),

@@ -70,10 +70,11 @@ def run(args) -> int:
         # elsewhere): the stages computed from it are computed again
         replaced = {planned[rid].stage for rid, res in results.items() if planned[rid].status != "pending"
                     and not _same(store.result(planned[rid].run_key, curves=False), res)}
+        # before the runs change: killed between the two, no stage stays done from the old values
+        redo = _invalidate(config.dir, replaced)
         # one transaction for all: an interrupted import stores nothing, and a rerun imports each run once
         store.import_results([(rid, res, str(res.diagnostics.get("source", ""))) for rid, res in results.items()],
                              overwrite=args.overwrite)
-        redo = _invalidate(config.dir, replaced)
         counts: dict[str, int] = {}
         for res in results.values():
             counts[res.status] = counts.get(res.status, 0) + 1
@@ -102,8 +103,7 @@ def _invalidate(study_dir, stages: set[str]) -> list[str]:
     The stages' records hash the config, not the runs, so without this they stayed done and the
     study mixed the replaced values (in the store) with results from the old ones.
     """
-    from pathlib import Path
-
+    from ..study.files import mark_not_done
     from ..study.series import split_label
     from ..study.stages import pipeline
 
@@ -111,19 +111,13 @@ def _invalidate(study_dir, stages: set[str]) -> list[str]:
     hit = [names.index(split_label(s)[0]) for s in stages if split_label(s)[0] in names]
     if not hit:
         return []
-    redo = []
-    for name in names[min(hit):]:
-        done = Path(study_dir) / "stages" / name / "done.json"
-        if done.is_file() and not done.is_symlink():
-            try:
-                done.unlink()
-            except OSError as exc:
-                from ..core.errors import InputFileError
+    try:  # the last stage first: interrupted, no stage stays done after one that is not
+        return mark_not_done(study_dir, names[min(hit):])
+    except OSError as exc:
+        from ..core.errors import InputFileError
 
-                raise InputFileError(f"{done}: cannot mark the stage to be computed again ({exc.strerror or exc}); "
-                                     f"run `bondcal run --from {name}`.") from None
-            redo.append(name)
-    return redo
+        raise InputFileError(f"{exc.filename}: cannot mark the stage to be computed again ({exc.strerror or exc}); "
+                             f"run `bondcal run --from {names[min(hit)]}`.") from None
 
 
 #: The model keys a force export is read with (external engine).

@@ -278,3 +278,39 @@ def _write_error(path: Path, exc: OSError):
     from .store import StoreError
 
     return StoreError(f"{path}: cannot be written ({exc.strerror or exc}).")
+
+
+def mark_not_done(root: str | Path, stages: "list[str] | tuple[str, ...]") -> list[str]:
+    """Remove the ``done.json`` of each of ``stages`` (a stage and every stage after it, in
+    pipeline order), **the last one first**; return the stages that had one, in pipeline order.
+
+    Later stages go first so that a kill (SIGINT, SIGKILL, a power cut: each folder is fsynced
+    after its record goes) at any moment leaves the done stages a prefix of the pipeline: a stage
+    is never left done while one it was computed from is not, which the next plain ``bondcal run``
+    would compute again under the same inputs hash and the later stage would not follow. A
+    link in place of a ``done.json`` is left alone (it is refused when the store opens). An
+    ``OSError`` is raised as it is, for the caller's one line.
+    """
+    marked = []
+    for name in reversed(list(stages)):
+        done = Path(root) / "stages" / name / "done.json"
+        if done.is_file() and not done.is_symlink():
+            done.unlink()
+            _fsync_dir(done.parent)
+            marked.append(name)
+    return marked[::-1]
+
+
+def _fsync_dir(path: Path) -> None:
+    import os
+
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

@@ -27,7 +27,7 @@ from . import config as config_mod
 from .campaign import Campaigns
 from .config import StudyConfig
 from .events import EventLog, now
-from .files import StageFolder
+from .files import StageFolder, mark_not_done
 from .stage import FORMAT, NOT_USED, ConfigView, Stage, StageContext, StageSkipped
 from .stages import check_pipeline
 from .stages import pipeline as registered_pipeline
@@ -119,11 +119,17 @@ class Study:
         store = Store.open(self.dir)
         try:
             self.check_store_kept(store, redo)
+            if first_forced is not None:
+                self._check_before_from(first_forced, hashes, from_)
             summary: dict[str, Any] = {"stages": {}}
             marked = self._undo_for_retry(store, hashes, last) if retry_failed else []
             summary["marked_for_retry"] = marked
             if marked and first_forced is not None:  # --from a later stage: start at the first marked one
                 first_forced = min(first_forced, self.stages.index(marked[0]))
+            kept = {}  # the first forced stage's record, put back if it is skipped (StageSkipped)
+            if first_forced is not None:  # before anything is recomputed: no later stage stays done
+                kept = {self.stages[first_forced]: self._record_bytes(self.stages[first_forced])}
+                self._mark_not_done(self.stages[first_forced:], f"--from {from_}")
         except BaseException:
             store.close()
             raise
@@ -145,10 +151,8 @@ class Study:
                     if stage.check is not None:
                         stage.check(self.config, results.get(stage.name))
                     continue
-                if first_forced is not None and i < first_forced:
-                    raise ConfigError(f"--from {from_}: stage '{stage.name}' before it is not done (or its inputs "
-                                      f"changed); run without --from first.")
-                summary["stages"][stage.name] = self._run_stage(stage, hashes[stage.name], results, campaigns)
+                summary["stages"][stage.name] = self._run_stage(stage, hashes[stage.name], results, campaigns,
+                                                                kept.get(stage.name))
                 if stage.check is not None and summary["stages"][stage.name] == "done":
                     stage.check(self.config, results.get(stage.name))
             summary["wall_s"] = time.perf_counter() - t0
@@ -180,16 +184,7 @@ class Study:
                and self._done(name).get("inputs_hash") == hashes[name]]
         if not hit:
             return []
-        marked = []
-        for name in names[min(hit):]:
-            done = self.stage_dir(name) / "done.json"
-            if done.is_file() and not done.is_symlink():
-                try:
-                    done.unlink()
-                except OSError as exc:
-                    raise StoreError(f"{done}: cannot mark the stage to be computed again ({exc.strerror or exc}); "
-                                     f"nothing stored was changed.") from None
-                marked.append(name)
+        marked = self._mark_not_done(names[min(hit):], "--retry-failed")
         self.log("retry-failed", stage=names[min(hit)], marked_not_done=marked)
         import sys
 
@@ -197,6 +192,25 @@ class Study:
               f"marked not done and computed again once those runs are simulated again (their ok runs are reused).",
               file=sys.stderr, flush=True)
         return marked
+
+    def _check_before_from(self, first: int, hashes: dict[str, str], from_: str | None) -> None:
+        """``--from S`` needs every used stage before S done for its current inputs (checked before
+        any record is removed, so a refused ``--from`` changes nothing)."""
+        for stage in self.pipeline[:first]:
+            if hashes[stage.name] != NOT_USED and self._done(stage.name).get("inputs_hash") != hashes[stage.name]:
+                raise ConfigError(f"--from {from_}: stage '{stage.name}' before it is not done (or its inputs "
+                                  f"changed); run without --from first.")
+
+    def _mark_not_done(self, names, why: str) -> list[str]:
+        """Remove the ``done.json`` of ``names`` (a stage and every stage after it), the last one
+        first (:func:`~bondcal.study.files.mark_not_done`): interrupted at any moment, the study's
+        done stages stay a prefix of the pipeline, never a later stage computed from an earlier
+        stage's old result."""
+        try:
+            return mark_not_done(self.dir, names)
+        except OSError as exc:
+            raise StoreError(f"{exc.filename}: cannot mark the stage to be computed again ({why}; "
+                             f"{exc.strerror or exc}); nothing stored was changed.") from None
 
     def _span(self, until: str | None, from_: str | None) -> tuple[int, int | None]:
         """Index of the last stage to run and of the first one forced (``--until``, ``--from``)."""
@@ -209,10 +223,20 @@ class Study:
             raise ConfigError(f"--from {from_} comes after --until {until}.")
         return last, first
 
-    def _run_stage(self, stage: Stage, h: str, results: "_Results", campaigns: Campaigns) -> str:
-        """Run one stage; its ``done.json`` is written last. Returns its summary state."""
+    def _record_bytes(self, name: str) -> bytes | None:
+        done = self.stage_dir(name) / "done.json"
+        return done.read_bytes() if done.is_file() and not done.is_symlink() else None
+
+    def _run_stage(self, stage: Stage, h: str, results: "_Results", campaigns: Campaigns,
+                   previous: bytes | None = None) -> str:
+        """Run one stage; its ``done.json`` is written last. Returns its summary state.
+
+        ``previous``: its record before ``--from`` removed it; put back, as its record still there
+        would be, when the stage is skipped (:class:`StageSkipped`: it wrote nothing). Only the
+        first forced stage gets one: a later stage's record came from results recomputed since.
+        """
         folder = StageFolder(self.dir, stage.name, runs=campaigns.store.runs)
-        previous = folder.path("done.json").read_bytes() if folder.exists("done.json") else None
+        previous = self._record_bytes(stage.name) or previous
         folder.prepare()
         self.log("stage-start", stage=stage.name)
         t0 = time.perf_counter()
