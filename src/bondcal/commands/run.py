@@ -20,6 +20,9 @@ def register(subparsers) -> None:
     p.add_argument("--executor", metavar="NAME", help="local, dask or dask://HOST:PORT (overrides [executor] name)")
     p.add_argument("--workers", type=int, metavar="N", help="cores (local) or Dask workers")
     p.add_argument("--retry-failed", action="store_true", help="simulate again runs stored as failed/unstable/no-crush")
+    p.add_argument("--resimulate-missing-curves", action="store_true",
+                   help="first simulate again the ok runs whose curve file in curves/ is gone; restore each curve "
+                        "whose crushing point is the stored one")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -46,7 +49,8 @@ def run(args) -> int:
     progress = False if args.no_progress else (True if sys.stderr.isatty() else "lines")
     try:
         summary = study.run(until=args.until, from_=args.from_, executor=args.executor, workers=args.workers,
-                            retry_failed=args.retry_failed, progress=progress)
+                            retry_failed=args.retry_failed, progress=progress,
+                            resimulate_missing_curves=args.resimulate_missing_curves)
     except PendingRuns as exc:
         print(f"bondcal run: {exc}", file=sys.stderr)
         return 3

@@ -76,7 +76,8 @@ class Study:
 
     # ------------------------------------------------------------------ running
     def run(self, until: str | None = None, from_: str | None = None, *, executor: str | None = None,
-            workers: int | None = None, retry_failed: bool = False, progress: bool = False) -> dict[str, Any]:
+            workers: int | None = None, retry_failed: bool = False, progress: bool = False,
+            resimulate_missing_curves: bool = False) -> dict[str, Any]:
         """Run the stages (all, or ``from_`` .. ``until``), skipping what is done.
 
         Parameters
@@ -93,6 +94,9 @@ class Study:
             Simulate again the runs stored as failed, unstable or no-crush.
         progress : bool or "lines"
             Progress bars on stderr; ``"lines"``: a plain line at each tenth of a campaign (a log file).
+        resimulate_missing_curves : bool
+            First simulate again the ``ok`` runs whose curve file is gone and restore the curves of
+            those whose crushing point is the stored one (:mod:`bondcal.study.curves`).
 
         Returns
         -------
@@ -140,6 +144,10 @@ class Study:
             if store.requeued:
                 self.log("requeued", n=store.requeued, reason="rows left 'running' by a process that is gone")
             self.log("run-start", until=until, from_=from_, executor=ex_name, pid=os.getpid())
+            if resimulate_missing_curves:
+                from .curves import restore_missing_curves
+
+                summary["curves_restored"] = restore_missing_curves(campaigns)
             results = _Results(self.dir, store, self._by_name)
             for i, stage in enumerate(self.pipeline[: last + 1]):
                 if hashes[stage.name] == NOT_USED:

@@ -617,8 +617,42 @@ class Store:
                 with np.load(self.dir / curve, allow_pickle=False) as z:
                     r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
             except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # a damaged NPZ: one line
-                raise StoreError(f"{self.dir / curve}: curve of run {key} cannot be read ({exc}).") from None
+                what = "is missing" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc})"
+                raise StoreError(f"{self.dir / curve}: curve of run {key} {what}; `bondcal run "
+                                 f"--resimulate-missing-curves` simulates the runs whose curve is gone again and "
+                                 f"restores it where the crushing point is the stored one.") from None
         return r
+
+    def missing_curves(self) -> list[tuple[str, str, RunResult]]:
+        """The ``ok`` runs whose row names a curve file that is gone or cannot be read: ``(run_key,
+        settings_hash, result without its curve)``, in store order. A run stored without a curve
+        (an import that gave the crushing point only) is not one of them."""
+        rows = self._conn.execute("SELECT run_key, settings_hash FROM runs WHERE status='ok' AND curve IS NOT "
+                                  "NULL AND curve != '' ORDER BY rowid").fetchall()
+        out = []
+        for key, sh in rows:
+            try:
+                self.result(key)
+            except StoreError:
+                out.append((key, sh, self.result(key, curves=False)))
+        return out
+
+    def restore_curve(self, key: str, result: RunResult) -> None:
+        """Write the curve file a stored ``ok`` row names from ``result`` (the run simulated again;
+        the caller has checked its crushing point is the stored one). The row is not changed."""
+        self._check_writable()
+        row = self._conn.execute("SELECT curve FROM runs WHERE run_key=? AND status='ok'", (key,)).fetchone()
+        if row is None or not row[0] or not np.asarray(result.travel_m).size:
+            raise StoreError(f"{self.path}: run {key}: no curve to restore (not an ok run with a curve file).")
+        try:
+            refuse_symlinks(self.dir)
+            (self.dir / CURVES_DIR).mkdir(exist_ok=True)
+            _write_npz(self.dir / row[0], travel_m=np.asarray(result.travel_m, float),
+                       force_top_N=np.asarray(result.force_top_N, float),
+                       force_bottom_N=np.asarray(result.force_bottom_N, float), **member_arrays(result))
+            _fsync_dir(self.dir / CURVES_DIR)
+        except OSError as exc:
+            raise _os_error(exc, self.dir, "writing curves") from None
 
     def runs(self, stage: str) -> pd.DataFrame:
         """One row per planned point of ``stage`` in design order (docs/layout.md, results.csv).
