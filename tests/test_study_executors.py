@@ -103,3 +103,73 @@ def test_one_engine_is_built_and_a_model_is_validated_once(monkeypatch):
     want = engine.evaluate(model, POINTS[:3])
     assert [(r.status, r.crushing_displacement_m, r.crushing_load_N) for r in got] == \
         [(r.status, r.crushing_displacement_m, r.crushing_load_N) for r in want]
+
+
+def _scheduler(n_workers):
+    from dask.distributed import LocalCluster
+
+    return LocalCluster(host="127.0.0.1", n_workers=n_workers, threads_per_worker=1, processes=True,
+                        dashboard_address=":0")
+
+
+def test_a_scheduler_without_workers_stops_the_campaign_in_one_line(tmp_path):
+    """Dask waits for a worker forever, silently: the campaign stops after ``worker_wait_s``,
+    naming the address, with its runs queued again."""
+    import threading
+
+    from bondcal.core.errors import EngineError
+
+    cluster = _scheduler(0)
+    address = "dask://" + cluster.scheduler_address.split("://", 1)[1]
+    ex = DaskExecutor("analytic", address=address, chunk_size=4)
+    ex.worker_wait_s, ex.poll_s = 2.0, 0.2
+    out = {}
+
+    def campaign():
+        with Store.open(tmp_path) as s:
+            s.plan("factorial", POINTS, settings_hash({"engine": "analytic"}, MODEL))
+            try:
+                ex.run(s, MODEL, s.pending("factorial"))
+            except EngineError as exc:
+                out["error"] = str(exc)
+            out["counts"] = s.counts("factorial")
+
+    t = threading.Thread(target=campaign, daemon=True)
+    try:
+        t.start()
+        t.join(60)
+        assert not t.is_alive(), "the campaign waited for a worker with no end"
+    finally:
+        ex.close()
+        cluster.close()
+    assert address in out["error"] and "no worker for 2 s" in out["error"] and "\n" not in out["error"]
+    assert out["counts"] == {"pending": len(POINTS)}
+
+
+def test_a_scheduler_lost_mid_campaign_keeps_what_came_back(tmp_path):
+    """The scheduler goes away after some chunks: those are stored, the rest queued again, and
+    the error is one line naming the address (it was a FutureCancelledError traceback)."""
+    from bondcal.core.errors import EngineError
+
+    cluster = _scheduler(1)
+    address = "dask://" + cluster.scheduler_address.split("://", 1)[1]
+    ex = DaskExecutor("analytic", {"delay_s": 0.1}, address=address, chunk_size=2)
+    seen = []
+
+    def on_chunk(n):
+        seen.append(n)
+        if len(seen) == 2:
+            cluster.close()  # the scheduler and its worker go away
+
+    try:
+        with Store.open(tmp_path) as s:
+            s.plan("factorial", POINTS, settings_hash({"engine": "analytic", "delay_s": 0.1}, MODEL))
+            with pytest.raises(EngineError) as err:
+                ex.run(s, MODEL, s.pending("factorial"), on_chunk=on_chunk)
+            counts = s.counts("factorial")
+    finally:
+        ex.close()
+        cluster.close()
+    line = str(err.value)
+    assert address in line and "\n" not in line and f"{seen[-1]} run(s) of it stored" in line
+    assert counts.get("ok") == seen[-1] and counts.get("ok", 0) + counts.get("pending", 0) == len(POINTS)

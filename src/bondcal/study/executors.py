@@ -10,7 +10,8 @@ store; the work itself is a pure function ``(engine name, options, model, points
   over all cores itself.
 * :class:`DaskExecutor` submits chunks to a ``dask.distributed`` cluster — a ``LocalCluster``
   bound to 127.0.0.1 (``"dask"``) or an existing scheduler (``"dask://HOST:PORT"``) — and stores
-  futures as they complete (``as_completed``).
+  futures as they complete; a campaign whose scheduler is lost, or has had no worker for
+  ``DaskExecutor.worker_wait_s`` (60 s), stops with one line naming the address, what came back stored.
 
 Engines are deterministic, so the same points give the same stored numbers whichever executor or
 chunking is used.
@@ -115,6 +116,10 @@ def evaluate_safely(engine, engine_name: str, model: dict[str, Any], points: lis
                               diagnostics={"engine": engine_name})]
         raise EngineError(f"Engine '{engine_name}' failed on every point of a chunk ({_one_line(first)}).") from None
     return results
+
+
+class _NoWorker(Exception):
+    """The Dask scheduler has had no worker for too long."""
 
 
 @dataclass
@@ -308,6 +313,7 @@ class DaskExecutor:
             raise EngineError("The Dask executor needs dask.distributed: pip install 'dask[distributed]'.") from None
         self.engine_name = engine_name
         self.engine_options = dict(engine_options or {})
+        self.address = address
         if engine is None:
             make_engine(engine_name, self.engine_options, workers=1)  # validate the options here, not on a worker
         self.chunk_size = int(chunk_size or 2)
@@ -321,6 +327,11 @@ class DaskExecutor:
                                         processes=True, dashboard_address=":0")
             self.client = Client(self.cluster)
         else:
+            import logging
+
+            # a scheduler lost mid-campaign: the client logs each reconnection try as a traceback on
+            # the terminal; the campaign's own line says what happened and what was stored
+            logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
             target = "tcp://" + address.split("://", 1)[1]
             try:
                 self.client = Client(target, timeout="10s")
@@ -356,8 +367,6 @@ class DaskExecutor:
     def run(self, store: Store, model: dict[str, Any], todo: Sequence[PlannedRun], label: str = "runs",
             on_chunk: Callable[[int], None] | None = None) -> CampaignStats:
         """Submit every chunk; store each as its future completes."""
-        from dask.distributed import as_completed
-
         stats = CampaignStats()
         t0 = time.perf_counter()
         if self.warm and todo:
@@ -381,26 +390,96 @@ class DaskExecutor:
                                      [p.point for p in chunk], pure=False, key=f"bondcal-{label}-{i}-{time.time_ns()}")
             futures[fut] = chunk
         done_keys: set[str] = set()
+
+        def store_chunk(fut, results) -> None:
+            chunk = futures[fut]
+            store.record(_check_results(chunk, results, self.engine_name))
+            done_keys.update(p.run_key for p in chunk)
+            stats.add(results)
+            store.heartbeat()
+            bar.advance(len(chunk))
+            if on_chunk:
+                on_chunk(stats.n_runs)
+
         try:
-            for fut in as_completed(futures):
-                chunk = futures[fut]
-                results = fut.result()
-                store.record(_check_results(chunk, results, self.engine_name))
-                done_keys.update(p.run_key for p in chunk)
-                stats.add(results)
-                store.heartbeat()
-                bar.advance(len(chunk))
-                if on_chunk:
-                    on_chunk(stats.n_runs)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            store.release([p.run_key for p in todo if p.run_key not in done_keys])
+            self._collect(futures, store_chunk)
+        except BondcalError:
+            self._stop(futures, store, todo, done_keys)
+            raise
+        except Exception as exc:  # the cluster's, not the engine's: the scheduler gone, a worker killed...
+            self._stop(futures, store, todo, done_keys)
+            raise EngineError(self._lost_line(exc, len(done_keys), len(todo) - len(done_keys))) from None
+        except BaseException:  # Ctrl-C, SIGTERM
+            self._stop(futures, store, todo, done_keys)
             raise
         finally:
             bar.close()
         stats.wall_s = time.perf_counter() - t0
         return stats
+
+    #: Seconds a campaign waits while the scheduler has no worker (none started yet, or every one
+    #: died) before it stops with one line; the runs stored so far are kept.
+    worker_wait_s = 60.0
+    #: Seconds between two looks at the scheduler while no chunk completes.
+    poll_s = 1.0
+
+    def _collect(self, futures: dict, store_chunk: Callable) -> None:
+        """Store each chunk as its future completes; raise :class:`EngineError` when the scheduler
+        has had no worker for :attr:`worker_wait_s` (Dask itself would wait forever, silently)."""
+        from dask.distributed import wait
+
+        pending = set(futures)
+        idle_since = None
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=self.poll_s, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                try:  # a finished task's result lives on its worker: killed, Dask computes it again
+                    results = fut.result(timeout=max(self.poll_s, 5.0))
+                except TimeoutError:
+                    pending.add(fut)
+                    continue
+                store_chunk(fut, results)
+            if done or self.client.nthreads():
+                idle_since = None
+                continue
+            idle_since = idle_since or time.monotonic()
+            if time.monotonic() - idle_since >= self.worker_wait_s:
+                raise _NoWorker(f"the scheduler has had no worker for {self.worker_wait_s:g} s (start `dask worker "
+                                f"{self.scheduler_address}`)")
+
+    @property
+    def scheduler_address(self) -> str:
+        try:
+            return str(self.client.scheduler.address)
+        except Exception:  # noqa: BLE001 - a client that lost its scheduler
+            return self.address
+
+    def _lost_line(self, exc: BaseException, stored: int, left: int) -> str:
+        import asyncio
+        import concurrent.futures
+
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        lost = (asyncio.CancelledError, concurrent.futures.CancelledError, OSError)  # FuturesCancelledError, CommClosedError
+        if isinstance(exc, lost):
+            why = f"the connection to the Dask scheduler was lost ({type(exc).__name__})"
+        elif not isinstance(exc, _NoWorker):
+            why = f"{type(exc).__name__}: {why}"[:300]
+        where = self.address if self.cluster is None else f"dask (LocalCluster {self.scheduler_address})"
+        return (f"executor {where}: the campaign stopped: {why}; {stored} run(s) of it stored, {left} queued again "
+                f"for the next `bondcal run`.")
+
+    @staticmethod
+    def _stop(futures: dict, store: Store, todo: Sequence[PlannedRun], done_keys: set[str]) -> None:
+        """Cancel what is in flight and put its runs back to pending (what came back is stored)."""
+        for fut in futures:
+            try:
+                fut.cancel()
+            except Exception:  # noqa: BLE001 - a client that lost its scheduler cannot cancel
+                pass
+        store.release([p.run_key for p in todo if p.run_key not in done_keys])
 
     def close(self) -> None:
         self.client.close()
