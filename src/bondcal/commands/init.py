@@ -26,7 +26,10 @@ def run(args) -> int:
 
     if not str(args.dir).strip():  # an unset shell variable: "" would write into the working folder
         raise ConfigError(f"the study folder must be named: DIR is {args.dir!r}.")
-    path = write_study(args.dir, args.profile, force=args.force)
+    from ..study.store import study_lock
+
+    with study_lock(args.dir):  # a run reads study.toml (and its report reads it again): not while it runs
+        path = write_study(args.dir, args.profile, force=args.force)
     cfg = load(path)  # the written file must validate
     n = len(example_curves(args.profile))  # also a series study's, which [target] curves does not list
     print(f"{path}: study '{cfg['study']['name']}', profile {args.profile}, {n} tester curves in {path.parent / 'tests'}")

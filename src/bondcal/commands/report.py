@@ -44,6 +44,10 @@ def run(args) -> int:
     d = Path(args.study)
     if d.name == "study.toml" or d.suffix == ".toml":
         d = d.parent
+    from ..study.store import refuse_while_running
+
+    # the run's report stage writes the same files at its end, from stage folders it is rewriting
+    refuse_while_running(d, "its report stage writes the report when it ends; run `bondcal report` after it")
     _check_store_kept(d)
     try:
         path = build_report(d)

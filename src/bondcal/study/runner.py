@@ -60,6 +60,7 @@ class Study:
         self.stages = tuple(s.name for s in self.pipeline)
         self._by_name = {s.name: s for s in self.pipeline}
         self.events = EventLog(self.dir)
+        self._as_read = self._config_now()  # what study.toml said when this study was made
 
     @classmethod
     def from_toml(cls, path: str | Path, *, report: ReportBuilder | None = None,
@@ -159,6 +160,7 @@ class Study:
                     if stage.check is not None:
                         stage.check(self.config, results.get(stage.name))
                     continue
+                self._check_config_kept(stage.name)
                 summary["stages"][stage.name] = self._run_stage(stage, hashes[stage.name], results, campaigns,
                                                                 kept.get(stage.name))
                 if stage.check is not None and summary["stages"][stage.name] == "done":
@@ -200,6 +202,27 @@ class Study:
               f"marked not done and computed again once those runs are simulated again (their ok runs are reused).",
               file=sys.stderr, flush=True)
         return marked
+
+    def _config_now(self) -> str | None:
+        """study.toml as parsed now (its tables and values, not its comments), as text; None when
+        it cannot be read or the config came from no file."""
+        from ..core.errors import BondcalError
+        from ..limits import read_toml
+
+        try:
+            return json.dumps(read_toml(self.config.path, "study config"), sort_keys=True, default=str)
+        except (OSError, TypeError, BondcalError):
+            return None
+
+    def _check_config_kept(self, stage: str) -> None:
+        """Stop, in one line, before a stage runs when study.toml no longer says what this run
+        read: the stages would be computed (and their records hashed) for the old config while the
+        report and ``bondcal status`` read the new one (``bondcal init --force`` or an edit
+        during a run)."""
+        if self._as_read is not None and self._config_now() != self._as_read:
+            raise ConfigError(f"{self.config.path}: changed while this run was going (before stage '{stage}'); "
+                              f"the stages done so far stay recorded for the config it started with. Run again: "
+                              f"what the change touches is computed anew.")
 
     def _check_before_from(self, first: int, hashes: dict[str, str], from_: str | None) -> None:
         """``--from S`` needs every used stage before S done for its current inputs (checked before

@@ -35,6 +35,7 @@ with one line naming the file and what to do.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import hashlib
@@ -777,6 +778,36 @@ def refuse_links_under(study_dir: str | Path, sub: str | Path) -> None:
                         refuse(Path(root) / name)
     except OSError as exc:
         raise _os_error(exc, folder, "reading the study folder") from None
+
+
+@contextlib.contextmanager
+def study_lock(study_dir: str | Path):
+    """Hold the study's lock (``store.lock``) while a command that is not a run changes what a run
+    reads (``bondcal init --force`` rewriting ``study.toml``): :class:`StoreLockedError`, one
+    line, while a run holds it, and no run starts meanwhile. A folder without a lock file never
+    had a run and is left as it is (no lock file is created)."""
+    d = Path(study_dir)
+    if not (d / LOCK_FILE).exists() and not (d / LOCK_FILE).is_symlink():
+        yield
+        return
+    fd = Store._lock(d)
+    try:
+        yield
+    finally:
+        try:
+            os.ftruncate(fd, 0)
+        except OSError:
+            pass
+        os.close(fd)
+
+
+def refuse_while_running(study_dir: str | Path, what: str) -> None:
+    """One line (:class:`StoreLockedError`) when a live process runs the study: ``what`` would
+    mix its files with the run's."""
+    holder = read_lock_holder(Path(study_dir))
+    if holder is not None:
+        raise StoreLockedError(f"{study_dir}: the study is being run by {holder[1]}; {what} "
+                               f"(`bondcal status {study_dir}` works meanwhile).")
 
 
 def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
