@@ -304,3 +304,35 @@ def test_the_report_draws_each_series_under_its_calibrated_run_and_tables_its_se
         np.testing.assert_allclose(shown["r2"], own.table.features["r2"], rtol=1e-9)
     ident = pd.read_csv(d / "report/tables/identifiability.csv")
     assert (ident["pinned"] == (ident["width_fraction"] <= 0.5)).all()
+
+
+@pytest.mark.parametrize("method", ["sequential", "paper"])
+def test_a_series_whose_every_run_fails_is_named_by_the_run_and_the_report(tmp_path, capsys, monkeypatch, method):
+    """Every run of the 3 mm series fails: the run stops with one line naming that series (it
+    said "none of the 24 runs simulated ok", or named a screening point, while the other series
+    ran ok), and the report says why its calibration and uncertainty sections are missing
+    instead of "run the study up to this stage", which stops the same way."""
+    from bondcal.engines.base import RunResult
+
+    evaluate = AnalyticEngine.evaluate
+
+    def small_fails(self, model, points):
+        out = evaluate(self, model, points)
+        if abs(float(model["granule.diameter"]) - DIAMETERS_M["small"]) < 1e-12:
+            return [RunResult(r.point, "failed", message="solver blew up", diagnostics=r.diagnostics) for r in out]
+        return out
+
+    monkeypatch.setattr(AnalyticEngine, "evaluate", small_fails)
+    p = _series_study(tmp_path)
+    p.write_text(p.read_text().replace('method = "sequential"', f'method = "{method}"'))
+    capsys.readouterr()
+    assert main(["run", str(p), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "every run of series 'small' failed" in err and "series big ran ok" in err
+    assert "Traceback" not in err
+    assert main(["report", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "the last run stopped in stage" in err and "series 'small'" in err and "Traceback" not in err
+    page = (tmp_path / "report" / "report.html").read_text()
+    assert "The last bondcal run stopped in stage" in page
+    assert any(f"every run of series {q}small{q} failed" in page for q in ("'", "&#x27;", "&#39;"))

@@ -64,6 +64,13 @@ def run(args) -> int:
     if missing:
         print(f"bondcal report: note: not in the study yet (listed in the report): {', '.join(missing)}",
               file=sys.stderr)
+    if missing:
+        from ..study.results import StudyResults
+
+        stopped = StudyResults(d).stopped_in((), "report")
+        if stopped:  # why they are missing, when a run stopped on them: running again stops the same way
+            print(f"bondcal report: note: the last run stopped in stage '{stopped[0]}': {stopped[1]}",
+                  file=sys.stderr)
     for p in problems:
         if p["kind"] != "missing":
             print(f"bondcal report: note: {p['path']} {p['kind']}: {p['detail']}", file=sys.stderr)

@@ -87,6 +87,9 @@ class ReportContext:
                 sec.complete = False
             hint = (f"Run the study up to this stage: bondcal run {self.root}/study.toml --until {until}"
                     if until and any(p.kind == "missing" for p in probs) else "")
+            stopped = self.results.stopped_in(stages, until) if hint else None
+            if stopped:  # running it again would stop the same way: say why
+                hint = f"The last bondcal run stopped in stage '{stopped[0]}': {stopped[1]}"
             sec.blocks.insert(0, problem_html(probs, hint))
 
     def decisions(self, sec: Section, stage: str) -> None:

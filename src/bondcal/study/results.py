@@ -227,6 +227,32 @@ class StudyResults:
                 events.append(ev)
         return events
 
+    def stage_failures(self) -> dict[str, str]:
+        """Stage -> the one line it stopped with in the last ``bondcal run`` that ran it (a
+        ``stage-failed`` event not followed by that stage's start or end), in pipeline order."""
+        if getattr(self, "_failures", None) is None:
+            out: dict[str, str] = {}
+            for ev in self.log():
+                st = ev.get("stage")
+                if ev.get("event") == "stage-failed" and isinstance(st, str):
+                    out[st] = str(ev.get("error", ""))
+                elif ev.get("event") in ("stage-start", "stage-done") and isinstance(st, str):
+                    out.pop(st, None)
+            self._failures = out
+        return dict(self._failures)
+
+    def stopped_in(self, stages: tuple[str, ...], until: str | None) -> tuple[str, str] | None:
+        """(stage, line) of the first stage of the pipeline up to ``until`` (or among ``stages``)
+        that the last run stopped in (:meth:`stage_failures`), or None: why a section is missing."""
+        from .stages import STAGES
+
+        failures = self.stage_failures()
+        upto = list(STAGES[: STAGES.index(until) + 1]) if until in STAGES else []
+        for st in [*upto, *stages]:
+            if st in failures:
+                return st, failures[st]
+        return None
+
     def decisions(self, stage: str) -> list[dict]:
         """The decisions of ``stage``: its decision.json and the log's decision events, deduplicated."""
         out, seen = [], set()

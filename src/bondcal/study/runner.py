@@ -22,9 +22,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..core.errors import ConfigError, unknown_key
+from ..core.errors import BondcalError, ConfigError, unknown_key
 from . import config as config_mod
-from .campaign import Campaigns
+from .campaign import Campaigns, PendingRuns
 from .config import StudyConfig
 from .events import EventLog, now
 from .files import StageFolder, mark_not_done
@@ -283,8 +283,15 @@ class Study:
             self.log("note", stage=stage.name, text=f"not run: {why}")
             return "not run"
         except OSError as exc:  # a file a stage reads or writes (full disk, permissions): one line
-            raise StoreError(f"{exc.filename or folder.dir}: {exc.strerror or exc} (stage '{stage.name}'); nothing "
-                             f"stored was changed.") from None
+            err = StoreError(f"{exc.filename or folder.dir}: {exc.strerror or exc} (stage '{stage.name}'); nothing "
+                             f"stored was changed.")
+            self.log("stage-failed", stage=stage.name, error=str(err))
+            raise err from None
+        except PendingRuns:
+            raise
+        except BondcalError as exc:  # the report says why the stage is missing (its one line)
+            self.log("stage-failed", stage=stage.name, error=str(exc))
+            raise
         finally:
             results.forget(stage.name)
         info = outcome.summary() if hasattr(outcome, "summary") else {}

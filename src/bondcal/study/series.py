@@ -327,6 +327,33 @@ def combine_runs(runs: "dict[str, Any]", keys: list[str], stage: str, features=N
     return out
 
 
+def dead_series_line(runs: Any) -> str:
+    """`` every run of series 'small' failed (24 of 24: <message>)`` for each series of a combined
+    table (:func:`combine_runs`) none of whose runs is ok while another series has ok runs; ""
+    when there is none (no series, or no series ran ok either). Said where a stage stops for want
+    of ok points: the combined status alone read "none of the 24 runs simulated ok"."""
+    from ..columns import split_series_column
+
+    cols = [c for c in getattr(runs, "columns", ()) if split_series_column(c)[1] == "status"
+            and split_series_column(c)[0] is not None]
+    if len(cols) < 2 or not len(runs):
+        return ""
+    ok = {c: runs[c].astype(str) == "ok" for c in cols}
+    dead = [c for c in cols if not ok[c].any()]
+    if not dead or len(dead) == len(cols):
+        return ""
+    parts = []
+    for c in dead:
+        name = split_series_column(c)[0]
+        states = runs[c].astype(str)
+        first = next((str(m) for m, st in zip(runs["message"].fillna(""), states) if st != "ok" and str(m)), "")
+        parts.append(f"every run of series '{name}' failed ({len(states)} of {len(states)}"
+                     + (f", {states.value_counts().idxmax()}: {first}" if first else "") + ")")
+    alive = [split_series_column(c)[0] for c in cols if c not in dead]
+    return (f"; {', '.join(parts)}, so no point has a result on every series (series {', '.join(alive)} ran ok); "
+            f"change that series' [target.series.model] or its curves")
+
+
 def response_columns(series: "tuple[Series, ...]", features=None) -> list[str]:
     """The combined columns ``<series>:<feature>``, series by series, for each of ``features``
     (``[target] features``; default the crushing point)."""

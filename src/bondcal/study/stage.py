@@ -337,10 +337,12 @@ class StageContext:
     def require_ok(self, runs: "pd.DataFrame", what: str) -> None:
         """Raise one line naming the first run that is not ok, when ``what`` needs them all."""
         from ..core.errors import InputFileError
+        from .series import dead_series_line
 
         bad = runs[runs["status"] != "ok"]
         if len(bad):
             r = bad.iloc[0]
             raise InputFileError(
                 f"stage '{self.name}': run {r['run_id']} is {r['status']} ({r['message'] or 'no message'}); {what} "
-                f"needs every run ok ({len(bad)} not ok). Change the ranges, or run again with --retry-failed.")
+                f"needs every run ok ({len(bad)} not ok){dead_series_line(runs)}. Change the ranges, or run again "
+                f"with --retry-failed.")

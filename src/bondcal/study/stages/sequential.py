@@ -177,8 +177,10 @@ def _best(ctx: "StageContext", out: "pd.DataFrame", keys: list[str], names: list
     """The calibrated set: the ok run with the least eq. 7 error (the first of equals)."""
     ok = out[(out["status"] == "ok") & out[REL_ERROR_WEIGHTED].notna()]
     if ok.empty:
-        raise InputFileError(f"stage 'sequential': none of the {len(out)} runs simulated ok; see "
-                             f"stages/sequential/results.csv (change [factors] or the model).")
+        from ..series import dead_series_line
+
+        raise InputFileError(f"stage 'sequential': none of the {len(out)} runs simulated ok{dead_series_line(out)}; "
+                             f"see stages/sequential/results.csv (change [factors] or the model).")
     row = ok.loc[ok[REL_ERROR_WEIGHTED].idxmin()]
     ctx.decide("best_run", int(row["run"]), True, "least weighted relative error (eq. 7) among the sequential runs, "
                "each verified by DEM")
