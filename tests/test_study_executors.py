@@ -173,3 +173,13 @@ def test_a_scheduler_lost_mid_campaign_keeps_what_came_back(tmp_path):
     line = str(err.value)
     assert address in line and "\n" not in line and f"{seen[-1]} run(s) of it stored" in line
     assert counts.get("ok") == seen[-1] and counts.get("ok", 0) + counts.get("pending", 0) == len(POINTS)
+
+
+def test_a_scheduler_that_does_not_answer_is_one_line_naming_it():
+    from bondcal.core.errors import EngineError
+
+    with pytest.raises(EngineError) as err:
+        DaskExecutor("analytic", address="dask://127.0.0.1:1")
+    line = str(err.value)
+    assert line.startswith("executor dask://127.0.0.1:1 ") and "cannot reach the Dask scheduler" in line
+    assert "\n" not in line

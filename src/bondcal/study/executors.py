@@ -336,7 +336,8 @@ class DaskExecutor:
             try:
                 self.client = Client(target, timeout="10s")
             except (OSError, TimeoutError) as exc:
-                raise EngineError(f"--executor {address}: cannot reach the Dask scheduler ({exc}).") from None
+                raise EngineError(f"executor {address} (--executor or [executor] name): cannot reach the Dask scheduler "
+                                  f"({exc}).") from None
             self.workers = len(self.client.scheduler_info().get("workers", {})) or 1
         self.warm = warm
         self.warmed: dict[str, str] = {}
