@@ -330,6 +330,12 @@ def test_a_series_whose_every_run_fails_is_named_by_the_run_and_the_report(tmp_p
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "every run of series 'small' failed" in err and "series big ran ok" in err
     assert "Traceback" not in err
+    if method == "sequential":  # stopped after the start design, not at the end of the budget
+        from bondcal.study.config import load
+
+        q = load(p)["sequential"]
+        n_init = q["n_init"] or 2 * len(load(p).factors)
+        assert f"({n_init} of {n_init}" in err and n_init < q["max_runs"]
     assert main(["report", str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "the last run stopped in stage" in err and "series 'small'" in err and "Traceback" not in err

@@ -140,6 +140,12 @@ def run(ctx: "StageContext") -> SequentialOutcome:
         points += batch
         batch_of += [len(set(batch_of)) + 1] * len(batch)
         runs = simulate(ctx, points)  # earlier batches stay planned: their stored runs are reused
+        if len(points) >= plan.n_init and not (runs["status"].astype(str) == "ok").any():
+            # the start design gave no point a result (on every series): the planner has nothing
+            # to learn from, so stop here, not at the end of the budget
+            out = _table(ctx, runs, targets, batch_of, ensemble_spread(ctx, runs), names)
+            folder.write_csv("results.csv", out)
+            _best(ctx, out, keys, names)  # raises, naming a series none of whose runs is ok
         _, best = plan.best(runs[keys].to_numpy(float), runs[names].to_numpy(float),
                             runs["status"].astype(str).tolist())
         ctx.log("sequential-batch", batch=batch_of[-1], n=len(batch), runs=len(points),
