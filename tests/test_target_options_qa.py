@@ -336,3 +336,25 @@ def test_study_words_leaves_a_message_that_names_the_study_key():
     assert study_words(said) == said
     assert study_words("raise --noise-factor or --unknown-flag") == \
         "raise [target] noise_factor or --unknown-flag"
+
+
+@pytest.mark.parametrize("kv, words", [
+    ('time_unit = "fortnight"', "'time_unit'"),
+    ('displacement_unit = "furlong"', "unknown displacement unit 'furlong'"),
+    ('force_unit = "dyn"', "unknown force unit 'dyn'"),
+    ('layout = "weird"', "Unknown layout 'weird'"),
+    ('encoding = "nope-enc"', "Unknown text encoding 'nope-enc'"),
+    ('encoding = "rot13"', "Unknown text encoding 'rot13'"),  # a codec, but not of text
+])
+def test_a_reader_option_typo_is_refused_when_the_config_is_loaded(tmp_path, capsys, kv, words):
+    """They passed `bondcal status` and the config load, and were refused only by the targets stage."""
+    from bondcal.cli import main
+
+    d = tmp_path / "s"
+    assert main(["init", str(d), "--profile", "fast"]) == 0
+    p = d / "study.toml"
+    p.write_text(p.read_text().replace("[target.reader]\n", f"[target.reader]\n{kv}\n", 1))
+    capsys.readouterr()
+    assert main(["status", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "study.toml [target.reader]: " in err and words in err, err

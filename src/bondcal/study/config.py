@@ -584,6 +584,12 @@ def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader
     if "crosshead_speed_m_per_s" in reader and "displacement_column" in reader:
         raise ConfigError(f"{owner} [{where}]: crosshead_speed_m_per_s makes the travel from the time column, and "
                           f"displacement_column names a travel column: give one of them.")
+    from ..experiment.readers import check_reader_options  # a unit, encoding or layout typo: at load, not at the stage
+
+    try:
+        check_reader_options(**reader)
+    except ConfigError as exc:
+        raise ConfigError(f"{owner} [{where}]: {exc}") from None
 
 
 def _check_target(t: dict[str, Any], owner: str, has_series: bool = False) -> None:

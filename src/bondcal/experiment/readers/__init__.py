@@ -49,7 +49,17 @@ from pathlib import Path
 from ...core.errors import ConfigError, InputFileError, suggest
 from .curve import Curve
 from .dispatch import LAYOUTS
-from .names import FORCE_UNITS, LENGTH_UNITS, SPEED_FORMS, TIME_UNITS, _scale, speed_m_per_s, split_name_unit
+from .names import (
+    FORCE_UNIT_NAMES,
+    FORCE_UNITS,
+    LENGTH_UNIT_NAMES,
+    LENGTH_UNITS,
+    SPEED_FORMS,
+    TIME_UNITS,
+    _scale,
+    speed_m_per_s,
+    split_name_unit,
+)
 from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
@@ -178,6 +188,53 @@ def _check_time_unit(unit) -> str | None:
                       f"Got {unit!r} instead.")
 
 
+def _check_unit(unit, table: dict[str, float], what: str, known: str) -> str | None:
+    if unit is None or (isinstance(unit, str) and _scale(unit, table) is not None):
+        return unit
+    role = what.split("_")[0]
+    raise ConfigError(f"unknown {role} unit '{unit}' given as the curve reader's {what} (--{role}-unit); "
+                      f"known: {known}.")
+
+
+def _check_encoding(encoding) -> str | None:
+    import codecs
+
+    if encoding is None:
+        return None
+    try:
+        ok = isinstance(encoding, str) and codecs.lookup(encoding)._is_text_encoding
+    except LookupError:
+        ok = False
+    if not ok:
+        raise ConfigError(f"Unknown text encoding '{encoding}' for the curve reader (utf-8, cp1252, shift_jis, "
+                          f"utf-16...).")
+    return encoding
+
+
+def check_reader_options(*, layout: str = "auto", displacement_unit=None, force_unit=None, delimiter=None,
+                         encoding=None, crosshead_speed_m_per_s=None, displacement_column=None, time_unit=None,
+                         decimal=None, **_columns) -> None:
+    """Refuse a reader option that no file could make right (an unknown layout, unit, encoding,
+    delimiter, decimal mark or speed), without reading a file: what :func:`read_curves` checks
+    first, and what a study checks when its config is loaded.
+
+    Raises
+    ------
+    ConfigError
+        Naming the option and its value.
+    """
+    if layout not in LAYOUTS:
+        raise ConfigError(f"Unknown layout '{layout}'.{suggest(str(layout), LAYOUTS)} "
+                          f"Valid layouts: {', '.join(LAYOUTS)}.")
+    _check_delimiter(delimiter)
+    _check_speed(crosshead_speed_m_per_s, displacement_column)
+    _check_time_unit(time_unit)
+    _check_decimal(decimal)
+    _check_encoding(encoding)
+    _check_unit(displacement_unit, LENGTH_UNITS, "displacement_unit", LENGTH_UNIT_NAMES)
+    _check_unit(force_unit, FORCE_UNITS, "force_unit", FORCE_UNIT_NAMES)
+
+
 def read_curves(paths, *, layout: str = "auto", displacement_column: str | int | None = None,
                 force_column: str | int | None = None, displacement_unit: str | None = None,
                 force_unit: str | None = None, specimen_column: str | int | None = None,
@@ -231,9 +288,9 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     ConfigError
         An unknown layout or encoding.
     """
-    if layout not in LAYOUTS:
-        raise ConfigError(f"Unknown layout '{layout}'.{suggest(layout, LAYOUTS)} "
-                          f"Valid layouts: {', '.join(LAYOUTS)}.")
+    check_reader_options(layout=layout, displacement_unit=displacement_unit, force_unit=force_unit,
+                         delimiter=delimiter, encoding=encoding, crosshead_speed_m_per_s=crosshead_speed_m_per_s,
+                         displacement_column=displacement_column, time_unit=time_unit, decimal=decimal)
     opts = _Options(layout, *(None if v is None else str(v) for v in (
         displacement_column, force_column, displacement_unit, force_unit, specimen_column)),
         delimiter=_check_delimiter(delimiter), encoding=encoding,
