@@ -190,7 +190,20 @@ def make_study(root: Path, upto: str = "uncertainty", failure_rate: float = 0.0)
                        seed=1).save(StageFolder(root, stage))
             event("stage-done", stage)
     (root / "log.jsonl").write_text("".join(json.dumps(e) + "\n" for e in log), encoding="utf-8")
+    _mark_done(root, stages)
     return root
+
+
+def _mark_done(root: Path, stages) -> None:
+    """Write the done.json a finished stage leaves, with the inputs hash of the study.toml as it is."""
+    from bondcal.study import Study
+    from bondcal.study.stage import FORMAT
+
+    hashes = Study.from_toml(root / "study.toml")._hashes()
+    for stage in stages:
+        if (root / "stages" / stage).is_dir():
+            (root / "stages" / stage / "done.json").write_text(json.dumps(
+                {"stage": stage, "inputs_hash": hashes[stage], "format": FORMAT}))
 
 
 def _anova(coded: pd.DataFrame, y: np.ndarray) -> pd.DataFrame:

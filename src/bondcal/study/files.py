@@ -56,8 +56,9 @@ class Problem:
         The stage (or ``study``, ``store``, ``calibrated``) it belongs to.
     path : str
         Path relative to the study folder.
-    kind : {"missing", "corrupt", "rebuilt", "old"}
-        ``old``: a file a study folder written by an older bondcal does not have.
+    kind : {"missing", "corrupt", "rebuilt", "old", "stale"}
+        ``old``: a file a study folder written by an older bondcal does not have. ``stale``: a
+        stage whose files are not its result for the current study.toml (not shown).
     detail : str
         One line for the reader.
     """

@@ -106,6 +106,7 @@ class StudyResults:
                                  f"create one with `bondcal init {self.root}`.")
         self.problems: list[Problem] = []
         self._cache: dict[str, Any] = {}
+        self._config = None  # the validated study.toml (None: missing or unusable)
         store = self._store()  # raises StoreError (a BondcalError) for another schema version
         if store is not None:
             store.close()
@@ -144,6 +145,7 @@ class StudyResults:
         except BondcalError as exc:
             self.note("study", "study.toml", "corrupt", str(exc))
             return StudySetup(self.root.name, model=resolve({}), not_used=_not_used("paper"))
+        self._config = c
         values = c.target_values()
         name = c["study"]["name"] if "study.name" in c.given else self.root.name
         profile = str(c["study"]["profile"]) if "study.profile" in c.given else "—"
@@ -256,6 +258,8 @@ class StudyResults:
     def decisions(self, stage: str) -> list[dict]:
         """The decisions of ``stage``: its decision.json and the log's decision events, deduplicated."""
         out, seen = [], set()
+        if self.not_current(stage):
+            return []
         items = self.folder(stage).decisions()
         items += [e for e in self.log() if e.get("event") == "decision" and e.get("stage") == stage]
         for it in items:
@@ -292,8 +296,63 @@ class StudyResults:
         spec = next((s for s in pipeline() if s.name == stage), None)
         if spec is None:
             raise KeyError(f"no stage {stage!r} (stages: {', '.join(s.name for s in pipeline())})")
+        if stage not in self._cache and self.not_current(stage):
+            self._cache[stage] = spec.load(self._nothing(stage))  # the result of a stage with no files
         mend = getattr(self, f"_mend_{stage}", None)
         return self._load(stage, spec.load, mend)
+
+    def not_current(self, stage: str) -> str:
+        """Why the files in ``stages/<stage>/`` are not the stage's result for the current study.toml
+        ("" when they are, or when that cannot be told), noted once as a ``stale`` problem.
+
+        They are not when its ``done.json`` holds another inputs hash (computed with an earlier
+        study.toml: ``bondcal status`` shows it ``stale``) or is missing beside other files (the
+        stage was marked not done by ``run --from`` or a retry, or stopped before it finished). A
+        ``done.json`` of another stage-folder format (an older bondcal) is read as it is.
+        """
+        from .stage import FORMAT, NOT_USED
+
+        d = self.root / "stages" / stage
+        if self._config is None or not d.is_dir() or not any(p.name != "done.json" for p in d.iterdir()):
+            return ""
+        h = self._hashes().get(stage)
+        rec = self._done(stage)
+        if h in (None, NOT_USED) or (rec and rec.get("format") != FORMAT):
+            return ""
+        if not rec:
+            why = "the stage is not done (no done.json: marked not done, or stopped before it finished)"
+        elif rec.get("inputs_hash") == h:
+            return ""
+        else:
+            why = "computed with an earlier study.toml (its done.json holds other inputs)"
+        self.note(stage, self.rel(d / "done.json"), "stale",
+                  f"{why}; its files are not shown. Run `bondcal run {self.root / 'study.toml'} --until {stage}`")
+        return why
+
+    def _hashes(self) -> dict[str, str]:
+        if "_hashes" not in self._cache:
+            from .stage import inputs_hashes
+
+            self._cache["_hashes"] = inputs_hashes(self._config, pipeline())
+        return self._cache["_hashes"]
+
+    def _done(self, stage: str) -> dict:
+        """The stage's ``done.json`` ({} when missing or unreadable)."""
+        from ..limits import read_input_text
+
+        try:
+            d = json.loads(read_input_text(self.root / "stages" / stage / "done.json", "stage record"))
+        except (OSError, ValueError, RecursionError, BondcalError):
+            return {}
+        return d if isinstance(d, dict) else {}
+
+    def _nothing(self, stage: str) -> StageFolder:
+        """A tolerant folder of ``stage`` with no files and no runs (its problems are dropped)."""
+        import pandas as pd
+
+        f = StageFolder(self.root, stage, problems=[], runs=lambda label: pd.DataFrame(columns=["status"]))
+        f.dir = self.root / "stages" / f".{stage}.not-current"
+        return f
 
     def targets(self) -> "targets.TargetsOutcome | None":
         """The targets (the stage's), else the values given in ``[target]``, else None."""

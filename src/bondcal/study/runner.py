@@ -28,7 +28,7 @@ from .campaign import Campaigns, PendingRuns
 from .config import StudyConfig
 from .events import EventLog, now
 from .files import StageFolder, mark_not_done
-from .stage import FORMAT, NOT_USED, ConfigView, Stage, StageContext, StageSkipped
+from .stage import FORMAT, NOT_USED, ConfigView, Stage, StageContext, StageSkipped, inputs_hashes
 from .stages import check_pipeline
 from .stages import pipeline as registered_pipeline
 from .store import Store, StoreError
@@ -341,10 +341,7 @@ class Study:
     def _hashes(self) -> dict[str, str]:
         """The current inputs hash of every stage, in pipeline order (:data:`NOT_USED` for a stage
         the study's method does not use)."""
-        out: dict[str, str] = {}
-        for stage in self.pipeline:
-            out[stage.name] = stage.inputs_hash(self.config, out) if stage.is_used(self.config) else NOT_USED
-        return out
+        return inputs_hashes(self.config, self.pipeline)
 
     def _done(self, stage: str) -> dict[str, Any]:
         """The stage's ``done.json`` ({} when it is not there or does not parse)."""

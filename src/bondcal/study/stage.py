@@ -64,6 +64,15 @@ FORMAT = 2
 NOT_USED = "not-used"
 
 
+def inputs_hashes(config: "StudyConfig", stages) -> dict[str, str]:
+    """The current inputs hash of each of ``stages`` (in pipeline order), :data:`NOT_USED` for a
+    stage the study's method does not use: what a stage's ``done.json`` must hold to be done."""
+    out: dict[str, str] = {}
+    for stage in stages:
+        out[stage.name] = stage.inputs_hash(config, out) if stage.is_used(config) else NOT_USED
+    return out
+
+
 def method_is(method: str) -> Callable[["StudyConfig"], bool]:
     """``Stage.used`` of the stages of one ``[calibration] method`` ("paper" or "sequential")."""
     def used(config: "StudyConfig") -> bool:

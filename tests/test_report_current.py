@@ -1,0 +1,52 @@
+"""The report, export and status show only what the current study.toml computed (stale stages),
+list every problem the page shows in problems.json, and export one consistent snapshot."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+
+from bondcal.report import build_report
+from bondcal.study import Study
+
+
+def _copy(finished_study, tmp_path):
+    d = tmp_path / "study"
+    shutil.copytree(finished_study, d)
+    return d
+
+
+def _section(html: str, sid: str) -> str:
+    m = re.search(rf'<section id="{sid}".*?</section>', html, re.S)
+    assert m, sid
+    return m.group(0)
+
+
+def test_stages_of_an_earlier_study_toml_are_not_reported_as_current(finished_study, tmp_path):
+    d = _copy(finished_study, tmp_path)
+    toml = d / "study.toml"
+    toml.write_text(toml.read_text().replace("crushing_load_N = 58.668", "crushing_load_N = 70.0"))
+    Study.from_toml(toml).run(until="screening")
+    html = build_report(d).read_text(encoding="utf-8")
+    problems = json.loads((d / "report" / "problems.json").read_text())
+    stale = {p["stage"] for p in problems if p["kind"] == "stale"}
+    assert {"ascent", "factorial", "surrogate", "inverse", "verification", "uncertainty"} <= stale
+    assert "screening" not in stale and "targets" not in stale
+    for sid in ("ascent", "factorial", "surrogate", "inverse", "calibrated"):
+        sec = _section(html, sid)
+        assert 'data-complete="false"' in sec, sid
+    summary = _section(html, "summary")
+    assert "calibration error" not in summary and "bond radius X5" not in summary
+    assert not (d / "report" / "tables" / "table6_verification.csv").exists()
+
+
+def test_a_stage_marked_not_done_is_not_reported(finished_study, tmp_path):
+    d = _copy(finished_study, tmp_path)
+    for st in ("uncertainty", "verification"):  # what an interrupted `run --from verification` leaves
+        (d / "stages" / st / "done.json").unlink()
+    html = build_report(d).read_text(encoding="utf-8")
+    problems = json.loads((d / "report" / "problems.json").read_text())
+    assert {p["stage"] for p in problems if p["kind"] == "stale"} == {"verification", "uncertainty"}
+    assert "calibration error" not in _section(html, "summary")
+    assert 'data-complete="true"' in _section(html, "factorial")
