@@ -7,6 +7,7 @@ import json
 import re
 import shutil
 
+from bondcal.cli import main
 from bondcal.report import build_report
 from bondcal.study import Study
 
@@ -50,3 +51,32 @@ def test_a_stage_marked_not_done_is_not_reported(finished_study, tmp_path):
     assert {p["stage"] for p in problems if p["kind"] == "stale"} == {"verification", "uncertainty"}
     assert "calibration error" not in _section(html, "summary")
     assert 'data-complete="true"' in _section(html, "factorial")
+
+
+def test_a_lost_curve_of_the_calibrated_run_is_in_problems_json(finished_study, tmp_path, capsys):
+    d = _copy(finished_study, tmp_path)
+    key = json.loads((d / "stages" / "verification" / "best.json").read_text())["run_key"]
+    (d / "curves" / f"{key}.npz").unlink()
+    assert main(["report", str(d)]) == 0
+    problems = json.loads((d / "report" / "problems.json").read_text())
+    assert [p["kind"] for p in problems if p["path"] == f"curves/{key}.npz"] == ["missing"]
+    err = capsys.readouterr().err
+    assert f"curves/{key}.npz missing" in err and "not in the study yet" not in err
+
+
+def test_a_failed_figure_and_a_failed_section_are_in_problems_json(finished_study, tmp_path, monkeypatch):
+    import bondcal.report.build as b
+    import bondcal.report.figures as F
+
+    d = _copy(finished_study, tmp_path)
+
+    def boom(*a, **k):
+        raise RuntimeError("no ink")
+
+    monkeypatch.setattr(F, "main_effects", boom)
+    real = b.sections
+    monkeypatch.setattr(b, "sections", lambda: [(sid, boom if sid == "runlog" else f) for sid, f in real()])
+    build_report(d)
+    failed = {p["path"] for p in json.loads((d / "report" / "problems.json").read_text()) if p["kind"] == "failed"}
+    assert "report/report.html#runlog" in failed
+    assert any(p.startswith("report/figures/main_effects") for p in failed)

@@ -60,7 +60,10 @@ def run(args) -> int:
         problems = json.loads((path.parent / "problems.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         problems = []
-    missing = list(dict.fromkeys(p["stage"] for p in problems if p["kind"] == "missing"))
+    from ..study.stages import STAGES
+
+    stages = (*STAGES, "calibrated")  # a stage not run yet; a lost file elsewhere is a note of its own
+    missing = list(dict.fromkeys(p["stage"] for p in problems if p["kind"] == "missing" and p["stage"] in stages))
     if missing:
         print(f"bondcal report: note: not in the study yet (listed in the report): {', '.join(missing)}",
               file=sys.stderr)
@@ -72,6 +75,6 @@ def run(args) -> int:
             print(f"bondcal report: note: the last run stopped in stage '{stopped[0]}': {stopped[1]}",
                   file=sys.stderr)
     for p in problems:
-        if p["kind"] != "missing":
+        if p["kind"] != "missing" or p["stage"] not in stages:
             print(f"bondcal report: note: {p['path']} {p['kind']}: {p['detail']}", file=sys.stderr)
     return 0

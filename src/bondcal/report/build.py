@@ -107,7 +107,9 @@ def _build_section(ctx: ReportContext, sid: str, build, method: dict[str, tuple[
         sec = build(ctx)
     except Exception as exc:  # one section's bug must not take the page down; show it
         sec = Section(sid, sid.capitalize(), complete=False)
-        sec.add(problem_html([], f"This section failed: {type(exc).__name__}: {exc}"))
+        line = f"This section failed: {type(exc).__name__}: {exc}"
+        ctx.results.note("report", f"report/report.html#{sid}", "failed", line)
+        sec.add(problem_html([], line))
         sec.add(f"<pre style='font-size:.7rem;overflow:auto'>{esc(traceback.format_exc(limit=4))}</pre>")
     if ctx.figure_failures:
         sec.complete = False

@@ -71,13 +71,17 @@ class ReportContext:
             else:
                 ff = F.save_figure(make(), name, self.out / "figures")
         except BondcalError as exc:
-            self.figure_failures.append(name)
-            return problem_html([], f"Figure '{name}' not drawn: {exc}")
+            return self._figure_failed(name, f"Figure '{name}' not drawn: {exc}")
         except Exception as exc:  # a plotting bug elsewhere must not take the section's tables down
-            self.figure_failures.append(name)
-            return problem_html([], f"Figure '{name}' failed: {type(exc).__name__}: {exc}")
+            return self._figure_failed(name, f"Figure '{name}' failed: {type(exc).__name__}: {exc}")
         self.figures.append(ff)
         return figure_html(ff, caption, narrow)
+
+    def _figure_failed(self, name: str, line: str) -> str:
+        """Mark figure ``name`` not drawn: in the section (returned) and in problems.json."""
+        self.figure_failures.append(name)
+        self.results.note("report", f"report/figures/{name}.png", "failed", line)
+        return problem_html([], line)
 
     def missing(self, sec: Section, stages: tuple[str, ...], until: str | None = None) -> None:
         """Put the problems of ``stages`` at the top of ``sec`` (incomplete unless only rebuilt)."""

@@ -56,9 +56,10 @@ class Problem:
         The stage (or ``study``, ``store``, ``calibrated``) it belongs to.
     path : str
         Path relative to the study folder.
-    kind : {"missing", "corrupt", "rebuilt", "old", "stale"}
+    kind : {"missing", "corrupt", "rebuilt", "old", "stale", "failed"}
         ``old``: a file a study folder written by an older bondcal does not have. ``stale``: a
-        stage whose files are not its result for the current study.toml (not shown).
+        stage whose files are not its result for the current study.toml (not shown). ``failed``: a
+        report section or figure that raised.
     detail : str
         One line for the reader.
     """

@@ -111,9 +111,12 @@ def calibrated(ctx: ReportContext) -> Section:
             sec.add(_series_figures(ctx, best))
             ctx.missing(sec, ("calibrated",), stage)
             return sec
-        curve = _best_curve(ctx, best)
+        key = _best_key(ctx, best)
+        curve = ctx.results.curve(key) if isinstance(key, str) else None
         if curve is None:
-            sec.add(problem_html([], "The curve of the verification run is not in curves/; only the crushing point is drawn."))
+            lost = _lost_curve(ctx, key, "the calibrated run")
+            sec.add(problem_html([], f"The curve of the calibrated run is not in curves/ ({lost}); only the "
+                                     "crushing point is drawn."))
         sec.add(ctx.figure("calibrated_curve", lambda: F.calibrated_curve(ctx.measured, curve, t, resp if resp else None),
                            CURVE_CAPTION))
     ctx.missing(sec, ("calibrated",), stage)
@@ -145,8 +148,9 @@ def _series_figures(ctx: ReportContext, best: dict) -> str:
         key = row[col].iloc[0] if row is not None and len(row) and col in row else None
         curve = ctx.results.curve(key) if isinstance(key, str) else None
         lost = "" if curve is not None else problem_html(
-            [], f"Series {name}: the curve of the calibrated point's run is not in curves/; only its crushing point "
-                "is drawn.")
+            [], f"Series {name}: the curve of the calibrated point's run is not in curves/ "
+                f"({_lost_curve(ctx, key, f'the calibrated run of series {name}')}); only its "
+                "crushing point is drawn.")
         point = {r: resp[series_column(name, r)] for r in RESPONSE_NAMES if series_column(name, r) in resp}
         target = {**st.values, "std": st.std}
         draw = partial(F.calibrated_curve, from_first_contact(st), curve, target, point or None, title=f"series {name}")
@@ -184,8 +188,21 @@ def _interval(iv: pd.DataFrame | None, key: str) -> dict:
     return {"ci95_low": lo, "ci95_high": hi, "ci95": text, "status": str(r["status"])}
 
 
-def _best_curve(ctx: ReportContext, best: dict) -> dict | None:
-    """The stored curve of the calibrated set's verification run."""
+def _lost_curve(ctx: ReportContext, key, what: str) -> str:
+    """Record in the report's problems (problems.json) that the curve of ``what`` is not there; the
+    file's name, or why there is none."""
+    if isinstance(key, str) and key:
+        path = f"curves/{key}.npz"
+        if not any(p.path == path for p in ctx.results.problems):  # a damaged file is noted by curve()
+            ctx.results.note("store", path, "missing", f"curve of {what}; `bondcal run "
+                             f"{ctx.root / 'study.toml'} --resimulate-missing-curves` restores it")
+        return path
+    ctx.results.note("calibrated", "store.sqlite", "missing", f"no run key of {what}: no curve to draw")
+    return "no run key"
+
+
+def _best_key(ctx: ReportContext, best: dict):
+    """The run key of the calibrated set's run (best.json's, else its verification row's)."""
     key = best.get("run_key")
     if not key:
         ver = ctx.results.verification().runs
@@ -197,4 +214,4 @@ def _best_curve(ctx: ReportContext, best: dict) -> dict | None:
                 sel = ver[ver["candidate"] == best.get("candidate")]
             if len(sel):
                 key = sel["run_key"].iloc[0]
-    return ctx.results.curve(key) if isinstance(key, str) else None
+    return key
