@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import sqlite3
 
 from bondcal.cli import main
 from bondcal.report import build_report
@@ -80,3 +81,25 @@ def test_a_failed_figure_and_a_failed_section_are_in_problems_json(finished_stud
     failed = {p["path"] for p in json.loads((d / "report" / "problems.json").read_text()) if p["kind"] == "failed"}
     assert "report/report.html#runlog" in failed
     assert any(p.startswith("report/figures/main_effects") for p in failed)
+
+
+def test_export_reads_one_snapshot_while_a_run_writes(finished_study, tmp_path, monkeypatch):
+    import pandas as pd
+
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    key = pd.read_csv(d / "stages" / "factorial" / "results.csv")["run_key"].iloc[0]
+    real = Store.all_runs
+
+    def all_runs_then_a_write(self):
+        out = real(self)
+        with sqlite3.connect(d / "store.sqlite") as other:  # a running study commits meanwhile
+            other.execute("UPDATE runs SET crushing_load_N = 1234.5 WHERE run_key = ?", (key,))
+        return out
+
+    monkeypatch.setattr(Store, "all_runs", all_runs_then_a_write)
+    assert main(["export", str(d)]) == 0
+    runs = pd.read_csv(d / "export" / "runs.csv").set_index("run_key")
+    fac = pd.read_csv(d / "export" / "factorial_results.csv").set_index("run_key")
+    assert fac.loc[key, "crushing_load_N"] == runs.loc[key, "crushing_load_N"] != 1234.5

@@ -712,15 +712,34 @@ class Store:
         out_dir = Path(out_dir)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
-            paths = [out_dir / "runs.csv"]
-            self.all_runs().to_csv(paths[0], index=False)
-            for s in self.stages():
-                p = out_dir / f"{s}_results.csv"
-                self.runs(s).to_csv(p, index=False)
-                paths.append(p)
+            with self.snapshot():  # one read: a run stored meanwhile is in every table or in none
+                tables = {"runs": self.all_runs(), **{f"{s}_results": self.runs(s) for s in self.stages()}}
+            paths = []
+            for name, frame in tables.items():
+                paths.append(out_dir / f"{name}.csv")
+                frame.to_csv(paths[-1], index=False)
         except OSError as exc:
             raise _os_error(exc, out_dir, "exporting") from None
         return paths
+
+    @contextlib.contextmanager
+    def snapshot(self):
+        """One read transaction: every read inside sees the store as it was at the first one,
+        whatever a running study commits meanwhile (SQLite WAL)."""
+        conn = self._conn
+        if conn.in_transaction:
+            yield self
+            return
+        try:
+            conn.execute("BEGIN")
+            conn.execute("SELECT count(*) FROM runs").fetchone()  # the read starts here
+        except sqlite3.DatabaseError as exc:
+            _rollback(conn)
+            raise _db_error(exc, self.path, "reading") from None
+        try:
+            yield self
+        finally:
+            _rollback(conn)  # nothing was written: end the read
 
 
 def refuse_symlinks(study_dir: Path) -> None:
