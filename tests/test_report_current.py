@@ -103,3 +103,15 @@ def test_export_reads_one_snapshot_while_a_run_writes(finished_study, tmp_path, 
     runs = pd.read_csv(d / "export" / "runs.csv").set_index("run_key")
     fac = pd.read_csv(d / "export" / "factorial_results.csv").set_index("run_key")
     assert fac.loc[key, "crushing_load_N"] == runs.loc[key, "crushing_load_N"] != 1234.5
+
+
+def test_export_names_the_stage_tables_of_an_earlier_study_toml(finished_study, tmp_path, capsys):
+    d = _copy(finished_study, tmp_path)
+    toml = d / "study.toml"
+    toml.write_text(toml.read_text().replace("crushing_load_N = 58.668", "crushing_load_N = 70.0"))
+    Study.from_toml(toml).run(until="screening")
+    capsys.readouterr()
+    assert main(["export", str(d)]) == 0
+    notes = [ln for ln in capsys.readouterr().err.splitlines() if "note:" in ln]
+    assert any("factorial_results.csv" in ln and "stale" in ln for ln in notes)
+    assert not any("screening_results.csv" in ln for ln in notes)

@@ -29,4 +29,27 @@ def run(args) -> int:
         paths = store.export_csv(Path(args.out) if args.out else d / "export")
     for p in paths:
         print(p)
+    _note_not_current(d, paths)
     return 0
+
+
+def _note_not_current(d: Path, paths: list[Path]) -> None:
+    """Say which exported stage tables are not the stage's result for the current study.toml: the
+    store keeps the runs a stage planned last, for whatever config it ran with (``bondcal status``
+    shows the stage ``stale`` or ``-``)."""
+    import sys
+
+    from ..core.errors import BondcalError
+    from ..study import Study
+
+    try:
+        st = Study.from_toml(d / "study.toml").status()["stages"]
+    except BondcalError:
+        return  # no usable config: nothing to compare with
+    for p in paths:
+        stage = p.name.removesuffix("_results.csv")
+        s = st.get(stage)
+        if p.name.endswith("_results.csv") and s and s.get("used", True) and not s["done"]:
+            why = "done for an earlier study.toml (stale)" if s["stale"] else "not done"
+            print(f"bondcal export: note: {p}: the {stage} stage is {why}; the table lists the runs it planned "
+                  f"last, which may not be the current config's", file=sys.stderr)
