@@ -115,3 +115,18 @@ def test_export_names_the_stage_tables_of_an_earlier_study_toml(finished_study, 
     notes = [ln for ln in capsys.readouterr().err.splitlines() if "note:" in ln]
     assert any("factorial_results.csv" in ln and "stale" in ln for ln in notes)
     assert not any("screening_results.csv" in ln for ln in notes)
+
+
+def test_a_decision_of_an_earlier_computation_of_the_stage_is_not_stated(finished_study, tmp_path):
+    """The log keeps every run's decision events: one made before the stage last started (another
+    study.toml, another value) was stated beside the current one."""
+    from bondcal.study.results import StudyResults
+
+    d = _copy(finished_study, tmp_path)
+    log = d / "log.jsonl"
+    lines = log.read_text().splitlines()
+    old = {"event": "decision", "stage": "screening", "decision": "old_choice", "value": "from an earlier run"}
+    new = {"event": "decision", "stage": "screening", "decision": "new_choice", "value": "from this run"}
+    log.write_text("\n".join([json.dumps(old), *lines, json.dumps(new)]) + "\n")
+    said = {it.get("decision") for it in StudyResults(d).decisions("screening")}
+    assert "new_choice" in said and "old_choice" not in said

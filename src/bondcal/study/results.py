@@ -256,12 +256,16 @@ class StudyResults:
         return None
 
     def decisions(self, stage: str) -> list[dict]:
-        """The decisions of ``stage``: its decision.json and the log's decision events, deduplicated."""
+        """The decisions of ``stage``: its decision.json and the log's decision events since the stage
+        last started (an earlier computation, with another study.toml, decided other things), deduplicated."""
         out, seen = [], set()
         if self.not_current(stage):
             return []
         items = self.folder(stage).decisions()
-        items += [e for e in self.log() if e.get("event") == "decision" and e.get("stage") == stage]
+        log = self.log()
+        starts = [i for i, e in enumerate(log) if e.get("event") == "stage-start" and e.get("stage") == stage]
+        since = starts[-1] if starts else 0  # an earlier computation's decisions are not this one's
+        items += [e for e in log[since:] if e.get("event") == "decision" and e.get("stage") == stage]
         for it in items:
             key = (str(it.get("decision")), json.dumps(it.get("value"), sort_keys=True, default=str))
             if key not in seen:
