@@ -8,7 +8,8 @@ from pathlib import Path
 from ..core.errors import ConfigError
 
 
-def check_out_path(path: str | os.PathLike, flag: str, *, folder: bool = False, parents: bool = False) -> Path:
+def check_out_path(path: str | os.PathLike, flag: str, *, folder: bool = False, parents: bool = False,
+                   inputs: tuple = ()) -> Path:
     """Check, before any work, that an output path given on the command line can be written.
 
     Parameters
@@ -21,16 +22,21 @@ def check_out_path(path: str | os.PathLike, flag: str, *, folder: bool = False, 
         ``path`` is a folder the command creates (with its parents) when it is missing.
     parents : bool
         The command creates the missing folders above the file.
+    inputs : tuple of paths
+        The files the command reads: the output may not be one of them (it would overwrite it).
 
     Raises
     ------
     ConfigError
         One line: the folder does not exist, a part of the path is a file, the path is a folder
-        where a file is expected, or the folder is not writable.
+        where a file is expected, the folder is not writable, the path is an input file, or it is
+        a study's own file (its config, store, log, or under its ``stages/`` or ``curves/``).
     """
     p = Path(path)
     if not str(path).strip():
         raise ConfigError(f"{flag} needs a path. Got {str(path)!r} instead.")
+    _refuse_inputs(p, flag, inputs)
+    _refuse_study_file(p, flag)
     if folder:
         if p.exists() and not p.is_dir():
             raise ConfigError(f"{flag} {p}: exists and is not a folder.")
@@ -57,6 +63,35 @@ def check_out_path(path: str | os.PathLike, flag: str, *, folder: bool = False, 
     if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise ConfigError(f"{flag} {p}: not writable (permission denied).")
     return p
+
+
+def _refuse_inputs(p: Path, flag: str, inputs) -> None:
+    """An output that is one of the command's input files would overwrite it (a lost model or table)."""
+    for src in inputs:
+        try:
+            same = os.path.samefile(p, src)
+        except (OSError, ValueError):
+            same = False
+        if same:
+            raise ConfigError(f"{flag} {p}: is the input file {src}; writing it would overwrite the input. "
+                              f"Give another name.")
+
+
+#: The files and folders of a study folder that only bondcal writes (docs/layout.md).
+STUDY_OWN = ("study.toml", "store.sqlite", "store.sqlite-wal", "store.sqlite-shm", "store.lock", "log.jsonl",
+             "stages", "curves")
+
+
+def _refuse_study_file(p: Path, flag: str) -> None:
+    """An output inside a study folder's own files (its store, config, log, stages/ or curves/)
+    would replace a stored result; the study folder itself and its other folders are fine."""
+    full = Path(os.path.abspath(p))
+    for study in full.parents:
+        if (study / "study.toml").is_file() or (study / "store.sqlite").is_file():
+            top = full.relative_to(study).parts[0]
+            if top in STUDY_OWN:
+                raise ConfigError(f"{flag} {p}: is inside the study {study}'s own files ({top}); writing it "
+                                  f"would replace a stored result. Write elsewhere (e.g. {study / 'export'}).")
 
 
 def write_error(path: str | os.PathLike, exc: OSError, what: str = "the output"):

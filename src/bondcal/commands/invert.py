@@ -74,7 +74,7 @@ def run(args) -> int:
     from . import check_out_path, write_error
 
     if args.out:
-        check_out_path(args.out, "--out")
+        check_out_path(args.out, "--out", inputs=(args.model,))
     model = load_surrogate(args.model)
     targets = {k: _float(v, "--target", f"{k}={v}") for k, v in _pairs(args.target, "--target").items()}
     for k, v in targets.items():  # a crushing point is positive: -5 N gave a "calibrated" set 1030 % off

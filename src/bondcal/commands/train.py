@@ -116,7 +116,7 @@ def run(args) -> int:
     from ..surrogate.registry import SURROGATES
     from . import check_out_path
 
-    check_out_path(args.out, "--out", parents=True)  # save_surrogate creates the folders
+    check_out_path(args.out, "--out", parents=True, inputs=(args.data,))  # save_surrogate creates the folders
     if args.plot:
         check_out_path(args.plot, "--plot", folder=True)
     factors = split_names(args.factors, "--factors")

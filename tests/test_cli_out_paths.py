@@ -1,0 +1,69 @@
+"""An output path given on the command line never overwrites the command's input or a study's own files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bondcal.cli import main
+
+
+def _table(d: Path) -> Path:
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(1, 2, 30), rng.uniform(1, 2, 30)
+    rows = ["a,b,y"] + [f"{x:.6f},{z:.6f},{3 * x + z * z + 1:.6f}" for x, z in zip(a, b)]
+    path = d / "runs.csv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def _model(d: Path) -> Path:
+    out = d / "model.json"
+    assert main(["train", str(_table(d)), "--factors", "a,b", "--responses", "y", "--model", "rsm",
+                 "--out", str(out)]) == 0
+    return out
+
+
+def test_train_refuses_out_equal_to_its_data(tmp_path, capsys):
+    data = _table(tmp_path)
+    before = data.read_bytes()
+    rc = main(["train", str(data), "--factors", "a,b", "--responses", "y", "--model", "rsm", "--out", str(data)])
+    assert rc == 2
+    assert data.read_bytes() == before
+    assert "--out" in capsys.readouterr().err
+
+
+def test_invert_refuses_out_equal_to_its_model(tmp_path, capsys):
+    model = _model(tmp_path)
+    before = model.read_bytes()
+    rc = main(["invert", str(model), "--target", "y=6", "--out", str(tmp_path / "." / "model.json")])
+    assert rc == 2
+    assert model.read_bytes() == before
+    assert "input" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("own", ["store.sqlite", "study.toml", "stages/inverse/candidates.csv", "curves/x.csv"])
+def test_out_refuses_a_study_folders_own_files(tmp_path, capsys, own):
+    model = _model(tmp_path)
+    study = tmp_path / "study"
+    (study / "stages" / "inverse").mkdir(parents=True)
+    (study / "curves").mkdir()
+    (study / "study.toml").write_text('[study]\nname = "x"\n')
+    (study / "store.sqlite").write_bytes(b"SQLite format 3\x00 stored runs")
+    target = study / own
+    before = target.read_bytes() if target.exists() else None
+    rc = main(["invert", str(model), "--target", "y=6", "--out", str(target)])
+    assert rc == 2
+    assert (target.read_bytes() if target.exists() else None) == before
+    assert "own files" in capsys.readouterr().err
+
+
+def test_out_beside_a_study_is_fine(tmp_path):
+    model = _model(tmp_path)
+    study = tmp_path / "study"
+    study.mkdir()
+    (study / "study.toml").write_text('[study]\nname = "x"\n')
+    assert main(["invert", str(model), "--target", "y=6", "--out", str(study / "candidates.csv")]) == 0
+    assert (study / "candidates.csv").read_text().startswith("rank")
