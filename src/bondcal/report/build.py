@@ -65,6 +65,7 @@ def build_report(study_dir: str | Path) -> Path:
     """
     ctx = ReportContext(StudyResults(Path(study_dir)))
     ctx.results.refuse_links_under("report")  # its tables and figures are never written through a link
+    _check_report_folder(ctx.out)
     method = method_sections()
     built = [_build_section(ctx, sid, build, method) for sid, build in sections()]
     missing = [s.title for s in built if not s.complete]
@@ -80,6 +81,20 @@ def build_report(study_dir: str | Path) -> Path:
     atomic_write_text(ctx.out / "problems.json", json.dumps([p.__dict__ for p in ctx.results.problems], indent=1))
     _drop_stale(ctx)
     return target
+
+
+def _check_report_folder(out: Path) -> None:
+    """One line, before any work, when a path the report writes is of the wrong kind: a file
+    ``report``, ``report/tables`` or ``report/figures`` failed every section and figure (exit 0),
+    a folder ``report.html`` was named as a temporary file."""
+    from ..core.errors import InputFileError
+
+    for folder in (out, out / "tables", out / "figures"):
+        if folder.exists() and not folder.is_dir():
+            raise InputFileError(f"{folder}: is a file, not a folder; the report writes there. Move or delete it.")
+    for name in ("report.html", "problems.json"):
+        if (out / name).is_dir():
+            raise InputFileError(f"{out / name}: is a folder, not a file; the report writes it. Move or delete it.")
 
 
 def _drop_stale(ctx: ReportContext) -> None:
