@@ -67,3 +67,9 @@ def test_out_beside_a_study_is_fine(tmp_path):
     (study / "study.toml").write_text('[study]\nname = "x"\n')
     assert main(["invert", str(model), "--target", "y=6", "--out", str(study / "candidates.csv")]) == 0
     assert (study / "candidates.csv").read_text().startswith("rank")
+
+
+def test_invert_refuses_bounds_whose_width_overflows(tmp_path, capsys):
+    model = _model(tmp_path)  # -1e308:1e308 gave a candidate a = inf, exit 0
+    assert main(["invert", str(model), "--target", "y=6", "--bounds", "a=-1e308:1e308"]) == 2
+    assert "bounds of a" in capsys.readouterr().err

@@ -307,6 +307,8 @@ def _search_box(surrogate, bounds, fixed, notes: list[str], owner: str):
         hi = check_number(hi, f"upper bound of {name}", owner)
         if not lo < hi:
             raise ConfigError(f"The bounds of {name} must satisfy lo < hi. Got ({lo:g}, {hi:g}).")
+        if not math.isfinite(hi - lo):  # -1e308:1e308: the coding overflowed and a candidate was inf
+            raise ConfigError(f"The bounds of {name} ({lo:g}, {hi:g}) are too wide: hi - lo overflows.")
         c = fnames.index(name)
         if lo < lo_all[c] or hi > hi_all[c]:
             _warn(
