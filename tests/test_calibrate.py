@@ -158,3 +158,32 @@ def test_cli_invert_refuses_a_crushing_target_that_is_not_positive(tmp_path, cap
     err = capsys.readouterr().err.strip()
     assert err.startswith("bondcal invert: error: --target crushing_load_N=") and "positive" in err
     assert "\n" not in err
+
+
+def _radius_model(tmp_path):
+    rng = np.random.default_rng(0)
+    x = rng.uniform(1e-4, 3e-4, 20)
+    data = tmp_path / "runs.csv"
+    data.write_text("bond.radius,bond.critical_shear_stress,crushing_load_N\n"
+                    + "".join(f"{a:.6g},{b:.6g},{3e5 * a + b * 1e-5 + 1:.6g}\n"
+                              for a, b in zip(x, rng.uniform(8e5, 1.2e6, 20))))
+    assert main(["train", str(data), "--factors", "bond.radius,bond.critical_shear_stress",
+                 "--responses", "crushing_load_N", "--model", "rsm", "--out", str(tmp_path / "m.json")]) == 0
+    return str(tmp_path / "m.json")
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--fix", "bond.radius=-1e-4"], ["'bond.radius'", "(0, inf)"]),  # searched with an extrapolation note
+    (["--bounds", "bond.radius=-1e-4:2e-4"], ["'bond.radius'", "(0, inf)"]),
+    (["--fix", "bond.radius=2e-4", "--bounds", "bond.radius=1e-4:3e-4"], ["held by --fix"]),  # both taken
+    (["--weights", ""], ["--weights is empty"]),  # read as "not given"
+    (["--weights", "-1,1"], ["weights"]),  # argparse: "expected one argument"
+])
+def test_cli_invert_refuses_values_no_parameter_can_take(tmp_path, capsys, extra, words):
+    model = _radius_model(tmp_path)
+    capsys.readouterr()
+    assert main(["invert", model, "--target", "crushing_load_N=70", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "expected one argument" not in err, err
+    for w in words:
+        assert w in err, err

@@ -46,7 +46,8 @@ class _Parser(argparse.ArgumentParser):
 
     # argparse reads "-5" and "-0.5" as values but "-1e9" as an option (and then "expected one
     # argument"); negative numbers in scientific notation are common here (a step, an offset)
-    _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+    # (also a comma-separated list that starts with one: --weights -1,1)
+    _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[^,\s]*)*$")
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)

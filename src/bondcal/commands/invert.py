@@ -66,6 +66,16 @@ def _pairs(items: list[str], flag: str) -> dict[str, str]:
     return out
 
 
+def _physical(name: str, value: float, flag: str) -> float:
+    """``value`` checked against the parameter's own range when ``name`` is a model parameter
+    (``bond.radius = -1`` m was searched, with only an "extrapolates" note)."""
+    from ..core.parameters import PARAMETERS
+
+    if name in PARAMETERS and PARAMETERS[name].kind == "float":
+        PARAMETERS[name].validate(value, flag)
+    return value
+
+
 def run(args) -> int:
     from ..columns import RESPONSE_NAMES
     from ..core.errors import ConfigError
@@ -81,15 +91,19 @@ def run(args) -> int:
         if k in RESPONSE_NAMES and not v > 0:
             raise ConfigError(f"--target {k}={v:g}: a crushing {'load' if k.endswith('_N') else 'displacement'} "
                               f"must be positive.")
-    fixed = {k: _float(v, "--fix", f"{k}={v}") for k, v in _pairs(args.fix, "--fix").items()}
+    fixed = {k: _physical(k, _float(v, "--fix", f"{k}={v}"), "--fix") for k, v in _pairs(args.fix, "--fix").items()}
     bounds = {}
     for name, text in _pairs(args.bounds, "--bounds").items():
         if ":" not in text:
             raise ConfigError(f"--bounds expects NAME=LO:HI, got {name}={text!r}.")
+        if name in fixed:
+            raise ConfigError(f"--bounds {name}={text}: '{name}' is held by --fix {name}={fixed[name]:g}; give one of them.")
         lo, hi = text.split(":", 1)
-        bounds[name] = (_float(lo, "--bounds", f"{name}={text}"), _float(hi, "--bounds", f"{name}={text}"))
+        bounds[name] = tuple(_physical(name, _float(v, "--bounds", f"{name}={text}"), "--bounds") for v in (lo, hi))
     weights = None
-    if args.weights:
+    if args.weights is not None:
+        if not args.weights.strip():
+            raise ConfigError("--weights is empty; give a weight per target, or leave the option out (all equal).")
         parts = [s.strip() for s in args.weights.split(",")]
         if all("=" in s for s in parts):
             weights = {k: _float(v, "--weights", f"{k}={v}") for k, v in _pairs(parts, "--weights").items()}
