@@ -158,8 +158,9 @@ class StudyResults:
 
     # -- the store (read-only) --------------------------------------------------------------
     def _store(self):
-        from .store import STORE_FILE, Store
+        from .store import STORE_FILE, Store, check_store_kind
 
+        check_store_kind(self.root / STORE_FILE)  # a folder there is said as such, not as "missing"
         if not (self.root / STORE_FILE).is_file():
             return None
         return Store.open(self.root, readonly=True)

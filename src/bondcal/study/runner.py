@@ -361,6 +361,9 @@ class Study:
         a store that is gone (:meth:`lost_stages`)."""
         out: dict[str, Any] = {"stages": {}, "running_by": []}
         db = self.dir / "store.sqlite"
+        from .store import check_store_kind
+
+        check_store_kind(db)
         store = Store.open(self.dir, readonly=True) if db.is_file() and db.stat().st_size else None
         try:
             out["lost"] = self.lost_stages(store)

@@ -208,6 +208,7 @@ class Store:
         """
         study_dir = Path(study_dir)
         path = study_dir / STORE_FILE
+        check_store_kind(path)
         if readonly or not create:
             if not path.is_file():
                 raise StoreError(f"{study_dir}: no store ({STORE_FILE}); run `bondcal run {study_dir / 'study.toml'}` first.")
@@ -871,6 +872,14 @@ def member_arrays(r: RunResult) -> dict[str, np.ndarray]:
         out[f"member_travel_m_{k}"] = np.asarray(travel, float)
         out[f"member_force_top_N_{k}"] = np.asarray(force, float)
     return out
+
+
+def check_store_kind(path: Path) -> None:
+    """Refuse a ``store.sqlite`` that exists and is not a file (a folder, a fifo): it read as "no
+    store yet", and the first run then failed with SQLite's "unable to open database file"."""
+    if (path.exists() or path.is_symlink()) and not path.is_file():
+        raise StoreError(f"{path}: exists and is not a file (a folder?); the study's runs are stored in this "
+                         f"file. Move it away, or use another study folder.")
 
 
 def _write_npz(path: Path, **arrays: np.ndarray) -> None:
