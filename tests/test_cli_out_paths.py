@@ -73,3 +73,21 @@ def test_invert_refuses_bounds_whose_width_overflows(tmp_path, capsys):
     model = _model(tmp_path)  # -1e308:1e308 gave a candidate a = inf, exit 0
     assert main(["invert", str(model), "--target", "y=6", "--bounds", "a=-1e308:1e308"]) == 2
     assert "bounds of a" in capsys.readouterr().err
+
+
+def test_train_refuses_a_learning_rate_that_diverges(tmp_path, capsys):
+    """--trainer gd --learning-rate 1e308 saved PSO's untrained weights (R about 0.13) with numpy
+    overflow warnings, exit 0."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(1e-4, 3e-4, 30), rng.uniform(8e5, 1.2e6, 30)
+    data = tmp_path / "tr.csv"
+    data.write_text("a,b,Y\n" + "".join(f"{p:.6g},{q:.6g},{3e5 * p + q * 1e-5 + 1:.6g}\n" for p, q in zip(a, b)))
+    argv = ["train", str(data), "--factors", "a,b", "--responses", "Y", "--trainer", "gd", "--hidden", "4",
+            "--out", str(tmp_path / "m.json")]
+    assert main(argv + ["--learning-rate", "1e308"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "diverged" in err and "RuntimeWarning" not in err, err
+    assert not (tmp_path / "m.json").exists()
+    assert main(argv + ["--learning-rate", "0.3"]) == 0  # the paper's rate still trains

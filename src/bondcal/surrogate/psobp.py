@@ -149,9 +149,13 @@ def train_network(
                 break
         else:
             theta = theta - learning_rate * (2.0 * Jte / N)
-        Y, J = network.jacobian(theta, Xtr, n_hidden, k)
-        e = (Y - Ttr).ravel()
-        perf = float(e @ e / N)
+        with np.errstate(over="ignore", invalid="ignore"):  # a step too long: said below, not warned
+            Y, J = network.jacobian(theta, Xtr, n_hidden, k)
+            e = (Y - Ttr).ravel()
+            perf = float(e @ e / N)
+        if not np.isfinite(perf) or not np.all(np.isfinite(theta)):
+            rec.stop = "diverged"
+            break
         v = log()
         if not has_val:
             best_theta, rec.best_epoch = theta.copy(), epoch
@@ -342,6 +346,10 @@ class PSOBPRegressor(SurrogateBase):
         else:
             j = int(self.hidden)
             theta, rec, hist = self._train_one(j, self.learning_rate, data, rng)
+            if rec.stop == "diverged" and rec.best_epoch == 0:  # the weights never improved on PSO's
+                raise ConfigError(f"Gradient descent diverged with learning rate {self.learning_rate:g} "
+                                  f"(the error overflowed in epoch {len(rec.perf)}); lower the learning rate "
+                                  f"(the paper's traingd: 0.3).")
             self.hidden_trials_ = None
         self.hidden_ = j
         self.weights_ = theta
