@@ -91,3 +91,17 @@ def test_train_refuses_a_learning_rate_that_diverges(tmp_path, capsys):
     assert err.count("\n") == 1 and "diverged" in err and "RuntimeWarning" not in err, err
     assert not (tmp_path / "m.json").exists()
     assert main(argv + ["--learning-rate", "0.3"]) == 0  # the paper's rate still trains
+
+
+@pytest.mark.parametrize("command", ["run", "advise"])
+def test_an_empty_executor_is_refused_not_taken_as_not_given(tmp_path, capsys, command):
+    from study_helpers import write_study
+
+    cfg = write_study(tmp_path / "s")
+    target = str(cfg) if command == "run" else str(cfg.parent)
+    with pytest.raises(SystemExit) as exc:  # argparse's exit, as every bad option value
+        main([command, target, "--executor", ""])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--executor: must not be empty" in err and err.count("\n") == 1
+    assert not (cfg.parent / "store.sqlite").exists()  # refused before anything ran

@@ -110,3 +110,13 @@ def seed(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
     return value
+
+
+def nonempty(text: str) -> str:
+    """argparse type of a name option (``--executor``): not empty or blank (``""`` was read as not
+    given, so the config's value was used without a word)."""
+    import argparse
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must not be empty; leave the option out for the config's value")
+    return text

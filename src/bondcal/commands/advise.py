@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from . import nonempty
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -18,7 +20,7 @@ def register(subparsers) -> None:
                     "Exit status 2: no posterior, or a bad [advise] table.")
     p.add_argument("dir", help="the study folder (or its study.toml)")
     p.add_argument("--json", action="store_true", help="print advice.json instead of the table")
-    p.add_argument("--executor", metavar="NAME", help="local, dask or dask://HOST:PORT (overrides [executor] name)")
+    p.add_argument("--executor", metavar="NAME", type=nonempty, help="local, dask or dask://HOST:PORT (overrides [executor] name)")
     p.add_argument("--workers", type=int, metavar="N", help="cores (local) or Dask workers")
     p.add_argument("--retry-failed", action="store_true", help="simulate again candidate runs stored as failed")
     p.set_defaults(func=run)

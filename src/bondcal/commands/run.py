@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from ..study.stages import STAGES
+from . import nonempty
 
 
 def register(subparsers) -> None:
@@ -17,7 +18,7 @@ def register(subparsers) -> None:
     p.add_argument("config", help="the study's study.toml (or its folder)")
     p.add_argument("--until", metavar="STAGE", help=f"last stage to run ({', '.join(STAGES)})")
     p.add_argument("--from", dest="from_", metavar="STAGE", help="first stage to recompute (and all after it)")
-    p.add_argument("--executor", metavar="NAME", help="local, dask or dask://HOST:PORT (overrides [executor] name)")
+    p.add_argument("--executor", metavar="NAME", type=nonempty, help="local, dask or dask://HOST:PORT (overrides [executor] name)")
     p.add_argument("--workers", type=int, metavar="N", help="cores (local) or Dask workers")
     p.add_argument("--retry-failed", action="store_true", help="simulate again runs stored as failed/unstable/no-crush")
     p.add_argument("--resimulate-missing-curves", action="store_true",
