@@ -195,7 +195,7 @@ class CommandEngine(SubprocessEngine):
         diag["returncode"] = done.returncode
         if done.returncode != 0:
             return RunResult(point=dict(point), status="failed",
-                             message=f"exit status {done.returncode}{stderr_tail(done.stderr)}")
+                             message=f"{done.status_text()}{stderr_tail(done.stderr)}")
         return read_result_json(subs["result_json"], point, params, stderr_tail=stderr_tail(done.stderr))
 
 

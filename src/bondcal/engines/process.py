@@ -9,9 +9,10 @@
   point order;
 * **the work folder**: a fresh one per run (``work_root``, default the system temporary folder),
   removed afterwards unless ``keep_workdirs``, when its path is in the diagnostics;
-* **the program**: started without a shell in its own session, killed with everything it
-  started past its timeout (:func:`run_program`), the tail of its stderr kept for messages
-  (:func:`stderr_tail`).
+* **the program**: started without a shell in its own session with stdin closed, its output
+  spooled to temporary files (the last MiB of each kept), killed with everything it started
+  past its timeout, and whatever it left running killed when it exits (:func:`run_program`);
+  the tail of its stderr is kept for messages (:func:`stderr_tail`).
 
 A subclass implements :meth:`SubprocessEngine.run_in` (write the inputs, run, read the result)
 and :meth:`SubprocessEngine.settings_key`.
@@ -47,9 +48,14 @@ def stderr_tail(err: bytes | None) -> str:
     return f"; stderr: ...{text[-STDERR_TAIL_CHARS:]}" if len(text) > STDERR_TAIL_CHARS else f"; stderr: {text}"
 
 
+#: Bytes of each of a program's stdout and stderr kept (the end): a program that prints
+#: gigabytes is spooled to a temporary file, never held in memory.
+OUTPUT_TAIL_BYTES = 1 << 20
+
+
 @dataclass
 class Completed:
-    """What :func:`run_program` saw: the exit status (None after a timeout) and the output."""
+    """What :func:`run_program` saw: the exit status (None after a timeout) and the output's tails."""
 
     returncode: int | None
     stdout: bytes
@@ -59,27 +65,58 @@ class Completed:
     def timed_out(self) -> bool:
         return self.returncode is None
 
+    def status_text(self) -> str:
+        """``"exit status 3"``, or ``"killed by signal SIGSEGV"`` for a negative status."""
+        if self.returncode is not None and self.returncode < 0:
+            try:
+                return f"killed by signal {signal.Signals(-self.returncode).name}"
+            except ValueError:
+                return f"killed by signal {-self.returncode}"
+        return f"exit status {self.returncode}"
+
+
+def _tail(f) -> bytes:
+    """The last :data:`OUTPUT_TAIL_BYTES` of a spool file."""
+    size = f.seek(0, os.SEEK_END)
+    f.seek(max(0, size - OUTPUT_TAIL_BYTES))
+    return f.read()
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """Kill the program's session: what it started and left running goes with it."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
 
 def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, str], timeout_s: float) -> Completed:
-    """Run ``argv`` without a shell in its own session; past ``timeout_s`` kill it and its children.
+    """Run ``argv`` without a shell in its own session, stdin closed, output spooled to files.
+
+    The run ends when the program exits (a child it left running, holding its output open, does
+    not keep bondcal waiting) or past ``timeout_s``; either way everything still running in its
+    session is killed.
 
     Raises
     ------
     FileNotFoundError, PermissionError
         The program cannot be started (the caller names it).
     """
-    proc = subprocess.Popen(list(argv), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, env=dict(env), start_new_session=True)
-    try:
-        out, err = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(list(argv), cwd=cwd, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                env=dict(env), start_new_session=True)
         try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            proc.kill()
-        out, err = proc.communicate()
-        return Completed(None, out, err)
-    return Completed(proc.returncode, out, err)
+            code = proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            code = None
+        except BaseException:  # Ctrl-C: the program does not outlive bondcal
+            _kill_group(proc)
+            proc.wait()
+            raise
+        _kill_group(proc)
+        if code is None:
+            proc.wait()
+        return Completed(code, _tail(out), _tail(err))
 
 
 class SubprocessEngine:

@@ -274,7 +274,7 @@ class YadeEngine(SubprocessEngine):
         result = workdir / "output.json"
         tail = stderr_tail(done.stderr or done.stdout)
         if done.returncode != 0:
-            return RunResult(point=dict(point), status="failed", message=f"Yade exit status {done.returncode}{tail}")
+            return RunResult(point=dict(point), status="failed", message=f"Yade {done.status_text()}{tail}")
         if not result.is_file():
             return RunResult(point=dict(point), status="failed",
                              message=f"Yade exited 0 but wrote no output.json (is '{self.binary}' Yade?){tail}")

@@ -1,0 +1,64 @@
+"""run_program, shared by the Yade and command engines: bounded output, no hang, nothing left running."""
+
+import sys
+import time
+from pathlib import Path
+
+from bondcal.core.parameters import defaults
+from bondcal.engines.command import CommandEngine
+from bondcal.engines.process import OUTPUT_TAIL_BYTES, run_program
+
+
+def _py(code: str) -> list[str]:
+    return [sys.executable, "-c", code]
+
+
+def _state(pid: int) -> str:
+    """'' when the process is gone, else its /proc state letter (Z: dead, not yet reaped)."""
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return ""
+    return next(ln.split()[1] for ln in text.splitlines() if ln.startswith("State:"))
+
+
+def test_output_is_not_held_in_memory_only_its_tail(tmp_path):
+    # 3 MiB on stdout (a chatty solver prints gigabytes): all of it was read into memory
+    code = "import sys\nfor i in range(3 * 1024): sys.stdout.write('%1023d\\n' % i)\nprint('last line')"
+    done = run_program(_py(code), tmp_path, {}, 60)
+    assert done.returncode == 0
+    assert len(done.stdout) <= OUTPUT_TAIL_BYTES
+    assert done.stdout.endswith(b"last line\n")
+
+
+def test_a_child_holding_the_output_open_does_not_keep_the_run_waiting(tmp_path):
+    # the program exits at once; its child sleeps with stdout/stderr inherited: this waited until
+    # the timeout and gave 'timed out' for a run that had finished
+    code = "import subprocess, sys; subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])"
+    t0 = time.perf_counter()
+    done = run_program(_py(code), tmp_path, {}, 20)
+    assert not done.timed_out and done.returncode == 0
+    assert time.perf_counter() - t0 < 10
+
+
+def test_what_the_program_left_running_is_killed_when_it_exits(tmp_path):
+    pid_file = tmp_path / "child.pid"
+    child = f"import os, time; open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(60)"
+    code = ("import subprocess, sys, time, os\n"
+            f"subprocess.Popen([sys.executable, '-c', {child!r}], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n"
+            f"while not os.path.exists({str(pid_file)!r}): time.sleep(0.01)")
+    run_program(_py(code), tmp_path, {}, 20)
+    pid = int(pid_file.read_text())
+    for _ in range(50):
+        if _state(pid) in ("", "Z"):
+            break
+        time.sleep(0.1)
+    assert _state(pid) in ("", "Z"), "the detached child is still running"
+
+
+def test_a_program_killed_by_a_signal_says_which(tmp_path):
+    prog = tmp_path / "segv.py"
+    prog.write_text("import os, signal, sys\nos.kill(os.getpid(), signal.SIGSEGV)\n")
+    r, = CommandEngine(command=[sys.executable, str(prog), "{result_json}"]).evaluate(
+        defaults(), [{"bond.radius": 2e-4}])
+    assert r.status == "failed" and r.message.startswith("killed by signal SIGSEGV")  # was 'exit status -11'
