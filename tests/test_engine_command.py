@@ -165,6 +165,33 @@ def test_missing_program_is_an_engine_error():
         get_engine("command", command=["no-such-dem-program", "{result_json}"])
 
 
+@pytest.mark.parametrize("opts,match", [
+    ({"env": "OMP_NUM_THREADS=1"}, "'env' must be a table"),  # was AttributeError: 'str' ... 'items'
+    ({"env": {"A=B": "1"}}, "invalid variable name 'A=B'"),  # was ValueError at the first run
+    ({"env": {"A": "x\0y"}}, r"env\.A holds a NUL"),
+    ({"env": {"A": {"b": 1}}}, r"env\.A must be a string or a number"),
+    ({"extra_arg": "a\0b"}, "holds a NUL character"),  # was ValueError: embedded null byte
+    ({"work_root": "FILE"}, "work_root .* is not a folder"),  # was FileExistsError at the first run
+    ({"program": "DIR"}, "is a folder, not a program"),  # was 'not found (not on PATH and not a file)'
+    ({"program": "NOEXEC"}, "is not executable"),  # was found only when the first run started
+])
+def test_bad_options_are_one_line_errors_when_the_engine_is_made(tmp_path, opts, match):
+    (tmp_path / "a file").write_text("x")
+    (tmp_path / "my dem").mkdir()
+    (tmp_path / "dem.sh").write_text("#!/bin/sh\n")
+    paths = {"FILE": str(tmp_path / "a file"), "DIR": str(tmp_path / "my dem"), "NOEXEC": str(tmp_path / "dem.sh")}
+    opts = {k: paths.get(v, v) if isinstance(v, str) else v for k, v in opts.items()}
+    command = [opts.pop("program", "/bin/true"), "{result_json}"] + ([opts.pop("extra_arg")] if "extra_arg" in opts else [])
+    with pytest.raises(EngineError, match=match) as exc:
+        get_engine("command", command=command, **opts)
+    assert "\n" not in str(exc.value)
+
+
+def test_env_numbers_and_booleans_reach_the_program_as_text(tmp_path):
+    eng = get_engine("command", command=["/bin/true", "{result_json}"], env={"N": 1, "FLAG": True})
+    assert eng.env == {"N": "1", "FLAG": "true"}
+
+
 def test_settings_key_changes_with_the_template_and_label(program):
     a = _engine(program, "responses").settings_key({})
     b = _engine(program, "responses", label="v2").settings_key({})

@@ -86,6 +86,9 @@ def parse_template(command: Sequence[str] | str) -> list[str]:
     for arg in command:
         if not isinstance(arg, str):
             raise EngineError(f"The command engine's 'command' must hold strings only. Got {arg!r} in {list(command)!r}.")
+        if "\0" in arg:
+            raise EngineError(f"The command engine's argument {arg!r} holds a NUL character, which no program "
+                              f"argument can carry.")
         try:
             fields = [f for _, f, spec, conv in string.Formatter().parse(arg) if f is not None]
             specs = [(spec, conv) for _, f, spec, conv in string.Formatter().parse(arg) if f is not None]
@@ -102,6 +105,39 @@ def parse_template(command: Sequence[str] | str) -> list[str]:
         raise EngineError("The command engine's 'command' must contain '{result_json}', where the program "
                           "writes its result.")
     return args
+
+
+def resolve_program(exe: str) -> str:
+    """The program's absolute path (runs happen in their own folder), or a one-line EngineError."""
+    path = Path(exe) if os.sep in exe else (Path(shutil.which(exe)) if shutil.which(exe) else None)
+    if path is None or not path.exists():
+        raise EngineError(f"The command engine's program {exe!r} is not found (not on PATH and not a file).")
+    if path.is_dir():
+        raise EngineError(f"The command engine's program {exe!r} is a folder, not a program.")
+    if not os.access(path, os.X_OK):
+        raise EngineError(f"The command engine's program {exe!r} is not executable (chmod +x it, or give its "
+                          f"interpreter first: [\"python3\", {exe!r}, ...]).")
+    return str(path.resolve()) if os.sep in exe else exe
+
+
+def check_env(env: Any) -> dict[str, str]:
+    """The ``env`` option as a dict of strings, or a one-line EngineError naming the bad entry."""
+    if env is None:
+        return {}
+    if not isinstance(env, Mapping):
+        raise EngineError(f"The command engine's 'env' must be a table of names and values, e.g. "
+                          f"env = {{OMP_NUM_THREADS = \"1\"}}. Got {env!r} instead.")
+    out = {}
+    for k, v in env.items():
+        if isinstance(v, (Mapping, list, tuple)) or v is None:
+            raise EngineError(f"The command engine's env.{k} must be a string or a number, got {v!r}.")
+        k, v = str(k), (str(v).lower() if isinstance(v, bool) else str(v))
+        if not k or "=" in k or "\0" in k:
+            raise EngineError(f"The command engine's env has an invalid variable name {k!r} (empty, or with '=' or a NUL).")
+        if "\0" in v:
+            raise EngineError(f"The command engine's env.{k} holds a NUL character, which no environment can carry.")
+        out[k] = v
+    return out
 
 
 class CommandEngine(SubprocessEngine):
@@ -146,13 +182,12 @@ class CommandEngine(SubprocessEngine):
                          work_root=work_root, parallel=jobs)
         self.jobs = jobs
         self.label = str(label)
-        self.env = {str(k): str(v) for k, v in (env or {}).items()}
+        self.env = check_env(env)
+        if self.work_root is not None and self.work_root.exists() and not self.work_root.is_dir():
+            raise EngineError(f"The command engine's work_root {str(self.work_root)!r} is not a folder.")
         self.uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
-        exe = self.command[0]
-        if "{" not in exe and os.sep in exe and Path(exe).is_file():
-            self.command[0] = str(Path(exe).resolve())  # runs happen in their own folder
-        elif "{" not in exe and shutil.which(exe) is None:
-            raise EngineError(f"The command engine's program {exe!r} is not found (not on PATH and not a file).")
+        if "{" not in self.command[0]:
+            self.command[0] = resolve_program(self.command[0])
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """The command template and the label: what decides the numbers besides the point."""
