@@ -63,6 +63,10 @@ PROGRAM = textwrap.dedent("""
     elif mode == "device":
         os.symlink("/dev/zero", out)
         sys.exit(0)
+    elif mode == "typo-status":  # the run failed, but the key is misspelt
+        r = {"Status": "failed", "crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}
+    elif mode == "extra-unit":  # the load in kN beside a default-unit displacement
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "crushing_load_kN": 0.05}
     elif mode == "huge-load":
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 1e308}
     elif mode == "taller-than-granule":
@@ -115,6 +119,8 @@ def test_curve_goes_through_the_shared_detector(program):
     ("deep-diagnostics", "nested more than 32 deep"),
     ("fifo", "is a named pipe, not a file"),  # never opened for reading (it would block)
     ("device", "is a character device, not a file"),  # never read (/dev/zero has no end)
+    ("typo-status", r"unknown key 'Status'\. Did you mean 'status'\?"),  # was stored ok
+    ("extra-unit", r"unknown key 'crushing_load_kN'.*belongs in 'diagnostics'"),
     ("huge-load", r"crushing load 1e\+308 N is not within"),  # was stored as ok: ANOVA F = inf
     ("taller-than-granule", "crushing displacement 0.45 m is not within"),
 ])

@@ -36,6 +36,9 @@ Result file (``result_json``), JSON object::
      "travel_m": [...], "force_top_N": [...], "force_bottom_N": [...],   (optional curve)
      "message": str, "diagnostics": {...}}                        (optional)
 
+Any other key makes the run ``failed`` (a misspelt ``"Status"`` must not leave an ``ok`` run);
+put what else the program reports in ``diagnostics``.
+
 With ``status = "ok"`` either both responses are given, or a curve (``travel_m`` and
 ``force_top_N``) from which the shared :func:`bondcal.core.crushing.detect_crushing` finds them (with
 ``loading.drop_fraction``); a curve without a crushing point gives ``no-crush``. A non-zero exit
@@ -67,6 +70,9 @@ from .process import SubprocessEngine, run_program, stderr_tail
 
 PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
 PARAMS_SCHEMA = "bondcal-params/1"
+#: The keys a result file may hold (see the module docstring).
+RESULT_KEYS = ("status", "crushing_displacement_m", "crushing_load_N", "travel_m", "force_top_N", "force_bottom_N",
+               "message", "diagnostics")
 
 
 def parse_template(command: Sequence[str] | str) -> list[str]:
@@ -270,6 +276,10 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return failed(f"{path.name}: JSON nested more than {MAX_NESTING} deep")
     if not isinstance(data, dict):
         return failed(f"{path.name} must hold a JSON object, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(RESULT_KEYS))
+    if unknown:  # a typo ('Status', 'crushing_load_kN') must not leave an ok run with a default
+        return failed(f"{path.name}: unknown key {unknown[0]!r}.{suggest(unknown[0], RESULT_KEYS)} Valid keys: "
+                      f"{', '.join(RESULT_KEYS)} (anything else belongs in 'diagnostics')")
     status = data.get("status", "ok")
     if status not in RUN_STATUSES:
         return failed(f"{path.name}: unknown status {status!r}; valid: {', '.join(RUN_STATUSES)}")
