@@ -140,3 +140,60 @@ def test_a_binary_that_is_not_yade_gives_failed_runs_with_the_reason(tmp_path, s
     res = get_engine("yade", binary=str(fake), timeout_s=30.0).evaluate(m, [{}, {"bond.radius": 1e-4}])
     assert [r.status for r in res] == ["failed", "failed"]
     assert all(re.search(match, r.message) for r in res)
+
+
+def _fake_yade(tmp_path, output: dict, version: str = 'echo "Yade version: fake 0"'):
+    """A binary answering ``--version`` and writing ``output`` as output.json (its last argument)."""
+    import json
+
+    (tmp_path / "out.json").write_text(json.dumps(output))
+    fake = tmp_path / "fake-yade"
+    fake.write_text(f'#!/bin/sh\n[ "$1" = --version ] && {{ {version}; exit 0; }}\n'
+                    f'for last; do :; done\ncp {tmp_path / "out.json"} "$last"\n')
+    fake.chmod(0o755)
+    return str(fake)
+
+
+_X = [i * 1e-5 for i in range(100)]
+_F = [1e5 * x if x < 5e-4 else 1.0 for x in _X]
+
+
+@pytest.mark.parametrize("output,status,match", [
+    # NaN travel: was an InputFileError out of evaluate(), stopping the whole batch
+    ({"travel_m": [float("nan")] * 100, "force_top_N": _F, "force_bottom_N": _F}, "unstable", "non-finite"),
+    # a 1e301 N crushing load was stored as ok
+    ({"travel_m": _X, "force_top_N": [f * 1e300 for f in _F], "force_bottom_N": _F}, "failed",
+     r"crushing load 4\.9e\+301 N is not within"),
+    # curves of different lengths: was an IndexError traceback
+    ({"travel_m": _X, "force_top_N": _F, "force_bottom_N": _F[:10]}, "failed", "differ in shape"),
+])
+def test_bad_output_from_the_binary_is_one_points_result(tmp_path, output, status, match):
+    m = _model(tmp_path, [[0, 0, 0]], [1e-3])
+    r, = get_engine("yade", binary=_fake_yade(tmp_path, output), timeout_s=30.0).evaluate(m, [{}])
+    assert r.status == status and re.search(match, r.message), r.message
+
+
+def test_a_warning_before_the_version_line_is_not_the_version(tmp_path):
+    from bondcal.engines.yade import yade_version
+
+    fake = _fake_yade(tmp_path, {}, version='echo "WARNING: numpy version 1.24 is older"; echo "Yade version: 2023.02a"')
+    assert yade_version(fake) == "2023.02a"  # was 'numpy version 1.24 is older'
+
+
+def test_the_version_probe_does_not_read_bondcals_stdin(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    fake = _fake_yade(tmp_path, {}, version='cat >/dev/null; echo "Yade version: 1"')
+    code = f"from bondcal.engines.yade import yade_version; print(yade_version({fake!r}))"
+    # stdin is a pipe bondcal's caller never closes (a terminal): the probe waited 60 s on it
+    read_end, write_end = os.pipe()
+    proc = subprocess.Popen([sys.executable, "-c", code], stdin=read_end, stdout=subprocess.PIPE)
+    os.close(read_end)
+    try:
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+        os.close(write_end)
+    assert out.strip() == b"1"

@@ -80,9 +80,10 @@ from typing import Any
 import numpy as np
 
 from ..core.crushing import detect_crushing
-from ..core.errors import EngineError, check_number
+from ..core.errors import BondcalError, EngineError, check_number
 from ..core.model import Model
-from ..core.results import RunResult
+from ..core.results import RunResult, implausible_crushing
+from ..limits import read_input
 from .base import all_keys_but
 from .process import SubprocessEngine, run_program, stderr_tail
 
@@ -104,12 +105,16 @@ def find_yade(binary: str = "yade") -> str:
 
 
 def yade_version(binary: str) -> str:
-    """``yade --version``'s version string ("2023.02a")."""
+    """``yade --version``'s version string ("2023.02a"): its ``Yade version:`` line, else the first
+    line naming a version (a warning printed before it must not become the version, which is part
+    of the settings key). stdin is closed: a binary that reads it does not wait on the terminal."""
     try:
-        out = subprocess.run([binary, "--version"], capture_output=True, text=True, timeout=60).stdout
+        out = subprocess.run([binary, "--version"], capture_output=True, text=True, timeout=60,
+                             stdin=subprocess.DEVNULL, errors="replace").stdout
     except (OSError, subprocess.TimeoutExpired) as exc:
         raise EngineError(f"Yade ('{binary}') does not start ({exc}); {INSTALL_HINT}.") from None
-    for line in out.splitlines():
+    lines = out.splitlines()
+    for line in [ln for ln in lines if ln.strip().lower().startswith("yade")] + lines:
         if "version" in line.lower():
             return line.split(":", 1)[-1].strip()
     return out.strip() or "unknown"
@@ -279,9 +284,12 @@ class YadeEngine(SubprocessEngine):
             return RunResult(point=dict(point), status="failed",
                              message=f"Yade exited 0 but wrote no output.json (is '{self.binary}' Yade?){tail}")
         try:  # written by bondcal's script, but the binary may be anything: a failed run, never a traceback
-            out = json.loads(result.read_text())
+            out = json.loads(read_input(result, "Yade's output.json"))  # a regular file, size-bounded
             return result_from_output(out, point, params)
-        except (ValueError, TypeError, KeyError, AttributeError, RecursionError, UnicodeDecodeError) as exc:
+        except BondcalError as exc:
+            return RunResult(point=dict(point), status="failed", message=f"Yade's output.json: {exc}{tail}")
+        except (ValueError, TypeError, KeyError, IndexError, AttributeError, RecursionError,
+                UnicodeDecodeError) as exc:
             return RunResult(point=dict(point), status="failed",
                              message=f"Yade's output.json cannot be read ({type(exc).__name__}: {exc}){tail}")
 
@@ -296,8 +304,11 @@ def result_from_output(out: dict[str, Any], point: dict[str, Any], params: dict[
     ke = np.asarray(out.get("kinetic_energy_J", []), dtype=float)
     diag = {k: out[k] for k in ("n_particles", "n_bonds_formed", "n_bonds_broken", "steps",
                                 "simulated_time_s", "dt_s", "stopped", "yade_wall_s") if k in out}
-    if out.get("stopped") == "unstable" or not (np.all(np.isfinite(ft)) and np.all(np.isfinite(fb))):
-        return RunResult(point=dict(point), status="unstable", message="non-finite platen force in Yade",
+    if not (x.ndim == ft.ndim == fb.ndim == 1 and x.size == ft.size == fb.size):
+        raise ValueError(f"travel_m, force_top_N and force_bottom_N differ in shape "
+                         f"({x.shape}, {ft.shape}, {fb.shape})")
+    if out.get("stopped") == "unstable" or not all(np.all(np.isfinite(a)) for a in (x, ft, fb)):
+        return RunResult(point=dict(point), status="unstable", message="non-finite platen travel or force in Yade",
                          diagnostics=diag)
     cp = detect_crushing(x, ft, drop_fraction=float(params["loading.drop_fraction"]),
                          contact_threshold_N=CONTACT_THRESHOLD_N, source="Yade output")
@@ -315,4 +326,7 @@ def result_from_output(out: dict[str, Any], point: dict[str, Any], params: dict[
     if not cp.found:
         return RunResult(status="no-crush", message=cp.reason, **common)
     diag["force_mismatch"] = float(abs(ft[cp.peak_index] - fb[cp.peak_index]) / max(ft[cp.peak_index], 1e-300))
+    why = implausible_crushing(cp.displacement_m, cp.load_N, params)
+    if why:  # a diverging run, or a binary that is not bondcal's script: never an ok run
+        return RunResult(status="failed", message=f"Yade output: {why}", **common)
     return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
