@@ -466,6 +466,32 @@ def test_force_export_without_crush_exits_2_unless_allowed(external_study, capsy
     assert _counts(d) == {"pending": 11, "no-crush": 1}
 
 
+def test_export_design_never_replaces_a_results_table_being_filled_in(external_study, capsys):
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0  # unchanged since: replaced freely
+    results = d / "external" / "screening" / "results.csv"
+    filled = results.read_text().replace("screening-001,,,,", "screening-001,0.41,52.3,,")
+    results.write_text(filled)  # the user's half-done work, not imported yet
+    capsys.readouterr()
+    assert main(["export-design", str(d), "--stage", "screening", "--packing"]) == 2  # was 0, the values lost
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{results}: not written by export-design, or edited since" in err
+    assert results.read_text() == filled and not (results.parent / "packing.csv").exists()  # nothing written
+    assert main(["export-design", str(d), "--stage", "screening", "--overwrite"]) == 0
+    assert "0.41" not in results.read_text()
+
+
+def test_export_design_out_keeps_a_users_own_file_of_the_same_name(external_study, tmp_path, capsys):
+    own = tmp_path / "edem-project"
+    own.mkdir()
+    (own / "design.csv").write_text("my EDEM design notes\n")
+    capsys.readouterr()
+    assert main(["export-design", str(external_study), "--stage", "screening", "--out", str(own)]) == 2
+    assert (own / "design.csv").read_text() == "my EDEM design notes\n"
+    assert sorted(p.name for p in own.iterdir()) == ["design.csv"]
+
+
 def test_export_design_bad_stage(external_study, capsys):
     assert main(["export-design", str(external_study), "--stage", "screenin"]) == 2
     assert "Did you mean 'screening'" in capsys.readouterr().err

@@ -7,10 +7,66 @@ other parameter, SI). See docs/engines.md.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import tempfile
 from pathlib import Path
 
 FORMATS = {"csv": ",", "tsv": "\t"}
+#: What export-design last wrote in a folder (file name -> sha256): a file still as written is
+#: replaced freely, any other (the user's own, or a results.csv being filled in) only with --overwrite.
+MANIFEST = ".bondcal-export.json"
+
+
+def _sha(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _manifest(out: Path) -> dict[str, str]:
+    try:
+        data = json.loads((out / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _conflicts(new: Path, out: Path, written: dict[str, str]) -> tuple[list[str], list[str]]:
+    """Files of ``new`` whose namesake in ``out`` is not a regular file (never replaced), and those
+    neither identical nor as export-design left them (replaced with --overwrite)."""
+    blocked, edited = [], []
+    for f in sorted(new.iterdir()):
+        old = out / f.name
+        if not (old.exists() or old.is_symlink()):
+            continue
+        if old.is_symlink() or not old.is_file():
+            blocked.append(str(old))
+        elif (old.stat().st_size != f.stat().st_size or _sha(old) != _sha(f)) and written.get(f.name) != _sha(old):
+            edited.append(str(old))
+    return blocked, edited
+
+
+def place_files(new: Path, out: Path, *, overwrite: bool) -> None:
+    """Move the files written in ``new`` (a folder inside ``out``) into ``out``, never replacing a
+    file the user made or edited (a results.csv half filled in) without ``overwrite``, nor a link
+    or a folder: one line naming them, and nothing written."""
+    from ..core.errors import ConfigError
+
+    written = _manifest(out)
+    blocked, edited = _conflicts(new, out, written)
+    if blocked:
+        raise ConfigError(f"{', '.join(blocked)}: not a regular file; move it away. Nothing was written.")
+    if edited and not overwrite:
+        raise ConfigError(f"{', '.join(edited)}: not written by export-design, or edited since (your results?); "
+                          f"import them first, move them away, or give --overwrite. Nothing was written.")
+    for f in sorted(new.iterdir()):
+        written[f.name] = _sha(f)
+        os.replace(f, out / f.name)
+    (out / MANIFEST).write_text(json.dumps(written, indent=1) + "\n")
 
 
 def register(subparsers) -> None:
@@ -27,6 +83,8 @@ def register(subparsers) -> None:
     p.add_argument("--retry-failed", action="store_true", help="also write runs stored as failed/unstable/no-crush")
     p.add_argument("--packing", action="store_true", help="also write the packing (packing.csv: x,y,z,r in m)")
     p.add_argument("--out", metavar="FOLDER", help="output folder (default DIR/external/STAGE)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace files in the output folder that bondcal did not write or that were edited since")
     p.set_defaults(func=run)
 
 
@@ -85,18 +143,24 @@ def run(args) -> int:
     delim = FORMATS[args.format] if args.format else (engine.delimiter or ",")
     ext = "tsv" if delim == "\t" else "csv"
     ids = [p.run_id for p in runs]
-    design = write_design(points, out / f"design.{ext}", run_ids=ids, units=engine.units, delimiter=delim)
-    results = write_results_template(ids, out / f"results.{ext}", units=engine.units, delimiter=delim,
-                                     points=points)
-    fixed = {k: v for k, v in config.model.items() if k not in keys}
-    (out / "model.json").write_text(json.dumps({"stage": args.stage, "units": "SI", "fixed_parameters": fixed},
-                                               indent=1, default=str) + "\n")
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".bondcal-export-", dir=out) as tmp:  # same file system: atomic moves
+        tmp = Path(tmp)
+        write_design(points, tmp / f"design.{ext}", run_ids=ids, units=engine.units, delimiter=delim)
+        write_results_template(ids, tmp / f"results.{ext}", units=engine.units, delimiter=delim, points=points)
+        fixed = {k: v for k, v in config.model.items() if k not in keys}
+        (tmp / "model.json").write_text(json.dumps({"stage": args.stage, "units": "SI", "fixed_parameters": fixed},
+                                                   indent=1, default=str) + "\n")
+        if args.packing:
+            from ..dem.packing import packing_from_model, save_packing_csv
+
+            save_packing_csv(packing_from_model(config.model), tmp / "packing.csv")
+        place_files(tmp, out, overwrite=args.overwrite)
+    design, results = out / f"design.{ext}", out / f"results.{ext}"
     print(f"{design}: {len(runs)} run(s) of stage '{args.stage}' ({len(planned)} planned), "
           f"factors: {', '.join(keys)}")
     if args.packing:
-        from ..dem.packing import packing_from_model, save_packing_csv
-
-        print(f"{save_packing_csv(packing_from_model(config.model), out / 'packing.csv')}: the packing (x,y,z,r in m)")
+        print(f"{out / 'packing.csv'}: the packing (x,y,z,r in m)")
     if config.engine_name != "external":
         print(f"note: [engine] name is '{config.engine_name}'; set it to \"external\" to import these runs' results.")
     print(f"next: run them, fill {results} (or export one force curve per run named after its run id), then "
