@@ -117,6 +117,17 @@ def test_bad_results_rows(tmp_path, body, match):
     assert "\n" not in str(exc.value)
 
 
+@pytest.mark.parametrize("header,unit_row", [
+    ("run_id,crushing_displacement (mm),crushing_load (kN)", "unit,mm,N"),  # the row won: 60 kN read as 60 N
+    ("run_id,crushing_displacement_m,crushing_load_N", "unit,mm,kN"),  # the row won over the name's SI unit
+])
+def test_two_different_units_for_one_column_are_refused(tmp_path, header, unit_row):
+    path = _write(tmp_path / "r.csv", f"{header}\n{unit_row}\nscreening-001,0.45,0.06\n")
+    with pytest.raises(InputFileError, match=r"is given in .* \(unit row\) and .*; which is it\?") as exc:
+        read_results_table(path, _points())
+    assert "\n" not in str(exc.value)
+
+
 def test_unknown_unit_and_missing_unit(tmp_path):
     with pytest.raises(InputFileError, match="Unknown unit 'furlong' for column 'crushing_displacement'"):
         read_results_table(_write(tmp_path / "a.csv", "run_id,crushing_displacement,crushing_load\nunit,furlong,N\n"), _points())

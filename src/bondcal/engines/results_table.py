@@ -188,13 +188,16 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
     names, header_units = zip(*(_split_header(c) for c in header))
     lower = [n.lower() for n in names]
 
-    def unit_of(col: int, name: str, implied: str | None) -> str | None:
-        for u in (row_units[col] if row_units else "", header_units[col] or ""):
-            if u:
-                return u
-        if implied is not None:
-            return implied
-        return (units or {}).get(name)
+    def unit_of(col: int, name: str, implied: str | None, si: str) -> str | None:
+        """The unit row's, the header's or the name's unit (they must agree), else ``units``'."""
+        given = [(where, u.strip()) for where, u in (("unit row", row_units[col] if row_units else ""),
+                                                      ("header", header_units[col] or ""),
+                                                      ("column name", implied or "")) if u and u.strip()]
+        where = f"column '{header[col]}' of {path}"
+        if len({si_factor(u, si, where) for _, u in given}) > 1:  # 'crushing_load (kN)' over a row 'N'
+            raise InputFileError(f"{path}: {where.split(' of ')[0]} is given in {' and '.join(f'{u} ({w})' for w, u in given)}; "
+                                 f"which is it? Give one unit.")
+        return given[0][1] if given else (units or {}).get(name)
 
     # response columns and their SI factors
     resp_cols: dict[str, tuple[int, float]] = {}
@@ -208,7 +211,7 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
             resp, implied = alias
             if resp in resp_cols:
                 raise InputFileError(f"{path}, line {header_line}: two columns for {resp} ('{name}').")
-            u = unit_of(col, resp, implied)
+            u = unit_of(col, resp, implied, _RESPONSE_SI[resp])
             if u is None:
                 raise InputFileError(
                     f"{path}: column '{name}' has no unit; add a 'unit' row under the header, "
@@ -216,7 +219,7 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
             resp_cols[resp] = (col, si_factor(u, _RESPONSE_SI[resp], f"column '{name}' of {path}"))
             resp_units[_RESPONSE_KEY[resp]] = u.strip()
         elif name in PARAMETERS and PARAMETERS[name].kind != "str":
-            u = unit_of(col, name, None) or PARAMETERS[name].unit
+            u = unit_of(col, name, None, PARAMETERS[name].unit) or PARAMETERS[name].unit
             factor_cols[name] = (col, si_factor(u, PARAMETERS[name].unit, f"column '{name}' of {path}"))
     missing = [r for r in _RESPONSE_SI if r not in resp_cols]
     if missing:
