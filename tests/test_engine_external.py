@@ -216,6 +216,18 @@ def test_force_export_errors(tmp_path):
         read_force_export(_write(tmp_path / "e.csv", "just text\nmore text\n"), columns={"force": 1, "position": 0})
 
 
+def test_blank_lines_after_a_wide_block_do_not_size_the_allocation(tmp_path):
+    # 3 rows of 20,000 numbers, then a million blank lines: a 1.1 MB file asked numpy for
+    # 149 GiB (lines x width floats), a MemoryError traceback
+    row = ",".join(["1"] * 20_000)
+    path = _write(tmp_path / "screening-001.csv", "x\n" + "\n".join([row] * 3) + "\n" * 1_000_000)
+    try:
+        curve = read_force_export(path, columns={"force": 1, "position": 0})
+    except BondcalError:
+        return  # a one-line refusal is fine too
+    assert len(curve.force_N) == 3
+
+
 def test_force_export_without_crushing_point(tmp_path):
     x = np.linspace(0, 0.5, 200)
     p = _write(tmp_path / "screening-002.csv", "\n".join(f"{a},{100 * a ** 1.5}" for a in x) + "\n")

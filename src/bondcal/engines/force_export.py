@@ -168,13 +168,14 @@ def read_force_export(
             if len(parts) == width:
                 labels = parts
             break
-    data = np.empty((len(lines) - start, width))
-    line_of = np.empty(len(lines) - start, dtype=np.int64)  # 1-based file line of each data row
+    rows = [i for i in range(start, len(lines)) if lines[i].strip()]
+    # sized by the rows there are, not the lines: blank lines after a wide block asked for
+    # (lines x width) floats, 44.7 GiB from a 420 kB file (a MemoryError traceback)
+    data = np.empty((len(rows), width))
+    line_of = np.empty(len(rows), dtype=np.int64)  # 1-based file line of each data row
     n = 0
-    for i in range(start, len(lines)):
+    for i in rows:
         ln = lines[i]
-        if not ln.strip():
-            continue
         parts = _fields(ln, delim)
         if len(parts) != width:
             raise InputFileError(f"{path}, line {i + 1}: {len(parts)} values where the data block has {width}: {ln.strip()[:60]!r}.")
