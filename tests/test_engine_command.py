@@ -67,6 +67,11 @@ PROGRAM = textwrap.dedent("""
         r = {"Status": "failed", "crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}
     elif mode == "extra-unit":  # the load in kN beside a default-unit displacement
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "crushing_load_kN": 0.05}
+    elif mode == "link":  # a result kept elsewhere and linked in: every run reads the last one written
+        shared = os.path.join(os.path.dirname(sys.argv[0]), "shared.json")
+        json.dump({"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}, open(shared, "w"))
+        os.symlink(shared, out)
+        sys.exit(0)
     elif mode == "huge-load":
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 1e308}
     elif mode == "taller-than-granule":
@@ -118,9 +123,10 @@ def test_curve_goes_through_the_shared_detector(program):
     ("deep", "nested more than 32 deep"),  # was a RecursionError traceback
     ("deep-diagnostics", "nested more than 32 deep"),
     ("fifo", "is a named pipe, not a file"),  # never opened for reading (it would block)
-    ("device", "is a character device, not a file"),  # never read (/dev/zero has no end)
+    ("device", r"symbolic link \(to '/dev/zero'\), not a file"),  # never read (/dev/zero has no end)
     ("typo-status", r"unknown key 'Status'\. Did you mean 'status'\?"),  # was stored ok
     ("extra-unit", r"unknown key 'crushing_load_kN'.*belongs in 'diagnostics'"),
+    ("link", r"result\.json is a symbolic link \(to '.*shared\.json'\), not a file"),  # was read: mixed runs
     ("huge-load", r"crushing load 1e\+308 N is not within"),  # was stored as ok: ANOVA F = inf
     ("taller-than-granule", "crushing displacement 0.45 m is not within"),
 ])
