@@ -62,3 +62,36 @@ def test_a_program_killed_by_a_signal_says_which(tmp_path):
     r, = CommandEngine(command=[sys.executable, str(prog), "{result_json}"]).evaluate(
         defaults(), [{"bond.radius": 2e-4}])
     assert r.status == "failed" and r.message.startswith("killed by signal SIGSEGV")  # was 'exit status -11'
+
+
+def test_an_interrupt_stops_parallel_runs_at_once(tmp_path):
+    """Ctrl-C with jobs = 2: the worker threads waited for their programs (up to timeout_s), and
+    bondcal with them; the programs are now killed and no further one starts."""
+    import os
+    import signal
+    import subprocess
+
+    sleeper = tmp_path / "sleeper.py"
+    sleeper.write_text(f"import os, time\nopen(os.path.join({str(tmp_path)!r}, 'pid.%d' % os.getpid()), 'w').close()\n"
+                       "time.sleep(60)\n")
+    code = ("import signal, sys\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "from bondcal.core.parameters import defaults\nfrom bondcal.engines.command import CommandEngine\n"
+            f"eng = CommandEngine(command=[sys.executable, {str(sleeper)!r}, '{{result_json}}'], jobs=2, timeout_s=120)\n"
+            "try:\n    eng.evaluate(defaults(), [{'bond.radius': (2 + i / 10) * 1e-4} for i in range(4)])\n"
+            "except KeyboardInterrupt:\n    print('interrupted', flush=True)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env={**os.environ})
+    try:
+        for _ in range(300):  # both programs started
+            if len(list(tmp_path.glob("pid.*"))) == 2:
+                break
+            time.sleep(0.1)
+        t0 = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert out.strip() == b"interrupted" and time.perf_counter() - t0 < 10
+    pids = [int(p.name.split(".")[1]) for p in tmp_path.glob("pid.*")]
+    assert len(pids) == 2  # no third program started
+    time.sleep(0.5)
+    assert all(_state(pid) in ("", "Z") for pid in pids)

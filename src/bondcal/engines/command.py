@@ -225,7 +225,7 @@ class CommandEngine(SubprocessEngine):
             "units": {k: PARAMETERS[k].unit for k in params if k in PARAMETERS},
         }, indent=1))
         try:
-            done = run_program(argv, workdir, {**os.environ, **self.env}, self.timeout_s)
+            done = run_program(argv, workdir, {**os.environ, **self.env}, self.timeout_s, self.running)
         except FileNotFoundError:
             raise EngineError(f"The command engine's program {argv[0]!r} is not found.") from None
         except PermissionError:

@@ -25,6 +25,7 @@ import shutil
 import signal
 import subprocess
 import tempfile
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -90,7 +91,37 @@ def _kill_group(proc: subprocess.Popen) -> None:
         pass
 
 
-def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, str], timeout_s: float) -> Completed:
+class Running:
+    """The programs one ``evaluate`` call has running, so that an interrupt of the calling thread
+    (Ctrl-C, SIGTERM) kills them all at once: the worker threads waited for their programs to end
+    by themselves (up to ``timeout_s``), and bondcal with them."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._procs: set[subprocess.Popen] = set()
+        self.stopped = False
+
+    def start(self, *args, **kwargs) -> subprocess.Popen:
+        with self._lock:
+            if self.stopped:  # interrupted: start no further run
+                raise KeyboardInterrupt
+            proc = subprocess.Popen(*args, **kwargs)
+            self._procs.add(proc)
+            return proc
+
+    def done(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.discard(proc)
+
+    def kill_all(self) -> None:
+        with self._lock:
+            self.stopped = True
+            for proc in self._procs:
+                _kill_group(proc)
+
+
+def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, str], timeout_s: float,
+                running: Running | None = None) -> Completed:
     """Run ``argv`` without a shell in its own session, stdin closed, output spooled to files.
 
     The run ends when the program exits (a child it left running, holding its output open, does
@@ -103,8 +134,9 @@ def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, s
         The program cannot be started (the caller names it).
     """
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(list(argv), cwd=cwd, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                env=dict(env), start_new_session=True)
+        running = running or Running()
+        proc = running.start(list(argv), cwd=cwd, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                             env=dict(env), start_new_session=True)
         try:
             code = proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
@@ -113,6 +145,8 @@ def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, s
             _kill_group(proc)
             proc.wait()
             raise
+        finally:
+            running.done(proc)
         _kill_group(proc)
         if code is None:
             proc.wait()
@@ -145,6 +179,8 @@ class SubprocessEngine:
     workdir_with_key = False
     #: Whether runs need the packing (made before the pool starts).
     uses_packing = True
+    #: The programs of the current ``evaluate`` call (give it to :func:`run_program`).
+    running: Running | None = None
 
     def __init__(self, *, owner: str, timeout_s: float, keep_workdirs: bool,
                  work_root: str | os.PathLike | None, parallel: int) -> None:
@@ -178,12 +214,19 @@ class SubprocessEngine:
             for params in runs:
                 if isinstance(params, Model):
                     self.packing(params)
+        self.running = Running()  # what run_in passes to run_program
         if self.parallel == 1 or len(points) < 2:
             return [self._run_one(p, params) for p, params in zip(points, runs)]
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=min(self.parallel, len(points))) as pool:
+        pool = ThreadPoolExecutor(max_workers=min(self.parallel, len(points)))
+        try:
             return list(pool.map(self._run_one, points, runs))
+        except BaseException:  # Ctrl-C: kill the running programs, start no other
+            self.running.kill_all()
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     def _params(self, model: Model, point: dict[str, Any]) -> Model | str:
         """The run's validated parameters, or the one-line reason a point value is refused."""

@@ -270,7 +270,7 @@ class YadeEngine(SubprocessEngine):
         env.pop("DISPLAY", None)
         # the script stops itself at timeout_s (counted once Yade has started); the grace is for
         # Yade's start-up and the output file
-        done = run_program(argv, workdir, env, self.timeout_s + min(30.0, 0.25 * self.timeout_s))
+        done = run_program(argv, workdir, env, self.timeout_s + min(30.0, 0.25 * self.timeout_s), self.running)
         if done.timed_out:
             return RunResult(point=dict(point), status="failed",
                              message=f"Yade timed out after {self.timeout_s:g} s{stderr_tail(done.stderr)}")
