@@ -259,6 +259,13 @@ def test_run_id_from_file_name():
 
 
 # --------------------------------------------------------------------------- engine -------------
+def test_a_file_name_naming_two_runs_is_refused():
+    ids = ["screening-003", "screening-004"]
+    with pytest.raises(InputFileError, match="names runs screening-003 and screening-004"):
+        run_id_of_file("screening-003_vs_screening-004.csv", ids)  # was screening-003's, silently
+    assert run_id_of_file("screening-003_top_plate.txt", ids) == "screening-003"
+
+
 def test_engine_refuses_to_simulate_and_reads_files_all_or_nothing(tmp_path):
     eng = get_engine("external", label="EDEM 2022", force_column="Force", position_column="Position",
                      position_unit="mm")

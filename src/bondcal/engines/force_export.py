@@ -263,4 +263,9 @@ def run_id_of_file(path: str | Path, run_ids: Sequence[str]) -> str:
     if not hits:
         raise InputFileError(f"{path}: the file name names no run of this design; name force exports "
                              f"after the run id (e.g. '{run_ids[0] if run_ids else 'screening-001'}.csv').")
-    return max(hits, key=len)
+    best = max(hits, key=len)
+    others = [r for r in hits if r not in best]
+    if others:  # 'screening-003_vs_screening-004.csv' was read as screening-003's curve
+        raise InputFileError(f"{path}: the file name names runs {best} and {others[0]}; name each force export "
+                             f"after one run id.")
+    return best
