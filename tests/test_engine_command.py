@@ -72,6 +72,10 @@ PROGRAM = textwrap.dedent("""
         json.dump({"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}, open(shared, "w"))
         os.symlink(shared, out)
         sys.exit(0)
+    elif mode == "spoof":
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0,
+             "diagnostics": {"engine": "builtin", "engine_version": "0.1.0", "returncode": 7, "command": ["x"],
+                             "note": "kept"}}
     elif mode == "huge-load":
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 1e308}
     elif mode == "taller-than-granule":
@@ -134,6 +138,15 @@ def test_failures_become_failed_runs_with_a_reason(program, match, mode):
     r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])
     assert r.status == "failed"
     assert re.search(match, r.message)
+
+
+def test_the_programs_diagnostics_cannot_relabel_the_run(program):
+    eng = _engine(program, "spoof")
+    r, = eng.evaluate(defaults(), POINTS[:1])
+    assert r.ok and r.diagnostics["note"] == "kept"
+    # the store's engine / engine_version / packing_hash columns come from these: they read 'builtin'
+    assert r.diagnostics["engine"] == "command" and r.diagnostics["engine_version"] == "1"
+    assert r.diagnostics["command"] != ["x"] and r.diagnostics["returncode"] == 0
 
 
 def test_status_from_the_program_is_kept(program):

@@ -252,5 +252,7 @@ class SubprocessEngine:
                 diag["workdir"] = str(workdir)
             else:
                 shutil.rmtree(workdir, ignore_errors=True)
-        res.diagnostics = {**diag, **res.diagnostics, "wall_s": time.perf_counter() - t0}
+        # bondcal's own entries win: the store's engine, engine_version and packing_hash columns
+        # come from them, and a program's {"engine": "builtin"} relabelled its runs
+        res.diagnostics = {**res.diagnostics, **diag, "wall_s": time.perf_counter() - t0}
         return res
