@@ -138,3 +138,12 @@ def test_a_study_stage_runs_on_a_pip_installed_engine(tmp_path):
     done = subprocess.run([sys.executable, "-m", "bondcal", "run", str(toml), "--no-progress"],
                           capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 2 and "Did you mean 'scale'?" in done.stderr and done.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("opts,match", [
+    ({"n_samples": 10**11}, r"'n_samples' .* range \[10, 100000\]"),  # was a 559 GiB MemoryError at the first point
+    ({"delay_s": 1e9}, r"'delay_s' .* range \[0, 3600\] s"),  # slept 31 years per point
+])
+def test_analytic_options_that_would_exhaust_memory_or_time_are_refused(opts, match):
+    with pytest.raises(ConfigError, match=match):
+        make_engine("analytic", opts)

@@ -63,6 +63,10 @@ _DEFAULT_DIAMETER_M = 3.98e-3
 _DEFAULT_SHEAR_MODULUS_PA = 1.528e8
 
 
+#: Largest ``n_samples`` (samples of one curve) and ``delay_s`` (s per point) accepted.
+MAX_SAMPLES = 100_000
+MAX_DELAY_S = 3600.0
+
 class AnalyticEngine:
     """Closed-form stand-in for a DEM engine (see the module docstring).
 
@@ -85,12 +89,13 @@ class AnalyticEngine:
 
     def __init__(self, *, n_samples: int = 120, failure_rate: float = 0.0, delay_s: float = 0.0,
                  workers: int | None = None, progress: bool = False):
+        # bounded: the curve is allocated per point (n_samples = 1e11 was a 559 GiB MemoryError traceback)
         self.n_samples = int(check_number(n_samples, "n_samples", "the analytic engine", lo=10,
-                                          lo_closed=True, integer=True))
+                                          hi=MAX_SAMPLES, lo_closed=True, hi_closed=True, integer=True))
         self.failure_rate = float(check_number(failure_rate, "failure_rate", "the analytic engine",
                                                lo=0, hi=1, lo_closed=True, hi_closed=True))
-        self.delay_s = float(check_number(delay_s, "delay_s", "the analytic engine", lo=0,
-                                          lo_closed=True, unit="s"))
+        self.delay_s = float(check_number(delay_s, "delay_s", "the analytic engine", lo=0, hi=MAX_DELAY_S,
+                                          lo_closed=True, hi_closed=True, unit="s"))
 
     def settings_key(self, model: dict[str, Any]) -> dict[str, Any]:
         """Engine name, version and the options that change the numbers."""
