@@ -522,6 +522,15 @@ def test_export_design_out_keeps_a_users_own_file_of_the_same_name(external_stud
     assert sorted(p.name for p in own.iterdir()) == ["design.csv"]
 
 
+@pytest.mark.parametrize("out", ["a file", "a file/sub"])
+def test_export_design_out_that_cannot_be_a_folder_is_one_line(external_study, tmp_path, capsys, out):
+    (tmp_path / "a file").write_text("x")
+    capsys.readouterr()
+    assert main(["export-design", str(external_study), "--stage", "screening", "--out", str(tmp_path / out)]) == 2
+    err = capsys.readouterr().err  # was a FileExistsError / NotADirectoryError traceback
+    assert err.count("\n") == 1 and "cannot write the export there" in err
+
+
 def test_export_design_bad_stage(external_study, capsys):
     assert main(["export-design", str(external_study), "--stage", "screenin"]) == 2
     assert "Did you mean 'screening'" in capsys.readouterr().err

@@ -50,6 +50,19 @@ def _conflicts(new: Path, out: Path, written: dict[str, str]) -> tuple[list[str]
     return blocked, edited
 
 
+def _make_folder(out: Path) -> None:
+    """``out`` as a folder, or one line saying why not (a file of that name, no permission)."""
+    from ..core.errors import ConfigError
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".bondcal-export-")
+        probe.close()
+    except OSError as exc:  # was a FileExistsError / NotADirectoryError / PermissionError traceback
+        raise ConfigError(f"{out}: cannot write the export there ({exc.strerror or exc}); give --out a folder "
+                          f"you can write to.") from None
+
+
 def place_files(new: Path, out: Path, *, overwrite: bool) -> None:
     """Move the files written in ``new`` (a folder inside ``out``) into ``out``, never replacing a
     file the user made or edited (a results.csv half filled in) without ``overwrite``, nor a link
@@ -143,7 +156,7 @@ def run(args) -> int:
     delim = FORMATS[args.format] if args.format else (engine.delimiter or ",")
     ext = "tsv" if delim == "\t" else "csv"
     ids = [p.run_id for p in runs]
-    out.mkdir(parents=True, exist_ok=True)
+    _make_folder(out)
     with tempfile.TemporaryDirectory(prefix=".bondcal-export-", dir=out) as tmp:  # same file system: atomic moves
         tmp = Path(tmp)
         write_design(points, tmp / f"design.{ext}", run_ids=ids, units=engine.units, delimiter=delim)
