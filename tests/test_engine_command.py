@@ -223,6 +223,14 @@ def test_settings_key_changes_with_the_template_and_label(program):
     assert a != b and json.dumps(a)
 
 
+def test_settings_key_changes_with_env(program):
+    # env = {MY_DEM_MODEL = "v2"} reaches the program like an argument: runs made with v1 were reused
+    a = _engine(program, "responses", env={"MY_DEM_MODEL": "v1"}).settings_key({})
+    b = _engine(program, "responses", env={"MY_DEM_MODEL": "v2"}).settings_key({})
+    assert a != b
+    assert "env" not in _engine(program, "responses").settings_key({})  # unchanged for studies without env
+
+
 # --------------------------------------------------------------------------- through a study ----
 from bondcal.cli import main  # noqa: E402
 

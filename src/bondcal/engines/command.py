@@ -196,8 +196,10 @@ class CommandEngine(SubprocessEngine):
             self.command[0] = resolve_program(self.command[0])
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
-        """The command template and the label: what decides the numbers besides the point."""
+        """The command template, the label and ``env``: what decides the numbers besides the point."""
         key = {"engine": self.name, "command": list(self.command), "label": self.label}
+        if self.env:  # MY_DEM_MODEL=v2 changes the numbers as an argument would; absent when empty (older keys)
+            key["env"] = dict(sorted(self.env.items()))
         if self.uses_packing:
             key["packing_hash"] = self.packing(model).sha256[:16]
         return key
