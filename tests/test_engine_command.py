@@ -72,6 +72,10 @@ PROGRAM = textwrap.dedent("""
         json.dump({"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}, open(shared, "w"))
         os.symlink(shared, out)
         sys.exit(0)
+    elif mode == "echo-key":  # the run key of the params file it read: must be this run's
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "run_key": p["run_key"]}
+    elif mode == "other-key":  # a result made for another point (a cache, a shared file)
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "run_key": "0123456789abcdef"}
     elif mode == "spoof":
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0,
              "diagnostics": {"engine": "builtin", "engine_version": "0.1.0", "returncode": 7, "command": ["x"],
@@ -131,6 +135,7 @@ def test_curve_goes_through_the_shared_detector(program):
     ("typo-status", r"unknown key 'Status'\. Did you mean 'status'\?"),  # was stored ok
     ("extra-unit", r"unknown key 'crushing_load_kN'.*belongs in 'diagnostics'"),
     ("link", r"result\.json is a symbolic link \(to '.*shared\.json'\), not a file"),  # was read: mixed runs
+    ("other-key", r"run_key '0123456789abcdef' is not this run's \([0-9a-f]{16}\)"),
     ("huge-load", r"crushing load 1e\+308 N is not within"),  # was stored as ok: ANOVA F = inf
     ("taller-than-granule", "crushing displacement 0.45 m is not within"),
 ])
@@ -147,6 +152,11 @@ def test_the_programs_diagnostics_cannot_relabel_the_run(program):
     # the store's engine / engine_version / packing_hash columns come from these: they read 'builtin'
     assert r.diagnostics["engine"] == "command" and r.diagnostics["engine_version"] == "1"
     assert r.diagnostics["command"] != ["x"] and r.diagnostics["returncode"] == 0
+
+
+def test_an_echoed_run_key_of_this_run_is_accepted(program):
+    r, = _engine(program, "echo-key").evaluate(defaults(), POINTS[:1])
+    assert r.ok, r.message
 
 
 def test_status_from_the_program_is_kept(program):

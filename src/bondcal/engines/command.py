@@ -34,7 +34,8 @@ Result file (``result_json``), JSON object::
     {"status": "ok" | "no-crush" | "unstable" | "failed",        (optional, default "ok")
      "crushing_displacement_m": float, "crushing_load_N": float,  (optional, see below)
      "travel_m": [...], "force_top_N": [...], "force_bottom_N": [...],   (optional curve)
-     "message": str, "diagnostics": {...}}                        (optional)
+     "message": str, "diagnostics": {...},                        (optional)
+     "run_key": str}                                              (optional: params_json's, echoed)
 
 Any other key makes the run ``failed`` (a misspelt ``"Status"`` must not leave an ``ok`` run);
 put what else the program reports in ``diagnostics``.
@@ -72,7 +73,7 @@ PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv
 PARAMS_SCHEMA = "bondcal-params/1"
 #: The keys a result file may hold (see the module docstring).
 RESULT_KEYS = ("status", "crushing_displacement_m", "crushing_load_N", "travel_m", "force_top_N", "force_bottom_N",
-               "message", "diagnostics")
+               "message", "diagnostics", "run_key")
 
 
 def parse_template(command: Sequence[str] | str) -> list[str]:
@@ -285,6 +286,9 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     if unknown:  # a typo ('Status', 'crushing_load_kN') must not leave an ok run with a default
         return failed(f"{path.name}: unknown key {unknown[0]!r}.{suggest(unknown[0], RESULT_KEYS)} Valid keys: "
                       f"{', '.join(RESULT_KEYS)} (anything else belongs in 'diagnostics')")
+    if "run_key" in data and data["run_key"] != point_hash(point):  # the params_json's, echoed back
+        return failed(f"{path.name}: run_key {data['run_key']!r} is not this run's ({point_hash(point)}); "
+                      f"was it written for another run?")
     status = data.get("status", "ok")
     if status not in RUN_STATUSES:
         return failed(f"{path.name}: unknown status {status!r}; valid: {', '.join(RUN_STATUSES)}")
