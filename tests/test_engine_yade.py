@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from bondcal.core.errors import EngineError
+from bondcal.core.errors import ConfigError, EngineError
 from bondcal.core.parameters import resolve
 from bondcal.dem.materials import effective_youngs_modulus
 from bondcal.dem.packing import Packing, save_packing_csv
@@ -197,3 +197,11 @@ def test_the_version_probe_does_not_read_bondcals_stdin(tmp_path):
         proc.kill()
         os.close(write_end)
     assert out.strip() == b"1"
+
+
+def test_a_quoted_false_is_refused_not_read_as_true(tmp_path):
+    fake = _fake_yade(tmp_path, {})
+    with pytest.raises(ConfigError, match=r"'bonded' option of the Yade engine must be true or false .*'false'"):
+        get_engine("yade", binary=fake, bonded="false")  # bool("false") is True: bonded granules ran
+    with pytest.raises(ConfigError, match="'keep_workdirs' option"):
+        get_engine("command", command=["/bin/true", "{result_json}"], keep_workdirs="no")

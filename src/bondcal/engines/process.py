@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..core.errors import BondcalError, check_number
+from ..core.errors import BondcalError, ConfigError, check_number
 from ..core.model import Model, as_model
 from ..core.results import RunResult, point_hash
 
@@ -89,6 +89,14 @@ def _kill_group(proc: subprocess.Popen) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
+
+
+def check_flag(value: Any, name: str, owner: str) -> bool:
+    """A true/false option, or a one-line ConfigError: ``bool("false")`` is True, so a quoted
+    ``bonded = "false"`` ran bonded granules."""
+    if isinstance(value, bool):
+        return value
+    raise ConfigError(f"The '{name}' option of {owner} must be true or false (without quotes). Got {value!r} instead.")
 
 
 class Running:
@@ -186,7 +194,7 @@ class SubprocessEngine:
                  work_root: str | os.PathLike | None, parallel: int) -> None:
         self.owner = owner
         self.timeout_s = float(check_number(timeout_s, "timeout_s", owner, lo=0, unit="s"))
-        self.keep_workdirs = bool(keep_workdirs)
+        self.keep_workdirs = check_flag(keep_workdirs, "keep_workdirs", owner)
         self.work_root = Path(work_root) if work_root else None
         self.parallel = int(parallel)
 

@@ -85,7 +85,7 @@ from ..core.model import Model
 from ..core.results import RunResult, implausible_crushing
 from ..limits import read_input
 from .base import all_keys_but
-from .process import SubprocessEngine, run_program, stderr_tail
+from .process import SubprocessEngine, check_flag, run_program, stderr_tail
 
 INSTALL_HINT = "install it with 'apt-get install -y yade python3-yade' (Debian/Ubuntu), or choose another engine"
 PLATEN_RADIUS_M = 1.0
@@ -246,7 +246,7 @@ class YadeEngine(SubprocessEngine):
         super().__init__(owner="the Yade engine", timeout_s=timeout_s, keep_workdirs=keep_workdirs,
                          work_root=work_root, parallel=parallel)
         self.workers = parallel
-        self.bonded = bool(bonded)
+        self.bonded = check_flag(bonded, "bonded", "the Yade engine")
         self._script = script_text()
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
