@@ -663,3 +663,19 @@ def test_a_table_without_factor_columns_is_imported_with_a_warning(external_stud
     assert main(["import-results", str(d), str(full)]) == 0
     assert "warning" not in capsys.readouterr().err
     assert _counts(d) == {"ok": 12}
+
+
+@pytest.mark.parametrize("opts,match", [
+    ({"units": "mm"}, "'units' must be a table"),  # was ValueError: dictionary update sequence
+    ({"units": {"bond.radius": 5}}, "'units' must be a table"),  # was AttributeError: 'int' ... 'strip'
+    ({"delimiter": ";;"}, "'delimiter' must be one character"),  # failed only when a file was read
+    ({"delimiter": 5}, "'delimiter' must be one character"),
+    ({"force_column": 1.5}, "'force_column' must be a header label .* or a 0-based column index"),
+    ({"force_column": -1}, "'force_column' must be"),  # refused only when a file was read
+    ({"force_column": True}, "'force_column' must be"),  # was looked up as a header "True"
+    ({"time_unit": 5}, "'time_unit' must be a unit name"),  # was AttributeError
+])
+def test_external_options_of_the_wrong_kind_are_one_line(opts, match):
+    with pytest.raises(ConfigError, match=match) as exc:
+        get_engine("external", **opts)
+    assert "\n" not in str(exc.value)

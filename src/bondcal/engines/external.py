@@ -37,6 +37,26 @@ __all__ = ["ExternalEngine", "ForceCurve", "RESPONSE_COLUMNS", "display_unit", "
            "write_results_template"]
 
 
+
+def _check_option_types(units: Any, delimiter: Any, columns: Mapping[str, Any], column_units: Mapping[str, Any]) -> None:
+    """One line for an option of the wrong kind (they were AttributeError/ValueError tracebacks,
+    or a delimiter of ';;' that failed only when a file was read)."""
+    def bad(name: str, want: str, value: Any) -> ConfigError:
+        return ConfigError(f"The external engine's '{name}' must be {want}. Got {value!r} instead.")
+
+    if units is not None and not (isinstance(units, Mapping) and all(isinstance(u, str) for u in units.values())):
+        raise bad("units", 'a table of key = "unit", e.g. units = {"bond.radius" = "mm"}', units)
+    if delimiter is not None and not (isinstance(delimiter, str) and len(delimiter) == 1):
+        raise bad("delimiter", 'one character (",", ";", "\\t" or " ")', delimiter)
+    for name, col in columns.items():
+        if col is None or isinstance(col, str):
+            continue
+        if isinstance(col, bool) or not isinstance(col, int) or col < 0:
+            raise bad(name, "a header label (or a unique part of it) or a 0-based column index", col)
+    for name, u in column_units.items():
+        if not isinstance(u, str):
+            raise bad(name, 'a unit name, e.g. "mm"', u)
+
 class ExternalEngine:
     """Engine whose runs happen outside bondcal (EDEM or any program), by file exchange.
 
@@ -81,6 +101,9 @@ class ExternalEngine:
                  time_unit: str = "s", position_unit: str = "m", force_unit: str = "N",
                  force_sign: str = "abs", contact_threshold_N: float = 0.05,
                  workers: int | None = None, progress: bool = False):
+        _check_option_types(units, delimiter, {"time_column": time_column, "position_column": position_column,
+                                               "force_column": force_column},
+                            {"time_unit": time_unit, "position_unit": position_unit, "force_unit": force_unit})
         self.label = str(label)
         self.units = dict(units or {})
         for key, u in self.units.items():
