@@ -205,3 +205,14 @@ def test_a_quoted_false_is_refused_not_read_as_true(tmp_path):
         get_engine("yade", binary=fake, bonded="false")  # bool("false") is True: bonded granules ran
     with pytest.raises(ConfigError, match="'keep_workdirs' option"):
         get_engine("command", command=["/bin/true", "{result_json}"], keep_workdirs="no")
+
+
+@pytest.mark.parametrize("engine,opts,match", [
+    ("yade", {"binary": 5}, "'binary' must be a program name or path"),  # was TypeError
+    ("yade", {"binary": ["yade"]}, "'binary' must be a program name or path"),
+    ("command", {"command": ["/bin/true", "{result_json}"], "work_root": 5}, "'work_root' option .* folder path"),
+])
+def test_options_of_the_wrong_type_are_one_line(engine, opts, match):
+    with pytest.raises((ConfigError, EngineError), match=match) as exc:
+        get_engine(engine, **opts)
+    assert "\n" not in str(exc.value)

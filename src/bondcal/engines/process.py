@@ -195,6 +195,8 @@ class SubprocessEngine:
         self.owner = owner
         self.timeout_s = float(check_number(timeout_s, "timeout_s", owner, lo=0, unit="s"))
         self.keep_workdirs = check_flag(keep_workdirs, "keep_workdirs", owner)
+        if work_root is not None and not isinstance(work_root, (str, os.PathLike)):  # was a TypeError traceback
+            raise ConfigError(f"The 'work_root' option of {owner} must be a folder path. Got {work_root!r} instead.")
         self.work_root = Path(work_root) if work_root else None
         self.parallel = int(parallel)
 

@@ -98,6 +98,8 @@ def script_text() -> str:
 
 def find_yade(binary: str = "yade") -> str:
     """Path of the Yade executable, or a one-line EngineError saying how to install it."""
+    if not isinstance(binary, str) or not binary.strip():  # was a TypeError traceback
+        raise EngineError(f"The Yade engine's 'binary' must be a program name or path, e.g. \"yade\". Got {binary!r}.")
     path = shutil.which(binary)
     if path is None:
         raise EngineError(f"Yade is not installed (no '{binary}' on PATH); {INSTALL_HINT}.")
