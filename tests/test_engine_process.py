@@ -95,3 +95,31 @@ def test_an_interrupt_stops_parallel_runs_at_once(tmp_path):
     assert len(pids) == 2  # no third program started
     time.sleep(0.5)
     assert all(_state(pid) in ("", "Z") for pid in pids)
+
+
+def test_a_program_printing_for_ever_fills_neither_memory_nor_disk(tmp_path):
+    """`binary = "yes"`: its output was spooled to a temporary file, gigabytes per second of disk
+    until the timeout; only the last MiB is kept now."""
+    import os
+    import shutil
+    import tempfile
+    import threading
+
+    free = [shutil.disk_usage(tempfile.gettempdir()).free]
+    stop = threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            free.append(shutil.disk_usage(tempfile.gettempdir()).free)
+            time.sleep(0.05)
+
+    sampler = threading.Thread(target=sample)
+    sampler.start()
+    try:
+        done = run_program(["yes", "bond overflow"], tmp_path, dict(os.environ), 2.0)
+    finally:
+        stop.set()
+        sampler.join()
+    assert done.timed_out and len(done.stdout) <= OUTPUT_TAIL_BYTES
+    assert done.stdout.endswith(b"bond overflow\n") or b"bond overflow" in done.stdout[-100:]
+    assert free[0] - min(free) < 200 * 2**20  # bytes of disk taken while it ran

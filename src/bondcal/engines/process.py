@@ -10,7 +10,7 @@
 * **the work folder**: a fresh one per run (``work_root``, default the system temporary folder),
   removed afterwards unless ``keep_workdirs``, when its path is in the diagnostics;
 * **the program**: started without a shell in its own session with stdin closed, its output
-  spooled to temporary files (the last MiB of each kept), killed with everything it started
+  read through by two threads that keep the last MiB of each, killed with everything it started
   past its timeout, and whatever it left running killed when it exits (:func:`run_program`);
   the tail of its stderr is kept for messages (:func:`stderr_tail`).
 
@@ -50,7 +50,7 @@ def stderr_tail(err: bytes | None) -> str:
 
 
 #: Bytes of each of a program's stdout and stderr kept (the end): a program that prints
-#: gigabytes is spooled to a temporary file, never held in memory.
+#: gigabytes is read through, never held in memory or written to disk.
 OUTPUT_TAIL_BYTES = 1 << 20
 
 
@@ -76,11 +76,27 @@ class Completed:
         return f"exit status {self.returncode}"
 
 
-def _tail(f) -> bytes:
-    """The last :data:`OUTPUT_TAIL_BYTES` of a spool file."""
-    size = f.seek(0, os.SEEK_END)
-    f.seek(max(0, size - OUTPUT_TAIL_BYTES))
-    return f.read()
+class _Tail(threading.Thread):
+    """Reads a pipe to its end, keeping only its last :data:`OUTPUT_TAIL_BYTES` (bounded in memory
+    and on disk: ``binary = "yes"`` prints for ever)."""
+
+    def __init__(self, fd: int) -> None:
+        super().__init__(daemon=True)  # a reader left on a pipe some escaped process holds open dies with bondcal
+        self.fd = fd
+        self.buf = bytearray()
+
+    def run(self) -> None:
+        try:
+            while chunk := os.read(self.fd, 1 << 16):
+                self.buf += chunk
+                if len(self.buf) > 2 * OUTPUT_TAIL_BYTES:
+                    del self.buf[:-OUTPUT_TAIL_BYTES]
+        except OSError:
+            pass
+
+    def tail(self) -> bytes:
+        self.join(timeout=5.0)
+        return bytes(self.buf[-OUTPUT_TAIL_BYTES:])
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -130,7 +146,7 @@ class Running:
 
 def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, str], timeout_s: float,
                 running: Running | None = None) -> Completed:
-    """Run ``argv`` without a shell in its own session, stdin closed, output spooled to files.
+    """Run ``argv`` without a shell in its own session, stdin closed, the tails of its output kept.
 
     The run ends when the program exits (a child it left running, holding its output open, does
     not keep bondcal waiting) or past ``timeout_s``; either way everything still running in its
@@ -141,24 +157,33 @@ def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, s
     FileNotFoundError, PermissionError
         The program cannot be started (the caller names it).
     """
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        running = running or Running()
-        proc = running.start(list(argv), cwd=cwd, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+    running = running or Running()
+    (out_r, out_w), (err_r, err_w) = os.pipe(), os.pipe()
+    try:
+        proc = running.start(list(argv), cwd=cwd, stdout=out_w, stderr=err_w, stdin=subprocess.DEVNULL,
                              env=dict(env), start_new_session=True)
-        try:
-            code = proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            code = None
-        except BaseException:  # Ctrl-C: the program does not outlive bondcal
-            _kill_group(proc)
-            proc.wait()
-            raise
-        finally:
-            running.done(proc)
+    except BaseException:
+        for fd in (out_r, out_w, err_r, err_w):
+            os.close(fd)
+        raise
+    os.close(out_w)
+    os.close(err_w)
+    readers = [_Tail(out_r), _Tail(err_r)]
+    for r in readers:
+        r.start()
+    try:
+        code = proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        code = None
+    finally:  # also on Ctrl-C: the program does not outlive bondcal
+        running.done(proc)
         _kill_group(proc)
-        if code is None:
-            proc.wait()
-        return Completed(code, _tail(out), _tail(err))
+        proc.wait()
+    out, err = (r.tail() for r in readers)
+    if not any(r.is_alive() for r in readers):  # else an escaped process holds the pipe: leave it to its reader
+        os.close(out_r)
+        os.close(err_r)
+    return Completed(code, out, err)
 
 
 class SubprocessEngine:
