@@ -63,6 +63,23 @@ PROGRAM = textwrap.dedent("""
     elif mode == "device":
         os.symlink("/dev/zero", out)
         sys.exit(0)
+    elif mode == "typo-status":  # the run failed, but the key is misspelt
+        r = {"Status": "failed", "crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}
+    elif mode == "extra-unit":  # the load in kN beside a default-unit displacement
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "crushing_load_kN": 0.05}
+    elif mode == "link":  # a result kept elsewhere and linked in: every run reads the last one written
+        shared = os.path.join(os.path.dirname(sys.argv[0]), "shared.json")
+        json.dump({"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0}, open(shared, "w"))
+        os.symlink(shared, out)
+        sys.exit(0)
+    elif mode == "echo-key":  # the run key of the params file it read: must be this run's
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "run_key": p["run_key"]}
+    elif mode == "other-key":  # a result made for another point (a cache, a shared file)
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0, "run_key": "0123456789abcdef"}
+    elif mode == "spoof":
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 50.0,
+             "diagnostics": {"engine": "builtin", "engine_version": "0.1.0", "returncode": 7, "command": ["x"],
+                             "note": "kept"}}
     elif mode == "huge-load":
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 1e308}
     elif mode == "taller-than-granule":
@@ -114,7 +131,11 @@ def test_curve_goes_through_the_shared_detector(program):
     ("deep", "nested more than 32 deep"),  # was a RecursionError traceback
     ("deep-diagnostics", "nested more than 32 deep"),
     ("fifo", "is a named pipe, not a file"),  # never opened for reading (it would block)
-    ("device", "is a character device, not a file"),  # never read (/dev/zero has no end)
+    ("device", r"symbolic link \(to '/dev/zero'\), not a file"),  # never read (/dev/zero has no end)
+    ("typo-status", r"unknown key 'Status'\. Did you mean 'status'\?"),  # was stored ok
+    ("extra-unit", r"unknown key 'crushing_load_kN'.*belongs in 'diagnostics'"),
+    ("link", r"result\.json is a symbolic link \(to '.*shared\.json'\), not a file"),  # was read: mixed runs
+    ("other-key", r"run_key '0123456789abcdef' is not this run's \([0-9a-f]{16}\)"),
     ("huge-load", r"crushing load 1e\+308 N is not within"),  # was stored as ok: ANOVA F = inf
     ("taller-than-granule", "crushing displacement 0.45 m is not within"),
 ])
@@ -122,6 +143,20 @@ def test_failures_become_failed_runs_with_a_reason(program, match, mode):
     r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])
     assert r.status == "failed"
     assert re.search(match, r.message)
+
+
+def test_the_programs_diagnostics_cannot_relabel_the_run(program):
+    eng = _engine(program, "spoof")
+    r, = eng.evaluate(defaults(), POINTS[:1])
+    assert r.ok and r.diagnostics["note"] == "kept"
+    # the store's engine / engine_version / packing_hash columns come from these: they read 'builtin'
+    assert r.diagnostics["engine"] == "command" and r.diagnostics["engine_version"] == "1"
+    assert r.diagnostics["command"] != ["x"] and r.diagnostics["returncode"] == 0
+
+
+def test_an_echoed_run_key_of_this_run_is_accepted(program):
+    r, = _engine(program, "echo-key").evaluate(defaults(), POINTS[:1])
+    assert r.ok, r.message
 
 
 def test_status_from_the_program_is_kept(program):
@@ -165,10 +200,45 @@ def test_missing_program_is_an_engine_error():
         get_engine("command", command=["no-such-dem-program", "{result_json}"])
 
 
+@pytest.mark.parametrize("opts,match", [
+    ({"env": "OMP_NUM_THREADS=1"}, "'env' must be a table"),  # was AttributeError: 'str' ... 'items'
+    ({"env": {"A=B": "1"}}, "invalid variable name 'A=B'"),  # was ValueError at the first run
+    ({"env": {"A": "x\0y"}}, r"env\.A holds a NUL"),
+    ({"env": {"A": {"b": 1}}}, r"env\.A must be a string or a number"),
+    ({"extra_arg": "a\0b"}, "holds a NUL character"),  # was ValueError: embedded null byte
+    ({"work_root": "FILE"}, "work_root .* is not a folder"),  # was FileExistsError at the first run
+    ({"program": "DIR"}, "is a folder, not a program"),  # was 'not found (not on PATH and not a file)'
+    ({"program": "NOEXEC"}, "is not executable"),  # was found only when the first run started
+])
+def test_bad_options_are_one_line_errors_when_the_engine_is_made(tmp_path, opts, match):
+    (tmp_path / "a file").write_text("x")
+    (tmp_path / "my dem").mkdir()
+    (tmp_path / "dem.sh").write_text("#!/bin/sh\n")
+    paths = {"FILE": str(tmp_path / "a file"), "DIR": str(tmp_path / "my dem"), "NOEXEC": str(tmp_path / "dem.sh")}
+    opts = {k: paths.get(v, v) if isinstance(v, str) else v for k, v in opts.items()}
+    command = [opts.pop("program", "/bin/true"), "{result_json}"] + ([opts.pop("extra_arg")] if "extra_arg" in opts else [])
+    with pytest.raises(EngineError, match=match) as exc:
+        get_engine("command", command=command, **opts)
+    assert "\n" not in str(exc.value)
+
+
+def test_env_numbers_and_booleans_reach_the_program_as_text(tmp_path):
+    eng = get_engine("command", command=["/bin/true", "{result_json}"], env={"N": 1, "FLAG": True})
+    assert eng.env == {"N": "1", "FLAG": "true"}
+
+
 def test_settings_key_changes_with_the_template_and_label(program):
     a = _engine(program, "responses").settings_key({})
     b = _engine(program, "responses", label="v2").settings_key({})
     assert a != b and json.dumps(a)
+
+
+def test_settings_key_changes_with_env(program):
+    # env = {MY_DEM_MODEL = "v2"} reaches the program like an argument: runs made with v1 were reused
+    a = _engine(program, "responses", env={"MY_DEM_MODEL": "v1"}).settings_key({})
+    b = _engine(program, "responses", env={"MY_DEM_MODEL": "v2"}).settings_key({})
+    assert a != b
+    assert "env" not in _engine(program, "responses").settings_key({})  # unchanged for studies without env
 
 
 # --------------------------------------------------------------------------- through a study ----

@@ -117,6 +117,17 @@ def test_bad_results_rows(tmp_path, body, match):
     assert "\n" not in str(exc.value)
 
 
+@pytest.mark.parametrize("header,unit_row", [
+    ("run_id,crushing_displacement (mm),crushing_load (kN)", "unit,mm,N"),  # the row won: 60 kN read as 60 N
+    ("run_id,crushing_displacement_m,crushing_load_N", "unit,mm,kN"),  # the row won over the name's SI unit
+])
+def test_two_different_units_for_one_column_are_refused(tmp_path, header, unit_row):
+    path = _write(tmp_path / "r.csv", f"{header}\n{unit_row}\nscreening-001,0.45,0.06\n")
+    with pytest.raises(InputFileError, match=r"is given in .* \(unit row\) and .*; which is it\?") as exc:
+        read_results_table(path, _points())
+    assert "\n" not in str(exc.value)
+
+
 def test_unknown_unit_and_missing_unit(tmp_path):
     with pytest.raises(InputFileError, match="Unknown unit 'furlong' for column 'crushing_displacement'"):
         read_results_table(_write(tmp_path / "a.csv", "run_id,crushing_displacement,crushing_load\nunit,furlong,N\n"), _points())
@@ -205,6 +216,18 @@ def test_force_export_errors(tmp_path):
         read_force_export(_write(tmp_path / "e.csv", "just text\nmore text\n"), columns={"force": 1, "position": 0})
 
 
+def test_blank_lines_after_a_wide_block_do_not_size_the_allocation(tmp_path):
+    # 3 rows of 20,000 numbers, then a million blank lines: a 1.1 MB file asked numpy for
+    # 149 GiB (lines x width floats), a MemoryError traceback
+    row = ",".join(["1"] * 20_000)
+    path = _write(tmp_path / "screening-001.csv", "x\n" + "\n".join([row] * 3) + "\n" * 1_000_000)
+    try:
+        curve = read_force_export(path, columns={"force": 1, "position": 0})
+    except BondcalError:
+        return  # a one-line refusal is fine too
+    assert len(curve.force_N) == 3
+
+
 def test_force_export_without_crushing_point(tmp_path):
     x = np.linspace(0, 0.5, 200)
     p = _write(tmp_path / "screening-002.csv", "\n".join(f"{a},{100 * a ** 1.5}" for a in x) + "\n")
@@ -236,6 +259,13 @@ def test_run_id_from_file_name():
 
 
 # --------------------------------------------------------------------------- engine -------------
+def test_a_file_name_naming_two_runs_is_refused():
+    ids = ["screening-003", "screening-004"]
+    with pytest.raises(InputFileError, match="names runs screening-003 and screening-004"):
+        run_id_of_file("screening-003_vs_screening-004.csv", ids)  # was screening-003's, silently
+    assert run_id_of_file("screening-003_top_plate.txt", ids) == "screening-003"
+
+
 def test_engine_refuses_to_simulate_and_reads_files_all_or_nothing(tmp_path):
     eng = get_engine("external", label="EDEM 2022", force_column="Force", position_column="Position",
                      position_unit="mm")
@@ -466,6 +496,41 @@ def test_force_export_without_crush_exits_2_unless_allowed(external_study, capsy
     assert _counts(d) == {"pending": 11, "no-crush": 1}
 
 
+def test_export_design_never_replaces_a_results_table_being_filled_in(external_study, capsys):
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0  # unchanged since: replaced freely
+    results = d / "external" / "screening" / "results.csv"
+    filled = results.read_text().replace("screening-001,,,,", "screening-001,0.41,52.3,,")
+    results.write_text(filled)  # the user's half-done work, not imported yet
+    capsys.readouterr()
+    assert main(["export-design", str(d), "--stage", "screening", "--packing"]) == 2  # was 0, the values lost
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{results}: not written by export-design, or edited since" in err
+    assert results.read_text() == filled and not (results.parent / "packing.csv").exists()  # nothing written
+    assert main(["export-design", str(d), "--stage", "screening", "--overwrite"]) == 0
+    assert "0.41" not in results.read_text()
+
+
+def test_export_design_out_keeps_a_users_own_file_of_the_same_name(external_study, tmp_path, capsys):
+    own = tmp_path / "edem-project"
+    own.mkdir()
+    (own / "design.csv").write_text("my EDEM design notes\n")
+    capsys.readouterr()
+    assert main(["export-design", str(external_study), "--stage", "screening", "--out", str(own)]) == 2
+    assert (own / "design.csv").read_text() == "my EDEM design notes\n"
+    assert sorted(p.name for p in own.iterdir()) == ["design.csv"]
+
+
+@pytest.mark.parametrize("out", ["a file", "a file/sub"])
+def test_export_design_out_that_cannot_be_a_folder_is_one_line(external_study, tmp_path, capsys, out):
+    (tmp_path / "a file").write_text("x")
+    capsys.readouterr()
+    assert main(["export-design", str(external_study), "--stage", "screening", "--out", str(tmp_path / out)]) == 2
+    err = capsys.readouterr().err  # was a FileExistsError / NotADirectoryError traceback
+    assert err.count("\n") == 1 and "cannot write the export there" in err
+
+
 def test_export_design_bad_stage(external_study, capsys):
     assert main(["export-design", str(external_study), "--stage", "screenin"]) == 2
     assert "Did you mean 'screening'" in capsys.readouterr().err
@@ -598,3 +663,19 @@ def test_a_table_without_factor_columns_is_imported_with_a_warning(external_stud
     assert main(["import-results", str(d), str(full)]) == 0
     assert "warning" not in capsys.readouterr().err
     assert _counts(d) == {"ok": 12}
+
+
+@pytest.mark.parametrize("opts,match", [
+    ({"units": "mm"}, "'units' must be a table"),  # was ValueError: dictionary update sequence
+    ({"units": {"bond.radius": 5}}, "'units' must be a table"),  # was AttributeError: 'int' ... 'strip'
+    ({"delimiter": ";;"}, "'delimiter' must be one character"),  # failed only when a file was read
+    ({"delimiter": 5}, "'delimiter' must be one character"),
+    ({"force_column": 1.5}, "'force_column' must be a header label .* or a 0-based column index"),
+    ({"force_column": -1}, "'force_column' must be"),  # refused only when a file was read
+    ({"force_column": True}, "'force_column' must be"),  # was looked up as a header "True"
+    ({"time_unit": 5}, "'time_unit' must be a unit name"),  # was AttributeError
+])
+def test_external_options_of_the_wrong_kind_are_one_line(opts, match):
+    with pytest.raises(ConfigError, match=match) as exc:
+        get_engine("external", **opts)
+    assert "\n" not in str(exc.value)

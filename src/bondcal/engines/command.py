@@ -34,7 +34,11 @@ Result file (``result_json``), JSON object::
     {"status": "ok" | "no-crush" | "unstable" | "failed",        (optional, default "ok")
      "crushing_displacement_m": float, "crushing_load_N": float,  (optional, see below)
      "travel_m": [...], "force_top_N": [...], "force_bottom_N": [...],   (optional curve)
-     "message": str, "diagnostics": {...}}                        (optional)
+     "message": str, "diagnostics": {...},                        (optional)
+     "run_key": str}                                              (optional: params_json's, echoed)
+
+Any other key makes the run ``failed`` (a misspelt ``"Status"`` must not leave an ``ok`` run);
+put what else the program reports in ``diagnostics``.
 
 With ``status = "ok"`` either both responses are given, or a curve (``travel_m`` and
 ``force_top_N``) from which the shared :func:`bondcal.core.crushing.detect_crushing` finds them (with
@@ -67,6 +71,9 @@ from .process import SubprocessEngine, run_program, stderr_tail
 
 PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
 PARAMS_SCHEMA = "bondcal-params/1"
+#: The keys a result file may hold (see the module docstring).
+RESULT_KEYS = ("status", "crushing_displacement_m", "crushing_load_N", "travel_m", "force_top_N", "force_bottom_N",
+               "message", "diagnostics", "run_key")
 
 
 def parse_template(command: Sequence[str] | str) -> list[str]:
@@ -86,6 +93,9 @@ def parse_template(command: Sequence[str] | str) -> list[str]:
     for arg in command:
         if not isinstance(arg, str):
             raise EngineError(f"The command engine's 'command' must hold strings only. Got {arg!r} in {list(command)!r}.")
+        if "\0" in arg:
+            raise EngineError(f"The command engine's argument {arg!r} holds a NUL character, which no program "
+                              f"argument can carry.")
         try:
             fields = [f for _, f, spec, conv in string.Formatter().parse(arg) if f is not None]
             specs = [(spec, conv) for _, f, spec, conv in string.Formatter().parse(arg) if f is not None]
@@ -102,6 +112,39 @@ def parse_template(command: Sequence[str] | str) -> list[str]:
         raise EngineError("The command engine's 'command' must contain '{result_json}', where the program "
                           "writes its result.")
     return args
+
+
+def resolve_program(exe: str) -> str:
+    """The program's absolute path (runs happen in their own folder), or a one-line EngineError."""
+    path = Path(exe) if os.sep in exe else (Path(shutil.which(exe)) if shutil.which(exe) else None)
+    if path is None or not path.exists():
+        raise EngineError(f"The command engine's program {exe!r} is not found (not on PATH and not a file).")
+    if path.is_dir():
+        raise EngineError(f"The command engine's program {exe!r} is a folder, not a program.")
+    if not os.access(path, os.X_OK):
+        raise EngineError(f"The command engine's program {exe!r} is not executable (chmod +x it, or give its "
+                          f"interpreter first: [\"python3\", {exe!r}, ...]).")
+    return str(path.resolve()) if os.sep in exe else exe
+
+
+def check_env(env: Any) -> dict[str, str]:
+    """The ``env`` option as a dict of strings, or a one-line EngineError naming the bad entry."""
+    if env is None:
+        return {}
+    if not isinstance(env, Mapping):
+        raise EngineError(f"The command engine's 'env' must be a table of names and values, e.g. "
+                          f"env = {{OMP_NUM_THREADS = \"1\"}}. Got {env!r} instead.")
+    out = {}
+    for k, v in env.items():
+        if isinstance(v, (Mapping, list, tuple)) or v is None:
+            raise EngineError(f"The command engine's env.{k} must be a string or a number, got {v!r}.")
+        k, v = str(k), (str(v).lower() if isinstance(v, bool) else str(v))
+        if not k or "=" in k or "\0" in k:
+            raise EngineError(f"The command engine's env has an invalid variable name {k!r} (empty, or with '=' or a NUL).")
+        if "\0" in v:
+            raise EngineError(f"The command engine's env.{k} holds a NUL character, which no environment can carry.")
+        out[k] = v
+    return out
 
 
 class CommandEngine(SubprocessEngine):
@@ -146,17 +189,18 @@ class CommandEngine(SubprocessEngine):
                          work_root=work_root, parallel=jobs)
         self.jobs = jobs
         self.label = str(label)
-        self.env = {str(k): str(v) for k, v in (env or {}).items()}
+        self.env = check_env(env)
+        if self.work_root is not None and self.work_root.exists() and not self.work_root.is_dir():
+            raise EngineError(f"The command engine's work_root {str(self.work_root)!r} is not a folder.")
         self.uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
-        exe = self.command[0]
-        if "{" not in exe and os.sep in exe and Path(exe).is_file():
-            self.command[0] = str(Path(exe).resolve())  # runs happen in their own folder
-        elif "{" not in exe and shutil.which(exe) is None:
-            raise EngineError(f"The command engine's program {exe!r} is not found (not on PATH and not a file).")
+        if "{" not in self.command[0]:
+            self.command[0] = resolve_program(self.command[0])
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
-        """The command template and the label: what decides the numbers besides the point."""
+        """The command template, the label and ``env``: what decides the numbers besides the point."""
         key = {"engine": self.name, "command": list(self.command), "label": self.label}
+        if self.env:  # MY_DEM_MODEL=v2 changes the numbers as an argument would; absent when empty (older keys)
+            key["env"] = dict(sorted(self.env.items()))
         if self.uses_packing:
             key["packing_hash"] = self.packing(model).sha256[:16]
         return key
@@ -184,7 +228,7 @@ class CommandEngine(SubprocessEngine):
             "units": {k: PARAMETERS[k].unit for k in params if k in PARAMETERS},
         }, indent=1))
         try:
-            done = run_program(argv, workdir, {**os.environ, **self.env}, self.timeout_s)
+            done = run_program(argv, workdir, {**os.environ, **self.env}, self.timeout_s, self.running)
         except FileNotFoundError:
             raise EngineError(f"The command engine's program {argv[0]!r} is not found.") from None
         except PermissionError:
@@ -195,7 +239,7 @@ class CommandEngine(SubprocessEngine):
         diag["returncode"] = done.returncode
         if done.returncode != 0:
             return RunResult(point=dict(point), status="failed",
-                             message=f"exit status {done.returncode}{stderr_tail(done.stderr)}")
+                             message=f"{done.status_text()}{stderr_tail(done.stderr)}")
         return read_result_json(subs["result_json"], point, params, stderr_tail=stderr_tail(done.stderr))
 
 
@@ -221,6 +265,9 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
 
     if not (path.exists() or path.is_symlink()):
         return failed(f"the program exited 0 but wrote no result file {path.name}")
+    if path.is_symlink():  # a link to one shared file: runs at the same time would read each other's result
+        return failed(f"{path.name} is a symbolic link (to {os.readlink(path)!r}), not a file; write the result "
+                      f"into the run's own file (a shared file mixes the results of runs made at the same time)")
     try:  # a regular file of at most BONDCAL_MAX_DATA_BYTES: not a pipe, /dev/zero or 10 GB
         data = json.loads(read_input(path, "result file of the command engine").decode("utf-8"))
     except FileNotFoundError:
@@ -235,6 +282,13 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return failed(f"{path.name}: JSON nested more than {MAX_NESTING} deep")
     if not isinstance(data, dict):
         return failed(f"{path.name} must hold a JSON object, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(RESULT_KEYS))
+    if unknown:  # a typo ('Status', 'crushing_load_kN') must not leave an ok run with a default
+        return failed(f"{path.name}: unknown key {unknown[0]!r}.{suggest(unknown[0], RESULT_KEYS)} Valid keys: "
+                      f"{', '.join(RESULT_KEYS)} (anything else belongs in 'diagnostics')")
+    if "run_key" in data and data["run_key"] != point_hash(point):  # the params_json's, echoed back
+        return failed(f"{path.name}: run_key {data['run_key']!r} is not this run's ({point_hash(point)}); "
+                      f"was it written for another run?")
     status = data.get("status", "ok")
     if status not in RUN_STATUSES:
         return failed(f"{path.name}: unknown status {status!r}; valid: {', '.join(RUN_STATUSES)}")

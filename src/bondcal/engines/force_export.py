@@ -168,13 +168,14 @@ def read_force_export(
             if len(parts) == width:
                 labels = parts
             break
-    data = np.empty((len(lines) - start, width))
-    line_of = np.empty(len(lines) - start, dtype=np.int64)  # 1-based file line of each data row
+    rows = [i for i in range(start, len(lines)) if lines[i].strip()]
+    # sized by the rows there are, not the lines: blank lines after a wide block asked for
+    # (lines x width) floats, 44.7 GiB from a 420 kB file (a MemoryError traceback)
+    data = np.empty((len(rows), width))
+    line_of = np.empty(len(rows), dtype=np.int64)  # 1-based file line of each data row
     n = 0
-    for i in range(start, len(lines)):
+    for i in rows:
         ln = lines[i]
-        if not ln.strip():
-            continue
         parts = _fields(ln, delim)
         if len(parts) != width:
             raise InputFileError(f"{path}, line {i + 1}: {len(parts)} values where the data block has {width}: {ln.strip()[:60]!r}.")
@@ -262,4 +263,9 @@ def run_id_of_file(path: str | Path, run_ids: Sequence[str]) -> str:
     if not hits:
         raise InputFileError(f"{path}: the file name names no run of this design; name force exports "
                              f"after the run id (e.g. '{run_ids[0] if run_ids else 'screening-001'}.csv').")
-    return max(hits, key=len)
+    best = max(hits, key=len)
+    others = [r for r in hits if r not in best]
+    if others:  # 'screening-003_vs_screening-004.csv' was read as screening-003's curve
+        raise InputFileError(f"{path}: the file name names runs {best} and {others[0]}; name each force export "
+                             f"after one run id.")
+    return best

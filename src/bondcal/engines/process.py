@@ -9,9 +9,10 @@
   point order;
 * **the work folder**: a fresh one per run (``work_root``, default the system temporary folder),
   removed afterwards unless ``keep_workdirs``, when its path is in the diagnostics;
-* **the program**: started without a shell in its own session, killed with everything it
-  started past its timeout (:func:`run_program`), the tail of its stderr kept for messages
-  (:func:`stderr_tail`).
+* **the program**: started without a shell in its own session with stdin closed, its output
+  read through by two threads that keep the last MiB of each, killed with everything it started
+  past its timeout, and whatever it left running killed when it exits (:func:`run_program`);
+  the tail of its stderr is kept for messages (:func:`stderr_tail`).
 
 A subclass implements :meth:`SubprocessEngine.run_in` (write the inputs, run, read the result)
 and :meth:`SubprocessEngine.settings_key`.
@@ -24,13 +25,14 @@ import shutil
 import signal
 import subprocess
 import tempfile
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..core.errors import BondcalError, check_number
+from ..core.errors import BondcalError, ConfigError, check_number
 from ..core.model import Model, as_model
 from ..core.results import RunResult, point_hash
 
@@ -47,9 +49,14 @@ def stderr_tail(err: bytes | None) -> str:
     return f"; stderr: ...{text[-STDERR_TAIL_CHARS:]}" if len(text) > STDERR_TAIL_CHARS else f"; stderr: {text}"
 
 
+#: Bytes of each of a program's stdout and stderr kept (the end): a program that prints
+#: gigabytes is read through, never held in memory or written to disk.
+OUTPUT_TAIL_BYTES = 1 << 20
+
+
 @dataclass
 class Completed:
-    """What :func:`run_program` saw: the exit status (None after a timeout) and the output."""
+    """What :func:`run_program` saw: the exit status (None after a timeout) and the output's tails."""
 
     returncode: int | None
     stdout: bytes
@@ -59,27 +66,124 @@ class Completed:
     def timed_out(self) -> bool:
         return self.returncode is None
 
+    def status_text(self) -> str:
+        """``"exit status 3"``, or ``"killed by signal SIGSEGV"`` for a negative status."""
+        if self.returncode is not None and self.returncode < 0:
+            try:
+                return f"killed by signal {signal.Signals(-self.returncode).name}"
+            except ValueError:
+                return f"killed by signal {-self.returncode}"
+        return f"exit status {self.returncode}"
 
-def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, str], timeout_s: float) -> Completed:
-    """Run ``argv`` without a shell in its own session; past ``timeout_s`` kill it and its children.
+
+class _Tail(threading.Thread):
+    """Reads a pipe to its end, keeping only its last :data:`OUTPUT_TAIL_BYTES` (bounded in memory
+    and on disk: ``binary = "yes"`` prints for ever)."""
+
+    def __init__(self, fd: int) -> None:
+        super().__init__(daemon=True)  # a reader left on a pipe some escaped process holds open dies with bondcal
+        self.fd = fd
+        self.buf = bytearray()
+
+    def run(self) -> None:
+        try:
+            while chunk := os.read(self.fd, 1 << 16):
+                self.buf += chunk
+                if len(self.buf) > 2 * OUTPUT_TAIL_BYTES:
+                    del self.buf[:-OUTPUT_TAIL_BYTES]
+        except OSError:
+            pass
+
+    def tail(self) -> bytes:
+        self.join(timeout=5.0)
+        return bytes(self.buf[-OUTPUT_TAIL_BYTES:])
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """Kill the program's session: what it started and left running goes with it."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def check_flag(value: Any, name: str, owner: str) -> bool:
+    """A true/false option, or a one-line ConfigError: ``bool("false")`` is True, so a quoted
+    ``bonded = "false"`` ran bonded granules."""
+    if isinstance(value, bool):
+        return value
+    raise ConfigError(f"The '{name}' option of {owner} must be true or false (without quotes). Got {value!r} instead.")
+
+
+class Running:
+    """The programs one ``evaluate`` call has running, so that an interrupt of the calling thread
+    (Ctrl-C, SIGTERM) kills them all at once: the worker threads waited for their programs to end
+    by themselves (up to ``timeout_s``), and bondcal with them."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._procs: set[subprocess.Popen] = set()
+        self.stopped = False
+
+    def start(self, *args, **kwargs) -> subprocess.Popen:
+        with self._lock:
+            if self.stopped:  # interrupted: start no further run
+                raise KeyboardInterrupt
+            proc = subprocess.Popen(*args, **kwargs)
+            self._procs.add(proc)
+            return proc
+
+    def done(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.discard(proc)
+
+    def kill_all(self) -> None:
+        with self._lock:
+            self.stopped = True
+            for proc in self._procs:
+                _kill_group(proc)
+
+
+def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, str], timeout_s: float,
+                running: Running | None = None) -> Completed:
+    """Run ``argv`` without a shell in its own session, stdin closed, the tails of its output kept.
+
+    The run ends when the program exits (a child it left running, holding its output open, does
+    not keep bondcal waiting) or past ``timeout_s``; either way everything still running in its
+    session is killed.
 
     Raises
     ------
     FileNotFoundError, PermissionError
         The program cannot be started (the caller names it).
     """
-    proc = subprocess.Popen(list(argv), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, env=dict(env), start_new_session=True)
+    running = running or Running()
+    (out_r, out_w), (err_r, err_w) = os.pipe(), os.pipe()
     try:
-        out, err = proc.communicate(timeout=timeout_s)
+        proc = running.start(list(argv), cwd=cwd, stdout=out_w, stderr=err_w, stdin=subprocess.DEVNULL,
+                             env=dict(env), start_new_session=True)
+    except BaseException:
+        for fd in (out_r, out_w, err_r, err_w):
+            os.close(fd)
+        raise
+    os.close(out_w)
+    os.close(err_w)
+    readers = [_Tail(out_r), _Tail(err_r)]
+    for r in readers:
+        r.start()
+    try:
+        code = proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            proc.kill()
-        out, err = proc.communicate()
-        return Completed(None, out, err)
-    return Completed(proc.returncode, out, err)
+        code = None
+    finally:  # also on Ctrl-C: the program does not outlive bondcal
+        running.done(proc)
+        _kill_group(proc)
+        proc.wait()
+    out, err = (r.tail() for r in readers)
+    if not any(r.is_alive() for r in readers):  # else an escaped process holds the pipe: leave it to its reader
+        os.close(out_r)
+        os.close(err_r)
+    return Completed(code, out, err)
 
 
 class SubprocessEngine:
@@ -108,12 +212,16 @@ class SubprocessEngine:
     workdir_with_key = False
     #: Whether runs need the packing (made before the pool starts).
     uses_packing = True
+    #: The programs of the current ``evaluate`` call (give it to :func:`run_program`).
+    running: Running | None = None
 
     def __init__(self, *, owner: str, timeout_s: float, keep_workdirs: bool,
                  work_root: str | os.PathLike | None, parallel: int) -> None:
         self.owner = owner
         self.timeout_s = float(check_number(timeout_s, "timeout_s", owner, lo=0, unit="s"))
-        self.keep_workdirs = bool(keep_workdirs)
+        self.keep_workdirs = check_flag(keep_workdirs, "keep_workdirs", owner)
+        if work_root is not None and not isinstance(work_root, (str, os.PathLike)):  # was a TypeError traceback
+            raise ConfigError(f"The 'work_root' option of {owner} must be a folder path. Got {work_root!r} instead.")
         self.work_root = Path(work_root) if work_root else None
         self.parallel = int(parallel)
 
@@ -141,12 +249,19 @@ class SubprocessEngine:
             for params in runs:
                 if isinstance(params, Model):
                     self.packing(params)
+        self.running = Running()  # what run_in passes to run_program
         if self.parallel == 1 or len(points) < 2:
             return [self._run_one(p, params) for p, params in zip(points, runs)]
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=min(self.parallel, len(points))) as pool:
+        pool = ThreadPoolExecutor(max_workers=min(self.parallel, len(points)))
+        try:
             return list(pool.map(self._run_one, points, runs))
+        except BaseException:  # Ctrl-C: kill the running programs, start no other
+            self.running.kill_all()
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     def _params(self, model: Model, point: dict[str, Any]) -> Model | str:
         """The run's validated parameters, or the one-line reason a point value is refused."""
@@ -172,5 +287,7 @@ class SubprocessEngine:
                 diag["workdir"] = str(workdir)
             else:
                 shutil.rmtree(workdir, ignore_errors=True)
-        res.diagnostics = {**diag, **res.diagnostics, "wall_s": time.perf_counter() - t0}
+        # bondcal's own entries win: the store's engine, engine_version and packing_hash columns
+        # come from them, and a program's {"engine": "builtin"} relabelled its runs
+        res.diagnostics = {**res.diagnostics, **diag, "wall_s": time.perf_counter() - t0}
         return res
