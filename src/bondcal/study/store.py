@@ -877,7 +877,7 @@ def member_arrays(r: RunResult) -> dict[str, np.ndarray]:
 def check_store_kind(path: Path) -> None:
     """Refuse a ``store.sqlite`` that exists and is not a file (a folder, a fifo): it read as "no
     store yet", and the first run then failed with SQLite's "unable to open database file"."""
-    if (path.exists() or path.is_symlink()) and not path.is_file():
+    if path.exists() and not path.is_symlink() and not path.is_file():  # a link: refused as one, elsewhere
         raise StoreError(f"{path}: exists and is not a file (a folder?); the study's runs are stored in this "
                          f"file. Move it away, or use another study folder.")
 
