@@ -216,3 +216,20 @@ def test_options_of_the_wrong_type_are_one_line(engine, opts, match):
     with pytest.raises((ConfigError, EngineError), match=match) as exc:
         get_engine(engine, **opts)
     assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("kind, words", [("folder", "is a folder"), ("plain", "is not executable"),
+                                         ("missing", "does not exist")])
+def test_a_yade_binary_path_that_is_no_program_says_what_it_is(tmp_path, kind, words):
+    """A folder or a non-executable file given as `binary` read "Yade is not installed (no ... on PATH)"."""
+    from bondcal.core.errors import EngineError
+    from bondcal.engines.yade import find_yade
+
+    p = tmp_path / "yade"
+    if kind == "folder":
+        p.mkdir()
+    elif kind == "plain":
+        p.write_text("#!/bin/sh\n")
+        p.chmod(0o644)
+    with pytest.raises(EngineError, match=words):
+        find_yade(str(p))

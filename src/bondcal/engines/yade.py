@@ -101,6 +101,11 @@ def find_yade(binary: str = "yade") -> str:
     if not isinstance(binary, str) or not binary.strip():  # was a TypeError traceback
         raise EngineError(f"The Yade engine's 'binary' must be a program name or path, e.g. \"yade\". Got {binary!r}.")
     path = shutil.which(binary)
+    if path is None and os.sep in binary:  # a path given: say what is wrong with it, not "not on PATH"
+        p = Path(binary)
+        what = ("is a folder" if p.is_dir() else "is not executable" if p.exists() else "does not exist")
+        raise EngineError(f"The Yade engine's binary '{binary}' {what}; give the yade program (e.g. /usr/bin/yade), "
+                          f"or {INSTALL_HINT}.")
     if path is None:
         raise EngineError(f"Yade is not installed (no '{binary}' on PATH); {INSTALL_HINT}.")
     return path
