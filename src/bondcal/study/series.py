@@ -197,14 +197,8 @@ def check_box(cfg: "StudyConfig", where: str) -> None:
         for end, value in (("low", lo), ("high", hi)):
             m = {**cfg.model, key: value}
             head = f'{where} [factors."{key}"] {end} = {value:g}'
-            try:
-                budget.check_granule_geometry(m, head)
-            except ConfigError as exc:
-                raise ConfigError(str(exc)) from None
-            shape = m["granule.shape"]
-            axes = (m["granule.diameter"],) * 3 if shape == "sphere" else (
-                m["granule.axis_x"], m["granule.axis_y"], m["granule.axis_z"])
-            rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in axes)
+            budget.check_granule_geometry(m, head)
+            rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in _axes(m))
             if rb >= half:
                 raise ConfigError(f"{head}: a bond radius of {rb:g} m is not smaller than half the granule "
                                   f"({half:g} m); is it in metres (0.2 mm = 0.0002)?")
@@ -213,17 +207,22 @@ def check_box(cfg: "StudyConfig", where: str) -> None:
                 raise ConfigError(f"{head}: {why}")
 
 
+def _axes(m: dict[str, Any]) -> tuple:
+    """The granule's full lengths along x, y, z (m) as ``m`` describes it."""
+    if m["granule.shape"] == "sphere":
+        return (m["granule.diameter"],) * 3
+    return m["granule.axis_x"], m["granule.axis_y"], m["granule.axis_z"]
+
+
 def _budget(m: dict[str, Any], bond_radius_m: float, where: str) -> str:
     """:func:`bondcal.dem.budget.check_run` for the granule ``m`` describes (nominal sizes)."""
     import numpy as np
 
     from ..dem import budget
 
-    shape = m["granule.shape"]
-    axes = (m["granule.diameter"],) * 3 if shape == "sphere" else (m["granule.axis_x"], m["granule.axis_y"],
-                                                                  m["granule.axis_z"])
+    axes = _axes(m)
     r, p = float(m["packing.sphere_radius"]), float(m["packing.polydispersity"])
-    budget.check_sphere_count(shape, axes, r, p, where)
+    budget.check_sphere_count(m["granule.shape"], axes, r, p, where)
     n = max(int(budget.sphere_count(axes, r, p)), 1)
     radii = np.full(n, r)
     radii[0] = r * (1 - p)  # the smallest sphere sets the step
