@@ -191,8 +191,6 @@ class _ProgressLines:
     """One line on stderr at the start, at each further tenth of the runs or minute, and at the end."""
 
     def __init__(self, label: str, total: int):
-        import time
-
         self.label, self.total, self.done = label, total, 0
         self.t0 = self.last_t = time.monotonic()
         self.last_tenth = 0
@@ -202,8 +200,6 @@ class _ProgressLines:
         print(text, file=sys.stderr, flush=True)
 
     def advance(self, n: int) -> None:
-        import time
-
         self.done += n
         now = time.monotonic()
         tenth = 10 * self.done // self.total
@@ -214,8 +210,6 @@ class _ProgressLines:
             self.last_tenth, self.last_t = tenth, now
 
     def close(self) -> None:
-        import time
-
         self._say(f"{self.label}: {self.done}/{self.total} runs in {time.monotonic() - self.t0:.0f} s")
 
 
