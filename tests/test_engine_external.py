@@ -679,3 +679,18 @@ def test_external_options_of_the_wrong_kind_are_one_line(opts, match):
     with pytest.raises(ConfigError, match=match) as exc:
         get_engine("external", **opts)
     assert "\n" not in str(exc.value)
+
+
+def test_a_file_given_twice_to_import_results_is_named_as_such(external_study, capsys):
+    """It was refused as "run X is also in" the very same file."""
+    d = external_study
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, _, body = _design(d)
+    table = d / "edem_results.csv"
+    table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n"
+                     + "".join(f"{r[0]},0.4,50\n" for r in body[:3]))
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table), str(d / "." / "edem_results.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the same file is given twice" in err and "also in" not in err, err
+    assert _counts(d) == {"pending": 12}

@@ -165,8 +165,12 @@ class ExternalEngine:
         out: dict[str, RunResult] = {}
         origin: dict[str, str] = {}
         ids = list(points)
+        given: dict[Path, Path] = {}
         for f in files:
             f = Path(f)
+            same = given.setdefault(f.resolve(), f)
+            if same is not f:  # read "run X is also in" the very same file
+                raise InputFileError(f"{f}: the same file is given twice (also as {same}); give each file once.")
             if is_results_table(f):
                 got = read_results_table(f, points, units=self.units, delimiter=self.delimiter, warnings=warnings)
             else:
