@@ -322,6 +322,21 @@ def _design(d):
     return rows[0], rows[1], rows[2:]
 
 
+def _full_table(d):
+    """``(table path, {run id: bond radius mm}, write(load_of))``: a results table of every screening run exported from
+    ``d``, displacement 2 x the bond radius (mm) and load ``load_of(run_id, radius_mm)`` N."""
+    assert main(["export-design", str(d), "--stage", "screening"]) == 0
+    header, _, body = _design(d)
+    radius = {r[0]: float(r[header.index("bond.radius")]) for r in body}
+    table = d / "all.csv"
+
+    def write(load_of):
+        table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n" + "".join(
+            f"{rid},{2 * r:.4f},{load_of(rid, r):.3f}\n" for rid, r in radius.items()))
+
+    return table, radius, write
+
+
 def _counts(d):
     from bondcal.study.store import Store
 
@@ -400,14 +415,7 @@ def test_overwriting_a_run_a_finished_stage_used_computes_that_stage_again(exter
     import pandas as pd
 
     d = external_study
-    assert main(["export-design", str(d), "--stage", "screening"]) == 0
-    header, _, body = _design(d)
-    radius = {r[0]: float(r[header.index("bond.radius")]) for r in body}
-    table = d / "all.csv"
-
-    def write(load_of):
-        table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n" + "".join(
-            f"{rid},{2 * r:.4f},{load_of(rid, r):.3f}\n" for rid, r in radius.items()))
+    table, radius, write = _full_table(d)
 
     write(lambda rid, r: 300 * r * (1 + 0.01 * int(rid[-3:])))
     assert main(["import-results", str(d), str(table)]) == 0
@@ -434,14 +442,10 @@ def test_overwrite_killed_right_after_storing_leaves_no_stage_done_from_the_old_
     from bondcal.study.store import Store
 
     d = external_study
-    assert main(["export-design", str(d), "--stage", "screening"]) == 0
-    header, _, body = _design(d)
-    radius = {r[0]: float(r[header.index("bond.radius")]) for r in body}
-    table = d / "all.csv"
+    table, _, write_loads = _full_table(d)
 
     def write(scale):
-        table.write_text("run_id,crushing_displacement,crushing_load\nunit,mm,N\n" + "".join(
-            f"{rid},{2 * r:.4f},{300 * r * (1 + 0.01 * int(rid[-3:])) * scale(rid):.3f}\n" for rid, r in radius.items()))
+        write_loads(lambda rid, r: 300 * r * (1 + 0.01 * int(rid[-3:])) * scale(rid))
 
     write(lambda rid: 1.0)
     assert main(["import-results", str(d), str(table)]) == 0
