@@ -141,6 +141,59 @@ def test_crosshead_speed_refuses_a_time_that_goes_back_and_a_file_with_travel(tm
     assert "give one of them" in capsys.readouterr().err
 
 
+def _two_clocks(path, c):
+    """``c`` with two time columns: the test's time, and a cycle time running twice as fast from 5 s."""
+    path.write_text("Time (s),Cycle time (s),Force (N)\n" + "".join(
+        f"{a:.6f},{5 + 2 * a:.6f},{b:.5f}\n" for a, b in zip(c.time_s, c.force_N)), encoding="utf-8")
+    return path
+
+
+def test_several_time_columns_are_named_as_times_and_time_column_picks_one(tmp_path, slow, capsys):
+    """Two time columns with --crosshead-speed: the line spoke of the displacement and offered
+    --displacement-column, which the speed refuses; --time-column picks the time."""
+    import json
+
+    from bondcal.cli import main
+
+    p = _two_clocks(tmp_path / "tt.csv", slow)
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "look like the time" in err and "--time-column" in err
+    assert "displacement" not in err
+    for pick, factor in (("1", 1.0), ("Time (s)", 1.0), ("cycle time", 2.0)):
+        assert main(["target", str(p), "--crosshead-speed", "0.05mm/s", "--time-column", pick, "--json"]) == 0
+        d = json.loads(capsys.readouterr().out)
+        # the cycle clock runs twice as fast: the travel from it is twice the recorded one
+        assert d["displacement_m"] == pytest.approx(factor * slow.crushing_displacement_m, abs=factor * 5e-6), pick
+        assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
+
+
+@pytest.mark.parametrize("pick, words", [("4", "--time-column 4 is no column"), ("Zeit", "no column named 'Zeit'"),
+                                          ("3", "column 3 ('Force (N)'), which is read as the force")])
+def test_a_time_column_that_is_not_there_is_one_line(tmp_path, slow, capsys, pick, words):
+    from bondcal.cli import main
+
+    p = _two_clocks(tmp_path / "tt.csv", slow)
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s", "--time-column", pick]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err and "tt.csv" in err
+
+
+def test_time_column_in_a_study_is_checked_at_load(tmp_path):
+    from bondcal.core.errors import ConfigError
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    text = cfg.read_text()
+    cfg.write_text(text.replace("[target.reader]\n", "[target.reader]\ntime_column = 1\n"))
+    assert Study.from_toml(cfg).config["target"]["reader"]["time_column"] == 1
+    for bad in ("true", '""', "1.5"):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\ntime_column = {bad}\n"))
+        with pytest.raises(ConfigError, match="time_column"):
+            Study.from_toml(cfg)
+
+
 def test_crosshead_speed_in_a_study(tmp_path, slow, capsys):
     from bondcal.cli import main
     from bondcal.study import Study

@@ -70,6 +70,9 @@ def register(subparsers) -> None:
     p.add_argument("--crosshead-speed", metavar="SPEED",
                    help="for files with time and force but no displacement: the travel is this speed x the "
                         "time since the curve's first sample; with its unit: 0.05mm/s, 3mm/min or 5e-5m/s")
+    p.add_argument("--time-column", metavar="NAME",
+                   help="the time column (name or 1-based number), for a file with several; with "
+                        "--crosshead-speed the travel is made from it")
     p.add_argument("--time-unit", metavar="UNIT", help="s, ms, min or h (overrides the header; with --crosshead-speed)")
     p.add_argument("--decimal", choices=(",", "."),
                    help="the decimal mark, for files whose cells do not show it ('1,234'); cells that "
@@ -185,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
                          force_unit=args.force_unit, specimen_column=args.specimen_column,
                          delimiter=args.delimiter, encoding=args.encoding,
                          crosshead_speed_m_per_s=_speed(args.crosshead_speed), time_unit=args.time_unit,
-                         decimal=args.decimal)
+                         decimal=args.decimal, time_column=args.time_column)
     _check_outputs_are_not_inputs(args, curves)
     result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=contact,
                              outlier=None if args.outlier == "none" else args.outlier,

@@ -562,7 +562,8 @@ def _with_series(config: StudyConfig, raw_target: dict[str, Any], owner: str) ->
 
 #: Keys of [target] reader: the options of :func:`bondcal.experiment.readers.read_curves`.
 READER_KEYS = ("layout", "displacement_column", "force_column", "displacement_unit", "force_unit",
-               "specimen_column", "delimiter", "encoding", "crosshead_speed_m_per_s", "time_unit", "decimal")
+               "specimen_column", "delimiter", "encoding", "crosshead_speed_m_per_s", "time_unit", "decimal",
+               "time_column")
 
 
 def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader") -> None:

@@ -240,7 +240,7 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
                 force_unit: str | None = None, specimen_column: str | int | None = None,
                 delimiter: str | None = None, encoding: str | None = None,
                 crosshead_speed_m_per_s: float | None = None, time_unit: str | None = None,
-                decimal: str | None = None) -> list[Curve]:
+                decimal: str | None = None, time_column: str | int | None = None) -> list[Curve]:
     """Read load-displacement curves from tester export files.
 
     Parameters
@@ -274,6 +274,9 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     decimal : str, optional
         The decimal mark, ``","`` or ``"."``, for files whose cells do not show it (``1,234``);
         a cell that contradicts it (``0.45`` when it is ``","``) is refused.
+    time_column : str or int, optional
+        The time column (name or 1-based number), for a file with several (``Time``, ``Test
+        time``); with ``crosshead_speed_m_per_s`` the travel is made from it.
 
     Returns
     -------
@@ -295,7 +298,8 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
         displacement_column, force_column, displacement_unit, force_unit, specimen_column)),
         delimiter=_check_delimiter(delimiter), encoding=encoding,
         crosshead_speed_m_per_s=_check_speed(crosshead_speed_m_per_s, displacement_column),
-        time_unit=_check_time_unit(time_unit), decimal=_check_decimal(decimal))
+        time_unit=_check_time_unit(time_unit), decimal=_check_decimal(decimal),
+        time_column=None if time_column is None else str(time_column))
     files = _expand(paths)
     if not files:
         raise InputFileError("no curve files given.")

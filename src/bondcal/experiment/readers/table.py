@@ -59,6 +59,7 @@ class _Options:
     crosshead_speed_m_per_s: float | None = None  # travel = speed x (time - time at start)
     time_unit: str | None = None
     decimal: str | None = None                    # the decimal mark, when the file cannot show it
+    time_column: str | None = None
 
 
 def _positional(selector: str | None) -> int | None:
@@ -252,15 +253,16 @@ def _find_header(rows, opts):
 
     With a crosshead speed (the travel from the time), a row naming a force and a time column is
     the names row when no row names a displacement and a force (such files have none)."""
-    found = _find_names_row(rows, opts, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)
+    found = _find_names_row(rows, opts, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT, opts.displacement_column)
     if found is None and opts.crosshead_speed_m_per_s is not None:
-        found = _find_names_row(rows, opts, _TIME_WORDS, ())
+        found = _find_names_row(rows, opts, _TIME_WORDS, (), opts.time_column)
     return found
 
 
-def _find_names_row(rows, opts, first_words, first_not):
-    """:func:`_find_header` with ``first_words`` for the column beside the force."""
-    dpos, fpos = _positional(opts.displacement_column), _positional(opts.force_column)
+def _find_names_row(rows, opts, first_words, first_not, first_column):
+    """:func:`_find_header` with ``first_words`` for the column beside the force (or the column
+    the option ``first_column`` names)."""
+    dpos, fpos = _positional(first_column), _positional(opts.force_column)
     for i, row in enumerate(rows):
         if not any(row) or _data_like(row):
             continue
@@ -270,7 +272,7 @@ def _find_names_row(rows, opts, first_words, first_not):
                            f"or metadata row of a tester export has.")
         cols = _row_columns(row, None)
         d = ({dpos} if dpos is not None else {c.index for c in _select(
-            cols, opts.displacement_column, first_words, first_not)})
+            cols, first_column, first_words, first_not)})
         f = ({fpos} if fpos is not None else {c.index for c in _select(
             cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)})
         if not d or not f or d | f == d & f:  # e.g. one title cell "load-displacement curve"
@@ -381,6 +383,10 @@ def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=No
     ``delimiter`` (as ``Curve.metadata`` has it, None for a workbook) names the split in messages."""
     start = _first_data_row(rows)
     if opts.crosshead_speed_m_per_s is not None and start is not None:
+        if opts.time_column is not None and any(any(r) for r in rows[:start]):
+            hdr, cols = _names_above(rows, start)  # the time column named is not there, or is the force
+            force = _select(cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)
+            _time_columns(cols, {c.index for c in force}, opts.time_column, path, hdr + 1)
         raise InputFileError(f"{path}: no names row naming a time and a force column; --crosshead-speed makes "
                              f"the travel from a time column found by its name (Time, Zeit...).")
     if start is None:
@@ -390,13 +396,7 @@ def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=No
     above = [r for r in rows[:start] if any(r)]
     if above and not (opts.layout == "plain" or (dpos is not None and fpos is not None)):
         # a names row exists but does not name the needed columns
-        hdr = start - 1
-        while hdr >= 0 and not any(rows[hdr]):
-            hdr -= 1
-        cols = _row_columns(rows[hdr], None)
-        if _unit_token(rows[hdr][0] if rows[hdr] else "") and hdr > 0:
-            cols = _row_columns(rows[hdr - 1], rows[hdr])
-            hdr -= 1
+        hdr, cols = _names_above(rows, start)
         has_d = _select(cols, opts.displacement_column, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)
         if not has_d and dpos is None:
             raise _column_error(path, hdr + 1, "displacement", cols, "--displacement-column",
@@ -426,6 +426,19 @@ def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=No
     return _Roles(None, start, disp_cols, force_cols, time_cols, spec_col, rows[:start], [], None)
 
 
+def _names_above(rows, start: int) -> tuple[int, list[_Column]]:
+    """The last row with text above the data row ``start`` (0-based), taken as the names row (the
+    one above it when it is a units row), and its columns."""
+    hdr = start - 1
+    while hdr >= 0 and not any(rows[hdr]):
+        hdr -= 1
+    cols = _row_columns(rows[hdr], None)
+    if _unit_token(rows[hdr][0] if rows[hdr] else "") and hdr > 0:
+        cols = _row_columns(rows[hdr - 1], rows[hdr])
+        hdr -= 1
+    return hdr, cols
+
+
 def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
     """Columns by name in the names row ``found`` (names, units and first data row)."""
     names_i, units_i, start = found
@@ -443,7 +456,7 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
     else:
         force_cols = _select(cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)
     if opts.crosshead_speed_m_per_s is not None and force_cols:
-        disp_cols = _time_as_travel(cols, disp_cols, force_cols, path, row_no)
+        disp_cols = _time_as_travel(cols, disp_cols, force_cols, path, row_no, opts.time_column)
     if not disp_cols:
         raise _column_error(path, row_no, "displacement", cols, "--displacement-column",
                             opts.displacement_column)
@@ -457,7 +470,8 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
                              f"Max Force')? bondcal reads the raw data export (one row per sample); or name the "
                              f"columns with --displacement-column and --force-column.")
     used = {c.index for c in disp_cols + force_cols}
-    time_cols = _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
+    speed = opts.crosshead_speed_m_per_s is not None  # then the time column is the travel's, above
+    time_cols = _time_columns(cols, used, None if speed else opts.time_column, path, row_no)
     spec_col = None
     if opts.specimen_column is not None:
         spos = _positional(opts.specimen_column)
@@ -474,17 +488,33 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
                   units_row)
 
 
-def _time_as_travel(cols, disp_cols, force_cols, path, row_no) -> list[_Column]:
+def _time_columns(cols, used, selector, path, row_no) -> list[_Column]:
+    """The time columns beside the columns ``used``: the one ``selector`` (``--time-column``, a
+    name or a 1-based number) names, refused when it names none, else those found by name."""
+    if selector is None:
+        return _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
+    pos = _positional(selector)
+    hits = [c for c in cols if c.index == pos] if pos is not None else _select(cols, selector, ())
+    if not hits:
+        raise _column_error(path, row_no, "time", cols, "--time-column", selector)
+    if hits[0].index in used:
+        raise InputFileError(f"{path}, row {row_no}: --time-column {selector.strip()} names column {hits[0].index + 1} "
+                             f"('{row_cell_text(hits[0])}'), which is read as the force or the displacement; name "
+                             f"the time column.")
+    return hits[:1]
+
+
+def _time_as_travel(cols, disp_cols, force_cols, path, row_no, selector=None) -> list[_Column]:
     """The time columns that give the travel with a crosshead speed: refused when the file has a
-    displacement column (the travel is recorded; the speed would replace it) or no time column."""
+    displacement column (the travel is recorded; the speed would replace it) or no time column.
+    ``selector``: the ``--time-column`` that names it."""
     if disp_cols:
         c = disp_cols[0]
         raise InputFileError(f"{path}, row {row_no}: the file has a displacement column {c.index + 1} "
                              f"('{row_cell_text(c)}'), and --crosshead-speed would replace its recorded travel "
                              f"by speed x time: leave the speed out (or name the column with --displacement-column "
                              f"and no speed).")
-    used = {c.index for c in force_cols}
-    time = _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
+    time = _time_columns(cols, {c.index for c in force_cols}, selector, path, row_no)
     if not time:
         listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols[:20])
         raise InputFileError(f"{path}, row {row_no}: no time column found (columns: {listed}); "
@@ -519,7 +549,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
         r = _named_roles(rows, found, path, opts, dpos, fpos)
     names_i, above_rows = r.names_i, r.above_rows
     groups = _pair_groups(r.disp, r.force, r.time, r.spec, path,
-                          (names_i + 1) if names_i is not None else 0)
+                          (names_i + 1) if names_i is not None else 0, opts.crosshead_speed_m_per_s is not None)
     side_by_side = len(groups) > 1
     labels_row = None
     if side_by_side and names_i is not None:
@@ -568,8 +598,9 @@ def _check_no_split_decimals(block: _DataBlock, width: int, path: Path, names_i:
                              f"the numbers, or separate the fields with ';' or tabs.")
 
 
-def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
-    """Pair displacement, force and time columns: one triple per specimen side by side."""
+def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no, travel_from_time=False):
+    """Pair displacement, force and time columns: one triple per specimen side by side
+    (``travel_from_time``: the displacement columns are the time, with a crosshead speed)."""
     same = sorted({c.index for c in disp_cols} & {c.index for c in force_cols})
     if same:  # --displacement-column 2 --force-column 2: the force against itself
         raise InputFileError(f"{path}: column {same[0] + 1} is taken for both the displacement and the "
@@ -579,8 +610,8 @@ def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
     if len(disp_cols) == len(force_cols) and spec_col is None and _repeated(disp_cols) and _repeated(force_cols):
         times = time_cols if len(time_cols) == len(disp_cols) else [None] * len(disp_cols)
         return list(zip(disp_cols, force_cols, times))
-    for role, cs, flag in (("displacement", disp_cols, "--displacement-column"),
-                           ("force", force_cols, "--force-column")):
+    first = ("time", "--time-column") if travel_from_time else ("displacement", "--displacement-column")
+    for role, cs, flag in ((first[0], disp_cols, first[1]), ("force", force_cols, "--force-column")):
         if len(cs) > 1:
             listed = " and ".join(f"{c.index + 1} ('{row_cell_text(c)}')" for c in cs[:3])
             raise InputFileError(f"{path}, row {row_no}: columns {listed} all look like the {role}; "
