@@ -215,6 +215,101 @@ def test_crosshead_speed_in_a_study(tmp_path, slow, capsys):
     assert list(got["crushing_displacement_m"]) == pytest.approx([slow.crushing_displacement_m] * 3, abs=5e-6)
 
 
+# --- a strain in %, no displacement: --specimen-height -------------------------------------------
+
+_H = 3.98e-3  # the paper's granule: between platens, its diameter is the specimen's height
+
+
+def _strain_only(path, c, header="Strain (%),Force (N)", height=_H, per=100.0):
+    """``c`` as a tester recording a strain (travel over ``height``, times ``per``) writes it."""
+    lines = [header] + [f"{x / height * per:.9f},{f:.5f}" for x, f in zip(c.displacement_m, c.force_N)]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_a_strain_only_file_is_refused_naming_the_height_option(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _strain_only(tmp_path / "s.csv", slow)
+    assert main(["target", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "strain column 1 ('Strain (%)')" in err and "--specimen-height" in err
+    assert main(["target", str(p), "--displacement-unit", "%"]) == 2
+    assert "--specimen-height" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("height, header, per", [
+    ("3.98mm", "Strain (%),Force (N)", 100.0), ("0.00398 m", "Dehnung [mm/mm];Kraft [N]", 1.0),
+    (f"{_H / 0.0254!r}in", "Compression (%),Load (N)", 100.0),
+])
+def test_specimen_height_makes_the_travel_from_the_strain(tmp_path, slow, capsys, height, header, per):
+    import json
+
+    from bondcal.cli import main
+
+    p = _strain_only(tmp_path / "s.csv", slow, header.replace(";", ","), per=per)
+    assert main(["target", str(p), "--specimen-height", height, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    # the travel is strain x height: the generator's own travel, so its known point
+    assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
+    assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
+    q = tmp_path / "mm.csv"  # the same curve with its travel in mm: the same point
+    q.write_text("Extension (mm),Force (N)\n" + "".join(
+        f"{x * 1e3:.9f},{f:.5f}\n" for x, f in zip(slow.displacement_m, slow.force_N)))
+    assert main(["target", str(q), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["displacement_m"] == pytest.approx(d["displacement_m"], abs=1e-9)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--specimen-height", "3.98"], "with its unit"), (["--specimen-height", "0mm"], "> 0"),
+    (["--specimen-height", "2m"], "(0, 1] m"), (["--specimen-height", "nanmm"], "> 0"),
+    (["--specimen-height", "4mm", "--crosshead-speed", "0.05mm/s"], "give one of them"),
+    (["--specimen-height", "4mm", "--displacement-unit", "mm"], "known: %"),
+])
+def test_a_bad_specimen_height_is_one_line(tmp_path, slow, capsys, args, words):
+    from bondcal.cli import main
+
+    p = _strain_only(tmp_path / "s.csv", slow)
+    assert main(["target", str(p), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err
+
+
+def test_specimen_height_refuses_a_file_with_a_recorded_travel(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    q = tmp_path / "x.csv"
+    q.write_text("Extension (mm),Strain (%),Load (N)\n" + "".join(
+        f"{x * 1e3},{x / _H * 100},{f}\n" for x, f in zip(slow.displacement_m, slow.force_N)))
+    assert main(["target", str(q), "--specimen-height", "3.98mm"]) == 2
+    err = capsys.readouterr().err
+    assert "displacement column 1 ('Extension (mm)')" in err and "leave the height out" in err
+
+
+def test_specimen_height_in_a_study(tmp_path, slow, capsys):
+    from bondcal.cli import main
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    tests = cfg.parent / "tests"
+    for k in range(3):
+        _strain_only(tests / f"s{k}.csv", slow)
+    text = cfg.read_text().replace('curves = ["tests/Specimen_RawData_*.csv"]', 'curves = ["tests/s*.csv"]')
+    for bad in ("0", "-4e-3", "nan", "2.0", '"3.98mm"'):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\nspecimen_height_m = {bad}\n"))
+        assert main(["status", str(cfg)]) == 2, bad  # refused when the config is loaded
+        err = capsys.readouterr().err.strip()
+        assert "specimen_height_m" in err and err.count("\n") == 0, bad
+    cfg.write_text(text)
+    assert main(["run", str(cfg), "--until", "targets"]) == 2
+    assert "[target.reader] specimen_height_m" in capsys.readouterr().err  # in the study's words
+    cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\nspecimen_height_m = {_H!r}\n"))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert list(got["crushing_displacement_m"]) == pytest.approx([slow.crushing_displacement_m] * 3, abs=5e-6)
+
+
 # --- the decimal mark, given -------------------------------------------------------------------
 
 def _ambiguous_curve(path, sep=";"):

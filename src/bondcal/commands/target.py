@@ -70,6 +70,9 @@ def register(subparsers) -> None:
     p.add_argument("--crosshead-speed", metavar="SPEED",
                    help="for files with time and force but no displacement: the travel is this speed x the "
                         "time since the curve's first sample; with its unit: 0.05mm/s, 3mm/min or 5e-5m/s")
+    p.add_argument("--specimen-height", metavar="LENGTH",
+                   help="for files whose travel is a strain (Strain (%%)): the specimen's initial height, with its "
+                        "unit (3.98mm; a granule between platens: its diameter); the travel is strain x height")
     p.add_argument("--time-column", metavar="NAME",
                    help="the time column (name or 1-based number), for a file with several; with "
                         "--crosshead-speed the travel is made from it")
@@ -139,6 +142,19 @@ def _check_outputs_are_not_inputs(args: argparse.Namespace, curves) -> None:
                               f"the measurement: give another file.")
 
 
+def _height(text: str | None) -> float | None:
+    """``--specimen-height`` in m (None when not given); one line for a height without its unit."""
+    if text is None:
+        return None
+    from ..core.errors import ConfigError
+    from ..experiment.readers import length_m
+
+    try:
+        return length_m(text)
+    except ValueError as exc:
+        raise ConfigError(f"--specimen-height {exc}") from None
+
+
 def _speed(text: str | None) -> float | None:
     """``--crosshead-speed`` in m/s (None when not given); one line for a speed without its unit."""
     if text is None:
@@ -188,7 +204,8 @@ def run(args: argparse.Namespace) -> int:
                          force_unit=args.force_unit, specimen_column=args.specimen_column,
                          delimiter=args.delimiter, encoding=args.encoding,
                          crosshead_speed_m_per_s=_speed(args.crosshead_speed), time_unit=args.time_unit,
-                         decimal=args.decimal, time_column=args.time_column)
+                         decimal=args.decimal, time_column=args.time_column,
+                         specimen_height_m=_height(args.specimen_height))
     _check_outputs_are_not_inputs(args, curves)
     result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=contact,
                              outlier=None if args.outlier == "none" else args.outlier,

@@ -563,9 +563,12 @@ def _implausible(c: Curve, label: str, cp) -> list[str]:
             col = f" (column '{cols[role]}', read in {units.get(role)})" if cols.get(role) else ""
             bound = f"{limit * 1e3:g} mm" if role == "displacement" else f"{limit:g} N"
             speed = c.metadata.get("crosshead_speed_m_per_s") if role == "displacement" else None
+            height = c.metadata.get("specimen_height_m") if role == "displacement" else None
             fix = (f"give the file's unit with {flag} ([target.reader] {flag[2:].replace('-', '_')} in a study)"
                    if speed is None else f"the travel is the crosshead speed {speed * 1e3:g} mm/s x the time "
                    f"(column '{cols.get('time')}', read in {units.get('time')}): check both units")
+            if height is not None:
+                fix = f"the travel is the strain x the specimen height {height * 1e3:g} mm: check --specimen-height"
             out.append(f"{label}: the {what} {text}{col} is implausibly large for a granule (over {bound}); "
                        f"is the unit right? {fix}.")
     return out

@@ -563,7 +563,7 @@ def _with_series(config: StudyConfig, raw_target: dict[str, Any], owner: str) ->
 #: Keys of [target] reader: the options of :func:`bondcal.experiment.readers.read_curves`.
 READER_KEYS = ("layout", "displacement_column", "force_column", "displacement_unit", "force_unit",
                "specimen_column", "delimiter", "encoding", "crosshead_speed_m_per_s", "time_unit", "decimal",
-               "time_column")
+               "time_column", "specimen_height_m")
 
 
 def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader") -> None:
@@ -571,8 +571,8 @@ def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader
     for key, value in reader.items():
         if key not in READER_KEYS:
             raise unknown_key(key, READER_KEYS, f"{owner} [{where}]")
-        if key == "crosshead_speed_m_per_s":
-            check_number(value, f"{where}.{key}", owner, lo=0, unit="m/s")
+        if key in ("crosshead_speed_m_per_s", "specimen_height_m"):
+            check_number(value, f"{where}.{key}", owner, lo=0, unit="m/s" if key[0] == "c" else "m")
             continue
         if key == "decimal" and value not in (",", "."):
             raise ConfigError(f"The '{where}.decimal' parameter of {owner} must be \",\" or \".\". Got {value!r} "

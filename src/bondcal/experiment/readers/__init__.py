@@ -52,11 +52,15 @@ from .dispatch import LAYOUTS
 from .names import (
     FORCE_UNIT_NAMES,
     FORCE_UNITS,
+    LENGTH_FORMS,
     LENGTH_UNIT_NAMES,
     LENGTH_UNITS,
     SPEED_FORMS,
+    STRAIN_UNIT_NAMES,
+    STRAIN_UNITS,
     TIME_UNITS,
     _scale,
+    length_m,
     speed_m_per_s,
     split_name_unit,
 )
@@ -64,7 +68,7 @@ from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
            "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files",
-           "glob_matches", "hidden", "path_is", "speed_m_per_s", "SPEED_FORMS"]
+           "glob_matches", "hidden", "path_is", "speed_m_per_s", "SPEED_FORMS", "length_m", "LENGTH_FORMS"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
@@ -175,6 +179,20 @@ def _check_speed(speed, displacement_column) -> float | None:
     return float(speed)
 
 
+def _check_height(height, speed) -> float | None:
+    """A specimen height (m): a finite number in (0, 1] m, not given with a crosshead speed."""
+    if height is None:
+        return None
+    ok = isinstance(height, (int, float)) and not isinstance(height, bool) and 0 < height <= 1
+    if not ok:
+        raise ConfigError(f"The 'specimen_height_m' option of the curve reader must be a height in (0, 1] m "
+                          f"(--specimen-height {LENGTH_FORMS}). Got {height!r} instead.")
+    if speed is not None:
+        raise ConfigError(f"The specimen height ({height:g} m) makes the travel from a strain column, and a "
+                          f"crosshead speed ({speed:g} m/s) makes it from the time: give one of them.")
+    return float(height)
+
+
 def _check_decimal(decimal) -> str | None:
     if decimal is None or decimal in (",", "."):
         return decimal
@@ -188,12 +206,12 @@ def _check_time_unit(unit) -> str | None:
                       f"Got {unit!r} instead.")
 
 
-def _check_unit(unit, table: dict[str, float], what: str, known: str) -> str | None:
+def _check_unit(unit, table: dict[str, float], what: str, known: str, hint: str = "") -> str | None:
     if unit is None or (isinstance(unit, str) and _scale(unit, table) is not None):
         return unit
     role = what.split("_")[0]
     raise ConfigError(f"unknown {role} unit '{unit}' given as the curve reader's {what} (--{role}-unit); "
-                      f"known: {known}.")
+                      f"known: {known}{hint}.")
 
 
 def _check_encoding(encoding) -> str | None:
@@ -213,10 +231,11 @@ def _check_encoding(encoding) -> str | None:
 
 def check_reader_options(*, layout: str = "auto", displacement_unit=None, force_unit=None, delimiter=None,
                          encoding=None, crosshead_speed_m_per_s=None, displacement_column=None, time_unit=None,
-                         decimal=None, **_columns) -> None:
+                         decimal=None, specimen_height_m=None, **_columns) -> None:
     """Refuse a reader option that no file could make right (an unknown layout, unit, encoding,
-    delimiter, decimal mark or speed), without reading a file: what :func:`read_curves` checks
-    first, and what a study checks when its config is loaded.
+    delimiter, decimal mark, speed or height), without reading a file: what :func:`read_curves`
+    checks first, and what a study checks when its config is loaded. With a specimen height the
+    displacement unit is a strain's (%).
 
     Raises
     ------
@@ -231,7 +250,14 @@ def check_reader_options(*, layout: str = "auto", displacement_unit=None, force_
     _check_time_unit(time_unit)
     _check_decimal(decimal)
     _check_encoding(encoding)
-    _check_unit(displacement_unit, LENGTH_UNITS, "displacement_unit", LENGTH_UNIT_NAMES)
+    _check_height(specimen_height_m, crosshead_speed_m_per_s)
+    if specimen_height_m is not None:
+        _check_unit(displacement_unit, STRAIN_UNITS, "displacement_unit", STRAIN_UNIT_NAMES,
+                    " (a strain: the specimen height is given)")
+    else:
+        _check_unit(displacement_unit, LENGTH_UNITS, "displacement_unit", LENGTH_UNIT_NAMES,
+                    "; a strain (%) needs the specimen height (--specimen-height)"
+                    if _scale(str(displacement_unit), STRAIN_UNITS) else "")
     _check_unit(force_unit, FORCE_UNITS, "force_unit", FORCE_UNIT_NAMES)
 
 
@@ -240,7 +266,8 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
                 force_unit: str | None = None, specimen_column: str | int | None = None,
                 delimiter: str | None = None, encoding: str | None = None,
                 crosshead_speed_m_per_s: float | None = None, time_unit: str | None = None,
-                decimal: str | None = None, time_column: str | int | None = None) -> list[Curve]:
+                decimal: str | None = None, time_column: str | int | None = None,
+                specimen_height_m: float | None = None) -> list[Curve]:
     """Read load-displacement curves from tester export files.
 
     Parameters
@@ -277,6 +304,9 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     time_column : str or int, optional
         The time column (name or 1-based number), for a file with several (``Time``, ``Test
         time``); with ``crosshead_speed_m_per_s`` the travel is made from it.
+    specimen_height_m : float, optional
+        The specimen's initial height (m; a granule between platens: its diameter), for a file
+        whose travel is a strain column (``Strain (%)``): the travel is the strain times it.
 
     Returns
     -------
@@ -293,13 +323,15 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     """
     check_reader_options(layout=layout, displacement_unit=displacement_unit, force_unit=force_unit,
                          delimiter=delimiter, encoding=encoding, crosshead_speed_m_per_s=crosshead_speed_m_per_s,
-                         displacement_column=displacement_column, time_unit=time_unit, decimal=decimal)
+                         displacement_column=displacement_column, time_unit=time_unit, decimal=decimal,
+                         specimen_height_m=specimen_height_m)
     opts = _Options(layout, *(None if v is None else str(v) for v in (
         displacement_column, force_column, displacement_unit, force_unit, specimen_column)),
         delimiter=_check_delimiter(delimiter), encoding=encoding,
         crosshead_speed_m_per_s=_check_speed(crosshead_speed_m_per_s, displacement_column),
         time_unit=_check_time_unit(time_unit), decimal=_check_decimal(decimal),
-        time_column=None if time_column is None else str(time_column))
+        time_column=None if time_column is None else str(time_column),
+        specimen_height_m=_check_height(specimen_height_m, crosshead_speed_m_per_s))
     files = _expand(paths)
     if not files:
         raise InputFileError("no curve files given.")

@@ -33,6 +33,11 @@ FORCE_UNITS = {"n": 1.0, "dan": 10.0, "kn": 1e3, "cn": 1e-2, "mn": 1e-3, "lbf": 
                "g": 9.80665e-3}
 #: The force units as messages list them.
 FORCE_UNIT_NAMES = "N, daN, kN, cN, mN, lbf (lb), kgf (kg, kp), gf (g), ozf, kip"
+#: Strain units to a fraction of the specimen's initial height (engineering strain: the travel
+#: over that height), for a file whose only travel channel is a strain (``Strain (%)``).
+STRAIN_UNITS = {"%": 1e-2, "mm/mm": 1.0, "m/m": 1.0}
+#: The strain units as messages list them.
+STRAIN_UNIT_NAMES = "%, mm/mm, m/m"
 #: Time units to seconds.
 TIME_UNITS = {"s": 1.0, "sec": 1.0, "secs": 1.0, "ms": 1e-3, "min": 60.0, "h": 3600.0, "秒": 1.0}
 _OTHER_UNITS = {"%", "-", "1", "mpa", "pa", "kpa", "n/mm2", "n/mm²", "mm/mm", "mm/s", "mm/min",
@@ -58,6 +63,8 @@ _DISPLACEMENT_WORDS = [
     ("strain", 2), ("dehnung", 2), ("elongation", 2), ("längenänderung", 2), ("ひずみ", 2),
     ("stauchung", 2), ("compression", 2),  # a travel in mm, a strain in %
 ]
+#: The names of a strain channel (a travel over the specimen's height when its unit is %).
+_STRAIN_WORDS = [(w, 0) for w, r in _DISPLACEMENT_WORDS if r == 2]
 _FORCE_WORDS = [
     ("force", 0), ("load", 0), ("standard force", 0), ("kraft", 0), ("試験力", 0), ("荷重", 0),
     ("力", 1), ("force bottom", 1),  # bondcal simulate --curve: the top platen's force is the load
@@ -185,6 +192,35 @@ def _length_or_unknown(c: _Column) -> bool:
     return _scale(c.unit, LENGTH_UNITS) is not None
 
 
+
+
+_LENGTH = re.compile(r"^\s*(?P<value>[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|[-+]?(inf|nan))\s*"
+                     r"(?P<unit>[^\W\d_]+)\s*$", re.IGNORECASE)
+
+#: How a specimen height is written on the command line (``--specimen-height``).
+LENGTH_FORMS = "3.98mm, 0.00398m or 0.157in"
+
+
+def length_m(text: str) -> float:
+    """The length ``text`` (a number and a length unit: ``3.98mm``, ``3.98 mm``, ``0.00398m``) in
+    metres, finite and > 0; a number without its unit is refused.
+
+    Raises
+    ------
+    ValueError
+        The text is not such a length, or names an unknown unit (one line saying which).
+    """
+    m = _LENGTH.match(str(text))
+    if m is None:
+        raise ValueError(f"{text!r} is not a length with its unit; write it as {LENGTH_FORMS}.")
+    scale = _scale(m.group("unit"), LENGTH_UNITS)
+    if scale is None:
+        raise ValueError(f"{text!r}: unknown unit '{m.group('unit')}' (known: {LENGTH_UNIT_NAMES}); write it as "
+                         f"{LENGTH_FORMS}.")
+    v = float(m.group("value")) * scale
+    if not 0 < v < math.inf:
+        raise ValueError(f"{text!r} is {v:g} m: a specimen height must be finite and > 0.")
+    return v
 
 
 _SPEED = re.compile(r"^\s*(?P<value>[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|[-+]?(inf|nan))\s*"

@@ -26,12 +26,15 @@ from .names import (
     _NOT_DISPLACEMENT,
     _NOT_FORCE,
     _SPECIMEN_WORDS,
+    _STRAIN_WORDS,
     _TIME_WORDS,
     FORCE_UNIT_NAMES,
     FORCE_UNITS,
     LENGTH_UNIT_NAMES,
     LENGTH_UNITS,
     SPEED_FORMS,
+    STRAIN_UNIT_NAMES,
+    STRAIN_UNITS,
     TIME_UNITS,
     _Column,
     _fold,
@@ -60,6 +63,7 @@ class _Options:
     time_unit: str | None = None
     decimal: str | None = None                    # the decimal mark, when the file cannot show it
     time_column: str | None = None
+    specimen_height_m: float | None = None        # travel = strain x height, from a strain column
 
 
 def _positional(selector: str | None) -> int | None:
@@ -351,7 +355,12 @@ def _column_error(path, row_no, role, cols, flag, selector=None):
                               f"{hint} Columns: {listed}.")
     hint = ""
     time = _select(cols, None, _TIME_WORDS) if role == "displacement" else []
-    if time:
+    strain = _strain_columns(cols, None) if role == "displacement" else []
+    if strain:
+        hint = (f"; the file has a strain column {strain[0].index + 1} ('{row_cell_text(strain[0])}'): give the "
+                f"specimen's initial height with --specimen-height (a granule between platens: its diameter, "
+                f"e.g. 3.98mm; [target.reader] specimen_height_m in a study) and the travel is strain x height")
+    elif time:
         hint = (f"; the file has a time column {time[0].index + 1} ('{row_cell_text(time[0])}'): if the tester "
                 f"recorded time only, give the crosshead speed with --crosshead-speed ({SPEED_FORMS}; "
                 f"[target.reader] crosshead_speed_m_per_s in a study) and the travel is speed x time")
@@ -457,6 +466,8 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
         force_cols = _select(cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)
     if opts.crosshead_speed_m_per_s is not None and force_cols:
         disp_cols = _time_as_travel(cols, disp_cols, force_cols, path, row_no, opts.time_column)
+    elif opts.specimen_height_m is not None and force_cols and opts.displacement_column is None:
+        disp_cols = _strain_as_travel(cols, disp_cols, force_cols, path, row_no, opts.displacement_unit)
     if not disp_cols:
         raise _column_error(path, row_no, "displacement", cols, "--displacement-column",
                             opts.displacement_column)
@@ -502,6 +513,30 @@ def _time_columns(cols, used, selector, path, row_no) -> list[_Column]:
                              f"('{row_cell_text(hits[0])}'), which is read as the force or the displacement; name "
                              f"the time column.")
     return hits[:1]
+
+
+def _strain_columns(cols, unit) -> list[_Column]:
+    """The columns named as a strain whose unit (``unit``, else their own) is a strain's."""
+    return _select(cols, None, _STRAIN_WORDS,
+                   check_unit=lambda c: _scale(unit or c.unit, STRAIN_UNITS) is not None)
+
+
+def _strain_as_travel(cols, disp_cols, force_cols, path, row_no, unit) -> list[_Column]:
+    """The strain columns that give the travel with a specimen height: refused when the file has
+    a displacement column in a length (the travel is recorded) or no strain column."""
+    strain = _strain_columns([c for c in cols if c not in force_cols], unit)
+    travel = [c for c in disp_cols if c not in strain]
+    if travel:
+        c = travel[0]
+        raise InputFileError(f"{path}, row {row_no}: the file has a displacement column {c.index + 1} "
+                             f"('{row_cell_text(c)}'), and --specimen-height would replace its recorded travel by "
+                             f"strain x height: leave the height out.")
+    if not strain:
+        listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols[:20])
+        raise InputFileError(f"{path}, row {row_no}: no strain column in {STRAIN_UNIT_NAMES} found (columns: "
+                             f"{listed}); --specimen-height makes the travel from a strain (or name it with "
+                             f"--displacement-column).")
+    return strain
 
 
 def _time_as_travel(cols, disp_cols, force_cols, path, row_no, selector=None) -> list[_Column]:
@@ -666,11 +701,16 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     def convert(c, role):
         return block.floats(c, idx, role, path)
 
-    speed = opts.crosshead_speed_m_per_s
+    speed, height = opts.crosshead_speed_m_per_s, opts.specimen_height_m
     if speed is not None:  # the travel from the time column dc
         dunit = opts.time_unit or dc.unit
         dscale = _scale(dunit, TIME_UNITS)
         checks = [("time", dunit, dscale, dc, "--time-unit", ", ".join(TIME_UNITS))]
+    elif height is not None:  # the travel from the strain column dc
+        dunit = opts.displacement_unit or dc.unit
+        strain = _scale(dunit, STRAIN_UNITS)
+        dscale = None if strain is None else strain * height
+        checks = [("strain", dunit, dscale, dc, "--displacement-unit", STRAIN_UNIT_NAMES)]
     else:
         dunit = opts.displacement_unit or dc.unit
         dscale = _scale(dunit, LENGTH_UNITS)
@@ -694,7 +734,8 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
         t = _in_si(convert(dc, "time"), dscale, dc, dunit, "time", rows_no, path)
         x = _in_si(t, speed, dc, f"s x {speed:g} m/s", "time", rows_no, path)  # travel since the record's start, below
     else:
-        x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
+        role = "strain" if height is not None else "displacement"
+        x = _in_si(convert(dc, role), dscale, dc, dunit, role, rows_no, path)
     f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     if tc is not None and _scale(tc.unit or "s", TIME_UNITS) is not None:
         try:
@@ -707,6 +748,8 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     if speed is not None:
         base.update(columns={"displacement": None, "force": fc.name, "time": dc.name},
                     units={"displacement": "m", "force": funit, "time": dunit}, crosshead_speed_m_per_s=speed)
+    if height is not None:
+        base.update(specimen_height_m=height)
     del base["source"]
     stacked = base.pop("stacked", None)
     if spec_col is None and stacked:

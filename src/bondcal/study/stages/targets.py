@@ -228,6 +228,7 @@ _STUDY_KEYS = {f"--{k.replace('_', '-')}": f"[target.reader] {k}"
                for k in ("layout", "displacement_column", "force_column", "displacement_unit", "force_unit",
                          "specimen_column", "delimiter", "encoding", "time_unit", "decimal", "time_column")}
 _STUDY_KEYS.update({"--crosshead-speed": "[target.reader] crosshead_speed_m_per_s (m/s)",
+                    "--specimen-height": "[target.reader] specimen_height_m (m)",
                     "--drop-fraction": "[target] drop_fraction", "--contact-threshold": "[target] contact_threshold_N",
                     "--noise-floor": "[target] noise_floor_N", "--noise-factor": "[target] noise_factor",
                     "--sustain-samples": "[target] sustain_samples", "--tare": "[target] tare = true",
