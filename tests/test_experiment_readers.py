@@ -550,6 +550,21 @@ def test_a_file_given_twice_is_refused(tmp_path):
     assert len(read_curves([tmp_path, tmp_path / "sub"])) == 3
 
 
+def test_a_hard_link_to_a_file_given_is_the_same_file(tmp_path):
+    """A hard link (``ln run_1.csv copy.csv``, or a backup tool's) has its own real path: a folder
+    holding both counted the curve twice, silently (n = 3 from 2 tests)."""
+    import os
+
+    for k in (1, 2):
+        (tmp_path / f"run_{k}.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,0.1\n")
+    os.link(tmp_path / "run_1.csv", tmp_path / "also_1.csv")
+    with pytest.raises(InputFileError, match=r"run_1\.csv: given as '.*also_1\.csv' and '.*run_1\.csv' "
+                                             r"\(hard links to one file\); each repeat must count once"):
+        read_curves(tmp_path)
+    (tmp_path / "also_1.csv").unlink()
+    assert len(read_curves(tmp_path)) == 2
+
+
 @settings(max_examples=15, deadline=None)
 @given(n=st.integers(120, 400), seed=st.integers(0, 2**16))
 def test_decimal_commas_only_in_the_middle_of_a_column(tmp_path_factory, n, seed):

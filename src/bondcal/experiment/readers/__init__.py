@@ -141,14 +141,27 @@ def _expand(paths) -> list[Path]:
     return out
 
 
+def _file_identity(p: Path):
+    """What makes two paths one file: its device and inode (a symbolic or a hard link to it, or
+    the same path written twice), else its real path where it cannot be looked at."""
+    try:
+        st = os.stat(p)
+    except OSError:  # missing, or a link loop: the reader says what it is
+        return Path(os.path.realpath(p))
+    return st.st_dev, st.st_ino
+
+
 def _check_each_once(files: list[Path]) -> None:
-    """Refuse a file given twice (``tests/*.csv tests/Specimen_1.csv``, or two globs that
-    overlap): its curve would count twice in the mean and narrow the confidence interval."""
-    seen: dict[Path, Path] = {}
+    """Refuse a file given twice (``tests/*.csv tests/Specimen_1.csv``, two globs that overlap,
+    a symbolic or hard link to a file also given): its curve would count twice in the mean and
+    narrow the confidence interval."""
+    seen: dict[object, Path] = {}
     for p in files:
-        key = Path(os.path.realpath(p))
+        key = _file_identity(p)
         if key in seen:
             twice = f"as '{seen[key]}' and '{p}'" if str(seen[key]) != str(p) else "twice"
+            if isinstance(key, tuple) and os.path.realpath(seen[key]) != os.path.realpath(p):
+                twice += " (hard links to one file)"
             raise InputFileError(f"{p}: given {twice}; each repeat must count once, so give each "
                                  f"file once.")
         seen[key] = p
