@@ -683,6 +683,38 @@ def test_a_byte_order_mark_on_what_is_no_utf16_is_one_line(tmp_path, tail):
         read_curves(p)
 
 
+@pytest.mark.parametrize("encoding", ["utf-32", "utf-32-le", "utf-32-be", "utf-16", "utf-16-le", "utf-16-be"])
+def test_utf32_and_utf16_with_and_without_a_byte_order_mark(tmp_path, encoding):
+    """UTF-32 with its byte-order mark (``ff fe 00 00``, which starts like UTF-16's) was decoded as
+    UTF-16 and read as 'no numeric data rows'; without one, as Windows-1252 with NULs."""
+    text = "Extension (µm),Load (N)\n" + "".join(f"{k},{k * (30 - k) / 10}\n" for k in range(31))
+    p = tmp_path / "u.csv"
+    p.write_bytes(text.encode(encoding))
+    (c,) = read_curves(p)
+    assert c.metadata["encoding"].startswith(encoding[:6])
+    np.testing.assert_allclose(c.displacement_m, np.arange(31) * 1e-6)
+    np.testing.assert_allclose(c.force_N, [k * (30 - k) / 10 for k in range(31)])
+
+
+@pytest.mark.parametrize("where", ["head", "row", "block", "tail"])
+def test_nul_bytes_in_a_text_export_are_one_line_naming_the_row(tmp_path, where):
+    """A block of zero bytes (what a crash or an interrupted copy leaves) was written into the
+    error line as 4 kB of NULs, read as an empty cell, or skipped at the top and the end."""
+    lines = ["Extension (mm),Load (N)"] + [f"{k / 100},{k * (60 - k) / 10}" for k in range(61)]
+    zeros = "\x00" * 4096
+    at = {"head": 0, "row": 20, "block": 20, "tail": len(lines)}[where]
+    if where == "row":
+        lines[at] = lines[at][:3] + zeros + lines[at][3:]
+    else:
+        lines.insert(at, zeros)
+    p = tmp_path / "z.csv"
+    p.write_bytes(("\n".join(lines) + "\n").encode())
+    with pytest.raises(InputFileError) as exc:
+        read_curves(p)
+    msg = str(exc.value)
+    assert "\x00" not in msg and f"z.csv, row {at + 1}: 4096 NUL bytes" in msg and "--encoding" in msg
+
+
 def test_stacked_blocks_read_in_linear_time(tmp_path):
     """Joining each continued block (a header repeated on every row) to the one before copied
     the samples every time: 200,000 one-row blocks took 20 s of CPU (500,000 a minute), now 2-3."""

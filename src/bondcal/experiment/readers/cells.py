@@ -66,9 +66,41 @@ def _utf16(data: bytes) -> str | None:
     return None
 
 
+def _utf32(data: bytes) -> str | None:
+    """``"utf-32"`` for text with a UTF-32 byte-order mark (whose first two bytes are UTF-16's),
+    ``"utf-32-le"``/``"-be"`` for UTF-32 without one (the two high bytes of every character are
+    zero: no character of a tester export is beyond U+FFFF), else None."""
+    if data[:4] in (b"\xff\xfe\x00\x00", b"\x00\x00\xfe\xff"):
+        return "utf-32"
+    head = data[: 4096 - 4096 % 4] if len(data) >= 4096 else data[: len(data) - len(data) % 4]
+    if len(head) < 8 or len(data) % 4:
+        return None
+    lanes = [head[k::4] for k in range(4)]
+    zero = [lane.count(0) == len(lane) for lane in lanes]
+    if zero[2] and zero[3] and lanes[0].count(0) < len(lanes[0]) // 2:
+        return "utf-32-le"
+    if zero[0] and zero[1] and lanes[3].count(0) < len(lanes[3]) // 2:
+        return "utf-32-be"
+    return None
+
+
+def check_no_nul(lines: list[str], path, encoding: str) -> None:
+    """Refuse text that holds NUL characters, naming the first row with one: a damaged file (a
+    crash or an interrupted copy leaves blocks of zero bytes) or text in another encoding. Such
+    a cell was refused with its NULs written into the message (4 kB of them), or a row of them
+    read as an empty cell; a block of them at the top or the end was skipped as a header row."""
+    k = next((k for k, ln in enumerate(lines) if "\x00" in ln), None)
+    if k is None:
+        return
+    n = sum(ln.count("\x00") for ln in lines)
+    raise InputFileError(f"{path}, row {k + 1}: {n} NUL byte{'s' * (n > 1)} (zeros) in the text, read as {encoding}: a damaged "
+                         f"file (a crash or an interrupted copy leaves blocks of zeros; export it again), or text in "
+                         f"another encoding (give it with --encoding).")
+
+
 def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str, str]:
-    """Decode bytes: the given encoding, else UTF-16 (by its BOM, or by its NUL bytes without
-    one), UTF-8, Shift-JIS (when the text is Japanese), Windows-1252."""
+    """Decode bytes: the given encoding, else UTF-32 or UTF-16 (by its BOM, or by its NUL bytes
+    without one), UTF-8, Shift-JIS (when the text is Japanese), Windows-1252."""
     if encoding:
         try:
             return data.decode(encoding), encoding
@@ -80,13 +112,14 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
         except (UnicodeError, ValueError) as exc:  # codecs such as punycode raise their own kinds
             raise InputFileError(f"cannot be decoded as {encoding} ({exc}); give the right encoding "
                                  f"with --encoding.") from None
-    utf16 = _utf16(data)
+    utf32 = _utf32(data)
+    utf16 = utf32 or _utf16(data)
     if utf16:  # "Unicode" text exports (testXpert, Excel, Notepad)
         try:
             return data.decode(utf16), utf16
         except UnicodeDecodeError as exc:
-            raise InputFileError(f"looks like UTF-16 text but cannot be decoded as it at byte {exc.start} "
-                                 f"({exc.reason}); give the right encoding with --encoding.") from None
+            raise InputFileError(f"looks like {utf16[:6].upper()} text but cannot be decoded as it at byte "
+                                 f"{exc.start} ({exc.reason}); give the right encoding with --encoding.") from None
     candidates = ["utf-8-sig"] + ([default] if default else []) + ["cp932", "cp1252", "latin-1"]
     for enc in candidates:
         try:

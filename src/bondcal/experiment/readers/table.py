@@ -18,7 +18,16 @@ from ...core.crushing import orientation
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import RowError, _data_like, _decode, _excel_sheets, _is_number, _sniff_delimiter, _split_lines
+from .cells import (
+    RowError,
+    _data_like,
+    _decode,
+    _excel_sheets,
+    _is_number,
+    _sniff_delimiter,
+    _split_lines,
+    check_no_nul,
+)
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
@@ -95,6 +104,7 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
     if delim == "\\t":
         delim = "\t"
     lines = text.splitlines()
+    check_no_nul(lines, path, enc)
     if delim is None:
         delim = _sniff_delimiter(lines)
     meta.update(encoding=enc, delimiter=delim or "whitespace")
