@@ -715,6 +715,19 @@ def test_nul_bytes_in_a_text_export_are_one_line_naming_the_row(tmp_path, where)
     assert "\x00" not in msg and f"z.csv, row {at + 1}: 4096 NUL bytes" in msg and "--encoding" in msg
 
 
+def test_one_very_wide_line_is_not_handed_to_pandas(tmp_path):
+    """A names row and one line of 300,000 cells (1.2 MB): pandas built a frame of 300,000
+    columns, 15 s of CPU (a million cells: 90 s and 4.4 GB; a 100 MB line would not fit in
+    memory). It is split in Python and refused as values beyond the named columns."""
+    import time
+
+    p = _write(tmp_path, "Extension (mm),Load (N)\n" + ",".join(["0.1"] * 300_000) + "\n", "wide.csv")
+    t0 = time.process_time()
+    with pytest.raises(InputFileError, match=r"wide\.csv, row 2: values beyond the 2 columns"):
+        read_curves(p)
+    assert time.process_time() - t0 < 5.0
+
+
 def test_stacked_blocks_read_in_linear_time(tmp_path):
     """Joining each continued block (a header repeated on every row) to the one before copied
     the samples every time: 200,000 one-row blocks took 20 s of CPU (500,000 a minute), now 2-3."""

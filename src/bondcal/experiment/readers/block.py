@@ -11,8 +11,15 @@ from .cells import _split_lines, _to_float, decimal_mark
 from .names import _Column
 
 
+#: Columns above which the numeric block is not handed to pandas: it builds an object per column
+#: (one line of a million cells, 4 MB, took 15 s and 1.2 GB there, and 90 s and 4.4 GB in all).
+#: No export is that wide (Trapezium's side-by-side specimens take three columns each).
+_MAX_FRAME_COLUMNS = 10_000
+
+
 def _padding_blows_up(lines: list[str], delimiter: str | None) -> bool:
-    """True when a table of ``lines`` padded to its widest row would be far larger than its cells.
+    """True when a table of ``lines`` padded to its widest row would be far larger than its cells,
+    or wider than :data:`_MAX_FRAME_COLUMNS`.
 
     pandas' C reader pads every row to the widest one: one line of a million delimiters among a
     few thousand short rows is a 1 MB file that becomes billions of cells (tens of GB). The
@@ -22,7 +29,8 @@ def _padding_blows_up(lines: list[str], delimiter: str | None) -> bool:
         widths = [len(ln.split()) for ln in lines]
     else:
         widths = [ln.count(delimiter) + 1 for ln in lines]
-    return max(widths, default=0) * len(widths) > 2 * sum(widths) + 10_000
+    widest = max(widths, default=0)
+    return widest > _MAX_FRAME_COLUMNS or widest * len(widths) > 2 * sum(widths) + 10_000
 
 
 _NUMBERISH = re.compile(r"[-+]?[\d.,]*\d[\d.,]*(?:[eE][-+]?\d+)?")
