@@ -75,6 +75,25 @@ def test_millimetres_under_a_metre_header_are_warned_of(tmp_path, curve, capsys)
     assert "warning" not in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("scale", [1.0, 1e-297, 1e-307])  # metres under a mm header; a subnormal travel
+def test_a_crushing_displacement_under_a_micrometre_is_warned_of(tmp_path, curve, capsys, scale):
+    """Metres written under a ``mm`` header gave 0.45 um, and a travel of 1e-310 m 4e-314 m,
+    silently: no granule crushes within a micrometre of travel."""
+    from bondcal.cli import main
+
+    p = _write(tmp_path / "s.csv", "Displacement (mm),Force (N)", curve.displacement_m * scale, curve.force_N,
+               fmt="{:.17g}")
+    assert main(["target", str(p), "--json"]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "s.csv" in err and "implausibly small" in err and "--displacement-unit" in err
+    said = float(re.search(r"crushing displacement ([-\d.e+]+) mm", err).group(1))
+    # the file holds scale x the generator's travel in m; read as mm, that number is the mm said
+    assert said == pytest.approx(curve.crushing_displacement_m * scale, rel=0.02)
+    if scale == 1.0:  # the file is in metres: said so, no warning
+        assert main(["target", str(p), "--displacement-unit", "m"]) == 0
+        assert "warning" not in capsys.readouterr().err
+
+
 def test_newtons_under_a_kilonewton_header_are_warned_of(tmp_path, curve, capsys):
     from bondcal.cli import main
 

@@ -34,6 +34,9 @@ _FLOAT_COLUMNS = ("crushing_displacement_m", "crushing_load_N", "noise_floor_N",
 #: A curve's crushing displacement above this (m) is more likely a unit the file gets wrong (values in
 #: mm under an ``m`` header: 443 mm) than a granule's; ``compute_targets`` warns (docs/targets.md).
 PLAUSIBLE_DISPLACEMENT_M = 50e-3
+#: A curve's crushing displacement below this (m) is more likely a unit the file gets wrong (values in
+#: m under an ``mm`` header: 0.45 um) than a granule's; ``compute_targets`` warns.
+PLAUSIBLE_MIN_DISPLACEMENT_M = 1e-6
 #: A curve's crushing load above this (N) is more likely a unit the file gets wrong (newtons under a
 #: ``kN`` header: 58 kN) than a granule's (fertilizer granules 10-150 N, iron-ore pellets a few kN).
 PLAUSIBLE_LOAD_N = 1e4
@@ -550,18 +553,22 @@ def _started_in_contact(c: Curve, label: str, cp, detector: dict) -> list[str]:
 
 
 def _implausible(c: Curve, label: str, cp) -> list[str]:
-    """A line for a crushing displacement over :data:`PLAUSIBLE_DISPLACEMENT_M` or a load over
-    :data:`PLAUSIBLE_LOAD_N`, naming the column and unit the file gave."""
+    """A line for a crushing displacement over :data:`PLAUSIBLE_DISPLACEMENT_M` or under
+    :data:`PLAUSIBLE_MIN_DISPLACEMENT_M`, or a load over :data:`PLAUSIBLE_LOAD_N`, naming the column
+    and unit the file gave."""
     cols, units = c.metadata.get("columns") or {}, c.metadata.get("units") or {}
     out = []
-    for role, value, limit, text, flag in (
-            ("displacement", cp.displacement_m, PLAUSIBLE_DISPLACEMENT_M,
+    small = cp.displacement_m < PLAUSIBLE_MIN_DISPLACEMENT_M
+    for role, off, size, text, flag in (
+            ("displacement", small or cp.displacement_m > PLAUSIBLE_DISPLACEMENT_M,
+             f"small for a granule (under {PLAUSIBLE_MIN_DISPLACEMENT_M * 1e6:g} um)" if small else
+             f"large for a granule (over {PLAUSIBLE_DISPLACEMENT_M * 1e3:g} mm)",
              f"{cp.displacement_m * 1e3:.4g} mm", "--displacement-unit"),
-            ("force", cp.load_N, PLAUSIBLE_LOAD_N, f"{cp.load_N:.4g} N", "--force-unit")):
-        if value > limit:
+            ("force", cp.load_N > PLAUSIBLE_LOAD_N, f"large for a granule (over {PLAUSIBLE_LOAD_N:g} N)",
+             f"{cp.load_N:.4g} N", "--force-unit")):
+        if off:
             what = "crushing displacement" if role == "displacement" else "crushing load"
             col = f" (column '{cols[role]}', read in {units.get(role)})" if cols.get(role) else ""
-            bound = f"{limit * 1e3:g} mm" if role == "displacement" else f"{limit:g} N"
             speed = c.metadata.get("crosshead_speed_m_per_s") if role == "displacement" else None
             height = c.metadata.get("specimen_height_m") if role == "displacement" else None
             fix = (f"give the file's unit with {flag} ([target.reader] {flag[2:].replace('-', '_')} in a study)"
@@ -569,6 +576,5 @@ def _implausible(c: Curve, label: str, cp) -> list[str]:
                    f"(column '{cols.get('time')}', read in {units.get('time')}): check both units")
             if height is not None:
                 fix = f"the travel is the strain x the specimen height {height * 1e3:g} mm: check --specimen-height"
-            out.append(f"{label}: the {what} {text}{col} is implausibly large for a granule (over {bound}); "
-                       f"is the unit right? {fix}.")
+            out.append(f"{label}: the {what} {text}{col} is implausibly {size}; is the unit right? {fix}.")
     return out
