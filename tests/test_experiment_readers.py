@@ -185,6 +185,49 @@ def test_a_workbook_is_read_without_padding_it_to_its_declared_size(tmp_path, mo
         read_curves(tmp_path / "far.xlsx")
 
 
+def _with_part(src, dst, name, data, content_type=None):
+    """The workbook ``src`` written to ``dst`` with the part ``name`` added (``content_type``: its
+    [Content_Types].xml override, so that openpyxl reads it)."""
+    import zipfile
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            part = zin.read(info.filename)
+            if info.filename == "[Content_Types].xml" and content_type:
+                part = part.replace(b"</Types>", f'<Override PartName="/{name}" ContentType="{content_type}"/>'
+                                    f"</Types>".encode())
+            zout.writestr(info.filename, part)
+        zout.writestr(name, data)
+    return dst
+
+
+def test_a_workbook_that_unpacks_beyond_the_limit_is_refused_before_it_is_parsed(tmp_path, monkeypatch):
+    """A 1.5 MB workbook whose shared strings unpack to 1.5 GB took 3 GB of memory and 16 s in
+    openpyxl (which parses them whole) before failing; 15 MB of them would take 30 GB. The sizes
+    the zip declares are checked first (here against a limit of 100 kB)."""
+    import openpyxl
+
+    book = openpyxl.Workbook()
+    ws = book.active
+    ws.append(["Extension (mm)", "Load (N)"])
+    for k in range(40):
+        ws.append([k * 0.01, float(k)])
+    book.save(tmp_path / "ok.xlsx")
+    monkeypatch.setenv("BONDCAL_MAX_DATA_BYTES", "100000")
+    assert len(read_curves(tmp_path / "ok.xlsx")) == 1
+    sst = (b'<sst xmlns="http://schemas.openxmlformats.org/spreadsheetml/2006/main" count="1" uniqueCount="1">'
+           b"<si><t>" + b"a" * 200_000 + b"</t></si></sst>")
+    kind = "application/vnd.openxmlformats-officedocument.spreadsheetml.sharedStrings+xml"
+    bomb = _with_part(tmp_path / "ok.xlsx", tmp_path / "bomb.xlsx", "xl/sharedStrings.xml", sst, kind)
+    assert bomb.stat().st_size < 20_000  # the file is small; its part is not
+    with pytest.raises(InputFileError, match=r"bomb\.xlsx: its part xl/sharedStrings\.xml unpacks to 200\d+ "
+                                             r"bytes, more than 100000;.*BONDCAL_MAX_DATA_BYTES"):
+        read_curves(bomb)
+    sheets = _with_part(tmp_path / "ok.xlsx", tmp_path / "sheets.xlsx", "xl/worksheets/extra.xml", b" " * 900_000)
+    with pytest.raises(InputFileError, match=r"sheets\.xlsx: it unpacks to 9\d+ bytes, more than 800000 \(8 x"):
+        read_curves(sheets)
+
+
 def test_one_very_wide_row_costs_its_cells_not_rows_times_its_width(tmp_path):
     """A 1 MB file: 3000 rows, the first with 200,000 empty cells after its two numbers. Padded
     to a rectangle (pandas' C reader) that is 6e8 cells, gigabytes; read, it is a few MB."""

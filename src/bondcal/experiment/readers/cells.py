@@ -234,7 +234,7 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     Raises
     ------
     InputFileError
-        Not a workbook, or more cells than the limit.
+        Not a workbook, more cells than the limit, or more unpacked bytes (:func:`_check_unpacked`).
     """
     import io
 
@@ -246,6 +246,7 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     if raw[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":  # OLE2: Excel 97-2003 (openpyxl: "not a zip file")
         raise InputFileError(f"{path}: an Excel 97-2003 workbook (.xls), which is not read: save it as "
                              f".xlsx or CSV.")
+    _check_unpacked(path, raw, limits().max_data_bytes)
     try:
         book = openpyxl.load_workbook(io.BytesIO(raw), read_only=True, data_only=True)
     except Exception as exc:  # zipfile, XML and openpyxl raise many kinds for a damaged workbook
@@ -286,6 +287,38 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     finally:
         book.close()
     return sheets
+
+
+#: Unpacked bytes a workbook may hold per byte a text export may (``max_data_bytes``): its XML takes
+#: about 4 bytes per byte of the same table as CSV (measured: 7.2 MB of sheet for 1.75 MB of CSV).
+_XML_PER_TEXT_BYTE = 8
+
+
+def _check_unpacked(path, raw: bytes, max_bytes: float) -> None:
+    """Refuse a workbook whose parts unpack to more than ``_XML_PER_TEXT_BYTE x max_bytes`` in all,
+    or a part other than a sheet (shared strings, styles: parsed whole) to more than ``max_bytes``,
+    by the sizes its zip directory declares (which bound what unpacking gives), before openpyxl
+    reads it: a 1.5 MB workbook with 1.5 GB of shared strings took 3 GB of memory and 16 s.
+    A file that is no zip is left to openpyxl to refuse."""
+    import io
+    import zipfile
+
+    from ...limits import Limits, count_text
+
+    try:
+        parts = zipfile.ZipFile(io.BytesIO(raw)).infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
+        return
+    whole = _XML_PER_TEXT_BYTE * max_bytes
+    big = next((i for i in parts if not i.filename.startswith("xl/worksheets/") and i.file_size > max_bytes), None)
+    total = sum(i.file_size for i in parts)
+    if big is not None or total > whole:
+        what = (f"its part {big.filename} unpacks to {count_text(big.file_size)} bytes, more than "
+                f"{count_text(max_bytes)}" if big is not None else
+                f"it unpacks to {count_text(total)} bytes, more than {count_text(whole)} ({_XML_PER_TEXT_BYTE} x the "
+                f"limit, what the XML of a text export of that size takes)")
+        raise InputFileError(f"{path}: {what}; not a curve export, or raise the limit "
+                             f"({Limits.variable('max_data_bytes')}).")
 
 
 def _check_given_mark(cells, given: str, path, rows_no, col: _Column, role: str) -> None:
