@@ -10,7 +10,6 @@ import numpy as np
 from .cells import _split_lines, _to_float, decimal_mark
 from .names import _Column
 
-
 #: Columns above which the numeric block is not handed to pandas: it builds an object per column
 #: (one line of a million cells, 4 MB, took 15 s and 1.2 GB there, and 90 s and 4.4 GB in all).
 #: No export is that wide (Trapezium's side-by-side specimens take three columns each).
