@@ -140,6 +140,24 @@ def test_an_output_that_is_an_input_is_refused_and_the_input_kept(flag, tmp_path
     assert run.read_text() == src
 
 
+@pytest.mark.parametrize("link", ["hard", "symbolic"])
+def test_an_output_that_is_a_link_to_an_input_is_refused_and_the_input_kept(link, tmp_path, capsys):
+    """``--csv out.csv`` with out.csv a hard link to a curve file (its own real path) wrote the
+    table over the measurement."""
+    import os
+
+    src = (EXAMPLE / "Specimen_RawData_1.csv").read_text()
+    run = tmp_path / "tests" / "run.csv"
+    run.parent.mkdir()
+    run.write_text(src)
+    out = tmp_path / "out.csv"
+    os.link(run, out) if link == "hard" else out.symlink_to(run)
+    assert main(["target", str(run.parent), "--csv", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--csv {out} is one of the curve files read" in err and err.count("\n") == 1
+    assert run.read_text() == src
+
+
 def test_a_file_name_with_a_line_break_keeps_the_error_on_one_line(tmp_path, capsys):
     (tmp_path / "a\nb.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,x\n")
     assert main(["target", str(tmp_path / "*.csv")]) == 2

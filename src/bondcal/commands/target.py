@@ -128,16 +128,16 @@ def _rich_features(result):
 
 
 def _check_outputs_are_not_inputs(args: argparse.Namespace, curves) -> None:
-    """Refuse ``--csv`` or ``--plot`` naming one of the curve files read: writing it would replace
-    the measurement (``bondcal target run.csv --csv run.csv``)."""
-    import os
-
+    """Refuse ``--csv`` or ``--plot`` naming one of the curve files read, by a link too (symbolic,
+    or hard: a path of its own): writing it would replace the measurement (``bondcal target
+    run.csv --csv run.csv``)."""
     from ..core.errors import ConfigError
+    from ..experiment.readers import file_identity
 
-    read = {os.path.realpath(c.source) for c in curves}
+    read = {file_identity(c.source) for c in curves}
     for flag in ("csv", "plot"):
         out = getattr(args, flag)
-        if out and os.path.realpath(out) in read:
+        if out and file_identity(out) in read:
             raise ConfigError(f"--{flag} {out} is one of the curve files read; writing it would replace "
                               f"the measurement: give another file.")
 

@@ -68,7 +68,8 @@ from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
            "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files",
-           "glob_matches", "hidden", "path_is", "speed_m_per_s", "SPEED_FORMS", "length_m", "LENGTH_FORMS"]
+           "glob_matches", "hidden", "path_is", "speed_m_per_s", "SPEED_FORMS", "length_m", "LENGTH_FORMS",
+           "file_identity"]
 
 #: File name endings that :func:`read_curves` picks up inside a folder.
 CURVE_SUFFIXES = (".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm")
@@ -141,7 +142,7 @@ def _expand(paths) -> list[Path]:
     return out
 
 
-def _file_identity(p: Path):
+def file_identity(p: Path):
     """What makes two paths one file: its device and inode (a symbolic or a hard link to it, or
     the same path written twice), else its real path where it cannot be looked at."""
     try:
@@ -157,7 +158,7 @@ def _check_each_once(files: list[Path]) -> None:
     narrow the confidence interval."""
     seen: dict[object, Path] = {}
     for p in files:
-        key = _file_identity(p)
+        key = file_identity(p)
         if key in seen:
             twice = f"as '{seen[key]}' and '{p}'" if str(seen[key]) != str(p) else "twice"
             if isinstance(key, tuple) and os.path.realpath(seen[key]) != os.path.realpath(p):
