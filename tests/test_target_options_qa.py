@@ -26,6 +26,24 @@ def test_an_offset_above_the_loading_level_still_counts_travel_from_first_contac
         assert cp.load_N == pytest.approx(c.crushing_load_N + offset, abs=1e-9)  # not tared: in the load
 
 
+def test_an_offset_on_a_record_with_a_short_approach_counts_from_first_contact():
+    """The baseline took the median of at least 10 samples in the first third before the loading,
+    so a record with fewer than about 30 samples of approach under an offset counted its travel
+    from the record's start (10-70 um long on 21 of these 200 random curves). A record
+    that starts above the loading level may now take 5; one that starts at 0 N is not affected
+    (its start is below the loading level: the same path as before)."""
+    moved = []  # the offset moves the point by more than 10 um (a curve's own miss is not the offset's)
+    for seed in range(200):
+        c = curvegen.random_tester_curve(np.random.default_rng(seed))
+        offset = (2.0, 5.0, 10.0)[seed % 3]
+        cp, cp0 = detect_crushing(c.displacement_m, c.force_N + offset), detect_crushing(c.displacement_m, c.force_N)
+        assert cp.found and cp0.found
+        if abs(cp.displacement_m - c.crushing_displacement_m) > max(10e-6, abs(cp0.displacement_m
+                                                                             - c.crushing_displacement_m) + 5e-6):
+            moved.append(seed)
+    assert len(moved) <= 4, moved  # measured: 3 (approaches of 6-17 samples); before, 21
+
+
 def test_a_noise_free_offset_plateau_counts_from_its_first_contact():
     x = np.arange(1000) * 1e-6                             # 1 um a sample
     rise = np.clip(x - 200e-6, 0, None)                    # contact at sample 200

@@ -344,8 +344,9 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
     loaded = loading(rise)
     base = _pre_median(g, loaded, thr, sigma)
     if base is None and loaded.size and loaded[0] < 30 and g.size >= 5:
-        again = loading(float(np.median(g[:5])) + rise)
-        base = _pre_median(g, again, thr, sigma)
+        start = float(np.median(g[:5]))
+        again = loading(start + rise)
+        base = _pre_median(g, again, thr, sigma, _SHORT_PRE if start >= rise else _MIN_PRE)
         k = 2 * (int(again[0]) // 3) if again.size else 0
         if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
             base = None
@@ -359,13 +360,20 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
 _FLAT_DRIFT = 0.4
 
 
-def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float) -> float | None:
+#: Samples the baseline's median takes at least: 10, or 5 on a record that starts at or above the
+#: loading level (an offset larger than it, checked flat by :func:`_baseline`), whose approach may be
+#: short (10 um at 1 um a sample: its travel counted from the record's start, 11-12 um long).
+_MIN_PRE, _SHORT_PRE = 10, 5
+
+
+def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, least: int = _MIN_PRE) -> float | None:
     """The median of the first third of the samples before ``loaded[0]`` (no toe yet) when there
-    are at least 10 of them and it lies clearly away from zero (an untared load cell), else None."""
+    are at least ``least`` of them and it lies clearly away from zero (an untared load cell), else
+    None."""
     if not loaded.size:
         return None
     pre = g[: loaded[0] // 3]
-    if pre.size < 10:
+    if pre.size < least:
         return None
     med = float(np.median(pre))
     return med if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)) else None
