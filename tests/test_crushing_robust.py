@@ -124,6 +124,34 @@ def test_spikes_and_dropouts_do_not_move_the_crushing_point():
     assert detect_crushing(c.displacement_m, f).peak_index == base.peak_index
 
 
+@pytest.mark.parametrize("depth", [70.0, 1e3, 1e300, 1.7e308])  # N, beyond the 58 N peak
+@pytest.mark.parametrize("negate", [False, True])
+@pytest.mark.parametrize("width", [1, 2])
+def test_a_glitch_beyond_the_peak_does_not_turn_the_curve_over(tmp_path, depth, negate, width):
+    """A dropout of one or two samples deeper than the peak is on the negative side (-70 N on a
+    58 N curve): the sign rule (``-min > max``) negated the whole curve, which was then refused
+    as never reaching the contact threshold; written compression negative, a spike did the same.
+    Near the float range it also printed numpy's overflow warning."""
+    import warnings
+
+    c = cg.tester_curve(np.random.default_rng(9), noise_N=0.2)
+    base = detect_crushing(c.displacement_m, c.force_N)
+    f = c.force_N.copy()
+    k = c.peak_index // 2
+    assert depth > c.force_N[c.peak_index]
+    f[k: k + width] = -depth
+    x, f = (-c.displacement_m, -f) if negate else (c.displacement_m, f)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cp = detect_crushing(x, f)
+    assert cp.found and cp.peak_index == base.peak_index and cp.load_N == base.load_N
+    assert cp.displacement_m == pytest.approx(base.displacement_m, abs=3e-6)
+    p = tmp_path / "g.csv"  # the reader's rule is the detector's
+    p.write_text("Extension (mm),Load (N)\n" + "".join(f"{a * 1e3!r},{b!r}\n" for a, b in zip(x.tolist(), f.tolist())))
+    (r,) = read_curves(p)
+    assert r.metadata["sign_flipped"] == (["force", "displacement"] if negate else [])
+
+
 def test_a_flat_tail_and_a_record_starting_at_a_preload_are_handled():
     c = cg.tester_curve(np.random.default_rng(10), flat_tail=300)
     assert np.all(np.diff(c.displacement_m[-300:]) == 0)

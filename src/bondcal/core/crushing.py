@@ -137,17 +137,25 @@ def noise_floor(force_N) -> float:
     if f.size < 5:
         return 0.0
     a, b, c = f[:-2], f[1:-1], f[2:]
-    d2 = (c - b) - (b - a)
+    with np.errstate(over="ignore"):  # a spike near the float range: an infinite d2, which the median ignores
+        d2 = (c - b) - (b - a)
     d2 = d2[~((a == b) & (b == c))]
     if d2.size < 3:
         return 0.0
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
+#: The force's sign is judged on its third largest and third smallest samples (on a curve of at least
+#: 10): a dropout or spike of one or two samples beyond the peak (a load-cell glitch of -70 N on a
+#: 58 N curve) negated the whole curve, which was then refused as never reaching first contact.
+_SIGN_SAMPLES = 3
+
+
 def orientation(displacement, force) -> tuple[bool, bool]:
     """Whether to negate the travel and the force for compression positive and travel increasing.
 
-    The force is negated when ``-min > max``. The travel is negated when, at the peak of the
+    The force is negated when ``-min > max``, ``min`` and ``max`` taken without the two samples
+    at each extreme (:data:`_SIGN_SAMPLES`) on a curve of at least 10. The travel is negated when, at the peak of the
     compressive force, it lies below its start: the direction it moved while the granule was
     loaded. (Its furthest point decides only when it has not moved by the peak: a return stroke
     after the test may go further back than the test went forward, beyond the start.)
@@ -166,7 +174,8 @@ def orientation(displacement, force) -> tuple[bool, bool]:
     """
     x = np.asarray(displacement, dtype=float)
     f = np.asarray(force, dtype=float)
-    flip_f = bool(f.size) and bool(-f.min() > f.max())
+    k = _SIGN_SAMPLES - 1 if f.size >= 10 else 0
+    flip_f = bool(f.size) and bool(-np.partition(f, k)[k] > np.partition(f, f.size - 1 - k)[f.size - 1 - k])
     flip_x = False
     if x.size > 1:
         moved = x[int(np.argmax(-f if flip_f else f))] - x[0]
