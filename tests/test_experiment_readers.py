@@ -771,6 +771,20 @@ def test_one_very_wide_line_is_not_handed_to_pandas(tmp_path):
     assert time.process_time() - t0 < 5.0
 
 
+def test_an_overlong_cell_of_a_whitespace_file_is_one_line_as_in_a_delimited_one(tmp_path):
+    """A comma file refuses a cell beyond the csv module's limit (131,072 characters); a file split
+    at whitespace took one as a name and matched it against every keyword (5 MB: 6 s, 64 MB
+    about 80 s)."""
+    import time
+
+    rows = "\n".join(f"{k / 100}  {k * (60 - k) / 10}" for k in range(61))
+    p = _write(tmp_path, " ".join(["word"] * 60_000) + "\nExtension (mm)  Load (N)\n" + rows + "\n", "t.txt")
+    t0 = time.process_time()
+    with pytest.raises(InputFileError, match=r"t\.txt, row 1: a cell of more than 131072 characters"):
+        read_curves(p)
+    assert time.process_time() - t0 < 2.0
+
+
 def test_stacked_blocks_read_in_linear_time(tmp_path):
     """Joining each continued block (a header repeated on every row) to the one before copied
     the samples every time: 200,000 one-row blocks took 20 s of CPU (500,000 a minute), now 2-3."""

@@ -204,8 +204,14 @@ def _split_lines(lines: list[str], delimiter: str | None, first_row: int = 0) ->
     """Cells of each line (one row per line, so row numbers are line numbers; ``lines[0]`` is
     the file's 0-based row ``first_row``)."""
     if delimiter is None:  # whitespace: names such as "Axial Force" need two spaces between
-        return [ln.split() if _data_like(ln.split()) else re.split(r"\s{2,}|\t", ln.strip())
+        rows = [ln.split() if _data_like(ln.split()) else re.split(r"\s{2,}|\t", ln.strip())
                 for ln in lines]
+        limit = csv.field_size_limit()  # the csv module's, as for a delimited file: 5 MB of one name took 6 s
+        for k, (ln, row) in enumerate(zip(lines, rows)):
+            if len(ln) > limit and max(map(len, row), default=0) > limit:
+                raise CellTooLong(f"row {first_row + k + 1}: a cell of more than {limit} characters; no cell of "
+                                  f"a curve export is that long.")
+        return rows
     out = []
     for k, ln in enumerate(lines):
         try:
