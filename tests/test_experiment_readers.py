@@ -185,6 +185,49 @@ def test_a_workbook_is_read_without_padding_it_to_its_declared_size(tmp_path, mo
         read_curves(tmp_path / "far.xlsx")
 
 
+def _with_part(src, dst, name, data, content_type=None):
+    """The workbook ``src`` written to ``dst`` with the part ``name`` added (``content_type``: its
+    [Content_Types].xml override, so that openpyxl reads it)."""
+    import zipfile
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            part = zin.read(info.filename)
+            if info.filename == "[Content_Types].xml" and content_type:
+                part = part.replace(b"</Types>", f'<Override PartName="/{name}" ContentType="{content_type}"/>'
+                                    f"</Types>".encode())
+            zout.writestr(info.filename, part)
+        zout.writestr(name, data)
+    return dst
+
+
+def test_a_workbook_that_unpacks_beyond_the_limit_is_refused_before_it_is_parsed(tmp_path, monkeypatch):
+    """A 1.5 MB workbook whose shared strings unpack to 1.5 GB took 3 GB of memory and 16 s in
+    openpyxl (which parses them whole) before failing; 15 MB of them would take 30 GB. The sizes
+    the zip declares are checked first (here against a limit of 100 kB)."""
+    import openpyxl
+
+    book = openpyxl.Workbook()
+    ws = book.active
+    ws.append(["Extension (mm)", "Load (N)"])
+    for k in range(40):
+        ws.append([k * 0.01, float(k)])
+    book.save(tmp_path / "ok.xlsx")
+    monkeypatch.setenv("BONDCAL_MAX_DATA_BYTES", "100000")
+    assert len(read_curves(tmp_path / "ok.xlsx")) == 1
+    sst = (b'<sst xmlns="http://schemas.openxmlformats.org/spreadsheetml/2006/main" count="1" uniqueCount="1">'
+           b"<si><t>" + b"a" * 200_000 + b"</t></si></sst>")
+    kind = "application/vnd.openxmlformats-officedocument.spreadsheetml.sharedStrings+xml"
+    bomb = _with_part(tmp_path / "ok.xlsx", tmp_path / "bomb.xlsx", "xl/sharedStrings.xml", sst, kind)
+    assert bomb.stat().st_size < 20_000  # the file is small; its part is not
+    with pytest.raises(InputFileError, match=r"bomb\.xlsx: its part xl/sharedStrings\.xml unpacks to 200\d+ "
+                                             r"bytes, more than 100000;.*BONDCAL_MAX_DATA_BYTES"):
+        read_curves(bomb)
+    sheets = _with_part(tmp_path / "ok.xlsx", tmp_path / "sheets.xlsx", "xl/worksheets/extra.xml", b" " * 900_000)
+    with pytest.raises(InputFileError, match=r"sheets\.xlsx: it unpacks to 9\d+ bytes, more than 800000 \(8 x"):
+        read_curves(sheets)
+
+
 def test_one_very_wide_row_costs_its_cells_not_rows_times_its_width(tmp_path):
     """A 1 MB file: 3000 rows, the first with 200,000 empty cells after its two numbers. Padded
     to a rectangle (pandas' C reader) that is 6e8 cells, gigabytes; read, it is a few MB."""
@@ -550,6 +593,21 @@ def test_a_file_given_twice_is_refused(tmp_path):
     assert len(read_curves([tmp_path, tmp_path / "sub"])) == 3
 
 
+def test_a_hard_link_to_a_file_given_is_the_same_file(tmp_path):
+    """A hard link (``ln run_1.csv copy.csv``, or a backup tool's) has its own real path: a folder
+    holding both counted the curve twice, silently (n = 3 from 2 tests)."""
+    import os
+
+    for k in (1, 2):
+        (tmp_path / f"run_{k}.csv").write_text("Extension (mm),Load (N)\n0,0\n0.1,1\n0.2,0.1\n")
+    os.link(tmp_path / "run_1.csv", tmp_path / "also_1.csv")
+    with pytest.raises(InputFileError, match=r"run_1\.csv: given as '.*also_1\.csv' and '.*run_1\.csv' "
+                                             r"\(hard links to one file\); each repeat must count once"):
+        read_curves(tmp_path)
+    (tmp_path / "also_1.csv").unlink()
+    assert len(read_curves(tmp_path)) == 2
+
+
 @settings(max_examples=15, deadline=None)
 @given(n=st.integers(120, 400), seed=st.integers(0, 2**16))
 def test_decimal_commas_only_in_the_middle_of_a_column(tmp_path_factory, n, seed):
@@ -666,6 +724,65 @@ def test_a_byte_order_mark_on_what_is_no_utf16_is_one_line(tmp_path, tail):
     with pytest.raises(InputFileError, match=r"bad\.csv: looks like UTF-16 text but cannot be decoded as it "
                                              r"at byte \d+ \(.*--encoding"):
         read_curves(p)
+
+
+@pytest.mark.parametrize("encoding", ["utf-32", "utf-32-le", "utf-32-be", "utf-16", "utf-16-le", "utf-16-be"])
+def test_utf32_and_utf16_with_and_without_a_byte_order_mark(tmp_path, encoding):
+    """UTF-32 with its byte-order mark (``ff fe 00 00``, which starts like UTF-16's) was decoded as
+    UTF-16 and read as 'no numeric data rows'; without one, as Windows-1252 with NULs."""
+    text = "Extension (µm),Load (N)\n" + "".join(f"{k},{k * (30 - k) / 10}\n" for k in range(31))
+    p = tmp_path / "u.csv"
+    p.write_bytes(text.encode(encoding))
+    (c,) = read_curves(p)
+    assert c.metadata["encoding"].startswith(encoding[:6])
+    np.testing.assert_allclose(c.displacement_m, np.arange(31) * 1e-6)
+    np.testing.assert_allclose(c.force_N, [k * (30 - k) / 10 for k in range(31)])
+
+
+@pytest.mark.parametrize("where", ["head", "row", "block", "tail"])
+def test_nul_bytes_in_a_text_export_are_one_line_naming_the_row(tmp_path, where):
+    """A block of zero bytes (what a crash or an interrupted copy leaves) was written into the
+    error line as 4 kB of NULs, read as an empty cell, or skipped at the top and the end."""
+    lines = ["Extension (mm),Load (N)"] + [f"{k / 100},{k * (60 - k) / 10}" for k in range(61)]
+    zeros = "\x00" * 4096
+    at = {"head": 0, "row": 20, "block": 20, "tail": len(lines)}[where]
+    if where == "row":
+        lines[at] = lines[at][:3] + zeros + lines[at][3:]
+    else:
+        lines.insert(at, zeros)
+    p = tmp_path / "z.csv"
+    p.write_bytes(("\n".join(lines) + "\n").encode())
+    with pytest.raises(InputFileError) as exc:
+        read_curves(p)
+    msg = str(exc.value)
+    assert "\x00" not in msg and f"z.csv, row {at + 1}: 4096 NUL bytes" in msg and "--encoding" in msg
+
+
+def test_one_very_wide_line_is_not_handed_to_pandas(tmp_path):
+    """A names row and one line of 300,000 cells (1.2 MB): pandas built a frame of 300,000
+    columns, 15 s of CPU (a million cells: 90 s and 4.4 GB; a 100 MB line would not fit in
+    memory). It is split in Python and refused as values beyond the named columns."""
+    import time
+
+    p = _write(tmp_path, "Extension (mm),Load (N)\n" + ",".join(["0.1"] * 300_000) + "\n", "wide.csv")
+    t0 = time.process_time()
+    with pytest.raises(InputFileError, match=r"wide\.csv, row 2: values beyond the 2 columns"):
+        read_curves(p)
+    assert time.process_time() - t0 < 5.0
+
+
+def test_an_overlong_cell_of_a_whitespace_file_is_one_line_as_in_a_delimited_one(tmp_path):
+    """A comma file refuses a cell beyond the csv module's limit (131,072 characters); a file split
+    at whitespace took one as a name and matched it against every keyword (5 MB: 6 s, 64 MB
+    about 80 s)."""
+    import time
+
+    rows = "\n".join(f"{k / 100}  {k * (60 - k) / 10}" for k in range(61))
+    p = _write(tmp_path, " ".join(["word"] * 60_000) + "\nExtension (mm)  Load (N)\n" + rows + "\n", "t.txt")
+    t0 = time.process_time()
+    with pytest.raises(InputFileError, match=r"t\.txt, row 1: a cell of more than 131072 characters"):
+        read_curves(p)
+    assert time.process_time() - t0 < 2.0
 
 
 def test_stacked_blocks_read_in_linear_time(tmp_path):

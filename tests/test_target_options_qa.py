@@ -26,6 +26,24 @@ def test_an_offset_above_the_loading_level_still_counts_travel_from_first_contac
         assert cp.load_N == pytest.approx(c.crushing_load_N + offset, abs=1e-9)  # not tared: in the load
 
 
+def test_an_offset_on_a_record_with_a_short_approach_counts_from_first_contact():
+    """The baseline took the median of at least 10 samples in the first third before the loading,
+    so a record with fewer than about 30 samples of approach under an offset counted its travel
+    from the record's start (10-70 um long on 21 of these 200 random curves). A record
+    that starts above the loading level may now take 5; one that starts at 0 N is not affected
+    (its start is below the loading level: the same path as before)."""
+    moved = []  # the offset moves the point by more than 10 um (a curve's own miss is not the offset's)
+    for seed in range(200):
+        c = curvegen.random_tester_curve(np.random.default_rng(seed))
+        offset = (2.0, 5.0, 10.0)[seed % 3]
+        cp, cp0 = detect_crushing(c.displacement_m, c.force_N + offset), detect_crushing(c.displacement_m, c.force_N)
+        assert cp.found and cp0.found
+        if abs(cp.displacement_m - c.crushing_displacement_m) > max(10e-6, abs(cp0.displacement_m
+                                                                             - c.crushing_displacement_m) + 5e-6):
+            moved.append(seed)
+    assert len(moved) <= 4, moved  # measured: 3 (approaches of 6-17 samples); before, 21
+
+
 def test_a_noise_free_offset_plateau_counts_from_its_first_contact():
     x = np.arange(1000) * 1e-6                             # 1 um a sample
     rise = np.clip(x - 200e-6, 0, None)                    # contact at sample 200
@@ -141,6 +159,59 @@ def test_crosshead_speed_refuses_a_time_that_goes_back_and_a_file_with_travel(tm
     assert "give one of them" in capsys.readouterr().err
 
 
+def _two_clocks(path, c):
+    """``c`` with two time columns: the test's time, and a cycle time running twice as fast from 5 s."""
+    path.write_text("Time (s),Cycle time (s),Force (N)\n" + "".join(
+        f"{a:.6f},{5 + 2 * a:.6f},{b:.5f}\n" for a, b in zip(c.time_s, c.force_N)), encoding="utf-8")
+    return path
+
+
+def test_several_time_columns_are_named_as_times_and_time_column_picks_one(tmp_path, slow, capsys):
+    """Two time columns with --crosshead-speed: the line spoke of the displacement and offered
+    --displacement-column, which the speed refuses; --time-column picks the time."""
+    import json
+
+    from bondcal.cli import main
+
+    p = _two_clocks(tmp_path / "tt.csv", slow)
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "look like the time" in err and "--time-column" in err
+    assert "displacement" not in err
+    for pick, factor in (("1", 1.0), ("Time (s)", 1.0), ("cycle time", 2.0)):
+        assert main(["target", str(p), "--crosshead-speed", "0.05mm/s", "--time-column", pick, "--json"]) == 0
+        d = json.loads(capsys.readouterr().out)
+        # the cycle clock runs twice as fast: the travel from it is twice the recorded one
+        assert d["displacement_m"] == pytest.approx(factor * slow.crushing_displacement_m, abs=factor * 5e-6), pick
+        assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
+
+
+@pytest.mark.parametrize("pick, words", [("4", "--time-column 4 is no column"), ("Zeit", "no column named 'Zeit'"),
+                                          ("3", "column 3 ('Force (N)'), which is read as the force")])
+def test_a_time_column_that_is_not_there_is_one_line(tmp_path, slow, capsys, pick, words):
+    from bondcal.cli import main
+
+    p = _two_clocks(tmp_path / "tt.csv", slow)
+    assert main(["target", str(p), "--crosshead-speed", "0.05mm/s", "--time-column", pick]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err and "tt.csv" in err
+
+
+def test_time_column_in_a_study_is_checked_at_load(tmp_path):
+    from bondcal.core.errors import ConfigError
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    text = cfg.read_text()
+    cfg.write_text(text.replace("[target.reader]\n", "[target.reader]\ntime_column = 1\n"))
+    assert Study.from_toml(cfg).config["target"]["reader"]["time_column"] == 1
+    for bad in ("true", '""', "1.5"):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\ntime_column = {bad}\n"))
+        with pytest.raises(ConfigError, match="time_column"):
+            Study.from_toml(cfg)
+
+
 def test_crosshead_speed_in_a_study(tmp_path, slow, capsys):
     from bondcal.cli import main
     from bondcal.study import Study
@@ -157,6 +228,101 @@ def test_crosshead_speed_in_a_study(tmp_path, slow, capsys):
         err = capsys.readouterr().err.strip()
         assert "crosshead_speed_m_per_s" in err and err.count("\n") == 0, bad
     cfg.write_text(text.replace("[target.reader]\n", "[target.reader]\ncrosshead_speed_m_per_s = 5e-5\n"))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    got = Study.from_toml(cfg).results("targets")
+    assert list(got["crushing_displacement_m"]) == pytest.approx([slow.crushing_displacement_m] * 3, abs=5e-6)
+
+
+# --- a strain in %, no displacement: --specimen-height -------------------------------------------
+
+_H = 3.98e-3  # the paper's granule: between platens, its diameter is the specimen's height
+
+
+def _strain_only(path, c, header="Strain (%),Force (N)", height=_H, per=100.0):
+    """``c`` as a tester recording a strain (travel over ``height``, times ``per``) writes it."""
+    lines = [header] + [f"{x / height * per:.9f},{f:.5f}" for x, f in zip(c.displacement_m, c.force_N)]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_a_strain_only_file_is_refused_naming_the_height_option(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    p = _strain_only(tmp_path / "s.csv", slow)
+    assert main(["target", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "strain column 1 ('Strain (%)')" in err and "--specimen-height" in err
+    assert main(["target", str(p), "--displacement-unit", "%"]) == 2
+    assert "--specimen-height" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("height, header, per", [
+    ("3.98mm", "Strain (%),Force (N)", 100.0), ("0.00398 m", "Dehnung [mm/mm];Kraft [N]", 1.0),
+    (f"{_H / 0.0254!r}in", "Compression (%),Load (N)", 100.0),
+])
+def test_specimen_height_makes_the_travel_from_the_strain(tmp_path, slow, capsys, height, header, per):
+    import json
+
+    from bondcal.cli import main
+
+    p = _strain_only(tmp_path / "s.csv", slow, header.replace(";", ","), per=per)
+    assert main(["target", str(p), "--specimen-height", height, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    # the travel is strain x height: the generator's own travel, so its known point
+    assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
+    assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
+    q = tmp_path / "mm.csv"  # the same curve with its travel in mm: the same point
+    q.write_text("Extension (mm),Force (N)\n" + "".join(
+        f"{x * 1e3:.9f},{f:.5f}\n" for x, f in zip(slow.displacement_m, slow.force_N)))
+    assert main(["target", str(q), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["displacement_m"] == pytest.approx(d["displacement_m"], abs=1e-9)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--specimen-height", "3.98"], "with its unit"), (["--specimen-height", "0mm"], "> 0"),
+    (["--specimen-height", "2m"], "(0, 1] m"), (["--specimen-height", "nanmm"], "> 0"),
+    (["--specimen-height", "4mm", "--crosshead-speed", "0.05mm/s"], "give one of them"),
+    (["--specimen-height", "4mm", "--displacement-unit", "mm"], "known: %"),
+])
+def test_a_bad_specimen_height_is_one_line(tmp_path, slow, capsys, args, words):
+    from bondcal.cli import main
+
+    p = _strain_only(tmp_path / "s.csv", slow)
+    assert main(["target", str(p), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and words in err
+
+
+def test_specimen_height_refuses_a_file_with_a_recorded_travel(tmp_path, slow, capsys):
+    from bondcal.cli import main
+
+    q = tmp_path / "x.csv"
+    q.write_text("Extension (mm),Strain (%),Load (N)\n" + "".join(
+        f"{x * 1e3},{x / _H * 100},{f}\n" for x, f in zip(slow.displacement_m, slow.force_N)))
+    assert main(["target", str(q), "--specimen-height", "3.98mm"]) == 2
+    err = capsys.readouterr().err
+    assert "displacement column 1 ('Extension (mm)')" in err and "leave the height out" in err
+
+
+def test_specimen_height_in_a_study(tmp_path, slow, capsys):
+    from bondcal.cli import main
+    from bondcal.study import Study
+    from bondcal.study.template import write_study
+
+    cfg = write_study(tmp_path / "s", "quick")
+    tests = cfg.parent / "tests"
+    for k in range(3):
+        _strain_only(tests / f"s{k}.csv", slow)
+    text = cfg.read_text().replace('curves = ["tests/Specimen_RawData_*.csv"]', 'curves = ["tests/s*.csv"]')
+    for bad in ("0", "-4e-3", "nan", "2.0", '"3.98mm"'):
+        cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\nspecimen_height_m = {bad}\n"))
+        assert main(["status", str(cfg)]) == 2, bad  # refused when the config is loaded
+        err = capsys.readouterr().err.strip()
+        assert "specimen_height_m" in err and err.count("\n") == 0, bad
+    cfg.write_text(text)
+    assert main(["run", str(cfg), "--until", "targets"]) == 2
+    assert "[target.reader] specimen_height_m" in capsys.readouterr().err  # in the study's words
+    cfg.write_text(text.replace("[target.reader]\n", f"[target.reader]\nspecimen_height_m = {_H!r}\n"))
     assert main(["run", str(cfg), "--until", "targets"]) == 0
     got = Study.from_toml(cfg).results("targets")
     assert list(got["crushing_displacement_m"]) == pytest.approx([slow.crushing_displacement_m] * 3, abs=5e-6)

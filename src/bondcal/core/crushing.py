@@ -137,17 +137,25 @@ def noise_floor(force_N) -> float:
     if f.size < 5:
         return 0.0
     a, b, c = f[:-2], f[1:-1], f[2:]
-    d2 = (c - b) - (b - a)
+    with np.errstate(over="ignore"):  # a spike near the float range: an infinite d2, which the median ignores
+        d2 = (c - b) - (b - a)
     d2 = d2[~((a == b) & (b == c))]
     if d2.size < 3:
         return 0.0
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
+#: The force's sign is judged on its third largest and third smallest samples (on a curve of at least
+#: 10): a dropout or spike of one or two samples beyond the peak (a load-cell glitch of -70 N on a
+#: 58 N curve) negated the whole curve, which was then refused as never reaching first contact.
+_SIGN_SAMPLES = 3
+
+
 def orientation(displacement, force) -> tuple[bool, bool]:
     """Whether to negate the travel and the force for compression positive and travel increasing.
 
-    The force is negated when ``-min > max``. The travel is negated when, at the peak of the
+    The force is negated when ``-min > max``, ``min`` and ``max`` taken without the two samples
+    at each extreme (:data:`_SIGN_SAMPLES`) on a curve of at least 10. The travel is negated when, at the peak of the
     compressive force, it lies below its start: the direction it moved while the granule was
     loaded. (Its furthest point decides only when it has not moved by the peak: a return stroke
     after the test may go further back than the test went forward, beyond the start.)
@@ -166,7 +174,8 @@ def orientation(displacement, force) -> tuple[bool, bool]:
     """
     x = np.asarray(displacement, dtype=float)
     f = np.asarray(force, dtype=float)
-    flip_f = bool(f.size) and bool(-f.min() > f.max())
+    k = _SIGN_SAMPLES - 1 if f.size >= 10 else 0
+    flip_f = bool(f.size) and bool(-np.partition(f, k)[k] > np.partition(f, f.size - 1 - k)[f.size - 1 - k])
     flip_x = False
     if x.size > 1:
         moved = x[int(np.argmax(-f if flip_f else f))] - x[0]
@@ -344,8 +353,9 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
     loaded = loading(rise)
     base = _pre_median(g, loaded, thr, sigma)
     if base is None and loaded.size and loaded[0] < 30 and g.size >= 5:
-        again = loading(float(np.median(g[:5])) + rise)
-        base = _pre_median(g, again, thr, sigma)
+        start = float(np.median(g[:5]))
+        again = loading(start + rise)
+        base = _pre_median(g, again, thr, sigma, _SHORT_PRE if start >= rise else _MIN_PRE)
         k = 2 * (int(again[0]) // 3) if again.size else 0
         if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
             base = None
@@ -359,13 +369,20 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
 _FLAT_DRIFT = 0.4
 
 
-def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float) -> float | None:
+#: Samples the baseline's median takes at least: 10, or 5 on a record that starts at or above the
+#: loading level (an offset larger than it, checked flat by :func:`_baseline`), whose approach may be
+#: short (10 um at 1 um a sample: its travel counted from the record's start, 11-12 um long).
+_MIN_PRE, _SHORT_PRE = 10, 5
+
+
+def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, least: int = _MIN_PRE) -> float | None:
     """The median of the first third of the samples before ``loaded[0]`` (no toe yet) when there
-    are at least 10 of them and it lies clearly away from zero (an untared load cell), else None."""
+    are at least ``least`` of them and it lies clearly away from zero (an untared load cell), else
+    None."""
     if not loaded.size:
         return None
     pre = g[: loaded[0] // 3]
-    if pre.size < 10:
+    if pre.size < least:
         return None
     med = float(np.median(pre))
     return med if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)) else None

@@ -66,9 +66,41 @@ def _utf16(data: bytes) -> str | None:
     return None
 
 
+def _utf32(data: bytes) -> str | None:
+    """``"utf-32"`` for text with a UTF-32 byte-order mark (whose first two bytes are UTF-16's),
+    ``"utf-32-le"``/``"-be"`` for UTF-32 without one (the two high bytes of every character are
+    zero: no character of a tester export is beyond U+FFFF), else None."""
+    if data[:4] in (b"\xff\xfe\x00\x00", b"\x00\x00\xfe\xff"):
+        return "utf-32"
+    head = data[: 4096 - 4096 % 4] if len(data) >= 4096 else data[: len(data) - len(data) % 4]
+    if len(head) < 8 or len(data) % 4:
+        return None
+    lanes = [head[k::4] for k in range(4)]
+    zero = [lane.count(0) == len(lane) for lane in lanes]
+    if zero[2] and zero[3] and lanes[0].count(0) < len(lanes[0]) // 2:
+        return "utf-32-le"
+    if zero[0] and zero[1] and lanes[3].count(0) < len(lanes[3]) // 2:
+        return "utf-32-be"
+    return None
+
+
+def check_no_nul(lines: list[str], path, encoding: str) -> None:
+    """Refuse text that holds NUL characters, naming the first row with one: a damaged file (a
+    crash or an interrupted copy leaves blocks of zero bytes) or text in another encoding. Such
+    a cell was refused with its NULs written into the message (4 kB of them), or a row of them
+    read as an empty cell; a block of them at the top or the end was skipped as a header row."""
+    k = next((k for k, ln in enumerate(lines) if "\x00" in ln), None)
+    if k is None:
+        return
+    n = sum(ln.count("\x00") for ln in lines)
+    raise InputFileError(f"{path}, row {k + 1}: {n} NUL byte{'s' * (n > 1)} (zeros) in the text, read as {encoding}: a damaged "
+                         f"file (a crash or an interrupted copy leaves blocks of zeros; export it again), or text in "
+                         f"another encoding (give it with --encoding).")
+
+
 def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str, str]:
-    """Decode bytes: the given encoding, else UTF-16 (by its BOM, or by its NUL bytes without
-    one), UTF-8, Shift-JIS (when the text is Japanese), Windows-1252."""
+    """Decode bytes: the given encoding, else UTF-32 or UTF-16 (by its BOM, or by its NUL bytes
+    without one), UTF-8, Shift-JIS (when the text is Japanese), Windows-1252."""
     if encoding:
         try:
             return data.decode(encoding), encoding
@@ -80,13 +112,14 @@ def _decode(data: bytes, encoding: str | None, default: str | None) -> tuple[str
         except (UnicodeError, ValueError) as exc:  # codecs such as punycode raise their own kinds
             raise InputFileError(f"cannot be decoded as {encoding} ({exc}); give the right encoding "
                                  f"with --encoding.") from None
-    utf16 = _utf16(data)
+    utf32 = _utf32(data)
+    utf16 = utf32 or _utf16(data)
     if utf16:  # "Unicode" text exports (testXpert, Excel, Notepad)
         try:
             return data.decode(utf16), utf16
         except UnicodeDecodeError as exc:
-            raise InputFileError(f"looks like UTF-16 text but cannot be decoded as it at byte {exc.start} "
-                                 f"({exc.reason}); give the right encoding with --encoding.") from None
+            raise InputFileError(f"looks like {utf16[:6].upper()} text but cannot be decoded as it at byte "
+                                 f"{exc.start} ({exc.reason}); give the right encoding with --encoding.") from None
     candidates = ["utf-8-sig"] + ([default] if default else []) + ["cp932", "cp1252", "latin-1"]
     for enc in candidates:
         try:
@@ -171,8 +204,14 @@ def _split_lines(lines: list[str], delimiter: str | None, first_row: int = 0) ->
     """Cells of each line (one row per line, so row numbers are line numbers; ``lines[0]`` is
     the file's 0-based row ``first_row``)."""
     if delimiter is None:  # whitespace: names such as "Axial Force" need two spaces between
-        return [ln.split() if _data_like(ln.split()) else re.split(r"\s{2,}|\t", ln.strip())
+        rows = [ln.split() if _data_like(ln.split()) else re.split(r"\s{2,}|\t", ln.strip())
                 for ln in lines]
+        limit = csv.field_size_limit()  # the csv module's, as for a delimited file: 5 MB of one name took 6 s
+        for k, (ln, row) in enumerate(zip(lines, rows)):
+            if len(ln) > limit and max(map(len, row), default=0) > limit:
+                raise CellTooLong(f"row {first_row + k + 1}: a cell of more than {limit} characters; no cell of "
+                                  f"a curve export is that long.")
+        return rows
     out = []
     for k, ln in enumerate(lines):
         try:
@@ -201,7 +240,7 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     Raises
     ------
     InputFileError
-        Not a workbook, or more cells than the limit.
+        Not a workbook, more cells than the limit, or more unpacked bytes (:func:`_check_unpacked`).
     """
     import io
 
@@ -213,6 +252,7 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     if raw[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":  # OLE2: Excel 97-2003 (openpyxl: "not a zip file")
         raise InputFileError(f"{path}: an Excel 97-2003 workbook (.xls), which is not read: save it as "
                              f".xlsx or CSV.")
+    _check_unpacked(path, raw, limits().max_data_bytes)
     try:
         book = openpyxl.load_workbook(io.BytesIO(raw), read_only=True, data_only=True)
     except Exception as exc:  # zipfile, XML and openpyxl raise many kinds for a damaged workbook
@@ -253,6 +293,38 @@ def _excel_sheets(path: Path, raw: bytes) -> list[tuple[str, list[list[str]]]]:
     finally:
         book.close()
     return sheets
+
+
+#: Unpacked bytes a workbook may hold per byte a text export may (``max_data_bytes``): its XML takes
+#: about 4 bytes per byte of the same table as CSV (measured: 7.2 MB of sheet for 1.75 MB of CSV).
+_XML_PER_TEXT_BYTE = 8
+
+
+def _check_unpacked(path, raw: bytes, max_bytes: float) -> None:
+    """Refuse a workbook whose parts unpack to more than ``_XML_PER_TEXT_BYTE x max_bytes`` in all,
+    or a part other than a sheet (shared strings, styles: parsed whole) to more than ``max_bytes``,
+    by the sizes its zip directory declares (which bound what unpacking gives), before openpyxl
+    reads it: a 1.5 MB workbook with 1.5 GB of shared strings took 3 GB of memory and 16 s.
+    A file that is no zip is left to openpyxl to refuse."""
+    import io
+    import zipfile
+
+    from ...limits import Limits, count_text
+
+    try:
+        parts = zipfile.ZipFile(io.BytesIO(raw)).infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
+        return
+    whole = _XML_PER_TEXT_BYTE * max_bytes
+    big = next((i for i in parts if not i.filename.startswith("xl/worksheets/") and i.file_size > max_bytes), None)
+    total = sum(i.file_size for i in parts)
+    if big is not None or total > whole:
+        what = (f"its part {big.filename} unpacks to {count_text(big.file_size)} bytes, more than "
+                f"{count_text(max_bytes)}" if big is not None else
+                f"it unpacks to {count_text(total)} bytes, more than {count_text(whole)} ({_XML_PER_TEXT_BYTE} x the "
+                f"limit, what the XML of a text export of that size takes)")
+        raise InputFileError(f"{path}: {what}; not a curve export, or raise the limit "
+                             f"({Limits.variable('max_data_bytes')}).")
 
 
 def _check_given_mark(cells, given: str, path, rows_no, col: _Column, role: str) -> None:

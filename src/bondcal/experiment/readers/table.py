@@ -18,7 +18,16 @@ from ...core.crushing import orientation
 from ...core.errors import InputFileError, suggest
 from . import dispatch
 from .block import _DataBlock
-from .cells import RowError, _data_like, _decode, _excel_sheets, _is_number, _sniff_delimiter, _split_lines
+from .cells import (
+    RowError,
+    _data_like,
+    _decode,
+    _excel_sheets,
+    _is_number,
+    _sniff_delimiter,
+    _split_lines,
+    check_no_nul,
+)
 from .curve import Curve
 from .names import (
     _DISPLACEMENT_WORDS,
@@ -26,12 +35,15 @@ from .names import (
     _NOT_DISPLACEMENT,
     _NOT_FORCE,
     _SPECIMEN_WORDS,
+    _STRAIN_WORDS,
     _TIME_WORDS,
     FORCE_UNIT_NAMES,
     FORCE_UNITS,
     LENGTH_UNIT_NAMES,
     LENGTH_UNITS,
     SPEED_FORMS,
+    STRAIN_UNIT_NAMES,
+    STRAIN_UNITS,
     TIME_UNITS,
     _Column,
     _fold,
@@ -59,6 +71,8 @@ class _Options:
     crosshead_speed_m_per_s: float | None = None  # travel = speed x (time - time at start)
     time_unit: str | None = None
     decimal: str | None = None                    # the decimal mark, when the file cannot show it
+    time_column: str | None = None
+    specimen_height_m: float | None = None        # travel = strain x height, from a strain column
 
 
 def _positional(selector: str | None) -> int | None:
@@ -90,6 +104,7 @@ def read_curve_file(path: str | Path, opts: _Options | None = None) -> list[Curv
     if delim == "\\t":
         delim = "\t"
     lines = text.splitlines()
+    check_no_nul(lines, path, enc)
     if delim is None:
         delim = _sniff_delimiter(lines)
     meta.update(encoding=enc, delimiter=delim or "whitespace")
@@ -252,15 +267,16 @@ def _find_header(rows, opts):
 
     With a crosshead speed (the travel from the time), a row naming a force and a time column is
     the names row when no row names a displacement and a force (such files have none)."""
-    found = _find_names_row(rows, opts, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)
+    found = _find_names_row(rows, opts, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT, opts.displacement_column)
     if found is None and opts.crosshead_speed_m_per_s is not None:
-        found = _find_names_row(rows, opts, _TIME_WORDS, ())
+        found = _find_names_row(rows, opts, _TIME_WORDS, (), opts.time_column)
     return found
 
 
-def _find_names_row(rows, opts, first_words, first_not):
-    """:func:`_find_header` with ``first_words`` for the column beside the force."""
-    dpos, fpos = _positional(opts.displacement_column), _positional(opts.force_column)
+def _find_names_row(rows, opts, first_words, first_not, first_column):
+    """:func:`_find_header` with ``first_words`` for the column beside the force (or the column
+    the option ``first_column`` names)."""
+    dpos, fpos = _positional(first_column), _positional(opts.force_column)
     for i, row in enumerate(rows):
         if not any(row) or _data_like(row):
             continue
@@ -270,7 +286,7 @@ def _find_names_row(rows, opts, first_words, first_not):
                            f"or metadata row of a tester export has.")
         cols = _row_columns(row, None)
         d = ({dpos} if dpos is not None else {c.index for c in _select(
-            cols, opts.displacement_column, first_words, first_not)})
+            cols, first_column, first_words, first_not)})
         f = ({fpos} if fpos is not None else {c.index for c in _select(
             cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)})
         if not d or not f or d | f == d & f:  # e.g. one title cell "load-displacement curve"
@@ -349,7 +365,12 @@ def _column_error(path, row_no, role, cols, flag, selector=None):
                               f"{hint} Columns: {listed}.")
     hint = ""
     time = _select(cols, None, _TIME_WORDS) if role == "displacement" else []
-    if time:
+    strain = _strain_columns(cols, None) if role == "displacement" else []
+    if strain:
+        hint = (f"; the file has a strain column {strain[0].index + 1} ('{row_cell_text(strain[0])}'): give the "
+                f"specimen's initial height with --specimen-height (a granule between platens: its diameter, "
+                f"e.g. 3.98mm; [target.reader] specimen_height_m in a study) and the travel is strain x height")
+    elif time:
         hint = (f"; the file has a time column {time[0].index + 1} ('{row_cell_text(time[0])}'): if the tester "
                 f"recorded time only, give the crosshead speed with --crosshead-speed ({SPEED_FORMS}; "
                 f"[target.reader] crosshead_speed_m_per_s in a study) and the travel is speed x time")
@@ -381,6 +402,10 @@ def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=No
     ``delimiter`` (as ``Curve.metadata`` has it, None for a workbook) names the split in messages."""
     start = _first_data_row(rows)
     if opts.crosshead_speed_m_per_s is not None and start is not None:
+        if opts.time_column is not None and any(any(r) for r in rows[:start]):
+            hdr, cols = _names_above(rows, start)  # the time column named is not there, or is the force
+            force = _select(cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)
+            _time_columns(cols, {c.index for c in force}, opts.time_column, path, hdr + 1)
         raise InputFileError(f"{path}: no names row naming a time and a force column; --crosshead-speed makes "
                              f"the travel from a time column found by its name (Time, Zeit...).")
     if start is None:
@@ -390,13 +415,7 @@ def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=No
     above = [r for r in rows[:start] if any(r)]
     if above and not (opts.layout == "plain" or (dpos is not None and fpos is not None)):
         # a names row exists but does not name the needed columns
-        hdr = start - 1
-        while hdr >= 0 and not any(rows[hdr]):
-            hdr -= 1
-        cols = _row_columns(rows[hdr], None)
-        if _unit_token(rows[hdr][0] if rows[hdr] else "") and hdr > 0:
-            cols = _row_columns(rows[hdr - 1], rows[hdr])
-            hdr -= 1
+        hdr, cols = _names_above(rows, start)
         has_d = _select(cols, opts.displacement_column, _DISPLACEMENT_WORDS, _NOT_DISPLACEMENT)
         if not has_d and dpos is None:
             raise _column_error(path, hdr + 1, "displacement", cols, "--displacement-column",
@@ -426,6 +445,19 @@ def _headerless_roles(rows, path: Path, opts: _Options, dpos, fpos, delimiter=No
     return _Roles(None, start, disp_cols, force_cols, time_cols, spec_col, rows[:start], [], None)
 
 
+def _names_above(rows, start: int) -> tuple[int, list[_Column]]:
+    """The last row with text above the data row ``start`` (0-based), taken as the names row (the
+    one above it when it is a units row), and its columns."""
+    hdr = start - 1
+    while hdr >= 0 and not any(rows[hdr]):
+        hdr -= 1
+    cols = _row_columns(rows[hdr], None)
+    if _unit_token(rows[hdr][0] if rows[hdr] else "") and hdr > 0:
+        cols = _row_columns(rows[hdr - 1], rows[hdr])
+        hdr -= 1
+    return hdr, cols
+
+
 def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
     """Columns by name in the names row ``found`` (names, units and first data row)."""
     names_i, units_i, start = found
@@ -443,7 +475,9 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
     else:
         force_cols = _select(cols, opts.force_column, _FORCE_WORDS, _NOT_FORCE)
     if opts.crosshead_speed_m_per_s is not None and force_cols:
-        disp_cols = _time_as_travel(cols, disp_cols, force_cols, path, row_no)
+        disp_cols = _time_as_travel(cols, disp_cols, force_cols, path, row_no, opts.time_column)
+    elif opts.specimen_height_m is not None and force_cols and opts.displacement_column is None:
+        disp_cols = _strain_as_travel(cols, disp_cols, force_cols, path, row_no, opts.displacement_unit)
     if not disp_cols:
         raise _column_error(path, row_no, "displacement", cols, "--displacement-column",
                             opts.displacement_column)
@@ -457,7 +491,8 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
                              f"Max Force')? bondcal reads the raw data export (one row per sample); or name the "
                              f"columns with --displacement-column and --force-column.")
     used = {c.index for c in disp_cols + force_cols}
-    time_cols = _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
+    speed = opts.crosshead_speed_m_per_s is not None  # then the time column is the travel's, above
+    time_cols = _time_columns(cols, used, None if speed else opts.time_column, path, row_no)
     spec_col = None
     if opts.specimen_column is not None:
         spos = _positional(opts.specimen_column)
@@ -474,17 +509,57 @@ def _named_roles(rows, found, path: Path, opts: _Options, dpos, fpos) -> _Roles:
                   units_row)
 
 
-def _time_as_travel(cols, disp_cols, force_cols, path, row_no) -> list[_Column]:
+def _time_columns(cols, used, selector, path, row_no) -> list[_Column]:
+    """The time columns beside the columns ``used``: the one ``selector`` (``--time-column``, a
+    name or a 1-based number) names, refused when it names none, else those found by name."""
+    if selector is None:
+        return _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
+    pos = _positional(selector)
+    hits = [c for c in cols if c.index == pos] if pos is not None else _select(cols, selector, ())
+    if not hits:
+        raise _column_error(path, row_no, "time", cols, "--time-column", selector)
+    if hits[0].index in used:
+        raise InputFileError(f"{path}, row {row_no}: --time-column {selector.strip()} names column {hits[0].index + 1} "
+                             f"('{row_cell_text(hits[0])}'), which is read as the force or the displacement; name "
+                             f"the time column.")
+    return hits[:1]
+
+
+def _strain_columns(cols, unit) -> list[_Column]:
+    """The columns named as a strain whose unit (``unit``, else their own) is a strain's."""
+    return _select(cols, None, _STRAIN_WORDS,
+                   check_unit=lambda c: _scale(unit or c.unit, STRAIN_UNITS) is not None)
+
+
+def _strain_as_travel(cols, disp_cols, force_cols, path, row_no, unit) -> list[_Column]:
+    """The strain columns that give the travel with a specimen height: refused when the file has
+    a displacement column in a length (the travel is recorded) or no strain column."""
+    strain = _strain_columns([c for c in cols if c not in force_cols], unit)
+    travel = [c for c in disp_cols if c not in strain]
+    if travel:
+        c = travel[0]
+        raise InputFileError(f"{path}, row {row_no}: the file has a displacement column {c.index + 1} "
+                             f"('{row_cell_text(c)}'), and --specimen-height would replace its recorded travel by "
+                             f"strain x height: leave the height out.")
+    if not strain:
+        listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols[:20])
+        raise InputFileError(f"{path}, row {row_no}: no strain column in {STRAIN_UNIT_NAMES} found (columns: "
+                             f"{listed}); --specimen-height makes the travel from a strain (or name it with "
+                             f"--displacement-column).")
+    return strain
+
+
+def _time_as_travel(cols, disp_cols, force_cols, path, row_no, selector=None) -> list[_Column]:
     """The time columns that give the travel with a crosshead speed: refused when the file has a
-    displacement column (the travel is recorded; the speed would replace it) or no time column."""
+    displacement column (the travel is recorded; the speed would replace it) or no time column.
+    ``selector``: the ``--time-column`` that names it."""
     if disp_cols:
         c = disp_cols[0]
         raise InputFileError(f"{path}, row {row_no}: the file has a displacement column {c.index + 1} "
                              f"('{row_cell_text(c)}'), and --crosshead-speed would replace its recorded travel "
                              f"by speed x time: leave the speed out (or name the column with --displacement-column "
                              f"and no speed).")
-    used = {c.index for c in force_cols}
-    time = _select([c for c in cols if c.index not in used], None, _TIME_WORDS)
+    time = _time_columns(cols, {c.index for c in force_cols}, selector, path, row_no)
     if not time:
         listed = ", ".join(f"{c.index + 1} '{row_cell_text(c)}'" for c in cols[:20])
         raise InputFileError(f"{path}, row {row_no}: no time column found (columns: {listed}); "
@@ -519,7 +594,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
         r = _named_roles(rows, found, path, opts, dpos, fpos)
     names_i, above_rows = r.names_i, r.above_rows
     groups = _pair_groups(r.disp, r.force, r.time, r.spec, path,
-                          (names_i + 1) if names_i is not None else 0)
+                          (names_i + 1) if names_i is not None else 0, opts.crosshead_speed_m_per_s is not None)
     side_by_side = len(groups) > 1
     labels_row = None
     if side_by_side and names_i is not None:
@@ -568,8 +643,9 @@ def _check_no_split_decimals(block: _DataBlock, width: int, path: Path, names_i:
                              f"the numbers, or separate the fields with ';' or tabs.")
 
 
-def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
-    """Pair displacement, force and time columns: one triple per specimen side by side."""
+def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no, travel_from_time=False):
+    """Pair displacement, force and time columns: one triple per specimen side by side
+    (``travel_from_time``: the displacement columns are the time, with a crosshead speed)."""
     same = sorted({c.index for c in disp_cols} & {c.index for c in force_cols})
     if same:  # --displacement-column 2 --force-column 2: the force against itself
         raise InputFileError(f"{path}: column {same[0] + 1} is taken for both the displacement and the "
@@ -579,8 +655,8 @@ def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no):
     if len(disp_cols) == len(force_cols) and spec_col is None and _repeated(disp_cols) and _repeated(force_cols):
         times = time_cols if len(time_cols) == len(disp_cols) else [None] * len(disp_cols)
         return list(zip(disp_cols, force_cols, times))
-    for role, cs, flag in (("displacement", disp_cols, "--displacement-column"),
-                           ("force", force_cols, "--force-column")):
+    first = ("time", "--time-column") if travel_from_time else ("displacement", "--displacement-column")
+    for role, cs, flag in ((first[0], disp_cols, first[1]), ("force", force_cols, "--force-column")):
         if len(cs) > 1:
             listed = " and ".join(f"{c.index + 1} ('{row_cell_text(c)}')" for c in cs[:3])
             raise InputFileError(f"{path}, row {row_no}: columns {listed} all look like the {role}; "
@@ -635,11 +711,16 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     def convert(c, role):
         return block.floats(c, idx, role, path)
 
-    speed = opts.crosshead_speed_m_per_s
+    speed, height = opts.crosshead_speed_m_per_s, opts.specimen_height_m
     if speed is not None:  # the travel from the time column dc
         dunit = opts.time_unit or dc.unit
         dscale = _scale(dunit, TIME_UNITS)
         checks = [("time", dunit, dscale, dc, "--time-unit", ", ".join(TIME_UNITS))]
+    elif height is not None:  # the travel from the strain column dc
+        dunit = opts.displacement_unit or dc.unit
+        strain = _scale(dunit, STRAIN_UNITS)
+        dscale = None if strain is None else strain * height
+        checks = [("strain", dunit, dscale, dc, "--displacement-unit", STRAIN_UNIT_NAMES)]
     else:
         dunit = opts.displacement_unit or dc.unit
         dscale = _scale(dunit, LENGTH_UNITS)
@@ -663,7 +744,8 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
         t = _in_si(convert(dc, "time"), dscale, dc, dunit, "time", rows_no, path)
         x = _in_si(t, speed, dc, f"s x {speed:g} m/s", "time", rows_no, path)  # travel since the record's start, below
     else:
-        x = _in_si(convert(dc, "displacement"), dscale, dc, dunit, "displacement", rows_no, path)
+        role = "strain" if height is not None else "displacement"
+        x = _in_si(convert(dc, role), dscale, dc, dunit, role, rows_no, path)
     f = _in_si(convert(fc, "force"), fscale, fc, funit, "force", rows_no, path)
     if tc is not None and _scale(tc.unit or "s", TIME_UNITS) is not None:
         try:
@@ -676,6 +758,8 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     if speed is not None:
         base.update(columns={"displacement": None, "force": fc.name, "time": dc.name},
                     units={"displacement": "m", "force": funit, "time": dunit}, crosshead_speed_m_per_s=speed)
+    if height is not None:
+        base.update(specimen_height_m=height)
     del base["source"]
     stacked = base.pop("stacked", None)
     if spec_col is None and stacked:
