@@ -6,6 +6,7 @@ import shutil
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -336,3 +337,24 @@ def test_other_engines_follow_the_engine_protocol(program, tmp_path):
         assert isinstance(eng, Engine)
         assert json.dumps(eng.settings_key(model))
         assert isinstance(eng.version, str) and eng.name in ("command", "external", "yade")
+
+
+def test_a_relative_work_root_is_the_study_folders_whatever_the_current_folder(tmp_path, monkeypatch, capsys):
+    """work_root = "runs" made its folders under the folder bondcal started in, and passed the program
+    paths relative to it, which the program (in the run's folder) could not open: every run failed."""
+    prog = tmp_path / "power_law_dem.py"
+    prog.write_text(POWER_LAW)
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}"])}\n'
+                            'work_root = "runs"\nkeep_workdirs = true')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    from bondcal.study.store import Store
+
+    with Store.open(toml.parent, readonly=True) as store:
+        assert store.counts("screening") == {"ok": 12}
+        keys = store.runs("screening")["run_key"]
+        folders = {Path(store.result(k, curves=False).diagnostics["workdir"]).parent.resolve() for k in keys}
+    assert folders == {(toml.parent / "runs").resolve()}
+    assert list(elsewhere.iterdir()) == []

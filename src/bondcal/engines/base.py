@@ -42,6 +42,8 @@ How an engine is made
 * ``OPTIONS`` (a class attribute) lists the engine's options, the ``[engine]`` keys of a study
   config besides ``name``; each is a keyword-only argument of ``__init__``. Any other key is
   refused before the engine is made, in one line with the nearest valid key.
+* ``PATH_OPTIONS`` (optional) names the options that are paths: a study config gives a relative
+  one from the study folder, as it does ``[target] curves``.
 * ``workers`` (int, or None for all cores) and ``progress`` (bool) are passed to every engine by
   the executors: the cores the engine may use for one ``evaluate`` call and whether it may show
   progress on a terminal. They are not options (a config cannot set them in ``[engine]``).

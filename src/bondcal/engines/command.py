@@ -162,7 +162,8 @@ class CommandEngine(SubprocessEngine):
     keep_workdirs : bool
         Keep each run's working folder (under ``work_root``) instead of removing it.
     work_root : path, optional
-        Where working folders are made (default: the system temporary folder).
+        Where working folders are made (default: the system temporary folder); a relative
+        path is taken from the study folder in a study (from the current folder otherwise).
     env : dict, optional
         Extra environment variables for the program.
     jobs : int

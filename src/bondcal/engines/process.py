@@ -198,7 +198,8 @@ class SubprocessEngine:
     keep_workdirs : bool
         Keep each run's folder.
     work_root : path, optional
-        Where run folders are made (default: the system temporary folder).
+        Where run folders are made (default: the system temporary folder); a relative
+        path is taken from the study folder in a study (from the current folder otherwise).
     parallel : int
         Programs run at the same time.
     """
@@ -212,6 +213,9 @@ class SubprocessEngine:
     workdir_with_key = False
     #: Whether runs need the packing (made before the pool starts).
     uses_packing = True
+    #: Options that are paths: a study takes a relative one from its folder
+    #: (:meth:`bondcal.study.config.StudyConfig.engine_run_options`).
+    PATH_OPTIONS: tuple[str, ...] = ("work_root",)
     #: The programs of the current ``evaluate`` call (give it to :func:`run_program`).
     running: Running | None = None
 
@@ -222,7 +226,8 @@ class SubprocessEngine:
         self.keep_workdirs = check_flag(keep_workdirs, "keep_workdirs", owner)
         if work_root is not None and not isinstance(work_root, (str, os.PathLike)):  # was a TypeError traceback
             raise ConfigError(f"The 'work_root' option of {owner} must be a folder path. Got {work_root!r} instead.")
-        self.work_root = Path(work_root) if work_root else None
+        # absolute: the run's paths reach a program whose current directory is the run's folder
+        self.work_root = Path(work_root).absolute() if work_root else None
         self.parallel = int(parallel)
 
     # --- what a subclass implements -----------------------------------------------------------

@@ -221,7 +221,8 @@ class YadeEngine(SubprocessEngine):
     keep_workdirs : bool
         Keep each run's folder (input.json, output.json, the script, Yade's log).
     work_root : path, optional
-        Where run folders are made (default: the system temporary folder).
+        Where run folders are made (default: the system temporary folder); a relative
+        path is taken from the study folder in a study (from the current folder otherwise).
     workers : int, optional
         Yade processes run at the same time (each single-threaded); the executors pass the
         study's core count (None: 1). Results do not depend on it.

@@ -59,7 +59,7 @@ class Campaigns:
     @property
     def engine(self):
         if self._engine is None:
-            self._engine = executor_engine(self.executor_name, self.config.engine_name, self.config.engine_options,
+            self._engine = executor_engine(self.executor_name, self.config.engine_name, self.config.engine_run_options(),
                                            workers=self.workers, where=f"{self.config.path} [engine]")
         return self._engine
 
@@ -100,7 +100,7 @@ class Campaigns:
                     f"with `bondcal export-design {self.config.dir} --stage {stage}`, run them, read them back with "
                     f"`bondcal import-results {self.config.dir} FILES...`, then run again.")
             if self._executor is None:
-                self._executor = make_executor(self.executor_name, self.config.engine_name, self.config.engine_options,
+                self._executor = make_executor(self.executor_name, self.config.engine_name, self.config.engine_run_options(),
                                                workers=self.workers, chunk_size=self.config["executor"]["chunk_size"],
                                                progress=self.progress, engine=self.engine)
             self.events.write("campaign-start", stage=stage, n=len(todo), planned=len(points),
