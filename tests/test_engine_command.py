@@ -358,3 +358,28 @@ def test_a_relative_work_root_is_the_study_folders_whatever_the_current_folder(t
         folders = {Path(store.result(k, curves=False).diagnostics["workdir"]).parent.resolve() for k in keys}
     assert folders == {(toml.parent / "runs").resolve()}
     assert list(elsewhere.iterdir()) == []
+
+
+def test_a_program_writing_kilonewtons_stops_the_study_and_keeps_its_runs(tmp_path, capsys):
+    """A program that wrote the load in kN into crushing_load_N (0.06 for 60 N) was stored ok and
+    the screening's ANOVA fitted the slip; now the study stops at that stage, naming the column, a
+    run and its value, every time until --no-magnitude-check (the runs stay stored)."""
+    from bondcal.study.store import Store
+
+    prog = tmp_path / "kilonewton_dem.py"
+    prog.write_text(POWER_LAW.replace('"crushing_load_N": 59.7', '"crushing_load_N": 59.7e-3'))
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}"])}')
+    for _ in range(2):  # not only when the runs are made: a second `bondcal run` stops too
+        capsys.readouterr()
+        assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "stage 'screening'" in err and "crushing_load_N" in err
+        assert "kN written as N" in err and "--no-magnitude-check" in err
+        run_id, value = re.search(r"run (screening-\d+) wrote crushing_load_N = ([0-9][0-9.e+-]*[0-9])", err).groups()
+        with Store.open(toml.parent, readonly=True) as store:
+            assert store.counts("screening") == {"ok": 12}  # stored, not lost
+            runs = store.runs("screening").set_index("run_id")
+        assert float(value) == pytest.approx(runs.loc[run_id, "crushing_load_N"], rel=1e-3)
+        assert not (toml.parent / "stages" / "screening" / "done.json").exists()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress", "--no-magnitude-check"]) == 0
+    assert (toml.parent / "stages" / "screening" / "done.json").exists()

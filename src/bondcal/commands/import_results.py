@@ -151,127 +151,25 @@ def _same(stored, new) -> bool:
                                                              (stored.crushing_load_N, new.crushing_load_N)))
 
 
-#: A column (or a value) this many times from the target and from the stored runs is a unit slip.
-MAGNITUDE_FACTOR = 100.0
-
-_WHAT = {"crushing_displacement_m": ("crushing displacement", "m"), "crushing_load_N": ("crushing load", "N")}
-
-
 def check_magnitudes(config, store, results: dict, planned: dict) -> None:
-    """Refuse imported values that are orders of magnitude from everything the study knows.
-
-    For each file and response, the median of its ``ok`` values (and then each value) is compared
-    with the run's target (``[target]`` values, else the targets stage's) and with the median of
-    the runs already stored ``ok`` (the runs being imported left out). A column
-    :data:`MAGNITUDE_FACTOR` times or more from both (from the one there is) is refused in one
-    line naming the file, the column and the likely unit slip; a value is refused when it is that
-    far from its own column's median too. The bound of 1e7 N (:func:`implausible_crushing`) let
-    kN written as N (0.058 for 58 N) and m written as mm through.
+    """Refuse the imported values of a file that are orders of magnitude from everything the study
+    knows (:func:`bondcal.study.magnitudes.slip`: each file's column, then each value), in one line
+    naming the file, the column or run and the likely unit slip. The bound of 1e7 N
+    (:func:`implausible_crushing`) let kN written as N (0.058 for 58 N) and m written as mm through.
     """
-    import statistics
-
     from ..core.errors import InputFileError
+    from ..study.magnitudes import WHAT, slip, stored_values
 
-    stored = _stored_values(store, set(results))
+    stored = stored_values(store, set(results))
     groups: dict[tuple[str, str], list[tuple[str, float]]] = {}
     for rid, res in results.items():
         if res.status != "ok":
             continue
-        for key in _WHAT:
+        for key in WHAT:
             groups.setdefault((str(res.diagnostics.get("source", "")), key), []).append((rid, getattr(res, key)))
     for (src, key), vals in groups.items():
         rid0 = vals[0][0]
-        refs = _references(config, planned[rid0].stage, key, stored)
-        if not refs:
-            continue
         unit = (results[rid0].diagnostics.get("units") or {}).get(key)
-        med = statistics.median(v for _, v in vals)
-        why = _far(med, refs, key, unit)
+        why = slip(config, planned[rid0].stage, key, vals, unit, stored, WHAT[key][0])
         if why:
-            raise InputFileError(f"{src}: column {_WHAT[key][0]}: the median of its "
-                                 f"{len(vals)} value(s) is {why}. Nothing was imported; --no-magnitude-check "
-                                 f"stores it anyway.")
-        for rid, v in vals:
-            why = _far(v, [*refs, ("this column's median", med)], key, unit)
-            if why:
-                raise InputFileError(f"{src}: run {rid}: {_WHAT[key][0]} {why}. "
-                                     f"Nothing was imported; --no-magnitude-check stores it anyway.")
-
-
-def _stored_values(store, importing: set[str]) -> dict[str | None, dict[str, list[float]]]:
-    """Series (None without) -> response -> the values of its runs stored ``ok``, every stage's
-    (not those being imported)."""
-    from ..study.series import split_label
-
-    out: dict[str | None, dict[str, list[float]]] = {}
-    for label in store.stages():
-        df = store.runs(label)
-        ok = df[(df["status"] == "ok") & ~df["run_id"].isin(importing)]
-        for k in _WHAT:
-            out.setdefault(split_label(label)[1], {}).setdefault(k, []).extend(float(v) for v in ok[k])
-    return out
-
-
-def _references(config, label: str, key: str, stored: dict) -> list[tuple[str, float]]:
-    """What an imported ``key`` of a run of ``label`` is compared with: the run's target and the
-    median of the stored runs of its series (of the study without series)."""
-    from ..study.series import split_label
-
-    refs = []
-    target = _target_of(config, label)
-    if target and key in target:
-        refs.append(("the target", float(target[key])))
-    same = stored.get(split_label(label)[1], {}).get(key)
-    if same:
-        import statistics
-
-        refs.append((f"the median of the {len(same)} run(s) stored ok", statistics.median(same)))
-    return refs
-
-
-def _target_of(config, label: str) -> dict[str, float] | None:
-    """The crushing-point target of the runs of ``label`` (values, or the targets stage's), or None."""
-    from ..core.errors import BondcalError
-    from ..study.series import config_of_label, split_label
-
-    cfg = config_of_label(config, label)
-    given = cfg.target_values()
-    if given is not None:
-        return dict(zip(_WHAT, given))
-    try:
-        from ..study.results import StudyResults
-
-        t = StudyResults(config.dir).targets()
-    except BondcalError:
-        return None
-    series = split_label(label)[1]
-    if t is not None and series and t.series:
-        t = t.series.get(series)
-    return dict(t.values) if t is not None else None
-
-
-def _far(value: float, refs: list[tuple[str, float]], key: str, unit: str | None) -> str | None:
-    """Why ``value`` lies :data:`MAGNITUDE_FACTOR` times or more from every reference, or None."""
-    ratios = [ref / value for _, ref in refs if ref > 0]
-    if not ratios or any(1 / MAGNITUDE_FACTOR < r < MAGNITUDE_FACTOR for r in ratios):
-        return None
-    name, si = _WHAT[key]
-    r = ratios[0]
-    side = f"{r:.3g} times smaller" if r > 1 else f"{1 / r:.3g} times larger"
-    against = " and ".join(f"{what} ({ref:.4g} {si})" for what, ref in refs)
-    return f"{value:.4g} {si}, {side} than {against}{_slip(r, si, unit)}"
-
-
-def _slip(ratio: float, si: str, unit: str | None) -> str:
-    """``" (values in kN written as N?)"``: the unit whose factor to the declared one is nearest ``ratio``."""
-    import math
-
-    from ..core.units import UNITS
-
-    table = UNITS.get(si, {})
-    if unit not in table:
-        return " (is its unit right?)"
-    best = min(table, key=lambda u: abs(math.log10(table[u] / table[unit]) - math.log10(ratio)))
-    if best == unit or abs(math.log10(table[best] / table[unit]) - math.log10(ratio)) > 1:
-        return " (is its unit right?)"
-    return f" (values in {best} written as {unit}?)"
+            raise InputFileError(f"{src}: {why}. Nothing was imported; --no-magnitude-check stores it anyway.")

@@ -24,6 +24,9 @@ def register(subparsers) -> None:
     p.add_argument("--resimulate-missing-curves", action="store_true",
                    help="first simulate again the ok runs whose curve file in curves/ is gone; restore each curve "
                         "whose crushing point is the stored one")
+    p.add_argument("--no-magnitude-check", action="store_true",
+                   help="go on with a command engine's runs whose values lie 100 times or more from the target and "
+                        "from the stored runs (refused by default: a unit slip, kN written as N)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -51,7 +54,8 @@ def run(args) -> int:
     try:
         summary = study.run(until=args.until, from_=args.from_, executor=args.executor, workers=args.workers,
                             retry_failed=args.retry_failed, progress=progress,
-                            resimulate_missing_curves=args.resimulate_missing_curves)
+                            resimulate_missing_curves=args.resimulate_missing_curves,
+                            magnitude_check=not args.no_magnitude_check)
     except PendingRuns as exc:
         print(f"bondcal run: {exc}", file=sys.stderr)
         return 3

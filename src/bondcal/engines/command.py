@@ -179,6 +179,9 @@ class CommandEngine(SubprocessEngine):
     #: are the two that bondcal itself applies around the built-in engine's runs: the force scale
     #: and the packing ensemble.
     MODEL_KEYS = all_keys_but("granule.force_scale", "packing.ensemble")
+    #: The program writes the responses: a study refuses a unit slip in them (kN written into
+    #: crushing_load_N) before a stage uses them (:mod:`bondcal.study.magnitudes`).
+    CHECK_MAGNITUDES = True
 
     def __init__(self, *, command: Sequence[str], timeout_s: float = 3600.0, label: str = "",
                  keep_workdirs: bool = False, work_root: str | os.PathLike | None = None,

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..core.errors import BondcalError
 from .executors import executor_engine, make_executor
+from .magnitudes import check_stage
 from .store import Store, settings_hash
 
 if TYPE_CHECKING:
@@ -41,10 +42,13 @@ class Campaigns:
     retry_failed : bool
         Simulate again the runs stored as failed, unstable or no-crush.
     progress : bool
+    magnitude_check : bool
+        Refuse a stage's runs that hold a unit slip, for an engine whose program writes the numbers
+        (``CHECK_MAGNITUDES``; :func:`bondcal.study.magnitudes.check_stage`).
     """
 
     def __init__(self, config: "StudyConfig", store: Store, events: "EventLog", *, executor: str,
-                 workers: int | None, retry_failed: bool, progress: bool):
+                 workers: int | None, retry_failed: bool, progress: bool, magnitude_check: bool = True):
         self.config = config
         self.store = store
         self.events = events
@@ -52,6 +56,7 @@ class Campaigns:
         self.workers = workers
         self.retry_failed = retry_failed
         self.progress = progress
+        self.magnitude_check = magnitude_check
         self._engine = None
         self._executor = None
         self._settings: dict[str | None, tuple[str, dict]] = {}
@@ -107,6 +112,8 @@ class Campaigns:
                               executor=self.executor_name)
             stats = self._executor.run(self.store, model, todo, label=stage)
             self.events.write("runs-stored", stage=stage, n=stats.n_runs, statuses=stats.statuses, wall_s=stats.wall_s)
+        if self.magnitude_check and getattr(self.engine, "CHECK_MAGNITUDES", False):  # before a stage fits them
+            check_stage(self.config, self.store, stage, self.config.engine_name)
         return self.store.runs(stage)
 
     def diagnostics(self, run_keys: list[str]) -> list[dict]:

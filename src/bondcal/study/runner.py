@@ -78,7 +78,7 @@ class Study:
     # ------------------------------------------------------------------ running
     def run(self, until: str | None = None, from_: str | None = None, *, executor: str | None = None,
             workers: int | None = None, retry_failed: bool = False, progress: bool = False,
-            resimulate_missing_curves: bool = False) -> dict[str, Any]:
+            resimulate_missing_curves: bool = False, magnitude_check: bool = True) -> dict[str, Any]:
         """Run the stages (all, or ``from_`` .. ``until``), skipping what is done.
 
         Parameters
@@ -98,6 +98,9 @@ class Study:
         resimulate_missing_curves : bool
             First simulate again the ``ok`` runs whose curve file is gone and restore the curves of
             those whose crushing point is the stored one (:mod:`bondcal.study.curves`).
+        magnitude_check : bool
+            Stop at a stage whose runs hold a unit slip (an engine whose program writes the numbers;
+            :func:`bondcal.study.magnitudes.check_stage`); False goes on with them.
 
         Returns
         -------
@@ -140,7 +143,7 @@ class Study:
             raise
         campaigns = Campaigns(self.config, store, self.events, executor=ex_name,
                               workers=workers or self.config["executor"]["workers"], retry_failed=retry_failed,
-                              progress=progress)
+                              progress=progress, magnitude_check=magnitude_check)
         try:
             if store.requeued:
                 self.log("requeued", n=store.requeued, reason="rows left 'running' by a process that is gone")
