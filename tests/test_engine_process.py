@@ -123,3 +123,30 @@ def test_a_program_printing_for_ever_fills_neither_memory_nor_disk(tmp_path):
     assert done.timed_out and len(done.stdout) <= OUTPUT_TAIL_BYTES
     assert done.stdout.endswith(b"bond overflow\n") or b"bond overflow" in done.stdout[-100:]
     assert free[0] - min(free) < 200 * 2**20  # bytes of disk taken while it ran
+
+
+def test_a_child_in_a_session_of_its_own_holding_the_output_is_killed_and_nothing_is_left(tmp_path):
+    """A child that calls setsid escapes the kill of the program's session; holding stdout/stderr,
+    it kept bondcal waiting 5 s per pipe, left two reader threads and the pipes open, and ran on."""
+    import os
+    import threading
+
+    pid_file = tmp_path / "escaped.pid"
+    code = ("import os, time\n"
+            "if os.fork() == 0:\n"
+            f"    os.setsid(); open({str(pid_file)!r} + '.tmp', 'w').write(str(os.getpid()))\n"
+            f"    os.rename({str(pid_file)!r} + '.tmp', {str(pid_file)!r}); time.sleep(60); os._exit(0)\n"
+            f"while not os.path.exists({str(pid_file)!r}): time.sleep(0.01)\n"
+            "print('done', flush=True)\n")
+    threads, fds = threading.active_count(), len(os.listdir("/proc/self/fd"))
+    t0 = time.perf_counter()
+    done = run_program(_py(code), tmp_path, dict(os.environ), 30)
+    assert done.returncode == 0 and done.stdout == b"done\n"
+    assert time.perf_counter() - t0 < 5  # was 10 s (5 s per pipe)
+    assert threading.active_count() == threads and len(os.listdir("/proc/self/fd")) == fds
+    pid = int(pid_file.read_text())
+    for _ in range(50):
+        if _state(pid) in ("", "Z"):
+            break
+        time.sleep(0.1)
+    assert _state(pid) in ("", "Z"), "the child in its own session is still running"

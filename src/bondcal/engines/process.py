@@ -11,7 +11,8 @@
   removed afterwards unless ``keep_workdirs``, when its path is in the diagnostics;
 * **the program**: started without a shell in its own session with stdin closed, its output
   read through by two threads that keep the last MiB of each, killed with everything it started
-  past its timeout, and whatever it left running killed when it exits (:func:`run_program`);
+  past its timeout, and whatever it left running killed when it exits, a child in a session of
+  its own that holds the output open too (:func:`run_program`);
   the tail of its stderr is kept for messages (:func:`stderr_tail`).
 
 A subclass implements :meth:`SubprocessEngine.run_in` (write the inputs, run, read the result)
@@ -21,6 +22,7 @@ and :meth:`SubprocessEngine.settings_key`.
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -78,16 +80,26 @@ class Completed:
 
 class _Tail(threading.Thread):
     """Reads a pipe to its end, keeping only its last :data:`OUTPUT_TAIL_BYTES` (bounded in memory
-    and on disk: ``binary = "yes"`` prints for ever)."""
+    and on disk: ``binary = "yes"`` prints for ever); stops early when told to (:func:`_finish`)."""
 
     def __init__(self, fd: int) -> None:
-        super().__init__(daemon=True)  # a reader left on a pipe some escaped process holds open dies with bondcal
+        super().__init__(daemon=True)
         self.fd = fd
         self.buf = bytearray()
+        self.stop = threading.Event()
 
     def run(self) -> None:
+        poller = select.poll()  # not select.select: a descriptor above 1023 is refused there
+        poller.register(self.fd, select.POLLIN)
         try:
-            while chunk := os.read(self.fd, 1 << 16):
+            while True:
+                if not poller.poll(100):  # nothing to read for 0.1 s
+                    if self.stop.is_set():
+                        return
+                    continue
+                chunk = os.read(self.fd, 1 << 16)
+                if not chunk:
+                    return
                 self.buf += chunk
                 if len(self.buf) > 2 * OUTPUT_TAIL_BYTES:
                     del self.buf[:-OUTPUT_TAIL_BYTES]
@@ -95,8 +107,52 @@ class _Tail(threading.Thread):
             pass
 
     def tail(self) -> bytes:
-        self.join(timeout=5.0)
         return bytes(self.buf[-OUTPUT_TAIL_BYTES:])
+
+
+def _pipe_holders(fds: Sequence[int]) -> set[int]:
+    """The processes besides bondcal that hold one of the pipes of ``fds`` open (Linux ``/proc``;
+    empty where there is none, or for a process of another user)."""
+    links = {f"pipe:[{os.fstat(fd).st_ino}]" for fd in fds}
+    try:
+        pids = [int(p) for p in os.listdir("/proc") if p.isdigit() and int(p) != os.getpid()]
+    except OSError:
+        return set()
+    out = set()
+    for pid in pids:
+        try:
+            if any(os.readlink(f"/proc/{pid}/fd/{fd}") in links for fd in os.listdir(f"/proc/{pid}/fd")):
+                out.add(pid)
+        except OSError:  # gone, or not ours
+            continue
+    return out
+
+
+def _finish(readers: list[_Tail]) -> list[bytes]:
+    """The tails of the readers, once the program's session is killed; then their pipes are closed.
+
+    A process the program started in a session of its own (``setsid``) outlives the session's
+    kill; holding the output open, it kept a reader (and bondcal, 5 s per pipe) waiting, and ran
+    on after the study. It is killed when the pipes are still open a second after the program
+    ended: the processes holding them are found in ``/proc``. Whatever still holds them then (on a
+    system without ``/proc``) is left writing into closed pipes.
+    """
+    deadline = time.monotonic() + 1.0
+    for r in readers:
+        r.join(timeout=max(0.0, deadline - time.monotonic()))
+    if any(r.is_alive() for r in readers):
+        for pid in _pipe_holders([r.fd for r in readers]):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        for r in readers:
+            r.join(timeout=2.0)
+    for r in readers:
+        r.stop.set()
+        r.join()
+        os.close(r.fd)
+    return [r.tail() for r in readers]
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -150,7 +206,7 @@ def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, s
 
     The run ends when the program exits (a child it left running, holding its output open, does
     not keep bondcal waiting) or past ``timeout_s``; either way everything still running in its
-    session is killed.
+    session is killed, and so is a process that still holds its output (:func:`_finish`).
 
     Raises
     ------
@@ -175,14 +231,11 @@ def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, s
         code = proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
         code = None
-    finally:  # also on Ctrl-C: the program does not outlive bondcal
+    finally:  # also on Ctrl-C: the program, and what it started, do not outlive bondcal
         running.done(proc)
         _kill_group(proc)
         proc.wait()
-    out, err = (r.tail() for r in readers)
-    if not any(r.is_alive() for r in readers):  # else an escaped process holds the pipe: leave it to its reader
-        os.close(out_r)
-        os.close(err_r)
+        out, err = _finish(readers)
     return Completed(code, out, err)
 
 
