@@ -85,6 +85,14 @@ PROGRAM = textwrap.dedent("""
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 1e308}
     elif mode == "taller-than-granule":
         r = {"crushing_displacement_m": 0.45, "crushing_load_N": 50.0}
+    elif mode == "huge-integer":  # a 400-digit JSON integer: no float holds it
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 10 ** 400}
+    elif mode == "huge-integer-curve":
+        r = {"travel_m": [0.0, 1e-4, 10 ** 400], "force_top_N": [0.0, 50.0, 1.0]}
+    elif mode == "empty-curve":
+        r = {"travel_m": [], "force_top_N": []}
+    elif mode == "long-message":
+        r = {"status": "failed", "message": "solver log:\\n" + "bond overflow\\n" * 400000}
     json.dump(r, open(out, "w"))
 """)
 
@@ -139,11 +147,21 @@ def test_curve_goes_through_the_shared_detector(program):
     ("other-key", r"run_key '0123456789abcdef' is not this run's \([0-9a-f]{16}\)"),
     ("huge-load", r"crushing load 1e\+308 N is not within"),  # was stored as ok: ANOVA F = inf
     ("taller-than-granule", "crushing displacement 0.45 m is not within"),
+    ("huge-integer", r"'crushing_load_N' must be a positive number"),  # was an OverflowError out of the engine
+    ("huge-integer-curve", r"'travel_m' must be a list of numbers"),
+    ("empty-curve", r"result\.json: displacement and force must be"),  # raised: stopped the whole study
 ])
 def test_failures_become_failed_runs_with_a_reason(program, match, mode):
     r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])
     assert r.status == "failed"
     assert re.search(match, r.message)
+
+
+def test_a_programs_long_message_is_kept_on_one_short_line(program):
+    """A 5 MB message with newlines was stored whole and printed in the line that stops a stage."""
+    r, = _engine(program, "long-message").evaluate(defaults(), POINTS[:1])
+    assert r.status == "failed" and "\n" not in r.message
+    assert r.message.startswith("solver log: | bond overflow") and len(r.message) < 1000
 
 
 def test_the_programs_diagnostics_cannot_relabel_the_run(program):

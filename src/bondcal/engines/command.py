@@ -296,7 +296,7 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     status = data.get("status", "ok")
     if status not in RUN_STATUSES:
         return failed(f"{path.name}: unknown status {status!r}; valid: {', '.join(RUN_STATUSES)}")
-    message = str(data.get("message", ""))
+    message = one_line(str(data.get("message", "")))  # printed in the stage's error lines
     diagnostics = data.get("diagnostics", {})
     if not isinstance(diagnostics, dict):
         return failed(f"{path.name}: 'diagnostics' must be an object")
@@ -305,7 +305,7 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         if data.get(k) is not None:
             try:
                 a = np.asarray(data[k], dtype=float)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):  # OverflowError: an integer of 400 digits
                 return failed(f"{path.name}: '{k}' must be a list of numbers")
             if a.ndim != 1 or not np.all(np.isfinite(a)):
                 return failed(f"{path.name}: '{k}' must be a flat list of finite numbers")
@@ -321,8 +321,8 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         vals = {}
         for k in have:
             v = data[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                return failed(f"{path.name}: '{k}' must be a positive number, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v <= 0:
+                return failed(f"{path.name}: '{k}' must be a positive number, got {_short(v)}")
             vals[k] = float(v)
         why = implausible_crushing(vals["crushing_displacement_m"], vals["crushing_load_N"], params)
         if why:
@@ -331,8 +331,11 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     if len(have) == 1:
         return failed(f"{path.name}: gives {have[0]} but not the other response")
     if "travel_m" in curves and "force_top_N" in curves:
-        cp = detect_crushing(curves["travel_m"], curves["force_top_N"],
-                             drop_fraction=float(params.get("loading.drop_fraction", 0.3)), source=path.name)
+        try:  # an empty curve, one sample: this run's problem, not every point's
+            cp = detect_crushing(curves["travel_m"], curves["force_top_N"],
+                                 drop_fraction=float(params.get("loading.drop_fraction", 0.3)), source=path.name)
+        except BondcalError as exc:
+            return failed(str(exc))
         if not cp.found:
             return RunResult(status="no-crush", **{**common, "message": cp.reason})
         why = implausible_crushing(cp.displacement_m, cp.load_N, params)
@@ -341,3 +344,28 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
     return failed(f"{path.name}: status ok but neither crushing_displacement_m/crushing_load_N nor a "
                   f"travel_m/force_top_N curve")
+
+
+#: Characters of a program's ``message`` kept (it is printed in the stage's error lines).
+MESSAGE_CHARS = 400
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line, at most :data:`MESSAGE_CHARS` characters (a 5 MB message, or one with
+    newlines, was stored and printed whole in the line that stops a stage)."""
+    text = " | ".join(ln.strip() for ln in text.splitlines() if ln.strip())
+    return text if len(text) <= MESSAGE_CHARS else text[:MESSAGE_CHARS] + f"... ({len(text)} characters)"
+
+
+def _finite(v: int | float) -> bool:
+    """Whether a JSON number is a finite float (an integer of 400 digits is not: it overflows)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _short(v: Any) -> str:
+    """``repr(v)``, at most 40 characters (an integer of 400 digits)."""
+    text = repr(v)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"

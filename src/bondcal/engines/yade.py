@@ -297,7 +297,7 @@ class YadeEngine(SubprocessEngine):
         except BondcalError as exc:
             return RunResult(point=dict(point), status="failed", message=f"Yade's output.json: {exc}{tail}")
         except (ValueError, TypeError, KeyError, IndexError, AttributeError, RecursionError,
-                UnicodeDecodeError) as exc:
+                UnicodeDecodeError, OverflowError) as exc:  # OverflowError: an integer of 400 digits
             return RunResult(point=dict(point), status="failed",
                              message=f"Yade's output.json cannot be read ({type(exc).__name__}: {exc}){tail}")
 
