@@ -401,3 +401,14 @@ def test_a_program_writing_kilonewtons_stops_the_study_and_keeps_its_runs(tmp_pa
         assert not (toml.parent / "stages" / "screening" / "done.json").exists()
     assert main(["run", str(toml), "--until", "screening", "--no-progress", "--no-magnitude-check"]) == 0
     assert (toml.parent / "stages" / "screening" / "done.json").exists()
+
+
+@pytest.mark.parametrize("where", ["a file/runs", "/proc/bondcal-runs"])
+def test_a_work_root_where_no_folder_can_be_made_is_one_line_naming_it(program, tmp_path, where):
+    """A work_root under a file, or on a file system that takes no folder (/proc), was an OSError
+    out of the engine (a line naming a path, not the option)."""
+    (tmp_path / "a file").write_text("x")
+    root = where if where.startswith("/") else str(tmp_path / where)
+    eng = _engine(program, "responses", work_root=root)
+    with pytest.raises(EngineError, match=rf"work_root '{re.escape(root)}' \(.+\); set work_root to a folder"):
+        eng.evaluate(defaults(), POINTS)

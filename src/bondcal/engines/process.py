@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..core.errors import BondcalError, ConfigError, check_number
+from ..core.errors import BondcalError, ConfigError, EngineError, check_number
 from ..core.model import Model, as_model
 from ..core.results import RunResult, point_hash
 
@@ -328,16 +328,28 @@ class SubprocessEngine:
         except BondcalError as exc:
             return str(exc)
 
+    def _workdir(self, point: dict[str, Any]) -> Path:
+        """A fresh run folder under ``work_root`` (made again if it was removed meanwhile), or an
+        EngineError naming it: a read-only, full or impossible place concerns every run (it was an
+        OSError line that named a path but not the option)."""
+        prefix = f"{self.workdir_prefix}{point_hash(point)}-" if self.workdir_with_key else self.workdir_prefix
+        try:
+            if self.work_root:
+                self.work_root.mkdir(parents=True, exist_ok=True)
+            return Path(tempfile.mkdtemp(prefix=prefix, dir=self.work_root))
+        except OSError as exc:
+            where = f"its work_root {str(self.work_root)!r}" if self.work_root else \
+                f"the temporary folder {tempfile.gettempdir()!r} (TMPDIR)"
+            raise EngineError(f"{self.owner[0].upper()}{self.owner[1:]} cannot make a run folder in {where} "
+                              f"({exc.strerror or exc}); set work_root to a folder it can write to.") from None
+
     def _run_one(self, point: dict[str, Any], params: Model | str) -> RunResult:
         t0 = time.perf_counter()
         if isinstance(params, str):
             return RunResult(point=dict(point), status="failed", message=params,
                              diagnostics={"engine": self.name, "engine_version": self.version, "wall_s": 0.0})
         diag = self.base_diagnostics(point, params)
-        if self.work_root:
-            self.work_root.mkdir(parents=True, exist_ok=True)
-        prefix = f"{self.workdir_prefix}{point_hash(point)}-" if self.workdir_with_key else self.workdir_prefix
-        workdir = Path(tempfile.mkdtemp(prefix=prefix, dir=self.work_root))
+        workdir = self._workdir(point)
         try:
             res = self.run_in(workdir, point, params, diag)
         finally:
