@@ -698,3 +698,15 @@ def test_a_file_given_twice_to_import_results_is_named_as_such(external_study, c
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "the same file is given twice" in err and "also in" not in err, err
     assert _counts(d) == {"pending": 12}
+
+
+def test_a_link_loop_given_as_a_results_file_is_one_line(external_study, capsys):
+    """Two links naming each other: the check for a file given twice resolved it, a RuntimeError traceback."""
+    d = external_study
+    (d / "a.csv").symlink_to(d / "b.csv")
+    (d / "b.csv").symlink_to(d / "a.csv")
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(d / "a.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"bondcal import-results: error: {d / 'a.csv'}") and "symbolic links" in err
+    assert _counts(d) == {"pending": 12}

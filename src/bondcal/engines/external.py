@@ -168,7 +168,11 @@ class ExternalEngine:
         given: dict[Path, Path] = {}
         for f in files:
             f = Path(f)
-            same = given.setdefault(f.resolve(), f)
+            try:
+                real = f.resolve()
+            except (OSError, RuntimeError):  # a link loop (a RuntimeError traceback): the reader names it
+                real = f.absolute()
+            same = given.setdefault(real, f)
             if same is not f:  # read "run X is also in" the very same file
                 raise InputFileError(f"{f}: the same file is given twice (also as {same}); give each file once.")
             if is_results_table(f):
