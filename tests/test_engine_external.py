@@ -710,3 +710,26 @@ def test_a_link_loop_given_as_a_results_file_is_one_line(external_study, capsys)
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith(f"bondcal import-results: error: {d / 'a.csv'}") and "symbolic links" in err
     assert _counts(d) == {"pending": 12}
+
+
+def test_blank_rows_of_a_results_table_cost_no_memory_and_keep_the_line_numbers(tmp_path):
+    """A template's empty rows (",,,,,,,,,") were each split into cells before being dropped: a
+    55 MB table of them took 1.6 GB and 36 s."""
+    import tracemalloc
+
+    from bondcal.engines.results_table import read_results_table
+
+    p = tmp_path / "results.csv"
+    blank = ",,,,,,,,,\n" * 300_000
+    p.write_text("run_id,crushing_displacement_m,crushing_load_N,a,b,c,d,e,f,g\nr1,4e-4,50,,,,,,,\n" + blank)
+    tracemalloc.start()
+    try:
+        got = read_results_table(p, ["r1"])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert got["r1"].crushing_load_N == 50.0
+    assert peak < 15 * p.stat().st_size  # was 27 times the file
+    p.write_text(p.read_text() + "r2,4e-4,50,,,,,,,\n")
+    with pytest.raises(InputFileError, match=rf"line {2 + 300_000 + 1}: unknown run id 'r2'"):
+        read_results_table(p, ["r1"])

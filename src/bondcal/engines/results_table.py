@@ -64,11 +64,9 @@ def _split_header(cell: str) -> tuple[str, str | None]:
 
 def is_results_table(path: str | Path) -> bool:
     """True when the first non-empty line of ``path`` has a ``run_id`` or ``run`` column."""
-    for line in _read_text(Path(path)).splitlines():
-        if line.strip():
-            cells = re.split(r"[,;\t]", line)
-            return any(_split_header(c)[0].strip().strip('"').lower() in RUN_ID_COLUMNS for c in cells)
-    return False
+    first = re.match(r"[^\r\n]*", _read_text(Path(path)).lstrip()).group()  # not every line split
+    cells = re.split(r"[,;\t]", first)
+    return any(_split_header(c)[0].strip().strip('"').lower() in RUN_ID_COLUMNS for c in cells)
 
 
 def _read_text(path: Path) -> str:
@@ -131,8 +129,11 @@ def read_results_table(
     points = dict(run_ids) if isinstance(run_ids, Mapping) else {r: {} for r in run_ids}
     text = _read_text(path)
     delim = delimiter or _table_delimiter(text, path)
-    rows = split_lines(text.splitlines(), delim)
-    numbered = [(i + 1, [c.strip() for c in r]) for i, r in enumerate(rows) if any(c.strip() for c in r)]
+    # blank lines (",,,,") left out before they are split: 5 million of them in a 55 MB file took
+    # 1.6 GB as lists of empty cells
+    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip(f' \t"{delim}')]
+    rows = split_lines([ln for _, ln in lines], delim)
+    numbered = [(i, [c.strip() for c in r]) for (i, _), r in zip(lines, rows) if any(c.strip() for c in r)]
     if not numbered:
         raise InputFileError(f"{path}: the file is empty.")
     header_line, header = numbered[0]
