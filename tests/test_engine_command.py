@@ -412,3 +412,27 @@ def test_a_work_root_where_no_folder_can_be_made_is_one_line_naming_it(program, 
     eng = _engine(program, "responses", work_root=root)
     with pytest.raises(EngineError, match=rf"work_root '{re.escape(root)}' \(.+\); set work_root to a folder"):
         eng.evaluate(defaults(), POINTS)
+
+
+def test_a_programs_relative_path_is_the_study_folders_not_the_current_folders(tmp_path, monkeypatch, capsys):
+    """command = ["./dem.py", ...] was looked for in the folder bondcal started in: not found, or
+    another dem.py there run silently. Started in the study folder, the settings key is the same."""
+    toml = _study(tmp_path, 'name = "command"\ncommand = ["./dem.py", "{params_json}", "{result_json}"]')
+    prog = toml.parent / "dem.py"
+    prog.write_text(f"#!{sys.executable}\n" + POWER_LAW)
+    prog.chmod(0o755)
+    decoy = tmp_path / "elsewhere" / "dem.py"  # another program of that name where bondcal starts
+    decoy.parent.mkdir()
+    decoy.write_text(f"#!{sys.executable}\nimport sys\nsys.exit('the decoy ran')\n")
+    decoy.chmod(0o755)
+    monkeypatch.chdir(decoy.parent)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    from bondcal.study.config import load
+    from bondcal.study.store import Store
+
+    with Store.open(toml.parent, readonly=True) as store:
+        assert store.counts("screening") == {"ok": 12}
+    key_elsewhere = CommandEngine(**load(toml).engine_run_options()).settings_key({})
+    monkeypatch.chdir(toml.parent)  # a study run from its own folder keeps its runs' key
+    assert CommandEngine(**load(toml).engine_run_options()).settings_key({}) == key_elsewhere
+    assert key_elsewhere["command"][0] == str(prog.resolve())

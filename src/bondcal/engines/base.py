@@ -42,8 +42,9 @@ How an engine is made
 * ``OPTIONS`` (a class attribute) lists the engine's options, the ``[engine]`` keys of a study
   config besides ``name``; each is a keyword-only argument of ``__init__``. Any other key is
   refused before the engine is made, in one line with the nearest valid key.
-* ``PATH_OPTIONS`` (optional) names the options that are paths: a study config gives a relative
-  one from the study folder, as it does ``[target] curves``.
+* ``in_folder(options, folder)`` (an optional classmethod) returns the options with their
+  relative paths taken from ``folder``: a study gives its folder, as it does for ``[target]
+  curves`` (``work_root``, a command's program).
 * ``workers`` (int, or None for all cores) and ``progress`` (bool) are passed to every engine by
   the executors: the cores the engine may use for one ``evaluate`` call and whether it may show
   progress on a terminal. They are not options (a config cannot set them in ``[engine]``).

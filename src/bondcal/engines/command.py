@@ -9,7 +9,8 @@ The config names the program and its arguments, with placeholders::
 
 bondcal runs the command once per point, **without a shell** (arguments are passed as they are,
 so no quoting or injection issues), in a fresh, empty working folder, with a timeout. A program
-given by a relative path is resolved when the engine is made; other relative paths in the
+given by a relative path is resolved when the engine is made (in a study, from the study folder:
+:meth:`CommandEngine.in_folder`); other relative paths in the
 arguments are relative to the run's working folder, so give them absolute.
 
 Placeholders (written ``{name}``; a literal brace is ``{{`` or ``}}``)
@@ -67,7 +68,7 @@ from ..core.model import Model
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult, implausible_crushing, point_hash
 from .base import all_keys_but
-from .process import SubprocessEngine, run_program, stderr_tail
+from .process import SubprocessEngine, relative_path, run_program, stderr_tail
 
 PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
 PARAMS_SCHEMA = "bondcal-params/1"
@@ -199,6 +200,17 @@ class CommandEngine(SubprocessEngine):
         self.uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
         if "{" not in self.command[0]:
             self.command[0] = resolve_program(self.command[0])
+
+    @classmethod
+    def in_folder(cls, options: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """``options`` with a relative ``work_root`` and a program given by a relative path
+        (``./dem.sh``, ``tools/dem``) taken from ``folder`` (a study's): the program was looked
+        for in the folder bondcal started in, where another ``dem.sh`` may be."""
+        out = super().in_folder(options, folder)
+        cmd = out.get("command")
+        if isinstance(cmd, list) and cmd and relative_path(cmd[0]) and os.sep in cmd[0] and "{" not in cmd[0]:
+            out["command"] = [str(Path(folder, cmd[0]).absolute()), *cmd[1:]]
+        return out
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """The command template, the label and ``env``: what decides the numbers besides the point."""

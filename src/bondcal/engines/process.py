@@ -163,6 +163,11 @@ def _kill_group(proc: subprocess.Popen) -> None:
         pass
 
 
+def relative_path(value: Any) -> bool:
+    """Whether an option is a relative path (text, not empty, not absolute)."""
+    return isinstance(value, str) and bool(value) and not Path(value).is_absolute()
+
+
 def check_flag(value: Any, name: str, owner: str) -> bool:
     """A true/false option, or a one-line ConfigError: ``bool("false")`` is True, so a quoted
     ``bonded = "false"`` ran bonded granules."""
@@ -266,9 +271,6 @@ class SubprocessEngine:
     workdir_with_key = False
     #: Whether runs need the packing (made before the pool starts).
     uses_packing = True
-    #: Options that are paths: a study takes a relative one from its folder
-    #: (:meth:`bondcal.study.config.StudyConfig.engine_run_options`).
-    PATH_OPTIONS: tuple[str, ...] = ("work_root",)
     #: The programs of the current ``evaluate`` call (give it to :func:`run_program`).
     running: Running | None = None
 
@@ -282,6 +284,15 @@ class SubprocessEngine:
         # absolute: the run's paths reach a program whose current directory is the run's folder
         self.work_root = Path(work_root).absolute() if work_root else None
         self.parallel = int(parallel)
+
+    @classmethod
+    def in_folder(cls, options: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """``options`` with a relative ``work_root`` taken from ``folder`` (a study's:
+        :meth:`bondcal.study.config.StudyConfig.engine_run_options`); the rest as given."""
+        out = dict(options)
+        if relative_path(out.get("work_root")):
+            out["work_root"] = str((Path(folder) / out["work_root"]).absolute())
+        return out
 
     # --- what a subclass implements -----------------------------------------------------------
     def run_in(self, workdir: Path, point: dict[str, Any], params: Model, diag: dict[str, Any]) -> RunResult:

@@ -301,15 +301,13 @@ class StudyConfig:
         return replace(self, model=model, model_overrides=merged)
 
     def engine_run_options(self) -> dict[str, Any]:
-        """The ``[engine]`` options the engine is made with: a relative path among the engine's
-        ``PATH_OPTIONS`` (``work_root``) is taken from the study folder, as ``[target] curves`` are
-        (it was taken from the folder bondcal was started in). :attr:`engine_options` stays as
-        written: it is hashed into the stages' inputs, which must not change when a study moves."""
-        out = dict(self.engine_options)
-        for k in getattr(engine_class(self.engine_name), "PATH_OPTIONS", ()):
-            if isinstance(out.get(k), str) and out[k] and not Path(out[k]).is_absolute():
-                out[k] = str((self.dir / out[k]).absolute())
-        return out
+        """The ``[engine]`` options the engine is made with: its relative paths (``work_root``, a
+        command's program) taken from the study folder by the engine class's ``in_folder``, as
+        ``[target] curves`` are (they were taken from the folder bondcal was started in).
+        :attr:`engine_options` stays as written: it is hashed into the stages' inputs, which must
+        not change when a study moves."""
+        in_folder = getattr(engine_class(self.engine_name), "in_folder", None)
+        return in_folder(self.engine_options, self.dir) if in_folder else dict(self.engine_options)
 
     def target_values(self) -> tuple[float, float] | None:
         """``(displacement_m, load_N)`` when given as values, else None (curves)."""
