@@ -204,7 +204,9 @@ def test_keep_workdirs_keeps_the_params_file(program, tmp_path):
     (["my-dem", "{params}", "{result_json}"], r"Unknown placeholder '\{params\}'.*Did you mean 'params_json'"),
     (["my-dem", "{params_json}"], r"must contain '\{result_json\}'"),
     (["my-dem", "{result_json"], "Malformed placeholder"),
-    (["my-dem", "{result_json:>10}"], "Unknown placeholder"),
+    # a valid name with a format or conversion read "Unknown placeholder '{result_json}'. Did you mean 'result_json'?"
+    (["my-dem", "{result_json:>10}"], r"Placeholder '\{result_json\}' .* takes no conversion or format \(':>10'\)"),
+    (["my-dem", "{result_json!r}"], r"takes no conversion or format \('!r'\); write it as '\{result_json\}'"),
     ("my-dem {result_json}", "non-empty list of strings"),
     ([], "non-empty list"),
 ])

@@ -104,7 +104,10 @@ def parse_template(command: Sequence[str] | str) -> list[str]:
             raise EngineError(f"Malformed placeholder in command argument {arg!r} ({exc}); write a literal "
                               f"brace as '{{{{' or '}}}}'.") from None
         for f, (spec, conv) in zip(fields, specs):
-            if f not in PLACEHOLDERS or spec or conv:
+            if f in PLACEHOLDERS and (spec or conv):  # it read "Unknown placeholder '{result_json}'. Did you mean 'result_json'?"
+                raise EngineError(f"Placeholder '{{{f}}}' in command argument {arg!r} takes no conversion or format "
+                                  f"({'!' + conv if conv else ':' + spec!r}); write it as '{{{f}}}'.")
+            if f not in PLACEHOLDERS:
                 raise EngineError(f"Unknown placeholder '{{{f}}}' in command argument {arg!r}.{suggest(f, PLACEHOLDERS)}"
                                   f" Valid placeholders: {', '.join('{' + p + '}' for p in PLACEHOLDERS)}.")
             used.add(f)
