@@ -89,6 +89,9 @@ PROGRAM = textwrap.dedent("""
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 10 ** 400}
     elif mode == "huge-integer-curve":
         r = {"travel_m": [0.0, 1e-4, 10 ** 400], "force_top_N": [0.0, 50.0, 1.0]}
+    elif mode == "twice":  # JSON keeps the last: 0.058 (kN) would have been stored, 58 (N) dropped
+        open(out, "w").write('{"crushing_displacement_m": 4e-4, "crushing_load_N": 58.0, "crushing_load_N": 0.058}')
+        sys.exit(0)
     elif mode == "empty-curve":
         r = {"travel_m": [], "force_top_N": []}
     elif mode == "long-message":
@@ -150,6 +153,7 @@ def test_curve_goes_through_the_shared_detector(program):
     ("huge-integer", r"'crushing_load_N' must be a positive number"),  # was an OverflowError out of the engine
     ("huge-integer-curve", r"'travel_m' must be a list of numbers"),
     ("empty-curve", r"result\.json: displacement and force must be"),  # raised: stopped the whole study
+    ("twice", r"key 'crushing_load_N' is given twice"),  # the last one was stored ok
 ])
 def test_failures_become_failed_runs_with_a_reason(program, match, mode):
     r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])

@@ -288,7 +288,8 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return failed(f"{path.name} is a symbolic link (to {os.readlink(path)!r}), not a file; write the result "
                       f"into the run's own file (a shared file mixes the results of runs made at the same time)")
     try:  # a regular file of at most BONDCAL_MAX_DATA_BYTES: not a pipe, /dev/zero or 10 GB
-        data = json.loads(read_input(path, "result file of the command engine").decode("utf-8"))
+        data = json.loads(read_input(path, "result file of the command engine").decode("utf-8"),
+                          object_pairs_hook=_Object)
     except FileNotFoundError:
         return failed(f"the program exited 0 but wrote no result file {path.name}")
     except BondcalError as exc:
@@ -301,6 +302,8 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return failed(f"{path.name}: JSON nested more than {MAX_NESTING} deep")
     if not isinstance(data, dict):
         return failed(f"{path.name} must hold a JSON object, got {type(data).__name__}")
+    if data.twice:  # {"crushing_load_N": 58, "crushing_load_N": 0.058}: the last one was stored, silently
+        return failed(f"{path.name}: key {data.twice!r} is given twice; give each key once")
     unknown = sorted(set(data) - set(RESULT_KEYS))
     if unknown:  # a typo ('Status', 'crushing_load_kN') must not leave an ok run with a default
         return failed(f"{path.name}: unknown key {unknown[0]!r}.{suggest(unknown[0], RESULT_KEYS)} Valid keys: "
@@ -359,6 +362,21 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
     return failed(f"{path.name}: status ok but neither crushing_displacement_m/crushing_load_N nor a "
                   f"travel_m/force_top_N curve")
+
+
+class _Object(dict):
+    """A JSON object that remembers the first key it was given twice (``twice``, else None): JSON
+    keeps the last value, so a result file could say two things and be read as one."""
+
+    def __init__(self, pairs: list[tuple[str, Any]]) -> None:
+        super().__init__(pairs)
+        self.twice: str | None = None
+        seen: set[str] = set()
+        for k, _ in pairs if len(self) < len(pairs) else ():
+            if k in seen:
+                self.twice = k
+                break
+            seen.add(k)
 
 
 #: Characters of a program's ``message`` kept (it is printed in the stage's error lines).
