@@ -733,3 +733,21 @@ def test_blank_rows_of_a_results_table_cost_no_memory_and_keep_the_line_numbers(
     p.write_text(p.read_text() + "r2,4e-4,50,,,,,,,\n")
     with pytest.raises(InputFileError, match=rf"line {2 + 300_000 + 1}: unknown run id 'r2'"):
         read_results_table(p, ["r1"])
+
+
+@pytest.mark.parametrize("column,unit,value", [("status", "", "failed"), ("bond.radius", "mm", None)])
+def test_a_column_given_twice_in_a_results_table_is_refused(external_study, capsys, column, unit, value):
+    """A second status column saying 'failed' was ignored (the first, empty, made the runs ok); a
+    second factor column was not the one checked against the design."""
+    d = external_study
+    table = _filled_template(d, d / "twice.csv")
+    rows = list(csv.reader(table.open()))
+    col = rows[0].index(column) if column in rows[0] else None
+    body = [r + [value if value is not None else r[col]] for r in rows[2:]]
+    with table.open("w", newline="") as fh:
+        csv.writer(fh).writerows([rows[0] + [column], rows[1] + [unit], *body])
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"twice.csv, line 1: two columns for {column}" in err
+    assert _counts(d) == {"pending": 12}

@@ -204,6 +204,10 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
     resp_cols: dict[str, tuple[int, float]] = {}
     resp_units: dict[str, str] = {}
     factor_cols: dict[str, tuple[int, float]] = {}
+    for name in ("status", "message", *RUN_ID_COLUMNS):  # only the first was read: a second "failed" ignored
+        if lower.count(name) > 1:
+            raise InputFileError(f"{path}, line {header_line}: two columns for {name} ('{header[lower.index(name)]}'); "
+                                 f"keep one.")
     status_col = lower.index("status") if "status" in lower else None
     message_col = lower.index("message") if "message" in lower else None
     for col, name in enumerate(names):
@@ -220,6 +224,8 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
             resp_cols[resp] = (col, si_factor(u, _RESPONSE_SI[resp], f"column '{name}' of {path}"))
             resp_units[_RESPONSE_KEY[resp]] = u.strip()
         elif name in PARAMETERS and PARAMETERS[name].kind != "str":
+            if name in factor_cols:
+                raise InputFileError(f"{path}, line {header_line}: two columns for {name}; keep one.")
             u = unit_of(col, name, None, PARAMETERS[name].unit) or PARAMETERS[name].unit
             factor_cols[name] = (col, si_factor(u, PARAMETERS[name].unit, f"column '{name}' of {path}"))
     missing = [r for r in _RESPONSE_SI if r not in resp_cols]
