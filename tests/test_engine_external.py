@@ -751,3 +751,28 @@ def test_a_column_given_twice_in_a_results_table_is_refused(external_study, caps
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and f"twice.csv, line 1: two columns for {column}" in err
     assert _counts(d) == {"pending": 12}
+
+
+def test_export_designs_record_is_never_a_pipe_read_nor_a_link_written_through(external_study, tmp_path, capsys):
+    """.bondcal-export.json as a named pipe hung export-design (read, then written); as a link, the
+    record was written into the link's target (a user's file)."""
+    import os
+    import subprocess
+    import sys
+
+    users = tmp_path / "notes.csv"
+    users.write_text("my own notes\n")
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    (linked / ".bondcal-export.json").symlink_to(users)
+    capsys.readouterr()
+    assert main(["export-design", str(external_study), "--stage", "screening", "--out", str(linked)]) == 2
+    assert ".bondcal-export.json: not a regular file" in capsys.readouterr().err
+    assert users.read_text() == "my own notes\n" and sorted(p.name for p in linked.iterdir()) == [".bondcal-export.json"]
+    piped = tmp_path / "piped"
+    piped.mkdir()
+    os.mkfifo(piped / ".bondcal-export.json")
+    done = subprocess.run([sys.executable, "-m", "bondcal", "export-design", str(external_study), "--stage",
+                           "screening", "--out", str(piped)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and ".bondcal-export.json: not a regular file" in done.stderr
+    assert sorted(p.name for p in piped.iterdir()) == [".bondcal-export.json"]

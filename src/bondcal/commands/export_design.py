@@ -28,9 +28,15 @@ def _sha(path: Path) -> str:
 
 
 def _manifest(out: Path) -> dict[str, str]:
+    """What export-design last wrote in ``out`` (:data:`MANIFEST`), read as a file a user gives:
+    a regular file of bounded size (a named pipe of that name hung export-design, a link to
+    /dev/zero filled its memory); {} when there is none or it does not parse."""
+    from ..core.errors import BondcalError
+    from ..limits import read_input
+
     try:
-        data = json.loads((out / MANIFEST).read_text())
-    except (OSError, ValueError):
+        data = json.loads(read_input(out / MANIFEST, "export-design's record"))
+    except (OSError, ValueError, BondcalError):
         return {}
     return data if isinstance(data, dict) else {}
 
@@ -71,6 +77,9 @@ def place_files(new: Path, out: Path, *, overwrite: bool) -> None:
 
     written = _manifest(out)
     blocked, edited = _conflicts(new, out, written)
+    record = out / MANIFEST
+    if record.is_symlink() or (record.exists() and not record.is_file()):  # written through: the link's target
+        blocked.append(str(record))
     if blocked:
         raise ConfigError(f"{', '.join(blocked)}: not a regular file; move it away. Nothing was written.")
     if edited and not overwrite:
@@ -79,7 +88,8 @@ def place_files(new: Path, out: Path, *, overwrite: bool) -> None:
     for f in sorted(new.iterdir()):
         written[f.name] = _sha(f)
         os.replace(f, out / f.name)
-    (out / MANIFEST).write_text(json.dumps(written, indent=1) + "\n")
+    (new / MANIFEST).write_text(json.dumps(written, indent=1) + "\n")
+    os.replace(new / MANIFEST, record)  # replaced, never written into (a pipe would block)
 
 
 def register(subparsers) -> None:
