@@ -776,3 +776,21 @@ def test_export_designs_record_is_never_a_pipe_read_nor_a_link_written_through(e
                            "screening", "--out", str(piped)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and ".bondcal-export.json: not a regular file" in done.stderr
     assert sorted(p.name for p in piped.iterdir()) == [".bondcal-export.json"]
+
+
+def test_a_results_table_saved_as_excels_unicode_text_is_read(external_study, capsys):
+    """Excel's "Unicode Text" (UTF-16 with tabs) was decoded as Latin-1: no 'run_id' column was
+    seen, and the table was refused as a force export whose name names no run."""
+    d = external_study
+    table = _filled_template(d, d / "filled.csv")
+    rows = list(csv.reader(table.open()))
+    unicode_text = d / "filled.txt"
+    unicode_text.write_text("\n".join("\t".join(r) for r in rows) + "\n", encoding="utf-16")
+    assert main(["import-results", str(d), str(unicode_text)]) == 0, capsys.readouterr().err
+    from bondcal.study.store import Store
+
+    with Store.open(d, readonly=True) as store:
+        runs = store.runs("screening").set_index("run_id")
+    for r in rows[2:]:  # the values as typed (mm, N)
+        assert runs.loc[r[0], "crushing_load_N"] == pytest.approx(float(r[2]))
+        assert runs.loc[r[0], "crushing_displacement_m"] == pytest.approx(float(r[1]) * 1e-3)

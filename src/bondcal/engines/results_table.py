@@ -23,7 +23,7 @@ from ..core.io import sniff_delimiter
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult
 from ..core.units import DISPLAY_UNITS, si_factor
-from ..experiment.readers.cells import cell_float, split_lines
+from ..experiment.readers.cells import _decode, cell_float, split_lines
 from ..experiment.readers.names import split_name_unit
 
 RUN_ID_COLUMNS = ("run_id", "run")
@@ -70,8 +70,10 @@ def is_results_table(path: str | Path) -> bool:
 
 
 def _read_text(path: Path) -> str:
-    """A results table or curve file as text (UTF-8, else Latin-1): a regular file of at most
-    ``max_data_bytes`` (:func:`bondcal.limits.read_input`)."""
+    """A results table or curve file as text, decoded as the tester readers decode theirs (UTF-16
+    by its mark or its NUL bytes, as Excel's "Unicode text" writes it; UTF-8; Windows-1252): a
+    regular file of at most ``max_data_bytes`` (:func:`bondcal.limits.read_input`). UTF-16 was
+    read as Latin-1: a table was taken for a force export without a run id in its name."""
     from ..limits import read_input
 
     try:
@@ -79,9 +81,9 @@ def _read_text(path: Path) -> str:
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file.") from None
     try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return raw.decode("latin-1")
+        return _decode(raw, None, None)[0]
+    except InputFileError as exc:
+        raise InputFileError(f"{path}: {exc}") from None
 
 
 def read_results_table(
