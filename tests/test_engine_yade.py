@@ -233,3 +233,21 @@ def test_a_yade_binary_path_that_is_no_program_says_what_it_is(tmp_path, kind, w
         p.chmod(0o644)
     with pytest.raises(EngineError, match=words):
         find_yade(str(p))
+
+
+def test_a_binary_that_prints_instead_of_its_version_is_not_held_in_memory(tmp_path):
+    """The version probe captured all of a binary's output (300 MB here; one that prints until its
+    60 s timeout, gigabytes); only its tail is kept now, the version line at the end found."""
+    import tracemalloc
+
+    from bondcal.engines.yade import yade_version
+
+    fake = _fake_yade(tmp_path, {}, version='head -c 300000000 /dev/zero | tr "\\\\0" x; echo; echo "Yade version: 2023.02a"')
+    tracemalloc.start()
+    try:
+        version = yade_version(fake)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert version == "2023.02a"
+    assert peak < 50e6  # was over 600 MB (the bytes and their text)

@@ -71,7 +71,6 @@ import json
 import math
 import os
 import shutil
-import subprocess
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -114,12 +113,17 @@ def find_yade(binary: str = "yade") -> str:
 def yade_version(binary: str) -> str:
     """``yade --version``'s version string ("2023.02a"): its ``Yade version:`` line, else the first
     line naming a version (a warning printed before it must not become the version, which is part
-    of the settings key). stdin is closed: a binary that reads it does not wait on the terminal."""
+    of the settings key). Asked as a run is (:func:`run_program`): stdin closed (a binary that reads
+    it does not wait on the terminal), only the last MiB of its output kept (a binary that ignores
+    ``--version`` and prints was held whole in memory for up to 60 s), its session killed after."""
     try:
-        out = subprocess.run([binary, "--version"], capture_output=True, text=True, timeout=60,
-                             stdin=subprocess.DEVNULL, errors="replace").stdout
-    except (OSError, subprocess.TimeoutExpired) as exc:
+        done = run_program([binary, "--version"], os.getcwd(), dict(os.environ), 60.0)
+    except OSError as exc:
         raise EngineError(f"Yade ('{binary}') does not start ({exc}); {INSTALL_HINT}.") from None
+    if done.timed_out:
+        raise EngineError(f"Yade ('{binary}') does not start (its --version did not end within 60 s); "
+                          f"{INSTALL_HINT}.")
+    out = done.stdout.decode("utf-8", "replace")
     lines = out.splitlines()
     for line in [ln for ln in lines if ln.strip().lower().startswith("yade")] + lines:
         if "version" in line.lower():
