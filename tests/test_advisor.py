@@ -274,3 +274,18 @@ def test_a_candidate_granule_no_run_can_make_exits_2_up_front(tmp_path, capsys, 
         assert len(err.splitlines()) == 1 and "'odd'" in err and "granule.diameter" in err
         assert match in err
     assert not (d / "store.sqlite").exists()
+
+
+def test_advise_on_an_engine_whose_runs_are_checked_for_unit_slips(tmp_path, monkeypatch, capsys):
+    """The command engine's runs are checked against the study's target (bondcal.study.magnitudes);
+    a candidate test is another test, whose 'advise@NAME' label was read as a test series the study
+    lacks: advise stopped in one line instead of advising."""
+    from bondcal.engines.analytic import AnalyticEngine
+
+    monkeypatch.setattr(AnalyticEngine, "CHECK_MAGNITUDES", True, raising=False)
+    d = tmp_path / "study"
+    write_study(d, extra=SEQUENTIAL)
+    assert main(["run", str(d), "--no-progress", "--until", "uncertainty"]) == 0
+    capsys.readouterr()
+    assert main(["advise", str(d), "--json"]) == 0, capsys.readouterr().err
+    assert _runs(d) and all(status == "ok" for _, status in _runs(d))

@@ -203,8 +203,9 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     try:
         study.check_store_kept(store)
         for c in cands:
+            # another test than the target's: its loads are not the target's (no unit-slip check)
             camp = Campaigns(c.config, store, study.events, executor=ex, workers=workers or c.config["executor"]["workers"],
-                             retry_failed=retry_failed, progress=progress)
+                             retry_failed=retry_failed, progress=progress, magnitude_check=False)
             try:
                 df = camp(f"advise@{c.name}", points)
             finally:
