@@ -794,3 +794,31 @@ def test_a_results_table_saved_as_excels_unicode_text_is_read(external_study, ca
     for r in rows[2:]:  # the values as typed (mm, N)
         assert runs.loc[r[0], "crushing_load_N"] == pytest.approx(float(r[2]))
         assert runs.loc[r[0], "crushing_displacement_m"] == pytest.approx(float(r[1]) * 1e-3)
+
+
+def test_runs_bondcal_advise_leaves_pending_do_not_stop_import_results(external_study, capsys):
+    """`bondcal advise` on an external study plans its candidates' runs ('advise@NAME') and exits
+    3; that label was read as a test series the study lacks, so every import-results stopped, and
+    export-design refused the stage the pending line named. The candidate's model is exported."""
+    import json
+
+    from bondcal.study.advise import SIZE_FACTORS, candidates
+    from bondcal.study.campaign import Campaigns, PendingRuns
+    from bondcal.study.config import load
+    from bondcal.study.events import EventLog
+    from bondcal.study.store import Store
+
+    d = external_study
+    config = load(d / "study.toml")
+    name = next(iter(SIZE_FACTORS))  # a candidate granule of another size
+    with Store.open(d) as store, pytest.raises(PendingRuns, match=f"export-design .* --stage advise@{name}"):
+        Campaigns(config, store, EventLog(d), executor="local", workers=1, retry_failed=False,
+                  progress=False)(f"advise@{name}", [{"bond.radius": 2e-4}])
+    table = _filled_template(d, d / "filled.csv")  # the screening's runs, imported as before
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 0, capsys.readouterr().err
+    assert _counts(d) == {"ok": 12}
+    assert main(["export-design", str(d), "--stage", f"advise@{name}"]) == 0, capsys.readouterr().err
+    fixed = json.loads((d / "external" / f"advise@{name}" / "model.json").read_text())["fixed_parameters"]
+    want = next(c for c in candidates(config)[0] if c.name == name).config.model["granule.diameter"]
+    assert fixed["granule.diameter"] == pytest.approx(want) and want != config.model["granule.diameter"]

@@ -131,9 +131,9 @@ def check_stage(stage: str, store, config) -> None:
     from ..study.stages import STAGES
 
     name, _ = split_label(stage)
-    if name not in STAGES:
+    if name not in STAGES and name != "advise":  # advise@NAME: the runs of a candidate test of `bondcal advise`
         raise ConfigError(f"Unknown stage '{name}'.{suggest(name, STAGES)} Stages: {', '.join(STAGES)}.")
-    config_of_label(config, stage)  # a series the study has
+    config_of_label(config, stage)  # a series (or an advise candidate) the study has
     if not store.planned(stage):
         planned = store.stages()
         raise ConfigError(f"stage '{stage}' has no planned runs yet (planned: {', '.join(planned) or 'none'}); "

@@ -118,6 +118,8 @@ def _target_of(config: "StudyConfig", label: str) -> dict[str, float] | None:
     """The crushing-point target of the runs of ``label`` (values, or the targets stage's), or None."""
     from .series import config_of_label, split_label
 
+    if split_label(label)[0] == "advise":  # a candidate test is another test than the target's
+        return None
     cfg = config_of_label(config, label)
     given = cfg.target_values()
     if given is not None:

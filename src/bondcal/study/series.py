@@ -270,16 +270,28 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
 
 
 def config_of_label(config: "StudyConfig", stage_label: str) -> "StudyConfig":
-    """The config a stored stage label's runs ran on: the study's, or its series' (``stage@series``).
+    """The config a stored stage label's runs ran on: the study's, its series' (``stage@series``),
+    or a ``bondcal advise`` candidate test's (``advise@NAME``: they were read as a series the
+    study lacks, so that after advise planned runs for the external engine every import-results
+    stopped).
 
     Raises
     ------
     ConfigError
-        The label names a series the study does not have.
+        The label names a series (or an advise candidate) the study does not have.
     """
-    _, series = split_label(stage_label)
+    stage, series = split_label(stage_label)
     if series is None:
         return config
+    if stage == "advise":
+        from .advise import candidates
+
+        tests = candidates(config)[0]
+        for c in tests:
+            if c.name == series:
+                return c.config
+        raise ConfigError(f"{config.path}: stage label {stage_label!r} names the advise candidate {series!r}, which "
+                          f"the study does not have (candidates: {', '.join(c.name for c in tests) or 'none'}).")
     for s in config.series:
         if s.name == series:
             return s.config
