@@ -6,6 +6,7 @@ import shutil
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -84,6 +85,17 @@ PROGRAM = textwrap.dedent("""
         r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 1e308}
     elif mode == "taller-than-granule":
         r = {"crushing_displacement_m": 0.45, "crushing_load_N": 50.0}
+    elif mode == "huge-integer":  # a 400-digit JSON integer: no float holds it
+        r = {"crushing_displacement_m": 4e-4, "crushing_load_N": 10 ** 400}
+    elif mode == "huge-integer-curve":
+        r = {"travel_m": [0.0, 1e-4, 10 ** 400], "force_top_N": [0.0, 50.0, 1.0]}
+    elif mode == "twice":  # JSON keeps the last: 0.058 (kN) would have been stored, 58 (N) dropped
+        open(out, "w").write('{"crushing_displacement_m": 4e-4, "crushing_load_N": 58.0, "crushing_load_N": 0.058}')
+        sys.exit(0)
+    elif mode == "empty-curve":
+        r = {"travel_m": [], "force_top_N": []}
+    elif mode == "long-message":
+        r = {"status": "failed", "message": "solver log:\\n" + "bond overflow\\n" * 400000}
     json.dump(r, open(out, "w"))
 """)
 
@@ -138,11 +150,22 @@ def test_curve_goes_through_the_shared_detector(program):
     ("other-key", r"run_key '0123456789abcdef' is not this run's \([0-9a-f]{16}\)"),
     ("huge-load", r"crushing load 1e\+308 N is not within"),  # was stored as ok: ANOVA F = inf
     ("taller-than-granule", "crushing displacement 0.45 m is not within"),
+    ("huge-integer", r"'crushing_load_N' must be a positive number"),  # was an OverflowError out of the engine
+    ("huge-integer-curve", r"'travel_m' must be a list of numbers"),
+    ("empty-curve", r"result\.json: displacement and force must be"),  # raised: stopped the whole study
+    ("twice", r"key 'crushing_load_N' is given twice"),  # the last one was stored ok
 ])
 def test_failures_become_failed_runs_with_a_reason(program, match, mode):
     r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])
     assert r.status == "failed"
     assert re.search(match, r.message)
+
+
+def test_a_programs_long_message_is_kept_on_one_short_line(program):
+    """A 5 MB message with newlines was stored whole and printed in the line that stops a stage."""
+    r, = _engine(program, "long-message").evaluate(defaults(), POINTS[:1])
+    assert r.status == "failed" and "\n" not in r.message
+    assert r.message.startswith("solver log: | bond overflow") and len(r.message) < 1000
 
 
 def test_the_programs_diagnostics_cannot_relabel_the_run(program):
@@ -185,7 +208,9 @@ def test_keep_workdirs_keeps_the_params_file(program, tmp_path):
     (["my-dem", "{params}", "{result_json}"], r"Unknown placeholder '\{params\}'.*Did you mean 'params_json'"),
     (["my-dem", "{params_json}"], r"must contain '\{result_json\}'"),
     (["my-dem", "{result_json"], "Malformed placeholder"),
-    (["my-dem", "{result_json:>10}"], "Unknown placeholder"),
+    # a valid name with a format or conversion read "Unknown placeholder '{result_json}'. Did you mean 'result_json'?"
+    (["my-dem", "{result_json:>10}"], r"Placeholder '\{result_json\}' .* takes no conversion or format \(':>10'\)"),
+    (["my-dem", "{result_json!r}"], r"takes no conversion or format \('!r'\); write it as '\{result_json\}'"),
     ("my-dem {result_json}", "non-empty list of strings"),
     ([], "non-empty list"),
 ])
@@ -336,3 +361,84 @@ def test_other_engines_follow_the_engine_protocol(program, tmp_path):
         assert isinstance(eng, Engine)
         assert json.dumps(eng.settings_key(model))
         assert isinstance(eng.version, str) and eng.name in ("command", "external", "yade")
+
+
+def test_a_relative_work_root_is_the_study_folders_whatever_the_current_folder(tmp_path, monkeypatch, capsys):
+    """work_root = "runs" made its folders under the folder bondcal started in, and passed the program
+    paths relative to it, which the program (in the run's folder) could not open: every run failed."""
+    prog = tmp_path / "power_law_dem.py"
+    prog.write_text(POWER_LAW)
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}"])}\n'
+                            'work_root = "runs"\nkeep_workdirs = true')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    from bondcal.study.store import Store
+
+    with Store.open(toml.parent, readonly=True) as store:
+        assert store.counts("screening") == {"ok": 12}
+        keys = store.runs("screening")["run_key"]
+        folders = {Path(store.result(k, curves=False).diagnostics["workdir"]).parent.resolve() for k in keys}
+    assert folders == {(toml.parent / "runs").resolve()}
+    assert list(elsewhere.iterdir()) == []
+
+
+def test_a_program_writing_kilonewtons_stops_the_study_and_keeps_its_runs(tmp_path, capsys):
+    """A program that wrote the load in kN into crushing_load_N (0.06 for 60 N) was stored ok and
+    the screening's ANOVA fitted the slip; now the study stops at that stage, naming the column, a
+    run and its value, every time until --no-magnitude-check (the runs stay stored)."""
+    from bondcal.study.store import Store
+
+    prog = tmp_path / "kilonewton_dem.py"
+    prog.write_text(POWER_LAW.replace('"crushing_load_N": 59.7', '"crushing_load_N": 59.7e-3'))
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}"])}')
+    for _ in range(2):  # not only when the runs are made: a second `bondcal run` stops too
+        capsys.readouterr()
+        assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "stage 'screening'" in err and "crushing_load_N" in err
+        assert "kN written as N" in err and "--no-magnitude-check" in err
+        run_id, value = re.search(r"run (screening-\d+) wrote crushing_load_N = ([0-9][0-9.e+-]*[0-9])", err).groups()
+        with Store.open(toml.parent, readonly=True) as store:
+            assert store.counts("screening") == {"ok": 12}  # stored, not lost
+            runs = store.runs("screening").set_index("run_id")
+        assert float(value) == pytest.approx(runs.loc[run_id, "crushing_load_N"], rel=1e-3)
+        assert not (toml.parent / "stages" / "screening" / "done.json").exists()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress", "--no-magnitude-check"]) == 0
+    assert (toml.parent / "stages" / "screening" / "done.json").exists()
+
+
+@pytest.mark.parametrize("where", ["a file/runs", "/proc/bondcal-runs"])
+def test_a_work_root_where_no_folder_can_be_made_is_one_line_naming_it(program, tmp_path, where):
+    """A work_root under a file, or on a file system that takes no folder (/proc), was an OSError
+    out of the engine (a line naming a path, not the option)."""
+    (tmp_path / "a file").write_text("x")
+    root = where if where.startswith("/") else str(tmp_path / where)
+    eng = _engine(program, "responses", work_root=root)
+    with pytest.raises(EngineError, match=rf"work_root '{re.escape(root)}' \(.+\); set work_root to a folder"):
+        eng.evaluate(defaults(), POINTS)
+
+
+def test_a_programs_relative_path_is_the_study_folders_not_the_current_folders(tmp_path, monkeypatch, capsys):
+    """command = ["./dem.py", ...] was looked for in the folder bondcal started in: not found, or
+    another dem.py there run silently. Started in the study folder, the settings key is the same."""
+    toml = _study(tmp_path, 'name = "command"\ncommand = ["./dem.py", "{params_json}", "{result_json}"]')
+    prog = toml.parent / "dem.py"
+    prog.write_text(f"#!{sys.executable}\n" + POWER_LAW)
+    prog.chmod(0o755)
+    decoy = tmp_path / "elsewhere" / "dem.py"  # another program of that name where bondcal starts
+    decoy.parent.mkdir()
+    decoy.write_text(f"#!{sys.executable}\nimport sys\nsys.exit('the decoy ran')\n")
+    decoy.chmod(0o755)
+    monkeypatch.chdir(decoy.parent)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    from bondcal.study.config import load
+    from bondcal.study.store import Store
+
+    with Store.open(toml.parent, readonly=True) as store:
+        assert store.counts("screening") == {"ok": 12}
+    key_elsewhere = CommandEngine(**load(toml).engine_run_options()).settings_key({})
+    monkeypatch.chdir(toml.parent)  # a study run from its own folder keeps its runs' key
+    assert CommandEngine(**load(toml).engine_run_options()).settings_key({}) == key_elsewhere
+    assert key_elsewhere["command"][0] == str(prog.resolve())

@@ -698,3 +698,127 @@ def test_a_file_given_twice_to_import_results_is_named_as_such(external_study, c
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "the same file is given twice" in err and "also in" not in err, err
     assert _counts(d) == {"pending": 12}
+
+
+def test_a_link_loop_given_as_a_results_file_is_one_line(external_study, capsys):
+    """Two links naming each other: the check for a file given twice resolved it, a RuntimeError traceback."""
+    d = external_study
+    (d / "a.csv").symlink_to(d / "b.csv")
+    (d / "b.csv").symlink_to(d / "a.csv")
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(d / "a.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"bondcal import-results: error: {d / 'a.csv'}") and "symbolic links" in err
+    assert _counts(d) == {"pending": 12}
+
+
+def test_blank_rows_of_a_results_table_cost_no_memory_and_keep_the_line_numbers(tmp_path):
+    """A template's empty rows (",,,,,,,,,") were each split into cells before being dropped: a
+    55 MB table of them took 1.6 GB and 36 s."""
+    import tracemalloc
+
+    from bondcal.engines.results_table import read_results_table
+
+    p = tmp_path / "results.csv"
+    blank = ",,,,,,,,,\n" * 300_000
+    p.write_text("run_id,crushing_displacement_m,crushing_load_N,a,b,c,d,e,f,g\nr1,4e-4,50,,,,,,,\n" + blank)
+    tracemalloc.start()
+    try:
+        got = read_results_table(p, ["r1"])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert got["r1"].crushing_load_N == 50.0
+    assert peak < 15 * p.stat().st_size  # was 27 times the file
+    p.write_text(p.read_text() + "r2,4e-4,50,,,,,,,\n")
+    with pytest.raises(InputFileError, match=rf"line {2 + 300_000 + 1}: unknown run id 'r2'"):
+        read_results_table(p, ["r1"])
+
+
+@pytest.mark.parametrize("column,unit,value", [("status", "", "failed"), ("bond.radius", "mm", None)])
+def test_a_column_given_twice_in_a_results_table_is_refused(external_study, capsys, column, unit, value):
+    """A second status column saying 'failed' was ignored (the first, empty, made the runs ok); a
+    second factor column was not the one checked against the design."""
+    d = external_study
+    table = _filled_template(d, d / "twice.csv")
+    rows = list(csv.reader(table.open()))
+    col = rows[0].index(column) if column in rows[0] else None
+    body = [r + [value if value is not None else r[col]] for r in rows[2:]]
+    with table.open("w", newline="") as fh:
+        csv.writer(fh).writerows([rows[0] + [column], rows[1] + [unit], *body])
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"twice.csv, line 1: two columns for {column}" in err
+    assert _counts(d) == {"pending": 12}
+
+
+def test_export_designs_record_is_never_a_pipe_read_nor_a_link_written_through(external_study, tmp_path, capsys):
+    """.bondcal-export.json as a named pipe hung export-design (read, then written); as a link, the
+    record was written into the link's target (a user's file)."""
+    import os
+    import subprocess
+    import sys
+
+    users = tmp_path / "notes.csv"
+    users.write_text("my own notes\n")
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    (linked / ".bondcal-export.json").symlink_to(users)
+    capsys.readouterr()
+    assert main(["export-design", str(external_study), "--stage", "screening", "--out", str(linked)]) == 2
+    assert ".bondcal-export.json: not a regular file" in capsys.readouterr().err
+    assert users.read_text() == "my own notes\n" and sorted(p.name for p in linked.iterdir()) == [".bondcal-export.json"]
+    piped = tmp_path / "piped"
+    piped.mkdir()
+    os.mkfifo(piped / ".bondcal-export.json")
+    done = subprocess.run([sys.executable, "-m", "bondcal", "export-design", str(external_study), "--stage",
+                           "screening", "--out", str(piped)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and ".bondcal-export.json: not a regular file" in done.stderr
+    assert sorted(p.name for p in piped.iterdir()) == [".bondcal-export.json"]
+
+
+def test_a_results_table_saved_as_excels_unicode_text_is_read(external_study, capsys):
+    """Excel's "Unicode Text" (UTF-16 with tabs) was decoded as Latin-1: no 'run_id' column was
+    seen, and the table was refused as a force export whose name names no run."""
+    d = external_study
+    table = _filled_template(d, d / "filled.csv")
+    rows = list(csv.reader(table.open()))
+    unicode_text = d / "filled.txt"
+    unicode_text.write_text("\n".join("\t".join(r) for r in rows) + "\n", encoding="utf-16")
+    assert main(["import-results", str(d), str(unicode_text)]) == 0, capsys.readouterr().err
+    from bondcal.study.store import Store
+
+    with Store.open(d, readonly=True) as store:
+        runs = store.runs("screening").set_index("run_id")
+    for r in rows[2:]:  # the values as typed (mm, N)
+        assert runs.loc[r[0], "crushing_load_N"] == pytest.approx(float(r[2]))
+        assert runs.loc[r[0], "crushing_displacement_m"] == pytest.approx(float(r[1]) * 1e-3)
+
+
+def test_runs_bondcal_advise_leaves_pending_do_not_stop_import_results(external_study, capsys):
+    """`bondcal advise` on an external study plans its candidates' runs ('advise@NAME') and exits
+    3; that label was read as a test series the study lacks, so every import-results stopped, and
+    export-design refused the stage the pending line named. The candidate's model is exported."""
+    import json
+
+    from bondcal.study.advise import SIZE_FACTORS, candidates
+    from bondcal.study.campaign import Campaigns, PendingRuns
+    from bondcal.study.config import load
+    from bondcal.study.events import EventLog
+    from bondcal.study.store import Store
+
+    d = external_study
+    config = load(d / "study.toml")
+    name = next(iter(SIZE_FACTORS))  # a candidate granule of another size
+    with Store.open(d) as store, pytest.raises(PendingRuns, match=f"export-design .* --stage advise@{name}"):
+        Campaigns(config, store, EventLog(d), executor="local", workers=1, retry_failed=False,
+                  progress=False)(f"advise@{name}", [{"bond.radius": 2e-4}])
+    table = _filled_template(d, d / "filled.csv")  # the screening's runs, imported as before
+    capsys.readouterr()
+    assert main(["import-results", str(d), str(table)]) == 0, capsys.readouterr().err
+    assert _counts(d) == {"ok": 12}
+    assert main(["export-design", str(d), "--stage", f"advise@{name}"]) == 0, capsys.readouterr().err
+    fixed = json.loads((d / "external" / f"advise@{name}" / "model.json").read_text())["fixed_parameters"]
+    want = next(c for c in candidates(config)[0] if c.name == name).config.model["granule.diameter"]
+    assert fixed["granule.diameter"] == pytest.approx(want) and want != config.model["granule.diameter"]

@@ -9,7 +9,8 @@ The config names the program and its arguments, with placeholders::
 
 bondcal runs the command once per point, **without a shell** (arguments are passed as they are,
 so no quoting or injection issues), in a fresh, empty working folder, with a timeout. A program
-given by a relative path is resolved when the engine is made; other relative paths in the
+given by a relative path is resolved when the engine is made (in a study, from the study folder:
+:meth:`CommandEngine.in_folder`); other relative paths in the
 arguments are relative to the run's working folder, so give them absolute.
 
 Placeholders (written ``{name}``; a literal brace is ``{{`` or ``}}``)
@@ -67,7 +68,7 @@ from ..core.model import Model
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult, implausible_crushing, point_hash
 from .base import all_keys_but
-from .process import SubprocessEngine, run_program, stderr_tail
+from .process import SubprocessEngine, relative_path, run_program, stderr_tail
 
 PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
 PARAMS_SCHEMA = "bondcal-params/1"
@@ -103,7 +104,10 @@ def parse_template(command: Sequence[str] | str) -> list[str]:
             raise EngineError(f"Malformed placeholder in command argument {arg!r} ({exc}); write a literal "
                               f"brace as '{{{{' or '}}}}'.") from None
         for f, (spec, conv) in zip(fields, specs):
-            if f not in PLACEHOLDERS or spec or conv:
+            if f in PLACEHOLDERS and (spec or conv):  # it read "Unknown placeholder '{result_json}'. Did you mean 'result_json'?"
+                raise EngineError(f"Placeholder '{{{f}}}' in command argument {arg!r} takes no conversion or format "
+                                  f"({'!' + conv if conv else ':' + spec!r}); write it as '{{{f}}}'.")
+            if f not in PLACEHOLDERS:
                 raise EngineError(f"Unknown placeholder '{{{f}}}' in command argument {arg!r}.{suggest(f, PLACEHOLDERS)}"
                                   f" Valid placeholders: {', '.join('{' + p + '}' for p in PLACEHOLDERS)}.")
             used.add(f)
@@ -162,7 +166,8 @@ class CommandEngine(SubprocessEngine):
     keep_workdirs : bool
         Keep each run's working folder (under ``work_root``) instead of removing it.
     work_root : path, optional
-        Where working folders are made (default: the system temporary folder).
+        Where working folders are made (default: the system temporary folder); a relative
+        path is taken from the study folder in a study (from the current folder otherwise).
     env : dict, optional
         Extra environment variables for the program.
     jobs : int
@@ -178,6 +183,9 @@ class CommandEngine(SubprocessEngine):
     #: are the two that bondcal itself applies around the built-in engine's runs: the force scale
     #: and the packing ensemble.
     MODEL_KEYS = all_keys_but("granule.force_scale", "packing.ensemble")
+    #: The program writes the responses: a study refuses a unit slip in them (kN written into
+    #: crushing_load_N) before a stage uses them (:mod:`bondcal.study.magnitudes`).
+    CHECK_MAGNITUDES = True
 
     def __init__(self, *, command: Sequence[str], timeout_s: float = 3600.0, label: str = "",
                  keep_workdirs: bool = False, work_root: str | os.PathLike | None = None,
@@ -195,6 +203,17 @@ class CommandEngine(SubprocessEngine):
         self.uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
         if "{" not in self.command[0]:
             self.command[0] = resolve_program(self.command[0])
+
+    @classmethod
+    def in_folder(cls, options: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """``options`` with a relative ``work_root`` and a program given by a relative path
+        (``./dem.sh``, ``tools/dem``) taken from ``folder`` (a study's): the program was looked
+        for in the folder bondcal started in, where another ``dem.sh`` may be."""
+        out = super().in_folder(options, folder)
+        cmd = out.get("command")
+        if isinstance(cmd, list) and cmd and relative_path(cmd[0]) and os.sep in cmd[0] and "{" not in cmd[0]:
+            out["command"] = [str(Path(folder, cmd[0]).absolute()), *cmd[1:]]
+        return out
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """The command template, the label and ``env``: what decides the numbers besides the point."""
@@ -269,7 +288,8 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return failed(f"{path.name} is a symbolic link (to {os.readlink(path)!r}), not a file; write the result "
                       f"into the run's own file (a shared file mixes the results of runs made at the same time)")
     try:  # a regular file of at most BONDCAL_MAX_DATA_BYTES: not a pipe, /dev/zero or 10 GB
-        data = json.loads(read_input(path, "result file of the command engine").decode("utf-8"))
+        data = json.loads(read_input(path, "result file of the command engine").decode("utf-8"),
+                          object_pairs_hook=_Object)
     except FileNotFoundError:
         return failed(f"the program exited 0 but wrote no result file {path.name}")
     except BondcalError as exc:
@@ -282,6 +302,8 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return failed(f"{path.name}: JSON nested more than {MAX_NESTING} deep")
     if not isinstance(data, dict):
         return failed(f"{path.name} must hold a JSON object, got {type(data).__name__}")
+    if data.twice:  # {"crushing_load_N": 58, "crushing_load_N": 0.058}: the last one was stored, silently
+        return failed(f"{path.name}: key {data.twice!r} is given twice; give each key once")
     unknown = sorted(set(data) - set(RESULT_KEYS))
     if unknown:  # a typo ('Status', 'crushing_load_kN') must not leave an ok run with a default
         return failed(f"{path.name}: unknown key {unknown[0]!r}.{suggest(unknown[0], RESULT_KEYS)} Valid keys: "
@@ -292,7 +314,7 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     status = data.get("status", "ok")
     if status not in RUN_STATUSES:
         return failed(f"{path.name}: unknown status {status!r}; valid: {', '.join(RUN_STATUSES)}")
-    message = str(data.get("message", ""))
+    message = one_line(str(data.get("message", "")))  # printed in the stage's error lines
     diagnostics = data.get("diagnostics", {})
     if not isinstance(diagnostics, dict):
         return failed(f"{path.name}: 'diagnostics' must be an object")
@@ -301,7 +323,7 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         if data.get(k) is not None:
             try:
                 a = np.asarray(data[k], dtype=float)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):  # OverflowError: an integer of 400 digits
                 return failed(f"{path.name}: '{k}' must be a list of numbers")
             if a.ndim != 1 or not np.all(np.isfinite(a)):
                 return failed(f"{path.name}: '{k}' must be a flat list of finite numbers")
@@ -317,8 +339,8 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         vals = {}
         for k in have:
             v = data[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                return failed(f"{path.name}: '{k}' must be a positive number, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v) or v <= 0:
+                return failed(f"{path.name}: '{k}' must be a positive number, got {_short(v)}")
             vals[k] = float(v)
         why = implausible_crushing(vals["crushing_displacement_m"], vals["crushing_load_N"], params)
         if why:
@@ -327,8 +349,11 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     if len(have) == 1:
         return failed(f"{path.name}: gives {have[0]} but not the other response")
     if "travel_m" in curves and "force_top_N" in curves:
-        cp = detect_crushing(curves["travel_m"], curves["force_top_N"],
-                             drop_fraction=float(params.get("loading.drop_fraction", 0.3)), source=path.name)
+        try:  # an empty curve, one sample: this run's problem, not every point's
+            cp = detect_crushing(curves["travel_m"], curves["force_top_N"],
+                                 drop_fraction=float(params.get("loading.drop_fraction", 0.3)), source=path.name)
+        except BondcalError as exc:
+            return failed(str(exc))
         if not cp.found:
             return RunResult(status="no-crush", **{**common, "message": cp.reason})
         why = implausible_crushing(cp.displacement_m, cp.load_N, params)
@@ -337,3 +362,43 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
         return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
     return failed(f"{path.name}: status ok but neither crushing_displacement_m/crushing_load_N nor a "
                   f"travel_m/force_top_N curve")
+
+
+class _Object(dict):
+    """A JSON object that remembers the first key it was given twice (``twice``, else None): JSON
+    keeps the last value, so a result file could say two things and be read as one."""
+
+    def __init__(self, pairs: list[tuple[str, Any]]) -> None:
+        super().__init__(pairs)
+        self.twice: str | None = None
+        seen: set[str] = set()
+        for k, _ in pairs if len(self) < len(pairs) else ():
+            if k in seen:
+                self.twice = k
+                break
+            seen.add(k)
+
+
+#: Characters of a program's ``message`` kept (it is printed in the stage's error lines).
+MESSAGE_CHARS = 400
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line, at most :data:`MESSAGE_CHARS` characters (a 5 MB message, or one with
+    newlines, was stored and printed whole in the line that stops a stage)."""
+    text = " | ".join(ln.strip() for ln in text.splitlines() if ln.strip())
+    return text if len(text) <= MESSAGE_CHARS else text[:MESSAGE_CHARS] + f"... ({len(text)} characters)"
+
+
+def _finite(v: int | float) -> bool:
+    """Whether a JSON number is a finite float (an integer of 400 digits is not: it overflows)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
+def _short(v: Any) -> str:
+    """``repr(v)``, at most 40 characters (an integer of 400 digits)."""
+    text = repr(v)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"

@@ -11,7 +11,8 @@
   removed afterwards unless ``keep_workdirs``, when its path is in the diagnostics;
 * **the program**: started without a shell in its own session with stdin closed, its output
   read through by two threads that keep the last MiB of each, killed with everything it started
-  past its timeout, and whatever it left running killed when it exits (:func:`run_program`);
+  past its timeout, and whatever it left running killed when it exits, a child in a session of
+  its own that holds the output open too (:func:`run_program`);
   the tail of its stderr is kept for messages (:func:`stderr_tail`).
 
 A subclass implements :meth:`SubprocessEngine.run_in` (write the inputs, run, read the result)
@@ -21,6 +22,7 @@ and :meth:`SubprocessEngine.settings_key`.
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -32,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..core.errors import BondcalError, ConfigError, check_number
+from ..core.errors import BondcalError, ConfigError, EngineError, check_number
 from ..core.model import Model, as_model
 from ..core.results import RunResult, point_hash
 
@@ -78,16 +80,26 @@ class Completed:
 
 class _Tail(threading.Thread):
     """Reads a pipe to its end, keeping only its last :data:`OUTPUT_TAIL_BYTES` (bounded in memory
-    and on disk: ``binary = "yes"`` prints for ever)."""
+    and on disk: ``binary = "yes"`` prints for ever); stops early when told to (:func:`_finish`)."""
 
     def __init__(self, fd: int) -> None:
-        super().__init__(daemon=True)  # a reader left on a pipe some escaped process holds open dies with bondcal
+        super().__init__(daemon=True)
         self.fd = fd
         self.buf = bytearray()
+        self.stop = threading.Event()
 
     def run(self) -> None:
+        poller = select.poll()  # not select.select: a descriptor above 1023 is refused there
+        poller.register(self.fd, select.POLLIN)
         try:
-            while chunk := os.read(self.fd, 1 << 16):
+            while True:
+                if not poller.poll(100):  # nothing to read for 0.1 s
+                    if self.stop.is_set():
+                        return
+                    continue
+                chunk = os.read(self.fd, 1 << 16)
+                if not chunk:
+                    return
                 self.buf += chunk
                 if len(self.buf) > 2 * OUTPUT_TAIL_BYTES:
                     del self.buf[:-OUTPUT_TAIL_BYTES]
@@ -95,8 +107,52 @@ class _Tail(threading.Thread):
             pass
 
     def tail(self) -> bytes:
-        self.join(timeout=5.0)
         return bytes(self.buf[-OUTPUT_TAIL_BYTES:])
+
+
+def _pipe_holders(fds: Sequence[int]) -> set[int]:
+    """The processes besides bondcal that hold one of the pipes of ``fds`` open (Linux ``/proc``;
+    empty where there is none, or for a process of another user)."""
+    links = {f"pipe:[{os.fstat(fd).st_ino}]" for fd in fds}
+    try:
+        pids = [int(p) for p in os.listdir("/proc") if p.isdigit() and int(p) != os.getpid()]
+    except OSError:
+        return set()
+    out = set()
+    for pid in pids:
+        try:
+            if any(os.readlink(f"/proc/{pid}/fd/{fd}") in links for fd in os.listdir(f"/proc/{pid}/fd")):
+                out.add(pid)
+        except OSError:  # gone, or not ours
+            continue
+    return out
+
+
+def _finish(readers: list[_Tail]) -> list[bytes]:
+    """The tails of the readers, once the program's session is killed; then their pipes are closed.
+
+    A process the program started in a session of its own (``setsid``) outlives the session's
+    kill; holding the output open, it kept a reader (and bondcal, 5 s per pipe) waiting, and ran
+    on after the study. It is killed when the pipes are still open a second after the program
+    ended: the processes holding them are found in ``/proc``. Whatever still holds them then (on a
+    system without ``/proc``) is left writing into closed pipes.
+    """
+    deadline = time.monotonic() + 1.0
+    for r in readers:
+        r.join(timeout=max(0.0, deadline - time.monotonic()))
+    if any(r.is_alive() for r in readers):
+        for pid in _pipe_holders([r.fd for r in readers]):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        for r in readers:
+            r.join(timeout=2.0)
+    for r in readers:
+        r.stop.set()
+        r.join()
+        os.close(r.fd)
+    return [r.tail() for r in readers]
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -105,6 +161,11 @@ def _kill_group(proc: subprocess.Popen) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
+
+
+def relative_path(value: Any) -> bool:
+    """Whether an option is a relative path (text, not empty, not absolute)."""
+    return isinstance(value, str) and bool(value) and not Path(value).is_absolute()
 
 
 def check_flag(value: Any, name: str, owner: str) -> bool:
@@ -150,7 +211,7 @@ def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, s
 
     The run ends when the program exits (a child it left running, holding its output open, does
     not keep bondcal waiting) or past ``timeout_s``; either way everything still running in its
-    session is killed.
+    session is killed, and so is a process that still holds its output (:func:`_finish`).
 
     Raises
     ------
@@ -175,14 +236,11 @@ def run_program(argv: Sequence[str], cwd: str | os.PathLike, env: Mapping[str, s
         code = proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
         code = None
-    finally:  # also on Ctrl-C: the program does not outlive bondcal
+    finally:  # also on Ctrl-C: the program, and what it started, do not outlive bondcal
         running.done(proc)
         _kill_group(proc)
         proc.wait()
-    out, err = (r.tail() for r in readers)
-    if not any(r.is_alive() for r in readers):  # else an escaped process holds the pipe: leave it to its reader
-        os.close(out_r)
-        os.close(err_r)
+        out, err = _finish(readers)
     return Completed(code, out, err)
 
 
@@ -198,7 +256,8 @@ class SubprocessEngine:
     keep_workdirs : bool
         Keep each run's folder.
     work_root : path, optional
-        Where run folders are made (default: the system temporary folder).
+        Where run folders are made (default: the system temporary folder); a relative
+        path is taken from the study folder in a study (from the current folder otherwise).
     parallel : int
         Programs run at the same time.
     """
@@ -222,8 +281,18 @@ class SubprocessEngine:
         self.keep_workdirs = check_flag(keep_workdirs, "keep_workdirs", owner)
         if work_root is not None and not isinstance(work_root, (str, os.PathLike)):  # was a TypeError traceback
             raise ConfigError(f"The 'work_root' option of {owner} must be a folder path. Got {work_root!r} instead.")
-        self.work_root = Path(work_root) if work_root else None
+        # absolute: the run's paths reach a program whose current directory is the run's folder
+        self.work_root = Path(work_root).absolute() if work_root else None
         self.parallel = int(parallel)
+
+    @classmethod
+    def in_folder(cls, options: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """``options`` with a relative ``work_root`` taken from ``folder`` (a study's:
+        :meth:`bondcal.study.config.StudyConfig.engine_run_options`); the rest as given."""
+        out = dict(options)
+        if relative_path(out.get("work_root")):
+            out["work_root"] = str((Path(folder) / out["work_root"]).absolute())
+        return out
 
     # --- what a subclass implements -----------------------------------------------------------
     def run_in(self, workdir: Path, point: dict[str, Any], params: Model, diag: dict[str, Any]) -> RunResult:
@@ -270,16 +339,28 @@ class SubprocessEngine:
         except BondcalError as exc:
             return str(exc)
 
+    def _workdir(self, point: dict[str, Any]) -> Path:
+        """A fresh run folder under ``work_root`` (made again if it was removed meanwhile), or an
+        EngineError naming it: a read-only, full or impossible place concerns every run (it was an
+        OSError line that named a path but not the option)."""
+        prefix = f"{self.workdir_prefix}{point_hash(point)}-" if self.workdir_with_key else self.workdir_prefix
+        try:
+            if self.work_root:
+                self.work_root.mkdir(parents=True, exist_ok=True)
+            return Path(tempfile.mkdtemp(prefix=prefix, dir=self.work_root))
+        except OSError as exc:
+            where = f"its work_root {str(self.work_root)!r}" if self.work_root else \
+                f"the temporary folder {tempfile.gettempdir()!r} (TMPDIR)"
+            raise EngineError(f"{self.owner[0].upper()}{self.owner[1:]} cannot make a run folder in {where} "
+                              f"({exc.strerror or exc}); set work_root to a folder it can write to.") from None
+
     def _run_one(self, point: dict[str, Any], params: Model | str) -> RunResult:
         t0 = time.perf_counter()
         if isinstance(params, str):
             return RunResult(point=dict(point), status="failed", message=params,
                              diagnostics={"engine": self.name, "engine_version": self.version, "wall_s": 0.0})
         diag = self.base_diagnostics(point, params)
-        if self.work_root:
-            self.work_root.mkdir(parents=True, exist_ok=True)
-        prefix = f"{self.workdir_prefix}{point_hash(point)}-" if self.workdir_with_key else self.workdir_prefix
-        workdir = Path(tempfile.mkdtemp(prefix=prefix, dir=self.work_root))
+        workdir = self._workdir(point)
         try:
             res = self.run_in(workdir, point, params, diag)
         finally:

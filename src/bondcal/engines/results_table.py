@@ -23,7 +23,7 @@ from ..core.io import sniff_delimiter
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult
 from ..core.units import DISPLAY_UNITS, si_factor
-from ..experiment.readers.cells import cell_float, split_lines
+from ..experiment.readers.cells import _decode, cell_float, split_lines
 from ..experiment.readers.names import split_name_unit
 
 RUN_ID_COLUMNS = ("run_id", "run")
@@ -64,16 +64,16 @@ def _split_header(cell: str) -> tuple[str, str | None]:
 
 def is_results_table(path: str | Path) -> bool:
     """True when the first non-empty line of ``path`` has a ``run_id`` or ``run`` column."""
-    for line in _read_text(Path(path)).splitlines():
-        if line.strip():
-            cells = re.split(r"[,;\t]", line)
-            return any(_split_header(c)[0].strip().strip('"').lower() in RUN_ID_COLUMNS for c in cells)
-    return False
+    first = re.match(r"[^\r\n]*", _read_text(Path(path)).lstrip()).group()  # not every line split
+    cells = re.split(r"[,;\t]", first)
+    return any(_split_header(c)[0].strip().strip('"').lower() in RUN_ID_COLUMNS for c in cells)
 
 
 def _read_text(path: Path) -> str:
-    """A results table or curve file as text (UTF-8, else Latin-1): a regular file of at most
-    ``max_data_bytes`` (:func:`bondcal.limits.read_input`)."""
+    """A results table or curve file as text, decoded as the tester readers decode theirs (UTF-16
+    by its mark or its NUL bytes, as Excel's "Unicode text" writes it; UTF-8; Windows-1252): a
+    regular file of at most ``max_data_bytes`` (:func:`bondcal.limits.read_input`). UTF-16 was
+    read as Latin-1: a table was taken for a force export without a run id in its name."""
     from ..limits import read_input
 
     try:
@@ -81,9 +81,9 @@ def _read_text(path: Path) -> str:
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file.") from None
     try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return raw.decode("latin-1")
+        return _decode(raw, None, None)[0]
+    except InputFileError as exc:
+        raise InputFileError(f"{path}: {exc}") from None
 
 
 def read_results_table(
@@ -131,8 +131,11 @@ def read_results_table(
     points = dict(run_ids) if isinstance(run_ids, Mapping) else {r: {} for r in run_ids}
     text = _read_text(path)
     delim = delimiter or _table_delimiter(text, path)
-    rows = split_lines(text.splitlines(), delim)
-    numbered = [(i + 1, [c.strip() for c in r]) for i, r in enumerate(rows) if any(c.strip() for c in r)]
+    # blank lines (",,,,") left out before they are split: 5 million of them in a 55 MB file took
+    # 1.6 GB as lists of empty cells
+    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip(f' \t"{delim}')]
+    rows = split_lines([ln for _, ln in lines], delim)
+    numbered = [(i, [c.strip() for c in r]) for (i, _), r in zip(lines, rows) if any(c.strip() for c in r)]
     if not numbered:
         raise InputFileError(f"{path}: the file is empty.")
     header_line, header = numbered[0]
@@ -203,6 +206,10 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
     resp_cols: dict[str, tuple[int, float]] = {}
     resp_units: dict[str, str] = {}
     factor_cols: dict[str, tuple[int, float]] = {}
+    for name in ("status", "message", *RUN_ID_COLUMNS):  # only the first was read: a second "failed" ignored
+        if lower.count(name) > 1:
+            raise InputFileError(f"{path}, line {header_line}: two columns for {name} ('{header[lower.index(name)]}'); "
+                                 f"keep one.")
     status_col = lower.index("status") if "status" in lower else None
     message_col = lower.index("message") if "message" in lower else None
     for col, name in enumerate(names):
@@ -219,6 +226,8 @@ def _table_columns(path: Path, header_line: int, header: list[str], run_col: int
             resp_cols[resp] = (col, si_factor(u, _RESPONSE_SI[resp], f"column '{name}' of {path}"))
             resp_units[_RESPONSE_KEY[resp]] = u.strip()
         elif name in PARAMETERS and PARAMETERS[name].kind != "str":
+            if name in factor_cols:
+                raise InputFileError(f"{path}, line {header_line}: two columns for {name}; keep one.")
             u = unit_of(col, name, None, PARAMETERS[name].unit) or PARAMETERS[name].unit
             factor_cols[name] = (col, si_factor(u, PARAMETERS[name].unit, f"column '{name}' of {path}"))
     missing = [r for r in _RESPONSE_SI if r not in resp_cols]

@@ -71,7 +71,6 @@ import json
 import math
 import os
 import shutil
-import subprocess
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -114,12 +113,17 @@ def find_yade(binary: str = "yade") -> str:
 def yade_version(binary: str) -> str:
     """``yade --version``'s version string ("2023.02a"): its ``Yade version:`` line, else the first
     line naming a version (a warning printed before it must not become the version, which is part
-    of the settings key). stdin is closed: a binary that reads it does not wait on the terminal."""
+    of the settings key). Asked as a run is (:func:`run_program`): stdin closed (a binary that reads
+    it does not wait on the terminal), only the last MiB of its output kept (a binary that ignores
+    ``--version`` and prints was held whole in memory for up to 60 s), its session killed after."""
     try:
-        out = subprocess.run([binary, "--version"], capture_output=True, text=True, timeout=60,
-                             stdin=subprocess.DEVNULL, errors="replace").stdout
-    except (OSError, subprocess.TimeoutExpired) as exc:
+        done = run_program([binary, "--version"], os.getcwd(), dict(os.environ), 60.0)
+    except OSError as exc:
         raise EngineError(f"Yade ('{binary}') does not start ({exc}); {INSTALL_HINT}.") from None
+    if done.timed_out:
+        raise EngineError(f"Yade ('{binary}') does not start (its --version did not end within 60 s); "
+                          f"{INSTALL_HINT}.")
+    out = done.stdout.decode("utf-8", "replace")
     lines = out.splitlines()
     for line in [ln for ln in lines if ln.strip().lower().startswith("yade")] + lines:
         if "version" in line.lower():
@@ -221,7 +225,8 @@ class YadeEngine(SubprocessEngine):
     keep_workdirs : bool
         Keep each run's folder (input.json, output.json, the script, Yade's log).
     work_root : path, optional
-        Where run folders are made (default: the system temporary folder).
+        Where run folders are made (default: the system temporary folder); a relative
+        path is taken from the study folder in a study (from the current folder otherwise).
     workers : int, optional
         Yade processes run at the same time (each single-threaded); the executors pass the
         study's core count (None: 1). Results do not depend on it.
@@ -296,7 +301,7 @@ class YadeEngine(SubprocessEngine):
         except BondcalError as exc:
             return RunResult(point=dict(point), status="failed", message=f"Yade's output.json: {exc}{tail}")
         except (ValueError, TypeError, KeyError, IndexError, AttributeError, RecursionError,
-                UnicodeDecodeError) as exc:
+                UnicodeDecodeError, OverflowError) as exc:  # OverflowError: an integer of 400 digits
             return RunResult(point=dict(point), status="failed",
                              message=f"Yade's output.json cannot be read ({type(exc).__name__}: {exc}){tail}")
 
