@@ -509,8 +509,9 @@ def test_export_design_never_replaces_a_results_table_being_filled_in(external_s
     results.write_text(filled)  # the user's half-done work, not imported yet
     capsys.readouterr()
     assert main(["export-design", str(d), "--stage", "screening", "--packing"]) == 2  # was 0, the values lost
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"{results}: not written by export-design, or edited since" in err
+    err = [line for line in capsys.readouterr().err.splitlines()  # the packing is made before the check:
+           if not line.startswith("bondcal: compiling")]  # on a cold numba cache, that notice comes first
+    assert len(err) == 1 and f"{results}: not written by export-design, or edited since" in err[0]
     assert results.read_text() == filled and not (results.parent / "packing.csv").exists()  # nothing written
     assert main(["export-design", str(d), "--stage", "screening", "--overwrite"]) == 0
     assert "0.41" not in results.read_text()
