@@ -105,3 +105,41 @@ def test_an_empty_executor_is_refused_not_taken_as_not_given(tmp_path, capsys, c
     err = capsys.readouterr().err
     assert "--executor: must not be empty" in err and err.count("\n") == 1
     assert not (cfg.parent / "store.sqlite").exists()  # refused before anything ran
+
+
+def _outputs(d: Path) -> dict[str, list[str]]:
+    """One command line per command of the statistics/surrogate surface that writes a file named by an option."""
+    data, model = _table(d), _model(d)
+    return {
+        "design": ["design", "pb", "--factor", "a=0:1", "--factor", "b=0:1", "--out", "{out}"],
+        "anova": ["anova", str(data), "--factors", "a,b", "--responses", "y", "--csv", "{out}"],
+        "ascent": ["ascent", str(data), "--factors", "a,b", "--responses", "y", "--target", "y=6", "--out", "{out}"],
+        "train": ["train", str(data), "--factors", "a,b", "--responses", "y", "--model", "rsm", "--out", "{out}"],
+        "invert": ["invert", str(model), "--target", "y=6", "--out", "{out}"],
+    }
+
+
+@pytest.mark.parametrize("command", ["design", "anova", "ascent", "train", "invert"])
+def test_an_out_path_that_is_a_named_pipe_is_refused_and_kept(tmp_path, capsys, command):
+    """A FIFO as the output hung the command until a reader came (design, anova, ascent, invert), or
+    was replaced by a regular file by the temporary-file-and-rename write (train)."""
+    import os
+    import stat
+
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    argv = [a.replace("{out}", str(fifo)) for a in _outputs(tmp_path)[command]]
+    capsys.readouterr()
+    reader = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # a reader, so that the old code's write cannot hang
+    try:
+        rc = main(argv)
+        try:
+            written = os.read(reader, 1 << 16)
+        except BlockingIOError:
+            written = b""
+    finally:
+        os.close(reader)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and written == b""
+    assert "named pipe" in err and str(fifo) in err and err.count("\n") == 1, err

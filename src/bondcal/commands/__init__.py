@@ -52,6 +52,7 @@ def check_out_path(path: str | os.PathLike, flag: str, *, folder: bool = False, 
         return p
     if p.is_dir():
         raise ConfigError(f"{flag} {p}: is a folder; give a file name.")
+    _refuse_special_file(p, flag)
     if parents and not p.parent.exists():
         check_out_path(p.parent, flag, folder=True)
         return p
@@ -75,6 +76,23 @@ def _refuse_inputs(p: Path, flag: str, inputs) -> None:
         if same:
             raise ConfigError(f"{flag} {p}: is the input file {src}; writing it would overwrite the input. "
                               f"Give another name.")
+
+
+def _refuse_special_file(p: Path, flag: str) -> None:
+    """An output that exists as a named pipe, a device or a socket: writing a FIFO hung until a
+    reader came, and an output written through a temporary file and a rename replaced the pipe
+    (as root, ``--out /dev/null`` would replace the device)."""
+    import stat
+
+    from ..core.io import file_kind
+
+    try:
+        mode = os.stat(p).st_mode
+    except (OSError, ValueError):
+        return
+    if not stat.S_ISREG(mode):
+        raise ConfigError(f"{flag} {p}: is {file_kind(mode)}, not a regular file; bondcal writes its outputs as "
+                          f"regular files. Give a file name.")
 
 
 #: The files and folders of a study folder that only bondcal writes (docs/layout.md).

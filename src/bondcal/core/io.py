@@ -135,6 +135,14 @@ _KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a named pipe"), (stat.S_I
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 
 
+def file_kind(mode: int) -> str:
+    """What a file of ``st_mode`` ``mode`` is, for a message: ``"a named pipe"``, ``"a folder"``, ...
+    (``"a regular file"`` for one)."""
+    if stat.S_ISREG(mode):
+        return "a regular file"
+    return next((name for test, name in _KINDS if test(mode)), "not a regular file")
+
+
 def read_regular_file(path: str | Path, max_bytes: float, what: str, *, limit: str = "",
                       error: type[BondcalError] = InputFileError) -> bytes:
     """The bytes of ``path``, which must be a regular file of at most ``max_bytes`` bytes.
@@ -174,8 +182,7 @@ def read_regular_file(path: str | Path, max_bytes: float, what: str, *, limit: s
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            kind = next((name for test, name in _KINDS if test(st.st_mode)), "not a regular file")
-            raise error(f"{path}: is {kind}, not a file; the {what} must be a regular file.")
+            raise error(f"{path}: is {file_kind(st.st_mode)}, not a file; the {what} must be a regular file.")
         if st.st_size > max_bytes:
             raise error(_too_large(path, st.st_size, max_bytes, what, limit))
         chunks, n = [], 0
