@@ -143,3 +143,25 @@ def test_an_out_path_that_is_a_named_pipe_is_refused_and_kept(tmp_path, capsys, 
     assert rc == 2, err
     assert stat.S_ISFIFO(os.stat(fifo).st_mode) and written == b""
     assert "named pipe" in err and str(fifo) in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])
+def test_a_written_model_has_the_permissions_of_a_plain_write(tmp_path, umask):
+    """train wrote model.json through a temporary file made 0o600, so the rest of a lab could not
+    read it, and a rewritten file lost its own mode."""
+    import os
+    import stat
+
+    data = _table(tmp_path)
+    new, old = tmp_path / "new.json", tmp_path / "old.json"
+    old.write_text("{}")
+    old.chmod(0o640)
+    before = os.umask(umask)
+    try:
+        for out in (new, old):
+            assert main(["train", str(data), "--factors", "a,b", "--responses", "y", "--model", "rsm",
+                         "--out", str(out)]) == 0
+    finally:
+        os.umask(before)
+    assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~umask
+    assert stat.S_IMODE(old.stat().st_mode) == 0o640
