@@ -165,3 +165,37 @@ def test_a_written_model_has_the_permissions_of_a_plain_write(tmp_path, umask):
         os.umask(before)
     assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~umask
     assert stat.S_IMODE(old.stat().st_mode) == 0o640
+
+
+def _file_size_limit(limit: int):
+    """preexec_fn of a child whose writes past ``limit`` bytes fail with EFBIG (a full disk, a quota)."""
+    import resource
+    import signal
+
+    def pre():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return pre
+
+
+@pytest.mark.parametrize("command", ["design", "anova", "ascent", "invert"])
+def test_a_write_error_is_one_line_and_leaves_the_old_file(tmp_path, command):
+    """Under a full disk the CSV outputs were written in place: one line, exit 2, and a truncated,
+    partial table where the previous one had been."""
+    import os
+    import subprocess
+    import sys
+
+    import bondcal
+
+    out = tmp_path / "out.csv"
+    old = b"previous,table\n1,2\n"
+    out.write_bytes(old)
+    argv = [a.replace("{out}", str(out)) for a in _outputs(tmp_path)[command]]
+    env = dict(os.environ, PYTHONPATH=str(Path(bondcal.__file__).parents[1]), PYTHONDONTWRITEBYTECODE="1")
+    p = subprocess.run([sys.executable, "-m", "bondcal", *argv], capture_output=True, text=True, env=env,
+                       cwd=tmp_path, preexec_fn=_file_size_limit(100), timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert str(out) in p.stderr and "File too large" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    assert out.read_bytes() == old
+    assert sorted(f.name for f in tmp_path.iterdir() if f.name.startswith(".")) == []  # no temporary file left

@@ -57,3 +57,9 @@ def _umask() -> int:
 def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_write_bytes`)."""
     return atomic_write_bytes(path, text.encode(encoding))
+
+
+def atomic_write_csv(path: str | os.PathLike, frame, **to_csv) -> Path:
+    """Write a DataFrame as CSV to ``path`` atomically: a write error (a full disk, a file size
+    limit) leaves no partial table and the old file as it was. ``to_csv``: pandas' options."""
+    return atomic_write_text(path, frame.to_csv(**to_csv))

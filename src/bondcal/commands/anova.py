@@ -53,6 +53,7 @@ def screen_file(path, factors: list[str], responses: list[str], dummies: list[st
 def run(args) -> int:
     import pandas as pd
 
+    from ..atomic import atomic_write_csv
     from ..doe.tables import split_names
     from . import check_out_path, write_error
 
@@ -69,7 +70,7 @@ def run(args) -> int:
         print("\n\n".join(s.to_text() for s in res.values()))
     if args.csv:
         try:
-            pd.concat([s.frame() for s in res.values()]).to_csv(args.csv, index=False, float_format="%.10g")
+            atomic_write_csv(args.csv, pd.concat([s.frame() for s in res.values()]), index=False, float_format="%.10g")
         except OSError as exc:
             raise write_error(args.csv, exc, "the tables") from None
         print(f"tables -> {args.csv}", file=sys.stderr)

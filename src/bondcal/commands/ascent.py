@@ -62,6 +62,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from ..atomic import atomic_write_csv
     from ..core.errors import ConfigError
     from ..doe.ascent import choose_range, steepest_ascent_path
     from ..doe.tables import read_table, split_names
@@ -115,7 +116,7 @@ def run(args) -> int:
     print(result.to_json() if args.json else result.to_text())
     if args.out:
         try:
-            result.table.to_csv(args.out, index=False, float_format="%.10g")
+            atomic_write_csv(args.out, result.table, index=False, float_format="%.10g")
         except OSError as exc:
             raise write_error(args.out, exc, "the table") from None
         print(f"table -> {args.out}", file=sys.stderr)

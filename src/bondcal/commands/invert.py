@@ -77,6 +77,7 @@ def _physical(name: str, value: float, flag: str) -> float:
 
 
 def run(args) -> int:
+    from ..atomic import atomic_write_csv
     from ..columns import RESPONSE_NAMES
     from ..core.errors import ConfigError
     from ..inference.calibrate import CalibrationWarning, invert
@@ -119,7 +120,7 @@ def run(args) -> int:
         print(f"bondcal invert: warning: {msg}", file=sys.stderr)
     if args.out:
         try:
-            result.candidates.to_csv(args.out)
+            atomic_write_csv(args.out, result.candidates)
         except OSError as exc:
             raise write_error(args.out, exc, "the candidates") from None
     if args.json:

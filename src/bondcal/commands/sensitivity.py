@@ -29,6 +29,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from ..atomic import atomic_write_csv
     from ..study.sensitivity import study_sensitivity
 
     check_number(args.alpha, "--alpha", "bondcal sensitivity", lo=0, hi=1)
@@ -47,7 +48,7 @@ def run(args) -> int:
     print("moved by no factor: " + (", ".join(unmoved) if unmoved else "none"))
     if args.csv:
         try:
-            res.table.to_csv_frame().to_csv(args.csv, index=False)
+            atomic_write_csv(args.csv, res.table.to_csv_frame(), index=False)
         except OSError as exc:
             raise write_error(args.csv, exc, "the table") from None
     return 0

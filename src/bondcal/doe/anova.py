@@ -155,8 +155,10 @@ class ScreeningResult:
         return t
 
     def to_csv(self, path) -> None:
-        """Write :meth:`frame` as CSV."""
-        self.frame().to_csv(path, index=False, float_format="%.10g")
+        """Write :meth:`frame` as CSV, atomically."""
+        from bondcal.atomic import atomic_write_csv
+
+        atomic_write_csv(path, self.frame(), index=False, float_format="%.10g")
 
     def summary(self) -> dict:
         """What ``bondcal anova --json`` prints: the table by source, NaN as null (for people and

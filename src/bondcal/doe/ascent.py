@@ -120,7 +120,10 @@ class AscentPlan:
         return "\n".join(lines)
 
     def to_csv(self, path) -> None:
-        self.steps.to_csv(path, index=False, float_format="%.10g")
+        """Write :attr:`steps` as CSV, atomically."""
+        from bondcal.atomic import atomic_write_csv
+
+        atomic_write_csv(path, self.steps, index=False, float_format="%.10g")
 
 
 @dataclass

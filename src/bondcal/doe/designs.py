@@ -184,8 +184,10 @@ class Design:
         return out
 
     def to_csv(self, path) -> None:
-        """Write :meth:`table` as CSV (natural and coded values, full float precision)."""
-        self.table().to_csv(path, index=False, float_format="%.10g")
+        """Write :meth:`table` as CSV (natural and coded values, full float precision), atomically."""
+        from bondcal.atomic import atomic_write_csv
+
+        atomic_write_csv(path, self.table(), index=False, float_format="%.10g")
 
 
 # --------------------------------------------------------------------------------------------
