@@ -270,6 +270,39 @@ def test_loading_foreign_or_other_version_files_fails_in_one_line(psobp, tmp_pat
         assert words in str(exc.value) and "\n" not in str(exc.value)
 
 
+def _with(doc: dict, path: tuple, value) -> dict:
+    """A copy of ``doc`` with the leaf at ``path`` (keys and list indices) set to ``value``."""
+    doc = json.loads(json.dumps(doc))
+    node = doc
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return doc
+
+
+@pytest.mark.parametrize("path", [("state", "weights", 0), ("data", "X", 3, 1), ("data", "input_min", 0),
+                                  ("state", "split", "train", 0), ("state", "scaling", "output", "max", 1)])
+@pytest.mark.parametrize("value", [True, False, "0.5"])
+def test_a_number_written_as_a_bool_or_a_string_is_refused(psobp, tmp_path, path, value):
+    """numpy reads true as 1.0, false as 0.0 and "0.5" as 0.5: such a file was used as if it held
+    those numbers (a weight, a training run, a row of the split)."""
+    doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(_with(doc, path, value)))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    field = ".".join(k for k in path if isinstance(k, str))
+    assert f"'{field}' must hold numbers only" in str(exc.value) and str(bad) in str(exc.value)
+    assert json.dumps(value) in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_version_written_as_true_is_not_version_1(psobp, tmp_path):
+    doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
+    (tmp_path / "bad.json").write_text(json.dumps({**doc, "version": True}))
+    with pytest.raises(InputFileError, match="version True"):
+        load_surrogate(tmp_path / "bad.json")
+
+
 def test_unknown_kind_and_parameter_are_named():
     with pytest.raises(ConfigError, match="Did you mean 'rsm'"):
         make_surrogate("rms")

@@ -108,9 +108,25 @@ def _array(v, name: str, shape: tuple) -> np.ndarray:
     if a.ndim != len(shape) or any(want is not None and got != want for got, want in zip(a.shape, shape)):
         want = " x ".join("n" if w is None else str(w) for w in shape)
         raise _Bad(f"'{name}' has shape {' x '.join(map(str, a.shape)) or 'scalar'}, expected {want}")
+    bad = _not_a_number(v, len(shape))
+    if bad is not None:  # numpy reads true as 1.0 and "2.5" as 2.5
+        raise _Bad(f"'{name}' must hold numbers only. Got {json.dumps(bad)[:40]}")
     if a.size and not np.all(np.isfinite(a)):
         raise _Bad(f"'{name}' holds a non-finite value (NaN, null or infinite)")
     return a
+
+
+def _not_a_number(v: list, depth: int):
+    """The first leaf of the ``depth``-deep list ``v`` that is not a JSON number or null (a bool, a
+    string), else None."""
+    rows = [v]
+    for _ in range(depth - 1):
+        rows = [x for r in rows for x in r]
+    for row in rows:
+        for x in row:
+            if type(x) is not float and type(x) is not int and x is not None:
+                return x
+    return None
 
 
 def _int(v, name: str, lo: int, hi: float) -> int:
@@ -258,7 +274,7 @@ def surrogate_from_dict(doc: dict, source: str = "the model") -> SurrogateBase:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise InputFileError(f"{source} is not a bondcal surrogate (format {got!r}, expected {FORMAT!r}).")
-    if doc.get("version") != VERSION:
+    if isinstance(doc.get("version"), bool) or doc.get("version") != VERSION:  # true == 1 in Python
         raise InputFileError(
             f"{source} is a bondcal surrogate of version {doc.get('version')!r}; this bondcal "
             f"reads version {VERSION}: train it again with `bondcal train`."
