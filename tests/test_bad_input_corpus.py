@@ -255,6 +255,14 @@ def _mutate(kind, fn):
     return doc
 
 
+def _runs(m, n):
+    """``m``'s training runs replaced by ``n`` varied ones, its data range theirs (a consistent document)."""
+    X = [[i % 7 / 7, i % 11 / 11] for i in range(n)]
+    Y = [[1 + i % 5 / 2.5, 2 + i % 3 / 3] for i in range(n)]
+    m["data"].update(n_samples=n, X=X, Y=Y, input_min=[0.0, 0.0], input_max=[6 / 7, 10 / 11],
+                     output_min=[1.0, 2.0], output_max=[1 + 4 / 2.5, 2 + 2 / 3])
+
+
 case("invert-binary", "model.json")(lambda d: _invert(d, text=bytes(range(256)) * 40))
 case("invert-not-json", "model.json")(lambda d: _invert(d, text="{not json"))
 case("invert-json-list", "model.json")(lambda d: _invert(d, text="[1, 2, 3]"))
@@ -297,9 +305,7 @@ case("invert-starts-huge", "n_starts")(lambda d: _invert(d, extra=("--starts", "
 case("invert-seed-negative", "--seed")(lambda d: _invert(d, extra=("--seed", "-1")))
 simple("design-seed-negative", ["design", "lhs", "--runs", "8", *F4, "--seed", "-1"], "--seed")
 case("invert-gp-too-many-samples", ["model.json", "n_samples"])(
-    lambda d: _invert(d, _mutate("gp", lambda m: (m["data"].__setitem__("n_samples", 20000),
-                                                  m["data"].__setitem__("X", [[0.5, 0.5]] * 20000),
-                                                  m["data"].__setitem__("Y", [[1.0, 2.0]] * 20000)))))
+    lambda d: _invert(d, _mutate("gp", lambda m: _runs(m, 20000))))
 case("invert-not-a-file", "/dev/zero")(lambda d: ["invert", "/dev/zero", "--target", "y1=1"])
 
 
@@ -675,11 +681,7 @@ simple("design-factor-1e309", ["design", "pb", "--factor", "X1=0:1e309", "--fact
 
 # --- 4. allocations sized by data: sized before allocating, the limit named
 case("invert-intervals-60000-rows", "BONDCAL_MAX_GP_RUNS")(
-    lambda d: _invert(d, _mutate("rsm", lambda m: (m["data"].__setitem__("n_samples", 60000),
-                                                   m["data"].__setitem__("X", [[i % 7 / 7, i % 11 / 11]
-                                                                               for i in range(60000)]),
-                                                   m["data"].__setitem__("Y", [[1 + i % 5 / 2.5, 2 + i % 3 / 3]
-                                                                               for i in range(60000)]))),
+    lambda d: _invert(d, _mutate("rsm", lambda m: _runs(m, 60000)),
                       extra=("--intervals",)))
 SEQ = '[calibration]\nmethod = "sequential"\n[sequential]\n'
 study_case("config-sequential-100000", "[inverse]\n", SEQ + "max_runs = 100000\nbatch_size = 100000\n[inverse]\n",

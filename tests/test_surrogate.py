@@ -296,6 +296,38 @@ def test_a_number_written_as_a_bool_or_a_string_is_refused(psobp, tmp_path, path
     assert json.dumps(value) in str(exc.value) and "\n" not in str(exc.value)
 
 
+@pytest.mark.parametrize("kind", ["rsm", "pso-bp"])
+@pytest.mark.parametrize("edit", ["min above max", "min is max", "a run outside the range", "a narrower range",
+                                  "a constant column"])
+@pytest.mark.parametrize("side", ["input", "output"])
+def test_a_data_range_that_is_not_the_range_of_the_runs_is_refused(data, psobp, tmp_path, kind, edit, side):
+    """data.input_min/max is invert's search box and data.output_min/max the range its targets are
+    checked against: a file whose range was not its runs' (min above max, a run outside it) was
+    searched as given, exit 0."""
+    model = psobp if kind == "pso-bp" else QuadraticRSM().fit(*data, FACTORS, RESPONSES)
+    doc = json.loads(save_surrogate(model, tmp_path / "m.json").read_text())
+    runs = "X" if side == "input" else "Y"
+    col = np.array(doc["data"][runs])[:, 1]
+    lo, hi = float(col.min()), float(col.max())
+    if edit == "min above max":
+        doc = _with(doc, ("data", f"{side}_min", 1), hi + 1.0)
+    elif edit == "min is max":
+        doc = _with(doc, ("data", f"{side}_max", 1), lo)
+    elif edit == "a run outside the range":
+        doc = _with(doc, ("data", runs, 0, 1), hi + 10 * (hi - lo))
+    elif edit == "a narrower range":
+        doc = _with(doc, ("data", f"{side}_max", 1), (lo + hi) / 2)
+    else:
+        doc["data"][runs] = [row[:1] + [lo] + row[2:] for row in doc["data"][runs]]
+        doc = _with(doc, ("data", f"{side}_max", 1), lo)  # consistent with its runs, but constant
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    name = (FACTORS if side == "input" else RESPONSES)[1]
+    assert f"'data.{side}_min/max' of '{name}'" in str(exc.value) and str(bad) in str(exc.value)
+
+
 def test_a_version_written_as_true_is_not_version_1(psobp, tmp_path):
     doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
     (tmp_path / "bad.json").write_text(json.dumps({**doc, "version": True}))

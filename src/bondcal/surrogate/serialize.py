@@ -219,6 +219,20 @@ def check_rsm_state(state, shape: StateShape) -> None:
     _array(_field(state, "coef", "state"), "state.coef", (len(want), k))
 
 
+def _range_of(data: dict, side: str, A: np.ndarray, names: list[str], key: str) -> None:
+    """``data.<side>_min`` and ``_max`` must be the range of the training runs ``data.<key>``, with
+    max > min: the search box of ``invert`` and the range its targets are checked against (min >
+    max, or a range the runs do not have, was searched as given, without a word)."""
+    lo, hi = np.asarray(data[f"{side}_min"], float), np.asarray(data[f"{side}_max"], float)
+    for c, name in enumerate(names):
+        if not (lo[c] == A[:, c].min() and hi[c] == A[:, c].max()):
+            raise _Bad(f"'data.{side}_min/max' of '{name}' [{lo[c]:.6g}, {hi[c]:.6g}] is not the range of "
+                       f"its training runs in 'data.{key}' [{A[:, c].min():.6g}, {A[:, c].max():.6g}]")
+        if not lo[c] < hi[c]:
+            raise _Bad(f"'data.{side}_min/max' of '{name}' is [{lo[c]:.6g}, {hi[c]:.6g}]: the column is constant in "
+                       f"'data.{key}', and a surrogate is never trained on that")
+
+
 def check_document(doc, source: str = "the model") -> None:
     """Check a surrogate document's schema, shapes and values before it is used.
 
@@ -243,8 +257,8 @@ def check_document(doc, source: str = "the model") -> None:
         n = _int(_field(data, "n_samples", "data"), "data.n_samples", 1, 10 * lim.max_runs)
         for key, m in (("input_min", i), ("input_max", i), ("output_min", k), ("output_max", k)):
             _array(_field(data, key, "data"), f"data.{key}", (m,))
-        _array(_field(data, "X", "data"), "data.X", (n, i))
-        _array(_field(data, "Y", "data"), "data.Y", (n, k))
+        _range_of(data, "input", _array(_field(data, "X", "data"), "data.X", (n, i)), fn, "X")
+        _range_of(data, "output", _array(_field(data, "Y", "data"), "data.Y", (n, k)), rn, "Y")
         state = _field(doc, "state", "")
         if not isinstance(doc.get("params", {}), dict):
             raise _Bad("'params' must be an object")
