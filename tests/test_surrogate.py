@@ -328,6 +328,22 @@ def test_a_data_range_that_is_not_the_range_of_the_runs_is_refused(data, psobp, 
     assert f"'data.{side}_min/max' of '{name}'" in str(exc.value) and str(bad) in str(exc.value)
 
 
+@pytest.mark.parametrize("kind, key", [("pso-bp", "weights"), ("rsm", "coef")])
+@pytest.mark.parametrize("scale", [1e300, -1e300, 1e6])
+def test_a_model_that_predicts_far_outside_its_own_runs_is_refused(data, psobp, tmp_path, kind, key, scale):
+    """Weights or coefficients scaled by 1e300 still predict finite values at the corners of the
+    box: invert printed candidates predicting -1.9e300 (with numpy overflow warnings), exit 0."""
+    model = psobp if kind == "pso-bp" else QuadraticRSM().fit(*data, FACTORS, RESPONSES)
+    doc = json.loads(save_surrogate(model, tmp_path / "m.json").read_text())
+    doc["state"][key] = (np.asarray(doc["state"][key]) * scale).tolist()
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    assert str(bad) in str(exc.value) and "training run" in str(exc.value) and "damaged" in str(exc.value)
+    assert any(f"predicts {r} = " in str(exc.value) for r in RESPONSES)
+
+
 def test_a_version_written_as_true_is_not_version_1(psobp, tmp_path):
     doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
     (tmp_path / "bad.json").write_text(json.dumps({**doc, "version": True}))

@@ -36,6 +36,7 @@ from bondcal.core.errors import ConfigError, check_number, unknown_key
 from bondcal.core.io import jsonable
 from bondcal.doe.objective import normalise_weights, relative_error, weighted_relative_error
 from bondcal.surrogate import pso
+from bondcal.surrogate.base import MAX_EXTRAPOLATION, widths_outside
 
 
 class CalibrationWarning(UserWarning):
@@ -239,10 +240,6 @@ def invert(
     )
 
 
-#: Farthest a target may lie outside the training range of its response, in widths of that range.
-MAX_EXTRAPOLATION = 100.0
-
-
 def _checked_targets(surrogate, targets, weights, notes: list[str], owner: str):
     """Targeted responses, their values, normalised weights and columns; warns for a target
     outside the training responses."""
@@ -278,9 +275,7 @@ def _checked_targets(surrogate, targets, weights, notes: list[str], owner: str):
         if v < lo or v > hi:
             gap = lo - v if v < lo else v - hi
             u = runits.get(name, "")
-            with np.errstate(over="ignore"):
-                widths = gap / (hi - lo) if hi > lo else np.inf
-            if not widths <= MAX_EXTRAPOLATION:  # 1e308: a typing or unit error, not a target
+            if not widths_outside(v, lo, hi) <= MAX_EXTRAPOLATION:  # 1e308: a typing or unit error, not a target
                 raise ConfigError((f"Target {name} = {v:.6g} {u} lies {'below' if v < lo else 'above'} the training "
                                    f"range [{lo:.6g}, {hi:.6g}] {u} by more than {MAX_EXTRAPOLATION:g} times its "
                                    f"width; the surrogate says nothing there. Is the value (its unit) right?")

@@ -23,6 +23,21 @@ from .data import check_training_data
 
 SPLITS = ("train", "validation", "test", "all")
 
+#: Farthest a value may lie outside the training range of its response, in widths of that range: a
+#: target of ``invert`` (further is a typing or unit error) and a loaded model's prediction at one of
+#: its own training runs (further is a damaged weight or coefficient).
+MAX_EXTRAPOLATION = 100.0
+
+
+def widths_outside(v, lo, hi):
+    """How far ``v`` lies outside ``[lo, hi]``, in widths ``hi - lo`` (0 inside; inf for an empty
+    range or an overflow)."""
+    v, lo, hi = (np.asarray(a, dtype=float) for a in (v, lo, hi))
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        gap = np.maximum(np.maximum(lo - v, v - hi), 0.0)
+        out = np.where(hi > lo, gap / np.where(hi > lo, hi - lo, 1.0), np.where(gap > 0, np.inf, 0.0))
+    return np.where(np.isnan(out), np.inf, out)
+
 
 def pearson_r(a: np.ndarray, b: np.ndarray) -> float | None:
     """Pearson correlation of two vectors (None when undefined or empty of meaning: < 3 values,

@@ -26,7 +26,7 @@ from bondcal import __version__
 from bondcal.core.errors import ConfigError, InputFileError
 from bondcal.core.io import jsonable
 
-from .base import SurrogateBase
+from .base import MAX_EXTRAPOLATION, SurrogateBase, widths_outside
 from .registry import SURROGATES
 
 FORMAT = "bondcal-surrogate"
@@ -271,8 +271,14 @@ def check_document(doc, source: str = "the model") -> None:
         raise InputFileError(f"{source}: not a usable bondcal surrogate: {exc}.") from None
 
 
+#: Training runs at which a loaded model's predictions are checked (evenly spread over the runs).
+CHECKED_RUNS = 1000
+
+
 def _check_predictions(model: SurrogateBase, source: str) -> None:
-    """The model must predict finite values at the centre and the corners of its factor box."""
+    """The model must predict finite values at the centre and the corners of its factor box, and
+    at its own training runs values within :data:`~bondcal.surrogate.base.MAX_EXTRAPOLATION` widths
+    of their range (weights of 1e300 predicted -1.9e300 N there, and ``invert`` printed it)."""
     lo, hi = np.asarray(model.input_min_, float), np.asarray(model.input_max_, float)
     X = np.vstack([0.5 * (lo + hi), lo, hi])
     with np.errstate(all="ignore"):
@@ -280,6 +286,17 @@ def _check_predictions(model: SurrogateBase, source: str) -> None:
     if not np.all(np.isfinite(Y)):
         raise InputFileError(f"{source}: the surrogate predicts non-finite values inside its factor box "
                              f"(damaged weights or coefficients); train it again with `bondcal train`.")
+    rows = np.unique(np.linspace(0, model.n_samples_ - 1, min(model.n_samples_, CHECKED_RUNS)).round().astype(int))
+    with np.errstate(all="ignore"):
+        Y = model.predict(model.X_train_[rows])
+    far = widths_outside(Y, model.output_min_, model.output_max_) > MAX_EXTRAPOLATION
+    if far.any():
+        r, c = (int(a[0]) for a in np.nonzero(far))
+        name = model.response_names_[c]
+        raise InputFileError(f"{source}: the surrogate predicts {name} = {Y[r, c]:.4g} at its training run "
+                             f"{rows[r] + 1}, more than {MAX_EXTRAPOLATION:g} times the width of the training range "
+                             f"[{model.output_min_[c]:.6g}, {model.output_max_[c]:.6g}] outside it (damaged weights "
+                             f"or coefficients); train it again with `bondcal train`.")
 
 
 def surrogate_from_dict(doc: dict, source: str = "the model") -> SurrogateBase:
