@@ -261,6 +261,8 @@ def _runs(m, n):
     Y = [[1 + i % 5 / 2.5, 2 + i % 3 / 3] for i in range(n)]
     m["data"].update(n_samples=n, X=X, Y=Y, input_min=[0.0, 0.0], input_max=[6 / 7, 10 / 11],
                      output_min=[1.0, 2.0], output_max=[1 + 4 / 2.5, 2 + 2 / 3])
+    for side, scaling in m["state"]["scaling"].items():  # every kind scales by the data's range
+        scaling.update(min=m["data"][f"{side}_min"], max=m["data"][f"{side}_max"])
 
 
 case("invert-binary", "model.json")(lambda d: _invert(d, text=bytes(range(256)) * 40))

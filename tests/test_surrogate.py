@@ -344,6 +344,24 @@ def test_a_model_that_predicts_far_outside_its_own_runs_is_refused(data, psobp, 
     assert any(f"predicts {r} = " in str(exc.value) for r in RESPONSES)
 
 
+@pytest.mark.parametrize("kind, side", [("pso-bp", "input"), ("pso-bp", "output"), ("rsm", "input"), ("gp", "input")])
+@pytest.mark.parametrize("end, value", [("max", 1e308), ("min", -1e308), ("max", 2.0)])
+def test_a_scaling_that_is_not_the_range_of_the_runs_is_refused(data, psobp, tmp_path, kind, side, end, value):
+    """Every kind scales by the range of all its runs. An input scaling of 1e308 mapped every run
+    to -1: invert searched a flat surface and printed 20 %-off candidates, exit 0."""
+    X, Y = data
+    model = {"pso-bp": psobp, "rsm": QuadraticRSM(), "gp": GPRegressor(seed=0)}[kind]
+    if kind != "pso-bp":
+        model.fit(X[::3], Y[::3], FACTORS, RESPONSES)
+    doc = json.loads(save_surrogate(model, tmp_path / "m.json").read_text())
+    assert doc["state"]["scaling"][side]["min"] == doc["data"][f"{side}_min"]  # what a fit writes
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(_with(doc, ("state", "scaling", side, end, 0), value)))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    assert f"'state.scaling.{side}' is not the range" in str(exc.value) and str(bad) in str(exc.value)
+
+
 def test_a_version_written_as_true_is_not_version_1(psobp, tmp_path):
     doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
     (tmp_path / "bad.json").write_text(json.dumps({**doc, "version": True}))

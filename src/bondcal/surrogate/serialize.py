@@ -145,20 +145,29 @@ class StateShape:
         ``i``, ``k`` and ``n`` of the document's checked ``data``.
     limits : Limits
         :func:`bondcal.limits.limits` (the sizes a document may ask for).
+    data : dict, optional
+        The checked ``data`` (its ``input_min/max`` and ``output_min/max``: the range every kind
+        scales by).
     """
 
     n_factors: int
     n_responses: int
     n_samples: int
     limits: Any
+    data: dict | None = None
 
     def scaling(self, state, name: str, m: int) -> None:
-        """``state.scaling.<name>``: ``min`` and ``max`` of ``m`` columns, max > min."""
+        """``state.scaling.<name>``: ``min`` and ``max`` of ``m`` columns, max > min, the data's
+        range of that side (every kind fits its scaling to all its runs; a scaling of 1e308 mapped
+        every input to -1 and ``invert`` searched a flat surface)."""
         sc = _field(_field(state, "scaling", "state"), name, "state.scaling")
         lo = _array(_field(sc, "min", f"state.scaling.{name}"), f"state.scaling.{name}.min", (m,))
         hi = _array(_field(sc, "max", f"state.scaling.{name}"), f"state.scaling.{name}.max", (m,))
         if np.any(hi <= lo):
             raise _Bad(f"'state.scaling.{name}' has max <= min for a column (a constant column cannot be scaled)")
+        if self.data is not None and not (np.array_equal(lo, self.data[f"{name}_min"])
+                                          and np.array_equal(hi, self.data[f"{name}_max"])):
+            raise _Bad(f"'state.scaling.{name}' is not the range of the training runs ('data.{name}_min/max')")
 
 
 def check_network_state(state, shape: StateShape) -> None:
@@ -266,7 +275,7 @@ def check_document(doc, source: str = "the model") -> None:
         entry = SURROGATES.get(kind) if isinstance(kind, str) else None
         check = entry.state_checker() if entry is not None else None
         if check is not None:
-            check(state, StateShape(i, k, n, lim))
+            check(state, StateShape(i, k, n, lim, data))
     except _Bad as exc:
         raise InputFileError(f"{source}: not a usable bondcal surrogate: {exc}.") from None
 
