@@ -6,6 +6,8 @@ import shutil
 
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bondcal.cli import main
 
@@ -201,3 +203,46 @@ def test_design_refuses_a_factor_named_as_a_column_it_writes(tmp_path, capsys, n
 def test_design_randomized_refuses_a_factor_named_run_order(tmp_path, capsys):
     one_line_error(capsys, ["design", "lhs", "--runs", "4", "--factor", "run_order=1:2", "--randomize"],
                    "'run_order'", "randomised order")
+
+
+@settings(max_examples=15, deadline=None)
+@given(exponent=st.floats(min_value=-320, max_value=-160), command=st.sampled_from(["anova", "ascent", "train"]))
+def test_a_column_whose_squares_underflow_is_refused(tmp_path_factory, exponent, command):
+    """Table 2's Y1 in units of 1e-300: the squares of its deviations underflow to 0, so anova printed
+    NaN statistics with numpy warnings, ascent said no factor is significant, and train printed R = nan."""
+    import contextlib
+
+    t2 = pd.read_csv(T2)
+    t2["Y1"] = t2["Y1"] * 10.0**exponent
+    path = tmp_path_factory.mktemp("tiny") / "t2.csv"
+    t2.to_csv(path, index=False)
+    argv = {"anova": ["anova", str(path), "--factors", FAC, "--responses", "Y1,Y2"],
+            "ascent": ["ascent", str(path), "--factors", FAC, "--responses", "Y1,Y2", *TARGETS],
+            "train": ["train", str(path), "--factors", FAC, "--responses", "Y1,Y2", "--model", "rsm",
+                      "--out", str(path.with_suffix(".json"))]}[command]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = main(argv)
+    if t2["Y1"].max() == t2["Y1"].min():  # so small that every value is the same (0): the constant-column line
+        assert rc == 2
+        return
+    assert rc == 2, err.getvalue()
+    assert "column 'Y1'" in err.getvalue() and str(path) in err.getvalue() and "Warning" not in err.getvalue()
+    assert len(err.getvalue().strip().splitlines()) == 1, err.getvalue()
+
+
+def test_a_column_in_small_units_whose_squares_do_not_underflow_gives_the_same_anova(tmp_path, capsys):
+    """The limit refuses only what underflows: Y1 in units of 1e-100 has Table 2's F values."""
+    t2 = pd.read_csv(T2)
+    t2["Y1"] = t2["Y1"] * 1e-100
+    path = tmp_path / "t2.csv"
+    t2.to_csv(path, index=False)
+    F = {}
+    for name, p in (("paper", T2), ("small", str(path))):
+        assert main(["anova", p, "--factors", FAC, "--responses", "Y1", "--json"]) == 0
+        F[name] = json.loads(capsys.readouterr().out)["Y1"]["table"]
+    assert F["small"].keys() == F["paper"].keys()
+    for term, row in F["paper"].items():  # F is invariant to the unit of the response
+        if row.get("F") is not None:
+            assert F["small"][term]["F"] == pytest.approx(row["F"], rel=1e-9), term
+            assert F["small"][term]["significant"] == row["significant"]

@@ -19,6 +19,9 @@ from bondcal.core.errors import InputFileError, suggest
 
 #: Largest magnitude of a cell of a results table: squares of up to 1e5 such values stay finite.
 MAX_MAGNITUDE = 1e150
+#: Smallest spread (max - min) of a column that is not constant: the squares of smaller deviations
+#: underflow to 0 (1e-300 squared), so a fit reads the column as constant or its effects as nothing.
+MIN_SPREAD = 1e-150
 
 
 def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
@@ -27,8 +30,9 @@ def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
     Raises
     ------
     InputFileError
-        Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell, or
-        one larger than :data:`MAX_MAGNITUDE` in size.
+        Unreadable file, empty file, a duplicated or missing column, an empty or non-numeric cell,
+        one larger than :data:`MAX_MAGNITUDE` in size, or a column whose values differ by less than
+        :data:`MIN_SPREAD` (but are not all equal).
     """
     from ..limits import read_input_text
 
@@ -75,6 +79,11 @@ def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
                 raise InputFileError(f"{p}, row {i + 2}, column '{c}': {cell} is larger than {MAX_MAGNITUDE:.0e} "
                                      f"in size, which no fit can square; is the value (its unit) right?")
             out[i, j] = v
+    for j, c in enumerate(columns):
+        spread = float(np.ptp(out[:, j]))
+        if 0.0 < spread < MIN_SPREAD:  # a unit slip: ANOVA found "no factor significant", R was NaN
+            raise InputFileError(f"{p}, column '{c}': its values differ by {spread:.3g} at most, less than "
+                                 f"{MIN_SPREAD:.0e}, whose squares no fit can tell from 0; is the unit right?")
     return pd.DataFrame(out, columns=list(columns))
 
 
