@@ -246,3 +246,38 @@ def test_a_column_in_small_units_whose_squares_do_not_underflow_gives_the_same_a
         if row.get("F") is not None:
             assert F["small"][term]["F"] == pytest.approx(row["F"], rel=1e-9), term
             assert F["small"][term]["significant"] == row["significant"]
+
+
+def _results_file(path, kind):
+    if kind == "not utf-8":
+        path.write_bytes(b"\xff\xfe\x00step,Y1,Y2\n1,0.4,50\n")
+    else:  # a sparse 3 GiB file: claimed, never written
+        with path.open("wb") as fh:
+            fh.truncate(3 * 1024**3)
+    return path
+
+
+@pytest.mark.parametrize("kind, words", [("not utf-8", "byte 0xff"), ("sparse 3 GiB", "MiB")])
+def test_ascent_reads_the_results_header_through_the_same_checks(tmp_path, kind, words):
+    """ascent --results read the header with pandas before read_table's checks: a byte that is not
+    UTF-8 was a UnicodeDecodeError traceback, and a 3 GiB file was read whole (a MemoryError
+    under a 2 GiB address space) before the size limit refused it."""
+    import os
+    import resource
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import bondcal
+
+    results = _results_file(tmp_path / "steps.csv", kind)
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (2 * 1024**3, 2 * 1024**3))
+
+    env = dict(os.environ, PYTHONPATH=str(Path(bondcal.__file__).parents[1]))
+    p = subprocess.run([sys.executable, "-m", "bondcal", "ascent", T2, "--factors", FAC, "--responses", "Y1,Y2",
+                        *TARGETS, *PAPER_PATH, "--results", str(results)], capture_output=True, text=True,
+                       env=env, preexec_fn=limit, timeout=300)
+    assert p.returncode == 2, p.stderr[-2000:]
+    assert str(results) in p.stderr and words in p.stderr and p.stderr.count("\n") == 1, p.stderr[-2000:]

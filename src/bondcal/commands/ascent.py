@@ -103,13 +103,9 @@ def run(args) -> int:
         if args.plot:
             raise ConfigError("--plot needs --results (the step-error plot shows simulated errors).")
         return 0
-    import pandas as pd
-
-    cols = list(responses)
-    header = pd.read_csv(args.results, nrows=0).columns.str.strip().tolist() if _exists(args.results) else []
-    if "step" in header:
-        cols = ["step", *cols]
-    df = read_table(args.results, cols)
+    # the header through read_table's checks too (pandas read a 300 MiB file whole before the size
+    # limit, and a byte that is not UTF-8 was a traceback)
+    df = read_table(args.results, responses, optional=("step",))
     if "step" in df:
         df["step"] = df["step"].astype(int)
     result = choose_range(plan, df, levels=args.levels, where=str(args.results))
@@ -126,9 +122,3 @@ def run(args) -> int:
         ascent_error_plot(result, args.plot)
         print(f"step-error plot -> {args.plot}", file=sys.stderr)
     return 0
-
-
-def _exists(path) -> bool:
-    from pathlib import Path
-
-    return Path(path).is_file()

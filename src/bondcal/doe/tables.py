@@ -24,8 +24,10 @@ MAX_MAGNITUDE = 1e150
 MIN_SPREAD = 1e-150
 
 
-def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
-    """Read ``path`` (CSV) and return the ``columns`` as floats, in file order.
+def read_table(path, columns: Sequence[str], optional: Sequence[str] = ()) -> pd.DataFrame:
+    """Read ``path`` (CSV) and return the ``columns`` as floats, one row per run in file order.
+
+    ``optional`` columns (ascent's ``step``) come first when the header has them.
 
     Raises
     ------
@@ -49,6 +51,7 @@ def read_table(path, columns: Sequence[str]) -> pd.DataFrame:
     if not rows:
         raise InputFileError(f"{p} is empty.")
     header = [c.strip() for c in rows[0]]
+    columns = [c for c in optional if c in header] + list(columns)
     seen: set[str] = set()
     for c in header:
         if c in seen and c in columns:
