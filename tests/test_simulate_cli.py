@@ -119,3 +119,33 @@ def test_an_unstable_run_of_an_absurd_material_names_the_material(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "unstable"
     assert "particle.shear_modulus = 1 Pa" in out["message"] and "time_step_fraction" not in out["message"]
+
+
+def _inputs(d):
+    """A packing CSV (written by `bondcal packing`) and a config that loads it."""
+    pk = d / "pk.csv"
+    assert main(["packing", *SMALL, "-o", str(pk)]) == 0
+    cfg = d / "m.toml"
+    cfg.write_text(f'[model]\n"packing.file" = "{pk}"\n"loading.platen_speed" = 0.2\n')
+    return cfg, pk
+
+
+@pytest.mark.parametrize("argv, victim", [
+    (["simulate", "{cfg}", "--curve", "{cfg}"], "cfg"),
+    (["simulate", "{cfg}", "--curve", "{pk}"], "pk"),
+    (["simulate", "{cfg}", "--plot", "{d}/./m.toml"], "cfg"),
+    (["simulate", "--set", "packing.file={pk}", "--curve", "{pk}"], "pk"),
+    (["packing", "--set", "packing.file={pk}", "-o", "{pk}"], "pk"),
+    (["packing", "{cfg}", "--picture", "{cfg}"], "cfg"),
+])
+def test_an_output_that_is_an_input_file_is_refused_and_kept(tmp_path, capsys, argv, victim):
+    """simulate m.toml --curve m.toml replaced the config with the curve (--curve PK.csv the packing)."""
+    cfg, pk = _inputs(tmp_path)
+    files = {"cfg": cfg, "pk": pk}
+    before = files[victim].read_bytes()
+    capsys.readouterr()
+    rc = main([a.format(cfg=cfg, pk=pk, d=tmp_path) for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and "overwrite the input" in err and err.count("\n") == 1, err
+    assert files[victim].read_bytes() == before
+

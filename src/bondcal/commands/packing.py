@@ -36,14 +36,14 @@ def run(args) -> int:
     from ..dem.neighbours import pairs_within
     from ..dem.packing import packing_from_model, save_packing_csv, solid_fraction, z_extent
     from . import check_out_path
-    from .simulate import model_from_args
+    from .simulate import model_from_args, model_inputs
 
+    model = model_from_args(args, "packing")
     for flag, path in (("--output", args.output), ("--picture", args.picture)):
         if path:
-            check_out_path(path, flag)
+            check_out_path(path, flag, inputs=model_inputs(args, model))
     if args.vtk:
         check_out_path(args.vtk, "--vtk", folder=True)
-    model = model_from_args(args, "packing")
 
     t0 = time.perf_counter()
     packing = packing_from_model(model)

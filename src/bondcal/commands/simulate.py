@@ -72,6 +72,12 @@ def model_from_args(args, command: str) -> Model:
     return model.with_point(sets, command) if sets else model
 
 
+def model_inputs(args, model) -> tuple[str, ...]:
+    """The files ``simulate`` and ``packing`` read: the config and the model's ``packing.file``
+    (an output given as one of them overwrote it: ``--curve m.toml`` replaced the config)."""
+    return tuple(str(p) for p in (args.config, model.get("packing.file")) if p)
+
+
 def run(args) -> int:
     from ..dem.compression import run_compression
 
@@ -89,7 +95,7 @@ def run(args) -> int:
             raise ConfigError("--mp4 needs ffmpeg on the PATH (Debian: apt-get install ffmpeg); use --gif instead.")
     for flag in ("plot", "curve", "vtk", "gif", "mp4"):
         if getattr(args, flag):
-            check_out_path(getattr(args, flag), f"--{flag}", folder=flag == "vtk")
+            check_out_path(getattr(args, flag), f"--{flag}", folder=flag == "vtk", inputs=model_inputs(args, model))
     snap_every = preflight(model, bool(args.vtk or args.gif or args.mp4), args.snapshot_every)
 
     ensemble = int(model.get("packing.ensemble", 1))
