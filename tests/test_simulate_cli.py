@@ -149,3 +149,11 @@ def test_an_output_that_is_an_input_file_is_refused_and_kept(tmp_path, capsys, a
     assert rc == 2 and "overwrite the input" in err and err.count("\n") == 1, err
     assert files[victim].read_bytes() == before
 
+
+@pytest.mark.parametrize("name", ["curve.csv", "curve", "curve.txt"])
+def test_a_plot_name_matplotlib_cannot_write_is_refused_before_simulating(tmp_path, capsys, name):
+    """--plot curve.csv was a ValueError traceback from matplotlib after the whole simulation."""
+    rc = main(["simulate", *SMALL, "--plot", str(tmp_path / name)])
+    cap = capsys.readouterr()
+    assert rc == 2 and "--plot" in cap.err and ".png" in cap.err and cap.err.count("\n") == 1, cap.err
+    assert cap.out == "" and not (tmp_path / name).exists()  # nothing simulated, nothing written

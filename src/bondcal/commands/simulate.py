@@ -78,6 +78,19 @@ def model_inputs(args, model) -> tuple[str, ...]:
     return tuple(str(p) for p in (args.config, model.get("packing.file")) if p)
 
 
+def check_figure_suffix(path: str, flag: str) -> None:
+    """Refuse, before any work, a figure name whose suffix matplotlib writes no figure for
+    (``--plot curve.csv`` was a ValueError traceback after the whole simulation)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in kinds:
+        raise ConfigError(f"{flag} {path}: matplotlib writes no figure as "
+                          f"{('.' + suffix) if suffix else 'a name without a suffix'}; give a name ending in .png, "
+                          f".svg or .pdf ({', '.join(sorted(kinds))}).")
+
+
 def run(args) -> int:
     from ..dem.compression import run_compression
 
@@ -96,6 +109,8 @@ def run(args) -> int:
     for flag in ("plot", "curve", "vtk", "gif", "mp4"):
         if getattr(args, flag):
             check_out_path(getattr(args, flag), f"--{flag}", folder=flag == "vtk", inputs=model_inputs(args, model))
+    if args.plot:
+        check_figure_suffix(args.plot, "--plot")
     snap_every = preflight(model, bool(args.vtk or args.gif or args.mp4), args.snapshot_every)
 
     ensemble = int(model.get("packing.ensemble", 1))
