@@ -199,3 +199,22 @@ def test_a_write_error_is_one_line_and_leaves_the_old_file(tmp_path, command):
     assert str(out) in p.stderr and "File too large" in p.stderr and p.stderr.count("\n") == 1, p.stderr
     assert out.read_bytes() == old
     assert sorted(f.name for f in tmp_path.iterdir() if f.name.startswith(".")) == []  # no temporary file left
+
+
+@pytest.mark.parametrize("argv", [
+    ["anova", "{data}", "--factors", "a,b", "--responses", "y", "--csv", "{data}"],
+    ["ascent", "{data}", "--factors", "a,b", "--responses", "y", "--target", "y=6", "--out", "{data}"],
+    ["ascent", "{data}", "--factors", "a,b", "--responses", "y", "--target", "y=6", "--results", "{steps}",
+     "--out", "{d}/./steps.csv"],
+])
+def test_anova_and_ascent_refuse_an_output_that_is_their_input(tmp_path, capsys, argv):
+    """anova RESULTS.csv --csv RESULTS.csv replaced the results with the ANOVA tables, and ascent
+    --out its screening (or --results) table with the steps."""
+    data = _table(tmp_path)
+    steps = tmp_path / "steps.csv"
+    steps.write_text("step,y\n1,5\n2,5.5\n3,6.2\n4,7\n5,8\n")
+    before = {p: p.read_bytes() for p in (data, steps)}
+    rc = main([a.format(data=data, steps=steps, d=tmp_path) for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and "overwrite the input" in err and err.count("\n") == 1, err
+    assert {p: p.read_bytes() for p in before} == before

@@ -59,7 +59,7 @@ def run(args) -> int:
 
     for flag, path in (("--csv", args.csv), ("--plot", args.plot)):
         if path:
-            check_out_path(path, flag)
+            check_out_path(path, flag, inputs=(args.results,))
     factors = split_names(args.factors, "--factors")
     responses = split_names(args.responses, "--responses")
     dummies = split_names(args.dummies, "--dummies")

@@ -71,7 +71,7 @@ def run(args) -> int:
 
     for flag, path in (("--out", args.out), ("--plot", args.plot)):
         if path:
-            check_out_path(path, flag)
+            check_out_path(path, flag, inputs=tuple(p for p in (args.screening, args.results) if p))
     from ..limits import check_count
 
     check_count(args.steps, "steps", f"--steps {args.steps}", advice="ask for fewer steps")
