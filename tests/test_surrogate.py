@@ -483,3 +483,19 @@ def test_r_of_fewer_than_three_points_is_undefined_not_plus_or_minus_one():
         assert abs(np.corrcoef(a, b)[0, 1]) == pytest.approx(1.0) and pearson_r(a, b) is None
     a = rng.normal(size=20)
     assert pearson_r(a, 2 * a + 1) == pytest.approx(1.0) and pearson_r(a, np.zeros(20)) is None
+
+
+def test_a_gp_is_sized_before_its_n_by_n_matrices_are_allocated(tmp_path, capsys, monkeypatch):
+    """train --model gp on a table of 20000 runs was a MemoryError traceback (a 3 GiB kernel
+    matrix); the runs are counted against BONDCAL_MAX_GP_RUNS first."""
+    monkeypatch.setenv("BONDCAL_MAX_GP_RUNS", "50")
+    X = np.random.default_rng(0).uniform(0, 1, (51, 4))
+    df = pd.DataFrame(np.column_stack([X, true_function(X)]), columns=FACTORS + RESPONSES)
+    argv = ["train", "", "--factors", ",".join(FACTORS), "--responses", ",".join(RESPONSES), "--model", "gp",
+            "--out", str(tmp_path / "m.json")]
+    argv[1] = str(_write(tmp_path, df))
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "51 runs" in err and "BONDCAL_MAX_GP_RUNS" in err and argv[1] in err and err.count("\n") == 1, err
+    argv[1] = str(_write(tmp_path, df.iloc[:50], "fifty.csv"))
+    assert main(argv) == 0  # at the limit: fitted

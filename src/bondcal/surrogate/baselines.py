@@ -81,6 +81,12 @@ class GPRegressor(SurrogateBase):
 
     def _fit(self, X, Y, source):
         n_restarts = check_number(self.n_restarts, "n_restarts", "GPRegressor", lo=0, lo_closed=True, integer=True)
+        from bondcal.limits import check_count
+
+        # the fit keeps n x n kernel matrices (and their gradients): sized first (20000 runs of a
+        # table were a MemoryError traceback, 3.7 million of a 64 MiB one would have been 100 TB)
+        check_count(len(X), "runs to fit a Gaussian process to (n x n matrices)", f"{source} (--model gp)",
+                    "max_gp_runs", "fit it to fewer runs, or use another --model")
         self.scaling_ = {"input": MinMaxScaling.fit(X)}
         self.split_ = {"train": np.arange(len(X))}
         Xs = self.scaling_["input"].forward(X)
