@@ -499,3 +499,20 @@ def test_a_gp_is_sized_before_its_n_by_n_matrices_are_allocated(tmp_path, capsys
     assert "51 runs" in err and "BONDCAL_MAX_GP_RUNS" in err and argv[1] in err and err.count("\n") == 1, err
     argv[1] = str(_write(tmp_path, df.iloc[:50], "fifty.csv"))
     assert main(argv) == 0  # at the limit: fitted
+
+
+def test_a_network_too_large_for_the_memory_limit_is_refused_before_training(monkeypatch):
+    """3000 factor columns asked Levenberg-Marquardt for 30021 x 30021 matrices: a MemoryError
+    traceback after 30 s of swarm. The largest network of the fit is sized first."""
+    i, h, k, n = 40, 10, 1, 40
+    D = h * i + h + k * h + k  # weights and thresholds of an i-h-k network
+    monkeypatch.setenv("BONDCAL_MAX_MEMORY", str(int(8 * D * D)))  # not even one D x D matrix of float64 fits twice
+    rng = np.random.default_rng(0)
+    X = rng.uniform(0, 1, (n, i))
+    Y = X[:, :1] + X[:, 1:2] ** 2
+    with pytest.raises(ConfigError) as exc:
+        PSOBPRegressor(hidden=h, pso_particles=4, pso_iterations=2, max_epochs=3).fit(X, Y, source="wide.csv")
+    assert f"{i}-{h}-{k} network has {D} weights" in str(exc.value) and "BONDCAL_MAX_MEMORY" in str(exc.value)
+    assert "wide.csv" in str(exc.value) and "--trainer gd" in str(exc.value)
+    m = PSOBPRegressor(hidden=h, trainer="gd", pso_particles=4, pso_iterations=2, max_epochs=3).fit(X, Y)
+    assert m.weights_.size == D  # gradient descent keeps no D x D matrix: it trains under the same limit

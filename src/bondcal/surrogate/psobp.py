@@ -122,7 +122,7 @@ def train_network(
     best_v = log()
     best_theta = theta.copy()
     fails = 0
-    eye = np.eye(D)
+    eye = np.eye(D) if trainer == "lm" else None  # D x D: gradient descent needs none
     rec.stop = "max_epochs"
     for epoch in range(1, max_epochs + 1):
         Jte = J.T @ e
@@ -294,6 +294,7 @@ class PSOBPRegressor(SurrogateBase):
             raise InputFileError(
                 f"{source} has {n} runs; the split {tuple(self.split)} needs at least {need}."
             )
+        self._check_size(n, i, k, source)
         sx, sy = network.MinMaxScaling.fit(X), network.MinMaxScaling.fit(Y)
         self.scaling_ = {"input": sx, "output": sy}
         Xs, Ys = sx.forward(X), sy.forward(Y)
@@ -355,6 +356,24 @@ class PSOBPRegressor(SurrogateBase):
         self.weights_ = theta
         self.train_record_ = rec
         self.pso_history_ = hist
+
+    def _check_size(self, n: int, i: int, k: int, source: str) -> None:
+        """The largest network this fit trains, against ``BONDCAL_MAX_MEMORY``, before the swarm or
+        the training allocates: Levenberg-Marquardt solves with D x D matrices of the D weights (a
+        table of 3000 factor columns asked for 6.7 GiB, a MemoryError traceback after 30 s)."""
+        from bondcal.limits import Limits, limits
+
+        h = max(j for _, j in hidden_sizes(i, k)) if self.hidden == "auto" else int(self.hidden)
+        D = network.n_weights(i, h, k)
+        lm = self.trainer == "lm"
+        need = 8.0 * ((3.0 * D * D if lm else 0.0) + 2.0 * n * k * D + float(self.pso_particles) * n * (h + k))
+        lim = limits().max_memory
+        if not need <= lim:
+            raise ConfigError(
+                f"{source}: a {i}-{h}-{k} network has {D} weights; training it needs {need / 2**30:.3g} GiB"
+                f"{f' (Levenberg-Marquardt solves with {D} x {D} matrices)' if lm else ''}, above the memory limit "
+                f"of {lim / 2**30:.3g} GiB ({Limits.variable('max_memory')}); use fewer factors or hidden neurons"
+                f"{', or --trainer gd' if lm else ''}.")
 
     def _train_one(self, j, learning_rate, data, rng):
         Xtr, Ttr = data["train"]
