@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 
 import numpy as np
 import pandas as pd
@@ -516,3 +517,57 @@ def test_a_network_too_large_for_the_memory_limit_is_refused_before_training(mon
     assert "wide.csv" in str(exc.value) and "--trainer gd" in str(exc.value)
     m = PSOBPRegressor(hidden=h, trainer="gd", pso_particles=4, pso_iterations=2, max_epochs=3).fit(X, Y)
     assert m.weights_.size == D  # gradient descent keeps no D x D matrix: it trains under the same limit
+
+
+def _in_a_child(code: str, tmp_path) -> subprocess.CompletedProcess:
+    """``code`` run by a fresh interpreter on this bondcal under a 2 GiB address space."""
+    import os
+    import resource
+    import sys
+    from pathlib import Path
+
+    import bondcal
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (2 * 1024**3, 2 * 1024**3))
+
+    env = dict(os.environ, PYTHONPATH=str(Path(bondcal.__file__).parents[1]))
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                          preexec_fn=limit, timeout=120)
+
+
+def test_the_terms_of_a_quadratic_are_counted_before_they_are_built(tmp_path):
+    """An RSM of 20000 factors (a wide table, or a model.json that says so) built its 200 million
+    terms before comparing their count: a MemoryError (or minutes) instead of one line."""
+    i = 20000
+    rows = np.random.default_rng(0).uniform(0, 1, (3, i))
+    (tmp_path / "wide.csv").write_text(",".join(f"f{j}" for j in range(i)) + ",y\n"
+                                       + "".join(",".join(f"{v:.3f}" for v in r) + f",{r[0]:.3f}\n" for r in rows))
+    doc = json.loads(json.dumps(_doc_rsm()))
+    X = [[0.0] * i, [1.0] * i]
+    doc["data"].update(factor_names=[f"f{j}" for j in range(i)], factor_units=[""] * i, n_samples=2, X=X,
+                       Y=[[1.0], [2.0]], response_names=["y"], response_units=[""], input_min=X[0], input_max=X[1],
+                       output_min=[1.0], output_max=[2.0])
+    doc["state"]["scaling"]["input"] = {"min": X[0], "max": X[1]}
+    (tmp_path / "model.json").write_text(json.dumps(doc))
+    code = ("import sys\nfrom bondcal.core.errors import InputFileError\n"
+            "from bondcal.surrogate import load_surrogate, make_surrogate\nimport numpy as np\n"
+            "A = np.loadtxt('wide.csv', delimiter=',', skiprows=1)\n"
+            "for job in ('fit', 'load'):\n"
+            "    try:\n"
+            "        make_surrogate('rsm').fit(A[:, :-1], A[:, -1:], source='wide.csv') if job == 'fit' "
+            "else load_surrogate('model.json')\n"
+            "    except InputFileError as exc:\n"
+            "        print(job, exc)\n")
+    p = _in_a_child(code, tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    n_terms = 1 + 2 * i + i * (i - 1) // 2
+    assert f"fit wide.csv has 3 runs; a quadratic surface in {i} factors needs at least {n_terms}." in p.stdout
+    assert f"load model.json: not a usable bondcal surrogate: 'state.terms' must be the {n_terms} terms" in p.stdout
+
+
+def _doc_rsm() -> dict:
+    from bondcal.surrogate.serialize import surrogate_to_dict
+
+    X = grid(3)
+    return surrogate_to_dict(QuadraticRSM().fit(X, true_function(X)[:, :1], FACTORS, ["y"]))

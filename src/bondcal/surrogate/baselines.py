@@ -126,6 +126,11 @@ class GPRegressor(SurrogateBase):
         self.kernels_ = [gp.kernel_ for gp in self.gps_]
 
 
+def n_quadratic_terms(n_factors: int) -> int:
+    """How many terms :func:`quadratic_terms` has, without building them: 1 + 2i + i(i-1)/2."""
+    return (n_factors + 1) * (n_factors + 2) // 2
+
+
 def quadratic_terms(n_factors: int) -> list[tuple[int, ...]]:
     """Terms of a full quadratic model: (), (i,), (i, j) for i < j, (i, i)."""
     lin = [(a,) for a in range(n_factors)]
@@ -157,12 +162,13 @@ class QuadraticRSM(SurrogateBase):
     def _fit(self, X, Y, source):
         self.scaling_ = {"input": MinMaxScaling.fit(X)}
         self.split_ = {"train": np.arange(len(X))}
-        self.terms_ = quadratic_terms(X.shape[1])
-        if len(X) < len(self.terms_):
+        need = n_quadratic_terms(X.shape[1])  # counted first: 10000 factors are 50 million terms
+        if len(X) < need:
             raise InputFileError(
                 f"{source} has {len(X)} runs; a quadratic surface in {X.shape[1]} factors needs "
-                f"at least {len(self.terms_)}."
+                f"at least {need}."
             )
+        self.terms_ = quadratic_terms(X.shape[1])
         A = _design_matrix(self.scaling_["input"].forward(X), self.terms_)
         self.coef_, *_ = np.linalg.lstsq(A, Y, rcond=None)
 

@@ -217,15 +217,15 @@ def check_gp_state(state, shape: StateShape) -> None:
 
 def check_rsm_state(state, shape: StateShape) -> None:
     """The state of the quadratic response surface: scaling, its terms and coefficients."""
-    from .baselines import quadratic_terms
+    from .baselines import n_quadratic_terms, quadratic_terms
 
     i, k = shape.n_factors, shape.n_responses
     shape.scaling(state, "input", i)
     terms = _field(state, "terms", "state")
-    want = [list(t) for t in quadratic_terms(i)]
-    if terms != want:
-        raise _Bad(f"'state.terms' must be the {len(want)} terms of a quadratic in {i} factors")
-    _array(_field(state, "coef", "state"), "state.coef", (len(want), k))
+    m = n_quadratic_terms(i)  # counted before they are built: a file of 1e6 factors asked for 5e11
+    if not isinstance(terms, list) or len(terms) != m or terms != [list(t) for t in quadratic_terms(i)]:
+        raise _Bad(f"'state.terms' must be the {m} terms of a quadratic in {i} factors")
+    _array(_field(state, "coef", "state"), "state.coef", (m, k))
 
 
 def _range_of(data: dict, side: str, A: np.ndarray, names: list[str], key: str) -> None:
