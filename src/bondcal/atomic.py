@@ -5,7 +5,10 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -16,19 +19,27 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     unreadable to the rest of a lab). The temporary file is removed on any failure; the caller
     turns ``OSError`` into its message.
     """
+    with atomic_open(path) as fh:
+        fh.write(data)
+    return Path(path)
+
+
+@contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "wb", **kwargs) -> Iterator[IO]:
+    """A file object on a temporary file beside ``path``, renamed onto ``path`` when the block
+    ends without an error and removed when it raises (see :func:`atomic_write_bytes`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    mode = _mode_of(path)
+    perms = _mode_of(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+        os.fchmod(fd, perms)
+        with os.fdopen(fd, mode, **kwargs) as fh:
+            yield fh
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return path
 
 
 def _mode_of(path: Path) -> int:
@@ -61,5 +72,8 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
 
 def atomic_write_csv(path: str | os.PathLike, frame, **to_csv) -> Path:
     """Write a DataFrame as CSV to ``path`` atomically: a write error (a full disk, a file size
-    limit) leaves no partial table and the old file as it was. ``to_csv``: pandas' options."""
-    return atomic_write_text(path, frame.to_csv(**to_csv))
+    limit) leaves no partial table and the old file as it was. ``to_csv``: pandas' options. The
+    table is streamed to the temporary file, never held as one string."""
+    with atomic_open(path, "w", encoding="utf-8", newline="") as fh:
+        frame.to_csv(fh, **to_csv)
+    return Path(path)
