@@ -183,3 +183,18 @@ def test_pb_too_many_factors():
 def test_a_factor_name_is_one_word_without_commas(name, words):
     with pytest.raises(ConfigError, match=re.escape(words)):
         D.Factor(name, 1.0, 2.0)
+
+
+@pytest.mark.parametrize("kind", ["lhs", "sobol", "factorial"])
+def test_a_design_whose_table_outgrows_the_memory_limit_is_refused_before_it_is_built(monkeypatch, kind):
+    """bondcal design lhs --runs 100000 with 300 factors ran for minutes towards 3 GiB (each run
+    was within BONDCAL_MAX_RUNS); the table is sized against BONDCAL_MAX_MEMORY first."""
+    from bondcal.doe.registry import build_design
+
+    monkeypatch.setenv("BONDCAL_MAX_MEMORY", str(2**20))  # 1 MiB: 16384 float64 values
+    many = [D.Factor(f"f{j}", 0.0, 1.0) for j in range(12)]
+    with pytest.raises(ConfigError) as exc:  # 4096 runs x 12 factors: 49152 values of each of natural and coded
+        build_design(kind, many, "test", runs=4096, levels=2)
+    assert "4096 runs x 12 factors" in str(exc.value) and "BONDCAL_MAX_MEMORY" in str(exc.value)
+    few = build_design(kind, many[:4], "test", runs=16, levels=2)  # 16 runs x 4 factors: fits
+    assert few.n_runs == 16

@@ -343,7 +343,7 @@ def full_factorial(
     counts_ = [int(lev) if isinstance(lev, (int, np.integer)) and not isinstance(lev, bool) else len(lev)
                for lev in levels]
     _check_runs(math.prod(counts_), f"runs of the full factorial ({' x '.join(map(str, counts_))} levels)",
-                "full_factorial", "use fewer levels or factors")
+                "full_factorial", "use fewer levels or factors", k)
     grids = []
     for f, lev in zip(factors, levels):
         if isinstance(lev, (int, np.integer)) and not isinstance(lev, bool):
@@ -381,19 +381,31 @@ def _pydoe(name: str):
     return getattr(pydoe, name)
 
 
-def _check_n(n, owner: str) -> int:
+def _check_n(n, owner: str, k: int) -> int:
     from bondcal.core.errors import check_number
 
     n = int(check_number(n, "n", owner, lo=2, lo_closed=True, integer=True))
-    _check_runs(n, "runs", owner, "ask for fewer points")
+    _check_runs(n, "runs", owner, "ask for fewer points", k)
     return n
 
 
-def _check_runs(n: float, what: str, owner: str, advice: str) -> None:
-    """Refuse a design of more runs than :mod:`bondcal.limits` allows, before building it."""
-    from bondcal.limits import check_count
+#: Bytes a design holds per cell of its table (natural and coded floats, the table's copy, its CSV).
+BYTES_PER_CELL = 48
+
+
+def _check_runs(n: float, what: str, owner: str, advice: str, k: int) -> None:
+    """Refuse a design of more runs than :mod:`bondcal.limits` allows, or whose table of ``n`` runs
+    of ``k`` factors (natural and coded columns) outgrows ``BONDCAL_MAX_MEMORY``, before building it
+    (100000 LHS runs of 300 factors ran for minutes towards 3 GiB)."""
+    from bondcal.limits import Limits, check_count, limits
 
     check_count(n, what, owner, "max_runs", advice)
+    need = float(n) * (2 * k + 2) * BYTES_PER_CELL
+    lim = limits().max_memory
+    if not need <= lim:
+        raise ConfigError(f"{owner}: {int(n)} runs x {k} factors need about {need / 2**30:.3g} GiB for the design's "
+                          f"table, above the memory limit of {lim / 2**30:.3g} GiB ({Limits.variable('max_memory')}); "
+                          f"ask for fewer runs or factors.")
 
 
 def latin_hypercube(factors: Sequence[Factor], n: int, seed=None) -> Design:
@@ -401,7 +413,7 @@ def latin_hypercube(factors: Sequence[Factor], n: int, seed=None) -> Design:
     from scipy.stats import qmc
 
     factors = _check_factors(factors, "latin_hypercube")
-    n = _check_n(n, "latin_hypercube")
+    n = _check_n(n, "latin_hypercube", len(factors))
     u = qmc.LatinHypercube(d=len(factors), seed=np.random.default_rng(seed)).random(n)
     return _build(factors, 2.0 * u - 1.0, "lhs",
                   notes=[f"Latin hypercube, {n} runs, seed {seed!r}."])
@@ -417,7 +429,7 @@ def sobol(factors: Sequence[Factor], n: int, seed=None) -> Design:
     from scipy.stats import qmc
 
     factors = _check_factors(factors, "sobol")
-    n = _check_n(n, "sobol")
+    n = _check_n(n, "sobol", len(factors))
     eng = qmc.Sobol(d=len(factors), scramble=True, seed=np.random.default_rng(seed))
     notes = [f"Scrambled Sobol sequence, {n} runs, seed {seed!r}."]
     if n & (n - 1):
@@ -458,7 +470,7 @@ def central_composite(
     if len(c) != 2 or min(c) < 0:
         raise ConfigError(f"central_composite: center must be an int or two ints >= 0. Got {center!r}.")
     _check_runs(2.0**k + 2 * k + sum(c), f"runs of the central composite design of {k} factors",
-                "central_composite", "use fewer factors or centre points")
+                "central_composite", "use fewer factors or centre points", k)
     if isinstance(alpha, str):
         key = {"rotatable": "r", "r": "r", "orthogonal": "o", "o": "o"}.get(alpha.lower())
         if key is None:
@@ -489,7 +501,7 @@ def box_behnken(factors: Sequence[Factor], center: int | None = None, seed=None,
     factors = _check_factors(factors, "box_behnken", min_k=3)
     k = len(factors)
     _check_runs(2 * k * (k - 1) + (center or 0), f"runs of the Box-Behnken design of {k} factors", "box_behnken",
-                "use fewer factors or centre points")
+                "use fewer factors or centre points", k)
     coded = bbdesign(len(factors), center=center)
     if randomize is None:
         randomize = seed is not None
