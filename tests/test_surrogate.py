@@ -571,3 +571,22 @@ def _doc_rsm() -> dict:
 
     X = grid(3)
     return surrogate_to_dict(QuadraticRSM().fit(X, true_function(X)[:, :1], FACTORS, ["y"]))
+
+
+@settings(max_examples=30, deadline=None)
+@given(exponent=st.integers(min_value=-300, max_value=300), seed=st.integers(0, 2**16))
+def test_pearson_r_does_not_depend_on_the_unit(exponent, seed):
+    """The R of train's metrics was NaN, with a numpy RuntimeWarning, for responses in units of
+    1e-300 (their squares underflowed), although a fit in other units has R close to 1."""
+    import warnings
+
+    from bondcal.surrogate.base import pearson_r
+
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(1, 2, 20)
+    y = t + rng.normal(0, 0.05, 20)
+    s = 10.0**exponent
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = pearson_r(t * s, y * s)
+    assert r == pytest.approx(pearson_r(t, y), abs=1e-9)

@@ -42,10 +42,14 @@ def widths_outside(v, lo, hi):
 def pearson_r(a: np.ndarray, b: np.ndarray) -> float | None:
     """Pearson correlation of two vectors (None when undefined or empty of meaning: < 3 values,
     since two points give +-1 whatever the fit, or no spread)."""
-    a = np.ravel(a)
-    b = np.ravel(b)
+    a = np.ravel(a).astype(float)
+    b = np.ravel(b).astype(float)
     if a.size < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
         return None
+    # R does not depend on the unit; in units of its spread a response of 1e-300 m keeps its
+    # squares (they underflowed to 0: R = NaN with a numpy warning)
+    a = (a - a.mean()) / np.ptp(a)
+    b = (b - b.mean()) / np.ptp(b)
     return float(np.corrcoef(a, b)[0, 1])
 
 
