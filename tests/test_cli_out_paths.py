@@ -105,3 +105,116 @@ def test_an_empty_executor_is_refused_not_taken_as_not_given(tmp_path, capsys, c
     err = capsys.readouterr().err
     assert "--executor: must not be empty" in err and err.count("\n") == 1
     assert not (cfg.parent / "store.sqlite").exists()  # refused before anything ran
+
+
+def _outputs(d: Path) -> dict[str, list[str]]:
+    """One command line per command of the statistics/surrogate surface that writes a file named by an option."""
+    data, model = _table(d), _model(d)
+    return {
+        "design": ["design", "pb", "--factor", "a=0:1", "--factor", "b=0:1", "--out", "{out}"],
+        "anova": ["anova", str(data), "--factors", "a,b", "--responses", "y", "--csv", "{out}"],
+        "ascent": ["ascent", str(data), "--factors", "a,b", "--responses", "y", "--target", "y=6", "--out", "{out}"],
+        "train": ["train", str(data), "--factors", "a,b", "--responses", "y", "--model", "rsm", "--out", "{out}"],
+        "invert": ["invert", str(model), "--target", "y=6", "--out", "{out}"],
+    }
+
+
+@pytest.mark.parametrize("command", ["design", "anova", "ascent", "train", "invert"])
+def test_an_out_path_that_is_a_named_pipe_is_refused_and_kept(tmp_path, capsys, command):
+    """A FIFO as the output hung the command until a reader came (design, anova, ascent, invert), or
+    was replaced by a regular file by the temporary-file-and-rename write (train)."""
+    import os
+    import stat
+
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    argv = [a.replace("{out}", str(fifo)) for a in _outputs(tmp_path)[command]]
+    capsys.readouterr()
+    reader = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # a reader, so that the old code's write cannot hang
+    try:
+        rc = main(argv)
+        try:
+            written = os.read(reader, 1 << 16)
+        except BlockingIOError:
+            written = b""
+    finally:
+        os.close(reader)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and written == b""
+    assert "named pipe" in err and str(fifo) in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o077])
+def test_a_written_model_has_the_permissions_of_a_plain_write(tmp_path, umask):
+    """train wrote model.json through a temporary file made 0o600, so the rest of a lab could not
+    read it, and a rewritten file lost its own mode."""
+    import os
+    import stat
+
+    data = _table(tmp_path)
+    new, old = tmp_path / "new.json", tmp_path / "old.json"
+    old.write_text("{}")
+    old.chmod(0o640)
+    before = os.umask(umask)
+    try:
+        for out in (new, old):
+            assert main(["train", str(data), "--factors", "a,b", "--responses", "y", "--model", "rsm",
+                         "--out", str(out)]) == 0
+    finally:
+        os.umask(before)
+    assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~umask
+    assert stat.S_IMODE(old.stat().st_mode) == 0o640
+
+
+def _file_size_limit(limit: int):
+    """preexec_fn of a child whose writes past ``limit`` bytes fail with EFBIG (a full disk, a quota)."""
+    import resource
+    import signal
+
+    def pre():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return pre
+
+
+@pytest.mark.parametrize("command", ["design", "anova", "ascent", "invert"])
+def test_a_write_error_is_one_line_and_leaves_the_old_file(tmp_path, command):
+    """Under a full disk the CSV outputs were written in place: one line, exit 2, and a truncated,
+    partial table where the previous one had been."""
+    import os
+    import subprocess
+    import sys
+
+    import bondcal
+
+    out = tmp_path / "out.csv"
+    old = b"previous,table\n1,2\n"
+    out.write_bytes(old)
+    argv = [a.replace("{out}", str(out)) for a in _outputs(tmp_path)[command]]
+    env = dict(os.environ, PYTHONPATH=str(Path(bondcal.__file__).parents[1]), PYTHONDONTWRITEBYTECODE="1")
+    p = subprocess.run([sys.executable, "-m", "bondcal", *argv], capture_output=True, text=True, env=env,
+                       cwd=tmp_path, preexec_fn=_file_size_limit(100), timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert str(out) in p.stderr and "File too large" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    assert out.read_bytes() == old
+    assert sorted(f.name for f in tmp_path.iterdir() if f.name.startswith(".")) == []  # no temporary file left
+
+
+@pytest.mark.parametrize("argv", [
+    ["anova", "{data}", "--factors", "a,b", "--responses", "y", "--csv", "{data}"],
+    ["ascent", "{data}", "--factors", "a,b", "--responses", "y", "--target", "y=6", "--out", "{data}"],
+    ["ascent", "{data}", "--factors", "a,b", "--responses", "y", "--target", "y=6", "--results", "{steps}",
+     "--out", "{d}/./steps.csv"],
+])
+def test_anova_and_ascent_refuse_an_output_that_is_their_input(tmp_path, capsys, argv):
+    """anova RESULTS.csv --csv RESULTS.csv replaced the results with the ANOVA tables, and ascent
+    --out its screening (or --results) table with the steps."""
+    data = _table(tmp_path)
+    steps = tmp_path / "steps.csv"
+    steps.write_text("step,y\n1,5\n2,5.5\n3,6.2\n4,7\n5,8\n")
+    before = {p: p.read_bytes() for p in (data, steps)}
+    rc = main([a.format(data=data, steps=steps, d=tmp_path) for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and "overwrite the input" in err and err.count("\n") == 1, err
+    assert {p: p.read_bytes() for p in before} == before

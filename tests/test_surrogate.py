@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 
 import numpy as np
 import pandas as pd
@@ -270,6 +271,105 @@ def test_loading_foreign_or_other_version_files_fails_in_one_line(psobp, tmp_pat
         assert words in str(exc.value) and "\n" not in str(exc.value)
 
 
+def _with(doc: dict, path: tuple, value) -> dict:
+    """A copy of ``doc`` with the leaf at ``path`` (keys and list indices) set to ``value``."""
+    doc = json.loads(json.dumps(doc))
+    node = doc
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return doc
+
+
+@pytest.mark.parametrize("path", [("state", "weights", 0), ("data", "X", 3, 1), ("data", "input_min", 0),
+                                  ("state", "split", "train", 0), ("state", "scaling", "output", "max", 1)])
+@pytest.mark.parametrize("value", [True, False, "0.5"])
+def test_a_number_written_as_a_bool_or_a_string_is_refused(psobp, tmp_path, path, value):
+    """numpy reads true as 1.0, false as 0.0 and "0.5" as 0.5: such a file was used as if it held
+    those numbers (a weight, a training run, a row of the split)."""
+    doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(_with(doc, path, value)))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    field = ".".join(k for k in path if isinstance(k, str))
+    assert f"'{field}' must hold numbers only" in str(exc.value) and str(bad) in str(exc.value)
+    assert json.dumps(value) in str(exc.value) and "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("kind", ["rsm", "pso-bp"])
+@pytest.mark.parametrize("edit", ["min above max", "min is max", "a run outside the range", "a narrower range",
+                                  "a constant column"])
+@pytest.mark.parametrize("side", ["input", "output"])
+def test_a_data_range_that_is_not_the_range_of_the_runs_is_refused(data, psobp, tmp_path, kind, edit, side):
+    """data.input_min/max is invert's search box and data.output_min/max the range its targets are
+    checked against: a file whose range was not its runs' (min above max, a run outside it) was
+    searched as given, exit 0."""
+    model = psobp if kind == "pso-bp" else QuadraticRSM().fit(*data, FACTORS, RESPONSES)
+    doc = json.loads(save_surrogate(model, tmp_path / "m.json").read_text())
+    runs = "X" if side == "input" else "Y"
+    col = np.array(doc["data"][runs])[:, 1]
+    lo, hi = float(col.min()), float(col.max())
+    if edit == "min above max":
+        doc = _with(doc, ("data", f"{side}_min", 1), hi + 1.0)
+    elif edit == "min is max":
+        doc = _with(doc, ("data", f"{side}_max", 1), lo)
+    elif edit == "a run outside the range":
+        doc = _with(doc, ("data", runs, 0, 1), hi + 10 * (hi - lo))
+    elif edit == "a narrower range":
+        doc = _with(doc, ("data", f"{side}_max", 1), (lo + hi) / 2)
+    else:
+        doc["data"][runs] = [row[:1] + [lo] + row[2:] for row in doc["data"][runs]]
+        doc = _with(doc, ("data", f"{side}_max", 1), lo)  # consistent with its runs, but constant
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    name = (FACTORS if side == "input" else RESPONSES)[1]
+    assert f"'data.{side}_min/max' of '{name}'" in str(exc.value) and str(bad) in str(exc.value)
+
+
+@pytest.mark.parametrize("kind, key", [("pso-bp", "weights"), ("rsm", "coef")])
+@pytest.mark.parametrize("scale", [1e300, -1e300, 1e6])
+def test_a_model_that_predicts_far_outside_its_own_runs_is_refused(data, psobp, tmp_path, kind, key, scale):
+    """Weights or coefficients scaled by 1e300 still predict finite values at the corners of the
+    box: invert printed candidates predicting -1.9e300 (with numpy overflow warnings), exit 0."""
+    model = psobp if kind == "pso-bp" else QuadraticRSM().fit(*data, FACTORS, RESPONSES)
+    doc = json.loads(save_surrogate(model, tmp_path / "m.json").read_text())
+    doc["state"][key] = (np.asarray(doc["state"][key]) * scale).tolist()
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    assert str(bad) in str(exc.value) and "training run" in str(exc.value) and "damaged" in str(exc.value)
+    assert any(f"predicts {r} = " in str(exc.value) for r in RESPONSES)
+
+
+@pytest.mark.parametrize("kind, side", [("pso-bp", "input"), ("pso-bp", "output"), ("rsm", "input"), ("gp", "input")])
+@pytest.mark.parametrize("end, value", [("max", 1e308), ("min", -1e308), ("max", 2.0)])
+def test_a_scaling_that_is_not_the_range_of_the_runs_is_refused(data, psobp, tmp_path, kind, side, end, value):
+    """Every kind scales by the range of all its runs. An input scaling of 1e308 mapped every run
+    to -1: invert searched a flat surface and printed 20 %-off candidates, exit 0."""
+    X, Y = data
+    model = {"pso-bp": psobp, "rsm": QuadraticRSM(), "gp": GPRegressor(seed=0)}[kind]
+    if kind != "pso-bp":
+        model.fit(X[::3], Y[::3], FACTORS, RESPONSES)
+    doc = json.loads(save_surrogate(model, tmp_path / "m.json").read_text())
+    assert doc["state"]["scaling"][side]["min"] == doc["data"][f"{side}_min"]  # what a fit writes
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(_with(doc, ("state", "scaling", side, end, 0), value)))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    assert f"'state.scaling.{side}' is not the range" in str(exc.value) and str(bad) in str(exc.value)
+
+
+def test_a_version_written_as_true_is_not_version_1(psobp, tmp_path):
+    doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
+    (tmp_path / "bad.json").write_text(json.dumps({**doc, "version": True}))
+    with pytest.raises(InputFileError, match="version True"):
+        load_surrogate(tmp_path / "bad.json")
+
+
 def test_unknown_kind_and_parameter_are_named():
     with pytest.raises(ConfigError, match="Did you mean 'rsm'"):
         make_surrogate("rms")
@@ -384,3 +484,109 @@ def test_r_of_fewer_than_three_points_is_undefined_not_plus_or_minus_one():
         assert abs(np.corrcoef(a, b)[0, 1]) == pytest.approx(1.0) and pearson_r(a, b) is None
     a = rng.normal(size=20)
     assert pearson_r(a, 2 * a + 1) == pytest.approx(1.0) and pearson_r(a, np.zeros(20)) is None
+
+
+def test_a_gp_is_sized_before_its_n_by_n_matrices_are_allocated(tmp_path, capsys, monkeypatch):
+    """train --model gp on a table of 20000 runs was a MemoryError traceback (a 3 GiB kernel
+    matrix); the runs are counted against BONDCAL_MAX_GP_RUNS first."""
+    monkeypatch.setenv("BONDCAL_MAX_GP_RUNS", "50")
+    X = np.random.default_rng(0).uniform(0, 1, (51, 4))
+    df = pd.DataFrame(np.column_stack([X, true_function(X)]), columns=FACTORS + RESPONSES)
+    argv = ["train", "", "--factors", ",".join(FACTORS), "--responses", ",".join(RESPONSES), "--model", "gp",
+            "--out", str(tmp_path / "m.json")]
+    argv[1] = str(_write(tmp_path, df))
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "51 runs" in err and "BONDCAL_MAX_GP_RUNS" in err and argv[1] in err and err.count("\n") == 1, err
+    argv[1] = str(_write(tmp_path, df.iloc[:50], "fifty.csv"))
+    assert main(argv) == 0  # at the limit: fitted
+
+
+def test_a_network_too_large_for_the_memory_limit_is_refused_before_training(monkeypatch):
+    """3000 factor columns asked Levenberg-Marquardt for 30021 x 30021 matrices: a MemoryError
+    traceback after 30 s of swarm. The largest network of the fit is sized first."""
+    i, h, k, n = 40, 10, 1, 40
+    D = h * i + h + k * h + k  # weights and thresholds of an i-h-k network
+    monkeypatch.setenv("BONDCAL_MAX_MEMORY", str(int(8 * D * D)))  # not even one D x D matrix of float64 fits twice
+    rng = np.random.default_rng(0)
+    X = rng.uniform(0, 1, (n, i))
+    Y = X[:, :1] + X[:, 1:2] ** 2
+    with pytest.raises(ConfigError) as exc:
+        PSOBPRegressor(hidden=h, pso_particles=4, pso_iterations=2, max_epochs=3).fit(X, Y, source="wide.csv")
+    assert f"{i}-{h}-{k} network has {D} weights" in str(exc.value) and "BONDCAL_MAX_MEMORY" in str(exc.value)
+    assert "wide.csv" in str(exc.value) and "--trainer gd" in str(exc.value)
+    m = PSOBPRegressor(hidden=h, trainer="gd", pso_particles=4, pso_iterations=2, max_epochs=3).fit(X, Y)
+    assert m.weights_.size == D  # gradient descent keeps no D x D matrix: it trains under the same limit
+
+
+def _in_a_child(code: str, tmp_path) -> subprocess.CompletedProcess:
+    """``code`` run by a fresh interpreter on this bondcal under a 2 GiB address space."""
+    import os
+    import resource
+    import sys
+    from pathlib import Path
+
+    import bondcal
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (2 * 1024**3, 2 * 1024**3))
+
+    env = dict(os.environ, PYTHONPATH=str(Path(bondcal.__file__).parents[1]))
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                          preexec_fn=limit, timeout=120)
+
+
+def test_the_terms_of_a_quadratic_are_counted_before_they_are_built(tmp_path):
+    """An RSM of 20000 factors (a wide table, or a model.json that says so) built its 200 million
+    terms before comparing their count: a MemoryError (or minutes) instead of one line."""
+    i = 20000
+    rows = np.random.default_rng(0).uniform(0, 1, (3, i))
+    (tmp_path / "wide.csv").write_text(",".join(f"f{j}" for j in range(i)) + ",y\n"
+                                       + "".join(",".join(f"{v:.3f}" for v in r) + f",{r[0]:.3f}\n" for r in rows))
+    doc = json.loads(json.dumps(_doc_rsm()))
+    X = [[0.0] * i, [1.0] * i]
+    doc["data"].update(factor_names=[f"f{j}" for j in range(i)], factor_units=[""] * i, n_samples=2, X=X,
+                       Y=[[1.0], [2.0]], response_names=["y"], response_units=[""], input_min=X[0], input_max=X[1],
+                       output_min=[1.0], output_max=[2.0])
+    doc["state"]["scaling"]["input"] = {"min": X[0], "max": X[1]}
+    (tmp_path / "model.json").write_text(json.dumps(doc))
+    code = ("import sys\nfrom bondcal.core.errors import InputFileError\n"
+            "from bondcal.surrogate import load_surrogate, make_surrogate\nimport numpy as np\n"
+            "A = np.loadtxt('wide.csv', delimiter=',', skiprows=1)\n"
+            "for job in ('fit', 'load'):\n"
+            "    try:\n"
+            "        make_surrogate('rsm').fit(A[:, :-1], A[:, -1:], source='wide.csv') if job == 'fit' "
+            "else load_surrogate('model.json')\n"
+            "    except InputFileError as exc:\n"
+            "        print(job, exc)\n")
+    p = _in_a_child(code, tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    n_terms = 1 + 2 * i + i * (i - 1) // 2
+    assert f"fit wide.csv has 3 runs; a quadratic surface in {i} factors needs at least {n_terms}." in p.stdout
+    assert f"load model.json: not a usable bondcal surrogate: 'state.terms' must be the {n_terms} terms" in p.stdout
+
+
+def _doc_rsm() -> dict:
+    from bondcal.surrogate.serialize import surrogate_to_dict
+
+    X = grid(3)
+    return surrogate_to_dict(QuadraticRSM().fit(X, true_function(X)[:, :1], FACTORS, ["y"]))
+
+
+@settings(max_examples=30, deadline=None)
+@given(exponent=st.integers(min_value=-300, max_value=300), seed=st.integers(0, 2**16))
+def test_pearson_r_does_not_depend_on_the_unit(exponent, seed):
+    """The R of train's metrics was NaN, with a numpy RuntimeWarning, for responses in units of
+    1e-300 (their squares underflowed), although a fit in other units has R close to 1."""
+    import warnings
+
+    from bondcal.surrogate.base import pearson_r
+
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(1, 2, 20)
+    y = t + rng.normal(0, 0.05, 20)
+    s = 10.0**exponent
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = pearson_r(t * s, y * s)
+    assert r == pytest.approx(pearson_r(t, y), abs=1e-9)

@@ -62,6 +62,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from ..atomic import atomic_write_csv
     from ..core.errors import ConfigError
     from ..doe.ascent import choose_range, steepest_ascent_path
     from ..doe.tables import read_table, split_names
@@ -70,7 +71,7 @@ def run(args) -> int:
 
     for flag, path in (("--out", args.out), ("--plot", args.plot)):
         if path:
-            check_out_path(path, flag)
+            check_out_path(path, flag, inputs=tuple(p for p in (args.screening, args.results) if p))
     from ..limits import check_count
 
     check_count(args.steps, "steps", f"--steps {args.steps}", advice="ask for fewer steps")
@@ -102,20 +103,16 @@ def run(args) -> int:
         if args.plot:
             raise ConfigError("--plot needs --results (the step-error plot shows simulated errors).")
         return 0
-    import pandas as pd
-
-    cols = list(responses)
-    header = pd.read_csv(args.results, nrows=0).columns.str.strip().tolist() if _exists(args.results) else []
-    if "step" in header:
-        cols = ["step", *cols]
-    df = read_table(args.results, cols)
+    # the header through read_table's checks too (pandas read a 300 MiB file whole before the size
+    # limit, and a byte that is not UTF-8 was a traceback)
+    df = read_table(args.results, responses, optional=("step",))
     if "step" in df:
         df["step"] = df["step"].astype(int)
     result = choose_range(plan, df, levels=args.levels, where=str(args.results))
     print(result.to_json() if args.json else result.to_text())
     if args.out:
         try:
-            result.table.to_csv(args.out, index=False, float_format="%.10g")
+            atomic_write_csv(args.out, result.table, index=False, float_format="%.10g")
         except OSError as exc:
             raise write_error(args.out, exc, "the table") from None
         print(f"table -> {args.out}", file=sys.stderr)
@@ -125,9 +122,3 @@ def run(args) -> int:
         ascent_error_plot(result, args.plot)
         print(f"step-error plot -> {args.plot}", file=sys.stderr)
     return 0
-
-
-def _exists(path) -> bool:
-    from pathlib import Path
-
-    return Path(path).is_file()

@@ -23,14 +23,33 @@ from .data import check_training_data
 
 SPLITS = ("train", "validation", "test", "all")
 
+#: Farthest a value may lie outside the training range of its response, in widths of that range: a
+#: target of ``invert`` (further is a typing or unit error) and a loaded model's prediction at one of
+#: its own training runs (further is a damaged weight or coefficient).
+MAX_EXTRAPOLATION = 100.0
+
+
+def widths_outside(v, lo, hi):
+    """How far ``v`` lies outside ``[lo, hi]``, in widths ``hi - lo`` (0 inside; inf for an empty
+    range or an overflow)."""
+    v, lo, hi = (np.asarray(a, dtype=float) for a in (v, lo, hi))
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        gap = np.maximum(np.maximum(lo - v, v - hi), 0.0)
+        out = np.where(hi > lo, gap / np.where(hi > lo, hi - lo, 1.0), np.where(gap > 0, np.inf, 0.0))
+    return np.where(np.isnan(out), np.inf, out)
+
 
 def pearson_r(a: np.ndarray, b: np.ndarray) -> float | None:
     """Pearson correlation of two vectors (None when undefined or empty of meaning: < 3 values,
     since two points give +-1 whatever the fit, or no spread)."""
-    a = np.ravel(a)
-    b = np.ravel(b)
+    a = np.ravel(a).astype(float)
+    b = np.ravel(b).astype(float)
     if a.size < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
         return None
+    # R does not depend on the unit; in units of its spread a response of 1e-300 m keeps its
+    # squares (they underflowed to 0: R = NaN with a numpy warning)
+    a = (a - a.mean()) / np.ptp(a)
+    b = (b - b.mean()) / np.ptp(b)
     return float(np.corrcoef(a, b)[0, 1])
 
 

@@ -26,7 +26,7 @@ from bondcal import __version__
 from bondcal.core.errors import ConfigError, InputFileError
 from bondcal.core.io import jsonable
 
-from .base import SurrogateBase
+from .base import MAX_EXTRAPOLATION, SurrogateBase, widths_outside
 from .registry import SURROGATES
 
 FORMAT = "bondcal-surrogate"
@@ -108,9 +108,25 @@ def _array(v, name: str, shape: tuple) -> np.ndarray:
     if a.ndim != len(shape) or any(want is not None and got != want for got, want in zip(a.shape, shape)):
         want = " x ".join("n" if w is None else str(w) for w in shape)
         raise _Bad(f"'{name}' has shape {' x '.join(map(str, a.shape)) or 'scalar'}, expected {want}")
+    bad = _not_a_number(v, len(shape))
+    if bad is not None:  # numpy reads true as 1.0 and "2.5" as 2.5
+        raise _Bad(f"'{name}' must hold numbers only. Got {json.dumps(bad)[:40]}")
     if a.size and not np.all(np.isfinite(a)):
         raise _Bad(f"'{name}' holds a non-finite value (NaN, null or infinite)")
     return a
+
+
+def _not_a_number(v: list, depth: int):
+    """The first leaf of the ``depth``-deep list ``v`` that is not a JSON number or null (a bool, a
+    string), else None."""
+    rows = [v]
+    for _ in range(depth - 1):
+        rows = [x for r in rows for x in r]
+    for row in rows:
+        for x in row:
+            if type(x) is not float and type(x) is not int and x is not None:
+                return x
+    return None
 
 
 def _int(v, name: str, lo: int, hi: float) -> int:
@@ -129,20 +145,29 @@ class StateShape:
         ``i``, ``k`` and ``n`` of the document's checked ``data``.
     limits : Limits
         :func:`bondcal.limits.limits` (the sizes a document may ask for).
+    data : dict, optional
+        The checked ``data`` (its ``input_min/max`` and ``output_min/max``: the range every kind
+        scales by).
     """
 
     n_factors: int
     n_responses: int
     n_samples: int
     limits: Any
+    data: dict | None = None
 
     def scaling(self, state, name: str, m: int) -> None:
-        """``state.scaling.<name>``: ``min`` and ``max`` of ``m`` columns, max > min."""
+        """``state.scaling.<name>``: ``min`` and ``max`` of ``m`` columns, max > min, the data's
+        range of that side (every kind fits its scaling to all its runs; a scaling of 1e308 mapped
+        every input to -1 and ``invert`` searched a flat surface)."""
         sc = _field(_field(state, "scaling", "state"), name, "state.scaling")
         lo = _array(_field(sc, "min", f"state.scaling.{name}"), f"state.scaling.{name}.min", (m,))
         hi = _array(_field(sc, "max", f"state.scaling.{name}"), f"state.scaling.{name}.max", (m,))
         if np.any(hi <= lo):
             raise _Bad(f"'state.scaling.{name}' has max <= min for a column (a constant column cannot be scaled)")
+        if self.data is not None and not (np.array_equal(lo, self.data[f"{name}_min"])
+                                          and np.array_equal(hi, self.data[f"{name}_max"])):
+            raise _Bad(f"'state.scaling.{name}' is not the range of the training runs ('data.{name}_min/max')")
 
 
 def check_network_state(state, shape: StateShape) -> None:
@@ -192,15 +217,29 @@ def check_gp_state(state, shape: StateShape) -> None:
 
 def check_rsm_state(state, shape: StateShape) -> None:
     """The state of the quadratic response surface: scaling, its terms and coefficients."""
-    from .baselines import quadratic_terms
+    from .baselines import n_quadratic_terms, quadratic_terms
 
     i, k = shape.n_factors, shape.n_responses
     shape.scaling(state, "input", i)
     terms = _field(state, "terms", "state")
-    want = [list(t) for t in quadratic_terms(i)]
-    if terms != want:
-        raise _Bad(f"'state.terms' must be the {len(want)} terms of a quadratic in {i} factors")
-    _array(_field(state, "coef", "state"), "state.coef", (len(want), k))
+    m = n_quadratic_terms(i)  # counted before they are built: a file of 1e6 factors asked for 5e11
+    if not isinstance(terms, list) or len(terms) != m or terms != [list(t) for t in quadratic_terms(i)]:
+        raise _Bad(f"'state.terms' must be the {m} terms of a quadratic in {i} factors")
+    _array(_field(state, "coef", "state"), "state.coef", (m, k))
+
+
+def _range_of(data: dict, side: str, A: np.ndarray, names: list[str], key: str) -> None:
+    """``data.<side>_min`` and ``_max`` must be the range of the training runs ``data.<key>``, with
+    max > min: the search box of ``invert`` and the range its targets are checked against (min >
+    max, or a range the runs do not have, was searched as given, without a word)."""
+    lo, hi = np.asarray(data[f"{side}_min"], float), np.asarray(data[f"{side}_max"], float)
+    for c, name in enumerate(names):
+        if not (lo[c] == A[:, c].min() and hi[c] == A[:, c].max()):
+            raise _Bad(f"'data.{side}_min/max' of '{name}' [{lo[c]:.6g}, {hi[c]:.6g}] is not the range of "
+                       f"its training runs in 'data.{key}' [{A[:, c].min():.6g}, {A[:, c].max():.6g}]")
+        if not lo[c] < hi[c]:
+            raise _Bad(f"'data.{side}_min/max' of '{name}' is [{lo[c]:.6g}, {hi[c]:.6g}]: the column is constant in "
+                       f"'data.{key}', and a surrogate is never trained on that")
 
 
 def check_document(doc, source: str = "the model") -> None:
@@ -227,8 +266,8 @@ def check_document(doc, source: str = "the model") -> None:
         n = _int(_field(data, "n_samples", "data"), "data.n_samples", 1, 10 * lim.max_runs)
         for key, m in (("input_min", i), ("input_max", i), ("output_min", k), ("output_max", k)):
             _array(_field(data, key, "data"), f"data.{key}", (m,))
-        _array(_field(data, "X", "data"), "data.X", (n, i))
-        _array(_field(data, "Y", "data"), "data.Y", (n, k))
+        _range_of(data, "input", _array(_field(data, "X", "data"), "data.X", (n, i)), fn, "X")
+        _range_of(data, "output", _array(_field(data, "Y", "data"), "data.Y", (n, k)), rn, "Y")
         state = _field(doc, "state", "")
         if not isinstance(doc.get("params", {}), dict):
             raise _Bad("'params' must be an object")
@@ -236,13 +275,19 @@ def check_document(doc, source: str = "the model") -> None:
         entry = SURROGATES.get(kind) if isinstance(kind, str) else None
         check = entry.state_checker() if entry is not None else None
         if check is not None:
-            check(state, StateShape(i, k, n, lim))
+            check(state, StateShape(i, k, n, lim, data))
     except _Bad as exc:
         raise InputFileError(f"{source}: not a usable bondcal surrogate: {exc}.") from None
 
 
+#: Training runs at which a loaded model's predictions are checked (evenly spread over the runs).
+CHECKED_RUNS = 1000
+
+
 def _check_predictions(model: SurrogateBase, source: str) -> None:
-    """The model must predict finite values at the centre and the corners of its factor box."""
+    """The model must predict finite values at the centre and the corners of its factor box, and
+    at its own training runs values within :data:`~bondcal.surrogate.base.MAX_EXTRAPOLATION` widths
+    of their range (weights of 1e300 predicted -1.9e300 N there, and ``invert`` printed it)."""
     lo, hi = np.asarray(model.input_min_, float), np.asarray(model.input_max_, float)
     X = np.vstack([0.5 * (lo + hi), lo, hi])
     with np.errstate(all="ignore"):
@@ -250,6 +295,17 @@ def _check_predictions(model: SurrogateBase, source: str) -> None:
     if not np.all(np.isfinite(Y)):
         raise InputFileError(f"{source}: the surrogate predicts non-finite values inside its factor box "
                              f"(damaged weights or coefficients); train it again with `bondcal train`.")
+    rows = np.unique(np.linspace(0, model.n_samples_ - 1, min(model.n_samples_, CHECKED_RUNS)).round().astype(int))
+    with np.errstate(all="ignore"):
+        Y = model.predict(model.X_train_[rows])
+    far = widths_outside(Y, model.output_min_, model.output_max_) > MAX_EXTRAPOLATION
+    if far.any():
+        r, c = (int(a[0]) for a in np.nonzero(far))
+        name = model.response_names_[c]
+        raise InputFileError(f"{source}: the surrogate predicts {name} = {Y[r, c]:.4g} at its training run "
+                             f"{rows[r] + 1}, more than {MAX_EXTRAPOLATION:g} times the width of the training range "
+                             f"[{model.output_min_[c]:.6g}, {model.output_max_[c]:.6g}] outside it (damaged weights "
+                             f"or coefficients); train it again with `bondcal train`.")
 
 
 def surrogate_from_dict(doc: dict, source: str = "the model") -> SurrogateBase:
@@ -258,7 +314,7 @@ def surrogate_from_dict(doc: dict, source: str = "the model") -> SurrogateBase:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise InputFileError(f"{source} is not a bondcal surrogate (format {got!r}, expected {FORMAT!r}).")
-    if doc.get("version") != VERSION:
+    if isinstance(doc.get("version"), bool) or doc.get("version") != VERSION:  # true == 1 in Python
         raise InputFileError(
             f"{source} is a bondcal surrogate of version {doc.get('version')!r}; this bondcal "
             f"reads version {VERSION}: train it again with `bondcal train`."
