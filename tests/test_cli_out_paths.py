@@ -9,6 +9,8 @@ import pytest
 
 from bondcal.cli import main
 
+CURVES = Path(__file__).resolve().parents[1] / "examples" / "coated-fertilizer" / "tests"  # the example tester curves
+
 
 def _table(d: Path) -> Path:
     rng = np.random.default_rng(0)
@@ -116,6 +118,7 @@ def _outputs(d: Path) -> dict[str, list[str]]:
         "ascent": ["ascent", str(data), "--factors", "a,b", "--responses", "y", "--target", "y=6", "--out", "{out}"],
         "train": ["train", str(data), "--factors", "a,b", "--responses", "y", "--model", "rsm", "--out", "{out}"],
         "invert": ["invert", str(model), "--target", "y=6", "--out", "{out}"],
+        "target": ["target", str(CURVES / "Specimen_RawData_1.csv"), "--csv", "{out}"],
     }
 
 
@@ -178,7 +181,7 @@ def _file_size_limit(limit: int):
     return pre
 
 
-@pytest.mark.parametrize("command", ["design", "anova", "ascent", "invert"])
+@pytest.mark.parametrize("command", ["design", "anova", "ascent", "invert", "target"])
 def test_a_write_error_is_one_line_and_leaves_the_old_file(tmp_path, command):
     """Under a full disk the CSV outputs were written in place: one line, exit 2, and a truncated,
     partial table where the previous one had been."""

@@ -219,7 +219,13 @@ def run(args: argparse.Namespace) -> int:
     for line in warning_lines(result.warnings, "--json lists them all"):  # on stderr: --json stays clean
         print(f"bondcal target: warning: {line}", file=sys.stderr)
     if args.csv:
-        result.per_curve.to_csv(args.csv, index=False)
+        from ..atomic import atomic_write_csv
+        from . import write_error
+
+        try:
+            atomic_write_csv(args.csv, result.per_curve, index=False)  # a full disk keeps the old table
+        except OSError as exc:
+            raise write_error(args.csv, exc, "the per-curve table") from None
     if args.plot:
         plot_targets(result, curves, args.plot)
     if args.json:
