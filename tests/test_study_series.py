@@ -255,6 +255,55 @@ def test_a_bad_series_is_one_line_and_keeps_the_stored_runs(done, tmp_path, caps
         == before
 
 
+@pytest.fixture(scope="module")
+def series_toml(tmp_path_factory) -> Path:
+    """The two-series study, written only (validation tests: nothing is run)."""
+    return _series_study(tmp_path_factory.mktemp("names") / "study")
+
+
+def _swap_some_case(data, name: str) -> str:
+    """``name`` with the case of at least one of its letters swapped."""
+    letters = [i for i, c in enumerate(name) if c.isalpha()]
+    flip = set(data.draw(st.sets(st.sampled_from(letters), min_size=1)))
+    return "".join(c.swapcase() if i in flip else c for i, c in enumerate(name))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.data(), st.sampled_from(["series", "candidate"]))
+def test_names_that_differ_only_in_case_are_refused(series_toml, data, where):
+    """``d3.98`` and ``D3.98`` are one file name on a case-insensitive file system
+    (stages/targets/curves@NAME.npz, the export's tables): refused in one line naming both."""
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import load
+
+    name = data.draw(st.from_regex(r"[a-z][a-z0-9._-]{0,15}", fullmatch=True))
+    twin = _swap_some_case(data, name)
+    text = series_toml.read_text()
+    if where == "series":
+        text = text.replace('name = "big"', f'name = "{name}"').replace('name = "small"', f'name = "{twin}"')
+    else:
+        text += "".join(f'\n[[advise.candidate]]\nname = "{n}"\n' for n in (name, twin))
+    p = series_toml.with_name(f"case-{where}.toml")
+    p.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load(p)
+    line = str(exc.value)
+    assert "\n" not in line and repr(name) in line and repr(twin) in line and "case" in line
+
+
+@pytest.mark.parametrize("tail", ["\\n", "\\r\\n", "\\n\\n"])
+def test_a_name_ending_in_a_newline_is_refused(series_toml, tail):
+    """A series name is part of file and column names: ``"small\\n"`` is not a name (a regex ``$``
+    let a final newline through)."""
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import load
+
+    p = series_toml.with_name("newline.toml")
+    p.write_text(series_toml.read_text().replace('name = "small"', f'name = "small{tail}"'))
+    with pytest.raises(ConfigError, match="'name' must be"):
+        load(p)
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(2, 6), st.lists(st.integers(1, 8), min_size=2, max_size=2), st.integers(0, 2**16))
 def test_each_series_packing_spread_is_its_own_runs(n_runs, sizes, seed):

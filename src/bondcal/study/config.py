@@ -47,7 +47,7 @@ from ..doe.registry import DESIGNS
 from ..engines import ENGINES, engine_class
 from ..engines.base import check_model_keys
 from ..surrogate.registry import SURROGATES
-from .series import NAME, NAME_RULE
+from .series import NAME, NAME_RULE, clash_line, name_clash
 
 
 @dataclass(frozen=True)
@@ -537,8 +537,9 @@ def _advise(table: Any, config: StudyConfig) -> dict[str, Any]:
         if not isinstance(name, str) or not NAME.match(name):
             raise ConfigError(f"{owner} [[advise.candidate]] number {i}: 'name' must be {NAME_RULE}. "
                               f"Got {name!r} instead.")
-        if name in {c["name"] for c in out}:
-            raise ConfigError(f"{owner} [[advise.candidate]]: the name {name!r} is given twice.")
+        other = name_clash(name, [c["name"] for c in out])
+        if other is not None:
+            raise ConfigError(f"{owner} [[advise.candidate]]: two candidates' {clash_line(name, other)}")
         model = cand.get("model", {})
         if not isinstance(model, dict):
             raise ConfigError(f"{owner} [[advise.candidate]] {name!r}: 'model' must be a table of parameter keys. "

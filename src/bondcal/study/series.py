@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,8 +34,9 @@ if TYPE_CHECKING:
 #: The keys of one ``[[target.series]]`` table.
 SERIES_KEYS = ("name", "curves", "reader", "weight", "model")
 #: The name of a test series (and of an advisor's candidate test): it becomes part of stage labels,
-#: run ids, file names and column names (a sieve class such as ``d3.98``).
-NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
+#: run ids, file names and column names (a sieve class such as ``d3.98``). ``\Z``, not ``$``: ``$``
+#: also matches before a final newline, which let ``"small\n"`` through into file names.
+NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}\Z")
 #: What :data:`NAME` allows, for messages.
 NAME_RULE = "1 to 40 letters, digits, '.', '-' or '_', starting with a letter or digit"
 #: Separates a stage from its series in a stage label (``sequential@small``).
@@ -71,6 +73,25 @@ class Series:
         """What sets its numbers (part of the stages' inputs hashes)."""
         return {"name": self.name, "curves": list(self.curves), "reader": dict(self.reader), "weight": self.weight,
                 "model": dict(self.model_table)}
+
+
+def name_clash(name: str, taken: Iterable[str]) -> str | None:
+    """The name of ``taken`` that ``name`` cannot stand beside, or None.
+
+    A name becomes part of file names (``stages/targets/curves@NAME.npz``, the export's
+    ``<stage>@NAME_results.csv``, the report's figures): two names that differ only in case are
+    one file on a case-insensitive file system (macOS, Windows), where the second series'
+    files silently replaced the first's.
+    """
+    return next((t for t in taken if t.casefold() == name.casefold()), None)
+
+
+def clash_line(name: str, other: str) -> str:
+    """What is wrong with ``name`` beside ``other`` (:func:`name_clash`), for messages."""
+    if name == other:
+        return f"name = {name!r} is used twice; give each a unique name."
+    return (f"names {other!r} and {name!r} differ only in case: their files (curves@NAME.npz, the export's "
+            f"tables) are one file on a case-insensitive file system (macOS, Windows); give each a distinct name.")
 
 
 def label(stage: str, series: str) -> str:
@@ -117,9 +138,9 @@ def parse(raw_target: Any, base: "StudyConfig", owner: str) -> tuple["Series", .
     out: list[Series] = []
     for i, table in enumerate(tables):
         s = _one(table, i, base, owner)
-        if any(o.name == s.name for o in out):
-            raise ConfigError(f"{owner} [target.series] name = {s.name!r} is used by two series; give each a "
-                              f"unique name.")
+        other = name_clash(s.name, [o.name for o in out])
+        if other is not None:
+            raise ConfigError(f"{owner} [target.series]: two series' {clash_line(s.name, other)}")
         out.append(s)
     return tuple(out)
 
