@@ -6,6 +6,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -360,3 +361,49 @@ def test_a_chunk_that_fails_on_every_point_stops_with_one_line(tmp_path):
         with pytest.raises(EngineError, match="failed on every point of a chunk .MemoryError"):
             ex.run(s, MODEL, s.pending("screening"))
         assert s.counts("screening") == {"pending": 3}
+
+
+# --------------------------------------------------------------------------- a killed run's -wal ----
+_KILLED = textwrap.dedent("""
+    import os, sys
+    from bondcal.core.parameters import resolve
+    from bondcal.engines.analytic import AnalyticEngine
+    from bondcal.study.store import Store, settings_hash
+    model, engine = resolve(), AnalyticEngine()
+    s = Store.open(sys.argv[1])
+    plan = s.plan("screening", [{"bond.radius": 1.5e-4 + i * 1e-7} for i in range(int(sys.argv[2]))],
+                  settings_hash(engine.settings_key(model), model))
+    s.mark_running([p.run_key for p in plan])
+    s.record(list(zip([p.run_key for p in plan], engine.evaluate(model, [p.point for p in plan]))))
+    os._exit(0)  # killed: no close, no checkpoint; the commits stay in store.sqlite-wal
+""")
+
+
+@pytest.mark.parametrize("shm", [True, False])
+def test_a_killed_runs_wal_is_read_in_a_read_only_folder(tmp_path, monkeypatch, capsys, shm):
+    """SQLite can read a read-only folder's store only as immutable, which ignores the -wal: the
+    runs a killed process committed there were missing ("no such table: meta", or an export of
+    the last checkpoint's runs without a word)."""
+    from study_helpers import write_study
+
+    d, n = tmp_path / "s", 7
+    write_study(d)
+    subprocess.run([sys.executable, "-c", _KILLED, str(d), str(n)], check=True, env={**os.environ, "PYTHONPATH": SRC})
+    wal = d / "store.sqlite-wal"
+    assert wal.stat().st_size > 0
+    if not shm:
+        (d / "store.sqlite-shm").unlink()
+    before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
+    access = os.access  # the folder read-only as for a user who does not own it (the tests may run as root)
+    monkeypatch.setattr(os, "access", lambda p, mode, **k: False if (mode & os.W_OK and Path(p) == d)
+                        else access(p, mode, **k))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    with Store.open(d, readonly=True) as s:
+        assert s.counts() == {"ok": n}
+    assert main(["export", str(d), "--out", str(tmp_path / "out")]) == 0
+    assert len((tmp_path / "out" / "runs.csv").read_text().strip().splitlines()) == n + 1
+    assert main(["status", str(d)]) == 0
+    assert f"stored simulations: {n} (ok {n})" in capsys.readouterr().out
+    assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before  # nothing written there
+    assert not list((tmp_path / "tmp").iterdir())  # the private copies are removed

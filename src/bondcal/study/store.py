@@ -42,6 +42,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import sqlite3
 import stat
 import tempfile
@@ -190,6 +191,7 @@ class Store:
         self.requeued = 0  # rows found 'running' from a dead process and queued again on open
         self.store_id: str | None = None  # random id written at creation (meta 'store_id')
         self._file: tuple[int, int] | None = None  # (device, inode) of the file opened
+        self._copy: Path | None = None  # a read-only folder's store and its -wal, copied (_copy_with_wal)
 
     # ------------------------------------------------------------------ opening and closing
     @classmethod
@@ -247,16 +249,22 @@ class Store:
     @classmethod
     def _open_readonly(cls, study_dir: Path, path: Path) -> "Store":
         writable = os.access(study_dir, os.W_OK)
+        copy = None if writable else _copy_with_wal(path)
         # immutable=1 reads a store in a read-only folder where SQLite cannot create the -shm file
-        uri = f"file:{path.resolve()}?mode=ro" + ("" if writable else "&immutable=1")
+        uri = f"file:{(copy or path).resolve()}?mode=ro" + ("" if writable or copy else "&immutable=1")
         try:
             conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
             store = cls(study_dir, True, conn, None)
+            store._copy = copy
             store._check_version()
             store._read_id()
             return store
         except sqlite3.DatabaseError as exc:
+            _remove_copy(copy)
             raise _db_error(exc, path, "reading") from None
+        except BaseException:
+            _remove_copy(copy)
+            raise
 
     @staticmethod
     def _lock(study_dir: Path) -> int:
@@ -301,6 +309,8 @@ class Store:
                 pass
             os.close(self._lock_fd)
             self._lock_fd = None
+        _remove_copy(self._copy)
+        self._copy = None
 
     def __enter__(self) -> "Store":
         return self
@@ -880,6 +890,43 @@ def check_store_kind(path: Path) -> None:
     if path.exists() and not path.is_symlink() and not path.is_file():  # a link: refused as one, elsewhere
         raise StoreError(f"{path}: exists and is not a file (a folder?); the study's runs are stored in this "
                          f"file. Move it away, or use another study folder.")
+
+
+def _copy_with_wal(path: Path) -> Path | None:
+    """A private copy of ``store.sqlite`` and its ``-wal``, when the ``-wal`` holds commits.
+
+    A process killed while it ran the study (SIGKILL, a batch system's limit) leaves the runs it
+    committed in ``store.sqlite-wal`` until a writer opens the store again; a small study's store
+    is all there. In a read-only folder SQLite can only open the store ``immutable``, which
+    ignores the ``-wal``: ``status`` said "no such table: meta" and ``export`` wrote the runs of
+    the last checkpoint without a word. The copy, in a temporary folder, reads all of them.
+
+    Returns
+    -------
+    Path or None
+        The copy of ``store.sqlite`` (its folder is removed by :func:`_remove_copy`), or None when
+        there is no ``-wal`` or it is empty (a clean close leaves it so).
+    """
+    wal = path.with_name(f"{path.name}-wal")
+    try:
+        if not wal.is_file() or wal.stat().st_size == 0:
+            return None
+        folder = Path(tempfile.mkdtemp(prefix="bondcal-store."))
+    except OSError as exc:
+        raise _os_error(exc, wal, "reading") from None
+    try:
+        for src in (path, wal):
+            shutil.copyfile(src, folder / src.name)
+    except OSError as exc:
+        _remove_copy(folder / path.name)
+        raise _os_error(exc, path, "copying the store and its -wal out of the read-only folder") from None
+    return folder / path.name
+
+
+def _remove_copy(copy: Path | None) -> None:
+    """Remove the folder of a :func:`_copy_with_wal` copy (None: nothing)."""
+    if copy is not None:
+        shutil.rmtree(copy.parent, ignore_errors=True)
 
 
 def _write_npz(path: Path, **arrays: np.ndarray) -> None:
