@@ -90,6 +90,36 @@ def test_a_store_deleted_during_a_run_is_one_line(done_study, tmp_path, capsys, 
     assert not (d / "stages" / "screening" / "done.json").exists()
 
 
+def test_a_study_folder_moved_during_a_run_is_one_line_and_not_made_again(done_study, tmp_path, capsys, monkeypatch):
+    """``mv`` of the study folder while a stage computes: its files (each write makes its missing
+    folders) made a new study folder at the old place, a stray half copy beside the moved one."""
+    from bondcal.study.files import StageFolder
+
+    d = _copy(done_study, tmp_path)
+    moved = tmp_path / "moved"
+    for stage in ("surrogate", "inverse", "verification", "uncertainty", "report"):
+        (d / "stages" / stage / "done.json").unlink()
+    write = StageFolder.write_bytes
+
+    def move_then_write(self, name, data):  # the user moves the folder while the surrogate is trained
+        if self.stage == "surrogate" and not moved.exists():
+            d.rename(moved)
+        return write(self, name, data)
+
+    monkeypatch.setattr(StageFolder, "write_bytes", move_then_write)
+    capsys.readouterr()
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 2
+    out, err = capsys.readouterr()
+    line = _one_line(err)
+    assert str(d) in line and "moved or deleted" in line
+    assert "calibrated" not in out
+    assert not d.exists()
+    monkeypatch.setattr(StageFolder, "write_bytes", write)
+    with Store.open(moved, readonly=True) as store:  # the runs went with the folder
+        assert store.counts() == {"ok": len(store.all_runs())} and store.counts()["ok"] > 0
+    assert main(["run", str(moved / "study.toml"), "--no-progress"]) in (0, 4)
+
+
 def test_a_store_made_before_store_ids_gets_one_and_its_stages_stand(done_study, tmp_path, capsys):
     import json
     import sqlite3

@@ -31,9 +31,11 @@ class EventLog:
 
     def write(self, event: str, **fields: Any) -> None:
         """Append one event."""
-        from .store import StoreError
+        from .store import StoreError, folder_gone
 
         rec = {"time": now(), "event": event, **fields}
+        if not self.path.parent.is_dir():  # moved or deleted during the run: said as such
+            raise folder_gone(self.path.parent)
         try:
             with open(self.path, "a", encoding="utf-8") as f:
                 f.write(json.dumps(jsonable(rec), sort_keys=False) + "\n")

@@ -123,6 +123,7 @@ class StageFolder:
     # -- writes -----------------------------------------------------------------------------
     def prepare(self) -> None:
         """Create the folder and remove what says the stage is done (done.json, decision.json)."""
+        self._check_root()
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
             for name in ("done.json", "decision.json"):
@@ -130,8 +131,17 @@ class StageFolder:
         except OSError as exc:
             raise _write_error(self.dir, exc) from None
 
+    def _check_root(self) -> None:
+        """Refuse to write when the study folder is gone (moved or deleted during the run): each
+        write creates its missing folders, and would make a new study folder at the old place."""
+        if not self.root.is_dir():
+            from .store import folder_gone
+
+            raise folder_gone(self.root)
+
     def write_bytes(self, name: str, data: bytes) -> Path:
         path = self.path(name)
+        self._check_root()
         try:
             return atomic_write_bytes(path, data)
         except OSError as exc:

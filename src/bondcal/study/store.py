@@ -359,6 +359,8 @@ class Store:
         """
         if self._file is None:
             return
+        if not self.dir.is_dir():
+            raise folder_gone(self.dir)
         try:
             st = os.stat(self.path)
             same = (st.st_dev, st.st_ino) == self._file
@@ -882,6 +884,15 @@ def member_arrays(r: RunResult) -> dict[str, np.ndarray]:
         out[f"member_travel_m_{k}"] = np.asarray(travel, float)
         out[f"member_force_top_N_{k}"] = np.asarray(force, float)
     return out
+
+
+def folder_gone(study_dir: Path) -> StoreError:
+    """The line for a study folder moved (``mv``) or deleted while a run was going on: the runs
+    stored so far went with the folder, and nothing is written at its old place (a stage's files
+    there recreated the folder, a stray copy beside the moved one)."""
+    return StoreError(f"{study_dir}: the study folder was moved or deleted while this run was going on; nothing "
+                      f"more is written there. The runs stored so far are in its store: run `bondcal run` again "
+                      f"where the folder is now.")
 
 
 def check_store_kind(path: Path) -> None:
