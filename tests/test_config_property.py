@@ -130,3 +130,60 @@ def test_the_depth_limit_is_the_only_refusal_of_depth(depth):
     else:
         with pytest.raises(ConfigError, match="nested more than"):
             parse_toml(text, "f.toml", "config")
+
+
+def _option_keys():
+    from bondcal.surrogate.psobp import PSOBPRegressor
+
+    return sorted(PSOBPRegressor().get_params())
+
+
+#: The options that are counts: each sizes the swarm, the training or the network.
+OPTION_COUNTS = {"pso_particles": "max_runs", "pso_iterations": "max_runs", "max_epochs": "max_runs",
+                 "hidden": "max_hidden"}
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(_option_keys()), st.one_of(EXTREME, st.lists(EXTREME, max_size=3)))
+def test_any_surrogate_option_is_refused_at_load_or_a_value_the_network_takes(key, value):
+    """``[surrogate] options`` pass over the schema's keys into the network: a NaN coefficient was
+    trained on, ``inertia = "x"`` and ``seed = -1`` were tracebacks of the surrogate stage,
+    ``pso_particles = 1e9`` asked numpy for 276 GiB, ``pso_iterations = 1e12`` never ended."""
+    raw = _raw()
+    raw["surrogate"]["options"] = {key: value}
+    try:
+        c = cfg.validate(raw, "study.toml")
+    except BondcalError as exc:
+        _one_line(exc)
+        assert "[surrogate] options" in str(exc)
+        return
+    got = c["surrogate"]["options"][key]
+    assert got == value
+    numbers = value if isinstance(value, list) else [value]
+    assert all(math.isfinite(v) for v in numbers if isinstance(v, (int, float)) and not isinstance(v, bool))
+    if key == "hidden" and got == "auto":
+        return
+    if key in OPTION_COUNTS or key in ("seed", "max_fail"):  # whole numbers, as the fit takes them
+        assert type(got) is int and got >= 0
+    if key in OPTION_COUNTS:
+        assert got <= getattr(limits(), OPTION_COUNTS[key])
+    if key == "seed":
+        assert got < 2**32
+    if key in ("inertia", "learning_rates", "split"):
+        assert isinstance(got, list) and got and all(v >= 0 for v in got)
+
+
+@pytest.mark.parametrize("option", ["pso_particles = 1000000000", "pso_iterations = 1000000000000", "c1 = nan",
+                                    'inertia = "x"', "seed = -1", "learning_rates = []"])
+def test_a_bad_surrogate_option_stops_the_run_before_anything_is_stored(tmp_path, capsys, option):
+    from bondcal.cli import main
+
+    from study_helpers import write_study
+
+    toml = write_study(tmp_path / "s", extra=f"[surrogate.options]\n{option}\n")
+    assert main(["run", str(toml), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    key = option.split(" = ")[0]
+    assert len(err.splitlines()) == 1 and "[surrogate] options" in err, err
+    assert f"'{key}'" in err or f"({key})" in err, err
+    assert str(toml) in err and not (tmp_path / "s" / "store.sqlite").exists()

@@ -676,6 +676,7 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     for b in s["surrogate"]["baselines"]:
         if b not in SURROGATES:
             raise unknown_key(b, SURROGATES, f"{owner} [surrogate] baselines")
+    _check_surrogate_options(s["surrogate"], owner)
     v, c = s["verification"]["candidates"], s["inverse"]["candidates"]
     if v is not None and v > c:
         raise ConfigError(f"The 'verification.candidates' parameter of {owner} must be <= inverse.candidates ({c}). Got {v!r} instead.")
@@ -687,6 +688,25 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     ex = s["executor"]["name"]
     if ex not in ("local", "dask") and not _DASK_URL.match(ex):
         raise ConfigError(f"The 'executor.name' parameter of {owner} must be 'local', 'dask' or 'dask://HOST:PORT'. Got {ex!r} instead.")
+
+
+def _check_surrogate_options(sur: dict[str, Any], owner: str) -> None:
+    """``[surrogate] options``: keys of the PSO-BP network (and of BP, the same network), checked
+    as the network checks them, at load: they pass over the schema's own keys (``pso_particles``
+    over ``particles``), so a NaN, a wrong type or a count over its limit reached the fit (a numpy
+    traceback, 276 GiB asked for, or a surrogate stage that never ended)."""
+    if not sur["options"]:
+        return
+    from ..surrogate.psobp import PSOBPRegressor
+    from ..surrogate.serialize import make_surrogate
+
+    ints = PSOBPRegressor.INT_PARAMS  # 30.0 is a count, as in the schema's own keys (the fit wants an int)
+    sur["options"] = {k: int(v) if k in ints and isinstance(v, float) and v.is_integer() else v
+                      for k, v in sur["options"].items()}
+    try:
+        make_surrogate("pso-bp", **{"hidden": sur["hidden"] or "auto", **sur["options"]}).check_params()
+    except ConfigError as exc:
+        raise ConfigError(f"{owner} [surrogate] options: {exc}") from None
 
 
 def _check_sequential(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, float]], owner: str) -> None:

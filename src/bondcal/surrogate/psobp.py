@@ -177,6 +177,14 @@ def hidden_sizes(n_inputs: int, n_outputs: int) -> list[tuple[int, int]]:
     return [(z, int(round(math.sqrt(n_inputs + n_outputs) + z))) for z in range(1, 11)]
 
 
+#: Largest PSO coefficient (c1, c2, inertia) and learning rate: the paper's are 2, 0.9 and 0.3; a
+#: swarm is unstable beyond c1 + c2 = 4 already, and 1e308 overflowed (a RuntimeWarning, NaN weights).
+MAX_COEFFICIENT = 100.0
+#: Largest PSO position limit of the weights (default 1; the inputs are scaled to [-1, 1]): 1e308
+#: overflowed the velocity limit.
+MAX_WEIGHT_LIMIT = 1e6
+
+
 class PSOBPRegressor(SurrogateBase):
     """PSO-initialised back-propagation network (the paper's surrogate).
 
@@ -229,6 +237,8 @@ class PSOBPRegressor(SurrogateBase):
     """
 
     kind = "pso-bp"
+    #: The parameters that are whole numbers (a TOML ``30.0`` is one: the study config makes it an int).
+    INT_PARAMS = ("hidden", "pso_particles", "pso_iterations", "max_epochs", "max_fail", "seed")
 
     def __init__(
         self,
@@ -266,27 +276,60 @@ class PSOBPRegressor(SurrogateBase):
         self.learning_rates = learning_rates
 
     # ------------------------------------------------------------------------------------------
-    def _check_params(self) -> None:
+    def check_params(self) -> None:
+        """Raise :class:`~bondcal.core.errors.ConfigError` (one line naming the parameter and its
+        value) for a parameter the fit cannot take; called by ``fit`` and by the study config for
+        ``[surrogate] options`` (which reach here past the schema's own checks).
+
+        Counts (particles, iterations, epochs, hidden neurons) are bounded by :mod:`bondcal.limits`
+        before anything is allocated: ``pso_particles = 1e9`` asked numpy for 276 GiB.
+        """
+        from bondcal.limits import check_count
+
         owner = type(self).__name__
         if self.trainer not in ("lm", "gd"):
             raise ConfigError(f"The 'trainer' parameter of {owner} must be 'lm' or 'gd'. Got {self.trainer!r} instead.")
         if self.hidden != "auto":
             check_number(self.hidden, "hidden", owner, lo=1, lo_closed=True, integer=True)
-        check_number(self.learning_rate, "learning_rate", owner, lo=0)
-        check_number(self.pso_particles, "pso_particles", owner, lo=1, lo_closed=True, integer=True)
-        check_number(self.pso_iterations, "pso_iterations", owner, lo=0, lo_closed=True, integer=True)
-        check_number(self.max_epochs, "max_epochs", owner, lo=0, lo_closed=True, integer=True)
+            check_count(self.hidden, "(hidden)", owner, "max_hidden", advice="lower hidden")
+        check_number(self.learning_rate, "learning_rate", owner, lo=0, hi=MAX_COEFFICIENT, hi_closed=True)
+        for name in ("pso_particles", "pso_iterations", "max_epochs"):
+            check_number(getattr(self, name), name, owner, lo=1 if name == "pso_particles" else 0, lo_closed=True,
+                         integer=True)
+            check_count(getattr(self, name), f"({name})", owner, advice=f"lower {name}")
         check_number(self.max_fail, "max_fail", owner, lo=1, lo_closed=True, integer=True)
-        check_number(self.weight_limit, "weight_limit", owner, lo=0)
-        s = tuple(self.split)
-        if len(s) != 3 or any(not (isinstance(v, (int, float)) and v >= 0) for v in s) or s[0] <= 0:
+        check_number(self.weight_limit, "weight_limit", owner, lo=0, hi=MAX_WEIGHT_LIMIT, hi_closed=True)
+        check_number(self.seed, "seed", owner, lo=0, hi=2**32 - 1, lo_closed=True, hi_closed=True, integer=True)
+        if not isinstance(self.use_pso, bool):
+            raise ConfigError(f"The 'use_pso' parameter of {owner} must be true or false. Got {self.use_pso!r} instead.")
+        self._check_swarm(owner)
+        s = () if isinstance(self.split, (str, bytes)) or not hasattr(self.split, "__len__") else tuple(self.split)
+        if len(s) != 3 or any(not (isinstance(v, (int, float)) and 0 <= v < math.inf) for v in s) or s[0] <= 0:
             raise ConfigError(
                 f"The 'split' parameter of {owner} must be three fractions (train > 0, validation, "
                 f"test >= 0). Got {self.split!r} instead."
             )
 
+    def _check_swarm(self, owner: str) -> None:
+        """The PSO coefficients, the inertia pair and the learning rates: numbers in
+        ``[0, MAX_COEFFICIENT]`` (a NaN coefficient trained on without a word)."""
+        for name in ("c1", "c2"):
+            check_number(getattr(self, name), name, owner, lo=0, lo_closed=True, hi=MAX_COEFFICIENT, hi_closed=True)
+        inertia = self.inertia
+        if isinstance(inertia, (str, bytes)) or not hasattr(inertia, "__len__") or len(inertia) != 2:
+            raise ConfigError(f"The 'inertia' parameter of {owner} must be two numbers (first and last "
+                              f"iteration). Got {inertia!r} instead.")
+        for i, w in enumerate(inertia):
+            check_number(w, f"inertia[{i}]", owner, lo=0, lo_closed=True, hi=MAX_COEFFICIENT, hi_closed=True)
+        rates = self.learning_rates
+        if isinstance(rates, (str, bytes)) or not hasattr(rates, "__len__") or not len(rates):
+            raise ConfigError(f"The 'learning_rates' parameter of {owner} must be a non-empty list of numbers > 0. "
+                              f"Got {rates!r} instead.")
+        for i, r in enumerate(rates):
+            check_number(r, f"learning_rates[{i}]", owner, lo=0, hi=MAX_COEFFICIENT, hi_closed=True)
+
     def _fit(self, X: np.ndarray, Y: np.ndarray, source: str) -> None:
-        self._check_params()
+        self.check_params()
         n, i = X.shape
         k = Y.shape[1]
         need = min_samples_for_split(self.split)
