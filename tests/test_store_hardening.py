@@ -407,3 +407,33 @@ def test_a_killed_runs_wal_is_read_in_a_read_only_folder(tmp_path, monkeypatch, 
     assert f"stored simulations: {n} (ok {n})" in capsys.readouterr().out
     assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before  # nothing written there
     assert not list((tmp_path / "tmp").iterdir())  # the private copies are removed
+
+
+# --------------------------------------------------------------------------- a hostile store.lock --
+@pytest.mark.parametrize("lock", ["fifo", "process 99999999999999999999 since then", "process ²³ since then",
+                                  "process 4294967296 since then"])
+def test_a_lock_file_from_someone_else_never_hangs_or_breaks_the_readers(tmp_path, lock):
+    """``status``, ``export`` and ``report`` read the pid in ``store.lock``: a named pipe there hung
+    them (a blocking open), and a pid no ``pid_t`` holds or written in other digits was a traceback."""
+    from study_helpers import write_study
+
+    d = tmp_path / "s"
+    write_study(d)
+    _fill(d)
+    (d / "store.lock").unlink()
+    if lock == "fifo":
+        os.mkfifo(d / "store.lock")
+    else:
+        (d / "store.lock").write_text(lock, encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": str(Path(store_mod.__file__).parents[2])}  # the bondcal under test
+    for argv in (["status", str(d)], ["export", str(d), "--out", str(tmp_path / "out")], ["report", str(d)]):
+        p = subprocess.run([sys.executable, "-m", "bondcal", *argv], capture_output=True, text=True, timeout=120,
+                           env=env)
+        assert p.returncode == 0 and "Traceback" not in p.stderr, (argv, p.stderr)
+        assert "being run by" not in p.stdout + p.stderr  # no live process holds it
+    if lock == "fifo":  # a writer refuses what is not a plain lock file, or takes it over
+        with pytest.raises(StoreError, match="not a regular file"):
+            Store.open(d)
+        return
+    with Store.open(d) as s:
+        assert s.counts() == {"ok": 4}

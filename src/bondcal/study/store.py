@@ -843,19 +843,26 @@ def refuse_while_running(study_dir: str | Path, what: str) -> None:
 
 
 def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
-    """``(pid, text)`` of the live process named in ``study_dir/store.lock``, or None."""
+    """``(pid, text)`` of the live process named in ``study_dir/store.lock``, or None.
+
+    The file may come from someone else: a named pipe there is not waited on (``O_NONBLOCK``;
+    ``status`` hung on it), and only a regular file's ``process PID`` with an ASCII pid is read
+    (``process ²`` was a ``ValueError`` traceback). Anything else is no holder (a writer refuses
+    a lock that is not a regular file, :meth:`Store._lock`).
+    """
     try:
-        fd = os.open(Path(study_dir) / LOCK_FILE, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        fd = os.open(Path(study_dir) / LOCK_FILE, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
     except OSError:
         return None
     try:
-        text = os.read(fd, 200).decode(errors="replace").strip()
+        regular = stat.S_ISREG(os.fstat(fd).st_mode)
+        text = os.read(fd, 200).decode(errors="replace").strip() if regular else ""
     except OSError:
         return None
     finally:
         os.close(fd)
     parts = text.split()
-    if len(parts) < 2 or parts[0] != "process" or not parts[1].isdigit():
+    if len(parts) < 2 or parts[0] != "process" or not (parts[1].isascii() and parts[1].isdigit()):
         return None
     pid = int(parts[1])
     return (pid, text) if pid_alive(pid) else None
@@ -871,7 +878,7 @@ def pid_alive(pid: int) -> bool:
         return False
     except PermissionError:
         return True
-    except OSError:
+    except (OSError, OverflowError):  # OverflowError: no pid_t is that large (a lock file edited by hand)
         return False
     return True
 
