@@ -437,3 +437,17 @@ def test_a_lock_file_from_someone_else_never_hangs_or_breaks_the_readers(tmp_pat
         return
     with Store.open(d) as s:
         assert s.counts() == {"ok": 4}
+
+
+def test_a_named_pipe_for_the_event_log_is_one_line_not_a_hang(tmp_path):
+    """``log.jsonl`` as a named pipe: ``bondcal run`` opened it to append and waited for a reader
+    forever, deaf to SIGTERM."""
+    from study_helpers import write_study
+
+    toml = write_study(tmp_path / "s")
+    os.mkfifo(tmp_path / "s" / "log.jsonl")
+    env = {**os.environ, "PYTHONPATH": str(Path(store_mod.__file__).parents[2])}  # the bondcal under test
+    p = subprocess.run([sys.executable, "-m", "bondcal", "run", str(toml), "--no-progress"], capture_output=True,
+                       text=True, timeout=120, env=env)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "log.jsonl" in lines[0] and "regular file" in lines[0], p.stderr

@@ -10,6 +10,8 @@ decided in the stage's last run.
 from __future__ import annotations
 
 import json
+import os
+import stat
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -36,11 +38,20 @@ class EventLog:
         rec = {"time": now(), "event": event, **fields}
         if not self.path.parent.is_dir():  # moved or deleted during the run: said as such
             raise folder_gone(self.path.parent)
-        try:
-            with open(self.path, "a", encoding="utf-8") as f:
-                f.write(json.dumps(jsonable(rec), sort_keys=False) + "\n")
+        line = (json.dumps(jsonable(rec), sort_keys=False) + "\n").encode("utf-8")
+        try:  # O_NONBLOCK: a named pipe there is not waited on (the run hung, deaf to SIGTERM)
+            fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
         except OSError as exc:
             raise StoreError(f"{self.path}: cannot be written ({exc.strerror or exc}).") from None
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise StoreError(f"{self.path}: is not a regular file (a named pipe?); the study's event log is "
+                                 f"written there. Remove it.")
+            os.write(fd, line)
+        except OSError as exc:
+            raise StoreError(f"{self.path}: cannot be written ({exc.strerror or exc}).") from None
+        finally:
+            os.close(fd)
 
     def decide(self, folder: StageFolder, decision: str, value: Any, automatic: bool, reason: str,
                **extra: Any) -> dict:
