@@ -451,3 +451,19 @@ def test_a_named_pipe_for_the_event_log_is_one_line_not_a_hang(tmp_path):
                        text=True, timeout=120, env=env)
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and "log.jsonl" in lines[0] and "regular file" in lines[0], p.stderr
+
+
+def test_a_named_pipe_in_place_of_a_curve_is_a_missing_curve_not_a_hang(tmp_path):
+    """A curve NPZ replaced by a named pipe: np.load waited on it for good (``bondcal report`` hung);
+    it is now a curve that cannot be read, as a damaged one (``--resimulate-missing-curves``)."""
+    keys = _fill(tmp_path)
+    fifo = tmp_path / "curves" / f"{keys[1]}.npz"
+    fifo.unlink()
+    os.mkfifo(fifo)
+    code = ("import sys; from bondcal.study.store import Store\n"
+            "with Store.open(sys.argv[1], readonly=True) as s:\n"
+            "    print(' '.join(k for k, _, _ in s.missing_curves()))")
+    env = {**os.environ, "PYTHONPATH": str(Path(store_mod.__file__).parents[2])}  # the bondcal under test
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=60, env=env)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == [keys[1]]

@@ -626,8 +626,11 @@ class Store:
                       diagnostics=self._loads(diag, key, "diagnostics"))
         if curves and curve:
             try:
-                if (self.dir / curve).is_symlink():
+                mode = os.lstat(self.dir / curve).st_mode
+                if stat.S_ISLNK(mode):
                     raise OSError(errno.ELOOP, "a symbolic link; bondcal does not follow it")
+                if not stat.S_ISREG(mode):  # a named pipe: np.load waited on it for good (the report hung)
+                    raise OSError(errno.EINVAL, "not a regular file")
                 with np.load(self.dir / curve, allow_pickle=False) as z:
                     r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
             except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # a damaged NPZ: one line
