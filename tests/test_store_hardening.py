@@ -6,6 +6,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -360,3 +361,109 @@ def test_a_chunk_that_fails_on_every_point_stops_with_one_line(tmp_path):
         with pytest.raises(EngineError, match="failed on every point of a chunk .MemoryError"):
             ex.run(s, MODEL, s.pending("screening"))
         assert s.counts("screening") == {"pending": 3}
+
+
+# --------------------------------------------------------------------------- a killed run's -wal ----
+_KILLED = textwrap.dedent("""
+    import os, sys
+    from bondcal.core.parameters import resolve
+    from bondcal.engines.analytic import AnalyticEngine
+    from bondcal.study.store import Store, settings_hash
+    model, engine = resolve(), AnalyticEngine()
+    s = Store.open(sys.argv[1])
+    plan = s.plan("screening", [{"bond.radius": 1.5e-4 + i * 1e-7} for i in range(int(sys.argv[2]))],
+                  settings_hash(engine.settings_key(model), model))
+    s.mark_running([p.run_key for p in plan])
+    s.record(list(zip([p.run_key for p in plan], engine.evaluate(model, [p.point for p in plan]))))
+    os._exit(0)  # killed: no close, no checkpoint; the commits stay in store.sqlite-wal
+""")
+
+
+@pytest.mark.parametrize("shm", [True, False])
+def test_a_killed_runs_wal_is_read_in_a_read_only_folder(tmp_path, monkeypatch, capsys, shm):
+    """SQLite can read a read-only folder's store only as immutable, which ignores the -wal: the
+    runs a killed process committed there were missing ("no such table: meta", or an export of
+    the last checkpoint's runs without a word)."""
+    from study_helpers import write_study
+
+    d, n = tmp_path / "s", 7
+    write_study(d)
+    subprocess.run([sys.executable, "-c", _KILLED, str(d), str(n)], check=True, env={**os.environ, "PYTHONPATH": SRC})
+    wal = d / "store.sqlite-wal"
+    assert wal.stat().st_size > 0
+    if not shm:
+        (d / "store.sqlite-shm").unlink()
+    before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
+    access = os.access  # the folder read-only as for a user who does not own it (the tests may run as root)
+    monkeypatch.setattr(os, "access", lambda p, mode, **k: False if (mode & os.W_OK and Path(p) == d)
+                        else access(p, mode, **k))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    with Store.open(d, readonly=True) as s:
+        assert s.counts() == {"ok": n}
+    assert main(["export", str(d), "--out", str(tmp_path / "out")]) == 0
+    assert len((tmp_path / "out" / "runs.csv").read_text().strip().splitlines()) == n + 1
+    assert main(["status", str(d)]) == 0
+    assert f"stored simulations: {n} (ok {n})" in capsys.readouterr().out
+    assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before  # nothing written there
+    assert not list((tmp_path / "tmp").iterdir())  # the private copies are removed
+
+
+# --------------------------------------------------------------------------- a hostile store.lock --
+@pytest.mark.parametrize("lock", ["fifo", "process 99999999999999999999 since then", "process ²³ since then",
+                                  "process 4294967296 since then"])
+def test_a_lock_file_from_someone_else_never_hangs_or_breaks_the_readers(tmp_path, lock):
+    """``status``, ``export`` and ``report`` read the pid in ``store.lock``: a named pipe there hung
+    them (a blocking open), and a pid no ``pid_t`` holds or written in other digits was a traceback."""
+    from study_helpers import write_study
+
+    d = tmp_path / "s"
+    write_study(d)
+    _fill(d)
+    (d / "store.lock").unlink()
+    if lock == "fifo":
+        os.mkfifo(d / "store.lock")
+    else:
+        (d / "store.lock").write_text(lock, encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": str(Path(store_mod.__file__).parents[2])}  # the bondcal under test
+    for argv in (["status", str(d)], ["export", str(d), "--out", str(tmp_path / "out")], ["report", str(d)]):
+        p = subprocess.run([sys.executable, "-m", "bondcal", *argv], capture_output=True, text=True, timeout=120,
+                           env=env)
+        assert p.returncode == 0 and "Traceback" not in p.stderr, (argv, p.stderr)
+        assert "being run by" not in p.stdout + p.stderr  # no live process holds it
+    if lock == "fifo":  # a writer refuses what is not a plain lock file, or takes it over
+        with pytest.raises(StoreError, match="not a regular file"):
+            Store.open(d)
+        return
+    with Store.open(d) as s:
+        assert s.counts() == {"ok": 4}
+
+
+def test_a_named_pipe_for_the_event_log_is_one_line_not_a_hang(tmp_path):
+    """``log.jsonl`` as a named pipe: ``bondcal run`` opened it to append and waited for a reader
+    forever, deaf to SIGTERM."""
+    from study_helpers import write_study
+
+    toml = write_study(tmp_path / "s")
+    os.mkfifo(tmp_path / "s" / "log.jsonl")
+    env = {**os.environ, "PYTHONPATH": str(Path(store_mod.__file__).parents[2])}  # the bondcal under test
+    p = subprocess.run([sys.executable, "-m", "bondcal", "run", str(toml), "--no-progress"], capture_output=True,
+                       text=True, timeout=120, env=env)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "log.jsonl" in lines[0] and "regular file" in lines[0], p.stderr
+
+
+def test_a_named_pipe_in_place_of_a_curve_is_a_missing_curve_not_a_hang(tmp_path):
+    """A curve NPZ replaced by a named pipe: np.load waited on it for good (``bondcal report`` hung);
+    it is now a curve that cannot be read, as a damaged one (``--resimulate-missing-curves``)."""
+    keys = _fill(tmp_path)
+    fifo = tmp_path / "curves" / f"{keys[1]}.npz"
+    fifo.unlink()
+    os.mkfifo(fifo)
+    code = ("import sys; from bondcal.study.store import Store\n"
+            "with Store.open(sys.argv[1], readonly=True) as s:\n"
+            "    print(' '.join(k for k, _, _ in s.missing_curves()))")
+    env = {**os.environ, "PYTHONPATH": str(Path(store_mod.__file__).parents[2])}  # the bondcal under test
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=60, env=env)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == [keys[1]]

@@ -47,7 +47,7 @@ from ..doe.registry import DESIGNS
 from ..engines import ENGINES, engine_class
 from ..engines.base import check_model_keys
 from ..surrogate.registry import SURROGATES
-from .series import NAME, NAME_RULE
+from .series import NAME, NAME_RULE, clash_line, name_clash
 
 
 @dataclass(frozen=True)
@@ -546,8 +546,9 @@ def _advise(table: Any, config: StudyConfig) -> dict[str, Any]:
         if not isinstance(name, str) or not NAME.match(name):
             raise ConfigError(f"{owner} [[advise.candidate]] number {i}: 'name' must be {NAME_RULE}. "
                               f"Got {name!r} instead.")
-        if name in {c["name"] for c in out}:
-            raise ConfigError(f"{owner} [[advise.candidate]]: the name {name!r} is given twice.")
+        other = name_clash(name, [c["name"] for c in out])
+        if other is not None:
+            raise ConfigError(f"{owner} [[advise.candidate]]: two candidates' {clash_line(name, other)}")
         model = cand.get("model", {})
         if not isinstance(model, dict):
             raise ConfigError(f"{owner} [[advise.candidate]] {name!r}: 'model' must be a table of parameter keys. "
@@ -685,6 +686,7 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     for b in s["surrogate"]["baselines"]:
         if b not in SURROGATES:
             raise unknown_key(b, SURROGATES, f"{owner} [surrogate] baselines")
+    _check_surrogate_options(s["surrogate"], owner)
     v, c = s["verification"]["candidates"], s["inverse"]["candidates"]
     if v is not None and v > c:
         raise ConfigError(f"The 'verification.candidates' parameter of {owner} must be <= inverse.candidates ({c}). Got {v!r} instead.")
@@ -696,6 +698,25 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     ex = s["executor"]["name"]
     if ex not in ("local", "dask") and not _DASK_URL.match(ex):
         raise ConfigError(f"The 'executor.name' parameter of {owner} must be 'local', 'dask' or 'dask://HOST:PORT'. Got {ex!r} instead.")
+
+
+def _check_surrogate_options(sur: dict[str, Any], owner: str) -> None:
+    """``[surrogate] options``: keys of the PSO-BP network (and of BP, the same network), checked
+    as the network checks them, at load: they pass over the schema's own keys (``pso_particles``
+    over ``particles``), so a NaN, a wrong type or a count over its limit reached the fit (a numpy
+    traceback, 276 GiB asked for, or a surrogate stage that never ended)."""
+    if not sur["options"]:
+        return
+    from ..surrogate.psobp import PSOBPRegressor
+    from ..surrogate.serialize import make_surrogate
+
+    ints = PSOBPRegressor.INT_PARAMS  # 30.0 is a count, as in the schema's own keys (the fit wants an int)
+    sur["options"] = {k: int(v) if k in ints and isinstance(v, float) and v.is_integer() else v
+                      for k, v in sur["options"].items()}
+    try:
+        make_surrogate("pso-bp", **{"hidden": sur["hidden"] or "auto", **sur["options"]}).check_params()
+    except ConfigError as exc:
+        raise ConfigError(f"{owner} [surrogate] options: {exc}") from None
 
 
 def _check_sequential(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, float]], owner: str) -> None:
