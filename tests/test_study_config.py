@@ -38,6 +38,7 @@ def test_defaults_filled_and_both_factor_forms(tmp_path):
     (lambda r: r["factors"]["bond.radius"].update(low=-1e-4), ["bond.radius", "-0.0001"]),
     (lambda r: r.setdefault("model", {}).update({"bond.radiu": 1e-4}), ["bond.radiu", "Did you mean 'bond.radius'"]),
     (lambda r: r["executor"].update(name="dusk"), ["executor.name", "dusk"]),
+    (lambda r: r["executor"].update(name="dask://h:1\n"), ["executor.name", "'dask://h:1\\n'"]),  # `$` let it by
     (lambda r: r["factorial"].update(levels=1), ["factorial.levels", "1"]),
     (lambda r: r.setdefault("screening", {}).update(runs=10), ["screening.runs", "10"]),
     (lambda r: r["target"].pop("crushing_load_N"), ["crushing_load_N", "missing"]),

@@ -177,7 +177,7 @@ FREE_SECTIONS = ("model", "factors", "advise")
 ADVISE_KEYS = ("candidate", "step")
 CANDIDATE_KEYS = ("name", "model")
 
-_DASK_URL = re.compile(r"^(dask|tcp)://[^\s:/]+:\d+$")
+_DASK_URL = re.compile(r"(dask|tcp)://[^\s:/]+:\d+\Z")  # \Z, not $: "...:1\n" is no address
 
 
 @dataclass
