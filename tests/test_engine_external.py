@@ -823,3 +823,14 @@ def test_runs_bondcal_advise_leaves_pending_do_not_stop_import_results(external_
     fixed = json.loads((d / "external" / f"advise@{name}" / "model.json").read_text())["fixed_parameters"]
     want = next(c for c in candidates(config)[0] if c.name == name).config.model["granule.diameter"]
     assert fixed["granule.diameter"] == pytest.approx(want) and want != config.model["granule.diameter"]
+
+
+def test_a_results_table_that_is_broken_utf16_names_no_option_import_results_lacks(external_study, capsys):
+    """A table that looks like UTF-16 (its byte-order mark) but does not decode was told to 'give
+    the right encoding with --encoding', an option of `bondcal target` that import-results lacks."""
+    bad = external_study / "broken.txt"
+    bad.write_bytes(b"\xff\xfe" + "run_id\tcrushing_load_N\n".encode("utf-16-le") + b"\x00\xd8\x41\x00")  # a lone surrogate
+    assert main(["import-results", str(external_study), str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(bad) in err and "UTF-16" in err
+    assert "--encoding" not in err and "UTF-8" in err

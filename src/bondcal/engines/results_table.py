@@ -82,8 +82,10 @@ def _read_text(path: Path) -> str:
         raise InputFileError(f"{path}: no such file.") from None
     try:
         return _decode(raw, None, None)[0]
-    except InputFileError as exc:
-        raise InputFileError(f"{path}: {exc}") from None
+    except InputFileError as exc:  # the decoder's hint names `bondcal target`'s --encoding, not an option here
+        why = str(exc).replace("give the right encoding with --encoding",
+                               "save it again as UTF-8 (or Excel's Unicode Text)")
+        raise InputFileError(f"{path}: {why}") from None
 
 
 def read_results_table(
