@@ -590,3 +590,22 @@ def test_pearson_r_does_not_depend_on_the_unit(exponent, seed):
         warnings.simplefilter("error")
         r = pearson_r(t * s, y * s)
     assert r == pytest.approx(pearson_r(t, y), abs=1e-9)
+
+
+@pytest.mark.parametrize("edit, words", [
+    ({"epochs": [1.0]}, "'state.train_record.epochs' is not a key of a training record"),
+    ({"perf": "low"}, "'state.train_record.perf' must be a list of numbers"),
+    ({"vperf": [True]}, "'state.train_record.vperf' must be a list of numbers"),
+    ({"best_epoch": -1}, "'state.train_record.best_epoch' must be a whole number"),
+    ({"stop": 3}, "'state.train_record.stop' must be a string"),
+])
+def test_a_training_record_with_an_unknown_key_or_kind_is_refused_naming_it(psobp, tmp_path, edit, words):
+    """An unknown key of state.train_record gave a line quoting the record constructor's TypeError
+    ("unexpected keyword argument"), naming no field; a string there was plotted by the report."""
+    doc = json.loads(save_surrogate(psobp, tmp_path / "m.json").read_text())
+    doc["state"]["train_record"].update(edit)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError) as exc:
+        load_surrogate(bad)
+    assert words in str(exc.value) and str(bad) in str(exc.value) and "\n" not in str(exc.value)

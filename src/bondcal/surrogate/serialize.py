@@ -186,8 +186,25 @@ def check_network_state(state, shape: StateShape) -> None:
         a = _array(idx, f"state.split.{part}", (None,))
         if a.size and (np.any(a < 0) or np.any(a >= n) or np.any(a != np.round(a))):
             raise _Bad(f"'state.split.{part}' holds a row index outside 0..{n - 1}")
-    if not isinstance(_field(state, "train_record", "state"), dict):
+    _check_train_record(_field(state, "train_record", "state"))
+
+
+def _check_train_record(rec) -> None:
+    """``state.train_record`` (the per-epoch MSEs the report plots): its keys and their kinds. An
+    unknown key was a TypeError quoted from the record's constructor."""
+    if not isinstance(rec, dict):
         raise _Bad("'state.train_record' must be an object")
+    lists, known = ("perf", "vperf", "tperf", "mu"), ("perf", "vperf", "tperf", "mu", "best_epoch", "stop")
+    for key, v in rec.items():
+        name = f"state.train_record.{key}"
+        if key not in known:
+            raise _Bad(f"'{name}' is not a key of a training record (keys: {', '.join(known)})")
+        if key in lists and (not isinstance(v, list) or _not_a_number(v, 1) is not None):
+            raise _Bad(f"'{name}' must be a list of numbers (an MSE per epoch; null for none)")
+    if "best_epoch" in rec:
+        _int(rec["best_epoch"], "state.train_record.best_epoch", 0, 1e12)
+    if not isinstance(rec.get("stop", ""), str):
+        raise _Bad("'state.train_record.stop' must be a string (why training stopped)")
 
 
 def check_gp_state(state, shape: StateShape) -> None:
