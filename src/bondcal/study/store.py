@@ -58,6 +58,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..atomic import atomic_write_text
 from ..core.errors import BondcalError
 from ..core.io import json_default
 from ..engines.base import RUN_STATUSES, RunResult, point_hash
@@ -709,16 +710,18 @@ class Store:
         return read_lock_holder(self.dir)
 
     def export_csv(self, out_dir: str | Path) -> list[Path]:
-        """Write ``runs.csv`` and ``<stage>_results.csv`` for every planned stage into ``out_dir``."""
+        """Write ``runs.csv`` and ``<stage>_results.csv`` for every planned stage into ``out_dir``.
+
+        Each file is written to a temporary file beside it and renamed (an earlier export stays whole
+        when a write fails)."""
         out_dir = Path(out_dir)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
             with self.snapshot():  # one read: a run stored meanwhile is in every table or in none
                 tables = {"runs": self.all_runs(), **{f"{s}_results": self.runs(s) for s in self.stages()}}
             paths = []
-            for name, frame in tables.items():
-                paths.append(out_dir / f"{name}.csv")
-                frame.to_csv(paths[-1], index=False)
+            for name, frame in tables.items():  # each atomically: a failed write leaves the earlier file
+                paths.append(atomic_write_text(out_dir / f"{name}.csv", frame.to_csv(index=False)))
         except OSError as exc:
             raise _os_error(exc, out_dir, "exporting") from None
         return paths
