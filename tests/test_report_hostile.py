@@ -3,11 +3,23 @@ text that a spreadsheet would run, an export that cannot be finished (docs/repor
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import shutil
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bondcal.cli import main
+from bondcal.report import build_report
+from bondcal.spreadsheet import csv_text
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -39,3 +51,60 @@ def test_an_export_that_cannot_be_written_leaves_the_earlier_files_whole(finishe
     assert len(out.stderr.strip().splitlines()) == 1 and "export" in out.stderr
     assert {p.name: p.read_bytes() for p in (d / "export").glob("*.csv")} == before
     assert not [p for p in (d / "export").iterdir() if p.name not in before]  # no temporary file left
+
+
+# ---------------------------------------------------------------------------------------------
+# text a spreadsheet would run as a formula
+# ---------------------------------------------------------------------------------------------
+FORMULA = '=HYPERLINK("http://example.invalid/?"&A1,"click") -2+3 @SUM(A1)'
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _formula_free(rows: list[list[str]]) -> list[str]:
+    """The cells of a CSV read back that a spreadsheet would run as a formula (OWASP's list of first
+    characters), a plain number excepted."""
+    return [c for row in rows for c in row if c[:1] in ("=", "+", "-", "@", "\t", "\r") and not _is_number(c)]
+
+
+@given(st.lists(st.text(st.characters(blacklist_characters="\r"), max_size=12), min_size=1, max_size=6),
+       st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=6))
+@settings(max_examples=200, deadline=None)
+def test_every_text_cell_of_a_csv_is_kept_as_text_and_numbers_stay_numbers(texts, numbers):
+    n = min(len(texts), len(numbers))
+    frame = pd.DataFrame({"name": texts[:n], "value": numbers[:n]})
+    rows = list(csv.reader(io.StringIO(csv_text(frame), newline="")))
+    assert rows[0] == ["name", "value"] and not _formula_free(rows)
+    for (name, value), text, number in zip(rows[1:], texts, numbers):
+        risky = text[:1] in ("=", "+", "-", "@", "\t", "\r") and not _is_number(text)
+        assert name == ("'" + text if risky else text)
+        assert (value == "" and np.isnan(number)) or float(value) == number  # a number is written as one
+
+
+def _fail_with_message(d: Path, message: str) -> str:
+    """Mark one factorial run failed with ``message`` (what a `command` program wrote on stderr)."""
+    key = pd.read_csv(d / "stages" / "factorial" / "results.csv")["run_key"].iloc[0]
+    with sqlite3.connect(d / "store.sqlite") as db:
+        db.execute("UPDATE runs SET status = 'failed', message = ?, crushing_displacement_m = NULL, "
+                   "crushing_load_N = NULL WHERE run_key = ?", (message, key))
+    return key
+
+
+def test_an_engine_message_is_text_in_the_exported_and_the_reported_csv(finished_study, tmp_path):
+    d = _copy(finished_study, tmp_path)
+    key = _fail_with_message(d, FORMULA)
+    assert main(["export", str(d)]) == 0
+    build_report(d)
+    for path in (d / "export" / "runs.csv", d / "report" / "tables" / "failed_runs.csv"):
+        rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"), newline="")))
+        assert not _formula_free(rows), path
+        head = rows[0]
+        row = next(r for r in rows if r[head.index("run_key")] == key)
+        assert row[head.index("message")] == "'" + FORMULA  # the text itself, shown as text
+        assert pd.read_csv(path)["wall_s"].dtype == float  # the numbers are still numbers

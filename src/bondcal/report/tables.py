@@ -24,6 +24,7 @@ import pandas as pd
 from .. import columns
 from ..atomic import atomic_write_text
 from ..core.parameters import PARAMETERS, RESPONSES
+from ..spreadsheet import csv_text
 
 
 @dataclass(frozen=True)
@@ -241,7 +242,8 @@ class Table:
                 + f'<p class="csv">Data: <code>tables/{html.escape(self.name)}.csv</code></p></figure>')
 
     def to_csv(self, path: Path) -> Path:
-        """Write the canonical SI frame (atomically); returns the path."""
+        """Write the canonical SI frame (atomically; text that a spreadsheet would run as a formula
+        gets a leading apostrophe, :mod:`bondcal.spreadsheet`); returns the path."""
         if self.result is not None and hasattr(self.result, "to_csv"):
             path = Path(path)
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -253,5 +255,5 @@ class Table:
             finally:
                 Path(tmp).unlink(missing_ok=True)
             return path
-        atomic_write_text(Path(path), self.frame.to_csv(index=False, float_format="%.10g"))
+        atomic_write_text(Path(path), csv_text(self.frame, float_format="%.10g"))
         return Path(path)

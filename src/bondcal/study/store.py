@@ -62,6 +62,7 @@ from ..atomic import atomic_write_text
 from ..core.errors import BondcalError
 from ..core.io import json_default
 from ..engines.base import RUN_STATUSES, RunResult, point_hash
+from ..spreadsheet import csv_text
 
 SCHEMA_VERSION = 1
 STORE_FILE = "store.sqlite"
@@ -713,7 +714,7 @@ class Store:
         """Write ``runs.csv`` and ``<stage>_results.csv`` for every planned stage into ``out_dir``.
 
         Each file is written to a temporary file beside it and renamed (an earlier export stays whole
-        when a write fails)."""
+        when a write fails), its text cells formula-safe (:func:`bondcal.spreadsheet.csv_text`)."""
         out_dir = Path(out_dir)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
@@ -721,7 +722,7 @@ class Store:
                 tables = {"runs": self.all_runs(), **{f"{s}_results": self.runs(s) for s in self.stages()}}
             paths = []
             for name, frame in tables.items():  # each atomically: a failed write leaves the earlier file
-                paths.append(atomic_write_text(out_dir / f"{name}.csv", frame.to_csv(index=False)))
+                paths.append(atomic_write_text(out_dir / f"{name}.csv", csv_text(frame)))
         except OSError as exc:
             raise _os_error(exc, out_dir, "exporting") from None
         return paths

@@ -1,0 +1,42 @@
+"""CSV files a person opens in a spreadsheet: a text cell that would start a formula stays text.
+
+A spreadsheet (Excel, LibreOffice, Google Sheets) runs a cell that begins with ``=``, ``+``, ``-``
+or ``@`` (or a tab or carriage return before one) as a formula, whatever the CSV quoting. The
+report's tables and ``bondcal export``'s files carry text that bondcal did not write: an engine
+program's message of a failed run, a curve's name from the tester file, an engine version. Such a
+cell is written with a leading apostrophe (``'=HYPERLINK(...)``), which every spreadsheet shows as
+the text itself; numeric columns, and text that reads as a plain number (``-0.5``, ``-inf``), are
+written as they are (docs/report.md).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pandas only for the hints: importing this module stays light
+    import pandas as pd
+
+#: First characters of a cell that a spreadsheet takes as the start of a formula.
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def safe_cell(value: Any) -> Any:
+    """``value`` with an apostrophe before it when it is text a spreadsheet would run as a formula."""
+    if not isinstance(value, str) or not value.startswith(FORMULA_START):
+        return value
+    try:
+        float(value)
+    except ValueError:
+        return "'" + value
+    return value  # a plain number written as text: a spreadsheet reads it as that number
+
+
+def csv_text(frame: "pd.DataFrame", float_format: str | None = None) -> str:
+    """The CSV of ``frame`` (no index) with every text cell through :func:`safe_cell`."""
+    import pandas as pd
+
+    text = [i for i, dt in enumerate(frame.dtypes) if dt == object or pd.api.types.is_string_dtype(dt)]
+    out = frame.copy() if text else frame
+    for i in text:  # by position: a table may repeat a column name
+        out.isetitem(i, frame.iloc[:, i].map(safe_cell))
+    return out.to_csv(index=False, float_format=float_format)
