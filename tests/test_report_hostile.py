@@ -73,17 +73,18 @@ def _formula_free(rows: list[list[str]]) -> list[str]:
     return [c for row in rows for c in row if c[:1] in ("=", "+", "-", "@", "\t", "\r") and not _is_number(c)]
 
 
-@given(st.lists(st.text(st.characters(blacklist_characters="\r"), max_size=12), min_size=1, max_size=6),
+@given(st.lists(st.text(max_size=12), min_size=1, max_size=6),
        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=6))
 @settings(max_examples=200, deadline=None)
 def test_every_text_cell_of_a_csv_is_kept_as_text_and_numbers_stay_numbers(texts, numbers):
     n = min(len(texts), len(numbers))
     frame = pd.DataFrame({"name": texts[:n], "value": numbers[:n]})
     rows = list(csv.reader(io.StringIO(csv_text(frame), newline="")))
-    assert rows[0] == ["name", "value"] and not _formula_free(rows)
+    assert rows[0] == ["name", "value"] and len(rows) == n + 1 and not _formula_free(rows)
     for (name, value), text, number in zip(rows[1:], texts, numbers):
         risky = text[:1] in ("=", "+", "-", "@", "\t", "\r") and not _is_number(text)
-        assert name == ("'" + text if risky else text)
+        kept = text.replace("\r\n", "\n").replace("\r", "\n")  # a carriage return is a line break
+        assert name == ("'" + kept if risky else kept)
         assert (value == "" and np.isnan(number)) or float(value) == number  # a number is written as one
 
 
@@ -108,3 +109,18 @@ def test_an_engine_message_is_text_in_the_exported_and_the_reported_csv(finished
         row = next(r for r in rows if r[head.index("run_key")] == key)
         assert row[head.index("message")] == "'" + FORMULA  # the text itself, shown as text
         assert pd.read_csv(path)["wall_s"].dtype == float  # the numbers are still numbers
+
+
+def test_a_carriage_return_in_an_engine_message_keeps_the_exported_row_whole(finished_study, tmp_path):
+    d = _copy(finished_study, tmp_path)
+    key = _fail_with_message(d, "meshing 10 %\rmeshing 100 %\rfailed")  # a progress line in result.json
+    assert main(["export", str(d)]) == 0
+    build_report(d)
+    with sqlite3.connect(d / "store.sqlite") as db:
+        stored = dict(db.execute("SELECT run_key, wall_s FROM runs").fetchall())
+    for path in (d / "export" / "runs.csv", d / "report" / "tables" / "failed_runs.csv"):
+        table = pd.read_csv(path)
+        assert table["run_key"].isin(stored).all(), path  # no row split in two
+        assert np.allclose(table["wall_s"], table["run_key"].map(stored), equal_nan=True), path
+        assert table.set_index("run_key").loc[key, "message"] == "meshing 10 %\nmeshing 100 %\nfailed"
+    assert len(pd.read_csv(d / "export" / "runs.csv")) == len(stored)

@@ -6,7 +6,9 @@ report's tables and ``bondcal export``'s files carry text that bondcal did not w
 program's message of a failed run, a curve's name from the tester file, an engine version. Such a
 cell is written with a leading apostrophe (``'=HYPERLINK(...)``), which every spreadsheet shows as
 the text itself; numeric columns, and text that reads as a plain number (``-0.5``, ``-inf``), are
-written as they are (docs/report.md).
+written as they are. A carriage return inside a cell (a program's message
+from Windows) is written as a line feed, so that the cell is quoted and its row stays one row
+(docs/report.md).
 """
 
 from __future__ import annotations
@@ -21,14 +23,19 @@ FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 
 
 def safe_cell(value: Any) -> Any:
-    """``value`` with an apostrophe before it when it is text a spreadsheet would run as a formula."""
-    if not isinstance(value, str) or not value.startswith(FORMULA_START):
+    """``value`` as a CSV cell: with an apostrophe before it when it is text a spreadsheet would run
+    as a formula, and its carriage returns as line feeds (the CSV writer quotes a cell with a line
+    feed, not one with a lone carriage return, which readers take for the end of the row)."""
+    if not isinstance(value, str):
         return value
+    text = value.replace("\r\n", "\n").replace("\r", "\n")
+    if not value.startswith(FORMULA_START):
+        return text
     try:
         float(value)
     except ValueError:
-        return "'" + value
-    return value  # a plain number written as text: a spreadsheet reads it as that number
+        return "'" + text
+    return text  # a plain number written as text: a spreadsheet reads it as that number
 
 
 def csv_text(frame: "pd.DataFrame", float_format: str | None = None) -> str:
