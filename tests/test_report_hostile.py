@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import re
 import shutil
 import sqlite3
 import subprocess
@@ -124,3 +125,14 @@ def test_a_carriage_return_in_an_engine_message_keeps_the_exported_row_whole(fin
         assert np.allclose(table["wall_s"], table["run_key"].map(stored), equal_nan=True), path
         assert table.set_index("run_key").loc[key, "message"] == "meshing 10 %\nmeshing 100 %\nfailed"
     assert len(pd.read_csv(d / "export" / "runs.csv")) == len(stored)
+
+
+def test_every_file_the_page_names_is_in_the_report_folder(finished_study, tmp_path):
+    d = _copy(finished_study, tmp_path)
+    build_report(d)
+    page = (d / "report" / "report.html").read_text(encoding="utf-8")
+    named = set(re.findall(r"<code>((?:tables|figures)/[^<]+\.(?:csv|png))</code>", page))
+    assert "tables/factorial_results.csv" in named  # "All runs: tables/factorial_results.csv"
+    assert [n for n in sorted(named) if not (d / "report" / n).is_file()] == []
+    runs = pd.read_csv(d / "report" / "tables" / "factorial_results.csv")
+    assert len(runs) == len(pd.read_csv(d / "stages" / "factorial" / "results.csv"))

@@ -54,9 +54,15 @@ class ReportContext:
 
     def table(self, t: Table) -> str:
         """Write ``tables/<name>.csv`` and return the table's HTML."""
-        t.to_csv(self.out / "tables" / f"{t.name}.csv")
-        self.tables.append(t)
+        self.table_file(t)
         return t.to_html()
+
+    def table_file(self, t: Table) -> Path:
+        """Write ``tables/<name>.csv`` of a table the page links to but does not show; it is
+        counted as written, so the build keeps it (:func:`bondcal.report.build._drop_stale`)."""
+        path = t.to_csv(self.out / "tables" / f"{t.name}.csv")
+        self.tables.append(t)
+        return path
 
     def figure(self, name: str, make: Callable[[], Any] | None, caption: str, narrow: bool = False,
                external: Callable[[Path], Any] | None = None, both: bool = False) -> str:

@@ -34,8 +34,7 @@ def section(ctx: ReportContext) -> Section:
                 sec.add(ctx.figure(f"interactions_{file_stem(r)}", lambda r=r: F.interactions(res, facs, r, ctx.target),
                                    f"Two-factor interactions of {series_label(r)}; target dashed."))
         cols = ["run"] + facs + [c for c in ("status", *resp) if c in res]
-        Table("factorial_results", "Full factorial design and results", res[cols]).to_csv(
-            ctx.out / "tables" / "factorial_results.csv")
+        ctx.table_file(Table("factorial_results", "Full factorial design and results", res[cols]))
         sec.add('<p class="csv">All runs: <code>tables/factorial_results.csv</code></p>')
     ctx.decisions(sec, "factorial")
     ctx.missing(sec, ("factorial",), "factorial")
