@@ -9,6 +9,7 @@ import os
 import re
 import shutil
 import sqlite3
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -136,3 +137,17 @@ def test_every_file_the_page_names_is_in_the_report_folder(finished_study, tmp_p
     assert [n for n in sorted(named) if not (d / "report" / n).is_file()] == []
     runs = pd.read_csv(d / "report" / "tables" / "factorial_results.csv")
     assert len(runs) == len(pd.read_csv(d / "stages" / "factorial" / "results.csv"))
+
+
+def test_the_report_and_the_export_can_be_read_by_whoever_may_read_a_new_file(finished_study, tmp_path):
+    d = _copy(finished_study, tmp_path)
+    umask = os.umask(0o022)
+    os.umask(umask)
+    build_report(d)
+    assert main(["export", str(d)]) == 0
+    written = [d / "report" / "report.html", d / "report" / "problems.json",
+               *(d / "report" / "tables").glob("*.csv"), *(d / "report" / "figures").iterdir(),
+               *(d / "export").glob("*.csv")]
+    assert any(p.name.startswith("table3_anova") for p in written)  # the ANOVA writes its own CSV
+    assert {p.name: oct(stat.S_IMODE(p.stat().st_mode)) for p in written} == {
+        p.name: oct(0o666 & ~umask) for p in written}  # as open(path, "w") makes a file

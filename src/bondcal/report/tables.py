@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from .. import columns
-from ..atomic import atomic_write_text
+from ..atomic import atomic_write_text, new_file_mode
 from ..core.parameters import PARAMETERS, RESPONSES
 from ..spreadsheet import csv_text
 
@@ -251,6 +251,7 @@ class Table:
             os.close(fd)
             try:
                 self.result.to_csv(tmp)
+                os.chmod(tmp, new_file_mode())
                 os.replace(tmp, path)
             finally:
                 Path(tmp).unlink(missing_ok=True)
