@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import re
 import shutil
@@ -16,11 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bondcal.cli import main
-from bondcal.report import build_report
+from bondcal.report import SECTION_IDS, build_report
 from bondcal.spreadsheet import csv_text
 
 SRC = Path(__file__).resolve().parents[1] / "src"
@@ -151,3 +153,19 @@ def test_the_report_and_the_export_can_be_read_by_whoever_may_read_a_new_file(fi
     assert any(p.name.startswith("table3_anova") for p in written)  # the ANOVA writes its own CSV
     assert {p.name: oct(stat.S_IMODE(p.stat().st_mode)) for p in written} == {
         p.name: oct(0o666 & ~umask) for p in written}  # as open(path, "w") makes a file
+
+
+@pytest.mark.parametrize("value", ["abc", None, [1, 2]])
+def test_a_hand_edited_best_json_does_not_stop_the_page(finished_study, tmp_path, capsys, value):
+    d = _copy(finished_study, tmp_path)
+    path = d / "stages" / "verification" / "best.json"
+    best = json.loads(path.read_text())
+    best["parameters"]["bond.shear_stiffness_per_area"] = value
+    path.write_text(json.dumps(best))
+    assert main(["report", str(d)]) == 0
+    page = (d / "report" / "report.html").read_text(encoding="utf-8")
+    assert '<section id="summary" data-complete="false">' in page
+    assert all(f'<section id="{sid}"' in page for sid in SECTION_IDS)  # the rest renders
+    failed = [p for p in json.loads((d / "report" / "problems.json").read_text()) if p["kind"] == "failed"]
+    assert "report/report.html#summary" in {p["path"] for p in failed}
+    assert "Traceback" not in capsys.readouterr().err
