@@ -169,3 +169,18 @@ def test_a_hand_edited_best_json_does_not_stop_the_page(finished_study, tmp_path
     failed = [p for p in json.loads((d / "report" / "problems.json").read_text()) if p["kind"] == "failed"]
     assert "report/report.html#summary" in {p["path"] for p in failed}
     assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("edit", [{"n_curves": "many"}, {"detail": {"per_curve": "x"}}])
+def test_a_stage_file_its_load_does_not_check_is_named_corrupt_and_the_rest_renders(finished_study, tmp_path,
+                                                                                    capsys, edit):
+    d = _copy(finished_study, tmp_path)
+    path = d / "stages" / "targets" / "targets.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), **edit}))
+    assert main(["report", str(d)]) == 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "stages/targets/ corrupt" in err
+    probs = json.loads((d / "report" / "problems.json").read_text())
+    assert {(p["path"], p["kind"]) for p in probs} >= {("stages/targets/", "corrupt")}
+    page = (d / "report" / "report.html").read_text(encoding="utf-8")
+    assert all(f'<section id="{sid}"' in page for sid in SECTION_IDS)

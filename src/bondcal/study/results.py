@@ -280,9 +280,16 @@ class StudyResults:
         return StageFolder(self.root, stage, problems=self.problems, runs=self._stage_runs)
 
     def _load(self, stage: str, load, mend=None):
-        """``load(folder)`` of ``stage``, once; ``mend(result)`` rebuilds what the folder lost."""
+        """``load(folder)`` of ``stage``, once; ``mend(result)`` rebuilds what the folder lost. A load
+        that raises on a damaged file is noted (``corrupt``) and read as a stage with no files."""
         if stage not in self._cache:
-            out = load(self.folder(stage))
+            try:
+                out = load(self.folder(stage))
+            except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+                # a hand-edited file the stage's load does not check (targets.json "n_curves": "many")
+                self.note(stage, f"stages/{stage}/", "corrupt", f"cannot be read ({type(exc).__name__}: {exc}); "
+                          f"run `bondcal run {self.root}/study.toml --from {stage}` to write it again")
+                out = load(self._nothing(stage))
             if mend is not None:
                 mend(out)
             self._cache[stage] = out
