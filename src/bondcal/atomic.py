@@ -11,6 +11,13 @@ from pathlib import Path
 from typing import IO
 
 
+def new_file_mode() -> int:
+    """Permission bits of a new file under the umask (0644 for the usual 022), as ``open(path,
+    "w")`` makes it. A temporary file of :func:`tempfile.mkstemp` is 0600, which the rename kept:
+    a report only its owner could open."""
+    return 0o666 & ~_umask()
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (unique temporary file beside it, then rename).
 
@@ -47,7 +54,7 @@ def _mode_of(path: Path) -> int:
     try:
         return stat.S_IMODE(os.stat(path).st_mode)
     except OSError:
-        return 0o666 & ~_umask()
+        return new_file_mode()
 
 
 def _umask() -> int:
