@@ -79,7 +79,8 @@ def test_invert_refuses_bounds_whose_width_overflows(tmp_path, capsys):
 
 def test_train_refuses_a_learning_rate_that_diverges(tmp_path, capsys):
     """--trainer gd --learning-rate 1e308 saved PSO's untrained weights (R about 0.13) with numpy
-    overflow warnings, exit 0."""
+    overflow warnings, exit 0. It is now refused before training: learning rates are held to
+    (0, 100], as in a study's [surrogate.options]."""
     import numpy as np
 
     rng = np.random.default_rng(0)
@@ -90,7 +91,7 @@ def test_train_refuses_a_learning_rate_that_diverges(tmp_path, capsys):
             "--out", str(tmp_path / "m.json")]
     assert main(argv + ["--learning-rate", "1e308"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "diverged" in err and "RuntimeWarning" not in err, err
+    assert err.count("\n") == 1 and "learning_rate" in err and "1e+308" in err and "RuntimeWarning" not in err, err
     assert not (tmp_path / "m.json").exists()
     assert main(argv + ["--learning-rate", "0.3"]) == 0  # the paper's rate still trains
 
