@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 
 import numpy as np
@@ -17,7 +18,9 @@ def _as_frame(A, names: Sequence[str] | None, default_prefix: str) -> pd.DataFra
             frame = frame.copy()
             frame.columns = list(names)
     else:
-        arr = np.asarray(A, dtype=object)
+        arr = np.asarray(A)
+        if arr.dtype.kind not in "biuf":  # text cells, mixed lists: checked cell by cell (_numeric)
+            arr = np.asarray(A, dtype=object)
         if arr.ndim == 1:
             arr = arr[:, None]
         if arr.ndim != 2:
@@ -32,6 +35,11 @@ def _as_frame(A, names: Sequence[str] | None, default_prefix: str) -> pd.DataFra
 
 
 def _numeric(frame: pd.DataFrame, source: str) -> np.ndarray:
+    if all(pd.api.types.is_numeric_dtype(dt) for dt in frame.dtypes):  # one array, not a Series a column
+        out = frame.to_numpy(dtype=float)  # (a 20,000-column table took 15 s column by column)
+        for c in np.flatnonzero(~np.isfinite(out).all(axis=0))[:1]:  # the first column with one, as below
+            _refuse_nonfinite(out[:, c], frame.columns[c], source)
+        return out
     out = np.empty(frame.shape, dtype=float)
     for c, name in enumerate(frame.columns):
         col = frame.iloc[:, c]
@@ -43,16 +51,21 @@ def _numeric(frame: pd.DataFrame, source: str) -> np.ndarray:
                 f"Non-numeric value {col.iloc[r]!r} in column '{name}' of {source}, row {r + 1}."
             )
         values = num.to_numpy(dtype=float)
-        nonfinite = ~np.isfinite(values)
-        if nonfinite.any():
-            r = int(np.flatnonzero(nonfinite)[0])
-            what = "NaN (or an empty cell)" if np.isnan(values[r]) else f"{values[r]!r}"
-            raise InputFileError(
-                f"Input contains {what} in column '{name}' of {source}, row {r + 1}; "
-                "remove or fill that row."
-            )
+        _refuse_nonfinite(values, name, source)
         out[:, c] = values
     return out
+
+
+def _refuse_nonfinite(values: np.ndarray, name, source: str) -> None:
+    """One line naming the first NaN or infinite cell of column ``name``, if it has one."""
+    nonfinite = ~np.isfinite(values)
+    if nonfinite.any():
+        r = int(np.flatnonzero(nonfinite)[0])
+        what = "NaN (or an empty cell)" if np.isnan(values[r]) else f"{values[r]!r}"
+        raise InputFileError(
+            f"Input contains {what} in column '{name}' of {source}, row {r + 1}; "
+            "remove or fill that row."
+        )
 
 
 def check_training_data(
@@ -91,18 +104,17 @@ def check_training_data(
     if len(fx) != len(fy):
         raise InputFileError(f"{source} has {len(fx)} factor rows but {len(fy)} response rows.")
     names = [str(c) for c in fx.columns] + [str(c) for c in fy.columns]
-    dup = sorted({n for n in names if names.count(n) > 1})
+    dup = sorted(n for n, k in Counter(names).items() if k > 1)  # names.count(n) for each: quadratic
     if dup:
         raise InputFileError(f"Column name(s) {', '.join(map(repr, dup))} used twice in {source}.")
     Xa = _numeric(fx, source)
     Ya = _numeric(fy, source)
     for A, frame in ((Xa, fx), (Ya, fy)):
-        for c, name in enumerate(frame.columns):
-            if len(A) and np.ptp(A[:, c]) == 0.0:
-                raise InputFileError(
-                    f"Column '{name}' of {source} is constant ({A[0, c]:g} in every row); "
-                    "a surrogate cannot learn from it: leave it out."
-                )
+        for c in np.flatnonzero(np.ptp(A, axis=0) == 0.0)[:1] if len(A) else ():  # the first constant one
+            raise InputFileError(
+                f"Column '{frame.columns[c]}' of {source} is constant ({A[0, c]:g} in every row); "
+                "a surrogate cannot learn from it: leave it out."
+            )
     return Xa, Ya, [str(c) for c in fx.columns], [str(c) for c in fy.columns]
 
 
