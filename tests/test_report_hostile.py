@@ -92,21 +92,39 @@ def test_every_text_cell_of_a_csv_is_kept_as_text_and_numbers_stay_numbers(texts
         assert (value == "" and np.isnan(number)) or float(value) == number  # a number is written as one
 
 
-def _fail_with_message(d: Path, message: str) -> str:
-    """Mark one factorial run failed with ``message`` (what a `command` program wrote on stderr)."""
-    key = pd.read_csv(d / "stages" / "factorial" / "results.csv")["run_key"].iloc[0]
+def _fail_with_message(d: Path, message: str, row: int = 0) -> str:
+    """Mark factorial run ``row`` failed with ``message`` (what a `command` program wrote on stderr)."""
+    key = pd.read_csv(d / "stages" / "factorial" / "results.csv")["run_key"].iloc[row]
     with sqlite3.connect(d / "store.sqlite") as db:
         db.execute("UPDATE runs SET status = 'failed', message = ?, crushing_displacement_m = NULL, "
                    "crushing_load_N = NULL WHERE run_key = ?", (message, key))
     return key
 
 
-def test_an_engine_message_is_text_in_the_exported_and_the_reported_csv(finished_study, tmp_path):
-    d = _copy(finished_study, tmp_path)
-    key = _fail_with_message(d, FORMULA)
+CR_MESSAGE = "meshing 10 %\rmeshing 100 %\rfailed"  # a progress line in result.json
+
+
+@pytest.fixture(scope="module")
+def reported(finished_study, tmp_path_factory):
+    """A copy of the finished study with two failed runs (a formula, a carriage return in the
+    engine's message), exported and reported once under umask 022 for the tests below (a report
+    takes about 10 s): (folder, the formula run's key, the CR run's key, the umask)."""
+    d = _copy(finished_study, tmp_path_factory.mktemp("reported"))
+    keys = _fail_with_message(d, FORMULA, 0), _fail_with_message(d, CR_MESSAGE, 1)
+    umask = os.umask(0o022)
+    os.umask(umask)
     assert main(["export", str(d)]) == 0
     build_report(d)
-    for path in (d / "export" / "runs.csv", d / "report" / "tables" / "failed_runs.csv"):
+    return d, *keys, umask
+
+
+def _exported_and_reported(d: Path) -> tuple[Path, Path]:
+    return d / "export" / "runs.csv", d / "report" / "tables" / "failed_runs.csv"
+
+
+def test_an_engine_message_is_text_in_the_exported_and_the_reported_csv(reported):
+    d, key, _, _ = reported
+    for path in _exported_and_reported(d):
         rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"), newline="")))
         assert not _formula_free(rows), path
         head = rows[0]
@@ -115,14 +133,11 @@ def test_an_engine_message_is_text_in_the_exported_and_the_reported_csv(finished
         assert pd.read_csv(path)["wall_s"].dtype == float  # the numbers are still numbers
 
 
-def test_a_carriage_return_in_an_engine_message_keeps_the_exported_row_whole(finished_study, tmp_path):
-    d = _copy(finished_study, tmp_path)
-    key = _fail_with_message(d, "meshing 10 %\rmeshing 100 %\rfailed")  # a progress line in result.json
-    assert main(["export", str(d)]) == 0
-    build_report(d)
+def test_a_carriage_return_in_an_engine_message_keeps_the_exported_row_whole(reported):
+    d, _, key, _ = reported
     with sqlite3.connect(d / "store.sqlite") as db:
         stored = dict(db.execute("SELECT run_key, wall_s FROM runs").fetchall())
-    for path in (d / "export" / "runs.csv", d / "report" / "tables" / "failed_runs.csv"):
+    for path in _exported_and_reported(d):
         table = pd.read_csv(path)
         assert table["run_key"].isin(stored).all(), path  # no row split in two
         assert np.allclose(table["wall_s"], table["run_key"].map(stored), equal_nan=True), path
@@ -130,9 +145,8 @@ def test_a_carriage_return_in_an_engine_message_keeps_the_exported_row_whole(fin
     assert len(pd.read_csv(d / "export" / "runs.csv")) == len(stored)
 
 
-def test_every_file_the_page_names_is_in_the_report_folder(finished_study, tmp_path):
-    d = _copy(finished_study, tmp_path)
-    build_report(d)
+def test_every_file_the_page_names_is_in_the_report_folder(reported):
+    d = reported[0]
     page = (d / "report" / "report.html").read_text(encoding="utf-8")
     named = set(re.findall(r"<code>((?:tables|figures)/[^<]+\.(?:csv|png))</code>", page))
     assert "tables/factorial_results.csv" in named  # "All runs: tables/factorial_results.csv"
@@ -141,12 +155,8 @@ def test_every_file_the_page_names_is_in_the_report_folder(finished_study, tmp_p
     assert len(runs) == len(pd.read_csv(d / "stages" / "factorial" / "results.csv"))
 
 
-def test_the_report_and_the_export_can_be_read_by_whoever_may_read_a_new_file(finished_study, tmp_path):
-    d = _copy(finished_study, tmp_path)
-    umask = os.umask(0o022)
-    os.umask(umask)
-    build_report(d)
-    assert main(["export", str(d)]) == 0
+def test_the_report_and_the_export_can_be_read_by_whoever_may_read_a_new_file(reported):
+    d, _, _, umask = reported
     written = [d / "report" / "report.html", d / "report" / "problems.json",
                *(d / "report" / "tables").glob("*.csv"), *(d / "report" / "figures").iterdir(),
                *(d / "export").glob("*.csv")]
@@ -155,12 +165,14 @@ def test_the_report_and_the_export_can_be_read_by_whoever_may_read_a_new_file(fi
         p.name: oct(0o666 & ~umask) for p in written}  # as open(path, "w") makes a file
 
 
-@pytest.mark.parametrize("value", ["abc", None, [1, 2]])
-def test_a_hand_edited_best_json_does_not_stop_the_page(finished_study, tmp_path, capsys, value):
+def test_a_hand_edited_best_json_does_not_stop_the_page(finished_study, tmp_path, capsys):
     d = _copy(finished_study, tmp_path)
     path = d / "stages" / "verification" / "best.json"
     best = json.loads(path.read_text())
-    best["parameters"]["bond.shear_stiffness_per_area"] = value
+    names = sorted(best["parameters"])
+    assert len(names) >= 3
+    for name, value in zip(names, ["abc", None, [1, 2]]):  # each raised outside any guard: no report
+        best["parameters"][name] = value
     path.write_text(json.dumps(best))
     assert main(["report", str(d)]) == 0
     page = (d / "report" / "report.html").read_text(encoding="utf-8")
