@@ -412,9 +412,10 @@ def test_a_killed_runs_wal_is_read_in_a_read_only_folder(tmp_path, monkeypatch, 
 # --------------------------------------------------------------------------- a hostile store.lock --
 @pytest.mark.parametrize("lock", ["fifo", "process 99999999999999999999 since then", "process ²³ since then",
                                   "process 4294967296 since then"])
-def test_a_lock_file_from_someone_else_never_hangs_or_breaks_the_readers(tmp_path, lock):
+def test_a_lock_file_from_someone_else_never_hangs_or_breaks_the_readers(tmp_path, capsys, lock):
     """``status``, ``export`` and ``report`` read the pid in ``store.lock``: a named pipe there hung
-    them (a blocking open), and a pid no ``pid_t`` holds or written in other digits was a traceback."""
+    them (a blocking open), and a pid no ``pid_t`` holds or written in other digits was a traceback.
+    The pipe is read by child processes (a hang ends at their timeout); the texts in this one."""
     from study_helpers import write_study
 
     d = tmp_path / "s"
@@ -427,10 +428,15 @@ def test_a_lock_file_from_someone_else_never_hangs_or_breaks_the_readers(tmp_pat
         (d / "store.lock").write_text(lock, encoding="utf-8")
     env = {**os.environ, "PYTHONPATH": str(Path(store_mod.__file__).parents[2])}  # the bondcal under test
     for argv in (["status", str(d)], ["export", str(d), "--out", str(tmp_path / "out")], ["report", str(d)]):
-        p = subprocess.run([sys.executable, "-m", "bondcal", *argv], capture_output=True, text=True, timeout=120,
-                           env=env)
-        assert p.returncode == 0 and "Traceback" not in p.stderr, (argv, p.stderr)
-        assert "being run by" not in p.stdout + p.stderr  # no live process holds it
+        if lock == "fifo":
+            p = subprocess.run([sys.executable, "-m", "bondcal", *argv], capture_output=True, text=True,
+                               timeout=120, env=env)
+            rc, out, err = p.returncode, p.stdout, p.stderr
+        else:
+            rc = main(argv)
+            out, err = capsys.readouterr()
+        assert rc == 0 and "Traceback" not in err, (argv, err)
+        assert "being run by" not in out + err  # no live process holds it
     if lock == "fifo":  # a writer refuses what is not a plain lock file, or takes it over
         with pytest.raises(StoreError, match="not a regular file"):
             Store.open(d)
