@@ -117,7 +117,7 @@ def test_a_study_folder_moved_during_a_run_is_one_line_and_not_made_again(done_s
     monkeypatch.setattr(StageFolder, "write_bytes", write)
     with Store.open(moved, readonly=True) as store:  # the runs went with the folder
         assert store.counts() == {"ok": len(store.all_runs())} and store.counts()["ok"] > 0
-    assert main(["run", str(moved / "study.toml"), "--no-progress"]) in (0, 4)
+    assert main(["run", str(moved / "study.toml"), "--no-progress", "--until", "surrogate"]) == 0  # it goes on there
 
 
 def test_a_store_made_before_store_ids_gets_one_and_its_stages_stand(done_study, tmp_path, capsys):
