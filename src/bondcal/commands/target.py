@@ -144,28 +144,28 @@ def _check_outputs_are_not_inputs(args: argparse.Namespace, curves) -> None:
 
 def _height(text: str | None) -> float | None:
     """``--specimen-height`` in m (None when not given); one line for a height without its unit."""
-    if text is None:
-        return None
-    from ..core.errors import ConfigError
     from ..experiment.readers import length_m
 
-    try:
-        return length_m(text)
-    except ValueError as exc:
-        raise ConfigError(f"--specimen-height {exc}") from None
+    return _quantity(text, length_m, "--specimen-height")
 
 
 def _speed(text: str | None) -> float | None:
     """``--crosshead-speed`` in m/s (None when not given); one line for a speed without its unit."""
+    from ..experiment.readers import speed_m_per_s
+
+    return _quantity(text, speed_m_per_s, "--crosshead-speed")
+
+
+def _quantity(text: str | None, parse, flag: str) -> float | None:
+    """``parse(text)`` in SI units, None when ``text`` is; its ValueError as one line naming ``flag``."""
     if text is None:
         return None
     from ..core.errors import ConfigError
-    from ..experiment.readers import speed_m_per_s
 
     try:
-        return speed_m_per_s(text)
+        return parse(text)
     except ValueError as exc:
-        raise ConfigError(f"--crosshead-speed {exc}") from None
+        raise ConfigError(f"{flag} {exc}") from None
 
 
 def _check_options(args: argparse.Namespace) -> None:
