@@ -121,6 +121,17 @@ def test_an_unstable_run_of_an_absurd_material_names_the_material(capsys):
     assert "particle.shear_modulus = 1 Pa" in out["message"] and "time_step_fraction" not in out["message"]
 
 
+@pytest.mark.parametrize("speed", ["100", "1e300"])
+def test_an_unstable_run_of_a_runaway_platen_names_the_speed(capsys, speed):
+    """A platen speed of 1e300 m/s ended 'reduce loading.time_step_fraction or loading.platen_speed',
+    without the value or why; it now names the speed and the platen's travel per step."""
+    assert main(["simulate", "--set", f"loading.platen_speed={speed}", "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "unstable"
+    assert f"loading.platen_speed = {float(speed):.4g} m/s moves the top platen" in out["message"]
+    assert "smallest sphere radius" in out["message"]
+
+
 def _inputs(d):
     """A packing CSV (written by `bondcal packing`) and a config that loads it."""
     pk = d / "pk.csv"

@@ -353,7 +353,8 @@ def _result(prep: _Prepared, granule: Granule, rec: np.ndarray, out: np.ndarray,
                K.ST_ESCAPE: "a sphere centre passed through a platen"}[status_code]
         res.status = "unstable"
         res.message = (f"{why} after {steps} steps (travel {end_travel * 1e3:.4g} mm from first contact, "
-                       f"dt {prep.step.dt_s:.3g} s); " + _unstable_advice(model))
+                       f"dt {prep.step.dt_s:.3g} s); "
+                       + _unstable_advice(model, prep.step.dt_s, float(np.min(granule.radii))))
         _indicators(res, r, origin, nrec - 1)
         return res
     if status_code == K.ST_FULL:
@@ -701,12 +702,29 @@ def run_compression(model: dict[str, Any], snapshot_every: int | None = None, *,
 _FAR_MATERIAL = 1e3
 
 
-def _unstable_advice(model) -> str:
-    """What to change after an unstable run: the material value farthest from its default when it
+#: Platen travel per time step, as a fraction of the smallest sphere radius, above which an
+#: unstable run is blamed on ``loading.platen_speed`` (the defaults move it 3e-4 of a radius).
+_FAR_PLATEN_STEP = 0.01
+
+
+def _unstable_advice(model, dt_s: float = math.nan, min_radius_m: float = math.nan) -> str:
+    """What to change after an unstable run.
+
+    The platen speed when the platen moves :data:`_FAR_PLATEN_STEP` of the smallest sphere radius
+    or more per time step ``dt_s`` (s); else the material value farthest from its default when it
     is :data:`_FAR_MATERIAL` times or more away (a granule of 1 Pa passes through the platen at
-    any time step), else the time step and the platen speed."""
+    any time step); else the time step and the platen speed."""
     from ..core.parameters import PARAMETERS
 
+    speed = float(model["loading.platen_speed"])
+    with np.errstate(over="ignore", invalid="ignore"):
+        per_step = float(np.float64(speed) * np.float64(dt_s) / np.float64(min_radius_m))
+    if per_step >= _FAR_PLATEN_STEP:
+        return (f"loading.platen_speed = {speed:.4g} m/s moves the top platen {per_step:.3g} of the smallest "
+                f"sphere radius ({min_radius_m * 1e3:.4g} mm) each time step ({dt_s:.3g} s), the likeliest "
+                f"cause: lower it or loading.time_step_fraction (the default "
+                f"{PARAMETERS['loading.platen_speed'].default:.4g} m/s moves it "
+                f"{PARAMETERS['loading.platen_speed'].default * dt_s / min_radius_m:.2g})")
     far = []
     for key in ("particle.density", "particle.shear_modulus", "platen.shear_modulus"):
         v, d = float(model[key]), float(PARAMETERS[key].default)
