@@ -163,3 +163,21 @@ def test_a_file_name_with_a_line_break_keeps_the_error_on_one_line(tmp_path, cap
     assert main(["target", str(tmp_path / "*.csv")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "a\\nb.csv, row 3, column 2" in err
+
+
+def test_a_copy_of_a_curve_is_a_warning_naming_both_files(tmp_path, capsys):
+    """A second copy of one export (``Specimen_RawData_1 (1).csv``) counted as a second test and
+    narrowed the spread without a word; it is now a warning naming the copy and its original."""
+    import shutil
+
+    originals = sorted(EXAMPLE.glob("Specimen_RawData_*.csv"))[:3]
+    for p in originals:
+        shutil.copy(p, tmp_path / p.name)
+    copy = tmp_path / (originals[0].stem + " (1).csv")
+    shutil.copy(originals[0], copy)
+    assert main(["target", str(tmp_path / "*.csv"), "--json"]) == 0
+    out = capsys.readouterr()
+    warned = [w for w in json.loads(out.out)["warnings"] if "same samples" in w]
+    assert len(warned) == 1 and copy.name in warned[0] and originals[0].name in warned[0]
+    assert main(["target", *(str(tmp_path / p.name) for p in originals), "--json"]) == 0
+    assert not [w for w in json.loads(capsys.readouterr().out)["warnings"] if "same samples" in w]

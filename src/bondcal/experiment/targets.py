@@ -414,7 +414,8 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
     detector = dict(drop_fraction=drop_fraction, contact_threshold_N=contact_threshold_N,
                     noise_floor_N=noise_floor_N, noise_factor=noise_factor, sustain_samples=sustain_samples,
                     toe_compensation=toe_compensation)
-    rows, feats, warnings = [], [], []
+    rows, feats = [], []
+    warnings = duplicate_curves(curves)
     for c in curves:
         label = f"{c.source}: curve '{c.name}'"
         cp, offset, c = _crushing_point(c, label, detector, tare, warnings)
@@ -446,6 +447,29 @@ def compute_targets(curves: Sequence[Curve], *, drop_fraction: float = 0.3,
         settings["post_peak_window_m"] = post_peak_window_m
         stats = feature_statistics(per, use)
     return TargetResult(per, dm, fm, dsd, fsd, dci, fci, int(use.sum()), settings, stats, warnings)
+
+
+def duplicate_curves(curves: Sequence[Curve]) -> list[str]:
+    """A warning for each curve with the same samples as an earlier one (displacement and force,
+    bit for bit in SI). Two tests never give the same noisy samples: it is a copy of one export
+    (``run_1 (1).csv``), which would count twice and narrow the spread. A warning, not a refusal:
+    the files are the user's to judge."""
+    import hashlib
+
+    seen: dict[str, str] = {}
+    out = []
+    for c in curves:
+        h = hashlib.sha256()
+        for a in (c.displacement_m, c.force_N):
+            a = np.ascontiguousarray(a, dtype=np.float64)
+            h.update(str(a.size).encode())
+            h.update(a.tobytes())
+        label = f"{c.source}: curve '{c.name}'"
+        first = seen.setdefault(h.hexdigest(), label)
+        if first != label:
+            out.append(f"{label} has the same samples as {first}, point for point: a copy counts twice and "
+                       f"narrows the spread; leave one out unless they are two tests.")
+    return out
 
 
 def warning_lines(warnings: Sequence[str], where: str, *, limit: int = 3) -> list[str]:
