@@ -175,9 +175,10 @@ def test_a_scheduler_lost_mid_campaign_keeps_what_came_back(tmp_path):
     assert counts.get("ok") == seen[-1] and counts.get("ok", 0) + counts.get("pending", 0) == len(POINTS)
 
 
-def test_a_scheduler_that_does_not_answer_is_one_line_naming_it():
+def test_a_scheduler_that_does_not_answer_is_one_line_naming_it(monkeypatch):
     from bondcal.core.errors import EngineError
 
+    monkeypatch.setattr(DaskExecutor, "connect_timeout_s", 1.0)  # the same refusal, after 1 s instead of 10 s
     with pytest.raises(EngineError) as err:
         DaskExecutor("analytic", address="dask://127.0.0.1:1")
     line = str(err.value)

@@ -297,6 +297,8 @@ class DaskExecutor:
     """
 
     name = "dask"
+    #: Seconds to wait for a scheduler named by ``dask://HOST:PORT`` before the one-line error.
+    connect_timeout_s = 10.0
 
     def __init__(self, engine_name: str, engine_options: dict[str, Any] | None = None, *,
                  address: str = "dask", workers: int | None = None, chunk_size: int | None = None,
@@ -328,7 +330,7 @@ class DaskExecutor:
             logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
             target = "tcp://" + address.split("://", 1)[1]
             try:
-                self.client = Client(target, timeout="10s")
+                self.client = Client(target, timeout=f"{self.connect_timeout_s}s")
             except (OSError, TimeoutError) as exc:
                 raise EngineError(f"executor {address} (--executor or [executor] name): cannot reach the Dask scheduler "
                                   f"({exc}).") from None
