@@ -71,6 +71,8 @@ def _numeric(parts: list[str]) -> bool:
 def _find_block(lines: list[str], delim: str | None) -> tuple[int, int] | None:
     """First line where >= 3 consecutive numeric rows of the same width start (index, width)."""
     for i in range(len(lines)):
+        if not lines[i].strip() or (delim and delim not in lines[i]):
+            continue  # fewer than two cells, not split: a million blank lines took 3 s per delimiter
         parts = _fields(lines[i], delim)
         if not _numeric(parts):
             continue
