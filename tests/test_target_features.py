@@ -55,10 +55,10 @@ def _study(d: Path, target: str, *, runs: int = 6, extra: str = "") -> Path:
     return p
 
 
-def _run(p: Path) -> tuple[int, str]:
+def _run(p: Path, *args: str) -> tuple[int, str]:
     buf = io.StringIO()
     with redirect_stdout(buf):
-        rc = main(["run", str(p), "--no-progress"])
+        rc = main(["run", str(p), *args, "--no-progress"])
     return rc, buf.getvalue()
 
 
@@ -68,7 +68,7 @@ def done(tmp_path_factory):
     d = tmp_path_factory.mktemp("features") / "study"
     _curves(d / "tests")
     p = _study(d, f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n')
-    rc, out = _run(p)
+    rc, out = _run(p, "--until", "uncertainty")  # no test here reads its report (a build is ~7 CPU s)
     return d, rc, out
 
 
