@@ -18,12 +18,13 @@ from bondcal.cli import main
 
 @pytest.fixture(scope="module")
 def features_study(tmp_path_factory) -> Path:
-    """A finished sequential study on the analytic engine fitting the secant stiffness at 50 %,
-    which every run's curve gives (read only: tests work on a copy)."""
+    """A sequential study on the analytic engine fitting the secant stiffness at 50 %, which every
+    run's curve gives, finished up to its report (which no test here reads; read only: tests work
+    on a copy)."""
     d = tmp_path_factory.mktemp("curves") / "study"
     _curves(d / "tests")
     p = _study(d, f'curves = ["tests/*.csv"]\nfeatures = {FEATURES}\n')
-    assert main(["run", str(p), "--no-progress"]) in (0, 4)
+    assert main(["run", str(p), "--no-progress", "--until", "uncertainty"]) in (0, 4)
     return d
 
 
@@ -70,7 +71,7 @@ def test_resimulate_missing_curves_restores_exactly_the_deleted_curves(features_
         (d / "curves" / name).unlink()
     capsys.readouterr()
     assert main(["run", str(d / "study.toml"), "--resimulate-missing-curves", "--from", "sequential",
-                 "--no-progress"]) in (0, 4)
+                 "--until", "uncertainty", "--no-progress"]) in (0, 4)
     assert "3 of 3 run(s) without their curve file simulated again" in capsys.readouterr().err
     after = _curve_files(d)
     assert sorted(after) == sorted(before)
