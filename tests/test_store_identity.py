@@ -20,9 +20,10 @@ from study_helpers import write_study
 
 @pytest.fixture(scope="module")
 def done_study(tmp_path_factory):
-    """An analytic study run to the end once (copied by each test)."""
+    """An analytic study run once up to its report (copied by each test; the report command's
+    refusal is tested, no test reads a built report)."""
     toml = write_study(tmp_path_factory.mktemp("identity") / "s")
-    assert main(["run", str(toml), "--no-progress"]) in (0, 4)
+    assert main(["run", str(toml), "--no-progress", "--until", "uncertainty"]) in (0, 4)
     return toml.parent
 
 
@@ -97,7 +98,7 @@ def test_a_study_folder_moved_during_a_run_is_one_line_and_not_made_again(done_s
 
     d = _copy(done_study, tmp_path)
     moved = tmp_path / "moved"
-    for stage in ("surrogate", "inverse", "verification", "uncertainty", "report"):
+    for stage in ("surrogate", "inverse", "verification", "uncertainty"):  # the report was not run
         (d / "stages" / stage / "done.json").unlink()
     write = StageFolder.write_bytes
 
@@ -133,7 +134,7 @@ def test_a_store_made_before_store_ids_gets_one_and_its_stages_stand(done_study,
         rec = json.loads(done.read_text())
         rec.pop("store", None)
         done.write_text(json.dumps(rec))
-    assert main(["run", str(d / "study.toml"), "--no-progress"]) in (0, 4)
+    assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "uncertainty"]) in (0, 4)
     with Store.open(d, readonly=True) as store:
         assert store.store_id
 
