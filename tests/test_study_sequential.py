@@ -164,7 +164,7 @@ def test_an_interrupted_study_proposes_the_same_points(done, tmp_path, monkeypat
     monkeypatch.setattr(Campaigns, "__call__", interrupted)
     assert main(["run", str(p), "--no-progress"]) == 130
     monkeypatch.setattr(Campaigns, "__call__", real)
-    assert main(["run", str(p), "--no-progress"]) == 0
+    assert main(["run", str(p), "--no-progress", "--until", "uncertainty"]) == 0  # the report proposes nothing
     assert _points(d) == _points(d0)  # the same proposals, in the same order
     assert set(_attempts(d)) == {1}  # nothing simulated twice
 
@@ -187,7 +187,7 @@ def test_the_external_engine_gets_each_batch_exported_and_imported(done, tmp_pat
     p = _sequential(d)
     p.write_text(p.read_text().replace('name = "analytic"', 'name = "external"'))
     engine, model, rounds = AnalyticEngine(), resolve({}), 0
-    while (rc := main(["run", str(p), "--no-progress"])) == 3:
+    while (rc := main(["run", str(p), "--no-progress", "--until", "uncertainty"])) == 3:  # the report imports nothing
         rounds += 1
         assert main(["export-design", str(d), "--stage", "sequential"]) == 0
         rows = list(csv.reader((d / "external/sequential/design.csv").open()))
