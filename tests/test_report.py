@@ -379,14 +379,14 @@ def test_a_study_folder_of_an_older_bondcal_is_read(tmp_path, capsys):
     root = make_study(tmp_path / "old", upto="screening")
     for f in ("screening/anova.json", "targets/curves.npz"):  # what the older stage folders lack
         (root / "stages" / f).unlink()
-    html = build_report(root).read_text(encoding="utf-8")
+    assert main(["report", str(root)]) == 0  # build_report, then its notes (one build, not two)
+    html = (root / "report" / "report.html").read_text(encoding="utf-8")
     secs = _sections(html)
     assert secs["screening"] == "true"  # Table 3 from the stage's anova_<response>.csv
     t3 = pd.read_csv(root / "report" / "tables" / "table3_anova_crushing_load_N.csv")
     pd.testing.assert_frame_equal(t3, pd.read_csv(root / "stages" / "screening" / "anova_crushing_load_N.csv"))
     assert secs["targets"] == "false" and "stages/targets/curves.npz" in html
     assert (root / "report" / "figures" / "measured_curves.png").is_file()  # the crushing points still drawn
-    assert main(["report", str(root)]) == 0
     err = capsys.readouterr().err
     missing = [ln for ln in err.splitlines() if "not in the study yet" in ln][0]
     assert "curves.npz old" in err and "targets" not in missing and "screening" not in missing
