@@ -33,9 +33,15 @@ TEST_WORKERS ?= 2
 
 # the kernels are compiled (or loaded) once by `bondcal warmup` before pytest, so that the test
 # workers load numba's cache instead of compiling the same kernels side by side
+#
+# bondcal's own modules are compiled to bytecode here too (compileall skips what is up to date): an
+# editable install leaves src/ without .pyc files, and where PYTHONDONTWRITEBYTECODE is set every
+# interpreter the tests start (two workers, the corpus's fresh processes and its ~290 forked cases,
+# each `python -m bondcal` of a test) compiled the 34,000 lines it imports again, about 1 CPU s for all
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
+	$(BIN)/python -m compileall -q src
 	$(BIN)/bondcal warmup
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --hypothesis-profile=repeatable
 
