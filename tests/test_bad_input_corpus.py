@@ -10,7 +10,8 @@ two at a time (each in its own folder; a study case works on its own copy of the
 A child is a fork of a server process that has done what every ``python -m bondcal`` does before it
 parses its arguments (import :mod:`bondcal.cli` and every command module) and imported the
 third-party libraries most cases import later (``PRELOAD``), so a case does not pay the
-interpreter's start-up again; it then runs ``python -m bondcal`` as the
+interpreter's start-up again (and frozen those objects, ``gc.freeze``, so that a child's garbage
+collections do not write to every inherited page and have it copied); it then runs ``python -m bondcal`` as the
 interpreter would (``runpy``, ``SystemExit`` as the exit status, an uncaught exception printed as a
 traceback, status 1). Its exit status, stderr and CPU time are its own; the server's start-up CPU
 time is added to each case's, so ``REFUSAL_S`` still counts the start-up. One case of each command
@@ -848,6 +849,9 @@ import bondcal.cli
 bondcal.cli.build_parser()  # what every `python -m bondcal` imports before it parses its arguments
 for name in sys.argv[1:]:  # PRELOAD: libraries many commands import later (none reads the working folder)
     __import__(name)
+import gc
+
+gc.freeze()  # the inherited objects out of the children's collections, which touched (and so copied) every page
 startup = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"startup_cpu_s": startup.ru_utime + startup.ru_stime}), flush=True)
 
