@@ -473,3 +473,22 @@ def test_a_named_pipe_in_place_of_a_curve_is_a_missing_curve_not_a_hang(tmp_path
     p = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=60, env=env)
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == [keys[1]]
+
+
+def test_a_store_that_fails_to_open_names_no_process_in_its_lock(tmp_path, capsys):
+    """A writer's open that failed after taking the lock closed it but left "process <this pid>"
+    in store.lock: in the same process (a notebook) `bondcal report` then refused, "the study is
+    being run by process <itself>"."""
+    from study_helpers import write_study
+
+    d = tmp_path / "s"
+    write_study(d)
+    _fill(d)
+    con = sqlite3.connect(d / "store.sqlite", isolation_level=None)
+    con.execute("UPDATE meta SET value='99' WHERE key='schema_version'")  # a store of another bondcal
+    con.close()
+    with pytest.raises(StoreError, match="schema version 99"):
+        Store.open(d)
+    assert store_mod.read_lock_holder(d) is None
+    assert main(["report", str(d)]) == 2  # refused for the store's version, not as "being run by"
+    assert "schema version 99" in capsys.readouterr().err

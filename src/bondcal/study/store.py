@@ -239,13 +239,13 @@ class Store:
             store._requeue_dead()
             return store
         except sqlite3.DatabaseError as exc:
-            os.close(lock_fd)
+            _unlock(lock_fd)
             raise _db_error(exc, path, "opening") from None
         except OSError as exc:
-            os.close(lock_fd)
+            _unlock(lock_fd)
             raise _os_error(exc, path, "opening") from None
         except BaseException:
-            os.close(lock_fd)
+            _unlock(lock_fd)
             raise
 
     @classmethod
@@ -305,11 +305,7 @@ class Store:
             self._conn.close()
             self._conn = None
         if self._lock_fd is not None:
-            try:
-                os.ftruncate(self._lock_fd, 0)
-            except OSError:
-                pass
-            os.close(self._lock_fd)
+            _unlock(self._lock_fd)
             self._lock_fd = None
         _remove_copy(self._copy)
         self._copy = None
@@ -833,11 +829,19 @@ def study_lock(study_dir: str | Path):
     try:
         yield
     finally:
-        try:
-            os.ftruncate(fd, 0)
-        except OSError:
-            pass
-        os.close(fd)
+        _unlock(fd)
+
+
+def _unlock(fd: int) -> None:
+    """Release the study's lock held on ``fd`` (:meth:`Store._lock`): empty ``store.lock`` first, so
+    that it names no process (a store that failed to open left this live process's pid there, and
+    a report made next in the same process refused: "the study is being run by process ..."), then
+    close it."""
+    try:
+        os.ftruncate(fd, 0)
+    except OSError:
+        pass
+    os.close(fd)
 
 
 def refuse_while_running(study_dir: str | Path, what: str) -> None:
