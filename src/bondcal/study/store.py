@@ -229,6 +229,7 @@ class Store:
                              f"writable or copy it elsewhere (`bondcal status` and `export` read it as it is).")
         lock_fd = cls._lock(study_dir)
         try:
+            check_wal(path, writer=True)  # holding the lock: no bondcal writes it meanwhile
             conn = sqlite3.connect(path, timeout=30.0, isolation_level=None)
             conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("PRAGMA synchronous=NORMAL")  # WAL: consistent on power loss; curves fsynced first
@@ -255,6 +256,7 @@ class Store:
         # immutable=1 reads a store in a read-only folder where SQLite cannot create the -shm file
         uri = f"file:{(copy or path).resolve()}?mode=ro" + ("" if writable or copy else "&immutable=1")
         try:
+            check_wal(path, copy)
             conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
             store = cls(study_dir, True, conn, None)
             store._copy = copy
@@ -913,12 +915,93 @@ def folder_gone(study_dir: Path) -> StoreError:
                       f"where the folder is now.")
 
 
+#: The files SQLite keeps beside ``store.sqlite`` and what each holds (:func:`check_store_kind`).
+SIDE_FILES = {"-wal": "its write-ahead log (the last commits)", "-shm": "the shared memory of its readers",
+              "-journal": "its rollback journal"}
+#: First four bytes of a SQLite write-ahead log (big- or little-endian checksums).
+WAL_MAGIC = (bytes.fromhex("377f0682"), bytes.fromhex("377f0683"))
+
+
 def check_store_kind(path: Path) -> None:
     """Refuse a ``store.sqlite`` that exists and is not a file (a folder, a fifo): it read as "no
-    store yet", and the first run then failed with SQLite's "unable to open database file"."""
+    store yet", and the first run then failed with SQLite's "unable to open database file".
+
+    The same for the files SQLite keeps beside it (:data:`SIDE_FILES`): a named pipe or a folder
+    there was "disk I/O error ... Free space" or "unable to open database file"."""
     if path.exists() and not path.is_symlink() and not path.is_file():  # a link: refused as one, elsewhere
         raise StoreError(f"{path}: exists and is not a file (a folder?); the study's runs are stored in this "
                          f"file. Move it away, or use another study folder.")
+    for suffix, holds in SIDE_FILES.items():
+        side = path.with_name(path.name + suffix)
+        if side.exists() and not side.is_symlink() and not side.is_file():
+            raise StoreError(f"{side}: exists and is not a regular file (a named pipe? a folder?); SQLite keeps "
+                             f"{holds} of {path.name} there. Move it away (the store's runs are in {path.name}).")
+
+
+def check_wal(path: Path, view: Path | None = None, *, writer: bool = False) -> None:
+    """Refuse a ``store.sqlite-wal`` that is not the write-ahead log of ``store.sqlite``.
+
+    SQLite cannot tell: it reads the frames of any valid write-ahead log beside a database into it,
+    so another database's ``-wal`` put there made the store read "no such table: meta", and the
+    next ``bondcal run`` checkpointed the other database's pages into ``store.sqlite`` (its runs
+    were gone). Refused when the store is a bondcal store without the ``-wal`` (read
+    ``immutable``, which ignores it) and with it not the same one. A store whose main file is not
+    one alone (a first run killed before any checkpoint: everything is in the ``-wal``) is left to
+    SQLite.
+
+    Parameters
+    ----------
+    path : Path
+        ``store.sqlite``.
+    view : Path, optional
+        The file to read with its ``-wal`` (a private copy of both, :func:`_copy_with_wal`);
+        ``path`` itself by default.
+    writer : bool
+        Also refuse a ``-wal`` that is not a write-ahead log at all (random bytes): SQLite ignores
+        it, and a writer overwrites it without a word.
+    """
+    view = view or path
+    wal = view.with_name(f"{view.name}-wal")
+    try:
+        if not wal.is_file() or wal.stat().st_size == 0 or not path.is_file() or path.stat().st_size == 0:
+            return
+        with open(wal, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise _os_error(exc, wal, "reading") from None
+    if magic not in WAL_MAGIC and not writer:
+        return
+    own = _meta_store_id(f"file:{path.resolve()}?mode=ro&immutable=1")
+    if own is None:
+        return
+    wal = path.with_name(wal.name)
+    if magic not in WAL_MAGIC:
+        raise StoreError(f"{wal}: is not a SQLite write-ahead log (SQLite ignores it, and a run would overwrite "
+                         f"it); {path.name} alone holds the store's runs. Move {wal.name} away and run again.")
+    seen = _meta_store_id(f"file:{view.resolve()}?mode=ro")
+    if seen == own:
+        return
+    whose = ("another database's: with it the store has no bondcal tables" if seen is None
+             else f"another bondcal store's, id {seen[:8]}; this one is {own[:8]}")
+    raise StoreError(f"{wal}: is not the write-ahead log of {path.name} ({whose}); SQLite would read it into the "
+                     f"store, and a run would write it there. {path.name} alone holds the store's runs: move "
+                     f"{wal.name} away (keep it if it is another store's) and run again.")
+
+
+def _meta_store_id(uri: str) -> str | None:
+    """The ``store_id`` in ``meta`` of the database at ``uri`` (read only), or None when it has none
+    (not a database, no meta table, damaged)."""
+    try:
+        conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
+    except sqlite3.DatabaseError:
+        return None
+    try:
+        row = conn.execute("SELECT value FROM meta WHERE key='store_id'").fetchone()
+        return row[0] if row else None
+    except sqlite3.DatabaseError:
+        return None
+    finally:
+        conn.close()
 
 
 def _copy_with_wal(path: Path) -> Path | None:

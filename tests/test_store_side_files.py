@@ -1,0 +1,130 @@
+"""The files beside ``store.sqlite`` (its -wal, -shm, the event log) when they are not what SQLite
+or bondcal left there: another database's write-ahead log, random bytes, a named pipe, a folder."""
+
+import os
+import sqlite3
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from bondcal.cli import main
+from bondcal.study import store as store_mod
+from bondcal.study.store import Store
+
+from study_helpers import write_study
+
+SRC = str(Path(store_mod.__file__).parents[2])  # the bondcal under test
+
+# a process that commits and is killed: no close, no checkpoint, the commits stay in its -wal
+_FOREIGN = textwrap.dedent("""
+    import os, sqlite3, sys
+    c = sqlite3.connect(sys.argv[1], isolation_level=None)
+    c.execute("PRAGMA journal_mode=WAL")
+    c.execute("CREATE TABLE t (x)")
+    c.execute("INSERT INTO t VALUES (1)")
+    os._exit(0)
+""")
+_OTHER_STUDY = textwrap.dedent("""
+    import os, sys
+    from bondcal.study.store import Store
+    s = Store.open(sys.argv[1])
+    s.plan("screening", [{"bond.radius": 1.7e-4}], "0123456789abcdef")
+    os._exit(0)
+""")
+
+
+@pytest.fixture(scope="module")
+def screened(tmp_path_factory) -> Path:
+    """A study whose screening is done (read only: tests work on a copy)."""
+    d = tmp_path_factory.mktemp("side") / "s"
+    write_study(d)
+    assert main(["run", str(d / "study.toml"), "--until", "screening", "--no-progress"]) == 0
+    return d
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    subprocess.run(["cp", "-a", str(src), str(dst)], check=True)
+    return dst
+
+
+def _ids_and_count(d: Path) -> tuple[str, int]:
+    """The store's id and stored runs, read from ``store.sqlite`` alone (its -wal ignored)."""
+    con = sqlite3.connect(f"file:{d / 'store.sqlite'}?mode=ro&immutable=1", uri=True)
+    try:
+        sid = con.execute("SELECT value FROM meta WHERE key='store_id'").fetchone()[0]
+        return sid, con.execute("SELECT count(*) FROM runs").fetchone()[0]
+    finally:
+        con.close()
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("whose", ["another database", "another study"])
+def test_a_foreign_wal_is_named_and_never_written_into_the_store(screened, tmp_path, capsys, whose):
+    """Another database's store.sqlite-wal beside a good store: status said "no such table: meta",
+    and `bondcal run` checkpointed the other database into store.sqlite (all its runs gone)."""
+    d = _copy(screened, tmp_path / "s")
+    before = (d / "store.sqlite").read_bytes()
+    sid, n = _ids_and_count(d)
+    other = tmp_path / "other"
+    other.mkdir()
+    code, target = (_FOREIGN, other / "x.sqlite") if whose == "another database" else (_OTHER_STUDY, other)
+    subprocess.run([sys.executable, "-c", code, str(target)], check=True, env={**os.environ, "PYTHONPATH": SRC})
+    wal = next(other.glob("*-wal"))
+    assert wal.stat().st_size > 0
+    (d / "store.sqlite-wal").write_bytes(wal.read_bytes())
+    theirs = wal.read_bytes()
+    for argv in (["status", str(d)], ["run", str(d / "study.toml"), "--until", "ascent", "--no-progress"],
+                 ["export", str(d)], ["report", str(d)]):
+        assert main(argv) == 2, argv
+        err = _one_line(capsys)
+        assert f"{d / 'store.sqlite-wal'}: is not the write-ahead log of store.sqlite" in err, err
+    assert (d / "store.sqlite").read_bytes() == before  # the good store is untouched
+    assert (d / "store.sqlite-wal").read_bytes() == theirs  # and the user's file is kept
+    (d / "store.sqlite-wal").rename(tmp_path / "moved-wal")
+    assert main(["status", str(d)]) == 0
+    assert f"stored simulations: {n} (ok {n})" in capsys.readouterr().out
+    with Store.open(d) as s:
+        assert s.store_id == sid
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(junk=st.binary(min_size=1, max_size=5000))
+def test_a_wal_of_random_bytes_is_kept_and_named_by_a_run(screened, tmp_path_factory, junk):
+    """Random bytes as store.sqlite-wal: SQLite ignores them and the next writer overwrote the
+    user's file without a word; the run now refuses in one line, and the readers read the store."""
+    assume(junk[:4] not in store_mod.WAL_MAGIC)
+    d = _copy(screened, tmp_path_factory.mktemp("junk") / "s")
+    _, n = _ids_and_count(d)
+    (d / "store.sqlite-wal").write_bytes(junk)
+    with pytest.raises(store_mod.StoreError, match="store.sqlite-wal: is not a SQLite write-ahead log"):
+        Store.open(d)
+    assert (d / "store.sqlite-wal").read_bytes() == junk
+    with Store.open(d, readonly=True) as s:
+        assert sum(s.counts().values()) == n
+
+
+@pytest.mark.parametrize("suffix", ["-shm", "-wal", "-journal"])
+@pytest.mark.parametrize("kind", ["fifo", "folder"])
+def test_a_side_file_that_is_not_a_file_is_named(screened, tmp_path, capsys, suffix, kind):
+    """A named pipe or a folder as store.sqlite-shm (-wal, -journal) was "disk I/O error ... Free space
+    and run again", "read-only" or "unable to open database file"."""
+    d = _copy(screened, tmp_path / "s")
+    side = d / f"store.sqlite{suffix}"
+    os.mkfifo(side) if kind == "fifo" else side.mkdir()
+    before = (d / "store.sqlite").read_bytes()
+    for argv in (["status", str(d)], ["run", str(d / "study.toml"), "--until", "ascent", "--no-progress"]):
+        assert main(argv) == 2, argv
+        assert f"{side}: exists and is not a regular file" in _one_line(capsys)
+    assert (d / "store.sqlite").read_bytes() == before
+    assert side.exists() and not side.is_file()
+
