@@ -128,3 +128,20 @@ def test_a_side_file_that_is_not_a_file_is_named(screened, tmp_path, capsys, suf
     assert (d / "store.sqlite").read_bytes() == before
     assert side.exists() and not side.is_file()
 
+
+
+@pytest.mark.parametrize("stored", [False, True])
+@pytest.mark.parametrize("kind", ["fifo", "folder"])
+def test_an_event_log_that_is_not_a_file_stops_the_run_before_anything_is_made(screened, tmp_path, capsys,
+                                                                                 stored, kind):
+    """log.jsonl as a named pipe: `bondcal run` made an empty store (and its lock) first, then
+    failed on the first event; an existing store is now untouched too."""
+    d = _copy(screened, tmp_path / "s") if stored else write_study(tmp_path / "s").parent
+    log = d / "log.jsonl"
+    log.unlink(missing_ok=True)
+    os.mkfifo(log) if kind == "fifo" else log.mkdir()
+    before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
+    assert main(["run", str(d / "study.toml"), "--until", "ascent", "--no-progress"]) == 2
+    assert f"{log}: is not a regular file" in _one_line(capsys)
+    assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before  # nothing made or changed
+    assert sorted(p.name for p in d.iterdir()) == sorted([*before, "log.jsonl", *(["curves", "stages"] * stored)])

@@ -45,13 +45,25 @@ class EventLog:
             raise StoreError(f"{self.path}: cannot be written ({exc.strerror or exc}).") from None
         try:
             if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise StoreError(f"{self.path}: is not a regular file (a named pipe?); the study's event log is "
-                                 f"written there. Remove it.")
+                raise self._not_a_file()
             os.write(fd, line)
         except OSError as exc:
             raise StoreError(f"{self.path}: cannot be written ({exc.strerror or exc}).") from None
         finally:
             os.close(fd)
+
+    def check(self) -> None:
+        """Refuse, before a run creates anything (the store), a ``log.jsonl`` that exists and is not
+        a regular file (a named pipe, a folder): the run's first event failed on it, after an empty
+        store had been made."""
+        if self.path.exists() and not self.path.is_symlink() and not self.path.is_file():
+            raise self._not_a_file()
+
+    def _not_a_file(self) -> Exception:
+        from .store import StoreError
+
+        return StoreError(f"{self.path}: is not a regular file (a named pipe? a folder?); the study's event log is "
+                          f"written there. Remove it.")
 
     def decide(self, folder: StageFolder, decision: str, value: Any, automatic: bool, reason: str,
                **extra: Any) -> dict:

@@ -124,6 +124,7 @@ class Study:
         redo = {s.name for i, s in enumerate(self.pipeline) if (first_forced is not None and i >= first_forced)
                 or self._done(s.name).get("inputs_hash") != hashes[s.name]}
         self.check_store_kept(None, redo)  # before Store.open creates a missing or empty store
+        self.events.check()  # the same: a log.jsonl the run cannot append to
         store = Store.open(self.dir)
         try:
             self.check_store_kept(store, redo)
