@@ -99,3 +99,27 @@ def test_a_curve_whose_run_no_longer_gives_the_stored_crushing_point_is_not_rest
     assert err.count("\n") == 1 and "0 of 1 missing curve(s) restored" in err
     assert f"run {key}: simulated again it gives" in err
     assert not victim.exists() and _rows(d) == rows
+
+
+@pytest.mark.parametrize("how", ["moved", "deleted"])
+def test_status_and_report_show_what_is_stored_when_the_tester_files_are_gone(features_study, tmp_path, capsys,
+                                                                              how):
+    """Tester files moved or deleted after the study ran: `bondcal status` and `bondcal report`
+    failed ("[target] curves pattern ... matches no file") instead of showing what is stored."""
+    d = _copy(features_study, tmp_path)
+    capsys.readouterr()
+    assert main(["status", str(d)]) == 0
+    shown = capsys.readouterr().out
+    if how == "moved":
+        (d / "tests").rename(tmp_path / "elsewhere")
+    else:
+        shutil.rmtree(d / "tests")
+    assert main(["status", str(d)]) == 0
+    out, err = capsys.readouterr()
+    assert out == shown  # the same states and counts as with the files there
+    assert err.count("\n") == 1 and "[target] curves pattern 'tests/*.csv' matches no file" in err, err
+    assert main(["report", str(d)]) == 0
+    err = capsys.readouterr().err
+    assert "matches no file; the targets stage is shown as it ran" in err and "Traceback" not in err, err
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 2  # a run still needs them
+    assert "matches no file" in capsys.readouterr().err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 
@@ -42,6 +43,9 @@ def run(args) -> int:
         n = st["all_runs"].get("running", 0)
         print(f"{n} run(s) marked running by process {', '.join(map(str, st['dead_owners']))}, which is gone; "
               f"the next `bondcal run` queues them again")
+    for why in st["unreadable"]:
+        print(f"bondcal status: note: {why}; its state is the one recorded when it ran (put the files back "
+              f"before `bondcal run`)", file=sys.stderr)
     if st["lost"]:
         print(f"stage(s) marked lost were computed from runs that are no longer in {study.dir / 'store.sqlite'} "
               f"(deleted, emptied or replaced); `bondcal run` refuses them until the store is restored or "

@@ -345,7 +345,12 @@ class StudyResults:
         if "_hashes" not in self._cache:
             from .stage import inputs_hashes
 
-            self._cache["_hashes"] = inputs_hashes(self._config, pipeline())
+            def stored(stage: str, exc: Exception) -> str:  # its tester files moved: as recorded
+                self.note("study", "[target] curves", "missing", f"{str(exc).rstrip('.')}; the {stage} stage is "
+                          f"shown as it ran.")
+                return self._done(stage).get("inputs_hash") or "unreadable"
+
+            self._cache["_hashes"] = inputs_hashes(self._config, pipeline(), stored)
         return self._cache["_hashes"]
 
     def _done(self, stage: str) -> dict:

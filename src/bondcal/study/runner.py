@@ -342,10 +342,21 @@ class Study:
                          f"are gone; restore the file, or compute them anew (`bondcal run --from {lost[0]}`, or delete "
                          f"{self.dir / 'stages'}).")
 
-    def _hashes(self) -> dict[str, str]:
+    def _hashes(self, unreadable: list[str] | None = None) -> dict[str, str]:
         """The current inputs hash of every stage, in pipeline order (:data:`NOT_USED` for a stage
-        the study's method does not use)."""
-        return inputs_hashes(self.config, self.pipeline)
+        the study's method does not use).
+
+        With ``unreadable`` (a list: ``status``), a stage whose inputs cannot be read now (its
+        tester files moved or deleted) takes the hash its ``done.json`` holds, shown as stored, and
+        the reason is appended to the list; without it that is a :class:`ConfigError`."""
+        if unreadable is None:
+            return inputs_hashes(self.config, self.pipeline)
+
+        def stored(stage: str, exc: Exception) -> str:
+            unreadable.append(f"stage '{stage}': {str(exc).rstrip('.')}")
+            return self._done(stage).get("inputs_hash") or "unreadable"
+
+        return inputs_hashes(self.config, self.pipeline, stored)
 
     def _done(self, stage: str) -> dict[str, Any]:
         """The stage's ``done.json`` ({} when it is not there or does not parse)."""
@@ -362,8 +373,9 @@ class Study:
         """Per stage: ``used`` (by the study's method), ``done``, ``stale`` (done for other inputs), ``old``
         (done by a bondcal whose stage folders have another :data:`~bondcal.study.stage.FORMAT`) and
         ``runs`` (state -> count); ``running_by`` (pids); ``lost``: the stages done from the runs of
-        a store that is gone (:meth:`lost_stages`)."""
-        out: dict[str, Any] = {"stages": {}, "running_by": []}
+        a store that is gone (:meth:`lost_stages`); ``unreadable``: why a stage's inputs could not be
+        read now (its tester files moved or deleted: the stage is shown as its done.json says)."""
+        out: dict[str, Any] = {"stages": {}, "running_by": [], "unreadable": []}
         db = self.dir / "store.sqlite"
         from .store import check_store_kind
 
@@ -371,7 +383,7 @@ class Study:
         store = Store.open(self.dir, readonly=True) if db.is_file() and db.stat().st_size else None
         try:
             out["lost"] = self.lost_stages(store)
-            for stage, h in self._hashes().items():
+            for stage, h in self._hashes(out["unreadable"]).items():
                 rec = self._done(stage)
                 done = rec.get("inputs_hash")
                 used = h != NOT_USED

@@ -64,12 +64,24 @@ FORMAT = 2
 NOT_USED = "not-used"
 
 
-def inputs_hashes(config: "StudyConfig", stages) -> dict[str, str]:
+def inputs_hashes(config: "StudyConfig", stages,
+                  unreadable: Callable[[str, Exception], str] | None = None) -> dict[str, str]:
     """The current inputs hash of each of ``stages`` (in pipeline order), :data:`NOT_USED` for a
-    stage the study's method does not use: what a stage's ``done.json`` must hold to be done."""
+    stage the study's method does not use: what a stage's ``done.json`` must hold to be done.
+
+    ``unreadable(stage, error)``, for the commands that show what is stored (``status``, the
+    report): the hash to take for a stage whose inputs outside study.toml cannot be read now (the
+    tester files moved or deleted after the run: ``ConfigError``), instead of raising."""
+    from ..core.errors import ConfigError
+
     out: dict[str, str] = {}
     for stage in stages:
-        out[stage.name] = stage.inputs_hash(config, out) if stage.is_used(config) else NOT_USED
+        try:
+            out[stage.name] = stage.inputs_hash(config, out) if stage.is_used(config) else NOT_USED
+        except ConfigError as exc:
+            if unreadable is None:
+                raise
+            out[stage.name] = unreadable(stage.name, exc)
     return out
 
 
