@@ -387,3 +387,8 @@ def bond_energy(prm, bond_state, broken):
         e += (s[6] ** 2 + s[7] ** 2 + s[8] ** 2) / (2.0 * prm[P_ST] * jpol)
         e += (s[9] ** 2 + s[10] ** 2 + s[11] ** 2) / (prm[P_SN] * jpol)
     return e
+
+
+from .cache import tolerate_unwritable_cache  # noqa: E402 (after the kernels it wraps)
+
+tolerate_unwritable_cache(globals())

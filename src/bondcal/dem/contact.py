@@ -270,3 +270,8 @@ def platen_forces(kin, body, prm, plat, plat_hist, dt):
                 fbot += fn
     plat[PFT] = ftop
     plat[PFB] = fbot
+
+
+from .cache import tolerate_unwritable_cache  # noqa: E402 (after the kernels it wraps)
+
+tolerate_unwritable_cache(globals())

@@ -352,3 +352,8 @@ def compress_point(pos0, rad, bonds, prm, rec, out, outf, progress, snap_every, 
     out[O_PEAK_REC] = peak_rec
     out[O_BONDS_LATER] = meta[2]
     progress[0] = steps
+
+
+from .cache import tolerate_unwritable_cache  # noqa: E402 (after the kernels it wraps)
+
+tolerate_unwritable_cache(globals())

@@ -145,3 +145,8 @@ def kinetic_energy(kin, body):
         w2 = kin[W, i, 0] ** 2 + kin[W, i, 1] ** 2 + kin[W, i, 2] ** 2
         e += 0.5 * body[M, i] * v2 + 0.5 / body[II, i] * w2
     return e
+
+
+from .cache import tolerate_unwritable_cache  # noqa: E402 (after the kernels it wraps)
+
+tolerate_unwritable_cache(globals())

@@ -250,3 +250,8 @@ def bonded_pairs(pos, rad, ratio):
     """Pairs ``i < j`` whose contact spheres (radius ``ratio * r``) overlap or touch: the bonds
     formed at formation."""
     return pairs_within_nb(pos, rad, ratio, 0.0)
+
+
+from .cache import tolerate_unwritable_cache  # noqa: E402 (after the kernels it wraps)
+
+tolerate_unwritable_cache(globals())

@@ -942,3 +942,8 @@ def compact_packing(packing: Packing, solid_fraction_target: float, *, max_steps
     _hertz_mould_fire(pos, rad, semi, packing.shape == "sphere", int(max_steps), float(force_tolerance), 0.3)
     source = f"{packing.source}; compacted to solid fraction {target:g} (radii x {grow:.6g})"
     return Packing(pos * r, rad * r, source=source, shape=packing.shape, axes=packing.axes)
+
+
+from .cache import tolerate_unwritable_cache  # noqa: E402 (after the kernels it wraps)
+
+tolerate_unwritable_cache(globals())
