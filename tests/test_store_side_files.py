@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from urllib.request import pathname2url
 
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -54,7 +55,7 @@ def _copy(src: Path, dst: Path) -> Path:
 
 def _ids_and_count(d: Path) -> tuple[str, int]:
     """The store's id and stored runs, read from ``store.sqlite`` alone (its -wal ignored)."""
-    con = sqlite3.connect(f"file:{d / 'store.sqlite'}?mode=ro&immutable=1", uri=True)
+    con = sqlite3.connect(f"file:{pathname2url(str(d / 'store.sqlite'))}?mode=ro&immutable=1", uri=True)
     try:
         sid = con.execute("SELECT value FROM meta WHERE key='store_id'").fetchone()[0]
         return sid, con.execute("SELECT count(*) FROM runs").fetchone()[0]
@@ -145,3 +146,20 @@ def test_an_event_log_that_is_not_a_file_stops_the_run_before_anything_is_made(s
     assert f"{log}: is not a regular file" in _one_line(capsys)
     assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before  # nothing made or changed
     assert sorted(p.name for p in d.iterdir()) == sorted([*before, "log.jsonl", *(["curves", "stages"] * stored)])
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.text(alphabet="ab #?%&=ü 25", min_size=1, max_size=8))
+def test_a_study_folder_named_with_uri_characters_is_read(screened, tmp_path_factory, name):
+    """A study folder named ``lab#2``, ``what?`` or ``100%25``: the readers' SQLite URI was cut at the
+    ``#`` or ``?`` (or decoded at the ``%``), so status and export said "no such table: meta" or
+    "unable to open database file", and created an empty database outside the study folder."""
+    assume(name.strip() not in ("", ".", "..") and name == name.strip())
+    top = tmp_path_factory.mktemp("names")
+    d = _copy(screened, top / name)
+    _, n = _ids_and_count(d)
+    with Store.open(d, readonly=True) as s:
+        assert sum(s.counts().values()) == n
+    assert main(["export", str(d), "--out", str(top / "out")]) == 0
+    assert len((top / "out" / "runs.csv").read_text().strip().splitlines()) == n + 1
+    assert sorted(p.name for p in top.iterdir()) == sorted([name, "out"])  # nothing made beside it

@@ -47,6 +47,7 @@ import sqlite3
 import stat
 import tempfile
 import time
+import urllib.parse
 import uuid
 import zipfile
 from collections.abc import Iterable, Sequence
@@ -254,7 +255,7 @@ class Store:
         writable = os.access(study_dir, os.W_OK)
         copy = None if writable else _copy_with_wal(path)
         # immutable=1 reads a store in a read-only folder where SQLite cannot create the -shm file
-        uri = f"file:{(copy or path).resolve()}?mode=ro" + ("" if writable or copy else "&immutable=1")
+        uri = sqlite_uri(copy or path, mode="ro", **({} if writable or copy else {"immutable": 1}))
         try:
             check_wal(path, copy)
             conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
@@ -971,14 +972,14 @@ def check_wal(path: Path, view: Path | None = None, *, writer: bool = False) -> 
         raise _os_error(exc, wal, "reading") from None
     if magic not in WAL_MAGIC and not writer:
         return
-    own = _meta_store_id(f"file:{path.resolve()}?mode=ro&immutable=1")
+    own = _meta_store_id(sqlite_uri(path, mode="ro", immutable=1))
     if own is None:
         return
     wal = path.with_name(wal.name)
     if magic not in WAL_MAGIC:
         raise StoreError(f"{wal}: is not a SQLite write-ahead log (SQLite ignores it, and a run would overwrite "
                          f"it); {path.name} alone holds the store's runs. Move {wal.name} away and run again.")
-    seen = _meta_store_id(f"file:{view.resolve()}?mode=ro")
+    seen = _meta_store_id(sqlite_uri(view, mode="ro"))
     if seen == own:
         return
     whose = ("another database's: with it the store has no bondcal tables" if seen is None
@@ -986,6 +987,17 @@ def check_wal(path: Path, view: Path | None = None, *, writer: bool = False) -> 
     raise StoreError(f"{wal}: is not the write-ahead log of {path.name} ({whose}); SQLite would read it into the "
                      f"store, and a run would write it there. {path.name} alone holds the store's runs: move "
                      f"{wal.name} away (keep it if it is another store's) and run again.")
+
+
+def sqlite_uri(path: Path, **params: Any) -> str:
+    """The SQLite URI of the file ``path`` with ``params`` (``mode="ro"``, ``immutable=1``).
+
+    The path is percent-encoded: a study folder named ``lab#2``, ``what?`` or ``100%`` cut the URI
+    at the ``#`` or ``?``, so the readers opened ``lab`` (and created an empty database there,
+    outside the study folder, the ``mode=ro`` lost with the rest) and said "no such table: meta".
+    """
+    query = "&".join(f"{k}={v}" for k, v in params.items())
+    return f"file:{urllib.parse.quote(str(Path(path).resolve()))}" + (f"?{query}" if query else "")
 
 
 def _meta_store_id(uri: str) -> str | None:
