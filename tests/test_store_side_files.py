@@ -38,6 +38,21 @@ _OTHER_STUDY = textwrap.dedent("""
     os._exit(0)
 """)
 
+# a process killed inside a write transaction of a rollback-journal database: its -journal is "hot"
+_HOT_JOURNAL = textwrap.dedent("""
+    import os, sqlite3, sys
+    c = sqlite3.connect(sys.argv[1], isolation_level=None)
+    c.execute("PRAGMA journal_mode=DELETE")
+    c.execute("PRAGMA cache_size=1")
+    c.execute("CREATE TABLE t (x)")
+    c.execute("INSERT INTO t VALUES (randomblob(5000))")
+    c.execute("BEGIN")
+    c.execute("UPDATE t SET x = randomblob(6000)")
+    for i in range(50):
+        c.execute("INSERT INTO t VALUES (randomblob(3000))")
+    os._exit(0)
+""")
+
 
 @pytest.fixture(scope="module")
 def screened(tmp_path_factory) -> Path:
@@ -163,3 +178,24 @@ def test_a_study_folder_named_with_uri_characters_is_read(screened, tmp_path_fac
     assert main(["export", str(d), "--out", str(top / "out")]) == 0
     assert len((top / "out" / "runs.csv").read_text().strip().splitlines()) == n + 1
     assert sorted(p.name for p in top.iterdir()) == sorted([name, "out"])  # nothing made beside it
+
+
+def test_another_databases_hot_journal_is_named_and_never_rolled_into_the_store(screened, tmp_path, capsys):
+    """Another database's hot rollback journal as store.sqlite-journal: `bondcal run` rolled it back
+    into store.sqlite ("not a bondcal store": its runs gone) and deleted it; status said "read-only"."""
+    d = _copy(screened, tmp_path / "s")
+    before = (d / "store.sqlite").read_bytes()
+    _, n = _ids_and_count(d)
+    other = tmp_path / "other.sqlite"
+    subprocess.run([sys.executable, "-c", _HOT_JOURNAL, str(other)], check=True)
+    journal = other.with_name("other.sqlite-journal")
+    assert journal.stat().st_size > 0
+    (d / "store.sqlite-journal").write_bytes(journal.read_bytes())
+    for argv in (["status", str(d)], ["run", str(d / "study.toml"), "--until", "ascent", "--no-progress"]):
+        assert main(argv) == 2, argv
+        assert f"{d / 'store.sqlite-journal'}: a rollback journal beside store.sqlite" in _one_line(capsys)
+    assert (d / "store.sqlite").read_bytes() == before
+    assert (d / "store.sqlite-journal").read_bytes() == journal.read_bytes()
+    (d / "store.sqlite-journal").unlink()
+    assert main(["status", str(d)]) == 0
+    assert f"stored simulations: {n} (ok {n})" in capsys.readouterr().out

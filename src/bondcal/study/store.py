@@ -230,7 +230,7 @@ class Store:
                              f"writable or copy it elsewhere (`bondcal status` and `export` read it as it is).")
         lock_fd = cls._lock(study_dir)
         try:
-            check_wal(path, writer=True)  # holding the lock: no bondcal writes it meanwhile
+            check_logs(path, writer=True)  # holding the lock: no bondcal writes it meanwhile
             conn = sqlite3.connect(path, timeout=30.0, isolation_level=None)
             conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("PRAGMA synchronous=NORMAL")  # WAL: consistent on power loss; curves fsynced first
@@ -257,7 +257,7 @@ class Store:
         # immutable=1 reads a store in a read-only folder where SQLite cannot create the -shm file
         uri = sqlite_uri(copy or path, mode="ro", **({} if writable or copy else {"immutable": 1}))
         try:
-            check_wal(path, copy)
+            check_logs(path, copy)
             conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
             store = cls(study_dir, True, conn, None)
             store._copy = copy
@@ -937,6 +937,32 @@ def check_store_kind(path: Path) -> None:
         if side.exists() and not side.is_symlink() and not side.is_file():
             raise StoreError(f"{side}: exists and is not a regular file (a named pipe? a folder?); SQLite keeps "
                              f"{holds} of {path.name} there. Move it away (the store's runs are in {path.name}).")
+
+
+def check_logs(path: Path, view: Path | None = None, *, writer: bool = False) -> None:
+    """Refuse a ``store.sqlite-journal`` or ``store.sqlite-wal`` that is not ``store.sqlite``'s own
+    (:func:`check_journal`, :func:`check_wal`), before SQLite reads it into the store."""
+    check_journal(path)
+    check_wal(path, view, writer=writer)
+
+
+def check_journal(path: Path) -> None:
+    """Refuse a ``store.sqlite-journal`` beside a store kept in WAL mode (its header says so): the
+    store never has one, so it is another database's, and SQLite rolls such a "hot" journal back
+    into the store: a run made ``store.sqlite`` "not a bondcal store" (its runs gone) and deleted the
+    journal, and ``status`` said "read-only"."""
+    journal = path.with_name(f"{path.name}-journal")
+    try:
+        if not journal.is_file() or journal.stat().st_size == 0 or not path.is_file():
+            return
+        with open(path, "rb") as fh:
+            header = fh.read(20)
+    except OSError as exc:
+        raise _os_error(exc, journal, "reading") from None
+    if header[:16] == b"SQLite format 3\x00" and header[18:20] == b"\x02\x02":  # WAL mode
+        raise StoreError(f"{journal}: a rollback journal beside {path.name}, which is kept in WAL mode and never has "
+                         f"one: it is another database's, and SQLite would roll it back into the store. "
+                         f"{path.name} alone holds the store's runs: move {journal.name} away and run again.")
 
 
 def check_wal(path: Path, view: Path | None = None, *, writer: bool = False) -> None:
