@@ -2,6 +2,7 @@
 or bondcal left there: another database's write-ahead log, random bytes, a named pipe, a folder."""
 
 import os
+import shutil
 import sqlite3
 import subprocess
 import sys
@@ -199,3 +200,17 @@ def test_another_databases_hot_journal_is_named_and_never_rolled_into_the_store(
     (d / "store.sqlite-journal").unlink()
     assert main(["status", str(d)]) == 0
     assert f"stored simulations: {n} (ok {n})" in capsys.readouterr().out
+
+
+def test_a_curves_entry_that_is_not_a_folder_stops_the_run_before_it_simulates(screened, tmp_path, capsys):
+    """`curves` as a regular file: the first chunk was simulated, then "DIR: File exists while writing
+    curves", its rows left 'running' (status: "marked running by process ..., which is gone")."""
+    d = _copy(screened, tmp_path / "s")
+    shutil.rmtree(d / "curves")
+    (d / "curves").write_text("mine\n")
+    _, n = _ids_and_count(d)
+    assert main(["run", str(d / "study.toml"), "--until", "ascent", "--no-progress"]) == 2
+    assert f"{d / 'curves'}: exists and is not a folder" in _one_line(capsys)
+    assert (d / "curves").read_text() == "mine\n"
+    with Store.open(d, readonly=True) as s:
+        assert s.counts() == {"ok": n}  # nothing planned, run or left running

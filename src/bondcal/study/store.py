@@ -220,6 +220,10 @@ class Store:
         if readonly:
             return cls._open_readonly(study_dir, path)
         refuse_symlinks(study_dir)
+        curves = study_dir / CURVES_DIR
+        if curves.exists() and not curves.is_dir():  # found only when the first chunk was done ("File exists")
+            raise StoreError(f"{curves}: exists and is not a folder; bondcal keeps the runs' curves there. Move it "
+                             f"away, or use another study folder.")
         if not study_dir.is_dir():
             try:
                 study_dir.mkdir(parents=True)
