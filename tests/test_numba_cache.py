@@ -71,3 +71,29 @@ def test_a_failing_save_is_said_once(monkeypatch, capsys):
         cache.TolerantCache(Failing()).save_overload(None, None)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "/somewhere (No space left on device)" in err
+
+
+@pytest.mark.skipif(shutil.which("chattr") is None or os.geteuid() != 0, reason="needs chattr +i (root)")
+def test_no_writable_cache_folder_at_all_is_one_warning_and_the_kernels_run(tmp_path):
+    """NUMBA_CACHE_DIR, the __pycache__ beside the kernels and the user's cache folder all unwritable:
+    importing the kernels was numba's "RuntimeError: cannot cache function ...: no locator available"."""
+    src = tmp_path / "src"
+    shutil.copytree(Path(SRC) / "bondcal", src / "bondcal", ignore=shutil.ignore_patterns("__pycache__"))
+    pycache = src / "bondcal" / "dem" / "__pycache__"
+    pycache.mkdir()
+    home = tmp_path / "home"
+    home.mkdir()
+    code = ("import numpy as np\nfrom bondcal.dem.neighbours import pairs_within\n"
+            "print(pairs_within(np.array([[0.0, 0, 0], [1.0, 0, 0], [5.0, 0, 0]]), np.full(3, 0.6)).tolist())")
+    env = {**os.environ, "PYTHONPATH": str(src), "HOME": str(home), "XDG_CACHE_HOME": str(home),
+           "NUMBA_CACHE_DIR": "/proc/bondcal-no-such-folder", "TMPDIR": str(tmp_path)}
+    subprocess.run(["chattr", "+i", str(pycache), str(home)], check=True)
+    try:
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    finally:
+        subprocess.run(["chattr", "-i", str(pycache), str(home)], check=False)
+    assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if "warning" in ln]
+    assert len(lines) == 1 and "numba has no cache folder it can write" in lines[0], p.stderr
+    assert eval(p.stdout) == [[0, 1]]  # 1 m apart, radii 0.6 m: the only pair within reach
+    assert not list(tmp_path.glob("bondcal-numba.*"))  # its temporary cache is removed at exit

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from .cache import ensure_cache_folder
 from .vectorise import LLVM_OPTIONS, configure_llvm
 
 _KERNEL_FILES = ("vectorise.py", "state.py", "neighbours.py", "bond.py", "contact.py", "integration.py", "driver.py",
@@ -47,6 +48,7 @@ def _clear_stale_kernel_cache() -> None:
 
 configure_llvm()
 _clear_stale_kernel_cache()
+ensure_cache_folder()  # before the kernel modules define their cache=True functions
 
 _announced = False
 

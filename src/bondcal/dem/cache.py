@@ -62,3 +62,45 @@ def tolerate_unwritable_cache(namespace: dict[str, Any]) -> None:
         cache = getattr(obj, "_cache", None)
         if isinstance(cache, Cache):
             obj._cache = TolerantCache(cache)
+
+
+def _probe(x):
+    """A function of this folder, for :func:`ensure_cache_folder` to ask numba where it would cache it."""
+    return x
+
+
+def ensure_cache_folder() -> str:
+    """Give numba a cache folder for this process when it has none it can write.
+
+    numba looks for one when a ``cache=True`` function is defined, at the kernel modules' import:
+    ``NUMBA_CACHE_DIR``, ``__pycache__`` beside the kernel files, then the user's cache folder.
+    When none can be written (a read-only install, a read-only home, ``NUMBA_CACHE_DIR`` on a
+    read-only place) the import was numba's ``RuntimeError: cannot cache function ...: no locator
+    available`` traceback. Then a temporary folder (removed at exit) takes its place, said in one
+    warning line: the kernels are compiled for this process only.
+
+    Returns
+    -------
+    str
+        The temporary folder, or "" when numba has a folder of its own.
+    """
+    import atexit
+    import shutil
+    import tempfile
+
+    from numba import njit
+    from numba.core import config
+
+    try:
+        njit(cache=True)(_probe)
+        return ""
+    except RuntimeError as exc:
+        if "no locator available" not in str(exc):
+            raise
+    folder = tempfile.mkdtemp(prefix="bondcal-numba.")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    config.CACHE_DIR = folder
+    print("bondcal: warning: numba has no cache folder it can write (NUMBA_CACHE_DIR, the __pycache__ beside the "
+          "kernels, the user's cache folder); the DEM kernels are compiled for this process only. Set "
+          "NUMBA_CACHE_DIR to a writable folder and run `bondcal warmup`.", file=sys.stderr, flush=True)
+    return folder
