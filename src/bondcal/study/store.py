@@ -47,6 +47,7 @@ import sqlite3
 import stat
 import tempfile
 import time
+import urllib.parse
 import uuid
 import zipfile
 from collections.abc import Iterable, Sequence
@@ -219,6 +220,10 @@ class Store:
         if readonly:
             return cls._open_readonly(study_dir, path)
         refuse_symlinks(study_dir)
+        curves = study_dir / CURVES_DIR
+        if curves.exists() and not curves.is_dir():  # found only when the first chunk was done ("File exists")
+            raise StoreError(f"{curves}: exists and is not a folder; bondcal keeps the runs' curves there. Move it "
+                             f"away, or use another study folder.")
         if not study_dir.is_dir():
             try:
                 study_dir.mkdir(parents=True)
@@ -229,6 +234,7 @@ class Store:
                              f"writable or copy it elsewhere (`bondcal status` and `export` read it as it is).")
         lock_fd = cls._lock(study_dir)
         try:
+            check_logs(path, writer=True)  # holding the lock: no bondcal writes it meanwhile
             conn = sqlite3.connect(path, timeout=30.0, isolation_level=None)
             conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("PRAGMA synchronous=NORMAL")  # WAL: consistent on power loss; curves fsynced first
@@ -239,13 +245,13 @@ class Store:
             store._requeue_dead()
             return store
         except sqlite3.DatabaseError as exc:
-            os.close(lock_fd)
+            _unlock(lock_fd)
             raise _db_error(exc, path, "opening") from None
         except OSError as exc:
-            os.close(lock_fd)
+            _unlock(lock_fd)
             raise _os_error(exc, path, "opening") from None
         except BaseException:
-            os.close(lock_fd)
+            _unlock(lock_fd)
             raise
 
     @classmethod
@@ -253,8 +259,9 @@ class Store:
         writable = os.access(study_dir, os.W_OK)
         copy = None if writable else _copy_with_wal(path)
         # immutable=1 reads a store in a read-only folder where SQLite cannot create the -shm file
-        uri = f"file:{(copy or path).resolve()}?mode=ro" + ("" if writable or copy else "&immutable=1")
+        uri = sqlite_uri(copy or path, mode="ro", **({} if writable or copy else {"immutable": 1}))
         try:
+            check_logs(path, copy)
             conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
             store = cls(study_dir, True, conn, None)
             store._copy = copy
@@ -305,11 +312,7 @@ class Store:
             self._conn.close()
             self._conn = None
         if self._lock_fd is not None:
-            try:
-                os.ftruncate(self._lock_fd, 0)
-            except OSError:
-                pass
-            os.close(self._lock_fd)
+            _unlock(self._lock_fd)
             self._lock_fd = None
         _remove_copy(self._copy)
         self._copy = None
@@ -833,11 +836,19 @@ def study_lock(study_dir: str | Path):
     try:
         yield
     finally:
-        try:
-            os.ftruncate(fd, 0)
-        except OSError:
-            pass
-        os.close(fd)
+        _unlock(fd)
+
+
+def _unlock(fd: int) -> None:
+    """Release the study's lock held on ``fd`` (:meth:`Store._lock`): empty ``store.lock`` first, so
+    that it names no process (a store that failed to open left this live process's pid there, and
+    a report made next in the same process refused: "the study is being run by process ..."), then
+    close it."""
+    try:
+        os.ftruncate(fd, 0)
+    except OSError:
+        pass
+    os.close(fd)
 
 
 def refuse_while_running(study_dir: str | Path, what: str) -> None:
@@ -909,12 +920,130 @@ def folder_gone(study_dir: Path) -> StoreError:
                       f"where the folder is now.")
 
 
+#: The files SQLite keeps beside ``store.sqlite`` and what each holds (:func:`check_store_kind`).
+SIDE_FILES = {"-wal": "its write-ahead log (the last commits)", "-shm": "the shared memory of its readers",
+              "-journal": "its rollback journal"}
+#: First four bytes of a SQLite write-ahead log (big- or little-endian checksums).
+WAL_MAGIC = (bytes.fromhex("377f0682"), bytes.fromhex("377f0683"))
+
+
 def check_store_kind(path: Path) -> None:
     """Refuse a ``store.sqlite`` that exists and is not a file (a folder, a fifo): it read as "no
-    store yet", and the first run then failed with SQLite's "unable to open database file"."""
+    store yet", and the first run then failed with SQLite's "unable to open database file".
+
+    The same for the files SQLite keeps beside it (:data:`SIDE_FILES`): a named pipe or a folder
+    there was "disk I/O error ... Free space" or "unable to open database file"."""
     if path.exists() and not path.is_symlink() and not path.is_file():  # a link: refused as one, elsewhere
         raise StoreError(f"{path}: exists and is not a file (a folder?); the study's runs are stored in this "
                          f"file. Move it away, or use another study folder.")
+    for suffix, holds in SIDE_FILES.items():
+        side = path.with_name(path.name + suffix)
+        if side.exists() and not side.is_symlink() and not side.is_file():
+            raise StoreError(f"{side}: exists and is not a regular file (a named pipe? a folder?); SQLite keeps "
+                             f"{holds} of {path.name} there. Move it away (the store's runs are in {path.name}).")
+
+
+def check_logs(path: Path, view: Path | None = None, *, writer: bool = False) -> None:
+    """Refuse a ``store.sqlite-journal`` or ``store.sqlite-wal`` that is not ``store.sqlite``'s own
+    (:func:`check_journal`, :func:`check_wal`), before SQLite reads it into the store."""
+    check_journal(path)
+    check_wal(path, view, writer=writer)
+
+
+def check_journal(path: Path) -> None:
+    """Refuse a ``store.sqlite-journal`` beside a store kept in WAL mode (its header says so): the
+    store never has one, so it is another database's, and SQLite rolls such a "hot" journal back
+    into the store: a run made ``store.sqlite`` "not a bondcal store" (its runs gone) and deleted the
+    journal, and ``status`` said "read-only"."""
+    journal = path.with_name(f"{path.name}-journal")
+    try:
+        if not journal.is_file() or journal.stat().st_size == 0 or not path.is_file():
+            return
+        with open(path, "rb") as fh:
+            header = fh.read(20)
+    except OSError as exc:
+        raise _os_error(exc, journal, "reading") from None
+    if header[:16] == b"SQLite format 3\x00" and header[18:20] == b"\x02\x02":  # WAL mode
+        raise StoreError(f"{journal}: a rollback journal beside {path.name}, which is kept in WAL mode and never has "
+                         f"one: it is another database's, and SQLite would roll it back into the store. "
+                         f"{path.name} alone holds the store's runs: move {journal.name} away and run again.")
+
+
+def check_wal(path: Path, view: Path | None = None, *, writer: bool = False) -> None:
+    """Refuse a ``store.sqlite-wal`` that is not the write-ahead log of ``store.sqlite``.
+
+    SQLite cannot tell: it reads the frames of any valid write-ahead log beside a database into it,
+    so another database's ``-wal`` put there made the store read "no such table: meta", and the
+    next ``bondcal run`` checkpointed the other database's pages into ``store.sqlite`` (its runs
+    were gone). Refused when the store is a bondcal store without the ``-wal`` (read
+    ``immutable``, which ignores it) and with it not the same one. A store whose main file is not
+    one alone (a first run killed before any checkpoint: everything is in the ``-wal``) is left to
+    SQLite.
+
+    Parameters
+    ----------
+    path : Path
+        ``store.sqlite``.
+    view : Path, optional
+        The file to read with its ``-wal`` (a private copy of both, :func:`_copy_with_wal`);
+        ``path`` itself by default.
+    writer : bool
+        Also refuse a ``-wal`` that is not a write-ahead log at all (random bytes): SQLite ignores
+        it, and a writer overwrites it without a word.
+    """
+    view = view or path
+    wal = view.with_name(f"{view.name}-wal")
+    try:
+        if not wal.is_file() or wal.stat().st_size == 0 or not path.is_file() or path.stat().st_size == 0:
+            return
+        with open(wal, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise _os_error(exc, wal, "reading") from None
+    if magic not in WAL_MAGIC and not writer:
+        return
+    own = _meta_store_id(sqlite_uri(path, mode="ro", immutable=1))
+    if own is None:
+        return
+    wal = path.with_name(wal.name)
+    if magic not in WAL_MAGIC:
+        raise StoreError(f"{wal}: is not a SQLite write-ahead log (SQLite ignores it, and a run would overwrite "
+                         f"it); {path.name} alone holds the store's runs. Move {wal.name} away and run again.")
+    seen = _meta_store_id(sqlite_uri(view, mode="ro"))
+    if seen == own:
+        return
+    whose = ("another database's: with it the store has no bondcal tables" if seen is None
+             else f"another bondcal store's, id {seen[:8]}; this one is {own[:8]}")
+    raise StoreError(f"{wal}: is not the write-ahead log of {path.name} ({whose}); SQLite would read it into the "
+                     f"store, and a run would write it there. {path.name} alone holds the store's runs: move "
+                     f"{wal.name} away (keep it if it is another store's) and run again.")
+
+
+def sqlite_uri(path: Path, **params: Any) -> str:
+    """The SQLite URI of the file ``path`` with ``params`` (``mode="ro"``, ``immutable=1``).
+
+    The path is percent-encoded: a study folder named ``lab#2``, ``what?`` or ``100%`` cut the URI
+    at the ``#`` or ``?``, so the readers opened ``lab`` (and created an empty database there,
+    outside the study folder, the ``mode=ro`` lost with the rest) and said "no such table: meta".
+    """
+    query = "&".join(f"{k}={v}" for k, v in params.items())
+    return f"file:{urllib.parse.quote(str(Path(path).resolve()))}" + (f"?{query}" if query else "")
+
+
+def _meta_store_id(uri: str) -> str | None:
+    """The ``store_id`` in ``meta`` of the database at ``uri`` (read only), or None when it has none
+    (not a database, no meta table, damaged)."""
+    try:
+        conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
+    except sqlite3.DatabaseError:
+        return None
+    try:
+        row = conn.execute("SELECT value FROM meta WHERE key='store_id'").fetchone()
+        return row[0] if row else None
+    except sqlite3.DatabaseError:
+        return None
+    finally:
+        conn.close()
 
 
 def _copy_with_wal(path: Path) -> Path | None:
