@@ -9,11 +9,13 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bondcal.core.errors import EngineError
 from bondcal.core.parameters import defaults
 from bondcal.engines import get_engine
-from bondcal.engines.command import CommandEngine, parse_template
+from bondcal.engines.command import IN_STUDY, CommandEngine, parse_template
 
 # A stand-in DEM program: reads the params file, answers by mode (passed as an argument).
 PROGRAM = textwrap.dedent("""
@@ -442,3 +444,131 @@ def test_a_programs_relative_path_is_the_study_folders_not_the_current_folders(t
     monkeypatch.chdir(toml.parent)  # a study run from its own folder keeps its runs' key
     assert CommandEngine(**load(toml).engine_run_options()).settings_key({}) == key_elsewhere
     assert key_elsewhere["command"][0] == str(prog.resolve())
+
+
+# --------------------------------------------------------------------------- a study folder that moves ----
+def _own_program_study(tmp_path, name="dem.py"):
+    """A command study whose program is its own file (``./dem.py``), which counts its runs in a
+    file outside the study (an absolute argument, the same wherever the study is)."""
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps(["./" + name, "{params_json}", "{result_json}", str(tmp_path / "count")])}')
+    prog = toml.parent / name
+    prog.write_text(f"#!{sys.executable}\nimport sys\nopen(sys.argv[3], 'a').write('run\\n')\n" + POWER_LAW
+                    + "r = json.load(open(sys.argv[2]))\nd, f = r['crushing_displacement_m'], r['crushing_load_N']\n"
+                      "r.update(travel_m=[0, d, 2 * d], force_top_N=[0, f, f / 10])\njson.dump(r, open(sys.argv[2], 'w'))\n")
+    prog.chmod(0o755)
+    return toml
+
+
+def _simulations(tmp_path, toml, capsys) -> int:
+    """Run the study up to its screening; return how many times its program ran."""
+    count = tmp_path / "count"
+    count.write_text("")
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    return len(count.read_text().splitlines())
+
+
+def _unfinish(toml) -> None:
+    """The screening as if interrupted: its runs stored, the stage not done."""
+    (toml.parent / "stages" / "screening" / "done.json").unlink()
+
+
+def _move(toml, to):
+    shutil.move(toml.parent, to)
+    return to / toml.name
+
+
+def _planned_runs(toml) -> int:
+    from bondcal.study.store import Store
+
+    with Store.open(toml.parent, readonly=True) as store:
+        return len(store.planned("screening"))
+
+
+def test_a_moved_study_with_its_own_program_simulates_nothing_again(tmp_path, capsys):
+    """command = ["./dem.py", ...] keyed its runs with the program's absolute path: a study folder
+    moved (to a cluster, another disk) simulated every stored run again, silently."""
+    toml = _own_program_study(tmp_path)
+    assert _simulations(tmp_path, toml, capsys) == _planned_runs(toml) > 0
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / "elsewhere")
+    assert _simulations(tmp_path, moved, capsys) == 0
+    copy = tmp_path / "copy"  # a colleague's copy, with the original left in place
+    shutil.copytree(moved.parent, copy)
+    assert _simulations(tmp_path, copy / "study.toml", capsys) == 0
+
+
+def test_a_store_keyed_by_the_programs_absolute_path_is_reused_then_moves(tmp_path, capsys, monkeypatch):
+    """A store made before the program was keyed relative to the study (its key held the absolute
+    path): run again where it is, nothing is simulated; then moved, nothing either (its runs were
+    copied under the new key on that first run)."""
+    from bondcal.study.store import Store
+
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:  # the engine as it was: settings_key as the only key
+        m.delattr(CommandEngine, "study_key", raising=False)
+        n = _simulations(tmp_path, toml, capsys)
+    assert n == _planned_runs(toml) > 0
+    _unfinish(toml)
+    assert _simulations(tmp_path, toml, capsys) == 0
+    with Store.open(toml.parent, readonly=True) as store:  # the old rows are kept as they were, beside their copies
+        old, new = store.all_runs().groupby("settings_hash")
+        assert len(old[1]) == len(new[1]) == n and store.counts() == {"ok": 2 * n}
+        for key in store.runs("screening")["run_key"]:  # each with its own curve, the old row's file
+            r = store.result(key)
+            assert r.force_top_N.max() == r.crushing_load_N
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / "elsewhere")
+    assert _simulations(tmp_path, moved, capsys) == 0
+
+
+def test_a_program_changed_for_another_path_is_simulated_again(tmp_path, capsys):
+    """The key names the program by its path in the study: dem.py changed for dem2.py (the same
+    bytes, which bondcal does not read) simulates again, as before."""
+    toml = _own_program_study(tmp_path)
+    n = _simulations(tmp_path, toml, capsys)
+    _unfinish(toml)
+    shutil.copy2(toml.parent / "dem.py", toml.parent / "dem2.py")
+    toml.write_text(toml.read_text().replace('"./dem.py"', '"./dem2.py"'))
+    assert _simulations(tmp_path, toml, capsys) == n > 0
+
+
+_NAME = st.text(st.sampled_from("abz09_.- "), min_size=1, max_size=8).filter(lambda s: s not in (".", ".."))
+
+
+@given(parts=st.lists(_NAME, min_size=1, max_size=3))
+@settings(max_examples=50, deadline=None)
+def test_only_paths_inside_the_study_folder_are_keyed_relative_to_it(tmp_path_factory, parts):
+    """A program (or an argument) inside the study folder is keyed by its path from there; one
+    outside it, a ``..`` that leaves it, a PATH name or a placeholder keep their text."""
+    root = tmp_path_factory.getbasetemp()
+    study = root / "study"
+    inside = str(study.joinpath(*parts))
+    outside = [str(root / "other" / Path(*parts)), str(study / ".." / Path(*parts)), "my-dem", "{result_json}",
+               str(study) + "-old/" + "/".join(parts)]
+    key = {"engine": "command", "command": [inside, *outside], "label": "v1"}
+    got = CommandEngine.study_key(key, study)
+    assert got["command"][0] == IN_STUDY + "/".join(parts)
+    assert got["command"][1:] == outside and got["label"] == "v1"
+    assert CommandEngine.study_key(key, root / "other")["command"][0] == inside
+
+
+def test_a_missing_curve_of_a_store_keyed_by_the_absolute_path_is_restored(tmp_path, capsys, monkeypatch):
+    """--resimulate-missing-curves finds a run's model by its settings hash: the runs of a store made
+    before the program was keyed relative to the study were 'stored with engine settings this study
+    no longer has', and kept no curve."""
+    from bondcal.study.store import Store
+
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:
+        m.delattr(CommandEngine, "study_key", raising=False)
+        _simulations(tmp_path, toml, capsys)
+    with Store.open(toml.parent, readonly=True) as store:
+        key = store.runs("screening")["run_key"][0]
+        stored = store.result(key)
+    (toml.parent / "curves" / f"{key}.npz").unlink()
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress", "--resimulate-missing-curves"]) == 0, \
+        capsys.readouterr().err
+    with Store.open(toml.parent, readonly=True) as store:
+        assert store.result(key).force_top_N.tolist() == stored.force_top_N.tolist()

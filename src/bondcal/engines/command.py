@@ -131,6 +131,23 @@ def resolve_program(exe: str) -> str:
     return str(path.resolve()) if os.sep in exe else exe
 
 
+#: How an argument that is a path inside the study folder starts in a study's settings key
+#: (:meth:`CommandEngine.study_key`); no program or PATH name starts so.
+IN_STUDY = "<study>/"
+
+
+def in_study(arg: str, folder: str | os.PathLike) -> str:
+    """``arg`` as :data:`IN_STUDY` + its path from ``folder`` when it is an absolute path inside
+    ``folder`` (links resolved, as :func:`resolve_program` does), else ``arg``."""
+    if not isinstance(arg, str) or not os.path.isabs(arg) or "{" in arg:
+        return arg
+    try:
+        rel = Path(arg).resolve().relative_to(Path(folder).resolve())
+    except (ValueError, OSError, RuntimeError):  # outside the folder; a link loop
+        return arg
+    return IN_STUDY + rel.as_posix()
+
+
 def check_env(env: Any) -> dict[str, str]:
     """The ``env`` option as a dict of strings, or a one-line EngineError naming the bad entry."""
     if env is None:
@@ -214,6 +231,17 @@ class CommandEngine(SubprocessEngine):
         if isinstance(cmd, list) and cmd and relative_path(cmd[0]) and os.sep in cmd[0] and "{" not in cmd[0]:
             out["command"] = [str(Path(folder, cmd[0]).absolute()), *cmd[1:]]
         return out
+
+    @classmethod
+    def study_key(cls, key: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """``key`` (a :meth:`settings_key`) with each argument that is a path inside ``folder`` (a
+        study's), the program first, written :data:`IN_STUDY` + its path from there: the key of a
+        study's runs must not change when the folder is moved or copied (the program's absolute
+        path in it made every stored run unmatched, all simulated again). A program outside the
+        folder, or a name found on PATH, keeps its key."""
+        if not isinstance(key.get("command"), list):
+            return dict(key)
+        return {**key, "command": [in_study(a, folder) for a in key["command"]]}
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """The command template, the label and ``env``: what decides the numbers besides the point."""

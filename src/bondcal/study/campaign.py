@@ -60,6 +60,7 @@ class Campaigns:
         self._engine = None
         self._executor = None
         self._settings: dict[str | None, tuple[str, dict]] = {}
+        self._legacy: dict[str | None, str | None] = {}
 
     @property
     def engine(self):
@@ -76,12 +77,24 @@ class Campaigns:
 
     def settings(self, series: str | None = None) -> tuple[str, dict[str, Any]]:
         """``(settings hash, settings)`` of the engine on the study's model, or on a test series'
-        model (the second half of run keys)."""
+        model (the second half of run keys). The engine class's ``study_key`` (when it has one)
+        writes the paths inside the study folder in them relative to it, so that a study keeps its
+        runs when its folder moves (:meth:`bondcal.engines.command.CommandEngine.study_key`)."""
         if series not in self._settings:
             model = self._config_of(series).model
             s = self.engine.settings_key(model)
-            self._settings[series] = (settings_hash(s, model), s)
+            study_key = getattr(type(self.engine), "study_key", None)
+            keyed = study_key(s, self.config.dir) if study_key else s
+            self._settings[series] = (settings_hash(keyed, model), keyed)
+            self._legacy[series] = settings_hash(s, model) if keyed != s else None
         return self._settings[series]
+
+    def legacy_hash(self, series: str | None = None) -> str | None:
+        """The settings hash the study's runs had before ``study_key`` (absolute paths of the study
+        folder where it is now), or None when it is the same: runs stored under it are the
+        same runs (:meth:`bondcal.study.store.Store.plan`, ``legacy_h``)."""
+        self.settings(series)
+        return self._legacy[series]
 
     def __call__(self, stage: str, points: list[dict[str, float]], series: str | None = None) -> "pd.DataFrame":
         """Plan ``points`` for ``stage``, simulate what is not stored, return the stage's runs.
@@ -95,7 +108,7 @@ class Campaigns:
         stage = stage if series is None else label(stage, series)
         points = [{k: float(v) for k, v in p.items()} for p in points]
         sh, settings = self.settings(series)
-        self.store.plan(stage, points, sh, settings)
+        self.store.plan(stage, points, sh, settings, legacy_h=self.legacy_hash(series))
         todo = self.store.pending(stage, retry_failed=self.retry_failed)
         if todo:
             if not getattr(self.engine, "simulates", True):

@@ -49,8 +49,11 @@ def restore_missing_curves(campaigns: "Campaigns") -> list[str]:
         raise StoreError(f"{store.dir / 'curves'}: {len(missing)} ok run(s) miss their curve file (first "
                          f"{missing[0][0]}); the {config.engine_name} engine does not simulate: import them again "
                          f"with their curves (`bondcal import-results --overwrite`).")
-    models = {campaigns.settings(None)[0]: config.model}
-    models.update({campaigns.settings(s.name)[0]: s.config.model for s in config.series})
+    models = {}
+    for series, model in [(None, config.model), *((s.name, s.config.model) for s in config.series)]:
+        models[campaigns.settings(series)[0]] = model
+        if campaigns.legacy_hash(series):  # runs stored before the study folder's paths were keyed relative
+            models[campaigns.legacy_hash(series)] = model
     restored, refused = [], []
     chunk = max(1, int(config["executor"]["chunk_size"] or 8))
     for sh, model in models.items():

@@ -407,11 +407,14 @@ class Store:
 
     # ------------------------------------------------------------------ planning
     def plan(self, stage: str, points: Sequence[dict[str, Any]], settings_h: str,
-             settings: dict[str, Any] | None = None) -> list[PlannedRun]:
+             settings: dict[str, Any] | None = None, *, legacy_h: str | None = None) -> list[PlannedRun]:
         """Register the design points of ``stage`` (design order), creating pending runs for new ones.
 
         Planning again replaces the stage's plan (the runs themselves stay stored, so a point
-        planned again is not simulated again).
+        planned again is not simulated again). ``legacy_h``: an older settings hash of the same
+        settings (a command engine's key before the study folder's paths were keyed relative to
+        it); a point stored finished under it and not under ``settings_h`` is copied to
+        ``settings_h`` (:meth:`_adopt`) instead of being simulated again.
 
         Returns
         -------
@@ -427,6 +430,8 @@ class Store:
             for i, point in enumerate(points, start=1):
                 point = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in point.items()}
                 key = run_key(point, settings_h)
+                if legacy_h:
+                    self._adopt(run_key(point, legacy_h), key, settings_h)
                 self._write("INSERT OR IGNORE INTO runs (run_key, point_hash, settings_hash, point, status, created) "
                             "VALUES (?, ?, ?, ?, 'pending', ?)", (key, point_hash(point), settings_h, _json(point), now))
                 rid = run_id(stage, i)
@@ -435,6 +440,17 @@ class Store:
         status = dict(self._conn.execute(
             "SELECT r.run_key, r.status FROM plan p JOIN runs r USING (run_key) WHERE p.stage=?", (stage,)).fetchall())
         return [PlannedRun(rid, stage, i, key, point, status[key]) for rid, i, key, point in rows]
+
+    def _adopt(self, old_key: str, key: str, settings_h: str) -> None:
+        """Copy the finished run ``old_key`` as run ``key`` (settings ``settings_h``) when ``key``
+        is not stored: its row, with ``source`` naming ``old_key``; the curve file is shared. The
+        old row stays as it is (a finished run is never rewritten)."""
+        cols = ("point_hash, point, status, message, crushing_displacement_m, crushing_load_N, diagnostics, engine, "
+                "engine_version, packing_hash, attempts, created, started, finished, wall_s, curve")
+        self._write(f"INSERT OR IGNORE INTO runs (run_key, settings_hash, source, {cols}) SELECT ?, ?, "
+                    f"CASE WHEN source = '' THEN ? ELSE source END, {cols} FROM runs "
+                    f"WHERE run_key=? AND status NOT IN ('pending', 'running')",
+                    (key, settings_h, f"run {old_key}", old_key))
 
     def planned(self, stage: str) -> list[PlannedRun]:
         """The stage's plan, in design order (empty when not planned)."""
