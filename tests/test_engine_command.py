@@ -572,3 +572,51 @@ def test_a_missing_curve_of_a_store_keyed_by_the_absolute_path_is_restored(tmp_p
         capsys.readouterr().err
     with Store.open(toml.parent, readonly=True) as store:
         assert store.result(key).force_top_N.tolist() == stored.force_top_N.tolist()
+
+
+def _packing_study(tmp_path):
+    """A command study whose [model] packing.file is a relative path to its own packing.csv; its
+    program (outside the study) reports how many spheres the packing it was given has."""
+    from bondcal.dem.packing import Packing, save_packing_csv
+
+    prog = tmp_path / "spheres_dem.py"
+    prog.write_text(POWER_LAW + "r = json.load(open(sys.argv[2]))\n"
+                    "r['diagnostics'] = {'spheres': len(open(sys.argv[3]).read().split()) - 1}\n"
+                    "json.dump(r, open(sys.argv[2], 'w'))\n")
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}", "{packing_csv}"])}')
+    toml.write_text(toml.read_text() + '\n[model]\n"packing.file" = "packing.csv"\n')
+    save_packing_csv(Packing([[0, 0, 0], [0, 0, 2e-3]], [1e-3, 1e-3]), toml.parent / "packing.csv")
+    return toml
+
+
+def test_a_relative_packing_file_is_the_study_folders_whatever_the_current_folder(tmp_path, capsys, monkeypatch):
+    """[model] "packing.file" = "packing.csv" was read from the folder bondcal started in: not found
+    there, or another packing.csv there calibrated another granule, silently."""
+    from bondcal.dem.packing import Packing, load_packing_csv, save_packing_csv
+    from bondcal.study.store import Store
+
+    toml = _packing_study(tmp_path)
+    decoy = tmp_path / "elsewhere"
+    decoy.mkdir()
+    save_packing_csv(Packing([[0, 0, 0], [0, 0, 2e-3], [0, 0, 4e-3]], [1e-3] * 3), decoy / "packing.csv")
+    monkeypatch.chdir(decoy)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    with Store.open(toml.parent, readonly=True) as store:
+        spheres = {store.result(k, curves=False).diagnostics["spheres"] for k in store.runs("screening")["run_key"]}
+    assert spheres == {load_packing_csv(toml.parent / "packing.csv").n}
+
+
+def test_a_moved_study_with_a_relative_packing_file_simulates_nothing_again(tmp_path, capsys, monkeypatch):
+    """The study's packing taken from its folder keeps the run keys of packing.file as written (and
+    of a store made before, run from the study folder): moved, nothing is simulated again."""
+    from bondcal.study.store import Store
+
+    toml = _packing_study(tmp_path)
+    monkeypatch.chdir(toml.parent)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / "moved")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(moved), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    with Store.open(moved.parent, readonly=True) as store:
+        assert len(store.all_runs()) == len(store.runs("screening")) > 0  # the same runs: none made again

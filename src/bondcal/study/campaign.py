@@ -81,12 +81,12 @@ class Campaigns:
         writes the paths inside the study folder in them relative to it, so that a study keeps its
         runs when its folder moves (:meth:`bondcal.engines.command.CommandEngine.study_key`)."""
         if series not in self._settings:
-            model = self._config_of(series).model
-            s = self.engine.settings_key(model)
+            config = self._config_of(series)
+            s = self.engine.settings_key(config.model)
             study_key = getattr(type(self.engine), "study_key", None)
             keyed = study_key(s, self.config.dir) if study_key else s
-            self._settings[series] = (settings_hash(keyed, model), keyed)
-            self._legacy[series] = settings_hash(s, model) if keyed != s else None
+            self._settings[series] = (settings_hash(keyed, config.keyed_model), keyed)
+            self._legacy[series] = settings_hash(s, config.keyed_model) if keyed != s else None
         return self._settings[series]
 
     def legacy_hash(self, series: str | None = None) -> str | None:

@@ -46,6 +46,7 @@ from ..doe.objective import normalise_weights
 from ..doe.registry import DESIGNS
 from ..engines import ENGINES, engine_class
 from ..engines.base import check_model_keys
+from ..engines.process import relative_path
 from ..surrogate.registry import SURROGATES
 from .series import NAME, NAME_RULE, clash_line, name_clash
 
@@ -243,7 +244,7 @@ class StudyConfig:
         (everything but ``[executor]``, which never changes a number).
         """
         if part == "model":
-            return dict(self.model)
+            return self.keyed_model
         if part == "factors":
             return {k: [lo, hi] for k, (lo, hi) in self.factors.items()}
         if part == "engine":
@@ -293,12 +294,20 @@ class StudyConfig:
         """
         flat = flatten(dict(overrides), where=owner)
         merged = {**self.model_overrides, **flat}
-        model = Model(merged, owner=owner)
+        model = Model(packing_in_folder(merged, self.dir), owner=owner)
         from ..dem.budget import check_granule_geometry
 
         check_granule_geometry(model, owner)
         check_model_keys(self.engine_name, engine_class(self.engine_name), model, self.factors, where=owner)
         return replace(self, model=model, model_overrides=merged)
+
+    @property
+    def keyed_model(self) -> dict[str, Any]:
+        """:attr:`model` with ``packing.file`` as written (:func:`packing_in_folder` made a relative
+        one the study folder's): what the stages' inputs and the run keys hash, which must not
+        change when a study moves."""
+        written = self.model_overrides.get("packing.file")
+        return {**self.model, "packing.file": written} if relative_path(written) else dict(self.model)
 
     def engine_run_options(self) -> dict[str, Any]:
         """The ``[engine]`` options the engine is made with: its relative paths (``work_root``, a
@@ -489,7 +498,7 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     if not isinstance(model_overrides, dict):
         raise ConfigError(f"{owner}: [model] must be a table of parameter keys. Got {model_overrides!r} instead.")
     model_overrides = flatten(model_overrides, where=f"{owner} [model]")
-    model = Model(model_overrides, owner=f"{owner} [model]")
+    model = Model(packing_in_folder(model_overrides, path.parent), owner=f"{owner} [model]")
     from ..dem.budget import check_granule_geometry  # here: the dem package is heavier to import
 
     check_granule_geometry(model, f"{owner} [model]")
@@ -751,6 +760,15 @@ def parse_executor(value: str, where: str = "--executor") -> str:
     if value in ("local", "dask") or _DASK_URL.match(value):
         return value
     raise ConfigError(f"{where} must be 'local', 'dask' or 'dask://HOST:PORT'. Got {value!r} instead.")
+
+
+def packing_in_folder(model: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """``model`` (parameter keys) with a relative ``packing.file`` taken from ``folder`` (the
+    study's), as ``[target] curves`` are: it was read from the folder bondcal was started in (not
+    found there, or another ``packing.csv`` there calibrated another granule, silently)."""
+    if relative_path(model.get("packing.file")):
+        return {**model, "packing.file": str((folder / model["packing.file"]).absolute())}
+    return model
 
 
 def load(path: str | Path) -> StudyConfig:
