@@ -620,3 +620,23 @@ def test_a_moved_study_with_a_relative_packing_file_simulates_nothing_again(tmp_
     assert main(["run", str(moved), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
     with Store.open(moved.parent, readonly=True) as store:
         assert len(store.all_runs()) == len(store.runs("screening")) > 0  # the same runs: none made again
+
+
+def test_a_study_moved_while_its_programs_run_is_one_line_and_not_made_again(tmp_path, capsys):
+    """The study folder moved (mv) while the command engine ran, with work_root = "runs": the next
+    run's folder was made with its parents, so the study folder was made again at its old place
+    (runs/, then log.jsonl) and the store read as 'deleted or replaced ... the runs stored since are
+    lost'. Now nothing is made there and the line says where the runs are."""
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps(["./dem.py", "{params_json}", "{result_json}"])}\n'
+                            'work_root = "runs"')
+    d, moved = toml.parent, tmp_path / "moved"
+    prog = d / "dem.py"  # the first run moves the study folder, as another process would
+    prog.write_text(f"#!{sys.executable}\nimport os, sys\nif os.path.isdir({str(d)!r}): os.rename({str(d)!r}, "
+                    f"{str(moved)!r})\n" + POWER_LAW)
+    prog.chmod(0o755)
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "moved or deleted" in err[0] and "lost" not in err[0], err
+    assert not d.exists()
+    assert (moved / "store.sqlite").is_file()

@@ -283,6 +283,7 @@ class SubprocessEngine:
             raise ConfigError(f"The 'work_root' option of {owner} must be a folder path. Got {work_root!r} instead.")
         # absolute: the run's paths reach a program whose current directory is the run's folder
         self.work_root = Path(work_root).absolute() if work_root else None
+        self._root_made = False  # whether work_root was made (or found) by a run: then never its folders again
         self.parallel = int(parallel)
 
     @classmethod
@@ -340,15 +341,22 @@ class SubprocessEngine:
             return str(exc)
 
     def _workdir(self, point: dict[str, Any]) -> Path:
-        """A fresh run folder under ``work_root`` (made again if it was removed meanwhile), or an
+        """A fresh run folder under ``work_root`` (made again if it was removed meanwhile, but not the
+        folders it was in: a study folder moved during the run was made again at its old place), or an
         EngineError naming it: a read-only, full or impossible place concerns every run (it was an
         OSError line that named a path but not the option)."""
         prefix = f"{self.workdir_prefix}{point_hash(point)}-" if self.workdir_with_key else self.workdir_prefix
+        made = self._root_made
         try:
-            if self.work_root:
-                self.work_root.mkdir(parents=True, exist_ok=True)
+            if self.work_root:  # its folders only the first time: a study moved meanwhile is not made again
+                self.work_root.mkdir(parents=not made, exist_ok=True)
+                self._root_made = True
             return Path(tempfile.mkdtemp(prefix=prefix, dir=self.work_root))
         except OSError as exc:
+            if made and isinstance(exc, FileNotFoundError):
+                raise EngineError(f"{self.owner[0].upper()}{self.owner[1:]}'s work_root {str(self.work_root)!r} is "
+                                  f"gone with the folder it was in ({str(self.work_root.parent)!r}, moved or deleted "
+                                  f"while the runs were going on); nothing is made at its old place.") from None
             where = f"its work_root {str(self.work_root)!r}" if self.work_root else \
                 f"the temporary folder {tempfile.gettempdir()!r} (TMPDIR)"
             raise EngineError(f"{self.owner[0].upper()}{self.owner[1:]} cannot make a run folder in {where} "
