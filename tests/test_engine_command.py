@@ -640,3 +640,16 @@ def test_a_study_moved_while_its_programs_run_is_one_line_and_not_made_again(tmp
     assert len(err) == 1 and "moved or deleted" in err[0] and "lost" not in err[0], err
     assert not d.exists()
     assert (moved / "store.sqlite").is_file()
+
+
+def test_an_env_value_inside_the_study_folder_is_keyed_relative_to_it(tmp_path):
+    """env = {DEM_DATA = "/home/me/study/data"}, edited to the new place after a move, keeps the runs'
+    key as the program's path does; a value elsewhere, or not a path, is keyed as written."""
+    study = tmp_path / "study"
+    key = {"engine": "command", "command": ["dem", "{result_json}"], "label": "",
+           "env": {"DATA": str(study / "data"), "OTHER": str(tmp_path / "data"), "N": "1"}}
+    moved = {**key, "env": {**key["env"], "DATA": str(tmp_path / "moved" / "data")}}
+    assert CommandEngine.study_key(key, study) == CommandEngine.study_key(moved, tmp_path / "moved")
+    assert CommandEngine.study_key(key, study)["env"]["OTHER"] == key["env"]["OTHER"]
+    assert CommandEngine.study_key(key, study)["env"]["N"] == "1"
+    assert CommandEngine.study_key(key, study)["env"]["DATA"] != key["env"]["DATA"]

@@ -235,13 +235,16 @@ class CommandEngine(SubprocessEngine):
     @classmethod
     def study_key(cls, key: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
         """``key`` (a :meth:`settings_key`) with each argument that is a path inside ``folder`` (a
-        study's), the program first, written :data:`IN_STUDY` + its path from there: the key of a
-        study's runs must not change when the folder is moved or copied (the program's absolute
-        path in it made every stored run unmatched, all simulated again). A program outside the
-        folder, or a name found on PATH, keeps its key."""
-        if not isinstance(key.get("command"), list):
-            return dict(key)
-        return {**key, "command": [in_study(a, folder) for a in key["command"]]}
+        study's), the program first, and each such ``env`` value, written :data:`IN_STUDY` + its path
+        from there: the key of a study's runs must not change when the folder is moved or copied
+        (the program's absolute path in it made every stored run unmatched, all simulated again). A
+        program outside the folder, or a name found on PATH, keeps its key."""
+        out = dict(key)
+        if isinstance(key.get("command"), list):
+            out["command"] = [in_study(a, folder) for a in key["command"]]
+        if isinstance(key.get("env"), Mapping):
+            out["env"] = {k: in_study(v, folder) for k, v in key["env"].items()}
+        return out
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """The command template, the label and ``env``: what decides the numbers besides the point."""
