@@ -512,8 +512,9 @@ def test_a_store_keyed_by_the_programs_absolute_path_is_reused_then_moves(tmp_pa
     _unfinish(toml)
     assert _simulations(tmp_path, toml, capsys) == 0
     with Store.open(toml.parent, readonly=True) as store:  # the old rows are kept as they were, beside their copies
-        old, new = store.all_runs().groupby("settings_hash")
-        assert len(old[1]) == len(new[1]) == n and store.counts() == {"ok": 2 * n}
+        simulated, planned = store.all_runs(), store.runs("screening")
+        assert len(simulated) == n and store.counts() == {"ok": n}  # a copy is no simulation (sensitivity, runs.csv)
+        assert set(simulated["run_key"]).isdisjoint(planned["run_key"])  # the plan names the copies
         for key in store.runs("screening")["run_key"]:  # each with its own curve, the old row's file
             r = store.result(key)
             assert r.force_top_N.max() == r.crushing_load_N

@@ -73,6 +73,11 @@ CURVES_DIR = "curves"
 MANAGED = (STORE_FILE, f"{STORE_FILE}-wal", f"{STORE_FILE}-shm", f"{STORE_FILE}-journal", LOCK_FILE, CURVES_DIR,
            "stages", "report", "export", "external", "advice", "log.jsonl")
 STATES = ("pending", "running") + RUN_STATUSES
+#: ``source`` of a run copied from the run whose key follows (:meth:`Store._adopt`).
+COPIED = "copy of run "
+#: SQL: a row of ``runs`` that is not such a copy (whose ``source`` names a stored run).
+_NOT_COPY = (f"NOT (source LIKE '{COPIED}%' AND substr(source, {len(COPIED) + 1}) IN "
+             f"(SELECT c.run_key FROM runs c))")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -443,14 +448,15 @@ class Store:
 
     def _adopt(self, old_key: str, key: str, settings_h: str) -> None:
         """Copy the finished run ``old_key`` as run ``key`` (settings ``settings_h``) when ``key``
-        is not stored: its row, with ``source`` naming ``old_key``; the curve file is shared. The
-        old row stays as it is (a finished run is never rewritten)."""
+        is not stored: its row, with ``source`` :data:`COPIED` + ``old_key``; the curve file is
+        shared. The old row stays as it is (a finished run is never rewritten); the copy is no
+        simulation of its own: :meth:`all_runs` and :meth:`counts` leave it out."""
         cols = ("point_hash, point, status, message, crushing_displacement_m, crushing_load_N, diagnostics, engine, "
                 "engine_version, packing_hash, attempts, created, started, finished, wall_s, curve")
         self._write(f"INSERT OR IGNORE INTO runs (run_key, settings_hash, source, {cols}) SELECT ?, ?, "
                     f"CASE WHEN source = '' THEN ? ELSE source END, {cols} FROM runs "
                     f"WHERE run_key=? AND status NOT IN ('pending', 'running')",
-                    (key, settings_h, f"run {old_key}", old_key))
+                    (key, settings_h, COPIED + old_key, old_key))
 
     def planned(self, stage: str) -> list[PlannedRun]:
         """The stage's plan, in design order (empty when not planned)."""
@@ -716,12 +722,12 @@ class Store:
         return pd.read_sql_query(
             "SELECT run_key, point_hash, settings_hash, status, message, crushing_displacement_m, crushing_load_N, "
             "engine, engine_version, packing_hash, attempts, created, started, finished, wall_s, source, point, "
-            "diagnostics FROM runs ORDER BY rowid", self._conn)
+            f"diagnostics FROM runs WHERE {_NOT_COPY} ORDER BY rowid", self._conn)
 
     def counts(self, stage: str | None = None) -> dict[str, int]:
         """Number of runs per state (all runs, or the runs planned by ``stage``)."""
         if stage is None:
-            rows = self._conn.execute("SELECT status, count(*) FROM runs GROUP BY status").fetchall()
+            rows = self._conn.execute(f"SELECT status, count(*) FROM runs WHERE {_NOT_COPY} GROUP BY status").fetchall()
         else:
             rows = self._conn.execute("SELECT r.status, count(*) FROM plan p JOIN runs r USING (run_key) "
                                       "WHERE p.stage=? GROUP BY r.status", (stage,)).fetchall()
