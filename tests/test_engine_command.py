@@ -654,3 +654,36 @@ def test_an_env_value_inside_the_study_folder_is_keyed_relative_to_it(tmp_path):
     assert CommandEngine.study_key(key, study)["env"]["OTHER"] == key["env"]["OTHER"]
     assert CommandEngine.study_key(key, study)["env"]["N"] == "1"
     assert CommandEngine.study_key(key, study)["env"]["DATA"] != key["env"]["DATA"]
+
+
+def test_a_missing_curve_shared_by_an_old_run_and_its_copy_is_restored_after_a_move(tmp_path, capsys, monkeypatch):
+    """An old store run once by this bondcal (its runs copied under the relative key), then moved:
+    the old row's settings hash is no longer the study's, but its copy's is, and they share the
+    curve file: restored through the copy, the old row was still refused (exit 2)."""
+    from bondcal.study.store import Store
+
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:
+        m.delattr(CommandEngine, "study_key", raising=False)
+        _simulations(tmp_path, toml, capsys)
+    _unfinish(toml)
+    _simulations(tmp_path, toml, capsys)  # the copies
+    moved = _move(toml, tmp_path / "moved")
+    with Store.open(moved.parent, readonly=True) as store:
+        key = store.runs("screening")["run_key"][0]
+        stored = store.result(key)
+    (moved.parent / stored_curve(moved.parent, key)).unlink()
+    capsys.readouterr()
+    assert main(["run", str(moved), "--until", "screening", "--no-progress", "--resimulate-missing-curves"]) == 0, \
+        capsys.readouterr().err
+    with Store.open(moved.parent, readonly=True) as store:
+        assert store.result(key).force_top_N.tolist() == stored.force_top_N.tolist()
+        assert store.missing_curves() == []
+
+
+def stored_curve(study, key) -> str:
+    """The curve file a run's row names (a copy names its old row's)."""
+    import sqlite3
+
+    with sqlite3.connect(f"file:{study / 'store.sqlite'}?mode=ro", uri=True) as conn:
+        return conn.execute("SELECT curve FROM runs WHERE run_key=?", (key,)).fetchone()[0]

@@ -68,8 +68,10 @@ def restore_missing_curves(campaigns: "Campaigns") -> list[str]:
                 else:
                     refused.append(f"run {key}: simulated again it gives {_point_text(new)} against the stored "
                                    f"{_point_text(old)}")
-    refused += [f"run {key}: stored with engine settings this study no longer has" for key, h, _ in missing
-                if h not in models]
+    unknown = [key for key, h, _ in missing if h not in models]
+    gone = {key for key, _, _ in store.missing_curves()} if unknown and restored else set(unknown)
+    refused += [f"run {key}: stored with engine settings this study no longer has" for key in unknown
+                if key in gone]  # not a row whose curve file a copy of it shares, restored above
     campaigns.events.write("curves-restored", n=len(restored), refused=len(refused))
     if refused:
         raise StoreError(f"{store.dir / 'curves'}: {len(restored)} of {len(missing)} missing curve(s) restored; "
