@@ -687,3 +687,22 @@ def stored_curve(study, key) -> str:
 
     with sqlite3.connect(f"file:{study / 'store.sqlite'}?mode=ro", uri=True) as conn:
         return conn.execute("SELECT curve FROM runs WHERE run_key=?", (key,)).fetchone()[0]
+
+
+@pytest.mark.parametrize("name", ["run{1}", "a}b", "x{{y"])
+def test_a_study_folder_with_braces_in_its_name_runs_its_own_program_and_moves(tmp_path, capsys, name):
+    """A study folder named run{1}: its program's absolute path read as the unknown placeholder
+    '{1}' (or a malformed one), and the study stopped before its first run."""
+    from bondcal.study.store import Store
+
+    toml = _study(tmp_path / name, 'name = "command"\ncommand = ["./dem.py", "{params_json}", "{result_json}"]')
+    prog = toml.parent / "dem.py"
+    prog.write_text(f"#!{sys.executable}\n" + POWER_LAW)
+    prog.chmod(0o755)
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / f"moved-{name}")
+    assert main(["run", str(moved), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    with Store.open(moved.parent, readonly=True) as store:
+        assert store.counts("screening") == {"ok": 12} and len(store.all_runs()) == 12  # none made again

@@ -136,16 +136,38 @@ def resolve_program(exe: str) -> str:
 IN_STUDY = "<study>/"
 
 
-def in_study(arg: str, folder: str | os.PathLike) -> str:
-    """``arg`` as :data:`IN_STUDY` + its path from ``folder`` when it is an absolute path inside
-    ``folder`` (links resolved, as :func:`resolve_program` does), else ``arg``."""
-    if not isinstance(arg, str) or not os.path.isabs(arg) or "{" in arg:
-        return arg
+def in_study(path: Any, folder: str | os.PathLike) -> str | None:
+    """:data:`IN_STUDY` + the path from ``folder`` of ``path`` when it is an absolute path inside
+    ``folder`` (links resolved, as :func:`resolve_program` does), else None."""
+    if not isinstance(path, str) or not os.path.isabs(path):
+        return None
     try:
-        rel = Path(arg).resolve().relative_to(Path(folder).resolve())
+        rel = Path(path).resolve().relative_to(Path(folder).resolve())
     except (ValueError, OSError, RuntimeError):  # outside the folder; a link loop
-        return arg
+        return None
     return IN_STUDY + rel.as_posix()
+
+
+def literal(arg: Any) -> str | None:
+    """The text of a command argument that holds no placeholder (``{{`` read as ``{``), else None."""
+    try:
+        parts = list(string.Formatter().parse(arg)) if isinstance(arg, str) else None
+    except ValueError:  # malformed: parse_template says so
+        return None
+    return None if parts is None or any(f is not None for _, f, _, _ in parts) else "".join(t for t, *_ in parts)
+
+
+def keyed_arg(arg: str, folder: str | os.PathLike) -> str:
+    """A command argument as a study's settings key writes it: :func:`in_study` when it stands
+    for a path inside ``folder``, else as it is."""
+    rel = in_study(literal(arg), folder)
+    return escaped(rel) if rel else arg
+
+
+def escaped(text: str) -> str:
+    """``text`` as a command argument that stands for itself: a study folder named ``run{1}`` made
+    the program's path an unknown placeholder ``{1}``."""
+    return text.replace("{", "{{").replace("}", "}}")
 
 
 def check_env(env: Any) -> dict[str, str]:
@@ -218,8 +240,9 @@ class CommandEngine(SubprocessEngine):
         if self.work_root is not None and self.work_root.exists() and not self.work_root.is_dir():
             raise EngineError(f"The command engine's work_root {str(self.work_root)!r} is not a folder.")
         self.uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
-        if "{" not in self.command[0]:
-            self.command[0] = resolve_program(self.command[0])
+        program = literal(self.command[0])
+        if program is not None:  # its absolute path, as an argument that stands for itself
+            self.command[0] = escaped(resolve_program(program))
 
     @classmethod
     def in_folder(cls, options: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
@@ -228,8 +251,9 @@ class CommandEngine(SubprocessEngine):
         for in the folder bondcal started in, where another ``dem.sh`` may be."""
         out = super().in_folder(options, folder)
         cmd = out.get("command")
-        if isinstance(cmd, list) and cmd and relative_path(cmd[0]) and os.sep in cmd[0] and "{" not in cmd[0]:
-            out["command"] = [str(Path(folder, cmd[0]).absolute()), *cmd[1:]]
+        program = literal(cmd[0]) if isinstance(cmd, list) and cmd else None
+        if relative_path(program) and os.sep in program:
+            out["command"] = [escaped(str(Path(folder, program).absolute())), *cmd[1:]]
         return out
 
     @classmethod
@@ -241,9 +265,9 @@ class CommandEngine(SubprocessEngine):
         program outside the folder, or a name found on PATH, keeps its key."""
         out = dict(key)
         if isinstance(key.get("command"), list):
-            out["command"] = [in_study(a, folder) for a in key["command"]]
+            out["command"] = [keyed_arg(a, folder) for a in key["command"]]
         if isinstance(key.get("env"), Mapping):
-            out["env"] = {k: in_study(v, folder) for k, v in key["env"].items()}
+            out["env"] = {k: in_study(v, folder) or v for k, v in key["env"].items()}
         return out
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
