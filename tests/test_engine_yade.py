@@ -251,3 +251,43 @@ def test_a_binary_that_prints_instead_of_its_version_is_not_held_in_memory(tmp_p
         tracemalloc.stop()
     assert version == "2023.02a"
     assert peak < 50e6  # was over 600 MB (the bytes and their text)
+
+
+def _relative_fake(folder):
+    """``folder``/tools/yade: answers --version, says it ran on stderr and exits 1."""
+    (folder / "tools").mkdir(parents=True)
+    fake = folder / "tools" / "yade"
+    fake.write_text('#!/bin/sh\n[ "$1" = --version ] && echo "Yade version: fake 0" && exit 0\n'
+                    'echo "the fake ran" >&2\nexit 1\n')
+    fake.chmod(0o755)
+    return fake
+
+
+def test_a_relative_binary_runs_from_the_runs_own_folders(tmp_path, monkeypatch):
+    """binary = "./tools/yade" was found at start-up and then run, relative, from each run's own
+    folder: a FileNotFoundError traceback out of subprocess."""
+    _relative_fake(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    m = _model(tmp_path, [[0, 0, 0]], [1e-3])
+    r, = get_engine("yade", binary="./tools/yade", timeout_s=30.0).evaluate(m, [{}])
+    assert r.status == "failed" and "the fake ran" in r.message
+
+
+def test_a_relative_binary_in_a_study_is_the_study_folders(tmp_path, monkeypatch, capsys):
+    """In a study, binary = "tools/yade" was looked for in the folder bondcal started in ('does not
+    exist'); it is the study folder's, as the command engine's program is."""
+    from bondcal.cli import main
+
+    d = tmp_path / "study"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    toml = d / "study.toml"
+    text = toml.read_text().replace('name = "builtin"', 'name = "yade"\nbinary = "tools/yade"\ntimeout_s = 30')
+    toml.write_text(re.sub(r"(?ms)^\[model\]\n.*?(?=^\[)", "", text))
+    _relative_fake(d)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 2  # its runs failed: no ANOVA
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "the fake ran" in err, err

@@ -68,7 +68,7 @@ from ..core.model import Model
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult, implausible_crushing, point_hash
 from .base import all_keys_but
-from .process import SubprocessEngine, relative_path, run_program, stderr_tail
+from .process import SubprocessEngine, program_in_folder, run_program, stderr_tail
 
 PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
 PARAMS_SCHEMA = "bondcal-params/1"
@@ -252,8 +252,8 @@ class CommandEngine(SubprocessEngine):
         out = super().in_folder(options, folder)
         cmd = out.get("command")
         program = literal(cmd[0]) if isinstance(cmd, list) and cmd else None
-        if relative_path(program) and os.sep in program:
-            out["command"] = [escaped(str(Path(folder, program).absolute())), *cmd[1:]]
+        if program_in_folder(program, folder) != program:
+            out["command"] = [escaped(program_in_folder(program, folder)), *cmd[1:]]
         return out
 
     @classmethod

@@ -168,6 +168,14 @@ def relative_path(value: Any) -> bool:
     return isinstance(value, str) and bool(value) and not Path(value).is_absolute()
 
 
+def program_in_folder(program: Any, folder: str | os.PathLike) -> Any:
+    """A program given by a relative path (``./dem.sh``, ``tools/yade``) taken from ``folder`` (a
+    study's), absolute; a name without a folder (looked for on PATH) or anything else as it is."""
+    if relative_path(program) and os.sep in program:
+        return str(Path(folder, program).absolute())
+    return program
+
+
 def check_flag(value: Any, name: str, owner: str) -> bool:
     """A true/false option, or a one-line ConfigError: ``bool("false")`` is True, so a quoted
     ``bonded = "false"`` ran bonded granules."""

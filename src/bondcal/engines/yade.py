@@ -84,7 +84,7 @@ from ..core.model import Model
 from ..core.results import RunResult, implausible_crushing
 from ..limits import read_input
 from .base import all_keys_but
-from .process import SubprocessEngine, check_flag, run_program, stderr_tail
+from .process import SubprocessEngine, check_flag, program_in_folder, run_program, stderr_tail
 
 INSTALL_HINT = "install it with 'apt-get install -y yade python3-yade' (Debian/Ubuntu), or choose another engine"
 PLATEN_RADIUS_M = 1.0
@@ -107,7 +107,8 @@ def find_yade(binary: str = "yade") -> str:
                           f"or {INSTALL_HINT}.")
     if path is None:
         raise EngineError(f"Yade is not installed (no '{binary}' on PATH); {INSTALL_HINT}.")
-    return path
+    # absolute: runs happen in their own folder (a relative './yade' was 'No such file or directory' there)
+    return str(Path(path).absolute()) if os.sep in binary else path
 
 
 def yade_version(binary: str) -> str:
@@ -260,6 +261,16 @@ class YadeEngine(SubprocessEngine):
         self.workers = parallel
         self.bonded = check_flag(bonded, "bonded", "the Yade engine")
         self._script = script_text()
+
+    @classmethod
+    def in_folder(cls, options: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """``options`` with a relative ``work_root`` and a ``binary`` given by a relative path
+        (``tools/yade``) taken from ``folder`` (a study's): it was looked for in the folder bondcal
+        started in ('does not exist')."""
+        out = super().in_folder(options, folder)
+        if "binary" in out:
+            out["binary"] = program_in_folder(out["binary"], folder)
+        return out
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """Yade's version, the script's hash, the packing's hash and the bond switch."""
