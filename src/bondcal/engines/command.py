@@ -252,8 +252,9 @@ class CommandEngine(SubprocessEngine):
         out = super().in_folder(options, folder)
         cmd = out.get("command")
         program = literal(cmd[0]) if isinstance(cmd, list) and cmd else None
-        if program_in_folder(program, folder) != program:
-            out["command"] = [escaped(program_in_folder(program, folder)), *cmd[1:]]
+        absolute = program_in_folder(program, folder)
+        if absolute != program:
+            out["command"] = [escaped(absolute), *cmd[1:]]
         return out
 
     @classmethod

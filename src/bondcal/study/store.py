@@ -453,9 +453,8 @@ class Store:
         simulation of its own: :meth:`all_runs` and :meth:`counts` leave it out."""
         cols = ("point_hash, point, status, message, crushing_displacement_m, crushing_load_N, diagnostics, engine, "
                 "engine_version, packing_hash, attempts, created, started, finished, wall_s, curve")
-        self._write(f"INSERT OR IGNORE INTO runs (run_key, settings_hash, source, {cols}) SELECT ?, ?, "
-                    f"CASE WHEN source = '' THEN ? ELSE source END, {cols} FROM runs "
-                    f"WHERE run_key=? AND status NOT IN ('pending', 'running')",
+        self._write(f"INSERT OR IGNORE INTO runs (run_key, settings_hash, source, {cols}) SELECT ?, ?, ?, {cols} "
+                    f"FROM runs WHERE run_key=? AND status NOT IN ('pending', 'running')",
                     (key, settings_h, COPIED + old_key, old_key))
 
     def planned(self, stage: str) -> list[PlannedRun]:
