@@ -320,6 +320,28 @@ def test_curves_pattern_with_a_wildcard_folder_finds_the_files(tmp_path, layout)
     assert targets["source"] == "curves" and targets["n_curves"] == len(src) == 4
 
 
+@pytest.mark.parametrize("folder", ["batch[2]", "a*b", "what?"])
+def test_curves_of_a_study_in_a_folder_named_like_a_pattern_are_found(tmp_path, folder):
+    """A study moved into 'batch[2]/': its [target] curves pattern was globbed with the study
+    folder's path in it, '[2]' read as a set of characters, and 'matches no file'."""
+    import shutil
+    from pathlib import Path
+
+    import bondcal
+
+    src = sorted((Path(bondcal.__file__).parent / "data/coated-fertilizer/tests").glob("*.csv"))[:3]
+    d = tmp_path / folder / "study"
+    p = write_study(d)
+    (d / "tests").mkdir()
+    for f in src:
+        shutil.copy(f, d / "tests" / f.name)
+    p.write_text(p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668",
+                                       'curves = ["tests/*.csv"]'))
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 0
+    targets = json.loads((d / "stages/targets/targets.json").read_text())
+    assert targets["n_curves"] == len(src)
+
+
 def test_a_curves_entry_that_is_a_device_says_so(tmp_path, capsys):
     p = write_study(tmp_path)
     p.write_text(p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668",

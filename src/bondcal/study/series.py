@@ -268,7 +268,7 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
         if not path_is(base, "exists") and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
-            found = glob_matches(base)
+            found = glob_matches(p, root=cfg.dir)
             if not found:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
             out.extend(found)

@@ -96,13 +96,20 @@ def folder_curve_files(folder: Path) -> list[Path]:
                    if q.is_file() and q.suffix.lower() in CURVE_SUFFIXES and not hidden(q)), key=natural_key)
 
 
-def glob_matches(pattern: Path) -> list[Path]:
+def glob_matches(pattern: Path, root: Path | None = None) -> list[Path]:
     """What the glob ``pattern`` matches (wildcards in any part, ``**`` too), in natural order,
     without :func:`hidden` files unless the pattern's name asks for them (``.*.csv``); a folder it
-    matches gives its curve files (:func:`folder_curve_files`)."""
+    matches gives its curve files (:func:`folder_curve_files`). ``root``: the folder a relative
+    ``pattern`` is taken from, whose own name is not a pattern (a study in ``batch[2]/`` matched
+    no file: ``[2]`` read as a set of characters)."""
     pattern = Path(pattern)
-    rel = str(pattern.relative_to(pattern.anchor)) if pattern.anchor else str(pattern)
-    matches = sorted(Path(pattern.anchor or ".").glob(rel), key=natural_key)
+    if root is not None and not pattern.is_absolute():
+        anchor, rel = Path(root), str(pattern)
+    elif pattern.anchor:
+        anchor, rel = Path(pattern.anchor), str(pattern.relative_to(pattern.anchor))
+    else:
+        anchor, rel = Path("."), str(pattern)
+    matches = sorted(anchor.glob(rel), key=natural_key)
     keep_hidden = pattern.name.startswith((".", "~$"))
     return [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])
             if keep_hidden or not hidden(f)]
