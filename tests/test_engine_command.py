@@ -506,7 +506,7 @@ def test_a_store_keyed_by_the_programs_absolute_path_is_reused_then_moves(tmp_pa
 
     toml = _own_program_study(tmp_path)
     with monkeypatch.context() as m:  # the engine as it was: settings_key as the only key
-        m.delattr(CommandEngine, "study_key", raising=False)
+        _old_bondcal(m)
         n = _simulations(tmp_path, toml, capsys)
     assert n == _planned_runs(toml) > 0
     _unfinish(toml)
@@ -562,7 +562,7 @@ def test_a_missing_curve_of_a_store_keyed_by_the_absolute_path_is_restored(tmp_p
 
     toml = _own_program_study(tmp_path)
     with monkeypatch.context() as m:
-        m.delattr(CommandEngine, "study_key", raising=False)
+        _old_bondcal(m)
         _simulations(tmp_path, toml, capsys)
     with Store.open(toml.parent, readonly=True) as store:
         key = store.runs("screening")["run_key"][0]
@@ -664,7 +664,7 @@ def test_a_missing_curve_shared_by_an_old_run_and_its_copy_is_restored_after_a_m
 
     toml = _own_program_study(tmp_path)
     with monkeypatch.context() as m:
-        m.delattr(CommandEngine, "study_key", raising=False)
+        _old_bondcal(m)
         _simulations(tmp_path, toml, capsys)
     _unfinish(toml)
     _simulations(tmp_path, toml, capsys)  # the copies
@@ -706,3 +706,32 @@ def test_a_study_folder_with_braces_in_its_name_runs_its_own_program_and_moves(t
     assert main(["run", str(moved), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
     with Store.open(moved.parent, readonly=True) as store:
         assert store.counts("screening") == {"ok": 12} and len(store.all_runs()) == 12  # none made again
+
+
+def _old_bondcal(monkeypatch):
+    """This bondcal as it was before the study folder's paths were keyed relative to it: the
+    program's absolute path in the key, and no store meta 'first_folder'."""
+    from bondcal.study.store import Store
+
+    monkeypatch.delattr(CommandEngine, "study_key", raising=False)
+    monkeypatch.delattr(CommandEngine, "rooted_key", raising=False)
+    monkeypatch.setattr(Store, "_remember_folder", lambda self: None, raising=False)
+
+
+def test_a_finished_old_store_run_once_then_moved_simulates_nothing_again(tmp_path, capsys, monkeypatch):
+    """A study finished by the older bondcal, run once by this one where it is (every stage done:
+    nothing is planned, so nothing was copied), then moved: a stage computed again (a changed
+    setting, --from) simulated every run again. The store remembers the folder it was first
+    opened in, and the runs keyed there are found after the move."""
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:
+        _old_bondcal(m)
+        n = _simulations(tmp_path, toml, capsys)
+    assert n == _planned_runs(toml) > 0
+    assert _simulations(tmp_path, toml, capsys) == 0  # every stage done: nothing planned
+    moved = _move(toml, tmp_path / "moved")
+    _unfinish(moved)
+    assert _simulations(tmp_path, moved, capsys) == 0
+    again = _move(moved, tmp_path / "again")  # and once more, from the copies made at the second place
+    _unfinish(again)
+    assert _simulations(tmp_path, again, capsys) == 0

@@ -271,6 +271,20 @@ class CommandEngine(SubprocessEngine):
             out["env"] = {k: in_study(v, folder) or v for k, v in key["env"].items()}
         return out
 
+    @classmethod
+    def rooted_key(cls, key: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """The inverse of :meth:`study_key`: ``key`` with each :data:`IN_STUDY` path written as the
+        absolute path under ``folder``, the key a study's runs had there before study_key."""
+        def root(v: Any) -> Any:
+            return str(Path(folder, v[len(IN_STUDY):])) if isinstance(v, str) and v.startswith(IN_STUDY) else v
+
+        out = dict(key)
+        if isinstance(key.get("command"), list):
+            out["command"] = [root(a) for a in key["command"]]
+        if isinstance(key.get("env"), Mapping):
+            out["env"] = {k: root(v) for k, v in key["env"].items()}
+        return out
+
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:
         """The command template, the label and ``env``: what decides the numbers besides the point."""
         key = {"engine": self.name, "command": list(self.command), "label": self.label}

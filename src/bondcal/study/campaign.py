@@ -60,7 +60,7 @@ class Campaigns:
         self._engine = None
         self._executor = None
         self._settings: dict[str | None, tuple[str, dict]] = {}
-        self._legacy: dict[str | None, str | None] = {}
+        self._legacy: dict[str | None, tuple[str, ...]] = {}
 
     @property
     def engine(self):
@@ -83,16 +83,21 @@ class Campaigns:
         if series not in self._settings:
             config = self._config_of(series)
             s = self.engine.settings_key(config.model)
-            study_key = getattr(type(self.engine), "study_key", None)
-            keyed = study_key(s, self.config.dir) if study_key else s
-            self._settings[series] = (settings_hash(keyed, config.keyed_model), keyed)
-            self._legacy[series] = settings_hash(s, config.keyed_model) if keyed != s else None
+            cls = type(self.engine)
+            keyed = cls.study_key(s, self.config.dir) if hasattr(cls, "study_key") else s
+            sh = settings_hash(keyed, config.keyed_model)
+            self._settings[series] = (sh, keyed)
+            old = [s] + ([cls.rooted_key(keyed, self.store.first_folder)]
+                         if hasattr(cls, "rooted_key") and self.store.first_folder else [])
+            self._legacy[series] = tuple(dict.fromkeys(h for h in (settings_hash(k, config.keyed_model) for k in old)
+                                                       if h != sh))
         return self._settings[series]
 
-    def legacy_hash(self, series: str | None = None) -> str | None:
-        """The settings hash the study's runs had before ``study_key`` (absolute paths of the study
-        folder where it is now), or None when it is the same: runs stored under it are the
-        same runs (:meth:`bondcal.study.store.Store.plan`, ``legacy_h``)."""
+    def legacy_hashes(self, series: str | None = None) -> tuple[str, ...]:
+        """The settings hashes the study's runs had before ``study_key``: with the absolute paths of
+        the study folder where it is now, and where the store was first opened by a bondcal that
+        remembers it (:attr:`bondcal.study.store.Store.first_folder`, the study moved since). Runs
+        stored under them are the same runs (:meth:`bondcal.study.store.Store.plan`, ``legacy_h``)."""
         self.settings(series)
         return self._legacy[series]
 
@@ -108,7 +113,7 @@ class Campaigns:
         stage = stage if series is None else label(stage, series)
         points = [{k: float(v) for k, v in p.items()} for p in points]
         sh, settings = self.settings(series)
-        self.store.plan(stage, points, sh, settings, legacy_h=self.legacy_hash(series))
+        self.store.plan(stage, points, sh, settings, legacy_h=self.legacy_hashes(series))
         todo = self.store.pending(stage, retry_failed=self.retry_failed)
         if todo:
             if not getattr(self.engine, "simulates", True):

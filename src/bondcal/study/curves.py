@@ -52,8 +52,8 @@ def restore_missing_curves(campaigns: "Campaigns") -> list[str]:
     models = {}
     for series, model in [(None, config.model), *((s.name, s.config.model) for s in config.series)]:
         models[campaigns.settings(series)[0]] = model
-        if campaigns.legacy_hash(series):  # runs stored before the study folder's paths were keyed relative
-            models[campaigns.legacy_hash(series)] = model
+        for old in campaigns.legacy_hashes(series):  # runs stored before the study folder's paths were keyed relative
+            models[old] = model
     restored, refused = [], []
     chunk = max(1, int(config["executor"]["chunk_size"] or 8))
     for sh, model in models.items():

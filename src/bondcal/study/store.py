@@ -197,6 +197,7 @@ class Store:
         self._lock_fd = lock_fd
         self.requeued = 0  # rows found 'running' from a dead process and queued again on open
         self.store_id: str | None = None  # random id written at creation (meta 'store_id')
+        self.first_folder: str | None = None  # where a writable bondcal first opened it (meta 'first_folder')
         self._file: tuple[int, int] | None = None  # (device, inode) of the file opened
         self._copy: Path | None = None  # a read-only folder's store and its -wal, copied (_copy_with_wal)
 
@@ -240,6 +241,7 @@ class Store:
             conn.execute("PRAGMA foreign_keys=ON")
             store = cls(study_dir, False, conn, lock_fd)
             store._init_schema()
+            store._remember_folder()
             store._remember_file()
             store._requeue_dead()
             return store
@@ -353,6 +355,14 @@ class Store:
         self.store_id = row[0] if row else None
         return self.store_id
 
+    def _remember_folder(self) -> None:
+        """Write the study folder (resolved) in meta ``first_folder`` if no bondcal has yet, and read
+        it: where the runs stored before the study folder's paths were keyed relative to it were
+        made, if the study has moved since (:meth:`bondcal.study.campaign.Campaigns.legacy_hashes`)."""
+        with self._tx():
+            self._write("INSERT OR IGNORE INTO meta VALUES ('first_folder', ?)", (str(self.dir.resolve()),))
+        self.first_folder = self._conn.execute("SELECT value FROM meta WHERE key='first_folder'").fetchone()[0]
+
     def _remember_file(self) -> None:
         st = os.stat(self.path)
         self._file = (st.st_dev, st.st_ino)
@@ -412,13 +422,13 @@ class Store:
 
     # ------------------------------------------------------------------ planning
     def plan(self, stage: str, points: Sequence[dict[str, Any]], settings_h: str,
-             settings: dict[str, Any] | None = None, *, legacy_h: str | None = None) -> list[PlannedRun]:
+             settings: dict[str, Any] | None = None, *, legacy_h: Sequence[str] = ()) -> list[PlannedRun]:
         """Register the design points of ``stage`` (design order), creating pending runs for new ones.
 
         Planning again replaces the stage's plan (the runs themselves stay stored, so a point
-        planned again is not simulated again). ``legacy_h``: an older settings hash of the same
+        planned again is not simulated again). ``legacy_h``: older settings hashes of the same
         settings (a command engine's key before the study folder's paths were keyed relative to
-        it); a point stored finished under it and not under ``settings_h`` is copied to
+        it); a point stored finished under one and not under ``settings_h`` is copied to
         ``settings_h`` (:meth:`_adopt`) instead of being simulated again.
 
         Returns
@@ -435,8 +445,8 @@ class Store:
             for i, point in enumerate(points, start=1):
                 point = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in point.items()}
                 key = run_key(point, settings_h)
-                if legacy_h:
-                    self._adopt(run_key(point, legacy_h), key, settings_h)
+                for old in legacy_h:  # the first one stored is copied (INSERT OR IGNORE)
+                    self._adopt(run_key(point, old), key, settings_h)
                 self._write("INSERT OR IGNORE INTO runs (run_key, point_hash, settings_hash, point, status, created) "
                             "VALUES (?, ?, ?, ?, 'pending', ?)", (key, point_hash(point), settings_h, _json(point), now))
                 rid = run_id(stage, i)
