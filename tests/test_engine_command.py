@@ -9,11 +9,13 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bondcal.core.errors import EngineError
 from bondcal.core.parameters import defaults
 from bondcal.engines import get_engine
-from bondcal.engines.command import CommandEngine, parse_template
+from bondcal.engines.command import IN_STUDY, CommandEngine, parse_template
 
 # A stand-in DEM program: reads the params file, answers by mode (passed as an argument).
 PROGRAM = textwrap.dedent("""
@@ -442,3 +444,294 @@ def test_a_programs_relative_path_is_the_study_folders_not_the_current_folders(t
     monkeypatch.chdir(toml.parent)  # a study run from its own folder keeps its runs' key
     assert CommandEngine(**load(toml).engine_run_options()).settings_key({}) == key_elsewhere
     assert key_elsewhere["command"][0] == str(prog.resolve())
+
+
+# --------------------------------------------------------------------------- a study folder that moves ----
+def _own_program_study(tmp_path, name="dem.py"):
+    """A command study whose program is its own file (``./dem.py``), which counts its runs in a
+    file outside the study (an absolute argument, the same wherever the study is)."""
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps(["./" + name, "{params_json}", "{result_json}", str(tmp_path / "count")])}')
+    prog = toml.parent / name
+    prog.write_text(f"#!{sys.executable}\nimport sys\nopen(sys.argv[3], 'a').write('run\\n')\n" + POWER_LAW
+                    + "r = json.load(open(sys.argv[2]))\nd, f = r['crushing_displacement_m'], r['crushing_load_N']\n"
+                      "r.update(travel_m=[0, d, 2 * d], force_top_N=[0, f, f / 10])\njson.dump(r, open(sys.argv[2], 'w'))\n")
+    prog.chmod(0o755)
+    return toml
+
+
+def _simulations(tmp_path, toml, capsys) -> int:
+    """Run the study up to its screening; return how many times its program ran."""
+    count = tmp_path / "count"
+    count.write_text("")
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    return len(count.read_text().splitlines())
+
+
+def _unfinish(toml) -> None:
+    """The screening as if interrupted: its runs stored, the stage not done."""
+    (toml.parent / "stages" / "screening" / "done.json").unlink()
+
+
+def _move(toml, to):
+    shutil.move(toml.parent, to)
+    return to / toml.name
+
+
+def _planned_runs(toml) -> int:
+    from bondcal.study.store import Store
+
+    with Store.open(toml.parent, readonly=True) as store:
+        return len(store.planned("screening"))
+
+
+def test_a_moved_study_with_its_own_program_simulates_nothing_again(tmp_path, capsys):
+    """command = ["./dem.py", ...] keyed its runs with the program's absolute path: a study folder
+    moved (to a cluster, another disk) simulated every stored run again, silently."""
+    toml = _own_program_study(tmp_path)
+    assert _simulations(tmp_path, toml, capsys) == _planned_runs(toml) > 0
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / "elsewhere")
+    assert _simulations(tmp_path, moved, capsys) == 0
+    copy = tmp_path / "copy"  # a colleague's copy, with the original left in place
+    shutil.copytree(moved.parent, copy)
+    assert _simulations(tmp_path, copy / "study.toml", capsys) == 0
+
+
+def test_a_store_keyed_by_the_programs_absolute_path_is_reused_then_moves(tmp_path, capsys, monkeypatch):
+    """A store made before the program was keyed relative to the study (its key held the absolute
+    path): run again where it is, nothing is simulated; then moved, nothing either (its runs were
+    copied under the new key on that first run)."""
+    from bondcal.study.store import Store
+
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:  # the engine as it was: settings_key as the only key
+        _old_bondcal(m)
+        n = _simulations(tmp_path, toml, capsys)
+    assert n == _planned_runs(toml) > 0
+    _unfinish(toml)
+    assert _simulations(tmp_path, toml, capsys) == 0
+    with Store.open(toml.parent, readonly=True) as store:  # the old rows are kept as they were, beside their copies
+        simulated, planned = store.all_runs(), store.runs("screening")
+        assert len(simulated) == n and store.counts() == {"ok": n}  # a copy is no simulation (sensitivity, runs.csv)
+        assert set(simulated["run_key"]).isdisjoint(planned["run_key"])  # the plan names the copies
+        for key in store.runs("screening")["run_key"]:  # each with its own curve, the old row's file
+            r = store.result(key)
+            assert r.force_top_N.max() == r.crushing_load_N
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / "elsewhere")
+    assert _simulations(tmp_path, moved, capsys) == 0
+
+
+def test_a_program_changed_for_another_path_is_simulated_again(tmp_path, capsys):
+    """The key names the program by its path in the study: dem.py changed for dem2.py (the same
+    bytes, which bondcal does not read) simulates again, as before."""
+    toml = _own_program_study(tmp_path)
+    n = _simulations(tmp_path, toml, capsys)
+    _unfinish(toml)
+    shutil.copy2(toml.parent / "dem.py", toml.parent / "dem2.py")
+    toml.write_text(toml.read_text().replace('"./dem.py"', '"./dem2.py"'))
+    assert _simulations(tmp_path, toml, capsys) == n > 0
+
+
+_NAME = st.text(st.sampled_from("abz09_.- "), min_size=1, max_size=8).filter(lambda s: s not in (".", ".."))
+
+
+@given(parts=st.lists(_NAME, min_size=1, max_size=3))
+@settings(max_examples=50, deadline=None)
+def test_only_paths_inside_the_study_folder_are_keyed_relative_to_it(tmp_path_factory, parts):
+    """A program (or an argument) inside the study folder is keyed by its path from there; one
+    outside it, a ``..`` that leaves it, a PATH name or a placeholder keep their text."""
+    root = tmp_path_factory.getbasetemp()
+    study = root / "study"
+    inside = str(study.joinpath(*parts))
+    outside = [str(root / "other" / Path(*parts)), str(study / ".." / Path(*parts)), "my-dem", "{result_json}",
+               str(study) + "-old/" + "/".join(parts)]
+    key = {"engine": "command", "command": [inside, *outside], "label": "v1"}
+    got = CommandEngine.study_key(key, study)
+    assert got["command"][0] == IN_STUDY + "/".join(parts)
+    assert got["command"][1:] == outside and got["label"] == "v1"
+    assert CommandEngine.study_key(key, root / "other")["command"][0] == inside
+
+
+def test_a_missing_curve_of_a_store_keyed_by_the_absolute_path_is_restored(tmp_path, capsys, monkeypatch):
+    """--resimulate-missing-curves finds a run's model by its settings hash: the runs of a store made
+    before the program was keyed relative to the study were 'stored with engine settings this study
+    no longer has', and kept no curve."""
+    from bondcal.study.store import Store
+
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:
+        _old_bondcal(m)
+        _simulations(tmp_path, toml, capsys)
+    with Store.open(toml.parent, readonly=True) as store:
+        key = store.runs("screening")["run_key"][0]
+        stored = store.result(key)
+    (toml.parent / "curves" / f"{key}.npz").unlink()
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress", "--resimulate-missing-curves"]) == 0, \
+        capsys.readouterr().err
+    with Store.open(toml.parent, readonly=True) as store:
+        assert store.result(key).force_top_N.tolist() == stored.force_top_N.tolist()
+
+
+def _packing_study(tmp_path):
+    """A command study whose [model] packing.file is a relative path to its own packing.csv; its
+    program (outside the study) reports how many spheres the packing it was given has."""
+    from bondcal.dem.packing import Packing, save_packing_csv
+
+    prog = tmp_path / "spheres_dem.py"
+    prog.write_text(POWER_LAW + "r = json.load(open(sys.argv[2]))\n"
+                    "r['diagnostics'] = {'spheres': len(open(sys.argv[3]).read().split()) - 1}\n"
+                    "json.dump(r, open(sys.argv[2], 'w'))\n")
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}", "{packing_csv}"])}')
+    toml.write_text(toml.read_text() + '\n[model]\n"packing.file" = "packing.csv"\n')
+    save_packing_csv(Packing([[0, 0, 0], [0, 0, 2e-3]], [1e-3, 1e-3]), toml.parent / "packing.csv")
+    return toml
+
+
+def test_a_relative_packing_file_is_the_study_folders_whatever_the_current_folder(tmp_path, capsys, monkeypatch):
+    """[model] "packing.file" = "packing.csv" was read from the folder bondcal started in: not found
+    there, or another packing.csv there calibrated another granule, silently."""
+    from bondcal.dem.packing import Packing, load_packing_csv, save_packing_csv
+    from bondcal.study.store import Store
+
+    toml = _packing_study(tmp_path)
+    decoy = tmp_path / "elsewhere"
+    decoy.mkdir()
+    save_packing_csv(Packing([[0, 0, 0], [0, 0, 2e-3], [0, 0, 4e-3]], [1e-3] * 3), decoy / "packing.csv")
+    monkeypatch.chdir(decoy)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    with Store.open(toml.parent, readonly=True) as store:
+        spheres = {store.result(k, curves=False).diagnostics["spheres"] for k in store.runs("screening")["run_key"]}
+    assert spheres == {load_packing_csv(toml.parent / "packing.csv").n}
+
+
+def test_a_moved_study_with_a_relative_packing_file_simulates_nothing_again(tmp_path, capsys, monkeypatch):
+    """The study's packing taken from its folder keeps the run keys of packing.file as written (and
+    of a store made before, run from the study folder): moved, nothing is simulated again."""
+    from bondcal.study.store import Store
+
+    toml = _packing_study(tmp_path)
+    monkeypatch.chdir(toml.parent)
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / "moved")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(moved), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    with Store.open(moved.parent, readonly=True) as store:
+        assert len(store.all_runs()) == len(store.runs("screening")) > 0  # the same runs: none made again
+
+
+def test_a_study_moved_while_its_programs_run_is_one_line_and_not_made_again(tmp_path, capsys):
+    """The study folder moved (mv) while the command engine ran, with work_root = "runs": the next
+    run's folder was made with its parents, so the study folder was made again at its old place
+    (runs/, then log.jsonl) and the store read as 'deleted or replaced ... the runs stored since are
+    lost'. Now nothing is made there and the line says where the runs are."""
+    toml = _study(tmp_path, f'name = "command"\ncommand = {json.dumps(["./dem.py", "{params_json}", "{result_json}"])}\n'
+                            'work_root = "runs"')
+    d, moved = toml.parent, tmp_path / "moved"
+    prog = d / "dem.py"  # the first run moves the study folder, as another process would
+    prog.write_text(f"#!{sys.executable}\nimport os, sys\nif os.path.isdir({str(d)!r}): os.rename({str(d)!r}, "
+                    f"{str(moved)!r})\n" + POWER_LAW)
+    prog.chmod(0o755)
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "moved or deleted" in err[0] and "lost" not in err[0], err
+    assert not d.exists()
+    assert (moved / "store.sqlite").is_file()
+
+
+def test_an_env_value_inside_the_study_folder_is_keyed_relative_to_it(tmp_path):
+    """env = {DEM_DATA = "/home/me/study/data"}, edited to the new place after a move, keeps the runs'
+    key as the program's path does; a value elsewhere, or not a path, is keyed as written."""
+    study = tmp_path / "study"
+    key = {"engine": "command", "command": ["dem", "{result_json}"], "label": "",
+           "env": {"DATA": str(study / "data"), "OTHER": str(tmp_path / "data"), "N": "1"}}
+    moved = {**key, "env": {**key["env"], "DATA": str(tmp_path / "moved" / "data")}}
+    assert CommandEngine.study_key(key, study) == CommandEngine.study_key(moved, tmp_path / "moved")
+    assert CommandEngine.study_key(key, study)["env"]["OTHER"] == key["env"]["OTHER"]
+    assert CommandEngine.study_key(key, study)["env"]["N"] == "1"
+    assert CommandEngine.study_key(key, study)["env"]["DATA"] != key["env"]["DATA"]
+
+
+def test_a_missing_curve_shared_by_an_old_run_and_its_copy_is_restored_after_a_move(tmp_path, capsys, monkeypatch):
+    """An old store run once by this bondcal (its runs copied under the relative key), then moved:
+    the old row's settings hash is no longer the study's, but its copy's is, and they share the
+    curve file: restored through the copy, the old row was still refused (exit 2)."""
+    from bondcal.study.store import Store
+
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:
+        _old_bondcal(m)
+        _simulations(tmp_path, toml, capsys)
+    _unfinish(toml)
+    _simulations(tmp_path, toml, capsys)  # the copies
+    moved = _move(toml, tmp_path / "moved")
+    with Store.open(moved.parent, readonly=True) as store:
+        key = store.runs("screening")["run_key"][0]
+        stored = store.result(key)
+    (moved.parent / stored_curve(moved.parent, key)).unlink()
+    capsys.readouterr()
+    assert main(["run", str(moved), "--until", "screening", "--no-progress", "--resimulate-missing-curves"]) == 0, \
+        capsys.readouterr().err
+    with Store.open(moved.parent, readonly=True) as store:
+        assert store.result(key).force_top_N.tolist() == stored.force_top_N.tolist()
+        assert store.missing_curves() == []
+
+
+def stored_curve(study, key) -> str:
+    """The curve file a run's row names (a copy names its old row's)."""
+    import sqlite3
+
+    with sqlite3.connect(f"file:{study / 'store.sqlite'}?mode=ro", uri=True) as conn:
+        return conn.execute("SELECT curve FROM runs WHERE run_key=?", (key,)).fetchone()[0]
+
+
+@pytest.mark.parametrize("name", ["run{1}", "a}b", "x{{y"])
+def test_a_study_folder_with_braces_in_its_name_runs_its_own_program_and_moves(tmp_path, capsys, name):
+    """A study folder named run{1}: its program's absolute path read as the unknown placeholder
+    '{1}' (or a malformed one), and the study stopped before its first run."""
+    from bondcal.study.store import Store
+
+    toml = _study(tmp_path / name, 'name = "command"\ncommand = ["./dem.py", "{params_json}", "{result_json}"]')
+    prog = toml.parent / "dem.py"
+    prog.write_text(f"#!{sys.executable}\n" + POWER_LAW)
+    prog.chmod(0o755)
+    capsys.readouterr()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    _unfinish(toml)
+    moved = _move(toml, tmp_path / f"moved-{name}")
+    assert main(["run", str(moved), "--until", "screening", "--no-progress"]) == 0, capsys.readouterr().err
+    with Store.open(moved.parent, readonly=True) as store:
+        assert store.counts("screening") == {"ok": 12} and len(store.all_runs()) == 12  # none made again
+
+
+def _old_bondcal(monkeypatch):
+    """This bondcal as it was before the study folder's paths were keyed relative to it: the
+    program's absolute path in the key, and no store meta 'first_folder'."""
+    from bondcal.study.store import Store
+
+    monkeypatch.delattr(CommandEngine, "study_key", raising=False)
+    monkeypatch.delattr(CommandEngine, "rooted_key", raising=False)
+    monkeypatch.setattr(Store, "_remember_folder", lambda self: None, raising=False)
+
+
+def test_a_finished_old_store_run_once_then_moved_simulates_nothing_again(tmp_path, capsys, monkeypatch):
+    """A study finished by the older bondcal, run once by this one where it is (every stage done:
+    nothing is planned, so nothing was copied), then moved: a stage computed again (a changed
+    setting, --from) simulated every run again. The store remembers the folder it was first
+    opened in, and the runs keyed there are found after the move."""
+    toml = _own_program_study(tmp_path)
+    with monkeypatch.context() as m:
+        _old_bondcal(m)
+        n = _simulations(tmp_path, toml, capsys)
+    assert n == _planned_runs(toml) > 0
+    assert _simulations(tmp_path, toml, capsys) == 0  # every stage done: nothing planned
+    moved = _move(toml, tmp_path / "moved")
+    _unfinish(moved)
+    assert _simulations(tmp_path, moved, capsys) == 0
+    again = _move(moved, tmp_path / "again")  # and once more, from the copies made at the second place
+    _unfinish(again)
+    assert _simulations(tmp_path, again, capsys) == 0

@@ -68,7 +68,7 @@ from ..core.model import Model
 from ..core.parameters import PARAMETERS
 from ..core.results import RUN_STATUSES, RunResult, implausible_crushing, point_hash
 from .base import all_keys_but
-from .process import SubprocessEngine, relative_path, run_program, stderr_tail
+from .process import SubprocessEngine, program_in_folder, run_program, stderr_tail
 
 PLACEHOLDERS = ("params_json", "result_json", "workdir", "run_key", "packing_csv")
 PARAMS_SCHEMA = "bondcal-params/1"
@@ -129,6 +129,45 @@ def resolve_program(exe: str) -> str:
         raise EngineError(f"The command engine's program {exe!r} is not executable (chmod +x it, or give its "
                           f"interpreter first: [\"python3\", {exe!r}, ...]).")
     return str(path.resolve()) if os.sep in exe else exe
+
+
+#: How an argument that is a path inside the study folder starts in a study's settings key
+#: (:meth:`CommandEngine.study_key`); no program or PATH name starts so.
+IN_STUDY = "<study>/"
+
+
+def in_study(path: Any, folder: str | os.PathLike) -> str | None:
+    """:data:`IN_STUDY` + the path from ``folder`` of ``path`` when it is an absolute path inside
+    ``folder`` (links resolved, as :func:`resolve_program` does), else None."""
+    if not isinstance(path, str) or not os.path.isabs(path):
+        return None
+    try:
+        rel = Path(path).resolve().relative_to(Path(folder).resolve())
+    except (ValueError, OSError, RuntimeError):  # outside the folder; a link loop
+        return None
+    return IN_STUDY + rel.as_posix()
+
+
+def literal(arg: Any) -> str | None:
+    """The text of a command argument that holds no placeholder (``{{`` read as ``{``), else None."""
+    try:
+        parts = list(string.Formatter().parse(arg)) if isinstance(arg, str) else None
+    except ValueError:  # malformed: parse_template says so
+        return None
+    return None if parts is None or any(f is not None for _, f, _, _ in parts) else "".join(t for t, *_ in parts)
+
+
+def keyed_arg(arg: str, folder: str | os.PathLike) -> str:
+    """A command argument as a study's settings key writes it: :func:`in_study` when it stands
+    for a path inside ``folder``, else as it is."""
+    rel = in_study(literal(arg), folder)
+    return escaped(rel) if rel else arg
+
+
+def escaped(text: str) -> str:
+    """``text`` as a command argument that stands for itself: a study folder named ``run{1}`` made
+    the program's path an unknown placeholder ``{1}``."""
+    return text.replace("{", "{{").replace("}", "}}")
 
 
 def check_env(env: Any) -> dict[str, str]:
@@ -201,8 +240,9 @@ class CommandEngine(SubprocessEngine):
         if self.work_root is not None and self.work_root.exists() and not self.work_root.is_dir():
             raise EngineError(f"The command engine's work_root {str(self.work_root)!r} is not a folder.")
         self.uses_packing = any("{packing_csv}" in a.replace("{{", "") for a in self.command)
-        if "{" not in self.command[0]:
-            self.command[0] = resolve_program(self.command[0])
+        program = literal(self.command[0])
+        if program is not None:  # its absolute path, as an argument that stands for itself
+            self.command[0] = escaped(resolve_program(program))
 
     @classmethod
     def in_folder(cls, options: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
@@ -211,8 +251,38 @@ class CommandEngine(SubprocessEngine):
         for in the folder bondcal started in, where another ``dem.sh`` may be."""
         out = super().in_folder(options, folder)
         cmd = out.get("command")
-        if isinstance(cmd, list) and cmd and relative_path(cmd[0]) and os.sep in cmd[0] and "{" not in cmd[0]:
-            out["command"] = [str(Path(folder, cmd[0]).absolute()), *cmd[1:]]
+        program = literal(cmd[0]) if isinstance(cmd, list) and cmd else None
+        absolute = program_in_folder(program, folder)
+        if absolute != program:
+            out["command"] = [escaped(absolute), *cmd[1:]]
+        return out
+
+    @classmethod
+    def study_key(cls, key: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """``key`` (a :meth:`settings_key`) with each argument that is a path inside ``folder`` (a
+        study's), the program first, and each such ``env`` value, written :data:`IN_STUDY` + its path
+        from there: the key of a study's runs must not change when the folder is moved or copied
+        (the program's absolute path in it made every stored run unmatched, all simulated again). A
+        program outside the folder, or a name found on PATH, keeps its key."""
+        out = dict(key)
+        if isinstance(key.get("command"), list):
+            out["command"] = [keyed_arg(a, folder) for a in key["command"]]
+        if isinstance(key.get("env"), Mapping):
+            out["env"] = {k: in_study(v, folder) or v for k, v in key["env"].items()}
+        return out
+
+    @classmethod
+    def rooted_key(cls, key: Mapping[str, Any], folder: str | os.PathLike) -> dict[str, Any]:
+        """The inverse of :meth:`study_key`: ``key`` with each :data:`IN_STUDY` path written as the
+        absolute path under ``folder``, the key a study's runs had there before study_key."""
+        def root(v: Any) -> Any:
+            return str(Path(folder, v[len(IN_STUDY):])) if isinstance(v, str) and v.startswith(IN_STUDY) else v
+
+        out = dict(key)
+        if isinstance(key.get("command"), list):
+            out["command"] = [root(a) for a in key["command"]]
+        if isinstance(key.get("env"), Mapping):
+            out["env"] = {k: root(v) for k, v in key["env"].items()}
         return out
 
     def settings_key(self, model: Mapping[str, Any]) -> dict[str, Any]:

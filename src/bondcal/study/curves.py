@@ -49,8 +49,11 @@ def restore_missing_curves(campaigns: "Campaigns") -> list[str]:
         raise StoreError(f"{store.dir / 'curves'}: {len(missing)} ok run(s) miss their curve file (first "
                          f"{missing[0][0]}); the {config.engine_name} engine does not simulate: import them again "
                          f"with their curves (`bondcal import-results --overwrite`).")
-    models = {campaigns.settings(None)[0]: config.model}
-    models.update({campaigns.settings(s.name)[0]: s.config.model for s in config.series})
+    models = {}
+    for series, model in [(None, config.model), *((s.name, s.config.model) for s in config.series)]:
+        models[campaigns.settings(series)[0]] = model
+        for old in campaigns.legacy_hashes(series):  # runs stored before the study folder's paths were keyed relative
+            models[old] = model
     restored, refused = [], []
     chunk = max(1, int(config["executor"]["chunk_size"] or 8))
     for sh, model in models.items():
@@ -65,8 +68,10 @@ def restore_missing_curves(campaigns: "Campaigns") -> list[str]:
                 else:
                     refused.append(f"run {key}: simulated again it gives {_point_text(new)} against the stored "
                                    f"{_point_text(old)}")
-    refused += [f"run {key}: stored with engine settings this study no longer has" for key, h, _ in missing
-                if h not in models]
+    unknown = [key for key, h, _ in missing if h not in models]
+    gone = {key for key, _, _ in store.missing_curves()} if unknown and restored else set(unknown)
+    refused += [f"run {key}: stored with engine settings this study no longer has" for key in unknown
+                if key in gone]  # not a row whose curve file a copy of it shares, restored above
     campaigns.events.write("curves-restored", n=len(restored), refused=len(refused))
     if refused:
         raise StoreError(f"{store.dir / 'curves'}: {len(restored)} of {len(missing)} missing curve(s) restored; "

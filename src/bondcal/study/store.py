@@ -74,6 +74,11 @@ CURVES_DIR = "curves"
 MANAGED = (STORE_FILE, f"{STORE_FILE}-wal", f"{STORE_FILE}-shm", f"{STORE_FILE}-journal", LOCK_FILE, CURVES_DIR,
            "stages", "report", "export", "external", "advice", "log.jsonl")
 STATES = ("pending", "running") + RUN_STATUSES
+#: ``source`` of a run copied from the run whose key follows (:meth:`Store._adopt`).
+COPIED = "copy of run "
+#: SQL: a row of ``runs`` that is not such a copy (whose ``source`` names a stored run).
+_NOT_COPY = (f"NOT (source LIKE '{COPIED}%' AND substr(source, {len(COPIED) + 1}) IN "
+             f"(SELECT c.run_key FROM runs c))")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -193,6 +198,7 @@ class Store:
         self._lock_fd = lock_fd
         self.requeued = 0  # rows found 'running' from a dead process and queued again on open
         self.store_id: str | None = None  # random id written at creation (meta 'store_id')
+        self.first_folder: str | None = None  # where a writable bondcal first opened it (meta 'first_folder')
         self._file: tuple[int, int] | None = None  # (device, inode) of the file opened
         self._copy: Path | None = None  # a read-only folder's store and its -wal, copied (_copy_with_wal)
 
@@ -241,6 +247,7 @@ class Store:
             conn.execute("PRAGMA foreign_keys=ON")
             store = cls(study_dir, False, conn, lock_fd)
             store._init_schema()
+            store._remember_folder()
             store._remember_file()
             store._requeue_dead()
             return store
@@ -351,6 +358,14 @@ class Store:
         self.store_id = row[0] if row else None
         return self.store_id
 
+    def _remember_folder(self) -> None:
+        """Write the study folder (resolved) in meta ``first_folder`` if no bondcal has yet, and read
+        it: where the runs stored before the study folder's paths were keyed relative to it were
+        made, if the study has moved since (:meth:`bondcal.study.campaign.Campaigns.legacy_hashes`)."""
+        with self._tx():
+            self._write("INSERT OR IGNORE INTO meta VALUES ('first_folder', ?)", (str(self.dir.resolve()),))
+        self.first_folder = self._conn.execute("SELECT value FROM meta WHERE key='first_folder'").fetchone()[0]
+
     def _remember_file(self) -> None:
         st = os.stat(self.path)
         self._file = (st.st_dev, st.st_ino)
@@ -410,11 +425,14 @@ class Store:
 
     # ------------------------------------------------------------------ planning
     def plan(self, stage: str, points: Sequence[dict[str, Any]], settings_h: str,
-             settings: dict[str, Any] | None = None) -> list[PlannedRun]:
+             settings: dict[str, Any] | None = None, *, legacy_h: Sequence[str] = ()) -> list[PlannedRun]:
         """Register the design points of ``stage`` (design order), creating pending runs for new ones.
 
         Planning again replaces the stage's plan (the runs themselves stay stored, so a point
-        planned again is not simulated again).
+        planned again is not simulated again). ``legacy_h``: older settings hashes of the same
+        settings (a command engine's key before the study folder's paths were keyed relative to
+        it); a point stored finished under one and not under ``settings_h`` is copied to
+        ``settings_h`` (:meth:`_adopt`) instead of being simulated again.
 
         Returns
         -------
@@ -430,6 +448,8 @@ class Store:
             for i, point in enumerate(points, start=1):
                 point = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in point.items()}
                 key = run_key(point, settings_h)
+                for old in legacy_h:  # the first one stored is copied (INSERT OR IGNORE)
+                    self._adopt(run_key(point, old), key, settings_h)
                 self._write("INSERT OR IGNORE INTO runs (run_key, point_hash, settings_hash, point, status, created) "
                             "VALUES (?, ?, ?, ?, 'pending', ?)", (key, point_hash(point), settings_h, _json(point), now))
                 rid = run_id(stage, i)
@@ -438,6 +458,17 @@ class Store:
         status = dict(self._conn.execute(
             "SELECT r.run_key, r.status FROM plan p JOIN runs r USING (run_key) WHERE p.stage=?", (stage,)).fetchall())
         return [PlannedRun(rid, stage, i, key, point, status[key]) for rid, i, key, point in rows]
+
+    def _adopt(self, old_key: str, key: str, settings_h: str) -> None:
+        """Copy the finished run ``old_key`` as run ``key`` (settings ``settings_h``) when ``key``
+        is not stored: its row, with ``source`` :data:`COPIED` + ``old_key``; the curve file is
+        shared. The old row stays as it is (a finished run is never rewritten); the copy is no
+        simulation of its own: :meth:`all_runs` and :meth:`counts` leave it out."""
+        cols = ("point_hash, point, status, message, crushing_displacement_m, crushing_load_N, diagnostics, engine, "
+                "engine_version, packing_hash, attempts, created, started, finished, wall_s, curve")
+        self._write(f"INSERT OR IGNORE INTO runs (run_key, settings_hash, source, {cols}) SELECT ?, ?, ?, {cols} "
+                    f"FROM runs WHERE run_key=? AND status NOT IN ('pending', 'running')",
+                    (key, settings_h, COPIED + old_key, old_key))
 
     def planned(self, stage: str) -> list[PlannedRun]:
         """The stage's plan, in design order (empty when not planned)."""
@@ -703,12 +734,12 @@ class Store:
         return pd.read_sql_query(
             "SELECT run_key, point_hash, settings_hash, status, message, crushing_displacement_m, crushing_load_N, "
             "engine, engine_version, packing_hash, attempts, created, started, finished, wall_s, source, point, "
-            "diagnostics FROM runs ORDER BY rowid", self._conn)
+            f"diagnostics FROM runs WHERE {_NOT_COPY} ORDER BY rowid", self._conn)
 
     def counts(self, stage: str | None = None) -> dict[str, int]:
         """Number of runs per state (all runs, or the runs planned by ``stage``)."""
         if stage is None:
-            rows = self._conn.execute("SELECT status, count(*) FROM runs GROUP BY status").fetchall()
+            rows = self._conn.execute(f"SELECT status, count(*) FROM runs WHERE {_NOT_COPY} GROUP BY status").fetchall()
         else:
             rows = self._conn.execute("SELECT r.status, count(*) FROM plan p JOIN runs r USING (run_key) "
                                       "WHERE p.stage=? GROUP BY r.status", (stage,)).fetchall()
