@@ -108,8 +108,9 @@ def test_newtons_under_a_kilonewton_header_are_warned_of(tmp_path, curve, capsys
 def test_a_folder_of_wrong_units_warns_in_a_few_lines(tmp_path, curve, capsys):
     from bondcal.cli import main
 
-    for k in range(8):
-        _write(tmp_path / f"s{k}.csv", "Displacement (m),Force (N)", curve.displacement_m * 1e3, curve.force_N)
+    for k in range(8):  # eight tests, not eight copies of one (a copy is a warning of its own)
+        _write(tmp_path / f"s{k}.csv", "Displacement (m),Force (N)", curve.displacement_m * 1e3,
+               curve.force_N * (1 + 1e-3 * k))
     assert main(["target", str(tmp_path)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 4 and "5 more warnings" in err[-1]
