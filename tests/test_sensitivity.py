@@ -178,3 +178,39 @@ def test_runs_whose_curve_files_are_gone_are_left_out_not_the_whole_table(tmp_pa
     assert main(["sensitivity", str(tmp_path / "s")]) == 2
     err = capsys.readouterr().err
     assert "30 curve file missing or unreadable" in err and len(err.strip().splitlines()) == 1
+
+
+def test_max_runs_reads_only_the_sample_and_gives_the_table_of_those_runs(tmp_path, capsys):
+    """``--max-runs N`` (the report's table at scale): the first N ok runs by run key make the table,
+    and no other run's curve is read; the table is the one of every run when only those N have
+    their curve file, and the failed runs are counted from their status."""
+    import shutil
+    import sqlite3
+
+    study = write_study(tmp_path / "s", extra='[screening]\ndesign = "lhs"\nruns = 30')
+    assert main(["run", str(study), "--until", "screening", "--no-progress"]) == 0
+    with sqlite3.connect(tmp_path / "s" / "store.sqlite") as db:
+        keys = sorted(k for (k,) in db.execute("SELECT run_key FROM runs WHERE status = 'ok'"))
+        failed = keys.pop(3)  # a failed run among the first by key: not read, not in the sample
+        db.execute("UPDATE runs SET status = 'failed', crushing_displacement_m = NULL, crushing_load_N = NULL "
+                   "WHERE run_key = ?", (failed,))
+    d2 = tmp_path / "only"
+    shutil.copytree(tmp_path / "s", d2)
+    for f in (d2 / "curves").glob("*.npz"):  # only the sample's curves are left in the copy
+        if f.stem not in keys[:10]:
+            f.unlink()
+    capsys.readouterr()
+    assert main(["sensitivity", str(tmp_path / "s"), "--max-runs", "10", "--csv", str(tmp_path / "a.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "over 10 runs" in out and "1 left out (not ok)" in out and f"{len(keys) - 10} left out (not read" in out
+    assert main(["sensitivity", str(d2), "--max-runs", "10", "--csv", str(tmp_path / "b.csv")]) == 0
+    assert "missing or unreadable" not in capsys.readouterr().out  # the others' curves were never opened
+    assert main(["sensitivity", str(d2), "--csv", str(tmp_path / "c.csv")]) == 0
+    assert "over 10 runs" in capsys.readouterr().out  # every run that has its curve: the sample
+    a, b, c = (pd.read_csv(tmp_path / f"{n}.csv") for n in "abc")
+    pd.testing.assert_frame_equal(a, b)
+    pd.testing.assert_frame_equal(a[["feature", "factor"]], c[["feature", "factor"]])
+    np.testing.assert_allclose(a["effect"], c["effect"], rtol=1e-9, atol=1e-12)  # the same runs, another order
+    assert main(["sensitivity", str(tmp_path / "s"), "--max-runs", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--max-runs" in err and len(err.strip().splitlines()) == 1

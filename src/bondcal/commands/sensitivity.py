@@ -22,6 +22,9 @@ def register(subparsers) -> None:
     p.add_argument("--csv", metavar="OUT.csv", help="write the table (one row per feature and factor)")
     p.add_argument("--stage", dest="stages", action="append", default=[], metavar="NAME",
                    help="only the runs this stage planned (repeatable; default every stored run)")
+    p.add_argument("--max-runs", type=int, default=None, metavar="N",
+                   help="at most N runs: the first ok runs by run key, a spread sample whose other curves are "
+                        "not read (the report's table is one: docs/report.md); default every run")
     p.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
     p.add_argument("--post-peak-window", type=float, default=POST_PEAK_WINDOW_M, metavar="M",
                    help=f"travel after the crushing point for the post-peak drop, in m (default {POST_PEAK_WINDOW_M:g})")
@@ -34,10 +37,12 @@ def run(args) -> int:
 
     check_number(args.alpha, "--alpha", "bondcal sensitivity", lo=0, hi=1)
     check_number(args.post_peak_window, "--post-peak-window", "bondcal sensitivity", lo=0, unit="m")
+    if args.max_runs is not None:
+        check_number(args.max_runs, "--max-runs", "bondcal sensitivity", lo=1, lo_closed=True, integer=True)
     if args.csv:
         check_out_path(args.csv, "--csv")
     res = study_sensitivity(args.dir, stages=args.stages or None, alpha=args.alpha,
-                            post_peak_window_m=args.post_peak_window)
+                            post_peak_window_m=args.post_peak_window, max_runs=args.max_runs)
     left = "".join(f", {v} left out ({k})" for k, v in res.skipped.items())
     print(f"sensitivity of the curve features over {res.runs} runs of {args.dir}{left}")
     print(res.table.to_text(res.labels))

@@ -417,9 +417,10 @@ class StudyResults:
             self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {self.root}` again")
         return doc, state
 
-    def sensitivity(self) -> list[tuple[str | None, Any]]:
+    def sensitivity(self, max_runs: int | None = None) -> list[tuple[str | None, Any]]:
         """The feature x factor sensitivity table of the stored runs (``bondcal sensitivity``'s
-        :func:`bondcal.study.sensitivity.study_sensitivity`, computed from the store each time).
+        :func:`bondcal.study.sensitivity.study_sensitivity`, computed from the store each time;
+        ``max_runs``: over at most that many runs of each table, its sample).
 
         Returns
         -------
@@ -450,7 +451,7 @@ class StudyResults:
         out: list[tuple[str | None, Any]] = []
         for name, stages in groups.items():
             try:
-                out.append((name, study_sensitivity(self.root, stages=stages)))
+                out.append((name, study_sensitivity(self.root, stages=stages, max_runs=max_runs)))
             except BondcalError as exc:
                 out.append((name, str(exc)))
         return out

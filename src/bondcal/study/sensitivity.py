@@ -24,6 +24,7 @@ from ..core.errors import ConfigError, InputFileError
 from ..core.features import FEATURE_NAMES, POST_PEAK_WINDOW_M, curve_features
 from ..inference.sensitivity import SensitivityTable, sensitivity_table
 from .run_features import detector, features_of
+from .store import STATES
 
 
 @dataclass
@@ -54,10 +55,15 @@ class StudySensitivity:
 
 #: Why a run whose curve file is gone or damaged is left out.
 CURVE_UNREADABLE = "curve file missing or unreadable in curves/"
+#: Why the ``ok`` runs beyond ``max_runs`` are left out (their curves are not read).
+SAMPLED = "not read: beyond the first {n} by run key (--max-runs {n})"
+#: Stored states whose run has no features to give: counted from the status, the curve not read.
+NOT_OK = tuple(s for s in STATES if s != "ok")
 
 
 def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None, alpha: float = 0.05,
-                      post_peak_window_m: float = POST_PEAK_WINDOW_M) -> StudySensitivity:
+                      post_peak_window_m: float = POST_PEAK_WINDOW_M,
+                      max_runs: int | None = None) -> StudySensitivity:
     """The feature x factor sensitivity table of a study's stored runs.
 
     Parameters
@@ -70,6 +76,11 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
         Significance level of the table's tests.
     post_peak_window_m : float
         Travel window of the ``post_peak_drop`` feature (m).
+    max_runs : int, optional
+        At most this many runs enter the table: with more ``ok`` runs, the first ones by run key
+        (a hash of the point: a spread sample of the design, the same for the same store) that
+        give features; the others' curves are not read (:data:`SAMPLED` in ``skipped``). Default:
+        every run.
 
     Raises
     ------
@@ -80,53 +91,85 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     """
     from ..core.parameters import PARAMETERS
     from .config import load
-    from .series import config_of_label
-    from .store import Store, StoreError
+    from .store import Store
 
     cfg = load(Path(study_dir) / "study.toml")
     with Store.open(study_dir, readonly=True) as store:
         keys = _run_keys(store, stages, study_dir)
-        points, feats, skipped, mismatched, lost = [], [], {}, 0, []
-        for key, label in keys.items():
-            try:
-                r = store.result(key, curves=True)
-            except StoreError:  # its NPZ deleted or damaged (curves/ removed): the other runs still count
-                r = store.result(key, curves=False)
-                if r is not None and r.ok:
-                    lost.append(key)
-                    continue
-            why = None if r is None or r.ok else "not ok"
-            if r is None or why:
-                skipped[why or "not finished"] = skipped.get(why or "not finished", 0) + 1
-                continue
-            if r.travel_m.size == 0:
-                skipped["no stored curve"] = skipped.get("no stored curve", 0) + 1
-                continue
-            model = {**(cfg.model if label is None else config_of_label(cfg, label).model), **r.point}
-            settings = detector(cfg.engine_name, cfg.engine_options, model)
-            try:
-                if _has_ensemble_features(r) and post_peak_window_m == POST_PEAK_WINDOW_M:
-                    ft = features_of(r, FEATURE_NAMES, settings, key)  # the packings' mean
-                else:
-                    ft = curve_features(r.travel_m, r.force_top_N, source=f"run {key}",
-                                        post_peak_window_m=post_peak_window_m, **settings)
-            except InputFileError:
-                skipped["no crushing point on the stored curve"] = skipped.get(
-                    "no crushing point on the stored curve", 0) + 1
-                continue
-            if not (math.isclose(ft["crushing_load_N"], r.crushing_load_N, rel_tol=1e-9)
-                    and math.isclose(ft["crushing_displacement_m"], r.crushing_displacement_m, rel_tol=1e-9)):
-                mismatched += 1
-            points.append({k: float(model[k]) for k in cfg.factors})
-            feats.append(ft)
+        skipped = _not_ok(keys)  # from their status alone: a failed run's curve is not read
+        todo = [k for k, (_, status) in keys.items() if status not in NOT_OK]
+        if max_runs is not None and len(todo) > max_runs:
+            todo = sorted(todo)
+        points, feats, mismatched, lost, read = _features(store, cfg, keys, todo, skipped, post_peak_window_m,
+                                                          max_runs)
     if lost:  # named, so that a damaged file is found (the first of them)
         skipped[f"{CURVE_UNREADABLE}, first {lost[0]}.npz"] = len(lost)
+    if read < len(todo):
+        skipped[SAMPLED.format(n=max_runs)] = len(todo) - read
     if not points:
         raise ConfigError(f"{study_dir}: no stored run with a curve to take features from "
                           f"({', '.join(f'{v} {k}' for k, v in skipped.items()) or 'no runs'}).")
     table = sensitivity_table(points, feats, cfg.factors, alpha=alpha)
     labels = {k: PARAMETERS[k].label if k in PARAMETERS else k for k in cfg.factors}
     return StudySensitivity(table, len(points), skipped, mismatched, labels)
+
+
+def _not_ok(keys: dict[str, tuple[str | None, str]]) -> dict[str, int]:
+    """Why -> how many, of the runs left out by their stored status (not finished, or not ``ok``)."""
+    out: dict[str, int] = {}
+    for _, status in keys.values():
+        if status in NOT_OK:
+            why = "not finished" if status in ("pending", "running") else "not ok"
+            out[why] = out.get(why, 0) + 1
+    return out
+
+
+def _features(store, cfg, keys: dict[str, tuple[str | None, str]], todo: list[str], skipped: dict[str, int],
+              post_peak_window_m: float, max_runs: int | None):
+    """Read the runs ``todo`` in order, until ``max_runs`` of them gave features: (factor points,
+    features, runs whose crushing point is not the stored one, runs whose curve file is lost, runs
+    read). ``skipped`` gets the runs left out for their curve."""
+    from .series import config_of_label
+    from .store import StoreError
+
+    points, feats, mismatched, lost, read = [], [], 0, [], 0
+    for key in todo:
+        if max_runs is not None and len(points) >= max_runs:
+            break
+        read += 1
+        label = keys[key][0]
+        try:
+            r = store.result(key, curves=True)
+        except StoreError:  # its NPZ deleted or damaged (curves/ removed): the other runs still count
+            r = store.result(key, curves=False)
+            if r is not None and r.ok:
+                lost.append(key)
+                continue
+        why = None if r is None or r.ok else "not ok"
+        if r is None or why:
+            skipped[why or "not finished"] = skipped.get(why or "not finished", 0) + 1
+            continue
+        if r.travel_m.size == 0:
+            skipped["no stored curve"] = skipped.get("no stored curve", 0) + 1
+            continue
+        model = {**(cfg.model if label is None else config_of_label(cfg, label).model), **r.point}
+        settings = detector(cfg.engine_name, cfg.engine_options, model)
+        try:
+            if _has_ensemble_features(r) and post_peak_window_m == POST_PEAK_WINDOW_M:
+                ft = features_of(r, FEATURE_NAMES, settings, key)  # the packings' mean
+            else:
+                ft = curve_features(r.travel_m, r.force_top_N, source=f"run {key}",
+                                    post_peak_window_m=post_peak_window_m, **settings)
+        except InputFileError:
+            skipped["no crushing point on the stored curve"] = skipped.get(
+                "no crushing point on the stored curve", 0) + 1
+            continue
+        if not (math.isclose(ft["crushing_load_N"], r.crushing_load_N, rel_tol=1e-9)
+                and math.isclose(ft["crushing_displacement_m"], r.crushing_displacement_m, rel_tol=1e-9)):
+            mismatched += 1
+        points.append({k: float(model[k]) for k in cfg.factors})
+        feats.append(ft)
+    return points, feats, mismatched, lost, read
 
 
 def _has_ensemble_features(result) -> bool:
@@ -137,19 +180,21 @@ def _has_ensemble_features(result) -> bool:
         n in stored for n in FEATURE_NAMES if n not in RESPONSE_NAMES)
 
 
-def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, str | None]:
-    """Run key -> the stage label that planned it first (its model: a test series' for
-    ``<stage>@<series>``), of the chosen stages in plan order; every stored run (label None: the
-    study's model) without stages."""
+def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, tuple[str | None, str]]:
+    """Run key -> (the stage label that planned it first (its model: a test series' for
+    ``<stage>@<series>``), its stored status), of the chosen stages in plan order; every stored
+    run (label None: the study's model) without stages."""
     if not stages:
-        return dict.fromkeys(store.all_runs()["run_key"].tolist())
+        runs = store.all_runs()
+        return {k: (None, st) for k, st in zip(runs["run_key"].tolist(), runs["status"].tolist())}
     known = store.stages()
-    keys: dict[str, str | None] = {}
+    keys: dict[str, tuple[str | None, str]] = {}
     for s in stages:
         if s not in known:
             raise ConfigError(f"{study_dir}: --stage {s!r} planned no runs; the stages with runs are "
                               f"{', '.join(known) or 'none'}.")
-        for k in store.runs(s)["run_key"]:
-            keys.setdefault(k, s)
+        runs = store.runs(s)
+        for k, st in zip(runs["run_key"], runs["status"]):
+            keys.setdefault(k, (s, st))
     return keys
 

@@ -5,6 +5,11 @@ computed from the store when the report is built: the report stage's inputs are 
 and every stage before it, so the stored runs it reads are covered by its inputs hash). With test
 series there is one table per series, over its runs; where a table cannot be made (too few ok
 runs with a curve) a line says why instead.
+
+A table is over at most :data:`MAX_RUNS` runs (the first ``ok`` runs by run key: a spread sample
+of the design; ``bondcal sensitivity DIR --max-runs 2000`` gives the same table): each run's
+features come from its curve file, and reading 100,000 of them took most of a large study's
+report (docs/report.md, Cost).
 """
 
 from __future__ import annotations
@@ -15,6 +20,11 @@ from ...core.parameters import PARAMETERS
 from ..context import ReportContext
 from ..html import Section, esc
 from ..tables import Table
+
+#: Runs of one sensitivity table at most (each a curve file to read and a crushing point to find,
+#: 1 to 3 ms). On a 100,000-run analytic study the 2000-run table's effects were within 0.2 noise
+#: s.d. of every run's, and the same factors moved the same features.
+MAX_RUNS = 2000
 
 NOTES = ["effect Xj: change of ln(feature) from the low to the high end of the [factors] box in Xj (least squares "
          "over the runs, factors coded geometrically; 0.1 is about +10 %); n: runs used; r2, noise: the fit's R² and "
@@ -27,7 +37,7 @@ NOTES = ["effect Xj: change of ln(feature) from the low to the high end of the [
 def add_tables(ctx: ReportContext, sec: Section) -> None:
     """Add the sensitivity table (one per test series), or the line saying why there is none."""
     sec.add("<h3>Sensitivity of the curve features to the factors</h3>")
-    for series, res in ctx.results.sensitivity():
+    for series, res in ctx.results.sensitivity(max_runs=MAX_RUNS):
         of = f" of series {series}" if series else ""
         if isinstance(res, str):
             sec.add(f'<p class="sensitivity-none">No sensitivity table{esc(of)}: {esc(res)}</p>')
@@ -61,6 +71,9 @@ def _skipped(res) -> list[str]:
     notes = []
     if res.skipped:
         notes.append("Left out: " + ", ".join(f"{n} {why}" for why, n in res.skipped.items()) + ".")
+    if any(why.startswith("not read") for why in res.skipped):
+        notes.append(f"A sample of the runs: bondcal sensitivity DIR --max-runs {MAX_RUNS} gives this table, "
+                     "without --max-runs it reads every run's curve.")
     if res.mismatched:
         notes.append(f"{res.mismatched} run(s): the stored curve is one packing's, its crushing point not the stored "
                      "mean over the packings.")
