@@ -92,8 +92,8 @@ def test_export_reads_one_snapshot_while_a_run_writes(finished_study, tmp_path, 
     key = pd.read_csv(d / "stages" / "factorial" / "results.csv")["run_key"].iloc[0]
     real = Store.all_runs
 
-    def all_runs_then_a_write(self):
-        out = real(self)
+    def all_runs_then_a_write(self, *args, **kwargs):  # runs.csv is read in parts (chunk_rows)
+        out = real(self, *args, **kwargs)
         with sqlite3.connect(d / "store.sqlite") as other:  # a running study commits meanwhile
             other.execute("UPDATE runs SET crushing_load_N = 1234.5 WHERE run_key = ?", (key,))
         return out

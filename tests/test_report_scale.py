@@ -45,3 +45,41 @@ def test_the_sensitivity_table_reads_the_curves_of_its_sample_only(finished_stud
     own = study_sensitivity(d, max_runs=20)
     eff = own.table.effects.pivot(index="feature", columns="factor", values="effect").loc[shown["feature"]]
     np.testing.assert_allclose(shown["effect X5"], eff["bond.radius"], rtol=1e-9)  # the CSV keeps 10 digits
+
+
+def _store_of(d, n: int, diagnostics: dict) -> None:
+    """A store of ``n`` ok runs without curves (an import that gave the crushing point only), each
+    with ``diagnostics``, planned by one stage: written with the store's own API."""
+    from bondcal.core.results import RunResult
+    from bondcal.study.store import Store
+
+    d.mkdir()
+    with Store.open(d) as store:
+        planned = store.plan("screening", [{"bond.radius": 1e-4 * (1 + i / n)} for i in range(n)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="ok", crushing_displacement_m=4e-4 + i * 1e-9,
+                                            crushing_load_N=50.0 + i * 1e-3, diagnostics=diagnostics))
+                      for i, p in enumerate(planned)])
+
+
+def test_export_holds_one_part_of_runs_csv_at_a_time(tmp_path, monkeypatch):
+    """``bondcal export`` read every table, then made a formula-safe copy, the CSV text and its bytes
+    of each: 330 MB held for the 85 MB runs.csv of 100,000 runs. Now each table is written as it is
+    read and runs.csv in parts of EXPORT_ROWS rows; the files are the same text."""
+    import tracemalloc
+
+    import bondcal.study.store as S
+    from bondcal.spreadsheet import csv_text
+
+    d = tmp_path / "s"
+    _store_of(d, 2000, {"engine": "x", "log": "-step " * 300})  # ~2 kB of diagnostics a run
+    monkeypatch.setattr(S, "EXPORT_ROWS", 150, raising=False)
+    with S.Store.open(d, readonly=True) as store:
+        whole = {"runs.csv": csv_text(store.all_runs()), "screening_results.csv": csv_text(store.runs("screening"))}
+        tracemalloc.start()
+        try:
+            store.export_csv(tmp_path / "out")
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    assert {p.name: p.read_text(encoding="utf-8") for p in (tmp_path / "out").iterdir()} == whole
+    assert peak < 1.5 * len(whole["runs.csv"])  # a part of runs.csv (0.7 here), not the table over (3.7)

@@ -13,7 +13,8 @@ from Windows) is written as a line feed, so that the cell is quoted and its row 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable
+from typing import IO, TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pandas only for the hints: importing this module stays light
     import pandas as pd
@@ -38,12 +39,25 @@ def safe_cell(value: Any) -> Any:
     return text  # a plain number written as text: a spreadsheet reads it as that number
 
 
-def csv_text(frame: "pd.DataFrame", float_format: str | None = None) -> str:
-    """The CSV of ``frame`` (no index) with every text cell through :func:`safe_cell`."""
+def safe_frame(frame: "pd.DataFrame") -> "pd.DataFrame":
+    """``frame`` with every text cell through :func:`safe_cell` (a copy when it has text columns)."""
     import pandas as pd
 
     text = [i for i, dt in enumerate(frame.dtypes) if pd.api.types.is_object_dtype(dt) or pd.api.types.is_string_dtype(dt)]
     out = frame.copy() if text else frame
     for i in text:  # by position: a table may repeat a column name
         out.isetitem(i, frame.iloc[:, i].map(safe_cell))
-    return out.to_csv(index=False, float_format=float_format)
+    return out
+
+
+def csv_text(frame: "pd.DataFrame", float_format: str | None = None) -> str:
+    """The CSV of ``frame`` (no index) with every text cell through :func:`safe_cell`."""
+    return safe_frame(frame).to_csv(index=False, float_format=float_format)
+
+
+def write_csv(fh: IO[str], frames: "Iterable[pd.DataFrame]") -> None:
+    """Write ``frames`` (parts of one table: the same columns) to the text file ``fh`` as one CSV,
+    the header once, the same text as :func:`csv_text` of the whole table, one part in memory at
+    a time (``bondcal export`` of 100,000 runs held five copies of the table)."""
+    for i, frame in enumerate(frames):
+        safe_frame(frame).to_csv(fh, index=False, header=i == 0)

@@ -49,7 +49,7 @@ import tempfile
 import time
 import uuid
 import zipfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -59,11 +59,11 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
-from ..atomic import atomic_write_text
+from ..atomic import atomic_open
 from ..core.errors import BondcalError
 from ..core.io import json_default
 from ..engines.base import RUN_STATUSES, RunResult, point_hash
-from ..spreadsheet import csv_text
+from ..spreadsheet import write_csv
 
 SCHEMA_VERSION = 1
 STORE_FILE = "store.sqlite"
@@ -73,6 +73,8 @@ CURVES_DIR = "curves"
 MANAGED = (STORE_FILE, f"{STORE_FILE}-wal", f"{STORE_FILE}-shm", f"{STORE_FILE}-journal", LOCK_FILE, CURVES_DIR,
            "stages", "report", "export", "external", "advice", "log.jsonl")
 STATES = ("pending", "running") + RUN_STATUSES
+#: Rows of ``runs.csv`` read and written at a time by :meth:`Store.export_csv`.
+EXPORT_ROWS = 10_000
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -695,12 +697,13 @@ class Store:
         cols = ["run", "run_id", "status", "crushing_displacement_m", "crushing_load_N", "message", "wall_s", "run_key"]
         return pd.DataFrame.from_records(records) if records else pd.DataFrame(columns=cols)
 
-    def all_runs(self) -> pd.DataFrame:
-        """Every stored simulation (docs/layout.md, export/runs.csv)."""
+    def all_runs(self, chunk_rows: int | None = None) -> pd.DataFrame | Iterator[pd.DataFrame]:
+        """Every stored simulation (docs/layout.md, export/runs.csv); with ``chunk_rows``, the same
+        table as frames of at most that many rows, read one at a time."""
         return pd.read_sql_query(
             "SELECT run_key, point_hash, settings_hash, status, message, crushing_displacement_m, crushing_load_N, "
             "engine, engine_version, packing_hash, attempts, created, started, finished, wall_s, source, point, "
-            "diagnostics FROM runs ORDER BY rowid", self._conn)
+            "diagnostics FROM runs ORDER BY rowid", self._conn, chunksize=chunk_rows)
 
     def counts(self, stage: str | None = None) -> dict[str, int]:
         """Number of runs per state (all runs, or the runs planned by ``stage``)."""
@@ -729,15 +732,16 @@ class Store:
         """Write ``runs.csv`` and ``<stage>_results.csv`` for every planned stage into ``out_dir``.
 
         Each file is written to a temporary file beside it and renamed (an earlier export stays whole
-        when a write fails), its text cells formula-safe (:func:`bondcal.spreadsheet.csv_text`)."""
+        when a write fails), its text cells formula-safe (:func:`bondcal.spreadsheet.write_csv`)."""
         out_dir = Path(out_dir)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
-            with self.snapshot():  # one read: a run stored meanwhile is in every table or in none
-                tables = {"runs": self.all_runs(), **{f"{s}_results": self.runs(s) for s in self.stages()}}
-            paths = []
-            for name, frame in tables.items():  # each atomically: a failed write leaves the earlier file
-                paths.append(atomic_write_text(out_dir / f"{name}.csv", csv_text(frame)))
+            # one read: a run stored meanwhile is in every table or in none. Each table is written as it
+            # is read, runs.csv in parts (100,000 runs: 330 MB held for 85 MB of CSV), each atomically:
+            # a failed write leaves the earlier file
+            with self.snapshot():
+                paths = [_write_table(out_dir / "runs.csv", self.all_runs(chunk_rows=EXPORT_ROWS))]
+                paths += [_write_table(out_dir / f"{s}_results.csv", [self.runs(s)]) for s in self.stages()]
         except OSError as exc:
             raise _os_error(exc, out_dir, "exporting") from None
         return paths
@@ -952,6 +956,13 @@ def _remove_copy(copy: Path | None) -> None:
     """Remove the folder of a :func:`_copy_with_wal` copy (None: nothing)."""
     if copy is not None:
         shutil.rmtree(copy.parent, ignore_errors=True)
+
+
+def _write_table(path: Path, frames: Iterable[pd.DataFrame]) -> Path:
+    """Write the parts of one table to ``path`` as a formula-safe CSV, atomically."""
+    with atomic_open(path, "w", encoding="utf-8", newline="") as fh:
+        write_csv(fh, frames)
+    return path
 
 
 def _write_npz(path: Path, **arrays: np.ndarray) -> None:
