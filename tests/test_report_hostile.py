@@ -196,3 +196,29 @@ def test_a_stage_file_its_load_does_not_check_is_named_corrupt_and_the_rest_rend
     assert {(p["path"], p["kind"]) for p in probs} >= {("stages/targets/", "corrupt")}
     page = (d / "report" / "report.html").read_text(encoding="utf-8")
     assert all(f'<section id="{sid}"' in page for sid in SECTION_IDS)
+
+
+@pytest.mark.parametrize("value", ["inf", "-5", "abc", "", "0"])
+def test_an_ok_run_without_a_positive_crushing_point_in_results_csv_is_rebuilt_from_the_store(finished_study, tmp_path,
+                                                                                               value):
+    """A hand-edited (or another tool's) ``results.csv`` with an ``ok`` run whose crushing load is not a
+    positive number: the main effects were drawn with it (or without it) and nothing said so. The
+    store holds every ``ok`` run's crushing point as a finite positive number: the table is rebuilt
+    from it and the problem names the run, the column and the value."""
+    from bondcal.study.results import StudyResults
+
+    d = _copy(finished_study, tmp_path)
+    path = d / "stages" / "factorial" / "results.csv"
+    rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"), newline="")))
+    head = rows[0]
+    ok = [r for r in rows[1:] if r[head.index("status")] == "ok"]
+    ok[2][head.index("crushing_load_N")] = value
+    path.write_text("".join(",".join(r) + "\n" for r in rows), encoding="utf-8")
+    res = StudyResults(d)
+    runs = res.factorial().runs
+    with sqlite3.connect(d / "store.sqlite") as db:
+        stored = dict(db.execute("SELECT run_key, crushing_load_N FROM runs").fetchall())
+    assert np.allclose(runs["crushing_load_N"], runs["run_key"].map(stored), equal_nan=True)
+    [p] = [p for p in res.problems if p.path == "stages/factorial/results.csv"]
+    run_id = ok[2][head.index("run_id")]
+    assert p.kind == "rebuilt" and run_id in p.detail and "crushing_load_N" in p.detail

@@ -259,7 +259,9 @@ class StageFolder:
             if self._runs is None:
                 raise AssertionError("a strict StageFolder needs the store to read runs")
             return self._runs(self.stage)
-        return self.csv("results.csv", required=required, columns=("status",))
+        df = self.csv("results.csv", required=required, columns=("status",))
+        why = None if df is None else bad_crushing_point(df)
+        return self._damaged("results.csv", why) if why else df
 
     def stored_runs(self, label: str) -> "pd.DataFrame":
         """The store's runs of a stage label (``factorial``, ``factorial@small``), exact."""
@@ -284,6 +286,29 @@ class StageFolder:
             raise InputFileError(f"{self.path('decision.json')}: no '{name}' decision; run again with "
                                  f"--from {self.stage}.")
         return None
+
+
+def bad_crushing_point(runs: "pd.DataFrame") -> str | None:
+    """Why a results table is damaged where an ``ok`` run's crushing point (every series' with test
+    series) is not a finite positive number, as the store holds every ``ok`` run's; None when none
+    is. A hand-edited ``inf``, ``-5`` or ``abc`` was drawn, or left out of the means, without a word."""
+    import pandas as pd
+
+    from ..columns import RESPONSE_NAMES, split_series_column
+
+    ok = runs["status"].astype(str).to_numpy() == "ok"
+    for col in runs.columns:
+        if split_series_column(str(col))[1] not in RESPONSE_NAMES:
+            continue
+        v = pd.to_numeric(runs[col], errors="coerce").to_numpy(float)
+        bad = np.flatnonzero(ok & ~(np.isfinite(v) & (v > 0)))
+        if bad.size:
+            i = int(bad[0])
+            run, value = runs["run_id"].iloc[i] if "run_id" in runs else f"row {i + 1}", runs[col].iloc[i]
+            shown = repr(value) if isinstance(value, str) else value
+            return (f"run {run}: status ok but {col} is {shown}, not a positive number"
+                    + (f" ({bad.size} such rows)" if bad.size > 1 else ""))
+    return None
 
 
 def _write_error(path: Path, exc: OSError):
