@@ -83,3 +83,50 @@ def test_export_holds_one_part_of_runs_csv_at_a_time(tmp_path, monkeypatch):
             tracemalloc.stop()
     assert {p.name: p.read_text(encoding="utf-8") for p in (tmp_path / "out").iterdir()} == whole
     assert peak < 1.5 * len(whole["runs.csv"])  # a part of runs.csv (0.7 here), not the table over (3.7)
+
+
+class _Model:
+    """A fitted surrogate as the plots read it: its training runs, their split, its predictions."""
+
+    kind = "bp"
+    response_names_ = ["crushing_displacement_m", "crushing_load_N"]
+
+    def __init__(self, n: int):
+        rng = np.random.default_rng(0)
+        self.X_train_ = rng.uniform(0, 1, (n, 3))
+        self.Y_train_ = np.c_[4e-4 * (1 + self.X_train_[:, 0]), 50 * (1 + self.X_train_[:, 1])]
+        idx = rng.permutation(n)
+        self.split_ = {"train": idx[: n // 2], "validation": idx[n // 2: 3 * n // 4], "test": idx[3 * n // 4:]}
+
+    def predict(self, X):
+        return np.c_[4e-4 * (1 + X[:, 0] * 1.01), 50 * (1 + X[:, 1] * 0.99)]
+
+
+def test_a_figure_with_a_marker_per_run_of_a_large_study_is_one_image_in_its_svg(tmp_path):
+    """83,521 factorial runs: regression.svg 36 MB and convergence.svg 12 MB, one element per marker.
+    Now a marker line of more than MAX_VECTOR_POINTS points is an embedded image in the SVG; the
+    PNG is the same picture, and a small study's figures stay vectors."""
+    import re as _re
+
+    import bondcal.report.figures as F
+    from bondcal.surrogate.plots import regression_plot, relative_error_plot
+
+    n = 15_000  # runs: three times bondcal.plotting.MAX_VECTOR_POINTS
+    conv = pd.DataFrame({"run": np.arange(1, n + 1), "stage": "factorial",
+                         "rel_error_weighted": np.linspace(0.5, 0.01, n)})
+    conv["best_rel_error_weighted"] = conv["rel_error_weighted"].cummin()
+    ff = F.save_figure(F.convergence(conv), "convergence", tmp_path)
+    svg = ff.svg.read_text(encoding="utf-8")
+    assert "<image" in svg and len(_re.findall(r"<use ", svg)) < 100, len(_re.findall(r"<use ", svg))
+    import io
+
+    fig = F.convergence(conv)  # drawn again, saved as before: the PNG shows the same
+    buf = io.BytesIO()
+    with F.style():
+        fig.savefig(buf, format="png")
+    assert buf.getvalue() == ff.png_bytes
+    for plot in (regression_plot, relative_error_plot):
+        big = plot(_Model(n), tmp_path / f"big_{plot.__name__}", formats=("svg",))[0].read_text(encoding="utf-8")
+        small = plot(_Model(200), tmp_path / f"small_{plot.__name__}", formats=("svg",))[0].read_text(encoding="utf-8")
+        assert "<image" in big and len(big) < 2_000_000, (plot.__name__, len(big))
+        assert "<image" not in small

@@ -26,6 +26,7 @@ import matplotlib
 
 from .. import columns
 from ..atomic import atomic_write_bytes
+from ..plotting import rasterize_dense
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -83,6 +84,7 @@ def save_figure(fig: Figure, name: str, directory: Path) -> FigureFile:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     out = {}
+    rasterize_dense(fig)  # a marker per run of a large study: one image in the SVG, not 100,000 elements
     with style():
         for ext in ("png", "svg"):
             buf = io.BytesIO()

@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from bondcal.core.errors import ConfigError
+from bondcal.plotting import rasterize_dense
 
 from .base import pearson_r
 
@@ -31,6 +32,7 @@ SET_TITLES = {"train": "Training", "validation": "Validation", "test": "Test", "
 def _save(fig: Figure, path, formats: Sequence[str]) -> list[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    rasterize_dense(fig)  # a marker per training run: one image in the SVG, not 100,000 elements
     out = []
     for fmt in formats:
         p = path.with_suffix("." + fmt)
