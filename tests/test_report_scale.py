@@ -130,3 +130,54 @@ def test_a_figure_with_a_marker_per_run_of_a_large_study_is_one_image_in_its_svg
         small = plot(_Model(200), tmp_path / f"small_{plot.__name__}", formats=("svg",))[0].read_text(encoding="utf-8")
         assert "<image" in big and len(big) < 2_000_000, (plot.__name__, len(big))
         assert "<image" not in small
+
+
+def test_a_table_of_many_rows_shows_the_first_on_the_page_and_every_row_in_its_csv(tmp_path):
+    """A table with a row per run (Table 2 of a 100,000-run LHS screening, the sequential runs) put
+    every row on the page; now the first Table.max_rows and each highlighted row after them, with a
+    note, and the CSV has every row."""
+    import re as _re
+
+    from bondcal.report.tables import Table
+
+    n = 1234
+    frame = pd.DataFrame({"run": np.arange(1, n + 1), "crushing_load_N": np.linspace(40, 60, n),
+                          "best": np.arange(n) == 1000})
+    t = Table("many", "Many runs", frame, highlight="best")
+    html = t.to_html()
+    body = _re.search(r"<tbody>(.*)</tbody>", html, _re.S).group(1)
+    shown = _re.findall(r"<tr[^>]*>", body)
+    assert len(shown) == t.max_rows + 1 < n and shown.count('<tr class="best">') == 1
+    assert f"of {n} rows" in html and "tables/many.csv" in html
+    assert len(t.to_text().splitlines()) < t.max_rows + 10
+    back = pd.read_csv(t.to_csv(tmp_path / "many.csv"))
+    assert len(back) == n and back["run"].tolist() == frame["run"].tolist()
+    small = Table("few", "Few runs", frame.head(20))
+    assert "rows; every row" not in small.to_html()
+
+
+def test_the_failed_runs_csv_lists_every_failed_run(finished_study, tmp_path):
+    """The run log's table of failed runs was cut to 200 rows, its CSV too: the others were in no file
+    of the report. Now the page shows 200 and the CSV every one."""
+    import sqlite3
+
+    from bondcal.report.context import ReportContext
+    from bondcal.report.sections import runlog
+    from bondcal.study.results import StudyResults
+
+    from bondcal.core.results import RunResult
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    with Store.open(d) as store:  # 250 more runs that failed, as an engine program's would be stored
+        planned = store.plan("extra", [{"bond.radius": 1e-4 * (1 + i / 250)} for i in range(250)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="failed", message=f"exit {i}"))
+                      for i, p in enumerate(planned)])
+    with sqlite3.connect(d / "store.sqlite") as db:
+        failed = {k for (k,) in db.execute("SELECT run_key FROM runs WHERE status != 'ok'")}
+    assert len(failed) > 200
+    sec = runlog.section(ReportContext(StudyResults(d)))
+    table = pd.read_csv(d / "report" / "tables" / "failed_runs.csv")
+    assert set(table["run_key"]) == failed
+    page = "".join(sec.blocks)
+    assert page.count('<tr>') < 260 and f"of {len(failed)} rows" in page

@@ -145,6 +145,10 @@ def format_cell(value: Any, name: str = "") -> str:
 
 
 
+#: Rows of a table the page shows at most (the CSV has every row).
+MAX_ROWS = 500
+
+
 @dataclass
 class Table:
     """A report table.
@@ -166,6 +170,10 @@ class Table:
     row_key : str, optional
         Name of a column holding, per row, the column name whose display (unit, scale) applies
         to that row's numbers (a table of factor levels: one factor per row); CSV-only.
+    max_rows : int
+        Rows shown in the text and HTML (the first ones, and every highlighted row after them),
+        with a note saying so; the CSV has every row. A 100,000-run screening's Table 2 was
+        100,000 rows of the page.
     """
 
     name: str
@@ -175,6 +183,7 @@ class Table:
     result: Any = None
     highlight: str | None = None
     row_key: str | None = None
+    max_rows: int = MAX_ROWS
 
     @classmethod
     def from_result(cls, name: str, title: str, result: Any, frame: pd.DataFrame | None = None,
@@ -193,12 +202,32 @@ class Table:
         """Columns rendered as text/HTML (the highlight flag and the row key stay CSV-only)."""
         return [c for c in self.frame.columns if c not in (self.highlight, self.row_key)]
 
+    def _page(self) -> pd.DataFrame:
+        """The rows the text and HTML show: every row, or the first :attr:`max_rows` and the
+        highlighted ones after them."""
+        if len(self.frame) <= self.max_rows:
+            return self.frame
+        keep = np.arange(len(self.frame)) < self.max_rows
+        if self.highlight:
+            keep |= self.frame[self.highlight].astype(bool).to_numpy()
+        return self.frame[keep]
+
+    def _page_notes(self) -> list[str]:
+        """The notes, and the one saying that the page shows part of the rows."""
+        shown = len(self._page())
+        if shown == len(self.frame):
+            return self.notes
+        more = f" (and {shown - self.max_rows} highlighted)" if shown > self.max_rows else ""
+        return [*self.notes, f"The first {self.max_rows}{more} of {len(self.frame)} rows; every row: "
+                             f"tables/{self.name}.csv."]
+
     def _rows(self) -> list[list[str]]:
         cols = self._shown()
-        keys = self.frame[self.row_key].astype(str).tolist() if self.row_key else [None] * len(self.frame)
+        page = self._page()
+        keys = page[self.row_key].astype(str).tolist() if self.row_key else [None] * len(page)
         # a column with its own display keeps it; the others take the row's
         return [[format_cell(v, c if key is None or c in COLUMNS else key) for c, v in zip(cols, row)]
-                for key, row in zip(keys, self.frame[cols].itertuples(index=False, name=None))]
+                for key, row in zip(keys, page[cols].itertuples(index=False, name=None))]
 
     def to_text(self) -> str:
         """Plain-text rendering (fixed-width columns, labels with units, numbered notes)."""
@@ -211,7 +240,7 @@ class Table:
         line = "  ".join(h.ljust(w) for h, w in zip(head, widths))
         out = [self.title, line, "-" * len(line)]
         out += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows]
-        out += [f"{i}. {n}" for i, n in enumerate(self.notes, 1)]
+        out += [f"{i}. {n}" for i, n in enumerate(self._page_notes(), 1)]
         return "\n".join(out)
 
     def to_html(self) -> str:
@@ -220,8 +249,8 @@ class Table:
             body = str(self.result.to_html())
         else:
             cols = self._shown()
-            hl = (self.frame[self.highlight].astype(bool).to_numpy() if self.highlight
-                  else np.zeros(len(self.frame), bool))
+            page = self._page()
+            hl = page[self.highlight].astype(bool).to_numpy() if self.highlight else np.zeros(len(page), bool)
             parts = ["<table>", "<thead><tr>"]
             num = [pd.api.types.is_numeric_dtype(self.frame[c]) and not pd.api.types.is_bool_dtype(self.frame[c])
                    for c in cols]
@@ -234,7 +263,7 @@ class Table:
                 parts.append("</tr>")
             parts.append("</tbody></table>")
             body = "".join(parts)
-        notes = "".join(f"<li>{html.escape(n)}</li>" for n in self.notes)
+        notes = "".join(f"<li>{html.escape(n)}</li>" for n in self._page_notes())
         return (f'<figure class="table" id="table-{html.escape(self.name)}">'
                 f"<figcaption>{html.escape(self.title)}</figcaption>"
                 f'<div class="scroll">{body}</div>'

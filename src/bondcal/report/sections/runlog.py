@@ -22,7 +22,7 @@ def section(ctx: ReportContext) -> Section:
         if len(bad):
             cols = [c for c in ("run_key", "status", "message", "engine", "wall_s") if c in bad]
             sec.add(ctx.table(Table("failed_runs", f"Runs that did not give a crushing point ({len(bad)})",
-                                    bad[cols].head(200))))
+                                    bad[cols], max_rows=200)))  # the CSV: every one (it was the first 200)
     events = ctx.results.log()
     if events:
         sec.add(ctx.table(Table("stage_times", "Stages (from log.jsonl)", stage_times(events))))
