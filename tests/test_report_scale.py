@@ -181,3 +181,24 @@ def test_the_failed_runs_csv_lists_every_failed_run(finished_study, tmp_path):
     assert set(table["run_key"]) == failed
     page = "".join(sec.blocks)
     assert page.count('<tr>') < 260 and f"of {len(failed)} rows" in page
+
+
+def test_the_sensitivity_table_reads_the_runs_statuses_not_the_whole_run_table(tmp_path, monkeypatch):
+    """Every stored run's row, diagnostics and all (130 MB for 100,000 runs), was read to find the
+    run keys and statuses of the sensitivity table; now those two columns."""
+    from bondcal.cli import main
+    from bondcal.study.sensitivity import study_sensitivity
+    from bondcal.study.store import Store
+
+    from study_helpers import write_study
+
+    study = write_study(tmp_path / "s", extra='[screening]\ndesign = "lhs"\nruns = 12')
+    assert main(["run", str(study), "--until", "screening", "--no-progress"]) == 0
+    with Store.open(tmp_path / "s", readonly=True) as store:
+        expected = int((store.all_runs()["status"] == "ok").sum())
+
+    def refused(self, *a, **k):
+        raise AssertionError("the whole run table was read")
+
+    monkeypatch.setattr(Store, "all_runs", refused)
+    assert study_sensitivity(tmp_path / "s").runs == expected

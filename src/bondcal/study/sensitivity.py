@@ -185,8 +185,7 @@ def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, tuple[str
     ``<stage>@<series>``), its stored status), of the chosen stages in plan order; every stored
     run (label None: the study's model) without stages."""
     if not stages:
-        runs = store.all_runs()
-        return {k: (None, st) for k, st in zip(runs["run_key"].tolist(), runs["status"].tolist())}
+        return {k: (None, st) for k, st in store.statuses().items()}
     known = store.stages()
     keys: dict[str, tuple[str | None, str]] = {}
     for s in stages:

@@ -705,6 +705,11 @@ class Store:
             "engine, engine_version, packing_hash, attempts, created, started, finished, wall_s, source, point, "
             "diagnostics FROM runs ORDER BY rowid", self._conn, chunksize=chunk_rows)
 
+    def statuses(self) -> dict[str, str]:
+        """Run key -> stored state of every run, in store order (what :meth:`all_runs` holds of them,
+        without its text columns: 130 MB for 100,000 runs)."""
+        return dict(self._conn.execute("SELECT run_key, status FROM runs ORDER BY rowid").fetchall())
+
     def counts(self, stage: str | None = None) -> dict[str, int]:
         """Number of runs per state (all runs, or the runs planned by ``stage``)."""
         if stage is None:
