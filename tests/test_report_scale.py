@@ -161,11 +161,10 @@ def test_the_failed_runs_csv_lists_every_failed_run(finished_study, tmp_path):
     of the report. Now the page shows 200 and the CSV every one."""
     import sqlite3
 
+    from bondcal.core.results import RunResult
     from bondcal.report.context import ReportContext
     from bondcal.report.sections import runlog
     from bondcal.study.results import StudyResults
-
-    from bondcal.core.results import RunResult
     from bondcal.study.store import Store
 
     d = _copy(finished_study, tmp_path)
