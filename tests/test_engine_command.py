@@ -514,6 +514,8 @@ def test_a_store_keyed_by_the_programs_absolute_path_is_reused_then_moves(tmp_pa
     with Store.open(toml.parent, readonly=True) as store:  # the old rows are kept as they were, beside their copies
         simulated, planned = store.all_runs(), store.runs("screening")
         assert len(simulated) == n and store.counts() == {"ok": n}  # a copy is no simulation (sensitivity, runs.csv)
+        assert list(store.statuses()) == list(simulated["run_key"])  # the sensitivity table's runs: no copy
+        assert sum(len(part) for part in store.all_runs(chunk_rows=5)) == n  # runs.csv written in parts
         assert set(simulated["run_key"]).isdisjoint(planned["run_key"])  # the plan names the copies
         for key in store.runs("screening")["run_key"]:  # each with its own curve, the old row's file
             r = store.result(key)

@@ -1,0 +1,203 @@
+"""The report, ``bondcal export`` and ``bondcal status`` at the size of a large study: what they read
+and hold grows with what the page shows, not with every stored run (docs/report.md, Cost)."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pandas as pd
+
+from bondcal.report import build_report
+
+
+def _copy(finished_study, tmp_path):
+    d = tmp_path / "study"
+    shutil.copytree(finished_study, d)
+    return d
+
+
+def test_the_sensitivity_table_reads_the_curves_of_its_sample_only(finished_study, tmp_path, monkeypatch):
+    """Every stored run's curve file was read for the table (100,000 runs: most of an 85 s report);
+    now at most MAX_RUNS, the first ok runs by run key, and the page says how to get every run's."""
+    import bondcal.report.sections.sensitivity as S
+    from bondcal.study.sensitivity import study_sensitivity
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    monkeypatch.setattr(S, "MAX_RUNS", 20)
+    real, opened = Store.result, []
+
+    def counting(self, key, curves=True):
+        if curves:
+            opened.append(key)
+        return real(self, key, curves)
+
+    monkeypatch.setattr(Store, "result", counting)
+    html = build_report(d).read_text(encoding="utf-8")
+    with Store.open(d, readonly=True) as store:
+        runs = store.all_runs()
+    ok = sorted(runs.loc[runs["status"] == "ok", "run_key"])
+    assert len(ok) > 20
+    shown = pd.read_csv(d / "report" / "tables" / "sensitivity.csv")
+    assert (shown["n"] == 20).all() and "--max-runs 20" in html
+    assert sorted(opened) == ok[:20]  # the sample's curves, each once, and no other run's
+    own = study_sensitivity(d, max_runs=20)
+    eff = own.table.effects.pivot(index="feature", columns="factor", values="effect").loc[shown["feature"]]
+    np.testing.assert_allclose(shown["effect X5"], eff["bond.radius"], rtol=1e-9)  # the CSV keeps 10 digits
+
+
+def _store_of(d, n: int, diagnostics: dict) -> None:
+    """A store of ``n`` ok runs without curves (an import that gave the crushing point only), each
+    with ``diagnostics``, planned by one stage: written with the store's own API."""
+    from bondcal.core.results import RunResult
+    from bondcal.study.store import Store
+
+    d.mkdir()
+    with Store.open(d) as store:
+        planned = store.plan("screening", [{"bond.radius": 1e-4 * (1 + i / n)} for i in range(n)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="ok", crushing_displacement_m=4e-4 + i * 1e-9,
+                                            crushing_load_N=50.0 + i * 1e-3, diagnostics=diagnostics))
+                      for i, p in enumerate(planned)])
+
+
+def test_export_holds_one_part_of_runs_csv_at_a_time(tmp_path, monkeypatch):
+    """``bondcal export`` read every table, then made a formula-safe copy, the CSV text and its bytes
+    of each: 330 MB held for the 85 MB runs.csv of 100,000 runs. Now each table is written as it is
+    read and runs.csv in parts of EXPORT_ROWS rows; the files are the same text."""
+    import tracemalloc
+
+    import bondcal.study.store as S
+    from bondcal.spreadsheet import csv_text
+
+    d = tmp_path / "s"
+    _store_of(d, 2000, {"engine": "x", "log": "-step " * 300})  # ~2 kB of diagnostics a run
+    monkeypatch.setattr(S, "EXPORT_ROWS", 150, raising=False)
+    with S.Store.open(d, readonly=True) as store:
+        whole = {"runs.csv": csv_text(store.all_runs()), "screening_results.csv": csv_text(store.runs("screening"))}
+        tracemalloc.start()
+        try:
+            store.export_csv(tmp_path / "out")
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    assert {p.name: p.read_text(encoding="utf-8") for p in (tmp_path / "out").iterdir()} == whole
+    assert peak < 1.5 * len(whole["runs.csv"])  # a part of runs.csv (0.7 here), not the table over (3.7)
+
+
+class _Model:
+    """A fitted surrogate as the plots read it: its training runs, their split, its predictions."""
+
+    kind = "bp"
+    response_names_ = ["crushing_displacement_m", "crushing_load_N"]
+
+    def __init__(self, n: int):
+        rng = np.random.default_rng(0)
+        self.X_train_ = rng.uniform(0, 1, (n, 3))
+        self.Y_train_ = np.c_[4e-4 * (1 + self.X_train_[:, 0]), 50 * (1 + self.X_train_[:, 1])]
+        idx = rng.permutation(n)
+        self.split_ = {"train": idx[: n // 2], "validation": idx[n // 2: 3 * n // 4], "test": idx[3 * n // 4:]}
+
+    def predict(self, X):
+        return np.c_[4e-4 * (1 + X[:, 0] * 1.01), 50 * (1 + X[:, 1] * 0.99)]
+
+
+def test_a_figure_with_a_marker_per_run_of_a_large_study_is_one_image_in_its_svg(tmp_path):
+    """83,521 factorial runs: regression.svg 36 MB and convergence.svg 12 MB, one element per marker.
+    Now a marker line of more than MAX_VECTOR_POINTS points is an embedded image in the SVG; the
+    PNG is the same picture, and a small study's figures stay vectors."""
+    import re as _re
+
+    import bondcal.report.figures as F
+    from bondcal.surrogate.plots import regression_plot, relative_error_plot
+
+    n = 15_000  # runs: three times bondcal.plotting.MAX_VECTOR_POINTS
+    conv = pd.DataFrame({"run": np.arange(1, n + 1), "stage": "factorial",
+                         "rel_error_weighted": np.linspace(0.5, 0.01, n)})
+    conv["best_rel_error_weighted"] = conv["rel_error_weighted"].cummin()
+    ff = F.save_figure(F.convergence(conv), "convergence", tmp_path)
+    svg = ff.svg.read_text(encoding="utf-8")
+    assert "<image" in svg and len(_re.findall(r"<use ", svg)) < 100, len(_re.findall(r"<use ", svg))
+    import io
+
+    fig = F.convergence(conv)  # drawn again, saved as before: the PNG shows the same
+    buf = io.BytesIO()
+    with F.style():
+        fig.savefig(buf, format="png")
+    assert buf.getvalue() == ff.png_bytes
+    for plot in (regression_plot, relative_error_plot):
+        big = plot(_Model(n), tmp_path / f"big_{plot.__name__}", formats=("svg",))[0].read_text(encoding="utf-8")
+        small = plot(_Model(200), tmp_path / f"small_{plot.__name__}", formats=("svg",))[0].read_text(encoding="utf-8")
+        assert "<image" in big and len(big) < 2_000_000, (plot.__name__, len(big))
+        assert "<image" not in small
+
+
+def test_a_table_of_many_rows_shows_the_first_on_the_page_and_every_row_in_its_csv(tmp_path):
+    """A table with a row per run (Table 2 of a 100,000-run LHS screening, the sequential runs) put
+    every row on the page; now the first Table.max_rows and each highlighted row after them, with a
+    note, and the CSV has every row."""
+    import re as _re
+
+    from bondcal.report.tables import Table
+
+    n = 1234
+    frame = pd.DataFrame({"run": np.arange(1, n + 1), "crushing_load_N": np.linspace(40, 60, n),
+                          "best": np.arange(n) == 1000})
+    t = Table("many", "Many runs", frame, highlight="best")
+    html = t.to_html()
+    body = _re.search(r"<tbody>(.*)</tbody>", html, _re.S).group(1)
+    shown = _re.findall(r"<tr[^>]*>", body)
+    assert len(shown) == t.max_rows + 1 < n and shown.count('<tr class="best">') == 1
+    assert f"of {n} rows" in html and "tables/many.csv" in html
+    assert len(t.to_text().splitlines()) < t.max_rows + 10
+    back = pd.read_csv(t.to_csv(tmp_path / "many.csv"))
+    assert len(back) == n and back["run"].tolist() == frame["run"].tolist()
+    small = Table("few", "Few runs", frame.head(20))
+    assert "rows; every row" not in small.to_html()
+
+
+def test_the_failed_runs_csv_lists_every_failed_run(finished_study, tmp_path):
+    """The run log's table of failed runs was cut to 200 rows, its CSV too: the others were in no file
+    of the report. Now the page shows 200 and the CSV every one."""
+    import sqlite3
+
+    from bondcal.core.results import RunResult
+    from bondcal.report.context import ReportContext
+    from bondcal.report.sections import runlog
+    from bondcal.study.results import StudyResults
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    with Store.open(d) as store:  # 250 more runs that failed, as an engine program's would be stored
+        planned = store.plan("extra", [{"bond.radius": 1e-4 * (1 + i / 250)} for i in range(250)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="failed", message=f"exit {i}"))
+                      for i, p in enumerate(planned)])
+    with sqlite3.connect(d / "store.sqlite") as db:
+        failed = {k for (k,) in db.execute("SELECT run_key FROM runs WHERE status != 'ok'")}
+    assert len(failed) > 200
+    sec = runlog.section(ReportContext(StudyResults(d)))
+    table = pd.read_csv(d / "report" / "tables" / "failed_runs.csv")
+    assert set(table["run_key"]) == failed
+    page = "".join(sec.blocks)
+    assert page.count('<tr>') < 260 and f"of {len(failed)} rows" in page
+
+
+def test_the_sensitivity_table_reads_the_runs_statuses_not_the_whole_run_table(tmp_path, monkeypatch):
+    """Every stored run's row, diagnostics and all (130 MB for 100,000 runs), was read to find the
+    run keys and statuses of the sensitivity table; now those two columns."""
+    from bondcal.cli import main
+    from bondcal.study.sensitivity import study_sensitivity
+    from bondcal.study.store import Store
+
+    from study_helpers import write_study
+
+    study = write_study(tmp_path / "s", extra='[screening]\ndesign = "lhs"\nruns = 12')
+    assert main(["run", str(study), "--until", "screening", "--no-progress"]) == 0
+    with Store.open(tmp_path / "s", readonly=True) as store:
+        expected = int((store.all_runs()["status"] == "ok").sum())
+
+    def refused(self, *a, **k):
+        raise AssertionError("the whole run table was read")
+
+    monkeypatch.setattr(Store, "all_runs", refused)
+    assert study_sensitivity(tmp_path / "s").runs == expected
