@@ -43,7 +43,7 @@ test: $(STAMP)
 	$(BIN)/lint-imports
 	$(BIN)/python -m compileall -q src
 	$(BIN)/bondcal warmup
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --hypothesis-profile=repeatable
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder --hypothesis-profile=repeatable
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_engine.py

@@ -23,6 +23,18 @@ def pytest_configure(config):
 
 
 
+def pytest_collection_modifyitems(config, items):
+    """Test files with a ``slow`` test first, the rest after, each group in its collection order.
+
+    ``make test`` hands whole files to 2 workers in this order (``--dist loadfile
+    --no-loadscope-reorder``). xdist's own order, most tests first, left the long end-to-end files
+    of a few tests (a killed-and-resumed study, two processes on one study) to the end, where one
+    worker ran them while the other waited.
+    """
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)  # stable: collection order within a group
+
+
 @pytest.fixture(scope="session")
 def finished_study(tmp_path_factory):
     """A whole study on the analytic engine (``write_study``'s defaults: 3-level factorial), report
