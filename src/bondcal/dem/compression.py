@@ -703,11 +703,11 @@ _FAR_MATERIAL = 1e3
 
 
 #: Platen travel per time step, as a fraction of the smallest sphere radius, above which an
-#: unstable run is blamed on ``loading.platen_speed`` (the defaults move it 3e-4 of a radius).
+#: unstable run is blamed on ``loading.platen_speed`` (the defaults move it about 1.4e-4 of one).
 _FAR_PLATEN_STEP = 0.01
 
 
-def _unstable_advice(model, dt_s: float = math.nan, min_radius_m: float = math.nan) -> str:
+def _unstable_advice(model, dt_s: float, min_radius_m: float) -> str:
     """What to change after an unstable run.
 
     The platen speed when the platen moves :data:`_FAR_PLATEN_STEP` of the smallest sphere radius
