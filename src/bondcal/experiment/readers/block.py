@@ -7,7 +7,7 @@ import re
 
 import numpy as np
 
-from .cells import _split_lines, _to_float, decimal_mark
+from .cells import _is_number, _split_lines, _to_float, decimal_mark
 from .names import _Column
 
 #: Columns above which the numeric block is not handed to pandas: it builds an object per column
@@ -48,6 +48,39 @@ def _file_mark(rows, delimiter) -> str | None:
     return next(iter(seen), None)
 
 
+#: Rows from the end of a file searched for its last row of numbers: a summary after the data
+#: (peak force, test settings) is a few rows, and the search is row by row in Python.
+_TAIL_ROWS = 1_000
+
+_LETTER = re.compile(r"[^\W\d_]")
+
+
+def trailing_start(row_at, n: int) -> int | None:
+    """The first row of a block of text after the data, or None.
+
+    Exports put a summary after the raw data (``Peak Force (g)  5914.3``, a results table, ``End of
+    test``); read as data, its first cell was refused as "not a number". The block starts at the
+    first row after the last row of numbers (every cell a number, two at least) whose first cell
+    is a word; rows of numbers after it would be data, so it is searched for only in the last
+    :data:`_TAIL_ROWS` rows, below the last such row. A bad cell inside the data is still refused.
+
+    Parameters
+    ----------
+    row_at : callable
+        ``row_at(k)``: the cells of row ``k`` of the block (0-based).
+    n : int
+        The number of rows.
+    """
+    first = None
+    for k in range(n - 1, max(n - _TAIL_ROWS, 0) - 1, -1):
+        cells = [c for c in row_at(k) if c]
+        if len(cells) >= 2 and all(map(_is_number, cells)):
+            return first
+        if cells and _LETTER.match(cells[0]) and not _is_number(cells[0]):
+            first = k
+    return None
+
+
 class _DataBlock:
     """The numeric rows of a file, from file row ``start`` (0-based) to the end.
 
@@ -59,9 +92,18 @@ class _DataBlock:
                  lines: list[str] | None = None, delimiter: str | None = None, decimal: str | None = None):
         self.start = start
         self.given_mark = decimal  # the decimal mark the user gave (None: read from the cells)
+        self._delimiter = delimiter
+        n = len(rows if rows is not None else lines)
+        cut = trailing_start(lambda k: rows[k] if rows is not None else _split_lines(
+            [lines[k]], delimiter, start + k)[0], n)
+        #: The rows of the text block after the data (left out of it), or [], and its first file row (0-based).
+        self.trailing: list[list[str]] = []
+        self.trailing_row = None if cut is None else start + cut
+        if cut is not None:
+            self.trailing = rows[cut:] if rows is not None else _split_lines(lines[cut:], delimiter, start + cut)
+            rows, lines = (rows[:cut] if rows is not None else None), (lines[:cut] if lines is not None else None)
         self._rows = rows
         self._lines = lines
-        self._delimiter = delimiter
         self._frame = None
         if lines is not None:
             self._frame = self._read_frame()

@@ -615,6 +615,8 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     if names_i is not None and meta.get("delimiter") == ",":
         _check_no_split_decimals(block, len(r.names_row), path, names_i)
     meta.update(layout=layout, header=header)
+    if block.trailing:  # a summary after the data: its key/value rows, and where it starts
+        meta.update(trailer=_metadata(block.trailing), trailer_row=block.trailing_row + 1)
     curves = []
     label = _label_from(header)
     for g, (dc, fc, tc) in enumerate(groups):

@@ -1,0 +1,93 @@
+"""Exports of testers the readers were not written for: texture analysers (Stable Micro Systems
+Exponent, Brookfield), Mecmesin Emperor, MTI, and text blocks before and after the raw data.
+
+Every expected value is derived from the SYNTHETIC curve the test writes, not from the reader.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bondcal.core.errors import InputFileError
+from bondcal.experiment import compute_targets, curvegen, read_curves
+
+
+@pytest.fixture(scope="module")
+def curve():
+    return curvegen.tester_curve(np.random.default_rng(34))
+
+
+def _table(xs, fs, sep, fmt="{:.6f}"):
+    return "".join(f"{fmt.format(a)}{sep}{fmt.format(b)}\n" for a, b in zip(xs, fs))
+
+
+def _check_point(curves, curve):
+    """The crushing point of the curve written, within the detector's accuracy on noisy toes."""
+    r = compute_targets(curves)
+    assert r.load_N == pytest.approx(curve.crushing_load_N, abs=1e-6)
+    assert r.displacement_m == pytest.approx(curve.crushing_displacement_m, abs=10e-6)
+
+
+# --- a summary after the data -------------------------------------------------------------------
+
+_TRAILERS = {
+    "key/value rows": "\nPeak Force (N){s}58.0\nDistance at Peak (mm){s}0.45\n",
+    "results table": "\n\nTest ID{s}Force 1 (N){s}Distance 1 (mm)\nTest 1{s}58.0{s}0.45\n",
+    "end marker, no blank row": "End of test\n",
+    "a title, then numbers": "\nStatistics\n{s}Mean{s}S.D.\nForce{s}58.0{s}1.2\n",
+}
+
+
+@pytest.mark.parametrize("sep", [",", "\t", ";"])
+@pytest.mark.parametrize("trailer", list(_TRAILERS))
+def test_a_summary_after_the_data_is_not_read_as_data(tmp_path, curve, sep, trailer):
+    """A peak table or an end marker after the raw data was refused as "'Peak Force (N)' is not a
+    number"; it is left out of the curve, and its key/value rows kept in the metadata."""
+    p = tmp_path / "run.csv"
+    text = f"Distance (mm){sep}Force (N)\n" + _table(curve.displacement_m * 1e3, curve.force_N, sep)
+    p.write_text(text + _TRAILERS[trailer].format(s=sep), encoding="utf-8")
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.displacement_m, curve.displacement_m, atol=1e-9)
+    np.testing.assert_allclose(c.force_N, curve.force_N, atol=1e-6)
+    trailer_text = _TRAILERS[trailer].format(s=sep)
+    blank = len(trailer_text) - len(trailer_text.lstrip("\n"))
+    assert c.metadata["trailer_row"] == 1 + len(curve.force_N) + blank + 1  # names, data, blank rows
+    _check_point([c], curve)
+
+
+def test_a_summary_after_the_data_of_a_workbook_is_not_read_as_data(tmp_path, curve):
+    openpyxl = pytest.importorskip("openpyxl")
+    wb = openpyxl.Workbook()
+    ws = wb.active
+    ws.append(["Distance (mm)", "Force (N)"])
+    for a, b in zip(curve.displacement_m * 1e3, curve.force_N):
+        ws.append([float(a), float(b)])
+    ws.append([])
+    ws.append(["Peak Force (N)", 58.5])
+    p = tmp_path / "run.xlsx"
+    wb.save(p)
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.force_N, curve.force_N, atol=1e-9)
+    assert c.metadata["trailer"] == {"Peak Force (N)": "58.5"}
+
+
+@pytest.mark.parametrize("bad", ["abc", "Break"])
+def test_a_word_inside_the_data_is_still_refused(tmp_path, curve, bad):
+    """Only text after the last row of numbers is a summary: a word among the data rows is a bad
+    cell, refused naming its row as before."""
+    rows = _table(curve.displacement_m * 1e3, curve.force_N, ",").splitlines()
+    rows[100] = f"{bad},1.0"
+    p = tmp_path / "bad.csv"
+    p.write_text("Distance (mm),Force (N)\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    with pytest.raises(InputFileError, match=rf"row 102, column 1 .*'{bad}' is not a number"):
+        read_curves(p)
+
+
+def test_a_damaged_last_row_is_still_refused(tmp_path, curve):
+    """A last row cut short or with a bad number (not a word) is no summary."""
+    p = tmp_path / "cut.csv"
+    p.write_text("Distance (mm),Force (N)\n" + _table(curve.displacement_m * 1e3, curve.force_N, ",")
+                 + "0.9,#VALUE!\n", encoding="utf-8")
+    with pytest.raises(InputFileError, match=r"'#VALUE!' is not a number"):
+        read_curves(p)
