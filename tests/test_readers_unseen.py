@@ -91,3 +91,48 @@ def test_a_damaged_last_row_is_still_refused(tmp_path, curve):
                  + "0.9,#VALUE!\n", encoding="utf-8")
     with pytest.raises(InputFileError, match=r"'#VALUE!' is not a number"):
         read_curves(p)
+
+
+# --- a results table above the data -------------------------------------------------------------
+
+_RESULTS_ABOVE = {
+    "one row per specimen": "Test No{s}Max Force (N){s}Deformation at Max Force (mm)\n1{s}58.0{s}0.45\n"
+                            "2{s}57.1{s}0.44\n\n",
+    "texture analyser's peak table": "Test ID{s}Force 1 (N){s}Distance 1 (mm)\nTest 1{s}58.0{s}0.45\n\n",
+}
+
+
+@pytest.mark.parametrize("sep", [",", "\t"])
+@pytest.mark.parametrize("above", list(_RESULTS_ABOVE))
+def test_a_results_table_above_the_raw_data_is_passed_over(tmp_path, curve, sep, above):
+    """A results table above the raw data (Mecmesin, Lloyd and texture analyser exports) was taken
+    for the names row: "a results table? bondcal reads the raw data", or "'Time (s)' is not a
+    number"; the raw data's names row below it is read."""
+    p = tmp_path / "run.csv"
+    p.write_text(_RESULTS_ABOVE[above].format(s=sep) + f"Deformation (mm){sep}Force (N)\n"
+                 + _table(curve.displacement_m * 1e3, curve.force_N, sep), encoding="utf-8")
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.displacement_m, curve.displacement_m, atol=1e-9)
+    np.testing.assert_allclose(c.force_N, curve.force_N, atol=1e-6)
+    _check_point([c], curve)
+
+
+def test_a_results_table_alone_is_still_named_as_one(tmp_path):
+    p = tmp_path / "summary.csv"
+    p.write_text("Test No,Max Force (N),Deformation at Max Force (mm)\n1,58.0,0.45\n2,57.1,0.44\n", encoding="utf-8")
+    with pytest.raises(InputFileError, match="results table"):
+        read_curves(p)
+
+
+def test_a_results_table_above_stacked_blocks(tmp_path, curve):
+    """Below a results table, specimens stacked under copies of one names row are still two curves
+    (a copy of the names row is a new block, not a table to look past)."""
+    names = "Specimen: S{k}\nDeformation (mm),Force (N)\n"
+    block = _table(curve.displacement_m * 1e3, curve.force_N, ",")
+    p = tmp_path / "run.csv"
+    p.write_text(_RESULTS_ABOVE["one row per specimen"].format(s=",") + names.format(k=1) + block
+                 + names.format(k=2) + block, encoding="utf-8")
+    curves = read_curves(p)
+    assert [c.name for c in curves] == ["S1", "S2"]
+    for c in curves:
+        np.testing.assert_allclose(c.force_N, curve.force_N, atol=1e-6)

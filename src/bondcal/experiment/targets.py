@@ -21,6 +21,7 @@ from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
 from ..core.results import implausible_crushing
 from .readers import Curve
+from .readers.curve import MIN_CURVE_SAMPLES
 
 OUTLIER_METHODS = ("iqr", "grubbs", None)
 
@@ -43,8 +44,6 @@ PLAUSIBLE_LOAD_N = 1e4
 #: A force before first contact beyond this fraction of the loading (peak minus it) is an untared
 #: load cell (or a deliberate preload): ``compute_targets`` warns, and ``tare`` subtracts it.
 OFFSET_FRACTION = 0.05
-#: Samples below which a curve without a crushing point is more likely a results table's column.
-MIN_CURVE_SAMPLES = 10
 #: Samples before first contact needed to measure the pre-contact baseline.
 OFFSET_SAMPLES = 5
 #: Columns of :attr:`TargetResult.features`.

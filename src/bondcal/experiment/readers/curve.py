@@ -6,6 +6,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Samples below which a curve is more likely a results table's column (one row per specimen)
+#: than raw data: the reader looks past such a table above the data, the targets name it.
+MIN_CURVE_SAMPLES = 10
+
 
 @dataclass(eq=False)  # arrays: compare curves by identity, not elementwise
 class Curve:

@@ -28,7 +28,7 @@ from .cells import (
     _split_lines,
     check_no_nul,
 )
-from .curve import Curve
+from .curve import MIN_CURVE_SAMPLES, Curve
 from .names import (
     _DISPLACEMENT_WORDS,
     _FORCE_WORDS,
@@ -275,9 +275,30 @@ def _find_header(rows, opts):
 
 def _find_names_row(rows, opts, first_words, first_not, first_column):
     """:func:`_find_header` with ``first_words`` for the column beside the force (or the column
-    the option ``first_column`` names)."""
+    the option ``first_column`` names).
+
+    A names row whose data ends, at a blank or text row, before :data:`MIN_CURVE_SAMPLES` rows is
+    a results table above the raw data (``Max Force (N)``, ``Deformation at Max Force (mm)``, a row
+    per specimen); the names row of the raw data below it is taken when there is one, and is not a
+    copy of the first (specimens stacked in blocks, each under the same names row)."""
+    found = _names_row_from(rows, opts, first_words, first_not, first_column, 0)
+    while found is not None:
+        end = found[2]
+        while end < len(rows) and _data_like(rows[end]):
+            end += 1
+        if end - found[2] >= MIN_CURVE_SAMPLES or end >= len(rows):
+            return found
+        below = _names_row_from(rows, opts, first_words, first_not, first_column, end)
+        if below is None or rows[below[0]] == rows[found[0]]:  # a copy: blocks stacked (:func:`_unstack`)
+            return found
+        found = below
+    return None
+
+
+def _names_row_from(rows, opts, first_words, first_not, first_column, begin: int):
+    """The first names row of :func:`_find_names_row` from row ``begin``."""
     dpos, fpos = _positional(first_column), _positional(opts.force_column)
-    for i, row in enumerate(rows):
+    for i, row in enumerate(rows[begin:], begin):
         if not any(row) or _data_like(row):
             continue
         width = sum(1 for c in row if c)
