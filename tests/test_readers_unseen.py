@@ -6,11 +6,14 @@ Every expected value is derived from the SYNTHETIC curve the test writes, not fr
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from bondcal.core.errors import InputFileError
 from bondcal.experiment import compute_targets, curvegen, read_curves
+from paths import DATA
 
 
 @pytest.fixture(scope="module")
@@ -136,3 +139,37 @@ def test_a_results_table_above_stacked_blocks(tmp_path, curve):
     assert [c.name for c in curves] == ["S1", "S2"]
     for c in curves:
         np.testing.assert_allclose(c.force_N, curve.force_N, atol=1e-6)
+
+
+# --- the layouts of tests/data/unseen-testers ---------------------------------------------------
+
+_UNSEEN = DATA / "unseen-testers"
+_EXPECTED = json.loads((_UNSEEN / "expected.json").read_text(encoding="utf-8"))
+#: Options a layout needs: MTI writes no units.
+_OPTIONS = {"mti_load_disp.txt": {"displacement_unit": "in", "force_unit": "lbf"}}
+
+
+@pytest.mark.parametrize("name", sorted(_EXPECTED))
+def test_unseen_tester_layouts_give_the_crushing_points_written(name):
+    """Each SYNTHETIC file gives the crushing point its generator computed from the values it
+    wrote (noise-free curves: the samples themselves)."""
+    curves = read_curves(_UNSEEN / name, **_OPTIONS.get(name, {}))
+    assert [c.name for c in curves] == list(_EXPECTED[name])
+    r = compute_targets(curves, outlier="none")
+    for (_, row), (d, f) in zip(r.per_curve.iterrows(), _EXPECTED[name].values()):
+        assert row.crushing_displacement_m == pytest.approx(d, abs=1e-9)
+        assert row.crushing_load_N == pytest.approx(f, rel=1e-9)
+
+
+def test_the_files_are_what_the_generator_writes(tmp_path):
+    """The data folder is reproducible from make_files.py (so a layout change is made there)."""
+    import importlib.util
+    import shutil
+
+    shutil.copy(_UNSEEN / "make_files.py", tmp_path / "make_files.py")
+    spec = importlib.util.spec_from_file_location("make_files", tmp_path / "make_files.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main()
+    for name in [*_EXPECTED, "expected.json"]:
+        assert (tmp_path / name).read_bytes() == (_UNSEEN / name).read_bytes(), name
