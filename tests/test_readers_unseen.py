@@ -173,3 +173,37 @@ def test_the_files_are_what_the_generator_writes(tmp_path):
     mod.main()
     for name in [*_EXPECTED, "expected.json"]:
         assert (tmp_path / name).read_bytes() == (_UNSEEN / name).read_bytes(), name
+
+
+# --- one travel column for several specimens' forces --------------------------------------------
+
+def test_one_travel_for_several_labelled_forces_is_several_specimens(tmp_path, curve):
+    """``Distance (mm), Force (g), Force (g)`` under ``, Test 1, Test 2`` (curves exported on one
+    travel axis) was refused as "columns 2 and 3 all look like the force"; each labelled force
+    column is now its specimen's curve on the shared travel."""
+    g = 9.80665e-3
+    scale = {"Test 1": 1.0, "Test 2": 0.8, "Test 3": 1.2}
+    rows = ["\t" + "\t".join(scale), "Distance (mm)\t" + "\t".join(["Force (g)"] * 3)]
+    rows += [f"{x * 1e3:.6f}\t" + "\t".join(f"{f * k / g:.5f}" for k in scale.values())
+             for x, f in zip(curve.displacement_m, curve.force_N)]
+    p = tmp_path / "shared.txt"
+    p.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    curves = read_curves(p)
+    assert [c.name for c in curves] == list(scale)
+    r = compute_targets(curves, outlier="none")
+    for c, (_, row), k in zip(curves, r.per_curve.iterrows(), scale.values()):
+        np.testing.assert_allclose(c.displacement_m, curve.displacement_m, atol=1e-9)
+        np.testing.assert_allclose(c.force_N, curve.force_N * k, atol=1e-6)
+        assert row.crushing_load_N == pytest.approx(curve.crushing_load_N * k, abs=1e-5)
+
+
+@pytest.mark.parametrize("above", ["", "Channels\n", "\tTest 1\tTest 1\n"])
+def test_one_travel_for_unlabelled_forces_is_still_refused(tmp_path, curve, above):
+    """Without a distinct label above each, two force columns beside one travel may be two load
+    cells of one test: refused, naming the columns and what to do."""
+    rows = [f"{x * 1e3:.6f}\t{f:.5f}\t{f:.5f}" for x, f in zip(curve.displacement_m, curve.force_N)]
+    p = tmp_path / "two.txt"
+    p.write_text(above + "Distance (mm)\tForce 1 (N)\tForce 2 (N)\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    with pytest.raises(InputFileError, match=r"columns 2 .* and 3 .* all look like the force, beside one "
+                                             r"displacement column; pick one with --force-column"):
+        read_curves(p)

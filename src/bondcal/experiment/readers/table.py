@@ -9,6 +9,7 @@ mark, the encoding, and whether several specimens sit side by side.
 from __future__ import annotations
 
 import re
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -625,6 +626,7 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
         if k >= 0:
             labels_row = rows[k]
             above_rows = rows[:k]
+    shared = _shared_columns(groups, labels_row, path, (names_i or 0) + 1)
     header = _metadata(above_rows)
     layout = opts.layout if opts.layout != "auto" else (
         "plain" if names_i is None else
@@ -643,10 +645,29 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
     for g, (dc, fc, tc) in enumerate(groups):
         glabel = None
         if labels_row is not None:
-            glabel = _group_label(labels_row, [c.index for c in (dc, fc, tc) if c is not None])
+            glabel = _group_label(labels_row, [c.index for c in (dc, fc, tc) if c is not None and c.index not in shared])
         name = glabel or (f"{label or path.stem} {g + 1}" if side_by_side else (label or path.stem))
         curves += _extract(block, dc, fc, tc, r.spec, path, opts, meta, name)
     return curves
+
+
+def _shared_columns(groups, labels_row, path, row_no) -> set[int]:
+    """The columns several side-by-side groups share: one travel (and time) for several forces
+    (``Distance (mm), Force (g), Force (g)``), taken as specimens only when the row above names
+    each force column apart (``Test 1, Test 2``); else they may be channels of one test (two load
+    cells), and are refused as before."""
+    counts = Counter(c.index for gr in groups for c in gr if c is not None)
+    shared = {j for j, n in counts.items() if n > 1}
+    if not shared:
+        return shared
+    force = [fc for _, fc, _ in groups]
+    labels = [labels_row[c.index] if labels_row is not None and c.index < len(labels_row) else "" for c in force]
+    if not all(labels) or len(set(labels)) < len(labels):
+        listed = " and ".join(f"{c.index + 1} ('{row_cell_text(c)}')" for c in force[:3])
+        raise InputFileError(f"{path}, row {row_no}: columns {listed} all look like the force, beside one "
+                             f"displacement column; pick one with --force-column, or, if each is a specimen's, "
+                             f"name each in the row above the names (Test 1, Test 2...).")
+    return shared
 
 
 def _repeated(cols: list[_Column]) -> bool:
@@ -678,6 +699,10 @@ def _pair_groups(disp_cols, force_cols, time_cols, spec_col, path, row_no, trave
     if len(disp_cols) == len(force_cols) and spec_col is None and _repeated(disp_cols) and _repeated(force_cols):
         times = time_cols if len(time_cols) == len(disp_cols) else [None] * len(disp_cols)
         return list(zip(disp_cols, force_cols, times))
+    if len(disp_cols) == 1 and len(force_cols) > 1 and spec_col is None and _repeated(force_cols):
+        # one travel for several specimens' forces (``Distance (mm), Force 1 (g), Force 2 (g)``)
+        time = time_cols[0] if len(time_cols) == 1 else None
+        return [(disp_cols[0], fc, time) for fc in force_cols]
     first = ("time", "--time-column") if travel_from_time else ("displacement", "--displacement-column")
     for role, cs, flag in ((first[0], disp_cols, first[1]), ("force", force_cols, "--force-column")):
         if len(cs) > 1:
