@@ -108,6 +108,18 @@ def main() -> None:
     (HERE / "mti_load_disp.txt").write_text("\n".join(rows) + "\n", encoding="utf-8")
     record("mti_load_disp.txt", "mti_load_disp", [float(v) * 25.4 for v in inch], [float(v) * LBF_N for v in lb])
 
+    # Matest: UTF-16 (little-endian, no byte-order mark) with CRLF, tab-separated: results as
+    # "key: value" lines, GRAPH, names with their units in brackets ("Deform. [mm]"), the data,
+    # and a CHECKSUM line after it
+    e = curve(0.44, 55.0, approach=20)
+    kn = [_f(f / 1e3, 6) for f in e[1]]
+    rows = ["MATEST (SYNTHETIC)", "Test: C1", "Test date: 12/03/2020", "Maximum load: 0.055 kN", "Deform.: 0.44 mm",
+            "GRAPH", "Load [kN]\tDeform. [mm]\tTime [s]"]
+    rows += [f"{kn[k]}\t{_f(e[0][k], 4)}\t{_f(e[0][k] / 0.05, 3)}" for k in range(len(kn))]
+    rows += ["CHECKSUM\t5A3F09C1"]
+    (HERE / "matest_utf16.txt").write_bytes(("\r\n".join(rows) + "\r\n").encode("utf-16-le"))
+    record("matest_utf16.txt", "matest_utf16", e[0], [float(v) * 1e3 for v in kn])
+
     (HERE / "expected.json").write_text(json.dumps(expected, indent=1, sort_keys=True) + "\n", encoding="utf-8")
 
 
