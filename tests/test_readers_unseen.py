@@ -197,7 +197,7 @@ def test_one_travel_for_several_labelled_forces_is_several_specimens(tmp_path, c
         assert row.crushing_load_N == pytest.approx(curve.crushing_load_N * k, abs=1e-5)
 
 
-@pytest.mark.parametrize("above", ["", "Channels\n", "\tTest 1\tTest 1\n"])
+@pytest.mark.parametrize("above", ["", "Channels\n", "\tTest 1\tTest 1\n", "CH0\tCH1\tCH2\n"])
 def test_one_travel_for_unlabelled_forces_is_still_refused(tmp_path, curve, above):
     """Without a distinct label above each, two force columns beside one travel may be two load
     cells of one test: refused, naming the columns and what to do."""

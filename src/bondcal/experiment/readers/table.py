@@ -654,15 +654,18 @@ def _parse(rows: list[list[str]], path: Path, opts: _Options, meta: dict,
 def _shared_columns(groups, labels_row, path, row_no) -> set[int]:
     """The columns several side-by-side groups share: one travel (and time) for several forces
     (``Distance (mm), Force (g), Force (g)``), taken as specimens only when the row above names
-    each force column apart (``Test 1, Test 2``); else they may be channels of one test (two load
-    cells), and are refused as before."""
+    each force column apart (``Test 1, Test 2``) and not the shared ones; else they may be channels
+    of one test (two load cells, ``CH0, CH1, CH2``), and are refused as before."""
     counts = Counter(c.index for gr in groups for c in gr if c is not None)
     shared = {j for j, n in counts.items() if n > 1}
     if not shared:
         return shared
+    def label(j):
+        return labels_row[j] if labels_row is not None and j < len(labels_row) else ""
+
     force = [fc for _, fc, _ in groups]
-    labels = [labels_row[c.index] if labels_row is not None and c.index < len(labels_row) else "" for c in force]
-    if not all(labels) or len(set(labels)) < len(labels):
+    labels = [label(c.index) for c in force]
+    if not all(labels) or len(set(labels)) < len(labels) or any(label(j) for j in shared):  # CH0, CH1, CH2: channels
         listed = " and ".join(f"{c.index + 1} ('{row_cell_text(c)}')" for c in force[:3])
         raise InputFileError(f"{path}, row {row_no}: columns {listed} all look like the force, beside one "
                              f"displacement column; pick one with --force-column, or, if each is a specimen's, "
