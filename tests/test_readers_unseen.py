@@ -207,3 +207,24 @@ def test_one_travel_for_unlabelled_forces_is_still_refused(tmp_path, curve, abov
     with pytest.raises(InputFileError, match=r"columns 2 .* and 3 .* all look like the force, beside one "
                                              r"displacement column; pick one with --force-column"):
         read_curves(p)
+
+
+# --- the table names each curve apart -------------------------------------------------------------
+
+@pytest.mark.parametrize("stem", ["exponent_side_by_side_g", "granule_batch_A_2024-03-12_TA-XTplus_export"])
+def test_the_targets_table_tells_side_by_side_curves_apart(tmp_path, curve, stem):
+    """Curves of one file are named ``<file>:Test 1``, ``<file>:Test 2`` when another file has a
+    ``Test 1`` too; the table cut names at 28 characters, and printed two identical rows of
+    ``exponent_side_by_side_g:Test``. A name is cut at its start now, after widening to 60."""
+    rows = ["Test 1\t\tTest 2\t", "Distance (mm)\tForce (N)\tDistance (mm)\tForce (N)"]
+    rows += [f"{x * 1e3:.6f}\t{f:.5f}\t{x * 1e3:.6f}\t{f * 0.9:.5f}" for x, f in zip(curve.displacement_m, curve.force_N)]
+    for name in (stem, "other"):
+        (tmp_path / f"{name}.txt").write_text("\n".join(rows) + "\n", encoding="utf-8")
+    curves = read_curves([tmp_path / f"{stem}.txt", tmp_path / "other.txt"])
+    names = [c.name for c in curves]
+    assert len(set(names)) == 4
+    table = compute_targets(curves, outlier="none").to_text().splitlines()[1:5]
+    shown = [line.split("   ")[0].strip() for line in table]
+    assert len(set(shown)) == 4, table
+    for name, text in zip(names, shown):
+        assert name.endswith(text.removeprefix("...")), (name, text)

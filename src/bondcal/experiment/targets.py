@@ -44,6 +44,8 @@ PLAUSIBLE_LOAD_N = 1e4
 #: A force before first contact beyond this fraction of the loading (peak minus it) is an untared
 #: load cell (or a deliberate preload): ``compute_targets`` warns, and ``tare`` subtracts it.
 OFFSET_FRACTION = 0.05
+#: Widest curve name of :meth:`TargetResult.to_text` (characters); a longer one keeps its end.
+_NAME_WIDTH = 60
 #: Samples before first contact needed to measure the pre-contact baseline.
 OFFSET_SAMPLES = 5
 #: Columns of :attr:`TargetResult.features`.
@@ -264,20 +266,21 @@ class TargetResult:
 
     def to_text(self) -> str:
         """Plain-text table: each curve's crushing point, then mean, SD and 95 % CI."""
-        lines = [f"{'curve':<28} {'displacement (mm)':>18} {'load (N)':>10}  outlier"]
+        w = min(_NAME_WIDTH, max([28, *(len(str(n)) for n in self.per_curve["name"])]))
+        lines = [f"{'curve':<{w}} {'displacement (mm)':>18} {'load (N)':>10}  outlier"]
         for r in self.per_curve.itertuples(index=False):
-            lines.append(f"{str(r.name)[:28]:<28} {r.crushing_displacement_m * 1e3:>18.3f} "
+            lines.append(f"{_fit(str(r.name), w):<{w}} {r.crushing_displacement_m * 1e3:>18.3f} "
                          f"{r.crushing_load_N:>10.3f}  {'yes' if r.outlier else ''}")
         d_lo, d_hi = self.ci95_displacement_m
         f_lo, f_hi = self.ci95_load_N
         ci_d = spread_text(d_lo * 1e3, ".3f") + " .. " + spread_text(d_hi * 1e3, ".3f")
         ci_f = spread_text(f_lo, ".2f") + " .. " + spread_text(f_hi, ".2f")
         lines += [
-            "-" * 66,
-            f"{f'mean (n = {self.n})':<28} {self.displacement_m * 1e3:>18.3f} {self.load_N:>10.3f}",
-            f"{'standard deviation':<28} {spread_text(self.std_displacement_m * 1e3, '.3f'):>18} "
+            "-" * (w + 38),
+            f"{f'mean (n = {self.n})':<{w}} {self.displacement_m * 1e3:>18.3f} {self.load_N:>10.3f}",
+            f"{'standard deviation':<{w}} {spread_text(self.std_displacement_m * 1e3, '.3f'):>18} "
             f"{spread_text(self.std_load_N, '.3f'):>10}",
-            f"{'95% CI of the mean':<28} {ci_d:>18} {ci_f:>16}",
+            f"{'95% CI of the mean':<{w}} {ci_d:>18} {ci_f:>16}",
         ]
         note = one_curve_note(self.n)
         if note:
@@ -491,6 +494,12 @@ def tared_curves(curves: Sequence[Curve], result: TargetResult) -> list[Curve]:
         off = float(offsets.get(c.name, math.nan))
         out.append(replace(c, force_N=np.ascontiguousarray(c.force_N - off)) if math.isfinite(off) else c)
     return out
+
+
+def _fit(name: str, width: int) -> str:
+    """``name`` in at most ``width`` characters: a longer one keeps its end (``...g:Test 1``), where
+    names made unique differ (``file:Test 1``, ``file:Test 2``: cut at the end they read the same)."""
+    return name if len(name) <= width else "..." + name[len(name) - width + 3:]
 
 
 def _detect(c: Curve, label: str, detector: dict):
