@@ -41,7 +41,27 @@ def test_an_offset_on_a_record_with_a_short_approach_counts_from_first_contact()
         if abs(cp.displacement_m - c.crushing_displacement_m) > max(10e-6, abs(cp0.displacement_m
                                                                              - c.crushing_displacement_m) + 5e-6):
             moved.append(seed)
-    assert len(moved) <= 4, moved  # measured: 3 (approaches of 6-17 samples); before, 21
+    assert len(moved) <= 2, moved  # measured: 2 (approaches of 6 and 17 samples); before, 3, and 21 before that
+
+
+def test_an_offset_above_the_loading_level_with_an_approach_of_8_to_14_samples():
+    """An offset above the loading level, 8-14 samples of approach (16-28 um at 2 um a sample):
+    the baseline's median took the first third of the samples before the loading, at least 5 of
+    them, so it needed 15 samples there, and these records counted their travel from the record's
+    start (44 of 80 more than 6 um long). The start checked flat (over the first two thirds before
+    the loading) now gives the baseline from its first 5 samples: 4 of 80, whose flatness fit over
+    6 noisy samples drifts by more than the limit (the noise's own reach on so few samples)."""
+    long = []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        approach = int(rng.integers(8, 15))
+        c = curvegen.tester_curve(rng, step_m=2e-6, approach_m=approach * 2e-6, noise_N=0.02, clip_at_zero=False)
+        for offset in (2.0, 10.0):
+            cp = detect_crushing(c.displacement_m, c.force_N + offset)
+            assert cp.load_N == pytest.approx(c.crushing_load_N + offset, abs=1e-9)
+            if abs(cp.displacement_m - c.crushing_displacement_m) > 6e-6:
+                long.append((seed, offset))
+    assert len(long) <= 4, long  # measured: 4 (seeds 21 and 37, both offsets); before, 44
 
 
 def test_a_noise_free_offset_plateau_counts_from_its_first_contact():

@@ -355,8 +355,9 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
     if base is None and loaded.size and loaded[0] < 30 and g.size >= 5:
         start = float(np.median(g[:5]))
         again = loading(start + rise)
-        base = _pre_median(g, again, thr, sigma, _SHORT_PRE if start >= rise else _MIN_PRE)
         k = 2 * (int(again[0]) // 3) if again.size else 0
+        base = _pre_median(g, again, thr, sigma, _SHORT_PRE if start >= rise else _MIN_PRE,
+                           flat=k if start >= rise else 0)
         if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
             base = None
     if base is None:
@@ -371,17 +372,22 @@ _FLAT_DRIFT = 0.4
 
 #: Samples the baseline's median takes at least: 10, or 5 on a record that starts at or above the
 #: loading level (an offset larger than it, checked flat by :func:`_baseline`), whose approach may be
-#: short (10 um at 1 um a sample: its travel counted from the record's start, 11-12 um long).
+#: short (10 um at 1 um a sample: its travel counted from the record's start, 11-12 um long); there
+#: the first 5 samples of the start checked flat, when it holds them.
 _MIN_PRE, _SHORT_PRE = 10, 5
 
 
-def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, least: int = _MIN_PRE) -> float | None:
+def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, least: int = _MIN_PRE,
+                flat: int = 0) -> float | None:
     """The median of the first third of the samples before ``loaded[0]`` (no toe yet) when there
     are at least ``least`` of them and it lies clearly away from zero (an untared load cell), else
-    None."""
+    None. ``flat``: samples at the start already checked flat; when they hold ``least`` and the
+    third does not, the first ``least`` give the median (an approach of 8-14 samples)."""
     if not loaded.size:
         return None
     pre = g[: loaded[0] // 3]
+    if pre.size < least <= flat:  # the first samples of a start checked flat over ``flat`` of them
+        pre = g[:least]
     if pre.size < least:
         return None
     med = float(np.median(pre))
