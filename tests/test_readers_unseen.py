@@ -228,3 +228,42 @@ def test_the_targets_table_tells_side_by_side_curves_apart(tmp_path, curve, stem
     assert len(set(shown)) == 4, table
     for name, text in zip(names, shown):
         assert name.endswith(text.removeprefix("...")), (name, text)
+
+
+# --- thousands grouped by spaces (French, Polish, Swedish... locales) -----------------------------
+
+def _space_grouped(v: float, space: str) -> str:
+    """``v`` with two decimals, a decimal comma and ``space`` between thousands: 5 914,30."""
+    whole, frac = f"{v:.2f}".split(".")
+    sign = "-" if whole.startswith("-") else ""
+    digits = whole.lstrip("-")
+    groups = [digits[max(0, k - 3):k] for k in range(len(digits), 0, -3)][::-1]
+    return sign + space.join(groups) + "," + frac
+
+
+@pytest.mark.parametrize("space", [" ", "\u00a0", "\u202f", "\u2009"])
+@pytest.mark.parametrize("sep", [";", "\t"])
+def test_thousands_grouped_by_spaces_are_read(tmp_path, curve, space, sep):
+    """A texture analyser's force in grams passes 1,000 (58 N is 5914 g); Excel in a French or
+    Polish locale writes it ``5 914,30`` (a no-break space), which was refused as not a number."""
+    grams = np.round(curve.force_N / 9.80665e-3, 2)
+    mm = np.round(curve.displacement_m * 1e3, 4)
+    rows = [f"{_space_grouped(g, space)}{sep}{f'{x:.4f}'.replace('.', ',')}" for g, x in zip(grams, mm)]
+    assert any(space in r for r in rows)
+    p = tmp_path / "fr.csv"
+    p.write_text(f"Force (g){sep}Distance (mm)\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.force_N, grams * 9.80665e-3, rtol=1e-12)
+    np.testing.assert_allclose(c.displacement_m, mm * 1e-3, rtol=1e-12)
+    r = compute_targets([c])
+    assert r.load_N == pytest.approx(grams[curve.peak_index] * 9.80665e-3, rel=1e-12)
+
+
+@pytest.mark.parametrize("bad", ["12 34,5", "1 2345,6", "0 123,4"])
+def test_a_badly_grouped_cell_is_still_refused(tmp_path, curve, bad):
+    rows = [f"{f:.3f};{x * 1e3:.4f}".replace(".", ",") for f, x in zip(curve.force_N, curve.displacement_m)]
+    rows[50] = f"{bad};0,1"
+    p = tmp_path / "bad.csv"
+    p.write_text("Force (N);Distance (mm)\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    with pytest.raises(InputFileError, match=rf"row 52, column 1 .*'{bad}' is not a number"):
+        read_curves(p)

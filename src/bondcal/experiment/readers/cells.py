@@ -19,6 +19,17 @@ _NUMBER = re.compile(r"^[-+]?(\d+([.,]\d*)?|[.,]\d+|[1-9]\d{0,2}([.,]\d{3})+([.,
 _GROUPED = {",": re.compile(r"^[-+]?[1-9]\d{0,2}(,\d{3})+(\.\d*)?([eE][-+]?\d+)?$"),
             ".": re.compile(r"^[-+]?[1-9]\d{0,2}(\.\d{3})+(,\d*)?([eE][-+]?\d+)?$")}
 _OTHER_MARK = {",": ".", ".": ","}
+#: A number grouped by spaces, as French, Polish, Czech, Swedish or Russian locales (and Excel's
+#: exports there) write thousands: ``5 914,30`` with a space, a no-break space (U+00A0), a narrow
+#: one (U+202F) or a thin one (U+2009). A space is never a decimal mark, so the reading is certain.
+_SPACE_GROUPED = re.compile(r"^[-+]?[1-9]\d{0,2}([ \u00a0\u202f\u2009]\d{3})+([.,]\d*)?([eE][-+]?\d+)?$")
+_SPACES = re.compile(r"[ \u00a0\u202f\u2009]")
+
+
+def ungrouped(cell: str) -> str:
+    """``cell`` without the spaces of a space-grouped number (``5 914,30`` is ``5914,30``); any
+    other cell as it is."""
+    return _SPACES.sub("", cell) if _SPACE_GROUPED.match(cell) else cell
 
 
 class NumberCell(str):
@@ -32,6 +43,7 @@ def decimal_mark(cell: str) -> str | None:
     ``"0.45"``, ``"1,040.6"`` and ``"1,234,567"`` a dot; None for a cell without a mark (``"12"``) or
     one that reads either way (``"1,234"``: 1.234 with a decimal comma, 1234 with a thousands
     separator), for text and for a workbook's :class:`NumberCell`."""
+    cell = ungrouped(cell)
     if isinstance(cell, NumberCell) or not _NUMBER.match(cell):
         return None
     comma, dot = "," in cell, "." in cell
@@ -46,7 +58,7 @@ def decimal_mark(cell: str) -> str | None:
 
 
 def _is_number(cell: str) -> bool:
-    return bool(_NUMBER.match(cell)) or cell.lower() in ("nan", "inf", "-inf")
+    return bool(_NUMBER.match(cell) or _SPACE_GROUPED.match(cell)) or cell.lower() in ("nan", "inf", "-inf")
 
 
 def _utf16(data: bytes) -> str | None:
@@ -357,6 +369,7 @@ def _to_float(cells: list[str], path, rows_no: list[int], col: _Column, role: st
     is refused, never guessed. ``given``: the decimal mark the user gave; a cell that shows the
     other one is refused.
     """
+    cells = [c if isinstance(c, NumberCell) else ungrouped(c) for c in cells]  # 5 914,30: 5914,30
     arr = np.asarray(cells, dtype=str)
     marks = {m for m in map(decimal_mark, cells) if m is not None}
     if given is not None:
