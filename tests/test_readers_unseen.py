@@ -267,3 +267,19 @@ def test_a_badly_grouped_cell_is_still_refused(tmp_path, curve, bad):
     p.write_text("Force (N);Distance (mm)\n" + "\n".join(rows) + "\n", encoding="utf-8")
     with pytest.raises(InputFileError, match=rf"row 52, column 1 .*'{bad}' is not a number"):
         read_curves(p)
+
+
+def test_names_pandas_made_unique_are_side_by_side_specimens(tmp_path, curve):
+    """Side-by-side specimens read with pandas and written back get ``Force (g).1``,
+    ``Distance (mm).1``: the unit was not read from such a name, and the columns were refused as
+    "all look like the displacement"."""
+    g = 9.80665e-3
+    rows = ["Force (g),Distance (mm),Force (g).1,Distance (mm).1"]
+    rows += [f"{f / g:.4f},{x * 1e3:.6f},{0.9 * f / g:.4f},{x * 1e3:.6f}"
+             for x, f in zip(curve.displacement_m, curve.force_N)]
+    p = tmp_path / "resaved.csv"
+    p.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    a, b = read_curves(p)
+    np.testing.assert_allclose(a.force_N, curve.force_N, atol=1e-6)
+    np.testing.assert_allclose(b.force_N, 0.9 * curve.force_N, atol=1e-6)
+    np.testing.assert_allclose(b.displacement_m, curve.displacement_m, atol=1e-9)

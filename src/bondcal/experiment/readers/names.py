@@ -94,7 +94,9 @@ def _rank(folded: str, words: Sequence[tuple[str, int]], exclude: Iterable[str] 
     return None if best is None else best[1]
 
 
-_UNIT_IN_NAME = re.compile(r"^(?P<name>.*?)\s*[\(\[]\s*(?P<unit>[^\)\]]*?)\s*[\)\]]\s*$")
+#: A unit in brackets ends the name, or comes before the ``.1``, ``.2`` that pandas appends to
+#: repeated names (side-by-side specimens read with pandas and written back: ``Force (g).1``).
+_UNIT_IN_NAME = re.compile(r"^(?P<name>.*?)\s*[\(\[]\s*(?P<unit>[^\)\]]*?)\s*[\)\]](\.\d+)?\s*$")
 _UNIT_SUFFIX = re.compile(r"^(?P<name>.*?)[_ ](?P<unit>mm|m|um|µm|μm|cm|in|kn|dan|n|mn|lbf|kgf|s|sec|ms)$",
                           re.IGNORECASE)
 
