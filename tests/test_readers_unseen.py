@@ -283,3 +283,37 @@ def test_names_pandas_made_unique_are_side_by_side_specimens(tmp_path, curve):
     np.testing.assert_allclose(a.force_N, curve.force_N, atol=1e-6)
     np.testing.assert_allclose(b.force_N, 0.9 * curve.force_N, atol=1e-6)
     np.testing.assert_allclose(b.displacement_m, curve.displacement_m, atol=1e-9)
+
+
+# --- a force that rises again after the crushing point --------------------------------------------
+
+def _tare_step(curve, level: float, samples: int):
+    """``curve``'s force with ``level`` added to its first ``samples`` samples: the record began
+    before the load cell was zeroed (or with a step in it)."""
+    f = curve.force_N.copy()
+    f[:samples] += level
+    return f
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_tare_step_crushed_at_its_own_level_is_warned_of(seed):
+    """+3 N on the first 20 samples, then 0 (0.05 N of noise, 100 um of approach): the detector's
+    first fall of 30 % is the tare step itself ("crushed" at 3 N), silently; the force rising again
+    to the curve's crushing load after it now warns, naming both."""
+    from bondcal.experiment.readers import Curve
+
+    curve = curvegen.tester_curve(np.random.default_rng(seed), noise_N=0.05, approach_m=100e-6, clip_at_zero=False)
+    c = Curve("stepped", "stepped.csv", curve.displacement_m, _tare_step(curve, 3.0, 20), {})
+    r = compute_targets([c])
+    assert r.load_N < 0.2 * curve.crushing_load_N  # the point is the step's (what the warning is for)
+    (line,) = [w for w in r.warnings if "rises again" in w]
+    assert f"{curve.force_N.max():.4g} N" in line and "tare" in line
+
+
+def test_no_rise_again_warning_on_the_noisy_fixtures_and_generated_curves():
+    from bondcal.experiment.readers import Curve
+
+    curves = [Curve(f"c{k}", f"c{k}.csv", c.displacement_m, c.force_N, {})
+              for k, c in enumerate(curvegen.random_tester_curve(np.random.default_rng(s)) for s in range(60))]
+    r = compute_targets(curves)
+    assert not [w for w in r.warnings if "rises again" in w]

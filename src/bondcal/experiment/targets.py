@@ -567,7 +567,27 @@ def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: 
     elif not math.isfinite(offset):
         warnings += _started_in_contact(c, label, cp, detector)
     warnings += _implausible(c, label, cp)
+    warnings += _rises_again(c, label, cp, detector)
     return cp, offset, c
+
+
+def _rises_again(c: Curve, label: str, cp, detector: dict) -> list[str]:
+    """A line when the force after the crushing drop rises above the crushing load again (by more
+    than the noise's reach): the point is the first fall of ``drop_fraction``, and a granule's
+    fragments carry less. A crack deeper than the fall, a tare step early in the record (``+3 N``
+    for 20 samples, then 0: "crushed" at 3 N), or a second test in the curve do rise again; none of
+    the examples, fixtures, series curves or 1,000 random tester curves does."""
+    after = np.asarray(c.force_N, dtype=float)[cp.drop_index:]
+    if not after.size:
+        return []
+    k = int(np.argmax(after))
+    top = float(after[k])
+    if not top > cp.load_N + detector["noise_factor"] * cp.noise_floor_N:
+        return []
+    return [f"{label}: after the crushing point ({cp.load_N:.4g} N at {cp.displacement_m * 1e3:.4g} mm) the force "
+            f"rises again to {top:.4g} N (sample {cp.drop_index + k}): the point is the first fall of "
+            f"{detector['drop_fraction']:.0%}; a crack deeper than that (raise --drop-fraction), a tare or zero early "
+            f"in the record, or a second test in the curve?"]
 
 
 def _started_in_contact(c: Curve, label: str, cp, detector: dict) -> list[str]:
