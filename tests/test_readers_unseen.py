@@ -317,3 +317,16 @@ def test_no_rise_again_warning_on_the_noisy_fixtures_and_generated_curves():
               for k, c in enumerate(curvegen.random_tester_curve(np.random.default_rng(s)) for s in range(60))]
     r = compute_targets(curves)
     assert not [w for w in r.warnings if "rises again" in w]
+
+
+def test_a_specimen_named_by_letters_after_numbered_ones_is_data(tmp_path, curve):
+    """In a specimen column ``1, 2, A1``, the rows of ``A1`` start with a word after the last row
+    of numbers, as a summary would: they are rows of numbers under a word, so they stay data."""
+    rows = ["Specimen,Distance (mm),Force (N)"]
+    for spec, k in (("1", 1.0), ("2", 0.9), ("A1", 1.1)):
+        rows += [f"{spec},{x * 1e3:.6f},{f * k:.5f}" for x, f in zip(curve.displacement_m, curve.force_N)]
+    p = tmp_path / "specimens.csv"
+    p.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    curves = read_curves(p)
+    assert [c.name for c in curves] == ["1", "2", "A1"]
+    np.testing.assert_allclose(curves[2].force_N, 1.1 * curve.force_N, atol=1e-5)

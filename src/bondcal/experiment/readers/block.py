@@ -8,6 +8,7 @@ import re
 import numpy as np
 
 from .cells import _is_number, _split_lines, _to_float, decimal_mark
+from .curve import MIN_CURVE_SAMPLES
 from .names import _Column
 
 #: Columns above which the numeric block is not handed to pandas: it builds an object per column
@@ -62,7 +63,9 @@ def trailing_start(row_at, n: int) -> int | None:
     test``); read as data, its first cell was refused as "not a number". The block starts at the
     first row after the last row of numbers (every cell a number, two at least) whose first cell
     is a word; rows of numbers after it would be data, so it is searched for only in the last
-    :data:`_TAIL_ROWS` rows, below the last such row. A bad cell inside the data is still refused.
+    :data:`_TAIL_ROWS` rows, below the last such row. A bad cell inside the data is still refused,
+    and so is no block holding :data:`MIN_CURVE_SAMPLES` rows of numbers under a word (``A1, 0.1,
+    2.0``: the rows of a specimen named by letters in a specimen column), which are data.
 
     Parameters
     ----------
@@ -71,11 +74,14 @@ def trailing_start(row_at, n: int) -> int | None:
     n : int
         The number of rows.
     """
-    first = None
+    first, keyed = None, 0
     for k in range(n - 1, max(n - _TAIL_ROWS, 0) - 1, -1):
         cells = [c for c in row_at(k) if c]
         if len(cells) >= 2 and all(map(_is_number, cells)):
-            return first
+            # rows of numbers under a word (``A1, 0.1, 2.0``: a specimen column) are data, not a summary
+            return first if keyed < MIN_CURVE_SAMPLES else None
+        if len(cells) >= 3 and all(map(_is_number, cells[1:])):
+            keyed += 1
         if cells and _LETTER.match(cells[0]) and not _is_number(cells[0]):
             first = k
     return None
