@@ -13,6 +13,7 @@ import pytest
 
 from bondcal.core.errors import InputFileError
 from bondcal.experiment import compute_targets, curvegen, read_curves
+
 from paths import DATA
 
 

@@ -660,6 +660,7 @@ def _shared_columns(groups, labels_row, path, row_no) -> set[int]:
     shared = {j for j, n in counts.items() if n > 1}
     if not shared:
         return shared
+
     def label(j):
         return labels_row[j] if labels_row is not None and j < len(labels_row) else ""
 
