@@ -331,3 +331,14 @@ def test_a_specimen_named_by_letters_after_numbered_ones_is_data(tmp_path, curve
     curves = read_curves(p)
     assert [c.name for c in curves] == ["1", "2", "A1"]
     np.testing.assert_allclose(curves[2].force_N, 1.1 * curve.force_N, atol=1e-5)
+
+
+def test_an_abbreviated_travel_name_yields_to_the_full_one(tmp_path, curve):
+    """``Disp`` is a displacement where nothing else is, but beside ``Axial Displacement (mm)`` a
+    ``Disp Transducer (V)`` channel is not a second displacement column."""
+    rows = ["Axial Displacement (mm),Disp Transducer (V),Axial Force (N)"]
+    rows += [f"{x * 1e3:.6f},{x * 1e3 * 2.5:.6f},{f:.5f}" for x, f in zip(curve.displacement_m, curve.force_N)]
+    p = tmp_path / "mts.csv"
+    p.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    (c,) = read_curves(p)
+    np.testing.assert_allclose(c.displacement_m, curve.displacement_m, atol=1e-9)

@@ -58,9 +58,9 @@ def _fold(text: str) -> str:
 _DISPLACEMENT_WORDS = [
     ("displacement", 0), ("extension", 0), ("standard travel", 0), ("deformation", 0),
     ("deflection", 0), ("stroke", 0), ("travel", 0), ("distance", 0),  # texture analysers
-    ("disp", 0), ("deform", 0),  # abbreviated: MTI's "Load, Disp, Stress", Matest's "Deform."
     ("standardweg", 0), ("verformung", 0), ("verschiebung", 0), ("変位", 0), ("ストローク", 0), ("変形", 0),
     ("crosshead", 1), ("position", 1), ("traversenweg", 1), ("weg", 1), ("移動量", 1),
+    ("disp", 1), ("deform", 1),  # abbreviated (MTI's "Load, Disp", Matest's "Deform."): the full words win
     ("strain", 2), ("dehnung", 2), ("elongation", 2), ("längenänderung", 2), ("ひずみ", 2),
     ("stauchung", 2), ("compression", 2),  # a travel in mm, a strain in %
 ]
