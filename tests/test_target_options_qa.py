@@ -544,3 +544,19 @@ def test_a_reader_option_typo_is_refused_when_the_config_is_loaded(tmp_path, cap
     assert main(["status", str(d)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "study.toml [target.reader]: " in err and words in err, err
+
+
+@pytest.mark.parametrize("level", [-0.5, -2.0, -10.0])
+def test_a_tare_step_early_in_the_approach_counts_from_first_contact(level):
+    """The first 20 samples of a 100-sample approach read ``level`` more than the rest (the load
+    cell tared after the record began): the baseline from the first third of the approach was
+    ``level``, first contact was the step back to 0 N, and the travel 80-90 um long. The approach
+    changes level by more than the loading level before the loading, which a toe cannot do: the
+    level nearer the loading is the baseline."""
+    for seed in range(5):
+        c = curvegen.tester_curve(np.random.default_rng(seed), noise_N=0.05, approach_m=100e-6, clip_at_zero=False)
+        f = c.force_N.copy()
+        f[:20] += level
+        cp = detect_crushing(c.displacement_m, f)
+        assert cp.displacement_m == pytest.approx(c.crushing_displacement_m, abs=6e-6)
+        assert cp.load_N == pytest.approx(c.crushing_load_N, abs=1e-9)

@@ -351,13 +351,13 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
     curve) gets the first search's answer unchanged.
     """
     loaded = loading(rise)
-    base = _pre_median(g, loaded, thr, sigma)
+    base = _pre_median(g, loaded, thr, sigma, rise=rise)
     if base is None and loaded.size and loaded[0] < 30 and g.size >= 5:
         start = float(np.median(g[:5]))
         again = loading(start + rise)
         k = 2 * (int(again[0]) // 3) if again.size else 0
         base = _pre_median(g, again, thr, sigma, _SHORT_PRE if start >= rise else _MIN_PRE,
-                           flat=k if start >= rise else 0)
+                           flat=k if start >= rise else 0, rise=rise)
         if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
             base = None
     if base is None:
@@ -378,19 +378,29 @@ _MIN_PRE, _SHORT_PRE = 10, 5
 
 
 def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, least: int = _MIN_PRE,
-                flat: int = 0) -> float | None:
+                flat: int = 0, rise: float = math.inf) -> float | None:
     """The median of the first third of the samples before ``loaded[0]`` (no toe yet) when there
     are at least ``least`` of them and it lies clearly away from zero (an untared load cell), else
     None. ``flat``: samples at the start already checked flat; when they hold ``least`` and the
-    third does not, the first ``least`` give the median (an approach of 8-14 samples)."""
+    third does not, the first ``least`` give the median (an approach of 8-14 samples).
+
+    When the middle third's median lies more than ``rise`` (the loading level) from it, the
+    approach changed level before the loading, which its toe cannot do (the toe is below the
+    loading level, and only rises): the load cell was tared or zeroed during the record (-2 N
+    for 20 samples, then 0), and the middle third's level, the one nearer the loading, is taken
+    (the first third's counted the travel from the step: 80-90 um long)."""
     if not loaded.size:
         return None
-    pre = g[: loaded[0] // 3]
+    third = int(loaded[0]) // 3
+    pre = g[:third]
     if pre.size < least <= flat:  # the first samples of a start checked flat over ``flat`` of them
         pre = g[:least]
     if pre.size < least:
         return None
     med = float(np.median(pre))
+    mid = g[third: 2 * third]
+    if mid.size >= least and abs(float(np.median(mid)) - med) > rise:  # a step before the loading
+        pre, med = mid, float(np.median(mid))
     return med if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)) else None
 
 
