@@ -168,3 +168,49 @@ def test_a_plot_name_matplotlib_cannot_write_is_refused_before_simulating(tmp_pa
     cap = capsys.readouterr()
     assert rc == 2 and "--plot" in cap.err and ".png" in cap.err and cap.err.count("\n") == 1, cap.err
     assert cap.out == "" and not (tmp_path / name).exists()  # nothing simulated, nothing written
+
+
+def _two_packings(d):
+    """Two different packings named packing.csv: one in ``d/cfg`` (beside a config that names it
+    relatively), one in ``d/cwd`` (the folder the command is started in)."""
+    from bondcal.dem.packing import load_packing_csv
+
+    hashes = {}
+    for sub, radius in (("cfg", "0.4e-3"), ("cwd", "0.3e-3")):
+        (d / sub).mkdir()
+        assert main(["packing", *SMALL, "--set", f"packing.sphere_radius={radius}",
+                     "-o", str(d / sub / "packing.csv")]) == 0
+        hashes[sub] = load_packing_csv(d / sub / "packing.csv").sha256
+    assert hashes["cfg"] != hashes["cwd"]
+    (d / "cfg" / "m.toml").write_text('[model]\n"packing.file" = "packing.csv"\n"granule.diameter" = 2.4e-3\n')
+    return hashes
+
+
+@pytest.mark.parametrize("where", ["cwd", "elsewhere"])
+def test_a_relative_packing_file_of_a_config_is_the_config_folders(tmp_path, capsys, monkeypatch, where):
+    """`packing cfg/m.toml` read the config's relative packing.file from the current folder: not
+    found, or another packing.csv there (another granule, silently)."""
+    hashes = _two_packings(tmp_path)
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / where)
+    capsys.readouterr()
+    assert main(["packing", str(tmp_path / "cfg" / "m.toml"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["sha256"] == hashes["cfg"]
+
+
+def test_a_relative_packing_file_of_set_is_the_current_folders(tmp_path, capsys, monkeypatch):
+    """A --set path is the shell's: relative to the current folder, over the config's."""
+    hashes = _two_packings(tmp_path)
+    monkeypatch.chdir(tmp_path / "cwd")
+    capsys.readouterr()
+    assert main(["packing", str(tmp_path / "cfg" / "m.toml"), "--set", "packing.file=packing.csv", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["sha256"] == hashes["cwd"]
+
+
+def test_simulate_reads_the_config_folders_packing(tmp_path, capsys, monkeypatch):
+    """`simulate cfg/m.toml` from another folder simulates the granule of the config's folder."""
+    hashes = _two_packings(tmp_path)
+    monkeypatch.chdir(tmp_path / "cwd")
+    capsys.readouterr()
+    main(["simulate", str(tmp_path / "cfg" / "m.toml"), *SMALL, "--json"])
+    assert json.loads(capsys.readouterr().out)["packing_hash"] == hashes["cfg"]

@@ -63,11 +63,19 @@ def read_model_table(path: str) -> dict[str, Any]:
 
 
 def model_from_args(args, command: str) -> Model:
-    """The model of ``CONFIG.toml [model]`` overridden by ``--set KEY=VALUE`` options, validated once."""
+    """The model of ``CONFIG.toml [model]`` overridden by ``--set KEY=VALUE`` options, validated once.
+
+    A relative ``packing.file`` of the config is the config file's folder's (as a study's is the
+    study folder's): it was the current folder's, so ``simulate study/bondcal.toml`` from another
+    folder found no packing, or another ``packing.csv`` there (another granule, silently). One of
+    ``--set`` stays the current folder's: a command-line path is the shell's.
+    """
     from ..core.parameters import parse_set_option
+    from ..study.config import packing_in_folder
 
     # a bad value in the file names the file; a bad --set names the option
-    model = Model(read_model_table(args.config), f"{args.config} [model]") if args.config else Model()
+    model = Model(packing_in_folder(read_model_table(args.config), Path(args.config).parent),
+                  f"{args.config} [model]") if args.config else Model()
     sets = dict(parse_set_option(text) for text in args.sets)
     return model.with_point(sets, command) if sets else model
 
