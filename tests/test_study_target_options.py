@@ -48,7 +48,7 @@ def test_curves_take_wildcard_folders_and_folders_in_natural_order(tmp_path):
     cfg.write_text(text.replace(line, 'curves = ["tests/*/Specimen_RawData_*.csv"]'))
     assert main(["run", str(cfg), "--until", "targets"]) == 0
     got = Study.from_toml(cfg).results("targets")
-    assert [Path(s).relative_to(tests).as_posix() for s in got["source"]] == (
+    assert [Path(s).relative_to("tests").as_posix() for s in got["source"]] == (  # the study folder's
         [f"run2/Specimen_RawData_{k}.csv" for k in range(1, 11)]
         + [f"run10/Specimen_RawData_{k}.csv" for k in range(11, 21)])
     cfg.write_text(text.replace(line, 'curves = ["tests/run10"]'))

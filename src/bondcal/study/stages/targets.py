@@ -15,6 +15,7 @@ through the same reader and detector: ``targets.json`` holds the combined target
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -258,7 +259,7 @@ def measure(c, what: str, tell=None) -> TargetsOutcome:
     paths = c.curve_paths()
     more = [f for f in c.features if f not in RESPONSE_NAMES]
     try:
-        curves = read_curves(paths, **tc["reader"])
+        curves = _labelled(read_curves(paths, **tc["reader"]), c.dir)
         res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
                               noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
                               sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"],
@@ -274,7 +275,7 @@ def measure(c, what: str, tell=None) -> TargetsOutcome:
         {"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N}, "curves",
         std={"crushing_displacement_m": res.std_displacement_m, "crushing_load_N": res.std_load_N},
         ci95={"crushing_displacement_m": list(res.ci95_displacement_m), "crushing_load_N": list(res.ci95_load_N)},
-        n_curves=res.n, files=[str(p.relative_to(c.dir)) if p.is_relative_to(c.dir) else str(p) for p in paths],
+        n_curves=res.n, files=[curve_label(p, c.dir) for p in paths],
         detail=res, curves=curves)
     why = implausible_crushing(res.displacement_m, res.load_N)  # the stage does not read [model]: 1 m bound
     if why:  # a tester file in mm read as m: refused before anything is simulated
@@ -282,6 +283,24 @@ def measure(c, what: str, tell=None) -> TargetsOutcome:
     if more:
         _add_features(result, c.features, f"{c.path} {what}")
     return result
+
+
+def curve_label(path, folder) -> str:
+    """A tester file as ``targets.json`` and ``per_curve.csv`` name it: relative to the study
+    ``folder`` when it is inside it, else absolute. It was the path as read (absolute, or relative
+    to the folder bondcal was started in): after a move, or on a colleague's copy, the labels named
+    files that were not there."""
+    from ..files import rel
+
+    return rel(os.path.abspath(path), os.path.abspath(folder))
+
+
+def _labelled(curves: "list[Curve]", folder) -> "list[Curve]":
+    """``curves`` with each source as :func:`curve_label` names it (the detector's table, its
+    warnings and the stored curves all take it from there)."""
+    from dataclasses import replace
+
+    return [replace(c, source=curve_label(c.source, folder)) for c in curves]
 
 
 def _add_features(result: TargetsOutcome, features, where: str) -> None:

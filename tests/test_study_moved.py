@@ -1,0 +1,81 @@
+"""What a study folder moved, copied or started from another folder keeps naming: the tester files
+of the targets stage, its work_root."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import bondcal
+from bondcal.cli import main
+
+from study_helpers import write_study
+
+TESTS = Path(bondcal.__file__).parent / "data/coated-fertilizer/tests"
+
+
+def _curve_study(d: Path, pattern: str = "tests/*.csv") -> Path:
+    """An analytic study whose targets come from three of the example tester files in ``d/tests``."""
+    p = write_study(d)
+    (d / "tests").mkdir()
+    for f in sorted(TESTS.glob("*.csv"))[:3]:
+        shutil.copy(f, d / "tests" / f.name)
+    p.write_text(p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668",
+                                       f'curves = ["{pattern}"]'))
+    return p
+
+
+def _labels(d: Path) -> dict[str, list[str]]:
+    """Each place the targets stage names the tester files: per_curve.csv, targets.json's detail, curves.npz."""
+    folder = d / "stages/targets"
+    doc = json.loads((folder / "targets.json").read_text())
+    with np.load(folder / "curves.npz") as z:
+        stored = [str(s) for s in z["source"]]
+    return {"per_curve.csv": pd.read_csv(folder / "per_curve.csv")["source"].astype(str).tolist(),
+            "targets.json": [r["source"] for r in doc["detail"]["per_curve"]], "curves.npz": stored,
+            "files": doc["files"]}
+
+
+@pytest.mark.parametrize("how", ["relative", "absolute", "absolute pattern"])
+def test_the_targets_name_the_tester_files_relative_to_the_study_folder(tmp_path, monkeypatch, how):
+    """targets.json and per_curve.csv named each curve by the path it was read from: absolute, or
+    relative to the folder bondcal was started in; after a move they named files not there."""
+    d = tmp_path / "lab" / "study"
+    p = _curve_study(d, str(d / "tests/*.csv") if how == "absolute pattern" else "tests/*.csv")
+    (tmp_path / "home").mkdir()
+    monkeypatch.chdir(tmp_path / "home")
+    arg = os.path.relpath(p) if how == "relative" else str(p)
+    assert main(["run", arg, "--until", "targets", "--no-progress"]) == 0
+    expected = sorted(f.relative_to(d).as_posix() for f in (d / "tests").glob("*.csv"))
+    moved = tmp_path / "moved"
+    d.rename(moved)  # a colleague's copy: every label still names its file there
+    for where, labels in _labels(moved).items():
+        assert sorted(labels) == expected, where
+        assert all((moved / label).is_file() for label in labels), where
+
+
+def test_a_study_done_with_absolute_labels_is_not_redone_and_still_reads(tmp_path, capsys):
+    """A targets stage done by the bondcal before (absolute labels) stays done: status, run and
+    export read it as it is."""
+    d = tmp_path / "study"
+    p = _curve_study(d)
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 0
+    folder = d / "stages/targets"
+    for name in ("per_curve.csv", "targets.json"):  # as the bondcal before wrote them
+        text = (folder / name).read_text()
+        (folder / name).write_text(text.replace("tests/Specimen", f"{d}/tests/Specimen"))
+    assert str(d) in (folder / "per_curve.csv").read_text()
+    before = {f.name: f.read_bytes() for f in folder.iterdir()}
+    capsys.readouterr()
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 0
+    assert "ran nothing" in capsys.readouterr().out
+    assert {f.name: f.read_bytes() for f in folder.iterdir()} == before
+    assert main(["status", str(d)]) == 0
+    assert "targets       done" in capsys.readouterr().out
+    assert main(["export", str(d), "--out", str(tmp_path / "out")]) == 0
