@@ -79,3 +79,44 @@ def test_a_study_done_with_absolute_labels_is_not_redone_and_still_reads(tmp_pat
     assert main(["status", str(d)]) == 0
     assert "targets       done" in capsys.readouterr().out
     assert main(["export", str(d), "--out", str(tmp_path / "out")]) == 0
+
+
+def _command_study(tmp_path: Path, work_root: str) -> Path:
+    """A quick-profile study on a command engine (a closed-form program) with ``work_root``."""
+    import re
+    import sys
+
+    d = tmp_path / "study"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    prog = tmp_path / "dem.py"
+    prog.write_text("import json, sys\np = json.load(open(sys.argv[1]))['model']\n"
+                    "rb = p['bond.radius'] / 2e-4\njson.dump({'crushing_displacement_m': 4.3e-4 * rb ** 0.7, "
+                    "'crushing_load_N': 60 * rb ** 2}, open(sys.argv[2], 'w'))\n")
+    toml = d / "study.toml"
+    engine = (f'name = "command"\ncommand = {json.dumps([sys.executable, str(prog), "{params_json}", "{result_json}"])}'
+              f'\nwork_root = {json.dumps(work_root.format(d=d))}')
+    text = toml.read_text().replace('name = "builtin"', engine)
+    toml.write_text(re.sub(r"(?ms)^\[model\]\n.*?(?=^\[)", "", text))
+    return toml
+
+
+@pytest.mark.parametrize("work_root, warned", [("{d}/runs", True), ("runs", False), ("{d}/../elsewhere", False)])
+def test_an_absolute_work_root_in_the_first_folder_of_a_moved_study_is_one_warning(tmp_path, capsys, work_root,
+                                                                                    warned):
+    """work_root = "/lab/study/runs" made the runs' folders, and the old study folder with them, at
+    the old place after the study moved, without a word; now one warning line names the key, the
+    folder the study was first in and where it is now. A relative one, or one elsewhere, says nothing."""
+    toml = _command_study(tmp_path, work_root)
+    old = toml.parent.resolve()
+    assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0
+    capsys.readouterr()
+    moved = tmp_path / "moved"
+    toml.parent.rename(moved)
+    assert main(["run", str(moved / "study.toml"), "--until", "ascent", "--no-progress"]) in (0, 4)
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "work_root" in ln]
+    if warned:
+        assert len(err) == 1 and err[0].startswith("bondcal: warning:"), err
+        assert "[engine] work_root" in err[0] and str(old) in err[0] and str(moved.resolve()) in err[0]
+        assert (old / "runs").is_dir()  # made there, as the line says
+    else:
+        assert err == []

@@ -65,6 +65,7 @@ class Campaigns:
     @property
     def engine(self):
         if self._engine is None:
+            warn_old_work_root(self.config, self.store.first_folder, self.events)
             self._engine = executor_engine(self.executor_name, self.config.engine_name, self.config.engine_run_options(),
                                            workers=self.workers, where=f"{self.config.path} [engine]")
         return self._engine
@@ -153,3 +154,26 @@ class Campaigns:
                 self._executor.close()
             finally:
                 self._executor = None
+
+
+def warn_old_work_root(config: "StudyConfig", first_folder: str | None, events: "EventLog") -> None:
+    """One warning line (stderr and ``log.jsonl``) when ``[engine] work_root`` is an absolute path
+    inside the folder where the study was first (``first_folder``, :attr:`Store.first_folder`)
+    and the study is elsewhere now: the runs' folders are made at the old place (again, after a
+    move). A relative ``work_root`` is the study folder's wherever it is; one inside the current
+    folder, or anywhere else, is the user's choice."""
+    import os
+    import sys
+    from pathlib import Path
+
+    root = config.engine_options.get("work_root")
+    if not (first_folder and isinstance(root, str) and os.path.isabs(root)):
+        return
+    here, old, full = Path(config.dir).resolve(), Path(first_folder), Path(root).resolve()
+    if here == old or full.is_relative_to(here) or not full.is_relative_to(old):
+        return
+    line = (f"{config.path} [engine] work_root {root!r} is inside {old}, where this study was first; it is now "
+            f"{here}, so the runs' folders are made at the old place. Write it relative to the study folder "
+            f"(work_root = {full.relative_to(old).as_posix()!r}), or where you want them.")
+    events.write("warning", text=line)
+    print(f"bondcal: warning: {line}", file=sys.stderr, flush=True)
