@@ -153,3 +153,61 @@ def test_sigterm_says_what_ctrl_c_says(tmp_path):
     assert time.perf_counter() - t0 < 10
     assert p.returncode == 143
     assert _one_line(err) == "bondcal status: terminated (SIGTERM); stored results are kept."
+
+
+def _copy_of(store, to):
+    """A copy of the open store's database (SQLite's backup: its commits, -wal included) at ``to``."""
+    import sqlite3
+
+    dst = sqlite3.connect(to)
+    store._conn.backup(dst)
+    dst.close()
+
+
+def _stored(db) -> int:
+    import sqlite3
+
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return conn.execute("SELECT count(*) FROM runs WHERE status NOT IN ('pending', 'running')").fetchone()[0]
+    finally:
+        conn.close()
+
+
+@pytest.mark.parametrize("taken_at", [0, 2])
+def test_a_store_swapped_for_a_copy_during_a_run_says_what_is_lost(done_study, tmp_path, capsys, monkeypatch,
+                                                                  taken_at):
+    """A copy of the same store put in place while a run is open (a backup restored with mv/rsync)
+    was refused saying "the runs stored since are lost", also when the copy held them all. Now the
+    line counts the runs the copy lacks; the next run goes on with the copy."""
+    d = _copy(done_study, tmp_path)
+    shutil.rmtree(d / "stages")
+    for p in d.glob("store.sqlite*"):
+        p.unlink()
+    record, calls, seen = Store.record, [], {}
+
+    def swap_then_record(self, *a, **k):  # the copy is taken at chunk `taken_at`, put in place at chunk 3
+        calls.append(1)
+        if len(calls) == taken_at + 1:
+            _copy_of(self, tmp_path / "copy.sqlite")
+            seen["in copy"] = _stored(tmp_path / "copy.sqlite")
+        if len(calls) == 3:
+            seen["stored"] = self._conn.execute(
+                "SELECT count(*) FROM runs WHERE status NOT IN ('pending', 'running')").fetchone()[0]
+            os.replace(tmp_path / "copy.sqlite", self.path)
+        return record(self, *a, **k)
+
+    monkeypatch.setattr(Store, "record", swap_then_record)
+    capsys.readouterr()
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "replaced while this run was going on by a copy of this store" in line, line
+    assert "the runs stored since are lost" not in line
+    missing = seen["stored"] - seen["in copy"]
+    assert (missing == 0) == (taken_at == 2) and seen["stored"] > 0
+    if missing:
+        assert f"{missing} of the {seen['stored']} runs" in line and "may be lost" in line and "bondcal status" in line
+    else:
+        assert f"all {seen['stored']} runs" in line and "nothing stored is lost" in line
+    monkeypatch.undo()
+    assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0  # on with the copy

@@ -389,9 +389,29 @@ class Store:
         except OSError:
             same = False
         if not same:
-            raise StoreError(f"{self.path}: deleted or replaced while this run was going on; the runs stored since "
-                             f"are lost. Restore it, or delete {self.dir / 'stages'} and run again to compute the "
-                             f"study anew.")
+            raise self._replaced()
+
+    def _replaced(self) -> StoreError:
+        """The line for ``store.sqlite`` deleted or replaced under this open store, saying what is
+        lost. A copy of this store put there (same ``store_id``) is compared, run by run, with the
+        file this run opened: "the runs stored since are lost" overstated it when the copy holds them.
+        The copy is read without the ``-wal`` beside it (this run's, not the copy's), so a run only
+        in the copy's own ``-wal`` counts as missing: "may be"."""
+        here = _stored_runs(self._conn)
+        there = None
+        if self.path.is_file() and _meta_store_id(sqlite_uri(self.path, mode="ro", immutable=1)) == self.store_id:
+            there = _stored_runs(sqlite3.connect(sqlite_uri(self.path, mode="ro", immutable=1), uri=True), close=True)
+        if here is None or there is None:
+            return StoreError(f"{self.path}: deleted or replaced while this run was going on; the runs stored since "
+                              f"are lost. Restore it, or delete {self.dir / 'stages'} and run again to compute the "
+                              f"study anew.")
+        missing = len(here - there)
+        what = (f"it holds all {len(here)} runs stored in the one this run opened: nothing stored is lost"
+                if not missing else
+                f"{missing} of the {len(here)} runs stored in the one this run opened are not in it and may be lost "
+                f"(put that file back if you kept it; `bondcal status {self.dir}` shows what the copy holds)")
+        return StoreError(f"{self.path}: replaced while this run was going on by a copy of this store (id "
+                          f"{str(self.store_id)[:8]}); {what}. Run `bondcal run` again to go on with the copy.")
 
     def _check_version(self) -> None:
         try:
@@ -1068,6 +1088,18 @@ def sqlite_uri(path: Path, **params: Any) -> str:
     """
     query = "&".join(f"{k}={v}" for k, v in params.items())
     return f"file:{urllib.parse.quote(str(Path(path).resolve()))}" + (f"?{query}" if query else "")
+
+
+def _stored_runs(conn: sqlite3.Connection, *, close: bool = False) -> set[str] | None:
+    """The run keys with a stored result (not pending or running) of the store on ``conn``, or
+    None when it cannot be read (``close``: close ``conn`` after)."""
+    try:
+        return {r[0] for r in conn.execute("SELECT run_key FROM runs WHERE status NOT IN ('pending', 'running')")}
+    except sqlite3.DatabaseError:
+        return None
+    finally:
+        if close:
+            conn.close()
 
 
 def _meta_store_id(uri: str) -> str | None:
