@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import traceback
 from pathlib import Path
 
@@ -95,6 +96,11 @@ def _check_report_folder(out: Path) -> None:
     for name in ("report.html", "problems.json"):
         if (out / name).is_dir():
             raise InputFileError(f"{out / name}: is a folder, not a file; the report writes it. Move or delete it.")
+    for folder in (out, out / "tables", out / "figures") if out.exists() else (out.parent,):
+        if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK):  # every section failed, then the page
+            raise InputFileError(f"{folder}: read-only; the report is written there. Make it writable, or copy the "
+                                 f"study folder elsewhere and report the copy (`bondcal status` and `bondcal export "
+                                 f"--out FOLDER` read it as it is).")
 
 
 def _drop_stale(ctx: ReportContext) -> None:
