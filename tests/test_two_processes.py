@@ -112,3 +112,37 @@ def test_commands_beside_a_real_run(tmp_path, capsys):
     finally:
         con.close()
     assert rows and all(r == ("ok", 1) for r in rows)
+
+
+def test_a_copy_of_a_study_taken_while_it_runs_is_not_being_run(finished_study, tmp_path, capsys):
+    """`cp -a` (or rsync) of a study folder while a run held its lock carries store.lock with that
+    run's live pid: the copy read as "being run by process P" (status) and `bondcal report` refused
+    it, though nothing ran it. The lock is the file's lock, not the pid written in it."""
+    import shutil
+
+    d, copy = tmp_path / "study", tmp_path / "copy"
+    shutil.copytree(finished_study, d)
+    with Store.open(d):  # this process runs the study; the folder is copied meanwhile
+        shutil.copytree(d, copy)
+        assert f"process {os.getpid()} since" in (copy / "store.lock").read_text()
+        capsys.readouterr()
+        assert main(["report", str(d)]) == 2  # the study itself is still being run
+        assert "being run by process" in capsys.readouterr().err
+        assert main(["status", str(copy)]) == 0
+        assert "being run by" not in capsys.readouterr().out
+        assert main(["report", str(copy)]) == 0, capsys.readouterr().err
+        with Store.open(copy):  # and a run of the copy may start
+            pass
+
+
+def test_a_lock_file_naming_a_live_process_that_holds_no_lock_is_no_holder(tmp_path, capsys):
+    """A store.lock left by a killed run whose pid now belongs to another process (after a reboot)
+    named that process as the study's runner."""
+    from bondcal.study.store import read_lock_holder
+
+    write_study(tmp_path)
+    Store.open(tmp_path).close()
+    (tmp_path / "store.lock").write_text(f"process {os.getppid()} since 2020-01-01T00:00:00+00:00")
+    assert read_lock_holder(tmp_path) is None
+    assert main(["status", str(tmp_path)]) == 0
+    assert "being run by" not in capsys.readouterr().out

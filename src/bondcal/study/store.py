@@ -298,9 +298,7 @@ class Store:
         try:
             if not stat.S_ISREG(os.fstat(fd).st_mode):
                 raise StoreError(f"{lock_path}: is not a regular file; remove it.")
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
+            if not _lock_now(fd):
                 holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
                 raise StoreLockedError(f"{study_dir}: the study is being run by {holder}; wait for it to finish "
                                        f"or stop it (`bondcal status {study_dir}` works meanwhile).") from None
@@ -899,6 +897,23 @@ def study_lock(study_dir: str | Path):
         _unlock(fd)
 
 
+#: Tries (10 ms apart) to take the study's lock: a reader's probe (:func:`_unlocked`) holds it shared
+#: for microseconds.
+LOCK_TRIES = 20
+
+
+def _lock_now(fd: int) -> bool:
+    """Take the exclusive lock of ``store.lock`` on ``fd``; False when another process holds it."""
+    for attempt in range(LOCK_TRIES):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if attempt + 1 < LOCK_TRIES:
+                time.sleep(0.01)
+    return False
+
+
 def _unlock(fd: int) -> None:
     """Release the study's lock held on ``fd`` (:meth:`Store._lock`): empty ``store.lock`` first, so
     that it names no process (a store that failed to open left this live process's pid there, and
@@ -927,6 +942,10 @@ def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
     ``status`` hung on it), and only a regular file's ``process PID`` with an ASCII pid is read
     (``process ²`` was a ``ValueError`` traceback). Anything else is no holder (a writer refuses
     a lock that is not a regular file, :meth:`Store._lock`).
+
+    The named process holds it only while the file is locked: a study folder copied (``cp -a``,
+    ``rsync``) while a run held its lock carries that live pid, and the copy read as "being run by
+    process P" (``bondcal report`` refused it) though nothing ran it; so did a pid reused since.
     """
     try:
         fd = os.open(Path(study_dir) / LOCK_FILE, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
@@ -935,6 +954,8 @@ def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
     try:
         regular = stat.S_ISREG(os.fstat(fd).st_mode)
         text = os.read(fd, 200).decode(errors="replace").strip() if regular else ""
+        if text and _unlocked(fd):
+            return None
     except OSError:
         return None
     finally:
@@ -944,6 +965,19 @@ def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
         return None
     pid = int(parts[1])
     return (pid, text) if pid_alive(pid) else None
+
+
+def _unlocked(fd: int) -> bool:
+    """Whether no process holds the lock of ``store.lock`` open on ``fd`` (a shared lock, taken and
+    released at once: a writer that meets it tries again, :data:`LOCK_TRIES`)."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    except OSError:  # a file system without locks: the pid alone says
+        return False
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    return True
 
 
 def pid_alive(pid: int) -> bool:
