@@ -211,3 +211,54 @@ def test_a_store_swapped_for_a_copy_during_a_run_says_what_is_lost(done_study, t
         assert f"all {seen['stored']} runs" in line and "nothing stored is lost" in line
     monkeypatch.undo()
     assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0  # on with the copy
+
+
+def test_an_older_copy_of_the_store_put_back_marks_the_stages_it_lacks_lost(tmp_path, capsys):
+    """A backup of store.sqlite taken after the screening, put back after the factorial (the same
+    store id): ascent and factorial stayed done without their runs; the next run stopped with "only 0
+    factorial runs are ok" and the report showed results whose runs were not in the store. Now they
+    are lost, as for a store replaced by another, and --from the first of them computes them again."""
+    import sqlite3
+
+    toml = write_study(tmp_path / "s")
+    d = toml.parent
+    assert main(["run", str(toml), "--no-progress", "--until", "screening"]) == 0
+    src, dst = sqlite3.connect(d / "store.sqlite"), sqlite3.connect(tmp_path / "backup.sqlite")
+    src.backup(dst)
+    src.close(), dst.close()
+    assert main(["run", str(toml), "--no-progress", "--until", "factorial"]) == 0
+    for p in d.glob("store.sqlite-*"):
+        p.unlink()
+    os.replace(tmp_path / "backup.sqlite", d / "store.sqlite")
+    capsys.readouterr()
+    assert main(["status", str(d)]) == 0
+    rows = {ln.split()[0]: ln.split()[1] for ln in capsys.readouterr().out.splitlines()[2:12] if ln.strip()}
+    assert (rows["screening"], rows["ascent"], rows["factorial"]) == ("done", "lost", "lost"), rows
+    for argv in (["run", str(toml), "--no-progress", "--until", "surrogate"], ["report", str(d)]):
+        assert main(argv) == 2
+        line = _one_line(capsys.readouterr().err)
+        assert "ascent, factorial" in line and "--from ascent" in line and "only 0" not in line, line
+    assert main(["run", str(toml), "--no-progress", "--until", "surrogate", "--from", "ascent"]) == 0
+    capsys.readouterr()
+    assert main(["status", str(d)]) == 0
+    assert "lost" not in capsys.readouterr().out
+
+
+def test_a_stage_planned_anew_with_fewer_runs_is_stale_not_lost(tmp_path, capsys):
+    """A stage done, then planned again for a changed study.toml with fewer points and stopped
+    before it is done, holds fewer runs than its record counts: it runs again anyway (stale)."""
+    toml = write_study(tmp_path / "s", levels=3)
+    d = toml.parent
+    assert main(["run", str(toml), "--no-progress", "--until", "factorial"]) == 0
+    from bondcal.study.store import Store
+
+    with Store.open(d) as store:  # the factorial planned anew with 2 levels, not simulated yet
+        keys = store.runs("factorial")["run_key"].tolist()
+        store._write("DELETE FROM plan WHERE stage='factorial' AND run > 3")
+    assert len(keys) > 4
+    toml.write_text(toml.read_text().replace("levels = 3", "levels = 2"))
+    capsys.readouterr()
+    assert main(["status", str(d)]) == 0
+    out = capsys.readouterr().out
+    assert "lost" not in out and "stale" in out
+    assert main(["run", str(toml), "--no-progress", "--until", "factorial"]) == 0

@@ -48,6 +48,6 @@ def run(args) -> int:
               f"before `bondcal run`)", file=sys.stderr)
     if st["lost"]:
         print(f"stage(s) marked lost were computed from runs that are no longer in {study.dir / 'store.sqlite'} "
-              f"(deleted, emptied or replaced); `bondcal run` refuses them until the store is restored or "
-              f"{study.dir / 'stages'} is deleted")
+              f"(deleted, emptied, replaced, or an older copy of it put back); `bondcal run` refuses them until the "
+              f"store is restored or {study.dir / 'stages'} is deleted")
     return 0

@@ -302,7 +302,8 @@ class Study:
         wall = time.perf_counter() - t0
         campaigns.store.check_file()  # its runs are still in the study's store.sqlite
         folder.write_json("done.json", {"stage": stage.name, "finished": now(), "inputs_hash": h, "format": FORMAT,
-                                        "wall_s": wall, "store": campaigns.store.store_id, **info})
+                                        "wall_s": wall, "store": campaigns.store.store_id,
+                                        "store_runs": self._stored_runs(campaigns.store, stage.name), **info})
         self.log("stage-done", stage=stage.name, wall_s=wall, **info)
         return "done"
 
@@ -313,11 +314,12 @@ class Study:
         a run computes again anyway).
 
         A ``done.json`` written before stores had an id names none; it is taken as this store's
-        unless the store is missing or empty.
+        unless the store is missing or empty. One that counts its stored runs (``store_runs``) is
+        lost too when this store, of the same id, holds fewer of them (:meth:`_fewer_runs`).
         """
         db = self.dir / "store.sqlite"
         missing = store is None and (not db.is_file() or db.stat().st_size == 0)
-        out = []
+        out, kept = [], []
         for stage in self.stages:
             if stage in skip:
                 continue
@@ -328,7 +330,26 @@ class Study:
             if missing or (store is not None and made is not None and store.store_id is not None
                            and made != store.store_id):
                 out.append(stage)
-        return out
+            elif store is not None:
+                kept.append(stage)
+        lost = set(out) | set(self._fewer_runs(store, kept))
+        return [s for s in self.stages if s in lost]
+
+    def _fewer_runs(self, store: Store | None, stages: list[str]) -> list[str]:
+        """The ``stages``, done for the current study.toml, whose ``done.json`` counts more stored
+        runs (``store_runs``) than ``store`` holds for them: a copy of the store from before them put
+        back (a backup, the same id) read as done stages without their runs (the next stage said
+        "only 0 factorial runs are ok", and the report showed results whose runs were not there)."""
+        fewer = [s for s in stages if isinstance(self._done(s).get("store_runs"), int)
+                 and self._stored_runs(store, s) < self._done(s)["store_runs"]]
+        if not fewer:
+            return []
+        now = self._hashes([])  # a stale stage planned anew (fewer points) lost nothing: it runs again
+        return [s for s in fewer if self._done(s).get("inputs_hash") == now.get(s)]
+
+    def _stored_runs(self, store: Store, stage: str) -> int:
+        """The runs of ``stage`` (its test series' too) with a stored result."""
+        return sum(n for state, n in self._counts(store, stage).items() if state not in ("pending", "running"))
 
     def check_store_kept(self, store: Store | None, skip: set[str] = frozenset()) -> None:
         """Refuse to go on from stage results whose runs are gone (one line, exit status 2)."""
@@ -336,11 +357,14 @@ class Study:
         if not lost:
             return
         db = self.dir / "store.sqlite"
+        fix = f"compute them anew (`bondcal run --from {lost[0]}`, or delete {self.dir / 'stages'})"
+        if store is not None and all(self._done(s).get("store") in (None, store.store_id) for s in lost):
+            raise StoreError(f"{db}: holds fewer runs of stage(s) {', '.join(lost)} than they were computed from (a "
+                             f"copy of the store from before them, put back?); restore the file that has them, or {fix}.")
         what = ("is missing" if not db.exists() else "is empty" if store is None
                 else f"is another store (id {store.store_id[:8]}) than the one they were computed from")
         raise StoreError(f"{db}: {what}, but stage(s) {', '.join(lost)} are recorded as done from its runs, which "
-                         f"are gone; restore the file, or compute them anew (`bondcal run --from {lost[0]}`, or delete "
-                         f"{self.dir / 'stages'}).")
+                         f"are gone; restore the file, or {fix}.")
 
     def _hashes(self, unreadable: list[str] | None = None) -> dict[str, str]:
         """The current inputs hash of every stage, in pipeline order (:data:`NOT_USED` for a stage
