@@ -120,3 +120,32 @@ def test_an_absolute_work_root_in_the_first_folder_of_a_moved_study_is_one_warni
         assert (old / "runs").is_dir()  # made there, as the line says
     else:
         assert err == []
+
+
+def test_a_study_folder_moved_while_its_report_is_built_is_not_made_again(finished_study, tmp_path, capsys,
+                                                                         monkeypatch):
+    """`mv` of the study folder while `bondcal report` drew its figures: each figure and table made
+    its missing folders, so a stray study/report/ (figures, problems.json, the page) appeared at the
+    old place, and the line said "not a study folder". Now nothing is made there and the line says
+    the folder moved."""
+    import bondcal.report.figures as F
+
+    d, moved = tmp_path / "study", tmp_path / "moved"
+    shutil.copytree(finished_study, d)
+    shutil.rmtree(d / "report")
+    save, calls = F.save_figure, []
+
+    def move_then_save(*a, **k):  # the user moves the folder while the second figure is drawn
+        calls.append(1)
+        if len(calls) == 2:
+            d.rename(moved)
+        return save(*a, **k)
+
+    monkeypatch.setattr(F, "save_figure", move_then_save)
+    capsys.readouterr()
+    assert main(["report", str(d)]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "moved or deleted" in err[0] and "bondcal report" in err[0], err
+    assert not d.exists()
+    monkeypatch.undo()
+    assert main(["report", str(moved)]) == 0  # where it is now

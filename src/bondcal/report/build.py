@@ -67,6 +67,8 @@ def build_report(study_dir: str | Path) -> Path:
     ctx = ReportContext(StudyResults(Path(study_dir)))
     ctx.results.refuse_links_under("report")  # its tables and figures are never written through a link
     _check_report_folder(ctx.out)
+    for folder in (ctx.out, ctx.out / "tables", ctx.out / "figures"):  # once: the writers make no parents
+        folder.mkdir(exist_ok=True)
     method = method_sections()
     built = [_build_section(ctx, sid, build, method) for sid, build in sections()]
     missing = [s.title for s in built if not s.complete]
@@ -78,6 +80,7 @@ def build_report(study_dir: str | Path) -> Path:
               "Tables as CSV in <code>report/tables/</code>, figures as PNG and SVG in <code>report/figures/</code>.")
     doc = page(f"Calibration report — {setup.name}", SUBTITLE, facts, _summary_or_failure(ctx, missing), built, footer)
     target = ctx.out / "report.html"
+    ctx.check_root()
     atomic_write_text(target, doc)
     atomic_write_text(ctx.out / "problems.json", json.dumps([p.__dict__ for p in ctx.results.problems], indent=1))
     _drop_stale(ctx)
@@ -120,6 +123,7 @@ def _build_section(ctx: ReportContext, sid: str, build, method: dict[str, tuple[
     A section of stages the study's ``[calibration] method`` does not use (``method``:
     :func:`~bondcal.report.sections.method_sections`) says so (complete)."""
     ctx.figure_failures.clear()
+    ctx.check_root()  # moved meanwhile: stop here, not in each section
     if sid in method and not any(ctx.results.used(s) for s in method[sid][1]):
         sec = Section(sid, method[sid][0])
         sec.add(not_used_html(ctx.results.setup.method))

@@ -9,6 +9,7 @@ stages into its "missing" box.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,7 @@ class ReportContext:
         self.results = results
         self.root = results.root
         self.out = self.root / "report"
+        self._root_id = _identity(self.root)
         self.tables: list[Table] = []
         self.figures: list[F.FigureFile] = []
         self.figure_failures: list[str] = []
@@ -51,6 +53,15 @@ class ReportContext:
         self.target = None if t is None else {**t.values, "source": t.source, "std": t.std, "ci95": t.ci95,
                                               "n_curves": t.n_curves}
         self.measured = from_first_contact(t)
+
+    def check_root(self) -> None:
+        """Refuse to write when the study folder is gone (moved or deleted while the report is
+        built): each figure and table made its missing folders, so a stray ``report/`` appeared at
+        the old place, and the page was written there."""
+        if _identity(self.root) != self._root_id:  # gone, or made again at the old place
+            from ..study.store import folder_gone
+
+            raise folder_gone(self.root, "report")
 
     def table(self, t: Table) -> str:
         """Write ``tables/<name>.csv`` and return the table's HTML."""
@@ -60,6 +71,7 @@ class ReportContext:
     def table_file(self, t: Table) -> Path:
         """Write ``tables/<name>.csv`` of a table the page links to but does not show; it is
         counted as written, so the build keeps it (:func:`bondcal.report.build._drop_stale`)."""
+        self.check_root()
         path = t.to_csv(self.out / "tables" / f"{t.name}.csv")
         self.tables.append(t)
         return path
@@ -71,6 +83,7 @@ class ReportContext:
         A figure that cannot be drawn is shown as a problem in its place (and the section is marked
         incomplete); the section's tables still render.
         """
+        self.check_root()
         try:
             if external is not None:
                 ff = F.save_external(external, name, self.out / "figures", both=both)
@@ -106,6 +119,15 @@ class ReportContext:
         """State the decisions of ``stage`` in ``sec``."""
         for d in self.results.decisions(stage):
             sec.add(decision_html(d))
+
+
+def _identity(folder: Path) -> tuple[int, int] | None:
+    """``(device, inode)`` of ``folder``, or None when it is not there."""
+    try:
+        st = os.stat(folder)
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino)
 
 
 def from_first_contact(t) -> list[tuple[str, np.ndarray, np.ndarray]]:

@@ -82,7 +82,7 @@ class FigureFile:
 def save_figure(fig: Figure, name: str, directory: Path) -> FigureFile:
     """Write ``fig`` to ``directory/<name>.png`` and ``.svg`` and close it."""
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    directory.mkdir(exist_ok=True)  # not its parents: a study folder moved meanwhile is not made again
     out = {}
     rasterize_dense(fig)  # a marker per run of a large study: one image in the SVG, not 100,000 elements
     with style():
@@ -105,7 +105,7 @@ def save_external(plot: "callable", name: str, directory: Path, both: bool = Fal
     ``both``, writes ``path`` and the same name with ``.svg`` in one call.
     """
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    directory.mkdir(exist_ok=True)  # not its parents: a study folder moved meanwhile is not made again
     png, svg = directory / f"{name}.png", directory / f"{name}.svg"
     with tempfile.TemporaryDirectory(prefix=f".{name}.", dir=directory) as tmpdir:  # private to this build
         tmps = {final: Path(tmpdir) / final.name for final in (png, svg)}

@@ -1005,13 +1005,14 @@ def member_arrays(r: RunResult) -> dict[str, np.ndarray]:
     return out
 
 
-def folder_gone(study_dir: Path) -> StoreError:
-    """The line for a study folder moved (``mv``) or deleted while a run was going on: the runs
-    stored so far went with the folder, and nothing is written at its old place (a stage's files
-    there recreated the folder, a stray copy beside the moved one)."""
-    return StoreError(f"{study_dir}: the study folder was moved or deleted while this run was going on; nothing "
-                      f"more is written there. The runs stored so far are in its store: run `bondcal run` again "
-                      f"where the folder is now.")
+def folder_gone(study_dir: Path, command: str = "run") -> StoreError:
+    """The line for a study folder moved (``mv``) or deleted while ``bondcal COMMAND`` was going on:
+    the runs stored so far went with the folder, and nothing is written at its old place (a stage's
+    files, or the report's, there recreated the folder, a stray copy beside the moved one)."""
+    during = "this run" if command == "run" else f"`bondcal {command}`"
+    return StoreError(f"{study_dir}: the study folder was moved or deleted while {during} was going on; nothing "
+                      f"more is written there. The runs stored so far are in its store: run `bondcal {command}` "
+                      f"again where the folder is now.")
 
 
 #: The files SQLite keeps beside ``store.sqlite`` and what each holds (:func:`check_store_kind`).
