@@ -205,12 +205,48 @@ def test_a_store_swapped_for_a_copy_during_a_run_says_what_is_lost(done_study, t
     assert "the runs stored since are lost" not in line
     missing = seen["stored"] - seen["in copy"]
     assert (missing == 0) == (taken_at == 2) and seen["stored"] > 0
-    if missing:
-        assert f"{missing} of the {seen['stored']} runs" in line and "may be lost" in line and "bondcal status" in line
+    kept = sorted(d.glob("store-kept-*.sqlite"))
+    if missing:  # the store the run opened is kept, whole, beside the copy
+        assert f"{missing} of the {seen['stored']} runs" in line and len(kept) == 1 and kept[0].name in line
+        assert _stored(kept[0]) == seen["stored"]
     else:
-        assert f"all {seen['stored']} runs" in line and "nothing stored is lost" in line
+        assert f"all {seen['stored']} runs" in line and "nothing stored is lost" in line and kept == []
     monkeypatch.undo()
     assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0  # on with the copy
+
+
+def test_a_store_deleted_during_a_run_is_kept_beside_it(done_study, tmp_path, capsys, monkeypatch):
+    """store.sqlite deleted while a run was open: SQLite went on writing to the deleted file, and
+    its runs (those of earlier runs too) were lost when the run ended. Now the run writes them to
+    a file beside it first and the line names it; put back, the study goes on with every run."""
+    d = _copy(done_study, tmp_path)
+    shutil.rmtree(d / "stages")
+    for p in d.glob("store.sqlite*"):
+        p.unlink()
+    record, calls, seen = Store.record, [], {}
+
+    def delete_then_record(self, *a, **k):
+        calls.append(1)
+        if len(calls) == 3:
+            seen["stored"] = self._conn.execute(
+                "SELECT count(*) FROM runs WHERE status NOT IN ('pending', 'running')").fetchone()[0]
+            self.path.unlink()
+        return record(self, *a, **k)
+
+    monkeypatch.setattr(Store, "record", delete_then_record)
+    capsys.readouterr()
+    assert main(["run", str(d / "study.toml"), "--no-progress"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    kept = sorted(d.glob("store-kept-*.sqlite"))
+    assert "deleted or replaced while this run was going on" in line and len(kept) == 1 and kept[0].name in line
+    assert seen["stored"] > 0 and _stored(kept[0]) == seen["stored"]
+    monkeypatch.undo()
+    for p in d.glob("store.sqlite*"):
+        p.unlink()
+    os.replace(kept[0], d / "store.sqlite")
+    assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0
+    with Store.open(d, readonly=True) as store:
+        assert sum(store.counts().values()) >= seen["stored"]
 
 
 def test_an_older_copy_of_the_store_put_back_marks_the_stages_it_lacks_lost(tmp_path, capsys):

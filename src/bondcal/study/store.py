@@ -201,6 +201,7 @@ class Store:
         self.requeued = 0  # rows found 'running' from a dead process and queued again on open
         self.store_id: str | None = None  # random id written at creation (meta 'store_id')
         self.first_folder: str | None = None  # where a writable bondcal first opened it (meta 'first_folder')
+        self._kept: Path | None = None  # this store, written beside a store.sqlite that replaced it (_keep_open)
         self._file: tuple[int, int] | None = None  # (device, inode) of the file opened
         self._copy: Path | None = None  # a read-only folder's store and its -wal, copied (_copy_with_wal)
 
@@ -393,23 +394,49 @@ class Store:
         """The line for ``store.sqlite`` deleted or replaced under this open store, saying what is
         lost. A copy of this store put there (same ``store_id``) is compared, run by run, with the
         file this run opened: "the runs stored since are lost" overstated it when the copy holds them.
-        The copy is read without the ``-wal`` beside it (this run's, not the copy's), so a run only
-        in the copy's own ``-wal`` counts as missing: "may be"."""
+        The copy is read without the ``-wal`` beside it (this run's, not the copy's). When the file
+        now there lacks runs of the one this run opened, that one is kept first (:meth:`_keep_open`):
+        they were lost when the run ended."""
         here = _stored_runs(self._conn)
         there = None
         if self.path.is_file() and _meta_store_id(sqlite_uri(self.path, mode="ro", immutable=1)) == self.store_id:
             there = _stored_runs(sqlite3.connect(sqlite_uri(self.path, mode="ro", immutable=1), uri=True), close=True)
-        if here is None or there is None:
-            return StoreError(f"{self.path}: deleted or replaced while this run was going on; the runs stored since "
-                              f"are lost. Restore it, or delete {self.dir / 'stages'} and run again to compute the "
-                              f"study anew.")
-        missing = len(here - there)
-        what = (f"it holds all {len(here)} runs stored in the one this run opened: nothing stored is lost"
-                if not missing else
-                f"{missing} of the {len(here)} runs stored in the one this run opened are not in it and may be lost "
-                f"(put that file back if you kept it; `bondcal status {self.dir}` shows what the copy holds)")
+        missing = len(here - there) if here is not None and there is not None else None
+        kept = (self._kept or self._keep_open()) if here and missing != 0 else None
+        keep = (f"the store this run opened, with its {len(here)} runs, is kept as {kept} (put it back as "
+                f"{self.path.name} to go on with them)" if kept else "")
+        if missing is None:
+            return StoreError(f"{self.path}: deleted or replaced while this run was going on; "
+                              + (keep or "the runs stored since are lost. Restore it")
+                              + f", or delete {self.dir / 'stages'} and run again to compute the study anew.")
+        n, again = len(here), "run `bondcal run` again to go on with the copy"
+        if not missing:
+            what = (f"it holds all {n} runs stored in the one this run opened: nothing stored is lost. Run `bondcal "
+                    f"run` again to go on with the copy")
+        elif kept:
+            what = (f"{missing} of the {n} runs stored in the one this run opened are not in it; {keep}, or {again} "
+                    f"(simulating them again)")
+        else:
+            what = (f"{missing} of the {n} runs stored in the one this run opened are not in it and may be lost "
+                    f"(`bondcal status {self.dir}` shows what the copy holds); {again}")
         return StoreError(f"{self.path}: replaced while this run was going on by a copy of this store (id "
-                          f"{str(self.store_id)[:8]}); {what}. Run `bondcal run` again to go on with the copy.")
+                          f"{str(self.store_id)[:8]}); {what}.")
+
+    def _keep_open(self) -> Path | None:
+        """Write the store this run opened, through its open connection, to a new file beside
+        ``store.sqlite`` (``store-kept-<time>-<pid>.sqlite``); None when that cannot be done."""
+        dst = self.dir / f"store-kept-{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}.sqlite"
+        try:
+            conn = sqlite3.connect(dst)
+            try:
+                self._conn.backup(conn)
+            finally:
+                conn.close()
+        except (sqlite3.Error, OSError):
+            dst.unlink(missing_ok=True)
+            return None
+        self._kept = dst  # once: every later write of this run is refused the same way
+        return dst
 
     def _check_version(self) -> None:
         try:
