@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import traceback
 from pathlib import Path
 
@@ -66,6 +67,8 @@ def build_report(study_dir: str | Path) -> Path:
     ctx = ReportContext(StudyResults(Path(study_dir)))
     ctx.results.refuse_links_under("report")  # its tables and figures are never written through a link
     _check_report_folder(ctx.out)
+    for folder in (ctx.out, ctx.out / "tables", ctx.out / "figures"):  # once: the writers make no parents
+        folder.mkdir(exist_ok=True)
     method = method_sections()
     built = [_build_section(ctx, sid, build, method) for sid, build in sections()]
     missing = [s.title for s in built if not s.complete]
@@ -77,6 +80,7 @@ def build_report(study_dir: str | Path) -> Path:
               "Tables as CSV in <code>report/tables/</code>, figures as PNG and SVG in <code>report/figures/</code>.")
     doc = page(f"Calibration report — {setup.name}", SUBTITLE, facts, _summary_or_failure(ctx, missing), built, footer)
     target = ctx.out / "report.html"
+    ctx.check_root()
     atomic_write_text(target, doc)
     atomic_write_text(ctx.out / "problems.json", json.dumps([p.__dict__ for p in ctx.results.problems], indent=1))
     _drop_stale(ctx)
@@ -95,6 +99,11 @@ def _check_report_folder(out: Path) -> None:
     for name in ("report.html", "problems.json"):
         if (out / name).is_dir():
             raise InputFileError(f"{out / name}: is a folder, not a file; the report writes it. Move or delete it.")
+    for folder in (out, out / "tables", out / "figures") if out.exists() else (out.parent,):
+        if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK):  # every section failed, then the page
+            raise InputFileError(f"{folder}: read-only; the report is written there. Make it writable, or copy the "
+                                 f"study folder elsewhere and report the copy (`bondcal status` and `bondcal export "
+                                 f"--out FOLDER` read it as it is).")
 
 
 def _drop_stale(ctx: ReportContext) -> None:
@@ -114,6 +123,7 @@ def _build_section(ctx: ReportContext, sid: str, build, method: dict[str, tuple[
     A section of stages the study's ``[calibration] method`` does not use (``method``:
     :func:`~bondcal.report.sections.method_sections`) says so (complete)."""
     ctx.figure_failures.clear()
+    ctx.check_root()  # moved meanwhile: stop here, not in each section
     if sid in method and not any(ctx.results.used(s) for s in method[sid][1]):
         sec = Section(sid, method[sid][0])
         sec.add(not_used_html(ctx.results.setup.method))

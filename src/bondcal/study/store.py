@@ -201,6 +201,7 @@ class Store:
         self.requeued = 0  # rows found 'running' from a dead process and queued again on open
         self.store_id: str | None = None  # random id written at creation (meta 'store_id')
         self.first_folder: str | None = None  # where a writable bondcal first opened it (meta 'first_folder')
+        self._kept: Path | None = None  # this store, written beside a store.sqlite that replaced it (_keep_open)
         self._file: tuple[int, int] | None = None  # (device, inode) of the file opened
         self._copy: Path | None = None  # a read-only folder's store and its -wal, copied (_copy_with_wal)
 
@@ -298,9 +299,7 @@ class Store:
         try:
             if not stat.S_ISREG(os.fstat(fd).st_mode):
                 raise StoreError(f"{lock_path}: is not a regular file; remove it.")
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
+            if not _lock_now(fd):
                 holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
                 raise StoreLockedError(f"{study_dir}: the study is being run by {holder}; wait for it to finish "
                                        f"or stop it (`bondcal status {study_dir}` works meanwhile).") from None
@@ -389,9 +388,55 @@ class Store:
         except OSError:
             same = False
         if not same:
-            raise StoreError(f"{self.path}: deleted or replaced while this run was going on; the runs stored since "
-                             f"are lost. Restore it, or delete {self.dir / 'stages'} and run again to compute the "
-                             f"study anew.")
+            raise self._replaced()
+
+    def _replaced(self) -> StoreError:
+        """The line for ``store.sqlite`` deleted or replaced under this open store, saying what is
+        lost. A copy of this store put there (same ``store_id``) is compared, run by run, with the
+        file this run opened: "the runs stored since are lost" overstated it when the copy holds them.
+        The copy is read without the ``-wal`` beside it (this run's, not the copy's). When the file
+        now there lacks runs of the one this run opened, that one is kept first (:meth:`_keep_open`):
+        they were lost when the run ended."""
+        here = _stored_runs(self._conn)
+        there = None
+        if self.path.is_file() and _meta_store_id(sqlite_uri(self.path, mode="ro", immutable=1)) == self.store_id:
+            there = _stored_runs(sqlite3.connect(sqlite_uri(self.path, mode="ro", immutable=1), uri=True), close=True)
+        missing = len(here - there) if here is not None and there is not None else None
+        kept = (self._kept or self._keep_open()) if here and missing != 0 else None
+        keep = (f"the store this run opened, with its {len(here)} runs, is kept as {kept} (put it back as "
+                f"{self.path.name} to go on with them)" if kept else "")
+        if missing is None:
+            return StoreError(f"{self.path}: deleted or replaced while this run was going on; "
+                              + (keep or "the runs stored since are lost. Restore it")
+                              + f", or delete {self.dir / 'stages'} and run again to compute the study anew.")
+        n, again = len(here), "run `bondcal run` again to go on with the copy"
+        if not missing:
+            what = (f"it holds all {n} runs stored in the one this run opened: nothing stored is lost. Run `bondcal "
+                    f"run` again to go on with the copy")
+        elif kept:
+            what = (f"{missing} of the {n} runs stored in the one this run opened are not in it; {keep}, or {again} "
+                    f"(simulating them again)")
+        else:
+            what = (f"{missing} of the {n} runs stored in the one this run opened are not in it and may be lost "
+                    f"(`bondcal status {self.dir}` shows what the copy holds); {again}")
+        return StoreError(f"{self.path}: replaced while this run was going on by a copy of this store (id "
+                          f"{str(self.store_id)[:8]}); {what}.")
+
+    def _keep_open(self) -> Path | None:
+        """Write the store this run opened, through its open connection, to a new file beside
+        ``store.sqlite`` (``store-kept-<time>-<pid>.sqlite``); None when that cannot be done."""
+        dst = self.dir / f"store-kept-{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}.sqlite"
+        try:
+            conn = sqlite3.connect(dst)
+            try:
+                self._conn.backup(conn)
+            finally:
+                conn.close()
+        except (sqlite3.Error, OSError):
+            dst.unlink(missing_ok=True)
+            return None
+        self._kept = dst  # once: every later write of this run is refused the same way
+        return dst
 
     def _check_version(self) -> None:
         try:
@@ -879,6 +924,23 @@ def study_lock(study_dir: str | Path):
         _unlock(fd)
 
 
+#: Tries (10 ms apart) to take the study's lock: a reader's probe (:func:`_unlocked`) holds it shared
+#: for microseconds.
+LOCK_TRIES = 20
+
+
+def _lock_now(fd: int) -> bool:
+    """Take the exclusive lock of ``store.lock`` on ``fd``; False when another process holds it."""
+    for attempt in range(LOCK_TRIES):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if attempt + 1 < LOCK_TRIES:
+                time.sleep(0.01)
+    return False
+
+
 def _unlock(fd: int) -> None:
     """Release the study's lock held on ``fd`` (:meth:`Store._lock`): empty ``store.lock`` first, so
     that it names no process (a store that failed to open left this live process's pid there, and
@@ -907,6 +969,10 @@ def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
     ``status`` hung on it), and only a regular file's ``process PID`` with an ASCII pid is read
     (``process ²`` was a ``ValueError`` traceback). Anything else is no holder (a writer refuses
     a lock that is not a regular file, :meth:`Store._lock`).
+
+    The named process holds it only while the file is locked: a study folder copied (``cp -a``,
+    ``rsync``) while a run held its lock carries that live pid, and the copy read as "being run by
+    process P" (``bondcal report`` refused it) though nothing ran it; so did a pid reused since.
     """
     try:
         fd = os.open(Path(study_dir) / LOCK_FILE, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
@@ -915,6 +981,8 @@ def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
     try:
         regular = stat.S_ISREG(os.fstat(fd).st_mode)
         text = os.read(fd, 200).decode(errors="replace").strip() if regular else ""
+        if text and _unlocked(fd):
+            return None
     except OSError:
         return None
     finally:
@@ -924,6 +992,19 @@ def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
         return None
     pid = int(parts[1])
     return (pid, text) if pid_alive(pid) else None
+
+
+def _unlocked(fd: int) -> bool:
+    """Whether no process holds the lock of ``store.lock`` open on ``fd`` (a shared lock, taken and
+    released at once: a writer that meets it tries again, :data:`LOCK_TRIES`)."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    except OSError:  # a file system without locks: the pid alone says
+        return False
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    return True
 
 
 def pid_alive(pid: int) -> bool:
@@ -951,13 +1032,14 @@ def member_arrays(r: RunResult) -> dict[str, np.ndarray]:
     return out
 
 
-def folder_gone(study_dir: Path) -> StoreError:
-    """The line for a study folder moved (``mv``) or deleted while a run was going on: the runs
-    stored so far went with the folder, and nothing is written at its old place (a stage's files
-    there recreated the folder, a stray copy beside the moved one)."""
-    return StoreError(f"{study_dir}: the study folder was moved or deleted while this run was going on; nothing "
-                      f"more is written there. The runs stored so far are in its store: run `bondcal run` again "
-                      f"where the folder is now.")
+def folder_gone(study_dir: Path, command: str = "run") -> StoreError:
+    """The line for a study folder moved (``mv``) or deleted while ``bondcal COMMAND`` was going on:
+    the runs stored so far went with the folder, and nothing is written at its old place (a stage's
+    files, or the report's, there recreated the folder, a stray copy beside the moved one)."""
+    during = "this run" if command == "run" else f"`bondcal {command}`"
+    return StoreError(f"{study_dir}: the study folder was moved or deleted while {during} was going on; nothing "
+                      f"more is written there. The runs stored so far are in its store: run `bondcal {command}` "
+                      f"again where the folder is now.")
 
 
 #: The files SQLite keeps beside ``store.sqlite`` and what each holds (:func:`check_store_kind`).
@@ -1068,6 +1150,18 @@ def sqlite_uri(path: Path, **params: Any) -> str:
     """
     query = "&".join(f"{k}={v}" for k, v in params.items())
     return f"file:{urllib.parse.quote(str(Path(path).resolve()))}" + (f"?{query}" if query else "")
+
+
+def _stored_runs(conn: sqlite3.Connection, *, close: bool = False) -> set[str] | None:
+    """The run keys with a stored result (not pending or running) of the store on ``conn``, or
+    None when it cannot be read (``close``: close ``conn`` after)."""
+    try:
+        return {r[0] for r in conn.execute("SELECT run_key FROM runs WHERE status NOT IN ('pending', 'running')")}
+    except sqlite3.DatabaseError:
+        return None
+    finally:
+        if close:
+            conn.close()
 
 
 def _meta_store_id(uri: str) -> str | None:
