@@ -201,3 +201,44 @@ def test_the_sensitivity_table_reads_the_runs_statuses_not_the_whole_run_table(t
 
     monkeypatch.setattr(Store, "all_runs", refused)
     assert study_sensitivity(tmp_path / "s").runs == expected
+
+
+def test_the_summary_and_the_run_log_read_a_few_columns_not_every_runs_point_and_diagnostics(
+        finished_study, tmp_path, monkeypatch):
+    """The summary and the run log each read the whole run table, every run's point and diagnostics
+    as text (190 MB of 480 MB resident for 100,000 runs), for counts and wall times; now the columns
+    they show. Their tables are the store's counts."""
+    import re as _re
+    import sqlite3
+
+    from bondcal.core.results import RunResult
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    with Store.open(d) as store:  # failed runs whose diagnostics are long, as an engine program's log
+        planned = store.plan("extra", [{"bond.radius": 1e-4 * (1 + i / 30)} for i in range(30)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="failed", message=f"exit {i}",
+                                            diagnostics={"engine": "command", "log": "x" * 5000, "wall_s": 0.5}))
+                      for i, p in enumerate(planned)])
+    real, read = Store.all_runs, []
+
+    def spying(self, *a, **k):
+        read.append(tuple(k.get("columns", a[1] if len(a) > 1 else ("point", "diagnostics"))))
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Store, "all_runs", spying)
+    html = build_report(d).read_text(encoding="utf-8")
+    assert read and not any({"point", "diagnostics"} & set(cols) for cols in read), read
+    with sqlite3.connect(d / "store.sqlite") as db:
+        groups = db.execute("SELECT engine, engine_version, status, count(*), sum(wall_s) FROM runs "
+                            "GROUP BY engine, engine_version, status").fetchall()
+        failed = {k for (k,) in db.execute("SELECT run_key FROM runs WHERE status != 'ok'")}
+    shown = pd.read_csv(d / "report" / "tables" / "run_summary.csv", keep_default_na=False)
+    for engine, version, status, n, wall in groups:
+        row = shown[(shown["engine"] == engine) & (shown["engine_version"].astype(str) == version)
+                    & (shown["status"] == status)]
+        assert row["runs"].tolist() == [n] and np.isclose(float(row["wall_s"].iloc[0]), wall, rtol=1e-9)
+    assert set(pd.read_csv(d / "report" / "tables" / "failed_runs.csv")["run_key"]) == failed
+    total, nok = sum(g[3] for g in groups), sum(g[3] for g in groups if g[2] == "ok")
+    card = _re.search(r'<div class="k">simulations</div><div class="v">(\d+)</div><div class="s">(\d+) ok', html)
+    assert card and card.groups() == (str(total), str(nok))

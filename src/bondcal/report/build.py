@@ -168,10 +168,10 @@ def _summary(ctx: ReportContext, missing: list[str]) -> str:
             cards.append(("bond radius X5", f"{p['bond.radius'] * 1e3:.3f} mm",
                           ", ".join(f"{PARAMETERS[k].symbol if k in PARAMETERS else k} {format_cell(float(v), k)}"
                                     for k, v in p.items() if k != "bond.radius")))
-    runs = ctx.results.runs() if ctx.results.has_store() else None
+    runs = ctx.results.runs(columns=("status", "wall_s")) if ctx.results.has_store() else None  # not 190 MB
     if runs is not None:
-        nok = int((runs["status"] == "ok").sum()) if "status" in runs else len(runs)
-        wall = float(pd.to_numeric(runs.get("wall_s", pd.Series(dtype=float)), errors="coerce").sum())
+        nok = int((runs["status"] == "ok").sum())
+        wall = float(pd.to_numeric(runs["wall_s"], errors="coerce").sum())
         cards.append(("simulations", f"{len(runs)}", f"{nok} ok, {len(runs) - nok} not ok; {format_cell(wall)} s engine time"))
     cards.append(("report", "complete" if not missing else f"{len(missing)} part(s) missing",
                   "; ".join(missing) if missing else "every stage present"))

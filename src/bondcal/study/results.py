@@ -22,6 +22,7 @@ own one-line ``StoreError``) raises.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -181,8 +182,9 @@ class StudyResults:
     def has_store(self) -> bool:
         return (self.root / "store.sqlite").is_file()
 
-    def runs(self) -> "pd.DataFrame | None":
-        """Every stored simulation (``Store.all_runs``), or None when there is no readable store."""
+    def runs(self, columns: "Sequence[str] | None" = None) -> "pd.DataFrame | None":
+        """Every stored simulation (``Store.all_runs``; ``columns``: those of its columns only, what
+        the report's counts read), or None when there is no readable store."""
         try:
             store = self._store()
         except BondcalError as exc:
@@ -192,7 +194,7 @@ class StudyResults:
             self.note("store", "store.sqlite", "missing", "no store: no run log")
             return None
         try:
-            return store.all_runs()
+            return store.all_runs() if columns is None else store.all_runs(columns=columns)
         finally:
             store.close()
 

@@ -79,6 +79,10 @@ COPIED = "copy of run "
 #: SQL: a row of ``runs`` that is not such a copy (whose ``source`` names a stored run).
 _NOT_COPY = (f"NOT (source LIKE '{COPIED}%' AND substr(source, {len(COPIED) + 1}) IN "
              f"(SELECT c.run_key FROM runs c))")
+#: Columns of every stored run's table, ``runs.csv`` (:meth:`Store.all_runs`), in its order.
+RUN_COLUMNS = ("run_key", "point_hash", "settings_hash", "status", "message", "crushing_displacement_m",
+               "crushing_load_N", "engine", "engine_version", "packing_hash", "attempts", "created", "started",
+               "finished", "wall_s", "source", "point", "diagnostics")
 #: Rows of ``runs.csv`` read and written at a time by :meth:`Store.export_csv`.
 EXPORT_ROWS = 10_000
 
@@ -731,13 +735,17 @@ class Store:
         cols = ["run", "run_id", "status", "crushing_displacement_m", "crushing_load_N", "message", "wall_s", "run_key"]
         return pd.DataFrame.from_records(records) if records else pd.DataFrame(columns=cols)
 
-    def all_runs(self, chunk_rows: int | None = None) -> pd.DataFrame | Iterator[pd.DataFrame]:
+    def all_runs(self, chunk_rows: int | None = None,
+                 columns: Sequence[str] = RUN_COLUMNS) -> pd.DataFrame | Iterator[pd.DataFrame]:
         """Every stored simulation (docs/layout.md, export/runs.csv); with ``chunk_rows``, the same
-        table as frames of at most that many rows, read one at a time."""
-        return pd.read_sql_query(
-            "SELECT run_key, point_hash, settings_hash, status, message, crushing_displacement_m, crushing_load_N, "
-            "engine, engine_version, packing_hash, attempts, created, started, finished, wall_s, source, point, "
-            f"diagnostics FROM runs WHERE {_NOT_COPY} ORDER BY rowid", self._conn, chunksize=chunk_rows)
+        table as frames of at most that many rows, read one at a time; with ``columns``, those of
+        :data:`RUN_COLUMNS` only (the run log's counts: the whole table of 100,000 runs, their
+        points and diagnostics as text, was 190 MB), each as it is in the whole table."""
+        unknown = [c for c in columns if c not in RUN_COLUMNS]
+        if unknown or not columns:
+            raise ValueError(f"all_runs: columns {unknown or columns!r} are not of {RUN_COLUMNS}")
+        return pd.read_sql_query(f"SELECT {', '.join(columns)} FROM runs WHERE {_NOT_COPY} ORDER BY rowid",
+                                 self._conn, chunksize=chunk_rows)
 
     def statuses(self) -> dict[str, str]:
         """Run key -> stored state of every run, in store order (what :meth:`all_runs` holds of them,

@@ -13,9 +13,13 @@ from ..html import Section
 from ..tables import Table
 
 
+#: The columns of the stored runs this section reads (``Store.all_runs``).
+LOG_COLUMNS = ("run_key", "status", "message", "engine", "engine_version", "wall_s")
+
+
 def section(ctx: ReportContext) -> Section:
     sec = Section("runlog", "Run log", "Every simulation of the study as the store holds it, and the study's events.")
-    runs = ctx.results.runs()
+    runs = ctx.results.runs(columns=LOG_COLUMNS)  # not every run's point and diagnostics (190 MB for 100,000)
     if runs is not None and len(runs):
         sec.add(ctx.table(Table("run_summary", "Runs by engine and status", run_summary(runs))))
         bad = runs[runs["status"] != "ok"] if "status" in runs else runs.iloc[0:0]
