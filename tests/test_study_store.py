@@ -1,5 +1,6 @@
 """The run store: keys, states, the lock, requeue of dead runs, versions, bad folders."""
 
+import json
 import math
 import os
 import re
@@ -8,6 +9,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -249,3 +251,72 @@ def test_read_only_folder_message_through_cli(tmp_path, monkeypatch, capsys):
     assert main(["run", str(p), "--until", "screening"]) == 2
     err = capsys.readouterr().err
     assert "read-only" in err and err.count("\n") == 1
+
+
+def _runs_from_records(path, stage):
+    """A stage's run table as :meth:`Store.runs` documents it, built from the raw rows: one dict per
+    row (the point's keys between run_id and status), ``DataFrame.from_records``."""
+    with sqlite3.connect(path) as con:
+        rows = con.execute("SELECT p.run, p.run_id, r.point, r.status, r.crushing_displacement_m, r.crushing_load_N, "
+                           "r.message, r.wall_s, r.run_key FROM plan p JOIN runs r USING (run_key) WHERE p.stage=? "
+                           "ORDER BY p.run", (stage,)).fetchall()
+    recs = []
+    for run, rid, point, status, y1, y2, msg, wall, key in rows:
+        recs.append({"run": run, "run_id": rid, **json.loads(point), "status": status,
+                     "crushing_displacement_m": math.nan if y1 is None else y1,
+                     "crushing_load_N": math.nan if y2 is None else y2, "message": msg,
+                     "wall_s": math.nan if wall is None else wall, "run_key": key})
+    return pd.DataFrame.from_records(recs)
+
+
+_VALUE = st.one_of(st.floats(1e-6, 1e10), st.integers(-5, 5), st.booleans(), st.sampled_from(["a", "=b", ""]))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.dictionaries(st.sampled_from(["bond.radius", "bond.k", "packing.seed", "x"]), _VALUE, min_size=1),
+                min_size=1, max_size=8, unique_by=lambda p: json.dumps(p, sort_keys=True)),
+       st.lists(st.sampled_from(["ok", "failed", None]), min_size=8, max_size=8))
+def test_a_stages_run_table_is_the_table_of_its_rows_as_records(tmp_path_factory, points, statuses):
+    """Store.runs builds its table column by column as it reads the rows (a dict per row and every
+    row's text at once: 145 MB for a 100,000-run stage); the table is the one its rows give as
+    records: the same columns in the same order (a key some rows lack: NaN there), values and dtypes."""
+    d = tmp_path_factory.mktemp("s")
+    with Store.open(d) as s:
+        plan = s.plan("f", points, SH)
+        done = [(p.run_key, RunResult(p.point, st_, crushing_displacement_m=4e-4, crushing_load_N=50.0,
+                                      diagnostics={"wall_s": 0.25 * i}))
+                for i, (p, st_) in enumerate(zip(plan, statuses)) if st_ is not None]
+        s.record(done)
+        got = s.runs("f")
+    pd.testing.assert_frame_equal(got, _runs_from_records(d / "store.sqlite", "f"))
+
+
+def test_a_stages_run_table_is_read_without_a_dict_per_row(tmp_path):
+    """Reading a stage's runs held every row's text and a dict per row besides the table (5x its size
+    traced); now the columns as they are read (2x)."""
+    import tracemalloc
+
+    n = 3000
+    pts = [{f"bond.k{j}": 1e-4 * (1 + i / n) + j for j in range(5)} for i in range(n)]
+    with Store.open(tmp_path) as s:
+        plan = s.plan("f", pts, SH)
+        s.record([(p.run_key, RunResult(p.point, "ok", crushing_displacement_m=4e-4, crushing_load_N=50.0,
+                                        diagnostics={"log": "x" * 2000})) for p in plan])
+    with Store.open(tmp_path, readonly=True) as s:
+        tracemalloc.start()
+        try:
+            table = s.runs("f")
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    assert len(table) == n and peak < 3 * table.memory_usage(deep=True).sum(), peak / table.memory_usage(deep=True).sum()
+
+
+def test_a_point_that_is_not_a_json_object_is_one_line_naming_the_run(tmp_path):
+    with Store.open(tmp_path) as s:
+        plan = _fill(s, "f", _points(2))
+    with sqlite3.connect(tmp_path / "store.sqlite") as con:
+        con.execute("UPDATE runs SET point='[1, 2]' WHERE run_key=?", (plan[1].run_key,))
+    with Store.open(tmp_path, readonly=True) as s:
+        with pytest.raises(StoreError, match=f"run {plan[1].run_key}: column 'point' is not a JSON object"):
+            s.runs("f")

@@ -625,6 +625,14 @@ class Store:
             raise StoreError(f"{self.path}: run {key}: column '{column}' does not parse as JSON ({str(text)[:40]!r}); "
                              f"the row is left as it is.") from None
 
+    def _point(self, text: str, key: str) -> dict[str, Any]:
+        """The stored design point of run ``key`` (its ``point`` column, a JSON object)."""
+        point = self._loads(text, key, "point")
+        if not isinstance(point, dict):
+            raise StoreError(f"{self.path}: run {key}: column 'point' is not a JSON object ({str(text)[:40]!r}); "
+                             f"the row is left as it is.")
+        return point
+
     def _number(self, value: Any, key: str, column: str, status: str) -> float:
         """A response column of a stored row as float (NaN for NULL), checked.
 
@@ -722,18 +730,30 @@ class Store:
         rows = self._conn.execute(
             "SELECT p.run, p.run_id, r.point, r.status, r.crushing_displacement_m, r.crushing_load_N, r.message, "
             "r.wall_s, r.run_key FROM plan p JOIN runs r USING (run_key) WHERE p.stage=? ORDER BY p.run",
-            (stage,)).fetchall()
-        records = []
+            (stage,))
+        # column by column as the rows are read (a dict per row and every row's text at once: 145 MB of a
+        # 100,000-run stage); a key a row lacks is NaN there, the columns in first-seen order, as from records
+        table: dict[str, list] = {}
+        n = 0
         for run, rid, point, status, y1, y2, msg, wall, key in rows:
             rec = {"run": run, "run_id": rid}
-            rec.update(self._loads(point, key, "point"))
+            rec.update(self._point(point, key))
             status = self._status(status, key)
             rec.update(status=status, crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
                        crushing_load_N=self._number(y2, key, "crushing_load_N", status),
                        message=msg, wall_s=self._number(wall, key, "wall_s", ""), run_key=key)
-            records.append(rec)
+            for k, v in rec.items():
+                col = table.get(k)
+                if col is None:
+                    col = table[k] = [math.nan] * n
+                col.append(v)
+            n += 1
+            if len(rec) < len(table):
+                for col in table.values():
+                    if len(col) < n:
+                        col.append(math.nan)
         cols = ["run", "run_id", "status", "crushing_displacement_m", "crushing_load_N", "message", "wall_s", "run_key"]
-        return pd.DataFrame.from_records(records) if records else pd.DataFrame(columns=cols)
+        return pd.DataFrame(table) if n else pd.DataFrame(columns=cols)
 
     def all_runs(self, chunk_rows: int | None = None,
                  columns: Sequence[str] = RUN_COLUMNS) -> pd.DataFrame | Iterator[pd.DataFrame]:
