@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 COMMANDS = {"report": ["report"], "status": ["status"], "export": ["export"],
-            "sensitivity": ["sensitivity"], "advise": ["advise"]}
+            "sensitivity": ["sensitivity", "--max-runs", "2000"], "advise": ["advise"]}
 CHUNK = 5000  # runs recorded per transaction while the store is made
 
 
