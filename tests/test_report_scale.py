@@ -242,3 +242,40 @@ def test_the_summary_and_the_run_log_read_a_few_columns_not_every_runs_point_and
     total, nok = sum(g[3] for g in groups), sum(g[3] for g in groups if g[2] == "ok")
     card = _re.search(r'<div class="k">simulations</div><div class="v">(\d+)</div><div class="s">(\d+) ok', html)
     assert card and card.groups() == (str(total), str(nok))
+
+
+def test_the_runs_of_the_sensitivity_table_are_held_as_columns_not_a_dict_each(finished_study, tmp_path, monkeypatch):
+    """Every run read for the sensitivity table was kept as two dicts (its point, its features),
+    1.8 kB resident a run of 100,000 (385 MB for the table of every run); now as numbers in
+    columns, 8 bytes each. Measured as what is held when the table is fitted, at two sample sizes."""
+    import tracemalloc
+
+    import bondcal.study.sensitivity as S
+    from bondcal.engines.analytic import AnalyticEngine
+    from bondcal.study.config import load
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    c = load(d / "study.toml")
+    rng = np.random.default_rng(1)
+    lo, hi = (np.array([b[i] for b in c.factors.values()]) for i in (0, 1))
+    points = [dict(zip(c.factors, map(float, row))) for row in lo + rng.uniform(size=(1200, len(lo))) * (hi - lo)]
+    with Store.open(d) as store:
+        (sh,) = store._conn.execute("SELECT settings_hash FROM runs LIMIT 1").fetchone()
+        planned = store.plan("extra", points, sh)
+        store.record([(p.run_key, r) for p, r in zip(planned, AnalyticEngine().evaluate(c.model, points))])
+    held, real = {}, S.sensitivity_table
+
+    def measuring(points, features, *a, **k):
+        held[len(features)] = tracemalloc.get_traced_memory()[0]
+        return real(points, features, *a, **k)
+
+    monkeypatch.setattr(S, "sensitivity_table", measuring)
+    tracemalloc.start()
+    try:
+        for n in (200, 1200):
+            S.study_sensitivity(d, max_runs=n)
+    finally:
+        tracemalloc.stop()
+    per_run = (held[1200] - held[200]) / 1000
+    assert per_run < 400, per_run  # 12 numbers a run: 96 bytes in columns, ~850 as two dicts

@@ -214,3 +214,23 @@ def test_max_runs_reads_only_the_sample_and_gives_the_table_of_those_runs(tmp_pa
     assert main(["sensitivity", str(tmp_path / "s"), "--max-runs", "0"]) == 2
     err = capsys.readouterr().err
     assert "--max-runs" in err and len(err.strip().splitlines()) == 1
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(5, 40), st.integers(0, 10_000), st.booleans())
+def test_a_table_of_the_runs_gives_the_table_its_rows_as_dicts_give(n, seed, gaps):
+    """study_sensitivity hands the runs over as two tables (a column per number, not a dict per run:
+    1.8 kB resident a run of 100,000); the sensitivity table is the same, number for number."""
+    pts, z, rng = _runs(n, seed)
+    feats = [{"crushing_displacement_m": 4e-4 * 1.2 ** zi[0], "crushing_load_N": 50.0 * 1.5 ** zi[1],
+              "y": math.nan if gaps and i % 3 == 0 else float(np.exp(zi[2] + rng.normal(0, 0.1))), "flat": 2.0}
+             for i, zi in enumerate(z)]
+    want = sensitivity_table(pts, feats, BOX)
+    got = sensitivity_table(pd.DataFrame(pts), pd.DataFrame(feats), BOX)
+    pd.testing.assert_frame_equal(got.effects, want.effects)
+    pd.testing.assert_frame_equal(got.features, want.features)
+
+
+def test_a_table_of_runs_without_a_factors_column_is_one_line():
+    with pytest.raises(ConfigError, match="no column for the factor c"):
+        sensitivity_table(pd.DataFrame([{"a": 1.0, "b": 10.0}] * 6), pd.DataFrame([{"y": 1.0}] * 6), BOX)

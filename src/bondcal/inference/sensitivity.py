@@ -149,10 +149,13 @@ def sensitivity_table(points: Sequence[Mapping[str, float]], features: Sequence[
 
     Parameters
     ----------
-    points : sequence of dict
-        Each run's factor values (SI); every key of ``bounds`` must be there.
-    features : sequence of dict
-        Each run's features (:func:`bondcal.core.features.curve_features`), in the same order.
+    points : sequence of dict, or DataFrame
+        Each run's factor values (SI); every key of ``bounds`` must be there. A table (a column
+        per factor, a row per run; what :func:`bondcal.study.sensitivity.study_sensitivity` reads
+        100,000 runs into) with ``features`` a table too.
+    features : sequence of dict, or DataFrame
+        Each run's features (:func:`bondcal.core.features.curve_features`), in the same order; the
+        first run's names are the columns.
     bounds : dict
         Factor key -> (low, high) of the screening box (SI).
     alpha : float
@@ -173,16 +176,24 @@ def sensitivity_table(points: Sequence[Mapping[str, float]], features: Sequence[
     if len(points) != len(features):
         raise ConfigError(f"sensitivity table: {len(points)} points but {len(features)} feature rows.")
     box = Box(bounds)
-    for i, pt in enumerate(points):
+    if isinstance(points, pd.DataFrame):
+        missing = [k for k in box.keys if k not in points]
+        if missing:
+            raise ConfigError(f"sensitivity table: the runs have no column for the factor {missing[0]}.")
+    for i, pt in enumerate(points if not isinstance(points, pd.DataFrame) else ()):
         missing = [k for k in box.keys if k not in pt]
         if missing:
             raise ConfigError(f"sensitivity table: run {i} has no value for the factor {missing[0]}.")
     if len(points) < box.d + 2:
         raise ConfigError(f"sensitivity table: {len(points)} runs are too few for {box.d} factors; "
                           f"it needs at least {box.d + 2}.")
-    Z = box.encode(np.array([[float(pt[k]) for k in box.keys] for pt in points]))
-    names = list(features[0]) if features else []
-    F = pd.DataFrame(list(features), columns=names).astype(float)
+    if isinstance(points, pd.DataFrame):
+        Z = box.encode(points[list(box.keys)].to_numpy(float))
+        F = features.astype(float)
+    else:
+        Z = box.encode(np.array([[float(pt[k]) for k in box.keys] for pt in points]))
+        F = pd.DataFrame(list(features), columns=list(features[0]) if features else []).astype(float)
+    names = list(F.columns)
     with np.errstate(divide="ignore", invalid="ignore"):
         logs = np.log(F.where(F > 0))
     eff_rows, feat_rows = [], []

@@ -16,8 +16,12 @@ packing's, not the stored mean (``mismatched`` counts such runs).
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
+import pandas as pd
 
 from ..columns import RESPONSE_NAMES
 from ..core.errors import ConfigError, InputFileError
@@ -106,12 +110,12 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
         skipped[f"{CURVE_UNREADABLE}, first {lost[0]}.npz"] = len(lost)
     if read < len(todo):
         skipped[SAMPLED.format(n=max_runs)] = len(todo) - read
-    if not points:
+    if not len(feats):
         raise ConfigError(f"{study_dir}: no stored run with a curve to take features from "
                           f"({', '.join(f'{v} {k}' for k, v in skipped.items()) or 'no runs'}).")
     table = sensitivity_table(points, feats, cfg.factors, alpha=alpha)
     labels = {k: PARAMETERS[k].label if k in PARAMETERS else k for k in cfg.factors}
-    return StudySensitivity(table, len(points), skipped, mismatched, labels)
+    return StudySensitivity(table, len(feats), skipped, mismatched, labels)
 
 
 def _not_ok(keys: dict[str, tuple[str | None, str]]) -> dict[str, int]:
@@ -132,9 +136,12 @@ def _features(store, cfg, keys: dict[str, tuple[str | None, str]], todo: list[st
     from .series import config_of_label
     from .store import StoreError
 
-    points, feats, mismatched, lost, read = [], [], 0, [], 0
+    # each number in a column of its own as it is read (a dict per run for 100,000 runs, between the
+    # curves read and freed: 1.8 kB resident a run), the features' columns those of the first run's
+    points, feats, mismatched, lost, read = {k: array("d") for k in cfg.factors}, {}, 0, [], 0
+    used = 0
     for key in todo:
-        if max_runs is not None and len(points) >= max_runs:
+        if max_runs is not None and used >= max_runs:
             break
         read += 1
         label = keys[key][0]
@@ -167,9 +174,17 @@ def _features(store, cfg, keys: dict[str, tuple[str | None, str]], todo: list[st
         if not (math.isclose(ft["crushing_load_N"], r.crushing_load_N, rel_tol=1e-9)
                 and math.isclose(ft["crushing_displacement_m"], r.crushing_displacement_m, rel_tol=1e-9)):
             mismatched += 1
-        points.append({k: float(model[k]) for k in cfg.factors})
-        feats.append(ft)
-    return points, feats, mismatched, lost, read
+        for k, col in points.items():
+            col.append(float(model[k]))
+        for n in feats or ft:
+            feats.setdefault(n, array("d")).append(float(ft.get(n, math.nan)))
+        used += 1
+    return _frame(points), _frame(feats), mismatched, lost, read
+
+
+def _frame(columns: dict[str, array]) -> pd.DataFrame:
+    """The columns of numbers read (:func:`_features`) as a table, one row per run."""
+    return pd.DataFrame({k: np.frombuffer(col, dtype=float) if len(col) else np.zeros(0) for k, col in columns.items()})
 
 
 def _has_ensemble_features(result) -> bool:
