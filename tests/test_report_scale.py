@@ -279,3 +279,33 @@ def test_the_runs_of_the_sensitivity_table_are_held_as_columns_not_a_dict_each(f
         tracemalloc.stop()
     per_run = (held[1200] - held[200]) / 1000
     assert per_run < 400, per_run  # 12 numbers a run: 96 bytes in columns, ~850 as two dicts
+
+
+def test_a_run_with_a_lost_curve_is_read_once_by_the_sensitivity_table_and_missing_curves(
+        finished_study, tmp_path, monkeypatch):
+    """A run whose curve file was gone was read twice (with its curve, then again without, to tell a
+    lost curve from a run that failed): a run with 50 MB of diagnostics parsed twice. Now once, and
+    it is still counted as lost."""
+    from bondcal.study.sensitivity import CURVE_UNREADABLE, study_sensitivity
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    with Store.open(d, readonly=True) as store:
+        ok = sorted(k for k, st in store.statuses().items() if st == "ok")
+    (d / "curves" / f"{ok[0]}.npz").unlink()
+    real, parsed = Store._loads, []
+
+    def counting(self, text, key, column):
+        if column == "diagnostics":
+            parsed.append(key)
+        return real(self, text, key, column)
+
+    monkeypatch.setattr(Store, "_loads", counting)
+    res = study_sensitivity(d)
+    assert parsed.count(ok[0]) == 1 and len(parsed) == len(set(parsed)), parsed.count(ok[0])
+    assert res.skipped[f"{CURVE_UNREADABLE}, first {ok[0]}.npz"] == 1
+    parsed.clear()
+    with Store.open(d, readonly=True) as store:
+        lost = store.missing_curves()
+    assert [k for k, _, _ in lost] == [ok[0]] and parsed.count(ok[0]) == 1
+    assert lost[0][2].ok and lost[0][2].travel_m.size == 0

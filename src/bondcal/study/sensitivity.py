@@ -134,7 +134,6 @@ def _features(store, cfg, keys: dict[str, tuple[str | None, str]], todo: list[st
     features, runs whose crushing point is not the stored one, runs whose curve file is lost, runs
     read). ``skipped`` gets the runs left out for their curve."""
     from .series import config_of_label
-    from .store import StoreError
 
     # each number in a column of its own as it is read (a dict per run for 100,000 runs, between the
     # curves read and freed: 1.8 kB resident a run), the features' columns those of the first run's
@@ -145,13 +144,10 @@ def _features(store, cfg, keys: dict[str, tuple[str | None, str]], todo: list[st
             break
         read += 1
         label = keys[key][0]
-        try:
-            r = store.result(key, curves=True)
-        except StoreError:  # its NPZ deleted or damaged (curves/ removed): the other runs still count
-            r = store.result(key, curves=False)
-            if r is not None and r.ok:
-                lost.append(key)
-                continue
+        r, unreadable = store.read_result(key)  # the row once, whatever its curve file
+        if unreadable is not None and r.ok:  # its NPZ deleted or damaged (curves/ removed): the others count
+            lost.append(key)
+            continue
         why = None if r is None or r.ok else "not ok"
         if r is None or why:
             skipped[why or "not finished"] = skipped.get(why or "not finished", 0) + 1

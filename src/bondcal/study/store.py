@@ -663,32 +663,54 @@ class Store:
         return status
 
     def result(self, key: str, curves: bool = True) -> RunResult | None:
-        """The stored :class:`RunResult` of a finished run (None while pending or running)."""
+        """The stored :class:`RunResult` of a finished run (None while pending or running).
+
+        Raises
+        ------
+        StoreError
+            A damaged row, or (with ``curves``) a curve file that is gone or cannot be read.
+        """
+        r, lost = self.read_result(key, curves)
+        if lost is not None:
+            raise lost
+        return r
+
+    def read_result(self, key: str, curves: bool = True) -> tuple[RunResult | None, StoreError | None]:
+        """The stored result of a finished run and, when its curve file is gone or cannot be read,
+        the one-line error saying so (the result is then without its curve), from one read of the
+        row: a run whose diagnostics are 50 MB was read twice to tell a lost curve from a failed run.
+
+        Raises
+        ------
+        StoreError
+            A damaged row (its status, a response or its JSON).
+        """
         row = self._conn.execute("SELECT point, status, message, crushing_displacement_m, crushing_load_N, "
                                  "diagnostics, curve FROM runs WHERE run_key=?", (key,)).fetchone()
         if row is None or row[1] in ("pending", "running"):
-            return None
+            return None, None
         point, status, message, y1, y2, diag, curve = row
         status = self._status(status, key)
         r = RunResult(point=self._loads(point, key, "point"), status=status, message=message,
                       crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
                       crushing_load_N=self._number(y2, key, "crushing_load_N", status),
                       diagnostics=self._loads(diag, key, "diagnostics"))
-        if curves and curve:
-            try:
-                mode = os.lstat(self.dir / curve).st_mode
-                if stat.S_ISLNK(mode):
-                    raise OSError(errno.ELOOP, "a symbolic link; bondcal does not follow it")
-                if not stat.S_ISREG(mode):  # a named pipe: np.load waited on it for good (the report hung)
-                    raise OSError(errno.EINVAL, "not a regular file")
-                with np.load(self.dir / curve, allow_pickle=False) as z:
-                    r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
-            except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # a damaged NPZ: one line
-                what = "is missing" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc})"
-                raise StoreError(f"{self.dir / curve}: curve of run {key} {what}; `bondcal run "
+        if not (curves and curve):
+            return r, None
+        try:
+            mode = os.lstat(self.dir / curve).st_mode
+            if stat.S_ISLNK(mode):
+                raise OSError(errno.ELOOP, "a symbolic link; bondcal does not follow it")
+            if not stat.S_ISREG(mode):  # a named pipe: np.load waited on it for good (the report hung)
+                raise OSError(errno.EINVAL, "not a regular file")
+            with np.load(self.dir / curve, allow_pickle=False) as z:
+                r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # a damaged NPZ: one line
+            what = "is missing" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc})"
+            return r, StoreError(f"{self.dir / curve}: curve of run {key} {what}; `bondcal run "
                                  f"--resimulate-missing-curves` simulates the runs whose curve is gone again and "
-                                 f"restores it where the crushing point is the stored one.") from None
-        return r
+                                 f"restores it where the crushing point is the stored one.")
+        return r, None
 
     def missing_curves(self) -> list[tuple[str, str, RunResult]]:
         """The ``ok`` runs whose row names a curve file that is gone or cannot be read: ``(run_key,
@@ -698,10 +720,9 @@ class Store:
                                   "NULL AND curve != '' ORDER BY rowid").fetchall()
         out = []
         for key, sh in rows:
-            try:
-                self.result(key)
-            except StoreError:
-                out.append((key, sh, self.result(key, curves=False)))
+            r, lost = self.read_result(key)
+            if lost is not None:
+                out.append((key, sh, r))
         return out
 
     def restore_curve(self, key: str, result: RunResult) -> None:
