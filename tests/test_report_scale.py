@@ -309,3 +309,26 @@ def test_a_run_with_a_lost_curve_is_read_once_by_the_sensitivity_table_and_missi
         lost = store.missing_curves()
     assert [k for k, _, _ in lost] == [ok[0]] and parsed.count(ok[0]) == 1
     assert lost[0][2].ok and lost[0][2].travel_m.size == 0
+
+
+def test_a_long_text_cell_is_cut_on_the_page_and_whole_in_the_csv(finished_study, tmp_path):
+    """A failed run's message is stored as an imported results table gives it, whatever its length:
+    the run log put every such message whole on the page (200 runs of 1 MB: 200 MB of page). Now a
+    text cell is cut on the page at MAX_CELL_CHARS, saying so, and tables/failed_runs.csv has it whole."""
+    from bondcal.core.results import RunResult
+    from bondcal.report.context import ReportContext
+    from bondcal.report.sections import runlog
+    from bondcal.report.tables import MAX_CELL_CHARS
+    from bondcal.study.results import StudyResults
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    long = "=step " * 50_000  # 300,000 characters, formula-like: the CSV keeps it safe as ever
+    with Store.open(d) as store:
+        planned = store.plan("extra", [{"bond.radius": 1e-4 * (1 + i / 5)} for i in range(5)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="failed", message=long)) for p in planned])
+    page = "".join(runlog.section(ReportContext(StudyResults(d))).blocks)
+    assert len(page) < 5 * MAX_CELL_CHARS + 50_000 and f"more than {MAX_CELL_CHARS} characters is cut" in page
+    assert f"{len(long):,} characters" in page
+    table = pd.read_csv(d / "report" / "tables" / "failed_runs.csv", keep_default_na=False)
+    assert (table.loc[table["status"] == "failed", "message"] == "'" + long).sum() == 5

@@ -147,6 +147,14 @@ def format_cell(value: Any, name: str = "") -> str:
 
 #: Rows of a table the page shows at most (the CSV has every row).
 MAX_ROWS = 500
+#: Characters of a text cell the page shows at most (the CSV has all): an imported results table's
+#: ``message`` of a failed run is not cut, and 200 such runs of 1 MB each were 200 MB of page.
+MAX_CELL_CHARS = 1000
+
+
+def cut_cell(text: str) -> str:
+    """``text`` as the page shows it: at most :data:`MAX_CELL_CHARS` characters, and how many it has."""
+    return text if len(text) <= MAX_CELL_CHARS else f"{text[:MAX_CELL_CHARS]}… ({len(text):,} characters)"
 
 
 @dataclass
@@ -213,20 +221,25 @@ class Table:
         return self.frame[keep]
 
     def _page_notes(self) -> list[str]:
-        """The notes, and the one saying that the page shows part of the rows."""
-        shown = len(self._page())
+        """The notes, and those saying that the page shows part of the rows or of a long text cell."""
+        page = self._page()
+        shown, notes = len(page), list(self.notes)
+        rows = page[self._shown()].itertuples(index=False, name=None)
+        if any(isinstance(v, str) and len(v) > MAX_CELL_CHARS for row in rows for v in row):
+            notes.append(f"A text of more than {MAX_CELL_CHARS} characters is cut here; tables/{self.name}.csv "
+                         f"has it whole.")
         if shown == len(self.frame):
-            return self.notes
+            return notes
         more = f" (and {shown - self.max_rows} highlighted)" if shown > self.max_rows else ""
-        return [*self.notes, f"The first {self.max_rows}{more} of {len(self.frame)} rows; every row: "
-                             f"tables/{self.name}.csv."]
+        return [*notes, f"The first {self.max_rows}{more} of {len(self.frame)} rows; every row: "
+                        f"tables/{self.name}.csv."]
 
     def _rows(self) -> list[list[str]]:
         cols = self._shown()
         page = self._page()
         keys = page[self.row_key].astype(str).tolist() if self.row_key else [None] * len(page)
         # a column with its own display keeps it; the others take the row's
-        return [[format_cell(v, c if key is None or c in COLUMNS else key) for c, v in zip(cols, row)]
+        return [[cut_cell(format_cell(v, c if key is None or c in COLUMNS else key)) for c, v in zip(cols, row)]
                 for key, row in zip(keys, page[cols].itertuples(index=False, name=None))]
 
     def to_text(self) -> str:
