@@ -26,14 +26,14 @@ def test_the_sensitivity_table_reads_the_curves_of_its_sample_only(finished_stud
 
     d = _copy(finished_study, tmp_path)
     monkeypatch.setattr(S, "MAX_RUNS", 20)
-    real, opened = Store.result, []
+    real, opened = Store.read_result, []  # (Store.result reads through it too)
 
     def counting(self, key, curves=True):
         if curves:
             opened.append(key)
         return real(self, key, curves)
 
-    monkeypatch.setattr(Store, "result", counting)
+    monkeypatch.setattr(Store, "read_result", counting)
     html = build_report(d).read_text(encoding="utf-8")
     with Store.open(d, readonly=True) as store:
         runs = store.all_runs()
