@@ -9,7 +9,9 @@ Makes the quick study (``bondcal init --profile quick``) on the analytic engine,
 ``--store`` folder that already holds a store is reused as it is. Then runs each command
 (``report``, ``status``, ``export``, ``sensitivity``, ``advise``) on it in a process of its own and
 prints one line per command: wall and CPU seconds and peak resident memory (``wait4``'s
-``ru_maxrss``).
+``ru_maxrss``). ``advise`` stores the runs of its candidate tests (stages ``advise@<name>``), so
+it runs last, and a store measured again after it holds them too. ``sensitivity`` is over the
+report's 2000-run sample; every run's curve (``bondcal sensitivity DIR``) takes minutes.
 """
 
 from __future__ import annotations
