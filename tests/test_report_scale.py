@@ -26,14 +26,14 @@ def test_the_sensitivity_table_reads_the_curves_of_its_sample_only(finished_stud
 
     d = _copy(finished_study, tmp_path)
     monkeypatch.setattr(S, "MAX_RUNS", 20)
-    real, opened = Store.result, []
+    real, opened = Store.read_result, []  # (Store.result reads through it too)
 
     def counting(self, key, curves=True):
         if curves:
             opened.append(key)
         return real(self, key, curves)
 
-    monkeypatch.setattr(Store, "result", counting)
+    monkeypatch.setattr(Store, "read_result", counting)
     html = build_report(d).read_text(encoding="utf-8")
     with Store.open(d, readonly=True) as store:
         runs = store.all_runs()
@@ -201,3 +201,134 @@ def test_the_sensitivity_table_reads_the_runs_statuses_not_the_whole_run_table(t
 
     monkeypatch.setattr(Store, "all_runs", refused)
     assert study_sensitivity(tmp_path / "s").runs == expected
+
+
+def test_the_summary_and_the_run_log_read_a_few_columns_not_every_runs_point_and_diagnostics(
+        finished_study, tmp_path, monkeypatch):
+    """The summary and the run log each read the whole run table, every run's point and diagnostics
+    as text (190 MB of 480 MB resident for 100,000 runs), for counts and wall times; now the columns
+    they show. Their tables are the store's counts."""
+    import re as _re
+    import sqlite3
+
+    from bondcal.core.results import RunResult
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    with Store.open(d) as store:  # failed runs whose diagnostics are long, as an engine program's log
+        planned = store.plan("extra", [{"bond.radius": 1e-4 * (1 + i / 30)} for i in range(30)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="failed", message=f"exit {i}",
+                                            diagnostics={"engine": "command", "log": "x" * 5000, "wall_s": 0.5}))
+                      for i, p in enumerate(planned)])
+    real, read = Store.all_runs, []
+
+    def spying(self, *a, **k):
+        read.append(tuple(k.get("columns", a[1] if len(a) > 1 else ("point", "diagnostics"))))
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Store, "all_runs", spying)
+    html = build_report(d).read_text(encoding="utf-8")
+    assert read and not any({"point", "diagnostics"} & set(cols) for cols in read), read
+    with sqlite3.connect(d / "store.sqlite") as db:
+        groups = db.execute("SELECT engine, engine_version, status, count(*), sum(wall_s) FROM runs "
+                            "GROUP BY engine, engine_version, status").fetchall()
+        failed = {k for (k,) in db.execute("SELECT run_key FROM runs WHERE status != 'ok'")}
+    shown = pd.read_csv(d / "report" / "tables" / "run_summary.csv", keep_default_na=False)
+    for engine, version, status, n, wall in groups:
+        row = shown[(shown["engine"] == engine) & (shown["engine_version"].astype(str) == version)
+                    & (shown["status"] == status)]
+        assert row["runs"].tolist() == [n] and np.isclose(float(row["wall_s"].iloc[0]), wall, rtol=1e-9)
+    assert set(pd.read_csv(d / "report" / "tables" / "failed_runs.csv")["run_key"]) == failed
+    total, nok = sum(g[3] for g in groups), sum(g[3] for g in groups if g[2] == "ok")
+    card = _re.search(r'<div class="k">simulations</div><div class="v">(\d+)</div><div class="s">(\d+) ok', html)
+    assert card and card.groups() == (str(total), str(nok))
+
+
+def test_the_runs_of_the_sensitivity_table_are_held_as_columns_not_a_dict_each(finished_study, tmp_path, monkeypatch):
+    """Every run read for the sensitivity table was kept as two dicts (its point, its features),
+    1.8 kB resident a run of 100,000 (385 MB for the table of every run); now as numbers in
+    columns, 8 bytes each. Measured as what is held when the table is fitted, at two sample sizes."""
+    import tracemalloc
+
+    import bondcal.study.sensitivity as S
+    from bondcal.engines.analytic import AnalyticEngine
+    from bondcal.study.config import load
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    c = load(d / "study.toml")
+    rng = np.random.default_rng(1)
+    lo, hi = (np.array([b[i] for b in c.factors.values()]) for i in (0, 1))
+    points = [dict(zip(c.factors, map(float, row))) for row in lo + rng.uniform(size=(1200, len(lo))) * (hi - lo)]
+    with Store.open(d) as store:
+        (sh,) = store._conn.execute("SELECT settings_hash FROM runs LIMIT 1").fetchone()
+        planned = store.plan("extra", points, sh)
+        store.record([(p.run_key, r) for p, r in zip(planned, AnalyticEngine().evaluate(c.model, points))])
+    held, real = {}, S.sensitivity_table
+
+    def measuring(points, features, *a, **k):
+        held[len(features)] = tracemalloc.get_traced_memory()[0]
+        return real(points, features, *a, **k)
+
+    monkeypatch.setattr(S, "sensitivity_table", measuring)
+    tracemalloc.start()
+    try:
+        for n in (200, 1200):
+            S.study_sensitivity(d, max_runs=n)
+    finally:
+        tracemalloc.stop()
+    per_run = (held[1200] - held[200]) / 1000
+    assert per_run < 400, per_run  # 12 numbers a run: 96 bytes in columns, ~850 as two dicts
+
+
+def test_a_run_with_a_lost_curve_is_read_once_by_the_sensitivity_table_and_missing_curves(
+        finished_study, tmp_path, monkeypatch):
+    """A run whose curve file was gone was read twice (with its curve, then again without, to tell a
+    lost curve from a run that failed): a run with 50 MB of diagnostics parsed twice. Now once, and
+    it is still counted as lost."""
+    from bondcal.study.sensitivity import CURVE_UNREADABLE, study_sensitivity
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    with Store.open(d, readonly=True) as store:
+        ok = sorted(k for k, st in store.statuses().items() if st == "ok")
+    (d / "curves" / f"{ok[0]}.npz").unlink()
+    real, parsed = Store._loads, []
+
+    def counting(self, text, key, column):
+        if column == "diagnostics":
+            parsed.append(key)
+        return real(self, text, key, column)
+
+    monkeypatch.setattr(Store, "_loads", counting)
+    res = study_sensitivity(d)
+    assert parsed.count(ok[0]) == 1 and len(parsed) == len(set(parsed)), parsed.count(ok[0])
+    assert res.skipped[f"{CURVE_UNREADABLE}, first {ok[0]}.npz"] == 1
+    parsed.clear()
+    with Store.open(d, readonly=True) as store:
+        lost = store.missing_curves()
+    assert [k for k, _, _ in lost] == [ok[0]] and parsed.count(ok[0]) == 1
+    assert lost[0][2].ok and lost[0][2].travel_m.size == 0
+
+
+def test_a_long_text_cell_is_cut_on_the_page_and_whole_in_the_csv(finished_study, tmp_path):
+    """A failed run's message is stored as an imported results table gives it, whatever its length:
+    the run log put every such message whole on the page (200 runs of 1 MB: 200 MB of page). Now a
+    text cell is cut on the page at MAX_CELL_CHARS, saying so, and tables/failed_runs.csv has it whole."""
+    from bondcal.core.results import RunResult
+    from bondcal.report.context import ReportContext
+    from bondcal.report.sections import runlog
+    from bondcal.report.tables import MAX_CELL_CHARS
+    from bondcal.study.results import StudyResults
+    from bondcal.study.store import Store
+
+    d = _copy(finished_study, tmp_path)
+    long = "=step " * 50_000  # 300,000 characters, formula-like: the CSV keeps it safe as ever
+    with Store.open(d) as store:
+        planned = store.plan("extra", [{"bond.radius": 1e-4 * (1 + i / 5)} for i in range(5)], "s")
+        store.record([(p.run_key, RunResult(point=p.point, status="failed", message=long)) for p in planned])
+    page = "".join(runlog.section(ReportContext(StudyResults(d))).blocks)
+    assert len(page) < 5 * MAX_CELL_CHARS + 50_000 and f"more than {MAX_CELL_CHARS} characters is cut" in page
+    assert f"{len(long):,} characters" in page
+    table = pd.read_csv(d / "report" / "tables" / "failed_runs.csv", keep_default_na=False)
+    assert (table.loc[table["status"] == "failed", "message"] == "'" + long).sum() == 5

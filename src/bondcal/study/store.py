@@ -79,6 +79,10 @@ COPIED = "copy of run "
 #: SQL: a row of ``runs`` that is not such a copy (whose ``source`` names a stored run).
 _NOT_COPY = (f"NOT (source LIKE '{COPIED}%' AND substr(source, {len(COPIED) + 1}) IN "
              f"(SELECT c.run_key FROM runs c))")
+#: Columns of every stored run's table, ``runs.csv`` (:meth:`Store.all_runs`), in its order.
+RUN_COLUMNS = ("run_key", "point_hash", "settings_hash", "status", "message", "crushing_displacement_m",
+               "crushing_load_N", "engine", "engine_version", "packing_hash", "attempts", "created", "started",
+               "finished", "wall_s", "source", "point", "diagnostics")
 #: Rows of ``runs.csv`` read and written at a time by :meth:`Store.export_csv`.
 EXPORT_ROWS = 10_000
 
@@ -666,6 +670,14 @@ class Store:
             raise StoreError(f"{self.path}: run {key}: column '{column}' does not parse as JSON ({str(text)[:40]!r}); "
                              f"the row is left as it is.") from None
 
+    def _point(self, text: str, key: str) -> dict[str, Any]:
+        """The stored design point of run ``key`` (its ``point`` column, a JSON object)."""
+        point = self._loads(text, key, "point")
+        if not isinstance(point, dict):
+            raise StoreError(f"{self.path}: run {key}: column 'point' is not a JSON object ({str(text)[:40]!r}); "
+                             f"the row is left as it is.")
+        return point
+
     def _number(self, value: Any, key: str, column: str, status: str) -> float:
         """A response column of a stored row as float (NaN for NULL), checked.
 
@@ -696,32 +708,54 @@ class Store:
         return status
 
     def result(self, key: str, curves: bool = True) -> RunResult | None:
-        """The stored :class:`RunResult` of a finished run (None while pending or running)."""
+        """The stored :class:`RunResult` of a finished run (None while pending or running).
+
+        Raises
+        ------
+        StoreError
+            A damaged row, or (with ``curves``) a curve file that is gone or cannot be read.
+        """
+        r, lost = self.read_result(key, curves)
+        if lost is not None:
+            raise lost
+        return r
+
+    def read_result(self, key: str, curves: bool = True) -> tuple[RunResult | None, StoreError | None]:
+        """The stored result of a finished run and, when its curve file is gone or cannot be read,
+        the one-line error saying so (the result is then without its curve), from one read of the
+        row: a run whose diagnostics are 50 MB was read twice to tell a lost curve from a failed run.
+
+        Raises
+        ------
+        StoreError
+            A damaged row (its status, a response or its JSON).
+        """
         row = self._conn.execute("SELECT point, status, message, crushing_displacement_m, crushing_load_N, "
                                  "diagnostics, curve FROM runs WHERE run_key=?", (key,)).fetchone()
         if row is None or row[1] in ("pending", "running"):
-            return None
+            return None, None
         point, status, message, y1, y2, diag, curve = row
         status = self._status(status, key)
         r = RunResult(point=self._loads(point, key, "point"), status=status, message=message,
                       crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
                       crushing_load_N=self._number(y2, key, "crushing_load_N", status),
                       diagnostics=self._loads(diag, key, "diagnostics"))
-        if curves and curve:
-            try:
-                mode = os.lstat(self.dir / curve).st_mode
-                if stat.S_ISLNK(mode):
-                    raise OSError(errno.ELOOP, "a symbolic link; bondcal does not follow it")
-                if not stat.S_ISREG(mode):  # a named pipe: np.load waited on it for good (the report hung)
-                    raise OSError(errno.EINVAL, "not a regular file")
-                with np.load(self.dir / curve, allow_pickle=False) as z:
-                    r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
-            except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # a damaged NPZ: one line
-                what = "is missing" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc})"
-                raise StoreError(f"{self.dir / curve}: curve of run {key} {what}; `bondcal run "
+        if not (curves and curve):
+            return r, None
+        try:
+            mode = os.lstat(self.dir / curve).st_mode
+            if stat.S_ISLNK(mode):
+                raise OSError(errno.ELOOP, "a symbolic link; bondcal does not follow it")
+            if not stat.S_ISREG(mode):  # a named pipe: np.load waited on it for good (the report hung)
+                raise OSError(errno.EINVAL, "not a regular file")
+            with np.load(self.dir / curve, allow_pickle=False) as z:
+                r.travel_m, r.force_top_N, r.force_bottom_N = z["travel_m"], z["force_top_N"], z["force_bottom_N"]
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # a damaged NPZ: one line
+            what = "is missing" if isinstance(exc, FileNotFoundError) else f"cannot be read ({exc})"
+            return r, StoreError(f"{self.dir / curve}: curve of run {key} {what}; `bondcal run "
                                  f"--resimulate-missing-curves` simulates the runs whose curve is gone again and "
-                                 f"restores it where the crushing point is the stored one.") from None
-        return r
+                                 f"restores it where the crushing point is the stored one.")
+        return r, None
 
     def missing_curves(self) -> list[tuple[str, str, RunResult]]:
         """The ``ok`` runs whose row names a curve file that is gone or cannot be read: ``(run_key,
@@ -731,10 +765,9 @@ class Store:
                                   "NULL AND curve != '' ORDER BY rowid").fetchall()
         out = []
         for key, sh in rows:
-            try:
-                self.result(key)
-            except StoreError:
-                out.append((key, sh, self.result(key, curves=False)))
+            r, lost = self.read_result(key)
+            if lost is not None:
+                out.append((key, sh, r))
         return out
 
     def restore_curve(self, key: str, result: RunResult) -> None:
@@ -763,26 +796,42 @@ class Store:
         rows = self._conn.execute(
             "SELECT p.run, p.run_id, r.point, r.status, r.crushing_displacement_m, r.crushing_load_N, r.message, "
             "r.wall_s, r.run_key FROM plan p JOIN runs r USING (run_key) WHERE p.stage=? ORDER BY p.run",
-            (stage,)).fetchall()
-        records = []
+            (stage,))
+        # column by column as the rows are read (a dict per row and every row's text at once: 145 MB of a
+        # 100,000-run stage); a key a row lacks is NaN there, the columns in first-seen order, as from records
+        table: dict[str, list] = {}
+        n = 0
         for run, rid, point, status, y1, y2, msg, wall, key in rows:
             rec = {"run": run, "run_id": rid}
-            rec.update(self._loads(point, key, "point"))
+            rec.update(self._point(point, key))
             status = self._status(status, key)
             rec.update(status=status, crushing_displacement_m=self._number(y1, key, "crushing_displacement_m", status),
                        crushing_load_N=self._number(y2, key, "crushing_load_N", status),
                        message=msg, wall_s=self._number(wall, key, "wall_s", ""), run_key=key)
-            records.append(rec)
+            for k, v in rec.items():
+                col = table.get(k)
+                if col is None:
+                    col = table[k] = [math.nan] * n
+                col.append(v)
+            n += 1
+            if len(rec) < len(table):
+                for col in table.values():
+                    if len(col) < n:
+                        col.append(math.nan)
         cols = ["run", "run_id", "status", "crushing_displacement_m", "crushing_load_N", "message", "wall_s", "run_key"]
-        return pd.DataFrame.from_records(records) if records else pd.DataFrame(columns=cols)
+        return pd.DataFrame(table) if n else pd.DataFrame(columns=cols)
 
-    def all_runs(self, chunk_rows: int | None = None) -> pd.DataFrame | Iterator[pd.DataFrame]:
+    def all_runs(self, chunk_rows: int | None = None,
+                 columns: Sequence[str] = RUN_COLUMNS) -> pd.DataFrame | Iterator[pd.DataFrame]:
         """Every stored simulation (docs/layout.md, export/runs.csv); with ``chunk_rows``, the same
-        table as frames of at most that many rows, read one at a time."""
-        return pd.read_sql_query(
-            "SELECT run_key, point_hash, settings_hash, status, message, crushing_displacement_m, crushing_load_N, "
-            "engine, engine_version, packing_hash, attempts, created, started, finished, wall_s, source, point, "
-            f"diagnostics FROM runs WHERE {_NOT_COPY} ORDER BY rowid", self._conn, chunksize=chunk_rows)
+        table as frames of at most that many rows, read one at a time; with ``columns``, those of
+        :data:`RUN_COLUMNS` only (the run log's counts: the whole table of 100,000 runs, their
+        points and diagnostics as text, was 190 MB), each as it is in the whole table."""
+        unknown = [c for c in columns if c not in RUN_COLUMNS]
+        if unknown or not columns:
+            raise ValueError(f"all_runs: columns {unknown or columns!r} are not of {RUN_COLUMNS}")
+        return pd.read_sql_query(f"SELECT {', '.join(columns)} FROM runs WHERE {_NOT_COPY} ORDER BY rowid",
+                                 self._conn, chunksize=chunk_rows)
 
     def statuses(self) -> dict[str, str]:
         """Run key -> stored state of every run, in store order (what :meth:`all_runs` holds of them,
