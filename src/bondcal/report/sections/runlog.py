@@ -12,7 +12,6 @@ from ..context import ReportContext
 from ..html import Section
 from ..tables import Table
 
-
 #: The columns of the stored runs this section reads (``Store.all_runs``).
 LOG_COLUMNS = ("run_key", "status", "message", "engine", "engine_version", "wall_s")
 
