@@ -1,5 +1,12 @@
 """Test-session set-up shared by every test file."""
 
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
 import pytest
 from hypothesis import settings
 
@@ -35,17 +42,56 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: item.path not in slow)  # stable: collection order within a group
 
 
+def _digest(folder: Path) -> dict[str, str]:
+    """Relative path -> SHA-256 of every file under ``folder`` (what a test could read or change)."""
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def shared_build(tmp_path_factory, name: str, key: str, build) -> Path:
+    """``build(folder)`` once per test session, for every pytest-xdist worker: its ``folder``.
+
+    The folder lies in the workers' common temporary folder, named by ``name`` and a hash of
+    ``key`` (the exact configuration, e.g. the study.toml text). The first worker that asks builds
+    it while holding an exclusive ``fcntl`` lock; a worker that asks meanwhile waits on the lock
+    and then reads the same folder. A build that failed (no manifest) is redone by the next one
+    that asks. The manifest lists each file's SHA-256: the caller checks with :func:`_digest`
+    at its end that no test changed the folder (read only: a test that changes it works on a copy).
+    """
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # pytest-N/popen-gwK: pytest-N is this session's, shared by its workers
+    stem = base / f"shared-{name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}"
+    folder, manifest = stem / "build", stem / "manifest.json"
+    stem.mkdir(exist_ok=True)
+    with open(stem / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file is closed, also if build raises
+        if not manifest.is_file():
+            shutil.rmtree(folder, ignore_errors=True)  # what a failed build left
+            folder.mkdir()
+            build(folder)
+            manifest.write_text(json.dumps(_digest(folder)))
+    return folder
+
+
 @pytest.fixture(scope="session")
 def finished_study(tmp_path_factory):
     """A whole study on the analytic engine (``write_study``'s defaults: 3-level factorial), report
-    included, run once for the session by the pipeline. Read only: a test that changes it works on
-    a copy (``shutil.copytree`` into its ``tmp_path``)."""
-    from bondcal.report import build_report
-    from bondcal.study import Study
+    included, run by the pipeline once for the session (:func:`shared_build`: both xdist workers
+    read the same folder). Read only: a test that changes it works on a copy (``shutil.copytree``
+    into its ``tmp_path``); the session fails at its end if a test changed it."""
+    from study_helpers import TEMPLATE, write_study
 
-    from study_helpers import write_study
+    def build(folder: Path) -> None:
+        from bondcal.report import build_report
+        from bondcal.study import Study
 
-    d = tmp_path_factory.mktemp("finished") / "study"
-    Study.from_toml(write_study(d), report=build_report).run()
+        Study.from_toml(write_study(folder / "study"), report=build_report).run()
+
+    folder = shared_build(tmp_path_factory, "finished", TEMPLATE + repr(write_study.__kwdefaults__), build)
+    d = folder / "study"
     assert (d / "report" / "report.html").is_file()  # written by the pipeline's last stage
-    return d
+    yield d
+    before = json.loads((folder.parent / "manifest.json").read_text())
+    changed = sorted(set(before.items()) ^ set(_digest(folder).items()))
+    assert not changed, f"a test changed the shared finished_study (copy it first): {changed[:5]}"
