@@ -133,6 +133,30 @@ def test_status_and_report_show_the_paper_stages_not_used(done, capsys):
     assert "within the tolerance" in html.split('<section id="summary"', 1)[1].split("</section>", 1)[0]
 
 
+#: EDEM Creator's fields of the Hertz-Mindlin with Bonding model and the unit its users type each in
+#: (the paper's Table 2 gives X5, the bonded disk radius, in mm).
+EDEM_FIELDS = {"bond.normal_stiffness_per_area": ("Normal Stiffness per unit Area", "N/m^3", 1.0),
+               "bond.shear_stiffness_per_area": ("Shear Stiffness per unit Area", "N/m^3", 1.0),
+               "bond.critical_normal_stress": ("Critical Normal Stress", "Pa", 1.0),
+               "bond.critical_shear_stress": ("Critical Shear Stress", "Pa", 1.0),
+               "bond.radius": ("Bonded Disk Radius", "mm", 1e3)}
+
+
+def test_the_calibrated_set_says_which_edem_field_each_value_goes_to_in_edems_unit(done):
+    """A user taking the calibrated set to EDEM found SI keys only (bond.radius in m, where EDEM's
+    Bonded Disk Radius is typed in mm): each row now names its EDEM field and its value there."""
+    d, _, _ = done
+    best = json.loads((d / "stages/sequential/best.json").read_text())["parameters"]
+    table = pd.read_csv(d / "report/tables/calibrated_parameters.csv", keep_default_na=False).set_index("key")
+    assert set(best) == set(EDEM_FIELDS)
+    for key, (field, unit, scale) in EDEM_FIELDS.items():
+        row = table.loc[key]
+        assert (row["edem_field"], row["edem_unit"]) == (field, unit)
+        assert float(row["edem_value"]) == pytest.approx(best[key] * scale, rel=1e-9)
+    html = (d / "report/report.html").read_text(encoding="utf-8")
+    assert "Bonded Disk Scale" in html.split('<section id="calibrated"', 1)[1].split("</section>", 1)[0]
+
+
 def test_the_same_study_gives_the_same_report_files(done):
     from bondcal.report import build_report
 

@@ -51,6 +51,9 @@ class Parameter:
     display_unit : str
         Unit values are shown and exchanged in (``"mm"`` for ``bond.radius``); "" means
         :data:`bondcal.core.units.DISPLAY_UNITS`, else the SI unit.
+    edem : str
+        The field of EDEM Creator's Hertz-Mindlin with Bonding model the value goes to, typed in
+        ``display_unit`` (``"Bonded Disk Radius"``: absolute, mm); "" where EDEM has none.
     """
 
     key: str
@@ -66,6 +69,7 @@ class Parameter:
     symbol: str = ""
     short: str = ""
     display_unit: str = ""
+    edem: str = ""
 
     def __post_init__(self) -> None:
         if not self.display_unit:
@@ -143,11 +147,16 @@ _PARAMS = [
     _p("platen.static_friction", "", 0.42, "fertilizer-ABS static friction coefficient", lo_closed=True),
     _p("platen.rolling_friction", "", 0.095, "fertilizer-ABS rolling friction coefficient", lo_closed=True),
     # --- parallel bond (paper eq. 1-3; X1..X5) -------------------------------------------------
-    _p("bond.normal_stiffness_per_area", "N/m^3", 8.0e9, "X1: bond normal stiffness per unit area Sn", symbol="X1", short="Sn"),
-    _p("bond.shear_stiffness_per_area", "N/m^3", 1.6e10, "X2: bond tangential stiffness per unit area St", symbol="X2", short="St"),
-    _p("bond.critical_normal_stress", "Pa", 5.0e5, "X3: critical normal (tensile) stress sigma_c", symbol="X3", short="σc"),
-    _p("bond.critical_shear_stress", "Pa", 1.0e6, "X4: critical shear stress tau_c", symbol="X4", short="τc"),
-    _p("bond.radius", "m", 0.2e-3, "X5: bonded disk radius RB (absolute, as the paper's X5)", symbol="X5", short="RB"),
+    _p("bond.normal_stiffness_per_area", "N/m^3", 8.0e9, "X1: bond normal stiffness per unit area Sn", symbol="X1", short="Sn",
+       edem="Normal Stiffness per unit Area"),
+    _p("bond.shear_stiffness_per_area", "N/m^3", 1.6e10, "X2: bond tangential stiffness per unit area St", symbol="X2", short="St",
+       edem="Shear Stiffness per unit Area"),
+    _p("bond.critical_normal_stress", "Pa", 5.0e5, "X3: critical normal (tensile) stress sigma_c", symbol="X3", short="σc",
+       edem="Critical Normal Stress"),
+    _p("bond.critical_shear_stress", "Pa", 1.0e6, "X4: critical shear stress tau_c", symbol="X4", short="τc",
+       edem="Critical Shear Stress"),
+    _p("bond.radius", "m", 0.2e-3, "X5: bonded disk radius RB (absolute, as the paper's X5)", symbol="X5", short="RB",
+       edem="Bonded Disk Radius"),
     _p("bond.lifecycle", "-", "formation", "'formation': bonds form once, between the pairs whose contact spheres overlap at formation; 'contact': a bond lives in its contact, as in EDEM's API example (any contact whose contact spheres overlap gets a bond, a broken bond stays broken until the contact spheres part, and parting ends the bond)", kind="str", choices=("formation", "contact")),
     _p("bond.apply_torques", "-", 1, "1: the bond's bending and twisting moments act on the spheres; 0: computed for breakage only (EDEM's internal model)", kind="int", lo=0, hi=1, lo_closed=True, hi_closed=True),
     _p("bond.rotate_stored", "-", 1, "1: the stored shear force and moments are turned with the bond each step; 0: kept in the global frame (EDEM's API example)", kind="int", lo=0, hi=1, lo_closed=True, hi_closed=True),

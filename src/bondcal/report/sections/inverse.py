@@ -83,7 +83,8 @@ def calibrated(ctx: ReportContext) -> Section:
         iv = _intervals(ctx)
         rows = [{"key": k, "symbol": PARAMETERS[k].symbol if k in PARAMETERS else "", "value": float(params[k]),
                  "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
-                 "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip(), **_interval(iv, k)}
+                 "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip(), **_interval(iv, k),
+                 **edem_field(k, float(params[k]))}
                 for k in factors_first(params)]
         title = "Calibrated bond parameters (SI; display units on the right)"
         if ctx.results.setup.profile in PAPER_PROFILES:
@@ -96,6 +97,8 @@ def calibrated(ctx: ReportContext) -> Section:
         notes = (["ci95: central 95 % interval of the posterior (section 'Convergence and uncertainty'); status: "
                   "pinned down, weakly constrained, not identified by the test, or held (not calibrated)."]
                  if iv is not None else [])
+        if any(r["edem_field"] for r in rows):
+            notes.append(EDEM_NOTE)
         sec.add(ctx.table(Table("calibrated_parameters", title, pd.DataFrame(rows), notes=notes)))
         resp = best.get("responses", {})
         t = ctx.target
@@ -121,6 +124,36 @@ def calibrated(ctx: ReportContext) -> Section:
                            CURVE_CAPTION))
     ctx.missing(sec, ("calibrated",), stage)
     return sec
+
+
+#: What the ``edem_*`` columns of the calibrated parameters mean (docs/engines.md, "Taking the calibrated
+#: set to EDEM").
+EDEM_NOTE = ("edem_field, edem_value, edem_unit: the field of EDEM's Hertz-Mindlin with Bonding model each value "
+             "goes to, in that unit (the bonded disk radius is absolute, in mm); EDEM's Bonding V2 takes a Bonded "
+             "Disk Scale instead, the radius over the smaller sphere's (docs/engines.md).")
+
+
+def edem_field(key: str, value: float) -> dict:
+    """The EDEM field of a calibrated parameter and its value in the unit EDEM users type it in.
+
+    Parameters
+    ----------
+    key : str
+        Parameter key (``"bond.radius"``).
+    value : float
+        Its value, SI (m for the bonded disk radius).
+
+    Returns
+    -------
+    dict
+        ``edem_field`` (EDEM's name, "" where EDEM has none), ``edem_value`` (``value`` in
+        ``edem_unit``, NaN where EDEM has none) and ``edem_unit`` (the parameter's display unit:
+        mm for the radius, else SI).
+    """
+    p = PARAMETERS.get(key)
+    if p is None or not p.edem:
+        return {"edem_field": "", "edem_value": np.nan, "edem_unit": ""}
+    return {"edem_field": p.edem, "edem_value": value * p.display_scale, "edem_unit": p.display_unit}
 
 
 #: Caption of the calibrated curve (one per test series with series).
