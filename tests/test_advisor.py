@@ -289,3 +289,28 @@ def test_advise_on_an_engine_whose_runs_are_checked_for_unit_slips(tmp_path, mon
     capsys.readouterr()
     assert main(["advise", str(d), "--json"]) == 0, capsys.readouterr().err
     assert _runs(d) and all(status == "ok" for _, status in _runs(d))
+
+
+def test_sensitivity_of_every_stored_run_leaves_out_the_candidates_of_another_granule(advised):
+    """After `bondcal advise`, `bondcal sensitivity DIR` read the candidates' runs on granules of
+    other sizes as the study's: the table over a mixture of sizes (R2 1.00 fell to 0.36, and factors
+    that move the crushing point were said not to). The study's own model's runs (its stages and
+    the 'repeat' candidate) make it now; the others are counted as left out."""
+    from bondcal.study.sensitivity import study_sensitivity
+
+    d, _, _ = advised
+    con = sqlite3.connect(d / "store.sqlite")
+    try:
+        labels = dict(con.execute("SELECT stage, count(*) FROM plan GROUP BY stage").fetchall())
+    finally:
+        con.close()
+    other = {lab: n for lab, n in labels.items() if lab.startswith("advise@") and lab != "advise@repeat"}
+    assert other  # the analytic study's other sizes: smaller, larger
+    own = [lab for lab in labels if lab not in other]
+    everything = study_sensitivity(d)
+    expected = study_sensitivity(d, stages=own)
+    assert everything.runs == expected.runs
+    from bondcal.study.sensitivity import OTHER_MODEL
+
+    assert everything.skipped[OTHER_MODEL] == sum(other.values())
+    pd.testing.assert_frame_equal(everything.table.to_csv_frame(), expected.table.to_csv_frame())

@@ -57,6 +57,9 @@ class StudySensitivity:
 CURVE_UNREADABLE = "curve file missing or unreadable in curves/"
 #: Why the ``ok`` runs beyond ``max_runs`` are left out (their curves are not read).
 SAMPLED = "not read: beyond the first {n} by run key (--max-runs {n})"
+#: Why the runs of a test series or a ``bondcal advise`` candidate on another granule are left out
+#: of the table of every stored run: their features are another granule's (``--stage LABEL`` reads them).
+OTHER_MODEL = "another model's: a test series' or an advise candidate's runs; --stage LABEL reads them"
 #: Stored states whose run has no features to give: counted from the status, the curve not read.
 NOT_OK = tuple(s for s in STATES if s != "ok")
 
@@ -95,8 +98,10 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
 
     cfg = load(Path(study_dir) / "study.toml")
     with Store.open(study_dir, readonly=True) as store:
-        keys = _run_keys(store, stages, study_dir)
+        keys, other_model = _run_keys(store, stages, study_dir, cfg)
         skipped = _not_ok(keys)  # from their status alone: a failed run's curve is not read
+        if other_model:
+            skipped[OTHER_MODEL] = other_model
         todo = [k for k, (_, status) in keys.items() if status not in NOT_OK]
         if max_runs is not None and len(todo) > max_runs:
             todo = sorted(todo)
@@ -180,12 +185,16 @@ def _has_ensemble_features(result) -> bool:
         n in stored for n in FEATURE_NAMES if n not in RESPONSE_NAMES)
 
 
-def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, tuple[str | None, str]]:
+def _run_keys(store, stages: list[str] | None, study_dir, cfg) -> tuple[dict[str, tuple[str | None, str]], int]:
     """Run key -> (the stage label that planned it first (its model: a test series' for
-    ``<stage>@<series>``), its stored status), of the chosen stages in plan order; every stored
-    run (label None: the study's model) without stages."""
+    ``<stage>@<series>``), its stored status), of the chosen stages in plan order, and 0; without
+    stages every stored run of the study's model (label None), and how many were left out because
+    only labels of another model planned them (a test series', an advise candidate's: a granule of
+    another size read as the study's made the table a mixture of sizes)."""
     if not stages:
-        return {k: (None, st) for k, st in store.statuses().items()}
+        other = _other_model_runs(store, cfg)
+        keys = {k: (None, st) for k, st in store.statuses().items() if k not in other}
+        return keys, len(other)
     known = store.stages()
     keys: dict[str, tuple[str | None, str]] = {}
     for s in stages:
@@ -195,5 +204,23 @@ def _run_keys(store, stages: list[str] | None, study_dir) -> dict[str, tuple[str
         runs = store.runs(s)
         for k, st in zip(runs["run_key"], runs["status"]):
             keys.setdefault(k, (s, st))
-    return keys
+    return keys, 0
+
+
+def _other_model_runs(store, cfg) -> set[str]:
+    """Run keys that only stage labels of a model other than the study's planned (a label whose
+    series or advise candidate the study no longer has counts as another model)."""
+    from ..core.errors import BondcalError
+    from .series import config_of_label, split_label
+
+    own, other = set(), set()
+    for label in store.stages():
+        same = split_label(label)[1] is None
+        if not same:
+            try:
+                same = config_of_label(cfg, label).model == cfg.model
+            except BondcalError:
+                same = False
+        (own if same else other).update(store.runs(label)["run_key"])
+    return other - own
 
