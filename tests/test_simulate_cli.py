@@ -41,6 +41,23 @@ def test_config_file_nested_and_dotted(tmp_path, capsys):
     assert out["n_particles"] < 150
 
 
+@pytest.mark.parametrize("engine", ["analytic", "yade", "command", "external"])
+def test_a_study_config_of_another_engine_is_said_to_run_on_the_builtin_one(tmp_path, capsys, engine):
+    """`bondcal simulate study.toml` of an analytic study printed the built-in engine's 3.3 N
+    beside runs of 55 N without a word: the config's engine is named, the run is still the built-in
+    engine's (as documented); a builtin study's config is run without a note."""
+    cfg = tmp_path / "study.toml"
+    body = '[model]\n"loading.platen_speed" = 0.2\n"granule.diameter" = 2.4e-3\n[engine]\nname = "{}"\n'
+    cfg.write_text(body.format(engine))
+    assert main(["simulate", str(cfg), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["engine"] == "builtin"
+    assert [ln for ln in err.splitlines() if "note:" in ln and repr(engine) in ln and "built-in" in ln]
+    cfg.write_text(body.format("builtin"))
+    assert main(["simulate", str(cfg), "--json"]) == 0
+    assert "note:" not in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     "argv, words",
     [

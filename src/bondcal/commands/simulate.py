@@ -62,6 +62,20 @@ def read_model_table(path: str) -> dict[str, Any]:
     return flatten(data["model"], where=f"{p} [model]")
 
 
+def note_other_engine(path: str) -> None:
+    """One note on stderr when a study's config (read already: it is valid TOML) names an engine
+    other than the built-in one: ``simulate`` runs its ``[model]`` on the built-in engine, whose
+    numbers are not the study's runs' (an analytic study's point gave 3.3 N against its runs' 55 N,
+    unsaid)."""
+    from ..limits import read_toml
+
+    engine = read_toml(Path(path), "config", error=InputFileError).get("engine")
+    name = engine.get("name") if isinstance(engine, dict) else None
+    if isinstance(name, str) and name != "builtin":
+        print(f"bondcal: note: {path} [engine] name = {name!r}; this command runs its [model] on the built-in "
+              f"engine, so its numbers are not the {name!r} engine's runs of the study.", file=sys.stderr)
+
+
 def model_from_args(args, command: str) -> Model:
     """The model of ``CONFIG.toml [model]`` overridden by ``--set KEY=VALUE`` options, validated once."""
     from ..core.parameters import parse_set_option
@@ -95,6 +109,8 @@ def run(args) -> int:
     from ..dem.compression import run_compression
 
     model = model_from_args(args, "simulate")
+    if args.config:
+        note_other_engine(args.config)
     from ..engines.base import check_model_keys
     from ..engines.builtin import BuiltinEngine
 
