@@ -314,3 +314,29 @@ def test_sensitivity_of_every_stored_run_leaves_out_the_candidates_of_another_gr
 
     assert everything.skipped[OTHER_MODEL] == sum(other.values())
     pd.testing.assert_frame_equal(everything.table.to_csv_frame(), expected.table.to_csv_frame())
+
+
+def test_the_reports_sensitivity_table_is_the_studys_own_after_advise(advised):
+    """After `bondcal advise` the report had no sensitivity table of the study: each advise
+    candidate's runs were tabled as a test series ("No sensitivity table of series repeat: 6 runs
+    are too few ..."). A study without series keeps one table, over its own model's runs."""
+    from bondcal.report.context import ReportContext
+    from bondcal.report.html import Section
+    from bondcal.report.sections.sensitivity import add_tables
+    from bondcal.study.results import StudyResults
+
+    d, _, _ = advised
+    results = StudyResults(d)
+    tables = results.sensitivity()
+    assert [series for series, _ in tables] == [None]
+    con = sqlite3.connect(d / "store.sqlite")
+    try:  # the study's own model: its stages and the candidate that repeats its test
+        own = {k for (k,) in con.execute("SELECT DISTINCT run_key FROM plan WHERE stage NOT LIKE 'advise@%' "
+                                         "OR stage = 'advise@repeat'")}
+    finally:
+        con.close()
+    assert tables[0][1].runs == len(own)
+    sec = Section("uncertainty", "t", "")
+    add_tables(ReportContext(results), sec)
+    html = "".join(sec.blocks)
+    assert "of series" not in html and f"({len(own)} runs)" in html

@@ -435,7 +435,7 @@ class StudyResults:
             table (too few ok runs with a curve, no store) the entry is the one-line reason.
         """
         from .sensitivity import study_sensitivity
-        from .series import split_label
+        from .series import series_of_label
 
         try:
             store = self._store()
@@ -448,7 +448,7 @@ class StudyResults:
         finally:
             store.close()
         groups: dict[str | None, list[str] | None] = {None: None}
-        by_series = [(split_label(lab)[1], lab) for lab in labels if split_label(lab)[1] is not None]
+        by_series = [(series_of_label(lab), lab) for lab in labels if series_of_label(lab) is not None]
         if by_series:
             groups = {}
             for name, lab in by_series:

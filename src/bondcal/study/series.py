@@ -105,6 +105,14 @@ def split_label(text: str) -> tuple[str, str | None]:
     return stage, (series if at else None)
 
 
+def series_of_label(text: str) -> str | None:
+    """The test series a stored stage label's runs are of: ``"sequential@small"`` -> ``"small"``;
+    None for a plain stage and for a ``bondcal advise`` candidate's ``advise@NAME`` (a candidate
+    test, not a series: the report tabled its runs as series and left the study's own out)."""
+    stage, series = split_label(text)
+    return None if stage == "advise" else series
+
+
 def parse(raw_target: Any, base: "StudyConfig", owner: str) -> tuple["Series", ...]:
     """The ``[[target.series]]`` tables of ``raw_target`` (the parsed ``[target]``), validated.
 
