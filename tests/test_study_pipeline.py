@@ -342,6 +342,33 @@ def test_curves_of_a_study_in_a_folder_named_like_a_pattern_are_found(tmp_path, 
     assert targets["n_curves"] == len(src)
 
 
+@pytest.mark.parametrize("layout", ["relative", "outside", "absolute"])
+@pytest.mark.parametrize("folder", ["granules [3.2 mm]", "lab[2]", "a*b", "what?", "2026-12 granulés Ø"])
+def test_curves_in_a_lab_folder_named_like_a_pattern_are_found(tmp_path, folder, layout):
+    """[target] curves = ["../lab/granules [3.2 mm]/Specimen_*.csv"]: the lab's folder name was read
+    as a pattern ('[3.2 mm]' a set of characters) and the run stopped: 'matches no file'."""
+    import shutil
+    from pathlib import Path
+
+    import bondcal
+
+    src = sorted((Path(bondcal.__file__).parent / "data/coated-fertilizer/tests").glob("*.csv"))[:3]
+    d = tmp_path / "study"
+    p = write_study(d)
+    lab = {"relative": d / "tests" / folder, "outside": tmp_path / "lab" / folder,
+           "absolute": tmp_path / "lab" / folder}[layout]
+    lab.mkdir(parents=True)
+    for f in src:
+        shutil.copy(f, lab / f.name)
+    pattern = {"relative": f"tests/{folder}/Specimen_*.csv", "outside": f"../lab/{folder}/Specimen_*.csv",
+               "absolute": f"{lab}/Specimen_*.csv"}[layout]
+    p.write_text(p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668",
+                                       f'curves = ["{pattern}"]'))
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 0
+    targets = json.loads((d / "stages/targets/targets.json").read_text())
+    assert targets["n_curves"] == len(src)
+
+
 def test_a_curves_entry_that_is_a_device_says_so(tmp_path, capsys):
     p = write_study(tmp_path)
     p.write_text(p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668",

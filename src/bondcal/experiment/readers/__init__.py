@@ -101,7 +101,8 @@ def glob_matches(pattern: Path, root: Path | None = None) -> list[Path]:
     without :func:`hidden` files unless the pattern's name asks for them (``.*.csv``); a folder it
     matches gives its curve files (:func:`folder_curve_files`). ``root``: the folder a relative
     ``pattern`` is taken from, whose own name is not a pattern (a study in ``batch[2]/`` matched
-    no file: ``[2]`` read as a set of characters)."""
+    no file: ``[2]`` read as a set of characters); nor are the pattern's leading folders that
+    exist by that name (a lab's ``granules [3.2 mm]/*.csv`` matched no file)."""
     pattern = Path(pattern)
     if root is not None and not pattern.is_absolute():
         anchor, rel = Path(root), str(pattern)
@@ -109,10 +110,21 @@ def glob_matches(pattern: Path, root: Path | None = None) -> list[Path]:
         anchor, rel = Path(pattern.anchor), str(pattern.relative_to(pattern.anchor))
     else:
         anchor, rel = Path("."), str(pattern)
+    anchor, rel = _existing_folders(anchor, rel)
     matches = sorted(anchor.glob(rel), key=natural_key)
     keep_hidden = pattern.name.startswith((".", "~$"))
     return [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])
             if keep_hidden or not hidden(f)]
+
+
+def _existing_folders(anchor: Path, rel: str) -> tuple[Path, str]:
+    """``anchor`` extended by the leading parts of the relative glob ``rel`` that name existing
+    folders (taken as names, not patterns), and the rest of ``rel``; the last part stays a pattern."""
+    parts = Path(rel).parts
+    i = 0
+    while i < len(parts) - 1 and parts[i] != "**" and path_is(anchor / parts[i], "is_dir"):
+        anchor, i = anchor / parts[i], i + 1
+    return anchor, str(Path(*parts[i:]))
 
 
 def path_is(p: Path, test: str) -> bool:
