@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
+from ..core.errors import shell_word
 from . import nonempty
 
 
@@ -49,5 +50,5 @@ def run(args) -> int:
         print(json.dumps(doc, indent=1))
     else:
         print(advice_text(doc))
-        print(f"written: {study.dir / ADVICE_DIR / 'advice.json'}, advice.csv (`bondcal report {study.dir}` tables them)")
+        print(f"written: {study.dir / ADVICE_DIR / 'advice.json'}, advice.csv (`bondcal report {shell_word(study.dir)}` tables them)")
     return 0

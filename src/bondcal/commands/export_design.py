@@ -13,6 +13,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from ..core.errors import shell_word
+
 FORMATS = {"csv": ",", "tsv": "\t"}
 #: What export-design last wrote in a folder (file name -> sha256): a file still as written is
 #: replaced freely, any other (the user's own, or a results.csv being filled in) only with --overwrite.
@@ -137,7 +139,7 @@ def check_stage(stage: str, store, config) -> None:
     if not store.planned(stage):
         planned = store.stages()
         raise ConfigError(f"stage '{stage}' has no planned runs yet (planned: {', '.join(planned) or 'none'}); "
-                          f"run `bondcal run {config.path}` first: with the external engine it plans the next "
+                          f"run `bondcal run {shell_word(config.path)}` first: with the external engine it plans the next "
                           f"stage and stops.")
 
 
@@ -187,5 +189,5 @@ def run(args) -> int:
     if config.engine_name != "external":
         print(f"note: [engine] name is '{config.engine_name}'; set it to \"external\" to import these runs' results.")
     print(f"next: run them, fill {results} (or export one force curve per run named after its run id), then "
-          f"`bondcal import-results {config.dir} FILES...`")
+          f"`bondcal import-results {shell_word(config.dir)} FILES...`")
     return 0

@@ -8,8 +8,9 @@ stores none of them. Partial imports are allowed; the runs not given stay pendin
 
 from __future__ import annotations
 
-import shlex
 import sys
+
+from ..core.errors import shell_word
 
 
 def register(subparsers) -> None:
@@ -46,7 +47,7 @@ def run(args) -> int:
             check_stage(args.stage, store, config)
         planned = {p.run_id: p for s in stages for p in store.planned(s)}
         if not planned:
-            raise InputFileError(f"{config.dir}: no planned runs; run `bondcal run {config.path}` first.")
+            raise InputFileError(f"{config.dir}: no planned runs; run `bondcal run {shell_word(config.path)}` first.")
         warnings: list[str] = []
         results = engine.read_files(args.files, {rid: p.point for rid, p in planned.items()},
                                     _model_of(config, stages, args.stage), allow_no_crush=args.allow_no_crush,
@@ -90,7 +91,7 @@ def run(args) -> int:
     if redo:
         print(f"bondcal import-results: note: stage(s) {', '.join(redo)} were computed from the replaced run(s); "
               f"the next `bondcal run` computes them again from the stored runs.", file=sys.stderr)
-    print(f"next: bondcal run {shlex.quote(str(config.path))}")
+    print(f"next: bondcal run {shell_word(config.path)}")
     return 0
 
 

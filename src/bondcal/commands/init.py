@@ -18,9 +18,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    import shlex
-
-    from ..core.errors import ConfigError
+    from ..core.errors import ConfigError, shell_word
     from ..study.config import load
     from ..study.template import example_curves, write_study
 
@@ -33,5 +31,5 @@ def run(args) -> int:
     cfg = load(path)  # the written file must validate
     n = len(example_curves(args.profile))  # also a series study's, which [target] curves does not list
     print(f"{path}: study '{cfg['study']['name']}', profile {args.profile}, {n} tester curves in {path.parent / 'tests'}")
-    print(f"next: bondcal run {shlex.quote(str(path))}")
+    print(f"next: bondcal run {shell_word(path)}")
     return 0

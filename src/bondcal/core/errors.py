@@ -33,6 +33,15 @@ class EngineError(BondcalError):
     """An engine that cannot run (missing program, bad template...)."""
 
 
+def shell_word(path) -> str:
+    """``path`` as one word of a command line a message suggests (``bondcal run 'my study/study.toml'``):
+    quoted where the shell would split or expand it (a study folder with a space made the suggested
+    command two words), as it is otherwise."""
+    import shlex
+
+    return shlex.quote(str(path))
+
+
 def suggest(name: str, valid: Iterable[str]) -> str:
     """Return ``" Did you mean 'x'?"`` for the closest valid name, or ``""``."""
     match = difflib.get_close_matches(name, list(valid), n=1, cutoff=0.6)

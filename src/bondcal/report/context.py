@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.errors import BondcalError
+from ..core.errors import BondcalError, shell_word
 from ..study.results import StudyResults
 from . import figures as F
 from .html import Section, decision_html, figure_html, problem_html
@@ -95,7 +95,7 @@ class ReportContext:
         if probs:
             if any(p.kind != "rebuilt" for p in probs):
                 sec.complete = False
-            hint = (f"Run the study up to this stage: bondcal run {self.root}/study.toml --until {until}"
+            hint = (f"Run the study up to this stage: bondcal run {shell_word(self.root / 'study.toml')} --until {until}"
                     if until and any(p.kind == "missing" for p in probs) else "")
             stopped = self.results.stopped_in(stages, until) if hint else None
             if stopped:  # running it again would stop the same way: say why

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..atomic import atomic_write_text
 from ..columns import RESPONSE_NAMES
-from ..core.errors import BondcalError, ConfigError, InputFileError
+from ..core.errors import BondcalError, ConfigError, InputFileError, shell_word
 
 if TYPE_CHECKING:
     from ..inference.posterior import PosteriorResult
@@ -153,7 +153,7 @@ def load_posterior(study: "Study") -> tuple["PosteriorResult", dict]:
     if not s.get("done"):
         why = "is out of date (its inputs changed)" if s.get("stale") else "has not run"
         raise ConfigError(f"{study.dir}: no posterior to advise from: the uncertainty stage {why}; run "
-                          f"`bondcal run {study.config.path}` first.")
+                          f"`bondcal run {shell_word(study.config.path)}` first.")
     study.check_store_kept(None)  # its runs are still in the store (before Store.open creates one)
     out = UncertaintyOutcome.load(StageFolder(study.dir, "uncertainty"))
     if out.posterior is None:

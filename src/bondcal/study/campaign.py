@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from ..core.errors import BondcalError
+from ..core.errors import BondcalError, shell_word
 from .executors import executor_engine, make_executor
 from .magnitudes import check_stage
 from .store import Store, settings_hash
@@ -120,8 +120,8 @@ class Campaigns:
                 self.events.write("pending", stage=stage, n=len(todo))
                 raise PendingRuns(
                     f"stage '{stage}': {len(todo)} run(s) pending for the {self.config.engine_name} engine; write them "
-                    f"with `bondcal export-design {self.config.dir} --stage {stage}`, run them, read them back with "
-                    f"`bondcal import-results {self.config.dir} FILES...`, then run again.")
+                    f"with `bondcal export-design {shell_word(self.config.dir)} --stage {stage}`, run them, read them back with "
+                    f"`bondcal import-results {shell_word(self.config.dir)} FILES...`, then run again.")
             if self._executor is None:
                 self._executor = make_executor(self.executor_name, self.config.engine_name, self.config.engine_run_options(),
                                                workers=self.workers, chunk_size=self.config["executor"]["chunk_size"],

@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import columns
 from ..columns import RESPONSE_NAMES
-from ..core.errors import BondcalError, InputFileError
+from ..core.errors import BondcalError, InputFileError, shell_word
 from .files import Problem, StageFolder, note, rel
 from .stages import (
     ascent,
@@ -103,7 +103,7 @@ class StudyResults:
             raise InputFileError(f"{self.root}: no such study folder.")
         if not any((self.root / p).exists() for p in ("study.toml", "stages", "store.sqlite")):
             raise InputFileError(f"{self.root}: not a study folder (no study.toml, stages/ or store.sqlite); "
-                                 f"create one with `bondcal init {self.root}`.")
+                                 f"create one with `bondcal init {shell_word(self.root)}`.")
         self.problems: list[Problem] = []
         self._cache: dict[str, Any] = {}
         self._config = None  # the validated study.toml (None: missing or unusable)
@@ -288,7 +288,7 @@ class StudyResults:
             except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
                 # a hand-edited file the stage's load does not check (targets.json "n_curves": "many")
                 self.note(stage, f"stages/{stage}/", "corrupt", f"cannot be read ({type(exc).__name__}: {exc}); "
-                          f"run `bondcal run {self.root}/study.toml --from {stage}` to write it again")
+                          f"run `bondcal run {shell_word(self.root / 'study.toml')} --from {stage}` to write it again")
                 out = load(self._nothing(stage))
             if mend is not None:
                 mend(out)
@@ -338,7 +338,7 @@ class StudyResults:
         else:
             why = "computed with an earlier study.toml (its done.json holds other inputs)"
         self.note(stage, self.rel(d / "done.json"), "stale",
-                  f"{why}; its files are not shown. Run `bondcal run {self.root / 'study.toml'} --until {stage}`")
+                  f"{why}; its files are not shown. Run `bondcal run {shell_word(self.root / 'study.toml')} --until {stage}`")
         return why
 
     def _hashes(self) -> dict[str, str]:
@@ -419,7 +419,7 @@ class StudyResults:
 
         doc, state = read_advice(self.root)
         if doc is None and state:
-            self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {self.root}` again")
+            self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {shell_word(self.root)}` again")
         return doc, state
 
     def sensitivity(self, max_runs: int | None = None) -> list[tuple[str | None, Any]]:

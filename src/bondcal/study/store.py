@@ -61,7 +61,7 @@ import pandas as pd
 
 from .. import __version__
 from ..atomic import atomic_open
-from ..core.errors import BondcalError
+from ..core.errors import BondcalError, shell_word
 from ..core.io import json_default
 from ..engines.base import RUN_STATUSES, RunResult, point_hash
 from ..spreadsheet import write_csv
@@ -224,7 +224,7 @@ class Store:
         check_store_kind(path)
         if readonly or not create:
             if not path.is_file():
-                raise StoreError(f"{study_dir}: no store ({STORE_FILE}); run `bondcal run {study_dir / 'study.toml'}` first.")
+                raise StoreError(f"{study_dir}: no store ({STORE_FILE}); run `bondcal run {shell_word(study_dir / 'study.toml')}` first.")
         if readonly:
             return cls._open_readonly(study_dir, path)
         refuse_symlinks(study_dir)
@@ -303,7 +303,7 @@ class Store:
             except BlockingIOError:
                 holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
                 raise StoreLockedError(f"{study_dir}: the study is being run by {holder}; wait for it to finish "
-                                       f"or stop it (`bondcal status {study_dir}` works meanwhile).") from None
+                                       f"or stop it (`bondcal status {shell_word(study_dir)}` works meanwhile).") from None
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"process {os.getpid()} since {_now()}".encode(), 0)
             os.fsync(fd)
@@ -897,7 +897,7 @@ def refuse_while_running(study_dir: str | Path, what: str) -> None:
     holder = read_lock_holder(Path(study_dir))
     if holder is not None:
         raise StoreLockedError(f"{study_dir}: the study is being run by {holder[1]}; {what} "
-                               f"(`bondcal status {study_dir}` works meanwhile).")
+                               f"(`bondcal status {shell_word(study_dir)}` works meanwhile).")
 
 
 def read_lock_holder(study_dir: Path) -> tuple[int, str] | None:
