@@ -289,3 +289,54 @@ def test_advise_on_an_engine_whose_runs_are_checked_for_unit_slips(tmp_path, mon
     capsys.readouterr()
     assert main(["advise", str(d), "--json"]) == 0, capsys.readouterr().err
     assert _runs(d) and all(status == "ok" for _, status in _runs(d))
+
+
+def test_sensitivity_of_every_stored_run_leaves_out_the_candidates_of_another_granule(advised):
+    """After `bondcal advise`, `bondcal sensitivity DIR` read the candidates' runs on granules of
+    other sizes as the study's: the table over a mixture of sizes (R2 1.00 fell to 0.36, and factors
+    that move the crushing point were said not to). The study's own model's runs (its stages and
+    the 'repeat' candidate) make it now; the others are counted as left out."""
+    from bondcal.study.sensitivity import study_sensitivity
+
+    d, _, _ = advised
+    con = sqlite3.connect(d / "store.sqlite")
+    try:
+        labels = dict(con.execute("SELECT stage, count(*) FROM plan GROUP BY stage").fetchall())
+    finally:
+        con.close()
+    other = {lab: n for lab, n in labels.items() if lab.startswith("advise@") and lab != "advise@repeat"}
+    assert other  # the analytic study's other sizes: smaller, larger
+    own = [lab for lab in labels if lab not in other]
+    everything = study_sensitivity(d)
+    expected = study_sensitivity(d, stages=own)
+    assert everything.runs == expected.runs
+    from bondcal.study.sensitivity import OTHER_MODEL
+
+    assert everything.skipped[OTHER_MODEL] == sum(other.values())
+    pd.testing.assert_frame_equal(everything.table.to_csv_frame(), expected.table.to_csv_frame())
+
+
+def test_the_reports_sensitivity_table_is_the_studys_own_after_advise(advised):
+    """After `bondcal advise` the report had no sensitivity table of the study: each advise
+    candidate's runs were tabled as a test series ("No sensitivity table of series repeat: 6 runs
+    are too few ..."). A study without series keeps one table, over its own model's runs."""
+    from bondcal.report.context import ReportContext
+    from bondcal.report.html import Section
+    from bondcal.report.sections.sensitivity import add_tables
+    from bondcal.study.results import StudyResults
+
+    d, _, _ = advised
+    results = StudyResults(d)
+    tables = results.sensitivity()
+    assert [series for series, _ in tables] == [None]
+    con = sqlite3.connect(d / "store.sqlite")
+    try:  # the study's own model: its stages and the candidate that repeats its test
+        own = {k for (k,) in con.execute("SELECT DISTINCT run_key FROM plan WHERE stage NOT LIKE 'advise@%' "
+                                         "OR stage = 'advise@repeat'")}
+    finally:
+        con.close()
+    assert tables[0][1].runs == len(own)
+    sec = Section("uncertainty", "t", "")
+    add_tables(ReportContext(results), sec)
+    html = "".join(sec.blocks)
+    assert "of series" not in html and f"({len(own)} runs)" in html

@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import columns
 from ..columns import RESPONSE_NAMES
-from ..core.errors import BondcalError, InputFileError
+from ..core.errors import BondcalError, InputFileError, shell_word
 from .files import Problem, StageFolder, note, rel
 from .stages import (
     ascent,
@@ -104,7 +104,7 @@ class StudyResults:
             raise InputFileError(f"{self.root}: no such study folder.")
         if not any((self.root / p).exists() for p in ("study.toml", "stages", "store.sqlite")):
             raise InputFileError(f"{self.root}: not a study folder (no study.toml, stages/ or store.sqlite); "
-                                 f"create one with `bondcal init {self.root}`.")
+                                 f"create one with `bondcal init {shell_word(self.root)}`.")
         self.problems: list[Problem] = []
         self._cache: dict[str, Any] = {}
         self._config = None  # the validated study.toml (None: missing or unusable)
@@ -290,7 +290,7 @@ class StudyResults:
             except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
                 # a hand-edited file the stage's load does not check (targets.json "n_curves": "many")
                 self.note(stage, f"stages/{stage}/", "corrupt", f"cannot be read ({type(exc).__name__}: {exc}); "
-                          f"run `bondcal run {self.root}/study.toml --from {stage}` to write it again")
+                          f"run `bondcal run {shell_word(self.root / 'study.toml')} --from {stage}` to write it again")
                 out = load(self._nothing(stage))
             if mend is not None:
                 mend(out)
@@ -340,7 +340,7 @@ class StudyResults:
         else:
             why = "computed with an earlier study.toml (its done.json holds other inputs)"
         self.note(stage, self.rel(d / "done.json"), "stale",
-                  f"{why}; its files are not shown. Run `bondcal run {self.root / 'study.toml'} --until {stage}`")
+                  f"{why}; its files are not shown. Run `bondcal run {shell_word(self.root / 'study.toml')} --until {stage}`")
         return why
 
     def _hashes(self) -> dict[str, str]:
@@ -421,7 +421,7 @@ class StudyResults:
 
         doc, state = read_advice(self.root)
         if doc is None and state:
-            self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {self.root}` again")
+            self.note("advice", "advice/advice.json", "corrupt", f"{state}; run `bondcal advise {shell_word(self.root)}` again")
         return doc, state
 
     def sensitivity(self, max_runs: int | None = None) -> list[tuple[str | None, Any]]:
@@ -437,7 +437,7 @@ class StudyResults:
             table (too few ok runs with a curve, no store) the entry is the one-line reason.
         """
         from .sensitivity import study_sensitivity
-        from .series import split_label
+        from .series import series_of_label
 
         try:
             store = self._store()
@@ -450,7 +450,7 @@ class StudyResults:
         finally:
             store.close()
         groups: dict[str | None, list[str] | None] = {None: None}
-        by_series = [(split_label(lab)[1], lab) for lab in labels if split_label(lab)[1] is not None]
+        by_series = [(series_of_label(lab), lab) for lab in labels if series_of_label(lab) is not None]
         if by_series:
             groups = {}
             for name, lab in by_series:
