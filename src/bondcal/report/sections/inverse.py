@@ -65,6 +65,20 @@ PAPER_CALIBRATED = {"bond.normal_stiffness_per_area": 1.006e10, "bond.shear_stif
                     "bond.critical_normal_stress": 5.0e5, "bond.critical_shear_stress": 1.2e6,
                     "bond.radius": 0.20e-3}
 PAPER_PROFILES = ("paper", "edem", "quick", "fast")
+#: The paper's measured target (Fig. 3, the mean of its repeats), SI: its set is the answer to this one.
+PAPER_TARGET = {"crushing_displacement_m": 0.450e-3, "crushing_load_N": 58.668}
+
+
+def beside_paper(ctx: ReportContext) -> bool:
+    """Whether the paper's calibrated set belongs beside the study's: a paper profile whose targets
+    (one test series) are the paper's within ``[calibration] tolerance`` each. A user's own curves
+    in a paper profile calibrate another target, to which the paper's set is no answer."""
+    t = ctx.results.targets()
+    if ctx.results.setup.profile not in PAPER_PROFILES or t is None or t.series:
+        return False
+    values = t.values or {}
+    return all(isinstance(values.get(k), (int, float)) and abs(values[k] / v - 1) <= ctx.results.setup.tolerance
+               for k, v in PAPER_TARGET.items())
 
 
 def calibrated(ctx: ReportContext) -> Section:
@@ -87,7 +101,7 @@ def calibrated(ctx: ReportContext) -> Section:
                  **edem_field(k, float(params[k]))}
                 for k in factors_first(params)]
         title = "Calibrated bond parameters (SI; display units on the right)"
-        if ctx.results.setup.profile in PAPER_PROFILES:
+        if beside_paper(ctx):
             for row in rows:
                 paper = PAPER_CALIBRATED.get(row["key"], np.nan)
                 row["paper"] = paper
