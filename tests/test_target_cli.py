@@ -181,3 +181,20 @@ def test_a_copy_of_a_curve_is_a_warning_naming_both_files(tmp_path, capsys):
     assert len(warned) == 1 and copy.name in warned[0] and originals[0].name in warned[0]
     assert main(["target", *(str(tmp_path / p.name) for p in originals), "--json"]) == 0
     assert not [w for w in json.loads(capsys.readouterr().out)["warnings"] if "same samples" in w]
+
+
+def test_a_confidence_interval_that_reaches_zero_is_said_to_bound_nothing(capsys):
+    """Two repeats: Student's t (12.7 at 1 df) makes the CI of the mean wider than the mean."""
+    from scipy import stats
+
+    assert main(["target", str(EXAMPLE), "--json"]) == 0
+    per = sorted(json.loads(capsys.readouterr().out)["per_curve"], key=lambda r: r["crushing_load_N"])
+    pair = [per[0], per[-1]]
+    loads = [r["crushing_load_N"] for r in pair]
+    half = stats.t.ppf(0.975, 1) * abs(loads[1] - loads[0]) / 2 ** 0.5 / 2 ** 0.5
+    assert sum(loads) / 2 - half <= 0  # the pair's CI reaches below 0 N, computed here
+    files = [str(EXAMPLE / f"{Path(r['source']).name}") for r in pair]
+    assert main(["target", *files]) == 0
+    assert "reaches 0 or below" in capsys.readouterr().out
+    assert main(["target", str(EXAMPLE)]) == 0  # 20 repeats: the CI bounds the mean
+    assert "reaches 0 or below" not in capsys.readouterr().out
