@@ -86,7 +86,7 @@ def register(subparsers) -> None:
 def _rich_table(result):
     from rich.table import Table
 
-    from ..experiment.targets import one_curve_note, spread_text
+    from ..experiment.targets import spread_note, spread_text
 
     t = Table(title=f"Crushing targets from {len(result.per_curve)} curves", title_justify="left")
     t.add_column("curve")
@@ -104,7 +104,7 @@ def _rich_table(result):
     (dl, dh), (fl, fh) = result.ci95_displacement_m, result.ci95_load_N
     t.add_row("95% CI of the mean", f"{spread_text(dl * 1e3, '.3f')} .. {spread_text(dh * 1e3, '.3f')}",
               f"{spread_text(fl, '.2f')} .. {spread_text(fh, '.2f')}", "")
-    note = one_curve_note(result.n, (dl, fl))
+    note = spread_note(result.n, (dl, fl))
     if note:
         t.caption = note
     return t

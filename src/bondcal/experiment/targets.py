@@ -282,7 +282,7 @@ class TargetResult:
             f"{spread_text(self.std_load_N, '.3f'):>10}",
             f"{'95% CI of the mean':<{w}} {ci_d:>18} {ci_f:>16}",
         ]
-        note = one_curve_note(self.n, (d_lo, f_lo))
+        note = spread_note(self.n, (d_lo, f_lo))
         if note:
             lines.append(note)
         s = self.settings
@@ -297,7 +297,7 @@ def spread_text(value: float, fmt: str) -> str:
     return "n/a" if not math.isfinite(value) else format(value, fmt)
 
 
-def one_curve_note(n: int, ci_lows: tuple[float, ...] = ()) -> str | None:
+def spread_note(n: int, ci_lows: tuple[float, ...] = ()) -> str | None:
     """The line under a table of ``n`` usable curves when no spread can be given (n < 2), or when
     a 95 % CI of the mean reaches 0 or below (``ci_lows``: the CIs' low ends, m and N): with 2 or 3
     repeats Student's t makes it wider than the mean, so it bounds no physical value."""
