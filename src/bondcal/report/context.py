@@ -59,9 +59,7 @@ class ReportContext:
         built): each figure and table made its missing folders, so a stray ``report/`` appeared at
         the old place, and the page was written there."""
         if _identity(self.root) != self._root_id:  # gone, or made again at the old place
-            from ..study.store import folder_gone
-
-            raise folder_gone(self.root, "report")
+            raise self.results.folder_gone("report")
 
     def table(self, t: Table) -> str:
         """Write ``tables/<name>.csv`` and return the table's HTML."""

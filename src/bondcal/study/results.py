@@ -158,6 +158,13 @@ class StudyResults:
                           tuple(s.name for s in pipeline() if not s.is_used(c)))
 
     # -- the store (read-only) --------------------------------------------------------------
+    def folder_gone(self, command: str = "report") -> BondcalError:
+        """The error of a study folder moved or deleted while ``bondcal COMMAND`` works on it
+        (:func:`bondcal.study.store.folder_gone`: one line, the same for the store and the report)."""
+        from .store import folder_gone
+
+        return folder_gone(self.root, command)
+
     def _store(self):
         from .store import STORE_FILE, Store, check_store_kind
 
