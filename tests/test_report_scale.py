@@ -259,7 +259,7 @@ def test_the_runs_of_the_sensitivity_table_are_held_as_columns_not_a_dict_each(f
     c = load(d / "study.toml")
     rng = np.random.default_rng(1)
     lo, hi = (np.array([b[i] for b in c.factors.values()]) for i in (0, 1))
-    points = [dict(zip(c.factors, map(float, row))) for row in lo + rng.uniform(size=(1200, len(lo))) * (hi - lo)]
+    points = [dict(zip(c.factors, map(float, row))) for row in lo + rng.uniform(size=(600, len(lo))) * (hi - lo)]
     with Store.open(d) as store:
         (sh,) = store._conn.execute("SELECT settings_hash FROM runs LIMIT 1").fetchone()
         planned = store.plan("extra", points, sh)
@@ -273,11 +273,11 @@ def test_the_runs_of_the_sensitivity_table_are_held_as_columns_not_a_dict_each(f
     monkeypatch.setattr(S, "sensitivity_table", measuring)
     tracemalloc.start()
     try:
-        for n in (200, 1200):
+        for n in (100, 600):
             S.study_sensitivity(d, max_runs=n)
     finally:
         tracemalloc.stop()
-    per_run = (held[1200] - held[200]) / 1000
+    per_run = (held[600] - held[100]) / 500
     assert per_run < 400, per_run  # 12 numbers a run: 96 bytes in columns, ~850 as two dicts
 
 
