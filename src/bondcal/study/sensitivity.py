@@ -224,14 +224,18 @@ def _other_model_runs(store, cfg) -> set[str]:
     from ..core.errors import BondcalError
     from .series import config_of_label, split_label
 
-    own, other = set(), set()
-    for label in store.stages():
-        same = split_label(label)[1] is None
-        if not same:
-            try:
-                same = config_of_label(cfg, label).model == cfg.model
-            except BondcalError:
-                same = False
-        (own if same else other).update(store.runs(label)["run_key"])
-    return other - own
+    def same_model(label: str) -> bool:
+        if split_label(label)[1] is None:
+            return True
+        try:
+            return config_of_label(cfg, label).model == cfg.model
+        except BondcalError:
+            return False
+
+    labels = store.stages()
+    own = [lb for lb in labels if same_model(lb)]
+    if len(own) == len(labels):  # no series, no advise candidate: nothing to read
+        return set()
+    other = set().union(*(store.planned_keys(lb) for lb in labels if lb not in own))
+    return other - set().union(*(store.planned_keys(lb) for lb in own))
 

@@ -528,6 +528,10 @@ class Store:
             "WHERE p.stage=? ORDER BY p.run", (stage,)).fetchall()
         return [PlannedRun(rid, stage, run, key, self._loads(pt, key, "point"), st) for rid, run, key, pt, st in rows]
 
+    def planned_keys(self, stage: str) -> set[str]:
+        """The run keys of the stage's plan (no point or diagnostics read)."""
+        return {k for (k,) in self._conn.execute("SELECT run_key FROM plan WHERE stage=?", (stage,))}
+
     def pending(self, stage: str | None = None, *, retry_failed: bool = False) -> list[PlannedRun]:
         """Planned runs still to simulate (pending; also non-ok finished ones with ``retry_failed``).
 
