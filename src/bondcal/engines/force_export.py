@@ -26,6 +26,7 @@ from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.results import RunResult
 from ..core.units import si_factor
 from ..experiment.readers.cells import cell_float, is_float_cell, split_lines
+from ..experiment.readers.names import split_name_unit
 from .results_table import _read_text
 
 
@@ -54,10 +55,17 @@ class ForceCurve:
 _DELIMITERS = (",", ";", "\t", None)  # None: runs of whitespace
 
 
+#: A comment marker before a header line's labels: Yade's ``plot.saveDataTxt`` (``# t\t\tF``),
+#: LAMMPS/LIGGGHTS ``fix ave/time`` and ``fix print`` titles (``# TimeStep c_f[3]``).
+_COMMENT = re.compile(r"^\s*[#%]+\s*")
+
+
 def _fields(line: str, delim: str | None) -> list[str]:
     """The cells of one line: the tester readers' split for a delimiter (CSV quoting), every run
-    of whitespace for None (EDEM's space-separated exports), without a trailing empty cell."""
-    parts = split_lines([line], delim)[0] if delim else [p.strip('"') for p in line.split()]
+    of whitespace outside double quotes for None (EDEM's space-separated exports, ``"Time (s)"
+    "Force Z (N)"``), without a trailing empty cell."""
+    parts = (split_lines([line], delim)[0] if delim
+             else [p.strip('"') for p in re.findall(r'"[^"]*"|\S+', line)])
     while parts and parts[-1] == "":  # trailing delimiter, as some exporters write
         parts.pop()
     return parts
@@ -83,6 +91,18 @@ def _find_block(lines: list[str], delim: str | None) -> tuple[int, int] | None:
     return None
 
 
+def _header_labels(line: str, delim: str | None, width: int) -> list[str] | None:
+    """The labels of a header line with one per data column, else None. A comment marker before
+    them and the empty cells of a doubled delimiter are left out where that makes the count right:
+    Yade's ``plot.saveDataTxt`` writes ``# F\t\tt\t\tz`` over tab-separated data, LAMMPS
+    ``# TimeStep c_f[3]`` over space-separated data (their labels were lost: only indices worked)."""
+    bare = _fields(_COMMENT.sub("", line, count=1), delim)
+    for cells in (_fields(line, delim), bare, [c for c in bare if c]):
+        if len(cells) == width:
+            return [_COMMENT.sub("", cells[0], count=1), *cells[1:]]
+    return None
+
+
 def _column_index(spec: int | str, labels: list[str], width: int, path: Path, role: str) -> int:
     listing = ", ".join(f"{i}: {lab!r}" if lab else str(i) for i, lab in enumerate(labels))
     if isinstance(spec, bool):
@@ -94,7 +114,9 @@ def _column_index(spec: int | str, labels: list[str], width: int, path: Path, ro
                                  f"(columns: {listing}).")
         return idx
     want = spec.strip().lower()
-    exact = [i for i, lab in enumerate(labels) if lab.lower() == want]
+    # the label, or its name without the unit: "Time" is "Time (s)", not also "Time Step"
+    exact = [i for i, lab in enumerate(labels)
+             if want in (lab.lower(), split_name_unit(lab, suffix=False)[0].strip().lower())]
     hits = exact or [i for i, lab in enumerate(labels) if want and want in lab.lower()]
     if len(hits) == 1:
         return hits[0]
@@ -166,9 +188,7 @@ def read_force_export(
     labels = [""] * width
     for ln in reversed(lines[:start]):
         if ln.strip():
-            parts = _fields(ln, delim)
-            if len(parts) == width:
-                labels = parts
+            labels = _header_labels(ln, delim, width) or labels
             break
     rows = [i for i in range(start, len(lines)) if lines[i].strip()]
     # sized by the rows there are, not the lines: blank lines after a wide block asked for

@@ -1,0 +1,69 @@
+"""Force exports of simulators bondcal was not written for: their layouts read right, or refused
+in one line (docs/engines.md, "Force exports"; the SYNTHETIC files of tests/data/unseen-engines)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bondcal.core.errors import InputFileError
+from bondcal.engines.force_export import read_force_export
+
+SPEED = 0.01  # platen speed (m/s)
+
+
+def _curve(n=300, settle_s=0.0):
+    """(time s, travel m, force N) of a clean curve: no force until 0.1 mm of travel, a 1.5-power
+    rise to 60 N at 0.55 mm, then 12 N; the platen still for ``settle_s`` first."""
+    t = np.linspace(0.0, 0.08, n)
+    x = np.clip(t - settle_s, 0.0, None) * SPEED
+    xm = x * 1e3
+    f = np.where(xm < 0.1, 0.0, 60.0 * np.clip((xm - 0.1) / 0.45, 0.0, None) ** 1.5)
+    return t.tolist(), x.tolist(), np.where(xm > 0.55, 12.0, f).tolist()
+
+
+def _write(path, text, encoding="utf-8"):
+    path.write_bytes(text.encode(encoding))
+    return path
+
+
+@settings(max_examples=20, deadline=None)
+@given(layout=st.sampled_from(["yade", "yade-single-tab", "lammps", "percent"]), crlf=st.booleans())
+def test_labels_after_a_comment_marker_name_the_columns(tmp_path_factory, layout, crlf):
+    """Yade's ``plot.saveDataTxt`` writes ``# F\\t\\tt\\t\\tz`` over tab-separated data, LAMMPS
+    ``fix ave/time`` ``# TimeStep v_t c_f[3]`` over space-separated data: the labels were lost (the
+    header had one cell too many), so ``force_column = "F"`` was refused as no such column."""
+    t, x, f = _curve()
+    if layout.startswith("yade"):
+        sep = "\t" if layout == "yade-single-tab" else "\t\t"
+        text = f"# F{sep}t{sep}z\n" + "".join(f"{fi!r}\t{ti!r}\t{0.01 - xi!r}\n" for ti, xi, fi in zip(t, x, f))
+        cols = {"force": "F", "position": "z"}
+    else:
+        mark = "#" if layout == "lammps" else "%"
+        text = (f"{mark} Time-averaged data for fix ftop\n{mark} TimeStep v_t v_z c_f[3]\n"
+                + "".join(f"{100 * k} {ti!r} {0.01 - xi!r} {-fi!r}\n" for k, (ti, xi, fi) in enumerate(zip(t, x, f))))
+        cols = {"force": "c_f[3]", "position": "v_z"}
+    p = _write(tmp_path_factory.mktemp("c") / "screening-001.txt", text.replace("\n", "\r\n") if crlf else text)
+    curve = read_force_export(p, columns=cols)
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+    np.testing.assert_allclose(curve.travel_m, x, atol=1e-12)
+
+
+def test_quoted_labels_of_a_space_separated_export_name_the_columns(tmp_path):
+    t, x, f = _curve()
+    p = _write(tmp_path / "screening-001.txt",
+               '"Time (s)" "Force Z (N)"\n' + "".join(f"{ti!r} {-fi!r}\n" for ti, fi in zip(t, f)))
+    curve = read_force_export(p, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+
+
+def test_a_column_name_without_its_unit_is_that_column_not_also_a_longer_name(tmp_path):
+    """``time_column = "Time"`` over ``Time Step, Time (s)``: refused as matching both (the step
+    count and the time); the name of ``Time (s)`` is ``Time``."""
+    t, x, f = _curve()
+    p = _write(tmp_path / "screening-001.csv",
+               "Time Step,Time (s),Force Z (N)\n" + "".join(f"{k},{ti!r},{-fi!r}\n" for k, (ti, fi) in enumerate(zip(t, f))))
+    curve = read_force_export(p, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+    np.testing.assert_allclose(curve.time_s, t, atol=1e-15)
+    with pytest.raises(InputFileError, match="'Step' matches|no column named 'Step'|'Time Step'"):
+        read_force_export(p, columns={"force": "Force Z", "time": "Steps"}, platen_speed_m_s=SPEED)
