@@ -54,7 +54,7 @@ def _check_option_types(units: Any, delimiter: Any, columns: Mapping[str, Any], 
         if isinstance(col, bool) or not isinstance(col, int) or col < 0:
             raise bad(name, "a header label (or a unique part of it) or a 0-based column index", col)
     for name, u in column_units.items():
-        if not isinstance(u, str):
+        if u is not None and not isinstance(u, str):
             raise bad(name, 'a unit name, e.g. "mm"', u)
 
 class ExternalEngine:
@@ -77,7 +77,8 @@ class ExternalEngine:
     time_column, position_column, force_column : int or str
         Force-export columns, by header label (or a unique part of it) or 0-based index.
     time_unit, position_unit, force_unit : str
-        Their units.
+        Their units, where the export's header does not write them (default s, m, N); where it
+        does, a given one must agree.
     force_sign : {"abs", "+", "-"}
         See :func:`read_force_export`.
     contact_threshold_N : float
@@ -98,7 +99,7 @@ class ExternalEngine:
     def __init__(self, *, label: str = "external", units: Mapping[str, str] | None = None,
                  delimiter: str | None = None, time_column: int | str | None = None,
                  position_column: int | str | None = None, force_column: int | str | None = None,
-                 time_unit: str = "s", position_unit: str = "m", force_unit: str = "N",
+                 time_unit: str | None = None, position_unit: str | None = None, force_unit: str | None = None,
                  force_sign: str = "abs", contact_threshold_N: float = 0.05,
                  workers: int | None = None, progress: bool = False):
         _check_option_types(units, delimiter, {"time_column": time_column, "position_column": position_column,
@@ -115,7 +116,8 @@ class ExternalEngine:
         self.columns = {"time": time_column, "position": position_column, "force": force_column}
         self.column_units = {"time": time_unit, "position": position_unit, "force": force_unit}
         for role, si in (("time", "s"), ("position", "m"), ("force", "N")):
-            si_factor(self.column_units[role], si, f"the external engine's {role}_unit")
+            if self.column_units[role] is not None:
+                si_factor(self.column_units[role], si, f"the external engine's {role}_unit")
         if force_sign not in ("abs", "+", "-"):
             raise ConfigError(f"The 'force_sign' parameter of the external engine must be one of 'abs', '+', '-'. "
                               f"Got {force_sign!r} instead.")
@@ -187,9 +189,8 @@ class ExternalEngine:
                                               drop_fraction=float(params.get("loading.drop_fraction", 0.3)),
                                               contact_threshold_N=self.contact_threshold_N, source=str(f),
                                               run_id=rid, allow_no_crush=allow_no_crush)}
-                travel_unit = self.column_units["position"] if self.columns["position"] is not None else "m"
-                got[rid].diagnostics.setdefault("units", {"crushing_displacement_m": travel_unit,
-                                                          "crushing_load_N": self.column_units["force"]})
+                got[rid].diagnostics.setdefault("units", {"crushing_displacement_m": curve.units.get("position", "m"),
+                                                          "crushing_load_N": curve.units["force"]})
             for rid, res in got.items():
                 if rid in out:
                     raise InputFileError(f"{f}: run {rid} is also in {origin[rid]}; give each run once.")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,9 +24,9 @@ import numpy as np
 from ..core.crushing import detect_crushing
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.results import RunResult
-from ..core.units import si_factor
+from ..core.units import UNITS, si_factor
 from ..experiment.readers.cells import cell_float, is_float_cell, split_lines
-from ..experiment.readers.names import split_name_unit
+from ..experiment.readers.names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, _unit_token, split_name_unit
 from .results_table import _read_text
 
 
@@ -44,12 +44,15 @@ class ForceCurve:
         Time (s) when the export has a time column.
     labels : tuple of str
         Column labels of the export ("" where unlabelled).
+    units : dict
+        Role (``force``, ``position``, ``time``) -> the unit its column was read in.
     """
 
     travel_m: np.ndarray
     force_N: np.ndarray
     time_s: np.ndarray | None
     labels: tuple[str, ...]
+    units: Mapping[str, str] = field(default_factory=dict)
 
 
 _DELIMITERS = (",", ";", "\t", None)  # None: runs of whitespace
@@ -101,6 +104,48 @@ def _header_labels(line: str, delim: str | None, width: int) -> list[str] | None
         if len(cells) == width:
             return [_COMMENT.sub("", cells[0], count=1), *cells[1:]]
     return None
+
+
+def _header(above: list[str], delim: str | None, width: int) -> tuple[list[str], list[str] | None]:
+    """Labels and units row of the data block from the lines above it. The labels are the last
+    non-empty line, or the one above it when that line is a row of units (``s, mm, N``, ``(s),
+    [mm]``: it was taken for the labels, and ``force_column = "Force Z"`` was no such column)."""
+    text = [ln for ln in above if ln.strip()][-2:]
+    last = _header_labels(text[-1], delim, width) if text else None
+    if last and len(text) == 2 and all(_unit_token(c) for c in last if c.strip()):
+        names = _header_labels(text[0], delim, width)
+        if names:
+            return names, [_unit_token(c) or "" for c in last]
+    return last or [""] * width, None
+
+
+#: Unit words a header may write in brackets or a units row (the tester readers' tables): one that
+#: bondcal does not read for its column is refused; any other bracket (``Force (Magnitude)``) is part
+#: of the name.
+_UNIT_WORDS = {*LENGTH_UNITS, *FORCE_UNITS, *TIME_UNITS}
+_SI = {"force": "N", "position": "m", "time": "s"}
+
+
+def _column_unit(role: str, i: int, labels: list[str], units_row: list[str] | None, given: str | None,
+                 path: Path) -> str:
+    """The unit column ``i`` is read in: the one its header writes (``Position Z (mm)``, a units
+    row), which a given ``*_unit`` option must agree with; else the given one; else SI. (The
+    header's was ignored: ``Position Z (mm)`` was read in m and ``Force Z (kN)`` in N.)"""
+    si = _SI[role]
+    written = (units_row[i] if units_row and units_row[i] else split_name_unit(labels[i], suffix=False)[1]) or None
+    where = f"column {i} ({labels[i]!r}) of {path}, the {role}"
+    if written is not None and written.strip() not in UNITS[si]:
+        if written.strip().lower() not in _UNIT_WORDS:
+            written = None  # a bracket that is no unit
+        else:
+            si_factor(written, si, where)  # a unit of another quantity (the wrong column?) or one bondcal lacks
+    if written is None:
+        return given or si
+    if given is not None and si_factor(given, si, f"the external engine's {role}_unit") != si_factor(written, si, where):
+        raise InputFileError(f"{path}: column {i} ({labels[i]!r}) is in {written.strip()} by its header, but the external "
+                             f"engine's {role}_unit is {given!r}; leave {role}_unit out (the header's unit is used) "
+                             f"or correct it.")
+    return written.strip()
 
 
 def _column_index(spec: int | str, labels: list[str], width: int, path: Path, role: str) -> int:
@@ -185,11 +230,7 @@ def read_force_export(
         raise InputFileError(f"{path}: no block of numeric rows found (expected at least 3 rows of "
                              f"2 or more numbers separated by {delimiter or 'a comma, semicolon, tab or spaces'!r}).")
     delim, start, width = found
-    labels = [""] * width
-    for ln in reversed(lines[:start]):
-        if ln.strip():
-            labels = _header_labels(ln, delim, width) or labels
-            break
+    labels, units_row = _header(lines[:start], delim, width)
     rows = [i for i in range(start, len(lines)) if lines[i].strip()]
     # sized by the rows there are, not the lines: blank lines after a wide block asked for
     # (lines x width) floats, 44.7 GiB from a 420 kB file (a MemoryError traceback)
@@ -222,14 +263,14 @@ def read_force_export(
     if spec["force"] in (None, ""):
         raise ConfigError("The external engine needs 'force_column' (label or 0-based index) to read force exports.")
     idx = {k: _column_index(v, labels, width, path, k) for k, v in spec.items() if v not in (None, "")}
-    fu = si_factor(units.get("force", "N"), "N", f"the force column of {path}")
-    force = data[:, idx["force"]] * fu
+    used = {k: _column_unit(k, i, labels, units_row, units.get(k), path) for k, i in idx.items()}
+    force = data[:, idx["force"]] * si_factor(used["force"], "N", f"the force column of {path}")
     force = np.abs(force) if force_sign == "abs" else (-force if force_sign == "-" else force)
     time_s = None
     if "time" in idx:
-        time_s = data[:, idx["time"]] * si_factor(units.get("time", "s"), "s", f"the time column of {path}")
+        time_s = data[:, idx["time"]] * si_factor(used["time"], "s", f"the time column of {path}")
     if "position" in idx:
-        pos = data[:, idx["position"]] * si_factor(units.get("position", "m"), "m", f"the position column of {path}")
+        pos = data[:, idx["position"]] * si_factor(used["position"], "m", f"the position column of {path}")
         travel = np.abs(pos - pos[0])
     elif time_s is not None:
         if platen_speed_m_s is None:
@@ -240,7 +281,7 @@ def read_force_export(
     else:
         raise ConfigError(f"{path}: give 'position_column' or 'time_column' (with loading.platen_speed) "
                           f"to know the platen travel.")
-    return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels))
+    return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels), units=used)
 
 
 def result_from_curve(
