@@ -112,3 +112,52 @@ def test_a_header_unit_of_another_quantity_is_refused_and_a_bracket_that_is_no_u
     q = _write(tmp_path / "screening-002.csv", "Position Z (mm),Total Force (Magnitude)\n" + body)
     curve = read_force_export(q, columns={"force": "Total Force", "position": 0})
     np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+
+
+def _time_force_lines(t, f):
+    return [f"{ti!r},{-fi!r}" for ti, fi in zip(t, f)]
+
+
+@settings(max_examples=25, deadline=None)
+@given(cut=st.integers(20, 280), repeats=st.lists(st.integers(0, 299), max_size=8), header_again=st.booleans())
+def test_an_export_appended_in_parts_reads_as_one_curve(tmp_path_factory, cut, repeats, header_again):
+    """EDEM appends a second time range to a file of the same name: its header again mid-file
+    (refused as "'Time' is not a number"), the seam's sample twice; a row written twice moved the
+    crushing point (59.47 N for 59.87 N)."""
+    t, x, f = _curve()
+    lines = _time_force_lines(t, f)
+    for k in sorted(set(repeats), reverse=True):
+        lines.insert(k + 1, lines[k])
+    head = ["EDEM Results Data Export", "Time (s),Top Plate Total Force Z (N)"]
+    body = lines[:cut] + (head if header_again else []) + lines[cut - 1:]  # the seam's row twice
+    p = _write(tmp_path_factory.mktemp("a") / "screening-001.csv", "\n".join(head + body) + "\n")
+    curve = read_force_export(p, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+    np.testing.assert_allclose(curve.time_s, t, atol=1e-15)
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+
+
+@pytest.mark.parametrize("how", ["restart", "swap"])
+def test_a_time_that_goes_back_is_refused_naming_its_line(tmp_path, how):
+    """Two whole exports in one file (the time starts again), or rows out of order: the travel from
+    time went back with them (a small swap was read as is, a restart as "several specimens")."""
+    t, x, f = _curve()
+    lines = _time_force_lines(t, f)
+    if how == "restart":
+        lines = lines + lines
+        line, was, now = len(t) + 2, t[-1], t[0]
+    else:
+        lines[150], lines[151] = lines[151], lines[150]
+        line, was, now = 153, t[151], t[150]
+    p = _write(tmp_path / "screening-001.csv", "Time (s),Force Z (N)\n" + "\n".join(lines) + "\n")
+    with pytest.raises(InputFileError) as err:
+        read_force_export(p, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+    assert f"screening-001.csv, line {line}: the time goes back from {was:g} (line {line - 1}) to {now:g}" in str(err.value)
+
+
+def test_geometries_stacked_as_blocks_are_refused_saying_so(tmp_path):
+    t, x, f = _curve()
+    block = "\n".join(_time_force_lines(t, f))
+    p = _write(tmp_path / "screening-001.csv", f"Query: Top Plate\nTime,Force Z\n{block}\n\nQuery: Bottom Plate\n"
+                                               f"Time,Force Z\n{block}\n")
+    with pytest.raises(InputFileError, match=rf"line {len(t) + 4}: 1 values .*'Query: Bottom Plate' \(another table follows"):
+        read_force_export(p, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)

@@ -148,6 +148,23 @@ def _column_unit(role: str, i: int, labels: list[str], units_row: list[str] | No
     return written.strip()
 
 
+def _in_time_order(data: np.ndarray, line_of: np.ndarray, col: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The rows without a repeat of the row before (one sample written twice, where an export of a
+    time range ends and the next begins), refused where the time goes back: two exports in one file,
+    or rows out of order (the repeats moved the crushing point; a restarted time was read as more
+    travel, or "several specimens in one curve")."""
+    keep = np.ones(len(data), dtype=bool)
+    keep[1:] = np.any(data[1:] != data[:-1], axis=1)
+    data, line_of = data[keep], line_of[keep]
+    back = np.flatnonzero(np.diff(data[:, col]) < 0)
+    if back.size:
+        k = int(back[0])
+        raise InputFileError(f"{path}, line {line_of[k + 1]}: the time goes back from {data[k, col]:g} (line {line_of[k]}) "
+                             f"to {data[k + 1, col]:g}: two exports in one file (EDEM appends to a file of the same "
+                             f"name), or rows out of order? Export each run once, into a file of its own.")
+    return data, line_of
+
+
 def _column_index(spec: int | str, labels: list[str], width: int, path: Path, role: str) -> int:
     listing = ", ".join(f"{i}: {lab!r}" if lab else str(i) for i, lab in enumerate(labels))
     if isinstance(spec, bool):
@@ -231,7 +248,11 @@ def read_force_export(
                              f"2 or more numbers separated by {delimiter or 'a comma, semicolon, tab or spaces'!r}).")
     delim, start, width = found
     labels, units_row = _header(lines[:start], delim, width)
-    rows = [i for i in range(start, len(lines)) if lines[i].strip()]
+    # a header line written again inside the block (EDEM appends a second export's header to a
+    # file of the same name) is skipped; it was refused as "'Time' is not a number"
+    above = {ln.strip() for ln in lines[:start] if ln.strip()}
+    rows = [i for i in range(start, len(lines)) if lines[i].strip()
+            and not (lines[i].strip() in above and not _numeric(_fields(lines[i], delim)))]
     # sized by the rows there are, not the lines: blank lines after a wide block asked for
     # (lines x width) floats, 44.7 GiB from a 420 kB file (a MemoryError traceback)
     data = np.empty((len(rows), width))
@@ -241,7 +262,9 @@ def read_force_export(
         ln = lines[i]
         parts = _fields(ln, delim)
         if len(parts) != width:
-            raise InputFileError(f"{path}, line {i + 1}: {len(parts)} values where the data block has {width}: {ln.strip()[:60]!r}.")
+            again = " (another table follows it: export one geometry or query per file, or their columns side by side)"
+            raise InputFileError(f"{path}, line {i + 1}: {len(parts)} values where the data block has {width}: "
+                                 f"{ln.strip()[:60]!r}{again if _find_block(lines[i + 1:], delim) else ''}.")
         try:
             data[n] = [cell_float(p) for p in parts]
         except ValueError:
@@ -264,11 +287,12 @@ def read_force_export(
         raise ConfigError("The external engine needs 'force_column' (label or 0-based index) to read force exports.")
     idx = {k: _column_index(v, labels, width, path, k) for k, v in spec.items() if v not in (None, "")}
     used = {k: _column_unit(k, i, labels, units_row, units.get(k), path) for k, i in idx.items()}
-    force = data[:, idx["force"]] * si_factor(used["force"], "N", f"the force column of {path}")
-    force = np.abs(force) if force_sign == "abs" else (-force if force_sign == "-" else force)
     time_s = None
     if "time" in idx:
+        data, line_of = _in_time_order(data, line_of, idx["time"], path)
         time_s = data[:, idx["time"]] * si_factor(used["time"], "s", f"the time column of {path}")
+    force = data[:, idx["force"]] * si_factor(used["force"], "N", f"the force column of {path}")
+    force = np.abs(force) if force_sign == "abs" else (-force if force_sign == "-" else force)
     if "position" in idx:
         pos = data[:, idx["position"]] * si_factor(used["position"], "m", f"the position column of {path}")
         travel = np.abs(pos - pos[0])
