@@ -96,6 +96,9 @@ PROGRAM = textwrap.dedent("""
         sys.exit(0)
     elif mode == "empty-curve":
         r = {"travel_m": [], "force_top_N": []}
+    elif mode.startswith("encoded:"):  # a result in the encoding a Windows program writes
+        open(out, "w", encoding=mode[8:]).write(json.dumps({"crushing_displacement_m": 4.5e-4, "crushing_load_N": 58.0}))
+        sys.exit(0)
     elif mode == "long-message":
         r = {"status": "failed", "message": "solver log:\\n" + "bond overflow\\n" * 400000}
     json.dump(r, open(out, "w"))
@@ -161,6 +164,15 @@ def test_failures_become_failed_runs_with_a_reason(program, match, mode):
     r, = _engine(program, mode).evaluate(defaults(), POINTS[:1])
     assert r.status == "failed"
     assert re.search(match, r.message)
+
+
+@pytest.mark.parametrize("encoding", ["utf-8-sig", "utf-16", "utf-16-le", "utf-32"])
+def test_a_result_file_with_a_bom_or_in_utf16_is_read(program, encoding):
+    """.NET writes UTF-8 with a byte-order mark, PowerShell 5's Out-File UTF-16: every run failed
+    as "not valid JSON" (RFC 8259 readers tell these apart by the first bytes, as json.loads does)."""
+    r, = _engine(program, f"encoded:{encoding}").evaluate(defaults(), POINTS[:1])
+    assert r.status == "ok", r.message
+    assert (r.crushing_displacement_m, r.crushing_load_N) == (4.5e-4, 58.0)
 
 
 def test_a_programs_long_message_is_kept_on_one_short_line(program):

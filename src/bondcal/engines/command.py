@@ -357,9 +357,10 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     if path.is_symlink():  # a link to one shared file: runs at the same time would read each other's result
         return failed(f"{path.name} is a symbolic link (to {os.readlink(path)!r}), not a file; write the result "
                       f"into the run's own file (a shared file mixes the results of runs made at the same time)")
-    try:  # a regular file of at most BONDCAL_MAX_DATA_BYTES: not a pipe, /dev/zero or 10 GB
-        data = json.loads(read_input(path, "result file of the command engine").decode("utf-8"),
-                          object_pairs_hook=_Object)
+    try:  # a regular file of at most BONDCAL_MAX_DATA_BYTES: not a pipe, /dev/zero or 10 GB; bytes, so
+        # that json tells UTF-8 (with the BOM .NET writes), UTF-16 (PowerShell 5's Out-File) and UTF-32
+        # apart, as RFC 8259 readers do (a BOM or UTF-16 made every run fail as "not valid JSON")
+        data = json.loads(read_input(path, "result file of the command engine"), object_pairs_hook=_Object)
     except FileNotFoundError:
         return failed(f"the program exited 0 but wrote no result file {path.name}")
     except BondcalError as exc:
