@@ -161,3 +161,71 @@ def test_geometries_stacked_as_blocks_are_refused_saying_so(tmp_path):
                                                f"Time,Force Z\n{block}\n")
     with pytest.raises(InputFileError, match=rf"line {len(t) + 4}: 1 values .*'Query: Bottom Plate' \(another table follows"):
         read_force_export(p, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+
+
+# --- the layouts of tests/data/unseen-engines, through `bondcal import-results` ------------------
+
+import json  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from bondcal.cli import main  # noqa: E402
+
+_UNSEEN = Path(__file__).resolve().parent / "data" / "unseen-engines"
+_EXPECTED = json.loads((_UNSEEN / "expected.json").read_text(encoding="utf-8"))
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """A quick study on the external engine with its screening runs pending."""
+    d = tmp_path_factory.mktemp("unseen") / "study"
+    assert main(["init", str(d), "--profile", "quick"]) == 0
+    toml = d / "study.toml"
+    toml.write_text(toml.read_text().replace('name = "builtin"', 'name = "external"\nlabel = "unseen"'))
+    assert main(["run", str(toml), "--no-progress"]) == 3
+    return d
+
+
+def _set_engine_options(d, options):
+    """The study's [engine] section: the external engine with ``options`` (how files are read: not
+    part of the settings key, so the same stored runs)."""
+    toml = d / "study.toml"
+    text = toml.read_text()
+    lines = "".join(f"{k} = {json.dumps(v)}\n" for k, v in options.items())
+    toml.write_text(re.sub(r'(name = "external"\nlabel = "unseen"\n)(?:\w+ = .*\n)*', lambda m: m.group(1) + lines, text))
+
+
+@pytest.mark.parametrize("name", sorted(_EXPECTED))
+def test_unseen_engine_layouts_store_the_crushing_points_written(study, name, tmp_path, capsys):
+    """Each SYNTHETIC export (make_files.py: its layout's provenance in README.md) is imported through
+    the CLI and stores the crushing point its generator computed from the values it wrote."""
+    from bondcal.core.parameters import defaults
+    from bondcal.study.store import Store
+
+    assert defaults()["loading.platen_speed"] == pytest.approx(0.05)  # the time-only file's speed
+    want = _EXPECTED[name]
+    _set_engine_options(study, want["engine"])
+    f = tmp_path / name
+    shutil.copy(_UNSEEN / name, f)
+    capsys.readouterr()
+    assert main(["import-results", str(study), str(f)]) == 0, capsys.readouterr().err
+    rid = name.split("_")[0]
+    with Store.open(study, readonly=True) as store:
+        row = store.runs("screening").set_index("run_id").loc[rid]
+    assert row.status == "ok"
+    assert row.crushing_displacement_m == pytest.approx(want["crushing_displacement_m"], abs=1e-9)
+    assert row.crushing_load_N == pytest.approx(want["crushing_load_N"], rel=1e-9)
+
+
+def test_the_files_are_what_the_generator_writes(tmp_path):
+    """The data folder is reproducible from make_files.py (so a layout change is made there)."""
+    import importlib.util
+
+    shutil.copy(_UNSEEN / "make_files.py", tmp_path / "make_files.py")
+    spec = importlib.util.spec_from_file_location("make_files_engines", tmp_path / "make_files.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main()
+    for name in [*_EXPECTED, "expected.json"]:
+        assert (tmp_path / name).read_bytes() == (_UNSEEN / name).read_bytes(), name
