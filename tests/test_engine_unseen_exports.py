@@ -229,3 +229,26 @@ def test_the_files_are_what_the_generator_writes(tmp_path):
     mod.main()
     for name in [*_EXPECTED, "expected.json"]:
         assert (tmp_path / name).read_bytes() == (_UNSEEN / name).read_bytes(), name
+
+
+@pytest.mark.parametrize("units_row", [False, True])
+def test_repeated_labels_under_geometry_names_are_named_by_their_group(tmp_path, units_row):
+    """EDEM's column group per geometry: ``Total Force Z (N)`` under ``Top Plate`` and again under
+    ``Bottom Plate``. Both were the same label: ``force_column`` could only be an index."""
+    t, x, f = _curve()
+    head = [",Top Plate,,Bottom Plate,", "Time,Position Z,Total Force Z,Position Z,Total Force Z"]
+    if units_row:
+        head.append("s,mm,N,mm,N")
+    else:
+        head[1] = "Time (s),Position Z (mm),Total Force Z (N),Position Z (mm),Total Force Z (N)"
+    rows = [f"{ti!r},{5 - xi * 1e3!r},{-fi!r},0.0,{fi + 1e-4!r}" for ti, xi, fi in zip(t, x, f)]
+    p = _write(tmp_path / "screening-001.csv", "\n".join(["EDEM export", *head, *rows]) + "\n")
+    curve = read_force_export(p, columns={"force": "Top Plate Total Force Z", "position": "Top Plate Position Z"})
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+    np.testing.assert_allclose(curve.travel_m, x, atol=1e-12)
+    assert curve.labels[0].startswith("Time") and curve.labels[3].startswith("Bottom Plate Position Z")
+    bottom = read_force_export(p, columns={"force": "Bottom Plate Total Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+    np.testing.assert_allclose(bottom.force_N, np.asarray(f) + 1e-4, atol=1e-12)
+    with pytest.raises(InputFileError, match=r"'Total Force Z' matches several columns for the force "
+                                             r"\(2: 'Top Plate Total Force Z.*', 4: 'Bottom Plate Total Force Z.*'\)"):
+        read_force_export(p, columns={"force": "Total Force Z", "time": "Time"}, platen_speed_m_s=SPEED)

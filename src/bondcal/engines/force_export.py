@@ -110,13 +110,33 @@ def _header(above: list[str], delim: str | None, width: int) -> tuple[list[str],
     """Labels and units row of the data block from the lines above it. The labels are the last
     non-empty line, or the one above it when that line is a row of units (``s, mm, N``, ``(s),
     [mm]``: it was taken for the labels, and ``force_column = "Force Z"`` was no such column)."""
-    text = [ln for ln in above if ln.strip()][-2:]
+    text = [ln for ln in above if ln.strip()][-3:]
     last = _header_labels(text[-1], delim, width) if text else None
-    if last and len(text) == 2 and all(_unit_token(c) for c in last if c.strip()):
-        names = _header_labels(text[0], delim, width)
+    if last and len(text) >= 2 and all(_unit_token(c) for c in last if c.strip()):
+        names = _header_labels(text[-2], delim, width)
         if names:
-            return names, [_unit_token(c) or "" for c in last]
-    return last or [""] * width, None
+            return _grouped(names, text[-3] if len(text) == 3 else None, delim), [_unit_token(c) or "" for c in last]
+    if not last:
+        return [""] * width, None
+    return _grouped(last, text[-2] if len(text) >= 2 else None, delim), None
+
+
+def _grouped(labels: list[str], line: str | None, delim: str | None) -> list[str]:
+    """Labels that repeat (one group of columns per geometry: ``Position Z, Total Force Z`` under
+    ``Top Plate`` and again under ``Bottom Plate``) prefixed with their group's name, from the
+    line above them, a name at the first column of its group (``,Top Plate,,Bottom Plate``).
+    Labels that do not repeat are kept as they are; so are these where that line holds no group
+    names (more cells than labels, numbers, a single title)."""
+    if line is None or len(set(labels)) == len(labels):
+        return labels
+    cells = _fields(line, delim)
+    if not 2 <= len(cells) <= len(labels) or sum(bool(c) for c in cells) < 2 or _numeric(cells):
+        return labels
+    out, group = [], ""
+    for k, lab in enumerate(labels):
+        group = (cells[k] if k < len(cells) and cells[k] else group).strip()
+        out.append(f"{group} {lab}" if group and lab else lab)
+    return out
 
 
 #: Unit words a header may write in brackets or a units row (the tester readers' tables): one that
@@ -185,7 +205,7 @@ def _column_index(spec: int | str, labels: list[str], width: int, path: Path, ro
     if not hits:
         raise InputFileError(f"{path}: no column named {spec!r} for the {role}; columns: {listing}.")
     raise InputFileError(f"{path}: {spec!r} matches several columns for the {role} "
-                         f"({', '.join(repr(labels[i]) for i in hits)}); give more of the name or the index.")
+                         f"({', '.join(f'{i}: {labels[i]!r}' for i in hits)}); give more of the name or the index.")
 
 
 def read_force_export(
