@@ -252,3 +252,25 @@ def test_repeated_labels_under_geometry_names_are_named_by_their_group(tmp_path,
     with pytest.raises(InputFileError, match=r"'Total Force Z' matches several columns for the force "
                                              r"\(2: 'Top Plate Total Force Z.*', 4: 'Bottom Plate Total Force Z.*'\)"):
         read_force_export(p, columns={"force": "Total Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+
+
+@settings(max_examples=20, deadline=None)
+@given(k=st.integers(120, 190))
+def test_an_export_cut_inside_its_last_number_is_not_a_crushing_point(tmp_path_factory, k):
+    """A file copied while EDEM wrote it ends inside a number (``0.0302,2`` of ``0.0302,29.3``): that
+    one low sample was the crushing drop, and the peak before it, half the real one, was stored ok."""
+    from bondcal.engines.force_export import result_from_curve
+
+    t, x, f = _curve()
+    lines = [f"{ti:.6f},{fi:.4f}" for ti, fi in zip(t, f)]
+    assert f[k] > 5.0  # on the rise, so that the cut number is far below the sample before it
+    cut = lines[k][:lines[k].index(",") + 2]
+    d = tmp_path_factory.mktemp("cut")
+    p = _write(d / "screening-001.csv", "Time (s),Force (N)\n" + "\n".join(lines[:k]) + "\n" + cut)
+    curve = read_force_export(p, columns={"force": "Force", "time": "Time"}, platen_speed_m_s=SPEED)
+    with pytest.raises(InputFileError, match=r"run screening-001: the drop that would mark crushing is the file's last row"):
+        result_from_curve({}, curve, drop_fraction=0.3, source=str(p), run_id="screening-001")
+    whole = _write(d / "screening-002.csv", "Time (s),Force (N)\n" + "\n".join(lines) + "\n")
+    res = result_from_curve({}, read_force_export(whole, columns={"force": "Force", "time": "Time"},
+                                                  platen_speed_m_s=SPEED), drop_fraction=0.3)
+    assert res.ok and res.crushing_load_N == pytest.approx(max(float(ln.split(",")[1]) for ln in lines))

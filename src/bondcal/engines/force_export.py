@@ -46,6 +46,8 @@ class ForceCurve:
         Column labels of the export ("" where unlabelled).
     units : dict
         Role (``force``, ``position``, ``time``) -> the unit its column was read in.
+    open_end : bool
+        True when the file's last data row has no line end: it may have been cut short.
     """
 
     travel_m: np.ndarray
@@ -53,6 +55,7 @@ class ForceCurve:
     time_s: np.ndarray | None
     labels: tuple[str, ...]
     units: Mapping[str, str] = field(default_factory=dict)
+    open_end: bool = False
 
 
 _DELIMITERS = (",", ";", "\t", None)  # None: runs of whitespace
@@ -325,7 +328,8 @@ def read_force_export(
     else:
         raise ConfigError(f"{path}: give 'position_column' or 'time_column' (with loading.platen_speed) "
                           f"to know the platen travel.")
-    return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels), units=used)
+    return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels), units=used,
+                      open_end=bool(rows) and rows[-1] == len(lines) - 1 and not text.endswith(("\n", "\r")))
 
 
 def result_from_curve(
@@ -358,6 +362,12 @@ def result_from_curve(
         if not allow_no_crush:
             raise InputFileError(msg + " (use --allow-no-crush to store it as no-crush).")
         return RunResult(status="no-crush", message=cp.reason, **common)
+    if curve.open_end and cp.drop_index == curve.force_N.size - 1:
+        # a file copied or exported while it was written ends inside a number: "0.3005,2" for
+        # 29.5 N read as the crushing drop, and the peak before it (half the real one) stored ok
+        raise InputFileError(f"{source}, run {run_id}: the drop that would mark crushing is the file's last row, which "
+                             f"has no line end: a file cut short (copied or exported while it was written)? Export "
+                             f"it again, whole.")
     return RunResult(status="ok", crushing_displacement_m=cp.displacement_m, crushing_load_N=cp.load_N, **common)
 
 
