@@ -274,3 +274,26 @@ def test_an_export_cut_inside_its_last_number_is_not_a_crushing_point(tmp_path_f
     res = result_from_curve({}, read_force_export(whole, columns={"force": "Force", "time": "Time"},
                                                   platen_speed_m_s=SPEED), drop_fraction=0.3)
     assert res.ok and res.crushing_load_N == pytest.approx(max(float(ln.split(",")[1]) for ln in lines))
+
+
+@pytest.mark.parametrize("kind", ["bz2", "gzip"])
+def test_a_compressed_yade_data_file_is_read_and_one_cut_short_refused(tmp_path, kind, monkeypatch):
+    """Yade's ``plot.saveDataTxt`` compresses a name ending ``.bz2``/``.gz`` (``plot.saveGnuplot``
+    always writes ``.data.bz2``): refused as "no block of numeric rows"."""
+    import bz2
+    import gzip
+
+    t, x, f = _curve()
+    text = "# F\t\tt\t\tz\n" + "".join(f"{fi!r}\t{ti!r}\t{0.01 - xi!r}\n" for ti, xi, fi in zip(t, x, f))
+    packed = bz2.compress(text.encode()) if kind == "bz2" else gzip.compress(text.encode(), mtime=0)
+    p = tmp_path / f"screening-001.data.{'bz2' if kind == 'bz2' else 'gz'}"
+    p.write_bytes(packed)
+    curve = read_force_export(p, columns={"force": "F", "position": "z"})
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+    p.write_bytes(packed[: len(packed) // 2])
+    with pytest.raises(InputFileError, match="compressed file cut short|does not unpack"):
+        read_force_export(p, columns={"force": "F", "position": "z"})
+    p.write_bytes(packed)
+    monkeypatch.setenv("BONDCAL_MAX_DATA_BYTES", str(len(text) // 2))  # a bomb: never unpacked past the limit
+    with pytest.raises(InputFileError, match="unpacks to more than"):
+        read_force_export(p, columns={"force": "F", "position": "z"})

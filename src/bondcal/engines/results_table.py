@@ -77,7 +77,7 @@ def _read_text(path: Path) -> str:
     from ..limits import read_input
 
     try:
-        raw = read_input(path, "results file")
+        raw = _unpacked(read_input(path, "results file"), path)
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file.") from None
     try:
@@ -86,6 +86,39 @@ def _read_text(path: Path) -> str:
         why = str(exc).replace("give the right encoding with --encoding",
                                "save it again as UTF-8 (or Excel's Unicode Text)")
         raise InputFileError(f"{path}: {why}") from None
+
+
+def _unpacked(raw: bytes, path: Path) -> bytes:
+    """The content of a gzip or bzip2 file, at most ``max_data_bytes`` of it; other bytes as they are.
+    Yade's ``plot.saveDataTxt`` compresses a name ending ``.gz`` or ``.bz2`` (``plot.saveGnuplot``
+    always writes ``.data.bz2``): it was refused as "no block of numeric rows". A file that only
+    starts like bzip2 (``BZh``) and does not unpack is read as text."""
+    import bz2
+    import zlib
+
+    from ..limits import Limits, count_text, limits
+
+    if raw[:2] == b"\x1f\x8b":
+        unpack = zlib.decompressobj(16 + zlib.MAX_WBITS)
+    elif raw[:3] == b"BZh":
+        unpack = bz2.BZ2Decompressor()
+    else:
+        return raw
+    limit = int(limits().max_data_bytes)
+    try:
+        out = unpack.decompress(raw, limit + 1)  # never more than the limit in memory: a 60 kB bomb is 1 GB
+    except (OSError, EOFError, ValueError, zlib.error) as exc:
+        if raw[:2] != b"\x1f\x8b":
+            return raw
+        raise InputFileError(f"{path}: a gzip file that does not unpack ({exc}); compress it again, or give it "
+                             f"unpacked.") from None
+    if len(out) > limit:
+        raise InputFileError(f"{path}: it unpacks to more than {count_text(limit)} bytes; give it unpacked, or "
+                             f"raise the limit ({Limits.variable('max_data_bytes')}).")
+    if not unpack.eof:  # the compressed stream stops early: its last rows would be missing, silently
+        raise InputFileError(f"{path}: a compressed file cut short (it ends before its compressed data does); "
+                             f"copy or write it again, whole.")
+    return out
 
 
 def read_results_table(
