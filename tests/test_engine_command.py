@@ -96,6 +96,10 @@ PROGRAM = textwrap.dedent("""
         sys.exit(0)
     elif mode == "empty-curve":
         r = {"travel_m": [], "force_top_N": []}
+    elif mode == "stdout":  # the result printed, not written into {result_json}
+        print("step 1000 done")
+        print(json.dumps({"crushing_displacement_m": 4.5e-4, "crushing_load_N": 58.0}))
+        sys.exit(0)
     elif mode.startswith("encoded:"):  # a result in the encoding a Windows program writes
         open(out, "w", encoding=mode[8:]).write(json.dumps({"crushing_displacement_m": 4.5e-4, "crushing_load_N": 58.0}))
         sys.exit(0)
@@ -143,6 +147,8 @@ def test_curve_goes_through_the_shared_detector(program):
 @pytest.mark.parametrize("mode,match", [
     ("crash", r"exit status 3; stderr: step 1000: bond overflow"),
     ("nothing", "wrote no result file"),
+    ("stdout", r"wrote no result file result\.json; it printed on stdout instead \('\{\"crushing_displacement_m\": "
+               r"0\.00045, \"crushing_load_N\": 58\.0\}'\): write the result into the file named by the \{result_json\}"),
     ("garbage", "not valid JSON"),
     ("half", "gives crushing_load_N but not the other"),
     ("deep", "nested more than 32 deep"),  # was a RecursionError traceback
