@@ -297,3 +297,29 @@ def test_a_compressed_yade_data_file_is_read_and_one_cut_short_refused(tmp_path,
     monkeypatch.setenv("BONDCAL_MAX_DATA_BYTES", str(len(text) // 2))  # a bomb: never unpacked past the limit
     with pytest.raises(InputFileError, match="unpacks to more than"):
         read_force_export(p, columns={"force": "F", "position": "z"})
+
+
+@settings(max_examples=20, deadline=None)
+@given(start=st.integers(60, 180), with_time=st.booleans())
+def test_an_export_that_starts_after_first_contact_is_refused(tmp_path_factory, start, with_time):
+    """An export of a time range that begins once the platen presses: the travel before its first row
+    was lost without a word (0.32 mm stored for 0.45 mm); a run exported from its start is read."""
+    from bondcal.engines.force_export import result_from_curve
+
+    t, x, f = _curve()
+    assert f[start] > 0.05  # the cut is past first contact
+    d = tmp_path_factory.mktemp("late")
+    cols = {"force": 1, "time": 0} if with_time else {"force": 1, "position": 0}
+    first = t if with_time else [5e-3 - xi for xi in x]
+
+    def export(name, k):
+        return _write(d / name, "".join(f"{a!r},{-b!r}\n" for a, b in zip(first[k:], f[k:])))
+
+    late = read_force_export(export("screening-001.csv", start), columns=cols, platen_speed_m_s=SPEED)
+    with pytest.raises(InputFileError, match=rf"run screening-001: the force is already {f[start]:.4g} N at the file's first row"):
+        result_from_curve({}, late, drop_fraction=0.3, run_id="screening-001")
+    whole = read_force_export(export("screening-002.csv", 0), columns=cols, platen_speed_m_s=SPEED)
+    c = next(k for k, v in enumerate(f) if v >= 0.05)
+    peak = int(np.argmax(f))
+    res = result_from_curve({}, whole, drop_fraction=0.3)
+    assert res.crushing_displacement_m == pytest.approx(x[peak] - x[c], abs=1e-12)

@@ -362,6 +362,13 @@ def result_from_curve(
         if not allow_no_crush:
             raise InputFileError(msg + " (use --allow-no-crush to store it as no-crush).")
         return RunResult(status="no-crush", message=cp.reason, **common)
+    if cp.contact_index == 0:
+        # an export whose time range starts once the platen already presses (9.3 N of a 60 N curve):
+        # the travel before its first row was lost, and 0.32 mm was stored for 0.45 mm
+        raise InputFileError(f"{source}, run {run_id}: the force is already {abs(float(curve.force_N[0])):.4g} N at the "
+                             f"file's first row, so first contact is before it and the crushing displacement cannot "
+                             f"be counted from it; export the run from its start (before the platen touches the "
+                             f"granule).")
     if curve.open_end and cp.drop_index == curve.force_N.size - 1:
         # a file copied or exported while it was written ends inside a number: "0.3005,2" for
         # 29.5 N read as the crushing drop, and the peak before it (half the real one) stored ok
