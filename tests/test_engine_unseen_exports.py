@@ -69,28 +69,35 @@ def test_a_column_name_without_its_unit_is_that_column_not_also_a_longer_name(tm
         read_force_export(p, columns={"force": "Force Z", "time": "Steps"}, platen_speed_m_s=SPEED)
 
 
-@settings(max_examples=30, deadline=None)
-@given(pos_unit=st.sampled_from(["m", "mm", "cm", "um"]), force_unit=st.sampled_from(["N", "mN", "kN"]),
+#: Units by their definitions (SI factors): the international inch, the standard gravity's kgf and gf.
+_LENGTHS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "um": 1e-6, "µm": 1e-6, "in": 0.0254}
+_FORCES = {"N": 1.0, "mN": 1e-3, "kN": 1e3, "kgf": 9.80665, "gf": 9.80665e-3, "lbf": 0.45359237 * 9.80665}
+_TIMES = {"s": 1.0, "sec": 1.0, "ms": 1e-3}
+
+
+@settings(max_examples=40, deadline=None)
+@given(pos_unit=st.sampled_from(sorted(_LENGTHS)), force_unit=st.sampled_from(sorted(_FORCES)),
+       time_unit=st.sampled_from(sorted(_TIMES)),
        where=st.sampled_from(["brackets", "square", "units row", "bracketed units row"]), delim=st.sampled_from([",", ";", "\t"]))
-def test_the_unit_a_header_writes_is_the_unit_read(tmp_path_factory, pos_unit, force_unit, where, delim):
+def test_the_unit_a_header_writes_is_the_unit_read(tmp_path_factory, pos_unit, force_unit, time_unit, where, delim):
     """``Position Z (mm)`` was read in m (the option's default) and ``Force Z (kN)`` in N: 0.45 m
     refused as no granule's, or 0.06 N taken for 60 N. A units row was taken for the labels."""
-    to_m = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "um": 1e-6}[pos_unit]
-    to_n = {"N": 1.0, "mN": 1e-3, "kN": 1e3}[force_unit]
+    to_m, to_n, to_s = _LENGTHS[pos_unit], _FORCES[force_unit], _TIMES[time_unit]
     t, x, f = _curve()
     if where == "brackets":
-        head = [f"Time (s){delim}Position Z ({pos_unit}){delim}Total Force Z ({force_unit})"]
+        head = [f"Time ({time_unit}){delim}Position Z ({pos_unit}){delim}Total Force Z ({force_unit})"]
     elif where == "square":
-        head = [f"Time [s]{delim}Position Z [{pos_unit}]{delim}Total Force Z [{force_unit}]"]
+        head = [f"Time [{time_unit}]{delim}Position Z [{pos_unit}]{delim}Total Force Z [{force_unit}]"]
     else:
         u = (lambda s: f"({s})") if where.startswith("bracketed") else (lambda s: s)
-        head = [f"Time{delim}Position Z{delim}Total Force Z", delim.join(u(s) for s in ("s", pos_unit, force_unit))]
-    rows = [delim.join(repr(v) for v in (ti, (0.01 - xi) / to_m, -fi / to_n)) for ti, xi, fi in zip(t, x, f)]
+        head = [f"Time{delim}Position Z{delim}Total Force Z", delim.join(u(s) for s in (time_unit, pos_unit, force_unit))]
+    rows = [delim.join(repr(v) for v in (ti / to_s, (0.01 - xi) / to_m, -fi / to_n)) for ti, xi, fi in zip(t, x, f)]
     p = _write(tmp_path_factory.mktemp("u") / "screening-001.csv", "\n".join(["EDEM export", *head, *rows]) + "\n")
-    curve = read_force_export(p, columns={"force": "Force Z", "position": "Position Z"})
+    curve = read_force_export(p, columns={"force": "Force Z", "position": "Position Z", "time": "Time"})
     np.testing.assert_allclose(curve.travel_m, x, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(curve.force_N, f, rtol=1e-9, atol=1e-12)
-    assert curve.units == {"force": force_unit, "position": pos_unit}
+    np.testing.assert_allclose(curve.time_s, t, rtol=1e-9, atol=1e-15)
+    assert curve.units == {"force": force_unit, "position": pos_unit, "time": time_unit}
 
 
 def test_a_unit_option_that_contradicts_the_header_is_refused(tmp_path):
@@ -107,7 +114,8 @@ def test_a_header_unit_of_another_quantity_is_refused_and_a_bracket_that_is_no_u
     t, x, f = _curve()
     body = "".join(f"{xi * 1e3!r},{fi!r}\n" for xi, fi in zip(x, f))
     p = _write(tmp_path / "screening-001.csv", "Position Z (mm),Force Z (mm)\n" + body)  # the wrong column
-    with pytest.raises(InputFileError, match=r"Unknown unit 'mm' for column 1 \('Force Z \(mm\)'\).*the force"):
+    with pytest.raises(InputFileError, match=r"column 1 \('Force Z \(mm\)'\), the force, is in mm by its header, "
+                                             r"which is no unit of a force: is it the right column\?"):
         read_force_export(p, columns={"force": 1, "position": 0})
     q = _write(tmp_path / "screening-002.csv", "Position Z (mm),Total Force (Magnitude)\n" + body)
     curve = read_force_export(q, columns={"force": "Total Force", "position": 0})

@@ -13,6 +13,7 @@ The shared :func:`bondcal.core.crushing.detect_crushing` turns a force export in
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -24,9 +25,9 @@ import numpy as np
 from ..core.crushing import detect_crushing
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.results import RunResult
-from ..core.units import UNITS, si_factor
+from ..core.units import si_factor
 from ..experiment.readers.cells import cell_float, is_float_cell, split_lines
-from ..experiment.readers.names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, _unit_token, split_name_unit
+from ..experiment.readers.names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, _scale, _unit_token, split_name_unit
 from .results_table import _read_text
 
 
@@ -142,33 +143,32 @@ def _grouped(labels: list[str], line: str | None, delim: str | None) -> list[str
     return out
 
 
-#: Unit words a header may write in brackets or a units row (the tester readers' tables): one that
-#: bondcal does not read for its column is refused; any other bracket (``Force (Magnitude)``) is part
-#: of the name.
-_UNIT_WORDS = {*LENGTH_UNITS, *FORCE_UNITS, *TIME_UNITS}
+#: Header units to SI, as the tester readers read them (case-insensitive: ``sec``, ``kgf``, ``in``, ``g``
+#: for gram-force); any other bracket (``Force (Magnitude)``) is part of the name.
+_HEADER_UNITS = {"force": FORCE_UNITS, "position": LENGTH_UNITS, "time": TIME_UNITS}
 _SI = {"force": "N", "position": "m", "time": "s"}
+_ANY_UNIT = {*LENGTH_UNITS, *FORCE_UNITS, *TIME_UNITS}
 
 
 def _column_unit(role: str, i: int, labels: list[str], units_row: list[str] | None, given: str | None,
-                 path: Path) -> str:
-    """The unit column ``i`` is read in: the one its header writes (``Position Z (mm)``, a units
-    row), which a given ``*_unit`` option must agree with; else the given one; else SI. (The
-    header's was ignored: ``Position Z (mm)`` was read in m and ``Force Z (kN)`` in N.)"""
+                 path: Path) -> tuple[str, float]:
+    """The unit column ``i`` is read in and its factor to SI: the one its header writes (``Position Z
+    (mm)``, a units row), which a given ``*_unit`` option must agree with; else the given one; else
+    SI. (The header's was ignored: ``Position Z (mm)`` was read in m and ``Force Z (kN)`` in N.)"""
     si = _SI[role]
     written = (units_row[i] if units_row and units_row[i] else split_name_unit(labels[i], suffix=False)[1]) or None
-    where = f"column {i} ({labels[i]!r}) of {path}, the {role}"
-    if written is not None and written.strip() not in UNITS[si]:
-        if written.strip().lower() not in _UNIT_WORDS:
-            written = None  # a bracket that is no unit
-        else:
-            si_factor(written, si, where)  # a unit of another quantity (the wrong column?) or one bondcal lacks
-    if written is None:
-        return given or si
-    if given is not None and si_factor(given, si, f"the external engine's {role}_unit") != si_factor(written, si, where):
+    factor = _scale(written, _HEADER_UNITS[role])
+    if factor is None and written is not None and _scale(written, {u: 1.0 for u in _ANY_UNIT}) is not None:
+        raise InputFileError(f"{path}: column {i} ({labels[i]!r}), the {role}, is in {written.strip()} by its header, "
+                             f"which is no unit of a {role}: is it the right column?")
+    if factor is None:  # no unit written, or a bracket that is no unit
+        unit = given or si
+        return unit, si_factor(unit, si, f"the external engine's {role}_unit")
+    if given is not None and not math.isclose(si_factor(given, si, f"the external engine's {role}_unit"), factor):
         raise InputFileError(f"{path}: column {i} ({labels[i]!r}) is in {written.strip()} by its header, but the external "
                              f"engine's {role}_unit is {given!r}; leave {role}_unit out (the header's unit is used) "
                              f"or correct it.")
-    return written.strip()
+    return written.strip(), factor
 
 
 def _in_time_order(data: np.ndarray, line_of: np.ndarray, col: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -313,11 +313,11 @@ def read_force_export(
     time_s = None
     if "time" in idx:
         data, line_of = _in_time_order(data, line_of, idx["time"], path)
-        time_s = data[:, idx["time"]] * si_factor(used["time"], "s", f"the time column of {path}")
-    force = data[:, idx["force"]] * si_factor(used["force"], "N", f"the force column of {path}")
+        time_s = data[:, idx["time"]] * used["time"][1]
+    force = data[:, idx["force"]] * used["force"][1]
     force = np.abs(force) if force_sign == "abs" else (-force if force_sign == "-" else force)
     if "position" in idx:
-        pos = data[:, idx["position"]] * si_factor(used["position"], "m", f"the position column of {path}")
+        pos = data[:, idx["position"]] * used["position"][1]
         travel = np.abs(pos - pos[0])
     elif time_s is not None:
         if platen_speed_m_s is None:
@@ -328,7 +328,7 @@ def read_force_export(
     else:
         raise ConfigError(f"{path}: give 'position_column' or 'time_column' (with loading.platen_speed) "
                           f"to know the platen travel.")
-    return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels), units=used,
+    return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels), units={k: u for k, (u, _) in used.items()},
                       open_end=bool(rows) and rows[-1] == len(lines) - 1 and not text.endswith(("\n", "\r")))
 
 
