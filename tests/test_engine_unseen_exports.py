@@ -331,3 +331,8 @@ def test_an_export_that_starts_after_first_contact_is_refused(tmp_path_factory, 
     peak = int(np.argmax(f))
     res = result_from_curve({}, whole, drop_fraction=0.3)
     assert res.crushing_displacement_m == pytest.approx(x[peak] - x[c], abs=1e-12)
+    # a recording from first contact (its first force a small part of the peak) is read from its first row
+    k = next(k for k, v in enumerate(f) if v >= 0.05)
+    touching = read_force_export(export("screening-003.csv", k), columns=cols, platen_speed_m_s=SPEED)
+    assert f[k] <= 0.01 * max(f)
+    assert result_from_curve({}, touching, drop_fraction=0.3).crushing_displacement_m == pytest.approx(x[peak] - x[k], abs=1e-12)

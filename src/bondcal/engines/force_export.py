@@ -332,6 +332,12 @@ def read_force_export(
                       open_end=bool(rows) and rows[-1] == len(lines) - 1 and not text.endswith(("\n", "\r")))
 
 
+#: A force export may start with the platen already touching at up to this fraction of the crushing
+#: load (a recording from first contact): a Hertz-like toe, F ~ d^1.5, has then lost at most 0.01^(2/3),
+#: under 5 %, of the crushing displacement. One that starts above it is refused.
+LATE_START_FRACTION = 0.01
+
+
 def result_from_curve(
     point: Mapping[str, Any],
     curve: ForceCurve,
@@ -362,7 +368,7 @@ def result_from_curve(
         if not allow_no_crush:
             raise InputFileError(msg + " (use --allow-no-crush to store it as no-crush).")
         return RunResult(status="no-crush", message=cp.reason, **common)
-    if cp.contact_index == 0:
+    if cp.contact_index == 0 and abs(float(curve.force_N[0])) > LATE_START_FRACTION * cp.load_N:
         # an export whose time range starts once the platen already presses (9.3 N of a 60 N curve):
         # the travel before its first row was lost, and 0.32 mm was stored for 0.45 mm
         raise InputFileError(f"{source}, run {run_id}: the force is already {abs(float(curve.force_N[0])):.4g} N at the "
