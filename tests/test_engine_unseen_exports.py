@@ -110,6 +110,19 @@ def test_a_unit_option_that_contradicts_the_header_is_refused(tmp_path):
     assert read_force_export(p, columns={"force": 1, "position": 0}, units={"position": "mm"}).units["position"] == "mm"
 
 
+def test_a_label_unit_and_a_units_row_that_disagree_are_refused(tmp_path):
+    """``Force Z (kN)`` over a units row ``N``: the units row was read, silently (a results table
+    refuses the same, docs/engines.md)."""
+    t, x, f = _curve()
+    body = "".join(f"{xi * 1e3!r},{fi / 1e3!r}\n" for xi, fi in zip(x, f))
+    p = _write(tmp_path / "screening-001.csv", "Position Z (mm),Force Z (kN)\nmm,N\n" + body)
+    with pytest.raises(InputFileError, match=r"column 1 \('Force Z \(kN\)'\), the force, is in kN by its label but "
+                                             r"in N by the units row"):
+        read_force_export(p, columns={"force": 1, "position": 0})
+    q = _write(tmp_path / "screening-002.csv", "Position Z (mm),Force Z (kN)\nmm,kN\n" + body)
+    np.testing.assert_allclose(read_force_export(q, columns={"force": 1, "position": 0}).force_N, f, rtol=1e-12)
+
+
 def test_a_header_unit_of_another_quantity_is_refused_and_a_bracket_that_is_no_unit_is_a_name(tmp_path):
     t, x, f = _curve()
     body = "".join(f"{xi * 1e3!r},{fi!r}\n" for xi, fi in zip(x, f))

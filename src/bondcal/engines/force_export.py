@@ -156,8 +156,13 @@ def _column_unit(role: str, i: int, labels: list[str], units_row: list[str] | No
     (mm)``, a units row), which a given ``*_unit`` option must agree with; else the given one; else
     SI. (The header's was ignored: ``Position Z (mm)`` was read in m and ``Force Z (kN)`` in N.)"""
     si = _SI[role]
-    written = (units_row[i] if units_row and units_row[i] else split_name_unit(labels[i], suffix=False)[1]) or None
+    row, bracket = (units_row[i] if units_row else "") or None, split_name_unit(labels[i], suffix=False)[1] or None
+    written = row or bracket
     factor = _scale(written, _HEADER_UNITS[role])
+    other = _scale(bracket, _HEADER_UNITS[role]) if row and bracket else None
+    if factor is not None and other is not None and not math.isclose(factor, other):  # as a results table's
+        raise InputFileError(f"{path}: column {i} ({labels[i]!r}), the {role}, is in {bracket.strip()} by its label but "
+                             f"in {row.strip()} by the units row; correct one of them.")
     if factor is None and written is not None and _scale(written, {u: 1.0 for u in _ANY_UNIT}) is not None:
         raise InputFileError(f"{path}: column {i} ({labels[i]!r}), the {role}, is in {written.strip()} by its header, "
                              f"which is no unit of a {role}: is it the right column?")
