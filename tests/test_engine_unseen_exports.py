@@ -349,3 +349,41 @@ def test_an_export_that_starts_after_first_contact_is_refused(tmp_path_factory, 
     touching = read_force_export(export("screening-003.csv", k), columns=cols, platen_speed_m_s=SPEED)
     assert f[k] <= 0.01 * max(f)
     assert result_from_curve({}, touching, drop_fraction=0.3).crushing_displacement_m == pytest.approx(x[peak] - x[k], abs=1e-12)
+
+
+def test_a_results_table_and_a_force_export_saved_as_excel_workbooks_are_imported(study, tmp_path, capsys):
+    """Saved from Excel as .xlsx: the table was refused as a force export whose name names no run,
+    the export as "no block of numeric rows"; a workbook of two sheets says which to keep."""
+    import openpyxl
+
+    from bondcal.study.store import Store
+
+    _set_engine_options(study, {"force_column": "Total Force Z", "time_column": "Time"})
+    book = openpyxl.Workbook()
+    book.active.append(["run_id", "crushing_displacement", "crushing_load"])
+    book.active.append(["unit", "mm", "N"])
+    book.active.append(["screening-007", 0.47, 57.5])
+    book.save(tmp_path / "results.xlsx")
+    speed = 0.05  # loading.platen_speed's default
+    x_mm = [0.004 * k for k in range(200)]
+    f = [0.0 if x < 0.08 else (60.0 * ((x - 0.08) / 0.4) ** 1.5 if x <= 0.48 else 12.0) for x in x_mm]
+    export = openpyxl.Workbook()
+    export.active.append(["Time (s)", "Top Plate Total Force Z (N)"])
+    for x, fi in zip(x_mm, f):
+        export.active.append([x * 1e-3 / speed, -fi])
+    export.save(tmp_path / "screening-008.xlsx")
+    capsys.readouterr()
+    assert main(["import-results", str(study), str(tmp_path / "results.xlsx"), str(tmp_path / "screening-008.xlsx")]) == 0, \
+        capsys.readouterr().err
+    c = next(k for k, v in enumerate(f) if v >= 0.05)
+    peak = max(range(len(f)), key=f.__getitem__)
+    with Store.open(study, readonly=True) as store:
+        runs = store.runs("screening").set_index("run_id")
+    assert (runs.loc["screening-007", "crushing_displacement_m"], runs.loc["screening-007", "crushing_load_N"]) == \
+        pytest.approx((0.47e-3, 57.5))
+    assert runs.loc["screening-008", "crushing_displacement_m"] == pytest.approx((x_mm[peak] - x_mm[c]) * 1e-3, abs=1e-9)
+    assert runs.loc["screening-008", "crushing_load_N"] == pytest.approx(f[peak])
+    export.create_sheet("Bottom Plate").append(["Time (s)", "Force"])
+    export.save(tmp_path / "screening-009.xlsx")
+    assert main(["import-results", str(study), str(tmp_path / "screening-009.xlsx")]) == 2
+    assert "a workbook of 2 sheets with cells ('Sheet', 'Bottom Plate'); import one table" in capsys.readouterr().err

@@ -80,12 +80,29 @@ def _read_text(path: Path) -> str:
         raw = _unpacked(read_input(path, "results file"), path)
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file.") from None
+    if raw[:4] == b"PK\x03\x04" or raw[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":
+        return _workbook_text(path, raw)
     try:
         return _decode(raw, None, None)[0]
     except InputFileError as exc:  # the decoder's hint names `bondcal target`'s --encoding, not an option here
         why = str(exc).replace("give the right encoding with --encoding",
                                "save it again as UTF-8 (or Excel's Unicode Text)")
         raise InputFileError(f"{path}: {why}") from None
+
+
+def _workbook_text(path: Path, raw: bytes) -> str:
+    """The one sheet of an Excel workbook as tab-separated text, line ``k`` its row ``k`` (read as
+    the tester readers read workbooks, :func:`bondcal.experiment.readers.cells._excel_sheets`). A
+    results table or force export saved from Excel as .xlsx was refused as a force export whose
+    name names no run, or as "no block of numeric rows"."""
+    from ..experiment.readers.cells import _excel_sheets
+
+    sheets = [(name, rows) for name, rows in _excel_sheets(path, raw) if any(any(c for c in r) for r in rows)]
+    if len(sheets) != 1:
+        names = ", ".join(repr(n) for n, _ in sheets) or "none with cells"
+        raise InputFileError(f"{path}: a workbook of {len(sheets)} sheets with cells ({names}); import one table: "
+                             f"keep one sheet, or save it as CSV.")
+    return "\n".join("\t".join(str(c).replace("\t", " ") for c in row) for row in sheets[0][1]) + "\n"
 
 
 def _unpacked(raw: bytes, path: Path) -> bytes:
