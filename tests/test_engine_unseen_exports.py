@@ -387,3 +387,24 @@ def test_a_results_table_and_a_force_export_saved_as_excel_workbooks_are_importe
     export.save(tmp_path / "screening-009.xlsx")
     assert main(["import-results", str(study), str(tmp_path / "screening-009.xlsx")]) == 2
     assert "a workbook of 2 sheets with cells ('Sheet', 'Bottom Plate'); import one table" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("level_names", [False, True])
+def test_a_pandas_csv_of_columns_in_two_levels_names_its_columns(tmp_path, level_names):
+    """edempy users write their platen forces with pandas: ``to_csv`` of (geometry, quantity) columns
+    writes the geometries, the quantities, then the index's name alone (``time,,,``); the labels
+    were lost, and only indices worked."""
+    import pandas as pd
+
+    t, x, f = _curve()
+    cols = pd.MultiIndex.from_tuples([("Top Plate", "position"), ("Top Plate", "force"), ("Bottom Plate", "force")],
+                                     names=["geometry", "quantity"] if level_names else None)
+    df = pd.DataFrame({("Top Plate", "position"): np.asarray(x), ("Top Plate", "force"): -np.asarray(f),
+                       ("Bottom Plate", "force"): np.asarray(f)}, index=pd.Index(t, name="time"))
+    df.columns = cols
+    p = tmp_path / "screening-001.csv"
+    df.to_csv(p)
+    curve = read_force_export(p, columns={"force": "Top Plate force", "position": "Top Plate position", "time": "time"})
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+    np.testing.assert_allclose(curve.travel_m, x, atol=1e-12)
+    np.testing.assert_allclose(curve.time_s, t, atol=1e-15)

@@ -113,8 +113,21 @@ def _header_labels(line: str, delim: str | None, width: int) -> list[str] | None
 def _header(above: list[str], delim: str | None, width: int) -> tuple[list[str], list[str] | None]:
     """Labels and units row of the data block from the lines above it. The labels are the last
     non-empty line, or the one above it when that line is a row of units (``s, mm, N``, ``(s),
-    [mm]``: it was taken for the labels, and ``force_column = "Force Z"`` was no such column)."""
-    text = [ln for ln in above if ln.strip()][-3:]
+    [mm]``: it was taken for the labels, and ``force_column = "Force Z"`` was no such column), or
+    when it holds a single name (pandas' ``to_csv`` of columns in two levels writes its index's name,
+    ``time,,,``, on a row of its own under them: the first column's label)."""
+    text = [ln for ln in above if ln.strip()][-4:]
+    index = _fields(text[-1], delim) if text else []
+    if len(text) >= 2 and len(index) == 1 and _header_labels(text[-2], delim, width):
+        text = text[:-1]
+    else:
+        index = []
+    labels, units = _labels_and_units(text[-3:], delim, width)
+    return ([index[0], *labels[1:]] if index else labels), units
+
+
+def _labels_and_units(text: list[str], delim: str | None, width: int) -> tuple[list[str], list[str] | None]:
+    """:func:`_header` of the last (up to) three non-empty header lines."""
     last = _header_labels(text[-1], delim, width) if text else None
     if last and len(text) >= 2 and all(_unit_token(c) for c in last if c.strip()):
         names = _header_labels(text[-2], delim, width)
