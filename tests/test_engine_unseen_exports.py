@@ -180,8 +180,13 @@ def test_geometries_stacked_as_blocks_are_refused_saying_so(tmp_path):
     block = "\n".join(_time_force_lines(t, f))
     p = _write(tmp_path / "screening-001.csv", f"Query: Top Plate\nTime,Force Z\n{block}\n\nQuery: Bottom Plate\n"
                                                f"Time,Force Z\n{block}\n")
-    with pytest.raises(InputFileError, match=rf"line {len(t) + 4}: 1 values .*'Query: Bottom Plate' \(another table follows"):
+    with pytest.raises(InputFileError, match=rf"line {len(t) + 4}: another header \('Query: Bottom Plate'\) over the "
+                                             rf"same labels: a second geometry, query or export in this file\?"):
         read_force_export(p, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
+    q = _write(tmp_path / "screening-002.csv", f"Query: Top Plate\nTime,Force Z\n{block}\n\nQuery: Bottom Plate\n"
+                                               f"Time,Bottom Force Z,Bottom Position Z\n{block.replace(chr(10), ',0' + chr(10))},0\n")
+    with pytest.raises(InputFileError, match=rf"line {len(t) + 4}: 1 values .*'Query: Bottom Plate' \(another table follows"):
+        read_force_export(q, columns={"force": "Force Z", "time": "Time"}, platen_speed_m_s=SPEED)
 
 
 # --- the layouts of tests/data/unseen-engines, through `bondcal import-results` ------------------

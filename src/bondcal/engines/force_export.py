@@ -189,6 +189,48 @@ def _column_unit(role: str, i: int, labels: list[str], units_row: list[str] | No
     return written.strip(), factor
 
 
+def _read_rows(lines: list[str], start: int, delim: str | None, width: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The numbers of the data block from line ``start`` on, and the 1-based file line of each row.
+
+    Header lines written again inside the block, each as it is above the block (EDEM appends a
+    second export to a file of the same name: refused as "'Time' is not a number"), are skipped.
+    Any other line that is not a row of the block is refused, naming it; a header that differs
+    (another geometry's or query's block, an export of another time) is named as such.
+    """
+    text = [ln.strip() for ln in lines[:start] if ln.strip()]
+    above, last = set(text), (text[-1] if text else None)
+    rows = [i for i in range(start, len(lines)) if lines[i].strip()]
+    # sized by the rows there are, not the lines: blank lines after a wide block asked for
+    # (lines x width) floats, 44.7 GiB from a 420 kB file (a MemoryError traceback)
+    data = np.empty((len(rows), width))
+    line_of = np.empty(len(rows), dtype=np.int64)
+    n, other = 0, None  # the first line of text since the last row that is not one of the header's
+    for i in rows:
+        parts = _fields(lines[i], delim)
+        if len(parts) == width and all(is_float_cell(p) for p in parts) and other is None:
+            data[n] = [cell_float(p) for p in parts]
+            line_of[n] = i + 1
+            n += 1
+        elif any(is_float_cell(p) for p in parts) or (other is not None and lines[i].strip() != last):
+            other = i if other is None else other
+            break  # numbers that are no row of the block, or text after a header that differs
+        elif lines[i].strip() == last and other is not None:
+            raise InputFileError(f"{path}, line {other + 1}: another header ({lines[other].strip()[:60]!r}) over the same "
+                                 f"labels: a second geometry, query or export in this file? Export one per file, or "
+                                 f"their columns side by side.")
+        elif lines[i].strip() not in above:
+            other = i
+    if other is not None:
+        ln, parts = lines[other], _fields(lines[other], delim)
+        if len(parts) == width:
+            bad = next(p for p in parts if not is_float_cell(p))
+            raise InputFileError(f"{path}, line {other + 1}: {bad!r} is not a number.")
+        again = " (another table follows it: export one geometry or query per file, or their columns side by side)"
+        raise InputFileError(f"{path}, line {other + 1}: {len(parts)} values where the data block has {width}: "
+                             f"{ln.strip()[:60]!r}{again if _find_block(lines[other + 1:], delim) else ''}.")
+    return data[:n], line_of[:n]
+
+
 def _in_time_order(data: np.ndarray, line_of: np.ndarray, col: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
     """The rows without a repeat of the row before (one sample written twice, where an export of a
     time range ends and the next begins), refused where the time goes back: two exports in one file,
@@ -289,31 +331,7 @@ def read_force_export(
                              f"2 or more numbers separated by {delimiter or 'a comma, semicolon, tab or spaces'!r}).")
     delim, start, width = found
     labels, units_row = _header(lines[:start], delim, width)
-    # a header line written again inside the block (EDEM appends a second export's header to a
-    # file of the same name) is skipped; it was refused as "'Time' is not a number"
-    above = {ln.strip() for ln in lines[:start] if ln.strip()}
-    rows = [i for i in range(start, len(lines)) if lines[i].strip()
-            and not (lines[i].strip() in above and not _numeric(_fields(lines[i], delim)))]
-    # sized by the rows there are, not the lines: blank lines after a wide block asked for
-    # (lines x width) floats, 44.7 GiB from a 420 kB file (a MemoryError traceback)
-    data = np.empty((len(rows), width))
-    line_of = np.empty(len(rows), dtype=np.int64)  # 1-based file line of each data row
-    n = 0
-    for i in rows:
-        ln = lines[i]
-        parts = _fields(ln, delim)
-        if len(parts) != width:
-            again = " (another table follows it: export one geometry or query per file, or their columns side by side)"
-            raise InputFileError(f"{path}, line {i + 1}: {len(parts)} values where the data block has {width}: "
-                                 f"{ln.strip()[:60]!r}{again if _find_block(lines[i + 1:], delim) else ''}.")
-        try:
-            data[n] = [cell_float(p) for p in parts]
-        except ValueError:
-            bad = next(p for p in parts if not is_float_cell(p))
-            raise InputFileError(f"{path}, line {i + 1}: {bad!r} is not a number.") from None
-        line_of[n] = i + 1
-        n += 1
-    data = data[:n]
+    data, line_of = _read_rows(lines, start, delim, width, path)
     bad = np.argwhere(~np.isfinite(data))
     if bad.size:
         r, c = bad[0]
@@ -347,7 +365,7 @@ def read_force_export(
         raise ConfigError(f"{path}: give 'position_column' or 'time_column' (with loading.platen_speed) "
                           f"to know the platen travel.")
     return ForceCurve(travel_m=travel, force_N=force, time_s=time_s, labels=tuple(labels), units={k: u for k, (u, _) in used.items()},
-                      open_end=bool(rows) and rows[-1] == len(lines) - 1 and not text.endswith(("\n", "\r")))
+                      open_end=bool(line_of.size) and line_of[-1] == len(lines) and not text.endswith(("\n", "\r")))
 
 
 #: A force export may start with the platen already touching at up to this fraction of the crushing
