@@ -147,8 +147,8 @@ def test_curve_goes_through_the_shared_detector(program):
 @pytest.mark.parametrize("mode,match", [
     ("crash", r"exit status 3; stderr: step 1000: bond overflow"),
     ("nothing", "wrote no result file"),
-    ("stdout", r"wrote no result file result\.json; it printed on stdout instead \('\{\"crushing_displacement_m\": "
-               r"0\.00045, \"crushing_load_N\": 58\.0\}'\): write the result into the file named by the \{result_json\}"),
+    ("stdout", r"wrote no result file result\.json; its stdout ends with '\{\"crushing_displacement_m\": "
+               r"0\.00045, \"crushing_load_N\": 58\.0\}': write the result into the file named by the \{result_json\}"),
     ("garbage", "not valid JSON"),
     ("half", "gives crushing_load_N but not the other"),
     ("deep", "nested more than 32 deep"),  # was a RecursionError traceback

@@ -332,9 +332,9 @@ class CommandEngine(SubprocessEngine):
         if not os.path.lexists(subs["result_json"]) and done.stdout.strip():  # it read "wrote no result file" alone
             last = one_line(done.stdout.decode("utf-8", "replace").strip().splitlines()[-1])[:120]
             return RunResult(point=dict(point), status="failed",
-                             message=f"the program exited 0 but wrote no result file result.json; it printed on stdout "
-                                     f"instead ({last!r}): write the result into the file named by the "
-                                     f"{{result_json}} argument{stderr_tail(done.stderr)}")
+                             message=f"the program exited 0 but wrote no result file result.json; its stdout ends with "
+                                     f"{last!r}: write the result into the file named by the {{result_json}} "
+                                     f"argument{stderr_tail(done.stderr)}")
         return read_result_json(subs["result_json"], point, params, stderr_tail=stderr_tail(done.stderr))
 
 
