@@ -413,3 +413,20 @@ def test_a_pandas_csv_of_columns_in_two_levels_names_its_columns(tmp_path, level
     np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
     np.testing.assert_allclose(curve.travel_m, x, atol=1e-12)
     np.testing.assert_allclose(curve.time_s, t, atol=1e-15)
+
+
+def test_nan_in_a_column_not_read_does_not_refuse_the_file(tmp_path):
+    """Yade's ``plot.addData`` fills a variable added later with NaN in the rows before it: a
+    ``saveDataTxt`` file was refused for a NaN in a column that is neither force nor travel."""
+    t, x, f = _curve()
+    rows = [f"{fi!r}\t{'nan' if k < 40 else repr(0.1 * k)}\t{0.01 - xi!r}" for k, (xi, fi) in enumerate(zip(x, f))]
+    p = _write(tmp_path / "screening-001.txt", "# F\t\tunbalanced\t\tz\n" + "\n".join(rows) + "\n")
+    curve = read_force_export(p, columns={"force": "F", "position": "z"})
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+    with pytest.raises(InputFileError, match=r"line 2, column 1 \('unbalanced'\): value nan is not finite"):
+        read_force_export(p, columns={"force": "unbalanced", "position": "z"})
+    # a row written twice is one sample, whatever a column not read holds (NaN is never equal to itself)
+    timed = [f"{fi!r}\tnan\t{ti!r}" for ti, fi in zip(t, f)]
+    q = _write(tmp_path / "screening-002.txt", "# F\t\tunbalanced\t\tt\n" + "\n".join(timed[:30] + timed[29:]) + "\n")
+    again = read_force_export(q, columns={"force": "F", "time": "t"}, platen_speed_m_s=SPEED)
+    np.testing.assert_allclose(again.time_s, t, atol=1e-15)

@@ -231,13 +231,14 @@ def _read_rows(lines: list[str], start: int, delim: str | None, width: int, path
     return data[:n], line_of[:n]
 
 
-def _in_time_order(data: np.ndarray, line_of: np.ndarray, col: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """The rows without a repeat of the row before (one sample written twice, where an export of a
-    time range ends and the next begins), refused where the time goes back: two exports in one file,
-    or rows out of order (the repeats moved the crushing point; a restarted time was read as more
-    travel, or "several specimens in one curve")."""
+def _in_time_order(data: np.ndarray, line_of: np.ndarray, col: int, read: list[int],
+                   path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The rows without a repeat of the row before in the columns ``read`` (one sample written
+    twice, where an export of a time range ends and the next begins), refused where the time (column
+    ``col``) goes back: two exports in one file, or rows out of order (the repeats moved the crushing
+    point; a restarted time was read as more travel, or "several specimens in one curve")."""
     keep = np.ones(len(data), dtype=bool)
-    keep[1:] = np.any(data[1:] != data[:-1], axis=1)
+    keep[1:] = np.any(data[1:, read] != data[:-1, read], axis=1)
     data, line_of = data[keep], line_of[keep]
     back = np.flatnonzero(np.diff(data[:, col]) < 0)
     if back.size:
@@ -332,12 +333,6 @@ def read_force_export(
     delim, start, width = found
     labels, units_row = _header(lines[:start], delim, width)
     data, line_of = _read_rows(lines, start, delim, width, path)
-    bad = np.argwhere(~np.isfinite(data))
-    if bad.size:
-        r, c = bad[0]
-        label = f" ({labels[c]!r})" if labels[c] else ""
-        raise InputFileError(f"{path}, line {line_of[r]}, column {c}{label}: value {float(data[r, c])} is not finite.")
-
     spec = {k: columns.get(k) for k in ("force", "position", "time")}
     unknown = set(columns) - set(spec)
     if unknown:
@@ -346,9 +341,15 @@ def read_force_export(
         raise ConfigError("The external engine needs 'force_column' (label or 0-based index) to read force exports.")
     idx = {k: _column_index(v, labels, width, path, k) for k, v in spec.items() if v not in (None, "")}
     used = {k: _column_unit(k, i, labels, units_row, units.get(k), path) for k, i in idx.items()}
+    cols = sorted(set(idx.values()))  # only the columns read: Yade's plot data is NaN where a variable was not yet added
+    bad = np.argwhere(~np.isfinite(data[:, cols]))
+    if bad.size:
+        r, c = bad[0][0], cols[bad[0][1]]
+        label = f" ({labels[c]!r})" if labels[c] else ""
+        raise InputFileError(f"{path}, line {line_of[r]}, column {c}{label}: value {float(data[r, c])} is not finite.")
     time_s = None
     if "time" in idx:
-        data, line_of = _in_time_order(data, line_of, idx["time"], path)
+        data, line_of = _in_time_order(data, line_of, idx["time"], cols, path)
         time_s = data[:, idx["time"]] * used["time"][1]
     force = data[:, idx["force"]] * used["force"][1]
     force = np.abs(force) if force_sign == "abs" else (-force if force_sign == "-" else force)
