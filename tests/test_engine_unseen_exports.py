@@ -430,3 +430,21 @@ def test_nan_in_a_column_not_read_does_not_refuse_the_file(tmp_path):
     q = _write(tmp_path / "screening-002.txt", "# F\t\tunbalanced\t\tt\n" + "\n".join(timed[:30] + timed[29:]) + "\n")
     again = read_force_export(q, columns={"force": "F", "time": "t"}, platen_speed_m_s=SPEED)
     np.testing.assert_allclose(again.time_s, t, atol=1e-15)
+
+
+def test_a_log_with_a_footer_after_its_thermo_rows_is_read_and_a_second_run_refused(tmp_path):
+    """A LAMMPS/LIGGGHTS log: text before the ``thermo`` rows (``Step Time v_ztop c_ftop[3]``) and a
+    footer after them (``Loop time of ...``), refused as "9 values where the data block has 4"; a log
+    of two runs (a second block of rows) is still refused."""
+    t, x, f = _curve()
+    thermo = [f"{100 * k} {ti!r} {0.004 - xi!r} {-fi!r}" for k, (ti, xi, fi) in enumerate(zip(t, x, f))]
+    head = ["LAMMPS (29 Oct 2020)", "Created 282 atoms", "  create_atoms CPU = 0.001 seconds",
+            "Per MPI rank memory allocation (min/avg/max) = 5.1 | 5.1 | 5.1 Mbytes", "Step Time v_ztop c_ftop[3]"]
+    foot = ["Loop time of 0.52 on 1 procs for 30000 steps with 282 atoms", "", "Total wall time: 0:00:01"]
+    p = _write(tmp_path / "screening-001.log", "\n".join(head + thermo + foot) + "\n")
+    curve = read_force_export(p, columns={"force": "c_ftop[3]", "position": "v_ztop", "time": "Time"})
+    np.testing.assert_allclose(curve.force_N, f, atol=1e-12)
+    np.testing.assert_allclose(curve.travel_m, x, atol=1e-12)
+    q = _write(tmp_path / "screening-002.log", "\n".join(head + thermo + foot[:1] + head[-1:] + thermo) + "\n")
+    with pytest.raises(InputFileError, match=rf"line {len(head) + len(t) + 1}: .*Loop time of .*another table follows"):
+        read_force_export(q, columns={"force": "c_ftop[3]", "position": "v_ztop"})

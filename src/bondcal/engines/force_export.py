@@ -194,8 +194,10 @@ def _read_rows(lines: list[str], start: int, delim: str | None, width: int, path
 
     Header lines written again inside the block, each as it is above the block (EDEM appends a
     second export to a file of the same name: refused as "'Time' is not a number"), are skipped.
-    Any other line that is not a row of the block is refused, naming it; a header that differs
-    (another geometry's or query's block, an export of another time) is named as such.
+    Lines after the last row that start no other block are a footer, and end it (a log's "Loop
+    time of ..." was refused). Any other line that is not a row of the block is refused, naming it;
+    a header that differs (another geometry's or query's block, an export of another time) is named
+    as such.
     """
     text = [ln.strip() for ln in lines[:start] if ln.strip()]
     above, last = set(text), (text[-1] if text else None)
@@ -222,6 +224,8 @@ def _read_rows(lines: list[str], start: int, delim: str | None, width: int, path
             other = i
     if other is not None:
         ln, parts = lines[other], _fields(lines[other], delim)
+        if n and len(parts) != width and _find_block(lines[other:], delim) is None:
+            return data[:n], line_of[:n]  # a footer after the data (LAMMPS' "Loop time of ..."): the block ended
         if len(parts) == width:
             bad = next(p for p in parts if not is_float_cell(p))
             raise InputFileError(f"{path}, line {other + 1}: {bad!r} is not a number.")
