@@ -146,6 +146,32 @@ def test_a_time_column_without_a_unit_needs_time_unit(tmp_path, slow, capsys):
     assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
 
 
+#: Seconds in one of each unit, written out here (not read from the reader's table).
+_SECONDS_IN = {"msec": 1e-3, "MSEC": 1e-3, "millisecond": 1e-3, "ms": 1e-3, "min": 60.0, "mins": 60.0,
+               "minutes": 60.0, "Minute": 60.0, "h": 3600.0, "hr": 3600.0, "hours": 3600.0, "seconds": 1.0}
+
+
+@pytest.mark.parametrize("unit", sorted(_SECONDS_IN))
+def test_time_units_as_testers_spell_them_make_the_travel_from_the_time(tmp_path, slow, capsys, unit):
+    """``Time (msec)``, ``Time (mins)``, ``--time-unit minutes``, ``--crosshead-speed 3mm/mins``:
+    'msec', 'mins', 'minutes', 'hr' were refused as unknown time units (only s, sec, secs, ms, min, h)."""
+    import json
+
+    from bondcal.cli import main
+
+    per_s = 1.0 / _SECONDS_IN[unit]
+    speed = f"{0.05 / per_s!r}mm/{unit}"  # 0.05 mm/s in that unit
+    files = [(_time_only(tmp_path / "name.csv", slow, f"Time ({unit}),Force (N)", per_s), []),
+             (_time_only(tmp_path / "row.csv", slow, f"Time,Force\n{unit},N", per_s), []),
+             (_time_only(tmp_path / "flag.csv", slow, "Time,Force (N)", per_s), ["--time-unit", unit])]
+    for p, extra in files:
+        for spd in ("0.05mm/s", speed):
+            assert main(["target", str(p), "--crosshead-speed", spd, "--json", *extra]) == 0, (p.name, spd)
+            d = json.loads(capsys.readouterr().out)
+            assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6), (p.name, spd)
+            assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
+
+
 @pytest.mark.parametrize("speed, words", [
     ("0.05", "with its unit"), ("0mm/s", "> 0"), ("nanmm/s", "> 0"), ("infmm/s", "> 0"),
     ("1e308m/ms", "> 0"), ("-1mm/s", "> 0"), ("5furlong/s", "unknown unit 'furlong'"), ("", "with its unit"),

@@ -58,6 +58,7 @@ from .names import (
     SPEED_FORMS,
     STRAIN_UNIT_NAMES,
     STRAIN_UNITS,
+    TIME_UNIT_NAMES,
     TIME_UNITS,
     _scale,
     length_m,
@@ -235,7 +236,7 @@ def _check_decimal(decimal) -> str | None:
 def _check_time_unit(unit) -> str | None:
     if unit is None or (isinstance(unit, str) and _scale(unit, TIME_UNITS) is not None):
         return unit
-    raise ConfigError(f"The 'time_unit' option of the curve reader must be one of {', '.join(TIME_UNITS)}. "
+    raise ConfigError(f"The 'time_unit' option of the curve reader must be one of {TIME_UNIT_NAMES}. "
                       f"Got {unit!r} instead.")
 
 

@@ -38,8 +38,14 @@ FORCE_UNIT_NAMES = "N, daN, kN, cN, mN, lbf (lb), kgf (kg, kp), gf (g), ozf, kip
 STRAIN_UNITS = {"%": 1e-2, "mm/mm": 1.0, "m/m": 1.0}
 #: The strain units as messages list them.
 STRAIN_UNIT_NAMES = "%, mm/mm, m/m"
-#: Time units to seconds.
-TIME_UNITS = {"s": 1.0, "sec": 1.0, "secs": 1.0, "ms": 1e-3, "min": 60.0, "h": 3600.0, "秒": 1.0}
+#: Time units to seconds (keys lower case), as testers and texture analysers spell them:
+#: ``Time (msec)``, ``Time (mins)``, ``Zeit [h]``.
+TIME_UNITS = {"s": 1.0, "sec": 1.0, "secs": 1.0, "second": 1.0, "seconds": 1.0,
+              "ms": 1e-3, "msec": 1e-3, "msecs": 1e-3, "millisecond": 1e-3, "milliseconds": 1e-3,
+              "min": 60.0, "mins": 60.0, "minute": 60.0, "minutes": 60.0,
+              "h": 3600.0, "hr": 3600.0, "hrs": 3600.0, "hour": 3600.0, "hours": 3600.0, "秒": 1.0}
+#: The time units as messages list them.
+TIME_UNIT_NAMES = "s (sec, second), ms (msec, millisecond), min (mins, minute), h (hr, hour), 秒"
 _OTHER_UNITS = {"%", "-", "1", "mpa", "pa", "kpa", "n/mm2", "n/mm²", "mm/mm", "mm/s", "mm/min",
                 "j", "nmm", "n mm", "°c", "hz", "v", "mv", "kn/mm", "n/mm"}
 
@@ -97,7 +103,7 @@ def _rank(folded: str, words: Sequence[tuple[str, int]], exclude: Iterable[str] 
 #: A unit in brackets ends the name, or comes before the ``.1``, ``.2`` that pandas appends to
 #: repeated names (side-by-side specimens read with pandas and written back: ``Force (g).1``).
 _UNIT_IN_NAME = re.compile(r"^(?P<name>.*?)\s*[\(\[]\s*(?P<unit>[^\)\]]*?)\s*[\)\]](\.\d+)?\s*$")
-_UNIT_SUFFIX = re.compile(r"^(?P<name>.*?)[_ ](?P<unit>mm|m|um|µm|μm|cm|in|kn|dan|n|mn|lbf|kgf|s|sec|ms)$",
+_UNIT_SUFFIX = re.compile(r"^(?P<name>.*?)[_ ](?P<unit>mm|m|um|µm|μm|cm|in|kn|dan|n|mn|lbf|kgf|s|sec|ms|msec|min|mins|h)$",
                           re.IGNORECASE)
 
 
@@ -249,7 +255,7 @@ def speed_m_per_s(text: str) -> float:
     length, time = _scale(m.group("length"), LENGTH_UNITS), _scale(m.group("time"), TIME_UNITS)
     if length is None or time is None:
         bad = m.group("length") if length is None else m.group("time")
-        known = LENGTH_UNIT_NAMES if length is None else ", ".join(TIME_UNITS)
+        known = LENGTH_UNIT_NAMES if length is None else TIME_UNIT_NAMES
         raise ValueError(f"{text!r}: unknown unit '{bad}' (known: {known}); write it as {SPEED_FORMS}.")
     v = float(m.group("value")) * length / time
     if not 0 < v < math.inf:

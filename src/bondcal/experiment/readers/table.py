@@ -45,6 +45,7 @@ from .names import (
     SPEED_FORMS,
     STRAIN_UNIT_NAMES,
     STRAIN_UNITS,
+    TIME_UNIT_NAMES,
     TIME_UNITS,
     _Column,
     _fold,
@@ -767,7 +768,7 @@ def _extract(block: _DataBlock, dc, fc, tc, spec_col, path, opts, meta, name) ->
     if speed is not None:  # the travel from the time column dc
         dunit = opts.time_unit or dc.unit
         dscale = _scale(dunit, TIME_UNITS)
-        checks = [("time", dunit, dscale, dc, "--time-unit", ", ".join(TIME_UNITS))]
+        checks = [("time", dunit, dscale, dc, "--time-unit", TIME_UNIT_NAMES)]
     elif height is not None:  # the travel from the strain column dc
         dunit = opts.displacement_unit or dc.unit
         strain = _scale(dunit, STRAIN_UNITS)
