@@ -111,3 +111,76 @@ def test_tare_key_reaches_the_targets_stage(tmp_path):
     # the example curves are tared already: the subtracted baselines are noise, a few mN
     assert (abs(tared["offset_N"]) < 0.05).all()
     assert (abs(plain["crushing_load_N"] - tared["crushing_load_N"] - tared["offset_N"]) < 1e-9).all()
+
+
+def _lab2_copy(src, dst):
+    """``src`` (Bluehill, mm and N) as another lab exports it: semicolons, decimal commas, the
+    force in gram-force, and no units in the header (they must come from the reader options)."""
+    import csv
+
+    rows = list(csv.reader(src.read_text().splitlines()))
+    k = next(i for i, r in enumerate(rows) if r[:1] == ["(s)"])
+    out = ["Time;Extension;Load"]
+    for t, x, f in rows[k + 1:]:
+        gf = float(f) / 9.80665e-3  # the definition of the gram-force
+        out.append(";".join(v.replace(".", ",") for v in (t, x, repr(gf))))
+    dst.write_text("\n".join(out) + "\n")
+
+
+def test_a_curves_entry_as_a_table_reads_its_files_with_its_own_reader_options(tmp_path, capsys):
+    """One ``[target] curves`` list whose files need different reader options: a table entry
+    ``{ files = ..., force_unit = "gf", ... }`` beside plain globs. Only one ``[target.reader]``
+    applied to all the files (the gram-force file read as newtons, or refused as having no unit)."""
+    import pandas as pd
+
+    cfg = write_study(tmp_path / "s", "quick")
+    text = cfg.read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("curves = "))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    before = Study.from_toml(cfg).results("targets")
+
+    tests, lab2 = cfg.parent / "tests", cfg.parent / "lab2"
+    lab2.mkdir()
+    for k in range(11, 21):
+        _lab2_copy(tests / f"Specimen_RawData_{k}.csv", lab2 / f"Specimen_RawData_{k}.csv")
+        (tests / f"Specimen_RawData_{k}.csv").unlink()
+    entry = '{ files = "lab2/*.csv", force_unit = "gf", displacement_unit = "mm", delimiter = ";", decimal = "," }'
+    cfg.write_text(text.replace(line, f'curves = ["tests", {entry}]'))
+    assert main(["run", str(cfg), "--until", "targets"]) == 0
+    after = Study.from_toml(cfg).results("targets")
+    assert len(after) == 20
+    pd.testing.assert_series_equal(after["crushing_displacement_m"], before["crushing_displacement_m"],
+                                   rtol=1e-9, atol=1e-12)
+    pd.testing.assert_series_equal(after["crushing_load_N"], before["crushing_load_N"], rtol=1e-9)
+    assert list(after["source"][10:]) == [f"lab2/Specimen_RawData_{k}.csv" for k in range(11, 21)]
+
+    for bad, words in (('{ files = "lab2/*.csv", forceunit = "gf" }', "study.toml [target.curves[2]]"),
+                       ('{ force_unit = "gf" }', "study.toml [target.curves[2]]: 'files'"),
+                       ('{ files = "lab2/*.csv", force_unit = "furlong" }', "study.toml [target.curves[2]]"),
+                       ('{ files = ["tests/Specimen_RawData_1.csv"] }', "Specimen_RawData_1.csv: given twice")):
+        cfg.write_text(text.replace(line, f'curves = ["tests", {bad}]'))
+        assert main(["run", str(cfg), "--until", "targets"]) == 2, bad
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and words in err, err
+        assert "forceunit" in err or "furlong" in err or "files" in err or "twice" in err
+
+
+def test_a_series_curves_entry_as_a_table_takes_its_options_over_the_series_reader(tmp_path):
+    import pytest
+
+    from bondcal.core.errors import ConfigError
+
+    assert main(["init", str(tmp_path / "s"), "--profile", "series"]) == 0
+    cfg = tmp_path / "s" / "study.toml"
+    text = cfg.read_text()
+    old = 'curves = ["tests/d3.35/Specimen_RawData_*.csv"]'
+    assert old in text
+    entry = '{ files = "tests/d3.35/Specimen_RawData_[2-9].csv", force_unit = "kN" }'
+    cfg.write_text(text.replace(old, f'curves = ["tests/d3.35/Specimen_RawData_1*.csv", {entry}]\n'
+                                     f'reader = {{ decimal = "." }}'))
+    groups = Study.from_toml(cfg).config.series[0].config.curve_groups()
+    assert [len(p) for p, _ in groups] == [11, 8]
+    assert groups[0][1] == {"decimal": "."} and groups[1][1] == {"decimal": ".", "force_unit": "kN"}
+    cfg.write_text(text.replace(old, f'curves = [{entry.replace("force_unit", "forceunit")}]'))
+    with pytest.raises(ConfigError, match=r"'forceunit' in .*study.toml \[target.series\] d3.35 \[curves\[1\]\]"):
+        Study.from_toml(cfg)

@@ -93,7 +93,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "target": {
         "crushing_displacement_m": Key("float", None, "measured crushing displacement (give the values, or curves)", "m", lo=0, lo_closed=False),
         "crushing_load_N": Key("float", None, "measured crushing load (give the values, or curves)", "N", lo=0, lo_closed=False),
-        "curves": Key("list[str]", None, "tester curve files (paths relative to the study folder; globs allowed)"),
+        "curves": Key("curve-list", None, "tester curve files (paths relative to the study folder; globs allowed; or { files = ..., reader options })"),
         "drop_fraction": Key("float", 0.3, "crushing = peak before the force drops by this fraction", "", lo=0, hi=1, lo_closed=False, hi_closed=False),
         "contact_threshold_N": Key("float", 0.05, "force that marks first contact", "N", lo=0, lo_closed=False, hi=1e7, hi_closed=True),
         "noise_floor_N": Key("float", None, "override: the load cell's noise floor (default: estimated from each curve)", "N", lo=0, hi=1e7, hi_closed=True),
@@ -332,10 +332,15 @@ class StudyConfig:
 
     def curve_paths(self) -> list[Path]:
         """The tester files, globs expanded, relative to the study folder."""
-        from .series import curve_paths
+        return [p for paths, _ in self.curve_groups() for p in paths]
+
+    def curve_groups(self) -> list[tuple[list[Path], dict[str, Any]]]:
+        """``(files, reader options)`` per ``[target] curves`` entry, in order: a glob with the
+        ``[target.reader]`` options, a table with its own over them."""
+        from .series import curve_groups
 
         what = f"[target.series] {self.series_name} curves" if self.series_name else "[target] curves"
-        return curve_paths(self, what)
+        return curve_groups(self, what)
 
     def series_names(self) -> list[str]:
         """The test series' names, in file order (empty without series)."""
@@ -367,6 +372,12 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
             value = [value]
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
             raise ConfigError(f"The '{name}' parameter of {owner} must be a non-empty list of strings. Got {value!r} instead.")
+        return list(value)
+    if k == "curve-list":  # [target] curves: globs, or tables of files and their reader options
+        value = [value] if isinstance(value, (str, dict)) else value
+        if not isinstance(value, list) or not value or not all(isinstance(v, (str, dict)) for v in value):
+            raise ConfigError(f"The '{name}' parameter of {owner} must be a non-empty list of tester files (globs, or "
+                              f"tables {{ files = ..., reader options }}). Got {value!r} instead.")
         return list(value)
     if k == "list[float]":
         if not isinstance(value, list) or not value:
@@ -612,8 +623,33 @@ def check_reader(reader: dict[str, Any], owner: str, where: str = "target.reader
         raise ConfigError(f"{owner} [{where}]: {exc}") from None
 
 
+#: Keys of a ``[target] curves`` entry written as a table: its files, and reader options for them.
+CURVE_ENTRY_KEYS = ("files",) + READER_KEYS
+
+
+def check_curves(curves: list, reader: dict[str, Any], owner: str, where: str = "target.curves") -> None:
+    """Refuse a ``curves`` entry written as a table (``{ files = "lab2/*.txt", force_unit = "gf" }``)
+    with an unknown key, no files, or reader options that, over ``reader`` (the table's
+    ``[target.reader]``, or a series' reader), no file could make right; ``where`` names the table."""
+    from .series import curve_entry
+
+    for i, entry in enumerate(curves, start=1):
+        if not isinstance(entry, dict):
+            continue
+        at = f"{where}[{i}]"
+        for key in entry:
+            if key not in CURVE_ENTRY_KEYS:
+                raise unknown_key(key, CURVE_ENTRY_KEYS, f"{owner} [{at}]")
+        patterns, options = curve_entry(entry)
+        if not patterns:
+            raise ConfigError(f"{owner} [{at}]: 'files' must be a tester file or glob, or a non-empty list of them "
+                              f"(relative to the study folder). Got {entry.get('files')!r} instead.")
+        check_reader({**reader, **options}, owner, at)
+
+
 def _check_target(t: dict[str, Any], owner: str, has_series: bool = False) -> None:
     check_reader(t["reader"], owner)
+    check_curves(t["curves"] or [], t["reader"], owner)
     if has_series:
         return  # each series gives its curves (bondcal.study.series.parse)
     has_values = t["crushing_displacement_m"] is not None or t["crushing_load_N"] is not None

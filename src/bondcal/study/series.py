@@ -164,11 +164,12 @@ def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Seri
         if key not in SERIES_KEYS:
             raise unknown_key(key, SERIES_KEYS, where)
     curves = table.get("curves")
-    if isinstance(curves, str):
+    if isinstance(curves, (str, dict)):
         curves = [curves]
-    if not isinstance(curves, list) or not curves or not all(isinstance(c, str) and c for c in curves):
+    if (not isinstance(curves, list) or not curves
+            or not all((isinstance(c, str) and c) or isinstance(c, dict) for c in curves)):
         raise ConfigError(f"{where}: 'curves' must be a non-empty list of tester files (globs relative to the "
-                          f"study folder). Got {curves!r} instead.")
+                          f"study folder, or tables {{ files = ..., reader options }}). Got {curves!r} instead.")
     weight = table.get("weight", 1.0)
     if isinstance(weight, bool) or not isinstance(weight, (int, float)):
         raise ConfigError(f"{where}: 'weight' must be a number > 0. Got {weight!r} instead.")
@@ -186,9 +187,10 @@ def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Seri
     reader = {**base["target"]["reader"], **reader}
     target = {**cfg["target"], "curves": list(curves), "reader": reader}
     cfg = replace(cfg, sections={**cfg.sections, "target": target}, series=(), series_name=name)
-    from .config import check_reader
+    from .config import check_curves, check_reader
 
     check_reader(reader, where, "reader")
+    check_curves(curves, reader, where, "curves")
     cfg.curve_paths()  # every glob matches a file: one line naming the series otherwise
     if cfg.engine_name == "builtin":
         check_budget(cfg, where)
@@ -258,8 +260,32 @@ def _budget(m: dict[str, Any], bond_radius_m: float, where: str) -> str:
     return budget.check_run(m, radii, float(axes[2]), bond_radius_m)
 
 
-def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
-    """The tester files of ``cfg``'s ``[target] curves``, as ``bondcal target`` takes them.
+def curve_entry(entry: "str | dict[str, Any]") -> tuple[list[str], dict[str, Any]]:
+    """``(patterns, reader options)`` of one ``curves`` entry: a glob alone, or a table
+    ``{ files = "lab2/*.txt", force_unit = "gf" }`` (``files`` a glob or a list of them; the other
+    keys are reader options for those files). Patterns that are not non-empty strings give ``[]``."""
+    if isinstance(entry, str):
+        return [entry], {}
+    files = entry.get("files")
+    files = [files] if isinstance(files, str) else files
+    ok = isinstance(files, list) and bool(files) and all(isinstance(f, str) and f for f in files)
+    return (list(files) if ok else []), {k: v for k, v in entry.items() if k != "files"}
+
+
+def curve_groups(cfg: "StudyConfig", what: str) -> list[tuple[list[Path], dict[str, Any]]]:
+    """``(files, reader options)`` per entry of ``cfg``'s ``[target] curves`` (:func:`curve_paths`
+    for each pattern; a table's options over ``[target] reader``)."""
+    t = cfg.sections["target"]
+    out = []
+    for entry in t["curves"] or []:
+        patterns, options = curve_entry(entry)
+        out.append(([p for pattern in patterns for p in curve_paths(cfg, what, pattern)],
+                    {**t["reader"], **options}))
+    return out
+
+
+def curve_paths(cfg: "StudyConfig", what: str, pattern: str) -> list[Path]:
+    """The tester files of one pattern of ``cfg``'s ``[target] curves``, as ``bondcal target`` takes them.
 
     A glob may have wildcards in any part (``tests/*/*.csv``, ``tests/**/*.csv``); a folder, given
     or matched (``tests/d*``), gives its curve files (:data:`bondcal.experiment.readers.CURVE_SUFFIXES`;
@@ -271,31 +297,27 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
     """
     from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, glob_matches, path_is
 
-    out: list[Path] = []
-    for pattern in cfg.sections["target"]["curves"] or []:
-        p = Path(pattern)
-        base = p if p.is_absolute() else cfg.dir / p
-        if not path_is(base, "exists") and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
-            found = glob_matches(p, root=cfg.dir)
-            if not found:
-                raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
-            out.extend(found)
-        elif path_is(base, "is_dir"):
-            files = folder_curve_files(base)
-            if not files:
-                raise ConfigError(f"{cfg.path}: {what} folder {pattern!r} holds no curve files "
-                                  f"({', '.join(CURVE_SUFFIXES)}).")
-            out.extend(files)
-        else:
-            if not path_is(base, "exists"):
-                try:
-                    base.stat()
-                except FileNotFoundError:
-                    raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).") from None
-                except OSError as exc:
-                    raise ConfigError(f"{cfg.path}: {what} file {pattern!r}: {exc.strerror or exc}.") from None
-            out.append(base)
-    return out
+    p = Path(pattern)
+    base = p if p.is_absolute() else cfg.dir / p
+    if not path_is(base, "exists") and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
+        found = glob_matches(p, root=cfg.dir)
+        if not found:
+            raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
+        return found
+    if path_is(base, "is_dir"):
+        files = folder_curve_files(base)
+        if not files:
+            raise ConfigError(f"{cfg.path}: {what} folder {pattern!r} holds no curve files "
+                              f"({', '.join(CURVE_SUFFIXES)}).")
+        return files
+    if not path_is(base, "exists"):
+        try:
+            base.stat()
+        except FileNotFoundError:
+            raise ConfigError(f"{cfg.path}: {what} file {pattern!r} does not exist ({base}).") from None
+        except OSError as exc:
+            raise ConfigError(f"{cfg.path}: {what} file {pattern!r}: {exc.strerror or exc}.") from None
+    return [base]
 
 
 def config_of_label(config: "StudyConfig", stage_label: str) -> "StudyConfig":

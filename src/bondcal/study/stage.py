@@ -235,6 +235,10 @@ class ConfigView:
         self._need("target")
         return self._config.curve_paths()
 
+    def curve_groups(self) -> list[tuple[list[Path], dict[str, Any]]]:
+        self._need("target")
+        return self._config.curve_groups()
+
     @property
     def features(self) -> tuple[str, ...]:
         """``[target] features`` (the fitted curve features): needs ``"target.features"``."""

@@ -68,7 +68,7 @@ from .names import (
 from .table import _Options, read_curve_file
 
 __all__ = ["Curve", "read_curves", "read_curve_file", "LAYOUTS", "CURVE_SUFFIXES", "LENGTH_UNITS",
-           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "natural_key", "folder_curve_files",
+           "FORCE_UNITS", "TIME_UNITS", "split_name_unit", "read_curve_groups", "natural_key", "folder_curve_files",
            "glob_matches", "hidden", "path_is", "speed_m_per_s", "SPEED_FORMS", "length_m", "LENGTH_FORMS",
            "file_identity"]
 
@@ -355,24 +355,54 @@ def read_curves(paths, *, layout: str = "auto", displacement_column: str | int |
     ConfigError
         An unknown layout or encoding.
     """
+    return read_curve_groups([(paths, dict(
+        layout=layout, displacement_column=displacement_column, force_column=force_column,
+        displacement_unit=displacement_unit, force_unit=force_unit, specimen_column=specimen_column,
+        delimiter=delimiter, encoding=encoding, crosshead_speed_m_per_s=crosshead_speed_m_per_s,
+        time_unit=time_unit, decimal=decimal, time_column=time_column, specimen_height_m=specimen_height_m))])
+
+
+def _options(*, layout: str = "auto", displacement_column=None, force_column=None, displacement_unit=None,
+             force_unit=None, specimen_column=None, delimiter=None, encoding=None, crosshead_speed_m_per_s=None,
+             time_unit=None, decimal=None, time_column=None, specimen_height_m=None) -> _Options:
+    """The reader options of :func:`read_curves`, checked (:func:`check_reader_options`)."""
     check_reader_options(layout=layout, displacement_unit=displacement_unit, force_unit=force_unit,
                          delimiter=delimiter, encoding=encoding, crosshead_speed_m_per_s=crosshead_speed_m_per_s,
                          displacement_column=displacement_column, time_unit=time_unit, decimal=decimal,
                          specimen_height_m=specimen_height_m)
-    opts = _Options(layout, *(None if v is None else str(v) for v in (
+    return _Options(layout, *(None if v is None else str(v) for v in (
         displacement_column, force_column, displacement_unit, force_unit, specimen_column)),
         delimiter=_check_delimiter(delimiter), encoding=encoding,
         crosshead_speed_m_per_s=_check_speed(crosshead_speed_m_per_s, displacement_column),
         time_unit=_check_time_unit(time_unit), decimal=_check_decimal(decimal),
         time_column=None if time_column is None else str(time_column),
         specimen_height_m=_check_height(specimen_height_m, crosshead_speed_m_per_s))
-    files = _expand(paths)
+
+
+def read_curve_groups(groups) -> list[Curve]:
+    """Curves of several groups of files, each read with its own options: a study's
+    ``[target] curves`` entries (``{ files = "lab2/*.txt", force_unit = "gf" }``).
+
+    Parameters
+    ----------
+    groups : sequence of (paths, dict)
+        The files of each group (as :func:`read_curves` takes them) and its keyword options.
+
+    Returns
+    -------
+    list of Curve
+        In the groups' order, as :func:`read_curves` of all the files would give them: a file
+        in two groups is refused, and names are unique across the groups.
+    """
+    read = [(_expand(paths), _options(**options)) for paths, options in groups]
+    files = [p for group, _ in read for p in group]
     if not files:
         raise InputFileError("no curve files given.")
     _check_each_once(files)
     curves: list[Curve] = []
-    for p in files:
-        curves += read_curve_file(p, opts)
+    for group, opts in read:
+        for p in group:
+            curves += read_curve_file(p, opts)
     # unique names: qualify clashes by the file they come from
     counts: dict[str, int] = {}
     for c in curves:

@@ -252,14 +252,16 @@ def measure(c, what: str, tell=None) -> TargetsOutcome:
     gets each of the detector's warnings (an offset before contact, an implausible point)."""
     from ...core.errors import BondcalError, InputFileError
     from ...core.results import implausible_crushing
-    from ...experiment import compute_targets, read_curves
+    from ...experiment import compute_targets
+    from ...experiment.readers import read_curve_groups
     from ...experiment.targets import tared_curves
 
     tc = c["target"]
-    paths = c.curve_paths()
+    groups = c.curve_groups()  # each [target] curves entry with its reader options
+    paths = [p for files, _ in groups for p in files]
     more = [f for f in c.features if f not in RESPONSE_NAMES]
     try:
-        curves = _labelled(read_curves(paths, **tc["reader"]), c.dir)
+        curves = _labelled(read_curve_groups(groups), c.dir)
         res = compute_targets(curves, drop_fraction=tc["drop_fraction"], contact_threshold_N=tc["contact_threshold_N"],
                               noise_floor_N=tc["noise_floor_N"], noise_factor=tc["noise_factor"],
                               sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"],
