@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from ..core.crushing import MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR, NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
+from ..core.crushing import MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR, NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing, orient
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
 from ..core.results import implausible_crushing
@@ -48,6 +48,10 @@ OFFSET_FRACTION = 0.05
 _NAME_WIDTH = 60
 #: Samples before first contact needed to measure the pre-contact baseline.
 OFFSET_SAMPLES = 5
+#: At least this many samples equal to the peak before the drop, the travel advancing, and
+#: :data:`SATURATION_RATIO` times as many as any other force value takes in the loading, are a load
+#: cell at its capacity (a plateau that quantisation, a staircase of like levels, does not make).
+SATURATION_SAMPLES, SATURATION_RATIO = 5, 3
 #: Columns of :attr:`TargetResult.features`.
 FEATURE_STAT_COLUMNS = ["feature", "unit", "mean", "sd", "n", "ci95_low", "ci95_high"]
 
@@ -525,7 +529,34 @@ def _detect(c: Curve, label: str, detector: dict):
                              f"(sample {cp.peak_index}, {cp.load_N:.4g} N), so nothing of the "
                              f"loading was recorded; the record starts at the peak, or is sampled "
                              f"too coarsely.")
+    flat = saturated(c.displacement_m, c.force_N, cp.contact_index, cp.peak_index, cp.drop_index)
+    if flat is not None:
+        raise InputFileError(f"{label}: no crushing point: the force is flat at its peak, {cp.load_N:.4g} N, for "
+                             f"{flat[0]} samples ({flat[1] * 1e3:.3g} mm of travel) before it drops: the load cell "
+                             f"saturated (its capacity reached), so the crushing load is above what it recorded; "
+                             f"test with a larger load cell or range.")
     return cp
+
+
+def saturated(displacement_m, force_N, contact_index: int, peak_index: int,
+              drop_index: int) -> tuple[int, float] | None:
+    """``(samples, travel in m)`` of the plateau at the peak when the load cell saturated, else None.
+
+    A saturated cell reads its capacity exactly while the platen goes on (noise dips below it only
+    where the force is near it): at least :data:`SATURATION_SAMPLES` samples equal to the peak
+    between it and the drop, over which the travel advances, and :data:`SATURATION_RATIO` times as
+    many as any other value takes in the loading (a force recorded in coarse steps rises in a
+    staircase of levels that each take about as many samples)."""
+    x, f = orient(displacement_m, force_N)
+    top = f[peak_index]
+    at = peak_index + np.flatnonzero(f[peak_index: max(drop_index, peak_index + 1)] == top)
+    if at.size < SATURATION_SAMPLES or not x[at[-1]] > x[at[0]]:
+        return None
+    loading = f[max(contact_index, 0): peak_index]
+    most = int(np.unique(loading, return_counts=True)[1].max()) if loading.size else 1
+    if at.size < SATURATION_RATIO * most:
+        return None
+    return int(at.size), float(x[at[-1]] - x[at[0]])
 
 
 def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: float,
