@@ -60,3 +60,41 @@ def test_a_saturated_curve_file_is_exit_2(tmp_path, capsys):
     assert main(["target", str(p)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "sat.csv" in err and "saturated" in err and "50 N" in err
+
+
+def _mid_loading(seed):
+    """A record that starts in the middle of the loading (10-60 % of the crushing load), under
+    0-0.1 N of noise, and its known crushing load."""
+    rng = np.random.default_rng(seed)
+    c = curvegen.tester_curve(rng, noise_N=(0.0, 0.05, 0.1)[seed % 3])
+    k = int(np.argmax(c.force_N > rng.uniform(0.1, 0.6) * c.crushing_load_N))
+    return Curve("S1", "S1.csv", c.displacement_m[k:], c.force_N[k:]), c.crushing_load_N
+
+
+def test_a_record_that_starts_in_the_loading_is_not_tared_by_its_first_samples():
+    """Its first samples were taken as an offset (20 N on a 58 N curve starting at 20 N and
+    rising), warned of as an untared load cell, and --tare subtracted it from the crushing load
+    (or the tared curve lost its point): 64 of these 150 records. Now the record has no flat start
+    (:func:`bondcal.core.crushing.change_point`): nothing is subtracted, and the warning says the
+    test began in contact (measured: 1 of the 150 still wrong)."""
+    wrong = []
+    for seed in range(150):
+        curve, load = _mid_loading(seed)
+        try:
+            res = compute_targets([curve], tare=True)
+        except InputFileError:  # the tared curve lost its crushing point
+            wrong.append(seed)
+            continue
+        if res.load_N != load or not any("began in contact" in w for w in res.warnings):
+            wrong.append(seed)
+    assert len(wrong) <= 3, wrong  # a crack in the first samples makes a short flat start
+
+
+def test_change_point_finds_a_flat_start_and_none_on_a_straight_rise():
+    from bondcal.core.crushing import change_point
+
+    rng = np.random.default_rng(5)
+    for tau in (5, 12, 40):
+        f = np.concatenate([np.full(tau, 2.0), 2.0 + 0.3 * np.arange(1, 16)]) + rng.normal(0, 0.02, tau + 15)
+        assert abs(change_point(f) - tau) <= 1
+    assert change_point(7.0 + 0.3 * np.arange(30)) == 0

@@ -404,6 +404,40 @@ def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, lea
     return med if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)) else None
 
 
+def change_point(force_N) -> int:
+    """Where a flat start meets a rise: the ``tau`` of the least-squares fit
+    ``F_i = b`` for ``i < tau``, ``b + a (i - tau)`` for ``i >= tau`` (a constant, then a straight
+    branch of at least 3 samples), over every ``tau`` at once from cumulative sums.
+
+    Parameters
+    ----------
+    force_N : array_like, shape (n,)
+        The samples from the record's start to a little into the rise (N).
+
+    Returns
+    -------
+    int
+        The number of samples of the flat part (0: the fit is a straight line from the start);
+        0 for fewer than 4 samples.
+    """
+    f = np.asarray(force_N, dtype=float)
+    n = f.size
+    if n < 4:
+        return 0
+    f = f - float(np.median(f))  # the same fit (it has a constant), without the offset's rounding
+    i = np.arange(n, dtype=float)
+    tail_f = np.cumsum(f[::-1])[::-1]          # sum of f_j, j >= tau
+    tail_if = np.cumsum((i * f)[::-1])[::-1]   # sum of j f_j, j >= tau
+    tau = np.arange(n - 2)
+    m = n - tau.astype(float)                  # samples of the branch; u_j = j - tau there
+    su, suu = m * (m - 1) / 2, (m - 1) * m * (2 * m - 1) / 6
+    sf, suf = float(f.sum()), tail_if[tau] - tau * tail_f[tau]
+    a = (n * suf - su * sf) / (n * suu - su * su)
+    b = (sf - a * su) / n
+    sse = float((f * f).sum()) - b * sf - a * suf
+    return int(np.argmin(sse))
+
+
 def _windowed_median(v: np.ndarray, half: int) -> np.ndarray:
     """Median of ``v`` over the ``2 half + 1`` samples around each one (at the ends, over the
     first or last ``2 half + 1``)."""

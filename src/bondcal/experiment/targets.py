@@ -16,7 +16,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from ..core.crushing import MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR, NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing, orient
+from ..core.crushing import (
+    MAX_FORCE_OPTION_N,
+    MAX_NOISE_FACTOR,
+    NOISE_FACTOR,
+    SUSTAIN_SAMPLES,
+    change_point,
+    detect_crushing,
+    orient,
+)
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
 from ..core.results import implausible_crushing
@@ -562,24 +570,46 @@ def saturated(displacement_m, force_N, contact_index: int, peak_index: int,
 def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: float,
                        noise_factor: float = NOISE_FACTOR, sustain_samples: int = SUSTAIN_SAMPLES) -> float:
     """The force the record starts at before it rises (N): the load cell's reading with nothing on
-    it, or a preload; NaN when fewer than :data:`OFFSET_SAMPLES` samples come before the rise (a
+    it, or a preload; NaN when the record has no flat start of :data:`OFFSET_SAMPLES` samples (a
     record that starts rising, or starts loaded).
 
     The start level is the median of the first :data:`OFFSET_SAMPLES` samples; the rise is the
     first of ``sustain_samples`` samples in a row more than ``max(contact_threshold_N,
-    noise_factor * noise_floor_N)`` above it; the offset is the median of the samples before it.
-    (The detector finds its own baseline, ``bondcal.core.crushing._baseline``, which needs about
-    30 samples before the loading; this one needs 5, and is what ``tare`` subtracts.)
+    noise_factor * noise_floor_N)`` (the level) above it. The samples up to it are split where a
+    flat start meets the loading, by a least-squares fit of a constant followed by a straight
+    rise over the change point (:func:`bondcal.core.crushing.change_point`), and the offset is the
+    median of the flat part: when it holds fewer than :data:`OFFSET_SAMPLES` samples, or rises by
+    more than :data:`_OFFSET_DRIFT` of the level, the record began in the loading (one that starts
+    at 20 N and rises had its first samples taken as a 20 N offset, which ``tare`` subtracted from
+    the crushing load). (The detector finds its own baseline, ``bondcal.core.crushing._baseline``,
+    which needs about 30 samples before the loading; this one needs 5, and is what ``tare``
+    subtracts.)
     """
     f = np.asarray(force_N, dtype=float)
     if f.size < OFFSET_SAMPLES + sustain_samples:
         return math.nan
     start = float(np.median(f[:OFFSET_SAMPLES]))
-    above = f > start + max(contact_threshold_N, noise_factor * noise_floor_N)
+    level = max(contact_threshold_N, noise_factor * noise_floor_N)
+    above = f > start + level
     held = np.convolve(above, np.ones(sustain_samples, dtype=int), "valid") == sustain_samples
     hits = np.flatnonzero(held)
-    k = int(hits[0]) if hits.size else f.size
-    return float(np.median(f[:k])) if k >= OFFSET_SAMPLES else math.nan
+    if not hits.size:  # never rises: all of it is the start
+        return float(np.median(f))
+    flat = change_point(f[: int(hits[0]) + sustain_samples])
+    if flat < OFFSET_SAMPLES:
+        return math.nan
+    # the rise of a straight line through the flat part: on white noise of the noise floor its
+    # standard deviation is floor sqrt(12 (k - 1) / (k (k + 1))) for k samples
+    drift = np.polyfit(np.arange(flat), f[:flat], 1)[0] * (flat - 1)
+    spread = noise_floor_N * math.sqrt(12.0 * (flat - 1) / (flat * (flat + 1)))
+    if drift > max(_OFFSET_DRIFT * spread, _OFFSET_DRIFT_LEVEL * level):
+        return math.nan
+    return float(np.median(f[:flat]))
+
+
+#: A flat start whose straight line rises by more than this many of its own standard deviations on
+#: noise (and this fraction of the rise level) is the loading itself, rising from the record's start.
+_OFFSET_DRIFT, _OFFSET_DRIFT_LEVEL = 3.0, 0.1
 
 
 def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: list[str]):
