@@ -98,3 +98,41 @@ def test_change_point_finds_a_flat_start_and_none_on_a_straight_rise():
         f = np.concatenate([np.full(tau, 2.0), 2.0 + 0.3 * np.arange(1, 16)]) + rng.normal(0, 0.02, tau + 15)
         assert abs(change_point(f) - tau) <= 1
     assert change_point(7.0 + 0.3 * np.arange(30)) == 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_two_specimens_in_one_record_without_a_break_are_warned_of(tmp_path, capsys, seed):
+    """Two tests written one after the other, the travel going on (a time-based travel, or a
+    tester that does not zero it), no blank row: the first one's point was the record's, and the
+    second specimen vanished without a word."""
+    from bondcal.cli import main
+
+    rng = np.random.default_rng(seed)
+    a, b = (curvegen.tester_curve(rng, noise_N=0.1) for _ in range(2))
+    x = np.concatenate([a.displacement_m, a.displacement_m[-1] + 1e-6 + b.displacement_m - b.displacement_m[0]])
+    f = np.concatenate([a.force_N, b.force_N])
+    p = tmp_path / "two.csv"
+    p.write_text("Extension (mm),Load (N)\n" + "".join(f"{u * 1e3:.6f},{v:.5f}\n" for u, v in zip(x, f)))
+    assert main(["target", str(p), "--json"]) == 0
+    import json
+
+    d = json.loads(capsys.readouterr().out)
+    assert d["load_N"] == pytest.approx(a.crushing_load_N, abs=1e-4)  # the first specimen's point
+    (line,) = [w for w in d["warnings"] if "second specimen" in w]
+    assert "two.csv" in line and f"{b.force_N.max():.4g} N" in line
+
+
+def test_no_second_specimen_warning_on_generated_curves_that_unload_or_hold_fragments():
+    """A record that unloads after the crush (the force to zero and staying there) and the random
+    tester curves (residual loads of fragments, cracks, dropouts after the drop) give none."""
+    curves = []
+    for s in range(80):
+        c = curvegen.random_tester_curve(np.random.default_rng(s))
+        curves.append(_curve(c, name=f"c{s}"))
+    c = curvegen.tester_curve(np.random.default_rng(1), noise_N=0.1)
+    back = c.displacement_m[-1] - np.arange(1, 201) * 1e-6
+    unload = np.maximum(c.force_N[-1] - 0.5 * np.arange(1, 201), 0.0)
+    curves.append(Curve("u", "u.csv", np.concatenate([c.displacement_m, back]), np.concatenate([c.force_N, unload])))
+    r = compute_targets(curves)
+    assert not [w for w in r.warnings if "second specimen" in w]
+    assert r.per_curve["crushing_load_N"].iloc[-1] == c.crushing_load_N

@@ -651,11 +651,37 @@ def _rises_again(c: Curve, label: str, cp, detector: dict) -> list[str]:
     k = int(np.argmax(after))
     top = float(after[k])
     if not top > cp.load_N + detector["noise_factor"] * cp.noise_floor_N:
-        return []
+        return _second_test(label, cp, after, max(detector["contact_threshold_N"],
+                                                  detector["noise_factor"] * cp.noise_floor_N),
+                            int(detector["sustain_samples"]))
     return [f"{label}: after the crushing point ({cp.load_N:.4g} N at {cp.displacement_m * 1e3:.4g} mm) the force "
             f"rises again to {top:.4g} N (sample {cp.drop_index + k}): the point is the first fall of "
             f"{detector['drop_fraction']:.0%}; a crack deeper than that (raise --drop-fraction), a tare or zero early "
             f"in the record, or a second test in the curve?"]
+
+
+#: After the crushing drop and a fall to no load, a rise to this fraction of the crushing load is
+#: another loading (a second specimen recorded in the same curve).
+SECOND_TEST_FRACTION = 0.5
+
+
+def _second_test(label: str, cp, after: np.ndarray, floor: float, m: int) -> list[str]:
+    """A line when the force after the drop (``after``, from the drop sample on) falls to no load,
+    within ``floor`` (the loading level) of zero for ``m`` samples in a row, and then rises again to
+    :data:`SECOND_TEST_FRACTION` of the crushing load: two specimens in one record (without a
+    blank row or a travel reset between them), of which only the first was measured."""
+    low = (after <= floor).astype(int)
+    down = np.flatnonzero(np.convolve(low, np.ones(m, dtype=int), "valid") == m)  # held: not a dropout
+    if not down.size:
+        return []
+    i = int(down[0])
+    j = i + int(np.argmax(after[i:]))
+    if not after[j] >= SECOND_TEST_FRACTION * cp.load_N:
+        return []
+    return [f"{label}: after the crushing point ({cp.load_N:.4g} N at {cp.displacement_m * 1e3:.4g} mm) the force "
+            f"falls to {after[i]:.3g} N (sample {cp.drop_index + i}) and rises again to {after[j]:.4g} N (sample "
+            f"{cp.drop_index + j}): a second specimen in the record? only the first is measured; give each its own "
+            f"file, a specimen column or a blank row between them (or the fragments were loaded again)."]
 
 
 def _started_in_contact(c: Curve, label: str, cp, detector: dict) -> list[str]:
