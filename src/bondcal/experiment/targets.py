@@ -670,6 +670,7 @@ def _second_test(label: str, cp, after: np.ndarray, floor: float, m: int) -> lis
     within ``floor`` (the loading level) of zero for ``m`` samples in a row, and then rises again to
     :data:`SECOND_TEST_FRACTION` of the crushing load: two specimens in one record (without a
     blank row or a travel reset between them), of which only the first was measured."""
+    m = max(1, min(m, after.size))  # a sustain longer than the record: "to its end", as the detector's
     low = (after <= floor).astype(int)
     down = np.flatnonzero(np.convolve(low, np.ones(m, dtype=int), "valid") == m)  # held: not a dropout
     if not down.size:
