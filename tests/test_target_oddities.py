@@ -136,3 +136,27 @@ def test_no_second_specimen_warning_on_generated_curves_that_unload_or_hold_frag
     r = compute_targets(curves)
     assert not [w for w in r.warnings if "second specimen" in w]
     assert r.per_curve["crushing_load_N"].iloc[-1] == c.crushing_load_N
+
+
+@pytest.mark.parametrize("step, noise", [(0.5, 0.0), (1.0, 0.0), (1.0, 0.05)])
+def test_a_force_recorded_in_coarse_steps_counts_from_the_toe_not_its_first_step(step, noise):
+    """A force recorded in 0.5 or 1 N steps jumps from 0 past the 0.05 N threshold to one step
+    (at a true force of half a step): the plain rule took that sample as first contact, every
+    curve 5-10 um short (median of these 30: -5.1 um at 0.5 N, -9.4 um at 1 N). Now the toe fit
+    finds where the loading reaches the threshold; the load is the recorded step."""
+    errors = []
+    for seed in range(30):
+        c = curvegen.tester_curve(np.random.default_rng(seed), noise_N=noise, resolution_N=step)
+        res = compute_targets([_curve(c)])
+        assert res.load_N == c.crushing_load_N
+        errors.append(res.displacement_m - c.crushing_displacement_m)
+    assert abs(np.median(errors)) < 1.5e-6 and np.max(np.abs(errors)) < 7e-6
+
+
+def test_force_step_is_a_staircase_only():
+    from bondcal.core.crushing import force_step
+
+    x = np.linspace(0.0, 1.0, 201)
+    assert force_step(58.0 * x) == 0.0  # a ramp on a uniform grid: steps, but no level held
+    assert force_step(np.round(58.0 * x ** 1.5 / 0.5) * 0.5) == 0.5
+    assert force_step(np.round(58.0 * x ** 1.5, 2) + 1e-7 * x) == 0.0  # not on one grid

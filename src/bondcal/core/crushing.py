@@ -306,7 +306,8 @@ def detect_crushing(
     # --- first contact ---------------------------------------------------------------------
     over = g[: s + 1] >= base + thr
     first = int(np.argmax(over))
-    if over[first:].all():
+    if over[first:].all() and not force_step(f) > thr:  # (a force in steps coarser than the threshold
+        # jumps past it: the toe fit below finds where the loading reaches it)
         c, contact = first, float(x[first])  # the plain rule: the first sample at the threshold
     else:
         c, contact = _noisy_contact(x, g, h, s, base, thr, sigma, drop_fraction, noise_factor, m)
@@ -402,6 +403,28 @@ def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, lea
     if mid.size >= least and abs(float(np.median(mid)) - med) > rise:  # a step before the loading
         pre, med = mid, float(np.median(mid))
     return med if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)) else None
+
+
+#: A force recorded in steps holds a level for several samples: at least this share of the
+#: changes between loaded samples are none (a straight ramp on a uniform grid has steps, but none).
+_STEP_HOLD = 0.1
+
+
+def force_step(force_N) -> float:
+    """The step a force recorded in steps rises in (N): the smallest change between samples, when
+    every sample is a whole number of it (to 1e-6 of it) and the loaded samples hold their level
+    up to the peak in at least :data:`_STEP_HOLD` of their changes (a staircase); else 0.0 (a force recorded with a
+    finer resolution than its changes, every DEM curve)."""
+    f = np.asarray(force_N, dtype=float)
+    d = np.abs(np.diff(f))
+    loaded = (f[:-1] != 0) & (f[1:] != 0)
+    loaded[int(np.argmax(f)):] = False  # the rise: not a flat tail after the test
+    moved = d[d > 0]
+    if not moved.size or not np.count_nonzero(d[loaded] == 0) >= _STEP_HOLD * max(np.count_nonzero(loaded), 1):
+        return 0.0
+    q = float(moved.min())
+    r = f / q
+    return q if bool(np.all(np.abs(r - np.round(r)) <= 1e-6 * np.maximum(1.0, np.abs(r)) + 1e-6)) else 0.0
 
 
 def change_point(force_N) -> int:
