@@ -22,7 +22,8 @@ scaled by the curve's own noise floor (docs/targets.md explains them with figure
    the loading level is found from the record's flat starting level, :func:`_baseline`).
 4. **First contact**: when the force, once at the threshold, stays there until the loading (a
    clean curve, DEM), contact is that first sample at or above the threshold, as in the plain
-   definition. Otherwise noise crosses the threshold: a power law ``A (x - x0)^n`` (``n`` 1 to
+   definition, unless it is recorded in steps coarser than the threshold (:func:`force_step`),
+   which jump past it. Otherwise (and then) noise crosses the threshold: a power law ``A (x - x0)^n`` (``n`` 1 to
    2.5, the Hertz-like toe of a granule) is fitted to the rise from ``TOE_FIT_RANGE[0] * sigma``
    up to ``TOE_FIT_RANGE[1]`` of the peak, and first contact is where it reaches the threshold
    (if the fit fails, where a moving average of the force leaves the pre-contact band).
