@@ -297,18 +297,19 @@ def _tare_step(curve, level: float, samples: int):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_a_tare_step_crushed_at_its_own_level_is_warned_of(seed):
+def test_a_tare_step_early_in_the_record_is_not_its_crushing_point(seed):
     """+3 N on the first 20 samples, then 0 (0.05 N of noise, 100 um of approach): the detector's
-    first fall of 30 % is the tare step itself ("crushed" at 3 N), silently; the force rising again
-    to the curve's crushing load after it now warns, naming both."""
+    first fall of 30 % was the tare step itself ("crushed" at 3 N; a warning named it). The
+    loading now rises from the level after the last step between two flat levels
+    (``crushing._last_step``): the curve's own point, and no warning."""
     from bondcal.experiment.readers import Curve
 
     curve = curvegen.tester_curve(np.random.default_rng(seed), noise_N=0.05, approach_m=100e-6, clip_at_zero=False)
     c = Curve("stepped", "stepped.csv", curve.displacement_m, _tare_step(curve, 3.0, 20), {})
     r = compute_targets([c])
-    assert r.load_N < 0.2 * curve.crushing_load_N  # the point is the step's (what the warning is for)
-    (line,) = [w for w in r.warnings if "rises again" in w]
-    assert f"{curve.force_N.max():.4g} N" in line and "tare" in line
+    assert r.load_N == curve.crushing_load_N
+    assert r.displacement_m == pytest.approx(curve.crushing_displacement_m, abs=3e-6)
+    assert not [w for w in r.warnings if "rises again" in w]
 
 
 def test_no_rise_again_warning_on_the_noisy_fixtures_and_generated_curves():

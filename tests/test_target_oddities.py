@@ -160,3 +160,31 @@ def test_force_step_is_a_staircase_only():
     assert force_step(58.0 * x) == 0.0  # a ramp on a uniform grid: steps, but no level held
     assert force_step(np.round(58.0 * x ** 1.5 / 0.5) * 0.5) == 0.5
     assert force_step(np.round(58.0 * x ** 1.5, 2) + 1e-7 * x) == 0.0  # not on one grid
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), frac=st.floats(0.2, 0.8), level=st.sampled_from([-3.0, 0.5, 3.0, 10.0]))
+def test_a_tare_step_anywhere_in_the_approach_leaves_the_crushing_point(seed, frac, level):
+    """The load cell zeroed (or tared) during the approach: its first samples read ``level`` more
+    than the rest. A step down from a higher level was "crushed" at the step (3 N at 0 mm, only
+    warned of), and a step in the second half of the approach counted the travel from the record's
+    start (100 um long). The loading now rises from the level after the last step between two flat
+    levels: the curve's own point."""
+    from bondcal.core.crushing import detect_crushing
+
+    c = curvegen.tester_curve(np.random.default_rng(seed), noise_N=0.05, approach_m=100e-6, clip_at_zero=False)
+    f = c.force_N.copy()
+    f[: int(frac * np.count_nonzero(c.displacement_m < c.contact_m))] += level
+    cp = detect_crushing(c.displacement_m, f)
+    assert cp.load_N == c.crushing_load_N
+    assert cp.displacement_m == pytest.approx(c.crushing_displacement_m, abs=3e-6)
+
+
+def test_a_crack_deeper_than_the_drop_fraction_is_still_warned_of():
+    c = curvegen.tester_curve(np.random.default_rng(4), noise_N=0.05)
+    f = c.force_N.copy()
+    k = int(np.argmax(f > 0.5 * c.crushing_load_N))
+    f[k: k + 15] *= 0.5  # a crack deeper than 30 %, and the granule carries on to its peak
+    r = compute_targets([_curve(c, f)])
+    assert r.load_N < 0.6 * c.crushing_load_N
+    assert [w for w in r.warnings if "rises again" in w]

@@ -19,7 +19,8 @@ scaled by the curve's own noise floor (docs/targets.md explains them with figure
    ``max(contact_threshold_N, noise_factor * sigma)`` above the baseline, or at a sample another
    ``noise_factor * sigma`` above that (the baseline is the median force of the first third
    before it when that differs clearly from zero, an untared load cell; else 0; an offset above
-   the loading level is found from the record's flat starting level, :func:`_baseline`).
+   the loading level is found from the record's flat starting level, and after a tare step
+   between two flat levels from the level after it, :func:`_baseline`).
 4. **First contact**: when the force, once at the threshold, stays there until the loading (a
    clean curve, DEM), contact is that first sample at or above the threshold, as in the plain
    definition, unless it is recorded in steps coarser than the threshold (:func:`force_step`),
@@ -362,9 +363,54 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
                            flat=k if start >= rise else 0, rise=rise)
         if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
             base = None
+    step = _last_step(g, rise)
+    if step is not None:  # tared or zeroed during the approach: the loading rises from the last level
+        i, level = step
+        again = loading(level + rise)
+        again = again[again >= i]
+        if again.size:
+            return level, again
     if base is None:
         return 0.0, loaded
     return base, loading(base + rise)
+
+
+#: Samples each side of a level step must hold flat (:func:`_last_step`; a multiple of 5).
+_STEP_SIDE = 20
+#: ... and the highest level of a step taken as a tare, as a fraction of the loading range above the
+#: lowest level before the peak.
+_STEP_MAX = 0.25
+
+
+def _last_step(g: np.ndarray, rise: float) -> tuple[int, float] | None:
+    """``(index, level after)`` of the last step between two flat levels before the peak, or None.
+
+    A step: the medians of the 5 samples before and after a sample differ by more than ``rise``
+    while each side holds flat over :data:`_STEP_SIDE` samples (its 5-sample medians within
+    half of ``rise``: along a ramp they differ as much as across the jump, so no ramp is a step,
+    nor a kink of a noisy toe), and both
+    levels lie in the lowest :data:`_STEP_MAX` of the range from the lowest level before the peak
+    to the peak (not the crushing drop, nor a crack higher on the curve). The level after it is the median of the samples from
+    the step to the loading (at least :data:`_STEP_SIDE`)."""
+    w = _STEP_SIDE
+    p = int(np.argmax(g))
+    if p < 2 * w + 5:
+        return None
+    m5 = np.median(np.lib.stride_tricks.sliding_window_view(g[:p], 5), axis=1)  # m5[j]: g[j:j+5]
+    i = np.arange(w, m5.size - w + 5)
+    left = np.stack([m5[i - w + 5 * q] for q in range(w // 5)])    # the side's 5-sample medians
+    right = np.stack([m5[i + 5 * q] for q in range(w // 5)])
+    l2, r1 = left[-1], right[0]
+    floor = float(m5.min())  # the lowest level before the peak
+    hit = ((np.abs(r1 - l2) > rise) & (np.ptp(left, axis=0) < rise / 2) & (np.ptp(right, axis=0) < rise / 2)
+           & (np.maximum(l2, r1) - floor <= _STEP_MAX * (g[p] - floor)))
+    if not hit.any():
+        return None
+    k = int(i[np.flatnonzero(hit)[-1]])
+    level = float(r1[np.flatnonzero(hit)[-1]])
+    after = np.flatnonzero(g[k:p] > level + rise)
+    end = k + (int(after[0]) if after.size else p - k)
+    return k, float(np.median(g[k: max(end, k + w)]))
 
 
 #: A start whose straight-line rise before the loading is below this fraction of the loading level

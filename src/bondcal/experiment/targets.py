@@ -642,8 +642,8 @@ def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: 
 def _rises_again(c: Curve, label: str, cp, detector: dict) -> list[str]:
     """A line when the force after the crushing drop rises above the crushing load again (by more
     than the noise's reach): the point is the first fall of ``drop_fraction``, and a granule's
-    fragments carry less. A crack deeper than the fall, a tare step early in the record (``+3 N``
-    for 20 samples, then 0: "crushed" at 3 N), or a second test in the curve do rise again; none of
+    fragments carry less. A crack deeper than the fall, a tare step the detector cannot take as one
+    (too close to the loading: "crushed" at its level), or a second test in the curve do rise again; none of
     the examples, fixtures, series curves or 1,000 random tester curves does."""
     after = np.asarray(c.force_N, dtype=float)[cp.drop_index:]
     if not after.size:
