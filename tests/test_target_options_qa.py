@@ -49,8 +49,9 @@ def test_an_offset_above_the_loading_level_with_an_approach_of_8_to_14_samples()
     the baseline's median took the first third of the samples before the loading, at least 5 of
     them, so it needed 15 samples there, and these records counted their travel from the record's
     start (44 of 80 more than 6 um long). The start checked flat (over the first two thirds before
-    the loading) now gives the baseline from its first 5 samples: 4 of 80, whose flatness fit over
-    6 noisy samples drifts by more than the limit (the noise's own reach on so few samples)."""
+    the loading) gave the baseline from its first 5 samples: 4 of 80 still long, whose flatness
+    fit over 6 noisy samples drifts by more than the limit (the noise's own reach on so few
+    samples); their flat part now comes from a change-point fit judged against that reach."""
     long = []
     for seed in range(40):
         rng = np.random.default_rng(seed)
@@ -61,7 +62,9 @@ def test_an_offset_above_the_loading_level_with_an_approach_of_8_to_14_samples()
             assert cp.load_N == pytest.approx(c.crushing_load_N + offset, abs=1e-9)
             if abs(cp.displacement_m - c.crushing_displacement_m) > 6e-6:
                 long.append((seed, offset))
-    assert len(long) <= 4, long  # measured: 4 (seeds 21 and 37, both offsets); before, 44
+    # measured: 0; 4 (seeds 21 and 37, both offsets) before the start's flat part came from a
+    # change-point fit when the line's drift over it failed (crushing.flat_start), 44 before that
+    assert not long, long
 
 
 def test_a_noise_free_offset_plateau_counts_from_its_first_contact():

@@ -363,6 +363,9 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
                            flat=k if start >= rise else 0, rise=rise)
         if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
             base = None
+        if base is None and start >= rise and again.size:  # a short start the line's drift failed on
+            n = flat_start(g[: int(again[0]) + 3], rise, sigma)
+            base = float(np.median(g[:n])) if n else None
     step = _last_step(g, rise)
     if step is not None:  # tared or zeroed during the approach: the loading rises from the last level
         i, level = step
@@ -506,6 +509,28 @@ def change_point(force_N) -> int:
     b = (sf - a * su) / n
     sse = float((f * f).sum()) - b * sf - a * suf
     return int(np.argmin(sse))
+
+
+#: A flat start whose straight line rises by more than this many of its own standard deviations on
+#: noise, and this fraction of the loading level, is the loading itself (:func:`flat_start`).
+_START_DRIFT, _START_DRIFT_LEVEL = 3.0, 0.1
+
+
+def flat_start(force_N, level: float, sigma: float, least: int = 5) -> int:
+    """Samples of the flat start of ``force_N`` (its first samples, up to a little into the rise),
+    or 0 when there is none: the :func:`change_point` of a constant then a straight rise, when it
+    leaves at least ``least`` samples flat and a straight line through them rises by no more than
+    :data:`_START_DRIFT` of its standard deviation on white noise of ``sigma``,
+    ``sigma sqrt(12 (k - 1) / (k (k + 1)))`` for k samples, or :data:`_START_DRIFT_LEVEL` of
+    ``level`` (the loading level): a record that starts in the loading rises from its first samples.
+    """
+    f = np.asarray(force_N, dtype=float)
+    k = change_point(f)
+    if k < max(least, 2):
+        return 0
+    drift = np.polyfit(np.arange(k), f[:k], 1)[0] * (k - 1)
+    spread = sigma * math.sqrt(12.0 * (k - 1) / (k * (k + 1)))
+    return 0 if drift > max(_START_DRIFT * spread, _START_DRIFT_LEVEL * level) else k
 
 
 def _windowed_median(v: np.ndarray, half: int) -> np.ndarray:

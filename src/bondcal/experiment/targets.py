@@ -21,8 +21,8 @@ from ..core.crushing import (
     MAX_NOISE_FACTOR,
     NOISE_FACTOR,
     SUSTAIN_SAMPLES,
-    change_point,
     detect_crushing,
+    flat_start,
     orient,
 )
 from ..core.errors import ConfigError, InputFileError, check_number
@@ -577,9 +577,9 @@ def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: fl
     first of ``sustain_samples`` samples in a row more than ``max(contact_threshold_N,
     noise_factor * noise_floor_N)`` (the level) above it. The samples up to it are split where a
     flat start meets the loading, by a least-squares fit of a constant followed by a straight
-    rise over the change point (:func:`bondcal.core.crushing.change_point`), and the offset is the
-    median of the flat part: when it holds fewer than :data:`OFFSET_SAMPLES` samples, or rises by
-    more than :data:`_OFFSET_DRIFT` of the level, the record began in the loading (one that starts
+    rise over the change point (:func:`bondcal.core.crushing.flat_start`), and the offset is the
+    median of the flat part: when it holds fewer than :data:`OFFSET_SAMPLES` samples, or rises
+    beyond the noise's reach, the record began in the loading (one that starts
     at 20 N and rises had its first samples taken as a 20 N offset, which ``tare`` subtracted from
     the crushing load). (The detector finds its own baseline, ``bondcal.core.crushing._baseline``,
     which needs about 30 samples before the loading; this one needs 5, and is what ``tare``
@@ -595,21 +595,8 @@ def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: fl
     hits = np.flatnonzero(held)
     if not hits.size:  # never rises: all of it is the start
         return float(np.median(f))
-    flat = change_point(f[: int(hits[0]) + sustain_samples])
-    if flat < OFFSET_SAMPLES:
-        return math.nan
-    # the rise of a straight line through the flat part: on white noise of the noise floor its
-    # standard deviation is floor sqrt(12 (k - 1) / (k (k + 1))) for k samples
-    drift = np.polyfit(np.arange(flat), f[:flat], 1)[0] * (flat - 1)
-    spread = noise_floor_N * math.sqrt(12.0 * (flat - 1) / (flat * (flat + 1)))
-    if drift > max(_OFFSET_DRIFT * spread, _OFFSET_DRIFT_LEVEL * level):
-        return math.nan
-    return float(np.median(f[:flat]))
-
-
-#: A flat start whose straight line rises by more than this many of its own standard deviations on
-#: noise (and this fraction of the rise level) is the loading itself, rising from the record's start.
-_OFFSET_DRIFT, _OFFSET_DRIFT_LEVEL = 3.0, 0.1
+    flat = flat_start(f[: int(hits[0]) + sustain_samples], level, noise_floor_N, OFFSET_SAMPLES)
+    return float(np.median(f[:flat])) if flat else math.nan
 
 
 def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: list[str]):
