@@ -188,3 +188,12 @@ def test_a_crack_deeper_than_the_drop_fraction_is_still_warned_of():
     r = compute_targets([_curve(c, f)])
     assert r.load_N < 0.6 * c.crushing_load_N
     assert [w for w in r.warnings if "rises again" in w]
+
+
+def test_a_force_in_steps_too_coarse_for_a_drop_says_so():
+    """5 N steps on a 58 N curve: the noise floor measures the steps (4.5 N) and no drop stands
+    out of it; the line said only that, as if the load cell were noisy."""
+    c = curvegen.tester_curve(np.random.default_rng(0), noise_N=0.05, resolution_N=5.0)
+    with pytest.raises(InputFileError) as e:
+        compute_targets([_curve(c)])
+    assert "\n" not in str(e.value) and "steps of 5 N" in str(e.value)

@@ -321,8 +321,11 @@ def detect_crushing(
         k = int(np.argmax(tail))
         peak = float(f[c + k])
         if drop_fraction * (float(tail[k]) - base) < noise_factor * sigma:
+            q = force_step(f)
+            steps = (f"; the force is recorded in steps of {q:.4g} N ({q / max(peak, q):.0%} of the peak), which "
+                     f"the noise floor measures: record the force finer (or give --noise-floor)" if q > thr else "")
             return none(f"no drop of {drop_fraction:.0%} after the peak stands out of the noise "
-                        f"(peak {peak:.4g} N, noise floor {sigma:.3g} N)", c, contact)
+                        f"(peak {peak:.4g} N, noise floor {sigma:.3g} N){steps}", c, contact)
         where = ("at the end of the curve" if k >= tail.size - m
                  else f"at sample {c + k} of {f.size}, and the force stays above "
                       f"{(1 - drop_fraction) * float(tail[k]):.4g} N after it")
