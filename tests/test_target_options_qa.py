@@ -49,8 +49,9 @@ def test_an_offset_above_the_loading_level_with_an_approach_of_8_to_14_samples()
     the baseline's median took the first third of the samples before the loading, at least 5 of
     them, so it needed 15 samples there, and these records counted their travel from the record's
     start (44 of 80 more than 6 um long). The start checked flat (over the first two thirds before
-    the loading) now gives the baseline from its first 5 samples: 4 of 80, whose flatness fit over
-    6 noisy samples drifts by more than the limit (the noise's own reach on so few samples)."""
+    the loading) gave the baseline from its first 5 samples: 4 of 80 still long, whose flatness
+    fit over 6 noisy samples drifts by more than the limit (the noise's own reach on so few
+    samples); their flat part now comes from a change-point fit judged against that reach."""
     long = []
     for seed in range(40):
         rng = np.random.default_rng(seed)
@@ -61,7 +62,9 @@ def test_an_offset_above_the_loading_level_with_an_approach_of_8_to_14_samples()
             assert cp.load_N == pytest.approx(c.crushing_load_N + offset, abs=1e-9)
             if abs(cp.displacement_m - c.crushing_displacement_m) > 6e-6:
                 long.append((seed, offset))
-    assert len(long) <= 4, long  # measured: 4 (seeds 21 and 37, both offsets); before, 44
+    # measured: 0; 4 (seeds 21 and 37, both offsets) before the start's flat part came from a
+    # change-point fit when the line's drift over it failed (crushing.flat_start), 44 before that
+    assert not long, long
 
 
 def test_a_noise_free_offset_plateau_counts_from_its_first_contact():
@@ -144,6 +147,32 @@ def test_a_time_column_without_a_unit_needs_time_unit(tmp_path, slow, capsys):
 
     d = json.loads(capsys.readouterr().out)
     assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6)
+
+
+#: Seconds in one of each unit, written out here (not read from the reader's table).
+_SECONDS_IN = {"msec": 1e-3, "MSEC": 1e-3, "millisecond": 1e-3, "ms": 1e-3, "min": 60.0, "mins": 60.0,
+               "minutes": 60.0, "Minute": 60.0, "h": 3600.0, "hr": 3600.0, "hours": 3600.0, "seconds": 1.0}
+
+
+@pytest.mark.parametrize("unit", sorted(_SECONDS_IN))
+def test_time_units_as_testers_spell_them_make_the_travel_from_the_time(tmp_path, slow, capsys, unit):
+    """``Time (msec)``, ``Time (mins)``, ``--time-unit minutes``, ``--crosshead-speed 3mm/mins``:
+    'msec', 'mins', 'minutes', 'hr' were refused as unknown time units (only s, sec, secs, ms, min, h)."""
+    import json
+
+    from bondcal.cli import main
+
+    per_s = 1.0 / _SECONDS_IN[unit]
+    speed = f"{0.05 / per_s!r}mm/{unit}"  # 0.05 mm/s in that unit
+    files = [(_time_only(tmp_path / "name.csv", slow, f"Time ({unit}),Force (N)", per_s), []),
+             (_time_only(tmp_path / "row.csv", slow, f"Time,Force\n{unit},N", per_s), []),
+             (_time_only(tmp_path / "flag.csv", slow, "Time,Force (N)", per_s), ["--time-unit", unit])]
+    for p, extra in files:
+        for spd in ("0.05mm/s", speed):
+            assert main(["target", str(p), "--crosshead-speed", spd, "--json", *extra]) == 0, (p.name, spd)
+            d = json.loads(capsys.readouterr().out)
+            assert d["displacement_m"] == pytest.approx(slow.crushing_displacement_m, abs=5e-6), (p.name, spd)
+            assert d["load_N"] == pytest.approx(slow.crushing_load_N, abs=1e-5)
 
 
 @pytest.mark.parametrize("speed, words", [

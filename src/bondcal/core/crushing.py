@@ -19,10 +19,12 @@ scaled by the curve's own noise floor (docs/targets.md explains them with figure
    ``max(contact_threshold_N, noise_factor * sigma)`` above the baseline, or at a sample another
    ``noise_factor * sigma`` above that (the baseline is the median force of the first third
    before it when that differs clearly from zero, an untared load cell; else 0; an offset above
-   the loading level is found from the record's flat starting level, :func:`_baseline`).
+   the loading level is found from the record's flat starting level, and after a tare step
+   between two flat levels from the level after it, :func:`_baseline`).
 4. **First contact**: when the force, once at the threshold, stays there until the loading (a
    clean curve, DEM), contact is that first sample at or above the threshold, as in the plain
-   definition. Otherwise noise crosses the threshold: a power law ``A (x - x0)^n`` (``n`` 1 to
+   definition, unless it is recorded in steps coarser than the threshold (:func:`force_step`),
+   which jump past it. Otherwise (and then) noise crosses the threshold: a power law ``A (x - x0)^n`` (``n`` 1 to
    2.5, the Hertz-like toe of a granule) is fitted to the rise from ``TOE_FIT_RANGE[0] * sigma``
    up to ``TOE_FIT_RANGE[1]`` of the peak, and first contact is where it reaches the threshold
    (if the fit fails, where a moving average of the force leaves the pre-contact band).
@@ -306,7 +308,8 @@ def detect_crushing(
     # --- first contact ---------------------------------------------------------------------
     over = g[: s + 1] >= base + thr
     first = int(np.argmax(over))
-    if over[first:].all():
+    if over[first:].all() and not force_step(f) > thr:  # (a force in steps coarser than the threshold
+        # jumps past it: the toe fit below finds where the loading reaches it)
         c, contact = first, float(x[first])  # the plain rule: the first sample at the threshold
     else:
         c, contact = _noisy_contact(x, g, h, s, base, thr, sigma, drop_fraction, noise_factor, m)
@@ -318,8 +321,11 @@ def detect_crushing(
         k = int(np.argmax(tail))
         peak = float(f[c + k])
         if drop_fraction * (float(tail[k]) - base) < noise_factor * sigma:
+            q = force_step(f)
+            steps = (f"; the force is recorded in steps of {q:.4g} N ({q / max(peak, q):.0%} of the peak), which "
+                     f"the noise floor measures: record the force finer (or give --noise-floor)" if q > thr else "")
             return none(f"no drop of {drop_fraction:.0%} after the peak stands out of the noise "
-                        f"(peak {peak:.4g} N, noise floor {sigma:.3g} N)", c, contact)
+                        f"(peak {peak:.4g} N, noise floor {sigma:.3g} N){steps}", c, contact)
         where = ("at the end of the curve" if k >= tail.size - m
                  else f"at sample {c + k} of {f.size}, and the force stays above "
                       f"{(1 - drop_fraction) * float(tail[k]):.4g} N after it")
@@ -360,9 +366,57 @@ def _baseline(g: np.ndarray, loading, rise: float, thr: float, sigma: float) -> 
                            flat=k if start >= rise else 0, rise=rise)
         if base is not None and np.polyfit(np.arange(k), g[:k], 1)[0] * k >= _FLAT_DRIFT * rise:
             base = None
+        if base is None and start >= rise and again.size:  # a short start the line's drift failed on
+            n = flat_start(g[: int(again[0]) + 3], rise, sigma)
+            base = float(np.median(g[:n])) if n else None
+    step = _last_step(g, rise)
+    if step is not None:  # tared or zeroed during the approach: the loading rises from the last level
+        i, level = step
+        again = loading(level + rise)
+        again = again[again >= i]
+        if again.size:
+            return level, again
     if base is None:
         return 0.0, loaded
     return base, loading(base + rise)
+
+
+#: Samples each side of a level step must hold flat (:func:`_last_step`; a multiple of 5).
+_STEP_SIDE = 20
+#: ... and the highest level of a step taken as a tare, as a fraction of the loading range above the
+#: lowest level before the peak.
+_STEP_MAX = 0.25
+
+
+def _last_step(g: np.ndarray, rise: float) -> tuple[int, float] | None:
+    """``(index, level after)`` of the last step between two flat levels before the peak, or None.
+
+    A step: the medians of the 5 samples before and after a sample differ by more than ``rise``
+    while each side holds flat over :data:`_STEP_SIDE` samples (its 5-sample medians within
+    half of ``rise``: along a ramp they differ as much as across the jump, so no ramp is a step,
+    nor a kink of a noisy toe), and both
+    levels lie in the lowest :data:`_STEP_MAX` of the range from the lowest level before the peak
+    to the peak (not the crushing drop, nor a crack higher on the curve). The level after it is the median of the samples from
+    the step to the loading (at least :data:`_STEP_SIDE`)."""
+    w = _STEP_SIDE
+    p = int(np.argmax(g))
+    if p < 2 * w + 5:
+        return None
+    m5 = np.median(np.lib.stride_tricks.sliding_window_view(g[:p], 5), axis=1)  # m5[j]: g[j:j+5]
+    i = np.arange(w, m5.size - w + 5)
+    left = np.stack([m5[i - w + 5 * q] for q in range(w // 5)])    # the side's 5-sample medians
+    right = np.stack([m5[i + 5 * q] for q in range(w // 5)])
+    l2, r1 = left[-1], right[0]
+    floor = float(m5.min())  # the lowest level before the peak
+    hit = ((np.abs(r1 - l2) > rise) & (np.ptp(left, axis=0) < rise / 2) & (np.ptp(right, axis=0) < rise / 2)
+           & (np.maximum(l2, r1) - floor <= _STEP_MAX * (g[p] - floor)))
+    if not hit.any():
+        return None
+    k = int(i[np.flatnonzero(hit)[-1]])
+    level = float(r1[np.flatnonzero(hit)[-1]])
+    after = np.flatnonzero(g[k:p] > level + rise)
+    end = k + (int(after[0]) if after.size else p - k)
+    return k, float(np.median(g[k: max(end, k + w)]))
 
 
 #: A start whose straight-line rise before the loading is below this fraction of the loading level
@@ -402,6 +456,84 @@ def _pre_median(g: np.ndarray, loaded: np.ndarray, thr: float, sigma: float, lea
     if mid.size >= least and abs(float(np.median(mid)) - med) > rise:  # a step before the loading
         pre, med = mid, float(np.median(mid))
     return med if abs(med) > max(thr, 4.0 * sigma / math.sqrt(pre.size)) else None
+
+
+#: A force recorded in steps holds a level for several samples: at least this share of the
+#: changes between loaded samples are none (a straight ramp on a uniform grid has steps, but none).
+_STEP_HOLD = 0.1
+
+
+def force_step(force_N) -> float:
+    """The step a force recorded in steps rises in (N): the smallest change between samples, when
+    every sample is a whole number of it (to 1e-6 of it) and the loaded samples hold their level
+    up to the peak in at least :data:`_STEP_HOLD` of their changes (a staircase); else 0.0 (a force recorded with a
+    finer resolution than its changes, every DEM curve)."""
+    f = np.asarray(force_N, dtype=float)
+    d = np.abs(np.diff(f))
+    loaded = (f[:-1] != 0) & (f[1:] != 0)
+    loaded[int(np.argmax(f)):] = False  # the rise: not a flat tail after the test
+    moved = d[d > 0]
+    if not moved.size or not np.count_nonzero(d[loaded] == 0) >= _STEP_HOLD * max(np.count_nonzero(loaded), 1):
+        return 0.0
+    q = float(moved.min())
+    r = f / q
+    return q if bool(np.all(np.abs(r - np.round(r)) <= 1e-6 * np.maximum(1.0, np.abs(r)) + 1e-6)) else 0.0
+
+
+def change_point(force_N) -> int:
+    """Where a flat start meets a rise: the ``tau`` of the least-squares fit
+    ``F_i = b`` for ``i < tau``, ``b + a (i - tau)`` for ``i >= tau`` (a constant, then a straight
+    branch of at least 3 samples), over every ``tau`` at once from cumulative sums.
+
+    Parameters
+    ----------
+    force_N : array_like, shape (n,)
+        The samples from the record's start to a little into the rise (N).
+
+    Returns
+    -------
+    int
+        The number of samples of the flat part (0: the fit is a straight line from the start);
+        0 for fewer than 4 samples.
+    """
+    f = np.asarray(force_N, dtype=float)
+    n = f.size
+    if n < 4:
+        return 0
+    f = f - float(np.median(f))  # the same fit (it has a constant), without the offset's rounding
+    i = np.arange(n, dtype=float)
+    tail_f = np.cumsum(f[::-1])[::-1]          # sum of f_j, j >= tau
+    tail_if = np.cumsum((i * f)[::-1])[::-1]   # sum of j f_j, j >= tau
+    tau = np.arange(n - 2)
+    m = n - tau.astype(float)                  # samples of the branch; u_j = j - tau there
+    su, suu = m * (m - 1) / 2, (m - 1) * m * (2 * m - 1) / 6
+    sf, suf = float(f.sum()), tail_if[tau] - tau * tail_f[tau]
+    a = (n * suf - su * sf) / (n * suu - su * su)
+    b = (sf - a * su) / n
+    sse = float((f * f).sum()) - b * sf - a * suf
+    return int(np.argmin(sse))
+
+
+#: A flat start whose straight line rises by more than this many of its own standard deviations on
+#: noise, and this fraction of the loading level, is the loading itself (:func:`flat_start`).
+_START_DRIFT, _START_DRIFT_LEVEL = 3.0, 0.1
+
+
+def flat_start(force_N, level: float, sigma: float, least: int = 5) -> int:
+    """Samples of the flat start of ``force_N`` (its first samples, up to a little into the rise),
+    or 0 when there is none: the :func:`change_point` of a constant then a straight rise, when it
+    leaves at least ``least`` samples flat and a straight line through them rises by no more than
+    :data:`_START_DRIFT` of its standard deviation on white noise of ``sigma``,
+    ``sigma sqrt(12 (k - 1) / (k (k + 1)))`` for k samples, or :data:`_START_DRIFT_LEVEL` of
+    ``level`` (the loading level): a record that starts in the loading rises from its first samples.
+    """
+    f = np.asarray(force_N, dtype=float)
+    k = change_point(f)
+    if k < max(least, 2):
+        return 0
+    drift = np.polyfit(np.arange(k), f[:k], 1)[0] * (k - 1)
+    spread = sigma * math.sqrt(12.0 * (k - 1) / (k * (k + 1)))
+    return 0 if drift > max(_START_DRIFT * spread, _START_DRIFT_LEVEL * level) else k
 
 
 def _windowed_median(v: np.ndarray, half: int) -> np.ndarray:

@@ -16,7 +16,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import pandas as pd
 
-from ..core.crushing import MAX_FORCE_OPTION_N, MAX_NOISE_FACTOR, NOISE_FACTOR, SUSTAIN_SAMPLES, detect_crushing
+from ..core.crushing import (
+    MAX_FORCE_OPTION_N,
+    MAX_NOISE_FACTOR,
+    NOISE_FACTOR,
+    SUSTAIN_SAMPLES,
+    detect_crushing,
+    flat_start,
+    orient,
+)
 from ..core.errors import ConfigError, InputFileError, check_number
 from ..core.features import FEATURE_NAMES, FEATURES, POST_PEAK_WINDOW_M, curve_features
 from ..core.results import implausible_crushing
@@ -48,6 +56,10 @@ OFFSET_FRACTION = 0.05
 _NAME_WIDTH = 60
 #: Samples before first contact needed to measure the pre-contact baseline.
 OFFSET_SAMPLES = 5
+#: At least this many samples equal to the peak before the drop, the travel advancing, and
+#: :data:`SATURATION_RATIO` times as many as any other force value takes in the loading, are a load
+#: cell at its capacity (a plateau that quantisation, a staircase of like levels, does not make).
+SATURATION_SAMPLES, SATURATION_RATIO = 5, 3
 #: Columns of :attr:`TargetResult.features`.
 FEATURE_STAT_COLUMNS = ["feature", "unit", "mean", "sd", "n", "ci95_low", "ci95_high"]
 
@@ -525,30 +537,66 @@ def _detect(c: Curve, label: str, detector: dict):
                              f"(sample {cp.peak_index}, {cp.load_N:.4g} N), so nothing of the "
                              f"loading was recorded; the record starts at the peak, or is sampled "
                              f"too coarsely.")
+    flat = saturated(c.displacement_m, c.force_N, cp.contact_index, cp.peak_index, cp.drop_index)
+    if flat is not None:
+        raise InputFileError(f"{label}: no crushing point: the force is flat at its peak, {cp.load_N:.4g} N, for "
+                             f"{flat[0]} samples ({flat[1] * 1e3:.3g} mm of travel) before it drops: the load cell "
+                             f"saturated (its capacity reached), so the crushing load is above what it recorded; "
+                             f"test with a larger load cell or range.")
     return cp
+
+
+def saturated(displacement_m, force_N, contact_index: int, peak_index: int,
+              drop_index: int) -> tuple[int, float] | None:
+    """``(samples, travel in m)`` of the plateau at the peak when the load cell saturated, else None.
+
+    A saturated cell reads its capacity exactly while the platen goes on (noise dips below it only
+    where the force is near it): at least :data:`SATURATION_SAMPLES` samples equal to the peak
+    between it and the drop, over which the travel advances, and :data:`SATURATION_RATIO` times as
+    many as any other value takes in the loading (a force recorded in coarse steps rises in a
+    staircase of levels that each take about as many samples)."""
+    x, f = orient(displacement_m, force_N)
+    top = f[peak_index]
+    at = peak_index + np.flatnonzero(f[peak_index: max(drop_index, peak_index + 1)] == top)
+    if at.size < SATURATION_SAMPLES or not x[at[-1]] > x[at[0]]:
+        return None
+    loading = f[max(contact_index, 0): peak_index]
+    most = int(np.unique(loading, return_counts=True)[1].max()) if loading.size else 1
+    if at.size < SATURATION_RATIO * most:
+        return None
+    return int(at.size), float(x[at[-1]] - x[at[0]])
 
 
 def pre_contact_offset(force_N, *, noise_floor_N: float, contact_threshold_N: float,
                        noise_factor: float = NOISE_FACTOR, sustain_samples: int = SUSTAIN_SAMPLES) -> float:
     """The force the record starts at before it rises (N): the load cell's reading with nothing on
-    it, or a preload; NaN when fewer than :data:`OFFSET_SAMPLES` samples come before the rise (a
+    it, or a preload; NaN when the record has no flat start of :data:`OFFSET_SAMPLES` samples (a
     record that starts rising, or starts loaded).
 
     The start level is the median of the first :data:`OFFSET_SAMPLES` samples; the rise is the
     first of ``sustain_samples`` samples in a row more than ``max(contact_threshold_N,
-    noise_factor * noise_floor_N)`` above it; the offset is the median of the samples before it.
-    (The detector finds its own baseline, ``bondcal.core.crushing._baseline``, which needs about
-    30 samples before the loading; this one needs 5, and is what ``tare`` subtracts.)
+    noise_factor * noise_floor_N)`` (the level) above it. The samples up to it are split where a
+    flat start meets the loading, by a least-squares fit of a constant followed by a straight
+    rise over the change point (:func:`bondcal.core.crushing.flat_start`), and the offset is the
+    median of the flat part: when it holds fewer than :data:`OFFSET_SAMPLES` samples, or rises
+    beyond the noise's reach, the record began in the loading (one that starts
+    at 20 N and rises had its first samples taken as a 20 N offset, which ``tare`` subtracted from
+    the crushing load). (The detector finds its own baseline, ``bondcal.core.crushing._baseline``,
+    which needs about 30 samples before the loading; this one needs 5, and is what ``tare``
+    subtracts.)
     """
     f = np.asarray(force_N, dtype=float)
     if f.size < OFFSET_SAMPLES + sustain_samples:
         return math.nan
     start = float(np.median(f[:OFFSET_SAMPLES]))
-    above = f > start + max(contact_threshold_N, noise_factor * noise_floor_N)
+    level = max(contact_threshold_N, noise_factor * noise_floor_N)
+    above = f > start + level
     held = np.convolve(above, np.ones(sustain_samples, dtype=int), "valid") == sustain_samples
     hits = np.flatnonzero(held)
-    k = int(hits[0]) if hits.size else f.size
-    return float(np.median(f[:k])) if k >= OFFSET_SAMPLES else math.nan
+    if not hits.size:  # never rises: all of it is the start
+        return float(np.median(f))
+    flat = flat_start(f[: int(hits[0]) + sustain_samples], level, noise_floor_N, OFFSET_SAMPLES)
+    return float(np.median(f[:flat])) if flat else math.nan
 
 
 def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: list[str]):
@@ -581,8 +629,8 @@ def _crushing_point(c: Curve, label: str, detector: dict, tare: bool, warnings: 
 def _rises_again(c: Curve, label: str, cp, detector: dict) -> list[str]:
     """A line when the force after the crushing drop rises above the crushing load again (by more
     than the noise's reach): the point is the first fall of ``drop_fraction``, and a granule's
-    fragments carry less. A crack deeper than the fall, a tare step early in the record (``+3 N``
-    for 20 samples, then 0: "crushed" at 3 N), or a second test in the curve do rise again; none of
+    fragments carry less. A crack deeper than the fall, a tare step the detector cannot take as one
+    (too close to the loading: "crushed" at its level), or a second test in the curve do rise again; none of
     the examples, fixtures, series curves or 1,000 random tester curves does."""
     after = np.asarray(c.force_N, dtype=float)[cp.drop_index:]
     if not after.size:
@@ -590,11 +638,38 @@ def _rises_again(c: Curve, label: str, cp, detector: dict) -> list[str]:
     k = int(np.argmax(after))
     top = float(after[k])
     if not top > cp.load_N + detector["noise_factor"] * cp.noise_floor_N:
-        return []
+        return _second_test(label, cp, after, max(detector["contact_threshold_N"],
+                                                  detector["noise_factor"] * cp.noise_floor_N),
+                            int(detector["sustain_samples"]))
     return [f"{label}: after the crushing point ({cp.load_N:.4g} N at {cp.displacement_m * 1e3:.4g} mm) the force "
             f"rises again to {top:.4g} N (sample {cp.drop_index + k}): the point is the first fall of "
             f"{detector['drop_fraction']:.0%}; a crack deeper than that (raise --drop-fraction), a tare or zero early "
             f"in the record, or a second test in the curve?"]
+
+
+#: After the crushing drop and a fall to no load, a rise to this fraction of the crushing load is
+#: another loading (a second specimen recorded in the same curve).
+SECOND_TEST_FRACTION = 0.5
+
+
+def _second_test(label: str, cp, after: np.ndarray, floor: float, m: int) -> list[str]:
+    """A line when the force after the drop (``after``, from the drop sample on) falls to no load,
+    within ``floor`` (the loading level) of zero for ``m`` samples in a row, and then rises again to
+    :data:`SECOND_TEST_FRACTION` of the crushing load: two specimens in one record (without a
+    blank row or a travel reset between them), of which only the first was measured."""
+    m = max(1, min(m, after.size))  # a sustain longer than the record: "to its end", as the detector's
+    low = (after <= floor).astype(int)
+    down = np.flatnonzero(np.convolve(low, np.ones(m, dtype=int), "valid") == m)  # held: not a dropout
+    if not down.size:
+        return []
+    i = int(down[0])
+    j = i + int(np.argmax(after[i:]))
+    if not after[j] >= SECOND_TEST_FRACTION * cp.load_N:
+        return []
+    return [f"{label}: after the crushing point ({cp.load_N:.4g} N at {cp.displacement_m * 1e3:.4g} mm) the force "
+            f"falls to {after[i]:.3g} N (sample {cp.drop_index + i}) and rises again to {after[j]:.4g} N (sample "
+            f"{cp.drop_index + j}): a second specimen in the record? only the first is measured; give each its own "
+            f"file, a specimen column or a blank row between them (or the fragments were loaded again)."]
 
 
 def _started_in_contact(c: Curve, label: str, cp, detector: dict) -> list[str]:
