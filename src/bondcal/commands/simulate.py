@@ -123,6 +123,11 @@ def run(args) -> int:
     from ..engines.builtin import BuiltinEngine
 
     check_model_keys("builtin", BuiltinEngine, model, where="the model")
+    from ..study.granule import force_scale_warning
+
+    scaled = force_scale_warning(model, "the model")
+    if scaled:
+        print(f"bondcal: warning: {scaled}", file=sys.stderr)
     if args.snapshot_every is not None and args.snapshot_every < 1:
         raise ConfigError(f"--snapshot-every must be a positive number of steps, got {args.snapshot_every}.")
     if args.mp4:

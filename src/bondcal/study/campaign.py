@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..core.errors import BondcalError, shell_word
 from .executors import executor_engine, make_executor
+from .granule import warn_granule
 from .magnitudes import check_stage
 from .store import Store, settings_hash
 
@@ -66,6 +67,7 @@ class Campaigns:
     def engine(self):
         if self._engine is None:
             warn_old_work_root(self.config, self.store.first_folder, self.events)
+            warn_granule(self.config, self.events)
             self._engine = executor_engine(self.executor_name, self.config.engine_name, self.config.engine_run_options(),
                                            workers=self.workers, where=f"{self.config.path} [engine]")
         return self._engine

@@ -1,0 +1,115 @@
+"""The paper's settings on a user's own granule: warnings before a study simulates.
+
+The ``bondcal init`` profiles are written for the paper's granule (a 3.98 mm sphere of 0.25 mm
+fraction spheres). Two of their settings belong to that granule, and are wrong in silence on
+another one (docs/study.md, "Your own granule"):
+
+* ``granule.force_scale = 21`` was fitted to EDEM's loads on the paper's granule
+  (docs/engine.md, "Fidelity to EDEM"); for another size or resolution it is not known to hold;
+* the screening box of ``bond.radius`` (0.16-0.24 mm) is absolute: with smaller fraction spheres
+  it lies above the largest sphere, where every bonded disk overlaps its neighbours' (the engine
+  allows it, as EDEM does, and noted it in each run's diagnostics only).
+
+Each is one warning line on stderr and in ``log.jsonl`` when the study's first campaign starts,
+never an error: a user may mean either.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import TYPE_CHECKING, Any
+
+from ..core.parameters import PARAMETERS
+
+if TYPE_CHECKING:
+    from .config import StudyConfig
+    from .events import EventLog
+
+#: The model keys that make a granule (its outer shape and its fraction spheres): at their
+#: defaults they are the paper's granule, the one ``granule.force_scale = 21`` was fitted on.
+GRANULE_KEYS = ("granule.shape", "granule.diameter", "granule.axis_x", "granule.axis_y", "granule.axis_z",
+                "packing.sphere_radius", "packing.polydispersity", "packing.file")
+
+
+def _mm(value_m: float) -> str:
+    return f"{value_m * 1e3:.4g} mm"
+
+
+def _shown(key: str, value: Any) -> str:
+    return _mm(float(value)) if PARAMETERS[key].unit == "m" else repr(value) if isinstance(value, str) else f"{value:g}"
+
+
+def other_granule(model: dict[str, Any]) -> list[str]:
+    """How ``model``'s granule differs from the paper's: ``"key = value, not the paper's value"``
+    for each key of :data:`GRANULE_KEYS` it reads (the diameter of a sphere, the axes of an
+    ellipsoid) that is not at its default (relative 1e-9); empty for the paper's granule."""
+    skip = ("granule.axis_x", "granule.axis_y", "granule.axis_z") if model["granule.shape"] == "sphere" \
+        else ("granule.diameter",)
+    out = []
+    for key in GRANULE_KEYS:
+        value, paper = model[key], PARAMETERS[key].default
+        if key in skip or value == paper:
+            continue
+        if isinstance(value, str) or isinstance(paper, str) or not math.isclose(float(value), float(paper), rel_tol=1e-9):
+            out.append(f"{key} = {_shown(key, value)}, not {_shown(key, paper)}")
+    return out
+
+
+def force_scale_warning(model: dict[str, Any], owner: str) -> str:
+    """The warning ("" if none) for a force scale other than 1 on a granule that is not the
+    paper's: the factor was fitted there only."""
+    scale = float(model["granule.force_scale"])
+    other = other_granule(model)
+    if scale == 1.0 or not other:
+        return ""
+    return (f"{owner}: granule.force_scale = {scale:g} was fitted to EDEM's loads on the paper's granule "
+            f"(docs/engine.md, 'Fidelity to EDEM'), and this granule is another ({'; '.join(other)}): the "
+            f"factor is not known to hold for it: check what this model calibrates with a few runs of your EDEM "
+            f"(the external engine) before carrying it there, or set granule.force_scale = 1 for bondcal's own "
+            f"physics (docs/study.md, 'Your own granule').")
+
+
+def bond_radius_box_warning(model: dict[str, Any], factors: dict[str, tuple[float, float]], owner: str) -> str:
+    """The warning ("" if none) for a ``bond.radius`` screening range whose high end lies above the
+    largest sphere a generated packing can hold (``packing.sphere_radius x (1 +
+    packing.polydispersity)``), with the same range scaled to the packing's spheres."""
+    if "bond.radius" not in factors or model.get("packing.file"):
+        return ""
+    from ..dem.compression import bond_radius_of
+
+    lo, hi = factors["bond.radius"]
+    r = float(model["packing.sphere_radius"])
+    r_max = r * (1.0 + float(model["packing.polydispersity"]))
+    disk = bond_radius_of({**model, "bond.radius": hi})
+    if disk <= r_max * (1.0 + 1e-12):
+        return ""
+    scaled = "" if disk == hi else f" (a disk of {_mm(disk)} by packing.bond_radius_reference)"
+    line = (f"{owner} [factors.\"bond.radius\"]: high = {_mm(hi)}{scaled} is above the packing's largest sphere "
+            f"({_mm(r_max)} = packing.sphere_radius {_mm(r)} x (1 + packing.polydispersity)): there the bonded "
+            f"disks are wider than the spheres they join and overlap their neighbours' (allowed, as in EDEM).")
+    if scaled:  # the range is relative to the spheres already
+        return line
+    paper = PARAMETERS["packing.sphere_radius"].default
+    return (f"{line} The range {_mm(lo)} to {_mm(hi)} is {lo / paper:.3g} to {hi / paper:.3g} of the paper's "
+            f"{_mm(paper)} spheres; on these spheres the same fractions are {_mm(lo * r / paper)} to "
+            f"{_mm(hi * r / paper)} (docs/study.md, 'Your own granule').")
+
+
+def granule_warnings(config: "StudyConfig") -> list[str]:
+    """The warning lines of the study's ``[model]`` granule and ``[factors]`` box (empty if none).
+
+    A test series' own granule is not checked: a size ladder at one force scale is what a series
+    study asks the calibration to test (docs/series.md)."""
+    owner = str(config.path)
+    lines = [force_scale_warning(config.model, f"{owner} [model]"),
+             bond_radius_box_warning(config.model, config.factors, owner)]
+    return [line for line in lines if line]
+
+
+def warn_granule(config: "StudyConfig", events: "EventLog") -> None:
+    """Write each of :func:`granule_warnings` on stderr (``bondcal: warning: ...``) and in
+    ``log.jsonl``."""
+    for line in granule_warnings(config):
+        events.write("warning", text=line)
+        print(f"bondcal: warning: {line}", file=sys.stderr, flush=True)

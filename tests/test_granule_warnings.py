@@ -1,0 +1,124 @@
+"""The paper's settings carried to a user's own granule (bondcal.study.granule): one warning each.
+
+A 2.5 mm prill studied from the fast profile kept ``granule.force_scale = 21`` (fitted to EDEM on
+the paper's 3.98 mm granule) and, with 0.15 mm fraction spheres, the paper's bond-radius box
+0.16-0.24 mm, above every sphere: `bondcal run` said nothing of either (the engine noted the
+overlapping disks in each run's diagnostics only).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bondcal.cli import main
+from bondcal.core.model import Model
+from bondcal.core.parameters import PARAMETERS
+from bondcal.study.granule import bond_radius_box_warning, force_scale_warning, other_granule
+
+PAPER_SPHERE_M = PARAMETERS["packing.sphere_radius"].default
+
+
+@given(d=st.floats(1.0e-3, 12.0e-3), scale=st.sampled_from([0.5, 2.0, 21.0]))
+def test_a_force_scale_on_a_granule_of_another_size_is_one_warning_naming_the_diameter(d, scale):
+    model = Model({"granule.diameter": d, "granule.force_scale": scale})
+    line = force_scale_warning(model, "s.toml [model]")
+    if math.isclose(d, PARAMETERS["granule.diameter"].default, rel_tol=1e-9):
+        assert line == ""
+    else:
+        assert line.startswith("s.toml [model]: granule.force_scale = ")
+        assert f"granule.diameter = {d * 1e3:.4g} mm" in line and "not 3.98 mm" in line
+
+
+@pytest.mark.parametrize("overrides", [
+    {}, {"granule.force_scale": 21.0}, {"granule.diameter": 2.5e-3},  # the paper's granule, or no scale
+    {"granule.axis_z": 2e-3, "granule.force_scale": 21.0},  # axes a sphere does not read
+])
+def test_the_paper_granule_or_no_force_scale_says_nothing(overrides):
+    assert force_scale_warning(Model(overrides), "s") == ""
+
+
+@pytest.mark.parametrize("overrides, key", [
+    ({"packing.sphere_radius": 0.15e-3}, "packing.sphere_radius"),
+    ({"packing.polydispersity": 0.2}, "packing.polydispersity"),
+    ({"granule.shape": "ellipsoid", "granule.axis_z": 2e-3}, "granule.shape"),
+])
+def test_another_resolution_or_shape_is_another_granule(overrides, key):
+    assert [t.split(" = ")[0] for t in other_granule(Model(overrides))][0] == key
+    assert force_scale_warning(Model({**overrides, "granule.force_scale": 21.0}), "s")
+
+
+@settings(deadline=None)  # the first example imports the DEM module
+@given(r=st.floats(0.05e-3, 0.5e-3), p=st.floats(0.0, 0.5), lo_f=st.floats(0.2, 1.5), span=st.floats(1.05, 2.0))
+def test_a_bond_radius_box_above_the_largest_sphere_is_one_warning_with_the_box_scaled(r, p, lo_f, span):
+    lo = lo_f * PAPER_SPHERE_M
+    hi = lo * span
+    model = Model({"packing.sphere_radius": r, "packing.polydispersity": p, "granule.diameter": 20e-3})
+    line = bond_radius_box_warning(model, {"bond.radius": (lo, hi), "bond.critical_shear_stress": (8e5, 1.2e6)}, "s.toml")
+    if hi <= r * (1 + p) * (1 - 1e-9):
+        assert line == ""
+        return
+    if hi < r * (1 + p) * (1 + 1e-9):
+        return  # at the edge: either
+    assert line.startswith('s.toml [factors."bond.radius"]: high = ')
+    got = [float(v) for v in re.findall(r"the same fractions are ([0-9.e+-]+) mm to ([0-9.e+-]+) mm", line)[0]]
+    want = [lo / PAPER_SPHERE_M * r * 1e3, hi / PAPER_SPHERE_M * r * 1e3]
+    assert got == pytest.approx(want, rel=1e-3)
+
+
+def test_no_bond_radius_factor_or_a_packing_file_says_nothing(tmp_path):
+    m = Model({"packing.sphere_radius": 0.1e-3})
+    assert bond_radius_box_warning(m, {"bond.critical_shear_stress": (8e5, 1.2e6)}, "s") == ""
+    assert bond_radius_box_warning(m, {"bond.radius": (0.16e-3, 0.24e-3)}, "s")
+    f = tmp_path / "p.csv"
+    f.write_text("x,y,z,r\n0,0,0,1e-4\n")
+    assert bond_radius_box_warning(Model({**m, "packing.file": str(f)}), {"bond.radius": (0.16e-3, 0.24e-3)}, "s") == ""
+
+
+def _prill_study(tmp_path, extra_model: str) -> tuple:
+    """The fast profile on the external engine (nothing simulated: its runs are pending) for a
+    2.5 mm granule."""
+    d = tmp_path / "prill"
+    assert main(["init", str(d), "--profile", "fast"]) == 0
+    toml = d / "study.toml"
+    text = toml.read_text().replace('name = "builtin"', 'name = "external"\nlabel = "EDEM"')
+    toml.write_text(text.replace('"granule.force_scale" = 21.0', '"granule.force_scale" = 21.0\n'
+                                 '"granule.diameter" = 0.0025\n' + extra_model))
+    return d, toml
+
+
+def test_bondcal_run_warns_of_the_force_scale_and_the_bond_radius_box_on_a_users_granule(tmp_path, capsys):
+    d, toml = _prill_study(tmp_path, '"packing.sphere_radius" = 0.00015\n')
+    assert main(["run", str(toml), "--no-progress"]) == 3  # the start design pending for the external engine
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("bondcal: warning:")]
+    assert len(err) == 2, err
+    assert "granule.force_scale = 21" in err[0] and "granule.diameter = 2.5 mm" in err[0]
+    assert '[factors."bond.radius"]: high = 0.24 mm' in err[1] and "0.165 mm" in err[1]
+    assert (d / "log.jsonl").read_text().count('"event": "warning"') == 2
+
+
+def test_the_paper_granule_of_a_profile_runs_without_a_granule_warning(tmp_path, capsys):
+    d = tmp_path / "paper"
+    assert main(["init", str(d), "--profile", "fast"]) == 0
+    toml = d / "study.toml"
+    toml.write_text(toml.read_text().replace('name = "builtin"', 'name = "external"\nlabel = "EDEM"'))
+    assert main(["run", str(toml), "--no-progress"]) == 3
+    assert "bondcal: warning:" not in capsys.readouterr().err
+
+
+def test_bondcal_simulate_warns_of_the_force_scale_on_another_granule(tmp_path, capsys):
+    """The warning comes before anything is simulated (an impossible max_travel stops the run at
+    its budget check, after the model is read)."""
+    cfg = tmp_path / "m.toml"
+    cfg.write_text('[model]\n"granule.force_scale" = 21.0\n')
+    for sets, warned in ((["granule.diameter=2.5e-3"], True), ([], False)):
+        args = ["simulate", str(cfg), "--set", "loading.platen_speed=1e-12"]
+        for s in sets:
+            args += ["--set", s]
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert ("bondcal: warning: the model: granule.force_scale = 21" in err) == warned, err
