@@ -122,3 +122,29 @@ def test_bondcal_simulate_warns_of_the_force_scale_on_another_granule(tmp_path, 
         assert main(args) == 2
         err = capsys.readouterr().err
         assert ("bondcal: warning: the model: granule.force_scale = 21" in err) == warned, err
+
+
+@pytest.mark.parametrize("diameter, threshold, toe, warned", [
+    (0.0025, 0.05, "false", True),  # the profile's 0.05 N against the engine's 0.05 N x 21
+    (0.0025, 1.05, "false", False),  # both from 1.05 N
+    (0.0025, 0.05, "true", False),  # toe compensation: the origin is the toe's intercept
+    (0.00398, 0.05, "false", False),  # the paper's granule: the pairing the scale was fitted with
+])
+def test_curves_read_from_another_contact_force_than_the_engines_warn_on_a_users_granule(tmp_path, diameter,
+                                                                                        threshold, toe, warned):
+    """A 2.5 mm prill's curves read from 0.05 N gave a target displacement 17 % above the model's
+    (counted from 1.05 N) in silence."""
+    from bondcal.study.config import load
+    from bondcal.study.granule import granule_warnings
+
+    d = tmp_path / "s"
+    assert main(["init", str(d), "--profile", "fast"]) == 0
+    toml = d / "study.toml"
+    text = toml.read_text().replace('"granule.force_scale" = 21.0', f'"granule.force_scale" = 21.0\n"granule.diameter" = {diameter}')
+    text = text.replace("contact_threshold_N = 0.05", f"contact_threshold_N = {threshold}")
+    toml.write_text(text.replace("toe_compensation = false", f"toe_compensation = {toe}"))
+    lines = [ln for ln in granule_warnings(load(toml)) if "contact_threshold_N" in ln]
+    want_engine = 0.05 * 21.0
+    assert bool(lines) == warned, lines
+    if warned:
+        assert f"contact_threshold_N = {threshold:g} N" in lines[0] and f"{want_engine:g} N" in lines[0]

@@ -1,17 +1,19 @@
 """The paper's settings on a user's own granule: warnings before a study simulates.
 
 The ``bondcal init`` profiles are written for the paper's granule (a 3.98 mm sphere of 0.25 mm
-fraction spheres). Two of their settings belong to that granule, and are wrong in silence on
+fraction spheres). Three of their settings belong to that granule, and are wrong in silence on
 another one (docs/study.md, "Your own granule"):
 
 * ``granule.force_scale = 21`` was fitted to EDEM's loads on the paper's granule
   (docs/engine.md, "Fidelity to EDEM"); for another size or resolution it is not known to hold;
+* the curves are read from ``[target] contact_threshold_N = 0.05`` N and the engine counts from
+  0.05 N x the force scale (1.05 N): fitted so on the paper's granule, a wrong target on another;
 * the screening box of ``bond.radius`` (0.16-0.24 mm) is absolute: with smaller fraction spheres
   it lies above the largest sphere, where every bonded disk overlaps its neighbours' (the engine
   allows it, as EDEM does, and noted it in each run's diagnostics only).
 
 Each is one warning line on stderr and in ``log.jsonl`` when the study's first campaign starts,
-never an error: a user may mean either.
+never an error: a user may mean any of them.
 """
 
 from __future__ import annotations
@@ -96,6 +98,31 @@ def bond_radius_box_warning(model: dict[str, Any], factors: dict[str, tuple[floa
             f"{_mm(hi * r / paper)} (docs/study.md, 'Your own granule').")
 
 
+def contact_threshold_warning(config: "StudyConfig") -> str:
+    """The warning ("" if none) for measured curves read from another first-contact force than the
+    engine's runs, on a granule that is not the paper's.
+
+    The built-in engine counts travel from 0.05 N x ``granule.force_scale`` (1.05 N in the
+    profiles), the curves from ``[target] contact_threshold_N`` (0.05 N in the profiles): on the
+    paper's granule that pairing is the one the force scale and the contact radius were fitted
+    with; on another, the measured displacement holds the toe between the two forces and the
+    model's does not (a 2.5 mm prill at 17 N: 0.215 mm against 0.184 mm from 1.05 N, 17 %)."""
+    from .run_features import detector
+
+    t = config["target"]
+    if config.target_values() is not None or t["toe_compensation"] or not other_granule(config.model):
+        return ""
+    engine = detector(config.engine_name, config.engine_options, config.model)["contact_threshold_N"]
+    if math.isclose(float(t["contact_threshold_N"]), engine, rel_tol=1e-9):
+        return ""
+    return (f"{config.path} [target] contact_threshold_N = {t['contact_threshold_N']:g} N: the measured curves' "
+            f"travel counts from {t['contact_threshold_N']:g} N and the {config.engine_name} engine's runs' from "
+            f"{engine:g} N (0.05 N x granule.force_scale for the built-in engine), so on this granule, which is "
+            f"not the paper's, the target displacement holds the travel between the two forces and the model's "
+            f"does not; set contact_threshold_N = {engine:g} to count both from the same force (docs/study.md, "
+            f"'Your own granule').")
+
+
 def granule_warnings(config: "StudyConfig") -> list[str]:
     """The warning lines of the study's ``[model]`` granule and ``[factors]`` box (empty if none).
 
@@ -103,7 +130,7 @@ def granule_warnings(config: "StudyConfig") -> list[str]:
     study asks the calibration to test (docs/series.md)."""
     owner = str(config.path)
     lines = [force_scale_warning(config.model, f"{owner} [model]"),
-             bond_radius_box_warning(config.model, config.factors, owner)]
+             bond_radius_box_warning(config.model, config.factors, owner), contact_threshold_warning(config)]
     return [line for line in lines if line]
 
 
