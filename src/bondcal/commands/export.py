@@ -1,4 +1,4 @@
-"""``bondcal export DIR``: every stored run and each stage's results as CSV."""
+"""``bondcal export DIR``: every stored run, each stage's results and the calibrated set as CSV."""
 
 from __future__ import annotations
 
@@ -7,7 +7,9 @@ from pathlib import Path
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("export", help="write a study's runs as CSV files",
-                              description="Write runs.csv (every stored simulation) and <stage>_results.csv.")
+                              description="Write runs.csv (every stored simulation), <stage>_results.csv and, once the "
+                                          "study has one, calibrated_parameters.csv (the calibrated set, as the "
+                                          "report tables it).")
     p.add_argument("dir", help="the study folder")
     p.add_argument("--out", help="output folder (default DIR/export)")
     p.set_defaults(func=run)
@@ -25,18 +27,59 @@ def run(args) -> int:
         check_out_path(args.out, "--out", folder=True)
     else:
         refuse_links_under(d, "export")  # never through a link into another folder or file
+    out = Path(args.out) if args.out else d / "export"
     with Store.open(d, readonly=True) as store:
-        paths = store.export_csv(Path(args.out) if args.out else d / "export")
-    for p in paths:
+        paths = store.export_csv(out)
+    tables = {p: p.name.removesuffix("_results.csv") for p in paths}
+    tables.update(_write_calibrated(d, out))
+    for p in tables:
         print(p)
-    _note_not_current(d, paths)
+    _note_not_current(d, tables)
     return 0
 
 
-def _note_not_current(d: Path, paths: list[Path]) -> None:
-    """Say which exported stage tables are not the stage's result for the current study.toml: the
-    store keeps the runs a stage planned last, for whatever config it ran with (``bondcal status``
-    shows the stage ``stale`` or ``-``)."""
+def _write_calibrated(d: Path, out: Path) -> dict[Path, str]:
+    """Write ``calibrated_parameters.csv``, the study's calibrated set as the report tables it
+    (value, unit, 95 % interval, status, EDEM field: ``bondcal.report.sections.inverse.calibrated_rows``);
+    return ``{path: the stage it comes from}``, empty while the study has none (an earlier export's
+    file is then removed)."""
+    import sys
+
+    import pandas as pd
+
+    from ..atomic import atomic_write_text
+    from ..core.errors import InputFileError
+    from ..report.sections.inverse import calibrated_rows
+    from ..spreadsheet import csv_text
+    from ..study.results import StudyResults
+
+    res = StudyResults(d)
+    stage = "sequential" if res.setup.method == "sequential" else "verification"
+    path = out / "calibrated_parameters.csv"
+    best = res.best()
+    try:
+        rows = calibrated_rows(res, best) if best is not None else None
+    except (TypeError, ValueError, AttributeError) as exc:  # a hand-edited best.json: the runs still export
+        print(f"bondcal export: note: {d / 'stages' / stage / 'best.json'}: the calibrated set does not read "
+              f"({exc}); {path.name} is not written", file=sys.stderr)
+        rows = None
+    try:
+        if rows is None:
+            path.unlink(missing_ok=True)  # an earlier export's set is not this study's now
+            why = res.problems_of(stage) if best is None else []
+            if why:  # a stage done for an earlier study.toml shows nothing, as in the report
+                print(f"bondcal export: note: no {path.name}: {why[0].path}: {why[0].detail}", file=sys.stderr)
+            return {}
+        atomic_write_text(path, csv_text(pd.DataFrame(rows), float_format="%.10g"))
+    except OSError as exc:
+        raise InputFileError(f"{path}: {exc.strerror or exc} while exporting the calibrated set.") from None
+    return {path: stage}
+
+
+def _note_not_current(d: Path, tables: dict[Path, str]) -> None:
+    """Say which exported tables are not the stage's result for the current study.toml: the store
+    keeps the runs a stage planned last, and the calibrated set is the last one found, for whatever
+    config they were made with (``bondcal status`` shows the stage ``stale`` or ``-``)."""
     import sys
 
     from ..core.errors import BondcalError
@@ -46,10 +89,11 @@ def _note_not_current(d: Path, paths: list[Path]) -> None:
         st = Study.from_toml(d / "study.toml").status()["stages"]
     except BondcalError:
         return  # no usable config: nothing to compare with
-    for p in paths:
-        stage = p.name.removesuffix("_results.csv")
+    for p, stage in tables.items():
         s = st.get(stage)
-        if p.name.endswith("_results.csv") and s and s.get("used", True) and not s["done"]:
+        if p.name != "runs.csv" and s and s.get("used", True) and not s["done"]:
             why = "done for an earlier study.toml (stale)" if s["stale"] else "not done"
-            print(f"bondcal export: note: {p}: the {stage} stage is {why}; the table lists the runs it planned "
-                  f"last, which may not be the current config's", file=sys.stderr)
+            what = ("the calibrated set is the one it found last" if p.name == "calibrated_parameters.csv" else
+                    "the table lists the runs it planned last")
+            print(f"bondcal export: note: {p}: the {stage} stage is {why}; {what}, which may not be the current "
+                  f"config's", file=sys.stderr)

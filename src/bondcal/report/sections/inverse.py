@@ -3,6 +3,8 @@ calibrated parameters with their force-travel curve over the measured curves."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
 
@@ -21,6 +23,9 @@ from ..tables import (
     series_label,
     unit_text,
 )
+
+if TYPE_CHECKING:
+    from ...study.results import StudyResults
 
 
 def section(ctx: ReportContext) -> Section:
@@ -93,13 +98,8 @@ def calibrated(ctx: ReportContext) -> Section:
         ctx.results.note("calibrated", f"stages/{stage}/best.json", "missing",
                          "no sequential run yet" if sequential else "no verified candidate yet")
     else:
-        params = best.get("parameters", {})
-        iv = _intervals(ctx)
-        rows = [{"key": k, "symbol": PARAMETERS[k].symbol if k in PARAMETERS else "", "value": float(params[k]),
-                 "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
-                 "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip(), **_interval(iv, k),
-                 **edem_field(k, float(params[k]))}
-                for k in factors_first(params)]
+        rows = calibrated_rows(ctx.results, best)
+        iv = _intervals(ctx.results)
         title = "Calibrated bond parameters (SI; display units on the right)"
         if beside_paper(ctx):
             for row in rows:
@@ -214,11 +214,24 @@ def best_source(best: dict) -> str:
     return f"{source} run {best.get('run_id', '—')}"
 
 
-def _intervals(ctx: ReportContext) -> pd.DataFrame | None:
+def calibrated_rows(results: "StudyResults", best: dict) -> list[dict]:
+    """The rows of ``calibrated_parameters.csv``: each parameter of the calibrated set ``best``
+    (``results.best()``) with its SI value and unit, display text, 95 % interval and status (when
+    the uncertainty stage has run) and EDEM field; the report's table and ``bondcal export``'s."""
+    params = best.get("parameters", {})
+    iv = _intervals(results)
+    return [{"key": k, "symbol": PARAMETERS[k].symbol if k in PARAMETERS else "", "value": float(params[k]),
+             "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
+             "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip(), **_interval(iv, k),
+             **edem_field(k, float(params[k]))}
+            for k in factors_first(params)]
+
+
+def _intervals(results: "StudyResults") -> pd.DataFrame | None:
     """The uncertainty stage's intervals, when it has run (its absence is that section's problem)."""
-    if not (ctx.root / "stages" / "uncertainty" / "intervals.csv").is_file():
+    if not (results.root / "stages" / "uncertainty" / "intervals.csv").is_file():
         return None
-    return ctx.results.uncertainty().intervals
+    return results.uncertainty().intervals
 
 
 def _interval(iv: pd.DataFrame | None, key: str) -> dict:
