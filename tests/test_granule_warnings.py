@@ -46,9 +46,12 @@ def test_the_paper_granule_or_no_force_scale_says_nothing(overrides):
     ({"packing.sphere_radius": 0.15e-3}, "packing.sphere_radius"),
     ({"packing.polydispersity": 0.2}, "packing.polydispersity"),
     ({"granule.shape": "ellipsoid", "granule.axis_z": 2e-3}, "granule.shape"),
+    ({"packing.file": "ct-scan.csv"}, "packing.file"),  # a lab's own packing
 ])
 def test_another_resolution_or_shape_is_another_granule(overrides, key):
-    assert [t.split(" = ")[0] for t in other_granule(Model(overrides))][0] == key
+    text = other_granule(Model(overrides))
+    assert [t.split(" = ")[0] for t in text][0] == key
+    assert "''" not in text[0]  # the paper's unset packing.file is said so, not as an empty string
     assert force_scale_warning(Model({**overrides, "granule.force_scale": 21.0}), "s")
 
 

@@ -39,7 +39,9 @@ def _mm(value_m: float) -> str:
 
 
 def _shown(key: str, value: Any) -> str:
-    return _mm(float(value)) if PARAMETERS[key].unit == "m" else repr(value) if isinstance(value, str) else f"{value:g}"
+    if isinstance(value, str):
+        return repr(value) if value else "unset"
+    return _mm(float(value)) if PARAMETERS[key].unit == "m" else f"{value:g}"
 
 
 def other_granule(model: dict[str, Any]) -> list[str]:
