@@ -151,3 +151,34 @@ def test_curves_read_from_another_contact_force_than_the_engines_warn_on_a_users
     assert bool(lines) == warned, lines
     if warned:
         assert f"contact_threshold_N = {threshold:g} N" in lines[0] and f"{want_engine:g} N" in lines[0]
+
+
+def test_an_out_of_reach_line_that_asks_for_disks_wider_than_the_spheres_says_so(tmp_path, capsys):
+    """A load 4 times the paper box's: the line asked for a bond radius of 0.455 mm on 0.25 mm
+    spheres (the power law knows no spheres) and said nothing of it; the report the same."""
+    import json
+
+    from study_helpers import write_study
+
+    p = write_study(tmp_path / "s", extra='[calibration]\nmethod = "sequential"\n[sequential]\nmax_runs = 12\n')
+    p.write_text(p.read_text().replace("crushing_load_N = 58.668", "crushing_load_N = 400.0"))
+    assert main(["run", str(p), "--no-progress"]) == 4
+    line = [ln for ln in capsys.readouterr().err.splitlines() if "out of reach" in ln][0]
+    diag = json.loads((tmp_path / "s/stages/uncertainty/uncertainty.json").read_text())["diagnosis"]
+    r_max = PARAMETERS["packing.sphere_radius"].default * (1 + PARAMETERS["packing.polydispersity"].default)
+    assert diag["factor"] == "bond.radius" and diag["direction"] == "raise" and diag["suggested_value"] > r_max
+    assert f"above the packing's largest sphere ({r_max * 1e3:.4g} mm)" in line
+    page = (tmp_path / "s/report/report.html").read_text(encoding="utf-8")
+    assert "above the packing&#x27;s largest sphere" in page or "above the packing's largest sphere" in page
+
+
+@pytest.mark.parametrize("diagnosis", [None, {"factor": "bond.radius", "direction": "lower", "suggested_value": 1e-3},
+                                       {"factor": "bond.critical_shear_stress", "direction": "raise",
+                                        "suggested_value": 1e7},
+                                       {"factor": "bond.radius", "direction": "raise", "suggested_value": 0.2e-3},
+                                       {"factor": "bond.radius", "direction": "raise", "suggested_value": None}])
+def test_other_out_of_reach_lines_get_no_sentence(diagnosis):
+    from bondcal.study.granule import reach_caveat
+
+    assert reach_caveat(Model(), diagnosis) == ""
+    assert reach_caveat({}, {"factor": "bond.radius", "direction": "raise", "suggested_value": 1e-3}) == ""

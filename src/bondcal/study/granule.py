@@ -125,6 +125,35 @@ def contact_threshold_warning(config: "StudyConfig") -> str:
             f"'Your own granule').")
 
 
+def reach_caveat(model: dict[str, Any], diagnosis: Any) -> str:
+    """A sentence for the out-of-reach line ("" if none) when it suggests a ``bond.radius`` above
+    the packing's largest sphere: the fitted power law knows no spheres, and on the paper's box a
+    load 6 times the box's asked for disks twice the spheres' radius.
+
+    Parameters
+    ----------
+    model : dict
+        The study's base model (empty when its config is unusable: no sentence).
+    diagnosis : dict or None
+        ``uncertainty.json``'s ``diagnosis`` (:meth:`bondcal.inference.reach.ReachDiagnosis.to_dict`).
+    """
+    if not (model and isinstance(diagnosis, dict) and diagnosis.get("factor") == "bond.radius"
+            and diagnosis.get("direction") == "raise") or model.get("packing.file"):
+        return ""
+    value = diagnosis.get("suggested_value")
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        return ""
+    from ..dem.compression import bond_radius_of
+
+    r_max = float(model["packing.sphere_radius"]) * (1.0 + float(model["packing.polydispersity"]))
+    if bond_radius_of({**model, "bond.radius": float(value)}) <= r_max:
+        return ""
+    return (f" That bond radius is above the packing's largest sphere ({_mm(r_max)}), where the bonded disks "
+            f"overlap their neighbours' (allowed, as in EDEM): to keep the disks within the spheres, widen the "
+            f"other factors' bounds or use larger fraction spheres (packing.sphere_radius; docs/study.md, "
+            f"'Your own granule').")
+
+
 def granule_warnings(config: "StudyConfig") -> list[str]:
     """The warning lines of the study's ``[model]`` granule and ``[factors]`` box (empty if none).
 

@@ -419,7 +419,17 @@ class StudyResults:
         return self.result("sequential")
 
     def uncertainty(self) -> "uncertainty.UncertaintyOutcome":
-        return self.result("uncertainty")
+        """The uncertainty stage's outcome; its out-of-reach line with a sentence on the study's
+        granule when it suggests a bond radius above the packing's spheres
+        (:func:`bondcal.study.granule.reach_caveat`)."""
+        from dataclasses import replace
+
+        from .granule import reach_caveat
+
+        out = self.result("uncertainty")
+        info = getattr(out, "info", None)
+        extra = reach_caveat(self.setup.model, info.get("diagnosis")) if isinstance(info, dict) and info.get("line") else ""
+        return replace(out, info={**info, "line": info["line"] + extra}) if extra else out
 
     def advice(self) -> tuple[dict | None, str]:
         """``bondcal advise``'s ``advice/advice.json`` and its state: "" (none), "ok", "stale" (the
