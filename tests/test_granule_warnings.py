@@ -182,3 +182,19 @@ def test_other_out_of_reach_lines_get_no_sentence(diagnosis):
 
     assert reach_caveat(Model(), diagnosis) == ""
     assert reach_caveat({}, {"factor": "bond.radius", "direction": "raise", "suggested_value": 1e-3}) == ""
+
+
+def test_table_1_names_the_materials_a_study_sets_itself(finished_study, tmp_path):
+    """A feed pellet's own shear modulus in [model] sat in a table headed 'Table 1 of the paper'
+    with nothing to tell it from the paper's (the analytic engine honours no other material key)."""
+    import html
+    import shutil
+
+    d = tmp_path / "study"
+    shutil.copytree(finished_study, d)
+    toml = d / "study.toml"
+    toml.write_text("[model]\n\"particle.shear_modulus\" = 2.5e8\n" + toml.read_text())
+    assert main(["report", str(d)]) == 0
+    page = html.unescape((d / "report" / "report.html").read_text(encoding="utf-8"))
+    assert "Table 1 of the paper:" not in page
+    assert "Set in study.toml, not the paper's Table 1: particle.shear_modulus = 2.5e+08." in page

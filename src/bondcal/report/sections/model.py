@@ -18,17 +18,20 @@ _PROPERTIES = [("poisson_ratio", "Poisson's ratio"), ("density", "density (kg/m^
 
 def section(ctx: ReportContext) -> Section:
     sec = Section("model", "Materials and model parameters",
-                  "Table 1 of the paper: material and interaction properties used by every run, "
-                  "and the DEM model of the granule (fraction spheres and their bonds).")
+                  "The material and interaction properties used by every run, in the layout of the paper's "
+                  "Table 1 (its values where study.toml sets none), and the DEM model of the granule (fraction "
+                  "spheres and their bonds).")
     setup = ctx.results.setup
     model = setup.model
+    own = [f"{k} = {model[k]:g}" for k in setup.model_overrides if k.split(".")[0] in ("particle", "platen")]
     t1 = pd.DataFrame({"parameter": [lab for _, lab in _PROPERTIES],
                        "granule (fraction spheres)": [float(model[f"particle.{k}"]) for k, _ in _PROPERTIES],
                        "platen / granule-platen": [float(model[f"platen.{k}"]) for k, _ in _PROPERTIES]})
     pic = ctx.figure("granule", lambda: granule_figure(model), "Granule model: fraction spheres and bonds at formation.",
                      narrow=True)
     tab1 = ctx.table(Table("table1_materials", "Table 1 — material parameters", t1,
-                           notes=["Restitution and friction of the platen column are granule-platen interaction values."]))
+                           notes=["Restitution and friction of the platen column are granule-platen interaction values."]
+                           + ([f"Set in study.toml, not the paper's Table 1: {', '.join(own)}."] if own else [])))
     sec.add(f'<div class="grid2"><div>{tab1}</div><div>{pic}</div></div>')
     rows = []
     for key, p in PARAMETERS.items():
