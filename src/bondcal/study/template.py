@@ -329,6 +329,31 @@ def example_curves(profile: str = "paper") -> list[Path]:
     return sorted(curves, key=lambda p: (str(p.parent), int("".join(c for c in p.stem if c.isdigit()) or 0)))
 
 
+def mixed_examples(paths, label=str) -> str:
+    """One warning ("" if none) when some, not all, of the tester files ``paths`` are copies of
+    ``bondcal init``'s SYNTHETIC example curves (the same bytes as a packaged one, of any profile):
+    a glob widened to a user's own files beside them (``tests/*.csv``) averaged the paper's
+    granule into the user's target. ``label(path)`` names a file in the line."""
+    import hashlib
+
+    def digest(path) -> str:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+    examples = [q for profile in ("paper", "series") for q in example_curves(profile)]
+    sizes = {q.stat().st_size for q in examples}
+    known = {digest(q) for q in examples}
+    try:
+        hits = [p for p in paths if Path(p).stat().st_size in sizes and digest(p) in known]
+    except OSError:
+        return ""  # the reader names an unreadable file itself
+    if not hits or len(hits) == len(paths):
+        return ""
+    shown = ", ".join(label(p) for p in hits[:3]) + (", ..." if len(hits) > 3 else "")
+    return (f"{len(hits)} of the {len(paths)} files are bondcal init's SYNTHETIC example curves of the paper's "
+            f"granule ({shown}), read beside {len(paths) - len(hits)} others into one target: delete them or "
+            f"narrow the pattern to your own files (docs/study.md, 'Your own granule').")
+
+
 def _walk(folder) -> list:
     """Every file under ``folder`` (a resources traversable), depth first."""
     out = []

@@ -267,9 +267,12 @@ def measure(c, what: str, tell=None) -> TargetsOutcome:
     except BondcalError as exc:  # the readers speak `bondcal target`'s flags; a study has keys
         raise type(exc)(study_words(str(exc))) from None
     from ...experiment.targets import warning_lines
+    from ..template import mixed_examples
 
-    for line in warning_lines(res.warnings, "targets.json lists them all") if tell is not None else ():
-        tell(f"{what}: {line}")
+    if tell is not None:  # the example curves mixed in first: they make every other number wrong
+        mixed = mixed_examples(paths, lambda p: curve_label(p, c.dir))
+        for line in ([mixed] if mixed else []) + list(warning_lines(res.warnings, "targets.json lists them all")):
+            tell(f"{what}: {line}")
     curves = tared_curves(curves, res)  # stored as measured: the report draws the points on them
     result = TargetsOutcome(
         {"crushing_displacement_m": res.displacement_m, "crushing_load_N": res.load_N}, "curves",
