@@ -41,3 +41,16 @@ def test_example_curves_read_beside_a_users_own_are_one_warning(tmp_path, capsys
         assert f"{n_examples} of the {n_examples + 3} files" in lines[0] and "tests/Specimen_RawData_1.csv" in lines[0]
     else:
         assert lines == []
+
+
+def test_bondcal_target_on_example_curves_and_a_users_own_warns_the_same(tmp_path, capsys):
+    d = tmp_path / "prill"
+    assert main(["init", str(d), "--profile", "fast"]) == 0
+    _own_curves(d / "tests", 2)
+    files = sorted(str(p) for p in (d / "tests").glob("*.csv"))
+    capsys.readouterr()
+    assert main(["target", *files]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "SYNTHETIC example curves" in ln]
+    assert len(lines) == 1 and lines[0].startswith("bondcal target: warning: ")
+    assert main(["target", *[f for f in files if "prill_" not in f]]) == 0
+    assert "SYNTHETIC example curves" not in capsys.readouterr().err

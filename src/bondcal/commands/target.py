@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from ..core.errors import check_number
@@ -215,9 +216,11 @@ def run(args: argparse.Namespace) -> int:
                              features=args.features, post_peak_window_m=args.post_peak_window,
                              tare=args.tare)
     from ..experiment.targets import warning_lines
+    from ..study.template import mixed_examples
 
-    for line in warning_lines(result.warnings, "--json lists them all"):  # on stderr: --json stays clean
-        print(f"bondcal target: warning: {line}", file=sys.stderr)
+    mixed = mixed_examples([p for p in args.files if os.path.isfile(p)])
+    for line in ([mixed] if mixed else []) + list(warning_lines(result.warnings, "--json lists them all")):
+        print(f"bondcal target: warning: {line}", file=sys.stderr)  # on stderr: --json stays clean
     if args.csv:
         from ..atomic import atomic_write_csv
         from . import write_error
