@@ -198,3 +198,32 @@ def test_table_1_names_the_materials_a_study_sets_itself(finished_study, tmp_pat
     page = html.unescape((d / "report" / "report.html").read_text(encoding="utf-8"))
     assert "Table 1 of the paper:" not in page
     assert "Set in study.toml, not the paper's Table 1: particle.shear_modulus = 2.5e+08." in page
+
+
+def test_an_ascent_toward_disks_wider_than_the_spheres_says_so_before_it_walks(tmp_path, capsys):
+    """The screening models met a load 4 times the box's at a bond radius above the 0.275 mm
+    spheres, and the ascent walked there (no [ascent.limits] on it) with the line naming the
+    meeting point only."""
+    import json
+
+    from study_helpers import write_study
+
+    p = write_study(tmp_path / "s")
+    text = p.read_text().replace("crushing_load_N = 58.668", "crushing_load_N = 400.0")
+    p.write_text(text.replace("[ascent]\n", '[ascent]\nmethod = "target"\n'))  # the profiles' ascent
+    assert main(["run", str(p), "--until", "ascent", "--no-progress"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "outside the screening box" in ln]
+    events = [json.loads(ln) for ln in (tmp_path / "s/log.jsonl").read_text().splitlines()]
+    meeting = next(e["value"] for e in events if e.get("decision") == "outside_box")
+    r_max = PARAMETERS["packing.sphere_radius"].default * (1 + PARAMETERS["packing.polydispersity"].default)
+    assert meeting["bond.radius"] > r_max
+    assert len(err) == 1 and "Its bond.radius there is above the packing's largest sphere (0.275 mm)" in err[0]
+
+
+def test_an_ascent_limit_on_the_bond_radius_or_a_meeting_within_the_spheres_gets_no_sentence():
+    from bondcal.study.granule import ascent_sentence
+
+    assert ascent_sentence(Model(), {"bond.radius": 0.4e-3}, {"bond.radius": [0.05e-3, 0.27e-3]}) == ""
+    assert ascent_sentence(Model(), {"bond.radius": 0.25e-3}, {}) == ""
+    assert ascent_sentence(Model(), {"bond.critical_shear_stress": 5e6}, {}) == ""
+    assert ascent_sentence(Model(), {"bond.radius": 0.4e-3}, {})

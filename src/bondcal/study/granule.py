@@ -74,20 +74,34 @@ def force_scale_warning(model: dict[str, Any], owner: str) -> str:
             f"physics (docs/study.md, 'Your own granule').")
 
 
+def largest_sphere(model: dict[str, Any]) -> float | None:
+    """The largest fraction sphere a generated packing of ``model`` can hold (m):
+    ``packing.sphere_radius x (1 + packing.polydispersity)``; None with a ``packing.file``."""
+    if model.get("packing.file"):
+        return None
+    return float(model["packing.sphere_radius"]) * (1.0 + float(model["packing.polydispersity"]))
+
+
+def disk_above_spheres(model: dict[str, Any], radius_m: float) -> bool:
+    """Whether ``bond.radius = radius_m`` gives bonded disks wider than the largest sphere of the
+    packing (:func:`largest_sphere`; ``packing.bond_radius_reference`` applied)."""
+    from ..dem.compression import bond_radius_of
+
+    r_max = largest_sphere(model)
+    return r_max is not None and bond_radius_of({**model, "bond.radius": float(radius_m)}) > r_max * (1.0 + 1e-12)
+
+
 def bond_radius_box_warning(model: dict[str, Any], factors: dict[str, tuple[float, float]], owner: str) -> str:
     """The warning ("" if none) for a ``bond.radius`` screening range whose high end lies above the
     largest sphere a generated packing can hold (``packing.sphere_radius x (1 +
     packing.polydispersity)``), with the same range scaled to the packing's spheres."""
-    if "bond.radius" not in factors or model.get("packing.file"):
+    if "bond.radius" not in factors or not disk_above_spheres(model, factors["bond.radius"][1]):
         return ""
     from ..dem.compression import bond_radius_of
 
     lo, hi = factors["bond.radius"]
-    r = float(model["packing.sphere_radius"])
-    r_max = r * (1.0 + float(model["packing.polydispersity"]))
+    r, r_max = float(model["packing.sphere_radius"]), largest_sphere(model)
     disk = bond_radius_of({**model, "bond.radius": hi})
-    if disk <= r_max * (1.0 + 1e-12):
-        return ""
     scaled = "" if disk == hi else f" (a disk of {_mm(disk)} by packing.bond_radius_reference)"
     line = (f"{owner} [factors.\"bond.radius\"]: high = {_mm(hi)}{scaled} is above the packing's largest sphere "
             f"({_mm(r_max)} = packing.sphere_radius {_mm(r)} x (1 + packing.polydispersity)): there the bonded "
@@ -138,20 +152,28 @@ def reach_caveat(model: dict[str, Any], diagnosis: Any) -> str:
         ``uncertainty.json``'s ``diagnosis`` (:meth:`bondcal.inference.reach.ReachDiagnosis.to_dict`).
     """
     if not (model and isinstance(diagnosis, dict) and diagnosis.get("factor") == "bond.radius"
-            and diagnosis.get("direction") == "raise") or model.get("packing.file"):
+            and diagnosis.get("direction") == "raise"):
         return ""
     value = diagnosis.get("suggested_value")
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0 \
+            or not disk_above_spheres(model, value):
         return ""
-    from ..dem.compression import bond_radius_of
-
-    r_max = float(model["packing.sphere_radius"]) * (1.0 + float(model["packing.polydispersity"]))
-    if bond_radius_of({**model, "bond.radius": float(value)}) <= r_max:
-        return ""
-    return (f" That bond radius is above the packing's largest sphere ({_mm(r_max)}), where the bonded disks "
+    return (f" That bond radius is above the packing's largest sphere ({_mm(largest_sphere(model))}), where the bonded disks "
             f"overlap their neighbours' (allowed, as in EDEM): to keep the disks within the spheres, widen the "
             f"other factors' bounds or use larger fraction spheres (packing.sphere_radius; docs/study.md, "
             f"'Your own granule').")
+
+
+def ascent_sentence(model: dict[str, Any], meeting: dict[str, float], limits: dict[str, Any]) -> str:
+    """A sentence for the ascent's outside-the-box line ("" if none) when the screening models meet
+    the targets at a ``bond.radius`` above the packing's largest sphere and ``[ascent.limits]``
+    does not bound it: the path walks there."""
+    value = (meeting or {}).get("bond.radius")
+    if value is None or "bond.radius" in (limits or {}) or not disk_above_spheres(model, value):
+        return ""
+    return (f" Its bond.radius there is above the packing's largest sphere ({_mm(largest_sphere(model))}), "
+            f"where the bonded disks overlap their neighbours'; to keep the path below it, set [ascent.limits] "
+            f"\"bond.radius\" = [low, {largest_sphere(model):.4g}] (docs/study.md, 'Your own granule').")
 
 
 def granule_warnings(config: "StudyConfig") -> list[str]:

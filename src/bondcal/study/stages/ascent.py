@@ -187,8 +187,11 @@ def _outside_box(ctx: "StageContext", plan: "AscentPlan") -> None:
             out.append(f"{k} ({sym}) = {v:.4g} {'above its high' if v > hi else 'below its low'} "
                        f"{hi if v > hi else lo:.4g}")
     if out:
+        from ..granule import ascent_sentence
+
         ctx.tell("the screening models meet the targets outside the screening box, at " + ", ".join(out)
-                 + "; the ascent walks out of the box toward it, as far as [ascent] limits allow.")
+                 + "; the ascent walks out of the box toward it, as far as [ascent] limits allow."
+                 + ascent_sentence(ctx.config.model, plan.meeting, ctx.config["ascent"]["limits"]))
         ctx.decide("outside_box", {k: plan.meeting[k] for k in plan.meeting}, True,
                    "the screening models meet the targets outside the [factors] box")
 
