@@ -6,6 +6,7 @@ import pytest
 
 from bondcal.core.model import Model
 from bondcal.report.sections.inverse import beside_paper
+from bondcal.study.results import StudySetup
 from bondcal.study.stages.targets import TargetsOutcome
 
 PAPER = {"crushing_displacement_m": 0.450e-3, "crushing_load_N": 58.668}  # Du et al. 2021, Fig. 3
@@ -14,7 +15,7 @@ PAPER = {"crushing_displacement_m": 0.450e-3, "crushing_load_N": 58.668}  # Du e
 def _ctx(profile, values, series=None, tolerance=0.01, model=None):
     t = TargetsOutcome(dict(values), "values")
     t.series = series
-    setup = SimpleNamespace(profile=profile, tolerance=tolerance, model=Model(model))
+    setup = StudySetup("t", profile=profile, tolerance=tolerance, model=Model(model))
     results = SimpleNamespace(setup=setup, targets=lambda: t)
     return SimpleNamespace(results=results)
 

@@ -86,6 +86,15 @@ class StudySetup:
     tolerance: float = 0.01
     not_used: tuple[str, ...] = ()
 
+    @property
+    def other_granule(self) -> list[str]:
+        """How the study's granule differs from the paper's, one ``"key = value, not the paper's"``
+        each (:func:`bondcal.study.granule.other_granule`); empty for the paper's granule or without a
+        model."""
+        from .granule import other_granule
+
+        return other_granule(self.model) if self.model else []
+
 
 class StudyResults:
     """Read-only, tolerant view of the results of the study folder ``root``.

@@ -76,14 +76,12 @@ PAPER_TARGET = {"crushing_displacement_m": 0.450e-3, "crushing_load_N": 58.668}
 
 def beside_paper(ctx: ReportContext) -> bool:
     """Whether the paper's calibrated set belongs beside the study's: a paper profile on the paper's
-    granule (:func:`bondcal.study.granule.other_granule`) whose targets (one test series) are the
+    granule (:attr:`bondcal.study.results.StudySetup.other_granule`) whose targets (one test series) are the
     paper's within ``[calibration] tolerance`` each. A user's own curves in a paper profile
     calibrate another target, and the paper's curves on another granule (the example curves kept,
     ``granule.diameter`` changed) another granule: to neither is the paper's set an answer."""
-    from ...study.granule import other_granule
-
     t, setup = ctx.results.targets(), ctx.results.setup
-    if setup.profile not in PAPER_PROFILES or t is None or t.series or not setup.model or other_granule(setup.model):
+    if setup.profile not in PAPER_PROFILES or t is None or t.series or not setup.model or setup.other_granule:
         return False
     values = t.values or {}
     return all(isinstance(values.get(k), (int, float)) and abs(values[k] / v - 1) <= ctx.results.setup.tolerance
