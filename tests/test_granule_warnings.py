@@ -227,3 +227,24 @@ def test_an_ascent_limit_on_the_bond_radius_or_a_meeting_within_the_spheres_gets
     assert ascent_sentence(Model(), {"bond.radius": 0.25e-3}, {}) == ""
     assert ascent_sentence(Model(), {"bond.critical_shear_stress": 5e6}, {}) == ""
     assert ascent_sentence(Model(), {"bond.radius": 0.4e-3}, {})
+
+
+@pytest.mark.parametrize("told", [True, False])
+def test_campaigns_say_the_granule_warnings_once_the_engine_is_needed_unless_told_not_to(tmp_path, capsys, told):
+    """`bondcal advise` made one campaign per candidate test, each saying the study's warnings
+    again (four copies of each line); its campaigns now pass granule_warnings=False."""
+    from bondcal.study.campaign import Campaigns
+    from bondcal.study.config import load
+    from bondcal.study.events import EventLog
+    from bondcal.study.store import Store
+
+    d, toml = _prill_study(tmp_path, "")
+    config = load(toml)
+    capsys.readouterr()
+    with Store.open(d) as store:
+        camp = Campaigns(config, store, EventLog(d), executor="local", workers=1, retry_failed=False,
+                         progress=False, granule_warnings=told)
+        assert camp.engine is not None
+        camp.close()
+    err = capsys.readouterr().err
+    assert ("bondcal: warning: " in err and "granule.force_scale = 21" in err) == told, err

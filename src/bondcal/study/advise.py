@@ -205,7 +205,8 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
         for c in cands:
             # another test than the target's: its loads are not the target's (no unit-slip check)
             camp = Campaigns(c.config, store, study.events, executor=ex, workers=workers or c.config["executor"]["workers"],
-                             retry_failed=retry_failed, progress=progress, magnitude_check=False)
+                             retry_failed=retry_failed, progress=progress, magnitude_check=False,
+                             granule_warnings=False)  # bondcal run said them of the study's granule
             try:
                 df = camp(f"advise@{c.name}", points)
             finally:

@@ -46,10 +46,14 @@ class Campaigns:
     magnitude_check : bool
         Refuse a stage's runs that hold a unit slip, for an engine whose program writes the numbers
         (``CHECK_MAGNITUDES``; :func:`bondcal.study.magnitudes.check_stage`).
+    granule_warnings : bool
+        Say :func:`bondcal.study.granule.warn_granule`'s lines when the engine is first needed
+        (``bondcal run``); ``bondcal advise``'s campaigns of candidate tests do not repeat them.
     """
 
     def __init__(self, config: "StudyConfig", store: Store, events: "EventLog", *, executor: str,
-                 workers: int | None, retry_failed: bool, progress: bool, magnitude_check: bool = True):
+                 workers: int | None, retry_failed: bool, progress: bool, magnitude_check: bool = True,
+                 granule_warnings: bool = True):
         self.config = config
         self.store = store
         self.events = events
@@ -58,6 +62,7 @@ class Campaigns:
         self.retry_failed = retry_failed
         self.progress = progress
         self.magnitude_check = magnitude_check
+        self.granule_warnings = granule_warnings
         self._engine = None
         self._executor = None
         self._settings: dict[str | None, tuple[str, dict]] = {}
@@ -67,7 +72,8 @@ class Campaigns:
     def engine(self):
         if self._engine is None:
             warn_old_work_root(self.config, self.store.first_folder, self.events)
-            warn_granule(self.config, self.events)
+            if self.granule_warnings:
+                warn_granule(self.config, self.events)
             self._engine = executor_engine(self.executor_name, self.config.engine_name, self.config.engine_run_options(),
                                            workers=self.workers, where=f"{self.config.path} [engine]")
         return self._engine
