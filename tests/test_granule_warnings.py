@@ -248,3 +248,22 @@ def test_campaigns_say_the_granule_warnings_once_the_engine_is_needed_unless_tol
         camp.close()
     err = capsys.readouterr().err
     assert ("bondcal: warning: " in err and "granule.force_scale = 21" in err) == told, err
+
+
+def test_the_reports_summary_says_which_granule_it_calibrates(finished_study, tmp_path):
+    """A 2.5 mm prill's report named no granule anywhere above its model table: read as the
+    paper's 3.98 mm granule's."""
+    import html
+    import shutil
+
+    page = html.unescape((finished_study / "report" / "report.html").read_text(encoding="utf-8"))
+    summary = page[page.index('<section id="summary"'):].split("</section>")[0]
+    assert "sphere 3.98 mm" in summary and "the paper's granule" in summary
+    d = tmp_path / "study"
+    shutil.copytree(finished_study, d)
+    toml = d / "study.toml"
+    toml.write_text("[model]\n\"granule.diameter\" = 0.0025\n" + toml.read_text())
+    assert main(["report", str(d)]) == 0
+    page = html.unescape((d / "report" / "report.html").read_text(encoding="utf-8"))
+    summary = page[page.index('<section id="summary"'):].split("</section>")[0]
+    assert "sphere 2.5 mm" in summary and "not the paper's 3.98 mm granule" in summary

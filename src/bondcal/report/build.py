@@ -166,6 +166,7 @@ def _summary(ctx: ReportContext, missing: list[str]) -> str:
     elif t:
         cards.append(("target", f"{t['crushing_displacement_m'] * 1e3:.3f} mm · {t['crushing_load_N']:.2f} N",
                       f"source: {t.get('source', '—')}"))
+    cards.append(_granule_card(ctx.results.setup))
     best = ctx.results.best()
     if best:
         e = best.get("rel_error_weighted")
@@ -187,6 +188,24 @@ def _summary(ctx: ReportContext, missing: list[str]) -> str:
                   "; ".join(missing) if missing else "every stage present"))
     return (f'<section id="summary" data-complete="{str(not missing).lower()}">' + cards_html(cards)
             + _reach_words(ctx) + "</section>")
+
+
+def _granule_card(setup) -> tuple[str, str, str]:
+    """The granule the study calibrates: its shape and size, its spheres and force scale, and
+    whether it is the paper's (a prill's report read as the paper's 3.98 mm granule's)."""
+    m = setup.model
+    if not m:
+        return ("granule", "—", "no usable study.toml")
+    if m.get("packing.file"):
+        size = f"packing {os.path.basename(str(m['packing.file']))}"
+    elif m["granule.shape"] == "ellipsoid":
+        size = "ellipsoid " + " × ".join(f"{float(m[k]) * 1e3:.4g}" for k in ("granule.axis_x", "granule.axis_y",
+                                                                           "granule.axis_z")) + " mm"
+    else:
+        size = f"sphere {float(m['granule.diameter']) * 1e3:.4g} mm"
+    spheres = "" if m.get("packing.file") else f"fraction spheres {float(m['packing.sphere_radius']) * 1e3:.4g} mm; "
+    paper = "not the paper's 3.98 mm granule" if setup.other_granule else "the paper's granule"
+    return ("granule", size, f"{spheres}force scale {float(m['granule.force_scale']):g}; {paper}")
 
 
 def _reach_words(ctx: ReportContext) -> str:
