@@ -86,6 +86,15 @@ class StudySetup:
     tolerance: float = 0.01
     not_used: tuple[str, ...] = ()
 
+    @property
+    def other_granule(self) -> list[str]:
+        """How the study's granule differs from the paper's, one ``"key = value, not the paper's"``
+        each (:func:`bondcal.study.granule.other_granule`); empty for the paper's granule or without a
+        model."""
+        from .granule import other_granule
+
+        return other_granule(self.model) if self.model else []
+
 
 class StudyResults:
     """Read-only, tolerant view of the results of the study folder ``root``.
@@ -419,7 +428,17 @@ class StudyResults:
         return self.result("sequential")
 
     def uncertainty(self) -> "uncertainty.UncertaintyOutcome":
-        return self.result("uncertainty")
+        """The uncertainty stage's outcome; its out-of-reach line with a sentence on the study's
+        granule when it suggests a bond radius above the packing's spheres
+        (:func:`bondcal.study.granule.reach_caveat`)."""
+        from dataclasses import replace
+
+        from .granule import reach_caveat
+
+        out = self.result("uncertainty")
+        info = getattr(out, "info", None)
+        extra = reach_caveat(self.setup.model, info.get("diagnosis")) if isinstance(info, dict) and info.get("line") else ""
+        return replace(out, info={**info, "line": info["line"] + extra}) if extra else out
 
     def advice(self) -> tuple[dict | None, str]:
         """``bondcal advise``'s ``advice/advice.json`` and its state: "" (none), "ok", "stale" (the

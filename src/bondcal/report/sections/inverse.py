@@ -3,6 +3,8 @@ calibrated parameters with their force-travel curve over the measured curves."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
 
@@ -21,6 +23,9 @@ from ..tables import (
     series_label,
     unit_text,
 )
+
+if TYPE_CHECKING:
+    from ...study.results import StudyResults
 
 
 def section(ctx: ReportContext) -> Section:
@@ -70,11 +75,13 @@ PAPER_TARGET = {"crushing_displacement_m": 0.450e-3, "crushing_load_N": 58.668}
 
 
 def beside_paper(ctx: ReportContext) -> bool:
-    """Whether the paper's calibrated set belongs beside the study's: a paper profile whose targets
-    (one test series) are the paper's within ``[calibration] tolerance`` each. A user's own curves
-    in a paper profile calibrate another target, to which the paper's set is no answer."""
-    t = ctx.results.targets()
-    if ctx.results.setup.profile not in PAPER_PROFILES or t is None or t.series:
+    """Whether the paper's calibrated set belongs beside the study's: a paper profile on the paper's
+    granule (:attr:`bondcal.study.results.StudySetup.other_granule`) whose targets (one test series) are the
+    paper's within ``[calibration] tolerance`` each. A user's own curves in a paper profile
+    calibrate another target, and the paper's curves on another granule (the example curves kept,
+    ``granule.diameter`` changed) another granule: to neither is the paper's set an answer."""
+    t, setup = ctx.results.targets(), ctx.results.setup
+    if setup.profile not in PAPER_PROFILES or t is None or t.series or not setup.model or setup.other_granule:
         return False
     values = t.values or {}
     return all(isinstance(values.get(k), (int, float)) and abs(values[k] / v - 1) <= ctx.results.setup.tolerance
@@ -93,13 +100,8 @@ def calibrated(ctx: ReportContext) -> Section:
         ctx.results.note("calibrated", f"stages/{stage}/best.json", "missing",
                          "no sequential run yet" if sequential else "no verified candidate yet")
     else:
-        params = best.get("parameters", {})
-        iv = _intervals(ctx)
-        rows = [{"key": k, "symbol": PARAMETERS[k].symbol if k in PARAMETERS else "", "value": float(params[k]),
-                 "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
-                 "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip(), **_interval(iv, k),
-                 **edem_field(k, float(params[k]))}
-                for k in factors_first(params)]
+        rows = calibrated_rows(ctx.results, best)
+        iv = _intervals(ctx.results)
         title = "Calibrated bond parameters (SI; display units on the right)"
         if beside_paper(ctx):
             for row in rows:
@@ -214,11 +216,24 @@ def best_source(best: dict) -> str:
     return f"{source} run {best.get('run_id', '—')}"
 
 
-def _intervals(ctx: ReportContext) -> pd.DataFrame | None:
+def calibrated_rows(results: "StudyResults", best: dict) -> list[dict]:
+    """The rows of ``calibrated_parameters.csv``: each parameter of the calibrated set ``best``
+    (``results.best()``) with its SI value and unit, display text, 95 % interval and status (when
+    the uncertainty stage has run) and EDEM field; the report's table and ``bondcal export``'s."""
+    params = best.get("parameters", {})
+    iv = _intervals(results)
+    return [{"key": k, "symbol": PARAMETERS[k].symbol if k in PARAMETERS else "", "value": float(params[k]),
+             "unit": PARAMETERS[k].unit if k in PARAMETERS else "",
+             "display": f"{format_cell(float(params[k]), k)} {unit_text(k)}".strip(), **_interval(iv, k),
+             **edem_field(k, float(params[k]))}
+            for k in factors_first(params)]
+
+
+def _intervals(results: "StudyResults") -> pd.DataFrame | None:
     """The uncertainty stage's intervals, when it has run (its absence is that section's problem)."""
-    if not (ctx.root / "stages" / "uncertainty" / "intervals.csv").is_file():
+    if not (results.root / "stages" / "uncertainty" / "intervals.csv").is_file():
         return None
-    return ctx.results.uncertainty().intervals
+    return results.uncertainty().intervals
 
 
 def _interval(iv: pd.DataFrame | None, key: str) -> dict:
