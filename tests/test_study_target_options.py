@@ -153,6 +153,7 @@ def test_a_curves_entry_as_a_table_reads_its_files_with_its_own_reader_options(t
                                    rtol=1e-9, atol=1e-12)
     pd.testing.assert_series_equal(after["crushing_load_N"], before["crushing_load_N"], rtol=1e-9)
     assert list(after["source"][10:]) == [f"lab2/Specimen_RawData_{k}.csv" for k in range(11, 21)]
+    capsys.readouterr()  # that run's warning: half the files are still init's example curves
 
     for bad, words in (('{ files = "lab2/*.csv", forceunit = "gf" }', "study.toml [target.curves[2]]"),
                        ('{ force_unit = "gf" }', "study.toml [target.curves[2]]: 'files'"),
