@@ -94,6 +94,9 @@ class Parameter:
                 raise ConfigError(
                     f"The '{self.key}' parameter of {owner} must be{allowed}. Got {value!r} instead."
                 )
+            if "\0" in value:  # packing.file: no file name holds one (os.stat raised ValueError)
+                raise ConfigError(f"The '{self.key}' parameter of {owner} holds a NUL character, which no file "
+                                  f"name can. Got {value!r} instead.")
             return value
         return check_number(
             value,

@@ -273,6 +273,8 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
 
     out: list[Path] = []
     for pattern in cfg.sections["target"]["curves"] or []:
+        if "\0" in pattern:  # no file name holds one (os.stat raised ValueError: a traceback)
+            raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} holds a NUL character, which no file name can.")
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
         if not path_is(base, "exists") and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name

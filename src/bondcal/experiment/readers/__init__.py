@@ -254,10 +254,10 @@ def _check_encoding(encoding) -> str | None:
         return None
     try:
         ok = isinstance(encoding, str) and codecs.lookup(encoding)._is_text_encoding
-    except LookupError:
+    except (LookupError, ValueError):  # ValueError: a NUL character in the name
         ok = False
     if not ok:
-        raise ConfigError(f"Unknown text encoding '{encoding}' for the curve reader (utf-8, cp1252, shift_jis, "
+        raise ConfigError(f"Unknown text encoding {encoding!r} for the curve reader (utf-8, cp1252, shift_jis, "
                           f"utf-16...).")
     return encoding
 

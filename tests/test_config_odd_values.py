@@ -1,0 +1,76 @@
+"""Odd values in a study config or on the command line that the config fuzzer
+(tests/test_fuzz_config.py) found giving a traceback, or accepted and then not used as written:
+each is one line naming the file, the key and the value, with exit status 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bondcal.cli import main
+from bondcal.core.errors import BondcalError
+
+from study_helpers import write_study
+
+CURVE = "Displacement (mm),Force (N)\n" + "".join(f"{x / 100:.3f},{(x if x < 45 else 10) * 1.3:.3f}\n"
+                                                 for x in range(80))
+VALUES = "crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n"
+
+
+def _study_with_curves(d: Path, patterns_toml: str) -> Path:
+    """The analytic test study reading its targets from ``curves = <patterns_toml>`` (one curve file in tests/)."""
+    toml = write_study(d)
+    (d / "tests").mkdir()
+    (d / "tests" / "c1.csv").write_text(CURVE)
+    toml.write_text(toml.read_text().replace(VALUES, f"curves = {patterns_toml}\n"))
+    return toml
+
+
+def _one_error_line(capsys, rc, *names):
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    for n in names:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+def _toml_string(text: str) -> str:
+    """``text`` as a TOML basic string (control characters escaped)."""
+    return '"' + "".join(f"\\u{ord(c):04x}" if ord(c) < 0x20 or c in '"\\\x7f' else c for c in text) + '"'
+
+
+NUL_TEXT = st.tuples(st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\0"), max_size=8),
+                     st.sampled_from(["", "*.csv", "/x.csv"])).map(lambda t: t[0] + "\0" + t[1])
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(NUL_TEXT)
+def test_a_nul_character_in_a_curve_pattern_is_one_line(tmp_path_factory, capsys, pattern):
+    """``curves = ["a\\u0000b"]`` was a ValueError traceback (embedded null byte) from os.stat."""
+    d = tmp_path_factory.mktemp("nul")
+    toml = _study_with_curves(d, f"[{_toml_string(pattern)}]")
+    rc = main(["run", str(toml), "--until", "targets", "--no-progress"])
+    _one_error_line(capsys, rc, str(toml), "[target] curves", "NUL", repr(pattern))
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(NUL_TEXT)
+def test_a_nul_character_in_the_packing_file_is_one_line(tmp_path_factory, capsys, name):
+    """``"packing.file" = "a\\u0000b"`` was accepted by the config and then a ValueError traceback."""
+    d = tmp_path_factory.mktemp("nulpack")
+    toml = d / "m.toml"
+    toml.write_text(f'[model]\n"packing.file" = {_toml_string(name)}\n')
+    rc = main(["simulate", str(toml)])
+    _one_error_line(capsys, rc, "m.toml", "packing.file", "NUL")
+
+
+def test_a_nul_character_in_the_reader_encoding_is_one_line(tmp_path, capsys):
+    """``[target.reader] encoding = "utf\\u00008"`` was a ValueError traceback from codecs.lookup."""
+    toml = _study_with_curves(tmp_path, '["tests/*.csv"]')
+    toml.write_text(toml.read_text() + '\n[target.reader]\nencoding = "utf\\u00008"\n')
+    rc = main(["run", str(toml), "--until", "targets", "--no-progress"])
+    _one_error_line(capsys, rc, str(toml), "encoding", repr("utf\x008"))
