@@ -74,3 +74,21 @@ def test_a_nul_character_in_the_reader_encoding_is_one_line(tmp_path, capsys):
     toml.write_text(toml.read_text() + '\n[target.reader]\nencoding = "utf\\u00008"\n')
     rc = main(["run", str(toml), "--until", "targets", "--no-progress"])
     _one_error_line(capsys, rc, str(toml), "encoding", repr("utf\x008"))
+
+
+@pytest.mark.parametrize("pattern", ["y" * 300 + "/*.csv",  # a part longer than NAME_MAX: OSError
+                                     "x/" * 1500 + "*.csv"])  # thousands of parts: RecursionError
+def test_a_glob_the_file_system_cannot_take_is_one_line(tmp_path, capsys, pattern):
+    """Such a pattern was a traceback from pathlib's glob, in ``[target] curves`` and in ``bondcal target``."""
+    toml = _study_with_curves(tmp_path, f"[{_toml_string(pattern)}]")
+    rc = main(["run", str(toml), "--until", "targets", "--no-progress"])
+    _one_error_line(capsys, rc, str(toml), "[target] curves", pattern[:40])
+    rc = main(["target", pattern])
+    _one_error_line(capsys, rc, pattern[:40])
+
+
+def test_the_glob_errors_are_bondcal_errors(tmp_path):
+    from bondcal.experiment.readers import glob_matches
+
+    with pytest.raises(BondcalError, match="File name too long"):
+        glob_matches(Path("z" * 300) / "*.csv", root=tmp_path)

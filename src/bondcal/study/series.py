@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..core.errors import ConfigError, check_number, unknown_key
+from ..core.errors import ConfigError, InputFileError, check_number, unknown_key
 
 if TYPE_CHECKING:
     from .config import StudyConfig
@@ -278,7 +278,10 @@ def curve_paths(cfg: "StudyConfig", what: str) -> list[Path]:
         p = Path(pattern)
         base = p if p.is_absolute() else cfg.dir / p
         if not path_is(base, "exists") and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
-            found = glob_matches(p, root=cfg.dir)
+            try:
+                found = glob_matches(p, root=cfg.dir)
+            except InputFileError as exc:
+                raise ConfigError(f"{cfg.path}: {what}: {exc}") from None
             if not found:
                 raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
             out.extend(found)

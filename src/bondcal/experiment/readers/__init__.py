@@ -111,7 +111,13 @@ def glob_matches(pattern: Path, root: Path | None = None) -> list[Path]:
     else:
         anchor, rel = Path("."), str(pattern)
     anchor, rel = _existing_folders(anchor, rel)
-    matches = sorted(anchor.glob(rel), key=natural_key)
+    try:
+        matches = sorted(anchor.glob(rel), key=natural_key)
+    except OSError as exc:  # a part longer than the file system allows: Python 3.11's glob raises
+        raise InputFileError(f"{pattern}: the pattern cannot be matched: {exc.strerror or exc}.") from None
+    except RecursionError:  # pathlib builds one selector per part, recursively: thousands of parts
+        raise InputFileError(f"{pattern}: the pattern has {len(Path(rel).parts)} parts, more than a path "
+                             f"can have.") from None
     keep_hidden = pattern.name.startswith((".", "~$"))
     return [f for m in matches for f in (folder_curve_files(m) if m.is_dir() else [m])
             if keep_hidden or not hidden(f)]
