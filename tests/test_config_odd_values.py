@@ -92,3 +92,55 @@ def test_the_glob_errors_are_bondcal_errors(tmp_path):
 
     with pytest.raises(BondcalError, match="File name too long"):
         glob_matches(Path("z" * 300) / "*.csv", root=tmp_path)
+
+
+def _raw_study():
+    import tomllib
+
+    from study_helpers import TEMPLATE
+
+    return tomllib.loads(TEMPLATE.format(levels=3, chunk=4, engine="", extra=""))
+
+
+def _put(raw, table: str, key: str, value) -> None:
+    """``value`` into ``[factors.KEY] high``, ``[ascent.base|step]`` or ``[ascent.limits|factorial_range]`` high."""
+    if table == "factors":
+        raw["factors"][key]["high"] = value
+    elif table in ("base", "step"):
+        raw["ascent"].setdefault(table, {})[key] = value
+    else:
+        raw["ascent"][table] = {key: [raw["factors"][key]["low"], value]}
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from(["factors", "base", "step", "limits", "factorial_range"]),
+       st.sampled_from(["bond.radius", "bond.critical_normal_stress", "bond.normal_stiffness_per_area"]),
+       st.floats(min_value=1.0000001e150, max_value=1.7e308))
+def test_a_factor_value_beyond_the_designs_magnitude_is_refused_at_load(table, key, value):
+    """``[factors] high = 1e308`` (or a base, step, limit or factorial range of it) passed the config and
+    was refused at the screening or the ascent stage in a line naming no file; a step of 1e308 made NaN
+    factor values with a numpy warning. Now ``load`` refuses it, naming the file, the key and the value."""
+    from bondcal.core.errors import ConfigError
+    from bondcal.doe.designs import MAX_FACTOR_MAGNITUDE
+    from bondcal.study.config import validate
+
+    raw = _raw_study()
+    _put(raw, table, key, value)
+    assert value > MAX_FACTOR_MAGNITUDE
+    with pytest.raises(ConfigError) as e:
+        validate(raw, "my/study.toml")
+    msg = str(e.value)
+    assert "my/study.toml" in msg and key in msg and repr(value) in msg, msg
+
+
+@pytest.mark.parametrize("table", ["factors", "factorial_range"])
+def test_a_range_too_narrow_for_a_design_is_refused_at_load(table):
+    """A range whose levels round together in 10 digits was refused only at the screening (or factorial) stage."""
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import validate
+
+    raw = _raw_study()
+    low = raw["factors"]["bond.critical_normal_stress"]["low"]
+    _put(raw, table, "bond.critical_normal_stress", low * (1 + 1e-12))
+    with pytest.raises(ConfigError, match=r"my/study.toml \[.*bond.critical_normal_stress\]: .*too narrow"):
+        validate(raw, "my/study.toml")

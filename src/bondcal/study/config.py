@@ -42,6 +42,7 @@ from ..core.io import flatten
 from ..core.model import Model
 from ..core.parameters import PARAMETERS, RESPONSES
 from ..core.results import implausible_crushing
+from ..doe.designs import MAX_FACTOR_MAGNITUDE, Factor
 from ..doe.objective import normalise_weights
 from ..doe.registry import DESIGNS
 from ..engines import ENGINES, engine_class
@@ -384,7 +385,7 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
         for f, v in flat.items():
             if f not in PARAMETERS:
                 raise unknown_key(f, PARAMETERS, f"{owner} [{name}]")
-            out[f] = float(PARAMETERS[f].validate(v, f"{owner} [{name}]"))
+            out[f] = float(_factor_value(PARAMETERS[f], v, f"{owner} [{name}]"))
         return out
     if k == "step-table":
         if value == {}:
@@ -396,7 +397,8 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
         for f, v in flat.items():
             if f not in PARAMETERS:
                 raise unknown_key(f, PARAMETERS, f"{owner} [{name}]")
-            v = check_number(v, f"{name}.{f}", owner, unit=PARAMETERS[f].unit)
+            v = check_number(v, f"{name}.{f}", owner, lo=-MAX_FACTOR_MAGNITUDE, hi=MAX_FACTOR_MAGNITUDE,
+                             lo_closed=True, hi_closed=True, unit=PARAMETERS[f].unit)
             if v == 0:
                 raise ConfigError(f"The '{name}.{f}' step of {owner} must be non-zero. Got 0 instead.")
             out[f] = float(v)
@@ -430,6 +432,18 @@ def _flatten_ranges(table: Any, where: str, owner: str) -> dict[str, Any]:
     return out
 
 
+def _factor_value(p, value: Any, owner: str) -> float:
+    """A value of factor ``p`` (:class:`~bondcal.core.parameters.Parameter`) in a range, a limit or the
+    ascent's base: the parameter's own range, and at most :data:`~bondcal.doe.designs.MAX_FACTOR_MAGNITUDE`
+    in size (the designs refused more only at the screening or the ascent stage, in a line that named no
+    file; a base or step of 1e308 made NaN factor values with a numpy warning)."""
+    v = p.validate(value, owner)
+    if abs(v) > MAX_FACTOR_MAGNITUDE:
+        raise ConfigError(f"The '{p.key}' value of {owner} must lie within +-{MAX_FACTOR_MAGNITUDE:g} "
+                          f"{p.unit} (a design's levels are computed from it). Got {value!r} instead.")
+    return v
+
+
 def _ranges(flat: dict[str, Any], where: str, owner: str) -> dict[str, tuple[float, float]]:
     """Validate factor ranges: known numeric parameter, low < high, both in the parameter's range."""
     out: dict[str, tuple[float, float]] = {}
@@ -450,10 +464,14 @@ def _ranges(flat: dict[str, Any], where: str, owner: str) -> dict[str, tuple[flo
             if "low" not in spec or "high" not in spec:
                 raise ConfigError(f"{owner} [{where}.{key}] needs both 'low' and 'high' (SI, {p.unit}).")
             lo, hi = spec["low"], spec["high"]
-        lo = p.validate(lo, f"{owner} [{where}.{key}] low")
-        hi = p.validate(hi, f"{owner} [{where}.{key}] high")
+        lo = _factor_value(p, lo, f"{owner} [{where}.{key}] low")
+        hi = _factor_value(p, hi, f"{owner} [{where}.{key}] high")
         if not lo < hi:
             raise ConfigError(f"{owner} [{where}.{key}]: low must be < high. Got low={lo!r}, high={hi!r} {p.unit}.")
+        try:  # as the design will take it (a range too narrow for its levels was refused only at its stage)
+            Factor(key, lo, hi)
+        except ConfigError as exc:
+            raise ConfigError(f"{owner} [{where}.{key}]: {exc}") from None
         out[key] = (float(lo), float(hi))
     return out
 
