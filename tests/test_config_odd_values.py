@@ -144,3 +144,27 @@ def test_a_range_too_narrow_for_a_design_is_refused_at_load(table):
     _put(raw, table, "bond.critical_normal_stress", low * (1 + 1e-12))
     with pytest.raises(ConfigError, match=r"my/study.toml \[.*bond.critical_normal_stress\]: .*too narrow"):
         validate(raw, "my/study.toml")
+
+
+LONG = "n" * 300  # one name longer than NAME_MAX (255 bytes on every file system bondcal runs on)
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["run", "{long}/study.toml", "--no-progress"], ""), (["status", "{long}"], ""), (["report", "{long}"], ""),
+    (["init", "{d}/{long}"], ""), (["export", "{d}/study", "--out", "{d}/{long}/x"], "--out"),
+    (["export", "{d}/study", "--out={d}/{long}"], "--out"), (["sensitivity", "{long}"], ""),
+    (["design", "pb", "--factor", "X1=1:2", "--factor", "X2=3:4", "--out", "{d}/{long}.csv"], "--out"),
+    (["target", "{d}/study/c.csv", "--plot", "{d}/{long}.png"], "--plot"),
+    (["target", "{d}/study/c.csv", "--csv", "{d}/{long}.csv"], "--csv"),
+])
+def test_a_path_with_a_name_too_long_is_one_line_naming_the_option(tmp_path, capsys, argv, option):
+    """A path given on the command line with one name over the file system's limit was an
+    ``OSError: [Errno 36] File name too long`` traceback from the command's first look at it."""
+    write_study(tmp_path / "study")
+    (tmp_path / "study" / "c.csv").write_text(CURVE)
+    args = [a.format(d=tmp_path, long=LONG) for a in argv]
+    before = sorted(tmp_path.rglob("*"))
+    rc = main(args)
+    line = _one_error_line(capsys, rc, LONG[:40], "longer than the file system allows")
+    assert line.startswith(f"bondcal {argv[0]}: error: {option}")
+    assert sorted(tmp_path.rglob("*")) == before  # nothing written

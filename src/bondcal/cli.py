@@ -9,6 +9,7 @@ status 2; anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import re
 import signal
@@ -93,13 +94,13 @@ def main(argv: list[str] | None = None) -> int:
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
-        return _call(args)
+        return _call(args, sys.argv[1:] if argv is None else list(argv))
     finally:
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
 
 
-def _call(args) -> int:
+def _call(args, argv: list[str]) -> int:
     try:
         return int(args.func(args) or 0)
     except BondcalError as exc:  # one line, even when a file name it quotes holds a line break
@@ -111,10 +112,32 @@ def _call(args) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except OSError as exc:
+        if exc.errno != errno.ENAMETOOLONG:
+            raise
+        # a path given on the command line with a name longer than the file system allows: every
+        # command's first look at it (is_dir, stat, mkdir) raised this as a traceback
+        print(f"bondcal {args.command}: error: {_path_too_long(argv, exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (a kill, a batch system's time limit)
         how = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
         print(f"bondcal {args.command}: {how}; stored results are kept.", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
+
+
+def _path_too_long(argv: list[str], exc: OSError) -> str:
+    """The one line for ``ENAMETOOLONG``: the option (when one gave it) and the word of the command
+    line that holds the path's longest name, else the path the file system refused."""
+    name, option = str(exc.filename or ""), ""
+    longest = max(name.split("/"), key=len)
+    for i, word in enumerate(argv[1:], start=1):
+        flag, _, value = word.partition("=") if word.startswith("--") else ("", "", word)
+        if longest and longest in value:
+            name, option = value, flag or (argv[i - 1] if argv[i - 1].startswith("-") else "")
+            break
+    text = (f"{option + ' ' if option else ''}{name!r}: a name in this path is longer than the file system "
+            f"allows ({exc.strerror or exc}).")
+    return text.replace("\r", "\\r").replace("\n", "\\n")
 
 
 if __name__ == "__main__":
