@@ -168,3 +168,26 @@ def test_a_path_with_a_name_too_long_is_one_line_naming_the_option(tmp_path, cap
     line = _one_error_line(capsys, rc, LONG[:40], "longer than the file system allows")
     assert line.startswith(f"bondcal {argv[0]}: error: {option}")
     assert sorted(tmp_path.rglob("*")) == before  # nothing written
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["anova", "{d}/r.csv", "--factors", "X1,X2", "--responses", "Y1"], "--csv"),
+    (["anova", "{d}/r.csv", "--factors", "X1,X2", "--responses", "Y1"], "--plot"),
+    (["design", "pb", "--factor", "X1=1:2", "--factor", "X2=3:4"], "--out"),
+    (["export", "{d}/study"], "--out"), (["sensitivity", "{d}/study"], "--csv"),
+    (["export-design", "{d}/study", "--stage", "screening"], "--out"),
+    (["train", "{d}/r.csv", "--factors", "X1,X2", "--responses", "Y1", "--model", "rsm", "--out", "{d}/m.json"],
+     "--plot"),
+    (["simulate"], "--curve"), (["simulate"], "--gif"), (["packing"], "--output"), (["packing"], "--vtk"),
+])
+@pytest.mark.parametrize("empty", ["", "  "])
+def test_an_empty_output_option_is_refused_not_taken_as_not_given(tmp_path, capsys, argv, option, empty):
+    """``--csv ''`` (an unset shell variable) wrote no file without a word (``design --out ''`` printed the
+    design instead, ``export --out ''`` wrote the default folder); ``target`` already refused it."""
+    write_study(tmp_path / "study")
+    (tmp_path / "r.csv").write_text("X1,X2,Y1\n" + "".join(f"{i % 2},{i // 2 % 2},{1 + i * 0.1}\n" for i in range(8)))
+    before = sorted(tmp_path.rglob("*"))
+    with pytest.raises(SystemExit) as e:
+        main([a.format(d=tmp_path) for a in argv] + [option, empty])
+    _one_error_line(capsys, e.value.code, option, "must not be empty")
+    assert sorted(tmp_path.rglob("*")) == before

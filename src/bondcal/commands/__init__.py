@@ -138,3 +138,14 @@ def nonempty(text: str) -> str:
     if not text.strip():
         raise argparse.ArgumentTypeError("must not be empty; leave the option out for the config's value")
     return text
+
+
+def out_path(text: str) -> str:
+    """argparse type of an output option (``--out``, ``--csv``, ``--plot``...): not empty or blank
+    (``--csv ''``, an unset shell variable, was read as not given: no file written, or the default
+    folder written, without a word; docs/limits.md)."""
+    import argparse
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must not be empty; give a path, or leave the option out to write no file")
+    return text

@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from . import out_path
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -22,8 +24,8 @@ def register(subparsers) -> None:
     p.add_argument("--dummies", default=None, help="dummy columns to report (D1,...,D6)")
     p.add_argument("--alpha", type=float, default=0.05, help="significance level")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.add_argument("--csv", default=None, metavar="OUT", help="write the tables to this CSV")
-    p.add_argument("--plot", default=None, metavar="FILE",
+    p.add_argument("--csv", default=None, type=out_path, metavar="OUT", help="write the tables to this CSV")
+    p.add_argument("--plot", default=None, type=out_path, metavar="FILE",
                    help="Pareto chart of standardized effects (.png/.svg)")
     p.set_defaults(func=run)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from . import out_path
+
 
 def _pairs(items, flag: str) -> dict[str, float]:
     from ..core.errors import ConfigError
@@ -56,8 +58,8 @@ def register(subparsers) -> None:
                    help="simulated steps (step column optional, responses required)")
     p.add_argument("--levels", type=int, default=4, help="steps in the chosen range (factorial levels)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.add_argument("--out", default=None, metavar="FILE", help="write the step table as CSV")
-    p.add_argument("--plot", default=None, metavar="FILE", help="step-error plot (with --results)")
+    p.add_argument("--out", default=None, type=out_path, metavar="FILE", help="write the step table as CSV")
+    p.add_argument("--plot", default=None, type=out_path, metavar="FILE", help="step-error plot (with --results)")
     p.set_defaults(func=run)
 
 

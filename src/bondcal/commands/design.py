@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import seed
+from . import out_path, seed
 
 
 def kind_help() -> dict[str, str]:
@@ -43,7 +43,7 @@ def register(subparsers) -> None:
                    help="ccd axial distance: rotatable, orthogonal or a number")
     p.add_argument("--seed", type=seed, default=0, help="random seed (lhs, sobol, run order); the same seed gives the same design")
     p.add_argument("--randomize", action="store_true", help="randomise the run order (seeded)")
-    p.add_argument("--out", default=None, metavar="FILE", help="CSV to write (default: stdout)")
+    p.add_argument("--out", default=None, type=out_path, metavar="FILE", help="CSV to write (default: stdout)")
     p.set_defaults(func=run)
 
 

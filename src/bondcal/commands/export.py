@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from . import out_path
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("export", help="write a study's runs as CSV files",
                               description="Write runs.csv (every stored simulation) and <stage>_results.csv.")
     p.add_argument("dir", help="the study folder")
-    p.add_argument("--out", help="output folder (default DIR/export)")
+    p.add_argument("--out", type=out_path, help="output folder (default DIR/export)")
     p.set_defaults(func=run)
 
 

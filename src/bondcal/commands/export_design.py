@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 from ..core.errors import shell_word
+from . import out_path
 
 FORMATS = {"csv": ",", "tsv": "\t"}
 #: What export-design last wrote in a folder (file name -> sha256): a file still as written is
@@ -107,7 +108,7 @@ def register(subparsers) -> None:
     p.add_argument("--all", action="store_true", help="write every planned run of the stage, not only the pending ones")
     p.add_argument("--retry-failed", action="store_true", help="also write runs stored as failed/unstable/no-crush")
     p.add_argument("--packing", action="store_true", help="also write the packing (packing.csv: x,y,z,r in m)")
-    p.add_argument("--out", metavar="FOLDER", help="output folder (default DIR/external/STAGE)")
+    p.add_argument("--out", type=out_path, metavar="FOLDER", help="output folder (default DIR/external/STAGE)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace files in the output folder that bondcal did not write or that were edited since")
     p.set_defaults(func=run)

@@ -7,7 +7,7 @@ import json
 import sys
 import warnings
 
-from . import seed
+from . import out_path, seed
 
 
 def register(subparsers) -> None:
@@ -31,7 +31,7 @@ def register(subparsers) -> None:
     p.add_argument("--min-distance", type=float, default=0.1, help="least distance between candidates (coded units)")
     p.add_argument("--starts", type=int, default=20, help="local polishes")
     p.add_argument("--seed", type=seed, default=0, help="seed of the search")
-    p.add_argument("--out", default=None, metavar="CSV", help="also write the candidates to this CSV")
+    p.add_argument("--out", default=None, type=out_path, metavar="CSV", help="also write the candidates to this CSV")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--intervals", action="store_true",
                    help="also the 95 %% interval of each factor: the posterior (bondcal.inference.posterior) from the model's "

@@ -11,6 +11,8 @@ import json
 import sys
 import time
 
+from . import out_path
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -24,9 +26,9 @@ def register(subparsers) -> None:
                    help="TOML file whose [model] table holds parameter keys")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter (SI units); repeatable")
-    p.add_argument("-o", "--output", metavar="packing.csv", help="write the packing as CSV x,y,z,r (m)")
-    p.add_argument("--picture", metavar="granule.png", help="write the granule picture (.png or .svg)")
-    p.add_argument("--vtk", metavar="DIR", help="write the packing and its bonds as VTK (.vtp) for ParaView")
+    p.add_argument("-o", "--output", type=out_path, metavar="packing.csv", help="write the packing as CSV x,y,z,r (m)")
+    p.add_argument("--picture", type=out_path, metavar="granule.png", help="write the granule picture (.png or .svg)")
+    p.add_argument("--vtk", type=out_path, metavar="DIR", help="write the packing and its bonds as VTK (.vtp) for ParaView")
     p.add_argument("--json", action="store_true", help="print the description as JSON")
     p.set_defaults(func=run)
 

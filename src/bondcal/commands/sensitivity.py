@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..core.errors import check_number
-from . import check_out_path, write_error
+from . import check_out_path, out_path, write_error
 
 
 def register(subparsers) -> None:
@@ -19,7 +19,7 @@ def register(subparsers) -> None:
                     "each feature, and which move it at a fixed crushing point. Only reads the study.",
     )
     p.add_argument("dir", metavar="STUDY_DIR", help="the study folder")
-    p.add_argument("--csv", metavar="OUT.csv", help="write the table (one row per feature and factor)")
+    p.add_argument("--csv", type=out_path, metavar="OUT.csv", help="write the table (one row per feature and factor)")
     p.add_argument("--stage", dest="stages", action="append", default=[], metavar="NAME",
                    help="only the runs this stage planned (repeatable; default every stored run)")
     p.add_argument("--max-runs", type=int, default=None, metavar="N",

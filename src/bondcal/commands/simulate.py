@@ -12,7 +12,7 @@ from typing import Any
 from ..core.errors import ConfigError, InputFileError
 from ..core.io import flatten, jsonable
 from ..core.model import Model
-from . import check_out_path
+from . import check_out_path, out_path
 
 #: Snapshots kept for --vtk/--gif when --snapshot-every is not given.
 DEFAULT_SNAPSHOTS = 100
@@ -35,14 +35,14 @@ def register(subparsers) -> None:
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter (SI units); repeatable")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--plot", metavar="curve.png", help="write force against platen travel with the crushing point")
-    p.add_argument("--curve", metavar="FILE.csv",
+    p.add_argument("--plot", type=out_path, metavar="curve.png", help="write force against platen travel with the crushing point")
+    p.add_argument("--curve", type=out_path, metavar="FILE.csv",
                    help="write the simulated curve, columns travel_m,force_top_N,force_bottom_N (SI, travel "
                         "from first contact), which `bondcal target FILE.csv` reads back; with "
                         "packing.ensemble > 1 it is the first packing's")
-    p.add_argument("--vtk", metavar="DIR", help="write VTK (.vtp) snapshots of particles and bonds to DIR")
-    p.add_argument("--gif", metavar="crush.gif", help="write an animation of the crushing")
-    p.add_argument("--mp4", metavar="crush.mp4", help="write the animation as MP4 (needs ffmpeg on the PATH)")
+    p.add_argument("--vtk", type=out_path, metavar="DIR", help="write VTK (.vtp) snapshots of particles and bonds to DIR")
+    p.add_argument("--gif", type=out_path, metavar="crush.gif", help="write an animation of the crushing")
+    p.add_argument("--mp4", type=out_path, metavar="crush.mp4", help="write the animation as MP4 (needs ffmpeg on the PATH)")
     p.add_argument("--snapshot-every", type=int, metavar="K",
                    help=f"steps between snapshots for --vtk/--gif/--mp4 (default: about {DEFAULT_SNAPSHOTS} in all)")
     p.set_defaults(func=run)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from . import seed
+from . import out_path, seed
 
 
 def kind_choices() -> tuple[str, ...]:
@@ -41,9 +41,9 @@ def register(subparsers) -> None:
     p.add_argument("--learning-rate", type=float, default=0.3, help="gradient-descent learning rate")
     p.add_argument("--folds", type=int, default=5, help="folds of the cross-validation of --model auto")
     p.add_argument("--seed", type=seed, default=0, help="seed of split, swarm and starts")
-    p.add_argument("--out", default="model.json", help="where to write the trained model (JSON)")
+    p.add_argument("--out", default="model.json", type=out_path, help="where to write the trained model (JSON)")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
-    p.add_argument("--plot", default=None, metavar="DIR",
+    p.add_argument("--plot", default=None, type=out_path, metavar="DIR",
                    help="write regression, relative-error and convergence plots (PNG, SVG) here")
     p.set_defaults(func=run)
 
