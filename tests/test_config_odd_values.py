@@ -191,3 +191,13 @@ def test_an_empty_output_option_is_refused_not_taken_as_not_given(tmp_path, caps
         main([a.format(d=tmp_path) for a in argv] + [option, empty])
     _one_error_line(capsys, e.value.code, option, "must not be empty")
     assert sorted(tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize("runs", ["0", "-0"])
+def test_design_pb_runs_0_is_refused_not_the_default_12(capsys, runs):
+    """``bondcal design pb --runs 0`` wrote the default 12-run design (``runs or 12``)."""
+    rc = main(["design", "pb", "--factor", "X1=1:2", "--factor", "X2=3:4", "--runs", runs])
+    captured = capsys.readouterr()
+    assert rc == 2 and captured.out == "", captured.out[:200]  # no design written
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "error" in lines[0] and "runs" in lines[0] and "Got 0" in lines[0], lines

@@ -513,7 +513,7 @@ def box_behnken(factors: Sequence[Factor], center: int | None = None, seed=None,
 def build_plackett_burman(factors: Sequence[Factor], *, runs: int | None = None, seed=None, randomize: bool = False,
                           **_: object) -> Design:
     """Plackett-Burman design of ``runs`` runs (default 12)."""
-    return plackett_burman(factors, n_runs=runs or 12, seed=seed, randomize=randomize)
+    return plackett_burman(factors, n_runs=12 if runs is None else runs, seed=seed, randomize=randomize)  # 0 is no default
 
 
 def build_full_factorial(factors: Sequence[Factor], *, levels=4, seed=None, randomize: bool = False,
