@@ -11,7 +11,7 @@ from pathlib import Path
 from urllib.request import pathname2url
 
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from bondcal.cli import main
@@ -112,6 +112,48 @@ def test_a_foreign_wal_is_named_and_never_written_into_the_store(screened, tmp_p
     assert f"stored simulations: {n} (ok {n})" in capsys.readouterr().out
     with Store.open(d) as s:
         assert s.store_id == sid
+
+
+# the store's own writer, killed after a commit: its -wal holds one more planned run
+_KILLED_WRITER = textwrap.dedent("""
+    import os, sys
+    from bondcal.study.store import Store
+    s = Store.open(sys.argv[1])
+    s.plan("ascent", [{"bond.radius": 1.7e-4}], "0123456789abcdef")
+    os._exit(0)
+""")
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(n_later=st.integers(1, 120))
+@example(n_later=81)  # the factorial of a 3-level study: its runs were read as gone, then checkpointed away
+def test_an_older_wal_of_the_same_store_is_named_and_never_read_over_it(screened, tmp_path_factory, capsys, n_later):
+    """A killed run's store.sqlite-wal copied aside and put back after later runs were stored (a
+    copy of the folder restored, another machine's leftover on a shared disk): SQLite read its
+    frames over the newer store, so status counted the runs of that day, and the next `bondcal run`
+    checkpointed it into store.sqlite: the runs stored since were gone for good. The killed run's
+    own -wal is still read (its commit kept)."""
+    d = _copy(screened, tmp_path_factory.mktemp("stale") / "s")
+    _, n = _ids_and_count(d)
+    subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(d)], check=True, env={**os.environ, "PYTHONPATH": SRC})
+    stale = (d / "store.sqlite-wal").read_bytes()
+    with Store.open(d) as s:  # the killed run's -wal is this store's: read, then checkpointed at close
+        assert len(s.planned("ascent")) == 1
+        s.plan("factorial", [{"bond.radius": 1e-4 + i * 1e-6} for i in range(n_later)], "fedcba9876543210")
+    _, stored = _ids_and_count(d)
+    assert stored == n + 1 + n_later
+    (d / "store.sqlite-wal").write_bytes(stale)
+    (d / "store.sqlite-shm").unlink(missing_ok=True)
+    before = (d / "store.sqlite").read_bytes()
+    for argv in (["status", str(d)], ["run", str(d / "study.toml"), "--until", "ascent", "--no-progress"],
+                 ["export", str(d)]):
+        assert main(argv) == 2, argv
+        err = _one_line(capsys)
+        # frames over the newer pages: a store whose runs are missing, or none that reads (another database's, as seen)
+        assert (f"{d / 'store.sqlite-wal'}: is an older write-ahead log of this store ({n_later} of the {stored} " in err
+                or f"{d / 'store.sqlite-wal'}: is not the write-ahead log of store.sqlite (another database's" in err), err
+    assert (d / "store.sqlite").read_bytes() == before  # the newer runs are all still there
+    assert (d / "store.sqlite-wal").read_bytes() == stale  # and the user's file is kept
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -1186,12 +1186,46 @@ def check_wal(path: Path, view: Path | None = None, *, writer: bool = False) -> 
                          f"it); {path.name} alone holds the store's runs. Move {wal.name} away and run again.")
     seen = _meta_store_id(sqlite_uri(view, mode="ro"))
     if seen == own:
+        _check_wal_current(path, view, wal)
         return
     whose = ("another database's: with it the store has no bondcal tables" if seen is None
              else f"another bondcal store's, id {seen[:8]}; this one is {own[:8]}")
     raise StoreError(f"{wal}: is not the write-ahead log of {path.name} ({whose}); SQLite would read it into the "
                      f"store, and a run would write it there. {path.name} alone holds the store's runs: move "
                      f"{wal.name} away (keep it if it is another store's) and run again.")
+
+
+def _check_wal_current(path: Path, view: Path, wal: Path) -> None:
+    """Refuse a ``-wal`` of this very store that is older than ``store.sqlite`` (a copy of the
+    folder put back, another machine's leftover on a shared disk): SQLite cannot tell, and reads
+    its frames over the newer pages, so ``status`` showed the runs of the day the ``-wal`` was
+    written, and the next ``bondcal run`` checkpointed it into ``store.sqlite``: the runs stored
+    since were gone for good. A store's ``runs`` rows are never deleted, so a current ``-wal``
+    holds every run of ``store.sqlite`` alone; one that lacks some is stale."""
+    alone = _run_keys(sqlite_uri(path, mode="ro", immutable=1))
+    with_wal = _run_keys(sqlite_uri(view, mode="ro"))
+    lost = len(alone - with_wal) if alone is not None and with_wal is not None else 0
+    if lost or (alone is not None and with_wal is None):
+        what = f"{lost} of the {len(alone)} runs in {path.name} are not in it" if lost else "with it the store is unreadable"
+        raise StoreError(f"{wal}: is an older write-ahead log of this store ({what}: a copy put back, or another "
+                         f"machine's leftover); SQLite would read it over the store, and a run would write it there, "
+                         f"the runs stored since lost. {path.name} alone holds them: move {wal.name} away and run "
+                         f"again.")
+
+
+def _run_keys(uri: str) -> set[str] | None:
+    """Every run key in ``runs`` of the database at ``uri`` (read only; any status), or None when
+    it cannot be read."""
+    try:
+        conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
+    except sqlite3.DatabaseError:
+        return None
+    try:
+        return {r[0] for r in conn.execute("SELECT run_key FROM runs")}
+    except sqlite3.DatabaseError:
+        return None
+    finally:
+        conn.close()
 
 
 def sqlite_uri(path: Path, **params: Any) -> str:
