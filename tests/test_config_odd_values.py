@@ -201,3 +201,21 @@ def test_design_pb_runs_0_is_refused_not_the_default_12(capsys, runs):
     assert rc == 2 and captured.out == "", captured.out[:200]  # no design written
     lines = [ln for ln in captured.err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "error" in lines[0] and "runs" in lines[0] and "Got 0" in lines[0], lines
+
+
+@pytest.mark.parametrize("profile", ["edem", "fast", "series"])
+def test_an_unused_model_value_of_a_factor_is_not_blamed_on_another_factor(tmp_path, profile):
+    """``[model] "bond.radius" = 3`` beside ``[factors."bond.radius"]`` (a value no run takes: the factor
+    is always set by the design) was refused as ``[factors."bond.normal_stiffness_per_area"] low = 6.4e+09:
+    a bond radius of 3 m ...``: the box's check held the other factors at their model values."""
+    import tomllib
+
+    from bondcal.study.config import load
+    from bondcal.study.template import write_study as init
+
+    toml = init(tmp_path / "s", profile)
+    doc = tomllib.loads(toml.read_text())
+    assert "bond.radius" in doc["factors"] and "bond.radius" not in doc.get("model", {})
+    toml.write_text(toml.read_text().replace("[model]\n", '[model]\n"bond.radius" = 3.0\n', 1))
+    config = load(toml)
+    assert config.model["bond.radius"] == 3.0 and config.factors["bond.radius"][1] < 1e-3

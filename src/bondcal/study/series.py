@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..core.errors import ConfigError, InputFileError, check_number, unknown_key
+from ..core.parameters import PARAMETERS
 
 if TYPE_CHECKING:
     from .config import StudyConfig
@@ -204,7 +205,7 @@ def check_budget(cfg: "StudyConfig", where: str) -> None:
     m = cfg.model
     if m["packing.file"]:
         return  # the packing's size is known once it is read
-    bond_r = max(float(cfg.factors.get("bond.radius", (m["bond.radius"],) * 2)[1]), float(m["bond.radius"]))
+    bond_r = float(cfg.factors.get("bond.radius", (m["bond.radius"],) * 2)[1])  # a factor's [model] value is unused
     why = _budget(m, bond_r, f"{where} model")
     if why:
         raise ConfigError(f"{where} model: {why}")
@@ -215,16 +216,19 @@ def check_box(cfg: "StudyConfig", where: str) -> None:
     of half the granule or more (a size in mm given as metres), a granule smaller than its spheres,
     or a run over the step, record or memory limits (a stiffness of 1e25 N/m^3). Each end is
     checked with the other factors at the model's values, so the screening is refused before its
-    first run instead of storing a campaign of failed runs. A corner of two ends each fine alone
-    is still refused per run, as before."""
+    first run instead of storing a campaign of failed runs; a factor's own ``[model]`` value, which
+    no run takes (the design sets it), counts as its default (``"bond.radius" = 3`` there, unused,
+    was blamed on another factor's end). A corner of two ends each fine alone is still refused per
+    run, as before."""
     from ..dem import budget
     from ..dem.compression import bond_radius_of
 
     if cfg.engine_name != "builtin" or cfg.model["packing.file"]:
         return
+    unused = {k: PARAMETERS[k].default for k in cfg.factors}
     for key, (lo, hi) in cfg.factors.items():
         for end, value in (("low", lo), ("high", hi)):
-            m = {**cfg.model, key: value}
+            m = {**cfg.model, **unused, key: value}
             head = f'{where} [factors."{key}"] {end} = {value:g}'
             budget.check_granule_geometry(m, head)
             rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in _axes(m))
