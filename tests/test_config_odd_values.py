@@ -219,3 +219,17 @@ def test_an_unused_model_value_of_a_factor_is_not_blamed_on_another_factor(tmp_p
     toml.write_text(toml.read_text().replace("[model]\n", '[model]\n"bond.radius" = 3.0\n', 1))
     config = load(toml)
     assert config.model["bond.radius"] == 3.0 and config.factors["bond.radius"][1] < 1e-3
+
+
+@pytest.mark.parametrize("engine, typo, meant", [("analytic", "n_sampels", "n_samples"), ("external", "lable", "label"),
+                                                 ("builtin", "threads", None)])
+def test_an_unknown_engine_option_is_refused_at_load(tmp_path, capsys, engine, typo, meant):
+    """``[engine] lable = "x"`` passed ``load`` (so ``bondcal status`` said nothing) and the targets
+    stage ran before the first campaign refused it; now load refuses it, naming the file and the key."""
+    toml = write_study(tmp_path / "s")
+    text = toml.read_text().replace('name = "analytic"', f'name = "{engine}"\n{typo} = 1')
+    toml.write_text(text)
+    rc = main(["status", str(tmp_path / "s")])
+    line = _one_error_line(capsys, rc, str(toml), f"'{typo}'", f"engine '{engine}'")
+    assert meant is None or f"Did you mean '{meant}'" in line
+    assert not (tmp_path / "s" / "stages").exists()

@@ -22,7 +22,7 @@ Sections (all values SI):
 ``[verification]``   how many candidates to simulate
 ``[calibration]``    method (``paper`` or ``sequential``), tolerance, target spread of the posterior
 ``[sequential]``     budget, start design, batch size of the sequential method
-``[engine]``         ``name`` + the engine's own options
+``[engine]``         ``name`` + the engine's own options (their names checked here, their values by the engine)
 ``[executor]``       ``name`` (local, dask, dask://HOST:PORT), workers, chunk size
 ``[advise]``         ``bondcal advise``'s candidate tests (``[[advise.candidate]]``: ``name`` and a
                      ``model`` table of overrides) and its coded ``step``; read by no stage
@@ -46,7 +46,7 @@ from ..doe.designs import MAX_FACTOR_MAGNITUDE, Factor
 from ..doe.objective import normalise_weights
 from ..doe.registry import DESIGNS
 from ..engines import ENGINES, engine_class
-from ..engines.base import check_model_keys
+from ..engines.base import check_model_keys, check_options
 from ..engines.process import relative_path
 from ..surrogate.registry import SURROGATES
 from .series import NAME, NAME_RULE, clash_line, name_clash
@@ -540,6 +540,8 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     _check_cross(sections, factors, owner)
     engine = sections["engine"]["name"]  # the same study means the same on every engine
     check_model_keys(engine, engine_class(engine), model, factors, where=owner)
+    # an option's name at load (a typo passed `status` and the targets stage); its value is the engine's to check
+    check_options(engine, tuple(engine_class(engine).OPTIONS), engine_options, f"{owner} [engine]")
     config = StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
                          model_overrides=model_overrides, factors=factors, engine_options=engine_options,
                          given=frozenset(written))
