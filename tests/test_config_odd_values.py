@@ -233,3 +233,17 @@ def test_an_unknown_engine_option_is_refused_at_load(tmp_path, capsys, engine, t
     line = _one_error_line(capsys, rc, str(toml), f"'{typo}'", f"engine '{engine}'")
     assert meant is None or f"Did you mean '{meant}'" in line
     assert not (tmp_path / "s" / "stages").exists()
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.text(st.characters(min_codepoint=1, max_codepoint=0x9f), min_size=1, max_size=6).filter(
+    lambda t: any(ord(c) < 0x20 or 0x7f <= ord(c) <= 0x9f for c in t)))
+def test_an_unknown_key_with_control_characters_is_shown_escaped(tmp_path_factory, capsys, key):
+    """A misspelt key holding a terminal's escape sequence (``"\\u001b[2J"``, clear the screen) or a line
+    break was printed as it is, so the terminal ran it; the name is now shown as Python writes it."""
+    d = tmp_path_factory.mktemp("ctl")
+    toml = write_study(d)
+    toml.write_text(toml.read_text().replace("[factorial]\n", f"[factorial]\n{_toml_string(key)} = 3\n"))
+    rc = main(["status", str(d)])
+    line = _one_error_line(capsys, rc, str(toml), repr(key)[1:-1])
+    assert not any(ord(c) < 0x20 or 0x7f <= ord(c) <= 0x9f for c in line), repr(line)

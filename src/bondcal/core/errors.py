@@ -49,10 +49,11 @@ def suggest(name: str, valid: Iterable[str]) -> str:
 
 
 def unknown_key(name: str, valid: Iterable[str], where: str) -> ConfigError:
-    """Error for an unknown key, with the nearest valid name and the list of valid ones."""
+    """Error for an unknown key, with the nearest valid name and the list of valid ones (the name
+    as Python writes it: a line break or a terminal's escape sequence in a key is shown, not sent)."""
     valid = sorted(valid)
     return ConfigError(
-        f"Unknown key '{name}' in {where}.{suggest(name, valid)} Valid keys: {', '.join(valid)}."
+        f"Unknown key {str(name)!r} in {where}.{suggest(str(name), valid)} Valid keys: {', '.join(valid)}."
     )
 
 
