@@ -247,3 +247,22 @@ def test_an_unknown_key_with_control_characters_is_shown_escaped(tmp_path_factor
     rc = main(["status", str(d)])
     line = _one_error_line(capsys, rc, str(toml), repr(key)[1:-1])
     assert not any(ord(c) < 0x20 or 0x7f <= ord(c) <= 0x9f for c in line), repr(line)
+
+
+@pytest.mark.parametrize("where", ["stages", "stages/factorial", "curves", "/dev/null", "study.toml/x"])
+def test_export_design_out_is_checked_as_every_output_folder(tmp_path, capsys, where):
+    """``export-design --out DIR/stages`` wrote design.csv, results.csv and model.json into the study's own
+    stages/ (a stage folder to be, or curves/); its --out was the one output folder not checked."""
+    from bondcal.study.store import Store
+
+    toml = write_study(tmp_path / "s", engine="")
+    toml.write_text(toml.read_text().replace('name = "analytic"', 'name = "external"'))
+    assert main(["run", str(toml), "--no-progress"]) == 3  # the screening planned, pending for the external engine
+    with Store.open(tmp_path / "s", readonly=True) as store:
+        assert store.pending("screening")
+    capsys.readouterr()
+    out = where if where.startswith("/") else str(tmp_path / "s" / where)
+    before = sorted((tmp_path / "s").rglob("*"))
+    rc = main(["export-design", str(tmp_path / "s"), "--stage", "screening", "--out", out])
+    _one_error_line(capsys, rc, "--out", out)
+    assert sorted((tmp_path / "s").rglob("*")) == before

@@ -533,7 +533,7 @@ def test_export_design_out_that_cannot_be_a_folder_is_one_line(external_study, t
     capsys.readouterr()
     assert main(["export-design", str(external_study), "--stage", "screening", "--out", str(tmp_path / out)]) == 2
     err = capsys.readouterr().err  # was a FileExistsError / NotADirectoryError traceback
-    assert err.count("\n") == 1 and "cannot write the export there" in err
+    assert err.count("\n") == 1 and f"--out {tmp_path / out}" in err and "not a folder" in err  # check_out_path's line
 
 
 def test_export_design_bad_stage(external_study, capsys):

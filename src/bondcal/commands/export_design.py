@@ -14,7 +14,7 @@ import tempfile
 from pathlib import Path
 
 from ..core.errors import shell_word
-from . import out_path
+from . import check_out_path, out_path
 
 FORMATS = {"csv": ",", "tsv": "\t"}
 #: What export-design last wrote in a folder (file name -> sha256): a file still as written is
@@ -149,6 +149,8 @@ def run(args) -> int:
     from ..study.series import config_of_label
     from ..study.store import Store, refuse_links_under
 
+    if args.out:  # before any work: a folder that can be written, and none of a study's own (stages/, curves/)
+        check_out_path(args.out, "--out", folder=True)
     config, engine = study_and_engine(args.dir)
     with Store.open(config.dir, readonly=True) as store:
         check_stage(args.stage, store, config)
