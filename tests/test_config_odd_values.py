@@ -266,3 +266,19 @@ def test_export_design_out_is_checked_as_every_output_folder(tmp_path, capsys, w
     rc = main(["export-design", str(tmp_path / "s"), "--stage", "screening", "--out", out])
     _one_error_line(capsys, rc, "--out", out)
     assert sorted((tmp_path / "s").rglob("*")) == before
+
+
+@pytest.mark.parametrize("key, value", [("packing.bond_radius_reference", 1e-300), ("packing.bond_radius_reference", 1e-9)])
+def test_a_model_value_no_run_can_take_is_blamed_on_the_model_not_a_factor(tmp_path, key, value):
+    """``[model] "packing.bond_radius_reference" = 1e-300`` (every bond 5e292 m wide) was refused as
+    ``[factors."bond.normal_stiffness_per_area"] low = 6.4e+09: a bond radius of ...``: the first
+    factor's end, which is fine; the line now names [model]."""
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import load
+    from bondcal.study.template import write_study as init
+
+    toml = init(tmp_path / "s", "edem")
+    toml.write_text(toml.read_text().replace("[model]\n", f'[model]\n"{key}" = {value!r}\n', 1))
+    with pytest.raises(ConfigError) as e:
+        load(toml)
+    assert f"{toml} [model]: " in str(e.value) and "[factors" not in str(e.value), str(e.value)

@@ -218,26 +218,38 @@ def check_box(cfg: "StudyConfig", where: str) -> None:
     checked with the other factors at the model's values, so the screening is refused before its
     first run instead of storing a campaign of failed runs; a factor's own ``[model]`` value, which
     no run takes (the design sets it), counts as its default (``"bond.radius" = 3`` there, unused,
-    was blamed on another factor's end). A corner of two ends each fine alone is still refused per
-    run, as before."""
-    from ..dem import budget
-    from ..dem.compression import bond_radius_of
-
+    was blamed on another factor's end). A run refused with this factor at its default too is the
+    model's fault, and named so (``packing.bond_radius_reference = 1e-300``, a bond radius of 5e292 m,
+    was blamed on the first factor's low end). A corner of two ends each fine alone is still refused
+    per run, as before."""
     if cfg.engine_name != "builtin" or cfg.model["packing.file"]:
         return
     unused = {k: PARAMETERS[k].default for k in cfg.factors}
     for key, (lo, hi) in cfg.factors.items():
         for end, value in (("low", lo), ("high", hi)):
             m = {**cfg.model, **unused, key: value}
-            head = f'{where} [factors."{key}"] {end} = {value:g}'
-            budget.check_granule_geometry(m, head)
-            rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in _axes(m))
-            if rb >= half:
-                raise ConfigError(f"{head}: a bond radius of {rb:g} m is not smaller than half the granule "
-                                  f"({half:g} m); is it in metres (0.2 mm = 0.0002)?")
-            why = _budget(m, rb, head)
-            if why:
-                raise ConfigError(f"{head}: {why}")
+            line = _refusal(m, f'{where} [factors."{key}"] {end} = {value:g}')
+            if line and _refusal({**m, key: unused[key]}, where):
+                line = _refusal(m, f"{where} [model]")  # refused whatever this factor is
+            if line:
+                raise ConfigError(line)
+
+
+def _refusal(m: dict[str, Any], head: str) -> str | None:
+    """The line for the run of model ``m`` that no built-in run can take (:func:`check_box`), or None."""
+    from ..dem import budget
+    from ..dem.compression import bond_radius_of
+
+    try:
+        budget.check_granule_geometry(m, head)
+    except ConfigError as exc:
+        return str(exc)
+    rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in _axes(m))
+    if rb >= half:
+        return (f"{head}: a bond radius of {rb:g} m is not smaller than half the granule ({half:g} m); is it in "
+                f"metres (0.2 mm = 0.0002)?")
+    why = _budget(m, rb, head)
+    return f"{head}: {why}" if why else None
 
 
 def _axes(m: dict[str, Any]) -> tuple:
