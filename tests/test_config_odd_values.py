@@ -282,3 +282,15 @@ def test_a_model_value_no_run_can_take_is_blamed_on_the_model_not_a_factor(tmp_p
     with pytest.raises(ConfigError) as e:
         load(toml)
     assert f"{toml} [model]: " in str(e.value) and "[factors" not in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("folds", ["-1", "0", "1", "31", "1000"])
+def test_train_folds_out_of_range_names_the_option(tmp_path, capsys, folds):
+    """``train --model auto --folds -1`` said "The 'k' parameter of compare_surrogates must be ...":
+    a name the command line does not have."""
+    data = tmp_path / "d.csv"
+    data.write_text("a,b,y\n" + "".join(f"{i % 5},{i % 3},{i * 0.1}\n" for i in range(30)))
+    rc = main(["train", str(data), "--factors", "a,b", "--responses", "y", "--model", "auto", "--folds", folds,
+               "--out", str(tmp_path / "m.json")])
+    _one_error_line(capsys, rc, "'--folds'", f"Got {folds}")
+    assert not (tmp_path / "m.json").exists()

@@ -109,7 +109,7 @@ def summary_text(model, comparison=None) -> str:
 
 
 def run(args) -> int:
-    from ..core.errors import ConfigError
+    from ..core.errors import ConfigError, check_number
     from ..core.io import jsonable
     from ..doe.tables import read_table, split_names
     from ..surrogate import compare_surrogates, make_surrogate, save_surrogate
@@ -132,7 +132,9 @@ def run(args) -> int:
     options = {k: {o: v for o, v in given.items() if o in entry.params()} for k, entry in SURROGATES.items()}
     comparison = None
     kind = args.model
-    if kind == "auto":
+    if kind == "auto":  # --folds named as given (compare_surrogates's line named its 'k' parameter)
+        check_number(args.folds, "--folds", "bondcal train", lo=2, hi=len(X), lo_closed=True, hi_closed=True,
+                     integer=True)
         comparison = compare_surrogates(X, Y, k=args.folds, seed=args.seed,
                                         params={k: {kk: v for kk, v in o.items() if kk != "seed"}
                                                 for k, o in options.items()})
