@@ -281,7 +281,7 @@ def test_a_model_value_no_run_can_take_is_blamed_on_the_model_not_a_factor(tmp_p
     toml.write_text(toml.read_text().replace("[model]\n", f'[model]\n"{key}" = {value!r}\n', 1))
     with pytest.raises(ConfigError) as e:
         load(toml)
-    assert f"{toml} [model]: " in str(e.value) and "[factors" not in str(e.value), str(e.value)
+    assert f"{toml} [model]: " in str(e.value) and "[factors" not in str(e.value) and key in str(e.value), str(e.value)
 
 
 @pytest.mark.parametrize("folds", ["-1", "0", "1", "31", "1000"])
@@ -294,3 +294,4 @@ def test_train_folds_out_of_range_names_the_option(tmp_path, capsys, folds):
                "--out", str(tmp_path / "m.json")])
     _one_error_line(capsys, rc, "'--folds'", f"Got {folds}")
     assert not (tmp_path / "m.json").exists()
+

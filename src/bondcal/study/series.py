@@ -154,6 +154,7 @@ def parse(raw_target: Any, base: "StudyConfig", owner: str) -> tuple["Series", .
     return tuple(out)
 
 
+
 def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Series:
     """Series ``i`` (0-based) of the file."""
     name = table.get("name")
@@ -246,7 +247,10 @@ def _refusal(m: dict[str, Any], head: str) -> str | None:
         return str(exc)
     rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in _axes(m))
     if rb >= half:
-        return (f"{head}: a bond radius of {rb:g} m is not smaller than half the granule ({half:g} m); is it in "
+        ref = float(m["packing.bond_radius_reference"])  # > 0: bond.radius scaled by the sphere size
+        how = (f" (bond.radius {float(m['bond.radius']):g} m x packing.sphere_radius / packing.bond_radius_reference "
+               f"{ref:g} m)" if ref > 0 else "")
+        return (f"{head}: a bond radius of {rb:g} m{how} is not smaller than half the granule ({half:g} m); is it in "
                 f"metres (0.2 mm = 0.0002)?")
     why = _budget(m, rb, head)
     return f"{head}: {why}" if why else None
