@@ -295,3 +295,30 @@ def test_train_folds_out_of_range_names_the_option(tmp_path, capsys, folds):
     _one_error_line(capsys, rc, "'--folds'", f"Got {folds}")
     assert not (tmp_path / "m.json").exists()
 
+
+@pytest.mark.parametrize("how", ["same glob", "one file", "a link"])
+def test_a_curve_in_two_series_is_refused_naming_both(tmp_path, how):
+    """The series profile with the second series' glob copied from the first: both size classes were
+    fitted to the same 20 curves without a word (one list of curves refuses a file given twice)."""
+    import os
+
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import load
+    from bondcal.study.template import SERIES
+    from bondcal.study.template import write_study as init
+
+    toml = init(tmp_path / "s", "series")
+    first, second = SERIES[0]["curves"][0], SERIES[1]["curves"][0]
+    shared = sorted((tmp_path / "s").glob(first))[3]
+    if how == "same glob":
+        given = first
+    elif how == "one file":
+        given = str(shared.relative_to(tmp_path / "s"))
+    else:
+        os.symlink(shared, tmp_path / "s" / "alias.csv")
+        given = "alias.csv"
+    toml.write_text(toml.read_text().replace(f'curves = ["{second}"]', f'curves = ["{second}", "{given}"]'))
+    with pytest.raises(ConfigError) as e:
+        load(toml)
+    msg = str(e.value)
+    assert str(toml) in msg and SERIES[0]["name"] in msg and SERIES[1]["name"] in msg and "both series" in msg, msg

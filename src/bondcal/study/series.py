@@ -145,14 +145,27 @@ def parse(raw_target: Any, base: "StudyConfig", owner: str) -> tuple["Series", .
             raise ConfigError(f"{owner} [target]: '{key}' is given beside [[target.series]]; with series each "
                               f"series gives its own curves: delete [target] {key}.")
     out: list[Series] = []
+    owners: dict = {}  # file identity -> the series whose curve it is
     for i, table in enumerate(tables):
         s = _one(table, i, base, owner)
         other = name_clash(s.name, [o.name for o in out])
         if other is not None:
             raise ConfigError(f"{owner} [target.series]: two series' {clash_line(s.name, other)}")
+        _claim_curves(s, owners, owner)
         out.append(s)
     return tuple(out)
 
+
+def _claim_curves(s: Series, owners: dict, owner: str) -> None:
+    """Refuse a tester file that is also another series' curve (a glob copied from one series to the
+    next): each test is one granule of one size class, and it was fitted as both, without a word."""
+    from ..experiment.readers import file_identity
+
+    for path in s.config.curve_paths():
+        first = owners.setdefault(file_identity(path), s.name)
+        if first != s.name:
+            raise ConfigError(f"{owner} [target.series]: {path} is a curve of both series {first!r} and "
+                              f"{s.name!r}; each test belongs to one granule: give each file to one series.")
 
 
 def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Series:
