@@ -322,3 +322,13 @@ def test_a_curve_in_two_series_is_refused_naming_both(tmp_path, how):
         load(toml)
     msg = str(e.value)
     assert str(toml) in msg and SERIES[0]["name"] in msg and SERIES[1]["name"] in msg and "both series" in msg, msg
+
+
+@pytest.mark.parametrize("center", ["-1", "-7"])
+def test_design_bbd_negative_center_is_one_line(capsys, center):
+    """``bondcal design bbd --center -1`` was ``ValueError: negative dimensions are not allowed`` from numpy."""
+    rc = main(["design", "bbd", "--factor", "X1=1:2", "--factor", "X2=3:4", "--factor", "X3=5:6", "--center", center])
+    captured = capsys.readouterr()
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert rc == 2 and captured.out == "" and len(lines) == 1, captured.err
+    assert "center" in lines[0] and f"Got {center}" in lines[0], lines

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from bondcal.core.errors import ConfigError
+from bondcal.core.errors import ConfigError, check_number
 
 #: Plackett & Burman (1946) generator row for N = 12; each next run is the previous one shifted
 #: cyclically one place to the right, and run 12 is all minus.
@@ -500,6 +500,8 @@ def box_behnken(factors: Sequence[Factor], center: int | None = None, seed=None,
     bbdesign = _pydoe("bbdesign")
     factors = _check_factors(factors, "box_behnken", min_k=3)
     k = len(factors)
+    if center is not None:  # a negative count reached numpy: "negative dimensions are not allowed", a traceback
+        center = int(check_number(center, "center", "box_behnken", lo=0, lo_closed=True, integer=True))
     _check_runs(2 * k * (k - 1) + (center or 0), f"runs of the Box-Behnken design of {k} factors", "box_behnken",
                 "use fewer factors or centre points", k)
     coded = bbdesign(len(factors), center=center)
