@@ -156,14 +156,15 @@ def _expected(path: tuple, value):
             return [value]
         if kind in ("table", "range-table", "point-table", "step-table") or (section, key) == ("inverse", "weights"):
             return NotImplemented  # normalised (weights) or flattened: checked by their own tests
-        return value
+        return float(value) if kind == "float" and type(value) is int else value
     return NotImplemented
 
 
 def _used_as_written(config, path: tuple, value) -> None:
     if path[0] == "model" and len(path) == 2 and path[1] in PARAMETERS and not isinstance(value, dict):
-        got = config.keyed_model[path[1]]
-        assert got == value and isinstance(got, bool) == isinstance(value, bool), (path, got)  # 3.0 is 3 for a count
+        got, kind = config.keyed_model[path[1]], PARAMETERS[path[1]].kind
+        want = float(value) if kind == "float" and type(value) is int else value  # a float key holds a float
+        assert got == want and isinstance(got, bool) == isinstance(value, bool), (path, got)  # 3.0 is 3 for a count
         return
     if path[0] == "factors" and len(path) == 3 and path[2] in ("low", "high"):
         assert config.factors[path[1]][("low", "high").index(path[2])] == value, (path, config.factors[path[1]])
@@ -263,19 +264,22 @@ RESULTS = "run,X1,X2,X3,Y1,Y2\n" + "".join(
     for i, (a, b, c) in enumerate([(1, 1, -1), (-1, 1, 1), (1, -1, 1), (-1, -1, -1), (1, 1, 1), (-1, 1, -1),
                                     (1, -1, -1), (-1, -1, 1), (1, 1, 1), (-1, -1, -1), (1, -1, 1), (-1, 1, -1)]))
 
+F3 = ["--factor", "X1=1:2", "--factor", "X2=3:4", "--factor", "X3=5:6"]
 #: The cheap commands (nothing simulated) with arguments that work; ``{d}`` is the case's folder.
-COMMANDS = {
-    "init": ["{d}/new"],
-    "run": ["{d}/study/study.toml", "--until", "targets", "--no-progress"],
-    "status": ["{d}/study"], "export": ["{d}/study", "--out", "{d}/export"], "report": ["{d}/study"],
-    "target": ["{d}/c.csv"], "sensitivity": ["{d}/study"],
-    "design": ["pb", "--factor", "X1=1:2", "--factor", "X2=3:4"],
-    "anova": ["{d}/r.csv", "--factors", "X1,X2,X3", "--responses", "Y1,Y2"],
-    "ascent": ["{d}/r.csv", "--factors", "X1,X2,X3", "--responses", "Y1,Y2", "--target", "Y1=0.45",
-               "--target", "Y2=58"],
-    "train": ["{d}/r.csv", "--factors", "X1,X2,X3", "--responses", "Y1", "--model", "rsm", "--out", "{d}/m.json"],
-    "export-design": ["{d}/study", "--stage", "screening"],
-}
+COMMANDS = [
+    ("init", ["{d}/new"]),
+    ("run", ["{d}/study/study.toml", "--until", "targets", "--no-progress"]),
+    ("status", ["{d}/study"]), ("export", ["{d}/study", "--out", "{d}/export"]), ("report", ["{d}/study"]),
+    ("target", ["{d}/c.csv"]), ("sensitivity", ["{d}/study"]),
+    *[("design", [kind, *extra, *F3]) for kind, extra in (("pb", []), ("factorial", []), ("lhs", ["--runs", "8"]),
+                                                           ("sobol", ["--runs", "8"]), ("ccd", []), ("bbd", []))],
+    ("anova", ["{d}/r.csv", "--factors", "X1,X2,X3", "--responses", "Y1,Y2"]),
+    ("ascent", ["{d}/r.csv", "--factors", "X1,X2,X3", "--responses", "Y1,Y2", "--target", "Y1=0.45",
+                "--target", "Y2=58"]),
+    ("train", ["{d}/r.csv", "--factors", "X1,X2,X3", "--responses", "Y1", "--model", "rsm", "--out", "{d}/m.json"]),
+    ("invert", ["{d}/study/model.json", "--target", "Y1=0.5"]),
+    ("export-design", ["{d}/study", "--stage", "screening"]),
+]
 
 
 def _options(command: str) -> list[str]:
@@ -295,8 +299,11 @@ def analytic_study(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("cli-study")
     toml = analytic(root / "study")
+    (root / "r.csv").write_text(RESULTS)
     with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
         assert main(["run", str(toml), "--until", "screening", "--no-progress"]) == 0
+        assert main(["train", str(root / "r.csv"), "--factors", "X1,X2,X3", "--responses", "Y1", "--model", "rsm",
+                     "--out", str(root / "study" / "model.json")]) == 0  # invert's model (copied with the study)
     return root / "study"
 
 
@@ -306,16 +313,17 @@ ODD_ARGS = ["", "-", "{d}", "/dev/null", "{d}/fifo", "{d}/c.csv/x", "x" * 5000, 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                        HealthCheck.too_slow])
-@given(st.sampled_from(sorted(COMMANDS)), st.data(), st.sampled_from(ODD_ARGS))
+@given(st.sampled_from(COMMANDS), st.data(), st.sampled_from(ODD_ARGS))
 def test_any_option_with_an_odd_value_is_status_0_or_one_line(analytic_study, tmp_path_factory, capsys,
-                                                               command, data, odd):
+                                                               command_args, data, odd):
+    command, base = command_args
     option = data.draw(st.sampled_from([None, *_options(command)]), label="option")  # None: the first argument
     d = tmp_path_factory.mktemp("cli")
     shutil.copytree(analytic_study, d / "study")
     (d / "c.csv").write_text(CURVE)
     (d / "r.csv").write_text(RESULTS)
     os.mkfifo(d / "fifo")
-    args = [a.format(d=d) for a in COMMANDS[command]]
+    args = [a.format(d=d) for a in base]
     value = odd.format(d=d)
     args = [value, *args[1:]] if option is None else [*args, option, value]
     with _time_limit():
