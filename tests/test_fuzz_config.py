@@ -223,7 +223,7 @@ def test_one_mutated_key_is_refused_in_one_line_or_used_as_written(templates, tm
     mutant, name = mutate(doc, path, how if how in KEY_MUTATIONS else "value", value)
     work = tmp_path_factory.mktemp("mutant")
     (work / "tests").symlink_to(folder / "tests")  # the profile's curves, read only
-    with _time_limit():
+    with _time_limit(), contextlib.chdir(work):
         try:
             config = _load_like_a_run(work, mutant)
         except ConfigError as exc:
@@ -246,7 +246,7 @@ def test_a_mutated_quick_study_runs_its_targets_or_stops_in_one_line(templates, 
     work = tmp_path_factory.mktemp("run")
     shutil.copytree(folder / "tests", work / "tests")
     (work / "study.toml").write_text(dumps(mutant))
-    with _time_limit():
+    with _time_limit(), contextlib.chdir(work):
         rc = main(["run", str(work / "study.toml"), "--until", "targets", "--no-progress"])
     err = capsys.readouterr().err
     assert rc in (0, 2), err
@@ -326,7 +326,7 @@ def test_any_option_with_an_odd_value_is_status_0_or_one_line(analytic_study, tm
     args = [a.format(d=d) for a in base]
     value = odd.format(d=d)
     args = [value, *args[1:]] if option is None else [*args, option, value]
-    with _time_limit():
+    with _time_limit(), contextlib.chdir(d):  # a relative odd value ("-", "0") is a folder or file made here
         try:
             rc = main([command, *args])
         except SystemExit as exc:  # argparse's one line
