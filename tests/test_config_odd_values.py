@@ -332,3 +332,18 @@ def test_design_bbd_negative_center_is_one_line(capsys, center):
     lines = [ln for ln in captured.err.splitlines() if ln.strip()]
     assert rc == 2 and captured.out == "" and len(lines) == 1, captured.err
     assert "center" in lines[0] and f"Got {center}" in lines[0], lines
+
+
+def test_a_misspelt_series_name_key_is_named_with_the_key_meant(tmp_path):
+    """``naem = "d3.35"`` in a [[target.series]] table said "'name' must be ... Got None instead.", not
+    which key was written."""
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import load
+    from bondcal.study.template import SERIES
+    from bondcal.study.template import write_study as init
+
+    toml = init(tmp_path / "s", "series")
+    toml.write_text(toml.read_text().replace(f'name = "{SERIES[2]["name"]}"', f'naem = "{SERIES[2]["name"]}"'))
+    with pytest.raises(ConfigError) as e:
+        load(toml)
+    assert str(toml) in str(e.value) and "'naem'" in str(e.value) and "Did you mean 'name'" in str(e.value), str(e.value)

@@ -171,13 +171,13 @@ def _claim_curves(s: Series, owners: dict, owner: str) -> None:
 def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Series:
     """Series ``i`` (0-based) of the file."""
     name = table.get("name")
+    for key in table:  # first: a misspelt 'name' was "'name' must be ... Got None instead"
+        if key not in SERIES_KEYS:
+            raise unknown_key(key, SERIES_KEYS, f"{owner} [target.series] {name if isinstance(name, str) else i + 1}")
     if not isinstance(name, str) or not NAME.match(name):
         raise ConfigError(f"{owner} [target.series] {i + 1}: 'name' must be {NAME_RULE}. "
                           f"Got {name!r} instead.")
     where = f"{owner} [target.series] {name}"
-    for key in table:
-        if key not in SERIES_KEYS:
-            raise unknown_key(key, SERIES_KEYS, where)
     curves = table.get("curves")
     if isinstance(curves, str):
         curves = [curves]
