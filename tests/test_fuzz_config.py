@@ -176,9 +176,11 @@ def _used_as_written(config, path: tuple, value) -> None:
 
 
 def _one_line(text: str, *names: str) -> None:
+    """One line naming each of ``names`` (a key with its unit suffix may be named in words:
+    ``crushing_displacement_m`` as "crushing displacement")."""
     assert text.strip() and "\n" not in text and "Traceback" not in text, text
     for n in names:
-        assert n in text, (n, text)
+        assert n in text or n.rsplit("_", 1)[0].replace("_", " ") in text, (n, text)
 
 
 def _load_like_a_run(folder: Path, doc: dict):
