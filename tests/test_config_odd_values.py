@@ -347,3 +347,25 @@ def test_a_misspelt_series_name_key_is_named_with_the_key_meant(tmp_path):
     with pytest.raises(ConfigError) as e:
         load(toml)
     assert str(toml) in str(e.value) and "'naem'" in str(e.value) and "Did you mean 'name'" in str(e.value), str(e.value)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.text(st.characters(blacklist_categories=("Cs",)), max_size=12), st.booleans())
+def test_a_study_name_with_a_control_character_is_refused_any_other_kept(name, control):
+    """``[study] name = "a\\u0000b\\u001b[31m"`` was accepted and written raw into report.html (a NUL made
+    it a binary file) and onto the terminal; a name of any other characters is kept as written."""
+    import unicodedata
+
+    from bondcal.core.errors import ConfigError
+    from bondcal.study.config import validate
+
+    raw = _raw_study()
+    if control:
+        name += "\x1b[2J"
+    raw["study"]["name"] = name
+    if any(unicodedata.category(c) == "Cc" for c in name):
+        with pytest.raises(ConfigError) as e:
+            validate(raw, "my/study.toml")
+        assert "my/study.toml" in str(e.value) and "study.name" in str(e.value) and repr(name) in str(e.value)
+    else:
+        assert validate(raw, "my/study.toml")["study"]["name"] == name

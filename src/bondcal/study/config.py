@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -358,6 +359,9 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
         if not isinstance(value, str) or (key.choices and value not in key.choices):
             allowed = f"one of {', '.join(map(repr, key.choices))}" if key.choices else "a string"
             raise ConfigError(f"The '{name}' parameter of {owner} must be {allowed}. Got {value!r} instead.")
+        if any(unicodedata.category(c) == "Cc" for c in value):  # a NUL, a line break, a terminal's escape
+            raise ConfigError(f"The '{name}' parameter of {owner} holds a control character (shown on the terminal "
+                              f"and in the report as it is). Got {value!r} instead.")
         return value
     if k == "bool":
         if not isinstance(value, bool):
