@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from . import out_path
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("export", help="write a study's runs as CSV files",
@@ -11,7 +13,7 @@ def register(subparsers) -> None:
                                           "study has one, calibrated_parameters.csv (the calibrated set, as the "
                                           "report tables it).")
     p.add_argument("dir", help="the study folder")
-    p.add_argument("--out", help="output folder (default DIR/export)")
+    p.add_argument("--out", type=out_path, help="output folder (default DIR/export)")
     p.set_defaults(func=run)
 
 

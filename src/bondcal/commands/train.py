@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from . import seed
+from . import out_path, seed
 
 
 def kind_choices() -> tuple[str, ...]:
@@ -41,9 +41,9 @@ def register(subparsers) -> None:
     p.add_argument("--learning-rate", type=float, default=0.3, help="gradient-descent learning rate")
     p.add_argument("--folds", type=int, default=5, help="folds of the cross-validation of --model auto")
     p.add_argument("--seed", type=seed, default=0, help="seed of split, swarm and starts")
-    p.add_argument("--out", default="model.json", help="where to write the trained model (JSON)")
+    p.add_argument("--out", default="model.json", type=out_path, help="where to write the trained model (JSON)")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
-    p.add_argument("--plot", default=None, metavar="DIR",
+    p.add_argument("--plot", default=None, type=out_path, metavar="DIR",
                    help="write regression, relative-error and convergence plots (PNG, SVG) here")
     p.set_defaults(func=run)
 
@@ -109,7 +109,7 @@ def summary_text(model, comparison=None) -> str:
 
 
 def run(args) -> int:
-    from ..core.errors import ConfigError
+    from ..core.errors import ConfigError, check_number
     from ..core.io import jsonable
     from ..doe.tables import read_table, split_names
     from ..surrogate import compare_surrogates, make_surrogate, save_surrogate
@@ -132,7 +132,9 @@ def run(args) -> int:
     options = {k: {o: v for o, v in given.items() if o in entry.params()} for k, entry in SURROGATES.items()}
     comparison = None
     kind = args.model
-    if kind == "auto":
+    if kind == "auto":  # --folds named as given (compare_surrogates's line named its 'k' parameter)
+        check_number(args.folds, "--folds", "bondcal train", lo=2, hi=len(X), lo_closed=True, hi_closed=True,
+                     integer=True)
         comparison = compare_surrogates(X, Y, k=args.folds, seed=args.seed,
                                         params={k: {kk: v for kk, v in o.items() if kk != "seed"}
                                                 for k, o in options.items()})

@@ -22,7 +22,7 @@ Sections (all values SI):
 ``[verification]``   how many candidates to simulate
 ``[calibration]``    method (``paper`` or ``sequential``), tolerance, target spread of the posterior
 ``[sequential]``     budget, start design, batch size of the sequential method
-``[engine]``         ``name`` + the engine's own options
+``[engine]``         ``name`` + the engine's own options (their names checked here, their values by the engine)
 ``[executor]``       ``name`` (local, dask, dask://HOST:PORT), workers, chunk size
 ``[advise]``         ``bondcal advise``'s candidate tests (``[[advise.candidate]]``: ``name`` and a
                      ``model`` table of overrides) and its coded ``step``; read by no stage
@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -42,10 +43,11 @@ from ..core.io import flatten
 from ..core.model import Model
 from ..core.parameters import PARAMETERS, RESPONSES
 from ..core.results import implausible_crushing
+from ..doe.designs import MAX_FACTOR_MAGNITUDE, Factor
 from ..doe.objective import normalise_weights
 from ..doe.registry import DESIGNS
 from ..engines import ENGINES, engine_class
-from ..engines.base import check_model_keys
+from ..engines.base import check_model_keys, check_options
 from ..engines.process import relative_path
 from ..surrogate.registry import SURROGATES
 from .series import NAME, NAME_RULE, clash_line, name_clash
@@ -362,6 +364,9 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
         if not isinstance(value, str) or (key.choices and value not in key.choices):
             allowed = f"one of {', '.join(map(repr, key.choices))}" if key.choices else "a string"
             raise ConfigError(f"The '{name}' parameter of {owner} must be {allowed}. Got {value!r} instead.")
+        if any(unicodedata.category(c) == "Cc" for c in value):  # a NUL, a line break, a terminal's escape
+            raise ConfigError(f"The '{name}' parameter of {owner} holds a control character (shown on the terminal "
+                              f"and in the report as it is). Got {value!r} instead.")
         return value
     if k == "bool":
         if not isinstance(value, bool):
@@ -395,7 +400,7 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
         for f, v in flat.items():
             if f not in PARAMETERS:
                 raise unknown_key(f, PARAMETERS, f"{owner} [{name}]")
-            out[f] = float(PARAMETERS[f].validate(v, f"{owner} [{name}]"))
+            out[f] = float(_factor_value(PARAMETERS[f], v, f"{owner} [{name}]"))
         return out
     if k == "step-table":
         if value == {}:
@@ -407,7 +412,8 @@ def _check_value(value: Any, key: Key, name: str, owner: str) -> Any:
         for f, v in flat.items():
             if f not in PARAMETERS:
                 raise unknown_key(f, PARAMETERS, f"{owner} [{name}]")
-            v = check_number(v, f"{name}.{f}", owner, unit=PARAMETERS[f].unit)
+            v = check_number(v, f"{name}.{f}", owner, lo=-MAX_FACTOR_MAGNITUDE, hi=MAX_FACTOR_MAGNITUDE,
+                             lo_closed=True, hi_closed=True, unit=PARAMETERS[f].unit)
             if v == 0:
                 raise ConfigError(f"The '{name}.{f}' step of {owner} must be non-zero. Got 0 instead.")
             out[f] = float(v)
@@ -441,6 +447,18 @@ def _flatten_ranges(table: Any, where: str, owner: str) -> dict[str, Any]:
     return out
 
 
+def _factor_value(p, value: Any, owner: str) -> float:
+    """A value of factor ``p`` (:class:`~bondcal.core.parameters.Parameter`) in a range, a limit or the
+    ascent's base: the parameter's own range, and at most :data:`~bondcal.doe.designs.MAX_FACTOR_MAGNITUDE`
+    in size (the designs refused more only at the screening or the ascent stage, in a line that named no
+    file; a base or step of 1e308 made NaN factor values with a numpy warning)."""
+    v = p.validate(value, owner)
+    if abs(v) > MAX_FACTOR_MAGNITUDE:
+        raise ConfigError(f"The '{p.key}' value of {owner} must lie within +-{MAX_FACTOR_MAGNITUDE:g} "
+                          f"{p.unit} (a design's levels are computed from it). Got {value!r} instead.")
+    return v
+
+
 def _ranges(flat: dict[str, Any], where: str, owner: str) -> dict[str, tuple[float, float]]:
     """Validate factor ranges: known numeric parameter, low < high, both in the parameter's range."""
     out: dict[str, tuple[float, float]] = {}
@@ -461,10 +479,14 @@ def _ranges(flat: dict[str, Any], where: str, owner: str) -> dict[str, tuple[flo
             if "low" not in spec or "high" not in spec:
                 raise ConfigError(f"{owner} [{where}.{key}] needs both 'low' and 'high' (SI, {p.unit}).")
             lo, hi = spec["low"], spec["high"]
-        lo = p.validate(lo, f"{owner} [{where}.{key}] low")
-        hi = p.validate(hi, f"{owner} [{where}.{key}] high")
+        lo = _factor_value(p, lo, f"{owner} [{where}.{key}] low")
+        hi = _factor_value(p, hi, f"{owner} [{where}.{key}] high")
         if not lo < hi:
             raise ConfigError(f"{owner} [{where}.{key}]: low must be < high. Got low={lo!r}, high={hi!r} {p.unit}.")
+        try:  # as the design will take it (a range too narrow for its levels was refused only at its stage)
+            Factor(key, lo, hi)
+        except ConfigError as exc:
+            raise ConfigError(f"{owner} [{where}.{key}]: {exc}") from None
         out[key] = (float(lo), float(hi))
     return out
 
@@ -533,6 +555,8 @@ def validate(raw: dict[str, Any], path: Path | str = "study.toml") -> StudyConfi
     _check_cross(sections, factors, owner)
     engine = sections["engine"]["name"]  # the same study means the same on every engine
     check_model_keys(engine, engine_class(engine), model, factors, where=owner)
+    # an option's name at load (a typo passed `status` and the targets stage); its value is the engine's to check
+    check_options(engine, tuple(engine_class(engine).OPTIONS), engine_options, f"{owner} [engine]")
     config = StudyConfig(path=path, dir=path.parent, sections=sections, model=model,
                          model_overrides=model_overrides, factors=factors, engine_options=engine_options,
                          given=frozenset(written))

@@ -26,7 +26,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..core.errors import ConfigError, check_number, unknown_key
+from ..core.errors import ConfigError, InputFileError, check_number, unknown_key
+from ..core.parameters import PARAMETERS
 
 if TYPE_CHECKING:
     from .config import StudyConfig
@@ -144,25 +145,39 @@ def parse(raw_target: Any, base: "StudyConfig", owner: str) -> tuple["Series", .
             raise ConfigError(f"{owner} [target]: '{key}' is given beside [[target.series]]; with series each "
                               f"series gives its own curves: delete [target] {key}.")
     out: list[Series] = []
+    owners: dict = {}  # file identity -> the series whose curve it is
     for i, table in enumerate(tables):
         s = _one(table, i, base, owner)
         other = name_clash(s.name, [o.name for o in out])
         if other is not None:
             raise ConfigError(f"{owner} [target.series]: two series' {clash_line(s.name, other)}")
+        _claim_curves(s, owners, owner)
         out.append(s)
     return tuple(out)
+
+
+def _claim_curves(s: Series, owners: dict, owner: str) -> None:
+    """Refuse a tester file that is also another series' curve (a glob copied from one series to the
+    next): each test is one granule of one size class, and it was fitted as both, without a word."""
+    from ..experiment.readers import file_identity
+
+    for path in s.config.curve_paths():
+        first = owners.setdefault(file_identity(path), s.name)
+        if first != s.name:
+            raise ConfigError(f"{owner} [target.series]: {path} is a curve of both series {first!r} and "
+                              f"{s.name!r}; each test belongs to one granule: give each file to one series.")
 
 
 def _one(table: dict[str, Any], i: int, base: "StudyConfig", owner: str) -> Series:
     """Series ``i`` (0-based) of the file."""
     name = table.get("name")
+    for key in table:  # first: a misspelt 'name' was "'name' must be ... Got None instead"
+        if key not in SERIES_KEYS:
+            raise unknown_key(key, SERIES_KEYS, f"{owner} [target.series] {name if isinstance(name, str) else i + 1}")
     if not isinstance(name, str) or not NAME.match(name):
         raise ConfigError(f"{owner} [target.series] {i + 1}: 'name' must be {NAME_RULE}. "
                           f"Got {name!r} instead.")
     where = f"{owner} [target.series] {name}"
-    for key in table:
-        if key not in SERIES_KEYS:
-            raise unknown_key(key, SERIES_KEYS, where)
     curves = table.get("curves")
     if isinstance(curves, (str, dict)):
         curves = [curves]
@@ -206,7 +221,7 @@ def check_budget(cfg: "StudyConfig", where: str) -> None:
     m = cfg.model
     if m["packing.file"]:
         return  # the packing's size is known once it is read
-    bond_r = max(float(cfg.factors.get("bond.radius", (m["bond.radius"],) * 2)[1]), float(m["bond.radius"]))
+    bond_r = float(cfg.factors.get("bond.radius", (m["bond.radius"],) * 2)[1])  # a factor's [model] value is unused
     why = _budget(m, bond_r, f"{where} model")
     if why:
         raise ConfigError(f"{where} model: {why}")
@@ -217,25 +232,43 @@ def check_box(cfg: "StudyConfig", where: str) -> None:
     of half the granule or more (a size in mm given as metres), a granule smaller than its spheres,
     or a run over the step, record or memory limits (a stiffness of 1e25 N/m^3). Each end is
     checked with the other factors at the model's values, so the screening is refused before its
-    first run instead of storing a campaign of failed runs. A corner of two ends each fine alone
-    is still refused per run, as before."""
+    first run instead of storing a campaign of failed runs; a factor's own ``[model]`` value, which
+    no run takes (the design sets it), counts as its default (``"bond.radius" = 3`` there, unused,
+    was blamed on another factor's end). A run refused with this factor at its default too is the
+    model's fault, and named so (``packing.bond_radius_reference = 1e-300``, a bond radius of 5e292 m,
+    was blamed on the first factor's low end). A corner of two ends each fine alone is still refused
+    per run, as before."""
+    if cfg.engine_name != "builtin" or cfg.model["packing.file"]:
+        return
+    unused = {k: PARAMETERS[k].default for k in cfg.factors}
+    for key, (lo, hi) in cfg.factors.items():
+        for end, value in (("low", lo), ("high", hi)):
+            m = {**cfg.model, **unused, key: value}
+            line = _refusal(m, f'{where} [factors."{key}"] {end} = {value:g}')
+            if line and _refusal({**m, key: unused[key]}, where):
+                line = _refusal(m, f"{where} [model]")  # refused whatever this factor is
+            if line:
+                raise ConfigError(line)
+
+
+def _refusal(m: dict[str, Any], head: str) -> str | None:
+    """The line for the run of model ``m`` that no built-in run can take (:func:`check_box`), or None."""
     from ..dem import budget
     from ..dem.compression import bond_radius_of
 
-    if cfg.engine_name != "builtin" or cfg.model["packing.file"]:
-        return
-    for key, (lo, hi) in cfg.factors.items():
-        for end, value in (("low", lo), ("high", hi)):
-            m = {**cfg.model, key: value}
-            head = f'{where} [factors."{key}"] {end} = {value:g}'
-            budget.check_granule_geometry(m, head)
-            rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in _axes(m))
-            if rb >= half:
-                raise ConfigError(f"{head}: a bond radius of {rb:g} m is not smaller than half the granule "
-                                  f"({half:g} m); is it in metres (0.2 mm = 0.0002)?")
-            why = _budget(m, rb, head)
-            if why:
-                raise ConfigError(f"{head}: {why}")
+    try:
+        budget.check_granule_geometry(m, head)
+    except ConfigError as exc:
+        return str(exc)
+    rb, half = bond_radius_of(m), 0.5 * min(float(a) for a in _axes(m))
+    if rb >= half:
+        ref = float(m["packing.bond_radius_reference"])  # > 0: bond.radius scaled by the sphere size
+        how = (f" (bond.radius {float(m['bond.radius']):g} m x packing.sphere_radius / packing.bond_radius_reference "
+               f"{ref:g} m)" if ref > 0 else "")
+        return (f"{head}: a bond radius of {rb:g} m{how} is not smaller than half the granule ({half:g} m); is it in "
+                f"metres (0.2 mm = 0.0002)?")
+    why = _budget(m, rb, head)
+    return f"{head}: {why}" if why else None
 
 
 def _axes(m: dict[str, Any]) -> tuple:
@@ -297,10 +330,15 @@ def curve_paths(cfg: "StudyConfig", what: str, pattern: str) -> list[Path]:
     """
     from ..experiment.readers import CURVE_SUFFIXES, folder_curve_files, glob_matches, path_is
 
+    if "\0" in pattern:  # no file name holds one (os.stat raised ValueError: a traceback)
+        raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} holds a NUL character, which no file name can.")
     p = Path(pattern)
     base = p if p.is_absolute() else cfg.dir / p
     if not path_is(base, "exists") and any(c in pattern for c in "*?["):  # a name with [ ] that exists is a name
-        found = glob_matches(p, root=cfg.dir)
+        try:
+            found = glob_matches(p, root=cfg.dir)
+        except InputFileError as exc:
+            raise ConfigError(f"{cfg.path}: {what}: {exc}") from None
         if not found:
             raise ConfigError(f"{cfg.path}: {what} pattern {pattern!r} matches no file.")
         return found
