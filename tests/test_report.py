@@ -412,6 +412,7 @@ def test_same_study_same_files(tmp_path):
     build_report(root)
     files = sorted(p for p in (root / "report").rglob("*") if p.suffix in (".csv", ".png", ".svg"))
     first = {p: p.read_bytes() for p in files}
+    (root / "report" / "figures" / "inputs.json").unlink()  # every figure drawn again, none kept (figcache)
     build_report(root)
     changed = [p.name for p in files if p.read_bytes() != first[p]]
     assert len(files) > 10 and changed == []

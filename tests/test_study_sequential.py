@@ -164,6 +164,7 @@ def test_the_same_study_gives_the_same_report_files(done):
     build_report(d)
     files = sorted(p for p in (d / "report").rglob("*") if p.suffix in (".csv", ".png", ".svg"))
     first = {p: p.read_bytes() for p in files}
+    (d / "report" / "figures" / "inputs.json").unlink()  # every figure drawn again, none kept (figcache)
     build_report(d)
     assert {"convergence.png", "corner.svg", "parameter_intervals.csv"} <= {p.name for p in files}
     assert [p.name for p in files if p.read_bytes() != first[p]] == []

@@ -83,6 +83,7 @@ def build_report(study_dir: str | Path) -> Path:
     ctx.check_root()
     atomic_write_text(target, doc)
     atomic_write_text(ctx.out / "problems.json", json.dumps([p.__dict__ for p in ctx.results.problems], indent=1))
+    ctx.figure_cache.save()
     _drop_stale(ctx)
     return target
 

@@ -10,6 +10,7 @@ stages into its "missing" box.
 from __future__ import annotations
 
 import os
+import types
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ import numpy as np
 
 from ..core.errors import BondcalError, shell_word
 from ..study.results import StudyResults
+from . import figcache
 from . import figures as F
 from .html import Section, decision_html, figure_html, problem_html
 from .tables import Table
@@ -36,7 +38,9 @@ class ReportContext:
     measured : list of (name, travel_m, force_N)
         The measured curves from first contact (empty without tester curves).
     tables, figures : list
-        What has been written so far.
+        What has been written so far (a figure kept from the last build included).
+    figure_cache : FigureCache
+        The last build's figures and this one's (``figures/inputs.json``).
     figure_failures : list of str
         Figures of the current section that could not be drawn.
     """
@@ -49,6 +53,7 @@ class ReportContext:
         self.tables: list[Table] = []
         self.figures: list[F.FigureFile] = []
         self.figure_failures: list[str] = []
+        self.figure_cache = figcache.FigureCache(self.out / "figures")
         t = results.targets()
         self.target = None if t is None else {**t.values, "source": t.source, "std": t.std, "ci95": t.ci95,
                                               "n_curves": t.n_curves}
@@ -74,24 +79,40 @@ class ReportContext:
         self.tables.append(t)
         return path
 
-    def figure(self, name: str, make: Callable[[], Any] | None, caption: str, narrow: bool = False,
-               external: Callable[[Path], Any] | None = None, both: bool = False) -> str:
-        """Draw (``make() -> Figure``) or let another module draw (``external(path)``) a figure.
+    def figure(self, name: str, make: Callable[..., Any] | None, caption: str, narrow: bool = False,
+               external: Callable[..., Any] | None = None, both: bool = False,
+               inputs: tuple | None = None) -> str:
+        """Draw (``make(*inputs) -> Figure``) or let another module draw (``external(path, *inputs)``)
+        a figure.
 
+        With ``inputs`` (what the figure is drawn from; the drawing function then reads nothing
+        else: a module function, or a lambda of its arguments) a figure whose inputs, code and
+        matplotlib set-up are those of the last build's, and whose files are as that build wrote
+        them, is kept instead of drawn again (:mod:`bondcal.report.figcache`); without, it is drawn
+        every time from ``make()`` / ``external(path)``.
         A figure that cannot be drawn is shown as a problem in its place (and the section is marked
         incomplete); the section's tables still render.
         """
         self.check_root()
+        draw = external if external is not None else make
+        key = None if inputs is None else figcache.figure_key(name, _closed(draw), inputs)
+        png = self.figure_cache.reuse(name, key)
+        if png is not None:
+            ff = F.FigureFile(name, self.out / "figures" / f"{name}.png", self.out / "figures" / f"{name}.svg", png)
+            self.figures.append(ff)
+            return figure_html(ff, caption, narrow)
+        args = inputs or ()
         try:
             if external is not None:
-                ff = F.save_external(external, name, self.out / "figures", both=both)
+                ff = F.save_external(lambda path: external(path, *args), name, self.out / "figures", both=both)
             else:
-                ff = F.save_figure(make(), name, self.out / "figures")
+                ff = F.save_figure(make(*args), name, self.out / "figures")
         except BondcalError as exc:
             return self._figure_failed(name, f"Figure '{name}' not drawn: {exc}")
         except Exception as exc:  # a plotting bug elsewhere must not take the section's tables down
             return self._figure_failed(name, f"Figure '{name}' failed: {type(exc).__name__}: {exc}")
         self.figures.append(ff)
+        self.figure_cache.record(name, key, ff.png_bytes, ff.svg.read_bytes())
         return figure_html(ff, caption, narrow)
 
     def _figure_failed(self, name: str, line: str) -> str:
@@ -117,6 +138,23 @@ class ReportContext:
         """State the decisions of ``stage`` in ``sec``."""
         for d in self.results.decisions(stage):
             sec.add(decision_html(d))
+
+
+def _closed(draw: Callable) -> Callable:
+    """``draw``, checked to read nothing but its arguments: a closure over a value (a lambda that
+    uses a section's variable) would draw from what the figure's key does not hold. The modules
+    and functions it names (imported inside the section) are code, which the key holds."""
+    if not _code_only(draw):
+        names = ", ".join(draw.__code__.co_freevars)
+        raise ValueError(f"{draw.__qualname__} reads {names} besides its inputs; pass them as inputs")
+    return draw
+
+
+def _code_only(fn: Any) -> bool:
+    """Whether ``fn`` closes over nothing but modules and functions that do the same."""
+    return all(isinstance(c.cell_contents, types.ModuleType)
+               or (isinstance(c.cell_contents, types.FunctionType) and _code_only(c.cell_contents))
+               for c in getattr(fn, "__closure__", None) or ())
 
 
 def _identity(folder: Path) -> tuple[int, int] | None:

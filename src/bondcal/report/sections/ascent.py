@@ -25,8 +25,8 @@ def section(ctx: ReportContext) -> Section:
                   highlight="best" if best is not None else None)
         sec.add(ctx.table(t))
         if REL_ERROR_WEIGHTED in steps:
-            sec.add(ctx.figure("ascent_errors", lambda: F.ascent_errors(steps, best),
-                               "Relative error to the target along the ascent path."))
+            sec.add(ctx.figure("ascent_errors", F.ascent_errors,
+                               "Relative error to the target along the ascent path.", inputs=(steps, best)))
     ctx.decisions(sec, "ascent")
     ctx.missing(sec, ("ascent",), "ascent")
     return sec

@@ -28,11 +28,13 @@ def section(ctx: ReportContext) -> Section:
                 'and the training)' if n_ok < len(res) else "") + ".</p>")
         resp = response_columns(res.columns)  # the responses, or every fitted column of each series
         if facs and n_ok:
-            sec.add(ctx.figure("main_effects", lambda: F.main_effects(res, facs, resp, ctx.target),
-                               "Main effects: mean response (± 1 s.d.) at each level; target dashed."))
+            sec.add(ctx.figure("main_effects", F.main_effects,
+                               "Main effects: mean response (± 1 s.d.) at each level; target dashed.",
+                               inputs=(res, facs, resp, ctx.target)))
             for r in resp:
-                sec.add(ctx.figure(f"interactions_{file_stem(r)}", lambda r=r: F.interactions(res, facs, r, ctx.target),
-                                   f"Two-factor interactions of {series_label(r)}; target dashed."))
+                sec.add(ctx.figure(f"interactions_{file_stem(r)}", F.interactions,
+                                   f"Two-factor interactions of {series_label(r)}; target dashed.",
+                                   inputs=(res, facs, r, ctx.target)))
         cols = ["run"] + facs + [c for c in ("status", *resp) if c in res]
         ctx.table_file(Table("factorial_results", "Full factorial design and results", res[cols]))
         sec.add('<p class="csv">All runs: <code>tables/factorial_results.csv</code></p>')

@@ -134,8 +134,8 @@ def calibrated(ctx: ReportContext) -> Section:
             lost = _lost_curve(ctx, key, "the calibrated run")
             sec.add(problem_html([], f"The curve of the calibrated run is not in curves/ ({lost}); only the "
                                      "crushing point is drawn."))
-        sec.add(ctx.figure("calibrated_curve", lambda: F.calibrated_curve(ctx.measured, curve, t, resp if resp else None),
-                           CURVE_CAPTION))
+        sec.add(ctx.figure("calibrated_curve", F.calibrated_curve, CURVE_CAPTION,
+                           inputs=(ctx.measured, curve, t, resp if resp else None)))
     ctx.missing(sec, ("calibrated",), stage)
     return sec
 
@@ -180,8 +180,6 @@ def _series_figures(ctx: ReportContext, best: dict) -> str:
     """One calibrated-curve figure per test series (``figures/calibrated_curve@<series>``): the
     series' repeats and their mean, and its run of the calibrated point (``results.csv``'s
     ``<series>:run_key`` of the best run)."""
-    from functools import partial
-
     from ...columns import series_column
     from ..context import from_first_contact
 
@@ -200,9 +198,9 @@ def _series_figures(ctx: ReportContext, best: dict) -> str:
                 "crushing point is drawn.")
         point = {r: resp[series_column(name, r)] for r in RESPONSE_NAMES if series_column(name, r) in resp}
         target = {**st.values, "std": st.std}
-        draw = partial(F.calibrated_curve, from_first_contact(st), curve, target, point or None, title=f"series {name}")
-        figs.append(lost + ctx.figure(f"calibrated_curve@{name}", draw,
-                                      f"Series {name}: " + CURVE_CAPTION[0].lower() + CURVE_CAPTION[1:]))
+        figs.append(lost + ctx.figure(f"calibrated_curve@{name}", F.calibrated_curve,
+                                      f"Series {name}: " + CURVE_CAPTION[0].lower() + CURVE_CAPTION[1:],
+                                      inputs=(from_first_contact(st), curve, target, point or None, f"series {name}")))
     return '<div class="grid2">' + "".join(f"<div>{f}</div>" for f in figs) + "</div>"
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 
 from ...core.parameters import PARAMETERS
@@ -25,8 +27,9 @@ def section(ctx: ReportContext) -> Section:
     t1 = pd.DataFrame({"parameter": [lab for _, lab in _PROPERTIES],
                        "granule (fraction spheres)": [float(model[f"particle.{k}"]) for k, _ in _PROPERTIES],
                        "platen / granule-platen": [float(model[f"platen.{k}"]) for k, _ in _PROPERTIES]})
-    pic = ctx.figure("granule", lambda: granule_figure(model), "Granule model: fraction spheres and bonds at formation.",
-                     narrow=True)
+    pic = ctx.figure("granule", lambda model, _file: granule_figure(model),
+                     "Granule model: fraction spheres and bonds at formation.", narrow=True,
+                     inputs=(model, packing_file(model)))
     tab1 = ctx.table(Table("table1_materials", "Table 1 — material parameters", t1,
                            notes=["Restitution and friction of the platen column are granule-platen interaction values."]))
     sec.add(f'<div class="grid2"><div>{tab1}</div><div>{pic}</div></div>')
@@ -43,6 +46,16 @@ def section(ctx: ReportContext) -> Section:
                             "screening ranges unless a stage varies them, loading", pd.DataFrame(rows))))
     ctx.missing(sec, ("study",))
     return sec
+
+
+def packing_file(model: dict) -> bytes | None:
+    """The bytes of the model's packing file (``packing.file``), which the granule is read from;
+    None without one (the packing is generated from the model's parameters) or when it cannot be
+    read (the figure then says why)."""
+    try:
+        return Path(model["packing.file"]).read_bytes() if model.get("packing.file") else None
+    except OSError:
+        return None
 
 
 def granule_figure(model: dict):

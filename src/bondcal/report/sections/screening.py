@@ -37,10 +37,11 @@ def section(ctx: ReportContext) -> Section:
         from ...doe.plots import pareto_chart
 
         fitted = [s.anova[r] for r in frames] if s.anova and all(r in s.anova for r in frames) else None
-        sec.add(ctx.figure("pareto", lambda: F.pareto_from_anova(frames),
+        sec.add(ctx.figure("pareto", F.pareto_from_anova,
                            "Pareto chart of standardised effects (|t| of the coded coefficients) with the "
                            "t limit at alpha = 0.05 and the Bonferroni limit.",
-                           external=(lambda path: pareto_chart(fitted, path)) if fitted else None))
+                           external=(lambda path, fitted: pareto_chart(fitted, path)) if fitted else None,
+                           inputs=(fitted,) if fitted else (frames,)))
     ctx.decisions(sec, "screening")
     ctx.missing(sec, ("screening",), "screening")
     return sec

@@ -68,17 +68,20 @@ def _figures(ctx: ReportContext, sec: Section, s) -> None:
         pred = None
     if sur is not None:
         sec.add(ctx.figure("regression", None, CAP6,
-                           external=lambda p: plots.regression_plot(sur, p, formats=("png", "svg")), both=True))
+                           external=lambda p, sur: plots.regression_plot(sur, p, formats=("png", "svg")), both=True,
+                           inputs=(sur,)))
         sec.add(ctx.figure("relative_errors", None, CAP7,
-                           external=lambda p: plots.relative_error_plot(sur, p, formats=("png", "svg")), both=True))
+                           external=lambda p, sur: plots.relative_error_plot(sur, p, formats=("png", "svg")), both=True,
+                           inputs=(sur,)))
         if getattr(sur, "pso_history_", None) is not None:
             sec.add(ctx.figure("pso_convergence", None,
                                "PSO convergence (best training MSE per iteration) and training performance per epoch.",
-                               external=lambda p: plots.convergence_plot(sur, p, formats=("png", "svg")), both=True))
+                               external=lambda p, sur: plots.convergence_plot(sur, p, formats=("png", "svg")), both=True,
+                               inputs=(sur,)))
     elif pred is not None:
-        sec.add(ctx.figure("regression", lambda: F.regression_panels(pred, list(RESPONSE_NAMES)), CAP6))
+        sec.add(ctx.figure("regression", F.regression_panels, CAP6, inputs=(pred, list(RESPONSE_NAMES))))
         if {"validation", "test"} & set(pred["split"]):
-            sec.add(ctx.figure("relative_errors", lambda: F.relative_errors(pred, list(RESPONSE_NAMES)), CAP7))
+            sec.add(ctx.figure("relative_errors", F.relative_errors, CAP7, inputs=(pred, list(RESPONSE_NAMES))))
 
 
 def structure(model: dict) -> pd.DataFrame:

@@ -39,9 +39,10 @@ def section(ctx: ReportContext) -> Section:
     elif detail is not None and t.curves:
         from ...experiment import plot_targets
 
-        fig = ctx.figure("measured_curves", None, CAPTION, external=lambda path: plot_targets(detail, t.curves, path))
+        fig = ctx.figure("measured_curves", None, CAPTION, external=lambda path, detail, curves: plot_targets(detail, curves, path),
+                         inputs=(detail, t.curves))
     elif per is not None:
-        fig = ctx.figure("measured_curves", lambda: F.measured_curves(ctx.measured, per, target), CAPTION)
+        fig = ctx.figure("measured_curves", F.measured_curves, CAPTION, inputs=(ctx.measured, per, target))
     if per is not None:
         cols = [c for c in ("series", "name", "crushing_displacement_m", "crushing_load_N", "outlier") if c in per]
         if "name" in per:  # Specimen 2 before Specimen 10 (within each series)

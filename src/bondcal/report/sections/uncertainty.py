@@ -29,8 +29,9 @@ def section(ctx: ReportContext) -> Section:
         sec.add(reach_html(out.line, out.reachable))
     conv = out.convergence
     if conv is not None and "best_rel_error_weighted" in conv:
-        sec.add(ctx.figure("convergence", lambda: F.convergence(conv, tol),
-                           "Eq. 7 error of each DEM run and the best verified error so far, against the run count."))
+        sec.add(ctx.figure("convergence", F.convergence,
+                           "Eq. 7 error of each DEM run and the best verified error so far, against the run count.",
+                           inputs=(conv, tol)))
     if out.intervals is not None:
         t = out.intervals.drop(columns=["sentence"], errors="ignore")
         t.insert(1, "parameter", [column_label(k) for k in t["factor"]])
@@ -61,7 +62,7 @@ def section(ctx: ReportContext) -> Section:
         from ...inference.plots import corner_plot
 
         sec.add(ctx.figure("corner", None, "Corner plot of the posterior: marginals with the median and the 95 % "
-                           "interval, pairs below.", external=lambda path: corner_plot(post, path)))
+                           "interval, pairs below.", external=lambda path, post: corner_plot(post, path), inputs=(post,)))
     elif info.get("posterior"):
         sec.add(f"<p>No posterior: {esc(info['posterior'].get('note', ''))}</p>")
     add_tables(ctx, sec)
