@@ -1,6 +1,7 @@
 """Screening ANOVA: the paper's Table 3 from its Table 2, and the algebra of a PB design."""
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -142,6 +143,14 @@ def test_exact_fit_and_constant_response(tmp_path):
     assert np.isinf(r.table.loc["a", "F"]) and r.significant_factors == ["a"]
     assert r.table.loc["Residual", "sum_sq"] == 0.0 and "exactly" in r.notes[0]
     assert pareto_chart(r, tmp_path / "p.png").stat().st_size > 1000
+    # svg_too: both files from one drawing, each the file a call of its own writes (the report's pair)
+    import matplotlib
+
+    with matplotlib.rc_context({"svg.hashsalt": "bondcal"}):  # reproducible SVG ids, as the report draws it
+        assert pareto_chart(r, tmp_path / "both.png", svg_too=True) == tmp_path / "both.png"
+        pareto_chart(r, tmp_path / "p.svg")
+    undated = [re.sub(rb"<dc:date>[^<]*</dc:date>", b"", (tmp_path / f"{n}.svg").read_bytes()) for n in ("both", "p")]
+    assert (tmp_path / "both.png").read_bytes() == (tmp_path / "p.png").read_bytes() and undated[0] == undated[1]
     with pytest.raises(ConfigError, match="same in every run"):
         screening_anova(des, np.full(12, 2.5))
     # 0.4 twelve times: its mean is not exactly 0.4, so the sums of squares are round-off, not 0

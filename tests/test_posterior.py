@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -84,6 +85,15 @@ def test_deterministic_and_json_round_trip(runs, tmp_path):
     assert c.ci95 == a.ci95 and c.status == a.status and c.sentences == a.sentences
     assert c.samples_coded.shape[1] == 5
     assert corner_plot(c, tmp_path / "corner.png", truths=dict(zip(box.keys, X[0]))).stat().st_size > 5000
+    # svg_too: both files from one drawing, each the file a call of its own writes (the report's pair)
+    import matplotlib
+
+    with matplotlib.rc_context({"svg.hashsalt": "bondcal"}):  # reproducible SVG ids, as the report draws it
+        corner_plot(c, tmp_path / "both.png", svg_too=True)
+        corner_plot(c, tmp_path / "corner.svg")
+    corner_plot(c, tmp_path / "corner.png")
+    undated = [re.sub(rb"<dc:date>[^<]*</dc:date>", b"", (tmp_path / f"{n}.svg").read_bytes()) for n in ("both", "corner")]
+    assert (tmp_path / "both.png").read_bytes() == (tmp_path / "corner.png").read_bytes() and undated[0] == undated[1]
     assert len(a.to_text().splitlines()) >= 5
 
 

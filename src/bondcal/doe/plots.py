@@ -67,10 +67,11 @@ def factor_symbols(names: Sequence[str], symbols: Mapping[str, str] | None = Non
 
 
 def pareto_chart(screenings: ScreeningResult | Sequence[ScreeningResult], path,
-                 symbols: Mapping[str, str] | None = None) -> Path:
+                 symbols: Mapping[str, str] | None = None, *, svg_too: bool = False) -> Path:
     """Pareto chart of standardized effects (|t|), one panel per response; returns the path.
 
-    ``symbols`` (factor -> label) overrides the automatic labels of :func:`factor_symbols`.
+    ``symbols`` (factor -> label) overrides the automatic labels of :func:`factor_symbols`;
+    ``svg_too`` writes the same figure as ``.svg`` beside ``path`` too (drawn once for both).
     """
     if isinstance(screenings, ScreeningResult):
         screenings = [screenings]
@@ -110,6 +111,8 @@ def pareto_chart(screenings: ScreeningResult | Sequence[ScreeningResult], path,
         ax.bar([0], [0], color="#d95f02", label="positive")
         ax.bar([0], [0], color="#1b9e77", label="negative")
         ax.legend(fontsize=7, loc="upper right")
+    if svg_too:
+        _save(fig, Path(path).with_suffix(".svg"))
     return _save(fig, path)
 
 

@@ -26,7 +26,7 @@ def _tick(v: float, unit: str) -> str:
 
 
 def corner_plot(result: PosteriorResult, path, truths: Mapping[str, float] | None = None,
-                symbols: Mapping[str, str] | None = None, bins: int = 30) -> Path:
+                symbols: Mapping[str, str] | None = None, bins: int = 30, *, svg_too: bool = False) -> Path:
     """Corner plot of the posterior (coded axes labelled in natural units); returns the path.
 
     Diagonal: marginal histograms with the median and the 95 % interval. Below: 2-D histograms of
@@ -44,6 +44,8 @@ def corner_plot(result: PosteriorResult, path, truths: Mapping[str, float] | Non
         Factor -> axis label (default X1.. for the paper's keys, else the key).
     bins : int
         Histogram bins over the coded box.
+    svg_too : bool
+        Write the same figure as ``.svg`` beside ``path`` too (drawn once for both).
 
     Returns
     -------
@@ -106,5 +108,7 @@ def corner_plot(result: PosteriorResult, path, truths: Mapping[str, float] | Non
                 ax.set_yticklabels([])
     fig.suptitle("Posterior of the calibrated parameters (95 % interval dotted, truth red)" if truths
                  else "Posterior of the calibrated parameters (median, 95 % interval dotted)", fontsize=9)
+    if svg_too:
+        fig.savefig(p.with_suffix(".svg"), dpi=110)
     fig.savefig(p, dpi=110)
     return p

@@ -40,7 +40,7 @@ def section(ctx: ReportContext) -> Section:
         sec.add(ctx.figure("pareto", F.pareto_from_anova,
                            "Pareto chart of standardised effects (|t| of the coded coefficients) with the "
                            "t limit at alpha = 0.05 and the Bonferroni limit.",
-                           external=(lambda path, fitted: pareto_chart(fitted, path)) if fitted else None,
+                           external=(lambda path, fitted: pareto_chart(fitted, path, svg_too=True)) if fitted else None, both=True,
                            inputs=(fitted,) if fitted else (frames,)))
     ctx.decisions(sec, "screening")
     ctx.missing(sec, ("screening",), "screening")

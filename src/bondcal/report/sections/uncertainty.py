@@ -62,7 +62,8 @@ def section(ctx: ReportContext) -> Section:
         from ...inference.plots import corner_plot
 
         sec.add(ctx.figure("corner", None, "Corner plot of the posterior: marginals with the median and the 95 % "
-                           "interval, pairs below.", external=lambda path, post: corner_plot(post, path), inputs=(post,)))
+                           "interval, pairs below.", external=lambda path, post: corner_plot(post, path, svg_too=True), both=True,
+                           inputs=(post,)))
     elif info.get("posterior"):
         sec.add(f"<p>No posterior: {esc(info['posterior'].get('note', ''))}</p>")
     add_tables(ctx, sec)
