@@ -235,6 +235,21 @@ def study(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.fixture(scope="module")
+def ascent_study(tmp_path_factory) -> Path:
+    """A study done up to the ascent, reported once; the tests below change copies of it (their
+    reports keep the figures this one drew whose inputs they do not change: report/figcache.py)."""
+    root = make_study(tmp_path_factory.mktemp("ascent") / "study", upto="ascent")
+    build_report(root)
+    return root
+
+
+def _copy(study: Path, tmp_path: Path) -> Path:
+    root = tmp_path / "study"
+    shutil.copytree(study, root)
+    return root
+
+
 def _sections(html: str) -> dict[str, str]:
     """Section id -> its data-complete flag."""
     return dict(re.findall(r'<section id="([a-z]+)" data-complete="(true|false)"', html))
@@ -332,8 +347,8 @@ def test_empty_study_folder_still_renders(tmp_path):
     assert "no store" in html
 
 
-def test_corrupt_figure_and_table_files_are_regenerated(tmp_path):
-    root = make_study(tmp_path / "c", upto="ascent")
+def test_corrupt_figure_and_table_files_are_regenerated(ascent_study, tmp_path):
+    root = _copy(ascent_study, tmp_path)
     build_report(root)
     fig = root / "report" / "figures" / "ascent_errors.png"
     tab = root / "report" / "tables" / "table2_plackett_burman.csv"
@@ -344,8 +359,8 @@ def test_corrupt_figure_and_table_files_are_regenerated(tmp_path):
     assert len(pd.read_csv(tab)) == 12
 
 
-def test_corrupt_stage_results_rebuilt_from_store(tmp_path):
-    root = make_study(tmp_path / "c", upto="ascent")
+def test_corrupt_stage_results_rebuilt_from_store(ascent_study, tmp_path):
+    root = _copy(ascent_study, tmp_path)
     good = pd.read_csv(root / "stages" / "screening" / "results.csv")
     (root / "stages" / "screening" / "results.csv").write_bytes(b"\xff\xfe\x00\x01garbage")
     html = build_report(root).read_text(encoding="utf-8")
@@ -407,8 +422,8 @@ def test_other_store_version_refused_without_touching_the_report(tmp_path, capsy
     assert (root / "report" / "report.html").read_bytes() == old
 
 
-def test_same_study_same_files(tmp_path):
-    root = make_study(tmp_path / "d", upto="ascent")
+def test_same_study_same_files(ascent_study, tmp_path):
+    root = _copy(ascent_study, tmp_path)  # its figures as the fixture's build drew them
     build_report(root)
     files = sorted(p for p in (root / "report").rglob("*") if p.suffix in (".csv", ".png", ".svg"))
     first = {p: p.read_bytes() for p in files}
@@ -447,8 +462,8 @@ def test_failed_runs_are_listed_in_the_run_log(tmp_path):
     assert int(summary.loc[summary["status"] == "failed", "runs"].sum()) == len(failed)
 
 
-def test_a_failing_section_does_not_take_the_page_down(tmp_path, monkeypatch):
-    root = make_study(tmp_path / "f", upto="ascent")
+def test_a_failing_section_does_not_take_the_page_down(ascent_study, tmp_path, monkeypatch):
+    root = _copy(ascent_study, tmp_path)
     import bondcal.report.build as b
 
     monkeypatch.setattr(b.F, "ascent_errors", lambda *a, **k: 1 / 0)
