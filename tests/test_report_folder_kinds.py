@@ -10,7 +10,8 @@ from study_helpers import write_study
 
 
 @pytest.mark.parametrize("path, kind", [("report", "file"), ("report/tables", "file"), ("report/figures", "file"),
-                                        ("report/report.html", "folder"), ("report/problems.json", "folder")])
+                                        ("report/report.html", "folder"), ("report/problems.json", "folder"),
+                                        ("report/figures/inputs.json", "folder")])
 def test_report_refuses_a_path_of_the_wrong_kind(tmp_path, capsys, path, kind):
     write_study(tmp_path)
     p = tmp_path / path

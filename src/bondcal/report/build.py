@@ -23,6 +23,7 @@ from ..core.parameters import PARAMETERS
 from ..study.results import StudyResults
 from . import figures as F  # noqa: F401  (the figures module, as the sections use it)
 from .context import ReportContext
+from .figcache import RECORD
 from .html import Section, cards_html, esc, not_used_html, page, problem_html, reach_html
 from .sections import method_sections, sections
 from .sections.inverse import best_source
@@ -91,13 +92,13 @@ def build_report(study_dir: str | Path) -> Path:
 def _check_report_folder(out: Path) -> None:
     """One line, before any work, when a path the report writes is of the wrong kind: a file
     ``report``, ``report/tables`` or ``report/figures`` failed every section and figure (exit 0),
-    a folder ``report.html`` was named as a temporary file."""
+    a folder ``report.html`` was named as a temporary file (``figures/inputs.json`` the same)."""
     from ..core.errors import InputFileError
 
     for folder in (out, out / "tables", out / "figures"):
         if folder.exists() and not folder.is_dir():
             raise InputFileError(f"{folder}: is a file, not a folder; the report writes there. Move or delete it.")
-    for name in ("report.html", "problems.json"):
+    for name in ("report.html", "problems.json", f"figures/{RECORD}"):
         if (out / name).is_dir():
             raise InputFileError(f"{out / name}: is a folder, not a file; the report writes it. Move or delete it.")
     for folder in (out, out / "tables", out / "figures") if out.exists() else (out.parent,):
