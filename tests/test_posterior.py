@@ -89,9 +89,8 @@ def test_deterministic_and_json_round_trip(runs, tmp_path):
     import matplotlib
 
     with matplotlib.rc_context({"svg.hashsalt": "bondcal"}):  # reproducible SVG ids, as the report draws it
-        corner_plot(c, tmp_path / "both.png", svg_too=True)
-        corner_plot(c, tmp_path / "corner.svg")
-    corner_plot(c, tmp_path / "corner.png")
+        corner_plot(c, tmp_path / "both.png", truths=dict(zip(box.keys, X[0])), svg_too=True)
+        corner_plot(c, tmp_path / "corner.svg", truths=dict(zip(box.keys, X[0])))
     undated = [re.sub(rb"<dc:date>[^<]*</dc:date>", b"", (tmp_path / f"{n}.svg").read_bytes()) for n in ("both", "corner")]
     assert (tmp_path / "both.png").read_bytes() == (tmp_path / "corner.png").read_bytes() and undated[0] == undated[1]
     assert len(a.to_text().splitlines()) >= 5
