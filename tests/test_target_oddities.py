@@ -197,3 +197,20 @@ def test_a_force_in_steps_too_coarse_for_a_drop_says_so():
     with pytest.raises(InputFileError) as e:
         compute_targets([_curve(c)])
     assert "\n" not in str(e.value) and "steps of 5 N" in str(e.value)
+
+
+def test_the_change_point_of_forces_near_the_float_limit_is_found_without_overflow():
+    """A program's force of 4.9e301 N made the change-point fit's sums overflow (numpy's
+    RuntimeWarning, a NaN error sum); the fit is scale-free, so its change point is the one of the
+    same record in newtons of ordinary size."""
+    import warnings
+
+    import numpy as np
+
+    from bondcal.core.crushing import change_point
+
+    rise = np.r_[np.full(12, 0.2), 0.2 + 3.0 * np.arange(1, 20)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # exact at tau = 11: the branch b + a (i - 11) passes through sample 11 (0.2 N) and on
+        assert change_point(rise * 1e301) == change_point(rise) == 11

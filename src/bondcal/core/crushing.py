@@ -501,6 +501,11 @@ def change_point(force_N) -> int:
     if n < 4:
         return 0
     f = f - float(np.median(f))  # the same fit (it has a constant), without the offset's rounding
+    top = float(np.max(np.abs(f)))
+    if not math.isfinite(top) or top == 0.0:
+        return 0
+    if top > 1e100:  # f * f would overflow (a program's 4.9e301 N); the argmin does not depend on the scale
+        f = f / top
     i = np.arange(n, dtype=float)
     tail_f = np.cumsum(f[::-1])[::-1]          # sum of f_j, j >= tau
     tail_if = np.cumsum((i * f)[::-1])[::-1]   # sum of j f_j, j >= tau
