@@ -7,7 +7,9 @@ Makes the quick study (``bondcal init --profile quick``) on the analytic engine,
 ``--runs`` more analytic runs into its store with the store's own API (``Store.plan`` as stage
 ``extra``, ``Store.record``; ``--failed``: stored ``failed`` with a message, no curve), once: a
 ``--store`` folder that already holds a store is reused as it is. Then runs each command
-(``report``, ``status``, ``export``, ``sensitivity``, ``advise``) on it in a process of its own and
+(``redraw``: ``report`` with every figure drawn, its ``figures/inputs.json`` removed first; then
+``report`` again, which keeps the figures that are up to date; ``status``, ``export``,
+``sensitivity``, ``advise``) on it in a process of its own and
 prints one line per command: wall and CPU seconds and peak resident memory (``wait4``'s
 ``ru_maxrss``). ``advise`` stores the runs of its candidate tests (stages ``advise@<name>``), so
 it runs last, and a store measured again after it holds them too. ``sensitivity`` is over the
@@ -26,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-COMMANDS = {"report": ["report"], "status": ["status"], "export": ["export"],
+COMMANDS = {"redraw": ["report"], "report": ["report"], "status": ["status"], "export": ["export"],
             "sensitivity": ["sensitivity", "--max-runs", "2000"], "advise": ["advise"]}
 CHUNK = 5000  # runs recorded per transaction while the store is made
 
@@ -113,6 +115,8 @@ def main() -> None:
                   f"in {time.perf_counter() - t0:.0f} s")
         print(f"bench_report_scale: {d}, {os.cpu_count()} cores")
         for name in args.commands.split(","):
+            if name == "redraw":  # every figure drawn: without the last build's record (docs/report.md)
+                (d / "report" / "figures" / "inputs.json").unlink(missing_ok=True)
             wall, cpu, rss, rc = measure(d, COMMANDS[name])
             print(f"{name:12s} {wall:7.1f} s wall {cpu:7.1f} s CPU {rss:7.0f} MB resident (exit {rc})")
     finally:

@@ -42,7 +42,7 @@ def run(args) -> int:
 
 def _write_calibrated(d: Path, out: Path) -> dict[Path, str]:
     """Write ``calibrated_parameters.csv``, the study's calibrated set as the report tables it
-    (value, unit, 95 % interval, status, EDEM field: ``bondcal.report.sections.inverse.calibrated_rows``);
+    (value, unit, 95 % interval, status, EDEM field: ``bondcal.report.calibrated.calibrated_rows``);
     return ``{path: the stage it comes from}``, empty while the study has none (an earlier export's
     file is then removed)."""
     import sys
@@ -51,7 +51,7 @@ def _write_calibrated(d: Path, out: Path) -> dict[Path, str]:
 
     from ..atomic import atomic_write_text
     from ..core.errors import InputFileError
-    from ..report.sections.inverse import calibrated_rows
+    from ..report.calibrated import calibrated_rows
     from ..spreadsheet import csv_text
     from ..study.results import StudyResults
 
