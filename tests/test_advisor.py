@@ -340,3 +340,71 @@ def test_the_reports_sensitivity_table_is_the_studys_own_after_advise(advised):
     add_tables(ReportContext(results), sec)
     html = "".join(sec.blocks)
     assert "of series" not in html and f"({len(own)} runs)" in html
+
+
+# ------------------------------------------------------------------------------ test series ------
+def _series_config(tmp_path: Path, diameters_m: dict, base_m: float, extra: str = ""):
+    """A study of test series of the given granules (analytic engine; no run), its [model] granule
+    ``base_m`` (measured by none of them); the config as loaded."""
+    from bondcal.experiment.synthetic import synthetic_curve, write_bluehill2
+    from bondcal.study.config import load
+
+    rng = np.random.default_rng(0)
+    tables = ""
+    for name, dm in diameters_m.items():
+        (tmp_path / name).mkdir(parents=True, exist_ok=True)
+        write_bluehill2(tmp_path / name / "a.csv", synthetic_curve(rng, 0.3e-3, 40.0), specimen="1")
+        tables += (f'[[target.series]]\nname = "{name}"\ncurves = ["{name}/*.csv"]\n[target.series.model]\n'
+                   f'"granule.diameter" = {dm!r}\n')
+    p = write_study(tmp_path, extra=SEQUENTIAL + extra)
+    text = p.read_text().replace("crushing_displacement_m = 0.45e-3\ncrushing_load_N = 58.668\n", tables)
+    p.write_text(text.replace("[target]\n", f'[model]\n"granule.diameter" = {base_m!r}\n[target]\n', 1))
+    return load(p)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.floats(1.5e-3, 4.5e-3), min_size=1, max_size=3, unique=True), st.floats(5e-3, 6e-3))
+def test_a_series_studys_default_candidates_are_its_series_and_the_classes_beyond_them(tmp_path_factory, sizes, base):
+    """With test series the tests the study has are its series: the default candidates were
+    built from [model]'s granule, which no series measured ('repeat', "the study's test again",
+    was a 5-6 mm granule beside 2-3 mm classes; 'smaller' and 'larger' 0.75 and 1.25 times it)."""
+    from bondcal.study.advise import default_candidates
+
+    REPEAT = "repeat"
+    names = {f"c{i}": d for i, d in enumerate(sizes)}
+    config = _series_config(tmp_path_factory.mktemp("adv-series"), names, base)
+    cands = {c.name: c for c in default_candidates(config)[0]}
+    d_of = {n: c.config.model["granule.diameter"] for n, c in cands.items()}
+    for name, dm in names.items():  # each series again, on its own model
+        assert d_of[f"{REPEAT}-{name}"] == pytest.approx(dm)
+        assert f"'{name}'" in cands[f"{REPEAT}-{name}"].description
+    assert REPEAT not in cands and base not in d_of.values()
+    assert d_of["smaller"] == pytest.approx(0.75 * min(sizes)) and d_of["larger"] == pytest.approx(1.25 * max(sizes))
+
+
+def test_a_given_candidate_that_is_a_measured_series_is_said_to_be_a_repeat(tmp_path):
+    """A candidate of a granule the study already measures (a series of the same model) is a repeat:
+    it was described as a new test, and the 'no candidate beats the repeat' line ignored it."""
+    from bondcal.study.advise import candidates
+
+    extra = ('[[advise.candidate]]\nname = "again"\nmodel = { "granule.diameter" = 2.8e-3 }\n'
+             '[[advise.candidate]]\nname = "new"\nmodel = { "granule.diameter" = 4.5e-3 }\n')
+    config = _series_config(tmp_path, {"a": 2.25e-3, "b": 2.8e-3}, 5e-3, extra)
+    given = {c.name: c.description for c in candidates(config)[0]}
+    assert "the series 'b'" in given["again"] and "repeat" in given["again"]
+    assert "repeat" not in given["new"]
+
+
+def test_the_repeat_line_compares_with_the_best_of_several_repeats():
+    """No candidate beats the study's tests repeated: with series there is one repeat per series,
+    and the line is said against the best of them (it looked for one named 'repeat')."""
+    post = _grid_posterior()
+    noise = {"y1": 0.05, "y2": 0.05}
+    jac = {"repeat-a": np.array([[0.5, 0.0], [0.8, 0.0]]), "repeat-b": np.array([[0.0, 0.6], [0.0, 0.2]]),
+           "other": np.array([[0.5, 0.0], [0.8, 0.0]])}
+    adv = advise(post, jac, noise, responses=["y1", "y2"], baselines=["repeat-a", "repeat-b"])
+    assert any("'repeat-a', 'repeat-b'" in line for line in adv.lines)
+    # a candidate that beats both repeats on a factor silences the line
+    jac["other"] = np.array([[3.0, 0.0], [0.0, 3.0]])
+    adv = advise(post, jac, noise, responses=["y1", "y2"], baselines=["repeat-a", "repeat-b"])
+    assert not any(line.startswith("No candidate shrinks") for line in adv.lines)

@@ -151,7 +151,7 @@ class Advice:
 
 def advise(post: PosteriorResult, jacobians: Mapping[str, np.ndarray], noise_rel_sd: Mapping[str, float], *,
            responses: Sequence[str], descriptions: Mapping[str, str] | None = None, step: float = DEFAULT_STEP,
-           dropped: Sequence[dict] = ()) -> Advice:
+           dropped: Sequence[dict] = (), baselines: Sequence[str] = ("repeat",)) -> Advice:
     """The expected interval reduction of each candidate test, and what it leaves.
 
     Parameters
@@ -171,6 +171,9 @@ def advise(post: PosteriorResult, jacobians: Mapping[str, np.ndarray], noise_rel
         The coded step the Jacobians were taken with (recorded).
     dropped : sequence of dict
         Candidates left out (``name``, ``why``), recorded.
+    baselines : sequence of str
+        The candidates that repeat a test the study has (``repeat``; with test series one per
+        series): the line "no candidate beats the study's test repeated" compares with the best of them.
     """
     keys = list(post.factors)
     U = np.asarray(post.samples_coded, float)
@@ -192,22 +195,28 @@ def advise(post: PosteriorResult, jacobians: Mapping[str, np.ndarray], noise_rel
     pairs = [{"a": keys[a], "b": keys[b], "r": float(corr[a, b])}
              for a in range(len(keys)) for b in range(a + 1, len(keys)) if abs(corr[a, b]) >= PARTNER_CORRELATION]
     lines = [f"{r['label']}: {r['reason']}" for r in rows if r["reason"]]
-    lines += _baseline_line(cands, rows)
+    lines += _baseline_line(cands, rows, baselines)
     return Advice(rows, cands, pairs, {r: float(s) for r, s in zip(responses, sigma)}, float(step),
                   list(dropped), lines)
 
 
-def _baseline_line(cands: list[dict], rows: list[dict], baseline: str = "repeat") -> list[str]:
-    """The line saying that no candidate beats the study's test repeated (``baseline``), when so."""
-    base = next((c for c in cands if c["name"] == baseline), None)
-    if base is None or len(cands) < 2:
+def _baseline_line(cands: list[dict], rows: list[dict], baselines: Sequence[str] = ("repeat",)) -> list[str]:
+    """The line saying that no candidate beats the study's test(s) repeated (``baselines``: the
+    best of them on each factor), when so."""
+    base = [c for c in cands if c["name"] in baselines]
+    others = [c for c in cands if c["name"] not in baselines]
+    if not base or not others:
         return []
+    best = np.min([c["width_ratio"] for c in base], axis=0)
     better = [r["label"] for j, r in enumerate(rows)
-              if any(base["width_ratio"][j] - c["width_ratio"][j] >= MIN_REDUCTION / 2 for c in cands)]
+              if any(best[j] - c["width_ratio"][j] >= MIN_REDUCTION / 2 for c in others)]
     if better:
         return []
-    return [f"No candidate shrinks an interval by {100 * MIN_REDUCTION / 2:.0f} points more than the study's test "
-            f"repeated ('{baseline}') does: with this engine the other tests change the responses' level, not their "
+    names = ", ".join(f"'{c['name']}'" for c in base)
+    what = "test repeated" if len(base) == 1 else "tests repeated"
+    does = "does" if len(base) == 1 else "do"
+    return [f"No candidate shrinks an interval by {100 * MIN_REDUCTION / 2:.0f} points more than the study's {what} "
+            f"({names}) {does}: with this engine the other tests change the responses' level, not their "
             f"sensitivities to the factors."]
 
 

@@ -43,6 +43,8 @@ QUASI_STATIC_SPEED_M_PER_S = 0.1
 SIZE_FACTORS = {"smaller": 0.75, "larger": 1.25}
 FLAT_AXIS = 0.7
 SPEED_FACTOR = 10.0
+#: The default candidate that repeats the study's test (with test series: ``repeat-<series>``).
+REPEAT = "repeat"
 
 
 @dataclass(frozen=True)
@@ -67,7 +69,7 @@ def _describe(overrides: dict) -> str:
 
 def _default_overrides(model: dict) -> list[tuple[str, dict]]:
     """(name, overrides) of the default candidates, from the study's model."""
-    out: list[tuple[str, dict]] = [("repeat", {})]
+    out: list[tuple[str, dict]] = [(REPEAT, {})]
     axes = ("granule.axis_x", "granule.axis_y", "granule.axis_z")
     ellipsoid = model["granule.shape"] == "ellipsoid"
     for name, f in SIZE_FACTORS.items():
@@ -84,6 +86,43 @@ def _default_overrides(model: dict) -> list[tuple[str, dict]]:
     return out
 
 
+def _volume_diameter(model: dict) -> float:
+    """The diameter of the sphere of the granule's volume (m)."""
+    if model["granule.shape"] == "ellipsoid":
+        return math.prod(float(model[a]) for a in ("granule.axis_x", "granule.axis_y", "granule.axis_z")) ** (1 / 3)
+    return float(model["granule.diameter"])
+
+
+def _series_overrides(config: "StudyConfig") -> list[tuple[str, dict, str]]:
+    """(name, overrides, description) of the default candidates of a study with test series.
+
+    The tests the study has are its series, not ``[model]``'s granule (which none of them may
+    have measured): each series again (``repeat-<series>``), a granule 0.75 times the smallest
+    series' and 1.25 times the largest's (the next sieve classes out), and the other shape and
+    the faster platen of the first series. Each overrides over that series' own model table.
+    """
+    out = [(f"{REPEAT}-{s.name}", dict(s.model_table), f"the series '{s.name}' again (another series of granules)")
+           for s in config.series]
+    first = config.series[0]
+    by_size = sorted(config.series, key=lambda s: _volume_diameter(s.config.model))
+    base = {"smaller": by_size[0], "larger": by_size[-1]}  # the other tests: of the first series
+    for name, _ in _default_overrides(first.config.model)[1:]:
+        s = base.get(name, first)
+        over = {**s.model_table, **dict(_default_overrides(s.config.model))[name]}
+        out.append((name, over, f"{_describe(over)} (from the series '{s.name}')"))
+    return out
+
+
+def repeated_test(cfg: "StudyConfig", config: "StudyConfig") -> str | None:
+    """What test of the study a candidate's config ``cfg`` repeats: ``"the series 'NAME'"`` when
+    its model is that series', ``"the study's test"`` when it is the study's own (no series);
+    None for a new test."""
+    for s in config.series:
+        if cfg.model == s.config.model:
+            return f"the series '{s.name}'"
+    return "the study's test" if not config.series and cfg.model == config.model else None
+
+
 def candidates(config: "StudyConfig") -> tuple[list[Candidate], list[dict]]:
     """The candidate tests: ``[[advise.candidate]]`` when given, else :func:`default_candidates`.
 
@@ -94,25 +133,32 @@ def candidates(config: "StudyConfig") -> tuple[list[Candidate], list[dict]]:
         does not honour, a platen too fast to stay quasi-static).
     """
     given = (config.advise or {}).get("candidates")
-    if given:
-        return [Candidate(c["name"], dict(c["model"]), _describe(c["model"]),
-                          config.with_model(c["model"], f"{config.path} [[advise.candidate]] {c['name']!r} model"))
-                for c in given], []
-    return default_candidates(config)
+    if not given:
+        return default_candidates(config)
+    out = []
+    for c in given:
+        cfg = config.with_model(c["model"], f"{config.path} [[advise.candidate]] {c['name']!r} model")
+        same = repeated_test(cfg, config)
+        note = f" (the same test as {same}: a repeat, no new test)" if same else ""
+        out.append(Candidate(c["name"], dict(c["model"]), _describe(c["model"]) + note, cfg))
+    return out, []
 
 
 def default_candidates(config: "StudyConfig") -> tuple[list[Candidate], list[dict]]:
     """The study's test again, granules 0.75 and 1.25 times the size, the other shape (an
     ellipsoid of axes 1 : 1 : 0.7 of the diameter, flat along the loading axis, or the sphere of
     an ellipsoid's volume) and a platen 10 times as fast; those the engine refuses, or too fast
-    to stay quasi-static (:data:`QUASI_STATIC_SPEED_M_PER_S`), dropped with why."""
+    to stay quasi-static (:data:`QUASI_STATIC_SPEED_M_PER_S`), dropped with why. With test
+    series the tests are the series' (:func:`_series_overrides`), not ``[model]``'s granule."""
     from ..engines import engine_class
     from ..engines.base import refused_keys
     from .series import check_budget
 
     out, dropped = [], []
     cls = engine_class(config.engine_name)
-    for name, over in _default_overrides(config.model):
+    tests = (_series_overrides(config) if config.series
+             else [(name, over, _describe(over)) for name, over in _default_overrides(config.model)])
+    for name, over, description in tests:
         refused = refused_keys(cls, {**config.model, **over}, config.factors)
         if refused:
             dropped.append({"name": name, "why": f"the '{config.engine_name}' engine does not honour "
@@ -131,7 +177,7 @@ def default_candidates(config: "StudyConfig") -> tuple[list[Candidate], list[dic
         except ConfigError as exc:
             dropped.append({"name": name, "why": str(exc)})
             continue
-        out.append(Candidate(name, over, _describe(over), cfg))
+        out.append(Candidate(name, over, description, cfg))
     return out, dropped
 
 
@@ -224,8 +270,9 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
         why = "; ".join(f"{d['name']}: {d['why']}" for d in dropped) or "none given"
         raise ConfigError(f"{study.config.path}: no candidate test left to advise on ({why}).")
     noise = candidate_noise((post.diagnostics or {}).get("obs_rel_sd") or {}, study.dir)
+    repeats = [c.name for c in cands if c.name == REPEAT or repeated_test(c.config, study.config)]
     adv = advise(post, jac, noise, responses=RESPONSE_NAMES, step=step, dropped=dropped,
-                 descriptions={c.name: c.description for c in cands})
+                 descriptions={c.name: c.description for c in cands}, baselines=repeats)
     doc = adv.to_dict() | {"posterior_digest": posterior_digest(study.dir), "method": info.get("method"),
                            "models": {c.name: c.overrides for c in cands}, "runs": runs,
                            "median": {k: float(post.median[k]) for k in post.factors}, "held": held}
