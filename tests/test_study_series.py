@@ -391,3 +391,21 @@ def test_a_series_whose_every_run_fails_is_named_by_the_run_and_the_report(tmp_p
     page = (tmp_path / "report" / "report.html").read_text()
     assert "The last bondcal run stopped in stage" in page
     assert any(f"every run of series {q}small{q} failed" in page for q in ("'", "&#x27;", "&#39;"))
+
+
+def test_export_notes_the_tables_of_a_series_renamed_since_the_run(done, tmp_path, capsys):
+    """A series renamed after the run: the store keeps its runs (its table is exported), but the
+    table was listed beside the current series' without a word, and no series' table got the
+    stale-stage note (the status has 'sequential', the tables 'sequential@<series>')."""
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    p = e / "study.toml"
+    p.write_text(p.read_text().replace('name = "small"', 'name = "little"'))
+    capsys.readouterr()
+    assert main(["export", str(e)]) == 0
+    err = capsys.readouterr().err
+    notes = {line.split(": ")[2]: line for line in err.splitlines() if line.startswith("bondcal export: note: /")}
+    old, kept = str(e / "export" / "sequential@small_results.csv"), str(e / "export" / "sequential@big_results.csv")
+    assert (e / "export" / "sequential@small_results.csv").exists()  # the runs are kept and exported
+    assert "'small'" in notes[old] and "does not have" in notes[old]
+    assert "stale" in notes[kept]

@@ -84,16 +84,27 @@ def _note_not_current(d: Path, tables: dict[Path, str]) -> None:
     config they were made with (``bondcal status`` shows the stage ``stale`` or ``-``)."""
     import sys
 
-    from ..core.errors import BondcalError
+    from ..core.errors import BondcalError, ConfigError
     from ..study import Study
+    from ..study.series import config_of_label, split_label
 
     try:
-        st = Study.from_toml(d / "study.toml").status()["stages"]
+        study = Study.from_toml(d / "study.toml")
+        st = study.status()["stages"]
     except BondcalError:
         return  # no usable config: nothing to compare with
-    for p, stage in tables.items():
+    for p, label in tables.items():
+        if p.name == "runs.csv":
+            continue
+        try:  # a series (or advise candidate) renamed or removed since: its runs are kept, not current
+            config_of_label(study.config, label)
+        except ConfigError as exc:
+            print(f"bondcal export: note: {p}: {str(exc).rstrip('.')}; the table lists the runs planned for an "
+                  f"earlier study.toml", file=sys.stderr)
+            continue
+        stage = split_label(label)[0]  # a series' table is its stage's (sequential@small: sequential)
         s = st.get(stage)
-        if p.name != "runs.csv" and s and s.get("used", True) and not s["done"]:
+        if s and s.get("used", True) and not s["done"]:
             why = "done for an earlier study.toml (stale)" if s["stale"] else "not done"
             what = ("the calibrated set is the one it found last" if p.name == "calibrated_parameters.csv" else
                     "the table lists the runs it planned last")
