@@ -265,3 +265,31 @@ def test_a_run_without_a_curve_gives_its_crushing_point_only_and_says_so():
     with pytest.raises(InputFileError) as exc:
         features_of(r, [*RESPONSE_NAMES, K50], settings_, "sequential-007")
     assert "\n" not in str(exc.value) and "sequential-007" in str(exc.value) and K50 in str(exc.value)
+
+
+def test_the_report_tables_every_fitted_feature_against_its_target(done, tmp_path):
+    """The calibrated-responses table of a study fitting the secant stiffness: it listed the
+    crushing point only (the third fitted column was left out)."""
+    import shutil
+
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    assert main(["report", str(e)]) == 0
+    t = pd.read_csv(e / "report" / "tables" / "calibrated_responses.csv").set_index("response")
+    doc = json.loads((e / "stages" / "targets" / "targets.json").read_text())
+    best = json.loads((e / "stages" / "sequential" / "best.json").read_text())
+    assert list(t.index) == ["crushing_displacement_m", "crushing_load_N", K50]
+    assert t.loc[K50, "target"] == pytest.approx(doc[K50]) and t.loc[K50, "DEM"] == pytest.approx(best["responses"][K50])
+    assert "N/m" in t.loc[K50, "label"]
+
+
+def test_a_series_row_is_shown_in_its_features_display_unit():
+    """A table of one response per row (``row_key``): a series' row ``<series>:<feature>`` was
+    shown in SI under a label in mm ("s2.0-2.5: Y1 displacement (mm)  0.0002378")."""
+    from bondcal.report.tables import Table, series_label
+
+    u = 0.2378e-3  # m
+    rows = [{"response": f"{s}:crushing_displacement_m", "label": series_label(f"{s}:crushing_displacement_m"),
+             "target": u} for s in ("s2.0-2.5", "big")]
+    text = Table("t", "t", pd.DataFrame(rows), row_key="response").to_text()
+    assert "(mm)" in text and f"{u * 1e3:.4g}" in text and f"{u:.4g}" not in text

@@ -23,6 +23,7 @@ import pandas as pd
 
 from .. import columns
 from ..atomic import atomic_write_text, new_file_mode
+from ..core.features import FEATURES
 from ..core.parameters import PARAMETERS, RESPONSES
 from ..spreadsheet import csv_text
 
@@ -66,6 +67,10 @@ COLUMNS |= {
     "wall_s": Column("wall time", "s"),
     "mean_wall_s": Column("mean wall time", "s"),
 }
+for _f in FEATURES:  # the other curve features (docs/features.md), SI: symbol and meaning
+    if _f.name not in COLUMNS:
+        COLUMNS[_f.name] = Column(f"{_f.symbol} {_f.name.split('_N_per_m')[0].removesuffix('_J').replace('_', ' ')}",
+                                  _pretty(_f.unit) if _f.unit != "1" else "")
 for _key, _p in PARAMETERS.items():  # the paper's symbol, short name and display unit of each key
     if _key not in COLUMNS:
         COLUMNS[_key] = Column(_p.label, _pretty(_p.display_unit),
@@ -237,7 +242,9 @@ class Table:
     def _rows(self) -> list[list[str]]:
         cols = self._shown()
         page = self._page()
-        keys = page[self.row_key].astype(str).tolist() if self.row_key else [None] * len(page)
+        # a test series' row (<series>:<feature>) is shown as its feature is
+        keys = ([columns.split_series_column(k)[1] for k in page[self.row_key].astype(str)] if self.row_key
+                else [None] * len(page))
         # a column with its own display keeps it; the others take the row's
         return [[cut_cell(format_cell(v, c if key is None or c in COLUMNS else key)) for c, v in zip(cols, row)]
                 for key, row in zip(keys, page[cols].itertuples(index=False, name=None))]

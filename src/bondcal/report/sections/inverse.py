@@ -120,7 +120,10 @@ def calibrated(ctx: ReportContext) -> Section:
         t = ctx.target
         series = bool(t) and t.get("source") == "series"
         if resp and t:
-            names = [r for r in resp if r in t] if series else RESPONSE_NAMES  # test series: <series>:<response>
+            # every fitted column: <series>:<feature> with series; the crushing point and any other
+            # [target] feature without (the stiffness a study fitted was left out of the table)
+            fitted = [r for r in response_columns(resp) if r in t]
+            names = fitted if series else [*RESPONSE_NAMES, *(r for r in fitted if r not in RESPONSE_NAMES)]
             cmp = pd.DataFrame([{"response": r, "label": series_label(r), "target": float(t[r]),
                                  "DEM": float(resp.get(r, np.nan)), "rel_error": float(relative_error(resp.get(r, np.nan), t[r]))}
                                 for r in names])
