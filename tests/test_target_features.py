@@ -293,3 +293,30 @@ def test_a_series_row_is_shown_in_its_features_display_unit():
              "target": u} for s in ("s2.0-2.5", "big")]
     text = Table("t", "t", pd.DataFrame(rows), row_key="response").to_text()
     assert "(mm)" in text and f"{u * 1e3:.4g}" in text and f"{u:.4g}" not in text
+
+
+def test_the_advisor_weighs_every_fitted_feature_of_a_candidate_test(done, tmp_path):
+    """A study fitting the secant stiffness: a candidate test measures it too, so its
+    sensitivities and noise take it (the advisor took the crushing point only)."""
+    import shutil
+
+    from bondcal.inference.advisor import step_points
+    from bondcal.inference.loggp import Box
+    from bondcal.study.store import Store
+
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    assert main(["advise", str(e)]) == 0
+    doc = json.loads((e / "advice" / "advice.json").read_text())
+    post = json.loads((e / "stages" / "uncertainty" / "posterior.json").read_text())
+    assert doc["noise_rel_sd"][K50] == pytest.approx(post["diagnostics"]["obs_rel_sd"][K50])
+    box = Box.from_dict(post["box"])
+    _, steps = step_points(box.encode(np.array([[post["median"][k] for k in post["factors"]]]))[0], doc["step"])
+    assert doc["candidates"]
+    with Store.open(e, readonly=True) as store:
+        for c in doc["candidates"]:  # its K50 row: the differences of ln K50 measured on its stored curves
+            runs = [store.result(k) for k in store.runs(f"advise@{c['name']}")["run_key"]]
+            ln_k50 = np.log([curve_features(r.travel_m, r.force_top_N)[K50] for r in runs])
+            J = np.array(c["jacobian"])
+            assert J.shape == (3, len(post["factors"]))
+            np.testing.assert_allclose(J[2], (ln_k50[1:] - ln_k50[0]) / steps, rtol=1e-6, atol=1e-9)

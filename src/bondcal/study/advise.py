@@ -231,10 +231,13 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     PendingRuns
         The engine does not simulate (external).
     """
-    from ..inference.advisor import DEFAULT_STEP, advise, step_points
+    from ..inference.advisor import DEFAULT_STEP, advise, jacobian, step_points
     from ..inference.loggp import Box
     from .campaign import Campaigns
+    from .run_features import with_features
     from .store import Store
+
+    features = list(study.config.features)  # what the posterior fitted of each test (the crushing point at least)
 
     post, info = load_posterior(study)
     cands, dropped = candidates(study.config)
@@ -253,8 +256,8 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
             camp = Campaigns(c.config, store, study.events, executor=ex, workers=workers or c.config["executor"]["workers"],
                              retry_failed=retry_failed, progress=progress, magnitude_check=False,
                              granule_warnings=False)  # bondcal run said them of the study's granule
-            try:
-                df = camp(f"advise@{c.name}", points)
+            try:  # the study's features too (the secant stiffness a new series would also measure)
+                df = with_features(camp(f"advise@{c.name}", points), camp.stored, features, c.config)
             finally:
                 camp.close()
             runs[c.name] = df["run_id"].tolist()
@@ -263,15 +266,20 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
                 r = bad.iloc[0]
                 dropped.append({"name": c.name, "why": f"run {r['run_id']} is {r['status']} ({r['message'] or 'no message'})"})
                 continue
-            jac[c.name] = _jacobian(df, steps)
+            undefined = [(rid, f) for f in features for rid, v in zip(df["run_id"], df[f]) if not float(v) > 0]
+            if undefined:
+                rid, f = undefined[0]
+                dropped.append({"name": c.name, "why": f"run {rid} has no positive {f} (its curve does not define it)"})
+                continue
+            jac[c.name] = jacobian(df[features].to_numpy(float), steps)
     finally:
         store.close()
     if not jac:
         why = "; ".join(f"{d['name']}: {d['why']}" for d in dropped) or "none given"
         raise ConfigError(f"{study.config.path}: no candidate test left to advise on ({why}).")
-    noise = candidate_noise((post.diagnostics or {}).get("obs_rel_sd") or {}, study.dir)
+    noise = candidate_noise((post.diagnostics or {}).get("obs_rel_sd") or {}, study.dir, features)
     repeats = [c.name for c in cands if c.name == REPEAT or repeated_test(c.config, study.config)]
-    adv = advise(post, jac, noise, responses=RESPONSE_NAMES, step=step, dropped=dropped,
+    adv = advise(post, jac, noise, responses=features, step=step, dropped=dropped,
                  descriptions={c.name: c.description for c in cands}, baselines=repeats)
     doc = adv.to_dict() | {"posterior_digest": posterior_digest(study.dir), "method": info.get("method"),
                            "models": {c.name: c.overrides for c in cands}, "runs": runs,
@@ -281,32 +289,28 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     return doc
 
 
-def candidate_noise(obs_rel_sd: dict[str, float], study_dir: Path) -> dict[str, float]:
-    """Relative s.d. of a candidate test's measured crushing point: the study's own (the
-    posterior's ``obs_rel_sd`` of each response), or with test series the median over its series'
-    columns (``<series>:<response>``): a new series is expected to scatter as the measured ones.
+def candidate_noise(obs_rel_sd: dict[str, float], study_dir: Path,
+                    features: tuple[str, ...] | list[str] = RESPONSE_NAMES) -> dict[str, float]:
+    """Relative s.d. of each feature a candidate test measures (the crushing point, and the
+    study's other ``[target] features``): the study's own (the posterior's ``obs_rel_sd``), or
+    with test series the median over its series' columns (``<series>:<feature>``): a new series
+    is expected to scatter as the measured ones.
 
     Raises
     ------
     InputFileError
-        The posterior has no spread of a response (written by an older bondcal).
+        The posterior has no spread of a feature (written by an older bondcal).
     """
     from ..columns import split_series_column
 
     out = {}
-    for r in RESPONSE_NAMES:
+    for r in features:
         values = [float(v) for k, v in obs_rel_sd.items() if split_series_column(k)[1] == r]
         if not values:
             raise InputFileError(f"{Path(study_dir) / 'stages/uncertainty/posterior.json'}: no 'obs_rel_sd' of {r} in "
                                  f"its diagnostics; run `bondcal run --from uncertainty` on the study.")
         out[r] = float(np.median(values))
     return out
-
-
-def _jacobian(df, steps) -> np.ndarray:
-    from ..inference.advisor import jacobian
-
-    return jacobian(df[list(RESPONSE_NAMES)].to_numpy(float), steps)
 
 
 def advice_table(doc: dict):
