@@ -409,3 +409,21 @@ def test_export_notes_the_tables_of_a_series_renamed_since_the_run(done, tmp_pat
     assert (e / "export" / "sequential@small_results.csv").exists()  # the runs are kept and exported
     assert "'small'" in notes[old] and "does not have" in notes[old]
     assert "stale" in notes[kept]
+
+
+def test_sensitivity_of_a_study_whose_every_series_is_another_granule_names_the_labels(done, tmp_path, capsys):
+    """Every series on its own granule, none [model]'s: the table of the study's own runs has none,
+    and the line said "--stage LABEL" without naming a label a user could give."""
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    p = e / "study.toml"
+    text = p.read_text().replace('name = "big"\ncurves = ["big/*.csv"]\n',
+                                 'name = "big"\ncurves = ["big/*.csv"]\n[target.series.model]\n"granule.diameter" = 3.98e-3\n')
+    p.write_text(text.replace("[target]\n", '[model]\n"granule.diameter" = 5e-3\n[target]\n', 1))
+    capsys.readouterr()
+    assert main(["sensitivity", str(e)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    for name in DIAMETERS_M:
+        assert f"sequential@{name}" in err
+    assert main(["sensitivity", str(e), "--stage", "sequential@small"]) == 0  # the label named works

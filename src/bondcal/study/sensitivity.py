@@ -98,6 +98,7 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     """
     from ..core.parameters import PARAMETERS
     from .config import load
+    from .series import split_label
     from .store import Store
 
     cfg = load(Path(study_dir) / "study.toml")
@@ -106,6 +107,7 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
         skipped = _not_ok(keys)  # from their status alone: a failed run's curve is not read
         if other_model:
             skipped[OTHER_MODEL] = other_model
+        labels = [s for s in store.stages() if split_label(s)[1] is not None]  # stage@series, advise@NAME
         todo = [k for k, (_, status) in keys.items() if status not in NOT_OK]
         if max_runs is not None and len(todo) > max_runs:
             todo = sorted(todo)
@@ -116,8 +118,9 @@ def study_sensitivity(study_dir: str | Path, *, stages: list[str] | None = None,
     if read < len(todo):
         skipped[SAMPLED.format(n=max_runs)] = len(todo) - read
     if not len(feats):
+        hint = f" Their labels: {', '.join(labels)}." if other_model and labels else ""
         raise ConfigError(f"{study_dir}: no stored run with a curve to take features from "
-                          f"({', '.join(f'{v} {k}' for k, v in skipped.items()) or 'no runs'}).")
+                          f"({', '.join(f'{v} {k}' for k, v in skipped.items()) or 'no runs'}).{hint}")
     table = sensitivity_table(points, feats, cfg.factors, alpha=alpha)
     labels = {k: PARAMETERS[k].label if k in PARAMETERS else k for k in cfg.factors}
     return StudySensitivity(table, len(feats), skipped, mismatched, labels)
