@@ -267,3 +267,22 @@ def test_the_reports_summary_says_which_granule_it_calibrates(finished_study, tm
     page = html.unescape((d / "report" / "report.html").read_text(encoding="utf-8"))
     summary = page[page.index('<section id="summary"'):].split("</section>")[0]
     assert "sphere 2.5 mm" in summary and "not the paper's 3.98 mm granule" in summary
+
+
+def test_the_summary_of_a_series_study_names_each_series_granule(tmp_path):
+    """Three sieve classes of 2-3.5 mm on [model]'s default granule: the summary card said
+    "sphere 3.98 mm ... the paper's granule", a granule no series measured."""
+    from test_advisor import _series_config
+
+    from bondcal.report.build import _granule_card
+    from bondcal.study.results import StudyResults
+
+    sizes = {"s2.0-2.5": 2.25e-3, "s2.5-3.15": 2.8e-3, "s3.15-4.0": 3.55e-3}
+    config = _series_config(tmp_path, sizes, 3.98e-3)
+    _, size, words = _granule_card(StudyResults(config.path.parent).setup)
+    for name, d in sizes.items():
+        assert f"{name}: sphere {d * 1e3:.4g} mm" in size
+    assert "3.98" not in size and "not the paper's 3.98 mm granule" in words
+    # one series on the paper's granule: said of that one only
+    config = _series_config(tmp_path / "b", {"a": 2.25e-3, "paper": 3.98e-3}, 3.98e-3)
+    assert "the paper's granule in paper only" in _granule_card(StudyResults(config.path.parent).setup)[2]

@@ -192,21 +192,33 @@ def _summary(ctx: ReportContext, missing: list[str]) -> str:
             + _reach_words(ctx) + "</section>")
 
 
+def _granule_size(m: dict) -> str:
+    """A granule's shape and size as the summary shows it (or its packing file)."""
+    if m.get("packing.file"):
+        return f"packing {os.path.basename(str(m['packing.file']))}"
+    if m["granule.shape"] == "ellipsoid":
+        return "ellipsoid " + " × ".join(f"{float(m[k]) * 1e3:.4g}" for k in ("granule.axis_x", "granule.axis_y",
+                                                                             "granule.axis_z")) + " mm"
+    return f"sphere {float(m['granule.diameter']) * 1e3:.4g} mm"
+
+
 def _granule_card(setup) -> tuple[str, str, str]:
     """The granule the study calibrates: its shape and size, its spheres and force scale, and
-    whether it is the paper's (a prill's report read as the paper's 3.98 mm granule's)."""
+    whether it is the paper's (a prill's report read as the paper's 3.98 mm granule's). With test
+    series each series' granule (``[model]``'s may be none of them: 2-3.5 mm classes were shown
+    as "sphere 3.98 mm; the paper's granule")."""
+    from ..study.granule import other_granule
+
     m = setup.model
     if not m:
         return ("granule", "—", "no usable study.toml")
-    if m.get("packing.file"):
-        size = f"packing {os.path.basename(str(m['packing.file']))}"
-    elif m["granule.shape"] == "ellipsoid":
-        size = "ellipsoid " + " × ".join(f"{float(m[k]) * 1e3:.4g}" for k in ("granule.axis_x", "granule.axis_y",
-                                                                           "granule.axis_z")) + " mm"
-    else:
-        size = f"sphere {float(m['granule.diameter']) * 1e3:.4g} mm"
+    models = setup.series_models or {"": m}
+    size = "; ".join(f"{name}: {_granule_size(g)}" if name else _granule_size(g) for name, g in models.items())
+    m = next(iter(models.values()))
     spheres = "" if m.get("packing.file") else f"fraction spheres {float(m['packing.sphere_radius']) * 1e3:.4g} mm; "
-    paper = "not the paper's 3.98 mm granule" if setup.other_granule else "the paper's granule"
+    papers = [name for name, g in models.items() if not other_granule(g)]
+    paper = ("not the paper's 3.98 mm granule" if not papers else "the paper's granule"
+             if len(papers) == len(models) else f"the paper's granule in {', '.join(papers)} only")
     return ("granule", size, f"{spheres}force scale {float(m['granule.force_scale']):g}; {paper}")
 
 

@@ -73,6 +73,9 @@ class StudySetup:
         ``[calibration] tolerance`` (eq. 7, fraction).
     not_used : tuple of str
         The stages the method does not use.
+    series_models : dict
+        Test series name -> its complete model (``[model]`` with its ``[target.series.model]``
+        over it), in file order; empty without series.
     """
 
     name: str
@@ -85,6 +88,7 @@ class StudySetup:
     method: str = "paper"
     tolerance: float = 0.01
     not_used: tuple[str, ...] = ()
+    series_models: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def other_granule(self) -> list[str]:
@@ -164,7 +168,8 @@ class StudyResults:
                           dict(zip(RESPONSE_NAMES, values)) if values is not None else None,
                           list(c["inverse"]["weights"]), c["calibration"]["method"],
                           float(c["calibration"]["tolerance"]),
-                          tuple(s.name for s in pipeline() if not s.is_used(c)))
+                          tuple(s.name for s in pipeline() if not s.is_used(c)),
+                          {s.name: dict(s.config.model) for s in c.series})
 
     # -- the store (read-only) --------------------------------------------------------------
     def folder_gone(self, command: str = "report") -> BondcalError:
