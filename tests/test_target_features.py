@@ -320,3 +320,11 @@ def test_the_advisor_weighs_every_fitted_feature_of_a_candidate_test(done, tmp_p
             J = np.array(c["jacobian"])
             assert J.shape == (3, len(post["factors"]))
             np.testing.assert_allclose(J[2], (ln_k50[1:] - ln_k50[0]) / steps, rtol=1e-6, atol=1e-9)
+
+
+def test_the_run_summary_prints_no_unit_1_after_a_fraction():
+    """The post-peak drop is a fraction: ``bondcal run`` printed ``post_peak_drop 0.4485 1``."""
+    from bondcal.commands.run import _responses_text
+
+    text = _responses_text({"crushing_load_N": 48.9, "post_peak_drop": 0.4485, K50: 1.0e5})
+    assert text.endswith(f"post_peak_drop {0.4485:.4g}, {K50} {1.0e5:.4g} N/m")

@@ -126,7 +126,7 @@ def _responses_text(r: dict) -> str:
     (``secant_stiffness_50_N_per_m 1.2e+05 N/m``)."""
     from ..core.features import FEATURES
 
-    units = {f.name: f.unit for f in FEATURES}
+    units = {f.name: f.unit for f in FEATURES if f.unit != "1"}  # a fraction (the post-peak drop) has none
     parts = []
     for k, v in r.items():
         if k == "crushing_displacement_m":
