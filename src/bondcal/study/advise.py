@@ -108,8 +108,8 @@ def _series_overrides(config: "StudyConfig") -> list[tuple[str, dict, str]]:
     base = {"smaller": by_size[0], "larger": by_size[-1]}  # the other tests: of the first series
     for name, _ in _default_overrides(first.config.model)[1:]:
         s = base.get(name, first)
-        over = {**s.model_table, **dict(_default_overrides(s.config.model))[name]}
-        out.append((name, over, f"{_describe(over)} (from the series '{s.name}')"))
+        own = dict(_default_overrides(s.config.model))[name]
+        out.append((name, {**s.model_table, **own}, f"{_describe(own)} (the series '{s.name}' otherwise)"))
     return out
 
 
