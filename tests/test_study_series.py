@@ -427,3 +427,30 @@ def test_sensitivity_of_a_study_whose_every_series_is_another_granule_names_the_
     for name in DIAMETERS_M:
         assert f"sequential@{name}" in err
     assert main(["sensitivity", str(e), "--stage", "sequential@small"]) == 0  # the label named works
+
+
+def test_a_series_file_without_units_names_the_series_reader_key(tmp_path, capsys):
+    """A series' files without units: the line said "give it with [target.reader] ...", the table
+    of every series, not the series' own ``reader`` that the user needs for these files."""
+    p = _series_study(tmp_path)
+    for f in (tmp_path / "small").glob("*.csv"):
+        f.write_text("travel,load\n" + "".join(f"{i * 0.01:.2f},{i * 1.0:.1f}\n" for i in range(40)))
+    capsys.readouterr()
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "[target.series] small reader displacement_unit" in err and "[target.reader]" not in err
+
+
+def test_a_series_crushing_displacement_beyond_its_granule_names_the_series_tables(tmp_path, capsys):
+    """A series' curves crushing further than its granule is tall: the line pointed at
+    [target.reader] and at [model] for the size, not at the series' reader and model tables."""
+    p = _series_study(tmp_path)
+    p.write_text(p.read_text().replace('"granule.diameter" = 3.0e-3', '"granule.diameter" = 0.6e-3'))
+    rng = np.random.default_rng(1)
+    for f in (tmp_path / "small").glob("*.csv"):  # crushing at 0.7 mm: further than 0.6 mm
+        write_bluehill2(f, synthetic_curve(rng, 0.7e-3, 30.0), specimen="1")
+    capsys.readouterr()
+    rc = main(["run", str(p), "--until", "targets", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not smaller than the granule's height" in err, err
+    assert "[target.series] small reader displacement_unit" in err and "[target.series.model]" in err

@@ -236,14 +236,17 @@ _STUDY_KEYS.update({"--crosshead-speed": "[target.reader] crosshead_speed_m_per_
                     "--toe-compensation": "[target] toe_compensation = true"})
 
 
-def study_words(message: str) -> str:
+def study_words(message: str, series: str | None = None) -> str:
     """A reader's or detector's error in a study's words: each ``bondcal target`` flag as the
-    study key that sets it (a message that already names the study key is left as it is)."""
+    study key that sets it (a message that already names the study key is left as it is). For a
+    test ``series`` a reader key is its own table's, ``[target.series] NAME reader`` (``[target.reader]``
+    is every series')."""
     import re
 
     if "in a study" in message:
         return message
-    return re.sub(r"--[a-z][a-z-]*[a-z]", lambda m: _STUDY_KEYS.get(m.group(0), m.group(0)), message)
+    out = re.sub(r"--[a-z][a-z-]*[a-z]", lambda m: _STUDY_KEYS.get(m.group(0), m.group(0)), message)
+    return out if series is None else out.replace("[target.reader] ", f"[target.series] {series} reader ")
 
 
 def measure(c, what: str, tell=None) -> TargetsOutcome:
@@ -267,7 +270,7 @@ def measure(c, what: str, tell=None) -> TargetsOutcome:
                               sustain_samples=tc["sustain_samples"], toe_compensation=tc["toe_compensation"],
                               features=bool(more), tare=tc["tare"])
     except BondcalError as exc:  # the readers speak `bondcal target`'s flags; a study has keys
-        raise type(exc)(study_words(str(exc))) from None
+        raise type(exc)(study_words(str(exc), getattr(c, "series_name", None))) from None
     from ...experiment.targets import warning_lines
     from ..template import mixed_examples
 
@@ -379,7 +382,7 @@ def check_granule(config: "StudyConfig", outcome: TargetsOutcome | None) -> None
         if t is None or t.source != "curves":
             continue
         key = "granule.axis_z" if cfg.model.get("granule.shape") == "ellipsoid" else "granule.diameter"
-        h = granule_height(cfg.model)
+        h, series = granule_height(cfg.model), getattr(cfg, "series_name", None)
         per = t.per_curve
         rows = [] if per is None else [(f"{r.source}: curve '{r.name}'", float(r.crushing_displacement_m))
                                        for r in per.itertuples(index=False)]
@@ -388,7 +391,8 @@ def check_granule(config: "StudyConfig", outcome: TargetsOutcome | None) -> None
                 raise ConfigError(f"{cfg.path} {what}: {where}: the crushing displacement {d * 1e3:.4g} mm is not "
                                   f"smaller than the granule's height, {key} = {h * 1e3:.4g} mm (a platen cannot "
                                   f"travel further than the granule is tall); a file in mm read as m? give "
-                                  f"[target.reader] displacement_unit, or the granule's size in [model].")
+                                  + study_words(f"[target.reader] displacement_unit, or the granule's size in "
+                                                f"{'[target.series.model]' if series else '[model]'}.", series))
 
 
 STAGE = Stage("targets", run=run, load=TargetsOutcome.load, config=("target", "series"), fingerprint=fingerprint,
