@@ -391,3 +391,66 @@ def test_a_series_whose_every_run_fails_is_named_by_the_run_and_the_report(tmp_p
     page = (tmp_path / "report" / "report.html").read_text()
     assert "The last bondcal run stopped in stage" in page
     assert any(f"every run of series {q}small{q} failed" in page for q in ("'", "&#x27;", "&#39;"))
+
+
+def test_export_notes_the_tables_of_a_series_renamed_since_the_run(done, tmp_path, capsys):
+    """A series renamed after the run: the store keeps its runs (its table is exported), but the
+    table was listed beside the current series' without a word, and no series' table got the
+    stale-stage note (the status has 'sequential', the tables 'sequential@<series>')."""
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    p = e / "study.toml"
+    p.write_text(p.read_text().replace('name = "small"', 'name = "little"'))
+    capsys.readouterr()
+    assert main(["export", str(e)]) == 0
+    err = capsys.readouterr().err
+    notes = {line.split(": ")[2]: line for line in err.splitlines() if line.startswith("bondcal export: note: /")}
+    old, kept = str(e / "export" / "sequential@small_results.csv"), str(e / "export" / "sequential@big_results.csv")
+    assert (e / "export" / "sequential@small_results.csv").exists()  # the runs are kept and exported
+    assert "'small'" in notes[old] and "does not have" in notes[old]
+    assert "stale" in notes[kept]
+
+
+def test_sensitivity_of_a_study_whose_every_series_is_another_granule_names_the_labels(done, tmp_path, capsys):
+    """Every series on its own granule, none [model]'s: the table of the study's own runs has none,
+    and the line said "--stage LABEL" without naming a label a user could give."""
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    p = e / "study.toml"
+    text = p.read_text().replace('name = "big"\ncurves = ["big/*.csv"]\n',
+                                 'name = "big"\ncurves = ["big/*.csv"]\n[target.series.model]\n"granule.diameter" = 3.98e-3\n')
+    p.write_text(text.replace("[target]\n", '[model]\n"granule.diameter" = 5e-3\n[target]\n', 1))
+    capsys.readouterr()
+    assert main(["sensitivity", str(e)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    for name in DIAMETERS_M:
+        assert f"sequential@{name}" in err
+    assert main(["sensitivity", str(e), "--stage", "sequential@small"]) == 0  # the label named works
+
+
+def test_a_series_file_without_units_names_the_series_reader_key(tmp_path, capsys):
+    """A series' files without units: the line said "give it with [target.reader] ...", the table
+    of every series, not the series' own ``reader`` that the user needs for these files."""
+    p = _series_study(tmp_path)
+    for f in (tmp_path / "small").glob("*.csv"):
+        f.write_text("travel,load\n" + "".join(f"{i * 0.01:.2f},{i * 1.0:.1f}\n" for i in range(40)))
+    capsys.readouterr()
+    assert main(["run", str(p), "--until", "targets", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "[target.series] small reader displacement_unit" in err and "[target.reader]" not in err
+
+
+def test_a_series_crushing_displacement_beyond_its_granule_names_the_series_tables(tmp_path, capsys):
+    """A series' curves crushing further than its granule is tall: the line pointed at
+    [target.reader] and at [model] for the size, not at the series' reader and model tables."""
+    p = _series_study(tmp_path)
+    p.write_text(p.read_text().replace('"granule.diameter" = 3.0e-3', '"granule.diameter" = 0.6e-3'))
+    rng = np.random.default_rng(1)
+    for f in (tmp_path / "small").glob("*.csv"):  # crushing at 0.7 mm: further than 0.6 mm
+        write_bluehill2(f, synthetic_curve(rng, 0.7e-3, 30.0), specimen="1")
+    capsys.readouterr()
+    rc = main(["run", str(p), "--until", "targets", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not smaller than the granule's height" in err, err
+    assert "[target.series] small reader displacement_unit" in err and "[target.series.model]" in err

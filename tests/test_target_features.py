@@ -265,3 +265,66 @@ def test_a_run_without_a_curve_gives_its_crushing_point_only_and_says_so():
     with pytest.raises(InputFileError) as exc:
         features_of(r, [*RESPONSE_NAMES, K50], settings_, "sequential-007")
     assert "\n" not in str(exc.value) and "sequential-007" in str(exc.value) and K50 in str(exc.value)
+
+
+def test_the_report_tables_every_fitted_feature_against_its_target(done, tmp_path):
+    """The calibrated-responses table of a study fitting the secant stiffness: it listed the
+    crushing point only (the third fitted column was left out)."""
+    import shutil
+
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    assert main(["report", str(e)]) == 0
+    t = pd.read_csv(e / "report" / "tables" / "calibrated_responses.csv").set_index("response")
+    doc = json.loads((e / "stages" / "targets" / "targets.json").read_text())
+    best = json.loads((e / "stages" / "sequential" / "best.json").read_text())
+    assert list(t.index) == ["crushing_displacement_m", "crushing_load_N", K50]
+    assert t.loc[K50, "target"] == pytest.approx(doc[K50]) and t.loc[K50, "DEM"] == pytest.approx(best["responses"][K50])
+    assert "N/m" in t.loc[K50, "label"]
+
+
+def test_a_series_row_is_shown_in_its_features_display_unit():
+    """A table of one response per row (``row_key``): a series' row ``<series>:<feature>`` was
+    shown in SI under a label in mm ("s2.0-2.5: Y1 displacement (mm)  0.0002378")."""
+    from bondcal.report.tables import Table, series_label
+
+    u = 0.2378e-3  # m
+    rows = [{"response": f"{s}:crushing_displacement_m", "label": series_label(f"{s}:crushing_displacement_m"),
+             "target": u} for s in ("s2.0-2.5", "big")]
+    text = Table("t", "t", pd.DataFrame(rows), row_key="response").to_text()
+    assert "(mm)" in text and f"{u * 1e3:.4g}" in text and f"{u:.4g}" not in text
+
+
+def test_the_advisor_weighs_every_fitted_feature_of_a_candidate_test(done, tmp_path):
+    """A study fitting the secant stiffness: a candidate test measures it too, so its
+    sensitivities and noise take it (the advisor took the crushing point only)."""
+    import shutil
+
+    from bondcal.inference.advisor import step_points
+    from bondcal.inference.loggp import Box
+    from bondcal.study.store import Store
+
+    e = tmp_path / "study"
+    shutil.copytree(done[0], e)
+    assert main(["advise", str(e)]) == 0
+    doc = json.loads((e / "advice" / "advice.json").read_text())
+    post = json.loads((e / "stages" / "uncertainty" / "posterior.json").read_text())
+    assert doc["noise_rel_sd"][K50] == pytest.approx(post["diagnostics"]["obs_rel_sd"][K50])
+    box = Box.from_dict(post["box"])
+    _, steps = step_points(box.encode(np.array([[post["median"][k] for k in post["factors"]]]))[0], doc["step"])
+    assert doc["candidates"]
+    with Store.open(e, readonly=True) as store:
+        for c in doc["candidates"]:  # its K50 row: the differences of ln K50 measured on its stored curves
+            runs = [store.result(k) for k in store.runs(f"advise@{c['name']}")["run_key"]]
+            ln_k50 = np.log([curve_features(r.travel_m, r.force_top_N)[K50] for r in runs])
+            J = np.array(c["jacobian"])
+            assert J.shape == (3, len(post["factors"]))
+            np.testing.assert_allclose(J[2], (ln_k50[1:] - ln_k50[0]) / steps, rtol=1e-6, atol=1e-9)
+
+
+def test_the_run_summary_prints_no_unit_1_after_a_fraction():
+    """The post-peak drop is a fraction: ``bondcal run`` printed ``post_peak_drop 0.4485 1``."""
+    from bondcal.commands.run import _responses_text
+
+    text = _responses_text({"crushing_load_N": 48.9, "post_peak_drop": 0.4485, K50: 1.0e5})
+    assert text.endswith(f"post_peak_drop {0.4485:.4g}, {K50} {1.0e5:.4g} N/m")
