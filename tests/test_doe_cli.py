@@ -53,6 +53,8 @@ def test_design_pb_and_factorial(tmp_path, capsys):
     (["design", "pb", "--factor", "X1=a:1"], ["X1=a:1", "'a'"]),
     (["design", "pb", "--factor", "X1"], ["NAME=LOW:HIGH"]),
     (["design", "lhs", "--factor", "X1=0:1"], ["--runs"]),
+    (["design", "lhs", "--runs", "0", "--factor", "X1=0:1"], ["'runs'", "--runs", "Got 0"]),
+    (["design", "sobol", "--runs", "-3", "--factor", "X1=0:1"], ["'runs'", "--runs", "Got -3"]),
     (["design", "pb", "--factor", "X1=0:1", "--factor", "X1=0:2"], ["X1"]),
 ])
 def test_design_bad_input(capsys, argv, words):

@@ -525,9 +525,12 @@ def build_full_factorial(factors: Sequence[Factor], *, levels=4, seed=None, rand
 
 
 def _points(kind: str, runs: int | None) -> int:
+    """``runs`` checked under its own name (``--runs``, ``screening.runs``), not the inner ``n``."""
+    from bondcal.core.errors import check_number
+
     if runs is None:
         raise ConfigError(f"design {kind} needs --runs N (the number of points).")
-    return runs
+    return int(check_number(runs, "runs", f"design {kind} (--runs)", lo=2, lo_closed=True, integer=True))
 
 
 def build_latin_hypercube(factors: Sequence[Factor], *, runs: int | None = None, seed=None, **_: object) -> Design:
