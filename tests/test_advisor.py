@@ -340,3 +340,32 @@ def test_the_reports_sensitivity_table_is_the_studys_own_after_advise(advised):
     add_tables(ReportContext(results), sec)
     html = "".join(sec.blocks)
     assert "of series" not in html and f"({len(own)} runs)" in html
+
+
+def test_advise_says_an_old_work_root_once_not_once_a_candidate(tmp_path, monkeypatch, capsys):
+    """A moved study whose [engine] work_root is an absolute path in its first folder: `bondcal
+    advise` made one campaign per candidate test and each said the work_root line again (four
+    copies); now advise says it once. (The analytic engine has no work_root: the study's config is
+    shown one, as written in the first folder, to the real warning.)"""
+    from types import SimpleNamespace
+
+    import bondcal.study.campaign as C
+
+    d = tmp_path / "study"
+    write_study(d, extra=SEQUENTIAL)
+    assert main(["run", str(d), "--no-progress", "--until", "uncertainty"]) == 0
+    old = d.resolve()
+    moved = tmp_path / "moved"
+    d.rename(moved)
+    real = C.warn_old_work_root
+
+    def with_work_root(config, first_folder, events):
+        shown = SimpleNamespace(engine_options={"work_root": str(old / "runs")}, dir=config.dir, path=config.path)
+        real(shown, first_folder, events)
+
+    monkeypatch.setattr(C, "warn_old_work_root", with_work_root)
+    capsys.readouterr()
+    assert main(["advise", str(moved), "--json"]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "work_root" in ln]
+    assert len(lines) == 1 and str(old) in lines[0], lines
+    assert len(_runs(moved)) > len(lines)  # several candidates' runs were simulated

@@ -232,7 +232,7 @@ def test_an_ascent_limit_on_the_bond_radius_or_a_meeting_within_the_spheres_gets
 @pytest.mark.parametrize("told", [True, False])
 def test_campaigns_say_the_granule_warnings_once_the_engine_is_needed_unless_told_not_to(tmp_path, capsys, told):
     """`bondcal advise` made one campaign per candidate test, each saying the study's warnings
-    again (four copies of each line); its campaigns now pass granule_warnings=False."""
+    again (four copies of each line); its campaigns now pass study_warnings=False."""
     from bondcal.study.campaign import Campaigns
     from bondcal.study.config import load
     from bondcal.study.events import EventLog
@@ -243,7 +243,7 @@ def test_campaigns_say_the_granule_warnings_once_the_engine_is_needed_unless_tol
     capsys.readouterr()
     with Store.open(d) as store:
         camp = Campaigns(config, store, EventLog(d), executor="local", workers=1, retry_failed=False,
-                         progress=False, granule_warnings=told)
+                         progress=False, study_warnings=told)
         assert camp.engine is not None
         camp.close()
     err = capsys.readouterr().err

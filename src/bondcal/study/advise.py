@@ -187,7 +187,7 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     """
     from ..inference.advisor import DEFAULT_STEP, advise, step_points
     from ..inference.loggp import Box
-    from .campaign import Campaigns
+    from . import campaign
     from .store import Store
 
     post, info = load_posterior(study)
@@ -202,11 +202,14 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     jac, runs = {}, {}
     try:
         study.check_store_kept(store)
+        # the candidates' runs share the study's engine: its work_root line once, not once a candidate
+        campaign.warn_old_work_root(study.config, store.first_folder, study.events)
         for c in cands:
             # another test than the target's: its loads are not the target's (no unit-slip check)
-            camp = Campaigns(c.config, store, study.events, executor=ex, workers=workers or c.config["executor"]["workers"],
-                             retry_failed=retry_failed, progress=progress, magnitude_check=False,
-                             granule_warnings=False)  # bondcal run said them of the study's granule
+            camp = campaign.Campaigns(c.config, store, study.events, executor=ex,
+                                      workers=workers or c.config["executor"]["workers"],
+                                      retry_failed=retry_failed, progress=progress, magnitude_check=False,
+                                      study_warnings=False)  # bondcal run said the granule's
             try:
                 df = camp(f"advise@{c.name}", points)
             finally:

@@ -46,14 +46,16 @@ class Campaigns:
     magnitude_check : bool
         Refuse a stage's runs that hold a unit slip, for an engine whose program writes the numbers
         (``CHECK_MAGNITUDES``; :func:`bondcal.study.magnitudes.check_stage`).
-    granule_warnings : bool
-        Say :func:`bondcal.study.granule.warn_granule`'s lines when the engine is first needed
-        (``bondcal run``); ``bondcal advise``'s campaigns of candidate tests do not repeat them.
+    study_warnings : bool
+        Say the study's warning lines (:func:`bondcal.study.granule.warn_granule`'s and
+        :func:`warn_old_work_root`'s) when the engine is first needed (``bondcal run``);
+        ``bondcal advise``'s campaigns of candidate tests do not repeat them (it says the
+        work_root line once itself).
     """
 
     def __init__(self, config: "StudyConfig", store: Store, events: "EventLog", *, executor: str,
                  workers: int | None, retry_failed: bool, progress: bool, magnitude_check: bool = True,
-                 granule_warnings: bool = True):
+                 study_warnings: bool = True):
         self.config = config
         self.store = store
         self.events = events
@@ -62,7 +64,7 @@ class Campaigns:
         self.retry_failed = retry_failed
         self.progress = progress
         self.magnitude_check = magnitude_check
-        self.granule_warnings = granule_warnings
+        self.study_warnings = study_warnings
         self._engine = None
         self._executor = None
         self._settings: dict[str | None, tuple[str, dict]] = {}
@@ -71,8 +73,8 @@ class Campaigns:
     @property
     def engine(self):
         if self._engine is None:
-            warn_old_work_root(self.config, self.store.first_folder, self.events)
-            if self.granule_warnings:
+            if self.study_warnings:
+                warn_old_work_root(self.config, self.store.first_folder, self.events)
                 warn_granule(self.config, self.events)
             self._engine = executor_engine(self.executor_name, self.config.engine_name, self.config.engine_run_options(),
                                            workers=self.workers, where=f"{self.config.path} [engine]")
