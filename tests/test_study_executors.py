@@ -2,6 +2,8 @@
 
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bondcal.core.errors import ConfigError
 from bondcal.core.parameters import resolve
@@ -184,3 +186,35 @@ def test_a_scheduler_that_does_not_answer_is_one_line_naming_it(monkeypatch):
     line = str(err.value)
     assert line.startswith("executor dask://127.0.0.1:1 ") and "cannot reach the Dask scheduler" in line
     assert "\n" not in line
+
+
+@settings(max_examples=15, deadline=None)
+@given(port=st.one_of(st.integers(0, 0), st.integers(65536, 10**7)), scheme=st.sampled_from(["dask", "tcp"]))
+def test_an_executor_port_no_scheduler_can_have_is_refused_at_load(tmp_path_factory, port, scheme):
+    """executor.name = "dask://HOST:99999" passed load and was refused only after the 10 s connect
+    timeout, as a scheduler that cannot be reached; now load (and --executor) names the port."""
+    from bondcal.study.config import load, parse_executor
+
+    from study_helpers import write_study
+
+    name = f"{scheme}://127.0.0.1:{port}"
+    p = write_study(tmp_path_factory.mktemp("ex"))
+    p.write_text(p.read_text().replace('name = "local"', f'name = "{name}"'))
+    with pytest.raises(ConfigError) as e:
+        load(p)
+    assert "executor.name" in str(e.value) and str(p) in str(e.value) and repr(name) in str(e.value)
+    assert f"port {port}" in str(e.value)
+    with pytest.raises(ConfigError, match="--executor .*port"):
+        parse_executor(name)
+
+
+@pytest.mark.parametrize("port", [1, 8786, 65535])
+def test_an_executor_port_in_range_still_loads(tmp_path, port):
+    from bondcal.study.config import load, parse_executor
+
+    from study_helpers import write_study
+
+    name = f"dask://127.0.0.1:{port}"
+    p = write_study(tmp_path)
+    p.write_text(p.read_text().replace('name = "local"', f'name = "{name}"'))
+    assert load(p)["executor"]["name"] == name and parse_executor(name) == name

@@ -180,7 +180,21 @@ FREE_SECTIONS = ("model", "factors", "advise")
 ADVISE_KEYS = ("candidate", "step")
 CANDIDATE_KEYS = ("name", "model")
 
-_DASK_URL = re.compile(r"(dask|tcp)://[^\s:/]+:\d+\Z")  # \Z, not $: "...:1\n" is no address
+_DASK_URL = re.compile(r"(dask|tcp)://[^\s:/]+:(\d+)\Z")  # \Z, not $: "...:1\n" is no address
+
+
+def executor_name_problem(value: Any) -> str | None:
+    """Why ``value`` is no executor name (``None`` when it is one): not 'local', 'dask' or
+    ``dask://HOST:PORT``, or a port outside 1..65535, which no scheduler listens on (it was
+    refused only after the 10 s connect timeout, as a scheduler that cannot be reached)."""
+    if value in ("local", "dask"):
+        return None
+    m = _DASK_URL.match(value) if isinstance(value, str) else None
+    if m is None:
+        return "must be 'local', 'dask' or 'dask://HOST:PORT'"
+    if not 1 <= int(m.group(2)) <= 65535:
+        return f"names the port {int(m.group(2))}, outside the ports 1 to 65535"
+    return None
 
 
 @dataclass
@@ -765,8 +779,9 @@ def _check_cross(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
     _check_sequential(s, factors, owner)
     _check_sizes(s, factors, owner)
     ex = s["executor"]["name"]
-    if ex not in ("local", "dask") and not _DASK_URL.match(ex):
-        raise ConfigError(f"The 'executor.name' parameter of {owner} must be 'local', 'dask' or 'dask://HOST:PORT'. Got {ex!r} instead.")
+    why = executor_name_problem(ex)
+    if why:
+        raise ConfigError(f"The 'executor.name' parameter of {owner} {why}. Got {ex!r} instead.")
 
 
 def _check_surrogate_options(sur: dict[str, Any], owner: str) -> None:
@@ -817,9 +832,10 @@ def _check_sizes(s: dict[str, dict[str, Any]], factors: dict[str, tuple[float, f
 
 def parse_executor(value: str, where: str = "--executor") -> str:
     """Validate an executor name given on the command line."""
-    if value in ("local", "dask") or _DASK_URL.match(value):
+    why = executor_name_problem(value)
+    if why is None:
         return value
-    raise ConfigError(f"{where} must be 'local', 'dask' or 'dask://HOST:PORT'. Got {value!r} instead.")
+    raise ConfigError(f"{where} {why}. Got {value!r} instead.")
 
 
 def packing_in_folder(model: dict[str, Any], folder: Path) -> dict[str, Any]:
