@@ -283,3 +283,29 @@ def test_ascent_reads_the_results_header_through_the_same_checks(tmp_path, kind,
                        env=env, preexec_fn=limit, timeout=300)
     assert p.returncode == 2, p.stderr[-2000:]
     assert str(results) in p.stderr and words in p.stderr and p.stderr.count("\n") == 1, p.stderr[-2000:]
+
+
+# two values of each option: a kind that uses the option gives two designs; one that ignores it, one
+OPTION_VALUES = {"runs": (["--runs", "12"], ["--runs", "20"]), "levels": (["--levels", "3"], ["--levels", "4"]),
+                 "center": (["--center", "1"], ["--center", "2"]),
+                 "alpha": (["--alpha", "orthogonal"], ["--alpha", "2"]), "randomize": (["--randomize"], [])}
+
+
+@pytest.mark.parametrize("kind", ["pb", "factorial", "lhs", "sobol", "ccd", "bbd"])
+@pytest.mark.parametrize("option", sorted(OPTION_VALUES))
+def test_an_option_the_kind_ignores_is_one_warning(capsys, kind, option):
+    """`design pb --levels 3` (or --alpha, --center) wrote the 2-level design without a word; now
+    an option that changes nothing in the kind's design is one warning line naming it and the kind."""
+    base = ["design", kind, "--seed", "1"] + sum([["--factor", f"X{i}=0:1"] for i in range(3)], [])
+    if option != "runs" and kind in ("lhs", "sobol"):
+        base += ["--runs", "8"]
+    first, second = OPTION_VALUES[option]
+    assert main(base + second) == 0
+    other = capsys.readouterr().out
+    assert main(base + first) == 0
+    out, err = capsys.readouterr()
+    warned = [ln for ln in err.splitlines() if "warning" in ln]
+    if out == other:
+        assert warned == [f"bondcal design: warning: --{option} is not used by the {kind} design (ignored)."]
+    else:
+        assert warned == []

@@ -34,13 +34,13 @@ def register(subparsers) -> None:
     p.add_argument("kind", choices=sorted(kinds), metavar="KIND", help=", ".join(kinds))
     p.add_argument("--factor", action="append", required=True, metavar="NAME=LOW:HIGH",
                    help="a factor and its range (natural units); repeat for each factor")
-    p.add_argument("--levels", type=int, default=4, help="levels per factor (factorial)")
+    p.add_argument("--levels", type=int, default=None, help="levels per factor (factorial; default 4)")
     p.add_argument("--runs", type=int, default=None,
                    help="runs: 12/20/24 for pb (default 12), points for lhs/sobol (required)")
     p.add_argument("--center", type=int, default=None,
                    help="centre points (ccd: in the factorial block, default 4+4; bbd: default pyDOE's)")
-    p.add_argument("--alpha", default="rotatable",
-                   help="ccd axial distance: rotatable, orthogonal or a number")
+    p.add_argument("--alpha", default=None,
+                   help="ccd axial distance: rotatable (the default), orthogonal or a number")
     p.add_argument("--seed", type=seed, default=0, help="random seed (lhs, sobol, run order); the same seed gives the same design")
     p.add_argument("--randomize", action="store_true", help="randomise the run order (seeded)")
     p.add_argument("--out", default=None, type=out_path, metavar="FILE", help="CSV to write (default: stdout)")
@@ -50,7 +50,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from ..core.errors import ConfigError
     from ..doe import designs as D
-    from ..doe.registry import build_design
+    from ..doe.registry import DESIGNS, build_design
     from . import check_out_path, write_error
 
     if args.out:
@@ -60,8 +60,13 @@ def run(args) -> int:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"--factor '{dup[0]}' is given more than once.")
-    des = build_design(args.kind, factors, "bondcal design", runs=args.runs, levels=args.levels,
-                       center=args.center, alpha=args.alpha, seed=args.seed, randomize=bool(args.randomize))
+    given = {k: v for k, v in (("runs", args.runs), ("levels", args.levels), ("center", args.center),
+                               ("alpha", args.alpha), ("randomize", args.randomize or None)) if v is not None}
+    des = build_design(args.kind, factors, "bondcal design", seed=args.seed, **given)
+    for option in given:  # after the build: a refused design is its one error line
+        if not DESIGNS[args.kind].uses(option):  # 'pb --levels 3' gave a 2-level design without a word
+            print(f"bondcal design: warning: --{option} is not used by the {args.kind} design (ignored).",
+                  file=sys.stderr)
     if args.out:
         try:
             des.to_csv(args.out)

@@ -5,8 +5,9 @@ screening stage all read :data:`DESIGNS`. Every builder is called the same way::
 
     build(factors, *, runs=None, levels=4, center=None, alpha="rotatable", seed=None, randomize=False) -> Design
 
-(``factors``: :class:`bondcal.doe.designs.Factor` list; a builder uses the arguments its design
-has and ignores the others). A new kind is one call::
+(``factors``: :class:`bondcal.doe.designs.Factor` list; a builder names the arguments its design
+has and takes the others as ``**_``, ignored: ``bondcal design`` warns of an option given to a kind
+that ignores it, :meth:`DesignKind.uses`). A new kind is one call::
 
     from bondcal.doe.registry import register_design
     register_design("my-design", my_builder, doc="what it is")
@@ -48,6 +49,15 @@ class DesignKind:
     name: str
     builder: Callable[..., Any] | str
     doc: str = ""
+
+    def uses(self, option: str) -> bool:
+        """Whether the builder takes ``option`` (``"levels"``, ``"alpha"``, ...): a parameter of its
+        own name, or a ``**options`` of another name than ``**_`` (which the builder ignores)."""
+        import inspect
+
+        fn = _resolve(self.builder) if isinstance(self.builder, str) else self.builder
+        params = inspect.signature(fn).parameters.values()
+        return any(p.name == option or (p.kind is p.VAR_KEYWORD and p.name != "_") for p in params)
 
     def build(self, factors, *, runs: int | None = None, levels: Any = 4, center: Any = None,
               alpha: Any = "rotatable", seed: Any = None, randomize: bool = False):
