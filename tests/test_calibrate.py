@@ -187,3 +187,40 @@ def test_cli_invert_refuses_values_no_parameter_can_take(tmp_path, capsys, extra
     assert "\n" not in err and "expected one argument" not in err, err
     for w in words:
         assert w in err, err
+
+
+TRAIN_ROWS = "a,b,y\n" + "".join(f"{(i * 7) % 11 / 10},{(i * 5) % 13 / 12},{1 + (i * 7) % 11 / 10 + 2 * ((i * 5) % 13 / 12)}\n"
+                                  for i in range(20))
+
+
+@pytest.mark.parametrize("kind, base, first, second", [
+    ("rsm", [], ["--learning-rate", "0.1"], ["--learning-rate", "0.5"]),
+    ("rsm", [], ["--hidden", "3"], ["--hidden", "4"]),
+    ("rsm", [], ["--folds", "3"], ["--folds", "4"]),
+    ("gp", [], ["--trainer", "gd"], ["--trainer", "lm"]),
+    ("pso-bp", ["--hidden", "3"], ["--learning-rate", "0.1"], ["--learning-rate", "0.5"]),
+    ("pso-bp", ["--hidden", "3", "--trainer", "gd"], ["--learning-rate", "0.1"], ["--learning-rate", "0.5"]),
+    ("pso-bp", [], ["--hidden", "3"], ["--hidden", "4"]),
+])
+def test_train_warns_of_an_option_the_surrogate_does_not_use(tmp_path, capsys, kind, base, first, second):
+    """`train --model rsm --learning-rate 0.1` fitted the RSM without a word about the rate; now an
+    option that changes nothing in the fitted surrogate is one warning line naming it; one that
+    changes it says nothing."""
+    import numpy as np
+
+    from bondcal.surrogate.serialize import load_surrogate
+
+    data = tmp_path / "runs.csv"
+    data.write_text(TRAIN_ROWS)
+    grid = np.array([[a, b] for a in (0.1, 0.5, 0.9) for b in (0.2, 0.8)])
+    preds, warned = [], []
+    for i, extra in enumerate((second, first)):
+        out = tmp_path / f"m{i}.json"
+        assert main(["train", str(data), "--factors", "a,b", "--responses", "y", "--model", kind, "--json",
+                     "--out", str(out), *base, *extra]) == 0
+        warned = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+        preds.append(load_surrogate(out).predict(grid))
+    if np.array_equal(preds[0], preds[1]):
+        assert len(warned) == 1 and warned[0].startswith("bondcal train: warning: " + first[0]), warned
+    else:
+        assert warned == [], warned

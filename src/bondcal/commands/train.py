@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from typing import Any
 
 from . import out_path, seed
 
@@ -21,6 +23,11 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+#: What --hidden, --trainer, --learning-rate and --folds are when not given (``None`` in ``args``:
+#: one given to a kind that does not use it is warned of, :func:`unused_options`).
+DEFAULTS = {"hidden": "10", "trainer": "lm", "learning_rate": 0.3, "folds": 5}
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "train",
@@ -35,11 +42,11 @@ def register(subparsers) -> None:
     p.add_argument("--factors", required=True, help="factor columns, comma-separated")
     p.add_argument("--responses", required=True, help="response columns, comma-separated")
     p.add_argument("--model", choices=kind_choices(), default="pso-bp", help="surrogate kind")
-    p.add_argument("--hidden", default="10", help="hidden neurons of a network, or 'auto' (eq. 4 search)")
-    p.add_argument("--trainer", choices=("lm", "gd"), default="lm",
-                   help="network training: Levenberg-Marquardt or gradient descent")
-    p.add_argument("--learning-rate", type=float, default=0.3, help="gradient-descent learning rate")
-    p.add_argument("--folds", type=int, default=5, help="folds of the cross-validation of --model auto")
+    p.add_argument("--hidden", default=None, help="hidden neurons of a network, or 'auto' (eq. 4 search); default 10")
+    p.add_argument("--trainer", choices=("lm", "gd"), default=None,
+                   help="network training: Levenberg-Marquardt (lm, the default) or gradient descent")
+    p.add_argument("--learning-rate", type=float, default=None, help="gradient-descent learning rate; default 0.3")
+    p.add_argument("--folds", type=int, default=None, help="folds of the cross-validation of --model auto; default 5")
     p.add_argument("--seed", type=seed, default=0, help="seed of split, swarm and starts")
     p.add_argument("--out", default="model.json", type=out_path, help="where to write the trained model (JSON)")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of text")
@@ -108,6 +115,22 @@ def summary_text(model, comparison=None) -> str:
     return "\n".join(lines)
 
 
+def unused_options(args, takes: dict[str, Any] | None) -> list[str]:
+    """The options given on the command line that the surrogate fitted does not use: ``takes``
+    its parameters (``None``: ``--model auto``, which compares every kind); --learning-rate is
+    gradient descent's only, --folds ``auto``'s only."""
+    flag = {"hidden": "--hidden", "trainer": "--trainer", "learning_rate": "--learning-rate"}
+    given = [k for k in flag if getattr(args, k) is not None]
+    if takes is None:
+        return []
+    out = [f"{flag[k]} is not used by the {args.model} surrogate (ignored)." for k in given if k not in takes]
+    if "learning_rate" in given and "learning_rate" in takes and (args.trainer or DEFAULTS["trainer"]) != "gd":
+        out.append("--learning-rate is used by --trainer gd only (ignored with lm).")
+    if args.folds is not None:
+        out.append(f"--folds is used by --model auto only (ignored with {args.model}).")
+    return out
+
+
 def run(args) -> int:
     from ..core.errors import ConfigError, check_number
     from ..core.io import jsonable
@@ -124,6 +147,8 @@ def run(args) -> int:
     both = [c for c in responses if c in factors]
     if both:
         raise ConfigError(f"'{both[0]}' is given both as a factor and as a response.")
+    unused = unused_options(args, None if args.model == "auto" else SURROGATES[args.model].params())
+    args = argparse.Namespace(**{**vars(args), **{k: v for k, v in DEFAULTS.items() if getattr(args, k) is None}})
     hidden = _hidden(args.hidden)
     df = read_table(args.data, [*factors, *responses])
     X, Y = df[factors], df[responses]
@@ -143,6 +168,8 @@ def run(args) -> int:
         X, Y, factors, responses, _units(factors), _units(responses), source=str(args.data)
     )
     path = save_surrogate(model, args.out)
+    for line in unused:  # after the fit: a refused table is its one error line ('rsm --learning-rate' said nothing)
+        print(f"bondcal train: warning: {line}", file=sys.stderr)
     plots = []
     if args.plot:
         from ..surrogate.plots import plot_all
