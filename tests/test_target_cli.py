@@ -198,3 +198,21 @@ def test_a_confidence_interval_that_reaches_zero_is_said_to_bound_nothing(capsys
     assert "reaches 0 or below" in capsys.readouterr().out
     assert main(["target", str(EXAMPLE)]) == 0  # 20 repeats: the CI bounds the mean
     assert "reaches 0 or below" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("features", [False, True])
+def test_a_post_peak_window_without_features_is_one_warning(capsys, features):
+    """`target --post-peak-window 1e-4` without --features changed nothing, without a word; now it
+    is one warning line. With --features the window changes the output and nothing is said."""
+    files = [str(p) for p in sorted(EXAMPLE.glob("*.csv"))[:3]]
+    argv = ["target", *files, "--json", *(["--features"] if features else [])]
+    assert main(argv) == 0
+    plain = capsys.readouterr().out
+    assert main(argv + ["--post-peak-window", "1e-4"]) == 0
+    out, err = capsys.readouterr()
+    said = [ln for ln in err.splitlines() if "--post-peak-window" in ln]
+    if out == plain:
+        assert said == ["bondcal target: warning: --post-peak-window is used with --features only (ignored)."]
+    else:
+        assert said == []
+    assert (out == plain) is not features

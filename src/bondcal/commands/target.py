@@ -33,7 +33,7 @@ def register(subparsers) -> None:
     p.add_argument("--features", action="store_true",
                    help="also every curve feature (secant stiffnesses, work to crushing, post-peak "
                         "drop; docs/features.md) per curve and its mean, SD, n and 95%% CI")
-    p.add_argument("--post-peak-window", type=float, default=POST_PEAK_WINDOW_M, metavar="M",
+    p.add_argument("--post-peak-window", type=float, default=None, metavar="M",
                    help="travel after the crushing point for the post-peak drop, in m "
                         f"(default {POST_PEAK_WINDOW_M:g}; with --features)")
     p.add_argument("--drop-fraction", type=float, default=0.3, metavar="F",
@@ -184,7 +184,7 @@ def _check_options(args: argparse.Namespace) -> None:
     if args.noise_floor is not None:
         check_number(args.noise_floor, "--noise-floor", who, lo=0, lo_closed=True, hi=MAX_FORCE_OPTION_N,
                      hi_closed=True, unit="N")
-    if args.features:
+    if args.features and args.post_peak_window is not None:
         check_number(args.post_peak_window, "--post-peak-window", who, lo=0, hi=1, hi_closed=True, unit="m")
     for flag in ("csv", "plot", "encoding", "displacement_unit", "force_unit", "time_unit"):
         value = getattr(args, flag)
@@ -196,6 +196,7 @@ def _check_options(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..core.features import POST_PEAK_WINDOW_M
     from ..experiment import compute_targets, plot_targets, read_curves
 
     _check_options(args)
@@ -208,18 +209,22 @@ def run(args: argparse.Namespace) -> int:
                          decimal=args.decimal, time_column=args.time_column,
                          specimen_height_m=_height(args.specimen_height))
     _check_outputs_are_not_inputs(args, curves)
+    window = POST_PEAK_WINDOW_M if args.post_peak_window is None else args.post_peak_window
     result = compute_targets(curves, drop_fraction=drop, contact_threshold_N=contact,
                              outlier=None if args.outlier == "none" else args.outlier,
                              exclude_outliers=args.exclude_outliers,
                              toe_compensation=args.toe_compensation, noise_floor_N=args.noise_floor,
                              noise_factor=args.noise_factor, sustain_samples=args.sustain_samples,
-                             features=args.features, post_peak_window_m=args.post_peak_window,
+                             features=args.features, post_peak_window_m=window,
                              tare=args.tare)
     from ..experiment.targets import warning_lines
     from ..study.template import mixed_examples
 
     mixed = mixed_examples([p for p in args.files if os.path.isfile(p)])
-    for line in ([mixed] if mixed else []) + list(warning_lines(result.warnings, "--json lists them all")):
+    lines = [mixed] if mixed else []
+    if args.post_peak_window is not None and not args.features:  # it changed nothing, without a word
+        lines.append("--post-peak-window is used with --features only (ignored).")
+    for line in lines + list(warning_lines(result.warnings, "--json lists them all")):
         print(f"bondcal target: warning: {line}", file=sys.stderr)  # on stderr: --json stays clean
     if args.csv:
         from ..atomic import atomic_write_csv
