@@ -755,3 +755,26 @@ def test_a_finished_old_store_run_once_then_moved_simulates_nothing_again(tmp_pa
     again = _move(moved, tmp_path / "again")  # and once more, from the copies made at the second place
     _unfinish(again)
     assert _simulations(tmp_path, again, capsys) == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(key=st.sampled_from(["travel_m", "force_top_N", "force_bottom_N"]), at=st.integers(0, 99),
+       spelt=st.sampled_from(["text", "true", "false"]))
+def test_a_curve_sample_written_as_text_or_a_boolean_fails_the_run_naming_the_key(tmp_path_factory, key, at, spelt):
+    """A curve written as JSON strings ("0.1") or booleans was turned into numbers silently (a
+    boolean force is a bug in the program), while the same values as responses were refused; now
+    the run fails naming the key, as a response's would. The same curve in numbers is ok."""
+    from bondcal.engines.command import read_result_json
+
+    x = [i * 1e-5 for i in range(100)]
+    f = [1e5 * xi if xi < 5e-4 else 1.0 for xi in x]
+    good = {"travel_m": x, "force_top_N": f, "force_bottom_N": list(f)}
+    path = tmp_path_factory.mktemp("res") / "result.json"
+    path.write_text(json.dumps(good))
+    assert read_result_json(path, POINTS[0], defaults()).status == "ok"
+    bad = {k: list(v) for k, v in good.items()}
+    bad[key][at] = {"text": str(bad[key][at]), "true": True, "false": False}[spelt]
+    path.write_text(json.dumps(bad))
+    r = read_result_json(path, POINTS[0], defaults())
+    assert r.status == "failed" and f"'{key}' must be a list of numbers" in r.message, r.message
+    assert repr(bad[key][at]) in r.message

@@ -398,6 +398,10 @@ def read_result_json(path: str | os.PathLike, point: dict[str, Any], params: dic
     curves = {}
     for k in ("travel_m", "force_top_N", "force_bottom_N"):
         if data.get(k) is not None:
+            # "0.1" or true is refused here as in the responses: numpy turned them into numbers, silently
+            odd = next((v for v in data[k] if isinstance(v, (str, bool))), None) if isinstance(data[k], list) else None
+            if odd is not None:
+                return failed(f"{path.name}: '{k}' must be a list of numbers, got {_short(odd)} in it")
             try:
                 a = np.asarray(data[k], dtype=float)
             except (TypeError, ValueError, OverflowError):  # OverflowError: an integer of 400 digits
