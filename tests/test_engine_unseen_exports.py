@@ -448,3 +448,35 @@ def test_a_log_with_a_footer_after_its_thermo_rows_is_read_and_a_second_run_refu
     q = _write(tmp_path / "screening-002.log", "\n".join(head + thermo + foot[:1] + head[-1:] + thermo) + "\n")
     with pytest.raises(InputFileError, match=rf"line {len(head) + len(t) + 1}: .*Loop time of .*another table follows"):
         read_force_export(q, columns={"force": "c_ftop[3]", "position": "v_ztop"})
+
+
+@pytest.mark.parametrize("delimiter", [",", ";", "\t", " "])
+def test_a_workbook_is_read_by_its_cells_whatever_the_engines_delimiter(tmp_path, delimiter):
+    """`[engine] delimiter = ";"` for a lab's CSV exports: every .xlsx export was "no block of
+    numeric rows separated by ';'" and a results workbook "no 'run_id' column" (the sheet is read
+    as tab-separated text). Now a workbook reads as the same table saved as text with that delimiter."""
+    import openpyxl
+
+    from bondcal.engines.results_table import read_results_table
+
+    rows = [["Time", "Force"]] + [[k * 0.01, float(k if k < 30 else 1)] for k in range(50)]
+    book = openpyxl.Workbook()
+    for r in rows:
+        book.active.append(r)
+    book.save(tmp_path / "run_1.xlsx")
+    _write(tmp_path / "run_1.txt", "".join(delimiter.join(map(str, r)) + "\n" for r in rows))
+    cols = {"force": "Force", "time": "Time"}
+    got, text = (read_force_export(tmp_path / f"run_1.{ext}", columns=cols, platen_speed_m_s=SPEED,
+                                   delimiter=delimiter) for ext in ("xlsx", "txt"))
+    assert np.array_equal(got.force_N, text.force_N)  # travel: time x speed, to the last bit or so
+    assert np.allclose(got.travel_m, text.travel_m, rtol=1e-12, atol=0)
+    table = [["run_id", "crushing_displacement_m", "crushing_load_N"], ["screening-001", 4.5e-4, 58.0]]
+    book = openpyxl.Workbook()
+    for r in table:
+        book.active.append(r)
+    book.save(tmp_path / "results.xlsx")
+    _write(tmp_path / "results.txt", "".join(delimiter.join(map(str, r)) + "\n" for r in table))
+    a, b = (read_results_table(tmp_path / f"results.{ext}", ["screening-001"], delimiter=delimiter)
+            for ext in ("xlsx", "txt"))
+    assert (a["screening-001"].crushing_displacement_m, a["screening-001"].crushing_load_N) == \
+        (b["screening-001"].crushing_displacement_m, b["screening-001"].crushing_load_N) == (4.5e-4, 58.0)

@@ -28,7 +28,7 @@ from ..core.results import RunResult
 from ..core.units import si_factor
 from ..experiment.readers.cells import cell_float, is_float_cell, split_lines
 from ..experiment.readers.names import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, _scale, _unit_token, split_name_unit
-from .results_table import _read_text
+from .results_table import _read_text_split
 
 
 @dataclass(frozen=True)
@@ -317,7 +317,7 @@ def read_force_export(
     """
     path = Path(path)
     units = dict(units or {})
-    text = _read_text(path)
+    text, delimiter = _read_text_split(path, delimiter)  # a workbook's cells: a tab, whatever [engine] says
     lines = text.splitlines()
     if force_sign not in ("abs", "+", "-"):
         raise ConfigError(f"The 'force_sign' option of the external engine must be one of 'abs', '+', '-'. "

@@ -74,6 +74,14 @@ def _read_text(path: Path) -> str:
     by its mark or its NUL bytes, as Excel's "Unicode text" writes it; UTF-8; Windows-1252): a
     regular file of at most ``max_data_bytes`` (:func:`bondcal.limits.read_input`). UTF-16 was
     read as Latin-1: a table was taken for a force export without a run id in its name."""
+    return _read_text_split(path, None)[0]
+
+
+def _read_text_split(path: Path, delimiter: str | None) -> tuple[str, str | None]:
+    """:func:`_read_text` and the delimiter to split it with: ``delimiter`` (``[engine]
+    delimiter``; None: detect) for a text file, a tab for a workbook, whose cells
+    :func:`_workbook_text` joins with tabs (a ``delimiter = ";"`` meant for the CSV exports made
+    every .xlsx one "no block of numeric rows separated by ';'")."""
     from ..limits import read_input
 
     try:
@@ -81,9 +89,9 @@ def _read_text(path: Path) -> str:
     except FileNotFoundError:
         raise InputFileError(f"{path}: no such file.") from None
     if raw[:4] == b"PK\x03\x04" or raw[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1":
-        return _workbook_text(path, raw)
+        return _workbook_text(path, raw), "\t"
     try:
-        return _decode(raw, None, None)[0]
+        return _decode(raw, None, None)[0], delimiter
     except InputFileError as exc:  # the decoder's hint names `bondcal target`'s --encoding, not an option here
         why = str(exc).replace("give the right encoding with --encoding",
                                "save it again as UTF-8 (or Excel's Unicode Text)")
@@ -181,7 +189,7 @@ def read_results_table(
     """
     path = Path(path)
     points = dict(run_ids) if isinstance(run_ids, Mapping) else {r: {} for r in run_ids}
-    text = _read_text(path)
+    text, delimiter = _read_text_split(path, delimiter)
     delim = delimiter or _table_delimiter(text, path)
     # blank lines (",,,,") left out before they are split: 5 million of them in a 55 MB file took
     # 1.6 GB as lists of empty cells
