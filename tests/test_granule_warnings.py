@@ -8,6 +8,7 @@ overlapping disks in each run's diagnostics only).
 
 from __future__ import annotations
 
+import json
 import math
 import re
 
@@ -267,3 +268,30 @@ def test_the_reports_summary_says_which_granule_it_calibrates(finished_study, tm
     page = html.unescape((d / "report" / "report.html").read_text(encoding="utf-8"))
     summary = page[page.index('<section id="summary"'):].split("</section>")[0]
     assert "sphere 2.5 mm" in summary and "not the paper's 3.98 mm granule" in summary
+
+
+@pytest.mark.parametrize("in_model", [True, False])
+def test_a_model_value_of_a_factors_key_is_one_warning(tmp_path, capsys, in_model):
+    """`"bond.radius" = 3e-4` in [model] beside [factors."bond.radius"] was ignored without a word:
+    every run takes the design's value. Now `bondcal run` says so once (stderr and log.jsonl)."""
+    import sqlite3
+
+    from study_helpers import write_study
+
+    d = tmp_path / "study"
+    p = write_study(d)
+    if in_model:
+        p.write_text('[model]\n"bond.radius" = 3e-4\n' + p.read_text())
+    assert main(["run", str(p), "--until", "screening", "--no-progress"]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "is not used" in ln]
+    con = sqlite3.connect(d / "store.sqlite")
+    try:
+        radii = [json.loads(pt)["bond.radius"] for (pt,) in con.execute("SELECT point FROM runs")]
+    finally:
+        con.close()
+    assert radii and 3e-4 not in radii  # no run took the [model] value
+    if in_model:
+        assert len(lines) == 1 and lines[0].startswith("bondcal: warning: ") and '"bond.radius" = 0.0003' in lines[0]
+        assert (d / "log.jsonl").read_text().count("is not used") == 1
+    else:
+        assert lines == []

@@ -13,7 +13,8 @@ another one (docs/study.md, "Your own granule"):
   allows it, as EDEM does, and noted it in each run's diagnostics only).
 
 Each is one warning line on stderr and in ``log.jsonl`` when the study's first campaign starts,
-never an error: a user may mean any of them.
+never an error: a user may mean any of them. So is a ``[model]`` value of a key that is also in
+``[factors]`` (:func:`factor_in_model_warning`): every run takes the design's value of a factor.
 """
 
 from __future__ import annotations
@@ -176,6 +177,19 @@ def ascent_sentence(model: dict[str, Any], meeting: dict[str, float], limits: di
             f"\"bond.radius\" = [low, {largest_sphere(model):.4g}] (docs/study.md, 'Your own granule').")
 
 
+def factor_in_model_warning(config: "StudyConfig") -> str:
+    """The warning ("" if none) for ``[model]`` values of keys that are also factors: the design
+    (or the ascent's held value) sets a factor in every run, so the ``[model]`` value is used by
+    none; it was ignored without a word (``"bond.radius" = 3e-4`` read as the granule's radius)."""
+    both = [k for k in config.model_overrides if k in config.factors]
+    if not both:
+        return ""
+    said = ", ".join(f'"{k}" = {config.model_overrides[k]!r} ([factors."{k}"] {config.factors[k][0]:.4g} to '
+                     f'{config.factors[k][1]:.4g})' for k in both)
+    return (f"{config.path} [model] {said}: {'a factor' if len(both) == 1 else 'factors'}, whose value in every "
+            f"run is the design's; the [model] value is not used. Remove it from [model], or the factor from [factors].")
+
+
 def granule_warnings(config: "StudyConfig") -> list[str]:
     """The warning lines of the study's ``[model]`` granule and ``[factors]`` box (empty if none).
 
@@ -183,7 +197,8 @@ def granule_warnings(config: "StudyConfig") -> list[str]:
     study asks the calibration to test (docs/series.md)."""
     owner = str(config.path)
     lines = [force_scale_warning(config.model, f"{owner} [model]"),
-             bond_radius_box_warning(config.model, config.factors, owner), contact_threshold_warning(config)]
+             bond_radius_box_warning(config.model, config.factors, owner), contact_threshold_warning(config),
+             factor_in_model_warning(config)]
     return [line for line in lines if line]
 
 
