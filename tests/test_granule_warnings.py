@@ -8,6 +8,7 @@ overlapping disks in each run's diagnostics only).
 
 from __future__ import annotations
 
+import json
 import math
 import re
 
@@ -232,7 +233,7 @@ def test_an_ascent_limit_on_the_bond_radius_or_a_meeting_within_the_spheres_gets
 @pytest.mark.parametrize("told", [True, False])
 def test_campaigns_say_the_granule_warnings_once_the_engine_is_needed_unless_told_not_to(tmp_path, capsys, told):
     """`bondcal advise` made one campaign per candidate test, each saying the study's warnings
-    again (four copies of each line); its campaigns now pass granule_warnings=False."""
+    again (four copies of each line); its campaigns now pass study_warnings=False."""
     from bondcal.study.campaign import Campaigns
     from bondcal.study.config import load
     from bondcal.study.events import EventLog
@@ -243,7 +244,7 @@ def test_campaigns_say_the_granule_warnings_once_the_engine_is_needed_unless_tol
     capsys.readouterr()
     with Store.open(d) as store:
         camp = Campaigns(config, store, EventLog(d), executor="local", workers=1, retry_failed=False,
-                         progress=False, granule_warnings=told)
+                         progress=False, study_warnings=told)
         assert camp.engine is not None
         camp.close()
     err = capsys.readouterr().err
@@ -286,3 +287,30 @@ def test_the_summary_of_a_series_study_names_each_series_granule(tmp_path):
     # one series on the paper's granule: said of that one only
     config = _series_config(tmp_path / "b", {"a": 2.25e-3, "paper": 3.98e-3}, 3.98e-3)
     assert "the paper's granule in paper only" in _granule_card(StudyResults(config.path.parent).setup)[2]
+
+
+@pytest.mark.parametrize("in_model", [True, False])
+def test_a_model_value_of_a_factors_key_is_one_warning(tmp_path, capsys, in_model):
+    """`"bond.radius" = 3e-4` in [model] beside [factors."bond.radius"] was ignored without a word:
+    every run takes the design's value. Now `bondcal run` says so once (stderr and log.jsonl)."""
+    import sqlite3
+
+    from study_helpers import write_study
+
+    d = tmp_path / "study"
+    p = write_study(d)
+    if in_model:
+        p.write_text('[model]\n"bond.radius" = 3e-4\n' + p.read_text())
+    assert main(["run", str(p), "--until", "screening", "--no-progress"]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "is not used" in ln]
+    con = sqlite3.connect(d / "store.sqlite")
+    try:
+        radii = [json.loads(pt)["bond.radius"] for (pt,) in con.execute("SELECT point FROM runs")]
+    finally:
+        con.close()
+    assert radii and 3e-4 not in radii  # no run took the [model] value
+    if in_model:
+        assert len(lines) == 1 and lines[0].startswith("bondcal: warning: ") and '"bond.radius" = 0.0003' in lines[0]
+        assert (d / "log.jsonl").read_text().count("is not used") == 1
+    else:
+        assert lines == []

@@ -233,7 +233,7 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     """
     from ..inference.advisor import DEFAULT_STEP, advise, jacobian, step_points
     from ..inference.loggp import Box
-    from .campaign import Campaigns
+    from . import campaign
     from .run_features import with_features
     from .store import Store
 
@@ -251,11 +251,14 @@ def run_advice(study: "Study", *, executor: str | None = None, workers: int | No
     jac, runs = {}, {}
     try:
         study.check_store_kept(store)
+        # the candidates' runs share the study's engine: its work_root line once, not once a candidate
+        campaign.warn_old_work_root(study.config, store.first_folder, study.events)
         for c in cands:
             # another test than the target's: its loads are not the target's (no unit-slip check)
-            camp = Campaigns(c.config, store, study.events, executor=ex, workers=workers or c.config["executor"]["workers"],
-                             retry_failed=retry_failed, progress=progress, magnitude_check=False,
-                             granule_warnings=False)  # bondcal run said them of the study's granule
+            camp = campaign.Campaigns(c.config, store, study.events, executor=ex,
+                                      workers=workers or c.config["executor"]["workers"],
+                                      retry_failed=retry_failed, progress=progress, magnitude_check=False,
+                                      study_warnings=False)  # bondcal run said the granule's
             try:  # the study's features too (the secant stiffness a new series would also measure)
                 df = with_features(camp(f"advise@{c.name}", points), camp.stored, features, c.config)
             finally:
