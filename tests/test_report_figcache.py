@@ -165,3 +165,29 @@ def test_a_drawing_function_that_reads_a_value_besides_its_inputs_is_refused(fin
     hidden = [1.0, 2.0]
     with pytest.raises(ValueError, match="hidden"):
         ctx.figure("extra", lambda: F.ascent_errors(hidden, None), "caption", inputs=())
+
+
+def test_a_named_pipe_at_the_record_or_a_figure_is_drawn_over_not_waited_on(finished_study, tmp_path, drawn):
+    """A FIFO put at ``figures/inputs.json`` or at a figure's PNG: the cache read it with
+    ``read_bytes``, which waits for a writer (``bondcal report`` hung). Now a file that is not a
+    regular file is not the last build's: the figure is drawn, and the FIFO replaced by the file."""
+    import os
+    import threading
+
+    d = _copy(finished_study, tmp_path)
+    figures = d / "report" / "figures"
+    name = sorted(p.stem for p in figures.glob("*.png"))[0]
+    for fifo in (figures / RECORD, figures / f"{name}.png"):
+        fifo.unlink()
+        os.mkfifo(fifo)
+    done = threading.Event()
+    build = threading.Thread(target=lambda: (build_report(d), done.set()), daemon=True)
+    build.start()
+    build.join(120)
+    if not done.is_set():  # unblock the reader so that the thread can end
+        for fifo in (figures / RECORD, figures / f"{name}.png"):
+            if fifo.exists() and not fifo.is_file():
+                fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+                os.close(fd)
+    assert done.is_set(), "bondcal report waited on a named pipe"
+    assert name in drawn and (figures / f"{name}.png").is_file() and (figures / RECORD).is_file()

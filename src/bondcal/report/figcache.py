@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from ..atomic import atomic_write_bytes
+from ..core.errors import BondcalError
 
 #: The record of the figures written, in ``report/figures/``.
 RECORD = "inputs.json"
@@ -138,6 +139,16 @@ def file_hash(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def _read(path: Path) -> bytes:
+    """The bytes of a file of the last build: a regular file of at most ``BONDCAL_MAX_DATA_BYTES``,
+    read without blocking (a named pipe put at ``figures/inputs.json`` or at a figure's name hung
+    ``bondcal report``); :class:`BondcalError` otherwise."""
+    from ..core.io import read_regular_file
+    from ..limits import limits
+
+    return read_regular_file(path, limits().max_data_bytes, "report figure file")
+
+
 class FigureCache:
     """The figures of ``directory`` (``report/figures/``) that an earlier build recorded, and
     those this build writes.
@@ -152,8 +163,8 @@ class FigureCache:
         self.directory = Path(directory)
         self.written: dict[str, dict[str, str]] = {}
         try:
-            old = json.loads((self.directory / RECORD).read_text(encoding="utf-8"))
-        except (OSError, ValueError):  # none yet, unreadable or damaged: every figure is drawn
+            old = json.loads(_read(self.directory / RECORD).decode("utf-8"))
+        except (OSError, ValueError, BondcalError):  # none yet, not a file, unreadable or damaged: all drawn
             old = {}
         self.old = old if isinstance(old, dict) else {}
 
@@ -164,9 +175,8 @@ class FigureCache:
         if key is None or not isinstance(entry, dict) or entry.get("key") != key:
             return None
         try:
-            png = (self.directory / f"{name}.png").read_bytes()
-            svg = (self.directory / f"{name}.svg").read_bytes()
-        except OSError:
+            png, svg = _read(self.directory / f"{name}.png"), _read(self.directory / f"{name}.svg")
+        except (OSError, BondcalError):  # gone, or a pipe, a device, a folder put there: drawn again
             return None
         if file_hash(png) != entry.get("png") or file_hash(svg) != entry.get("svg"):
             return None  # deleted, edited or damaged since
