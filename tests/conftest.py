@@ -92,6 +92,28 @@ def finished_study(tmp_path_factory):
     d = folder / "study"
     assert (d / "report" / "report.html").is_file()  # written by the pipeline's last stage
     yield d
+    _assert_unchanged(folder, "finished_study")
+
+
+@pytest.fixture(scope="session")
+def uncertain_study(tmp_path_factory):
+    """``write_study``'s defaults run through the CLI up to the uncertainty stage (no report),
+    once for the session (:func:`shared_build`), as ``finished_study`` is. Read only: a test copies
+    it into its ``tmp_path``; the session fails at its end if a test changed it."""
+    from study_helpers import TEMPLATE, write_study
+
+    def build(folder: Path) -> None:
+        from bondcal.cli import main
+
+        assert main(["run", str(write_study(folder / "s")), "--no-progress", "--until", "uncertainty"]) in (0, 4)
+
+    folder = shared_build(tmp_path_factory, "uncertainty", TEMPLATE + repr(write_study.__kwdefaults__), build)
+    yield folder / "s"
+    _assert_unchanged(folder, "uncertain_study")
+
+
+def _assert_unchanged(folder: Path, name: str) -> None:
+    """Fail if a file under the :func:`shared_build` ``folder`` differs from its manifest."""
     before = json.loads((folder.parent / "manifest.json").read_text())
     changed = sorted(set(before.items()) ^ set(_digest(folder).items()))
-    assert not changed, f"a test changed the shared finished_study (copy it first): {changed[:5]}"
+    assert not changed, f"a test changed the shared {name} (copy it first): {changed[:5]}"

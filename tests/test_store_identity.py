@@ -18,18 +18,9 @@ from bondcal.study.store import Store
 from study_helpers import write_study
 
 
-@pytest.fixture(scope="module")
-def done_study(tmp_path_factory):
-    """An analytic study run once up to its report (copied by each test; the report command's
-    refusal is tested, no test reads a built report)."""
-    toml = write_study(tmp_path_factory.mktemp("identity") / "s")
-    assert main(["run", str(toml), "--no-progress", "--until", "uncertainty"]) in (0, 4)
-    return toml.parent
-
-
-def _copy(done_study, tmp_path):
+def _copy(uncertain_study, tmp_path):
     d = tmp_path / "s"
-    shutil.copytree(done_study, d)
+    shutil.copytree(uncertain_study, d)
     return d
 
 
@@ -40,8 +31,8 @@ def _one_line(err: str) -> str:
 
 
 @pytest.mark.parametrize("how", ["deleted", "emptied", "replaced"])
-def test_a_store_gone_between_runs_is_one_line_and_no_stale_result(done_study, tmp_path, capsys, how):
-    d = _copy(done_study, tmp_path)
+def test_a_store_gone_between_runs_is_one_line_and_no_stale_result(uncertain_study, tmp_path, capsys, how):
+    d = _copy(uncertain_study, tmp_path)
     db = d / "store.sqlite"
     for p in d.glob("store.sqlite*"):
         p.unlink()
@@ -70,8 +61,8 @@ def test_a_store_gone_between_runs_is_one_line_and_no_stale_result(done_study, t
     assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0
 
 
-def test_a_store_deleted_during_a_run_is_one_line(done_study, tmp_path, capsys, monkeypatch):
-    d = _copy(done_study, tmp_path)
+def test_a_store_deleted_during_a_run_is_one_line(uncertain_study, tmp_path, capsys, monkeypatch):
+    d = _copy(uncertain_study, tmp_path)
     shutil.rmtree(d / "stages")
     for p in d.glob("store.sqlite*"):
         p.unlink()
@@ -91,12 +82,12 @@ def test_a_store_deleted_during_a_run_is_one_line(done_study, tmp_path, capsys, 
     assert not (d / "stages" / "screening" / "done.json").exists()
 
 
-def test_a_study_folder_moved_during_a_run_is_one_line_and_not_made_again(done_study, tmp_path, capsys, monkeypatch):
+def test_a_study_folder_moved_during_a_run_is_one_line_and_not_made_again(uncertain_study, tmp_path, capsys, monkeypatch):
     """``mv`` of the study folder while a stage computes: its files (each write makes its missing
     folders) made a new study folder at the old place, a stray half copy beside the moved one."""
     from bondcal.study.files import StageFolder
 
-    d = _copy(done_study, tmp_path)
+    d = _copy(uncertain_study, tmp_path)
     moved = tmp_path / "moved"
     for stage in ("surrogate", "inverse", "verification", "uncertainty"):  # the report was not run
         (d / "stages" / stage / "done.json").unlink()
@@ -121,11 +112,11 @@ def test_a_study_folder_moved_during_a_run_is_one_line_and_not_made_again(done_s
     assert main(["run", str(moved / "study.toml"), "--no-progress", "--until", "surrogate"]) == 0  # it goes on there
 
 
-def test_a_store_made_before_store_ids_gets_one_and_its_stages_stand(done_study, tmp_path, capsys):
+def test_a_store_made_before_store_ids_gets_one_and_its_stages_stand(uncertain_study, tmp_path, capsys):
     import json
     import sqlite3
 
-    d = _copy(done_study, tmp_path)
+    d = _copy(uncertain_study, tmp_path)
     con = sqlite3.connect(d / "store.sqlite")
     con.execute("DELETE FROM meta WHERE key='store_id'")
     con.commit()
@@ -175,12 +166,12 @@ def _stored(db) -> int:
 
 
 @pytest.mark.parametrize("taken_at", [0, 2])
-def test_a_store_swapped_for_a_copy_during_a_run_says_what_is_lost(done_study, tmp_path, capsys, monkeypatch,
+def test_a_store_swapped_for_a_copy_during_a_run_says_what_is_lost(uncertain_study, tmp_path, capsys, monkeypatch,
                                                                   taken_at):
     """A copy of the same store put in place while a run is open (a backup restored with mv/rsync)
     was refused saying "the runs stored since are lost", also when the copy held them all. Now the
     line counts the runs the copy lacks; the next run goes on with the copy."""
-    d = _copy(done_study, tmp_path)
+    d = _copy(uncertain_study, tmp_path)
     shutil.rmtree(d / "stages")
     for p in d.glob("store.sqlite*"):
         p.unlink()
@@ -215,11 +206,11 @@ def test_a_store_swapped_for_a_copy_during_a_run_says_what_is_lost(done_study, t
     assert main(["run", str(d / "study.toml"), "--no-progress", "--until", "screening"]) == 0  # on with the copy
 
 
-def test_a_store_deleted_during_a_run_is_kept_beside_it(done_study, tmp_path, capsys, monkeypatch):
+def test_a_store_deleted_during_a_run_is_kept_beside_it(uncertain_study, tmp_path, capsys, monkeypatch):
     """store.sqlite deleted while a run was open: SQLite went on writing to the deleted file, and
     its runs (those of earlier runs too) were lost when the run ended. Now the run writes them to
     a file beside it first and the line names it; put back, the study goes on with every run."""
-    d = _copy(done_study, tmp_path)
+    d = _copy(uncertain_study, tmp_path)
     shutil.rmtree(d / "stages")
     for p in d.glob("store.sqlite*"):
         p.unlink()

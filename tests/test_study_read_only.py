@@ -13,9 +13,6 @@ from pathlib import Path
 import pytest
 
 import bondcal
-from bondcal.cli import main
-
-from study_helpers import write_study
 
 SRC = str(Path(bondcal.__file__).resolve().parents[1])  # the bondcal under test, in the subprocess too
 
@@ -49,20 +46,13 @@ def _contents(d: Path) -> dict[str, bytes]:
     return {str(p.relative_to(d)): hashlib.sha256(p.read_bytes()).digest() for p in sorted(d.rglob("*")) if p.is_file()}
 
 
-@pytest.fixture(scope="module")
-def done(tmp_path_factory):
-    toml = write_study(tmp_path_factory.mktemp("ro") / "s")
-    assert main(["run", str(toml), "--no-progress", "--until", "uncertainty"]) in (0, 4)
-    return toml.parent
-
-
 @pytest.mark.parametrize("report_folder", [True, False])
-def test_report_of_a_read_only_study_is_one_line_naming_the_folder_before_any_work(done, tmp_path, report_folder):
+def test_report_of_a_read_only_study_is_one_line_naming_the_folder_before_any_work(uncertain_study, tmp_path, report_folder):
     """`bondcal report` on a read-only study failed every section, then named a temporary file
     (`report/.report.html.x1y2.tmp: cannot be written`); now one line names the folder and says
     what to do, before any section is built."""
     d = tmp_path / "s"
-    shutil.copytree(done, d)
+    shutil.copytree(uncertain_study, d)
     if report_folder:
         (d / "report").mkdir()
     before = _contents(d)
@@ -74,9 +64,9 @@ def test_report_of_a_read_only_study_is_one_line_naming_the_folder_before_any_wo
     assert _contents(d) == before
 
 
-def test_status_and_export_elsewhere_read_a_read_only_study(done, tmp_path):
+def test_status_and_export_elsewhere_read_a_read_only_study(uncertain_study, tmp_path):
     d = tmp_path / "s"
-    shutil.copytree(done, d)
+    shutil.copytree(uncertain_study, d)
     before = _contents(d)
     r = _bondcal_read_only(d, "status", str(d))
     assert r.returncode == 0 and "uncertainty" in r.stdout, r.stderr
