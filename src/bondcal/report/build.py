@@ -207,8 +207,6 @@ def _granule_card(setup) -> tuple[str, str, str]:
     whether it is the paper's (a prill's report read as the paper's 3.98 mm granule's). With test
     series each series' granule (``[model]``'s may be none of them: 2-3.5 mm classes were shown
     as "sphere 3.98 mm; the paper's granule")."""
-    from ..study.granule import other_granule
-
     m = setup.model
     if not m:
         return ("granule", "—", "no usable study.toml")
@@ -216,7 +214,7 @@ def _granule_card(setup) -> tuple[str, str, str]:
     size = "; ".join(f"{name}: {_granule_size(g)}" if name else _granule_size(g) for name, g in models.items())
     m = next(iter(models.values()))
     spheres = "" if m.get("packing.file") else f"fraction spheres {float(m['packing.sphere_radius']) * 1e3:.4g} mm; "
-    papers = [name for name, g in models.items() if not other_granule(g)]
+    papers = [name for name, differs in setup.other_granules().items() if not differs]
     paper = ("not the paper's 3.98 mm granule" if not papers else "the paper's granule"
              if len(papers) == len(models) else f"the paper's granule in {', '.join(papers)} only")
     return ("granule", size, f"{spheres}force scale {float(m['granule.force_scale']):g}; {paper}")

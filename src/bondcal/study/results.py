@@ -99,6 +99,13 @@ class StudySetup:
 
         return other_granule(self.model) if self.model else []
 
+    def other_granules(self) -> dict[str, list[str]]:
+        """:attr:`other_granule` of each test series' model (``{"": ...}`` of ``[model]`` without
+        series): how each granule the study measures differs from the paper's."""
+        from .granule import other_granule
+
+        return {name: other_granule(g) for name, g in (self.series_models or {"": self.model}).items()}
+
 
 class StudyResults:
     """Read-only, tolerant view of the results of the study folder ``root``.
