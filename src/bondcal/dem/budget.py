@@ -214,9 +214,9 @@ def check_granule_geometry(model: dict[str, Any], owner: str) -> None:
         The granule's smallest half-axis (m) is not larger than ``packing.sphere_radius x (1 +
         packing.polydispersity)``.
     """
-    if model.get("packing.file"):
+    r = largest_sphere(model)
+    if r is None:
         return
-    r = float(model["packing.sphere_radius"]) * (1.0 + float(model["packing.polydispersity"]))
     keys = ["granule.diameter"] if model["granule.shape"] == "sphere" else ["granule.axis_x", "granule.axis_y",
                                                                             "granule.axis_z"]
     key = min(keys, key=lambda k: float(model[k]))
@@ -225,6 +225,14 @@ def check_granule_geometry(model: dict[str, Any], owner: str) -> None:
             f"{owner}: {key} = {float(model[key]):g} m is not larger than the granule's largest sphere "
             f"(diameter {2 * r:g} m = 2 x packing.sphere_radius x (1 + packing.polydispersity)); is it in "
             f"metres (3.98 mm = 0.00398)?")
+
+
+def largest_sphere(model: dict) -> float | None:
+    """The radius of the largest fraction sphere a generated packing of ``model`` can hold (m):
+    ``packing.sphere_radius x (1 + packing.polydispersity)``; None with a ``packing.file``."""
+    if model.get("packing.file"):
+        return None
+    return float(model["packing.sphere_radius"]) * (1.0 + float(model["packing.polydispersity"]))
 
 
 def check_sphere_count(shape: str, axes_m, sphere_radius_m: float, polydispersity: float, owner: str) -> None:

@@ -24,6 +24,7 @@ import sys
 from typing import TYPE_CHECKING, Any
 
 from ..core.parameters import PARAMETERS
+from ..dem.budget import largest_sphere
 
 if TYPE_CHECKING:
     from .config import StudyConfig
@@ -73,14 +74,6 @@ def force_scale_warning(model: dict[str, Any], owner: str) -> str:
             f"factor is not known to hold for it: check what this model calibrates with a few runs of your EDEM "
             f"(the external engine) before carrying it there, or set granule.force_scale = 1 for bondcal's own "
             f"physics (docs/study.md, 'Your own granule').")
-
-
-def largest_sphere(model: dict[str, Any]) -> float | None:
-    """The largest fraction sphere a generated packing of ``model`` can hold (m):
-    ``packing.sphere_radius x (1 + packing.polydispersity)``; None with a ``packing.file``."""
-    if model.get("packing.file"):
-        return None
-    return float(model["packing.sphere_radius"]) * (1.0 + float(model["packing.polydispersity"]))
 
 
 def disk_above_spheres(model: dict[str, Any], radius_m: float) -> bool:
